@@ -1,0 +1,639 @@
+//! The camera model: the paper's eq. 2 and 3 with lens distortion, in one place.
+//!
+//! # Conventions (written down once, used everywhere)
+//!
+//! * **World → camera** (paper eq. 2): `X_cam = R·X + t`, the OpenCV convention. The camera
+//!   looks along its +Z axis, +X is to the right in the image and +Y is down. `R` is stored
+//!   as a rotation matrix and exchanged as a rotation vector (`rvec`, Rodrigues, radians);
+//!   the projection centre is `Xcr = −Rᵀ·t`.
+//! * **Pixels** (paper eq. 3): `x = cx + fx·x″`, `y = cy + fy·y″` where `(x″, y″)` are the
+//!   distorted normalised coordinates of `(x′, y′) = (X_cam/Z_cam, Y_cam/Z_cam)`. The centre
+//!   of the pixel in row `r`, column `c` is at `(x, y) = (c, r)` (OpenCV's convention).
+//!   `fx ≠ fy` is normal: PRIMAS pixels are not square.
+//! * **Distortion** (the paper's `Δx, Δy`): Brown–Conrady as in OpenCV,
+//!   `x″ = x′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x′y′ + p2 (r² + 2x′²)`,
+//!   `y″ = y′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y′²) + 2 p2 x′y′`, `r² = x′² + y′²`.
+//!   The paper's default model is [`DistortionModel::Radial2`]: only `k1, k2`, the rest zero.
+//! * **The paper's own parameters** ([`PaperCamera`]): its camera frame is the
+//!   photogrammetric one, looking along −Z with +Y up, i.e. our camera frame turned 180°
+//!   about X: `Xc_paper = diag(1, −1, −1)·X_cam`. Then `M = Rᵀ·diag(1, −1, −1)`,
+//!   `Xcr = −Rᵀ t`, `x0 = cx`, `y0 = cy`, the paper's `cx = fx` and, because its image
+//!   y axis points up while our pixel rows go down, the paper's `cy = −fy`.
+//! * **Local updates** for solvers: the exterior parameter vector is `(δω, δt)` with
+//!   `R ← Exp(δω)·R`, `t ← t + δt` ([`Exterior::perturbed`]); no singularities.
+//!   The interior parameter vector is `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Rotation3, SMatrix, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// A 3-vector in world or camera coordinates.
+pub type Vec3 = Vector3<f64>;
+/// A 3×3 matrix.
+pub type Mat3 = Matrix3<f64>;
+/// Jacobian of a pixel with respect to the 6 exterior parameters `(δω, δt)`.
+pub type ExteriorJacobian = SMatrix<f64, 2, 6>;
+/// Jacobian of a pixel with respect to the 9 interior parameters
+/// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+pub type InteriorJacobian = SMatrix<f64, 2, 9>;
+
+/// Number of interior parameters in [`Interior::to_vector`].
+pub const INTERIOR_LEN: usize = 9;
+/// Names of the interior parameters, in vector order.
+pub const INTERIOR_NAMES: [&str; INTERIOR_LEN] =
+    ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
+/// Names of the exterior parameters of the local chart, in vector order.
+pub const EXTERIOR_NAMES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
+
+/// Which distortion coefficients a camera uses (and a calibration estimates).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DistortionModel {
+    /// The paper's model: two radial coefficients `k1, k2`.
+    #[default]
+    Radial2,
+    /// OpenCV's five coefficients `k1, k2, p1, p2, k3`.
+    BrownConrady,
+}
+
+impl DistortionModel {
+    /// Indices (into the interior vector) of the distortion coefficients this model uses.
+    pub fn coefficient_indices(self) -> &'static [usize] {
+        match self {
+            DistortionModel::Radial2 => &[4, 5],
+            DistortionModel::BrownConrady => &[4, 5, 6, 7, 8],
+        }
+    }
+}
+
+/// Lens distortion coefficients in OpenCV's order and meaning.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Distortion {
+    pub k1: f64,
+    pub k2: f64,
+    pub p1: f64,
+    pub p2: f64,
+    pub k3: f64,
+}
+
+impl Distortion {
+    /// OpenCV's `dist` vector `[k1, k2, p1, p2, k3]`.
+    pub fn to_opencv(&self) -> [f64; 5] {
+        [self.k1, self.k2, self.p1, self.p2, self.k3]
+    }
+
+    /// From OpenCV's `[k1, k2, p1, p2, k3]`.
+    pub fn from_opencv(d: [f64; 5]) -> Self {
+        Distortion {
+            k1: d[0],
+            k2: d[1],
+            p1: d[2],
+            p2: d[3],
+            k3: d[4],
+        }
+    }
+
+    /// True when only `k1, k2` are non-zero (representable by the paper's model).
+    pub fn is_radial2(&self) -> bool {
+        self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0
+    }
+
+    /// Distorts normalised coordinates; returns `(x″, y″)` and `∂(x″, y″)/∂(x′, y′)`.
+    pub fn apply(&self, x: f64, y: f64) -> (Vector2<f64>, Matrix2<f64>) {
+        let Distortion { k1, k2, p1, p2, k3 } = *self;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        // d radial / d r²
+        let dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2);
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        let cross = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y;
+        let jac = Matrix2::new(
+            radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x,
+            cross,
+            cross,
+            radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x,
+        );
+        (Vector2::new(xd, yd), jac)
+    }
+}
+
+/// Interior orientation: principal point, scaled camera constants and distortion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Interior {
+    /// Camera constant along x, in pixels (OpenCV `fx`).
+    pub fx: f64,
+    /// Camera constant along y, in pixels (OpenCV `fy`).
+    pub fy: f64,
+    /// Principal point x (paper `x0`), in pixels.
+    pub cx: f64,
+    /// Principal point y (paper `y0`), in pixels.
+    pub cy: f64,
+    pub distortion: Distortion,
+    pub model: DistortionModel,
+}
+
+impl Interior {
+    /// An interior without distortion.
+    pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
+        Interior {
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion: Distortion::default(),
+            model: DistortionModel::Radial2,
+        }
+    }
+
+    /// OpenCV's camera matrix `K`.
+    pub fn k_matrix(&self) -> Mat3 {
+        Mat3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
+    }
+
+    /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+    pub fn to_vector(&self) -> [f64; INTERIOR_LEN] {
+        let d = self.distortion;
+        [
+            self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3,
+        ]
+    }
+
+    /// The inverse of [`Interior::to_vector`], keeping `model`.
+    pub fn from_vector(v: &[f64; INTERIOR_LEN], model: DistortionModel) -> Self {
+        Interior {
+            fx: v[0],
+            fy: v[1],
+            cx: v[2],
+            cy: v[3],
+            distortion: Distortion {
+                k1: v[4],
+                k2: v[5],
+                p1: v[6],
+                p2: v[7],
+                k3: v[8],
+            },
+            model,
+        }
+    }
+}
+
+/// Exterior orientation: `X_cam = R·X + t` (paper eq. 2 with `M = Rᵀ·diag(1,−1,−1)`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Exterior {
+    pub rotation: Rotation3<f64>,
+    pub translation: Vec3,
+}
+
+impl Exterior {
+    /// From OpenCV's `rvec` (rotation vector, radians) and `tvec`.
+    pub fn from_rvec_tvec(rvec: [f64; 3], tvec: [f64; 3]) -> Self {
+        Exterior {
+            rotation: Rotation3::from_scaled_axis(Vec3::from(rvec)),
+            translation: Vec3::from(tvec),
+        }
+    }
+
+    /// From the projection centre `Xcr` (world) and the world→camera rotation `R`.
+    pub fn from_centre(centre: Vec3, rotation: Rotation3<f64>) -> Self {
+        Exterior {
+            rotation,
+            translation: -(rotation * centre),
+        }
+    }
+
+    /// A camera at `centre` looking at `target`, with world `up` pointing up in the image.
+    /// Returns `None` when the viewing direction is parallel to `up` or zero.
+    pub fn look_at(centre: Vec3, target: Vec3, up: Vec3) -> Option<Self> {
+        let forward = (target - centre).try_normalize(1e-12)?;
+        let right = forward.cross(&up).try_normalize(1e-9)?;
+        let down = forward.cross(&right);
+        let r = Mat3::from_rows(&[right.transpose(), down.transpose(), forward.transpose()]);
+        Some(Exterior::from_centre(
+            centre,
+            Rotation3::from_matrix_unchecked(r),
+        ))
+    }
+
+    /// OpenCV's `rvec`.
+    pub fn rvec(&self) -> [f64; 3] {
+        rotation_vector(&self.rotation).into()
+    }
+
+    /// OpenCV's `tvec`.
+    pub fn tvec(&self) -> [f64; 3] {
+        self.translation.into()
+    }
+
+    /// The projection centre `Xcr = −Rᵀ t` in world coordinates.
+    pub fn centre(&self) -> Vec3 {
+        -(self.rotation.inverse() * self.translation)
+    }
+
+    /// World point → camera coordinates (eq. 2).
+    pub fn to_camera(&self, world: &Vec3) -> Vec3 {
+        self.rotation * world + self.translation
+    }
+
+    /// The local update used by every solver: `R ← Exp(δω)·R`, `t ← t + δt`.
+    pub fn perturbed(&self, delta: &[f64; 6]) -> Self {
+        let dw = Rotation3::new(Vec3::new(delta[0], delta[1], delta[2]));
+        Exterior {
+            rotation: dw * self.rotation,
+            translation: self.translation + Vec3::new(delta[3], delta[4], delta[5]),
+        }
+    }
+}
+
+/// The rotation vector (axis · angle, angle in `[0, π]`) of a rotation: the log map,
+/// accurate to rounding also near π where the textbook formula loses all precision.
+pub fn rotation_vector(rotation: &Rotation3<f64>) -> Vec3 {
+    let r = rotation.matrix();
+    let s = 0.5
+        * Vec3::new(
+            r[(2, 1)] - r[(1, 2)],
+            r[(0, 2)] - r[(2, 0)],
+            r[(1, 0)] - r[(0, 1)],
+        );
+    let c = 0.5 * (r.trace() - 1.0);
+    let sin = s.norm();
+    let angle = sin.atan2(c);
+    if c > -0.5 {
+        // Away from π: axis·sin θ is well conditioned.
+        return if sin < 1e-300 { s } else { s * (angle / sin) };
+    }
+    // Near π: the symmetric part (R + Rᵀ)/2 − c·I = (1 − c)·a·aᵀ gives the axis.
+    let i = (0..3)
+        .max_by(|&a, &b| r[(a, a)].total_cmp(&r[(b, b)]))
+        .unwrap_or(0);
+    let one_minus_c = 1.0 - c;
+    let ai = ((r[(i, i)] - c) / one_minus_c).max(0.0).sqrt();
+    let mut axis = Vec3::zeros();
+    for j in 0..3 {
+        axis[j] = if j == i {
+            ai
+        } else {
+            0.5 * (r[(i, j)] + r[(j, i)]) / (one_minus_c * ai)
+        };
+    }
+    axis = axis.normalize();
+    if axis.dot(&s) < 0.0 {
+        axis = -axis;
+    }
+    axis * angle
+}
+
+/// A projection with its analytic Jacobians.
+#[derive(Clone, Copy, Debug)]
+pub struct Projection {
+    /// The pixel `(x, y)`.
+    pub pixel: Vector2<f64>,
+    /// `∂pixel/∂X` for the world point.
+    pub d_point: Matrix2x3<f64>,
+    /// `∂pixel/∂(δω, δt)` in the local chart of [`Exterior::perturbed`].
+    pub d_exterior: ExteriorJacobian,
+    /// `∂pixel/∂[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+    pub d_interior: InteriorJacobian,
+}
+
+/// Why a pixel could not be undistorted.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum UndistortError {
+    #[error("pixel ({0}, {1}) is not finite")]
+    NotFinite(f64, f64),
+    #[error(
+        "undistortion did not converge at pixel ({0}, {1}): the distortion model folds over here"
+    )]
+    NoConvergence(f64, f64),
+}
+
+/// Smallest camera-frame depth accepted as "in front of the camera", in world units.
+pub const MIN_DEPTH: f64 = 1e-9;
+
+/// One calibrated camera: image size, interior and exterior orientation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    /// A label for reports and files (e.g. `"cam0"`).
+    pub name: String,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    pub interior: Interior,
+    pub exterior: Exterior,
+    /// RMS reprojection residual of the calibration that made this camera, in pixels.
+    pub residual_rms_px: Option<f64>,
+}
+
+impl Camera {
+    /// A camera from its parts.
+    pub fn new(
+        name: impl Into<String>,
+        width: u32,
+        height: u32,
+        interior: Interior,
+        exterior: Exterior,
+    ) -> Self {
+        Camera {
+            name: name.into(),
+            width,
+            height,
+            interior,
+            exterior,
+            residual_rms_px: None,
+        }
+    }
+
+    /// From OpenCV's `K` (no skew), `dist = [k1, k2, p1, p2, k3]`, `rvec`, `tvec`.
+    pub fn from_opencv(
+        name: impl Into<String>,
+        width: u32,
+        height: u32,
+        k: &Mat3,
+        dist: [f64; 5],
+        rvec: [f64; 3],
+        tvec: [f64; 3],
+    ) -> Self {
+        let distortion = Distortion::from_opencv(dist);
+        let model = if distortion.is_radial2() {
+            DistortionModel::Radial2
+        } else {
+            DistortionModel::BrownConrady
+        };
+        let interior = Interior {
+            fx: k[(0, 0)],
+            fy: k[(1, 1)],
+            cx: k[(0, 2)],
+            cy: k[(1, 2)],
+            distortion,
+            model,
+        };
+        Camera::new(
+            name,
+            width,
+            height,
+            interior,
+            Exterior::from_rvec_tvec(rvec, tvec),
+        )
+    }
+
+    /// Normalised (undistorted) image coordinates `(x′, y′)` of a world point, or `None`
+    /// when the point is not in front of the camera.
+    pub fn normalised(&self, world: &Vec3) -> Option<Vector2<f64>> {
+        let pc = self.exterior.to_camera(world);
+        (pc.z > MIN_DEPTH).then(|| Vector2::new(pc.x / pc.z, pc.y / pc.z))
+    }
+
+    /// Normalised coordinates → pixel, applying distortion and the interior (eq. 3).
+    pub fn pixel_from_normalised(&self, n: &Vector2<f64>) -> Vector2<f64> {
+        let (d, _) = self.interior.distortion.apply(n.x, n.y);
+        Vector2::new(
+            self.interior.cx + self.interior.fx * d.x,
+            self.interior.cy + self.interior.fy * d.y,
+        )
+    }
+
+    /// Projects a world point to a pixel (eq. 2 and 3); `None` if it is not in front of the
+    /// camera. Points outside the image are still projected.
+    pub fn project(&self, world: &Vec3) -> Option<Vector2<f64>> {
+        self.normalised(world)
+            .map(|n| self.pixel_from_normalised(&n))
+    }
+
+    /// Projects a world point and returns the analytic Jacobians; `None` behind the camera.
+    pub fn project_with_jacobians(&self, world: &Vec3) -> Option<Projection> {
+        let pc = self.exterior.to_camera(world);
+        if pc.z <= MIN_DEPTH {
+            return None;
+        }
+        let inv_z = 1.0 / pc.z;
+        let (x, y) = (pc.x / pc.z, pc.y / pc.z);
+        let Interior {
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion,
+            ..
+        } = self.interior;
+        let (d, d_dist) = distortion.apply(x, y);
+        let pixel = Vector2::new(cx + fx * d.x, cy + fy * d.y);
+
+        // ∂(x′, y′)/∂X_cam
+        let d_norm = Matrix2x3::new(inv_z, 0.0, -x * inv_z, 0.0, inv_z, -y * inv_z);
+        let f = Matrix2::new(fx, 0.0, 0.0, fy);
+        let d_cam = f * d_dist * d_norm; // ∂pixel/∂X_cam
+        let d_point = d_cam * self.exterior.rotation.matrix();
+
+        // X_cam = Exp(δω)·R·X + t + δt  ⇒  ∂X_cam/∂δω = −[R·X]×, ∂X_cam/∂δt = I.
+        let rx = self.exterior.rotation * world;
+        let skew = Mat3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
+        let mut d_exterior = ExteriorJacobian::zeros();
+        d_exterior
+            .fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(-(d_cam * skew)));
+        d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);
+
+        let r2 = x * x + y * y;
+        let (r4, r6) = (r2 * r2, r2 * r2 * r2);
+        #[rustfmt::skip]
+        let d_interior = InteriorJacobian::from_row_slice(&[
+            d.x, 0.0, 1.0, 0.0, fx * x * r2, fx * x * r4, fx * 2.0 * x * y, fx * (r2 + 2.0 * x * x), fx * x * r6,
+            0.0, d.y, 0.0, 1.0, fy * y * r2, fy * y * r4, fy * (r2 + 2.0 * y * y), fy * 2.0 * x * y, fy * y * r6,
+        ]);
+        Some(Projection {
+            pixel,
+            d_point,
+            d_exterior,
+            d_interior,
+        })
+    }
+
+    /// Removes distortion: observed pixel → normalised undistorted `(x′, y′)`.
+    ///
+    /// Newton's method on the distortion function, converging to better than 1e-9 px; an
+    /// error where the model has no unique inverse (it folds over) instead of a wrong value.
+    pub fn undistort_normalised(
+        &self,
+        pixel: &Vector2<f64>,
+    ) -> Result<Vector2<f64>, UndistortError> {
+        if !pixel.x.is_finite() || !pixel.y.is_finite() {
+            return Err(UndistortError::NotFinite(pixel.x, pixel.y));
+        }
+        let Interior {
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion,
+            ..
+        } = self.interior;
+        let target = Vector2::new((pixel.x - cx) / fx, (pixel.y - cy) / fy);
+        if distortion == Distortion::default() {
+            return Ok(target);
+        }
+        let tolerance = 1e-10 / fx.abs().max(fy.abs()).max(1.0);
+        let mut n = target;
+        for _ in 0..50 {
+            let (d, jac) = distortion.apply(n.x, n.y);
+            let residual = d - target;
+            if residual.amax() < tolerance {
+                return Ok(n);
+            }
+            let Some(inv) = jac.try_inverse() else {
+                break;
+            };
+            if jac.determinant() <= 0.0 {
+                break;
+            }
+            n -= inv * residual;
+            if !n.x.is_finite() || !n.y.is_finite() {
+                break;
+            }
+        }
+        Err(UndistortError::NoConvergence(pixel.x, pixel.y))
+    }
+
+    /// Observed pixel → the pixel an ideal (distortion-free) camera would have seen.
+    pub fn undistort_pixel(&self, pixel: &Vector2<f64>) -> Result<Vector2<f64>, UndistortError> {
+        let n = self.undistort_normalised(pixel)?;
+        Ok(Vector2::new(
+            self.interior.cx + self.interior.fx * n.x,
+            self.interior.cy + self.interior.fy * n.y,
+        ))
+    }
+
+    /// The viewing ray of an observed pixel: `(origin, unit direction)` in world coordinates.
+    pub fn ray(&self, pixel: &Vector2<f64>) -> Result<(Vec3, Vec3), UndistortError> {
+        let n = self.undistort_normalised(pixel)?;
+        let dir_cam = Vec3::new(n.x, n.y, 1.0).normalize();
+        Ok((
+            self.exterior.centre(),
+            self.exterior.rotation.inverse() * dir_cam,
+        ))
+    }
+
+    /// True when `pixel` lies inside the image (pixel centres span `[0, w−1] × [0, h−1]`;
+    /// the image area is `[−0.5, w−0.5) × [−0.5, h−0.5)`).
+    pub fn contains(&self, pixel: &Vector2<f64>) -> bool {
+        pixel.x >= -0.5
+            && pixel.y >= -0.5
+            && pixel.x < f64::from(self.width) - 0.5
+            && pixel.y < f64::from(self.height) - 0.5
+    }
+
+    /// The paper's parameters of this camera (see the module docs for the mapping).
+    /// Fails when the camera uses distortion terms the paper's model does not have.
+    pub fn to_paper(&self) -> Result<PaperCamera, String> {
+        let d = self.interior.distortion;
+        if !d.is_radial2() {
+            return Err(format!(
+                "camera {}: p1, p2, k3 = {}, {}, {} have no equivalent in the paper's radial-2 model",
+                self.name, d.p1, d.p2, d.k3
+            ));
+        }
+        let m = self.exterior.rotation.matrix().transpose() * FLIP_YZ;
+        Ok(PaperCamera {
+            xcr: self.exterior.centre(),
+            m,
+            x0: self.interior.cx,
+            y0: self.interior.cy,
+            cx: self.interior.fx,
+            cy: -self.interior.fy,
+            k1: d.k1,
+            k2: d.k2,
+        })
+    }
+
+    /// A camera from the paper's parameters (the inverse of [`Camera::to_paper`]).
+    pub fn from_paper(name: impl Into<String>, width: u32, height: u32, p: &PaperCamera) -> Self {
+        let r = FLIP_YZ * p.m.transpose();
+        let rotation = Rotation3::from_matrix(&r);
+        let interior = Interior {
+            fx: p.cx,
+            fy: -p.cy,
+            cx: p.x0,
+            cy: p.y0,
+            distortion: Distortion {
+                k1: p.k1,
+                k2: p.k2,
+                ..Distortion::default()
+            },
+            model: DistortionModel::Radial2,
+        };
+        Camera::new(
+            name,
+            width,
+            height,
+            interior,
+            Exterior::from_centre(p.xcr, rotation),
+        )
+    }
+}
+
+/// `diag(1, −1, −1)`: our camera frame ↔ the paper's photogrammetric camera frame.
+const FLIP_YZ: Mat3 = Mat3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+
+/// A camera in the paper's own parameters (eq. 2 and 3).
+///
+/// `Xc = Mᵀ(X − Xcr)`, `x = x0 − cx·Xc/Zc + cx·Δx`, `y = y0 − cy·Yc/Zc + cy·Δy`, with
+/// `Δ = (k1 ρ² + k2 ρ⁴)·(−Xc/Zc, −Yc/Zc)` and `ρ² = (Xc² + Yc²)/Zc²`. The camera looks along
+/// −Zc; `cy` is negative because pixel rows count downwards.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperCamera {
+    /// Projection centre `Xcr`, world units.
+    pub xcr: Vec3,
+    /// Orientation `M`: its columns are the paper camera's axes in world coordinates.
+    pub m: Mat3,
+    /// Principal point, pixels.
+    pub x0: f64,
+    pub y0: f64,
+    /// Scaled camera constants, pixels (`cy < 0`, see above).
+    pub cx: f64,
+    pub cy: f64,
+    /// Radial distortion coefficients.
+    pub k1: f64,
+    pub k2: f64,
+}
+
+impl PaperCamera {
+    /// Projects a world point with the paper's equations literally (eq. 2, eq. 3).
+    pub fn project(&self, world: &Vec3) -> Option<Vector2<f64>> {
+        let xc = self.m.transpose() * (world - self.xcr);
+        if xc.z >= -MIN_DEPTH {
+            return None;
+        }
+        let (u, v) = (-xc.x / xc.z, -xc.y / xc.z);
+        let rho2 = u * u + v * v;
+        let radial = self.k1 * rho2 + self.k2 * rho2 * rho2;
+        let (dx, dy) = (radial * u, radial * v);
+        Some(Vector2::new(
+            self.x0 - self.cx * xc.x / xc.z + self.cx * dx,
+            self.y0 - self.cy * xc.y / xc.z + self.cy * dy,
+        ))
+    }
+
+    /// The three angles `(ω, φ, κ)` in radians with `M = Rx(ω)·Ry(φ)·Rz(κ)`.
+    pub fn angles(&self) -> [f64; 3] {
+        let m = &self.m;
+        let phi = m[(0, 2)].clamp(-1.0, 1.0).asin();
+        if phi.cos() > 1e-9 {
+            [
+                (-m[(1, 2)]).atan2(m[(2, 2)]),
+                phi,
+                (-m[(0, 1)]).atan2(m[(0, 0)]),
+            ]
+        } else {
+            // Gimbal lock: only ω ± κ is defined; put it all in ω.
+            [m[(2, 1)].atan2(m[(1, 1)]), phi, 0.0]
+        }
+    }
+
+    /// `M = Rx(ω)·Ry(φ)·Rz(κ)` from the three angles in radians.
+    pub fn m_from_angles(angles: [f64; 3]) -> Mat3 {
+        let [w, p, k] = angles;
+        let rx = Rotation3::from_axis_angle(&Vec3::x_axis(), w);
+        let ry = Rotation3::from_axis_angle(&Vec3::y_axis(), p);
+        let rz = Rotation3::from_axis_angle(&Vec3::z_axis(), k);
+        (rx * ry * rz).into_inner()
+    }
+}

@@ -1,0 +1,263 @@
+//! The camera file: JSON, versioned by its `"format"` field, written by the CLI and read by
+//! everything else.
+//!
+//! ```json
+//! {
+//!   "format": "primas-cameras/1",
+//!   "length_unit": "m",
+//!   "cameras": [{
+//!     "name": "cam0",
+//!     "image_size_px": [604, 288],
+//!     "focal_length_px": [900.0, 572.0],
+//!     "principal_point_px": [302.0, 144.0],
+//!     "distortion_model": "radial2",
+//!     "distortion": { "k1": -0.05, "k2": 0.01, "p1": 0.0, "p2": 0.0, "k3": 0.0 },
+//!     "rotation_vector_rad": [0.1, 0.2, 0.3],
+//!     "translation": [0.0, 0.0, 4.0],
+//!     "residual_rms_px": 0.1
+//!   }]
+//! }
+//! ```
+//!
+//! The conventions are those of [`crate::camera`] (OpenCV's): `X_cam = R·X + t` with `R`
+//! from `rotation_vector_rad`; `translation` is `t` in `length_unit`; distortion
+//! coefficients are dimensionless (normalised image coordinates). `residual_rms_px` is
+//! optional. Unknown fields are rejected so that typos do not pass silently.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior};
+
+/// The value of the `"format"` field this version writes and reads.
+pub const CAMERA_FILE_FORMAT: &str = "primas-cameras/1";
+
+/// A camera file that could not be read or written: which file, which field, what is wrong.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {}{problem}", path.display(), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default())]
+pub struct CameraFileError {
+    pub path: PathBuf,
+    /// The JSON path of the offending field, e.g. `cameras[1].focal_length_px`.
+    pub field: Option<String>,
+    pub problem: String,
+}
+
+impl CameraFileError {
+    fn new(path: &Path, field: Option<String>, problem: impl Into<String>) -> Self {
+        CameraFileError {
+            path: path.to_path_buf(),
+            field,
+            problem: problem.into(),
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileRecord {
+    format: String,
+    length_unit: String,
+    cameras: Vec<CameraRecord>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraRecord {
+    name: String,
+    image_size_px: [u32; 2],
+    focal_length_px: [f64; 2],
+    principal_point_px: [f64; 2],
+    distortion_model: DistortionModel,
+    distortion: DistortionRecord,
+    rotation_vector_rad: [f64; 3],
+    translation: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    residual_rms_px: Option<f64>,
+}
+
+#[derive(Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct DistortionRecord {
+    #[serde(default)]
+    k1: f64,
+    #[serde(default)]
+    k2: f64,
+    #[serde(default)]
+    p1: f64,
+    #[serde(default)]
+    p2: f64,
+    #[serde(default)]
+    k3: f64,
+}
+
+impl CameraRecord {
+    fn from_camera(c: &Camera) -> Self {
+        let d = c.interior.distortion;
+        CameraRecord {
+            name: c.name.clone(),
+            image_size_px: [c.width, c.height],
+            focal_length_px: [c.interior.fx, c.interior.fy],
+            principal_point_px: [c.interior.cx, c.interior.cy],
+            distortion_model: c.interior.model,
+            distortion: DistortionRecord {
+                k1: d.k1,
+                k2: d.k2,
+                p1: d.p1,
+                p2: d.p2,
+                k3: d.k3,
+            },
+            rotation_vector_rad: c.exterior.rvec(),
+            translation: c.exterior.tvec(),
+            residual_rms_px: c.residual_rms_px,
+        }
+    }
+
+    /// Checks the values serde cannot; returns `(field, problem)` on failure.
+    fn to_camera(&self, index: usize) -> Result<Camera, (String, String)> {
+        let at = |f: &str| format!("cameras[{index}].{f}");
+        let finite = |f: &str, v: &[f64]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err((at(f), format!("{v:?} is not finite")))
+            }
+        };
+        if self.image_size_px.contains(&0) {
+            return Err((
+                at("image_size_px"),
+                format!("{:?} must be positive", self.image_size_px),
+            ));
+        }
+        finite("focal_length_px", &self.focal_length_px)?;
+        if self.focal_length_px.iter().any(|f| *f <= 0.0) {
+            return Err((
+                at("focal_length_px"),
+                format!("{:?} must be positive", self.focal_length_px),
+            ));
+        }
+        finite("principal_point_px", &self.principal_point_px)?;
+        let d = &self.distortion;
+        finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3])?;
+        if self.distortion_model == DistortionModel::Radial2
+            && (d.p1 != 0.0 || d.p2 != 0.0 || d.k3 != 0.0)
+        {
+            return Err((
+                at("distortion"),
+                "p1, p2 and k3 must be 0 with distortion_model \"radial2\" (use \"brown-conrady\")"
+                    .into(),
+            ));
+        }
+        finite("rotation_vector_rad", &self.rotation_vector_rad)?;
+        finite("translation", &self.translation)?;
+        if let Some(r) = self.residual_rms_px
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err((
+                at("residual_rms_px"),
+                format!("{r} must be a non-negative number"),
+            ));
+        }
+        let interior = Interior {
+            fx: self.focal_length_px[0],
+            fy: self.focal_length_px[1],
+            cx: self.principal_point_px[0],
+            cy: self.principal_point_px[1],
+            distortion: Distortion {
+                k1: d.k1,
+                k2: d.k2,
+                p1: d.p1,
+                p2: d.p2,
+                k3: d.k3,
+            },
+            model: self.distortion_model,
+        };
+        let exterior = Exterior::from_rvec_tvec(self.rotation_vector_rad, self.translation);
+        let mut camera = Camera::new(
+            self.name.clone(),
+            self.image_size_px[0],
+            self.image_size_px[1],
+            interior,
+            exterior,
+        );
+        camera.residual_rms_px = self.residual_rms_px;
+        Ok(camera)
+    }
+}
+
+/// The cameras of a rig as JSON text (the camera file's content).
+pub fn cameras_to_json(cameras: &[Camera]) -> String {
+    let record = FileRecord {
+        format: CAMERA_FILE_FORMAT.into(),
+        length_unit: "m".into(),
+        cameras: cameras.iter().map(CameraRecord::from_camera).collect(),
+    };
+    serde_json::to_string_pretty(&record).expect("camera records always serialise")
+}
+
+/// Parses a camera file's text; `path` is only used in error messages.
+pub fn cameras_from_json(text: &str, path: &Path) -> Result<Vec<Camera>, CameraFileError> {
+    let value: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| CameraFileError::new(path, None, format!("not valid JSON: {e}")))?;
+    match value.get("format") {
+        None => {
+            return Err(CameraFileError::new(
+                path,
+                Some("format".into()),
+                "missing: not a primas camera file",
+            ));
+        }
+        Some(serde_json::Value::String(f)) if f == CAMERA_FILE_FORMAT => {}
+        Some(other) => {
+            return Err(CameraFileError::new(
+                path,
+                Some("format".into()),
+                format!("{other} is not supported (this version reads \"{CAMERA_FILE_FORMAT}\")"),
+            ));
+        }
+    }
+    let record: FileRecord = serde_path_to_error::deserialize(&value).map_err(|e| {
+        let field = e.path().to_string();
+        CameraFileError::new(path, Some(field), e.into_inner().to_string())
+    })?;
+    if record.length_unit != "m" {
+        return Err(CameraFileError::new(
+            path,
+            Some("length_unit".into()),
+            format!("\"{}\" is not supported (use \"m\")", record.length_unit),
+        ));
+    }
+    if record.cameras.is_empty() {
+        return Err(CameraFileError::new(
+            path,
+            Some("cameras".into()),
+            "the list is empty",
+        ));
+    }
+    record
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            c.to_camera(i)
+                .map_err(|(field, problem)| CameraFileError::new(path, Some(field), problem))
+        })
+        .collect()
+}
+
+/// Reads a camera file.
+pub fn load_cameras(path: &Path) -> Result<Vec<Camera>, CameraFileError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
+    cameras_from_json(&text, path)
+}
+
+/// Writes a camera file (via a temporary file and a rename, so a crash never leaves half a file).
+pub fn save_cameras(path: &Path, cameras: &[Camera]) -> Result<(), CameraFileError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".part");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, cameras_to_json(cameras) + "\n")
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| CameraFileError::new(path, None, e.to_string()))
+}

@@ -1,0 +1,17 @@
+//! Camera model, camera files and calibration for PRIMAS.
+//!
+//! [`camera`] holds the one camera model of the project (paper eq. 2 and 3 with lens
+//! distortion), with analytic Jacobians, undistortion and the exact mappings to OpenCV's and
+//! the paper's parameters. [`file`] reads and writes the versioned JSON camera file.
+
+pub mod camera;
+pub mod file;
+
+pub use camera::{
+    Camera, Distortion, DistortionModel, Exterior, Interior, PaperCamera, Projection,
+    UndistortError, Vec3,
+};
+pub use file::{CameraFileError, load_cameras, save_cameras};
+
+#[cfg(test)]
+mod tests;

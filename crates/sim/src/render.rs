@@ -1,0 +1,153 @@
+//! Grey-level camera images of marker spots, for testing the firmware path on pixels.
+//!
+//! # The spot model
+//! A marker image is an ellipse with semi-axes `(rx, ry)` centred at `(x0, y0)`, its edge
+//! blurred by a Gaussian of `blur_px`. At a point at offset `(dx, dy)` from the centre, with
+//! `d = |(dx, dy)|` and `ρ = |(dx/rx, dy/ry)|`, the edge distance is `s = d·(1 − 1/ρ)` (exact
+//! for a circle) and the profile is `P = ½·erfc(s / (√2·blur_px))`. A pixel integrates the
+//! profile over its area: the mean of `P` over a 4 × 4 grid of sample points inside the pixel.
+//! The expected grey value is `background + gain·peak·P̄`; the rendered value adds Gaussian
+//! noise of `noise_grey`, rounds, and clips to `[0, max_value]` (clipping = saturation).
+
+use nalgebra::Vector2;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::observe::Observation;
+
+/// How images are rendered.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderSettings {
+    /// Grey level of the dark background.
+    pub background: f64,
+    /// Grey level a marker reaches above the background at unit gain.
+    pub peak: f64,
+    /// Sensor gain: multiplies the marker signal.
+    pub gain: f64,
+    /// Standard deviation of the edge blur, pixels.
+    pub blur_px: f64,
+    /// Standard deviation of the pixel noise, grey levels.
+    pub noise_grey: f64,
+    /// The largest grey value (255 for 8-bit, 1023 for 10-bit, …).
+    pub max_value: u16,
+}
+
+impl Default for RenderSettings {
+    /// An 8-bit PRIMAS-like image: background 10, markers 200 above it, mild blur and noise.
+    fn default() -> Self {
+        RenderSettings {
+            background: 10.0,
+            peak: 200.0,
+            gain: 1.0,
+            blur_px: 0.5,
+            noise_grey: 2.0,
+            max_value: 255,
+        }
+    }
+}
+
+/// A grey-level image, row-major: pixel `(row r, column c)` is `pixels[r·width + c]`, and its
+/// centre is at image coordinates `(x, y) = (c, r)`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Image {
+    pub width: usize,
+    pub height: usize,
+    pub pixels: Vec<u16>,
+}
+
+impl Image {
+    /// One row of the image.
+    pub fn row(&self, r: usize) -> &[u16] {
+        &self.pixels[r * self.width..(r + 1) * self.width]
+    }
+
+    /// The image as 8-bit grey values (values above 255 clip).
+    pub fn to_u8(&self) -> Vec<u8> {
+        self.pixels.iter().map(|&p| p.min(255) as u8).collect()
+    }
+}
+
+/// The blurred spot profile `P` at offset `(dx, dy)` from an ellipse's centre (module docs).
+pub fn spot_profile(dx: f64, dy: f64, radius: Vector2<f64>, blur_px: f64) -> f64 {
+    let d = dx.hypot(dy);
+    let rho = (dx / radius.x).hypot(dy / radius.y);
+    let s = if rho > 0.0 {
+        d * (1.0 - 1.0 / rho)
+    } else {
+        -radius.x.min(radius.y)
+    };
+    if blur_px <= 0.0 {
+        return if s <= 0.0 { 1.0 } else { 0.0 };
+    }
+    0.5 * libm::erfc(s / (std::f64::consts::SQRT_2 * blur_px))
+}
+
+/// The noise-free mean profile `P̄` of the pixel whose centre is at `(x, y)`.
+pub fn pixel_coverage(
+    x: f64,
+    y: f64,
+    centre: Vector2<f64>,
+    radius: Vector2<f64>,
+    blur_px: f64,
+) -> f64 {
+    const N: usize = 4;
+    let mut sum = 0.0;
+    for j in 0..N {
+        for i in 0..N {
+            let sx = x - 0.5 + (i as f64 + 0.5) / N as f64;
+            let sy = y - 0.5 + (j as f64 + 0.5) / N as f64;
+            sum += spot_profile(sx - centre.x, sy - centre.y, radius, blur_px);
+        }
+    }
+    sum / (N * N) as f64
+}
+
+/// The expected (noise-free, unclipped, unrounded) image of a set of marker images.
+pub fn expected_image(
+    width: usize,
+    height: usize,
+    spots: &[Observation],
+    settings: &RenderSettings,
+) -> Vec<f64> {
+    let mut img = vec![settings.background; width * height];
+    let reach = 0.5 + 4.0 * settings.blur_px.max(0.0) + 1.0;
+    for spot in spots {
+        let (c, r) = (spot.true_pixel, spot.radius_px);
+        let x0 = (c.x - r.x - reach).floor().max(0.0) as usize;
+        let x1 = ((c.x + r.x + reach).ceil().max(0.0) as usize).min(width.saturating_sub(1));
+        let y0 = (c.y - r.y - reach).floor().max(0.0) as usize;
+        let y1 = ((c.y + r.y + reach).ceil().max(0.0) as usize).min(height.saturating_sub(1));
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let cover = pixel_coverage(x as f64, y as f64, c, r, settings.blur_px);
+                img[y * width + x] += settings.gain * settings.peak * cover;
+            }
+        }
+    }
+    img
+}
+
+/// Renders one camera's view of its marker images (at their exact positions) with noise.
+pub fn render(
+    width: usize,
+    height: usize,
+    spots: &[Observation],
+    settings: &RenderSettings,
+    seed: u64,
+) -> Image {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x494d_4147);
+    let max = f64::from(settings.max_value);
+    let pixels = expected_image(width, height, spots, settings)
+        .into_iter()
+        .map(|v| {
+            let n: f64 = StandardNormal.sample(&mut rng);
+            (v + settings.noise_grey * n).round().clamp(0.0, max) as u16
+        })
+        .collect();
+    Image {
+        width,
+        height,
+        pixels,
+    }
+}
