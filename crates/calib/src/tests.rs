@@ -129,12 +129,28 @@ fn opencv_mapping_is_exact() {
         assert!((back.exterior.rotation.matrix() - cam.exterior.rotation.matrix()).amax() < 1e-14);
         assert_eq!(back.exterior.translation, cam.exterior.translation);
     }
-    // Rotation vectors near π survive the round trip (nalgebra's log is stable there).
-    let axis = Vec3::new(1.0, 2.0, -0.5).normalize();
-    let rvec: [f64; 3] = (axis * (std::f64::consts::PI - 1e-9)).into();
-    let e = Exterior::from_rvec_tvec(rvec, [0.0; 3]);
-    let e2 = Exterior::from_rvec_tvec(e.rvec(), [0.0; 3]);
-    assert!((e.rotation.matrix() - e2.rotation.matrix()).amax() < 1e-12);
+    // Rotation vectors survive the round trip at every angle, π and 0 included.
+    for k in 0..200 {
+        let axis = Vec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+        .normalize();
+        let angle = match k % 4 {
+            0 => std::f64::consts::PI,
+            1 => std::f64::consts::PI - 10f64.powi(-(k % 13)),
+            2 => 10f64.powi(-(k % 17)),
+            _ => rng.random_range(0.0..std::f64::consts::PI),
+        };
+        let rvec: [f64; 3] = (axis * angle).into();
+        let e = Exterior::from_rvec_tvec(rvec, [0.0; 3]);
+        let e2 = Exterior::from_rvec_tvec(e.rvec(), [0.0; 3]);
+        assert!(
+            (e.rotation.matrix() - e2.rotation.matrix()).amax() < 1e-14,
+            "angle {angle}"
+        );
+    }
 }
 
 fn relative_error(analytic: f64, numeric: f64) -> f64 {

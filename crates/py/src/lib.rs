@@ -1,1 +1,340 @@
+//! The native part of the `primas` Python package: thin wrappers over the library crates.
+//! Every argument is checked here and bad ones raise `ValueError` naming the argument.
+#![allow(clippy::needless_pass_by_value)] // pyo3 extracts arguments as owned values
 
+use nalgebra::Matrix3;
+use numpy::ndarray::{Array2, ArrayD};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArrayDyn};
+use primas_calib::{self as calib, Vec3};
+use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyList;
+
+fn value_error(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+/// Reads any array-like of real numbers as a float64 array; `name` goes in the error.
+fn float_array(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<ArrayD<f64>> {
+    let np = py.import("numpy")?;
+    let arr = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| value_error(format!("{name}: cannot be read as an array ({e})")))?;
+    let dtype = arr.getattr("dtype")?;
+    let kind: String = dtype.getattr("kind")?.extract()?;
+    if !matches!(kind.as_str(), "i" | "u" | "f") {
+        return Err(value_error(format!(
+            "{name}: dtype {dtype} is not a real number type (use float64)"
+        )));
+    }
+    let arr = np.call_method1("ascontiguousarray", (arr, "float64"))?;
+    let arr: PyReadonlyArrayDyn<'_, f64> = arr.extract()?;
+    Ok(arr.as_array().to_owned())
+}
+
+/// Like [`float_array`], also checking the shape (`None` = any length) and finiteness.
+fn checked_array(
+    py: Python<'_>,
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+    shape: &[Option<usize>],
+    what: &str,
+) -> PyResult<ArrayD<f64>> {
+    let arr = float_array(py, name, obj)?;
+    let ok = arr.ndim() == shape.len()
+        && arr
+            .shape()
+            .iter()
+            .zip(shape)
+            .all(|(n, s)| s.is_none_or(|s| s == *n));
+    if !ok {
+        return Err(value_error(format!(
+            "{name}: expected shape {what}, got {:?}",
+            arr.shape()
+        )));
+    }
+    if let Some(i) = arr.iter().position(|v| !v.is_finite()) {
+        return Err(value_error(format!(
+            "{name}: element {i} is {} (NaN or infinity not allowed)",
+            arr.as_slice().map_or(f64::NAN, |s| s[i])
+        )));
+    }
+    Ok(arr)
+}
+
+fn vec3(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
+    let a = float_array(py, name, obj)?;
+    if a.len() != 3
+        || !(a.ndim() == 1 || (a.ndim() == 2 && (a.shape()[0] == 1 || a.shape()[1] == 1)))
+    {
+        return Err(value_error(format!(
+            "{name}: expected 3 numbers, got shape {:?}",
+            a.shape()
+        )));
+    }
+    let v: Vec<f64> = a.iter().copied().collect();
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(value_error(format!(
+            "{name}: {v:?} contains NaN or infinity"
+        )));
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+/// A calibrated camera in OpenCV's conventions: `X_cam = R·X + t` with `R` from `rvec`,
+/// `K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`, `dist = [k1, k2, p1, p2, k3]`.
+#[pyclass(name = "Camera", module = "primas", frozen)]
+#[derive(Clone)]
+struct PyCamera {
+    inner: calib::Camera,
+}
+
+#[pymethods]
+impl PyCamera {
+    #[new]
+    #[pyo3(signature = (width, height, K, dist, rvec, tvec, name = None))]
+    #[allow(non_snake_case)]
+    fn new(
+        py: Python<'_>,
+        width: i64,
+        height: i64,
+        K: &Bound<'_, PyAny>,
+        dist: &Bound<'_, PyAny>,
+        rvec: &Bound<'_, PyAny>,
+        tvec: &Bound<'_, PyAny>,
+        name: Option<String>,
+    ) -> PyResult<Self> {
+        let size = |n: &str, v: i64| {
+            u32::try_from(v)
+                .ok()
+                .filter(|v| *v > 0)
+                .ok_or_else(|| value_error(format!("{n}: {v} must be a positive pixel count")))
+        };
+        let (width, height) = (size("width", width)?, size("height", height)?);
+        let k = checked_array(py, "K", K, &[Some(3), Some(3)], "(3, 3)")?;
+        if k[[0, 1]] != 0.0
+            || k[[1, 0]] != 0.0
+            || k[[2, 0]] != 0.0
+            || k[[2, 1]] != 0.0
+            || k[[2, 2]] != 1.0
+        {
+            return Err(value_error(
+                "K: must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (skew is not modelled)"
+                    .to_string(),
+            ));
+        }
+        if k[[0, 0]] <= 0.0 || k[[1, 1]] <= 0.0 {
+            return Err(value_error(format!(
+                "K: fx = {} and fy = {} must be positive",
+                k[[0, 0]],
+                k[[1, 1]]
+            )));
+        }
+        let d = float_array(py, "dist", dist)?;
+        let d: Vec<f64> = d.iter().copied().collect();
+        if d.iter().any(|x| !x.is_finite()) {
+            return Err(value_error(format!("dist: {d:?} contains NaN or infinity")));
+        }
+        if d.len() > 5 && d[5..].iter().any(|x| *x != 0.0) {
+            return Err(value_error(format!(
+                "dist: {} coefficients given; only k1, k2, p1, p2, k3 are modelled (the rest must be 0)",
+                d.len()
+            )));
+        }
+        let mut dist5 = [0.0; 5];
+        for (slot, v) in dist5.iter_mut().zip(&d) {
+            *slot = *v;
+        }
+        let kmat = Matrix3::from_fn(|r, c| k[[r, c]]);
+        let mut inner = calib::Camera::from_opencv(
+            name.unwrap_or_else(|| "cam".into()),
+            width,
+            height,
+            &kmat,
+            dist5,
+            vec3(py, "rvec", rvec)?,
+            vec3(py, "tvec", tvec)?,
+        );
+        if d.len() > 2 {
+            inner.interior.model = calib::DistortionModel::BrownConrady;
+        }
+        Ok(PyCamera { inner })
+    }
+
+    /// Projects world points (N, 3) to pixels (N, 2); a (3,) point gives a (2,) pixel.
+    /// Points not in front of the camera give NaN rows.
+    fn project<'py>(
+        &self,
+        py: Python<'py>,
+        points: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let arr = float_array(py, "points", points)?;
+        let single = arr.ndim() == 1;
+        let arr = if single {
+            arr.into_shape_with_order(vec![1, 3])
+                .map_err(|_| value_error("points: a single point must have 3 coordinates"))?
+        } else {
+            arr
+        };
+        let arr = checked_array(
+            py,
+            "points",
+            &arr.into_pyarray(py).into_any(),
+            &[None, Some(3)],
+            "(N, 3)",
+        )?;
+        let n = arr.shape()[0];
+        let out = py.detach(|| {
+            let mut out = Array2::<f64>::from_elem((n, 2), f64::NAN);
+            for i in 0..n {
+                if let Some(p) =
+                    self.inner
+                        .project(&Vec3::new(arr[[i, 0]], arr[[i, 1]], arr[[i, 2]]))
+                {
+                    out[[i, 0]] = p.x;
+                    out[[i, 1]] = p.y;
+                }
+            }
+            out
+        });
+        if single {
+            Ok(PyArray1::from_vec(py, vec![out[[0, 0]], out[[0, 1]]]).into_any())
+        } else {
+            Ok(out.into_pyarray(py).into_any())
+        }
+    }
+
+    #[getter]
+    #[allow(non_snake_case)]
+    fn K<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let k = self.inner.interior.k_matrix();
+        Array2::from_shape_fn((3, 3), |(r, c)| k[(r, c)]).into_pyarray(py)
+    }
+
+    #[getter]
+    fn dist<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.interior.distortion.to_opencv().to_vec())
+    }
+
+    #[getter]
+    fn rvec<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.exterior.rvec().to_vec())
+    }
+
+    #[getter]
+    fn tvec<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.exterior.tvec().to_vec())
+    }
+
+    /// Rotation matrix R (world → camera).
+    #[getter]
+    #[allow(non_snake_case)]
+    fn R<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let r = self.inner.exterior.rotation.matrix();
+        Array2::from_shape_fn((3, 3), |(i, j)| r[(i, j)]).into_pyarray(py)
+    }
+
+    /// The projection centre in world coordinates (the paper's Xcr = −Rᵀt).
+    #[getter]
+    fn centre<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let c = self.inner.exterior.centre();
+        PyArray1::from_vec(py, vec![c.x, c.y, c.z])
+    }
+
+    #[getter]
+    fn width(&self) -> u32 {
+        self.inner.width
+    }
+
+    #[getter]
+    fn height(&self) -> u32 {
+        self.inner.height
+    }
+
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+
+    /// "radial2" (the paper's k1, k2) or "brown-conrady" (OpenCV's five coefficients).
+    #[getter]
+    fn distortion_model(&self) -> &'static str {
+        match self.inner.interior.model {
+            calib::DistortionModel::Radial2 => "radial2",
+            calib::DistortionModel::BrownConrady => "brown-conrady",
+        }
+    }
+
+    /// RMS reprojection residual of the calibration that made this camera (px), if known.
+    #[getter]
+    fn residual_rms_px(&self) -> Option<f64> {
+        self.inner.residual_rms_px
+    }
+
+    fn __repr__(&self) -> String {
+        let i = &self.inner.interior;
+        format!(
+            "Camera(name={:?}, {}x{}, fx={:.3}, fy={:.3}, cx={:.3}, cy={:.3}, dist={:?}, centre={:?})",
+            self.inner.name,
+            self.inner.width,
+            self.inner.height,
+            i.fx,
+            i.fy,
+            i.cx,
+            i.cy,
+            i.distortion.to_opencv(),
+            <[f64; 3]>::from(self.inner.exterior.centre())
+        )
+    }
+}
+
+fn cameras_from_list(cameras: &Bound<'_, PyAny>) -> PyResult<Vec<calib::Camera>> {
+    let list = cameras
+        .try_iter()
+        .map_err(|_| value_error("cameras: expected a list of primas.Camera"))?;
+    list.enumerate()
+        .map(|(i, item)| {
+            let item = item?;
+            item.cast::<PyCamera>()
+                .map(|c| c.get().inner.clone())
+                .map_err(|_| {
+                    value_error(format!(
+                        "cameras[{i}]: expected primas.Camera, got {}",
+                        item.get_type()
+                    ))
+                })
+        })
+        .collect()
+}
+
+/// Writes a camera file (JSON, format "primas-cameras/1").
+#[pyfunction]
+fn save_cameras(path: std::path::PathBuf, cameras: &Bound<'_, PyAny>) -> PyResult<()> {
+    let cams = cameras_from_list(cameras)?;
+    if cams.is_empty() {
+        return Err(value_error("cameras: the list is empty"));
+    }
+    calib::save_cameras(&path, &cams).map_err(|e| value_error(e.to_string()))
+}
+
+/// Reads a camera file; errors name the file, the field and the problem.
+#[pyfunction]
+fn load_cameras(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Bound<'_, PyList>> {
+    if !path.exists() {
+        return Err(PyFileNotFoundError::new_err(format!(
+            "{}: no such file",
+            path.display()
+        )));
+    }
+    let cams = calib::load_cameras(&path).map_err(|e| value_error(e.to_string()))?;
+    PyList::new(py, cams.into_iter().map(|inner| PyCamera { inner }))
+}
+
+#[pymodule]
+fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyCamera>()?;
+    m.add_function(wrap_pyfunction!(save_cameras, m)?)?;
+    m.add_function(wrap_pyfunction!(load_cameras, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
