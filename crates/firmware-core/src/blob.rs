@@ -1,0 +1,732 @@
+//! Streaming run merging and marker centres (paper eq. 1).
+//!
+//! Runs on consecutive lines that touch belong to one marker image. Only the previous line's
+//! runs are kept; open marker images live in a fixed pool with union–find, so U, W and
+//! spiral shapes merge correctly. A marker image is finished, and its centre computed, as
+//! soon as a line arrives that does not continue it.
+//!
+//! # Fixed-point formats and why nothing overflows
+//!
+//! Sizes are bounded by the largest supported image, [`MAX_SIDE`]² = 4096 × 4096 = 2²⁴
+//! pixels of at most 16 bits. With `A ≤ 2²⁴` (area), `x, y < 2¹²`, `w = g − t < 2¹⁶`:
+//!
+//! | accumulator | bound | type |
+//! |---|---|---|
+//! | `area = Σ dx` | 2²⁴ | u32 |
+//! | `sum_2x = Σ (start + end − 1)·dx` (twice the first moment) | 2¹³ · 2²⁴ = 2³⁷ | u64 |
+//! | `sum_y = Σ y·dx` | 2³⁶ | u64 |
+//! | `sum_xx = Σ x²` over pixels, `sum_yy = Σ y²·dx` | 2⁴⁸ | u64 |
+//! | `sum_2xy = Σ y·(start + end − 1)·dx` | 2⁴⁹ | u64 |
+//! | `weight = Σ w` | 2⁴⁰ | u64 |
+//! | `weight_x = Σ w·x`, `weight_y = Σ w·y` | 2⁵² | u64 |
+//! | `edge_len = Σ L` (Q8) | 2²⁴ · 2⁸ = 2³² | i64 |
+//! | `edge_2x = Σ (lead + trail)·L` (Q16), `edge_y = Σ y·L` (Q8) | 2²¹ · 2³² = 2⁵³ | i64 |
+//!
+//! Every bound is below 2⁶³. Centres are divided out once per marker, with the remainder
+//! trick of [`div_q16`] so the shifted numerator never exceeds 2⁶⁴; central moments use
+//! 128-bit products, once per marker. The test `accumulators_hold_at_4096_squared_16_bit`
+//! checks the worst case (a saturated 4096 × 4096 frame, threshold 0) against exact
+//! 128-bit arithmetic.
+//!
+//! Centres are in "Q16" pixels (value · 65536) in OpenCV's convention: the centre of the
+//! pixel in row r, column c is (c, r).
+
+use crate::scan::{EdgeEvent, Run, RunSink};
+
+/// The largest supported image side, pixels.
+pub const MAX_SIDE: u16 = 4096;
+/// One pixel in Q16.
+pub const Q16_ONE: u32 = 1 << 16;
+
+/// Which pixels touch: 8-connectivity (diagonal neighbours join) or 4-connectivity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Connectivity {
+    #[default]
+    Eight,
+    Four,
+}
+
+/// Settings of a [`FrameProcessor`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Config {
+    pub width: u16,
+    pub height: u16,
+    /// A pixel is bright when its grey value is at or above this.
+    pub threshold: u16,
+    /// Grey value at which a pixel counts as saturated (255 for 8-bit).
+    pub saturation: u16,
+    pub connectivity: Connectivity,
+}
+
+impl Config {
+    /// An 8-bit camera of the given size.
+    pub fn new(width: u16, height: u16, threshold: u16) -> Self {
+        Config {
+            width,
+            height,
+            threshold,
+            saturation: 255,
+            connectivity: Connectivity::Eight,
+        }
+    }
+}
+
+/// Marker flags.
+pub mod marker_flags {
+    /// The marker image touches the image border (its centre is biased).
+    pub const BORDER: u8 = 1 << 0;
+    /// A pixel reached the saturation level (the grey centre is biased).
+    pub const SATURATED: u8 = 1 << 1;
+    /// Two separately started branches joined (U/W shapes, or touching markers).
+    pub const MERGED: u8 = 1 << 2;
+    /// Some of its runs were lost to a capacity limit: its centre is not trustworthy.
+    pub const INCOMPLETE: u8 = 1 << 3;
+}
+
+/// Frame status flags: which capacity was exceeded. The output stays well-formed.
+pub mod frame_flags {
+    /// A line had more runs than the run buffer holds; the extra runs were dropped.
+    pub const RUN_OVERFLOW: u8 = 1 << 0;
+    /// More marker images were open at once than the pool holds.
+    pub const OPEN_OVERFLOW: u8 = 1 << 1;
+    /// More markers finished than the output holds; the extra ones were dropped.
+    pub const MARKER_OVERFLOW: u8 = 1 << 2;
+    /// A line was longer than the configured width, or more lines than the height arrived.
+    pub const GEOMETRY: u8 = 1 << 3;
+}
+
+/// A finished marker image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Marker {
+    /// Paper eq. 1: centre of gravity of the binary image from run lengths, Q16 pixels.
+    pub x_q16: u32,
+    pub y_q16: u32,
+    /// Grey-level weighted centre (weights = grey − threshold), Q16 pixels. Equal to the
+    /// binary centre when the weights sum to zero (no grey values, or all at threshold).
+    pub grey_x_q16: u32,
+    pub grey_y_q16: u32,
+    /// Centre of gravity with each run's edges at their interpolated threshold crossings.
+    pub edge_x_q16: u32,
+    pub edge_y_q16: u32,
+    /// Number of bright pixels.
+    pub area: u32,
+    /// Bounding box, inclusive pixel indices.
+    pub min_x: u16,
+    pub min_y: u16,
+    pub max_x: u16,
+    pub max_y: u16,
+    /// Central second moments of the binary image, px² in Q8 (`mu11` signed).
+    pub mu20_q8: u32,
+    pub mu02_q8: u32,
+    pub mu11_q8: i32,
+    /// `Σ (g − t)`.
+    pub weight: u64,
+    /// [`marker_flags`].
+    pub flags: u8,
+}
+
+/// Where finished markers go.
+pub trait MarkerSink {
+    /// Takes one marker; `false` when full (the marker is dropped and the frame flagged).
+    fn push_marker(&mut self, marker: Marker) -> bool;
+}
+
+/// A fixed-capacity marker list: the firmware's per-frame output buffer.
+#[derive(Clone, Debug)]
+pub struct MarkerList<const N: usize> {
+    markers: [Marker; N],
+    len: usize,
+}
+
+impl<const N: usize> Default for MarkerList<N> {
+    fn default() -> Self {
+        MarkerList {
+            markers: [Marker::default(); N],
+            len: 0,
+        }
+    }
+}
+
+impl<const N: usize> MarkerList<N> {
+    pub fn as_slice(&self) -> &[Marker] {
+        self.markers.get(..self.len).unwrap_or(&[])
+    }
+
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+impl<const N: usize> MarkerSink for MarkerList<N> {
+    fn push_marker(&mut self, marker: Marker) -> bool {
+        match self.markers.get_mut(self.len) {
+            Some(slot) => {
+                *slot = marker;
+                self.len += 1;
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+/// Accumulated sums of one open marker image.
+#[derive(Clone, Copy, Debug, Default)]
+struct Blob {
+    area: u32,
+    sum_2x: u64,
+    sum_y: u64,
+    sum_xx: u64,
+    sum_yy: u64,
+    sum_2xy: u64,
+    weight: u64,
+    weight_x: u64,
+    weight_y: u64,
+    edge_len: i64,
+    edge_2x: i64,
+    edge_y: i64,
+    min_x: u16,
+    min_y: u16,
+    max_x: u16,
+    max_y: u16,
+    last_line: u16,
+    flags: u8,
+    in_use: bool,
+}
+
+/// `Σ_{k<n} k²`.
+fn sum_squares_below(n: u64) -> u64 {
+    if n == 0 {
+        0
+    } else {
+        (n - 1) * n * (2 * n - 1) / 6
+    }
+}
+
+impl Blob {
+    fn start(&mut self, run: &Run, y: u16) {
+        *self = Blob {
+            in_use: true,
+            min_x: run.start,
+            max_x: run.start,
+            min_y: y,
+            max_y: y,
+            ..Blob::default()
+        };
+        self.add(run, y);
+    }
+
+    /// Adds one run's contribution (paper eq. 1 sums and the rest). About 40 integer ops.
+    fn add(&mut self, run: &Run, y: u16) {
+        let dx = u64::from(run.len());
+        let two_centre = u64::from(run.start) + u64::from(run.end) - 1;
+        let y64 = u64::from(y);
+        self.area += u32::from(run.len());
+        self.sum_2x += two_centre * dx;
+        self.sum_y += y64 * dx;
+        self.sum_xx += sum_squares_below(run.end.into()) - sum_squares_below(run.start.into());
+        self.sum_yy += y64 * y64 * dx;
+        self.sum_2xy += y64 * two_centre * dx;
+        self.weight += u64::from(run.weight);
+        self.weight_x += run.weight_x;
+        self.weight_y += y64 * u64::from(run.weight);
+        let len = i64::from(run.trail_q8 - run.lead_q8);
+        self.edge_len += len;
+        self.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * len;
+        self.edge_y += i64::from(y) * len;
+        self.min_x = self.min_x.min(run.start);
+        self.max_x = self.max_x.max(run.end.saturating_sub(1));
+        self.max_y = self.max_y.max(y);
+        self.last_line = y;
+        if run.saturated {
+            self.flags |= crate::blob::marker_flags::SATURATED;
+        }
+    }
+
+    fn absorb(&mut self, other: &Blob) {
+        self.area += other.area;
+        self.sum_2x += other.sum_2x;
+        self.sum_y += other.sum_y;
+        self.sum_xx += other.sum_xx;
+        self.sum_yy += other.sum_yy;
+        self.sum_2xy += other.sum_2xy;
+        self.weight += other.weight;
+        self.weight_x += other.weight_x;
+        self.weight_y += other.weight_y;
+        self.edge_len += other.edge_len;
+        self.edge_2x += other.edge_2x;
+        self.edge_y += other.edge_y;
+        self.min_x = self.min_x.min(other.min_x);
+        self.min_y = self.min_y.min(other.min_y);
+        self.max_x = self.max_x.max(other.max_x);
+        self.max_y = self.max_y.max(other.max_y);
+        self.last_line = self.last_line.max(other.last_line);
+        self.flags |= other.flags | marker_flags::MERGED;
+    }
+
+    fn finish(&self, config: &Config) -> Marker {
+        let area = u64::from(self.area).max(1);
+        let x_q16 = div_q16(self.sum_2x, 2 * area);
+        let y_q16 = div_q16(self.sum_y, area);
+        let (grey_x_q16, grey_y_q16) = if self.weight > 0 {
+            (
+                div_q16(self.weight_x, self.weight),
+                div_q16(self.weight_y, self.weight),
+            )
+        } else {
+            (x_q16, y_q16)
+        };
+        // Edge sums: edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8 ⇒ c = edge_2x / (2·256·edge_len).
+        let (edge_x_q16, edge_y_q16) = if self.edge_len > 0 {
+            let len = self.edge_len as u64;
+            (
+                div_q16_signed(self.edge_2x, 512 * len),
+                div_q16_signed(self.edge_y, len),
+            )
+        } else {
+            (x_q16, y_q16)
+        };
+        // Central moments ×4A²: 4A·Σx² − (Σ2x)², in 128 bits, then to px² in Q8.
+        let a = u128::from(area);
+        let four_a2 = 4 * a * a;
+        let mu20 = (4 * a * u128::from(self.sum_xx)).saturating_sub(u128::from(self.sum_2x).pow(2));
+        let mu02 =
+            (4 * a * u128::from(self.sum_yy)).saturating_sub(4 * u128::from(self.sum_y).pow(2));
+        let mu11 = (2 * a * u128::from(self.sum_2xy)) as i128
+            - (u128::from(self.sum_2x) * 2 * u128::from(self.sum_y)) as i128;
+        let q8 = |v: u128| u32::try_from((v * 256 + four_a2 / 2) / four_a2).unwrap_or(u32::MAX);
+        let mu11_q8 = i32::try_from((mu11 * 256) / four_a2 as i128).unwrap_or(if mu11 < 0 {
+            i32::MIN
+        } else {
+            i32::MAX
+        });
+        let mut flags = self.flags;
+        if self.min_x == 0
+            || self.min_y == 0
+            || self.max_x + 1 >= config.width
+            || self.max_y + 1 >= config.height
+        {
+            flags |= marker_flags::BORDER;
+        }
+        Marker {
+            x_q16,
+            y_q16,
+            grey_x_q16,
+            grey_y_q16,
+            edge_x_q16,
+            edge_y_q16,
+            area: self.area,
+            min_x: self.min_x,
+            min_y: self.min_y,
+            max_x: self.max_x,
+            max_y: self.max_y,
+            mu20_q8: q8(mu20),
+            mu02_q8: q8(mu02),
+            mu11_q8,
+            weight: self.weight,
+            flags,
+        }
+    }
+}
+
+/// `round(num · 2¹⁶ / den)` without overflow for `num < 2⁶⁴`, `0 < den < 2⁴⁸`; saturates.
+pub fn div_q16(num: u64, den: u64) -> u32 {
+    if den == 0 {
+        return 0;
+    }
+    let (q, r) = (num / den, num % den);
+    let frac = ((r << 16) + den / 2) / den;
+    u32::try_from((q << 16) + frac).unwrap_or(u32::MAX)
+}
+
+/// [`div_q16`] for a numerator that may be slightly negative (edges at −½ px); clamps at 0.
+fn div_q16_signed(num: i64, den: u64) -> u32 {
+    if num <= 0 {
+        0
+    } else {
+        div_q16(num as u64, den)
+    }
+}
+
+/// A run of the previous or current line with the marker image it belongs to.
+#[derive(Clone, Copy, Debug, Default)]
+struct LabelledRun {
+    start: u16,
+    end: u16,
+    label: u16,
+}
+
+/// Label meaning "this run belongs to no marker image" (it was lost to a full pool).
+const NO_LABEL: u16 = u16::MAX;
+
+/// The streaming marker detector for one camera.
+///
+/// `RUNS`: runs per line held (a line may have at most `width/2` runs); `OPEN`: marker images
+/// open at once (`OPEN < 65535`). Feed it a frame line by line
+/// ([`FrameProcessor::push_line_u8`] or edge events), then call
+/// [`FrameProcessor::finish_frame`]. It never allocates and never panics; when a capacity is
+/// exceeded it sets a [`frame_flags`] bit and carries on.
+#[derive(Clone, Debug)]
+pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
+    config: Config,
+    blobs: [Blob; OPEN],
+    parent: [u16; OPEN],
+    free: [u16; OPEN],
+    free_len: usize,
+    prev: [LabelledRun; RUNS],
+    prev_len: usize,
+    cur: [LabelledRun; RUNS],
+    cur_len: usize,
+    /// Slots merged into others on the current line, freed at its end.
+    merged: [u16; RUNS],
+    merged_len: usize,
+    /// Index into `prev` of the first run that may still touch the next current run.
+    prev_cursor: usize,
+    line: u16,
+    line_open: bool,
+    flags: u8,
+}
+
+impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
+    pub fn new(config: Config) -> Self {
+        let mut p = FrameProcessor {
+            config,
+            blobs: [Blob::default(); OPEN],
+            parent: [0; OPEN],
+            free: [0; OPEN],
+            free_len: 0,
+            prev: [LabelledRun::default(); RUNS],
+            prev_len: 0,
+            cur: [LabelledRun::default(); RUNS],
+            cur_len: 0,
+            merged: [0; RUNS],
+            merged_len: 0,
+            prev_cursor: 0,
+            line: 0,
+            line_open: false,
+            flags: 0,
+        };
+        p.reset();
+        p
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Changes the threshold (takes effect at the next frame, as on the box).
+    pub fn set_threshold(&mut self, threshold: u16) {
+        self.config.threshold = threshold;
+    }
+
+    /// Forgets the current frame and starts afresh.
+    pub fn reset(&mut self) {
+        for (i, slot) in self.free.iter_mut().enumerate() {
+            // Reversed so that slot 0 is handed out first.
+            *slot = (OPEN - 1 - i) as u16;
+        }
+        self.free_len = OPEN.min(usize::from(NO_LABEL));
+        for b in &mut self.blobs {
+            b.in_use = false;
+        }
+        self.prev_len = 0;
+        self.cur_len = 0;
+        self.merged_len = 0;
+        self.prev_cursor = 0;
+        self.line = 0;
+        self.line_open = false;
+        self.flags = 0;
+    }
+
+    /// The frame status flags so far ([`frame_flags`]).
+    pub fn flags(&self) -> u8 {
+        self.flags
+    }
+
+    /// Processes the next line of 8-bit pixels.
+    pub fn push_line_u8(&mut self, pixels: &[u8], sink: &mut impl MarkerSink) {
+        self.begin_line(pixels.len());
+        let threshold = u8::try_from(self.config.threshold).unwrap_or(u8::MAX);
+        let saturation = u8::try_from(self.config.saturation).unwrap_or(u8::MAX);
+        if !crate::scan::scan_line_u8(self.line_pixels(pixels), threshold, saturation, self) {
+            self.flags |= frame_flags::RUN_OVERFLOW;
+        }
+        self.end_line(sink);
+    }
+
+    /// Processes the next line of 16-bit pixels.
+    pub fn push_line_u16(&mut self, pixels: &[u16], sink: &mut impl MarkerSink) {
+        self.begin_line(pixels.len());
+        let (threshold, saturation) = (self.config.threshold, self.config.saturation);
+        if !crate::scan::scan_line_u16(self.line_pixels(pixels), threshold, saturation, self) {
+            self.flags |= frame_flags::RUN_OVERFLOW;
+        }
+        self.end_line(sink);
+    }
+
+    /// Processes one edge event. Events must come in raster order (line by line, left to
+    /// right); out-of-order or out-of-image events are dropped and flagged.
+    pub fn push_edge(&mut self, event: &EdgeEvent, sink: &mut impl MarkerSink) {
+        let valid = event.line < self.config.height
+            && event.leading < event.trailing
+            && event.trailing <= self.config.width
+            && (event.line > self.line
+                || (event.line == self.line && self.cur_last_end() <= event.leading));
+        if !valid {
+            self.flags |= frame_flags::GEOMETRY;
+            return;
+        }
+        while self.line < event.line {
+            if !self.line_open {
+                self.line_open = true;
+            }
+            self.end_line(sink);
+        }
+        self.line_open = true;
+        let run = event.to_run(self.config.threshold);
+        if !self.push_run(run) {
+            self.flags |= frame_flags::RUN_OVERFLOW;
+        }
+    }
+
+    /// Ends the frame: finishes every open marker image and returns the frame flags.
+    /// The processor is ready for the next frame afterwards.
+    pub fn finish_frame(&mut self, sink: &mut impl MarkerSink) -> u8 {
+        if self.line_open {
+            self.end_line(sink);
+        }
+        // Whatever the last line touched is finished now.
+        for i in 0..self.prev_len {
+            let Some(run) = self.prev.get(i).copied() else {
+                break;
+            };
+            self.emit(run.label, sink);
+        }
+        let flags = self.flags;
+        self.reset();
+        flags
+    }
+
+    fn cur_last_end(&self) -> u16 {
+        self.cur_len
+            .checked_sub(1)
+            .and_then(|i| self.cur.get(i))
+            .map_or(0, |r| r.end)
+    }
+
+    fn begin_line(&mut self, len: usize) {
+        if len > usize::from(self.config.width) || self.line >= self.config.height {
+            self.flags |= frame_flags::GEOMETRY;
+        }
+        self.line_open = true;
+    }
+
+    fn line_pixels<'a, T>(&self, pixels: &'a [T]) -> &'a [T] {
+        if self.line >= self.config.height {
+            return &[];
+        }
+        pixels
+            .get(..usize::from(self.config.width))
+            .unwrap_or(pixels)
+    }
+
+    fn find(&mut self, mut label: u16) -> u16 {
+        // Path halving; labels are always < OPEN, parents too.
+        for _ in 0..OPEN {
+            let Some(&p) = self.parent.get(usize::from(label)) else {
+                return label;
+            };
+            if p == label {
+                return label;
+            }
+            let grand = self.parent.get(usize::from(p)).copied().unwrap_or(p);
+            if let Some(slot) = self.parent.get_mut(usize::from(label)) {
+                *slot = grand;
+            }
+            label = grand;
+        }
+        label
+    }
+
+    fn allocate(&mut self) -> Option<u16> {
+        let label = *self.free.get(self.free_len.checked_sub(1)?)?;
+        self.free_len -= 1;
+        if let Some(p) = self.parent.get_mut(usize::from(label)) {
+            *p = label;
+        }
+        Some(label)
+    }
+
+    fn release(&mut self, label: u16) {
+        if let Some(b) = self.blobs.get_mut(usize::from(label)) {
+            b.in_use = false;
+        }
+        if let Some(slot) = self.free.get_mut(self.free_len) {
+            *slot = label;
+            self.free_len += 1;
+        }
+    }
+
+    /// Joins marker image `other` into `keep` (both roots).
+    fn union(&mut self, keep: u16, other: u16) {
+        let Some(src) = self.blobs.get(usize::from(other)).copied() else {
+            return;
+        };
+        if let Some(dst) = self.blobs.get_mut(usize::from(keep)) {
+            dst.absorb(&src);
+        }
+        if let Some(b) = self.blobs.get_mut(usize::from(other)) {
+            b.in_use = false;
+        }
+        if let Some(p) = self.parent.get_mut(usize::from(other)) {
+            *p = keep;
+        }
+        if let Some(slot) = self.merged.get_mut(self.merged_len) {
+            *slot = other;
+            self.merged_len += 1;
+        }
+    }
+
+    /// Finishes the marker image `label` (if it is still open) and hands it to `sink`.
+    fn emit(&mut self, label: u16, sink: &mut impl MarkerSink) {
+        if label == NO_LABEL {
+            return;
+        }
+        let root = self.find(label);
+        let Some(blob) = self.blobs.get(usize::from(root)).copied() else {
+            return;
+        };
+        if !blob.in_use {
+            return;
+        }
+        let mut marker = blob.finish(&self.config);
+        if self.flags & (frame_flags::RUN_OVERFLOW | frame_flags::OPEN_OVERFLOW) != 0 {
+            marker.flags |= marker_flags::INCOMPLETE;
+        }
+        if !sink.push_marker(marker) {
+            self.flags |= frame_flags::MARKER_OVERFLOW;
+        }
+        self.release(root);
+    }
+
+    /// Ends the current line: finishes the marker images the line did not continue.
+    fn end_line(&mut self, sink: &mut impl MarkerSink) {
+        // Labels of this line's runs must be roots before they become the previous line.
+        for i in 0..self.cur_len {
+            let Some(label) = self.cur.get(i).map(|r| r.label) else {
+                break;
+            };
+            if label != NO_LABEL {
+                let root = self.find(label);
+                if let Some(r) = self.cur.get_mut(i) {
+                    r.label = root;
+                }
+            }
+        }
+        let line = self.line;
+        for i in 0..self.prev_len {
+            let Some(label) = self.prev.get(i).map(|r| r.label) else {
+                break;
+            };
+            if label == NO_LABEL {
+                continue;
+            }
+            let root = self.find(label);
+            let continued = self
+                .blobs
+                .get(usize::from(root))
+                .is_some_and(|b| b.in_use && b.last_line == line);
+            if !continued {
+                self.emit(root, sink);
+            }
+        }
+        for i in 0..self.merged_len {
+            if let Some(&label) = self.merged.get(i) {
+                self.release(label);
+            }
+        }
+        self.merged_len = 0;
+        core::mem::swap(&mut self.prev, &mut self.cur);
+        self.prev_len = self.cur_len;
+        self.cur_len = 0;
+        self.prev_cursor = 0;
+        self.line = self.line.saturating_add(1);
+        self.line_open = false;
+    }
+}
+
+impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN> {
+    /// Merges one run of the current line with the touching runs of the previous line.
+    fn push_run(&mut self, run: Run) -> bool {
+        if run.is_empty() {
+            return true;
+        }
+        if self.cur_len >= RUNS {
+            return false;
+        }
+        let y = self.line;
+        // Runs touch when their column ranges overlap (4-connectivity) or are diagonal
+        // neighbours (8-connectivity): with exclusive ends, prev.end + slack > run.start and
+        // prev.start < run.end + slack.
+        let slack = u16::from(self.config.connectivity == Connectivity::Eight);
+        while let Some(p) = self
+            .prev
+            .get(self.prev_cursor)
+            .filter(|_| self.prev_cursor < self.prev_len)
+        {
+            if p.end + slack > run.start {
+                break;
+            }
+            self.prev_cursor += 1;
+        }
+        let mut label = NO_LABEL;
+        let mut k = self.prev_cursor;
+        while k < self.prev_len {
+            let Some(p) = self.prev.get(k).copied() else {
+                break;
+            };
+            if p.start >= run.end + slack {
+                break;
+            }
+            if p.label != NO_LABEL {
+                let root = self.find(p.label);
+                if label == NO_LABEL {
+                    label = root;
+                } else if root != label {
+                    self.union(label, root);
+                }
+            }
+            k += 1;
+        }
+        if label == NO_LABEL {
+            match self.allocate() {
+                Some(l) => {
+                    label = l;
+                    if let Some(b) = self.blobs.get_mut(usize::from(l)) {
+                        b.start(&run, y);
+                    }
+                }
+                None => self.flags |= frame_flags::OPEN_OVERFLOW,
+            }
+        } else if let Some(b) = self.blobs.get_mut(usize::from(label)) {
+            b.add(&run, y);
+        }
+        if let Some(slot) = self.cur.get_mut(self.cur_len) {
+            *slot = LabelledRun {
+                start: run.start,
+                end: run.end,
+                label,
+            };
+            self.cur_len += 1;
+        }
+        true
+    }
+}

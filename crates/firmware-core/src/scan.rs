@@ -1,0 +1,283 @@
+//! Input stage: one video line → bright runs (paper, "Hardware": threshold, leading and
+//! trailing edge of each bright run). Two inputs produce the same [`Run`]s: a line of grey
+//! pixels ([`scan_line_u8`], [`scan_line_u16`]) or edge events as a comparator or FPGA would
+//! deliver them ([`EdgeEvent`]).
+
+/// Sub-pixel edge positions are in units of 1/256 pixel ("Q8").
+pub const EDGE_ONE: i32 = 256;
+
+/// One bright run on a video line, with everything the centre computations need.
+///
+/// Pixels `start..end` are at or above the threshold (`end` exclusive: the paper's trailing
+/// edge `x_i`, its `dx_i = end − start`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Run {
+    pub start: u16,
+    pub end: u16,
+    /// Leading and trailing edge as threshold crossings, Q8 pixels in OpenCV coordinates
+    /// (pixel `c` spans `[c − ½, c + ½)`). Without grey values they are the pixel borders
+    /// `start − ½` and `end − ½`.
+    pub lead_q8: i32,
+    pub trail_q8: i32,
+    /// `Σ (g − t)` over the run's pixels (0 without grey values). At most 4096 · 65535 < 2²⁸.
+    pub weight: u32,
+    /// `Σ (g − t)·x` over the run's pixels. At most 2²⁸ · 4095 < 2⁴⁰.
+    pub weight_x: u64,
+    /// A pixel of the run reached the saturation level.
+    pub saturated: bool,
+}
+
+impl Run {
+    /// A run with integer edges and no grey values (binary input).
+    pub fn binary(start: u16, end: u16) -> Self {
+        Run {
+            start,
+            end,
+            lead_q8: i32::from(start) * EDGE_ONE - EDGE_ONE / 2,
+            trail_q8: i32::from(end) * EDGE_ONE - EDGE_ONE / 2,
+            ..Run::default()
+        }
+    }
+
+    /// Number of bright pixels (the paper's `dx_i`).
+    pub fn len(&self) -> u16 {
+        self.end.saturating_sub(self.start)
+    }
+
+    /// True for an empty run (never produced by the scanners).
+    pub fn is_empty(&self) -> bool {
+        self.end <= self.start
+    }
+}
+
+/// An edge event for one run, as thresholding hardware delivers it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EdgeEvent {
+    /// Video line (image row).
+    pub line: u16,
+    /// First bright pixel (leading edge).
+    pub leading: u16,
+    /// One past the last bright pixel (trailing edge).
+    pub trailing: u16,
+    /// Grey values where the hardware provides them.
+    pub grey: Option<EdgeGrey>,
+}
+
+/// Optional grey-level information of an [`EdgeEvent`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EdgeGrey {
+    /// `Σ (g − t)` over the run.
+    pub weight: u32,
+    /// `Σ (g − t)·x` over the run.
+    pub weight_x: u64,
+    /// Grey value of the pixel before the leading edge (`None` at the image border).
+    pub before: Option<u16>,
+    /// Grey values of the first and last bright pixel.
+    pub first: u16,
+    pub last: u16,
+    /// Grey value of the pixel after the trailing edge (`None` at the image border).
+    pub after: Option<u16>,
+    /// A pixel of the run reached the saturation level.
+    pub saturated: bool,
+}
+
+/// Position of the threshold crossing between a dark pixel and its bright neighbour, in Q8
+/// from the dark pixel's centre towards the bright one: `256·(t − dark)/(bright − dark)`.
+/// One integer division per edge.
+fn crossing_q8(dark: u32, bright: u32, threshold: u32) -> i32 {
+    let span = bright.saturating_sub(dark).max(1);
+    (threshold.saturating_sub(dark) * EDGE_ONE as u32 / span) as i32
+}
+
+impl EdgeEvent {
+    /// The run of this event; `threshold` is needed to interpolate the edges.
+    pub fn to_run(&self, threshold: u16) -> Run {
+        let mut run = Run::binary(self.leading, self.trailing);
+        if let Some(g) = self.grey {
+            run.weight = g.weight;
+            run.weight_x = g.weight_x;
+            run.saturated = g.saturated;
+            interpolate_edges(&mut run, g.before, g.first, g.last, g.after, threshold);
+        }
+        run
+    }
+}
+
+/// Moves the edges of `run` to the interpolated threshold crossings where the neighbouring
+/// dark pixels are known.
+fn interpolate_edges(
+    run: &mut Run,
+    before: Option<u16>,
+    first: u16,
+    last: u16,
+    after: Option<u16>,
+    threshold: u16,
+) {
+    let t = u32::from(threshold);
+    if let Some(b) = before
+        && u32::from(b) < t
+    {
+        run.lead_q8 =
+            (i32::from(run.start) - 1) * EDGE_ONE + crossing_q8(b.into(), first.into(), t);
+    }
+    if let Some(a) = after
+        && u32::from(a) < t
+    {
+        run.trail_q8 = (i32::from(run.end) - 1) * EDGE_ONE + crossing_q8(a.into(), last.into(), t);
+    }
+}
+
+/// Where the runs of one line go. The frame processor implements it; so can a test.
+pub trait RunSink {
+    /// Takes one run; returns `false` when it has no room (the run is lost and flagged).
+    fn push_run(&mut self, run: Run) -> bool;
+}
+
+/// Width of the word used to skip dark pixels eight (or four) at a time.
+type Word = usize;
+const WORD_BYTES: usize = core::mem::size_of::<Word>();
+const LOW7: Word = Word::from_ne_bytes([0x7f; WORD_BYTES]);
+const HIGH: Word = Word::from_ne_bytes([0x80; WORD_BYTES]);
+const ONES: Word = Word::from_ne_bytes([0x01; WORD_BYTES]);
+
+/// True when any byte of `w` is `>= t` (SWAR, no carries between bytes).
+#[inline]
+fn any_byte_at_least(w: Word, t: u8) -> bool {
+    if t <= 0x80 {
+        // b ≥ t  ⇔  b ≥ 128  or  (b & 127) + (128 − t) ≥ 128
+        let probe = (w & LOW7) + ONES * Word::from(0x80 - t);
+        (probe | w) & HIGH != 0
+    } else {
+        // b ≥ t  ⇔  b ≥ 128  and  (b & 127) + (256 − t) ≥ 128
+        let probe = (w & LOW7) + ONES * Word::from(0u8.wrapping_sub(t));
+        probe & w & HIGH != 0
+    }
+}
+
+/// Finds the bright runs (`pixel >= threshold`) of an 8-bit line, with grey weights and
+/// interpolated edges. Dark stretches are skipped a machine word at a time.
+///
+/// Returns `false` if `sink` refused a run or the line is longer than 65,535 pixels (the
+/// rest of the line is then ignored); the caller flags the frame.
+pub fn scan_line_u8(line: &[u8], threshold: u8, saturation: u8, sink: &mut impl RunSink) -> bool {
+    let (line, mut ok) = match line.get(..usize::from(u16::MAX)) {
+        Some(l) if l.len() < line.len() => (l, false),
+        _ => (line, true),
+    };
+    let n = line.len();
+    let mut x = 0usize;
+    while x < n {
+        // Skip dark pixels: first word by word, then byte by byte.
+        if let Some(rest) = line.get(x..) {
+            let mut skipped = 0;
+            for chunk in rest.chunks_exact(WORD_BYTES) {
+                let w = <[u8; WORD_BYTES]>::try_from(chunk).map_or(0, Word::from_ne_bytes);
+                if any_byte_at_least(w, threshold) {
+                    break;
+                }
+                skipped += WORD_BYTES;
+            }
+            x += skipped;
+        }
+        let Some(rest) = line.get(x..) else { break };
+        let Some(offset) = rest.iter().position(|&p| p >= threshold) else {
+            break;
+        };
+        let start = x + offset;
+        // Inside the run: accumulate the grey weights pixel by pixel.
+        let mut run = Run::default();
+        let mut end = start;
+        let (mut weight, mut weight_x) = (0u32, 0u64);
+        let mut saturated = false;
+        if let Some(bright) = line.get(start..) {
+            for &p in bright {
+                if p < threshold {
+                    break;
+                }
+                let w = u32::from(p - threshold);
+                weight += w;
+                weight_x += u64::from(w) * end as u64;
+                saturated |= p >= saturation;
+                end += 1;
+            }
+        }
+        let first = line.get(start).copied().unwrap_or(threshold);
+        let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
+        let before = start
+            .checked_sub(1)
+            .and_then(|i| line.get(i))
+            .map(|&p| u16::from(p));
+        let after = line.get(end).map(|&p| u16::from(p));
+        run.start = start as u16;
+        run.end = end as u16;
+        run.lead_q8 = i32::from(run.start) * EDGE_ONE - EDGE_ONE / 2;
+        run.trail_q8 = i32::from(run.end) * EDGE_ONE - EDGE_ONE / 2;
+        run.weight = weight;
+        run.weight_x = weight_x;
+        run.saturated = saturated;
+        interpolate_edges(
+            &mut run,
+            before,
+            first.into(),
+            last.into(),
+            after,
+            threshold.into(),
+        );
+        ok &= sink.push_run(run);
+        x = end;
+    }
+    ok
+}
+
+/// Finds the bright runs of a 16-bit line (10-, 12- and 16-bit sensors); see [`scan_line_u8`].
+pub fn scan_line_u16(
+    line: &[u16],
+    threshold: u16,
+    saturation: u16,
+    sink: &mut impl RunSink,
+) -> bool {
+    let (line, mut ok) = match line.get(..usize::from(u16::MAX)) {
+        Some(l) if l.len() < line.len() => (l, false),
+        _ => (line, true),
+    };
+    let mut x = 0usize;
+    while let Some(rest) = line.get(x..) {
+        let Some(offset) = rest.iter().position(|&p| p >= threshold) else {
+            break;
+        };
+        let start = x + offset;
+        let mut end = start;
+        let (mut weight, mut weight_x) = (0u32, 0u64);
+        let mut saturated = false;
+        if let Some(bright) = line.get(start..) {
+            for &p in bright {
+                if p < threshold {
+                    break;
+                }
+                let w = u32::from(p - threshold);
+                weight += w;
+                weight_x += u64::from(w) * end as u64;
+                saturated |= p >= saturation;
+                end += 1;
+            }
+        }
+        let mut run = Run::binary(start as u16, end as u16);
+        run.weight = weight;
+        run.weight_x = weight_x;
+        run.saturated = saturated;
+        let first = line.get(start).copied().unwrap_or(threshold);
+        let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
+        let before = start.checked_sub(1).and_then(|i| line.get(i)).copied();
+        interpolate_edges(
+            &mut run,
+            before,
+            first,
+            last,
+            line.get(end).copied(),
+            threshold,
+        );
+        ok &= sink.push_run(run);
+        x = end;
+    }
+    ok
+}
