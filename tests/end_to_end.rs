@@ -7,10 +7,7 @@ use nalgebra::{Matrix3, Rotation3, Vector2};
 use primas_calib::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3, load_cameras};
 
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
 #[test]
@@ -31,14 +28,8 @@ fn turbine_fixture_loads_and_sees_the_rotor() {
 #[test]
 fn bad_camera_fixtures_give_clear_errors() {
     for (file, expected) in [
-        (
-            "missing-translation.json",
-            "field `cameras[1]`: missing field `translation`",
-        ),
-        (
-            "negative-focal.json",
-            "field `cameras[0].focal_length_px`: [747.4762297317213, -5.0] must be positive",
-        ),
+        ("missing-translation.json", "field `cameras[1]`: missing field `translation`"),
+        ("negative-focal.json", "field `cameras[0].focal_length_px`: [747.4762297317213, -5.0] must be positive"),
     ] {
         let path = repo().join("fixtures/cameras").join(file);
         let err = load_cameras(&path).unwrap_err().to_string();
@@ -50,13 +41,8 @@ fn bad_camera_fixtures_give_clear_errors() {
 #[test]
 fn sim_rigs_survive_the_camera_file() {
     let volume = primas_sim::Volume::cube_on_floor(3.0);
-    let rig = primas_sim::Rig::around(
-        12,
-        primas_sim::Sensor::modern(50.0),
-        &volume,
-        primas_sim::RingLayout::default(),
-        4,
-    );
+    let rig =
+        primas_sim::Rig::around(12, primas_sim::Sensor::modern(50.0), &volume, primas_sim::RingLayout::default(), 4);
     let dir = std::env::temp_dir().join(format!("primas-e2e-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("rig.json");
@@ -80,27 +66,17 @@ fn zhang_published_parameters_reproject_at_the_published_rms() {
         return;
     }
     let numbers = |name: &str| -> Vec<f64> {
-        std::fs::read_to_string(dir.join(name))
-            .unwrap()
-            .split_whitespace()
-            .map(|t| t.parse::<f64>().unwrap())
-            .collect()
+        std::fs::read_to_string(dir.join(name)).unwrap().split_whitespace().map(|t| t.parse::<f64>().unwrap()).collect()
     };
     let model = numbers("Model.txt");
     let result = numbers("calibration-result-zhang-withdistortion.txt");
-    let (alpha, beta, u0, v0, k1, k2) = (
-        result[0], result[2], result[3], result[4], result[5], result[6],
-    );
+    let (alpha, beta, u0, v0, k1, k2) = (result[0], result[2], result[3], result[4], result[5], result[6]);
     let interior = Interior {
         fx: alpha,
         fy: beta,
         cx: u0,
         cy: v0,
-        distortion: Distortion {
-            k1,
-            k2,
-            ..Distortion::default()
-        },
+        distortion: Distortion { k1, k2, ..Distortion::default() },
         model: DistortionModel::Radial2,
     };
     let (mut sum2, mut n) = (0.0, 0usize);
@@ -124,4 +100,29 @@ fn zhang_published_parameters_reproject_at_the_published_rms() {
     eprintln!("Zhang 1998, published parameters: RMS reprojection {rms:.4} px over {n} corners");
     assert_eq!(n, 5 * 256);
     assert!((rms - 0.336).abs() < 0.02, "RMS {rms}");
+}
+
+/// The frame the QEMU firmware processes: rendered by the sim, committed so that the
+/// firmware image can hold it. Regenerate with `PRIMAS_BLESS=1 cargo test -p primas-tests`.
+pub fn firmware_frame() -> (Vec<u8>, Vec<primas_sim::Observation>) {
+    let spots = primas_sim::scattered_spots(604, 288, 30, 1.5..6.0, primas_sim::rig::PRIMAS_PIXEL_ASPECT, 1);
+    let img = primas_sim::render(604, 288, &spots, &primas_sim::RenderSettings::default(), 1);
+    (img.to_u8(), spots)
+}
+
+#[test]
+fn firmware_frame_fixture_is_the_sim_frame() {
+    let path = repo().join("fixtures/frames/primas-604x288-30.gray");
+    let (frame, spots) = firmware_frame();
+    assert_eq!(spots.len(), 30);
+    if std::env::var_os("PRIMAS_BLESS").is_some() {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, &frame).unwrap();
+    }
+    let stored = std::fs::read(&path).unwrap();
+    assert!(
+        stored == frame,
+        "{} differs from the sim's rendering (bless it after a deliberate change)",
+        path.display()
+    );
 }

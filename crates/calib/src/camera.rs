@@ -39,8 +39,7 @@ pub type InteriorJacobian = SMatrix<f64, 2, 9>;
 /// Number of interior parameters in [`Interior::to_vector`].
 pub const INTERIOR_LEN: usize = 9;
 /// Names of the interior parameters, in vector order.
-pub const INTERIOR_NAMES: [&str; INTERIOR_LEN] =
-    ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
+pub const INTERIOR_NAMES: [&str; INTERIOR_LEN] = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
 /// Names of the exterior parameters of the local chart, in vector order.
 pub const EXTERIOR_NAMES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
 
@@ -83,13 +82,7 @@ impl Distortion {
 
     /// From OpenCV's `[k1, k2, p1, p2, k3]`.
     pub fn from_opencv(d: [f64; 5]) -> Self {
-        Distortion {
-            k1: d[0],
-            k2: d[1],
-            p1: d[2],
-            p2: d[3],
-            k3: d[4],
-        }
+        Distortion { k1: d[0], k2: d[1], p1: d[2], p2: d[3], k3: d[4] }
     }
 
     /// True when only `k1, k2` are non-zero (representable by the paper's model).
@@ -135,14 +128,7 @@ pub struct Interior {
 impl Interior {
     /// An interior without distortion.
     pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Interior {
-            fx,
-            fy,
-            cx,
-            cy,
-            distortion: Distortion::default(),
-            model: DistortionModel::Radial2,
-        }
+        Interior { fx, fy, cx, cy, distortion: Distortion::default(), model: DistortionModel::Radial2 }
     }
 
     /// OpenCV's camera matrix `K`.
@@ -153,9 +139,7 @@ impl Interior {
     /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
     pub fn to_vector(&self) -> [f64; INTERIOR_LEN] {
         let d = self.distortion;
-        [
-            self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3,
-        ]
+        [self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3]
     }
 
     /// The inverse of [`Interior::to_vector`], keeping `model`.
@@ -165,13 +149,7 @@ impl Interior {
             fy: v[1],
             cx: v[2],
             cy: v[3],
-            distortion: Distortion {
-                k1: v[4],
-                k2: v[5],
-                p1: v[6],
-                p2: v[7],
-                k3: v[8],
-            },
+            distortion: Distortion { k1: v[4], k2: v[5], p1: v[6], p2: v[7], k3: v[8] },
             model,
         }
     }
@@ -187,18 +165,12 @@ pub struct Exterior {
 impl Exterior {
     /// From OpenCV's `rvec` (rotation vector, radians) and `tvec`.
     pub fn from_rvec_tvec(rvec: [f64; 3], tvec: [f64; 3]) -> Self {
-        Exterior {
-            rotation: Rotation3::from_scaled_axis(Vec3::from(rvec)),
-            translation: Vec3::from(tvec),
-        }
+        Exterior { rotation: Rotation3::from_scaled_axis(Vec3::from(rvec)), translation: Vec3::from(tvec) }
     }
 
     /// From the projection centre `Xcr` (world) and the world→camera rotation `R`.
     pub fn from_centre(centre: Vec3, rotation: Rotation3<f64>) -> Self {
-        Exterior {
-            rotation,
-            translation: -(rotation * centre),
-        }
+        Exterior { rotation, translation: -(rotation * centre) }
     }
 
     /// A camera at `centre` looking at `target`, with world `up` pointing up in the image.
@@ -208,10 +180,7 @@ impl Exterior {
         let right = forward.cross(&up).try_normalize(1e-9)?;
         let down = forward.cross(&right);
         let r = Mat3::from_rows(&[right.transpose(), down.transpose(), forward.transpose()]);
-        Some(Exterior::from_centre(
-            centre,
-            Rotation3::from_matrix_unchecked(r),
-        ))
+        Some(Exterior::from_centre(centre, Rotation3::from_matrix_unchecked(r)))
     }
 
     /// OpenCV's `rvec`.
@@ -248,12 +217,7 @@ impl Exterior {
 /// accurate to rounding also near π where the textbook formula loses all precision.
 pub fn rotation_vector(rotation: &Rotation3<f64>) -> Vec3 {
     let r = rotation.matrix();
-    let s = 0.5
-        * Vec3::new(
-            r[(2, 1)] - r[(1, 2)],
-            r[(0, 2)] - r[(2, 0)],
-            r[(1, 0)] - r[(0, 1)],
-        );
+    let s = 0.5 * Vec3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]);
     let c = 0.5 * (r.trace() - 1.0);
     let sin = s.norm();
     let angle = sin.atan2(c);
@@ -262,18 +226,12 @@ pub fn rotation_vector(rotation: &Rotation3<f64>) -> Vec3 {
         return if sin < 1e-300 { s } else { s * (angle / sin) };
     }
     // Near π: the symmetric part (R + Rᵀ)/2 − c·I = (1 − c)·a·aᵀ gives the axis.
-    let i = (0..3)
-        .max_by(|&a, &b| r[(a, a)].total_cmp(&r[(b, b)]))
-        .unwrap_or(0);
+    let i = (0..3).max_by(|&a, &b| r[(a, a)].total_cmp(&r[(b, b)])).unwrap_or(0);
     let one_minus_c = 1.0 - c;
     let ai = ((r[(i, i)] - c) / one_minus_c).max(0.0).sqrt();
     let mut axis = Vec3::zeros();
     for j in 0..3 {
-        axis[j] = if j == i {
-            ai
-        } else {
-            0.5 * (r[(i, j)] + r[(j, i)]) / (one_minus_c * ai)
-        };
+        axis[j] = if j == i { ai } else { 0.5 * (r[(i, j)] + r[(j, i)]) / (one_minus_c * ai) };
     }
     axis = axis.normalize();
     if axis.dot(&s) < 0.0 {
@@ -300,9 +258,7 @@ pub struct Projection {
 pub enum UndistortError {
     #[error("pixel ({0}, {1}) is not finite")]
     NotFinite(f64, f64),
-    #[error(
-        "undistortion did not converge at pixel ({0}, {1}): the distortion model folds over here"
-    )]
+    #[error("undistortion did not converge at pixel ({0}, {1}): the distortion model folds over here")]
     NoConvergence(f64, f64),
 }
 
@@ -326,21 +282,8 @@ pub struct Camera {
 
 impl Camera {
     /// A camera from its parts.
-    pub fn new(
-        name: impl Into<String>,
-        width: u32,
-        height: u32,
-        interior: Interior,
-        exterior: Exterior,
-    ) -> Self {
-        Camera {
-            name: name.into(),
-            width,
-            height,
-            interior,
-            exterior,
-            residual_rms_px: None,
-        }
+    pub fn new(name: impl Into<String>, width: u32, height: u32, interior: Interior, exterior: Exterior) -> Self {
+        Camera { name: name.into(), width, height, interior, exterior, residual_rms_px: None }
     }
 
     /// From OpenCV's `K` (no skew), `dist = [k1, k2, p1, p2, k3]`, `rvec`, `tvec`.
@@ -354,26 +297,9 @@ impl Camera {
         tvec: [f64; 3],
     ) -> Self {
         let distortion = Distortion::from_opencv(dist);
-        let model = if distortion.is_radial2() {
-            DistortionModel::Radial2
-        } else {
-            DistortionModel::BrownConrady
-        };
-        let interior = Interior {
-            fx: k[(0, 0)],
-            fy: k[(1, 1)],
-            cx: k[(0, 2)],
-            cy: k[(1, 2)],
-            distortion,
-            model,
-        };
-        Camera::new(
-            name,
-            width,
-            height,
-            interior,
-            Exterior::from_rvec_tvec(rvec, tvec),
-        )
+        let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+        let interior = Interior { fx: k[(0, 0)], fy: k[(1, 1)], cx: k[(0, 2)], cy: k[(1, 2)], distortion, model };
+        Camera::new(name, width, height, interior, Exterior::from_rvec_tvec(rvec, tvec))
     }
 
     /// Normalised (undistorted) image coordinates `(x′, y′)` of a world point, or `None`
@@ -386,17 +312,13 @@ impl Camera {
     /// Normalised coordinates → pixel, applying distortion and the interior (eq. 3).
     pub fn pixel_from_normalised(&self, n: &Vector2<f64>) -> Vector2<f64> {
         let (d, _) = self.interior.distortion.apply(n.x, n.y);
-        Vector2::new(
-            self.interior.cx + self.interior.fx * d.x,
-            self.interior.cy + self.interior.fy * d.y,
-        )
+        Vector2::new(self.interior.cx + self.interior.fx * d.x, self.interior.cy + self.interior.fy * d.y)
     }
 
     /// Projects a world point to a pixel (eq. 2 and 3); `None` if it is not in front of the
     /// camera. Points outside the image are still projected.
     pub fn project(&self, world: &Vec3) -> Option<Vector2<f64>> {
-        self.normalised(world)
-            .map(|n| self.pixel_from_normalised(&n))
+        self.normalised(world).map(|n| self.pixel_from_normalised(&n))
     }
 
     /// Projects a world point and returns the analytic Jacobians; `None` behind the camera.
@@ -407,14 +329,7 @@ impl Camera {
         }
         let inv_z = 1.0 / pc.z;
         let (x, y) = (pc.x / pc.z, pc.y / pc.z);
-        let Interior {
-            fx,
-            fy,
-            cx,
-            cy,
-            distortion,
-            ..
-        } = self.interior;
+        let Interior { fx, fy, cx, cy, distortion, .. } = self.interior;
         let (d, d_dist) = distortion.apply(x, y);
         let pixel = Vector2::new(cx + fx * d.x, cy + fy * d.y);
 
@@ -428,9 +343,7 @@ impl Camera {
         let rx = self.exterior.rotation * world;
         let skew = Mat3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
         let mut d_exterior = ExteriorJacobian::zeros();
-        d_exterior
-            .fixed_view_mut::<2, 3>(0, 0)
-            .copy_from(&(-(d_cam * skew)));
+        d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * skew)));
         d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);
 
         let r2 = x * x + y * y;
@@ -440,33 +353,18 @@ impl Camera {
             d.x, 0.0, 1.0, 0.0, fx * x * r2, fx * x * r4, fx * 2.0 * x * y, fx * (r2 + 2.0 * x * x), fx * x * r6,
             0.0, d.y, 0.0, 1.0, fy * y * r2, fy * y * r4, fy * (r2 + 2.0 * y * y), fy * 2.0 * x * y, fy * y * r6,
         ]);
-        Some(Projection {
-            pixel,
-            d_point,
-            d_exterior,
-            d_interior,
-        })
+        Some(Projection { pixel, d_point, d_exterior, d_interior })
     }
 
     /// Removes distortion: observed pixel → normalised undistorted `(x′, y′)`.
     ///
     /// Newton's method on the distortion function, converging to better than 1e-9 px; an
     /// error where the model has no unique inverse (it folds over) instead of a wrong value.
-    pub fn undistort_normalised(
-        &self,
-        pixel: &Vector2<f64>,
-    ) -> Result<Vector2<f64>, UndistortError> {
+    pub fn undistort_normalised(&self, pixel: &Vector2<f64>) -> Result<Vector2<f64>, UndistortError> {
         if !pixel.x.is_finite() || !pixel.y.is_finite() {
             return Err(UndistortError::NotFinite(pixel.x, pixel.y));
         }
-        let Interior {
-            fx,
-            fy,
-            cx,
-            cy,
-            distortion,
-            ..
-        } = self.interior;
+        let Interior { fx, fy, cx, cy, distortion, .. } = self.interior;
         let target = Vector2::new((pixel.x - cx) / fx, (pixel.y - cy) / fy);
         if distortion == Distortion::default() {
             return Ok(target);
@@ -496,20 +394,14 @@ impl Camera {
     /// Observed pixel → the pixel an ideal (distortion-free) camera would have seen.
     pub fn undistort_pixel(&self, pixel: &Vector2<f64>) -> Result<Vector2<f64>, UndistortError> {
         let n = self.undistort_normalised(pixel)?;
-        Ok(Vector2::new(
-            self.interior.cx + self.interior.fx * n.x,
-            self.interior.cy + self.interior.fy * n.y,
-        ))
+        Ok(Vector2::new(self.interior.cx + self.interior.fx * n.x, self.interior.cy + self.interior.fy * n.y))
     }
 
     /// The viewing ray of an observed pixel: `(origin, unit direction)` in world coordinates.
     pub fn ray(&self, pixel: &Vector2<f64>) -> Result<(Vec3, Vec3), UndistortError> {
         let n = self.undistort_normalised(pixel)?;
         let dir_cam = Vec3::new(n.x, n.y, 1.0).normalize();
-        Ok((
-            self.exterior.centre(),
-            self.exterior.rotation.inverse() * dir_cam,
-        ))
+        Ok((self.exterior.centre(), self.exterior.rotation.inverse() * dir_cam))
     }
 
     /// True when `pixel` lies inside the image (pixel centres span `[0, w−1] × [0, h−1]`;
@@ -553,20 +445,10 @@ impl Camera {
             fy: -p.cy,
             cx: p.x0,
             cy: p.y0,
-            distortion: Distortion {
-                k1: p.k1,
-                k2: p.k2,
-                ..Distortion::default()
-            },
+            distortion: Distortion { k1: p.k1, k2: p.k2, ..Distortion::default() },
             model: DistortionModel::Radial2,
         };
-        Camera::new(
-            name,
-            width,
-            height,
-            interior,
-            Exterior::from_centre(p.xcr, rotation),
-        )
+        Camera::new(name, width, height, interior, Exterior::from_centre(p.xcr, rotation))
     }
 }
 
@@ -617,11 +499,7 @@ impl PaperCamera {
         let m = &self.m;
         let phi = m[(0, 2)].clamp(-1.0, 1.0).asin();
         if phi.cos() > 1e-9 {
-            [
-                (-m[(1, 2)]).atan2(m[(2, 2)]),
-                phi,
-                (-m[(0, 1)]).atan2(m[(0, 0)]),
-            ]
+            [(-m[(1, 2)]).atan2(m[(2, 2)]), phi, (-m[(0, 1)]).atan2(m[(0, 0)])]
         } else {
             // Gimbal lock: only ω ± κ is defined; put it all in ω.
             [m[(2, 1)].atan2(m[(1, 1)]), phi, 0.0]

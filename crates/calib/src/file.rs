@@ -45,11 +45,7 @@ pub struct CameraFileError {
 
 impl CameraFileError {
     fn new(path: &Path, field: Option<String>, problem: impl Into<String>) -> Self {
-        CameraFileError {
-            path: path.to_path_buf(),
-            field,
-            problem: problem.into(),
-        }
+        CameraFileError { path: path.to_path_buf(), field, problem: problem.into() }
     }
 }
 
@@ -100,13 +96,7 @@ impl CameraRecord {
             focal_length_px: [c.interior.fx, c.interior.fy],
             principal_point_px: [c.interior.cx, c.interior.cy],
             distortion_model: c.interior.model,
-            distortion: DistortionRecord {
-                k1: d.k1,
-                k2: d.k2,
-                p1: d.p1,
-                p2: d.p2,
-                k3: d.k3,
-            },
+            distortion: DistortionRecord { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
             rotation_vector_rad: c.exterior.rvec(),
             translation: c.exterior.tvec(),
             residual_rms_px: c.residual_rms_px,
@@ -117,35 +107,22 @@ impl CameraRecord {
     fn to_camera(&self, index: usize) -> Result<Camera, (String, String)> {
         let at = |f: &str| format!("cameras[{index}].{f}");
         let finite = |f: &str, v: &[f64]| {
-            if v.iter().all(|x| x.is_finite()) {
-                Ok(())
-            } else {
-                Err((at(f), format!("{v:?} is not finite")))
-            }
+            if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err((at(f), format!("{v:?} is not finite"))) }
         };
         if self.image_size_px.contains(&0) {
-            return Err((
-                at("image_size_px"),
-                format!("{:?} must be positive", self.image_size_px),
-            ));
+            return Err((at("image_size_px"), format!("{:?} must be positive", self.image_size_px)));
         }
         finite("focal_length_px", &self.focal_length_px)?;
         if self.focal_length_px.iter().any(|f| *f <= 0.0) {
-            return Err((
-                at("focal_length_px"),
-                format!("{:?} must be positive", self.focal_length_px),
-            ));
+            return Err((at("focal_length_px"), format!("{:?} must be positive", self.focal_length_px)));
         }
         finite("principal_point_px", &self.principal_point_px)?;
         let d = &self.distortion;
         finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3])?;
-        if self.distortion_model == DistortionModel::Radial2
-            && (d.p1 != 0.0 || d.p2 != 0.0 || d.k3 != 0.0)
-        {
+        if self.distortion_model == DistortionModel::Radial2 && (d.p1 != 0.0 || d.p2 != 0.0 || d.k3 != 0.0) {
             return Err((
                 at("distortion"),
-                "p1, p2 and k3 must be 0 with distortion_model \"radial2\" (use \"brown-conrady\")"
-                    .into(),
+                "p1, p2 and k3 must be 0 with distortion_model \"radial2\" (use \"brown-conrady\")".into(),
             ));
         }
         finite("rotation_vector_rad", &self.rotation_vector_rad)?;
@@ -153,33 +130,19 @@ impl CameraRecord {
         if let Some(r) = self.residual_rms_px
             && !(r.is_finite() && r >= 0.0)
         {
-            return Err((
-                at("residual_rms_px"),
-                format!("{r} must be a non-negative number"),
-            ));
+            return Err((at("residual_rms_px"), format!("{r} must be a non-negative number")));
         }
         let interior = Interior {
             fx: self.focal_length_px[0],
             fy: self.focal_length_px[1],
             cx: self.principal_point_px[0],
             cy: self.principal_point_px[1],
-            distortion: Distortion {
-                k1: d.k1,
-                k2: d.k2,
-                p1: d.p1,
-                p2: d.p2,
-                k3: d.k3,
-            },
+            distortion: Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
             model: self.distortion_model,
         };
         let exterior = Exterior::from_rvec_tvec(self.rotation_vector_rad, self.translation);
-        let mut camera = Camera::new(
-            self.name.clone(),
-            self.image_size_px[0],
-            self.image_size_px[1],
-            interior,
-            exterior,
-        );
+        let mut camera =
+            Camera::new(self.name.clone(), self.image_size_px[0], self.image_size_px[1], interior, exterior);
         camera.residual_rms_px = self.residual_rms_px;
         Ok(camera)
     }
@@ -197,15 +160,11 @@ pub fn cameras_to_json(cameras: &[Camera]) -> String {
 
 /// Parses a camera file's text; `path` is only used in error messages.
 pub fn cameras_from_json(text: &str, path: &Path) -> Result<Vec<Camera>, CameraFileError> {
-    let value: serde_json::Value = serde_json::from_str(text)
-        .map_err(|e| CameraFileError::new(path, None, format!("not valid JSON: {e}")))?;
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| CameraFileError::new(path, None, format!("not valid JSON: {e}")))?;
     match value.get("format") {
         None => {
-            return Err(CameraFileError::new(
-                path,
-                Some("format".into()),
-                "missing: not a primas camera file",
-            ));
+            return Err(CameraFileError::new(path, Some("format".into()), "missing: not a primas camera file"));
         }
         Some(serde_json::Value::String(f)) if f == CAMERA_FILE_FORMAT => {}
         Some(other) => {
@@ -228,27 +187,19 @@ pub fn cameras_from_json(text: &str, path: &Path) -> Result<Vec<Camera>, CameraF
         ));
     }
     if record.cameras.is_empty() {
-        return Err(CameraFileError::new(
-            path,
-            Some("cameras".into()),
-            "the list is empty",
-        ));
+        return Err(CameraFileError::new(path, Some("cameras".into()), "the list is empty"));
     }
     record
         .cameras
         .iter()
         .enumerate()
-        .map(|(i, c)| {
-            c.to_camera(i)
-                .map_err(|(field, problem)| CameraFileError::new(path, Some(field), problem))
-        })
+        .map(|(i, c)| c.to_camera(i).map_err(|(field, problem)| CameraFileError::new(path, Some(field), problem)))
         .collect()
 }
 
 /// Reads a camera file.
 pub fn load_cameras(path: &Path) -> Result<Vec<Camera>, CameraFileError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
+    let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
     cameras_from_json(&text, path)
 }
 

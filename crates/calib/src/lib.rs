@@ -8,8 +8,7 @@ pub mod camera;
 pub mod file;
 
 pub use camera::{
-    Camera, Distortion, DistortionModel, Exterior, Interior, PaperCamera, Projection,
-    UndistortError, Vec3,
+    Camera, Distortion, DistortionModel, Exterior, Interior, PaperCamera, Projection, UndistortError, Vec3,
 };
 pub use file::{CameraFileError, load_cameras, save_cameras};
 

@@ -6,11 +6,7 @@ use super::*;
 use crate::camera::INTERIOR_LEN;
 
 fn random_camera(rng: &mut ChaCha8Rng, model: DistortionModel) -> Camera {
-    let mut d = Distortion {
-        k1: rng.random_range(-0.3..0.1),
-        k2: rng.random_range(-0.05..0.05),
-        ..Default::default()
-    };
+    let mut d = Distortion { k1: rng.random_range(-0.3..0.1), k2: rng.random_range(-0.05..0.05), ..Default::default() };
     if model == DistortionModel::BrownConrady {
         d.p1 = rng.random_range(-0.003..0.003);
         d.p2 = rng.random_range(-0.003..0.003);
@@ -24,33 +20,15 @@ fn random_camera(rng: &mut ChaCha8Rng, model: DistortionModel) -> Camera {
         distortion: d,
         model,
     };
-    let rvec = [
-        rng.random_range(-2.0..2.0),
-        rng.random_range(-2.0..2.0),
-        rng.random_range(-2.0..2.0),
-    ];
-    let tvec = [
-        rng.random_range(-1.0..1.0),
-        rng.random_range(-1.0..1.0),
-        rng.random_range(3.0..6.0),
-    ];
-    Camera::new(
-        "cam",
-        604,
-        288,
-        interior,
-        Exterior::from_rvec_tvec(rvec, tvec),
-    )
+    let rvec = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
+    let tvec = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(3.0..6.0)];
+    Camera::new("cam", 604, 288, interior, Exterior::from_rvec_tvec(rvec, tvec))
 }
 
 /// A world point that lands near the image centre of `cam` at a random depth.
 fn point_in_view(rng: &mut ChaCha8Rng, cam: &Camera) -> Vec3 {
     let z = rng.random_range(2.0..5.0);
-    let pc = Vec3::new(
-        rng.random_range(-0.3..0.3) * z,
-        rng.random_range(-0.2..0.2) * z,
-        z,
-    );
+    let pc = Vec3::new(rng.random_range(-0.3..0.3) * z, rng.random_range(-0.2..0.2) * z, z);
     cam.exterior.rotation.inverse() * (pc - cam.exterior.translation)
 }
 
@@ -61,28 +39,16 @@ fn hand_computed_projection_and_paper_equations_agree() {
     // x = 300 + 800·0.100125 = 380.1, y = 150 − 500·0.0500625 = 124.96875.
     let mut interior = Interior::pinhole(800.0, 500.0, 300.0, 150.0);
     interior.distortion.k1 = 0.1;
-    let cam = Camera::new(
-        "c",
-        604,
-        288,
-        interior,
-        Exterior::from_rvec_tvec([0.0; 3], [0.0; 3]),
-    );
+    let cam = Camera::new("c", 604, 288, interior, Exterior::from_rvec_tvec([0.0; 3], [0.0; 3]));
     let x = Vec3::new(0.2, -0.1, 2.0);
     let p = cam.project(&x).unwrap();
-    assert!(
-        (p.x - 380.1).abs() < 1e-12 && (p.y - 124.96875).abs() < 1e-12,
-        "{p}"
-    );
+    assert!((p.x - 380.1).abs() < 1e-12 && (p.y - 124.96875).abs() < 1e-12, "{p}");
     // The paper's literal equations give the same pixel; its cy is −fy.
     let paper = cam.to_paper().unwrap();
     assert_eq!((paper.cx, paper.cy), (800.0, -500.0));
     let q = paper.project(&x).unwrap();
     assert!((q - p).amax() < 1e-12, "{q} vs {p}");
-    assert!(
-        cam.project(&Vec3::new(0.0, 0.0, -1.0)).is_none(),
-        "behind the camera"
-    );
+    assert!(cam.project(&Vec3::new(0.0, 0.0, -1.0)).is_none(), "behind the camera");
 }
 
 #[test]
@@ -104,10 +70,7 @@ fn paper_parameters_round_trip_and_project_identically() {
     }
     let mut bc = random_camera(&mut rng, DistortionModel::BrownConrady);
     bc.interior.distortion.p1 = 0.001;
-    assert!(
-        bc.to_paper().is_err(),
-        "tangential terms have no paper equivalent"
-    );
+    assert!(bc.to_paper().is_err(), "tangential terms have no paper equivalent");
 }
 
 #[test]
@@ -131,12 +94,8 @@ fn opencv_mapping_is_exact() {
     }
     // Rotation vectors survive the round trip at every angle, π and 0 included.
     for k in 0..200 {
-        let axis = Vec3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        )
-        .normalize();
+        let axis = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+            .normalize();
         let angle = match k % 4 {
             0 => std::f64::consts::PI,
             1 => std::f64::consts::PI - 10f64.powi(-(k % 13)),
@@ -146,10 +105,7 @@ fn opencv_mapping_is_exact() {
         let rvec: [f64; 3] = (axis * angle).into();
         let e = Exterior::from_rvec_tvec(rvec, [0.0; 3]);
         let e2 = Exterior::from_rvec_tvec(e.rvec(), [0.0; 3]);
-        assert!(
-            (e.rotation.matrix() - e2.rotation.matrix()).amax() < 1e-14,
-            "angle {angle}"
-        );
+        assert!((e.rotation.matrix() - e2.rotation.matrix()).amax() < 1e-14, "angle {angle}");
     }
 }
 
@@ -171,8 +127,7 @@ fn jacobians_match_central_differences() {
                 let h = 1e-6;
                 let mut dx = Vec3::zeros();
                 dx[j] = h;
-                let num =
-                    (cam.project(&(x + dx)).unwrap() - cam.project(&(x - dx)).unwrap()) / (2.0 * h);
+                let num = (cam.project(&(x + dx)).unwrap() - cam.project(&(x - dx)).unwrap()) / (2.0 * h);
                 for i in 0..2 {
                     worst = worst.max(relative_error(proj.d_point[(i, j)], num[i]));
                 }
@@ -181,15 +136,9 @@ fn jacobians_match_central_differences() {
                 let h = 1e-7;
                 let mut delta = [0.0; 6];
                 delta[j] = h;
-                let plus = Camera {
-                    exterior: cam.exterior.perturbed(&delta),
-                    ..cam.clone()
-                };
+                let plus = Camera { exterior: cam.exterior.perturbed(&delta), ..cam.clone() };
                 delta[j] = -h;
-                let minus = Camera {
-                    exterior: cam.exterior.perturbed(&delta),
-                    ..cam.clone()
-                };
+                let minus = Camera { exterior: cam.exterior.perturbed(&delta), ..cam.clone() };
                 let num = (plus.project(&x).unwrap() - minus.project(&x).unwrap()) / (2.0 * h);
                 for i in 0..2 {
                     worst = worst.max(relative_error(proj.d_exterior[(i, j)], num[i]));
@@ -201,14 +150,8 @@ fn jacobians_match_central_differences() {
                 let (mut vp, mut vm) = (v, v);
                 vp[j] += h;
                 vm[j] -= h;
-                let plus = Camera {
-                    interior: Interior::from_vector(&vp, model),
-                    ..cam.clone()
-                };
-                let minus = Camera {
-                    interior: Interior::from_vector(&vm, model),
-                    ..cam.clone()
-                };
+                let plus = Camera { interior: Interior::from_vector(&vp, model), ..cam.clone() };
+                let minus = Camera { interior: Interior::from_vector(&vm, model), ..cam.clone() };
                 let num = (plus.project(&x).unwrap() - minus.project(&x).unwrap()) / (2.0 * h);
                 for i in 0..2 {
                     worst = worst.max(relative_error(proj.d_interior[(i, j)], num[i]));
@@ -251,38 +194,15 @@ fn undistortion_refuses_where_the_model_folds_over() {
     // Strong barrel distortion folds back beyond r² = 1/(3·|k1|); far outside no inverse exists.
     let mut interior = Interior::pinhole(500.0, 500.0, 300.0, 150.0);
     interior.distortion.k1 = -0.5;
-    let cam = Camera::new(
-        "c",
-        604,
-        288,
-        interior,
-        Exterior::from_rvec_tvec([0.0; 3], [0.0; 3]),
-    );
-    assert!(
-        cam.undistort_pixel(&Vector2::new(300.0 + 500.0 * 1.0, 150.0))
-            .is_err()
-    );
-    assert!(matches!(
-        cam.undistort_pixel(&Vector2::new(f64::NAN, 1.0)),
-        Err(UndistortError::NotFinite(..))
-    ));
+    let cam = Camera::new("c", 604, 288, interior, Exterior::from_rvec_tvec([0.0; 3], [0.0; 3]));
+    assert!(cam.undistort_pixel(&Vector2::new(300.0 + 500.0 * 1.0, 150.0)).is_err());
+    assert!(matches!(cam.undistort_pixel(&Vector2::new(f64::NAN, 1.0)), Err(UndistortError::NotFinite(..))));
 }
 
 #[test]
 fn look_at_points_the_optical_axis_at_the_target() {
-    let e = Exterior::look_at(
-        Vec3::new(5.0, 1.0, 2.0),
-        Vec3::new(0.0, 0.0, 1.0),
-        Vec3::z(),
-    )
-    .unwrap();
-    let cam = Camera::new(
-        "c",
-        604,
-        288,
-        Interior::pinhole(800.0, 800.0, 302.0, 144.0),
-        e,
-    );
+    let e = Exterior::look_at(Vec3::new(5.0, 1.0, 2.0), Vec3::new(0.0, 0.0, 1.0), Vec3::z()).unwrap();
+    let cam = Camera::new("c", 604, 288, Interior::pinhole(800.0, 800.0, 302.0, 144.0), e);
     let p = cam.project(&Vec3::new(0.0, 0.0, 1.0)).unwrap();
     assert!((p - Vector2::new(302.0, 144.0)).amax() < 1e-9);
     // World up appears up in the image (smaller row).
@@ -295,9 +215,7 @@ fn look_at_points_the_optical_axis_at_the_target() {
 #[test]
 fn camera_file_round_trips_exactly() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let mut cams: Vec<Camera> = (0..3)
-        .map(|_| random_camera(&mut rng, DistortionModel::BrownConrady))
-        .collect();
+    let mut cams: Vec<Camera> = (0..3).map(|_| random_camera(&mut rng, DistortionModel::BrownConrady)).collect();
     cams[1] = random_camera(&mut rng, DistortionModel::Radial2);
     cams[2].residual_rms_px = Some(0.1);
     let dir = std::env::temp_dir().join(format!("primas-calib-test-{}", std::process::id()));
@@ -317,62 +235,24 @@ fn camera_file_round_trips_exactly() {
 
 #[test]
 fn bad_camera_files_name_file_field_and_problem() {
-    let good = file::cameras_to_json(&[random_camera(
-        &mut ChaCha8Rng::seed_from_u64(1),
-        DistortionModel::Radial2,
-    )]);
+    let good = file::cameras_to_json(&[random_camera(&mut ChaCha8Rng::seed_from_u64(1), DistortionModel::Radial2)]);
     let path = std::path::Path::new("rig.json");
     let cases: Vec<(String, &str, &str)> = vec![
         ("not json".into(), "rig.json", "not valid JSON"),
         (good.replace("\"format\"", "\"fmt\""), "`format`", "missing"),
-        (
-            good.replace("primas-cameras/1", "primas-cameras/9"),
-            "`format`",
-            "not supported",
-        ),
-        (
-            good.replace("\"focal_length_px\"", "\"focal_px\""),
-            "`cameras[0]",
-            "unknown field",
-        ),
-        (
-            good.replace("\"name\": \"cam\",", ""),
-            "`cameras[0]`",
-            "missing field `name`",
-        ),
-        (
-            good.replace("604", "0"),
-            "cameras[0].image_size_px",
-            "positive",
-        ),
-        (
-            good.replace("\"radial2\"", "\"fisheye\""),
-            "cameras[0].distortion_model",
-            "unknown variant",
-        ),
-        (
-            good.replace("\"p1\": 0.0", "\"p1\": 0.5"),
-            "cameras[0].distortion",
-            "brown-conrady",
-        ),
-        (
-            good.replace("\"m\"", "\"mm\""),
-            "length_unit",
-            "not supported",
-        ),
+        (good.replace("primas-cameras/1", "primas-cameras/9"), "`format`", "not supported"),
+        (good.replace("\"focal_length_px\"", "\"focal_px\""), "`cameras[0]", "unknown field"),
+        (good.replace("\"name\": \"cam\",", ""), "`cameras[0]`", "missing field `name`"),
+        (good.replace("604", "0"), "cameras[0].image_size_px", "positive"),
+        (good.replace("\"radial2\"", "\"fisheye\""), "cameras[0].distortion_model", "unknown variant"),
+        (good.replace("\"p1\": 0.0", "\"p1\": 0.5"), "cameras[0].distortion", "brown-conrady"),
+        (good.replace("\"m\"", "\"mm\""), "length_unit", "not supported"),
     ];
     for (text, field, problem) in cases {
-        let err = file::cameras_from_json(&text, path)
-            .unwrap_err()
-            .to_string();
+        let err = file::cameras_from_json(&text, path).unwrap_err().to_string();
         assert!(err.starts_with("rig.json: "), "{err}");
-        assert!(
-            err.contains(field) && err.contains(problem),
-            "expected {field} / {problem} in: {err}"
-        );
+        assert!(err.contains(field) && err.contains(problem), "expected {field} / {problem} in: {err}");
     }
-    let missing = load_cameras(std::path::Path::new("/nonexistent/cams.json"))
-        .unwrap_err()
-        .to_string();
+    let missing = load_cameras(std::path::Path::new("/nonexistent/cams.json")).unwrap_err().to_string();
     assert!(missing.contains("/nonexistent/cams.json"), "{missing}");
 }

@@ -15,7 +15,7 @@
 //! | `area = Σ dx` | 2²⁴ | u32 |
 //! | `sum_2x = Σ (start + end − 1)·dx` (twice the first moment) | 2¹³ · 2²⁴ = 2³⁷ | u64 |
 //! | `sum_y = Σ y·dx` | 2³⁶ | u64 |
-//! | `sum_xx = Σ x²` over pixels, `sum_yy = Σ y²·dx` | 2⁴⁸ | u64 |
+//! | `sum_xx6 = 6·Σ x²` over pixels, `sum_yy = Σ y²·dx` | 6 · 2⁴⁸ < 2⁵¹ | u64 |
 //! | `sum_2xy = Σ y·(start + end − 1)·dx` | 2⁴⁹ | u64 |
 //! | `weight = Σ w` | 2⁴⁰ | u64 |
 //! | `weight_x = Σ w·x`, `weight_y = Σ w·y` | 2⁵² | u64 |
@@ -61,13 +61,7 @@ pub struct Config {
 impl Config {
     /// An 8-bit camera of the given size.
     pub fn new(width: u16, height: u16, threshold: u16) -> Self {
-        Config {
-            width,
-            height,
-            threshold,
-            saturation: 255,
-            connectivity: Connectivity::Eight,
-        }
+        Config { width, height, threshold, saturation: 255, connectivity: Connectivity::Eight }
     }
 }
 
@@ -140,10 +134,7 @@ pub struct MarkerList<const N: usize> {
 
 impl<const N: usize> Default for MarkerList<N> {
     fn default() -> Self {
-        MarkerList {
-            markers: [Marker::default(); N],
-            len: 0,
-        }
+        MarkerList { markers: [Marker::default(); N], len: 0 }
     }
 }
 
@@ -184,7 +175,7 @@ struct Blob {
     area: u32,
     sum_2x: u64,
     sum_y: u64,
-    sum_xx: u64,
+    sum_xx6: u64,
     sum_yy: u64,
     sum_2xy: u64,
     weight: u64,
@@ -202,25 +193,14 @@ struct Blob {
     in_use: bool,
 }
 
-/// `Σ_{k<n} k²`.
-fn sum_squares_below(n: u64) -> u64 {
-    if n == 0 {
-        0
-    } else {
-        (n - 1) * n * (2 * n - 1) / 6
-    }
+/// `6·Σ_{k<n} k²` (the factor 6 keeps the per-run path free of a 64-bit division).
+fn six_sum_squares_below(n: u64) -> u64 {
+    if n == 0 { 0 } else { (n - 1) * n * (2 * n - 1) }
 }
 
 impl Blob {
     fn start(&mut self, run: &Run, y: u16) {
-        *self = Blob {
-            in_use: true,
-            min_x: run.start,
-            max_x: run.start,
-            min_y: y,
-            max_y: y,
-            ..Blob::default()
-        };
+        *self = Blob { in_use: true, min_x: run.start, max_x: run.start, min_y: y, max_y: y, ..Blob::default() };
         self.add(run, y);
     }
 
@@ -232,7 +212,7 @@ impl Blob {
         self.area += u32::from(run.len());
         self.sum_2x += two_centre * dx;
         self.sum_y += y64 * dx;
-        self.sum_xx += sum_squares_below(run.end.into()) - sum_squares_below(run.start.into());
+        self.sum_xx6 += six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into());
         self.sum_yy += y64 * y64 * dx;
         self.sum_2xy += y64 * two_centre * dx;
         self.weight += u64::from(run.weight);
@@ -255,7 +235,7 @@ impl Blob {
         self.area += other.area;
         self.sum_2x += other.sum_2x;
         self.sum_y += other.sum_y;
-        self.sum_xx += other.sum_xx;
+        self.sum_xx6 += other.sum_xx6;
         self.sum_yy += other.sum_yy;
         self.sum_2xy += other.sum_2xy;
         self.weight += other.weight;
@@ -277,43 +257,27 @@ impl Blob {
         let x_q16 = div_q16(self.sum_2x, 2 * area);
         let y_q16 = div_q16(self.sum_y, area);
         let (grey_x_q16, grey_y_q16) = if self.weight > 0 {
-            (
-                div_q16(self.weight_x, self.weight),
-                div_q16(self.weight_y, self.weight),
-            )
+            (div_q16(self.weight_x, self.weight), div_q16(self.weight_y, self.weight))
         } else {
             (x_q16, y_q16)
         };
         // Edge sums: edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8 ⇒ c = edge_2x / (2·256·edge_len).
         let (edge_x_q16, edge_y_q16) = if self.edge_len > 0 {
             let len = self.edge_len as u64;
-            (
-                div_q16_signed(self.edge_2x, 512 * len),
-                div_q16_signed(self.edge_y, len),
-            )
+            let positive = |v: i64| u64::try_from(v).unwrap_or(0);
+            // x = edge_2x / (2·256·len) px  ⇒  x_q16 = edge_2x·2⁷ / len.
+            (div_shifted(positive(self.edge_2x), len, 7), div_q16(positive(self.edge_y), len))
         } else {
             (x_q16, y_q16)
         };
-        // Central moments ×4A²: 4A·Σx² − (Σ2x)², in 128 bits, then to px² in Q8.
-        let a = u128::from(area);
-        let four_a2 = 4 * a * a;
-        let mu20 = (4 * a * u128::from(self.sum_xx)).saturating_sub(u128::from(self.sum_2x).pow(2));
-        let mu02 =
-            (4 * a * u128::from(self.sum_yy)).saturating_sub(4 * u128::from(self.sum_y).pow(2));
-        let mu11 = (2 * a * u128::from(self.sum_2xy)) as i128
-            - (u128::from(self.sum_2x) * 2 * u128::from(self.sum_y)) as i128;
-        let q8 = |v: u128| u32::try_from((v * 256 + four_a2 / 2) / four_a2).unwrap_or(u32::MAX);
-        let mu11_q8 = i32::try_from((mu11 * 256) / four_a2 as i128).unwrap_or(if mu11 < 0 {
-            i32::MIN
-        } else {
-            i32::MAX
-        });
+        // Central moments: 24A²·mu20 = 4A·(6Σx²) − 6·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
+        // 4A²·mu11 = 2A·(2Σxy) − (2Σx)(2Σy); each to px² in Q8.
+        let (a, sum_2x, sum_y) = (area, self.sum_2x, self.sum_y);
+        let mu20 = central_q8((4 * a, self.sum_xx6), (6 * sum_2x, sum_2x), 24 * a * a);
+        let mu02 = central_q8((4 * a, self.sum_yy), (4 * sum_y, sum_y), 4 * a * a);
+        let mu11 = central_q8((2 * a, self.sum_2xy), (2 * sum_2x, sum_y), 4 * a * a);
         let mut flags = self.flags;
-        if self.min_x == 0
-            || self.min_y == 0
-            || self.max_x + 1 >= config.width
-            || self.max_y + 1 >= config.height
-        {
+        if self.min_x == 0 || self.min_y == 0 || self.max_x + 1 >= config.width || self.max_y + 1 >= config.height {
             flags |= marker_flags::BORDER;
         }
         Marker {
@@ -328,9 +292,9 @@ impl Blob {
             min_y: self.min_y,
             max_x: self.max_x,
             max_y: self.max_y,
-            mu20_q8: q8(mu20),
-            mu02_q8: q8(mu02),
-            mu11_q8,
+            mu20_q8: u32::try_from(mu20.max(0)).unwrap_or(u32::MAX),
+            mu02_q8: u32::try_from(mu02.max(0)).unwrap_or(u32::MAX),
+            mu11_q8: i32::try_from(mu11).unwrap_or(if mu11 < 0 { i32::MIN } else { i32::MAX }),
             weight: self.weight,
             flags,
         }
@@ -339,21 +303,49 @@ impl Blob {
 
 /// `round(num · 2¹⁶ / den)` without overflow for `num < 2⁶⁴`, `0 < den < 2⁴⁸`; saturates.
 pub fn div_q16(num: u64, den: u64) -> u32 {
+    div_shifted(num, den, 16)
+}
+
+/// `round(num · 2^shift / den)`, `shift ≤ 16`, saturating at `u32::MAX`; 0 when `den = 0`.
+/// Ordinary markers take a 32-bit path (hardware division on the targets); large ones the
+/// 64-bit remainder path, where the shifted numerator never exceeds 2⁶⁴.
+fn div_shifted(num: u64, den: u64, shift: u32) -> u32 {
     if den == 0 {
         return 0;
     }
+    if let (Ok(n), Ok(d)) = (u32::try_from(num), u32::try_from(den))
+        && d <= 0xffff
+    {
+        let (q, r) = (n / d, n % d);
+        let frac = ((r << shift) + d / 2) / d;
+        return if q >> (32 - shift) != 0 { u32::MAX } else { (q << shift) + frac };
+    }
     let (q, r) = (num / den, num % den);
-    let frac = ((r << 16) + den / 2) / den;
-    u32::try_from((q << 16) + frac).unwrap_or(u32::MAX)
+    let frac = ((r << shift) + den / 2) / den;
+    u32::try_from((q << shift) + frac).unwrap_or(u32::MAX)
 }
 
-/// [`div_q16`] for a numerator that may be slightly negative (edges at −½ px); clamps at 0.
-fn div_q16_signed(num: i64, den: u64) -> u32 {
-    if num <= 0 {
-        0
-    } else {
-        div_q16(num as u64, den)
+/// `round(256·(a·b − c·d) / den)` for a central moment; 64-bit arithmetic when the operands
+/// fit (always for ordinary markers), 128-bit otherwise. `den > 0`.
+fn central_q8(first: (u64, u64), second: (u64, u64), den: u64) -> i64 {
+    // num = first.0·first.1 − second.0·second.1
+    let products = first.0.checked_mul(first.1).zip(second.0.checked_mul(second.1));
+    if let Some((f, s)) = products
+        && let (Ok(f), Ok(s), Ok(d)) = (i64::try_from(f), i64::try_from(s), i64::try_from(den))
+        && let Some(n256) = (f - s).checked_mul(256)
+    {
+        // 32-bit hardware division where it fits.
+        if let (Ok(n), Ok(d)) = (i32::try_from(n256), i32::try_from(d)) {
+            let half = d / 2;
+            return i64::from(if n >= 0 { (n + half) / d } else { (n - half) / d });
+        }
+        let half = d / 2;
+        return if n256 >= 0 { (n256 + half) / d } else { (n256 - half) / d };
     }
+    let num = i128::from(first.0) * i128::from(first.1) - i128::from(second.0) * i128::from(second.1);
+    let (n256, den, half) = (num * 256, i128::from(den), i128::from(den / 2));
+    let q = if n256 >= 0 { (n256 + half) / den } else { (n256 - half) / den };
+    i64::try_from(q).unwrap_or(if q < 0 { i64::MIN } else { i64::MAX })
 }
 
 /// A run of the previous or current line with the marker image it belongs to.
@@ -381,9 +373,11 @@ pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
     parent: [u16; OPEN],
     free: [u16; OPEN],
     free_len: usize,
-    prev: [LabelledRun; RUNS],
+    /// This line's and the previous line's runs; `cur_slot` says which is which (flipped at
+    /// each line end instead of copying).
+    lines: [[LabelledRun; RUNS]; 2],
+    cur_slot: usize,
     prev_len: usize,
-    cur: [LabelledRun; RUNS],
     cur_len: usize,
     /// Slots merged into others on the current line, freed at its end.
     merged: [u16; RUNS],
@@ -403,9 +397,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             parent: [0; OPEN],
             free: [0; OPEN],
             free_len: 0,
-            prev: [LabelledRun::default(); RUNS],
+            lines: [[LabelledRun::default(); RUNS]; 2],
+            cur_slot: 0,
             prev_len: 0,
-            cur: [LabelledRun::default(); RUNS],
             cur_len: 0,
             merged: [0; RUNS],
             merged_len: 0,
@@ -478,8 +472,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         let valid = event.line < self.config.height
             && event.leading < event.trailing
             && event.trailing <= self.config.width
-            && (event.line > self.line
-                || (event.line == self.line && self.cur_last_end() <= event.leading));
+            && (event.line > self.line || (event.line == self.line && self.cur_last_end() <= event.leading));
         if !valid {
             self.flags |= frame_flags::GEOMETRY;
             return;
@@ -505,7 +498,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
         // Whatever the last line touched is finished now.
         for i in 0..self.prev_len {
-            let Some(run) = self.prev.get(i).copied() else {
+            let Some(run) = self.prev_run(i) else {
                 break;
             };
             self.emit(run.label, sink);
@@ -515,11 +508,16 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         flags
     }
 
+    fn prev_run(&self, i: usize) -> Option<LabelledRun> {
+        self.lines.get(self.cur_slot ^ 1)?.get(i).copied()
+    }
+
+    fn cur_run_mut(&mut self, i: usize) -> Option<&mut LabelledRun> {
+        self.lines.get_mut(self.cur_slot)?.get_mut(i)
+    }
+
     fn cur_last_end(&self) -> u16 {
-        self.cur_len
-            .checked_sub(1)
-            .and_then(|i| self.cur.get(i))
-            .map_or(0, |r| r.end)
+        self.cur_len.checked_sub(1).and_then(|i| self.lines.get(self.cur_slot)?.get(i)).map_or(0, |r| r.end)
     }
 
     fn begin_line(&mut self, len: usize) {
@@ -533,9 +531,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         if self.line >= self.config.height {
             return &[];
         }
-        pixels
-            .get(..usize::from(self.config.width))
-            .unwrap_or(pixels)
+        pixels.get(..usize::from(self.config.width)).unwrap_or(pixels)
     }
 
     fn find(&mut self, mut label: u16) -> u16 {
@@ -621,29 +617,26 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     fn end_line(&mut self, sink: &mut impl MarkerSink) {
         // Labels of this line's runs must be roots before they become the previous line.
         for i in 0..self.cur_len {
-            let Some(label) = self.cur.get(i).map(|r| r.label) else {
+            let Some(label) = self.cur_run_mut(i).map(|r| r.label) else {
                 break;
             };
             if label != NO_LABEL {
                 let root = self.find(label);
-                if let Some(r) = self.cur.get_mut(i) {
+                if let Some(r) = self.cur_run_mut(i) {
                     r.label = root;
                 }
             }
         }
         let line = self.line;
         for i in 0..self.prev_len {
-            let Some(label) = self.prev.get(i).map(|r| r.label) else {
+            let Some(label) = self.prev_run(i).map(|r| r.label) else {
                 break;
             };
             if label == NO_LABEL {
                 continue;
             }
             let root = self.find(label);
-            let continued = self
-                .blobs
-                .get(usize::from(root))
-                .is_some_and(|b| b.in_use && b.last_line == line);
+            let continued = self.blobs.get(usize::from(root)).is_some_and(|b| b.in_use && b.last_line == line);
             if !continued {
                 self.emit(root, sink);
             }
@@ -654,7 +647,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             }
         }
         self.merged_len = 0;
-        core::mem::swap(&mut self.prev, &mut self.cur);
+        self.cur_slot ^= 1;
         self.prev_len = self.cur_len;
         self.cur_len = 0;
         self.prev_cursor = 0;
@@ -677,11 +670,10 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         // neighbours (8-connectivity): with exclusive ends, prev.end + slack > run.start and
         // prev.start < run.end + slack.
         let slack = u16::from(self.config.connectivity == Connectivity::Eight);
-        while let Some(p) = self
-            .prev
-            .get(self.prev_cursor)
-            .filter(|_| self.prev_cursor < self.prev_len)
-        {
+        while self.prev_cursor < self.prev_len {
+            let Some(p) = self.prev_run(self.prev_cursor) else {
+                break;
+            };
             if p.end + slack > run.start {
                 break;
             }
@@ -690,7 +682,7 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         let mut label = NO_LABEL;
         let mut k = self.prev_cursor;
         while k < self.prev_len {
-            let Some(p) = self.prev.get(k).copied() else {
+            let Some(p) = self.prev_run(k) else {
                 break;
             };
             if p.start >= run.end + slack {
@@ -719,12 +711,9 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         } else if let Some(b) = self.blobs.get_mut(usize::from(label)) {
             b.add(&run, y);
         }
-        if let Some(slot) = self.cur.get_mut(self.cur_len) {
-            *slot = LabelledRun {
-                start: run.start,
-                end: run.end,
-                label,
-            };
+        let len = self.cur_len;
+        if let Some(slot) = self.cur_run_mut(len) {
+            *slot = LabelledRun { start: run.start, end: run.end, label };
             self.cur_len += 1;
         }
         true

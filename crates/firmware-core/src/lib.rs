@@ -10,16 +10,16 @@
 #![no_std]
 
 pub mod blob;
+pub mod pipeline;
 pub mod scan;
 pub mod wire;
 
-pub use blob::{
-    Config, Connectivity, FrameProcessor, Marker, MarkerList, MarkerSink, frame_flags, marker_flags,
-};
+pub use blob::{Config, Connectivity, FrameProcessor, Marker, MarkerList, MarkerSink, frame_flags, marker_flags};
+pub use pipeline::CameraPipeline;
 pub use scan::{EdgeEvent, EdgeGrey, Run, RunSink};
 pub use wire::{
-    CameraDescription, CentreMethod, Command, DecodeError, Decoder, FrameHeader, Packet,
-    StreamDescription, WireMarker, scale_factor,
+    CameraDescription, CentreMethod, Command, DecodeError, Decoder, FrameHeader, Packet, StreamDescription, WireMarker,
+    scale_factor,
 };
 
 #[cfg(test)]

@@ -105,20 +105,12 @@ impl EdgeEvent {
 
 /// Moves the edges of `run` to the interpolated threshold crossings where the neighbouring
 /// dark pixels are known.
-fn interpolate_edges(
-    run: &mut Run,
-    before: Option<u16>,
-    first: u16,
-    last: u16,
-    after: Option<u16>,
-    threshold: u16,
-) {
+fn interpolate_edges(run: &mut Run, before: Option<u16>, first: u16, last: u16, after: Option<u16>, threshold: u16) {
     let t = u32::from(threshold);
     if let Some(b) = before
         && u32::from(b) < t
     {
-        run.lead_q8 =
-            (i32::from(run.start) - 1) * EDGE_ONE + crossing_q8(b.into(), first.into(), t);
+        run.lead_q8 = (i32::from(run.start) - 1) * EDGE_ONE + crossing_q8(b.into(), first.into(), t);
     }
     if let Some(a) = after
         && u32::from(a) < t
@@ -133,29 +125,75 @@ pub trait RunSink {
     fn push_run(&mut self, run: Run) -> bool;
 }
 
-/// Width of the word used to skip dark pixels eight (or four) at a time.
+/// Width of the word used to skip dark pixels (4 bytes on 32-bit targets, 8 on 64-bit).
 type Word = usize;
 const WORD_BYTES: usize = core::mem::size_of::<Word>();
+/// Words examined per step of the dark-pixel skip.
+const BLOCK_WORDS: usize = 8;
 const LOW7: Word = Word::from_ne_bytes([0x7f; WORD_BYTES]);
 const HIGH: Word = Word::from_ne_bytes([0x80; WORD_BYTES]);
 const ONES: Word = Word::from_ne_bytes([0x01; WORD_BYTES]);
 
-/// True when any byte of `w` is `>= t` (SWAR, no carries between bytes).
-#[inline]
-fn any_byte_at_least(w: Word, t: u8) -> bool {
-    if t <= 0x80 {
-        // b ≥ t  ⇔  b ≥ 128  or  (b & 127) + (128 − t) ≥ 128
-        let probe = (w & LOW7) + ONES * Word::from(0x80 - t);
-        (probe | w) & HIGH != 0
-    } else {
-        // b ≥ t  ⇔  b ≥ 128  and  (b & 127) + (256 − t) ≥ 128
-        let probe = (w & LOW7) + ONES * Word::from(0u8.wrapping_sub(t));
-        probe & w & HIGH != 0
+/// Tests "some byte of a word is `>= t`" with no carries between bytes (SWAR).
+#[derive(Clone, Copy)]
+struct ByteThreshold {
+    add: Word,
+    low_threshold: bool,
+}
+
+impl ByteThreshold {
+    fn new(t: u8) -> Self {
+        // t ≤ 128: b ≥ t ⇔ b ≥ 128 or (b & 127) + (128 − t) ≥ 128.
+        // t > 128: b ≥ t ⇔ b ≥ 128 and (b & 127) + (256 − t) ≥ 128.
+        let add = if t <= 0x80 { 0x80 - t } else { 0u8.wrapping_sub(t) };
+        ByteThreshold { add: ONES * Word::from(add), low_threshold: t <= 0x80 }
+    }
+
+    #[inline]
+    fn any(self, w: Word) -> bool {
+        let probe = (w & LOW7) + self.add;
+        if self.low_threshold { (probe | w) & HIGH != 0 } else { probe & w & HIGH != 0 }
     }
 }
 
+/// Index of the first pixel at or after `from` that is `>= t` (or `line.len()`).
+///
+/// The hot loop of the whole firmware: aligned words, eight at a time, OR-ed together
+/// before one SWAR test (the OR of bytes is at least each byte, so a block that passes is
+/// dark for sure; one that fails is re-checked word by word).
+fn first_bright(line: &[u8], from: usize, t: u8) -> usize {
+    let Some(rest) = line.get(from..) else { return line.len() };
+    let (head, body, tail) = bytemuck::pod_align_to::<u8, Word>(rest);
+    if let Some(i) = head.iter().position(|&p| p >= t) {
+        return from + i;
+    }
+    let base = from + head.len();
+    let test = ByteThreshold::new(t);
+    let mut wi = 0;
+    while wi < body.len() {
+        while let Some(block) = body.get(wi..wi + BLOCK_WORDS) {
+            let any = block.iter().fold(0, |acc, &w| acc | w);
+            if test.any(any) {
+                break;
+            }
+            wi += BLOCK_WORDS;
+        }
+        let end = (wi + BLOCK_WORDS).min(body.len());
+        for k in wi..end {
+            let w = body.get(k).copied().unwrap_or(0);
+            if test.any(w) {
+                let offset = w.to_ne_bytes().iter().position(|&p| p >= t).unwrap_or(0);
+                return base + k * WORD_BYTES + offset;
+            }
+        }
+        wi = end;
+    }
+    let tail_start = base + body.len() * WORD_BYTES;
+    tail.iter().position(|&p| p >= t).map_or(line.len(), |i| tail_start + i)
+}
+
 /// Finds the bright runs (`pixel >= threshold`) of an 8-bit line, with grey weights and
-/// interpolated edges. Dark stretches are skipped a machine word at a time.
+/// interpolated edges, and hands them to `sink`.
 ///
 /// Returns `false` if `sink` refused a run or the line is longer than 65,535 pixels (the
 /// rest of the line is then ignored); the caller flags the frame.
@@ -164,65 +202,33 @@ pub fn scan_line_u8(line: &[u8], threshold: u8, saturation: u8, sink: &mut impl 
         Some(l) if l.len() < line.len() => (l, false),
         _ => (line, true),
     };
-    let n = line.len();
     let mut x = 0usize;
-    while x < n {
-        // Skip dark pixels: first word by word, then byte by byte.
-        if let Some(rest) = line.get(x..) {
-            let mut skipped = 0;
-            for chunk in rest.chunks_exact(WORD_BYTES) {
-                let w = <[u8; WORD_BYTES]>::try_from(chunk).map_or(0, Word::from_ne_bytes);
-                if any_byte_at_least(w, threshold) {
-                    break;
-                }
-                skipped += WORD_BYTES;
-            }
-            x += skipped;
-        }
-        let Some(rest) = line.get(x..) else { break };
-        let Some(offset) = rest.iter().position(|&p| p >= threshold) else {
-            break;
-        };
-        let start = x + offset;
+    loop {
+        let start = first_bright(line, x, threshold);
+        let Some(bright) = line.get(start..).filter(|b| !b.is_empty()) else { break };
         // Inside the run: accumulate the grey weights pixel by pixel.
-        let mut run = Run::default();
         let mut end = start;
         let (mut weight, mut weight_x) = (0u32, 0u64);
         let mut saturated = false;
-        if let Some(bright) = line.get(start..) {
-            for &p in bright {
-                if p < threshold {
-                    break;
-                }
-                let w = u32::from(p - threshold);
-                weight += w;
-                weight_x += u64::from(w) * end as u64;
-                saturated |= p >= saturation;
-                end += 1;
+        for &p in bright {
+            if p < threshold {
+                break;
             }
+            let w = u32::from(p - threshold);
+            weight += w;
+            weight_x += u64::from(w) * end as u64;
+            saturated |= p >= saturation;
+            end += 1;
         }
-        let first = line.get(start).copied().unwrap_or(threshold);
-        let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
-        let before = start
-            .checked_sub(1)
-            .and_then(|i| line.get(i))
-            .map(|&p| u16::from(p));
-        let after = line.get(end).map(|&p| u16::from(p));
-        run.start = start as u16;
-        run.end = end as u16;
-        run.lead_q8 = i32::from(run.start) * EDGE_ONE - EDGE_ONE / 2;
-        run.trail_q8 = i32::from(run.end) * EDGE_ONE - EDGE_ONE / 2;
+        let mut run = Run::binary(start as u16, end as u16);
         run.weight = weight;
         run.weight_x = weight_x;
         run.saturated = saturated;
-        interpolate_edges(
-            &mut run,
-            before,
-            first.into(),
-            last.into(),
-            after,
-            threshold.into(),
-        );
+        let first = bright.first().copied().unwrap_or(threshold);
+        let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
+        let before = start.checked_sub(1).and_then(|i| line.get(i)).map(|&p| u16::from(p));
+        let after = line.get(end).map(|&p| u16::from(p));
+        interpolate_edges(&mut run, before, first.into(), last.into(), after, threshold.into());
         ok &= sink.push_run(run);
         x = end;
     }
@@ -230,12 +236,7 @@ pub fn scan_line_u8(line: &[u8], threshold: u8, saturation: u8, sink: &mut impl 
 }
 
 /// Finds the bright runs of a 16-bit line (10-, 12- and 16-bit sensors); see [`scan_line_u8`].
-pub fn scan_line_u16(
-    line: &[u16],
-    threshold: u16,
-    saturation: u16,
-    sink: &mut impl RunSink,
-) -> bool {
+pub fn scan_line_u16(line: &[u16], threshold: u16, saturation: u16, sink: &mut impl RunSink) -> bool {
     let (line, mut ok) = match line.get(..usize::from(u16::MAX)) {
         Some(l) if l.len() < line.len() => (l, false),
         _ => (line, true),
@@ -268,16 +269,14 @@ pub fn scan_line_u16(
         let first = line.get(start).copied().unwrap_or(threshold);
         let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
         let before = start.checked_sub(1).and_then(|i| line.get(i)).copied();
-        interpolate_edges(
-            &mut run,
-            before,
-            first,
-            last,
-            line.get(end).copied(),
-            threshold,
-        );
+        interpolate_edges(&mut run, before, first, last, line.get(end).copied(), threshold);
         ok &= sink.push_run(run);
         x = end;
     }
     ok
+}
+
+#[cfg(test)]
+pub(crate) fn first_bright_for_tests(line: &[u8], from: usize, t: u8) -> usize {
+    first_bright(line, from, t)
 }

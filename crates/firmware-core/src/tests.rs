@@ -104,11 +104,7 @@ fn flood_fill(img: &[u8], w: usize, h: usize, t: u8, conn: Connectivity) -> Vec<
             max_y,
             x: paper_num / a - 0.5,
             y: sy / a,
-            grey_x: if sw > 0 {
-                swx / sw as f64
-            } else {
-                paper_num / a - 0.5
-            },
+            grey_x: if sw > 0 { swx / sw as f64 } else { paper_num / a - 0.5 },
             grey_y: if sw > 0 { swy / sw as f64 } else { sy / a },
             weight: sw,
             mu20: sxx / a - cx * cx,
@@ -154,10 +150,7 @@ fn random_image(rng: &mut ChaCha8Rng, w: usize, h: usize) -> Vec<u8> {
         }
     };
     for _ in 0..rng.random_range(0..12) {
-        let (cx, cy) = (
-            rng.random_range(-3.0..w as f64 + 3.0),
-            rng.random_range(-3.0..h as f64 + 3.0),
-        );
+        let (cx, cy) = (rng.random_range(-3.0..w as f64 + 3.0), rng.random_range(-3.0..h as f64 + 3.0));
         let r: f64 = rng.random_range(0.3..6.0);
         for y in (cy - r - 1.0) as i64..=(cy + r + 1.0) as i64 {
             for x in (cx - r - 1.0) as i64..=(cx + r + 1.0) as i64 {
@@ -172,10 +165,7 @@ fn random_image(rng: &mut ChaCha8Rng, w: usize, h: usize) -> Vec<u8> {
     match rng.random_range(0..6) {
         0 => {
             // U and W shapes open at the top: the arms merge only at the bottom.
-            let (x0, y0) = (
-                rng.random_range(0..w as i64 - 10),
-                rng.random_range(0..h as i64 - 8),
-            );
+            let (x0, y0) = (rng.random_range(0..w as i64 - 10), rng.random_range(0..h as i64 - 8));
             for y in 0..8 {
                 for arm in [0, 4, 8] {
                     set(&mut img, x0 + arm, y0 + y, 200);
@@ -187,10 +177,7 @@ fn random_image(rng: &mut ChaCha8Rng, w: usize, h: usize) -> Vec<u8> {
         }
         1 => {
             // A square spiral, arms one pixel apart.
-            let (mut x, mut y) = (
-                rng.random_range(10..w as i64 - 10),
-                rng.random_range(10..h as i64 - 10),
-            );
+            let (mut x, mut y) = (rng.random_range(10..w as i64 - 10), rng.random_range(10..h as i64 - 10));
             let dirs = [(1, 0), (0, 1), (-1, 0), (0, -1)];
             let mut len = 1;
             for k in 0..14 {
@@ -238,57 +225,30 @@ fn markers_match_flood_fill_on_thousands_of_random_images() {
         let (w, h) = (rng.random_range(24..80), rng.random_range(24..60));
         let img = random_image(&mut rng, w, h);
         let t = rng.random_range(1..=255);
-        let conn = if case % 3 == 0 {
-            Connectivity::Four
-        } else {
-            Connectivity::Eight
-        };
-        let config = Config {
-            connectivity: conn,
-            ..Config::new(w as u16, h as u16, u16::from(t))
-        };
+        let conn = if case % 3 == 0 { Connectivity::Four } else { Connectivity::Eight };
+        let config = Config { connectivity: conn, ..Config::new(w as u16, h as u16, u16::from(t)) };
         let (mut ours, flags) = detect::<64, 1024, 4096>(&img, w, h, config);
         assert_eq!(flags, 0, "case {case}: no capacity was exceeded");
         // Emission order: a marker is finished at the line after its last one.
-        assert!(
-            ours.windows(2).all(|p| p[0].max_y <= p[1].max_y),
-            "case {case}: emitted in raster order of ends"
-        );
+        assert!(ours.windows(2).all(|p| p[0].max_y <= p[1].max_y), "case {case}: emitted in raster order of ends");
         let mut refs = flood_fill(&img, w, h, t, conn);
         assert_eq!(ours.len(), refs.len(), "case {case}: marker count");
         ours.sort_by_key(key_m);
         refs.sort_by_key(key_r);
         for (m, r) in ours.iter().zip(&refs) {
             assert_eq!(key_m(m), key_r(r), "case {case}");
-            assert_eq!(
-                (m.max_x as usize, m.max_y as usize),
-                (r.max_x, r.max_y),
-                "case {case}: bbox"
-            );
+            assert_eq!((m.max_x as usize, m.max_y as usize), (r.max_x, r.max_y), "case {case}: bbox");
             // Eq. 1 in integers is the correctly rounded float reference: bit exact.
             assert_eq!(m.x_q16, q16(r.x), "case {case}: eq. 1 x");
             assert_eq!(m.y_q16, q16(r.y), "case {case}: eq. 1 y");
             assert_eq!(m.weight, r.weight, "case {case}: grey weight");
             assert_eq!(m.grey_x_q16, q16(r.grey_x), "case {case}: grey x");
             assert_eq!(m.grey_y_q16, q16(r.grey_y), "case {case}: grey y");
-            assert!(
-                (f64::from(m.mu20_q8) - 256.0 * r.mu20).abs() <= 0.5 + 1e-6,
-                "case {case}: mu20"
-            );
-            assert!(
-                (f64::from(m.mu02_q8) - 256.0 * r.mu02).abs() <= 0.5 + 1e-6,
-                "case {case}: mu02"
-            );
-            assert!(
-                (f64::from(m.mu11_q8) - 256.0 * r.mu11).abs() <= 1.0,
-                "case {case}: mu11"
-            );
+            assert!((f64::from(m.mu20_q8) - 256.0 * r.mu20).abs() <= 0.5 + 1e-6, "case {case}: mu20");
+            assert!((f64::from(m.mu02_q8) - 256.0 * r.mu02).abs() <= 0.5 + 1e-6, "case {case}: mu02");
+            assert!((f64::from(m.mu11_q8) - 256.0 * r.mu11).abs() <= 1.0, "case {case}: mu11");
             let border = r.min_x == 0 || r.min_y == 0 || r.max_x == w - 1 || r.max_y == h - 1;
-            assert_eq!(
-                m.flags & marker_flags::BORDER != 0,
-                border,
-                "case {case}: border flag"
-            );
+            assert_eq!(m.flags & marker_flags::BORDER != 0, border, "case {case}: border flag");
         }
         total += refs.len();
     }
@@ -318,10 +278,7 @@ fn capacities_overflow_into_flags_not_crashes() {
     assert_eq!(flags & frame_flags::RUN_OVERFLOW, frame_flags::RUN_OVERFLOW);
     let (few, flags) = detect::<64, 3, 1024>(&img, w, h, config);
     assert_ne!(flags & frame_flags::OPEN_OVERFLOW, 0);
-    assert!(
-        few.iter()
-            .all(|m| m.area == 1 && m.flags & marker_flags::INCOMPLETE != 0)
-    );
+    assert!(few.iter().all(|m| m.area == 1 && m.flags & marker_flags::INCOMPLETE != 0));
     // Wrong geometry: a line longer than the width, more lines than the height.
     let mut p = FrameProcessor::<64, 64>::new(Config::new(8, 2, 100));
     let mut out = MarkerList::<16>::default();
@@ -337,10 +294,7 @@ fn capacities_overflow_into_flags_not_crashes() {
 fn accumulators_hold_at_4096_squared_16_bit() {
     let side = MAX_SIDE;
     let n = u128::from(side);
-    let config = Config {
-        saturation: u16::MAX,
-        ..Config::new(side, side, 0)
-    };
+    let config = Config { saturation: u16::MAX, ..Config::new(side, side, 0) };
     let mut p = FrameProcessor::<8, 8>::new(config);
     let mut out = MarkerList::<4>::default();
     let line = vec![u16::MAX; usize::from(side)];
@@ -352,14 +306,7 @@ fn accumulators_hold_at_4096_squared_16_bit() {
     assert_eq!(u128::from(m.area), n * n);
     assert_eq!(u128::from(m.weight), n * n * 65535);
     let centre = ((n - 1) << 16) / 2; // 2047.5 px
-    for v in [
-        m.x_q16,
-        m.y_q16,
-        m.grey_x_q16,
-        m.grey_y_q16,
-        m.edge_x_q16,
-        m.edge_y_q16,
-    ] {
+    for v in [m.x_q16, m.y_q16, m.grey_x_q16, m.grey_y_q16, m.edge_x_q16, m.edge_y_q16] {
         assert_eq!(u128::from(v), centre);
     }
     // Variance of a uniform 0..n−1 grid: (n² − 1)/12 px².
@@ -433,43 +380,15 @@ fn edge_events_give_the_same_markers_as_pixels() {
         p.finish_frame(&mut bare);
         for (a, b) in bare.as_slice().iter().zip(&pixels) {
             assert_eq!((a.x_q16, a.y_q16, a.area), (b.x_q16, b.y_q16, b.area));
-            assert_eq!(
-                (a.edge_x_q16, a.edge_y_q16),
-                (b.x_q16, b.y_q16),
-                "integer edges = eq. 1"
-            );
+            assert_eq!((a.edge_x_q16, a.edge_y_q16), (b.x_q16, b.y_q16), "integer edges = eq. 1");
         }
     }
     // Out-of-order events are dropped and flagged.
     let mut p = FrameProcessor::<8, 8>::new(Config::new(16, 4, 10));
     let mut out = MarkerList::<8>::default();
-    p.push_edge(
-        &EdgeEvent {
-            line: 2,
-            leading: 3,
-            trailing: 5,
-            grey: None,
-        },
-        &mut out,
-    );
-    p.push_edge(
-        &EdgeEvent {
-            line: 1,
-            leading: 3,
-            trailing: 5,
-            grey: None,
-        },
-        &mut out,
-    );
-    p.push_edge(
-        &EdgeEvent {
-            line: 2,
-            leading: 9,
-            trailing: 40,
-            grey: None,
-        },
-        &mut out,
-    );
+    p.push_edge(&EdgeEvent { line: 2, leading: 3, trailing: 5, grey: None }, &mut out);
+    p.push_edge(&EdgeEvent { line: 1, leading: 3, trailing: 5, grey: None }, &mut out);
+    p.push_edge(&EdgeEvent { line: 2, leading: 9, trailing: 40, grey: None }, &mut out);
     assert_eq!(p.finish_frame(&mut out), frame_flags::GEOMETRY);
     assert_eq!(out.len(), 1);
 }
@@ -477,11 +396,8 @@ fn edge_events_give_the_same_markers_as_pixels() {
 #[test]
 fn edge_interpolation_finds_the_threshold_crossing() {
     // A linear ramp 0, 40, 80, 120, 160 … crosses t = 100 at x = 2.5.
-    let row: Vec<u8> = (0..12)
-        .map(|x| (40 * x.min(6)) as u8)
-        .rev()
-        .chain((0..12).map(|x| (40 * x.min(6)) as u8))
-        .collect();
+    let row: Vec<u8> =
+        (0..12).map(|x| (40 * x.min(6)) as u8).rev().chain((0..12).map(|x| (40 * x.min(6)) as u8)).collect();
     let config = Config::new(row.len() as u16, 1, 100);
     let (m, _) = detect::<8, 8, 8>(&row, row.len(), 1, config);
     // Bright pixels 0..=8 and 15..=23 of the mirrored ramp: two markers; the first spans
@@ -491,11 +407,7 @@ fn edge_interpolation_finds_the_threshold_crossing() {
     let expected_lead = 14.5;
     let expected_trail = 23.5; // border: the pixel edge
     let centre = f64::midpoint(expected_lead, expected_trail);
-    assert!(
-        (f64::from(right.edge_x_q16) / 65536.0 - centre).abs() < 1.0 / 256.0,
-        "{}",
-        right.edge_x_q16
-    );
+    assert!((f64::from(right.edge_x_q16) / 65536.0 - centre).abs() < 1.0 / 256.0, "{}", right.edge_x_q16);
 }
 
 #[test]
@@ -513,37 +425,22 @@ fn wire_packets_round_trip() {
                 flags: rng.random_range(0..16),
             })
             .collect();
-        let header = FrameHeader {
-            camera: rng.random(),
-            status: rng.random(),
-            frame: rng.random(),
-            timestamp_us: rng.random(),
-        };
+        let header =
+            FrameHeader { camera: rng.random(), status: rng.random(), frame: rng.random(), timestamp_us: rng.random() };
         let len = wire::encode_frame(&header, markers.iter().copied(), &mut buf).unwrap();
-        assert_eq!(
-            buf[..len - 1].iter().position(|&b| b == 0),
-            None,
-            "only the delimiter is zero"
-        );
+        assert_eq!(buf[..len - 1].iter().position(|&b| b == 0), None, "only the delimiter is zero");
         let mut got = None;
         for &b in &buf[..len] {
             if let Some(r) = dec.push(b) {
                 match r.unwrap() {
-                    Packet::Frame {
-                        header: h,
-                        markers: m,
-                    } => got = Some((h, m.iter().collect::<Vec<_>>())),
+                    Packet::Frame { header: h, markers: m } => got = Some((h, m.iter().collect::<Vec<_>>())),
                     other => panic!("unexpected {other:?}"),
                 }
             }
         }
         assert_eq!(got, Some((header, markers)));
     }
-    let mut d = StreamDescription {
-        rate_millihz: 100_000,
-        camera_count: 6,
-        ..Default::default()
-    };
+    let mut d = StreamDescription { rate_millihz: 100_000, camera_count: 6, ..Default::default() };
     for (i, c) in d.cameras.iter_mut().take(6).enumerate() {
         *c = CameraDescription {
             width: 604,
@@ -566,34 +463,17 @@ fn wire_packets_round_trip() {
         })
         .collect();
     assert_eq!(got, vec![d]);
-    for c in [
-        Command::SetThreshold {
-            camera: 2,
-            threshold: 60,
-        },
-        Command::Start,
-        Command::Stop,
-        Command::Describe,
-    ] {
+    for c in [Command::SetThreshold { camera: 2, threshold: 60 }, Command::Start, Command::Stop, Command::Describe] {
         let len = wire::encode_command(&c, &mut buf).unwrap();
-        let got: Vec<_> = buf[..len]
-            .iter()
-            .filter_map(|&b| dec.push(b).map(|r| r.unwrap() == Packet::Command(c)))
-            .collect();
+        let got: Vec<_> =
+            buf[..len].iter().filter_map(|&b| dec.push(b).map(|r| r.unwrap() == Packet::Command(c))).collect();
         assert_eq!(got, vec![true]);
     }
     assert_eq!(
-        wire::encode_frame(
-            &FrameHeader::default(),
-            [WireMarker::default(); 10],
-            &mut buf[..20]
-        ),
+        wire::encode_frame(&FrameHeader::default(), [WireMarker::default(); 10], &mut buf[..20]),
         Err(wire::EncodeError::BufferTooSmall)
     );
-    assert_eq!(
-        (scale_factor(604), scale_factor(288), scale_factor(4096)),
-        (54, 114, 8)
-    );
+    assert_eq!((scale_factor(604), scale_factor(288), scale_factor(4096)), (54, 114, 8));
     assert_eq!(dec.stats().rejected, 0);
 }
 
@@ -603,11 +483,7 @@ fn decoder_survives_random_bytes() {
     let mut dec = Decoder::<256>::default();
     let mut accepted = 0;
     for _ in 0..200_000 {
-        let b = if rng.random_bool(0.02) {
-            0
-        } else {
-            rng.random()
-        };
+        let b = if rng.random_bool(0.02) { 0 } else { rng.random() };
         if let Some(Ok(_)) = dec.push(b) {
             accepted += 1;
         }
@@ -625,20 +501,10 @@ fn corruption_costs_only_the_packets_it_hits() {
     let mut buf = [0u8; wire::MAX_PACKET_BYTES];
     for frame in 0..3000u32 {
         let n = rng.random_range(0..40);
-        let markers: Vec<WireMarker> = (0..n)
-            .map(|_| WireMarker {
-                x: rng.random_range(0..0x8000),
-                y: rng.random(),
-                area: 7,
-                flags: 0,
-            })
-            .collect();
-        let header = FrameHeader {
-            camera: (frame % 6) as u8,
-            status: 0,
-            frame,
-            timestamp_us: u64::from(frame) * 10_000,
-        };
+        let markers: Vec<WireMarker> =
+            (0..n).map(|_| WireMarker { x: rng.random_range(0..0x8000), y: rng.random(), area: 7, flags: 0 }).collect();
+        let header =
+            FrameHeader { camera: (frame % 6) as u8, status: 0, frame, timestamp_us: u64::from(frame) * 10_000 };
         let len = wire::encode_frame(&header, markers.iter().copied(), &mut buf).unwrap();
         spans.push(stream.len()..stream.len() + len);
         stream.extend_from_slice(&buf[..len]);
@@ -677,19 +543,10 @@ fn corruption_costs_only_the_packets_it_hits() {
             received.push((header, markers.iter().collect::<Vec<_>>()));
         }
     }
-    let expected: Vec<_> = sent
-        .iter()
-        .zip(&hit)
-        .filter(|(_, h)| !**h)
-        .map(|(p, _)| p.clone())
-        .collect();
+    let expected: Vec<_> = sent.iter().zip(&hit).filter(|(_, h)| !**h).map(|(p, _)| p.clone()).collect();
     // Every unhit packet arrives intact, in order; a hit packet may survive only if the
     // damage cancelled out (an inserted byte equal to … never with a CRC): none do.
-    assert_eq!(
-        received.len(),
-        expected.len(),
-        "lost exactly the hit packets"
-    );
+    assert_eq!(received.len(), expected.len(), "lost exactly the hit packets");
     assert_eq!(received, expected);
     let lost = hit.iter().filter(|h| **h).count() as u64;
     assert!(
@@ -697,4 +554,22 @@ fn corruption_costs_only_the_packets_it_hits() {
         "{:?} lost {lost}",
         dec.stats()
     );
+}
+
+#[test]
+fn dark_skip_finds_every_first_bright_pixel() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let backing: Vec<u8> = (0..4096).map(|_| rng.random_range(0..=255u8)).collect();
+    for _ in 0..20_000 {
+        let (a, len) = (rng.random_range(0..64), rng.random_range(0..700));
+        let t: u8 = rng.random();
+        let mut line = backing[a..a + len].to_vec();
+        // Mostly dark lines with a few bright pixels, so that the block skip is exercised.
+        for p in &mut line {
+            *p = if rng.random_bool(0.995) { *p % t.max(1) } else { *p };
+        }
+        let from = rng.random_range(0..=len);
+        let naive = line[from..].iter().position(|&p| p >= t).map_or(len, |i| from + i);
+        assert_eq!(scan::first_bright_for_tests(&line, from, t), naive, "t {t} from {from} len {len}");
+    }
 }

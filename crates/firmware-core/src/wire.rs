@@ -95,15 +95,8 @@ impl WireMarker {
             CentreMethod::Grey => (m.grey_x_q16, m.grey_y_q16),
             CentreMethod::Edge => (m.edge_x_q16, m.edge_y_q16),
         };
-        let scale = |q16: u32, alpha: u16| {
-            ((u64::from(q16) * u64::from(alpha) + 0x8000) >> 16).min(0x7fff) as u16
-        };
-        WireMarker {
-            x: scale(x, alpha_x),
-            y: scale(y, alpha_y),
-            area: m.area.min(4095) as u16,
-            flags: m.flags & 0x0f,
-        }
+        let scale = |q16: u32, alpha: u16| ((u64::from(q16) * u64::from(alpha) + 0x8000) >> 16).min(0x7fff) as u16;
+        WireMarker { x: scale(x, alpha_x), y: scale(y, alpha_y), area: m.area.min(4095) as u16, flags: m.flags & 0x0f }
     }
 
     fn to_bytes(self) -> [u8; MARKER_BYTES] {
@@ -164,9 +157,7 @@ pub struct StreamDescription {
 impl StreamDescription {
     /// The described cameras.
     pub fn cameras(&self) -> &[CameraDescription] {
-        self.cameras
-            .get(..usize::from(self.camera_count))
-            .unwrap_or(&self.cameras)
+        self.cameras.get(..usize::from(self.camera_count)).unwrap_or(&self.cameras)
     }
 }
 
@@ -205,14 +196,7 @@ struct CobsWriter<'a> {
 
 impl<'a> CobsWriter<'a> {
     fn new(out: &'a mut [u8]) -> Self {
-        CobsWriter {
-            out,
-            pos: 1,
-            code_pos: 0,
-            code: 1,
-            crc: CRC32.digest(),
-            overflow: false,
-        }
+        CobsWriter { out, pos: 1, code_pos: 0, code: 1, crc: CRC32.digest(), overflow: false }
     }
 
     fn put(&mut self, at: usize, b: u8) {
@@ -257,20 +241,12 @@ impl<'a> CobsWriter<'a> {
         }
         self.put(self.code_pos, self.code);
         self.put(self.pos, 0);
-        if self.overflow {
-            Err(EncodeError::BufferTooSmall)
-        } else {
-            Ok(self.pos + 1)
-        }
+        if self.overflow { Err(EncodeError::BufferTooSmall) } else { Ok(self.pos + 1) }
     }
 }
 
 /// Encodes a camera-frame packet into `out`; returns the number of bytes written.
-pub fn encode_frame<I>(
-    header: &FrameHeader,
-    markers: I,
-    out: &mut [u8],
-) -> Result<usize, EncodeError>
+pub fn encode_frame<I>(header: &FrameHeader, markers: I, out: &mut [u8]) -> Result<usize, EncodeError>
 where
     I: IntoIterator<Item = WireMarker>,
     I::IntoIter: ExactSizeIterator,
@@ -338,19 +314,16 @@ impl<'a> Markers<'a> {
     }
 
     pub fn iter(&self) -> impl Iterator<Item = WireMarker> + 'a {
-        self.bytes.chunks_exact(MARKER_BYTES).map(|c| {
-            <[u8; MARKER_BYTES]>::try_from(c).map_or(WireMarker::default(), WireMarker::from_bytes)
-        })
+        self.bytes
+            .chunks_exact(MARKER_BYTES)
+            .map(|c| <[u8; MARKER_BYTES]>::try_from(c).map_or(WireMarker::default(), WireMarker::from_bytes))
     }
 }
 
 /// A decoded packet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Packet<'a> {
-    Frame {
-        header: FrameHeader,
-        markers: Markers<'a>,
-    },
+    Frame { header: FrameHeader, markers: Markers<'a> },
     Description(StreamDescription),
     Command(Command),
 }
@@ -392,12 +365,7 @@ pub struct Decoder<const N: usize> {
 
 impl<const N: usize> Default for Decoder<N> {
     fn default() -> Self {
-        Decoder {
-            buf: [0; N],
-            len: 0,
-            overflowed: false,
-            stats: DecoderStats::default(),
-        }
+        Decoder { buf: [0; N], len: 0, overflowed: false, stats: DecoderStats::default() }
     }
 }
 
@@ -425,11 +393,7 @@ impl<const N: usize> Decoder<N> {
         if len == 0 && !overflowed {
             return None; // back-to-back delimiters: nothing lost
         }
-        let result = if overflowed {
-            Err(DecodeError::TooLong)
-        } else {
-            self.decode_frame(len)
-        };
+        let result = if overflowed { Err(DecodeError::TooLong) } else { self.decode_frame(len) };
         match result {
             Ok(_) => self.stats.packets += 1,
             Err(e) => {
@@ -477,16 +441,12 @@ impl<const N: usize> Decoder<N> {
 
 fn le16(b: &[u8], at: usize) -> Result<u16, DecodeError> {
     let s = b.get(at..at + 2).ok_or(DecodeError::Length)?;
-    Ok(u16::from_le_bytes(
-        <[u8; 2]>::try_from(s).map_err(|_| DecodeError::Length)?,
-    ))
+    Ok(u16::from_le_bytes(<[u8; 2]>::try_from(s).map_err(|_| DecodeError::Length)?))
 }
 
 fn le32(b: &[u8], at: usize) -> Result<u32, DecodeError> {
     let s = b.get(at..at + 4).ok_or(DecodeError::Length)?;
-    Ok(u32::from_le_bytes(
-        <[u8; 4]>::try_from(s).map_err(|_| DecodeError::Length)?,
-    ))
+    Ok(u32::from_le_bytes(<[u8; 4]>::try_from(s).map_err(|_| DecodeError::Length)?))
 }
 
 fn byte(b: &[u8], at: usize) -> Result<u8, DecodeError> {
@@ -512,30 +472,16 @@ fn parse(p: &[u8]) -> Result<Packet<'_>, DecodeError> {
             if bytes.len() != count * MARKER_BYTES {
                 return Err(DecodeError::Length);
             }
-            Ok(Packet::Frame {
-                header,
-                markers: Markers { bytes },
-            })
+            Ok(Packet::Frame { header, markers: Markers { bytes } })
         }
         TYPE_DESCRIPTION => {
             let rate_millihz = le32(p, 2)?;
             let camera_count = byte(p, 6)?;
-            if usize::from(camera_count) > MAX_CAMERAS
-                || p.len() != 7 + 12 * usize::from(camera_count)
-            {
+            if usize::from(camera_count) > MAX_CAMERAS || p.len() != 7 + 12 * usize::from(camera_count) {
                 return Err(DecodeError::Length);
             }
-            let mut d = StreamDescription {
-                rate_millihz,
-                camera_count,
-                ..StreamDescription::default()
-            };
-            for (i, c) in d
-                .cameras
-                .iter_mut()
-                .take(usize::from(camera_count))
-                .enumerate()
-            {
+            let mut d = StreamDescription { rate_millihz, camera_count, ..StreamDescription::default() };
+            for (i, c) in d.cameras.iter_mut().take(usize::from(camera_count)).enumerate() {
                 let at = 7 + 12 * i;
                 *c = CameraDescription {
                     width: le16(p, at)?,
@@ -555,10 +501,7 @@ fn parse(p: &[u8]) -> Result<Packet<'_>, DecodeError> {
             }
             let (camera, value) = (byte(p, 3)?, le16(p, 4)?);
             let c = match byte(p, 2)? {
-                1 => Command::SetThreshold {
-                    camera,
-                    threshold: value,
-                },
+                1 => Command::SetThreshold { camera, threshold: value },
                 2 => Command::Start,
                 3 => Command::Stop,
                 4 => Command::Describe,

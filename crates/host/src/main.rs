@@ -7,11 +7,7 @@ use clap::{Parser, Subcommand};
 use primas_sim::{ObserveSettings, Plate, Rig, RingLayout, Sensor, Turbine, Volume};
 
 #[derive(Parser)]
-#[command(
-    name = "primas",
-    version,
-    about = "PRIMAS optical 3D motion measurement"
-)]
+#[command(name = "primas", version, about = "PRIMAS optical 3D motion measurement")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -46,13 +42,7 @@ fn visibility_line(name: &str, rig: &Rig, scene: &primas_sim::Scene, seed: u64) 
     for frame in &obs {
         centres += frame.iter().map(Vec::len).sum::<usize>();
         for m in 0..markers {
-            seen2 += usize::from(
-                frame
-                    .iter()
-                    .filter(|c| c.iter().any(|o| o.marker == m))
-                    .count()
-                    >= 2,
-            );
+            seen2 += usize::from(frame.iter().filter(|c| c.iter().any(|o| o.marker == m)).count() >= 2);
         }
     }
     let slots = (obs.len() * markers).max(1);
@@ -67,16 +57,9 @@ fn visibility_line(name: &str, rig: &Rig, scene: &primas_sim::Scene, seed: u64) 
 }
 
 fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("creating output folder {}", out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating output folder {}", out.display()))?;
     let volume = Volume::cube_on_floor(3.0);
-    let rig = Rig::around(
-        6,
-        Sensor::primas(60.0),
-        &volume,
-        RingLayout::default(),
-        seed,
-    );
+    let rig = Rig::around(6, Sensor::primas(60.0), &volume, RingLayout::default(), seed);
     let turbine_rig = Rig::turbine();
     let cameras_path = out.join("true-cameras.json");
     primas_calib::save_cameras(&cameras_path, &rig.cameras)?;
@@ -87,18 +70,12 @@ fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
     let wand = primas_sim::wand_scene(&[0.0, 0.2, 0.5], &volume, 3000, rig.rate_hz, seed);
     let walk = primas_sim::walk_scene(&volume, 1.0, 1000, rig.rate_hz, seed);
     let (turbine, _) = primas_sim::turbine_scene(&Turbine::default(), 1000, turbine_rig.rate_hz);
-    for (name, r, scene) in [
-        ("plate", &rig, &plate),
-        ("wand", &rig, &wand),
-        ("walk", &rig, &walk),
-        ("turbine", &turbine_rig, &turbine),
-    ] {
+    for (name, r, scene) in
+        [("plate", &rig, &plate), ("wand", &rig, &wand), ("walk", &rig, &walk), ("turbine", &turbine_rig, &turbine)]
+    {
         println!("{}", visibility_line(name, r, scene, seed));
     }
-    println!(
-        "wrote {} and true-turbine-cameras.json",
-        cameras_path.display()
-    );
+    println!("wrote {} and true-turbine-cameras.json", cameras_path.display());
     println!("(calibration, reconstruction and recording follow as their issues land)");
     Ok(())
 }

@@ -23,9 +23,7 @@ fn float_array(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<A
     let dtype = arr.getattr("dtype")?;
     let kind: String = dtype.getattr("kind")?.extract()?;
     if !matches!(kind.as_str(), "i" | "u" | "f") {
-        return Err(value_error(format!(
-            "{name}: dtype {dtype} is not a real number type (use float64)"
-        )));
+        return Err(value_error(format!("{name}: dtype {dtype} is not a real number type (use float64)")));
     }
     let arr = np.call_method1("ascontiguousarray", (arr, "float64"))?;
     let arr: PyReadonlyArrayDyn<'_, f64> = arr.extract()?;
@@ -41,17 +39,9 @@ fn checked_array(
     what: &str,
 ) -> PyResult<ArrayD<f64>> {
     let arr = float_array(py, name, obj)?;
-    let ok = arr.ndim() == shape.len()
-        && arr
-            .shape()
-            .iter()
-            .zip(shape)
-            .all(|(n, s)| s.is_none_or(|s| s == *n));
+    let ok = arr.ndim() == shape.len() && arr.shape().iter().zip(shape).all(|(n, s)| s.is_none_or(|s| s == *n));
     if !ok {
-        return Err(value_error(format!(
-            "{name}: expected shape {what}, got {:?}",
-            arr.shape()
-        )));
+        return Err(value_error(format!("{name}: expected shape {what}, got {:?}", arr.shape())));
     }
     if let Some(i) = arr.iter().position(|v| !v.is_finite()) {
         return Err(value_error(format!(
@@ -64,19 +54,12 @@ fn checked_array(
 
 fn vec3(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
     let a = float_array(py, name, obj)?;
-    if a.len() != 3
-        || !(a.ndim() == 1 || (a.ndim() == 2 && (a.shape()[0] == 1 || a.shape()[1] == 1)))
-    {
-        return Err(value_error(format!(
-            "{name}: expected 3 numbers, got shape {:?}",
-            a.shape()
-        )));
+    if a.len() != 3 || !(a.ndim() == 1 || (a.ndim() == 2 && (a.shape()[0] == 1 || a.shape()[1] == 1))) {
+        return Err(value_error(format!("{name}: expected 3 numbers, got shape {:?}", a.shape())));
     }
     let v: Vec<f64> = a.iter().copied().collect();
     if v.iter().any(|x| !x.is_finite()) {
-        return Err(value_error(format!(
-            "{name}: {v:?} contains NaN or infinity"
-        )));
+        return Err(value_error(format!("{name}: {v:?} contains NaN or infinity")));
     }
     Ok([v[0], v[1], v[2]])
 }
@@ -112,23 +95,13 @@ impl PyCamera {
         };
         let (width, height) = (size("width", width)?, size("height", height)?);
         let k = checked_array(py, "K", K, &[Some(3), Some(3)], "(3, 3)")?;
-        if k[[0, 1]] != 0.0
-            || k[[1, 0]] != 0.0
-            || k[[2, 0]] != 0.0
-            || k[[2, 1]] != 0.0
-            || k[[2, 2]] != 1.0
-        {
+        if k[[0, 1]] != 0.0 || k[[1, 0]] != 0.0 || k[[2, 0]] != 0.0 || k[[2, 1]] != 0.0 || k[[2, 2]] != 1.0 {
             return Err(value_error(
-                "K: must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (skew is not modelled)"
-                    .to_string(),
+                "K: must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (skew is not modelled)".to_string(),
             ));
         }
         if k[[0, 0]] <= 0.0 || k[[1, 1]] <= 0.0 {
-            return Err(value_error(format!(
-                "K: fx = {} and fy = {} must be positive",
-                k[[0, 0]],
-                k[[1, 1]]
-            )));
+            return Err(value_error(format!("K: fx = {} and fy = {} must be positive", k[[0, 0]], k[[1, 1]])));
         }
         let d = float_array(py, "dist", dist)?;
         let d: Vec<f64> = d.iter().copied().collect();
@@ -163,11 +136,7 @@ impl PyCamera {
 
     /// Projects world points (N, 3) to pixels (N, 2); a (3,) point gives a (2,) pixel.
     /// Points not in front of the camera give NaN rows.
-    fn project<'py>(
-        &self,
-        py: Python<'py>,
-        points: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyAny>> {
+    fn project<'py>(&self, py: Python<'py>, points: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let arr = float_array(py, "points", points)?;
         let single = arr.ndim() == 1;
         let arr = if single {
@@ -176,21 +145,12 @@ impl PyCamera {
         } else {
             arr
         };
-        let arr = checked_array(
-            py,
-            "points",
-            &arr.into_pyarray(py).into_any(),
-            &[None, Some(3)],
-            "(N, 3)",
-        )?;
+        let arr = checked_array(py, "points", &arr.into_pyarray(py).into_any(), &[None, Some(3)], "(N, 3)")?;
         let n = arr.shape()[0];
         let out = py.detach(|| {
             let mut out = Array2::<f64>::from_elem((n, 2), f64::NAN);
             for i in 0..n {
-                if let Some(p) =
-                    self.inner
-                        .project(&Vec3::new(arr[[i, 0]], arr[[i, 1]], arr[[i, 2]]))
-                {
+                if let Some(p) = self.inner.project(&Vec3::new(arr[[i, 0]], arr[[i, 1]], arr[[i, 2]])) {
                     out[[i, 0]] = p.x;
                     out[[i, 1]] = p.y;
                 }
@@ -289,20 +249,13 @@ impl PyCamera {
 }
 
 fn cameras_from_list(cameras: &Bound<'_, PyAny>) -> PyResult<Vec<calib::Camera>> {
-    let list = cameras
-        .try_iter()
-        .map_err(|_| value_error("cameras: expected a list of primas.Camera"))?;
+    let list = cameras.try_iter().map_err(|_| value_error("cameras: expected a list of primas.Camera"))?;
     list.enumerate()
         .map(|(i, item)| {
             let item = item?;
             item.cast::<PyCamera>()
                 .map(|c| c.get().inner.clone())
-                .map_err(|_| {
-                    value_error(format!(
-                        "cameras[{i}]: expected primas.Camera, got {}",
-                        item.get_type()
-                    ))
-                })
+                .map_err(|_| value_error(format!("cameras[{i}]: expected primas.Camera, got {}", item.get_type())))
         })
         .collect()
 }
@@ -321,10 +274,7 @@ fn save_cameras(path: std::path::PathBuf, cameras: &Bound<'_, PyAny>) -> PyResul
 #[pyfunction]
 fn load_cameras(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Bound<'_, PyList>> {
     if !path.exists() {
-        return Err(PyFileNotFoundError::new_err(format!(
-            "{}: no such file",
-            path.display()
-        )));
+        return Err(PyFileNotFoundError::new_err(format!("{}: no such file", path.display())));
     }
     let cams = calib::load_cameras(&path).map_err(|e| value_error(e.to_string()))?;
     PyList::new(py, cams.into_iter().map(|inner| PyCamera { inner }))

@@ -34,10 +34,7 @@ pub struct ObserveSettings {
 
 impl Default for ObserveSettings {
     fn default() -> Self {
-        ObserveSettings {
-            noise_px: 0.1,
-            max_view_angle_deg: 75.0,
-        }
+        ObserveSettings { noise_px: 0.1, max_view_angle_deg: 75.0 }
     }
 }
 
@@ -58,10 +55,7 @@ pub fn visible_image(
         return None;
     }
     let pixel = camera.project(&x)?;
-    let r = Vector2::new(
-        camera.interior.fx * radius / depth,
-        camera.interior.fy * radius / depth,
-    );
+    let r = Vector2::new(camera.interior.fx * radius / depth, camera.interior.fy * radius / depth);
     let inside = pixel.x - r.x >= -0.5
         && pixel.y - r.y >= -0.5
         && pixel.x + r.x < f64::from(camera.width) - 0.5
@@ -86,12 +80,7 @@ pub fn visible_image(
 
 /// Observations of every frame of `scene` by every camera of `rig`: `[frame][camera]`, each
 /// a list in marker order. Seeded: the same arguments give the same noise.
-pub fn observe_scene(
-    rig: &Rig,
-    scene: &Scene,
-    settings: &ObserveSettings,
-    seed: u64,
-) -> Vec<Vec<Vec<Observation>>> {
+pub fn observe_scene(rig: &Rig, scene: &Scene, settings: &ObserveSettings, seed: u64) -> Vec<Vec<Vec<Observation>>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4f42_5345);
     scene
         .frames
@@ -102,22 +91,12 @@ pub fn observe_scene(
                 .map(|cam| {
                     (0..scene.marker_count())
                         .filter_map(|m| {
-                            let (true_pixel, radius_px) = visible_image(
-                                cam,
-                                frame,
-                                m,
-                                scene.marker_radius[m],
-                                settings.max_view_angle_deg,
-                            )?;
+                            let (true_pixel, radius_px) =
+                                visible_image(cam, frame, m, scene.marker_radius[m], settings.max_view_angle_deg)?;
                             let nx: f64 = StandardNormal.sample(&mut rng);
                             let ny: f64 = StandardNormal.sample(&mut rng);
                             let pixel = true_pixel + Vector2::new(nx, ny) * settings.noise_px;
-                            Some(Observation {
-                                marker: m,
-                                pixel,
-                                true_pixel,
-                                radius_px,
-                            })
+                            Some(Observation { marker: m, pixel, true_pixel, radius_px })
                         })
                         .collect()
                 })

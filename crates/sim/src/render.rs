@@ -36,14 +36,7 @@ pub struct RenderSettings {
 impl Default for RenderSettings {
     /// An 8-bit PRIMAS-like image: background 10, markers 200 above it, mild blur and noise.
     fn default() -> Self {
-        RenderSettings {
-            background: 10.0,
-            peak: 200.0,
-            gain: 1.0,
-            blur_px: 0.5,
-            noise_grey: 2.0,
-            max_value: 255,
-        }
+        RenderSettings { background: 10.0, peak: 200.0, gain: 1.0, blur_px: 0.5, noise_grey: 2.0, max_value: 255 }
     }
 }
 
@@ -72,11 +65,7 @@ impl Image {
 pub fn spot_profile(dx: f64, dy: f64, radius: Vector2<f64>, blur_px: f64) -> f64 {
     let d = dx.hypot(dy);
     let rho = (dx / radius.x).hypot(dy / radius.y);
-    let s = if rho > 0.0 {
-        d * (1.0 - 1.0 / rho)
-    } else {
-        -radius.x.min(radius.y)
-    };
+    let s = if rho > 0.0 { d * (1.0 - 1.0 / rho) } else { -radius.x.min(radius.y) };
     if blur_px <= 0.0 {
         return if s <= 0.0 { 1.0 } else { 0.0 };
     }
@@ -84,13 +73,7 @@ pub fn spot_profile(dx: f64, dy: f64, radius: Vector2<f64>, blur_px: f64) -> f64
 }
 
 /// The noise-free mean profile `P̄` of the pixel whose centre is at `(x, y)`.
-pub fn pixel_coverage(
-    x: f64,
-    y: f64,
-    centre: Vector2<f64>,
-    radius: Vector2<f64>,
-    blur_px: f64,
-) -> f64 {
+pub fn pixel_coverage(x: f64, y: f64, centre: Vector2<f64>, radius: Vector2<f64>, blur_px: f64) -> f64 {
     const N: usize = 4;
     let mut sum = 0.0;
     for j in 0..N {
@@ -104,12 +87,7 @@ pub fn pixel_coverage(
 }
 
 /// The expected (noise-free, unclipped, unrounded) image of a set of marker images.
-pub fn expected_image(
-    width: usize,
-    height: usize,
-    spots: &[Observation],
-    settings: &RenderSettings,
-) -> Vec<f64> {
+pub fn expected_image(width: usize, height: usize, spots: &[Observation], settings: &RenderSettings) -> Vec<f64> {
     let mut img = vec![settings.background; width * height];
     let reach = 0.5 + 4.0 * settings.blur_px.max(0.0) + 1.0;
     for spot in spots {
@@ -129,13 +107,7 @@ pub fn expected_image(
 }
 
 /// Renders one camera's view of its marker images (at their exact positions) with noise.
-pub fn render(
-    width: usize,
-    height: usize,
-    spots: &[Observation],
-    settings: &RenderSettings,
-    seed: u64,
-) -> Image {
+pub fn render(width: usize, height: usize, spots: &[Observation], settings: &RenderSettings, seed: u64) -> Image {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x494d_4147);
     let max = f64::from(settings.max_value);
     let pixels = expected_image(width, height, spots, settings)
@@ -145,9 +117,45 @@ pub fn render(
             (v + settings.noise_grey * n).round().clamp(0.0, max) as u16
         })
         .collect();
-    Image {
-        width,
-        height,
-        pixels,
+    Image { width, height, pixels }
+}
+
+/// `n` round marker images of radius `radius_px` (a range, drawn uniformly) at random
+/// sub-pixel positions, at least 3 px apart and 2 px from the border; `aspect` = fx/fy of
+/// the sensor (the images are ellipses on non-square pixels). For firmware tests and
+/// benchmarks. Seeded.
+pub fn scattered_spots(
+    width: usize,
+    height: usize,
+    n: usize,
+    radius_px: core::ops::Range<f64>,
+    aspect: f64,
+    seed: u64,
+) -> Vec<Observation> {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5350_4f54);
+    let mut spots: Vec<Observation> = Vec::with_capacity(n);
+    let mut attempts = 0;
+    while spots.len() < n && attempts < 100_000 {
+        attempts += 1;
+        let r = rng.random_range(radius_px.clone());
+        let radius = Vector2::new(r, r / aspect);
+        let margin = radius + Vector2::new(2.5, 2.5);
+        if 2.0 * margin.x >= width as f64 || 2.0 * margin.y >= height as f64 {
+            continue;
+        }
+        let c = Vector2::new(
+            rng.random_range(margin.x..width as f64 - margin.x),
+            rng.random_range(margin.y..height as f64 - margin.y),
+        );
+        let clear = spots.iter().all(|s| {
+            let d = s.true_pixel - c;
+            let (gx, gy) = (d.x.abs() - s.radius_px.x - radius.x, d.y.abs() - s.radius_px.y - radius.y);
+            gx > 3.0 || gy > 3.0
+        });
+        if clear {
+            spots.push(Observation { marker: spots.len(), pixel: c, true_pixel: c, radius_px: radius });
+        }
     }
+    spots
 }

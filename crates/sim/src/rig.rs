@@ -22,25 +22,13 @@ impl Sensor {
     /// `horizontal_fov_deg` is the lens' full horizontal field of view.
     pub fn primas(horizontal_fov_deg: f64) -> Self {
         let fx = 302.0 / (horizontal_fov_deg.to_radians() / 2.0).tan();
-        Sensor {
-            width: 604,
-            height: 288,
-            fx,
-            fy: fx / PRIMAS_PIXEL_ASPECT,
-            rate_hz: 100.0,
-        }
+        Sensor { width: 604, height: 288, fx, fy: fx / PRIMAS_PIXEL_ASPECT, rate_hz: 100.0 }
     }
 
     /// A modern 2048 × 1088 machine-vision sensor with square pixels.
     pub fn modern(horizontal_fov_deg: f64) -> Self {
         let fx = 1024.0 / (horizontal_fov_deg.to_radians() / 2.0).tan();
-        Sensor {
-            width: 2048,
-            height: 1088,
-            fx,
-            fy: fx,
-            rate_hz: 100.0,
-        }
+        Sensor { width: 2048, height: 1088, fx, fy: fx, rate_hz: 100.0 }
     }
 
     /// An ideal interior for this sensor: principal point at the image centre.
@@ -70,10 +58,7 @@ pub struct Volume {
 impl Volume {
     /// A cube of edge `size` with its floor at z = 0 and its centre above the origin.
     pub fn cube_on_floor(size: f64) -> Self {
-        Volume {
-            centre: Vec3::new(0.0, 0.0, size / 2.0),
-            half_size: Vec3::repeat(size / 2.0),
-        }
+        Volume { centre: Vec3::new(0.0, 0.0, size / 2.0), half_size: Vec3::repeat(size / 2.0) }
     }
 
     /// The height of the volume (the paper's reference for 1:3000).
@@ -104,64 +89,35 @@ pub struct RingLayout {
 
 impl Default for RingLayout {
     fn default() -> Self {
-        RingLayout {
-            radius: 4.0,
-            height: 2.5,
-            jitter: 0.1,
-            k1: -0.08,
-        }
+        RingLayout { radius: 4.0, height: 2.5, jitter: 0.1, k1: -0.08 }
     }
 }
 
 impl Rig {
     /// `n` cameras evenly on a circle around `volume`, each aimed at a point near its centre.
     /// Seeded: the same arguments give the same rig.
-    pub fn around(
-        n: usize,
-        sensor: Sensor,
-        volume: &Volume,
-        layout: RingLayout,
-        seed: u64,
-    ) -> Self {
+    pub fn around(n: usize, sensor: Sensor, volume: &Volume, layout: RingLayout, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5249_4721);
         let cameras = (0..n)
             .map(|i| {
-                let azimuth =
-                    std::f64::consts::TAU * (i as f64) / (n as f64) + rng.random_range(-0.1..0.1);
-                let mut jitter =
-                    || Vec3::from_fn(|_, _| rng.random_range(-1.0..1.0) * layout.jitter);
+                let azimuth = std::f64::consts::TAU * (i as f64) / (n as f64) + rng.random_range(-0.1..0.1);
+                let mut jitter = || Vec3::from_fn(|_, _| rng.random_range(-1.0..1.0) * layout.jitter);
                 let centre = Vec3::new(
                     volume.centre.x + layout.radius * azimuth.cos(),
                     volume.centre.y + layout.radius * azimuth.sin(),
                     layout.height,
                 ) + jitter();
                 let target = volume.centre + jitter();
-                let exterior = Exterior::look_at(centre, target, Vec3::z())
-                    .expect("ring cameras are never vertical");
+                let exterior = Exterior::look_at(centre, target, Vec3::z()).expect("ring cameras are never vertical");
                 let k1 = layout.k1 * rng.random_range(0.7..1.3);
-                let mut interior = sensor.interior(
-                    Distortion {
-                        k1,
-                        k2: -k1 / 5.0,
-                        ..Distortion::default()
-                    },
-                    DistortionModel::Radial2,
-                );
+                let mut interior = sensor
+                    .interior(Distortion { k1, k2: -k1 / 5.0, ..Distortion::default() }, DistortionModel::Radial2);
                 interior.cx += rng.random_range(-4.0..4.0);
                 interior.cy += rng.random_range(-3.0..3.0);
-                Camera::new(
-                    format!("cam{i}"),
-                    sensor.width,
-                    sensor.height,
-                    interior,
-                    exterior,
-                )
+                Camera::new(format!("cam{i}"), sensor.width, sensor.height, interior, exterior)
             })
             .collect();
-        Rig {
-            cameras,
-            rate_hz: sensor.rate_hz,
-        }
+        Rig { cameras, rate_hz: sensor.rate_hz }
     }
 
     /// The paper's wind-turbine set-up (its figure 1): two PRIMAS cameras 20 m in front of the
@@ -176,27 +132,12 @@ impl Rig {
             .map(|(i, &y)| {
                 let centre = Vec3::new(-TURBINE_OVERHANG_M - 20.0, y, 1.5);
                 let exterior = Exterior::look_at(centre, hub, Vec3::z()).expect("not vertical");
-                let interior = sensor.interior(
-                    Distortion {
-                        k1: -0.05,
-                        k2: 0.01,
-                        ..Distortion::default()
-                    },
-                    DistortionModel::Radial2,
-                );
-                Camera::new(
-                    format!("cam{i}"),
-                    sensor.width,
-                    sensor.height,
-                    interior,
-                    exterior,
-                )
+                let interior = sensor
+                    .interior(Distortion { k1: -0.05, k2: 0.01, ..Distortion::default() }, DistortionModel::Radial2);
+                Camera::new(format!("cam{i}"), sensor.width, sensor.height, interior, exterior)
             })
             .collect();
-        Rig {
-            cameras,
-            rate_hz: sensor.rate_hz,
-        }
+        Rig { cameras, rate_hz: sensor.rate_hz }
     }
 }
 

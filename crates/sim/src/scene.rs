@@ -32,26 +32,14 @@ fn segment_distance(p0: &Vec3, p1: &Vec3, q0: &Vec3, q1: &Vec3) -> f64 {
     let (a, e, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
     let (c, b) = (d1.dot(&r), d1.dot(&d2));
     let denom = a * e - b * b;
-    let mut s = if denom > 1e-12 {
-        ((b * f - c * e) / denom).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let mut s = if denom > 1e-12 { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
     let mut t = if e > 1e-12 { (b * s + f) / e } else { 0.0 };
     if t < 0.0 {
         t = 0.0;
-        s = if a > 1e-12 {
-            (-c / a).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        s = if a > 1e-12 { (-c / a).clamp(0.0, 1.0) } else { 0.0 };
     } else if t > 1.0 {
         t = 1.0;
-        s = if a > 1e-12 {
-            ((b - c) / a).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        s = if a > 1e-12 { ((b - c) / a).clamp(0.0, 1.0) } else { 0.0 };
     }
     ((p0 + d1 * s) - (q0 + d2 * t)).norm()
 }
@@ -104,12 +92,7 @@ pub struct Plate {
 impl Default for Plate {
     /// The PRIMAS plate: 48 markers, 6 rows × 8 columns, 5 cm apart, 8 mm discs.
     fn default() -> Self {
-        Plate {
-            rows: 6,
-            cols: 8,
-            spacing: 0.05,
-            marker_radius: 0.008,
-        }
+        Plate { rows: 6, cols: 8, spacing: 0.05, marker_radius: 0.008 }
     }
 }
 
@@ -124,11 +107,7 @@ impl Plate {
 
     /// The plate's centre in its own frame.
     pub fn centre(&self) -> Vec3 {
-        Vec3::new(
-            (self.cols - 1) as f64 * self.spacing / 2.0,
-            (self.rows - 1) as f64 * self.spacing / 2.0,
-            0.0,
-        )
+        Vec3::new((self.cols - 1) as f64 * self.spacing / 2.0, (self.rows - 1) as f64 * self.spacing / 2.0, 0.0)
     }
 
     /// Marker radii (marker 0 carries the orientation feature).
@@ -149,47 +128,28 @@ pub struct PlatePose {
 /// `n` random plate poses in the central part of `volume`, each facing one of the rig's
 /// cameras (taken in turn) within ±45°, so every camera sees several poses and neighbouring
 /// cameras share some. One frame per pose.
-pub fn plate_scene(
-    plate: &Plate,
-    rig: &Rig,
-    volume: &Volume,
-    n: usize,
-    seed: u64,
-) -> (Scene, Vec<PlatePose>) {
+pub fn plate_scene(plate: &Plate, rig: &Rig, volume: &Volume, n: usize, seed: u64) -> (Scene, Vec<PlatePose>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x504c_4154);
     let local = plate.points();
     let mut poses = Vec::with_capacity(n);
     let mut frames = Vec::with_capacity(n);
     for i in 0..n {
         let cam = &rig.cameras[i % rig.cameras.len()];
-        let centre =
-            volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.4..0.4) * volume.half_size[k]);
+        let centre = volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.4..0.4) * volume.half_size[k]);
         let to_cam = (cam.exterior.centre() - centre).normalize();
         // Tilt the normal away from the camera direction by up to 45°, spin it at random.
-        let perp = to_cam
-            .cross(&Vec3::z())
-            .try_normalize(1e-9)
-            .unwrap_or_else(Vec3::x);
+        let perp = to_cam.cross(&Vec3::z()).try_normalize(1e-9).unwrap_or_else(Vec3::x);
         let tilt = Rotation3::new(perp * rng.random_range(-0.8..0.8));
         let spin = Rotation3::new(to_cam * rng.random_range(-0.8..0.8));
         let normal = (spin * tilt) * to_cam;
-        let x_axis = normal
-            .cross(&Vec3::z())
-            .try_normalize(1e-9)
-            .unwrap_or_else(Vec3::y);
+        let x_axis = normal.cross(&Vec3::z()).try_normalize(1e-9).unwrap_or_else(Vec3::y);
         let x_axis = Rotation3::new(normal * rng.random_range(-PI..PI)) * x_axis;
         let y_axis = normal.cross(&x_axis);
         let rotation = Rotation3::from_basis_unchecked(&[x_axis, y_axis, normal]);
         let translation = centre - rotation * plate.centre();
-        let pose = PlatePose {
-            rotation,
-            translation,
-        };
+        let pose = PlatePose { rotation, translation };
         frames.push(Frame {
-            markers: local
-                .iter()
-                .map(|p| Some(rotation * p + translation))
-                .collect(),
+            markers: local.iter().map(|p| Some(rotation * p + translation)).collect(),
             occluders: Vec::new(),
             normals: vec![Some(normal); local.len()],
         });
@@ -214,11 +174,7 @@ pub fn wand_scene(positions: &[f64], volume: &Volume, n: usize, rate_hz: f64, se
     let waves: Vec<[(f64, f64, f64); 3]> = (0..6)
         .map(|_| {
             std::array::from_fn(|_| {
-                (
-                    TAU / rng.random_range(2.0..9.0),
-                    rng.random_range(0.0..TAU),
-                    rng.random_range(0.5..1.0),
-                )
+                (TAU / rng.random_range(2.0..9.0), rng.random_range(0.0..TAU), rng.random_range(0.5..1.0))
             })
         })
         .collect();
@@ -230,20 +186,12 @@ pub fn wand_scene(positions: &[f64], volume: &Volume, n: usize, rate_hz: f64, se
     let frames = (0..n)
         .map(|i| {
             let t = i as f64 / rate_hz;
-            let centre = volume.centre
-                + Vec3::from_fn(|k, _| 0.7 * volume.half_size[k] * eval(&waves[k], t));
+            let centre = volume.centre + Vec3::from_fn(|k, _| 0.7 * volume.half_size[k] * eval(&waves[k], t));
             let azimuth = PI * eval(&waves[3], t) * 2.0;
             let elevation = 1.2 * eval(&waves[4], t);
-            let dir = Vec3::new(
-                elevation.cos() * azimuth.cos(),
-                elevation.cos() * azimuth.sin(),
-                elevation.sin(),
-            );
+            let dir = Vec3::new(elevation.cos() * azimuth.cos(), elevation.cos() * azimuth.sin(), elevation.sin());
             let start = centre - dir * (span / 2.0);
-            Frame {
-                markers: positions.iter().map(|d| Some(start + dir * *d)).collect(),
-                ..Frame::default()
-            }
+            Frame { markers: positions.iter().map(|d| Some(start + dir * *d)).collect(), ..Frame::default() }
         })
         .collect();
     Scene {
@@ -401,42 +349,18 @@ fn walk_frame(base: &Vec3, body: &Rotation3<f64>, gait: f64) -> Frame {
             b: pelvis_pos + body * Vec3::new(0.0, 0.0, 0.45),
             radius: 0.13,
         },
-        Capsule {
-            a: head_pos,
-            b: head_pos + Vec3::new(0.0, 0.0, 0.06),
-            radius: 0.085,
-        },
+        Capsule { a: head_pos, b: head_pos + Vec3::new(0.0, 0.0, 0.06), radius: 0.085 },
     ];
     for side in [Side::Left, Side::Right] {
         let ((hip, _), (knee, _), (ankle, _)) = leg(side);
         let ((shoulder, _), (elbow, fore)) = arm(side);
         let wrist = elbow + fore * Vec3::new(0.0, 0.0, -0.26);
-        occluders.push(Capsule {
-            a: hip,
-            b: knee,
-            radius: 0.065,
-        });
-        occluders.push(Capsule {
-            a: knee,
-            b: ankle,
-            radius: 0.045,
-        });
-        occluders.push(Capsule {
-            a: shoulder,
-            b: elbow,
-            radius: 0.04,
-        });
-        occluders.push(Capsule {
-            a: elbow,
-            b: wrist,
-            radius: 0.035,
-        });
+        occluders.push(Capsule { a: hip, b: knee, radius: 0.065 });
+        occluders.push(Capsule { a: knee, b: ankle, radius: 0.045 });
+        occluders.push(Capsule { a: shoulder, b: elbow, radius: 0.04 });
+        occluders.push(Capsule { a: elbow, b: wrist, radius: 0.035 });
     }
-    Frame {
-        markers,
-        occluders,
-        normals: Vec::new(),
-    }
+    Frame { markers, occluders, normals: Vec::new() }
 }
 
 /// Motion and geometry of the paper's wind turbine (the OARRF of TU Delft: a two-bladed
@@ -488,9 +412,7 @@ impl Turbine {
     /// The state at time `t` (seconds).
     pub fn state(&self, t: f64) -> TurbineState {
         let rotor = TAU * self.rotor_rev_per_s * t;
-        let per_blade = |b: usize, mean: f64, amp: f64| {
-            (mean + amp * (rotor + PI * b as f64).sin()).to_radians()
-        };
+        let per_blade = |b: usize, mean: f64, amp: f64| (mean + amp * (rotor + PI * b as f64).sin()).to_radians();
         TurbineState {
             yaw_rad: self.yaw_amplitude_deg.to_radians() * (TAU * t / self.yaw_period_s).sin(),
             rotor_rad: rotor,
@@ -502,16 +424,14 @@ impl Turbine {
     /// Marker positions for a state: 4 markers on blade 0, 4 on blade 1, then the tower marker.
     pub fn markers(&self, s: &TurbineState) -> Vec<Vec3> {
         let yaw = Rotation3::from_axis_angle(&Vec3::z_axis(), s.yaw_rad);
-        let hub = Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M)
-            + yaw * Vec3::new(-TURBINE_OVERHANG_M, 0.0, 0.0);
+        let hub = Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M) + yaw * Vec3::new(-TURBINE_OVERHANG_M, 0.0, 0.0);
         // Rotor frame: axis along −x (upwind, towards the cameras) before yaw.
         let mut out = Vec::with_capacity(9);
         for b in 0..2 {
             let azimuth = s.rotor_rad + PI * b as f64 + s.lead_lag_rad[b];
             // Blade direction in the rotor plane (y-z), coned by the flap angle towards −x.
             let radial = Vec3::new(0.0, azimuth.cos(), azimuth.sin());
-            let dir =
-                radial * s.flap_rad[b].cos() + Vec3::new(-1.0, 0.0, 0.0) * s.flap_rad[b].sin();
+            let dir = radial * s.flap_rad[b].cos() + Vec3::new(-1.0, 0.0, 0.0) * s.flap_rad[b].sin();
             for r in TURBINE_BLADE_MARKER_RADII_M {
                 out.push(hub + yaw * (dir * r));
             }
@@ -535,16 +455,11 @@ pub fn turbine_scene(turbine: &Turbine, n: usize, rate_hz: f64) -> (Scene, Vec<T
             Frame {
                 markers: turbine.markers(s).into_iter().map(Some).collect(),
                 occluders: vec![
-                    Capsule {
-                        a: Vec3::zeros(),
-                        b: Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M),
-                        radius: 0.6,
-                    },
+                    Capsule { a: Vec3::zeros(), b: Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M), radius: 0.6 },
                     Capsule {
                         a: Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M)
                             + yaw * Vec3::new(-TURBINE_OVERHANG_M + 0.4, 0.0, 0.0),
-                        b: Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M)
-                            + yaw * Vec3::new(1.5, 0.0, 0.0),
+                        b: Vec3::new(0.0, 0.0, TURBINE_HUB_HEIGHT_M) + yaw * Vec3::new(1.5, 0.0, 0.0),
                         radius: 0.7,
                     },
                 ],
@@ -552,18 +467,7 @@ pub fn turbine_scene(turbine: &Turbine, n: usize, rate_hz: f64) -> (Scene, Vec<T
             }
         })
         .collect();
-    let mut names: Vec<String> = (0..2)
-        .flat_map(|b| (0..4).map(move |m| format!("B{b}M{m}")))
-        .collect();
+    let mut names: Vec<String> = (0..2).flat_map(|b| (0..4).map(move |m| format!("B{b}M{m}"))).collect();
     names.push("TOWER".into());
-    (
-        Scene {
-            name: "turbine".into(),
-            rate_hz,
-            marker_names: names,
-            marker_radius: vec![0.11; 9],
-            frames,
-        },
-        states,
-    )
+    (Scene { name: "turbine".into(), rate_hz, marker_names: names, marker_radius: vec![0.11; 9], frames }, states)
 }

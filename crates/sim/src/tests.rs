@@ -6,31 +6,18 @@ use crate::scene::{TURBINE_BLADE_MARKER_RADII_M, TurbineState};
 
 fn ring(n: usize) -> (Rig, Volume) {
     let volume = Volume::cube_on_floor(3.0);
-    (
-        Rig::around(n, Sensor::primas(60.0), &volume, RingLayout::default(), 1),
-        volume,
-    )
+    (Rig::around(n, Sensor::primas(60.0), &volume, RingLayout::default(), 1), volume)
 }
 
 #[test]
 fn rigs_are_seeded_and_look_at_the_volume() {
     let (rig, volume) = ring(6);
     assert_eq!(rig, ring(6).0, "same seed, same rig");
-    assert_ne!(
-        rig,
-        Rig::around(6, Sensor::primas(60.0), &volume, RingLayout::default(), 2)
-    );
+    assert_ne!(rig, Rig::around(6, Sensor::primas(60.0), &volume, RingLayout::default(), 2));
     for cam in &rig.cameras {
         let p = cam.project(&volume.centre).unwrap();
-        assert!(
-            (p.x - 302.0).abs() < 40.0 && (p.y - 144.0).abs() < 30.0,
-            "{} sees the centre at {p}",
-            cam.name
-        );
-        assert!(
-            (cam.interior.fx / cam.interior.fy - 1.573).abs() < 1e-3,
-            "PRIMAS pixels are not square"
-        );
+        assert!((p.x - 302.0).abs() < 40.0 && (p.y - 144.0).abs() < 30.0, "{} sees the centre at {p}", cam.name);
+        assert!((cam.interior.fx / cam.interior.fy - 1.573).abs() < 1e-3, "PRIMAS pixels are not square");
     }
 }
 
@@ -54,10 +41,7 @@ fn plate_poses_are_seen_and_shared() {
         let d01 = (p[1].unwrap() - p[0].unwrap()).norm();
         assert!((d01 - plate.spacing).abs() < 1e-12);
     }
-    assert!(
-        full_views_per_camera.iter().all(|&n| n >= 2),
-        "{full_views_per_camera:?}"
-    );
+    assert!(full_views_per_camera.iter().all(|&n| n >= 2), "{full_views_per_camera:?}");
     assert_eq!(scene.marker_radius[0], 2.0 * scene.marker_radius[1]);
 }
 
@@ -67,31 +51,16 @@ fn wand_is_rigid_and_stays_in_the_volume() {
     let scene = wand_scene(&[0.0, 0.2, 0.5], &volume, 3000, 100.0, 5);
     for f in &scene.frames {
         let m: Vec<Vec3> = f.markers.iter().map(|m| m.unwrap()).collect();
-        assert!(
-            ((m[1] - m[0]).norm() - 0.2).abs() < 1e-12
-                && ((m[2] - m[0]).norm() - 0.5).abs() < 1e-12
-        );
-        assert!(
-            ((m[2] - m[1]).normalize() - (m[1] - m[0]).normalize()).norm() < 1e-9,
-            "collinear"
-        );
+        assert!(((m[1] - m[0]).norm() - 0.2).abs() < 1e-12 && ((m[2] - m[0]).norm() - 0.5).abs() < 1e-12);
+        assert!(((m[2] - m[1]).normalize() - (m[1] - m[0]).normalize()).norm() < 1e-9, "collinear");
         for p in &m {
-            assert!(
-                (p - volume.centre)
-                    .abs()
-                    .iter()
-                    .zip(volume.half_size.iter())
-                    .all(|(d, h)| *d <= *h)
-            );
+            assert!((p - volume.centre).abs().iter().zip(volume.half_size.iter()).all(|(d, h)| *d <= *h));
         }
     }
     let (rig, _) = ring(4);
     let obs = observe_scene(&rig, &scene, &ObserveSettings::default(), 6);
     let complete = obs.iter().flatten().filter(|c| c.len() == 3).count();
-    assert!(
-        complete as f64 > 0.7 * (4.0 * 3000.0),
-        "wand mostly visible: {complete}"
-    );
+    assert!(complete as f64 > 0.7 * (4.0 * 3000.0), "wand mostly visible: {complete}");
 }
 
 #[test]
@@ -103,54 +72,28 @@ fn walking_person_has_natural_occlusions() {
     let (mut seen_by_two, mut seen_by_all, mut total) = (0, 0, 0);
     for frame in &obs {
         for m in 0..30 {
-            let views = frame
-                .iter()
-                .filter(|cam| cam.iter().any(|o| o.marker == m))
-                .count();
+            let views = frame.iter().filter(|cam| cam.iter().any(|o| o.marker == m)).count();
             total += 1;
             seen_by_two += usize::from(views >= 2);
             seen_by_all += usize::from(views == 6);
         }
     }
-    let (two, all) = (
-        seen_by_two as f64 / total as f64,
-        seen_by_all as f64 / total as f64,
-    );
+    let (two, all) = (seen_by_two as f64 / total as f64, seen_by_all as f64 / total as f64);
     assert!(two > 0.95, "seen by two or more cameras: {two}");
-    assert!(
-        all < 0.8,
-        "occlusion hides markers from some cameras: seen by all {all}"
-    );
+    assert!(all < 0.8, "occlusion hides markers from some cameras: seen by all {all}");
     // Head markers are rigid with respect to each other.
     let d = |f: &scene::Frame| (f.markers[0].unwrap() - f.markers[1].unwrap()).norm();
-    assert!(
-        scene
-            .frames
-            .iter()
-            .all(|f| (d(f) - d(&scene.frames[0])).abs() < 1e-12)
-    );
+    assert!(scene.frames.iter().all(|f| (d(f) - d(&scene.frames[0])).abs() < 1e-12));
     // Feet stay near the floor, the head near 1.7 m.
-    let z: Vec<f64> = scene
-        .frames
-        .iter()
-        .map(|f| f.markers[28].unwrap().z)
-        .collect();
+    let z: Vec<f64> = scene.frames.iter().map(|f| f.markers[28].unwrap().z).collect();
     assert!(z.iter().all(|z| *z > -0.05 && *z < 0.5), "heel height");
-    assert!(
-        scene
-            .frames
-            .iter()
-            .all(|f| (f.markers[0].unwrap().z - 1.72).abs() < 0.1)
-    );
+    assert!(scene.frames.iter().all(|f| (f.markers[0].unwrap().z - 1.72).abs() < 0.1));
 }
 
 #[test]
 fn turbine_matches_the_paper_geometry() {
     let rig = Rig::turbine();
-    let c = [
-        rig.cameras[0].exterior.centre(),
-        rig.cameras[1].exterior.centre(),
-    ];
+    let c = [rig.cameras[0].exterior.centre(), rig.cameras[1].exterior.centre()];
     assert!(((c[0] - c[1]).norm() - 13.0).abs() < 1e-9, "13 m apart");
     let turbine = Turbine::default();
     let (scene, states) = turbine_scene(&turbine, 2000, 100.0);
@@ -171,10 +114,7 @@ fn turbine_matches_the_paper_geometry() {
     let obs = observe_scene(&rig, &scene, &ObserveSettings::default(), 9);
     for cam in 0..2 {
         let mean = obs.iter().map(|f| f[cam].len()).sum::<usize>() as f64 / obs.len() as f64;
-        assert!(
-            mean > 7.5,
-            "camera {cam} sees {mean} of 9 markers on average"
-        );
+        assert!(mean > 7.5, "camera {cam} sees {mean} of 9 markers on average");
     }
 }
 
@@ -187,10 +127,7 @@ fn rendered_spots_sit_at_their_true_centres() {
         radius_px: Vector2::new(r, r / 1.573),
     };
     let spots = [spot(100.3, 50.7, 4.0), spot(400.1, 200.45, 6.0)];
-    let settings = RenderSettings {
-        noise_grey: 0.0,
-        ..RenderSettings::default()
-    };
+    let settings = RenderSettings { noise_grey: 0.0, ..RenderSettings::default() };
     let img = render(604, 288, &spots, &settings, 1);
     assert_eq!(img, render(604, 288, &spots, &settings, 1));
     for s in &spots {
@@ -198,10 +135,7 @@ fn rendered_spots_sit_at_their_true_centres() {
         for r in 0..288 {
             for c in 0..604 {
                 let w = f64::from(img.pixels[r * 604 + c]) - settings.background;
-                if w > 0.0
-                    && (c as f64 - s.true_pixel.x).abs() < 12.0
-                    && (r as f64 - s.true_pixel.y).abs() < 12.0
-                {
+                if w > 0.0 && (c as f64 - s.true_pixel.x).abs() < 12.0 && (r as f64 - s.true_pixel.y).abs() < 12.0 {
                     sw += w;
                     sx += w * c as f64;
                     sy += w * r as f64;
@@ -209,22 +143,9 @@ fn rendered_spots_sit_at_their_true_centres() {
             }
         }
         let centre = Vector2::new(sx / sw, sy / sw);
-        assert!(
-            (centre - s.true_pixel).amax() < 0.02,
-            "{centre} vs {}",
-            s.true_pixel
-        );
+        assert!((centre - s.true_pixel).amax() < 0.02, "{centre} vs {}", s.true_pixel);
     }
     // High gain saturates at max_value.
-    let hot = render(
-        604,
-        288,
-        &spots,
-        &RenderSettings {
-            gain: 3.0,
-            ..settings
-        },
-        1,
-    );
+    let hot = render(604, 288, &spots, &RenderSettings { gain: 3.0, ..settings }, 1);
     assert_eq!(*hot.pixels.iter().max().unwrap(), 255);
 }

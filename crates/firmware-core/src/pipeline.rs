@@ -1,0 +1,127 @@
+//! One camera's whole path in the box: frame lines → markers → one wire packet.
+//! The QEMU firmware, the host's virtual box and the Python package all run this.
+
+use crate::blob::{Config, FrameProcessor, Marker, MarkerList, MarkerSink};
+use crate::wire::{
+    CameraDescription, CentreMethod, Command, EncodeError, FrameHeader, WireMarker, encode_frame, scale_factor,
+};
+
+/// The marker pipeline of one camera with fixed capacities: `RUNS` runs per line, `OPEN`
+/// marker images open at once, `MARKERS` markers per frame.
+#[derive(Clone, Debug)]
+pub struct CameraPipeline<const RUNS: usize, const OPEN: usize, const MARKERS: usize> {
+    camera: u8,
+    method: CentreMethod,
+    alpha_x: u16,
+    alpha_y: u16,
+    processor: FrameProcessor<RUNS, OPEN>,
+    markers: MarkerList<MARKERS>,
+    frame: u32,
+    pending_threshold: Option<u16>,
+    running: bool,
+}
+
+impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<RUNS, OPEN, MARKERS> {
+    pub fn new(camera: u8, config: Config, method: CentreMethod) -> Self {
+        CameraPipeline {
+            camera,
+            method,
+            alpha_x: scale_factor(config.width),
+            alpha_y: scale_factor(config.height),
+            processor: FrameProcessor::new(config),
+            markers: MarkerList::default(),
+            frame: 0,
+            pending_threshold: None,
+            running: true,
+        }
+    }
+
+    /// What the stream description says about this camera.
+    pub fn description(&self) -> CameraDescription {
+        let c = self.processor.config();
+        CameraDescription {
+            width: c.width,
+            height: c.height,
+            alpha_x: self.alpha_x,
+            alpha_y: self.alpha_y,
+            threshold: c.threshold,
+            method: self.method,
+            bits: if c.saturation > 255 { 16 } else { 8 },
+        }
+    }
+
+    /// Applies a host command addressed to this camera (or to all). Threshold changes take
+    /// effect at the next frame.
+    pub fn apply(&mut self, command: &Command) {
+        match *command {
+            Command::SetThreshold { camera, threshold } if camera == self.camera || camera == 0xff => {
+                self.pending_threshold = Some(threshold);
+            }
+            Command::Start => self.running = true,
+            Command::Stop => self.running = false,
+            _ => {}
+        }
+    }
+
+    /// False after a `Stop` command: the box sends no frames until `Start`.
+    pub fn is_running(&self) -> bool {
+        self.running
+    }
+
+    /// Processes a whole 8-bit frame (row-major, `width · height` pixels) and encodes its
+    /// packet into `out`; returns the packet length.
+    pub fn process_u8(&mut self, image: &[u8], timestamp_us: u64, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let width = usize::from(self.processor.config().width).max(1);
+        self.begin_frame();
+        for line in image.chunks(width) {
+            self.processor.push_line_u8(line, &mut self.markers);
+        }
+        self.end_frame(timestamp_us, out)
+    }
+
+    /// Processes a whole 16-bit frame; see [`CameraPipeline::process_u8`].
+    pub fn process_u16(&mut self, image: &[u16], timestamp_us: u64, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let width = usize::from(self.processor.config().width).max(1);
+        self.begin_frame();
+        for line in image.chunks(width) {
+            self.processor.push_line_u16(line, &mut self.markers);
+        }
+        self.end_frame(timestamp_us, out)
+    }
+
+    /// The markers of the last processed frame, in emission order.
+    pub fn markers(&self) -> &[Marker] {
+        self.markers.as_slice()
+    }
+
+    /// The frame counter of the next frame.
+    pub fn frame(&self) -> u32 {
+        self.frame
+    }
+
+    fn begin_frame(&mut self) {
+        if let Some(t) = self.pending_threshold.take() {
+            self.processor.set_threshold(t);
+        }
+        self.markers.clear();
+    }
+
+    fn end_frame(&mut self, timestamp_us: u64, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let status = self.processor.finish_frame(&mut self.markers);
+        let header = FrameHeader { camera: self.camera, status, frame: self.frame, timestamp_us };
+        self.frame = self.frame.wrapping_add(1);
+        let (method, ax, ay) = (self.method, self.alpha_x, self.alpha_y);
+        encode_frame(&header, self.markers.as_slice().iter().map(|m| WireMarker::from_marker(m, method, ax, ay)), out)
+    }
+}
+
+/// A marker sink that only counts (for measuring the pipeline without output).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CountingSink(pub usize);
+
+impl MarkerSink for CountingSink {
+    fn push_marker(&mut self, _: Marker) -> bool {
+        self.0 += 1;
+        true
+    }
+}

@@ -1,0 +1,6 @@
+/* mps2-an500 (Cortex-M7): ZBT SSRAM1 as flash at 0, SSRAM2/3 as RAM. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  RAM   : ORIGIN = 0x20000000, LENGTH = 4M
+}

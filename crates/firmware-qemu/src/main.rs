@@ -1,0 +1,244 @@
+//! PRIMAS box firmware for QEMU: one camera, one rendered frame from flash.
+//!
+//! Output on the UART: a stream-description packet and the frame's camera packet (the exact
+//! bytes the host build produces for the same frame), then the text line
+//! `ICOUNT frame=N dark=N edge=N events=N pixels=N` with instruction counts of processing the
+//! frame, an all-dark frame, and the frame's runs as edge events.
+#![no_std]
+#![no_main]
+
+use primas_firmware_core::wire::{StreamDescription, encode_description};
+use primas_firmware_core::{
+    CameraPipeline, CentreMethod, Config, EdgeEvent, EdgeGrey, FrameProcessor, MarkerList, Run, RunSink,
+};
+
+const WIDTH: u16 = 604;
+const HEIGHT: u16 = 288;
+const THRESHOLD: u16 = 60;
+static FRAME: &[u8; WIDTH as usize * HEIGHT as usize] =
+    include_bytes!("../../../fixtures/frames/primas-604x288-30.gray");
+
+/// Collects one line's runs as edge events (with grey values from the frame).
+struct EventRecorder<'a> {
+    events: &'a mut [EdgeEvent],
+    len: usize,
+    line: u16,
+}
+
+impl RunSink for EventRecorder<'_> {
+    fn push_run(&mut self, run: Run) -> bool {
+        let row = usize::from(self.line) * usize::from(WIDTH);
+        let px = |x: usize| FRAME.get(row + x).map(|&g| u16::from(g));
+        let grey = EdgeGrey {
+            weight: run.weight,
+            weight_x: run.weight_x,
+            before: usize::from(run.start).checked_sub(1).and_then(px),
+            first: px(usize::from(run.start)).unwrap_or(0),
+            last: px(usize::from(run.end) - 1).unwrap_or(0),
+            after: if run.end < WIDTH { px(usize::from(run.end)) } else { None },
+            saturated: run.saturated,
+        };
+        match self.events.get_mut(self.len) {
+            Some(e) => {
+                *e = EdgeEvent { line: self.line, leading: run.start, trailing: run.end, grey: Some(grey) };
+                self.len += 1;
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+/// The firmware proper, independent of the target: `write` sends one byte, `count` reads an
+/// instruction counter.
+fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
+    let config = Config::new(WIDTH, HEIGHT, THRESHOLD);
+    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, CentreMethod::Grey);
+    let mut buf = [0u8; 1024];
+
+    let mut description = StreamDescription { rate_millihz: 100_000, camera_count: 1, ..StreamDescription::default() };
+    description.cameras[0] = pipeline.description();
+    if let Ok(n) = encode_description(&description, &mut buf) {
+        buf.iter().take(n).for_each(|&b| write(b));
+    }
+
+    let t0 = count();
+    let packet = pipeline.process_u8(FRAME, 0, &mut buf);
+    let frame_count = count() - t0;
+    if let Ok(n) = packet {
+        buf.iter().take(n).for_each(|&b| write(b));
+    }
+
+    // An all-dark frame of the same size.
+    let dark_line = [0u8; WIDTH as usize];
+    let mut processor = FrameProcessor::<128, 64>::new(config);
+    let mut markers = MarkerList::<64>::default();
+    let t0 = count();
+    for _ in 0..HEIGHT {
+        processor.push_line_u8(&dark_line, &mut markers);
+    }
+    processor.finish_frame(&mut markers);
+    let dark_count = count() - t0;
+
+    // The frame's runs, delivered as edge events.
+    let mut events = [EdgeEvent { line: 0, leading: 0, trailing: 1, grey: None }; 512];
+    let mut recorder = EventRecorder { events: &mut events, len: 0, line: 0 };
+    for (y, line) in FRAME.chunks(usize::from(WIDTH)).enumerate() {
+        recorder.line = y as u16;
+        primas_firmware_core::scan::scan_line_u8(line, THRESHOLD as u8, 255, &mut recorder);
+    }
+    let n_events = recorder.len;
+    let mut processor = FrameProcessor::<128, 64>::new(config);
+    markers.clear();
+    let t0 = count();
+    for e in events.iter().take(n_events) {
+        processor.push_edge(e, &mut markers);
+    }
+    processor.finish_frame(&mut markers);
+    let edge_count = count() - t0;
+
+    let mut text = TextWriter { write };
+    text.str("\nICOUNT frame=");
+    text.num(frame_count);
+    text.str(" dark=");
+    text.num(dark_count);
+    text.str(" edge=");
+    text.num(edge_count);
+    text.str(" events=");
+    text.num(n_events as u64);
+    text.str(" pixels=");
+    text.num(u64::from(WIDTH) * u64::from(HEIGHT));
+    text.str("\n");
+}
+
+struct TextWriter<'a, W: FnMut(u8)> {
+    write: &'a mut W,
+}
+
+impl<W: FnMut(u8)> TextWriter<'_, W> {
+    fn str(&mut self, s: &str) {
+        s.bytes().for_each(|b| (self.write)(b));
+    }
+
+    fn num(&mut self, mut v: u64) {
+        let mut digits = [0u8; 20];
+        let mut n = 0;
+        loop {
+            if let Some(d) = digits.get_mut(n) {
+                *d = b'0' + (v % 10) as u8;
+            }
+            n += 1;
+            v /= 10;
+            if v == 0 || n == digits.len() {
+                break;
+            }
+        }
+        digits.iter().take(n).rev().for_each(|&d| (self.write)(d));
+    }
+}
+
+#[cfg(target_arch = "arm")]
+mod target {
+    use cortex_m::peripheral::syst::SystClkSource;
+    use cortex_m_rt::entry;
+
+    /// CMSDK APB UART0 of the MPS2 boards.
+    const UART0: usize = 0x4000_4000;
+    /// SysTick runs at the 25 MHz system clock; under `-icount shift=0` QEMU executes one
+    /// instruction per nanosecond, so one tick is 40 instructions.
+    const INSTRUCTIONS_PER_TICK: u64 = 40;
+
+    fn uart_write(b: u8) {
+        // SAFETY: MMIO registers of the UART on this machine.
+        unsafe {
+            let state = (UART0 + 0x4) as *const u32;
+            while core::ptr::read_volatile(state) & 1 != 0 {}
+            core::ptr::write_volatile(UART0 as *mut u32, u32::from(b));
+        }
+    }
+
+    #[entry]
+    fn main() -> ! {
+        let mut p = cortex_m::Peripherals::take().unwrap();
+        // SAFETY: enable the UART transmitter (CTRL bit 0) and set a legal baud divider.
+        unsafe {
+            core::ptr::write_volatile((UART0 + 0x10) as *mut u32, 16);
+            core::ptr::write_volatile((UART0 + 0x8) as *mut u32, 1);
+        }
+        p.SYST.set_clock_source(SystClkSource::Core);
+        p.SYST.set_reload(0x00ff_ffff);
+        p.SYST.clear_current();
+        p.SYST.enable_counter();
+        let count = || {
+            // SysTick counts down from 2²⁴ − 1; the complement counts up (wraps after 671 M
+            // instructions, far more than one phase takes).
+            u64::from(0x00ff_ffff - cortex_m::peripheral::SYST::get_current()) * INSTRUCTIONS_PER_TICK
+        };
+        super::run(&mut uart_write, &count);
+        cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_SUCCESS);
+        loop {}
+    }
+
+    #[panic_handler]
+    fn panic(_: &core::panic::PanicInfo) -> ! {
+        cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_FAILURE);
+        loop {}
+    }
+}
+
+#[cfg(target_arch = "riscv32")]
+mod target {
+    core::arch::global_asm!(
+        ".section .text.start",
+        ".global _start",
+        "_start:",
+        "  la sp, _stack_top",
+        "  la t0, __bss_start",
+        "  la t1, __bss_end",
+        "1: bgeu t0, t1, 2f",
+        "  sw zero, 0(t0)",
+        "  addi t0, t0, 4",
+        "  j 1b",
+        "2: call primas_main",
+        "3: j 3b",
+    );
+
+    /// The 16550 UART of QEMU's virt machine.
+    const UART: usize = 0x1000_0000;
+    /// QEMU's sifive_test device: writing 0x5555 ends the simulation successfully.
+    const TEST_DEVICE: usize = 0x0010_0000;
+
+    fn uart_write(b: u8) {
+        // SAFETY: MMIO registers of the UART on this machine.
+        unsafe {
+            while core::ptr::read_volatile((UART + 5) as *const u8) & 0x20 == 0 {}
+            core::ptr::write_volatile(UART as *mut u8, b);
+        }
+    }
+
+    fn instret() -> u64 {
+        let (lo, hi): (u32, u32);
+        // SAFETY: reading the instruction-retired counter CSRs has no side effects.
+        unsafe {
+            core::arch::asm!("csrr {0}, minstret", "csrr {1}, minstreth", out(reg) lo, out(reg) hi);
+        }
+        u64::from(lo) | (u64::from(hi) << 32)
+    }
+
+    fn exit(code: u32) -> ! {
+        // SAFETY: the test device is MMIO on this machine.
+        unsafe { core::ptr::write_volatile(TEST_DEVICE as *mut u32, code) };
+        loop {}
+    }
+
+    #[unsafe(no_mangle)]
+    extern "C" fn primas_main() -> ! {
+        super::run(&mut uart_write, &instret);
+        exit(0x5555)
+    }
+
+    #[panic_handler]
+    fn panic(_: &core::panic::PanicInfo) -> ! {
+        exit(0x3333)
+    }
+}

@@ -1,0 +1,64 @@
+//! The firmware really runs on its targets: the UART output of the Cortex-M7 and RV32IMC
+//! builds under QEMU (written by `scripts/firmware-qemu`) equals the host build's bytes for
+//! the same frame, and the instruction counts are within the budget.
+
+use primas_firmware_core::wire::{StreamDescription, encode_description};
+use primas_firmware_core::{CameraPipeline, CentreMethod, Config};
+
+/// The bytes the firmware sends, computed by the host build of the same code.
+fn host_bytes() -> Vec<u8> {
+    let frame =
+        std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/frames/primas-604x288-30.gray")).unwrap();
+    // The same configuration as crates/firmware-qemu/src/main.rs.
+    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, Config::new(604, 288, 60), CentreMethod::Grey);
+    let mut buf = [0u8; 1024];
+    let mut d = StreamDescription { rate_millihz: 100_000, camera_count: 1, ..StreamDescription::default() };
+    d.cameras[0] = pipeline.description();
+    let n = encode_description(&d, &mut buf).unwrap();
+    let mut out = buf[..n].to_vec();
+    let n = pipeline.process_u8(&frame, 0, &mut buf).unwrap();
+    out.extend_from_slice(&buf[..n]);
+    assert_eq!(pipeline.markers().len(), 30, "the frame holds 30 markers");
+    out
+}
+
+fn counts(line: &str) -> std::collections::BTreeMap<String, f64> {
+    line.split_whitespace()
+        .skip(1)
+        .filter_map(|kv| kv.split_once('='))
+        .map(|(k, v)| (k.to_string(), v.parse().unwrap()))
+        .collect()
+}
+
+#[test]
+fn qemu_firmware_sends_the_host_bytes_within_budget() {
+    let expected = host_bytes();
+    let mut ran = 0;
+    for (var, name, budget_per_pixel) in
+        [("PRIMAS_FIRMWARE_UART_ARM", "Cortex-M7", 3.0), ("PRIMAS_FIRMWARE_UART_RISCV", "RV32IMC", 3.5)]
+    {
+        let Some(path) = std::env::var_os(var) else {
+            eprintln!("SKIPPED {name}: {var} is not set (run scripts/firmware-qemu)");
+            continue;
+        };
+        let uart = std::fs::read(&path).unwrap();
+        let text_at = uart.windows(7).position(|w| w == b"\nICOUNT").expect("the firmware printed its counts");
+        assert_eq!(&uart[..text_at], &expected[..], "{name}: UART bytes equal the host build's");
+        let line = String::from_utf8_lossy(&uart[text_at + 1..]).trim().to_string();
+        let c = counts(&line);
+        let per_pixel = c["frame"] / c["pixels"];
+        let dark = c["dark"] / c["pixels"];
+        let per_run = c["edge"] / c["events"];
+        println!(
+            "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} per run (all-in) [{line}]"
+        );
+        assert!(
+            per_pixel <= budget_per_pixel && dark <= budget_per_pixel,
+            "{name} exceeds {budget_per_pixel} instructions/pixel"
+        );
+        ran += 1;
+    }
+    if std::env::var_os("PRIMAS_FIRMWARE_UART_ARM").is_some() {
+        assert_eq!(ran, 2);
+    }
+}
