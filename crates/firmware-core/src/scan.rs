@@ -115,7 +115,8 @@ fn interpolate_edges(run: &mut Run, before: Option<u16>, first: u16, last: u16, 
     if let Some(a) = after
         && u32::from(a) < t
     {
-        run.trail_q8 = (i32::from(run.end) - 1) * EDGE_ONE + crossing_q8(a.into(), last.into(), t);
+        // From the last bright pixel towards the dark one: end − (t − a)/(last − a).
+        run.trail_q8 = i32::from(run.end) * EDGE_ONE - crossing_q8(a.into(), last.into(), t);
     }
 }
 

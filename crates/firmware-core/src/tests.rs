@@ -408,6 +408,16 @@ fn edge_interpolation_finds_the_threshold_crossing() {
     let expected_trail = 23.5; // border: the pixel edge
     let centre = f64::midpoint(expected_lead, expected_trail);
     assert!((f64::from(right.edge_x_q16) / 65536.0 - centre).abs() < 1.0 / 256.0, "{}", right.edge_x_q16);
+    // Both edges interpolated: 0 0 40 80 120 160 120 80 40 0 crosses 100 at 3.5 and 6.5.
+    let row = [0u8, 0, 40, 80, 120, 160, 120, 80, 40, 0];
+    let (m, _) = detect::<8, 8, 8>(&row, row.len(), 1, Config::new(row.len() as u16, 1, 100));
+    assert_eq!(m.len(), 1);
+    assert!((f64::from(m[0].edge_x_q16) / 65536.0 - 5.0).abs() < 1.0 / 256.0, "{}", m[0].edge_x_q16);
+    let asym = [0u8, 0, 0, 90, 200, 200, 150, 60, 0, 0];
+    // Bright pixels 4..=6; crossings at 3 + 10/110 and 6 + 50/90.
+    let (m, _) = detect::<8, 8, 8>(&asym, asym.len(), 1, Config::new(asym.len() as u16, 1, 100));
+    let expected = f64::midpoint(3.0 + 10.0 / 110.0, 6.0 + 50.0 / 90.0);
+    assert!((f64::from(m[0].edge_x_q16) / 65536.0 - expected).abs() < 1.0 / 256.0, "{}", m[0].edge_x_q16);
 }
 
 #[test]

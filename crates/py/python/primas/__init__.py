@@ -3,9 +3,10 @@
 The camera model follows OpenCV's conventions: ``X_cam = R @ X + t`` with ``R`` from the
 rotation vector ``rvec``, ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` and
 ``dist = [k1, k2, p1, p2, k3]``. The centre of the pixel in row r, column c is at
-(x, y) = (c, r). The same model and code run in the Rust crates and the ``primas`` CLI.
+(x, y) = (c, r). The same model and code run in the Rust crates and the ``primas`` CLI;
+``detect`` runs the firmware's own marker code.
 """
 
-from ._primas import Camera, __version__, load_cameras, save_cameras
+from ._primas import Camera, __version__, detect, load_cameras, render_spots, save_cameras
 
-__all__ = ["Camera", "load_cameras", "save_cameras", "__version__"]
+__all__ = ["Camera", "detect", "load_cameras", "render_spots", "save_cameras", "__version__"]

@@ -58,3 +58,32 @@ def save_cameras(path: Union[str, PathLike[str]], cameras: Sequence[Camera]) -> 
 
 def load_cameras(path: Union[str, PathLike[str]]) -> list[Camera]:
     """Read a camera file; a bad file raises ValueError naming the file, the field and the problem."""
+
+def detect(
+    image: npt.NDArray[Union[np.uint8, np.uint16]],
+    threshold: int,
+    method: str = "binary",
+    connectivity: int = 8,
+) -> npt.NDArray[np.float64]:
+    """Marker centres of a grey image, computed by the firmware's code.
+
+    Returns (N, 3) float64 rows ``x, y, area`` (pixels; OpenCV's pixel convention), in the
+    order the firmware emits them (by the last line of each marker). ``method``: "binary"
+    (the paper's eq. 1), "grey" (weights = grey − threshold) or "edge" (eq. 1 with edges
+    interpolated to the threshold crossing). ``connectivity``: 8 or 4.
+    """
+
+def render_spots(
+    width: int,
+    height: int,
+    n: int,
+    radius: tuple[float, float] = (1.5, 6.0),
+    aspect: float = 1.0,
+    noise: float = 2.0,
+    background: float = 10.0,
+    peak: float = 200.0,
+    blur: float = 0.5,
+    bits: int = 8,
+    seed: int = 0,
+) -> tuple[npt.NDArray[Union[np.uint8, np.uint16]], npt.NDArray[np.float64]]:
+    """Render ``n`` marker spots with the simulator: (image, true centres (n, 2))."""
