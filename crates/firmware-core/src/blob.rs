@@ -431,6 +431,10 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         for b in &mut self.blobs {
             b.in_use = false;
         }
+        self.reset_lines();
+    }
+
+    fn reset_lines(&mut self) {
         self.prev_len = 0;
         self.cur_len = 0;
         self.merged_len = 0;
@@ -504,7 +508,13 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             self.emit(run.label, sink);
         }
         let flags = self.flags;
-        self.reset();
+        if self.free_len == OPEN.min(usize::from(NO_LABEL)) {
+            // Every marker image was finished and its slot returned: only the line state
+            // needs clearing (cheap, unlike rebuilding a large pool every frame).
+            self.reset_lines();
+        } else {
+            self.reset();
+        }
         flags
     }
 

@@ -342,7 +342,14 @@ fn detect<'py>(
         saturation: max_value as u16,
         connectivity,
     };
-    let mut processor = Box::new(HostProcessor::new(config));
+    // One processor per thread, reused: its pool is large and costly to build per call.
+    thread_local! {
+        static PROCESSOR: std::cell::RefCell<Option<Box<HostProcessor>>> = const { std::cell::RefCell::new(None) };
+    }
+    let mut processor = PROCESSOR
+        .with(|p| p.borrow_mut().take())
+        .filter(|p| *p.config() == config)
+        .unwrap_or_else(|| Box::new(HostProcessor::new(config)));
     let mut sink = MarkerVec(Vec::new());
     let np = py.import("numpy")?;
     let contiguous = np.call_method1("ascontiguousarray", (image,))?;
@@ -365,6 +372,7 @@ fn detect<'py>(
     }
     let flags = processor.finish_frame(&mut sink);
     debug_assert_eq!(flags, 0, "host capacities cover every supported image");
+    PROCESSOR.with(|p| *p.borrow_mut() = Some(processor));
     let q16 = f64::from(fw::blob::Q16_ONE);
     let rows = sink.0.len();
     let out = Array2::from_shape_fn((rows, 3), |(i, j)| {
