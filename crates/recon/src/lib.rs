@@ -1,1 +1,23 @@
-pub fn _placeholder() {}
+//! 3D reconstruction for PRIMAS: triangulation (paper eq. 6–7), correspondence of
+//! unlabeled markers across cameras, and 3D target tracking.
+//!
+//! * [`triangulate`]: DLT coefficients from a camera (eq. 6), the linear least-squares
+//!   estimate (eq. 7) on undistorted centres, Gauss–Newton refinement of the reprojection
+//!   error, and each point's covariance; degenerate input fails with a reason, never a
+//!   wrong point.
+//! * [`correspond`]: which centres in which cameras are the same marker.
+//! * [`track`]: persistent track ids over frames, prediction fed back to the matching.
+
+pub mod assign;
+pub mod correspond;
+pub mod track;
+pub mod triangulate;
+
+pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
+pub use track::{
+    FrameReport, Reconstruction, TrackStatus, TrackedPoint, Tracker, TrackerOptions, fill_gaps, reconstruct,
+};
+pub use triangulate::{Dlt, Failure, Rig, TriangulateOptions, Triangulated, View, triangulate};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,259 @@
+use nalgebra::{Matrix3, Vector2};
+use primas_calib::{Camera, Vec3};
+use primas_sim::{ObserveSettings, Rig as SimRig, RingLayout, Sensor, Volume};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use super::*;
+
+fn ring(n: usize, seed: u64) -> (Vec<Camera>, Volume) {
+    let volume = Volume::cube_on_floor(3.0);
+    (SimRig::around(n, Sensor::primas(60.0), &volume, RingLayout::default(), seed).cameras, volume)
+}
+
+fn noisy(rng: &mut ChaCha8Rng, p: Vector2<f64>, sigma: f64) -> Vector2<f64> {
+    let (a, b): (f64, f64) = (StandardNormal.sample(rng), StandardNormal.sample(rng));
+    p + Vector2::new(a, b) * sigma
+}
+
+#[test]
+fn dlt_reproduces_the_undistorted_projection() {
+    let (cams, volume) = ring(4, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for cam in &cams {
+        let dlt = Dlt::from_camera(cam).unwrap();
+        let mut ideal = cam.clone();
+        ideal.interior.distortion = primas_calib::Distortion::default();
+        for _ in 0..100 {
+            let x = volume.centre + Vec3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            assert!((dlt.project(&x).unwrap() - ideal.project(&x).unwrap()).amax() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn covariance_predicts_the_error() {
+    let sigma = 0.1;
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut sum_mahalanobis, mut n) = (0.0, 0);
+    for seed in 0..20 {
+        let (cams, volume) = ring(2 + seed % 4, seed as u64);
+        let rig = Rig::new(&cams, sigma);
+        let opts = TriangulateOptions { sigma_px: sigma, ..TriangulateOptions::default() };
+        for _ in 0..500 {
+            let x = volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.8..0.8) * volume.half_size[k]);
+            let views: Vec<View> = cams
+                .iter()
+                .enumerate()
+                .filter_map(|(c, cam)| {
+                    let p = cam.project(&x).filter(|p| cam.contains(p))?;
+                    View::new(&cams, c, noisy(&mut rng, p, sigma)).ok()
+                })
+                .collect();
+            if views.len() < 2 {
+                continue;
+            }
+            let t = triangulate(&rig, &views, &opts).unwrap();
+            let e = t.position - x;
+            let m = (e.transpose() * t.covariance.try_inverse().unwrap() * e)[(0, 0)];
+            sum_mahalanobis += m / 3.0;
+            n += 1;
+        }
+    }
+    let rms = (sum_mahalanobis / f64::from(n)).sqrt();
+    assert!(n >= 9000, "{n} points");
+    assert!((0.9..=1.1).contains(&rms), "RMS of normalised errors {rms} over {n} points");
+}
+
+#[test]
+fn two_primas_cameras_reach_one_in_3000() {
+    // Two PRIMAS cameras 90° apart around a 2 m volume, σ = 0.1 px.
+    let volume = Volume::cube_on_floor(2.0);
+    let layout = RingLayout { radius: 3.5, height: 1.5, jitter: 0.0, k1: -0.05 };
+    let cams = SimRig::around(4, Sensor::primas(50.0), &volume, layout, 3).cameras;
+    let cams = vec![cams[0].clone(), cams[1].clone()];
+    let rig = Rig::new(&cams, 0.1);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut sum2, mut n) = (0.0, 0);
+    for _ in 0..5000 {
+        let x = volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.7..0.7) * volume.half_size[k]);
+        let views: Vec<View> = cams
+            .iter()
+            .enumerate()
+            .filter_map(|(c, cam)| View::new(&cams, c, noisy(&mut rng, cam.project(&x)?, 0.1)).ok())
+            .collect();
+        let t = triangulate(&rig, &views, &TriangulateOptions::default()).unwrap();
+        sum2 += (t.position - x).norm_squared();
+        n += 1;
+    }
+    // The paper's figure is an RMS per coordinate; the 3D (vector) RMS is √3 larger.
+    let rms3 = (sum2 / f64::from(n)).sqrt();
+    let rms = rms3 / 3f64.sqrt();
+    let ratio = volume.height() / rms;
+    eprintln!(
+        "two PRIMAS cameras, sigma 0.1 px: RMS {:.3} mm per coordinate = 1:{ratio:.0} of the volume height (3D RMS {:.3} mm = 1:{:.0})",
+        rms * 1e3,
+        rms3 * 1e3,
+        volume.height() / rms3
+    );
+    assert!(ratio >= 3000.0, "1:{ratio:.0}");
+}
+
+#[test]
+fn degenerate_input_fails_with_a_reason() {
+    let (cams, volume) = ring(3, 4);
+    let rig = Rig::new(&cams, 0.1);
+    let opts = TriangulateOptions::default();
+    let x = volume.centre;
+    let view = |c: usize, x: &Vec3| View::new(&cams, c, cams[c].project(x).unwrap()).unwrap();
+    assert_eq!(triangulate(&rig, &[view(0, &x)], &opts), Err(Failure::TooFewViews));
+    assert_eq!(triangulate(&rig, &[], &opts), Err(Failure::TooFewViews));
+    // The same camera twice: parallel rays.
+    assert_eq!(triangulate(&rig, &[view(0, &x), view(0, &x)], &opts), Err(Failure::ParallelRays));
+    // Two cameras on one line with the point: parallel rays too.
+    let mut c1 = cams[0].clone();
+    let back = cams[0].exterior.centre() + (cams[0].exterior.centre() - x) * 0.5;
+    c1.exterior = primas_calib::Exterior::look_at(back, x, Vec3::z()).unwrap();
+    let pair = vec![cams[0].clone(), c1];
+    let rig2 = Rig::new(&pair, 0.1);
+    let v = |c: usize| View::new(&pair, c, pair[c].project(&x).unwrap()).unwrap();
+    assert_eq!(triangulate(&rig2, &[v(0), v(1)], &opts), Err(Failure::ParallelRays));
+    // Rays that meet behind the cameras.
+    let behind = [0, 1].map(|c| {
+        let mut v = view(c, &x);
+        let p = cams[c].project(&x).unwrap();
+        v.normalised = -v.normalised; // mirror the ray through the principal point
+        v.pixel = Vector2::new(2.0 * cams[c].interior.cx - p.x, 2.0 * cams[c].interior.cy - p.y);
+        v
+    });
+    let r = triangulate(&rig, &behind, &opts);
+    assert!(r.is_err() || cams.iter().take(2).all(|c| c.exterior.to_camera(&r.unwrap().position).z > 0.0));
+    // A centre that cannot be undistorted.
+    assert_eq!(View::new(&cams, 0, Vector2::new(f64::NAN, 0.0)), Err(Failure::Undistortion));
+    assert_eq!(View::new(&cams, 9, Vector2::new(0.0, 0.0)), Err(Failure::Degenerate));
+    let _ = Matrix3::<f64>::zeros();
+}
+
+#[test]
+fn gap_filling_follows_a_smooth_path() {
+    let truth: Vec<Vec3> =
+        (0..40).map(|i| Vec3::new((i as f64 * 0.1).sin(), (i as f64 * 0.07).cos(), 0.01 * i as f64)).collect();
+    let mut track: Vec<Option<Vec3>> = truth.iter().copied().map(Some).collect();
+    for i in 10..15 {
+        track[i] = None;
+    }
+    for i in 30..40 {
+        track[i] = None;
+    }
+    fill_gaps(&mut track, 6);
+    for i in 10..15 {
+        assert!((track[i].unwrap() - truth[i]).norm() < 2e-3, "frame {i}");
+    }
+    assert!(track[30..].iter().all(Option::is_none), "a gap at the end stays empty");
+}
+
+/// Reconstructs a walking person and scores it against the sim's labels.
+pub(crate) struct WalkScore {
+    pub visible: usize,
+    pub reconstructed: usize,
+    pub ghosts: usize,
+    pub ghosts_held: usize,
+    pub id_switches: usize,
+    pub frames: usize,
+    pub rms_mm: f64,
+}
+
+pub(crate) fn walk_score(n_cams: usize, frames: usize, seed: u64) -> WalkScore {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = SimRig::around(n_cams, Sensor::primas(60.0), &volume, RingLayout::default(), seed);
+    let scene = primas_sim::walk_scene(&volume, 1.0, frames, 100.0, seed);
+    let obs =
+        primas_sim::observe_scene(&rig, &scene, &ObserveSettings { noise_px: 0.1, ..ObserveSettings::default() }, seed);
+    let centres: Vec<Vec<Vec<Vector2<f64>>>> =
+        obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
+    let options = TrackerOptions { correspond: CorrespondOptions::for_noise(0.1), ..TrackerOptions::default() };
+    let rec = reconstruct(&rig.cameras, &centres, options);
+    let mut score =
+        WalkScore { visible: 0, reconstructed: 0, ghosts: 0, ghosts_held: 0, id_switches: 0, frames, rms_mm: 0.0 };
+    let mut last_track_of_marker: Vec<Option<u64>> = vec![None; scene.marker_count()];
+    let mut ghost_tracks_prev: Vec<u64> = Vec::new();
+    let mut sum2 = 0.0;
+    for (f, report) in rec.reports.iter().enumerate() {
+        let mut seen = vec![false; scene.marker_count()];
+        let mut ghost_tracks = Vec::new();
+        for tp in &report.points {
+            // A point is the marker, among those whose centres it was made from, that it lies
+            // nearest to, if within 10 mm; otherwise it is a ghost (a false intersection).
+            // (Two markers whose images coincide in one camera may lend a point one centre of
+            // the other: its position is still right.)
+            let labels: Vec<usize> = tp.point.views.iter().map(|&(c, k)| obs[f][c][k].marker).collect();
+            let distance = |l: usize| (tp.point.triangulated.position - scene.frames[f].markers[l].unwrap()).norm();
+            let nearest = labels.iter().copied().min_by(|a, b| distance(*a).total_cmp(&distance(*b))).unwrap();
+            let truth = scene.frames[f].markers[nearest].unwrap();
+            if distance(nearest) < 0.01 {
+                let majority = nearest;
+                let m = majority;
+                seen[m] = true;
+                sum2 += (tp.point.triangulated.position - truth).norm_squared();
+                if let Some(prev) = last_track_of_marker[m]
+                    && prev != tp.track
+                {
+                    score.id_switches += 1;
+                }
+                last_track_of_marker[m] = Some(tp.track);
+            } else {
+                score.ghosts += 1;
+                if ghost_tracks_prev.contains(&tp.track) {
+                    score.ghosts_held += 1;
+                }
+                ghost_tracks.push(tp.track);
+            }
+        }
+        ghost_tracks_prev = ghost_tracks;
+        for m in 0..scene.marker_count() {
+            let views = obs[f].iter().filter(|cam| cam.iter().any(|o| o.marker == m)).count();
+            if views >= 2 {
+                score.visible += 1;
+                score.reconstructed += usize::from(seen[m]);
+            }
+        }
+    }
+    score.rms_mm = (sum2 / score.reconstructed.max(1) as f64).sqrt() * 1e3;
+    score
+}
+
+#[test]
+fn walking_person_six_cameras() {
+    let s = walk_score(6, 10_000, 1);
+    let rate = s.reconstructed as f64 / s.visible as f64;
+    let switches_per_1000 = s.id_switches as f64 * 1000.0 / s.frames as f64;
+    eprintln!(
+        "walk, 6 cameras, 10,000 frames: {:.3} % of visible markers reconstructed, {} ghosts ({} held > 1 frame), {:.2} id switches / 1000 frames, 3D RMS {:.3} mm",
+        100.0 * rate,
+        s.ghosts,
+        s.ghosts_held,
+        switches_per_1000,
+        s.rms_mm
+    );
+    assert!(rate >= 0.999, "{rate}");
+    assert_eq!(s.ghosts_held, 0);
+    assert!(switches_per_1000 < 1.0, "{switches_per_1000}");
+}
+
+#[test]
+fn walking_person_two_and_three_cameras() {
+    for (n, min_rate) in [(3, 0.99), (2, 0.95)] {
+        let s = walk_score(n, 10_000, 1);
+        let rate = s.reconstructed as f64 / s.visible as f64;
+        eprintln!(
+            "walk, {n} cameras, 10,000 frames: {:.3} % of visible markers reconstructed, {} ghosts ({} held > 1 frame), {:.2} id switches / 1000 frames, 3D RMS {:.3} mm",
+            100.0 * rate,
+            s.ghosts,
+            s.ghosts_held,
+            s.id_switches as f64 * 1000.0 / s.frames as f64,
+            s.rms_mm
+        );
+        assert!(rate >= min_rate, "{n} cameras: {rate}");
+    }
+}

@@ -1,0 +1,289 @@
+//! 3D target tracking: persistent ids, constant-velocity prediction fed back to the
+//! correspondence search, gating, optimal assignment, track birth and end, gap bridging.
+
+use nalgebra::Vector2;
+use primas_calib::{Camera, Vec3};
+
+use crate::assign::assign;
+use crate::correspond::{CorrespondOptions, Matcher, Point, Prediction};
+
+/// Settings of the [`Tracker`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerOptions {
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+    /// Frames a track may go unseen (predicted) before it ends.
+    pub max_gap_frames: usize,
+    /// 3D gate between prediction and point for a track with known velocity, world units.
+    pub gate: f64,
+    /// Largest marker speed, world units per second: the gate of a track without velocity.
+    pub max_speed: f64,
+    /// Report a track's points only once it has been seen by three or more cameras (ghost
+    /// suppression; used with four or more cameras).
+    pub confirm_with_three_views: bool,
+    pub correspond: CorrespondOptions,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        TrackerOptions {
+            rate_hz: 100.0,
+            max_gap_frames: 10,
+            gate: 0.03,
+            max_speed: 6.0,
+            confirm_with_three_views: true,
+            correspond: CorrespondOptions::default(),
+        }
+    }
+}
+
+/// What happened to a track in a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackStatus {
+    /// Reconstructed this frame.
+    Seen,
+    /// Not seen; its position is predicted (the gap is being bridged).
+    Predicted,
+    /// Not seen for longer than the bridge allows: the track has ended.
+    Lost,
+}
+
+#[derive(Clone, Debug)]
+struct Track {
+    id: u64,
+    position: Vec3,
+    /// World units per frame; `None` until seen twice.
+    velocity: Option<Vec3>,
+    last_seen: u64,
+    missing: usize,
+    /// Seen at least once by three or more cameras. Until then the track is tentative:
+    /// followed, but its points are not reported, because a point seen by two cameras only
+    /// can be a false intersection (a ghost) that a third camera would have refuted.
+    confirmed: bool,
+}
+
+impl Track {
+    fn predict(&self, frame: u64) -> Vec3 {
+        let dt = frame.saturating_sub(self.last_seen) as f64;
+        self.position + self.velocity.unwrap_or_else(Vec3::zeros) * dt
+    }
+}
+
+/// A reconstructed point with its track.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackedPoint {
+    pub track: u64,
+    pub point: Point,
+}
+
+/// The tracker's account of one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameReport {
+    pub frame: u64,
+    pub points: Vec<TrackedPoint>,
+    /// Every track alive at the start of the frame or born in it, with its status.
+    pub tracks: Vec<(u64, TrackStatus)>,
+    /// 2D centres that went into a point, and those that did not.
+    pub centres_used: usize,
+    pub centres_unused: usize,
+    /// Points of tentative tracks (seen by two cameras only so far), not reported.
+    pub tentative: usize,
+}
+
+/// Tracks unlabeled markers through a sequence of frames.
+#[derive(Clone, Debug)]
+pub struct Tracker<'a> {
+    matcher: Matcher<'a>,
+    options: TrackerOptions,
+    tracks: Vec<Track>,
+    next_id: u64,
+    frame: u64,
+}
+
+impl<'a> Tracker<'a> {
+    /// A tracker for `cameras`. With fewer than four cameras most markers are seen by two
+    /// cameras only at times, so `confirm_with_three_views` is ignored there.
+    pub fn new(cameras: &'a [Camera], mut options: TrackerOptions) -> Self {
+        if cameras.len() < 4 {
+            options.confirm_with_three_views = false;
+        }
+        Tracker {
+            matcher: Matcher::new(cameras, options.correspond),
+            options,
+            tracks: Vec::new(),
+            next_id: 0,
+            frame: 0,
+        }
+    }
+
+    /// Processes the next frame: `centres[c]` are camera c's unlabeled centres.
+    pub fn process(&mut self, centres: &[Vec<Vector2<f64>>]) -> FrameReport {
+        let frame = self.frame;
+        self.frame += 1;
+        let dt = 1.0 / self.options.rate_hz;
+        let gate_of = |t: &Track| match t.velocity {
+            Some(_) => self.options.gate * (1.0 + 0.5 * t.missing as f64),
+            None => self.options.gate + self.options.max_speed * dt * (frame.saturating_sub(t.last_seen)) as f64,
+        };
+        let predictions: Vec<Vec3> = self.tracks.iter().map(|t| t.predict(frame)).collect();
+        let gated: Vec<Prediction> =
+            self.tracks.iter().zip(&predictions).map(|(t, p)| Prediction { position: *p, gate: gate_of(t) }).collect();
+        let points = self.matcher.frame(centres, &gated);
+
+        // Points found from a prediction belong to that track when within its gate.
+        let mut track_of_point: Vec<Option<usize>> = vec![None; points.len()];
+        let mut taken = vec![false; self.tracks.len()];
+        for (pi, p) in points.iter().enumerate() {
+            if let Some(ti) = p.prediction
+                && (p.triangulated.position - predictions[ti]).norm() <= gate_of(&self.tracks[ti])
+            {
+                track_of_point[pi] = Some(ti);
+                taken[ti] = true;
+            }
+        }
+        // The rest: optimal assignment of free points to free tracks within their gates.
+        let free_points: Vec<usize> = (0..points.len()).filter(|&i| track_of_point[i].is_none()).collect();
+        let free_tracks: Vec<usize> = (0..self.tracks.len()).filter(|&i| !taken[i]).collect();
+        if !free_points.is_empty() && !free_tracks.is_empty() {
+            let mut cost = Vec::with_capacity(free_tracks.len() * free_points.len());
+            for &ti in &free_tracks {
+                let gate = gate_of(&self.tracks[ti]);
+                for &pi in &free_points {
+                    let d = (points[pi].triangulated.position - predictions[ti]).norm();
+                    cost.push(if d <= gate { d / gate } else { f64::INFINITY });
+                }
+            }
+            for (r, c) in assign(&cost, free_tracks.len(), free_points.len(), 1.0 + 1e-9) {
+                track_of_point[free_points[c]] = Some(free_tracks[r]);
+                taken[free_tracks[r]] = true;
+            }
+        }
+
+        // Update, bridge, end and give birth.
+        let mut report = FrameReport {
+            frame,
+            points: Vec::with_capacity(points.len()),
+            tracks: Vec::new(),
+            centres_used: 0,
+            centres_unused: 0,
+            tentative: 0,
+        };
+        for (pi, point) in points.into_iter().enumerate() {
+            let position = point.triangulated.position;
+            let well_seen = point.views.len() >= 3 || !self.options.confirm_with_three_views;
+            let (id, confirmed) = if let Some(ti) = track_of_point[pi] {
+                let t = &mut self.tracks[ti];
+                let frames = frame.saturating_sub(t.last_seen).max(1) as f64;
+                t.velocity = Some((position - t.position) / frames);
+                t.position = position;
+                t.last_seen = frame;
+                t.missing = 0;
+                t.confirmed |= well_seen;
+                (t.id, t.confirmed)
+            } else {
+                let id = self.next_id;
+                self.next_id += 1;
+                let track = Track { id, position, velocity: None, last_seen: frame, missing: 0, confirmed: well_seen };
+                self.tracks.push(track);
+                taken.push(true);
+                (id, well_seen)
+            };
+            report.centres_used += point.views.len();
+            if confirmed {
+                report.points.push(TrackedPoint { track: id, point });
+            } else {
+                report.tentative += 1;
+            }
+        }
+        let max_gap = self.options.max_gap_frames;
+        for (t, seen) in self.tracks.iter_mut().zip(&taken) {
+            let status = if *seen {
+                TrackStatus::Seen
+            } else {
+                t.missing += 1;
+                if t.missing > max_gap { TrackStatus::Lost } else { TrackStatus::Predicted }
+            };
+            report.tracks.push((t.id, status));
+        }
+        self.tracks.retain(|t| t.missing <= max_gap);
+        let total: usize = centres.iter().map(Vec::len).sum();
+        report.centres_unused = total.saturating_sub(report.centres_used);
+        report
+    }
+}
+
+/// A whole sequence reconstructed and tracked.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reconstruction {
+    /// Track ids, in order of birth; column `k` of `points` is track `track_ids[k]`.
+    pub track_ids: Vec<u64>,
+    /// `points[frame][k]`: the position of track k, `None` where it was not seen.
+    pub points: Vec<Vec<Option<Vec3>>>,
+    pub reports: Vec<FrameReport>,
+}
+
+/// Reconstructs and tracks `frames[f][c]` = camera c's centres in frame f.
+pub fn reconstruct(cameras: &[Camera], frames: &[Vec<Vec<Vector2<f64>>>], options: TrackerOptions) -> Reconstruction {
+    let mut tracker = Tracker::new(cameras, options);
+    let reports: Vec<FrameReport> = frames.iter().map(|f| tracker.process(f)).collect();
+    let n_tracks = usize::try_from(tracker.next_id).unwrap_or(usize::MAX);
+    let points = reports
+        .iter()
+        .map(|r| {
+            let mut row = vec![None; n_tracks];
+            for p in &r.points {
+                if let Some(slot) = row.get_mut(p.track as usize) {
+                    *slot = Some(p.point.triangulated.position);
+                }
+            }
+            row
+        })
+        .collect();
+    Reconstruction { track_ids: (0..tracker.next_id).collect(), points, reports }
+}
+
+/// Fills gaps of at most `max_gap` frames in one track's positions with a cubic Hermite
+/// spline whose end tangents come from the samples beyond each end. Gaps at either end of
+/// the track are left empty.
+pub fn fill_gaps(track: &mut [Option<Vec3>], max_gap: usize) {
+    let n = track.len();
+    let mut i = 0;
+    while i < n {
+        if track[i].is_some() {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < n && track[i].is_none() {
+            i += 1;
+        }
+        let (gap, end) = (i - start, i);
+        if start == 0 || end == n || gap > max_gap {
+            continue;
+        }
+        let (p0, p1) = (track[start - 1].unwrap_or_default(), track[end].unwrap_or_default());
+        let span = (gap + 1) as f64;
+        let at = |i: Option<usize>| i.and_then(|i| track.get(i).copied().flatten());
+        // Tangents per frame by one-sided differences (second order where two samples are
+        // known beyond the gap's end point, first order with one, the chord otherwise).
+        let m0 = match (at(start.checked_sub(2)), at(start.checked_sub(3))) {
+            (Some(q1), Some(q2)) => (p0 * 3.0 - q1 * 4.0 + q2) / 2.0,
+            (Some(q1), None) => p0 - q1,
+            _ => (p1 - p0) / span,
+        };
+        let m1 = match (at(Some(end + 1)), at(Some(end + 2))) {
+            (Some(r1), Some(r2)) => (r1 * 4.0 - p1 * 3.0 - r2) / 2.0,
+            (Some(r1), None) => r1 - p1,
+            _ => (p1 - p0) / span,
+        };
+        for (k, slot) in track[start..end].iter_mut().enumerate() {
+            let s = (k + 1) as f64 / span;
+            let (s2, s3) = (s * s, s * s * s);
+            let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+            let h10 = s3 - 2.0 * s2 + s;
+            let h01 = -2.0 * s3 + 3.0 * s2;
+            let h11 = s3 - s2;
+            *slot = Some(p0 * h00 + m0 * (h10 * span) + p1 * h01 + m1 * (h11 * span));
+        }
+    }
+}

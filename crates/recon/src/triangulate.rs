@@ -1,0 +1,240 @@
+//! Triangulation: the paper's DLT (eq. 6) and linear least squares (eq. 7), refined by a
+//! few Gauss–Newton steps on the reprojection error, with each point's covariance.
+
+use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
+use primas_calib::{Camera, Vec3};
+
+/// The eleven DLT coefficients of a camera (paper eq. 6), for undistorted pixels:
+/// `x = (L1 X + L2 Y + L3 Z + L4) / (L9 X + L10 Y + L11 Z + 1)`, `y` likewise with L5–L8.
+///
+/// From the camera model: `P = K·[R | t]` scaled so that `P₃₄ = 1`; `L = P / P₃₄`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dlt {
+    pub l: [f64; 11],
+}
+
+impl Dlt {
+    /// The DLT coefficients of `camera`; `None` when the world origin lies in the camera's
+    /// principal plane (`P₃₄ = t_z = 0`), where the normalisation `L12 = 1` is impossible.
+    pub fn from_camera(camera: &Camera) -> Option<Self> {
+        let p = projection_matrix(camera);
+        let s = p[(2, 3)];
+        if s.abs() < 1e-12 {
+            return None;
+        }
+        let mut l = [0.0; 11];
+        for (k, slot) in l.iter_mut().enumerate() {
+            *slot = p[(k / 4, k % 4)] / s;
+        }
+        Some(Dlt { l })
+    }
+
+    /// Eq. 6: the undistorted pixel of a world point (`None` on the vanishing plane).
+    pub fn project(&self, x: &Vec3) -> Option<Vector2<f64>> {
+        let l = &self.l;
+        let d = l[8] * x.x + l[9] * x.y + l[10] * x.z + 1.0;
+        (d.abs() > 1e-15).then(|| {
+            Vector2::new(
+                (l[0] * x.x + l[1] * x.y + l[2] * x.z + l[3]) / d,
+                (l[4] * x.x + l[5] * x.y + l[6] * x.z + l[7]) / d,
+            )
+        })
+    }
+
+    /// The two rows of eq. 7's `A·X = b` for an observed undistorted pixel `(x, y)`:
+    /// `(L1 − x L9) X + (L2 − x L10) Y + (L3 − x L11) Z = x − L4`, and with L5–L8 for `y`.
+    pub fn rows(&self, pixel: &Vector2<f64>) -> [([f64; 3], f64); 2] {
+        let l = &self.l;
+        let (x, y) = (pixel.x, pixel.y);
+        [
+            ([l[0] - x * l[8], l[1] - x * l[9], l[2] - x * l[10]], x - l[3]),
+            ([l[4] - y * l[8], l[5] - y * l[9], l[6] - y * l[10]], y - l[7]),
+        ]
+    }
+}
+
+/// `P = K·[R | t]` of a camera (for undistorted pixels).
+pub fn projection_matrix(camera: &Camera) -> SMatrix<f64, 3, 4> {
+    let k = camera.interior.k_matrix();
+    let r = camera.exterior.rotation.matrix();
+    let mut rt = SMatrix::<f64, 3, 4>::zeros();
+    rt.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
+    rt.fixed_view_mut::<3, 1>(0, 3).copy_from(&camera.exterior.translation);
+    k * rt
+}
+
+/// Why a point could not be triangulated. The point is then NaN, never a wrong value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Failure {
+    /// Fewer than two cameras saw it.
+    TooFewViews,
+    /// The rays are (nearly) parallel: the intersection is undetermined.
+    ParallelRays,
+    /// The solution lies behind (or on) a camera that saw it.
+    BehindCamera,
+    /// An observed centre could not be undistorted (outside the valid lens model).
+    Undistortion,
+    /// A DLT could not be formed for a camera (world origin in its principal plane).
+    Degenerate,
+}
+
+impl Failure {
+    /// A short code for tables and Python (`"too-few-views"`, …).
+    pub fn code(self) -> &'static str {
+        match self {
+            Failure::TooFewViews => "too-few-views",
+            Failure::ParallelRays => "parallel-rays",
+            Failure::BehindCamera => "behind-camera",
+            Failure::Undistortion => "undistortion",
+            Failure::Degenerate => "degenerate",
+        }
+    }
+}
+
+/// A triangulated point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Triangulated {
+    pub position: Vec3,
+    /// Covariance of `position` for the given centroid noise, world units².
+    pub covariance: Matrix3<f64>,
+    /// RMS reprojection error over the views used, pixels.
+    pub rms_px: f64,
+    pub views: usize,
+}
+
+/// One observation for triangulation: camera index, observed (distorted) pixel, and its
+/// undistorted normalised coordinates (computed once by [`View::new`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct View {
+    pub camera: usize,
+    pub pixel: Vector2<f64>,
+    pub normalised: Vector2<f64>,
+}
+
+impl View {
+    /// Undistorts `pixel` of camera `camera`.
+    pub fn new(cameras: &[Camera], camera: usize, pixel: Vector2<f64>) -> Result<Self, Failure> {
+        let cam = cameras.get(camera).ok_or(Failure::Degenerate)?;
+        let normalised = cam.undistort_normalised(&pixel).map_err(|_| Failure::Undistortion)?;
+        Ok(View { camera, pixel, normalised })
+    }
+
+    /// The undistorted (ideal pinhole) pixel.
+    pub fn ideal_pixel(&self, camera: &Camera) -> Vector2<f64> {
+        let i = &camera.interior;
+        Vector2::new(i.cx + i.fx * self.normalised.x, i.cy + i.fy * self.normalised.y)
+    }
+
+    /// The viewing ray's unit direction in world coordinates.
+    pub fn direction(&self, camera: &Camera) -> Vec3 {
+        camera.exterior.rotation.inverse() * Vec3::new(self.normalised.x, self.normalised.y, 1.0).normalize()
+    }
+}
+
+/// Options of [`triangulate`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TriangulateOptions {
+    /// Gauss–Newton steps on the reprojection error after eq. 7 (0 = the paper's linear
+    /// estimate only).
+    pub refine_steps: usize,
+    /// Centroid noise per axis, px, for the covariance (per camera: `sigma_px[camera]`
+    /// if given, else this).
+    pub sigma_px: f64,
+    /// Smallest angle between two rays, degrees, below which the rays count as parallel.
+    pub min_ray_angle_deg: f64,
+}
+
+impl Default for TriangulateOptions {
+    fn default() -> Self {
+        TriangulateOptions { refine_steps: 3, sigma_px: 0.1, min_ray_angle_deg: 0.5 }
+    }
+}
+
+/// Cameras prepared for triangulation: their DLTs (eq. 6) and noise levels.
+#[derive(Clone, Debug)]
+pub struct Rig<'a> {
+    pub cameras: &'a [Camera],
+    dlt: Vec<Option<Dlt>>,
+    /// Centroid noise per camera, px: the calibration's residual RMS where known.
+    pub sigma_px: Vec<f64>,
+}
+
+impl<'a> Rig<'a> {
+    /// Prepares `cameras`; the noise of each is its calibration residual, else `default_sigma_px`.
+    pub fn new(cameras: &'a [Camera], default_sigma_px: f64) -> Self {
+        Rig {
+            cameras,
+            dlt: cameras.iter().map(Dlt::from_camera).collect(),
+            sigma_px: cameras.iter().map(|c| c.residual_rms_px.unwrap_or(default_sigma_px)).collect(),
+        }
+    }
+
+    /// The DLT of camera `c`.
+    pub fn dlt(&self, c: usize) -> Option<&Dlt> {
+        self.dlt.get(c).and_then(Option::as_ref)
+    }
+}
+
+/// Triangulates one point from two or more views: undistortion, eq. 7, then Gauss–Newton on
+/// the reprojection error, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
+pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) -> Result<Triangulated, Failure> {
+    if views.len() < 2 {
+        return Err(Failure::TooFewViews);
+    }
+    // Eq. 7 on undistorted pixels: A·X = b, X = (AᵀA)⁻¹ Aᵀ b, each row scaled to unit norm
+    // so that no camera dominates by the size of its coefficients.
+    let mut ata = Matrix3::zeros();
+    let mut atb = Vector3::zeros();
+    let mut directions = Vec::with_capacity(views.len());
+    for v in views {
+        let cam = rig.cameras.get(v.camera).ok_or(Failure::Degenerate)?;
+        let ideal = v.ideal_pixel(cam);
+        let dlt = rig.dlt(v.camera).ok_or(Failure::Degenerate)?;
+        for (a, b) in dlt.rows(&ideal) {
+            let a = Vector3::from(a);
+            let n = a.norm();
+            if n == 0.0 {
+                return Err(Failure::Degenerate);
+            }
+            ata += a * a.transpose() / (n * n);
+            atb += a * (b / (n * n));
+        }
+        directions.push(v.direction(cam));
+    }
+    let min_cos = options.min_ray_angle_deg.to_radians().cos();
+    let spread =
+        directions.iter().enumerate().any(|(i, a)| directions[i + 1..].iter().any(|b| a.dot(b).abs() < min_cos));
+    if !spread {
+        return Err(Failure::ParallelRays);
+    }
+    let mut x = ata.try_inverse().ok_or(Failure::ParallelRays)? * atb;
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(Failure::ParallelRays);
+    }
+    // Gauss–Newton on the reprojection error (3 unknowns), weighted by each camera's noise.
+    let sigma = |c: usize| rig.sigma_px.get(c).copied().unwrap_or(options.sigma_px).max(1e-12);
+    let mut info = Matrix3::zeros();
+    let mut sum2 = 0.0;
+    for step in 0..=options.refine_steps {
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        sum2 = 0.0;
+        for v in views {
+            let cam = &rig.cameras[v.camera];
+            let proj = cam.project_with_jacobians(&x).ok_or(Failure::BehindCamera)?;
+            let r = v.pixel - proj.pixel;
+            let w = 1.0 / (sigma(v.camera) * sigma(v.camera));
+            jtj += proj.d_point.transpose() * proj.d_point * w;
+            jtr += proj.d_point.transpose() * r * w;
+            sum2 += r.norm_squared();
+        }
+        info = jtj;
+        if step == options.refine_steps {
+            break;
+        }
+        let Some(delta) = jtj.try_inverse().map(|inv| inv * jtr) else { break };
+        x += delta;
+    }
+    let covariance = info.try_inverse().ok_or(Failure::ParallelRays)?;
+    Ok(Triangulated { position: x, covariance, rms_px: (sum2 / views.len() as f64).sqrt(), views: views.len() })
+}
