@@ -7,6 +7,26 @@ rotation vector ``rvec``, ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` and
 ``detect`` runs the firmware's own marker code.
 """
 
-from ._primas import Camera, __version__, detect, load_cameras, render_spots, save_cameras
+from ._primas import (
+    Camera,
+    Reconstruction,
+    __version__,
+    detect,
+    load_cameras,
+    reconstruct,
+    render_spots,
+    save_cameras,
+    triangulate,
+)
 
-__all__ = ["Camera", "detect", "load_cameras", "render_spots", "save_cameras", "__version__"]
+__all__ = [
+    "Camera",
+    "Reconstruction",
+    "detect",
+    "load_cameras",
+    "reconstruct",
+    "render_spots",
+    "save_cameras",
+    "triangulate",
+    "__version__",
+]

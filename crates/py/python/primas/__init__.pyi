@@ -87,3 +87,43 @@ def render_spots(
     seed: int = 0,
 ) -> tuple[npt.NDArray[Union[np.uint8, np.uint16]], npt.NDArray[np.float64]]:
     """Render ``n`` marker spots with the simulator: (image, true centres (n, 2))."""
+
+def triangulate(
+    cameras: Sequence[Camera],
+    points: ArrayLike,
+    return_std: bool = False,
+    sigma: Optional[float] = None,
+    return_status: bool = False,
+):
+    """Triangulate (C, N, 2) observed centres (NaN where unseen) → (N, 3) float64.
+
+    The paper's DLT (eq. 6) and linear least squares (eq. 7) on undistorted centres, then
+    Gauss–Newton on the reprojection error. NaN rows where fewer than two cameras saw a point
+    or the geometry is degenerate. ``return_std=True`` adds (N, 3) standard deviations for a
+    centroid noise of ``sigma`` px (default: each camera's calibration residual, else 0.1);
+    ``return_status=True`` adds a list of reason codes ("ok", "too-few-views",
+    "parallel-rays", "behind-camera", "undistortion", "degenerate").
+    """
+
+class Reconstruction:
+    @property
+    def points(self) -> npt.NDArray[np.float64]:
+        """(F, T, 3): track T's position in frame F, NaN where not seen."""
+    @property
+    def track_ids(self) -> npt.NDArray[np.uint64]: ...
+    @property
+    def centres_used(self) -> npt.NDArray[np.uint64]: ...
+    @property
+    def centres_unused(self) -> npt.NDArray[np.uint64]: ...
+
+def reconstruct(
+    cameras: Sequence[Camera],
+    frames: Sequence[Sequence[ArrayLike]],
+    rate_hz: float = 100.0,
+    sigma: Optional[float] = None,
+    max_gap: int = 10,
+) -> Reconstruction:
+    """Correspondence, triangulation and tracking of unlabeled centres.
+
+    ``frames[f][c]`` is camera c's (n, 2) array of centres in frame f.
+    """
