@@ -651,8 +651,64 @@ fn reconstruct(
     })
 }
 
+/// The simulator's walking person seen by a ring of PRIMAS cameras (for tests, examples and
+/// benchmarks). Returns a dict: `cameras` (true cameras), `frames` (`frames[f][c]` = (n, 2)
+/// noisy centres), `labels` (`labels[f][c]` = (n,) marker index of each centre: ground truth
+/// the firmware does not send), `truth` ((F, 30, 3) marker positions, m).
+#[pyfunction]
+#[pyo3(signature = (cameras = 6, frames = 1000, noise = 0.1, seed = 1))]
+fn sim_walk(
+    py: Python<'_>,
+    cameras: usize,
+    frames: usize,
+    noise: f64,
+    seed: u64,
+) -> PyResult<Bound<'_, pyo3::types::PyDict>> {
+    if !(2..=32).contains(&cameras) {
+        return Err(value_error(format!("cameras: {cameras} is outside 2..=32")));
+    }
+    if !(noise.is_finite() && noise >= 0.0) {
+        return Err(value_error(format!("noise: {noise} must be a non-negative number of pixels")));
+    }
+    let volume = primas_sim::Volume::cube_on_floor(3.0);
+    let rig = primas_sim::Rig::around(
+        cameras,
+        primas_sim::Sensor::primas(60.0),
+        &volume,
+        primas_sim::RingLayout::default(),
+        seed,
+    );
+    let scene = primas_sim::walk_scene(&volume, 1.0, frames, rig.rate_hz, seed);
+    let settings = primas_sim::ObserveSettings { noise_px: noise, ..Default::default() };
+    let obs = primas_sim::observe_scene(&rig, &scene, &settings, seed);
+    let d = pyo3::types::PyDict::new(py);
+    d.set_item("cameras", PyList::new(py, rig.cameras.into_iter().map(|inner| PyCamera { inner }))?)?;
+    let frames_list = PyList::empty(py);
+    let labels_list = PyList::empty(py);
+    for f in &obs {
+        let fl = PyList::empty(py);
+        let ll = PyList::empty(py);
+        for cam in f {
+            let a = Array2::from_shape_fn((cam.len(), 2), |(i, j)| cam[i].pixel[j]);
+            fl.append(a.into_pyarray(py))?;
+            ll.append(PyArray1::from_vec(py, cam.iter().map(|o| o.marker as i64).collect()))?;
+        }
+        frames_list.append(fl)?;
+        labels_list.append(ll)?;
+    }
+    d.set_item("frames", frames_list)?;
+    d.set_item("labels", labels_list)?;
+    let m = scene.marker_count();
+    let truth = numpy::ndarray::Array3::from_shape_fn((scene.frames.len(), m, 3), |(f, k, j)| {
+        scene.frames[f].markers[k].map_or(f64::NAN, |p| p[j])
+    });
+    d.set_item("truth", truth.into_pyarray(py))?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(sim_walk, m)?)?;
     m.add_function(wrap_pyfunction!(triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_class::<PyReconstruction>()?;

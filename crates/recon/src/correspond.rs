@@ -123,8 +123,15 @@ impl<'a> Matcher<'a> {
 
         // (2) Candidates from epipolar pairs, extended to the other cameras.
         let mut candidates: Vec<(Vec<(usize, usize)>, Triangulated)> = Vec::new();
-        // Epipolar partners of each unused centre in each other camera, to judge ambiguity.
-        let mut partners: Vec<Vec<Vec<u16>>> = used.iter().map(|u| vec![vec![0; n_cams]; u.len()]).collect();
+        // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
+        // partners[(offset[c] + k) · n_cams + other].
+        let mut offset = Vec::with_capacity(n_cams + 1);
+        offset.push(0);
+        for u in &used {
+            offset.push(offset.last().copied().unwrap_or(0) + u.len());
+        }
+        let mut partners = vec![0u16; offset[n_cams] * n_cams];
+        let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
         for a in 0..n_cams {
             for b in a + 1..n_cams {
                 let f = &self.fundamental[a][b];
@@ -141,8 +148,8 @@ impl<'a> Matcher<'a> {
                         if d > opts.epipolar_tol_px {
                             continue;
                         }
-                        partners[a][i][b] += 1;
-                        partners[b][j][a] += 1;
+                        partners[slot(a, i, b)] += 1;
+                        partners[slot(b, j, a)] += 1;
                         let Ok(pair) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
                         // Extend to every other camera.
                         let mut chosen = vec![(a, i), (b, j)];
@@ -198,7 +205,7 @@ impl<'a> Matcher<'a> {
         }
         for (chosen, t) in pairs {
             if let [(a, i), (b, j)] = chosen[..]
-                && (partners[a][i][b] > 1 || partners[b][j][a] > 1)
+                && (partners[slot(a, i, b)] > 1 || partners[slot(b, j, a)] > 1)
             {
                 continue;
             }

@@ -185,7 +185,8 @@ pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) 
     // so that no camera dominates by the size of its coefficients.
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
-    let mut directions = Vec::with_capacity(views.len());
+    // Ray directions of (up to) the first 32 views, for the parallel-rays test.
+    let mut directions = [Vec3::zeros(); 32];
     for v in views {
         let cam = rig.cameras.get(v.camera).ok_or(Failure::Degenerate)?;
         let ideal = v.ideal_pixel(cam);
@@ -199,8 +200,11 @@ pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) 
             ata += a * a.transpose() / (n * n);
             atb += a * (b / (n * n));
         }
-        directions.push(v.direction(cam));
     }
+    for (d, v) in directions.iter_mut().zip(views) {
+        *d = v.direction(&rig.cameras[v.camera]);
+    }
+    let directions = &directions[..views.len().min(32)];
     let min_cos = options.min_ray_angle_deg.to_radians().cos();
     let spread =
         directions.iter().enumerate().any(|(i, a)| directions[i + 1..].iter().any(|b| a.dot(b).abs() < min_cos));

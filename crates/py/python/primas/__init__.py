@@ -16,6 +16,7 @@ from ._primas import (
     reconstruct,
     render_spots,
     save_cameras,
+    sim_walk,
     triangulate,
 )
 
@@ -27,6 +28,7 @@ __all__ = [
     "reconstruct",
     "render_spots",
     "save_cameras",
+    "sim_walk",
     "triangulate",
     "__version__",
 ]

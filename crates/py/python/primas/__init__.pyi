@@ -127,3 +127,10 @@ def reconstruct(
 
     ``frames[f][c]`` is camera c's (n, 2) array of centres in frame f.
     """
+
+def sim_walk(cameras: int = 6, frames: int = 1000, noise: float = 0.1, seed: int = 1) -> dict:
+    """The simulator's walking person (30 markers) seen by a ring of PRIMAS cameras.
+
+    Keys: "cameras" (true cameras), "frames" (frames[f][c] = (n, 2) centres), "labels"
+    (frames' ground-truth marker indices), "truth" ((F, 30, 3) positions in metres).
+    """
