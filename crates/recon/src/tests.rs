@@ -242,8 +242,8 @@ fn walking_person_six_cameras() {
 }
 
 #[test]
-fn walking_person_two_and_three_cameras() {
-    for (n, min_rate) in [(3, 0.99), (2, 0.95)] {
+fn walking_person_two_three_and_four_cameras() {
+    for (n, min_rate) in [(4, 0.99), (3, 0.99), (2, 0.95)] {
         let s = walk_score(n, 10_000, 1);
         let rate = s.reconstructed as f64 / s.visible as f64;
         eprintln!(

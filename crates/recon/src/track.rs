@@ -19,7 +19,7 @@ pub struct TrackerOptions {
     /// Largest marker speed, world units per second: the gate of a track without velocity.
     pub max_speed: f64,
     /// Report a track's points only once it has been seen by three or more cameras (ghost
-    /// suppression; used with four or more cameras).
+    /// suppression; used with five or more cameras).
     pub confirm_with_three_views: bool,
     pub correspond: CorrespondOptions,
 }
@@ -101,10 +101,11 @@ pub struct Tracker<'a> {
 }
 
 impl<'a> Tracker<'a> {
-    /// A tracker for `cameras`. With fewer than four cameras most markers are seen by two
-    /// cameras only at times, so `confirm_with_three_views` is ignored there.
+    /// A tracker for `cameras`. With fewer than five cameras markers are too often seen by
+    /// two cameras only (measured on the walk: 4 cameras reconstruct 99.7 % without the rule,
+    /// 95.2 % with it), so `confirm_with_three_views` is ignored there.
     pub fn new(cameras: &'a [Camera], mut options: TrackerOptions) -> Self {
-        if cameras.len() < 4 {
+        if cameras.len() < 5 {
             options.confirm_with_three_views = false;
         }
         Tracker {
