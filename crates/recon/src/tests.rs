@@ -41,7 +41,7 @@ fn covariance_predicts_the_error() {
         let (cams, volume) = ring(2 + seed % 4, seed as u64);
         let rig = Rig::new(&cams, sigma);
         let opts = TriangulateOptions { sigma_px: sigma, ..TriangulateOptions::default() };
-        for _ in 0..500 {
+        for _ in 0..560 {
             let x = volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.8..0.8) * volume.half_size[k]);
             let views: Vec<View> = cams
                 .iter()
@@ -62,7 +62,7 @@ fn covariance_predicts_the_error() {
         }
     }
     let rms = (sum_mahalanobis / f64::from(n)).sqrt();
-    assert!(n >= 9000, "{n} points");
+    assert!(n >= 10_000, "{n} points");
     assert!((0.9..=1.1).contains(&rms), "RMS of normalised errors {rms} over {n} points");
 }
 
