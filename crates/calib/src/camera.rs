@@ -20,7 +20,8 @@
 //!   `Xcr = −Rᵀ t`, `x0 = cx`, `y0 = cy`, the paper's `cx = fx` and, because its image
 //!   y axis points up while our pixel rows go down, the paper's `cy = −fy`.
 //! * **Local updates** for solvers: the exterior parameter vector is `(δω, δt)` with
-//!   `R ← Exp(δω)·R`, `t ← t + δt` ([`Exterior::perturbed`]); no singularities.
+//!   `R ← Exp(δω)·R`, `t ← Exp(δω)·t + δt` ([`Exterior::perturbed`]: a turn about the
+//!   projection centre); no singularities.
 //!   The interior parameter vector is `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
 
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Rotation3, SMatrix, Vector2, Vector3};
@@ -203,12 +204,14 @@ impl Exterior {
         self.rotation * world + self.translation
     }
 
-    /// The local update used by every solver: `R ← Exp(δω)·R`, `t ← t + δt`.
+    /// The local update used by every solver: `R ← Exp(δω)·R`, `t ← Exp(δω)·t + δt`, i.e.
+    /// `X_cam ← Exp(δω)·X_cam + δt`: the rotation turns the camera about its own projection
+    /// centre, which stays put, so rotation and position are nearly uncorrelated in a solver.
     pub fn perturbed(&self, delta: &[f64; 6]) -> Self {
         let dw = Rotation3::new(Vec3::new(delta[0], delta[1], delta[2]));
         Exterior {
             rotation: dw * self.rotation,
-            translation: self.translation + Vec3::new(delta[3], delta[4], delta[5]),
+            translation: dw * self.translation + Vec3::new(delta[3], delta[4], delta[5]),
         }
     }
 }
@@ -276,7 +279,8 @@ pub struct Camera {
     pub height: u32,
     pub interior: Interior,
     pub exterior: Exterior,
-    /// RMS reprojection residual of the calibration that made this camera, in pixels.
+    /// RMS reprojection residual per axis of the calibration that made this camera, pixels
+    /// (the centroid noise the reconstruction assumes for it).
     pub residual_rms_px: Option<f64>,
 }
 
@@ -339,9 +343,8 @@ impl Camera {
         let d_cam = f * d_dist * d_norm; // ∂pixel/∂X_cam
         let d_point = d_cam * self.exterior.rotation.matrix();
 
-        // X_cam = Exp(δω)·R·X + t + δt  ⇒  ∂X_cam/∂δω = −[R·X]×, ∂X_cam/∂δt = I.
-        let rx = self.exterior.rotation * world;
-        let skew = Mat3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
+        // X_cam = Exp(δω)·(R·X + t) + δt  ⇒  ∂X_cam/∂δω = −[X_cam]×, ∂X_cam/∂δt = I.
+        let skew = Mat3::new(0.0, -pc.z, pc.y, pc.z, 0.0, -pc.x, -pc.y, pc.x, 0.0);
         let mut d_exterior = ExteriorJacobian::zeros();
         d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * skew)));
         d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);

@@ -1,0 +1,335 @@
+//! The sparse nonlinear least-squares engine every calibration uses (paper eq. 4–5).
+//!
+//! Problems have the bundle-adjustment shape of the paper's calibrations: a few **camera
+//! blocks** (shared by many observations) and many **nuisance blocks** (a plate pose, a stick
+//! pose: each touched by the observations of one recording). Every residual block is two rows
+//! (a pixel) that depend on one camera block and at most one nuisance block.
+//!
+//! The Gauss–Newton step (eq. 5) with Levenberg–Marquardt damping is solved by eliminating
+//! the nuisance blocks (Schur complement of the normal equations, each nuisance block a small
+//! dense system) and a dense Cholesky factorisation of the reduced camera system: linear in
+//! the number of recordings. Deterministic: the same input gives the same output bit for bit
+//! (fixed summation order, no threads).
+
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+
+/// Largest nuisance block (a pose: 6).
+pub const MAX_NUISANCE: usize = 6;
+
+/// One linearised residual block: a 2-row residual with its Jacobians.
+#[derive(Clone, Debug)]
+pub struct ResidualBlock {
+    pub camera: usize,
+    /// Nuisance block, if the residual depends on one.
+    pub nuisance: Option<usize>,
+    /// `observed − predicted`, pixels (already weighted by the robust loss, if any).
+    pub residual: SVector<f64, 2>,
+    /// `∂predicted/∂camera` for the camera block's free parameters (2 × camera_dim).
+    pub d_camera: DMatrix<f64>,
+    /// `∂predicted/∂nuisance` (2 × nuisance_dim; unused columns zero).
+    pub d_nuisance: SMatrix<f64, 2, MAX_NUISANCE>,
+}
+
+/// A problem the engine can solve.
+pub trait Problem {
+    /// Free parameters of each camera block.
+    fn camera_dims(&self) -> Vec<usize>;
+    /// Number of nuisance blocks and the free parameters of each (≤ [`MAX_NUISANCE`]).
+    fn nuisance_dims(&self) -> Vec<usize>;
+    /// All residual blocks at the current parameters. `None` when the parameters are
+    /// invalid (e.g. a point behind a camera); the engine then rejects the step.
+    fn linearize(&self) -> Option<Vec<ResidualBlock>>;
+    /// Sum of squared residuals at the current parameters (`None` if invalid).
+    fn cost(&self) -> Option<f64>;
+    /// Applies a step (camera blocks, nuisance blocks), keeping a copy to revert to.
+    fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]);
+    /// Undoes the last [`Problem::apply`].
+    fn revert(&mut self);
+}
+
+/// Stopping rules and damping of [`solve`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveOptions {
+    pub max_iterations: usize,
+    /// Stop when the relative decrease of the cost falls below this.
+    pub cost_tolerance: f64,
+    /// Stop when the step is this small relative to the parameters.
+    pub step_tolerance: f64,
+    /// Initial Levenberg–Marquardt damping (relative to the diagonal).
+    pub initial_damping: f64,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        SolveOptions { max_iterations: 300, cost_tolerance: 1e-12, step_tolerance: 1e-12, initial_damping: 1e-4 }
+    }
+}
+
+/// One iteration as reported for progress displays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Iteration {
+    pub cost: f64,
+    pub rms_px: f64,
+    pub damping: f64,
+    pub step_norm: f64,
+    pub accepted: bool,
+}
+
+/// What [`solve`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolveReport {
+    pub iterations: Vec<Iteration>,
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    pub residual_count: usize,
+    pub parameter_count: usize,
+    pub converged: bool,
+    /// Covariance of every camera block (for unit observation variance; multiply by
+    /// [`SolveReport::variance`]): the inverse of the reduced camera system at the solution.
+    pub camera_covariance: Vec<DMatrix<f64>>,
+}
+
+impl SolveReport {
+    /// Estimated observation variance per residual row: `cost / (rows − parameters)`.
+    pub fn variance(&self) -> f64 {
+        let dof = self.residual_count.saturating_sub(self.parameter_count).max(1);
+        self.final_cost / dof as f64
+    }
+}
+
+/// Why the engine failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    #[error("the initial parameters are invalid (a point behind a camera or not finite)")]
+    InvalidStart,
+    #[error("the reduced camera system is singular: some parameters are not determined by the data")]
+    Singular,
+}
+
+/// The normal equations reduced to the camera blocks.
+struct Reduced {
+    /// Offsets of each camera block in the reduced system.
+    offsets: Vec<usize>,
+    s: DMatrix<f64>,
+    g: DVector<f64>,
+    /// Per nuisance block: V (6×6), g_n (6), and W (camera-params × 6) rows by camera.
+    v: Vec<SMatrix<f64, MAX_NUISANCE, MAX_NUISANCE>>,
+    gn: Vec<SVector<f64, MAX_NUISANCE>>,
+    w: Vec<Vec<(usize, DMatrix<f64>)>>,
+    /// Diagonal of the undamped normal equations, for Marquardt scaling.
+    diag_c: DVector<f64>,
+    diag_n: Vec<SVector<f64, MAX_NUISANCE>>,
+}
+
+fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize]) -> Reduced {
+    let mut offsets = Vec::with_capacity(camera_dims.len() + 1);
+    offsets.push(0);
+    for d in camera_dims {
+        offsets.push(offsets.last().copied().unwrap_or(0) + d);
+    }
+    let n_c = offsets[camera_dims.len()];
+    let mut u = DMatrix::zeros(n_c, n_c);
+    let mut g = DVector::zeros(n_c);
+    let n_n = nuisance_dims.len();
+    let mut v = vec![SMatrix::<f64, MAX_NUISANCE, MAX_NUISANCE>::zeros(); n_n];
+    let mut gn = vec![SVector::<f64, MAX_NUISANCE>::zeros(); n_n];
+    // W accumulated per (nuisance, camera) pair.
+    let mut w: Vec<Vec<(usize, DMatrix<f64>)>> = vec![Vec::new(); n_n];
+    for b in blocks {
+        let o = offsets[b.camera];
+        let d = camera_dims[b.camera];
+        let jc = &b.d_camera;
+        let jtj = jc.transpose() * jc;
+        let mut view = u.view_mut((o, o), (d, d));
+        view += &jtj;
+        let jtr = jc.transpose() * b.residual;
+        let mut gv = g.rows_mut(o, d);
+        gv += &jtr;
+        if let Some(n) = b.nuisance {
+            let jn = &b.d_nuisance;
+            v[n] += jn.transpose() * jn;
+            gn[n] += jn.transpose() * b.residual;
+            let wc = jc.transpose() * jn; // d × 6
+            match w[n].iter_mut().find(|(c, _)| *c == b.camera) {
+                Some((_, m)) => *m += wc,
+                None => w[n].push((b.camera, DMatrix::from_iterator(d, MAX_NUISANCE, wc.iter().copied()))),
+            }
+        }
+    }
+    let diag_c = u.diagonal();
+    let diag_n = v.iter().map(SMatrix::diagonal).collect();
+    Reduced { offsets, s: u, g, v, gn, w, diag_c, diag_n }
+}
+
+/// Solves the damped system; returns the camera and nuisance steps.
+fn step(
+    r: &Reduced,
+    nuisance_dims: &[usize],
+    damping: f64,
+) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+    let n_c = r.s.nrows();
+    let mut s = r.s.clone();
+    for i in 0..n_c {
+        s[(i, i)] += damping * r.diag_c[i].max(1e-12);
+    }
+    let mut rhs = r.g.clone();
+    let mut v_inv = Vec::with_capacity(r.v.len());
+    for (n, v) in r.v.iter().enumerate() {
+        let dim = nuisance_dims[n];
+        if r.w[n].is_empty() {
+            // A block no residual touches has no step (and no say in the cameras).
+            v_inv.push(SMatrix::zeros());
+            continue;
+        }
+        let mut vd = *v;
+        for i in 0..MAX_NUISANCE {
+            if i < dim {
+                vd[(i, i)] += damping * r.diag_n[n][i].max(1e-12);
+            } else {
+                vd[(i, i)] = 1.0; // unused columns
+            }
+        }
+        let inv = vd.try_inverse()?;
+        // S −= W V⁻¹ Wᵀ, rhs −= W V⁻¹ g_n, over the cameras that see this block.
+        let vg = inv * r.gn[n];
+        for (ca, wa) in &r.w[n] {
+            let oa = r.offsets[*ca];
+            let wa_vinv = wa * inv;
+            let mut rv = rhs.rows_mut(oa, wa.nrows());
+            rv -= &wa_vinv * vg.clone_owned();
+            for (cb, wb) in &r.w[n] {
+                let ob = r.offsets[*cb];
+                let mut block = s.view_mut((oa, ob), (wa.nrows(), wb.nrows()));
+                block -= &wa_vinv * wb.transpose();
+            }
+        }
+        v_inv.push(inv);
+    }
+    let chol = s.cholesky()?;
+    let dc = chol.solve(&rhs);
+    // Back-substitution: δn = V⁻¹ (g_n − Wᵀ δc).
+    let dn =
+        r.gn.iter()
+            .enumerate()
+            .map(|(n, gn)| {
+                let mut rhs_n = *gn;
+                for (c, wc) in &r.w[n] {
+                    let o = r.offsets[*c];
+                    rhs_n -= SVector::<f64, MAX_NUISANCE>::from_iterator(
+                        (wc.transpose() * dc.rows(o, wc.nrows())).iter().copied(),
+                    );
+                }
+                v_inv[n] * rhs_n
+            })
+            .collect();
+    Some((dc, dn))
+}
+
+/// Minimises the problem's cost by Levenberg–Marquardt; `on_iteration` sees each iteration.
+pub fn solve(
+    problem: &mut impl Problem,
+    options: &SolveOptions,
+    mut on_iteration: impl FnMut(&Iteration),
+) -> Result<SolveReport, SolveError> {
+    let camera_dims = problem.camera_dims();
+    let nuisance_dims = problem.nuisance_dims();
+    let mut blocks = problem.linearize().ok_or(SolveError::InvalidStart)?;
+    let mut cost = problem.cost().ok_or(SolveError::InvalidStart)?;
+    if !cost.is_finite() {
+        return Err(SolveError::InvalidStart);
+    }
+    let initial_cost = cost;
+    let rows = 2 * blocks.len();
+    let params: usize = camera_dims.iter().sum::<usize>() + nuisance_dims.iter().sum::<usize>();
+    let mut damping = options.initial_damping;
+    let mut iterations = Vec::new();
+    let mut converged = false;
+    let mut reduced = build(&blocks, &camera_dims, &nuisance_dims);
+    for _ in 0..options.max_iterations {
+        let Some((dc, dn)) = step(&reduced, &nuisance_dims, damping) else {
+            damping *= 10.0;
+            if damping > 1e12 {
+                return Err(SolveError::Singular);
+            }
+            continue;
+        };
+        let camera_steps: Vec<DVector<f64>> =
+            camera_dims.iter().enumerate().map(|(c, d)| dc.rows(reduced.offsets[c], *d).clone_owned()).collect();
+        let step_norm = (dc.norm_squared() + dn.iter().map(SVector::norm_squared).sum::<f64>()).sqrt();
+        problem.apply(&camera_steps, &dn);
+        let new_cost = problem.cost().filter(|c| c.is_finite());
+        let accepted = new_cost.is_some_and(|c| c <= cost);
+        let it = Iteration {
+            cost: new_cost.unwrap_or(f64::INFINITY),
+            rms_px: (new_cost.unwrap_or(f64::INFINITY) / rows.max(1) as f64).sqrt(),
+            damping,
+            step_norm,
+            accepted,
+        };
+        on_iteration(&it);
+        iterations.push(it);
+        if accepted {
+            let new_cost = new_cost.unwrap_or(cost);
+            let decrease = (cost - new_cost) / cost.max(1e-300);
+            cost = new_cost;
+            damping = (damping / 10.0).max(1e-12);
+            blocks = problem.linearize().ok_or(SolveError::InvalidStart)?;
+            reduced = build(&blocks, &camera_dims, &nuisance_dims);
+            if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
+                converged = true;
+                break;
+            }
+        } else {
+            problem.revert();
+            damping *= 10.0;
+            if damping > 1e12 {
+                converged = true; // no step decreases the cost: a minimum to machine precision
+                break;
+            }
+        }
+    }
+    // Covariance of the camera blocks: inverse of the undamped reduced system.
+    let dc_cov = reduced_inverse(&reduced, &nuisance_dims).ok_or(SolveError::Singular)?;
+    let camera_covariance = camera_dims
+        .iter()
+        .enumerate()
+        .map(|(c, d)| dc_cov.view((reduced.offsets[c], reduced.offsets[c]), (*d, *d)).clone_owned())
+        .collect();
+    Ok(SolveReport {
+        iterations,
+        initial_cost,
+        final_cost: cost,
+        residual_count: rows,
+        parameter_count: params,
+        converged,
+        camera_covariance,
+    })
+}
+
+/// The inverse of the undamped reduced camera system (the camera blocks' covariance for
+/// unit observation variance).
+fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize]) -> Option<DMatrix<f64>> {
+    let n_c = r.s.nrows();
+    let mut s = r.s.clone();
+    for (n, v) in r.v.iter().enumerate() {
+        if r.w[n].is_empty() {
+            continue;
+        }
+        let mut vd = *v;
+        for i in nuisance_dims[n]..MAX_NUISANCE {
+            vd[(i, i)] = 1.0;
+        }
+        let inv = vd.try_inverse()?;
+        for (ca, wa) in &r.w[n] {
+            let oa = r.offsets[*ca];
+            let wa_vinv = wa * inv;
+            for (cb, wb) in &r.w[n] {
+                let ob = r.offsets[*cb];
+                let mut block = s.view_mut((oa, ob), (wa.nrows(), wb.nrows()));
+                block -= &wa_vinv * wb.transpose();
+            }
+        }
+    }
+    let chol = s.cholesky()?;
+    Some(chol.solve(&DMatrix::identity(n_c, n_c)))
+}

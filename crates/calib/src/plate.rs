@@ -1,0 +1,421 @@
+//! Plate calibration: the paper's standard method (Simultaneous Multi-frame Analytical
+//! Calibration, refs. [4]–[6]): a planar object with markers at known positions recorded in
+//! three or more poses by all cameras; unknowns are every camera's interior, distortion and
+//! exterior parameters and the plate's pose per recording ("nuisance parameters").
+//!
+//! No manual initial estimate: per view a homography, Zhang's closed-form interior estimate
+//! (zero skew), exteriors from the homographies, cameras linked through the poses they
+//! share; then the engine ([`crate::lsq`]). The world frame is the plate's frame in its first
+//! pose. Control points need not be planar for the refinement, but the linear start needs
+//! them to be (z = 0).
+
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
+
+use crate::camera::{Camera, DistortionModel, Exterior, INTERIOR_LEN, Interior, Vec3};
+use crate::lsq::{self, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport};
+
+/// One observed marker: camera, pose (recording), marker index, pixel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlateObservation {
+    pub camera: usize,
+    pub pose: usize,
+    pub marker: usize,
+    pub pixel: Vector2<f64>,
+}
+
+/// A plate pose: `X_world = R·X_plate + t`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub rotation: Rotation3<f64>,
+    pub translation: Vec3,
+}
+
+impl Pose {
+    fn identity() -> Self {
+        Pose { rotation: Rotation3::identity(), translation: Vec3::zeros() }
+    }
+
+    fn apply(&self, x: &Vec3) -> Vec3 {
+        self.rotation * x + self.translation
+    }
+}
+
+/// Why a plate calibration could not be done; each names the camera or pose and the cause.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PlateError {
+    #[error("camera {camera}: it sees the plate in {poses} pose(s) with 4 or more markers; at least 3 are needed")]
+    TooFewPoses { camera: usize, poses: usize },
+    #[error(
+        "camera {camera}: its views of the plate do not determine the interior orientation (poses nearly parallel?)"
+    )]
+    Degenerate { camera: usize },
+    #[error("camera {camera}: it shares no pose with the other cameras, so it cannot be placed in the world frame")]
+    Unlinked { camera: usize },
+    #[error("pose 0 (the world frame) is seen by no camera")]
+    NoWorldPose,
+    #[error("observation {index}: {problem}")]
+    BadObservation { index: usize, problem: String },
+    #[error("the least-squares refinement failed: {0}")]
+    Solver(#[from] lsq::SolveError),
+}
+
+/// Options of [`calibrate_plate`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlateOptions {
+    pub distortion: DistortionModel,
+    pub solve: SolveOptions,
+}
+
+impl Default for PlateOptions {
+    fn default() -> Self {
+        PlateOptions { distortion: DistortionModel::Radial2, solve: SolveOptions::default() }
+    }
+}
+
+/// The result of a plate calibration.
+#[derive(Clone, Debug)]
+pub struct PlateCalibration {
+    /// Calibrated cameras (`residual_rms_px` set to each one's RMS reprojection distance).
+    pub cameras: Vec<Camera>,
+    /// Plate pose per recording; pose 0 is the identity (the world frame).
+    pub poses: Vec<Pose>,
+    /// RMS reprojection distance per camera, px (as OpenCV reports it).
+    pub rms_px: Vec<f64>,
+    /// Standard deviation of each free camera parameter, by name (`fx`, …, `rx`, …, `tz`).
+    pub std: Vec<Vec<(&'static str, f64)>>,
+    pub report: SolveReport,
+}
+
+/// Normalised DLT homography `image ~ H · (X, Y, 1)`; `None` if degenerate.
+pub fn homography(object: &[Vector2<f64>], image: &[Vector2<f64>]) -> Option<Matrix3<f64>> {
+    if object.len() < 4 || object.len() != image.len() {
+        return None;
+    }
+    let normaliser = |pts: &[Vector2<f64>]| {
+        let n = pts.len() as f64;
+        let mean = pts.iter().fold(Vector2::zeros(), |a, p| a + p) / n;
+        let spread = pts.iter().map(|p| (p - mean).norm()).sum::<f64>() / n;
+        let s = if spread > 0.0 { std::f64::consts::SQRT_2 / spread } else { 1.0 };
+        Matrix3::new(s, 0.0, -s * mean.x, 0.0, s, -s * mean.y, 0.0, 0.0, 1.0)
+    };
+    let (to, ti) = (normaliser(object), normaliser(image));
+    let mut a = DMatrix::zeros(2 * object.len(), 9);
+    for (k, (o, i)) in object.iter().zip(image).enumerate() {
+        let o = to * Vector3::new(o.x, o.y, 1.0);
+        let i = ti * Vector3::new(i.x, i.y, 1.0);
+        let (x, y, u, v) = (o.x / o.z, o.y / o.z, i.x / i.z, i.y / i.z);
+        let r0 = [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u];
+        let r1 = [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v];
+        for j in 0..9 {
+            a[(2 * k, j)] = r0[j];
+            a[(2 * k + 1, j)] = r1[j];
+        }
+    }
+    let h = null_vector(&a)?;
+    let hn = Matrix3::from_row_slice(h.as_slice());
+    let h = ti.try_inverse()? * hn * to;
+    (h[(2, 2)].abs() > 1e-300).then(|| h / h[(2, 2)])
+}
+
+/// The right singular vector of the smallest singular value.
+fn null_vector(a: &DMatrix<f64>) -> Option<DVector<f64>> {
+    // Through AᵀA (small: 9×9 or 6×6) for speed; adequate with the normalisation above.
+    let ata = a.transpose() * a;
+    let eig = ata.symmetric_eigen();
+    let (i, _) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    Some(eig.eigenvectors.column(i).clone_owned())
+}
+
+/// Zhang's closed-form interior (zero skew) from three or more homographies.
+fn zhang_interior(hs: &[Matrix3<f64>]) -> Option<(f64, f64, f64, f64)> {
+    let v = |h: &Matrix3<f64>, i: usize, j: usize| {
+        let (hi, hj) = (h.column(i), h.column(j));
+        [
+            hi[0] * hj[0],
+            hi[0] * hj[1] + hi[1] * hj[0],
+            hi[1] * hj[1],
+            hi[2] * hj[0] + hi[0] * hj[2],
+            hi[2] * hj[1] + hi[1] * hj[2],
+            hi[2] * hj[2],
+        ]
+    };
+    let mut a = DMatrix::zeros(2 * hs.len() + 1, 6);
+    for (k, h) in hs.iter().enumerate() {
+        // Scale each homography so the rows are comparable.
+        let h = h / h.column(0).norm().max(1e-300);
+        let v12 = v(&h, 0, 1);
+        let (v11, v22) = (v(&h, 0, 0), v(&h, 1, 1));
+        for j in 0..6 {
+            a[(2 * k, j)] = v12[j];
+            a[(2 * k + 1, j)] = v11[j] - v22[j];
+        }
+    }
+    // Zero skew: B12 = 0 (weighted strongly).
+    a[(2 * hs.len(), 1)] = 1e3;
+    let b = null_vector(&a)?;
+    let (b11, b12, b22, b13, b23, b33) = (b[0], b[1], b[2], b[3], b[4], b[5]);
+    let d = b11 * b22 - b12 * b12;
+    if d.abs() < 1e-300 || b11.abs() < 1e-300 {
+        return None;
+    }
+    let v0 = (b12 * b13 - b11 * b23) / d;
+    let lambda = b33 - (b13 * b13 + v0 * (b12 * b13 - b11 * b23)) / b11;
+    let alpha2 = lambda / b11;
+    let beta2 = lambda * b11 / d;
+    if !(alpha2 > 0.0 && beta2 > 0.0) {
+        return None;
+    }
+    let (alpha, beta) = (alpha2.sqrt(), beta2.sqrt());
+    let u0 = -b13 * alpha2 / lambda;
+    Some((alpha, beta, u0, v0)).filter(|p| [p.0, p.1, p.2, p.3].iter().all(|x| x.is_finite()))
+}
+
+/// Camera ← plate transform from a homography and the interior.
+fn view_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Option<Exterior> {
+    let kinv = k.try_inverse()?;
+    let (h1, h2, h3) = (kinv * h.column(0), kinv * h.column(1), kinv * h.column(2));
+    let mut lambda = 1.0 / h1.norm();
+    if (lambda * h3).z < 0.0 {
+        lambda = -lambda; // the plate is in front of the camera
+    }
+    let (r1, r2) = (h1 * lambda, h2 * lambda);
+    let r = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
+    let svd = r.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut rot = u * vt;
+    if rot.determinant() < 0.0 {
+        rot = -rot;
+    }
+    Some(Exterior { rotation: Rotation3::from_matrix_unchecked(rot), translation: h3 * lambda })
+}
+
+/// The calibration as a problem for the engine.
+struct PlateProblem<'a> {
+    plate: &'a [Vec3],
+    observations: &'a [PlateObservation],
+    cameras: Vec<Camera>,
+    poses: Vec<Pose>,
+    /// Free interior indices (into `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`).
+    free_interior: Vec<usize>,
+    saved: Option<(Vec<Camera>, Vec<Pose>)>,
+}
+
+impl PlateProblem<'_> {
+    fn residual(&self, o: &PlateObservation) -> Option<Vector2<f64>> {
+        let x = self.poses[o.pose].apply(&self.plate[o.marker]);
+        self.cameras[o.camera].project(&x).map(|p| o.pixel - p)
+    }
+}
+
+impl Problem for PlateProblem<'_> {
+    fn camera_dims(&self) -> Vec<usize> {
+        vec![6 + self.free_interior.len(); self.cameras.len()]
+    }
+
+    fn nuisance_dims(&self) -> Vec<usize> {
+        vec![6; self.poses.len().saturating_sub(1)]
+    }
+
+    fn linearize(&self) -> Option<Vec<ResidualBlock>> {
+        let dim = 6 + self.free_interior.len();
+        self.observations
+            .iter()
+            .map(|o| {
+                let pose = &self.poses[o.pose];
+                let local = self.plate[o.marker];
+                let x = pose.apply(&local);
+                let p = self.cameras[o.camera].project_with_jacobians(&x)?;
+                let mut d_camera = DMatrix::zeros(2, dim);
+                d_camera.view_mut((0, 0), (2, 6)).copy_from(&p.d_exterior);
+                for (j, &i) in self.free_interior.iter().enumerate() {
+                    d_camera.set_column(6 + j, &p.d_interior.column(i));
+                }
+                let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+                let nuisance = (o.pose > 0).then(|| {
+                    // X = Exp(δ)·R·X_p + t + δt ⇒ ∂X/∂δ = −[R X_p]×, ∂X/∂δt = I.
+                    let rx = pose.rotation * local;
+                    let skew = Matrix3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
+                    d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(p.d_point * skew)));
+                    d_nuisance.fixed_view_mut::<2, 3>(0, 3).copy_from(&p.d_point);
+                    o.pose - 1
+                });
+                Some(ResidualBlock { camera: o.camera, nuisance, residual: o.pixel - p.pixel, d_camera, d_nuisance })
+            })
+            .collect()
+    }
+
+    fn cost(&self) -> Option<f64> {
+        self.observations.iter().map(|o| self.residual(o).map(|r| r.norm_squared())).sum()
+    }
+
+    fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
+        self.saved = Some((self.cameras.clone(), self.poses.clone()));
+        for (cam, step) in self.cameras.iter_mut().zip(camera_steps) {
+            let ext: [f64; 6] = std::array::from_fn(|i| step[i]);
+            cam.exterior = cam.exterior.perturbed(&ext);
+            let mut v = cam.interior.to_vector();
+            for (j, &i) in self.free_interior.iter().enumerate() {
+                v[i] += step[6 + j];
+            }
+            cam.interior = Interior::from_vector(&v, cam.interior.model);
+        }
+        for (pose, step) in self.poses.iter_mut().skip(1).zip(nuisance_steps) {
+            pose.rotation = Rotation3::new(Vector3::new(step[0], step[1], step[2])) * pose.rotation;
+            pose.translation += Vector3::new(step[3], step[4], step[5]);
+        }
+    }
+
+    fn revert(&mut self) {
+        if let Some((c, p)) = self.saved.take() {
+            self.cameras = c;
+            self.poses = p;
+        }
+    }
+}
+
+/// Calibrates cameras from views of a plate: `plate` are the marker positions in the plate
+/// frame (z = 0 for the linear start), `observations` what each camera saw in each pose.
+/// `sizes` are the image sizes `(width, height)` of the cameras.
+pub fn calibrate_plate(
+    plate: &[Vec3],
+    observations: &[PlateObservation],
+    sizes: &[(u32, u32)],
+    options: &PlateOptions,
+) -> Result<PlateCalibration, PlateError> {
+    let n_cams = sizes.len();
+    let n_poses = observations.iter().map(|o| o.pose + 1).max().unwrap_or(0);
+    for (index, o) in observations.iter().enumerate() {
+        let problem = if o.camera >= n_cams {
+            Some(format!("camera {} does not exist ({n_cams} cameras)", o.camera))
+        } else if o.marker >= plate.len() {
+            Some(format!("marker {} does not exist ({} markers)", o.marker, plate.len()))
+        } else if !(o.pixel.x.is_finite() && o.pixel.y.is_finite()) {
+            Some("pixel is not finite".into())
+        } else {
+            None
+        };
+        if let Some(problem) = problem {
+            return Err(PlateError::BadObservation { index, problem });
+        }
+    }
+    // Per (camera, pose): homography from the plate to the image.
+    let mut views: Vec<Vec<Option<Matrix3<f64>>>> = vec![vec![None; n_poses]; n_cams];
+    for (c, row) in views.iter_mut().enumerate() {
+        for (p, slot) in row.iter_mut().enumerate() {
+            let (obj, img): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = observations
+                .iter()
+                .filter(|o| o.camera == c && o.pose == p)
+                .map(|o| (plate[o.marker].xy(), o.pixel))
+                .unzip();
+            if obj.len() >= 4 {
+                *slot = homography(&obj, &img);
+            }
+        }
+    }
+    // Interior per camera (Zhang), then camera ← plate per view.
+    let mut interiors = Vec::with_capacity(n_cams);
+    for (c, row) in views.iter().enumerate() {
+        let hs: Vec<Matrix3<f64>> = row.iter().flatten().copied().collect();
+        if hs.len() < 3 {
+            return Err(PlateError::TooFewPoses { camera: c, poses: hs.len() });
+        }
+        let (fx, fy, cx, cy) = zhang_interior(&hs).ok_or(PlateError::Degenerate { camera: c })?;
+        let mut interior = Interior::pinhole(fx, fy, cx, cy);
+        interior.model = options.distortion;
+        interiors.push(interior);
+    }
+    let mut cam_from_plate: Vec<Vec<Option<Exterior>>> = vec![vec![None; n_poses]; n_cams];
+    for c in 0..n_cams {
+        for p in 0..n_poses {
+            if let Some(h) = views[c][p] {
+                cam_from_plate[c][p] = view_from_homography(&interiors[c].k_matrix(), &h);
+            }
+        }
+    }
+    // Link cameras and poses breadth-first from pose 0 (the world frame).
+    let mut exteriors: Vec<Option<Exterior>> = vec![None; n_cams];
+    let mut poses: Vec<Option<Pose>> = vec![None; n_poses];
+    if n_poses == 0 || (0..n_cams).all(|c| cam_from_plate[c][0].is_none()) {
+        return Err(PlateError::NoWorldPose);
+    }
+    poses[0] = Some(Pose::identity());
+    // Greedy maximum spanning tree of the camera–pose graph: always link through the view
+    // with the most markers among those that connect a placed node to an unplaced one.
+    let count = |c: usize, p: usize| observations.iter().filter(|o| o.camera == c && o.pose == p).count();
+    let counts: Vec<Vec<usize>> = (0..n_cams).map(|c| (0..n_poses).map(|p| count(c, p)).collect()).collect();
+    loop {
+        let mut best: Option<(usize, usize, usize)> = None;
+        for c in 0..n_cams {
+            for p in 0..n_poses {
+                if cam_from_plate[c][p].is_some()
+                    && (exteriors[c].is_some() != poses[p].is_some())
+                    && best.is_none_or(|b| counts[c][p] > b.2)
+                {
+                    best = Some((c, p, counts[c][p]));
+                }
+            }
+        }
+        let Some((c, p, _)) = best else { break };
+        let Some(cp) = cam_from_plate[c][p] else { break };
+        match (exteriors[c], poses[p]) {
+            (None, Some(pose)) => {
+                // camera ← world = camera ← plate_p ∘ (world ← plate_p)⁻¹
+                let rotation = cp.rotation * pose.rotation.inverse();
+                let translation = cp.translation - rotation * pose.translation;
+                exteriors[c] = Some(Exterior { rotation, translation });
+            }
+            (Some(e), None) => {
+                // world ← plate_p = (camera ← world)⁻¹ ∘ camera ← plate_p
+                let rinv = e.rotation.inverse();
+                poses[p] =
+                    Some(Pose { rotation: rinv * cp.rotation, translation: rinv * (cp.translation - e.translation) });
+            }
+            _ => break,
+        }
+    }
+    let cameras: Vec<Camera> = (0..n_cams)
+        .map(|c| {
+            let e = exteriors[c].ok_or(PlateError::Unlinked { camera: c })?;
+            Ok(Camera::new(format!("cam{c}"), sizes[c].0, sizes[c].1, interiors[c], e))
+        })
+        .collect::<Result<_, PlateError>>()?;
+    // Poses seen by no linked camera keep the identity; they have no observations anyway.
+    let poses: Vec<Pose> = poses.into_iter().map(|p| p.unwrap_or_else(Pose::identity)).collect();
+    let mut free_interior = vec![0, 1, 2, 3];
+    free_interior.extend_from_slice(options.distortion.coefficient_indices());
+    let mut problem = PlateProblem { plate, observations, cameras, poses, free_interior, saved: None };
+    let report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+
+    // Per-camera RMS and parameter standard deviations.
+    let variance = report.variance();
+    let mut rms_px = vec![0.0; n_cams];
+    let mut counts = vec![0usize; n_cams];
+    for o in observations {
+        if let Some(r) = problem.residual(o) {
+            rms_px[o.camera] += r.norm_squared();
+            counts[o.camera] += 1;
+        }
+    }
+    let names_ext = crate::camera::EXTERIOR_NAMES;
+    let std = report
+        .camera_covariance
+        .iter()
+        .map(|cov| {
+            let mut out: Vec<(&'static str, f64)> = problem
+                .free_interior
+                .iter()
+                .enumerate()
+                .map(|(j, &i)| (crate::camera::INTERIOR_NAMES[i], (cov[(6 + j, 6 + j)] * variance).sqrt()))
+                .collect();
+            out.extend((0..6).map(|i| (names_ext[i], (cov[(i, i)] * variance).sqrt())));
+            out
+        })
+        .collect();
+    let mut cameras = problem.cameras;
+    for (c, cam) in cameras.iter_mut().enumerate() {
+        rms_px[c] = (rms_px[c] / counts[c].max(1) as f64).sqrt();
+        cam.residual_rms_px = Some(rms_px[c] / std::f64::consts::SQRT_2);
+    }
+    let _ = INTERIOR_LEN;
+    Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, report })
+}

@@ -1,0 +1,174 @@
+//! Plate (SMAC) calibration on the sim and on Zhang's real data.
+
+use std::path::Path;
+
+use nalgebra::{Rotation3, Vector2};
+use primas_calib::plate::{PlateObservation, PlateOptions, calibrate_plate};
+use primas_calib::{Camera, DistortionModel, Exterior, Vec3};
+use primas_sim::{ObserveSettings, Plate, Rig, RingLayout, Sensor, Volume};
+
+struct Case {
+    truth: Vec<Camera>,
+    plate: Vec<Vec3>,
+    observations: Vec<PlateObservation>,
+    /// World ← plate frame at pose 0 (the calibration's world frame).
+    pose0: (Rotation3<f64>, Vec3),
+}
+
+fn sim_case(seed: u64, cameras: usize, poses: usize, noise: f64) -> Case {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig =
+        Rig::around(cameras, Sensor::primas(60.0), &volume, RingLayout { radius: 2.5, ..RingLayout::default() }, seed);
+    let plate = Plate { spacing: 0.08, marker_radius: 0.01, ..Plate::default() };
+    let (scene, true_poses) = primas_sim::plate_scene(&plate, &rig, &volume, poses, seed);
+    let obs = primas_sim::observe_scene(
+        &rig,
+        &scene,
+        &ObserveSettings { noise_px: noise, ..ObserveSettings::default() },
+        seed,
+    );
+    let mut observations = Vec::new();
+    for (p, frame) in obs.iter().enumerate() {
+        for (c, cam) in frame.iter().enumerate() {
+            for o in cam {
+                observations.push(PlateObservation { camera: c, pose: p, marker: o.marker, pixel: o.pixel });
+            }
+        }
+    }
+    Case {
+        truth: rig.cameras,
+        plate: plate.points(),
+        observations,
+        pose0: (true_poses[0].rotation, true_poses[0].translation),
+    }
+}
+
+/// The true camera expressed in the calibration's world frame (the plate at pose 0).
+fn truth_in_plate_frame(cam: &Camera, pose0: &(Rotation3<f64>, Vec3)) -> Exterior {
+    // X_cam = R (R0 X_p + t0) + t
+    let rotation = cam.exterior.rotation * pose0.0;
+    let translation = cam.exterior.rotation * pose0.1 + cam.exterior.translation;
+    Exterior { rotation, translation }
+}
+
+#[test]
+fn six_cameras_twelve_poses_residual_equals_noise() {
+    let sigma = 0.1;
+    let case = sim_case(1, 6, 12, sigma);
+    let sizes = vec![(604, 288); 6];
+    let result = calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()).unwrap();
+    let rows = result.report.residual_count as f64;
+    let per_axis = (result.report.final_cost / rows).sqrt();
+    let expected = sigma * (1.0 - result.report.parameter_count as f64 / rows).sqrt();
+    eprintln!(
+        "plate: {} observations, {} iterations, per-axis RMS {per_axis:.4} px (expected {expected:.4}), RMS distance per camera {:?}",
+        case.observations.len(),
+        result.report.iterations.len(),
+        result.rms_px
+    );
+    assert!((per_axis / expected - 1.0).abs() < 0.05, "{per_axis} vs {expected}");
+    for (est, truth) in result.cameras.iter().zip(&case.truth) {
+        assert!((est.interior.fx - truth.interior.fx).abs() < 5.0, "fx {} vs {}", est.interior.fx, truth.interior.fx);
+        let t = truth_in_plate_frame(truth, &case.pose0);
+        let d = (est.exterior.centre() - t.centre()).norm();
+        assert!(d < 0.03, "centre off by {d} m: {} vs {}", est.exterior.centre(), t.centre());
+    }
+}
+
+#[test]
+fn reported_std_is_honest_over_many_seeds() {
+    let sigma = 0.1;
+    let (mut sum2, mut n) = (0.0, 0usize);
+    let mut converged = 0;
+    for seed in 0..50 {
+        let case = sim_case(100 + seed, 6, 12, sigma);
+        let sizes = vec![(604, 288); 6];
+        let result = match calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("seed {}: {e}", 100 + seed);
+                continue;
+            }
+        };
+        converged += 1;
+        let before = sum2;
+        let n_before = n;
+        for ((est, truth), std) in result.cameras.iter().zip(&case.truth).zip(&result.std) {
+            let v = est.interior.to_vector();
+            let tv = truth.interior.to_vector();
+            for (name, s) in std {
+                let i = match *name {
+                    "fx" => 0,
+                    "fy" => 1,
+                    "cx" => 2,
+                    "cy" => 3,
+                    "k1" => 4,
+                    "k2" => 5,
+                    _ => continue,
+                };
+                sum2 += ((v[i] - tv[i]) / s).powi(2);
+                n += 1;
+            }
+        }
+        let seed_rms = ((sum2 - before) / (n - n_before) as f64).sqrt();
+        if seed_rms > 2.0 {
+            eprintln!(
+                "seed {}: normalised RMS {seed_rms:.2}, {} iterations, converged {}, cost {:.4} -> {:.4}",
+                100 + seed,
+                result.report.iterations.len(),
+                result.report.converged,
+                result.report.initial_cost,
+                result.report.final_cost
+            );
+        }
+    }
+    let rms = (sum2 / n as f64).sqrt();
+    eprintln!("50 seeds: {converged} converged; RMS of (error / reported std) over {n} interior parameters: {rms:.3}");
+    assert_eq!(converged, 50);
+    assert!((0.8..=1.25).contains(&rms), "{rms}");
+}
+
+#[test]
+fn too_few_poses_is_a_clear_error() {
+    let case = sim_case(2, 2, 2, 0.1);
+    let err = calibrate_plate(&case.plate, &case.observations, &[(604, 288); 2], &PlateOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("at least 3 are needed"), "{err}");
+    let bad = [PlateObservation { camera: 5, pose: 0, marker: 0, pixel: Vector2::new(1.0, 1.0) }];
+    let err = calibrate_plate(&case.plate, &bad, &[(604, 288)], &PlateOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("observation 0: camera 5 does not exist"), "{err}");
+}
+
+/// Zhang's real plate data: ours at or below OpenCV's 0.337 px RMS, intrinsics near his.
+#[test]
+fn zhang_1998_data() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/zhang1998-planar");
+    let dir =
+        if dir.exists() { dir } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/zhang1998-planar") };
+    if !dir.exists() {
+        eprintln!("SKIPPED: {} is absent", dir.display());
+        return;
+    }
+    let numbers = |name: &str| -> Vec<f64> {
+        std::fs::read_to_string(dir.join(name)).unwrap().split_whitespace().map(|t| t.parse().unwrap()).collect()
+    };
+    let model = numbers("Model.txt");
+    let plate: Vec<Vec3> = model.chunks(2).map(|m| Vec3::new(m[0], m[1], 0.0)).collect();
+    let mut observations = Vec::new();
+    for view in 0..5 {
+        let data = numbers(&format!("data{}.txt", view + 1));
+        for (k, d) in data.chunks(2).enumerate() {
+            observations.push(PlateObservation { camera: 0, pose: view, marker: k, pixel: Vector2::new(d[0], d[1]) });
+        }
+    }
+    let opts = PlateOptions { distortion: DistortionModel::Radial2, ..PlateOptions::default() };
+    let r = calibrate_plate(&plate, &observations, &[(640, 480)], &opts).unwrap();
+    let i = r.cameras[0].interior;
+    eprintln!(
+        "Zhang 1998: RMS {:.4} px; fx {:.2} fy {:.2} cx {:.2} cy {:.2} k1 {:.5} k2 {:.5}; std {:?}",
+        r.rms_px[0], i.fx, i.fy, i.cx, i.cy, i.distortion.k1, i.distortion.k2, r.std[0]
+    );
+    assert!(r.rms_px[0] <= 0.337, "{}", r.rms_px[0]);
+    for (ours, zhang) in [(i.fx, 832.5), (i.fy, 832.53), (i.cx, 303.959), (i.cy, 206.585)] {
+        assert!((ours - zhang).abs() < 1.0, "{ours} vs {zhang}");
+    }
+}
