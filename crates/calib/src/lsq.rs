@@ -61,7 +61,7 @@ pub struct SolveOptions {
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        SolveOptions { max_iterations: 300, cost_tolerance: 1e-12, step_tolerance: 1e-12, initial_damping: 1e-4 }
+        SolveOptions { max_iterations: 300, cost_tolerance: 1e-10, step_tolerance: 1e-12, initial_damping: 1e-3 }
     }
 }
 
@@ -162,11 +162,7 @@ fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize
 }
 
 /// Solves the damped system; returns the camera and nuisance steps.
-fn step(
-    r: &Reduced,
-    nuisance_dims: &[usize],
-    damping: f64,
-) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
     let n_c = r.s.nrows();
     let mut s = r.s.clone();
     for i in 0..n_c {
@@ -196,7 +192,7 @@ fn step(
             let oa = r.offsets[*ca];
             let wa_vinv = wa * inv;
             let mut rv = rhs.rows_mut(oa, wa.nrows());
-            rv -= &wa_vinv * vg.clone_owned();
+            rv -= wa * vg;
             for (cb, wb) in &r.w[n] {
                 let ob = r.offsets[*cb];
                 let mut block = s.view_mut((oa, ob), (wa.nrows(), wb.nrows()));
@@ -245,14 +241,24 @@ pub fn solve(
     let mut iterations = Vec::new();
     let mut converged = false;
     let mut reduced = build(&blocks, &camera_dims, &nuisance_dims);
+    // Nielsen's damping update: ν doubles on every rejected step in a row.
+    let mut nu = 2.0;
     for _ in 0..options.max_iterations {
         let Some((dc, dn)) = step(&reduced, &nuisance_dims, damping) else {
-            damping *= 10.0;
+            damping *= nu;
+            nu *= 2.0;
             if damping > 1e12 {
                 return Err(SolveError::Singular);
             }
             continue;
         };
+        // Decrease predicted by the linear model: δᵀg + λ·δᵀDδ (cost = Σ r²).
+        let mut predicted = dc.dot(&reduced.g)
+            + damping * dc.iter().zip(reduced.diag_c.iter()).map(|(d, w)| d * d * w.max(1e-12)).sum::<f64>();
+        for (n, d) in dn.iter().enumerate() {
+            predicted += d.dot(&reduced.gn[n])
+                + damping * d.iter().zip(reduced.diag_n[n].iter()).map(|(x, w)| x * x * w.max(1e-12)).sum::<f64>();
+        }
         let camera_steps: Vec<DVector<f64>> =
             camera_dims.iter().enumerate().map(|(c, d)| dc.rows(reduced.offsets[c], *d).clone_owned()).collect();
         let step_norm = (dc.norm_squared() + dn.iter().map(SVector::norm_squared).sum::<f64>()).sqrt();
@@ -271,8 +277,10 @@ pub fn solve(
         if accepted {
             let new_cost = new_cost.unwrap_or(cost);
             let decrease = (cost - new_cost) / cost.max(1e-300);
+            let rho = if predicted > 0.0 { (cost - new_cost) / predicted } else { 1.0 };
             cost = new_cost;
-            damping = (damping / 10.0).max(1e-12);
+            damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
+            nu = 2.0;
             blocks = problem.linearize().ok_or(SolveError::InvalidStart)?;
             reduced = build(&blocks, &camera_dims, &nuisance_dims);
             if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
@@ -281,7 +289,8 @@ pub fn solve(
             }
         } else {
             problem.revert();
-            damping *= 10.0;
+            damping *= nu;
+            nu *= 2.0;
             if damping > 1e12 {
                 converged = true; // no step decreases the cost: a minimum to machine precision
                 break;
@@ -332,4 +341,77 @@ fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize]) -> Option<DMatrix<f64>>
     }
     let chol = s.cholesky()?;
     Some(chol.solve(&DMatrix::identity(n_c, n_c)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Schur-complement step equals the dense solution of the damped normal equations.
+    #[test]
+    fn schur_step_equals_dense_solve() {
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let camera_dims = vec![4, 7, 5];
+        let nuisance_dims = vec![6, 6, 3, 6];
+        let mut blocks = Vec::new();
+        for k in 0..60 {
+            let camera = k % 3;
+            let nuisance = if k % 7 == 0 { None } else { Some(k % 4) };
+            let d_camera = DMatrix::from_fn(2, camera_dims[camera], |_, _| rnd());
+            let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+            if let Some(n) = nuisance {
+                for i in 0..2 {
+                    for j in 0..nuisance_dims[n] {
+                        d_nuisance[(i, j)] = rnd();
+                    }
+                }
+            }
+            blocks.push(ResidualBlock {
+                camera,
+                nuisance,
+                residual: SVector::<f64, 2>::new(rnd(), rnd()),
+                d_camera,
+                d_nuisance,
+            });
+        }
+        let damping = 0.3;
+        let reduced = build(&blocks, &camera_dims, &nuisance_dims);
+        let (dc, dn) = step(&reduced, &nuisance_dims, damping).unwrap();
+        // Dense reference.
+        let n_c: usize = camera_dims.iter().sum();
+        let n_total = n_c + nuisance_dims.iter().sum::<usize>();
+        let mut noff = vec![n_c];
+        for d in &nuisance_dims {
+            noff.push(noff.last().unwrap() + d);
+        }
+        let mut j = DMatrix::zeros(2 * blocks.len(), n_total);
+        let mut r = DVector::zeros(2 * blocks.len());
+        for (k, b) in blocks.iter().enumerate() {
+            let o = reduced.offsets[b.camera];
+            j.view_mut((2 * k, o), (2, b.d_camera.ncols())).copy_from(&b.d_camera);
+            if let Some(n) = b.nuisance {
+                for c in 0..nuisance_dims[n] {
+                    j[(2 * k, noff[n] + c)] = b.d_nuisance[(0, c)];
+                    j[(2 * k + 1, noff[n] + c)] = b.d_nuisance[(1, c)];
+                }
+            }
+            r[2 * k] = b.residual[0];
+            r[2 * k + 1] = b.residual[1];
+        }
+        let mut h = j.transpose() * &j;
+        for i in 0..n_total {
+            h[(i, i)] += damping * h[(i, i)].max(1e-12);
+        }
+        let x = h.cholesky().unwrap().solve(&(j.transpose() * r));
+        assert!((x.rows(0, n_c) - &dc).amax() < 1e-10, "camera step");
+        for (n, d) in nuisance_dims.iter().enumerate() {
+            for c in 0..*d {
+                assert!((x[noff[n] + c] - dn[n][c]).abs() < 1e-10, "nuisance step");
+            }
+        }
+    }
 }

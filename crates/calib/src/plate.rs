@@ -381,6 +381,29 @@ pub fn calibrate_plate(
         .collect::<Result<_, PlateError>>()?;
     // Poses seen by no linked camera keep the identity; they have no observations anyway.
     let poses: Vec<Pose> = poses.into_iter().map(|p| p.unwrap_or_else(Pose::identity)).collect();
+    // Radial distortion by linear least squares at the linear start (Zhang 1998, §3.3):
+    // (u − u0)·(k1 r² + k2 r⁴) = ǔ − u, likewise for v, with (u, v) the ideal projection.
+    let mut cameras = cameras;
+    for (c, cam) in cameras.iter_mut().enumerate() {
+        let (mut ata, mut atb) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
+        for o in observations.iter().filter(|o| o.camera == c) {
+            let x = poses[o.pose].apply(&plate[o.marker]);
+            let (Some(n), Some(ideal)) = (cam.normalised(&x), cam.project(&x)) else { continue };
+            let r2 = n.norm_squared();
+            let i = &cam.interior;
+            for (d, obs, id) in [(ideal.x - i.cx, o.pixel.x, ideal.x), (ideal.y - i.cy, o.pixel.y, ideal.y)] {
+                let row = Vector2::new(d * r2, d * r2 * r2);
+                ata += row * row.transpose();
+                atb += row * (obs - id);
+            }
+        }
+        if let Some(k) = ata.try_inverse().map(|inv| inv * atb)
+            && k.iter().all(|v| v.is_finite() && v.abs() < 10.0)
+        {
+            cam.interior.distortion.k1 = k.x;
+            cam.interior.distortion.k2 = k.y;
+        }
+    }
     let mut free_interior = vec![0, 1, 2, 3];
     free_interior.extend_from_slice(options.distortion.coefficient_indices());
     let mut problem = PlateProblem { plate, observations, cameras, poses, free_interior, saved: None };
@@ -418,4 +441,59 @@ pub fn calibrate_plate(
     }
     let _ = INTERIOR_LEN;
     Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, report })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The problem's Jacobians agree with the change of the residuals under `apply`.
+    #[test]
+    fn linearisation_matches_apply() {
+        let plate: Vec<Vec3> =
+            (0..20).map(|i| Vec3::new(f64::from(i % 5) * 0.05, f64::from(i / 5) * 0.05, 0.0)).collect();
+        let mut interior = Interior::pinhole(800.0, 700.0, 320.0, 240.0);
+        interior.distortion.k1 = -0.2;
+        interior.distortion.p1 = 0.001;
+        interior.model = DistortionModel::BrownConrady;
+        let e =
+            Exterior::look_at(Vec3::new(0.3, -0.4, -1.0), Vec3::new(0.1, 0.1, 0.0), Vec3::new(0.0, -1.0, 0.0)).unwrap();
+        let cam = Camera::new("c", 640, 480, interior, e);
+        let poses = vec![
+            Pose::identity(),
+            Pose { rotation: Rotation3::new(Vector3::new(0.2, -0.1, 0.3)), translation: Vec3::new(0.05, 0.02, 0.1) },
+        ];
+        let observations: Vec<PlateObservation> = (0..2)
+            .flat_map(|p| (0..20).map(move |m| (p, m)))
+            .map(|(p, m)| PlateObservation { camera: 0, pose: p, marker: m, pixel: Vector2::new(300.0, 200.0) })
+            .collect();
+        let mut problem = PlateProblem {
+            plate: &plate,
+            observations: &observations,
+            cameras: vec![cam],
+            poses,
+            free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
+            saved: None,
+        };
+        let blocks = problem.linearize().unwrap();
+        let h = 1e-6;
+        let dc = DVector::from_fn(15, |i, _| {
+            h * (1.0 + i as f64 * 0.37).sin() * if (6..10).contains(&i) { 100.0 } else { 1.0 }
+        });
+        let dn = vec![SVector::<f64, MAX_NUISANCE>::from_fn(|i, _| h * (0.5 + i as f64).cos())];
+        let before: Vec<Vector2<f64>> = observations.iter().map(|o| problem.residual(o).unwrap()).collect();
+        problem.apply(std::slice::from_ref(&dc), &dn);
+        for ((o, b), blk) in observations.iter().zip(&before).zip(&blocks) {
+            let after = problem.residual(o).unwrap();
+            let mut predicted = blk.d_camera.clone() * &dc;
+            if blk.nuisance.is_some() {
+                predicted += blk.d_nuisance * dn[0];
+            }
+            let actual = b - after;
+            assert!(
+                (actual - Vector2::new(predicted[0], predicted[1])).amax() < 1e-3 * actual.amax().max(1e-9) + 1e-9,
+                "{actual} vs {predicted}"
+            );
+        }
+    }
 }

@@ -706,8 +706,160 @@ fn sim_walk(
     Ok(d)
 }
 
+/// The result of [`calibrate_plate`].
+#[pyclass(name = "PlateCalibration", module = "primas", frozen)]
+struct PyPlateCalibration {
+    cameras: Vec<calib::Camera>,
+    rms: Vec<f64>,
+    poses: Vec<([f64; 3], [f64; 3])>,
+    std: Vec<Vec<(&'static str, f64)>>,
+    iterations: usize,
+    cost_history: Vec<f64>,
+}
+
+#[pymethods]
+impl PyPlateCalibration {
+    /// The calibrated cameras (world frame = the plate in its first pose).
+    #[getter]
+    fn cameras<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        PyList::new(py, self.cameras.iter().map(|c| PyCamera { inner: c.clone() }))
+    }
+
+    /// RMS reprojection distance per camera, px (as OpenCV reports it).
+    #[getter]
+    fn rms(&self) -> Vec<f64> {
+        self.rms.clone()
+    }
+
+    /// Plate pose per recording as (rvec, tvec): X_world = R·X_plate + t.
+    #[getter]
+    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        PyList::new(
+            py,
+            self.poses.iter().map(|(r, t)| (PyArray1::from_vec(py, r.to_vec()), PyArray1::from_vec(py, t.to_vec()))),
+        )
+    }
+
+    /// Per camera, the standard deviation of each free parameter: fx, fy, cx, cy, k1, k2
+    /// (p1, p2, k3 with "brown-conrady"), rx, ry, rz (rotation, rad), tx, ty, tz.
+    #[getter]
+    fn std<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let list = PyList::empty(py);
+        for cam in &self.std {
+            let d = pyo3::types::PyDict::new(py);
+            for (k, v) in cam {
+                d.set_item(*k, *v)?;
+            }
+            list.append(d)?;
+        }
+        Ok(list)
+    }
+
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// Cost (sum of squared residuals, px²) after each accepted iteration, starting value first.
+    #[getter]
+    fn cost_history(&self) -> Vec<f64> {
+        self.cost_history.clone()
+    }
+}
+
+/// Plate (SMAC) calibration: `object_points` (M, 3) on the plate (z = 0), `image_points` a
+/// list over cameras of lists over poses of (M, 2) arrays with NaN rows for unseen markers.
+#[pyfunction]
+#[pyo3(signature = (object_points, image_points, image_size, distortion = "radial2"))]
+fn calibrate_plate(
+    py: Python<'_>,
+    object_points: &Bound<'_, PyAny>,
+    image_points: &Bound<'_, PyAny>,
+    image_size: &Bound<'_, PyAny>,
+    distortion: &str,
+) -> PyResult<PyPlateCalibration> {
+    let model = match distortion {
+        "radial2" => calib::DistortionModel::Radial2,
+        "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,
+        d => return Err(value_error(format!("distortion: {d:?} is not \"radial2\" or \"brown-conrady\""))),
+    };
+    let obj = checked_array(py, "object_points", object_points, &[None, Some(3)], "(M, 3)")?;
+    let plate: Vec<Vec3> = (0..obj.shape()[0]).map(|i| Vec3::new(obj[[i, 0]], obj[[i, 1]], obj[[i, 2]])).collect();
+    if plate.iter().any(|p| p.z != 0.0) {
+        return Err(value_error(
+            "object_points: z must be 0 (a planar plate); 3-D calibration bodies are not supported yet",
+        ));
+    }
+    let m = plate.len();
+    let mut observations = Vec::new();
+    let cams_iter = image_points.try_iter().map_err(|_| value_error("image_points: expected a list over cameras"))?;
+    let mut n_cams = 0;
+    for (c, poses) in cams_iter.enumerate() {
+        n_cams += 1;
+        let poses = poses?;
+        for (p, arr) in poses
+            .try_iter()
+            .map_err(|_| value_error(format!("image_points[{c}]: expected a list over poses")))?
+            .enumerate()
+        {
+            let a = float_array(py, &format!("image_points[{c}][{p}]"), &arr?)?;
+            if a.ndim() != 2 || a.shape()[0] != m || a.shape()[1] != 2 {
+                return Err(value_error(format!(
+                    "image_points[{c}][{p}]: expected shape ({m}, 2), got {:?}",
+                    a.shape()
+                )));
+            }
+            for k in 0..m {
+                let (x, y) = (a[[k, 0]], a[[k, 1]]);
+                if x.is_nan() || y.is_nan() {
+                    continue;
+                }
+                if !(x.is_finite() && y.is_finite()) {
+                    return Err(value_error(format!("image_points[{c}][{p}][{k}]: infinity")));
+                }
+                observations.push(calib::plate::PlateObservation {
+                    camera: c,
+                    pose: p,
+                    marker: k,
+                    pixel: nalgebra::Vector2::new(x, y),
+                });
+            }
+        }
+    }
+    let sizes: Vec<(u32, u32)> = if let Ok((w, h)) = image_size.extract::<(u32, u32)>() {
+        vec![(w, h); n_cams]
+    } else {
+        let v: Vec<(u32, u32)> =
+            image_size.extract().map_err(|_| value_error("image_size: expected (width, height) or a list of them"))?;
+        if v.len() != n_cams {
+            return Err(value_error(format!("image_size: {} sizes for {n_cams} cameras", v.len())));
+        }
+        v
+    };
+    let options = calib::plate::PlateOptions { distortion: model, ..Default::default() };
+    let result = py
+        .detach(|| calib::plate::calibrate_plate(&plate, &observations, &sizes, &options))
+        .map_err(|e| value_error(e.to_string()))?;
+    let mut cost_history = vec![result.report.initial_cost];
+    cost_history.extend(result.report.iterations.iter().filter(|i| i.accepted).map(|i| i.cost));
+    Ok(PyPlateCalibration {
+        poses: result
+            .poses
+            .iter()
+            .map(|p| (calib::camera::rotation_vector(&p.rotation).into(), p.translation.into()))
+            .collect(),
+        rms: result.rms_px,
+        std: result.std,
+        iterations: result.report.iterations.len(),
+        cost_history,
+        cameras: result.cameras,
+    })
+}
+
 #[pymodule]
 fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(calibrate_plate, m)?)?;
+    m.add_class::<PyPlateCalibration>()?;
     m.add_function(wrap_pyfunction!(sim_walk, m)?)?;
     m.add_function(wrap_pyfunction!(triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;

@@ -9,6 +9,8 @@ rotation vector ``rvec``, ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` and
 
 from ._primas import (
     Camera,
+    PlateCalibration,
+    calibrate_plate,
     Reconstruction,
     __version__,
     detect,
@@ -22,6 +24,8 @@ from ._primas import (
 
 __all__ = [
     "Camera",
+    "PlateCalibration",
+    "calibrate_plate",
     "Reconstruction",
     "detect",
     "load_cameras",

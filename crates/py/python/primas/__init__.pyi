@@ -134,3 +134,31 @@ def sim_walk(cameras: int = 6, frames: int = 1000, noise: float = 0.1, seed: int
     Keys: "cameras" (true cameras), "frames" (frames[f][c] = (n, 2) centres), "labels"
     (frames' ground-truth marker indices), "truth" ((F, 30, 3) positions in metres).
     """
+
+class PlateCalibration:
+    @property
+    def cameras(self) -> list[Camera]: ...
+    @property
+    def rms(self) -> list[float]:
+        """RMS reprojection distance per camera, px (as OpenCV reports it)."""
+    @property
+    def poses(self) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]: ...
+    @property
+    def std(self) -> list[dict[str, float]]:
+        """Per camera: fx, fy, cx, cy, k1, k2 (p1, p2, k3), rx, ry, rz, tx, ty, tz."""
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def cost_history(self) -> list[float]: ...
+
+def calibrate_plate(
+    object_points: ArrayLike,
+    image_points: Sequence[Sequence[ArrayLike]],
+    image_size: Union[tuple[int, int], Sequence[tuple[int, int]]],
+    distortion: str = "radial2",
+) -> PlateCalibration:
+    """Plate (SMAC) calibration of one or more cameras from an automatic start.
+
+    ``object_points`` (M, 3) with z = 0; ``image_points[c][p]`` (M, 2) with NaN rows for
+    markers camera c did not see in pose p. ``distortion``: "radial2" or "brown-conrady".
+    """

@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+
+import primas
+
+
+def plate_points(rows=6, cols=8, spacing=0.04):
+    return np.array([[c * spacing, r * spacing, 0.0] for r in range(rows) for c in range(cols)])
+
+
+def single_camera_data(poses=20, noise=0.1, seed=1):
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(seed)
+    K = np.array([[820.0, 0, 318.0], [0, 815.0, 242.0], [0, 0, 1]])
+    dist = np.array([-0.21, 0.12, 0.0012, -0.0008, -0.03])
+    obj = plate_points()
+    centre = obj.mean(axis=0)
+    images, views = [], []
+    while len(images) < poses:
+        rvec = rng.uniform(-0.6, 0.6, 3)
+        R = cv2.Rodrigues(rvec)[0]
+        tvec = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.08, 0.08), rng.uniform(0.45, 0.8)]) - R @ centre
+        p, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+        p = p.reshape(-1, 2) + rng.normal(0, noise, (len(obj), 2))
+        if (p[:, 0] > 0).all() and (p[:, 0] < 639).all() and (p[:, 1] > 0).all() and (p[:, 1] < 479).all():
+            images.append(p)
+            views.append((rvec, tvec))
+    return obj, images, K, dist
+
+
+def test_same_minimum_as_opencv_five_coefficients():
+    cv2 = pytest.importorskip("cv2")
+    obj, images, K, dist = single_camera_data()
+    rms_cv, K_cv, dist_cv, _, _ = cv2.calibrateCamera(
+        [obj.astype(np.float32)] * len(images), [im.astype(np.float32) for im in images], (640, 480), None, None)
+    ours = primas.calibrate_plate(obj, [images], (640, 480), distortion="brown-conrady")
+    cam, std = ours.cameras[0], ours.std[0]
+    assert abs(ours.rms[0] - rms_cv) < 1e-4, (ours.rms[0], rms_cv)
+    for name, a, b in [("fx", cam.K[0, 0], K_cv[0, 0]), ("fy", cam.K[1, 1], K_cv[1, 1]),
+                       ("cx", cam.K[0, 2], K_cv[0, 2]), ("cy", cam.K[1, 2], K_cv[1, 2])]:
+        assert abs(a - b) < std[name], (name, a, b, std[name])
+    # And both near the truth, within 3 reported std.
+    for name, a, t in [("fx", cam.K[0, 0], K[0, 0]), ("cx", cam.K[0, 2], K[0, 2]), ("k1", cam.dist[0], dist[0])]:
+        assert abs(a - t) < 3 * std[name], (name, a, t)
+    assert ours.cost_history[0] >= ours.cost_history[-1]
+    assert len(ours.poses) == len(images)
+
+
+def test_nan_rows_and_bad_input():
+    obj, images, _, _ = single_camera_data(poses=8, seed=2)
+    images = [im.copy() for im in images]
+    images[0][:10] = np.nan  # markers missing from a view
+    r = primas.calibrate_plate(obj, [images], (640, 480))
+    assert r.rms[0] < 0.5
+    with pytest.raises(ValueError, match="at least 3 are needed"):
+        primas.calibrate_plate(obj, [images[:2]], (640, 480))
+    with pytest.raises(ValueError, match=r"image_points\[0\]\[1\]: expected shape \(48, 2\)"):
+        primas.calibrate_plate(obj, [[images[0], images[1][:5]]], (640, 480))
+    with pytest.raises(ValueError, match="distortion"):
+        primas.calibrate_plate(obj, [images], (640, 480), distortion="fisheye")
+    with pytest.raises(ValueError, match="z must be 0"):
+        primas.calibrate_plate(obj + [0, 0, 0.1], [images], (640, 480))
