@@ -170,6 +170,28 @@ fn zhang_interior(hs: &[Matrix3<f64>]) -> Option<(f64, f64, f64, f64)> {
     Some((alpha, beta, u0, v0)).filter(|p| [p.0, p.1, p.2, p.3].iter().all(|x| x.is_finite()))
 }
 
+/// Focal lengths from homographies with the principal point assumed at `(cx, cy)` (Zhang's
+/// constraints with the image of the absolute conic `diag(1/fx², 1/fy², 1)`): the robust
+/// fallback when the full closed form is ill-conditioned.
+fn focal_with_known_centre(hs: &[Matrix3<f64>], cx: f64, cy: f64) -> Option<(f64, f64)> {
+    let shift = Matrix3::new(1.0, 0.0, -cx, 0.0, 1.0, -cy, 0.0, 0.0, 1.0);
+    let (mut ata, mut atb) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
+    for h in hs {
+        let h = shift * h;
+        let h = h / h.column(0).norm().max(1e-300);
+        let (a, b) = (h.column(0), h.column(1));
+        for (row, rhs) in [
+            (Vector2::new(a[0] * b[0], a[1] * b[1]), -a[2] * b[2]),
+            (Vector2::new(a[0] * a[0] - b[0] * b[0], a[1] * a[1] - b[1] * b[1]), -(a[2] * a[2] - b[2] * b[2])),
+        ] {
+            ata += row * row.transpose();
+            atb += row * rhs;
+        }
+    }
+    let x = ata.try_inverse()? * atb;
+    (x.x > 0.0 && x.y > 0.0).then(|| (1.0 / x.x.sqrt(), 1.0 / x.y.sqrt()))
+}
+
 /// Camera ← plate transform from a homography and the interior.
 fn view_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Option<Exterior> {
     let kinv = k.try_inverse()?;
@@ -299,14 +321,17 @@ pub fn calibrate_plate(
         }
     }
     // Per (camera, pose): homography from the plate to the image.
+    // Observations grouped by (camera, pose), once.
+    let mut by_view: Vec<Vec<Vec<&PlateObservation>>> = vec![vec![Vec::new(); n_poses]; n_cams];
+    for o in observations {
+        by_view[o.camera][o.pose].push(o);
+    }
+    let counts: Vec<Vec<usize>> = by_view.iter().map(|row| row.iter().map(Vec::len).collect()).collect();
     let mut views: Vec<Vec<Option<Matrix3<f64>>>> = vec![vec![None; n_poses]; n_cams];
     for (c, row) in views.iter_mut().enumerate() {
         for (p, slot) in row.iter_mut().enumerate() {
-            let (obj, img): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = observations
-                .iter()
-                .filter(|o| o.camera == c && o.pose == p)
-                .map(|o| (plate[o.marker].xy(), o.pixel))
-                .unzip();
+            let (obj, img): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) =
+                by_view[c][p].iter().map(|o| (plate[o.marker].xy(), o.pixel)).unzip();
             if obj.len() >= 4 {
                 *slot = homography(&obj, &img);
             }
@@ -315,11 +340,28 @@ pub fn calibrate_plate(
     // Interior per camera (Zhang), then camera ← plate per view.
     let mut interiors = Vec::with_capacity(n_cams);
     for (c, row) in views.iter().enumerate() {
-        let hs: Vec<Matrix3<f64>> = row.iter().flatten().copied().collect();
-        if hs.len() < 3 {
-            return Err(PlateError::TooFewPoses { camera: c, poses: hs.len() });
+        let all: Vec<(usize, Matrix3<f64>)> =
+            row.iter().enumerate().filter_map(|(p, h)| h.map(|h| (counts[c][p], h))).collect();
+        if all.len() < 3 {
+            return Err(PlateError::TooFewPoses { camera: c, poses: all.len() });
         }
-        let (fx, fy, cx, cy) = zhang_interior(&hs).ok_or(PlateError::Degenerate { camera: c })?;
+        // The interior from the well-covered views (a homography from a few markers in a
+        // corner of the image constrains it poorly); all views if fewer than three are.
+        let most = all.iter().map(|v| v.0).max().unwrap_or(0);
+        let good: Vec<Matrix3<f64>> = all.iter().filter(|v| 2 * v.0 >= most).map(|v| v.1).collect();
+        let hs: Vec<Matrix3<f64>> = if good.len() >= 3 { good } else { all.iter().map(|v| v.1).collect() };
+        let (w, h) = (f64::from(sizes[c].0), f64::from(sizes[c].1));
+        let inside = |p: &(f64, f64, f64, f64)| {
+            p.2 > 0.0 && p.2 < w && p.3 > 0.0 && p.3 < h && p.0 < 100.0 * w && p.1 < 100.0 * w
+        };
+        let (fx, fy, cx, cy) = match zhang_interior(&hs).filter(inside) {
+            Some(p) => p,
+            None => {
+                let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+                let (fx, fy) = focal_with_known_centre(&hs, cx, cy).ok_or(PlateError::Degenerate { camera: c })?;
+                (fx, fy, cx, cy)
+            }
+        };
         let mut interior = Interior::pinhole(fx, fy, cx, cy);
         interior.model = options.distortion;
         interiors.push(interior);
@@ -341,8 +383,6 @@ pub fn calibrate_plate(
     poses[0] = Some(Pose::identity());
     // Greedy maximum spanning tree of the camera–pose graph: always link through the view
     // with the most markers among those that connect a placed node to an unplaced one.
-    let count = |c: usize, p: usize| observations.iter().filter(|o| o.camera == c && o.pose == p).count();
-    let counts: Vec<Vec<usize>> = (0..n_cams).map(|c| (0..n_poses).map(|p| count(c, p)).collect()).collect();
     loop {
         let mut best: Option<(usize, usize, usize)> = None;
         for c in 0..n_cams {
