@@ -354,13 +354,12 @@ pub fn calibrate_plate(
         let inside = |p: &(f64, f64, f64, f64)| {
             p.2 > 0.0 && p.2 < w && p.3 > 0.0 && p.3 < h && p.0 < 100.0 * w && p.1 < 100.0 * w
         };
-        let (fx, fy, cx, cy) = match zhang_interior(&hs).filter(inside) {
-            Some(p) => p,
-            None => {
-                let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
-                let (fx, fy) = focal_with_known_centre(&hs, cx, cy).ok_or(PlateError::Degenerate { camera: c })?;
-                (fx, fy, cx, cy)
-            }
+        let (fx, fy, cx, cy) = if let Some(p) = zhang_interior(&hs).filter(inside) {
+            p
+        } else {
+            let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+            let (fx, fy) = focal_with_known_centre(&hs, cx, cy).ok_or(PlateError::Degenerate { camera: c })?;
+            (fx, fy, cx, cy)
         };
         let mut interior = Interior::pinhole(fx, fy, cx, cy);
         interior.model = options.distortion;
