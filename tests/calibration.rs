@@ -172,3 +172,64 @@ fn zhang_1998_data() {
         assert!((ours - zhang).abs() < 1.0, "{ours} vs {zhang}");
     }
 }
+
+#[test]
+fn plates_are_identified_from_unlabeled_centres() {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = Rig::around(6, Sensor::primas(60.0), &volume, RingLayout { radius: 2.5, ..RingLayout::default() }, 3);
+    let plate = Plate { spacing: 0.08, marker_radius: 0.01, ..Plate::default() };
+    let (scene, _) = primas_sim::plate_scene(&plate, &rig, &volume, 40, 3);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 3);
+    let mut rng = 12345u64;
+    let mut next = || {
+        rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (rng >> 33) as f64 / (1u64 << 31) as f64
+    };
+    let (mut views, mut found, mut wrong) = (0, 0, 0);
+    for frame in &obs {
+        for cam in frame {
+            if cam.len() < 48 {
+                continue; // partial views: the orientation marker may be missing
+            }
+            views += 1;
+            // Drop three markers (not the orientation one), add three reflections, shuffle.
+            let mut blobs: Vec<(Vector2<f64>, f64, Option<usize>)> = cam
+                .iter()
+                .map(|o| (o.pixel, std::f64::consts::PI * o.radius_px.x * o.radius_px.y, Some(o.marker)))
+                .collect();
+            for _ in 0..3 {
+                let k = 1 + (next() * (blobs.len() - 1) as f64) as usize;
+                blobs.remove(k);
+            }
+            for _ in 0..3 {
+                blobs.push((Vector2::new(next() * 604.0, next() * 288.0), blobs[5].1, None));
+            }
+            blobs.sort_by(|a, b| a.0.x.total_cmp(&b.0.x));
+            let centres: Vec<Vector2<f64>> = blobs.iter().map(|b| b.0).collect();
+            let areas: Vec<f64> = blobs.iter().map(|b| b.1).collect();
+            let Some(ids) = primas_calib::plate::identify_plate(&centres, &areas, 6, 8) else {
+                eprintln!("view {views}: not found");
+                continue;
+            };
+            let (f0, w0) = (found, wrong);
+            for (m, k) in ids.iter().enumerate() {
+                if let Some(k) = k {
+                    if blobs[*k].2 == Some(m) {
+                        found += 1;
+                    } else {
+                        wrong += 1;
+                    }
+                }
+            }
+            if found - f0 < 45 || wrong > w0 {
+                eprintln!("view {views}: {} found, {} wrong", found - f0, wrong - w0);
+            }
+        }
+    }
+    eprintln!(
+        "identified {found} markers correctly, {wrong} wrongly, in {views} whole views (3 dropped + 3 extra blobs each)"
+    );
+    assert!(views >= 20);
+    assert_eq!(wrong, 0);
+    assert!(found >= views * 45 * 80 / 100, "{found} of {}", views * 45);
+}

@@ -536,3 +536,117 @@ mod tests {
         }
     }
 }
+
+/// Finds a rectangular marker plate (`rows × cols`, row-major, marker 0 at grid (0, 0) being
+/// the orientation feature: a larger marker) among one view's unlabeled centres.
+///
+/// `centres` are pixel positions, `areas` their image areas (the firmware sends both).
+/// Returns for each plate marker the index of its centre, or `None` where it was not found;
+/// `None` overall when no plate is found. Extra blobs (reflections) and a few missing markers
+/// are tolerated; at least 3/4 of the markers must be found. Method: the largest blob is marker 0; every pair of its near neighbours is
+/// tried as the first column and row steps; the grid is grown outwards, refitting a
+/// homography as it goes; the hypothesis that explains the most centres wins.
+pub fn identify_plate(centres: &[Vector2<f64>], areas: &[f64], rows: usize, cols: usize) -> Option<Vec<Option<usize>>> {
+    if centres.len() < 4 || centres.len() != areas.len() || rows < 2 || cols < 2 {
+        return None;
+    }
+    let origin = (0..centres.len()).max_by(|&a, &b| areas[a].total_cmp(&areas[b]))?;
+    let mut sorted_areas = areas.to_vec();
+    sorted_areas.sort_by(f64::total_cmp);
+    let median = sorted_areas[sorted_areas.len() / 2];
+    if areas[origin] < 2.0 * median {
+        return None; // no orientation marker in view
+    }
+    let o = centres[origin];
+    let mut near: Vec<usize> = (0..centres.len()).filter(|&i| i != origin).collect();
+    near.sort_by(|&a, &b| (centres[a] - o).norm_squared().total_cmp(&(centres[b] - o).norm_squared()));
+    near.truncate(6);
+    let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
+    for &a in &near {
+        for &b in &near {
+            if a == b {
+                continue;
+            }
+            let (da, db) = (centres[a] - o, centres[b] - o);
+            let cos = da.dot(&db) / (da.norm() * db.norm());
+            if cos.abs() > 0.7 {
+                continue;
+            }
+            if let Some((count, residual, assignment)) = grow_grid(centres, origin, a, b, rows, cols)
+                && best.as_ref().is_none_or(|(n, r, _)| count > *n || (count == *n && residual < *r))
+            {
+                best = Some((count, residual, assignment));
+            }
+        }
+    }
+    // Most of the plate must be explained: a partial grid is more likely a wrong hypothesis
+    // than a plate with many markers missing.
+    let (count, _, assignment) = best?;
+    (count * 4 >= rows * cols * 3).then_some(assignment)
+}
+
+/// Grows a grid hypothesis (a = grid (0, 1), b = grid (1, 0)); returns (assigned, residual, map).
+fn grow_grid(
+    centres: &[Vector2<f64>],
+    origin: usize,
+    a: usize,
+    b: usize,
+    rows: usize,
+    cols: usize,
+) -> Option<(usize, f64, Vec<Option<usize>>)> {
+    let o = centres[origin];
+    let (step_c, step_r) = (centres[a] - o, centres[b] - o);
+    let spacing = step_c.norm().min(step_r.norm());
+    let mut assignment: Vec<Option<usize>> = vec![None; rows * cols];
+    assignment[0] = Some(origin);
+    assignment[1] = Some(a);
+    assignment[cols] = Some(b);
+    // Grid nodes in the plate frame (unit spacing): column = x, row = y.
+    let node = |i: usize| Vector2::new((i % cols) as f64, (i / cols) as f64);
+    let mut residual = 0.0;
+    for reach in [1usize, 2, 3, 5, 8, rows.max(cols)] {
+        let (obj, img): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) =
+            assignment.iter().enumerate().filter_map(|(i, k)| k.map(|k| (node(i), centres[k]))).unzip();
+        let predict: Box<dyn Fn(Vector2<f64>) -> Vector2<f64>> = if obj.len() >= 4 {
+            let h = homography(&obj, &img)?;
+            Box::new(move |n: Vector2<f64>| {
+                let p = h * Vector3::new(n.x, n.y, 1.0);
+                Vector2::new(p.x / p.z, p.y / p.z)
+            })
+        } else {
+            Box::new(move |n: Vector2<f64>| o + step_c * n.x + step_r * n.y)
+        };
+        let mut used = vec![false; centres.len()];
+        let mut next: Vec<Option<usize>> = vec![None; rows * cols];
+        residual = 0.0;
+        for i in 0..rows * cols {
+            let n = node(i);
+            if (n.x as usize).max(n.y as usize) > reach {
+                continue;
+            }
+            let q = predict(n);
+            // Local spacing at this node, for the tolerance.
+            let local = (predict(n + Vector2::new(1.0, 0.0)) - q)
+                .norm()
+                .min((predict(n + Vector2::new(0.0, 1.0)) - q).norm())
+                .max(1e-9);
+            let tol = 0.3 * local.min(3.0 * spacing);
+            let found = (0..centres.len())
+                .filter(|&k| !used[k])
+                .map(|k| (k, (centres[k] - q).norm()))
+                .filter(|(_, d)| *d < tol)
+                .min_by(|x, y| x.1.total_cmp(&y.1));
+            if let Some((k, d)) = found {
+                used[k] = true;
+                next[i] = Some(k);
+                residual += d * d;
+            }
+        }
+        if next[0] != Some(origin) {
+            return None;
+        }
+        assignment = next;
+    }
+    let count = assignment.iter().flatten().count();
+    Some((count, residual / count.max(1) as f64, assignment))
+}

@@ -856,8 +856,47 @@ fn calibrate_plate(
     })
 }
 
+/// Finds the plate among one view's unlabeled centres: `points` (N, 3) rows `x, y, area`
+/// (what `detect` returns), `plate` either `(rows, cols)` or the (M, 3) object points of a
+/// row-major grid. Returns (M, 2) pixels in plate-marker order, NaN rows where a marker was
+/// not found, or `None` when no plate is found. Marker 0 must be the larger orientation marker.
+#[pyfunction]
+fn identify_plate<'py>(
+    py: Python<'py>,
+    points: &Bound<'py, PyAny>,
+    plate: &Bound<'py, PyAny>,
+) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+    let pts = checked_array(py, "points", points, &[None, Some(3)], "(N, 3) rows x, y, area")?;
+    let (rows, cols) = if let Ok(rc) = plate.extract::<(usize, usize)>() {
+        rc
+    } else {
+        let obj = checked_array(py, "plate", plate, &[None, Some(3)], "(rows, cols) or (M, 3)")?;
+        let distinct = |k: usize| {
+            let mut v: Vec<f64> = (0..obj.shape()[0]).map(|i| obj[[i, k]]).collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+            v.len()
+        };
+        let (r, c) = (distinct(1), distinct(0));
+        if r * c != obj.shape()[0] {
+            return Err(value_error(format!("plate: {} points are not a full {r} x {c} grid", obj.shape()[0])));
+        }
+        (r, c)
+    };
+    if rows < 2 || cols < 2 {
+        return Err(value_error(format!("plate: a {rows} x {cols} grid is too small")));
+    }
+    let centres: Vec<nalgebra::Vector2<f64>> =
+        (0..pts.shape()[0]).map(|i| nalgebra::Vector2::new(pts[[i, 0]], pts[[i, 1]])).collect();
+    let areas: Vec<f64> = (0..pts.shape()[0]).map(|i| pts[[i, 2]]).collect();
+    let Some(ids) = calib::plate::identify_plate(&centres, &areas, rows, cols) else { return Ok(None) };
+    let out = Array2::from_shape_fn((rows * cols, 2), |(m, j)| ids[m].map_or(f64::NAN, |k| centres[k][j]));
+    Ok(Some(out.into_pyarray(py)))
+}
+
 #[pymodule]
 fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(identify_plate, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_plate, m)?)?;
     m.add_class::<PyPlateCalibration>()?;
     m.add_function(wrap_pyfunction!(sim_walk, m)?)?;

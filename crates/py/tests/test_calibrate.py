@@ -60,3 +60,25 @@ def test_nan_rows_and_bad_input():
         primas.calibrate_plate(obj, [images], (640, 480), distortion="fisheye")
     with pytest.raises(ValueError, match="z must be 0"):
         primas.calibrate_plate(obj + [0, 0, 0.1], [images], (640, 480))
+
+
+def test_identify_plate_from_detected_centres():
+    cv2 = pytest.importorskip("cv2")
+    obj, _, K, dist = single_camera_data(poses=1)
+    rvec, tvec = np.array([0.3, -0.2, 0.1]), np.array([-0.13, -0.09, 0.6])
+    truth, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    truth = truth.reshape(-1, 2)
+    area = np.full(len(truth), 20.0)
+    area[0] = 80.0  # the orientation marker
+    rng = np.random.default_rng(5)
+    points = np.column_stack([truth, area])
+    points = np.vstack([np.delete(points, [7, 30], axis=0), [[10.0, 10.0, 20.0], [600.0, 400.0, 25.0]]])
+    points = points[rng.permutation(len(points))]
+    found = primas.identify_plate(points, obj)
+    assert found.shape == (48, 2)
+    assert np.isnan(found[[7, 30]]).all()
+    ok = np.delete(np.arange(48), [7, 30])
+    np.testing.assert_allclose(found[ok], truth[ok])
+    assert primas.identify_plate(points[:, :3] * [1, 1, 0] + [0, 0, 20], (6, 8)) is None  # no orientation marker
+    with pytest.raises(ValueError, match="plate"):
+        primas.identify_plate(points, np.zeros((5, 3)))

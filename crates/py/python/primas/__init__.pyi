@@ -162,3 +162,12 @@ def calibrate_plate(
     ``object_points`` (M, 3) with z = 0; ``image_points[c][p]`` (M, 2) with NaN rows for
     markers camera c did not see in pose p. ``distortion``: "radial2" or "brown-conrady".
     """
+
+def identify_plate(points: ArrayLike, plate) -> Optional[npt.NDArray[np.float64]]:
+    """Find the plate among one view's unlabeled centres.
+
+    ``points`` (N, 3) rows ``x, y, area`` (as ``detect`` returns them); ``plate`` is
+    ``(rows, cols)`` or the (M, 3) object points of a row-major grid whose marker 0 is the
+    larger orientation marker. Returns (M, 2) pixels in plate order with NaN rows for markers
+    not found, or None when no plate is found (at least 3/4 of it must be seen).
+    """
