@@ -482,61 +482,6 @@ pub fn calibrate_plate(
     Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, report })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The problem's Jacobians agree with the change of the residuals under `apply`.
-    #[test]
-    fn linearisation_matches_apply() {
-        let plate: Vec<Vec3> =
-            (0..20).map(|i| Vec3::new(f64::from(i % 5) * 0.05, f64::from(i / 5) * 0.05, 0.0)).collect();
-        let mut interior = Interior::pinhole(800.0, 700.0, 320.0, 240.0);
-        interior.distortion.k1 = -0.2;
-        interior.distortion.p1 = 0.001;
-        interior.model = DistortionModel::BrownConrady;
-        let e =
-            Exterior::look_at(Vec3::new(0.3, -0.4, -1.0), Vec3::new(0.1, 0.1, 0.0), Vec3::new(0.0, -1.0, 0.0)).unwrap();
-        let cam = Camera::new("c", 640, 480, interior, e);
-        let poses = vec![
-            Pose::identity(),
-            Pose { rotation: Rotation3::new(Vector3::new(0.2, -0.1, 0.3)), translation: Vec3::new(0.05, 0.02, 0.1) },
-        ];
-        let observations: Vec<PlateObservation> = (0..2)
-            .flat_map(|p| (0..20).map(move |m| (p, m)))
-            .map(|(p, m)| PlateObservation { camera: 0, pose: p, marker: m, pixel: Vector2::new(300.0, 200.0) })
-            .collect();
-        let mut problem = PlateProblem {
-            plate: &plate,
-            observations: &observations,
-            cameras: vec![cam],
-            poses,
-            free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
-            saved: None,
-        };
-        let blocks = problem.linearize().unwrap();
-        let h = 1e-6;
-        let dc = DVector::from_fn(15, |i, _| {
-            h * (1.0 + i as f64 * 0.37).sin() * if (6..10).contains(&i) { 100.0 } else { 1.0 }
-        });
-        let dn = vec![SVector::<f64, MAX_NUISANCE>::from_fn(|i, _| h * (0.5 + i as f64).cos())];
-        let before: Vec<Vector2<f64>> = observations.iter().map(|o| problem.residual(o).unwrap()).collect();
-        problem.apply(std::slice::from_ref(&dc), &dn);
-        for ((o, b), blk) in observations.iter().zip(&before).zip(&blocks) {
-            let after = problem.residual(o).unwrap();
-            let mut predicted = blk.d_camera.clone() * &dc;
-            if blk.nuisance.is_some() {
-                predicted += blk.d_nuisance * dn[0];
-            }
-            let actual = b - after;
-            assert!(
-                (actual - Vector2::new(predicted[0], predicted[1])).amax() < 1e-3 * actual.amax().max(1e-9) + 1e-9,
-                "{actual} vs {predicted}"
-            );
-        }
-    }
-}
-
 /// Finds a rectangular marker plate (`rows × cols`, row-major, marker 0 at grid (0, 0) being
 /// the orientation feature: a larger marker) among one view's unlabeled centres.
 ///
@@ -649,4 +594,59 @@ fn grow_grid(
     }
     let count = assignment.iter().flatten().count();
     Some((count, residual / count.max(1) as f64, assignment))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The problem's Jacobians agree with the change of the residuals under `apply`.
+    #[test]
+    fn linearisation_matches_apply() {
+        let plate: Vec<Vec3> =
+            (0..20).map(|i| Vec3::new(f64::from(i % 5) * 0.05, f64::from(i / 5) * 0.05, 0.0)).collect();
+        let mut interior = Interior::pinhole(800.0, 700.0, 320.0, 240.0);
+        interior.distortion.k1 = -0.2;
+        interior.distortion.p1 = 0.001;
+        interior.model = DistortionModel::BrownConrady;
+        let e =
+            Exterior::look_at(Vec3::new(0.3, -0.4, -1.0), Vec3::new(0.1, 0.1, 0.0), Vec3::new(0.0, -1.0, 0.0)).unwrap();
+        let cam = Camera::new("c", 640, 480, interior, e);
+        let poses = vec![
+            Pose::identity(),
+            Pose { rotation: Rotation3::new(Vector3::new(0.2, -0.1, 0.3)), translation: Vec3::new(0.05, 0.02, 0.1) },
+        ];
+        let observations: Vec<PlateObservation> = (0..2)
+            .flat_map(|p| (0..20).map(move |m| (p, m)))
+            .map(|(p, m)| PlateObservation { camera: 0, pose: p, marker: m, pixel: Vector2::new(300.0, 200.0) })
+            .collect();
+        let mut problem = PlateProblem {
+            plate: &plate,
+            observations: &observations,
+            cameras: vec![cam],
+            poses,
+            free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
+            saved: None,
+        };
+        let blocks = problem.linearize().unwrap();
+        let h = 1e-6;
+        let dc = DVector::from_fn(15, |i, _| {
+            h * (1.0 + i as f64 * 0.37).sin() * if (6..10).contains(&i) { 100.0 } else { 1.0 }
+        });
+        let dn = vec![SVector::<f64, MAX_NUISANCE>::from_fn(|i, _| h * (0.5 + i as f64).cos())];
+        let before: Vec<Vector2<f64>> = observations.iter().map(|o| problem.residual(o).unwrap()).collect();
+        problem.apply(std::slice::from_ref(&dc), &dn);
+        for ((o, b), blk) in observations.iter().zip(&before).zip(&blocks) {
+            let after = problem.residual(o).unwrap();
+            let mut predicted = blk.d_camera.clone() * &dc;
+            if blk.nuisance.is_some() {
+                predicted += blk.d_nuisance * dn[0];
+            }
+            let actual = b - after;
+            assert!(
+                (actual - Vector2::new(predicted[0], predicted[1])).amax() < 1e-3 * actual.amax().max(1e-9) + 1e-9,
+                "{actual} vs {predicted}"
+            );
+        }
+    }
 }
