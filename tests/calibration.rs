@@ -185,7 +185,7 @@ fn plates_are_identified_from_unlabeled_centres() {
         rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (rng >> 33) as f64 / (1u64 << 31) as f64
     };
-    let (mut views, mut found, mut wrong) = (0, 0, 0);
+    let (mut views, mut found, mut wrong, mut identified) = (0, 0, 0, 0);
     for frame in &obs {
         for cam in frame {
             if cam.len() < 48 {
@@ -207,10 +207,7 @@ fn plates_are_identified_from_unlabeled_centres() {
             blobs.sort_by(|a, b| a.0.x.total_cmp(&b.0.x));
             let centres: Vec<Vector2<f64>> = blobs.iter().map(|b| b.0).collect();
             let areas: Vec<f64> = blobs.iter().map(|b| b.1).collect();
-            let Some(ids) = primas_calib::plate::identify_plate(&centres, &areas, 6, 8) else {
-                eprintln!("view {views}: not found");
-                continue;
-            };
+            let Some(ids) = primas_calib::plate::identify_plate(&centres, &areas, 6, 8) else { continue };
             let (f0, w0) = (found, wrong);
             for (m, k) in ids.iter().enumerate() {
                 if let Some(k) = k {
@@ -221,15 +218,64 @@ fn plates_are_identified_from_unlabeled_centres() {
                     }
                 }
             }
-            if found - f0 < 45 || wrong > w0 {
-                eprintln!("view {views}: {} found, {} wrong", found - f0, wrong - w0);
-            }
+            identified += usize::from(found - f0 == 45 && wrong == w0);
         }
     }
     eprintln!(
-        "identified {found} markers correctly, {wrong} wrongly, in {views} whole views (3 dropped + 3 extra blobs each)"
+        "plate found in {identified} of {views} whole views (3 markers dropped + 3 extra blobs each): {found} markers right, {wrong} wrong"
     );
     assert!(views >= 20);
     assert_eq!(wrong, 0);
     assert!(found >= views * 45 * 80 / 100, "{found} of {}", views * 45);
+}
+
+#[test]
+fn robust_loss_resists_gross_outliers_and_names_them() {
+    use primas_calib::lsq::{Loss, SolveOptions};
+    let mut case = sim_case(7, 4, 12, 0.1);
+    // Two percent of the centres are reflections 8–20 px away from the true marker image.
+    let mut corrupted = Vec::new();
+    for (i, o) in case.observations.iter_mut().enumerate() {
+        if i % 50 == 17 {
+            let a = i as f64 * 0.7;
+            o.pixel += Vector2::new(a.cos(), a.sin()) * (8.0 + (i % 13) as f64);
+            corrupted.push((o.camera, o.pose, o.marker));
+        }
+    }
+    let sizes = vec![(604, 288); 4];
+    let plain = calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()).unwrap();
+    let opts = PlateOptions {
+        solve: SolveOptions { loss: Loss::Huber(0.3), ..SolveOptions::default() },
+        ..PlateOptions::default()
+    };
+    let robust = calibrate_plate(&case.plate, &case.observations, &sizes, &opts).unwrap();
+    let err = |r: &primas_calib::plate::PlateCalibration| {
+        r.cameras.iter().zip(&case.truth).map(|(e, t)| (e.interior.fx - t.interior.fx).abs()).fold(0.0, f64::max)
+    };
+    let named: Vec<(usize, usize, usize)> = robust.outliers.iter().map(|(o, _)| (o.camera, o.pose, o.marker)).collect();
+    let recall = corrupted.iter().filter(|c| named.contains(c)).count();
+    eprintln!(
+        "{} gross outliers: worst fx error {:.2} px plain, {:.2} px Huber; {} outliers reported, {recall} of them the corrupted ones",
+        corrupted.len(),
+        err(&plain),
+        err(&robust),
+        named.len()
+    );
+    assert!(err(&robust) < 0.5 * err(&plain));
+    assert!(
+        recall == corrupted.len() && named.len() <= corrupted.len() + 2,
+        "{recall} of {}, {} named",
+        corrupted.len(),
+        named.len()
+    );
+}
+
+#[test]
+fn calibration_is_deterministic() {
+    let case = sim_case(9, 4, 12, 0.1);
+    let sizes = vec![(604, 288); 4];
+    let a = calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()).unwrap();
+    let b = calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()).unwrap();
+    assert_eq!(a.cameras, b.cameras, "same input, same output bit for bit");
+    assert_eq!(a.report.final_cost.to_bits(), b.report.final_cost.to_bits());
 }

@@ -39,12 +39,58 @@ pub trait Problem {
     /// All residual blocks at the current parameters. `None` when the parameters are
     /// invalid (e.g. a point behind a camera); the engine then rejects the step.
     fn linearize(&self) -> Option<Vec<ResidualBlock>>;
-    /// Sum of squared residuals at the current parameters (`None` if invalid).
-    fn cost(&self) -> Option<f64>;
+    /// Squared norm of every residual block at the current parameters, in the order of
+    /// [`Problem::linearize`] (`None` if invalid).
+    fn squared_residuals(&self) -> Option<Vec<f64>>;
     /// Applies a step (camera blocks, nuisance blocks), keeping a copy to revert to.
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]);
     /// Undoes the last [`Problem::apply`].
     fn revert(&mut self);
+}
+
+/// A robust loss on a residual block's squared norm `s` (pixels²), applied as iteratively
+/// reweighted least squares: rows are scaled by `√ρ′(s)`, steps judged by `Σ ρ(s)`.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum Loss {
+    /// Plain least squares, `ρ(s) = s`.
+    #[default]
+    Squared,
+    /// Huber with threshold `k` px: quadratic within `k`, linear beyond.
+    Huber(f64),
+    /// Cauchy with scale `k` px: `ρ(s) = k² ln(1 + s/k²)`.
+    Cauchy(f64),
+}
+
+impl Loss {
+    /// `ρ(s)`.
+    pub fn rho(self, s: f64) -> f64 {
+        match self {
+            Loss::Squared => s,
+            Loss::Huber(k) => {
+                if s <= k * k {
+                    s
+                } else {
+                    2.0 * k * s.sqrt() - k * k
+                }
+            }
+            Loss::Cauchy(k) => k * k * (s / (k * k)).ln_1p(),
+        }
+    }
+
+    /// `ρ′(s)`, the weight of the block in the normal equations.
+    pub fn weight(self, s: f64) -> f64 {
+        match self {
+            Loss::Squared => 1.0,
+            Loss::Huber(k) => {
+                if s <= k * k {
+                    1.0
+                } else {
+                    k / s.sqrt()
+                }
+            }
+            Loss::Cauchy(k) => 1.0 / (1.0 + s / (k * k)),
+        }
+    }
 }
 
 /// Stopping rules and damping of [`solve`].
@@ -57,11 +103,18 @@ pub struct SolveOptions {
     pub step_tolerance: f64,
     /// Initial Levenberg–Marquardt damping (relative to the diagonal).
     pub initial_damping: f64,
+    pub loss: Loss,
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        SolveOptions { max_iterations: 300, cost_tolerance: 1e-10, step_tolerance: 1e-12, initial_damping: 1e-3 }
+        SolveOptions {
+            max_iterations: 300,
+            cost_tolerance: 1e-10,
+            step_tolerance: 1e-12,
+            initial_damping: 1e-3,
+            loss: Loss::Squared,
+        }
     }
 }
 
@@ -87,6 +140,9 @@ pub struct SolveReport {
     /// Covariance of every camera block (for unit observation variance; multiply by
     /// [`SolveReport::variance`]): the inverse of the reduced camera system at the solution.
     pub camera_covariance: Vec<DMatrix<f64>>,
+    /// The robust weight `ρ′(s)` of every residual block at the solution (1 without a loss):
+    /// the blocks the loss turned down are the outliers.
+    pub weights: Vec<f64>,
 }
 
 impl SolveReport {
@@ -229,8 +285,22 @@ pub fn solve(
 ) -> Result<SolveReport, SolveError> {
     let camera_dims = problem.camera_dims();
     let nuisance_dims = problem.nuisance_dims();
-    let mut blocks = problem.linearize().ok_or(SolveError::InvalidStart)?;
-    let mut cost = problem.cost().ok_or(SolveError::InvalidStart)?;
+    let loss = options.loss;
+    let robust_cost = |p: &dyn Fn() -> Option<Vec<f64>>| p().map(|s| s.iter().map(|&s| loss.rho(s)).sum::<f64>());
+    let linearize = |problem: &dyn Problem| -> Option<Vec<ResidualBlock>> {
+        let mut blocks = problem.linearize()?;
+        if loss != Loss::Squared {
+            for b in &mut blocks {
+                let w = loss.weight(b.residual.norm_squared()).sqrt();
+                b.residual *= w;
+                b.d_camera *= w;
+                b.d_nuisance *= w;
+            }
+        }
+        Some(blocks)
+    };
+    let mut blocks = linearize(problem).ok_or(SolveError::InvalidStart)?;
+    let mut cost = robust_cost(&|| problem.squared_residuals()).ok_or(SolveError::InvalidStart)?;
     if !cost.is_finite() {
         return Err(SolveError::InvalidStart);
     }
@@ -263,7 +333,7 @@ pub fn solve(
             camera_dims.iter().enumerate().map(|(c, d)| dc.rows(reduced.offsets[c], *d).clone_owned()).collect();
         let step_norm = (dc.norm_squared() + dn.iter().map(SVector::norm_squared).sum::<f64>()).sqrt();
         problem.apply(&camera_steps, &dn);
-        let new_cost = problem.cost().filter(|c| c.is_finite());
+        let new_cost = robust_cost(&|| problem.squared_residuals()).filter(|c| c.is_finite());
         let accepted = new_cost.is_some_and(|c| c <= cost);
         let it = Iteration {
             cost: new_cost.unwrap_or(f64::INFINITY),
@@ -281,7 +351,7 @@ pub fn solve(
             cost = new_cost;
             damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
             nu = 2.0;
-            blocks = problem.linearize().ok_or(SolveError::InvalidStart)?;
+            blocks = linearize(problem).ok_or(SolveError::InvalidStart)?;
             reduced = build(&blocks, &camera_dims, &nuisance_dims);
             if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
                 converged = true;
@@ -304,7 +374,9 @@ pub fn solve(
         .enumerate()
         .map(|(c, d)| dc_cov.view((reduced.offsets[c], reduced.offsets[c]), (*d, *d)).clone_owned())
         .collect();
+    let weights = problem.squared_residuals().unwrap_or_default().iter().map(|&s| loss.weight(s)).collect();
     Ok(SolveReport {
+        weights,
         iterations,
         initial_cost,
         final_cost: cost,

@@ -83,6 +83,9 @@ pub struct PlateCalibration {
     pub rms_px: Vec<f64>,
     /// Standard deviation of each free camera parameter, by name (`fx`, …, `rx`, …, `tz`).
     pub std: Vec<Vec<(&'static str, f64)>>,
+    /// Observations whose residual exceeds five times the estimated noise (or three times
+    /// the robust loss's scale): camera, pose, marker and residual in px, worst first.
+    pub outliers: Vec<(PlateObservation, f64)>,
     pub report: SolveReport,
 }
 
@@ -266,8 +269,8 @@ impl Problem for PlateProblem<'_> {
             .collect()
     }
 
-    fn cost(&self) -> Option<f64> {
-        self.observations.iter().map(|o| self.residual(o).map(|r| r.norm_squared())).sum()
+    fn squared_residuals(&self) -> Option<Vec<f64>> {
+        self.observations.iter().map(|o| self.residual(o).map(|r| r.norm_squared())).collect()
     }
 
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
@@ -473,13 +476,24 @@ pub fn calibrate_plate(
             out
         })
         .collect();
+    let sigma = variance.sqrt();
+    let limit = match options.solve.loss {
+        lsq::Loss::Squared => 5.0 * sigma,
+        lsq::Loss::Huber(k) | lsq::Loss::Cauchy(k) => (3.0 * k).max(5.0 * sigma),
+    };
+    let mut outliers: Vec<(PlateObservation, f64)> = observations
+        .iter()
+        .filter_map(|o| problem.residual(o).map(|r| (*o, r.norm())))
+        .filter(|(_, r)| *r > limit)
+        .collect();
+    outliers.sort_by(|a, b| b.1.total_cmp(&a.1));
     let mut cameras = problem.cameras;
     for (c, cam) in cameras.iter_mut().enumerate() {
         rms_px[c] = (rms_px[c] / counts[c].max(1) as f64).sqrt();
         cam.residual_rms_px = Some(rms_px[c] / std::f64::consts::SQRT_2);
     }
     let _ = INTERIOR_LEN;
-    Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, report })
+    Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, outliers, report })
 }
 
 /// Finds a rectangular marker plate (`rows × cols`, row-major, marker 0 at grid (0, 0) being
