@@ -15,6 +15,11 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 /// Largest nuisance block (a pose: 6).
 pub const MAX_NUISANCE: usize = 6;
+/// Largest camera block (6 exterior + 9 interior parameters).
+pub const MAX_CAMERA: usize = 16;
+/// `∂pixel/∂camera`: the first `camera_dims[c]` columns are used.
+pub type CameraJacobian = SMatrix<f64, 2, MAX_CAMERA>;
+type WBlock = SMatrix<f64, MAX_CAMERA, MAX_NUISANCE>;
 
 /// One linearised residual block: a 2-row residual with its Jacobians.
 #[derive(Clone, Debug)]
@@ -24,8 +29,8 @@ pub struct ResidualBlock {
     pub nuisance: Option<usize>,
     /// `observed − predicted`, pixels (already weighted by the robust loss, if any).
     pub residual: SVector<f64, 2>,
-    /// `∂predicted/∂camera` for the camera block's free parameters (2 × camera_dim).
-    pub d_camera: DMatrix<f64>,
+    /// `∂predicted/∂camera` for the camera block's free parameters (first camera_dim columns).
+    pub d_camera: CameraJacobian,
     /// `∂predicted/∂nuisance` (2 × nuisance_dim; unused columns zero).
     pub d_nuisance: SMatrix<f64, 2, MAX_NUISANCE>,
 }
@@ -164,14 +169,15 @@ pub enum SolveError {
 
 /// The normal equations reduced to the camera blocks.
 struct Reduced {
-    /// Offsets of each camera block in the reduced system.
+    /// Offsets and sizes of each camera block in the reduced system.
     offsets: Vec<usize>,
+    dims: Vec<usize>,
     s: DMatrix<f64>,
     g: DVector<f64>,
     /// Per nuisance block: V (6×6), g_n (6), and W (camera-params × 6) rows by camera.
     v: Vec<SMatrix<f64, MAX_NUISANCE, MAX_NUISANCE>>,
     gn: Vec<SVector<f64, MAX_NUISANCE>>,
-    w: Vec<Vec<(usize, DMatrix<f64>)>>,
+    w: Vec<Vec<(usize, WBlock)>>,
     /// Diagonal of the undamped normal equations, for Marquardt scaling.
     diag_c: DVector<f64>,
     diag_n: Vec<SVector<f64, MAX_NUISANCE>>,
@@ -190,31 +196,33 @@ fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize
     let mut v = vec![SMatrix::<f64, MAX_NUISANCE, MAX_NUISANCE>::zeros(); n_n];
     let mut gn = vec![SVector::<f64, MAX_NUISANCE>::zeros(); n_n];
     // W accumulated per (nuisance, camera) pair.
-    let mut w: Vec<Vec<(usize, DMatrix<f64>)>> = vec![Vec::new(); n_n];
+    let mut w: Vec<Vec<(usize, WBlock)>> = vec![Vec::new(); n_n];
+    // Per camera, JᵀJ and Jᵀr in fixed size (no allocation per residual), added at the end.
+    let mut u_blocks = vec![SMatrix::<f64, MAX_CAMERA, MAX_CAMERA>::zeros(); camera_dims.len()];
+    let mut g_blocks = vec![SVector::<f64, MAX_CAMERA>::zeros(); camera_dims.len()];
     for b in blocks {
-        let o = offsets[b.camera];
-        let d = camera_dims[b.camera];
         let jc = &b.d_camera;
-        let jtj = jc.transpose() * jc;
-        let mut view = u.view_mut((o, o), (d, d));
-        view += &jtj;
-        let jtr = jc.transpose() * b.residual;
-        let mut gv = g.rows_mut(o, d);
-        gv += &jtr;
+        u_blocks[b.camera] += jc.tr_mul(jc);
+        g_blocks[b.camera] += jc.tr_mul(&b.residual);
         if let Some(n) = b.nuisance {
             let jn = &b.d_nuisance;
-            v[n] += jn.transpose() * jn;
-            gn[n] += jn.transpose() * b.residual;
-            let wc = jc.transpose() * jn; // d × 6
+            v[n] += jn.tr_mul(jn);
+            gn[n] += jn.tr_mul(&b.residual);
+            let wc = jc.tr_mul(jn);
             match w[n].iter_mut().find(|(c, _)| *c == b.camera) {
                 Some((_, m)) => *m += wc,
-                None => w[n].push((b.camera, DMatrix::from_iterator(d, MAX_NUISANCE, wc.iter().copied()))),
+                None => w[n].push((b.camera, wc)),
             }
         }
     }
+    for (c, &d) in camera_dims.iter().enumerate() {
+        let o = offsets[c];
+        u.view_mut((o, o), (d, d)).copy_from(&u_blocks[c].view((0, 0), (d, d)));
+        g.rows_mut(o, d).copy_from(&g_blocks[c].rows(0, d));
+    }
     let diag_c = u.diagonal();
     let diag_n = v.iter().map(SMatrix::diagonal).collect();
-    Reduced { offsets, s: u, g, v, gn, w, diag_c, diag_n }
+    Reduced { offsets, dims: camera_dims.to_vec(), s: u, g, v, gn, w, diag_c, diag_n }
 }
 
 /// Solves the damped system; returns the camera and nuisance steps.
@@ -245,14 +253,15 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
         // S −= W V⁻¹ Wᵀ, rhs −= W V⁻¹ g_n, over the cameras that see this block.
         let vg = inv * r.gn[n];
         for (ca, wa) in &r.w[n] {
-            let oa = r.offsets[*ca];
+            let (oa, da) = (r.offsets[*ca], r.dims[*ca]);
             let wa_vinv = wa * inv;
-            let mut rv = rhs.rows_mut(oa, wa.nrows());
-            rv -= wa * vg;
+            let mut rv = rhs.rows_mut(oa, da);
+            rv -= (wa * vg).rows(0, da);
             for (cb, wb) in &r.w[n] {
-                let ob = r.offsets[*cb];
-                let mut block = s.view_mut((oa, ob), (wa.nrows(), wb.nrows()));
-                block -= &wa_vinv * wb.transpose();
+                let (ob, db) = (r.offsets[*cb], r.dims[*cb]);
+                let prod = wa_vinv * wb.transpose();
+                let mut block = s.view_mut((oa, ob), (da, db));
+                block -= prod.view((0, 0), (da, db));
             }
         }
         v_inv.push(inv);
@@ -266,10 +275,8 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
             .map(|(n, gn)| {
                 let mut rhs_n = *gn;
                 for (c, wc) in &r.w[n] {
-                    let o = r.offsets[*c];
-                    rhs_n -= SVector::<f64, MAX_NUISANCE>::from_iterator(
-                        (wc.transpose() * dc.rows(o, wc.nrows())).iter().copied(),
-                    );
+                    let (o, d) = (r.offsets[*c], r.dims[*c]);
+                    rhs_n -= wc.view((0, 0), (d, MAX_NUISANCE)).transpose() * dc.rows(o, d);
                 }
                 v_inv[n] * rhs_n
             })
@@ -402,12 +409,13 @@ fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize]) -> Option<DMatrix<f64>>
         }
         let inv = vd.try_inverse()?;
         for (ca, wa) in &r.w[n] {
-            let oa = r.offsets[*ca];
+            let (oa, da) = (r.offsets[*ca], r.dims[*ca]);
             let wa_vinv = wa * inv;
             for (cb, wb) in &r.w[n] {
-                let ob = r.offsets[*cb];
-                let mut block = s.view_mut((oa, ob), (wa.nrows(), wb.nrows()));
-                block -= &wa_vinv * wb.transpose();
+                let (ob, db) = (r.offsets[*cb], r.dims[*cb]);
+                let prod = wa_vinv * wb.transpose();
+                let mut block = s.view_mut((oa, ob), (da, db));
+                block -= prod.view((0, 0), (da, db));
             }
         }
     }
@@ -433,7 +441,12 @@ mod tests {
         for k in 0..60 {
             let camera = k % 3;
             let nuisance = if k % 7 == 0 { None } else { Some(k % 4) };
-            let d_camera = DMatrix::from_fn(2, camera_dims[camera], |_, _| rnd());
+            let mut d_camera = CameraJacobian::zeros();
+            for i in 0..2 {
+                for j in 0..camera_dims[camera] {
+                    d_camera[(i, j)] = rnd();
+                }
+            }
             let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
             if let Some(n) = nuisance {
                 for i in 0..2 {
@@ -464,7 +477,8 @@ mod tests {
         let mut r = DVector::zeros(2 * blocks.len());
         for (k, b) in blocks.iter().enumerate() {
             let o = reduced.offsets[b.camera];
-            j.view_mut((2 * k, o), (2, b.d_camera.ncols())).copy_from(&b.d_camera);
+            let d = camera_dims[b.camera];
+            j.view_mut((2 * k, o), (2, d)).copy_from(&b.d_camera.view((0, 0), (2, d)));
             if let Some(n) = b.nuisance {
                 for c in 0..nuisance_dims[n] {
                     j[(2 * k, noff[n] + c)] = b.d_nuisance[(0, c)];

@@ -242,7 +242,6 @@ impl Problem for PlateProblem<'_> {
     }
 
     fn linearize(&self) -> Option<Vec<ResidualBlock>> {
-        let dim = 6 + self.free_interior.len();
         self.observations
             .iter()
             .map(|o| {
@@ -250,8 +249,8 @@ impl Problem for PlateProblem<'_> {
                 let local = self.plate[o.marker];
                 let x = pose.apply(&local);
                 let p = self.cameras[o.camera].project_with_jacobians(&x)?;
-                let mut d_camera = DMatrix::zeros(2, dim);
-                d_camera.view_mut((0, 0), (2, 6)).copy_from(&p.d_exterior);
+                let mut d_camera = lsq::CameraJacobian::zeros();
+                d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior);
                 for (j, &i) in self.free_interior.iter().enumerate() {
                     d_camera.set_column(6 + j, &p.d_interior.column(i));
                 }
@@ -652,7 +651,7 @@ mod tests {
         problem.apply(std::slice::from_ref(&dc), &dn);
         for ((o, b), blk) in observations.iter().zip(&before).zip(&blocks) {
             let after = problem.residual(o).unwrap();
-            let mut predicted = blk.d_camera.clone() * &dc;
+            let mut predicted = blk.d_camera.columns(0, 15) * &dc;
             if blk.nuisance.is_some() {
                 predicted += blk.d_nuisance * dn[0];
             }
