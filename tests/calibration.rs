@@ -279,3 +279,21 @@ fn calibration_is_deterministic() {
     assert_eq!(a.cameras, b.cameras, "same input, same output bit for bit");
     assert_eq!(a.report.final_cost.to_bits(), b.report.final_cost.to_bits());
 }
+
+#[test]
+fn both_linear_solvers_reach_the_same_calibration() {
+    use primas_calib::lsq::{LinearSolver, SolveOptions};
+    let case = sim_case(11, 4, 12, 0.1);
+    let sizes = vec![(604, 288); 4];
+    let schur = calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()).unwrap();
+    let opts = PlateOptions {
+        solve: SolveOptions { linear_solver: LinearSolver::BlockQr, ..SolveOptions::default() },
+        ..PlateOptions::default()
+    };
+    let qr = calibrate_plate(&case.plate, &case.observations, &sizes, &opts).unwrap();
+    for (a, b) in schur.cameras.iter().zip(&qr.cameras) {
+        let (va, vb) = (a.interior.to_vector(), b.interior.to_vector());
+        assert!(va.iter().zip(&vb).all(|(x, y)| (x - y).abs() <= 1e-6 * (1.0 + x.abs())), "{va:?} vs {vb:?}");
+    }
+    assert!((schur.report.final_cost - qr.report.final_cost).abs() < 1e-9 * schur.report.final_cost);
+}

@@ -5,6 +5,7 @@
 
 use std::time::Instant;
 
+use primas_calib::lsq::{LinearSolver, SolveOptions};
 use primas_calib::plate::{PlateObservation, PlateOptions, calibrate_plate};
 use primas_sim::{ObserveSettings, Plate, Rig, RingLayout, Sensor, Volume};
 
@@ -32,23 +33,29 @@ fn main() {
             })
             .collect();
         let sizes = vec![(604, 288); cams];
-        let mut best = f64::INFINITY;
-        let mut result = None;
-        for _ in 0..5 {
-            let t = Instant::now();
-            let r = calibrate_plate(&plate.points(), &observations, &sizes, &PlateOptions::default()).unwrap();
-            best = best.min(t.elapsed().as_secs_f64());
-            result = Some(r);
+        for solver in [LinearSolver::Schur, LinearSolver::BlockQr] {
+            let options = PlateOptions {
+                solve: SolveOptions { linear_solver: solver, ..SolveOptions::default() },
+                ..PlateOptions::default()
+            };
+            let mut best = f64::INFINITY;
+            let mut result = None;
+            for _ in 0..3 {
+                let t = Instant::now();
+                let r = calibrate_plate(&plate.points(), &observations, &sizes, &options).unwrap();
+                best = best.min(t.elapsed().as_secs_f64());
+                result = Some(r);
+            }
+            let r = result.unwrap();
+            let iterations = r.report.iterations.len();
+            println!(
+                "{cams:>2} cameras x {poses:>3} poses, {solver:?}: {:>6} observations, {:>3} iterations, total {:>8.2} ms, {:>6.3} ms per iteration (start included), RMS {:.4} px",
+                observations.len(),
+                iterations,
+                best * 1e3,
+                best * 1e3 / iterations as f64,
+                r.rms_px.iter().sum::<f64>() / cams as f64
+            );
         }
-        let r = result.unwrap();
-        let iterations = r.report.iterations.len();
-        println!(
-            "{cams:>2} cameras x {poses:>3} poses: {:>6} observations, {:>3} iterations, total {:>8.2} ms, {:>6.3} ms per iteration (upper bound: start included), RMS {:.4} px",
-            observations.len(),
-            iterations,
-            best * 1e3,
-            best * 1e3 / iterations as f64,
-            r.rms_px.iter().sum::<f64>() / cams as f64
-        );
     }
 }

@@ -109,6 +109,7 @@ pub struct SolveOptions {
     /// Initial Levenberg–Marquardt damping (relative to the diagonal).
     pub initial_damping: f64,
     pub loss: Loss,
+    pub linear_solver: LinearSolver,
 }
 
 impl Default for SolveOptions {
@@ -119,6 +120,7 @@ impl Default for SolveOptions {
             step_tolerance: 1e-12,
             initial_damping: 1e-3,
             loss: Loss::Squared,
+            linear_solver: LinearSolver::Schur,
         }
     }
 }
@@ -225,6 +227,134 @@ fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize
     Reduced { offsets, dims: camera_dims.to_vec(), s: u, g, v, gn, w, diag_c, diag_n }
 }
 
+/// The linear solver of each Gauss–Newton step. Both give the same step (tested).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LinearSolver {
+    /// Schur complement of the normal equations, dense Cholesky of the camera system: the
+    /// fastest; the default.
+    #[default]
+    Schur,
+    /// The paper's Householder approach made linear in the recordings ("square-root bundle
+    /// adjustment"): a Householder QR of each nuisance block's rows, then a dense QR of the
+    /// reduced camera rows. Never forms JᵀJ, so it keeps twice the digits on
+    /// ill-conditioned problems.
+    BlockQr,
+}
+
+/// [`LinearSolver::BlockQr`]: the same damped step as [`step`], by orthogonal transforms.
+fn step_qr(
+    blocks: &[ResidualBlock],
+    r: &Reduced,
+    nuisance_dims: &[usize],
+    damping: f64,
+) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+    let n_c = r.s.nrows();
+    let mut by_nuisance: Vec<Vec<&ResidualBlock>> = vec![Vec::new(); nuisance_dims.len()];
+    let mut camera_only = Vec::new();
+    for b in blocks {
+        match b.nuisance {
+            Some(n) => by_nuisance[n].push(b),
+            None => camera_only.push(b),
+        }
+    }
+    // Rows of the reduced camera problem, [B | b], in global camera columns.
+    let mut reduced_rows: Vec<DVector<f64>> = Vec::new();
+    // Per nuisance block: R_n (dim × dim), R_nc (dim × local cameras), q_n, local camera list.
+    let mut eliminated = Vec::with_capacity(nuisance_dims.len());
+    for (n, rows) in by_nuisance.iter().enumerate() {
+        let dim = nuisance_dims[n];
+        let cams: Vec<usize> = r.w[n].iter().map(|(c, _)| *c).collect();
+        let mut local = Vec::with_capacity(cams.len());
+        let mut width = dim;
+        for &c in &cams {
+            local.push(width);
+            width += r.dims[c];
+        }
+        if rows.is_empty() || dim == 0 {
+            eliminated.push(None);
+            continue;
+        }
+        let m = 2 * rows.len() + dim;
+        let mut a = DMatrix::zeros(m, width + 1);
+        for (k, b) in rows.iter().enumerate() {
+            let lc = local[cams.iter().position(|c| *c == b.camera)?];
+            for i in 0..2 {
+                for j in 0..dim {
+                    a[(2 * k + i, j)] = b.d_nuisance[(i, j)];
+                }
+                for j in 0..r.dims[b.camera] {
+                    a[(2 * k + i, lc + j)] = b.d_camera[(i, j)];
+                }
+                a[(2 * k + i, width)] = b.residual[i];
+            }
+        }
+        for j in 0..dim {
+            a[(2 * rows.len() + j, j)] = (damping * r.diag_n[n][j].max(1e-12)).sqrt();
+        }
+        let rq = a.qr().r();
+        // Rows below the nuisance block are the block's contribution to the cameras.
+        for i in dim..rq.nrows() {
+            let mut row = DVector::zeros(n_c + 1);
+            for (ci, &c) in cams.iter().enumerate() {
+                for j in 0..r.dims[c] {
+                    row[r.offsets[c] + j] = rq[(i, local[ci] + j)];
+                }
+            }
+            row[n_c] = rq[(i, width)];
+            reduced_rows.push(row);
+        }
+        eliminated.push(Some((rq.rows(0, dim).clone_owned(), cams, local, width)));
+    }
+    for b in camera_only {
+        for i in 0..2 {
+            let mut row = DVector::zeros(n_c + 1);
+            let o = r.offsets[b.camera];
+            for j in 0..r.dims[b.camera] {
+                row[o + j] = b.d_camera[(i, j)];
+            }
+            row[n_c] = b.residual[i];
+            reduced_rows.push(row);
+        }
+    }
+    for i in 0..n_c {
+        let mut row = DVector::zeros(n_c + 1);
+        row[i] = (damping * r.diag_c[i].max(1e-12)).sqrt();
+        reduced_rows.push(row);
+    }
+    let mut b = DMatrix::zeros(reduced_rows.len(), n_c + 1);
+    for (i, row) in reduced_rows.iter().enumerate() {
+        b.set_row(i, &row.transpose());
+    }
+    let rb = b.qr().r();
+    let dc = rb
+        .view((0, 0), (n_c, n_c))
+        .solve_upper_triangular(&rb.view((0, n_c), (n_c, 1)).clone_owned())?
+        .column(0)
+        .clone_owned();
+    let dn = eliminated
+        .iter()
+        .enumerate()
+        .map(|(n, e)| {
+            let mut out = SVector::<f64, MAX_NUISANCE>::zeros();
+            if let Some((rn, cams, local, width)) = e {
+                let dim = nuisance_dims[n];
+                let mut rhs = rn.column(*width).clone_owned();
+                for (ci, &c) in cams.iter().enumerate() {
+                    let d = r.dims[c];
+                    rhs -= rn.view((0, local[ci]), (dim, d)) * dc.rows(r.offsets[c], d);
+                }
+                if let Some(x) = rn.view((0, 0), (dim, dim)).solve_upper_triangular(&rhs) {
+                    for j in 0..dim {
+                        out[j] = x[j];
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    Some((dc, dn))
+}
+
 /// Solves the damped system; returns the camera and nuisance steps.
 fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
     let n_c = r.s.nrows();
@@ -321,7 +451,11 @@ pub fn solve(
     // Nielsen's damping update: ν doubles on every rejected step in a row.
     let mut nu = 2.0;
     for _ in 0..options.max_iterations {
-        let Some((dc, dn)) = step(&reduced, &nuisance_dims, damping) else {
+        let solved = match options.linear_solver {
+            LinearSolver::Schur => step(&reduced, &nuisance_dims, damping),
+            LinearSolver::BlockQr => step_qr(&blocks, &reduced, &nuisance_dims, damping),
+        };
+        let Some((dc, dn)) = solved else {
             damping *= nu;
             nu *= 2.0;
             if damping > 1e12 {
@@ -493,10 +627,13 @@ mod tests {
             h[(i, i)] += damping * h[(i, i)].max(1e-12);
         }
         let x = h.cholesky().unwrap().solve(&(j.transpose() * r));
-        assert!((x.rows(0, n_c) - &dc).amax() < 1e-10, "camera step");
-        for (n, d) in nuisance_dims.iter().enumerate() {
-            for c in 0..*d {
-                assert!((x[noff[n] + c] - dn[n][c]).abs() < 1e-10, "nuisance step");
+        let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping).unwrap();
+        for (dc, dn, name) in [(&dc, &dn, "Schur"), (&qc, &qn, "block QR")] {
+            assert!((x.rows(0, n_c) - dc).amax() < 1e-10, "{name}: camera step");
+            for (n, d) in nuisance_dims.iter().enumerate() {
+                for c in 0..*d {
+                    assert!((x[noff[n] + c] - dn[n][c]).abs() < 1e-10, "{name}: nuisance step");
+                }
             }
         }
     }
