@@ -297,3 +297,44 @@ fn both_linear_solvers_reach_the_same_calibration() {
     }
     assert!((schur.report.final_cost - qr.report.final_cost).abs() < 1e-9 * schur.report.final_cost);
 }
+
+/// MyPTV's real 3-camera calibration with a 3-D target (three depth levels): the same call
+/// takes non-planar control points. Reference: an 11-parameter DLT per camera reaches
+/// 0.225 / 0.500 / 0.536 px RMS.
+#[test]
+fn myptv_three_dimensional_target() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/myptv-example-3cam/Calibration");
+    let dir = if dir.exists() {
+        dir
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/myptv-example-3cam/Calibration")
+    };
+    if !dir.exists() {
+        eprintln!("SKIPPED: {} is absent", dir.display());
+        return;
+    }
+    let mut plate: Vec<Vec3> = Vec::new();
+    let mut observations = Vec::new();
+    for cam in 0..3 {
+        let text = std::fs::read_to_string(dir.join(format!("cam{}_cal_points", cam + 1))).unwrap();
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            let v: Vec<f64> = line.split_whitespace().map(|t| t.parse().unwrap()).collect();
+            let x = Vec3::new(v[2], v[3], v[4]);
+            let marker = plate.iter().position(|p| (p - x).norm() < 1e-9).unwrap_or_else(|| {
+                plate.push(x);
+                plate.len() - 1
+            });
+            observations.push(PlateObservation { camera: cam, pose: 0, marker, pixel: Vector2::new(v[0], v[1]) });
+        }
+    }
+    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady] {
+        let opts = PlateOptions { distortion: model, ..PlateOptions::default() };
+        let r = calibrate_plate(&plate, &observations, &[(1280, 1024); 3], &opts).unwrap();
+        eprintln!(
+            "MyPTV 3-D target, {model:?}: RMS per camera {:.3?} px (DLT reference 0.225 / 0.500 / 0.536)",
+            r.rms_px
+        );
+        let limits = if model == DistortionModel::BrownConrady { [0.225, 0.500, 0.536] } else { [0.6, 0.65, 0.65] };
+        assert!(r.rms_px.iter().zip(limits).all(|(a, b)| *a <= b), "{model:?}: {:?}", r.rms_px);
+    }
+}

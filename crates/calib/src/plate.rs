@@ -339,6 +339,12 @@ pub fn calibrate_plate(
             }
         }
     }
+    // A 3-D calibration body (control points off the plane z = 0): each view gives the
+    // whole camera at once by the 11-parameter DLT, split into K·[R | t].
+    let planar = plate.iter().all(|p| p.z == 0.0);
+    if !planar {
+        return calibrate_body(plate, observations, sizes, options, &by_view);
+    }
     // Interior per camera (Zhang), then camera ← plate per view.
     let mut interiors = Vec::with_capacity(n_cams);
     for (c, row) in views.iter().enumerate() {
@@ -422,6 +428,18 @@ pub fn calibrate_plate(
         .collect::<Result<_, PlateError>>()?;
     // Poses seen by no linked camera keep the identity; they have no observations anyway.
     let poses: Vec<Pose> = poses.into_iter().map(|p| p.unwrap_or_else(Pose::identity)).collect();
+    refine(plate, observations, options, cameras, poses)
+}
+
+/// From a linear start: distortion by linear least squares, then the engine, then the report.
+fn refine(
+    plate: &[Vec3],
+    observations: &[PlateObservation],
+    options: &PlateOptions,
+    cameras: Vec<Camera>,
+    poses: Vec<Pose>,
+) -> Result<PlateCalibration, PlateError> {
+    let n_cams = cameras.len();
     // Radial distortion by linear least squares at the linear start (Zhang 1998, §3.3):
     // (u − u0)·(k1 r² + k2 r⁴) = ǔ − u, likewise for v, with (u, v) the ideal projection.
     let mut cameras = cameras;
@@ -493,6 +511,126 @@ pub fn calibrate_plate(
     }
     let _ = INTERIOR_LEN;
     Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, outliers, report })
+}
+
+/// The 11-parameter DLT `x ~ P·(X, 1)` from six or more non-coplanar points.
+fn dlt(object: &[Vec3], image: &[Vector2<f64>]) -> Option<SMatrix<f64, 3, 4>> {
+    if object.len() < 6 {
+        return None;
+    }
+    let n = object.len() as f64;
+    let mean = object.iter().fold(Vec3::zeros(), |a, p| a + p) / n;
+    let spread = (object.iter().map(|p| (p - mean).norm()).sum::<f64>() / n).max(1e-300);
+    let imean = image.iter().fold(Vector2::zeros(), |a, p| a + p) / n;
+    let ispread = (image.iter().map(|p| (p - imean).norm()).sum::<f64>() / n).max(1e-300);
+    let (so, si) = (3f64.sqrt() / spread, std::f64::consts::SQRT_2 / ispread);
+    let mut a = DMatrix::zeros(2 * object.len(), 12);
+    for (k, (o, i)) in object.iter().zip(image).enumerate() {
+        let x = (o - mean) * so;
+        let u = (i - imean) * si;
+        let xh = [x.x, x.y, x.z, 1.0];
+        for j in 0..4 {
+            a[(2 * k, j)] = xh[j];
+            a[(2 * k, 8 + j)] = -u.x * xh[j];
+            a[(2 * k + 1, 4 + j)] = xh[j];
+            a[(2 * k + 1, 8 + j)] = -u.y * xh[j];
+        }
+    }
+    let v = null_vector(&a)?;
+    let pn = SMatrix::<f64, 3, 4>::from_row_slice(v.as_slice());
+    // Undo the normalisations: P = Ti⁻¹ · Pn · To.
+    let ti_inv = Matrix3::new(1.0 / si, 0.0, imean.x, 0.0, 1.0 / si, imean.y, 0.0, 0.0, 1.0);
+    let mut to = SMatrix::<f64, 4, 4>::identity() * so;
+    to[(3, 3)] = 1.0;
+    for j in 0..3 {
+        to[(j, 3)] = -so * mean[j];
+    }
+    Some(ti_inv * pn * to)
+}
+
+/// Splits `P = λ·K·[R | t]` (zero skew assumed in the result) by an RQ decomposition.
+fn split_projection(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior)> {
+    let mut p = *p;
+    let m = p.fixed_view::<3, 3>(0, 0).clone_owned();
+    if m.determinant() < 0.0 {
+        p = -p;
+    }
+    let m = p.fixed_view::<3, 3>(0, 0).clone_owned();
+    // RQ via QR of the row-reversed transpose.
+    let flip = Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0);
+    let qr = (flip * m).transpose().qr();
+    let (q, r) = (qr.q(), qr.r());
+    let mut k = flip * r.transpose() * flip;
+    let mut rot = flip * q.transpose();
+    // Make K's diagonal positive.
+    for i in 0..3 {
+        if k[(i, i)] < 0.0 {
+            for row in 0..3 {
+                k[(row, i)] = -k[(row, i)];
+            }
+            for col in 0..3 {
+                rot[(i, col)] = -rot[(i, col)];
+            }
+        }
+    }
+    let scale = k[(2, 2)];
+    if scale.abs() < 1e-300 {
+        return None;
+    }
+    let k = k / scale;
+    let t = k.try_inverse()? * p.column(3) / scale;
+    if rot.determinant() < 0.0 {
+        return None;
+    }
+    let interior = Interior::pinhole(k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
+    Some((interior, Exterior { rotation: Rotation3::from_matrix(&rot), translation: t }))
+}
+
+/// Calibration from a 3-D calibration body: every (camera, pose) view with six or more
+/// points gives that camera by DLT; the world frame is the body in its first pose.
+fn calibrate_body(
+    plate: &[Vec3],
+    observations: &[PlateObservation],
+    sizes: &[(u32, u32)],
+    options: &PlateOptions,
+    by_view: &[Vec<Vec<&PlateObservation>>],
+) -> Result<PlateCalibration, PlateError> {
+    let n_cams = sizes.len();
+    let n_poses = by_view.first().map_or(0, Vec::len);
+    let mut cameras = Vec::with_capacity(n_cams);
+    let mut poses = vec![Pose::identity(); n_poses];
+    let mut placed = vec![false; n_poses];
+    placed[0] = true;
+    for c in 0..n_cams {
+        // The camera from its best view of the body in the world pose (pose 0).
+        let view = &by_view[c][0];
+        let (obj, img): (Vec<Vec3>, Vec<Vector2<f64>>) = view.iter().map(|o| (plate[o.marker], o.pixel)).unzip();
+        let (mut interior, exterior) =
+            dlt(&obj, &img).and_then(|p| split_projection(&p)).ok_or(PlateError::Degenerate { camera: c })?;
+        interior.model = options.distortion;
+        cameras.push(Camera::new(format!("cam{c}"), sizes[c].0, sizes[c].1, interior, exterior));
+    }
+    // Further poses, placed through the first camera that sees them.
+    for p in 1..n_poses {
+        for c in 0..n_cams {
+            let (obj, img): (Vec<Vec3>, Vec<Vector2<f64>>) =
+                by_view[c][p].iter().map(|o| (plate[o.marker], o.pixel)).unzip();
+            if let Some((_, cp)) = dlt(&obj, &img).and_then(|m| split_projection(&m)) {
+                let e = cameras[c].exterior;
+                let rinv = e.rotation.inverse();
+                poses[p] = Pose { rotation: rinv * cp.rotation, translation: rinv * (cp.translation - e.translation) };
+                placed[p] = true;
+                break;
+            }
+        }
+    }
+    if let Some(p) = placed.iter().position(|x| !x) {
+        return Err(PlateError::BadObservation {
+            index: 0,
+            problem: format!("pose {p} is seen by no camera with 6 or more points"),
+        });
+    }
+    refine(plate, observations, options, cameras, poses)
 }
 
 /// Finds a rectangular marker plate (`rows × cols`, row-major, marker 0 at grid (0, 0) being

@@ -767,8 +767,9 @@ impl PyPlateCalibration {
     }
 }
 
-/// Plate (SMAC) calibration: `object_points` (M, 3) on the plate (z = 0), `image_points` a
-/// list over cameras of lists over poses of (M, 2) arrays with NaN rows for unseen markers.
+/// Plate (SMAC) calibration: `object_points` (M, 3) on the plate (z = 0) or on a 3-D
+/// calibration body, `image_points` a list over cameras of lists over poses of (M, 2) arrays
+/// with NaN rows for unseen markers.
 #[pyfunction]
 #[pyo3(signature = (object_points, image_points, image_size, distortion = "radial2"))]
 fn calibrate_plate(
@@ -785,11 +786,6 @@ fn calibrate_plate(
     };
     let obj = checked_array(py, "object_points", object_points, &[None, Some(3)], "(M, 3)")?;
     let plate: Vec<Vec3> = (0..obj.shape()[0]).map(|i| Vec3::new(obj[[i, 0]], obj[[i, 1]], obj[[i, 2]])).collect();
-    if plate.iter().any(|p| p.z != 0.0) {
-        return Err(value_error(
-            "object_points: z must be 0 (a planar plate); 3-D calibration bodies are not supported yet",
-        ));
-    }
     let m = plate.len();
     let mut observations = Vec::new();
     let cams_iter = image_points.try_iter().map_err(|_| value_error("image_points: expected a list over cameras"))?;

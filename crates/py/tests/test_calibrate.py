@@ -58,8 +58,26 @@ def test_nan_rows_and_bad_input():
         primas.calibrate_plate(obj, [[images[0], images[1][:5]]], (640, 480))
     with pytest.raises(ValueError, match="distortion"):
         primas.calibrate_plate(obj, [images], (640, 480), distortion="fisheye")
-    with pytest.raises(ValueError, match="z must be 0"):
-        primas.calibrate_plate(obj + [0, 0, 0.1], [images], (640, 480))
+    with pytest.raises(ValueError, match=r"image_points\[0\]\[0\]\[3\]: infinity"):
+        bad = [im.copy() for im in images]
+        bad[0][3] = np.inf
+        primas.calibrate_plate(obj, [bad], (640, 480))
+
+
+def test_three_dimensional_body_in_the_same_call():
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(8)
+    body = np.array([[x, y, z] for x in np.linspace(-0.1, 0.1, 6) for y in np.linspace(-0.08, 0.08, 5) for z in (0.0, 0.04, 0.08)])
+    K = np.array([[900.0, 0, 640], [0, 900.0, 512], [0, 0, 1]])
+    dist = np.array([-0.1, 0.05, 0, 0, 0])
+    image_points = []
+    for rvec, tvec in [([0.1, -0.2, 0.05], [0.0, 0.0, 0.6]), ([-0.15, 0.3, 0.0], [0.05, 0.0, 0.7])]:
+        p, _ = cv2.projectPoints(body, np.array(rvec), np.array(tvec), K, dist)
+        image_points.append([p.reshape(-1, 2) + rng.normal(0, 0.05, (len(body), 2))])
+    r = primas.calibrate_plate(body, image_points, (1280, 1024))
+    assert max(r.rms) < 0.1
+    for cam in r.cameras:
+        assert abs(cam.K[0, 0] - 900) < 10
 
 
 def test_identify_plate_from_detected_centres():

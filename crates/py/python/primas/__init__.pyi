@@ -159,7 +159,8 @@ def calibrate_plate(
 ) -> PlateCalibration:
     """Plate (SMAC) calibration of one or more cameras from an automatic start.
 
-    ``object_points`` (M, 3) with z = 0; ``image_points[c][p]`` (M, 2) with NaN rows for
+    ``object_points`` (M, 3): a plate (z = 0) or a 3-D calibration body (each view then needs
+    six or more points); ``image_points[c][p]`` (M, 2) with NaN rows for
     markers camera c did not see in pose p. ``distortion``: "radial2" or "brown-conrady".
     """
 
