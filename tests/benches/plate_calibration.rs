@@ -33,7 +33,10 @@ fn main() {
             })
             .collect();
         let sizes = vec![(604, 288); cams];
-        for solver in [LinearSolver::Schur, LinearSolver::BlockQr] {
+        for solver in [LinearSolver::Schur, LinearSolver::BlockQr, LinearSolver::SparseQr] {
+            if solver == LinearSolver::SparseQr && poses > 50 {
+                continue; // faer's numeric phase is quadratic in the recordings: minutes here
+            }
             let options = PlateOptions {
                 solve: SolveOptions { linear_solver: solver, ..SolveOptions::default() },
                 ..PlateOptions::default()

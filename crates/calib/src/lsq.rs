@@ -239,6 +239,73 @@ pub enum LinearSolver {
     /// reduced camera rows. Never forms JᵀJ, so it keeps twice the digits on
     /// ill-conditioned problems.
     BlockQr,
+    /// faer's sparse QR of the whole damped Jacobian (the design's reference solver; the
+    /// symbolic analysis is done once per solve, the numeric factorisation per step). Needs
+    /// no block structure; slow for many recordings (faer's numeric phase is quadratic in the
+    /// number of child fronts).
+    SparseQr,
+}
+
+/// The damped least-squares step by faer's sparse QR of `[J; √(λD)]`.
+fn step_sparse_qr(
+    blocks: &[ResidualBlock],
+    r: &Reduced,
+    nuisance_dims: &[usize],
+    damping: f64,
+    symbolic: &mut Option<faer::sparse::linalg::solvers::SymbolicQr<usize>>,
+) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+    use faer::prelude::SolveLstsq;
+    use faer::sparse::{SparseColMat, Triplet};
+    let n_c = r.s.nrows();
+    let mut noff = Vec::with_capacity(nuisance_dims.len());
+    let mut n_total = n_c;
+    for d in nuisance_dims {
+        noff.push(n_total);
+        n_total += d;
+    }
+    let rows = 2 * blocks.len() + n_total;
+    let mut triplets = Vec::with_capacity(blocks.len() * 2 * (MAX_CAMERA + MAX_NUISANCE) + n_total);
+    let mut rhs = faer::Mat::<f64>::zeros(rows, 1);
+    for (k, b) in blocks.iter().enumerate() {
+        for i in 0..2 {
+            let row = 2 * k + i;
+            for j in 0..r.dims[b.camera] {
+                triplets.push(Triplet::new(row, r.offsets[b.camera] + j, b.d_camera[(i, j)]));
+            }
+            if let Some(n) = b.nuisance {
+                for j in 0..nuisance_dims[n] {
+                    triplets.push(Triplet::new(row, noff[n] + j, b.d_nuisance[(i, j)]));
+                }
+            }
+            rhs[(row, 0)] = b.residual[i];
+        }
+    }
+    let mut row = 2 * blocks.len();
+    for i in 0..n_c {
+        triplets.push(Triplet::new(row, i, (damping * r.diag_c[i].max(1e-12)).sqrt()));
+        row += 1;
+    }
+    for (n, d) in nuisance_dims.iter().enumerate() {
+        for j in 0..*d {
+            // A block no residual touches gets unit rows: its step is then zero.
+            let w = if r.w[n].is_empty() { 1.0 } else { (damping * r.diag_n[n][j].max(1e-12)).sqrt() };
+            triplets.push(Triplet::new(row, noff[n] + j, w));
+            row += 1;
+        }
+    }
+    let a = SparseColMat::<usize, f64>::try_new_from_triplets(rows, n_total, &triplets).ok()?;
+    if symbolic.is_none() {
+        *symbolic = faer::sparse::linalg::solvers::SymbolicQr::try_new(a.symbolic()).ok();
+    }
+    let qr = faer::sparse::linalg::solvers::Qr::try_new_with_symbolic(symbolic.clone()?, a.as_ref()).ok()?;
+    qr.solve_lstsq_in_place(rhs.as_mut());
+    let dc = DVector::from_fn(n_c, |i, _| rhs[(i, 0)]);
+    let dn = nuisance_dims
+        .iter()
+        .enumerate()
+        .map(|(n, d)| SVector::<f64, MAX_NUISANCE>::from_fn(|j, _| if j < *d { rhs[(noff[n] + j, 0)] } else { 0.0 }))
+        .collect();
+    Some((dc, dn))
 }
 
 /// [`LinearSolver::BlockQr`]: the same damped step as [`step`], by orthogonal transforms.
@@ -450,10 +517,12 @@ pub fn solve(
     let mut reduced = build(&blocks, &camera_dims, &nuisance_dims);
     // Nielsen's damping update: ν doubles on every rejected step in a row.
     let mut nu = 2.0;
+    let mut symbolic = None;
     for _ in 0..options.max_iterations {
         let solved = match options.linear_solver {
             LinearSolver::Schur => step(&reduced, &nuisance_dims, damping),
             LinearSolver::BlockQr => step_qr(&blocks, &reduced, &nuisance_dims, damping),
+            LinearSolver::SparseQr => step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut symbolic),
         };
         let Some((dc, dn)) = solved else {
             damping *= nu;
@@ -628,7 +697,8 @@ mod tests {
         }
         let x = h.cholesky().unwrap().solve(&(j.transpose() * r));
         let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping).unwrap();
-        for (dc, dn, name) in [(&dc, &dn, "Schur"), (&qc, &qn, "block QR")] {
+        let (fc, fn_) = step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut None).unwrap();
+        for (dc, dn, name) in [(&dc, &dn, "Schur"), (&qc, &qn, "block QR"), (&fc, &fn_, "faer sparse QR")] {
             assert!((x.rows(0, n_c) - dc).amax() < 1e-10, "{name}: camera step");
             for (n, d) in nuisance_dims.iter().enumerate() {
                 for c in 0..*d {
