@@ -51,6 +51,13 @@ fn main() {
             }
             let r = result.unwrap();
             let iterations = r.report.iterations.len();
+            let start_only = PlateOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options };
+            let t = Instant::now();
+            let _ = calibrate_plate(&plate.points(), &observations, &sizes, &start_only);
+            let start = t.elapsed().as_secs_f64();
+            if solver == LinearSolver::Schur {
+                println!("   (linear start and covariance alone: {:.2} ms)", start * 1e3);
+            }
             println!(
                 "{cams:>2} cameras x {poses:>3} poses, {solver:?}: {:>6} observations, {:>3} iterations, total {:>8.2} ms, {:>6.3} ms per iteration (start included), RMS {:.4} px",
                 observations.len(),
