@@ -204,22 +204,46 @@ fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize
     let mut g_blocks = vec![SVector::<f64, MAX_CAMERA>::zeros(); camera_dims.len()];
     for b in blocks {
         let jc = &b.d_camera;
-        u_blocks[b.camera] += jc.tr_mul(jc);
-        g_blocks[b.camera] += jc.tr_mul(&b.residual);
+        let d = camera_dims[b.camera];
+        let (r0, r1) = (b.residual[0], b.residual[1]);
+        // Upper triangle of JᵀJ over the used columns only (the hot loop of every step).
+        let ub = &mut u_blocks[b.camera];
+        let gb = &mut g_blocks[b.camera];
+        for i in 0..d {
+            let (a0, a1) = (jc[(0, i)], jc[(1, i)]);
+            for j in i..d {
+                ub[(i, j)] += a0 * jc[(0, j)] + a1 * jc[(1, j)];
+            }
+            gb[i] += a0 * r0 + a1 * r1;
+        }
         if let Some(n) = b.nuisance {
             let jn = &b.d_nuisance;
             v[n] += jn.tr_mul(jn);
             gn[n] += jn.tr_mul(&b.residual);
-            let wc = jc.tr_mul(jn);
-            match w[n].iter_mut().find(|(c, _)| *c == b.camera) {
-                Some((_, m)) => *m += wc,
-                None => w[n].push((b.camera, wc)),
+            let slot = match w[n].iter().position(|(c, _)| *c == b.camera) {
+                Some(k) => k,
+                None => {
+                    w[n].push((b.camera, WBlock::zeros()));
+                    w[n].len() - 1
+                }
+            };
+            let wb = &mut w[n][slot].1;
+            for i in 0..d {
+                let (a0, a1) = (jc[(0, i)], jc[(1, i)]);
+                for j in 0..MAX_NUISANCE {
+                    wb[(i, j)] += a0 * jn[(0, j)] + a1 * jn[(1, j)];
+                }
             }
         }
     }
     for (c, &d) in camera_dims.iter().enumerate() {
         let o = offsets[c];
-        u.view_mut((o, o), (d, d)).copy_from(&u_blocks[c].view((0, 0), (d, d)));
+        for i in 0..d {
+            for j in i..d {
+                u[(o + i, o + j)] = u_blocks[c][(i, j)];
+                u[(o + j, o + i)] = u_blocks[c][(i, j)];
+            }
+        }
         g.rows_mut(o, d).copy_from(&g_blocks[c].rows(0, d));
     }
     let diag_c = u.diagonal();
