@@ -220,13 +220,10 @@ fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize
             let jn = &b.d_nuisance;
             v[n] += jn.tr_mul(jn);
             gn[n] += jn.tr_mul(&b.residual);
-            let slot = match w[n].iter().position(|(c, _)| *c == b.camera) {
-                Some(k) => k,
-                None => {
-                    w[n].push((b.camera, WBlock::zeros()));
-                    w[n].len() - 1
-                }
-            };
+            let slot = w[n].iter().position(|(c, _)| *c == b.camera).unwrap_or_else(|| {
+                w[n].push((b.camera, WBlock::zeros()));
+                w[n].len() - 1
+            });
             let wb = &mut w[n][slot].1;
             for i in 0..d {
                 let (a0, a1) = (jc[(0, i)], jc[(1, i)]);
