@@ -194,20 +194,41 @@ fn first_bright(line: &[u8], from: usize, t: u8) -> usize {
 }
 
 /// Finds the bright runs (`pixel >= threshold`) of an 8-bit line, with grey weights and
-/// interpolated edges, and hands them to `sink`.
+/// interpolated edges, and hands them to `sink`. Dark stretches are skipped a machine word
+/// at a time.
 ///
 /// Returns `false` if `sink` refused a run or the line is longer than 65,535 pixels (the
 /// rest of the line is then ignored); the caller flags the frame.
 pub fn scan_line_u8(line: &[u8], threshold: u8, saturation: u8, sink: &mut impl RunSink) -> bool {
+    scan_runs(line, threshold, saturation, |l, x| first_bright(l, x, threshold), sink)
+}
+
+/// Finds the bright runs of a 16-bit line (10-, 12- and 16-bit sensors); see [`scan_line_u8`].
+pub fn scan_line_u16(line: &[u16], threshold: u16, saturation: u16, sink: &mut impl RunSink) -> bool {
+    let find = |l: &[u16], x: usize| {
+        l.get(x..).and_then(|r| r.iter().position(|&p| p >= threshold)).map_or(l.len(), |o| x + o)
+    };
+    scan_runs(line, threshold, saturation, find, sink)
+}
+
+/// The run loop shared by both pixel widths: `find(line, x)` gives the first bright pixel at
+/// or after `x` (or the line length); each run's grey weights are summed pixel by pixel.
+fn scan_runs<T: Copy + PartialOrd + Into<u16>>(
+    line: &[T],
+    threshold: T,
+    saturation: T,
+    find: impl Fn(&[T], usize) -> usize,
+    sink: &mut impl RunSink,
+) -> bool {
     let (line, mut ok) = match line.get(..usize::from(u16::MAX)) {
         Some(l) if l.len() < line.len() => (l, false),
         _ => (line, true),
     };
+    let t = u32::from(threshold.into());
     let mut x = 0usize;
     loop {
-        let start = first_bright(line, x, threshold);
+        let start = find(line, x);
         let Some(bright) = line.get(start..).filter(|b| !b.is_empty()) else { break };
-        // Inside the run: accumulate the grey weights pixel by pixel.
         let mut end = start;
         let (mut weight, mut weight_x) = (0u32, 0u64);
         let mut saturated = false;
@@ -215,7 +236,7 @@ pub fn scan_line_u8(line: &[u8], threshold: u8, saturation: u8, sink: &mut impl 
             if p < threshold {
                 break;
             }
-            let w = u32::from(p - threshold);
+            let w = u32::from(p.into()) - t;
             weight += w;
             weight_x += u64::from(w) * end as u64;
             saturated |= p >= saturation;
@@ -225,52 +246,10 @@ pub fn scan_line_u8(line: &[u8], threshold: u8, saturation: u8, sink: &mut impl 
         run.weight = weight;
         run.weight_x = weight_x;
         run.saturated = saturated;
-        let first = bright.first().copied().unwrap_or(threshold);
-        let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
-        let before = start.checked_sub(1).and_then(|i| line.get(i)).map(|&p| u16::from(p));
-        let after = line.get(end).map(|&p| u16::from(p));
-        interpolate_edges(&mut run, before, first.into(), last.into(), after, threshold.into());
-        ok &= sink.push_run(run);
-        x = end;
-    }
-    ok
-}
-
-/// Finds the bright runs of a 16-bit line (10-, 12- and 16-bit sensors); see [`scan_line_u8`].
-pub fn scan_line_u16(line: &[u16], threshold: u16, saturation: u16, sink: &mut impl RunSink) -> bool {
-    let (line, mut ok) = match line.get(..usize::from(u16::MAX)) {
-        Some(l) if l.len() < line.len() => (l, false),
-        _ => (line, true),
-    };
-    let mut x = 0usize;
-    while let Some(rest) = line.get(x..) {
-        let Some(offset) = rest.iter().position(|&p| p >= threshold) else {
-            break;
-        };
-        let start = x + offset;
-        let mut end = start;
-        let (mut weight, mut weight_x) = (0u32, 0u64);
-        let mut saturated = false;
-        if let Some(bright) = line.get(start..) {
-            for &p in bright {
-                if p < threshold {
-                    break;
-                }
-                let w = u32::from(p - threshold);
-                weight += w;
-                weight_x += u64::from(w) * end as u64;
-                saturated |= p >= saturation;
-                end += 1;
-            }
-        }
-        let mut run = Run::binary(start as u16, end as u16);
-        run.weight = weight;
-        run.weight_x = weight_x;
-        run.saturated = saturated;
-        let first = line.get(start).copied().unwrap_or(threshold);
-        let last = line.get(end.wrapping_sub(1)).copied().unwrap_or(threshold);
-        let before = start.checked_sub(1).and_then(|i| line.get(i)).copied();
-        interpolate_edges(&mut run, before, first, last, line.get(end).copied(), threshold);
+        let pixel = |i: usize| line.get(i).map(|&p| p.into());
+        let (first, last) =
+            (pixel(start).unwrap_or(threshold.into()), pixel(end.wrapping_sub(1)).unwrap_or(threshold.into()));
+        interpolate_edges(&mut run, start.checked_sub(1).and_then(pixel), first, last, pixel(end), threshold.into());
         ok &= sink.push_run(run);
         x = end;
     }
