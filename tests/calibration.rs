@@ -226,7 +226,8 @@ fn plates_are_identified_from_unlabeled_centres() {
     );
     assert!(views >= 20);
     assert_eq!(wrong, 0);
-    assert!(found >= views * 45 * 80 / 100, "{found} of {}", views * 45);
+    assert!(identified * 100 >= views * 95, "{identified} of {views} views");
+    assert!(found >= views * 45 * 95 / 100, "{found} of {}", views * 45);
 }
 
 #[test]

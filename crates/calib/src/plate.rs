@@ -656,7 +656,7 @@ pub fn identify_plate(centres: &[Vector2<f64>], areas: &[f64], rows: usize, cols
     let o = centres[origin];
     let mut near: Vec<usize> = (0..centres.len()).filter(|&i| i != origin).collect();
     near.sort_by(|&a, &b| (centres[a] - o).norm_squared().total_cmp(&(centres[b] - o).norm_squared()));
-    near.truncate(6);
+    near.truncate(8);
     let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
     for &a in &near {
         for &b in &near {
@@ -665,13 +665,17 @@ pub fn identify_plate(centres: &[Vector2<f64>], areas: &[f64], rows: usize, cols
             }
             let (da, db) = (centres[a] - o, centres[b] - o);
             let cos = da.dot(&db) / (da.norm() * db.norm());
-            if cos.abs() > 0.7 {
+            if cos.abs() > 0.95 {
                 continue;
             }
-            if let Some((count, residual, assignment)) = grow_grid(centres, origin, a, b, rows, cols)
-                && best.as_ref().is_none_or(|(n, r, _)| count > *n || (count == *n && residual < *r))
-            {
-                best = Some((count, residual, assignment));
+            // a and b are grid (0, ka) and (kb, 0): ka, kb = 2 when a neighbour of the
+            // orientation marker is missing.
+            for (ka, kb) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
+                if let Some((count, residual, assignment)) = grow_grid(centres, origin, (a, ka), (b, kb), rows, cols)
+                    && best.as_ref().is_none_or(|(n, r, _)| count > *n || (count == *n && residual < *r))
+                {
+                    best = Some((count, residual, assignment));
+                }
             }
         }
     }
@@ -681,22 +685,26 @@ pub fn identify_plate(centres: &[Vector2<f64>], areas: &[f64], rows: usize, cols
     (count * 4 >= rows * cols * 3).then_some(assignment)
 }
 
-/// Grows a grid hypothesis (a = grid (0, 1), b = grid (1, 0)); returns (assigned, residual, map).
+/// Grows a grid hypothesis (`a.0` at grid (0, a.1), `b.0` at grid (b.1, 0)); returns
+/// (assigned, residual, map).
 fn grow_grid(
     centres: &[Vector2<f64>],
     origin: usize,
-    a: usize,
-    b: usize,
+    a: (usize, usize),
+    b: (usize, usize),
     rows: usize,
     cols: usize,
 ) -> Option<(usize, f64, Vec<Option<usize>>)> {
+    if a.1 >= cols || b.1 >= rows {
+        return None;
+    }
     let o = centres[origin];
-    let (step_c, step_r) = (centres[a] - o, centres[b] - o);
+    let (step_c, step_r) = ((centres[a.0] - o) / a.1 as f64, (centres[b.0] - o) / b.1 as f64);
     let spacing = step_c.norm().min(step_r.norm());
     let mut assignment: Vec<Option<usize>> = vec![None; rows * cols];
     assignment[0] = Some(origin);
-    assignment[1] = Some(a);
-    assignment[cols] = Some(b);
+    assignment[a.1] = Some(a.0);
+    assignment[b.1 * cols] = Some(b.0);
     // Grid nodes in the plate frame (unit spacing): column = x, row = y.
     let node = |i: usize| Vector2::new((i % cols) as f64, (i / cols) as f64);
     let mut residual = 0.0;
