@@ -339,3 +339,19 @@ fn myptv_three_dimensional_target() {
         assert!(r.rms_px.iter().zip(limits).all(|(a, b)| *a <= b), "{model:?}: {:?}", r.rms_px);
     }
 }
+
+#[test]
+fn fixed_interior_parameters_stay_put() {
+    let case = sim_case(13, 4, 12, 0.1);
+    let sizes = vec![(604, 288); 4];
+    let mut fixed = [false; 9];
+    fixed[2] = true; // cx
+    fixed[3] = true; // cy
+    let opts = PlateOptions { fixed_interior: fixed, ..PlateOptions::default() };
+    let r = calibrate_plate(&case.plate, &case.observations, &sizes, &opts).unwrap();
+    let free = calibrate_plate(&case.plate, &case.observations, &sizes, &PlateOptions::default()).unwrap();
+    assert!(r.std[0].iter().all(|(name, _)| *name != "cx" && *name != "cy"), "{:?}", r.std[0]);
+    assert!(free.std[0].iter().any(|(name, _)| *name == "cx"));
+    // Held at the linear start, so they differ from the free solution.
+    assert!(r.cameras.iter().zip(&free.cameras).any(|(a, b)| a.interior.cx != b.interior.cx));
+}

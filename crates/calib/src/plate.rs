@@ -63,12 +63,20 @@ pub enum PlateError {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlateOptions {
     pub distortion: DistortionModel,
+    /// Interior parameters held at their starting values, indexed like
+    /// [`crate::camera::INTERIOR_NAMES`] (`fx, fy, cx, cy, k1, k2, p1, p2, k3`); e.g. the
+    /// principal point when the data cannot determine it.
+    pub fixed_interior: [bool; INTERIOR_LEN],
     pub solve: SolveOptions,
 }
 
 impl Default for PlateOptions {
     fn default() -> Self {
-        PlateOptions { distortion: DistortionModel::Radial2, solve: SolveOptions::default() }
+        PlateOptions {
+            distortion: DistortionModel::Radial2,
+            fixed_interior: [false; INTERIOR_LEN],
+            solve: SolveOptions::default(),
+        }
     }
 }
 
@@ -465,6 +473,7 @@ fn refine(
     }
     let mut free_interior = vec![0, 1, 2, 3];
     free_interior.extend_from_slice(options.distortion.coefficient_indices());
+    free_interior.retain(|&i| !options.fixed_interior[i]);
     let mut problem = PlateProblem { plate, observations, cameras, poses, free_interior, saved: None };
     let report = lsq::solve(&mut problem, &options.solve, |_| {})?;
 
@@ -509,7 +518,6 @@ fn refine(
         rms_px[c] = (rms_px[c] / counts[c].max(1) as f64).sqrt();
         cam.residual_rms_px = Some(rms_px[c] / std::f64::consts::SQRT_2);
     }
-    let _ = INTERIOR_LEN;
     Ok(PlateCalibration { cameras, poses: problem.poses, rms_px, std, outliers, report })
 }
 

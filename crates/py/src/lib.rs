@@ -771,14 +771,23 @@ impl PyPlateCalibration {
 /// calibration body, `image_points` a list over cameras of lists over poses of (M, 2) arrays
 /// with NaN rows for unseen markers.
 #[pyfunction]
-#[pyo3(signature = (object_points, image_points, image_size, distortion = "radial2"))]
+#[pyo3(signature = (object_points, image_points, image_size, distortion = "radial2", fixed = Vec::new()))]
 fn calibrate_plate(
     py: Python<'_>,
     object_points: &Bound<'_, PyAny>,
     image_points: &Bound<'_, PyAny>,
     image_size: &Bound<'_, PyAny>,
     distortion: &str,
+    fixed: Vec<String>,
 ) -> PyResult<PyPlateCalibration> {
+    let mut fixed_interior = [false; calib::camera::INTERIOR_LEN];
+    for name in &fixed {
+        let i = calib::camera::INTERIOR_NAMES
+            .iter()
+            .position(|n| n == name)
+            .ok_or_else(|| value_error(format!("fixed: {name:?} is not one of {:?}", calib::camera::INTERIOR_NAMES)))?;
+        fixed_interior[i] = true;
+    }
     let model = match distortion {
         "radial2" => calib::DistortionModel::Radial2,
         "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,
@@ -832,7 +841,7 @@ fn calibrate_plate(
         }
         v
     };
-    let options = calib::plate::PlateOptions { distortion: model, ..Default::default() };
+    let options = calib::plate::PlateOptions { distortion: model, fixed_interior, ..Default::default() };
     let result = py
         .detach(|| calib::plate::calibrate_plate(&plate, &observations, &sizes, &options))
         .map_err(|e| value_error(e.to_string()))?;

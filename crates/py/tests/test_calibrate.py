@@ -56,6 +56,10 @@ def test_nan_rows_and_bad_input():
         primas.calibrate_plate(obj, [images[:2]], (640, 480))
     with pytest.raises(ValueError, match=r"image_points\[0\]\[1\]: expected shape \(48, 2\)"):
         primas.calibrate_plate(obj, [[images[0], images[1][:5]]], (640, 480))
+    fixed = primas.calibrate_plate(obj, [images], (640, 480), fixed=["cx", "cy"])
+    assert "cx" not in fixed.std[0] and "fx" in fixed.std[0]
+    with pytest.raises(ValueError, match="fixed"):
+        primas.calibrate_plate(obj, [images], (640, 480), fixed=["focal"])
     with pytest.raises(ValueError, match="distortion"):
         primas.calibrate_plate(obj, [images], (640, 480), distortion="fisheye")
     with pytest.raises(ValueError, match=r"image_points\[0\]\[0\]\[3\]: infinity"):

@@ -156,12 +156,14 @@ def calibrate_plate(
     image_points: Sequence[Sequence[ArrayLike]],
     image_size: Union[tuple[int, int], Sequence[tuple[int, int]]],
     distortion: str = "radial2",
+    fixed: Sequence[str] = (),
 ) -> PlateCalibration:
     """Plate (SMAC) calibration of one or more cameras from an automatic start.
 
     ``object_points`` (M, 3): a plate (z = 0) or a 3-D calibration body (each view then needs
     six or more points); ``image_points[c][p]`` (M, 2) with NaN rows for
     markers camera c did not see in pose p. ``distortion``: "radial2" or "brown-conrady".
+    ``fixed``: interior parameters held at their linear start ("fx", "fy", "cx", "cy", "k1", …).
     """
 
 def identify_plate(points: ArrayLike, plate) -> Optional[npt.NDArray[np.float64]]:
