@@ -76,6 +76,113 @@ fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
         println!("{}", visibility_line(name, r, scene, seed));
     }
     println!("wrote {} and true-turbine-cameras.json", cameras_path.display());
-    println!("(calibration, reconstruction and recording follow as their issues land)");
+
+    // Firmware: the box's own code on a rendered PRIMAS frame.
+    let spots = primas_sim::scattered_spots(604, 288, 30, 1.5..6.0, primas_sim::rig::PRIMAS_PIXEL_ASPECT, seed);
+    let frame = primas_sim::render(604, 288, &spots, &primas_sim::RenderSettings::default(), seed).to_u8();
+    let mut pipeline = primas_firmware_core::CameraPipeline::<128, 64, 64>::new(
+        0,
+        primas_firmware_core::Config::new(604, 288, 60),
+        primas_firmware_core::CentreMethod::Grey,
+    );
+    let mut packet = [0u8; 1024];
+    let bytes =
+        pipeline.process_u8(&frame, 0, &mut packet).map_err(|e| anyhow::anyhow!("encoding the frame: {e:?}"))?;
+    let mut err2 = 0.0;
+    for s in &spots {
+        let q = |v: u32| f64::from(v) / 65536.0;
+        let d = pipeline
+            .markers()
+            .iter()
+            .map(|m| nalgebra::Vector2::new(q(m.grey_x_q16), q(m.grey_y_q16)) - s.true_pixel)
+            .min_by(|a, b| a.norm().total_cmp(&b.norm()))
+            .unwrap_or_else(|| nalgebra::Vector2::new(f64::NAN, f64::NAN));
+        err2 += d.norm_squared() / 2.0;
+    }
+    println!(
+        "firmware: {} of 30 markers in a 604x288 frame, grey-weighted centres {:.4} px RMS per axis, {bytes}-byte wire packet",
+        pipeline.markers().len(),
+        (err2 / spots.len() as f64).sqrt()
+    );
+
+    // Plate calibration from the automatic start, then reconstruction with those cameras.
+    let plate_def = Plate { spacing: 0.08, marker_radius: 0.01, ..Plate::default() };
+    let close =
+        Rig::around(6, Sensor::primas(60.0), &volume, RingLayout { radius: 2.5, ..RingLayout::default() }, seed);
+    let (plate_scene, _) = primas_sim::plate_scene(&plate_def, &close, &volume, 12, seed);
+    let obs = primas_sim::observe_scene(&close, &plate_scene, &ObserveSettings::default(), seed);
+    let observations: Vec<primas_calib::plate::PlateObservation> = obs
+        .iter()
+        .enumerate()
+        .flat_map(|(p, f)| {
+            f.iter().enumerate().flat_map(move |(c, cam)| {
+                cam.iter().map(move |o| primas_calib::plate::PlateObservation {
+                    camera: c,
+                    pose: p,
+                    marker: o.marker,
+                    pixel: o.pixel,
+                })
+            })
+        })
+        .collect();
+    let calibration = primas_calib::plate::calibrate_plate(
+        &plate_def.points(),
+        &observations,
+        &vec![(604, 288); close.cameras.len()],
+        &primas_calib::plate::PlateOptions::default(),
+    )?;
+    println!(
+        "plate calibration: 6 cameras x 12 poses, {} iterations, RMS per camera {:.3?} px (injected noise 0.1 px per axis)",
+        calibration.report.iterations.len(),
+        calibration.rms_px
+    );
+    let calibrated_path = out.join("calibrated-cameras.json");
+    primas_calib::save_cameras(&calibrated_path, &calibration.cameras)?;
+    // The calibrated world frame is the plate's first pose: express the walk in it.
+    let pose0 = primas_sim::plate_scene(&plate_def, &close, &volume, 1, seed).1[0];
+    let to_plate = |x: &primas_calib::Vec3| pose0.rotation.inverse() * (x - pose0.translation);
+    let walk = primas_sim::walk_scene(&volume, 1.0, 2000, close.rate_hz, seed);
+    let walk_obs = primas_sim::observe_scene(&close, &walk, &ObserveSettings::default(), seed);
+    let centres: Vec<Vec<Vec<nalgebra::Vector2<f64>>>> =
+        walk_obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
+    let options = primas_recon::TrackerOptions {
+        correspond: primas_recon::CorrespondOptions::for_noise(0.1),
+        ..primas_recon::TrackerOptions::default()
+    };
+    // The same walk reconstructed with the true cameras (world frame) and with the plate
+    // calibration (the plate's frame): what the calibration costs.
+    let true_cameras = close.cameras.clone();
+    for (label, cameras, in_frame) in
+        [("true cameras", &true_cameras, false), ("plate-calibrated cameras", &calibration.cameras, true)]
+    {
+        let t = std::time::Instant::now();
+        let rec = primas_recon::reconstruct(cameras, &centres, options);
+        let elapsed = t.elapsed().as_secs_f64();
+        let (mut sum2, mut n, mut visible) = (0.0, 0usize, 0usize);
+        for (f, report) in rec.reports.iter().enumerate() {
+            let truth: Vec<primas_calib::Vec3> =
+                walk.frames[f].markers.iter().flatten().map(|x| if in_frame { to_plate(x) } else { *x }).collect();
+            visible += (0..walk.marker_count())
+                .filter(|&m| walk_obs[f].iter().filter(|cam| cam.iter().any(|o| o.marker == m)).count() >= 2)
+                .count();
+            for p in &report.points {
+                let d = truth.iter().map(|x| (p.point.triangulated.position - x).norm()).fold(f64::INFINITY, f64::min);
+                if d < 0.01 {
+                    sum2 += d * d;
+                    n += 1;
+                }
+            }
+        }
+        let rms = (sum2 / n.max(1) as f64 / 3.0).sqrt();
+        println!(
+            "walk, 30 markers, 2000 frames, {label}: {:.2} % of visible markers within 10 mm, {:.3} mm RMS per coordinate = 1:{:.0} of the 3 m volume height, {:.0} frames/s",
+            100.0 * n as f64 / visible.max(1) as f64,
+            rms * 1e3,
+            volume.height() / rms,
+            rec.reports.len() as f64 / elapsed
+        );
+    }
+    println!("wrote {}", calibrated_path.display());
+    println!("(wand calibration, recording over the serial link and the live server follow as their issues land)");
     Ok(())
 }
