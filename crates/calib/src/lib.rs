@@ -3,13 +3,15 @@
 //! [`camera`] holds the one camera model of the project (paper eq. 2 and 3 with lens
 //! distortion), with analytic Jacobians, undistortion and the exact mappings to OpenCV's and
 //! the paper's parameters. [`file`] reads and writes the versioned JSON camera file.
-//! [`lsq`] is the least-squares engine (paper eq. 4–5) and [`plate`] the plate (SMAC)
-//! calibration built on it.
+//! [`lsq`] is the least-squares engine (paper eq. 4–5); [`plate`] (SMAC) and [`wand`] (stick,
+//! eq. 8, and single marker) are the calibrations built on it, [`geometry`] their linear starts.
 
 pub mod camera;
 pub mod file;
+pub mod geometry;
 pub mod lsq;
 pub mod plate;
+pub mod wand;
 
 pub use camera::{
     Camera, Distortion, DistortionModel, Exterior, Interior, PaperCamera, Projection, UndistortError, Vec3,

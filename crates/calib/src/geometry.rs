@@ -1,0 +1,324 @@
+//! Two-view and point geometry for linear starts: the essential matrix with outlier
+//! rejection and its decomposition into a relative orientation, linear triangulation from
+//! calibrated views, and the rigid fit that moves a calibration into a user's world frame.
+//!
+//! Everything works on normalised (undistorted) image coordinates `(x′, y′)` of the one
+//! camera model, so it serves every calibration method the same way.
+
+use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
+
+use crate::camera::{Camera, Exterior, Vec3};
+
+/// The relative orientation of two cameras: `X₂ = R·X₁ + t` for camera coordinates, with
+/// `|t| = 1` (two views alone do not give the scale).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RelativePose {
+    pub rotation: Rotation3<f64>,
+    pub translation: Vec3,
+    /// Which correspondences agree with it (Sampson distance within the threshold).
+    pub inliers: Vec<bool>,
+}
+
+/// A small deterministic generator for sampling (the same input gives the same start).
+struct Lcg(u64);
+
+impl Lcg {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 = self.0.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        ((self.0 >> 33) % n as u64) as usize
+    }
+}
+
+/// The linear eight-point essential matrix from correspondences `indices` (`x₂ᵀ E x₁ = 0`),
+/// projected onto the essential manifold (singular values 1, 1, 0).
+fn essential_linear(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    indices: impl Iterator<Item = usize>,
+) -> Option<Matrix3<f64>> {
+    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    for i in indices {
+        let (a, b) = (x1[i], x2[i]);
+        let row = SVector::<f64, 9>::from([b.x * a.x, b.x * a.y, b.x, b.y * a.x, b.y * a.y, b.y, a.x, a.y, 1.0]);
+        ata += row * row.transpose();
+    }
+    let eigen = ata.symmetric_eigen();
+    let smallest = eigen.eigenvalues.imin();
+    let e = eigen.eigenvectors.column(smallest);
+    let e = Matrix3::new(e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8]);
+    let svd = e.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let e = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * v_t;
+    e.iter().all(|v| v.is_finite()).then_some(e)
+}
+
+/// Squared Sampson distance of a correspondence to the epipolar constraint.
+fn sampson(e: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    let (x1, x2) = (Vector3::new(a.x, a.y, 1.0), Vector3::new(b.x, b.y, 1.0));
+    let ex1 = e * x1;
+    let etx2 = e.transpose() * x2;
+    let num = x2.dot(&ex1);
+    let den = ex1.x * ex1.x + ex1.y * ex1.y + etx2.x * etx2.x + etx2.y * etx2.y;
+    if den > 0.0 { num * num / den } else { f64::INFINITY }
+}
+
+/// The relative orientation of two calibrated views from `n ≥ 8` correspondences of
+/// normalised coordinates: RANSAC over eight-point samples (outliers such as swapped
+/// labels are rejected), a least-squares re-estimate from all inliers, and the one of the
+/// four decompositions of `E` that puts the points in front of both cameras.
+///
+/// `threshold` is the inlier distance in normalised units (pixels / focal length).
+/// `None` when there are too few correspondences or no consistent solution.
+pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -> Option<RelativePose> {
+    let n = x1.len();
+    if n < 8 || x2.len() != n {
+        return None;
+    }
+    let t2 = threshold * threshold;
+    let count = |e: &Matrix3<f64>| (0..n).filter(|&i| sampson(e, &x1[i], &x2[i]) < t2).count();
+    let mut rng = Lcg(0x5EED);
+    let (mut best, mut best_count) = (None, 0usize);
+    let mut needed = 2000usize;
+    let mut iteration = 0;
+    while iteration < needed.min(2000) {
+        iteration += 1;
+        let mut sample = [0usize; 8];
+        for k in 0..8 {
+            loop {
+                let i = rng.below(n);
+                if !sample[..k].contains(&i) {
+                    sample[k] = i;
+                    break;
+                }
+            }
+        }
+        let Some(e) = essential_linear(x1, x2, sample.iter().copied()) else { continue };
+        let c = count(&e);
+        if c > best_count {
+            best_count = c;
+            best = Some(e);
+            // Iterations for 99.9 % confidence of one all-inlier sample at this inlier ratio.
+            let w = (c as f64 / n as f64).powi(8);
+            needed = if w >= 1.0 { 1 } else { ((1e-3f64).ln() / (1.0 - w).ln()).ceil().max(20.0) as usize };
+        }
+    }
+    let mut e = best?;
+    // Re-estimate from all inliers (twice: the inlier set settles).
+    for _ in 0..2 {
+        let inliers: Vec<bool> = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
+        if inliers.iter().filter(|v| **v).count() < 8 {
+            return None;
+        }
+        e = essential_linear(x1, x2, (0..n).filter(|&i| inliers[i]))?;
+    }
+    let inliers: Vec<bool> = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
+    let (rotation, translation) = decompose_essential(&e, x1, x2, &inliers)?;
+    Some(RelativePose { rotation, translation, inliers })
+}
+
+/// The decomposition of `E = [t]×R` with the most inliers in front of both cameras.
+fn decompose_essential(
+    e: &Matrix3<f64>,
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    inliers: &[bool],
+) -> Option<(Rotation3<f64>, Vec3)> {
+    let svd = e.svd(true, true);
+    let (mut u, mut v_t) = (svd.u?, svd.v_t?);
+    if u.determinant() < 0.0 {
+        u = -u;
+    }
+    if v_t.determinant() < 0.0 {
+        v_t = -v_t;
+    }
+    let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let t = u.column(2).clone_owned();
+    let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
+    let mut best = None;
+    let mut best_front = 0usize;
+    for r in [u * w * v_t, u * w.transpose() * v_t] {
+        for t in [t, -t] {
+            let second = Exterior { rotation: Rotation3::from_matrix_unchecked(r), translation: t };
+            let front = (0..x1.len())
+                .filter(|&i| inliers[i] && triangulate(&[(&first, x1[i]), (&second, x2[i])]).is_some())
+                .count();
+            if front > best_front {
+                best_front = front;
+                best = Some((second.rotation, t));
+            }
+        }
+    }
+    best
+}
+
+/// Linear triangulation of one point from two or more calibrated views (exterior and
+/// normalised coordinates), reweighted by depth so that it minimises (nearly) the image
+/// distances rather than an algebraic error. `None` when the rays are parallel or the
+/// point is not in front of every view.
+pub fn triangulate(views: &[(&Exterior, Vector2<f64>)]) -> Option<Vec3> {
+    if views.len() < 2 {
+        return None;
+    }
+    let mut weights = vec![1.0; views.len()];
+    let mut point = None;
+    for _ in 0..3 {
+        let mut ata = Matrix3::<f64>::zeros();
+        let mut atb = Vec3::zeros();
+        for ((exterior, x), w) in views.iter().zip(&weights) {
+            let r = exterior.rotation.matrix();
+            let t = exterior.translation;
+            // x′ = (r₁·X + t₁)/(r₃·X + t₃)  ⇒  (x′ r₃ − r₁)·X = t₁ − x′ t₃, likewise for y′.
+            for (row, xi, ti) in [(0, x.x, t.x), (1, x.y, t.y)] {
+                let a = (r.row(2) * xi - r.row(row)).transpose() * *w;
+                ata += a * a.transpose();
+                atb += a * ((ti - xi * t.z) * *w);
+            }
+        }
+        let p = ata.try_inverse().map(|inv| inv * atb)?;
+        for ((exterior, _), w) in views.iter().zip(weights.iter_mut()) {
+            let z = exterior.to_camera(&p).z;
+            if z <= 0.0 {
+                return None;
+            }
+            *w = 1.0 / z;
+        }
+        point = Some(p);
+    }
+    point.filter(|p| p.iter().all(|v| v.is_finite()))
+}
+
+/// Triangulates one point from pixels seen by `cameras` (pairs of camera index and pixel):
+/// undistortion, then [`triangulate`]. `None` with fewer than two usable views.
+pub fn triangulate_pixels(cameras: &[Camera], pixels: &[(usize, Vector2<f64>)]) -> Option<Vec3> {
+    let views: Vec<(&Exterior, Vector2<f64>)> = pixels
+        .iter()
+        .filter_map(|(c, p)| {
+            let camera = cameras.get(*c)?;
+            camera.undistort_normalised(p).ok().map(|n| (&camera.exterior, n))
+        })
+        .collect();
+    triangulate(&views)
+}
+
+/// The rigid motion that maps `from` onto `to` in the least-squares sense (Kabsch/Umeyama
+/// without scale): `to ≈ R·from + t`. `None` with fewer than three points or when they are
+/// collinear.
+pub fn rigid_fit(from: &[Vec3], to: &[Vec3]) -> Option<(Rotation3<f64>, Vec3)> {
+    let n = from.len();
+    if n < 3 || to.len() != n {
+        return None;
+    }
+    let mean = |p: &[Vec3]| p.iter().sum::<Vec3>() / n as f64;
+    let (mf, mt) = (mean(from), mean(to));
+    let mut h = Matrix3::<f64>::zeros();
+    for (a, b) in from.iter().zip(to) {
+        h += (a - mf) * (b - mt).transpose();
+    }
+    let svd = h.svd(true, true);
+    // Rank 2 at least: three points not on one line.
+    if svd.singular_values[1] < 1e-12 * svd.singular_values[0].max(1e-300) {
+        return None;
+    }
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = v_t.transpose() * d * u.transpose();
+    let rotation = Rotation3::from_matrix_unchecked(r);
+    Some((rotation, mt - rotation * mf))
+}
+
+/// Moves a calibration into a user's world frame: `measured` are points triangulated with
+/// `cameras` (e.g. the markers of a static L-frame), `design` the same points in the wanted
+/// frame. Returns the cameras in the new frame and the RMS distance of the fit (metres),
+/// which tells whether the frame was measured well; `None` when the points cannot fix the
+/// frame (fewer than three, or collinear).
+pub fn align_to_world(cameras: &[Camera], measured: &[Vec3], design: &[Vec3]) -> Option<(Vec<Camera>, f64)> {
+    let (rotation, translation) = rigid_fit(measured, design)?;
+    let rms = (measured.iter().zip(design).map(|(m, d)| (rotation * m + translation - d).norm_squared()).sum::<f64>()
+        / measured.len() as f64)
+        .sqrt();
+    let moved = cameras
+        .iter()
+        .map(|c| {
+            // X_new = Q·X_old + q  ⇒  X_cam = R·Qᵀ·X_new + (t − R·Qᵀ·q).
+            let r = c.exterior.rotation * rotation.inverse();
+            let mut moved = c.clone();
+            moved.exterior = Exterior { rotation: r, translation: c.exterior.translation - r * translation };
+            moved
+        })
+        .collect();
+    Some((moved, rms))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pseudo(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    /// The relative orientation is recovered exactly from clean points, and still with 20 %
+    /// of the correspondences replaced by wrong ones.
+    #[test]
+    fn relative_pose_with_outliers() {
+        let mut seed = 3;
+        let second = Exterior::look_at(Vec3::new(2.0, 0.3, 0.2), Vec3::new(0.0, 0.0, 5.0), Vec3::new(0.0, -1.0, 0.0))
+            .expect("valid");
+        let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
+        let points: Vec<Vec3> = (0..200)
+            .map(|_| Vec3::new(3.0 * pseudo(&mut seed), 3.0 * pseudo(&mut seed), 5.0 + 3.0 * pseudo(&mut seed)))
+            .collect();
+        let project = |e: &Exterior, p: &Vec3| {
+            let c = e.to_camera(p);
+            Vector2::new(c.x / c.z, c.y / c.z)
+        };
+        let x1: Vec<Vector2<f64>> = points.iter().map(|p| project(&first, p)).collect();
+        let clean: Vec<Vector2<f64>> = points.iter().map(|p| project(&second, p)).collect();
+        let t = second.translation.normalize();
+        let rel = relative_pose(&x1, &clean, 1e-3).expect("a solution");
+        assert!((rel.rotation.matrix() - second.rotation.matrix()).amax() < 1e-9, "rotation from clean points");
+        assert!((rel.translation - t).norm() < 1e-9, "translation direction {:?} vs {t:?}", rel.translation);
+        let mut x2 = clean.clone();
+        for x in x2.iter_mut().step_by(5) {
+            *x += Vector2::new(0.05 + 0.1 * pseudo(&mut seed), 0.1 * pseudo(&mut seed));
+        }
+        let rel = relative_pose(&x1, &x2, 1e-3).expect("a solution");
+        // A wrong point that happens to lie within the threshold of its epipolar line is
+        // kept; it moves the linear estimate a little (the engine refines it later).
+        assert!(rel.rotation.angle_to(&second.rotation) < 1e-4, "rotation with outliers");
+        assert!((rel.translation - t).norm() < 1e-3);
+        let flagged: Vec<usize> = (0..x2.len()).filter(|&i| !rel.inliers[i]).collect();
+        assert!(flagged.iter().all(|i| i % 5 == 0), "only wrong correspondences are rejected");
+        assert!(flagged.len() >= 36, "{} of the 40 wrong correspondences rejected", flagged.len());
+        let x2 = clean;
+        // Triangulation in the recovered frame puts the points in front at the true depth ratio.
+        let p = triangulate(&[(&first, x1[1]), (&second, x2[1])]).expect("in front");
+        assert!((p - points[1]).norm() < 1e-9);
+    }
+
+    /// The rigid fit recovers a known motion and moving cameras keeps every projection.
+    #[test]
+    fn rigid_fit_and_world_alignment() {
+        let q = Rotation3::from_euler_angles(0.3, -0.2, 1.1);
+        let qt = Vec3::new(1.0, -2.0, 0.5);
+        let from = [Vec3::zeros(), Vec3::x(), Vec3::new(0.0, 0.6, 0.0), Vec3::new(0.2, 0.1, 0.0)];
+        let to: Vec<Vec3> = from.iter().map(|p| q * p + qt).collect();
+        let (r, t) = rigid_fit(&from, &to).expect("fit");
+        assert!((r.matrix() - q.matrix()).amax() < 1e-12 && (t - qt).norm() < 1e-12, "{r:?} {t:?}");
+        assert!(rigid_fit(&[Vec3::zeros(), Vec3::x(), 2.0 * Vec3::x()], &to[..3]).is_none(), "collinear");
+        let interior = crate::camera::Interior::pinhole(800.0, 800.0, 320.0, 240.0);
+        let exterior = Exterior::look_at(Vec3::new(0.0, -3.0, 1.0), Vec3::zeros(), Vec3::z()).expect("valid");
+        let camera = Camera::new("c", 640, 480, interior, exterior);
+        let (moved, rms) = align_to_world(std::slice::from_ref(&camera), &from, &to).expect("aligned");
+        assert!(rms < 1e-12);
+        for p in &from {
+            let a = camera.project(p).expect("in front");
+            let b = moved[0].project(&(q * p + qt)).expect("in front");
+            assert!((a - b).norm() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,734 @@
+//! Stick (wand) calibration, the paper's new method for large volumes (eq. 8), and
+//! single-marker calibration (its ref. [10]).
+//!
+//! A stick carries markers at known distances along it; marker `n` is at
+//! `X₁ + D₁ₙ·d` with `d` the stick's unit direction (eq. 8 writes `d` with the angles φ, ξ;
+//! the solver updates `d` in its tangent plane instead, which has no singularity at ξ = 0
+//! or π). Per recorded frame the stick's `X₁` and `d` are nuisance parameters. One
+//! *reference camera* keeps its exterior orientation and so defines the coordinate system;
+//! the exteriors of all other cameras are estimated, and in full mode the interiors too.
+//!
+//! No manual initial estimate: the relative orientation of camera pairs from the stick
+//! markers (essential matrix with outlier rejection), the scale from the known distances,
+//! cameras chained from the reference through the pairs that share most markers, sticks
+//! from triangulated markers; then the engine ([`crate::lsq`]).
+//!
+//! Single-marker calibration is the same problem with one marker and no known distance: the
+//! scale is then fixed by holding the distance between the reference camera and its first
+//! linked camera, and set afterwards from a known length if the user has one.
+
+use nalgebra::{DVector, SMatrix, SVector, Vector2};
+
+use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Interior, Vec3};
+use crate::geometry::{relative_pose, triangulate};
+use crate::lsq::{self, Loss, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport};
+
+/// One observed stick marker: frame, camera, marker index along the stick, pixel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StickObservation {
+    pub frame: usize,
+    pub camera: usize,
+    pub marker: usize,
+    pub pixel: Vector2<f64>,
+}
+
+/// A stick in one frame: marker `n` is at `origin + D₁ₙ·direction` (eq. 8).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StickPose {
+    pub origin: Vec3,
+    /// Unit vector from marker 1 towards the others.
+    pub direction: Vec3,
+}
+
+impl StickPose {
+    /// The position of a marker `distance` along the stick from marker 1.
+    pub fn marker(&self, distance: f64) -> Vec3 {
+        self.origin + self.direction * distance
+    }
+
+    /// The paper's angles `(φ, ξ)` of eq. 8: `d = (cos φ sin ξ, sin φ sin ξ, cos ξ)`.
+    pub fn angles(&self) -> (f64, f64) {
+        let d = self.direction;
+        (d.y.atan2(d.x).rem_euclid(std::f64::consts::TAU), d.z.clamp(-1.0, 1.0).acos())
+    }
+}
+
+/// A fixed orthonormal basis of the plane perpendicular to a unit vector.
+fn tangent_basis(d: &Vec3) -> [Vec3; 2] {
+    let axis = if d.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+    let b1 = d.cross(&axis).normalize();
+    [b1, d.cross(&b1)]
+}
+
+/// Options of [`calibrate_wand`] and [`calibrate_single_marker`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WandOptions {
+    /// The camera whose exterior orientation is kept and defines the coordinate system.
+    pub reference_camera: usize,
+    /// Full mode: refine every camera's interior and distortion with the exteriors. Off is
+    /// the paper's mode (interiors known from a plate calibration).
+    pub refine_interior: bool,
+    /// In full mode, interior parameters held at their given values (indexed like
+    /// [`INTERIOR_NAMES`]). Parameters the camera's distortion model does not use are
+    /// always held.
+    pub fixed_interior: [bool; INTERIOR_LEN],
+    /// Inlier distance of the initial relative orientations, pixels.
+    pub inlier_threshold_px: f64,
+    /// The engine's options; by default a Huber loss of 1 px, so that a wrongly identified
+    /// marker cannot pull the cameras.
+    pub solve: SolveOptions,
+}
+
+impl Default for WandOptions {
+    fn default() -> Self {
+        WandOptions {
+            reference_camera: 0,
+            refine_interior: false,
+            fixed_interior: [false; INTERIOR_LEN],
+            inlier_threshold_px: 2.0,
+            solve: SolveOptions { loss: Loss::Huber(1.0), ..SolveOptions::default() },
+        }
+    }
+}
+
+/// Why a stick calibration could not be done; each names the camera or input and the cause.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum WandError {
+    #[error("the wand: {0}")]
+    BadWand(String),
+    #[error("reference camera {reference} does not exist ({cameras} cameras)")]
+    BadReference { reference: usize, cameras: usize },
+    #[error("observation {index}: {problem}")]
+    BadObservation { index: usize, problem: String },
+    #[error(
+        "camera {camera}: it shares no more than {shared} marker observations with the cameras already placed; \
+         at least {needed} are needed to place it (is it seeing the wand at all?)"
+    )]
+    Unlinked { camera: usize, shared: usize, needed: usize },
+    #[error(
+        "camera {camera}: no relative orientation to camera {other} fits the shared markers (wrong interior, or markers mislabelled?)"
+    )]
+    RelativeOrientation { camera: usize, other: usize },
+    #[error(
+        "camera {camera}: the scale of its link to camera {other} is undetermined (no frame shows two markers in both)"
+    )]
+    NoScale { camera: usize, other: usize },
+    #[error("only {frames} frame(s) could be triangulated; more are needed to calibrate")]
+    TooFewFrames { frames: usize },
+    #[error("the known length refers to frame {frame}, which was not usable")]
+    UnusableLengthFrame { frame: usize },
+    #[error("the least-squares refinement failed: {0}")]
+    Solver(#[from] lsq::SolveError),
+}
+
+/// A known distance between the single marker's positions in two frames, to set the scale
+/// of a single-marker calibration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KnownLength {
+    pub frames: (usize, usize),
+    pub length: f64,
+}
+
+/// The result of a stick or single-marker calibration.
+#[derive(Clone, Debug)]
+pub struct WandCalibration {
+    /// Calibrated cameras (`residual_rms_px` set to each one's per-axis RMS residual).
+    pub cameras: Vec<Camera>,
+    /// RMS reprojection distance per camera, px (as OpenCV reports it).
+    pub rms_px: Vec<f64>,
+    /// Standard deviation of each free camera parameter, by name (`fx`, …, `rx`, …, `tz`).
+    pub std: Vec<Vec<(&'static str, f64)>>,
+    /// Standard deviation of each projection centre along the world axes (zero for the
+    /// reference camera, which is held).
+    pub centre_std: Vec<Vec3>,
+    /// The stick in every input frame; `None` for frames that were not used.
+    pub sticks: Vec<Option<StickPose>>,
+    /// Frames in the solution, and frames dropped (fewer than two cameras, or the markers
+    /// could not be triangulated with the initial cameras).
+    pub frames_used: usize,
+    pub frames_dropped: usize,
+    /// Observations dropped before the solve because they could not be undistorted.
+    pub observations_dropped: usize,
+    /// Frames with an observation the robust loss turned down (residual beyond 5 σ).
+    pub frames_downweighted: usize,
+    /// Mean and standard deviation of the distance between the first and last marker,
+    /// triangulated frame by frame with the calibrated cameras (free of the stick model):
+    /// the wand score of Argus/easyWand is `100·std/mean`. `None` for one marker.
+    pub wand_length: Option<(f64, f64)>,
+    /// Whether the scale is known (always for a stick; for one marker only with a
+    /// [`KnownLength`]; otherwise the reference-to-first-camera distance is 1).
+    pub scale_known: bool,
+    pub report: SolveReport,
+}
+
+/// How a camera's exterior orientation enters the solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Freedom {
+    /// The reference camera: held.
+    Held,
+    /// All six parameters free.
+    Free,
+    /// Free but its projection centre stays at `radius` from `about` (fixes the scale of
+    /// a problem that has none): three rotation and two position parameters.
+    OnSphere { about: Vec3, radius: f64 },
+}
+
+impl Freedom {
+    fn dims(self) -> usize {
+        match self {
+            Freedom::Held => 0,
+            Freedom::Free => 6,
+            Freedom::OnSphere { .. } => 5,
+        }
+    }
+}
+
+/// One observation as the solver holds it: the frame index is that of the used frames.
+#[derive(Clone, Copy, Debug)]
+struct Obs {
+    stick: usize,
+    camera: usize,
+    distance: f64,
+    pixel: Vector2<f64>,
+}
+
+struct StickProblem {
+    observations: Vec<Obs>,
+    cameras: Vec<Camera>,
+    sticks: Vec<StickPose>,
+    freedom: Vec<Freedom>,
+    free_interior: Vec<Vec<usize>>,
+    /// One marker: nuisance is the point only.
+    point_only: bool,
+    saved: Option<(Vec<Camera>, Vec<StickPose>)>,
+}
+
+impl StickProblem {
+    fn residual(&self, o: &Obs) -> Option<Vector2<f64>> {
+        self.cameras[o.camera].project(&self.sticks[o.stick].marker(o.distance)).map(|p| o.pixel - p)
+    }
+
+    /// The directions in which an [`Freedom::OnSphere`] camera's centre may move.
+    fn sphere_basis(camera: &Camera, about: &Vec3) -> [Vec3; 2] {
+        tangent_basis(&(camera.exterior.centre() - about).normalize())
+    }
+}
+
+impl Problem for StickProblem {
+    fn camera_dims(&self) -> Vec<usize> {
+        self.freedom.iter().zip(&self.free_interior).map(|(f, i)| f.dims() + i.len()).collect()
+    }
+
+    fn nuisance_dims(&self) -> Vec<usize> {
+        vec![if self.point_only { 3 } else { 5 }; self.sticks.len()]
+    }
+
+    fn linearize(&self) -> Option<Vec<ResidualBlock>> {
+        self.observations
+            .iter()
+            .map(|o| {
+                let stick = &self.sticks[o.stick];
+                let camera = &self.cameras[o.camera];
+                let p = camera.project_with_jacobians(&stick.marker(o.distance))?;
+                let mut d_camera = lsq::CameraJacobian::zeros();
+                let freedom = self.freedom[o.camera];
+                match freedom {
+                    Freedom::Held => {}
+                    Freedom::Free => d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior),
+                    Freedom::OnSphere { about, .. } => {
+                        d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_exterior.fixed_view::<2, 3>(0, 0));
+                        // Centre C ← C + a·b₁ + b·b₂ is δt = −R·(a·b₁ + b·b₂) in the chart.
+                        let r = camera.exterior.rotation.matrix();
+                        for (k, b) in Self::sphere_basis(camera, &about).iter().enumerate() {
+                            let col = p.d_exterior.fixed_view::<2, 3>(0, 3) * (-(r * b));
+                            d_camera.set_column(3 + k, &col);
+                        }
+                    }
+                }
+                let offset = freedom.dims();
+                for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
+                    d_camera.set_column(offset + j, &p.d_interior.column(i));
+                }
+                let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+                d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_point);
+                if !self.point_only {
+                    // ∂X/∂(direction in its tangent plane) = D₁ₙ·bₖ.
+                    for (k, b) in tangent_basis(&stick.direction).iter().enumerate() {
+                        d_nuisance.set_column(3 + k, &(p.d_point * (b * o.distance)));
+                    }
+                }
+                Some(ResidualBlock {
+                    camera: o.camera,
+                    nuisance: Some(o.stick),
+                    residual: o.pixel - p.pixel,
+                    d_camera,
+                    d_nuisance,
+                })
+            })
+            .collect()
+    }
+
+    fn squared_residuals(&self) -> Option<Vec<f64>> {
+        self.observations.iter().map(|o| self.residual(o).map(|r| r.norm_squared())).collect()
+    }
+
+    fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
+        self.saved = Some((self.cameras.clone(), self.sticks.clone()));
+        for (c, step) in camera_steps.iter().enumerate() {
+            let camera = &mut self.cameras[c];
+            let freedom = self.freedom[c];
+            match freedom {
+                Freedom::Held => {}
+                Freedom::Free => {
+                    camera.exterior = camera.exterior.perturbed(&std::array::from_fn(|i| step[i]));
+                }
+                Freedom::OnSphere { about, radius } => {
+                    let [b1, b2] = Self::sphere_basis(camera, &about);
+                    let dt = -(camera.exterior.rotation * (b1 * step[3] + b2 * step[4]));
+                    let moved = camera.exterior.perturbed(&[step[0], step[1], step[2], dt.x, dt.y, dt.z]);
+                    // Back onto the sphere exactly (the step is tangent only to first order).
+                    let centre = about + (moved.centre() - about).normalize() * radius;
+                    camera.exterior = crate::camera::Exterior::from_centre(centre, moved.rotation);
+                }
+            }
+            let offset = freedom.dims();
+            let mut v = camera.interior.to_vector();
+            for (j, &i) in self.free_interior[c].iter().enumerate() {
+                v[i] += step[offset + j];
+            }
+            camera.interior = Interior::from_vector(&v, camera.interior.model);
+        }
+        for (stick, step) in self.sticks.iter_mut().zip(nuisance_steps) {
+            stick.origin += Vec3::new(step[0], step[1], step[2]);
+            if !self.point_only {
+                let [b1, b2] = tangent_basis(&stick.direction);
+                stick.direction = (stick.direction + b1 * step[3] + b2 * step[4]).normalize();
+            }
+        }
+    }
+
+    fn revert(&mut self) {
+        if let Some((c, s)) = self.saved.take() {
+            self.cameras = c;
+            self.sticks = s;
+        }
+    }
+}
+
+/// Fewest marker observations two cameras must share to be linked.
+const MIN_SHARED: usize = 16;
+
+/// Calibrates cameras from a stick with markers at `positions` (metres along the stick;
+/// at least two distinct) seen in many frames: the paper's stick method (eq. 8).
+///
+/// `cameras` give the interiors (known, or the start of full mode) and the reference
+/// camera's exterior; the other cameras' exteriors are found without any starting value.
+pub fn calibrate_wand(
+    cameras: &[Camera],
+    observations: &[StickObservation],
+    positions: &[f64],
+    options: &WandOptions,
+) -> Result<WandCalibration, WandError> {
+    if positions.len() < 2 {
+        return Err(WandError::BadWand(format!(
+            "{} marker position(s) given; a stick needs two or more (use calibrate_single_marker for one)",
+            positions.len()
+        )));
+    }
+    calibrate_sticks(cameras, observations, positions, options, None)
+}
+
+/// Calibrates the cameras' exterior orientations from one marker moved through the volume
+/// at unknown positions (the paper's ref. [10]); interiors are known (or refined in full
+/// mode). Without `known_length` the scale is arbitrary (the distance from the reference
+/// camera to its first linked camera is 1) and the result says so.
+pub fn calibrate_single_marker(
+    cameras: &[Camera],
+    observations: &[StickObservation],
+    known_length: Option<KnownLength>,
+    options: &WandOptions,
+) -> Result<WandCalibration, WandError> {
+    if let Some(k) = known_length
+        && !(k.length.is_finite() && k.length > 0.0)
+    {
+        return Err(WandError::BadWand(format!("the known length {} is not a positive distance", k.length)));
+    }
+    calibrate_sticks(cameras, observations, &[0.0], options, known_length)
+}
+
+#[allow(clippy::too_many_lines)]
+fn calibrate_sticks(
+    cameras: &[Camera],
+    observations: &[StickObservation],
+    positions: &[f64],
+    options: &WandOptions,
+    known_length: Option<KnownLength>,
+) -> Result<WandCalibration, WandError> {
+    let n_cams = cameras.len();
+    let reference = options.reference_camera;
+    if reference >= n_cams {
+        return Err(WandError::BadReference { reference, cameras: n_cams });
+    }
+    if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
+        return Err(WandError::BadWand(format!("marker {i}: position {} is not finite", positions[i])));
+    }
+    // Distances from marker 1 (the paper's D₁ₙ).
+    let distances: Vec<f64> = positions.iter().map(|p| p - positions[0]).collect();
+    for i in 0..distances.len() {
+        for j in 0..i {
+            if (distances[i] - distances[j]).abs() < 1e-9 {
+                return Err(WandError::BadWand(format!("markers {j} and {i} are at the same position")));
+            }
+        }
+    }
+    let point_only = positions.len() == 1;
+    let n_frames = observations.iter().map(|o| o.frame + 1).max().unwrap_or(0);
+    for (index, o) in observations.iter().enumerate() {
+        let problem = if o.camera >= n_cams {
+            Some(format!("camera {} does not exist ({n_cams} cameras)", o.camera))
+        } else if o.marker >= positions.len() {
+            Some(format!("marker {} does not exist ({} on the wand)", o.marker, positions.len()))
+        } else if !(o.pixel.x.is_finite() && o.pixel.y.is_finite()) {
+            Some("the pixel is not finite".to_string())
+        } else {
+            None
+        };
+        if let Some(problem) = problem {
+            return Err(WandError::BadObservation { index, problem });
+        }
+    }
+    let key = |frame: usize, marker: usize| frame * positions.len() + marker;
+    let n_keys = n_frames * positions.len();
+
+    // Normalised coordinates of every observation, by (frame, marker) and camera.
+    let mut normalised: Vec<Vec<Option<Vector2<f64>>>> = vec![vec![None; n_cams]; n_keys];
+    let mut observations_dropped = 0;
+    let mut kept = Vec::with_capacity(observations.len());
+    for o in observations {
+        match cameras[o.camera].undistort_normalised(&o.pixel) {
+            Ok(n) => {
+                normalised[key(o.frame, o.marker)][o.camera] = Some(n);
+                kept.push(*o);
+            }
+            Err(_) => observations_dropped += 1,
+        }
+    }
+
+    // Cameras chained from the reference, each time by the link sharing most markers.
+    let focal = |c: usize| 0.5 * (cameras[c].interior.fx.abs() + cameras[c].interior.fy.abs());
+    let mut placed = cameras.to_vec();
+    let mut is_placed = vec![false; n_cams];
+    is_placed[reference] = true;
+    let mut freedom = vec![Freedom::Free; n_cams];
+    freedom[reference] = Freedom::Held;
+    let shared = |a: usize, b: usize| normalised.iter().filter(|v| v[a].is_some() && v[b].is_some()).count();
+    let mut first_link = true;
+    for _ in 1..n_cams {
+        let mut best: Option<(usize, usize, usize)> = None; // (count, parent, child)
+        for p in (0..n_cams).filter(|&p| is_placed[p]) {
+            for c in (0..n_cams).filter(|&c| !is_placed[c]) {
+                let s = shared(p, c);
+                if best.is_none_or(|b| s > b.0) {
+                    best = Some((s, p, c));
+                }
+            }
+        }
+        let Some((count, parent, child)) = best else { break };
+        if count < MIN_SHARED {
+            return Err(WandError::Unlinked { camera: child, shared: count, needed: MIN_SHARED });
+        }
+        let pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)> =
+            normalised.iter().enumerate().filter_map(|(k, v)| Some((k, v[parent]?, v[child]?))).collect();
+        let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
+        let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
+        let threshold = options.inlier_threshold_px / focal(parent).min(focal(child)).max(1e-9);
+        let rel = relative_pose(&x1, &x2, threshold)
+            .ok_or(WandError::RelativeOrientation { camera: child, other: parent })?;
+        // Points in the parent's camera frame at unit baseline.
+        let identity =
+            crate::camera::Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
+        let second = crate::camera::Exterior { rotation: rel.rotation, translation: rel.translation };
+        let local: Vec<Option<Vec3>> = pairs
+            .iter()
+            .zip(&rel.inliers)
+            .map(|((_, a, b), inlier)| if *inlier { triangulate(&[(&identity, *a), (&second, *b)]) } else { None })
+            .collect();
+        let mut ratios = Vec::new();
+        if point_only {
+            if first_link {
+                ratios.push(1.0);
+            } else {
+                // Depths in the parent's frame of points the placed cameras triangulate.
+                let views_of = |k: usize| -> Vec<(&crate::camera::Exterior, Vector2<f64>)> {
+                    (0..n_cams)
+                        .filter(|&c| is_placed[c])
+                        .filter_map(|c| normalised[k][c].map(|n| (&placed[c].exterior, n)))
+                        .collect()
+                };
+                for ((k, _, _), y) in pairs.iter().zip(&local) {
+                    let (Some(y), Some(w)) = (y, triangulate(&views_of(*k))) else { continue };
+                    let depth = placed[parent].exterior.to_camera(&w).norm();
+                    ratios.push(depth / y.norm());
+                }
+            }
+        } else {
+            // Known distances: per frame the two farthest-apart markers seen by both.
+            let mut by_frame: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n_frames];
+            for ((k, _, _), y) in pairs.iter().zip(&local) {
+                if let Some(y) = y {
+                    by_frame[k / positions.len()].push((k % positions.len(), *y));
+                }
+            }
+            for markers in by_frame.iter().filter(|m| m.len() >= 2) {
+                let (lo, hi) = (
+                    markers.iter().min_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
+                    markers.iter().max_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
+                );
+                if let (Some(lo), Some(hi)) = (lo, hi) {
+                    let d = (hi.1 - lo.1).norm();
+                    if d > 0.0 {
+                        ratios.push((distances[hi.0] - distances[lo.0]) / d);
+                    }
+                }
+            }
+        }
+        let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
+        let p = placed[parent].exterior;
+        let rotation = rel.rotation * p.rotation;
+        let translation = rel.rotation * p.translation + rel.translation * scale;
+        placed[child].exterior = crate::camera::Exterior { rotation, translation };
+        is_placed[child] = true;
+        if point_only && first_link {
+            let about = placed[reference].exterior.centre();
+            let radius = (placed[child].exterior.centre() - about).norm();
+            freedom[child] = Freedom::OnSphere { about, radius };
+        }
+        first_link = false;
+    }
+
+    // Sticks from the markers triangulated with the initial cameras.
+    let mut stick_of_frame: Vec<Option<usize>> = vec![None; n_frames];
+    let mut sticks = Vec::new();
+    for (frame, slot) in stick_of_frame.iter_mut().enumerate() {
+        let mut points: Vec<(f64, Vec3)> = Vec::new();
+        for (m, &distance) in distances.iter().enumerate() {
+            let views: Vec<(&crate::camera::Exterior, Vector2<f64>)> = normalised[key(frame, m)]
+                .iter()
+                .enumerate()
+                .filter_map(|(c, n)| n.map(|n| (&placed[c].exterior, n)))
+                .collect();
+            if let Some(x) = triangulate(&views) {
+                points.push((distance, x));
+            }
+        }
+        let stick = if point_only {
+            points.first().map(|(_, x)| StickPose { origin: *x, direction: Vec3::z() })
+        } else {
+            fit_stick(&points)
+        };
+        if let Some(stick) = stick {
+            *slot = Some(sticks.len());
+            sticks.push(stick);
+        }
+    }
+    if sticks.len() < 3 {
+        return Err(WandError::TooFewFrames { frames: sticks.len() });
+    }
+    let frames_seen = (0..n_frames).filter(|&f| kept.iter().any(|o| o.frame == f)).count();
+    let solver_obs: Vec<Obs> = kept
+        .iter()
+        .filter_map(|o| {
+            Some(Obs {
+                stick: stick_of_frame[o.frame]?,
+                camera: o.camera,
+                distance: distances[o.marker],
+                pixel: o.pixel,
+            })
+        })
+        .collect();
+
+    let free_interior: Vec<Vec<usize>> = cameras
+        .iter()
+        .map(|c| {
+            if !options.refine_interior {
+                return Vec::new();
+            }
+            let mut free = vec![0, 1, 2, 3];
+            free.extend_from_slice(c.interior.model.coefficient_indices());
+            free.retain(|&i| !options.fixed_interior[i]);
+            free
+        })
+        .collect();
+    let mut problem = StickProblem {
+        observations: solver_obs,
+        cameras: placed,
+        sticks,
+        freedom,
+        free_interior,
+        point_only,
+        saved: None,
+    };
+    let report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+
+    // The scale of a single-marker calibration from the known length, about the reference.
+    let mut scale_known = !point_only;
+    if let Some(k) = known_length {
+        let stick =
+            |f: usize| stick_of_frame.get(f).copied().flatten().ok_or(WandError::UnusableLengthFrame { frame: f });
+        let (a, b) = (stick(k.frames.0)?, stick(k.frames.1)?);
+        let measured = (problem.sticks[a].origin - problem.sticks[b].origin).norm();
+        if measured <= 0.0 {
+            return Err(WandError::UnusableLengthFrame { frame: k.frames.1 });
+        }
+        let s = k.length / measured;
+        let about = problem.cameras[reference].exterior.centre();
+        for camera in &mut problem.cameras {
+            let centre = about + (camera.exterior.centre() - about) * s;
+            camera.exterior = crate::camera::Exterior::from_centre(centre, camera.exterior.rotation);
+        }
+        for stick in &mut problem.sticks {
+            stick.origin = about + (stick.origin - about) * s;
+        }
+        scale_known = true;
+    }
+    // Per-camera RMS, parameter standard deviations, centre standard deviations.
+    let variance = report.variance();
+    let sigma = variance.sqrt();
+    let mut rms_px = vec![0.0; n_cams];
+    let mut counts = vec![0usize; n_cams];
+    let mut worst_by_stick = vec![0.0f64; problem.sticks.len()];
+    for o in &problem.observations {
+        if let Some(r) = problem.residual(o) {
+            rms_px[o.camera] += r.norm_squared();
+            counts[o.camera] += 1;
+            worst_by_stick[o.stick] = worst_by_stick[o.stick].max(r.norm());
+        }
+    }
+    let frames_downweighted = worst_by_stick.iter().filter(|&&r| r > 5.0 * sigma).count();
+    let mut std = Vec::with_capacity(n_cams);
+    let mut centre_std = Vec::with_capacity(n_cams);
+    for (c, cov) in report.camera_covariance.iter().enumerate() {
+        let freedom = problem.freedom[c];
+        let offset = freedom.dims();
+        let mut out: Vec<(&'static str, f64)> = problem.free_interior[c]
+            .iter()
+            .enumerate()
+            .map(|(j, &i)| (INTERIOR_NAMES[i], (cov[(offset + j, offset + j)] * variance).sqrt()))
+            .collect();
+        let camera = &problem.cameras[c];
+        let centre_cov = match freedom {
+            Freedom::Held => nalgebra::Matrix3::zeros(),
+            Freedom::Free => {
+                out.extend((0..6).map(|i| (EXTERIOR_NAMES[i], (cov[(i, i)] * variance).sqrt())));
+                // The centre moves by −Rᵀ·δt to first order.
+                let r = camera.exterior.rotation.matrix();
+                r.transpose() * cov.fixed_view::<3, 3>(3, 3) * r * variance
+            }
+            Freedom::OnSphere { about, .. } => {
+                out.extend((0..3).map(|i| (EXTERIOR_NAMES[i], (cov[(i, i)] * variance).sqrt())));
+                let [b1, b2] = StickProblem::sphere_basis(camera, &about);
+                let b = nalgebra::Matrix3x2::from_columns(&[b1, b2]);
+                b * cov.fixed_view::<2, 2>(3, 3) * b.transpose() * variance
+            }
+        };
+        std.push(out);
+        centre_std.push(centre_cov.diagonal().map(|v| v.max(0.0).sqrt()));
+    }
+    let mut cameras_out = problem.cameras.clone();
+    for (c, cam) in cameras_out.iter_mut().enumerate() {
+        rms_px[c] = (rms_px[c] / counts[c].max(1) as f64).sqrt();
+        cam.residual_rms_px = Some(rms_px[c] / std::f64::consts::SQRT_2);
+    }
+    let wand_length = (!point_only).then(|| {
+        let last = (0..positions.len()).max_by(|&a, &b| distances[a].total_cmp(&distances[b])).unwrap_or(0);
+        let first = (0..positions.len()).min_by(|&a, &b| distances[a].total_cmp(&distances[b])).unwrap_or(0);
+        let used: Vec<StickObservation> = kept.iter().filter(|o| stick_of_frame[o.frame].is_some()).copied().collect();
+        mean_std(&wand_lengths(&cameras_out, &used, first, last))
+    });
+    let mut sticks_out = vec![None; n_frames];
+    for (f, s) in stick_of_frame.iter().enumerate() {
+        sticks_out[f] = s.map(|i| problem.sticks[i]);
+    }
+    let frames_used = problem.sticks.len();
+    Ok(WandCalibration {
+        cameras: cameras_out,
+        rms_px,
+        std,
+        centre_std,
+        sticks: sticks_out,
+        frames_used,
+        frames_dropped: frames_seen.saturating_sub(frames_used),
+        observations_dropped,
+        frames_downweighted,
+        wand_length: wand_length.flatten(),
+        scale_known,
+        report,
+    })
+}
+
+/// The least-squares line `X(D) = origin + D·direction` through triangulated markers at
+/// known distances `D` (at least two distinct).
+fn fit_stick(points: &[(f64, Vec3)]) -> Option<StickPose> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mean_d = points.iter().map(|p| p.0).sum::<f64>() / n;
+    let mean_x = points.iter().map(|p| p.1).sum::<Vec3>() / n;
+    let sdd: f64 = points.iter().map(|p| (p.0 - mean_d).powi(2)).sum();
+    if sdd <= 0.0 {
+        return None;
+    }
+    let slope = points.iter().map(|p| (p.1 - mean_x) * (p.0 - mean_d)).sum::<Vec3>() / sdd;
+    let direction = slope.try_normalize(1e-12)?;
+    // Keep the known distances exact: X₁ is where the fitted line has D = 0.
+    let origin = mean_x - direction * mean_d;
+    Some(StickPose { origin, direction })
+}
+
+fn median(values: &mut Vec<f64>) -> Option<f64> {
+    values.retain(|v| v.is_finite());
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    Some(values[values.len() / 2])
+}
+
+/// Mean and (sample) standard deviation; `None` for fewer than two values.
+pub fn mean_std(values: &[f64]) -> Option<(f64, f64)> {
+    if values.len() < 2 {
+        return None;
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    Some((mean, var.sqrt()))
+}
+
+/// Pixels of one marker in one frame, by camera.
+type Views = Vec<(usize, Vector2<f64>)>;
+
+/// The distance between markers `first` and `last`, triangulated independently with
+/// `cameras` in every frame where both are seen by two or more cameras: the quality check
+/// of a wand calibration (and, on the same observations with other cameras, a fair
+/// comparison of calibrations).
+pub fn wand_lengths(cameras: &[Camera], observations: &[StickObservation], first: usize, last: usize) -> Vec<f64> {
+    let n_frames = observations.iter().map(|o| o.frame + 1).max().unwrap_or(0);
+    let mut pixels: Vec<[Views; 2]> = vec![[Vec::new(), Vec::new()]; n_frames];
+    for o in observations {
+        if o.marker == first {
+            pixels[o.frame][0].push((o.camera, o.pixel));
+        } else if o.marker == last {
+            pixels[o.frame][1].push((o.camera, o.pixel));
+        }
+    }
+    pixels
+        .iter()
+        .filter_map(|[a, b]| {
+            let pa = crate::geometry::triangulate_pixels(cameras, a)?;
+            let pb = crate::geometry::triangulate_pixels(cameras, b)?;
+            Some((pa - pb).norm())
+        })
+        .collect()
+}

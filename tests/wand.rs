@@ -1,0 +1,165 @@
+//! Stick (wand) and single-marker calibration on the sim (issue: paper eq. 8).
+
+use primas_calib::wand::{
+    KnownLength, StickObservation, WandOptions, calibrate_single_marker, calibrate_wand, wand_lengths,
+};
+use primas_calib::{Camera, Exterior, Vec3};
+use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
+
+const WAND: [f64; 3] = [0.0, 0.2, 0.5];
+
+struct Case {
+    truth: Vec<Camera>,
+    observations: Vec<StickObservation>,
+}
+
+/// Four PRIMAS cameras around a 3 m volume, a 3-marker 0.5 m wand waved for `frames`.
+fn wand_case(seed: u64, cameras: usize, frames: usize, noise: f64) -> Case {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = Rig::around(cameras, Sensor::primas(70.0), &volume, RingLayout::default(), seed);
+    let scene = primas_sim::wand_scene(&WAND, &volume, frames, rig.rate_hz, seed);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings { noise_px: noise, ..Default::default() }, seed);
+    let mut observations = Vec::new();
+    for (frame, per_camera) in obs.iter().enumerate() {
+        for (camera, list) in per_camera.iter().enumerate() {
+            for o in list {
+                observations.push(StickObservation { frame, camera, marker: o.marker, pixel: o.pixel });
+            }
+        }
+    }
+    Case { truth: rig.cameras, observations }
+}
+
+/// The starting cameras: true interiors, exteriors 0.5 m and 10° off (the reference's true).
+fn perturbed_start(truth: &[Camera]) -> Vec<Camera> {
+    truth
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let mut c = c.clone();
+            if i > 0 {
+                let turn = nalgebra::Rotation3::from_axis_angle(&Vec3::y_axis(), 10f64.to_radians());
+                let centre = c.exterior.centre() + Vec3::new(0.3, -0.3, 0.3);
+                c.exterior = Exterior::from_centre(centre, turn * c.exterior.rotation);
+            }
+            c
+        })
+        .collect()
+}
+
+#[test]
+fn four_cameras_three_thousand_frames_from_the_automatic_start() {
+    for seed in [1, 2, 3] {
+        let case = wand_case(seed, 4, 3000, 0.1);
+        let start = perturbed_start(&case.truth);
+        let result = calibrate_wand(&start, &case.observations, &WAND, &WandOptions::default())
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        assert!(result.report.converged, "seed {seed}: converged");
+        // The calibration costs almost nothing: the wand length varies as with true cameras.
+        let true_lengths = wand_lengths(&case.truth, &case.observations, 0, 2);
+        let (mean_true, std_true) = primas_calib::wand::mean_std(&true_lengths).unwrap();
+        let (mean, std) = result.wand_length.unwrap();
+        let score = 100.0 * std / mean;
+        println!(
+            "seed {seed}: frames {} used, {} dropped; rms px {:?}; wand {mean:.5} ± {std:.5} m (true cams \
+             {mean_true:.5} ± {std_true:.5}); wand score {score:.3}; iterations {}",
+            result.frames_used,
+            result.frames_dropped,
+            result.rms_px,
+            result.report.iterations.len()
+        );
+        assert!(
+            (std / std_true - 1.0).abs() < 0.10,
+            "seed {seed}: wand length std {std} vs {std_true} with true cameras"
+        );
+        assert!((mean - 0.5).abs() < 3.0 * std, "seed {seed}: wand length mean {mean}");
+        for (c, cam) in result.cameras.iter().enumerate().skip(1) {
+            let err = cam.exterior.centre() - case.truth[c].exterior.centre();
+            let s = result.centre_std[c];
+            let z = err.component_div(&s);
+            println!("  camera {c}: centre error {err:.5?} m, std {s:.5?}, normalised {z:.2?}");
+            assert!(z.amax() < 3.0, "seed {seed} camera {c}: centre {err:?} vs std {s:?}");
+        }
+    }
+}
+
+/// With no starting exterior at all (every camera at the origin) the start is the same.
+#[test]
+fn no_starting_exterior_and_full_mode() {
+    let case = wand_case(7, 4, 1500, 0.1);
+    let start: Vec<Camera> = case
+        .truth
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let mut c = c.clone();
+            if i > 0 {
+                c.exterior = Exterior::from_centre(Vec3::zeros(), nalgebra::Rotation3::identity());
+                // Full mode from a wrong interior: focal 3 % off, distortion zero.
+                c.interior.fx *= 1.03;
+                c.interior.fy *= 1.03;
+                c.interior.distortion = primas_calib::Distortion::default();
+            }
+            c
+        })
+        .collect();
+    let options = WandOptions { refine_interior: true, inlier_threshold_px: 8.0, ..WandOptions::default() };
+    let result = calibrate_wand(&start, &case.observations, &WAND, &options).unwrap();
+    for (c, cam) in result.cameras.iter().enumerate() {
+        let df = cam.interior.fx / case.truth[c].interior.fx - 1.0;
+        let err = (cam.exterior.centre() - case.truth[c].exterior.centre()).norm();
+        println!("camera {c}: fx error {:.4} %, centre error {err:.4} m, rms {:.4} px", 100.0 * df, result.rms_px[c]);
+        assert!(df.abs() < 0.005, "camera {c}: focal refined");
+        assert!(err < 0.01, "camera {c}: centre");
+        assert!(result.rms_px[c] < 0.2, "camera {c}: rms {}", result.rms_px[c]);
+    }
+}
+
+/// One marker at unknown positions: exteriors up to scale, then the scale from one length.
+#[test]
+fn single_marker_with_and_without_a_known_length() {
+    let case = wand_case(4, 4, 1500, 0.1);
+    // Only the first marker of the wand: a single moving marker.
+    let single: Vec<StickObservation> = case.observations.iter().filter(|o| o.marker == 0).copied().collect();
+    let free = calibrate_single_marker(&case.truth, &single, None, &WandOptions::default()).unwrap();
+    assert!(!free.scale_known);
+    // Known length: the true distance between the marker in two frames.
+    let volume = Volume::cube_on_floor(3.0);
+    let scene = primas_sim::wand_scene(&WAND, &volume, 1500, 100.0, 4);
+    let (a, b) = (10, 900);
+    let length = (scene.frames[a].markers[0].unwrap() - scene.frames[b].markers[0].unwrap()).norm();
+    let known = KnownLength { frames: (a, b), length };
+    let scaled = calibrate_single_marker(&case.truth, &single, Some(known), &WandOptions::default()).unwrap();
+    assert!(scaled.scale_known);
+    let base = case.truth[0].exterior.centre();
+    for c in 1..4 {
+        let truth = case.truth[c].exterior.centre();
+        let got = scaled.cameras[c].exterior.centre();
+        println!("camera {c}: centre error {:.4} m, rms {:.4} px", (got - truth).norm(), scaled.rms_px[c]);
+        assert!((got - truth).norm() < 0.02, "camera {c}");
+        // Without the length the layout is the same up to one scale.
+        let ratio = (free.cameras[c].exterior.centre() - base).norm() / (truth - base).norm();
+        let ratio1 =
+            (free.cameras[1].exterior.centre() - base).norm() / (case.truth[1].exterior.centre() - base).norm();
+        assert!((ratio / ratio1 - 1.0).abs() < 0.01, "camera {c}: same shape up to scale");
+    }
+}
+
+/// Bad input names what and where.
+#[test]
+fn bad_input_is_named() {
+    let case = wand_case(1, 3, 200, 0.1);
+    let mut obs = case.observations.clone();
+    obs[5].marker = 7;
+    let err = calibrate_wand(&case.truth, &obs, &WAND, &WandOptions::default()).unwrap_err().to_string();
+    assert!(err.contains("observation 5") && err.contains("marker 7"), "{err}");
+    let err = calibrate_wand(&case.truth, &case.observations, &[0.0, 0.0, 0.5], &WandOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("same position"), "{err}");
+    // A camera that never sees the wand.
+    let without: Vec<StickObservation> = case.observations.iter().filter(|o| o.camera != 2).copied().collect();
+    let err = calibrate_wand(&case.truth, &without, &WAND, &WandOptions::default()).unwrap_err().to_string();
+    assert!(err.contains("camera 2"), "{err}");
+    let options = WandOptions { reference_camera: 9, ..WandOptions::default() };
+    let err = calibrate_wand(&case.truth, &case.observations, &WAND, &options).unwrap_err().to_string();
+    assert!(err.contains("reference camera 9"), "{err}");
+}
