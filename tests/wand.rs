@@ -163,3 +163,54 @@ fn bad_input_is_named() {
     let err = calibrate_wand(&case.truth, &case.observations, &WAND, &options).unwrap_err().to_string();
     assert!(err.contains("reference camera 9"), "{err}");
 }
+
+/// From unlabeled centres with reflections: the wand is identified view by view, frames
+/// where it cannot be are dropped and counted, and the calibration is as good.
+#[test]
+fn from_unlabeled_centres_with_reflections() {
+    let case = wand_case(11, 4, 1500, 0.1);
+    let frames = case.observations.iter().map(|o| o.frame + 1).max().unwrap();
+    let mut seed = 99u64;
+    let mut next = move || {
+        seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut identified = Vec::new();
+    let (mut views, mut found, mut wrong) = (0, 0, 0);
+    for frame in 0..frames {
+        for camera in 0..4 {
+            let mut centres: Vec<(usize, nalgebra::Vector2<f64>)> = case
+                .observations
+                .iter()
+                .filter(|o| o.frame == frame && o.camera == camera)
+                .map(|o| (o.marker, o.pixel))
+                .collect();
+            if centres.is_empty() {
+                continue;
+            }
+            views += 1;
+            // A reflection in every third view, anywhere in the image; order scrambled.
+            if next() < 0.33 {
+                centres.push((usize::MAX, nalgebra::Vector2::new(604.0 * next(), 288.0 * next())));
+            }
+            centres.sort_by(|a, b| a.1.y.total_cmp(&b.1.y));
+            let pixels: Vec<nalgebra::Vector2<f64>> = centres.iter().map(|c| c.1).collect();
+            if let Some(assignment) = primas_calib::wand::find_wand(&pixels, &WAND) {
+                found += 1;
+                for (marker, &i) in assignment.iter().enumerate() {
+                    if centres[i].0 != marker {
+                        wrong += 1;
+                    }
+                    identified.push(StickObservation { frame, camera, marker, pixel: pixels[i] });
+                }
+            }
+        }
+    }
+    println!("{found} of {views} views identified, {wrong} markers mislabelled");
+    assert!(found as f64 > 0.85 * views as f64, "{found} of {views}");
+    assert!(wrong * 1000 < found, "{wrong} mislabelled markers");
+    let result = calibrate_wand(&case.truth, &identified, &WAND, &WandOptions::default()).unwrap();
+    let (mean, std) = result.wand_length.unwrap();
+    println!("frames used {}, dropped {}; wand {mean:.5} ± {std:.5} m", result.frames_used, result.frames_dropped);
+    assert!((mean - 0.5).abs() < 0.001 && std < 0.002);
+}

@@ -732,3 +732,140 @@ pub fn wand_lengths(cameras: &[Camera], observations: &[StickObservation], first
         })
         .collect()
 }
+
+/// Finds a wand of collinear markers at `positions` (at least three, not symmetric) among
+/// one view's unlabeled centres, as the firmware sends them: returns, for each wand marker,
+/// the index of its centre. Extra blobs (reflections) are passed over.
+///
+/// The centres must lie on a line (within 1.5 px + 2 % of the wand's image length) at the
+/// fractions of the wand's length that `positions` give, within 0.08 (perspective moves
+/// them a little). The unequal spacing orders the markers. `None` when no set fits, or
+/// when two sets or both orders fit about equally well (the frame is then better dropped
+/// than guessed).
+pub fn find_wand(centres: &[Vector2<f64>], positions: &[f64]) -> Option<Vec<usize>> {
+    const FRACTION_TOLERANCE: f64 = 0.08;
+    const MARGIN: f64 = 1.0;
+    let k = positions.len();
+    if k < 3 || centres.len() < k || positions.iter().any(|p| !p.is_finite()) {
+        return None;
+    }
+    let first = (0..k).min_by(|&a, &b| positions[a].total_cmp(&positions[b]))?;
+    let last = (0..k).max_by(|&a, &b| positions[a].total_cmp(&positions[b]))?;
+    let span = positions[last] - positions[first];
+    if span <= 0.0 {
+        return None;
+    }
+    let inner: Vec<(usize, f64)> =
+        (0..k).filter(|&m| m != first && m != last).map(|m| (m, (positions[m] - positions[first]) / span)).collect();
+    // (score, assignment) of the best and the second-best candidate.
+    let mut best: Option<(f64, Vec<usize>)> = None;
+    let mut second = f64::INFINITY;
+    for i in 0..centres.len() {
+        for j in 0..centres.len() {
+            let axis = centres[j] - centres[i];
+            let length = axis.norm();
+            if i == j || length < 3.0 {
+                continue;
+            }
+            let u = axis / length;
+            let perp_tolerance = 1.5 + 0.02 * length;
+            let mut assignment = vec![usize::MAX; k];
+            assignment[first] = i;
+            assignment[last] = j;
+            let mut score = 0.0;
+            let mut complete = true;
+            for &(m, fraction) in &inner {
+                let mut pick: Option<(f64, usize)> = None;
+                for (c, centre) in centres.iter().enumerate() {
+                    if assignment.contains(&c) {
+                        continue;
+                    }
+                    let d = centre - centres[i];
+                    let along = d.dot(&u) / length;
+                    let across = (d.x * u.y - d.y * u.x).abs();
+                    if across > perp_tolerance || (along - fraction).abs() > FRACTION_TOLERANCE {
+                        continue;
+                    }
+                    let s = ((along - fraction) / FRACTION_TOLERANCE).powi(2) + (across / perp_tolerance).powi(2);
+                    if pick.is_none_or(|p| s < p.0) {
+                        pick = Some((s, c));
+                    }
+                }
+                if let Some((s, c)) = pick {
+                    assignment[m] = c;
+                    score += s;
+                } else {
+                    complete = false;
+                    break;
+                }
+            }
+            if !complete {
+                continue;
+            }
+            match &best {
+                Some((b, _)) if score >= *b => second = second.min(score),
+                _ => {
+                    if let Some((b, _)) = &best {
+                        second = second.min(*b);
+                    }
+                    best = Some((score, assignment));
+                }
+            }
+        }
+    }
+    let (score, assignment) = best?;
+    (second - score > MARGIN).then_some(assignment)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The wand is found among reflections, in the right order, in any orientation; a
+    /// symmetric wand or a missing marker gives `None`.
+    #[test]
+    fn find_wand_in_raw_centres() {
+        let wand = [0.0, 0.2, 0.5];
+        for angle in [0.0f64, 0.7, 2.0, 3.5, 5.0] {
+            let (o, u) = (Vector2::new(300.0, 140.0), Vector2::new(angle.cos(), angle.sin()));
+            let markers: Vec<Vector2<f64>> = wand.iter().map(|p| o + u * (p * 160.0)).collect();
+            // Reflections: one beside the wand (25 px off its line), two elsewhere.
+            let beside = o + u * 40.0 + Vector2::new(-u.y, u.x) * 25.0;
+            let mut centres = vec![Vector2::new(50.0, 20.0), markers[2], beside];
+            centres.push(markers[0]);
+            centres.push(Vector2::new(520.0, 30.0));
+            centres.push(markers[1]);
+            let found = find_wand(&centres, &wand).unwrap_or_else(|| panic!("found at angle {angle}"));
+            assert_eq!(found, vec![3, 5, 1], "angle {angle}");
+            // Perspective moves the middle marker a little along the line: still found.
+            let mut tilted = centres.clone();
+            tilted[5] += u * 4.0;
+            assert_eq!(find_wand(&tilted, &wand), Some(vec![3, 5, 1]));
+            // Missing middle marker: nothing to find.
+            let missing: Vec<Vector2<f64>> =
+                centres.iter().enumerate().filter(|(i, _)| *i != 5).map(|p| *p.1).collect();
+            assert_eq!(find_wand(&missing, &wand), None);
+        }
+        let symmetric = [0.0, 0.25, 0.5];
+        let centres: Vec<Vector2<f64>> = symmetric.iter().map(|p| Vector2::new(100.0 + 300.0 * p, 50.0)).collect();
+        assert_eq!(find_wand(&centres, &symmetric), None, "a symmetric wand has no order");
+    }
+
+    /// The stick's tangent-plane update has no singularity where eq. 8's angles have one.
+    #[test]
+    fn stick_direction_through_the_pole() {
+        let mut stick = StickPose { origin: Vec3::zeros(), direction: Vec3::z() };
+        let (_, xi) = stick.angles();
+        assert!(xi.abs() < 1e-12);
+        let [b1, b2] = tangent_basis(&stick.direction);
+        assert!(b1.dot(&stick.direction).abs() < 1e-15 && b2.dot(&stick.direction).abs() < 1e-15);
+        stick.direction = (stick.direction + b1 * 1e-3).normalize();
+        let (_, xi) = stick.angles();
+        assert!((xi - 1e-3).abs() < 1e-9, "a small step away from the pole is a small angle");
+        let d = Vec3::new(1.0, 2.0, -0.5).normalize();
+        let s = StickPose { origin: Vec3::zeros(), direction: d };
+        let (phi, xi) = s.angles();
+        let back = Vec3::new(phi.cos() * xi.sin(), phi.sin() * xi.sin(), xi.cos());
+        assert!((back - d).norm() < 1e-12, "eq. 8 from the angles");
+    }
+}
