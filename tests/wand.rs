@@ -214,3 +214,48 @@ fn from_unlabeled_centres_with_reflections() {
     println!("frames used {}, dropped {}; wand {mean:.5} ± {std:.5} m", result.frames_used, result.frames_dropped);
     assert!((mean - 0.5).abs() < 0.001 && std < 0.002);
 }
+
+/// A two-marker wand, its ends labelled at random in every view: the order is made
+/// consistent across cameras, then the calibration is as with labelled data.
+#[test]
+fn two_marker_wand_order_by_consistency() {
+    let wand = [0.0, 0.6];
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = Rig::around(4, Sensor::primas(70.0), &volume, RingLayout::default(), 5);
+    let scene = primas_sim::wand_scene(&wand, &volume, 1500, rig.rate_hz, 5);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 5);
+    let mut scrambled = Vec::new();
+    let mut truth_label = std::collections::HashMap::new();
+    for (frame, per_camera) in obs.iter().enumerate() {
+        for (camera, list) in per_camera.iter().enumerate() {
+            let swap = (frame * 7 + camera * 3) % 5 < 2;
+            for o in list {
+                let marker = if swap { 1 - o.marker } else { o.marker };
+                scrambled.push(StickObservation { frame, camera, marker, pixel: o.pixel });
+                truth_label.insert((frame, camera, marker), o.marker);
+            }
+        }
+    }
+    let (ordered, dropped) = primas_calib::wand::order_two_marker_wand(&rig.cameras, &scrambled, 0, 2.0);
+    // Consistent: in every frame, each camera's marker 0 is the same physical end as the
+    // reference camera's marker 0.
+    let mut inconsistent = 0;
+    let mut reference_end = std::collections::HashMap::new();
+    for o in ordered.iter().filter(|o| o.camera == 0 && o.marker == 0) {
+        let raw = scrambled.iter().find(|s| s.frame == o.frame && s.camera == 0 && s.pixel == o.pixel).unwrap();
+        reference_end.insert(o.frame, truth_label[&(raw.frame, raw.camera, raw.marker)]);
+    }
+    for o in ordered.iter().filter(|o| o.marker == 0) {
+        let raw = scrambled.iter().find(|s| s.frame == o.frame && s.camera == o.camera && s.pixel == o.pixel).unwrap();
+        if reference_end.get(&o.frame) != Some(&truth_label[&(raw.frame, raw.camera, raw.marker)]) {
+            inconsistent += 1;
+        }
+    }
+    println!("{} views ordered, {dropped} dropped, {inconsistent} inconsistent", ordered.len() / 2);
+    assert_eq!(inconsistent, 0);
+    assert!(dropped * 20 < ordered.len() / 2, "{dropped} views dropped");
+    let result = calibrate_wand(&rig.cameras, &ordered, &wand, &WandOptions::default()).unwrap();
+    let (mean, std) = result.wand_length.unwrap();
+    println!("wand {mean:.5} ± {std:.5} m");
+    assert!((mean - 0.6).abs() < 0.001 && std < 0.002);
+}

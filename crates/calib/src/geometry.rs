@@ -31,7 +31,7 @@ impl Lcg {
 
 /// The linear eight-point essential matrix from correspondences `indices` (`x₂ᵀ E x₁ = 0`),
 /// projected onto the essential manifold (singular values 1, 1, 0).
-fn essential_linear(
+pub(crate) fn essential_linear(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
     indices: impl Iterator<Item = usize>,
@@ -53,7 +53,7 @@ fn essential_linear(
 }
 
 /// Squared Sampson distance of a correspondence to the epipolar constraint.
-fn sampson(e: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+pub(crate) fn sampson(e: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
     let (x1, x2) = (Vector3::new(a.x, a.y, 1.0), Vector3::new(b.x, b.y, 1.0));
     let ex1 = e * x1;
     let etx2 = e.transpose() * x2;

@@ -17,7 +17,7 @@
 //! scale is then fixed by holding the distance between the reference camera and its first
 //! linked camera, and set afterwards from a known length if the user has one.
 
-use nalgebra::{DVector, SMatrix, SVector, Vector2};
+use nalgebra::{DVector, Matrix3, SMatrix, SVector, Vector2};
 
 use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Interior, Vec3};
 use crate::geometry::{relative_pose, triangulate};
@@ -815,6 +815,129 @@ pub fn find_wand(centres: &[Vector2<f64>], positions: &[f64]) -> Option<Vec<usiz
     }
     let (score, assignment) = best?;
     (second - score > MARGIN).then_some(assignment)
+}
+
+/// A frame two cameras share: its index, the resolved camera's two points, the other's.
+type SharedFrame = (usize, [Vector2<f64>; 2], [Vector2<f64>; 2]);
+
+/// Makes the labels of a two-marker wand consistent across cameras. One view cannot tell
+/// the two ends apart, so `observations` may label them either way in every view (marker 0
+/// or 1, two per view); this relabels each camera's views to agree with the reference
+/// camera, by consistency: for each camera, an essential matrix with a camera already
+/// resolved is found by RANSAC in which every frame may be swapped, and each frame takes
+/// the order that fits it. Views that no order fits unambiguously, or that show one marker
+/// only, are dropped; returns the relabelled observations and the number of views dropped.
+pub fn order_two_marker_wand(
+    cameras: &[Camera],
+    observations: &[StickObservation],
+    reference: usize,
+    threshold_px: f64,
+) -> (Vec<StickObservation>, usize) {
+    let n_cams = cameras.len();
+    let n_frames = observations.iter().map(|o| o.frame + 1).max().unwrap_or(0);
+    // Per frame and camera: the two normalised points and their observations.
+    let mut views: Vec<Vec<Vec<StickObservation>>> = vec![vec![Vec::new(); n_cams]; n_frames];
+    for o in observations.iter().filter(|o| o.camera < n_cams && o.marker < 2) {
+        views[o.frame][o.camera].push(*o);
+    }
+    let normalise = |o: &StickObservation| cameras[o.camera].undistort_normalised(&o.pixel).ok();
+    let pair = |f: usize, c: usize| -> Option<[Vector2<f64>; 2]> {
+        let v = &views[f][c];
+        (v.len() == 2).then(|| Some([normalise(&v[0])?, normalise(&v[1])?])).flatten()
+    };
+    let mut dropped = 0;
+    // resolved[f][c]: the view's two observations in agreed order (marker 0, marker 1).
+    let mut resolved: Vec<Vec<Option<[StickObservation; 2]>>> = vec![vec![None; n_cams]; n_frames];
+    if reference >= n_cams {
+        return (Vec::new(), observations.len());
+    }
+    for f in 0..n_frames {
+        let v = &views[f][reference];
+        if v.len() == 2 && pair(f, reference).is_some() {
+            resolved[f][reference] = Some([v[0], v[1]]);
+        }
+    }
+    let mut done = vec![false; n_cams];
+    done[reference] = true;
+    for _ in 1..n_cams {
+        // The unresolved camera sharing most two-marker frames with a resolved one.
+        let shared =
+            |p: usize, c: usize| (0..n_frames).filter(|&f| resolved[f][p].is_some() && pair(f, c).is_some()).count();
+        let Some((c, _)) = (0..n_cams)
+            .filter(|&c| !done[c])
+            .map(|c| (c, (0..n_cams).filter(|&p| done[p]).map(|p| shared(p, c)).max().unwrap_or(0)))
+            .max_by_key(|x| x.1)
+        else {
+            break;
+        };
+        done[c] = true;
+        let focal = 0.5 * (cameras[c].interior.fx.abs() + cameras[c].interior.fy.abs()).max(1e-9);
+        let t2 = (threshold_px / focal).powi(2);
+        for p in (0..n_cams).filter(|&p| done[p] && p != c) {
+            let frames: Vec<SharedFrame> = (0..n_frames)
+                .filter(|&f| resolved[f][c].is_none())
+                .filter_map(|f| {
+                    let [a, b] = resolved[f][p]?;
+                    Some((f, [normalise(&a)?, normalise(&b)?], pair(f, c)?))
+                })
+                .collect();
+            if frames.len() < 8 {
+                continue;
+            }
+            // Cost of a frame under E with c's two points straight (false) or swapped (true).
+            let fit = |e: &Matrix3<f64>, (_, a, b): &SharedFrame, swap: bool| {
+                let (b0, b1) = if swap { (b[1], b[0]) } else { (b[0], b[1]) };
+                crate::geometry::sampson(e, &a[0], &b0).max(crate::geometry::sampson(e, &a[1], &b1))
+            };
+            let mut rng = 0x2u64;
+            let mut next = |n: usize| {
+                rng = rng.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+                ((rng >> 33) % n as u64) as usize
+            };
+            let (mut best, mut best_count) = (None, 0);
+            for _ in 0..300 {
+                let sample: [usize; 4] = std::array::from_fn(|_| next(frames.len()));
+                for swaps in 0..16u32 {
+                    let (mut x1, mut x2) = (Vec::with_capacity(8), Vec::with_capacity(8));
+                    for (k, &i) in sample.iter().enumerate() {
+                        let (_, a, b) = &frames[i];
+                        let swap = swaps >> k & 1 == 1;
+                        x1.extend_from_slice(a);
+                        x2.extend_from_slice(&if swap { [b[1], b[0]] } else { *b });
+                    }
+                    let Some(e) = crate::geometry::essential_linear(&x1, &x2, 0..8) else { continue };
+                    let count = frames.iter().filter(|fr| fit(&e, fr, false).min(fit(&e, fr, true)) < t2).count();
+                    if count > best_count {
+                        best_count = count;
+                        best = Some(e);
+                    }
+                }
+            }
+            let Some(e) = best else { continue };
+            for fr in &frames {
+                let (straight, swapped) = (fit(&e, fr, false) < t2, fit(&e, fr, true) < t2);
+                if straight == swapped {
+                    continue; // neither or both: left for another camera, else dropped
+                }
+                let v = &views[fr.0][c];
+                let (m0, m1) = if swapped { (v[1], v[0]) } else { (v[0], v[1]) };
+                resolved[fr.0][c] = Some([m0, m1]);
+            }
+        }
+    }
+    let mut out = Vec::with_capacity(observations.len());
+    for f in 0..n_frames {
+        for c in 0..n_cams {
+            match resolved[f][c] {
+                Some([a, b]) => {
+                    out.push(StickObservation { marker: 0, ..a });
+                    out.push(StickObservation { marker: 1, ..b });
+                }
+                None => dropped += usize::from(!views[f][c].is_empty()),
+            }
+        }
+    }
+    (out, dropped)
 }
 
 #[cfg(test)]
