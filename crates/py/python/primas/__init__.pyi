@@ -174,3 +174,79 @@ def identify_plate(points: ArrayLike, plate) -> Optional[npt.NDArray[np.float64]
     larger orientation marker. Returns (M, 2) pixels in plate order with NaN rows for markers
     not found, or None when no plate is found (at least 3/4 of it must be seen).
     """
+
+class WandCalibration:
+    @property
+    def cameras(self) -> list[Camera]:
+        """Calibrated cameras; the world frame is the reference camera's, as given."""
+    @property
+    def rms(self) -> list[float]:
+        """RMS reprojection distance per camera, px (as OpenCV reports it)."""
+    @property
+    def wand_length(self) -> Optional[tuple[float, float]]:
+        """(mean, std) of the first-to-last marker distance, triangulated frame by frame."""
+    @property
+    def wand_score(self) -> Optional[float]:
+        """Argus/easyWand's wand score, 100 * std / mean (<= 1 is good)."""
+    @property
+    def frames_used(self) -> int: ...
+    @property
+    def frames_dropped(self) -> int: ...
+    @property
+    def frames_downweighted(self) -> int: ...
+    @property
+    def scale_known(self) -> bool: ...
+    @property
+    def std(self) -> list[dict[str, float]]:
+        """Per camera: rx, ry, rz, tx, ty, tz (and the interior ones when refined)."""
+    @property
+    def centre_std(self) -> npt.NDArray[np.float64]:
+        """(C, 3) standard deviation of each projection centre (zero for the reference)."""
+    @property
+    def sticks(self) -> npt.NDArray[np.float64]:
+        """(F, 2, 3) first marker and unit direction per frame (eq. 8); NaN if unused."""
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def cost_history(self) -> list[float]: ...
+
+def calibrate_wand(
+    cameras: Sequence[Camera],
+    observations: ArrayLike,
+    wand: ArrayLike,
+    reference_camera: int = 0,
+    refine_interior: bool = False,
+    loss: str = "huber",
+    loss_scale: float = 1.0,
+    unordered: bool = False,
+) -> WandCalibration:
+    """Stick (wand) calibration (paper eq. 8) from an automatic start.
+
+    ``observations`` (F, C, K, 2) labelled marker centres, NaN where unseen; ``wand`` (K,)
+    marker positions along the stick in metres. Interiors are known unless
+    ``refine_interior``; the reference camera keeps its exterior. ``loss``: "huber",
+    "cauchy" or "linear", scale ``loss_scale`` px. ``unordered``: a two-marker wand whose
+    ends are labelled arbitrarily per view.
+    """
+
+def calibrate_single_marker(
+    cameras: Sequence[Camera],
+    observations: ArrayLike,
+    reference_camera: int = 0,
+    known_length: Optional[tuple[int, int, float]] = None,
+    refine_interior: bool = False,
+    loss: str = "huber",
+    loss_scale: float = 1.0,
+) -> WandCalibration:
+    """Exterior orientations from one marker at unknown positions, ``observations`` (F, C, 2).
+
+    ``known_length=(frame_a, frame_b, metres)`` sets the scale; otherwise it is arbitrary.
+    """
+
+def find_wand(points: ArrayLike, wand: ArrayLike) -> Optional[npt.NDArray[np.float64]]:
+    """The wand among one view's unlabeled centres: (K, 2) in wand order, or None."""
+
+def set_world_frame(
+    cameras: Sequence[Camera], measured: ArrayLike, design: ArrayLike
+) -> tuple[list[Camera], float]:
+    """Move cameras into the frame of ``design`` points (N >= 3) measured as ``measured``."""

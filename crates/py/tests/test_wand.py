@@ -1,0 +1,126 @@
+import numpy as np
+import pytest
+
+import primas
+
+
+def rvec_from_matrix(R):
+    """The rotation vector of a rotation matrix (angles below pi)."""
+    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
+    if angle < 1e-12:
+        return np.zeros(3)
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2 * np.sin(angle))
+    return axis * angle
+
+
+def look_at(centre, target, up=(0, 0, 1)):
+    forward = (target - centre) / np.linalg.norm(target - centre)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    R = np.array([right, down, forward])
+    return rvec_from_matrix(R), -R @ centre
+
+
+def rig(n=4, radius=4.0):
+    K = np.array([[520.0, 0, 302.0], [0, 330.0, 144.0], [0, 0, 1]])
+    cams = []
+    for i in range(n):
+        a = 2 * np.pi * i / n + 0.3
+        centre = np.array([radius * np.cos(a), radius * np.sin(a), 2.5])
+        rvec, tvec = look_at(centre, np.array([0.0, 0.0, 1.0]))
+        cams.append(primas.Camera(604, 288, K, [-0.05, 0.01, 0, 0, 0], rvec, tvec, name=f"cam{i}"))
+    return cams
+
+
+def wand_data(cams, wand, frames=1500, noise=0.1, seed=1):
+    """Observations (F, C, K, 2) of a wand waved through a 2 m cube, with NaN where unseen."""
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform([-1, -1, 0.2], [1, 1, 1.8], (frames, 3))
+    d = rng.normal(size=(frames, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    wand = np.asarray(wand)
+    points = centres[:, None, :] + (wand - wand.mean())[None, :, None] * d[:, None, :]
+    obs = np.full((frames, len(cams), len(wand), 2), np.nan)
+    for c, cam in enumerate(cams):
+        p = cam.project(points.reshape(-1, 3)).reshape(frames, len(wand), 2)
+        inside = (p[..., 0] > 2) & (p[..., 0] < 601) & (p[..., 1] > 2) & (p[..., 1] < 285)
+        p = p + rng.normal(0, noise, p.shape)
+        p[~inside] = np.nan
+        obs[:, c] = p
+    return obs, points
+
+
+def test_calibrate_wand_recovers_the_rig():
+    cams = rig()
+    wand = [0.0, 0.2, 0.5]
+    obs, _ = wand_data(cams, wand)
+    # Start from the true interiors only: the other exteriors are found automatically.
+    start = [cams[0]] + [primas.Camera(604, 288, c.K, c.dist, [0, 0, 0], [0, 0, 0]) for c in cams[1:]]
+    r = primas.calibrate_wand(start, obs, wand)
+    assert r.frames_used > 1400
+    mean, std = r.wand_length
+    assert abs(mean - 0.5) < 1e-3 and r.wand_score < 1.0, r
+    for c in range(1, 4):
+        err = np.abs(r.cameras[c].centre - cams[c].centre)
+        assert (err < 4 * r.centre_std[c] + 1e-4).all(), (c, err, r.centre_std[c])
+    assert all(0.1 < x < 0.16 for x in r.rms)
+    assert r.cost_history[0] >= r.cost_history[-1] and r.iterations >= 1
+    assert r.sticks.shape == (1500, 2, 3)
+
+
+def test_find_wand_and_bad_input():
+    cams = rig()
+    wand = [0.0, 0.2, 0.5]
+    obs, _ = wand_data(cams, wand, frames=50, noise=0.0)
+    f = next(i for i in range(50) if not np.isnan(obs[i, 0]).any())
+    view = obs[f, 0]
+    scrambled = np.vstack([view[[2, 0]], [[10.0, 10.0]], view[[1]]])
+    found = primas.find_wand(scrambled, wand)
+    assert found is not None and np.allclose(found, view)
+    assert primas.find_wand(view[:2], wand) is None
+    with pytest.raises(ValueError, match=r"observations: expected shape \(F, 4, 3, 2\)"):
+        primas.calibrate_wand(cams, obs[:, :3], wand)
+    with pytest.raises(ValueError, match="reference_camera"):
+        primas.calibrate_wand(cams, obs, wand, reference_camera=4)
+    with pytest.raises(ValueError, match="loss"):
+        primas.calibrate_wand(cams, obs, wand, loss="l1")
+    with pytest.raises(ValueError, match="same position"):
+        primas.calibrate_wand(cams, obs, [0.0, 0.2, 0.2])
+
+
+def test_single_marker_and_world_frame():
+    cams = rig()
+    obs, points = wand_data(cams, [0.0], frames=1200)
+    a, b = 3, 700
+    length = np.linalg.norm(points[a, 0] - points[b, 0])
+    free = primas.calibrate_single_marker(cams, obs[:, :, 0])
+    assert not free.scale_known
+    r = primas.calibrate_single_marker(cams, obs[:, :, 0], known_length=(a, b, length))
+    assert r.scale_known
+    for c in range(1, 4):
+        assert np.linalg.norm(r.cameras[c].centre - cams[c].centre) < 0.02
+    # An L-frame measured in the camera frame, moved to its design frame.
+    design = np.array([[0, 0, 0], [0.6, 0, 0], [0, 0.4, 0], [0.3, 0, 0]], float)
+    R = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], float)
+    measured = design @ R.T + [0.5, -0.2, 0.1]
+    moved, rms = primas.set_world_frame(cams, measured, design)
+    assert rms < 1e-9
+    p = cams[1].project(measured)
+    q = moved[1].project(design)
+    assert np.allclose(p, q, atol=1e-9)
+    with pytest.raises(ValueError, match="one line"):
+        primas.set_world_frame(cams, design[[0, 1, 3]], design[[0, 1, 3]])
+
+
+def test_two_marker_wand_unordered():
+    cams = rig()
+    wand = [0.0, 0.6]
+    obs, _ = wand_data(cams, wand, frames=1500)
+    rng = np.random.default_rng(3)
+    swap = rng.random(obs.shape[:2]) < 0.5
+    scrambled = obs.copy()
+    scrambled[swap] = obs[swap][:, ::-1]
+    r = primas.calibrate_wand(cams, scrambled, wand, unordered=True)
+    mean, std = r.wand_length
+    assert abs(mean - 0.6) < 1e-3 and std < 2e-3
