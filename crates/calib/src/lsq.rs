@@ -20,6 +20,7 @@ pub const MAX_CAMERA: usize = 16;
 /// `∂pixel/∂camera`: the first `camera_dims[c]` columns are used.
 pub type CameraJacobian = SMatrix<f64, 2, MAX_CAMERA>;
 type WBlock = SMatrix<f64, MAX_CAMERA, MAX_NUISANCE>;
+type VBlock = SMatrix<f64, MAX_NUISANCE, MAX_NUISANCE>;
 
 /// One linearised residual block: a 2-row residual with its Jacobians.
 #[derive(Clone, Debug)]
@@ -41,9 +42,10 @@ pub trait Problem {
     fn camera_dims(&self) -> Vec<usize>;
     /// Number of nuisance blocks and the free parameters of each (≤ [`MAX_NUISANCE`]).
     fn nuisance_dims(&self) -> Vec<usize>;
-    /// All residual blocks at the current parameters. `None` when the parameters are
-    /// invalid (e.g. a point behind a camera); the engine then rejects the step.
-    fn linearize(&self) -> Option<Vec<ResidualBlock>>;
+    /// Replaces the contents of `blocks` with all residual blocks at the current parameters
+    /// (the engine reuses one buffer: no allocation per iteration). `false` when the
+    /// parameters are invalid (e.g. a point behind a camera); the engine then rejects the step.
+    fn linearize(&self, blocks: &mut Vec<ResidualBlock>) -> bool;
     /// Squared norm of every residual block at the current parameters, in the order of
     /// [`Problem::linearize`] (`None` if invalid).
     fn squared_residuals(&self) -> Option<Vec<f64>>;
@@ -443,8 +445,12 @@ fn step_qr(
     Some((dc, dn))
 }
 
-/// Solves the damped system; returns the camera and nuisance steps.
-fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+/// The reduced camera system `S − Σₙ Wₙ Vₙ⁻¹ Wₙᵀ`, `g − Σₙ Wₙ Vₙ⁻¹ gₙ` with the damping on
+/// the diagonals, and every `Vₙ⁻¹` for the back-substitution. Each nuisance block is
+/// factored once (`V = L Lᵀ`); with `Yₐ = L⁻¹ Wₐᵀ` the update of camera pair (a, b) is
+/// `Yₐᵀ Y_b` over the used rows and columns only, upper block triangle only: this loop is
+/// most of the time of a large problem.
+fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMatrix<f64>, DVector<f64>, Vec<VBlock>)> {
     let n_c = r.s.nrows();
     let mut s = r.s.clone();
     for i in 0..n_c {
@@ -452,11 +458,12 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
     }
     let mut rhs = r.g.clone();
     let mut v_inv = Vec::with_capacity(r.v.len());
+    let mut y: Vec<WBlock> = Vec::new();
     for (n, v) in r.v.iter().enumerate() {
         let dim = nuisance_dims[n];
         if r.w[n].is_empty() {
             // A block no residual touches has no step (and no say in the cameras).
-            v_inv.push(SMatrix::zeros());
+            v_inv.push(VBlock::zeros());
             continue;
         }
         let mut vd = *v;
@@ -467,23 +474,59 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
                 vd[(i, i)] = 1.0; // unused columns
             }
         }
-        let inv = vd.try_inverse()?;
-        // S −= W V⁻¹ Wᵀ, rhs −= W V⁻¹ g_n, over the cameras that see this block.
-        let vg = inv * r.gn[n];
-        for (ca, wa) in &r.w[n] {
+        let chol = vd.cholesky()?;
+        let l = chol.l();
+        let z = l.solve_lower_triangular(&r.gn[n])?;
+        // Yₐᵀ = Wₐ L⁻ᵀ (camera rows × 6), column k contiguous; unused columns are zero.
+        y.clear();
+        for (c, wc) in &r.w[n] {
+            let yc = l.solve_lower_triangular(&wc.transpose())?.transpose();
+            let (o, d) = (r.offsets[*c], r.dims[*c]);
+            for i in 0..d {
+                rhs[o + i] -= yc.row(i).transpose().dot(&z);
+            }
+            y.push(yc);
+        }
+        let data = s.as_mut_slice();
+        for (ia, (ca, _)) in r.w[n].iter().enumerate() {
             let (oa, da) = (r.offsets[*ca], r.dims[*ca]);
-            let wa_vinv = wa * inv;
-            let mut rv = rhs.rows_mut(oa, da);
-            rv -= (wa * vg).rows(0, da);
-            for (cb, wb) in &r.w[n] {
+            let ya = y[ia].as_slice();
+            for (ib, (cb, _)) in r.w[n].iter().enumerate() {
                 let (ob, db) = (r.offsets[*cb], r.dims[*cb]);
-                let prod = wa_vinv * wb.transpose();
-                let mut block = s.view_mut((oa, ob), (da, db));
-                block -= prod.view((0, 0), (da, db));
+                if oa > ob {
+                    continue;
+                }
+                let yb = &y[ib];
+                for j in 0..db {
+                    let rows = if oa == ob { j + 1 } else { da };
+                    let f: [f64; MAX_NUISANCE] = std::array::from_fn(|k| yb[(j, k)]);
+                    let column = &mut data[(ob + j) * n_c + oa..][..rows];
+                    // Σₖ over all six columns (the unused ones are zero): unrolled, and the
+                    // rows vectorise.
+                    let cols: [&[f64]; MAX_NUISANCE] = std::array::from_fn(|k| &ya[k * MAX_CAMERA..][..rows]);
+                    for (i, dst) in column.iter_mut().enumerate() {
+                        let mut acc = 0.0;
+                        for k in 0..MAX_NUISANCE {
+                            acc += cols[k][i] * f[k];
+                        }
+                        *dst -= acc;
+                    }
+                }
             }
         }
-        v_inv.push(inv);
+        v_inv.push(chol.inverse());
     }
+    for j in 0..n_c {
+        for i in (j + 1)..n_c {
+            s[(i, j)] = s[(j, i)];
+        }
+    }
+    Some((s, rhs, v_inv))
+}
+
+/// Solves the damped system; returns the camera and nuisance steps.
+fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+    let (s, rhs, v_inv) = eliminate(r, nuisance_dims, damping)?;
     let chol = s.cholesky()?;
     let dc = chol.solve(&rhs);
     // Back-substitution: δn = V⁻¹ (g_n − Wᵀ δc).
@@ -512,19 +555,24 @@ pub fn solve(
     let nuisance_dims = problem.nuisance_dims();
     let loss = options.loss;
     let robust_cost = |p: &dyn Fn() -> Option<Vec<f64>>| p().map(|s| s.iter().map(|&s| loss.rho(s)).sum::<f64>());
-    let linearize = |problem: &dyn Problem| -> Option<Vec<ResidualBlock>> {
-        let mut blocks = problem.linearize()?;
+    let linearize = |problem: &dyn Problem, blocks: &mut Vec<ResidualBlock>| -> bool {
+        if !problem.linearize(blocks) {
+            return false;
+        }
         if loss != Loss::Squared {
-            for b in &mut blocks {
+            for b in blocks.iter_mut() {
                 let w = loss.weight(b.residual.norm_squared()).sqrt();
                 b.residual *= w;
                 b.d_camera *= w;
                 b.d_nuisance *= w;
             }
         }
-        Some(blocks)
+        true
     };
-    let mut blocks = linearize(problem).ok_or(SolveError::InvalidStart)?;
+    let mut blocks = Vec::new();
+    if !linearize(problem, &mut blocks) {
+        return Err(SolveError::InvalidStart);
+    }
     let mut cost = robust_cost(&|| problem.squared_residuals()).ok_or(SolveError::InvalidStart)?;
     if !cost.is_finite() {
         return Err(SolveError::InvalidStart);
@@ -582,7 +630,9 @@ pub fn solve(
             cost = new_cost;
             damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
             nu = 2.0;
-            blocks = linearize(problem).ok_or(SolveError::InvalidStart)?;
+            if !linearize(problem, &mut blocks) {
+                return Err(SolveError::InvalidStart);
+            }
             reduced = build(&blocks, &camera_dims, &nuisance_dims);
             if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
                 converged = true;
@@ -621,28 +671,8 @@ pub fn solve(
 /// The inverse of the undamped reduced camera system (the camera blocks' covariance for
 /// unit observation variance).
 fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize]) -> Option<DMatrix<f64>> {
-    let n_c = r.s.nrows();
-    let mut s = r.s.clone();
-    for (n, v) in r.v.iter().enumerate() {
-        if r.w[n].is_empty() {
-            continue;
-        }
-        let mut vd = *v;
-        for i in nuisance_dims[n]..MAX_NUISANCE {
-            vd[(i, i)] = 1.0;
-        }
-        let inv = vd.try_inverse()?;
-        for (ca, wa) in &r.w[n] {
-            let (oa, da) = (r.offsets[*ca], r.dims[*ca]);
-            let wa_vinv = wa * inv;
-            for (cb, wb) in &r.w[n] {
-                let (ob, db) = (r.offsets[*cb], r.dims[*cb]);
-                let prod = wa_vinv * wb.transpose();
-                let mut block = s.view_mut((oa, ob), (da, db));
-                block -= prod.view((0, 0), (da, db));
-            }
-        }
-    }
+    let (s, _, _) = eliminate(r, nuisance_dims, 0.0)?;
+    let n_c = s.nrows();
     let chol = s.cholesky()?;
     Some(chol.solve(&DMatrix::identity(n_c, n_c)))
 }

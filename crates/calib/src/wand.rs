@@ -74,6 +74,9 @@ pub struct WandOptions {
     pub fixed_interior: [bool; INTERIOR_LEN],
     /// Inlier distance of the initial relative orientations, pixels.
     pub inlier_threshold_px: f64,
+    /// Start from the given cameras' exteriors instead of the automatic estimate (to
+    /// refine an existing calibration, or to compare solvers from one start).
+    pub start_from_given: bool,
     /// The engine's options; by default a Huber loss of 1 px, so that a wrongly identified
     /// marker cannot pull the cameras.
     pub solve: SolveOptions,
@@ -86,6 +89,7 @@ impl Default for WandOptions {
             refine_interior: false,
             fixed_interior: [false; INTERIOR_LEN],
             inlier_threshold_px: 2.0,
+            start_from_given: false,
             solve: SolveOptions { loss: Loss::Huber(1.0), ..SolveOptions::default() },
         }
     }
@@ -223,49 +227,54 @@ impl Problem for StickProblem {
         vec![if self.point_only { 3 } else { 5 }; self.sticks.len()]
     }
 
-    fn linearize(&self) -> Option<Vec<ResidualBlock>> {
-        self.observations
-            .iter()
-            .map(|o| {
-                let stick = &self.sticks[o.stick];
-                let camera = &self.cameras[o.camera];
-                let p = camera.project_with_jacobians(&stick.marker(o.distance))?;
-                let mut d_camera = lsq::CameraJacobian::zeros();
-                let freedom = self.freedom[o.camera];
-                match freedom {
-                    Freedom::Held => {}
-                    Freedom::Free => d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior),
-                    Freedom::OnSphere { about, .. } => {
-                        d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_exterior.fixed_view::<2, 3>(0, 0));
-                        // Centre C ← C + a·b₁ + b·b₂ is δt = −R·(a·b₁ + b·b₂) in the chart.
-                        let r = camera.exterior.rotation.matrix();
-                        for (k, b) in Self::sphere_basis(camera, &about).iter().enumerate() {
-                            let col = p.d_exterior.fixed_view::<2, 3>(0, 3) * (-(r * b));
-                            d_camera.set_column(3 + k, &col);
-                        }
+    fn linearize(&self, blocks: &mut Vec<ResidualBlock>) -> bool {
+        blocks.clear();
+        let block = |o: &Obs| -> Option<ResidualBlock> {
+            let stick = &self.sticks[o.stick];
+            let camera = &self.cameras[o.camera];
+            let p = camera.project_with_jacobians(&stick.marker(o.distance))?;
+            let mut d_camera = lsq::CameraJacobian::zeros();
+            let freedom = self.freedom[o.camera];
+            match freedom {
+                Freedom::Held => {}
+                Freedom::Free => d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior),
+                Freedom::OnSphere { about, .. } => {
+                    d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_exterior.fixed_view::<2, 3>(0, 0));
+                    // Centre C ← C + a·b₁ + b·b₂ is δt = −R·(a·b₁ + b·b₂) in the chart.
+                    let r = camera.exterior.rotation.matrix();
+                    for (k, b) in Self::sphere_basis(camera, &about).iter().enumerate() {
+                        let col = p.d_exterior.fixed_view::<2, 3>(0, 3) * (-(r * b));
+                        d_camera.set_column(3 + k, &col);
                     }
                 }
-                let offset = freedom.dims();
-                for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
-                    d_camera.set_column(offset + j, &p.d_interior.column(i));
+            }
+            let offset = freedom.dims();
+            for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
+                d_camera.set_column(offset + j, &p.d_interior.column(i));
+            }
+            let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+            d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_point);
+            if !self.point_only {
+                // ∂X/∂(direction in its tangent plane) = D₁ₙ·bₖ.
+                for (k, b) in tangent_basis(&stick.direction).iter().enumerate() {
+                    d_nuisance.set_column(3 + k, &(p.d_point * (b * o.distance)));
                 }
-                let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
-                d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_point);
-                if !self.point_only {
-                    // ∂X/∂(direction in its tangent plane) = D₁ₙ·bₖ.
-                    for (k, b) in tangent_basis(&stick.direction).iter().enumerate() {
-                        d_nuisance.set_column(3 + k, &(p.d_point * (b * o.distance)));
-                    }
-                }
-                Some(ResidualBlock {
-                    camera: o.camera,
-                    nuisance: Some(o.stick),
-                    residual: o.pixel - p.pixel,
-                    d_camera,
-                    d_nuisance,
-                })
+            }
+            Some(ResidualBlock {
+                camera: o.camera,
+                nuisance: Some(o.stick),
+                residual: o.pixel - p.pixel,
+                d_camera,
+                d_nuisance,
             })
-            .collect()
+        };
+        for o in &self.observations {
+            match block(o) {
+                Some(b) => blocks.push(b),
+                None => return false,
+            }
+        }
+        true
     }
 
     fn squared_residuals(&self) -> Option<Vec<f64>> {
@@ -415,7 +424,6 @@ fn calibrate_sticks(
     }
 
     // Cameras chained from the reference, each time by the link sharing most markers.
-    let focal = |c: usize| 0.5 * (cameras[c].interior.fx.abs() + cameras[c].interior.fy.abs());
     let mut placed = cameras.to_vec();
     let mut is_placed = vec![false; n_cams];
     is_placed[reference] = true;
@@ -437,66 +445,17 @@ fn calibrate_sticks(
         if count < MIN_SHARED {
             return Err(WandError::Unlinked { camera: child, shared: count, needed: MIN_SHARED });
         }
-        let pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)> =
-            normalised.iter().enumerate().filter_map(|(k, v)| Some((k, v[parent]?, v[child]?))).collect();
-        let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
-        let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
-        let threshold = options.inlier_threshold_px / focal(parent).min(focal(child)).max(1e-9);
-        let rel = relative_pose(&x1, &x2, threshold)
-            .ok_or(WandError::RelativeOrientation { camera: child, other: parent })?;
-        // Points in the parent's camera frame at unit baseline.
-        let identity =
-            crate::camera::Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
-        let second = crate::camera::Exterior { rotation: rel.rotation, translation: rel.translation };
-        let local: Vec<Option<Vec3>> = pairs
-            .iter()
-            .zip(&rel.inliers)
-            .map(|((_, a, b), inlier)| if *inlier { triangulate(&[(&identity, *a), (&second, *b)]) } else { None })
-            .collect();
-        let mut ratios = Vec::new();
-        if point_only {
-            if first_link {
-                ratios.push(1.0);
-            } else {
-                // Depths in the parent's frame of points the placed cameras triangulate.
-                let views_of = |k: usize| -> Vec<(&crate::camera::Exterior, Vector2<f64>)> {
-                    (0..n_cams)
-                        .filter(|&c| is_placed[c])
-                        .filter_map(|c| normalised[k][c].map(|n| (&placed[c].exterior, n)))
-                        .collect()
-                };
-                for ((k, _, _), y) in pairs.iter().zip(&local) {
-                    let (Some(y), Some(w)) = (y, triangulate(&views_of(*k))) else { continue };
-                    let depth = placed[parent].exterior.to_camera(&w).norm();
-                    ratios.push(depth / y.norm());
-                }
-            }
-        } else {
-            // Known distances: per frame the two farthest-apart markers seen by both.
-            let mut by_frame: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n_frames];
-            for ((k, _, _), y) in pairs.iter().zip(&local) {
-                if let Some(y) = y {
-                    by_frame[k / positions.len()].push((k % positions.len(), *y));
-                }
-            }
-            for markers in by_frame.iter().filter(|m| m.len() >= 2) {
-                let (lo, hi) = (
-                    markers.iter().min_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
-                    markers.iter().max_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
-                );
-                if let (Some(lo), Some(hi)) = (lo, hi) {
-                    let d = (hi.1 - lo.1).norm();
-                    if d > 0.0 {
-                        ratios.push((distances[hi.0] - distances[lo.0]) / d);
-                    }
-                }
-            }
+        if !options.start_from_given {
+            place_by_relative_orientation(
+                &mut placed,
+                &is_placed,
+                &normalised,
+                (parent, child),
+                &distances,
+                first_link,
+                options.inlier_threshold_px,
+            )?;
         }
-        let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
-        let p = placed[parent].exterior;
-        let rotation = rel.rotation * p.rotation;
-        let translation = rel.rotation * p.translation + rel.translation * scale;
-        placed[child].exterior = crate::camera::Exterior { rotation, translation };
         is_placed[child] = true;
         if point_only && first_link {
             let about = placed[reference].exterior.centre();
@@ -534,7 +493,11 @@ fn calibrate_sticks(
     if sticks.len() < 3 {
         return Err(WandError::TooFewFrames { frames: sticks.len() });
     }
-    let frames_seen = (0..n_frames).filter(|&f| kept.iter().any(|o| o.frame == f)).count();
+    let mut seen = vec![false; n_frames];
+    for o in &kept {
+        seen[o.frame] = true;
+    }
+    let frames_seen = seen.iter().filter(|s| **s).count();
     let solver_obs: Vec<Obs> = kept
         .iter()
         .filter_map(|o| {
@@ -664,6 +627,84 @@ fn calibrate_sticks(
         scale_known,
         report,
     })
+}
+
+/// Places camera `child` from its relative orientation to the placed camera `parent`:
+/// essential matrix of the markers they share, scale from the known distances (or, for
+/// one marker, from the depths of points the placed cameras already triangulate).
+fn place_by_relative_orientation(
+    placed: &mut [Camera],
+    is_placed: &[bool],
+    normalised: &[Vec<Option<Vector2<f64>>>],
+    (parent, child): (usize, usize),
+    distances: &[f64],
+    first_link: bool,
+    inlier_threshold_px: f64,
+) -> Result<(), WandError> {
+    let n_cams = placed.len();
+    let point_only = distances.len() == 1;
+    let n_frames = normalised.len() / distances.len();
+    let focal = |c: usize| 0.5 * (placed[c].interior.fx.abs() + placed[c].interior.fy.abs());
+    let pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)> =
+        normalised.iter().enumerate().filter_map(|(k, v)| Some((k, v[parent]?, v[child]?))).collect();
+    let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
+    let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
+    let threshold = inlier_threshold_px / focal(parent).min(focal(child)).max(1e-9);
+    let rel =
+        relative_pose(&x1, &x2, threshold).ok_or(WandError::RelativeOrientation { camera: child, other: parent })?;
+    // Points in the parent's camera frame at unit baseline.
+    let identity = crate::camera::Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
+    let second = crate::camera::Exterior { rotation: rel.rotation, translation: rel.translation };
+    let local: Vec<Option<Vec3>> = pairs
+        .iter()
+        .zip(&rel.inliers)
+        .map(|((_, a, b), inlier)| if *inlier { triangulate(&[(&identity, *a), (&second, *b)]) } else { None })
+        .collect();
+    let mut ratios = Vec::new();
+    if point_only {
+        if first_link {
+            ratios.push(1.0);
+        } else {
+            // Depths in the parent's frame of points the placed cameras triangulate.
+            let views_of = |k: usize| -> Vec<(&crate::camera::Exterior, Vector2<f64>)> {
+                (0..n_cams)
+                    .filter(|&c| is_placed[c])
+                    .filter_map(|c| normalised[k][c].map(|n| (&placed[c].exterior, n)))
+                    .collect()
+            };
+            for ((k, _, _), y) in pairs.iter().zip(&local) {
+                let (Some(y), Some(w)) = (y, triangulate(&views_of(*k))) else { continue };
+                let depth = placed[parent].exterior.to_camera(&w).norm();
+                ratios.push(depth / y.norm());
+            }
+        }
+    } else {
+        // Known distances: per frame the two farthest-apart markers seen by both.
+        let mut by_frame: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n_frames];
+        for ((k, _, _), y) in pairs.iter().zip(&local) {
+            if let Some(y) = y {
+                by_frame[k / distances.len()].push((k % distances.len(), *y));
+            }
+        }
+        for markers in by_frame.iter().filter(|m| m.len() >= 2) {
+            let (lo, hi) = (
+                markers.iter().min_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
+                markers.iter().max_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
+            );
+            if let (Some(lo), Some(hi)) = (lo, hi) {
+                let d = (hi.1 - lo.1).norm();
+                if d > 0.0 {
+                    ratios.push((distances[hi.0] - distances[lo.0]) / d);
+                }
+            }
+        }
+    }
+    let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
+    let p = placed[parent].exterior;
+    let rotation = rel.rotation * p.rotation;
+    let translation = rel.rotation * p.translation + rel.translation * scale;
+    placed[child].exterior = crate::camera::Exterior { rotation, translation };
+    Ok(())
 }
 
 /// The least-squares line `X(D) = origin + D·direction` through triangulated markers at

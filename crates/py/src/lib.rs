@@ -1021,6 +1021,8 @@ fn wand_options(
     refine_interior: bool,
     loss: &str,
     loss_scale: f64,
+    start: &str,
+    max_iterations: usize,
 ) -> PyResult<calib::wand::WandOptions> {
     if reference_camera >= cameras {
         return Err(value_error(format!("reference_camera: {reference_camera} is not one of the {cameras} cameras")));
@@ -1034,8 +1036,15 @@ fn wand_options(
         "linear" | "squared" => calib::lsq::Loss::Squared,
         l => return Err(value_error(format!("loss: {l:?} is not \"huber\", \"cauchy\" or \"linear\""))),
     };
-    let mut options = calib::wand::WandOptions { reference_camera, refine_interior, ..Default::default() };
+    let start_from_given = match start {
+        "automatic" => false,
+        "given" => true,
+        s => return Err(value_error(format!("start: {s:?} is not \"automatic\" or \"given\""))),
+    };
+    let mut options =
+        calib::wand::WandOptions { reference_camera, refine_interior, start_from_given, ..Default::default() };
     options.solve.loss = loss;
+    options.solve.max_iterations = max_iterations;
     Ok(options)
 }
 
@@ -1086,8 +1095,10 @@ fn stick_observations(
 /// the stick, metres. No starting exterior is needed for the other cameras. With
 /// `refine_interior=True` all interiors and distortions are refined too (full mode). With a
 /// two-marker wand whose ends are not labelled consistently, pass `unordered=True`.
+/// `start="given"` refines the given exteriors instead of the automatic start;
+/// `max_iterations=0` returns the start itself.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false))]
+#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_wand(
     py: Python<'_>,
@@ -1099,6 +1110,8 @@ fn calibrate_wand(
     loss: &str,
     loss_scale: f64,
     unordered: bool,
+    start: &str,
+    max_iterations: usize,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let positions: Vec<f64> = checked_array(py, "wand", wand, &[None], "(K,)")?.iter().copied().collect();
@@ -1110,7 +1123,7 @@ fn calibrate_wand(
             "unordered: only a two-marker wand needs its order resolved (find_wand orders longer ones)",
         ));
     }
-    let options = wand_options(cams.len(), reference_camera, refine_interior, loss, loss_scale)?;
+    let options = wand_options(cams.len(), reference_camera, refine_interior, loss, loss_scale, start, max_iterations)?;
     let mut obs = stick_observations(py, "observations", observations, cams.len(), Some(positions.len()))?;
     let result = py
         .detach(|| {
@@ -1129,7 +1142,7 @@ fn calibrate_wand(
 /// marker's positions in two frames; without it the scale is arbitrary (reference camera to
 /// its first linked camera = 1) and `.scale_known` is False.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0))]
+#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_single_marker(
     py: Python<'_>,
@@ -1140,9 +1153,11 @@ fn calibrate_single_marker(
     refine_interior: bool,
     loss: &str,
     loss_scale: f64,
+    start: &str,
+    max_iterations: usize,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
-    let options = wand_options(cams.len(), reference_camera, refine_interior, loss, loss_scale)?;
+    let options = wand_options(cams.len(), reference_camera, refine_interior, loss, loss_scale, start, max_iterations)?;
     let obs = stick_observations(py, "observations", observations, cams.len(), None)?;
     let known = known_length.map(|(a, b, length)| calib::wand::KnownLength { frames: (a, b), length });
     let result = py

@@ -29,7 +29,7 @@ def rig(n=4, radius=4.0):
         a = 2 * np.pi * i / n + 0.3
         centre = np.array([radius * np.cos(a), radius * np.sin(a), 2.5])
         rvec, tvec = look_at(centre, np.array([0.0, 0.0, 1.0]))
-        cams.append(primas.Camera(604, 288, K, [-0.05, 0.01, 0, 0, 0], rvec, tvec, name=f"cam{i}"))
+        cams.append(primas.Camera(604, 288, K, [-0.05, 0.01], rvec, tvec, name=f"cam{i}"))  # radial-2
     return cams
 
 

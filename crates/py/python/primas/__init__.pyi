@@ -219,6 +219,8 @@ def calibrate_wand(
     loss: str = "huber",
     loss_scale: float = 1.0,
     unordered: bool = False,
+    start: str = "automatic",
+    max_iterations: int = 300,
 ) -> WandCalibration:
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
 
@@ -226,7 +228,8 @@ def calibrate_wand(
     marker positions along the stick in metres. Interiors are known unless
     ``refine_interior``; the reference camera keeps its exterior. ``loss``: "huber",
     "cauchy" or "linear", scale ``loss_scale`` px. ``unordered``: a two-marker wand whose
-    ends are labelled arbitrarily per view.
+    ends are labelled arbitrarily per view. ``start="given"`` refines the given exteriors;
+    ``max_iterations=0`` returns the start itself.
     """
 
 def calibrate_single_marker(
@@ -237,6 +240,8 @@ def calibrate_single_marker(
     refine_interior: bool = False,
     loss: str = "huber",
     loss_scale: float = 1.0,
+    start: str = "automatic",
+    max_iterations: int = 300,
 ) -> WandCalibration:
     """Exterior orientations from one marker at unknown positions, ``observations`` (F, C, 2).
 

@@ -1,0 +1,75 @@
+//! Wand calibration, full mode (exteriors, interiors and radial distortion with the stick
+//! constraints), 6 PRIMAS cameras × 10,000 frames of a 3-marker 0.5 m wand, σ = 0.1 px:
+//! total time from the automatic start and time per engine iteration. The same problem
+//! against scipy and Ceres is `benchmarks/wand_vs_scipy_ceres.py`.
+//!
+//! Run: `cargo bench -p primas-tests --bench wand_calibration`
+
+use std::time::Instant;
+
+use primas_calib::lsq::SolveOptions;
+use primas_calib::wand::{StickObservation, WandOptions, calibrate_wand};
+use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
+
+fn main() {
+    let wand = [0.0, 0.2, 0.5];
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = Rig::around(6, Sensor::primas(70.0), &volume, RingLayout::default(), 1);
+    for frames in [3000usize, 10_000] {
+        let scene = primas_sim::wand_scene(&wand, &volume, frames, rig.rate_hz, 1);
+        let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 1);
+        let observations: Vec<StickObservation> = obs
+            .iter()
+            .enumerate()
+            .flat_map(|(frame, f)| {
+                f.iter().enumerate().flat_map(move |(camera, cam)| {
+                    cam.iter().map(move |o| StickObservation { frame, camera, marker: o.marker, pixel: o.pixel })
+                })
+            })
+            .collect();
+        // Start from interiors 1 % off with no distortion, as a rough plate calibration would.
+        let start: Vec<_> = rig
+            .cameras
+            .iter()
+            .map(|c| {
+                let mut c = c.clone();
+                c.interior.fx *= 1.01;
+                c.interior.fy *= 1.01;
+                c.interior.distortion = primas_calib::Distortion::default();
+                c
+            })
+            .collect();
+        let options = WandOptions {
+            refine_interior: true,
+            solve: SolveOptions { loss: primas_calib::lsq::Loss::Squared, ..SolveOptions::default() },
+            ..WandOptions::default()
+        };
+        let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options };
+        let t = Instant::now();
+        let _ = calibrate_wand(&start, &observations, &wand, &start_only).unwrap();
+        let t_start = t.elapsed().as_secs_f64();
+        let mut best = f64::INFINITY;
+        let mut result = None;
+        for _ in 0..3 {
+            let t = Instant::now();
+            let r = calibrate_wand(&start, &observations, &wand, &options).unwrap();
+            best = best.min(t.elapsed().as_secs_f64());
+            result = Some(r);
+        }
+        let r = result.unwrap();
+        let iterations = r.report.iterations.len();
+        let (mean, std) = r.wand_length.unwrap();
+        println!(
+            "6 cameras x {frames} frames ({} observations), full mode: {:.3} s total, automatic start + covariance \
+             {:.1} ms, {iterations} iterations, {:.1} ms per iteration; final cost {:.3} px^2, rms {:.4} px, \
+             wand {mean:.5} +- {std:.5} m (score {:.3})",
+            observations.len(),
+            best,
+            t_start * 1e3,
+            (best - t_start) / iterations as f64 * 1e3,
+            r.report.final_cost,
+            r.rms_px[0],
+            100.0 * std / mean
+        );
+    }
+}
