@@ -45,12 +45,16 @@ fn main() {
             ..WandOptions::default()
         };
         let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options };
-        let t = Instant::now();
-        let _ = calibrate_wand(&start, &observations, &wand, &start_only).unwrap();
-        let t_start = t.elapsed().as_secs_f64();
+        // Best of five of each (this machine is a shared VM: single runs vary by ±20 %).
+        let mut t_start = f64::INFINITY;
+        for _ in 0..5 {
+            let t = Instant::now();
+            let _ = calibrate_wand(&start, &observations, &wand, &start_only).unwrap();
+            t_start = t_start.min(t.elapsed().as_secs_f64());
+        }
         let mut best = f64::INFINITY;
         let mut result = None;
-        for _ in 0..3 {
+        for _ in 0..5 {
             let t = Instant::now();
             let r = calibrate_wand(&start, &observations, &wand, &options).unwrap();
             best = best.min(t.elapsed().as_secs_f64());

@@ -37,18 +37,20 @@ pub struct ResidualBlock {
 }
 
 /// A problem the engine can solve.
-pub trait Problem {
+pub trait Problem: Sync {
     /// Free parameters of each camera block.
     fn camera_dims(&self) -> Vec<usize>;
     /// Number of nuisance blocks and the free parameters of each (≤ [`MAX_NUISANCE`]).
     fn nuisance_dims(&self) -> Vec<usize>;
-    /// Replaces the contents of `blocks` with all residual blocks at the current parameters
-    /// (the engine reuses one buffer: no allocation per iteration). `false` when the
-    /// parameters are invalid (e.g. a point behind a camera); the engine then rejects the step.
-    fn linearize(&self, blocks: &mut Vec<ResidualBlock>) -> bool;
-    /// Squared norm of every residual block at the current parameters, in the order of
-    /// [`Problem::linearize`] (`None` if invalid).
-    fn squared_residuals(&self) -> Option<Vec<f64>>;
+    /// Number of residual blocks.
+    fn residual_count(&self) -> usize;
+    /// Residual block `i` linearised at the current parameters. `None` when the parameters
+    /// are invalid (e.g. a point behind a camera); the engine then rejects the step. Called
+    /// from several threads at once (hence `Sync`), in no particular order.
+    fn linearize(&self, i: usize) -> Option<ResidualBlock>;
+    /// Squared norm of residual block `i` at the current parameters (`None` if invalid);
+    /// called from several threads at once.
+    fn squared_residual(&self, i: usize) -> Option<f64>;
     /// Applies a step (camera blocks, nuisance blocks), keeping a copy to revert to.
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]);
     /// Undoes the last [`Problem::apply`].
@@ -187,7 +189,72 @@ struct Reduced {
     diag_n: Vec<SVector<f64, MAX_NUISANCE>>,
 }
 
-fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize]) -> Reduced {
+/// One chunk's share of the normal equations: per camera `JᵀJ` (upper triangle) and `Jᵀr`,
+/// per nuisance block of the chunk's range `V`, `gₙ` and the `W` blocks.
+struct Part {
+    u: Vec<SMatrix<f64, MAX_CAMERA, MAX_CAMERA>>,
+    g: Vec<SVector<f64, MAX_CAMERA>>,
+    first: usize,
+    v: Vec<VBlock>,
+    gn: Vec<SVector<f64, MAX_NUISANCE>>,
+    w: Vec<Vec<(usize, WBlock)>>,
+}
+
+impl Part {
+    fn new(cameras: usize, nuisance: std::ops::Range<usize>) -> Self {
+        let n = nuisance.len();
+        Part {
+            u: vec![SMatrix::zeros(); cameras],
+            g: vec![SVector::zeros(); cameras],
+            first: nuisance.start,
+            v: vec![VBlock::zeros(); n],
+            gn: vec![SVector::zeros(); n],
+            w: (0..n).map(|_| Vec::with_capacity(cameras.min(8))).collect(),
+        }
+    }
+}
+
+/// Adds one residual block to a part: the hot loop of every step, over the used camera
+/// columns only, from contiguous copies of the Jacobian's two rows so that it vectorises.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn accumulate(part: &mut Part, b: &ResidualBlock, d: usize) {
+    let jc = &b.d_camera;
+    let (r0, r1) = (b.residual[0], b.residual[1]);
+    let row0: [f64; MAX_CAMERA] = std::array::from_fn(|i| jc[(0, i)]);
+    let row1: [f64; MAX_CAMERA] = std::array::from_fn(|i| jc[(1, i)]);
+    let ub = part.u[b.camera].as_mut_slice();
+    for j in 0..d {
+        let (b0, b1) = (row0[j], row1[j]);
+        for ((dst, a0), a1) in ub[j * MAX_CAMERA..][..=j].iter_mut().zip(&row0).zip(&row1) {
+            *dst += a0 * b0 + a1 * b1;
+        }
+    }
+    let gb = &mut part.g[b.camera];
+    for i in 0..d {
+        gb[i] += row0[i] * r0 + row1[i] * r1;
+    }
+    if let Some(n) = b.nuisance {
+        let n = n - part.first;
+        let jn = &b.d_nuisance;
+        part.v[n] += jn.tr_mul(jn);
+        part.gn[n] += jn.tr_mul(&b.residual);
+        let w = &mut part.w[n];
+        let slot = w.iter().position(|(c, _)| *c == b.camera).unwrap_or_else(|| {
+            w.push((b.camera, WBlock::zeros()));
+            w.len() - 1
+        });
+        let wb = w[slot].1.as_mut_slice();
+        for j in 0..MAX_NUISANCE {
+            let (b0, b1) = (jn[(0, j)], jn[(1, j)]);
+            for ((dst, a0), a1) in wb[j * MAX_CAMERA..][..d].iter_mut().zip(&row0).zip(&row1) {
+                *dst += a0 * b0 + a1 * b1;
+            }
+        }
+    }
+}
+
+/// The reduced system from the parts, summed in chunk order.
+fn assemble(parts: Vec<Part>, camera_dims: &[usize]) -> Reduced {
     let mut offsets = Vec::with_capacity(camera_dims.len() + 1);
     offsets.push(0);
     for d in camera_dims {
@@ -196,58 +263,104 @@ fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize
     let n_c = offsets[camera_dims.len()];
     let mut u = DMatrix::zeros(n_c, n_c);
     let mut g = DVector::zeros(n_c);
-    let n_n = nuisance_dims.len();
-    let mut v = vec![SMatrix::<f64, MAX_NUISANCE, MAX_NUISANCE>::zeros(); n_n];
-    let mut gn = vec![SVector::<f64, MAX_NUISANCE>::zeros(); n_n];
-    // W accumulated per (nuisance, camera) pair.
-    let mut w: Vec<Vec<(usize, WBlock)>> = vec![Vec::new(); n_n];
-    // Per camera, JᵀJ and Jᵀr in fixed size (no allocation per residual), added at the end.
-    let mut u_blocks = vec![SMatrix::<f64, MAX_CAMERA, MAX_CAMERA>::zeros(); camera_dims.len()];
-    let mut g_blocks = vec![SVector::<f64, MAX_CAMERA>::zeros(); camera_dims.len()];
-    for b in blocks {
-        let jc = &b.d_camera;
-        let d = camera_dims[b.camera];
-        let (r0, r1) = (b.residual[0], b.residual[1]);
-        // Upper triangle of JᵀJ over the used columns only (the hot loop of every step).
-        let ub = &mut u_blocks[b.camera];
-        let gb = &mut g_blocks[b.camera];
-        for i in 0..d {
-            let (a0, a1) = (jc[(0, i)], jc[(1, i)]);
-            for j in i..d {
-                ub[(i, j)] += a0 * jc[(0, j)] + a1 * jc[(1, j)];
-            }
-            gb[i] += a0 * r0 + a1 * r1;
-        }
-        if let Some(n) = b.nuisance {
-            let jn = &b.d_nuisance;
-            v[n] += jn.tr_mul(jn);
-            gn[n] += jn.tr_mul(&b.residual);
-            let slot = w[n].iter().position(|(c, _)| *c == b.camera).unwrap_or_else(|| {
-                w[n].push((b.camera, WBlock::zeros()));
-                w[n].len() - 1
-            });
-            let wb = &mut w[n][slot].1;
-            for i in 0..d {
-                let (a0, a1) = (jc[(0, i)], jc[(1, i)]);
-                for j in 0..MAX_NUISANCE {
-                    wb[(i, j)] += a0 * jn[(0, j)] + a1 * jn[(1, j)];
+    let (mut v, mut gn, mut w) = (Vec::new(), Vec::new(), Vec::new());
+    for part in parts {
+        for (c, &d) in camera_dims.iter().enumerate() {
+            let o = offsets[c];
+            for j in 0..d {
+                for i in 0..=j {
+                    u[(o + i, o + j)] += part.u[c][(i, j)];
                 }
+                g[o + j] += part.g[c][j];
             }
         }
+        v.extend(part.v);
+        gn.extend(part.gn);
+        w.extend(part.w);
     }
-    for (c, &d) in camera_dims.iter().enumerate() {
-        let o = offsets[c];
-        for i in 0..d {
-            for j in i..d {
-                u[(o + i, o + j)] = u_blocks[c][(i, j)];
-                u[(o + j, o + i)] = u_blocks[c][(i, j)];
-            }
+    for j in 0..n_c {
+        for i in (j + 1)..n_c {
+            u[(i, j)] = u[(j, i)];
         }
-        g.rows_mut(o, d).copy_from(&g_blocks[c].rows(0, d));
     }
     let diag_c = u.diagonal();
     let diag_n = v.iter().map(SMatrix::diagonal).collect();
     Reduced { offsets, dims: camera_dims.to_vec(), s: u, g, v, gn, w, diag_c, diag_n }
+}
+
+/// The normal equations from stored residual blocks (for the QR solvers and tests).
+fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize]) -> Reduced {
+    let mut part = Part::new(camera_dims.len(), 0..nuisance_dims.len());
+    for b in blocks {
+        accumulate(&mut part, b, camera_dims[b.camera]);
+    }
+    assemble(vec![part], camera_dims)
+}
+
+/// The residual blocks grouped by nuisance block: those of block `n` are
+/// `order[starts[n]..starts[n + 1]]`, the camera-only ones come last.
+struct Layout {
+    order: Vec<usize>,
+    starts: Vec<usize>,
+}
+
+impl Layout {
+    fn new(nuisance_of: &[Option<usize>], n_nuisance: usize) -> Self {
+        let mut counts = vec![0usize; n_nuisance + 1];
+        for n in nuisance_of {
+            counts[n.unwrap_or(n_nuisance)] += 1;
+        }
+        let mut starts = vec![0usize; n_nuisance + 2];
+        for k in 0..=n_nuisance {
+            starts[k + 1] = starts[k] + counts[k];
+        }
+        let mut next = starts.clone();
+        let mut order = vec![0usize; nuisance_of.len()];
+        for (i, n) in nuisance_of.iter().enumerate() {
+            let k = n.unwrap_or(n_nuisance);
+            order[next[k]] = i;
+            next[k] += 1;
+        }
+        Layout { order, starts }
+    }
+}
+
+/// Linearisation fused with the normal equations, in parallel over fixed chunks of nuisance
+/// blocks: no residual block is stored. `None` when a block is invalid.
+fn build_fused<P: Problem>(
+    problem: &P,
+    loss: Loss,
+    layout: &Layout,
+    camera_dims: &[usize],
+    nuisance_dims: &[usize],
+) -> Option<Reduced> {
+    let n_n = nuisance_dims.len();
+    let run = |range: std::ops::Range<usize>, residuals: &[usize]| -> Option<Part> {
+        let mut part = Part::new(camera_dims.len(), range);
+        for &i in residuals {
+            let b = weighted(problem, loss, i)?;
+            accumulate(&mut part, &b, camera_dims[b.camera]);
+        }
+        Some(part)
+    };
+    let mut parts: Vec<Option<Part>> = chunked(n_n, |range| {
+        let residuals = &layout.order[layout.starts[range.start]..layout.starts[range.end]];
+        run(range, residuals)
+    });
+    parts.push(run(n_n..n_n, &layout.order[layout.starts[n_n]..]));
+    Some(assemble(parts.into_iter().collect::<Option<Vec<Part>>>()?, camera_dims))
+}
+
+/// Residual block `i` with the robust loss applied as a row weight `√ρ′(s)`.
+fn weighted<P: Problem>(problem: &P, loss: Loss, i: usize) -> Option<ResidualBlock> {
+    let mut b = problem.linearize(i)?;
+    if loss != Loss::Squared {
+        let w = loss.weight(b.residual.norm_squared()).sqrt();
+        b.residual *= w;
+        b.d_camera *= w;
+        b.d_nuisance *= w;
+    }
+    Some(b)
 }
 
 /// The linear solver of each Gauss–Newton step. Both give the same step (tested).
@@ -445,28 +558,62 @@ fn step_qr(
     Some((dc, dn))
 }
 
-/// The reduced camera system `S − Σₙ Wₙ Vₙ⁻¹ Wₙᵀ`, `g − Σₙ Wₙ Vₙ⁻¹ gₙ` with the damping on
-/// the diagonals, and every `Vₙ⁻¹` for the back-substitution. Each nuisance block is
-/// factored once (`V = L Lᵀ`); with `Yₐ = L⁻¹ Wₐᵀ` the update of camera pair (a, b) is
-/// `Yₐᵀ Y_b` over the used rows and columns only, upper block triangle only: this loop is
-/// most of the time of a large problem.
-fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMatrix<f64>, DVector<f64>, Vec<VBlock>)> {
-    let n_c = r.s.nrows();
-    let mut s = r.s.clone();
-    for i in 0..n_c {
-        s[(i, i)] += damping * r.diag_c[i].max(1e-12);
+/// Nuisance blocks per chunk of the parallel loops. The chunks are fixed by the problem
+/// alone and their sums added in order, so the result is the same bit for bit however many
+/// threads run them.
+const CHUNK: usize = 256;
+
+/// `f` over fixed chunks of `0..n`, on up to [`std::thread::available_parallelism`]
+/// threads; results in chunk order.
+fn chunked<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
+    chunked_by(n, CHUNK, f)
+}
+
+/// [`chunked`] with chunks of `size`.
+fn chunked_by<T: Send>(n: usize, size: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
+    let chunks: Vec<std::ops::Range<usize>> = (0..n).step_by(size).map(|s| s..(s + size).min(n)).collect();
+    let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get).min(chunks.len());
+    if threads <= 1 {
+        return chunks.into_iter().map(f).collect();
     }
-    let mut rhs = r.g.clone();
-    let mut v_inv = Vec::with_capacity(r.v.len());
+    let f = &f;
+    let chunks = &chunks;
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|t| {
+                scope.spawn(move || chunks.iter().skip(t).step_by(threads).map(|r| f(r.clone())).collect::<Vec<T>>())
+            })
+            .collect();
+        let mut per_worker: Vec<std::vec::IntoIter<T>> = workers
+            .into_iter()
+            .map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)).into_iter())
+            .collect();
+        (0..chunks.len()).filter_map(|i| per_worker[i % threads].next()).collect()
+    })
+}
+
+/// One chunk's share of the Schur complement: `Σ Wₙ Vₙ⁻¹ Wₙᵀ` (upper triangle),
+/// `Σ Wₙ Vₙ⁻¹ gₙ` and the chunk's `Vₙ⁻¹`; `None` if a block is not positive definite.
+type SchurPart = Option<(DMatrix<f64>, DVector<f64>, Vec<VBlock>)>;
+
+/// Each nuisance block is factored once (`V = L Lᵀ`); with `Yₐ = L⁻¹ Wₐᵀ` the update of
+/// camera pair (a, b) is `Yₐᵀ Y_b` over the used rows and columns only, upper block
+/// triangle only: this loop is most of the time of a large problem.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn schur_part(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::ops::Range<usize>) -> SchurPart {
+    let n_c = r.s.nrows();
+    let mut s = DMatrix::<f64>::zeros(n_c, n_c);
+    let mut rhs = DVector::<f64>::zeros(n_c);
+    let mut v_inv = Vec::with_capacity(blocks.len());
     let mut y: Vec<WBlock> = Vec::new();
-    for (n, v) in r.v.iter().enumerate() {
+    for n in blocks {
         let dim = nuisance_dims[n];
         if r.w[n].is_empty() {
             // A block no residual touches has no step (and no say in the cameras).
             v_inv.push(VBlock::zeros());
             continue;
         }
-        let mut vd = *v;
+        let mut vd = r.v[n];
         for i in 0..MAX_NUISANCE {
             if i < dim {
                 vd[(i, i)] += damping * r.diag_n[n][i].max(1e-12);
@@ -474,16 +621,27 @@ fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMat
                 vd[(i, i)] = 1.0; // unused columns
             }
         }
-        let chol = vd.cholesky()?;
-        let l = chol.l();
-        let z = l.solve_lower_triangular(&r.gn[n])?;
+        let l_inv = vd.cholesky()?.l().solve_lower_triangular(&VBlock::identity())?;
+        let z = l_inv * r.gn[n];
         // Yₐᵀ = Wₐ L⁻ᵀ (camera rows × 6), column k contiguous; unused columns are zero.
         y.clear();
         for (c, wc) in &r.w[n] {
-            let yc = l.solve_lower_triangular(&wc.transpose())?.transpose();
             let (o, d) = (r.offsets[*c], r.dims[*c]);
+            // Column k of Yₐᵀ = Σ_{m ≤ k} L⁻¹[k, m]·(column m of Wₐ), over the used rows.
+            let mut yc = WBlock::zeros();
+            {
+                let (dst, src) = (yc.as_mut_slice(), wc.as_slice());
+                for k in 0..dim {
+                    for m in 0..=k {
+                        let f = l_inv[(k, m)];
+                        for (a, b) in dst[k * MAX_CAMERA..][..d].iter_mut().zip(&src[m * MAX_CAMERA..][..d]) {
+                            *a += f * b;
+                        }
+                    }
+                }
+            }
             for i in 0..d {
-                rhs[o + i] -= yc.row(i).transpose().dot(&z);
+                rhs[o + i] += yc.row(i).transpose().dot(&z);
             }
             y.push(yc);
         }
@@ -509,12 +667,31 @@ fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMat
                         for k in 0..MAX_NUISANCE {
                             acc += cols[k][i] * f[k];
                         }
-                        *dst -= acc;
+                        *dst += acc;
                     }
                 }
             }
         }
-        v_inv.push(chol.inverse());
+        v_inv.push(l_inv.transpose() * l_inv);
+    }
+    Some((s, rhs, v_inv))
+}
+
+/// The reduced camera system `S − Σₙ Wₙ Vₙ⁻¹ Wₙᵀ`, `g − Σₙ Wₙ Vₙ⁻¹ gₙ` with the damping on
+/// the diagonals, and every `Vₙ⁻¹` for the back-substitution.
+fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMatrix<f64>, DVector<f64>, Vec<VBlock>)> {
+    let n_c = r.s.nrows();
+    let mut s = r.s.clone();
+    for i in 0..n_c {
+        s[(i, i)] += damping * r.diag_c[i].max(1e-12);
+    }
+    let mut rhs = r.g.clone();
+    let mut v_inv = Vec::with_capacity(r.v.len());
+    for part in chunked(r.v.len(), |blocks| schur_part(r, nuisance_dims, damping, blocks)) {
+        let (ds, dg, vi) = part?;
+        s -= ds;
+        rhs -= dg;
+        v_inv.extend(vi);
     }
     for j in 0..n_c {
         for i in (j + 1)..n_c {
@@ -537,7 +714,10 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
                 let mut rhs_n = *gn;
                 for (c, wc) in &r.w[n] {
                     let (o, d) = (r.offsets[*c], r.dims[*c]);
-                    rhs_n -= wc.view((0, 0), (d, MAX_NUISANCE)).transpose() * dc.rows(o, d);
+                    let x = &dc.as_slice()[o..o + d];
+                    for k in 0..MAX_NUISANCE {
+                        rhs_n[k] -= wc.as_slice()[k * MAX_CAMERA..][..d].iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+                    }
                 }
                 v_inv[n] * rhs_n
             })
@@ -546,44 +726,50 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
 }
 
 /// Minimises the problem's cost by Levenberg–Marquardt; `on_iteration` sees each iteration.
-pub fn solve(
-    problem: &mut impl Problem,
+pub fn solve<P: Problem>(
+    problem: &mut P,
     options: &SolveOptions,
     mut on_iteration: impl FnMut(&Iteration),
 ) -> Result<SolveReport, SolveError> {
     let camera_dims = problem.camera_dims();
     let nuisance_dims = problem.nuisance_dims();
     let loss = options.loss;
-    let robust_cost = |p: &dyn Fn() -> Option<Vec<f64>>| p().map(|s| s.iter().map(|&s| loss.rho(s)).sum::<f64>());
-    let linearize = |problem: &dyn Problem, blocks: &mut Vec<ResidualBlock>| -> bool {
-        if !problem.linearize(blocks) {
-            return false;
-        }
-        if loss != Loss::Squared {
-            for b in blocks.iter_mut() {
-                let w = loss.weight(b.residual.norm_squared()).sqrt();
-                b.residual *= w;
-                b.d_camera *= w;
-                b.d_nuisance *= w;
-            }
-        }
-        true
+    // Σ ρ(sᵢ) in parallel over fixed chunks, summed in order.
+    let robust_cost = |problem: &P| -> Option<f64> {
+        chunked_by(problem.residual_count(), 16 * CHUNK, |range| {
+            range.map(|i| problem.squared_residual(i).map(|s| loss.rho(s))).sum::<Option<f64>>()
+        })
+        .into_iter()
+        .sum()
     };
-    let mut blocks = Vec::new();
-    if !linearize(problem, &mut blocks) {
-        return Err(SolveError::InvalidStart);
+    let n_res = problem.residual_count();
+    // The start's linearisation: checks it, and gives the grouping of the fused build.
+    let mut nuisance_of = Vec::with_capacity(n_res);
+    for i in 0..n_res {
+        nuisance_of.push(problem.linearize(i).ok_or(SolveError::InvalidStart)?.nuisance);
     }
-    let mut cost = robust_cost(&|| problem.squared_residuals()).ok_or(SolveError::InvalidStart)?;
+    let layout = Layout::new(&nuisance_of, nuisance_dims.len());
+    // The QR solvers need the residual blocks themselves; the Schur solver only their sums.
+    let keep_blocks = options.linear_solver != LinearSolver::Schur;
+    let relinearize = |problem: &P| -> Option<(Reduced, Vec<ResidualBlock>)> {
+        if keep_blocks {
+            let blocks = (0..n_res).map(|i| weighted(problem, loss, i)).collect::<Option<Vec<ResidualBlock>>>()?;
+            Some((build(&blocks, &camera_dims, &nuisance_dims), blocks))
+        } else {
+            Some((build_fused(problem, loss, &layout, &camera_dims, &nuisance_dims)?, Vec::new()))
+        }
+    };
+    let (mut reduced, mut blocks) = relinearize(problem).ok_or(SolveError::InvalidStart)?;
+    let mut cost = robust_cost(problem).ok_or(SolveError::InvalidStart)?;
     if !cost.is_finite() {
         return Err(SolveError::InvalidStart);
     }
     let initial_cost = cost;
-    let rows = 2 * blocks.len();
+    let rows = 2 * n_res;
     let params: usize = camera_dims.iter().sum::<usize>() + nuisance_dims.iter().sum::<usize>();
     let mut damping = options.initial_damping;
     let mut iterations = Vec::new();
     let mut converged = false;
-    let mut reduced = build(&blocks, &camera_dims, &nuisance_dims);
     // Nielsen's damping update: ν doubles on every rejected step in a row.
     let mut nu = 2.0;
     let mut symbolic = None;
@@ -612,7 +798,7 @@ pub fn solve(
             camera_dims.iter().enumerate().map(|(c, d)| dc.rows(reduced.offsets[c], *d).clone_owned()).collect();
         let step_norm = (dc.norm_squared() + dn.iter().map(SVector::norm_squared).sum::<f64>()).sqrt();
         problem.apply(&camera_steps, &dn);
-        let new_cost = robust_cost(&|| problem.squared_residuals()).filter(|c| c.is_finite());
+        let new_cost = robust_cost(problem).filter(|c| c.is_finite());
         let accepted = new_cost.is_some_and(|c| c <= cost);
         let it = Iteration {
             cost: new_cost.unwrap_or(f64::INFINITY),
@@ -630,10 +816,7 @@ pub fn solve(
             cost = new_cost;
             damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
             nu = 2.0;
-            if !linearize(problem, &mut blocks) {
-                return Err(SolveError::InvalidStart);
-            }
-            reduced = build(&blocks, &camera_dims, &nuisance_dims);
+            (reduced, blocks) = relinearize(problem).ok_or(SolveError::InvalidStart)?;
             if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
                 converged = true;
                 break;
@@ -655,7 +838,7 @@ pub fn solve(
         .enumerate()
         .map(|(c, d)| dc_cov.view((reduced.offsets[c], reduced.offsets[c]), (*d, *d)).clone_owned())
         .collect();
-    let weights = problem.squared_residuals().unwrap_or_default().iter().map(|&s| loss.weight(s)).collect();
+    let weights = (0..n_res).map(|i| problem.squared_residual(i).map_or(0.0, |s| loss.weight(s))).collect();
     Ok(SolveReport {
         weights,
         iterations,

@@ -249,40 +249,35 @@ impl Problem for PlateProblem<'_> {
         vec![6; self.poses.len().saturating_sub(1)]
     }
 
-    fn linearize(&self, blocks: &mut Vec<ResidualBlock>) -> bool {
-        blocks.clear();
-        let block = |o: &PlateObservation| -> Option<ResidualBlock> {
-            let pose = &self.poses[o.pose];
-            let local = self.plate[o.marker];
-            let x = pose.apply(&local);
-            let p = self.cameras[o.camera].project_with_jacobians(&x)?;
-            let mut d_camera = lsq::CameraJacobian::zeros();
-            d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior);
-            for (j, &i) in self.free_interior.iter().enumerate() {
-                d_camera.set_column(6 + j, &p.d_interior.column(i));
-            }
-            let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
-            let nuisance = (o.pose > 0).then(|| {
-                // X = Exp(δ)·R·X_p + t + δt ⇒ ∂X/∂δ = −[R X_p]×, ∂X/∂δt = I.
-                let rx = pose.rotation * local;
-                let skew = Matrix3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
-                d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(p.d_point * skew)));
-                d_nuisance.fixed_view_mut::<2, 3>(0, 3).copy_from(&p.d_point);
-                o.pose - 1
-            });
-            Some(ResidualBlock { camera: o.camera, nuisance, residual: o.pixel - p.pixel, d_camera, d_nuisance })
-        };
-        for o in self.observations {
-            match block(o) {
-                Some(b) => blocks.push(b),
-                None => return false,
-            }
-        }
-        true
+    fn residual_count(&self) -> usize {
+        self.observations.len()
     }
 
-    fn squared_residuals(&self) -> Option<Vec<f64>> {
-        self.observations.iter().map(|o| self.residual(o).map(|r| r.norm_squared())).collect()
+    fn linearize(&self, i: usize) -> Option<ResidualBlock> {
+        let o = &self.observations[i];
+        let pose = &self.poses[o.pose];
+        let local = self.plate[o.marker];
+        let x = pose.apply(&local);
+        let p = self.cameras[o.camera].project_with_jacobians(&x)?;
+        let mut d_camera = lsq::CameraJacobian::zeros();
+        d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior);
+        for (j, &i) in self.free_interior.iter().enumerate() {
+            d_camera.set_column(6 + j, &p.d_interior.column(i));
+        }
+        let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+        let nuisance = (o.pose > 0).then(|| {
+            // X = Exp(δ)·R·X_p + t + δt ⇒ ∂X/∂δ = −[R X_p]×, ∂X/∂δt = I.
+            let rx = pose.rotation * local;
+            let skew = Matrix3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
+            d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(p.d_point * skew)));
+            d_nuisance.fixed_view_mut::<2, 3>(0, 3).copy_from(&p.d_point);
+            o.pose - 1
+        });
+        Some(ResidualBlock { camera: o.camera, nuisance, residual: o.pixel - p.pixel, d_camera, d_nuisance })
+    }
+
+    fn squared_residual(&self, i: usize) -> Option<f64> {
+        self.residual(&self.observations[i]).map(|r| r.norm_squared())
     }
 
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
@@ -800,8 +795,7 @@ mod tests {
             free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
             saved: None,
         };
-        let mut blocks = Vec::new();
-        assert!(problem.linearize(&mut blocks));
+        let blocks: Vec<ResidualBlock> = (0..observations.len()).map(|i| problem.linearize(i).unwrap()).collect();
         let h = 1e-6;
         let dc = DVector::from_fn(15, |i, _| {
             h * (1.0 + i as f64 * 0.37).sin() * if (6..10).contains(&i) { 100.0 } else { 1.0 }

@@ -227,58 +227,53 @@ impl Problem for StickProblem {
         vec![if self.point_only { 3 } else { 5 }; self.sticks.len()]
     }
 
-    fn linearize(&self, blocks: &mut Vec<ResidualBlock>) -> bool {
-        blocks.clear();
-        let block = |o: &Obs| -> Option<ResidualBlock> {
-            let stick = &self.sticks[o.stick];
-            let camera = &self.cameras[o.camera];
-            let p = camera.project_with_jacobians(&stick.marker(o.distance))?;
-            let mut d_camera = lsq::CameraJacobian::zeros();
-            let freedom = self.freedom[o.camera];
-            match freedom {
-                Freedom::Held => {}
-                Freedom::Free => d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior),
-                Freedom::OnSphere { about, .. } => {
-                    d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_exterior.fixed_view::<2, 3>(0, 0));
-                    // Centre C ← C + a·b₁ + b·b₂ is δt = −R·(a·b₁ + b·b₂) in the chart.
-                    let r = camera.exterior.rotation.matrix();
-                    for (k, b) in Self::sphere_basis(camera, &about).iter().enumerate() {
-                        let col = p.d_exterior.fixed_view::<2, 3>(0, 3) * (-(r * b));
-                        d_camera.set_column(3 + k, &col);
-                    }
-                }
-            }
-            let offset = freedom.dims();
-            for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
-                d_camera.set_column(offset + j, &p.d_interior.column(i));
-            }
-            let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
-            d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_point);
-            if !self.point_only {
-                // ∂X/∂(direction in its tangent plane) = D₁ₙ·bₖ.
-                for (k, b) in tangent_basis(&stick.direction).iter().enumerate() {
-                    d_nuisance.set_column(3 + k, &(p.d_point * (b * o.distance)));
-                }
-            }
-            Some(ResidualBlock {
-                camera: o.camera,
-                nuisance: Some(o.stick),
-                residual: o.pixel - p.pixel,
-                d_camera,
-                d_nuisance,
-            })
-        };
-        for o in &self.observations {
-            match block(o) {
-                Some(b) => blocks.push(b),
-                None => return false,
-            }
-        }
-        true
+    fn residual_count(&self) -> usize {
+        self.observations.len()
     }
 
-    fn squared_residuals(&self) -> Option<Vec<f64>> {
-        self.observations.iter().map(|o| self.residual(o).map(|r| r.norm_squared())).collect()
+    fn linearize(&self, i: usize) -> Option<ResidualBlock> {
+        let o = &self.observations[i];
+        let stick = &self.sticks[o.stick];
+        let camera = &self.cameras[o.camera];
+        let p = camera.project_with_jacobians(&stick.marker(o.distance))?;
+        let mut d_camera = lsq::CameraJacobian::zeros();
+        let freedom = self.freedom[o.camera];
+        match freedom {
+            Freedom::Held => {}
+            Freedom::Free => d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior),
+            Freedom::OnSphere { about, .. } => {
+                d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_exterior.fixed_view::<2, 3>(0, 0));
+                // Centre C ← C + a·b₁ + b·b₂ is δt = −R·(a·b₁ + b·b₂) in the chart.
+                let r = camera.exterior.rotation.matrix();
+                for (k, b) in Self::sphere_basis(camera, &about).iter().enumerate() {
+                    let col = p.d_exterior.fixed_view::<2, 3>(0, 3) * (-(r * b));
+                    d_camera.set_column(3 + k, &col);
+                }
+            }
+        }
+        let offset = freedom.dims();
+        for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
+            d_camera.set_column(offset + j, &p.d_interior.column(i));
+        }
+        let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+        d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_point);
+        if !self.point_only {
+            // ∂X/∂(direction in its tangent plane) = D₁ₙ·bₖ.
+            for (k, b) in tangent_basis(&stick.direction).iter().enumerate() {
+                d_nuisance.set_column(3 + k, &(p.d_point * (b * o.distance)));
+            }
+        }
+        Some(ResidualBlock {
+            camera: o.camera,
+            nuisance: Some(o.stick),
+            residual: o.pixel - p.pixel,
+            d_camera,
+            d_nuisance,
+        })
+    }
+
+    fn squared_residual(&self, i: usize) -> Option<f64> {
+        self.residual(&self.observations[i]).map(|r| r.norm_squared())
     }
 
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
