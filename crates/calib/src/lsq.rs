@@ -8,8 +8,10 @@
 //! The Gauss–Newton step (eq. 5) with Levenberg–Marquardt damping is solved by eliminating
 //! the nuisance blocks (Schur complement of the normal equations, each nuisance block a small
 //! dense system) and a dense Cholesky factorisation of the reduced camera system: linear in
-//! the number of recordings. Deterministic: the same input gives the same output bit for bit
-//! (fixed summation order, no threads).
+//! the number of recordings. The linearisation is fused with the normal equations (no
+//! residual block is stored) and runs, like the elimination and the cost, on all cores over
+//! fixed chunks of nuisance blocks whose sums are added in chunk order: the same input gives
+//! the same output bit for bit, however many threads there are.
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
