@@ -269,10 +269,19 @@ def main():
         t = time.perf_counter()
         ours = primas.calibrate_wand(start.cameras, p.obs, WAND, refine_interior=True, loss="linear", start="given")
         best = min(best, time.perf_counter() - t)
+    # The same call with no iteration: sticks from the given cameras, one linearisation and
+    # the covariance; what is left over is the iterations' own time.
+    setup = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        primas.calibrate_wand(start.cameras, p.obs, WAND, refine_interior=True, loss="linear", start="given",
+                              max_iterations=0)
+        setup = min(setup, time.perf_counter() - t)
     it = ours.iterations
     err = max(np.linalg.norm(ours.cameras[c].centre - cams[c].centre) for c in range(6))
-    print(f"  primas:                {best:8.3f} s  {it:3d} iterations  {best / it * 1e3:8.1f} ms/iteration  "
-          f"final cost {ours.cost_history[-1]:.4f} px^2  (max centre error {err * 1e3:.2f} mm, wand score {ours.wand_score:.3f})")
+    print(f"  primas:                {best:8.3f} s  {it:3d} iterations  {(best - setup) / it * 1e3:8.1f} ms/iteration  "
+          f"final cost {ours.cost_history[-1]:.4f} px^2  (set-up + covariance {setup * 1e3:.0f} ms; max centre error "
+          f"{err * 1e3:.2f} mm, wand score {ours.wand_score:.3f})")
     if not args.skip_scipy:
         t_sp, cost_sp, nfev, njev, c0 = scipy_solve(p)
         print(f"  scipy {scipy.__version__} least_squares: {t_sp:8.3f} s  {njev:3d} Jacobians  {t_sp / max(njev, 1) * 1e3:8.1f} ms/iteration  "

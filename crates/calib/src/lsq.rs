@@ -656,27 +656,45 @@ fn schur_part(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::o
                 if oa > ob {
                     continue;
                 }
-                let yb = &y[ib];
-                for j in 0..db {
-                    let rows = if oa == ob { j + 1 } else { da };
-                    let f: [f64; MAX_NUISANCE] = std::array::from_fn(|k| yb[(j, k)]);
-                    let column = &mut data[(ob + j) * n_c + oa..][..rows];
-                    // Σₖ over all six columns (the unused ones are zero): unrolled, and the
-                    // rows vectorise.
-                    let cols: [&[f64]; MAX_NUISANCE] = std::array::from_fn(|k| &ya[k * MAX_CAMERA..][..rows]);
-                    for (i, dst) in column.iter_mut().enumerate() {
-                        let mut acc = 0.0;
-                        for k in 0..MAX_NUISANCE {
-                            acc += cols[k][i] * f[k];
-                        }
-                        *dst += acc;
-                    }
+                let yb = y[ib].as_slice();
+                let column_of = |j: usize| (ob + j) * n_c + oa;
+                // Σₖ unrolled over the block's own dimension; the rows vectorise.
+                match dim {
+                    3 => pair_update::<3>(data, ya, yb, da, db, oa == ob, column_of),
+                    5 => pair_update::<5>(data, ya, yb, da, db, oa == ob, column_of),
+                    _ => pair_update::<MAX_NUISANCE>(data, ya, yb, da, db, oa == ob, column_of),
                 }
             }
         }
         v_inv.push(l_inv.transpose() * l_inv);
     }
     Some((s, rhs, v_inv))
+}
+
+/// `S[a, b] += Yₐᵀ Y_b` for one camera pair, `K` the nuisance block's dimension (the
+/// columns beyond it are zero); on the diagonal (`same`) only the upper triangle.
+#[inline(always)]
+fn pair_update<const K: usize>(
+    data: &mut [f64],
+    ya: &[f64],
+    yb: &[f64],
+    da: usize,
+    db: usize,
+    same: bool,
+    column_of: impl Fn(usize) -> usize,
+) {
+    for j in 0..db {
+        let rows = if same { j + 1 } else { da };
+        let f: [f64; K] = std::array::from_fn(|k| yb[k * MAX_CAMERA + j]);
+        let cols: [&[f64]; K] = std::array::from_fn(|k| &ya[k * MAX_CAMERA..][..rows]);
+        for (i, dst) in data[column_of(j)..][..rows].iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for k in 0..K {
+                acc += cols[k][i] * f[k];
+            }
+            *dst += acc;
+        }
+    }
 }
 
 /// The reduced camera system `S − Σₙ Wₙ Vₙ⁻¹ Wₙᵀ`, `g − Σₙ Wₙ Vₙ⁻¹ gₙ` with the damping on

@@ -136,11 +136,81 @@ fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
         calibration.report.iterations.len(),
         calibration.rms_px
     );
-    let calibrated_path = out.join("calibrated-cameras.json");
-    primas_calib::save_cameras(&calibrated_path, &calibration.cameras)?;
     // The calibrated world frame is the plate's first pose: express the walk in it.
     let pose0 = primas_sim::plate_scene(&plate_def, &close, &volume, 1, seed).1[0];
     let to_plate = |x: &primas_calib::Vec3| pose0.rotation.inverse() * (x - pose0.translation);
+    let calibrated_path = out.join("calibrated-cameras.json");
+    primas_calib::save_cameras(&calibrated_path, &calibration.cameras)?;
+    // Wand calibration (paper eq. 8), started from the plate's interiors, camera 0 (plate
+    // frame) the reference, the other exteriors from the automatic start.
+    let wand_positions = [0.0, 0.2, 0.5];
+    let wand_scene = primas_sim::wand_scene(&wand_positions, &volume, 3000, close.rate_hz, seed);
+    let wand_obs: Vec<primas_calib::wand::StickObservation> =
+        primas_sim::observe_scene(&close, &wand_scene, &ObserveSettings::default(), seed)
+            .iter()
+            .enumerate()
+            .flat_map(|(frame, f)| {
+                f.iter().enumerate().flat_map(move |(camera, cam)| {
+                    cam.iter().map(move |o| primas_calib::wand::StickObservation {
+                        frame,
+                        camera,
+                        marker: o.marker,
+                        pixel: o.pixel,
+                    })
+                })
+            })
+            .collect();
+    let t = std::time::Instant::now();
+    let wand = primas_calib::wand::calibrate_wand(
+        &calibration.cameras,
+        &wand_obs,
+        &wand_positions,
+        // Full mode: the wand fills the volume better than the plate poses, so it refines
+        // the plate's interiors too.
+        &primas_calib::wand::WandOptions { refine_interior: true, ..Default::default() },
+    )?;
+    let (mean, std) = wand.wand_length.unwrap_or((f64::NAN, f64::NAN));
+    println!(
+        "wand calibration (full mode): 3-marker 0.5 m wand, {} frames used ({} dropped), {} iterations in {:.0} ms, RMS {:.3?} px, \
+         wand {:.2} +- {:.2} mm (wand score {:.3}; Argus/easyWand call <= 1 good)",
+        wand.frames_used,
+        wand.frames_dropped,
+        wand.report.iterations.len(),
+        t.elapsed().as_secs_f64() * 1e3,
+        wand.rms_px,
+        mean * 1e3,
+        std * 1e3,
+        100.0 * std / mean
+    );
+    // Full mode moves the reference camera's interior, and with it the frame a little: set
+    // the world frame from a static L-frame (4 markers, 60 × 40 cm) on the floor, recorded for
+    // 100 frames (its centres averaged) and triangulated with the wand cameras.
+    let l_frame = [[0.0, 0.0], [0.6, 0.0], [0.0, 0.4], [0.3, 0.0]].map(|[x, y]| primas_calib::Vec3::new(x, y, 0.0));
+    let mut rng_state = seed;
+    let mut noise = || {
+        rng_state = rng_state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        // Uniform with σ = 0.1 px / √100.
+        ((rng_state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.01 * 12f64.sqrt()
+    };
+    let mut measured = Vec::new();
+    for x in &l_frame {
+        let pixels: Vec<(usize, nalgebra::Vector2<f64>)> = close
+            .cameras
+            .iter()
+            .enumerate()
+            .filter_map(|(c, cam)| cam.project(x).map(|p| (c, p + nalgebra::Vector2::new(noise(), noise()))))
+            .collect();
+        measured.push(
+            primas_calib::geometry::triangulate_pixels(&wand.cameras, &pixels)
+                .ok_or_else(|| anyhow::anyhow!("the L-frame could not be triangulated"))?,
+        );
+    }
+    let design: Vec<primas_calib::Vec3> = l_frame.iter().map(to_plate).collect();
+    let (wand_cameras, frame_rms) = primas_calib::geometry::align_to_world(&wand.cameras, &measured, &design)
+        .ok_or_else(|| anyhow::anyhow!("the L-frame does not fix a world frame"))?;
+    println!("world frame from a 4-marker L-frame: fit RMS {:.3} mm", frame_rms * 1e3);
+    let wand_path = out.join("wand-cameras.json");
+    primas_calib::save_cameras(&wand_path, &wand_cameras)?;
     let walk = primas_sim::walk_scene(&volume, 1.0, 2000, close.rate_hz, seed);
     let walk_obs = primas_sim::observe_scene(&close, &walk, &ObserveSettings::default(), seed);
     let centres: Vec<Vec<Vec<nalgebra::Vector2<f64>>>> =
@@ -152,9 +222,11 @@ fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
     // The same walk reconstructed with the true cameras (world frame) and with the plate
     // calibration (the plate's frame): what the calibration costs.
     let true_cameras = close.cameras.clone();
-    for (label, cameras, in_frame) in
-        [("true cameras", &true_cameras, false), ("plate-calibrated cameras", &calibration.cameras, true)]
-    {
+    for (label, cameras, in_frame) in [
+        ("true cameras", &true_cameras, false),
+        ("plate-calibrated cameras", &calibration.cameras, true),
+        ("wand-calibrated cameras", &wand_cameras, true),
+    ] {
         let t = std::time::Instant::now();
         let rec = primas_recon::reconstruct(cameras, &centres, options);
         let elapsed = t.elapsed().as_secs_f64();
@@ -182,7 +254,7 @@ fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
             rec.reports.len() as f64 / elapsed
         );
     }
-    println!("wrote {}", calibrated_path.display());
-    println!("(wand calibration, recording over the serial link and the live server follow as their issues land)");
+    println!("wrote {} and {}", calibrated_path.display(), wand_path.display());
+    println!("(recording over the serial link and the live server follow as their issues land)");
     Ok(())
 }
