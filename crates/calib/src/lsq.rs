@@ -673,6 +673,8 @@ fn schur_part(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::o
 
 /// `S[a, b] += Yₐᵀ Y_b` for one camera pair, `K` the nuisance block's dimension (the
 /// columns beyond it are zero); on the diagonal (`same`) only the upper triangle.
+// Always inlined: it must be compiled into the AVX2 clone of its caller.
+#[allow(clippy::inline_always)]
 #[inline(always)]
 fn pair_update<const K: usize>(
     data: &mut [f64],
