@@ -158,16 +158,21 @@ def ceres_solve(p):
     import pyceres
 
     class StickReprojection(pyceres.CostFunction):
-        """Markers of one stick seen by one camera: params q (4), t (3), interior (6), X1 (3), d (3)."""
+        """Markers of one stick seen by one camera: params q (4), t (3), interior (6), and the
+        stick as one block (X1, phi, xi) so that Ceres' Schur solver can eliminate it."""
 
         def __init__(self, pixels, dists):
             super().__init__()
             self.pixels, self.dists = pixels, dists
             self.set_num_residuals(2 * len(dists))
-            self.set_parameter_block_sizes([4, 3, 6, 3, 3])
+            self.set_parameter_block_sizes([4, 3, 6, 5])
 
         def Evaluate(self, params, residuals, jacobians):
-            q, t, intr, x1, d = params
+            q, t, intr, stick = params
+            x1, ph, xi = stick[:3], stick[3], stick[4]
+            d = np.array([np.cos(ph) * np.sin(xi), np.sin(ph) * np.sin(xi), np.cos(xi)])
+            d_ph = np.array([-np.sin(ph) * np.sin(xi), np.cos(ph) * np.sin(xi), 0.0])
+            d_xi = np.array([np.cos(ph) * np.cos(xi), np.sin(ph) * np.cos(xi), -np.sin(xi)])
             v, w = q[:3], q[3]
             fx, fy, cx, cy, k1, k2 = intr
             for i, D in enumerate(self.dists):
@@ -206,16 +211,18 @@ def ceres_solve(p):
                                         [0, y * radial, 0, 1, fy * y * r2, fy * y * r2 * r2]])
                 J_X = J_c @ Rm
                 if jacobians[3] is not None:
-                    jacobians[3].reshape(-1, 3)[rows] = J_X
-                if jacobians[4] is not None:
-                    jacobians[4].reshape(-1, 3)[rows] = D * J_X
+                    J = jacobians[3].reshape(-1, 5)
+                    J[rows, :3] = J_X
+                    J[rows, 3] = D * (J_X @ d_ph)
+                    J[rows, 4] = D * (J_X @ d_xi)
             return True
 
     quats = [quat_from_matrix(cam.R) for cam in p.cams]
     trans = [np.array(cam.tvec, float) for cam in p.cams]
     intrs = [interior(cam) for cam in p.cams]
-    origins = [p.origin[i].copy() for i in range(len(p.frames))]
-    dirs = [p.direction[i].copy() for i in range(len(p.frames))]
+    d = p.direction
+    phi, xi = np.arctan2(d[:, 1], d[:, 0]), np.arccos(np.clip(d[:, 2], -1, 1))
+    sticks = [np.concatenate([p.origin[i], [phi[i], xi[i]]]) for i in range(len(p.frames))]
     problem = pyceres.Problem()
     costs = []
     for s, frame in enumerate(p.frames):
@@ -225,13 +232,11 @@ def ceres_solve(p):
                 continue
             cost = StickReprojection(p.obs[frame, c, seen], (WAND - WAND[0])[seen])
             costs.append(cost)
-            problem.add_residual_block(cost, None, [quats[c], trans[c], intrs[c], origins[s], dirs[s]])
+            problem.add_residual_block(cost, None, [quats[c], trans[c], intrs[c], sticks[s]])
     for c in range(p.n_cams):
         problem.set_manifold(quats[c], pyceres.EigenQuaternionManifold())
     problem.set_parameter_block_constant(quats[0])
     problem.set_parameter_block_constant(trans[0])
-    for d in dirs:
-        problem.set_manifold(d, pyceres.SphereManifold(3))
     options = pyceres.SolverOptions()
     options.linear_solver_type = pyceres.LinearSolverType.DENSE_SCHUR
     options.num_threads = 1

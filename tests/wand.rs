@@ -259,3 +259,19 @@ fn two_marker_wand_order_by_consistency() {
     println!("wand {mean:.5} ± {std:.5} m");
     assert!((mean - 0.6).abs() < 0.001 && std < 0.002);
 }
+
+/// An unknown marker distance (eq. 8's extra parameter) is estimated with the cameras, and
+/// the calibration is as good as with it known.
+#[test]
+fn unknown_distance_is_estimated() {
+    let case = wand_case(8, 4, 1500, 0.1);
+    let known = calibrate_wand(&case.truth, &case.observations, &WAND, &WandOptions::default()).unwrap();
+    let free = calibrate_wand(&case.truth, &case.observations, &[0.0, f64::NAN, 0.5], &WandOptions::default()).unwrap();
+    let (_, std_known) = known.wand_length.unwrap();
+    let (mean, std) = free.wand_length.unwrap();
+    println!("estimated middle marker at {:.5} m (true 0.2); wand {mean:.5} ± {std:.5} m", free.positions[1]);
+    assert!((free.positions[1] - 0.2).abs() < 3e-4, "{}", free.positions[1]);
+    assert!((std / std_known - 1.0).abs() < 0.05);
+    let err = calibrate_wand(&case.truth, &case.observations, &[f64::NAN, 0.2, 0.5], &WandOptions::default());
+    assert!(err.unwrap_err().to_string().contains("first marker"));
+}

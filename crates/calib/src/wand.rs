@@ -159,6 +159,9 @@ pub struct WandCalibration {
     /// triangulated frame by frame with the calibrated cameras (free of the stick model):
     /// the wand score of Argus/easyWand is `100·std/mean`. `None` for one marker.
     pub wand_length: Option<(f64, f64)>,
+    /// The marker positions along the stick (the given ones, and the estimates of those
+    /// given as NaN).
+    pub positions: Vec<f64>,
     /// Whether the scale is known (always for a stick; for one marker only with a
     /// [`KnownLength`]; otherwise the reference-to-first-camera distance is 1).
     pub scale_known: bool,
@@ -192,6 +195,7 @@ impl Freedom {
 struct Obs {
     stick: usize,
     camera: usize,
+    marker: usize,
     distance: f64,
     pixel: Vector2<f64>,
 }
@@ -323,7 +327,9 @@ impl Problem for StickProblem {
 const MIN_SHARED: usize = 16;
 
 /// Calibrates cameras from a stick with markers at `positions` (metres along the stick;
-/// at least two distinct) seen in many frames: the paper's stick method (eq. 8).
+/// at least two distinct) seen in many frames: the paper's stick method (eq. 8). A NaN
+/// position is unknown and estimated with the cameras (eq. 8's extra parameters); the first
+/// marker's and one other must be known.
 ///
 /// `cameras` give the interiors (known, or the start of full mode) and the reference
 /// camera's exterior; the other cameras' exteriors are found without any starting value.
@@ -373,11 +379,18 @@ fn calibrate_sticks(
     if reference >= n_cams {
         return Err(WandError::BadReference { reference, cameras: n_cams });
     }
-    if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
+    if let Some(i) = positions.iter().position(|p| p.is_infinite()) {
         return Err(WandError::BadWand(format!("marker {i}: position {} is not finite", positions[i])));
     }
-    // Distances from marker 1 (the paper's D₁ₙ).
-    let distances: Vec<f64> = positions.iter().map(|p| p - positions[0]).collect();
+    // NaN marks a distance to estimate; marker 1 and at least one other must be known.
+    let unknown: Vec<bool> = positions.iter().map(|p| p.is_nan()).collect();
+    if positions.len() >= 2 && (unknown[0] || unknown.iter().filter(|u| !**u).count() < 2) {
+        return Err(WandError::BadWand(
+            "the first marker's position and at least one other must be known (NaN marks unknown ones)".into(),
+        ));
+    }
+    // Distances from marker 1 (the paper's D₁ₙ); NaN where unknown.
+    let mut distances: Vec<f64> = positions.iter().map(|p| p - positions[0]).collect();
     for i in 0..distances.len() {
         for j in 0..i {
             if (distances[i] - distances[j]).abs() < 1e-9 {
@@ -463,6 +476,7 @@ fn calibrate_sticks(
     // Sticks from the markers triangulated with the initial cameras.
     let mut stick_of_frame: Vec<Option<usize>> = vec![None; n_frames];
     let mut sticks = Vec::new();
+    let mut triangulated: Vec<Option<Vec3>> = vec![None; n_keys];
     for (frame, slot) in stick_of_frame.iter_mut().enumerate() {
         let mut points: Vec<(f64, Vec3)> = Vec::new();
         for (m, &distance) in distances.iter().enumerate() {
@@ -473,8 +487,10 @@ fn calibrate_sticks(
                 .collect();
             if let Some(x) = triangulate(&views) {
                 points.push((distance, x));
+                triangulated[key(frame, m)] = Some(x);
             }
         }
+        points.retain(|p| p.0.is_finite());
         let stick = if point_only {
             points.first().map(|(_, x)| StickPose { origin: *x, direction: Vec3::z() })
         } else {
@@ -484,6 +500,18 @@ fn calibrate_sticks(
             *slot = Some(sticks.len());
             sticks.push(stick);
         }
+    }
+    // Unknown distances start from the triangulated markers along the fitted sticks.
+    for m in (0..distances.len()).filter(|&m| unknown[m]) {
+        let mut along: Vec<f64> = (0..n_frames)
+            .filter_map(|f| {
+                let s = sticks[stick_of_frame[f]?];
+                triangulated[key(f, m)].map(|x| (x - s.origin).dot(&s.direction))
+            })
+            .collect();
+        distances[m] = median(&mut along).ok_or_else(|| {
+            WandError::BadWand(format!("marker {m}: its unknown position cannot be estimated (never triangulated)"))
+        })?;
     }
     if sticks.len() < 3 {
         return Err(WandError::TooFewFrames { frames: sticks.len() });
@@ -499,6 +527,7 @@ fn calibrate_sticks(
             Some(Obs {
                 stick: stick_of_frame[o.frame]?,
                 camera: o.camera,
+                marker: o.marker,
                 distance: distances[o.marker],
                 pixel: o.pixel,
             })
@@ -526,7 +555,42 @@ fn calibrate_sticks(
         point_only,
         saved: None,
     };
-    let report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+    let mut report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+    // Unknown distances: alternately the exact 1-D least-squares update of each (Gauss–
+    // Newton on all its observations) and the engine, until they no longer move: a
+    // stationary point of the joint problem.
+    if unknown.iter().any(|u| *u) {
+        for _ in 0..20 {
+            let mut largest = 0.0f64;
+            for m in (0..distances.len()).filter(|&m| unknown[m]) {
+                for _ in 0..3 {
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for o in problem.observations.iter().filter(|o| o.marker == m) {
+                        let s = &problem.sticks[o.stick];
+                        let Some(p) = problem.cameras[o.camera].project_with_jacobians(&s.marker(o.distance)) else {
+                            continue;
+                        };
+                        let j = p.d_point * s.direction;
+                        num += j.dot(&(o.pixel - p.pixel));
+                        den += j.norm_squared();
+                    }
+                    if den <= 0.0 {
+                        break;
+                    }
+                    let step = num / den;
+                    distances[m] += step;
+                    largest = largest.max(step.abs());
+                    for o in problem.observations.iter_mut().filter(|o| o.marker == m) {
+                        o.distance = distances[m];
+                    }
+                }
+            }
+            report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+            if largest < 1e-9 {
+                break;
+            }
+        }
+    }
 
     // The scale of a single-marker calibration from the known length, about the reference.
     let mut scale_known = !point_only;
@@ -619,6 +683,7 @@ fn calibrate_sticks(
         observations_dropped,
         frames_downweighted,
         wand_length: wand_length.flatten(),
+        positions: distances.iter().map(|d| d + positions[0]).collect(),
         scale_known,
         report,
     })
@@ -677,7 +742,9 @@ fn place_by_relative_orientation(
         // Known distances: per frame the two farthest-apart markers seen by both.
         let mut by_frame: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n_frames];
         for ((k, _, _), y) in pairs.iter().zip(&local) {
-            if let Some(y) = y {
+            if let Some(y) = y
+                && distances[k % distances.len()].is_finite()
+            {
                 by_frame[k / distances.len()].push((k % distances.len(), *y));
             }
         }

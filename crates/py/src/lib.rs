@@ -926,6 +926,12 @@ impl PyWandCalibration {
         self.inner.wand_length
     }
 
+    /// The wand's marker positions, with the estimates of those given as NaN.
+    #[getter]
+    fn wand_positions(&self) -> Vec<f64> {
+        self.inner.positions.clone()
+    }
+
     /// Argus/easyWand's wand score, `100 * std / mean` of the wand length (≤ 1 is good).
     #[getter]
     fn wand_score(&self) -> Option<f64> {
@@ -1092,7 +1098,7 @@ fn stick_observations(
 /// Stick (wand) calibration, the paper's eq. 8: `cameras` give the interiors (known) and
 /// the reference camera's exterior (the coordinate system); `observations` (F, C, K, 2)
 /// labelled wand marker centres with NaN where unseen; `wand` (K,) marker positions along
-/// the stick, metres. No starting exterior is needed for the other cameras. With
+/// the stick, metres (NaN for one to estimate: `.wand_positions` gives it). No starting exterior is needed for the other cameras. With
 /// `refine_interior=True` all interiors and distortions are refined too (full mode). With a
 /// two-marker wand whose ends are not labelled consistently, pass `unordered=True`.
 /// `start="given"` refines the given exteriors instead of the automatic start;
@@ -1114,7 +1120,10 @@ fn calibrate_wand(
     max_iterations: usize,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
-    let positions: Vec<f64> = checked_array(py, "wand", wand, &[None], "(K,)")?.iter().copied().collect();
+    let positions: Vec<f64> = float_array(py, "wand", wand)?.iter().copied().collect();
+    if let Some(i) = positions.iter().position(|p| p.is_infinite()) {
+        return Err(value_error(format!("wand[{i}]: infinity (NaN marks an unknown position)")));
+    }
     if positions.len() < 2 {
         return Err(value_error(format!("wand: {} marker position(s); a wand needs two or more", positions.len())));
     }

@@ -124,3 +124,12 @@ def test_two_marker_wand_unordered():
     r = primas.calibrate_wand(cams, scrambled, wand, unordered=True)
     mean, std = r.wand_length
     assert abs(mean - 0.6) < 1e-3 and std < 2e-3
+
+
+def test_unknown_wand_position_is_estimated():
+    cams = rig()
+    obs, _ = wand_data(cams, [0.0, 0.2, 0.5], frames=1500)
+    r = primas.calibrate_wand(cams, obs, [0.0, np.nan, 0.5])
+    assert abs(r.wand_positions[1] - 0.2) < 5e-4, r.wand_positions
+    with pytest.raises(ValueError, match="infinity"):
+        primas.calibrate_wand(cams, obs, [0.0, np.inf, 0.5])

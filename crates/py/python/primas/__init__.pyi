@@ -186,6 +186,9 @@ class WandCalibration:
     def wand_length(self) -> Optional[tuple[float, float]]:
         """(mean, std) of the first-to-last marker distance, triangulated frame by frame."""
     @property
+    def wand_positions(self) -> list[float]:
+        """Marker positions along the wand, with estimates for those given as NaN."""
+    @property
     def wand_score(self) -> Optional[float]:
         """Argus/easyWand's wand score, 100 * std / mean (<= 1 is good)."""
     @property
@@ -225,7 +228,7 @@ def calibrate_wand(
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
 
     ``observations`` (F, C, K, 2) labelled marker centres, NaN where unseen; ``wand`` (K,)
-    marker positions along the stick in metres. Interiors are known unless
+    marker positions along the stick in metres, NaN for one to estimate. Interiors are known unless
     ``refine_interior``; the reference camera keeps its exterior. ``loss``: "huber",
     "cauchy" or "linear", scale ``loss_scale`` px. ``unordered``: a two-marker wand whose
     ends are labelled arbitrarily per view. ``start="given"`` refines the given exteriors;
