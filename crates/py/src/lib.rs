@@ -706,6 +706,19 @@ fn sim_walk(
     Ok(d)
 }
 
+/// Per-camera standard deviations as a list of `{name: std}` dicts.
+fn std_dicts<'py>(py: Python<'py>, std: &[Vec<(&'static str, f64)>]) -> PyResult<Bound<'py, PyList>> {
+    let list = PyList::empty(py);
+    for cam in std {
+        let d = pyo3::types::PyDict::new(py);
+        for (k, v) in cam {
+            d.set_item(*k, *v)?;
+        }
+        list.append(d)?;
+    }
+    Ok(list)
+}
+
 /// The result of [`calibrate_plate`].
 #[pyclass(name = "PlateCalibration", module = "primas", frozen)]
 struct PyPlateCalibration {
@@ -744,15 +757,7 @@ impl PyPlateCalibration {
     /// (p1, p2, k3 with "brown-conrady"), rx, ry, rz (rotation, rad), tx, ty, tz.
     #[getter]
     fn std<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
-        let list = PyList::empty(py);
-        for cam in &self.std {
-            let d = pyo3::types::PyDict::new(py);
-            for (k, v) in cam {
-                d.set_item(*k, *v)?;
-            }
-            list.append(d)?;
-        }
-        Ok(list)
+        std_dicts(py, &self.std)
     }
 
     #[getter]
@@ -966,15 +971,7 @@ impl PyWandCalibration {
     /// tx, ty, tz, and fx, fy, cx, cy, k1, ... when the interior was refined).
     #[getter]
     fn std<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
-        let list = PyList::empty(py);
-        for cam in &self.inner.std {
-            let d = pyo3::types::PyDict::new(py);
-            for (k, v) in cam {
-                d.set_item(*k, *v)?;
-            }
-            list.append(d)?;
-        }
-        Ok(list)
+        std_dicts(py, &self.inner.std)
     }
 
     /// (C, 3) standard deviation of each projection centre along the world axes (zero for the
