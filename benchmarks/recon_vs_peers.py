@@ -12,20 +12,20 @@
 Run: .venv/bin/python benchmarks/recon_vs_peers.py   (pip install aniposelib optv for the peers)
 """
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 import primas
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import best_of  # noqa: E402
+
 
 def timed(f, repeat=3):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = f()
-        best = min(best, time.perf_counter() - t)
-    return best, out
+    return best_of(f, repeat)
 
 
 def labelled(data):

@@ -24,9 +24,11 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "crates/py/tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_wand import rig, wand_data  # noqa: E402
 
 import primas  # noqa: E402
+from timing import best_of  # noqa: E402
 
 WAND = np.array([0.0, 0.2, 0.5])
 
@@ -118,9 +120,9 @@ def scipy_solve(p):
     n = len(p.px)
     for k in range(2):
         r = 2 * np.arange(n) + k
-        for j in range(12 if True else 0):
-            o = np.array(cam_off)[p.c]
-            width = np.where(p.c == 0, 6, 12)
+        o = np.array(cam_off)[p.c]
+        width = np.where(p.c == 0, 6, 12)
+        for j in range(12):
             ok = j < width
             rows.append(r[ok])
             cols.append(o[ok] + j)
@@ -133,7 +135,7 @@ def scipy_solve(p):
     res = least_squares(fun, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", tr_solver="lsmr",
                         ftol=1e-10, xtol=1e-12, gtol=1e-12, max_nfev=200)
     elapsed = time.perf_counter() - t
-    return elapsed, 2 * res.cost, res.nfev, res.njev, 2 * 0.5 * np.sum(fun(x0) ** 2)
+    return elapsed, 2 * res.cost, res.nfev, res.njev, np.sum(fun(x0) ** 2)
 
 
 # --- Ceres ---------------------------------------------------------------------------------
@@ -269,19 +271,12 @@ def main():
     print(f"6 cameras x {args.frames} wand frames, {len(p.px)} marker observations, full mode "
           f"({6 + 12 * 5} camera + {5 * len(p.frames)} stick parameters); automatic start {t_start * 1e3:.0f} ms, "
           f"start cost {start.cost_history[0]:.1f} px^2")
-    best = float("inf")
-    for _ in range(3):
-        t = time.perf_counter()
-        ours = primas.calibrate_wand(start.cameras, p.obs, WAND, refine_interior=True, loss="linear", start="given")
-        best = min(best, time.perf_counter() - t)
+    best, ours = best_of(lambda: primas.calibrate_wand(start.cameras, p.obs, WAND, refine_interior=True,
+                                                       loss="linear", start="given"), 3)
     # The same call with no iteration: sticks from the given cameras, one linearisation and
     # the covariance; what is left over is the iterations' own time.
-    setup = float("inf")
-    for _ in range(3):
-        t = time.perf_counter()
-        primas.calibrate_wand(start.cameras, p.obs, WAND, refine_interior=True, loss="linear", start="given",
-                              max_iterations=0)
-        setup = min(setup, time.perf_counter() - t)
+    setup, _ = best_of(lambda: primas.calibrate_wand(start.cameras, p.obs, WAND, refine_interior=True,
+                                                     loss="linear", start="given", max_iterations=0), 3)
     it = ours.iterations
     err = max(np.linalg.norm(ours.cameras[c].centre - cams[c].centre) for c in range(6))
     print(f"  primas:                {best:8.3f} s  {it:3d} iterations  {(best - setup) / it * 1e3:8.1f} ms/iteration  "

@@ -992,14 +992,10 @@ pub fn order_two_marker_wand(
                 let (b0, b1) = if swap { (b[1], b[0]) } else { (b[0], b[1]) };
                 crate::geometry::sampson(e, &a[0], &b0).max(crate::geometry::sampson(e, &a[1], &b1))
             };
-            let mut rng = 0x2u64;
-            let mut next = |n: usize| {
-                rng = rng.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-                ((rng >> 33) % n as u64) as usize
-            };
+            let mut rng = crate::geometry::Lcg(0x2);
             let (mut best, mut best_count) = (None, 0);
             for _ in 0..300 {
-                let sample: [usize; 4] = std::array::from_fn(|_| next(frames.len()));
+                let sample: [usize; 4] = std::array::from_fn(|_| rng.below(frames.len()));
                 for swaps in 0..16u32 {
                     let (mut x1, mut x2) = (Vec::with_capacity(8), Vec::with_capacity(8));
                     for (k, &i) in sample.iter().enumerate() {
