@@ -1,10 +1,16 @@
 //! `primas`: the command-line program over the primas crates.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use primas_sim::{ObserveSettings, Plate, Rig, RingLayout, Sensor, Turbine, Volume};
+use primas_firmware_core::wire::CentreMethod;
+use primas_host::calibrate::{CalibrateSettings, Method};
+use primas_host::record::RecordOptions;
+use primas_host::tracks::Format;
+use primas_host::vbox::{BoxOutput, SceneKind, SimSettings, Truth, VirtualBox};
 
 #[derive(Parser)]
 #[command(name = "primas", version, about = "PRIMAS optical 3D motion measurement")]
@@ -13,248 +19,341 @@ struct Cli {
     command: Command,
 }
 
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Centres {
+    Binary,
+    Grey,
+    Edge,
+}
+
 #[derive(Subcommand)]
 enum Command {
-    /// Run the built-in simulated rig end to end and print what it measured.
+    /// Run the whole chain on the simulated rig over a pseudo-terminal and print what it measured.
     ///
     /// Example: `primas demo --out primas-demo`
     Demo {
-        /// Folder for every output (camera files, …); created if absent.
+        /// Folder for every output (recordings, camera files, tracks, C3D); created if absent.
         #[arg(long, default_value = "primas-demo")]
         out: PathBuf,
         /// Seed of the simulation (same seed, same result).
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// The virtual PRIMAS box: the sim through the real firmware code, as the box's byte stream.
+    ///
+    /// Example: `primas simulate --scene walk --frames 2000 --pty` (prints the port to record
+    /// from), or `primas simulate --scene wand --out wand.bin` for a capture file.
+    Simulate {
+        #[arg(long, value_enum, default_value = "walk")]
+        scene: SceneKind,
+        #[arg(long, default_value_t = 6)]
+        cameras: usize,
+        #[arg(long, default_value_t = 1000)]
+        frames: usize,
+        /// Extra centroid noise, pixels (σ per axis), on top of the firmware's own error.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Which centre the firmware sends.
+        #[arg(long, value_enum, default_value = "grey")]
+        method: Centres,
+        /// The cameras' initial threshold (grey levels); the host can change it.
+        #[arg(long, default_value_t = 60)]
+        threshold: u16,
+        /// Write the stream to this file (as fast as possible).
+        #[arg(long, conflicts_with_all = ["pty", "port"])]
+        out: Option<PathBuf>,
+        /// Serve the stream on a new pseudo-terminal (its path is printed).
+        #[arg(long)]
+        pty: bool,
+        /// Send the stream to this serial port.
+        #[arg(long)]
+        port: Option<String>,
+        #[arg(long, default_value_t = 2_000_000)]
+        baud: u32,
+        /// On a link: as fast as possible instead of at the frame rate.
+        #[arg(long)]
+        fast: bool,
+        /// Folder for the ground truth (true cameras, marker trajectories, scene); default
+        /// `<out>.truth` or `primas-truth`.
+        #[arg(long)]
+        truth: Option<PathBuf>,
+    },
+    /// Record the box's stream from a serial port (or a capture file) into an MCAP log.
+    ///
+    /// Example: `primas record --port /dev/ttyUSB0 --baud 2000000 --threshold 60 --out trial.mcap`
+    Record {
+        /// Serial port (e.g. /dev/ttyUSB0, or the pty `primas simulate --pty` printed).
+        #[arg(long, required_unless_present = "input", conflicts_with = "input")]
+        port: Option<String>,
+        #[arg(long, default_value_t = 2_000_000)]
+        baud: u32,
+        /// A raw byte capture to replay instead of a port.
+        #[arg(long)]
+        input: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after this many frames.
+        #[arg(long)]
+        frames: Option<u64>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Set every camera's threshold (grey levels) at the start.
+        #[arg(long)]
+        threshold: Option<u16>,
+        /// Keep the raw link bytes in this file too.
+        #[arg(long)]
+        raw_out: Option<PathBuf>,
+        /// Leave out the per-camera Foxglove image annotations (smaller files).
+        #[arg(long)]
+        no_annotations: bool,
+    },
+    /// Calibrate the cameras from a recording of a plate, a wand or a single marker.
+    ///
+    /// Example: `primas calibrate plate.mcap --method plate --out cameras.json --report report/`;
+    /// `primas calibrate wand.mcap --method wand --wand 0,0.2,0.5 --interior cameras.json --out wand.json`
+    Calibrate {
+        recording: PathBuf,
+        #[arg(long, value_enum)]
+        method: Method,
+        /// Plate grid, rows x columns (marker 0, the larger one, at row 0, column 0).
+        #[arg(long, default_value = "6x8")]
+        plate: String,
+        /// Plate grid spacing, metres.
+        #[arg(long, default_value_t = 0.08)]
+        spacing: f64,
+        /// Wand marker positions along the stick, metres, comma-separated.
+        #[arg(long, default_value = "0,0.2,0.5")]
+        wand: String,
+        /// Known interiors (a camera file), for wand and single-marker calibration.
+        #[arg(long)]
+        interior: Option<PathBuf>,
+        /// Full mode: refine interiors and distortion with the exteriors (wand).
+        #[arg(long)]
+        refine_interior: bool,
+        /// The camera whose exterior defines the coordinate system (wand, single marker).
+        #[arg(long, default_value_t = 0)]
+        reference: usize,
+        #[arg(long, default_value_t = 300)]
+        max_iterations: usize,
+        #[arg(long)]
+        out: PathBuf,
+        /// Write an HTML report (residuals per camera, camera layout) into this folder.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+    /// Reconstruct and track the 3D markers of a recording.
+    ///
+    /// Example: `primas reconstruct walk.mcap --cameras cameras.json --out walk-tracks.mcap`
+    Reconstruct {
+        recording: PathBuf,
+        #[arg(long)]
+        cameras: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Export a track file to C3D, TRC (OpenSim) or CSV.
+    ///
+    /// Example: `primas export walk-tracks.mcap --format c3d --out walk.c3d`
+    Export {
+        tracks: PathBuf,
+        #[arg(long, value_enum)]
+        format: Format,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// What a recording or track file holds.
+    ///
+    /// Example: `primas info trial.mcap --json`
+    Info {
+        file: PathBuf,
+        /// One JSON object (keys include cameras, frames, packets, dropped_packets).
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> Result<()> {
+    let progress = std::io::stderr().is_terminal();
     match Cli::parse().command {
-        Command::Demo { out, seed } => demo(&out, seed),
-    }
-}
-
-/// One line of the demo's visibility table.
-fn visibility_line(name: &str, rig: &Rig, scene: &primas_sim::Scene, seed: u64) -> String {
-    let obs = primas_sim::observe_scene(rig, scene, &ObserveSettings::default(), seed);
-    let markers = scene.marker_count();
-    let (mut seen2, mut centres) = (0usize, 0usize);
-    for frame in &obs {
-        centres += frame.iter().map(Vec::len).sum::<usize>();
-        for m in 0..markers {
-            seen2 += usize::from(frame.iter().filter(|c| c.iter().any(|o| o.marker == m)).count() >= 2);
-        }
-    }
-    let slots = (obs.len() * markers).max(1);
-    format!(
-        "  {name:<8} {:>2} cameras {:>6} frames {:>3} markers  {:>8} centres  seen by >= 2 cameras: {:5.1} %",
-        rig.cameras.len(),
-        obs.len(),
-        markers,
-        centres,
-        100.0 * seen2 as f64 / slots as f64
-    )
-}
-
-fn demo(out: &std::path::Path, seed: u64) -> Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating output folder {}", out.display()))?;
-    let volume = Volume::cube_on_floor(3.0);
-    let rig = Rig::around(6, Sensor::primas(60.0), &volume, RingLayout::default(), seed);
-    let turbine_rig = Rig::turbine();
-    let cameras_path = out.join("true-cameras.json");
-    primas_calib::save_cameras(&cameras_path, &rig.cameras)?;
-    primas_calib::save_cameras(&out.join("true-turbine-cameras.json"), &turbine_rig.cameras)?;
-
-    println!("primas demo: the simulated rig (seed {seed})");
-    let (plate, _) = primas_sim::plate_scene(&Plate::default(), &rig, &volume, 12, seed);
-    let wand = primas_sim::wand_scene(&[0.0, 0.2, 0.5], &volume, 3000, rig.rate_hz, seed);
-    let walk = primas_sim::walk_scene(&volume, 1.0, 1000, rig.rate_hz, seed);
-    let (turbine, _) = primas_sim::turbine_scene(&Turbine::default(), 1000, turbine_rig.rate_hz);
-    for (name, r, scene) in
-        [("plate", &rig, &plate), ("wand", &rig, &wand), ("walk", &rig, &walk), ("turbine", &turbine_rig, &turbine)]
-    {
-        println!("{}", visibility_line(name, r, scene, seed));
-    }
-    println!("wrote {} and true-turbine-cameras.json", cameras_path.display());
-
-    // Firmware: the box's own code on a rendered PRIMAS frame.
-    let spots = primas_sim::scattered_spots(604, 288, 30, 1.5..6.0, primas_sim::rig::PRIMAS_PIXEL_ASPECT, seed);
-    let frame = primas_sim::render(604, 288, &spots, &primas_sim::RenderSettings::default(), seed).to_u8();
-    let mut pipeline = primas_firmware_core::CameraPipeline::<128, 64, 64>::new(
-        0,
-        primas_firmware_core::Config::new(604, 288, 60),
-        primas_firmware_core::CentreMethod::Grey,
-    );
-    let mut packet = [0u8; 1024];
-    let bytes =
-        pipeline.process_u8(&frame, 0, &mut packet).map_err(|e| anyhow::anyhow!("encoding the frame: {e:?}"))?;
-    let mut err2 = 0.0;
-    for s in &spots {
-        let q = |v: u32| f64::from(v) / 65536.0;
-        let d = pipeline
-            .markers()
-            .iter()
-            .map(|m| nalgebra::Vector2::new(q(m.grey_x_q16), q(m.grey_y_q16)) - s.true_pixel)
-            .min_by(|a, b| a.norm().total_cmp(&b.norm()))
-            .unwrap_or_else(|| nalgebra::Vector2::new(f64::NAN, f64::NAN));
-        err2 += d.norm_squared() / 2.0;
-    }
-    println!(
-        "firmware: {} of 30 markers in a 604x288 frame, grey-weighted centres {:.4} px RMS per axis, {bytes}-byte wire packet",
-        pipeline.markers().len(),
-        (err2 / spots.len() as f64).sqrt()
-    );
-
-    // Plate calibration from the automatic start, then reconstruction with those cameras.
-    let plate_def = Plate { spacing: 0.08, marker_radius: 0.01, ..Plate::default() };
-    let close =
-        Rig::around(6, Sensor::primas(60.0), &volume, RingLayout { radius: 2.5, ..RingLayout::default() }, seed);
-    let (plate_scene, _) = primas_sim::plate_scene(&plate_def, &close, &volume, 12, seed);
-    let obs = primas_sim::observe_scene(&close, &plate_scene, &ObserveSettings::default(), seed);
-    let observations: Vec<primas_calib::plate::PlateObservation> = obs
-        .iter()
-        .enumerate()
-        .flat_map(|(p, f)| {
-            f.iter().enumerate().flat_map(move |(c, cam)| {
-                cam.iter().map(move |o| primas_calib::plate::PlateObservation {
-                    camera: c,
-                    pose: p,
-                    marker: o.marker,
-                    pixel: o.pixel,
-                })
-            })
-        })
-        .collect();
-    let calibration = primas_calib::plate::calibrate_plate(
-        &plate_def.points(),
-        &observations,
-        &vec![(604, 288); close.cameras.len()],
-        &primas_calib::plate::PlateOptions::default(),
-    )?;
-    println!(
-        "plate calibration: 6 cameras x 12 poses, {} iterations, RMS per camera {:.3?} px (injected noise 0.1 px per axis)",
-        calibration.report.iterations.len(),
-        calibration.rms_px
-    );
-    // The calibrated world frame is the plate's first pose: express the walk in it.
-    let pose0 = primas_sim::plate_scene(&plate_def, &close, &volume, 1, seed).1[0];
-    let to_plate = |x: &primas_calib::Vec3| pose0.rotation.inverse() * (x - pose0.translation);
-    let calibrated_path = out.join("calibrated-cameras.json");
-    primas_calib::save_cameras(&calibrated_path, &calibration.cameras)?;
-    // Wand calibration (paper eq. 8), started from the plate's interiors, camera 0 (plate
-    // frame) the reference, the other exteriors from the automatic start.
-    let wand_positions = [0.0, 0.2, 0.5];
-    let wand_scene = primas_sim::wand_scene(&wand_positions, &volume, 3000, close.rate_hz, seed);
-    let wand_obs: Vec<primas_calib::wand::StickObservation> =
-        primas_sim::observe_scene(&close, &wand_scene, &ObserveSettings::default(), seed)
-            .iter()
-            .enumerate()
-            .flat_map(|(frame, f)| {
-                f.iter().enumerate().flat_map(move |(camera, cam)| {
-                    cam.iter().map(move |o| primas_calib::wand::StickObservation {
-                        frame,
-                        camera,
-                        marker: o.marker,
-                        pixel: o.pixel,
-                    })
-                })
-            })
-            .collect();
-    let t = std::time::Instant::now();
-    let wand = primas_calib::wand::calibrate_wand(
-        &calibration.cameras,
-        &wand_obs,
-        &wand_positions,
-        // Full mode: the wand fills the volume better than the plate poses, so it refines
-        // the plate's interiors too.
-        &primas_calib::wand::WandOptions { refine_interior: true, ..Default::default() },
-    )?;
-    let (mean, std) = wand.wand_length.unwrap_or((f64::NAN, f64::NAN));
-    println!(
-        "wand calibration (full mode): 3-marker 0.5 m wand, {} frames used ({} dropped), {} iterations in {:.0} ms, RMS {:.3?} px, \
-         wand {:.2} +- {:.2} mm (wand score {:.3}; Argus/easyWand call <= 1 good)",
-        wand.frames_used,
-        wand.frames_dropped,
-        wand.report.iterations.len(),
-        t.elapsed().as_secs_f64() * 1e3,
-        wand.rms_px,
-        mean * 1e3,
-        std * 1e3,
-        100.0 * std / mean
-    );
-    // Full mode moves the reference camera's interior, and with it the frame a little: set
-    // the world frame from a static L-frame (4 markers, 60 × 40 cm) on the floor, recorded for
-    // 100 frames (its centres averaged) and triangulated with the wand cameras.
-    let l_frame = [[0.0, 0.0], [0.6, 0.0], [0.0, 0.4], [0.3, 0.0]].map(|[x, y]| primas_calib::Vec3::new(x, y, 0.0));
-    let mut rng_state = seed;
-    let mut noise = || {
-        rng_state = rng_state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-        // Uniform with σ = 0.1 px / √100.
-        ((rng_state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.01 * 12f64.sqrt()
-    };
-    let mut measured = Vec::new();
-    for x in &l_frame {
-        let pixels: Vec<(usize, nalgebra::Vector2<f64>)> = close
-            .cameras
-            .iter()
-            .enumerate()
-            .filter_map(|(c, cam)| cam.project(x).map(|p| (c, p + nalgebra::Vector2::new(noise(), noise()))))
-            .collect();
-        measured.push(
-            primas_calib::geometry::triangulate_pixels(&wand.cameras, &pixels)
-                .ok_or_else(|| anyhow::anyhow!("the L-frame could not be triangulated"))?,
-        );
-    }
-    let design: Vec<primas_calib::Vec3> = l_frame.iter().map(to_plate).collect();
-    let (wand_cameras, frame_rms) = primas_calib::geometry::align_to_world(&wand.cameras, &measured, &design)
-        .ok_or_else(|| anyhow::anyhow!("the L-frame does not fix a world frame"))?;
-    println!("world frame from a 4-marker L-frame: fit RMS {:.3} mm", frame_rms * 1e3);
-    let wand_path = out.join("wand-cameras.json");
-    primas_calib::save_cameras(&wand_path, &wand_cameras)?;
-    let walk = primas_sim::walk_scene(&volume, 1.0, 2000, close.rate_hz, seed);
-    let walk_obs = primas_sim::observe_scene(&close, &walk, &ObserveSettings::default(), seed);
-    let centres: Vec<Vec<Vec<nalgebra::Vector2<f64>>>> =
-        walk_obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
-    let options = primas_recon::TrackerOptions {
-        correspond: primas_recon::CorrespondOptions::for_noise(0.1),
-        ..primas_recon::TrackerOptions::default()
-    };
-    // The same walk reconstructed with the true cameras (world frame) and with the plate
-    // calibration (the plate's frame): what the calibration costs.
-    let true_cameras = close.cameras.clone();
-    for (label, cameras, in_frame) in [
-        ("true cameras", &true_cameras, false),
-        ("plate-calibrated cameras", &calibration.cameras, true),
-        ("wand-calibrated cameras", &wand_cameras, true),
-    ] {
-        let t = std::time::Instant::now();
-        let rec = primas_recon::reconstruct(cameras, &centres, options);
-        let elapsed = t.elapsed().as_secs_f64();
-        let (mut sum2, mut n, mut visible) = (0.0, 0usize, 0usize);
-        for (f, report) in rec.reports.iter().enumerate() {
-            let truth: Vec<primas_calib::Vec3> =
-                walk.frames[f].markers.iter().flatten().map(|x| if in_frame { to_plate(x) } else { *x }).collect();
-            visible += (0..walk.marker_count())
-                .filter(|&m| walk_obs[f].iter().filter(|cam| cam.iter().any(|o| o.marker == m)).count() >= 2)
-                .count();
-            for p in &report.points {
-                let d = truth.iter().map(|x| (p.point.triangulated.position - x).norm()).fold(f64::INFINITY, f64::min);
-                if d < 0.01 {
-                    sum2 += d * d;
-                    n += 1;
-                }
+        Command::Demo { out, seed } => primas_host::demo::run(&out, seed),
+        Command::Simulate {
+            scene,
+            cameras,
+            frames,
+            noise,
+            seed,
+            method,
+            threshold,
+            out,
+            pty,
+            port,
+            baud,
+            fast,
+            truth,
+        } => {
+            let method = match method {
+                Centres::Binary => CentreMethod::Binary,
+                Centres::Grey => CentreMethod::Grey,
+                Centres::Edge => CentreMethod::Edge,
+            };
+            let settings = SimSettings { scene, cameras, frames, noise_px: noise, seed, method, threshold };
+            let t = Truth::new(settings)?;
+            let truth_dir = truth.unwrap_or_else(|| match &out {
+                Some(o) => o.with_extension("truth"),
+                None => PathBuf::from("primas-truth"),
+            });
+            t.write(&truth_dir)?;
+            let mut vbox = VirtualBox::new(t);
+            if let Some(out) = out {
+                let bytes = vbox.stream_all()?;
+                std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+                println!(
+                    "simulated {scene:?}: {} frames from {} cameras, {} bytes into {}; ground truth in {}",
+                    vbox.frames_sent(),
+                    vbox.truth().rig.cameras.len(),
+                    bytes.len(),
+                    out.display(),
+                    truth_dir.display()
+                );
+                return Ok(());
             }
+            let output = match (pty, port) {
+                (true, None) => BoxOutput::Pty,
+                (false, Some(path)) => BoxOutput::Port { path, baud },
+                _ => bail!("give one of --out FILE, --pty or --port PATH"),
+            };
+            let cams = vbox.truth().rig.cameras.len();
+            let sent = primas_host::vbox::run_on_link(vbox, &output, fast, true, Duration::from_secs(2), |path| {
+                println!("virtual PRIMAS box on {path}: record with `primas record --port {path} --out FILE.mcap`");
+            })?;
+            println!(
+                "simulated {scene:?}: sent {sent} frames from {cams} cameras; ground truth in {}",
+                truth_dir.display()
+            );
+            Ok(())
         }
-        let rms = (sum2 / n.max(1) as f64 / 3.0).sqrt();
-        println!(
-            "walk, 30 markers, 2000 frames, {label}: {:.2} % of visible markers within 10 mm, {:.3} mm RMS per coordinate = 1:{:.0} of the 3 m volume height, {:.0} frames/s",
-            100.0 * n as f64 / visible.max(1) as f64,
-            rms * 1e3,
-            volume.height() / rms,
-            rec.reports.len() as f64 / elapsed
-        );
+        Command::Record { port, baud, input, out, frames, duration, threshold, raw_out, no_annotations } => {
+            if let Some(d) = duration
+                && !(d.is_finite() && d > 0.0)
+            {
+                bail!("--duration {d} must be a positive number of seconds");
+            }
+            let options = RecordOptions {
+                frames,
+                duration: duration.map(Duration::from_secs_f64),
+                threshold,
+                raw_out,
+                annotations: !no_annotations,
+                progress,
+            };
+            let summary = match (port, input) {
+                (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,
+                (None, Some(input)) => {
+                    if threshold.is_some() {
+                        eprintln!("note: --threshold needs a live box; a capture is replayed as it is");
+                    }
+                    primas_host::record::record_file(&input, &out, &options)?
+                }
+                _ => bail!("give --port PATH or --input FILE"),
+            };
+            println!("{}", summary.describe());
+            Ok(())
+        }
+        Command::Calibrate {
+            recording,
+            method,
+            plate,
+            spacing,
+            wand,
+            interior,
+            refine_interior,
+            reference,
+            max_iterations,
+            out,
+            report,
+        } => {
+            let (rows, cols) = plate
+                .split_once(['x', 'X'])
+                .and_then(|(r, c)| Some((r.trim().parse::<usize>().ok()?, c.trim().parse::<usize>().ok()?)))
+                .with_context(|| format!("--plate {plate:?}: expected ROWSxCOLS, e.g. 6x8"))?;
+            let wand: Vec<f64> = wand
+                .split(',')
+                .map(|v| v.trim().parse::<f64>().with_context(|| format!("--wand {wand:?}: {v:?} is not a number")))
+                .collect::<Result<_>>()?;
+            let interior = interior.map(|p| primas_calib::load_cameras(&p)).transpose()?;
+            let log = primas_host::log::read_log(&recording)?;
+            if let Some(t) = &log.truncated {
+                eprintln!(
+                    "warning: {} is truncated ({t}); using its {} whole frames",
+                    recording.display(),
+                    log.frames.len()
+                );
+            }
+            let settings = CalibrateSettings {
+                method,
+                plate: (rows, cols, spacing),
+                wand,
+                interior,
+                refine_interior,
+                reference_camera: reference,
+                max_iterations,
+            };
+            let cal = primas_host::calibrate::calibrate(&log, &settings)?;
+            print!("{}", cal.describe(method));
+            if let Some(dir) = report {
+                let page = cal.write_report(&dir, method, &recording)?;
+                println!("report: {}", page.display());
+            }
+            if !cal.converged {
+                bail!(
+                    "the calibration did not converge in {} iterations; {} not written (more --max-iterations, or check the recording)",
+                    cal.iterations,
+                    out.display()
+                );
+            }
+            primas_calib::save_cameras(&out, &cal.cameras)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::Reconstruct { recording, cameras, out } => {
+            let cams = primas_calib::load_cameras(&cameras)?;
+            let log = primas_host::log::read_log(&recording)?;
+            if let Some(t) = &log.truncated {
+                eprintln!(
+                    "warning: {} is truncated ({t}); using its {} whole frames",
+                    recording.display(),
+                    log.frames.len()
+                );
+            }
+            let summary = primas_host::tracks::reconstruct(&log, &cams, &out, progress)?;
+            println!("{}", summary.describe(&out));
+            Ok(())
+        }
+        Command::Export { tracks, format, out } => {
+            let log = primas_host::log::read_log(&tracks)?;
+            let t = primas_host::tracks::Trajectories::from_log(&log)?;
+            primas_host::tracks::export(&t, format, &out)?;
+            println!(
+                "exported {} tracks x {} frames at {} Hz as {format:?} to {}",
+                t.tracks.len(),
+                t.frames.len(),
+                t.rate_hz,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Info { file, json } => {
+            let log = primas_host::log::read_log(&file)?;
+            let v = primas_host::tracks::info(&log);
+            if json {
+                println!("{v}");
+            } else {
+                print!("{}", primas_host::tracks::info_text(&v));
+            }
+            Ok(())
+        }
     }
-    println!("wrote {} and {}", calibrated_path.display(), wand_path.display());
-    println!("(recording over the serial link and the live server follow as their issues land)");
-    Ok(())
 }

@@ -15,7 +15,7 @@ pub mod rig;
 pub mod scene;
 
 pub use observe::{Observation, ObserveSettings, observe_scene, visible_image};
-pub use render::{Image, RenderSettings, render, scattered_spots};
+pub use render::{Image, RenderSettings, render, render_u8_sparse, scattered_spots};
 pub use rig::{Rig, RingLayout, Sensor, Volume};
 pub use scene::{Plate, PlatePose, Scene, Turbine, TurbineState, plate_scene, turbine_scene, walk_scene, wand_scene};
 

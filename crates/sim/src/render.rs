@@ -120,6 +120,73 @@ pub fn render(width: usize, height: usize, spots: &[Observation], settings: &Ren
     Image { width, height, pixels }
 }
 
+/// Renders an 8-bit frame into `out` (resized to `width · height`) the fast way, for the
+/// virtual PRIMAS box: the same spot model, pixel integration and noise as [`render`], but
+/// only in a window around each marker image; elsewhere the frame is the plain background.
+/// Skipping the background's noise changes no detection: it lies 20σ or more below any
+/// useful threshold (background 10 ± 2 against thresholds of 40 and up). Pixels far inside or
+/// outside an edge skip the 4 × 4 integration. Seeded like [`render`].
+pub fn render_u8_sparse(
+    width: usize,
+    height: usize,
+    spots: &[Observation],
+    settings: &RenderSettings,
+    seed: u64,
+    out: &mut Vec<u8>,
+) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5350_4152);
+    let max = f64::from(settings.max_value.min(255));
+    let background = settings.background.round().clamp(0.0, max) as u8;
+    out.clear();
+    out.resize(width * height, background);
+    let blur = settings.blur_px.max(0.0);
+    let reach = 0.5 + 4.0 * blur + 1.0;
+    // Beyond this edge distance at the pixel centre all 4 × 4 samples are 4 blur σ or more
+    // from the edge (samples lie within 0.53 px of the centre; on an ellipse the edge
+    // distance changes by up to about twice the step).
+    let settled = 1.1 + 4.0 * blur;
+    let window = |s: &Observation| {
+        let (c, r) = (s.true_pixel, s.radius_px);
+        let x0 = (c.x - r.x - reach).floor().max(0.0) as usize;
+        let x1 = ((c.x + r.x + reach).ceil().max(0.0) as usize).min(width.saturating_sub(1));
+        let y0 = (c.y - r.y - reach).floor().max(0.0) as usize;
+        let y1 = ((c.y + r.y + reach).ceil().max(0.0) as usize).min(height.saturating_sub(1));
+        (x0, x1, y0, y1)
+    };
+    let windows: Vec<_> = spots.iter().map(window).collect();
+    let coverage = |x: f64, y: f64, s: &Observation| {
+        let (dx, dy) = (x - s.true_pixel.x, y - s.true_pixel.y);
+        let d = dx.hypot(dy);
+        let rho = (dx / s.radius_px.x).hypot(dy / s.radius_px.y);
+        let edge = if rho > 0.0 { d * (1.0 - 1.0 / rho) } else { -s.radius_px.x.min(s.radius_px.y) };
+        if edge > settled {
+            0.0
+        } else if edge < -settled {
+            1.0
+        } else {
+            pixel_coverage(x, y, s.true_pixel, s.radius_px, blur)
+        }
+    };
+    for &(x0, x1, y0, y1) in &windows {
+        if x0 > x1 || y0 > y1 || x0 >= width || y0 >= height {
+            continue;
+        }
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                // Every spot whose window holds this pixel (overlaps add, as in `render`).
+                let mut value = settings.background;
+                for (s, &(a0, a1, b0, b1)) in spots.iter().zip(&windows) {
+                    if (a0..=a1).contains(&x) && (b0..=b1).contains(&y) {
+                        value += settings.gain * settings.peak * coverage(x as f64, y as f64, s);
+                    }
+                }
+                let n: f64 = StandardNormal.sample(&mut rng);
+                out[y * width + x] = (value + settings.noise_grey * n).round().clamp(0.0, max) as u8;
+            }
+        }
+    }
+}
+
 /// `n` round marker images of radius `radius_px` (a range, drawn uniformly) at random
 /// sub-pixel positions, at least 3 px apart and 2 px from the border; `aspect` = fx/fy of
 /// the sensor (the images are ellipses on non-square pixels). For firmware tests and

@@ -149,3 +149,21 @@ fn rendered_spots_sit_at_their_true_centres() {
     let hot = render(604, 288, &spots, &RenderSettings { gain: 3.0, ..settings }, 1);
     assert_eq!(*hot.pixels.iter().max().unwrap(), 255);
 }
+
+#[test]
+fn sparse_rendering_matches_the_full_renderer() {
+    let spots = scattered_spots(604, 288, 40, 1.5..7.0, crate::rig::PRIMAS_PIXEL_ASPECT, 3);
+    let settings = RenderSettings { noise_grey: 0.0, ..RenderSettings::default() };
+    let full = render(604, 288, &spots, &settings, 1).to_u8();
+    let mut sparse = Vec::new();
+    render_u8_sparse(604, 288, &spots, &settings, 1, &mut sparse);
+    assert_eq!(sparse.len(), full.len());
+    let differ = full.iter().zip(&sparse).filter(|(a, b)| a != b).count();
+    let worst = full.iter().zip(&sparse).map(|(&a, &b)| (i16::from(a) - i16::from(b)).abs()).max();
+    // Only rounding at the integration shortcut can differ, by one grey level at most.
+    assert!(worst <= Some(1), "largest difference {worst:?}");
+    assert!(differ * 1000 < full.len(), "{differ} pixels differ");
+    // With noise the marker pixels are noisy and the background is the plain level.
+    render_u8_sparse(604, 288, &spots, &RenderSettings::default(), 1, &mut sparse);
+    assert_eq!(sparse[0], 10);
+}

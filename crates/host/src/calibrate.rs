@@ -1,0 +1,389 @@
+//! `primas calibrate`: identification of the calibration object in a recording's raw
+//! centres, then the plate, wand or single-marker calibration of `primas-calib`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector2;
+use primas_calib::plate::{PlateObservation, PlateOptions};
+use primas_calib::wand::{StickObservation, WandOptions};
+use primas_calib::{Camera, Vec3};
+
+use crate::log::Log;
+
+/// Which calibration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// The paper's plate (SMAC): a grid of markers in several poses; no prior cameras.
+    Plate,
+    /// A stick of markers (paper eq. 8) waved through the volume; interiors from --interior.
+    Wand,
+    /// One marker moved through the volume; interiors from --interior; scale left free.
+    SingleMarker,
+}
+
+/// The calibration's settings.
+#[derive(Clone, Debug)]
+pub struct CalibrateSettings {
+    pub method: Method,
+    /// Plate: rows, columns, spacing (world units).
+    pub plate: (usize, usize, f64),
+    /// Wand: marker positions along the stick.
+    pub wand: Vec<f64>,
+    /// Wand, single marker: the cameras whose interiors are known (and, with
+    /// `start_from_given`, exteriors).
+    pub interior: Option<Vec<Camera>>,
+    pub refine_interior: bool,
+    pub reference_camera: usize,
+    pub max_iterations: usize,
+}
+
+/// A calibration's outcome, with what the report needs.
+#[derive(Clone, Debug)]
+pub struct Calibrated {
+    pub cameras: Vec<Camera>,
+    pub rms_px: Vec<f64>,
+    pub std: Vec<Vec<(&'static str, f64)>>,
+    pub frames_used: usize,
+    pub frames_dropped: usize,
+    pub iterations: usize,
+    pub converged: bool,
+    /// Per camera: residual vectors (pixels) of every observation used.
+    pub residuals: Vec<Vec<Vector2<f64>>>,
+    /// World points the calibration placed (plate markers, wand markers), for the layout.
+    pub points: Vec<Vec3>,
+    /// Free-text lines for the summary (wand length, scale, …).
+    pub notes: Vec<String>,
+}
+
+/// Every camera's centres and areas of one frame.
+fn views(frame: &crate::log::CentresFrame, cameras: usize) -> Vec<(Vec<Vector2<f64>>, Vec<f64>)> {
+    (0..cameras)
+        .map(|c| {
+            frame.cameras.get(c).and_then(Option::as_ref).map_or_else(Default::default, |cc| {
+                (
+                    cc.markers.iter().map(|m| Vector2::new(m.0, m.1)).collect(),
+                    cc.markers.iter().map(|m| f64::from(m.2)).collect(),
+                )
+            })
+        })
+        .collect()
+}
+
+/// Runs the calibration on a recording.
+pub fn calibrate(log: &Log, settings: &CalibrateSettings) -> Result<Calibrated> {
+    let cameras = log.camera_count();
+    if log.frames.is_empty() {
+        bail!("{}: the recording has no frames", log.path.display());
+    }
+    if cameras == 0 {
+        bail!("{}: the recording describes no cameras", log.path.display());
+    }
+    let sizes: Vec<(u32, u32)> = match &log.stream {
+        Some(s) => s.cameras.iter().map(|c| (u32::from(c.width), u32::from(c.height))).collect(),
+        None => bail!("{}: no stream description, so the image sizes are unknown", log.path.display()),
+    };
+    match settings.method {
+        Method::Plate => plate(log, settings, cameras, &sizes),
+        Method::Wand | Method::SingleMarker => stick(log, settings, cameras),
+    }
+}
+
+fn plate(log: &Log, settings: &CalibrateSettings, cameras: usize, sizes: &[(u32, u32)]) -> Result<Calibrated> {
+    let (rows, cols, spacing) = settings.plate;
+    let points: Vec<Vec3> = (0..rows)
+        .flat_map(|r| (0..cols).map(move |c| Vec3::new(c as f64 * spacing, r as f64 * spacing, 0.0)))
+        .collect();
+    let mut observations = Vec::new();
+    let (mut poses, mut views_found, mut views_total) = (0usize, 0usize, 0usize);
+    for frame in &log.frames {
+        let mut any = false;
+        for (c, (centres, areas)) in views(frame, cameras).into_iter().enumerate() {
+            if centres.is_empty() {
+                continue;
+            }
+            views_total += 1;
+            if let Some(ids) = primas_calib::plate::identify_plate(&centres, &areas, rows, cols) {
+                views_found += 1;
+                any = true;
+                for (marker, id) in ids.iter().enumerate() {
+                    if let Some(k) = id {
+                        observations.push(PlateObservation { camera: c, pose: poses, marker, pixel: centres[*k] });
+                    }
+                }
+            }
+        }
+        poses += usize::from(any);
+    }
+    if poses < 3 {
+        bail!(
+            "{}: the {rows} x {cols} plate was found in {poses} frame(s) ({views_found} of {views_total} camera views); \
+             a plate calibration needs 3 or more poses (right --plate size?)",
+            log.path.display()
+        );
+    }
+    let mut options = PlateOptions::default();
+    options.solve.max_iterations = settings.max_iterations;
+    let cal = primas_calib::plate::calibrate_plate(&points, &observations, sizes, &options)?;
+    let mut residuals = vec![Vec::new(); cameras];
+    for o in &observations {
+        let pose = &cal.poses[o.pose];
+        let x = pose.rotation * points[o.marker] + pose.translation;
+        if let Some(p) = cal.cameras[o.camera].project(&x) {
+            residuals[o.camera].push(o.pixel - p);
+        }
+    }
+    let placed: Vec<Vec3> =
+        cal.poses.iter().flat_map(|p| points.iter().map(move |x| p.rotation * x + p.translation)).collect();
+    Ok(Calibrated {
+        cameras: cal.cameras.clone(),
+        rms_px: cal.rms_px.clone(),
+        std: cal.std.clone(),
+        frames_used: poses,
+        frames_dropped: log.frames.len() - poses,
+        iterations: cal.report.iterations.len(),
+        converged: cal.report.converged,
+        residuals,
+        points: placed,
+        notes: vec![format!(
+            "plate {rows} x {cols} at {spacing} m found in {views_found} of {views_total} camera views; {} outliers; world frame = the plate in its first pose",
+            cal.outliers.len()
+        )],
+    })
+}
+
+fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Calibrated> {
+    let Some(initial) = settings.interior.clone() else {
+        bail!(
+            "--method wand and single-marker need the cameras' interiors: give --interior CAMERAS.json (e.g. from a plate calibration)"
+        );
+    };
+    if initial.len() != cameras {
+        bail!("--interior has {} cameras but the recording {} has {cameras}", initial.len(), log.path.display());
+    }
+    let single = settings.method == Method::SingleMarker;
+    let positions = if single { vec![0.0] } else { settings.wand.clone() };
+    let mut observations = Vec::new();
+    let mut two_marker = Vec::new();
+    for (f, frame) in log.frames.iter().enumerate() {
+        for (c, (centres, _)) in views(frame, cameras).into_iter().enumerate() {
+            if single {
+                if centres.len() == 1 {
+                    observations.push(StickObservation { frame: f, camera: c, marker: 0, pixel: centres[0] });
+                }
+            } else if positions.len() == 2 {
+                if centres.len() == 2 {
+                    for (marker, &pixel) in centres.iter().enumerate() {
+                        two_marker.push(StickObservation { frame: f, camera: c, marker, pixel });
+                    }
+                }
+            } else if let Some(ids) = primas_calib::wand::find_wand(&centres, &positions) {
+                for (marker, &k) in ids.iter().enumerate() {
+                    observations.push(StickObservation { frame: f, camera: c, marker, pixel: centres[k] });
+                }
+            }
+        }
+    }
+    let mut notes = Vec::new();
+    if positions.len() == 2 {
+        let (ordered, dropped) = primas_calib::wand::order_two_marker_wand(
+            &initial,
+            &two_marker,
+            settings.reference_camera,
+            WandOptions::default().inlier_threshold_px,
+        );
+        notes.push(format!("2-marker wand: order resolved across cameras, {dropped} views dropped as inconsistent"));
+        observations = ordered;
+    }
+    let views_used = {
+        let mut v: Vec<(usize, usize)> = observations.iter().map(|o| (o.frame, o.camera)).collect();
+        v.dedup();
+        v.len()
+    };
+    let mut options = WandOptions {
+        reference_camera: settings.reference_camera,
+        refine_interior: settings.refine_interior,
+        ..WandOptions::default()
+    };
+    options.solve.max_iterations = settings.max_iterations;
+    let cal = if single {
+        primas_calib::wand::calibrate_single_marker(&initial, &observations, None, &options)?
+    } else {
+        primas_calib::wand::calibrate_wand(&initial, &observations, &positions, &options)?
+    };
+    notes.insert(0, format!("the object was identified in {views_used} camera views"));
+    if let Some((mean, std)) = cal.wand_length {
+        notes.push(format!(
+            "wand length {:.2} +- {:.2} mm (wand score {:.3}; Argus/easyWand call <= 1 good)",
+            mean * 1e3,
+            std * 1e3,
+            100.0 * std / mean
+        ));
+    }
+    if !cal.scale_known {
+        notes
+            .push("scale unknown: the distance from the reference camera to the first other camera is set to 1".into());
+    }
+    // Residuals and placed points from the sticks.
+    let mut residuals = vec![Vec::new(); cameras];
+    let mut points = Vec::new();
+    for o in &observations {
+        if let Some(Some(stick)) = cal.sticks.get(o.frame) {
+            let x = stick.origin + stick.direction * cal.positions[o.marker];
+            if let Some(p) = cal.cameras[o.camera].project(&x) {
+                residuals[o.camera].push(o.pixel - p);
+            }
+        }
+    }
+    for stick in cal.sticks.iter().flatten().step_by(10) {
+        points.extend(cal.positions.iter().map(|d| stick.origin + stick.direction * *d));
+    }
+    Ok(Calibrated {
+        cameras: cal.cameras.clone(),
+        rms_px: cal.rms_px.clone(),
+        std: cal.std.clone(),
+        frames_used: cal.frames_used,
+        frames_dropped: cal.frames_dropped + log.frames.len().saturating_sub(cal.sticks.len()),
+        iterations: cal.report.iterations.len(),
+        converged: cal.report.converged,
+        residuals,
+        points,
+        notes,
+    })
+}
+
+impl Calibrated {
+    /// The summary printed at the end.
+    pub fn describe(&self, method: Method) -> String {
+        let mut s = format!(
+            "{method:?} calibration: {} cameras, {} frames used ({} dropped), {} iterations{}\n",
+            self.cameras.len(),
+            self.frames_used,
+            self.frames_dropped,
+            self.iterations,
+            if self.converged { "" } else { " (NOT converged)" }
+        );
+        for note in &self.notes {
+            let _ = writeln!(s, "  {note}");
+        }
+        for (c, cam) in self.cameras.iter().enumerate() {
+            let std: Vec<String> = self.std[c]
+                .iter()
+                .filter(|(n, _)| ["fx", "fy", "cx", "cy", "tx", "ty", "tz"].contains(n))
+                .map(|(n, v)| format!("{n} {v:.2e}"))
+                .collect();
+            let _ = writeln!(
+                s,
+                "  {:<6} RMS {:.3} px  f {:.1} {:.1} px  centre ({:.3}, {:.3}, {:.3})  std: {}",
+                cam.name,
+                self.rms_px[c],
+                cam.interior.fx,
+                cam.interior.fy,
+                cam.exterior.centre().x,
+                cam.exterior.centre().y,
+                cam.exterior.centre().z,
+                if std.is_empty() { "-".to_string() } else { std.join(", ") }
+            );
+        }
+        s
+    }
+
+    /// Writes `index.html` (residuals per camera, camera layout) into `dir`.
+    pub fn write_report(&self, dir: &Path, method: Method, recording: &Path) -> Result<PathBuf> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut html = String::from(
+            "<!doctype html><meta charset=utf-8><title>primas calibration report</title>\
+             <style>body{font-family:sans-serif;margin:2em}svg{background:#fafafa;border:1px solid #ddd;margin:4px}\
+             td,th{padding:2px 8px;text-align:right}</style>",
+        );
+        let _ = write!(
+            html,
+            "<h1>{method:?} calibration</h1><p>Recording <code>{}</code>: {} cameras, {} frames used, {} dropped, {} iterations{}.</p><ul>",
+            recording.display(),
+            self.cameras.len(),
+            self.frames_used,
+            self.frames_dropped,
+            self.iterations,
+            if self.converged { "" } else { " — <b>not converged</b>" }
+        );
+        for n in &self.notes {
+            let _ = write!(html, "<li>{n}</li>");
+        }
+        html.push_str("</ul><h2>Per camera</h2><table><tr><th>camera</th><th>RMS px</th><th>residuals</th>");
+        for (c, cam) in self.cameras.iter().enumerate() {
+            let _ = write!(
+                html,
+                "<tr><td>{}</td><td>{:.3}</td><td>{}</td></tr>",
+                cam.name,
+                self.rms_px[c],
+                self.residuals[c].len()
+            );
+        }
+        html.push_str("</table><h2>Residuals (x right, y down; circle = 3 × RMS)</h2>");
+        for (c, res) in self.residuals.iter().enumerate() {
+            html.push_str(&residual_plot(&self.cameras[c].name, res, self.rms_px[c]));
+        }
+        html.push_str("<h2>Camera layout (top view, world x right, y up)</h2>");
+        html.push_str(&layout_plot(&self.cameras, &self.points));
+        let path = dir.join("index.html");
+        std::fs::write(&path, html).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+}
+
+fn residual_plot(name: &str, residuals: &[Vector2<f64>], rms: f64) -> String {
+    let size = 220.0;
+    let scale_px = residuals.iter().map(|r| r.x.abs().max(r.y.abs())).fold(3.0 * rms, f64::max).max(1e-6) * 1.1;
+    let to = |v: f64| size / 2.0 + v / scale_px * size / 2.0;
+    let mut svg = format!(
+        "<svg width={size} height={size} viewBox='0 0 {size} {size}'><text x=4 y=14 font-size=12>{name}: ±{scale_px:.2} px</text>\
+         <line x1=0 y1={h} x2={size} y2={h} stroke=#ccc /><line x1={h} y1=0 x2={h} y2={size} stroke=#ccc />\
+         <circle cx={h} cy={h} r={r:.1} fill=none stroke=#c33 />",
+        h = size / 2.0,
+        r = 3.0 * rms / scale_px * size / 2.0
+    );
+    // At most 4000 dots per camera keeps the page light.
+    let step = residuals.len().div_ceil(4000).max(1);
+    for r in residuals.iter().step_by(step) {
+        let _ = write!(svg, "<circle cx={:.1} cy={:.1} r=1 fill=#36c fill-opacity=0.4 />", to(r.x), to(r.y));
+    }
+    svg.push_str("</svg>");
+    svg
+}
+
+fn layout_plot(cameras: &[Camera], points: &[Vec3]) -> String {
+    let size = 480.0;
+    let mut all: Vec<Vector2<f64>> = cameras.iter().map(|c| c.exterior.centre().xy()).collect();
+    all.extend(points.iter().map(Vec3::xy));
+    let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+    for p in &all {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let span = (hi - lo).max().max(1e-6) * 1.15;
+    let mid = (lo + hi) / 2.0;
+    let to = |p: Vector2<f64>| ((p.x - mid.x) / span * size + size / 2.0, size / 2.0 - (p.y - mid.y) / span * size);
+    let mut svg = format!("<svg width={size} height={size} viewBox='0 0 {size} {size}'>");
+    let step = points.len().div_ceil(3000).max(1);
+    for p in points.iter().step_by(step) {
+        let (x, y) = to(p.xy());
+        let _ = write!(svg, "<circle cx={x:.1} cy={y:.1} r=1.2 fill=#999 />");
+    }
+    for cam in cameras {
+        let c = cam.exterior.centre();
+        let axis = cam.exterior.rotation.inverse() * Vec3::z();
+        let (x, y) = to(c.xy());
+        let (x2, y2) = to(c.xy() + axis.xy().normalize() * span * 0.08);
+        let _ = write!(
+            svg,
+            "<line x1={x:.1} y1={y:.1} x2={x2:.1} y2={y2:.1} stroke=#c33 stroke-width=2 />\
+             <circle cx={x:.1} cy={y:.1} r=5 fill=#c33 /><text x={:.1} y={:.1} font-size=12>{}</text>",
+            x + 7.0,
+            y - 7.0,
+            cam.name
+        );
+    }
+    svg.push_str("</svg>");
+    svg
+}

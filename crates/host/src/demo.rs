@@ -1,0 +1,191 @@
+//! `primas demo`: the whole chain on the simulated rig, through the real serial path.
+//!
+//! For each trial the virtual box runs on a pseudo-terminal in a thread, `record` reads it
+//! through the serial port code into an MCAP log, and the commands' own functions calibrate,
+//! reconstruct and export; the result is compared with the sim's ground truth.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use primas_calib::{Camera, Vec3};
+
+use crate::calibrate::{CalibrateSettings, Method};
+use crate::record::{RecordOptions, RecordSummary};
+use crate::tracks::{Format, Trajectories};
+use crate::vbox::{BoxOutput, SceneKind, SimSettings, Truth, VirtualBox};
+
+/// Runs the box for `settings` on a pty and records it into `out`; returns the truth too.
+pub fn record_over_pty(settings: SimSettings, out: &Path) -> Result<(Truth, RecordSummary)> {
+    let truth = Truth::new(settings)?;
+    let vbox = VirtualBox::new(truth.clone());
+    let (path_tx, path_rx) = std::sync::mpsc::channel();
+    let box_thread = std::thread::spawn(move || {
+        crate::vbox::run_on_link(vbox, &BoxOutput::Pty, true, true, Duration::from_secs(2), |p| {
+            let _ = path_tx.send(p.to_string());
+        })
+    });
+    let path = path_rx.recv_timeout(Duration::from_secs(10)).map_err(|_| anyhow!("the virtual box did not start"))?;
+    let options = RecordOptions { frames: Some(settings.frames as u64), annotations: true, ..RecordOptions::default() };
+    let summary = crate::record::record_port(&path, 2_000_000, out, &options)?;
+    box_thread.join().map_err(|_| anyhow!("the virtual box panicked"))??;
+    Ok((truth, summary))
+}
+
+/// Reconstructed points against the truth (expressed by `to_frame` in the cameras' world
+/// frame): share of markers seen by ≥ 2 cameras found within 10 mm, RMS per coordinate.
+fn accuracy(tracks: &crate::log::Log, truth: &Truth, to_frame: &dyn Fn(&Vec3) -> Vec3) -> (f64, f64) {
+    let observations = primas_sim::observe_scene(
+        &truth.rig,
+        &truth.scene,
+        &primas_sim::ObserveSettings { noise_px: 0.0, ..Default::default() },
+        0,
+    );
+    let (mut sum2, mut matched, mut visible) = (0.0, 0usize, 0usize);
+    for points in &tracks.points {
+        let f = points.frame as usize;
+        let Some(frame) = truth.scene.frames.get(f) else { continue };
+        visible += (0..truth.scene.marker_count())
+            .filter(|&m| observations[f].iter().filter(|cam| cam.iter().any(|o| o.marker == m)).count() >= 2)
+            .count();
+        let true_points: Vec<Vec3> = frame.markers.iter().flatten().map(to_frame).collect();
+        for p in &points.points {
+            let x = Vec3::from(p.position);
+            let d = true_points.iter().map(|t| (x - t).norm()).fold(f64::INFINITY, f64::min);
+            if d < 0.01 {
+                sum2 += d * d;
+                matched += 1;
+            }
+        }
+    }
+    (100.0 * matched as f64 / visible.max(1) as f64, (sum2 / matched.max(1) as f64 / 3.0).sqrt())
+}
+
+/// The firmware's centres in a recording against the exact projections (nearest within
+/// 1 px), RMS per axis.
+fn centre_error(log: &crate::log::Log, truth: &Truth) -> f64 {
+    let exact = primas_sim::observe_scene(
+        &truth.rig,
+        &truth.scene,
+        &primas_sim::ObserveSettings { noise_px: 0.0, ..Default::default() },
+        0,
+    );
+    let (mut sum2, mut n) = (0.0, 0usize);
+    for frame in &log.frames {
+        let Some(views) = exact.get(frame.frame as usize) else { continue };
+        for (c, cam) in frame.cameras.iter().enumerate() {
+            for m in cam.iter().flat_map(|cc| &cc.markers) {
+                let p = nalgebra::Vector2::new(m.0, m.1);
+                let d2 = views[c].iter().map(|o| (o.true_pixel - p).norm_squared()).fold(f64::INFINITY, f64::min);
+                if d2 < 1.0 {
+                    sum2 += d2;
+                    n += 1;
+                }
+            }
+        }
+    }
+    (sum2 / n.max(1) as f64 / 2.0).sqrt()
+}
+
+pub fn run(out: &Path, seed: u64) -> Result<()> {
+    let started = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("creating the output folder {}", out.display()))?;
+    let file = |name: &str| -> PathBuf { out.join(name) };
+    println!(
+        "primas demo (seed {seed}): the virtual PRIMAS box on a pseudo-terminal, recorded through the serial port code"
+    );
+    let base = SimSettings { seed, ..SimSettings::default() };
+
+    // 1. Plate: 12 poses, identified in the raw centres, calibrated with no initial estimate.
+    let (plate_truth, rec) =
+        record_over_pty(SimSettings { scene: SceneKind::Plate, frames: 12, ..base }, &file("plate.mcap"))?;
+    plate_truth.write(&file("truth"))?;
+    println!("record  plate: {}", rec.describe().replace('\n', "\n        "));
+    let plate_log = crate::log::read_log(&file("plate.mcap"))?;
+    let settings = CalibrateSettings {
+        method: Method::Plate,
+        plate: (6, 8, crate::vbox::sim_plate().spacing),
+        wand: crate::vbox::WAND_POSITIONS.to_vec(),
+        interior: None,
+        refine_interior: false,
+        reference_camera: 0,
+        max_iterations: 300,
+    };
+    let plate_cal = crate::calibrate::calibrate(&plate_log, &settings)?;
+    primas_calib::save_cameras(&file("plate-cameras.json"), &plate_cal.cameras)?;
+    plate_cal.write_report(&file("plate-report"), Method::Plate, &file("plate.mcap"))?;
+    println!(
+        "calibrate plate: {} poses, {} iterations, RMS per camera {:.3?} px -> plate-cameras.json, plate-report/index.html",
+        plate_cal.frames_used, plate_cal.iterations, plate_cal.rms_px
+    );
+
+    // 2. Wand, the paper's mode: the plate's interiors held, camera 0 (in the plate's frame)
+    // the reference, the other exteriors from the automatic start. (Full mode would refine
+    // the interiors too, but camera 0's moving interior turns the frame slightly: a world
+    // frame from an L-frame then has to follow.)
+    let (_, rec) = record_over_pty(SimSettings { scene: SceneKind::Wand, frames: 3000, ..base }, &file("wand.mcap"))?;
+    println!("record  wand:  {}", rec.describe().replace('\n', "\n        "));
+    let wand_log = crate::log::read_log(&file("wand.mcap"))?;
+    let t = Instant::now();
+    let wand_cal = crate::calibrate::calibrate(
+        &wand_log,
+        &CalibrateSettings { method: Method::Wand, interior: Some(plate_cal.cameras.clone()), ..settings.clone() },
+    )?;
+    primas_calib::save_cameras(&file("wand-cameras.json"), &wand_cal.cameras)?;
+    println!(
+        "calibrate wand: {} frames used ({} dropped), {} iterations in {:.2} s, RMS {:.3?} px; {} -> wand-cameras.json",
+        wand_cal.frames_used,
+        wand_cal.frames_dropped,
+        wand_cal.iterations,
+        t.elapsed().as_secs_f64(),
+        wand_cal.rms_px,
+        wand_cal.notes.last().map_or("", String::as_str)
+    );
+
+    // 3. Walk: recorded, reconstructed and tracked, exported.
+    let (walk_truth, rec) =
+        record_over_pty(SimSettings { scene: SceneKind::Walk, frames: 1000, ..base }, &file("walk.mcap"))?;
+    println!("record  walk:  {}", rec.describe().replace('\n', "\n        "));
+    let walk_log = crate::log::read_log(&file("walk.mcap"))?;
+    println!(
+        "firmware: grey-weighted centres of the walk {:.4} px RMS per axis from the true projections",
+        centre_error(&walk_log, &walk_truth)
+    );
+    // The calibrations' world frame is the plate in its first pose.
+    let pose0 = plate_truth.plate_poses[0];
+    let to_plate = move |x: &Vec3| pose0.rotation.inverse() * (x - pose0.translation);
+    let identity = |x: &Vec3| *x;
+    let volume_height = primas_sim::Volume::cube_on_floor(3.0).height();
+    let mut c3d_written = None;
+    let true_cameras: Vec<Camera> = walk_truth.rig.cameras.clone();
+    for (label, cameras, name, frame) in [
+        ("true cameras", &true_cameras, "walk-tracks-true.mcap", &identity as &dyn Fn(&Vec3) -> Vec3),
+        ("plate cameras", &plate_cal.cameras, "walk-tracks-plate.mcap", &to_plate),
+        ("wand cameras", &wand_cal.cameras, "walk-tracks.mcap", &to_plate),
+    ] {
+        let summary = crate::tracks::reconstruct(&walk_log, cameras, &file(name), false)?;
+        let tracks = crate::log::read_log(&file(name))?;
+        let (found, rms) = accuracy(&tracks, &walk_truth, frame);
+        println!(
+            "reconstruct walk, {label}: {found:.2} % of markers seen by >= 2 cameras within 10 mm, {:.3} mm RMS per coordinate \
+             = 1:{:.0} of the 3 m volume (paper: 1:3000); {} tracks, {:.0} frames/s -> {name}",
+            rms * 1e3,
+            volume_height / rms,
+            summary.tracks,
+            summary.frames as f64 / summary.seconds.max(1e-9)
+        );
+        if name == "walk-tracks.mcap" {
+            let trajectories = Trajectories::from_log(&tracks)?;
+            crate::tracks::export(&trajectories, Format::C3d, &file("walk.c3d"))?;
+            crate::tracks::export(&trajectories, Format::Csv, &file("walk.csv"))?;
+            c3d_written = Some(trajectories.tracks.len());
+        }
+    }
+    println!(
+        "export: walk.c3d and walk.csv ({} tracks); ground truth in truth/; all in {} ({:.1} s)",
+        c3d_written.unwrap_or(0),
+        out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

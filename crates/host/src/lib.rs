@@ -1,0 +1,17 @@
+//! The `primas` program's parts, one module per job; `main.rs` is only the command line.
+//!
+//! * [`vbox`]: the virtual PRIMAS box (`simulate`): scenes → rendered lines → firmware → bytes.
+//! * [`record`]: bytes → decoded packets → frames → an MCAP log (`record`).
+//! * [`log`]: the MCAP topics and schemas, the one writer and the one reader.
+//! * [`calibrate`]: identification and calibration from a recording (`calibrate`).
+//! * [`tracks`]: reconstruction (`reconstruct`), exports (`export`), `info`.
+//! * [`c3d`]: the C3D writer.
+//! * [`demo`]: the whole chain on the simulated rig (`demo`).
+
+pub mod c3d;
+pub mod calibrate;
+pub mod demo;
+pub mod log;
+pub mod record;
+pub mod tracks;
+pub mod vbox;

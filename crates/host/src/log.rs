@@ -1,0 +1,434 @@
+//! Recordings and track files: MCAP with JSON messages, one writer and one reader.
+//!
+//! # Topics
+//! | topic | schema (`jsonschema`, messages `json`) | what |
+//! |---|---|---|
+//! | `/primas/stream` | `primas.StreamDescription` | the box's stream-description packet, each time it arrives |
+//! | `/primas/centres` | `primas.Centres` | one per frame: every camera's 2D centres, `null` for a camera whose packet is missing |
+//! | `/primas/status` | `primas.RecordStatus` | cumulative link counts, once a second and at the end |
+//! | `/primas/cameras` | `primas.Cameras` | the camera file (`primas-cameras/1`) the tracks were made with |
+//! | `/primas/points` | `primas.Points` | one per frame: reconstructed 3D markers with track ids |
+//! | `/camera<c>/centres` | `foxglove.ImageAnnotations` | camera c's centres as points, for Foxglove's Image panel |
+//! | `/camera<c>/calibration` | `foxglove.CameraCalibration` | camera c (`plumb_bob`), frame `camera<c>` |
+//! | `/tf` | `foxglove.FrameTransforms` | `world` → `camera<c>` poses |
+//! | `/markers` | `foxglove.SceneUpdate` | the 3D markers as spheres labelled with their track id |
+//!
+//! Log and publish times are the box's frame timestamps (ns). Chunks are zstd-compressed and
+//! closed at least once a second ([`LogWriter::flush_if_due`]), so a killed writer loses at
+//! most the last second; [`read_log`] reads a truncated file up to its last whole chunk and
+//! says that it was truncated.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Read};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde::{Deserialize, Serialize};
+
+pub const TOPIC_STREAM: &str = "/primas/stream";
+pub const TOPIC_CENTRES: &str = "/primas/centres";
+pub const TOPIC_STATUS: &str = "/primas/status";
+pub const TOPIC_CAMERAS: &str = "/primas/cameras";
+pub const TOPIC_POINTS: &str = "/primas/points";
+pub const TOPIC_TRANSFORMS: &str = "/tf";
+pub const TOPIC_MARKERS: &str = "/markers";
+
+/// Camera c's Foxglove image annotations topic.
+pub fn annotations_topic(camera: usize) -> String {
+    format!("/camera{camera}/centres")
+}
+
+/// Camera c's Foxglove calibration topic.
+pub fn calibration_topic(camera: usize) -> String {
+    format!("/camera{camera}/calibration")
+}
+
+/// A message schema: its name and its JSON Schema text.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Schema {
+    pub name: &'static str,
+    pub json_schema: &'static str,
+}
+
+pub const STREAM_SCHEMA: Schema = Schema {
+    name: "primas.StreamDescription",
+    json_schema: r#"{"type":"object","properties":{"rate_hz":{"type":"number"},"cameras":{"type":"array","items":{"type":"object","properties":{"width":{"type":"integer"},"height":{"type":"integer"},"alpha_x":{"type":"integer"},"alpha_y":{"type":"integer"},"threshold":{"type":"integer"},"method":{"type":"string"},"bits":{"type":"integer"}}}}}}"#,
+};
+pub const CENTRES_SCHEMA: Schema = Schema {
+    name: "primas.Centres",
+    json_schema: r#"{"type":"object","description":"cameras[c] is null when camera c's packet is missing; a marker is [x_px, y_px, area_px, flags] (OpenCV pixel convention; flags: 1 border, 2 saturated, 4 merged, 8 incomplete)","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"cameras":{"type":"array","items":{"type":["object","null"],"properties":{"status":{"type":"integer"},"markers":{"type":"array","items":{"type":"array","items":{"type":"number"},"minItems":4,"maxItems":4}}}}}}}"#,
+};
+pub const STATUS_SCHEMA: Schema = Schema {
+    name: "primas.RecordStatus",
+    json_schema: r#"{"type":"object","properties":{"bytes":{"type":"integer"},"packets":{"type":"integer"},"frames":{"type":"integer"},"missing_packets":{"type":"integer"},"rejected_fragments":{"type":"integer"},"crc_errors":{"type":"integer"},"late_packets":{"type":"integer"},"restarts":{"type":"integer"},"descriptions":{"type":"integer"}}}"#,
+};
+pub const CAMERAS_SCHEMA: Schema = Schema {
+    name: "primas.Cameras",
+    json_schema: r#"{"type":"object","description":"a primas camera file, format primas-cameras/1","properties":{"format":{"type":"string"},"length_unit":{"type":"string"},"cameras":{"type":"array"}}}"#,
+};
+pub const POINTS_SCHEMA: Schema = Schema {
+    name: "primas.Points",
+    json_schema: r#"{"type":"object","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"track":{"type":"integer"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"rms_px":{"type":"number"},"cameras":{"type":"integer"}}}}}}"#,
+};
+pub const IMAGE_ANNOTATIONS_SCHEMA: Schema = Schema {
+    name: "foxglove.ImageAnnotations",
+    json_schema: r#"{"title":"foxglove.ImageAnnotations","type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"type":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}}},"outline_color":{"type":"object"},"outline_colors":{"type":"array"},"fill_color":{"type":"object"},"thickness":{"type":"number"}}}},"texts":{"type":"array"}}}"#,
+};
+pub const CAMERA_CALIBRATION_SCHEMA: Schema = Schema {
+    name: "foxglove.CameraCalibration",
+    json_schema: r#"{"title":"foxglove.CameraCalibration","type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"distortion_model":{"type":"string"},"D":{"type":"array","items":{"type":"number"}},"K":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"R":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"P":{"type":"array","items":{"type":"number"},"minItems":12,"maxItems":12}}}"#,
+};
+pub const FRAME_TRANSFORMS_SCHEMA: Schema = Schema {
+    name: "foxglove.FrameTransforms",
+    json_schema: r#"{"title":"foxglove.FrameTransforms","type":"object","properties":{"transforms":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object"},"rotation":{"type":"object"}}}}}}"#,
+};
+pub const SCENE_UPDATE_SCHEMA: Schema = Schema {
+    name: "foxglove.SceneUpdate",
+    json_schema: r#"{"title":"foxglove.SceneUpdate","type":"object","properties":{"deletions":{"type":"array"},"entities":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},"id":{"type":"string"},"lifetime":{"type":"object"},"frame_locked":{"type":"boolean"},"metadata":{"type":"array"},"arrows":{"type":"array"},"cubes":{"type":"array"},"spheres":{"type":"array"},"cylinders":{"type":"array"},"lines":{"type":"array"},"triangles":{"type":"array"},"texts":{"type":"array"},"models":{"type":"array"}}}}}}"#,
+};
+
+/// One camera in the stream description.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraStream {
+    pub width: u16,
+    pub height: u16,
+    pub alpha_x: u16,
+    pub alpha_y: u16,
+    pub threshold: u16,
+    /// `binary`, `grey` or `edge`.
+    pub method: String,
+    pub bits: u8,
+}
+
+/// The stream description as stored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StreamInfo {
+    pub rate_hz: f64,
+    pub cameras: Vec<CameraStream>,
+}
+
+/// One centre: `x`, `y` in pixels, area in pixels, the firmware's marker flags.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Centre(pub f64, pub f64, pub u16, pub u8);
+
+/// One camera's packet of a frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraCentres {
+    /// The firmware's frame flags (capacity overflows, …).
+    pub status: u8,
+    pub markers: Vec<Centre>,
+}
+
+/// One frame of a recording.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CentresFrame {
+    pub frame: u32,
+    pub timestamp_us: u64,
+    /// Indexed by camera; `None` where the camera's packet is missing.
+    pub cameras: Vec<Option<CameraCentres>>,
+}
+
+/// Cumulative counts of a recording's link.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RecordStatus {
+    pub bytes: u64,
+    /// Camera packets decoded and stored.
+    pub packets: u64,
+    pub frames: u64,
+    /// Camera packets missing from stored frames (lost on the link).
+    pub missing_packets: u64,
+    /// Byte runs between delimiters the decoder rejected (one corrupted packet gives one,
+    /// two when the corruption hit a delimiter).
+    pub rejected_fragments: u64,
+    pub crc_errors: u64,
+    /// Packets that arrived after their frame was stored (counted, not stored).
+    pub late_packets: u64,
+    /// Times the box's frame counter went backwards (the box restarted).
+    pub restarts: u64,
+    pub descriptions: u64,
+}
+
+/// One reconstructed marker.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackedMarker {
+    pub track: u64,
+    /// World coordinates, in the camera file's length unit.
+    pub position: [f64; 3],
+    pub rms_px: f64,
+    /// Number of cameras that saw it.
+    pub cameras: usize,
+}
+
+/// The 3D markers of one frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PointsFrame {
+    pub frame: u32,
+    pub timestamp_us: u64,
+    pub points: Vec<TrackedMarker>,
+}
+
+/// Writes an MCAP log, with channels made on first use.
+pub struct LogWriter {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    channels: BTreeMap<String, u16>,
+    schemas: BTreeMap<&'static str, u16>,
+    sequence: u32,
+    last_flush: Instant,
+    buffer: Vec<u8>,
+}
+
+impl std::fmt::Debug for LogWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LogWriter").field("path", &self.path).field("sequence", &self.sequence).finish_non_exhaustive()
+    }
+}
+
+/// How often [`LogWriter::flush_if_due`] closes the chunk.
+pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+
+impl LogWriter {
+    /// Creates (or replaces) `path`.
+    pub fn create(path: &Path) -> Result<Self> {
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let writer = mcap::WriteOptions::new()
+            .profile("")
+            .library(concat!("primas ", env!("CARGO_PKG_VERSION")))
+            // One compression thread: the recorder's other thread reads the link.
+            .compression_threads(1)
+            .create(BufWriter::with_capacity(1 << 16, file))
+            .with_context(|| format!("starting the MCAP file {}", path.display()))?;
+        Ok(LogWriter {
+            writer,
+            path: path.to_path_buf(),
+            channels: BTreeMap::new(),
+            schemas: BTreeMap::new(),
+            sequence: 0,
+            last_flush: Instant::now(),
+            buffer: Vec::with_capacity(1 << 14),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn channel(&mut self, topic: &str, schema: Schema) -> Result<u16> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let schema_id = if let Some(&id) = self.schemas.get(schema.name) {
+            id
+        } else {
+            let id = self.writer.add_schema(schema.name, "jsonschema", schema.json_schema.as_bytes())?;
+            self.schemas.insert(schema.name, id);
+            id
+        };
+        let id = self.writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    /// Writes `value` as JSON on `topic` at `time_ns`.
+    pub fn write<T: Serialize>(&mut self, topic: &str, schema: Schema, time_ns: u64, value: &T) -> Result<()> {
+        let channel_id = self.channel(topic, schema)?;
+        self.buffer.clear();
+        serde_json::to_writer(&mut self.buffer, value)?;
+        self.sequence = self.sequence.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: time_ns,
+            publish_time: time_ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.buffer)
+            .with_context(|| format!("writing to {}", self.path.display()))
+    }
+
+    /// Stores a metadata record (`name` → key/value pairs).
+    pub fn metadata(&mut self, name: &str, values: BTreeMap<String, String>) -> Result<()> {
+        self.writer.write_metadata(&mcap::records::Metadata { name: name.to_string(), metadata: values })?;
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes it to disk when [`FLUSH_INTERVAL`] has passed
+    /// since the last time; returns whether it did.
+    pub fn flush_if_due(&mut self) -> Result<bool> {
+        if self.last_flush.elapsed() < FLUSH_INTERVAL {
+            return Ok(false);
+        }
+        self.writer.flush().with_context(|| format!("flushing {}", self.path.display()))?;
+        self.last_flush = Instant::now();
+        Ok(true)
+    }
+
+    /// Writes the summary and index and closes the file.
+    pub fn finish(mut self) -> Result<()> {
+        self.writer.finish().with_context(|| format!("finishing {}", self.path.display()))?;
+        Ok(())
+    }
+}
+
+/// Everything a command needs from a log.
+#[derive(Clone, Debug, Default)]
+pub struct Log {
+    pub path: PathBuf,
+    pub stream: Option<StreamInfo>,
+    pub frames: Vec<CentresFrame>,
+    pub status: Option<RecordStatus>,
+    pub cameras: Option<Vec<primas_calib::Camera>>,
+    pub points: Vec<PointsFrame>,
+    /// Messages per topic.
+    pub topics: BTreeMap<String, u64>,
+    /// Why reading stopped early, when the file is truncated or damaged at its end.
+    pub truncated: Option<String>,
+}
+
+impl Log {
+    /// Camera count: from the stream description, else the widest frame.
+    pub fn camera_count(&self) -> usize {
+        self.stream
+            .as_ref()
+            .map_or_else(|| self.frames.iter().map(|f| f.cameras.len()).max().unwrap_or(0), |s| s.cameras.len())
+    }
+
+    /// Frame rate: from the stream description, else from the timestamps, else 100 Hz.
+    pub fn rate_hz(&self) -> f64 {
+        if let Some(s) = &self.stream
+            && s.rate_hz > 0.0
+        {
+            return s.rate_hz;
+        }
+        match (self.frames.first(), self.frames.last()) {
+            (Some(a), Some(b)) if b.frame > a.frame && b.timestamp_us > a.timestamp_us => {
+                f64::from(b.frame - a.frame) / ((b.timestamp_us - a.timestamp_us) as f64 * 1e-6)
+            }
+            _ => 100.0,
+        }
+    }
+
+    /// Camera packets stored.
+    pub fn packets(&self) -> u64 {
+        self.frames.iter().map(|f| f.cameras.iter().filter(|c| c.is_some()).count() as u64).sum()
+    }
+
+    /// Camera packets missing from the stored frames.
+    pub fn missing_packets(&self) -> u64 {
+        self.frames.iter().map(|f| f.cameras.iter().filter(|c| c.is_none()).count() as u64).sum()
+    }
+
+    /// Seconds from the first frame to the last (plus one frame period).
+    pub fn duration_s(&self) -> f64 {
+        match (self.frames.first(), self.frames.last()) {
+            (Some(a), Some(b)) => (b.timestamp_us.saturating_sub(a.timestamp_us)) as f64 * 1e-6 + 1.0 / self.rate_hz(),
+            _ => self.points.len() as f64 / self.rate_hz(),
+        }
+    }
+
+    /// Frame `f`'s centres per camera (an empty list for a missing packet), as the
+    /// reconstruction and calibrations take them.
+    pub fn pixels(frame: &CentresFrame, cameras: usize) -> Vec<Vec<nalgebra::Vector2<f64>>> {
+        (0..cameras)
+            .map(|c| {
+                frame
+                    .cameras
+                    .get(c)
+                    .and_then(Option::as_ref)
+                    .map_or_else(Vec::new, |cc| cc.markers.iter().map(|m| nalgebra::Vector2::new(m.0, m.1)).collect())
+            })
+            .collect()
+    }
+}
+
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// Reads a log written by [`LogWriter`] (or any MCAP file with these topics). A truncated
+/// file is read up to its last whole chunk and `truncated` says so.
+pub fn read_log(path: &Path) -> Result<Log> {
+    let mut bytes = Vec::new();
+    File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut bytes))
+        .with_context(|| format!("reading {}", path.display()))?;
+    if !bytes.starts_with(MCAP_MAGIC) {
+        bail!("{} is not an MCAP file (it does not start with the MCAP magic bytes)", path.display());
+    }
+    let mut log = Log { path: path.to_path_buf(), ..Log::default() };
+    for (index, message) in mcap::io::MessageReader::new(bytes.as_slice()).enumerate() {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                log.truncated = Some(format!("reading stopped after {index} messages: {e}"));
+                break;
+            }
+        };
+        let topic = message.channel.topic.as_str();
+        *log.topics.entry(topic.to_string()).or_insert(0) += 1;
+        let bad = |e: serde_json::Error| anyhow!("{}: message {index} on {topic}: {e}", path.display());
+        match topic {
+            TOPIC_STREAM => log.stream = Some(serde_json::from_slice(&message.data).map_err(bad)?),
+            TOPIC_CENTRES => log.frames.push(serde_json::from_slice(&message.data).map_err(bad)?),
+            TOPIC_STATUS => log.status = Some(serde_json::from_slice(&message.data).map_err(bad)?),
+            TOPIC_POINTS => log.points.push(serde_json::from_slice(&message.data).map_err(bad)?),
+            TOPIC_CAMERAS => {
+                let text =
+                    std::str::from_utf8(&message.data).map_err(|e| anyhow!("{}: {topic}: {e}", path.display()))?;
+                log.cameras = Some(primas_calib::file::cameras_from_json(text, path)?);
+            }
+            _ => {}
+        }
+    }
+    Ok(log)
+}
+
+/// Foxglove's `Time`.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Time {
+    pub sec: u64,
+    pub nsec: u32,
+}
+
+impl Time {
+    pub fn from_us(us: u64) -> Self {
+        Time { sec: us / 1_000_000, nsec: (us % 1_000_000) as u32 * 1000 }
+    }
+}
+
+/// A camera's Foxglove calibration message (OpenCV's `plumb_bob` = k1 k2 p1 p2 k3).
+pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time: Time) -> serde_json::Value {
+    let i = &camera.interior;
+    serde_json::json!({
+        "timestamp": time,
+        "frame_id": format!("camera{index}"),
+        "width": camera.width,
+        "height": camera.height,
+        "distortion_model": "plumb_bob",
+        "D": i.distortion.to_opencv(),
+        "K": [i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
+        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "P": [i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    })
+}
+
+/// `world` → `camera<c>` transforms (the camera frame is OpenCV's: z forward, y down).
+pub fn camera_transforms_json(cameras: &[primas_calib::Camera], time: Time) -> serde_json::Value {
+    let transforms: Vec<serde_json::Value> = cameras
+        .iter()
+        .enumerate()
+        .map(|(c, cam)| {
+            let centre = cam.exterior.centre();
+            // Camera-to-world rotation.
+            let q = nalgebra::UnitQuaternion::from_rotation_matrix(&cam.exterior.rotation.inverse());
+            serde_json::json!({
+                "timestamp": time,
+                "parent_frame_id": "world",
+                "child_frame_id": format!("camera{c}"),
+                "translation": {"x": centre.x, "y": centre.y, "z": centre.z},
+                "rotation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w},
+            })
+        })
+        .collect();
+    serde_json::json!({ "transforms": transforms })
+}

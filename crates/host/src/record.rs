@@ -1,0 +1,638 @@
+//! `primas record`: the wire stream → frames → an MCAP log.
+//!
+//! [`Recorder`] is the whole path from bytes to the log and knows nothing of where the bytes
+//! come from; [`record_port`] and [`record_file`] feed it from a serial port or a capture.
+//! Packets are decoded by firmware-core's own [`Decoder`], assembled into frames by frame
+//! counter ([`Assembler`]), and written as they complete.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use primas_firmware_core::wire::{
+    self, CentreMethod, Command, Decoder, FrameHeader, MAX_PACKET_BYTES, Packet, StreamDescription, WireMarker,
+};
+
+use crate::log::{
+    self, CENTRES_SCHEMA, CameraCentres, CameraStream, Centre, CentresFrame, IMAGE_ANNOTATIONS_SCHEMA, LogWriter,
+    RecordStatus, STATUS_SCHEMA, STREAM_SCHEMA, StreamInfo, Time,
+};
+
+/// Frames kept open waiting for late camera packets before they are stored as they are.
+const OPEN_FRAMES: usize = 3;
+/// Packets held while no stream description has arrived yet.
+const MAX_HELD_PACKETS: usize = 4096;
+/// A frame-counter jump beyond this is a discontinuity, not lost frames to record as missing.
+const MAX_GAP_FRAMES: u32 = 1000;
+
+/// One decoded camera packet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraPacket {
+    pub header: FrameHeader,
+    pub markers: Vec<WireMarker>,
+}
+
+/// Assembles camera packets into frames by frame counter.
+///
+/// A frame is complete when every camera's packet has arrived; it is stored as it is (with the
+/// missing cameras marked) once [`OPEN_FRAMES`] newer frames are open. Whole frames that no
+/// packet of arrived (a counter jump of up to [`MAX_GAP_FRAMES`]) are stored as all-missing.
+#[derive(Clone, Debug)]
+pub struct Assembler {
+    cameras: usize,
+    open: BTreeMap<u32, Vec<Option<CameraPacket>>>,
+    /// The last frame counter stored.
+    last: Option<u32>,
+    pub late_packets: u64,
+    pub restarts: u64,
+}
+
+impl Assembler {
+    pub fn new(cameras: usize) -> Self {
+        Assembler { cameras, open: BTreeMap::new(), last: None, late_packets: 0, restarts: 0 }
+    }
+
+    /// Adds a packet; returns the frames it completed, oldest first.
+    pub fn push(&mut self, packet: CameraPacket) -> Vec<(u32, Vec<Option<CameraPacket>>)> {
+        let mut done = Vec::new();
+        let (frame, camera) = (packet.header.frame, usize::from(packet.header.camera));
+        if camera >= self.cameras {
+            self.late_packets += 1; // a camera the description does not have: counted, not stored
+            return done;
+        }
+        if let Some(last) = self.last
+            && frame <= last
+        {
+            if last - frame > MAX_GAP_FRAMES {
+                // The counter went backwards a long way: the box restarted.
+                self.restarts += 1;
+                done.extend(self.drain_all());
+                self.last = None;
+            } else {
+                self.late_packets += 1;
+                return done;
+            }
+        }
+        let cameras = self.cameras;
+        let slots = self.open.entry(frame).or_insert_with(|| vec![None; cameras]);
+        if slots[camera].is_some() {
+            self.late_packets += 1; // a duplicate
+        } else {
+            slots[camera] = Some(packet);
+        }
+        // Store complete frames at the front, and anything pushed out of the window.
+        while let Some((&first, slots)) = self.open.first_key_value() {
+            let complete = slots.iter().all(Option::is_some);
+            if complete || self.open.len() > OPEN_FRAMES {
+                let slots = self.open.remove(&first).unwrap_or_default();
+                done.extend(self.store(first, slots));
+            } else {
+                break;
+            }
+        }
+        done
+    }
+
+    /// Stores every open frame (at the end of the stream).
+    pub fn drain_all(&mut self) -> Vec<(u32, Vec<Option<CameraPacket>>)> {
+        let open = std::mem::take(&mut self.open);
+        let mut done = Vec::new();
+        for (frame, slots) in open {
+            done.extend(self.store(frame, slots));
+        }
+        done
+    }
+
+    fn store(&mut self, frame: u32, slots: Vec<Option<CameraPacket>>) -> Vec<(u32, Vec<Option<CameraPacket>>)> {
+        let mut out = Vec::new();
+        if let Some(last) = self.last
+            && frame > last + 1
+            && frame - last - 1 <= MAX_GAP_FRAMES
+        {
+            out.extend((last + 1..frame).map(|f| (f, vec![None; self.cameras])));
+        }
+        self.last = Some(frame);
+        out.push((frame, slots));
+        out
+    }
+}
+
+/// Bytes → decoded packets → assembled frames → the log.
+pub struct Recorder {
+    decoder: Box<Decoder<MAX_PACKET_BYTES>>,
+    log: LogWriter,
+    stream: Option<StreamDescription>,
+    assembler: Option<Assembler>,
+    held: VecDeque<CameraPacket>,
+    status: RecordStatus,
+    markers_per_camera: Vec<u64>,
+    /// Also write `foxglove.ImageAnnotations` per camera.
+    annotations: bool,
+    last_timestamp_us: u64,
+    first_frame: Option<u32>,
+    /// Store at most this many frames (`--frames`).
+    limit: Option<u64>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder").field("log", &self.log).field("status", &self.status).finish_non_exhaustive()
+    }
+}
+
+/// What a recording ended with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordSummary {
+    pub path: PathBuf,
+    pub status: RecordStatus,
+    pub cameras: usize,
+    pub markers_per_camera: Vec<f64>,
+    pub seconds: f64,
+    /// Why it ended.
+    pub ended: String,
+}
+
+impl RecordSummary {
+    /// The end-of-recording lines.
+    pub fn describe(&self) -> String {
+        let s = &self.status;
+        format!(
+            "recorded {} frames from {} cameras ({} camera packets, {:.1} markers per camera per frame) in {:.1} s = {:.0} frames/s into {}\n\
+             link: {} bytes, {} packets missing, {} rejected byte runs ({} CRC errors), {} late or duplicate packets, {} restarts; ended: {}",
+            s.frames,
+            self.cameras,
+            s.packets,
+            self.markers_per_camera.iter().sum::<f64>() / self.markers_per_camera.len().max(1) as f64,
+            self.seconds,
+            s.frames as f64 / self.seconds.max(1e-9),
+            self.path.display(),
+            s.bytes,
+            s.missing_packets,
+            s.rejected_fragments,
+            s.crc_errors,
+            s.late_packets,
+            s.restarts,
+            self.ended
+        )
+    }
+}
+
+fn method_name(m: CentreMethod) -> &'static str {
+    match m {
+        CentreMethod::Binary => "binary",
+        CentreMethod::Grey => "grey",
+        CentreMethod::Edge => "edge",
+    }
+}
+
+/// The stream description as the log stores it.
+pub fn stream_info(d: &StreamDescription) -> StreamInfo {
+    StreamInfo {
+        rate_hz: f64::from(d.rate_millihz) / 1000.0,
+        cameras: d
+            .cameras()
+            .iter()
+            .map(|c| CameraStream {
+                width: c.width,
+                height: c.height,
+                alpha_x: c.alpha_x,
+                alpha_y: c.alpha_y,
+                threshold: c.threshold,
+                method: method_name(c.method).to_string(),
+                bits: c.bits,
+            })
+            .collect(),
+    }
+}
+
+impl Recorder {
+    pub fn new(log: LogWriter, annotations: bool) -> Self {
+        Recorder {
+            decoder: Box::default(),
+            log,
+            stream: None,
+            assembler: None,
+            held: VecDeque::new(),
+            status: RecordStatus::default(),
+            markers_per_camera: Vec::new(),
+            annotations,
+            last_timestamp_us: 0,
+            first_frame: None,
+            limit: None,
+        }
+    }
+
+    /// Stores at most `frames` frames; later ones are decoded and counted but not stored.
+    pub fn with_limit(mut self, frames: Option<u64>) -> Self {
+        self.limit = frames;
+        self
+    }
+
+    pub fn status(&self) -> RecordStatus {
+        self.status
+    }
+
+    /// Mean markers per camera packet so far, per camera.
+    pub fn markers_per_camera(&self) -> Vec<f64> {
+        let frames = self.status.frames.max(1) as f64;
+        self.markers_per_camera.iter().map(|&n| n as f64 / frames).collect()
+    }
+
+    pub fn camera_count(&self) -> usize {
+        self.assembler.as_ref().map_or(0, |a| a.cameras)
+    }
+
+    /// Feeds link bytes.
+    pub fn feed(&mut self, bytes: &[u8]) -> Result<()> {
+        for &b in bytes {
+            let packet = match self.decoder.push(b) {
+                None => continue,
+                // Rejected fragments are counted by the decoder; our own commands echoed
+                // back on a loop-back link are ignored.
+                Some(Err(_) | Ok(Packet::Command(_))) => None,
+                Some(Ok(Packet::Frame { header, markers })) => {
+                    Some(Err(CameraPacket { header, markers: markers.iter().collect() }))
+                }
+                Some(Ok(Packet::Description(d))) => Some(Ok(d)),
+            };
+            match packet {
+                Some(Ok(description)) => self.description(description)?,
+                Some(Err(packet)) => self.packet(packet)?,
+                None => {}
+            }
+        }
+        let stats = self.decoder.stats();
+        self.status.bytes = stats.bytes;
+        self.status.rejected_fragments = stats.rejected;
+        self.status.crc_errors = stats.crc_errors;
+        if self.log.flush_if_due()? {
+            self.write_status()?;
+        }
+        Ok(())
+    }
+
+    fn description(&mut self, d: StreamDescription) -> Result<()> {
+        self.status.descriptions += 1;
+        let time = self.last_timestamp_us * 1000;
+        if self.stream != Some(d) {
+            if let Some(old) = &self.stream
+                && old.camera_count != d.camera_count
+            {
+                // A different rig: store what is open and start over with the new count.
+                self.flush_assembler()?;
+                self.assembler = None;
+            }
+            self.log.write(log::TOPIC_STREAM, STREAM_SCHEMA, time, &stream_info(&d))?;
+            self.stream = Some(d);
+        }
+        if self.assembler.is_none() {
+            self.assembler = Some(Assembler::new(usize::from(d.camera_count)));
+            self.markers_per_camera.resize(usize::from(d.camera_count), 0);
+            while let Some(p) = self.held.pop_front() {
+                self.packet(p)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn packet(&mut self, packet: CameraPacket) -> Result<()> {
+        let Some(assembler) = self.assembler.as_mut() else {
+            // No description yet: hold the packet (bounded; the oldest go first and count as
+            // late) until one arrives.
+            if self.held.len() >= MAX_HELD_PACKETS {
+                self.held.pop_front();
+                self.status.late_packets += 1;
+            }
+            self.held.push_back(packet);
+            return Ok(());
+        };
+        let frames = assembler.push(packet);
+        for (frame, slots) in frames {
+            self.store(frame, slots)?;
+        }
+        Ok(())
+    }
+
+    fn flush_assembler(&mut self) -> Result<()> {
+        if let Some(a) = self.assembler.as_mut() {
+            let frames = a.drain_all();
+            for (frame, slots) in frames {
+                self.store(frame, slots)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn store(&mut self, frame: u32, slots: Vec<Option<CameraPacket>>) -> Result<()> {
+        if self.limit.is_some_and(|n| self.status.frames >= n) {
+            return Ok(());
+        }
+        let description = self.stream.unwrap_or_default();
+        let timestamp_us = slots.iter().flatten().map(|p| p.header.timestamp_us).max().unwrap_or_else(|| {
+            // A frame no packet of arrived: its time from the frame rate.
+            let period = 1e9 / f64::from(description.rate_millihz.max(1));
+            self.last_timestamp_us + period.round() as u64
+        });
+        self.last_timestamp_us = timestamp_us;
+        self.first_frame.get_or_insert(frame);
+        let cameras: Vec<Option<CameraCentres>> = slots
+            .into_iter()
+            .enumerate()
+            .map(|(c, slot)| {
+                slot.map(|p| {
+                    let d = description.cameras.get(c).copied().unwrap_or_default();
+                    let (ax, ay) = (f64::from(d.alpha_x.max(1)), f64::from(d.alpha_y.max(1)));
+                    CameraCentres {
+                        status: p.header.status,
+                        markers: p
+                            .markers
+                            .iter()
+                            .map(|m| Centre(f64::from(m.x) / ax, f64::from(m.y) / ay, m.area, m.flags))
+                            .collect(),
+                    }
+                })
+            })
+            .collect();
+        self.status.frames += 1;
+        for (c, slot) in cameras.iter().enumerate() {
+            match slot {
+                Some(cc) => {
+                    self.status.packets += 1;
+                    if let Some(n) = self.markers_per_camera.get_mut(c) {
+                        *n += cc.markers.len() as u64;
+                    }
+                }
+                None => self.status.missing_packets += 1,
+            }
+        }
+        let time_ns = timestamp_us * 1000;
+        let record = CentresFrame { frame, timestamp_us, cameras };
+        self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
+        if self.annotations {
+            for (c, slot) in record.cameras.iter().enumerate() {
+                let points: Vec<serde_json::Value> =
+                    slot.iter().flat_map(|cc| &cc.markers).map(|m| serde_json::json!({"x": m.0, "y": m.1})).collect();
+                let message = serde_json::json!({
+                    "circles": [],
+                    "points": [{
+                        "timestamp": Time::from_us(timestamp_us),
+                        "type": 1,
+                        "points": points,
+                        "outline_color": {"r": 0.1, "g": 1.0, "b": 0.2, "a": 1.0},
+                        "outline_colors": [],
+                        "fill_color": {"r": 0.1, "g": 1.0, "b": 0.2, "a": 1.0},
+                        "thickness": 4.0
+                    }],
+                    "texts": []
+                });
+                self.log.write(&log::annotations_topic(c), IMAGE_ANNOTATIONS_SCHEMA, time_ns, &message)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn write_status(&mut self) -> Result<()> {
+        let status = self.status;
+        self.log.write(log::TOPIC_STATUS, STATUS_SCHEMA, self.last_timestamp_us * 1000, &status)
+    }
+
+    /// Stores what is still open, writes the final status and the summary; returns the counts.
+    pub fn finish(mut self) -> Result<RecordStatus> {
+        if self.assembler.is_none() && !self.held.is_empty() {
+            // No description ever came: infer the cameras from the packets.
+            let cameras = self.held.iter().map(|p| usize::from(p.header.camera) + 1).max().unwrap_or(1);
+            eprintln!(
+                "warning: no stream-description packet arrived; assuming {cameras} cameras and scale factors from 604 x 288"
+            );
+            let mut d = StreamDescription { rate_millihz: 100_000, camera_count: cameras as u8, ..Default::default() };
+            for c in d.cameras.iter_mut().take(cameras) {
+                *c = wire::CameraDescription {
+                    width: 604,
+                    height: 288,
+                    alpha_x: wire::scale_factor(604),
+                    alpha_y: wire::scale_factor(288),
+                    ..Default::default()
+                };
+            }
+            self.description(d)?;
+        }
+        self.flush_assembler()?;
+        if let Some(a) = &self.assembler {
+            self.status.late_packets += a.late_packets;
+            self.status.restarts += a.restarts;
+        }
+        self.write_status()?;
+        let status = self.status;
+        let mut meta = BTreeMap::new();
+        meta.insert("status".to_string(), serde_json::to_string(&status)?);
+        if let Some(d) = &self.stream {
+            meta.insert("stream".to_string(), serde_json::to_string(&stream_info(d))?);
+        }
+        self.log.metadata("primas.recording", meta)?;
+        self.log.finish()?;
+        Ok(status)
+    }
+}
+
+/// When a recording stops.
+#[derive(Clone, Debug, Default)]
+pub struct RecordOptions {
+    pub frames: Option<u64>,
+    pub duration: Option<Duration>,
+    /// Set every camera's threshold at the start.
+    pub threshold: Option<u16>,
+    /// Keep the raw link bytes in this file too.
+    pub raw_out: Option<PathBuf>,
+    /// Write `foxglove.ImageAnnotations` per camera (on by default in the CLI).
+    pub annotations: bool,
+    /// Show the live status line (on a terminal).
+    pub progress: bool,
+}
+
+/// Set by Ctrl-C: every running recording ends cleanly.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Installs the Ctrl-C handler once per process.
+fn install_interrupt_handler() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // If another handler is already installed, Ctrl-C keeps its default meaning.
+        let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
+    });
+}
+
+fn progress_bar(show: bool) -> indicatif::ProgressBar {
+    if show {
+        let bar = indicatif::ProgressBar::new_spinner();
+        bar.enable_steady_tick(Duration::from_millis(200));
+        bar
+    } else {
+        indicatif::ProgressBar::hidden()
+    }
+}
+
+fn status_line(r: &Recorder, started: Instant) -> String {
+    let s = r.status();
+    let per_camera: Vec<String> = r.markers_per_camera().iter().map(|m| format!("{m:.0}")).collect();
+    format!(
+        "{} frames, {:.0} frames/s, markers per camera [{}], {} packets missing, {} rejected",
+        s.frames,
+        s.frames as f64 / started.elapsed().as_secs_f64().max(1e-9),
+        per_camera.join(" "),
+        s.missing_packets,
+        s.rejected_fragments
+    )
+}
+
+fn done(recorder: &Recorder, options: &RecordOptions, started: Instant) -> Option<String> {
+    if INTERRUPTED.load(Ordering::SeqCst) {
+        return Some("interrupted (Ctrl-C)".into());
+    }
+    if let Some(n) = options.frames
+        && recorder.status().frames >= n
+    {
+        return Some(format!("{n} frames recorded"));
+    }
+    if let Some(d) = options.duration
+        && started.elapsed() >= d
+    {
+        return Some(format!("{:.1} s recorded", d.as_secs_f64()));
+    }
+    None
+}
+
+/// Replays a raw byte capture into a log.
+pub fn record_file(input: &Path, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
+    let mut file = std::fs::File::open(input).with_context(|| format!("opening the capture {}", input.display()))?;
+    let started = Instant::now();
+    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations).with_limit(options.frames);
+    let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
+    let mut buf = vec![0u8; 1 << 16];
+    let bar = progress_bar(options.progress);
+    let ended = loop {
+        let n = file.read(&mut buf).with_context(|| format!("reading {}", input.display()))?;
+        if n == 0 {
+            break "end of the capture".to_string();
+        }
+        if let Some(raw) = raw.as_mut() {
+            raw.write_all(&buf[..n])?;
+        }
+        recorder.feed(&buf[..n])?;
+        bar.set_message(status_line(&recorder, started));
+        if let Some(why) = done(&recorder, options, started) {
+            break why;
+        }
+    };
+    bar.finish_and_clear();
+    finish(recorder, out, started, ended)
+}
+
+fn finish(recorder: Recorder, out: &Path, started: Instant, ended: String) -> Result<RecordSummary> {
+    let markers_per_camera = recorder.markers_per_camera();
+    let cameras = recorder.camera_count();
+    let status = recorder.finish()?;
+    if status.packets == 0 && status.bytes > 0 {
+        bail!(
+            "no valid packet in {} bytes ({} rejected byte runs): is the baud rate right, and is this a PRIMAS box? \
+             ({} written, empty)",
+            status.bytes,
+            status.rejected_fragments,
+            out.display()
+        );
+    }
+    Ok(RecordSummary {
+        path: out.to_path_buf(),
+        status,
+        cameras,
+        markers_per_camera,
+        seconds: started.elapsed().as_secs_f64(),
+        ended,
+    })
+}
+
+fn send(port: &mut dyn Write, command: Command) -> Result<()> {
+    let mut buf = [0u8; 32];
+    let n = wire::encode_command(&command, &mut buf).map_err(|e| anyhow::anyhow!("encoding {command:?}: {e:?}"))?;
+    port.write_all(&buf[..n]).with_context(|| format!("sending {command:?} to the box"))?;
+    port.flush()?;
+    Ok(())
+}
+
+/// Records from a serial port (or a pseudo-terminal's slave side).
+///
+/// A reader thread owns the port's input so a slow disk never stalls the link; the main
+/// thread decodes and writes. At the start the box is asked for its description (and given
+/// the threshold); at the end it is told to stop.
+pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
+    install_interrupt_handler();
+    let mut port = serialport::new(port_path, baud)
+        .timeout(Duration::from_millis(50))
+        .open()
+        .with_context(|| format!("opening the serial port {port_path} at {baud} baud"))?;
+    let mut reader = port.try_clone().with_context(|| format!("sharing the port {port_path}"))?;
+    let started = Instant::now();
+    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations).with_limit(options.frames);
+    let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
+    if let Some(t) = options.threshold {
+        send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;
+    }
+    send(&mut port, Command::Describe)?;
+    send(&mut port, Command::Start)?;
+
+    let (tx, rx) = mpsc::channel::<std::io::Result<Vec<u8>>>();
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let stop_reader = stop.clone();
+    let thread = std::thread::spawn(move || {
+        let mut buf = vec![0u8; 1 << 16];
+        while !stop_reader.load(Ordering::Relaxed) {
+            match reader.read(&mut buf) {
+                Ok(0) => {}
+                Ok(n) => {
+                    if tx.send(Ok(buf[..n].to_vec())).is_err() {
+                        return;
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            }
+        }
+    });
+    let bar = progress_bar(options.progress);
+    let mut last_line = Instant::now();
+    let ended = loop {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(Ok(bytes)) => {
+                if let Some(raw) = raw.as_mut() {
+                    raw.write_all(&bytes)?;
+                }
+                recorder.feed(&bytes)?;
+            }
+            Ok(Err(e)) => {
+                break format!("the port went away ({e}): unplugged, or the box was switched off");
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => recorder.feed(&[])?,
+            Err(mpsc::RecvTimeoutError::Disconnected) => break "the port's reader ended".to_string(),
+        }
+        if last_line.elapsed() > Duration::from_millis(250) {
+            bar.set_message(status_line(&recorder, started));
+            last_line = Instant::now();
+        }
+        if let Some(why) = done(&recorder, options, started) {
+            break why;
+        }
+    };
+    stop.store(true, Ordering::Relaxed);
+    // Tell the box to stop sending; a vanished port cannot hear it.
+    let _ = send(&mut port, Command::Stop);
+    drop(rx);
+    let _ = thread.join();
+    bar.finish_and_clear();
+    finish(recorder, out, started, ended)
+}

@@ -1,0 +1,360 @@
+//! `primas reconstruct`, `primas export` and `primas info`: from a recording to 3D tracks,
+//! from tracks to the files analysis tools read, and what a file holds.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use primas_calib::Camera;
+use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
+
+use crate::log::{
+    self, CAMERA_CALIBRATION_SCHEMA, CAMERAS_SCHEMA, FRAME_TRANSFORMS_SCHEMA, Log, LogWriter, POINTS_SCHEMA,
+    PointsFrame, SCENE_UPDATE_SCHEMA, STREAM_SCHEMA, Time, TrackedMarker,
+};
+
+/// What a reconstruction did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReconstructSummary {
+    pub frames: usize,
+    pub tracks: usize,
+    pub points: usize,
+    pub mean_rms_px: f64,
+    pub seconds: f64,
+}
+
+impl ReconstructSummary {
+    pub fn describe(&self, out: &Path) -> String {
+        format!(
+            "reconstructed {} frames: {} points ({:.1} per frame) on {} tracks, mean reprojection RMS {:.3} px, {:.0} frames/s; wrote {}",
+            self.frames,
+            self.points,
+            self.points as f64 / self.frames.max(1) as f64,
+            self.tracks,
+            self.mean_rms_px,
+            self.frames as f64 / self.seconds.max(1e-9),
+            out.display()
+        )
+    }
+}
+
+/// Reconstructs and tracks every frame of `log` with `cameras`; writes the track file.
+pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) -> Result<ReconstructSummary> {
+    let n = log.camera_count();
+    if log.frames.is_empty() {
+        bail!("{}: the recording has no frames", log.path.display());
+    }
+    if cameras.len() != n {
+        bail!("the camera file has {} cameras but the recording {} has {n}", cameras.len(), log.path.display());
+    }
+    if let Some(stream) = &log.stream {
+        for (c, (cam, s)) in cameras.iter().zip(&stream.cameras).enumerate() {
+            if (cam.width, cam.height) != (u32::from(s.width), u32::from(s.height)) {
+                bail!(
+                    "camera {c}: the camera file says {}x{} px, the recording {}x{} px",
+                    cam.width,
+                    cam.height,
+                    s.width,
+                    s.height
+                );
+            }
+        }
+    }
+    let started = std::time::Instant::now();
+    // The centroid noise the cameras were calibrated with sets the correspondence tolerances.
+    let sigma = {
+        let r: Vec<f64> = cameras.iter().filter_map(|c| c.residual_rms_px).collect();
+        if r.is_empty() { 0.1 } else { r.iter().sum::<f64>() / r.len() as f64 }
+    };
+    let options = TrackerOptions {
+        rate_hz: log.rate_hz(),
+        correspond: CorrespondOptions::for_noise(sigma),
+        ..TrackerOptions::default()
+    };
+    let mut tracker = Tracker::new(cameras, options);
+    let mut writer = LogWriter::create(out)?;
+    let t0 = log.frames[0].timestamp_us;
+    if let Some(stream) = &log.stream {
+        writer.write(log::TOPIC_STREAM, STREAM_SCHEMA, t0 * 1000, stream)?;
+    }
+    let camera_file: serde_json::Value = serde_json::from_str(&primas_calib::file::cameras_to_json(cameras))?;
+    writer.write(log::TOPIC_CAMERAS, CAMERAS_SCHEMA, t0 * 1000, &camera_file)?;
+    writer.write(
+        log::TOPIC_TRANSFORMS,
+        FRAME_TRANSFORMS_SCHEMA,
+        t0 * 1000,
+        &log::camera_transforms_json(cameras, Time::from_us(t0)),
+    )?;
+    for (c, cam) in cameras.iter().enumerate() {
+        writer.write(
+            &log::calibration_topic(c),
+            CAMERA_CALIBRATION_SCHEMA,
+            t0 * 1000,
+            &log::camera_calibration_json(cam, c, Time::from_us(t0)),
+        )?;
+    }
+    let bar =
+        if progress { indicatif::ProgressBar::new(log.frames.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    let (mut points, mut rms_sum, mut tracks) = (0usize, 0.0, std::collections::BTreeSet::new());
+    for frame in &log.frames {
+        let centres = Log::pixels(frame, n);
+        let report = tracker.process(&centres);
+        let markers: Vec<TrackedMarker> = report
+            .points
+            .iter()
+            .map(|p| {
+                let t = &p.point.triangulated;
+                TrackedMarker { track: p.track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views }
+            })
+            .collect();
+        points += markers.len();
+        rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
+        tracks.extend(markers.iter().map(|m| m.track));
+        let time = Time::from_us(frame.timestamp_us);
+        writer.write(
+            log::TOPIC_MARKERS,
+            SCENE_UPDATE_SCHEMA,
+            frame.timestamp_us * 1000,
+            &scene_update(&markers, time),
+        )?;
+        writer.write(
+            log::TOPIC_POINTS,
+            POINTS_SCHEMA,
+            frame.timestamp_us * 1000,
+            &PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers },
+        )?;
+        writer.flush_if_due()?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    writer.finish()?;
+    Ok(ReconstructSummary {
+        frames: log.frames.len(),
+        tracks: tracks.len(),
+        points,
+        mean_rms_px: rms_sum / points.max(1) as f64,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The markers of a frame as Foxglove spheres (2 cm) with their track ids as labels.
+fn scene_update(markers: &[TrackedMarker], time: Time) -> serde_json::Value {
+    let pose = |p: &[f64; 3]| serde_json::json!({"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+    let spheres: Vec<serde_json::Value> = markers
+        .iter()
+        .map(|m| {
+            serde_json::json!({"pose": pose(&m.position), "size": {"x": 0.02, "y": 0.02, "z": 0.02},
+                               "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 1.0}})
+        })
+        .collect();
+    let texts: Vec<serde_json::Value> = markers
+        .iter()
+        .map(|m| {
+            let mut p = m.position;
+            p[2] += 0.03;
+            serde_json::json!({"pose": pose(&p), "billboard": true, "font_size": 12.0, "scale_invariant": true,
+                               "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": m.track.to_string()})
+        })
+        .collect();
+    serde_json::json!({
+        "deletions": [],
+        "entities": [{
+            "timestamp": time, "frame_id": "world", "id": "markers", "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": false, "metadata": [], "arrows": [], "cubes": [], "spheres": spheres,
+            "cylinders": [], "lines": [], "triangles": [], "texts": texts, "models": []
+        }]
+    })
+}
+
+/// Track-by-frame positions: the shape every export format wants.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectories {
+    pub rate_hz: f64,
+    /// Track ids, one column each.
+    pub tracks: Vec<u64>,
+    /// Box frame counters, one row each.
+    pub frames: Vec<u32>,
+    /// `positions[row][column]`, in metres.
+    pub positions: Vec<Vec<Option<[f64; 3]>>>,
+    pub rms_px: Vec<Vec<Option<f64>>>,
+}
+
+impl Trajectories {
+    /// Gathers the tracks of a track file.
+    pub fn from_log(log: &Log) -> Result<Self> {
+        if log.points.is_empty() {
+            bail!(
+                "{}: no reconstructed points (topic {}); make a track file with `primas reconstruct`",
+                log.path.display(),
+                log::TOPIC_POINTS
+            );
+        }
+        let ids: std::collections::BTreeSet<u64> =
+            log.points.iter().flat_map(|f| f.points.iter().map(|p| p.track)).collect();
+        let tracks: Vec<u64> = ids.into_iter().collect();
+        let column: BTreeMap<u64, usize> = tracks.iter().enumerate().map(|(k, &t)| (t, k)).collect();
+        let mut positions = vec![vec![None; tracks.len()]; log.points.len()];
+        let mut rms_px = vec![vec![None; tracks.len()]; log.points.len()];
+        for (row, f) in log.points.iter().enumerate() {
+            for p in &f.points {
+                positions[row][column[&p.track]] = Some(p.position);
+                rms_px[row][column[&p.track]] = Some(p.rms_px);
+            }
+        }
+        Ok(Trajectories {
+            rate_hz: log.rate_hz(),
+            tracks,
+            frames: log.points.iter().map(|f| f.frame).collect(),
+            positions,
+            rms_px,
+        })
+    }
+
+    pub fn label(&self, k: usize) -> String {
+        format!("T{:04}", self.tracks[k])
+    }
+}
+
+/// Export formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// C3D (Intel floats, millimetres), as biomechanics tools read it.
+    C3d,
+    /// OpenSim's marker file (tab-separated, millimetres).
+    Trc,
+    /// One row per marker per frame: frame, time_s, track, x_m, y_m, z_m, rms_px.
+    Csv,
+}
+
+/// Writes `t` to `out` in `format`.
+pub fn export(t: &Trajectories, format: Format, out: &Path) -> Result<()> {
+    let bytes = match format {
+        Format::C3d => crate::c3d::write(t)?,
+        Format::Trc => trc(t, out).into_bytes(),
+        Format::Csv => csv(t).into_bytes(),
+    };
+    std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
+}
+
+fn csv(t: &Trajectories) -> String {
+    let mut s = String::from("frame,time_s,track,x_m,y_m,z_m,rms_px\n");
+    let f0 = t.frames.first().copied().unwrap_or(0);
+    for (row, frame) in t.frames.iter().enumerate() {
+        for (k, p) in t.positions[row].iter().enumerate() {
+            if let Some([x, y, z]) = p {
+                let _ = writeln!(
+                    s,
+                    "{frame},{:.6},{},{},{},{},{:.4}",
+                    f64::from(frame - f0) / t.rate_hz,
+                    t.tracks[k],
+                    x,
+                    y,
+                    z,
+                    t.rms_px[row][k].unwrap_or(f64::NAN)
+                );
+            }
+        }
+    }
+    s
+}
+
+fn trc(t: &Trajectories, out: &Path) -> String {
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let (frames, markers) = (t.frames.len(), t.tracks.len());
+    let mut s = format!(
+        "PathFileType\t4\t(X/Y/Z)\t{name}\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n\
+         {r}\t{r}\t{frames}\t{markers}\tmm\t{r}\t1\t{frames}\nFrame#\tTime",
+        r = t.rate_hz
+    );
+    for k in 0..markers {
+        let _ = write!(s, "\t{}\t\t", t.label(k));
+    }
+    s.push_str("\n\t");
+    for k in 1..=markers {
+        let _ = write!(s, "\tX{k}\tY{k}\tZ{k}");
+    }
+    s.push_str("\n\n");
+    for row in 0..frames {
+        let _ = write!(s, "{}\t{:.6}", row + 1, row as f64 / t.rate_hz);
+        for p in &t.positions[row] {
+            match p {
+                Some(p) => {
+                    let _ = write!(s, "\t{:.4}\t{:.4}\t{:.4}", p[0] * 1e3, p[1] * 1e3, p[2] * 1e3);
+                }
+                None => s.push_str("\t\t\t"),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// What a file holds, for `primas info`.
+pub fn info(log: &Log) -> serde_json::Value {
+    let status = log.status.unwrap_or_default();
+    serde_json::json!({
+        "file": log.path.display().to_string(),
+        "kind": if log.points.is_empty() { "recording" } else { "tracks" },
+        "cameras": log.camera_count(),
+        "frames": if log.frames.is_empty() { log.points.len() } else { log.frames.len() },
+        "duration_s": log.duration_s(),
+        "rate_hz": log.rate_hz(),
+        "packets": log.packets(),
+        // Missing camera packets of the stored frames: exact whatever the file's state.
+        "dropped_packets": log.missing_packets(),
+        "rejected_byte_runs": status.rejected_fragments,
+        "crc_errors": status.crc_errors,
+        "late_packets": status.late_packets,
+        "bytes": status.bytes,
+        "markers_per_frame": log.frames.iter().map(|f| f.cameras.iter().flatten().map(|c| c.markers.len()).sum::<usize>()).sum::<usize>() as f64
+            / log.frames.len().max(1) as f64,
+        "tracks": log.points.iter().flat_map(|f| f.points.iter().map(|p| p.track)).collect::<std::collections::BTreeSet<_>>().len(),
+        "points": log.points.iter().map(|f| f.points.len()).sum::<usize>(),
+        "calibrated_cameras": log.cameras.is_some(),
+        "stream": log.stream,
+        "topics": log.topics,
+        "truncated": log.truncated,
+    })
+}
+
+/// `info` for a terminal.
+pub fn info_text(v: &serde_json::Value) -> String {
+    let g = |k: &str| v.get(k).cloned().unwrap_or(serde_json::Value::Null);
+    let mut s = format!(
+        "{}: {} from {} cameras, {} frames, {:.2} s at {} Hz\n  {} camera packets stored, {} dropped, {} rejected byte runs, {} late\n",
+        g("file").as_str().unwrap_or(""),
+        g("kind").as_str().unwrap_or(""),
+        g("cameras"),
+        g("frames"),
+        g("duration_s").as_f64().unwrap_or(0.0),
+        g("rate_hz"),
+        g("packets"),
+        g("dropped_packets"),
+        g("rejected_byte_runs"),
+        g("late_packets"),
+    );
+    if g("kind") == "tracks" {
+        let _ = writeln!(s, "  {} points on {} tracks", g("points"), g("tracks"));
+    }
+    if let Some(stream) = v.get("stream").and_then(|s| s.get("cameras")).and_then(|c| c.as_array()) {
+        for (c, cam) in stream.iter().enumerate() {
+            let _ = writeln!(
+                s,
+                "  camera {c}: {}x{} px, threshold {}, {} centres",
+                cam["width"],
+                cam["height"],
+                cam["threshold"],
+                cam["method"].as_str().unwrap_or("?")
+            );
+        }
+    }
+    if let Some(topics) = v.get("topics").and_then(|t| t.as_object()) {
+        let list: Vec<String> = topics.iter().map(|(k, n)| format!("{k} ({n})")).collect();
+        let _ = writeln!(s, "  topics: {}", list.join(", "));
+    }
+    if let Some(t) = v.get("truncated").and_then(|t| t.as_str()) {
+        let _ = writeln!(s, "  TRUNCATED: {t}");
+    }
+    s
+}
