@@ -590,7 +590,12 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
         let mut buf = vec![0u8; 1 << 16];
         while !stop_reader.load(Ordering::Relaxed) {
             match reader.read(&mut buf) {
-                Ok(0) => {}
+                // A serial port times out rather than returning 0: 0 is end of file, a pty
+                // whose other side has gone.
+                Ok(0) => {
+                    let _ = tx.send(Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "end of file")));
+                    return;
+                }
                 Ok(n) => {
                     if tx.send(Ok(buf[..n].to_vec())).is_err() {
                         return;

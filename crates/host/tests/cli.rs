@@ -1,0 +1,267 @@
+//! The `primas` program as a user runs it: every command, bad input, and faults on the link.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn primas() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_primas"));
+    c.env("RUST_BACKTRACE", "0");
+    c
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("primas-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    let out = primas().args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "primas {args:?} panicked: {stderr}");
+    out
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(out.status.success(), "primas {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Runs a command that must fail; returns its error text.
+fn fails(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "primas {args:?} should have failed");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn info(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&ok(&["info", "--json", path.to_str().unwrap()])).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn every_command_has_help_with_an_example() {
+    for command in ["demo", "simulate", "record", "calibrate", "reconstruct", "export", "info"] {
+        let help = ok(&[command, "--help"]);
+        assert!(help.contains("Example"), "{command} --help has no example:\n{help}");
+    }
+}
+
+#[test]
+fn simulate_record_calibrate_reconstruct_export() {
+    let d = dir("chain");
+    // The plate: a capture file, replayed into a recording, calibrated from raw centres.
+    ok(&["simulate", "--scene", "plate", "--frames", "12", "--out", s(&d.join("plate.bin"))]);
+    assert!(d.join("plate.truth/true-cameras.json").exists());
+    ok(&["record", "--input", s(&d.join("plate.bin")), "--out", s(&d.join("plate.mcap"))]);
+    let i = info(&d.join("plate.mcap"));
+    assert_eq!(i["cameras"], 6);
+    assert_eq!(i["frames"], 12);
+    assert_eq!(i["packets"], 72);
+    assert_eq!(i["dropped_packets"], 0);
+    let report = ok(&[
+        "calibrate",
+        s(&d.join("plate.mcap")),
+        "--method",
+        "plate",
+        "--out",
+        s(&d.join("cameras.json")),
+        "--report",
+        s(&d.join("report")),
+    ]);
+    assert!(report.contains("RMS"), "{report}");
+    let cameras = primas_calib::load_cameras(&d.join("cameras.json")).unwrap();
+    assert_eq!(cameras.len(), 6);
+    for c in &cameras {
+        assert!(c.residual_rms_px.unwrap() < 0.2, "{}: {:?}", c.name, c.residual_rms_px);
+    }
+    let html = std::fs::read_to_string(d.join("report/index.html")).unwrap();
+    assert!(html.contains("<svg") && html.contains("cam5"));
+
+    // A wand with the plate's interiors.
+    ok(&["simulate", "--scene", "wand", "--frames", "600", "--out", s(&d.join("wand.bin"))]);
+    ok(&["record", "--input", s(&d.join("wand.bin")), "--out", s(&d.join("wand.mcap")), "--no-annotations"]);
+    let wand = ok(&[
+        "calibrate",
+        s(&d.join("wand.mcap")),
+        "--method",
+        "wand",
+        "--wand",
+        "0,0.2,0.5",
+        "--interior",
+        s(&d.join("cameras.json")),
+        "--out",
+        s(&d.join("wand.json")),
+    ]);
+    assert!(wand.contains("wand length 500.0"), "{wand}");
+
+    // A walk, reconstructed with the true cameras and exported three ways.
+    ok(&["simulate", "--scene", "walk", "--frames", "200", "--out", s(&d.join("walk.bin"))]);
+    ok(&["record", "--input", s(&d.join("walk.bin")), "--out", s(&d.join("walk.mcap"))]);
+    let truth = d.join("walk.truth/true-cameras.json");
+    ok(&["reconstruct", s(&d.join("walk.mcap")), "--cameras", s(&truth), "--out", s(&d.join("tracks.mcap"))]);
+    let t = info(&d.join("tracks.mcap"));
+    assert_eq!(t["kind"], "tracks");
+    assert!(t["points"].as_u64().unwrap() > 200 * 15, "{t}");
+    for format in ["c3d", "trc", "csv"] {
+        let out = d.join(format!("walk.{format}"));
+        ok(&["export", s(&d.join("tracks.mcap")), "--format", format, "--out", s(&out)]);
+        assert!(std::fs::metadata(&out).unwrap().len() > 1000);
+    }
+    // The CSV against the truth: every reconstructed point is near a true marker.
+    let truth_csv = std::fs::read_to_string(d.join("walk.truth/markers.csv")).unwrap();
+    let mut truth_by_frame: std::collections::BTreeMap<u32, Vec<[f64; 3]>> = Default::default();
+    for line in truth_csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        truth_by_frame.entry(f[0].parse().unwrap()).or_default().push([
+            f[4].parse().unwrap(),
+            f[5].parse().unwrap(),
+            f[6].parse().unwrap(),
+        ]);
+    }
+    let csv = std::fs::read_to_string(d.join("walk.csv")).unwrap();
+    let (mut near, mut total) = (0, 0);
+    for line in csv.lines().skip(1) {
+        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        let truth = &truth_by_frame[&(f[0] as u32)];
+        let d = truth.iter().map(|t| ((t[0] - f[3]).powi(2) + (t[1] - f[4]).powi(2) + (t[2] - f[5]).powi(2)).sqrt());
+        near += usize::from(d.fold(f64::INFINITY, f64::min) < 0.005);
+        total += 1;
+    }
+    assert!(near * 100 >= total * 99, "{near} of {total} points within 5 mm of a true marker");
+}
+
+#[test]
+fn bad_input_gets_a_clear_error() {
+    let d = dir("bad");
+    std::fs::write(d.join("text.mcap"), "not a recording").unwrap();
+    let e = fails(&["info", s(&d.join("text.mcap"))]);
+    assert!(e.contains("not an MCAP file"), "{e}");
+    let e = fails(&["info", s(&d.join("absent.mcap"))]);
+    assert!(e.contains("absent.mcap"), "{e}");
+
+    // A recording with no frames (an empty capture).
+    std::fs::write(d.join("empty.bin"), b"").unwrap();
+    ok(&["record", "--input", s(&d.join("empty.bin")), "--out", s(&d.join("empty.mcap"))]);
+    assert_eq!(info(&d.join("empty.mcap"))["frames"], 0);
+    let e = fails(&["calibrate", s(&d.join("empty.mcap")), "--method", "plate", "--out", s(&d.join("c.json"))]);
+    assert!(e.contains("no frames"), "{e}");
+
+    // A camera file with a missing field.
+    ok(&["simulate", "--scene", "walk", "--frames", "5", "--out", s(&d.join("walk.bin"))]);
+    ok(&["record", "--input", s(&d.join("walk.bin")), "--out", s(&d.join("walk.mcap"))]);
+    let text = std::fs::read_to_string(d.join("walk.truth/true-cameras.json")).unwrap();
+    let broken = text.replacen("\"focal_length_px\"", "\"focal_length\"", 1);
+    std::fs::write(d.join("broken.json"), broken).unwrap();
+    let e = fails(&["reconstruct", s(&d.join("walk.mcap")), "--cameras", s(&d.join("broken.json")), "--out", "x.mcap"]);
+    assert!(e.contains("broken.json") && e.contains("focal_length"), "{e}");
+
+    // A plate that is not in the recording, and a calibration that cannot converge.
+    let e = fails(&["calibrate", s(&d.join("walk.mcap")), "--method", "plate", "--out", s(&d.join("c.json"))]);
+    assert!(e.contains("plate was found in"), "{e}");
+    ok(&["simulate", "--scene", "plate", "--frames", "8", "--out", s(&d.join("plate.bin"))]);
+    ok(&["record", "--input", s(&d.join("plate.bin")), "--out", s(&d.join("plate.mcap"))]);
+    let e = fails(&[
+        "calibrate",
+        s(&d.join("plate.mcap")),
+        "--method",
+        "plate",
+        "--max-iterations",
+        "1",
+        "--out",
+        s(&d.join("c.json")),
+    ]);
+    assert!(e.contains("did not converge"), "{e}");
+    assert!(!d.join("c.json").exists(), "an unconverged calibration must not be written");
+    // Wand calibration without interiors, and arguments out of range.
+    let e = fails(&["calibrate", s(&d.join("plate.mcap")), "--method", "wand", "--out", s(&d.join("c.json"))]);
+    assert!(e.contains("--interior"), "{e}");
+    let e = fails(&["simulate", "--cameras", "40", "--out", s(&d.join("x.bin"))]);
+    assert!(e.contains("--cameras 40"), "{e}");
+    let e = fails(&["calibrate", s(&d.join("plate.mcap")), "--method", "plate", "--plate", "6by8", "--out", "c.json"]);
+    assert!(e.contains("ROWSxCOLS"), "{e}");
+    // A recording exported as tracks.
+    let e = fails(&["export", s(&d.join("walk.mcap")), "--format", "csv", "--out", s(&d.join("x.csv"))]);
+    assert!(e.contains("primas reconstruct"), "{e}");
+}
+
+/// Starts `primas simulate --pty` and returns it with the pty path it printed.
+fn start_box(args: &[&str]) -> (Child, String) {
+    let mut child =
+        primas().args(["simulate", "--pty"]).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let path = line.split_whitespace().find(|w| w.starts_with("/dev/")).unwrap_or_else(|| panic!("{line}")).to_string();
+    let path = path.trim_end_matches(':').to_string();
+    (child, path)
+}
+
+fn wait_for(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Some(status);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    None
+}
+
+#[test]
+fn recording_over_a_pty_with_commands_and_a_kill() {
+    let d = dir("pty");
+    let truth = d.join("truth");
+    // Paced at 100 Hz: 3000 frames take 30 s, longer than this test waits.
+    let (mut vbox, port) = start_box(&["--scene", "walk", "--frames", "3000", "--truth", s(&truth)]);
+    let out = d.join("killed.mcap");
+    let mut recorder = primas()
+        .args(["record", "--port", &port, "--threshold", "70", "--out", s(&out)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2600));
+    recorder.kill().unwrap(); // SIGKILL: no chance to finish the file
+    recorder.wait().unwrap();
+    let i = info(&out);
+    assert!(i["truncated"].is_string(), "{i}");
+    let frames = i["frames"].as_u64().unwrap();
+    // The chunks are flushed once a second, so at most the last second is lost.
+    assert!((80..=260).contains(&frames), "{frames} frames survived the kill");
+    // The host's threshold command reached the box and came back in its description.
+    assert_eq!(i["stream"]["cameras"][0]["threshold"], 70, "{i}");
+    let _ = vbox.kill();
+    let _ = vbox.wait();
+}
+
+#[test]
+fn a_port_that_vanishes_ends_the_recording_with_a_valid_file() {
+    let d = dir("vanish");
+    let (mut vbox, port) = start_box(&["--scene", "wand", "--frames", "3000", "--truth", s(&d.join("truth"))]);
+    let out = d.join("vanished.mcap");
+    let recorder = primas()
+        .args(["record", "--port", &port, "--out", s(&out)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    vbox.kill().unwrap(); // the box is unplugged
+    vbox.wait().unwrap();
+    let mut recorder = recorder;
+    let status = wait_for(&mut recorder, Duration::from_secs(10)).expect("the recorder did not notice the port going");
+    let output = recorder.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("the port went away"), "{stdout}");
+    let i = info(&out);
+    assert!(i["truncated"].is_null(), "a cleanly ended file: {i}");
+    assert!(i["frames"].as_u64().unwrap() > 50, "{i}");
+}
