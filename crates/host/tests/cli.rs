@@ -117,7 +117,7 @@ fn simulate_record_calibrate_reconstruct_export() {
     }
     // The CSV against the truth: every reconstructed point is near a true marker.
     let truth_csv = std::fs::read_to_string(d.join("walk.truth/markers.csv")).unwrap();
-    let mut truth_by_frame: std::collections::BTreeMap<u32, Vec<[f64; 3]>> = Default::default();
+    let mut truth_by_frame: std::collections::BTreeMap<u32, Vec<[f64; 3]>> = std::collections::BTreeMap::new();
     for line in truth_csv.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         truth_by_frame.entry(f[0].parse().unwrap()).or_default().push([
