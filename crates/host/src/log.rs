@@ -9,6 +9,7 @@
 //! | `/primas/cameras` | `primas.Cameras` | the camera file (`primas-cameras/1`) the tracks were made with |
 //! | `/primas/points` | `primas.Points` | one per frame: reconstructed 3D markers with track ids |
 //! | `/camera<c>/centres` | `foxglove.ImageAnnotations` | camera c's centres as points, for Foxglove's Image panel |
+//! | `/camera<c>/image` | `foxglove.RawImage` | one black `mono8` frame of camera c's size, for the annotations to be drawn on |
 //! | `/camera<c>/calibration` | `foxglove.CameraCalibration` | camera c (`plumb_bob`), frame `camera<c>` |
 //! | `/tf` | `foxglove.FrameTransforms` | `world` → `camera<c>` poses |
 //! | `/markers` | `foxglove.SceneUpdate` | the 3D markers as spheres labelled with their track id |
@@ -38,6 +39,12 @@ pub const TOPIC_MARKERS: &str = "/markers";
 /// Camera c's Foxglove image annotations topic.
 pub fn annotations_topic(camera: usize) -> String {
     format!("/camera{camera}/centres")
+}
+
+/// Camera c's Foxglove image topic: one black frame for the annotations to be drawn on
+/// (the box sends centres, not pixels).
+pub fn image_topic(camera: usize) -> String {
+    format!("/camera{camera}/image")
 }
 
 /// Camera c's Foxglove calibration topic.
@@ -83,6 +90,10 @@ pub const CAMERA_CALIBRATION_SCHEMA: Schema = Schema {
 pub const FRAME_TRANSFORMS_SCHEMA: Schema = Schema {
     name: "foxglove.FrameTransforms",
     json_schema: r#"{"title":"foxglove.FrameTransforms","type":"object","properties":{"transforms":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object"},"rotation":{"type":"object"}}}}}}"#,
+};
+pub const RAW_IMAGE_SCHEMA: Schema = Schema {
+    name: "foxglove.RawImage",
+    json_schema: r#"{"title":"foxglove.RawImage","type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"encoding":{"type":"string"},"step":{"type":"integer"},"data":{"type":"string","contentEncoding":"base64"}}}"#,
 };
 pub const SCENE_UPDATE_SCHEMA: Schema = Schema {
     name: "foxglove.SceneUpdate",
@@ -409,6 +420,22 @@ pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time
         "K": [i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
         "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         "P": [i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    })
+}
+
+/// A black `mono8` image of `width × height` (base64 of zero bytes is all `A`s).
+pub fn black_image_json(camera: usize, width: u16, height: u16, time: Time) -> serde_json::Value {
+    let bytes = usize::from(width) * usize::from(height);
+    let mut data = "A".repeat(bytes.div_ceil(3) * 4);
+    // Base64 padding for a length that is not a multiple of 3.
+    match bytes % 3 {
+        1 => data.replace_range(data.len() - 2.., "=="),
+        2 => data.replace_range(data.len() - 1.., "="),
+        _ => {}
+    }
+    serde_json::json!({
+        "timestamp": time, "frame_id": format!("camera{camera}"), "width": width, "height": height,
+        "encoding": "mono8", "step": width, "data": data,
     })
 }
 

@@ -109,6 +109,10 @@ enum Command {
         /// Leave out the per-camera Foxglove image annotations (smaller files).
         #[arg(long)]
         no_annotations: bool,
+        /// The rig's camera file, stored with the recording (then `reconstruct` needs no
+        /// --cameras).
+        #[arg(long)]
+        cameras: Option<PathBuf>,
     },
     /// Calibrate the cameras from a recording of a plate, a wand or a single marker.
     ///
@@ -149,8 +153,9 @@ enum Command {
     /// Example: `primas reconstruct walk.mcap --cameras cameras.json --out walk-tracks.mcap`
     Reconstruct {
         recording: PathBuf,
+        /// The camera file; default: the cameras stored in the recording (`record --cameras`).
         #[arg(long)]
-        cameras: PathBuf,
+        cameras: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
     },
@@ -208,7 +213,8 @@ fn main() -> Result<()> {
             t.write(&truth_dir)?;
             let mut vbox = VirtualBox::new(t);
             if let Some(out) = out {
-                let bytes = vbox.stream_all()?;
+                let bar = if progress { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
+                let bytes = vbox.stream_all_with(&bar)?;
                 std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
                 println!(
                     "simulated {scene:?}: {} frames from {} cameras, {} bytes into {}; ground truth in {}",
@@ -235,7 +241,7 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
-        Command::Record { port, baud, input, out, frames, duration, threshold, raw_out, no_annotations } => {
+        Command::Record { port, baud, input, out, frames, duration, threshold, raw_out, no_annotations, cameras } => {
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
             {
@@ -248,6 +254,7 @@ fn main() -> Result<()> {
                 raw_out,
                 annotations: !no_annotations,
                 progress,
+                cameras: cameras.map(|p| primas_calib::load_cameras(&p)).transpose()?,
             };
             let summary = match (port, input) {
                 (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,
@@ -319,8 +326,15 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Reconstruct { recording, cameras, out } => {
-            let cams = primas_calib::load_cameras(&cameras)?;
             let log = primas_host::log::read_log(&recording)?;
+            let cams = match (cameras, &log.cameras) {
+                (Some(p), _) => primas_calib::load_cameras(&p)?,
+                (None, Some(c)) => c.clone(),
+                (None, None) => bail!(
+                    "{} holds no cameras: give --cameras CAMERAS.json (or record with --cameras)",
+                    recording.display()
+                ),
+            };
             if let Some(t) = &log.truncated {
                 eprintln!(
                     "warning: {} is truncated ({t}); using its {} whole frames",

@@ -138,6 +138,14 @@ pub struct Recorder {
     limit: Option<u64>,
 }
 
+/// The rig's camera file as the log stores it (message and metadata).
+fn write_rig(log: &mut LogWriter, cameras: &[primas_calib::Camera]) -> Result<()> {
+    let text = primas_calib::file::cameras_to_json(cameras);
+    let value: serde_json::Value = serde_json::from_str(&text)?;
+    log.write(log::TOPIC_CAMERAS, log::CAMERAS_SCHEMA, 0, &value)?;
+    log.metadata("primas.rig", BTreeMap::from([("cameras".to_string(), text)]))
+}
+
 impl std::fmt::Debug for Recorder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recorder").field("log", &self.log).field("status", &self.status).finish_non_exhaustive()
@@ -226,6 +234,14 @@ impl Recorder {
         }
     }
 
+    /// Stores the rig's cameras in the log (topic and metadata), for the commands after.
+    pub fn with_cameras(mut self, cameras: Option<&[primas_calib::Camera]>) -> Result<Self> {
+        if let Some(c) = cameras {
+            write_rig(&mut self.log, c)?;
+        }
+        Ok(self)
+    }
+
     /// Stores at most `frames` frames; later ones are decoded and counted but not stored.
     pub fn with_limit(mut self, frames: Option<u64>) -> Self {
         self.limit = frames;
@@ -290,6 +306,12 @@ impl Recorder {
             self.stream = Some(d);
         }
         if self.assembler.is_none() {
+            if self.annotations {
+                for (c, cam) in d.cameras().iter().enumerate() {
+                    let image = log::black_image_json(c, cam.width, cam.height, Time::from_us(self.last_timestamp_us));
+                    self.log.write(&log::image_topic(c), log::RAW_IMAGE_SCHEMA, time, &image)?;
+                }
+            }
             self.assembler = Some(Assembler::new(usize::from(d.camera_count)));
             self.markers_per_camera.resize(usize::from(d.camera_count), 0);
             while let Some(p) = self.held.pop_front() {
@@ -451,6 +473,8 @@ pub struct RecordOptions {
     pub annotations: bool,
     /// Show the live status line (on a terminal).
     pub progress: bool,
+    /// The rig's calibrated cameras, stored with the recording.
+    pub cameras: Option<Vec<primas_calib::Camera>>,
 }
 
 /// Set by Ctrl-C: every running recording ends cleanly.
@@ -509,7 +533,9 @@ fn done(recorder: &Recorder, options: &RecordOptions, started: Instant) -> Optio
 pub fn record_file(input: &Path, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
     let mut file = std::fs::File::open(input).with_context(|| format!("opening the capture {}", input.display()))?;
     let started = Instant::now();
-    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations).with_limit(options.frames);
+    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations)
+        .with_limit(options.frames)
+        .with_cameras(options.cameras.as_deref())?;
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
     let mut buf = vec![0u8; 1 << 16];
     let bar = progress_bar(options.progress);
@@ -575,7 +601,9 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
         .with_context(|| format!("opening the serial port {port_path} at {baud} baud"))?;
     let mut reader = port.try_clone().with_context(|| format!("sharing the port {port_path}"))?;
     let started = Instant::now();
-    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations).with_limit(options.frames);
+    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations)
+        .with_limit(options.frames)
+        .with_cameras(options.cameras.as_deref())?;
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
     if let Some(t) = options.threshold {
         send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;

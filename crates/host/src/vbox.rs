@@ -343,8 +343,17 @@ impl VirtualBox {
 
     /// The whole stream, as fast as possible (for captures and tests).
     pub fn stream_all(&mut self) -> Result<Vec<u8>> {
+        self.stream_all_with(&indicatif::ProgressBar::hidden())
+    }
+
+    /// [`VirtualBox::stream_all`], advancing `bar` by one per frame.
+    pub fn stream_all_with(&mut self, bar: &indicatif::ProgressBar) -> Result<Vec<u8>> {
+        bar.set_length(self.observations.len() as u64);
         let mut out = Vec::new();
-        while self.next_frame(&mut out)? {}
+        while self.next_frame(&mut out)? {
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
         Ok(out)
     }
 }

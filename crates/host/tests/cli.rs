@@ -104,9 +104,11 @@ fn simulate_record_calibrate_reconstruct_export() {
 
     // A walk, reconstructed with the true cameras and exported three ways.
     ok(&["simulate", "--scene", "walk", "--frames", "200", "--out", s(&d.join("walk.bin"))]);
-    ok(&["record", "--input", s(&d.join("walk.bin")), "--out", s(&d.join("walk.mcap"))]);
     let truth = d.join("walk.truth/true-cameras.json");
-    ok(&["reconstruct", s(&d.join("walk.mcap")), "--cameras", s(&truth), "--out", s(&d.join("tracks.mcap"))]);
+    ok(&["record", "--input", s(&d.join("walk.bin")), "--cameras", s(&truth), "--out", s(&d.join("walk.mcap"))]);
+    assert_eq!(info(&d.join("walk.mcap"))["calibrated_cameras"], true);
+    // The cameras come from the recording.
+    ok(&["reconstruct", s(&d.join("walk.mcap")), "--out", s(&d.join("tracks.mcap"))]);
     let t = info(&d.join("tracks.mcap"));
     assert_eq!(t["kind"], "tracks");
     assert!(t["points"].as_u64().unwrap() > 200 * 15, "{t}");
@@ -264,4 +266,35 @@ fn a_port_that_vanishes_ends_the_recording_with_a_valid_file() {
     let i = info(&out);
     assert!(i["truncated"].is_null(), "a cleanly ended file: {i}");
     assert!(i["frames"].as_u64().unwrap() > 50, "{i}");
+}
+
+#[test]
+fn ctrl_c_ends_the_file_cleanly() {
+    let d = dir("ctrlc");
+    let (mut vbox, port) = start_box(&["--scene", "wand", "--frames", "3000", "--truth", s(&d.join("truth"))]);
+    let out = d.join("interrupted.mcap");
+    let raw = d.join("raw.bin");
+    let mut recorder = primas()
+        .args(["record", "--port", &port, "--out", s(&out), "--raw-out", s(&raw)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let sent = Command::new("kill").args(["-INT", &recorder.id().to_string()]).status().unwrap();
+    assert!(sent.success());
+    wait_for(&mut recorder, Duration::from_secs(10)).expect("Ctrl-C did not end the recording");
+    let output = recorder.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("interrupted"));
+    let i = info(&out);
+    assert!(i["truncated"].is_null(), "{i}");
+    let frames = i["frames"].as_u64().unwrap();
+    assert!(frames > 50, "{i}");
+    // The raw bytes replay into the same frames (at least those the live log stored).
+    let replay = d.join("replay.mcap");
+    ok(&["record", "--input", s(&raw), "--out", s(&replay)]);
+    assert!(info(&replay)["frames"].as_u64().unwrap() >= frames);
+    let _ = vbox.kill();
+    let _ = vbox.wait();
 }
