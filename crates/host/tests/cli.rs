@@ -298,3 +298,17 @@ fn ctrl_c_ends_the_file_cleanly() {
     let _ = vbox.kill();
     let _ = vbox.wait();
 }
+
+#[test]
+fn the_demo_runs_end_to_end() {
+    let d = dir("demo");
+    let out = ok(&["demo", "--out", s(&d)]);
+    for file in ["plate.mcap", "wand.mcap", "walk.mcap", "walk-tracks.mcap", "walk.c3d", "wand-cameras.json"] {
+        assert!(d.join(file).exists(), "the demo did not write {file}:\n{out}");
+    }
+    // The wand cameras reconstruct the walk to better than a millimetre against the truth.
+    let line = out.lines().find(|l| l.starts_with("reconstruct walk, wand cameras")).unwrap_or_else(|| panic!("{out}"));
+    let rms: f64 = line.split(" mm RMS").next().and_then(|a| a.rsplit(' ').next()).unwrap().parse().unwrap();
+    assert!(rms < 1.0, "{line}");
+    assert!(out.contains("0 packets missing"), "{out}");
+}
