@@ -5,13 +5,17 @@
 //! * [`log`]: the MCAP topics and schemas, the one writer and the one reader.
 //! * [`calibrate`]: identification and calibration from a recording (`calibrate`).
 //! * [`tracks`]: reconstruction (`reconstruct`), exports (`export`), `info`.
+//! * [`live`], [`qtm`]: `record --live`: reconstruction as frames arrive, served over the
+//!   Qualisys real-time protocol.
 //! * [`c3d`]: the C3D writer.
 //! * [`demo`]: the whole chain on the simulated rig (`demo`).
 
 pub mod c3d;
 pub mod calibrate;
 pub mod demo;
+pub mod live;
 pub mod log;
+pub mod qtm;
 pub mod record;
 pub mod tracks;
 pub mod vbox;

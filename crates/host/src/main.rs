@@ -82,7 +82,8 @@ enum Command {
     },
     /// Record the box's stream from a serial port (or a capture file) into an MCAP log.
     ///
-    /// Example: `primas record --port /dev/ttyUSB0 --baud 2000000 --threshold 60 --out trial.mcap`
+    /// Example: `primas record --port /dev/ttyUSB0 --baud 2000000 --threshold 60 --out trial.mcap`;
+    /// live 3D to Qualisys clients: `primas record --port PTY --cameras cams.json --live --out t.mcap`
     Record {
         /// Serial port (e.g. /dev/ttyUSB0, or the pty `primas simulate --pty` printed).
         #[arg(long, required_unless_present = "input", conflicts_with = "input")]
@@ -113,6 +114,14 @@ enum Command {
         /// --cameras).
         #[arg(long)]
         cameras: Option<PathBuf>,
+        /// Reconstruct and track every frame as it arrives (needs --cameras) and serve it
+        /// over the Qualisys real-time protocol; the 3D goes into the log too.
+        #[arg(long, requires = "cameras")]
+        live: bool,
+        /// Address of the QTM RT server (TCP, and UDP streaming on request); loopback unless
+        /// you name another, e.g. 0.0.0.0:22223.
+        #[arg(long, default_value = "127.0.0.1:22223")]
+        qtm: std::net::SocketAddr,
     },
     /// Calibrate the cameras from a recording of a plate, a wand or a single marker.
     ///
@@ -241,7 +250,20 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
-        Command::Record { port, baud, input, out, frames, duration, threshold, raw_out, no_annotations, cameras } => {
+        Command::Record {
+            port,
+            baud,
+            input,
+            out,
+            frames,
+            duration,
+            threshold,
+            raw_out,
+            no_annotations,
+            cameras,
+            live,
+            qtm,
+        } => {
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
             {
@@ -255,6 +277,7 @@ fn main() -> Result<()> {
                 annotations: !no_annotations,
                 progress,
                 cameras: cameras.map(|p| primas_calib::load_cameras(&p)).transpose()?,
+                live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm) }),
             };
             let summary = match (port, input) {
                 (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,

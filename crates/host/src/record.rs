@@ -6,6 +6,7 @@
 //! counter ([`Assembler`]), and written as they complete.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::fmt::Write as _;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -136,6 +137,10 @@ pub struct Recorder {
     first_frame: Option<u32>,
     /// Store at most this many frames (`--frames`).
     limit: Option<u64>,
+    /// The live path (`--live`).
+    live: Option<crate::live::Live>,
+    /// When the bytes being fed were read from the link.
+    received: Instant,
 }
 
 /// The rig's camera file as the log stores it (message and metadata).
@@ -152,6 +157,42 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
+/// What the live path did in a recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LiveReport {
+    pub frames: u64,
+    /// Frames the live thread had no room for (the log has them).
+    pub skipped: u64,
+    /// From the last byte of a frame's packets to its 3D points ready.
+    pub ready: Option<crate::live::Latency>,
+    /// From the last byte to the data packet written to a client (per client and frame).
+    pub sent: Option<crate::live::Latency>,
+    /// Per client: address, frames sent, frames dropped.
+    pub clients: Vec<(String, u64, u64)>,
+}
+
+impl LiveReport {
+    pub fn describe(&self) -> String {
+        let lat = |l: &Option<crate::live::Latency>| {
+            l.map_or_else(
+                || "-".to_string(),
+                |l| format!("median {:.3} ms, p99 {:.3} ms, max {:.3} ms", l.median_ms, l.p99_ms, l.max_ms),
+            )
+        };
+        let mut s = format!(
+            "live: {} frames reconstructed ({} skipped); last byte -> 3D ready: {}; last byte -> sent: {}",
+            self.frames,
+            self.skipped,
+            lat(&self.ready),
+            lat(&self.sent)
+        );
+        for (peer, sent, dropped) in &self.clients {
+            let _ = write!(s, "\n  client {peer}: {sent} frames sent, {dropped} dropped");
+        }
+        s
+    }
+}
+
 /// What a recording ended with.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecordSummary {
@@ -162,6 +203,7 @@ pub struct RecordSummary {
     pub seconds: f64,
     /// Why it ended.
     pub ended: String,
+    pub live: Option<LiveReport>,
 }
 
 impl RecordSummary {
@@ -185,7 +227,7 @@ impl RecordSummary {
             s.late_packets,
             s.restarts,
             self.ended
-        )
+        ) + &self.live.as_ref().map(|l| format!("\n{}", l.describe())).unwrap_or_default()
     }
 }
 
@@ -231,7 +273,15 @@ impl Recorder {
             last_timestamp_us: 0,
             first_frame: None,
             limit: None,
+            live: None,
+            received: Instant::now(),
         }
+    }
+
+    /// Reconstructs every stored frame live as well (see [`crate::live`]).
+    pub fn with_live(mut self, live: Option<crate::live::Live>) -> Self {
+        self.live = live;
+        self
     }
 
     /// Stores the rig's cameras in the log (topic and metadata), for the commands after.
@@ -264,6 +314,12 @@ impl Recorder {
 
     /// Feeds link bytes.
     pub fn feed(&mut self, bytes: &[u8]) -> Result<()> {
+        self.feed_at(bytes, Instant::now())
+    }
+
+    /// Feeds link bytes read at `received` (the live path's latency starts there).
+    pub fn feed_at(&mut self, bytes: &[u8], received: Instant) -> Result<()> {
+        self.received = received;
         for &b in bytes {
             let packet = match self.decoder.push(b) {
                 None => continue,
@@ -281,6 +337,7 @@ impl Recorder {
                 None => {}
             }
         }
+        self.write_live_points()?;
         let stats = self.decoder.stats();
         self.status.bytes = stats.bytes;
         self.status.rejected_fragments = stats.rejected;
@@ -303,6 +360,9 @@ impl Recorder {
                 self.assembler = None;
             }
             self.log.write(log::TOPIC_STREAM, STREAM_SCHEMA, time, &stream_info(&d))?;
+            if let Some(live) = &self.live {
+                live.state.set_rate_hz(f64::from(d.rate_millihz) / 1000.0);
+            }
             self.stream = Some(d);
         }
         if self.assembler.is_none() {
@@ -394,6 +454,9 @@ impl Recorder {
         let time_ns = timestamp_us * 1000;
         let record = CentresFrame { frame, timestamp_us, cameras };
         self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
+        if let Some(live) = self.live.as_mut() {
+            live.offer(&record, self.received);
+        }
         if self.annotations {
             for (c, slot) in record.cameras.iter().enumerate() {
                 let points: Vec<serde_json::Value> =
@@ -417,13 +480,28 @@ impl Recorder {
         Ok(())
     }
 
+    /// Writes the live path's reconstructed frames into the log.
+    fn write_live_points(&mut self) -> Result<()> {
+        let ready = self.live.as_ref().map(crate::live::Live::ready).unwrap_or_default();
+        for p in ready {
+            self.log.write(log::TOPIC_POINTS, log::POINTS_SCHEMA, p.timestamp_us * 1000, &p)?;
+        }
+        Ok(())
+    }
+
     fn write_status(&mut self) -> Result<()> {
         let status = self.status;
         self.log.write(log::TOPIC_STATUS, STATUS_SCHEMA, self.last_timestamp_us * 1000, &status)
     }
 
-    /// Stores what is still open, writes the final status and the summary; returns the counts.
-    pub fn finish(mut self) -> Result<RecordStatus> {
+    /// Stores what is still open, writes the final status and the summary; returns the counts
+    /// (and the live path's report when it ran).
+    pub fn finish(self) -> Result<RecordStatus> {
+        Ok(self.finish_with_live()?.0)
+    }
+
+    /// [`Recorder::finish`] with the live report.
+    pub fn finish_with_live(mut self) -> Result<(RecordStatus, Option<LiveReport>)> {
         if self.assembler.is_none() && !self.held.is_empty() {
             // No description ever came: infer the cameras from the packets.
             let cameras = self.held.iter().map(|p| usize::from(p.header.camera) + 1).max().unwrap_or(1);
@@ -447,6 +525,30 @@ impl Recorder {
             self.status.late_packets += a.late_packets;
             self.status.restarts += a.restarts;
         }
+        let mut live_report = None;
+        if let Some(mut live) = self.live.take() {
+            let (rest, ready) = live.stop();
+            for p in rest {
+                self.log.write(log::TOPIC_POINTS, log::POINTS_SCHEMA, p.timestamp_us * 1000, &p)?;
+            }
+            let sent = live.state.sent_latency.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+            let mut clients: Vec<(String, u64, u64)> =
+                live.state.finished_clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+            for c in live.state.clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner).iter() {
+                clients.push((
+                    c.peer.clone(),
+                    c.sent.load(std::sync::atomic::Ordering::Relaxed),
+                    c.dropped.load(std::sync::atomic::Ordering::Relaxed),
+                ));
+            }
+            live_report = Some(LiveReport {
+                frames: live.frames,
+                skipped: live.skipped,
+                ready: crate::live::Latency::of(&ready),
+                sent: crate::live::Latency::of(&sent),
+                clients,
+            });
+        }
         self.write_status()?;
         let status = self.status;
         let mut meta = BTreeMap::new();
@@ -456,7 +558,7 @@ impl Recorder {
         }
         self.log.metadata("primas.recording", meta)?;
         self.log.finish()?;
-        Ok(status)
+        Ok((status, live_report))
     }
 }
 
@@ -475,6 +577,14 @@ pub struct RecordOptions {
     pub progress: bool,
     /// The rig's calibrated cameras, stored with the recording.
     pub cameras: Option<Vec<primas_calib::Camera>>,
+    /// Reconstruct live (needs `cameras`) and serve the QTM RT protocol at this address.
+    pub live: Option<LiveOptions>,
+}
+
+/// `--live`: where the servers listen.
+#[derive(Clone, Debug)]
+pub struct LiveOptions {
+    pub qtm: Option<std::net::SocketAddr>,
 }
 
 /// Set by Ctrl-C: every running recording ends cleanly.
@@ -535,7 +645,8 @@ pub fn record_file(input: &Path, out: &Path, options: &RecordOptions) -> Result<
     let started = Instant::now();
     let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations)
         .with_limit(options.frames)
-        .with_cameras(options.cameras.as_deref())?;
+        .with_cameras(options.cameras.as_deref())?
+        .with_live(start_live(options)?);
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
     let mut buf = vec![0u8; 1 << 16];
     let bar = progress_bar(options.progress);
@@ -560,7 +671,7 @@ pub fn record_file(input: &Path, out: &Path, options: &RecordOptions) -> Result<
 fn finish(recorder: Recorder, out: &Path, started: Instant, ended: String) -> Result<RecordSummary> {
     let markers_per_camera = recorder.markers_per_camera();
     let cameras = recorder.camera_count();
-    let status = recorder.finish()?;
+    let (status, live) = recorder.finish_with_live()?;
     if status.packets == 0 && status.bytes > 0 {
         bail!(
             "no valid packet in {} bytes ({} rejected byte runs): is the baud rate right, and is this a PRIMAS box? \
@@ -577,7 +688,25 @@ fn finish(recorder: Recorder, out: &Path, started: Instant, ended: String) -> Re
         markers_per_camera,
         seconds: started.elapsed().as_secs_f64(),
         ended,
+        live,
     })
+}
+
+/// Starts the live thread and its servers when `--live` asks for them.
+fn start_live(options: &RecordOptions) -> Result<Option<crate::live::Live>> {
+    let Some(live) = &options.live else { return Ok(None) };
+    let Some(cameras) = options.cameras.clone() else {
+        bail!("--live needs the calibrated cameras: give --cameras CAMERAS.json");
+    };
+    // The rate is the box's; until its description arrives the PRIMAS 100 Hz is assumed.
+    let state = crate::live::LiveState::new(100.0, cameras);
+    if let Some(address) = live.qtm {
+        let server = crate::qtm::QtmServer::start(address, state.clone())?;
+        // Printed (and flushed) so that a user, or a test, knows the port it got.
+        println!("live: QTM RT server listening on {}", server.address);
+        let _ = std::io::stdout().flush();
+    }
+    Ok(Some(crate::live::Live::start(state)))
 }
 
 fn send(port: &mut dyn Write, command: Command) -> Result<()> {
@@ -603,7 +732,8 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
     let started = Instant::now();
     let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations)
         .with_limit(options.frames)
-        .with_cameras(options.cameras.as_deref())?;
+        .with_cameras(options.cameras.as_deref())?
+        .with_live(start_live(options)?);
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
     if let Some(t) = options.threshold {
         send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;
@@ -611,7 +741,7 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
     send(&mut port, Command::Describe)?;
     send(&mut port, Command::Start)?;
 
-    let (tx, rx) = mpsc::channel::<std::io::Result<Vec<u8>>>();
+    let (tx, rx) = mpsc::channel::<std::io::Result<(Instant, Vec<u8>)>>();
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let stop_reader = stop.clone();
     let thread = std::thread::spawn(move || {
@@ -625,7 +755,7 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
                     return;
                 }
                 Ok(n) => {
-                    if tx.send(Ok(buf[..n].to_vec())).is_err() {
+                    if tx.send(Ok((Instant::now(), buf[..n].to_vec()))).is_err() {
                         return;
                     }
                 }
@@ -641,11 +771,11 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
     let mut last_line = Instant::now();
     let ended = loop {
         match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(Ok(bytes)) => {
+            Ok(Ok((at, bytes))) => {
+                recorder.feed_at(&bytes, at)?;
                 if let Some(raw) = raw.as_mut() {
                     raw.write_all(&bytes)?;
                 }
-                recorder.feed(&bytes)?;
             }
             Ok(Err(e)) => {
                 break format!("the port went away ({e}): unplugged, or the box was switched off");

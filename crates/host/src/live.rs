@@ -1,0 +1,243 @@
+//! `record --live`: every frame reconstructed and tracked as it arrives, and handed to the
+//! servers ([`crate::qtm`]) while the log is written.
+//!
+//! The recorder hands each stored frame to the live thread through a bounded queue with
+//! `try_send`: the log never waits for the live path (a frame the live thread has no room
+//! for is counted and skipped there). Each server client has its own bounded queue; a slow
+//! or dead client loses frames (counted per client) and stalls nothing.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use primas_calib::Camera;
+use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
+
+use crate::log::{CameraCentres, CentresFrame, PointsFrame, TrackedMarker};
+
+/// Frames waiting for the live thread.
+const LIVE_QUEUE: usize = 256;
+/// Frames waiting for one client.
+pub const CLIENT_QUEUE: usize = 64;
+
+/// A frame as the live path sends it.
+#[derive(Clone, Debug)]
+pub struct LiveFrame {
+    pub frame: u32,
+    pub timestamp_us: u64,
+    /// When the last bytes of the frame's packets were read from the link.
+    pub received: Instant,
+    /// Reconstructed markers; `label_slot` indexes [`LiveState::labels`].
+    pub points: Vec<(usize, TrackedMarker)>,
+    /// The 2D centres per camera (`None` = missing packet).
+    pub centres: Vec<Option<CameraCentres>>,
+}
+
+/// What a client is sent.
+#[derive(Clone, Debug)]
+pub enum Outgoing {
+    /// Bytes to write as they are (command replies).
+    Reply(Vec<u8>),
+    Frame(Arc<LiveFrame>),
+}
+
+/// One connected client, as the broadcaster sees it.
+#[derive(Debug)]
+pub struct Client {
+    pub queue: SyncSender<Outgoing>,
+    /// Streaming frames at the moment.
+    pub streaming: Arc<AtomicBool>,
+    pub dropped: Arc<AtomicU64>,
+    pub sent: Arc<AtomicU64>,
+    pub alive: Arc<AtomicBool>,
+    pub peer: String,
+}
+
+/// What the live thread and the servers share.
+#[derive(Debug)]
+pub struct LiveState {
+    /// The frame rate (f64 bits): the box's, from its stream description.
+    rate_hz_bits: AtomicU64,
+    pub cameras: Vec<Camera>,
+    /// Label slots: `T<track id>` in order of first appearance (QTM's labelled 3D order).
+    pub labels: Mutex<Vec<String>>,
+    pub clients: Mutex<Vec<Client>>,
+    /// Clients gone, with their counts, for the summary.
+    pub finished_clients: Mutex<Vec<(String, u64, u64)>>,
+    pub latest: Mutex<Option<Arc<LiveFrame>>>,
+    /// Link-to-sent latencies, seconds (one per frame per client it was written to).
+    pub sent_latency: Mutex<Vec<f64>>,
+}
+
+impl LiveState {
+    pub fn new(rate_hz: f64, cameras: Vec<Camera>) -> Arc<Self> {
+        Arc::new(LiveState {
+            rate_hz_bits: AtomicU64::new(rate_hz.to_bits()),
+            cameras,
+            labels: Mutex::new(Vec::new()),
+            clients: Mutex::new(Vec::new()),
+            finished_clients: Mutex::new(Vec::new()),
+            latest: Mutex::new(None),
+            sent_latency: Mutex::new(Vec::new()),
+        })
+    }
+
+    pub fn rate_hz(&self) -> f64 {
+        f64::from_bits(self.rate_hz_bits.load(Ordering::Relaxed))
+    }
+
+    /// Takes the box's frame rate (before the first frame is reconstructed).
+    pub fn set_rate_hz(&self, rate_hz: f64) {
+        if rate_hz.is_finite() && rate_hz > 0.0 {
+            self.rate_hz_bits.store(rate_hz.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    fn broadcast(&self, frame: &Arc<LiveFrame>) {
+        let mut clients = self.clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        clients.retain(|c| {
+            let alive = c.alive.load(Ordering::Relaxed);
+            if !alive {
+                let mut done = self.finished_clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                done.push((c.peer.clone(), c.sent.load(Ordering::Relaxed), c.dropped.load(Ordering::Relaxed)));
+            }
+            alive
+        });
+        for c in clients.iter().filter(|c| c.streaming.load(Ordering::Relaxed)) {
+            match c.queue.try_send(Outgoing::Frame(frame.clone())) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_)) => {
+                    c.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(TrySendError::Disconnected(_)) => c.alive.store(false, Ordering::Relaxed),
+            }
+        }
+    }
+}
+
+/// Latency figures, milliseconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Latency {
+    pub count: usize,
+    pub median_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl Latency {
+    pub fn of(samples: &[f64]) -> Option<Self> {
+        if samples.is_empty() {
+            return None;
+        }
+        let mut v = samples.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] * 1e3;
+        Some(Latency { count: v.len(), median_ms: at(0.5), p99_ms: at(0.99), max_ms: at(1.0) })
+    }
+}
+
+/// The live thread's handle, owned by the recorder.
+#[derive(Debug)]
+pub struct Live {
+    pub state: Arc<LiveState>,
+    input: Option<SyncSender<(CentresFrame, Instant)>>,
+    results: Receiver<PointsFrame>,
+    thread: Option<JoinHandle<Vec<f64>>>,
+    /// Frames the live thread had no room for.
+    pub skipped: u64,
+    pub frames: u64,
+}
+
+impl Live {
+    /// Starts the live thread for `cameras`.
+    pub fn start(state: Arc<LiveState>) -> Self {
+        let (tx, rx) = mpsc::sync_channel::<(CentresFrame, Instant)>(LIVE_QUEUE);
+        let (results_tx, results) = mpsc::channel();
+        let thread_state = state.clone();
+        let thread = std::thread::spawn(move || live_thread(&thread_state, &rx, &results_tx));
+        Live { state, input: Some(tx), results, thread: Some(thread), skipped: 0, frames: 0 }
+    }
+
+    /// Hands a stored frame to the live path without waiting.
+    pub fn offer(&mut self, frame: &CentresFrame, received: Instant) {
+        if let Some(tx) = &self.input {
+            match tx.try_send((frame.clone(), received)) {
+                Ok(()) => self.frames += 1,
+                Err(_) => self.skipped += 1,
+            }
+        }
+    }
+
+    /// Reconstructed frames ready for the log.
+    pub fn ready(&self) -> Vec<PointsFrame> {
+        self.results.try_iter().collect()
+    }
+
+    /// Ends the live thread; returns the remaining results and the link-to-ready latencies.
+    pub fn stop(&mut self) -> (Vec<PointsFrame>, Vec<f64>) {
+        self.input = None;
+        let ready = self.thread.take().and_then(|t| t.join().ok()).unwrap_or_default();
+        (self.results.try_iter().collect(), ready)
+    }
+}
+
+fn live_thread(
+    state: &LiveState,
+    input: &Receiver<(CentresFrame, Instant)>,
+    results: &mpsc::Sender<PointsFrame>,
+) -> Vec<f64> {
+    let sigma = {
+        let r: Vec<f64> = state.cameras.iter().filter_map(|c| c.residual_rms_px).collect();
+        if r.is_empty() { 0.1 } else { r.iter().sum::<f64>() / r.len() as f64 }
+    };
+    // Made at the first frame, when the box's description (its rate) has arrived.
+    let mut tracker: Option<Tracker<'_>> = None;
+    let mut slots: BTreeMap<u64, usize> = BTreeMap::new();
+    let mut ready_latency = Vec::new();
+    for (frame, received) in input {
+        let centres = crate::log::Log::pixels(&frame, state.cameras.len());
+        let tracker = tracker.get_or_insert_with(|| {
+            let options = TrackerOptions {
+                rate_hz: state.rate_hz(),
+                correspond: CorrespondOptions::for_noise(sigma),
+                ..TrackerOptions::default()
+            };
+            Tracker::new(&state.cameras, options)
+        });
+        let report = tracker.process(&centres);
+        let markers: Vec<TrackedMarker> = report
+            .points
+            .iter()
+            .map(|p| {
+                let t = &p.point.triangulated;
+                TrackedMarker { track: p.track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views }
+            })
+            .collect();
+        let mut points = Vec::with_capacity(markers.len());
+        {
+            let mut labels = state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            for m in &markers {
+                let slot = *slots.entry(m.track).or_insert_with(|| {
+                    labels.push(format!("T{:04}", m.track));
+                    labels.len() - 1
+                });
+                points.push((slot, m.clone()));
+            }
+        }
+        let live = Arc::new(LiveFrame {
+            frame: frame.frame,
+            timestamp_us: frame.timestamp_us,
+            received,
+            points,
+            centres: frame.cameras,
+        });
+        *state.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(live.clone());
+        state.broadcast(&live);
+        ready_latency.push(received.elapsed().as_secs_f64());
+        let _ = results.send(PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers });
+    }
+    ready_latency
+}

@@ -1,0 +1,437 @@
+//! A server for the Qualisys Track Manager real-time protocol (little-endian port, protocol
+//! versions 1.1–1.25), so that programs written against Qualisys' SDKs receive our live 3D.
+//!
+//! # Packets
+//! `size u32 (header included), type u32`, then the body. Types: 0 error, 1 command, 2 XML,
+//! 3 data, 4 no more data, 6 event; command, error and XML bodies are NUL-terminated text.
+//! A data body is `timestamp i64 (µs), frame u32, component count u32`, then per component
+//! `size u32 (its 8-byte header included), type u32` and its data.
+//!
+//! # Supported
+//! * on connect: the command `QTM RT Interface connected`;
+//! * `Version 1.x` (`Version set to 1.x`; other versions get the error `Version NOT supported`),
+//!   `QTMVersion`, `ByteOrder`, `GetState` (event `Connected`);
+//! * `GetParameters` with `All`, `General` (frequency, one `Camera` per camera with its
+//!   marker resolution in 1/64 px: the 2D settings) and `3D` (the tracker's labels `T<id>` in
+//!   slot order); other groups are left out of the XML;
+//! * `StreamFrames AllFrames | Frequency:n | FrequencyDivisor:n [UDP[:address]:port]
+//!   components` and `StreamFrames Stop`, `GetCurrentFrame components`, with the components
+//!   `3D` (type 1: x y z f32 mm per label slot, NaN where not seen), `3DRes` (9: + residual
+//!   px), `3DNoLabels` (2: x y z f32 + id u32 = track id), `3DNoLabelsRes` (10), `2D` and
+//!   `2DLin` (7 / 8: per camera `count i32, status u8`, markers `x i32, y i32` in 1/64 px and
+//!   `diameter_x, diameter_y u16` in 1/64 px from the area);
+//! * everything else gets the protocol's error packet (`Command not supported` or
+//!   `Parse error`), and the connection stays up.
+
+use std::fmt::Write as _;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use anyhow::{Context, Result};
+
+use crate::live::{CLIENT_QUEUE, Client, LiveFrame, LiveState, Outgoing};
+
+const ERROR: u32 = 0;
+const COMMAND: u32 = 1;
+const XML: u32 = 2;
+const DATA: u32 = 3;
+const NO_MORE_DATA: u32 = 4;
+const EVENT: u32 = 6;
+/// The default little-endian port of QTM.
+pub const DEFAULT_PORT: u16 = 22223;
+
+fn packet(kind: u32, body: &[u8]) -> Vec<u8> {
+    let mut p = Vec::with_capacity(8 + body.len());
+    p.extend_from_slice(&((8 + body.len()) as u32).to_le_bytes());
+    p.extend_from_slice(&kind.to_le_bytes());
+    p.extend_from_slice(body);
+    p
+}
+
+fn text(kind: u32, s: &str) -> Vec<u8> {
+    let mut body = s.as_bytes().to_vec();
+    body.push(0);
+    packet(kind, &body)
+}
+
+/// A data component the server can send.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Component {
+    ThreeD,
+    ThreeDRes,
+    ThreeDNoLabels,
+    ThreeDNoLabelsRes,
+    TwoD,
+    TwoDLin,
+}
+
+impl Component {
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s.to_ascii_lowercase().as_str() {
+            "3d" => Component::ThreeD,
+            "3dres" => Component::ThreeDRes,
+            "3dnolabels" => Component::ThreeDNoLabels,
+            "3dnolabelsres" => Component::ThreeDNoLabelsRes,
+            "2d" => Component::TwoD,
+            "2dlin" => Component::TwoDLin,
+            _ => return None,
+        })
+    }
+
+    fn type_id(self) -> u32 {
+        match self {
+            Component::ThreeD => 1,
+            Component::ThreeDNoLabels => 2,
+            Component::TwoD => 7,
+            Component::TwoDLin => 8,
+            Component::ThreeDRes => 9,
+            Component::ThreeDNoLabelsRes => 10,
+        }
+    }
+}
+
+/// Encodes a data packet of `frame` with `components`; `labels` is the slot count.
+pub fn data_packet(frame: &LiveFrame, components: &[Component], labels: usize) -> Vec<u8> {
+    let mut body = Vec::with_capacity(64 + frame.points.len() * 20);
+    body.extend_from_slice(&(frame.timestamp_us as i64).to_le_bytes());
+    body.extend_from_slice(&frame.frame.to_le_bytes());
+    body.extend_from_slice(&(components.len() as u32).to_le_bytes());
+    for &c in components {
+        let mut data = Vec::new();
+        let mm = |v: f64| ((v * 1e3) as f32).to_le_bytes();
+        match c {
+            Component::ThreeD | Component::ThreeDRes => {
+                let mut slots: Vec<Option<&crate::log::TrackedMarker>> = vec![None; labels];
+                for (slot, m) in &frame.points {
+                    if let Some(s) = slots.get_mut(*slot) {
+                        *s = Some(m);
+                    }
+                }
+                data.extend_from_slice(&(labels as u32).to_le_bytes());
+                data.extend_from_slice(&[0; 4]); // drop rate, out-of-sync rate
+                for s in slots {
+                    if let Some(m) = s {
+                        for v in m.position {
+                            data.extend_from_slice(&mm(v));
+                        }
+                        if c == Component::ThreeDRes {
+                            data.extend_from_slice(&(m.rms_px as f32).to_le_bytes());
+                        }
+                    } else {
+                        let n = if c == Component::ThreeDRes { 4 } else { 3 };
+                        for _ in 0..n {
+                            data.extend_from_slice(&f32::NAN.to_le_bytes());
+                        }
+                    }
+                }
+            }
+            Component::ThreeDNoLabels | Component::ThreeDNoLabelsRes => {
+                data.extend_from_slice(&(frame.points.len() as u32).to_le_bytes());
+                data.extend_from_slice(&[0; 4]);
+                for (_, m) in &frame.points {
+                    for v in m.position {
+                        data.extend_from_slice(&mm(v));
+                    }
+                    data.extend_from_slice(&(m.track as u32).to_le_bytes());
+                    if c == Component::ThreeDNoLabelsRes {
+                        data.extend_from_slice(&(m.rms_px as f32).to_le_bytes());
+                    }
+                }
+            }
+            Component::TwoD | Component::TwoDLin => {
+                data.extend_from_slice(&(frame.centres.len() as u32).to_le_bytes());
+                data.extend_from_slice(&[0; 4]);
+                for cam in &frame.centres {
+                    let markers = cam.as_ref().map_or(&[][..], |c| &c.markers[..]);
+                    data.extend_from_slice(&(markers.len() as i32).to_le_bytes());
+                    data.push(cam.as_ref().map_or(0, |c| c.status));
+                    for m in markers {
+                        let diameter = (2.0 * (f64::from(m.2) / std::f64::consts::PI).sqrt() * 64.0).round() as u16;
+                        data.extend_from_slice(&((m.0 * 64.0).round() as i32).to_le_bytes());
+                        data.extend_from_slice(&((m.1 * 64.0).round() as i32).to_le_bytes());
+                        data.extend_from_slice(&diameter.to_le_bytes());
+                        data.extend_from_slice(&diameter.to_le_bytes());
+                    }
+                }
+            }
+        }
+        body.extend_from_slice(&((8 + data.len()) as u32).to_le_bytes());
+        body.extend_from_slice(&c.type_id().to_le_bytes());
+        body.extend_from_slice(&data);
+    }
+    packet(DATA, &body)
+}
+
+/// The `GetParameters` XML for the requested groups.
+fn parameters_xml(state: &LiveState, version: &str, groups: &[String]) -> String {
+    let all = groups.iter().any(|g| g == "all");
+    let want = |g: &str| all || groups.iter().any(|x| x == g);
+    let mut xml = format!("<QTM_Parameters_Ver_{version}>");
+    if want("general") {
+        let _ = write!(
+            xml,
+            "<General><Frequency>{}</Frequency><Capture_Time>0.000000</Capture_Time>\
+             <Start_On_External_Trigger>false</Start_On_External_Trigger>",
+            state.rate_hz().round()
+        );
+        for (i, c) in state.cameras.iter().enumerate() {
+            let centre = c.exterior.centre() * 1e3;
+            let r = c.exterior.rotation.inverse(); // camera → world
+            let _ = write!(
+                xml,
+                "<Camera><ID>{}</ID><Model>PRIMAS {}</Model><Serial>{i}</Serial><Mode>Marker</Mode>\
+                 <Position><X>{:.6}</X><Y>{:.6}</Y><Z>{:.6}</Z>",
+                i + 1,
+                c.name,
+                centre.x,
+                centre.y,
+                centre.z
+            );
+            for col in 0..3 {
+                for row in 0..3 {
+                    let _ =
+                        write!(xml, "<Rot_{}_{}>{:.6}</Rot_{}_{}>", row + 1, col + 1, r[(row, col)], row + 1, col + 1);
+                }
+            }
+            let _ = write!(
+                xml,
+                "</Position><Marker_Res><Width>{}</Width><Height>{}</Height></Marker_Res>\
+                 <Marker_FOV><Left>0</Left><Top>0</Top><Right>{}</Right><Bottom>{}</Bottom></Marker_FOV></Camera>",
+                c.width * 64,
+                c.height * 64,
+                c.width.saturating_sub(1),
+                c.height.saturating_sub(1)
+            );
+        }
+        xml.push_str("</General>");
+    }
+    if want("3d") {
+        let labels = state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let _ = write!(xml, "<The_3D><AxisUpwards>+Z</AxisUpwards><Labels>{}</Labels>", labels.len());
+        for l in labels.iter() {
+            let _ = write!(
+                xml,
+                "<Label><Name>{l}</Name><RGBColor>65280</RGBColor><Trajectory_Type>Measured</Trajectory_Type></Label>"
+            );
+        }
+        xml.push_str("</The_3D>");
+    }
+    let _ = write!(xml, "</QTM_Parameters_Ver_{version}>");
+    xml
+}
+
+/// How a client streams.
+#[derive(Clone, Debug, Default)]
+struct Stream {
+    components: Vec<Component>,
+    /// Send every n-th frame.
+    divisor: u32,
+    udp: Option<SocketAddr>,
+}
+
+/// The QTM RT server: accepts clients until the process ends.
+#[derive(Debug)]
+pub struct QtmServer {
+    pub address: SocketAddr,
+}
+
+impl QtmServer {
+    /// Binds `address` (loopback unless the user names another) and serves `state`.
+    pub fn start(address: SocketAddr, state: Arc<LiveState>) -> Result<Self> {
+        let listener = TcpListener::bind(address).with_context(|| format!("binding the QTM RT server to {address}"))?;
+        let address = listener.local_addr()?;
+        std::thread::spawn(move || {
+            for stream in listener.incoming().flatten() {
+                let state = state.clone();
+                std::thread::spawn(move || {
+                    let _ = serve(stream, &state);
+                });
+            }
+        });
+        Ok(QtmServer { address })
+    }
+}
+
+fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
+    let peer = tcp.peer_addr().map(|a| a.to_string()).unwrap_or_default();
+    tcp.set_nodelay(true)?;
+    tcp.write_all(&text(COMMAND, "QTM RT Interface connected"))?;
+    let (queue, outgoing) = std::sync::mpsc::sync_channel::<Outgoing>(CLIENT_QUEUE);
+    let streaming = Arc::new(AtomicBool::new(false));
+    let alive = Arc::new(AtomicBool::new(true));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let sent = Arc::new(AtomicU64::new(0));
+    let spec = Arc::new(Mutex::new(Stream::default()));
+    state.clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(Client {
+        queue: queue.clone(),
+        streaming: streaming.clone(),
+        dropped: dropped.clone(),
+        sent: sent.clone(),
+        alive: alive.clone(),
+        peer: peer.clone(),
+    });
+    // The writer: replies and frames in order, to TCP or the client's UDP port.
+    let mut writer = tcp.try_clone()?;
+    let writer_spec = spec.clone();
+    let writer_state = state.clone();
+    let writer_alive = alive.clone();
+    let writer_sent = sent.clone();
+    let writer_thread = std::thread::spawn(move || {
+        let udp = UdpSocket::bind("0.0.0.0:0").ok();
+        let mut count: u64 = 0;
+        for item in outgoing {
+            let ok = match item {
+                Outgoing::Reply(bytes) => writer.write_all(&bytes).is_ok(),
+                Outgoing::Frame(frame) => {
+                    let s = writer_spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+                    count += 1;
+                    if s.components.is_empty() || !count.is_multiple_of(u64::from(s.divisor.max(1))) {
+                        continue;
+                    }
+                    let labels = writer_state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner).len();
+                    let p = data_packet(&frame, &s.components, labels);
+                    let ok = match (s.udp, &udp) {
+                        (Some(addr), Some(sock)) => sock.send_to(&p, addr).is_ok(),
+                        _ => writer.write_all(&p).is_ok(),
+                    };
+                    if ok {
+                        writer_sent.fetch_add(1, Ordering::Relaxed);
+                        writer_state
+                            .sent_latency
+                            .lock()
+                            .unwrap_or_else(std::sync::PoisonError::into_inner)
+                            .push(frame.received.elapsed().as_secs_f64());
+                    }
+                    ok
+                }
+            };
+            if !ok {
+                break;
+            }
+        }
+        writer_alive.store(false, Ordering::Relaxed);
+    });
+    let mut version = "1.25".to_string();
+    let result = (|| -> Result<()> {
+        loop {
+            let mut header = [0u8; 8];
+            tcp.read_exact(&mut header)?;
+            let size = u32::from_le_bytes([header[0], header[1], header[2], header[3]]) as usize;
+            let kind = u32::from_le_bytes([header[4], header[5], header[6], header[7]]);
+            if !(8..=1 << 20).contains(&size) {
+                let _ = queue.send(Outgoing::Reply(text(ERROR, "Parse error")));
+                anyhow::bail!("bad packet size {size}");
+            }
+            let mut body = vec![0u8; size - 8];
+            tcp.read_exact(&mut body)?;
+            if kind != COMMAND {
+                queue.send(Outgoing::Reply(text(ERROR, "Command not supported")))?;
+                continue;
+            }
+            let line = String::from_utf8_lossy(&body).trim_end_matches('\0').trim().to_string();
+            let words: Vec<String> = line.split_whitespace().map(str::to_ascii_lowercase).collect();
+            let reply = match words.first().map(String::as_str) {
+                Some("version") => match words.get(1) {
+                    Some(v) if supported_version(v) => {
+                        version.clone_from(v);
+                        Some(text(COMMAND, &format!("Version set to {v}")))
+                    }
+                    _ => Some(text(ERROR, "Version NOT supported")),
+                },
+                Some("qtmversion") => Some(text(COMMAND, concat!("QTM Version is primas ", env!("CARGO_PKG_VERSION")))),
+                Some("byteorder") => Some(text(COMMAND, "Byte order is little endian")),
+                Some("getstate") => Some(packet(EVENT, &[1])),
+                Some("getparameters") => Some(text(XML, &parameters_xml(state, &version, &words[1..]))),
+                Some("streamframes") if words.get(1).map(String::as_str) == Some("stop") => {
+                    streaming.store(false, Ordering::Relaxed);
+                    None
+                }
+                Some("streamframes") => match parse_stream(&words[1..], tcp.peer_addr().ok(), state.rate_hz()) {
+                    Ok(s) => {
+                        *spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = s;
+                        streaming.store(true, Ordering::Relaxed);
+                        None
+                    }
+                    Err(e) => Some(text(ERROR, &e)),
+                },
+                Some("getcurrentframe") => {
+                    let components: Option<Vec<Component>> = words[1..].iter().map(|w| Component::parse(w)).collect();
+                    match components {
+                        Some(c) if !c.is_empty() => {
+                            let latest = state.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+                            Some(latest.map_or_else(
+                                || packet(NO_MORE_DATA, &[]),
+                                |f| {
+                                    let labels =
+                                        state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner).len();
+                                    data_packet(&f, &c, labels)
+                                },
+                            ))
+                        }
+                        _ => Some(text(ERROR, "Parse error")),
+                    }
+                }
+                Some(
+                    "takecontrol" | "releasecontrol" | "new" | "close" | "start" | "stop" | "load" | "save"
+                    | "loadproject" | "trig" | "setqtmevent" | "calibrate" | "led" | "getcapturec3d" | "getcaptureqtm",
+                ) => Some(text(ERROR, "Command not supported")),
+                _ => Some(text(ERROR, "Parse error")),
+            };
+            if let Some(r) = reply {
+                queue.send(Outgoing::Reply(r))?;
+            }
+        }
+    })();
+    alive.store(false, Ordering::Relaxed);
+    streaming.store(false, Ordering::Relaxed);
+    drop(queue);
+    let _ = tcp.shutdown(std::net::Shutdown::Both);
+    let _ = writer_thread.join();
+    let _ = peer;
+    result
+}
+
+fn supported_version(v: &str) -> bool {
+    let Some((major, minor)) = v.split_once('.') else { return false };
+    major == "1" && minor.parse::<u32>().is_ok_and(|m| (1..=25).contains(&m))
+}
+
+fn parse_stream(words: &[String], peer: Option<SocketAddr>, rate_hz: f64) -> std::result::Result<Stream, String> {
+    let mut s = Stream { divisor: 1, ..Stream::default() };
+    let mut rest = words.iter();
+    match rest.next().map(String::as_str) {
+        Some("allframes") => {}
+        Some(w) if w.starts_with("frequencydivisor:") => {
+            s.divisor = w["frequencydivisor:".len()..].parse().map_err(|_| "Parse error".to_string())?;
+        }
+        Some(w) if w.starts_with("frequency:") => {
+            // Frequency:n is served as the nearest divisor of the frame rate.
+            let f: f64 = w["frequency:".len()..].parse().map_err(|_| "Parse error".to_string())?;
+            if !(f.is_finite() && f > 0.0) {
+                return Err("Parse error".into());
+            }
+            s.divisor = (rate_hz / f).round().max(1.0) as u32;
+        }
+        _ => return Err("Parse error".into()),
+    }
+    for w in rest {
+        if let Some(port) = w.strip_prefix("udp:") {
+            let (host, port) = match port.rsplit_once(':') {
+                Some((h, p)) => (h.parse().ok(), p),
+                None => (peer.map(|p| p.ip()), port),
+            };
+            let port: u16 = port.parse().map_err(|_| "Parse error".to_string())?;
+            let ip = host.ok_or_else(|| "Parse error".to_string())?;
+            s.udp = Some(SocketAddr::new(ip, port));
+        } else {
+            let c = Component::parse(w).ok_or_else(|| format!("Unsupported component: {w}"))?;
+            s.components.push(c);
+        }
+    }
+    if s.components.is_empty() {
+        return Err("Parse error".into());
+    }
+    Ok(s)
+}
