@@ -39,6 +39,8 @@ const XML: u32 = 2;
 const DATA: u32 = 3;
 const NO_MORE_DATA: u32 = 4;
 const EVENT: u32 = 6;
+/// Kernel send buffer per client.
+const SEND_BUFFER_BYTES: usize = 64 * 1024;
 /// The default little-endian port of QTM.
 pub const DEFAULT_PORT: u16 = 22223;
 
@@ -257,6 +259,9 @@ impl QtmServer {
 fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
     let peer = tcp.peer_addr().map(|a| a.to_string()).unwrap_or_default();
     tcp.set_nodelay(true)?;
+    // A bounded kernel send buffer: a client that stops reading fills it (and then its
+    // queue) quickly, and its frames are dropped and counted instead of piling up in memory.
+    socket2::SockRef::from(&tcp).set_send_buffer_size(SEND_BUFFER_BYTES)?;
     tcp.write_all(&text(COMMAND, "QTM RT Interface connected"))?;
     let (queue, outgoing) = std::sync::mpsc::sync_channel::<Outgoing>(CLIENT_QUEUE);
     let streaming = Arc::new(AtomicBool::new(false));

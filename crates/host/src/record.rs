@@ -453,10 +453,11 @@ impl Recorder {
         }
         let time_ns = timestamp_us * 1000;
         let record = CentresFrame { frame, timestamp_us, cameras };
-        self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
+        // The live path first: the log's writing must not delay it.
         if let Some(live) = self.live.as_mut() {
             live.offer(&record, self.received);
         }
+        self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
         if self.annotations {
             for (c, slot) in record.cameras.iter().enumerate() {
                 let points: Vec<serde_json::Value> =

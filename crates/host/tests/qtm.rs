@@ -1,0 +1,151 @@
+//! The QTM RT server's protocol surface: negotiation, errors, parameters, current frame,
+//! TCP and UDP streaming of 3D, 3D without labels and 2D, a client that disconnects.
+
+use std::io::{Read, Write};
+use std::net::{TcpStream, UdpSocket};
+use std::time::{Duration, Instant};
+
+use primas_host::live::{Live, LiveState};
+use primas_host::log::{CameraCentres, Centre, CentresFrame};
+use primas_host::qtm::QtmServer;
+use primas_sim::{Rig, RingLayout, Sensor, Volume};
+
+fn send(tcp: &mut TcpStream, s: &str) {
+    let mut p = ((s.len() + 9) as u32).to_le_bytes().to_vec();
+    p.extend_from_slice(&1u32.to_le_bytes());
+    p.extend_from_slice(s.as_bytes());
+    p.push(0);
+    tcp.write_all(&p).unwrap();
+}
+
+fn read(tcp: &mut TcpStream) -> (u32, Vec<u8>) {
+    let mut h = [0u8; 8];
+    tcp.read_exact(&mut h).unwrap();
+    let size = u32::from_le_bytes(h[..4].try_into().unwrap()) as usize;
+    let mut body = vec![0u8; size - 8];
+    tcp.read_exact(&mut body).unwrap();
+    (u32::from_le_bytes(h[4..].try_into().unwrap()), body)
+}
+
+fn reply(tcp: &mut TcpStream, command: &str) -> (u32, String) {
+    send(tcp, command);
+    let (kind, body) = read(tcp);
+    (kind, String::from_utf8_lossy(&body).trim_end_matches('\0').to_string())
+}
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(b[at..at + 4].try_into().unwrap())
+}
+
+fn f32_at(b: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes(b[at..at + 4].try_into().unwrap())
+}
+
+/// A frame of 10 markers projected into the rig's cameras.
+fn frame(cameras: &[primas_calib::Camera], f: u32) -> CentresFrame {
+    let points: Vec<primas_calib::Vec3> = (0..10)
+        .map(|k| {
+            let a = f64::from(k) * 0.6 + f64::from(f) * 0.002;
+            primas_calib::Vec3::new(0.8 * a.cos(), 0.8 * a.sin(), 0.8 + 0.1 * f64::from(k))
+        })
+        .collect();
+    let cams = cameras
+        .iter()
+        .map(|c| {
+            Some(CameraCentres {
+                status: 0,
+                markers: points.iter().filter_map(|x| c.project(x)).map(|p| Centre(p.x, p.y, 20, 0)).collect(),
+            })
+        })
+        .collect();
+    CentresFrame { frame: f, timestamp_us: u64::from(f) * 10_000, cameras: cams }
+}
+
+#[test]
+fn qtm_rt_server_speaks_the_protocol() {
+    let volume = Volume::cube_on_floor(3.0);
+    let cameras =
+        Rig::around(6, Sensor::primas(60.0), &volume, RingLayout { radius: 2.5, ..RingLayout::default() }, 1).cameras;
+    let state = LiveState::new(100.0, cameras.clone());
+    let server = QtmServer::start("127.0.0.1:0".parse().unwrap(), state.clone()).unwrap();
+    let mut live = Live::start(state.clone());
+    let mut tcp = TcpStream::connect(server.address).unwrap();
+    tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    assert_eq!(read(&mut tcp), (1, b"QTM RT Interface connected\0".to_vec()));
+    assert_eq!(reply(&mut tcp, "Version 2.0"), (0, "Version NOT supported".into()));
+    assert_eq!(reply(&mut tcp, "Version 1.20"), (1, "Version set to 1.20".into()));
+    assert_eq!(reply(&mut tcp, "ByteOrder"), (1, "Byte order is little endian".into()));
+    assert_eq!(reply(&mut tcp, "Calibrate"), (0, "Command not supported".into()));
+    assert_eq!(reply(&mut tcp, "Frobnicate now"), (0, "Parse error".into()));
+    assert_eq!(reply(&mut tcp, "StreamFrames AllFrames Bogus"), (0, "Unsupported component: bogus".into()));
+    // Nothing reconstructed yet.
+    send(&mut tcp, "GetCurrentFrame 3D");
+    assert_eq!(read(&mut tcp).0, 4);
+    let (kind, xml) = reply(&mut tcp, "GetParameters General 3D");
+    assert_eq!(kind, 2);
+    assert!(xml.starts_with("<QTM_Parameters_Ver_1.20>") && xml.contains("<Frequency>100</Frequency>"), "{xml}");
+    assert_eq!(xml.matches("<Camera>").count(), 6);
+    assert!(xml.contains("<Marker_Res><Width>38656</Width>"), "604 px × 64 subpixels");
+
+    // UDP streaming of 3D without labels and 2D.
+    let udp = UdpSocket::bind("127.0.0.1:0").unwrap();
+    udp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    send(&mut tcp, &format!("StreamFrames AllFrames UDP:{} 3DNoLabels 2D", udp.local_addr().unwrap().port()));
+    std::thread::sleep(Duration::from_millis(100));
+    let sent: Vec<CentresFrame> = (0..20).map(|f| frame(&cameras, f)).collect();
+    for f in &sent {
+        live.offer(f, Instant::now());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut got = 0;
+    let mut buf = vec![0u8; 65536];
+    while got < 20 {
+        let n = udp.recv(&mut buf).expect("a UDP data packet");
+        let p = &buf[..n];
+        assert_eq!(u32_at(p, 0) as usize, n);
+        assert_eq!(u32_at(p, 4), 3, "a data packet");
+        let frame_no = u32_at(p, 16);
+        assert_eq!(u32_at(p, 20), 2, "two components");
+        // 3D without labels: 10 markers, positions in mm with the track id.
+        let (size, kind) = (u32_at(p, 24) as usize, u32_at(p, 28));
+        assert_eq!(kind, 2);
+        let count = u32_at(p, 32) as usize;
+        assert_eq!(count, 10, "frame {frame_no}");
+        assert_eq!(size, 16 + 16 * count);
+        for k in 0..count {
+            let at = 40 + 16 * k;
+            let z = f32_at(p, at + 8);
+            assert!((800.0..1800.0).contains(&z), "{z} mm");
+        }
+        // 2D: per camera the centres in 1/64 px.
+        let at2 = 24 + size;
+        assert_eq!(u32_at(p, at2 + 4), 7);
+        assert_eq!(u32_at(p, at2 + 8), 6, "six cameras");
+        let expected = &sent[frame_no as usize].cameras[0].as_ref().unwrap().markers;
+        let first = at2 + 16;
+        assert_eq!(u32_at(p, first) as usize, expected.len());
+        let x = i32::from_le_bytes(p[first + 5..first + 9].try_into().unwrap());
+        assert_eq!(x, (expected[0].0 * 64.0).round() as i32);
+        got += 1;
+    }
+    send(&mut tcp, "StreamFrames Stop");
+    // The current frame over TCP, labelled: one slot per track, all seen.
+    let (kind, body) = {
+        send(&mut tcp, "GetCurrentFrame 3D");
+        read(&mut tcp)
+    };
+    assert_eq!(kind, 3);
+    assert_eq!(u32_at(&body, 12), 1);
+    assert_eq!(u32_at(&body, 20), 1, "3D");
+    let labels = u32_at(&body, 24) as usize;
+    assert_eq!(labels, state.labels.lock().unwrap().len());
+    assert!(labels >= 10);
+    drop(tcp); // the client goes; the server carries on
+    let mut again = TcpStream::connect(server.address).unwrap();
+    again.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    assert_eq!(read(&mut again).0, 1);
+    assert_eq!(reply(&mut again, "Version 1.25").1, "Version set to 1.25");
+    let (rest, ready) = live.stop();
+    assert_eq!(ready.len(), 20);
+    assert!(rest.len() <= 20);
+}
