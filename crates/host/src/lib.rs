@@ -13,6 +13,8 @@
 pub mod c3d;
 pub mod calibrate;
 pub mod demo;
+#[cfg(feature = "foxglove-ws")]
+pub mod foxglove_live;
 pub mod live;
 pub mod log;
 pub mod qtm;

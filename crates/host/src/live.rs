@@ -139,6 +139,9 @@ impl Latency {
     }
 }
 
+/// Something else the live frames go to (the Foxglove server), called on the live thread.
+pub type Publisher = Box<dyn FnMut(&LiveFrame) + Send>;
+
 /// The live thread's handle, owned by the recorder.
 #[derive(Debug)]
 pub struct Live {
@@ -152,12 +155,17 @@ pub struct Live {
 }
 
 impl Live {
-    /// Starts the live thread for `cameras`.
+    /// Starts the live thread for the state's cameras.
     pub fn start(state: Arc<LiveState>) -> Self {
+        Self::start_with(state, Vec::new())
+    }
+
+    /// [`Live::start`], also handing every frame to `publishers`.
+    pub fn start_with(state: Arc<LiveState>, mut publishers: Vec<Publisher>) -> Self {
         let (tx, rx) = mpsc::sync_channel::<(CentresFrame, Instant)>(LIVE_QUEUE);
         let (results_tx, results) = mpsc::channel();
         let thread_state = state.clone();
-        let thread = std::thread::spawn(move || live_thread(&thread_state, &rx, &results_tx));
+        let thread = std::thread::spawn(move || live_thread(&thread_state, &rx, &results_tx, &mut publishers));
         Live { state, input: Some(tx), results, thread: Some(thread), skipped: 0, frames: 0 }
     }
 
@@ -188,6 +196,7 @@ fn live_thread(
     state: &LiveState,
     input: &Receiver<(CentresFrame, Instant)>,
     results: &mpsc::Sender<PointsFrame>,
+    publishers: &mut [Publisher],
 ) -> Vec<f64> {
     let sigma = {
         let r: Vec<f64> = state.cameras.iter().filter_map(|c| c.residual_rms_px).collect();
@@ -236,6 +245,9 @@ fn live_thread(
         });
         *state.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(live.clone());
         state.broadcast(&live);
+        for p in publishers.iter_mut() {
+            p(&live);
+        }
         ready_latency.push(received.elapsed().as_secs_f64());
         let _ = results.send(PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers });
     }

@@ -122,6 +122,10 @@ enum Command {
         /// you name another, e.g. 0.0.0.0:22223.
         #[arg(long, default_value = "127.0.0.1:22223")]
         qtm: std::net::SocketAddr,
+        /// Also serve the live data to Foxglove over its WebSocket protocol at this address
+        /// (e.g. 127.0.0.1:8765; needs a build with `--features foxglove-ws`).
+        #[arg(long, requires = "live")]
+        foxglove: Option<std::net::SocketAddr>,
     },
     /// Calibrate the cameras from a recording of a plate, a wand or a single marker.
     ///
@@ -263,6 +267,7 @@ fn main() -> Result<()> {
             cameras,
             live,
             qtm,
+            foxglove,
         } => {
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
@@ -277,7 +282,7 @@ fn main() -> Result<()> {
                 annotations: !no_annotations,
                 progress,
                 cameras: cameras.map(|p| primas_calib::load_cameras(&p)).transpose()?,
-                live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm) }),
+                live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm), foxglove }),
             };
             let summary = match (port, input) {
                 (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,

@@ -586,6 +586,8 @@ pub struct RecordOptions {
 #[derive(Clone, Debug)]
 pub struct LiveOptions {
     pub qtm: Option<std::net::SocketAddr>,
+    /// The Foxglove WebSocket server's address (cargo feature `foxglove-ws`).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// Set by Ctrl-C: every running recording ends cleanly.
@@ -707,7 +709,31 @@ fn start_live(options: &RecordOptions) -> Result<Option<crate::live::Live>> {
         println!("live: QTM RT server listening on {}", server.address);
         let _ = std::io::stdout().flush();
     }
-    Ok(Some(crate::live::Live::start(state)))
+    let publishers = match live.foxglove {
+        Some(address) => vec![foxglove_publisher(address, &state)?],
+        None => Vec::new(),
+    };
+    Ok(Some(crate::live::Live::start_with(state, publishers)))
+}
+
+/// The Foxglove WebSocket server as a live publisher.
+#[cfg(feature = "foxglove-ws")]
+fn foxglove_publisher(address: std::net::SocketAddr, state: &crate::live::LiveState) -> Result<crate::live::Publisher> {
+    let mut server = crate::foxglove_live::FoxgloveLive::start(address, state.cameras.clone())?;
+    println!("live: Foxglove WebSocket server on ws://{}:{}", address.ip(), server.port());
+    let _ = std::io::stdout().flush();
+    Ok(Box::new(move |frame| server.publish(frame)))
+}
+
+#[cfg(not(feature = "foxglove-ws"))]
+fn foxglove_publisher(
+    address: std::net::SocketAddr,
+    _state: &crate::live::LiveState,
+) -> Result<crate::live::Publisher> {
+    bail!(
+        "--foxglove {address}: this primas was built without the Foxglove server; \
+         build it with `cargo build --release -p primas-host --features foxglove-ws`"
+    )
 }
 
 fn send(port: &mut dyn Write, command: Command) -> Result<()> {
