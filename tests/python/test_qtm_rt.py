@@ -41,6 +41,9 @@ def test_qtm_rt_client_receives_what_the_log_holds(tmp_path):
                     (p.framenumber, p.get_3d_markers()[1], p.get_3d_markers_no_label()[1])))
             await asyncio.sleep(3.0)
             await connection.stream_frames_stop()
+            # Packets already on the wire would otherwise answer the next request (qtm-rt
+            # pairs responses with requests in order); let them arrive and be dropped.
+            await asyncio.sleep(0.5)
             labels_xml = (await connection.get_parameters(parameters=["3d"])).decode()
             connection.disconnect()
             return labels_xml

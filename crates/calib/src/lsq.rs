@@ -728,22 +728,20 @@ fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f
     let (s, rhs, v_inv) = eliminate(r, nuisance_dims, damping)?;
     let chol = s.cholesky()?;
     let dc = chol.solve(&rhs);
-    // Back-substitution: δn = V⁻¹ (g_n − Wᵀ δc).
-    let dn =
-        r.gn.iter()
-            .enumerate()
-            .map(|(n, gn)| {
-                let mut rhs_n = *gn;
-                for (c, wc) in &r.w[n] {
-                    let (o, d) = (r.offsets[*c], r.dims[*c]);
-                    let x = &dc.as_slice()[o..o + d];
-                    for k in 0..MAX_NUISANCE {
-                        rhs_n[k] -= wc.as_slice()[k * MAX_CAMERA..][..d].iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
-                    }
-                }
-                v_inv[n] * rhs_n
-            })
-            .collect();
+    // Back-substitution: δn = V⁻¹ (g_n − Wᵀ δc), independent per block, so in parallel
+    // over the fixed chunks (the result does not depend on the thread count).
+    let back = |n: usize| {
+        let mut rhs_n = r.gn[n];
+        for (c, wc) in &r.w[n] {
+            let (o, d) = (r.offsets[*c], r.dims[*c]);
+            let x = &dc.as_slice()[o..o + d];
+            for k in 0..MAX_NUISANCE {
+                rhs_n[k] -= wc.as_slice()[k * MAX_CAMERA..][..d].iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+            }
+        }
+        v_inv[n] * rhs_n
+    };
+    let dn = chunked(r.gn.len(), |range| range.map(back).collect::<Vec<_>>()).into_iter().flatten().collect();
     Some((dc, dn))
 }
 

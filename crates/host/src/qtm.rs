@@ -283,12 +283,15 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
     let writer_state = state.clone();
     let writer_alive = alive.clone();
     let writer_sent = sent.clone();
+    let writer_streaming = streaming.clone();
     let writer_thread = std::thread::spawn(move || {
         let udp = UdpSocket::bind("0.0.0.0:0").ok();
         let mut count: u64 = 0;
         for item in outgoing {
             let ok = match item {
                 Outgoing::Reply(bytes) => writer.write_all(&bytes).is_ok(),
+                // Frames queued before a `StreamFrames Stop` are not sent after it.
+                Outgoing::Frame(_) if !writer_streaming.load(Ordering::Relaxed) => true,
                 Outgoing::Frame(frame) => {
                     let s = writer_spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
                     count += 1;
