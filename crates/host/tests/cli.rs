@@ -221,10 +221,11 @@ fn recording_over_a_pty_with_commands_and_a_kill() {
     let d = dir("pty");
     let truth = d.join("truth");
     // Paced at 100 Hz: 3000 frames take 30 s, longer than this test waits.
-    let (mut vbox, port) = start_box(&["--scene", "walk", "--frames", "3000", "--truth", s(&truth)]);
+    let (mut vbox, port) = start_box(&["--scene", "wand", "--frames", "3000", "--truth", s(&truth)]);
     let out = d.join("killed.mcap");
+    let raw = d.join("killed.bin");
     let mut recorder = primas()
-        .args(["record", "--port", &port, "--threshold", "70", "--out", s(&out)])
+        .args(["record", "--port", &port, "--threshold", "70", "--out", s(&out), "--raw-out", s(&raw)])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -232,15 +233,21 @@ fn recording_over_a_pty_with_commands_and_a_kill() {
     std::thread::sleep(Duration::from_millis(2600));
     recorder.kill().unwrap(); // SIGKILL: no chance to finish the file
     recorder.wait().unwrap();
+    let _ = vbox.kill();
+    let _ = vbox.wait();
     let i = info(&out);
     assert!(i["truncated"].is_string(), "{i}");
     let frames = i["frames"].as_u64().unwrap();
-    // The chunks are flushed once a second, so at most the last second is lost.
-    assert!((80..=260).contains(&frames), "{frames} frames survived the kill");
+    // What reached the recorder (its raw bytes, written as they came) against what the
+    // killed log kept: chunks are flushed once a second, so at most the last second (100
+    // frames, plus the few still being assembled) is lost.
+    let replay = d.join("replay.mcap");
+    ok(&["record", "--input", s(&raw), "--out", s(&replay)]);
+    let arrived = info(&replay)["frames"].as_u64().unwrap();
+    assert!(arrived > 50, "only {arrived} frames arrived in 2.6 s");
+    assert!(frames + 105 >= arrived && frames <= arrived, "{frames} frames kept of {arrived} that arrived");
     // The host's threshold command reached the box and came back in its description.
     assert_eq!(i["stream"]["cameras"][0]["threshold"], 70, "{i}");
-    let _ = vbox.kill();
-    let _ = vbox.wait();
 }
 
 #[test]
