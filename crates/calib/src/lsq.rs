@@ -50,6 +50,9 @@ pub trait Problem: Sync {
     /// are invalid (e.g. a point behind a camera); the engine then rejects the step. Called
     /// from several threads at once (hence `Sync`), in no particular order.
     fn linearize(&self, i: usize) -> Option<ResidualBlock>;
+    /// The nuisance block of residual block `i` (what [`Problem::linearize`] reports), known
+    /// without linearising: the engine groups the blocks by it once, at the start.
+    fn nuisance_of(&self, i: usize) -> Option<usize>;
     /// Squared norm of residual block `i` at the current parameters (`None` if invalid);
     /// called from several threads at once.
     fn squared_residual(&self, i: usize) -> Option<f64>;
@@ -124,7 +127,7 @@ impl Default for SolveOptions {
             max_iterations: 300,
             cost_tolerance: 1e-10,
             step_tolerance: 1e-12,
-            initial_damping: 1e-3,
+            initial_damping: 1e-6,
             loss: Loss::Squared,
             linear_solver: LinearSolver::Schur,
         }
@@ -763,11 +766,8 @@ pub fn solve<P: Problem>(
         .sum()
     };
     let n_res = problem.residual_count();
-    // The start's linearisation: checks it, and gives the grouping of the fused build.
-    let mut nuisance_of = Vec::with_capacity(n_res);
-    for i in 0..n_res {
-        nuisance_of.push(problem.linearize(i).ok_or(SolveError::InvalidStart)?.nuisance);
-    }
+    // The grouping of the fused build (the start's linearisation below checks the start).
+    let nuisance_of: Vec<Option<usize>> = (0..n_res).map(|i| problem.nuisance_of(i)).collect();
     let layout = Layout::new(&nuisance_of, nuisance_dims.len());
     // The QR solvers need the residual blocks themselves; the Schur solver only their sums.
     let keep_blocks = options.linear_solver != LinearSolver::Schur;

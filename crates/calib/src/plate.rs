@@ -276,6 +276,11 @@ impl Problem for PlateProblem<'_> {
         Some(ResidualBlock { camera: o.camera, nuisance, residual: o.pixel - p.pixel, d_camera, d_nuisance })
     }
 
+    fn nuisance_of(&self, i: usize) -> Option<usize> {
+        // The first pose is the world frame (held), the others are nuisance blocks 0, 1, ….
+        self.observations[i].pose.checked_sub(1)
+    }
+
     fn squared_residual(&self, i: usize) -> Option<f64> {
         self.residual(&self.observations[i]).map(|r| r.norm_squared())
     }

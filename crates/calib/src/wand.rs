@@ -276,6 +276,10 @@ impl Problem for StickProblem {
         })
     }
 
+    fn nuisance_of(&self, i: usize) -> Option<usize> {
+        Some(self.observations[i].stick)
+    }
+
     fn squared_residual(&self, i: usize) -> Option<f64> {
         self.residual(&self.observations[i]).map(|r| r.norm_squared())
     }
