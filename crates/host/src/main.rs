@@ -193,9 +193,20 @@ enum Command {
     },
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // The cause chain, without a backtrace: these are the user's errors, not ours.
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     let progress = std::io::stderr().is_terminal();
-    match Cli::parse().command {
+    match cli.command {
         Command::Demo { out, seed } => primas_host::demo::run(&out, seed),
         Command::Simulate {
             scene,

@@ -35,6 +35,8 @@ pub enum SceneKind {
     Plate,
     /// A 3-marker wand (0, 0.2, 0.5 m) waved through the volume.
     Wand,
+    /// One marker moved through the volume (for single-marker calibration).
+    Marker,
     /// A person with 30 markers walking round the volume.
     Walk,
     /// The paper's wind turbine with its two cameras (`--cameras` is ignored).
@@ -120,6 +122,12 @@ impl Truth {
                 let rig = ring();
                 let scene =
                     primas_sim::wand_scene(&WAND_POSITIONS, &volume, settings.frames, rig.rate_hz, settings.seed);
+                (rig, scene, Vec::new())
+            }
+            SceneKind::Marker => {
+                let rig = ring();
+                let mut scene = primas_sim::wand_scene(&[0.0], &volume, settings.frames, rig.rate_hz, settings.seed);
+                scene.name = "marker".into();
                 (rig, scene, Vec::new())
             }
             SceneKind::Walk => {

@@ -33,9 +33,13 @@ fn ok(args: &[&str]) -> String {
 
 /// Runs a command that must fail; returns its error text.
 fn fails(args: &[&str]) -> String {
-    let out = run(args);
+    let out = primas().env("RUST_BACKTRACE", "1").args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(!out.status.success(), "primas {args:?} should have failed");
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    assert!(!stderr.contains("panicked"), "primas {args:?} panicked: {stderr}");
+    // A clear message, not a stack trace, even with RUST_BACKTRACE set.
+    assert!(stderr.starts_with("error: ") && !stderr.contains("backtrace"), "{stderr}");
+    stderr
 }
 
 fn info(path: &Path) -> serde_json::Value {
@@ -101,6 +105,21 @@ fn simulate_record_calibrate_reconstruct_export() {
         s(&d.join("wand.json")),
     ]);
     assert!(wand.contains("wand length 500.0"), "{wand}");
+
+    // One marker moved through the volume: exteriors without a scale.
+    ok(&["simulate", "--scene", "marker", "--frames", "600", "--out", s(&d.join("marker.bin"))]);
+    ok(&["record", "--input", s(&d.join("marker.bin")), "--out", s(&d.join("marker.mcap")), "--no-annotations"]);
+    let single = ok(&[
+        "calibrate",
+        s(&d.join("marker.mcap")),
+        "--method",
+        "single-marker",
+        "--interior",
+        s(&d.join("cameras.json")),
+        "--out",
+        s(&d.join("single.json")),
+    ]);
+    assert!(single.contains("scale unknown") && single.contains("600 frames used"), "{single}");
 
     // A walk, reconstructed with the true cameras and exported three ways.
     ok(&["simulate", "--scene", "walk", "--frames", "200", "--out", s(&d.join("walk.bin"))]);
