@@ -14,7 +14,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use primas_calib::Camera;
-use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
+use primas_recon::Tracker;
 
 use crate::log::{CameraCentres, CentresFrame, PointsFrame, TrackedMarker};
 
@@ -198,10 +198,6 @@ fn live_thread(
     results: &mpsc::Sender<PointsFrame>,
     publishers: &mut [Publisher],
 ) -> Vec<f64> {
-    let sigma = {
-        let r: Vec<f64> = state.cameras.iter().filter_map(|c| c.residual_rms_px).collect();
-        if r.is_empty() { 0.1 } else { r.iter().sum::<f64>() / r.len() as f64 }
-    };
     // Made at the first frame, when the box's description (its rate) has arrived.
     let mut tracker: Option<Tracker<'_>> = None;
     let mut slots: BTreeMap<u64, usize> = BTreeMap::new();
@@ -209,22 +205,9 @@ fn live_thread(
     for (frame, received) in input {
         let centres = crate::log::Log::pixels(&frame, state.cameras.len());
         let tracker = tracker.get_or_insert_with(|| {
-            let options = TrackerOptions {
-                rate_hz: state.rate_hz(),
-                correspond: CorrespondOptions::for_noise(sigma),
-                ..TrackerOptions::default()
-            };
-            Tracker::new(&state.cameras, options)
+            Tracker::new(&state.cameras, crate::tracks::tracker_options(&state.cameras, state.rate_hz()))
         });
-        let report = tracker.process(&centres);
-        let markers: Vec<TrackedMarker> = report
-            .points
-            .iter()
-            .map(|p| {
-                let t = &p.point.triangulated;
-                TrackedMarker { track: p.track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views }
-            })
-            .collect();
+        let markers = crate::tracks::tracked_markers(&tracker.process(&centres));
         let mut points = Vec::with_capacity(markers.len());
         {
             let mut labels = state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner);

@@ -278,6 +278,15 @@ impl Recorder {
         }
     }
 
+    /// The recorder `record` sets up from its options: the log at `out`, the frame limit, the
+    /// rig's cameras and the live path.
+    pub fn for_options(out: &Path, options: &RecordOptions) -> Result<Self> {
+        Ok(Recorder::new(LogWriter::create(out)?, options.annotations)
+            .with_limit(options.frames)
+            .with_cameras(options.cameras.as_deref())?
+            .with_live(start_live(options)?))
+    }
+
     /// Reconstructs every stored frame live as well (see [`crate::live`]).
     pub fn with_live(mut self, live: Option<crate::live::Live>) -> Self {
         self.live = live;
@@ -646,10 +655,7 @@ fn done(recorder: &Recorder, options: &RecordOptions, started: Instant) -> Optio
 pub fn record_file(input: &Path, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
     let mut file = std::fs::File::open(input).with_context(|| format!("opening the capture {}", input.display()))?;
     let started = Instant::now();
-    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations)
-        .with_limit(options.frames)
-        .with_cameras(options.cameras.as_deref())?
-        .with_live(start_live(options)?);
+    let mut recorder = Recorder::for_options(out, options)?;
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
     let mut buf = vec![0u8; 1 << 16];
     let bar = progress_bar(options.progress);
@@ -757,10 +763,7 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
         .with_context(|| format!("opening the serial port {port_path} at {baud} baud"))?;
     let mut reader = port.try_clone().with_context(|| format!("sharing the port {port_path}"))?;
     let started = Instant::now();
-    let mut recorder = Recorder::new(LogWriter::create(out)?, options.annotations)
-        .with_limit(options.frames)
-        .with_cameras(options.cameras.as_deref())?
-        .with_live(start_live(options)?);
+    let mut recorder = Recorder::for_options(out, options)?;
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
     if let Some(t) = options.threshold {
         send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;

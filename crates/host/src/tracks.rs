@@ -39,6 +39,26 @@ impl ReconstructSummary {
     }
 }
 
+/// The tracker's settings for `cameras` at `rate_hz`: the centroid noise the cameras were
+/// calibrated with (their residual RMS, else 0.1 px) sets the correspondence tolerances.
+pub fn tracker_options(cameras: &[Camera], rate_hz: f64) -> TrackerOptions {
+    let r: Vec<f64> = cameras.iter().filter_map(|c| c.residual_rms_px).collect();
+    let sigma = if r.is_empty() { 0.1 } else { r.iter().sum::<f64>() / r.len() as f64 };
+    TrackerOptions { rate_hz, correspond: CorrespondOptions::for_noise(sigma), ..TrackerOptions::default() }
+}
+
+/// A frame's reconstructed points as the logs store them.
+pub fn tracked_markers(report: &primas_recon::FrameReport) -> Vec<TrackedMarker> {
+    report
+        .points
+        .iter()
+        .map(|p| {
+            let t = &p.point.triangulated;
+            TrackedMarker { track: p.track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views }
+        })
+        .collect()
+}
+
 /// Reconstructs and tracks every frame of `log` with `cameras`; writes the track file.
 pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) -> Result<ReconstructSummary> {
     let n = log.camera_count();
@@ -62,17 +82,7 @@ pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) ->
         }
     }
     let started = std::time::Instant::now();
-    // The centroid noise the cameras were calibrated with sets the correspondence tolerances.
-    let sigma = {
-        let r: Vec<f64> = cameras.iter().filter_map(|c| c.residual_rms_px).collect();
-        if r.is_empty() { 0.1 } else { r.iter().sum::<f64>() / r.len() as f64 }
-    };
-    let options = TrackerOptions {
-        rate_hz: log.rate_hz(),
-        correspond: CorrespondOptions::for_noise(sigma),
-        ..TrackerOptions::default()
-    };
-    let mut tracker = Tracker::new(cameras, options);
+    let mut tracker = Tracker::new(cameras, tracker_options(cameras, log.rate_hz()));
     let mut writer = LogWriter::create(out)?;
     let t0 = log.frames[0].timestamp_us;
     if let Some(stream) = &log.stream {
@@ -100,14 +110,7 @@ pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) ->
     for frame in &log.frames {
         let centres = Log::pixels(frame, n);
         let report = tracker.process(&centres);
-        let markers: Vec<TrackedMarker> = report
-            .points
-            .iter()
-            .map(|p| {
-                let t = &p.point.triangulated;
-                TrackedMarker { track: p.track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views }
-            })
-            .collect();
+        let markers = tracked_markers(&report);
         points += markers.len();
         rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
         tracks.extend(markers.iter().map(|m| m.track));
