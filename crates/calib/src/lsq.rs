@@ -38,6 +38,19 @@ pub struct ResidualBlock {
     pub d_nuisance: SMatrix<f64, 2, MAX_NUISANCE>,
 }
 
+impl ResidualBlock {
+    /// A block of zeros, for [`Problem::linearize`] to write into.
+    pub fn zeros() -> Self {
+        ResidualBlock {
+            camera: 0,
+            nuisance: None,
+            residual: SVector::zeros(),
+            d_camera: CameraJacobian::zeros(),
+            d_nuisance: SMatrix::zeros(),
+        }
+    }
+}
+
 /// A problem the engine can solve.
 pub trait Problem: Sync {
     /// Free parameters of each camera block.
@@ -46,10 +59,12 @@ pub trait Problem: Sync {
     fn nuisance_dims(&self) -> Vec<usize>;
     /// Number of residual blocks.
     fn residual_count(&self) -> usize;
-    /// Residual block `i` linearised at the current parameters. `None` when the parameters
-    /// are invalid (e.g. a point behind a camera); the engine then rejects the step. Called
-    /// from several threads at once (hence `Sync`), in no particular order.
-    fn linearize(&self, i: usize) -> Option<ResidualBlock>;
+    /// Writes residual block `i` linearised at the current parameters into `block`, every
+    /// field of it (it holds whatever the last call left: written in place, the block is not
+    /// copied, which was 7 % of a small calibration). `false` when the parameters are invalid
+    /// (e.g. a point behind a camera); the engine then rejects the step. Called from several
+    /// threads at once (hence `Sync`), in no particular order.
+    fn linearize(&self, i: usize, block: &mut ResidualBlock) -> bool;
     /// The nuisance block of residual block `i` (what [`Problem::linearize`] reports), known
     /// without linearising: the engine groups the blocks by it once, at the start.
     fn nuisance_of(&self, i: usize) -> Option<usize>;
@@ -219,20 +234,28 @@ impl Part {
     }
 }
 
-/// Adds one residual block to a part: the hot loop of every step, over the used camera
-/// columns only, from contiguous copies of the Jacobian's two rows so that it vectorises.
+/// Adds one residual block to a part: the hot loop of every step. Columns are updated in
+/// whole groups of four rows from contiguous copies of the Jacobian's two rows, so that the
+/// loops are fixed-length and vectorise: `U`'s columns up to the first multiple of four past
+/// the diagonal (the rows below it are never read), `W`'s over all its rows (the Jacobian's
+/// unused columns are zero).
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
 fn accumulate(part: &mut Part, b: &ResidualBlock, d: usize) {
+    const LANES: usize = 4;
     let jc = &b.d_camera;
     let (r0, r1) = (b.residual[0], b.residual[1]);
     let row0: [f64; MAX_CAMERA] = std::array::from_fn(|i| jc[(0, i)]);
     let row1: [f64; MAX_CAMERA] = std::array::from_fn(|i| jc[(1, i)]);
+    let update = |dst: &mut [f64], b0: f64, b1: f64| {
+        for ((dst, a0), a1) in dst.chunks_exact_mut(LANES).zip(row0.chunks_exact(LANES)).zip(row1.chunks_exact(LANES)) {
+            for k in 0..LANES {
+                dst[k] += a0[k] * b0 + a1[k] * b1;
+            }
+        }
+    };
     let ub = part.u[b.camera].as_mut_slice();
     for j in 0..d {
-        let (b0, b1) = (row0[j], row1[j]);
-        for ((dst, a0), a1) in ub[j * MAX_CAMERA..][..=j].iter_mut().zip(&row0).zip(&row1) {
-            *dst += a0 * b0 + a1 * b1;
-        }
+        update(&mut ub[j * MAX_CAMERA..][..(j / LANES + 1) * LANES], row0[j], row1[j]);
     }
     let gb = &mut part.g[b.camera];
     for i in 0..d {
@@ -241,8 +264,15 @@ fn accumulate(part: &mut Part, b: &ResidualBlock, d: usize) {
     if let Some(n) = b.nuisance {
         let n = n - part.first;
         let jn = &b.d_nuisance;
-        part.v[n] += jn.tr_mul(jn);
-        part.gn[n] += jn.tr_mul(&b.residual);
+        let (n0, n1): ([f64; MAX_NUISANCE], [f64; MAX_NUISANCE]) =
+            (std::array::from_fn(|i| jn[(0, i)]), std::array::from_fn(|i| jn[(1, i)]));
+        let (v, gn) = (part.v[n].as_mut_slice(), &mut part.gn[n]);
+        for j in 0..MAX_NUISANCE {
+            for i in 0..MAX_NUISANCE {
+                v[j * MAX_NUISANCE + i] += n0[i] * n0[j] + n1[i] * n1[j];
+            }
+            gn[j] += n0[j] * r0 + n1[j] * r1;
+        }
         let w = &mut part.w[n];
         let slot = w.iter().position(|(c, _)| *c == b.camera).unwrap_or_else(|| {
             w.push((b.camera, WBlock::zeros()));
@@ -250,10 +280,7 @@ fn accumulate(part: &mut Part, b: &ResidualBlock, d: usize) {
         });
         let wb = w[slot].1.as_mut_slice();
         for j in 0..MAX_NUISANCE {
-            let (b0, b1) = (jn[(0, j)], jn[(1, j)]);
-            for ((dst, a0), a1) in wb[j * MAX_CAMERA..][..d].iter_mut().zip(&row0).zip(&row1) {
-                *dst += a0 * b0 + a1 * b1;
-            }
+            update(&mut wb[j * MAX_CAMERA..][..MAX_CAMERA], n0[j], n1[j]);
         }
     }
 }
@@ -342,8 +369,11 @@ fn build_fused<P: Problem>(
     let n_n = nuisance_dims.len();
     let run = |range: std::ops::Range<usize>, residuals: &[usize]| -> Option<Part> {
         let mut part = Part::new(camera_dims.len(), range);
+        let mut b = ResidualBlock::zeros();
         for &i in residuals {
-            let b = weighted(problem, loss, i)?;
+            if !weighted(problem, loss, i, &mut b) {
+                return None;
+            }
             accumulate(&mut part, &b, camera_dims[b.camera]);
         }
         Some(part)
@@ -356,16 +386,19 @@ fn build_fused<P: Problem>(
     Some(assemble(parts.into_iter().collect::<Option<Vec<Part>>>()?, camera_dims))
 }
 
-/// Residual block `i` with the robust loss applied as a row weight `√ρ′(s)`.
-fn weighted<P: Problem>(problem: &P, loss: Loss, i: usize) -> Option<ResidualBlock> {
-    let mut b = problem.linearize(i)?;
+/// Residual block `i` with the robust loss applied as a row weight `√ρ′(s)`, into `b`;
+/// `false` when it is invalid.
+fn weighted<P: Problem>(problem: &P, loss: Loss, i: usize, b: &mut ResidualBlock) -> bool {
+    if !problem.linearize(i, b) {
+        return false;
+    }
     if loss != Loss::Squared {
         let w = loss.weight(b.residual.norm_squared()).sqrt();
         b.residual *= w;
         b.d_camera *= w;
         b.d_nuisance *= w;
     }
-    Some(b)
+    true
 }
 
 /// The linear solver of each Gauss–Newton step. Both give the same step (tested).
@@ -568,7 +601,14 @@ fn step_qr(
 /// threads run them.
 const CHUNK: usize = 256;
 
-/// `f` over fixed chunks of `0..n`, on up to [`std::thread::available_parallelism`]
+/// The machine's cores, asked once: [`std::thread::available_parallelism`] reads the
+/// cgroup files on every call, which cost 7 % of a one-camera plate calibration.
+fn core_count() -> usize {
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get))
+}
+
+/// `f` over fixed chunks of `0..n`, on up to [`core_count`]
 /// threads; results in chunk order.
 fn chunked<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
     chunked_by(n, CHUNK, f)
@@ -577,7 +617,7 @@ fn chunked<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) ->
 /// [`chunked`] with chunks of `size`.
 fn chunked_by<T: Send>(n: usize, size: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
     let chunks: Vec<std::ops::Range<usize>> = (0..n).step_by(size).map(|s| s..(s + size).min(n)).collect();
-    let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get).min(chunks.len());
+    let threads = core_count().min(chunks.len());
     if threads <= 1 {
         return chunks.into_iter().map(f).collect();
     }
@@ -773,7 +813,12 @@ pub fn solve<P: Problem>(
     let keep_blocks = options.linear_solver != LinearSolver::Schur;
     let relinearize = |problem: &P| -> Option<(Reduced, Vec<ResidualBlock>)> {
         if keep_blocks {
-            let blocks = (0..n_res).map(|i| weighted(problem, loss, i)).collect::<Option<Vec<ResidualBlock>>>()?;
+            let blocks = (0..n_res)
+                .map(|i| {
+                    let mut b = ResidualBlock::zeros();
+                    weighted(problem, loss, i, &mut b).then_some(b)
+                })
+                .collect::<Option<Vec<ResidualBlock>>>()?;
             Some((build(&blocks, &camera_dims, &nuisance_dims), blocks))
         } else {
             Some((build_fused(problem, loss, &layout, &camera_dims, &nuisance_dims)?, Vec::new()))

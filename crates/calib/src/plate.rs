@@ -131,7 +131,28 @@ pub fn homography(object: &[Vector2<f64>], image: &[Vector2<f64>]) -> Option<Mat
 /// The right singular vector of the smallest singular value.
 fn null_vector(a: &DMatrix<f64>) -> Option<DVector<f64>> {
     // Through AᵀA (small: 9×9 or 6×6) for speed; adequate with the normalisation above.
-    let ata = a.transpose() * a;
+    let ata = a.tr_mul(a);
+    // Inverse iteration through one Cholesky factorisation: the smallest eigenvalue (the
+    // noise) is far below the next (the signal), so a few steps converge — a tenth of the
+    // eigen decomposition, which remains for when they do not (close eigenvalues).
+    let n = ata.nrows();
+    let shift = 1e-13 * ata.trace().abs().max(f64::MIN_POSITIVE);
+    if let Some(factor) = (&ata + DMatrix::identity(n, n) * shift).cholesky() {
+        let mut x = DVector::from_element(n, 1.0 / (n as f64).sqrt());
+        for _ in 0..8 {
+            let mut next = factor.solve(&x);
+            let norm = next.norm();
+            if !(norm.is_finite() && norm > 0.0) {
+                break;
+            }
+            next /= norm;
+            let change = 1.0 - next.dot(&x).abs();
+            x = next;
+            if change < 1e-15 {
+                return Some(x);
+            }
+        }
+    }
     let eig = ata.symmetric_eigen();
     let (i, _) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
     Some(eig.eigenvectors.column(i).clone_owned())
@@ -253,19 +274,25 @@ impl Problem for PlateProblem<'_> {
         self.observations.len()
     }
 
-    fn linearize(&self, i: usize) -> Option<ResidualBlock> {
+    fn linearize(&self, i: usize, block: &mut ResidualBlock) -> bool {
         let o = &self.observations[i];
         let pose = &self.poses[o.pose];
         let local = self.plate[o.marker];
         let x = pose.apply(&local);
-        let p = self.cameras[o.camera].project_with_jacobians(&x)?;
-        let mut d_camera = lsq::CameraJacobian::zeros();
+        let Some(p) = self.cameras[o.camera].project_with_jacobians(&x) else {
+            return false;
+        };
+        block.camera = o.camera;
+        block.residual = o.pixel - p.pixel;
+        let d_camera = &mut block.d_camera;
+        d_camera.fill(0.0);
         d_camera.fixed_view_mut::<2, 6>(0, 0).copy_from(&p.d_exterior);
         for (j, &i) in self.free_interior.iter().enumerate() {
             d_camera.set_column(6 + j, &p.d_interior.column(i));
         }
-        let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
-        let nuisance = (o.pose > 0).then(|| {
+        let d_nuisance = &mut block.d_nuisance;
+        d_nuisance.fill(0.0);
+        block.nuisance = (o.pose > 0).then(|| {
             // X = Exp(δ)·R·X_p + t + δt ⇒ ∂X/∂δ = −[R X_p]×, ∂X/∂δt = I.
             let rx = pose.rotation * local;
             let skew = Matrix3::new(0.0, -rx.z, rx.y, rx.z, 0.0, -rx.x, -rx.y, rx.x, 0.0);
@@ -273,7 +300,7 @@ impl Problem for PlateProblem<'_> {
             d_nuisance.fixed_view_mut::<2, 3>(0, 3).copy_from(&p.d_point);
             o.pose - 1
         });
-        Some(ResidualBlock { camera: o.camera, nuisance, residual: o.pixel - p.pixel, d_camera, d_nuisance })
+        true
     }
 
     fn nuisance_of(&self, i: usize) -> Option<usize> {
@@ -800,7 +827,13 @@ mod tests {
             free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
             saved: None,
         };
-        let blocks: Vec<ResidualBlock> = (0..observations.len()).map(|i| problem.linearize(i).unwrap()).collect();
+        let blocks: Vec<ResidualBlock> = (0..observations.len())
+            .map(|i| {
+                let mut b = ResidualBlock::zeros();
+                assert!(problem.linearize(i, &mut b));
+                b
+            })
+            .collect();
         let h = 1e-6;
         let dc = DVector::from_fn(15, |i, _| {
             h * (1.0 + i as f64 * 0.37).sin() * if (6..10).contains(&i) { 100.0 } else { 1.0 }

@@ -17,7 +17,7 @@
 //! scale is then fixed by holding the distance between the reference camera and its first
 //! linked camera, and set afterwards from a known length if the user has one.
 
-use nalgebra::{DVector, Matrix3, SMatrix, SVector, Vector2};
+use nalgebra::{DVector, Matrix3, SVector, Vector2};
 
 use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Interior, Vec3};
 use crate::geometry::{relative_pose, triangulate};
@@ -235,12 +235,18 @@ impl Problem for StickProblem {
         self.observations.len()
     }
 
-    fn linearize(&self, i: usize) -> Option<ResidualBlock> {
+    fn linearize(&self, i: usize, block: &mut ResidualBlock) -> bool {
         let o = &self.observations[i];
         let stick = &self.sticks[o.stick];
         let camera = &self.cameras[o.camera];
-        let p = camera.project_with_jacobians(&stick.marker(o.distance))?;
-        let mut d_camera = lsq::CameraJacobian::zeros();
+        let Some(p) = camera.project_with_jacobians(&stick.marker(o.distance)) else {
+            return false;
+        };
+        block.camera = o.camera;
+        block.nuisance = Some(o.stick);
+        block.residual = o.pixel - p.pixel;
+        let d_camera = &mut block.d_camera;
+        d_camera.fill(0.0);
         let freedom = self.freedom[o.camera];
         match freedom {
             Freedom::Held => {}
@@ -259,7 +265,8 @@ impl Problem for StickProblem {
         for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
             d_camera.set_column(offset + j, &p.d_interior.column(i));
         }
-        let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+        let d_nuisance = &mut block.d_nuisance;
+        d_nuisance.fill(0.0);
         d_nuisance.fixed_view_mut::<2, 3>(0, 0).copy_from(&p.d_point);
         if !self.point_only {
             // ∂X/∂(direction in its tangent plane) = D₁ₙ·bₖ.
@@ -267,13 +274,7 @@ impl Problem for StickProblem {
                 d_nuisance.set_column(3 + k, &(p.d_point * (b * o.distance)));
             }
         }
-        Some(ResidualBlock {
-            camera: o.camera,
-            nuisance: Some(o.stick),
-            residual: o.pixel - p.pixel,
-            d_camera,
-            d_nuisance,
-        })
+        true
     }
 
     fn nuisance_of(&self, i: usize) -> Option<usize> {
