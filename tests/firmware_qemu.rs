@@ -49,8 +49,9 @@ fn qemu_firmware_sends_the_host_bytes_within_budget() {
         let per_pixel = c["frame"] / c["pixels"];
         let dark = c["dark"] / c["pixels"];
         let per_run = c["edge"] / c["events"];
+        let per_binary_run = c["edge_binary"] / c["events"];
         println!(
-            "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} per run (all-in) [{line}]"
+            "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} per run with grey values, {per_binary_run:.0} without (all-in) [{line}]"
         );
         assert!(
             per_pixel <= budget_per_pixel && dark <= budget_per_pixel,

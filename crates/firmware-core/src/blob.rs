@@ -193,9 +193,16 @@ struct Blob {
     in_use: bool,
 }
 
-/// `6·Σ_{k<n} k²` (the factor 6 keeps the per-run path free of a 64-bit division).
-fn six_sum_squares_below(n: u64) -> u64 {
-    if n == 0 { 0 } else { (n - 1) * n * (2 * n - 1) }
+/// `6·Σ_{k<n} k²` for `n ≤ MAX_SIDE` (the factor 6 keeps the per-run path free of a 64-bit
+/// division): `(n − 1)·n < 2²⁴` in 32 bits, one widening multiply.
+fn six_sum_squares_below(n: u32) -> u64 {
+    wide(n.saturating_sub(1) * n, (2 * n).saturating_sub(1))
+}
+
+/// `a·b` exactly: one widening multiply on 32-bit targets, where a 64 × 64-bit product costs
+/// three or four.
+fn wide(a: u32, b: u32) -> u64 {
+    u64::from(a) * u64::from(b)
 }
 
 impl Blob {
@@ -204,28 +211,31 @@ impl Blob {
         self.add(run, y);
     }
 
-    /// Adds one run's contribution (paper eq. 1 sums and the rest). About 40 integer ops.
+    /// Adds one run's contribution (paper eq. 1 sums and the rest). With every coordinate
+    /// below [`MAX_SIDE`] = 2¹², each product is formed in 32 bits or by one widening multiply
+    /// (bounds in the comments) and only the sums are 64-bit.
     fn add(&mut self, run: &Run, y: u16) {
-        let dx = u64::from(run.len());
-        let two_centre = u64::from(run.start) + u64::from(run.end) - 1;
-        let y64 = u64::from(y);
-        self.area += u32::from(run.len());
-        self.sum_2x += two_centre * dx;
-        self.sum_y += y64 * dx;
+        let dx = u32::from(run.len()); // ≤ 2¹²
+        let two_centre = (u32::from(run.start) + u32::from(run.end)).saturating_sub(1); // < 2¹³
+        let y = u32::from(y); // < 2¹²
+        self.area += dx;
+        self.sum_2x += u64::from(two_centre * dx); // < 2²⁵
+        self.sum_y += u64::from(y * dx); // < 2²⁴
         self.sum_xx6 += six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into());
-        self.sum_yy += y64 * y64 * dx;
-        self.sum_2xy += y64 * two_centre * dx;
+        self.sum_yy += wide(y * y, dx);
+        self.sum_2xy += wide(y * dx, two_centre);
         self.weight += u64::from(run.weight);
         self.weight_x += run.weight_x;
-        self.weight_y += y64 * u64::from(run.weight);
-        let len = i64::from(run.trail_q8 - run.lead_q8);
-        self.edge_len += len;
-        self.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * len;
-        self.edge_y += i64::from(y) * len;
+        self.weight_y += wide(y, run.weight);
+        // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
+        let len = run.trail_q8 - run.lead_q8;
+        self.edge_len += i64::from(len);
+        self.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
+        self.edge_y += i64::from(y) * i64::from(len);
         self.min_x = self.min_x.min(run.start);
         self.max_x = self.max_x.max(run.end.saturating_sub(1));
-        self.max_y = self.max_y.max(y);
-        self.last_line = y;
+        self.max_y = self.max_y.max(y as u16);
+        self.last_line = y as u16;
         if run.saturated {
             self.flags |= crate::blob::marker_flags::SATURATED;
         }
@@ -313,8 +323,9 @@ fn div_shifted(num: u64, den: u64, shift: u32) -> u32 {
     if den == 0 {
         return 0;
     }
+    // 32 bits suffice when the shifted remainder (< den·2^shift) does.
     if let (Ok(n), Ok(d)) = (u32::try_from(num), u32::try_from(den))
-        && d <= 0xffff
+        && d <= u32::MAX >> shift
     {
         let (q, r) = (n / d, n % d);
         let frac = ((r << shift) + d / 2) / d;
@@ -325,22 +336,18 @@ fn div_shifted(num: u64, den: u64, shift: u32) -> u32 {
     u32::try_from((q << shift) + frac).unwrap_or(u32::MAX)
 }
 
-/// `round(256·(a·b − c·d) / den)` for a central moment; 64-bit arithmetic when the operands
-/// fit (always for ordinary markers), 128-bit otherwise. `den > 0`.
+/// `round(256·(a·b − c·d) / den)` for a central moment (halves away from zero), saturating
+/// at ±`u32::MAX`. Ordinary markers have 32-bit operands: two widening multiplies and
+/// [`div_shifted`]'s 32-bit division; otherwise 128-bit arithmetic. `den > 0`.
 fn central_q8(first: (u64, u64), second: (u64, u64), den: u64) -> i64 {
-    // num = first.0·first.1 − second.0·second.1
-    let products = first.0.checked_mul(first.1).zip(second.0.checked_mul(second.1));
-    if let Some((f, s)) = products
-        && let (Ok(f), Ok(s), Ok(d)) = (i64::try_from(f), i64::try_from(s), i64::try_from(den))
-        && let Some(n256) = (f - s).checked_mul(256)
+    if let (Ok(a), Ok(b), Ok(c), Ok(d)) =
+        (u32::try_from(first.0), u32::try_from(first.1), u32::try_from(second.0), u32::try_from(second.1))
     {
-        // 32-bit hardware division where it fits.
-        if let (Ok(n), Ok(d)) = (i32::try_from(n256), i32::try_from(d)) {
-            let half = d / 2;
-            return i64::from(if n >= 0 { (n + half) / d } else { (n - half) / d });
-        }
-        let half = d / 2;
-        return if n256 >= 0 { (n256 + half) / d } else { (n256 - half) / d };
+        let (f, s) = (wide(a, b), wide(c, d));
+        let (magnitude, negative) = if f >= s { (f - s, false) } else { (s - f, true) };
+        // |a·b − c·d| < 2⁶⁴ and den < 2⁵³, so the remainder path of div_shifted holds too.
+        let q = i64::from(div_shifted(magnitude, den, 8));
+        return if negative { -q } else { q };
     }
     let num = i128::from(first.0) * i128::from(first.1) - i128::from(second.0) * i128::from(second.1);
     let (n256, den, half) = (num * 256, i128::from(den), i128::from(den / 2));
@@ -390,7 +397,12 @@ pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
 }
 
 impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
-    pub fn new(config: Config) -> Self {
+    /// A processor for `config`; sides beyond [`MAX_SIDE`] are cut to it (the accumulator
+    /// bounds rest on it), so the pixels or events past it are dropped and flagged
+    /// [`frame_flags::GEOMETRY`].
+    pub fn new(mut config: Config) -> Self {
+        config.width = config.width.min(MAX_SIDE);
+        config.height = config.height.min(MAX_SIDE);
         let mut p = FrameProcessor {
             config,
             blobs: [Blob::default(); OPEN],
@@ -482,8 +494,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             return;
         }
         while self.line < event.line {
-            if !self.line_open {
-                self.line_open = true;
+            if self.cur_len == 0 && self.prev_len == 0 && self.merged_len == 0 {
+                // Nothing open: the dark lines up to the event cost nothing each.
+                self.line = event.line;
+                self.prev_cursor = 0;
+                break;
             }
             self.end_line(sink);
         }

@@ -317,6 +317,23 @@ fn accumulators_hold_at_4096_squared_16_bit() {
     assert_eq!(m.flags, marker_flags::BORDER | marker_flags::SATURATED);
 }
 
+/// A configured side beyond MAX_SIDE is cut to it: the pixels and events past it are
+/// flagged, never summed into accumulators whose bounds assume MAX_SIDE (and no panic, even
+/// with overflow checks on).
+#[test]
+fn sides_beyond_the_largest_supported_are_cut_and_flagged() {
+    let side = MAX_SIDE + 904;
+    let mut p = FrameProcessor::<8, 8>::new(Config::new(side, side, 10));
+    assert_eq!((p.config().width, p.config().height), (MAX_SIDE, MAX_SIDE));
+    let mut out = MarkerList::<4>::default();
+    p.push_line_u8(&vec![200u8; usize::from(side)], &mut out);
+    assert_eq!(p.finish_frame(&mut out) & frame_flags::GEOMETRY, frame_flags::GEOMETRY);
+    assert_eq!(out.as_slice()[0].area, u32::from(MAX_SIDE));
+    let far = EdgeEvent { line: 0, leading: MAX_SIDE, trailing: side, grey: None };
+    p.push_edge(&far, &mut out);
+    assert_eq!(p.finish_frame(&mut out) & frame_flags::GEOMETRY, frame_flags::GEOMETRY);
+}
+
 fn edge_events(img: &[u8], w: usize, t: u8) -> Vec<EdgeEvent> {
     let mut events = Vec::new();
     for (y, row) in img.chunks(w).enumerate() {

@@ -2,8 +2,9 @@
 //!
 //! Output on the UART: a stream-description packet and the frame's camera packet (the exact
 //! bytes the host build produces for the same frame), then the text line
-//! `ICOUNT frame=N dark=N edge=N events=N pixels=N` with instruction counts of processing the
-//! frame, an all-dark frame, and the frame's runs as edge events.
+//! `ICOUNT frame=N dark=N edge=N edge_binary=N events=N pixels=N` with instruction counts of
+//! processing the frame, an all-dark frame, and the frame's runs as edge events with grey
+//! values and without (a plain comparator).
 #![no_std]
 #![no_main]
 
@@ -97,6 +98,18 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
     processor.finish_frame(&mut markers);
     let edge_count = count() - t0;
 
+    // The same runs from a plain comparator: edges only, no grey values.
+    for e in events.iter_mut().take(n_events) {
+        e.grey = None;
+    }
+    markers.clear();
+    let t0 = count();
+    for e in events.iter().take(n_events) {
+        processor.push_edge(e, &mut markers);
+    }
+    processor.finish_frame(&mut markers);
+    let binary_count = count() - t0;
+
     let mut text = TextWriter { write };
     text.str("\nICOUNT frame=");
     text.num(frame_count);
@@ -104,6 +117,8 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
     text.num(dark_count);
     text.str(" edge=");
     text.num(edge_count);
+    text.str(" edge_binary=");
+    text.num(binary_count);
     text.str(" events=");
     text.num(n_events as u64);
     text.str(" pixels=");
