@@ -2,6 +2,7 @@
 //! builds under QEMU (written by `scripts/firmware-qemu`) equals the host build's bytes for
 //! the same frame, and the instruction counts are within the budget.
 
+use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::wire::{StreamDescription, encode_description};
 use primas_firmware_core::{CameraPipeline, CentreMethod, Config};
 
@@ -10,7 +11,8 @@ fn host_bytes() -> Vec<u8> {
     let frame =
         std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/frames/primas-604x288-30.gray")).unwrap();
     // The same configuration as crates/firmware-qemu/src/main.rs.
-    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, Config::new(604, 288, 60), CentreMethod::Grey);
+    let config = Config { weight_floor: ring_weight_floor(10, 2, 60), ..Config::new(604, 288, 60) };
+    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, CentreMethod::Ring);
     let mut buf = [0u8; 1024];
     let mut d = StreamDescription { rate_millihz: 100_000, camera_count: 1, ..StreamDescription::default() };
     d.cameras[0] = pipeline.description();

@@ -57,15 +57,8 @@ fn measure(rig: &Rig, scene: &Scene, centres: Centres, seed: u64) -> Vec<Vec<Vec
                             // Label each firmware centre by the marker whose image it is.
                             for m in pipeline.markers() {
                                 let q = |v: u32| f64::from(v) / 65536.0;
-                                let p = match method {
-                                    primas_firmware_core::CentreMethod::Binary => Vector2::new(q(m.x_q16), q(m.y_q16)),
-                                    primas_firmware_core::CentreMethod::Grey => {
-                                        Vector2::new(q(m.grey_x_q16), q(m.grey_y_q16))
-                                    }
-                                    primas_firmware_core::CentreMethod::Edge => {
-                                        Vector2::new(q(m.edge_x_q16), q(m.edge_y_q16))
-                                    }
-                                };
+                                let (x, y) = method.centre_q16(m);
+                                let p = Vector2::new(q(x), q(y));
                                 if let Some(o) = list.iter().find(|o| (o.true_pixel - p).norm() < 2.0) {
                                     out[o.marker] = Some(p);
                                 }

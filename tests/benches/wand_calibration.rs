@@ -1,5 +1,5 @@
 //! Wand calibration, full mode (exteriors, interiors and radial distortion with the stick
-//! constraints), 6 PRIMAS cameras × 10,000 frames of a 3-marker 0.5 m wand, σ = 0.1 px:
+//! constraints), 6 PRIMAS cameras × 3,000, 10,000 and 50,000 frames of a 3-marker 0.5 m wand, σ = 0.1 px:
 //! total time from the automatic start and time per engine iteration. The same problem
 //! against scipy and Ceres is `benchmarks/wand_vs_scipy_ceres.py`.
 //!
@@ -15,7 +15,7 @@ fn main() {
     let wand = [0.0, 0.2, 0.5];
     let volume = Volume::cube_on_floor(3.0);
     let rig = Rig::around(6, Sensor::primas(70.0), &volume, RingLayout::default(), 1);
-    for frames in [3000usize, 10_000] {
+    for frames in [3000usize, 10_000, 50_000] {
         let scene = primas_sim::wand_scene(&wand, &volume, frames, rig.rate_hz, 1);
         let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 1);
         let observations: Vec<StickObservation> = obs

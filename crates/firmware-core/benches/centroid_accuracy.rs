@@ -14,6 +14,7 @@
 //! Run: `cargo bench -p primas-firmware-core --bench centroid_accuracy`
 
 use nalgebra::{Matrix2, Vector2};
+use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::{Config, FrameProcessor, MarkerList};
 use primas_sim::Observation;
 use primas_sim::render::{RenderSettings, expected_image, render};
@@ -40,20 +41,36 @@ fn crb_variance(size: usize, spot: &Observation, settings: &RenderSettings, sigm
 
 fn main() {
     println!("Centre error (RMS per axis, px) over {SPOTS} spots per row; peak 200 above background 10, 8-bit.");
-    println!("binary = paper eq. 1, grey = grey-weighted (w = g − t), edge = eq. 1 with interpolated x edges.");
+    println!("binary = paper eq. 1, grey = grey-weighted (w = g − t), edge = eq. 1 with interpolated x edges,");
     println!(
-        "{:>6} {:>6} {:>6} | {:>8} {:>8} | {:>8} {:>8} | {:>8} {:>8} | {:>8} {:>6}",
-        "radius", "noise", "thr", "binary x", "binary y", "grey x", "grey y", "edge x", "edge y", "CRB x", "grey/CRB"
+        "ring = grey-weighted over the marker and its one-pixel ring (w = g − floor, floor from ring_weight_floor)."
+    );
+    println!(
+        "{:>6} {:>6} {:>6} | {:>8} {:>8} | {:>8} {:>8} | {:>8} {:>8} | {:>8} {:>8} | {:>8} {:>8} {:>8}",
+        "radius",
+        "noise",
+        "thr",
+        "binary x",
+        "binary y",
+        "grey x",
+        "grey y",
+        "edge x",
+        "edge y",
+        "ring x",
+        "ring y",
+        "CRB x",
+        "grey/CRB",
+        "ring/CRB"
     );
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    for &(frac, blur) in &[(0.25f64, 0.5f64), (0.5, 0.5), (0.25, 1.0)] {
+    for &(frac, blur) in &[(0.25f64, 0.5f64), (0.5, 0.5), (0.25, 0.75), (0.25, 1.0)] {
         println!("-- threshold {:.0} % of the peak, edge blur {blur} px", frac * 100.0);
         for &r in &[1.5f64, 2.0, 3.0, 5.0, 7.0, 10.0] {
             for &noise in &[0.0f64, 2.0, 4.0, 8.0] {
                 let settings = RenderSettings { noise_grey: noise, blur_px: blur, ..RenderSettings::default() };
                 let threshold = (settings.background + frac * settings.peak).round() as u16;
                 let size = (2.0 * r + 12.0).ceil() as usize;
-                let mut sums = [0.0f64; 6];
+                let mut sums = [0.0f64; 8];
                 let mut crb = 0.0;
                 let mut found = 0usize;
                 for k in 0..SPOTS {
@@ -63,10 +80,15 @@ fn main() {
                     );
                     let spot = Observation { marker: 0, pixel: c, true_pixel: c, radius_px: Vector2::new(r, r) };
                     let img = render(size, size, &[spot], &settings, k as u64 + 1000 * (r * 10.0) as u64);
-                    let mut p = FrameProcessor::<64, 64>::new(Config::new(size as u16, size as u16, threshold));
+                    let floor = ring_weight_floor(settings.background as u16, noise.round() as u16, threshold);
+                    let config = Config { weight_floor: floor, ..Config::new(size as u16, size as u16, threshold) };
+                    let mut p = FrameProcessor::<64, 64>::new(config);
                     let mut out = MarkerList::<64>::default();
-                    for line in img.to_u8().chunks(size) {
-                        p.push_line_u8(line, &mut out);
+                    let pixels = img.to_u8();
+                    let mut above: &[u8] = &[];
+                    for line in pixels.chunks(size) {
+                        p.push_line_u8_after(line, above, &mut out);
+                        above = line;
                     }
                     p.finish_frame(&mut out);
                     let Some(m) = out.as_slice().iter().max_by_key(|m| m.area) else { continue };
@@ -79,6 +101,8 @@ fn main() {
                         q(m.grey_y_q16) - c.y,
                         q(m.edge_x_q16) - c.x,
                         q(m.edge_y_q16) - c.y,
+                        q(m.ring_x_q16) - c.x,
+                        q(m.ring_y_q16) - c.y,
                     ];
                     for (s, e) in sums.iter_mut().zip(errs) {
                         *s += e * e;
@@ -89,13 +113,13 @@ fn main() {
                 }
                 let rms: Vec<f64> = sums.iter().map(|s| (s / found.max(1) as f64).sqrt()).collect();
                 let crb_x = (crb / 40.0).sqrt();
-                let (crb_s, ratio) = if noise > 0.0 {
-                    (format!("{crb_x:8.4}"), format!("{:6.2}", rms[2] / crb_x))
+                let (crb_s, ratio, ring_ratio) = if noise > 0.0 {
+                    (format!("{crb_x:8.4}"), format!("{:8.2}", rms[2] / crb_x), format!("{:8.2}", rms[6] / crb_x))
                 } else {
-                    ("       -".into(), "     -".into())
+                    ("       -".into(), "       -".into(), "       -".into())
                 };
                 println!(
-                    "{r:6.1} {noise:6.1} {:>5.0}% | {:8.4} {:8.4} | {:8.4} {:8.4} | {:8.4} {:8.4} | {crb_s} {ratio}{}",
+                    "{r:6.1} {noise:6.1} {:>5.0}% | {:8.4} {:8.4} | {:8.4} {:8.4} | {:8.4} {:8.4} | {:8.4} {:8.4} | {crb_s} {ratio} {ring_ratio}{}",
                     frac * 100.0,
                     rms[0],
                     rms[1],
@@ -103,6 +127,8 @@ fn main() {
                     rms[3],
                     rms[4],
                     rms[5],
+                    rms[6],
+                    rms[7],
                     if found < SPOTS { format!("  (found {found}/{SPOTS})") } else { String::new() }
                 );
             }

@@ -7,6 +7,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::pipeline::CountingSink;
 use primas_firmware_core::{Config, FrameProcessor};
 use primas_sim::render::{RenderSettings, render, scattered_spots};
@@ -41,8 +42,8 @@ fn main() {
         ("modern 2048x1088, 200 markers", 2048, 1088, 200, 2.0..8.0, 1.0),
     ];
     println!(
-        "{:<32} {:>10} {:>10} {:>10} {:>10} {:>12}",
-        "frame", "pipeline", "count>=t", "memcpy", "dark", "pipe/count"
+        "{:<32} {:>10} {:>10} {:>10} {:>10} {:>10} {:>12}",
+        "frame", "pipeline", "with ring", "count>=t", "memcpy", "dark", "pipe/count"
     );
     for (name, w, h, n, radius, aspect) in frames {
         let spots = scattered_spots(w, h, n, radius, aspect, 1);
@@ -64,6 +65,19 @@ fn main() {
         let pipeline = best_ns(|| {
             black_box(run(black_box(&frame)));
         }) / pixels;
+        // The same with the ring centre's sums (the line above passed along).
+        let ring_config = Config { weight_floor: ring_weight_floor(10, 2, u16::from(threshold)), ..config };
+        let mut ring_processor = Box::new(FrameProcessor::<1024, 1024>::new(ring_config));
+        let with_ring = best_ns(|| {
+            let mut sink = CountingSink::default();
+            let mut above: &[u8] = &[];
+            for line in black_box(&frame).chunks(w) {
+                ring_processor.push_line_u8_after(line, above, &mut sink);
+                above = line;
+            }
+            ring_processor.finish_frame(&mut sink);
+            black_box(sink.0);
+        }) / pixels;
         let dark_ns = best_ns(|| {
             black_box(run(black_box(&dark)));
         }) / pixels;
@@ -81,7 +95,7 @@ fn main() {
             black_box(&copy);
         }) / pixels;
         println!(
-            "{name:<32} {pipeline:>7.4} ns {count:>7.4} ns {memcpy:>7.4} ns {dark_ns:>7.4} ns {:>11.2}x",
+            "{name:<32} {pipeline:>7.4} ns {with_ring:>7.4} ns {count:>7.4} ns {memcpy:>7.4} ns {dark_ns:>7.4} ns {:>11.2}x",
             pipeline / count
         );
     }

@@ -21,6 +21,8 @@
 //! | `weight_x = Σ w·x`, `weight_y = Σ w·y` | 2⁵² | u64 |
 //! | `edge_len = Σ L` (Q8) | 2²⁴ · 2⁸ = 2³² | i64 |
 //! | `edge_2x = Σ (lead + trail)·L` (Q16), `edge_y = Σ y·L` (Q8) | 2²¹ · 2³² = 2⁵³ | i64 |
+//! | `ring_w = Σ (g − floor)` over marker and ring (each pixel once) | 2²⁴ · 2¹⁶ = 2⁴⁰ | u64 |
+//! | `ring_wx`, `ring_wy` | 2⁵² | u64 |
 //!
 //! Every bound is below 2⁶³. Centres are divided out once per marker, with the remainder
 //! trick of [`div_q16`] so the shifted numerator never exceeds 2⁶⁴; central moments use
@@ -56,13 +58,29 @@ pub struct Config {
     /// Grey value at which a pixel counts as saturated (255 for 8-bit).
     pub saturation: u16,
     pub connectivity: Connectivity,
+    /// The ring centre's weights are `g − weight_floor` (at least 0) over the marker's pixels
+    /// and the dark pixels around them (8-neighbours). Set it a few noise levels above the
+    /// background; at or above `threshold` (the default) the ring adds nothing and the ring
+    /// centre is the grey centre. Only lines pushed with the line above them
+    /// ([`FrameProcessor::push_line_u8_after`]) have a ring.
+    pub weight_floor: u16,
 }
 
 impl Config {
     /// An 8-bit camera of the given size.
     pub fn new(width: u16, height: u16, threshold: u16) -> Self {
-        Config { width, height, threshold, saturation: 255, connectivity: Connectivity::Eight }
+        Config { width, height, threshold, saturation: 255, connectivity: Connectivity::Eight, weight_floor: threshold }
     }
+}
+
+/// The ring centre's weight floor for a camera whose dark level is `background` with a
+/// noise of `noise` grey levels (standard deviation): five noise levels or a fifth of the
+/// way to the threshold above the background, whichever is more, and at most the
+/// threshold. Measured on the sim's spots (`benchmarks/grey_centre_limits.py`): lower
+/// floors let noise in, higher ones cut blurred edges off again.
+pub fn ring_weight_floor(background: u16, noise: u16, threshold: u16) -> u16 {
+    let lift = noise.saturating_mul(5).max(threshold.saturating_sub(background) / 5);
+    background.saturating_add(lift).min(threshold)
 }
 
 /// Marker flags.
@@ -102,6 +120,12 @@ pub struct Marker {
     /// Centre of gravity with each run's edges at their interpolated threshold crossings.
     pub edge_x_q16: u32,
     pub edge_y_q16: u32,
+    /// Grey-weighted centre over the marker and its one-pixel ring of dark neighbours,
+    /// weights `g − weight_floor` ([`Config::weight_floor`]): the threshold no longer cuts
+    /// the edge pixels off, so sharp spots are not pixel-locked. The grey centre when there
+    /// is no ring.
+    pub ring_x_q16: u32,
+    pub ring_y_q16: u32,
     /// Number of bright pixels.
     pub area: u32,
     /// Bounding box, inclusive pixel indices.
@@ -115,6 +139,8 @@ pub struct Marker {
     pub mu11_q8: i32,
     /// `Σ (g − t)`.
     pub weight: u64,
+    /// `Σ (g − weight_floor)` over the marker and its ring (0 without a ring).
+    pub ring_weight: u64,
     /// [`marker_flags`].
     pub flags: u8,
 }
@@ -184,6 +210,9 @@ struct Blob {
     edge_len: i64,
     edge_2x: i64,
     edge_y: i64,
+    ring_w: u64,
+    ring_wx: u64,
+    ring_wy: u64,
     min_x: u16,
     min_y: u16,
     max_x: u16,
@@ -254,6 +283,9 @@ impl Blob {
         self.edge_len += other.edge_len;
         self.edge_2x += other.edge_2x;
         self.edge_y += other.edge_y;
+        self.ring_w += other.ring_w;
+        self.ring_wx += other.ring_wx;
+        self.ring_wy += other.ring_wy;
         self.min_x = self.min_x.min(other.min_x);
         self.min_y = self.min_y.min(other.min_y);
         self.max_x = self.max_x.max(other.max_x);
@@ -280,6 +312,11 @@ impl Blob {
         } else {
             (x_q16, y_q16)
         };
+        let (ring_x_q16, ring_y_q16) = if self.ring_w > 0 {
+            (div_q16(self.ring_wx, self.ring_w), div_q16(self.ring_wy, self.ring_w))
+        } else {
+            (grey_x_q16, grey_y_q16)
+        };
         // Central moments: 24A²·mu20 = 4A·(6Σx²) − 6·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
         // 4A²·mu11 = 2A·(2Σxy) − (2Σx)(2Σy); each to px² in Q8.
         let (a, sum_2x, sum_y) = (area, self.sum_2x, self.sum_y);
@@ -297,6 +334,8 @@ impl Blob {
             grey_y_q16,
             edge_x_q16,
             edge_y_q16,
+            ring_x_q16,
+            ring_y_q16,
             area: self.area,
             min_x: self.min_x,
             min_y: self.min_y,
@@ -306,6 +345,7 @@ impl Blob {
             mu02_q8: u32::try_from(mu02.max(0)).unwrap_or(u32::MAX),
             mu11_q8: i32::try_from(mu11).unwrap_or(if mu11 < 0 { i32::MIN } else { i32::MAX }),
             weight: self.weight,
+            ring_weight: self.ring_w,
             flags,
         }
     }
@@ -383,6 +423,10 @@ pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
     /// This line's and the previous line's runs; `cur_slot` says which is which (flipped at
     /// each line end instead of copying).
     lines: [[LabelledRun; RUNS]; 2],
+    /// Per line (same slots as `lines`): the column intervals whose pixels the ring has
+    /// counted on that line, so that the next line's ring above does not count them again.
+    cover: [[(u16, u16); RUNS]; 2],
+    cover_len: [usize; 2],
     cur_slot: usize,
     prev_len: usize,
     cur_len: usize,
@@ -410,6 +454,8 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             free: [0; OPEN],
             free_len: 0,
             lines: [[LabelledRun::default(); RUNS]; 2],
+            cover: [[(0, 0); RUNS]; 2],
+            cover_len: [0; 2],
             cur_slot: 0,
             prev_len: 0,
             cur_len: 0,
@@ -433,6 +479,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.config.threshold = threshold;
     }
 
+    /// Changes the ring centre's weight floor ([`Config::weight_floor`]), between frames.
+    pub fn set_weight_floor(&mut self, floor: u16) {
+        self.config.weight_floor = floor;
+    }
+
     /// Forgets the current frame and starts afresh.
     pub fn reset(&mut self) {
         for (i, slot) in self.free.iter_mut().enumerate() {
@@ -447,6 +498,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     }
 
     fn reset_lines(&mut self) {
+        self.cover_len = [0; 2];
         self.prev_len = 0;
         self.cur_len = 0;
         self.merged_len = 0;
@@ -463,23 +515,165 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
     /// Processes the next line of 8-bit pixels.
     pub fn push_line_u8(&mut self, pixels: &[u8], sink: &mut impl MarkerSink) {
+        self.scan_u8(pixels);
+        self.end_line(sink);
+    }
+
+    /// Processes the next line of 8-bit pixels given the line above it (empty for the
+    /// first line), as [`FrameProcessor::push_line_u8`] plus the ring centre's sums
+    /// ([`Config::weight_floor`]).
+    pub fn push_line_u8_after(&mut self, pixels: &[u8], above: &[u8], sink: &mut impl MarkerSink) {
+        self.scan_u8(pixels);
+        self.ring_line(self.line_pixels(pixels), above);
+        self.end_line(sink);
+    }
+
+    /// Processes the next line of 16-bit pixels.
+    pub fn push_line_u16(&mut self, pixels: &[u16], sink: &mut impl MarkerSink) {
+        self.scan_u16(pixels);
+        self.end_line(sink);
+    }
+
+    /// [`FrameProcessor::push_line_u8_after`] for 16-bit pixels.
+    pub fn push_line_u16_after(&mut self, pixels: &[u16], above: &[u16], sink: &mut impl MarkerSink) {
+        self.scan_u16(pixels);
+        self.ring_line(self.line_pixels(pixels), above);
+        self.end_line(sink);
+    }
+
+    fn scan_u8(&mut self, pixels: &[u8]) {
         self.begin_line(pixels.len());
         let threshold = u8::try_from(self.config.threshold).unwrap_or(u8::MAX);
         let saturation = u8::try_from(self.config.saturation).unwrap_or(u8::MAX);
         if !crate::scan::scan_line_u8(self.line_pixels(pixels), threshold, saturation, self) {
             self.flags |= frame_flags::RUN_OVERFLOW;
         }
-        self.end_line(sink);
     }
 
-    /// Processes the next line of 16-bit pixels.
-    pub fn push_line_u16(&mut self, pixels: &[u16], sink: &mut impl MarkerSink) {
+    fn scan_u16(&mut self, pixels: &[u16]) {
         self.begin_line(pixels.len());
         let (threshold, saturation) = (self.config.threshold, self.config.saturation);
         if !crate::scan::scan_line_u16(self.line_pixels(pixels), threshold, saturation, self) {
             self.flags |= frame_flags::RUN_OVERFLOW;
         }
-        self.end_line(sink);
+    }
+
+    /// The ring centre's sums for the line just scanned (`line`, before [`Self::end_line`]):
+    /// every pixel within one pixel of a marker's pixel (its 8-neighbourhood) is counted
+    /// once, for the marker whose dilated run reaches it first. (A) this line's pixels
+    /// around the runs of this line and the previous one — before a marker the previous
+    /// line ended is finished; (B) the previous line's pixels around this line's runs that
+    /// (A) did not count there. Markers closer than two pixels share no ring pixel.
+    fn ring_line<T: Copy + Into<u32>>(&mut self, line: &[T], above: &[T]) {
+        let floor = self.config.weight_floor;
+        // Nothing near a marker on either line (most lines): no ring, nothing to cover.
+        if (self.cur_len == 0 && self.prev_len == 0)
+            || floor >= self.config.threshold
+            || self.line >= self.config.height
+        {
+            return;
+        }
+        let width = u16::try_from(line.len()).unwrap_or(MAX_SIDE).min(self.config.width);
+        let dilated = |r: LabelledRun| (r.start.saturating_sub(1), r.end.saturating_add(1).min(width), r.label);
+        let (cur, prev) = (self.cur_slot, self.cur_slot ^ 1);
+        let y = self.line;
+        // (A): the runs of both lines in order of their dilated starts.
+        let (mut i, mut j, mut covered, mut n_cover) = (0, 0, 0u16, 0usize);
+        loop {
+            let p = (i < self.prev_len).then(|| self.lines.get(prev)?.get(i).copied()).flatten();
+            let c = (j < self.cur_len).then(|| self.lines.get(cur)?.get(j).copied()).flatten();
+            let run = match (p, c) {
+                (Some(p), Some(c)) if p.start <= c.start => {
+                    i += 1;
+                    p
+                }
+                (_, Some(c)) => {
+                    j += 1;
+                    c
+                }
+                (Some(p), None) => {
+                    i += 1;
+                    p
+                }
+                (None, None) => break,
+            };
+            let (a, b, label) = dilated(run);
+            let lo = a.max(covered);
+            if lo >= b || label == NO_LABEL {
+                continue;
+            }
+            self.add_ring(label, line, lo, b, y);
+            covered = b;
+            if n_cover > 0
+                && let Some(last) = self.cover.get_mut(cur).and_then(|c| c.get_mut(n_cover - 1))
+                && last.1 == lo
+            {
+                last.1 = b;
+            } else if let Some(slot) = self.cover.get_mut(cur).and_then(|c| c.get_mut(n_cover)) {
+                *slot = (lo, b);
+                n_cover += 1;
+            } else {
+                self.flags |= frame_flags::RUN_OVERFLOW;
+            }
+        }
+        if let Some(n) = self.cover_len.get_mut(cur) {
+            *n = n_cover;
+        }
+        // (B): above this line's runs, what the previous line's (A) left.
+        let Some(y_above) = y.checked_sub(1) else {
+            return;
+        };
+        if above.len() < usize::from(width) {
+            return;
+        }
+        let n_prev_cover = self.cover_len.get(prev).copied().unwrap_or(0);
+        let (mut k, mut covered) = (0usize, 0u16);
+        for j in 0..self.cur_len {
+            let Some(run) = self.lines.get(cur).and_then(|l| l.get(j)).copied() else {
+                break;
+            };
+            let (a, b, label) = dilated(run);
+            let mut x = a.max(covered);
+            covered = covered.max(b);
+            if label == NO_LABEL {
+                continue;
+            }
+            while x < b {
+                let gap = self.cover.get(prev).and_then(|c| c.get(k)).copied().filter(|_| k < n_prev_cover);
+                match gap {
+                    Some((_, end)) if end <= x => k += 1,
+                    Some((start, end)) if start <= x => x = end,
+                    Some((start, _)) => {
+                        let stop = start.min(b);
+                        self.add_ring(label, above, x, stop, y_above);
+                        x = stop;
+                    }
+                    None => {
+                        self.add_ring(label, above, x, b, y_above);
+                        x = b;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds `pixels[lo..hi]` of line `y` to the ring sums of `label`'s marker image.
+    fn add_ring<T: Copy + Into<u32>>(&mut self, label: u16, pixels: &[T], lo: u16, hi: u16, y: u16) {
+        let floor = u32::from(self.config.weight_floor);
+        let (mut w, mut wx) = (0u64, 0u64);
+        let first = usize::from(lo);
+        for (x, &g) in (first..).zip(pixels.get(first..usize::from(hi)).unwrap_or(&[])) {
+            // w < 2¹⁶, x < 2¹²: the per-line sums stay below 2²⁸ and 2⁴⁰.
+            let g = g.into().saturating_sub(floor);
+            w += u64::from(g);
+            wx += wide(g, x as u32);
+        }
+        let root = self.find(label);
+        if let Some(b) = self.blobs.get_mut(usize::from(root)) {
+            b.ring_w += w;
+            b.ring_wx += wx;
+            b.ring_wy += w * u64::from(y);
+        }
     }
 
     /// Processes one edge event. Events must come in raster order (line by line, left to
@@ -673,6 +867,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
         self.merged_len = 0;
         self.cur_slot ^= 1;
+        if let Some(n) = self.cover_len.get_mut(self.cur_slot) {
+            *n = 0;
+        }
         self.prev_len = self.cur_len;
         self.cur_len = 0;
         self.prev_cursor = 0;

@@ -73,8 +73,10 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
     pub fn process_u8(&mut self, image: &[u8], timestamp_us: u64, out: &mut [u8]) -> Result<usize, EncodeError> {
         let width = usize::from(self.processor.config().width).max(1);
         self.begin_frame();
+        let mut above: &[u8] = &[];
         for line in image.chunks(width) {
-            self.processor.push_line_u8(line, &mut self.markers);
+            self.processor.push_line_u8_after(line, above, &mut self.markers);
+            above = line;
         }
         self.end_frame(timestamp_us, out)
     }
@@ -83,8 +85,10 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
     pub fn process_u16(&mut self, image: &[u16], timestamp_us: u64, out: &mut [u8]) -> Result<usize, EncodeError> {
         let width = usize::from(self.processor.config().width).max(1);
         self.begin_frame();
+        let mut above: &[u16] = &[];
         for line in image.chunks(width) {
-            self.processor.push_line_u16(line, &mut self.markers);
+            self.processor.push_line_u16_after(line, above, &mut self.markers);
+            above = line;
         }
         self.end_frame(timestamp_us, out)
     }

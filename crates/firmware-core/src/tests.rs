@@ -25,6 +25,8 @@ struct Reference {
     mu20: f64,
     mu02: f64,
     mu11: f64,
+    /// The marker's pixels (indices into the image).
+    pixels: Vec<usize>,
 }
 
 fn flood_fill(img: &[u8], w: usize, h: usize, t: u8, conn: Connectivity) -> Vec<Reference> {
@@ -110,6 +112,7 @@ fn flood_fill(img: &[u8], w: usize, h: usize, t: u8, conn: Connectivity) -> Vec<
             mu20: sxx / a - cx * cx,
             mu02: syy / a - cy * cy,
             mu11: sxy / a - cx * cy,
+            pixels: px,
         });
     }
     out
@@ -255,6 +258,87 @@ fn markers_match_flood_fill_on_thousands_of_random_images() {
     assert!(total > 10_000, "the images held {total} markers");
 }
 
+/// The ring centre against a plain reference: each marker's pixels dilated by 3 × 3,
+/// weights max(g − floor, 0). Every pixel of the union of the dilations is counted exactly
+/// once over all markers; a marker whose dilation no other marker's touches has exactly
+/// the reference sums and its correctly rounded centre. With the floor at the threshold the
+/// ring centre is the grey centre.
+#[test]
+fn ring_centres_match_the_dilated_reference() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let (mut exclusive, mut shared) = (0, 0);
+    for case in 0..1500 {
+        let (w, h) = (rng.random_range(24..80), rng.random_range(24..60));
+        let img = random_image(&mut rng, w, h);
+        let t: u8 = rng.random_range(1..=255);
+        let conn = if case % 3 == 0 { Connectivity::Four } else { Connectivity::Eight };
+        let floor = if case % 5 == 0 { t } else { rng.random_range(0..t) };
+        let config = Config {
+            connectivity: conn,
+            weight_floor: u16::from(floor),
+            ..Config::new(w as u16, h as u16, u16::from(t))
+        };
+        let mut p = FrameProcessor::<64, 1024>::new(config);
+        let mut out = MarkerList::<4096>::default();
+        let mut above: &[u8] = &[];
+        for row in img.chunks(w) {
+            p.push_line_u8_after(row, above, &mut out);
+            above = row;
+        }
+        assert_eq!(p.finish_frame(&mut out), 0, "case {case}");
+        let mut ours = out.as_slice().to_vec();
+        let mut refs = flood_fill(&img, w, h, t, conn);
+        assert_eq!(ours.len(), refs.len(), "case {case}");
+        ours.sort_by_key(key_m);
+        refs.sort_by_key(key_r);
+        if floor == t {
+            for m in &ours {
+                assert_eq!((m.ring_x_q16, m.ring_y_q16), (m.grey_x_q16, m.grey_y_q16), "case {case}: no ring");
+            }
+            continue;
+        }
+        let weight = |i: usize| u64::from(img[i].saturating_sub(floor));
+        let dilation = |r: &Reference| {
+            let mut d: Vec<usize> = r
+                .pixels
+                .iter()
+                .flat_map(|&i| {
+                    let (x, y) = ((i % w) as i64, (i / w) as i64);
+                    (-1..=1).flat_map(move |dy| (-1..=1).map(move |dx| (x + dx, y + dy)))
+                })
+                .filter(|&(x, y)| x >= 0 && y >= 0 && x < w as i64 && y < h as i64)
+                .map(|(x, y)| y as usize * w + x as usize)
+                .collect();
+            d.sort_unstable();
+            d.dedup();
+            d
+        };
+        let dilations: Vec<Vec<usize>> = refs.iter().map(dilation).collect();
+        let mut count = vec![0u32; w * h];
+        for d in &dilations {
+            for &i in d {
+                count[i] += 1;
+            }
+        }
+        let union: u64 = (0..w * h).filter(|&i| count[i] > 0).map(weight).sum();
+        assert_eq!(ours.iter().map(|m| m.ring_weight).sum::<u64>(), union, "case {case}: each ring pixel once");
+        for (m, d) in ours.iter().zip(&dilations) {
+            if d.iter().any(|&i| count[i] > 1) {
+                shared += 1;
+                continue;
+            }
+            exclusive += 1;
+            let sw: u64 = d.iter().map(|&i| weight(i)).sum();
+            let swx: u64 = d.iter().map(|&i| weight(i) * (i % w) as u64).sum();
+            let swy: u64 = d.iter().map(|&i| weight(i) * (i / w) as u64).sum();
+            assert_eq!(m.ring_weight, sw, "case {case}: ring weight");
+            let centre = |num: u64| (((u128::from(num) << 16) + u128::from(sw / 2)) / u128::from(sw)) as u32;
+            assert_eq!((m.ring_x_q16, m.ring_y_q16), (centre(swx), centre(swy)), "case {case}: ring centre");
+        }
+    }
+    assert!(exclusive > 3000 && shared > 100, "{exclusive} markers with a ring of their own, {shared} sharing");
+}
+
 #[test]
 fn capacities_overflow_into_flags_not_crashes() {
     let (w, h) = (64, 16);
@@ -315,6 +399,19 @@ fn accumulators_hold_at_4096_squared_16_bit() {
     assert_eq!(u128::from(m.mu02_q8), var_q8);
     assert_eq!(m.mu11_q8, 0);
     assert_eq!(m.flags, marker_flags::BORDER | marker_flags::SATURATED);
+    // The ring sums at the same size: every pixel weighs 65535 − 0.
+    let config = Config { saturation: u16::MAX, weight_floor: 0, ..Config::new(side, side, 1) };
+    let mut p = FrameProcessor::<8, 8>::new(config);
+    out.clear();
+    let mut above: &[u16] = &[];
+    for _ in 0..side {
+        p.push_line_u16_after(&line, above, &mut out);
+        above = &line;
+    }
+    assert_eq!(p.finish_frame(&mut out), 0);
+    let m = out.as_slice()[0];
+    assert_eq!(u128::from(m.ring_weight), n * n * 65535);
+    assert_eq!((u128::from(m.ring_x_q16), u128::from(m.ring_y_q16)), (centre, centre));
 }
 
 /// A configured side beyond MAX_SIDE is cut to it: the pixels and events past it are

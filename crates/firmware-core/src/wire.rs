@@ -57,14 +57,28 @@ pub enum CentreMethod {
     Grey = 1,
     /// Binary centre with edges interpolated to the threshold crossing.
     Edge = 2,
+    /// Grey-weighted over the marker and its one-pixel ring (weights = grey − the weight
+    /// floor): for sharp spots, which the threshold would pixel-lock.
+    Ring = 3,
 }
 
 impl CentreMethod {
+    /// The centre this method gives for `m`, Q16 pixels.
+    pub fn centre_q16(self, m: &Marker) -> (u32, u32) {
+        match self {
+            CentreMethod::Binary => (m.x_q16, m.y_q16),
+            CentreMethod::Grey => (m.grey_x_q16, m.grey_y_q16),
+            CentreMethod::Edge => (m.edge_x_q16, m.edge_y_q16),
+            CentreMethod::Ring => (m.ring_x_q16, m.ring_y_q16),
+        }
+    }
+
     pub fn from_u8(v: u8) -> Option<Self> {
         match v {
             0 => Some(CentreMethod::Binary),
             1 => Some(CentreMethod::Grey),
             2 => Some(CentreMethod::Edge),
+            3 => Some(CentreMethod::Ring),
             _ => None,
         }
     }
@@ -90,11 +104,7 @@ pub struct WireMarker {
 impl WireMarker {
     /// The wire form of a marker: `method`'s centre scaled by `alpha_x`, `alpha_y`.
     pub fn from_marker(m: &Marker, method: CentreMethod, alpha_x: u16, alpha_y: u16) -> Self {
-        let (x, y) = match method {
-            CentreMethod::Binary => (m.x_q16, m.y_q16),
-            CentreMethod::Grey => (m.grey_x_q16, m.grey_y_q16),
-            CentreMethod::Edge => (m.edge_x_q16, m.edge_y_q16),
-        };
+        let (x, y) = method.centre_q16(m);
         let scale = |q16: u32, alpha: u16| ((u64::from(q16) * u64::from(alpha) + 0x8000) >> 16).min(0x7fff) as u16;
         WireMarker { x: scale(x, alpha_x), y: scale(y, alpha_y), area: m.area.min(4095) as u16, flags: m.flags & 0x0f }
     }

@@ -8,6 +8,7 @@
 #![no_std]
 #![no_main]
 
+use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::wire::{StreamDescription, encode_description};
 use primas_firmware_core::{
     CameraPipeline, CentreMethod, Config, EdgeEvent, EdgeGrey, FrameProcessor, MarkerList, Run, RunSink,
@@ -53,8 +54,9 @@ impl RunSink for EventRecorder<'_> {
 /// The firmware proper, independent of the target: `write` sends one byte, `count` reads an
 /// instruction counter.
 fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
-    let config = Config::new(WIDTH, HEIGHT, THRESHOLD);
-    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, CentreMethod::Grey);
+    // The sim's frame: background 10, noise 2 grey levels; the ring centre is sent.
+    let config = Config { weight_floor: ring_weight_floor(10, 2, THRESHOLD), ..Config::new(WIDTH, HEIGHT, THRESHOLD) };
+    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, CentreMethod::Ring);
     let mut buf = [0u8; 1024];
 
     let mut description = StreamDescription { rate_millihz: 100_000, camera_count: 1, ..StreamDescription::default() };
@@ -70,13 +72,14 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
         buf.iter().take(n).for_each(|&b| write(b));
     }
 
-    // An all-dark frame of the same size.
+    // An all-dark frame of the same size, through the same calls as the pipeline's.
     let dark_line = [0u8; WIDTH as usize];
     let mut processor = FrameProcessor::<128, 64>::new(config);
     let mut markers = MarkerList::<64>::default();
     let t0 = count();
-    for _ in 0..HEIGHT {
-        processor.push_line_u8(&dark_line, &mut markers);
+    for y in 0..HEIGHT {
+        let above: &[u8] = if y == 0 { &[] } else { &dark_line };
+        processor.push_line_u8_after(&dark_line, above, &mut markers);
     }
     processor.finish_frame(&mut markers);
     let dark_count = count() - t0;

@@ -24,6 +24,7 @@ enum Centres {
     Binary,
     Grey,
     Edge,
+    Ring,
 }
 
 #[derive(Subcommand)]
@@ -227,6 +228,7 @@ fn run(cli: Cli) -> Result<()> {
                 Centres::Binary => CentreMethod::Binary,
                 Centres::Grey => CentreMethod::Grey,
                 Centres::Edge => CentreMethod::Edge,
+                Centres::Ring => CentreMethod::Ring,
             };
             let settings = SimSettings { scene, cameras, frames, noise_px: noise, seed, method, threshold };
             let t = Truth::new(settings)?;

@@ -236,6 +236,7 @@ fn method_name(m: CentreMethod) -> &'static str {
         CentreMethod::Binary => "binary",
         CentreMethod::Grey => "grey",
         CentreMethod::Edge => "edge",
+        CentreMethod::Ring => "ring",
     }
 }
 

@@ -228,20 +228,28 @@ impl VirtualBox {
         let s = truth.settings;
         let observe = ObserveSettings { noise_px: s.noise_px, ..ObserveSettings::default() };
         let observations = primas_sim::observe_scene(&truth.rig, &truth.scene, &observe, s.seed);
+        let render = RenderSettings::default();
         let pipelines = truth
             .rig
             .cameras
             .iter()
             .enumerate()
             .map(|(c, cam)| {
-                BoxPipeline::new(c as u8, Config::new(cam.width as u16, cam.height as u16, s.threshold), s.method)
+                let mut config = Config::new(cam.width as u16, cam.height as u16, s.threshold);
+                // The box knows its dark level and noise (as a real one would from a dark frame).
+                config.weight_floor = primas_firmware_core::blob::ring_weight_floor(
+                    render.background.round() as u16,
+                    render.noise_grey.round() as u16,
+                    s.threshold,
+                );
+                BoxPipeline::new(c as u8, config, s.method)
             })
             .collect();
         VirtualBox {
             truth,
             observations,
             pipelines,
-            render: RenderSettings::default(),
+            render,
             next: 0,
             image: Vec::new(),
             commands: Box::default(),

@@ -295,15 +295,17 @@ impl fw::MarkerSink for MarkerVec {
 /// (a 4096-pixel line has at most 2048 runs).
 type HostProcessor = fw::FrameProcessor<2048, 4096>;
 
-/// Marker centres of a grey image with the firmware's own code (paper eq. 1 or grey-weighted).
+/// Marker centres of a grey image with the firmware's own code (paper eq. 1, grey-weighted, edge or
+/// ring; see the stub for the methods and the ring's `floor`).
 #[pyfunction]
-#[pyo3(signature = (image, threshold, method = "binary", connectivity = 8))]
+#[pyo3(signature = (image, threshold, method = "binary", connectivity = 8, floor = None))]
 fn detect<'py>(
     py: Python<'py>,
     image: &Bound<'py, PyAny>,
     threshold: i64,
     method: &str,
     connectivity: i64,
+    floor: Option<i64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let connectivity = match connectivity {
         8 => fw::Connectivity::Eight,
@@ -314,7 +316,8 @@ fn detect<'py>(
         "binary" => fw::CentreMethod::Binary,
         "grey" | "gray" => fw::CentreMethod::Grey,
         "edge" => fw::CentreMethod::Edge,
-        m => return Err(value_error(format!("method: {m:?} is not \"binary\", \"grey\" or \"edge\""))),
+        "ring" => fw::CentreMethod::Ring,
+        m => return Err(value_error(format!("method: {m:?} is not \"binary\", \"grey\", \"edge\" or \"ring\""))),
     };
     let ndim: usize = image.getattr("ndim").map_err(|_| value_error("image: expected a 2-D numpy array"))?.extract()?;
     let shape: Vec<usize> = image.getattr("shape")?.extract()?;
@@ -335,12 +338,18 @@ fn detect<'py>(
     if !(0..=max_value).contains(&threshold) {
         return Err(value_error(format!("threshold: {threshold} is outside 0..={max_value} for a {dtype} image")));
     }
-    let config = fw::Config {
+    if let Some(f) = floor
+        && !(0..=threshold).contains(&f)
+    {
+        return Err(value_error(format!("floor: {f} is outside 0..=threshold ({threshold})")));
+    }
+    let mut config = fw::Config {
         width: width as u16,
         height: height as u16,
         threshold: threshold as u16,
         saturation: max_value as u16,
         connectivity,
+        weight_floor: threshold as u16,
     };
     // One processor per thread, reused: its pool is large and costly to build per call.
     thread_local! {
@@ -348,25 +357,46 @@ fn detect<'py>(
     }
     let mut processor = PROCESSOR
         .with(|p| p.borrow_mut().take())
-        .filter(|p| *p.config() == config)
+        .filter(|p| *p.config() == fw::Config { weight_floor: p.config().weight_floor, ..config })
         .unwrap_or_else(|| Box::new(HostProcessor::new(config)));
     let mut sink = MarkerVec(Vec::new());
     let np = py.import("numpy")?;
     let contiguous = np.call_method1("ascontiguousarray", (image,))?;
+    // The ring's weight floor: given, or from the image's dark level and noise.
+    let ring = method == fw::CentreMethod::Ring;
+    let floor_for = |pixels: &[u32]| {
+        if let Some(f) = floor {
+            return f as u16;
+        }
+        let (background, noise) = background_and_noise(pixels);
+        fw::blob::ring_weight_floor(background, noise, threshold as u16)
+    };
     if is_u8 {
         let arr: numpy::PyReadonlyArray2<'_, u8> = contiguous.extract()?;
         let pixels = arr.as_slice().map_err(|_| value_error("image: not contiguous"))?;
+        if ring {
+            config.weight_floor = floor_for(&sample(pixels));
+        }
+        processor.set_weight_floor(config.weight_floor);
         py.detach(|| {
+            let mut above: &[u8] = &[];
             for line in pixels.chunks(width) {
-                processor.push_line_u8(line, &mut sink);
+                processor.push_line_u8_after(line, above, &mut sink);
+                above = line;
             }
         });
     } else {
         let arr: numpy::PyReadonlyArray2<'_, u16> = contiguous.extract()?;
         let pixels = arr.as_slice().map_err(|_| value_error("image: not contiguous"))?;
+        if ring {
+            config.weight_floor = floor_for(&sample(pixels));
+        }
+        processor.set_weight_floor(config.weight_floor);
         py.detach(|| {
+            let mut above: &[u16] = &[];
             for line in pixels.chunks(width) {
-                processor.push_line_u16(line, &mut sink);
+                processor.push_line_u16_after(line, above, &mut sink);
+                above = line;
             }
         });
     }
@@ -377,11 +407,7 @@ fn detect<'py>(
     let rows = sink.0.len();
     let out = Array2::from_shape_fn((rows, 3), |(i, j)| {
         let m = &sink.0[i];
-        let (x, y) = match method {
-            fw::CentreMethod::Binary => (m.x_q16, m.y_q16),
-            fw::CentreMethod::Grey => (m.grey_x_q16, m.grey_y_q16),
-            fw::CentreMethod::Edge => (m.edge_x_q16, m.edge_y_q16),
-        };
+        let (x, y) = method.centre_q16(m);
         match j {
             0 => f64::from(x) / q16,
             1 => f64::from(y) / q16,
@@ -389,6 +415,27 @@ fn detect<'py>(
         }
     });
     Ok(out.into_pyarray(py))
+}
+
+/// Every 7th pixel (at most 65,536 of them): enough for the image's dark level.
+fn sample<T: Copy + Into<u32>>(pixels: &[T]) -> Vec<u32> {
+    let step = (pixels.len() / 65_536).max(7);
+    pixels.iter().step_by(step).map(|&p| p.into()).collect()
+}
+
+/// The median of the samples (the dark level: markers cover a small part of an image) and
+/// the noise as 1.4826 × the median absolute deviation, grey levels, rounded.
+fn background_and_noise(samples: &[u32]) -> (u16, u16) {
+    let median = |v: &mut Vec<u32>| {
+        v.sort_unstable();
+        v.get(v.len() / 2).copied().unwrap_or(0)
+    };
+    let mut v = samples.to_vec();
+    let background = median(&mut v);
+    let mut deviations: Vec<u32> = samples.iter().map(|&s| s.abs_diff(background)).collect();
+    let mad = median(&mut deviations);
+    let clamp = |x: u32| u16::try_from(x).unwrap_or(u16::MAX);
+    (clamp(background), clamp((mad * 14826 + 5000) / 10000))
 }
 
 /// Renders `n` round marker spots with the simulator (for tests and benchmarks).

@@ -18,6 +18,33 @@ def test_detect_finds_rendered_spots():
     assert (np.diff(found[:, 1]) > -15).all()  # roughly top-to-bottom
 
 
+def _rms_error(found, truth):
+    d = np.linalg.norm(found[None, :, :2] - truth[:, None, :], axis=2)
+    nearest = found[d.argmin(axis=1), :2]
+    keep = d.min(axis=1) < 1.0
+    return np.sqrt(np.mean((nearest[keep] - truth[keep]) ** 2, axis=0)), keep.sum()
+
+
+@pytest.mark.parametrize("blur", [0.5, 1.0])
+def test_ring_centre_beats_the_threshold_weighted_one(blur):
+    # Sharp spots pixel-lock the g − t centre; the ring (weights g − floor over the marker
+    # and its dark neighbours) does not. Floor estimated from the image (background 10,
+    # noise 2 → 20) or given.
+    image, truth = primas.render_spots(1200, 600, 150, radius=(3.0, 3.0 + 1e-9), noise=2.0, blur=blur, seed=5)
+    grey, n_grey = _rms_error(primas.detect(image, 60, method="grey"), truth)
+    ring, n_ring = _rms_error(primas.detect(image, 60, method="ring"), truth)
+    given, _ = _rms_error(primas.detect(image, 60, method="ring", floor=20), truth)
+    assert n_grey == n_ring >= 140
+    np.testing.assert_allclose(ring, given, rtol=1e-12)
+    assert (ring < 0.009).all() and (ring < 0.9 * grey).all(), (ring, grey)
+    if blur == 0.5:
+        assert (ring < 0.5 * grey).all(), (ring, grey)
+    # With the floor at the threshold there is no ring: the grey centre exactly.
+    np.testing.assert_array_equal(primas.detect(image, 60, method="ring", floor=60), primas.detect(image, 60, method="grey"))
+    with pytest.raises(ValueError, match="floor: 61"):
+        primas.detect(image, 60, method="ring", floor=61)
+
+
 def test_detect_16_bit_matches_8_bit_scaled():
     image, _ = primas.render_spots(200, 100, 8, radius=(3.0, 5.0), noise=0.0, seed=4)
     a = primas.detect(image, 60, method="grey")

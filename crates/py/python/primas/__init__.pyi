@@ -64,13 +64,18 @@ def detect(
     threshold: int,
     method: str = "binary",
     connectivity: int = 8,
+    floor: Optional[int] = None,
 ) -> npt.NDArray[np.float64]:
     """Marker centres of a grey image, computed by the firmware's code.
 
     Returns (N, 3) float64 rows ``x, y, area`` (pixels; OpenCV's pixel convention), in the
     order the firmware emits them (by the last line of each marker). ``method``: "binary"
-    (the paper's eq. 1), "grey" (weights = grey − threshold) or "edge" (eq. 1 with edges
-    interpolated to the threshold crossing). ``connectivity``: 8 or 4.
+    (the paper's eq. 1), "grey" (weights = grey − threshold), "edge" (eq. 1 with edges
+    interpolated to the threshold crossing) or "ring" (weights = grey − ``floor`` over the
+    marker and its one-pixel ring of dark neighbours: not pixel-locked on sharp spots, the
+    most accurate). ``floor`` (ring only, 0..=threshold): by default the image's median plus
+    five noise levels (1.4826 × MAD) or a fifth of the way to the threshold, whichever is
+    more. ``connectivity``: 8 or 4.
     """
 
 def render_spots(
