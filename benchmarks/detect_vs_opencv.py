@@ -58,7 +58,7 @@ def opencv_default(frame, t):
 def main():
     t = 60
     print(f"OpenCV {cv2.__version__}, numpy {np.__version__}, primas {primas.__version__}; one thread")
-    header = f"{'frame':<30} {'primas':>9} {'cv fast':>9} {'cv spag':>9} {'cv dflt':>9} {'count':>9} {'memcpy':>9} {'cv fast/primas':>15} {'primas/count':>13}"
+    header = f"{'frame':<30} {'primas':>9} {'ring':>9} {'cv fast':>9} {'cv spag':>9} {'cv dflt':>9} {'count':>9} {'memcpy':>9} {'cv fast/primas':>15} {'primas/count':>13}"
     print(header)
     for name, w, h, n, radius, aspect in [
         ("PRIMAS 604x288, 30 markers", 604, 288, 30, (1.5, 6.0), 1.573),
@@ -72,6 +72,7 @@ def main():
         out = np.empty_like(frame)
         r = {
             "primas": best_ns(lambda: primas.detect(frame, t)) / px,
+            "ring": best_ns(lambda: primas.detect(frame, t, method="ring", floor=20)) / px,
             "cv fast": best_ns(lambda: opencv_fast(frame, t)) / px,
             "cv spag": best_ns(lambda: opencv_spaghetti(frame, t)) / px,
             "cv dflt": best_ns(lambda: opencv_default(frame, t)) / px,
@@ -80,10 +81,10 @@ def main():
         }
         fastest_cv = min(r["cv fast"], r["cv spag"])
         print(
-            f"{name:<30} " + " ".join(f"{r[k]:8.3f}n" for k in ["primas", "cv fast", "cv spag", "cv dflt", "count", "memcpy"])
+            f"{name:<30} " + " ".join(f"{r[k]:8.3f}n" for k in ["primas", "ring", "cv fast", "cv spag", "cv dflt", "count", "memcpy"])
             + f" {fastest_cv / r['primas']:14.1f}x {r['primas'] / r['count']:12.2f}x"
         )
-    print("(ns per pixel; 'n' = ns)")
+    print("(ns per pixel; 'n' = ns; ring = primas.detect(method=\"ring\", floor=20), the line above passed along)")
 
 
 if __name__ == "__main__":

@@ -148,7 +148,7 @@ pub fn run(out: &Path, seed: u64) -> Result<()> {
     println!("record  walk:  {}", rec.describe().replace('\n', "\n        "));
     let walk_log = crate::log::read_log(&file("walk.mcap"))?;
     println!(
-        "firmware: grey-weighted centres of the walk {:.4} px RMS per axis from the true projections",
+        "firmware: ring centres of the walk {:.4} px RMS per axis from the true projections",
         centre_error(&walk_log, &walk_truth)
     );
     // The calibrations' world frame is the plate in its first pose.

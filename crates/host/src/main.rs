@@ -56,8 +56,9 @@ enum Command {
         noise: f64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Which centre the firmware sends.
-        #[arg(long, value_enum, default_value = "grey")]
+        /// Which centre the firmware sends ("ring": grey-weighted over the marker and its ring,
+        /// the most accurate; "grey": weights above the threshold; "binary": the paper's eq. 1).
+        #[arg(long, value_enum, default_value = "ring")]
         method: Centres,
         /// The cameras' initial threshold (grey levels); the host can change it.
         #[arg(long, default_value_t = 60)]

@@ -65,7 +65,7 @@ impl Default for SimSettings {
             frames: 1000,
             noise_px: 0.0,
             seed: 1,
-            method: CentreMethod::Grey,
+            method: CentreMethod::Ring,
             threshold: 60,
         }
     }

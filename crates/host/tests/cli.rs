@@ -104,7 +104,14 @@ fn simulate_record_calibrate_reconstruct_export() {
         "--out",
         s(&d.join("wand.json")),
     ]);
-    assert!(wand.contains("wand length 500.0"), "{wand}");
+    // The known 500 mm within three of its reported standard deviations.
+    let length = wand.split("wand length ").nth(1).and_then(|r| {
+        let mut words = r.split_whitespace();
+        let value: f64 = words.next()?.parse().ok()?;
+        let std: f64 = words.nth(1)?.parse().ok()?;
+        Some((value, std))
+    });
+    assert!(length.is_some_and(|(l, std)| (l - 500.0).abs() <= 3.0 * std + 0.005), "{wand}");
 
     // One marker moved through the volume: exteriors without a scale.
     ok(&["simulate", "--scene", "marker", "--frames", "600", "--out", s(&d.join("marker.bin"))]);
