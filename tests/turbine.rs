@@ -47,11 +47,13 @@ fn measure(rig: &Rig, scene: &Scene, centres: Centres, seed: u64) -> Vec<Vec<Vec
                             let image =
                                 primas_sim::render(w, h, list, &RenderSettings::default(), seed ^ (f * 7 + c) as u64)
                                     .to_u8();
-                            let mut pipeline = primas_firmware_core::CameraPipeline::<128, 64, 64>::new(
-                                c as u8,
-                                primas_firmware_core::Config::new(w as u16, h as u16, 60),
-                                method,
-                            );
+                            // The sim's background 10 and noise 2 give the ring's floor.
+                            let config = primas_firmware_core::Config {
+                                weight_floor: primas_firmware_core::blob::ring_weight_floor(10, 2, 60),
+                                ..primas_firmware_core::Config::new(w as u16, h as u16, 60)
+                            };
+                            let mut pipeline =
+                                primas_firmware_core::CameraPipeline::<128, 64, 64>::new(c as u8, config, method);
                             let mut packet = [0u8; 2048];
                             pipeline.process_u8(&image, 0, &mut packet).expect("packet fits");
                             // Label each firmware centre by the marker whose image it is.
@@ -208,10 +210,10 @@ fn turbine_with_gaussian_centres() {
 
 #[test]
 fn turbine_with_firmware_centres() {
-    let f = paper_measurement(Centres::Firmware(primas_firmware_core::CentreMethod::Grey));
+    let f = paper_measurement(Centres::Firmware(primas_firmware_core::CentreMethod::Ring));
     assert!(f.points > 10_000);
     assert!(f.rms_mm < 1.05 * f.true_rms_mm, "{} mm vs {} mm with true cameras", f.rms_mm, f.true_rms_mm);
-    // The paper: 3.5 mm, 0.1° flap, 0.06° lead/lag; the firmware's grey centres beat that.
+    // The paper: 3.5 mm, 0.1° flap, 0.06° lead/lag; the firmware's ring centres beat that.
     assert!(f.rms_mm < 3.5, "{} mm", f.rms_mm);
     assert!(f.flap_std_deg < 0.1 && f.lead_lag_std_deg < 0.06, "{} {}", f.flap_std_deg, f.lead_lag_std_deg);
 }
