@@ -93,25 +93,22 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
     }
     let n_events = recorder.len;
     let mut processor = FrameProcessor::<128, 64>::new(config);
-    markers.clear();
-    let t0 = count();
-    for e in events.iter().take(n_events) {
-        processor.push_edge(e, &mut markers);
-    }
-    processor.finish_frame(&mut markers);
-    let edge_count = count() - t0;
-
+    // Instructions to process the events of one frame.
+    let mut time_events = |events: &[EdgeEvent]| {
+        markers.clear();
+        let t0 = count();
+        for e in events {
+            processor.push_edge(e, &mut markers);
+        }
+        processor.finish_frame(&mut markers);
+        count() - t0
+    };
+    let edge_count = time_events(events.get(..n_events).unwrap_or(&[]));
     // The same runs from a plain comparator: edges only, no grey values.
     for e in events.iter_mut().take(n_events) {
         e.grey = None;
     }
-    markers.clear();
-    let t0 = count();
-    for e in events.iter().take(n_events) {
-        processor.push_edge(e, &mut markers);
-    }
-    processor.finish_frame(&mut markers);
-    let binary_count = count() - t0;
+    let binary_count = time_events(events.get(..n_events).unwrap_or(&[]));
 
     let mut text = TextWriter { write };
     text.str("\nICOUNT frame=");
