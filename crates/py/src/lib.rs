@@ -338,10 +338,13 @@ fn detect<'py>(
     if !(0..=max_value).contains(&threshold) {
         return Err(value_error(format!("threshold: {threshold} is outside 0..={max_value} for a {dtype} image")));
     }
-    if let Some(f) = floor
-        && !(0..=threshold).contains(&f)
-    {
-        return Err(value_error(format!("floor: {f} is outside 0..=threshold ({threshold})")));
+    if let Some(f) = floor {
+        if method != fw::CentreMethod::Ring {
+            return Err(value_error("floor: only the ring centre has one (method=\"ring\")"));
+        }
+        if !(0..=threshold).contains(&f) {
+            return Err(value_error(format!("floor: {f} is outside 0..=threshold ({threshold})")));
+        }
     }
     let mut config = fw::Config {
         width: width as u16,

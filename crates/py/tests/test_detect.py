@@ -43,13 +43,16 @@ def test_ring_centre_beats_the_threshold_weighted_one(blur):
     np.testing.assert_array_equal(primas.detect(image, 60, method="ring", floor=60), primas.detect(image, 60, method="grey"))
     with pytest.raises(ValueError, match="floor: 61"):
         primas.detect(image, 60, method="ring", floor=61)
+    with pytest.raises(ValueError, match="only the ring"):
+        primas.detect(image, 60, method="grey", floor=20)
 
 
 def test_detect_16_bit_matches_8_bit_scaled():
     image, _ = primas.render_spots(200, 100, 8, radius=(3.0, 5.0), noise=0.0, seed=4)
-    a = primas.detect(image, 60, method="grey")
-    b = primas.detect(image.astype(np.uint16) * 256, 60 * 256, method="grey")
-    np.testing.assert_allclose(a, b, atol=2e-5)
+    for method in ("grey", "ring"):
+        a = primas.detect(image, 60, method=method)
+        b = primas.detect(image.astype(np.uint16) * 256, 60 * 256, method=method)
+        np.testing.assert_allclose(a, b, atol=2e-5)
 
 
 @pytest.mark.parametrize("connectivity", [4, 8])
