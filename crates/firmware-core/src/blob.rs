@@ -219,6 +219,8 @@ struct Blob {
     max_y: u16,
     last_line: u16,
     flags: u8,
+    /// Some run had no grey values: its edge sums are missing, so the edge centre is eq. 1's.
+    binary_runs: bool,
     in_use: bool,
 }
 
@@ -253,14 +255,18 @@ impl Blob {
         self.sum_xx6 += six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into());
         self.sum_yy += wide(y * y, dx);
         self.sum_2xy += wide(y * dx, two_centre);
-        self.weight += u64::from(run.weight);
-        self.weight_x += run.weight_x;
-        self.weight_y += wide(y, run.weight);
-        // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
-        let len = run.trail_q8 - run.lead_q8;
-        self.edge_len += i64::from(len);
-        self.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
-        self.edge_y += i64::from(y) * i64::from(len);
+        if run.grey {
+            self.weight += u64::from(run.weight);
+            self.weight_x += run.weight_x;
+            self.weight_y += wide(y, run.weight);
+            // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
+            let len = run.trail_q8 - run.lead_q8;
+            self.edge_len += i64::from(len);
+            self.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
+            self.edge_y += i64::from(y) * i64::from(len);
+        } else {
+            self.binary_runs = true;
+        }
         self.min_x = self.min_x.min(run.start);
         self.max_x = self.max_x.max(run.end.saturating_sub(1));
         self.max_y = self.max_y.max(y as u16);
@@ -292,6 +298,7 @@ impl Blob {
         self.max_y = self.max_y.max(other.max_y);
         self.last_line = self.last_line.max(other.last_line);
         self.flags |= other.flags | marker_flags::MERGED;
+        self.binary_runs |= other.binary_runs;
     }
 
     fn finish(&self, config: &Config) -> Marker {
@@ -304,7 +311,7 @@ impl Blob {
             (x_q16, y_q16)
         };
         // Edge sums: edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8 ⇒ c = edge_2x / (2·256·edge_len).
-        let (edge_x_q16, edge_y_q16) = if self.edge_len > 0 {
+        let (edge_x_q16, edge_y_q16) = if self.edge_len > 0 && !self.binary_runs {
             let len = self.edge_len as u64;
             let positive = |v: i64| u64::try_from(v).unwrap_or(0);
             // x = edge_2x / (2·256·len) px  ⇒  x_q16 = edge_2x·2⁷ / len.
@@ -816,13 +823,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             return;
         }
         let root = self.find(label);
-        let Some(blob) = self.blobs.get(usize::from(root)).copied() else {
+        // Finished in place: a copy of the blob (~140 bytes) is a memcpy call on the targets.
+        let Some(mut marker) = self.blobs.get(usize::from(root)).filter(|b| b.in_use).map(|b| b.finish(&self.config))
+        else {
             return;
         };
-        if !blob.in_use {
-            return;
-        }
-        let mut marker = blob.finish(&self.config);
         if self.flags & (frame_flags::RUN_OVERFLOW | frame_flags::OPEN_OVERFLOW) != 0 {
             marker.flags |= marker_flags::INCOMPLETE;
         }

@@ -25,6 +25,10 @@ pub struct Run {
     pub weight_x: u64,
     /// A pixel of the run reached the saturation level.
     pub saturated: bool,
+    /// The run carries grey values (`weight`, `weight_x`, interpolated edges): always from
+    /// pixels, from edge events only when they have [`EdgeGrey`]. Runs without them skip the
+    /// grey and edge sums, the cheaper path of a plain comparator.
+    pub grey: bool,
 }
 
 impl Run {
@@ -94,6 +98,7 @@ impl EdgeEvent {
     pub fn to_run(&self, threshold: u16) -> Run {
         let mut run = Run::binary(self.leading, self.trailing);
         if let Some(g) = self.grey {
+            run.grey = true;
             run.weight = g.weight;
             run.weight_x = g.weight_x;
             run.saturated = g.saturated;
@@ -246,6 +251,7 @@ fn scan_runs<T: Copy + PartialOrd + Into<u16>>(
         run.weight = weight;
         run.weight_x = weight_x;
         run.saturated = saturated;
+        run.grey = true;
         let pixel = |i: usize| line.get(i).map(|&p| p.into());
         let (first, last) =
             (pixel(start).unwrap_or(threshold.into()), pixel(end.wrapping_sub(1)).unwrap_or(threshold.into()));

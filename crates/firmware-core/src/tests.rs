@@ -118,6 +118,18 @@ fn flood_fill(img: &[u8], w: usize, h: usize, t: u8, conn: Connectivity) -> Vec<
     out
 }
 
+/// Runs the firmware's merging over edge events (in its own frame: the processor and the
+/// marker list are large for a test thread's stack).
+fn detect_events(events: &[EdgeEvent], config: Config) -> (Vec<Marker>, u8) {
+    let mut p = std::boxed::Box::new(FrameProcessor::<64, 1024>::new(config));
+    let mut out = std::boxed::Box::<MarkerList<4096>>::default();
+    for e in events {
+        p.push_edge(e, &mut *out);
+    }
+    let flags = p.finish_frame(&mut *out);
+    (out.as_slice().to_vec(), flags)
+}
+
 /// Runs the firmware pipeline over an 8-bit image.
 fn detect<const R: usize, const O: usize, const M: usize>(
     img: &[u8],
@@ -477,22 +489,14 @@ fn edge_events_give_the_same_markers_as_pixels() {
         let t = rng.random_range(1..=255);
         let config = Config::new(w as u16, h as u16, u16::from(t));
         let (pixels, f1) = detect::<64, 1024, 4096>(&img, w, h, config);
-        let mut p = FrameProcessor::<64, 1024>::new(config);
-        let mut out = MarkerList::<4096>::default();
-        for e in edge_events(&img, w, t) {
-            p.push_edge(&e, &mut out);
-        }
-        let f2 = p.finish_frame(&mut out);
+        let events = edge_events(&img, w, t);
+        let (from_events, f2) = detect_events(&events, config);
         assert_eq!((f1, f2), (0, 0));
-        assert_eq!(out.as_slice(), &pixels[..], "case {case}");
+        assert_eq!(from_events, pixels, "case {case}");
         // Without grey values the binary centre is unchanged.
-        let mut p = FrameProcessor::<64, 1024>::new(config);
-        let mut bare = MarkerList::<4096>::default();
-        for e in edge_events(&img, w, t) {
-            p.push_edge(&EdgeEvent { grey: None, ..e }, &mut bare);
-        }
-        p.finish_frame(&mut bare);
-        for (a, b) in bare.as_slice().iter().zip(&pixels) {
+        let bare_events: Vec<EdgeEvent> = events.iter().map(|e| EdgeEvent { grey: None, ..*e }).collect();
+        let (bare, _) = detect_events(&bare_events, config);
+        for (a, b) in bare.iter().zip(&pixels) {
             assert_eq!((a.x_q16, a.y_q16, a.area), (b.x_q16, b.y_q16, b.area));
             assert_eq!((a.edge_x_q16, a.edge_y_q16), (b.x_q16, b.y_q16), "integer edges = eq. 1");
         }
