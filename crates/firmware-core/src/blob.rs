@@ -839,8 +839,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
     /// Ends the current line: finishes the marker images the line did not continue.
     fn end_line(&mut self, sink: &mut impl MarkerSink) {
-        // Labels of this line's runs must be roots before they become the previous line.
-        for i in 0..self.cur_len {
+        // Labels of this line's runs must be roots before they become the previous line. They
+        // are unless two marker images joined on this line (then `merged` is not empty); the
+        // previous line's were made roots at its end and stay so too.
+        let joined = self.merged_len > 0;
+        for i in 0..if joined { self.cur_len } else { 0 } {
             let Some(label) = self.cur_run_mut(i).map(|r| r.label) else {
                 break;
             };
@@ -859,7 +862,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             if label == NO_LABEL {
                 continue;
             }
-            let root = self.find(label);
+            let root = if joined { self.find(label) } else { label };
             let continued = self.blobs.get(usize::from(root)).is_some_and(|b| b.in_use && b.last_line == line);
             if !continued {
                 self.emit(root, sink);
@@ -916,7 +919,8 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
                 break;
             }
             if p.label != NO_LABEL {
-                let root = self.find(p.label);
+                // The previous line's labels are roots until marker images join.
+                let root = if self.merged_len > 0 { self.find(p.label) } else { p.label };
                 if label == NO_LABEL {
                     label = root;
                 } else if root != label {
