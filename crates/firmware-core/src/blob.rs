@@ -225,9 +225,10 @@ struct Blob {
 }
 
 /// `6·Σ_{k<n} k²` for `n ≤ MAX_SIDE` (the factor 6 keeps the per-run path free of a 64-bit
-/// division): `(n − 1)·n < 2²⁴` in 32 bits, one widening multiply.
+/// division): `(n − 1)·n < 2²⁴` in 32 bits, one widening multiply. For `n = 0` the wrapped
+/// `n − 1` is multiplied by 0: no branch.
 fn six_sum_squares_below(n: u32) -> u64 {
-    wide(n.saturating_sub(1) * n, (2 * n).saturating_sub(1))
+    wide(n.wrapping_sub(1).wrapping_mul(n), (2 * n).wrapping_sub(1))
 }
 
 /// `a·b` exactly: one widening multiply on 32-bit targets, where a 64 × 64-bit product costs
@@ -246,8 +247,9 @@ impl Blob {
     /// below [`MAX_SIDE`] = 2¹², each product is formed in 32 bits or by one widening multiply
     /// (bounds in the comments) and only the sums are 64-bit.
     fn add(&mut self, run: &Run, y: u16) {
+        // Runs are never empty here (push_run drops empty ones): end ≥ 1.
         let dx = u32::from(run.len()); // ≤ 2¹²
-        let two_centre = (u32::from(run.start) + u32::from(run.end)).saturating_sub(1); // < 2¹³
+        let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
         let y = u32::from(y); // < 2¹²
         self.area += dx;
         self.sum_2x += u64::from(two_centre * dx); // < 2²⁵
@@ -268,7 +270,7 @@ impl Blob {
             self.binary_runs = true;
         }
         self.min_x = self.min_x.min(run.start);
-        self.max_x = self.max_x.max(run.end.saturating_sub(1));
+        self.max_x = self.max_x.max(run.end.wrapping_sub(1));
         self.max_y = self.max_y.max(y as u16);
         self.last_line = y as u16;
         if run.saturated {
