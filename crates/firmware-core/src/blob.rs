@@ -890,6 +890,10 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
 impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN> {
     /// Merges one run of the current line with the touching runs of the previous line.
+    // Inlined into its two callers (the scanners, push_edge): the call's register saves were
+    // 30 of the ~570 instructions per edge event on RV32.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
     fn push_run(&mut self, run: Run) -> bool {
         if run.is_empty() {
             return true;
