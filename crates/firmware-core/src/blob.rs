@@ -388,6 +388,9 @@ fn div_shifted(num: u64, den: u64, shift: u32) -> u32 {
 /// `round(256·(a·b − c·d) / den)` for a central moment (halves away from zero), saturating
 /// at ±`u32::MAX`. Ordinary markers have 32-bit operands: two widening multiplies and
 /// [`div_shifted`]'s 32-bit division; otherwise 128-bit arithmetic. `den > 0`.
+// Inlined into `finish` (three calls): 18 of the ~570 instructions per edge event on RV32.
+#[allow(clippy::inline_always)]
+#[inline(always)]
 fn central_q8(first: (u64, u64), second: (u64, u64), den: u64) -> i64 {
     if let (Ok(a), Ok(b), Ok(c), Ok(d)) =
         (u32::try_from(first.0), u32::try_from(first.1), u32::try_from(second.0), u32::try_from(second.1))
