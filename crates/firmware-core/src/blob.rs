@@ -248,7 +248,7 @@ impl Blob {
     /// (bounds in the comments) and only the sums are 64-bit.
     fn add(&mut self, run: &Run, y: u16) {
         // Runs are never empty here (push_run drops empty ones): end ≥ 1.
-        let dx = u32::from(run.len()); // ≤ 2¹²
+        let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
         let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
         let y = u32::from(y); // < 2¹²
         self.area += dx;

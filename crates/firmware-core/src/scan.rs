@@ -87,10 +87,12 @@ pub struct EdgeGrey {
 
 /// Position of the threshold crossing between a dark pixel and its bright neighbour, in Q8
 /// from the dark pixel's centre towards the bright one: `256·(t − dark)/(bright − dark)`.
-/// One integer division per edge.
+/// One integer division per edge. The callers have `dark < threshold ≤ 2¹⁶`; a `bright`
+/// below `dark` (corrupt edge-event input) wraps to a huge span and a crossing near the dark
+/// pixel: a wrong edge for that run, never a panic.
 fn crossing_q8(dark: u32, bright: u32, threshold: u32) -> i32 {
-    let span = bright.saturating_sub(dark).max(1);
-    (threshold.saturating_sub(dark) * EDGE_ONE as u32 / span) as i32
+    let span = bright.wrapping_sub(dark).max(1);
+    (threshold.wrapping_sub(dark) * EDGE_ONE as u32 / span) as i32
 }
 
 impl EdgeEvent {
@@ -99,8 +101,10 @@ impl EdgeEvent {
         let mut run = Run::binary(self.leading, self.trailing);
         if let Some(g) = self.grey {
             run.grey = true;
-            run.weight = g.weight;
-            run.weight_x = g.weight_x;
+            // Sums from hardware are held to what pixels could give (w < 2¹⁶ each, x < end):
+            // corrupt ones then cannot overflow a marker's accumulators. Valid ones pass as is.
+            run.weight = g.weight.min(u32::from(run.len()) * 0xffff);
+            run.weight_x = g.weight_x.min(u64::from(run.weight) * u64::from(self.trailing.saturating_sub(1)));
             run.saturated = g.saturated;
             interpolate_edges(&mut run, g.before, g.first, g.last, g.after, threshold);
         }

@@ -536,6 +536,20 @@ fn edge_interpolation_finds_the_threshold_crossing() {
     let (m, _) = detect::<8, 8, 8>(&asym, asym.len(), 1, Config::new(asym.len() as u16, 1, 100));
     let expected = f64::midpoint(3.0 + 10.0 / 110.0, 6.0 + 50.0 / 90.0);
     assert!((f64::from(m[0].edge_x_q16) / 65536.0 - expected).abs() < 1.0 / 256.0, "{}", m[0].edge_x_q16);
+    // Edge events whose grey values contradict the threshold (corrupt input): a marker, no panic.
+    let mut p = FrameProcessor::<8, 8>::new(Config::new(64, 4, 100));
+    let mut out = MarkerList::<8>::default();
+    for (first, before) in [(0u16, Some(99u16)), (65535, Some(0)), (50, Some(99)), (100, None)] {
+        let grey =
+            EdgeGrey { weight: u32::MAX, weight_x: u64::MAX, before, first, last: 0, after: Some(99), saturated: true };
+        for line in 0..4 {
+            p.push_edge(&EdgeEvent { line, leading: 10, trailing: 12, grey: Some(grey) }, &mut out);
+        }
+        p.finish_frame(&mut out);
+    }
+    assert_eq!(out.len(), 4);
+    // Sums held to what pixels could give: the grey centre stays within the runs.
+    assert!(out.as_slice().iter().all(|m| (10..12).contains(&(m.grey_x_q16 >> 16))), "{:?}", out.as_slice());
 }
 
 #[test]
