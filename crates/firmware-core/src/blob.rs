@@ -76,8 +76,10 @@ impl Config {
 /// The ring centre's weight floor for a camera whose dark level is `background` with a
 /// noise of `noise` grey levels (standard deviation): five noise levels or a fifth of the
 /// way to the threshold above the background, whichever is more, and at most the
-/// threshold. Measured on the sim's spots (`benchmarks/grey_centre_limits.py`): lower
-/// floors let noise in, higher ones cut blurred edges off again.
+/// threshold. Chosen by comparing floors 5–20 grey levels above the background on the
+/// sim's spots (noise 2–4, blur 0.5 and 1 px): lower floors let noise in, higher ones cut
+/// blurred edges off again. `cargo bench -p primas-firmware-core --bench centroid_accuracy`
+/// measures the result against the Cramér–Rao bound.
 pub fn ring_weight_floor(background: u16, noise: u16, threshold: u16) -> u16 {
     let lift = noise.saturating_mul(5).max(threshold.saturating_sub(background) / 5);
     background.saturating_add(lift).min(threshold)

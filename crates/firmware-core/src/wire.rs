@@ -164,7 +164,30 @@ pub struct StreamDescription {
     pub cameras: [CameraDescription; MAX_CAMERAS],
 }
 
+impl CameraDescription {
+    /// A camera of the given size, with the paper's scale factors αx, αy for it.
+    pub fn new(width: u16, height: u16, threshold: u16, method: CentreMethod, bits: u8) -> Self {
+        CameraDescription {
+            width,
+            height,
+            alpha_x: scale_factor(width),
+            alpha_y: scale_factor(height),
+            threshold,
+            method,
+            bits,
+        }
+    }
+}
+
 impl StreamDescription {
+    /// `count` cameras (at most [`MAX_CAMERAS`]) described alike.
+    pub fn uniform(rate_millihz: u32, camera: CameraDescription, count: usize) -> Self {
+        let count = count.min(MAX_CAMERAS);
+        let mut d = StreamDescription { rate_millihz, camera_count: count as u8, ..StreamDescription::default() };
+        d.cameras.iter_mut().take(count).for_each(|c| *c = camera);
+        d
+    }
+
     /// The described cameras.
     pub fn cameras(&self) -> &[CameraDescription] {
         self.cameras.get(..usize::from(self.camera_count)).unwrap_or(&self.cameras)

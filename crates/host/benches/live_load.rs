@@ -41,19 +41,7 @@ fn markers(f: usize) -> Vec<Vec3> {
 }
 
 fn description() -> StreamDescription {
-    let mut d = StreamDescription { rate_millihz: 100_000, camera_count: CAMERAS as u8, ..Default::default() };
-    for c in d.cameras.iter_mut().take(CAMERAS) {
-        *c = CameraDescription {
-            width: 604,
-            height: 288,
-            alpha_x: scale_factor(604),
-            alpha_y: scale_factor(288),
-            threshold: 60,
-            method: CentreMethod::Grey,
-            bits: 8,
-        };
-    }
-    d
+    StreamDescription::uniform(100_000, CameraDescription::new(604, 288, 60, CentreMethod::Grey, 8), CAMERAS)
 }
 
 /// The packets of frame `f`: exact projections quantised to the wire's 15-bit centres.

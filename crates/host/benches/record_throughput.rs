@@ -7,9 +7,7 @@
 use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
-use primas_firmware_core::wire::{
-    self, CameraDescription, CentreMethod, FrameHeader, StreamDescription, WireMarker, scale_factor,
-};
+use primas_firmware_core::wire::{self, CameraDescription, CentreMethod, FrameHeader, StreamDescription, WireMarker};
 use primas_host::record::{RecordOptions, record_port};
 use serialport::SerialPort;
 
@@ -20,18 +18,7 @@ const MARKERS: usize = 30;
 /// moving across the image.
 fn stream(frames: usize) -> Vec<u8> {
     let mut out = Vec::with_capacity(frames * CAMERAS * 210 + 512);
-    let mut d = StreamDescription { rate_millihz: 100_000, camera_count: CAMERAS as u8, ..Default::default() };
-    for c in d.cameras.iter_mut().take(CAMERAS) {
-        *c = CameraDescription {
-            width: 604,
-            height: 288,
-            alpha_x: scale_factor(604),
-            alpha_y: scale_factor(288),
-            threshold: 60,
-            method: CentreMethod::Grey,
-            bits: 8,
-        };
-    }
+    let d = StreamDescription::uniform(100_000, CameraDescription::new(604, 288, 60, CentreMethod::Grey, 8), CAMERAS);
     let mut buf = [0u8; wire::MAX_PACKET_BYTES];
     let n = wire::encode_description(&d, &mut buf).unwrap();
     out.extend_from_slice(&buf[..n]);

@@ -519,17 +519,8 @@ impl Recorder {
             eprintln!(
                 "warning: no stream-description packet arrived; assuming {cameras} cameras and scale factors from 604 x 288"
             );
-            let mut d = StreamDescription { rate_millihz: 100_000, camera_count: cameras as u8, ..Default::default() };
-            for c in d.cameras.iter_mut().take(cameras) {
-                *c = wire::CameraDescription {
-                    width: 604,
-                    height: 288,
-                    alpha_x: wire::scale_factor(604),
-                    alpha_y: wire::scale_factor(288),
-                    ..Default::default()
-                };
-            }
-            self.description(d)?;
+            let camera = wire::CameraDescription::new(604, 288, 0, wire::CentreMethod::default(), 0);
+            self.description(StreamDescription::uniform(100_000, camera, cameras))?;
         }
         self.flush_assembler()?;
         if let Some(a) = &self.assembler {
