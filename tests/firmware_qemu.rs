@@ -3,8 +3,9 @@
 //! the same frame, and the instruction counts are within the budget.
 
 use primas_firmware_core::blob::ring_weight_floor;
+use primas_firmware_core::scan::scan_line_u8;
 use primas_firmware_core::wire::{StreamDescription, encode_description};
-use primas_firmware_core::{CameraPipeline, CentreMethod, Config};
+use primas_firmware_core::{CameraPipeline, CentreMethod, Config, EdgeEvent, Run, RunSink};
 
 /// The bytes the firmware sends, computed by the host build of the same code.
 fn host_bytes() -> Vec<u8> {
@@ -21,7 +22,34 @@ fn host_bytes() -> Vec<u8> {
     let n = pipeline.process_u8(&frame, 0, &mut buf).unwrap();
     out.extend_from_slice(&buf[..n]);
     assert_eq!(pipeline.markers().len(), 30, "the frame holds 30 markers");
+    // The frame's runs as edge events with grey values, then from a plain comparator.
+    let mut events = Vec::new();
+    for (y, line) in frame.chunks(604).enumerate() {
+        let mut recorder = EventRecorder { events: &mut events, line: y as u16, pixels: line };
+        scan_line_u8(line, 60, 255, &mut recorder);
+    }
+    for (grey, method) in [(true, CentreMethod::Edge), (false, CentreMethod::Binary)] {
+        let events: Vec<EdgeEvent> =
+            events.iter().map(|e| EdgeEvent { grey: if grey { e.grey } else { None }, ..*e }).collect();
+        let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, method);
+        let n = pipeline.process_edges(&events, 0, &mut buf).unwrap();
+        assert_eq!(pipeline.markers().len(), 30, "the events hold 30 markers");
+        out.extend_from_slice(&buf[..n]);
+    }
     out
+}
+
+struct EventRecorder<'a> {
+    events: &'a mut Vec<EdgeEvent>,
+    line: u16,
+    pixels: &'a [u8],
+}
+
+impl RunSink for EventRecorder<'_> {
+    fn push_run(&mut self, run: Run) -> bool {
+        self.events.push(EdgeEvent::with_grey(self.line, &run, self.pixels));
+        true
+    }
 }
 
 fn counts(line: &str) -> std::collections::BTreeMap<String, f64> {
@@ -53,7 +81,7 @@ fn qemu_firmware_sends_the_host_bytes_within_budget() {
         let per_run = c["edge"] / c["events"];
         let per_binary_run = c["edge_binary"] / c["events"];
         println!(
-            "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} per run with grey values, {per_binary_run:.0} without (all-in) [{line}]"
+            "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} instructions per run with grey values, {per_binary_run:.0} without (events to packet) [{line}]"
         );
         assert!(
             per_pixel <= budget_per_pixel && dark <= budget_per_pixel,

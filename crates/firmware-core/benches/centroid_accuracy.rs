@@ -95,14 +95,14 @@ fn main() {
                     found += 1;
                     let q = |v: u32| f64::from(v) / 65536.0;
                     let errs = [
-                        q(m.x_q16) - c.x,
-                        q(m.y_q16) - c.y,
-                        q(m.grey_x_q16) - c.x,
-                        q(m.grey_y_q16) - c.y,
-                        q(m.edge_x_q16) - c.x,
-                        q(m.edge_y_q16) - c.y,
-                        q(m.ring_x_q16) - c.x,
-                        q(m.ring_y_q16) - c.y,
+                        q(m.binary_centre_q16().0) - c.x,
+                        q(m.binary_centre_q16().1) - c.y,
+                        q(m.grey_centre_q16().0) - c.x,
+                        q(m.grey_centre_q16().1) - c.y,
+                        q(m.edge_centre_q16().0) - c.x,
+                        q(m.edge_centre_q16().1) - c.y,
+                        q(m.ring_centre_q16().0) - c.x,
+                        q(m.ring_centre_q16().1) - c.y,
                     ];
                     for (s, e) in sums.iter_mut().zip(errs) {
                         *s += e * e;

@@ -109,25 +109,13 @@ pub mod frame_flags {
     pub const GEOMETRY: u8 = 1 << 3;
 }
 
-/// A finished marker image.
+/// A finished marker image: area, bounding box and flags, and the exact sums its centres and
+/// moments are divided out of when asked. The box sends one centre per marker, so it divides
+/// out two quotients per marker, not the sixteen of every centre and moment.
+///
+/// Centres are Q16 pixels ([`Q16_ONE`]) in OpenCV's convention.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Marker {
-    /// Paper eq. 1: centre of gravity of the binary image from run lengths, Q16 pixels.
-    pub x_q16: u32,
-    pub y_q16: u32,
-    /// Grey-level weighted centre (weights = grey − threshold), Q16 pixels. Equal to the
-    /// binary centre when the weights sum to zero (no grey values, or all at threshold).
-    pub grey_x_q16: u32,
-    pub grey_y_q16: u32,
-    /// Centre of gravity with each run's edges at their interpolated threshold crossings.
-    pub edge_x_q16: u32,
-    pub edge_y_q16: u32,
-    /// Grey-weighted centre over the marker and its one-pixel ring of dark neighbours,
-    /// weights `g − weight_floor` ([`Config::weight_floor`]): the threshold no longer cuts
-    /// the edge pixels off, so sharp spots are not pixel-locked. The grey centre when there
-    /// is no ring.
-    pub ring_x_q16: u32,
-    pub ring_y_q16: u32,
     /// Number of bright pixels.
     pub area: u32,
     /// Bounding box, inclusive pixel indices.
@@ -135,22 +123,105 @@ pub struct Marker {
     pub min_y: u16,
     pub max_x: u16,
     pub max_y: u16,
-    /// Central second moments of the binary image, px² in Q8 (`mu11` signed).
+    /// [`marker_flags`].
+    pub flags: u8,
+    /// Some run had no grey values: its edge sums are missing, so the edge centre is eq. 1's.
+    binary_runs: bool,
+    // The sums, bounds in the module documentation.
+    sum_2x: u64,
+    sum_y: u64,
+    sum_xx6: u64,
+    sum_yy: u64,
+    sum_2xy: u64,
+    weight: u64,
+    weight_x: u64,
+    weight_y: u64,
+    edge_len: i64,
+    edge_2x: i64,
+    edge_y: i64,
+    ring_w: u64,
+    ring_wx: u64,
+    ring_wy: u64,
+}
+
+/// Central second moments of a marker's binary image, px² in Q8.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct SecondMoments {
     pub mu20_q8: u32,
     pub mu02_q8: u32,
     pub mu11_q8: i32,
-    /// `Σ (g − t)`.
-    pub weight: u64,
+}
+
+impl Marker {
+    /// Paper eq. 1: the centre of gravity of the binary image from run lengths.
+    pub fn binary_centre_q16(&self) -> (u32, u32) {
+        let area = u64::from(self.area).max(1);
+        (div_q16(self.sum_2x, 2 * area), div_q16(self.sum_y, area))
+    }
+
+    /// Grey-level weighted centre (weights = grey − threshold); eq. 1's centre when the
+    /// weights sum to zero (no grey values, or all at the threshold).
+    pub fn grey_centre_q16(&self) -> (u32, u32) {
+        if self.weight == 0 {
+            return self.binary_centre_q16();
+        }
+        (div_q16(self.weight_x, self.weight), div_q16(self.weight_y, self.weight))
+    }
+
+    /// Centre of gravity with each run's edges at their interpolated threshold crossings;
+    /// eq. 1's centre when some run came without grey values.
+    pub fn edge_centre_q16(&self) -> (u32, u32) {
+        if self.edge_len <= 0 || self.binary_runs {
+            return self.binary_centre_q16();
+        }
+        // edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8: x = edge_2x / (2·256·len) px, so
+        // x_q16 = edge_2x·2⁷ / len.
+        let len = self.edge_len as u64;
+        let positive = |v: i64| u64::try_from(v).unwrap_or(0);
+        (div_shifted(positive(self.edge_2x), len, 7), div_q16(positive(self.edge_y), len))
+    }
+
+    /// Grey-weighted centre over the marker and its one-pixel ring of dark neighbours,
+    /// weights `g − weight_floor` ([`Config::weight_floor`]): the threshold no longer cuts the
+    /// edge pixels off, so sharp spots are not pixel-locked. The grey centre without a ring.
+    pub fn ring_centre_q16(&self) -> (u32, u32) {
+        if self.ring_w == 0 {
+            return self.grey_centre_q16();
+        }
+        (div_q16(self.ring_wx, self.ring_w), div_q16(self.ring_wy, self.ring_w))
+    }
+
+    /// Central second moments of the binary image (a roundness measure: equal `mu20`,
+    /// `mu02` and `mu11 = 0` for a disc).
+    pub fn second_moments_q8(&self) -> SecondMoments {
+        // 24A²·mu20 = 4A·(6Σx²) − 6·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
+        // 4A²·mu11 = 2A·(2Σxy) − (2Σx)(2Σy); each to px² in Q8.
+        let (a, sum_2x, sum_y) = (u64::from(self.area).max(1), self.sum_2x, self.sum_y);
+        let mu20 = central_q8((4 * a, self.sum_xx6), (6 * sum_2x, sum_2x), 24 * a * a);
+        let mu02 = central_q8((4 * a, self.sum_yy), (4 * sum_y, sum_y), 4 * a * a);
+        let mu11 = central_q8((2 * a, self.sum_2xy), (2 * sum_2x, sum_y), 4 * a * a);
+        SecondMoments {
+            mu20_q8: u32::try_from(mu20.max(0)).unwrap_or(u32::MAX),
+            mu02_q8: u32::try_from(mu02.max(0)).unwrap_or(u32::MAX),
+            mu11_q8: i32::try_from(mu11).unwrap_or(if mu11 < 0 { i32::MIN } else { i32::MAX }),
+        }
+    }
+
+    /// `Σ (g − t)` over the marker's pixels.
+    pub fn weight(&self) -> u64 {
+        self.weight
+    }
+
     /// `Σ (g − weight_floor)` over the marker and its ring (0 without a ring).
-    pub ring_weight: u64,
-    /// [`marker_flags`].
-    pub flags: u8,
+    pub fn ring_weight(&self) -> u64 {
+        self.ring_w
+    }
 }
 
 /// Where finished markers go.
 pub trait MarkerSink {
     /// Takes one marker; `false` when full (the marker is dropped and the frame flagged).
-    fn push_marker(&mut self, marker: Marker) -> bool;
+    fn push_marker(&mut self, marker: &Marker) -> bool;
 }
 
 /// A fixed-capacity marker list: the firmware's per-frame output buffer.
@@ -185,10 +256,10 @@ impl<const N: usize> MarkerList<N> {
 }
 
 impl<const N: usize> MarkerSink for MarkerList<N> {
-    fn push_marker(&mut self, marker: Marker) -> bool {
+    fn push_marker(&mut self, marker: &Marker) -> bool {
         match self.markers.get_mut(self.len) {
             Some(slot) => {
-                *slot = marker;
+                *slot = *marker;
                 self.len += 1;
                 true
             }
@@ -197,32 +268,11 @@ impl<const N: usize> MarkerSink for MarkerList<N> {
     }
 }
 
-/// Accumulated sums of one open marker image.
+/// One open marker image: the marker it will be, and the bookkeeping of the merging.
 #[derive(Clone, Copy, Debug, Default)]
 struct Blob {
-    area: u32,
-    sum_2x: u64,
-    sum_y: u64,
-    sum_xx6: u64,
-    sum_yy: u64,
-    sum_2xy: u64,
-    weight: u64,
-    weight_x: u64,
-    weight_y: u64,
-    edge_len: i64,
-    edge_2x: i64,
-    edge_y: i64,
-    ring_w: u64,
-    ring_wx: u64,
-    ring_wy: u64,
-    min_x: u16,
-    min_y: u16,
-    max_x: u16,
-    max_y: u16,
+    marker: Marker,
     last_line: u16,
-    flags: u8,
-    /// Some run had no grey values: its edge sums are missing, so the edge centre is eq. 1's.
-    binary_runs: bool,
     in_use: bool,
 }
 
@@ -241,7 +291,8 @@ fn wide(a: u32, b: u32) -> u64 {
 
 impl Blob {
     fn start(&mut self, run: &Run, y: u16) {
-        *self = Blob { in_use: true, min_x: run.start, max_x: run.start, min_y: y, max_y: y, ..Blob::default() };
+        self.marker = Marker { min_x: run.start, max_x: run.start, min_y: y, max_y: y, ..Marker::default() };
+        self.in_use = true;
         self.add(run, y);
     }
 
@@ -249,115 +300,69 @@ impl Blob {
     /// below [`MAX_SIDE`] = 2¹², each product is formed in 32 bits or by one widening multiply
     /// (bounds in the comments) and only the sums are 64-bit.
     fn add(&mut self, run: &Run, y: u16) {
+        self.last_line = y;
+        let m = &mut self.marker;
         // Runs are never empty here (push_run drops empty ones): end ≥ 1.
         let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
         let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
         let y = u32::from(y); // < 2¹²
-        self.area += dx;
-        self.sum_2x += u64::from(two_centre * dx); // < 2²⁵
-        self.sum_y += u64::from(y * dx); // < 2²⁴
-        self.sum_xx6 += six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into());
-        self.sum_yy += wide(y * y, dx);
-        self.sum_2xy += wide(y * dx, two_centre);
+        m.area += dx;
+        m.sum_2x += u64::from(two_centre * dx); // < 2²⁵
+        m.sum_y += u64::from(y * dx); // < 2²⁴
+        m.sum_xx6 += six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into());
+        m.sum_yy += wide(y * y, dx);
+        m.sum_2xy += wide(y * dx, two_centre);
         if run.grey {
-            self.weight += u64::from(run.weight);
-            self.weight_x += run.weight_x;
-            self.weight_y += wide(y, run.weight);
+            m.weight += u64::from(run.weight);
+            m.weight_x += run.weight_x;
+            m.weight_y += wide(y, run.weight);
             // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
             let len = run.trail_q8 - run.lead_q8;
-            self.edge_len += i64::from(len);
-            self.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
-            self.edge_y += i64::from(y) * i64::from(len);
+            m.edge_len += i64::from(len);
+            m.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
+            m.edge_y += i64::from(y) * i64::from(len);
         } else {
-            self.binary_runs = true;
+            m.binary_runs = true;
         }
-        self.min_x = self.min_x.min(run.start);
-        self.max_x = self.max_x.max(run.end.wrapping_sub(1));
-        self.max_y = self.max_y.max(y as u16);
-        self.last_line = y as u16;
+        m.min_x = m.min_x.min(run.start);
+        m.max_x = m.max_x.max(run.end.wrapping_sub(1));
+        m.max_y = m.max_y.max(y as u16);
         if run.saturated {
-            self.flags |= crate::blob::marker_flags::SATURATED;
+            m.flags |= marker_flags::SATURATED;
         }
     }
 
     fn absorb(&mut self, other: &Blob) {
-        self.area += other.area;
-        self.sum_2x += other.sum_2x;
-        self.sum_y += other.sum_y;
-        self.sum_xx6 += other.sum_xx6;
-        self.sum_yy += other.sum_yy;
-        self.sum_2xy += other.sum_2xy;
-        self.weight += other.weight;
-        self.weight_x += other.weight_x;
-        self.weight_y += other.weight_y;
-        self.edge_len += other.edge_len;
-        self.edge_2x += other.edge_2x;
-        self.edge_y += other.edge_y;
-        self.ring_w += other.ring_w;
-        self.ring_wx += other.ring_wx;
-        self.ring_wy += other.ring_wy;
-        self.min_x = self.min_x.min(other.min_x);
-        self.min_y = self.min_y.min(other.min_y);
-        self.max_x = self.max_x.max(other.max_x);
-        self.max_y = self.max_y.max(other.max_y);
+        let (m, o) = (&mut self.marker, &other.marker);
+        m.area += o.area;
+        m.sum_2x += o.sum_2x;
+        m.sum_y += o.sum_y;
+        m.sum_xx6 += o.sum_xx6;
+        m.sum_yy += o.sum_yy;
+        m.sum_2xy += o.sum_2xy;
+        m.weight += o.weight;
+        m.weight_x += o.weight_x;
+        m.weight_y += o.weight_y;
+        m.edge_len += o.edge_len;
+        m.edge_2x += o.edge_2x;
+        m.edge_y += o.edge_y;
+        m.ring_w += o.ring_w;
+        m.ring_wx += o.ring_wx;
+        m.ring_wy += o.ring_wy;
+        m.min_x = m.min_x.min(o.min_x);
+        m.min_y = m.min_y.min(o.min_y);
+        m.max_x = m.max_x.max(o.max_x);
+        m.max_y = m.max_y.max(o.max_y);
+        m.flags |= o.flags | marker_flags::MERGED;
+        m.binary_runs |= o.binary_runs;
         self.last_line = self.last_line.max(other.last_line);
-        self.flags |= other.flags | marker_flags::MERGED;
-        self.binary_runs |= other.binary_runs;
     }
 
-    fn finish(&self, config: &Config) -> Marker {
-        let area = u64::from(self.area).max(1);
-        let x_q16 = div_q16(self.sum_2x, 2 * area);
-        let y_q16 = div_q16(self.sum_y, area);
-        let (grey_x_q16, grey_y_q16) = if self.weight > 0 {
-            (div_q16(self.weight_x, self.weight), div_q16(self.weight_y, self.weight))
-        } else {
-            (x_q16, y_q16)
-        };
-        // Edge sums: edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8 ⇒ c = edge_2x / (2·256·edge_len).
-        let (edge_x_q16, edge_y_q16) = if self.edge_len > 0 && !self.binary_runs {
-            let len = self.edge_len as u64;
-            let positive = |v: i64| u64::try_from(v).unwrap_or(0);
-            // x = edge_2x / (2·256·len) px  ⇒  x_q16 = edge_2x·2⁷ / len.
-            (div_shifted(positive(self.edge_2x), len, 7), div_q16(positive(self.edge_y), len))
-        } else {
-            (x_q16, y_q16)
-        };
-        let (ring_x_q16, ring_y_q16) = if self.ring_w > 0 {
-            (div_q16(self.ring_wx, self.ring_w), div_q16(self.ring_wy, self.ring_w))
-        } else {
-            (grey_x_q16, grey_y_q16)
-        };
-        // Central moments: 24A²·mu20 = 4A·(6Σx²) − 6·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
-        // 4A²·mu11 = 2A·(2Σxy) − (2Σx)(2Σy); each to px² in Q8.
-        let (a, sum_2x, sum_y) = (area, self.sum_2x, self.sum_y);
-        let mu20 = central_q8((4 * a, self.sum_xx6), (6 * sum_2x, sum_2x), 24 * a * a);
-        let mu02 = central_q8((4 * a, self.sum_yy), (4 * sum_y, sum_y), 4 * a * a);
-        let mu11 = central_q8((2 * a, self.sum_2xy), (2 * sum_2x, sum_y), 4 * a * a);
-        let mut flags = self.flags;
-        if self.min_x == 0 || self.min_y == 0 || self.max_x + 1 >= config.width || self.max_y + 1 >= config.height {
-            flags |= marker_flags::BORDER;
-        }
-        Marker {
-            x_q16,
-            y_q16,
-            grey_x_q16,
-            grey_y_q16,
-            edge_x_q16,
-            edge_y_q16,
-            ring_x_q16,
-            ring_y_q16,
-            area: self.area,
-            min_x: self.min_x,
-            min_y: self.min_y,
-            max_x: self.max_x,
-            max_y: self.max_y,
-            mu20_q8: u32::try_from(mu20.max(0)).unwrap_or(u32::MAX),
-            mu02_q8: u32::try_from(mu02.max(0)).unwrap_or(u32::MAX),
-            mu11_q8: i32::try_from(mu11).unwrap_or(if mu11 < 0 { i32::MIN } else { i32::MAX }),
-            weight: self.weight,
-            ring_weight: self.ring_w,
-            flags,
+    /// Sets the flags known only at the end (border).
+    fn finish(&mut self, config: &Config) {
+        let m = &mut self.marker;
+        if m.min_x == 0 || m.min_y == 0 || m.max_x + 1 >= config.width || m.max_y + 1 >= config.height {
+            m.flags |= marker_flags::BORDER;
         }
     }
 }
@@ -684,9 +689,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
         let root = self.find(label);
         if let Some(b) = self.blobs.get_mut(usize::from(root)) {
-            b.ring_w += w;
-            b.ring_wx += wx;
-            b.ring_wy += w * u64::from(y);
+            b.marker.ring_w += w;
+            b.marker.ring_wx += wx;
+            b.marker.ring_wy += w * u64::from(y);
         }
     }
 
@@ -830,15 +835,17 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             return;
         }
         let root = self.find(label);
-        // Finished in place: a copy of the blob (~140 bytes) is a memcpy call on the targets.
-        let Some(mut marker) = self.blobs.get(usize::from(root)).filter(|b| b.in_use).map(|b| b.finish(&self.config))
-        else {
+        let incomplete = self.flags & (frame_flags::RUN_OVERFLOW | frame_flags::OPEN_OVERFLOW) != 0;
+        // Finished in place: the slot is released right after, and a copy of the marker
+        // (~140 bytes) is a memcpy call on the targets.
+        let Some(blob) = self.blobs.get_mut(usize::from(root)).filter(|b| b.in_use) else {
             return;
         };
-        if self.flags & (frame_flags::RUN_OVERFLOW | frame_flags::OPEN_OVERFLOW) != 0 {
-            marker.flags |= marker_flags::INCOMPLETE;
+        blob.finish(&self.config);
+        if incomplete {
+            blob.marker.flags |= marker_flags::INCOMPLETE;
         }
-        if !sink.push_marker(marker) {
+        if !sink.push_marker(&blob.marker) {
             self.flags |= frame_flags::MARKER_OVERFLOW;
         }
         self.release(root);

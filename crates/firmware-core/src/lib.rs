@@ -14,7 +14,9 @@ pub mod pipeline;
 pub mod scan;
 pub mod wire;
 
-pub use blob::{Config, Connectivity, FrameProcessor, Marker, MarkerList, MarkerSink, frame_flags, marker_flags};
+pub use blob::{
+    Config, Connectivity, FrameProcessor, Marker, MarkerList, MarkerSink, SecondMoments, frame_flags, marker_flags,
+};
 pub use pipeline::CameraPipeline;
 pub use scan::{EdgeEvent, EdgeGrey, Run, RunSink};
 pub use wire::{

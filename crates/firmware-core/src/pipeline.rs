@@ -2,6 +2,7 @@
 //! The QEMU firmware, the host's virtual box and the Python package all run this.
 
 use crate::blob::{Config, FrameProcessor, Marker, MarkerList, MarkerSink};
+use crate::scan::EdgeEvent;
 use crate::wire::{
     CameraDescription, CentreMethod, Command, EncodeError, FrameHeader, WireMarker, encode_frame, scale_factor,
 };
@@ -93,6 +94,22 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
         self.end_frame(timestamp_us, out)
     }
 
+    /// Processes a whole frame of edge events (raster order, as a comparator or FPGA front
+    /// end delivers them; see [`FrameProcessor::push_edge`]) and encodes its packet into
+    /// `out`; returns the packet length.
+    pub fn process_edges(
+        &mut self,
+        events: &[EdgeEvent],
+        timestamp_us: u64,
+        out: &mut [u8],
+    ) -> Result<usize, EncodeError> {
+        self.begin_frame();
+        for event in events {
+            self.processor.push_edge(event, &mut self.markers);
+        }
+        self.end_frame(timestamp_us, out)
+    }
+
     /// The markers of the last processed frame, in emission order.
     pub fn markers(&self) -> &[Marker] {
         self.markers.as_slice()
@@ -124,7 +141,7 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
 pub struct CountingSink(pub usize);
 
 impl MarkerSink for CountingSink {
-    fn push_marker(&mut self, _: Marker) -> bool {
+    fn push_marker(&mut self, _: &Marker) -> bool {
         self.0 += 1;
         true
     }

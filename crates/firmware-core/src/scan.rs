@@ -96,6 +96,23 @@ fn crossing_q8(dark: u32, bright: u32, threshold: u32) -> i32 {
 }
 
 impl EdgeEvent {
+    /// The event a front end with grey values sends for `run` of `line`, whose pixels are
+    /// `pixels` (the inverse of [`EdgeEvent::to_run`]; simulates such hardware).
+    pub fn with_grey<T: Copy + Into<u16>>(line: u16, run: &Run, pixels: &[T]) -> Self {
+        let px = |x: usize| pixels.get(x).map(|&g| g.into());
+        let (start, end) = (usize::from(run.start), usize::from(run.end));
+        let grey = EdgeGrey {
+            weight: run.weight,
+            weight_x: run.weight_x,
+            before: start.checked_sub(1).and_then(px),
+            first: px(start).unwrap_or(0),
+            last: end.checked_sub(1).and_then(px).unwrap_or(0),
+            after: px(end),
+            saturated: run.saturated,
+        };
+        EdgeEvent { line, leading: run.start, trailing: run.end, grey: Some(grey) }
+    }
+
     /// The run of this event; `threshold` is needed to interpolate the edges.
     pub fn to_run(&self, threshold: u16) -> Run {
         let mut run = Run::binary(self.leading, self.trailing);

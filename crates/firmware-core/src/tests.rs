@@ -254,14 +254,20 @@ fn markers_match_flood_fill_on_thousands_of_random_images() {
             assert_eq!(key_m(m), key_r(r), "case {case}");
             assert_eq!((m.max_x as usize, m.max_y as usize), (r.max_x, r.max_y), "case {case}: bbox");
             // Eq. 1 in integers is the correctly rounded float reference: bit exact.
-            assert_eq!(m.x_q16, q16(r.x), "case {case}: eq. 1 x");
-            assert_eq!(m.y_q16, q16(r.y), "case {case}: eq. 1 y");
-            assert_eq!(m.weight, r.weight, "case {case}: grey weight");
-            assert_eq!(m.grey_x_q16, q16(r.grey_x), "case {case}: grey x");
-            assert_eq!(m.grey_y_q16, q16(r.grey_y), "case {case}: grey y");
-            assert!((f64::from(m.mu20_q8) - 256.0 * r.mu20).abs() <= 0.5 + 1e-6, "case {case}: mu20");
-            assert!((f64::from(m.mu02_q8) - 256.0 * r.mu02).abs() <= 0.5 + 1e-6, "case {case}: mu02");
-            assert!((f64::from(m.mu11_q8) - 256.0 * r.mu11).abs() <= 1.0, "case {case}: mu11");
+            assert_eq!(m.binary_centre_q16().0, q16(r.x), "case {case}: eq. 1 x");
+            assert_eq!(m.binary_centre_q16().1, q16(r.y), "case {case}: eq. 1 y");
+            assert_eq!(m.weight(), r.weight, "case {case}: grey weight");
+            assert_eq!(m.grey_centre_q16().0, q16(r.grey_x), "case {case}: grey x");
+            assert_eq!(m.grey_centre_q16().1, q16(r.grey_y), "case {case}: grey y");
+            assert!(
+                (f64::from(m.second_moments_q8().mu20_q8) - 256.0 * r.mu20).abs() <= 0.5 + 1e-6,
+                "case {case}: mu20"
+            );
+            assert!(
+                (f64::from(m.second_moments_q8().mu02_q8) - 256.0 * r.mu02).abs() <= 0.5 + 1e-6,
+                "case {case}: mu02"
+            );
+            assert!((f64::from(m.second_moments_q8().mu11_q8) - 256.0 * r.mu11).abs() <= 1.0, "case {case}: mu11");
             let border = r.min_x == 0 || r.min_y == 0 || r.max_x == w - 1 || r.max_y == h - 1;
             assert_eq!(m.flags & marker_flags::BORDER != 0, border, "case {case}: border flag");
         }
@@ -305,7 +311,7 @@ fn ring_centres_match_the_dilated_reference() {
         refs.sort_by_key(key_r);
         if floor == t {
             for m in &ours {
-                assert_eq!((m.ring_x_q16, m.ring_y_q16), (m.grey_x_q16, m.grey_y_q16), "case {case}: no ring");
+                assert_eq!(m.ring_centre_q16(), m.grey_centre_q16(), "case {case}: no ring");
             }
             continue;
         }
@@ -333,7 +339,7 @@ fn ring_centres_match_the_dilated_reference() {
             }
         }
         let union: u64 = (0..w * h).filter(|&i| count[i] > 0).map(weight).sum();
-        assert_eq!(ours.iter().map(|m| m.ring_weight).sum::<u64>(), union, "case {case}: each ring pixel once");
+        assert_eq!(ours.iter().map(Marker::ring_weight).sum::<u64>(), union, "case {case}: each ring pixel once");
         for (m, d) in ours.iter().zip(&dilations) {
             if d.iter().any(|&i| count[i] > 1) {
                 shared += 1;
@@ -343,9 +349,9 @@ fn ring_centres_match_the_dilated_reference() {
             let sw: u64 = d.iter().map(|&i| weight(i)).sum();
             let swx: u64 = d.iter().map(|&i| weight(i) * (i % w) as u64).sum();
             let swy: u64 = d.iter().map(|&i| weight(i) * (i / w) as u64).sum();
-            assert_eq!(m.ring_weight, sw, "case {case}: ring weight");
+            assert_eq!(m.ring_weight(), sw, "case {case}: ring weight");
             let centre = |num: u64| (((u128::from(num) << 16) + u128::from(sw / 2)) / u128::from(sw)) as u32;
-            assert_eq!((m.ring_x_q16, m.ring_y_q16), (centre(swx), centre(swy)), "case {case}: ring centre");
+            assert_eq!(m.ring_centre_q16(), (centre(swx), centre(swy)), "case {case}: ring centre");
         }
     }
     assert!(exclusive > 3000 && shared > 100, "{exclusive} markers with a ring of their own, {shared} sharing");
@@ -400,16 +406,15 @@ fn accumulators_hold_at_4096_squared_16_bit() {
     assert_eq!(p.finish_frame(&mut out), 0);
     let m = out.as_slice()[0];
     assert_eq!(u128::from(m.area), n * n);
-    assert_eq!(u128::from(m.weight), n * n * 65535);
+    assert_eq!(u128::from(m.weight()), n * n * 65535);
     let centre = ((n - 1) << 16) / 2; // 2047.5 px
-    for v in [m.x_q16, m.y_q16, m.grey_x_q16, m.grey_y_q16, m.edge_x_q16, m.edge_y_q16] {
-        assert_eq!(u128::from(v), centre);
+    for (x, y) in [m.binary_centre_q16(), m.grey_centre_q16(), m.edge_centre_q16()] {
+        assert_eq!((u128::from(x), u128::from(y)), (centre, centre));
     }
     // Variance of a uniform 0..n−1 grid: (n² − 1)/12 px².
     let var_q8 = ((n * n - 1) * 256 + 6) / 12;
-    assert_eq!(u128::from(m.mu20_q8), var_q8);
-    assert_eq!(u128::from(m.mu02_q8), var_q8);
-    assert_eq!(m.mu11_q8, 0);
+    let mu = m.second_moments_q8();
+    assert_eq!((u128::from(mu.mu20_q8), u128::from(mu.mu02_q8), mu.mu11_q8), (var_q8, var_q8, 0));
     assert_eq!(m.flags, marker_flags::BORDER | marker_flags::SATURATED);
     // The ring sums at the same size: every pixel weighs 65535 − 0.
     let config = Config { saturation: u16::MAX, weight_floor: 0, ..Config::new(side, side, 1) };
@@ -422,8 +427,8 @@ fn accumulators_hold_at_4096_squared_16_bit() {
     }
     assert_eq!(p.finish_frame(&mut out), 0);
     let m = out.as_slice()[0];
-    assert_eq!(u128::from(m.ring_weight), n * n * 65535);
-    assert_eq!((u128::from(m.ring_x_q16), u128::from(m.ring_y_q16)), (centre, centre));
+    assert_eq!(u128::from(m.ring_weight()), n * n * 65535);
+    assert_eq!((u128::from(m.ring_centre_q16().0), u128::from(m.ring_centre_q16().1)), (centre, centre));
 }
 
 /// A configured side beyond MAX_SIDE is cut to it: the pixels and events past it are
@@ -497,8 +502,8 @@ fn edge_events_give_the_same_markers_as_pixels() {
         let bare_events: Vec<EdgeEvent> = events.iter().map(|e| EdgeEvent { grey: None, ..*e }).collect();
         let (bare, _) = detect_events(&bare_events, config);
         for (a, b) in bare.iter().zip(&pixels) {
-            assert_eq!((a.x_q16, a.y_q16, a.area), (b.x_q16, b.y_q16, b.area));
-            assert_eq!((a.edge_x_q16, a.edge_y_q16), (b.x_q16, b.y_q16), "integer edges = eq. 1");
+            assert_eq!((a.binary_centre_q16(), a.area), (b.binary_centre_q16(), b.area));
+            assert_eq!(a.edge_centre_q16(), b.binary_centre_q16(), "integer edges = eq. 1");
         }
     }
     // Out-of-order events are dropped and flagged.
@@ -525,17 +530,25 @@ fn edge_interpolation_finds_the_threshold_crossing() {
     let expected_lead = 14.5;
     let expected_trail = 23.5; // border: the pixel edge
     let centre = f64::midpoint(expected_lead, expected_trail);
-    assert!((f64::from(right.edge_x_q16) / 65536.0 - centre).abs() < 1.0 / 256.0, "{}", right.edge_x_q16);
+    assert!(
+        (f64::from(right.edge_centre_q16().0) / 65536.0 - centre).abs() < 1.0 / 256.0,
+        "{}",
+        right.edge_centre_q16().0
+    );
     // Both edges interpolated: 0 0 40 80 120 160 120 80 40 0 crosses 100 at 3.5 and 6.5.
     let row = [0u8, 0, 40, 80, 120, 160, 120, 80, 40, 0];
     let (m, _) = detect::<8, 8, 8>(&row, row.len(), 1, Config::new(row.len() as u16, 1, 100));
     assert_eq!(m.len(), 1);
-    assert!((f64::from(m[0].edge_x_q16) / 65536.0 - 5.0).abs() < 1.0 / 256.0, "{}", m[0].edge_x_q16);
+    assert!((f64::from(m[0].edge_centre_q16().0) / 65536.0 - 5.0).abs() < 1.0 / 256.0, "{}", m[0].edge_centre_q16().0);
     let asym = [0u8, 0, 0, 90, 200, 200, 150, 60, 0, 0];
     // Bright pixels 4..=6; crossings at 3 + 10/110 and 6 + 50/90.
     let (m, _) = detect::<8, 8, 8>(&asym, asym.len(), 1, Config::new(asym.len() as u16, 1, 100));
     let expected = f64::midpoint(3.0 + 10.0 / 110.0, 6.0 + 50.0 / 90.0);
-    assert!((f64::from(m[0].edge_x_q16) / 65536.0 - expected).abs() < 1.0 / 256.0, "{}", m[0].edge_x_q16);
+    assert!(
+        (f64::from(m[0].edge_centre_q16().0) / 65536.0 - expected).abs() < 1.0 / 256.0,
+        "{}",
+        m[0].edge_centre_q16().0
+    );
     // Edge events whose grey values contradict the threshold (corrupt input): a marker, no panic.
     let mut p = FrameProcessor::<8, 8>::new(Config::new(64, 4, 100));
     let mut out = MarkerList::<8>::default();
@@ -549,7 +562,7 @@ fn edge_interpolation_finds_the_threshold_crossing() {
     }
     assert_eq!(out.len(), 4);
     // Sums held to what pixels could give: the grey centre stays within the runs.
-    assert!(out.as_slice().iter().all(|m| (10..12).contains(&(m.grey_x_q16 >> 16))), "{:?}", out.as_slice());
+    assert!(out.as_slice().iter().all(|m| (10..12).contains(&(m.grey_centre_q16().0 >> 16))), "{:?}", out.as_slice());
 }
 
 #[test]

@@ -66,10 +66,10 @@ impl CentreMethod {
     /// The centre this method gives for `m`, Q16 pixels.
     pub fn centre_q16(self, m: &Marker) -> (u32, u32) {
         match self {
-            CentreMethod::Binary => (m.x_q16, m.y_q16),
-            CentreMethod::Grey => (m.grey_x_q16, m.grey_y_q16),
-            CentreMethod::Edge => (m.edge_x_q16, m.edge_y_q16),
-            CentreMethod::Ring => (m.ring_x_q16, m.ring_y_q16),
+            CentreMethod::Binary => m.binary_centre_q16(),
+            CentreMethod::Grey => m.grey_centre_q16(),
+            CentreMethod::Edge => m.edge_centre_q16(),
+            CentreMethod::Ring => m.ring_centre_q16(),
         }
     }
 

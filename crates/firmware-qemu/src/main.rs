@@ -1,18 +1,16 @@
 //! PRIMAS box firmware for QEMU: one camera, one rendered frame from flash.
 //!
-//! Output on the UART: a stream-description packet and the frame's camera packet (the exact
-//! bytes the host build produces for the same frame), then the text line
+//! Output on the UART: a stream-description packet, the frame's camera packet, and the
+//! packets of the frame's runs sent as edge events with grey values and without (a plain
+//! comparator) — the exact bytes the host build produces — then the text line
 //! `ICOUNT frame=N dark=N edge=N edge_binary=N events=N pixels=N` with instruction counts of
-//! processing the frame, an all-dark frame, and the frame's runs as edge events with grey
-//! values and without (a plain comparator).
+//! the frame, an all-dark frame, and the two frames of edge events (each to its packet).
 #![no_std]
 #![no_main]
 
 use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::wire::{StreamDescription, encode_description};
-use primas_firmware_core::{
-    CameraPipeline, CentreMethod, Config, EdgeEvent, EdgeGrey, FrameProcessor, MarkerList, Run, RunSink,
-};
+use primas_firmware_core::{CameraPipeline, CentreMethod, Config, EdgeEvent, FrameProcessor, MarkerList, Run, RunSink};
 
 const WIDTH: u16 = 604;
 const HEIGHT: u16 = 288;
@@ -20,34 +18,22 @@ const THRESHOLD: u16 = 60;
 static FRAME: &[u8; WIDTH as usize * HEIGHT as usize] =
     include_bytes!("../../../fixtures/frames/primas-604x288-30.gray");
 
-/// Collects one line's runs as edge events (with grey values from the frame).
+/// Collects one line's runs as the edge events a front end with grey values would send.
 struct EventRecorder<'a> {
     events: &'a mut [EdgeEvent],
     len: usize,
     line: u16,
+    pixels: &'a [u8],
 }
 
 impl RunSink for EventRecorder<'_> {
     fn push_run(&mut self, run: Run) -> bool {
-        let row = usize::from(self.line) * usize::from(WIDTH);
-        let px = |x: usize| FRAME.get(row + x).map(|&g| u16::from(g));
-        let grey = EdgeGrey {
-            weight: run.weight,
-            weight_x: run.weight_x,
-            before: usize::from(run.start).checked_sub(1).and_then(px),
-            first: px(usize::from(run.start)).unwrap_or(0),
-            last: px(usize::from(run.end) - 1).unwrap_or(0),
-            after: if run.end < WIDTH { px(usize::from(run.end)) } else { None },
-            saturated: run.saturated,
+        let Some(slot) = self.events.get_mut(self.len) else {
+            return false;
         };
-        match self.events.get_mut(self.len) {
-            Some(e) => {
-                *e = EdgeEvent { line: self.line, leading: run.start, trailing: run.end, grey: Some(grey) };
-                self.len += 1;
-                true
-            }
-            None => false,
-        }
+        *slot = EdgeEvent::with_grey(self.line, &run, self.pixels);
+        self.len += 1;
+        true
     }
 }
 
@@ -84,31 +70,37 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
     processor.finish_frame(&mut markers);
     let dark_count = count() - t0;
 
-    // The frame's runs, delivered as edge events.
+    // The frame's runs, delivered as edge events, each frame of events through a pipeline
+    // to its wire packet: with grey values (the edge-interpolated centre is sent), and from
+    // a plain comparator (eq. 1's centre).
     let mut events = [EdgeEvent { line: 0, leading: 0, trailing: 1, grey: None }; 512];
-    let mut recorder = EventRecorder { events: &mut events, len: 0, line: 0 };
+    let mut n_events = 0;
     for (y, line) in FRAME.chunks(usize::from(WIDTH)).enumerate() {
-        recorder.line = y as u16;
+        let mut recorder = EventRecorder {
+            events: events.get_mut(n_events..).unwrap_or(&mut []),
+            len: 0,
+            line: y as u16,
+            pixels: line,
+        };
         primas_firmware_core::scan::scan_line_u8(line, THRESHOLD as u8, 255, &mut recorder);
+        n_events += recorder.len;
     }
-    let n_events = recorder.len;
-    let mut processor = FrameProcessor::<128, 64>::new(config);
-    // Instructions to process the events of one frame.
-    let mut time_events = |events: &[EdgeEvent]| {
-        markers.clear();
+    let events = events.get_mut(..n_events).unwrap_or(&mut []);
+    let mut time_events = |events: &[EdgeEvent], method: CentreMethod| {
+        let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, method);
         let t0 = count();
-        for e in events {
-            processor.push_edge(e, &mut markers);
+        let packet = pipeline.process_edges(events, 0, &mut buf);
+        let n = count() - t0;
+        if let Ok(len) = packet {
+            buf.iter().take(len).for_each(|&b| write(b));
         }
-        processor.finish_frame(&mut markers);
-        count() - t0
+        n
     };
-    let edge_count = time_events(events.get(..n_events).unwrap_or(&[]));
-    // The same runs from a plain comparator: edges only, no grey values.
-    for e in events.iter_mut().take(n_events) {
+    let edge_count = time_events(events, CentreMethod::Edge);
+    for e in events.iter_mut() {
         e.grey = None;
     }
-    let binary_count = time_events(events.get(..n_events).unwrap_or(&[]));
+    let binary_count = time_events(events, CentreMethod::Binary);
 
     let mut text = TextWriter { write };
     text.str("\nICOUNT frame=");

@@ -285,8 +285,8 @@ fn load_cameras(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Bound<'_, 
 struct MarkerVec(Vec<fw::Marker>);
 
 impl fw::MarkerSink for MarkerVec {
-    fn push_marker(&mut self, marker: fw::Marker) -> bool {
-        self.0.push(marker);
+    fn push_marker(&mut self, marker: &fw::Marker) -> bool {
+        self.0.push(*marker);
         true
     }
 }
