@@ -59,8 +59,7 @@ fn measure(rig: &Rig, scene: &Scene, centres: Centres, seed: u64) -> Vec<Vec<Vec
                             // Label each firmware centre by the marker whose image it is.
                             for m in pipeline.markers() {
                                 let q = |v: u32| f64::from(v) / 65536.0;
-                                let (x, y) = method.centre_q16(m);
-                                let p = Vector2::new(q(x), q(y));
+                                let p = Vector2::new(q(m.x_q16), q(m.y_q16));
                                 if let Some(o) = list.iter().find(|o| (o.true_pixel - p).norm() < 2.0) {
                                     out[o.marker] = Some(p);
                                 }

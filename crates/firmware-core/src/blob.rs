@@ -289,47 +289,89 @@ fn wide(a: u32, b: u32) -> u64 {
     u64::from(a) * u64::from(b)
 }
 
-impl Blob {
-    fn start(&mut self, run: &Run, y: u16) {
-        self.marker = Marker { min_x: run.start, max_x: run.start, min_y: y, max_y: y, ..Marker::default() };
-        self.in_use = true;
-        self.add(run, y);
-    }
-
-    /// Adds one run's contribution (paper eq. 1 sums and the rest). With every coordinate
-    /// below [`MAX_SIDE`] = 2¹², each product is formed in 32 bits or by one widening multiply
-    /// (bounds in the comments) and only the sums are 64-bit.
-    fn add(&mut self, run: &Run, y: u16) {
-        self.last_line = y;
-        let m = &mut self.marker;
+impl Marker {
+    /// The marker image of one run alone: the run's contribution to every sum (paper eq. 1
+    /// sums and the rest). With every coordinate below [`MAX_SIDE`] = 2¹², each product is
+    /// formed in 32 bits or by one widening multiply (bounds in the comments).
+    // Inlined into push_run (through Blob::start and Blob::add): the sums stay in registers.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn of_run(run: &Run, y: u16) -> Marker {
         // Runs are never empty here (push_run drops empty ones): end ≥ 1.
         let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
         let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
-        let y = u32::from(y); // < 2¹²
-        m.area += dx;
-        m.sum_2x += u64::from(two_centre * dx); // < 2²⁵
-        m.sum_y += u64::from(y * dx); // < 2²⁴
-        m.sum_xx6 += six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into());
-        m.sum_yy += wide(y * y, dx);
-        m.sum_2xy += wide(y * dx, two_centre);
+        let y32 = u32::from(y); // < 2¹²
+        let (mut weight, mut weight_x, mut weight_y, mut edge_len, mut edge_2x, mut edge_y) = (0, 0, 0, 0, 0, 0);
         if run.grey {
-            m.weight += u64::from(run.weight);
-            m.weight_x += run.weight_x;
-            m.weight_y += wide(y, run.weight);
+            weight = u64::from(run.weight);
+            weight_x = run.weight_x;
+            weight_y = wide(y32, run.weight);
             // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
             let len = run.trail_q8 - run.lead_q8;
-            m.edge_len += i64::from(len);
-            m.edge_2x += i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
-            m.edge_y += i64::from(y) * i64::from(len);
+            edge_len = i64::from(len);
+            edge_2x = i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
+            edge_y = i64::from(y32) * i64::from(len);
+        }
+        Marker {
+            area: dx,
+            min_x: run.start,
+            min_y: y,
+            max_x: run.end.wrapping_sub(1),
+            max_y: y,
+            flags: if run.saturated { marker_flags::SATURATED } else { 0 },
+            binary_runs: !run.grey,
+            sum_2x: u64::from(two_centre * dx), // < 2²⁵
+            sum_y: u64::from(y32 * dx),         // < 2²⁴
+            sum_xx6: six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into()),
+            sum_yy: wide(y32 * y32, dx),
+            sum_2xy: wide(y32 * dx, two_centre),
+            weight,
+            weight_x,
+            weight_y,
+            edge_len,
+            edge_2x,
+            edge_y,
+            ring_w: 0,
+            ring_wx: 0,
+            ring_wy: 0,
+        }
+    }
+}
+
+impl Blob {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn start(&mut self, run: &Run, y: u16) {
+        *self = Blob { marker: Marker::of_run(run, y), last_line: y, in_use: true };
+    }
+
+    /// Adds one run of line `y`, the current line (so `y` is the new `max_y`).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn add(&mut self, run: &Run, y: u16) {
+        let r = Marker::of_run(run, y);
+        let m = &mut self.marker;
+        m.area += r.area;
+        m.sum_2x += r.sum_2x;
+        m.sum_y += r.sum_y;
+        m.sum_xx6 += r.sum_xx6;
+        m.sum_yy += r.sum_yy;
+        m.sum_2xy += r.sum_2xy;
+        if run.grey {
+            m.weight += r.weight;
+            m.weight_x += r.weight_x;
+            m.weight_y += r.weight_y;
+            m.edge_len += r.edge_len;
+            m.edge_2x += r.edge_2x;
+            m.edge_y += r.edge_y;
         } else {
             m.binary_runs = true;
         }
-        m.min_x = m.min_x.min(run.start);
-        m.max_x = m.max_x.max(run.end.wrapping_sub(1));
-        m.max_y = m.max_y.max(y as u16);
-        if run.saturated {
-            m.flags |= marker_flags::SATURATED;
-        }
+        m.min_x = m.min_x.min(r.min_x);
+        m.max_x = m.max_x.max(r.max_x);
+        m.max_y = y;
+        m.flags |= r.flags;
+        self.last_line = y;
     }
 
     fn absorb(&mut self, other: &Blob) {
@@ -729,10 +771,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             self.end_line(sink);
         }
         // Whatever the last line touched is finished now.
-        for i in 0..self.prev_len {
-            let Some(run) = self.prev_run(i) else {
-                break;
-            };
+        let mut i = 0;
+        while let Some(&run) = self.prev_runs().get(i) {
+            i += 1;
             self.emit(run.label, sink);
         }
         let flags = self.flags;
@@ -746,16 +787,23 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         flags
     }
 
-    fn prev_run(&self, i: usize) -> Option<LabelledRun> {
-        self.lines.get(self.cur_slot ^ 1)?.get(i).copied()
+    /// The previous line's runs and this line's run buffer (`lines` without a bounds check).
+    fn lines(&self) -> (&[LabelledRun; RUNS], &[LabelledRun; RUNS]) {
+        let [a, b] = &self.lines;
+        if self.cur_slot == 0 { (b, a) } else { (a, b) }
     }
 
-    fn cur_run_mut(&mut self, i: usize) -> Option<&mut LabelledRun> {
-        self.lines.get_mut(self.cur_slot)?.get_mut(i)
+    fn lines_mut(&mut self) -> (&mut [LabelledRun; RUNS], &mut [LabelledRun; RUNS]) {
+        let [a, b] = &mut self.lines;
+        if self.cur_slot == 0 { (b, a) } else { (a, b) }
+    }
+
+    fn prev_runs(&self) -> &[LabelledRun] {
+        self.lines().0.get(..self.prev_len).unwrap_or(&[])
     }
 
     fn cur_last_end(&self) -> u16 {
-        self.cur_len.checked_sub(1).and_then(|i| self.lines.get(self.cur_slot)?.get(i)).map_or(0, |r| r.end)
+        self.cur_len.checked_sub(1).and_then(|i| self.lines().1.get(i)).map_or(0, |r| r.end)
     }
 
     fn begin_line(&mut self, len: usize) {
@@ -830,6 +878,8 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     }
 
     /// Finishes the marker image `label` (if it is still open) and hands it to `sink`.
+    // Out of line: inlined, its registers made every line end pay for saving them.
+    #[inline(never)]
     fn emit(&mut self, label: u16, sink: &mut impl MarkerSink) {
         if label == NO_LABEL {
             return;
@@ -853,41 +903,19 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
     /// Ends the current line: finishes the marker images the line did not continue.
     fn end_line(&mut self, sink: &mut impl MarkerSink) {
-        // Labels of this line's runs must be roots before they become the previous line. They
-        // are unless two marker images joined on this line (then `merged` is not empty); the
-        // previous line's were made roots at its end and stay so too.
-        let joined = self.merged_len > 0;
-        for i in 0..if joined { self.cur_len } else { 0 } {
-            let Some(label) = self.cur_run_mut(i).map(|r| r.label) else {
-                break;
-            };
-            if label != NO_LABEL {
-                let root = self.find(label);
-                if let Some(r) = self.cur_run_mut(i) {
-                    r.label = root;
-                }
-            }
+        if self.merged_len > 0 {
+            self.settle_joins();
         }
+        // Every label on both lines is a root now: a marker image the previous line touched
+        // and this line did not is finished (once, however many runs it had there).
         let line = self.line;
-        for i in 0..self.prev_len {
-            let Some(label) = self.prev_run(i).map(|r| r.label) else {
-                break;
-            };
-            if label == NO_LABEL {
-                continue;
-            }
-            let root = if joined { self.find(label) } else { label };
-            let continued = self.blobs.get(usize::from(root)).is_some_and(|b| b.in_use && b.last_line == line);
-            if !continued {
-                self.emit(root, sink);
+        let mut i = 0;
+        while let Some(&run) = self.prev_runs().get(i) {
+            i += 1;
+            if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.last_line != line) {
+                self.emit(run.label, sink);
             }
         }
-        for i in 0..self.merged_len {
-            if let Some(&label) = self.merged.get(i) {
-                self.release(label);
-            }
-        }
-        self.merged_len = 0;
         self.cur_slot ^= 1;
         if let Some(n) = self.cover_len.get_mut(self.cur_slot) {
             *n = 0;
@@ -897,6 +925,35 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.prev_cursor = 0;
         self.line = self.line.saturating_add(1);
         self.line_open = false;
+    }
+
+    /// After marker images joined on this line: replaces the labels of both lines' runs by
+    /// their roots and frees the slots of the joined images.
+    #[inline(never)]
+    fn settle_joins(&mut self) {
+        for current in [false, true] {
+            let len = if current { self.cur_len } else { self.prev_len };
+            for i in 0..len {
+                let (prev, cur) = self.lines();
+                let Some(label) = (if current { cur } else { prev }).get(i).map(|r| r.label) else {
+                    break;
+                };
+                if label == NO_LABEL {
+                    continue;
+                }
+                let root = self.find(label);
+                let (prev, cur) = self.lines_mut();
+                if let Some(r) = (if current { cur } else { prev }).get_mut(i) {
+                    r.label = root;
+                }
+            }
+        }
+        for i in 0..self.merged_len {
+            if let Some(&label) = self.merged.get(i) {
+                self.release(label);
+            }
+        }
+        self.merged_len = 0;
     }
 }
 
@@ -918,24 +975,18 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         // neighbours (8-connectivity): with exclusive ends, prev.end + slack > run.start and
         // prev.start < run.end + slack.
         let slack = u16::from(self.config.connectivity == Connectivity::Eight);
-        while self.prev_cursor < self.prev_len {
-            let Some(p) = self.prev_run(self.prev_cursor) else {
-                break;
-            };
-            if p.end + slack > run.start {
-                break;
-            }
-            self.prev_cursor += 1;
-        }
-        let mut label = NO_LABEL;
         let mut k = self.prev_cursor;
-        while k < self.prev_len {
-            let Some(p) = self.prev_run(k) else {
-                break;
-            };
-            if p.start >= run.end + slack {
-                break;
-            }
+        while let Some(p) = self.prev_runs().get(k)
+            && p.end + slack <= run.start
+        {
+            k += 1;
+        }
+        self.prev_cursor = k;
+        let mut label = NO_LABEL;
+        while let Some(&p) = self.prev_runs().get(k)
+            && p.start < run.end + slack
+        {
+            k += 1;
             if p.label != NO_LABEL {
                 // The previous line's labels are roots until marker images join.
                 let root = if self.merged_len > 0 { self.find(p.label) } else { p.label };
@@ -945,7 +996,6 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
                     self.union(label, root);
                 }
             }
-            k += 1;
         }
         if label == NO_LABEL {
             match self.allocate() {
@@ -961,7 +1011,7 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
             b.add(&run, y);
         }
         let len = self.cur_len;
-        if let Some(slot) = self.cur_run_mut(len) {
+        if let Some(slot) = self.lines_mut().1.get_mut(len) {
             *slot = LabelledRun { start: run.start, end: run.end, label };
             self.cur_len += 1;
         }

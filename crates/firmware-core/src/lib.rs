@@ -17,7 +17,7 @@ pub mod wire;
 pub use blob::{
     Config, Connectivity, FrameProcessor, Marker, MarkerList, MarkerSink, SecondMoments, frame_flags, marker_flags,
 };
-pub use pipeline::CameraPipeline;
+pub use pipeline::{CameraPipeline, SentMarker};
 pub use scan::{EdgeEvent, EdgeGrey, Run, RunSink};
 pub use wire::{
     CameraDescription, CentreMethod, Command, DecodeError, Decoder, FrameHeader, Packet, StreamDescription, WireMarker,

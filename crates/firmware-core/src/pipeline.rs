@@ -1,11 +1,49 @@
 //! One camera's whole path in the box: frame lines → markers → one wire packet.
 //! The QEMU firmware, the host's virtual box and the Python package all run this.
 
-use crate::blob::{Config, FrameProcessor, Marker, MarkerList, MarkerSink};
+use crate::blob::{Config, FrameProcessor, Marker, MarkerSink};
 use crate::scan::EdgeEvent;
 use crate::wire::{
     CameraDescription, CentreMethod, Command, EncodeError, FrameHeader, WireMarker, encode_frame, scale_factor,
 };
+
+/// A marker as the pipeline sends it: the centre of the camera's [`CentreMethod`] in Q16
+/// pixels, area and flags. Only this centre is divided out of the marker's sums, once, when
+/// the marker is finished: the box's whole per-marker arithmetic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct SentMarker {
+    pub x_q16: u32,
+    pub y_q16: u32,
+    pub area: u32,
+    /// [`crate::marker_flags`].
+    pub flags: u8,
+}
+
+/// The pipeline's per-frame output: finished markers as they are sent.
+#[derive(Clone, Debug)]
+struct SentMarkers<const N: usize> {
+    method: CentreMethod,
+    markers: [SentMarker; N],
+    len: usize,
+}
+
+impl<const N: usize> MarkerSink for SentMarkers<N> {
+    fn push_marker(&mut self, marker: &Marker) -> bool {
+        let Some(slot) = self.markers.get_mut(self.len) else {
+            return false;
+        };
+        let (x_q16, y_q16) = self.method.centre_q16(marker);
+        *slot = SentMarker { x_q16, y_q16, area: marker.area, flags: marker.flags };
+        self.len += 1;
+        true
+    }
+}
+
+impl<const N: usize> SentMarkers<N> {
+    fn as_slice(&self) -> &[SentMarker] {
+        self.markers.get(..self.len).unwrap_or(&[])
+    }
+}
 
 /// The marker pipeline of one camera with fixed capacities: `RUNS` runs per line, `OPEN`
 /// marker images open at once, `MARKERS` markers per frame.
@@ -16,7 +54,7 @@ pub struct CameraPipeline<const RUNS: usize, const OPEN: usize, const MARKERS: u
     alpha_x: u16,
     alpha_y: u16,
     processor: FrameProcessor<RUNS, OPEN>,
-    markers: MarkerList<MARKERS>,
+    markers: SentMarkers<MARKERS>,
     frame: u32,
     pending_threshold: Option<u16>,
     running: bool,
@@ -30,7 +68,7 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
             alpha_x: scale_factor(config.width),
             alpha_y: scale_factor(config.height),
             processor: FrameProcessor::new(config),
-            markers: MarkerList::default(),
+            markers: SentMarkers { method, markers: [SentMarker::default(); MARKERS], len: 0 },
             frame: 0,
             pending_threshold: None,
             running: true,
@@ -110,8 +148,8 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
         self.end_frame(timestamp_us, out)
     }
 
-    /// The markers of the last processed frame, in emission order.
-    pub fn markers(&self) -> &[Marker] {
+    /// The markers of the last processed frame as sent, in emission order.
+    pub fn markers(&self) -> &[SentMarker] {
         self.markers.as_slice()
     }
 
@@ -124,15 +162,16 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
         if let Some(t) = self.pending_threshold.take() {
             self.processor.set_threshold(t);
         }
-        self.markers.clear();
+        self.markers.len = 0;
     }
 
     fn end_frame(&mut self, timestamp_us: u64, out: &mut [u8]) -> Result<usize, EncodeError> {
         let status = self.processor.finish_frame(&mut self.markers);
         let header = FrameHeader { camera: self.camera, status, frame: self.frame, timestamp_us };
         self.frame = self.frame.wrapping_add(1);
-        let (method, ax, ay) = (self.method, self.alpha_x, self.alpha_y);
-        encode_frame(&header, self.markers.as_slice().iter().map(|m| WireMarker::from_marker(m, method, ax, ay)), out)
+        let (ax, ay) = (self.alpha_x, self.alpha_y);
+        let wire = |m: &SentMarker| WireMarker::scaled(m.x_q16, m.y_q16, m.area, m.flags, ax, ay);
+        encode_frame(&header, self.markers.as_slice().iter().map(wire), out)
     }
 }
 

@@ -102,11 +102,16 @@ pub struct WireMarker {
 }
 
 impl WireMarker {
-    /// The wire form of a marker: `method`'s centre scaled by `alpha_x`, `alpha_y`.
-    pub fn from_marker(m: &Marker, method: CentreMethod, alpha_x: u16, alpha_y: u16) -> Self {
-        let (x, y) = method.centre_q16(m);
+    /// The wire form of a marker with centre (`x_q16`, `y_q16`) in Q16 pixels, scaled by
+    /// `alpha_x`, `alpha_y` (the paper's 15-bit integers).
+    pub fn scaled(x_q16: u32, y_q16: u32, area: u32, flags: u8, alpha_x: u16, alpha_y: u16) -> Self {
         let scale = |q16: u32, alpha: u16| ((u64::from(q16) * u64::from(alpha) + 0x8000) >> 16).min(0x7fff) as u16;
-        WireMarker { x: scale(x, alpha_x), y: scale(y, alpha_y), area: m.area.min(4095) as u16, flags: m.flags & 0x0f }
+        WireMarker {
+            x: scale(x_q16, alpha_x),
+            y: scale(y_q16, alpha_y),
+            area: area.min(4095) as u16,
+            flags: flags & 0x0f,
+        }
     }
 
     fn to_bytes(self) -> [u8; MARKER_BYTES] {
