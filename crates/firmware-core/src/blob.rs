@@ -301,17 +301,7 @@ impl Marker {
         let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
         let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
         let y32 = u32::from(y); // < 2¹²
-        let (mut weight, mut weight_x, mut weight_y, mut edge_len, mut edge_2x, mut edge_y) = (0, 0, 0, 0, 0, 0);
-        if run.grey {
-            weight = u64::from(run.weight);
-            weight_x = run.weight_x;
-            weight_y = wide(y32, run.weight);
-            // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
-            let len = run.trail_q8 - run.lead_q8;
-            edge_len = i64::from(len);
-            edge_2x = i64::from(run.lead_q8 + run.trail_q8) * i64::from(len);
-            edge_y = i64::from(y32) * i64::from(len);
-        }
+        let g = if run.grey { GreySums::of_run(run, y32) } else { GreySums::default() };
         Marker {
             area: dx,
             min_x: run.start,
@@ -325,15 +315,43 @@ impl Marker {
             sum_xx6: six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into()),
             sum_yy: wide(y32 * y32, dx),
             sum_2xy: wide(y32 * dx, two_centre),
-            weight,
-            weight_x,
-            weight_y,
-            edge_len,
-            edge_2x,
-            edge_y,
+            weight: g.weight,
+            weight_x: g.weight_x,
+            weight_y: g.weight_y,
+            edge_len: g.edge_len,
+            edge_2x: g.edge_2x,
+            edge_y: g.edge_y,
             ring_w: 0,
             ring_wx: 0,
             ring_wy: 0,
+        }
+    }
+}
+
+/// A run's contributions to the grey and edge sums (runs with grey values only).
+#[derive(Clone, Copy, Default)]
+struct GreySums {
+    weight: u64,
+    weight_x: u64,
+    weight_y: u64,
+    edge_len: i64,
+    edge_2x: i64,
+    edge_y: i64,
+}
+
+impl GreySums {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn of_run(run: &Run, y: u32) -> Self {
+        // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
+        let len = run.trail_q8 - run.lead_q8;
+        GreySums {
+            weight: u64::from(run.weight),
+            weight_x: run.weight_x,
+            weight_y: wide(y, run.weight),
+            edge_len: i64::from(len),
+            edge_2x: i64::from(run.lead_q8 + run.trail_q8) * i64::from(len),
+            edge_y: i64::from(y) * i64::from(len),
         }
     }
 }
@@ -349,7 +367,8 @@ impl Blob {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn add(&mut self, run: &Run, y: u16) {
-        let r = Marker::of_run(run, y);
+        // The binary sums of the run alone (its grey sums apart: comparator runs have none).
+        let r = Marker::of_run(&Run { grey: false, ..*run }, y);
         let m = &mut self.marker;
         m.area += r.area;
         m.sum_2x += r.sum_2x;
@@ -358,12 +377,13 @@ impl Blob {
         m.sum_yy += r.sum_yy;
         m.sum_2xy += r.sum_2xy;
         if run.grey {
-            m.weight += r.weight;
-            m.weight_x += r.weight_x;
-            m.weight_y += r.weight_y;
-            m.edge_len += r.edge_len;
-            m.edge_2x += r.edge_2x;
-            m.edge_y += r.edge_y;
+            let g = GreySums::of_run(run, y.into());
+            m.weight += g.weight;
+            m.weight_x += g.weight_x;
+            m.weight_y += g.weight_y;
+            m.edge_len += g.edge_len;
+            m.edge_2x += g.edge_2x;
+            m.edge_y += g.edge_y;
         } else {
             m.binary_runs = true;
         }
@@ -496,6 +516,8 @@ pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
     merged_len: usize,
     /// Index into `prev` of the first run that may still touch the next current run.
     prev_cursor: usize,
+    /// End of the current line's last run (0 before the first): edge events must not overlap.
+    cur_end: u16,
     line: u16,
     line_open: bool,
     flags: u8,
@@ -523,6 +545,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             merged: [0; RUNS],
             merged_len: 0,
             prev_cursor: 0,
+            cur_end: 0,
             line: 0,
             line_open: false,
             flags: 0,
@@ -562,6 +585,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.cover_len = [0; 2];
         self.prev_len = 0;
         self.cur_len = 0;
+        self.cur_end = 0;
         self.merged_len = 0;
         self.prev_cursor = 0;
         self.line = 0;
@@ -743,7 +767,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         let valid = event.line < self.config.height
             && event.leading < event.trailing
             && event.trailing <= self.config.width
-            && (event.line > self.line || (event.line == self.line && self.cur_last_end() <= event.leading));
+            && (event.line > self.line || (event.line == self.line && self.cur_end <= event.leading));
         if !valid {
             self.flags |= frame_flags::GEOMETRY;
             return;
@@ -800,10 +824,6 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
     fn prev_runs(&self) -> &[LabelledRun] {
         self.lines().0.get(..self.prev_len).unwrap_or(&[])
-    }
-
-    fn cur_last_end(&self) -> u16 {
-        self.cur_len.checked_sub(1).and_then(|i| self.lines().1.get(i)).map_or(0, |r| r.end)
     }
 
     fn begin_line(&mut self, len: usize) {
@@ -877,6 +897,29 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
     }
 
+    /// The marker image of a run touching the previous line's runs `first..last`: their
+    /// images joined into one (U and W shapes, touching markers). `NO_LABEL` if all were lost.
+    #[inline(never)]
+    fn join_touching(&mut self, first: usize, last: usize) -> u16 {
+        let mut label = NO_LABEL;
+        for k in first..last {
+            let Some(p) = self.prev_runs().get(k).copied() else {
+                break;
+            };
+            if p.label == NO_LABEL {
+                continue;
+            }
+            // The previous line's labels are roots until marker images join.
+            let root = if self.merged_len > 0 { self.find(p.label) } else { p.label };
+            if label == NO_LABEL {
+                label = root;
+            } else if root != label {
+                self.union(label, root);
+            }
+        }
+        label
+    }
+
     /// Finishes the marker image `label` (if it is still open) and hands it to `sink`.
     // Out of line: inlined, its registers made every line end pay for saving them.
     #[inline(never)]
@@ -922,6 +965,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
         self.prev_len = self.cur_len;
         self.cur_len = 0;
+        self.cur_end = 0;
         self.prev_cursor = 0;
         self.line = self.line.saturating_add(1);
         self.line_open = false;
@@ -975,28 +1019,28 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         // neighbours (8-connectivity): with exclusive ends, prev.end + slack > run.start and
         // prev.start < run.end + slack.
         let slack = u16::from(self.config.connectivity == Connectivity::Eight);
-        let mut k = self.prev_cursor;
-        while let Some(p) = self.prev_runs().get(k)
+        // The previous line's runs that touch this one: prev[first..last].
+        let prev = self.prev_runs();
+        let mut first = self.prev_cursor;
+        while let Some(p) = prev.get(first)
             && p.end + slack <= run.start
         {
-            k += 1;
+            first += 1;
         }
-        self.prev_cursor = k;
-        let mut label = NO_LABEL;
-        while let Some(&p) = self.prev_runs().get(k)
+        let mut last = first;
+        while let Some(p) = prev.get(last)
             && p.start < run.end + slack
         {
-            k += 1;
-            if p.label != NO_LABEL {
-                // The previous line's labels are roots until marker images join.
-                let root = if self.merged_len > 0 { self.find(p.label) } else { p.label };
-                if label == NO_LABEL {
-                    label = root;
-                } else if root != label {
-                    self.union(label, root);
-                }
-            }
+            last += 1;
         }
+        let mut label = match prev.get(first) {
+            // One touching run, and its label a root (no images joined on this line yet): the
+            // common case, without union–find.
+            Some(p) if last == first + 1 && self.merged_len == 0 => p.label,
+            Some(_) if last > first => self.join_touching(first, last),
+            _ => NO_LABEL,
+        };
+        self.prev_cursor = first;
         if label == NO_LABEL {
             match self.allocate() {
                 Some(l) => {
@@ -1014,6 +1058,7 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         if let Some(slot) = self.lines_mut().1.get_mut(len) {
             *slot = LabelledRun { start: run.start, end: run.end, label };
             self.cur_len += 1;
+            self.cur_end = run.end;
         }
         true
     }
