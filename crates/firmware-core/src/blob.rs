@@ -949,15 +949,8 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         if self.merged_len > 0 {
             self.settle_joins();
         }
-        // Every label on both lines is a root now: a marker image the previous line touched
-        // and this line did not is finished (once, however many runs it had there).
-        let line = self.line;
-        let mut i = 0;
-        while let Some(&run) = self.prev_runs().get(i) {
-            i += 1;
-            if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.last_line != line) {
-                self.emit(run.label, sink);
-            }
+        if self.prev_len > 0 {
+            self.finish_untouched(sink);
         }
         self.cur_slot ^= 1;
         if let Some(n) = self.cover_len.get_mut(self.cur_slot) {
@@ -969,6 +962,21 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.prev_cursor = 0;
         self.line = self.line.saturating_add(1);
         self.line_open = false;
+    }
+
+    /// Finishes the marker images the previous line touched and this line did not (once,
+    /// however many runs they had there). Every label on both lines is a root here.
+    // Out of line: dark lines (most of a frame) then do not pay for its registers.
+    #[inline(never)]
+    fn finish_untouched(&mut self, sink: &mut impl MarkerSink) {
+        let line = self.line;
+        let mut i = 0;
+        while let Some(&run) = self.prev_runs().get(i) {
+            i += 1;
+            if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.last_line != line) {
+                self.emit(run.label, sink);
+            }
+        }
     }
 
     /// After marker images joined on this line: replaces the labels of both lines' runs by
