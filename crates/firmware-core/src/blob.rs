@@ -2,8 +2,10 @@
 //!
 //! Runs on consecutive lines that touch belong to one marker image. Only the previous line's
 //! runs are kept; open marker images live in a fixed pool with union–find, so U, W and
-//! spiral shapes merge correctly. A marker image is finished, and its centre computed, as
-//! soon as a line arrives that does not continue it.
+//! spiral shapes merge correctly. A marker image is finished as soon as a line arrives that
+//! does not continue it; it keeps its exact sums, and a centre or moment is divided out of
+//! them when asked ([`Marker::binary_centre_q16`] and the rest), so the box divides out only
+//! the centre it sends.
 //!
 //! # Fixed-point formats and why nothing overflows
 //!
@@ -24,9 +26,9 @@
 //! | `ring_w = Σ (g − floor)` over marker and ring (each pixel once) | 2²⁴ · 2¹⁶ = 2⁴⁰ | u64 |
 //! | `ring_wx`, `ring_wy` | 2⁵² | u64 |
 //!
-//! Every bound is below 2⁶³. Centres are divided out once per marker, with the remainder
-//! trick of [`div_q16`] so the shifted numerator never exceeds 2⁶⁴; central moments use
-//! 128-bit products, once per marker. The test `accumulators_hold_at_4096_squared_16_bit`
+//! Every bound is below 2⁶³. Centres are divided out with the remainder trick of
+//! [`div_q16`], so the shifted numerator never exceeds 2⁶⁴; central moments use 128-bit
+//! products where 32-bit operands do not suffice. The test `accumulators_hold_at_4096_squared_16_bit`
 //! checks the worst case (a saturated 4096 × 4096 frame, threshold 0) against exact
 //! 128-bit arithmetic.
 //!
@@ -796,7 +798,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
         // Whatever the last line touched is finished now.
         let mut i = 0;
-        while let Some(&run) = self.prev_runs().get(i) {
+        while let Some(run) = self.prev_run(i) {
             i += 1;
             self.emit(run.label, sink);
         }
@@ -824,6 +826,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
     fn prev_runs(&self) -> &[LabelledRun] {
         self.lines().0.get(..self.prev_len).unwrap_or(&[])
+    }
+
+    /// Run `i` of the previous line, for loops that change `self` (no slice to re-make).
+    fn prev_run(&self, i: usize) -> Option<LabelledRun> {
+        if i < self.prev_len { self.lines().0.get(i).copied() } else { None }
     }
 
     fn begin_line(&mut self, len: usize) {
@@ -903,7 +910,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     fn join_touching(&mut self, first: usize, last: usize) -> u16 {
         let mut label = NO_LABEL;
         for k in first..last {
-            let Some(p) = self.prev_runs().get(k).copied() else {
+            let Some(p) = self.prev_run(k) else {
                 break;
             };
             if p.label == NO_LABEL {
@@ -971,7 +978,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     fn finish_untouched(&mut self, sink: &mut impl MarkerSink) {
         let line = self.line;
         let mut i = 0;
-        while let Some(&run) = self.prev_runs().get(i) {
+        while let Some(run) = self.prev_run(i) {
             i += 1;
             if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.last_line != line) {
                 self.emit(run.label, sink);

@@ -183,13 +183,17 @@ mod target {
         };
         super::run(&mut uart_write, &count);
         cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_SUCCESS);
-        loop {}
+        loop {
+            core::hint::spin_loop();
+        }
     }
 
     #[panic_handler]
     fn panic(_: &core::panic::PanicInfo) -> ! {
         cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_FAILURE);
-        loop {}
+        loop {
+            core::hint::spin_loop();
+        }
     }
 }
 
@@ -235,7 +239,9 @@ mod target {
     fn exit(code: u32) -> ! {
         // SAFETY: the test device is MMIO on this machine.
         unsafe { core::ptr::write_volatile(TEST_DEVICE as *mut u32, code) };
-        loop {}
+        loop {
+            core::hint::spin_loop();
+        }
     }
 
     #[unsafe(no_mangle)]
