@@ -956,7 +956,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         if self.merged_len > 0 {
             self.settle_joins();
         }
-        if self.prev_len > 0 {
+        if self.any_untouched() {
             self.finish_untouched(sink);
         }
         self.cur_slot ^= 1;
@@ -969,6 +969,15 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.prev_cursor = 0;
         self.line = self.line.saturating_add(1);
         self.line_open = false;
+    }
+
+    /// Whether the previous line touched a marker image this line did not: a loop without
+    /// calls, so the common line end (nothing to finish) saves no registers.
+    fn any_untouched(&self) -> bool {
+        let line = self.line;
+        self.prev_runs()
+            .iter()
+            .any(|r| self.blobs.get(usize::from(r.label)).is_some_and(|b| b.in_use && b.last_line != line))
     }
 
     /// Finishes the marker images the previous line touched and this line did not (once,
