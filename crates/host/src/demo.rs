@@ -157,7 +157,17 @@ pub fn run(out: &Path, seed: u64) -> Result<()> {
     let identity = |x: &Vec3| *x;
     let volume_height = primas_sim::Volume::cube_on_floor(3.0).height();
     let mut c3d_written = None;
-    let true_cameras: Vec<Camera> = walk_truth.rig.cameras.clone();
+    // The true cameras carry the wand calibration's residuals as their centroid noise, as the
+    // calibrated ones do: the correspondence tolerances scale with it, so all three reconstruct
+    // at the same tolerances (with the 0.1 px default the true cameras' gates were 7× looser
+    // and their walk 0.377 mm RMS instead of 0.204).
+    let true_cameras: Vec<Camera> = walk_truth
+        .rig
+        .cameras
+        .iter()
+        .zip(&wand_cal.cameras)
+        .map(|(c, w)| Camera { residual_rms_px: w.residual_rms_px, ..c.clone() })
+        .collect();
     for (label, cameras, name, frame) in [
         ("true cameras", &true_cameras, "walk-tracks-true.mcap", &identity as &dyn Fn(&Vec3) -> Vec3),
         ("plate cameras", &plate_cal.cameras, "walk-tracks-plate.mcap", &to_plate),
