@@ -565,6 +565,18 @@ fn edge_interpolation_finds_the_threshold_crossing() {
     assert!(out.as_slice().iter().all(|m| (10..12).contains(&(m.grey_centre_q16().0 >> 16))), "{:?}", out.as_slice());
 }
 
+/// The wire scaling in 32-bit parts equals round(q16·α/2¹⁶) in 64 bits, clamped to 15 bits.
+#[test]
+fn wire_scaling_is_exact() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for i in 0..200_000 {
+        let q16: u32 = if i % 2 == 0 { rng.random() } else { rng.random_range(0..4096 << 16) };
+        let alpha: u16 = if i % 3 == 0 { rng.random() } else { wire::scale_factor(rng.random_range(2..=4096)) };
+        let expected = ((u64::from(q16) * u64::from(alpha) + 0x8000) >> 16).min(0x7fff) as u16;
+        assert_eq!(WireMarker::scaled(q16, q16, 1, 0, alpha, alpha).x, expected, "q16 {q16}, alpha {alpha}");
+    }
+}
+
 #[test]
 fn wire_packets_round_trip() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);

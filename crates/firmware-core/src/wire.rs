@@ -105,7 +105,14 @@ impl WireMarker {
     /// The wire form of a marker with centre (`x_q16`, `y_q16`) in Q16 pixels, scaled by
     /// `alpha_x`, `alpha_y` (the paper's 15-bit integers).
     pub fn scaled(x_q16: u32, y_q16: u32, area: u32, flags: u8, alpha_x: u16, alpha_y: u16) -> Self {
-        let scale = |q16: u32, alpha: u16| ((u64::from(q16) * u64::from(alpha) + 0x8000) >> 16).min(0x7fff) as u16;
+        // round(q16·α / 2¹⁶) from the integer and fraction parts: two 32-bit products (exact:
+        // the integer part's product is a whole multiple of 2¹⁶), not a 64-bit one.
+        let scale = |q16: u32, alpha: u16| {
+            let alpha = u32::from(alpha);
+            let whole = (q16 >> 16).saturating_mul(alpha);
+            let frac = ((q16 & 0xffff) * alpha + 0x8000) >> 16;
+            whole.saturating_add(frac).min(0x7fff) as u16
+        };
         WireMarker {
             x: scale(x_q16, alpha_x),
             y: scale(y_q16, alpha_y),
