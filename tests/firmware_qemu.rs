@@ -56,8 +56,20 @@ fn counts(line: &str) -> std::collections::BTreeMap<String, f64> {
     line.split_whitespace()
         .skip(1)
         .filter_map(|kv| kv.split_once('='))
-        .map(|(k, v)| (k.to_string(), v.parse().unwrap()))
+        .filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
         .collect()
+}
+
+/// The cost per run, per line and per marker from the four bar counts (30 × 4, 30 × 20,
+/// 10 × 4 and 10 × 20 markers × lines): `I = d + b·M + a·M·L + c·L`.
+fn bar_costs(line: &str) -> Option<(f64, f64, f64)> {
+    let bars = line.split_whitespace().find_map(|kv| kv.strip_prefix("bars="))?;
+    let i: Vec<f64> = bars.split(',').map(|v| v.parse().ok()).collect::<Option<_>>()?;
+    let [i30_4, i30_20, i10_4, i10_20] = i[..] else { return None };
+    let run = ((i30_20 - i30_4) - (i10_20 - i10_4)) / (20.0 * 16.0);
+    let per_line = ((i10_20 - i10_4) - 10.0 * 16.0 * run) / 16.0;
+    let marker = ((i30_4 - i10_4) - 20.0 * 4.0 * run) / 20.0;
+    Some((run, per_line, marker))
 }
 
 #[test]
@@ -83,6 +95,11 @@ fn qemu_firmware_sends_the_host_bytes_within_budget() {
         println!(
             "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} instructions per run with grey values, {per_binary_run:.0} without (events to packet) [{line}]"
         );
+        if let Some((run, line_cost, marker)) = bar_costs(&line) {
+            println!(
+                "{name}: comparator events of bars: {run:.1} instructions per run, {line_cost:.1} per line, {marker:.1} per marker (encoding included)"
+            );
+        }
         assert!(
             per_pixel <= budget_per_pixel && dark <= budget_per_pixel,
             "{name} exceeds {budget_per_pixel} instructions/pixel"

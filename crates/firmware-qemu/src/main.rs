@@ -3,8 +3,11 @@
 //! Output on the UART: a stream-description packet, the frame's camera packet, and the
 //! packets of the frame's runs sent as edge events with grey values and without (a plain
 //! comparator) — the exact bytes the host build produces — then the text line
-//! `ICOUNT frame=N dark=N edge=N edge_binary=N events=N pixels=N` with instruction counts of
-//! the frame, an all-dark frame, and the two frames of edge events (each to its packet).
+//! `ICOUNT frame=N dark=N edge=N edge_binary=N events=N pixels=N bars=N,N,N,N` with
+//! instruction counts of the frame, an all-dark frame, the two frames of edge events (each
+//! to its packet), and comparator events of 30 × 4, 30 × 20, 10 × 4 and 10 × 20 bars
+//! (markers × lines, one run per line each), which split the cost per run, per line and per
+//! marker.
 #![no_std]
 #![no_main]
 
@@ -86,21 +89,40 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
         n_events += recorder.len;
     }
     let events = events.get_mut(..n_events).unwrap_or(&mut []);
-    let mut time_events = |events: &[EdgeEvent], method: CentreMethod| {
+    let mut time_events = |events: &[EdgeEvent], method: CentreMethod, send: bool| {
         let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, method);
         let t0 = count();
         let packet = pipeline.process_edges(events, 0, &mut buf);
         let n = count() - t0;
-        if let Ok(len) = packet {
+        if let Ok(len) = packet
+            && send
+        {
             buf.iter().take(len).for_each(|&b| write(b));
         }
         n
     };
-    let edge_count = time_events(events, CentreMethod::Edge);
+    let edge_count = time_events(events, CentreMethod::Edge, true);
     for e in events.iter_mut() {
         e.grey = None;
     }
-    let binary_count = time_events(events, CentreMethod::Binary);
+    let binary_count = time_events(events, CentreMethod::Binary, true);
+
+    // Comparator events of m separate bars, 5 px wide and l lines tall, side by side: the
+    // four counts give the cost per run, per line and per marker apart (not sent).
+    let mut bars = [EdgeEvent { line: 0, leading: 0, trailing: 1, grey: None }; 30 * 20];
+    let mut bar_counts = [0u64; 4];
+    for (slot, (m, l)) in bar_counts.iter_mut().zip([(30u16, 4u16), (30, 20), (10, 4), (10, 20)]) {
+        let mut n = 0;
+        for y in 0..l {
+            for k in 0..m {
+                if let Some(e) = bars.get_mut(n) {
+                    *e = EdgeEvent { line: 100 + y, leading: 10 + 20 * k, trailing: 15 + 20 * k, grey: None };
+                    n += 1;
+                }
+            }
+        }
+        *slot = time_events(bars.get(..n).unwrap_or(&[]), CentreMethod::Binary, false);
+    }
 
     let mut text = TextWriter { write };
     text.str("\nICOUNT frame=");
@@ -115,6 +137,13 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
     text.num(n_events as u64);
     text.str(" pixels=");
     text.num(u64::from(WIDTH) * u64::from(HEIGHT));
+    text.str(" bars=");
+    for (i, &c) in bar_counts.iter().enumerate() {
+        if i > 0 {
+            text.str(",");
+        }
+        text.num(c);
+    }
     text.str("\n");
 }
 
