@@ -1,5 +1,5 @@
 //! Plate calibration: the paper's standard method (Simultaneous Multi-frame Analytical
-//! Calibration, refs. [4]–[6]): a planar object with markers at known positions recorded in
+//! Calibration, refs. \[4\]–\[6\]): a planar object with markers at known positions recorded in
 //! three or more poses by all cameras; unknowns are every camera's interior, distortion and
 //! exterior parameters and the plate's pose per recording ("nuisance parameters").
 //!

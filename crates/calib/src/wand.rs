@@ -1,5 +1,5 @@
 //! Stick (wand) calibration, the paper's new method for large volumes (eq. 8), and
-//! single-marker calibration (its ref. [10]).
+//! single-marker calibration (its ref. \[10\]).
 //!
 //! A stick carries markers at known distances along it; marker `n` is at
 //! `X₁ + D₁ₙ·d` with `d` the stick's unit direction (eq. 8 writes `d` with the angles φ, ξ;
@@ -354,7 +354,7 @@ pub fn calibrate_wand(
 }
 
 /// Calibrates the cameras' exterior orientations from one marker moved through the volume
-/// at unknown positions (the paper's ref. [10]); interiors are known (or refined in full
+/// at unknown positions (the paper's ref. \[10\]); interiors are known (or refined in full
 /// mode). Without `known_length` the scale is arbitrary (the distance from the reference
 /// camera to its first linked camera is 1) and the result says so.
 pub fn calibrate_single_marker(

@@ -40,8 +40,8 @@ pub struct CameraPacket {
 /// Assembles camera packets into frames by frame counter.
 ///
 /// A frame is complete when every camera's packet has arrived; it is stored as it is (with the
-/// missing cameras marked) once [`OPEN_FRAMES`] newer frames are open. Whole frames that no
-/// packet of arrived (a counter jump of up to [`MAX_GAP_FRAMES`]) are stored as all-missing.
+/// missing cameras marked) once `OPEN_FRAMES` (3) newer frames are open. Whole frames that no
+/// packet of arrived (a counter jump of up to `MAX_GAP_FRAMES`, 1000) are stored as all-missing.
 #[derive(Clone, Debug)]
 pub struct Assembler {
     cameras: usize,

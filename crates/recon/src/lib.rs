@@ -1,7 +1,7 @@
 //! 3D reconstruction for PRIMAS: triangulation (paper eq. 6–7), correspondence of
 //! unlabeled markers across cameras, and 3D target tracking.
 //!
-//! * [`triangulate`]: DLT coefficients from a camera (eq. 6), the linear least-squares
+//! * [`triangulate`](mod@triangulate): DLT coefficients from a camera (eq. 6), the linear least-squares
 //!   estimate (eq. 7) on undistorted centres, Gauss–Newton refinement of the reprojection
 //!   error, and each point's covariance; degenerate input fails with a reason, never a
 //!   wrong point.

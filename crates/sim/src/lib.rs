@@ -5,7 +5,7 @@
 //! * [`scene`]: known 3D motion — the 48-marker calibration plate in random poses, a wand,
 //!   a walking person with 30 markers and occluding body segments, the wind turbine.
 //! * [`observe`]: exact projections, visibility, Gaussian centroid noise.
-//! * [`render`]: grey-level images of the marker spots, for the firmware path.
+//! * [`render`](mod@render): grey-level images of the marker spots, for the firmware path.
 //!
 //! Everything is seeded: the same arguments give the same result, bit for bit.
 
