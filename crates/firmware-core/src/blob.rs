@@ -135,12 +135,7 @@ pub struct Marker {
     sum_xx6: u64,
     sum_yy: u64,
     sum_2xy: u64,
-    weight: u64,
-    weight_x: u64,
-    weight_y: u64,
-    edge_len: i64,
-    edge_2x: i64,
-    edge_y: i64,
+    grey: GreySums,
     ring_w: u64,
     ring_wx: u64,
     ring_wy: u64,
@@ -164,23 +159,23 @@ impl Marker {
     /// Grey-level weighted centre (weights = grey − threshold); eq. 1's centre when the
     /// weights sum to zero (no grey values, or all at the threshold).
     pub fn grey_centre_q16(&self) -> (u32, u32) {
-        if self.weight == 0 {
+        if self.grey.weight == 0 {
             return self.binary_centre_q16();
         }
-        (div_q16(self.weight_x, self.weight), div_q16(self.weight_y, self.weight))
+        (div_q16(self.grey.weight_x, self.grey.weight), div_q16(self.grey.weight_y, self.grey.weight))
     }
 
     /// Centre of gravity with each run's edges at their interpolated threshold crossings;
     /// eq. 1's centre when some run came without grey values.
     pub fn edge_centre_q16(&self) -> (u32, u32) {
-        if self.edge_len <= 0 || self.binary_runs {
+        if self.grey.edge_len <= 0 || self.binary_runs {
             return self.binary_centre_q16();
         }
         // edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8: x = edge_2x / (2·256·len) px, so
         // x_q16 = edge_2x·2⁷ / len.
-        let len = self.edge_len as u64;
+        let len = self.grey.edge_len as u64;
         let positive = |v: i64| u64::try_from(v).unwrap_or(0);
-        (div_shifted(positive(self.edge_2x), len, 7), div_q16(positive(self.edge_y), len))
+        (div_shifted(positive(self.grey.edge_2x), len, 7), div_q16(positive(self.grey.edge_y), len))
     }
 
     /// Grey-weighted centre over the marker and its one-pixel ring of dark neighbours,
@@ -211,7 +206,7 @@ impl Marker {
 
     /// `Σ (g − t)` over the marker's pixels.
     pub fn weight(&self) -> u64 {
-        self.weight
+        self.grey.weight
     }
 
     /// `Σ (g − weight_floor)` over the marker and its ring (0 without a ring).
@@ -303,7 +298,6 @@ impl Marker {
         let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
         let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
         let y32 = u32::from(y); // < 2¹²
-        let g = if run.grey { GreySums::of_run(run, y32) } else { GreySums::default() };
         Marker {
             area: dx,
             min_x: run.start,
@@ -317,12 +311,7 @@ impl Marker {
             sum_xx6: six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into()),
             sum_yy: wide(y32 * y32, dx),
             sum_2xy: wide(y32 * dx, two_centre),
-            weight: g.weight,
-            weight_x: g.weight_x,
-            weight_y: g.weight_y,
-            edge_len: g.edge_len,
-            edge_2x: g.edge_2x,
-            edge_y: g.edge_y,
+            grey: if run.grey { GreySums::of_run(run, y32) } else { GreySums::default() },
             ring_w: 0,
             ring_wx: 0,
             ring_wy: 0,
@@ -330,8 +319,9 @@ impl Marker {
     }
 }
 
-/// A run's contributions to the grey and edge sums (runs with grey values only).
-#[derive(Clone, Copy, Default)]
+/// The grey and edge sums of a marker, or one run's contributions to them (runs with grey
+/// values only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 struct GreySums {
     weight: u64,
     weight_x: u64,
@@ -342,6 +332,17 @@ struct GreySums {
 }
 
 impl GreySums {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn add(&mut self, o: &GreySums) {
+        self.weight += o.weight;
+        self.weight_x += o.weight_x;
+        self.weight_y += o.weight_y;
+        self.edge_len += o.edge_len;
+        self.edge_2x += o.edge_2x;
+        self.edge_y += o.edge_y;
+    }
+
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn of_run(run: &Run, y: u32) -> Self {
@@ -379,13 +380,7 @@ impl Blob {
         m.sum_yy += r.sum_yy;
         m.sum_2xy += r.sum_2xy;
         if run.grey {
-            let g = GreySums::of_run(run, y.into());
-            m.weight += g.weight;
-            m.weight_x += g.weight_x;
-            m.weight_y += g.weight_y;
-            m.edge_len += g.edge_len;
-            m.edge_2x += g.edge_2x;
-            m.edge_y += g.edge_y;
+            m.grey.add(&GreySums::of_run(run, y.into()));
         } else {
             m.binary_runs = true;
         }
@@ -404,12 +399,7 @@ impl Blob {
         m.sum_xx6 += o.sum_xx6;
         m.sum_yy += o.sum_yy;
         m.sum_2xy += o.sum_2xy;
-        m.weight += o.weight;
-        m.weight_x += o.weight_x;
-        m.weight_y += o.weight_y;
-        m.edge_len += o.edge_len;
-        m.edge_2x += o.edge_2x;
-        m.edge_y += o.edge_y;
+        m.grey.add(&o.grey);
         m.ring_w += o.ring_w;
         m.ring_wx += o.ring_wx;
         m.ring_wy += o.ring_wy;
