@@ -130,11 +130,7 @@ pub struct Marker {
     /// Some run had no grey values: its edge sums are missing, so the edge centre is eq. 1's.
     binary_runs: bool,
     // The sums, bounds in the module documentation.
-    sum_2x: u64,
-    sum_y: u64,
-    sum_xx6: u64,
-    sum_yy: u64,
-    sum_2xy: u64,
+    binary: BinarySums,
     grey: GreySums,
     ring_w: u64,
     ring_wx: u64,
@@ -153,7 +149,7 @@ impl Marker {
     /// Paper eq. 1: the centre of gravity of the binary image from run lengths.
     pub fn binary_centre_q16(&self) -> (u32, u32) {
         let area = u64::from(self.area).max(1);
-        (div_q16(self.sum_2x, 2 * area), div_q16(self.sum_y, area))
+        (div_q16(self.binary.sum_2x, 2 * area), div_q16(self.binary.sum_y, area))
     }
 
     /// Grey-level weighted centre (weights = grey − threshold); eq. 1's centre when the
@@ -193,10 +189,10 @@ impl Marker {
     pub fn second_moments_q8(&self) -> SecondMoments {
         // 24A²·mu20 = 4A·(6Σx²) − 6·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
         // 4A²·mu11 = 2A·(2Σxy) − (2Σx)(2Σy); each to px² in Q8.
-        let (a, sum_2x, sum_y) = (u64::from(self.area).max(1), self.sum_2x, self.sum_y);
-        let mu20 = central_q8((4 * a, self.sum_xx6), (6 * sum_2x, sum_2x), 24 * a * a);
-        let mu02 = central_q8((4 * a, self.sum_yy), (4 * sum_y, sum_y), 4 * a * a);
-        let mu11 = central_q8((2 * a, self.sum_2xy), (2 * sum_2x, sum_y), 4 * a * a);
+        let (a, sum_2x, sum_y) = (u64::from(self.area).max(1), self.binary.sum_2x, self.binary.sum_y);
+        let mu20 = central_q8((4 * a, self.binary.sum_xx6), (6 * sum_2x, sum_2x), 24 * a * a);
+        let mu02 = central_q8((4 * a, self.binary.sum_yy), (4 * sum_y, sum_y), 4 * a * a);
+        let mu11 = central_q8((2 * a, self.binary.sum_2xy), (2 * sum_2x, sum_y), 4 * a * a);
         SecondMoments {
             mu20_q8: u32::try_from(mu20.max(0)).unwrap_or(u32::MAX),
             mu02_q8: u32::try_from(mu02.max(0)).unwrap_or(u32::MAX),
@@ -287,35 +283,66 @@ fn wide(a: u32, b: u32) -> u64 {
 }
 
 impl Marker {
-    /// The marker image of one run alone: the run's contribution to every sum (paper eq. 1
-    /// sums and the rest). With every coordinate below [`MAX_SIDE`] = 2¹², each product is
-    /// formed in 32 bits or by one widening multiply (bounds in the comments).
-    // Inlined into push_run (through Blob::start and Blob::add): the sums stay in registers.
+    /// The marker image of one run alone (its sums are the run's contributions).
+    // Inlined into push_run (through Blob::start): the sums stay in registers.
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn of_run(run: &Run, y: u16) -> Marker {
-        // Runs are never empty here (push_run drops empty ones): end ≥ 1.
-        let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
-        let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
-        let y32 = u32::from(y); // < 2¹²
         Marker {
-            area: dx,
+            // Runs are never empty here (push_run drops empty ones): end ≥ 1.
+            area: u32::from(run.end.wrapping_sub(run.start)),
             min_x: run.start,
             min_y: y,
             max_x: run.end.wrapping_sub(1),
             max_y: y,
             flags: if run.saturated { marker_flags::SATURATED } else { 0 },
             binary_runs: !run.grey,
-            sum_2x: u64::from(two_centre * dx), // < 2²⁵
-            sum_y: u64::from(y32 * dx),         // < 2²⁴
-            sum_xx6: six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into()),
-            sum_yy: wide(y32 * y32, dx),
-            sum_2xy: wide(y32 * dx, two_centre),
-            grey: if run.grey { GreySums::of_run(run, y32) } else { GreySums::default() },
+            binary: BinarySums::of_run(run, y.into()),
+            grey: if run.grey { GreySums::of_run(run, y.into()) } else { GreySums::default() },
             ring_w: 0,
             ring_wx: 0,
             ring_wy: 0,
         }
+    }
+}
+
+/// The sums of eq. 1 and the second moments of a marker, or one run's contributions to them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+struct BinarySums {
+    sum_2x: u64,
+    sum_y: u64,
+    sum_xx6: u64,
+    sum_yy: u64,
+    sum_2xy: u64,
+}
+
+impl BinarySums {
+    /// One run's contributions (paper eq. 1 sums and the second moments' ones). With every
+    /// coordinate below [`MAX_SIDE`] = 2¹², each product is formed in 32 bits or by one
+    /// widening multiply (bounds in the comments).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn of_run(run: &Run, y: u32) -> Self {
+        // Runs are never empty here (push_run drops empty ones): end ≥ 1.
+        let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
+        let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
+        BinarySums {
+            sum_2x: u64::from(two_centre * dx), // < 2²⁵
+            sum_y: u64::from(y * dx),           // < 2²⁴ (y < 2¹²)
+            sum_xx6: six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into()),
+            sum_yy: wide(y * y, dx),
+            sum_2xy: wide(y * dx, two_centre),
+        }
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn add(&mut self, o: &BinarySums) {
+        self.sum_2x += o.sum_2x;
+        self.sum_y += o.sum_y;
+        self.sum_xx6 += o.sum_xx6;
+        self.sum_yy += o.sum_yy;
+        self.sum_2xy += o.sum_2xy;
     }
 }
 
@@ -370,15 +397,11 @@ impl Blob {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn add(&mut self, run: &Run, y: u16) {
-        // The binary sums of the run alone (its grey sums apart: comparator runs have none).
+        // The run alone, without its grey sums (comparator runs have none).
         let r = Marker::of_run(&Run { grey: false, ..*run }, y);
         let m = &mut self.marker;
         m.area += r.area;
-        m.sum_2x += r.sum_2x;
-        m.sum_y += r.sum_y;
-        m.sum_xx6 += r.sum_xx6;
-        m.sum_yy += r.sum_yy;
-        m.sum_2xy += r.sum_2xy;
+        m.binary.add(&r.binary);
         if run.grey {
             m.grey.add(&GreySums::of_run(run, y.into()));
         } else {
@@ -394,11 +417,7 @@ impl Blob {
     fn absorb(&mut self, other: &Blob) {
         let (m, o) = (&mut self.marker, &other.marker);
         m.area += o.area;
-        m.sum_2x += o.sum_2x;
-        m.sum_y += o.sum_y;
-        m.sum_xx6 += o.sum_xx6;
-        m.sum_yy += o.sum_yy;
-        m.sum_2xy += o.sum_2xy;
+        m.binary.add(&o.binary);
         m.grey.add(&o.grey);
         m.ring_w += o.ring_w;
         m.ring_wx += o.ring_wx;
