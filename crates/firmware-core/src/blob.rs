@@ -307,6 +307,8 @@ impl Marker {
 }
 
 /// The sums of eq. 1 and the second moments of a marker, or one run's contributions to them.
+// The names are the module documentation's (its table of bounds).
+#[allow(clippy::struct_field_names)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 struct BinarySums {
     sum_2x: u64,
