@@ -261,11 +261,11 @@ impl<const N: usize> MarkerSink for MarkerList<N> {
     }
 }
 
-/// One open marker image: the marker it will be, and the bookkeeping of the merging.
+/// One open marker image: the marker it will be, and the bookkeeping of the merging. Its
+/// last line is `marker.max_y` (runs arrive in line order).
 #[derive(Clone, Copy, Debug, Default)]
 struct Blob {
     marker: Marker,
-    last_line: u16,
     in_use: bool,
 }
 
@@ -392,7 +392,7 @@ impl Blob {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn start(&mut self, run: &Run, y: u16) {
-        *self = Blob { marker: Marker::of_run(run, y), last_line: y, in_use: true };
+        *self = Blob { marker: Marker::of_run(run, y), in_use: true };
     }
 
     /// Adds one run of line `y`, the current line (so `y` is the new `max_y`).
@@ -415,7 +415,6 @@ impl Blob {
         m.max_x = m.max_x.max(r.max_x);
         m.max_y = y;
         m.flags |= r.flags;
-        self.last_line = y;
     }
 
     fn absorb(&mut self, other: &Blob) {
@@ -432,7 +431,6 @@ impl Blob {
         m.max_y = m.max_y.max(o.max_y);
         m.flags |= o.flags | marker_flags::MERGED;
         m.binary_runs |= o.binary_runs;
-        self.last_line = self.last_line.max(other.last_line);
     }
 
     /// Sets the flags known only at the end (border).
@@ -990,7 +988,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         let line = self.line;
         self.prev_runs()
             .iter()
-            .any(|r| self.blobs.get(usize::from(r.label)).is_some_and(|b| b.in_use && b.last_line != line))
+            .any(|r| self.blobs.get(usize::from(r.label)).is_some_and(|b| b.in_use && b.marker.max_y != line))
     }
 
     /// Finishes the marker images the previous line touched and this line did not (once,
@@ -1002,7 +1000,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         let mut i = 0;
         while let Some(run) = self.prev_run(i) {
             i += 1;
-            if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.last_line != line) {
+            if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.marker.max_y != line) {
                 self.emit(run.label, sink);
             }
         }
@@ -1056,17 +1054,20 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
         // neighbours (8-connectivity): with exclusive ends, prev.end + slack > run.start and
         // prev.start < run.end + slack.
         let slack = u16::from(self.config.connectivity == Connectivity::Eight);
+        // Previous runs ending at or before `left` lie left of this one, those starting at or
+        // after `right` right of it (ends < 2¹⁶: no overflow).
+        let (left, right) = (run.start.saturating_sub(slack), run.end + slack);
         // The previous line's runs that touch this one: prev[first..last].
         let prev = self.prev_runs();
         let mut first = self.prev_cursor;
         while let Some(p) = prev.get(first)
-            && p.end + slack <= run.start
+            && p.end <= left
         {
             first += 1;
         }
         let mut last = first;
         while let Some(p) = prev.get(last)
-            && p.start < run.end + slack
+            && p.start < right
         {
             last += 1;
         }

@@ -193,6 +193,15 @@ mod target {
         }
     }
 
+    /// Instructions so far, to a tick. Out of line so that benchmarks/qemu-profile.py finds
+    /// every reading at its entry.
+    #[inline(never)]
+    fn instructions() -> u64 {
+        // SysTick counts down from 2²⁴ − 1; the complement counts up (wraps after 671 M
+        // instructions, far more than one phase takes).
+        u64::from(0x00ff_ffff - cortex_m::peripheral::SYST::get_current()) * INSTRUCTIONS_PER_TICK
+    }
+
     #[entry]
     fn main() -> ! {
         let mut p = cortex_m::Peripherals::take().unwrap();
@@ -205,12 +214,7 @@ mod target {
         p.SYST.set_reload(0x00ff_ffff);
         p.SYST.clear_current();
         p.SYST.enable_counter();
-        let count = || {
-            // SysTick counts down from 2²⁴ − 1; the complement counts up (wraps after 671 M
-            // instructions, far more than one phase takes).
-            u64::from(0x00ff_ffff - cortex_m::peripheral::SYST::get_current()) * INSTRUCTIONS_PER_TICK
-        };
-        super::run(&mut uart_write, &count);
+        super::run(&mut uart_write, &instructions);
         cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_SUCCESS);
         loop {
             core::hint::spin_loop();
