@@ -283,22 +283,23 @@ fn wide(a: u32, b: u32) -> u64 {
 }
 
 impl Marker {
-    /// The marker image of one run alone (its sums are the run's contributions).
-    // Inlined into push_run (through Blob::start): the sums stay in registers.
+    /// The marker image of one run alone, pixels `start..end` of line `y` with the grey
+    /// values of `grey` if it has them (its sums are the run's contributions).
+    // Inlined into merge_run (through Blob::start): the sums stay in registers.
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn of_run(run: &Run, y: u16) -> Marker {
+    fn of_run(start: u16, end: u16, y: u16, grey: Option<&Run>) -> Marker {
         Marker {
-            // Runs are never empty here (push_run drops empty ones): end ≥ 1.
-            area: u32::from(run.end.wrapping_sub(run.start)),
-            min_x: run.start,
+            // Runs are never empty here (merge_run's callers drop empty ones): end ≥ 1.
+            area: u32::from(end.wrapping_sub(start)),
+            min_x: start,
             min_y: y,
-            max_x: run.end.wrapping_sub(1),
+            max_x: end.wrapping_sub(1),
             max_y: y,
-            flags: if run.saturated { marker_flags::SATURATED } else { 0 },
-            binary_runs: !run.grey,
-            binary: BinarySums::of_run(run, y.into()),
-            grey: if run.grey { GreySums::of_run(run, y.into()) } else { GreySums::default() },
+            flags: if grey.is_some_and(|r| r.saturated) { marker_flags::SATURATED } else { 0 },
+            binary_runs: grey.is_none(),
+            binary: BinarySums::of_run(start, end, y.into()),
+            grey: grey.map_or_else(GreySums::default, |r| GreySums::of_run(r, y.into())),
             ring_w: 0,
             ring_wx: 0,
             ring_wy: 0,
@@ -324,14 +325,14 @@ impl BinarySums {
     /// widening multiply (bounds in the comments).
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn of_run(run: &Run, y: u32) -> Self {
-        // Runs are never empty here (push_run drops empty ones): end ≥ 1.
-        let dx = u32::from(run.end.wrapping_sub(run.start)); // ≤ 2¹²
-        let two_centre = (u32::from(run.start) + u32::from(run.end)).wrapping_sub(1); // < 2¹³
+    fn of_run(start: u16, end: u16, y: u32) -> Self {
+        // Runs are never empty here (merge_run's callers drop empty ones): end ≥ 1.
+        let dx = u32::from(end.wrapping_sub(start)); // ≤ 2¹²
+        let two_centre = (u32::from(start) + u32::from(end)).wrapping_sub(1); // < 2¹³
         BinarySums {
             sum_2x: u64::from(two_centre * dx), // < 2²⁵
             sum_y: u64::from(y * dx),           // < 2²⁴ (y < 2¹²)
-            sum_xx6: six_sum_squares_below(run.end.into()) - six_sum_squares_below(run.start.into()),
+            sum_xx6: six_sum_squares_below(end.into()) - six_sum_squares_below(start.into()),
             sum_yy: wide(y * y, dx),
             sum_2xy: wide(y * dx, two_centre),
         }
@@ -391,30 +392,33 @@ impl GreySums {
 impl Blob {
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn start(&mut self, run: &Run, y: u16) {
-        *self = Blob { marker: Marker::of_run(run, y), in_use: true };
+    fn start(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) {
+        *self = Blob { marker: Marker::of_run(start, end, y, grey), in_use: true };
     }
 
-    /// Adds one run of line `y`, the current line (so `y` is the new `max_y`).
+    /// Adds pixels `start..end` of line `y`, the current line (so `y` is the new `max_y`),
+    /// with the grey values of `grey` if it has them.
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn add(&mut self, run: &Run, y: u16) {
-        // The run alone, without its grey sums (comparator runs have none). Taking the run's
-        // fields from one `of_run` compiled ~5 instructions shorter per run on the M7 than
-        // forming them here again.
-        let r = Marker::of_run(&Run { grey: false, ..*run }, y);
+    fn add(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) {
+        // The run alone, without its grey sums. Taking the run's fields from one `of_run`
+        // compiled ~5 instructions shorter per run on the M7 than forming them here again.
+        let r = Marker::of_run(start, end, y, None);
         let m = &mut self.marker;
         m.area += r.area;
         m.binary.add(&r.binary);
-        if run.grey {
-            m.grey.add(&GreySums::of_run(run, y.into()));
-        } else {
-            m.binary_runs = true;
+        match grey {
+            Some(run) => {
+                m.grey.add(&GreySums::of_run(run, y.into()));
+                if run.saturated {
+                    m.flags |= marker_flags::SATURATED;
+                }
+            }
+            None => m.binary_runs = true,
         }
         m.min_x = m.min_x.min(r.min_x);
         m.max_x = m.max_x.max(r.max_x);
         m.max_y = y;
-        m.flags |= r.flags;
     }
 
     fn absorb(&mut self, other: &Blob) {
@@ -795,8 +799,16 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             self.end_line(sink);
         }
         self.line_open = true;
-        let run = event.to_run(self.config.threshold);
-        if !self.push_run(run) {
+        // A comparator's run is its extent alone: the merge of it compiles without the grey
+        // sums (a fifth fewer instructions per run).
+        let merged = match event.grey {
+            Some(_) => {
+                let run = event.to_run(self.config.threshold);
+                self.merge_run(run.start, run.end, Some(&run))
+            }
+            None => self.merge_run(event.leading, event.trailing, None),
+        };
+        if !merged {
             self.flags |= frame_flags::RUN_OVERFLOW;
         }
     }
@@ -1038,25 +1050,36 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
 
 impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN> {
     /// Merges one run of the current line with the touching runs of the previous line.
-    // Inlined into its two callers (the scanners, push_edge): the call's register saves were
-    // 30 of the ~570 instructions per edge event on RV32.
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn push_run(&mut self, run: Run) -> bool {
         if run.is_empty() {
             return true;
         }
+        self.merge_run(run.start, run.end, run.grey.then_some(&run))
+    }
+}
+
+impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
+    /// Merges the run of pixels `start..end` (not empty) of the current line, with the grey
+    /// values of `grey` if it has them, with the touching runs of the previous line. `false`
+    /// when the line's run buffer is full.
+    // Inlined into its callers (the scanners, push_edge twice): the call's register saves
+    // were 30 of the ~570 instructions per edge event on RV32, and a comparator's merge
+    // compiles without the grey sums.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn merge_run(&mut self, start: u16, end: u16, grey: Option<&Run>) -> bool {
         if self.cur_len >= RUNS {
             return false;
         }
         let y = self.line;
         // Runs touch when their column ranges overlap (4-connectivity) or are diagonal
-        // neighbours (8-connectivity): with exclusive ends, prev.end + slack > run.start and
-        // prev.start < run.end + slack.
+        // neighbours (8-connectivity): with exclusive ends, prev.end + slack > start and
+        // prev.start < end + slack. Previous runs ending at or before `left` lie left of this
+        // one, those starting at or after `right` right of it (ends < 2¹⁶: no overflow).
         let slack = u16::from(self.config.connectivity == Connectivity::Eight);
-        // Previous runs ending at or before `left` lie left of this one, those starting at or
-        // after `right` right of it (ends < 2¹⁶: no overflow).
-        let (left, right) = (run.start.saturating_sub(slack), run.end + slack);
+        let (left, right) = (start.saturating_sub(slack), end + slack);
         // The previous line's runs that touch this one: prev[first..last].
         let prev = self.prev_runs();
         let mut first = self.prev_cursor;
@@ -1084,19 +1107,19 @@ impl<const RUNS: usize, const OPEN: usize> RunSink for FrameProcessor<RUNS, OPEN
                 Some(l) => {
                     label = l;
                     if let Some(b) = self.blobs.get_mut(usize::from(l)) {
-                        b.start(&run, y);
+                        b.start(start, end, y, grey);
                     }
                 }
                 None => self.flags |= frame_flags::OPEN_OVERFLOW,
             }
         } else if let Some(b) = self.blobs.get_mut(usize::from(label)) {
-            b.add(&run, y);
+            b.add(start, end, y, grey);
         }
         let len = self.cur_len;
         if let Some(slot) = self.lines_mut().1.get_mut(len) {
-            *slot = LabelledRun { start: run.start, end: run.end, label };
+            *slot = LabelledRun { start, end, label };
             self.cur_len += 1;
-            self.cur_end = run.end;
+            self.cur_end = end;
         }
         true
     }

@@ -501,9 +501,15 @@ fn edge_events_give_the_same_markers_as_pixels() {
         // Without grey values the binary centre is unchanged.
         let bare_events: Vec<EdgeEvent> = events.iter().map(|e| EdgeEvent { grey: None, ..*e }).collect();
         let (bare, _) = detect_events(&bare_events, config);
+        assert_eq!(bare.len(), pixels.len(), "case {case}");
         for (a, b) in bare.iter().zip(&pixels) {
             assert_eq!((a.binary_centre_q16(), a.area), (b.binary_centre_q16(), b.area));
+            assert_eq!((a.min_x, a.min_y, a.max_x, a.max_y), (b.min_x, b.min_y, b.max_x, b.max_y));
+            assert_eq!(a.second_moments_q8(), b.second_moments_q8(), "case {case}");
+            // A comparator knows no grey values: no saturation flag, eq. 1 for every centre.
+            assert_eq!(a.flags, b.flags & !marker_flags::SATURATED, "case {case}");
             assert_eq!(a.edge_centre_q16(), b.binary_centre_q16(), "integer edges = eq. 1");
+            assert_eq!(a.grey_centre_q16(), b.binary_centre_q16());
         }
     }
     // Out-of-order events are dropped and flagged.
