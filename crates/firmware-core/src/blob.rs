@@ -116,7 +116,7 @@ pub mod frame_flags {
 /// out two quotients per marker, not the sixteen of every centre and moment.
 ///
 /// Centres are Q16 pixels ([`Q16_ONE`]) in OpenCV's convention.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Default)]
 pub struct Marker {
     /// Number of bright pixels.
     pub area: u32,
@@ -129,12 +129,59 @@ pub struct Marker {
     pub flags: u8,
     /// Some run had no grey values: its edge sums are missing, so the edge centre is eq. 1's.
     binary_runs: bool,
+    /// Which of `grey` and `ring` hold sums ([`HAS_GREY`], [`HAS_RING`]); the others are
+    /// stale and read as zero. A marker slot is reused without clearing them, so a
+    /// comparator's marker costs no stores for sums it never has.
+    has: u8,
     // The sums, bounds in the module documentation.
     binary: BinarySums,
     grey: GreySums,
-    ring_w: u64,
-    ring_wx: u64,
-    ring_wy: u64,
+    ring: RingSums,
+}
+
+/// [`Marker::has`]: the grey and edge sums hold values.
+const HAS_GREY: u8 = 1;
+/// [`Marker::has`]: the ring sums hold values.
+const HAS_RING: u8 = 2;
+
+/// The ring centre's sums: `Σ (g − floor)` and its `x`, `y` moments.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+struct RingSums {
+    w: u64,
+    wx: u64,
+    wy: u64,
+}
+
+impl PartialEq for Marker {
+    /// Equal markers have equal extents, flags and sums; stale sums ([`Marker::has`]) are
+    /// not compared.
+    fn eq(&self, other: &Self) -> bool {
+        (self.area, self.min_x, self.min_y, self.max_x, self.max_y, self.flags, self.binary_runs)
+            == (other.area, other.min_x, other.min_y, other.max_x, other.max_y, other.flags, other.binary_runs)
+            && self.binary == other.binary
+            && self.grey_sums() == other.grey_sums()
+            && self.ring_sums() == other.ring_sums()
+    }
+}
+
+impl Eq for Marker {}
+
+impl core::fmt::Debug for Marker {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Marker")
+            .field("area", &self.area)
+            .field("min_x", &self.min_x)
+            .field("min_y", &self.min_y)
+            .field("max_x", &self.max_x)
+            .field("max_y", &self.max_y)
+            .field("flags", &self.flags)
+            .field("binary_runs", &self.binary_runs)
+            .field("has", &self.has)
+            .field("binary", &self.binary)
+            .field("grey", &self.grey_sums())
+            .field("ring", &self.ring_sums())
+            .finish()
+    }
 }
 
 /// Central second moments of a marker's binary image, px² in Q8.
@@ -146,6 +193,16 @@ pub struct SecondMoments {
 }
 
 impl Marker {
+    /// The grey and edge sums (zero when no run had grey values).
+    fn grey_sums(&self) -> GreySums {
+        if self.has & HAS_GREY != 0 { self.grey } else { GreySums::default() }
+    }
+
+    /// The ring sums (zero without a ring).
+    fn ring_sums(&self) -> RingSums {
+        if self.has & HAS_RING != 0 { self.ring } else { RingSums::default() }
+    }
+
     /// Paper eq. 1: the centre of gravity of the binary image from run lengths.
     pub fn binary_centre_q16(&self) -> (u32, u32) {
         let area = u64::from(self.area).max(1);
@@ -155,33 +212,36 @@ impl Marker {
     /// Grey-level weighted centre (weights = grey − threshold); eq. 1's centre when the
     /// weights sum to zero (no grey values, or all at the threshold).
     pub fn grey_centre_q16(&self) -> (u32, u32) {
-        if self.grey.weight == 0 {
+        let g = self.grey_sums();
+        if g.weight == 0 {
             return self.binary_centre_q16();
         }
-        (div_q16(self.grey.weight_x, self.grey.weight), div_q16(self.grey.weight_y, self.grey.weight))
+        (div_q16(g.weight_x, g.weight), div_q16(g.weight_y, g.weight))
     }
 
     /// Centre of gravity with each run's edges at their interpolated threshold crossings;
     /// eq. 1's centre when some run came without grey values.
     pub fn edge_centre_q16(&self) -> (u32, u32) {
-        if self.grey.edge_len <= 0 || self.binary_runs {
+        let g = self.grey_sums();
+        if g.edge_len <= 0 || self.binary_runs {
             return self.binary_centre_q16();
         }
         // edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8: x = edge_2x / (2·256·len) px, so
         // x_q16 = edge_2x·2⁷ / len.
-        let len = self.grey.edge_len as u64;
+        let len = g.edge_len as u64;
         let positive = |v: i64| u64::try_from(v).unwrap_or(0);
-        (div_shifted(positive(self.grey.edge_2x), len, 7), div_q16(positive(self.grey.edge_y), len))
+        (div_shifted(positive(g.edge_2x), len, 7), div_q16(positive(g.edge_y), len))
     }
 
     /// Grey-weighted centre over the marker and its one-pixel ring of dark neighbours,
     /// weights `g − weight_floor` ([`Config::weight_floor`]): the threshold no longer cuts the
     /// edge pixels off, so sharp spots are not pixel-locked. The grey centre without a ring.
     pub fn ring_centre_q16(&self) -> (u32, u32) {
-        if self.ring_w == 0 {
+        let r = self.ring_sums();
+        if r.w == 0 {
             return self.grey_centre_q16();
         }
-        (div_q16(self.ring_wx, self.ring_w), div_q16(self.ring_wy, self.ring_w))
+        (div_q16(r.wx, r.w), div_q16(r.wy, r.w))
     }
 
     /// Central second moments of the binary image (a roundness measure: equal `mu20`,
@@ -202,12 +262,12 @@ impl Marker {
 
     /// `Σ (g − t)` over the marker's pixels.
     pub fn weight(&self) -> u64 {
-        self.grey.weight
+        self.grey_sums().weight
     }
 
     /// `Σ (g − weight_floor)` over the marker and its ring (0 without a ring).
     pub fn ring_weight(&self) -> u64 {
-        self.ring_w
+        self.ring_sums().w
     }
 }
 
@@ -299,10 +359,9 @@ impl Marker {
             flags: if grey.is_some_and(|r| r.saturated) { marker_flags::SATURATED } else { 0 },
             binary_runs: grey.is_none(),
             binary: BinarySums::of_run(start, end, y.into()),
+            has: if grey.is_some() { HAS_GREY } else { 0 },
             grey: grey.map_or_else(GreySums::default, |r| GreySums::of_run(r, y.into())),
-            ring_w: 0,
-            ring_wx: 0,
-            ring_wy: 0,
+            ring: RingSums::default(),
         }
     }
 }
@@ -389,11 +448,31 @@ impl GreySums {
     }
 }
 
+impl RingSums {
+    fn add(&mut self, o: &RingSums) {
+        self.w += o.w;
+        self.wx += o.wx;
+        self.wy += o.wy;
+    }
+}
+
 impl Blob {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn start(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) {
-        *self = Blob { marker: Marker::of_run(start, end, y, grey), in_use: true };
+        // Field by field, leaving the sums the run does not have stale (`Marker::has`).
+        let r = Marker::of_run(start, end, y, None);
+        let m = &mut self.marker;
+        (m.area, m.min_x, m.min_y, m.max_x, m.max_y) = (r.area, r.min_x, r.min_y, r.max_x, r.max_y);
+        m.binary = r.binary;
+        if let Some(run) = grey {
+            m.grey = GreySums::of_run(run, y.into());
+            (m.flags, m.binary_runs, m.has) =
+                (if run.saturated { marker_flags::SATURATED } else { 0 }, false, HAS_GREY);
+        } else {
+            (m.flags, m.binary_runs, m.has) = (0, true, 0);
+        }
+        self.in_use = true;
     }
 
     /// Adds pixels `start..end` of line `y`, the current line (so `y` is the new `max_y`),
@@ -409,7 +488,13 @@ impl Blob {
         m.binary.add(&r.binary);
         match grey {
             Some(run) => {
-                m.grey.add(&GreySums::of_run(run, y.into()));
+                let g = GreySums::of_run(run, y.into());
+                if m.has & HAS_GREY != 0 {
+                    m.grey.add(&g);
+                } else {
+                    m.grey = g;
+                    m.has |= HAS_GREY;
+                }
                 if run.saturated {
                     m.flags |= marker_flags::SATURATED;
                 }
@@ -425,10 +510,11 @@ impl Blob {
         let (m, o) = (&mut self.marker, &other.marker);
         m.area += o.area;
         m.binary.add(&o.binary);
-        m.grey.add(&o.grey);
-        m.ring_w += o.ring_w;
-        m.ring_wx += o.ring_wx;
-        m.ring_wy += o.ring_wy;
+        let (mut grey, mut ring) = (m.grey_sums(), m.ring_sums());
+        grey.add(&o.grey_sums());
+        ring.add(&o.ring_sums());
+        (m.grey, m.ring) = (grey, ring);
+        m.has |= o.has;
         m.min_x = m.min_x.min(o.min_x);
         m.min_y = m.min_y.min(o.min_y);
         m.max_x = m.max_x.max(o.max_x);
@@ -772,9 +858,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         }
         let root = self.find(label);
         if let Some(b) = self.blobs.get_mut(usize::from(root)) {
-            b.marker.ring_w += w;
-            b.marker.ring_wx += wx;
-            b.marker.ring_wy += w * u64::from(y);
+            let m = &mut b.marker;
+            let mut ring = m.ring_sums();
+            ring.add(&RingSums { w, wx, wy: w * u64::from(y) });
+            m.ring = ring;
+            m.has |= HAS_RING;
         }
     }
 
