@@ -17,7 +17,7 @@
 //! | `area = Σ dx` | 2²⁴ | u32 |
 //! | `sum_2x = Σ (start + end − 1)·dx` (twice the first moment) | 2¹³ · 2²⁴ = 2³⁷ | u64 |
 //! | `sum_y = Σ y·dx` | 2³⁶ | u64 |
-//! | `sum_xx6 = 6·Σ x²` over pixels, `sum_yy = Σ y²·dx` | 6 · 2⁴⁸ < 2⁵¹ | u64 |
+//! | `sum_xx12 = 12·Σ x²` over pixels, `sum_yy = Σ y²·dx` | 12 · 2⁴⁸ < 2⁵² | u64 |
 //! | `sum_2xy = Σ y·(start + end − 1)·dx` | 2⁴⁹ | u64 |
 //! | `weight = Σ w` | 2⁴⁰ | u64 |
 //! | `weight_x = Σ w·x`, `weight_y = Σ w·y` | 2⁵² | u64 |
@@ -247,10 +247,10 @@ impl Marker {
     /// Central second moments of the binary image (a roundness measure: equal `mu20`,
     /// `mu02` and `mu11 = 0` for a disc).
     pub fn second_moments_q8(&self) -> SecondMoments {
-        // 24A²·mu20 = 4A·(6Σx²) − 6·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
+        // 12A²·mu20 = A·(12Σx²) − 3·(2Σx)², 4A²·mu02 = 4A·Σy² − (2Σy)²,
         // 4A²·mu11 = 2A·(2Σxy) − (2Σx)(2Σy); each to px² in Q8.
         let (a, sum_2x, sum_y) = (u64::from(self.area).max(1), self.binary.sum_2x, self.binary.sum_y);
-        let mu20 = central_q8((4 * a, self.binary.sum_xx6), (6 * sum_2x, sum_2x), 24 * a * a);
+        let mu20 = central_q8((a, self.binary.sum_xx12), (3 * sum_2x, sum_2x), 12 * a * a);
         let mu02 = central_q8((4 * a, self.binary.sum_yy), (4 * sum_y, sum_y), 4 * a * a);
         let mu11 = central_q8((2 * a, self.binary.sum_2xy), (2 * sum_2x, sum_y), 4 * a * a);
         SecondMoments {
@@ -329,13 +329,6 @@ struct Blob {
     in_use: bool,
 }
 
-/// `6·Σ_{k<n} k²` for `n ≤ MAX_SIDE` (the factor 6 keeps the per-run path free of a 64-bit
-/// division): `(n − 1)·n < 2²⁴` in 32 bits, one widening multiply. For `n = 0` the wrapped
-/// `n − 1` is multiplied by 0: no branch.
-fn six_sum_squares_below(n: u32) -> u64 {
-    wide(n.wrapping_sub(1).wrapping_mul(n), (2 * n).wrapping_sub(1))
-}
-
 /// `a·b` exactly: one widening multiply on 32-bit targets, where a 64 × 64-bit product costs
 /// three or four.
 fn wide(a: u32, b: u32) -> u64 {
@@ -373,7 +366,7 @@ impl Marker {
 struct BinarySums {
     sum_2x: u64,
     sum_y: u64,
-    sum_xx6: u64,
+    sum_xx12: u64,
     sum_yy: u64,
     sum_2xy: u64,
 }
@@ -391,7 +384,9 @@ impl BinarySums {
         BinarySums {
             sum_2x: u64::from(two_centre * dx), // < 2²⁵
             sum_y: u64::from(y * dx),           // < 2²⁴ (y < 2¹²)
-            sum_xx6: six_sum_squares_below(end.into()) - six_sum_squares_below(start.into()),
+            // 12·Σ x² = dx·(3·(2c)² + dx² − 1) over the run (its mean x is c): the factor
+            // 12 keeps it integral, and 3·(2c)² + dx² < 2²⁹.
+            sum_xx12: wide(3 * two_centre * two_centre + dx * dx - 1, dx),
             sum_yy: wide(y * y, dx),
             sum_2xy: wide(y * dx, two_centre),
         }
@@ -402,7 +397,7 @@ impl BinarySums {
     fn add(&mut self, o: &BinarySums) {
         self.sum_2x += o.sum_2x;
         self.sum_y += o.sum_y;
-        self.sum_xx6 += o.sum_xx6;
+        self.sum_xx12 += o.sum_xx12;
         self.sum_yy += o.sum_yy;
         self.sum_2xy += o.sum_2xy;
     }
