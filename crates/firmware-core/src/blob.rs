@@ -471,10 +471,10 @@ impl Blob {
     }
 
     /// Adds pixels `start..end` of line `y`, the current line (so `y` is the new `max_y`),
-    /// with the grey values of `grey` if it has them.
+    /// with the grey values of `grey` if it has them. True for its first run on the line.
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn add(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) {
+    fn add(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) -> bool {
         // The run alone, without its grey sums. Taking the run's fields from one `of_run`
         // compiled ~5 instructions shorter per run on the M7 than forming them here again.
         let r = Marker::of_run(start, end, y, None);
@@ -498,7 +498,9 @@ impl Blob {
         }
         m.min_x = m.min_x.min(r.min_x);
         m.max_x = m.max_x.max(r.max_x);
+        let first = m.max_y != y;
         m.max_y = y;
+        first
     }
 
     fn absorb(&mut self, other: &Blob) {
@@ -612,6 +614,10 @@ pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
     /// Slots merged into others on the current line, freed at its end.
     merged: [u16; RUNS],
     merged_len: usize,
+    /// Open marker images, and how many of them have a run on the current line: a line end
+    /// finishes some only when they differ (no scan of the previous line's runs otherwise).
+    open: usize,
+    touched: usize,
     /// Index into `prev` of the first run that may still touch the next current run.
     prev_cursor: usize,
     /// End of the current line's last run (0 before the first): edge events must not overlap.
@@ -642,6 +648,8 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             cur_len: 0,
             merged: [0; RUNS],
             merged_len: 0,
+            open: 0,
+            touched: 0,
             prev_cursor: 0,
             cur_end: 0,
             line: 0,
@@ -685,6 +693,8 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.cur_len = 0;
         self.cur_end = 0;
         self.merged_len = 0;
+        self.open = 0;
+        self.touched = 0;
         self.prev_cursor = 0;
         self.line = 0;
         self.line_open = false;
@@ -995,9 +1005,15 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         let Some(src) = self.blobs.get(usize::from(other)).copied() else {
             return;
         };
+        let line = self.line;
         if let Some(dst) = self.blobs.get_mut(usize::from(keep)) {
+            // Two images on the current line become one.
+            if dst.marker.max_y == line && src.marker.max_y == line {
+                self.touched = self.touched.saturating_sub(1);
+            }
             dst.absorb(&src);
         }
+        self.open = self.open.saturating_sub(1);
         if let Some(b) = self.blobs.get_mut(usize::from(other)) {
             b.in_use = false;
         }
@@ -1054,6 +1070,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         if !sink.push_marker(&blob.marker) {
             self.flags |= frame_flags::MARKER_OVERFLOW;
         }
+        self.open = self.open.saturating_sub(1);
         self.release(root);
     }
 
@@ -1062,9 +1079,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         if self.merged_len > 0 {
             self.settle_joins();
         }
-        if self.any_untouched() {
+        debug_assert_eq!(self.open > self.touched, self.any_untouched(), "open/touched counts");
+        if self.open > self.touched {
             self.finish_untouched(sink);
         }
+        self.touched = 0;
         self.cur_slot ^= 1;
         if let Some(n) = self.cover_len.get_mut(self.cur_slot) {
             *n = 0;
@@ -1077,8 +1096,8 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         self.line_open = false;
     }
 
-    /// Whether the previous line touched a marker image this line did not: a loop without
-    /// calls, so the common line end (nothing to finish) saves no registers.
+    /// Whether the previous line touched a marker image this line did not, by a scan (the
+    /// counts `open` and `touched` say it without one; debug builds check they agree).
     fn any_untouched(&self) -> bool {
         let line = self.line;
         self.prev_runs()
@@ -1191,12 +1210,16 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
                     label = l;
                     if let Some(b) = self.blobs.get_mut(usize::from(l)) {
                         b.start(start, end, y, grey);
+                        self.open += 1;
+                        self.touched += 1;
                     }
                 }
                 None => self.flags |= frame_flags::OPEN_OVERFLOW,
             }
-        } else if let Some(b) = self.blobs.get_mut(usize::from(label)) {
-            b.add(start, end, y, grey);
+        } else if let Some(b) = self.blobs.get_mut(usize::from(label))
+            && b.add(start, end, y, grey)
+        {
+            self.touched += 1;
         }
         let len = self.cur_len;
         if let Some(slot) = self.lines_mut().1.get_mut(len) {
