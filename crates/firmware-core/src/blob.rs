@@ -597,6 +597,8 @@ const NO_LABEL: u16 = u16::MAX;
 #[derive(Clone, Debug)]
 pub struct FrameProcessor<const RUNS: usize, const OPEN: usize> {
     config: Config,
+    /// 1 for 8-connectivity (diagonal neighbours touch), 0 for 4.
+    slack: u16,
     blobs: [Blob; OPEN],
     parent: [u16; OPEN],
     free: [u16; OPEN],
@@ -636,6 +638,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         config.height = config.height.min(MAX_SIDE);
         let mut p = FrameProcessor {
             config,
+            slack: u16::from(config.connectivity == Connectivity::Eight),
             blobs: [Blob::default(); OPEN],
             parent: [0; OPEN],
             free: [0; OPEN],
@@ -1180,29 +1183,31 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         // neighbours (8-connectivity): with exclusive ends, prev.end + slack > start and
         // prev.start < end + slack. Previous runs ending at or before `left` lie left of this
         // one, those starting at or after `right` right of it (ends < 2¹⁶: no overflow).
-        let slack = u16::from(self.config.connectivity == Connectivity::Eight);
-        let (left, right) = (start.saturating_sub(slack), end + slack);
+        // In 32 bits: no masking to 16 on RV32.
+        let slack = u32::from(self.slack);
+        let (left, right) = (u32::from(start).saturating_sub(slack), u32::from(end) + slack);
         // The previous line's runs that touch this one: prev[first..last].
         let prev = self.prev_runs();
-        let mut first = self.prev_cursor;
-        while let Some(p) = prev.get(first)
-            && p.end <= left
-        {
-            first += 1;
+        // One pass: runs left of this one are skipped (they end in increasing order), those
+        // up to the first right of it touch it.
+        let (mut first, mut touching, mut label) = (self.prev_cursor, 0, NO_LABEL);
+        for p in prev.get(first..).unwrap_or(&[]) {
+            if u32::from(p.end) <= left {
+                first += 1;
+            } else if u32::from(p.start) < right {
+                if touching == 0 {
+                    label = p.label;
+                }
+                touching += 1;
+            } else {
+                break;
+            }
         }
-        let mut last = first;
-        while let Some(p) = prev.get(last)
-            && p.start < right
-        {
-            last += 1;
+        // One touching run, and its label a root (no images joined on this line yet): the
+        // common case, without union–find.
+        if touching > 1 || (touching == 1 && self.merged_len > 0) {
+            label = self.join_touching(first, first + touching);
         }
-        let mut label = match prev.get(first) {
-            // One touching run, and its label a root (no images joined on this line yet): the
-            // common case, without union–find.
-            Some(p) if last == first + 1 && self.merged_len == 0 => p.label,
-            Some(_) if last > first => self.join_touching(first, last),
-            _ => NO_LABEL,
-        };
         self.prev_cursor = first;
         if label == NO_LABEL {
             match self.allocate() {
