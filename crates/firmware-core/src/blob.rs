@@ -1060,10 +1060,19 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             return;
         }
         let root = self.find(label);
+        if self.blobs.get(usize::from(root)).is_some_and(|b| b.in_use) {
+            self.finish_open(root, sink);
+        }
+    }
+
+    /// Finishes the open marker image `root` (a root label) and hands it to `sink`.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn finish_open(&mut self, root: u16, sink: &mut impl MarkerSink) {
         let incomplete = self.flags & (frame_flags::RUN_OVERFLOW | frame_flags::OPEN_OVERFLOW) != 0;
         // Finished in place: the slot is released right after, and a copy of the marker
         // (~140 bytes) is a memcpy call on the targets.
-        let Some(blob) = self.blobs.get_mut(usize::from(root)).filter(|b| b.in_use) else {
+        let Some(blob) = self.blobs.get_mut(usize::from(root)) else {
             return;
         };
         blob.finish(&self.config);
@@ -1117,8 +1126,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         let mut i = 0;
         while let Some(run) = self.prev_run(i) {
             i += 1;
+            // Labels here are roots (settle_joins), so no find.
             if self.blobs.get(usize::from(run.label)).is_some_and(|b| b.in_use && b.marker.max_y != line) {
-                self.emit(run.label, sink);
+                self.finish_open(run.label, sink);
             }
         }
     }
