@@ -1193,18 +1193,16 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         // neighbours (8-connectivity): with exclusive ends, prev.end + slack > start and
         // prev.start < end + slack. Previous runs ending at or before `left` lie left of this
         // one, those starting at or after `right` right of it (ends < 2¹⁶: no overflow).
-        // In 32 bits: no masking to 16 on RV32.
-        let slack = u32::from(self.slack);
-        let (left, right) = (u32::from(start).saturating_sub(slack), u32::from(end) + slack);
-        // The previous line's runs that touch this one: prev[first..last].
-        let prev = self.prev_runs();
+        // In 32 bits, signed: no masking to 16 bits and no saturation (left may be −1).
+        let slack = i32::from(self.slack);
+        let (left, right) = (i32::from(start) - slack, i32::from(end) + slack);
         // One pass: runs left of this one are skipped (they end in increasing order), those
         // up to the first right of it touch it.
         let (mut first, mut touching, mut label) = (self.prev_cursor, 0, NO_LABEL);
-        for p in prev.get(first..).unwrap_or(&[]) {
-            if u32::from(p.end) <= left {
+        for p in self.lines().0.get(first..self.prev_len).unwrap_or(&[]) {
+            if i32::from(p.end) <= left {
                 first += 1;
-            } else if u32::from(p.start) < right {
+            } else if i32::from(p.start) < right {
                 if touching == 0 {
                     label = p.label;
                 }
