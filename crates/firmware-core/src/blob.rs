@@ -127,8 +127,6 @@ pub struct Marker {
     pub max_y: u16,
     /// [`marker_flags`].
     pub flags: u8,
-    /// Some run had no grey values: its edge sums are missing, so the edge centre is eq. 1's.
-    binary_runs: bool,
     /// Which of `grey` and `ring` hold sums ([`HAS_GREY`], [`HAS_RING`]); the others are
     /// stale and read as zero. A marker slot is reused without clearing them, so a
     /// comparator's marker costs no stores for sums it never has.
@@ -156,8 +154,8 @@ impl PartialEq for Marker {
     /// Equal markers have equal extents, flags and sums; stale sums ([`Marker::has`]) are
     /// not compared.
     fn eq(&self, other: &Self) -> bool {
-        (self.area, self.min_x, self.min_y, self.max_x, self.max_y, self.flags, self.binary_runs)
-            == (other.area, other.min_x, other.min_y, other.max_x, other.max_y, other.flags, other.binary_runs)
+        (self.area, self.min_x, self.min_y, self.max_x, self.max_y, self.flags)
+            == (other.area, other.min_x, other.min_y, other.max_x, other.max_y, other.flags)
             && self.binary == other.binary
             && self.grey_sums() == other.grey_sums()
             && self.ring_sums() == other.ring_sums()
@@ -175,7 +173,6 @@ impl core::fmt::Debug for Marker {
             .field("max_x", &self.max_x)
             .field("max_y", &self.max_y)
             .field("flags", &self.flags)
-            .field("binary_runs", &self.binary_runs)
             .field("has", &self.has)
             .field("binary", &self.binary)
             .field("grey", &self.grey_sums())
@@ -223,7 +220,8 @@ impl Marker {
     /// eq. 1's centre when some run came without grey values.
     pub fn edge_centre_q16(&self) -> (u32, u32) {
         let g = self.grey_sums();
-        if g.edge_len <= 0 || self.binary_runs {
+        // Some run had no grey values (its edges are missing): eq. 1's centre.
+        if g.edge_len <= 0 || g.area != self.area {
             return self.binary_centre_q16();
         }
         // edge_2x = Σ 2c·L in Q16, edge_len = Σ L in Q8: x = edge_2x / (2·256·len) px, so
@@ -350,7 +348,6 @@ impl Marker {
             max_x: end.wrapping_sub(1),
             max_y: y,
             flags: if grey.is_some_and(|r| r.saturated) { marker_flags::SATURATED } else { 0 },
-            binary_runs: grey.is_none(),
             binary: BinarySums::of_run(start, end, y.into()),
             has: if grey.is_some() { HAS_GREY } else { 0 },
             grey: grey.map_or_else(GreySums::default, |r| GreySums::of_run(r, y.into())),
@@ -407,6 +404,9 @@ impl BinarySums {
 /// values only).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 struct GreySums {
+    /// Pixels of the runs with grey values (all of the marker's, or its edge sums are not
+    /// whole).
+    area: u32,
     weight: u64,
     weight_x: u64,
     weight_y: u64,
@@ -419,6 +419,7 @@ impl GreySums {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn add(&mut self, o: &GreySums) {
+        self.area += o.area;
         self.weight += o.weight;
         self.weight_x += o.weight_x;
         self.weight_y += o.weight_y;
@@ -433,6 +434,7 @@ impl GreySums {
         // Q8 edges ≤ 2²⁰: the products are single widening multiplies too.
         let len = run.trail_q8 - run.lead_q8;
         GreySums {
+            area: u32::from(run.len()),
             weight: u64::from(run.weight),
             weight_x: run.weight_x,
             weight_y: wide(y, run.weight),
@@ -462,10 +464,9 @@ impl Blob {
         m.binary = r.binary;
         if let Some(run) = grey {
             m.grey = GreySums::of_run(run, y.into());
-            (m.flags, m.binary_runs, m.has) =
-                (if run.saturated { marker_flags::SATURATED } else { 0 }, false, HAS_GREY);
+            (m.flags, m.has) = (if run.saturated { marker_flags::SATURATED } else { 0 }, HAS_GREY);
         } else {
-            (m.flags, m.binary_runs, m.has) = (0, true, 0);
+            (m.flags, m.has) = (0, 0);
         }
         self.in_use = true;
     }
@@ -481,20 +482,17 @@ impl Blob {
         let m = &mut self.marker;
         m.area += r.area;
         m.binary.add(&r.binary);
-        match grey {
-            Some(run) => {
-                let g = GreySums::of_run(run, y.into());
-                if m.has & HAS_GREY != 0 {
-                    m.grey.add(&g);
-                } else {
-                    m.grey = g;
-                    m.has |= HAS_GREY;
-                }
-                if run.saturated {
-                    m.flags |= marker_flags::SATURATED;
-                }
+        if let Some(run) = grey {
+            let g = GreySums::of_run(run, y.into());
+            if m.has & HAS_GREY != 0 {
+                m.grey.add(&g);
+            } else {
+                m.grey = g;
+                m.has |= HAS_GREY;
             }
-            None => m.binary_runs = true,
+            if run.saturated {
+                m.flags |= marker_flags::SATURATED;
+            }
         }
         m.min_x = m.min_x.min(r.min_x);
         m.max_x = m.max_x.max(r.max_x);
@@ -517,7 +515,6 @@ impl Blob {
         m.max_x = m.max_x.max(o.max_x);
         m.max_y = m.max_y.max(o.max_y);
         m.flags |= o.flags | marker_flags::MERGED;
-        m.binary_runs |= o.binary_runs;
     }
 
     /// Sets the flags known only at the end (border).
@@ -577,7 +574,9 @@ fn central_q8(first: (u64, u64), second: (u64, u64), den: u64) -> i64 {
 }
 
 /// A run of the previous or current line with the marker image it belongs to.
+// Eight bytes, not six: an index into a line's runs is one shift on the targets.
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(align(8))]
 struct LabelledRun {
     start: u16,
     end: u16,

@@ -234,7 +234,8 @@ struct CobsWriter<'a> {
     out: &'a mut [u8],
     pos: usize,
     code_pos: usize,
-    code: u8,
+    /// The open block's code byte, 1..=0xff (a word: no masking per byte on the targets).
+    code: u32,
     crc: crc::Digest<'static, u32>,
     overflow: bool,
 }
@@ -252,7 +253,7 @@ impl<'a> CobsWriter<'a> {
     }
 
     fn end_block(&mut self) {
-        self.put(self.code_pos, self.code);
+        self.put(self.code_pos, self.code as u8);
         self.code_pos = self.pos;
         self.pos += 1;
         self.code = 1;
@@ -284,7 +285,7 @@ impl<'a> CobsWriter<'a> {
         for b in crc.to_le_bytes() {
             self.raw_byte(b);
         }
-        self.put(self.code_pos, self.code);
+        self.put(self.code_pos, self.code as u8);
         self.put(self.pos, 0);
         if self.overflow { Err(EncodeError::BufferTooSmall) } else { Ok(self.pos + 1) }
     }
