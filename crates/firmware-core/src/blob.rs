@@ -1184,7 +1184,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn merge_run(&mut self, start: u16, end: u16, grey: Option<&Run>) -> bool {
-        if self.cur_len >= RUNS {
+        // Kept in a register: the store at the end needs no second bounds check.
+        let len = self.cur_len;
+        if len >= RUNS {
             return false;
         }
         let y = self.line;
@@ -1198,7 +1200,11 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         // One pass: runs left of this one are skipped (they end in increasing order), those
         // up to the first right of it touch it.
         let (mut first, mut touching, mut label) = (self.prev_cursor, 0, NO_LABEL);
-        for p in self.lines().0.get(first..self.prev_len).unwrap_or(&[]) {
+        let prev = self.lines().0;
+        let mut k = first;
+        while k < self.prev_len
+            && let Some(p) = prev.get(k)
+        {
             if i32::from(p.end) <= left {
                 first += 1;
             } else if i32::from(p.start) < right {
@@ -1209,6 +1215,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
             } else {
                 break;
             }
+            k += 1;
         }
         // One touching run, and its label a root (no images joined on this line yet): the
         // common case, without union–find.
@@ -1233,10 +1240,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         {
             self.touched += 1;
         }
-        let len = self.cur_len;
         if let Some(slot) = self.lines_mut().1.get_mut(len) {
             *slot = LabelledRun { start, end, label };
-            self.cur_len += 1;
+            self.cur_len = len + 1;
             self.cur_end = end;
         }
         true
