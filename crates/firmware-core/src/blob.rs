@@ -151,7 +151,7 @@ struct RingSums {
 }
 
 impl PartialEq for Marker {
-    /// Equal markers have equal extents, flags and sums; stale sums ([`Marker::has`]) are
+    /// Equal markers have equal extents, flags and sums; stale sums (a slot reused without clearing them) are
     /// not compared.
     fn eq(&self, other: &Self) -> bool {
         (self.area, self.min_x, self.min_y, self.max_x, self.max_y, self.flags)
