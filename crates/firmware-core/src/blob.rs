@@ -554,9 +554,6 @@ fn div_shifted(num: u64, den: u64, shift: u32) -> u32 {
 /// `round(256·(a·b − c·d) / den)` for a central moment (halves away from zero), saturating
 /// at ±`u32::MAX`. Ordinary markers have 32-bit operands: two widening multiplies and
 /// [`div_shifted`]'s 32-bit division; otherwise 128-bit arithmetic. `den > 0`.
-// Inlined into `finish` (three calls): 18 of the ~570 instructions per edge event on RV32.
-#[allow(clippy::inline_always)]
-#[inline(always)]
 fn central_q8(first: (u64, u64), second: (u64, u64), den: u64) -> i64 {
     if let (Ok(a), Ok(b), Ok(c), Ok(d)) =
         (u32::try_from(first.0), u32::try_from(first.1), u32::try_from(second.0), u32::try_from(second.1))
@@ -1178,9 +1175,9 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
     /// Merges the run of pixels `start..end` (not empty) of the current line, with the grey
     /// values of `grey` if it has them, with the touching runs of the previous line. `false`
     /// when the line's run buffer is full.
-    // Inlined into its callers (the scanners, push_edge twice): the call's register saves
-    // were 30 of the ~570 instructions per edge event on RV32, and a comparator's merge
-    // compiles without the grey sums.
+    // Inlined into its callers (the scanners, push_edge twice): out of line, the call's
+    // register saves cost ~30 instructions per run on RV32, and inlined, a comparator's
+    // merge compiles without the grey sums.
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn merge_run(&mut self, start: u16, end: u16, grey: Option<&Run>) -> bool {
