@@ -511,6 +511,20 @@ fn edge_events_give_the_same_markers_as_pixels() {
             assert_eq!(a.edge_centre_q16(), b.binary_centre_q16(), "integer edges = eq. 1");
             assert_eq!(a.grey_centre_q16(), b.binary_centre_q16());
         }
+        // Some events with grey values, some without: the extents and eq. 1 are the pixels',
+        // and a marker with any run lacking grey values falls back to eq. 1 for its edges.
+        let mixed: Vec<EdgeEvent> =
+            events.iter().map(|e| if rng.random_bool(0.5) { EdgeEvent { grey: None, ..*e } } else { *e }).collect();
+        let (mixed_markers, _) = detect_events(&mixed, config);
+        assert_eq!(mixed_markers.len(), pixels.len(), "case {case}");
+        for (a, b) in mixed_markers.iter().zip(&pixels) {
+            assert_eq!((a.binary_centre_q16(), a.area), (b.binary_centre_q16(), b.area));
+            assert_eq!(a.second_moments_q8(), b.second_moments_q8(), "case {case}");
+            assert!(
+                a.edge_centre_q16() == b.edge_centre_q16() || a.edge_centre_q16() == a.binary_centre_q16(),
+                "case {case}: edge centre from some runs' edges only"
+            );
+        }
     }
     // Out-of-order events are dropped and flagged.
     let mut p = FrameProcessor::<8, 8>::new(Config::new(16, 4, 10));
