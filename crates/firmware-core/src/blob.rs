@@ -334,12 +334,12 @@ fn wide(a: u32, b: u32) -> u64 {
 }
 
 impl Marker {
-    /// The marker image of one run alone, pixels `start..end` of line `y` with the grey
-    /// values of `grey` if it has them (its sums are the run's contributions).
-    // Inlined into merge_run (through Blob::start): the sums stay in registers.
+    /// The marker image of pixels `start..end` of line `y` alone, without grey values (its
+    /// extent and binary sums are the run's; `Blob::start` and `Blob::add` take the rest).
+    // Inlined into merge_run: the sums stay in registers.
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn of_run(start: u16, end: u16, y: u16, grey: Option<&Run>) -> Marker {
+    fn of_run(start: u16, end: u16, y: u16) -> Marker {
         Marker {
             // Runs are never empty here (merge_run's callers drop empty ones): end ≥ 1.
             area: u32::from(end.wrapping_sub(start)),
@@ -347,11 +347,8 @@ impl Marker {
             min_y: y,
             max_x: end.wrapping_sub(1),
             max_y: y,
-            flags: if grey.is_some_and(|r| r.saturated) { marker_flags::SATURATED } else { 0 },
             binary: BinarySums::of_run(start, end, y.into()),
-            has: if grey.is_some() { HAS_GREY } else { 0 },
-            grey: grey.map_or_else(GreySums::default, |r| GreySums::of_run(r, y.into())),
-            ring: RingSums::default(),
+            ..Marker::default()
         }
     }
 }
@@ -458,7 +455,7 @@ impl Blob {
     #[inline(always)]
     fn start(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) {
         // Field by field, leaving the sums the run does not have stale (`Marker::has`).
-        let r = Marker::of_run(start, end, y, None);
+        let r = Marker::of_run(start, end, y);
         let m = &mut self.marker;
         (m.area, m.min_x, m.min_y, m.max_x, m.max_y) = (r.area, r.min_x, r.min_y, r.max_x, r.max_y);
         m.binary = r.binary;
@@ -478,7 +475,7 @@ impl Blob {
     fn add(&mut self, start: u16, end: u16, y: u16, grey: Option<&Run>) -> bool {
         // The run alone, without its grey sums. Taking the run's fields from one `of_run`
         // compiled ~5 instructions shorter per run on the M7 than forming them here again.
-        let r = Marker::of_run(start, end, y, None);
+        let r = Marker::of_run(start, end, y);
         let m = &mut self.marker;
         m.area += r.area;
         m.binary.add(&r.binary);
