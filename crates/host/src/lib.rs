@@ -1,6 +1,8 @@
 //! The `primas` program's parts, one module per job; `main.rs` is only the command line.
 //!
 //! * [`vbox`]: the virtual PRIMAS box (`simulate`): scenes → rendered lines → firmware → bytes.
+//! * [`detect`]: camera footage (images, video, live streams) → the box's detection → the
+//!   same MCAP log (`detect`).
 //! * [`record`]: bytes → decoded packets → frames → an MCAP log (`record`).
 //! * [`log`]: the MCAP topics and schemas, the one writer and the one reader.
 //! * [`calibrate`]: identification and calibration from a recording (`calibrate`).
@@ -13,6 +15,7 @@
 pub mod c3d;
 pub mod calibrate;
 pub mod demo;
+pub mod detect;
 #[cfg(feature = "foxglove-ws")]
 pub mod foxglove_live;
 pub mod live;

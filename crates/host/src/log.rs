@@ -108,9 +108,13 @@ pub struct CameraStream {
     pub alpha_x: u16,
     pub alpha_y: u16,
     pub threshold: u16,
-    /// `binary`, `grey` or `edge`.
+    /// `binary`, `grey`, `edge` or `ring`.
     pub method: String,
     pub bits: u8,
+    /// Cameras of `primas detect`: the source and the detection settings (threshold chosen,
+    /// background, mask, region, high-pass, blob filters, what was rejected).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub details: Option<serde_json::Value>,
 }
 
 /// The stream description as stored.

@@ -81,6 +81,13 @@ enum Command {
         /// `<out>.truth` or `primas-truth`.
         #[arg(long)]
         truth: Option<PathBuf>,
+        /// Write the cameras' frames as image sequences instead of a stream:
+        /// `DIR/cam<c>/frame<f>.png` (footage for `primas detect`).
+        #[arg(long, conflicts_with_all = ["out", "pty", "port"])]
+        images: Option<PathBuf>,
+        /// The images' format: png (8-bit) or tiff16 (16-bit TIFF, grey values × 257).
+        #[arg(long, default_value = "png", value_parser = ["png", "tiff16"])]
+        image_format: String,
     },
     /// Record the box's stream from a serial port (or a capture file) into an MCAP log.
     ///
@@ -128,6 +135,94 @@ enum Command {
         /// (e.g. 127.0.0.1:8765; needs a build with `--features foxglove-ws`).
         #[arg(long, requires = "live")]
         foxglove: Option<std::net::SocketAddr>,
+    },
+    /// Detect markers in real cameras' footage with the box's own code, into a recording.
+    ///
+    /// One --camera per camera, in camera order: a folder of images, a quoted glob, an image
+    /// or video file, or a live stream (v4l2:/dev/video0, udp://…, rtsp://…, tcp://…).
+    /// Example: `primas detect --camera cam1/ --camera cam2/ --threshold auto --out trial.mcap`;
+    /// `primas detect --camera c0.mkv --camera c1.mkv --offset 1:3 --background 50 --out t.mcap`
+    Detect {
+        /// A camera's SOURCE (repeat per camera, in camera order).
+        #[arg(long = "camera", required = true)]
+        cameras_in: Vec<String>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Colour footage to grey: luminance (BT.601), or one channel r, g or b.
+        #[arg(long, default_value = "luminance")]
+        channel: String,
+        /// CAM:FRAMES, for a camera that started late: its frame k is the recording's frame
+        /// k + FRAMES (negative: its first frames are passed over). Repeatable.
+        #[arg(long, allow_hyphen_values = true)]
+        offset: Vec<String>,
+        /// Frame rate, Hz (default: the first video's, else 100).
+        #[arg(long)]
+        rate: Option<f64>,
+        /// Threshold: a grey level, `auto` (background + 6 robust noise levels) or `auto:K`;
+        /// one for all cameras or comma-separated per camera.
+        #[arg(long, default_value = "auto")]
+        threshold: String,
+        /// Which centre ("ring": grey-weighted over the marker and its ring; "grey": weights
+        /// grey − threshold; "binary": the paper's eq. 1; "edge": interpolated edges).
+        #[arg(long, value_enum, default_value = "ring")]
+        method: Centres,
+        /// Pixel connectivity of a marker image, 4 or 8.
+        #[arg(long, default_value_t = 8)]
+        connectivity: u8,
+        /// The ring centre's weight floor (default: from each image's dark level and noise);
+        /// one for all cameras or comma-separated per camera.
+        #[arg(long)]
+        floor: Option<String>,
+        /// Subtract a background: N = the per-pixel median of N frames spread through each
+        /// camera's footage; or an image file (one for all, or comma-separated per camera).
+        #[arg(long)]
+        background: Option<String>,
+        /// Ignore the non-zero pixels of this image (one for all cameras, or repeat per camera).
+        #[arg(long)]
+        mask: Vec<PathBuf>,
+        /// Only this region, X,Y,WIDTH,HEIGHT in pixels (one for all, or repeat per camera).
+        #[arg(long)]
+        roi: Vec<String>,
+        /// Subtract the local mean of half-width N first (uneven lighting; OpenPTV's filter).
+        #[arg(long)]
+        highpass: Option<usize>,
+        /// Leave out markers of fewer pixels.
+        #[arg(long, default_value_t = 1)]
+        min_area: u32,
+        /// Leave out markers of more pixels.
+        #[arg(long)]
+        max_area: Option<u32>,
+        /// Leave out markers longer than this many times their width (second moments).
+        #[arg(long)]
+        max_aspect: Option<f64>,
+        /// Markers with saturated pixels: keep (flagged) or drop.
+        #[arg(long, default_value = "keep", value_parser = ["keep", "drop"])]
+        saturated: String,
+        /// Store a missing, unreadable or corrupt frame as a missing camera packet (counted)
+        /// instead of stopping.
+        #[arg(long)]
+        skip_bad: bool,
+        /// Store centres exactly as the box's 15-bit wire sends them (default: the firmware's
+        /// full Q16 precision).
+        #[arg(long)]
+        wire_precision: bool,
+        /// Stop after this many frames.
+        #[arg(long)]
+        frames: Option<u64>,
+        /// The rig's camera file, stored with the recording.
+        #[arg(long)]
+        cameras: Option<PathBuf>,
+        /// Reconstruct every frame as it is detected and serve it over the Qualisys real-time
+        /// protocol (needs --cameras), as `record --live` does.
+        #[arg(long, requires = "cameras")]
+        live: bool,
+        #[arg(long, default_value = "127.0.0.1:22223")]
+        qtm: std::net::SocketAddr,
+        #[arg(long, requires = "live")]
+        foxglove: Option<std::net::SocketAddr>,
+        /// Leave out the per-camera Foxglove image annotations (smaller files).
+        #[arg(long)]
+        no_annotations: bool,
     },
     /// Calibrate the cameras from a recording of a plate, a wand or a single marker.
     ///
@@ -195,6 +290,15 @@ enum Command {
     },
 }
 
+fn centre_method(c: Centres) -> CentreMethod {
+    match c {
+        Centres::Binary => CentreMethod::Binary,
+        Centres::Grey => CentreMethod::Grey,
+        Centres::Edge => CentreMethod::Edge,
+        Centres::Ring => CentreMethod::Ring,
+    }
+}
+
 fn main() -> std::process::ExitCode {
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -224,13 +328,10 @@ fn run(cli: Cli) -> Result<()> {
             baud,
             fast,
             truth,
+            images,
+            image_format,
         } => {
-            let method = match method {
-                Centres::Binary => CentreMethod::Binary,
-                Centres::Grey => CentreMethod::Grey,
-                Centres::Edge => CentreMethod::Edge,
-                Centres::Ring => CentreMethod::Ring,
-            };
+            let method = centre_method(method);
             let settings = SimSettings { scene, cameras, frames, noise_px: noise, seed, method, threshold };
             let t = Truth::new(settings)?;
             let truth_dir = truth.unwrap_or_else(|| match &out {
@@ -239,6 +340,43 @@ fn run(cli: Cli) -> Result<()> {
             });
             t.write(&truth_dir)?;
             let mut vbox = VirtualBox::new(t);
+            if let Some(dir) = images {
+                let (frames, cams) = (vbox.frame_count(), vbox.truth().rig.cameras.len());
+                let sizes: Vec<(usize, usize)> =
+                    vbox.truth().rig.cameras.iter().map(|c| (c.width as usize, c.height as usize)).collect();
+                let bar = if progress {
+                    indicatif::ProgressBar::new(frames as u64)
+                } else {
+                    indicatif::ProgressBar::hidden()
+                };
+                for c in 0..cams {
+                    std::fs::create_dir_all(dir.join(format!("cam{c}")))
+                        .with_context(|| format!("creating {}", dir.display()))?;
+                }
+                for f in 0..frames {
+                    for (c, &(w, h)) in sizes.iter().enumerate() {
+                        let pixels = vbox.frame_image(f, c).to_vec();
+                        let (image, ext) = if image_format == "tiff16" {
+                            let wide = pixels.iter().map(|&p| u16::from(p) * 257).collect();
+                            (primas_footage::GreyImage::from_u16(w, h, wide), "tif")
+                        } else {
+                            (primas_footage::GreyImage::from_u8(w, h, pixels), "png")
+                        };
+                        let image = image.context("a rendered frame of the wrong size")?;
+                        primas_footage::write_image(&dir.join(format!("cam{c}/frame{f:06}.{ext}")), &image)?;
+                    }
+                    bar.inc(1);
+                }
+                bar.finish_and_clear();
+                println!(
+                    "simulated {scene:?}: {frames} frames from {cams} cameras as {image_format} images in {} (ring floor {}, threshold {}); ground truth in {}",
+                    dir.display(),
+                    vbox.ring_floor(),
+                    settings.threshold,
+                    truth_dir.display()
+                );
+                return Ok(());
+            }
             if let Some(out) = out {
                 let bar = if progress { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
                 let bytes = vbox.stream_all_with(&bar)?;
@@ -308,6 +446,126 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 _ => bail!("give --port PATH or --input FILE"),
             };
+            println!("{}", summary.describe());
+            Ok(())
+        }
+        Command::Detect {
+            cameras_in,
+            out,
+            channel,
+            offset,
+            rate,
+            threshold,
+            method,
+            connectivity,
+            floor,
+            background,
+            mask,
+            roi,
+            highpass,
+            min_area,
+            max_area,
+            max_aspect,
+            saturated,
+            skip_bad,
+            wire_precision,
+            frames,
+            cameras,
+            live,
+            qtm,
+            foxglove,
+            no_annotations,
+        } => {
+            use primas_footage::{DetectOptions, Saturated, Threshold};
+            let n = cameras_in.len();
+            let channel: primas_footage::Channel =
+                channel.parse().map_err(|e: String| anyhow::anyhow!("--channel {e}"))?;
+            let mut offsets = vec![0i64; n];
+            for o in &offset {
+                let (c, f) = o
+                    .split_once(':')
+                    .and_then(|(c, f)| Some((c.trim().parse::<usize>().ok()?, f.trim().parse::<i64>().ok()?)))
+                    .with_context(|| format!("--offset {o:?}: expected CAMERA:FRAMES, e.g. 1:3"))?;
+                if c >= n {
+                    bail!("--offset {o:?}: there is no camera {c} ({n} cameras, numbered from 0)");
+                }
+                offsets[c] = f;
+            }
+            let thresholds: Vec<Threshold> = threshold
+                .split(',')
+                .map(|t| t.parse::<Threshold>().map_err(|e| anyhow::anyhow!("--threshold {e}")))
+                .collect::<Result<_>>()?;
+            let connectivity = match connectivity {
+                4 => primas_firmware_core::Connectivity::Four,
+                8 => primas_firmware_core::Connectivity::Eight,
+                c => bail!("--connectivity {c}: give 4 or 8"),
+            };
+            let base = DetectOptions {
+                threshold: Threshold::Auto { k: primas_footage::detect::AUTO_K },
+                method: centre_method(method),
+                connectivity,
+                floor: None,
+                min_area,
+                max_area,
+                max_aspect,
+                saturated: if saturated == "drop" { Saturated::Drop } else { Saturated::Keep },
+            };
+            let floors: Vec<u16> = floor
+                .iter()
+                .flat_map(|f| f.split(','))
+                .map(|f| f.trim().parse::<u16>().with_context(|| format!("--floor {f:?} is not a grey level")))
+                .collect::<Result<_>>()?;
+            let per = |k: usize, len: usize, what: &str| -> Result<usize> {
+                match len {
+                    1 => Ok(0),
+                    l if l == n => Ok(k),
+                    l => bail!("{what}: {l} values for {n} cameras (give one for all, or one per camera)"),
+                }
+            };
+            let mut detect = Vec::with_capacity(n);
+            for c in 0..n {
+                let threshold = thresholds[per(c, thresholds.len(), "--threshold")?];
+                let floor = if floors.is_empty() { None } else { Some(floors[per(c, floors.len(), "--floor")?]) };
+                detect.push(DetectOptions { threshold, floor, ..base });
+            }
+            let background = background
+                .map(|b| match b.trim().parse::<usize>() {
+                    Ok(k) if k > 0 => Ok(primas_host::detect::Background::Frames(k)),
+                    Ok(_) => bail!("--background 0: give a number of frames (at least 1) or an image file"),
+                    Err(_) => Ok(primas_host::detect::Background::Files(b.split(',').map(PathBuf::from).collect())),
+                })
+                .transpose()?;
+            let rois: Vec<primas_footage::Roi> = roi
+                .iter()
+                .map(|r| r.parse().map_err(|e: String| anyhow::anyhow!("--roi {e}")))
+                .collect::<Result<_>>()?;
+            if let Some(r) = rate
+                && !(r.is_finite() && r > 0.0)
+            {
+                bail!("--rate {r}: must be a positive number of frames per second");
+            }
+            let settings = primas_host::detect::DetectSettings {
+                sources: cameras_in,
+                channel,
+                offsets,
+                rate_hz: rate,
+                detect,
+                background,
+                masks: mask,
+                rois,
+                highpass,
+                skip_bad,
+                wire_precision,
+                record: RecordOptions {
+                    frames,
+                    annotations: !no_annotations,
+                    progress,
+                    cameras: cameras.map(|p| primas_calib::load_cameras(&p)).transpose()?,
+                    live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm), foxglove }),
+                    ..RecordOptions::default()
+                },
+            };
+            let summary = primas_host::detect::detect(&settings, &out)?;
             println!("{}", summary.describe());
             Ok(())
         }

@@ -141,6 +141,8 @@ pub struct Recorder {
     live: Option<crate::live::Live>,
     /// When the bytes being fed were read from the link.
     received: Instant,
+    /// Per camera: where its frames came from and how they were detected (`primas detect`).
+    camera_details: Vec<serde_json::Value>,
 }
 
 /// The rig's camera file as the log stores it (message and metadata).
@@ -255,6 +257,7 @@ pub fn stream_info(d: &StreamDescription) -> StreamInfo {
                 threshold: c.threshold,
                 method: method_name(c.method).to_string(),
                 bits: c.bits,
+                details: None,
             })
             .collect(),
     }
@@ -276,6 +279,7 @@ impl Recorder {
             limit: None,
             live: None,
             received: Instant::now(),
+            camera_details: Vec::new(),
         }
     }
 
@@ -358,6 +362,29 @@ impl Recorder {
         Ok(())
     }
 
+    /// Starts (or changes) the stream as a stream-description packet would; `details`
+    /// (one JSON object per camera: its source, its detection settings) go into the stored
+    /// description beside each camera's wire fields. For sources other than the box.
+    pub fn describe(&mut self, d: StreamDescription, details: Vec<serde_json::Value>) -> Result<()> {
+        self.camera_details = details;
+        self.description(d)
+    }
+
+    /// Replaces the per-camera details of [`Recorder::describe`] (the final ones go into the
+    /// file's summary metadata).
+    pub fn set_camera_details(&mut self, details: Vec<serde_json::Value>) {
+        self.camera_details = details;
+    }
+
+    /// The stream description as stored: the wire fields and the per-camera details.
+    fn stream_record(&self, d: &StreamDescription) -> StreamInfo {
+        let mut info = stream_info(d);
+        for (c, detail) in info.cameras.iter_mut().zip(&self.camera_details) {
+            c.details = Some(detail.clone());
+        }
+        info
+    }
+
     fn description(&mut self, d: StreamDescription) -> Result<()> {
         self.status.descriptions += 1;
         let time = self.last_timestamp_us * 1000;
@@ -369,7 +396,8 @@ impl Recorder {
                 self.flush_assembler()?;
                 self.assembler = None;
             }
-            self.log.write(log::TOPIC_STREAM, STREAM_SCHEMA, time, &stream_info(&d))?;
+            let record = self.stream_record(&d);
+            self.log.write(log::TOPIC_STREAM, STREAM_SCHEMA, time, &record)?;
             if let Some(live) = &self.live {
                 live.state.set_rate_hz(f64::from(d.rate_millihz) / 1000.0);
             }
@@ -429,8 +457,6 @@ impl Recorder {
             let period = 1e9 / f64::from(description.rate_millihz.max(1));
             self.last_timestamp_us + period.round() as u64
         });
-        self.last_timestamp_us = timestamp_us;
-        self.first_frame.get_or_insert(frame);
         let cameras: Vec<Option<CameraCentres>> = slots
             .into_iter()
             .enumerate()
@@ -449,6 +475,18 @@ impl Recorder {
                 })
             })
             .collect();
+        self.store_centres(frame, timestamp_us, cameras)
+    }
+
+    /// Stores one frame of centres in pixels (what [`Recorder::feed`] makes of the packets;
+    /// `primas detect` calls it directly, at full precision). Frames go in order, after
+    /// [`Recorder::describe`].
+    pub fn store_centres(&mut self, frame: u32, timestamp_us: u64, cameras: Vec<Option<CameraCentres>>) -> Result<()> {
+        if self.limit.is_some_and(|n| self.status.frames >= n) {
+            return Ok(());
+        }
+        self.last_timestamp_us = timestamp_us;
+        self.first_frame.get_or_insert(frame);
         self.status.frames += 1;
         for (c, slot) in cameras.iter().enumerate() {
             match slot {
@@ -556,7 +594,7 @@ impl Recorder {
         let mut meta = BTreeMap::new();
         meta.insert("status".to_string(), serde_json::to_string(&status)?);
         if let Some(d) = &self.stream {
-            meta.insert("stream".to_string(), serde_json::to_string(&stream_info(d))?);
+            meta.insert("stream".to_string(), serde_json::to_string(&self.stream_record(d))?);
         }
         self.log.metadata("primas.recording", meta)?;
         self.log.finish()?;
@@ -594,8 +632,13 @@ pub struct LiveOptions {
 /// Set by Ctrl-C: every running recording ends cleanly.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
+/// True once Ctrl-C was pressed (after [`install_interrupt_handler`]).
+pub(crate) fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
+
 /// Installs the Ctrl-C handler once per process.
-fn install_interrupt_handler() {
+pub(crate) fn install_interrupt_handler() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // If another handler is already installed, Ctrl-C keeps its default meaning.

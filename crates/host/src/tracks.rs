@@ -350,6 +350,10 @@ pub fn info_text(v: &serde_json::Value) -> String {
                 cam["threshold"],
                 cam["method"].as_str().unwrap_or("?")
             );
+            if let Some(d) = cam.get("details").and_then(|d| d.as_object()) {
+                let list: Vec<String> = d.iter().map(|(k, v)| format!("{k} {v}")).collect();
+                let _ = writeln!(s, "    {}", list.join(", "));
+            }
         }
     }
     if let Some(topics) = v.get("topics").and_then(|t| t.as_object()) {

@@ -335,26 +335,52 @@ impl VirtualBox {
         self.next += 1;
         let timestamp_us = (f as f64 * 1e6 / rate).round() as u64;
         let mut packet = [0u8; MAX_PACKET_BYTES];
-        for (c, pipeline) in self.pipelines.iter_mut().enumerate() {
-            let cam = &self.truth.rig.cameras[c];
-            // Render the marker images where the (noisy) centres are.
-            let spots: Vec<Observation> =
-                self.observations[f][c].iter().map(|o| Observation { true_pixel: o.pixel, ..*o }).collect();
-            let seed = self.truth.settings.seed ^ ((f as u64) << 8) ^ c as u64;
-            primas_sim::render_u8_sparse(
-                cam.width as usize,
-                cam.height as usize,
-                &spots,
-                &self.render,
-                seed,
-                &mut self.image,
-            );
-            let n = pipeline
+        for c in 0..self.pipelines.len() {
+            self.render_into_image(f, c);
+            let n = self.pipelines[c]
                 .process_u8(&self.image, timestamp_us, &mut packet)
                 .map_err(|e| anyhow::anyhow!("camera {c}, frame {f}: encoding: {e:?}"))?;
             out.extend_from_slice(&packet[..n]);
         }
         Ok(true)
+    }
+
+    /// Renders camera `c`'s frame `f` into `self.image`: the marker images where the (noisy)
+    /// centres are, with the box's dark level and noise.
+    fn render_into_image(&mut self, f: usize, c: usize) {
+        let cam = &self.truth.rig.cameras[c];
+        let spots: Vec<Observation> =
+            self.observations[f][c].iter().map(|o| Observation { true_pixel: o.pixel, ..*o }).collect();
+        let seed = self.truth.settings.seed ^ ((f as u64) << 8) ^ c as u64;
+        primas_sim::render_u8_sparse(
+            cam.width as usize,
+            cam.height as usize,
+            &spots,
+            &self.render,
+            seed,
+            &mut self.image,
+        );
+    }
+
+    /// Camera `c`'s frame `f` as the box's sensor sees it (8-bit grey, row-major): the very
+    /// pixels its firmware processes, for footage of the sim (`simulate --images`).
+    pub fn frame_image(&mut self, f: usize, c: usize) -> &[u8] {
+        self.render_into_image(f, c);
+        &self.image
+    }
+
+    /// The frames of the scene.
+    pub fn frame_count(&self) -> usize {
+        self.observations.len()
+    }
+
+    /// The ring centre's weight floor each camera's firmware uses.
+    pub fn ring_floor(&self) -> u16 {
+        primas_firmware_core::blob::ring_weight_floor(
+            self.render.background.round() as u16,
+            self.render.noise_grey.round() as u16,
+            self.truth.settings.threshold,
+        )
     }
 
     /// The whole stream, as fast as possible (for captures and tests).
