@@ -11,6 +11,8 @@ use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyList;
 
+mod footage;
+
 fn value_error(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
 }
@@ -1290,6 +1292,7 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_class::<PyReconstruction>()?;
     m.add_function(wrap_pyfunction!(detect, m)?)?;
+    m.add_function(wrap_pyfunction!(footage::detect_footage, m)?)?;
     m.add_function(wrap_pyfunction!(render_spots, m)?)?;
     m.add_class::<PyCamera>()?;
     m.add_function(wrap_pyfunction!(save_cameras, m)?)?;

@@ -59,6 +59,33 @@ def save_cameras(path: Union[str, PathLike[str]], cameras: Sequence[Camera]) -> 
 def load_cameras(path: Union[str, PathLike[str]]) -> list[Camera]:
     """Read a camera file; a bad file raises ValueError naming the file, the field and the problem."""
 
+def detect_footage(
+    sources: list[str],
+    threshold: str = "auto",
+    method_name: str = "ring",
+    connectivity: int = 8,
+    floor: Optional[int] = None,
+    highpass: Optional[int] = None,
+    min_area: int = 1,
+    max_area: Optional[int] = None,
+    max_aspect: Optional[float] = None,
+    saturated: str = "keep",
+    channel: str = "luminance",
+    frames: Optional[int] = None,
+) -> list[list[npt.NDArray[np.float64]]]:
+    """The box's detection on camera footage, as ``primas detect`` runs it.
+
+    ``sources``: one per camera, each a folder of images (recognised by content), a glob,
+    an image or video file, or a live stream ffmpeg opens (``v4l2:/dev/video0``,
+    ``udp://…``). ``threshold``: a grey level as a string (``"60"``), ``"auto"`` (the
+    background median plus 6 robust noise levels) or ``"auto:K"``. ``highpass``: subtract
+    the local mean of this half-width first (OpenPTV's filter). Returns, per camera and per
+    frame, an (N, 4) float64 array of ``x, y, area, flags`` (pixels, OpenCV's convention;
+    flags: 1 border, 2 saturated, 4 merged, 8 incomplete). A bad source or frame raises
+    ``ValueError`` naming the camera, file and frame.
+    """
+    ...
+
 def detect(
     image: npt.NDArray[Union[np.uint8, np.uint16]],
     threshold: int,
