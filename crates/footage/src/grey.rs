@@ -146,34 +146,16 @@ fn from_dynamic(img: image::DynamicImage, channel: Channel) -> std::result::Resu
         D::ImageLumaA8(b) => GreyImage::from_u8(width, height, b.pixels().map(|p| p.0[0]).collect()),
         D::ImageLuma16(b) => GreyImage::from_u16(width, height, b.into_raw()),
         D::ImageLumaA16(b) => GreyImage::from_u16(width, height, b.pixels().map(|p| p.0[0]).collect()),
-        D::ImageRgb8(b) => GreyImage::from_u8(
-            width,
-            height,
-            b.pixels()
-                .map(|p| weigh(channel, p.0[0].into(), p.0[1].into(), p.0[2].into()).round().min(255.0) as u8)
-                .collect(),
-        ),
-        D::ImageRgba8(b) => GreyImage::from_u8(
-            width,
-            height,
-            b.pixels()
-                .map(|p| weigh(channel, p.0[0].into(), p.0[1].into(), p.0[2].into()).round().min(255.0) as u8)
-                .collect(),
-        ),
-        D::ImageRgb16(b) => GreyImage::from_u16(
-            width,
-            height,
-            b.pixels()
-                .map(|p| weigh(channel, p.0[0].into(), p.0[1].into(), p.0[2].into()).round().min(65535.0) as u16)
-                .collect(),
-        ),
-        D::ImageRgba16(b) => GreyImage::from_u16(
-            width,
-            height,
-            b.pixels()
-                .map(|p| weigh(channel, p.0[0].into(), p.0[1].into(), p.0[2].into()).round().min(65535.0) as u16)
-                .collect(),
-        ),
+        D::ImageRgb8(_) | D::ImageRgba8(_) => {
+            let rgb = img.to_rgb8();
+            let grey = rgb.pixels().map(|p| weigh(channel, p.0[0].into(), p.0[1].into(), p.0[2].into()));
+            GreyImage::from_u8(width, height, grey.map(|g| g.round().min(255.0) as u8).collect())
+        }
+        D::ImageRgb16(_) | D::ImageRgba16(_) => {
+            let rgb = img.to_rgb16();
+            let grey = rgb.pixels().map(|p| weigh(channel, p.0[0].into(), p.0[1].into(), p.0[2].into()));
+            GreyImage::from_u16(width, height, grey.map(|g| g.round().min(65535.0) as u16).collect())
+        }
         other => return Err(format!("{:?} pixels are not supported (8 or 16-bit grey or colour)", other.color())),
     };
     grey.ok_or_else(|| "the decoded pixel count does not match the image size".to_string())
@@ -193,5 +175,31 @@ pub fn write_image(path: &Path, image: &GreyImage) -> Result<()> {
     match result {
         None => Err(err("the pixel count does not match the image size".into())),
         Some(r) => r.map_err(|e| err(format!("cannot write: {e}"))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colour_becomes_grey_by_luminance_or_channel() {
+        let path = std::env::temp_dir().join(format!("primas-grey-{}.png", std::process::id()));
+        let rgb = image::RgbImage::from_fn(4, 2, |x, y| image::Rgb([200, 100 + x as u8, 10 * y as u8]));
+        rgb.save(&path).unwrap();
+        let luma = read_image(&path, Channel::Luminance).unwrap();
+        assert_eq!((luma.width, luma.height, luma.bits()), (4, 2, 8));
+        // 0.299·200 + 0.587·101 + 0.114·10 = 119.83
+        assert_eq!(luma.get(4 + 1), 120);
+        let red = read_image(&path, Channel::Red).unwrap();
+        assert!((0..8).all(|i| red.get(i) == 200));
+        let wide = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_pixel(3, 3, image::Rgb([1000, 2000, 3000]));
+        wide.save(&path).unwrap();
+        let deep = read_image(&path, Channel::Blue).unwrap();
+        assert_eq!((deep.bits(), deep.get(0)), (16, 3000));
+        std::fs::write(&path, b"not a png at all").unwrap();
+        let e = read_image(&path, Channel::Luminance).unwrap_err().to_string();
+        assert!(e.contains("corrupt or unsupported image") && e.contains("primas-grey"), "{e}");
+        let _ = std::fs::remove_file(&path);
     }
 }
