@@ -195,25 +195,70 @@ impl MarkerSink for Collect {
     }
 }
 
-/// The dark level and noise of an image from a sample of its pixels: the median (markers
-/// cover a small part of an image) and 1.4826 × the median absolute deviation.
+/// The dark level and noise of an image from a sample of its pixels: see
+/// [`background_and_noise_of`].
 pub fn background_and_noise(image: &GreyImage) -> (f64, f64) {
-    let n = image.width * image.height;
-    let step = (n / 65_536).max(7);
-    let mut v: Vec<u16> = (0..n).step_by(step).map(|i| image.get(i)).collect();
-    if v.is_empty() {
-        return (0.0, 0.0);
+    match &image.pixels {
+        crate::grey::Pixels::U8(p) => background_and_noise_of(p),
+        crate::grey::Pixels::U16(p) => background_and_noise_of(p),
     }
-    let mid = v.len() / 2;
-    let median = *v.select_nth_unstable(mid).1;
-    let mut dev: Vec<u16> = v.iter().map(|&s| s.abs_diff(median)).collect();
-    let mad = *dev.select_nth_unstable(mid).1;
-    (f64::from(median), 1.4826 * f64::from(mad))
+}
+
+/// The dark level and noise of grey values, from a sample of at most 65,536 of them: the
+/// median (markers cover a small part of an image) and 1.4826 × the median absolute
+/// deviation, both read from the sample's histogram with each grey level spread over its
+/// unit bin. Without the spread a camera's whole grey levels give a whole-level MAD: noise
+/// of 2 levels reads as 1.48, and a threshold 6 noise levels up lets noise spots through.
+pub fn background_and_noise_of<T: Copy + Into<u32>>(pixels: &[T]) -> (f64, f64) {
+    let step = (pixels.len() / 65_536).max(1);
+    let top = pixels.iter().step_by(step).map(|&p| p.into()).max();
+    let Some(top) = top else { return (0.0, 0.0) };
+    let mut histogram = vec![0u32; top as usize + 1];
+    for &p in pixels.iter().step_by(step) {
+        histogram[p.into() as usize] += 1;
+    }
+    // below[v]: samples under grey level v; level v spreads uniformly over [v − ½, v + ½).
+    let mut below = Vec::with_capacity(histogram.len() + 1);
+    let mut sum = 0u64;
+    below.push(0u64);
+    for &h in &histogram {
+        sum += u64::from(h);
+        below.push(sum);
+    }
+    let n = sum as f64;
+    let share_below = |x: f64| -> f64 {
+        let bin = (x + 0.5).floor();
+        if bin < 0.0 {
+            return 0.0;
+        }
+        if bin > f64::from(top) {
+            return n;
+        }
+        let b = bin as usize;
+        below[b] as f64 + (x - (bin - 0.5)) * f64::from(histogram[b])
+    };
+    let half = n / 2.0;
+    let b = below.partition_point(|&c| (c as f64) < half).saturating_sub(1).min(top as usize);
+    let median = b as f64 - 0.5 + (half - below[b] as f64) / f64::from(histogram[b].max(1));
+    // The MAD: the half-width around the median that holds half the samples (bisection).
+    let (mut lo, mut hi) = (0.0f64, f64::from(top) + 1.0);
+    for _ in 0..60 {
+        let d = f64::midpoint(lo, hi);
+        if share_below(median + d) - share_below(median - d) >= half {
+            hi = d;
+        } else {
+            lo = d;
+        }
+    }
+    (median, 1.4826 * hi)
 }
 
 /// The threshold `auto:k` picks for an image.
 pub fn auto_threshold(image: &GreyImage, k: f64) -> u16 {
-    let (background, noise) = background_and_noise(image);
+    threshold_from(image, background_and_noise(image), k)
+}
+
+fn threshold_from(image: &GreyImage, (background, noise): (f64, f64), k: f64) -> u16 {
     let full = f64::from(image.max_value());
     let t = background + (k * noise).max(AUTO_MIN_LIFT * full);
     t.round().clamp(1.0, full) as u16
@@ -260,6 +305,12 @@ impl Detector {
     /// The threshold for `image`: fixed or chosen from it; a fixed one above the image's
     /// depth is an error.
     pub fn threshold_for(&self, image: &GreyImage) -> Result<u16> {
+        self.threshold_with(image, &mut None)
+    }
+
+    /// [`Self::threshold_for`], reading the image's dark level and noise at most once into
+    /// `levels` (the ring's floor wants them too).
+    fn threshold_with(&self, image: &GreyImage, levels: &mut Option<(f64, f64)>) -> Result<u16> {
         match self.options.threshold {
             Threshold::Fixed(t) => {
                 if t > image.max_value() {
@@ -271,7 +322,9 @@ impl Detector {
                 }
                 Ok(t)
             }
-            Threshold::Auto { k } => Ok(auto_threshold(image, k)),
+            Threshold::Auto { k } => {
+                Ok(threshold_from(image, *levels.get_or_insert_with(|| background_and_noise(image)), k))
+            }
         }
     }
 
@@ -284,11 +337,12 @@ impl Detector {
                 "a {w} x {h} image is outside the firmware's 1..={max_side} pixels per side"
             )));
         }
-        let threshold = self.threshold_for(image)?;
+        let mut levels = None;
+        let threshold = self.threshold_with(image, &mut levels)?;
         let floor = match (self.options.method, self.options.floor) {
             (CentreMethod::Ring, Some(f)) => f.min(threshold),
             (CentreMethod::Ring, None) => {
-                let (background, noise) = background_and_noise(image);
+                let (background, noise) = levels.unwrap_or_else(|| background_and_noise(image));
                 ring_weight_floor(background.round() as u16, noise.round() as u16, threshold)
             }
             _ => threshold,

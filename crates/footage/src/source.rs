@@ -259,12 +259,66 @@ fn is_deep(pix_fmt: &str) -> bool {
 /// A video file or live stream, decoded by an ffmpeg child process.
 pub struct FfmpegSource {
     child: Child,
-    stdout: ChildStdout,
+    /// Whole frames from the thread that drains ffmpeg's pipe.
+    frames: mpsc::Receiver<Piped>,
     log: Arc<Mutex<FfmpegLog>>,
     info: SourceInfo,
     next: usize,
     first_at: Option<Instant>,
     ended: bool,
+}
+
+/// What the pipe's reader thread hands over.
+enum Piped {
+    /// One frame's bytes and when they had all arrived.
+    Frame(Vec<u8>, Instant),
+    /// The pipe closed after this many bytes of a frame (0: cleanly between frames).
+    End(usize),
+    Failed(std::io::Error),
+}
+
+/// Frames read from ffmpeg's pipe ahead of the caller, so that ffmpeg never waits while a
+/// frame is detected. The channel holds a few frames: memory stays bounded.
+#[allow(clippy::needless_pass_by_value)] // owned by the thread: dropped, it closes the channel
+fn drain_pipe(mut stdout: ChildStdout, frame_bytes: usize, frames: mpsc::SyncSender<Piped>) {
+    loop {
+        let mut buf = vec![0u8; frame_bytes];
+        let mut got = 0;
+        while got < frame_bytes {
+            match stdout.read(&mut buf[got..]) {
+                Ok(0) => break,
+                Ok(k) => got += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    let _ = frames.send(Piped::Failed(e));
+                    return;
+                }
+            }
+        }
+        if got < frame_bytes {
+            let _ = frames.send(Piped::End(got));
+            return;
+        }
+        if frames.send(Piped::Frame(buf, Instant::now())).is_err() {
+            return;
+        }
+    }
+}
+
+/// Widens the pipe to the system's largest (usually 1 MiB): with the default 64 KiB ffmpeg
+/// stops some twenty times per megapixel frame, which costs a third of its decoding time.
+fn widen_pipe(stdout: &ChildStdout) {
+    #[cfg(target_os = "linux")]
+    {
+        let max = std::fs::read_to_string("/proc/sys/fs/pipe-max-size")
+            .ok()
+            .and_then(|s| s.trim().parse::<usize>().ok())
+            .unwrap_or(1 << 20);
+        // Best effort: a smaller pipe is only slower.
+        let _ = rustix::pipe::fcntl_setpipe_size(stdout, max.min(16 << 20));
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = stdout;
 }
 
 impl std::fmt::Debug for FfmpegSource {
@@ -380,7 +434,11 @@ impl FfmpegSource {
             frames,
             notes: Vec::new(),
         };
-        Ok(FfmpegSource { child, stdout, log, info, next: 0, first_at: None, ended: false })
+        widen_pipe(&stdout);
+        let frame_bytes = width * height * if deep { 2 } else { 1 };
+        let (to_caller, frames) = mpsc::sync_channel(3);
+        std::thread::spawn(move || drain_pipe(stdout, frame_bytes, to_caller));
+        Ok(FfmpegSource { child, frames, log, info, next: 0, first_at: None, ended: false })
     }
 
     fn failure(&mut self, index: usize, what: &str) -> FootageError {
@@ -409,36 +467,31 @@ impl FrameSource for FfmpegSource {
             return None;
         }
         let index = self.next;
-        let bytes_per = if self.info.bits > 8 { 2 } else { 1 };
-        let n = self.info.width * self.info.height * bytes_per;
-        let mut buf = vec![0u8; n];
-        let mut got = 0;
-        while got < n {
-            match self.stdout.read(&mut buf[got..]) {
-                Ok(0) => break,
-                Ok(k) => got += k,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => {
-                    self.ended = true;
-                    return Some(Err(self.failure(index, &format!("reading ffmpeg's output: {e}"))));
+        let (buf, arrived) = match self.frames.recv() {
+            Ok(Piped::Frame(buf, arrived)) => (buf, arrived),
+            Ok(Piped::Failed(e)) => {
+                self.ended = true;
+                return Some(Err(self.failure(index, &format!("reading ffmpeg's output: {e}"))));
+            }
+            Ok(Piped::End(got)) => {
+                self.ended = true;
+                let status = self.child.wait().ok();
+                if got == 0 && status.is_some_and(|s| s.success()) {
+                    return None;
                 }
+                let what = if got == 0 { "the stream broke off" } else { "the last frame is cut short" };
+                return Some(Err(self.failure(index, what)));
             }
-        }
-        if got < n {
-            self.ended = true;
-            let status = self.child.wait().ok();
-            if got == 0 && status.is_some_and(|s| s.success()) {
-                return None;
+            Err(_) => {
+                self.ended = true;
+                return Some(Err(self.failure(index, "the pipe's reader stopped")));
             }
-            let what = if got == 0 { "the stream broke off" } else { "the last frame is cut short" };
-            return Some(Err(self.failure(index, what)));
-        }
+        };
         self.next += 1;
-        let now = Instant::now();
-        let first = *self.first_at.get_or_insert(now);
-        let timestamp_us = (self.info.kind == "live").then(|| now.duration_since(first).as_micros() as u64);
+        let first = *self.first_at.get_or_insert(arrived);
+        let timestamp_us = (self.info.kind == "live").then(|| arrived.duration_since(first).as_micros() as u64);
         let (w, h) = (self.info.width, self.info.height);
-        let image = if bytes_per == 2 {
+        let image = if self.info.bits > 8 {
             GreyImage::from_u16(w, h, buf.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect())
         } else {
             GreyImage::from_u8(w, h, buf)

@@ -3,17 +3,22 @@
 //! For each trial the virtual box runs on a pseudo-terminal in a thread, `record` reads it
 //! through the serial port code into an MCAP log, and the commands' own functions calibrate,
 //! reconstruct and export; the result is compared with the sim's ground truth.
+//!
+//! With `--footage FORMAT` the box's cameras are filmed instead: every frame is written as
+//! PNG or 16-bit TIFF sequences or FFV1 video, `primas detect` turns the footage into the
+//! recording, and the box's own stream of the same frames is recorded beside it to check
+//! that the centres are bit for bit the box's.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use primas_calib::{Camera, Vec3};
 
 use crate::calibrate::{CalibrateSettings, Method};
 use crate::record::{RecordOptions, RecordSummary};
 use crate::tracks::{Format, Trajectories};
-use crate::vbox::{BoxOutput, SceneKind, SimSettings, Truth, VirtualBox};
+use crate::vbox::{BoxOutput, FootageFormat, SceneKind, SimSettings, Truth, VirtualBox};
 
 /// Runs the box for `settings` on a pty and records it into `out`; returns the truth too.
 pub fn record_over_pty(settings: SimSettings, out: &Path) -> Result<(Truth, RecordSummary)> {
@@ -30,6 +35,93 @@ pub fn record_over_pty(settings: SimSettings, out: &Path) -> Result<(Truth, Reco
     let summary = crate::record::record_port(&path, 2_000_000, out, &options)?;
     box_thread.join().map_err(|_| anyhow!("the virtual box panicked"))??;
     Ok((truth, summary))
+}
+
+/// Films the box's cameras as `format` footage in `work`, detects it into `out` with the
+/// box's own settings (threshold, centre method, ring floor, wire precision), records the
+/// box's own stream of the same frames beside it, and says how many camera frames agree
+/// bit for bit.
+pub fn record_from_footage(
+    settings: SimSettings,
+    format: FootageFormat,
+    work: &Path,
+    out: &Path,
+) -> Result<(Truth, String)> {
+    let truth = Truth::new(settings)?;
+    let mut vbox = VirtualBox::new(truth.clone());
+    let t = Instant::now();
+    let sources = vbox.write_footage(work, format, &indicatif::ProgressBar::hidden())?;
+    let written = t.elapsed().as_secs_f64();
+    let bytes: u64 = sources.iter().map(|s| dir_size(s)).sum();
+    let options = RecordOptions { frames: Some(settings.frames as u64), annotations: true, ..RecordOptions::default() };
+    let mut detect = primas_footage::DetectOptions {
+        threshold: primas_footage::Threshold::Fixed(settings.threshold),
+        method: settings.method,
+        floor: Some(vbox.ring_floor()),
+        ..Default::default()
+    };
+    if format == FootageFormat::Tiff16 {
+        detect.threshold = primas_footage::Threshold::Fixed(settings.threshold * 257);
+        detect.floor = detect.floor.map(|f| f * 257);
+    }
+    let detect_settings = crate::detect::DetectSettings {
+        sources: sources.iter().map(|s| s.display().to_string()).collect(),
+        channel: primas_footage::Channel::Luminance,
+        offsets: Vec::new(),
+        rate_hz: Some(vbox.rate_hz()),
+        detect: vec![detect],
+        background: None,
+        masks: Vec::new(),
+        rois: Vec::new(),
+        highpass: None,
+        skip_bad: false,
+        wire_precision: true,
+        record: options.clone(),
+    };
+    let summary = crate::detect::detect(&detect_settings, out)?;
+    // The box's own stream of the same frames, as `record` stores it.
+    let capture = work.join("box-stream.bin");
+    let stream = VirtualBox::new(truth.clone()).stream_all()?;
+    std::fs::write(&capture, &stream).with_context(|| format!("writing {}", capture.display()))?;
+    let boxed = crate::record::record_file(&capture, &work.join("box.mcap"), &options)?;
+    let (ours, theirs) = (crate::log::read_log(out)?, crate::log::read_log(&work.join("box.mcap"))?);
+    let (mut same, mut total, mut markers) = (0usize, 0usize, 0usize);
+    for (a, b) in ours.frames.iter().zip(&theirs.frames) {
+        for (x, y) in a.cameras.iter().zip(&b.cameras) {
+            total += 1;
+            if let (Some(x), Some(y)) = (x, y)
+                && x.markers == y.markers
+            {
+                same += 1;
+                markers += x.markers.len();
+            }
+        }
+    }
+    let text = format!(
+        "{format:?} footage: {} frames x {} cameras written in {written:.1} s ({:.1} MB) to {}\n\
+         detect: {} frames in {:.1} s = {:.0} frames/s; {same} of {total} camera frames ({markers} markers) \
+         bit-identical to the box's own stream ({} frames recorded from it)",
+        settings.frames,
+        sources.len(),
+        bytes as f64 / 1e6,
+        work.display(),
+        summary.frames,
+        summary.seconds,
+        summary.frames as f64 / summary.seconds.max(1e-9),
+        boxed.status.frames,
+    );
+    if same != total || ours.frames.len() != theirs.frames.len() {
+        bail!("{text}\nthe footage's centres differ from the box's");
+    }
+    Ok((truth, text))
+}
+
+/// Bytes in a file or, recursively, a folder.
+fn dir_size(path: &Path) -> u64 {
+    match std::fs::read_dir(path) {
+        Ok(entries) => entries.flatten().map(|e| dir_size(&e.path())).sum(),
+        Err(_) => std::fs::metadata(path).map_or(0, |m| m.len()),
+    }
 }
 
 /// Reconstructed points against the truth (expressed by `to_frame` in the cameras' world
@@ -87,20 +179,37 @@ fn centre_error(log: &crate::log::Log, truth: &Truth) -> f64 {
     (sum2 / n.max(1) as f64 / 2.0).sqrt()
 }
 
-pub fn run(out: &Path, seed: u64) -> Result<()> {
+/// Records one trial: over the pty, or filmed as `footage` and detected.
+fn record_trial(settings: SimSettings, out: &Path, footage: Option<FootageFormat>) -> Result<(Truth, String)> {
+    match footage {
+        None => record_over_pty(settings, out).map(|(truth, rec)| (truth, rec.describe())),
+        Some(format) => {
+            let work = out.with_extension("footage");
+            let _ = std::fs::remove_dir_all(&work);
+            record_from_footage(settings, format, &work, out)
+        }
+    }
+}
+
+pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> {
     let started = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("creating the output folder {}", out.display()))?;
     let file = |name: &str| -> PathBuf { out.join(name) };
-    println!(
-        "primas demo (seed {seed}): the virtual PRIMAS box on a pseudo-terminal, recorded through the serial port code"
-    );
+    match footage {
+        None => println!(
+            "primas demo (seed {seed}): the virtual PRIMAS box on a pseudo-terminal, recorded through the serial port code"
+        ),
+        Some(f) => println!(
+            "primas demo (seed {seed}): the virtual box's cameras filmed as {f:?} footage, through primas detect"
+        ),
+    }
     let base = SimSettings { seed, ..SimSettings::default() };
 
     // 1. Plate: 12 poses, identified in the raw centres, calibrated with no initial estimate.
     let (plate_truth, rec) =
-        record_over_pty(SimSettings { scene: SceneKind::Plate, frames: 12, ..base }, &file("plate.mcap"))?;
+        record_trial(SimSettings { scene: SceneKind::Plate, frames: 12, ..base }, &file("plate.mcap"), footage)?;
     plate_truth.write(&file("truth"))?;
-    println!("record  plate: {}", rec.describe().replace('\n', "\n        "));
+    println!("record  plate: {}", rec.replace('\n', "\n        "));
     let plate_log = crate::log::read_log(&file("plate.mcap"))?;
     let settings = CalibrateSettings {
         method: Method::Plate,
@@ -123,8 +232,9 @@ pub fn run(out: &Path, seed: u64) -> Result<()> {
     // the reference, the other exteriors from the automatic start. (Full mode would refine
     // the interiors too, but camera 0's moving interior turns the frame slightly: a world
     // frame from an L-frame then has to follow.)
-    let (_, rec) = record_over_pty(SimSettings { scene: SceneKind::Wand, frames: 3000, ..base }, &file("wand.mcap"))?;
-    println!("record  wand:  {}", rec.describe().replace('\n', "\n        "));
+    let (_, rec) =
+        record_trial(SimSettings { scene: SceneKind::Wand, frames: 3000, ..base }, &file("wand.mcap"), footage)?;
+    println!("record  wand:  {}", rec.replace('\n', "\n        "));
     let wand_log = crate::log::read_log(&file("wand.mcap"))?;
     let t = Instant::now();
     let wand_cal = crate::calibrate::calibrate(
@@ -144,8 +254,8 @@ pub fn run(out: &Path, seed: u64) -> Result<()> {
 
     // 3. Walk: recorded, reconstructed and tracked, exported.
     let (walk_truth, rec) =
-        record_over_pty(SimSettings { scene: SceneKind::Walk, frames: 1000, ..base }, &file("walk.mcap"))?;
-    println!("record  walk:  {}", rec.describe().replace('\n', "\n        "));
+        record_trial(SimSettings { scene: SceneKind::Walk, frames: 1000, ..base }, &file("walk.mcap"), footage)?;
+    println!("record  walk:  {}", rec.replace('\n', "\n        "));
     let walk_log = crate::log::read_log(&file("walk.mcap"))?;
     println!(
         "firmware: ring centres of the walk {:.4} px RMS per axis from the true projections",

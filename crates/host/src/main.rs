@@ -39,6 +39,10 @@ enum Command {
         /// Seed of the simulation (same seed, same result).
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Film the box's cameras instead: write every frame as png, tiff16 or ffv1 footage
+        /// and record it with `primas detect` (checked bit for bit against the box's stream).
+        #[arg(long, value_enum)]
+        footage: Option<primas_host::vbox::FootageFormat>,
     },
     /// The virtual PRIMAS box: the sim through the real firmware code, as the box's byte stream.
     ///
@@ -85,9 +89,10 @@ enum Command {
         /// `DIR/cam<c>/frame<f>.png` (footage for `primas detect`).
         #[arg(long, conflicts_with_all = ["out", "pty", "port"])]
         images: Option<PathBuf>,
-        /// The images' format: png (8-bit) or tiff16 (16-bit TIFF, grey values × 257).
-        #[arg(long, default_value = "png", value_parser = ["png", "tiff16"])]
-        image_format: String,
+        /// The footage's format: png (8-bit), tiff16 (16-bit TIFF, grey values × 257) or
+        /// ffv1 (lossless video `DIR/cam<c>.mkv`, encoded by ffmpeg).
+        #[arg(long, value_enum, default_value = "png")]
+        image_format: primas_host::vbox::FootageFormat,
     },
     /// Record the box's stream from a serial port (or a capture file) into an MCAP log.
     ///
@@ -313,7 +318,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     let progress = std::io::stderr().is_terminal();
     match cli.command {
-        Command::Demo { out, seed } => primas_host::demo::run(&out, seed),
+        Command::Demo { out, seed, footage } => primas_host::demo::run(&out, seed, footage),
         Command::Simulate {
             scene,
             cameras,
@@ -341,35 +346,12 @@ fn run(cli: Cli) -> Result<()> {
             t.write(&truth_dir)?;
             let mut vbox = VirtualBox::new(t);
             if let Some(dir) = images {
-                let (frames, cams) = (vbox.frame_count(), vbox.truth().rig.cameras.len());
-                let sizes: Vec<(usize, usize)> =
-                    vbox.truth().rig.cameras.iter().map(|c| (c.width as usize, c.height as usize)).collect();
-                let bar = if progress {
-                    indicatif::ProgressBar::new(frames as u64)
-                } else {
-                    indicatif::ProgressBar::hidden()
-                };
-                for c in 0..cams {
-                    std::fs::create_dir_all(dir.join(format!("cam{c}")))
-                        .with_context(|| format!("creating {}", dir.display()))?;
-                }
-                for f in 0..frames {
-                    for (c, &(w, h)) in sizes.iter().enumerate() {
-                        let pixels = vbox.frame_image(f, c).to_vec();
-                        let (image, ext) = if image_format == "tiff16" {
-                            let wide = pixels.iter().map(|&p| u16::from(p) * 257).collect();
-                            (primas_footage::GreyImage::from_u16(w, h, wide), "tif")
-                        } else {
-                            (primas_footage::GreyImage::from_u8(w, h, pixels), "png")
-                        };
-                        let image = image.context("a rendered frame of the wrong size")?;
-                        primas_footage::write_image(&dir.join(format!("cam{c}/frame{f:06}.{ext}")), &image)?;
-                    }
-                    bar.inc(1);
-                }
-                bar.finish_and_clear();
+                let bar = if progress { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
+                let sources = vbox.write_footage(&dir, image_format, &bar)?;
                 println!(
-                    "simulated {scene:?}: {frames} frames from {cams} cameras as {image_format} images in {} (ring floor {}, threshold {}); ground truth in {}",
+                    "simulated {scene:?}: {} frames from {} cameras as {image_format:?} footage in {} (ring floor {}, threshold {}); ground truth in {}",
+                    vbox.frame_count(),
+                    sources.len(),
                     dir.display(),
                     vbox.ring_floor(),
                     settings.threshold,

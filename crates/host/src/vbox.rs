@@ -27,6 +27,17 @@ use serde::Serialize;
 /// per frame.
 pub type BoxPipeline = CameraPipeline<256, 128, 256>;
 
+/// How the box's frames are written as footage ([`VirtualBox::write_footage`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FootageFormat {
+    /// 8-bit PNG sequences.
+    Png,
+    /// 16-bit TIFF sequences, grey values × 257.
+    Tiff16,
+    /// Lossless FFV1 video (Matroska), one file per camera, by ffmpeg.
+    Ffv1,
+}
+
 /// Which scene the box films.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -367,6 +378,81 @@ impl VirtualBox {
     pub fn frame_image(&mut self, f: usize, c: usize) -> &[u8] {
         self.render_into_image(f, c);
         &self.image
+    }
+
+    /// Writes every camera's frames as footage for `primas detect` (`simulate --images`,
+    /// `demo --footage`): `dir/cam<c>/frame<f>.png|.tif`, or `dir/cam<c>.mkv` encoded
+    /// losslessly (FFV1) by an `ffmpeg` child fed raw frames on a pipe. Returns one SOURCE
+    /// per camera, in camera order.
+    pub fn write_footage(
+        &mut self,
+        dir: &Path,
+        format: FootageFormat,
+        bar: &indicatif::ProgressBar,
+    ) -> Result<Vec<std::path::PathBuf>> {
+        let frames = self.frame_count();
+        let sizes: Vec<(usize, usize)> =
+            self.truth.rig.cameras.iter().map(|c| (c.width as usize, c.height as usize)).collect();
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        bar.set_length(frames as u64);
+        let mut sources = Vec::with_capacity(sizes.len());
+        let mut encoders = Vec::new();
+        for (c, &(w, h)) in sizes.iter().enumerate() {
+            if format == FootageFormat::Ffv1 {
+                let path = dir.join(format!("cam{c}.mkv"));
+                let child = std::process::Command::new("ffmpeg")
+                    .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "gray", "-s", &format!("{w}x{h}")])
+                    .args(["-r", &format!("{}", self.rate_hz()), "-i", "-", "-c:v", "ffv1", "-level", "3"])
+                    .arg(&path)
+                    .stdin(std::process::Stdio::piped())
+                    .spawn()
+                    .map_err(|e| match e.kind() {
+                        std::io::ErrorKind::NotFound => {
+                            anyhow::anyhow!("ffmpeg was not found: install it (Debian/Ubuntu: apt-get install ffmpeg)")
+                        }
+                        _ => anyhow::anyhow!("starting ffmpeg for {}: {e}", path.display()),
+                    })?;
+                encoders.push(child);
+                sources.push(path);
+            } else {
+                let folder = dir.join(format!("cam{c}"));
+                std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
+                sources.push(folder);
+            }
+        }
+        for f in 0..frames {
+            for (c, &(w, h)) in sizes.iter().enumerate() {
+                let pixels = self.frame_image(f, c);
+                match format {
+                    FootageFormat::Ffv1 => {
+                        let stdin = encoders[c].stdin.as_mut().context("ffmpeg's input pipe")?;
+                        stdin
+                            .write_all(pixels)
+                            .with_context(|| format!("writing frame {f} to ffmpeg ({})", sources[c].display()))?;
+                    }
+                    FootageFormat::Png | FootageFormat::Tiff16 => {
+                        let (image, ext) = if format == FootageFormat::Tiff16 {
+                            let wide = pixels.iter().map(|&p| u16::from(p) * 257).collect();
+                            (primas_footage::GreyImage::from_u16(w, h, wide), "tif")
+                        } else {
+                            (primas_footage::GreyImage::from_u8(w, h, pixels.to_vec()), "png")
+                        };
+                        let image = image.context("a rendered frame of the wrong size")?;
+                        primas_footage::write_image(&sources[c].join(format!("frame{f:06}.{ext}")), &image)?;
+                    }
+                }
+            }
+            bar.inc(1);
+        }
+        for (c, mut child) in encoders.into_iter().enumerate() {
+            drop(child.stdin.take());
+            let status = child.wait().with_context(|| format!("waiting for ffmpeg ({})", sources[c].display()))?;
+            if !status.success() {
+                bail!("ffmpeg failed to encode {} ({status})", sources[c].display());
+            }
+        }
+        bar.finish_and_clear();
+        Ok(sources)
     }
 
     /// The frames of the scene.

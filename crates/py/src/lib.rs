@@ -369,18 +369,17 @@ fn detect<'py>(
     let contiguous = np.call_method1("ascontiguousarray", (image,))?;
     // The ring's weight floor: given, or from the image's dark level and noise.
     let ring = method == fw::CentreMethod::Ring;
-    let floor_for = |pixels: &[u32]| {
+    let floor_for = |(background, noise): (f64, f64)| {
         if let Some(f) = floor {
             return f as u16;
         }
-        let (background, noise) = background_and_noise(pixels);
-        fw::blob::ring_weight_floor(background, noise, threshold as u16)
+        fw::blob::ring_weight_floor(background.round() as u16, noise.round() as u16, threshold as u16)
     };
     if is_u8 {
         let arr: numpy::PyReadonlyArray2<'_, u8> = contiguous.extract()?;
         let pixels = arr.as_slice().map_err(|_| value_error("image: not contiguous"))?;
         if ring {
-            config.weight_floor = floor_for(&sample(pixels));
+            config.weight_floor = floor_for(primas_footage::detect::background_and_noise_of(pixels));
         }
         processor.set_weight_floor(config.weight_floor);
         py.detach(|| {
@@ -394,7 +393,7 @@ fn detect<'py>(
         let arr: numpy::PyReadonlyArray2<'_, u16> = contiguous.extract()?;
         let pixels = arr.as_slice().map_err(|_| value_error("image: not contiguous"))?;
         if ring {
-            config.weight_floor = floor_for(&sample(pixels));
+            config.weight_floor = floor_for(primas_footage::detect::background_and_noise_of(pixels));
         }
         processor.set_weight_floor(config.weight_floor);
         py.detach(|| {
@@ -420,27 +419,6 @@ fn detect<'py>(
         }
     });
     Ok(out.into_pyarray(py))
-}
-
-/// Every 7th pixel (at most 65,536 of them): enough for the image's dark level.
-fn sample<T: Copy + Into<u32>>(pixels: &[T]) -> Vec<u32> {
-    let step = (pixels.len() / 65_536).max(7);
-    pixels.iter().step_by(step).map(|&p| p.into()).collect()
-}
-
-/// The median of the samples (the dark level: markers cover a small part of an image) and
-/// the noise as 1.4826 × the median absolute deviation, grey levels, rounded.
-fn background_and_noise(samples: &[u32]) -> (u16, u16) {
-    let median = |v: &mut Vec<u32>| {
-        v.sort_unstable();
-        v.get(v.len() / 2).copied().unwrap_or(0)
-    };
-    let mut v = samples.to_vec();
-    let background = median(&mut v);
-    let mut deviations: Vec<u32> = samples.iter().map(|&s| s.abs_diff(background)).collect();
-    let mad = median(&mut deviations);
-    let clamp = |x: u32| u16::try_from(x).unwrap_or(u16::MAX);
-    (clamp(background), clamp((mad * 14826 + 5000) / 10000))
 }
 
 /// Renders `n` round marker spots with the simulator (for tests and benchmarks).
