@@ -219,6 +219,10 @@ impl FrameSource for ImageSequence {
 #[derive(Debug, Default)]
 struct FfmpegLog {
     lines: VecDeque<String>,
+    /// The input video's pixel format (`gray`, `yuv420p10le`, …), as ffmpeg names it.
+    input_pix_fmt: Option<String>,
+    /// ffmpeg has begun describing its output.
+    in_output: bool,
     /// (width, height, fps) of the raw output stream, once ffmpeg has said it.
     output: Option<(usize, usize, Option<f64>)>,
     duration_s: Option<f64>,
@@ -235,6 +239,24 @@ fn parse_output_stream(line: &str) -> Option<(usize, usize, Option<f64>)> {
     let words: Vec<&str> = line.split([' ', ',']).filter(|t| !t.is_empty()).collect();
     let fps = words.windows(2).find(|w| w[1] == "fps").and_then(|w| w[0].parse::<f64>().ok());
     Some((size.0, size.1, fps))
+}
+
+/// The pixel format of a `Stream #0:0: Video: codec (…), pix_fmt(…), WxH, …` line.
+fn parse_stream_pix_fmt(line: &str) -> Option<String> {
+    let rest = line.split_once("Video: ")?.1;
+    // Parenthesised details hold commas of their own: leave them out, then take field 2.
+    let mut flat = String::with_capacity(rest.len());
+    let mut depth = 0usize;
+    for ch in rest.chars() {
+        match ch {
+            '(' => depth += 1,
+            ')' => depth = depth.saturating_sub(1),
+            _ if depth == 0 => flat.push(ch),
+            _ => {}
+        }
+    }
+    let fmt = flat.split(',').nth(1)?.trim();
+    (!fmt.is_empty() && !fmt.contains(' ')).then(|| fmt.to_string())
 }
 
 fn parse_duration(line: &str) -> Option<f64> {
@@ -327,32 +349,57 @@ impl std::fmt::Debug for FfmpegSource {
     }
 }
 
-/// The pixel format of the first video stream, by ffprobe (`None` for live sources, which
-/// are taken as 8-bit: probing would consume the stream's start).
-fn probe_pix_fmt(spec: &str) -> Result<Option<String>> {
-    let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "stream=pix_fmt", "-of", "csv=p=0", spec])
-        .output()
-        .map_err(|e| FootageError::NoFfmpeg(format!("ffprobe: {e}")))?;
-    if !out.status.success() {
-        let msg = String::from_utf8_lossy(&out.stderr).trim().to_string();
-        return Err(FootageError::File {
-            path: spec.into(),
-            message: format!("not an image, and ffmpeg cannot read it as a video: {msg}"),
-        });
-    }
-    let fmt = String::from_utf8_lossy(&out.stdout).trim().to_string();
-    if fmt.is_empty() {
-        return Err(FootageError::File { path: spec.into(), message: "has no video stream".into() });
-    }
-    Ok(Some(fmt))
-}
-
 impl FfmpegSource {
     /// Starts ffmpeg on `spec` and waits (up to 30 s for live streams) for it to say the
     /// frame size.
     pub fn open(spec: &str, channel: Channel, live: bool) -> Result<Self> {
-        let deep = if live { false } else { probe_pix_fmt(spec)?.is_some_and(|f| is_deep(&f)) };
+        // Decoded as 8-bit first; a file whose video is deeper (ffmpeg names its pixel format
+        // before it starts) is opened again as 16-bit. Live streams stay 8-bit: a restart
+        // would lose their first frames.
+        let (mut child, mut stdout, mut log) = Self::start(spec, channel, live, false)?;
+        let mut deep = false;
+        let input_is_deep =
+            log.lock().unwrap_or_else(std::sync::PoisonError::into_inner).input_pix_fmt.as_deref().is_some_and(is_deep);
+        if input_is_deep && !live {
+            let _ = child.kill();
+            let _ = child.wait();
+            (child, stdout, log) = Self::start(spec, channel, live, true)?;
+            deep = true;
+        }
+        let l = log.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let Some((width, height, fps)) = l.output else {
+            return Err(FootageError::Source("ffmpeg: the output stream vanished".into()));
+        };
+        let frames = match (l.duration_s, fps) {
+            (Some(d), Some(f)) if !live => Some((d * f).round() as usize),
+            _ => None,
+        };
+        drop(l);
+        let info = SourceInfo {
+            name: spec.to_string(),
+            kind: if live { "live" } else { "video" },
+            width,
+            height,
+            bits: if deep { 16 } else { 8 },
+            rate_hz: fps,
+            frames,
+            notes: Vec::new(),
+        };
+        widen_pipe(&stdout);
+        let frame_bytes = width * height * if deep { 2 } else { 1 };
+        let (to_caller, frames) = mpsc::sync_channel(3);
+        std::thread::spawn(move || drain_pipe(stdout, frame_bytes, to_caller));
+        Ok(FfmpegSource { child, frames, log, info, next: 0, first_at: None, ended: false })
+    }
+
+    /// Runs ffmpeg on `spec` writing `gray` (or, `deep`, `gray16le`) frames to a pipe, and
+    /// waits (up to 30 s for live streams) for it to say the frame size.
+    fn start(
+        spec: &str,
+        channel: Channel,
+        live: bool,
+        deep: bool,
+    ) -> Result<(Child, ChildStdout, Arc<Mutex<FfmpegLog>>)> {
         let mut cmd = Command::new("ffmpeg");
         cmd.args(["-hide_banner", "-nostdin", "-nostats", "-v", "info"]);
         if live {
@@ -389,7 +436,14 @@ impl FfmpegSource {
                     if l.duration_s.is_none() {
                         l.duration_s = parse_duration(&line);
                     }
-                    if l.output.is_none()
+                    if line.starts_with("Output #") {
+                        l.in_output = true;
+                    }
+                    if !l.in_output && l.input_pix_fmt.is_none() {
+                        l.input_pix_fmt = parse_stream_pix_fmt(&line);
+                    }
+                    if l.in_output
+                        && l.output.is_none()
                         && let Some(o) = parse_output_stream(&line)
                     {
                         l.output = Some(o);
@@ -409,36 +463,20 @@ impl FfmpegSource {
         let wait = if live { Duration::from_secs(30) } else { Duration::from_secs(60) };
         let _ = size_known.recv_timeout(wait);
         let l = log.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Some((width, height, fps)) = l.output else {
+        if l.output.is_none() {
             let said: Vec<String> = l.lines.iter().rev().take(4).rev().cloned().collect();
             drop(l);
             let _ = child.kill();
             let _ = child.wait();
-            return Err(FootageError::File {
-                path: spec.into(),
-                message: format!("ffmpeg could not open it as a video: {}", said.join(" | ")),
-            });
-        };
-        let frames = match (l.duration_s, fps) {
-            (Some(d), Some(f)) if !live => Some((d * f).round() as usize),
-            _ => None,
-        };
+            let what = if live {
+                "ffmpeg could not open it as a live stream"
+            } else {
+                "not an image, and ffmpeg cannot read it as a video"
+            };
+            return Err(FootageError::File { path: spec.into(), message: format!("{what}: {}", said.join(" | ")) });
+        }
         drop(l);
-        let info = SourceInfo {
-            name: spec.to_string(),
-            kind: if live { "live" } else { "video" },
-            width,
-            height,
-            bits: if deep { 16 } else { 8 },
-            rate_hz: fps,
-            frames,
-            notes: Vec::new(),
-        };
-        widen_pipe(&stdout);
-        let frame_bytes = width * height * if deep { 2 } else { 1 };
-        let (to_caller, frames) = mpsc::sync_channel(3);
-        std::thread::spawn(move || drain_pipe(stdout, frame_bytes, to_caller));
-        Ok(FfmpegSource { child, frames, log, info, next: 0, first_at: None, ended: false })
+        Ok((child, stdout, log))
     }
 
     fn failure(&mut self, index: usize, what: &str) -> FootageError {
@@ -525,6 +563,11 @@ mod tests {
         let l = "  Stream #0:0: Video: rawvideo (Y800 / 0x30303859), gray, 640x480 [SAR 1:1 DAR 4:3], q=2-31, 73728 kb/s, 25 fps, 25 tbn";
         assert_eq!(parse_output_stream(l), Some((640, 480, Some(25.0))));
         assert_eq!(parse_duration("  Duration: 00:01:02.50, start: 0.000000, bitrate: 1 kb/s"), Some(62.5));
+        let input = "  Stream #0:0(und): Video: h264 (High 10) (avc1 / 0x31637661), yuv420p10le(tv, bt709, progressive), 1920x1080 [SAR 1:1 DAR 16:9], 25 fps";
+        assert_eq!(parse_stream_pix_fmt(input).as_deref(), Some("yuv420p10le"));
+        let ffv1 = "  Stream #0:0: Video: ffv1 (FFV1 / 0x31564646), gray16le, 604x288, SAR 1:1 DAR 151:72, 100 fps";
+        assert_eq!(parse_stream_pix_fmt(ffv1).as_deref(), Some("gray16le"));
+        assert_eq!(parse_stream_pix_fmt("  Duration: 00:00:01.00"), None);
         assert!(is_deep("yuv420p10le") && is_deep("gray16le") && !is_deep("yuv420p") && !is_deep("gray"));
     }
 }

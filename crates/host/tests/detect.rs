@@ -171,6 +171,29 @@ fn png_tiff16_and_video_footage_give_the_box_centres() {
     assert_eq!(centres(&video.frames), centres(&boxed), "FFV1 video gives the box's centres");
     assert_eq!(video.stream.as_ref().map(|s| s.rate_hz), Some(100.0), "the rate is the video's");
 
+    // 16-bit video (FFV1 gray16le of the TIFF frames): read as 16-bit, the same centres.
+    let videos16: Vec<String> = (0..CAMS)
+        .map(|c| {
+            let v = d16.join(format!("cam{c}.mkv"));
+            let st = Command::new("ffmpeg")
+                .args(["-v", "error", "-y", "-framerate", "100", "-i"])
+                .arg(d16.join(format!("img/cam{c}/frame%06d.tif")))
+                .args(["-c:v", "ffv1", "-pix_fmt", "gray16le"])
+                .arg(&v)
+                .status()
+                .unwrap();
+            assert!(st.success());
+            s(&v).to_string()
+        })
+        .collect();
+    let outv16 = d16.join("video16.mcap");
+    ok(&detect_args(&videos16, s(&outv16), &(60 * 257).to_string(), &(u32::from(floor) * 257).to_string()));
+    assert_eq!(
+        centres(&read_log(&outv16).unwrap().frames),
+        centres(&boxed),
+        "16-bit video is read as 16-bit and gives the box's centres"
+    );
+
     // A late camera: --offset 1:2 puts its frame k at the recording's k + 2.
     let outo = d.join("offset.mcap");
     let mut args = detect_args(&videos, s(&outo), "60", &floor_s);
