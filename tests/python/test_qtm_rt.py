@@ -3,7 +3,10 @@ Qualisys' own Python client (a program nobody here wrote)."""
 
 import asyncio
 import csv
+import json
 import math
+import shutil
+import socket
 import subprocess
 import time
 
@@ -85,3 +88,92 @@ def test_qtm_rt_client_receives_what_the_log_holds(tmp_path):
             else:
                 assert all(math.isclose(a, b, abs_tol=1e-3) for a, b in zip((m.x, m.y, m.z), in_log[track]))
     assert compared > 30 * 10
+
+
+def test_live_video_streams_through_detect_to_qtm_rt(tmp_path):
+    """Six cameras' footage streamed over UDP by ffmpeg in real time (`-re`), detected live by
+    `primas detect --live`, reconstructed and served to `qtm-rt`: what the client receives is
+    what the log holds, and every frame is stored."""
+    qtm_rt = pytest.importorskip("qtm_rt")
+    if shutil.which("ffmpeg") is None:
+        pytest.skip("ffmpeg is not installed (apt-get install ffmpeg)")
+    primas = primas_binary()
+    frames = 300
+    said = subprocess.run([primas, "simulate", "--scene", "walk", "--frames", str(frames), "--images", str(tmp_path),
+                           "--image-format", "ffv1", "--truth", str(tmp_path / "truth")],
+                          check=True, capture_output=True, text=True).stdout
+    floor = said.split("ring floor ")[1].split(",")[0]
+    # H.264 over MPEG-TS, as IP cameras send it; lossless (-qp 0) keeps the grey levels.
+    for c in range(6):
+        subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(tmp_path / f"cam{c}.mkv"), "-c:v", "libx264",
+                        "-qp", "0", "-preset", "ultrafast", "-pix_fmt", "yuv420p", "-g", "20", "-f", "mpegts",
+                        str(tmp_path / f"cam{c}.ts")], check=True)
+    ports = []
+    for _ in range(6):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    args = [primas, "detect", "--threshold", "60", "--floor", floor, "--cameras", str(tmp_path / "truth/true-cameras.json"),
+            "--live", "--qtm", "127.0.0.1:0", "--frames", str(frames), "--out", str(tmp_path / "live.mcap")]
+    for p in ports:
+        args += ["--camera", f"udp://127.0.0.1:{p}"]
+    detect = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sender = None
+    try:
+        time.sleep(1.5)  # the receivers bind their ports
+        sender_args = ["ffmpeg", "-v", "error"]
+        for c in range(6):
+            # Twice through: a receiver's first half second goes to probing the stream.
+            sender_args += ["-re", "-stream_loop", "1", "-i", str(tmp_path / f"cam{c}.ts")]
+        for c, p in enumerate(ports):
+            sender_args += ["-map", f"{c}:v", "-c", "copy", "-f", "mpegts", f"udp://127.0.0.1:{p}?pkt_size=1316"]
+        sender = subprocess.Popen(sender_args)
+        line = detect.stdout.readline()
+        assert "listening on" in line, line + detect.stderr.read()
+        host, qtm_port = line.split()[-1].rsplit(":", 1)
+        received = []
+
+        async def client():
+            connection = await qtm_rt.connect(host, port=int(qtm_port), version="1.25", timeout=10)
+            assert connection is not None, "qtm-rt could not connect"
+            await connection.stream_frames(
+                components=["3dnolabels"],
+                on_packet=lambda p: received.append((p.framenumber, p.get_3d_markers_no_label()[1])))
+            await asyncio.sleep(2.0)
+            await connection.stream_frames_stop()
+            await asyncio.sleep(0.5)
+            connection.disconnect()
+
+        asyncio.run(client())
+        out, err = detect.communicate(timeout=60)
+        assert detect.returncode == 0, err
+    finally:
+        for p in (detect, sender):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    assert "live: " in out and "client 127.0.0.1" in out, out
+    subprocess.run([primas, "export", str(tmp_path / "live.mcap"), "--format", "csv", "--out", str(tmp_path / "live.csv")],
+                   check=True, capture_output=True)
+    logged = {}
+    with open(tmp_path / "live.csv") as f:
+        for row in csv.DictReader(f):
+            logged.setdefault(int(row["frame"]), {})[int(row["track"])] = (
+                float(row["x_m"]) * 1e3, float(row["y_m"]) * 1e3, float(row["z_m"]) * 1e3)
+    assert len(received) > 20, f"only {len(received)} frames streamed"
+    compared = 0
+    for frame, markers in received:
+        in_log = logged.get(frame, {})
+        assert len(markers) == len(in_log), frame
+        for m in markers:
+            assert all(math.isclose(a, b, abs_tol=1e-3) for a, b in zip((m.x, m.y, m.z), in_log[m.id]))
+            compared += 1
+    assert compared > 20 * 10
+    # The cameras' frames were paired at the same moments: the walk's markers triangulate.
+    per_frame = sorted(len(m) for m in logged.values())
+    print(f"live: {len(received)} frames to qtm-rt, median {per_frame[len(per_frame) // 2]} points a frame")
+    assert per_frame[len(per_frame) // 2] >= 15, per_frame
+    # Every frame arrived and was stored (loopback loses nothing at this rate).
+    info = json.loads(subprocess.run([primas, "info", str(tmp_path / "live.mcap"), "--json"], check=True,
+                                     capture_output=True, text=True).stdout)
+    assert info["frames"] == frames, info

@@ -403,7 +403,18 @@ impl FfmpegSource {
         let mut cmd = Command::new("ffmpeg");
         cmd.args(["-hide_banner", "-nostdin", "-nostats", "-v", "info"]);
         if live {
-            cmd.args(["-fflags", "nobuffer", "-flags", "low_delay"]);
+            // Probe half a second, not ffmpeg's 5 MB: a camera's low-rate stream would
+            // otherwise give its first frame only after tens of seconds.
+            cmd.args([
+                "-fflags",
+                "nobuffer",
+                "-flags",
+                "low_delay",
+                "-probesize",
+                "500000",
+                "-analyzeduration",
+                "500000",
+            ]);
         }
         match spec.strip_prefix("v4l2:") {
             Some(device) => cmd.args(["-f", "v4l2", "-i", device]),

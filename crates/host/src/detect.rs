@@ -192,11 +192,25 @@ pub fn detect(settings: &DetectSettings, out: &std::path::Path) -> Result<Detect
         Some(Background::Files(f)) => per_camera("--background", f, n)?,
         _ => vec![None; n],
     };
-    // Open every source first: a bad one is named before anything is written.
+    // Open every source first, all at once: a bad one is named before anything is written,
+    // and live streams all start listening together (one opened after another would miss
+    // the first frames of the others, and pairing by index would pair different moments).
+    let opened: Vec<Result<Box<dyn FrameSource>>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = settings
+            .sources
+            .iter()
+            .enumerate()
+            .map(|(c, spec)| {
+                let channel = settings.channel;
+                scope.spawn(move || open_source(spec, channel).with_context(|| format!("camera {c} ({spec})")))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow!("opening a source panicked")))).collect()
+    });
     let mut sources: Vec<Box<dyn FrameSource>> = Vec::with_capacity(n);
     let mut notes = Vec::new();
-    for (c, spec) in settings.sources.iter().enumerate() {
-        let s = open_source(spec, settings.channel).with_context(|| format!("camera {c} ({spec})"))?;
+    for s in opened {
+        let s = s?;
         notes.extend(s.info().notes.iter().cloned());
         sources.push(s);
     }
