@@ -369,17 +369,18 @@ fn detect<'py>(
     let contiguous = np.call_method1("ascontiguousarray", (image,))?;
     // The ring's weight floor: given, or from the image's dark level and noise.
     let ring = method == fw::CentreMethod::Ring;
-    let floor_for = |(background, noise): (f64, f64)| {
+    let floor_for = |levels: &dyn Fn() -> (f64, f64)| {
         if let Some(f) = floor {
             return f as u16;
         }
+        let (background, noise) = levels();
         fw::blob::ring_weight_floor(background.round() as u16, noise.round() as u16, threshold as u16)
     };
     if is_u8 {
         let arr: numpy::PyReadonlyArray2<'_, u8> = contiguous.extract()?;
         let pixels = arr.as_slice().map_err(|_| value_error("image: not contiguous"))?;
         if ring {
-            config.weight_floor = floor_for(primas_footage::detect::background_and_noise_of(pixels));
+            config.weight_floor = floor_for(&|| primas_footage::detect::background_and_noise_of(pixels));
         }
         processor.set_weight_floor(config.weight_floor);
         py.detach(|| {
@@ -393,7 +394,7 @@ fn detect<'py>(
         let arr: numpy::PyReadonlyArray2<'_, u16> = contiguous.extract()?;
         let pixels = arr.as_slice().map_err(|_| value_error("image: not contiguous"))?;
         if ring {
-            config.weight_floor = floor_for(primas_footage::detect::background_and_noise_of(pixels));
+            config.weight_floor = floor_for(&|| primas_footage::detect::background_and_noise_of(pixels));
         }
         processor.set_weight_floor(config.weight_floor);
         py.detach(|| {
