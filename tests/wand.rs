@@ -103,7 +103,7 @@ fn no_starting_exterior_and_full_mode() {
             c
         })
         .collect();
-    let options = WandOptions { refine_interior: true, inlier_threshold_px: 8.0, ..WandOptions::default() };
+    let options = WandOptions { refine_interior: true, inlier_threshold_px: Some(8.0), ..WandOptions::default() };
     let result = calibrate_wand(&start, &case.observations, &WAND, &options).unwrap();
     for (c, cam) in result.cameras.iter().enumerate() {
         let df = cam.interior.fx / case.truth[c].interior.fx - 1.0;
@@ -236,7 +236,7 @@ fn two_marker_wand_order_by_consistency() {
             }
         }
     }
-    let (ordered, dropped) = primas_calib::wand::order_two_marker_wand(&rig.cameras, &scrambled, 0, 2.0);
+    let (ordered, dropped) = primas_calib::wand::order_two_marker_wand(&rig.cameras, &scrambled, 0, None);
     // Consistent: in every frame, each camera's marker 0 is the same physical end as the
     // reference camera's marker 0.
     let mut inconsistent = 0;

@@ -37,11 +37,63 @@ pub(crate) fn essential_linear(
     x2: &[Vector2<f64>],
     indices: impl Iterator<Item = usize>,
 ) -> Option<Matrix3<f64>> {
+    fundamental_linear(x1, x2, indices).and_then(|f| to_essential(&f))
+}
+
+/// The nearest essential matrix (singular values 1, 1, 0) to `f`.
+fn to_essential(f: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let svd = f.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let e = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * v_t;
+    e.iter().all(|v| v.is_finite()).then_some(e)
+}
+
+/// The linear eight-point fundamental matrix of normalised coordinates, rank 2 but not
+/// forced to be essential: with focal lengths a few percent off (a camera profile's
+/// nominal ones) no essential matrix fits to within pixels, but a fundamental one does,
+/// so the consensus is found with it and only the pose is taken from its nearest
+/// essential matrix.
+fn fundamental_linear(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    indices: impl Iterator<Item = usize>,
+) -> Option<Matrix3<f64>> {
+    fundamental_weighted(x1, x2, &indices.collect::<Vec<_>>(), None)
+}
+
+/// The eight-point fit with Hartley's normalisation (each view's points centred and scaled
+/// to a mean distance of √2), its rows weighted by `1 / Sampson denominator` of `previous`
+/// when given: the algebraic error then approximates the geometric one, which is what a
+/// consensus of pixel-noisy points needs (the plain algebraic fit of 2.5 px noise left a
+/// sixth of the inliers of the true geometry outside an 8 px threshold).
+fn fundamental_weighted(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    indices: &[usize],
+    previous: Option<&Matrix3<f64>>,
+) -> Option<Matrix3<f64>> {
+    if indices.len() < 8 {
+        return None;
+    }
+    let normaliser = |x: &[Vector2<f64>]| -> Matrix3<f64> {
+        let k = indices.len() as f64;
+        let centre = indices.iter().map(|&i| x[i]).sum::<Vector2<f64>>() / k;
+        let mean = indices.iter().map(|&i| (x[i] - centre).norm()).sum::<f64>() / k;
+        let s = if mean > 0.0 { std::f64::consts::SQRT_2 / mean } else { 1.0 };
+        Matrix3::new(s, 0.0, -s * centre.x, 0.0, s, -s * centre.y, 0.0, 0.0, 1.0)
+    };
+    let (t1, t2) = (normaliser(x1), normaliser(x2));
     let mut ata = SMatrix::<f64, 9, 9>::zeros();
-    for i in indices {
-        let (a, b) = (x1[i], x2[i]);
+    for &i in indices {
+        let (a, b) = (t1 * Vector3::new(x1[i].x, x1[i].y, 1.0), t2 * Vector3::new(x2[i].x, x2[i].y, 1.0));
+        let weight = previous.map_or(1.0, |f| {
+            let (p, q) = (Vector3::new(x1[i].x, x1[i].y, 1.0), Vector3::new(x2[i].x, x2[i].y, 1.0));
+            let (fp, ftq) = (f * p, f.transpose() * q);
+            let den = fp.x * fp.x + fp.y * fp.y + ftq.x * ftq.x + ftq.y * ftq.y;
+            if den > 0.0 { 1.0 / den } else { 0.0 }
+        });
         let row = SVector::<f64, 9>::from([b.x * a.x, b.x * a.y, b.x, b.y * a.x, b.y * a.y, b.y, a.x, a.y, 1.0]);
-        ata += row * row.transpose();
+        ata += weight * row * row.transpose();
     }
     let eigen = ata.symmetric_eigen();
     let smallest = eigen.eigenvalues.imin();
@@ -49,8 +101,11 @@ pub(crate) fn essential_linear(
     let e = Matrix3::new(e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8]);
     let svd = e.svd(true, true);
     let (u, v_t) = (svd.u?, svd.v_t?);
-    let e = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * v_t;
-    e.iter().all(|v| v.is_finite()).then_some(e)
+    let s = svd.singular_values;
+    let f = t2.transpose() * (u * Matrix3::from_diagonal(&Vector3::new(s[0], s[1], 0.0)) * v_t) * t1;
+    // Scale-free: Sampson distances do not depend on it, the decomposition normalises.
+    let f = f / f.norm().max(1e-300);
+    f.iter().all(|v| v.is_finite()).then_some(f)
 }
 
 /// Squared Sampson distance of a correspondence to the epipolar constraint.
@@ -64,24 +119,108 @@ pub(crate) fn sampson(e: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f
 }
 
 /// The relative orientation of two calibrated views from `n ≥ 8` correspondences of
-/// normalised coordinates: RANSAC over eight-point samples (outliers such as swapped
-/// labels are rejected), a least-squares re-estimate from all inliers, and the one of the
-/// four decompositions of `E` that puts the points in front of both cameras.
-///
-/// `threshold` is the inlier distance in normalised units (pixels / focal length).
+/// normalised coordinates, at one inlier `threshold` (normalised units: pixels / focal
+/// length): MSAC over eight-point samples (each sample scored by its truncated squared
+/// Sampson distances, so a model that fits its inliers better wins over one that merely
+/// counts more), each new best polished by re-estimating from its inliers (LO-RANSAC), and
+/// the one of the four decompositions of `E` that puts the points in front of both cameras.
 /// `None` when there are too few correspondences or no consistent solution.
 pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -> Option<RelativePose> {
     let n = x1.len();
-    if n < 8 || x2.len() != n {
+    if n < 8 || x2.len() != n || threshold.is_nan() || threshold <= 0.0 {
         return None;
     }
+    let f = epipolar_msac(x1, x2, threshold)?;
     let t2 = threshold * threshold;
-    let count = |e: &Matrix3<f64>| (0..n).filter(|&i| sampson(e, &x1[i], &x2[i]) < t2).count();
+    let inliers: Vec<bool> = (0..n).map(|i| sampson(&f, &x1[i], &x2[i]) < t2).collect();
+    let e = essential_linear(x1, x2, (0..n).filter(|&i| inliers[i]))?;
+    let (rotation, translation) = decompose_essential(&e, x1, x2, &inliers)?;
+    Some(RelativePose { rotation, translation, inliers })
+}
+
+/// What [`relative_pose_adaptive`] tried: each threshold (normalised units) with the
+/// inliers it found, of how many correspondences.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PoseSearch {
+    pub tried: Vec<(f64, usize)>,
+    pub correspondences: usize,
+    /// The threshold of the returned pose.
+    pub threshold: f64,
+}
+
+/// [`relative_pose`] with the threshold read from the data: a first consensus at a generous
+/// `start` (real digitizing has pixels of noise, which a threshold made for the sim's
+/// tenths of a pixel splits into a hundred small "consensuses"), then the threshold set to
+/// three times the robust spread (1.4826 × median) of that model's Sampson distances, not
+/// below `floor`, and the pose found again; twice, so that the inliers settle.
+pub fn relative_pose_adaptive(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    floor: f64,
+    start: f64,
+) -> (Option<RelativePose>, PoseSearch) {
+    let n = x1.len();
+    let mut search = PoseSearch { correspondences: n, ..PoseSearch::default() };
+    let mut threshold = start.max(floor);
+    let mut best: Option<RelativePose> = None;
+    for _ in 0..3 {
+        let Some(rel) = relative_pose(x1, x2, threshold) else {
+            search.tried.push((threshold, 0));
+            break;
+        };
+        search.tried.push((threshold, rel.inliers.iter().filter(|v| **v).count()));
+        search.threshold = threshold;
+        let inliers = (0..n).filter(|&i| rel.inliers[i]);
+        let Some(f) = fundamental_linear(x1, x2, inliers) else { break };
+        let mut d: Vec<f64> = (0..n).map(|i| sampson(&f, &x1[i], &x2[i]).sqrt()).collect();
+        best = Some(rel);
+        let mid = d.len() / 2;
+        let spread = 1.4826 * *d.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let next = (3.0 * spread).max(floor);
+        if (next / threshold - 1.0).abs() < 0.05 {
+            break;
+        }
+        threshold = next;
+    }
+    (best, search)
+}
+
+/// The epipolar geometry (a rank-2 fundamental matrix of normalised coordinates) by MSAC
+/// with local optimisation, at `threshold`.
+fn epipolar_msac(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -> Option<Matrix3<f64>> {
+    let n = x1.len();
+    let t2 = threshold * threshold;
+    let cost = |e: &Matrix3<f64>| -> (f64, usize) {
+        let mut c = 0.0;
+        let mut k = 0;
+        for i in 0..n {
+            let d = sampson(e, &x1[i], &x2[i]);
+            if d < t2 {
+                c += d;
+                k += 1;
+            } else {
+                c += t2;
+            }
+        }
+        (c, k)
+    };
+    // Re-estimates from the inliers while the cost falls.
+    let polish = |mut e: Matrix3<f64>, mut best: (f64, usize)| -> (Matrix3<f64>, (f64, usize)) {
+        for _ in 0..6 {
+            let inliers: Vec<usize> = (0..n).filter(|&i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
+            let Some(next) = fundamental_weighted(x1, x2, &inliers, Some(&e)) else { break };
+            let c = cost(&next);
+            if c.0 >= best.0 * (1.0 - 1e-9) {
+                break;
+            }
+            (e, best) = (next, c);
+        }
+        (e, best)
+    };
     let mut rng = Lcg(0x5EED);
-    let (mut best, mut best_count) = (None, 0usize);
-    let mut needed = 2000usize;
-    let mut iteration = 0;
-    while iteration < needed.min(2000) {
+    let mut best: Option<(Matrix3<f64>, (f64, usize))> = None;
+    let (max_iterations, mut needed, mut iteration) = (5000usize, 5000usize, 0usize);
+    while iteration < needed.min(max_iterations) {
         iteration += 1;
         let mut sample = [0usize; 8];
         for k in 0..8 {
@@ -93,28 +232,18 @@ pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -
                 }
             }
         }
-        let Some(e) = essential_linear(x1, x2, sample.iter().copied()) else { continue };
-        let c = count(&e);
-        if c > best_count {
-            best_count = c;
-            best = Some(e);
+        let Some(e) = fundamental_linear(x1, x2, sample.iter().copied()) else { continue };
+        let c = cost(&e);
+        if best.as_ref().is_none_or(|b| c.0 < b.1.0) {
+            let (e, c) = polish(e, c);
             // Iterations for 99.9 % confidence of one all-inlier sample at this inlier ratio.
-            let w = (c as f64 / n as f64).powi(8);
-            needed = if w >= 1.0 { 1 } else { ((1e-3f64).ln() / (1.0 - w).ln()).ceil().max(20.0) as usize };
+            let w = (c.1 as f64 / n as f64).powi(8);
+            needed = if w >= 1.0 { 1 } else { ((1e-3f64).ln() / (1.0 - w).ln()).ceil().max(50.0) as usize };
+            best = Some((e, c));
         }
     }
-    let mut e = best?;
-    // Re-estimate from all inliers (twice: the inlier set settles).
-    for _ in 0..2 {
-        let inliers: Vec<bool> = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
-        if inliers.iter().filter(|v| **v).count() < 8 {
-            return None;
-        }
-        e = essential_linear(x1, x2, (0..n).filter(|&i| inliers[i]))?;
-    }
-    let inliers: Vec<bool> = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
-    let (rotation, translation) = decompose_essential(&e, x1, x2, &inliers)?;
-    Some(RelativePose { rotation, translation, inliers })
+    let (e, (_, inliers)) = best?;
+    (inliers >= 8).then_some(e)
 }
 
 /// The decomposition of `E = [t]×R` with the most inliers in front of both cameras.

@@ -72,8 +72,11 @@ pub struct WandOptions {
     /// [`INTERIOR_NAMES`]). Parameters the camera's distortion model does not use are
     /// always held.
     pub fixed_interior: [bool; INTERIOR_LEN],
-    /// Inlier distance of the initial relative orientations, pixels.
-    pub inlier_threshold_px: f64,
+    /// Inlier distance of the initial relative orientations, pixels; `None` (the default):
+    /// read from the data, from a first consensus at 8 px down to three times the spread
+    /// of its residuals (not below 0.5 px), so hand-digitized pixels of noise and the sim's
+    /// tenths of a pixel both find their consensus.
+    pub inlier_threshold_px: Option<f64>,
     /// Start from the given cameras' exteriors instead of the automatic estimate (to
     /// refine an existing calibration, or to compare solvers from one start).
     pub start_from_given: bool,
@@ -88,7 +91,7 @@ impl Default for WandOptions {
             reference_camera: 0,
             refine_interior: false,
             fixed_interior: [false; INTERIOR_LEN],
-            inlier_threshold_px: 2.0,
+            inlier_threshold_px: None,
             start_from_given: false,
             solve: SolveOptions { loss: Loss::Huber(1.0), ..SolveOptions::default() },
         }
@@ -110,9 +113,11 @@ pub enum WandError {
     )]
     Unlinked { camera: usize, shared: usize, needed: usize },
     #[error(
-        "camera {camera}: no relative orientation to camera {other} fits the shared markers (wrong interior, or markers mislabelled?)"
+        "camera {camera}: no relative orientation to camera {other} fits the {shared} shared marker observations \
+         (tried inlier thresholds {tried}); check the interiors (focal lengths in pixels) and the marker labels, \
+         or set the threshold (inlier_threshold_px) above the digitizing noise"
     )]
-    RelativeOrientation { camera: usize, other: usize },
+    RelativeOrientation { camera: usize, other: usize, shared: usize, tried: String },
     #[error(
         "camera {camera}: the scale of its link to camera {other} is undetermined (no frame shows two markers in both)"
     )]
@@ -704,7 +709,7 @@ fn place_by_relative_orientation(
     (parent, child): (usize, usize),
     distances: &[f64],
     first_link: bool,
-    inlier_threshold_px: f64,
+    inlier_threshold_px: Option<f64>,
 ) -> Result<(), WandError> {
     let n_cams = placed.len();
     let point_only = distances.len() == 1;
@@ -714,9 +719,33 @@ fn place_by_relative_orientation(
         normalised.iter().enumerate().filter_map(|(k, v)| Some((k, v[parent]?, v[child]?))).collect();
     let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
     let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
-    let threshold = inlier_threshold_px / focal(parent).min(focal(child)).max(1e-9);
-    let rel =
-        relative_pose(&x1, &x2, threshold).ok_or(WandError::RelativeOrientation { camera: child, other: parent })?;
+    let px = focal(parent).min(focal(child)).max(1e-9);
+    let (rel, search) = match inlier_threshold_px {
+        Some(t) => {
+            let rel = relative_pose(&x1, &x2, t / px);
+            let found = rel.as_ref().map_or(0, |r| r.inliers.iter().filter(|v| **v).count());
+            (
+                rel,
+                crate::geometry::PoseSearch {
+                    tried: vec![(t / px, found)],
+                    correspondences: x1.len(),
+                    threshold: t / px,
+                },
+            )
+        }
+        None => crate::geometry::relative_pose_adaptive(&x1, &x2, 0.5 / px, 8.0 / px),
+    };
+    let rel = rel.ok_or_else(|| WandError::RelativeOrientation {
+        camera: child,
+        other: parent,
+        shared: x1.len(),
+        tried: search
+            .tried
+            .iter()
+            .map(|(t, k)| format!("{:.2} px: {k} inliers", t * px))
+            .collect::<Vec<_>>()
+            .join(", "),
+    })?;
     // Points in the parent's camera frame at unit baseline.
     let identity = crate::camera::Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
     let second = crate::camera::Exterior { rotation: rel.rotation, translation: rel.translation };
@@ -925,6 +954,9 @@ pub fn find_wand(centres: &[Vector2<f64>], positions: &[f64]) -> Option<Vec<usiz
     (second - score > MARGIN).then_some(assignment)
 }
 
+/// The default inlier distance of [`order_two_marker_wand`], pixels.
+pub const ORDER_THRESHOLD_PX: f64 = 2.0;
+
 /// A frame two cameras share: its index, the resolved camera's two points, the other's.
 type SharedFrame = (usize, [Vector2<f64>; 2], [Vector2<f64>; 2]);
 
@@ -935,11 +967,13 @@ type SharedFrame = (usize, [Vector2<f64>; 2], [Vector2<f64>; 2]);
 /// resolved is found by RANSAC in which every frame may be swapped, and each frame takes
 /// the order that fits it. Views that no order fits unambiguously, or that show one marker
 /// only, are dropped; returns the relabelled observations and the number of views dropped.
+/// `threshold_px`: the inlier distance; `None`: [`ORDER_THRESHOLD_PX`] (not yet read from
+/// the data as the start's is).
 pub fn order_two_marker_wand(
     cameras: &[Camera],
     observations: &[StickObservation],
     reference: usize,
-    threshold_px: f64,
+    threshold_px: Option<f64>,
 ) -> (Vec<StickObservation>, usize) {
     let n_cams = cameras.len();
     let n_frames = observations.iter().map(|o| o.frame + 1).max().unwrap_or(0);
@@ -980,7 +1014,7 @@ pub fn order_two_marker_wand(
         };
         done[c] = true;
         let focal = 0.5 * (cameras[c].interior.fx.abs() + cameras[c].interior.fy.abs()).max(1e-9);
-        let t2 = (threshold_px / focal).powi(2);
+        let t2 = (threshold_px.unwrap_or(ORDER_THRESHOLD_PX) / focal).powi(2);
         for p in (0..n_cams).filter(|&p| done[p] && p != c) {
             let frames: Vec<SharedFrame> = (0..n_frames)
                 .filter(|&f| resolved[f][c].is_none())

@@ -37,6 +37,9 @@ pub struct CalibrateSettings {
     pub refine_interior: bool,
     pub reference_camera: usize,
     pub max_iterations: usize,
+    /// Wand, single marker: the start's inlier distance in pixels; `None` reads it from the
+    /// data ([`WandOptions::inlier_threshold_px`]).
+    pub inlier_threshold_px: Option<f64>,
 }
 
 /// A calibration's outcome, with what the report needs.
@@ -191,7 +194,7 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
             &initial,
             &two_marker,
             settings.reference_camera,
-            WandOptions::default().inlier_threshold_px,
+            settings.inlier_threshold_px,
         );
         notes.push(format!("2-marker wand: order resolved across cameras, {dropped} views dropped as inconsistent"));
         observations = ordered;
@@ -204,6 +207,7 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
     let mut options = WandOptions {
         reference_camera: settings.reference_camera,
         refine_interior: settings.refine_interior,
+        inlier_threshold_px: settings.inlier_threshold_px,
         ..WandOptions::default()
     };
     options.solve.max_iterations = settings.max_iterations;

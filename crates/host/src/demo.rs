@@ -219,6 +219,7 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
         refine_interior: false,
         reference_camera: 0,
         max_iterations: 300,
+        inlier_threshold_px: None,
     };
     let plate_cal = crate::calibrate::calibrate(&plate_log, &settings)?;
     primas_calib::save_cameras(&file("plate-cameras.json"), &plate_cal.cameras)?;

@@ -257,6 +257,10 @@ enum Command {
         reference: usize,
         #[arg(long, default_value_t = 300)]
         max_iterations: usize,
+        /// Wand, single marker: the automatic start's inlier distance in pixels (default: read
+        /// from the data, from 8 px down to three times the residuals' spread).
+        #[arg(long = "inlier-threshold")]
+        inlier_threshold: Option<f64>,
         #[arg(long)]
         out: PathBuf,
         /// Write an HTML report (residuals per camera, camera layout) into this folder.
@@ -561,6 +565,7 @@ fn run(cli: Cli) -> Result<()> {
             refine_interior,
             reference,
             max_iterations,
+            inlier_threshold,
             out,
             report,
         } => {
@@ -589,6 +594,7 @@ fn run(cli: Cli) -> Result<()> {
                 refine_interior,
                 reference_camera: reference,
                 max_iterations,
+                inlier_threshold_px: inlier_threshold,
             };
             let cal = primas_host::calibrate::calibrate(&log, &settings)?;
             print!("{}", cal.describe(method));

@@ -1057,7 +1057,13 @@ fn wand_options(
     loss_scale: f64,
     start: &str,
     max_iterations: usize,
+    inlier_threshold_px: Option<f64>,
 ) -> PyResult<calib::wand::WandOptions> {
+    if let Some(t) = inlier_threshold_px
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(value_error(format!("inlier_threshold_px: {t} is not a positive number of pixels")));
+    }
     if reference_camera >= cameras {
         return Err(value_error(format!("reference_camera: {reference_camera} is not one of the {cameras} cameras")));
     }
@@ -1075,8 +1081,13 @@ fn wand_options(
         "given" => true,
         s => return Err(value_error(format!("start: {s:?} is not \"automatic\" or \"given\""))),
     };
-    let mut options =
-        calib::wand::WandOptions { reference_camera, refine_interior, start_from_given, ..Default::default() };
+    let mut options = calib::wand::WandOptions {
+        reference_camera,
+        refine_interior,
+        start_from_given,
+        inlier_threshold_px,
+        ..Default::default()
+    };
     options.solve.loss = loss;
     options.solve.max_iterations = max_iterations;
     Ok(options)
@@ -1132,7 +1143,7 @@ fn stick_observations(
 /// `start="given"` refines the given exteriors instead of the automatic start;
 /// `max_iterations=0` returns the start itself.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300))]
+#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_wand(
     py: Python<'_>,
@@ -1146,6 +1157,7 @@ fn calibrate_wand(
     unordered: bool,
     start: &str,
     max_iterations: usize,
+    inlier_threshold_px: Option<f64>,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let positions: Vec<f64> = float_array(py, "wand", wand)?.iter().copied().collect();
@@ -1160,7 +1172,16 @@ fn calibrate_wand(
             "unordered: only a two-marker wand needs its order resolved (find_wand orders longer ones)",
         ));
     }
-    let options = wand_options(cams.len(), reference_camera, refine_interior, loss, loss_scale, start, max_iterations)?;
+    let options = wand_options(
+        cams.len(),
+        reference_camera,
+        refine_interior,
+        loss,
+        loss_scale,
+        start,
+        max_iterations,
+        inlier_threshold_px,
+    )?;
     let mut obs = stick_observations(py, "observations", observations, cams.len(), Some(positions.len()))?;
     let result = py
         .detach(|| {
@@ -1179,7 +1200,7 @@ fn calibrate_wand(
 /// marker's positions in two frames; without it the scale is arbitrary (reference camera to
 /// its first linked camera = 1) and `.scale_known` is False.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300))]
+#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300, inlier_threshold_px = None))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_single_marker(
     py: Python<'_>,
@@ -1192,9 +1213,19 @@ fn calibrate_single_marker(
     loss_scale: f64,
     start: &str,
     max_iterations: usize,
+    inlier_threshold_px: Option<f64>,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
-    let options = wand_options(cams.len(), reference_camera, refine_interior, loss, loss_scale, start, max_iterations)?;
+    let options = wand_options(
+        cams.len(),
+        reference_camera,
+        refine_interior,
+        loss,
+        loss_scale,
+        start,
+        max_iterations,
+        inlier_threshold_px,
+    )?;
     let obs = stick_observations(py, "observations", observations, cams.len(), None)?;
     let known = known_length.map(|(a, b, length)| calib::wand::KnownLength { frames: (a, b), length });
     let result = py

@@ -256,6 +256,7 @@ def calibrate_wand(
     unordered: bool = False,
     start: str = "automatic",
     max_iterations: int = 300,
+    inlier_threshold_px: Optional[float] = None,
 ) -> WandCalibration:
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
 
@@ -277,6 +278,7 @@ def calibrate_single_marker(
     loss_scale: float = 1.0,
     start: str = "automatic",
     max_iterations: int = 300,
+    inlier_threshold_px: Optional[float] = None,
 ) -> WandCalibration:
     """Exterior orientations from one marker at unknown positions, ``observations`` (F, C, 2).
 
