@@ -51,6 +51,25 @@ fn has_ffmpeg() -> bool {
     found
 }
 
+/// Each camera's `dir/img/cam<c>/frame*.EXT` encoded by ffmpeg as lossless FFV1 video in
+/// `pix_fmt`: `dir/cam<c>.mkv`, one SOURCE per camera.
+fn ffv1_videos(dir: &Path, ext: &str, pix_fmt: &str) -> Vec<String> {
+    (0..CAMS)
+        .map(|c| {
+            let v = dir.join(format!("cam{c}.mkv"));
+            let st = Command::new("ffmpeg")
+                .args(["-v", "error", "-y", "-framerate", "100", "-i"])
+                .arg(dir.join(format!("img/cam{c}/frame%06d.{ext}")))
+                .args(["-c:v", "ffv1", "-pix_fmt", pix_fmt])
+                .arg(&v)
+                .status()
+                .unwrap();
+            assert!(st.success());
+            s(&v).to_string()
+        })
+        .collect()
+}
+
 /// One camera's centres of a frame: x, y, area, flags.
 type CameraMarkers = Option<Vec<(f64, f64, u16, u8)>>;
 
@@ -150,20 +169,7 @@ fn png_tiff16_and_video_footage_give_the_box_centres() {
         return;
     }
     // Lossless video (FFV1), decoded by ffmpeg: the same centres again.
-    let videos: Vec<String> = (0..CAMS)
-        .map(|c| {
-            let v = d.join(format!("cam{c}.mkv"));
-            let st = Command::new("ffmpeg")
-                .args(["-v", "error", "-y", "-framerate", "100", "-i"])
-                .arg(d.join(format!("img/cam{c}/frame%06d.png")))
-                .args(["-c:v", "ffv1", "-pix_fmt", "gray"])
-                .arg(&v)
-                .status()
-                .unwrap();
-            assert!(st.success());
-            s(&v).to_string()
-        })
-        .collect();
+    let videos = ffv1_videos(&d, "png", "gray");
     let outv = d.join("video.mcap");
     let said = ok(&detect_args(&videos, s(&outv), "60", &floor_s));
     assert!(said.contains("detected 30 frames"), "{said}");
@@ -172,20 +178,7 @@ fn png_tiff16_and_video_footage_give_the_box_centres() {
     assert_eq!(video.stream.as_ref().map(|s| s.rate_hz), Some(100.0), "the rate is the video's");
 
     // 16-bit video (FFV1 gray16le of the TIFF frames): read as 16-bit, the same centres.
-    let videos16: Vec<String> = (0..CAMS)
-        .map(|c| {
-            let v = d16.join(format!("cam{c}.mkv"));
-            let st = Command::new("ffmpeg")
-                .args(["-v", "error", "-y", "-framerate", "100", "-i"])
-                .arg(d16.join(format!("img/cam{c}/frame%06d.tif")))
-                .args(["-c:v", "ffv1", "-pix_fmt", "gray16le"])
-                .arg(&v)
-                .status()
-                .unwrap();
-            assert!(st.success());
-            s(&v).to_string()
-        })
-        .collect();
+    let videos16 = ffv1_videos(&d16, "tif", "gray16le");
     let outv16 = d16.join("video16.mcap");
     ok(&detect_args(&videos16, s(&outv16), &(60 * 257).to_string(), &(u32::from(floor) * 257).to_string()));
     assert_eq!(
