@@ -97,8 +97,9 @@ fn sweep(seeds: std::ops::Range<u64>, cameras: usize, frames: usize, d: Digitizi
         match ours {
             Ok(r) => {
                 let cost = r.report.final_cost;
-                // The same minimum or a lower one (the true start may stop in a worse one).
-                let ok = cost <= from_truth.report.final_cost * (1.0 + 1e-3);
+                // The same minimum or a lower one (the true start may stop in a worse one), on
+                // the same frames: dropping frames lowers the cost too.
+                let ok = cost <= from_truth.report.final_cost * (1.0 + 1e-3) && r.frames_used == from_truth.frames_used;
                 let (mean, std) = r.wand_length.unwrap();
                 good += usize::from(ok);
                 println!(

@@ -133,7 +133,7 @@ pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -
     let f = epipolar_msac(x1, x2, threshold)?;
     let t2 = threshold * threshold;
     let inliers: Vec<bool> = (0..n).map(|i| sampson(&f, &x1[i], &x2[i]) < t2).collect();
-    let e = essential_linear(x1, x2, (0..n).filter(|&i| inliers[i]))?;
+    let e = to_essential(&f)?;
     let (rotation, translation) = decompose_essential(&e, x1, x2, &inliers)?;
     Some(RelativePose { rotation, translation, inliers })
 }
