@@ -74,60 +74,140 @@ fn digitized_case(seed: u64, cameras: usize, frames: usize, d: Digitizing) -> Ca
 
 fn options() -> WandOptions {
     let mut o = WandOptions { refine_interior: true, ..WandOptions::default() };
-    // Focal lengths and principal points only: the distortion stays the profile's.
-    for k in 4..o.fixed_interior.len() {
+    // Focal lengths only, as easyWand refines them by default: the principal points and
+    // distortion stay the profile's (three cameras and 80 frames do not fix principal
+    // points: with them free a solve from the true cameras drifts metres away).
+    for k in 2..o.fixed_interior.len() {
         o.fixed_interior[k] = true;
     }
     o
 }
 
-/// Runs `seeds` cases; returns how many converged to the true start's minimum.
-fn sweep(seeds: std::ops::Range<u64>, cameras: usize, frames: usize, d: Digitizing) -> usize {
-    let mut good = 0;
-    for seed in seeds.clone() {
+/// What a sweep found.
+#[derive(Debug, Default)]
+struct Sweep {
+    seeds: usize,
+    /// Seeds that reached the true start's minimum (or a lower one) on the same frames.
+    same_minimum: usize,
+    /// Of those, seeds whose wand score is within 20 % of the true cameras' on the same points.
+    score_near_truth: usize,
+    /// Over the seeds at the minimum: good points named as outliers, and good points in all.
+    false_alarms: usize,
+    good_points: usize,
+    /// Over the seeds at the minimum: gross errors (mis-clicks and swapped ends) left in the
+    /// solve, and in all.
+    missed: usize,
+    bad_points: usize,
+}
+
+/// Runs `seeds` cases against a start from the true cameras.
+fn sweep(seeds: std::ops::Range<u64>, cameras: usize, frames: usize, d: Digitizing) -> Sweep {
+    let mut out = Sweep::default();
+    for seed in seeds {
+        out.seeds += 1;
         let case = digitized_case(seed, cameras, frames, d);
         let from_truth = {
             let o = WandOptions { start_from_given: true, ..options() };
             calibrate_wand(&case.truth, &case.observations, &WAND, &o).expect("from the true cameras")
         };
-        let ours = calibrate_wand(&case.given, &case.observations, &WAND, &options());
-        let true_lengths = wand_lengths(&case.truth, &case.observations, 0, 1);
-        let (_, true_std) = mean_std(&true_lengths).unwrap();
-        let (_, truth_std) = from_truth.wand_length.unwrap();
-        match ours {
-            Ok(r) => {
-                let cost = r.report.final_cost;
-                // The same minimum or a lower one (the true start may stop in a worse one), on
-                // the same frames: dropping frames lowers the cost too.
-                let ok = cost <= from_truth.report.final_cost * (1.0 + 1e-3) && r.frames_used == from_truth.frames_used;
-                let (mean, std) = r.wand_length.unwrap();
-                good += usize::from(ok);
-                println!(
-                    "seed {seed}: {} cost {cost:.4} vs {:.4} from the truth; wand {mean:.4} ± {std:.4} m (score {:.2}; \
-                     true cameras {:.2}, from the truth {:.2}); {} bad points",
-                    if ok { "ok  " } else { "MISS" },
-                    from_truth.report.final_cost,
-                    100.0 * std / mean,
-                    100.0 * true_std / 0.5,
-                    100.0 * truth_std / 0.5,
-                    case.bad.len()
-                );
+        let r = match calibrate_wand(&case.given, &case.observations, &WAND, &options()) {
+            Ok(r) => r,
+            Err(e) => {
+                println!("seed {seed}: FAIL {e}");
+                continue;
             }
-            Err(e) => println!("seed {seed}: FAIL {e}"),
+        };
+        let false_alarms = r.outliers.iter().filter(|i| !case.bad.contains(i)).count();
+        let used = used_observations(&case.observations, &r);
+        // A gross error is left in when a mis-click is used or a swap is used unswapped.
+        let missed = case
+            .bad
+            .iter()
+            .filter(|&&i| {
+                let o = case.observations[i];
+                !r.outliers.contains(&i) && !r.swapped.contains(&(o.frame, o.camera))
+            })
+            .count();
+        let (true_mean, true_std) = mean_std(&wand_lengths(&case.truth, &used, 0, 1)).unwrap();
+        let true_score = 100.0 * true_std / true_mean;
+        let (mean, std) = r.wand_length.unwrap();
+        let score = 100.0 * std / mean;
+        // The same minimum: every camera where the true start's solution has it, relative to
+        // the reference camera (each solution holds the reference at its given pose).
+        let relative = |cams: &[Camera], c: usize| {
+            let (a, b) = (cams[0].exterior, cams[c].exterior);
+            (a.rotation * (b.centre() - a.centre()), b.rotation * a.rotation.inverse())
+        };
+        let (mut centre_mm, mut angle_deg) = (0.0f64, 0.0f64);
+        for c in 1..r.cameras.len() {
+            let (p, q) = (relative(&r.cameras, c), relative(&from_truth.cameras, c));
+            centre_mm = centre_mm.max(1e3 * (p.0 - q.0).norm());
+            angle_deg = angle_deg.max(p.1.angle_to(&q.1).to_degrees());
         }
+        let cost = r.report.final_cost;
+        // The same minimum or a lower one (the true start may stop in a worse one), on the
+        // same frames: dropping frames lowers the cost too.
+        let ok = cost <= from_truth.report.final_cost * (1.0 + 1e-3) && r.frames_used == from_truth.frames_used;
+        out.same_minimum += usize::from(ok);
+        if ok {
+            out.false_alarms += false_alarms;
+            out.good_points += case.observations.len() - case.bad.len();
+            out.missed += missed;
+            out.bad_points += case.bad.len();
+        }
+        out.score_near_truth += usize::from(ok && score <= true_score * 1.2);
+        println!(
+            "seed {seed}: {} cost {cost:.1} vs {:.1} from the truth (cameras {centre_mm:.1} mm, {angle_deg:.3}° apart); \
+             wand {mean:.4} ± {std:.4} m, score {score:.2} (true cameras on the same points {true_score:.2}); \
+             {} outliers named ({false_alarms} good), {} swaps, {missed} of {} gross errors left",
+            if ok { "ok  " } else { "MISS" },
+            from_truth.report.final_cost,
+            r.outliers.len(),
+            r.swapped.len(),
+            case.bad.len()
+        );
     }
-    println!("{good} of {} seeds reached the true start's minimum", seeds.end - seeds.start);
-    good
+    println!("{out:?}");
+    out
 }
 
+/// The observations a calibration used: its outliers left out, its swapped labels applied.
+fn used_observations(
+    observations: &[StickObservation],
+    r: &primas_calib::wand::WandCalibration,
+) -> Vec<StickObservation> {
+    observations
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !r.outliers.contains(i))
+        .map(|(_, o)| {
+            let mut o = *o;
+            if r.swapped.contains(&(o.frame, o.camera)) {
+                o.marker = 1 - o.marker;
+            }
+            o
+        })
+        .collect()
+}
+
+/// 3 cameras, 80 frames, 2.5 px of noise, 8 % mis-clicks, 5 % swapped ends, focal lengths
+/// 5 % off. `WAND_SEEDS=100` runs the issue's hundred seeds.
 #[test]
 fn hand_digitized_wand_three_cameras() {
     let d = Digitizing { noise_px: 2.5, misclicked: 0.08, swapped: 0.05, focal_error: 0.05 };
-    // Today a third of the seeds reach the minimum (none did with the 2 px essential-matrix
-    // RANSAC); the rest fail after the start (no frame triangulates with the initial
-    // cameras). Held as a floor until every seed does.
-    let good = sweep(0..6, 3, 80, d);
-    assert!(good >= 2, "{good} of 6 seeds");
+    let seeds = std::env::var("WAND_SEEDS").map_or(10, |v| v.parse().expect("WAND_SEEDS is a number"));
+    let s = sweep(0..seeds, 3, 80, d);
+    // Of the first 30 seeds 23 reach the true start's minimum exactly (none did with the
+    // fixed 2 px essential-matrix RANSAC, two of six with the eight-point consensus alone),
+    // 4 end within 0.25 m and 1.3° of it with other points set aside, and 3 start from a
+    // wrong two-view solution and end far off (wand scores of 4-57 %).
+    assert!(s.same_minimum * 10 >= s.seeds * 8, "{s:?}");
+    assert!(s.score_near_truth * 10 >= s.seeds * 8, "{s:?}");
+    // About 1 % of the good points are named (a frame's wrong point pulls its good ones);
+    // the gross errors left in are the smallest mis-clicks (10-15 px, within 4.5 σ once
+    // the others share them out).
+    assert!(s.false_alarms * 100 <= s.good_points * 2, "{s:?}");
+    assert!(s.missed * 100 <= s.bad_points * 15, "{s:?}");
 }
 
 /// Pixel noise alone (2.5 px, true interiors): the consensus at 8 px holds every

@@ -126,16 +126,236 @@ pub(crate) fn sampson(e: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f
 /// the one of the four decompositions of `E` that puts the points in front of both cameras.
 /// `None` when there are too few correspondences or no consistent solution.
 pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -> Option<RelativePose> {
+    relative_pose_candidates(x1, x2, threshold).into_iter().next()
+}
+
+/// [`relative_pose`]'s distinct local solutions, best (lowest truncated Sampson cost over
+/// all correspondences) first. With pixels of noise and a wrong point or two, a second
+/// solution can fit two views nearly as well as the true one (two views fix a rotation
+/// only to a few degrees, and a reversed structure fits almost as well); a caller with
+/// more knowledge (a wand's known length, a third camera) chooses among them.
+pub fn relative_pose_candidates(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -> Vec<RelativePose> {
     let n = x1.len();
     if n < 8 || x2.len() != n || threshold.is_nan() || threshold <= 0.0 {
-        return None;
+        return Vec::new();
     }
-    let f = epipolar_msac(x1, x2, threshold)?;
     let t2 = threshold * threshold;
-    let inliers: Vec<bool> = (0..n).map(|i| sampson(&f, &x1[i], &x2[i]) < t2).collect();
-    let e = to_essential(&f)?;
-    let (rotation, translation) = decompose_essential(&e, x1, x2, &inliers)?;
-    Some(RelativePose { rotation, translation, inliers })
+    let consensus: Vec<usize> = match epipolar_msac(x1, x2, threshold) {
+        Some(f) => (0..n).filter(|&i| sampson(&f, &x1[i], &x2[i]) < t2).collect(),
+        None => Vec::new(),
+    };
+    let mut found: Vec<(f64, RelativePose)> = Vec::new();
+    // Starts from the epipolar consensus and, in case a wrong consensus formed, from all.
+    let all: Vec<usize> = (0..n).collect();
+    let mut starts = pose_by_rotation_search(x1, x2, &consensus, threshold);
+    starts.extend(pose_by_rotation_search(x1, x2, &all, threshold));
+    for (mut rotation, mut translation) in starts {
+        let mut indices = consensus.clone();
+        // The consensus of the calibrated pose itself, refined on it until it settles.
+        for _ in 0..4 {
+            let e = translation.cross_matrix() * rotation.matrix();
+            let next: Vec<usize> = (0..n).filter(|&i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
+            if next == indices || next.len() < 8 {
+                break;
+            }
+            indices = next;
+            (rotation, translation, _) = refine_pose(x1, x2, &indices, rotation, translation);
+        }
+        let e = translation.cross_matrix() * rotation.matrix();
+        let cost: f64 = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]).min(t2)).sum();
+        let mut inliers = vec![false; n];
+        for &i in &indices {
+            inliers[i] = true;
+        }
+        if found.iter().all(|(_, p)| p.rotation.angle_to(&rotation) > 1e-3 || p.translation.dot(&translation) < 0.999) {
+            found.push((cost, RelativePose { rotation, translation, inliers }));
+        }
+    }
+    found.sort_by(|a, b| a.0.total_cmp(&b.0));
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
+/// Grid steps per π of rotation angle in [`pose_by_rotation_search`] (18° apart).
+const GRID_STEPS: i32 = 10;
+
+/// The calibrated relative orientation that best fits the correspondences `indices`
+/// (the consensus of the epipolar search), found globally rather than from the nearest
+/// essential matrix of a fundamental one: the eight-point fit of pixel-noisy points has
+/// two degrees of freedom too many, which absorb the noise and can turn the rotation tens
+/// of degrees (42–63° on hand-digitized wand points with 2.5 px of noise).
+///
+/// For a fixed rotation `R` the best baseline direction is the eigenvector of the smallest
+/// eigenvalue of `Σ mᵢmᵢᵀ`, `mᵢ = R·f₁ᵢ × f₂ᵢ` with unit bearings `f` (the epipolar
+/// constraint `f₂ᵀ[t]×R f₁ = t·mᵢ`), and that eigenvalue is the rotation's cost (Kneip and
+/// Lynen, ICCV 2013). It is evaluated on a grid over all rotations (18° apart), the best
+/// distinct minima are refined by Levenberg–Marquardt on the Sampson distances over the
+/// five degrees of freedom, and those that put the points in front of both cameras are
+/// returned, lowest cost first.
+fn pose_by_rotation_search(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    indices: &[usize],
+    threshold: f64,
+) -> Vec<(Rotation3<f64>, Vec3)> {
+    if indices.len() < 5 {
+        return Vec::new();
+    }
+    let t2 = threshold * threshold;
+    let bearing = |x: &Vector2<f64>| Vector3::new(x.x, x.y, 1.0).normalize();
+    // The grid needs no more than a few hundred correspondences, evenly spread.
+    let step = indices.len().div_ceil(300);
+    let sample: Vec<usize> = indices.iter().step_by(step).copied().collect();
+    let bearings: Vec<(Vec3, Vec3)> = sample.iter().map(|&i| (bearing(&x1[i]), bearing(&x2[i]))).collect();
+    // Each rotation's baseline from the eigenvector; its costs the eigenvalue and, so that
+    // wrong points do not choose the rotation, the truncated squared Sampson distances
+    // (MSAC's score; all saturated where the grid is far from every solution, so both rank).
+    let cost_of = |r: &Matrix3<f64>| -> (f64, f64, Vec3) {
+        let mut m = Matrix3::<f64>::zeros();
+        for (a, b) in &bearings {
+            let v = (r * a).cross(b);
+            m += v * v.transpose();
+        }
+        let eigen = m.symmetric_eigen();
+        let k = eigen.eigenvalues.imin();
+        let t = eigen.eigenvectors.column(k).clone_owned();
+        let e = t.cross_matrix() * r;
+        (eigen.eigenvalues[k], sample.iter().map(|&i| sampson(&e, &x1[i], &x2[i]).min(t2)).sum(), t)
+    };
+    let h = std::f64::consts::PI / f64::from(GRID_STEPS);
+    let mut grid = Vec::new();
+    for i in -GRID_STEPS..=GRID_STEPS {
+        for j in -GRID_STEPS..=GRID_STEPS {
+            for k in -GRID_STEPS..=GRID_STEPS {
+                let v = Vec3::new(f64::from(i), f64::from(j), f64::from(k)) * h;
+                if v.norm() <= std::f64::consts::PI + 1e-9 {
+                    let r = Rotation3::new(v);
+                    let (algebraic, truncated, t) = cost_of(r.matrix());
+                    grid.push((algebraic, truncated, r, t));
+                }
+            }
+        }
+    }
+    let mut starts: Vec<(Rotation3<f64>, Vec3)> = Vec::new();
+    for by_truncated in [false, true] {
+        if by_truncated {
+            grid.sort_by(|a, b| a.1.total_cmp(&b.1));
+        } else {
+            grid.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        let mut taken: Vec<Rotation3<f64>> = Vec::new();
+        for (_, _, r, t) in &grid {
+            if taken.iter().all(|s| s.angle_to(r) > 2.0 * h) {
+                taken.push(*r);
+                if starts.iter().all(|(s, _)| s.angle_to(r) > 1e-9) {
+                    starts.push((*r, *t));
+                }
+                if taken.len() == 8 {
+                    break;
+                }
+            }
+        }
+    }
+    let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
+    let mut refined = Vec::new();
+    for (r, t) in starts {
+        let e = t.cross_matrix() * r.matrix();
+        let inliers: Vec<usize> = indices.iter().copied().filter(|&i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
+        if inliers.len() < 5 {
+            continue;
+        }
+        let (r, t, _) = refine_pose(x1, x2, &inliers, r, t);
+        let e = t.cross_matrix() * r.matrix();
+        let cost: f64 = indices.iter().map(|&i| sampson(&e, &x1[i], &x2[i]).min(t2)).sum();
+        for t in [t, -t] {
+            let second = Exterior { rotation: r, translation: t };
+            let front =
+                inliers.iter().filter(|&&i| triangulate(&[(&first, x1[i]), (&second, x2[i])]).is_some()).count();
+            // Of the four decompositions, the one with (nearly) every point in front.
+            if 10 * front >= 9 * inliers.len() {
+                refined.push((cost, r, t));
+            }
+        }
+    }
+    refined.sort_by(|a, b| a.0.total_cmp(&b.0));
+    refined.into_iter().map(|(_, r, t)| (r, t)).collect()
+}
+
+/// Levenberg–Marquardt on the Sampson distances of `indices` over a relative orientation's
+/// five degrees of freedom (a rotation increment, the baseline direction in its tangent
+/// plane); returns the pose and its sum of squared distances.
+pub fn refine_pose(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    indices: &[usize],
+    mut r: Rotation3<f64>,
+    mut t: Vec3,
+) -> (Rotation3<f64>, Vec3, f64) {
+    let essential = |r: &Rotation3<f64>, t: &Vec3| t.cross_matrix() * r.matrix();
+    let residuals = |e: &Matrix3<f64>, out: &mut Vec<f64>| {
+        out.clear();
+        for &i in indices {
+            let (a, b) = (Vector3::new(x1[i].x, x1[i].y, 1.0), Vector3::new(x2[i].x, x2[i].y, 1.0));
+            let (ea, etb) = (e * a, e.transpose() * b);
+            let den = ea.x * ea.x + ea.y * ea.y + etb.x * etb.x + etb.y * etb.y;
+            out.push(if den > 0.0 { b.dot(&ea) / den.sqrt() } else { 0.0 });
+        }
+    };
+    let moved = |r: &Rotation3<f64>, t: &Vec3, d: &SVector<f64, 5>| -> (Rotation3<f64>, Vec3) {
+        let axis = if t.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+        let b1 = t.cross(&axis).normalize();
+        let b2 = t.cross(&b1);
+        (Rotation3::new(Vec3::new(d[0], d[1], d[2])) * r, (t + b1 * d[3] + b2 * d[4]).normalize())
+    };
+    let (mut res, mut probe_plus, mut probe_minus) = (Vec::new(), Vec::new(), Vec::new());
+    residuals(&essential(&r, &t), &mut res);
+    let mut cost: f64 = res.iter().map(|v| v * v).sum();
+    let mut lambda = 1e-3;
+    for _ in 0..50 {
+        let mut jtj = SMatrix::<f64, 5, 5>::zeros();
+        let mut jtr = SVector::<f64, 5>::zeros();
+        let mut columns = vec![[0.0f64; 5]; indices.len()];
+        for p in 0..5 {
+            let mut d = SVector::<f64, 5>::zeros();
+            d[p] = 1e-6;
+            let (rp, tp) = moved(&r, &t, &d);
+            residuals(&essential(&rp, &tp), &mut probe_plus);
+            let (rm, tm) = moved(&r, &t, &(-d));
+            residuals(&essential(&rm, &tm), &mut probe_minus);
+            for (k, column) in columns.iter_mut().enumerate() {
+                column[p] = (probe_plus[k] - probe_minus[k]) / 2e-6;
+            }
+        }
+        for (k, column) in columns.iter().enumerate() {
+            let j = SVector::<f64, 5>::from(*column);
+            jtj += j * j.transpose();
+            jtr += j * res[k];
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut a = jtj;
+            for p in 0..5 {
+                a[(p, p)] *= 1.0 + lambda;
+                a[(p, p)] += 1e-15;
+            }
+            let Some(step) = a.cholesky().map(|c| c.solve(&(-jtr))) else { break };
+            let (rn, tn) = moved(&r, &t, &step);
+            residuals(&essential(&rn, &tn), &mut probe_plus);
+            let next: f64 = probe_plus.iter().map(|v| v * v).sum();
+            if next < cost {
+                let relative = (cost - next) / cost.max(1e-300);
+                (r, t, cost) = (rn, tn, next);
+                std::mem::swap(&mut res, &mut probe_plus);
+                lambda = (lambda * 0.3).max(1e-9);
+                improved = relative > 1e-14;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    (r, t, cost)
 }
 
 /// What [`relative_pose_adaptive`] tried: each threshold (normalised units) with the
@@ -170,9 +390,8 @@ pub fn relative_pose_adaptive(
         };
         search.tried.push((threshold, rel.inliers.iter().filter(|v| **v).count()));
         search.threshold = threshold;
-        let inliers = (0..n).filter(|&i| rel.inliers[i]);
-        let Some(f) = fundamental_linear(x1, x2, inliers) else { break };
-        let mut d: Vec<f64> = (0..n).map(|i| sampson(&f, &x1[i], &x2[i]).sqrt()).collect();
+        let e = rel.translation.cross_matrix() * rel.rotation.matrix();
+        let mut d: Vec<f64> = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]).sqrt()).collect();
         best = Some(rel);
         let mid = d.len() / 2;
         let spread = 1.4826 * *d.select_nth_unstable_by(mid, f64::total_cmp).1;
@@ -246,41 +465,6 @@ fn epipolar_msac(x1: &[Vector2<f64>], x2: &[Vector2<f64>], threshold: f64) -> Op
     (inliers >= 8).then_some(e)
 }
 
-/// The decomposition of `E = [t]×R` with the most inliers in front of both cameras.
-fn decompose_essential(
-    e: &Matrix3<f64>,
-    x1: &[Vector2<f64>],
-    x2: &[Vector2<f64>],
-    inliers: &[bool],
-) -> Option<(Rotation3<f64>, Vec3)> {
-    let svd = e.svd(true, true);
-    let (mut u, mut v_t) = (svd.u?, svd.v_t?);
-    if u.determinant() < 0.0 {
-        u = -u;
-    }
-    if v_t.determinant() < 0.0 {
-        v_t = -v_t;
-    }
-    let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
-    let t = u.column(2).clone_owned();
-    let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
-    let mut best = None;
-    let mut best_front = 0usize;
-    for r in [u * w * v_t, u * w.transpose() * v_t] {
-        for t in [t, -t] {
-            let second = Exterior { rotation: Rotation3::from_matrix_unchecked(r), translation: t };
-            let front = (0..x1.len())
-                .filter(|&i| inliers[i] && triangulate(&[(&first, x1[i]), (&second, x2[i])]).is_some())
-                .count();
-            if front > best_front {
-                best_front = front;
-                best = Some((second.rotation, t));
-            }
-        }
-    }
-    best
-}
-
 /// Linear triangulation of one point from two or more calibrated views (exterior and
 /// normalised coordinates), reweighted by depth so that it minimises (nearly) the image
 /// distances rather than an algebraic error. `None` when the rays are parallel or the
@@ -315,6 +499,30 @@ pub fn triangulate(views: &[(&Exterior, Vector2<f64>)]) -> Option<Vec3> {
         point = Some(p);
     }
     point.filter(|p| p.iter().all(|v| v.is_finite()))
+}
+
+/// [`triangulate`] that survives a view the point is behind (a start's camera that is
+/// still far off, or a wrongly identified marker): with every view when that works,
+/// otherwise from the pair whose point lies in front of most views, re-triangulated from
+/// those views.
+pub fn triangulate_in_front(views: &[(&Exterior, Vector2<f64>)]) -> Option<Vec3> {
+    if let Some(p) = triangulate(views) {
+        return Some(p);
+    }
+    let mut best: Option<(usize, Vec3)> = None;
+    for i in 0..views.len() {
+        for j in i + 1..views.len() {
+            let Some(p) = triangulate(&[views[i], views[j]]) else { continue };
+            let front = views.iter().filter(|(e, _)| e.to_camera(&p).z > 0.0).count();
+            if best.is_none_or(|b| front > b.0) {
+                best = Some((front, p));
+            }
+        }
+    }
+    let (_, p) = best?;
+    let front: Vec<(&Exterior, Vector2<f64>)> =
+        views.iter().copied().filter(|(e, _)| e.to_camera(&p).z > 0.0).collect();
+    triangulate(&front).or(Some(p))
 }
 
 /// Triangulates one point from pixels seen by `cameras` (pairs of camera index and pixel):

@@ -20,7 +20,7 @@
 use nalgebra::{DVector, Matrix3, SVector, Vector2};
 
 use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Interior, Vec3};
-use crate::geometry::{relative_pose, triangulate};
+use crate::geometry::{relative_pose, triangulate, triangulate_in_front};
 use crate::lsq::{self, Loss, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport};
 
 /// One observed stick marker: frame, camera, marker index along the stick, pixel.
@@ -160,6 +160,15 @@ pub struct WandCalibration {
     pub observations_dropped: usize,
     /// Frames with an observation the robust loss turned down (residual beyond 5 σ).
     pub frames_downweighted: usize,
+    /// Observations set aside as outliers (mis-clicked or misidentified points), by their
+    /// index in the input: each lies farther from the solution than 4.5 σ of its camera's
+    /// residuals ([`WandCalibration::outlier_threshold_px`]).
+    pub outliers: Vec<usize>,
+    /// (frame, camera) pairs whose marker labels were found reversed (the wand's ends
+    /// swapped) and used reversed.
+    pub swapped: Vec<(usize, usize)>,
+    /// Per camera, the distance beyond which an observation is an outlier, px.
+    pub outlier_threshold_px: Vec<f64>,
     /// Mean and standard deviation of the distance between the first and last marker,
     /// triangulated frame by frame with the calibrated cameras (free of the stick model):
     /// the wand score of Argus/easyWand is `100·std/mean`. `None` for one marker.
@@ -431,11 +440,11 @@ fn calibrate_sticks(
     let mut normalised: Vec<Vec<Option<Vector2<f64>>>> = vec![vec![None; n_cams]; n_keys];
     let mut observations_dropped = 0;
     let mut kept = Vec::with_capacity(observations.len());
-    for o in observations {
+    for (index, o) in observations.iter().enumerate() {
         match cameras[o.camera].undistort_normalised(&o.pixel) {
             Ok(n) => {
                 normalised[key(o.frame, o.marker)][o.camera] = Some(n);
-                kept.push(*o);
+                kept.push((index, *o));
             }
             Err(_) => observations_dropped += 1,
         }
@@ -495,7 +504,7 @@ fn calibrate_sticks(
                 .enumerate()
                 .filter_map(|(c, n)| n.map(|n| (&placed[c].exterior, n)))
                 .collect();
-            if let Some(x) = triangulate(&views) {
+            if let Some(x) = triangulate_in_front(&views) {
                 points.push((distance, x));
                 triangulated[key(frame, m)] = Some(x);
             }
@@ -527,23 +536,10 @@ fn calibrate_sticks(
         return Err(WandError::TooFewFrames { frames: sticks.len() });
     }
     let mut seen = vec![false; n_frames];
-    for o in &kept {
+    for (_, o) in &kept {
         seen[o.frame] = true;
     }
     let frames_seen = seen.iter().filter(|s| **s).count();
-    let solver_obs: Vec<Obs> = kept
-        .iter()
-        .filter_map(|o| {
-            Some(Obs {
-                stick: stick_of_frame[o.frame]?,
-                camera: o.camera,
-                marker: o.marker,
-                distance: distances[o.marker],
-                pixel: o.pixel,
-            })
-        })
-        .collect();
-
     let free_interior: Vec<Vec<usize>> = cameras
         .iter()
         .map(|c| {
@@ -556,16 +552,104 @@ fn calibrate_sticks(
             free
         })
         .collect();
-    let mut problem = StickProblem {
-        observations: solver_obs,
-        cameras: placed,
-        sticks,
-        freedom,
-        free_interior,
-        point_only,
-        saved: None,
+    let mut screen = Screening::new(
+        kept.iter().filter(|(_, o)| stick_of_frame[o.frame].is_some()).copied().collect(),
+        positions.len(),
+    );
+    screen.active = screen
+        .candidates
+        .iter()
+        .map(|(_, o)| {
+            stick_of_frame[o.frame]
+                .is_some_and(|s| placed[o.camera].project(&sticks[s].marker(distances[o.marker])).is_some())
+        })
+        .collect();
+    let mut rounds = 0;
+    let mut solve = options.solve;
+    let (mut problem, mut report, slot_of_stick) = loop {
+        rounds += 1;
+        // Sticks the active observations still determine well: two markers each seen by two
+        // cameras (one marker's ray against a sphere about the other fixes the direction only
+        // where they meet at an angle, and near-singular frames spoil the whole solve).
+        let mut views_of: Vec<Vec<usize>> = vec![vec![0; positions.len()]; sticks.len()];
+        for ((_, o), _) in screen.candidates.iter().zip(&screen.active).filter(|(_, a)| **a) {
+            if let Some(s) = stick_of_frame[o.frame] {
+                views_of[s][o.marker] += 1;
+            }
+        }
+        let mut slot_of_stick = vec![None; sticks.len()];
+        let mut in_use = Vec::new();
+        for (s, views) in views_of.iter().enumerate() {
+            if views.iter().filter(|&&v| v >= 2).count() >= if point_only { 1 } else { 2 } {
+                slot_of_stick[s] = Some(in_use.len());
+                in_use.push(sticks[s]);
+            }
+        }
+        if in_use.len() < 3 {
+            return Err(WandError::TooFewFrames { frames: in_use.len() });
+        }
+        let solver_obs: Vec<Obs> = screen
+            .candidates
+            .iter()
+            .zip(&screen.active)
+            .filter(|(_, a)| **a)
+            .filter_map(|((_, o), _)| {
+                Some(Obs {
+                    stick: slot_of_stick[stick_of_frame[o.frame]?]?,
+                    camera: o.camera,
+                    marker: o.marker,
+                    distance: distances[o.marker],
+                    pixel: o.pixel,
+                })
+            })
+            .collect();
+        let mut problem = StickProblem {
+            observations: solver_obs,
+            cameras: placed.clone(),
+            sticks: in_use,
+            freedom: freedom.clone(),
+            // The interiors only once the first screening has set the gross errors aside: free
+            // focal lengths let a solve through wrong points run off towards the far, flat
+            // (affine) limit of a camera, where zoom and distance trade.
+            free_interior: if rounds == 1 { vec![Vec::new(); n_cams] } else { free_interior.clone() },
+            point_only,
+            saved: None,
+        };
+        let report = match lsq::solve(&mut problem, &solve, |_| {}) {
+            Ok(report) => report,
+            // Free focal lengths can still run off from a rough first solution (towards the
+            // affine limit): that round is solved again with the interiors held.
+            Err(lsq::SolveError::Singular) if rounds > 1 && problem.free_interior.iter().any(|f| !f.is_empty()) => {
+                problem.cameras.clone_from(&placed);
+                problem.sticks = (0..sticks.len()).filter_map(|s| slot_of_stick[s].map(|_| sticks[s])).collect();
+                problem.free_interior = vec![Vec::new(); n_cams];
+                lsq::solve(&mut problem, &solve, |_| {})?
+            }
+            Err(e) => return Err(e.into()),
+        };
+        placed.clone_from(&problem.cameras);
+        for (s, slot) in slot_of_stick.iter().enumerate() {
+            if let Some(slot) = slot {
+                sticks[s] = problem.sticks[*slot];
+            }
+        }
+        let changed = screen.review(&placed, &sticks, &stick_of_frame, &distances, &slot_of_stick);
+        // A robust loss's scale no finer than the data's noise: far below it, it turns into
+        // least absolute deviations, which fit a few points per frame exactly and spread the
+        // rest (good points then look like outliers).
+        solve.loss = match options.solve.loss {
+            Loss::Huber(k) => Loss::Huber(k.max(1.5 * screen.sigma)),
+            Loss::Cauchy(k) => Loss::Cauchy(k.max(1.5 * screen.sigma)),
+            Loss::Squared => Loss::Squared,
+        };
+        if (!changed && rounds > 1) || rounds == MAX_SCREENING_ROUNDS {
+            break (problem, report, slot_of_stick);
+        }
     };
-    let mut report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+    // From here on a frame's stick is its slot in the solved problem.
+    for s in &mut stick_of_frame {
+        *s = s.and_then(|s| slot_of_stick[s]);
+    }
     // Unknown distances: alternately the exact 1-D least-squares update of each (Gauss–
     // Newton on all its observations) and the engine, until they no longer move: a
     // stationary point of the joint problem.
@@ -595,7 +679,7 @@ fn calibrate_sticks(
                     }
                 }
             }
-            report = lsq::solve(&mut problem, &options.solve, |_| {})?;
+            report = lsq::solve(&mut problem, &solve, |_| {})?;
             if largest < 1e-9 {
                 break;
             }
@@ -674,7 +758,13 @@ fn calibrate_sticks(
     let wand_length = (!point_only).then(|| {
         let last = (0..positions.len()).max_by(|&a, &b| distances[a].total_cmp(&distances[b])).unwrap_or(0);
         let first = (0..positions.len()).min_by(|&a, &b| distances[a].total_cmp(&distances[b])).unwrap_or(0);
-        let used: Vec<StickObservation> = kept.iter().filter(|o| stick_of_frame[o.frame].is_some()).copied().collect();
+        let used: Vec<StickObservation> = screen
+            .candidates
+            .iter()
+            .zip(&screen.active)
+            .filter(|((_, o), a)| **a && stick_of_frame[o.frame].is_some())
+            .map(|((_, o), _)| *o)
+            .collect();
         mean_std(&wand_lengths(&cameras_out, &used, first, last))
     });
     let mut sticks_out = vec![None; n_frames];
@@ -692,11 +782,199 @@ fn calibrate_sticks(
         frames_dropped: frames_seen.saturating_sub(frames_used),
         observations_dropped,
         frames_downweighted,
+        outliers: screen.candidates.iter().zip(&screen.active).filter(|(_, a)| !**a).map(|((i, _), _)| *i).collect(),
+        swapped: {
+            let mut s = screen.swapped.clone();
+            s.sort_unstable();
+            s
+        },
+        outlier_threshold_px: screen.thresholds.clone(),
         wand_length: wand_length.flatten(),
         positions: distances.iter().map(|d| d + positions[0]).collect(),
         scale_known,
         report,
     })
+}
+
+/// Rounds of solving and screening the observations at most (each round re-solves from the
+/// last solution and sets aside at most one point per frame).
+const MAX_SCREENING_ROUNDS: usize = 12;
+
+/// Residuals beyond this many standard deviations of their camera are outliers: for
+/// Gaussian pixel noise a 2-D residual exceeds 4.5 σ with probability e^(−4.5²/2) ≈ 0.004 %
+/// (about 1 % of good points are still named on hand-digitized data: a frame's wrong point
+/// pulls its good ones).
+const OUTLIER_SIGMAS: f64 = 4.5;
+
+/// The screening of the observations between solves: mis-clicked or misidentified points
+/// are set aside (and taken back if a later solution explains them), and a camera's frame
+/// whose wand ends are swapped gets its labels reversed. Every decision is by index, so
+/// the caller can report it.
+struct Screening {
+    /// Observations that may enter the solve: index in the input, and the observation
+    /// with its marker label as currently believed.
+    candidates: Vec<(usize, StickObservation)>,
+    /// Whether each candidate is in the solve.
+    active: Vec<bool>,
+    /// (frame, camera) whose marker labels are reversed.
+    swapped: Vec<(usize, usize)>,
+    /// Per camera, the outlier distance of the last review, px.
+    thresholds: Vec<f64>,
+    /// The pooled noise per axis of the last review, px.
+    sigma: f64,
+    markers: usize,
+}
+
+impl Screening {
+    fn new(candidates: Vec<(usize, StickObservation)>, markers: usize) -> Self {
+        let active = vec![true; candidates.len()];
+        Screening { candidates, active, swapped: Vec::new(), thresholds: Vec::new(), sigma: 0.0, markers }
+    }
+
+    /// Reviews every candidate against a solution; returns whether anything changed.
+    fn review(
+        &mut self,
+        cameras: &[Camera],
+        sticks: &[StickPose],
+        stick_of_frame: &[Option<usize>],
+        distances: &[f64],
+        slot_of_stick: &[Option<usize>],
+    ) -> bool {
+        let n_cams = cameras.len();
+        let residual = |o: &StickObservation| -> Option<f64> {
+            let s = stick_of_frame[o.frame]?;
+            slot_of_stick[s]?;
+            cameras[o.camera].project(&sticks[s].marker(distances[o.marker])).map(|p| (o.pixel - p).norm())
+        };
+        let residuals: Vec<Option<f64>> = self.candidates.iter().map(|(_, o)| residual(o)).collect();
+        // Each camera's noise per axis from the RMS of all its residuals, set aside or not,
+        // trimmed at the outlier distance until it settles (the kept ones alone would
+        // shrink round by round; a median would read the exact zeros that a robust loss
+        // leaves on a few points per frame); pooled for cameras with few.
+        let sigma_of = |camera: Option<usize>| -> Option<f64> {
+            let r: Vec<f64> = residuals
+                .iter()
+                .zip(&self.candidates)
+                .filter(|(_, (_, o))| camera.is_none_or(|c| o.camera == c))
+                .filter_map(|(r, _)| *r)
+                .collect();
+            if r.len() < 10 {
+                return None;
+            }
+            let mut sigma = (r.iter().map(|v| v * v).sum::<f64>() / (2 * r.len()) as f64).sqrt();
+            for _ in 0..10 {
+                let within: Vec<f64> = r.iter().copied().filter(|v| *v <= OUTLIER_SIGMAS * sigma).collect();
+                // The RMS of a 2-D Gaussian cut at k σ, relative to the full one.
+                let h = OUTLIER_SIGMAS * OUTLIER_SIGMAS / 2.0;
+                let cut = (1.0 - h * (-h).exp() / (1.0 - (-h).exp())).sqrt();
+                let next = (within.iter().map(|v| v * v).sum::<f64>() / (2 * within.len().max(1)) as f64).sqrt() / cut;
+                if (next / sigma - 1.0).abs() < 1e-3 {
+                    sigma = next;
+                    break;
+                }
+                sigma = next;
+            }
+            Some(sigma)
+        };
+        let pooled = sigma_of(None).unwrap_or(f64::INFINITY);
+        self.sigma = if pooled.is_finite() { pooled } else { 0.0 };
+        self.thresholds = (0..n_cams).map(|c| OUTLIER_SIGMAS * sigma_of(Some(c)).unwrap_or(pooled)).collect();
+        let mut changed = false;
+        // Swapped ends: a camera's frame whose reversed labels re-triangulate the frame's
+        // markers much better than its given ones.
+        if self.markers >= 2 {
+            let mut by_frame = std::collections::BTreeMap::<usize, Vec<usize>>::new();
+            for (i, (_, o)) in self.candidates.iter().enumerate() {
+                by_frame.entry(o.frame).or_default().push(i);
+            }
+            for (frame, members) in by_frame {
+                let cams: Vec<usize> = {
+                    let mut c: Vec<usize> = members.iter().map(|&i| self.candidates[i].1.camera).collect();
+                    c.sort_unstable();
+                    c.dedup();
+                    c
+                };
+                for camera in cams {
+                    let own: Vec<usize> =
+                        members.iter().copied().filter(|&i| self.candidates[i].1.camera == camera).collect();
+                    if own.len() < 2 || own.iter().all(|&i| residuals[i].is_some_and(|r| r <= self.thresholds[camera]))
+                    {
+                        continue;
+                    }
+                    let before = self.frame_cost(&members, cameras, None);
+                    let after = self.frame_cost(&members, cameras, Some(camera));
+                    if after.is_some_and(|a| before.is_none_or(|b| a < 0.25 * b)) {
+                        for &i in &own {
+                            let o = &mut self.candidates[i].1;
+                            o.marker = self.markers - 1 - o.marker;
+                            self.active[i] = true;
+                        }
+                        match self.swapped.iter().position(|s| *s == (frame, camera)) {
+                            Some(k) => {
+                                self.swapped.remove(k);
+                            }
+                            None => self.swapped.push((frame, camera)),
+                        }
+                        changed = true;
+                    }
+                }
+            }
+        }
+        if changed {
+            // The swapped frames' sticks are re-fitted by the next solve; outliers are
+            // judged once the labels hold still.
+            return true;
+        }
+        // One wrong point pulls its frame's stick, and with it the residuals of the frame's
+        // good points: per frame only the worst point beyond its threshold is set aside in
+        // a round (Baarda's data snooping), while points set aside before come back when
+        // the new solution explains them.
+        let mut worst = std::collections::BTreeMap::<usize, (f64, usize)>::new();
+        for (i, (_, o)) in self.candidates.iter().enumerate() {
+            let Some(r) = residuals[i] else { continue };
+            let ratio = r / self.thresholds[o.camera];
+            if self.active[i] && ratio > 1.0 {
+                let w = worst.entry(o.frame).or_insert((ratio, i));
+                if ratio > w.0 {
+                    *w = (ratio, i);
+                }
+            } else if !self.active[i] && ratio <= 1.0 {
+                self.active[i] = true;
+                changed = true;
+            }
+        }
+        for (_, i) in worst.into_values() {
+            self.active[i] = false;
+            changed = true;
+        }
+        changed
+    }
+
+    /// Sum of squared reprojection distances of a frame's markers, each triangulated from
+    /// every view of it, with `reversed` camera's labels reversed; `None` when a marker
+    /// does not triangulate.
+    fn frame_cost(&self, members: &[usize], cameras: &[Camera], reversed: Option<usize>) -> Option<f64> {
+        let mut cost = 0.0;
+        for m in 0..self.markers {
+            let views: Vec<(usize, Vector2<f64>)> = members
+                .iter()
+                .map(|&i| &self.candidates[i].1)
+                .filter(|o| {
+                    let label = if reversed == Some(o.camera) { self.markers - 1 - o.marker } else { o.marker };
+                    label == m
+                })
+                .map(|o| (o.camera, o.pixel))
+                .collect();
+            if views.len() < 2 {
+                continue;
+            }
+            let x = crate::geometry::triangulate_pixels(cameras, &views)?;
+            for (c, p) in &views {
+                cost += (cameras[*c].project(&x)? - p).norm_squared();
+            }
+        }
+        Some(cost)
+    }
 }
 
 /// Places camera `child` from its relative orientation to the placed camera `parent`:
@@ -746,55 +1024,86 @@ fn place_by_relative_orientation(
             .collect::<Vec<_>>()
             .join(", "),
     })?;
-    // Points in the parent's camera frame at unit baseline.
-    let identity = crate::camera::Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
-    let second = crate::camera::Exterior { rotation: rel.rotation, translation: rel.translation };
-    let local: Vec<Option<Vec3>> = pairs
-        .iter()
-        .zip(&rel.inliers)
-        .map(|((_, a, b), inlier)| if *inlier { triangulate(&[(&identity, *a), (&second, *b)]) } else { None })
-        .collect();
-    let mut ratios = Vec::new();
-    if point_only {
-        if first_link {
-            ratios.push(1.0);
+    // Each candidate's scale ratios: known length over triangulated length (or, for one
+    // marker, depths of points the placed cameras triangulate).
+    let ratios_of = |rel: &crate::geometry::RelativePose| -> Vec<f64> {
+        // Points in the parent's camera frame at unit baseline.
+        let identity =
+            crate::camera::Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
+        let second = crate::camera::Exterior { rotation: rel.rotation, translation: rel.translation };
+        let local: Vec<Option<Vec3>> = pairs
+            .iter()
+            .zip(&rel.inliers)
+            .map(|((_, a, b), inlier)| if *inlier { triangulate(&[(&identity, *a), (&second, *b)]) } else { None })
+            .collect();
+        let mut ratios = Vec::new();
+        if point_only {
+            if first_link {
+                ratios.push(1.0);
+            } else {
+                // Depths in the parent's frame of points the placed cameras triangulate.
+                let views_of = |k: usize| -> Vec<(&crate::camera::Exterior, Vector2<f64>)> {
+                    (0..n_cams)
+                        .filter(|&c| is_placed[c])
+                        .filter_map(|c| normalised[k][c].map(|n| (&placed[c].exterior, n)))
+                        .collect()
+                };
+                for ((k, _, _), y) in pairs.iter().zip(&local) {
+                    let (Some(y), Some(w)) = (y, triangulate(&views_of(*k))) else { continue };
+                    let depth = placed[parent].exterior.to_camera(&w).norm();
+                    ratios.push(depth / y.norm());
+                }
+            }
         } else {
-            // Depths in the parent's frame of points the placed cameras triangulate.
-            let views_of = |k: usize| -> Vec<(&crate::camera::Exterior, Vector2<f64>)> {
-                (0..n_cams)
-                    .filter(|&c| is_placed[c])
-                    .filter_map(|c| normalised[k][c].map(|n| (&placed[c].exterior, n)))
-                    .collect()
-            };
+            // Known distances: per frame the two farthest-apart markers seen by both.
+            let mut by_frame: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n_frames];
             for ((k, _, _), y) in pairs.iter().zip(&local) {
-                let (Some(y), Some(w)) = (y, triangulate(&views_of(*k))) else { continue };
-                let depth = placed[parent].exterior.to_camera(&w).norm();
-                ratios.push(depth / y.norm());
+                if let Some(y) = y
+                    && distances[k % distances.len()].is_finite()
+                {
+                    by_frame[k / distances.len()].push((k % distances.len(), *y));
+                }
             }
-        }
-    } else {
-        // Known distances: per frame the two farthest-apart markers seen by both.
-        let mut by_frame: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n_frames];
-        for ((k, _, _), y) in pairs.iter().zip(&local) {
-            if let Some(y) = y
-                && distances[k % distances.len()].is_finite()
-            {
-                by_frame[k / distances.len()].push((k % distances.len(), *y));
-            }
-        }
-        for markers in by_frame.iter().filter(|m| m.len() >= 2) {
-            let (lo, hi) = (
-                markers.iter().min_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
-                markers.iter().max_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
-            );
-            if let (Some(lo), Some(hi)) = (lo, hi) {
-                let d = (hi.1 - lo.1).norm();
-                if d > 0.0 {
-                    ratios.push((distances[hi.0] - distances[lo.0]) / d);
+            for markers in by_frame.iter().filter(|m| m.len() >= 2) {
+                let (lo, hi) = (
+                    markers.iter().min_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
+                    markers.iter().max_by(|a, b| distances[a.0].total_cmp(&distances[b.0])),
+                );
+                if let (Some(lo), Some(hi)) = (lo, hi) {
+                    let d = (hi.1 - lo.1).norm();
+                    if d > 0.0 {
+                        ratios.push((distances[hi.0] - distances[lo.0]) / d);
+                    }
                 }
             }
         }
+        ratios
+    };
+    // Of the two-view solutions, the one whose triangulated wand has the steadiest length
+    // (a reversed or twisted structure fits two views nearly as well, but not the known
+    // distances); for one marker, the best fitting one.
+    let candidates = crate::geometry::relative_pose_candidates(&x1, &x2, search.threshold);
+    let mut chosen: Option<(f64, crate::geometry::RelativePose, Vec<f64>)> = None;
+    for (k, candidate) in candidates.into_iter().enumerate() {
+        let mut ratios = ratios_of(&candidate);
+        let spread = if point_only {
+            k as f64
+        } else {
+            let Some(mid) = median(&mut ratios.clone()) else { continue };
+            let mut deviations: Vec<f64> = ratios.iter().map(|r| (r / mid - 1.0).abs()).collect();
+            median(&mut deviations).unwrap_or(f64::INFINITY)
+        };
+        ratios.retain(|r| r.is_finite());
+        if chosen.as_ref().is_none_or(|c| spread < c.0) {
+            chosen = Some((spread, candidate, ratios));
+        }
     }
+    let (rel, mut ratios) = if let Some((_, candidate, ratios)) = chosen {
+        (candidate, ratios)
+    } else {
+        let ratios = ratios_of(&rel);
+        (rel, ratios)
+    };
     let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
     let p = placed[parent].exterior;
     let rotation = rel.rotation * p.rotation;

@@ -225,6 +225,14 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
             100.0 * std / mean
         ));
     }
+    if !cal.outliers.is_empty() || !cal.swapped.is_empty() {
+        notes.push(format!(
+            "{} observations set aside as outliers (beyond {} px), {} camera frames with the wand ends swapped",
+            cal.outliers.len(),
+            cal.outlier_threshold_px.iter().map(|t| format!("{t:.1}")).collect::<Vec<_>>().join("/"),
+            cal.swapped.len()
+        ));
+    }
     if !cal.scale_known {
         notes
             .push("scale unknown: the distance from the reference camera to the first other camera is set to 1".into());
@@ -232,9 +240,11 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
     // Residuals and placed points from the sticks.
     let mut residuals = vec![Vec::new(); cameras];
     let mut points = Vec::new();
-    for o in &observations {
+    for (_, o) in observations.iter().enumerate().filter(|(i, _)| cal.outliers.binary_search(i).is_err()) {
         if let Some(Some(stick)) = cal.sticks.get(o.frame) {
-            let x = stick.origin + stick.direction * cal.positions[o.marker];
+            let marker =
+                if cal.swapped.contains(&(o.frame, o.camera)) { cal.positions.len() - 1 - o.marker } else { o.marker };
+            let x = stick.origin + stick.direction * cal.positions[marker];
             if let Some(p) = cal.cameras[o.camera].project(&x) {
                 residuals[o.camera].push(o.pixel - p);
             }

@@ -992,6 +992,25 @@ impl PyWandCalibration {
         self.inner.frames_downweighted
     }
 
+    /// Indices (into the observations given) set aside as outliers: farther from the
+    /// solution than 4.5 sigma of their camera's residuals (`outlier_threshold_px`).
+    #[getter]
+    fn outliers(&self) -> Vec<usize> {
+        self.inner.outliers.clone()
+    }
+
+    /// (frame, camera) pairs whose wand-end labels were found swapped and used reversed.
+    #[getter]
+    fn swapped(&self) -> Vec<(usize, usize)> {
+        self.inner.swapped.clone()
+    }
+
+    /// Per camera, the residual beyond which an observation is an outlier, px.
+    #[getter]
+    fn outlier_threshold_px(&self) -> Vec<f64> {
+        self.inner.outlier_threshold_px.clone()
+    }
+
     /// Whether the scale is known (a stick, or one marker with `known_length`).
     #[getter]
     fn scale_known(&self) -> bool {
