@@ -44,7 +44,7 @@ pub struct CameraFileError {
 }
 
 impl CameraFileError {
-    fn new(path: &Path, field: Option<String>, problem: impl Into<String>) -> Self {
+    pub(crate) fn new(path: &Path, field: Option<String>, problem: impl Into<String>) -> Self {
         CameraFileError { path: path.to_path_buf(), field, problem: problem.into() }
     }
 }
@@ -205,10 +205,15 @@ pub fn load_cameras(path: &Path) -> Result<Vec<Camera>, CameraFileError> {
 
 /// Writes a camera file (via a temporary file and a rename, so a crash never leaves half a file).
 pub fn save_cameras(path: &Path, cameras: &[Camera]) -> Result<(), CameraFileError> {
+    write_atomically(path, &(cameras_to_json(cameras) + "\n"))
+}
+
+/// Writes `text` to `path` via a temporary file and a rename.
+pub(crate) fn write_atomically(path: &Path, text: &str) -> Result<(), CameraFileError> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".part");
     let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, cameras_to_json(cameras) + "\n")
+    std::fs::write(&tmp, text)
         .and_then(|()| std::fs::rename(&tmp, path))
         .map_err(|e| CameraFileError::new(path, None, e.to_string()))
 }

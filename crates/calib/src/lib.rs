@@ -2,12 +2,14 @@
 //!
 //! [`camera`] holds the one camera model of the project (paper eq. 2 and 3 with lens
 //! distortion), with analytic Jacobians, undistortion and the exact mappings to OpenCV's and
-//! the paper's parameters. [`file`](mod@file) reads and writes the versioned JSON camera file.
+//! the paper's parameters. [`file`](mod@file) reads and writes the versioned JSON camera file,
+//! [`formats`] other tools' camera files (OpenCV, anipose, Qualisys, OpenPTV).
 //! [`lsq`] is the least-squares engine (paper eq. 4–5); [`plate`] (SMAC) and [`wand`] (stick,
 //! eq. 8, and single marker) are the calibrations built on it, [`geometry`] their linear starts.
 
 pub mod camera;
 pub mod file;
+pub mod formats;
 pub mod geometry;
 pub mod lsq;
 pub mod plate;

@@ -288,6 +288,21 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Convert camera files between tools: primas, opencv-yaml, opencv-xml and anipose both
+    /// ways; qualisys (.qca) and openptv (.ori, or the project's ptv.par) read. Every command
+    /// that takes a camera file reads all of them.
+    ///
+    /// Example: `primas convert cameras.json --to anipose --out calibration.toml`
+    Convert {
+        input: PathBuf,
+        /// The input's format; guessed from its name and content when not given.
+        #[arg(long)]
+        from: Option<String>,
+        #[arg(long)]
+        to: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// What a recording or track file holds.
     ///
     /// Example: `primas info trial.mcap --json`
@@ -419,7 +434,7 @@ fn run(cli: Cli) -> Result<()> {
                 raw_out,
                 annotations: !no_annotations,
                 progress,
-                cameras: cameras.map(|p| primas_calib::load_cameras(&p)).transpose()?,
+                cameras: cameras.map(|p| load_any_cameras(&p)).transpose()?,
                 live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm), foxglove }),
             };
             let summary = match (port, input) {
@@ -546,7 +561,7 @@ fn run(cli: Cli) -> Result<()> {
                     frames,
                     annotations: !no_annotations,
                     progress,
-                    cameras: cameras.map(|p| primas_calib::load_cameras(&p)).transpose()?,
+                    cameras: cameras.map(|p| load_any_cameras(&p)).transpose()?,
                     live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm), foxglove }),
                     ..RecordOptions::default()
                 },
@@ -577,7 +592,7 @@ fn run(cli: Cli) -> Result<()> {
                 .split(',')
                 .map(|v| v.trim().parse::<f64>().with_context(|| format!("--wand {wand:?}: {v:?} is not a number")))
                 .collect::<Result<_>>()?;
-            let interior = interior.map(|p| primas_calib::load_cameras(&p)).transpose()?;
+            let interior = interior.map(|p| load_any_cameras(&p)).transpose()?;
             let log = primas_host::log::read_log(&recording)?;
             if let Some(t) = &log.truncated {
                 eprintln!(
@@ -616,7 +631,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Reconstruct { recording, cameras, out } => {
             let log = primas_host::log::read_log(&recording)?;
             let cams = match (cameras, &log.cameras) {
-                (Some(p), _) => primas_calib::load_cameras(&p)?,
+                (Some(p), _) => load_any_cameras(&p)?,
                 (None, Some(c)) => c.clone(),
                 (None, None) => bail!(
                     "{} holds no cameras: give --cameras CAMERAS.json (or record with --cameras)",
@@ -647,6 +662,35 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
+        Command::Convert { input, from, to, out } => {
+            let format = |name: &str| {
+                primas_calib::formats::CameraFormat::from_name(name).with_context(|| {
+                    format!(
+                        "{name:?} is not a camera file format (one of {})",
+                        primas_calib::formats::CameraFormat::ALL
+                            .map(primas_calib::formats::CameraFormat::name)
+                            .join(", ")
+                    )
+                })
+            };
+            let from = from.as_deref().map(format).transpose()?;
+            let to = format(&to)?;
+            let imported = primas_calib::formats::read_cameras(&input, from)?;
+            for note in &imported.notes {
+                eprintln!("note: {note}");
+            }
+            for note in primas_calib::formats::write_cameras(&out, &imported.cameras, to)? {
+                eprintln!("note: {note}");
+            }
+            println!(
+                "wrote {} cameras from {} ({}) to {} ({to})",
+                imported.cameras.len(),
+                input.display(),
+                imported.format,
+                out.display()
+            );
+            Ok(())
+        }
         Command::Info { file, json } => {
             let log = primas_host::log::read_log(&file)?;
             let v = primas_host::tracks::info(&log);
@@ -658,4 +702,13 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// A camera file of any format primas reads, its notes on stderr.
+fn load_any_cameras(path: &std::path::Path) -> Result<Vec<primas_calib::Camera>> {
+    let imported = primas_calib::formats::read_cameras(path, None)?;
+    for note in &imported.notes {
+        eprintln!("note: {}: {note}", path.display());
+    }
+    Ok(imported.cameras)
 }

@@ -263,24 +263,52 @@ fn cameras_from_list(cameras: &Bound<'_, PyAny>) -> PyResult<Vec<calib::Camera>>
         .collect()
 }
 
-/// Writes a camera file (JSON, format "primas-cameras/1").
+/// Writes cameras as "primas" (JSON), "opencv-yaml", "opencv-xml" or "anipose"; what the
+/// format cannot hold comes as warnings.
 #[pyfunction]
-fn save_cameras(path: std::path::PathBuf, cameras: &Bound<'_, PyAny>) -> PyResult<()> {
+#[pyo3(signature = (path, cameras, format = "primas"))]
+fn save_cameras(py: Python<'_>, path: std::path::PathBuf, cameras: &Bound<'_, PyAny>, format: &str) -> PyResult<()> {
     let cams = cameras_from_list(cameras)?;
     if cams.is_empty() {
         return Err(value_error("cameras: the list is empty"));
     }
-    calib::save_cameras(&path, &cams).map_err(|e| value_error(e.to_string()))
+    let format = camera_format(format)?;
+    let notes = calib::formats::write_cameras(&path, &cams, format).map_err(|e| value_error(e.to_string()))?;
+    warn_notes(py, &notes)
 }
 
-/// Reads a camera file; errors name the file, the field and the problem.
+/// A camera file format by its name.
+fn camera_format(name: &str) -> PyResult<calib::formats::CameraFormat> {
+    calib::formats::CameraFormat::from_name(name).ok_or_else(|| {
+        value_error(format!(
+            "format {name:?}: one of {}",
+            calib::formats::CameraFormat::ALL.map(calib::formats::CameraFormat::name).join(", ")
+        ))
+    })
+}
+
+/// Each note of a conversion as a Python `UserWarning`.
+fn warn_notes(py: Python<'_>, notes: &[String]) -> PyResult<()> {
+    for note in notes {
+        let text = std::ffi::CString::new(note.replace('\0', " ")).unwrap_or_default();
+        PyErr::warn(py, &py.get_type::<pyo3::exceptions::PyUserWarning>(), &text, 1)?;
+    }
+    Ok(())
+}
+
+/// Reads a camera file of any format primas knows (guessed from the name and content
+/// unless `format` is given); what the file holds that primas does not model comes as
+/// warnings. Errors name the file, the field and the problem.
 #[pyfunction]
-fn load_cameras(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Bound<'_, PyList>> {
+#[pyo3(signature = (path, format = None))]
+fn load_cameras<'py>(py: Python<'py>, path: std::path::PathBuf, format: Option<&str>) -> PyResult<Bound<'py, PyList>> {
     if !path.exists() {
         return Err(PyFileNotFoundError::new_err(format!("{}: no such file", path.display())));
     }
-    let cams = calib::load_cameras(&path).map_err(|e| value_error(e.to_string()))?;
-    PyList::new(py, cams.into_iter().map(|inner| PyCamera { inner }))
+    let format = format.map(camera_format).transpose()?;
+    let imported = calib::formats::read_cameras(&path, format).map_err(|e| value_error(e.to_string()))?;
+    warn_notes(py, &imported.notes)?;
+    PyList::new(py, imported.cameras.into_iter().map(|inner| PyCamera { inner }))
 }
 
 /// Collects the firmware's markers on the host.

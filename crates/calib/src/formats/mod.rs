@@ -1,0 +1,226 @@
+//! Other tools' camera files, both ways where the format allows: one converter per format,
+//! all reached through [`read_cameras`] and [`write_cameras`].
+//!
+//! | format | read | write | conventions converted |
+//! |---|---|---|---|
+//! | [`CameraFormat::Primas`] (`.json`) | yes | yes | ours ([`crate::file`]) |
+//! | [`CameraFormat::OpencvYaml`], [`CameraFormat::OpencvXml`] (`cv2.FileStorage`) | yes | yes | none: OpenCV's are ours |
+//! | [`CameraFormat::Anipose`] (`calibration.toml`: anipose, aniposelib, Pose2Sim) | yes | yes | none; lengths as written (metres here) |
+//! | [`CameraFormat::Qualisys`] (`.qca`, QTM's XML export) | yes | no | QTM camera looks along −Z with +Y up; mm → m; sub-pixel units ÷ 64 |
+//! | [`CameraFormat::OpenPtv`] (`.ori` + `.addpar` + `ptv.par`) | yes | no | mm → m and → pixels; −Z camera; Brown terms in mm |
+//!
+//! A read returns notes: everything the file holds that primas does not model (refraction,
+//! residuals in other units) or had to assume. Nothing is assumed without a note.
+
+use std::path::Path;
+
+use crate::camera::Camera;
+use crate::file::CameraFileError;
+
+mod anipose;
+mod opencv;
+mod openptv;
+mod qualisys;
+
+/// A camera file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraFormat {
+    /// The primas camera file (JSON).
+    Primas,
+    /// OpenCV `FileStorage` YAML (`%YAML:1.0`, `!!opencv-matrix`).
+    OpencvYaml,
+    /// OpenCV `FileStorage` XML (`<opencv_storage>`).
+    OpencvXml,
+    /// anipose / aniposelib / Pose2Sim `calibration.toml`.
+    Anipose,
+    /// Qualisys QTM calibration export (`.qca`, `.qca.txt`; read only).
+    Qualisys,
+    /// OpenPTV `.ori` + `.addpar`, with `ptv.par` for pixel size and image size (read only).
+    OpenPtv,
+}
+
+impl CameraFormat {
+    /// Every format, in the order of the documentation.
+    pub const ALL: [CameraFormat; 6] = [
+        CameraFormat::Primas,
+        CameraFormat::OpencvYaml,
+        CameraFormat::OpencvXml,
+        CameraFormat::Anipose,
+        CameraFormat::Qualisys,
+        CameraFormat::OpenPtv,
+    ];
+
+    /// The name users type (`--to opencv-yaml`, `format="anipose"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraFormat::Primas => "primas",
+            CameraFormat::OpencvYaml => "opencv-yaml",
+            CameraFormat::OpencvXml => "opencv-xml",
+            CameraFormat::Anipose => "anipose",
+            CameraFormat::Qualisys => "qualisys",
+            CameraFormat::OpenPtv => "openptv",
+        }
+    }
+
+    /// The format of a name from [`CameraFormat::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|f| f.name() == name)
+    }
+
+    /// Whether primas writes this format.
+    pub fn writable(self) -> bool {
+        !matches!(self, CameraFormat::Qualisys | CameraFormat::OpenPtv)
+    }
+
+    /// The format of a file, from its name and, where the name does not tell, its content.
+    #[allow(clippy::case_sensitive_file_extension_comparisons, reason = "the name is lower-cased first")]
+    pub fn guess(path: &Path, text: &str) -> Option<Self> {
+        let name = path.file_name()?.to_string_lossy().to_ascii_lowercase();
+        let head = text.trim_start();
+        if name.ends_with(".qca")
+            || name.ends_with(".qca.txt")
+            || (head.starts_with("<?xml") && text.contains("<cameras>"))
+        {
+            return Some(CameraFormat::Qualisys);
+        }
+        if name.ends_with(".ori") || name == "ptv.par" {
+            return Some(CameraFormat::OpenPtv);
+        }
+        if head.starts_with("%YAML") || name.ends_with(".yml") || name.ends_with(".yaml") {
+            return Some(CameraFormat::OpencvYaml);
+        }
+        if text.contains("<opencv_storage>") || name.ends_with(".xml") {
+            return Some(CameraFormat::OpencvXml);
+        }
+        if name.ends_with(".toml") || text.contains("[cam_") {
+            return Some(CameraFormat::Anipose);
+        }
+        if name.ends_with(".json") || text.contains("\"format\"") {
+            return Some(CameraFormat::Primas);
+        }
+        None
+    }
+}
+
+impl std::fmt::Display for CameraFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Cameras read from another tool's file, with what the reader could not carry over.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Imported {
+    pub cameras: Vec<Camera>,
+    pub format: CameraFormat,
+    /// What the file holds that primas does not model, and what had to be assumed.
+    pub notes: Vec<String>,
+}
+
+/// Reads cameras from a file of any supported format; `format: None` guesses it from the
+/// name and content ([`CameraFormat::guess`]).
+pub fn read_cameras(path: &Path, format: Option<CameraFormat>) -> Result<Imported, CameraFileError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
+    let format = match format {
+        Some(f) => f,
+        None => CameraFormat::guess(path, &text).ok_or_else(|| {
+            CameraFileError::new(
+                path,
+                None,
+                format!(
+                    "cannot tell the format from the name or content; name it (one of {})",
+                    CameraFormat::ALL.map(CameraFormat::name).join(", ")
+                ),
+            )
+        })?,
+    };
+    let mut notes = Vec::new();
+    let cameras = match format {
+        CameraFormat::Primas => crate::file::cameras_from_json(&text, path)?,
+        CameraFormat::OpencvYaml => opencv::cameras(&opencv::parse_yaml(&text, path)?, path, &mut notes)?,
+        CameraFormat::OpencvXml => opencv::cameras(&opencv::parse_xml(&text, path)?, path, &mut notes)?,
+        CameraFormat::Anipose => anipose::read(&text, path, &mut notes)?,
+        CameraFormat::Qualisys => qualisys::read(&text, path, &mut notes)?,
+        CameraFormat::OpenPtv => openptv::read(path, &text, &mut notes)?,
+    };
+    if cameras.is_empty() {
+        return Err(CameraFileError::new(path, None, format!("no cameras found in this {format} file")));
+    }
+    Ok(Imported { cameras, format, notes })
+}
+
+/// Writes cameras in `format`; returns notes on what the format cannot hold.
+pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> Result<Vec<String>, CameraFileError> {
+    let mut notes = Vec::new();
+    let text = match format {
+        CameraFormat::Primas => crate::file::cameras_to_json(cameras) + "\n",
+        CameraFormat::OpencvYaml => opencv::write_yaml(cameras),
+        CameraFormat::OpencvXml => opencv::write_xml(cameras),
+        CameraFormat::Anipose => anipose::write(cameras),
+        CameraFormat::Qualisys | CameraFormat::OpenPtv => {
+            return Err(CameraFileError::new(
+                path,
+                None,
+                format!("primas reads {format} files but does not write them"),
+            ));
+        }
+    };
+    if cameras.iter().any(|c| c.residual_rms_px.is_some()) && format != CameraFormat::Primas {
+        notes.push(format!("the per-camera residuals are not kept: {format} has no field for them"));
+    }
+    crate::file::write_atomically(path, &text)?;
+    Ok(notes)
+}
+
+/// Parses a number, naming the field when it is not one.
+fn number(text: &str, path: &Path, field: &str) -> Result<f64, CameraFileError> {
+    let t = text.trim();
+    // OpenCV writes "0." and ".5"; Rust reads both, but not a trailing "e".
+    t.parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| CameraFileError::new(path, Some(field.to_string()), format!("{t:?} is not a finite number")))
+}
+
+/// A positive image dimension.
+fn dimension(value: f64, path: &Path, field: &str) -> Result<u32, CameraFileError> {
+    if value >= 1.0 && value <= f64::from(u32::MAX) && value.fract() == 0.0 {
+        Ok(value as u32)
+    } else {
+        Err(CameraFileError::new(
+            path,
+            Some(field.to_string()),
+            format!("{value} is not a positive whole number of pixels"),
+        ))
+    }
+}
+
+/// Checks what every reader must: positive focal lengths.
+fn checked(camera: Camera, path: &Path, field: &str) -> Result<Camera, CameraFileError> {
+    let i = &camera.interior;
+    if !(i.fx > 0.0 && i.fy > 0.0) {
+        return Err(CameraFileError::new(
+            path,
+            Some(field.to_string()),
+            format!("focal lengths {} and {} px must be positive", i.fx, i.fy),
+        ));
+    }
+    Ok(camera)
+}
+
+/// The rotation of a stored matrix, which must be one to the digits a file keeps; the
+/// nearest exact rotation is used.
+fn rotation(m: &nalgebra::Matrix3<f64>, path: &Path, field: &str) -> Result<nalgebra::Rotation3<f64>, CameraFileError> {
+    let orthogonality = (m * m.transpose() - nalgebra::Matrix3::identity()).amax();
+    if orthogonality.is_nan() || orthogonality > 1e-5 || m.determinant() < 0.0 {
+        return Err(CameraFileError::new(
+            path,
+            Some(field.to_string()),
+            format!("not a rotation matrix (|RRᵀ − I| = {orthogonality:.1e}, det {:.3})", m.determinant()),
+        ));
+    }
+    Ok(nalgebra::Rotation3::from_matrix_eps(m, 1e-15, 100, nalgebra::Rotation3::from_matrix_unchecked(*m)))
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,118 @@
+//! Qualisys QTM calibration export (`.qca`, `.qca.txt`), read only.
+//!
+//! Per `<camera>`: `<transform x y z r11 … r33>` is the camera's position (mm) and the
+//! rotation `M` taking world directions into QTM's camera frame, which looks along −Z with
+//! +Y up, so `X_cam = diag(1, −1, −1)·M·(X − position)` in ours; `<intrinsic>` holds focal
+//! lengths and principal point in QTM's sub-pixel units (64 per pixel) of the sensor, whose
+//! marker field of view `<fov_marker>` gives the image (the principal point is moved to
+//! its origin). The same reading as Pose2Sim's `calib_qca_to_toml`, including its
+//! distortion coefficients divided by 64 (QTM does not document their units; a note says so).
+
+use std::path::Path;
+
+use nalgebra::Matrix3;
+
+use super::{checked, number, rotation};
+use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
+use crate::file::CameraFileError;
+
+/// QTM's sub-pixel units per pixel.
+const SUBPIXELS: f64 = 64.0;
+
+pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<Vec<Camera>, CameraFileError> {
+    let doc = roxmltree::Document::parse(text)
+        .map_err(|e| CameraFileError::new(path, None, format!("not valid XML: {e}")))?;
+    let root = doc.root_element();
+    if root.tag_name().name() != "calibration" {
+        return Err(CameraFileError::new(
+            path,
+            None,
+            format!("the root element is <{}>, not <calibration>", root.tag_name().name()),
+        ));
+    }
+    let Some(list) = root.children().find(|n| n.tag_name().name() == "cameras") else {
+        return Err(CameraFileError::new(path, Some("calibration.cameras".into()), "missing"));
+    };
+    let mut cameras = Vec::new();
+    let mut residuals = Vec::new();
+    for (i, cam) in list.children().filter(|n| n.tag_name().name() == "camera").enumerate() {
+        let at = format!("cameras.camera[{i}]");
+        let child = |name: &str| {
+            cam.children()
+                .find(|n| n.tag_name().name() == name)
+                .ok_or_else(|| CameraFileError::new(path, Some(format!("{at}.{name}")), "missing"))
+        };
+        let attr = |node: roxmltree::Node<'_, '_>, name: &str| -> Result<f64, CameraFileError> {
+            let field = format!("{at}.{}@{name}", node.tag_name().name());
+            let v = node.attribute(name).ok_or_else(|| CameraFileError::new(path, Some(field.clone()), "missing"))?;
+            number(v, path, &field)
+        };
+        if cam.attribute("active") == Some("0") {
+            notes.push(format!(
+                "camera {i} ({}) is inactive in QTM; read all the same",
+                cam.attribute("serial").unwrap_or("?")
+            ));
+        }
+        if let Some(v) = cam.attribute("viewrotation").filter(|v| *v != "0") {
+            return Err(CameraFileError::new(
+                path,
+                Some(format!("{at}@viewrotation")),
+                format!("{v}: rotated views are not supported"),
+            ));
+        }
+        let transform = child("transform")?;
+        let position = Vec3::new(attr(transform, "x")?, attr(transform, "y")?, attr(transform, "z")?) / 1000.0;
+        let mut m = Matrix3::zeros();
+        for r in 0..3 {
+            for c in 0..3 {
+                m[(r, c)] = attr(transform, &format!("r{}{}", r + 1, c + 1))?;
+            }
+        }
+        let flip = Matrix3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0));
+        let rotation = rotation(&(flip * m), path, &format!("{at}.transform"))?;
+        let intrinsic = child("intrinsic")?;
+        let fov = child("fov_marker")?;
+        let (left, top) = (attr(fov, "left")?, attr(fov, "top")?);
+        let (right, bottom) = (attr(fov, "right")?, attr(fov, "bottom")?);
+        let (width, height) = (right - left + 1.0, bottom - top + 1.0);
+        if !(width >= 1.0 && height >= 1.0) {
+            return Err(CameraFileError::new(path, Some(format!("{at}.fov_marker")), "an empty field of view"));
+        }
+        let skew = intrinsic.attribute("skew").map(|s| number(s, path, &format!("{at}.intrinsic@skew"))).transpose()?;
+        if skew.is_some_and(|s| s != 0.0) {
+            return Err(CameraFileError::new(path, Some(format!("{at}.intrinsic@skew")), "skew is not supported"));
+        }
+        let d = |name: &str| attr(intrinsic, name).map(|v| v / SUBPIXELS);
+        let distortion = Distortion {
+            k1: d("radialDistortion1")?,
+            k2: d("radialDistortion2")?,
+            k3: d("radialDistortion3")?,
+            p1: d("tangentalDistortion1")?,
+            p2: d("tangentalDistortion2")?,
+        };
+        let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+        let interior = Interior {
+            fx: attr(intrinsic, "focalLengthU")? / SUBPIXELS,
+            fy: attr(intrinsic, "focalLengthV")? / SUBPIXELS,
+            cx: attr(intrinsic, "centerPointU")? / SUBPIXELS - left,
+            cy: attr(intrinsic, "centerPointV")? / SUBPIXELS - top,
+            distortion,
+            model,
+        };
+        let name = cam.attribute("serial").map_or_else(|| format!("cam{i}"), str::to_string);
+        let camera =
+            Camera::new(name, width as u32, height as u32, interior, Exterior::from_centre(position, rotation));
+        if let Some(r) = cam.attribute("avg-residual") {
+            residuals.push(format!("{} {r} mm", camera.name));
+        }
+        cameras.push(checked(camera, path, &format!("{at}.intrinsic"))?);
+    }
+    notes.push(
+        "Qualisys distortion coefficients divided by 64 as Pose2Sim reads them (QTM does not document their units)"
+            .into(),
+    );
+    if !residuals.is_empty() {
+        notes.push(format!("QTM's average residuals (in mm, not kept): {}", residuals.join(", ")));
+    }
+    Ok(cameras)
+}

@@ -1,0 +1,206 @@
+use std::path::{Path, PathBuf};
+
+use super::*;
+use crate::camera::{Distortion, DistortionModel, Exterior, Interior, Vec3};
+
+fn rig() -> Vec<Camera> {
+    (0..3)
+        .map(|i| {
+            let f = i as f64;
+            let interior = Interior {
+                fx: 1400.0 + 13.7 * f,
+                fy: 1398.25 - 3.1 * f,
+                cx: 640.3 + f,
+                cy: 511.9 - 2.0 * f,
+                distortion: Distortion { k1: -0.21 + 0.01 * f, k2: 0.093, p1: 1.3e-4, p2: -2.7e-4, k3: -0.011 },
+                model: DistortionModel::BrownConrady,
+            };
+            let centre = Vec3::new(3.0 * (f + 0.3).cos(), 3.0 * (f + 0.3).sin(), 1.2 + 0.1 * f);
+            let exterior = Exterior::look_at(centre, Vec3::new(0.1, -0.2, 0.8), Vec3::z()).expect("valid");
+            Camera::new(format!("cam{i}"), 1280, 1024, interior, exterior)
+        })
+        .collect()
+}
+
+fn points() -> Vec<Vec3> {
+    (0..50)
+        .map(|k| Vec3::new(0.7 * (k as f64 * 0.37).sin(), 0.6 * (k as f64 * 0.91).cos(), 0.2 + 0.03 * k as f64))
+        .collect()
+}
+
+fn largest_disagreement_px(a: &[Camera], b: &[Camera]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let mut worst = 0.0f64;
+    for (ca, cb) in a.iter().zip(b) {
+        assert_eq!((ca.width, ca.height), (cb.width, cb.height));
+        for p in points() {
+            worst = worst.max((ca.project(&p).expect("in front") - cb.project(&p).expect("in front")).norm());
+        }
+    }
+    worst
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("primas-formats-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+/// What primas writes it reads back, in every writable format, to well under 1e-9 px; one
+/// camera and a rig, guessed from the name.
+#[test]
+fn round_trips_of_every_writable_format() {
+    let cameras = rig();
+    for format in CameraFormat::ALL.into_iter().filter(|f| f.writable()) {
+        let ext = match format {
+            CameraFormat::Primas => "json",
+            CameraFormat::OpencvYaml => "yml",
+            CameraFormat::OpencvXml => "xml",
+            CameraFormat::Anipose => "toml",
+            _ => unreachable!(),
+        };
+        for n in [1, 3] {
+            let path = scratch(&format!("rig{n}.{ext}"));
+            write_cameras(&path, &cameras[..n], format).expect("written");
+            let back = read_cameras(&path, None).expect("read back");
+            assert_eq!(back.format, format);
+            let d = largest_disagreement_px(&cameras[..n], &back.cameras);
+            assert!(d < 1e-9, "{format}, {n} cameras: {d:e} px");
+            assert_eq!(back.cameras[n - 1].name, cameras[n - 1].name, "{format}");
+        }
+    }
+}
+
+/// OpenCV's own layouts: the calibration sample's single camera (no exterior, `0.` numbers,
+/// data over several lines) and stereo_calib's pair.
+#[test]
+fn opencv_layouts_as_opencv_writes_them() {
+    let yaml = "%YAML:1.0\n---\ncalibration_time: \"Thu 17 Dec\"\nimage_width: 640\nimage_height: 480\n\
+        flags: 0\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 6.5746697810243404e+02, 0., 3.1950000000000000e+02, 0.,\n       6.5746697810243404e+02, 2.3950000000000000e+02, 0., 0., 1. ]\n\
+        distortion_coefficients: !!opencv-matrix\n   rows: 5\n   cols: 1\n   dt: d\n   data: [ -4.1802327018241026e-01,\n       5.0715243805833121e-01, 0., 0., -5.7843596847939704e-01 ]\n\
+        avg_reprojection_error: 3.9e-01\n";
+    let path = scratch("sample.yml");
+    std::fs::write(&path, yaml).expect("written");
+    let imported = read_cameras(&path, None).expect("read");
+    let c = &imported.cameras[0];
+    assert_eq!((c.width, c.height), (640, 480));
+    assert!((c.interior.fx - 657.466_978_102_434).abs() < 1e-9 && (c.interior.cy - 239.5).abs() < 1e-12);
+    assert!((c.interior.distortion.k3 + 0.578_435_968_479_397).abs() < 1e-15);
+    assert!(imported.notes.iter().any(|n| n.contains("no exterior")), "{:?}", imported.notes);
+    let xml = "<?xml version=\"1.0\"?>\n<opencv_storage>\n<M1 type_id=\"opencv-matrix\"><rows>3</rows><cols>3</cols><dt>d</dt>\
+        <data>500. 0. 320. 0. 500. 240. 0. 0. 1.</data></M1>\n<D1 type_id=\"opencv-matrix\"><rows>1</rows><cols>5</cols><dt>d</dt><data>0.1 0 0 0 0</data></D1>\n\
+        <M2 type_id=\"opencv-matrix\"><rows>3</rows><cols>3</cols><dt>d</dt><data>510. 0. 322. 0. 510. 241. 0. 0. 1.</data></M2>\n\
+        <D2 type_id=\"opencv-matrix\"><rows>1</rows><cols>5</cols><dt>d</dt><data>0 0 0 0 0</data></D2>\n\
+        <R type_id=\"opencv-matrix\"><rows>3</rows><cols>3</cols><dt>d</dt><data>1 0 0 0 1 0 0 0 1</data></R>\n\
+        <T type_id=\"opencv-matrix\"><rows>3</rows><cols>1</cols><dt>d</dt><data>-0.12 0 0</data></T>\n</opencv_storage>\n";
+    let path = scratch("stereo.xml");
+    std::fs::write(&path, xml).expect("written");
+    let imported = read_cameras(&path, None).expect("read");
+    assert_eq!(imported.cameras.len(), 2);
+    assert!((imported.cameras[1].exterior.centre() - Vec3::new(0.12, 0.0, 0.0)).norm() < 1e-15);
+    assert!(imported.notes.iter().any(|n| n.contains("no image size")), "{:?}", imported.notes);
+}
+
+/// Bad files name the file, the field and the problem.
+#[test]
+fn bad_files_say_where() {
+    let cases: [(&str, &str, &str); 5] = [
+        (
+            "a.yml",
+            "%YAML:1.0\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1, 0, 2, 0, 1 ]\n",
+            "camera_matrix.data",
+        ),
+        (
+            "b.toml",
+            "[cam_0]\nname = \"A\"\nsize = [ 640, 480 ]\nmatrix = [ [ 500.0, 0.0, 320.0 ], [ 0.0, 500.0, 240.0 ], [ 0.0, 0.0, 1.0 ] ]\ndistortions = [ 0.0, 0.0 ]\nrotation = [ 0.0, 0.0, 0.0 ]\ntranslation = [ 0.0, 0.0, 0.0 ]\n",
+            "cam_0.distortions",
+        ),
+        (
+            "c.toml",
+            "[cam_0]\nsize = [ 640, -1 ]\nmatrix = [ [ 500.0, 0.0, 320.0 ], [ 0.0, 500.0, 240.0 ], [ 0.0, 0.0, 1.0 ] ]\ndistortions = [ 0.0, 0.0, 0.0, 0.0 ]\nrotation = [ 0.0, 0.0, 0.0 ]\ntranslation = [ 0.0, 0.0, 0.0 ]\n",
+            "cam_0.size",
+        ),
+        (
+            "d.xml",
+            "<opencv_storage><camera_matrix type_id=\"opencv-matrix\"><rows>3</rows><cols>3</cols><dt>d</dt><data>500 0 320 0 500 nan 0 0 1</data></camera_matrix></opencv_storage>",
+            "camera_matrix.data[5]",
+        ),
+        (
+            "e.qca",
+            "<?xml version='1.0'?><calibration><cameras><camera serial=\"x\"><fov_marker left=\"0\" top=\"0\" right=\"9\" bottom=\"9\"/></camera></cameras></calibration>",
+            "cameras.camera[0].transform",
+        ),
+    ];
+    for (name, text, field) in cases {
+        let path = scratch(name);
+        std::fs::write(&path, text).expect("written");
+        let e = read_cameras(&path, None).expect_err(name);
+        assert_eq!(e.path, path);
+        assert_eq!(e.field.as_deref(), Some(field), "{name}: {e}");
+    }
+    let e = write_cameras(&scratch("x.qca"), &rig(), CameraFormat::Qualisys).expect_err("read only");
+    assert!(e.to_string().contains("does not write"), "{e}");
+}
+
+fn shared(relative: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(relative);
+    if p.exists() {
+        Some(p)
+    } else {
+        println!("skipped: {} is not on this machine", p.display());
+        None
+    }
+}
+
+/// The Qualisys export shared by Pose2Sim: 4 cameras of 1088 × 1920, positions and
+/// interiors as the file gives them, each camera looking at the volume near the origin.
+#[test]
+fn qualisys_sample_imports_with_its_numbers() {
+    let Some(path) = shared("pose2sim-qualisys-qca/Calib.qca.txt") else { return };
+    let imported = read_cameras(&path, None).expect("read");
+    assert_eq!(imported.format, CameraFormat::Qualisys);
+    let c = &imported.cameras;
+    assert_eq!(c.len(), 4);
+    assert_eq!(c[0].name, "cam01");
+    assert_eq!((c[0].width, c[0].height), (1088, 1920));
+    assert!((c[0].interior.fx - 107_599.671_875 / 64.0).abs() < 1e-9);
+    assert!((c[0].interior.cx - 34_110.316_406 / 64.0).abs() < 1e-9);
+    assert!(
+        (c[0].exterior.centre()
+            - Vec3::new(1.460_232_370_921_208_7, -1.909_159_048_245_460_8, 1.896_505_852_409_206_2))
+        .norm()
+            < 1e-12
+    );
+    for cam in c {
+        // The world origin (the volume's centre on the floor) is in front and in the image.
+        let p = cam.project(&Vec3::new(0.0, 0.0, 0.9)).expect("in front");
+        assert!(
+            p.x > 0.0 && p.x < f64::from(cam.width) && p.y > 0.0 && p.y < f64::from(cam.height),
+            "{}: {p:?}",
+            cam.name
+        );
+    }
+    assert!(imported.notes.iter().any(|n| n.contains("average residuals")));
+}
+
+/// OpenPTV's test_cavity: the project's four cameras from `ptv.par`, with X0, cc and the
+/// pixel pitch as the files give them, the refraction named in the notes.
+#[test]
+fn openptv_test_cavity_imports_with_its_numbers() {
+    let Some(path) = shared("openptv-test-cavity/calibration/parameters/ptv.par") else { return };
+    let imported = read_cameras(&path, None).expect("read");
+    let c = &imported.cameras;
+    assert_eq!(c.len(), 4);
+    assert_eq!((c[0].width, c[0].height), (1280, 1024));
+    assert!((c[0].interior.fx - 70.0 / 0.012).abs() < 1e-9 && (c[0].interior.cx - 640.0).abs() < 1e-12);
+    assert!((c[0].exterior.centre() - Vec3::new(0.078_115_400_17, 0.015_923_517_39, -0.570_789_915_01)).norm() < 1e-14);
+    assert!(imported.notes.iter().any(|n| n.contains("refraction")), "{:?}", imported.notes);
+    // The cavity's centre is in front of every camera, near the middle of its image.
+    for cam in c {
+        let p = cam.project(&Vec3::zeros()).expect("in front");
+        assert!((p - nalgebra::Vector2::new(640.0, 512.0)).norm() < 400.0, "{}: {p:?}", cam.name);
+    }
+    let ori = path.parent().and_then(Path::parent).expect("project").join("cal/cam2.tif.ori");
+    let one = read_cameras(&ori, None).expect("one camera");
+    assert!(largest_disagreement_px(&one.cameras, &c[1..2]) == 0.0);
+}
