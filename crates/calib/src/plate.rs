@@ -590,6 +590,11 @@ fn dlt(object: &[Vec3], image: &[Vector2<f64>]) -> Option<SMatrix<f64, 3, 4>> {
 
 /// Splits `P = λ·K·[R | t]` (zero skew assumed in the result) by an RQ decomposition.
 fn split_projection(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior)> {
+    split_projection_with_skew(p).map(|(i, e, _)| (i, e))
+}
+
+/// [`split_projection`], also returning the skew it drops, relative to `fx`.
+pub(crate) fn split_projection_with_skew(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior, f64)> {
     let mut p = *p;
     let m = p.fixed_view::<3, 3>(0, 0).clone_owned();
     if m.determinant() < 0.0 {
@@ -623,7 +628,7 @@ fn split_projection(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior)> {
         return None;
     }
     let interior = Interior::pinhole(k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
-    Some((interior, Exterior { rotation: Rotation3::from_matrix(&rot), translation: t }))
+    Some((interior, Exterior { rotation: Rotation3::from_matrix(&rot), translation: t }, k[(0, 1)] / k[(0, 0)]))
 }
 
 /// Calibration from a 3-D calibration body: every (camera, pose) view with six or more

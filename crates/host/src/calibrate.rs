@@ -35,6 +35,9 @@ pub struct CalibrateSettings {
     /// `start_from_given`, exteriors).
     pub interior: Option<Vec<Camera>>,
     pub refine_interior: bool,
+    /// With `refine_interior`, only these interior parameters (indices into
+    /// [`primas_calib::camera::INTERIOR_NAMES`]); `None` refines them all.
+    pub refine_only: Option<Vec<usize>>,
     pub reference_camera: usize,
     pub max_iterations: usize,
     /// Wand, single marker: the start's inlier distance in pixels; `None` reads it from the
@@ -169,7 +172,26 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
     let positions = if single { vec![0.0] } else { settings.wand.clone() };
     let mut observations = Vec::new();
     let mut two_marker = Vec::new();
+    let digitized = log.stream.as_ref().is_some_and(|s| s.cameras.iter().all(|c| c.method == crate::import::DIGITIZED));
     for (f, frame) in log.frames.iter().enumerate() {
+        if digitized {
+            // The digitizer's labels (point numbers from 1) as given; the solve finds
+            // swapped ends and mis-clicks itself.
+            for (c, cc) in frame.cameras.iter().enumerate().take(cameras) {
+                for m in cc.iter().flat_map(|cc| &cc.markers) {
+                    let marker = usize::from(m.3).wrapping_sub(1);
+                    if marker < positions.len() {
+                        observations.push(StickObservation {
+                            frame: f,
+                            camera: c,
+                            marker,
+                            pixel: Vector2::new(m.0, m.1),
+                        });
+                    }
+                }
+            }
+            continue;
+        }
         for (c, (centres, _)) in views(frame, cameras).into_iter().enumerate() {
             if single {
                 if centres.len() == 1 {
@@ -189,7 +211,7 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
         }
     }
     let mut notes = Vec::new();
-    if positions.len() == 2 {
+    if positions.len() == 2 && !digitized {
         let (ordered, dropped) = primas_calib::wand::order_two_marker_wand(
             &initial,
             &two_marker,
@@ -211,6 +233,11 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
         ..WandOptions::default()
     };
     options.solve.max_iterations = settings.max_iterations;
+    if let Some(only) = &settings.refine_only {
+        for (k, fixed) in options.fixed_interior.iter_mut().enumerate() {
+            *fixed = !only.contains(&k);
+        }
+    }
     let cal = if single {
         primas_calib::wand::calibrate_single_marker(&initial, &observations, None, &options)?
     } else {

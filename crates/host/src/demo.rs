@@ -217,6 +217,7 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
         wand: crate::vbox::WAND_POSITIONS.to_vec(),
         interior: None,
         refine_interior: false,
+        refine_only: None,
         reference_camera: 0,
         max_iterations: 300,
         inlier_threshold_px: None,

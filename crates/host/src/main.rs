@@ -229,10 +229,12 @@ enum Command {
         #[arg(long)]
         no_annotations: bool,
     },
-    /// Calibrate the cameras from a recording of a plate, a wand or a single marker.
+    /// Calibrate the cameras from a recording of a plate, a wand or a single marker (or from
+    /// points digitized in DLTdv or Argus: a .csv with --interior giving the image sizes).
     ///
     /// Example: `primas calibrate plate.mcap --method plate --out cameras.json --report report/`;
-    /// `primas calibrate wand.mcap --method wand --wand 0,0.2,0.5 --interior cameras.json --out wand.json`
+    /// `primas calibrate wand.mcap --method wand --wand 0,0.2,0.5 --interior cameras.json --out wand.json`;
+    /// `primas calibrate wand_xypts.csv --method wand --wand 0,0.5 --interior profile.txt --refine fx,fy --out wand.json`
     Calibrate {
         recording: PathBuf,
         #[arg(long, value_enum)]
@@ -252,6 +254,13 @@ enum Command {
         /// Full mode: refine interiors and distortion with the exteriors (wand).
         #[arg(long)]
         refine_interior: bool,
+        /// Refine only these interior parameters, comma-separated (`fx,fy`: easyWand's focal
+        /// lengths; `fx,fy,cx,cy` with the principal points); implies --refine-interior.
+        #[arg(long)]
+        refine: Option<String>,
+        /// The frame rate of a digitized .csv, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
         /// The camera whose exterior defines the coordinate system (wand, single marker).
         #[arg(long, default_value_t = 0)]
         reference: usize,
@@ -300,6 +309,24 @@ enum Command {
         from: Option<String>,
         #[arg(long)]
         to: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Image size WIDTHxHEIGHT, for DLT coefficients (once for all cameras, or once per camera).
+        #[arg(long = "image-size")]
+        image_size: Vec<String>,
+    },
+    /// Points digitized in DLTdv, Argus or easyWand (`pt1_cam1_X, pt1_cam1_Y, …`, NaN where
+    /// missing, y up from the bottom row) as a recording, for `calibrate` and `reconstruct`.
+    ///
+    /// Example: `primas import-points wand_xypts.csv --cameras profile.txt --out wand.mcap`
+    ImportPoints {
+        csv: PathBuf,
+        /// A camera file or profile of the same cameras (for each image's height).
+        #[arg(long)]
+        cameras: PathBuf,
+        /// Frame rate, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
         #[arg(long)]
         out: PathBuf,
     },
@@ -578,12 +605,29 @@ fn run(cli: Cli) -> Result<()> {
             wand,
             interior,
             refine_interior,
+            refine,
+            rate,
             reference,
             max_iterations,
             inlier_threshold,
             out,
             report,
         } => {
+            let refine_only = refine
+                .map(|list| {
+                    list.split(',')
+                        .map(|name| {
+                            let name = name.trim();
+                            primas_calib::camera::INTERIOR_NAMES.iter().position(|n| *n == name).with_context(|| {
+                                format!(
+                                    "--refine {list:?}: {name:?} is not an interior parameter (one of {})",
+                                    primas_calib::camera::INTERIOR_NAMES.join(", ")
+                                )
+                            })
+                        })
+                        .collect::<Result<Vec<usize>>>()
+                })
+                .transpose()?;
             let (rows, cols) = plate
                 .split_once(['x', 'X'])
                 .and_then(|(r, c)| Some((r.trim().parse::<usize>().ok()?, c.trim().parse::<usize>().ok()?)))
@@ -593,7 +637,18 @@ fn run(cli: Cli) -> Result<()> {
                 .map(|v| v.trim().parse::<f64>().with_context(|| format!("--wand {wand:?}: {v:?} is not a number")))
                 .collect::<Result<_>>()?;
             let interior = interior.map(|p| load_any_cameras(&p)).transpose()?;
-            let log = primas_host::log::read_log(&recording)?;
+            let digitized = recording.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+            let log = if digitized {
+                let Some(cams) = &interior else {
+                    bail!(
+                        "{}: digitized points need --interior (a camera file or profile with each camera's image size)",
+                        recording.display()
+                    )
+                };
+                primas_host::import::read_points_csv(&recording, cams, rate)?
+            } else {
+                primas_host::log::read_log(&recording)?
+            };
             if let Some(t) = &log.truncated {
                 eprintln!(
                     "warning: {} is truncated ({t}); using its {} whole frames",
@@ -606,7 +661,8 @@ fn run(cli: Cli) -> Result<()> {
                 plate: (rows, cols, spacing),
                 wand,
                 interior,
-                refine_interior,
+                refine_interior: refine_interior || refine_only.is_some(),
+                refine_only,
                 reference_camera: reference,
                 max_iterations,
                 inlier_threshold_px: inlier_threshold,
@@ -662,7 +718,21 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Convert { input, from, to, out } => {
+        Command::ImportPoints { csv, cameras, rate, out } => {
+            let cams = load_any_cameras(&cameras)?;
+            let log = primas_host::import::read_points_csv(&csv, &cams, rate)?;
+            primas_host::import::write_recording(&log, &out)?;
+            let points: usize =
+                log.frames.iter().flat_map(|f| f.cameras.iter().flatten()).map(|c| c.markers.len()).sum();
+            println!(
+                "wrote {} frames of {} cameras ({points} points) to {}",
+                log.frames.len(),
+                cams.len(),
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Convert { input, from, to, out, image_size } => {
             let format = |name: &str| {
                 primas_calib::formats::CameraFormat::from_name(name).with_context(|| {
                     format!(
@@ -675,7 +745,16 @@ fn run(cli: Cli) -> Result<()> {
             };
             let from = from.as_deref().map(format).transpose()?;
             let to = format(&to)?;
-            let imported = primas_calib::formats::read_cameras(&input, from)?;
+            let image_sizes = image_size
+                .iter()
+                .map(|s| {
+                    s.split_once(['x', 'X'])
+                        .and_then(|(w, h)| Some((w.trim().parse::<u32>().ok()?, h.trim().parse::<u32>().ok()?)))
+                        .with_context(|| format!("--image-size {s:?}: expected WIDTHxHEIGHT, e.g. 1920x1080"))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let options = primas_calib::formats::ImportOptions { image_sizes };
+            let imported = primas_calib::formats::read_cameras_with(&input, from, &options)?;
             for note in &imported.notes {
                 eprintln!("note: {note}");
             }

@@ -263,8 +263,8 @@ fn cameras_from_list(cameras: &Bound<'_, PyAny>) -> PyResult<Vec<calib::Camera>>
         .collect()
 }
 
-/// Writes cameras as "primas" (JSON), "opencv-yaml", "opencv-xml" or "anipose"; what the
-/// format cannot hold comes as warnings.
+/// Writes cameras as "primas" (JSON), "opencv-yaml", "opencv-xml", "anipose", "dlt" or
+/// "easywand-profile"; what the format cannot hold comes as warnings.
 #[pyfunction]
 #[pyo3(signature = (path, cameras, format = "primas"))]
 fn save_cameras(py: Python<'_>, path: std::path::PathBuf, cameras: &Bound<'_, PyAny>, format: &str) -> PyResult<()> {
@@ -299,14 +299,22 @@ fn warn_notes(py: Python<'_>, notes: &[String]) -> PyResult<()> {
 /// Reads a camera file of any format primas knows (guessed from the name and content
 /// unless `format` is given); what the file holds that primas does not model comes as
 /// warnings. Errors name the file, the field and the problem.
+/// DLT coefficients need `image_sizes`: `[(width, height)]` for all cameras or one per camera.
 #[pyfunction]
-#[pyo3(signature = (path, format = None))]
-fn load_cameras<'py>(py: Python<'py>, path: std::path::PathBuf, format: Option<&str>) -> PyResult<Bound<'py, PyList>> {
+#[pyo3(signature = (path, format = None, image_sizes = None))]
+fn load_cameras<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    format: Option<&str>,
+    image_sizes: Option<Vec<(u32, u32)>>,
+) -> PyResult<Bound<'py, PyList>> {
     if !path.exists() {
         return Err(PyFileNotFoundError::new_err(format!("{}: no such file", path.display())));
     }
     let format = format.map(camera_format).transpose()?;
-    let imported = calib::formats::read_cameras(&path, format).map_err(|e| value_error(e.to_string()))?;
+    let options = calib::formats::ImportOptions { image_sizes: image_sizes.unwrap_or_default() };
+    let imported =
+        calib::formats::read_cameras_with(&path, format, &options).map_err(|e| value_error(e.to_string()))?;
     warn_notes(py, &imported.notes)?;
     PyList::new(py, imported.cameras.into_iter().map(|inner| PyCamera { inner }))
 }

@@ -8,6 +8,8 @@
 //! | [`CameraFormat::Anipose`] (`calibration.toml`: anipose, aniposelib, Pose2Sim) | yes | yes | none; lengths as written (metres here) |
 //! | [`CameraFormat::Qualisys`] (`.qca`, QTM's XML export) | yes | no | QTM camera looks along −Z with +Y up; mm → m; sub-pixel units ÷ 64 |
 //! | [`CameraFormat::OpenPtv`] (`.ori` + `.addpar` + `ptv.par`) | yes | no | mm → m and → pixels; −Z camera; Brown terms in mm |
+//! | [`CameraFormat::Dlt`] (`*_dltCoefs.csv`: easyWand, DLTdv, Argus) | yes | yes | DLTdv pixels (1-based, y up); no distortion |
+//! | [`CameraFormat::EasywandProfile`] (easyWand/Argus camera profile) | yes | yes | interiors only |
 //!
 //! A read returns notes: everything the file holds that primas does not model (refraction,
 //! residuals in other units) or had to assume. Nothing is assumed without a note.
@@ -18,6 +20,7 @@ use crate::camera::Camera;
 use crate::file::CameraFileError;
 
 mod anipose;
+mod dlt;
 mod opencv;
 mod openptv;
 mod qualisys;
@@ -37,17 +40,44 @@ pub enum CameraFormat {
     Qualisys,
     /// OpenPTV `.ori` + `.addpar`, with `ptv.par` for pixel size and image size (read only).
     OpenPtv,
+    /// DLT-11 coefficients (`*_dltCoefs.csv`) of easyWand, DLTdv and Argus; reading needs the
+    /// image sizes ([`ImportOptions`]).
+    Dlt,
+    /// An easyWand/Argus camera profile: `index f width height cx cy aspect k1 k2 p1 p2 k3`
+    /// per camera (interiors only).
+    EasywandProfile,
+}
+
+/// What a reader needs that some formats do not hold.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ImportOptions {
+    /// Image sizes (width, height) in pixels: one for all cameras, or one per camera. DLT
+    /// coefficients need them (DLTdv counts rows from the bottom).
+    pub image_sizes: Vec<(u32, u32)>,
+}
+
+impl ImportOptions {
+    /// The size of each of `n` cameras, when given for all or for each.
+    fn sizes_for(&self, n: usize) -> Option<Vec<(u32, u32)>> {
+        match self.image_sizes.len() {
+            1 => Some(vec![self.image_sizes[0]; n]),
+            k if k == n && n > 0 => Some(self.image_sizes.clone()),
+            _ => None,
+        }
+    }
 }
 
 impl CameraFormat {
     /// Every format, in the order of the documentation.
-    pub const ALL: [CameraFormat; 6] = [
+    pub const ALL: [CameraFormat; 8] = [
         CameraFormat::Primas,
         CameraFormat::OpencvYaml,
         CameraFormat::OpencvXml,
         CameraFormat::Anipose,
         CameraFormat::Qualisys,
         CameraFormat::OpenPtv,
+        CameraFormat::Dlt,
+        CameraFormat::EasywandProfile,
     ];
 
     /// The name users type (`--to opencv-yaml`, `format="anipose"`).
@@ -59,6 +89,8 @@ impl CameraFormat {
             CameraFormat::Anipose => "anipose",
             CameraFormat::Qualisys => "qualisys",
             CameraFormat::OpenPtv => "openptv",
+            CameraFormat::Dlt => "dlt",
+            CameraFormat::EasywandProfile => "easywand-profile",
         }
     }
 
@@ -85,6 +117,14 @@ impl CameraFormat {
         }
         if name.ends_with(".ori") || name == "ptv.par" {
             return Some(CameraFormat::OpenPtv);
+        }
+        if name.ends_with("dltcoefs.csv")
+            || (name.ends_with(".csv") && text.lines().filter(|l| !l.trim().is_empty()).count() == 11)
+        {
+            return Some(CameraFormat::Dlt);
+        }
+        if name.contains("profile") && name.ends_with(".txt") {
+            return Some(CameraFormat::EasywandProfile);
         }
         if head.starts_with("%YAML") || name.ends_with(".yml") || name.ends_with(".yaml") {
             return Some(CameraFormat::OpencvYaml);
@@ -120,6 +160,15 @@ pub struct Imported {
 /// Reads cameras from a file of any supported format; `format: None` guesses it from the
 /// name and content ([`CameraFormat::guess`]).
 pub fn read_cameras(path: &Path, format: Option<CameraFormat>) -> Result<Imported, CameraFileError> {
+    read_cameras_with(path, format, &ImportOptions::default())
+}
+
+/// [`read_cameras`] with what some formats do not hold (image sizes for DLT).
+pub fn read_cameras_with(
+    path: &Path,
+    format: Option<CameraFormat>,
+    options: &ImportOptions,
+) -> Result<Imported, CameraFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
     let format = match format {
         Some(f) => f,
@@ -142,6 +191,8 @@ pub fn read_cameras(path: &Path, format: Option<CameraFormat>) -> Result<Importe
         CameraFormat::Anipose => anipose::read(&text, path, &mut notes)?,
         CameraFormat::Qualisys => qualisys::read(&text, path, &mut notes)?,
         CameraFormat::OpenPtv => openptv::read(path, &text, &mut notes)?,
+        CameraFormat::Dlt => dlt::read(&text, path, options, &mut notes)?,
+        CameraFormat::EasywandProfile => dlt::read_profile(&text, path, &mut notes)?,
     };
     if cameras.is_empty() {
         return Err(CameraFileError::new(path, None, format!("no cameras found in this {format} file")));
@@ -157,6 +208,8 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
         CameraFormat::OpencvYaml => opencv::write_yaml(cameras),
         CameraFormat::OpencvXml => opencv::write_xml(cameras),
         CameraFormat::Anipose => anipose::write(cameras),
+        CameraFormat::Dlt => dlt::write(cameras, path, &mut notes)?,
+        CameraFormat::EasywandProfile => dlt::write_profile(cameras, &mut notes),
         CameraFormat::Qualisys | CameraFormat::OpenPtv => {
             return Err(CameraFileError::new(
                 path,

@@ -51,7 +51,8 @@ fn scratch(name: &str) -> PathBuf {
 #[test]
 fn round_trips_of_every_writable_format() {
     let cameras = rig();
-    for format in CameraFormat::ALL.into_iter().filter(|f| f.writable()) {
+    let full = [CameraFormat::Primas, CameraFormat::OpencvYaml, CameraFormat::OpencvXml, CameraFormat::Anipose];
+    for format in full {
         let ext = match format {
             CameraFormat::Primas => "json",
             CameraFormat::OpencvYaml => "yml",
@@ -203,4 +204,44 @@ fn openptv_test_cavity_imports_with_its_numbers() {
     let ori = path.parent().and_then(Path::parent).expect("project").join("cal/cam2.tif.ori");
     let one = read_cameras(&ori, None).expect("one camera");
     assert!(largest_disagreement_px(&one.cameras, &c[1..2]) == 0.0);
+}
+
+/// DLT-11 both ways: a distortion-free rig through `*_dltCoefs.csv` (DLTdv's 1-based, y-up
+/// pixels) comes back to 1e-9 px; distortion is named as dropped; the profile keeps interiors.
+#[test]
+fn dlt_and_profile_round_trips() {
+    let mut cameras = rig();
+    for c in &mut cameras {
+        c.interior.distortion = Distortion::default();
+        c.interior.model = DistortionModel::Radial2;
+    }
+    let path = scratch("wand_dltCoefs.csv");
+    let notes = write_cameras(&path, &cameras, CameraFormat::Dlt).expect("written");
+    assert!(notes.is_empty(), "{notes:?}");
+    let e = read_cameras(&path, None).expect_err("no image size");
+    assert!(e.to_string().contains("image size"), "{e}");
+    let options = ImportOptions { image_sizes: vec![(1280, 1024)] };
+    let back = read_cameras_with(&path, None, &options).expect("read");
+    assert_eq!(back.format, CameraFormat::Dlt);
+    let d = largest_disagreement_px(&cameras, &back.cameras);
+    assert!(d < 1e-9, "{d:e} px");
+    // One DLTdv pixel: the image's top-left pixel centre is (1, H) there.
+    let text = std::fs::read_to_string(&path).expect("read");
+    let l: Vec<f64> = text.lines().map(|r| r.split(',').next().unwrap().parse().unwrap()).collect();
+    let p = cameras[0].project(&Vec3::new(0.1, 0.2, 0.3)).unwrap();
+    let (x, y, z) = (0.1, 0.2, 0.3);
+    let den = l[8] * x + l[9] * y + l[10] * z + 1.0;
+    let (u, v) = ((l[0] * x + l[1] * y + l[2] * z + l[3]) / den, (l[4] * x + l[5] * y + l[6] * z + l[7]) / den);
+    assert!((u - (p.x + 1.0)).abs() < 1e-9 && (v - (1024.0 - p.y)).abs() < 1e-9, "{u} {v} vs {p:?}");
+    let notes = write_cameras(&path, &rig(), CameraFormat::Dlt).expect("written");
+    assert_eq!(notes.iter().filter(|n| n.contains("distortion is dropped")).count(), 3);
+
+    let path = scratch("profile.txt");
+    write_cameras(&path, &rig(), CameraFormat::EasywandProfile).expect("written");
+    let back = read_cameras(&path, None).expect("read");
+    assert_eq!(back.format, CameraFormat::EasywandProfile);
+    for (a, b) in rig().iter().zip(&back.cameras) {
+        assert_eq!(a.interior.to_vector(), b.interior.to_vector());
+        assert_eq!((a.width, a.height), (b.width, b.height));
+    }
 }

@@ -54,14 +54,20 @@ class Camera:
     def residual_rms_px(self) -> Optional[float]: ...
 
 def save_cameras(path: Union[str, PathLike[str]], cameras: Sequence[Camera], format: str = "primas") -> None:
-    """Write cameras as "primas" (JSON, "primas-cameras/1"), "opencv-yaml", "opencv-xml" (cv2.FileStorage)
-    or "anipose" (calibration.toml); what the format cannot hold comes as a UserWarning."""
+    """Write cameras as "primas" (JSON, "primas-cameras/1"), "opencv-yaml", "opencv-xml" (cv2.FileStorage),
+    "anipose" (calibration.toml), "dlt" (easyWand/DLTdv/Argus *_dltCoefs.csv) or "easywand-profile"; what the
+    format cannot hold comes as a UserWarning."""
 
-def load_cameras(path: Union[str, PathLike[str]], format: Optional[str] = None) -> list[Camera]:
-    """Read cameras from a primas, OpenCV (YAML/XML), anipose (.toml), Qualisys (.qca) or OpenPTV (.ori, ptv.par)
-    file, the format guessed from the name and content unless given. What the file holds that primas does not model
-    (refraction, residuals in mm) comes as a UserWarning; a bad file raises ValueError naming the file, the field and
-    the problem."""
+def load_cameras(
+    path: Union[str, PathLike[str]],
+    format: Optional[str] = None,
+    image_sizes: Optional[Sequence[tuple[int, int]]] = None,
+) -> list[Camera]:
+    """Read cameras from a primas, OpenCV (YAML/XML), anipose (.toml), Qualisys (.qca), OpenPTV (.ori, ptv.par),
+    DLT-11 (*_dltCoefs.csv; needs image_sizes, one for all cameras or one each) or easyWand-profile file, the format
+    guessed from the name and content unless given. What the file holds that primas does not model (refraction,
+    residuals in mm, DLT's missing distortion) comes as a UserWarning; a bad file raises ValueError naming the file,
+    the field and the problem."""
 
 def detect_footage(
     sources: list[str],

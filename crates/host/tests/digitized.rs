@@ -1,0 +1,167 @@
+//! A lab's wand calibration from hand-digitized points, as an easyWand user does it: DLTdv's
+//! point file (1-based pixels, y up, NaN where missing), a camera profile with nominal focal
+//! lengths, one command, the wand score; then the cameras out as DLT coefficients.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("primas-digitized-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small deterministic generator in [0, 1).
+fn uniform(state: &mut u64) -> f64 {
+    *state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// DLTdv's file of a 2-marker wand: 2.5 px of noise, 6 % of points mis-clicked by 15-50 px,
+/// 3 % missing, 5 % of camera frames with the ends swapped.
+fn dltdv_csv(rig: &Rig, frames: usize, seed: u64) -> String {
+    let volume = Volume::cube_on_floor(3.0);
+    let scene = primas_sim::wand_scene(&[0.0, 0.5], &volume, frames, rig.rate_hz, seed);
+    let obs = primas_sim::observe_scene(rig, &scene, &ObserveSettings { noise_px: 2.5, ..Default::default() }, seed);
+    let n = rig.cameras.len();
+    let mut header = Vec::new();
+    for p in 1..=2 {
+        for c in 1..=n {
+            header.push(format!("pt{p}_cam{c}_X"));
+            header.push(format!("pt{p}_cam{c}_Y"));
+        }
+    }
+    let mut text = header.join(",") + "\n";
+    let mut state = seed;
+    for per_camera in &obs {
+        let mut cells = vec!["NaN".to_string(); 4 * n];
+        for (c, list) in per_camera.iter().enumerate() {
+            let swap = uniform(&mut state) < 0.05;
+            for o in list {
+                if uniform(&mut state) < 0.03 {
+                    continue;
+                }
+                let mut p = o.pixel;
+                if uniform(&mut state) < 0.06 {
+                    let (r, a) = (15.0 + 35.0 * uniform(&mut state), std::f64::consts::TAU * uniform(&mut state));
+                    p += nalgebra::Vector2::new(r * a.cos(), r * a.sin());
+                }
+                let marker = if swap { 1 - o.marker } else { o.marker };
+                let h = f64::from(rig.cameras[c].height);
+                cells[marker * 2 * n + 2 * c] = format!("{}", p.x + 1.0);
+                cells[marker * 2 * n + 2 * c + 1] = format!("{}", h - p.y);
+            }
+        }
+        text.push_str(&cells.join(","));
+        text.push('\n');
+    }
+    text
+}
+
+/// easyWand's profile: `index f width height cx cy aspect k1 k2 p1 p2 k3`, focal lengths 4 % off.
+fn profile(rig: &Rig) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    for (c, cam) in rig.cameras.iter().enumerate() {
+        let i = &cam.interior;
+        let f = i.fx * if c % 2 == 0 { 1.04 } else { 0.96 };
+        let d = i.distortion;
+        let _ = writeln!(
+            s,
+            "{} {f} {} {} {} {} {} {} {} {} {} {}",
+            c + 1,
+            cam.width,
+            cam.height,
+            i.cx,
+            i.cy,
+            i.fy / i.fx,
+            d.k1,
+            d.k2,
+            d.p1,
+            d.p2,
+            d.k3
+        );
+    }
+    s
+}
+
+#[test]
+fn wand_from_dltdv_points_in_one_command() {
+    let d = dir("wand");
+    // One rig of the sweep in primas-tests' wand_digitized (which measures how often the start
+    // reaches the minimum); with focal lengths free, three cameras fix them to a few percent.
+    let seed = 4;
+    let rig = Rig::around(3, Sensor::modern(60.0), &Volume::cube_on_floor(3.0), RingLayout::default(), seed);
+    let (csv, prof) = (d.join("wand_xypts.csv"), d.join("profile.txt"));
+    std::fs::write(&csv, dltdv_csv(&rig, 120, seed)).unwrap();
+    std::fs::write(&prof, profile(&rig)).unwrap();
+    let out = d.join("wand.json");
+    let run = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.5", "--interior"])
+        .arg(&prof)
+        .args(["--refine", "fx,fy", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stdout}\n{stderr}");
+    println!("{stdout}");
+    // The wand score easyWand users judge by, and the gross errors named.
+    let score: f64 = stdout
+        .split("wand score ")
+        .nth(1)
+        .and_then(|s| s.split(';').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no wand score in {stdout}"));
+    assert!(score < 2.5, "wand score {score}");
+    assert!(stdout.contains("set aside as outliers"), "{stdout}");
+    let cams = primas_calib::load_cameras(&out).unwrap();
+    // Focal lengths 4 % off in the profile come back to within 2.5 % (their standard
+    // deviations from three cameras are 1-2 %).
+    for (c, t) in cams.iter().zip(&rig.cameras) {
+        let e = (c.interior.fx / t.interior.fx - 1.0).abs();
+        assert!(e < 0.025, "{}: focal length {e:.4} off", c.name);
+    }
+    // And out as easyWand's DLT coefficients: not with the world origin at the reference
+    // camera's centre (DLT-11 cannot hold that; the error says so), but once it is moved.
+    let dlt = d.join("wand_dltCoefs.csv");
+    let convert = |from: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_primas"))
+            .args(["convert", from.to_str().unwrap(), "--to", "dlt", "--out", dlt.to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    let refused = convert(&out);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("principal plane"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let moved: Vec<primas_calib::Camera> = cams
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            let centre = c.exterior.centre() + primas_calib::Vec3::new(0.0, 0.0, -1.5);
+            c.exterior = primas_calib::Exterior::from_centre(centre, c.exterior.rotation);
+            c
+        })
+        .collect();
+    let moved_path = d.join("moved.json");
+    primas_calib::save_cameras(&moved_path, &moved).unwrap();
+    let conv = convert(&moved_path);
+    assert!(conv.status.success(), "{}", String::from_utf8_lossy(&conv.stderr));
+    assert!(String::from_utf8_lossy(&conv.stderr).contains("distortion is dropped"));
+    let options =
+        primas_calib::formats::ImportOptions { image_sizes: cams.iter().map(|c| (c.width, c.height)).collect() };
+    let back = primas_calib::formats::read_cameras_with(&dlt, None, &options).unwrap();
+    assert_eq!(back.cameras.len(), 3);
+    // Without distortion the same centres: a point 3 m in front of each camera projects alike.
+    for (a, b) in moved.iter().zip(&back.cameras) {
+        assert!((a.exterior.centre() - b.exterior.centre()).norm() < 1e-9);
+    }
+}
