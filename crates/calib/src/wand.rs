@@ -128,6 +128,8 @@ pub enum WandError {
     UnusableLengthFrame { frame: usize },
     #[error("the least-squares refinement failed: {0}")]
     Solver(#[from] lsq::SolveError),
+    #[error("no other two-view solution to start from")]
+    NoAlternative,
 }
 
 /// A known distance between the single marker's positions in two frames, to set the scale
@@ -386,12 +388,88 @@ pub fn calibrate_single_marker(
 }
 
 #[allow(clippy::too_many_lines)]
+/// A start whose solution sets aside more than this share of the observations, or whose
+/// wand length varies by more than [`SUSPICIOUS_WAND_SCORE`] %, is tried again from the other
+/// two-view solutions of each link (hand-digitized data set aside 7-10 %; a wrong start 15-20 %).
+const SUSPICIOUS_OUTLIER_SHARE: f64 = 0.12;
+const SUSPICIOUS_WAND_SCORE: f64 = 3.0;
+
+/// The calibration from the automatic start; when its solution looks wrong, also from the
+/// starts that take another two-view solution for one link, keeping the solution with the
+/// lowest cost truncated at a common outlier distance over all the observations.
 fn calibrate_sticks(
     cameras: &[Camera],
     observations: &[StickObservation],
     positions: &[f64],
     options: &WandOptions,
     known_length: Option<KnownLength>,
+) -> Result<WandCalibration, WandError> {
+    let first = solve_sticks(cameras, observations, positions, options, known_length, &[]);
+    let suspicious = match &first {
+        Err(WandError::Solver(_) | WandError::TooFewFrames { .. }) => true,
+        Err(_) => false,
+        Ok(c) => {
+            c.outliers.len() as f64 > SUSPICIOUS_OUTLIER_SHARE * observations.len() as f64
+                || c.wand_length.is_some_and(|(m, s)| 100.0 * s / m > SUSPICIOUS_WAND_SCORE)
+        }
+    };
+    if options.start_from_given || !suspicious || cameras.len() < 2 {
+        return first;
+    }
+    let mut tried = vec![first];
+    for link in 0..cameras.len() - 1 {
+        for choice in 1..=2 {
+            let mut choices = vec![0; cameras.len() - 1];
+            choices[link] = choice;
+            match solve_sticks(cameras, observations, positions, options, known_length, &choices) {
+                Err(WandError::NoAlternative) => break,
+                r => tried.push(r),
+            }
+        }
+    }
+    // A common distance: the finest of the solutions' own outlier distances.
+    let common = tried
+        .iter()
+        .filter_map(|r| r.as_ref().ok())
+        .flat_map(|c| c.outlier_threshold_px.iter().copied())
+        .filter(|t| t.is_finite() && *t > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let score = |c: &WandCalibration| truncated_cost(c, observations, common);
+    let mut best: Option<(f64, Result<WandCalibration, WandError>)> = None;
+    for r in tried {
+        let s = r.as_ref().map_or(f64::INFINITY, score);
+        if best.as_ref().is_none_or(|b| s < b.0 || (b.1.is_err() && r.is_ok())) {
+            best = Some((s, r));
+        }
+    }
+    best.map_or_else(|| Err(WandError::NoAlternative), |(_, r)| r)
+}
+
+/// Σ min(r², T²) over every observation (T² where its frame is not in the solution).
+fn truncated_cost(c: &WandCalibration, observations: &[StickObservation], t: f64) -> f64 {
+    let t2 = if t.is_finite() { t * t } else { 1e12 };
+    let n = c.positions.len();
+    observations
+        .iter()
+        .map(|o| {
+            let Some(Some(stick)) = c.sticks.get(o.frame) else { return t2 };
+            let marker = if c.swapped.contains(&(o.frame, o.camera)) { n - 1 - o.marker } else { o.marker };
+            let Some(&d) = c.positions.get(marker) else { return t2 };
+            c.cameras
+                .get(o.camera)
+                .and_then(|cam| cam.project(&stick.marker(d - c.positions[0])))
+                .map_or(t2, |p| (p - o.pixel).norm_squared().min(t2))
+        })
+        .sum()
+}
+
+fn solve_sticks(
+    cameras: &[Camera],
+    observations: &[StickObservation],
+    positions: &[f64],
+    options: &WandOptions,
+    known_length: Option<KnownLength>,
+    choices: &[usize],
 ) -> Result<WandCalibration, WandError> {
     let n_cams = cameras.len();
     let reference = options.reference_camera;
@@ -458,7 +536,7 @@ fn calibrate_sticks(
     freedom[reference] = Freedom::Held;
     let shared = |a: usize, b: usize| normalised.iter().filter(|v| v[a].is_some() && v[b].is_some()).count();
     let mut first_link = true;
-    for _ in 1..n_cams {
+    for link in 0..n_cams - 1 {
         let mut best: Option<(usize, usize, usize)> = None; // (count, parent, child)
         for p in (0..n_cams).filter(|&p| is_placed[p]) {
             for c in (0..n_cams).filter(|&c| !is_placed[c]) {
@@ -481,6 +559,7 @@ fn calibrate_sticks(
                 &distances,
                 first_link,
                 options.inlier_threshold_px,
+                choices.get(link).copied().unwrap_or(0),
             )?;
         }
         is_placed[child] = true;
@@ -988,6 +1067,7 @@ fn place_by_relative_orientation(
     distances: &[f64],
     first_link: bool,
     inlier_threshold_px: Option<f64>,
+    choice: usize,
 ) -> Result<(), WandError> {
     let n_cams = placed.len();
     let point_only = distances.len() == 1;
@@ -1083,7 +1163,7 @@ fn place_by_relative_orientation(
     // (a reversed or twisted structure fits two views nearly as well, but not the known
     // distances); for one marker, the best fitting one.
     let candidates = crate::geometry::relative_pose_candidates(&x1, &x2, search.threshold);
-    let mut chosen: Option<(f64, crate::geometry::RelativePose, Vec<f64>)> = None;
+    let mut ranked: Vec<(f64, crate::geometry::RelativePose, Vec<f64>)> = Vec::new();
     for (k, candidate) in candidates.into_iter().enumerate() {
         let mut ratios = ratios_of(&candidate);
         let spread = if point_only {
@@ -1094,15 +1174,19 @@ fn place_by_relative_orientation(
             median(&mut deviations).unwrap_or(f64::INFINITY)
         };
         ratios.retain(|r| r.is_finite());
-        if chosen.as_ref().is_none_or(|c| spread < c.0) {
-            chosen = Some((spread, candidate, ratios));
-        }
+        ranked.push((spread, candidate, ratios));
     }
-    let (rel, mut ratios) = if let Some((_, candidate, ratios)) = chosen {
-        (candidate, ratios)
-    } else {
+    ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // `choice` > 0 asks for a later one (a retry after a start that ended badly).
+    if choice > 0 && choice >= ranked.len() {
+        return Err(WandError::NoAlternative);
+    }
+    let (rel, mut ratios) = if ranked.is_empty() {
         let ratios = ratios_of(&rel);
         (rel, ratios)
+    } else {
+        let (_, candidate, ratios) = ranked.swap_remove(choice);
+        (candidate, ratios)
     };
     let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
     let p = placed[parent].exterior;

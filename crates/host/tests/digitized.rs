@@ -61,31 +61,21 @@ fn dltdv_csv(rig: &Rig, frames: usize, seed: u64) -> String {
     text
 }
 
-/// easyWand's profile: `index f width height cx cy aspect k1 k2 p1 p2 k3`, focal lengths 4 % off.
-fn profile(rig: &Rig) -> String {
-    use std::fmt::Write as _;
-    let mut s = String::new();
-    for (c, cam) in rig.cameras.iter().enumerate() {
-        let i = &cam.interior;
-        let f = i.fx * if c % 2 == 0 { 1.04 } else { 0.96 };
-        let d = i.distortion;
-        let _ = writeln!(
-            s,
-            "{} {f} {} {} {} {} {} {} {} {} {} {}",
-            c + 1,
-            cam.width,
-            cam.height,
-            i.cx,
-            i.cy,
-            i.fy / i.fx,
-            d.k1,
-            d.k2,
-            d.p1,
-            d.p2,
-            d.k3
-        );
-    }
-    s
+/// easyWand's profile of the rig with focal lengths 4 % off, written by primas' own writer.
+fn profile(rig: &Rig, path: &std::path::Path) {
+    let given: Vec<primas_calib::Camera> = rig
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(c, cam)| {
+            let mut g = cam.clone();
+            let f = if c % 2 == 0 { 1.04 } else { 0.96 };
+            g.interior.fx *= f;
+            g.interior.fy *= f;
+            g
+        })
+        .collect();
+    primas_calib::formats::write_cameras(path, &given, primas_calib::formats::CameraFormat::EasywandProfile).unwrap();
 }
 
 #[test]
@@ -97,7 +87,7 @@ fn wand_from_dltdv_points_in_one_command() {
     let rig = Rig::around(3, Sensor::modern(60.0), &Volume::cube_on_floor(3.0), RingLayout::default(), seed);
     let (csv, prof) = (d.join("wand_xypts.csv"), d.join("profile.txt"));
     std::fs::write(&csv, dltdv_csv(&rig, 120, seed)).unwrap();
-    std::fs::write(&prof, profile(&rig)).unwrap();
+    profile(&rig, &prof);
     let out = d.join("wand.json");
     let run = Command::new(env!("CARGO_BIN_EXE_primas"))
         .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.5", "--interior"])
