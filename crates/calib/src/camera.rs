@@ -442,7 +442,8 @@ impl Camera {
     /// A camera from the paper's parameters (the inverse of [`Camera::to_paper`]).
     pub fn from_paper(name: impl Into<String>, width: u32, height: u32, p: &PaperCamera) -> Self {
         let r = FLIP_YZ * p.m.transpose();
-        let rotation = Rotation3::from_matrix(&r);
+        // Bounded iterations (nalgebra's `from_matrix` loops until it converges).
+        let rotation = Rotation3::from_matrix_eps(&r, 1e-15, 100, Rotation3::from_matrix_unchecked(r));
         let interior = Interior {
             fx: p.cx,
             fy: -p.cy,

@@ -628,7 +628,13 @@ pub(crate) fn split_projection_with_skew(p: &SMatrix<f64, 3, 4>) -> Option<(Inte
         return None;
     }
     let interior = Interior::pinhole(k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
-    Some((interior, Exterior { rotation: Rotation3::from_matrix(&rot), translation: t }, k[(0, 1)] / k[(0, 0)]))
+    if !(rot.iter().all(|v| v.is_finite()) && t.iter().all(|v| v.is_finite()) && k.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    // Bounded iterations: nalgebra's `from_matrix` loops until it converges, which a
+    // matrix of huge or odd numbers (a damaged DLT file) never does.
+    let rotation = Rotation3::from_matrix_eps(&rot, 1e-15, 100, Rotation3::from_matrix_unchecked(rot));
+    Some((interior, Exterior { rotation, translation: t }, k[(0, 1)] / k[(0, 0)]))
 }
 
 /// Calibration from a 3-D calibration body: every (camera, pose) view with six or more

@@ -123,7 +123,7 @@ fn matrix_from_fields(fields: &BTreeMap<String, String>, path: &Path, key: &str)
 
 fn matrix_node(rows: f64, cols: f64, data: Vec<f64>, path: &Path, key: &str) -> Result<Node, CameraFileError> {
     let (rows, cols) = (rows as usize, cols as usize);
-    if data.len() != rows * cols {
+    if rows.checked_mul(cols) != Some(data.len()) {
         return Err(err(path, &format!("{key}.data"), format!("{} values for a {rows}×{cols} matrix", data.len())));
     }
     Ok(Node::Matrix { rows, cols, data })
@@ -329,7 +329,9 @@ fn image_size(storage: &Storage, suffix: &str, path: &Path) -> Result<Option<(u3
 
 fn matrix(storage: &Storage, key: &str, rows: usize, cols: usize, path: &Path) -> Result<Vec<f64>, CameraFileError> {
     match storage.get(key) {
-        Some(Node::Matrix { rows: r, cols: c, data }) if r * c == rows * cols && (*r == rows || *r == cols) => {
+        Some(Node::Matrix { rows: r, cols: c, data })
+            if r.checked_mul(*c) == Some(rows * cols) && (*r == rows || *r == cols) =>
+        {
             Ok(data.clone())
         }
         Some(Node::Matrix { rows: r, cols: c, .. }) => Err(err(path, key, format!("{r}×{c}, {rows}×{cols} expected"))),

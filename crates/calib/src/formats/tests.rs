@@ -245,3 +245,48 @@ fn dlt_and_profile_round_trips() {
         assert_eq!((a.width, a.height), (b.width, b.height));
     }
 }
+
+/// Damaged files of every format (cut short, bytes changed) give errors or cameras, never a
+/// panic: a quick deterministic mutation run (coverage-guided fuzzing belongs to #21).
+#[test]
+fn damaged_files_never_panic() {
+    let cameras = rig();
+    let mut seed = 0x00C0_FFEEu64;
+    let mut next = |n: usize| {
+        seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        ((seed >> 33) as usize) % n.max(1)
+    };
+    let options = ImportOptions { image_sizes: vec![(1280, 1024)] };
+    for (format, ext) in [
+        (CameraFormat::Primas, "json"),
+        (CameraFormat::OpencvYaml, "yml"),
+        (CameraFormat::OpencvXml, "xml"),
+        (CameraFormat::Anipose, "toml"),
+        (CameraFormat::EasywandProfile, "txt"),
+        (CameraFormat::Dlt, "csv"),
+    ] {
+        let path = scratch(&format!("damaged.{ext}"));
+        let mut cams = cameras.clone();
+        if format == CameraFormat::Dlt {
+            for c in &mut cams {
+                c.interior.distortion = Distortion::default();
+            }
+        }
+        write_cameras(&path, &cams, format).expect("written");
+        let good = std::fs::read(&path).expect("read");
+        let alphabet = b"0123456789.-e,:[] \n\"x";
+        for round in 0..150 {
+            let mut bytes = good.clone();
+            if round % 3 == 0 {
+                bytes.truncate(next(good.len()));
+            } else {
+                for _ in 0..=next(4) {
+                    let i = next(bytes.len());
+                    bytes[i] = alphabet[next(alphabet.len())];
+                }
+            }
+            std::fs::write(&path, &bytes).expect("written");
+            let _ = read_cameras_with(&path, Some(format), &options);
+        }
+    }
+}
