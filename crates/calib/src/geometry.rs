@@ -283,7 +283,7 @@ fn pose_by_rotation_search(
 /// Levenberg–Marquardt on the Sampson distances of `indices` over a relative orientation's
 /// five degrees of freedom (a rotation increment, the baseline direction in its tangent
 /// plane); returns the pose and its sum of squared distances.
-pub fn refine_pose(
+fn refine_pose(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
     indices: &[usize],
@@ -368,23 +368,25 @@ pub struct PoseSearch {
     pub threshold: f64,
 }
 
-/// [`relative_pose`] with the threshold read from the data: a first consensus at a generous
-/// `start` (real digitizing has pixels of noise, which a threshold made for the sim's
-/// tenths of a pixel splits into a hundred small "consensuses"), then the threshold set to
-/// three times the robust spread (1.4826 × median) of that model's Sampson distances, not
-/// below `floor`, and the pose found again; twice, so that the inliers settle.
+/// [`relative_pose_candidates`] with the threshold read from the data: a first consensus at a
+/// generous `start` (real digitizing has pixels of noise, which a threshold made for the
+/// sim's tenths of a pixel splits into a hundred small "consensuses"), then the threshold set
+/// to three times the robust spread (1.4826 × median) of the best pose's Sampson distances,
+/// not below `floor`, and the poses found again; twice, so that the inliers settle. Returns
+/// the candidates at the last threshold tried (`search.threshold`), best first.
 pub fn relative_pose_adaptive(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
     floor: f64,
     start: f64,
-) -> (Option<RelativePose>, PoseSearch) {
+) -> (Vec<RelativePose>, PoseSearch) {
     let n = x1.len();
     let mut search = PoseSearch { correspondences: n, ..PoseSearch::default() };
     let mut threshold = start.max(floor);
-    let mut best: Option<RelativePose> = None;
+    let mut best = Vec::new();
     for _ in 0..3 {
-        let Some(rel) = relative_pose(x1, x2, threshold) else {
+        let candidates = relative_pose_candidates(x1, x2, threshold);
+        let Some(rel) = candidates.first() else {
             search.tried.push((threshold, 0));
             break;
         };
@@ -392,7 +394,7 @@ pub fn relative_pose_adaptive(
         search.threshold = threshold;
         let e = rel.translation.cross_matrix() * rel.rotation.matrix();
         let mut d: Vec<f64> = (0..n).map(|i| sampson(&e, &x1[i], &x2[i]).sqrt()).collect();
-        best = Some(rel);
+        best = candidates;
         let mid = d.len() / 2;
         let spread = 1.4826 * *d.select_nth_unstable_by(mid, f64::total_cmp).1;
         let next = (3.0 * spread).max(floor);

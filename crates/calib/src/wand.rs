@@ -20,7 +20,7 @@
 use nalgebra::{DVector, Matrix3, SVector, Vector2};
 
 use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Interior, Vec3};
-use crate::geometry::{relative_pose, triangulate, triangulate_in_front};
+use crate::geometry::{triangulate, triangulate_in_front};
 use crate::lsq::{self, Loss, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport};
 
 /// One observed stick marker: frame, camera, marker index along the stick, pixel.
@@ -1078,32 +1078,32 @@ fn place_by_relative_orientation(
     let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
     let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
     let px = focal(parent).min(focal(child)).max(1e-9);
-    let (rel, search) = match inlier_threshold_px {
+    let (candidates, search) = match inlier_threshold_px {
         Some(t) => {
-            let rel = relative_pose(&x1, &x2, t / px);
-            let found = rel.as_ref().map_or(0, |r| r.inliers.iter().filter(|v| **v).count());
-            (
-                rel,
-                crate::geometry::PoseSearch {
-                    tried: vec![(t / px, found)],
-                    correspondences: x1.len(),
-                    threshold: t / px,
-                },
-            )
+            let candidates = crate::geometry::relative_pose_candidates(&x1, &x2, t / px);
+            let found = candidates.first().map_or(0, |r| r.inliers.iter().filter(|v| **v).count());
+            let search = crate::geometry::PoseSearch {
+                tried: vec![(t / px, found)],
+                correspondences: x1.len(),
+                threshold: t / px,
+            };
+            (candidates, search)
         }
         None => crate::geometry::relative_pose_adaptive(&x1, &x2, 0.5 / px, 8.0 / px),
     };
-    let rel = rel.ok_or_else(|| WandError::RelativeOrientation {
-        camera: child,
-        other: parent,
-        shared: x1.len(),
-        tried: search
-            .tried
-            .iter()
-            .map(|(t, k)| format!("{:.2} px: {k} inliers", t * px))
-            .collect::<Vec<_>>()
-            .join(", "),
-    })?;
+    if candidates.is_empty() {
+        return Err(WandError::RelativeOrientation {
+            camera: child,
+            other: parent,
+            shared: x1.len(),
+            tried: search
+                .tried
+                .iter()
+                .map(|(t, k)| format!("{:.2} px: {k} inliers", t * px))
+                .collect::<Vec<_>>()
+                .join(", "),
+        });
+    }
     // Each candidate's scale ratios: known length over triangulated length (or, for one
     // marker, depths of points the placed cameras triangulate).
     let ratios_of = |rel: &crate::geometry::RelativePose| -> Vec<f64> {
@@ -1161,33 +1161,30 @@ fn place_by_relative_orientation(
     };
     // Of the two-view solutions, the one whose triangulated wand has the steadiest length
     // (a reversed or twisted structure fits two views nearly as well, but not the known
-    // distances); for one marker, the best fitting one.
-    let candidates = crate::geometry::relative_pose_candidates(&x1, &x2, search.threshold);
-    let mut ranked: Vec<(f64, crate::geometry::RelativePose, Vec<f64>)> = Vec::new();
-    for (k, candidate) in candidates.into_iter().enumerate() {
-        let mut ratios = ratios_of(&candidate);
-        let spread = if point_only {
-            k as f64
-        } else {
-            let Some(mid) = median(&mut ratios.clone()) else { continue };
-            let mut deviations: Vec<f64> = ratios.iter().map(|r| (r / mid - 1.0).abs()).collect();
-            median(&mut deviations).unwrap_or(f64::INFINITY)
-        };
-        ratios.retain(|r| r.is_finite());
-        ranked.push((spread, candidate, ratios));
-    }
+    // distances); for one marker, the best fitting one. `choice` > 0 asks for a later one
+    // (a retry after a start that ended badly).
+    let mut ranked: Vec<(f64, crate::geometry::RelativePose, Vec<f64>)> = candidates
+        .into_iter()
+        .enumerate()
+        .map(|(k, candidate)| {
+            let mut ratios = ratios_of(&candidate);
+            let spread = if point_only {
+                k as f64
+            } else {
+                median(&mut ratios.clone()).map_or(f64::INFINITY, |mid| {
+                    let mut deviations: Vec<f64> = ratios.iter().map(|r| (r / mid - 1.0).abs()).collect();
+                    median(&mut deviations).unwrap_or(f64::INFINITY)
+                })
+            };
+            ratios.retain(|r| r.is_finite());
+            (spread, candidate, ratios)
+        })
+        .collect();
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
-    // `choice` > 0 asks for a later one (a retry after a start that ended badly).
-    if choice > 0 && choice >= ranked.len() {
+    if choice >= ranked.len() {
         return Err(WandError::NoAlternative);
     }
-    let (rel, mut ratios) = if ranked.is_empty() {
-        let ratios = ratios_of(&rel);
-        (rel, ratios)
-    } else {
-        let (_, candidate, ratios) = ranked.swap_remove(choice);
-        (candidate, ratios)
-    };
+    let (_, rel, mut ratios) = ranked.swap_remove(choice);
     let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
     let p = placed[parent].exterior;
     let rotation = rel.rotation * p.rotation;

@@ -248,6 +248,17 @@ fn dimension(value: f64, path: &Path, field: &str) -> Result<u32, CameraFileErro
     }
 }
 
+/// An XML document whose root element is `<root>`.
+fn xml_document<'a>(text: &'a str, path: &Path, root: &str) -> Result<roxmltree::Document<'a>, CameraFileError> {
+    let doc = roxmltree::Document::parse(text)
+        .map_err(|e| CameraFileError::new(path, None, format!("not valid XML: {e}")))?;
+    let name = doc.root_element().tag_name().name();
+    if name != root {
+        return Err(CameraFileError::new(path, None, format!("the root element is <{name}>, not <{root}>")));
+    }
+    Ok(doc)
+}
+
 /// Checks what every reader must: positive focal lengths.
 fn checked(camera: Camera, path: &Path, field: &str) -> Result<Camera, CameraFileError> {
     let i = &camera.interior;

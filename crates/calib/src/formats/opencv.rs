@@ -131,16 +131,8 @@ fn matrix_node(rows: f64, cols: f64, data: Vec<f64>, path: &Path, key: &str) -> 
 
 /// The top-level elements of a `FileStorage` XML file.
 pub(super) fn parse_xml(text: &str, path: &Path) -> Result<Storage, CameraFileError> {
-    let doc = roxmltree::Document::parse(text)
-        .map_err(|e| CameraFileError::new(path, None, format!("not valid XML: {e}")))?;
+    let doc = super::xml_document(text, path, "opencv_storage")?;
     let root = doc.root_element();
-    if root.tag_name().name() != "opencv_storage" {
-        return Err(CameraFileError::new(
-            path,
-            None,
-            format!("the root element is <{}>, not <opencv_storage>", root.tag_name().name()),
-        ));
-    }
     let mut out = Storage::new();
     for node in root.children().filter(roxmltree::Node::is_element) {
         let key = node.tag_name().name().to_string();

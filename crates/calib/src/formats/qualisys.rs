@@ -20,16 +20,8 @@ use crate::file::CameraFileError;
 const SUBPIXELS: f64 = 64.0;
 
 pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<Vec<Camera>, CameraFileError> {
-    let doc = roxmltree::Document::parse(text)
-        .map_err(|e| CameraFileError::new(path, None, format!("not valid XML: {e}")))?;
+    let doc = super::xml_document(text, path, "calibration")?;
     let root = doc.root_element();
-    if root.tag_name().name() != "calibration" {
-        return Err(CameraFileError::new(
-            path,
-            None,
-            format!("the root element is <{}>, not <calibration>", root.tag_name().name()),
-        ));
-    }
     let Some(list) = root.children().find(|n| n.tag_name().name() == "cameras") else {
         return Err(CameraFileError::new(path, Some("calibration.cameras".into()), "missing"));
     };
