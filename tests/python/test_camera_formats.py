@@ -102,28 +102,71 @@ def test_anipose_both_ways(tmp_path):
         assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
 
 
+def _test_cavity(optv_parameters):
+    project = SHARED / "openptv-test-cavity" / "calibration"
+    if not project.exists():
+        pytest.skip(f"{project} is not on this machine")
+    with pytest.warns(UserWarning, match="multimedia model is on"):
+        ours = primas.load_cameras(project / "parameters" / "ptv.par")
+    assert len(ours) == 4
+    control = optv_parameters.ControlParams(4)
+    control.read_control_par(str(project / "parameters" / "ptv.par"))
+    body = np.loadtxt(project / "cal" / "target_on_a_side.txt")[:, 1:4]
+    return project, ours, control, body
+
+
+def _radial_iteration(centre, glass, thickness, media, point, tolerance):
+    """The multimedia model solved the classic way (Maas 1992, as liboptv does): in the plane of
+    the camera, the point and the window normal, grow the radial distance of a virtual point
+    until the refracted path reaches the real one, stopping when the step is below
+    `tolerance` (mm); return the virtual point a straight ray sees."""
+    n1, n2, n3 = media
+    distance = np.linalg.norm(glass)
+    normal = glass / distance
+    h1 = centre @ normal - distance - thickness
+    h3 = distance - point @ normal
+    along = (point - centre) - normal * ((point - centre) @ normal)
+    radius = np.linalg.norm(along)
+    virtual = radius
+    for _ in range(200):
+        angle = np.arctan(virtual / (h1 + thickness + h3))
+        s = np.sin(angle)
+        reached = h1 * np.tan(angle) + thickness * np.tan(np.arcsin(s * n1 / n2)) + h3 * np.tan(np.arcsin(s * n1 / n3))
+        step = radius - reached
+        virtual += step
+        if abs(step) < tolerance:
+            break
+    return centre + along / radius * virtual - normal * (h1 + thickness + h3)
+
+
 def test_openptv_cameras_project_as_optv_does():
-    """test_cavity's cameras as primas imports them project the calibration body where optv's own
-    reader and projection put it with the media set to air (primas does not yet refract)."""
+    """test_cavity's cameras as primas imports them (window and water included) project the
+    calibration body where optv projects it, up to optv's stopping rule: liboptv iterates the
+    refraction until its radial step is below 0.001 mm, which leaves up to ~7e-4 px here. The
+    same iteration stopped there reproduces optv's pixels, and run to convergence reproduces
+    primas' exact ray tracing, both to 1e-9 px."""
     optv = pytest.importorskip("optv.calibration")
     imgcoord = pytest.importorskip("optv.imgcoord")
     transforms = pytest.importorskip("optv.transforms")
     parameters = pytest.importorskip("optv.parameters")
-    project = SHARED / "openptv-test-cavity" / "calibration"
-    if not project.exists():
-        pytest.skip(f"{project} is not on this machine")
-    with pytest.warns(UserWarning, match="refraction is not yet modelled"):
-        ours = primas.load_cameras(project / "parameters" / "ptv.par")
-    assert len(ours) == 4
-    body = np.loadtxt(project / "cal" / "target_on_a_side.txt")[:, 1:4]
-    control = parameters.ControlParams(4)
-    control.read_control_par(str(project / "parameters" / "ptv.par"))
+    project, ours, control, body = _test_cavity(parameters)
+    water = control.get_multimedia_params()
     air = parameters.MultimediaParams(n1=1.0, n2=[1.0], d=[6.0], n3=1.0)
+    media = (water.get_n1(), water.get_n2()[0], water.get_n3())
+    thickness = water.get_d()[0]
     for i, camera in enumerate(ours):
         cal = optv.Calibration()
         ori = project / "cal" / f"cam{i + 1}.tif.ori"
         cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
-        metric = imgcoord.image_coordinates(body, cal, air)
-        theirs = transforms.convert_arr_metric_to_pixel(metric, control)
-        worst = np.abs(camera.project(body / 1000.0) - theirs).max()
-        assert worst < 1e-6, f"cam{i + 1}: {worst} px"
+        theirs = transforms.convert_arr_metric_to_pixel(imgcoord.image_coordinates(body, cal, water), control)
+        mine = camera.project(body / 1000.0)
+        assert np.abs(mine - theirs).max() < 1e-3, f"cam{i + 1}"
+
+        def straight(points):
+            return transforms.convert_arr_metric_to_pixel(imgcoord.image_coordinates(points, cal, air), control)
+
+        centre, glass = np.array(cal.get_pos()), np.array(cal.get_glass_vec())
+        for tolerance, reference in [(1e-3, theirs), (1e-13, mine)]:
+            virtual = np.array([_radial_iteration(centre, glass, thickness, media, p, tolerance) for p in body])
+            worst = np.abs(straight(virtual) - reference).max()
+            assert worst < 1e-9, f"cam{i + 1}, iteration to {tolerance} mm: {worst} px"

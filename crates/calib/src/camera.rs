@@ -27,6 +27,8 @@
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Rotation3, SMatrix, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::refraction::Window;
+
 /// A 3-vector in world or camera coordinates.
 pub type Vec3 = Vector3<f64>;
 /// A 3×3 matrix.
@@ -243,6 +245,11 @@ pub fn rotation_vector(rotation: &Rotation3<f64>) -> Vec3 {
     axis * angle
 }
 
+/// `[v]×`: the matrix of `v × ·`.
+fn cross_matrix(v: &Vec3) -> Mat3 {
+    Mat3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
 /// A projection with its analytic Jacobians.
 #[derive(Clone, Copy, Debug)]
 pub struct Projection {
@@ -282,12 +289,15 @@ pub struct Camera {
     /// RMS reprojection residual per axis of the calibration that made this camera, pixels
     /// (the centroid noise the reconstruction assumes for it).
     pub residual_rms_px: Option<f64>,
+    /// A flat refractive window the camera looks through ([`crate::refraction`]); `None`:
+    /// straight rays.
+    pub window: Option<Window>,
 }
 
 impl Camera {
     /// A camera from its parts.
     pub fn new(name: impl Into<String>, width: u32, height: u32, interior: Interior, exterior: Exterior) -> Self {
-        Camera { name: name.into(), width, height, interior, exterior, residual_rms_px: None }
+        Camera { name: name.into(), width, height, interior, exterior, residual_rms_px: None, window: None }
     }
 
     /// From OpenCV's `K` (no skew), `dist = [k1, k2, p1, p2, k3]`, `rvec`, `tvec`.
@@ -309,7 +319,10 @@ impl Camera {
     /// Normalised (undistorted) image coordinates `(x′, y′)` of a world point, or `None`
     /// when the point is not in front of the camera.
     pub fn normalised(&self, world: &Vec3) -> Option<Vector2<f64>> {
-        let pc = self.exterior.to_camera(world);
+        let pc = match &self.window {
+            None => self.exterior.to_camera(world),
+            Some(w) => self.exterior.rotation * w.trace(&self.exterior.centre(), world)?.direction,
+        };
         (pc.z > MIN_DEPTH).then(|| Vector2::new(pc.x / pc.z, pc.y / pc.z))
     }
 
@@ -325,9 +338,36 @@ impl Camera {
         self.normalised(world).map(|n| self.pixel_from_normalised(&n))
     }
 
-    /// Projects a world point and returns the analytic Jacobians; `None` behind the camera.
+    /// Projects a world point and returns the analytic Jacobians; `None` behind the camera
+    /// (or, through a window, when the point is not behind the window).
     pub fn project_with_jacobians(&self, world: &Vec3) -> Option<Projection> {
-        let pc = self.exterior.to_camera(world);
+        let Some(window) = &self.window else {
+            let pc = self.exterior.to_camera(world);
+            let (pixel, d_cam, d_interior) = self.pinhole_with_jacobians(&pc)?;
+            let d_point = d_cam * self.exterior.rotation.matrix();
+            // X_cam = Exp(δω)·(R·X + t) + δt  ⇒  ∂X_cam/∂δω = −[X_cam]×, ∂X_cam/∂δt = I.
+            let mut d_exterior = ExteriorJacobian::zeros();
+            d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * cross_matrix(&pc))));
+            d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);
+            return Some(Projection { pixel, d_point, d_exterior, d_interior });
+        };
+        // Through a window the camera images the direction D of the ray's first segment:
+        // X_cam ∝ R·D(X, C). A local update turns R (∂/∂δω as above, with R·D for X_cam) and
+        // moves the centre by ∂C/∂δt = −Rᵀ.
+        let traced = window.trace(&self.exterior.centre(), world)?;
+        let r = self.exterior.rotation.matrix();
+        let pc = r * traced.direction;
+        let (pixel, d_cam, d_interior) = self.pinhole_with_jacobians(&pc)?;
+        let d_point = d_cam * r * traced.d_point;
+        let mut d_exterior = ExteriorJacobian::zeros();
+        d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * cross_matrix(&pc))));
+        d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-(d_cam * r * traced.d_centre * r.transpose())));
+        Some(Projection { pixel, d_point, d_exterior, d_interior })
+    }
+
+    /// Eq. 3 for a point `pc` in the camera frame: the pixel, `∂pixel/∂pc` and the interior
+    /// Jacobian; `None` behind the camera.
+    fn pinhole_with_jacobians(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, InteriorJacobian)> {
         if pc.z <= MIN_DEPTH {
             return None;
         }
@@ -341,13 +381,6 @@ impl Camera {
         let d_norm = Matrix2x3::new(inv_z, 0.0, -x * inv_z, 0.0, inv_z, -y * inv_z);
         let f = Matrix2::new(fx, 0.0, 0.0, fy);
         let d_cam = f * d_dist * d_norm; // ∂pixel/∂X_cam
-        let d_point = d_cam * self.exterior.rotation.matrix();
-
-        // X_cam = Exp(δω)·(R·X + t) + δt  ⇒  ∂X_cam/∂δω = −[X_cam]×, ∂X_cam/∂δt = I.
-        let skew = Mat3::new(0.0, -pc.z, pc.y, pc.z, 0.0, -pc.x, -pc.y, pc.x, 0.0);
-        let mut d_exterior = ExteriorJacobian::zeros();
-        d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * skew)));
-        d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);
 
         let r2 = x * x + y * y;
         let (r4, r6) = (r2 * r2, r2 * r2 * r2);
@@ -356,7 +389,7 @@ impl Camera {
             d.x, 0.0, 1.0, 0.0, fx * x * r2, fx * x * r4, fx * 2.0 * x * y, fx * (r2 + 2.0 * x * x), fx * x * r6,
             0.0, d.y, 0.0, 1.0, fy * y * r2, fy * y * r4, fy * (r2 + 2.0 * y * y), fy * 2.0 * x * y, fy * y * r6,
         ]);
-        Some(Projection { pixel, d_point, d_exterior, d_interior })
+        Some((pixel, d_cam, d_interior))
     }
 
     /// Removes distortion: observed pixel → normalised undistorted `(x′, y′)`.
@@ -400,11 +433,22 @@ impl Camera {
         Ok(Vector2::new(self.interior.cx + self.interior.fx * n.x, self.interior.cy + self.interior.fy * n.y))
     }
 
-    /// The viewing ray of an observed pixel: `(origin, unit direction)` in world coordinates.
-    pub fn ray(&self, pixel: &Vector2<f64>) -> Result<(Vec3, Vec3), UndistortError> {
+    /// The viewing ray of an observed pixel: `(origin, unit direction)` in world coordinates;
+    /// through a window, the ray in the object medium from where it leaves the window
+    /// (`Ok(None)` when the ray does not reach the window's object side).
+    pub fn ray(&self, pixel: &Vector2<f64>) -> Result<Option<(Vec3, Vec3)>, UndistortError> {
         let n = self.undistort_normalised(pixel)?;
-        let dir_cam = Vec3::new(n.x, n.y, 1.0).normalize();
-        Ok((self.exterior.centre(), self.exterior.rotation.inverse() * dir_cam))
+        Ok(self.ray_from_normalised(&n))
+    }
+
+    /// The viewing ray of undistorted normalised coordinates (see [`Camera::ray`]).
+    pub fn ray_from_normalised(&self, n: &Vector2<f64>) -> Option<(Vec3, Vec3)> {
+        let direction = self.exterior.rotation.inverse() * Vec3::new(n.x, n.y, 1.0).normalize();
+        let centre = self.exterior.centre();
+        match &self.window {
+            None => Some((centre, direction)),
+            Some(w) => w.refract_ray(&centre, &direction),
+        }
     }
 
     /// True when `pixel` lies inside the image (pixel centres span `[0, w−1] × [0, h−1]`;

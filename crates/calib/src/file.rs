@@ -19,6 +19,12 @@
 //! }
 //! ```
 //!
+//! A camera looking through a flat window into water (the multimedia model of
+//! [`crate::refraction`]) has a `window` too: `{"normal": [0, 0, -1], "distance": 0.125,
+//! "thickness": 0.006, "n_camera": 1.0, "n_window": 1.49, "n_object": 1.33}` (unit normal
+//! towards the camera, the object-side surface at `normal·X = distance`, lengths in
+//! `length_unit`).
+//!
 //! The conventions are those of [`crate::camera`] (OpenCV's): `X_cam = R·X + t` with `R`
 //! from `rotation_vector_rad`; `translation` is `t` in `length_unit`; distortion
 //! coefficients are dimensionless (normalised image coordinates). `residual_rms_px` is
@@ -29,6 +35,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior};
+use crate::refraction::Window;
 
 /// The value of the `"format"` field this version writes and reads.
 pub const CAMERA_FILE_FORMAT: &str = "primas-cameras/1";
@@ -70,6 +77,8 @@ struct CameraRecord {
     translation: [f64; 3],
     #[serde(default, skip_serializing_if = "Option::is_none")]
     residual_rms_px: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    window: Option<Window>,
 }
 
 #[derive(Serialize, Deserialize, Default)]
@@ -100,6 +109,7 @@ impl CameraRecord {
             rotation_vector_rad: c.exterior.rvec(),
             translation: c.exterior.tvec(),
             residual_rms_px: c.residual_rms_px,
+            window: c.window,
         }
     }
 
@@ -144,6 +154,18 @@ impl CameraRecord {
         let mut camera =
             Camera::new(self.name.clone(), self.image_size_px[0], self.image_size_px[1], interior, exterior);
         camera.residual_rms_px = self.residual_rms_px;
+        if let Some(w) = &self.window {
+            if let Some(problem) = w.problem() {
+                return Err((at("window"), problem));
+            }
+            if w.camera_height(&camera.exterior.centre()) <= 0.0 {
+                return Err((
+                    at("window"),
+                    "the camera is not on the window's camera side (normal points away from it)".into(),
+                ));
+            }
+            camera.window = Some(*w);
+        }
         Ok(camera)
     }
 }

@@ -13,12 +13,14 @@ pub mod formats;
 pub mod geometry;
 pub mod lsq;
 pub mod plate;
+pub mod refraction;
 pub mod wand;
 
 pub use camera::{
     Camera, Distortion, DistortionModel, Exterior, Interior, PaperCamera, Projection, UndistortError, Vec3,
 };
 pub use file::{CameraFileError, load_cameras, save_cameras};
+pub use refraction::Window;
 
 #[cfg(test)]
 mod tests;

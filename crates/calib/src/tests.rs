@@ -113,14 +113,32 @@ fn relative_error(analytic: f64, numeric: f64) -> f64 {
     (analytic - numeric).abs() / analytic.abs().max(numeric.abs()).max(1.0)
 }
 
+/// A tilted glass window with water behind it, between a camera and a point.
+fn window_between(rng: &mut ChaCha8Rng, centre: &Vec3, point: &Vec3) -> Window {
+    let gap = (centre - point).norm();
+    let tilt = Vec3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+    let normal = ((centre - point) / gap + tilt).normalize();
+    Window {
+        normal: normal.into(),
+        distance: normal.dot(point) + rng.random_range(0.05..0.5) * gap,
+        thickness: rng.random_range(0.0..0.02) * gap,
+        n_camera: 1.0,
+        n_window: 1.49,
+        n_object: 1.33,
+    }
+}
+
 #[test]
 fn jacobians_match_central_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut worst: f64 = 0.0;
     for model in [DistortionModel::Radial2, DistortionModel::BrownConrady] {
-        for _ in 0..100 {
-            let cam = random_camera(&mut rng, model);
+        for k in 0..200 {
+            let mut cam = random_camera(&mut rng, model);
             let x = point_in_view(&mut rng, &cam);
+            if k % 2 == 1 {
+                cam.window = Some(window_between(&mut rng, &cam.exterior.centre(), &x));
+            }
             let proj = cam.project_with_jacobians(&x).unwrap();
             assert!((proj.pixel - cam.project(&x).unwrap()).amax() == 0.0);
             for j in 0..3 {
@@ -133,7 +151,8 @@ fn jacobians_match_central_differences() {
                 }
             }
             for j in 0..6 {
-                let h = 1e-7;
+                // Through a window the solved refraction point adds rounding: a wider step.
+                let h = if cam.window.is_some() { 1e-5 } else { 1e-7 };
                 let mut delta = [0.0; 6];
                 delta[j] = h;
                 let plus = Camera { exterior: cam.exterior.perturbed(&delta), ..cam.clone() };

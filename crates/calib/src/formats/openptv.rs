@@ -8,8 +8,10 @@
 //! `v = imy/2 − y/pix_y`. In ours that is `R = diag(1, −1, −1)·Dᵀ`, `t = −R·X₀` (in metres),
 //! `fx = scx·cc/pix_x`, `fy = cc/pix_y`, `cx = imx/2 + xh/pix_x`, `cy = imy/2 − yh/pix_y`,
 //! `k1 = k1′·cc²`, `k2 = k2′·cc⁴`, `k3 = k3′·cc⁶`, `p1 = −p2′·cc`, `p2 = p1′·cc`.
-//! Shear is not modelled (an error when not 0). The glass and media of the multimedia model
-//! are reported in the notes: primas' camera does not yet refract.
+//! Shear is not modelled (an error when not 0). With media in `ptv.par` (n1, n2, n3 not all 1)
+//! each camera gets the [`Window`] of its glass vector `G` (mm): normal `G/|G|`, the
+//! object-side surface at `|G|`, the glass `d` thick on the camera's side of it, as liboptv's
+//! `trans_Cam_Point` places it.
 
 use std::path::{Path, PathBuf};
 
@@ -18,9 +20,11 @@ use nalgebra::Matrix3;
 use super::{checked, dimension, number};
 use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
 use crate::file::CameraFileError;
+use crate::refraction::Window;
 
 /// What `ptv.par` says: cameras' calibration images, image size, pixel pitch, media.
 struct Control {
+    path: PathBuf,
     calibration_images: Vec<String>,
     size: (u32, u32),
     pixel_mm: (f64, f64),
@@ -54,7 +58,7 @@ fn read_control(path: &Path) -> Result<Control, CameraFileError> {
         return Err(CameraFileError::new(path, Some(format!("line {} (pix_x, pix_y)", at + 6)), "must be positive"));
     }
     let media = [value(8, "n1")?, value(9, "n2")?, value(10, "n3")?, value(11, "d")?];
-    Ok(Control { calibration_images, size, pixel_mm, media })
+    Ok(Control { path: path.to_path_buf(), calibration_images, size, pixel_mm, media })
 }
 
 /// `ptv.par` for an `.ori`: the project's `parameters/` next to the `.ori`'s folder, or beside it.
@@ -98,12 +102,15 @@ pub(super) fn read(path: &Path, text: &str, notes: &mut Vec<String>) -> Result<V
 
 fn media_note(control: &Control, notes: &mut Vec<String>) {
     let [n1, n2, n3, d] = control.media;
-    if [n1, n2, n3].iter().any(|n| (n - 1.0).abs() > 1e-12) {
+    if has_media(control) {
         notes.push(format!(
-            "the cameras look through media (n1 {n1}, glass n2 {n2} of {d} mm, n3 {n3}): refraction is not yet modelled, \
-             so rays through it are off by millimetres"
+            "the cameras look through a window (n1 {n1}, glass n2 {n2} of {d} mm, n3 {n3}): the multimedia model is on"
         ));
     }
+}
+
+fn has_media(control: &Control) -> bool {
+    control.media[..3].iter().any(|n| (n - 1.0).abs() > 1e-12)
 }
 
 fn one_camera(
@@ -192,9 +199,29 @@ fn one_camera(
     let name = path
         .file_name()
         .map_or_else(|| format!("cam{index}"), |n| n.to_string_lossy().trim_end_matches(".ori").to_string());
-    if let Some(g) = glass.filter(|g| g.norm() > 0.0) {
-        notes.push(format!("{name}: glass vector ({}, {}, {}) mm kept out (not yet modelled)", g.x, g.y, g.z));
+    let mut camera = Camera::new(name, w, h, interior, Exterior::from_centre(x0 / 1000.0, rotation));
+    if has_media(control) {
+        let [n1, n2, n3, d] = control.media;
+        let glass = glass.ok_or_else(|| {
+            CameraFileError::new(
+                path,
+                Some("glass vector".into()),
+                "missing, and ptv.par has media (n1, n2, n3 not all 1)",
+            )
+        })?;
+        let window = Window::from_glass_vector(glass / 1000.0, d / 1000.0, n1, n2, n3)
+            .ok_or_else(|| CameraFileError::new(path, Some("glass vector".into()), "must not be zero with media"))?;
+        if let Some(problem) = window.problem() {
+            return Err(CameraFileError::new(&control.path, Some("media (n1, n2, n3, d)".into()), problem));
+        }
+        if window.camera_height(&camera.exterior.centre()) <= 0.0 {
+            return Err(CameraFileError::new(
+                path,
+                Some("glass vector".into()),
+                format!("({}, {}, {}) mm puts the camera behind its own window", glass.x, glass.y, glass.z),
+            ));
+        }
+        camera.window = Some(window);
     }
-    let camera = Camera::new(name, w, h, interior, Exterior::from_centre(x0 / 1000.0, rotation));
     checked(camera, path, "cc")
 }

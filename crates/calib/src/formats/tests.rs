@@ -185,7 +185,7 @@ fn qualisys_sample_imports_with_its_numbers() {
 }
 
 /// OpenPTV's test_cavity: the project's four cameras from `ptv.par`, with X0, cc and the
-/// pixel pitch as the files give them, the refraction named in the notes.
+/// pixel pitch as the files give them, and the window of the tank.
 #[test]
 fn openptv_test_cavity_imports_with_its_numbers() {
     let Some(path) = shared("openptv-test-cavity/calibration/parameters/ptv.par") else { return };
@@ -195,7 +195,10 @@ fn openptv_test_cavity_imports_with_its_numbers() {
     assert_eq!((c[0].width, c[0].height), (1280, 1024));
     assert!((c[0].interior.fx - 70.0 / 0.012).abs() < 1e-9 && (c[0].interior.cx - 640.0).abs() < 1e-12);
     assert!((c[0].exterior.centre() - Vec3::new(0.078_115_400_17, 0.015_923_517_39, -0.570_789_915_01)).norm() < 1e-14);
-    assert!(imported.notes.iter().any(|n| n.contains("refraction")), "{:?}", imported.notes);
+    assert!(imported.notes.iter().any(|n| n.contains("multimedia model is on")), "{:?}", imported.notes);
+    let w = c[0].window.expect("a window");
+    assert!((w.distance - 0.125).abs() < 1e-15 && (w.thickness - 0.006).abs() < 1e-15);
+    assert_eq!((w.n_camera, w.n_window, w.n_object), (1.0, 1.33, 1.46));
     // The cavity's centre is in front of every camera, near the middle of its image.
     for cam in c {
         let p = cam.project(&Vec3::zeros()).expect("in front");
@@ -204,6 +207,35 @@ fn openptv_test_cavity_imports_with_its_numbers() {
     let ori = path.parent().and_then(Path::parent).expect("project").join("cal/cam2.tif.ori");
     let one = read_cameras(&ori, None).expect("one camera");
     assert!(largest_disagreement_px(&one.cameras, &c[1..2]) == 0.0);
+}
+
+/// The calibration body of test_cavity projected through the imported cameras, window and
+/// water included, lands where optv 0.3.2 projects it (`derived/`, 6 decimals), up to optv's
+/// stopping rule: liboptv iterates the refraction until its radial step is below 0.001 mm
+/// (~7e-4 px here; `tests/python/test_camera_formats.py` shows the same iteration run to
+/// convergence equals this exact ray tracing to 1e-9 px).
+#[test]
+fn openptv_projection_through_the_tank_equals_optv() {
+    let Some(path) = shared("openptv-test-cavity/calibration/parameters/ptv.par") else { return };
+    let Some(reference) = shared("openptv-test-cavity/derived/optv_projection_of_calibration_points.csv") else {
+        return;
+    };
+    let cameras = read_cameras(&path, None).expect("read").cameras;
+    let text = std::fs::read_to_string(reference).expect("csv");
+    let mut worst: f64 = 0.0;
+    let mut rows = 0;
+    for line in text.lines().filter(|l| !l.starts_with('#') && !l.starts_with("cam,")) {
+        let v: Vec<&str> = line.split(',').collect();
+        let number = |k: usize| v[k].parse::<f64>().expect("number");
+        let camera = &cameras[v[0].parse::<usize>().expect("camera") - 1];
+        let point = Vec3::new(number(2), number(3), number(4)) / 1000.0;
+        let ours = camera.project(&point).expect("visible");
+        worst = worst.max((ours.x - number(5)).abs().max((ours.y - number(6)).abs()));
+        rows += 1;
+    }
+    assert_eq!(rows, 4 * 73);
+    println!("test_cavity body through the tank: largest difference from optv {worst:.2e} px over {rows} projections");
+    assert!(worst < 1e-3, "{worst} px");
 }
 
 /// DLT-11 both ways: a distortion-free rig through `*_dltCoefs.csv` (DLTdv's 1-based, y-up
