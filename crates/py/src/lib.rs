@@ -525,9 +525,10 @@ fn noise_per_camera(cameras: &mut [calib::Camera], sigma: Option<f64>) -> PyResu
     Ok(0.1)
 }
 
-/// Triangulates points seen by several cameras (paper eq. 6–7, then Gauss–Newton).
+/// Triangulates points seen by several cameras (paper eq. 6–7, then Gauss–Newton; or
+/// OpenPTV's mean of pairwise ray midpoints).
 #[pyfunction]
-#[pyo3(signature = (cameras, points, return_std = false, sigma = None, return_status = false))]
+#[pyo3(signature = (cameras, points, return_std = false, sigma = None, return_status = false, method = "reprojection"))]
 fn triangulate<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -535,7 +536,17 @@ fn triangulate<'py>(
     return_std: bool,
     sigma: Option<f64>,
     return_status: bool,
+    method: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let midpoints = match method {
+        "reprojection" => false,
+        "midpoints" => true,
+        other => {
+            return Err(value_error(format!(
+                "method: {other:?} is not \"reprojection\" (optimal) or \"midpoints\" (OpenPTV's)"
+            )));
+        }
+    };
     let mut cams = cameras_from_list(cameras)?;
     let arr = float_array(py, "points", points)?;
     if arr.ndim() != 3 || arr.shape()[0] != cams.len() || arr.shape()[2] != 2 {
@@ -571,13 +582,15 @@ fn triangulate<'py>(
             }
             let result = match failure {
                 Some(e) => Err(e),
-                None => primas_recon::triangulate(&rig, &views, &opts),
+                None if midpoints => primas_recon::pairwise_midpoints(&rig, &views)
+                    .map(|(p, _)| (p, nalgebra::Matrix3::from_element(f64::NAN))),
+                None => primas_recon::triangulate(&rig, &views, &opts).map(|t| (t.position, t.covariance)),
             };
             match result {
-                Ok(t) => {
+                Ok((position, covariance)) => {
                     for k in 0..3 {
-                        out[[i, k]] = t.position[k];
-                        std[[i, k]] = t.covariance[(k, k)].sqrt();
+                        out[[i, k]] = position[k];
+                        std[[i, k]] = covariance[(k, k)].sqrt();
                     }
                     status.push("ok");
                 }

@@ -17,7 +17,9 @@ pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
 pub use track::{
     FrameReport, Reconstruction, TrackStatus, TrackedPoint, Tracker, TrackerOptions, fill_gaps, reconstruct,
 };
-pub use triangulate::{Dlt, Failure, Rig, TriangulateOptions, Triangulated, View, triangulate};
+pub use triangulate::{
+    Dlt, Failure, Rig, TriangulateOptions, Triangulated, View, intersect_rays, pairwise_midpoints, triangulate,
+};
 
 #[cfg(test)]
 mod tests;

@@ -1,5 +1,6 @@
 //! Triangulation: the paper's DLT (eq. 6) and linear least squares (eq. 7), refined by a
-//! few Gauss–Newton steps on the reprojection error, with each point's covariance.
+//! few Gauss–Newton steps on the reprojection error, with each point's covariance. Through a
+//! refractive window (the multimedia model) the start is the rays' least-squares intersection.
 
 use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
 use primas_calib::{Camera, Vec3};
@@ -125,9 +126,15 @@ impl View {
         Vector2::new(i.cx + i.fx * self.normalised.x, i.cy + i.fy * self.normalised.y)
     }
 
-    /// The viewing ray's unit direction in world coordinates.
+    /// The viewing ray's unit direction in world coordinates (on the camera's side of a window).
     pub fn direction(&self, camera: &Camera) -> Vec3 {
         camera.exterior.rotation.inverse() * Vec3::new(self.normalised.x, self.normalised.y, 1.0).normalize()
+    }
+
+    /// The viewing ray where the point is: `(origin, unit direction)`, through the camera's
+    /// window into the object medium if it has one; `None` when the ray misses the window.
+    pub fn ray(&self, camera: &Camera) -> Option<(Vec3, Vec3)> {
+        camera.ray_from_normalised(&self.normalised)
     }
 }
 
@@ -177,9 +184,17 @@ impl<'a> Rig<'a> {
 
 /// Triangulates one point from two or more views: undistortion, eq. 7, then Gauss–Newton on
 /// the reprojection error, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
+///
+/// Through refractive windows the DLT does not hold: the start is then the least-squares
+/// intersection of the rays in the object medium ([`intersect_rays`]).
 pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) -> Result<Triangulated, Failure> {
     if views.len() < 2 {
         return Err(Failure::TooFewViews);
+    }
+    if views.iter().any(|v| rig.cameras.get(v.camera).is_some_and(|c| c.window.is_some())) {
+        let rays = object_rays(rig, views)?;
+        let start = intersect_rays(&rays, options.min_ray_angle_deg)?;
+        return refine(rig, views, start, options);
     }
     // Eq. 7 on undistorted pixels: A·X = b, X = (AᵀA)⁻¹ Aᵀ b, each row scaled to unit norm
     // so that no camera dominates by the size of its coefficients.
@@ -211,10 +226,15 @@ pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) 
     if !spread {
         return Err(Failure::ParallelRays);
     }
-    let mut x = ata.try_inverse().ok_or(Failure::ParallelRays)? * atb;
+    let x = ata.try_inverse().ok_or(Failure::ParallelRays)? * atb;
     if !x.iter().all(|v| v.is_finite()) {
         return Err(Failure::ParallelRays);
     }
+    refine(rig, views, x, options)
+}
+
+/// Gauss–Newton on the reprojection error from `x`, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
+fn refine(rig: &Rig<'_>, views: &[View], mut x: Vec3, options: &TriangulateOptions) -> Result<Triangulated, Failure> {
     // Gauss–Newton on the reprojection error (3 unknowns), weighted by each camera's noise.
     let sigma = |c: usize| rig.sigma_px.get(c).copied().unwrap_or(options.sigma_px).max(1e-12);
     let mut info = Matrix3::zeros();
@@ -241,4 +261,61 @@ pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) 
     }
     let covariance = info.try_inverse().ok_or(Failure::ParallelRays)?;
     Ok(Triangulated { position: x, covariance, rms_px: (sum2 / views.len() as f64).sqrt(), views: views.len() })
+}
+
+/// The rays of `views` where the point is (through windows into the object medium).
+fn object_rays(rig: &Rig<'_>, views: &[View]) -> Result<Vec<(Vec3, Vec3)>, Failure> {
+    views
+        .iter()
+        .map(|v| v.ray(rig.cameras.get(v.camera).ok_or(Failure::Degenerate)?).ok_or(Failure::BehindCamera))
+        .collect()
+}
+
+/// The point nearest to all rays `(origin, unit direction)` in least squares:
+/// `Σ (I − d dᵀ)·X = Σ (I − d dᵀ)·o`. Fails when no two rays are `min_angle_deg` apart.
+pub fn intersect_rays(rays: &[(Vec3, Vec3)], min_angle_deg: f64) -> Result<Vec3, Failure> {
+    if rays.len() < 2 {
+        return Err(Failure::TooFewViews);
+    }
+    let min_cos = min_angle_deg.to_radians().cos();
+    if !rays.iter().enumerate().any(|(i, a)| rays[i + 1..].iter().any(|b| a.1.dot(&b.1).abs() < min_cos)) {
+        return Err(Failure::ParallelRays);
+    }
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for (o, d) in rays {
+        let p = Matrix3::identity() - d * d.transpose();
+        a += p;
+        b += p * o;
+    }
+    let x = a.try_inverse().ok_or(Failure::ParallelRays)? * b;
+    if x.iter().all(|v| v.is_finite()) { Ok(x) } else { Err(Failure::ParallelRays) }
+}
+
+/// OpenPTV's estimate of a point (liboptv's `point_position`): the mean of the midpoints of
+/// the shortest segments between every pair of rays, and the mean length of those segments
+/// (its "ray convergence"). Not optimal (the reprojection error is what [`triangulate`]
+/// minimises); it is here so that results can be compared with OpenPTV's exactly.
+pub fn pairwise_midpoints(rig: &Rig<'_>, views: &[View]) -> Result<(Vec3, f64), Failure> {
+    if views.len() < 2 {
+        return Err(Failure::TooFewViews);
+    }
+    let rays = object_rays(rig, views)?;
+    let (mut sum, mut skew, mut pairs) = (Vec3::zeros(), 0.0, 0.0);
+    for (i, (o1, d1)) in rays.iter().enumerate() {
+        for (o2, d2) in &rays[i + 1..] {
+            let across = d1.cross(d2);
+            let scale = across.norm_squared();
+            if scale < 1e-24 {
+                return Err(Failure::ParallelRays);
+            }
+            let gap = o2 - o1;
+            let on1 = o1 + d1 * (gap.cross(d2).dot(&across) / scale);
+            let on2 = o2 + d2 * (gap.cross(d1).dot(&across) / scale);
+            sum += (on1 + on2) * 0.5;
+            skew += (on1 - on2).norm();
+            pairs += 1.0;
+        }
+    }
+    Ok((sum / pairs, skew / pairs))
 }

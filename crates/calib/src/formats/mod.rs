@@ -23,6 +23,7 @@ mod anipose;
 mod dlt;
 mod opencv;
 mod openptv;
+pub mod openptv_points;
 mod qualisys;
 
 /// A camera file format.

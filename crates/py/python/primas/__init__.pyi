@@ -136,11 +136,14 @@ def triangulate(
     return_std: bool = False,
     sigma: Optional[float] = None,
     return_status: bool = False,
+    method: str = "reprojection",
 ):
     """Triangulate (C, N, 2) observed centres (NaN where unseen) → (N, 3) float64.
 
     The paper's DLT (eq. 6) and linear least squares (eq. 7) on undistorted centres, then
-    Gauss–Newton on the reprojection error. NaN rows where fewer than two cameras saw a point
+    Gauss–Newton on the reprojection error; through a camera's refractive window the start is
+    the rays' least-squares intersection. ``method="midpoints"`` gives OpenPTV's estimate
+    instead (the mean of the pairwise ray midpoints; std NaN), to compare with it. NaN rows where fewer than two cameras saw a point
     or the geometry is degenerate. ``return_std=True`` adds (N, 3) standard deviations for a
     centroid noise of ``sigma`` px (default: each camera's calibration residual, else 0.1);
     ``return_status=True`` adds a list of reason codes ("ok", "too-few-views",

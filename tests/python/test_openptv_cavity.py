@@ -1,0 +1,66 @@
+"""OpenPTV's test_cavity (real: four cameras, particles in water behind glass) in primas and in
+optv, OpenPTV's own bindings, side by side: the same rays through the tank give the same 3D
+points."""
+
+import pathlib
+import warnings
+
+import numpy as np
+import pytest
+
+import primas
+
+SEQUENCE = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "openptv-test-cavity" / "sequence"
+FRAMES = [10001, 10002, 10003, 10004]
+
+
+def targets(path):
+    return np.ascontiguousarray(np.loadtxt(path, skiprows=1, ndmin=2)[:, 1:3])
+
+
+def test_triangulation_through_the_tank_equals_optv():
+    """Every stored correspondence of the four frames, triangulated by primas with OpenPTV's
+    estimator (the mean of pairwise ray midpoints), equals optv's point_positions to 1e-6 mm."""
+    calibration = pytest.importorskip("optv.calibration")
+    parameters = pytest.importorskip("optv.parameters")
+    transforms = pytest.importorskip("optv.transforms")
+    orientation = pytest.importorskip("optv.orientation")
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    control = parameters.ControlParams(4)
+    control.read_control_par(str(SEQUENCE / "parameters" / "ptv.par"))
+    volume = parameters.VolumeParams()
+    volume.read_volume_par(str(SEQUENCE / "parameters" / "criteria.par"))
+    cals = []
+    for c in range(4):
+        cal = calibration.Calibration()
+        ori = SEQUENCE / "cal" / f"cam{c + 1}.tif.ori"
+        cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
+        cals.append(cal)
+    worst = 0.0
+    for frame in FRAMES:
+        pixels = [targets(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets") for c in range(4)]
+        stored = np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{frame}", skiprows=1, ndmin=2)
+        ids = stored[:, 4:8].astype(int)
+        ours_in = np.full((4, len(stored), 2), np.nan)
+        theirs_in = np.full((len(stored), 4, 2), -1e10)
+        for c in range(4):
+            flat = transforms.distorted_to_flat(transforms.convert_arr_pixel_to_metric(pixels[c], control), cals[c])
+            seen = ids[:, c] >= 0
+            ours_in[c, seen] = pixels[c][ids[seen, c]]
+            theirs_in[seen, c] = flat[ids[seen, c]]
+        theirs, _ = orientation.point_positions(theirs_in, control, cals, volume)
+        ours = primas.triangulate(cameras, ours_in, method="midpoints") * 1000.0
+        worst = max(worst, np.abs(ours - theirs).max())
+        optimal = primas.triangulate(cameras, ours_in) * 1000.0
+        assert np.isfinite(optimal).all()
+    print(f"test_cavity: primas midpoints vs optv point_positions, worst {worst:.1e} mm")
+    assert worst < 1e-6, f"{worst} mm"
+
+
+def test_an_unknown_method_is_refused():
+    with pytest.raises(ValueError, match="midpoints"):
+        primas.triangulate([], np.zeros((0, 0, 2)), method="dlt")
