@@ -5,9 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector2;
-use primas_calib::Camera;
 use primas_calib::formats::openptv_points::{CorrespondedPoint, Target, read_rt_is, read_targets};
 use primas_calib::formats::read_cameras;
+use primas_calib::{Camera, Vec3};
 use primas_recon::{Rig, TriangulateOptions, View, pairwise_midpoints, triangulate};
 
 const FRAMES: [u32; 4] = [10001, 10002, 10003, 10004];
@@ -132,4 +132,65 @@ fn stored_points_reproject_onto_their_targets() {
     off.sort_by(f64::total_cmp);
     println!("test_cavity frame 10001 with straight rays: median {:.1} px", off[off.len() / 2]);
     assert!(off[off.len() / 2] > 5.0 * median, "straight rays: median {} px", off[off.len() / 2]);
+}
+
+/// Correspondence through the tank by epipolar curves, no tracking, with OpenPTV's search
+/// settings for this experiment (`criteria.par`: the volume X −40..40 mm, Z −20..20 mm; a band
+/// of eps0 = 0.2 mm on the sensor = 16.7 px; this sequence's calibration leaves stored
+/// correspondences 4–12 px off in their worst view, so the reprojection gate is 12 px).
+/// optv 0.3.2 on the same frames (`derived/`): 1049–1085 points, 0.38–0.41 mm median ray
+/// skew, 469–495 of the stored rows.
+#[test]
+fn particles_correspond_through_the_tank() {
+    let Some(dir) = sequence() else { return };
+    let (cameras, frames) = load(&dir);
+    let options = primas_recon::CorrespondOptions {
+        epipolar_tol_px: 0.2 / 0.012,
+        reprojection_tol_px: 12.0,
+        volume: Some([Vec3::new(-0.04, f64::NEG_INFINITY, -0.02), Vec3::new(0.04, f64::INFINITY, 0.02)]),
+        ..Default::default()
+    };
+    let matcher = primas_recon::Matcher::new(&cameras, options);
+    for (f, frame) in frames.iter().enumerate() {
+        let centres: Vec<Vec<Vector2<f64>>> =
+            frame.targets.iter().map(|t| t.iter().map(|t| Vector2::new(t.x, t.y)).collect()).collect();
+        let start = std::time::Instant::now();
+        let points = matcher.frame(&centres, &[]);
+        let took = start.elapsed();
+        let mut counts = [0usize; 5];
+        let mut skews = Vec::new();
+        let mut found = std::collections::HashSet::new();
+        for p in &points {
+            counts[p.views.len()] += 1;
+            let v: Vec<View> =
+                p.views.iter().map(|&(c, k)| View::new(&cameras, c, centres[c][k]).expect("undistorts")).collect();
+            skews.push(pairwise_midpoints(&matcher.rig, &v).expect("rays").1 * 1000.0);
+            let mut ids = vec![None; 4];
+            for &(c, k) in &p.views {
+                ids[c] = Some(k);
+            }
+            found.insert(ids);
+        }
+        skews.sort_by(f64::total_cmp);
+        let skew = skews[skews.len() / 2];
+        let same = frame.stored.iter().filter(|s| found.contains(&s.targets)).count();
+        println!(
+            "test_cavity frame {}: {} points ({} quadruplets, {} triplets, {} pairs), median ray skew {skew:.3} mm, \
+             {same} of {} stored rows with the same targets, {:.0} ms",
+            FRAMES[f],
+            points.len(),
+            counts[4],
+            counts[3],
+            counts[2],
+            frame.stored.len(),
+            took.as_secs_f64() * 1000.0
+        );
+        assert!(points.len() >= 650, "{} points", points.len());
+        assert!(counts[4] >= 350, "{} quadruplets", counts[4]);
+        assert!(skew < 0.36, "median skew {skew} mm");
+        assert!(same >= 170, "{same} stored rows");
+        // Every target is used at most once.
+        let mut used = std::collections::HashSet::new();
+        assert!(points.iter().flat_map(|p| p.views.iter()).all(|v| used.insert(*v)));
+    }
 }

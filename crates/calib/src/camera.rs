@@ -321,7 +321,7 @@ impl Camera {
     pub fn normalised(&self, world: &Vec3) -> Option<Vector2<f64>> {
         let pc = match &self.window {
             None => self.exterior.to_camera(world),
-            Some(w) => self.exterior.rotation * w.trace(&self.exterior.centre(), world)?.direction,
+            Some(w) => self.exterior.rotation * w.trace_direction(&self.exterior.centre(), world)?,
         };
         (pc.z > MIN_DEPTH).then(|| Vector2::new(pc.x / pc.z, pc.y / pc.z))
     }

@@ -112,6 +112,30 @@ impl Window {
     /// Jacobians. `None` when the camera is not on its side of the window or the point is not
     /// behind it.
     pub fn trace(&self, centre: &Vec3, point: &Vec3) -> Option<Traced> {
+        let Solved { s, slope, e, s_over_r } = self.solve(centre, point)?;
+        let n = self.normal();
+        let ratios = self.ratios();
+        let c = (1.0 - s * s).sqrt();
+        let tan = |k: f64| k * s / (1.0 - k * k * s * s).sqrt();
+        let direction = e * s - n * c;
+        // dD = a·ds + s·dê, ds = (dR − tan θ₁ dh₁ − tan θ₃ dh₃) / f′(s),
+        // dR = êᵀ(dX − dC), dê = (P⊥ − êêᵀ)(dX − dC)/R, dh₁ = n̂ᵀdC, dh₃ = −n̂ᵀdX.
+        let a = e + n * (s / c);
+        let across = Matrix3::identity() - n * n.transpose() - e * e.transpose();
+        let ds_dx = (e + n * tan(ratios[2])).transpose() / slope;
+        let ds_dc = (-e - n * tan(ratios[0])).transpose() / slope;
+        Some(Traced { direction, d_point: a * ds_dx + across * s_over_r, d_centre: a * ds_dc - across * s_over_r })
+    }
+
+    /// The direction alone of [`Window::trace`] (no Jacobians).
+    pub fn trace_direction(&self, centre: &Vec3, point: &Vec3) -> Option<Vec3> {
+        let Solved { s, e, .. } = self.solve(centre, point)?;
+        Some(e * s - self.normal() * (1.0 - s * s).sqrt())
+    }
+
+    /// The refraction in the plane of `centre`, `point` and the normal: `sin θ₁`, `f′`, the
+    /// unit vector `ê` along the window towards the point, and `sin θ₁ / R`.
+    fn solve(&self, centre: &Vec3, point: &Vec3) -> Option<Solved> {
         let n = self.normal();
         let heights = [self.camera_height(centre), self.thickness, self.depth(point)];
         if heights[0] <= 0.0 || heights[2] < 0.0 || !heights.iter().all(|h| h.is_finite()) {
@@ -123,9 +147,7 @@ impl Window {
         // Largest sin θ₁ a ray can have in every medium (no total internal reflection).
         let s_max = ratios.iter().fold(1.0_f64, |m, k| m.min(1.0 / k));
         let (s, slope) = solve_refraction(&heights, &ratios, radius, s_max)?;
-        let c = (1.0 - s * s).sqrt();
-        let tan = |k: f64| k * s / (1.0 - k * k * s * s).sqrt();
-        // ê: unit vector along the window towards the point; any when the ray is the normal.
+        // ê: any unit vector along the window when the ray is the normal.
         let scale = heights.iter().sum::<f64>().max(f64::MIN_POSITIVE);
         let (e, s_over_r) = if radius > 1e-12 * scale {
             (along / radius, s / radius)
@@ -133,14 +155,7 @@ impl Window {
             let helper = if n.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
             (n.cross(&helper).normalize(), 1.0 / slope)
         };
-        let direction = e * s - n * c;
-        // dD = a·ds + s·dê, ds = (dR − tan θ₁ dh₁ − tan θ₃ dh₃) / f′(s),
-        // dR = êᵀ(dX − dC), dê = (P⊥ − êêᵀ)(dX − dC)/R, dh₁ = n̂ᵀdC, dh₃ = −n̂ᵀdX.
-        let a = e + n * (s / c);
-        let across = Matrix3::identity() - n * n.transpose() - e * e.transpose();
-        let ds_dx = (e + n * tan(ratios[2])).transpose() / slope;
-        let ds_dc = (-e - n * tan(ratios[0])).transpose() / slope;
-        Some(Traced { direction, d_point: a * ds_dx + across * s_over_r, d_centre: a * ds_dc - across * s_over_r })
+        Some(Solved { s, slope, e, s_over_r })
     }
 
     /// A camera-side ray (origin at the projection centre, unit `direction`) continued into
@@ -159,6 +174,14 @@ impl Window {
         let in_object = snell(&in_window, &n, self.n_window / self.n_object)?;
         Some((on_inner, in_object))
     }
+}
+
+/// What [`Window::solve`] finds.
+struct Solved {
+    s: f64,
+    slope: f64,
+    e: Vec3,
+    s_over_r: f64,
 }
 
 /// Solves `f(s) = Σ hᵢ tan θᵢ − R = 0` with `sin θᵢ = kᵢ s` on `[0, s_max)`: Newton, kept

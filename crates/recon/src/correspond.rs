@@ -25,6 +25,10 @@ pub struct CorrespondOptions {
     /// Gate around a predicted position's projection, px.
     pub prediction_gate_px: f64,
     pub triangulation: TriangulateOptions,
+    /// The observed volume `[min corner, max corner]` (world units; infinite bounds allowed).
+    /// Through refractive windows the epipolar curves are drawn only where the rays cross it
+    /// (without it: up to twice each camera's distance from the world origin).
+    pub volume: Option<[Vec3; 2]>,
 }
 
 impl Default for CorrespondOptions {
@@ -34,6 +38,7 @@ impl Default for CorrespondOptions {
             reprojection_tol_px: 1.0,
             prediction_gate_px: 4.0,
             triangulation: TriangulateOptions::default(),
+            volume: None,
         }
     }
 }
@@ -123,6 +128,7 @@ impl<'a> Matcher<'a> {
 
         // (2) Candidates from epipolar pairs, extended to the other cameras.
         let mut candidates: Vec<(Vec<(usize, usize)>, Triangulated)> = Vec::new();
+        let mut seen: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
         // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
         // partners[(offset[c] + k) · n_cams + other].
         let mut offset = Vec::with_capacity(n_cams + 1);
@@ -131,44 +137,48 @@ impl<'a> Matcher<'a> {
             offset.push(offset.last().copied().unwrap_or(0) + u.len());
         }
         let mut partners = vec![0u16; offset[n_cams] * n_cams];
+        let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
+        let grids: Vec<Grid> = centres[..n_cams].iter().map(|c| Grid::new(c, cell)).collect();
+        let refractive = cams.iter().any(|c| c.window.is_some());
+        let rays: Vec<Vec<Option<(Vec3, Vec3)>>> = if refractive {
+            (0..n_cams).map(|c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect()).collect()
+        } else {
+            Vec::new()
+        };
         let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
         for a in 0..n_cams {
             for b in a + 1..n_cams {
-                let f = &self.fundamental[a][b];
-                for (i, va) in views[a].iter().enumerate() {
-                    let Some(va) = va.filter(|_| !used[a][i]) else { continue };
-                    let line = f * homogeneous(&va.ideal_pixel(&cams[a]));
-                    let norm = line.x.hypot(line.y);
-                    if norm == 0.0 {
+                for (i, j) in self.epipolar_pairs(a, b, &views, &used, centres, &grids[b]) {
+                    let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
+                    partners[slot(a, i, b)] += 1;
+                    partners[slot(b, j, a)] += 1;
+                    // Through windows the pair's rays' midpoint is enough to look for the
+                    // other views (the full triangulation follows); straight rays triangulate.
+                    let pair = if refractive {
+                        let (Some(ra), Some(rb)) = (rays[a][i], rays[b][j]) else { continue };
+                        let Some(p) = ray_midpoint(&ra, &rb) else { continue };
+                        p
+                    } else {
+                        let Ok(pair) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
+                        pair.position
+                    };
+                    // Extend to every other camera.
+                    let mut chosen = vec![(a, i), (b, j)];
+                    for c in (0..n_cams).filter(|&c| c != a && c != b) {
+                        let Some(q) = cams[c].project(&pair) else { continue };
+                        if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, opts.reprojection_tol_px) {
+                            chosen.push((c, k));
+                        }
+                    }
+                    chosen.sort_unstable();
+                    if !seen.insert(chosen.clone()) {
                         continue;
                     }
-                    for (j, vb) in views[b].iter().enumerate() {
-                        let Some(vb) = vb.filter(|_| !used[b][j]) else { continue };
-                        let d = line.dot(&homogeneous(&vb.ideal_pixel(&cams[b]))).abs() / norm;
-                        if d > opts.epipolar_tol_px {
-                            continue;
-                        }
-                        partners[slot(a, i, b)] += 1;
-                        partners[slot(b, j, a)] += 1;
-                        let Ok(pair) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
-                        // Extend to every other camera.
-                        let mut chosen = vec![(a, i), (b, j)];
-                        for c in (0..n_cams).filter(|&c| c != a && c != b) {
-                            let Some(q) = cams[c].project(&pair.position) else { continue };
-                            if let Some(k) = nearest_unused(&centres[c], &used[c], &q, opts.reprojection_tol_px) {
-                                chosen.push((c, k));
-                            }
-                        }
-                        chosen.sort_unstable();
-                        if candidates.iter().any(|(v, _)| *v == chosen) {
-                            continue;
-                        }
-                        let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-                        if let Ok(t) = triangulate(&self.rig, &all, &opts.triangulation)
-                            && self.consistent(&t, &all)
-                        {
-                            candidates.push((chosen, t));
-                        }
+                    let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
+                    if let Ok(t) = triangulate(&self.rig, &all, &opts.triangulation)
+                        && self.consistent(&t, &all)
+                    {
+                        candidates.push((chosen, t));
                     }
                 }
             }
@@ -214,6 +224,71 @@ impl<'a> Matcher<'a> {
             }
         }
         points
+    }
+
+    /// The unused centres `(i in a, j in b)` within the epipolar tolerance of each other, in
+    /// order of `i` then `j`: by the fundamental matrix for straight rays, by epipolar curves
+    /// through refractive windows.
+    fn epipolar_pairs(
+        &self,
+        a: usize,
+        b: usize,
+        views: &[Vec<Option<View>>],
+        used: &[Vec<bool>],
+        centres: &[Vec<Vector2<f64>>],
+        grid: &Grid,
+    ) -> Vec<(usize, usize)> {
+        let cams = self.rig.cameras;
+        let tol = self.options.epipolar_tol_px;
+        let mut out = Vec::new();
+        if cams[a].window.is_some() || cams[b].window.is_some() {
+            let mut near = Vec::new();
+            for (i, va) in views[a].iter().enumerate() {
+                let Some(va) = va.filter(|_| !used[a][i]) else { continue };
+                let Some(curve) = self.epipolar_curve(&cams[a], &va, &cams[b]) else { continue };
+                near.clear();
+                for segment in curve.windows(2) {
+                    grid.near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                }
+                near.sort_unstable();
+                near.dedup();
+                out.extend(near.iter().map(|&j| (i, j)));
+            }
+            return out;
+        }
+        let f = &self.fundamental[a][b];
+        for (i, va) in views[a].iter().enumerate() {
+            let Some(va) = va.filter(|_| !used[a][i]) else { continue };
+            let line = f * homogeneous(&va.ideal_pixel(&cams[a]));
+            let norm = line.x.hypot(line.y);
+            if norm == 0.0 {
+                continue;
+            }
+            for (j, vb) in views[b].iter().enumerate() {
+                let Some(vb) = vb.filter(|_| !used[b][j]) else { continue };
+                let d = line.dot(&homogeneous(&vb.ideal_pixel(&cams[b]))).abs() / norm;
+                if d <= tol {
+                    out.push((i, j));
+                }
+            }
+        }
+        out
+    }
+
+    /// The epipolar curve of a view of camera `a` in camera `b`'s observed pixels: the ray in
+    /// the object medium, clipped to the observed volume, sampled and projected (OpenPTV's
+    /// approach, with more samples than its two: refraction bends the line).
+    fn epipolar_curve(&self, a: &Camera, view: &View, b: &Camera) -> Option<Vec<Vector2<f64>>> {
+        const SEGMENTS: usize = 8;
+        let (origin, direction) = view.ray(a)?;
+        let (near, far) = match &self.options.volume {
+            Some([lo, hi]) => clip_to_box(&origin, &direction, lo, hi)?,
+            None => (0.0, 2.0 * a.exterior.centre().norm()),
+        };
+        let curve: Vec<Vector2<f64>> = (0..=SEGMENTS)
+            .filter_map(|k| b.project(&(origin + direction * (near + (far - near) * k as f64 / SEGMENTS as f64))))
+            .collect();
+        (curve.len() >= 2).then_some(curve)
     }
 
     /// For every prediction, the centre it gets in each camera: per camera an optimal
@@ -419,4 +494,194 @@ pub fn fundamental(a: &Camera, b: &Camera) -> Matrix3<f64> {
     let ka_inv = a.interior.k_matrix().try_inverse().unwrap_or_else(Matrix3::zeros);
     let kb_inv = b.interior.k_matrix().try_inverse().unwrap_or_else(Matrix3::zeros);
     kb_inv.transpose() * e * ka_inv
+}
+
+/// The midpoint of the shortest segment between two rays `(origin, unit direction)`.
+fn ray_midpoint((o1, d1): &(Vec3, Vec3), (o2, d2): &(Vec3, Vec3)) -> Option<Vec3> {
+    let across = d1.cross(d2);
+    let scale = across.norm_squared();
+    if scale < 1e-24 {
+        return None;
+    }
+    let gap = o2 - o1;
+    let on1 = o1 + d1 * (gap.cross(d2).dot(&across) / scale);
+    let on2 = o2 + d2 * (gap.cross(d1).dot(&across) / scale);
+    Some((on1 + on2) * 0.5)
+}
+
+/// The part `[near, far]` of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None`
+/// when it misses. Infinite bounds are allowed.
+fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<(f64, f64)> {
+    let (mut near, mut far) = (0.0_f64, f64::INFINITY);
+    for k in 0..3 {
+        if direction[k] == 0.0 {
+            if origin[k] < lo[k] || origin[k] > hi[k] {
+                return None;
+            }
+            continue;
+        }
+        let (t1, t2) = ((lo[k] - origin[k]) / direction[k], (hi[k] - origin[k]) / direction[k]);
+        near = near.max(t1.min(t2));
+        far = far.min(t1.max(t2));
+    }
+    (near <= far && far.is_finite()).then_some((near, far))
+}
+
+/// One camera's centres bucketed in square cells, for searches near a point or a curve that
+/// do not scan every centre. Queries skip used centres and give what a full scan would.
+struct Grid {
+    origin: Vector2<f64>,
+    cell: f64,
+    columns: usize,
+    rows: usize,
+    /// Centre indices by cell, `starts[c]..starts[c + 1]` in `members`, ascending.
+    starts: Vec<usize>,
+    members: Vec<usize>,
+}
+
+impl Grid {
+    /// Cells of about `cell` px (larger when the centres spread far: at most ~4 cells a centre).
+    fn new(centres: &[Vector2<f64>], cell: f64) -> Self {
+        let finite: Vec<usize> = (0..centres.len()).filter(|&k| centres[k].iter().all(|v| v.is_finite())).collect();
+        if finite.is_empty() {
+            return Grid { origin: Vector2::zeros(), cell: 1.0, columns: 0, rows: 0, starts: vec![0], members: vec![] };
+        }
+        let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+        for &k in &finite {
+            lo = lo.inf(&centres[k]);
+            hi = hi.sup(&centres[k]);
+        }
+        let limit = (4 * finite.len()).max(64) as f64;
+        let area = ((hi.x - lo.x) / cell + 1.0) * ((hi.y - lo.y) / cell + 1.0);
+        let cell = if area > limit { cell * (area / limit).sqrt() } else { cell };
+        let columns = ((hi.x - lo.x) / cell) as usize + 1;
+        let rows = ((hi.y - lo.y) / cell) as usize + 1;
+        let mut grid = Grid { origin: lo, cell, columns, rows, starts: vec![0; columns * rows + 1], members: vec![] };
+        let cells: Vec<usize> = finite.iter().map(|&k| grid.cell_of(&centres[k])).collect();
+        for &c in &cells {
+            grid.starts[c + 1] += 1;
+        }
+        for c in 1..grid.starts.len() {
+            grid.starts[c] += grid.starts[c - 1];
+        }
+        let mut next = grid.starts.clone();
+        grid.members = vec![0; finite.len()];
+        for (&k, &c) in finite.iter().zip(&cells) {
+            grid.members[next[c]] = k;
+            next[c] += 1;
+        }
+        grid
+    }
+
+    fn cell_of(&self, p: &Vector2<f64>) -> usize {
+        let x = (((p.x - self.origin.x) / self.cell) as usize).min(self.columns - 1);
+        let y = (((p.y - self.origin.y) / self.cell) as usize).min(self.rows - 1);
+        y * self.columns + x
+    }
+
+    /// The centres in the cells overlapping the box `[lo, hi]`.
+    fn in_box(&self, lo: Vector2<f64>, hi: Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
+        let (lo, hi) = (lo - self.origin, hi - self.origin);
+        let outside = self.columns == 0
+            || hi.x < 0.0
+            || hi.y < 0.0
+            || lo.x >= self.cell * self.columns as f64
+            || lo.y >= self.cell * self.rows as f64
+            || !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite());
+        let span = |v: f64, n: usize| ((v.max(0.0) / self.cell) as usize).min(n.saturating_sub(1));
+        let (x0, x1, y0, y1) = if outside {
+            (1, 0, 1, 0)
+        } else {
+            (span(lo.x, self.columns), span(hi.x, self.columns), span(lo.y, self.rows), span(hi.y, self.rows))
+        };
+        (y0..=y1).flat_map(move |y| {
+            let row = y * self.columns;
+            self.members[self.starts[row + x0]..self.starts[row + x1 + 1]].iter().copied()
+        })
+    }
+
+    /// [`nearest_unused`] without the full scan: the same centre.
+    fn nearest_unused(&self, centres: &[Vector2<f64>], used: &[bool], q: &Vector2<f64>, gate: f64) -> Option<usize> {
+        let mut best = None;
+        let mut best_d2 = gate * gate;
+        for k in self.in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+            if used.get(k).copied().unwrap_or(true) {
+                continue;
+            }
+            let d2 = (centres[k] - q).norm_squared();
+            // Ties go to the larger index, as in the scan.
+            if d2 < best_d2 || (d2 == best_d2 && best.is_none_or(|b| k > b)) {
+                best_d2 = d2;
+                best = Some(k);
+            }
+        }
+        best
+    }
+
+    /// Adds to `out` every unused centre within `tol` of the segment `p–q`.
+    fn near_segment(
+        &self,
+        p: &Vector2<f64>,
+        q: &Vector2<f64>,
+        tol: f64,
+        centres: &[Vector2<f64>],
+        used: &[bool],
+        out: &mut Vec<usize>,
+    ) {
+        let d = q - p;
+        let length2 = d.norm_squared();
+        for k in self.in_box(p.inf(q).add_scalar(-tol), p.sup(q).add_scalar(tol)) {
+            if used[k] {
+                continue;
+            }
+            let r = centres[k] - p;
+            let t = if length2 > 0.0 { (r.dot(&d) / length2).clamp(0.0, 1.0) } else { 0.0 };
+            if (r - d * t).norm_squared() <= tol * tol {
+                out.push(k);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod grid_tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The grid finds what a scan of every centre finds: the nearest unused one (ties to the
+    /// larger index), and every unused one near a segment.
+    #[test]
+    fn grid_queries_equal_full_scans() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for round in 0..50 {
+            let n = rng.random_range(0..300);
+            let mut centres: Vec<Vector2<f64>> =
+                (0..n).map(|_| Vector2::new(rng.random_range(-50.0..700.0), rng.random_range(0.0..500.0))).collect();
+            if n > 3 {
+                centres[1] = centres[0]; // a tie
+                centres[2] = Vector2::new(f64::NAN, 1.0);
+            }
+            let used: Vec<bool> = (0..n).map(|_| rng.random_bool(0.2)).collect();
+            let grid = Grid::new(&centres, [8.0, 40.0, 1e-3][round % 3]);
+            for _ in 0..100 {
+                let q = Vector2::new(rng.random_range(-100.0..800.0), rng.random_range(-100.0..600.0));
+                let q = if n > 0 && rng.random_bool(0.2) { centres[0] } else { q };
+                let gate = rng.random_range(0.5..60.0);
+                assert_eq!(grid.nearest_unused(&centres, &used, &q, gate), nearest_unused(&centres, &used, &q, gate));
+                let p2 = q + Vector2::new(rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
+                let mut near = Vec::new();
+                grid.near_segment(&q, &p2, gate, &centres, &used, &mut near);
+                near.sort_unstable();
+                let scan: Vec<usize> = (0..n)
+                    .filter(|&k| {
+                        let (d, r) = (p2 - q, centres[k] - q);
+                        let t =
+                            if d.norm_squared() > 0.0 { (r.dot(&d) / d.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+                        !used[k] && (r - d * t).norm_squared() <= gate * gate
+                    })
+                    .collect();
+                assert_eq!(near, scan);
+            }
+        }
+    }
 }
