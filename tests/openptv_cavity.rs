@@ -5,8 +5,10 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector2;
+use primas_calib::DistortionModel;
 use primas_calib::formats::openptv_points::{CorrespondedPoint, Target, read_rt_is, read_targets};
 use primas_calib::formats::read_cameras;
+use primas_calib::plate::{PlateObservation, PlateOptions, refine_body};
 use primas_calib::{Camera, Vec3};
 use primas_recon::{Rig, TriangulateOptions, View, pairwise_midpoints, triangulate};
 
@@ -192,5 +194,83 @@ fn particles_correspond_through_the_tank() {
         // Every target is used at most once.
         let mut used = std::collections::HashSet::new();
         assert!(points.iter().flat_map(|p| p.views.iter()).all(|v| used.insert(*v)));
+    }
+}
+
+/// The 73-point calibration body of test_cavity, each camera refined through the tank from
+/// the shipped `.ori` with Brown's distortion terms (k1, k2, k3, p1, p2) and the interior
+/// free: it converges (optv's `full_calibration` fails with any of those terms, upstream
+/// OpenPTV/openptv#188), on optv's own matching of the detections (`derived/`, within 25 px).
+#[test]
+fn calibration_body_refines_with_distortion_through_the_tank() {
+    let Some(sequence) = sequence() else { return };
+    let project = sequence.join("../calibration");
+    let cameras = read_cameras(&project.join("parameters/ptv.par"), None).expect("cameras").cameras;
+    let text = std::fs::read_to_string(project.join("../derived/optv_projection_of_calibration_points.csv"))
+        .expect("derived projections");
+    let mut body = vec![Vec3::zeros(); 73];
+    let mut observations = Vec::new();
+    for line in text.lines().filter(|l| !l.starts_with('#') && !l.starts_with("cam,")) {
+        let v: Vec<&str> = line.split(',').collect();
+        let number = |k: usize| v[k].parse::<f64>().expect("number");
+        let marker = v[1].parse::<usize>().expect("id") - 1;
+        body[marker] = Vec3::new(number(2), number(3), number(4)) / 1000.0;
+        if !v[7].is_empty() {
+            let camera = v[0].parse::<usize>().expect("camera") - 1;
+            observations.push(PlateObservation { camera, pose: 0, marker, pixel: Vector2::new(number(7), number(8)) });
+        }
+    }
+    let rms = |cams: &[Camera], observations: &[PlateObservation], c: usize| {
+        let r: Vec<f64> = observations
+            .iter()
+            .filter(|o| o.camera == c)
+            .map(|o| (cams[c].project(&body[o.marker]).expect("visible") - o.pixel).norm_squared())
+            .collect();
+        (r.iter().sum::<f64>() / r.len() as f64).sqrt()
+    };
+    let shipped: Vec<f64> = (0..4).map(|c| rms(&cameras, &observations, c)).collect();
+    let options = PlateOptions { distortion: DistortionModel::BrownConrady, ..PlateOptions::default() };
+    let refined = refine_body(&body, &observations, &cameras, &options).expect("converges");
+    let after: Vec<f64> = (0..4).map(|c| rms(&refined.cameras, &observations, c)).collect();
+    println!(
+        "test_cavity body: RMS from the shipped .ori {:.2?} px → {:.2?} px with free interiors and Brown terms \
+         ({} iterations, {} outliers named)",
+        shipped,
+        after,
+        refined.report.iterations.len(),
+        refined.outliers.len()
+    );
+    // The .ori values as the data's README gives them (optv's matching, 44/46/73/72 points).
+    for (c, expected) in [1.22, 3.11, 1.63, 1.23].iter().enumerate() {
+        assert!((shipped[c] - expected).abs() < 0.01, "cam{}: shipped {} px", c + 1, shipped[c]);
+        assert!(after[c] < shipped[c], "cam{}: {} px", c + 1, after[c]);
+    }
+    assert!(refined.cameras.iter().zip(&cameras).all(|(a, b)| a.window == b.window), "windows kept");
+
+    // With the refined cameras each body point a camera sees finds its detection among all
+    // the blobs of the calibration image (OpenPTV's sortgrid step, here within 3 px; cameras
+    // 1 and 2 see 42-43 of the 73 from their side), and the body is refined again on them.
+    let mut matched = Vec::new();
+    for (c, camera) in refined.cameras.iter().enumerate() {
+        let blobs = read_targets(&project.join(format!("cal/cam{}.tif_targets", c + 1))).expect("targets");
+        for (marker, x) in body.iter().enumerate() {
+            let q = camera.project(x).expect("visible");
+            let nearest = blobs
+                .iter()
+                .map(|b| Vector2::new(b.x, b.y))
+                .min_by(|a, b| (a - q).norm_squared().total_cmp(&(b - q).norm_squared()));
+            if let Some(p) = nearest.filter(|p| (p - q).norm() < 3.0) {
+                matched.push(PlateObservation { camera: c, pose: 0, marker, pixel: p });
+            }
+        }
+    }
+    let again = refine_body(&body, &matched, &refined.cameras, &options).expect("converges");
+    let counts: Vec<usize> = (0..4).map(|c| matched.iter().filter(|o| o.camera == c).count()).collect();
+    let last: Vec<f64> = (0..4).map(|c| rms(&again.cameras, &matched, c)).collect();
+    println!("test_cavity body re-matched within 3 px: {counts:?} of 73 points, RMS {last:.2?} px");
+    for c in 0..4 {
+        assert!(counts[c] >= 40, "cam{}: {} points", c + 1, counts[c]);
+        assert!(last[c] < 0.6, "cam{}: {} px", c + 1, last[c]);
+        assert!(last[c] < shipped[c], "cam{}: {} px", c + 1, last[c]);
     }
 }

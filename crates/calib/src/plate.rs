@@ -468,22 +468,61 @@ pub fn calibrate_plate(
         .collect::<Result<_, PlateError>>()?;
     // Poses seen by no linked camera keep the identity; they have no observations anyway.
     let poses: Vec<Pose> = poses.into_iter().map(|p| p.unwrap_or_else(Pose::identity)).collect();
-    refine(plate, observations, options, cameras, poses)
+    refine(plate, observations, options, cameras, poses, true)
 }
 
 /// From a linear start: distortion by linear least squares, then the engine, then the report.
+/// Refines cameras that already see a 3-D calibration body (control points in the world
+/// frame, one recording): exterior, interior and the distortion terms of `options`, from the
+/// given cameras (their refractive windows kept, fixed in the world). For a start another
+/// tool calibrated (an OpenPTV `.ori`), or a re-calibration; `calibrate_plate` finds a start
+/// itself but only with straight rays.
+pub fn refine_body(
+    body: &[Vec3],
+    observations: &[PlateObservation],
+    cameras: &[Camera],
+    options: &PlateOptions,
+) -> Result<PlateCalibration, PlateError> {
+    for (index, o) in observations.iter().enumerate() {
+        let problem = if o.camera >= cameras.len() {
+            Some(format!("camera {} does not exist ({} cameras)", o.camera, cameras.len()))
+        } else if o.pose != 0 {
+            Some(format!("pose {}: a body in the world frame has one pose (0)", o.pose))
+        } else if o.marker >= body.len() {
+            Some(format!("marker {} does not exist ({} markers)", o.marker, body.len()))
+        } else if !(o.pixel.x.is_finite() && o.pixel.y.is_finite()) {
+            Some("pixel is not finite".into())
+        } else {
+            None
+        };
+        if let Some(problem) = problem {
+            return Err(PlateError::BadObservation { index, problem });
+        }
+    }
+    let cameras = cameras
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            c.interior.model = options.distortion;
+            c
+        })
+        .collect();
+    refine(body, observations, options, cameras, vec![Pose::identity()], false)
+}
+
 fn refine(
     plate: &[Vec3],
     observations: &[PlateObservation],
     options: &PlateOptions,
     cameras: Vec<Camera>,
     poses: Vec<Pose>,
+    linear_radial_start: bool,
 ) -> Result<PlateCalibration, PlateError> {
     let n_cams = cameras.len();
     // Radial distortion by linear least squares at the linear start (Zhang 1998, §3.3):
     // (u − u0)·(k1 r² + k2 r⁴) = ǔ − u, likewise for v, with (u, v) the ideal projection.
     let mut cameras = cameras;
-    for (c, cam) in cameras.iter_mut().enumerate() {
+    for (c, cam) in cameras.iter_mut().enumerate().filter(|_| linear_radial_start) {
         let (mut ata, mut atb) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
         for o in observations.iter().filter(|o| o.camera == c) {
             let x = poses[o.pose].apply(&plate[o.marker]);
@@ -681,7 +720,7 @@ fn calibrate_body(
             problem: format!("pose {p} is seen by no camera with 6 or more points"),
         });
     }
-    refine(plate, observations, options, cameras, poses)
+    refine(plate, observations, options, cameras, poses, true)
 }
 
 /// Finds a rectangular marker plate (`rows × cols`, row-major, marker 0 at grid (0, 0) being
