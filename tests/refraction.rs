@@ -1,0 +1,145 @@
+//! A simulated tank: four cameras in air look through an 8 mm glass wall at particles in
+//! water. Triangulation through the multimedia model is as accurate as its covariance says;
+//! a straight-ray calibration of the same views cannot fit them and leaves a bias.
+
+use nalgebra::Vector2;
+use primas_calib::plate::{PlateObservation, PlateOptions, refine_body};
+use primas_calib::{Camera, DistortionModel, Exterior, Interior, Vec3, Window};
+use primas_recon::{Rig, TriangulateOptions, View, triangulate};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+const NOISE_PX: f64 = 0.1;
+
+fn tank_rig() -> Vec<Camera> {
+    let window = Window {
+        normal: [0.0, 0.0, -1.0],
+        distance: 0.1, // the water side of the glass at z = −0.1 m
+        thickness: 0.008,
+        n_camera: 1.0,
+        n_window: 1.49,
+        n_object: 1.33,
+    };
+    [(-0.35, -0.2), (0.35, -0.2), (-0.35, 0.2), (0.35, 0.2)]
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y))| {
+            let exterior =
+                Exterior::look_at(Vec3::new(x, y, -0.7), Vec3::zeros(), Vec3::new(0.0, -1.0, 0.0)).expect("look at");
+            let mut c =
+                Camera::new(format!("cam{i}"), 1280, 1024, Interior::pinhole(2500.0, 2500.0, 640.0, 512.0), exterior);
+            c.window = Some(window);
+            c
+        })
+        .collect()
+}
+
+fn observe(cameras: &[Camera], x: &Vec3, rng: &mut impl Rng) -> Vec<View> {
+    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
+    cameras
+        .iter()
+        .enumerate()
+        .filter_map(|(c, cam)| {
+            let p = cam.project(x)?;
+            let seen = p + Vector2::new(noise.sample(rng), noise.sample(rng));
+            cam.contains(&seen).then(|| View::new(cameras, c, seen).expect("undistorts"))
+        })
+        .collect()
+}
+
+fn particle(rng: &mut impl Rng) -> Vec3 {
+    Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
+}
+
+/// 2,000 particles: the error against the truth has the size the covariance predicts.
+#[test]
+fn triangulation_through_the_window_matches_its_covariance() {
+    let cameras = tank_rig();
+    let rig = Rig::new(&cameras, NOISE_PX);
+    let options = TriangulateOptions { sigma_px: NOISE_PX, ..TriangulateOptions::default() };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+    let (mut squared, mut predicted, mut nees, mut n) = (0.0, 0.0, 0.0, 0.0);
+    for _ in 0..2000 {
+        let x = particle(&mut rng);
+        let views = observe(&cameras, &x, &mut rng);
+        assert_eq!(views.len(), 4);
+        let t = triangulate(&rig, &views, &options).expect("triangulates");
+        let e = t.position - x;
+        squared += e.norm_squared();
+        predicted += t.covariance.trace();
+        nees += (e.transpose() * t.covariance.try_inverse().expect("invertible") * e)[0] / 3.0;
+        n += 1.0;
+    }
+    let ratio = (squared / predicted).sqrt();
+    println!(
+        "tank: RMS error {:.2} µm, predicted {:.2} µm (ratio {ratio:.3}), NEES/3 {:.3}",
+        (squared / n).sqrt() * 1e6,
+        (predicted / n).sqrt() * 1e6,
+        nees / n
+    );
+    assert!((0.9..1.1).contains(&ratio), "ratio {ratio}");
+    assert!((0.9..1.1).contains(&(nees / n)), "NEES {}", nees / n);
+}
+
+/// A calibration body in the tank seen through the glass: the multimedia model fits it to the
+/// noise; straight rays with free interiors and Brown's terms cannot, and their particles
+/// come out further off.
+#[test]
+fn straight_rays_cannot_fit_a_tank() {
+    let truth = tank_rig();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    // A 7 × 7 × 3 body filling the volume.
+    let body: Vec<Vec3> = (0..147)
+        .map(|k| {
+            Vec3::new(
+                -0.045 + 0.015 * (k % 7) as f64,
+                -0.045 + 0.015 * (k / 7 % 7) as f64,
+                -0.04 + 0.04 * (k / 49) as f64,
+            )
+        })
+        .collect();
+    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
+    let mut observations = Vec::new();
+    for (c, cam) in truth.iter().enumerate() {
+        for (marker, x) in body.iter().enumerate() {
+            let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+            observations.push(PlateObservation { camera: c, pose: 0, marker, pixel: p });
+        }
+    }
+    let start: Vec<Camera> = truth
+        .iter()
+        .map(|c| Camera { exterior: c.exterior.perturbed(&[0.002, -0.001, 0.001, 0.002, 0.001, -0.003]), ..c.clone() })
+        .collect();
+    let options = PlateOptions { distortion: DistortionModel::BrownConrady, ..PlateOptions::default() };
+    let modelled = refine_body(&body, &observations, &start, &options).expect("converges");
+    let straight_start: Vec<Camera> = start.iter().map(|c| Camera { window: None, ..c.clone() }).collect();
+    let straight = refine_body(&body, &observations, &straight_start, &options).expect("converges");
+    let rms = |r: &[f64]| (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
+    let (with, without) = (rms(&modelled.rms_px), rms(&straight.rms_px));
+    // Particles between the body's points, triangulated with each calibration.
+    let error = |cameras: &[Camera], rng: &mut rand_chacha::ChaCha8Rng| {
+        let rig = Rig::new(cameras, NOISE_PX);
+        let errors: Vec<f64> = (0..500)
+            .map(|_| {
+                let x = particle(rng);
+                let views = observe(&truth, &x, rng);
+                let views: Vec<View> =
+                    views.iter().map(|v| View::new(cameras, v.camera, v.pixel).expect("undistorts")).collect();
+                (triangulate(&rig, &views, &TriangulateOptions::default()).expect("triangulates").position - x).norm()
+            })
+            .collect();
+        rms(&errors)
+    };
+    let (e_with, e_without) = (error(&modelled.cameras, &mut rng), error(&straight.cameras, &mut rng));
+    println!(
+        "tank body: residual RMS {with:.3} px with the window, {without:.2} px with straight rays; particles \
+         {:.1} µm vs {:.0} µm RMS off",
+        e_with * 1e6,
+        e_without * 1e6
+    );
+    assert!(with < 1.2 * NOISE_PX * 2f64.sqrt(), "{with} px");
+    // Free interiors and Brown's terms absorb much of a flat window's effect, not its
+    // dependence on depth: over twice the noise left, particles over twice as far off.
+    assert!(without > 2.0 * with, "straight rays fit too well: {without} px");
+    assert!(e_without > 2.0 * e_with, "{e_without} vs {e_with} m");
+}
