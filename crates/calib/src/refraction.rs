@@ -189,13 +189,13 @@ struct Solved {
 fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f64) -> Option<(f64, f64)> {
     let f_and_slope = |s: f64| {
         heights.iter().zip(ratios).fold((-radius, 0.0), |(f, df), (h, k)| {
-            let q = 1.0 - k * k * s * s;
-            (f + h * k * s / q.sqrt(), df + h * k / (q * q.sqrt()))
+            let inv = 1.0 / (1.0 - k * k * s * s).sqrt();
+            (f + h * k * s * inv, df + h * k * inv * inv * inv)
         })
     };
     let (mut lo, mut hi) = (0.0, s_max);
-    // Start from the paraxial solution (the first Newton step from s = 0).
-    let (_, slope0) = f_and_slope(0.0);
+    // Start from the paraxial solution (the first Newton step from s = 0; f′(0) = Σ hᵢkᵢ).
+    let slope0: f64 = heights.iter().zip(ratios).map(|(h, k)| h * k).sum();
     if slope0 <= 0.0 {
         return None;
     }
@@ -211,9 +211,15 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
             hi = s;
         }
         let newton = s - f / df;
-        let next = if newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
-        if (next - s).abs() <= 4.0 * f64::EPSILON * s.max(f64::MIN_POSITIVE) || hi - lo <= f64::EPSILON * hi {
-            let (_, df) = f_and_slope(next);
+        let inside = newton > lo && newton < hi;
+        let next = if inside { newton } else { 0.5 * (lo + hi) };
+        // Newton converges quadratically: after a step of 1e-9 the error is ~1e-17 (f″/f′ is
+        // of order 1 without total internal reflection), so `next` is final.
+        let converged = inside && (next - s).abs() <= 1e-9 && ratios.iter().all(|k| *k <= 1.0);
+        if converged
+            || (next - s).abs() <= 4.0 * f64::EPSILON * s.max(f64::MIN_POSITIVE)
+            || hi - lo <= f64::EPSILON * hi
+        {
             return Some((next, df));
         }
         s = next;

@@ -175,7 +175,14 @@ impl<'a> Matcher<'a> {
                         continue;
                     }
                     let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-                    if let Ok(t) = triangulate(&self.rig, &all, &opts.triangulation)
+                    // Through windows most candidates are ghosts: they are judged at the rays'
+                    // intersection, and only those taken are triangulated fully (below).
+                    let estimate = if refractive {
+                        self.ray_estimate(&chosen, &rays, &all)
+                    } else {
+                        triangulate(&self.rig, &all, &opts.triangulation).ok()
+                    };
+                    if let Some(t) = estimate
                         && self.consistent(&t, &all)
                     {
                         candidates.push((chosen, t));
@@ -198,8 +205,21 @@ impl<'a> Matcher<'a> {
             true
         };
         let (multi, pairs): (Vec<_>, Vec<_>) = candidates.into_iter().partition(|(v, _)| v.len() >= 3);
+        // The full triangulation of a candidate judged at its rays' intersection.
+        let finish = |chosen: &[(usize, usize)], t: Triangulated, used: &[Vec<bool>]| {
+            if !refractive {
+                return Some(t);
+            }
+            if chosen.iter().any(|&(c, k)| used[c][k]) {
+                return None;
+            }
+            let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
+            triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t, &all))
+        };
         for (chosen, t) in multi {
-            if take(&chosen, &mut used) {
+            if let Some(t) = finish(&chosen, t, &used)
+                && take(&chosen, &mut used)
+            {
                 points.push(Point { triangulated: t, views: chosen, prediction: None });
             }
         }
@@ -219,11 +239,35 @@ impl<'a> Matcher<'a> {
             {
                 continue;
             }
-            if take(&chosen, &mut used) {
+            if let Some(t) = finish(&chosen, t, &used)
+                && take(&chosen, &mut used)
+            {
                 points.push(Point { triangulated: t, views: chosen, prediction: None });
             }
         }
         points
+    }
+
+    /// A candidate's point at the least-squares intersection of its rays, with the RMS
+    /// reprojection error there (no covariance: NaN). `None` when the rays do not meet.
+    fn ray_estimate(
+        &self,
+        chosen: &[(usize, usize)],
+        rays: &[Vec<Option<(Vec3, Vec3)>>],
+        views: &[View],
+    ) -> Option<Triangulated> {
+        let these: Vec<(Vec3, Vec3)> = chosen.iter().map(|&(c, k)| rays[c][k]).collect::<Option<_>>()?;
+        let x = crate::triangulate::intersect_rays(&these, self.options.triangulation.min_ray_angle_deg).ok()?;
+        let mut sum2 = 0.0;
+        for v in views {
+            sum2 += (self.rig.cameras[v.camera].project(&x)? - v.pixel).norm_squared();
+        }
+        Some(Triangulated {
+            position: x,
+            covariance: nalgebra::Matrix3::from_element(f64::NAN),
+            rms_px: (sum2 / views.len() as f64).sqrt(),
+            views: views.len(),
+        })
     }
 
     /// The unused centres `(i in a, j in b)` within the epipolar tolerance of each other, in
