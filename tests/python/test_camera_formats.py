@@ -170,3 +170,48 @@ def test_openptv_cameras_project_as_optv_does():
             virtual = np.array([_radial_iteration(centre, glass, thickness, media, p, tolerance) for p in body])
             worst = np.abs(straight(virtual) - reference).max()
             assert worst < 1e-9, f"cam{i + 1}, iteration to {tolerance} mm: {worst} px"
+
+
+def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
+    """A project primas writes (parameters/ptv.par, cal/camN.tif.ori and .addpar) is read by
+    optv, which projects as primas does: the straight rig to 1e-6 px, test_cavity's cameras
+    through the tank exactly as optv projects its own files (1e-6 px)."""
+    optv = pytest.importorskip("optv.calibration")
+    imgcoord = pytest.importorskip("optv.imgcoord")
+    transforms = pytest.importorskip("optv.transforms")
+    parameters = pytest.importorskip("optv.parameters")
+
+    def optv_project(project, index, points):
+        control = parameters.ControlParams(4 if (project / "cal" / "cam4.tif.ori").exists() else 3)
+        control.read_control_par(str(project / "parameters" / "ptv.par"))
+        cal = optv.Calibration()
+        ori = project / "cal" / f"cam{index + 1}.tif.ori"
+        cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
+        metric = imgcoord.image_coordinates(points, cal, control.get_multimedia_params())
+        return transforms.convert_arr_metric_to_pixel(metric, control)
+
+    # OpenPTV distorts about the sensor centre: with the principal point there the two
+    # models are the same (elsewhere the writer names the difference); ptv.par holds one
+    # pixel aspect for all cameras.
+    cams = []
+    for cam in rig():
+        k = cam.K.copy()
+        k[0, 2], k[1, 2] = 640.0, 512.0
+        k[1, 1] = 0.999 * k[0, 0]
+        cams.append(primas.Camera(1280, 1024, k, cam.dist, cam.rvec, cam.tvec, name=cam.name))
+    written = tmp_path / "straight"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        primas.save_cameras(written / "parameters" / "ptv.par", cams, format="openptv")
+    for i, cam in enumerate(cams):
+        worst = np.abs(optv_project(written, i, POINTS * 1000.0) - cam.project(POINTS)).max()
+        assert worst < 1e-6, f"straight cam{i + 1}: {worst} px"
+
+    project, ours, _, body = _test_cavity(parameters)
+    tank = tmp_path / "tank"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        primas.save_cameras(tank / "parameters" / "ptv.par", ours, format="openptv")
+    for i in range(4):
+        worst = np.abs(optv_project(tank, i, body) - optv_project(project, i, body)).max()
+        assert worst < 1e-6, f"tank cam{i + 1}: {worst} px"

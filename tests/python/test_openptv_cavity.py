@@ -64,3 +64,19 @@ def test_triangulation_through_the_tank_equals_optv():
 def test_an_unknown_method_is_refused():
     with pytest.raises(ValueError, match="midpoints"):
         primas.triangulate([], np.zeros((0, 0, 2)), method="dlt")
+
+
+def test_a_camera_behind_a_window():
+    """A camera given a window through Python projects through it, keeps it in its camera
+    file, and refuses a window it is not in front of."""
+    k = np.array([[2500.0, 0.0, 640.0], [0.0, 2500.0, 512.0], [0.0, 0.0, 1.0]])
+    # At z = -0.7 looking along +z (the identity rotation): the glass at z = -0.1.
+    camera = primas.Camera(1280, 1024, k, [], [0.0, 0.0, 0.0], [0.0, 0.0, 0.7])
+    tank = camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_window=1.49, n_object=1.333)
+    assert camera.window is None and tank.window["thickness"] == 0.008
+    point = np.array([0.03, -0.02, 0.05])
+    assert np.linalg.norm(tank.project(point) - camera.project(point)) > 5.0
+    with pytest.raises(ValueError, match="camera side"):
+        camera.with_window([0.0, 0.0, 1.0], -0.1, 0.008)
+    with pytest.raises(ValueError, match="refractive index"):
+        camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_object=0.5)

@@ -9,7 +9,7 @@ use primas_calib::{self as calib, Vec3};
 use primas_firmware_core as fw;
 use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyList;
+use pyo3::types::{PyDict, PyList};
 
 mod footage;
 
@@ -217,6 +217,60 @@ impl PyCamera {
     #[getter]
     fn name(&self) -> String {
         self.inner.name.clone()
+    }
+
+    /// The flat refractive window the camera looks through, or None: a dict with `normal`
+    /// (unit, towards the camera), `distance` (of its object-side surface along the normal,
+    /// world units), `thickness`, `n_camera`, `n_window`, `n_object`.
+    #[getter]
+    fn window<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(w) = self.inner.window else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("normal", w.normal.to_vec())?;
+        d.set_item("distance", w.distance)?;
+        d.set_item("thickness", w.thickness)?;
+        d.set_item("n_camera", w.n_camera)?;
+        d.set_item("n_window", w.n_window)?;
+        d.set_item("n_object", w.n_object)?;
+        Ok(Some(d))
+    }
+
+    /// This camera looking through a flat window into another medium (a tank wall): the
+    /// window's unit `normal` towards the camera, the `distance` of its object-side surface
+    /// from the origin along it, its `thickness` and the three refractive indices.
+    #[pyo3(signature = (normal, distance, thickness, n_camera = 1.0, n_window = 1.49, n_object = 1.333))]
+    fn with_window(
+        &self,
+        py: Python<'_>,
+        normal: &Bound<'_, PyAny>,
+        distance: f64,
+        thickness: f64,
+        n_camera: f64,
+        n_window: f64,
+        n_object: f64,
+    ) -> PyResult<PyCamera> {
+        let n = vec3(py, "normal", normal)?;
+        let norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(value_error(format!("normal: {n:?} is not a direction")));
+        }
+        let window = calib::Window {
+            normal: [n[0] / norm, n[1] / norm, n[2] / norm],
+            distance,
+            thickness,
+            n_camera,
+            n_window,
+            n_object,
+        };
+        if let Some(problem) = window.problem() {
+            return Err(value_error(format!("window: {problem}")));
+        }
+        if window.camera_height(&self.inner.exterior.centre()) <= 0.0 {
+            return Err(value_error("window: the camera is not on its camera side (the normal points away from it)"));
+        }
+        let mut inner = self.inner.clone();
+        inner.window = Some(window);
+        Ok(PyCamera { inner })
     }
 
     /// "radial2" (the paper's k1, k2) or "brown-conrady" (OpenCV's five coefficients).

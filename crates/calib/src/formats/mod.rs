@@ -7,7 +7,7 @@
 //! | [`CameraFormat::OpencvYaml`], [`CameraFormat::OpencvXml`] (`cv2.FileStorage`) | yes | yes | none: OpenCV's are ours |
 //! | [`CameraFormat::Anipose`] (`calibration.toml`: anipose, aniposelib, Pose2Sim) | yes | yes | none; lengths as written (metres here) |
 //! | [`CameraFormat::Qualisys`] (`.qca`, QTM's XML export) | yes | no | QTM camera looks along −Z with +Y up; mm → m; sub-pixel units ÷ 64 |
-//! | [`CameraFormat::OpenPtv`] (`.ori` + `.addpar` + `ptv.par`) | yes | no | mm → m and → pixels; −Z camera; Brown terms in mm |
+//! | [`CameraFormat::OpenPtv`] (`.ori` + `.addpar` + `ptv.par`) | yes | yes | mm → m and → pixels; −Z camera; Brown terms in mm; the glass vector and media as the camera's window |
 //! | [`CameraFormat::Dlt`] (`*_dltCoefs.csv`: easyWand, DLTdv, Argus) | yes | yes | DLTdv pixels (1-based, y up); no distortion |
 //! | [`CameraFormat::EasywandProfile`] (easyWand/Argus camera profile) | yes | yes | interiors only |
 //!
@@ -39,7 +39,8 @@ pub enum CameraFormat {
     Anipose,
     /// Qualisys QTM calibration export (`.qca`, `.qca.txt`; read only).
     Qualisys,
-    /// OpenPTV `.ori` + `.addpar`, with `ptv.par` for pixel size and image size (read only).
+    /// OpenPTV `.ori` + `.addpar`, with `ptv.par` for pixel size, image size and media (written
+    /// as a project's `parameters/ptv.par` with `cal/camN.tif.ori`).
     OpenPtv,
     /// DLT-11 coefficients (`*_dltCoefs.csv`) of easyWand, DLTdv and Argus; reading needs the
     /// image sizes ([`ImportOptions`]).
@@ -102,7 +103,7 @@ impl CameraFormat {
 
     /// Whether primas writes this format.
     pub fn writable(self) -> bool {
-        !matches!(self, CameraFormat::Qualisys | CameraFormat::OpenPtv)
+        !matches!(self, CameraFormat::Qualisys)
     }
 
     /// The format of a file, from its name and, where the name does not tell, its content.
@@ -211,7 +212,11 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
         CameraFormat::Anipose => anipose::write(cameras),
         CameraFormat::Dlt => dlt::write(cameras, path, &mut notes)?,
         CameraFormat::EasywandProfile => dlt::write_profile(cameras, &mut notes),
-        CameraFormat::Qualisys | CameraFormat::OpenPtv => {
+        CameraFormat::OpenPtv => {
+            openptv::write(path, cameras, &mut notes)?;
+            return Ok(notes);
+        }
+        CameraFormat::Qualisys => {
             return Err(CameraFileError::new(
                 path,
                 None,
@@ -219,6 +224,13 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
             ));
         }
     };
+    let refracting: Vec<&str> = cameras.iter().filter(|c| c.window.is_some()).map(|c| c.name.as_str()).collect();
+    if !refracting.is_empty() && format != CameraFormat::Primas {
+        notes.push(format!(
+            "{} look through a refractive window, which {format} cannot hold: its rays will be straight and wrong",
+            refracting.join(", ")
+        ));
+    }
     if cameras.iter().any(|c| c.residual_rms_px.is_some()) && format != CameraFormat::Primas {
         notes.push(format!("the per-camera residuals are not kept: {format} has no field for them"));
     }

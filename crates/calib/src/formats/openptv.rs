@@ -1,18 +1,23 @@
-//! OpenPTV camera files, read only: `camN.tif.ori` (exterior, principal point offset and
+//! OpenPTV camera files, both ways: `camN.tif.ori` (exterior, principal point offset and
 //! distance, glass vector) beside `camN.tif.addpar` (`k1 k2 k3 p1 p2 scx she`), with the
 //! image size, pixel pitch and media from the project's `parameters/ptv.par`.
 //!
-//! liboptv projects (`img_coord`, `metric_to_pixel`) with `c = Dᵀ(X − X₀)` for the stored
-//! rotation `D` (from ω, φ, κ), `x = −cc·c₀/c₂`, `y = −cc·c₁/c₂` in mm, then Brown's terms
-//! and the affine scale in mm, then `+ (xh, yh)`, then `u = x/pix_x + imx/2`,
-//! `v = imy/2 − y/pix_y`. In ours that is `R = diag(1, −1, −1)·Dᵀ`, `t = −R·X₀` (in metres),
-//! `fx = scx·cc/pix_x`, `fy = cc/pix_y`, `cx = imx/2 + xh/pix_x`, `cy = imy/2 − yh/pix_y`,
-//! `k1 = k1′·cc²`, `k2 = k2′·cc⁴`, `k3 = k3′·cc⁶`, `p1 = −p2′·cc`, `p2 = p1′·cc`.
-//! Shear is not modelled (an error when not 0). With media in `ptv.par` (n1, n2, n3 not all 1)
-//! each camera gets the [`Window`] of its glass vector `G` (mm): normal `G/|G|`, the
-//! object-side surface at `|G|`, the glass `d` thick on the camera's side of it, as liboptv's
+//! optv 0.3.2 projects (`img_coord`, `metric_to_pixel`) with `c = Dᵀ(X − X₀)` for the stored
+//! rotation `D` (from ω, φ, κ), `x = −cc·c₀/c₂`, `y = −cc·c₁/c₂` in mm, then `+ (xh, yh)`,
+//! then Brown's terms in mm about the sensor centre, then `scx` on both axes, then
+//! `u = x/pix_x + imx/2`, `v = imy/2 − y/pix_y`. In ours that is `R = diag(1, −1, −1)·Dᵀ`,
+//! `t = −R·X₀` (in metres), `fx = scx·cc/pix_x`, `fy = scx·cc/pix_y`,
+//! `cx = imx/2 + scx·xh/pix_x`, `cy = imy/2 − scx·yh/pix_y`, `k1 = k1′·cc²`, `k2 = k2′·cc⁴`,
+//! `k3 = k3′·cc⁶`, `p1 = −p2′·cc`, `p2 = p1′·cc` — exact when the principal point is at the
+//! sensor centre or there is no distortion; otherwise our distortion is about the principal
+//! point and the notes give the largest difference over the image. Older liboptv scaled x
+//! only by `scx`; the writer keeps `scx = 1` and puts the pixel aspect into `pix_x`. Shear is
+//! not modelled (an error when not 0). With media in `ptv.par` (n1, n2, n3 not all 1) each
+//! camera gets the [`Window`] of its glass vector `G` (mm): normal `G/|G|`, the object-side
+//! surface at `|G|`, the glass `d` thick on the camera's side of it, as liboptv's
 //! `trans_Cam_Point` places it.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Matrix3;
@@ -186,14 +191,27 @@ fn one_camera(
     let distortion =
         Distortion { k1: k1 * cc.powi(2), k2: k2 * cc.powi(4), k3: k3 * cc.powi(6), p1: -p2 * cc, p2: p1 * cc };
     let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+    // optv 0.3.2 (PyPI) scales both axes by scx, after the distortion.
     let interior = Interior {
         fx: scx * cc / px,
-        fy: cc / py,
-        cx: f64::from(w) / 2.0 + xh / px,
-        cy: f64::from(h) / 2.0 - yh / py,
+        fy: scx * cc / py,
+        cx: f64::from(w) / 2.0 + scx * xh / px,
+        cy: f64::from(h) / 2.0 - scx * yh / py,
         distortion,
         model,
     };
+    if (xh != 0.0 || yh != 0.0) && distortion != Distortion::default() {
+        let apart = distortion_centre_discrepancy(&interior, (w, h), [xh / cc, -yh / cc]);
+        notes.push(format!(
+            "camera {index}: OpenPTV distorts about the sensor centre, primas about the principal point \
+             (xh, yh = {xh}, {yh} mm): the import differs by up to {apart:.2} px over the image"
+        ));
+    }
+    if (scx - 1.0).abs() > 1e-12 {
+        notes.push(format!(
+            "camera {index}: scx {scx} scales both axes, as optv 0.3.2 does (older liboptv scaled x only)"
+        ));
+    }
     let r = Matrix3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0)) * d.transpose();
     let rotation = nalgebra::Rotation3::from_matrix_unchecked(r);
     let name = path
@@ -224,4 +242,152 @@ fn one_camera(
         camera.window = Some(window);
     }
     checked(camera, path, "cc")
+}
+
+/// Largest pixel difference over the image between distortion about the principal point (ours)
+/// and about a point `offset` away from it in normalised coordinates (OpenPTV's sensor centre),
+/// for the same interior.
+fn distortion_centre_discrepancy(interior: &Interior, (w, h): (u32, u32), offset: [f64; 2]) -> f64 {
+    let d = interior.distortion;
+    let mut worst: f64 = 0.0;
+    for gy in 0..=8 {
+        for gx in 0..=8 {
+            let u = f64::from(w) * f64::from(gx) / 8.0;
+            let v = f64::from(h) * f64::from(gy) / 8.0;
+            let n = [(u - interior.cx) / interior.fx, (v - interior.cy) / interior.fy];
+            let (ours, _) = d.apply(n[0], n[1]);
+            let (theirs, _) = d.apply(n[0] + offset[0], n[1] + offset[1]);
+            let dx = interior.fx * (theirs.x - offset[0] - ours.x);
+            let dy = interior.fy * (theirs.y - offset[1] - ours.y);
+            worst = worst.max(dx.hypot(dy));
+        }
+    }
+    worst
+}
+
+/// The pixel pitch written to `ptv.par`, mm: OpenPTV's metric values (cc, xh, yh) scale with
+/// it, its pixels do not.
+const WRITTEN_PITCH_MM: f64 = 0.01;
+
+/// Writes an OpenPTV project's cameras: `path` is its `parameters/ptv.par` (image size, pitch,
+/// media), each camera's `cal/<name>.tif.ori` and `.addpar` beside `parameters/`.
+pub(super) fn write(path: &Path, cameras: &[Camera], notes: &mut Vec<String>) -> Result<(), CameraFileError> {
+    if path.file_name().is_none_or(|n| n != "ptv.par") {
+        return Err(CameraFileError::new(path, None, "an OpenPTV project is written as its parameters/ptv.par"));
+    }
+    let Some(first) = cameras.first() else { return Err(CameraFileError::new(path, None, "no cameras to write")) };
+    let (w, h) = (first.width, first.height);
+    if let Some(c) = cameras.iter().find(|c| (c.width, c.height) != (w, h)) {
+        return Err(CameraFileError::new(
+            path,
+            None,
+            format!("{} is {}x{}, {} is {w}x{h}: ptv.par holds one image size", c.name, c.width, c.height, first.name),
+        ));
+    }
+    let media = |c: &Camera| c.window.map(|w| [w.n_camera, w.n_window, w.n_object, w.thickness]);
+    if let Some(c) = cameras.iter().find(|c| media(c) != media(first)) {
+        return Err(CameraFileError::new(
+            path,
+            None,
+            format!(
+                "{} and {} look through different media: ptv.par holds one set for all cameras",
+                first.name, c.name
+            ),
+        ));
+    }
+    let project = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+    let cal = project.join("cal");
+    std::fs::create_dir_all(&cal)
+        .and_then(|()| std::fs::create_dir_all(path.parent().unwrap_or(Path::new("."))))
+        .map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
+    let (pix_x, pix_y) = pitch(first);
+    if let Some(c) = cameras.iter().find(|c| (pitch(c).0 - pix_x).abs() > 1e-12 * pix_x) {
+        return Err(CameraFileError::new(
+            path,
+            None,
+            format!(
+                "{} and {} differ in fx/fy (pixel aspect): ptv.par holds one pixel size for all cameras",
+                first.name, c.name
+            ),
+        ));
+    }
+    for c in cameras {
+        let offset = [
+            (c.interior.cx - f64::from(w) / 2.0) / c.interior.fx,
+            (c.interior.cy - f64::from(h) / 2.0) / c.interior.fy,
+        ];
+        if offset != [0.0, 0.0] && c.interior.distortion != crate::camera::Distortion::default() {
+            let apart = distortion_centre_discrepancy(&c.interior, (w, h), offset);
+            notes.push(format!(
+                "{}: OpenPTV distorts about the sensor centre, primas about the principal point: \
+                 the written camera differs by up to {apart:.2} px over the image",
+                c.name
+            ));
+        }
+    }
+    let [n1, n2, n3, d] = media(first).unwrap_or([1.0, 1.0, 1.0, 0.0]);
+    let mut par = format!("{}\n", cameras.len());
+    let names: Vec<String> = (1..=cameras.len()).map(|i| format!("cam{i}")).collect();
+    for name in &names {
+        let _ = write!(par, "img/{name}.\ncal/{name}.tif\n");
+    }
+    let _ = write!(par, "1\n0\n1\n{w}\n{h}\n{pix_x}\n{pix_y}\n0\n{n1}\n{n2}\n{n3}\n{}\n", d * 1000.0);
+    for (camera, name) in cameras.iter().zip(&names) {
+        let (ori, addpar) = camera_files(camera, path)?;
+        let base = cal.join(format!("{name}.tif"));
+        crate::file::write_atomically(&PathBuf::from(format!("{}.ori", base.display())), &ori)?;
+        crate::file::write_atomically(&PathBuf::from(format!("{}.addpar", base.display())), &addpar)?;
+    }
+    crate::file::write_atomically(path, &par)?;
+    notes.push(format!(
+        "pixel pitch {WRITTEN_PITCH_MM} mm written to ptv.par (OpenPTV's mm values scale with it); cameras as cal/cam1.tif.ori …"
+    ));
+    Ok(())
+}
+
+/// The pixel pitch `(pix_x, pix_y)` written for a camera: [`WRITTEN_PITCH_MM`] in y, and in x
+/// what gives its `fx` with the same `cc`.
+fn pitch(camera: &Camera) -> (f64, f64) {
+    (WRITTEN_PITCH_MM * camera.interior.fy / camera.interior.fx, WRITTEN_PITCH_MM)
+}
+
+/// One camera's `.ori` and `.addpar` text (see the module docs for the mapping).
+fn camera_files(camera: &Camera, path: &Path) -> Result<(String, String), CameraFileError> {
+    let i = &camera.interior;
+    let (px, py) = pitch(camera);
+    let cc = i.fy * py;
+    let xh = (i.cx - f64::from(camera.width) / 2.0) * px;
+    let yh = (f64::from(camera.height) / 2.0 - i.cy) * py;
+    let dist = i.distortion;
+    let (k1, k2, k3) = (dist.k1 / cc.powi(2), dist.k2 / cc.powi(4), dist.k3 / cc.powi(6));
+    let (p1, p2) = (dist.p2 / cc, -dist.p1 / cc);
+    // D = Rᵀ·diag(1, −1, −1), and ω, φ, κ of liboptv's rotation_matrix.
+    let d = camera.exterior.rotation.matrix().transpose() * Matrix3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0));
+    let phi = d[(0, 2)].clamp(-1.0, 1.0).asin();
+    let (omega, kappa) = ((-d[(1, 2)]).atan2(d[(2, 2)]), (-d[(0, 1)]).atan2(d[(0, 0)]));
+    let x0 = camera.exterior.centre() * 1000.0;
+    let glass = match camera.window {
+        Some(w) if w.distance > 0.0 => w.normal() * w.distance * 1000.0,
+        Some(w) => {
+            return Err(CameraFileError::new(
+                path,
+                Some(format!("{} window", camera.name)),
+                format!(
+                    "its object-side surface is at {} m along the normal: OpenPTV's glass vector needs the world origin on the object side",
+                    w.distance
+                ),
+            ));
+        }
+        // Straight rays: any glass vector (the media are all 1); liboptv divides by its length.
+        None => Vec3::new(0.0, 0.0, 1.0),
+    };
+    let mut ori = format!("{:.12} {:.12} {:.12}\n    {:.15} {:.15} {:.15}\n\n", x0.x, x0.y, x0.z, omega, phi, kappa);
+    for r in 0..3 {
+        let _ = writeln!(ori, "    {:.15} {:.15} {:.15}", d[(r, 0)], d[(r, 1)], d[(r, 2)]);
+    }
+    let _ =
+        write!(ori, "\n    {xh:.15} {yh:.15}\n    {cc:.15}\n\n    {:.15} {:.15} {:.15}\n", glass.x, glass.y, glass.z);
+    // scx stays 1 (liboptv versions differ on what it scales): fx ≠ fy goes into pix_x.
+    let addpar = format!("{k1:.16e} {k2:.16e} {k3:.16e} {p1:.16e} {p2:.16e} 1 0\n");
+    Ok((ori, addpar))
 }

@@ -72,6 +72,60 @@ fn round_trips_of_every_writable_format() {
     }
 }
 
+/// An OpenPTV project written and read back: the same projections to 1e-9 px, straight rays
+/// and through test_cavity's tank; what ptv.par cannot hold is refused.
+#[test]
+fn openptv_projects_round_trip() {
+    let path = scratch("openptv-straight/parameters/ptv.par");
+    let e = write_cameras(&path, &rig(), CameraFormat::OpenPtv).expect_err("aspects differ");
+    assert!(e.to_string().contains("pixel aspect"), "{e}");
+    // One pixel aspect for all cameras, as ptv.par has one pixel size.
+    let mut cameras = rig();
+    for c in &mut cameras {
+        c.interior.fy = 0.999 * c.interior.fx;
+    }
+    let notes = write_cameras(&path, &cameras, CameraFormat::OpenPtv).expect("written");
+    assert!(notes.iter().any(|n| n.contains("pixel pitch")), "{notes:?}");
+    assert!(notes.iter().any(|n| n.contains("about the sensor centre")), "{notes:?}");
+    let back = read_cameras(&path, None).expect("read back");
+    assert_eq!(back.format, CameraFormat::OpenPtv);
+    assert!(back.cameras.iter().all(|c| c.window.is_none()));
+    let d = largest_disagreement_px(&cameras, &back.cameras);
+    assert!(d < 1e-9, "straight: {d:e} px");
+    let one = read_cameras(&path.parent().unwrap().join("../cal/cam2.tif.ori"), None).expect("one camera");
+    assert!(largest_disagreement_px(&cameras[1..2], &one.cameras) < 1e-9);
+
+    let e = write_cameras(&scratch("x.ori"), &cameras, CameraFormat::OpenPtv).expect_err("not ptv.par");
+    assert!(e.to_string().contains("parameters/ptv.par"), "{e}");
+    let mut mixed = cameras.clone();
+    mixed[1].width += 2;
+    let e = write_cameras(&path, &mixed, CameraFormat::OpenPtv).expect_err("sizes");
+    assert!(e.to_string().contains("one image size"), "{e}");
+
+    let Some(tank) = shared("openptv-test-cavity/calibration/parameters/ptv.par") else { return };
+    let cavity = read_cameras(&tank, None).expect("read").cameras;
+    let path = scratch("openptv-tank/parameters/ptv.par");
+    write_cameras(&path, &cavity, CameraFormat::OpenPtv).expect("written");
+    let back = read_cameras(&path, None).expect("read back").cameras;
+    let body: Vec<Vec3> =
+        (0..50).map(|k| Vec3::new(-0.04 + 0.0016 * f64::from(k), 0.02 - 0.0008 * f64::from(k), 0.004)).collect();
+    for (a, b) in cavity.iter().zip(&back) {
+        let (wa, wb) = (a.window.expect("window"), b.window.expect("window"));
+        assert!((wa.normal() - wb.normal()).norm() < 1e-12 && (wa.distance - wb.distance).abs() < 1e-12);
+        for x in &body {
+            let d = (a.project(x).expect("a") - b.project(x).expect("b")).amax();
+            assert!(d < 1e-9, "{}: {d:e} px", a.name);
+        }
+    }
+    let mut mixed = cavity.clone();
+    mixed[2].window = None;
+    let e = write_cameras(&path, &mixed, CameraFormat::OpenPtv).expect_err("media");
+    assert!(e.to_string().contains("different media"), "{e}");
+    // Another format cannot hold the window, and says so.
+    let notes = write_cameras(&scratch("tank.yml"), &cavity, CameraFormat::OpencvYaml).expect("written");
+    assert!(notes.iter().any(|n| n.contains("refractive window")), "{notes:?}");
+}
+
 /// OpenCV's own layouts: the calibration sample's single camera (no exterior, `0.` numbers,
 /// data over several lines) and stereo_calib's pair.
 #[test]

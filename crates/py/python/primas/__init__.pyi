@@ -48,6 +48,21 @@ class Camera:
     @property
     def name(self) -> str: ...
     @property
+    def window(self) -> Optional[dict]:
+        """The flat refractive window the camera looks through (the multimedia model), or None:
+        ``normal`` (unit, towards the camera), ``distance`` (of its object-side surface from the
+        origin along the normal), ``thickness``, ``n_camera``, ``n_window``, ``n_object``."""
+    def with_window(
+        self,
+        normal: ArrayLike,
+        distance: float,
+        thickness: float,
+        n_camera: float = 1.0,
+        n_window: float = 1.49,
+        n_object: float = 1.333,
+    ) -> "Camera":
+        """This camera looking through a flat window (glass wall of a water tank)."""
+    @property
     def distortion_model(self) -> str:
         """"radial2" or "brown-conrady"."""
     @property
