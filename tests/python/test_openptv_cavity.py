@@ -80,3 +80,24 @@ def test_a_camera_behind_a_window():
         camera.with_window([0.0, 0.0, 1.0], -0.1, 0.008)
     with pytest.raises(ValueError, match="refractive index"):
         camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_object=0.5)
+
+
+def test_correspondence_through_the_tank_from_python():
+    """primas.correspond on test_cavity's first frame with OpenPTV's settings: several hundred
+    quadruplets, every target used at most once, views in rt_is form."""
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    centres = [targets(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets") for c in range(4)]
+    volume = [[-0.04, -np.inf, -0.02], [0.04, np.inf, 0.02]]
+    points, views = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume)
+    assert points.shape == (len(views), 3) and views.shape[1] == 4
+    assert (views >= 0).sum(axis=1).min() >= 2
+    assert ((views >= 0).sum(axis=1) == 4).sum() >= 350
+    for c in range(4):
+        used = views[:, c][views[:, c] >= 0]
+        assert len(np.unique(used)) == len(used)
+    with pytest.raises(ValueError, match="volume"):
+        primas.correspond(cameras, centres, 16.7, 12.0, [[0, 0], [1, 1]])

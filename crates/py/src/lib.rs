@@ -11,6 +11,7 @@ use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
+mod correspond;
 mod footage;
 
 fn value_error(msg: impl Into<String>) -> PyErr {
@@ -18,7 +19,7 @@ fn value_error(msg: impl Into<String>) -> PyErr {
 }
 
 /// Reads any array-like of real numbers as a float64 array; `name` goes in the error.
-fn float_array(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<ArrayD<f64>> {
+pub(crate) fn float_array(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<ArrayD<f64>> {
     let np = py.import("numpy")?;
     let arr = np
         .call_method1("asarray", (obj,))
@@ -305,7 +306,7 @@ impl PyCamera {
     }
 }
 
-fn cameras_from_list(cameras: &Bound<'_, PyAny>) -> PyResult<Vec<calib::Camera>> {
+pub(crate) fn cameras_from_list(cameras: &Bound<'_, PyAny>) -> PyResult<Vec<calib::Camera>> {
     let list = cameras.try_iter().map_err(|_| value_error("cameras: expected a list of primas.Camera"))?;
     list.enumerate()
         .map(|(i, item)| {
@@ -1422,6 +1423,7 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim_walk, m)?)?;
     m.add_function(wrap_pyfunction!(triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
+    m.add_function(wrap_pyfunction!(correspond::correspond, m)?)?;
     m.add_class::<PyReconstruction>()?;
     m.add_function(wrap_pyfunction!(detect, m)?)?;
     m.add_function(wrap_pyfunction!(footage::detect_footage, m)?)?;

@@ -1,5 +1,5 @@
 from os import PathLike
-from typing import Optional, Sequence, Union, overload
+from typing import Optional, Sequence, Tuple, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -163,6 +163,23 @@ def triangulate(
     centroid noise of ``sigma`` px (default: each camera's calibration residual, else 0.1);
     ``return_status=True`` adds a list of reason codes ("ok", "too-few-views",
     "parallel-rays", "behind-camera", "undistortion", "degenerate").
+    """
+
+def correspond(
+    cameras: Sequence[Camera],
+    centres: Sequence[ArrayLike],
+    epipolar_tol_px: float = 1.0,
+    reprojection_tol_px: float = 1.0,
+    volume: Optional[ArrayLike] = None,
+) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """Match one frame's centres across cameras (no tracking) and triangulate them.
+
+    ``centres[c]`` is camera c's (n, 2) array. Candidates pair up within ``epipolar_tol_px``
+    of each other's epipolar line — through a refractive window its epipolar *curve* (the
+    ray in the object medium clipped to ``volume``, ``[[xmin, ymin, zmin], [xmax, ymax,
+    zmax]]``, sampled and projected) — and every view reprojects within
+    ``reprojection_tol_px``. Returns ``(points (N, 3), views (N, C))``: each point and per
+    camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
     """
 
 class Reconstruction:

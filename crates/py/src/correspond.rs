@@ -1,0 +1,77 @@
+//! `primas.correspond`: one frame's multi-camera correspondence without tracking (what
+//! OpenPTV's `correspondences` does), through refractive windows by epipolar curves.
+
+use numpy::IntoPyArray;
+use numpy::ndarray::Array2;
+use pyo3::prelude::*;
+
+use crate::{cameras_from_list, float_array, value_error};
+
+/// Matches one frame's centres across cameras and triangulates them: `centres[c]` is camera
+/// c's (n, 2) array. Returns `(points (N, 3), views (N, C) int64)`: each point and, per
+/// camera, the index of its centre (−1 where that camera has none).
+#[pyfunction]
+#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None))]
+pub fn correspond<'py>(
+    py: Python<'py>,
+    cameras: &Bound<'py, PyAny>,
+    centres: &Bound<'py, PyAny>,
+    epipolar_tol_px: f64,
+    reprojection_tol_px: f64,
+    volume: Option<&Bound<'py, PyAny>>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let cams = cameras_from_list(cameras)?;
+    for (name, v) in [("epipolar_tol_px", epipolar_tol_px), ("reprojection_tol_px", reprojection_tol_px)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(value_error(format!("{name}: {v} must be a positive number of pixels")));
+        }
+    }
+    let mut per_cam = Vec::new();
+    for (c, item) in centres.try_iter().map_err(|_| value_error("centres: expected a list over cameras"))?.enumerate() {
+        let a = float_array(py, &format!("centres[{c}]"), &item?)?;
+        if !((a.ndim() == 2 && a.shape()[1] == 2) || a.is_empty()) {
+            return Err(value_error(format!("centres[{c}]: expected shape (n, 2), got {:?}", a.shape())));
+        }
+        if a.iter().any(|v| !v.is_finite()) {
+            return Err(value_error(format!("centres[{c}]: NaN or infinity")));
+        }
+        let flat: Vec<f64> = a.iter().copied().collect();
+        per_cam.push(flat.chunks_exact(2).map(|p| nalgebra::Vector2::new(p[0], p[1])).collect::<Vec<_>>());
+    }
+    if per_cam.len() != cams.len() {
+        return Err(value_error(format!("centres: {} cameras given, the rig has {}", per_cam.len(), cams.len())));
+    }
+    let volume = match volume {
+        None => None,
+        Some(v) => {
+            let a = float_array(py, "volume", v)?;
+            if a.shape() != [2, 3] || a.iter().any(|x| x.is_nan()) {
+                return Err(value_error(format!(
+                    "volume: expected [[xmin, ymin, zmin], [xmax, ymax, zmax]] (infinite bounds allowed), got shape {:?}",
+                    a.shape()
+                )));
+            }
+            let corner = |r: usize| primas_calib::Vec3::new(a[[r, 0]], a[[r, 1]], a[[r, 2]]);
+            Some([corner(0), corner(1)])
+        }
+    };
+    let options =
+        primas_recon::CorrespondOptions { epipolar_tol_px, reprojection_tol_px, volume, ..Default::default() };
+    let n_cams = cams.len();
+    let (points, views) = py.detach(|| {
+        let matcher = primas_recon::Matcher::new(&cams, options);
+        let found = matcher.frame(&per_cam, &[]);
+        let mut points = Array2::<f64>::zeros((found.len(), 3));
+        let mut views = Array2::<i64>::from_elem((found.len(), n_cams), -1);
+        for (i, p) in found.iter().enumerate() {
+            for k in 0..3 {
+                points[[i, k]] = p.triangulated.position[k];
+            }
+            for &(c, k) in &p.views {
+                views[[i, c]] = i64::try_from(k).unwrap_or(-1);
+            }
+        }
+        (points, views)
+    });
+    Ok((points.into_pyarray(py).into_any(), views.into_pyarray(py).into_any()))
+}
