@@ -286,6 +286,16 @@ enum Command {
         cameras: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
+        /// Epipolar band, px (default: 6 × the cameras' calibration residual, at least 0.3).
+        #[arg(long = "epipolar-tol")]
+        epipolar_tol: Option<f64>,
+        /// Largest reprojection error of a view, px (default as the band).
+        #[arg(long = "reprojection-tol")]
+        reprojection_tol: Option<f64>,
+        /// The observed volume XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in metres (inf allowed): where
+        /// epipolar curves through a refractive window are drawn.
+        #[arg(long, allow_hyphen_values = true)]
+        volume: Option<String>,
     },
     /// Export a track file to C3D, TRC (OpenSim) or CSV.
     ///
@@ -297,8 +307,9 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Convert camera files between tools: primas, opencv-yaml, opencv-xml and anipose both
-    /// ways; qualisys (.qca) and openptv (.ori, or the project's ptv.par) read. Every command
+    /// Convert camera files between tools: primas, opencv-yaml, opencv-xml, anipose, dlt,
+    /// easywand-profile and openptv (.ori, or a project's parameters/ptv.par) both ways;
+    /// qualisys (.qca) read. Every command
     /// that takes a camera file reads all of them.
     ///
     /// Example: `primas convert cameras.json --to anipose --out calibration.toml`
@@ -316,10 +327,13 @@ enum Command {
         image_size: Vec<String>,
     },
     /// Points digitized in DLTdv, Argus or easyWand (`pt1_cam1_X, pt1_cam1_Y, …`, NaN where
-    /// missing, y up from the bottom row) as a recording, for `calibrate` and `reconstruct`.
+    /// missing, y up from the bottom row) as a recording, for `calibrate` and `reconstruct`;
+    /// or a folder of OpenPTV detections (`camN.FRAME_targets`), unlabeled.
     ///
-    /// Example: `primas import-points wand_xypts.csv --cameras profile.txt --out wand.mcap`
+    /// Example: `primas import-points wand_xypts.csv --cameras profile.txt --out wand.mcap`,
+    /// `primas import-points img_orig --cameras parameters/ptv.par --out particles.mcap`
     ImportPoints {
+        /// The CSV file, or the folder of `_targets` files.
         csv: PathBuf,
         /// A camera file or profile of the same cameras (for each image's height).
         #[arg(long)]
@@ -684,7 +698,20 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
-        Command::Reconstruct { recording, cameras, out } => {
+        Command::Reconstruct { recording, cameras, out, epipolar_tol, reprojection_tol, volume } => {
+            for (name, v) in [("--epipolar-tol", epipolar_tol), ("--reprojection-tol", reprojection_tol)] {
+                if let Some(v) = v
+                    && !(v.is_finite() && v > 0.0)
+                {
+                    bail!("{name} {v}: must be a positive number of pixels");
+                }
+            }
+            let volume = volume.as_deref().map(parse_volume).transpose()?;
+            let search = primas_host::tracks::Search {
+                epipolar_tol_px: epipolar_tol,
+                reprojection_tol_px: reprojection_tol,
+                volume,
+            };
             let log = primas_host::log::read_log(&recording)?;
             let cams = match (cameras, &log.cameras) {
                 (Some(p), _) => load_any_cameras(&p)?,
@@ -701,7 +728,7 @@ fn run(cli: Cli) -> Result<()> {
                     log.frames.len()
                 );
             }
-            let summary = primas_host::tracks::reconstruct(&log, &cams, &out, progress)?;
+            let summary = primas_host::tracks::reconstruct_with(&log, &cams, &out, progress, &search)?;
             println!("{}", summary.describe(&out));
             Ok(())
         }
@@ -720,7 +747,11 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::ImportPoints { csv, cameras, rate, out } => {
             let cams = load_any_cameras(&cameras)?;
-            let log = primas_host::import::read_points_csv(&csv, &cams, rate)?;
+            let log = if csv.is_dir() {
+                primas_host::import::read_openptv_targets(&csv, &cams, rate)?
+            } else {
+                primas_host::import::read_points_csv(&csv, &cams, rate)?
+            };
             primas_host::import::write_recording(&log, &out)?;
             let points: usize =
                 log.frames.iter().flat_map(|f| f.cameras.iter().flatten()).map(|c| c.markers.len()).sum();
@@ -790,4 +821,16 @@ fn load_any_cameras(path: &std::path::Path) -> Result<Vec<primas_calib::Camera>>
         eprintln!("note: {}: {note}", path.display());
     }
     Ok(imported.cameras)
+}
+
+/// `XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX` (metres, `inf` allowed) as two corners.
+fn parse_volume(text: &str) -> Result<[primas_calib::Vec3; 2]> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().with_context(|| format!("--volume: {t:?} is not a number")))
+        .collect::<Result<_>>()?;
+    if v.len() != 6 || v.iter().any(|x| x.is_nan()) || v[0] > v[3] || v[1] > v[4] || v[2] > v[5] {
+        bail!("--volume {text}: give XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in metres, each minimum at most its maximum");
+    }
+    Ok([primas_calib::Vec3::new(v[0], v[1], v[2]), primas_calib::Vec3::new(v[3], v[4], v[5])])
 }

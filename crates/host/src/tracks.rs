@@ -61,6 +61,28 @@ pub fn tracked_markers(report: &primas_recon::FrameReport) -> Vec<TrackedMarker>
 
 /// Reconstructs and tracks every frame of `log` with `cameras`; writes the track file.
 pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) -> Result<ReconstructSummary> {
+    reconstruct_with(log, cameras, out, progress, &Search::default())
+}
+
+/// Tolerances of the correspondence search that override the ones derived from the
+/// cameras' calibration residuals (for data whose calibration is poorer than it says, e.g.
+/// OpenPTV's), and the observed volume (for epipolar curves through refractive windows).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Search {
+    pub epipolar_tol_px: Option<f64>,
+    pub reprojection_tol_px: Option<f64>,
+    /// `[min corner, max corner]`, metres.
+    pub volume: Option<[primas_calib::Vec3; 2]>,
+}
+
+/// [`reconstruct`] with the correspondence search set by hand.
+pub fn reconstruct_with(
+    log: &Log,
+    cameras: &[Camera],
+    out: &Path,
+    progress: bool,
+    search: &Search,
+) -> Result<ReconstructSummary> {
     let n = log.camera_count();
     if log.frames.is_empty() {
         bail!("{}: the recording has no frames", log.path.display());
@@ -82,7 +104,15 @@ pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) ->
         }
     }
     let started = std::time::Instant::now();
-    let mut tracker = Tracker::new(cameras, tracker_options(cameras, log.rate_hz()));
+    let mut options = tracker_options(cameras, log.rate_hz());
+    if let Some(t) = search.epipolar_tol_px {
+        options.correspond.epipolar_tol_px = t;
+    }
+    if let Some(t) = search.reprojection_tol_px {
+        options.correspond.reprojection_tol_px = t;
+    }
+    options.correspond.volume = search.volume.or(options.correspond.volume);
+    let mut tracker = Tracker::new(cameras, options);
     let mut writer = LogWriter::create(out)?;
     let t0 = log.frames[0].timestamp_us;
     if let Some(stream) = &log.stream {
