@@ -143,3 +143,57 @@ fn straight_rays_cannot_fit_a_tank() {
     assert!(without > 2.0 * with, "straight rays fit too well: {without} px");
     assert!(e_without > 2.0 * e_with, "{e_without} vs {e_with} m");
 }
+
+/// The window's position is a calibration parameter: started 5 mm off, the body calibration
+/// estimates it within a few of its standard deviations and fits to the noise. From one view
+/// of a body per camera it is weakly determined (std ~1 mm: the camera's distance and focal
+/// length trade against it), which the reported std says.
+#[test]
+fn body_calibration_estimates_the_window() {
+    let truth = tank_rig();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+    let body: Vec<Vec3> = (0..147)
+        .map(|k| {
+            Vec3::new(
+                -0.045 + 0.015 * (k % 7) as f64,
+                -0.045 + 0.015 * (k / 7 % 7) as f64,
+                -0.04 + 0.04 * (k / 49) as f64,
+            )
+        })
+        .collect();
+    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
+    let mut observations = Vec::new();
+    for (c, cam) in truth.iter().enumerate() {
+        for (marker, x) in body.iter().enumerate() {
+            let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+            observations.push(PlateObservation { camera: c, pose: 0, marker, pixel: p });
+        }
+    }
+    let start: Vec<Camera> = truth
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            if let Some(w) = c.window.as_mut() {
+                w.distance += 0.005;
+            }
+            c
+        })
+        .collect();
+    let held = PlateOptions { distortion: DistortionModel::Radial2, ..PlateOptions::default() };
+    let fixed = refine_body(&body, &observations, &start, &held).expect("converges");
+    let free =
+        refine_body(&body, &observations, &start, &PlateOptions { refine_window: true, ..held }).expect("converges");
+    for (c, (cam, t)) in free.cameras.iter().zip(&truth).enumerate() {
+        let error = cam.window.expect("window").distance - t.window.expect("window").distance;
+        let std = free.std[c].iter().find(|(n, _)| *n == "window").expect("window std").1;
+        println!(
+            "tank cam{c}: window found {:.1} µm off (std {:.1} µm); RMS {:.3} px, {:.3} px with it held 5 mm off",
+            error * 1e6,
+            std * 1e6,
+            free.rms_px[c],
+            fixed.rms_px[c]
+        );
+        assert!(error.abs() < 4.0 * std, "cam{c}: {error} m off, std {std}");
+        assert!(free.rms_px[c] < 1.2 * NOISE_PX * 2f64.sqrt(), "cam{c}: {} px", free.rms_px[c]);
+    }
+}

@@ -261,6 +261,8 @@ pub struct Projection {
     pub d_exterior: ExteriorJacobian,
     /// `∂pixel/∂[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
     pub d_interior: InteriorJacobian,
+    /// `∂pixel/∂distance` of the camera's window along its normal (zero without one).
+    pub d_window: Vector2<f64>,
 }
 
 /// Why a pixel could not be undistorted.
@@ -349,7 +351,7 @@ impl Camera {
             let mut d_exterior = ExteriorJacobian::zeros();
             d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * cross_matrix(&pc))));
             d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);
-            return Some(Projection { pixel, d_point, d_exterior, d_interior });
+            return Some(Projection { pixel, d_point, d_exterior, d_interior, d_window: Vector2::zeros() });
         };
         // Through a window the camera images the direction D of the ray's first segment:
         // X_cam ∝ R·D(X, C). A local update turns R (∂/∂δω as above, with R·D for X_cam) and
@@ -362,7 +364,8 @@ impl Camera {
         let mut d_exterior = ExteriorJacobian::zeros();
         d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * cross_matrix(&pc))));
         d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-(d_cam * r * traced.d_centre * r.transpose())));
-        Some(Projection { pixel, d_point, d_exterior, d_interior })
+        let d_window = d_cam * r * traced.d_distance;
+        Some(Projection { pixel, d_point, d_exterior, d_interior, d_window })
     }
 
     /// Eq. 3 for a point `pc` in the camera frame: the pixel, `∂pixel/∂pc` and the interior

@@ -68,6 +68,9 @@ pub struct PlateOptions {
     /// principal point when the data cannot determine it.
     pub fixed_interior: [bool; INTERIOR_LEN],
     pub solve: SolveOptions,
+    /// Estimate the position of each camera's refractive window along its normal (cameras
+    /// with a window; OpenPTV's glass vector length).
+    pub refine_window: bool,
 }
 
 impl Default for PlateOptions {
@@ -76,6 +79,7 @@ impl Default for PlateOptions {
             distortion: DistortionModel::Radial2,
             fixed_interior: [false; INTERIOR_LEN],
             solve: SolveOptions::default(),
+            refine_window: false,
         }
     }
 }
@@ -251,10 +255,16 @@ struct PlateProblem<'a> {
     poses: Vec<Pose>,
     /// Free interior indices (into `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`).
     free_interior: Vec<usize>,
+    /// The window distance of cameras with a window is a parameter (after the interior's).
+    window_free: bool,
     saved: Option<(Vec<Camera>, Vec<Pose>)>,
 }
 
 impl PlateProblem<'_> {
+    fn moves_window(&self, camera: &Camera) -> bool {
+        self.window_free && camera.window.is_some()
+    }
+
     fn residual(&self, o: &PlateObservation) -> Option<Vector2<f64>> {
         let x = self.poses[o.pose].apply(&self.plate[o.marker]);
         self.cameras[o.camera].project(&x).map(|p| o.pixel - p)
@@ -263,7 +273,7 @@ impl PlateProblem<'_> {
 
 impl Problem for PlateProblem<'_> {
     fn camera_dims(&self) -> Vec<usize> {
-        vec![6 + self.free_interior.len(); self.cameras.len()]
+        self.cameras.iter().map(|c| 6 + self.free_interior.len() + usize::from(self.moves_window(c))).collect()
     }
 
     fn nuisance_dims(&self) -> Vec<usize> {
@@ -290,6 +300,9 @@ impl Problem for PlateProblem<'_> {
         for (j, &i) in self.free_interior.iter().enumerate() {
             d_camera.set_column(6 + j, &p.d_interior.column(i));
         }
+        if self.moves_window(&self.cameras[o.camera]) {
+            d_camera.set_column(6 + self.free_interior.len(), &p.d_window);
+        }
         let d_nuisance = &mut block.d_nuisance;
         d_nuisance.fill(0.0);
         block.nuisance = (o.pose > 0).then(|| {
@@ -314,6 +327,7 @@ impl Problem for PlateProblem<'_> {
 
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
         self.saved = Some((self.cameras.clone(), self.poses.clone()));
+        let (n_interior, window_free) = (self.free_interior.len(), self.window_free);
         for (cam, step) in self.cameras.iter_mut().zip(camera_steps) {
             let ext: [f64; 6] = std::array::from_fn(|i| step[i]);
             cam.exterior = cam.exterior.perturbed(&ext);
@@ -322,6 +336,9 @@ impl Problem for PlateProblem<'_> {
                 v[i] += step[6 + j];
             }
             cam.interior = Interior::from_vector(&v, cam.interior.model);
+            if let Some(w) = cam.window.as_mut().filter(|_| window_free) {
+                w.distance += step[6 + n_interior];
+            }
         }
         for (pose, step) in self.poses.iter_mut().skip(1).zip(nuisance_steps) {
             pose.rotation = Rotation3::new(Vector3::new(step[0], step[1], step[2])) * pose.rotation;
@@ -545,7 +562,15 @@ fn refine(
     let mut free_interior = vec![0, 1, 2, 3];
     free_interior.extend_from_slice(options.distortion.coefficient_indices());
     free_interior.retain(|&i| !options.fixed_interior[i]);
-    let mut problem = PlateProblem { plate, observations, cameras, poses, free_interior, saved: None };
+    let mut problem = PlateProblem {
+        plate,
+        observations,
+        cameras,
+        poses,
+        free_interior,
+        window_free: options.refine_window,
+        saved: None,
+    };
     let report = lsq::solve(&mut problem, &options.solve, |_| {})?;
 
     // Per-camera RMS and parameter standard deviations.
@@ -570,6 +595,10 @@ fn refine(
                 .map(|(j, &i)| (crate::camera::INTERIOR_NAMES[i], (cov[(6 + j, 6 + j)] * variance).sqrt()))
                 .collect();
             out.extend((0..6).map(|i| (names_ext[i], (cov[(i, i)] * variance).sqrt())));
+            let w = 6 + problem.free_interior.len();
+            if cov.nrows() > w {
+                out.push(("window", (cov[(w, w)] * variance).sqrt()));
+            }
             out
         })
         .collect();
@@ -875,6 +904,7 @@ mod tests {
             cameras: vec![cam],
             poses,
             free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
+            window_free: false,
             saved: None,
         };
         let blocks: Vec<ResidualBlock> = (0..observations.len())

@@ -54,6 +54,8 @@ pub struct Traced {
     pub d_point: Matrix3<f64>,
     /// `∂direction/∂C` for the projection centre.
     pub d_centre: Matrix3<f64>,
+    /// `∂direction/∂distance`: the window moved along its normal.
+    pub d_distance: Vec3,
 }
 
 impl Window {
@@ -124,7 +126,14 @@ impl Window {
         let across = Matrix3::identity() - n * n.transpose() - e * e.transpose();
         let ds_dx = (e + n * tan(ratios[2])).transpose() / slope;
         let ds_dc = (-e - n * tan(ratios[0])).transpose() / slope;
-        Some(Traced { direction, d_point: a * ds_dx + across * s_over_r, d_centre: a * ds_dc - across * s_over_r })
+        // Moving the window by δ along n̂: dh₁ = −δ, dh₃ = +δ.
+        let ds_dd = (tan(ratios[0]) - tan(ratios[2])) / slope;
+        Some(Traced {
+            direction,
+            d_point: a * ds_dx + across * s_over_r,
+            d_centre: a * ds_dc - across * s_over_r,
+            d_distance: a * ds_dd,
+        })
     }
 
     /// The direction alone of [`Window::trace`] (no Jacobians).
@@ -279,6 +288,9 @@ mod tests {
                 / (2.0 * h);
             assert!((num - t.d_centre.column(k)).amax() < 1e-7, "d_centre col {k}");
         }
+        let moved = |d: f64| Window { distance: w.distance + d, ..w }.trace(&centre, &point).unwrap().direction;
+        let num = (moved(h) - moved(-h)) / (2.0 * h);
+        assert!((num - t.d_distance).amax() < 1e-7, "d_distance: {num} vs {}", t.d_distance);
     }
 
     #[test]
