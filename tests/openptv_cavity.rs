@@ -274,3 +274,86 @@ fn calibration_body_refines_with_distortion_through_the_tank() {
         assert!(last[c] < shipped[c], "cam{}: {} px", c + 1, last[c]);
     }
 }
+
+/// OpenPTV's calibration as a user starts it: four points clicked by hand per camera
+/// (`man_ori.dat`, body ids in `man_ori.par`), the nominal interior (70 mm lens, 12 µm pixels,
+/// centred) and the tank's window; no orientation given. primas resects each camera from the
+/// four points, finds the body's other points among all detected blobs, and calibrates with
+/// Brown's terms. With the focal length and principal point held (as OpenPTV holds cc) the
+/// cameras land within millimetres of the shipped `.ori`; freed, the fit improves while the
+/// camera slides along the focal-length/distance ambiguity of one view of a shallow body.
+#[test]
+fn calibration_body_identified_from_four_clicked_points() {
+    let Some(sequence) = sequence() else { return };
+    let project = sequence.join("../calibration");
+    let shipped = read_cameras(&project.join("parameters/ptv.par"), None).expect("cameras").cameras;
+    let numbers = |file: &str| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(project.join(file))
+            .expect(file)
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| l.split_whitespace().map(|t| t.parse().expect("number")).collect())
+            .collect()
+    };
+    let body: Vec<Vec3> =
+        numbers("cal/target_on_a_side.txt").iter().map(|v| Vec3::new(v[1], v[2], v[3]) / 1000.0).collect();
+    let clicked: Vec<Vector2<f64>> = numbers("man_ori.dat").iter().map(|v| Vector2::new(v[0], v[1])).collect();
+    let ids: Vec<usize> = numbers("parameters/man_ori.par").iter().map(|v| v[0] as usize - 1).collect();
+    for hold_focal in [true, false] {
+        let mut fixed_interior = [false; 9];
+        fixed_interior[..4].copy_from_slice(&[hold_focal; 4]);
+        let options =
+            PlateOptions { distortion: DistortionModel::BrownConrady, fixed_interior, ..PlateOptions::default() };
+        for c in 0..4 {
+            // Nothing of the shipped orientation: the nominal interior, the window, any exterior.
+            let mut nominal = shipped[c].clone();
+            nominal.interior = primas_calib::Interior::pinhole(70.0 / 0.012, 70.0 / 0.012, 640.0, 512.0);
+            nominal.exterior = primas_calib::Exterior::from_rvec_tvec([0.0; 3], [0.0, 0.0, 1.0]);
+            let four: Vec<Vec3> = ids[4 * c..4 * c + 4].iter().map(|&i| body[i]).collect();
+            let mut camera = primas_calib::plate::resect(&nominal, &four, &clicked[4 * c..4 * c + 4]).expect("resects");
+            let blobs: Vec<Vector2<f64>> = read_targets(&project.join(format!("cal/cam{}.tif_targets", c + 1)))
+                .expect("targets")
+                .iter()
+                .map(|t| Vector2::new(t.x, t.y))
+                .collect();
+            let mut matched = Vec::new();
+            for gate in [15.0, 3.0] {
+                matched = body
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(marker, x)| {
+                        let q = camera.project(x)?;
+                        let p =
+                            *blobs.iter().min_by(|a, b| (*a - q).norm_squared().total_cmp(&(*b - q).norm_squared()))?;
+                        ((p - q).norm() < gate).then_some(PlateObservation { camera: 0, pose: 0, marker, pixel: p })
+                    })
+                    .collect();
+                camera = refine_body(&body, &matched, std::slice::from_ref(&camera), &options)
+                    .expect("converges")
+                    .cameras[0]
+                    .clone();
+            }
+            let rms = (matched
+                .iter()
+                .map(|o| (camera.project(&body[o.marker]).expect("visible") - o.pixel).norm_squared())
+                .sum::<f64>()
+                / matched.len() as f64)
+                .sqrt();
+            let apart = (camera.exterior.centre() - shipped[c].exterior.centre()).norm() * 1000.0;
+            println!(
+                "test_cavity cam{} from 4 clicked points ({}): {} of 73 body points, RMS {rms:.2} px, \
+                 centre {apart:.1} mm from the shipped .ori's, fx {:.0} px",
+                c + 1,
+                if hold_focal { "fx fy cx cy held" } else { "all free" },
+                matched.len(),
+                camera.interior.fx
+            );
+            assert!(matched.len() >= 40, "cam{}: {} points", c + 1, matched.len());
+            if hold_focal {
+                assert!(apart < 10.0 && rms < 1.0, "cam{}: {apart} mm, {rms} px", c + 1);
+            } else {
+                assert!(rms < 0.6, "cam{}: {rms} px", c + 1);
+            }
+        }
+    }
+}

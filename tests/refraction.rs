@@ -197,3 +197,22 @@ fn body_calibration_estimates_the_window() {
         assert!(free.rms_px[c] < 1.2 * NOISE_PX * 2f64.sqrt(), "cam{c}: {} px", free.rms_px[c]);
     }
 }
+
+/// Resection through the window from four roughly coplanar body points and no starting
+/// value: the exact camera back from exact pixels.
+#[test]
+fn cameras_resect_from_four_points_through_the_window() {
+    let four = [
+        Vec3::new(-0.04, -0.025, 0.008),
+        Vec3::new(-0.04, 0.025, -0.008),
+        Vec3::new(0.04, -0.02, 0.0),
+        Vec3::new(0.035, 0.025, 0.008),
+    ];
+    for truth in tank_rig() {
+        let pixels: Vec<Vector2<f64>> = four.iter().map(|x| truth.project(x).expect("visible")).collect();
+        let blind = Camera { exterior: Exterior::from_rvec_tvec([0.0; 3], [0.0, 0.0, 1.0]), ..truth.clone() };
+        let found = primas_calib::plate::resect(&blind, &four, &pixels).expect("resects");
+        let apart = (found.exterior.centre() - truth.exterior.centre()).norm();
+        assert!(apart < 1e-9, "{}: {apart} m", truth.name);
+    }
+}

@@ -527,6 +527,84 @@ pub fn refine_body(
     refine(body, observations, options, cameras, vec![Pose::identity()], false)
 }
 
+/// A camera's exterior from four or more body points it sees (OpenPTV's four hand-clicked
+/// `man_ori` points, say), its interior and window known: no starting value needed. The start
+/// is a homography on the points' best-fit plane (they need only be roughly coplanar, as
+/// four points of a calibration body seen from one side are), then Gauss–Newton on the
+/// exterior through the window.
+pub fn resect(camera: &Camera, body: &[Vec3], pixels: &[Vector2<f64>]) -> Result<Camera, PlateError> {
+    if body.len() != pixels.len() || body.len() < 4 {
+        return Err(PlateError::BadObservation {
+            index: 0,
+            problem: format!("{} body points and {} pixels: four or more pairs are needed", body.len(), pixels.len()),
+        });
+    }
+    let n = body.len() as f64;
+    let centroid = body.iter().sum::<Vec3>() / n;
+    let scatter = body.iter().fold(Matrix3::zeros(), |m, x| m + (x - centroid) * (x - centroid).transpose());
+    let eigen = scatter.symmetric_eigen();
+    let mut order: Vec<usize> = (0..3).collect();
+    order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
+    let (u, v) = (eigen.eigenvectors.column(order[0]).into_owned(), eigen.eigenvectors.column(order[1]).into_owned());
+    // World → plane frame, a proper rotation with rows u, v, u × v.
+    let frame = Matrix3::from_rows(&[u.transpose(), v.transpose(), u.cross(&v).transpose()]);
+    let plane: Vec<Vector2<f64>> = body.iter().map(|x| (frame * (x - centroid)).xy()).collect();
+    let ideal: Vec<Vector2<f64>> = pixels
+        .iter()
+        .enumerate()
+        .map(|(index, p)| {
+            camera.undistort_pixel(p).map_err(|e| PlateError::BadObservation { index, problem: e.to_string() })
+        })
+        .collect::<Result<_, _>>()?;
+    let degenerate = PlateError::Degenerate { camera: 0 };
+    let h = homography(&plane, &ideal).ok_or(degenerate.clone())?;
+    let view = view_from_homography(&camera.interior.k_matrix(), &h).ok_or(degenerate.clone())?;
+    // A small object seen in near-affine perspective has two poses that fit a plane almost
+    // alike (the plane tilted either way about the line of sight): both are refined.
+    let normal = view.rotation * Vec3::z();
+    let sight = view.translation.normalize();
+    let mirrored = sight * (2.0 * sight.dot(&normal)) - normal;
+    let flip = Rotation3::rotation_between(&normal, &mirrored).unwrap_or_else(Rotation3::identity);
+    let observations: Vec<PlateObservation> = pixels
+        .iter()
+        .enumerate()
+        .map(|(marker, &pixel)| PlateObservation { camera: 0, pose: 0, marker, pixel })
+        .collect();
+    let held = PlateOptions {
+        distortion: camera.interior.model,
+        fixed_interior: [true; INTERIOR_LEN],
+        ..PlateOptions::default()
+    };
+    let mut best: Option<(f64, Camera)> = None;
+    let mut last_error = degenerate;
+    for turn in [Rotation3::identity(), flip] {
+        let rotation = Rotation3::from_matrix_unchecked((turn * view.rotation).matrix() * frame);
+        let translation = view.translation - rotation * centroid;
+        let mut start = camera.clone();
+        start.exterior = Exterior { rotation, translation };
+        if let Some(w) = &camera.window
+            && w.camera_height(&start.exterior.centre()) <= 0.0
+        {
+            last_error = PlateError::BadObservation {
+                index: 0,
+                problem: "the points put the camera behind its window (wrong points, or the window's normal?)".into(),
+            };
+            continue;
+        }
+        match refine_body(body, &observations, &[start], &held) {
+            Ok(mut refined) if best.as_ref().is_none_or(|(rms, _)| refined.rms_px[0] < *rms) => {
+                best = Some((refined.rms_px[0], refined.cameras.remove(0)));
+            }
+            Ok(_) => {}
+            Err(e) => last_error = e,
+        }
+    }
+    let (_, mut out) = best.ok_or(last_error)?;
+    out.interior = camera.interior;
+    out.residual_rms_px = camera.residual_rms_px;
+    Ok(out)
+}
+
 fn refine(
     plate: &[Vec3],
     observations: &[PlateObservation],
