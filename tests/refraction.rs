@@ -216,3 +216,61 @@ fn cameras_resect_from_four_points_through_the_window() {
         assert!(apart < 1e-9, "{}: {apart} m", truth.name);
     }
 }
+
+/// A dumbbell (OpenPTV's wand) waved through the tank: the wand calibration refines the
+/// cameras through the window from a start centimetres off, to the wand length's noise; with
+/// straight rays the same data leave a wand score several times worse.
+#[test]
+fn dumbbell_calibration_through_the_window() {
+    use primas_calib::wand::{StickObservation, WandOptions, calibrate_wand};
+    let truth = tank_rig();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
+    let length = 0.03;
+    let mut observations = Vec::new();
+    for frame in 0..150 {
+        let centre = particle(&mut rng) * 0.8;
+        let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+            .normalize();
+        for (marker, x) in [centre - d * (length / 2.0), centre + d * (length / 2.0)].iter().enumerate() {
+            for (camera, cam) in truth.iter().enumerate() {
+                let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+                observations.push(StickObservation { frame, camera, marker, pixel: p });
+            }
+        }
+    }
+    // The reference camera (0) defines the frame; the others start 10 mm and 1° off.
+    let start: Vec<Camera> = truth
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let off = if i == 0 { [0.0; 6] } else { [0.017, -0.01, 0.012, 0.01, -0.008, 0.01] };
+            Camera { exterior: c.exterior.perturbed(&off), ..c.clone() }
+        })
+        .collect();
+    let options = WandOptions { start_from_given: true, ..WandOptions::default() };
+    let cal = calibrate_wand(&start, &observations, &[0.0, length], &options).expect("calibrates");
+    let (mean, std) = cal.wand_length.expect("wand length");
+    let worst = cal
+        .cameras
+        .iter()
+        .zip(&truth)
+        .map(|(a, b)| (a.exterior.centre() - b.exterior.centre()).norm())
+        .fold(0.0, f64::max);
+    let straight: Vec<Camera> = start.iter().map(|c| Camera { window: None, ..c.clone() }).collect();
+    let flat = calibrate_wand(&straight, &observations, &[0.0, length], &options).expect("calibrates");
+    let (flat_mean, flat_std) = flat.wand_length.expect("wand length");
+    println!(
+        "tank dumbbell: wand {:.3} ± {:.1} µm ({:.3} %), cameras within {:.0} µm; straight rays {:.3} ± {:.1} µm ({:.3} %)",
+        mean * 1000.0,
+        std * 1e6,
+        100.0 * std / mean,
+        worst * 1e6,
+        flat_mean * 1000.0,
+        flat_std * 1e6,
+        100.0 * flat_std / flat_mean
+    );
+    assert!(worst < 1e-3, "cameras {worst} m off");
+    assert!(100.0 * std / mean < 0.5, "wand score {}", 100.0 * std / mean);
+    assert!(flat_std > 2.0 * std, "straight rays: {flat_std} vs {std}");
+}

@@ -528,8 +528,13 @@ pub fn triangulate_in_front(views: &[(&Exterior, Vector2<f64>)]) -> Option<Vec3>
 }
 
 /// Triangulates one point from pixels seen by `cameras` (pairs of camera index and pixel):
-/// undistortion, then [`triangulate`]. `None` with fewer than two usable views.
+/// undistortion, then [`triangulate`]; through refractive windows the rays' least-squares
+/// intersection in the object medium refined by Gauss–Newton on the reprojection error.
+/// `None` with fewer than two usable views.
 pub fn triangulate_pixels(cameras: &[Camera], pixels: &[(usize, Vector2<f64>)]) -> Option<Vec3> {
+    if pixels.iter().any(|(c, _)| cameras.get(*c).is_some_and(|c| c.window.is_some())) {
+        return triangulate_refracted(cameras, pixels);
+    }
     let views: Vec<(&Exterior, Vector2<f64>)> = pixels
         .iter()
         .filter_map(|(c, p)| {
@@ -538,6 +543,37 @@ pub fn triangulate_pixels(cameras: &[Camera], pixels: &[(usize, Vector2<f64>)]) 
         })
         .collect();
     triangulate(&views)
+}
+
+/// [`triangulate_pixels`] through refractive windows.
+fn triangulate_refracted(cameras: &[Camera], pixels: &[(usize, Vector2<f64>)]) -> Option<Vec3> {
+    let views: Vec<(&Camera, Vector2<f64>, (Vec3, Vec3))> = pixels
+        .iter()
+        .filter_map(|(c, p)| {
+            let camera = cameras.get(*c)?;
+            Some((camera, *p, camera.ray(p).ok()??))
+        })
+        .collect();
+    if views.len() < 2 {
+        return None;
+    }
+    let (mut a, mut b) = (Matrix3::<f64>::zeros(), Vec3::zeros());
+    for (_, _, (origin, direction)) in &views {
+        let across = Matrix3::identity() - direction * direction.transpose();
+        a += across;
+        b += across * origin;
+    }
+    let mut x = a.try_inverse()? * b;
+    for _ in 0..3 {
+        let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vec3::zeros());
+        for (camera, pixel, _) in &views {
+            let p = camera.project_with_jacobians(&x)?;
+            jtj += p.d_point.transpose() * p.d_point;
+            jtr += p.d_point.transpose() * (pixel - p.pixel);
+        }
+        x += jtj.try_inverse()? * jtr;
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// The rigid motion that maps `from` onto `to` in the least-squares sense (Kabsch/Umeyama
