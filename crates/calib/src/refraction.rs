@@ -193,13 +193,16 @@ struct Solved {
     s_over_r: f64,
 }
 
-/// Solves `f(s) = Σ hᵢ tan θᵢ − R = 0` with `sin θᵢ = kᵢ s` on `[0, s_max)`: Newton, kept
-/// inside a bracket by bisection. Returns `s` and `f′(s)`.
+/// Solves `f(s) = Σ hᵢ tan θᵢ − R = 0` with `sin θᵢ = kᵢ s` on `[0, s_max)`: Halley's method
+/// (cubic convergence: two steps from the paraxial start at test_cavity's angles), kept inside
+/// a bracket by bisection. Returns `s` and `f′(s)`.
 fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f64) -> Option<(f64, f64)> {
-    let f_and_slope = |s: f64| {
-        heights.iter().zip(ratios).fold((-radius, 0.0), |(f, df), (h, k)| {
+    // f, f′, f″ with tanθ = k s q^(−1/2), q = 1 − k²s².
+    let derivatives = |s: f64| {
+        heights.iter().zip(ratios).fold((-radius, 0.0, 0.0), |(f, df, ddf), (h, k)| {
             let inv = 1.0 / (1.0 - k * k * s * s).sqrt();
-            (f + h * k * s * inv, df + h * k * inv * inv * inv)
+            let inv3 = inv * inv * inv;
+            (f + h * k * s * inv, df + h * k * inv3, ddf + 3.0 * h * k * k * k * s * inv3 * inv * inv)
         })
     };
     let (mut lo, mut hi) = (0.0, s_max);
@@ -208,9 +211,10 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
     if slope0 <= 0.0 {
         return None;
     }
+    let no_total_reflection = ratios.iter().all(|k| *k <= 1.0);
     let mut s = (radius / slope0).min(0.5 * s_max);
     for _ in 0..100 {
-        let (f, df) = f_and_slope(s);
+        let (f, df, ddf) = derivatives(s);
         if f == 0.0 {
             return Some((s, df));
         }
@@ -219,17 +223,18 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
         } else {
             hi = s;
         }
-        let newton = s - f / df;
-        let inside = newton > lo && newton < hi;
-        let next = if inside { newton } else { 0.5 * (lo + hi) };
-        // Newton converges quadratically: after a step of 1e-9 the error is ~1e-17 (f″/f′ is
-        // of order 1 without total internal reflection), so `next` is final.
-        let converged = inside && (next - s).abs() <= 1e-9 && ratios.iter().all(|k| *k <= 1.0);
+        let halley = s - 2.0 * f * df / (2.0 * df * df - f * ddf);
+        let inside = halley > lo && halley < hi;
+        let next = if inside { halley } else { 0.5 * (lo + hi) };
+        // After a Halley step of 1e-6 the error is ~1e-18 (f″/f′ and f‴/f′ are of order 1
+        // without total internal reflection), so `next` is final.
+        let converged = inside && (next - s).abs() <= 1e-6 && no_total_reflection;
         if converged
             || (next - s).abs() <= 4.0 * f64::EPSILON * s.max(f64::MIN_POSITIVE)
             || hi - lo <= f64::EPSILON * hi
         {
-            return Some((next, df));
+            // f′ at `next` to second order (the Jacobians use it).
+            return Some((next, df + ddf * (next - s)));
         }
         s = next;
     }
