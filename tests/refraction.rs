@@ -274,3 +274,49 @@ fn dumbbell_calibration_through_the_window() {
     assert!(100.0 * std / mean < 0.5, "wand score {}", 100.0 * std / mean);
     assert!(flat_std > 2.0 * std, "straight rays: {flat_std} vs {std}");
 }
+
+/// Correspondence through the window by epipolar curves at the noise's tolerance: 300
+/// particles in the tank, 4 cameras, unlabeled and shuffled: nearly every particle found from
+/// its own four images, hardly a ghost.
+#[test]
+fn particles_correspond_by_epipolar_curves() {
+    use rand::seq::SliceRandom;
+    let cameras = tank_rig();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
+    let particles: Vec<Vec3> = (0..300).map(|_| particle(&mut rng)).collect();
+    // Per camera: the shuffled images and, for each, the particle it is of.
+    let mut centres = Vec::new();
+    let mut owner = Vec::new();
+    for cam in &cameras {
+        let mut seen: Vec<(Vector2<f64>, usize)> = particles
+            .iter()
+            .enumerate()
+            .map(|(k, x)| {
+                (cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng)), k)
+            })
+            .collect();
+        seen.shuffle(&mut rng);
+        centres.push(seen.iter().map(|s| s.0).collect::<Vec<_>>());
+        owner.push(seen.iter().map(|s| s.1).collect::<Vec<_>>());
+    }
+    let options = primas_recon::CorrespondOptions {
+        volume: Some([Vec3::repeat(-0.06), Vec3::repeat(0.06)]),
+        ..primas_recon::CorrespondOptions::for_noise(NOISE_PX)
+    };
+    let matcher = primas_recon::Matcher::new(&cameras, options);
+    let points = matcher.frame(&centres, &[]);
+    let right = points
+        .iter()
+        .filter(|p| {
+            p.views.len() == 4 && p.views.iter().all(|&(c, k)| owner[c][k] == owner[p.views[0].0][p.views[0].1])
+        })
+        .count();
+    let ghosts = points
+        .iter()
+        .filter(|p| p.views.iter().any(|&(c, k)| owner[c][k] != owner[p.views[0].0][p.views[0].1]))
+        .count();
+    println!("tank: {right} of 300 particles from their own four images, {ghosts} ghosts, {} points", points.len());
+    assert!(right >= 290, "{right} right");
+    assert!(ghosts <= 3, "{ghosts} ghosts");
+}

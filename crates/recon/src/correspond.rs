@@ -289,7 +289,8 @@ impl<'a> Matcher<'a> {
             let mut near = Vec::new();
             for (i, va) in views[a].iter().enumerate() {
                 let Some(va) = va.filter(|_| !used[a][i]) else { continue };
-                let Some(curve) = self.epipolar_curve(&cams[a], &va, &cams[b]) else { continue };
+                let Some(ray) = va.ray(&cams[a]) else { continue };
+                let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b]) else { continue };
                 near.clear();
                 for segment in curve.windows(2) {
                     grid.near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
@@ -320,19 +321,45 @@ impl<'a> Matcher<'a> {
     }
 
     /// The epipolar curve of a view of camera `a` in camera `b`'s observed pixels: the ray in
-    /// the object medium, clipped to the observed volume, sampled and projected (OpenPTV's
-    /// approach, with more samples than its two: refraction bends the line).
-    fn epipolar_curve(&self, a: &Camera, view: &View, b: &Camera) -> Option<Vec<Vector2<f64>>> {
-        const SEGMENTS: usize = 8;
-        let (origin, direction) = view.ray(a)?;
+    /// the object medium, clipped to the observed volume, projected at points chosen so that
+    /// the polyline stays within a tenth of the epipolar tolerance of the curve (refraction
+    /// bends the line; OpenPTV takes its two ends as straight).
+    fn epipolar_curve(&self, a: &Camera, ray: &(Vec3, Vec3), b: &Camera) -> Option<Vec<Vector2<f64>>> {
+        const MAX_DEPTH: u32 = 4;
+        let (origin, direction) = ray;
         let (near, far) = match &self.options.volume {
-            Some([lo, hi]) => clip_to_box(&origin, &direction, lo, hi)?,
+            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi)?,
             None => (0.0, 2.0 * a.exterior.centre().norm()),
         };
-        let curve: Vec<Vector2<f64>> = (0..=SEGMENTS)
-            .filter_map(|k| b.project(&(origin + direction * (near + (far - near) * k as f64 / SEGMENTS as f64))))
-            .collect();
-        (curve.len() >= 2).then_some(curve)
+        let at = |t: f64| b.project(&(origin + direction * t));
+        let sag = 0.1 * self.options.epipolar_tol_px;
+        let (Some(first), Some(last)) = (at(near), at(far)) else {
+            // Part of the ray is behind camera b or its window: the part it sees, sampled.
+            let samples = 1 << MAX_DEPTH;
+            let curve: Vec<Vector2<f64>> =
+                (0..=samples).filter_map(|k| at(near + (far - near) * f64::from(k) / f64::from(samples))).collect();
+            return (curve.len() >= 2).then_some(curve);
+        };
+        let mut curve = vec![first];
+        // Depth-first subdivision of [t0, t1] until the midpoint lies on the chord.
+        let mut stack = vec![(near, first, far, last, 0u32)];
+        while let Some((t0, q0, t1, q1, depth)) = stack.pop() {
+            let tm = 0.5 * (t0 + t1);
+            let Some(qm) = at(tm) else {
+                curve.push(q1);
+                continue;
+            };
+            let chord = q1 - q0;
+            let off = if chord.norm() > 0.0 { (qm - q0).perp(&chord).abs() / chord.norm() } else { (qm - q0).norm() };
+            if off <= sag || depth >= MAX_DEPTH {
+                curve.push(q1);
+            } else {
+                // The near half first (the stack is last in, first out).
+                stack.push((tm, qm, t1, q1, depth + 1));
+                stack.push((t0, q0, tm, qm, depth + 1));
+            }
+        }
+        Some(curve)
     }
 
     /// For every prediction, the centre it gets in each camera: per camera an optimal
