@@ -353,6 +353,15 @@ fn damaged_files_never_panic() {
     ] {
         let path = scratch(&format!("damaged.{ext}"));
         let mut cams = cameras.clone();
+        // A refractive window in the files that hold one.
+        cams[0].window = Some(crate::Window {
+            normal: [0.0, 0.0, -1.0],
+            distance: -cams[0].exterior.centre().z - 0.5,
+            thickness: 0.01,
+            n_camera: 1.0,
+            n_window: 1.49,
+            n_object: 1.33,
+        });
         if format == CameraFormat::Dlt {
             for c in &mut cams {
                 c.interior.distortion = Distortion::default();
@@ -374,5 +383,37 @@ fn damaged_files_never_panic() {
             std::fs::write(&path, &bytes).expect("written");
             let _ = read_cameras_with(&path, Some(format), &options);
         }
+    }
+    // An OpenPTV project through the tank: each of its files damaged in turn; and OpenPTV's
+    // point files.
+    let Some(tank) = shared("openptv-test-cavity/calibration/parameters/ptv.par") else { return };
+    let cavity = read_cameras(&tank, None).expect("read").cameras;
+    let par = scratch("damaged-openptv/parameters/ptv.par");
+    write_cameras(&par, &cavity, CameraFormat::OpenPtv).expect("written");
+    let cal = par.parent().expect("parameters").join("../cal");
+    let targets = scratch("damaged-cam1.10001_targets");
+    let rt_is = scratch("damaged-rt_is.10001");
+    let sequence = tank.parent().and_then(Path::parent).expect("project").join("../sequence");
+    std::fs::copy(sequence.join("img_orig/cam1.10001_targets"), &targets).expect("copied");
+    std::fs::copy(sequence.join("res_orig/rt_is.10001"), &rt_is).expect("copied");
+    for file in [par.clone(), cal.join("cam2.tif.ori"), cal.join("cam2.tif.addpar"), targets, rt_is] {
+        let good = std::fs::read(&file).expect("read");
+        let alphabet = b"0123456789.-e \n x";
+        for round in 0..100 {
+            let mut bytes = good.clone();
+            if round % 3 == 0 {
+                bytes.truncate(next(good.len()));
+            } else {
+                for _ in 0..=next(4) {
+                    let i = next(bytes.len());
+                    bytes[i] = alphabet[next(alphabet.len())];
+                }
+            }
+            std::fs::write(&file, &bytes).expect("written");
+            let _ = read_cameras(&par, None);
+            let _ = super::openptv_points::read_targets(&file);
+            let _ = super::openptv_points::read_rt_is(&file);
+        }
+        std::fs::write(&file, &good).expect("restored");
     }
 }
