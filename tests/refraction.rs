@@ -47,6 +47,28 @@ fn observe(cameras: &[Camera], x: &Vec3, rng: &mut impl Rng) -> Vec<View> {
         .collect()
 }
 
+/// A 7 × 7 × 3 calibration body filling the volume, seen by every camera with noise.
+fn body_seen(cameras: &[Camera], rng: &mut impl Rng) -> (Vec<Vec3>, Vec<PlateObservation>) {
+    let body: Vec<Vec3> = (0..147)
+        .map(|k| {
+            Vec3::new(
+                -0.045 + 0.015 * (k % 7) as f64,
+                -0.045 + 0.015 * (k / 7 % 7) as f64,
+                -0.04 + 0.04 * (k / 49) as f64,
+            )
+        })
+        .collect();
+    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
+    let mut observations = Vec::new();
+    for (c, cam) in cameras.iter().enumerate() {
+        for (marker, x) in body.iter().enumerate() {
+            let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(rng), noise.sample(rng));
+            observations.push(PlateObservation { camera: c, pose: 0, marker, pixel: p });
+        }
+    }
+    (body, observations)
+}
+
 fn particle(rng: &mut impl Rng) -> Vec3 {
     Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
 }
@@ -88,24 +110,7 @@ fn triangulation_through_the_window_matches_its_covariance() {
 fn straight_rays_cannot_fit_a_tank() {
     let truth = tank_rig();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    // A 7 × 7 × 3 body filling the volume.
-    let body: Vec<Vec3> = (0..147)
-        .map(|k| {
-            Vec3::new(
-                -0.045 + 0.015 * (k % 7) as f64,
-                -0.045 + 0.015 * (k / 7 % 7) as f64,
-                -0.04 + 0.04 * (k / 49) as f64,
-            )
-        })
-        .collect();
-    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
-    let mut observations = Vec::new();
-    for (c, cam) in truth.iter().enumerate() {
-        for (marker, x) in body.iter().enumerate() {
-            let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-            observations.push(PlateObservation { camera: c, pose: 0, marker, pixel: p });
-        }
-    }
+    let (body, observations) = body_seen(&truth, &mut rng);
     let start: Vec<Camera> = truth
         .iter()
         .map(|c| Camera { exterior: c.exterior.perturbed(&[0.002, -0.001, 0.001, 0.002, 0.001, -0.003]), ..c.clone() })
@@ -152,23 +157,7 @@ fn straight_rays_cannot_fit_a_tank() {
 fn body_calibration_estimates_the_window() {
     let truth = tank_rig();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
-    let body: Vec<Vec3> = (0..147)
-        .map(|k| {
-            Vec3::new(
-                -0.045 + 0.015 * (k % 7) as f64,
-                -0.045 + 0.015 * (k / 7 % 7) as f64,
-                -0.04 + 0.04 * (k / 49) as f64,
-            )
-        })
-        .collect();
-    let noise = Normal::new(0.0, NOISE_PX).expect("normal");
-    let mut observations = Vec::new();
-    for (c, cam) in truth.iter().enumerate() {
-        for (marker, x) in body.iter().enumerate() {
-            let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-            observations.push(PlateObservation { camera: c, pose: 0, marker, pixel: p });
-        }
-    }
+    let (body, observations) = body_seen(&truth, &mut rng);
     let start: Vec<Camera> = truth
         .iter()
         .map(|c| {

@@ -365,20 +365,7 @@ pub fn calibrate_plate(
 ) -> Result<PlateCalibration, PlateError> {
     let n_cams = sizes.len();
     let n_poses = observations.iter().map(|o| o.pose + 1).max().unwrap_or(0);
-    for (index, o) in observations.iter().enumerate() {
-        let problem = if o.camera >= n_cams {
-            Some(format!("camera {} does not exist ({n_cams} cameras)", o.camera))
-        } else if o.marker >= plate.len() {
-            Some(format!("marker {} does not exist ({} markers)", o.marker, plate.len()))
-        } else if !(o.pixel.x.is_finite() && o.pixel.y.is_finite()) {
-            Some("pixel is not finite".into())
-        } else {
-            None
-        };
-        if let Some(problem) = problem {
-            return Err(PlateError::BadObservation { index, problem });
-        }
-    }
+    check_observations(observations, n_cams, plate.len(), None)?;
     // Per (camera, pose): homography from the plate to the image.
     // Observations grouped by (camera, pose), once.
     let mut by_view: Vec<Vec<Vec<&PlateObservation>>> = vec![vec![Vec::new(); n_poses]; n_cams];
@@ -489,6 +476,33 @@ pub fn calibrate_plate(
 }
 
 /// From a linear start: distortion by linear least squares, then the engine, then the report.
+/// Every observation names an existing camera and marker and a finite pixel; with
+/// `single_pose` (the reason), only pose 0.
+fn check_observations(
+    observations: &[PlateObservation],
+    n_cams: usize,
+    n_markers: usize,
+    single_pose: Option<&str>,
+) -> Result<(), PlateError> {
+    for (index, o) in observations.iter().enumerate() {
+        let problem = if o.camera >= n_cams {
+            Some(format!("camera {} does not exist ({n_cams} cameras)", o.camera))
+        } else if let Some(why) = single_pose.filter(|_| o.pose != 0) {
+            Some(format!("pose {}: {why}", o.pose))
+        } else if o.marker >= n_markers {
+            Some(format!("marker {} does not exist ({n_markers} markers)", o.marker))
+        } else if !(o.pixel.x.is_finite() && o.pixel.y.is_finite()) {
+            Some("pixel is not finite".into())
+        } else {
+            None
+        };
+        if let Some(problem) = problem {
+            return Err(PlateError::BadObservation { index, problem });
+        }
+    }
+    Ok(())
+}
+
 /// Refines cameras that already see a 3-D calibration body (control points in the world
 /// frame, one recording): exterior, interior and the distortion terms of `options`, from the
 /// given cameras (their refractive windows kept, fixed in the world). For a start another
@@ -500,22 +514,7 @@ pub fn refine_body(
     cameras: &[Camera],
     options: &PlateOptions,
 ) -> Result<PlateCalibration, PlateError> {
-    for (index, o) in observations.iter().enumerate() {
-        let problem = if o.camera >= cameras.len() {
-            Some(format!("camera {} does not exist ({} cameras)", o.camera, cameras.len()))
-        } else if o.pose != 0 {
-            Some(format!("pose {}: a body in the world frame has one pose (0)", o.pose))
-        } else if o.marker >= body.len() {
-            Some(format!("marker {} does not exist ({} markers)", o.marker, body.len()))
-        } else if !(o.pixel.x.is_finite() && o.pixel.y.is_finite()) {
-            Some("pixel is not finite".into())
-        } else {
-            None
-        };
-        if let Some(problem) = problem {
-            return Err(PlateError::BadObservation { index, problem });
-        }
-    }
+    check_observations(observations, cameras.len(), body.len(), Some("a body in the world frame has one pose (0)"))?;
     let cameras = cameras
         .iter()
         .map(|c| {

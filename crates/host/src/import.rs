@@ -56,26 +56,7 @@ pub fn read_openptv_targets(dir: &Path, cameras: &[primas_calib::Camera], rate_h
             cameras: cams,
         })
         .collect();
-    let stream = StreamInfo {
-        rate_hz,
-        cameras: cameras
-            .iter()
-            .map(|c| {
-                Ok(CameraStream {
-                    width: u16::try_from(c.width)
-                        .with_context(|| format!("{}: image width {} too large", c.name, c.width))?,
-                    height: u16::try_from(c.height)
-                        .with_context(|| format!("{}: image height {} too large", c.name, c.height))?,
-                    alpha_x: 0,
-                    alpha_y: 0,
-                    threshold: 0,
-                    method: OPENPTV_TARGETS.into(),
-                    bits: 0,
-                    details: Some(serde_json::json!({ "source": dir.display().to_string() })),
-                })
-            })
-            .collect::<Result<_>>()?,
-    };
+    let stream = stream_info(cameras, rate_hz, OPENPTV_TARGETS, dir)?;
     Ok(log::Log { path: dir.to_path_buf(), stream: Some(stream), frames, ..log::Log::default() })
 }
 
@@ -167,27 +148,30 @@ pub fn read_points_csv(path: &Path, cameras: &[primas_calib::Camera], rate_hz: f
             cameras: cams,
         });
     }
-    let stream = StreamInfo {
-        rate_hz,
-        cameras: cameras
-            .iter()
-            .map(|c| {
-                Ok(CameraStream {
-                    width: u16::try_from(c.width)
-                        .with_context(|| format!("{}: image width {} too large", c.name, c.width))?,
-                    height: u16::try_from(c.height)
-                        .with_context(|| format!("{}: image height {} too large", c.name, c.height))?,
-                    alpha_x: 0,
-                    alpha_y: 0,
-                    threshold: 0,
-                    method: DIGITIZED.into(),
-                    bits: 0,
-                    details: Some(serde_json::json!({ "source": path.display().to_string() })),
-                })
-            })
-            .collect::<Result<_>>()?,
-    };
+    let stream = stream_info(cameras, rate_hz, DIGITIZED, path)?;
     Ok(log::Log { path: path.to_path_buf(), stream: Some(stream), frames, ..log::Log::default() })
+}
+
+/// The stream of imported points: each camera's image size, `method`, where they came from.
+fn stream_info(cameras: &[primas_calib::Camera], rate_hz: f64, method: &str, source: &Path) -> Result<StreamInfo> {
+    let cameras = cameras
+        .iter()
+        .map(|c| {
+            Ok(CameraStream {
+                width: u16::try_from(c.width)
+                    .with_context(|| format!("{}: image width {} too large", c.name, c.width))?,
+                height: u16::try_from(c.height)
+                    .with_context(|| format!("{}: image height {} too large", c.name, c.height))?,
+                alpha_x: 0,
+                alpha_y: 0,
+                threshold: 0,
+                method: method.into(),
+                bits: 0,
+                details: Some(serde_json::json!({ "source": source.display().to_string() })),
+            })
+        })
+        .collect::<Result<_>>()?;
+    Ok(StreamInfo { rate_hz, cameras })
 }
 
 /// Writes an imported log as a recording.

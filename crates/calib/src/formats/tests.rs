@@ -334,6 +334,22 @@ fn dlt_and_profile_round_trips() {
 
 /// Damaged files of every format (cut short, bytes changed) give errors or cameras, never a
 /// panic: a quick deterministic mutation run (coverage-guided fuzzing belongs to #21).
+/// `good` truncated (every third round) or with a few bytes replaced from `alphabet`.
+fn damaged(good: &[u8], round: usize, alphabet: &[u8], next: &mut impl FnMut(usize) -> usize) -> Vec<u8> {
+    let mut bytes = good.to_vec();
+    if round.is_multiple_of(3) {
+        bytes.truncate(next(good.len()));
+    } else {
+        for _ in 0..=next(4) {
+            let i = next(bytes.len());
+            if let Some(b) = bytes.get_mut(i) {
+                *b = alphabet[next(alphabet.len())];
+            }
+        }
+    }
+    bytes
+}
+
 #[test]
 fn damaged_files_never_panic() {
     let cameras = rig();
@@ -369,17 +385,8 @@ fn damaged_files_never_panic() {
         }
         write_cameras(&path, &cams, format).expect("written");
         let good = std::fs::read(&path).expect("read");
-        let alphabet = b"0123456789.-e,:[] \n\"x";
         for round in 0..150 {
-            let mut bytes = good.clone();
-            if round % 3 == 0 {
-                bytes.truncate(next(good.len()));
-            } else {
-                for _ in 0..=next(4) {
-                    let i = next(bytes.len());
-                    bytes[i] = alphabet[next(alphabet.len())];
-                }
-            }
+            let bytes = damaged(&good, round, b"0123456789.-e,:[] \n\"x", &mut next);
             std::fs::write(&path, &bytes).expect("written");
             let _ = read_cameras_with(&path, Some(format), &options);
         }
@@ -398,17 +405,8 @@ fn damaged_files_never_panic() {
     std::fs::copy(sequence.join("res_orig/rt_is.10001"), &rt_is).expect("copied");
     for file in [par.clone(), cal.join("cam2.tif.ori"), cal.join("cam2.tif.addpar"), targets, rt_is] {
         let good = std::fs::read(&file).expect("read");
-        let alphabet = b"0123456789.-e \n x";
         for round in 0..100 {
-            let mut bytes = good.clone();
-            if round % 3 == 0 {
-                bytes.truncate(next(good.len()));
-            } else {
-                for _ in 0..=next(4) {
-                    let i = next(bytes.len());
-                    bytes[i] = alphabet[next(alphabet.len())];
-                }
-            }
+            let bytes = damaged(&good, round, b"0123456789.-e \n x", &mut next);
             std::fs::write(&file, &bytes).expect("written");
             let _ = read_cameras(&par, None);
             let _ = super::openptv_points::read_targets(&file);
