@@ -101,3 +101,38 @@ def test_correspondence_through_the_tank_from_python():
         assert len(np.unique(used)) == len(used)
     with pytest.raises(ValueError, match="volume"):
         primas.correspond(cameras, centres, 16.7, 12.0, [[0, 0], [1, 1]])
+
+
+def test_calibration_body_from_four_clicked_points():
+    """OpenPTV's calibration from Python: a camera resected from the four points clicked in
+    man_ori.dat (nominal interior, the tank's window, no orientation) lands within 10 mm of
+    the shipped .ori; refine_body on optv's matched detections then fits better than the .ori."""
+    project = SEQUENCE.parent / "calibration"
+    derived = SEQUENCE.parent / "derived" / "optv_projection_of_calibration_points.csv"
+    if not derived.exists():
+        pytest.skip(f"{derived} is not on this machine")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        shipped = primas.load_cameras(project / "parameters" / "ptv.par")
+    body = np.loadtxt(project / "cal" / "target_on_a_side.txt")[:, 1:4] / 1000.0
+    clicked = np.loadtxt(project / "man_ori.dat")
+    ids = np.loadtxt(project / "parameters" / "man_ori.par").astype(int) - 1
+    nominal = primas.Camera(1280, 1024, [[70 / 0.012, 0, 640], [0, 70 / 0.012, 512], [0, 0, 1]], [], [0, 0, 0], [0, 0, 1])
+    window = shipped[0].window
+    nominal = nominal.with_window(window["normal"], window["distance"], window["thickness"],
+                                  window["n_camera"], window["n_window"], window["n_object"])
+    found = primas.resect(nominal, body[ids[:4]], clicked[:4])
+    assert np.linalg.norm(found.centre - shipped[0].centre) < 0.010
+
+    rows = np.genfromtxt(derived, delimiter=",", skip_header=3)
+    image_points = []
+    for c in range(4):
+        pixels = np.full((73, 2), np.nan)
+        mine = rows[rows[:, 0] == c + 1]
+        pixels[mine[:, 1].astype(int) - 1] = mine[:, 7:9]
+        image_points.append(pixels)
+    refined = primas.refine_body(shipped, body, image_points, distortion="brown-conrady")
+    assert all(after < before for after, before in zip(refined.rms, [1.22, 3.11, 1.63, 1.22]))
+    assert refined.cameras[0].window == shipped[0].window
+    with pytest.raises(ValueError, match="image_points"):
+        primas.refine_body(shipped, body, image_points[:2])

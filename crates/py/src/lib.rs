@@ -11,6 +11,7 @@ use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
+mod body;
 mod correspond;
 mod footage;
 
@@ -920,19 +921,7 @@ fn calibrate_plate(
     distortion: &str,
     fixed: Vec<String>,
 ) -> PyResult<PyPlateCalibration> {
-    let mut fixed_interior = [false; calib::camera::INTERIOR_LEN];
-    for name in &fixed {
-        let i = calib::camera::INTERIOR_NAMES
-            .iter()
-            .position(|n| n == name)
-            .ok_or_else(|| value_error(format!("fixed: {name:?} is not one of {:?}", calib::camera::INTERIOR_NAMES)))?;
-        fixed_interior[i] = true;
-    }
-    let model = match distortion {
-        "radial2" => calib::DistortionModel::Radial2,
-        "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,
-        d => return Err(value_error(format!("distortion: {d:?} is not \"radial2\" or \"brown-conrady\""))),
-    };
+    let options = plate_options(distortion, &fixed)?;
     let obj = checked_array(py, "object_points", object_points, &[None, Some(3)], "(M, 3)")?;
     let plate: Vec<Vec3> = (0..obj.shape()[0]).map(|i| Vec3::new(obj[[i, 0]], obj[[i, 1]], obj[[i, 2]])).collect();
     let m = plate.len();
@@ -981,24 +970,47 @@ fn calibrate_plate(
         }
         v
     };
-    let options = calib::plate::PlateOptions { distortion: model, fixed_interior, ..Default::default() };
     let result = py
         .detach(|| calib::plate::calibrate_plate(&plate, &observations, &sizes, &options))
         .map_err(|e| value_error(e.to_string()))?;
-    let mut cost_history = vec![result.report.initial_cost];
-    cost_history.extend(result.report.iterations.iter().filter(|i| i.accepted).map(|i| i.cost));
-    Ok(PyPlateCalibration {
-        poses: result
-            .poses
+    Ok(PyPlateCalibration::from(result))
+}
+
+impl From<calib::plate::PlateCalibration> for PyPlateCalibration {
+    fn from(result: calib::plate::PlateCalibration) -> Self {
+        let mut cost_history = vec![result.report.initial_cost];
+        cost_history.extend(result.report.iterations.iter().filter(|i| i.accepted).map(|i| i.cost));
+        PyPlateCalibration {
+            poses: result
+                .poses
+                .iter()
+                .map(|p| (calib::camera::rotation_vector(&p.rotation).into(), p.translation.into()))
+                .collect(),
+            rms: result.rms_px,
+            std: result.std,
+            iterations: result.report.iterations.len(),
+            cost_history,
+            cameras: result.cameras,
+        }
+    }
+}
+
+/// The plate options of a Python call: `distortion` by name, `fixed` interior parameters by name.
+fn plate_options(distortion: &str, fixed: &[String]) -> PyResult<calib::plate::PlateOptions> {
+    let mut fixed_interior = [false; calib::camera::INTERIOR_LEN];
+    for name in fixed {
+        let i = calib::camera::INTERIOR_NAMES
             .iter()
-            .map(|p| (calib::camera::rotation_vector(&p.rotation).into(), p.translation.into()))
-            .collect(),
-        rms: result.rms_px,
-        std: result.std,
-        iterations: result.report.iterations.len(),
-        cost_history,
-        cameras: result.cameras,
-    })
+            .position(|n| n == name)
+            .ok_or_else(|| value_error(format!("fixed: {name:?} is not one of {:?}", calib::camera::INTERIOR_NAMES)))?;
+        fixed_interior[i] = true;
+    }
+    let distortion = match distortion {
+        "radial2" => calib::DistortionModel::Radial2,
+        "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,
+        d => return Err(value_error(format!("distortion: {d:?} is not \"radial2\" or \"brown-conrady\""))),
+    };
+    Ok(calib::plate::PlateOptions { distortion, fixed_interior, ..Default::default() })
 }
 
 /// Finds the plate among one view's unlabeled centres: `points` (N, 3) rows `x, y, area`
@@ -1424,6 +1436,8 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(correspond::correspond, m)?)?;
+    m.add_function(wrap_pyfunction!(body::refine_body, m)?)?;
+    m.add_function(wrap_pyfunction!(body::resect, m)?)?;
     m.add_class::<PyReconstruction>()?;
     m.add_function(wrap_pyfunction!(detect, m)?)?;
     m.add_function(wrap_pyfunction!(footage::detect_footage, m)?)?;

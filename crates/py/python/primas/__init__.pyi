@@ -182,6 +182,27 @@ def correspond(
     camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
     """
 
+def refine_body(
+    cameras: Sequence[Camera],
+    object_points: ArrayLike,
+    image_points: Sequence[ArrayLike],
+    distortion: str = "radial2",
+    fixed: Sequence[str] = (),
+    refine_window: bool = False,
+) -> PlateCalibration:
+    """Refine cameras that see a 3-D calibration body in the world frame.
+
+    ``object_points`` (M, 3); ``image_points`` a list over cameras of (M, 2) pixels, NaN rows
+    where a camera does not see a point. Exterior, interior (less ``fixed``: "fx", "cx", …) and
+    distortion ("radial2" or "brown-conrady") through each camera's refractive window;
+    ``refine_window`` estimates each window's position along its normal too (weakly
+    determined from one view: see ``std``).
+    """
+
+def resect(camera: Camera, object_points: ArrayLike, image_points: ArrayLike) -> Camera:
+    """``camera`` placed from four or more body points it sees ((N, 3) and (N, 2) pixels),
+    interior and window kept, no starting orientation needed (OpenPTV's four clicked points)."""
+
 class Reconstruction:
     @property
     def points(self) -> npt.NDArray[np.float64]:
