@@ -4,7 +4,7 @@
 use pyo3::prelude::*;
 
 use crate::{
-    PyCamera, PyPlateCalibration, calib, cameras_from_list, checked_array, float_array, plate_options, value_error,
+    PyCamera, PyPlateCalibration, calib, cameras_from_list, checked_array, plate_options, seen_pixels, value_error,
 };
 use primas_calib::Vec3;
 
@@ -20,28 +20,8 @@ fn body_and_views(
     let cams = image_points.try_iter().map_err(|_| value_error("image_points: expected a list over cameras"))?;
     for (c, arr) in cams.enumerate() {
         let arr = arr?;
-        let a = float_array(py, &format!("image_points[{c}]"), &arr)?;
-        if a.shape() != [body.len(), 2] {
-            return Err(value_error(format!(
-                "image_points[{c}]: expected shape ({}, 2), got {:?}",
-                body.len(),
-                a.shape()
-            )));
-        }
-        for k in 0..body.len() {
-            let (x, y) = (a[[k, 0]], a[[k, 1]]);
-            if x.is_nan() || y.is_nan() {
-                continue;
-            }
-            if !(x.is_finite() && y.is_finite()) {
-                return Err(value_error(format!("image_points[{c}][{k}]: infinity")));
-            }
-            observations.push(calib::plate::PlateObservation {
-                camera: c,
-                pose: 0,
-                marker: k,
-                pixel: nalgebra::Vector2::new(x, y),
-            });
+        for (marker, pixel) in seen_pixels(py, &format!("image_points[{c}]"), &arr, body.len())? {
+            observations.push(calib::plate::PlateObservation { camera: c, pose: 0, marker, pixel });
         }
     }
     Ok((body, observations))

@@ -936,27 +936,8 @@ fn calibrate_plate(
             .map_err(|_| value_error(format!("image_points[{c}]: expected a list over poses")))?
             .enumerate()
         {
-            let a = float_array(py, &format!("image_points[{c}][{p}]"), &arr?)?;
-            if a.ndim() != 2 || a.shape()[0] != m || a.shape()[1] != 2 {
-                return Err(value_error(format!(
-                    "image_points[{c}][{p}]: expected shape ({m}, 2), got {:?}",
-                    a.shape()
-                )));
-            }
-            for k in 0..m {
-                let (x, y) = (a[[k, 0]], a[[k, 1]]);
-                if x.is_nan() || y.is_nan() {
-                    continue;
-                }
-                if !(x.is_finite() && y.is_finite()) {
-                    return Err(value_error(format!("image_points[{c}][{p}][{k}]: infinity")));
-                }
-                observations.push(calib::plate::PlateObservation {
-                    camera: c,
-                    pose: p,
-                    marker: k,
-                    pixel: nalgebra::Vector2::new(x, y),
-                });
+            for (marker, pixel) in seen_pixels(py, &format!("image_points[{c}][{p}]"), &arr?, m)? {
+                observations.push(calib::plate::PlateObservation { camera: c, pose: p, marker, pixel });
             }
         }
     }
@@ -993,6 +974,32 @@ impl From<calib::plate::PlateCalibration> for PyPlateCalibration {
             cameras: result.cameras,
         }
     }
+}
+
+/// An `(m, 2)` array of pixels with NaN rows where a point is not seen: `(row, pixel)` of
+/// the seen ones.
+fn seen_pixels(
+    py: Python<'_>,
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+    m: usize,
+) -> PyResult<Vec<(usize, nalgebra::Vector2<f64>)>> {
+    let a = float_array(py, name, obj)?;
+    if a.shape() != [m, 2] {
+        return Err(value_error(format!("{name}: expected shape ({m}, 2), got {:?}", a.shape())));
+    }
+    let mut seen = Vec::new();
+    for k in 0..m {
+        let (x, y) = (a[[k, 0]], a[[k, 1]]);
+        if x.is_nan() || y.is_nan() {
+            continue;
+        }
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(value_error(format!("{name}[{k}]: infinity")));
+        }
+        seen.push((k, nalgebra::Vector2::new(x, y)));
+    }
+    Ok(seen)
 }
 
 /// The plate options of a Python call: `distortion` by name, `fixed` interior parameters by name.

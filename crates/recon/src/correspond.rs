@@ -148,7 +148,8 @@ impl<'a> Matcher<'a> {
         let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
         for a in 0..n_cams {
             for b in a + 1..n_cams {
-                for (i, j) in self.epipolar_pairs(a, b, &views, &used, centres, &grids[b]) {
+                let rays_a = rays.get(a).map_or(&[][..], Vec::as_slice);
+                for (i, j) in self.epipolar_pairs(a, b, &views, &used, centres, &grids[b], rays_a) {
                     let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
                     partners[slot(a, i, b)] += 1;
                     partners[slot(b, j, a)] += 1;
@@ -156,7 +157,7 @@ impl<'a> Matcher<'a> {
                     // other views (the full triangulation follows); straight rays triangulate.
                     let pair = if refractive {
                         let (Some(ra), Some(rb)) = (rays[a][i], rays[b][j]) else { continue };
-                        let Some(p) = ray_midpoint(&ra, &rb) else { continue };
+                        let Some((p, _)) = crate::triangulate::skew_midpoint(&ra, &rb) else { continue };
                         p
                     } else {
                         let Ok(pair) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
@@ -272,7 +273,7 @@ impl<'a> Matcher<'a> {
 
     /// The unused centres `(i in a, j in b)` within the epipolar tolerance of each other, in
     /// order of `i` then `j`: by the fundamental matrix for straight rays, by epipolar curves
-    /// through refractive windows.
+    /// through refractive windows (`rays`: camera a's views' rays in the object medium).
     fn epipolar_pairs(
         &self,
         a: usize,
@@ -281,15 +282,15 @@ impl<'a> Matcher<'a> {
         used: &[Vec<bool>],
         centres: &[Vec<Vector2<f64>>],
         grid: &Grid,
+        rays: &[Option<(Vec3, Vec3)>],
     ) -> Vec<(usize, usize)> {
         let cams = self.rig.cameras;
         let tol = self.options.epipolar_tol_px;
         let mut out = Vec::new();
         if cams[a].window.is_some() || cams[b].window.is_some() {
             let mut near = Vec::new();
-            for (i, va) in views[a].iter().enumerate() {
-                let Some(va) = va.filter(|_| !used[a][i]) else { continue };
-                let Some(ray) = va.ray(&cams[a]) else { continue };
+            for (i, ray) in rays.iter().enumerate() {
+                let Some(ray) = ray.filter(|_| !used[a][i]) else { continue };
                 let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b]) else { continue };
                 near.clear();
                 for segment in curve.windows(2) {
@@ -565,19 +566,6 @@ pub fn fundamental(a: &Camera, b: &Camera) -> Matrix3<f64> {
     let ka_inv = a.interior.k_matrix().try_inverse().unwrap_or_else(Matrix3::zeros);
     let kb_inv = b.interior.k_matrix().try_inverse().unwrap_or_else(Matrix3::zeros);
     kb_inv.transpose() * e * ka_inv
-}
-
-/// The midpoint of the shortest segment between two rays `(origin, unit direction)`.
-fn ray_midpoint((o1, d1): &(Vec3, Vec3), (o2, d2): &(Vec3, Vec3)) -> Option<Vec3> {
-    let across = d1.cross(d2);
-    let scale = across.norm_squared();
-    if scale < 1e-24 {
-        return None;
-    }
-    let gap = o2 - o1;
-    let on1 = o1 + d1 * (gap.cross(d2).dot(&across) / scale);
-    let on2 = o2 + d2 * (gap.cross(d1).dot(&across) / scale);
-    Some((on1 + on2) * 0.5)
 }
 
 /// The part `[near, far]` of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None`

@@ -302,20 +302,27 @@ pub fn pairwise_midpoints(rig: &Rig<'_>, views: &[View]) -> Result<(Vec3, f64), 
     }
     let rays = object_rays(rig, views)?;
     let (mut sum, mut skew, mut pairs) = (Vec3::zeros(), 0.0, 0.0);
-    for (i, (o1, d1)) in rays.iter().enumerate() {
-        for (o2, d2) in &rays[i + 1..] {
-            let across = d1.cross(d2);
-            let scale = across.norm_squared();
-            if scale < 1e-24 {
-                return Err(Failure::ParallelRays);
-            }
-            let gap = o2 - o1;
-            let on1 = o1 + d1 * (gap.cross(d2).dot(&across) / scale);
-            let on2 = o2 + d2 * (gap.cross(d1).dot(&across) / scale);
-            sum += (on1 + on2) * 0.5;
-            skew += (on1 - on2).norm();
+    for (i, a) in rays.iter().enumerate() {
+        for b in &rays[i + 1..] {
+            let (midpoint, distance) = skew_midpoint(a, b).ok_or(Failure::ParallelRays)?;
+            sum += midpoint;
+            skew += distance;
             pairs += 1.0;
         }
     }
     Ok((sum / pairs, skew / pairs))
+}
+
+/// The midpoint of the shortest segment between two rays `(origin, unit direction)` and the
+/// segment's length; `None` for parallel rays.
+pub(crate) fn skew_midpoint((o1, d1): &(Vec3, Vec3), (o2, d2): &(Vec3, Vec3)) -> Option<(Vec3, f64)> {
+    let across = d1.cross(d2);
+    let scale = across.norm_squared();
+    if scale < 1e-24 {
+        return None;
+    }
+    let gap = o2 - o1;
+    let on1 = o1 + d1 * (gap.cross(d2).dot(&across) / scale);
+    let on2 = o2 + d2 * (gap.cross(d1).dot(&across) / scale);
+    Some(((on1 + on2) * 0.5, (on1 - on2).norm()))
 }
