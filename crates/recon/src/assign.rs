@@ -11,7 +11,8 @@ pub fn assign(cost: &[f64], rows: usize, cols: usize, forbidden: f64) -> Vec<(us
     let transposed = rows > cols;
     let (n, m) = if transposed { (cols, rows) } else { (rows, cols) };
     // Larger than any sum of allowed costs, so that the most allowed pairs win first.
-    let big = forbidden.max(1.0) * (n as f64 + 1.0) * 2.0 + 1.0;
+    let largest_allowed = cost.iter().copied().filter(|c| c.is_finite() && *c < forbidden).fold(1.0, f64::max);
+    let big = largest_allowed * (n as f64 + 1.0) * 2.0 + 1.0;
     let at = |i: usize, j: usize| {
         let c = if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
         if c.is_finite() && c < forbidden { c } else { big }
@@ -117,6 +118,8 @@ mod tests {
             let total: f64 = got.iter().map(|&(r, c)| cost[r * cols + c]).sum();
             assert!((total - brute(&cost, rows, cols, 2.0)).abs() < 1e-9);
         }
+        // An infinite bound still terminates (only infinite costs are forbidden then).
+        assert_eq!(assign(&[0.1, f64::INFINITY, 0.3, 0.2], 2, 2, f64::INFINITY).len(), 2);
         // Gating: a forbidden pair is never returned.
         let got = assign(&[0.1, 5.0, 5.0, 5.0], 2, 2, 1.0);
         assert_eq!(got, vec![(0, 0)]);

@@ -7,13 +7,21 @@
 //!   wrong point.
 //! * [`correspond`]: which centres in which cameras are the same marker.
 //! * [`track`]: persistent track ids over frames, prediction fed back to the matching.
+//! * [`markerset`], [`label`]: named markers, links and rigid segments; automatic labelling.
+//! * [`rigid`]: a rigid body's pose (6DOF) and its covariance from its markers.
 
 pub mod assign;
 pub mod correspond;
+pub mod label;
+pub mod markerset;
+pub mod rigid;
 pub mod track;
 pub mod triangulate;
 
 pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
+pub use label::{LabelOptions, Labelled, Labeller, label_trial};
+pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};
+pub use rigid::{BodyFit, Pose, RigidError, fit_body, kabsch};
 pub use track::{
     FrameReport, Reconstruction, TrackStatus, TrackedPoint, Tracker, TrackerOptions, fill_gaps, reconstruct,
 };

@@ -5,6 +5,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use std::collections::HashMap;
+
 use super::*;
 
 fn ring(n: usize, seed: u64) -> (Vec<Camera>, Volume) {
@@ -255,5 +257,130 @@ fn walking_person_two_three_and_four_cameras() {
             s.rms_mm
         );
         assert!(rate >= min_rate, "{n} cameras: {rate}");
+    }
+}
+
+/// How well a trial's points were labelled, against the sim's truth.
+#[derive(Debug, Default)]
+pub(crate) struct LabelScore {
+    /// Reconstructed marker-frames (points that are a marker, not a ghost).
+    pub points: usize,
+    pub labelled: usize,
+    pub correct: usize,
+    /// Longest run of frames one track carried a wrong label.
+    pub longest_swap: usize,
+    /// Mean number of output trajectories (a label, or an unlabelled track) per marker.
+    pub trajectories_per_marker: f64,
+    /// Share of each marker's visible frames on its one main trajectory, overall.
+    pub on_main_trajectory: f64,
+}
+
+/// A marker set learnt from a second, independent walk (the first second of it, positions
+/// with 0.5 mm of noise as a reconstruction has them).
+pub(crate) fn walk_markerset(seed: u64) -> MarkerSet {
+    let volume = Volume::cube_on_floor(3.0);
+    let scene = primas_sim::walk_scene(&volume, 1.0, 100, 100.0, seed ^ 0x7e57);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let trajectories: Vec<Vec<Option<Vec3>>> = scene
+        .frames
+        .iter()
+        .map(|f| f.markers.iter().map(|m| m.map(|p| p + Vec3::from_fn(|_, _| noisy_scalar(&mut rng, 5e-4)))).collect())
+        .collect();
+    MarkerSet::learn("walk", &scene.marker_names, &trajectories, &LearnOptions::default())
+}
+
+fn noisy_scalar(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
+    let s: f64 = StandardNormal.sample(rng);
+    s * sigma
+}
+
+/// Reconstructs, tracks and labels the walk with `n_cams` cameras, a share `drop` of all
+/// views lost at random and the centres shuffled per camera; scores it against the truth.
+pub(crate) fn walk_label_score(n_cams: usize, frames: usize, drop: f64, seed: u64) -> LabelScore {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = SimRig::around(n_cams, Sensor::primas(60.0), &volume, RingLayout::default(), seed);
+    let scene = primas_sim::walk_scene(&volume, 1.0, frames, 100.0, seed);
+    let mut obs =
+        primas_sim::observe_scene(&rig, &scene, &ObserveSettings { noise_px: 0.1, ..ObserveSettings::default() }, seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd409);
+    for f in &mut obs {
+        for cam in f.iter_mut() {
+            cam.retain(|_| !rng.random_bool(drop));
+            for i in (1..cam.len()).rev() {
+                cam.swap(i, rng.random_range(0..=i));
+            }
+        }
+    }
+    let centres: Vec<Vec<Vec<Vector2<f64>>>> =
+        obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
+    let options = TrackerOptions { correspond: CorrespondOptions::for_noise(0.1), ..TrackerOptions::default() };
+    let rec = reconstruct(&rig.cameras, &centres, options);
+    let set = walk_markerset(seed);
+    let mut labeller = Labeller::new(&set, LabelOptions::default()).unwrap();
+    let input: Vec<Vec<(u64, Vec3)>> = rec
+        .reports
+        .iter()
+        .map(|r| r.points.iter().map(|p| (p.track, p.point.triangulated.position)).collect())
+        .collect();
+    let labels = label_trial(&mut labeller, &input);
+    // The trial's marker order is the set's (both come from the sim's names).
+    assert_eq!(set.markers, scene.marker_names);
+    let mut score = LabelScore::default();
+    let mut wrong_run: HashMap<u64, usize> = HashMap::new();
+    let mut on: Vec<HashMap<String, usize>> = vec![HashMap::new(); scene.marker_count()];
+    for (f, report) in rec.reports.iter().enumerate() {
+        for (i, tp) in report.points.iter().enumerate() {
+            let truth = tp
+                .point
+                .views
+                .iter()
+                .map(|&(c, k)| obs[f][c][k].marker)
+                .map(|m| (m, (tp.point.triangulated.position - scene.frames[f].markers[m].unwrap()).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .filter(|&(_, d)| d < 0.01)
+                .map(|(m, _)| m);
+            let Some(m) = truth else { continue };
+            score.points += 1;
+            let trajectory = match labels[f][i] {
+                Some(l) => {
+                    score.labelled += 1;
+                    if l == m {
+                        score.correct += 1;
+                        wrong_run.remove(&tp.track);
+                    } else {
+                        let run = wrong_run.entry(tp.track).or_insert(0);
+                        *run += 1;
+                        score.longest_swap = score.longest_swap.max(*run);
+                    }
+                    set.markers[l].clone()
+                }
+                None => format!("track {}", tp.track),
+            };
+            *on[m].entry(trajectory).or_insert(0) += 1;
+        }
+    }
+    let main: usize = on.iter().map(|t| t.values().copied().max().unwrap_or(0)).sum();
+    score.on_main_trajectory = main as f64 / score.points.max(1) as f64;
+    score.trajectories_per_marker = on.iter().map(HashMap::len).sum::<usize>() as f64 / on.len() as f64;
+    score
+}
+
+#[test]
+fn walk_is_labelled_with_the_sims_names() {
+    for (n_cams, drop) in [(6, 0.0), (4, 0.05)] {
+        let s = walk_label_score(n_cams, 2000, drop, 3);
+        let (labelled, correct) = (s.labelled as f64 / s.points as f64, s.correct as f64 / s.points as f64);
+        eprintln!(
+            "walk, {n_cams} cameras, {:.0} % of views dropped, 2000 frames: {} marker-frames, {:.3} % labelled, {:.3} % labelled right, longest swap {} frames, {:.2} trajectories per marker, {:.3} % on the marker's main one",
+            drop * 100.0,
+            s.points,
+            100.0 * labelled,
+            100.0 * correct,
+            s.longest_swap,
+            s.trajectories_per_marker,
+            100.0 * s.on_main_trajectory
+        );
+        assert!(correct >= 0.995, "{s:?}");
+        assert!(s.longest_swap <= 5, "{s:?}");
     }
 }

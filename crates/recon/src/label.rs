@@ -1,0 +1,390 @@
+//! Automatic labelling: which tracked point is which named marker of a [`MarkerSet`].
+//!
+//! Per frame ([`Labeller::frame`]), as Qualisys AIM and Vicon's labelling skeletons work:
+//! 1. a track keeps the label it had: the tracker already says which point continues
+//!    which marker;
+//! 2. every kept label is checked against the model: a rigid segment's markers against its
+//!    fitted pose, every marker against its links to the other labelled markers. A label
+//!    that breaks them (a track that swapped to a neighbouring marker, a wrong pairing) is
+//!    taken off, worst first;
+//! 3. segments with no labelled marker are searched for among the unlabelled points
+//!    (triples whose distances fit the segment, a rigid fit, the rest of its markers
+//!    predicted and counted): that finds a subject from nothing and tells left from right;
+//! 4. the remaining points and missing labels are assigned optimally, each pair scored by the
+//!    fitted segment's prediction or by the marker's links to labelled markers. A pair is
+//!    only taken when no other label or point scores nearly as well: ambiguous stretches stay
+//!    unlabelled rather than wrong.
+//!
+//! [`label_trial`] runs that over a whole trial and then carries each track's first label
+//! back to the track's start.
+
+use std::collections::HashMap;
+
+use primas_calib::Vec3;
+
+use crate::assign::assign;
+use crate::markerset::{MarkerSet, Model};
+use crate::rigid::{Pose, kabsch};
+
+/// Settings of the [`Labeller`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LabelOptions {
+    /// Slack on a link's range, metres (reconstruction noise and a short training trial).
+    pub margin: f64,
+    /// Links to labelled markers a new label needs when its segment has no pose (one
+    /// distance leaves a whole sphere of places).
+    pub min_links: usize,
+    /// How much worse (in squared units of tolerance) the next best label or point must score
+    /// for a label to be given.
+    pub ambiguity_gap: f64,
+}
+
+impl Default for LabelOptions {
+    fn default() -> Self {
+        LabelOptions { margin: 0.005, min_links: 2, ambiguity_gap: 0.05 }
+    }
+}
+
+/// Labels points frame by frame, online.
+#[derive(Clone, Debug)]
+pub struct Labeller {
+    model: Model,
+    options: LabelOptions,
+    /// Label of each track seen so far.
+    track_label: HashMap<u64, usize>,
+    /// Per segment: the three markers spanning the largest triangle (the search's triple).
+    search_triples: Vec<[usize; 3]>,
+}
+
+/// A point's label and how it was found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Labelled {
+    /// The track's label from earlier frames, confirmed.
+    Kept(usize),
+    /// Given this frame.
+    New(usize),
+}
+
+impl Labelled {
+    pub fn marker(self) -> usize {
+        match self {
+            Labelled::Kept(m) | Labelled::New(m) => m,
+        }
+    }
+}
+
+impl Labeller {
+    pub fn new(set: &MarkerSet, options: LabelOptions) -> Result<Self, String> {
+        let model = set.model().map_err(|(field, problem)| format!("{field}: {problem}"))?;
+        Ok(Self::from_model(model, options))
+    }
+
+    pub fn from_model(model: Model, options: LabelOptions) -> Self {
+        let search_triples = model
+            .segments
+            .iter()
+            .map(|s| {
+                let n = s.markers.len();
+                let mut best = ([0, 1, 2], -1.0);
+                for i in 0..n {
+                    for j in i + 1..n {
+                        for k in j + 1..n {
+                            let (a, b, c) = (s.positions[i], s.positions[j], s.positions[k]);
+                            let area = (b - a).cross(&(c - a)).norm();
+                            if area > best.1 {
+                                best = ([i, j, k], area);
+                            }
+                        }
+                    }
+                }
+                best.0
+            })
+            .collect();
+        Labeller { model, options, track_label: HashMap::new(), search_triples }
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Labels one frame's points, `(track id, position)`; returns one entry per point.
+    pub fn frame(&mut self, points: &[(u64, Vec3)]) -> Vec<Option<Labelled>> {
+        let n_markers = self.model.names.len();
+        let mut label: Vec<Option<usize>> = points.iter().map(|(t, _)| self.track_label.get(t).copied()).collect();
+        let mut kept = label.iter().map(Option::is_some).collect::<Vec<_>>();
+        // Two tracks with one label (an old track back after a new one took its label): the
+        // one that fits the links better keeps it.
+        let mut holder: Vec<Option<usize>> = vec![None; n_markers];
+        for i in 0..points.len() {
+            let Some(m) = label[i] else { continue };
+            match holder[m] {
+                None => holder[m] = Some(i),
+                Some(j) => {
+                    let (ci, cj) = (
+                        self.link_cost(m, &points[i].1, points, &holder),
+                        self.link_cost(m, &points[j].1, points, &holder),
+                    );
+                    let loser = if ci.0 < cj.0 { j } else { i };
+                    holder[m] = Some(if loser == i { j } else { i });
+                    label[loser] = None;
+                }
+            }
+        }
+        self.verify(points, &mut label, &mut holder);
+
+        for _round in 0..4 {
+            let before = holder.iter().filter(|h| h.is_some()).count();
+            self.search_segments(points, &mut label, &mut holder);
+            self.assign_free(points, &mut label, &mut holder);
+            if holder.iter().filter(|h| h.is_some()).count() == before {
+                break;
+            }
+        }
+        for (i, (track, _)) in points.iter().enumerate() {
+            match label[i] {
+                Some(m) => {
+                    self.track_label.insert(*track, m);
+                }
+                None => {
+                    self.track_label.remove(track);
+                }
+            }
+        }
+        for (k, l) in kept.iter_mut().zip(&label) {
+            *k &= l.is_some();
+        }
+        // A track whose label changed this frame counts as new.
+        label.iter().zip(&kept).map(|(l, k)| l.map(|m| if *k { Labelled::Kept(m) } else { Labelled::New(m) })).collect()
+    }
+
+    /// Mean normalised link cost of marker `m` at `p` against the labelled markers, and the
+    /// number of links used; infinite cost where a link is broken.
+    fn link_cost(&self, m: usize, p: &Vec3, points: &[(u64, Vec3)], holder: &[Option<usize>]) -> (f64, usize) {
+        let (mut sum, mut n) = (0.0, 0);
+        for &(o, min, max) in &self.model.links[m] {
+            let Some(j) = holder[o] else { continue };
+            let d = (points[j].1 - p).norm();
+            let tol = self.options.margin + 0.25 * (max - min);
+            if d < min - tol || d > max + tol {
+                return (f64::INFINITY, n + 1);
+            }
+            let (mid, half) = (0.5 * (min + max), 0.5 * (max - min) + tol);
+            sum += ((d - mid) / half).powi(2);
+            n += 1;
+        }
+        (if n == 0 { 0.0 } else { sum / n as f64 }, n)
+    }
+
+    /// Takes off labels that break the model, worst first.
+    fn verify(&self, points: &[(u64, Vec3)], label: &mut [Option<usize>], holder: &mut [Option<usize>]) {
+        // Rigid segments: the marker farthest from the fit goes while it is beyond tolerance.
+        for seg in &self.model.segments {
+            loop {
+                let present: Vec<(usize, usize)> =
+                    seg.markers.iter().enumerate().filter_map(|(k, &m)| holder[m].map(|i| (k, i))).collect();
+                if present.len() < 4 {
+                    break;
+                }
+                let Some(pose) = fit(seg.positions.as_slice(), &present, points) else { break };
+                let (worst, e) = present
+                    .iter()
+                    .map(|&(k, i)| (i, (pose.apply(&seg.positions[k]) - points[i].1).norm()))
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap_or((0, 0.0));
+                if e <= seg.tolerance.max(self.options.margin) {
+                    break;
+                }
+                if let Some(m) = label[worst].take() {
+                    holder[m] = None;
+                }
+            }
+        }
+        // Links: the label with the most broken links goes while it breaks more than it keeps.
+        loop {
+            let mut worst: Option<(usize, usize)> = None; // (point, broken)
+            for (i, l) in label.iter().enumerate() {
+                let Some(m) = *l else { continue };
+                let (mut broken, mut kept) = (0usize, 0usize);
+                for &(o, min, max) in &self.model.links[m] {
+                    let Some(j) = holder[o] else { continue };
+                    let d = (points[j].1 - points[i].1).norm();
+                    let tol = self.options.margin + 0.25 * (max - min);
+                    if d < min - tol || d > max + tol { broken += 1 } else { kept += 1 }
+                }
+                if broken > kept && worst.is_none_or(|w| broken > w.1) {
+                    worst = Some((i, broken));
+                }
+            }
+            let Some((i, _)) = worst else { break };
+            if let Some(m) = label[i].take() {
+                holder[m] = None;
+            }
+        }
+    }
+
+    /// Finds segments with no labelled marker among the unlabelled points.
+    fn search_segments(&self, points: &[(u64, Vec3)], label: &mut [Option<usize>], holder: &mut [Option<usize>]) {
+        for (s, seg) in self.model.segments.iter().enumerate() {
+            if seg.markers.iter().any(|&m| holder[m].is_some()) {
+                continue;
+            }
+            let free: Vec<usize> = (0..points.len()).filter(|&i| label[i].is_none()).collect();
+            if free.len() < 3 {
+                return;
+            }
+            let tol = seg.tolerance.max(self.options.margin);
+            let [a, b, c] = self.search_triples[s];
+            let (pa, pb, pc) = (seg.positions[a], seg.positions[b], seg.positions[c]);
+            let (dab, dac, dbc) = ((pa - pb).norm(), (pa - pc).norm(), (pb - pc).norm());
+            let near = |i: usize, j: usize, d: f64| ((points[i].1 - points[j].1).norm() - d).abs() <= 2.0 * tol;
+            // Hypotheses: (labels of the segment's markers as point indices, rms).
+            let mut hypotheses: Vec<(Vec<Option<usize>>, usize, f64)> = Vec::new();
+            for &u in &free {
+                for &v in &free {
+                    if u == v || !near(u, v, dab) {
+                        continue;
+                    }
+                    for &w in &free {
+                        if w == u || w == v || !near(u, w, dac) || !near(v, w, dbc) {
+                            continue;
+                        }
+                        let triple = [(a, u), (b, v), (c, w)];
+                        let Some(pose) = fit(&seg.positions, &triple, points) else { continue };
+                        // Each other marker takes the nearest free point within tolerance.
+                        let mut chosen: Vec<Option<usize>> = vec![None; seg.markers.len()];
+                        for &(k, i) in &triple {
+                            chosen[k] = Some(i);
+                        }
+                        for k in 0..seg.markers.len() {
+                            if chosen[k].is_some() {
+                                continue;
+                            }
+                            let predicted = pose.apply(&seg.positions[k]);
+                            chosen[k] = free
+                                .iter()
+                                .copied()
+                                .filter(|i| !chosen.contains(&Some(*i)))
+                                .map(|i| (i, (points[i].1 - predicted).norm()))
+                                .filter(|&(_, d)| d <= tol)
+                                .min_by(|x, y| x.1.total_cmp(&y.1))
+                                .map(|(i, _)| i);
+                        }
+                        let present: Vec<(usize, usize)> =
+                            chosen.iter().enumerate().filter_map(|(k, i)| i.map(|i| (k, i))).collect();
+                        let Some(pose) = fit(&seg.positions, &present, points) else { continue };
+                        let sum2: f64 = present
+                            .iter()
+                            .map(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm_squared())
+                            .sum();
+                        let rms = (sum2 / present.len() as f64).sqrt();
+                        if present.iter().all(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm() <= tol) {
+                            hypotheses.push((chosen, present.len(), rms));
+                        }
+                    }
+                }
+            }
+            let Some(best) = hypotheses.iter().max_by(|x, y| x.1.cmp(&y.1).then(y.2.total_cmp(&x.2))) else { continue };
+            // A rival with as many markers and a different labelling that fits nearly as
+            // well (a symmetric segment, two subjects) leaves the segment unlabelled.
+            let rival = hypotheses.iter().any(|h| h.1 == best.1 && h.0 != best.0 && h.2 < 2.0 * best.2 + 0.25 * tol);
+            if rival {
+                continue;
+            }
+            for (k, i) in best.0.iter().enumerate() {
+                if let Some(i) = *i {
+                    let m = seg.markers[k];
+                    label[i] = Some(m);
+                    holder[m] = Some(i);
+                }
+            }
+        }
+    }
+
+    /// Optimal assignment of unlabelled points to missing labels, unambiguous pairs only.
+    fn assign_free(&self, points: &[(u64, Vec3)], label: &mut [Option<usize>], holder: &mut [Option<usize>]) {
+        let free: Vec<usize> = (0..points.len()).filter(|&i| label[i].is_none()).collect();
+        let missing: Vec<usize> = (0..self.model.names.len()).filter(|&m| holder[m].is_none()).collect();
+        if free.is_empty() || missing.is_empty() {
+            return;
+        }
+        // Poses of the segments with three or more labelled markers predict their others.
+        let poses: Vec<Option<Pose>> = self
+            .model
+            .segments
+            .iter()
+            .map(|seg| {
+                let present: Vec<(usize, usize)> =
+                    seg.markers.iter().enumerate().filter_map(|(k, &m)| holder[m].map(|i| (k, i))).collect();
+                if present.len() >= 3 { fit(&seg.positions, &present, points) } else { None }
+            })
+            .collect();
+        let mut cost = vec![f64::INFINITY; missing.len() * free.len()];
+        for (r, &m) in missing.iter().enumerate() {
+            let predicted = self.model.segment_of[m].and_then(|s| {
+                let seg = &self.model.segments[s];
+                let k = seg.markers.iter().position(|&x| x == m)?;
+                poses[s].map(|pose| (pose.apply(&seg.positions[k]), seg.tolerance.max(self.options.margin)))
+            });
+            for (c, &i) in free.iter().enumerate() {
+                let p = &points[i].1;
+                let (links, n) = self.link_cost(m, p, points, holder);
+                cost[r * free.len() + c] = if let Some((q, tol)) = predicted {
+                    let d = (p - q).norm();
+                    if d <= tol && links.is_finite() { (d / tol).powi(2) } else { f64::INFINITY }
+                } else if n >= self.options.min_links {
+                    links
+                } else {
+                    f64::INFINITY
+                };
+            }
+        }
+        let cols = free.len();
+        for (r, c) in assign(&cost, missing.len(), cols, 1.0 + 1e-9) {
+            let best = cost[r * cols + c];
+            let row_rival = (0..cols).filter(|&x| x != c).map(|x| cost[r * cols + x]).fold(f64::INFINITY, f64::min);
+            let col_rival =
+                (0..missing.len()).filter(|&x| x != r).map(|x| cost[x * cols + c]).fold(f64::INFINITY, f64::min);
+            if row_rival.min(col_rival) < 2.0 * best + self.options.ambiguity_gap {
+                continue;
+            }
+            let (m, i) = (missing[r], free[c]);
+            label[i] = Some(m);
+            holder[m] = Some(i);
+        }
+    }
+}
+
+/// Rigid fit of a segment from `(segment marker, point)` pairs.
+fn fit(positions: &[Vec3], present: &[(usize, usize)], points: &[(u64, Vec3)]) -> Option<Pose> {
+    let local: Vec<Vec3> = present.iter().map(|&(k, _)| positions[k]).collect();
+    let world: Vec<Vec3> = present.iter().map(|&(_, i)| points[i].1).collect();
+    kabsch(&local, &world, &vec![1.0; local.len()]).ok()
+}
+
+/// Labels a whole trial offline: `frames[f]` are frame f's `(track, position)` points.
+/// Returns each point's marker. After the forward pass, a track's first label is carried
+/// back over the track's unlabelled start wherever that label is free in the frame.
+pub fn label_trial(labeller: &mut Labeller, frames: &[Vec<(u64, Vec3)>]) -> Vec<Vec<Option<usize>>> {
+    let mut labels: Vec<Vec<Option<usize>>> =
+        frames.iter().map(|f| labeller.frame(f).into_iter().map(|l| l.map(Labelled::marker)).collect()).collect();
+    let mut first_label: HashMap<u64, usize> = HashMap::new();
+    for f in (0..frames.len()).rev() {
+        let mut used: Vec<usize> = labels[f].iter().flatten().copied().collect();
+        for (i, (track, _)) in frames[f].iter().enumerate() {
+            match labels[f][i] {
+                Some(m) => {
+                    first_label.insert(*track, m);
+                }
+                None => {
+                    if let Some(&m) = first_label.get(track)
+                        && !used.contains(&m)
+                    {
+                        labels[f][i] = Some(m);
+                        used.push(m);
+                    }
+                }
+            }
+        }
+    }
+    labels
+}
