@@ -173,3 +173,224 @@ pub fn write(t: &Trajectories) -> Result<Vec<u8>> {
     file.resize(padded, 0);
     Ok(file)
 }
+
+/// The 3D points of a C3D file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct C3dPoints {
+    /// `POINT:LABELS` (then `LABELS2`, …), trimmed; `POINT{k}` where the file has none.
+    pub labels: Vec<String>,
+    pub rate_hz: f64,
+    /// The header's first frame number.
+    pub first_frame: u32,
+    /// `positions[frame][point]`, metres; `None` where the file marks the point invalid
+    /// (negative residual, or x = y = z = 0).
+    pub positions: Vec<Vec<Option<[f64; 3]>>>,
+    /// What the file does not hold that it says it does (e.g. fewer frames than the header).
+    pub warnings: Vec<String>,
+}
+
+/// Byte order and float format of the file, from the parameter section's processor type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Processor {
+    Intel,
+    Dec,
+    Mips,
+}
+
+impl Processor {
+    fn u16(self, b: &[u8]) -> u16 {
+        if self == Processor::Mips { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) }
+    }
+
+    fn i16(self, b: &[u8]) -> i16 {
+        self.u16(b) as i16
+    }
+
+    fn f32(self, b: &[u8]) -> f32 {
+        match self {
+            Processor::Intel => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+            Processor::Mips => f32::from_be_bytes([b[0], b[1], b[2], b[3]]),
+            // VAX F-floating: the high word first and an exponent bias of 129 (a factor 4).
+            Processor::Dec => f32::from_le_bytes([b[2], b[3], b[0], b[1]]) / 4.0,
+        }
+    }
+}
+
+/// One parameter as read: its type (−1 char, 1 byte, 2 int16, 4 float), dimensions and data.
+struct RawParameter {
+    kind: i8,
+    dims: Vec<usize>,
+    data: Vec<u8>,
+}
+
+/// Reads the 3D points of a C3D file (Intel, DEC or MIPS; integer or float data; analog
+/// samples skipped). `name` is only used in error messages.
+pub fn read(bytes: &[u8], name: &str) -> Result<C3dPoints> {
+    let fail = |what: String| anyhow::anyhow!("{name}: {what}");
+    if bytes.len() < BLOCK || bytes[1] != 0x50 {
+        return Err(fail("not a C3D file (no 0x50 key in the header's second byte)".into()));
+    }
+    let param_start = (usize::from(bytes[0]).max(1) - 1) * BLOCK;
+    let section = bytes
+        .get(param_start..param_start + 4)
+        .ok_or_else(|| fail(format!("the parameter section (block {}) is past the end of the file", bytes[0])))?;
+    let processor = match section[3] {
+        84 => Processor::Intel,
+        85 => Processor::Dec,
+        86 => Processor::Mips,
+        other => return Err(fail(format!("processor type {other} in the parameter section (84, 85 or 86 expected)"))),
+    };
+    let word = |index: usize| processor.u16(&bytes[2 * (index - 1)..2 * index]);
+    let header_points = usize::from(word(2));
+    let analog_per_frame = usize::from(word(3));
+    let first_frame = u32::from(word(4));
+    let last_frame = u32::from(word(5));
+    let scale = processor.f32(&bytes[12..16]);
+    let data_start = usize::from(word(9));
+    let header_rate = processor.f32(&bytes[20..24]);
+
+    let params = parameters_of(bytes, param_start, usize::from(section[2]), processor).map_err(fail)?;
+    let get = |group: &str, p: &str| params.get(&(group.to_string(), p.to_string()));
+    let int = |group: &str, p: &str| {
+        get(group, p).filter(|r| r.kind == 2 && r.data.len() >= 2).map(|r| processor.u16(&r.data[..2]))
+    };
+    let float = |group: &str, p: &str| {
+        get(group, p).filter(|r| r.kind == 4 && r.data.len() >= 4).map(|r| processor.f32(&r.data[..4]))
+    };
+    let strings = |r: &RawParameter| -> Vec<String> {
+        let len = r.dims.first().copied().unwrap_or(0).max(1);
+        r.data
+            .chunks(len)
+            .map(|c| String::from_utf8_lossy(c).trim_end_matches(['\0', ' ']).trim().to_string())
+            .collect()
+    };
+    let points = int("POINT", "USED").map_or(header_points, usize::from);
+    let scale = float("POINT", "SCALE").unwrap_or(scale);
+    let rate = float("POINT", "RATE").unwrap_or(header_rate);
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(fail(format!("frame rate {rate} Hz (POINT:RATE / header word 11)")));
+    }
+    let data_start = int("POINT", "DATA_START").map_or(data_start, usize::from);
+    let unit = get("POINT", "UNITS")
+        .filter(|r| r.kind == -1)
+        .and_then(|r| strings(r).into_iter().next())
+        .unwrap_or_else(|| "mm".into());
+    let to_metres = match unit.to_ascii_lowercase().as_str() {
+        "mm" | "" => 1e-3,
+        "cm" => 1e-2,
+        "m" => 1.0,
+        other => return Err(fail(format!("POINT:UNITS \"{other}\" (mm, cm or m expected)"))),
+    };
+    let mut labels = Vec::new();
+    for k in 1.. {
+        let key = if k == 1 { "LABELS".to_string() } else { format!("LABELS{k}") };
+        let Some(r) = get("POINT", &key).filter(|r| r.kind == -1) else { break };
+        labels.extend(strings(r));
+    }
+    labels.truncate(points);
+    while labels.len() < points {
+        labels.push(format!("POINT{}", labels.len() + 1));
+    }
+    let floats = scale < 0.0;
+    let word_size = if floats { 4 } else { 2 };
+    let frame_bytes = (4 * points + analog_per_frame) * word_size;
+    let mut frames = (last_frame + 1).saturating_sub(first_frame) as usize;
+    if let Some(end) = get("TRIAL", "ACTUAL_END_FIELD").filter(|r| r.kind == 2 && r.data.len() >= 4) {
+        let start = get("TRIAL", "ACTUAL_START_FIELD").filter(|r| r.kind == 2 && r.data.len() >= 4);
+        let field = |d: &[u8]| u32::from(processor.u16(&d[..2])) | (u32::from(processor.u16(&d[2..4])) << 16);
+        let (s, e) = (start.map_or(first_frame, |s| field(&s.data)), field(&end.data));
+        if e >= s && (e - s + 1) as usize > frames {
+            frames = (e - s + 1) as usize;
+        }
+    }
+    let start = data_start.max(1).saturating_sub(1) * BLOCK;
+    let available = bytes.len().saturating_sub(start) / frame_bytes.max(1);
+    let mut warnings = Vec::new();
+    if frame_bytes > 0 && available < frames {
+        warnings.push(format!("the header says {frames} frames, the file holds {available}: the rest is missing"));
+        frames = available;
+    }
+    let scale = f64::from(scale.abs());
+    let mut positions = Vec::with_capacity(frames);
+    for f in 0..frames {
+        let Some(frame) = bytes.get(start + f * frame_bytes..start + (f + 1) * frame_bytes) else { break };
+        let row = (0..points)
+            .map(|p| {
+                let at = |k: usize| {
+                    let o = (4 * p + k) * word_size;
+                    if floats {
+                        f64::from(processor.f32(&frame[o..o + 4]))
+                    } else {
+                        f64::from(processor.i16(&frame[o..o + 2])) * scale
+                    }
+                };
+                let (x, y, z, residual) = (at(0), at(1), at(2), at(3));
+                let invalid =
+                    residual < 0.0 || (x == 0.0 && y == 0.0 && z == 0.0) || ![x, y, z].iter().all(|v| v.is_finite());
+                (!invalid).then_some([x * to_metres, y * to_metres, z * to_metres])
+            })
+            .collect();
+        positions.push(row);
+    }
+    Ok(C3dPoints { labels, rate_hz: f64::from(rate), first_frame, positions, warnings })
+}
+
+/// The parameter section as `(GROUP, PARAMETER) → value`, names upper-cased.
+fn parameters_of(
+    bytes: &[u8],
+    start: usize,
+    blocks: usize,
+    processor: Processor,
+) -> std::result::Result<std::collections::HashMap<(String, String), RawParameter>, String> {
+    let end = (start + blocks.max(1) * BLOCK).min(bytes.len());
+    let mut groups = std::collections::HashMap::new();
+    let mut raw = Vec::new();
+    let mut at = start + 4;
+    while at + 2 <= end {
+        let name_len = usize::from((bytes[at] as i8).unsigned_abs());
+        if name_len == 0 {
+            break;
+        }
+        let id = bytes[at + 1] as i8;
+        let name_end = at + 2 + name_len;
+        if name_end + 2 > end {
+            return Err(format!("parameter record at byte {at} runs past the parameter section"));
+        }
+        let name = String::from_utf8_lossy(&bytes[at + 2..name_end]).to_ascii_uppercase();
+        let offset = processor.i16(&bytes[name_end..name_end + 2]);
+        let body = name_end + 2;
+        if id < 0 {
+            groups.insert(id.unsigned_abs(), name);
+        } else if id > 0 {
+            let kind = *bytes.get(body).ok_or("parameter type past the end")? as i8;
+            let ndims = usize::from(*bytes.get(body + 1).ok_or("parameter dimensions past the end")?);
+            let dims: Vec<usize> = bytes
+                .get(body + 2..body + 2 + ndims)
+                .ok_or("parameter dimensions past the end")?
+                .iter()
+                .map(|&d| usize::from(d))
+                .collect();
+            let size = dims
+                .iter()
+                .try_fold(usize::from(kind.unsigned_abs()), |a, &d| a.checked_mul(d))
+                .filter(|&s| s <= bytes.len())
+                .ok_or_else(|| format!("parameter {name} at byte {at}: dimensions {dims:?} larger than the file"))?;
+            let data_start = body + 2 + ndims;
+            let data = bytes
+                .get(data_start..data_start + size)
+                .ok_or_else(|| {
+                    format!("parameter {name} at byte {at}: its {size} bytes of data run past the end of the file")
+                })?
+                .to_vec();
+            raw.push((id as u8, name, RawParameter { kind, dims, data }));
+        }
+        if offset <= 0 {
+            break;
+        }
+        at = name_end + offset as usize;
+    }
+    Ok(raw
+        .into_iter()
+        .map(|(g, name, p)| ((groups.get(&g).cloned().unwrap_or_else(|| format!("GROUP{g}")), name), p))
+        .collect())
+}

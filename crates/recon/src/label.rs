@@ -15,8 +15,8 @@
 //!    only taken when no other label or point scores nearly as well: ambiguous stretches stay
 //!    unlabelled rather than wrong.
 //!
-//! [`label_trial`] runs that over a whole trial and then carries each track's first label
-//! back to the track's start.
+//! [`label_trial`] runs that over a whole trial forwards and backwards in time and keeps
+//! what the two passes agree on.
 
 use std::collections::HashMap;
 
@@ -130,6 +130,7 @@ impl Labeller {
                 }
             }
         }
+        self.fix_swaps(points, &mut label, &mut holder);
         self.verify(points, &mut label, &mut holder);
 
         for _round in 0..4 {
@@ -211,7 +212,7 @@ impl Labeller {
                     let tol = self.options.margin + 0.25 * (max - min);
                     if d < min - tol || d > max + tol { broken += 1 } else { kept += 1 }
                 }
-                if broken > kept && worst.is_none_or(|w| broken > w.1) {
+                if broken >= kept.max(1) && worst.is_none_or(|w| broken > w.1) {
                     worst = Some((i, broken));
                 }
             }
@@ -222,40 +223,132 @@ impl Labeller {
         }
     }
 
-    /// Finds segments with no labelled marker among the unlabelled points.
+    /// Exchanges the labels of two linked markers' points where the exchange fits the
+    /// links clearly better (a track that jumped to its neighbour's marker, or a pair of
+    /// tracks that crossed over).
+    fn fix_swaps(&self, points: &[(u64, Vec3)], label: &mut [Option<usize>], holder: &mut [Option<usize>]) {
+        let total = |m: usize, p: &Vec3, holder: &[Option<usize>]| {
+            let (mean, n) = self.link_cost(m, p, points, holder);
+            mean * n as f64
+        };
+        for a in 0..self.model.names.len() {
+            for &(b, _, _) in &self.model.links[a] {
+                let (Some(i), Some(j)) = (holder[a], holder[b]) else { continue };
+                if b < a {
+                    continue;
+                }
+                let now = total(a, &points[i].1, holder) + total(b, &points[j].1, holder);
+                let mut swapped_holder = holder.to_vec();
+                swapped_holder.swap(a, b);
+                let swapped = total(b, &points[i].1, &swapped_holder) + total(a, &points[j].1, &swapped_holder);
+                if swapped.is_finite() && swapped + 1.0 < now {
+                    holder.swap(a, b);
+                    label[i] = Some(b);
+                    label[j] = Some(a);
+                }
+            }
+        }
+    }
+
+    /// Finds segments with no labelled marker among the unlabelled points. Each such
+    /// segment's best hypothesis (most markers, then least RMS) is kept when no other
+    /// labelling fits it nearly as well and its links to labelled markers hold; the
+    /// hypotheses of all segments are then taken, most markers first, without sharing points.
     fn search_segments(&self, points: &[(u64, Vec3)], label: &mut [Option<usize>], holder: &mut [Option<usize>]) {
+        let free: Vec<usize> = (0..points.len()).filter(|&i| label[i].is_none()).collect();
+        if free.len() < 3 {
+            return;
+        }
+        let mut found: Vec<(usize, Vec<Option<usize>>, usize, f64)> = Vec::new();
         for (s, seg) in self.model.segments.iter().enumerate() {
             if seg.markers.iter().any(|&m| holder[m].is_some()) {
                 continue;
             }
-            let free: Vec<usize> = (0..points.len()).filter(|&i| label[i].is_none()).collect();
-            if free.len() < 3 {
-                return;
+            let hypotheses = self.segment_hypotheses(s, &free, points);
+            let Some(best) = hypotheses.iter().max_by(|x, y| x.1.cmp(&y.1).then(y.2.total_cmp(&x.2))) else { continue };
+            // Three seen markers identify a segment of three; larger ones need four, since a
+            // triangle of some size is found by chance among many points.
+            if best.1 < seg.markers.len().min(4) {
+                continue;
             }
             let tol = seg.tolerance.max(self.options.margin);
-            let [a, b, c] = self.search_triples[s];
+            if hypotheses.iter().any(|h| h.1 == best.1 && h.0 != best.0 && h.2 < 2.0 * best.2 + 0.25 * tol) {
+                continue;
+            }
+            let links_hold = best.0.iter().enumerate().all(|(k, i)| {
+                i.is_none_or(|i| self.link_cost(seg.markers[k], &points[i].1, points, holder).0.is_finite())
+            });
+            if links_hold {
+                found.push((s, best.0.clone(), best.1, best.2 / tol));
+            }
+        }
+        found.sort_by(|x, y| y.2.cmp(&x.2).then(x.3.total_cmp(&y.3)));
+        let mut claimed = vec![false; points.len()];
+        for (h, (s, chosen, count, rms)) in found.iter().enumerate() {
+            let overlaps = |other: &(usize, Vec<Option<usize>>, usize, f64)| {
+                other.1.iter().flatten().any(|i| chosen.contains(&Some(*i)))
+            };
+            // Two segments' hypotheses on the same points, equally good: neither is sure.
+            let contested =
+                found.iter().enumerate().any(|(g, o)| g != h && overlaps(o) && o.2 == *count && o.3 < 2.0 * rms + 0.25);
+            if contested || chosen.iter().flatten().any(|&i| claimed[i]) {
+                continue;
+            }
+            for (k, i) in chosen.iter().enumerate() {
+                if let Some(i) = *i {
+                    let m = self.model.segments[*s].markers[k];
+                    label[i] = Some(m);
+                    holder[m] = Some(i);
+                    claimed[i] = true;
+                }
+            }
+        }
+    }
+
+    /// Every way segment `s` fits the `free` points: from each triple of its markers matched
+    /// by distances, a rigid fit predicts the others, which take the nearest free point
+    /// within tolerance. `(point of each marker, markers found, RMS)`.
+    fn segment_hypotheses(
+        &self,
+        s: usize,
+        free: &[usize],
+        points: &[(u64, Vec3)],
+    ) -> Vec<(Vec<Option<usize>>, usize, f64)> {
+        let seg = &self.model.segments[s];
+        let tol = seg.tolerance.max(self.options.margin);
+        let n = seg.markers.len();
+        let near = |i: usize, j: usize, d: f64| ((points[i].1 - points[j].1).norm() - d).abs() <= 1.5 * tol;
+        let mut hypotheses: Vec<(Vec<Option<usize>>, usize, f64)> = Vec::new();
+        let first = self.search_triples[s];
+        let mut triples = vec![first];
+        for a in 0..n {
+            for b in a + 1..n {
+                for c in b + 1..n {
+                    if [a, b, c] != first && triples.len() < 10 {
+                        triples.push([a, b, c]);
+                    }
+                }
+            }
+        }
+        for [a, b, c] in triples {
             let (pa, pb, pc) = (seg.positions[a], seg.positions[b], seg.positions[c]);
             let (dab, dac, dbc) = ((pa - pb).norm(), (pa - pc).norm(), (pb - pc).norm());
-            let near = |i: usize, j: usize, d: f64| ((points[i].1 - points[j].1).norm() - d).abs() <= 2.0 * tol;
-            // Hypotheses: (labels of the segment's markers as point indices, rms).
-            let mut hypotheses: Vec<(Vec<Option<usize>>, usize, f64)> = Vec::new();
-            for &u in &free {
-                for &v in &free {
+            for &u in free {
+                for &v in free {
                     if u == v || !near(u, v, dab) {
                         continue;
                     }
-                    for &w in &free {
+                    for &w in free {
                         if w == u || w == v || !near(u, w, dac) || !near(v, w, dbc) {
                             continue;
                         }
                         let triple = [(a, u), (b, v), (c, w)];
                         let Some(pose) = fit(&seg.positions, &triple, points) else { continue };
-                        // Each other marker takes the nearest free point within tolerance.
-                        let mut chosen: Vec<Option<usize>> = vec![None; seg.markers.len()];
+                        let mut chosen: Vec<Option<usize>> = vec![None; n];
                         for &(k, i) in &triple {
                             chosen[k] = Some(i);
                         }
-                        for k in 0..seg.markers.len() {
+                        for k in 0..n {
                             if chosen[k].is_some() {
                                 continue;
                             }
@@ -272,32 +365,19 @@ impl Labeller {
                         let present: Vec<(usize, usize)> =
                             chosen.iter().enumerate().filter_map(|(k, i)| i.map(|i| (k, i))).collect();
                         let Some(pose) = fit(&seg.positions, &present, points) else { continue };
-                        let sum2: f64 = present
+                        let errors: Vec<f64> = present
                             .iter()
-                            .map(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm_squared())
-                            .sum();
-                        let rms = (sum2 / present.len() as f64).sqrt();
-                        if present.iter().all(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm() <= tol) {
+                            .map(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm())
+                            .collect();
+                        if errors.iter().all(|&e| e <= tol) && !hypotheses.iter().any(|h| h.0 == chosen) {
+                            let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
                             hypotheses.push((chosen, present.len(), rms));
                         }
                     }
                 }
             }
-            let Some(best) = hypotheses.iter().max_by(|x, y| x.1.cmp(&y.1).then(y.2.total_cmp(&x.2))) else { continue };
-            // A rival with as many markers and a different labelling that fits nearly as
-            // well (a symmetric segment, two subjects) leaves the segment unlabelled.
-            let rival = hypotheses.iter().any(|h| h.1 == best.1 && h.0 != best.0 && h.2 < 2.0 * best.2 + 0.25 * tol);
-            if rival {
-                continue;
-            }
-            for (k, i) in best.0.iter().enumerate() {
-                if let Some(i) = *i {
-                    let m = seg.markers[k];
-                    label[i] = Some(m);
-                    holder[m] = Some(i);
-                }
-            }
         }
+        hypotheses
     }
 
     /// Optimal assignment of unlabelled points to missing labels, unambiguous pairs only.
@@ -362,29 +442,44 @@ fn fit(positions: &[Vec3], present: &[(usize, usize)], points: &[(u64, Vec3)]) -
 }
 
 /// Labels a whole trial offline: `frames[f]` are frame f's `(track, position)` points.
-/// Returns each point's marker. After the forward pass, a track's first label is carried
-/// back over the track's unlabelled start wherever that label is free in the frame.
-pub fn label_trial(labeller: &mut Labeller, frames: &[Vec<(u64, Vec3)>]) -> Vec<Vec<Option<usize>>> {
-    let mut labels: Vec<Vec<Option<usize>>> =
-        frames.iter().map(|f| labeller.frame(f).into_iter().map(|l| l.map(Labelled::marker)).collect()).collect();
-    let mut first_label: HashMap<u64, usize> = HashMap::new();
-    for f in (0..frames.len()).rev() {
-        let mut used: Vec<usize> = labels[f].iter().flatten().copied().collect();
-        for (i, (track, _)) in frames[f].iter().enumerate() {
-            match labels[f][i] {
-                Some(m) => {
-                    first_label.insert(*track, m);
-                }
-                None => {
-                    if let Some(&m) = first_label.get(track)
-                        && !used.contains(&m)
-                    {
-                        labels[f][i] = Some(m);
-                        used.push(m);
-                    }
+/// Returns each point's marker. The trial is labelled forwards and backwards in time by
+/// fresh copies of `labeller` (so a poor first or last frame cannot decide alone); a label
+/// stands where both passes give it or one gives it and the other none, and a label that
+/// would then sit on two points of one frame is given to neither.
+pub fn label_trial(labeller: &Labeller, frames: &[Vec<(u64, Vec3)>]) -> Vec<Vec<Option<usize>>> {
+    let fresh = || Labeller::from_model(labeller.model.clone(), labeller.options);
+    let pass = |order: &mut dyn Iterator<Item = usize>| {
+        let mut l = fresh();
+        let mut out: Vec<Vec<Option<usize>>> = vec![Vec::new(); frames.len()];
+        for f in order {
+            out[f] = l.frame(&frames[f]).into_iter().map(|x| x.map(Labelled::marker)).collect();
+        }
+        out
+    };
+    let forward = pass(&mut (0..frames.len()));
+    let backward = pass(&mut (0..frames.len()).rev());
+    forward
+        .iter()
+        .zip(&backward)
+        .map(|(a, b)| {
+            let mut row: Vec<Option<usize>> = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| match (x, y) {
+                    (Some(x), Some(y)) if x != y => None,
+                    _ => x.or(*y),
+                })
+                .collect();
+            let mut count: HashMap<usize, usize> = HashMap::new();
+            for m in row.iter().flatten() {
+                *count.entry(*m).or_insert(0) += 1;
+            }
+            for slot in &mut row {
+                if slot.is_some_and(|m| count[&m] > 1) {
+                    *slot = None;
                 }
             }
-        }
-    }
-    labels
+            row
+        })
+        .collect()
 }

@@ -316,13 +316,13 @@ pub(crate) fn walk_label_score(n_cams: usize, frames: usize, drop: f64, seed: u6
     let options = TrackerOptions { correspond: CorrespondOptions::for_noise(0.1), ..TrackerOptions::default() };
     let rec = reconstruct(&rig.cameras, &centres, options);
     let set = walk_markerset(seed);
-    let mut labeller = Labeller::new(&set, LabelOptions::default()).unwrap();
+    let labeller = Labeller::new(&set, LabelOptions::default()).unwrap();
     let input: Vec<Vec<(u64, Vec3)>> = rec
         .reports
         .iter()
         .map(|r| r.points.iter().map(|p| (p.track, p.point.triangulated.position)).collect())
         .collect();
-    let labels = label_trial(&mut labeller, &input);
+    let labels = label_trial(&labeller, &input);
     // The trial's marker order is the set's (both come from the sim's names).
     assert_eq!(set.markers, scene.marker_names);
     let mut score = LabelScore::default();
