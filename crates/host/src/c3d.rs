@@ -83,7 +83,7 @@ fn parameters(t: &Trajectories, data_start: u16) -> Vec<u8> {
         "DESCRIPTIONS7",
         "DESCRIPTIONS8",
     ];
-    let markers = t.tracks.len();
+    let markers = t.columns.len();
     let frames = t.frames.len();
     let labels: Vec<String> = (0..markers).map(|k| t.label(k)).collect();
     let mut point = vec![
@@ -97,7 +97,11 @@ fn parameters(t: &Trajectories, data_start: u16) -> Vec<u8> {
     ];
     for (i, chunk) in labels.chunks(255).enumerate() {
         point.push(Parameter { name: LABEL_NAMES[i], value: Value::Chars(chunk.to_vec(), true) });
-        let descriptions = chunk.iter().map(|l| format!("primas track {}", &l[1..])).collect();
+        let descriptions = (i * 255..i * 255 + chunk.len())
+            .map(|k| {
+                if t.labelled[k] { "primas marker".to_string() } else { format!("primas track {}", &t.columns[k][1..]) }
+            })
+            .collect();
         point.push(Parameter { name: DESCRIPTION_NAMES[i], value: Value::Chars(descriptions, true) });
     }
     let analog = vec![scalar_int("USED", 0), scalar_float("RATE", 0.0)];
@@ -127,10 +131,10 @@ fn parameters(t: &Trajectories, data_start: u16) -> Vec<u8> {
 
 /// The whole C3D file.
 pub fn write(t: &Trajectories) -> Result<Vec<u8>> {
-    if t.tracks.len() > 255 * 8 {
-        bail!("{} tracks: more than this writer's 2040 C3D markers; export CSV instead", t.tracks.len());
+    if t.columns.len() > 255 * 8 {
+        bail!("{} trajectories: more than this writer's 2040 C3D markers; export CSV instead", t.columns.len());
     }
-    if t.tracks.len() > i16::MAX as usize {
+    if t.columns.len() > i16::MAX as usize {
         bail!("too many tracks for C3D");
     }
     // The parameter section's size does not depend on DATA_START's value.
@@ -144,7 +148,7 @@ pub fn write(t: &Trajectories) -> Result<Vec<u8>> {
         file[2 * (index - 1)..2 * index].copy_from_slice(&v.to_le_bytes());
     };
     let frames = t.frames.len();
-    word(&mut file, 2, t.tracks.len() as u16);
+    word(&mut file, 2, t.columns.len() as u16);
     word(&mut file, 3, 0);
     word(&mut file, 4, 1);
     word(&mut file, 5, frames.min(65535) as u16);

@@ -300,7 +300,7 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
             let trajectories = Trajectories::from_log(&tracks)?;
             crate::tracks::export(&trajectories, Format::C3d, &file("walk.c3d"))?;
             crate::tracks::export(&trajectories, Format::Csv, &file("walk.csv"))?;
-            c3d_written = Some(trajectories.tracks.len());
+            c3d_written = Some(trajectories.columns.len());
         }
     }
     println!(

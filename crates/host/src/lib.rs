@@ -19,6 +19,7 @@ pub mod detect;
 #[cfg(feature = "foxglove-ws")]
 pub mod foxglove_live;
 pub mod import;
+pub mod labels;
 pub mod live;
 pub mod log;
 pub mod qtm;

@@ -35,6 +35,8 @@ pub const TOPIC_CAMERAS: &str = "/primas/cameras";
 pub const TOPIC_POINTS: &str = "/primas/points";
 pub const TOPIC_TRANSFORMS: &str = "/tf";
 pub const TOPIC_MARKERS: &str = "/markers";
+pub const TOPIC_BODIES: &str = "/primas/bodies";
+pub const TOPIC_MARKERSET: &str = "/primas/markerset";
 
 /// Camera c's Foxglove image annotations topic.
 pub fn annotations_topic(camera: usize) -> String {
@@ -77,7 +79,15 @@ pub const CAMERAS_SCHEMA: Schema = Schema {
 };
 pub const POINTS_SCHEMA: Schema = Schema {
     name: "primas.Points",
-    json_schema: r#"{"type":"object","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"track":{"type":"integer"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"rms_px":{"type":"number"},"cameras":{"type":"integer"}}}}}}"#,
+    json_schema: r#"{"type":"object","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"track":{"type":"integer"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"rms_px":{"type":"number"},"cameras":{"type":"integer"},"label":{"type":"string","description":"the marker's name, once labelled"}}}}}}"#,
+};
+pub const BODIES_SCHEMA: Schema = Schema {
+    name: "primas.Bodies",
+    json_schema: r#"{"type":"object","description":"rigid-body poses: world = R(rotation) * body + position; sd are standard deviations from the markers' covariance","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"bodies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"position":{"type":"array","items":{"type":"number"}},"rotation_xyzw":{"type":"array","items":{"type":"number"}},"euler_xyz_deg":{"type":"array","items":{"type":"number"}},"rms_m":{"type":"number"},"markers_used":{"type":"integer"},"residuals_m":{"type":"array","items":{"type":["number","null"]}},"position_sd_m":{"type":"array","items":{"type":"number"}},"rotation_sd_deg":{"type":"array","items":{"type":"number"}}}}}}}"#,
+};
+pub const MARKERSET_SCHEMA: Schema = Schema {
+    name: "primas.MarkerSet",
+    json_schema: r#"{"type":"object","description":"a primas marker set, format primas-markerset-1","properties":{"format":{"type":"string"},"name":{"type":"string"},"markers":{"type":"array"},"segments":{"type":"array"},"links":{"type":"array"},"joints":{"type":"array"}}}"#,
 };
 pub const IMAGE_ANNOTATIONS_SCHEMA: Schema = Schema {
     name: "foxglove.ImageAnnotations",
@@ -174,6 +184,40 @@ pub struct TrackedMarker {
     pub rms_px: f64,
     /// Number of cameras that saw it.
     pub cameras: usize,
+    /// The marker's name, once labelled (`primas label`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+}
+
+/// One rigid body's pose in a frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BodyPose {
+    pub name: String,
+    /// The body origin in world coordinates.
+    pub position: [f64; 3],
+    /// `world = R · body + position`, R as a unit quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: [f64; 4],
+    /// R = Rx(a)·Ry(b)·Rz(c), degrees (QTM's default rotation order).
+    pub euler_xyz_deg: [f64; 3],
+    /// RMS distance of the seen markers from the fitted body.
+    pub rms_m: f64,
+    pub markers_used: usize,
+    /// Per body marker, `None` where not seen.
+    pub residuals_m: Vec<Option<f64>>,
+    /// Standard deviations of the position and of small rotations about the world axes
+    /// (`None` where the fit cannot tell: three markers and no covariance).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_sd_m: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_sd_deg: Option<[f64; 3]>,
+}
+
+/// The rigid-body poses of one frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BodiesFrame {
+    pub frame: u32,
+    pub timestamp_us: u64,
+    pub bodies: Vec<BodyPose>,
 }
 
 /// The 3D markers of one frame.
@@ -296,6 +340,9 @@ pub struct Log {
     pub status: Option<RecordStatus>,
     pub cameras: Option<Vec<primas_calib::Camera>>,
     pub points: Vec<PointsFrame>,
+    pub bodies: Vec<BodiesFrame>,
+    /// The marker set the points were labelled with.
+    pub markerset: Option<primas_recon::MarkerSet>,
     /// Messages per topic.
     pub topics: BTreeMap<String, u64>,
     /// Why reading stopped early, when the file is truncated or damaged at its end.
@@ -387,6 +434,12 @@ pub fn read_log(path: &Path) -> Result<Log> {
             TOPIC_CENTRES => log.frames.push(serde_json::from_slice(&message.data).map_err(bad)?),
             TOPIC_STATUS => log.status = Some(serde_json::from_slice(&message.data).map_err(bad)?),
             TOPIC_POINTS => log.points.push(serde_json::from_slice(&message.data).map_err(bad)?),
+            TOPIC_BODIES => log.bodies.push(serde_json::from_slice(&message.data).map_err(bad)?),
+            TOPIC_MARKERSET => {
+                let text =
+                    std::str::from_utf8(&message.data).map_err(|e| anyhow!("{}: {topic}: {e}", path.display()))?;
+                log.markerset = Some(primas_recon::MarkerSet::from_json(text, path)?);
+            }
             TOPIC_CAMERAS => {
                 let text =
                     std::str::from_utf8(&message.data).map_err(|e| anyhow!("{}: {topic}: {e}", path.display()))?;

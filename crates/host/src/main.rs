@@ -307,6 +307,24 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Marker sets (named markers, their links and rigid segments) for `primas label`.
+    ///
+    /// Example: `primas markerset create walk.truth/markers.c3d --seconds 1 --out walk-set.json`
+    Markerset {
+        #[command(subcommand)]
+        action: MarkersetAction,
+    },
+    /// Label a track file with a marker set: each track named, tracks of one marker joined,
+    /// the rigid segments' poses (6DOF) per frame; `export` then writes named trajectories.
+    ///
+    /// Example: `primas label walk-tracks.mcap --markerset walk-set.json --out walk-labelled.mcap`
+    Label {
+        tracks: PathBuf,
+        #[arg(long)]
+        markerset: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Convert camera files between tools: primas, opencv-yaml, opencv-xml, anipose, dlt,
     /// easywand-profile and openptv (.ori, or a project's parameters/ptv.par) both ways;
     /// qualisys (.qca) read. Every command
@@ -352,6 +370,33 @@ enum Command {
         /// One JSON object (keys include cameras, frames, packets, dropped_packets).
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum MarkersetAction {
+    /// Learn a marker set from a labelled trial: a C3D file (Vicon, Qualisys, OptiTrack,
+    /// or `simulate`'s `markers.c3d`) or a labelled track file. Pairs of markers whose
+    /// distance stays steady become links; groups whose distances hardly vary become rigid
+    /// segments (bodies, with 6DOF poses).
+    ///
+    /// Example: `primas markerset create trial.c3d --seconds 2 --names LASI,RASI,LPSI,RPSI --out set.json`
+    Create {
+        input: PathBuf,
+        /// The markers to keep (comma-separated, or repeated); default all.
+        #[arg(long)]
+        names: Vec<String>,
+        /// Learn from the first SECONDS of the trial; default all of it.
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Largest SD of a rigid pair's distance, mm.
+        #[arg(long = "rigid-sd-mm", default_value_t = 3.0)]
+        rigid_sd_mm: f64,
+        /// Largest variation of a linked pair's distance, mm.
+        #[arg(long = "max-link-range-mm", default_value_t = 60.0)]
+        max_link_range_mm: f64,
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -734,15 +779,65 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Export { tracks, format, out } => {
             let log = primas_host::log::read_log(&tracks)?;
+            if format == Format::Bodies {
+                let csv = primas_host::labels::bodies_csv(&log)?;
+                std::fs::write(&out, csv).with_context(|| format!("writing {}", out.display()))?;
+                println!("exported the rigid-body poses of {} frames to {}", log.bodies.len(), out.display());
+                return Ok(());
+            }
             let t = primas_host::tracks::Trajectories::from_log(&log)?;
             primas_host::tracks::export(&t, format, &out)?;
+            let named = t.labelled.iter().filter(|&&l| l).count();
             println!(
-                "exported {} tracks x {} frames at {} Hz as {format:?} to {}",
-                t.tracks.len(),
+                "exported {} trajectories ({named} named markers) x {} frames at {} Hz as {format:?} to {}",
+                t.columns.len(),
                 t.frames.len(),
                 t.rate_hz,
                 out.display()
             );
+            Ok(())
+        }
+        Command::Markerset {
+            action: MarkersetAction::Create { input, names, seconds, rigid_sd_mm, max_link_range_mm, out },
+        } => {
+            let options = primas_recon::LearnOptions {
+                rigid_sd: rigid_sd_mm * 1e-3,
+                max_link_range: max_link_range_mm * 1e-3,
+                ..primas_recon::LearnOptions::default()
+            };
+            if !(options.rigid_sd.is_finite()
+                && options.rigid_sd > 0.0
+                && options.max_link_range.is_finite()
+                && options.max_link_range > 0.0)
+            {
+                bail!("--rigid-sd-mm and --max-link-range-mm must be positive lengths");
+            }
+            let names: Vec<String> = names
+                .iter()
+                .flat_map(|n| n.split(','))
+                .map(|n| n.trim().to_string())
+                .filter(|n| !n.is_empty())
+                .collect();
+            let set = primas_host::labels::create_markerset(&input, &names, seconds, &options)?;
+            std::fs::write(&out, set.to_json()).with_context(|| format!("writing {}", out.display()))?;
+            let segments: Vec<String> =
+                set.segments.iter().map(|s| format!("{} ({})", s.name, s.markers.join(" "))).collect();
+            println!(
+                "marker set of {} markers, {} links, {} rigid segments{}{}; wrote {}",
+                set.markers.len(),
+                set.links.len(),
+                set.segments.len(),
+                if segments.is_empty() { "" } else { ": " },
+                segments.join(", "),
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Label { tracks, markerset, out } => {
+            let set = primas_recon::MarkerSet::load(&markerset)?;
+            let log = primas_host::log::read_log(&tracks)?;
+            let summary = primas_host::labels::label_log(&log, &set, &out, progress)?;
+            println!("{}", summary.describe(&out));
             Ok(())
         }
         Command::ImportPoints { csv, cameras, rate, out } => {

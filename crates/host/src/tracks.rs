@@ -54,7 +54,13 @@ pub fn tracked_markers(report: &primas_recon::FrameReport) -> Vec<TrackedMarker>
         .iter()
         .map(|p| {
             let t = &p.point.triangulated;
-            TrackedMarker { track: p.track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views }
+            TrackedMarker {
+                track: p.track,
+                position: t.position.into(),
+                rms_px: t.rms_px,
+                cameras: t.views,
+                label: None,
+            }
         })
         .collect()
 }
@@ -171,8 +177,8 @@ pub fn reconstruct_with(
     })
 }
 
-/// The markers of a frame as Foxglove spheres (2 cm) with their track ids as labels.
-fn scene_update(markers: &[TrackedMarker], time: Time) -> serde_json::Value {
+/// The markers of a frame as Foxglove spheres (2 cm) with their names (or track ids) as labels.
+pub fn scene_update(markers: &[TrackedMarker], time: Time) -> serde_json::Value {
     let pose = |p: &[f64; 3]| serde_json::json!({"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
     let spheres: Vec<serde_json::Value> = markers
         .iter()
@@ -187,7 +193,7 @@ fn scene_update(markers: &[TrackedMarker], time: Time) -> serde_json::Value {
             let mut p = m.position;
             p[2] += 0.03;
             serde_json::json!({"pose": pose(&p), "billboard": true, "font_size": 12.0, "scale_invariant": true,
-                               "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": m.track.to_string()})
+                               "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": m.label.clone().unwrap_or_else(|| m.track.to_string())})
         })
         .collect();
     serde_json::json!({
@@ -200,21 +206,27 @@ fn scene_update(markers: &[TrackedMarker], time: Time) -> serde_json::Value {
     })
 }
 
-/// Track-by-frame positions: the shape every export format wants.
+/// Marker-by-frame positions: the shape every export format wants. A column is a named
+/// marker (all the tracks it was labelled on, joined) or, where unlabelled, one track.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trajectories {
     pub rate_hz: f64,
-    /// Track ids, one column each.
-    pub tracks: Vec<u64>,
+    /// Column names: the marker's label, or `T0042` for unlabelled track 42.
+    pub columns: Vec<String>,
+    /// Which columns are labelled markers (the others are tracks).
+    pub labelled: Vec<bool>,
     /// Box frame counters, one row each.
     pub frames: Vec<u32>,
     /// `positions[row][column]`, in metres.
     pub positions: Vec<Vec<Option<[f64; 3]>>>,
     pub rms_px: Vec<Vec<Option<f64>>>,
+    /// The track each sample came from.
+    pub track: Vec<Vec<Option<u64>>>,
 }
 
 impl Trajectories {
-    /// Gathers the tracks of a track file.
+    /// Gathers the markers of a track file: labelled markers first (in the marker set's
+    /// order when the file holds one, else by name), then unlabelled tracks by id.
     pub fn from_log(log: &Log) -> Result<Self> {
         if log.points.is_empty() {
             bail!(
@@ -223,29 +235,57 @@ impl Trajectories {
                 log::TOPIC_POINTS
             );
         }
-        let ids: std::collections::BTreeSet<u64> =
-            log.points.iter().flat_map(|f| f.points.iter().map(|p| p.track)).collect();
-        let tracks: Vec<u64> = ids.into_iter().collect();
-        let column: BTreeMap<u64, usize> = tracks.iter().enumerate().map(|(k, &t)| (t, k)).collect();
-        let mut positions = vec![vec![None; tracks.len()]; log.points.len()];
-        let mut rms_px = vec![vec![None; tracks.len()]; log.points.len()];
+        let mut names: std::collections::BTreeSet<&str> = std::collections::BTreeSet::new();
+        let mut tracks: std::collections::BTreeSet<u64> = std::collections::BTreeSet::new();
+        for p in log.points.iter().flat_map(|f| &f.points) {
+            match &p.label {
+                Some(l) => names.insert(l.as_str()),
+                None => tracks.insert(p.track),
+            };
+        }
+        let mut columns: Vec<String> = Vec::new();
+        if let Some(set) = &log.markerset {
+            columns.extend(set.markers.iter().filter(|m| names.contains(m.as_str())).cloned());
+        }
+        for n in &names {
+            if !columns.iter().any(|c| c == n) {
+                columns.push((*n).to_string());
+            }
+        }
+        let labelled = columns.len();
+        columns.extend(tracks.iter().map(|t| format!("T{t:04}")));
+        let column_of_label: BTreeMap<&str, usize> =
+            columns[..labelled].iter().enumerate().map(|(k, c)| (c.as_str(), k)).collect();
+        let column_of_track: BTreeMap<u64, usize> =
+            tracks.iter().enumerate().map(|(k, &t)| (t, labelled + k)).collect();
+        let (rows, cols) = (log.points.len(), columns.len());
+        let mut positions = vec![vec![None; cols]; rows];
+        let mut rms_px = vec![vec![None; cols]; rows];
+        let mut track = vec![vec![None; cols]; rows];
         for (row, f) in log.points.iter().enumerate() {
             for p in &f.points {
-                positions[row][column[&p.track]] = Some(p.position);
-                rms_px[row][column[&p.track]] = Some(p.rms_px);
+                let k = match &p.label {
+                    Some(l) => column_of_label[l.as_str()],
+                    None => column_of_track[&p.track],
+                };
+                positions[row][k] = Some(p.position);
+                rms_px[row][k] = Some(p.rms_px);
+                track[row][k] = Some(p.track);
             }
         }
         Ok(Trajectories {
             rate_hz: log.rate_hz(),
-            tracks,
+            labelled: (0..cols).map(|k| k < labelled).collect(),
+            columns,
             frames: log.points.iter().map(|f| f.frame).collect(),
             positions,
             rms_px,
+            track,
         })
     }
 
     pub fn label(&self, k: usize) -> String {
-        format!("T{:04}", self.tracks[k])
+        self.columns[k].clone()
     }
 }
 
@@ -256,35 +296,40 @@ pub enum Format {
     C3d,
     /// OpenSim's marker file (tab-separated, millimetres).
     Trc,
-    /// One row per marker per frame: frame, time_s, track, x_m, y_m, z_m, rms_px.
+    /// One row per marker per frame: frame, time_s, track, x_m, y_m, z_m, rms_px, label.
     Csv,
+    /// Rigid-body poses of a labelled file (`primas label`), one row per body per frame:
+    /// position, quaternion, Euler angles (x, y, z body axes), RMS, markers, SDs.
+    Bodies,
 }
 
-/// Writes `t` to `out` in `format`.
+/// Writes `t` to `out` in `format` (for [`Format::Bodies`] use [`crate::labels::bodies_csv`]).
 pub fn export(t: &Trajectories, format: Format, out: &Path) -> Result<()> {
     let bytes = match format {
         Format::C3d => crate::c3d::write(t)?,
         Format::Trc => trc(t, out).into_bytes(),
         Format::Csv => csv(t).into_bytes(),
+        Format::Bodies => bail!("rigid-body poses are not trajectories: export them from the log"),
     };
     std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
 }
 
 fn csv(t: &Trajectories) -> String {
-    let mut s = String::from("frame,time_s,track,x_m,y_m,z_m,rms_px\n");
+    let mut s = String::from("frame,time_s,track,x_m,y_m,z_m,rms_px,label\n");
     let f0 = t.frames.first().copied().unwrap_or(0);
     for (row, frame) in t.frames.iter().enumerate() {
         for (k, p) in t.positions[row].iter().enumerate() {
             if let Some([x, y, z]) = p {
                 let _ = writeln!(
                     s,
-                    "{frame},{:.6},{},{},{},{},{:.4}",
+                    "{frame},{:.6},{},{},{},{},{:.4},{}",
                     f64::from(frame - f0) / t.rate_hz,
-                    t.tracks[k],
+                    t.track[row][k].map_or_else(String::new, |id| id.to_string()),
                     x,
                     y,
                     z,
-                    t.rms_px[row][k].unwrap_or(f64::NAN)
+                    t.rms_px[row][k].unwrap_or(f64::NAN),
+                    if t.labelled[k] { t.columns[k].as_str() } else { "" }
                 );
             }
         }
@@ -294,7 +339,7 @@ fn csv(t: &Trajectories) -> String {
 
 fn trc(t: &Trajectories, out: &Path) -> String {
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let (frames, markers) = (t.frames.len(), t.tracks.len());
+    let (frames, markers) = (t.frames.len(), t.columns.len());
     let mut s = format!(
         "PathFileType\t4\t(X/Y/Z)\t{name}\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n\
          {r}\t{r}\t{frames}\t{markers}\tmm\t{r}\t1\t{frames}\nFrame#\tTime",

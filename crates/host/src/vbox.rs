@@ -157,7 +157,8 @@ impl Truth {
     }
 
     /// Writes `true-cameras.json`, `markers.csv` (frame, time, marker, name, x, y, z; rows
-    /// only where the marker exists) and `scene.json` into `dir`.
+    /// only where the marker exists), `markers.c3d` (the same, a labelled trial) and
+    /// `scene.json` into `dir`.
     pub fn write(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         primas_calib::save_cameras(&dir.join("true-cameras.json"), &self.rig.cameras)?;
@@ -178,6 +179,23 @@ impl Truth {
             }
         }
         std::fs::write(dir.join("markers.csv"), csv)?;
+        // The same as a labelled trial, as motion-capture systems export one.
+        let frames = self.scene.frames.len();
+        let trajectories = crate::tracks::Trajectories {
+            rate_hz: self.scene.rate_hz,
+            columns: self.scene.marker_names.clone(),
+            labelled: vec![true; self.scene.marker_count()],
+            frames: (0..frames as u32).collect(),
+            positions: self
+                .scene
+                .frames
+                .iter()
+                .map(|f| f.markers.iter().map(|m| m.map(Into::into)).collect())
+                .collect(),
+            rms_px: vec![vec![None; self.scene.marker_count()]; frames],
+            track: vec![vec![None; self.scene.marker_count()]; frames],
+        };
+        std::fs::write(dir.join("markers.c3d"), crate::c3d::write(&trajectories)?)?;
         let plate = sim_plate();
         let poses: Vec<serde_json::Value> = self
             .plate_poses

@@ -52,7 +52,7 @@ fn s(p: &Path) -> &str {
 
 #[test]
 fn every_command_has_help_with_an_example() {
-    for command in ["demo", "simulate", "record", "calibrate", "reconstruct", "export", "info"] {
+    for command in ["demo", "simulate", "record", "calibrate", "reconstruct", "export", "info", "label"] {
         let help = ok(&[command, "--help"]);
         assert!(help.contains("Example"), "{command} --help has no example:\n{help}");
     }
@@ -157,7 +157,7 @@ fn simulate_record_calibrate_reconstruct_export() {
     let csv = std::fs::read_to_string(d.join("walk.csv")).unwrap();
     let (mut near, mut total) = (0, 0);
     for line in csv.lines().skip(1) {
-        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        let f: Vec<f64> = line.split(',').take(7).map(|v| v.parse().unwrap()).collect();
         let truth = &truth_by_frame[&(f[0] as u32)];
         let d = truth.iter().map(|t| ((t[0] - f[3]).powi(2) + (t[1] - f[4]).powi(2) + (t[2] - f[5]).powi(2)).sqrt());
         near += usize::from(d.fold(f64::INFINITY, f64::min) < 0.005);
@@ -344,4 +344,70 @@ fn the_demo_runs_end_to_end() {
     let rms: f64 = line.split(" mm RMS").next().and_then(|a| a.rsplit(' ').next()).unwrap().parse().unwrap();
     assert!(rms < 1.0, "{line}");
     assert!(out.contains("0 packets missing"), "{out}");
+}
+
+#[test]
+fn a_marker_set_names_the_walk_and_its_rigid_bodies() {
+    let d = dir("label");
+    ok(&["simulate", "--scene", "walk", "--frames", "400", "--out", s(&d.join("walk.bin"))]);
+    ok(&["record", "--input", s(&d.join("walk.bin")), "--out", s(&d.join("walk.mcap"))]);
+    let cams = d.join("walk.truth/true-cameras.json");
+    ok(&["reconstruct", s(&d.join("walk.mcap")), "--cameras", s(&cams), "--out", s(&d.join("tracks.mcap"))]);
+    // The sim's truth is a labelled trial, as a lab's system exports one.
+    let truth = d.join("walk.truth/markers.c3d");
+    let created = ok(&["markerset", "create", s(&truth), "--seconds", "1", "--out", s(&d.join("set.json"))]);
+    assert!(created.contains("marker set of 30 markers"), "{created}");
+    let labelled = ok(&[
+        "label",
+        s(&d.join("tracks.mcap")),
+        "--markerset",
+        s(&d.join("set.json")),
+        "--out",
+        s(&d.join("labelled.mcap")),
+    ]);
+    let share: f64 = labelled.split(" %)").next().and_then(|a| a.rsplit('(').next()).unwrap().parse().unwrap();
+    assert!(share >= 99.0, "{labelled}");
+    // Named trajectories in the C3D, one per marker seen, and poses per rigid segment.
+    ok(&["export", s(&d.join("labelled.mcap")), "--format", "csv", "--out", s(&d.join("labelled.csv"))]);
+    let csv = std::fs::read_to_string(d.join("labelled.csv")).unwrap();
+    let truth_csv = std::fs::read_to_string(d.join("walk.truth/markers.csv")).unwrap();
+    let truth: std::collections::HashMap<(u32, String), [f64; 3]> = truth_csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            let p = |i: usize| v[i].parse::<f64>().unwrap();
+            ((v[0].parse().unwrap(), v[3].to_string()), [p(4), p(5), p(6)])
+        })
+        .collect();
+    let (mut named, mut right) = (0, 0);
+    for l in csv.lines().skip(1) {
+        let v: Vec<&str> = l.split(',').collect();
+        if v[7].is_empty() {
+            continue;
+        }
+        named += 1;
+        let t = truth[&(v[0].parse().unwrap(), v[7].to_string())];
+        let e = (0..3).map(|k| (v[3 + k].parse::<f64>().unwrap() - t[k]).powi(2)).sum::<f64>().sqrt();
+        right += usize::from(e < 0.01);
+    }
+    assert!(named > 0 && right as f64 >= 0.995 * f64::from(named), "{right} of {named} named points at their marker");
+    ok(&["export", s(&d.join("labelled.mcap")), "--format", "c3d", "--out", s(&d.join("labelled.c3d"))]);
+    let c3d = primas_host::c3d::read(&std::fs::read(d.join("labelled.c3d")).unwrap(), "labelled.c3d").unwrap();
+    assert!(c3d.labels.iter().any(|l| l == "LASI") && c3d.labels.iter().any(|l| l == "LFHD"), "{:?}", c3d.labels);
+    ok(&["export", s(&d.join("labelled.mcap")), "--format", "bodies", "--out", s(&d.join("bodies.csv"))]);
+    let bodies = std::fs::read_to_string(d.join("bodies.csv")).unwrap();
+    assert!(bodies.lines().count() > 400, "{}", bodies.lines().count());
+    // A marker set that is not one fails with the field.
+    std::fs::write(d.join("bad.json"), r#"{"format": "primas-markerset-1", "name": "x", "markers": ["A", "A"]}"#)
+        .unwrap();
+    let e = fails(&[
+        "label",
+        s(&d.join("tracks.mcap")),
+        "--markerset",
+        s(&d.join("bad.json")),
+        "--out",
+        s(&d.join("x.mcap")),
+    ]);
+    assert!(e.contains("markers[1]") && e.contains("named twice"), "{e}");
 }
