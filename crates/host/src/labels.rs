@@ -108,9 +108,8 @@ impl LabelSummary {
 }
 
 /// Every segment's pose in one frame from the labelled points, `(marker, position)`. With no
-/// covariance in a track file, each pose's covariance is the fit's own: the markers'
-/// scatter about the body (σ² from the residuals, 3n − 6 degrees of freedom), so it is only
-/// given with four or more markers.
+/// covariance in a track file, each pose's covariance is the fit's own
+/// ([`primas_recon::BodyFit::a_posteriori_covariance`]): given with four or more markers.
 pub fn body_poses(set: &primas_recon::markerset::Model, labelled: &[(usize, Vec3)]) -> Vec<BodyPose> {
     let mut out = Vec::new();
     for seg in &set.segments {
@@ -119,8 +118,9 @@ pub fn body_poses(set: &primas_recon::markerset::Model, labelled: &[(usize, Vec3
             seg.markers.iter().map(|m| labelled.iter().find(|(l, _)| l == m).map(|(_, p)| (*p, unit))).collect();
         let Ok(fit) = fit_body(&seg.positions, &observed) else { continue };
         let n = fit.markers_used;
-        let sigma2 = if n > 3 { fit.rms * fit.rms * n as f64 / (3 * n - 6) as f64 } else { f64::NAN };
-        let sd = |i: usize| (fit.covariance[(i, i)] * sigma2).sqrt();
+        let covariance = fit.a_posteriori_covariance();
+        let sd = |i: usize| covariance.map(|c| c[(i, i)].sqrt());
+        let triple = |a: usize, scale: f64| Some([sd(a)? * scale, sd(a + 1)? * scale, sd(a + 2)? * scale]);
         let q = fit.pose.quaternion_xyzw();
         out.push(BodyPose {
             name: seg.name.clone(),
@@ -130,8 +130,8 @@ pub fn body_poses(set: &primas_recon::markerset::Model, labelled: &[(usize, Vec3
             rms_m: fit.rms,
             markers_used: n,
             residuals_m: fit.residuals.clone(),
-            position_sd_m: (n > 3).then(|| [sd(3), sd(4), sd(5)]),
-            rotation_sd_deg: (n > 3).then(|| [sd(0).to_degrees(), sd(1).to_degrees(), sd(2).to_degrees()]),
+            position_sd_m: triple(3, 1.0),
+            rotation_sd_deg: triple(0, 1.0_f64.to_degrees()),
         });
     }
     out

@@ -14,6 +14,7 @@ use pyo3::types::{PyDict, PyList};
 mod body;
 mod correspond;
 mod footage;
+mod labels;
 
 fn value_error(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
@@ -790,7 +791,8 @@ fn reconstruct(
 /// The simulator's walking person seen by a ring of PRIMAS cameras (for tests, examples and
 /// benchmarks). Returns a dict: `cameras` (true cameras), `frames` (`frames[f][c]` = (n, 2)
 /// noisy centres), `labels` (`labels[f][c]` = (n,) marker index of each centre: ground truth
-/// the firmware does not send), `truth` ((F, 30, 3) marker positions, m).
+/// the firmware does not send), `truth` ((F, 30, 3) marker positions, m), `names` (the 30
+/// marker names, the columns of `truth`).
 #[pyfunction]
 #[pyo3(signature = (cameras = 6, frames = 1000, noise = 0.1, seed = 1))]
 fn sim_walk(
@@ -839,6 +841,7 @@ fn sim_walk(
         scene.frames[f].markers[k].map_or(f64::NAN, |p| p[j])
     });
     d.set_item("truth", truth.into_pyarray(py))?;
+    d.set_item("names", scene.marker_names.clone())?;
     Ok(d)
 }
 
@@ -1446,6 +1449,9 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(body::refine_body, m)?)?;
     m.add_function(wrap_pyfunction!(body::resect, m)?)?;
     m.add_class::<PyReconstruction>()?;
+    m.add_class::<labels::PyMarkerSet>()?;
+    m.add_function(wrap_pyfunction!(labels::label, m)?)?;
+    m.add_function(wrap_pyfunction!(labels::rigid_body_poses, m)?)?;
     m.add_function(wrap_pyfunction!(detect, m)?)?;
     m.add_function(wrap_pyfunction!(footage::detect_footage, m)?)?;
     m.add_function(wrap_pyfunction!(render_spots, m)?)?;

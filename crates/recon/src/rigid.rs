@@ -74,6 +74,16 @@ pub struct BodyFit {
     pub markers_used: usize,
 }
 
+impl BodyFit {
+    /// The covariance the markers' own scatter about the body implies, for markers whose
+    /// covariance was not known (fitted with unit covariances): `covariance · σ̂²` with
+    /// `σ̂² = Σ r² / (3n − 6)`. `None` with three markers (no redundancy to estimate σ̂ from).
+    pub fn a_posteriori_covariance(&self) -> Option<Matrix6<f64>> {
+        let n = self.markers_used;
+        (n > 3).then(|| self.covariance * (self.rms * self.rms * n as f64 / (3 * n - 6) as f64))
+    }
+}
+
 /// Weighted Kabsch: the proper rotation and translation taking `local[i]` nearest to
 /// `world[i]` in the weighted least-squares sense.
 pub fn kabsch(local: &[Vec3], world: &[Vec3], weights: &[f64]) -> Result<Pose, RigidError> {

@@ -9,6 +9,7 @@ rotation vector ``rvec``, ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` and
 
 from ._primas import (
     Camera,
+    MarkerSet,
     PlateCalibration,
     calibrate_plate,
     WandCalibration,
@@ -22,11 +23,13 @@ from ._primas import (
     detect,
     detect_footage,
     identify_plate,
+    label,
     load_cameras,
     reconstruct,
     refine_body,
     render_spots,
     resect,
+    rigid_body_poses,
     save_cameras,
     sim_walk,
     triangulate,
@@ -34,6 +37,7 @@ from ._primas import (
 
 __all__ = [
     "Camera",
+    "MarkerSet",
     "PlateCalibration",
     "calibrate_plate",
     "WandCalibration",
@@ -46,11 +50,13 @@ __all__ = [
     "detect",
     "detect_footage",
     "identify_plate",
+    "label",
     "load_cameras",
     "reconstruct",
     "refine_body",
     "render_spots",
     "resect",
+    "rigid_body_poses",
     "save_cameras",
     "sim_walk",
     "triangulate",

@@ -230,8 +230,47 @@ def sim_walk(cameras: int = 6, frames: int = 1000, noise: float = 0.1, seed: int
     """The simulator's walking person (30 markers) seen by a ring of PRIMAS cameras.
 
     Keys: "cameras" (true cameras), "frames" (frames[f][c] = (n, 2) centres), "labels"
-    (frames' ground-truth marker indices), "truth" ((F, 30, 3) positions in metres).
+    (frames' ground-truth marker indices), "truth" ((F, 30, 3) positions in metres),
+    "names" (the 30 marker names, the columns of "truth").
     """
+
+class MarkerSet:
+    """Named markers, their links (pairs whose distance stays within a range) and rigid
+    segments (bodies); the file ``primas markerset create`` writes."""
+    @staticmethod
+    def learn(
+        names: Sequence[str],
+        trajectories: ArrayLike,
+        name: str = "markerset",
+        rigid_sd: float = 0.003,
+        max_link_range: float = 0.06,
+    ) -> MarkerSet:
+        """From a labelled trial: (F, M, 3) metres, NaN where unseen, column m = names[m]."""
+    @staticmethod
+    def load(path: Union[str, PathLike]) -> MarkerSet: ...
+    @staticmethod
+    def from_json(text: str) -> MarkerSet: ...
+    def to_json(self) -> str: ...
+    def save(self, path: Union[str, PathLike]) -> None: ...
+    @property
+    def markers(self) -> list[str]: ...
+    @property
+    def segments(self) -> list[dict]:
+        """``{name, markers, positions (K, 3), tolerance}`` per rigid segment."""
+    @property
+    def link_count(self) -> int: ...
+
+def label(
+    markerset: MarkerSet, points: ArrayLike, margin: float = 0.005
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """Names tracked points: ``points`` (F, T, 3) as ``Reconstruction.points``. Returns
+    (F, M, 3) positions per marker of the set (NaN where unseen or not labelled) and (F, M)
+    the track each came from (-1 for none)."""
+
+def rigid_body_poses(markerset: MarkerSet, labelled: ArrayLike, sigma: Optional[float] = None) -> dict:
+    """Per rigid segment: ``position`` (F, 3), ``rotation`` (F, 3, 3), ``quaternion_xyzw``,
+    ``euler_xyz_deg``, ``rms``, ``markers_used``, ``position_sd``, ``rotation_sd_deg``;
+    NaN where fewer than 3 of its markers are seen. ``sigma``: each marker's SD (m)."""
 
 class PlateCalibration:
     @property
