@@ -153,6 +153,28 @@ fn accuracy(tracks: &crate::log::Log, truth: &Truth, to_frame: &dyn Fn(&Vec3) ->
     (100.0 * matched as f64 / visible.max(1) as f64, (sum2 / matched.max(1) as f64 / 3.0).sqrt())
 }
 
+/// How a labelled track file compares with the truth: points named right (within 10 mm of
+/// the marker of that name), points named, and the tracks each named marker was joined from.
+fn label_accuracy(labelled: &crate::log::Log, truth: &Truth, to_frame: &dyn Fn(&Vec3) -> Vec3) -> (usize, usize, f64) {
+    let names = &truth.scene.marker_names;
+    let (mut right, mut named) = (0, 0);
+    let mut tracks: std::collections::BTreeMap<&str, std::collections::BTreeSet<u64>> =
+        std::collections::BTreeMap::new();
+    for points in &labelled.points {
+        let Some(frame) = truth.scene.frames.get(points.frame as usize) else { continue };
+        for p in &points.points {
+            let Some(label) = &p.label else { continue };
+            named += 1;
+            tracks.entry(label.as_str()).or_default().insert(p.track);
+            let at = names.iter().position(|n| n == label).and_then(|m| frame.markers[m]).map(|t| to_frame(&t));
+            right += usize::from(at.is_some_and(|t| (Vec3::from(p.position) - t).norm() < 0.01));
+        }
+    }
+    let per_marker =
+        tracks.values().map(std::collections::BTreeSet::len).sum::<usize>() as f64 / tracks.len().max(1) as f64;
+    (right, named, per_marker)
+}
+
 /// The firmware's centres in a recording against the exact projections (nearest within
 /// 1 px), RMS per axis.
 fn centre_error(log: &crate::log::Log, truth: &Truth) -> f64 {
@@ -268,7 +290,6 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
     let to_plate = move |x: &Vec3| pose0.rotation.inverse() * (x - pose0.translation);
     let identity = |x: &Vec3| *x;
     let volume_height = primas_sim::Volume::cube_on_floor(3.0).height();
-    let mut c3d_written = None;
     // The true cameras carry the wand calibration's residuals as their centroid noise, as the
     // calibrated ones do: the correspondence tolerances scale with it, so all three reconstruct
     // at the same tolerances (with the 0.1 px default the true cameras' gates were 7× looser
@@ -296,16 +317,39 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
             summary.tracks,
             summary.frames as f64 / summary.seconds.max(1e-9)
         );
-        if name == "walk-tracks.mcap" {
-            let trajectories = Trajectories::from_log(&tracks)?;
-            crate::tracks::export(&trajectories, Format::C3d, &file("walk.c3d"))?;
-            crate::tracks::export(&trajectories, Format::Csv, &file("walk.csv"))?;
-            c3d_written = Some(trajectories.columns.len());
-        }
     }
+
+    // 4. Labelling: a marker set learnt from the first second of the truth (a labelled trial,
+    // as a lab's system exports one), the wand cameras' tracks named with it and exported.
+    walk_truth.write(&file("walk-truth"))?;
+    let set = crate::labels::create_markerset(
+        &file("walk-truth/markers.c3d"),
+        &[],
+        Some(1.0),
+        &primas_recon::LearnOptions::default(),
+    )?;
+    std::fs::write(file("walk-markerset.json"), set.to_json())?;
+    let tracks = crate::log::read_log(&file("walk-tracks.mcap"))?;
+    let summary = crate::labels::label_log(&tracks, &set, &file("walk-labelled.mcap"), false)?;
+    let labelled = crate::log::read_log(&file("walk-labelled.mcap"))?;
+    let (right, named, tracks_per_marker) = label_accuracy(&labelled, &walk_truth, &to_plate);
     println!(
-        "export: walk.c3d and walk.csv ({} tracks); ground truth in truth/; all in {} ({:.1} s)",
-        c3d_written.unwrap_or(0),
+        "label   walk: {:.2} % of {} points named ({:.2} % of them at their marker), {} of {} markers found, \
+         {tracks_per_marker:.2} tracks per marker joined into one named trajectory each; {:.0} frames/s -> walk-labelled.mcap",
+        100.0 * summary.labelled as f64 / summary.points.max(1) as f64,
+        summary.points,
+        100.0 * right as f64 / named.max(1) as f64,
+        summary.markers_found,
+        summary.markers,
+        summary.frames as f64 / summary.seconds.max(1e-9)
+    );
+    let trajectories = Trajectories::from_log(&labelled)?;
+    crate::tracks::export(&trajectories, Format::C3d, &file("walk.c3d"))?;
+    crate::tracks::export(&trajectories, Format::Csv, &file("walk.csv"))?;
+    println!(
+        "export: walk.c3d and walk.csv ({} trajectories, {} of them named markers); ground truth in truth/ and walk-truth/; all in {} ({:.1} s)",
+        trajectories.columns.len(),
+        trajectories.labelled.iter().filter(|&&l| l).count(),
         out.display(),
         started.elapsed().as_secs_f64()
     );

@@ -344,6 +344,17 @@ fn the_demo_runs_end_to_end() {
     let rms: f64 = line.split(" mm RMS").next().and_then(|a| a.rsplit(' ').next()).unwrap().parse().unwrap();
     assert!(rms < 1.0, "{line}");
     assert!(out.contains("0 packets missing"), "{out}");
+    // The walk comes out labelled: nearly every point named, and named right.
+    let line = out.lines().find(|l| l.starts_with("label   walk")).unwrap_or_else(|| panic!("{out}"));
+    let share = |after: &str| -> f64 {
+        line.split(after)
+            .next()
+            .and_then(|a| a.rsplit([' ', '('].as_ref()).next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0.0)
+    };
+    assert!(share(" % of ") >= 99.5, "{line}");
+    assert!(share(" % of them at their marker") >= 99.5, "{line}");
 }
 
 #[test]

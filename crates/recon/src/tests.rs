@@ -384,3 +384,64 @@ fn walk_is_labelled_with_the_sims_names() {
         assert!(s.longest_swap <= 5, "{s:?}");
     }
 }
+
+#[test]
+fn rigid_body_pose_error_matches_its_covariance() {
+    // A five-marker tool, 20 cm across, anywhere in the volume, seen by six PRIMAS cameras
+    // with 0.1 px centroid noise; each marker triangulated with its covariance.
+    let (cams, volume) = ring(6, 9);
+    let sigma = 0.1;
+    let rig = Rig::new(&cams, sigma);
+    let opts = TriangulateOptions { sigma_px: sigma, ..TriangulateOptions::default() };
+    let model = [
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::new(0.2, 0.0, 0.0),
+        Vec3::new(0.0, 0.12, 0.0),
+        Vec3::new(0.05, 0.04, 0.09),
+        Vec3::new(0.15, 0.1, 0.03),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (mut sum, mut n, mut pos2, mut ang2) = (0.0, 0, 0.0, 0.0);
+    for _ in 0..1500 {
+        let truth = Pose {
+            rotation: nalgebra::Rotation3::from_euler_angles(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-1.5..1.5),
+                rng.random_range(-3.0..3.0),
+            ),
+            translation: volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.6..0.6) * volume.half_size[k]),
+        };
+        let observed: Vec<Option<(Vec3, Matrix3<f64>)>> = model
+            .iter()
+            .map(|p| {
+                let x = truth.apply(p);
+                let views: Vec<View> = cams
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(c, cam)| {
+                        let px = cam.project(&x).filter(|q| cam.contains(q))?;
+                        View::new(&cams, c, noisy(&mut rng, px, sigma)).ok()
+                    })
+                    .collect();
+                let t = triangulate(&rig, &views, &opts).ok()?;
+                Some((t.position, t.covariance))
+            })
+            .collect();
+        let Ok(fit) = fit_body(&model, &observed) else { continue };
+        let dr = (fit.pose.rotation * truth.rotation.inverse()).scaled_axis();
+        let dt = fit.pose.translation - truth.translation;
+        let e = nalgebra::Vector6::new(dr.x, dr.y, dr.z, dt.x, dt.y, dt.z);
+        sum += (e.transpose() * fit.covariance.try_inverse().unwrap() * e)[(0, 0)] / 6.0;
+        pos2 += dt.norm_squared();
+        ang2 += dr.norm_squared();
+        n += 1;
+    }
+    let rms = (sum / f64::from(n)).sqrt();
+    eprintln!(
+        "rigid body through 6 cameras (0.1 px), {n} poses: position error {:.4} mm RMS, rotation {:.4}° RMS, error / predicted {rms:.3}",
+        (pos2 / f64::from(n)).sqrt() * 1e3,
+        (ang2 / f64::from(n)).sqrt().to_degrees()
+    );
+    assert!(n >= 1400, "{n} poses");
+    assert!((0.85..=1.2).contains(&rms), "normalised pose error RMS {rms}");
+}
