@@ -177,3 +177,101 @@ def test_live_video_streams_through_detect_to_qtm_rt(tmp_path):
     info = json.loads(subprocess.run([primas, "info", str(tmp_path / "live.mcap"), "--json"], check=True,
                                      capture_output=True, text=True).stdout)
     assert info["frames"] == frames, info
+
+
+def quaternion_matrix(x, y, z, w):
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+
+
+def test_qtm_rt_client_receives_named_markers_and_rigid_bodies(tmp_path):
+    """`record --live --markerset`: qtm-rt gets labelled 3D by the set's names and the rigid
+    bodies as 6D and 6DEuler, and they equal what the log holds."""
+    qtm_rt = pytest.importorskip("qtm_rt")
+    primas = primas_binary()
+    # The marker set, from the first second of a labelled trial of the same scene.
+    subprocess.run([primas, "simulate", "--scene", "walk", "--frames", "200", "--out", str(tmp_path / "train.bin"),
+                    "--truth", str(tmp_path / "train")], check=True, capture_output=True)
+    subprocess.run([primas, "markerset", "create", str(tmp_path / "train/markers.c3d"), "--seconds", "1",
+                    "--out", str(tmp_path / "set.json")], check=True, capture_output=True)
+    box = subprocess.Popen(
+        [primas, "simulate", "--pty", "--scene", "walk", "--frames", "400", "--truth", str(tmp_path / "truth")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        port = next(w for w in box.stdout.readline().split() if w.startswith("/dev/")).rstrip(":")
+        recorder = subprocess.Popen(
+            [primas, "record", "--port", port, "--frames", "400", "--out", str(tmp_path / "live.mcap"),
+             "--cameras", str(tmp_path / "truth/true-cameras.json"), "--live", "--qtm", "127.0.0.1:0",
+             "--markerset", str(tmp_path / "set.json")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = recorder.stdout.readline()
+        assert "listening on" in line, line + recorder.stderr.read()
+        host, qtm_port = line.split()[-1].rsplit(":", 1)
+        received = []
+
+        async def client():
+            connection = await qtm_rt.connect(host, port=int(qtm_port), version="1.25", timeout=10)
+            assert connection is not None, "qtm-rt could not connect"
+            six_d = (await connection.get_parameters(parameters=["6d"])).decode()
+            three_d = (await connection.get_parameters(parameters=["3d"])).decode()
+            await connection.stream_frames(
+                components=["3d", "6d", "6deuler"],
+                on_packet=lambda p: received.append(
+                    (p.framenumber, p.get_3d_markers()[1], p.get_6d()[1], p.get_6d_euler()[1])))
+            await asyncio.sleep(3.0)
+            await connection.stream_frames_stop()
+            await asyncio.sleep(0.5)
+            connection.disconnect()
+            return six_d, three_d
+
+        six_d, three_d = asyncio.run(client())
+        out, err = recorder.communicate(timeout=60)
+        assert recorder.returncode == 0, err
+    finally:
+        box.kill()
+        box.wait()
+    names = [part.split("</Name>")[0] for part in three_d.split("<Name>")[1:]]
+    bodies = [part.split("</Name>")[0] for part in six_d.split("<Body><Name>")[1:]]
+    assert names[:3] == ["LFHD", "RFHD", "LBHD"] and len(names) == 30, names
+    assert len(bodies) >= 1 and f"<Bodies>{len(bodies)}</Bodies>" in six_d, six_d
+    assert six_d.count("<Point ") >= 3 * len(bodies)
+
+    for fmt in ("csv", "bodies"):
+        subprocess.run([primas, "export", str(tmp_path / "live.mcap"), "--format", fmt,
+                        "--out", str(tmp_path / f"live-{fmt}.csv")], check=True, capture_output=True)
+    named = {}
+    with open(tmp_path / "live-csv.csv") as f:
+        for row in csv.DictReader(f):
+            if row["label"]:
+                named.setdefault(int(row["frame"]), {})[row["label"]] = tuple(
+                    float(row[k]) * 1e3 for k in ("x_m", "y_m", "z_m"))
+    poses = {}
+    with open(tmp_path / "live-bodies.csv") as f:
+        for row in csv.DictReader(f):
+            poses.setdefault(int(row["frame"]), {})[row["body"]] = row
+    assert len(received) > 30, f"only {len(received)} frames streamed in 3 s"
+    compared_markers = compared_bodies = 0
+    for frame, markers, six, euler in received:
+        for name, m in zip(names, markers):
+            logged = named.get(frame, {}).get(name)
+            if logged is None:
+                assert math.isnan(m.x), (frame, name)
+            else:
+                assert all(math.isclose(a, b, abs_tol=1e-3) for a, b in zip((m.x, m.y, m.z), logged))
+                compared_markers += 1
+        for name, (position, rotation), (position_e, angles) in zip(bodies, six, euler):
+            row = poses.get(frame, {}).get(name)
+            if row is None:
+                assert math.isnan(position.x), (frame, name)
+                continue
+            expected = [float(row[k]) * 1e3 for k in ("x_m", "y_m", "z_m")]
+            for got in ((position.x, position.y, position.z), (position_e.x, position_e.y, position_e.z)):
+                assert all(math.isclose(a, b, abs_tol=1e-3) for a, b in zip(got, expected))
+            R = quaternion_matrix(*(float(row[k]) for k in ("qx", "qy", "qz", "qw")))
+            column_major = [R[r][c] for c in range(3) for r in range(3)]
+            assert all(math.isclose(a, b, abs_tol=1e-6) for a, b in zip(rotation.matrix, column_major))
+            assert all(math.isclose(a, float(row[k]), abs_tol=1e-4)
+                       for a, k in zip((angles.a1, angles.a2, angles.a3), ("rx_deg", "ry_deg", "rz_deg")))
+            compared_bodies += 1
+    assert compared_markers > 30 * 20 and compared_bodies > 30, (compared_markers, compared_bodies)

@@ -144,7 +144,7 @@ fn run(label: &str, frames: usize, paced: bool) {
         frames: Some(frames as u64),
         annotations: true,
         cameras: Some(cams),
-        live: Some(LiveOptions { qtm: Some(free), foxglove: None }),
+        live: Some(LiveOptions { qtm: Some(free), foxglove: None, markerset: None }),
         ..RecordOptions::default()
     };
     let recorder = std::thread::spawn(move || record_port(&path, 2_000_000, &out, &options).unwrap());

@@ -16,7 +16,7 @@ use std::time::Instant;
 use primas_calib::Camera;
 use primas_recon::Tracker;
 
-use crate::log::{CameraCentres, CentresFrame, PointsFrame, TrackedMarker};
+use crate::log::{BodiesFrame, BodyPose, CameraCentres, CentresFrame, PointsFrame, TrackedMarker};
 
 /// Frames waiting for the live thread.
 const LIVE_QUEUE: usize = 256;
@@ -30,8 +30,11 @@ pub struct LiveFrame {
     pub timestamp_us: u64,
     /// When the last bytes of the frame's packets were read from the link.
     pub received: Instant,
-    /// Reconstructed markers; `label_slot` indexes [`LiveState::labels`].
+    /// Reconstructed markers with their slot in [`LiveState::labels`]; with a marker set,
+    /// unlabelled markers have no slot (`usize::MAX`) and go only to unlabelled streams.
     pub points: Vec<(usize, TrackedMarker)>,
+    /// With a marker set: each rigid segment's pose, in [`LiveState::bodies`] order.
+    pub bodies: Vec<Option<BodyPose>>,
     /// The 2D centres per camera (`None` = missing packet).
     pub centres: Vec<Option<CameraCentres>>,
 }
@@ -62,8 +65,13 @@ pub struct LiveState {
     /// The frame rate (f64 bits): the box's, from its stream description.
     rate_hz_bits: AtomicU64,
     pub cameras: Vec<Camera>,
-    /// Label slots: `T<track id>` in order of first appearance (QTM's labelled 3D order).
+    /// Label slots: the marker set's names, or without one `T<track id>` in order of first
+    /// appearance (QTM's labelled 3D order).
     pub labels: Mutex<Vec<String>>,
+    /// The marker set live frames are labelled with (`record --live --markerset`).
+    pub markerset: Option<primas_recon::MarkerSet>,
+    /// The rigid bodies (the marker set's segments), in the order frames give their poses.
+    pub bodies: Vec<String>,
     pub clients: Mutex<Vec<Client>>,
     /// Clients gone, with their counts, for the summary.
     pub finished_clients: Mutex<Vec<(String, u64, u64)>>,
@@ -74,10 +82,20 @@ pub struct LiveState {
 
 impl LiveState {
     pub fn new(rate_hz: f64, cameras: Vec<Camera>) -> Arc<Self> {
+        Self::labelled(rate_hz, cameras, None)
+    }
+
+    /// [`LiveState::new`], labelling live with `markerset` when given.
+    pub fn labelled(rate_hz: f64, cameras: Vec<Camera>, markerset: Option<primas_recon::MarkerSet>) -> Arc<Self> {
+        let labels = markerset.as_ref().map(|s| s.markers.clone()).unwrap_or_default();
+        let bodies =
+            markerset.as_ref().map(|s| s.segments.iter().map(|g| g.name.clone()).collect()).unwrap_or_default();
         Arc::new(LiveState {
             rate_hz_bits: AtomicU64::new(rate_hz.to_bits()),
             cameras,
-            labels: Mutex::new(Vec::new()),
+            labels: Mutex::new(labels),
+            markerset,
+            bodies,
             clients: Mutex::new(Vec::new()),
             finished_clients: Mutex::new(Vec::new()),
             latest: Mutex::new(None),
@@ -147,7 +165,7 @@ pub type Publisher = Box<dyn FnMut(&LiveFrame) + Send>;
 pub struct Live {
     pub state: Arc<LiveState>,
     input: Option<SyncSender<(CentresFrame, Instant)>>,
-    results: Receiver<PointsFrame>,
+    results: Receiver<(PointsFrame, Option<BodiesFrame>)>,
     thread: Option<JoinHandle<Vec<f64>>>,
     /// Frames the live thread had no room for.
     pub skipped: u64,
@@ -179,13 +197,13 @@ impl Live {
         }
     }
 
-    /// Reconstructed frames ready for the log.
-    pub fn ready(&self) -> Vec<PointsFrame> {
+    /// Reconstructed frames (and, labelled, their rigid bodies) ready for the log.
+    pub fn ready(&self) -> Vec<(PointsFrame, Option<BodiesFrame>)> {
         self.results.try_iter().collect()
     }
 
     /// Ends the live thread; returns the remaining results and the link-to-ready latencies.
-    pub fn stop(&mut self) -> (Vec<PointsFrame>, Vec<f64>) {
+    pub fn stop(&mut self) -> (Vec<(PointsFrame, Option<BodiesFrame>)>, Vec<f64>) {
         self.input = None;
         let ready = self.thread.take().and_then(|t| t.join().ok()).unwrap_or_default();
         (self.results.try_iter().collect(), ready)
@@ -195,11 +213,16 @@ impl Live {
 fn live_thread(
     state: &LiveState,
     input: &Receiver<(CentresFrame, Instant)>,
-    results: &mpsc::Sender<PointsFrame>,
+    results: &mpsc::Sender<(PointsFrame, Option<BodiesFrame>)>,
     publishers: &mut [Publisher],
 ) -> Vec<f64> {
     // Made at the first frame, when the box's description (its rate) has arrived.
     let mut tracker: Option<Tracker<'_>> = None;
+    // A marker set was checked when it was loaded; a set that fails here labels nothing.
+    let mut labeller = state
+        .markerset
+        .as_ref()
+        .and_then(|s| primas_recon::Labeller::new(s, primas_recon::LabelOptions::default()).ok());
     let mut slots: BTreeMap<u64, usize> = BTreeMap::new();
     let mut ready_latency = Vec::new();
     for (frame, received) in input {
@@ -207,9 +230,23 @@ fn live_thread(
         let tracker = tracker.get_or_insert_with(|| {
             Tracker::new(&state.cameras, crate::tracks::tracker_options(&state.cameras, state.rate_hz()))
         });
-        let markers = crate::tracks::tracked_markers(&tracker.process(&centres));
+        let mut markers = crate::tracks::tracked_markers(&tracker.process(&centres));
         let mut points = Vec::with_capacity(markers.len());
-        {
+        let mut bodies = Vec::new();
+        if let Some(labeller) = labeller.as_mut() {
+            let input: Vec<(u64, primas_calib::Vec3)> = markers.iter().map(|m| (m.track, m.position.into())).collect();
+            let mut named = Vec::new();
+            for (m, l) in markers.iter_mut().zip(labeller.frame(&input)) {
+                let marker = l.map(primas_recon::Labelled::marker);
+                m.label = marker.map(|i| labeller.model().names[i].clone());
+                if let Some(i) = marker {
+                    named.push((i, primas_calib::Vec3::from(m.position)));
+                }
+                points.push((marker.unwrap_or(usize::MAX), m.clone()));
+            }
+            let posed = crate::labels::body_poses(labeller.model(), &named);
+            bodies = state.bodies.iter().map(|n| posed.iter().find(|b| &b.name == n).cloned()).collect();
+        } else {
             let mut labels = state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             for m in &markers {
                 let slot = *slots.entry(m.track).or_insert_with(|| {
@@ -224,6 +261,7 @@ fn live_thread(
             timestamp_us: frame.timestamp_us,
             received,
             points,
+            bodies: bodies.clone(),
             centres: frame.cameras,
         });
         *state.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(live.clone());
@@ -232,7 +270,13 @@ fn live_thread(
             p(&live);
         }
         ready_latency.push(received.elapsed().as_secs_f64());
-        let _ = results.send(PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers });
+        let bodies = labeller.is_some().then(|| BodiesFrame {
+            frame: frame.frame,
+            timestamp_us: frame.timestamp_us,
+            bodies: bodies.into_iter().flatten().collect(),
+        });
+        let _ = results
+            .send((PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers }, bodies));
     }
     ready_latency
 }

@@ -140,6 +140,10 @@ enum Command {
         /// (e.g. 127.0.0.1:8765; needs a build with `--features foxglove-ws`).
         #[arg(long, requires = "live")]
         foxglove: Option<std::net::SocketAddr>,
+        /// Label live with this marker set: named 3D and rigid bodies (QTM RT `3D` by name,
+        /// `6D`, `6DEuler`), both also in the log.
+        #[arg(long, requires = "live")]
+        markerset: Option<PathBuf>,
     },
     /// Detect markers in real cameras' footage with the box's own code, into a recording.
     ///
@@ -225,6 +229,9 @@ enum Command {
         qtm: std::net::SocketAddr,
         #[arg(long, requires = "live")]
         foxglove: Option<std::net::SocketAddr>,
+        /// Label live with this marker set, as `record --live --markerset` does.
+        #[arg(long, requires = "live")]
+        markerset: Option<PathBuf>,
         /// Leave out the per-camera Foxglove image annotations (smaller files).
         #[arg(long)]
         no_annotations: bool,
@@ -507,6 +514,7 @@ fn run(cli: Cli) -> Result<()> {
             live,
             qtm,
             foxglove,
+            markerset,
         } => {
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
@@ -521,7 +529,11 @@ fn run(cli: Cli) -> Result<()> {
                 annotations: !no_annotations,
                 progress,
                 cameras: cameras.map(|p| load_any_cameras(&p)).transpose()?,
-                live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm), foxglove }),
+                live: live.then_some(primas_host::record::LiveOptions {
+                    qtm: Some(qtm),
+                    foxglove,
+                    markerset: markerset.as_deref().map(primas_recon::MarkerSet::load).transpose()?,
+                }),
             };
             let summary = match (port, input) {
                 (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,
@@ -561,6 +573,7 @@ fn run(cli: Cli) -> Result<()> {
             live,
             qtm,
             foxglove,
+            markerset,
             no_annotations,
         } => {
             use primas_footage::{DetectOptions, Saturated, Threshold};
@@ -648,7 +661,11 @@ fn run(cli: Cli) -> Result<()> {
                     annotations: !no_annotations,
                     progress,
                     cameras: cameras.map(|p| load_any_cameras(&p)).transpose()?,
-                    live: live.then_some(primas_host::record::LiveOptions { qtm: Some(qtm), foxglove }),
+                    live: live.then_some(primas_host::record::LiveOptions {
+                        qtm: Some(qtm),
+                        foxglove,
+                        markerset: markerset.as_deref().map(primas_recon::MarkerSet::load).transpose()?,
+                    }),
                     ..RecordOptions::default()
                 },
             };

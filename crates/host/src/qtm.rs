@@ -20,6 +20,11 @@
 //!   px), `3DNoLabels` (2: x y z f32 + id u32 = track id), `3DNoLabelsRes` (10), `2D` and
 //!   `2DLin` (7 / 8: per camera `count i32, status u8`, markers `x i32, y i32` in 1/64 px and
 //!   `diameter_x, diameter_y u16` in 1/64 px from the area);
+//! * with a marker set (`--markerset`): `3D` by the set's marker names, and the rigid bodies
+//!   as `6D` (5: x y z mm, then the rotation matrix column by column, 9 f32), `6DRes` (11:
+//!   the same and the RMS in mm), `6DEuler` (6: x y z, then angles about the body's x, y, z
+//!   axes in degrees), `6DEulerRes` (12); NaN for a body not seen; `GetParameters 6D` names
+//!   the bodies with their points and colours;
 //! * everything else gets the protocol's error packet (`Command not supported` or
 //!   `Parse error`), and the connection stays up.
 
@@ -67,6 +72,10 @@ pub enum Component {
     ThreeDNoLabelsRes,
     TwoD,
     TwoDLin,
+    SixD,
+    SixDRes,
+    SixDEuler,
+    SixDEulerRes,
 }
 
 impl Component {
@@ -78,6 +87,10 @@ impl Component {
             "3dnolabelsres" => Component::ThreeDNoLabelsRes,
             "2d" => Component::TwoD,
             "2dlin" => Component::TwoDLin,
+            "6d" => Component::SixD,
+            "6dres" => Component::SixDRes,
+            "6deuler" => Component::SixDEuler,
+            "6deulerres" => Component::SixDEulerRes,
             _ => return None,
         })
     }
@@ -90,6 +103,10 @@ impl Component {
             Component::TwoDLin => 8,
             Component::ThreeDRes => 9,
             Component::ThreeDNoLabelsRes => 10,
+            Component::SixD => 5,
+            Component::SixDEuler => 6,
+            Component::SixDRes => 11,
+            Component::SixDEulerRes => 12,
         }
     }
 }
@@ -158,12 +175,55 @@ pub fn data_packet(frame: &LiveFrame, components: &[Component], labels: usize) -
                     }
                 }
             }
+            Component::SixD | Component::SixDRes | Component::SixDEuler | Component::SixDEulerRes => {
+                let euler = matches!(c, Component::SixDEuler | Component::SixDEulerRes);
+                let residual = matches!(c, Component::SixDRes | Component::SixDEulerRes);
+                data.extend_from_slice(&(frame.bodies.len() as u32).to_le_bytes());
+                data.extend_from_slice(&[0; 4]); // 2D drop rate, out-of-sync rate
+                let f = |data: &mut Vec<u8>, v: f64| data.extend_from_slice(&(v as f32).to_le_bytes());
+                for b in &frame.bodies {
+                    let Some(b) = b else {
+                        // Not seen: NaN throughout, as QTM sends a body it cannot find.
+                        let n = 3 + if euler { 3 } else { 9 } + usize::from(residual);
+                        for _ in 0..n {
+                            f(&mut data, f64::NAN);
+                        }
+                        continue;
+                    };
+                    for v in b.position {
+                        f(&mut data, v * 1e3);
+                    }
+                    if euler {
+                        for v in b.euler_xyz_deg {
+                            f(&mut data, v);
+                        }
+                    } else {
+                        // The rotation matrix column by column, as QTM sends it.
+                        let r = rotation_matrix(b.rotation_xyzw);
+                        for col in 0..3 {
+                            for row in 0..3 {
+                                f(&mut data, r[row][col]);
+                            }
+                        }
+                    }
+                    if residual {
+                        f(&mut data, b.rms_m * 1e3);
+                    }
+                }
+            }
         }
         body.extend_from_slice(&((8 + data.len()) as u32).to_le_bytes());
         body.extend_from_slice(&c.type_id().to_le_bytes());
         body.extend_from_slice(&data);
     }
     packet(DATA, &body)
+}
+
+/// The rotation matrix `[row][column]` of a unit quaternion `[x, y, z, w]`.
+fn rotation_matrix(q: [f64; 4]) -> [[f64; 3]; 3] {
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+    let m = q.to_rotation_matrix();
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
 /// The `GetParameters` XML for the requested groups.
@@ -215,10 +275,42 @@ fn parameters_xml(state: &LiveState, version: &str, groups: &[String]) -> String
         for l in labels.iter() {
             let _ = write!(
                 xml,
-                "<Label><Name>{l}</Name><RGBColor>65280</RGBColor><Trajectory_Type>Measured</Trajectory_Type></Label>"
+                "<Label><Name>{}</Name><RGBColor>65280</RGBColor><Trajectory_Type>Measured</Trajectory_Type></Label>",
+                xml_escape(l)
             );
         }
         xml.push_str("</The_3D>");
+    }
+    if want("6d") {
+        let _ = write!(xml, "<The_6D><Bodies>{}</Bodies>", state.bodies.len());
+        let segments = state.markerset.as_ref().map(|s| s.segments.as_slice()).unwrap_or_default();
+        for (i, seg) in segments.iter().enumerate() {
+            // A colour per body from a small palette (QTM's RGBColor is 0xBBGGRR).
+            const PALETTE: [u32; 6] = [0x0000ff, 0x00ff00, 0xff0000, 0x00ffff, 0xff00ff, 0xffff00];
+            let colour = PALETTE[i % PALETTE.len()];
+            let _ = write!(
+                xml,
+                "<Body><Name>{}</Name><Enabled>true</Enabled><RGBColor>{colour}</RGBColor>\
+                 <Color R=\"{}\" G=\"{}\" B=\"{}\"/><MaximumResidual>{:.3}</MaximumResidual><Points>",
+                xml_escape(&seg.name),
+                colour & 0xff,
+                (colour >> 8) & 0xff,
+                (colour >> 16) & 0xff,
+                seg.tolerance * 1e3
+            );
+            for (name, p) in seg.markers.iter().zip(&seg.positions) {
+                let _ = write!(
+                    xml,
+                    "<Point X=\"{:.4}\" Y=\"{:.4}\" Z=\"{:.4}\" Virtual=\"0\" PhysicalId=\"0\" Name=\"{}\"/>",
+                    p[0] * 1e3,
+                    p[1] * 1e3,
+                    p[2] * 1e3,
+                    xml_escape(name)
+                );
+            }
+            xml.push_str("</Points></Body>");
+        }
+        xml.push_str("</The_6D>");
     }
     let _ = write!(xml, "</QTM_Parameters_Ver_{version}>");
     xml
@@ -399,6 +491,11 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
     let _ = writer_thread.join();
     let _ = peer;
     result
+}
+
+/// Text for an XML element or attribute.
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 fn supported_version(v: &str) -> bool {

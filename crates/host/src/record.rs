@@ -532,8 +532,16 @@ impl Recorder {
     /// Writes the live path's reconstructed frames into the log.
     fn write_live_points(&mut self) -> Result<()> {
         let ready = self.live.as_ref().map(crate::live::Live::ready).unwrap_or_default();
-        for p in ready {
+        self.write_points(ready)
+    }
+
+    /// Writes reconstructed frames (and their rigid bodies) into the log.
+    fn write_points(&mut self, frames: Vec<(log::PointsFrame, Option<log::BodiesFrame>)>) -> Result<()> {
+        for (p, bodies) in frames {
             self.log.write(log::TOPIC_POINTS, log::POINTS_SCHEMA, p.timestamp_us * 1000, &p)?;
+            if let Some(b) = bodies {
+                self.log.write(log::TOPIC_BODIES, log::BODIES_SCHEMA, b.timestamp_us * 1000, &b)?;
+            }
         }
         Ok(())
     }
@@ -568,9 +576,7 @@ impl Recorder {
         let mut live_report = None;
         if let Some(mut live) = self.live.take() {
             let (rest, ready) = live.stop();
-            for p in rest {
-                self.log.write(log::TOPIC_POINTS, log::POINTS_SCHEMA, p.timestamp_us * 1000, &p)?;
-            }
+            self.write_points(rest)?;
             let sent = live.state.sent_latency.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
             let mut clients: Vec<(String, u64, u64)> =
                 live.state.finished_clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
@@ -625,6 +631,8 @@ pub struct RecordOptions {
 #[derive(Clone, Debug)]
 pub struct LiveOptions {
     pub qtm: Option<std::net::SocketAddr>,
+    /// Label live with this marker set (names, rigid bodies; QTM RT `6D` components).
+    pub markerset: Option<primas_recon::MarkerSet>,
     /// The Foxglove WebSocket server's address (cargo feature `foxglove-ws`).
     pub foxglove: Option<std::net::SocketAddr>,
 }
@@ -743,7 +751,7 @@ fn start_live(options: &RecordOptions) -> Result<Option<crate::live::Live>> {
         bail!("--live needs the calibrated cameras: give --cameras CAMERAS.json");
     };
     // The rate is the box's; until its description arrives the PRIMAS 100 Hz is assumed.
-    let state = crate::live::LiveState::new(100.0, cameras);
+    let state = crate::live::LiveState::labelled(100.0, cameras, live.markerset.clone());
     if let Some(address) = live.qtm {
         let server = crate::qtm::QtmServer::start(address, state.clone())?;
         // Printed (and flushed) so that a user, or a test, knows the port it got.
