@@ -313,6 +313,10 @@ enum Command {
         format: Format,
         #[arg(long)]
         out: PathBuf,
+        /// Fill gaps of up to N frames: named markers from their rigid segment where it
+        /// covers the gap (a labelled file's marker set), the rest by a cubic spline.
+        #[arg(long = "fill-gaps", value_name = "N")]
+        fill_gaps: Option<usize>,
     },
     /// Marker sets (named markers, their links and rigid segments) for `primas label`.
     ///
@@ -794,7 +798,7 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", summary.describe(&out));
             Ok(())
         }
-        Command::Export { tracks, format, out } => {
+        Command::Export { tracks, format, out, fill_gaps } => {
             let log = primas_host::log::read_log(&tracks)?;
             if format == Format::Bodies {
                 let csv = primas_host::labels::bodies_csv(&log)?;
@@ -802,7 +806,14 @@ fn run(cli: Cli) -> Result<()> {
                 println!("exported the rigid-body poses of {} frames to {}", log.bodies.len(), out.display());
                 return Ok(());
             }
-            let t = primas_host::tracks::Trajectories::from_log(&log)?;
+            let mut t = primas_host::tracks::Trajectories::from_log(&log)?;
+            if let Some(n) = fill_gaps {
+                let f = t.fill_gaps(log.markerset.as_ref(), n);
+                println!(
+                    "filled gaps of up to {n} frames: {} samples from rigid segments, {} by the spline",
+                    f.rigid, f.spline
+                );
+            }
             primas_host::tracks::export(&t, format, &out)?;
             let named = t.labelled.iter().filter(|&&l| l).count();
             println!(

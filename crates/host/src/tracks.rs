@@ -287,6 +287,45 @@ impl Trajectories {
     pub fn label(&self, k: usize) -> String {
         self.columns[k].clone()
     }
+
+    /// Fills gaps of at most `max_gap` frames in place: named markers from `set`'s rigid
+    /// segments where they cover the gap, everything else by the spline. Filled samples
+    /// have no track and no reprojection RMS. Returns the samples filled.
+    pub fn fill_gaps(&mut self, set: Option<&primas_recon::MarkerSet>, max_gap: usize) -> primas_recon::Filled {
+        let mut filled = primas_recon::Filled::default();
+        let to_vec = |p: &Option<[f64; 3]>| p.map(|p| primas_calib::Vec3::new(p[0], p[1], p[2]));
+        let model = set.and_then(|s| s.model().ok());
+        // The set's markers that are columns here, in the set's order.
+        let named: Vec<Option<usize>> = model
+            .as_ref()
+            .map(|m| m.names.iter().map(|n| self.columns.iter().position(|c| c == n)).collect())
+            .unwrap_or_default();
+        if let Some(model) = &model {
+            let mut rows: Vec<Vec<Option<primas_calib::Vec3>>> =
+                self.positions.iter().map(|r| named.iter().map(|k| k.and_then(|k| to_vec(&r[k]))).collect()).collect();
+            filled = primas_recon::fill_from_model(model, &mut rows, max_gap);
+            for (r, row) in self.positions.iter_mut().zip(&rows) {
+                for (k, p) in named.iter().zip(row) {
+                    if let (Some(k), Some(p)) = (k, p) {
+                        r[*k] = Some((*p).into());
+                    }
+                }
+            }
+        }
+        for k in 0..self.columns.len() {
+            if named.contains(&Some(k)) {
+                continue;
+            }
+            let mut column: Vec<Option<primas_calib::Vec3>> = self.positions.iter().map(|r| to_vec(&r[k])).collect();
+            let before = column.iter().flatten().count();
+            primas_recon::fill_gaps(&mut column, max_gap);
+            filled.spline += column.iter().flatten().count() - before;
+            for (r, p) in self.positions.iter_mut().zip(column) {
+                r[k] = p.map(Into::into);
+            }
+        }
+        filled
+    }
 }
 
 /// Export formats.

@@ -406,6 +406,19 @@ fn a_marker_set_names_the_walk_and_its_rigid_bodies() {
     ok(&["export", s(&d.join("labelled.mcap")), "--format", "c3d", "--out", s(&d.join("labelled.c3d"))]);
     let c3d = primas_host::c3d::read(&std::fs::read(d.join("labelled.c3d")).unwrap(), "labelled.c3d").unwrap();
     assert!(c3d.labels.iter().any(|l| l == "LASI") && c3d.labels.iter().any(|l| l == "LFHD"), "{:?}", c3d.labels);
+    let filled = ok(&[
+        "export",
+        s(&d.join("labelled.mcap")),
+        "--format",
+        "csv",
+        "--fill-gaps",
+        "10",
+        "--out",
+        s(&d.join("filled.csv")),
+    ]);
+    assert!(filled.contains("samples from rigid segments"), "{filled}");
+    let rows = |p: &str| std::fs::read_to_string(d.join(p)).unwrap().lines().count();
+    assert!(rows("filled.csv") > rows("labelled.csv"), "{filled}");
     ok(&["export", s(&d.join("labelled.mcap")), "--format", "bodies", "--out", s(&d.join("bodies.csv"))]);
     let bodies = std::fs::read_to_string(d.join("bodies.csv")).unwrap();
     assert!(bodies.lines().count() > 400, "{}", bodies.lines().count());

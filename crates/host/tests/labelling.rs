@@ -171,3 +171,84 @@ fn labelling_through_a_rig(cameras: usize, noise_px: f64, drop: f64) {
     assert!(right >= 0.995, "{right}");
     assert!(longest_swap <= 5, "{longest_swap}");
 }
+
+#[test]
+fn gaps_in_real_motion_are_filled_from_the_model() {
+    // Spans of 5-50 frames cut from every marker of the real trial, refilled by the spline
+    // alone and by the model (rigid segment, then pattern), against the real positions.
+    let Some((names, rate, truth)) = trial() else { return };
+    let set = MarkerSet::learn("qualisys", &names, &truth[..rate as usize], &LearnOptions::default());
+    let model = set.model().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut cut = truth.clone();
+    let mut holes = Vec::new();
+    for m in 0..names.len() {
+        let len = rng.random_range(5..=50);
+        let start = rng.random_range(10..truth.len() - len - 10);
+        for row in &mut cut[start..start + len] {
+            row[m] = None;
+        }
+        holes.push((m, start, len));
+    }
+    let error = |filled: &[Vec<Option<Vec3>>]| {
+        let (mut sum2, mut n, mut missing) = (0.0, 0usize, 0usize);
+        for &(m, start, len) in &holes {
+            for f in start..start + len {
+                match filled[f][m] {
+                    Some(p) => {
+                        sum2 += (p - truth[f][m].unwrap()).norm_squared();
+                        n += 1;
+                    }
+                    None => missing += 1,
+                }
+            }
+        }
+        ((sum2 / n.max(1) as f64).sqrt() * 1e3, missing)
+    };
+    let spline_only = {
+        let mut rows = cut.clone();
+        for m in 0..names.len() {
+            let mut column: Vec<Option<Vec3>> = rows.iter().map(|r| r[m]).collect();
+            primas_recon::fill_gaps(&mut column, 50);
+            for (r, p) in rows.iter_mut().zip(column) {
+                r[m] = p;
+            }
+        }
+        rows
+    };
+    let mut by_model = cut.clone();
+    let filled = primas_recon::fill_from_model(&model, &mut by_model, 50);
+    let (spline_mm, spline_missing) = error(&spline_only);
+    let (model_mm, model_missing) = error(&by_model);
+    // The samples the rigid fill took, against the spline on the same samples.
+    let (mut rigid2, mut spline2, mut rigid_n) = (0.0, 0.0, 0usize);
+    for &(m, start, len) in &holes {
+        if model.segment_of[m].is_none() {
+            continue;
+        }
+        for f in start..start + len {
+            let t = truth[f][m].unwrap();
+            let (r, s) = (by_model[f][m].unwrap() - t, spline_only[f][m].unwrap() - t);
+            if (r - s).norm() > 1e-12 {
+                rigid2 += r.norm_squared();
+                spline2 += s.norm_squared();
+                rigid_n += 1;
+            }
+        }
+    }
+    let rms = |s: f64| (s / rigid_n.max(1) as f64).sqrt() * 1e3;
+    eprintln!(
+        "Qualisys.c3d, one 5-50 frame gap per marker ({} samples): spline {spline_mm:.2} mm RMS, model {model_mm:.2} mm RMS \
+         ({} rigid: {:.2} mm where the spline gives {:.2} mm; {} spline)",
+        holes.iter().map(|h| h.2).sum::<usize>(),
+        filled.rigid,
+        rms(rigid2),
+        rms(spline2),
+        filled.spline
+    );
+    assert_eq!((spline_missing, model_missing), (0, 0));
+    assert_eq!(filled.rigid, rigid_n);
+    assert!(filled.rigid > 500, "{filled:?}");
+    assert!(rms(rigid2) < 0.95 * rms(spline2), "rigid {} mm, spline {} mm", rms(rigid2), rms(spline2));
+    assert!(model_mm < spline_mm, "model {model_mm} mm, spline {spline_mm} mm");
+}

@@ -483,3 +483,128 @@ pub fn label_trial(labeller: &Labeller, frames: &[Vec<(u64, Vec3)>]) -> Vec<Vec<
         })
         .collect()
 }
+
+/// How gaps were filled.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Filled {
+    /// Samples from the marker's rigid segment fitted to its other markers.
+    pub rigid: usize,
+    /// Samples from the spline, where no segment covered the gap.
+    pub spline: usize,
+}
+
+/// Model-based gap filling of labelled trajectories `rows[frame][marker]` (the set's marker
+/// order), in place, for gaps of at most `max_gap` frames with the marker seen on both
+/// sides: a marker of a segment whose other markers (three or more) are seen across the
+/// whole gap is put where the segment's fitted pose places it, corrected by the model's
+/// misfit at the gap's ends; other gaps get the spline of [`crate::fill_gaps`].
+///
+/// On real walking (Qualisys.c3d, one 5–50 frame gap per marker) the rigid fill is the
+/// better of the two where a segment covers the gap; following a linked marker
+/// ([`fill_pattern`]) is not, in general, so it is left to the user's choice of donor.
+pub fn fill_from_model(model: &Model, rows: &mut [Vec<Option<Vec3>>], max_gap: usize) -> Filled {
+    let mut filled = Filled::default();
+    for m in 0..model.names.len() {
+        for (start, end) in short_gaps(rows, m, max_gap) {
+            if let Some(fill) = rigid_fill(model, rows, m, start, end) {
+                for (g, p) in (start..end).zip(fill) {
+                    rows[g][m] = Some(p);
+                }
+                filled.rigid += end - start;
+            }
+        }
+        let mut column: Vec<Option<Vec3>> = rows.iter().map(|r| r.get(m).copied().flatten()).collect();
+        let before = column.iter().flatten().count();
+        crate::track::fill_gaps(&mut column, max_gap);
+        filled.spline += column.iter().flatten().count() - before;
+        for (r, p) in rows.iter_mut().zip(column) {
+            if let Some(slot) = r.get_mut(m) {
+                *slot = p;
+            }
+        }
+    }
+    filled
+}
+
+/// Pattern fill (as Vicon's): marker `target`'s gaps of at most `max_gap` frames follow
+/// `donor`, a marker that moves like it and is seen across the gap: the target's spline
+/// plus the donor's departure from its own spline over the same frames. Returns the
+/// samples filled.
+pub fn fill_pattern(rows: &mut [Vec<Option<Vec3>>], target: usize, donor: usize, max_gap: usize) -> usize {
+    let mut filled = 0;
+    for (start, end) in short_gaps(rows, target, max_gap) {
+        if !(start - 1..=end).all(|g| rows[g].get(donor).copied().flatten().is_some()) {
+            continue;
+        }
+        let spline = |k: usize| {
+            let mut column: Vec<Option<Vec3>> = rows.iter().map(|r| r.get(k).copied().flatten()).collect();
+            for c in &mut column[start..end] {
+                *c = None;
+            }
+            crate::track::fill_gaps(&mut column, max_gap);
+            column
+        };
+        let (t, d) = (spline(target), spline(donor));
+        for g in start..end {
+            if let (Some(t), Some(ds), Some(dv)) = (t[g], d[g], rows[g][donor]) {
+                rows[g][target] = Some(t + (dv - ds));
+                filled += 1;
+            }
+        }
+    }
+    filled
+}
+
+/// Marker `m` over frames `start..end` from its segment's pose, fitted to three or more of
+/// the segment's other markers in every frame from `start − 1` to `end`. The model's
+/// misfit at the gap's two ends (skin motion, an imperfect shape) is carried across it
+/// linearly, so the fill meets the real trajectory at both ends.
+fn rigid_fill(model: &Model, rows: &[Vec<Option<Vec3>>], m: usize, start: usize, end: usize) -> Option<Vec<Vec3>> {
+    let seg = &model.segments[model.segment_of[m]?];
+    let k = seg.markers.iter().position(|&x| x == m)?;
+    let predict = |g: usize| {
+        let present: Vec<(Vec3, Vec3)> = seg
+            .markers
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != k)
+            .filter_map(|(j, &o)| rows[g][o].map(|p| (seg.positions[j], p)))
+            .collect();
+        if present.len() < 3 {
+            return None;
+        }
+        let (local, world): (Vec<Vec3>, Vec<Vec3>) = present.into_iter().unzip();
+        kabsch(&local, &world, &vec![1.0; local.len()]).ok().map(|pose| pose.apply(&seg.positions[k]))
+    };
+    let before = rows[start - 1][m]? - predict(start - 1)?;
+    let after = rows[end][m]? - predict(end)?;
+    let span = (end - start + 1) as f64;
+    (start..end)
+        .map(|g| {
+            let s = (g - start + 1) as f64 / span;
+            predict(g).map(|p| p + before * (1.0 - s) + after * s)
+        })
+        .collect()
+}
+
+/// The gaps `(start, end)` of marker `m` (missing over `start..end`) of at most `max_gap`
+/// frames with the marker seen on both sides.
+fn short_gaps(rows: &[Vec<Option<Vec3>>], m: usize, max_gap: usize) -> Vec<(usize, usize)> {
+    let seen = |f: usize| rows[f].get(m).copied().flatten().is_some();
+    let mut out = Vec::new();
+    let mut f = 0;
+    while f < rows.len() {
+        if seen(f) {
+            f += 1;
+            continue;
+        }
+        let start = f;
+        while f < rows.len() && !seen(f) {
+            f += 1;
+        }
+        if start > 0 && f < rows.len() && f - start <= max_gap {
+            out.push((start, f));
+        }
+    }
+    out
+}

@@ -19,7 +19,7 @@ pub mod track;
 pub mod triangulate;
 
 pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
-pub use label::{LabelOptions, Labelled, Labeller, label_trial};
+pub use label::{Filled, LabelOptions, Labelled, Labeller, fill_from_model, fill_pattern, label_trial};
 pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};
 pub use rigid::{BodyFit, Pose, RigidError, fit_body, kabsch};
 pub use track::{

@@ -445,3 +445,39 @@ fn rigid_body_pose_error_matches_its_covariance() {
     assert!(n >= 1400, "{n} poses");
     assert!((0.85..=1.2).contains(&rms), "normalised pose error RMS {rms}");
 }
+
+#[test]
+fn pattern_fill_follows_the_donor() {
+    // Two markers 5 cm apart on a body moving on a circle: the target's gap follows the
+    // donor exactly, where the spline cuts the corner.
+    let rows_true: Vec<Vec<Option<Vec3>>> = (0..100)
+        .map(|f| {
+            let a = f as f64 * 0.08;
+            let d = Vec3::new(a.cos(), a.sin(), 1.0);
+            vec![Some(d + Vec3::new(0.0, 0.0, 0.05)), Some(d)]
+        })
+        .collect();
+    let mut rows = rows_true.clone();
+    for row in &mut rows[40..70] {
+        row[0] = None;
+    }
+    let mut spline = rows.clone();
+    let mut column: Vec<Option<Vec3>> = spline.iter().map(|r| r[0]).collect();
+    fill_gaps(&mut column, 40);
+    for (r, p) in spline.iter_mut().zip(column) {
+        r[0] = p;
+    }
+    assert_eq!(fill_pattern(&mut rows, 0, 1, 40), 30);
+    let err = |rows: &[Vec<Option<Vec3>>]| {
+        (40..70).map(|f| (rows[f][0].unwrap() - rows_true[f][0].unwrap()).norm()).fold(0.0, f64::max)
+    };
+    assert!(err(&rows) < 1e-3, "pattern {}", err(&rows));
+    assert!(err(&spline) > 3.0 * err(&rows), "spline {} pattern {}", err(&spline), err(&rows));
+    // A donor missing in the gap fills nothing.
+    let mut both = rows_true.clone();
+    for row in &mut both[40..70] {
+        row[0] = None;
+    }
+    both[50][1] = None;
+    assert_eq!(fill_pattern(&mut both, 0, 1, 40), 0);
+}
