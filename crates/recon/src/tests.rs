@@ -481,3 +481,92 @@ fn pattern_fill_follows_the_donor() {
     both[50][1] = None;
     assert_eq!(fill_pattern(&mut both, 0, 1, 40), 0);
 }
+
+/// Share of the visible marker-frames on each marker's main track (no labelling), and the
+/// mean number of tracks per marker, for `n` smoothly moving markers far apart seen by
+/// `n_cams` cameras with a share `drop` of the views lost at random.
+pub(crate) fn track_continuity(n_cams: usize, n: usize, frames: usize, drop: f64, seed: u64) -> (f64, f64) {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = SimRig::around(n_cams, Sensor::primas(60.0), &volume, RingLayout::default(), seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let params: Vec<(Vec3, Vec3, Vec3, Vec3)> = (0..n)
+        .map(|i| {
+            let centre = volume.centre
+                + Vec3::new(
+                    ((i % 5) as f64 - 2.0) * 0.4,
+                    ((i / 5 % 4) as f64 - 1.5) * 0.4,
+                    rng.random_range(-0.4..0.4),
+                );
+            let amp = Vec3::from_fn(|_, _| rng.random_range(0.05..0.3));
+            let omega = Vec3::from_fn(|_, _| rng.random_range(2.0..10.0));
+            let phase = Vec3::from_fn(|_, _| rng.random_range(0.0..6.3));
+            (centre, amp, omega, phase)
+        })
+        .collect();
+    let truth: Vec<Vec<Vec3>> = (0..frames)
+        .map(|f| {
+            let t = f as f64 / 100.0;
+            params.iter().map(|(c, a, w, p)| c + Vec3::from_fn(|k, _| a[k] * (w[k] * t + p[k]).sin())).collect()
+        })
+        .collect();
+    let mut marker_of: Vec<Vec<Vec<usize>>> = Vec::new();
+    let centres: Vec<Vec<Vec<Vector2<f64>>>> = truth
+        .iter()
+        .map(|row| {
+            let mut ids = Vec::new();
+            let per_cam = rig
+                .cameras
+                .iter()
+                .map(|cam| {
+                    let mut seen: Vec<(Vector2<f64>, usize)> = row
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(m, x)| cam.project(x).filter(|p| cam.contains(p)).map(|p| (p, m)))
+                        .collect();
+                    seen.retain(|_| !rng.random_bool(drop));
+                    for i in (1..seen.len()).rev() {
+                        seen.swap(i, rng.random_range(0..=i));
+                    }
+                    let out: Vec<Vector2<f64>> = seen.iter().map(|s| noisy(&mut rng, s.0, 0.1)).collect();
+                    ids.push(seen.iter().map(|s| s.1).collect());
+                    out
+                })
+                .collect();
+            marker_of.push(ids);
+            per_cam
+        })
+        .collect();
+    let options = TrackerOptions { correspond: CorrespondOptions::for_noise(0.1), ..TrackerOptions::default() };
+    let rec = reconstruct(&rig.cameras, &centres, options);
+    let mut on: Vec<HashMap<u64, usize>> = vec![HashMap::new(); n];
+    let mut visible = 0usize;
+    for (f, report) in rec.reports.iter().enumerate() {
+        visible += (0..n).filter(|&m| marker_of[f].iter().filter(|c| c.contains(&m)).count() >= 2).count();
+        for tp in &report.points {
+            let m = tp.point.views.iter().map(|&(c, k)| marker_of[f][c][k]).min_by(|a, b| {
+                let d = |m: usize| (tp.point.triangulated.position - truth[f][m]).norm();
+                d(*a).total_cmp(&d(*b))
+            });
+            if let Some(m) = m.filter(|&m| (tp.point.triangulated.position - truth[f][m]).norm() < 0.01) {
+                *on[m].entry(tp.track).or_insert(0) += 1;
+            }
+        }
+    }
+    let main: usize = on.iter().map(|t| t.values().copied().max().unwrap_or(0)).sum();
+    (main as f64 / visible.max(1) as f64, on.iter().map(HashMap::len).sum::<usize>() as f64 / n as f64)
+}
+
+#[test]
+fn tracks_do_not_break_on_a_wrong_or_missing_view() {
+    // Up to 3 m/s, markers 0.4 m apart; with three cameras a marker is often seen by two only
+    // and then not always reconstructed (ambiguous pairs are left), which the share counts.
+    for (cams, drop, seed, min_share) in [(4usize, 0.05, 5u64, 0.995), (4, 0.1, 6, 0.995), (3, 0.05, 7, 0.98)] {
+        let (share, per_marker) = track_continuity(cams, 20, 3000, drop, seed);
+        eprintln!(
+            "20 markers, {cams} cameras, {:.0} % of views dropped, 3000 frames: {:.3} % of visible marker-frames on their marker's main track, {per_marker:.2} tracks per marker",
+            100.0 * drop,
+            100.0 * share
+        );
+        assert!(share >= min_share, "{cams} cameras, {drop}: {share}");
+    }
+}
