@@ -112,7 +112,7 @@ impl FoxgloveLive {
                     font_size: 12.0,
                     scale_invariant: true,
                     color: Some(rgba(1.0, 1.0, 1.0)),
-                    text: m.track.to_string(),
+                    text: m.label.clone().unwrap_or_else(|| m.track.to_string()),
                 })
                 .collect(),
             ..SceneEntity::default()
