@@ -114,8 +114,11 @@ fn reconstruct(
     for ((frame, state), per_camera) in scene.frames.iter().zip(states).zip(centres) {
         let yaw = nalgebra::Rotation3::from_axis_angle(&Vec3::z_axis(), state.yaw_rad);
         for blade in 0..2 {
-            let mut points = Vec::new();
-            for m in 0..4 {
+            // Each blade is a body whose four markers lie on its axis at known radii: its
+            // direction (5DOF; the roll about the axis is unobservable) from the markers'
+            // triangulated positions and covariances.
+            let mut observed = vec![None; 4];
+            for (m, slot) in observed.iter_mut().enumerate() {
                 let k = blade * 4 + m;
                 let views: Vec<View> = per_camera
                     .iter()
@@ -126,19 +129,13 @@ fn reconstruct(
                 let truth = frame.markers[k].expect("turbine markers exist");
                 se += (t.position - truth).norm_squared();
                 n += 1;
-                points.push((m, t.position));
+                *slot = Some((t.position, t.covariance));
             }
-            if points.len() < 4 {
+            if observed.iter().any(Option::is_none) {
                 continue;
             }
-            // Blade direction: the line through its markers, in the rotor frame (yaw undone).
-            let mean_r = TURBINE_BLADE_MARKER_RADII_M.iter().sum::<f64>() / 4.0;
-            let mean_x = points.iter().map(|p| p.1).sum::<Vec3>() / 4.0;
-            let dir = points
-                .iter()
-                .map(|(m, x)| (x - mean_x) * (TURBINE_BLADE_MARKER_RADII_M[*m] - mean_r))
-                .sum::<Vec3>()
-                .normalize();
+            let Ok(axis) = primas_recon::fit_axis(&TURBINE_BLADE_MARKER_RADII_M, &observed) else { continue };
+            let dir = axis.direction;
             let local = yaw.inverse() * dir;
             let flap = (-local.x).asin();
             let azimuth = local.z.atan2(local.y);

@@ -21,7 +21,7 @@ pub mod triangulate;
 pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
 pub use label::{Filled, LabelOptions, Labelled, Labeller, fill_from_model, fill_pattern, label_trial};
 pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};
-pub use rigid::{BodyFit, Pose, RigidError, fit_body, kabsch};
+pub use rigid::{AxisFit, BodyFit, Pose, RigidError, fit_axis, fit_body, kabsch};
 pub use track::{
     FrameReport, Reconstruction, TrackStatus, TrackedPoint, Tracker, TrackerOptions, fill_gaps, reconstruct,
 };

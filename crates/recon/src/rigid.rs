@@ -158,6 +158,92 @@ pub fn fit_body(model: &[Vec3], observed: &[Option<(Vec3, Matrix3<f64>)>]) -> Re
     Ok(BodyFit { pose, covariance, residuals, rms: (sum2 / seen.len() as f64).sqrt(), markers_used: seen.len() })
 }
 
+/// A body whose markers lie on one line (a turbine blade's, a wand's): five degrees of
+/// freedom, the roll about the line being unobservable.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AxisFit {
+    /// The point of the line at body coordinate 0.
+    pub origin: Vec3,
+    /// Unit direction of increasing body coordinate.
+    pub direction: Vec3,
+    /// Covariance of `[δorigin (3), δdirection (2)]`, the direction's two components along
+    /// `basis[0]` and `basis[1]` (unit vectors normal to it).
+    pub covariance: SMatrix<f64, 5, 5>,
+    pub basis: [Vec3; 2],
+    pub rms: f64,
+    pub markers_used: usize,
+}
+
+impl AxisFit {
+    /// Standard deviation of the direction's angle about each basis vector's normal, rad.
+    pub fn direction_sd(&self) -> [f64; 2] {
+        [self.covariance[(3, 3)].sqrt(), self.covariance[(4, 4)].sqrt()]
+    }
+}
+
+/// The line of a body whose markers sit at coordinates `along[i]` on it (e.g. their radii on
+/// a blade), from `observed[i]` = marker i's position and covariance (`None` where not
+/// seen): least squares to start, then Gauss–Newton on the full covariances; the inverse
+/// normal matrix is the covariance. Two or more markers at different coordinates.
+pub fn fit_axis(along: &[f64], observed: &[Option<(Vec3, Matrix3<f64>)>]) -> Result<AxisFit, RigidError> {
+    if along.len() != observed.len() {
+        return Err(RigidError::Mismatch { model: along.len(), observed: observed.len() });
+    }
+    let seen: Vec<(f64, Vec3, Matrix3<f64>)> =
+        along.iter().zip(observed).filter_map(|(s, o)| o.map(|(p, c)| (*s, p, c))).collect();
+    if seen.len() < 2 {
+        return Err(RigidError::TooFewMarkers(seen.len()));
+    }
+    let n = seen.len() as f64;
+    let mean_s = seen.iter().map(|x| x.0).sum::<f64>() / n;
+    let mean_p = seen.iter().map(|x| x.1).sum::<Vec3>() / n;
+    let spread: f64 = seen.iter().map(|x| (x.0 - mean_s).powi(2)).sum();
+    if spread <= 1e-18 {
+        return Err(RigidError::Collinear);
+    }
+    let mut direction = (seen.iter().map(|x| (x.1 - mean_p) * (x.0 - mean_s)).sum::<Vec3>() / spread).normalize();
+    let mut origin = mean_p - direction * mean_s;
+    let info: Vec<Matrix3<f64>> = seen.iter().map(|x| x.2.try_inverse().unwrap_or_else(Matrix3::identity)).collect();
+    let basis_of = |d: &Vec3| {
+        let helper = if d.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+        let u = d.cross(&helper).normalize();
+        [u, d.cross(&u)]
+    };
+    for _ in 0..5 {
+        let [u, v] = basis_of(&direction);
+        let mut normal = SMatrix::<f64, 5, 5>::zeros();
+        let mut rhs = SMatrix::<f64, 5, 1>::zeros();
+        for ((s, p, _), w) in seen.iter().zip(&info) {
+            let mut j = SMatrix::<f64, 3, 5>::zeros();
+            j.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+            j.fixed_view_mut::<3, 1>(0, 3).copy_from(&(u * *s));
+            j.fixed_view_mut::<3, 1>(0, 4).copy_from(&(v * *s));
+            let r = p - (origin + direction * *s);
+            normal += j.transpose() * w * j;
+            rhs += j.transpose() * w * r;
+        }
+        let Some(step) = normal.try_inverse().map(|inv| inv * rhs) else { return Err(RigidError::Collinear) };
+        origin += Vec3::new(step[0], step[1], step[2]);
+        direction = (direction + u * step[3] + v * step[4]).normalize();
+        if step.amax() < 1e-14 {
+            break;
+        }
+    }
+    let basis = basis_of(&direction);
+    // The covariance in the final basis (one more normal matrix there).
+    let mut normal_final = SMatrix::<f64, 5, 5>::zeros();
+    for ((s, _, _), w) in seen.iter().zip(&info) {
+        let mut j = SMatrix::<f64, 3, 5>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+        j.fixed_view_mut::<3, 1>(0, 3).copy_from(&(basis[0] * *s));
+        j.fixed_view_mut::<3, 1>(0, 4).copy_from(&(basis[1] * *s));
+        normal_final += j.transpose() * w * j;
+    }
+    let covariance = normal_final.try_inverse().ok_or(RigidError::Collinear)?;
+    let rms = (seen.iter().map(|(s, p, _)| (p - (origin + direction * *s)).norm_squared()).sum::<f64>() / n).sqrt();
+    Ok(AxisFit { origin, direction, covariance, basis, rms, markers_used: seen.len() })
+}
+
 /// `d(R·l + t)/d[δθ, δt]` at `q = R·l`: `[-[q]×, I]`.
 fn jacobian(q: &Vec3) -> SMatrix<f64, 3, 6> {
     let mut j = SMatrix::<f64, 3, 6>::zeros();
@@ -245,6 +331,43 @@ mod tests {
         }
         let rms = (sum / f64::from(n)).sqrt();
         assert!((0.9..1.1).contains(&rms), "normalised pose error RMS {rms}");
+    }
+
+    #[test]
+    fn axis_covariance_predicts_the_error() {
+        let along = [1.7, 2.8, 3.9, 4.8];
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let (mut sum, mut n) = (0.0, 0);
+        for _ in 0..2000 {
+            let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+                .normalize();
+            let o = Vec3::new(0.0, 0.0, 15.0);
+            let cov: Matrix3<f64> = Matrix3::from_diagonal(&Vector3::new(4e-6, 4e-6, 1e-4));
+            let observed: Vec<Option<(Vec3, Matrix3<f64>)>> = along
+                .iter()
+                .map(|s| {
+                    let e = Vec3::from_fn(|k, _| {
+                        let z: f64 = StandardNormal.sample(&mut rng);
+                        z * cov[(k, k)].sqrt()
+                    });
+                    Some((o + d * *s + e, cov))
+                })
+                .collect();
+            let fit = fit_axis(&along, &observed).unwrap();
+            let dd = fit.direction - d;
+            let e = SMatrix::<f64, 5, 1>::from_column_slice(&[
+                fit.origin.x - o.x,
+                fit.origin.y - o.y,
+                fit.origin.z - o.z,
+                dd.dot(&fit.basis[0]),
+                dd.dot(&fit.basis[1]),
+            ]);
+            sum += (e.transpose() * fit.covariance.try_inverse().unwrap() * e)[(0, 0)] / 5.0;
+            n += 1;
+        }
+        let rms = (sum / f64::from(n)).sqrt();
+        assert!((0.9..1.1).contains(&rms), "normalised axis error RMS {rms}");
+        assert_eq!(fit_axis(&[1.0], &[Some((Vec3::zeros(), Matrix3::identity()))]), Err(RigidError::TooFewMarkers(1)));
     }
 
     #[test]
