@@ -349,7 +349,7 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
     println!(
         "export: walk.c3d and walk.csv ({} trajectories, {} of them named markers); ground truth in truth/ and walk-truth/; all in {} ({:.1} s)",
         trajectories.columns.len(),
-        trajectories.labelled.iter().filter(|&&l| l).count(),
+        trajectories.columns.iter().filter(|c| set.markers.contains(c)).count(),
         out.display(),
         started.elapsed().as_secs_f64()
     );

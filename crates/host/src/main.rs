@@ -817,7 +817,7 @@ fn run(cli: Cli) -> Result<()> {
             primas_host::tracks::export(&t, format, &out)?;
             let named = t.labelled.iter().filter(|&&l| l).count();
             println!(
-                "exported {} trajectories ({named} named markers) x {} frames at {} Hz as {format:?} to {}",
+                "exported {} trajectories ({named} named, rigid bodies as origin and axis points) x {} frames at {} Hz as {format:?} to {}",
                 t.columns.len(),
                 t.frames.len(),
                 t.rate_hz,

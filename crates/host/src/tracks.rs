@@ -273,7 +273,7 @@ impl Trajectories {
                 track[row][k] = Some(p.track);
             }
         }
-        Ok(Trajectories {
+        let mut t = Trajectories {
             rate_hz: log.rate_hz(),
             labelled: (0..cols).map(|k| k < labelled).collect(),
             columns,
@@ -281,7 +281,52 @@ impl Trajectories {
             positions,
             rms_px,
             track,
-        })
+        };
+        t.add_bodies(&log.bodies);
+        Ok(t)
+    }
+
+    /// Each rigid body as four named virtual points, as C3D readers show bodies: its origin
+    /// (`NAME_O`) and the ends of its x, y and z axes 100 mm out (`NAME_X`, `_Y`, `_Z`).
+    fn add_bodies(&mut self, bodies: &[log::BodiesFrame]) {
+        let mut names: Vec<&str> = Vec::new();
+        for b in bodies.iter().flat_map(|f| &f.bodies) {
+            if !names.contains(&b.name.as_str()) {
+                names.push(&b.name);
+            }
+        }
+        let row_of: BTreeMap<u32, usize> = self.frames.iter().enumerate().map(|(r, &f)| (f, r)).collect();
+        let first = self.columns.len();
+        for name in &names {
+            for axis in ["O", "X", "Y", "Z"] {
+                self.columns.push(format!("{name}_{axis}"));
+                self.labelled.push(true);
+            }
+        }
+        let extra = self.columns.len() - first;
+        for row in 0..self.frames.len() {
+            self.positions[row].extend(std::iter::repeat_n(None, extra));
+            self.rms_px[row].extend(std::iter::repeat_n(None, extra));
+            self.track[row].extend(std::iter::repeat_n(None, extra));
+        }
+        for f in bodies {
+            let Some(&row) = row_of.get(&f.frame) else { continue };
+            for b in &f.bodies {
+                let Some(k) = names.iter().position(|n| *n == b.name) else { continue };
+                let [x, y, z, w] = b.rotation_xyzw;
+                let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                let origin = primas_calib::Vec3::from(b.position);
+                let points = [
+                    origin,
+                    origin + q * primas_calib::Vec3::x() * 0.1,
+                    origin + q * primas_calib::Vec3::y() * 0.1,
+                    origin + q * primas_calib::Vec3::z() * 0.1,
+                ];
+                for (i, p) in points.iter().enumerate() {
+                    self.positions[row][first + 4 * k + i] = Some((*p).into());
+                }
+            }
+        }
     }
 
     pub fn label(&self, k: usize) -> String {

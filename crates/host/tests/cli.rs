@@ -394,7 +394,8 @@ fn a_marker_set_names_the_walk_and_its_rigid_bodies() {
     let (mut named, mut right) = (0, 0);
     for l in csv.lines().skip(1) {
         let v: Vec<&str> = l.split(',').collect();
-        if v[7].is_empty() {
+        // Rigid bodies' origin and axis points are named too (segment1_O, …): not markers.
+        if v[7].is_empty() || v[7].starts_with("segment") {
             continue;
         }
         named += 1;
@@ -406,6 +407,12 @@ fn a_marker_set_names_the_walk_and_its_rigid_bodies() {
     ok(&["export", s(&d.join("labelled.mcap")), "--format", "c3d", "--out", s(&d.join("labelled.c3d"))]);
     let c3d = primas_host::c3d::read(&std::fs::read(d.join("labelled.c3d")).unwrap(), "labelled.c3d").unwrap();
     assert!(c3d.labels.iter().any(|l| l == "LASI") && c3d.labels.iter().any(|l| l == "LFHD"), "{:?}", c3d.labels);
+    // Each rigid body as its origin and axis points, 100 mm apart.
+    let (o, x) = (c3d.labels.iter().position(|l| l == "segment1_O"), c3d.labels.iter().position(|l| l == "segment1_X"));
+    let (Some(o), Some(x)) = (o, x) else { panic!("no body points in {:?}", c3d.labels) };
+    let row = c3d.positions.iter().find(|r| r[o].is_some()).unwrap();
+    let axis = (0..3).map(|k| (row[o].unwrap()[k] - row[x].unwrap()[k]).powi(2)).sum::<f64>().sqrt();
+    assert!((axis - 0.1).abs() < 1e-6, "{axis}");
     let filled = ok(&[
         "export",
         s(&d.join("labelled.mcap")),
