@@ -18,6 +18,7 @@ pub mod demo;
 pub mod detect;
 #[cfg(feature = "foxglove-ws")]
 pub mod foxglove_live;
+pub mod hostile;
 pub mod import;
 pub mod labels;
 pub mod live;

@@ -414,11 +414,21 @@ pub fn read_log(path: &Path) -> Result<Log> {
     File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
         .with_context(|| format!("reading {}", path.display()))?;
+    read_log_bytes(path, &bytes)
+}
+
+/// [`read_log`] on a file's bytes already read; `path` names it in errors.
+pub fn read_log_bytes(path: &Path, bytes: &[u8]) -> Result<Log> {
     if !bytes.starts_with(MCAP_MAGIC) {
         bail!("{} is not an MCAP file (it does not start with the MCAP magic bytes)", path.display());
     }
     let mut log = Log { path: path.to_path_buf(), ..Log::default() };
-    for (index, message) in mcap::io::MessageReader::new(bytes.as_slice()).enumerate() {
+    // A record (or a chunk, decompressed) may not claim more than this: a damaged length
+    // must not make the reader allocate what the file cannot hold. Chunks compress JSON
+    // about tenfold; 64 times the file, at least 1 MiB, at most 1 GiB.
+    let limit = bytes.len().saturating_mul(64).clamp(1 << 20, 1 << 30);
+    let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
+    for (index, message) in mcap::io::MessageReader::new_with_options(bytes, options).enumerate() {
         let message = match message {
             Ok(m) => m,
             Err(e) => {

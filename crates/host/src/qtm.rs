@@ -318,7 +318,7 @@ fn parameters_xml(state: &LiveState, version: &str, groups: &[String]) -> String
 
 /// How a client streams.
 #[derive(Clone, Debug, Default)]
-struct Stream {
+pub struct Stream {
     components: Vec<Component>,
     /// Send every n-th frame.
     divisor: u32,
@@ -431,53 +431,17 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
                 continue;
             }
             let line = String::from_utf8_lossy(&body).trim_end_matches('\0').trim().to_string();
-            let words: Vec<String> = line.split_whitespace().map(str::to_ascii_lowercase).collect();
-            let reply = match words.first().map(String::as_str) {
-                Some("version") => match words.get(1) {
-                    Some(v) if supported_version(v) => {
-                        version.clone_from(v);
-                        Some(text(COMMAND, &format!("Version set to {v}")))
-                    }
-                    _ => Some(text(ERROR, "Version NOT supported")),
-                },
-                Some("qtmversion") => Some(text(COMMAND, concat!("QTM Version is primas ", env!("CARGO_PKG_VERSION")))),
-                Some("byteorder") => Some(text(COMMAND, "Byte order is little endian")),
-                Some("getstate") => Some(packet(EVENT, &[1])),
-                Some("getparameters") => Some(text(XML, &parameters_xml(state, &version, &words[1..]))),
-                Some("streamframes") if words.get(1).map(String::as_str) == Some("stop") => {
+            let reply = match handle_command(&line, &mut version, state, tcp.peer_addr().ok()) {
+                Effect::Reply(r) => Some(r),
+                Effect::Stop => {
                     streaming.store(false, Ordering::Relaxed);
                     None
                 }
-                Some("streamframes") => match parse_stream(&words[1..], tcp.peer_addr().ok(), state.rate_hz()) {
-                    Ok(s) => {
-                        *spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = s;
-                        streaming.store(true, Ordering::Relaxed);
-                        None
-                    }
-                    Err(e) => Some(text(ERROR, &e)),
-                },
-                Some("getcurrentframe") => {
-                    let components: Option<Vec<Component>> = words[1..].iter().map(|w| Component::parse(w)).collect();
-                    match components {
-                        Some(c) if !c.is_empty() => {
-                            let latest = state.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
-                            Some(latest.map_or_else(
-                                || packet(NO_MORE_DATA, &[]),
-                                |f| {
-                                    let labels =
-                                        state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner).len();
-                                    data_packet(&f, &c, labels)
-                                },
-                            ))
-                        }
-                        _ => Some(text(ERROR, "Parse error")),
-                    }
+                Effect::Start(s) => {
+                    *spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = s;
+                    streaming.store(true, Ordering::Relaxed);
+                    None
                 }
-                Some(
-                    "takecontrol" | "releasecontrol" | "new" | "close" | "start" | "stop" | "load" | "save"
-                    | "loadproject" | "trig" | "setqtmevent" | "calibrate" | "led" | "getcapturec3d" | "getcaptureqtm",
-                ) => Some(text(ERROR, "Command not supported")),
-                _ => Some(text(ERROR, "Parse error")),
             };
             if let Some(r) = reply {
                 queue.send(Outgoing::Reply(r))?;
@@ -496,6 +460,63 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
 /// Text for an XML element or attribute.
 fn xml_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+/// What a command does to its client's session.
+#[derive(Clone, Debug)]
+pub enum Effect {
+    /// Send these bytes back.
+    Reply(Vec<u8>),
+    /// Start (or change) streaming.
+    Start(Stream),
+    /// Stop streaming.
+    Stop,
+}
+
+/// The server's answer to one command line from a client (`peer` for UDP streaming to
+/// its own address); `version` is the session's protocol version, which `Version` sets.
+/// Pure but for reading `state`: every input gives an answer, never a panic.
+pub fn handle_command(line: &str, version: &mut String, state: &LiveState, peer: Option<SocketAddr>) -> Effect {
+    let words: Vec<String> = line.split_whitespace().map(str::to_ascii_lowercase).collect();
+    Effect::Reply(match words.first().map(String::as_str) {
+        Some("version") => match words.get(1) {
+            Some(v) if supported_version(v) => {
+                version.clone_from(v);
+                text(COMMAND, &format!("Version set to {v}"))
+            }
+            _ => text(ERROR, "Version NOT supported"),
+        },
+        Some("qtmversion") => text(COMMAND, concat!("QTM Version is primas ", env!("CARGO_PKG_VERSION"))),
+        Some("byteorder") => text(COMMAND, "Byte order is little endian"),
+        Some("getstate") => packet(EVENT, &[1]),
+        Some("getparameters") => text(XML, &parameters_xml(state, version, &words[1..])),
+        Some("streamframes") if words.get(1).map(String::as_str) == Some("stop") => return Effect::Stop,
+        Some("streamframes") => match parse_stream(&words[1..], peer, state.rate_hz()) {
+            Ok(s) => return Effect::Start(s),
+            Err(e) => text(ERROR, &e),
+        },
+        Some("getcurrentframe") => {
+            let components: Option<Vec<Component>> = words[1..].iter().map(|w| Component::parse(w)).collect();
+            match components {
+                Some(c) if !c.is_empty() => {
+                    let latest = state.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+                    latest.map_or_else(
+                        || packet(NO_MORE_DATA, &[]),
+                        |f| {
+                            let labels = state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner).len();
+                            data_packet(&f, &c, labels)
+                        },
+                    )
+                }
+                _ => text(ERROR, "Parse error"),
+            }
+        }
+        Some(
+            "takecontrol" | "releasecontrol" | "new" | "close" | "start" | "stop" | "load" | "save" | "loadproject"
+            | "trig" | "setqtmevent" | "calibrate" | "led" | "getcapturec3d" | "getcaptureqtm",
+        ) => text(ERROR, "Command not supported"),
+        _ => text(ERROR, "Parse error"),
+    })
 }
 
 fn supported_version(v: &str) -> bool {

@@ -26,6 +26,9 @@ use crate::assign::assign;
 use crate::markerset::{MarkerSet, Model};
 use crate::rigid::{Pose, kabsch};
 
+/// Point triples a segment search may try in one frame (see `segment_hypotheses`).
+const MAX_SEGMENT_TRIPLES: usize = 4000;
+
 /// Settings of the [`Labeller`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LabelOptions {
@@ -319,6 +322,10 @@ impl Labeller {
         let n = seg.markers.len();
         let near = |i: usize, j: usize, d: f64| ((points[i].1 - points[j].1).norm() - d).abs() <= 1.5 * tol;
         let mut hypotheses: Vec<(Vec<Option<usize>>, usize, f64)> = Vec::new();
+        // A bounded search: a segment whose triangles fit this many point triples (a loose
+        // tolerance, a crowd of points) is not distinctive in this frame, and the frame's
+        // time must stay bounded whatever the marker set says.
+        let mut budget = MAX_SEGMENT_TRIPLES;
         let first = self.search_triples[s];
         let mut triples = vec![first];
         for a in 0..n {
@@ -342,6 +349,10 @@ impl Labeller {
                         if w == u || w == v || !near(u, w, dac) || !near(v, w, dbc) {
                             continue;
                         }
+                        if budget == 0 {
+                            return Vec::new();
+                        }
+                        budget -= 1;
                         let triple = [(a, u), (b, v), (c, w)];
                         let Some(pose) = fit(&seg.positions, &triple, points) else { continue };
                         let mut chosen: Vec<Option<usize>> = vec![None; n];

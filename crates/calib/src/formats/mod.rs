@@ -172,6 +172,18 @@ pub fn read_cameras_with(
     options: &ImportOptions,
 ) -> Result<Imported, CameraFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
+    read_cameras_text(path, &text, format, options)
+}
+
+/// [`read_cameras_with`] on a file's text already read; `path` names it in errors (and
+/// OpenPTV's project files are found beside it).
+pub fn read_cameras_text(
+    path: &Path,
+    text: &str,
+    format: Option<CameraFormat>,
+    options: &ImportOptions,
+) -> Result<Imported, CameraFileError> {
+    let text = text.to_string();
     let format = match format {
         Some(f) => f,
         None => CameraFormat::guess(path, &text).ok_or_else(|| {
