@@ -23,6 +23,7 @@ pub mod import;
 pub mod labels;
 pub mod live;
 pub mod log;
+pub mod mcap_check;
 pub mod qtm;
 pub mod record;
 pub mod tracks;

@@ -423,16 +423,21 @@ pub fn read_log_bytes(path: &Path, bytes: &[u8]) -> Result<Log> {
         bail!("{} is not an MCAP file (it does not start with the MCAP magic bytes)", path.display());
     }
     let mut log = Log { path: path.to_path_buf(), ..Log::default() };
-    // A record (or a chunk, decompressed) may not claim more than this: a damaged length
-    // must not make the reader allocate what the file cannot hold. Chunks compress JSON
-    // about tenfold; 64 times the file, at least 1 MiB, at most 1 GiB.
-    let limit = bytes.len().saturating_mul(64).clamp(1 << 20, 1 << 30);
+    // Only the records whose inner lengths hold go to the parser, and no record may claim
+    // more than the file (or its largest chunk, decompressed) holds: a damaged length must
+    // not make the reader allocate what is not there (see `mcap_check`).
+    let (sound, limit) = crate::mcap_check::sound_prefix(bytes);
     let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
-    for (index, message) in mcap::io::MessageReader::new_with_options(bytes, options).enumerate() {
+    if sound < bytes.len() {
+        log.truncated = Some(format!("a damaged record at byte {sound}: read up to it"));
+    }
+    for (index, message) in mcap::io::MessageReader::new_with_options(&bytes[..sound], options).enumerate() {
         let message = match message {
             Ok(m) => m,
             Err(e) => {
-                log.truncated = Some(format!("reading stopped after {index} messages: {e}"));
+                if log.truncated.is_none() {
+                    log.truncated = Some(format!("reading stopped after {index} messages: {e}"));
+                }
                 break;
             }
         };
