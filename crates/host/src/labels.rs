@@ -8,8 +8,8 @@ use primas_calib::Vec3;
 use primas_recon::{LabelOptions, Labeller, LearnOptions, MarkerSet, fit_body, label_trial};
 
 use crate::log::{
-    self, BODIES_SCHEMA, BodiesFrame, BodyPose, CAMERA_CALIBRATION_SCHEMA, CAMERAS_SCHEMA, FRAME_TRANSFORMS_SCHEMA,
-    Log, LogWriter, MARKERSET_SCHEMA, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, STREAM_SCHEMA, Time,
+    self, BODIES_SCHEMA, BodiesFrame, BodyPose, FRAME_TRANSFORMS_SCHEMA, Log, LogWriter, MARKERSET_SCHEMA,
+    POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time,
 };
 use crate::tracks::Trajectories;
 
@@ -170,27 +170,7 @@ pub fn label_log(log: &Log, set: &MarkerSet, out: &Path, progress: bool) -> Resu
 
     let mut writer = LogWriter::create(out)?;
     let t0 = log.points[0].timestamp_us;
-    if let Some(stream) = &log.stream {
-        writer.write(log::TOPIC_STREAM, STREAM_SCHEMA, t0 * 1000, stream)?;
-    }
-    if let Some(cameras) = &log.cameras {
-        let camera_file: serde_json::Value = serde_json::from_str(&primas_calib::file::cameras_to_json(cameras))?;
-        writer.write(log::TOPIC_CAMERAS, CAMERAS_SCHEMA, t0 * 1000, &camera_file)?;
-        writer.write(
-            log::TOPIC_TRANSFORMS,
-            FRAME_TRANSFORMS_SCHEMA,
-            t0 * 1000,
-            &log::camera_transforms_json(cameras, Time::from_us(t0)),
-        )?;
-        for (c, cam) in cameras.iter().enumerate() {
-            writer.write(
-                &log::calibration_topic(c),
-                CAMERA_CALIBRATION_SCHEMA,
-                t0 * 1000,
-                &log::camera_calibration_json(cam, c, Time::from_us(t0)),
-            )?;
-        }
-    }
+    log::write_rig(&mut writer, log.stream.as_ref(), log.cameras.as_deref(), t0)?;
     writer.write(log::TOPIC_MARKERSET, MARKERSET_SCHEMA, t0 * 1000, set)?;
     let bar =
         if progress { indicatif::ProgressBar::new(log.points.len() as u64) } else { indicatif::ProgressBar::hidden() };

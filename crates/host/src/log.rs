@@ -331,6 +331,37 @@ impl LogWriter {
     }
 }
 
+/// The start of a track file: the recording's stream description, and the cameras as the
+/// camera file, Foxglove frame transforms and per-camera calibrations, all at `t0_us`.
+pub fn write_rig(
+    writer: &mut LogWriter,
+    stream: Option<&StreamInfo>,
+    cameras: Option<&[primas_calib::Camera]>,
+    t0_us: u64,
+) -> Result<()> {
+    if let Some(stream) = stream {
+        writer.write(TOPIC_STREAM, STREAM_SCHEMA, t0_us * 1000, stream)?;
+    }
+    let Some(cameras) = cameras else { return Ok(()) };
+    let camera_file: serde_json::Value = serde_json::from_str(&primas_calib::file::cameras_to_json(cameras))?;
+    writer.write(TOPIC_CAMERAS, CAMERAS_SCHEMA, t0_us * 1000, &camera_file)?;
+    writer.write(
+        TOPIC_TRANSFORMS,
+        FRAME_TRANSFORMS_SCHEMA,
+        t0_us * 1000,
+        &camera_transforms_json(cameras, Time::from_us(t0_us)),
+    )?;
+    for (c, cam) in cameras.iter().enumerate() {
+        writer.write(
+            &calibration_topic(c),
+            CAMERA_CALIBRATION_SCHEMA,
+            t0_us * 1000,
+            &camera_calibration_json(cam, c, Time::from_us(t0_us)),
+        )?;
+    }
+    Ok(())
+}
+
 /// Everything a command needs from a log.
 #[derive(Clone, Debug, Default)]
 pub struct Log {

@@ -9,10 +9,7 @@ use anyhow::{Context, Result, bail};
 use primas_calib::Camera;
 use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
 
-use crate::log::{
-    self, CAMERA_CALIBRATION_SCHEMA, CAMERAS_SCHEMA, FRAME_TRANSFORMS_SCHEMA, Log, LogWriter, POINTS_SCHEMA,
-    PointsFrame, SCENE_UPDATE_SCHEMA, STREAM_SCHEMA, Time, TrackedMarker,
-};
+use crate::log::{self, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker};
 
 /// What a reconstruction did.
 #[derive(Clone, Debug, PartialEq)]
@@ -121,25 +118,7 @@ pub fn reconstruct_with(
     let mut tracker = Tracker::new(cameras, options);
     let mut writer = LogWriter::create(out)?;
     let t0 = log.frames[0].timestamp_us;
-    if let Some(stream) = &log.stream {
-        writer.write(log::TOPIC_STREAM, STREAM_SCHEMA, t0 * 1000, stream)?;
-    }
-    let camera_file: serde_json::Value = serde_json::from_str(&primas_calib::file::cameras_to_json(cameras))?;
-    writer.write(log::TOPIC_CAMERAS, CAMERAS_SCHEMA, t0 * 1000, &camera_file)?;
-    writer.write(
-        log::TOPIC_TRANSFORMS,
-        FRAME_TRANSFORMS_SCHEMA,
-        t0 * 1000,
-        &log::camera_transforms_json(cameras, Time::from_us(t0)),
-    )?;
-    for (c, cam) in cameras.iter().enumerate() {
-        writer.write(
-            &log::calibration_topic(c),
-            CAMERA_CALIBRATION_SCHEMA,
-            t0 * 1000,
-            &log::camera_calibration_json(cam, c, Time::from_us(t0)),
-        )?;
-    }
+    log::write_rig(&mut writer, log.stream.as_ref(), Some(cameras), t0)?;
     let bar =
         if progress { indicatif::ProgressBar::new(log.frames.len() as u64) } else { indicatif::ProgressBar::hidden() };
     let (mut points, mut rms_sum, mut tracks) = (0usize, 0.0, std::collections::BTreeSet::new());
