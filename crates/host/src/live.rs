@@ -114,7 +114,9 @@ impl LiveState {
         }
     }
 
-    fn broadcast(&self, frame: &Arc<LiveFrame>) {
+    /// Forgets the clients that have gone (their counts go to the summary), which also
+    /// ends their writer threads.
+    pub fn prune_clients(&self) {
         let mut clients = self.clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         clients.retain(|c| {
             let alive = c.alive.load(Ordering::Relaxed);
@@ -124,6 +126,11 @@ impl LiveState {
             }
             alive
         });
+    }
+
+    fn broadcast(&self, frame: &Arc<LiveFrame>) {
+        self.prune_clients();
+        let clients = self.clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         for c in clients.iter().filter(|c| c.streaming.load(Ordering::Relaxed)) {
             match c.queue.try_send(Outgoing::Frame(frame.clone())) {
                 Ok(()) => {}

@@ -26,7 +26,10 @@
 //!   axes in degrees), `6DEulerRes` (12); NaN for a body not seen; `GetParameters 6D` names
 //!   the bodies with their points and colours;
 //! * everything else gets the protocol's error packet (`Command not supported` or
-//!   `Parse error`), and the connection stays up.
+//!   `Parse error`), and the connection stays up;
+//! * limits: at most [`MAX_CLIENTS`] clients (one more gets `Too many clients`), commands of
+//!   at most [`MAX_COMMAND_BYTES`] (`Command too long`, then the connection closes), and each
+//!   client's queue holds at most 64 frames (a slow client loses frames, counted).
 
 use std::fmt::Write as _;
 use std::io::{Read, Write};
@@ -46,6 +49,11 @@ const NO_MORE_DATA: u32 = 4;
 const EVENT: u32 = 6;
 /// Kernel send buffer per client.
 const SEND_BUFFER_BYTES: usize = 64 * 1024;
+/// Clients served at once; one more gets the error `Too many clients` and is closed.
+pub const MAX_CLIENTS: usize = 32;
+/// The longest command a client may send (its packet body); a longer one gets
+/// `Command too long` and the connection is closed (it cannot be resynchronised).
+pub const MAX_COMMAND_BYTES: usize = 64 * 1024;
 /// The default little-endian port of QTM.
 pub const DEFAULT_PORT: u16 = 22223;
 
@@ -336,11 +344,19 @@ impl QtmServer {
     pub fn start(address: SocketAddr, state: Arc<LiveState>) -> Result<Self> {
         let listener = TcpListener::bind(address).with_context(|| format!("binding the QTM RT server to {address}"))?;
         let address = listener.local_addr()?;
+        let connected = Arc::new(std::sync::atomic::AtomicUsize::new(0));
         std::thread::spawn(move || {
-            for stream in listener.incoming().flatten() {
-                let state = state.clone();
+            for mut stream in listener.incoming().flatten() {
+                // A full server says so and closes: clients cannot exhaust its threads.
+                if connected.load(Ordering::Relaxed) >= MAX_CLIENTS {
+                    let _ = stream.write_all(&text(ERROR, &format!("Too many clients ({MAX_CLIENTS} connected)")));
+                    continue;
+                }
+                connected.fetch_add(1, Ordering::Relaxed);
+                let (state, connected) = (state.clone(), connected.clone());
                 std::thread::spawn(move || {
                     let _ = serve(stream, &state);
+                    connected.fetch_sub(1, Ordering::Relaxed);
                 });
             }
         });
@@ -420,8 +436,14 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
             tcp.read_exact(&mut header)?;
             let size = u32::from_le_bytes([header[0], header[1], header[2], header[3]]) as usize;
             let kind = u32::from_le_bytes([header[4], header[5], header[6], header[7]]);
-            if !(8..=1 << 20).contains(&size) {
-                let _ = queue.send(Outgoing::Reply(text(ERROR, "Parse error")));
+            if !(8..=8 + MAX_COMMAND_BYTES).contains(&size) {
+                let why = if size < 8 {
+                    "Parse error".to_string()
+                } else {
+                    format!("Command too long ({} bytes; at most {MAX_COMMAND_BYTES})", size - 8)
+                };
+                // Written here, not queued: the connection closes right after.
+                let _ = tcp.write_all(&text(ERROR, &why));
                 anyhow::bail!("bad packet size {size}");
             }
             let mut body = vec![0u8; size - 8];
@@ -451,6 +473,9 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
     alive.store(false, Ordering::Relaxed);
     streaming.store(false, Ordering::Relaxed);
     drop(queue);
+    // Our entry holds the queue's other sender: forget it so that the writer thread ends now,
+    // not at the next broadcast frame.
+    state.prune_clients();
     let _ = tcp.shutdown(std::net::Shutdown::Both);
     let _ = writer_thread.join();
     let _ = peer;

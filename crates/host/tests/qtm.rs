@@ -149,3 +149,52 @@ fn qtm_rt_server_speaks_the_protocol() {
     assert_eq!(ready.len(), 20);
     assert!(rest.len() <= 20);
 }
+
+#[test]
+fn the_server_caps_clients_and_command_length() {
+    use primas_host::qtm::{MAX_CLIENTS, MAX_COMMAND_BYTES};
+    let state = LiveState::new(100.0, Vec::new());
+    let server = QtmServer::start("127.0.0.1:0".parse().unwrap(), state).unwrap();
+    let connect = || {
+        let mut tcp = TcpStream::connect(server.address).unwrap();
+        tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let first = read(&mut tcp);
+        (tcp, first)
+    };
+    let mut held = Vec::new();
+    for _ in 0..MAX_CLIENTS {
+        let (tcp, first) = connect();
+        assert_eq!(first, (1, b"QTM RT Interface connected\0".to_vec()));
+        held.push(tcp);
+    }
+    let (_, refused) = connect();
+    assert_eq!(refused.0, 0);
+    assert!(String::from_utf8_lossy(&refused.1).contains("Too many clients"), "{refused:?}");
+    // One leaves: a new client is served again.
+    drop(held.pop());
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let (_, first) = connect();
+        if first.0 == 1 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the server stayed full after a client left");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(held);
+    // A command longer than the limit is refused with a reason.
+    let (mut tcp, _) = loop {
+        let c = connect();
+        if c.1.0 == 1 {
+            break c;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let size = (8 + MAX_COMMAND_BYTES + 1) as u32;
+    let mut p = size.to_le_bytes().to_vec();
+    p.extend_from_slice(&1u32.to_le_bytes());
+    tcp.write_all(&p).unwrap();
+    let (kind, body) = read(&mut tcp);
+    assert_eq!(kind, 0);
+    assert!(String::from_utf8_lossy(&body).contains("Command too long"), "{}", String::from_utf8_lossy(&body));
+}
