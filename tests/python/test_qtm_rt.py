@@ -15,22 +15,31 @@ import pytest
 from test_c3d_export import primas_binary
 
 
+def start_live_recording(primas, tmp_path, frames, extra=()):
+    """The virtual box on a pty and `record --live` on it with a QTM RT server on a free
+    port; returns (box, recorder, host, port). The caller kills the box."""
+    box = subprocess.Popen(
+        [primas, "simulate", "--pty", "--scene", "walk", "--frames", str(frames), "--truth", str(tmp_path / "truth")],
+        stdout=subprocess.PIPE, text=True)
+    port = next(w for w in box.stdout.readline().split() if w.startswith("/dev/")).rstrip(":")
+    recorder = subprocess.Popen(
+        [primas, "record", "--port", port, "--frames", str(frames), "--out", str(tmp_path / "live.mcap"),
+         "--cameras", str(tmp_path / "truth/true-cameras.json"), "--live", "--qtm", "127.0.0.1:0", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = recorder.stdout.readline()
+    if "listening on" not in line:
+        box.kill()
+        box.wait()
+    assert "listening on" in line, line + recorder.stderr.read()
+    host, qtm_port = line.split()[-1].rsplit(":", 1)
+    return box, recorder, host, qtm_port
+
+
 def test_qtm_rt_client_receives_what_the_log_holds(tmp_path):
     qtm_rt = pytest.importorskip("qtm_rt")
     primas = primas_binary()
-    box = subprocess.Popen(
-        [primas, "simulate", "--pty", "--scene", "walk", "--frames", "500", "--truth", str(tmp_path / "truth")],
-        stdout=subprocess.PIPE, text=True)
+    box, recorder, host, qtm_port = start_live_recording(primas, tmp_path, 500)
     try:
-        port = next(w for w in box.stdout.readline().split() if w.startswith("/dev/")).rstrip(":")
-        recorder = subprocess.Popen(
-            [primas, "record", "--port", port, "--frames", "500", "--out", str(tmp_path / "live.mcap"),
-             "--cameras", str(tmp_path / "truth/true-cameras.json"), "--live", "--qtm", "127.0.0.1:0"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = recorder.stdout.readline()
-        assert "listening on" in line, line
-        host, qtm_port = line.split()[-1].rsplit(":", 1)
-
         received = []
 
         async def client():
@@ -195,19 +204,9 @@ def test_qtm_rt_client_receives_named_markers_and_rigid_bodies(tmp_path):
                     "--truth", str(tmp_path / "train")], check=True, capture_output=True)
     subprocess.run([primas, "markerset", "create", str(tmp_path / "train/markers.c3d"), "--seconds", "1",
                     "--out", str(tmp_path / "set.json")], check=True, capture_output=True)
-    box = subprocess.Popen(
-        [primas, "simulate", "--pty", "--scene", "walk", "--frames", "400", "--truth", str(tmp_path / "truth")],
-        stdout=subprocess.PIPE, text=True)
+    box, recorder, host, qtm_port = start_live_recording(
+        primas, tmp_path, 400, ["--markerset", str(tmp_path / "set.json")])
     try:
-        port = next(w for w in box.stdout.readline().split() if w.startswith("/dev/")).rstrip(":")
-        recorder = subprocess.Popen(
-            [primas, "record", "--port", port, "--frames", "400", "--out", str(tmp_path / "live.mcap"),
-             "--cameras", str(tmp_path / "truth/true-cameras.json"), "--live", "--qtm", "127.0.0.1:0",
-             "--markerset", str(tmp_path / "set.json")],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = recorder.stdout.readline()
-        assert "listening on" in line, line + recorder.stderr.read()
-        host, qtm_port = line.split()[-1].rsplit(":", 1)
         received = []
 
         async def client():
