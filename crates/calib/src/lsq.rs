@@ -75,6 +75,127 @@ pub trait Problem: Sync {
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]);
     /// Undoes the last [`Problem::apply`].
     fn revert(&mut self);
+    /// Camera parameters that move with others (shared intrinsics, a held aspect ratio);
+    /// none by default.
+    fn camera_ties(&self) -> Vec<Tie> {
+        Vec::new()
+    }
+}
+
+/// A camera parameter that is not free but moves with another: its step is `factor` times
+/// the step of (`to_camera`, `to_index`). Indices count a camera block's free parameters.
+/// Several cameras of one model share their interior this way, and `fy = aspect·fx` holds
+/// the aspect ratio, both exactly at every step (the parameters move linearly).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tie {
+    pub camera: usize,
+    pub index: usize,
+    pub to_camera: usize,
+    pub to_index: usize,
+    pub factor: f64,
+}
+
+/// The camera parameters in the solve: every column of the reduced camera system maps to a
+/// free parameter and a factor, `δcamera = T·δfree` (the identity without ties).
+struct Reparam {
+    column: Vec<(usize, f64)>,
+    free: usize,
+}
+
+impl Reparam {
+    /// `None` without ties; an error for a tie that names a missing or tied parameter.
+    fn new(ties: &[Tie], offsets: &[usize], dims: &[usize]) -> Result<Option<Reparam>, SolveError> {
+        if ties.is_empty() {
+            return Ok(None);
+        }
+        let n_c = offsets.last().copied().unwrap_or(0);
+        let global = |camera: usize, index: usize| -> Result<usize, SolveError> {
+            match dims.get(camera) {
+                Some(&d) if index < d => Ok(offsets[camera] + index),
+                _ => Err(SolveError::InvalidTie(format!("camera {camera} has no free parameter {index}"))),
+            }
+        };
+        let mut target: Vec<Option<(usize, f64)>> = vec![None; n_c];
+        for t in ties {
+            let (from, to) = (global(t.camera, t.index)?, global(t.to_camera, t.to_index)?);
+            if from == to || target[from].is_some() || !t.factor.is_finite() {
+                return Err(SolveError::InvalidTie(format!(
+                    "camera {} parameter {} is tied twice, to itself or by a factor that is not finite",
+                    t.camera, t.index
+                )));
+            }
+            target[from] = Some((to, t.factor));
+        }
+        let mut free_index = vec![usize::MAX; n_c];
+        let mut free = 0;
+        for k in 0..n_c {
+            if target[k].is_none() {
+                free_index[k] = free;
+                free += 1;
+            }
+        }
+        let mut column = Vec::with_capacity(n_c);
+        for k in 0..n_c {
+            // Follow a chain of ties to its free parameter (at most n_c links: no cycles).
+            let (mut at, mut factor) = (k, 1.0);
+            for _ in 0..=n_c {
+                match target[at] {
+                    Some((to, f)) => {
+                        at = to;
+                        factor *= f;
+                    }
+                    None => break,
+                }
+            }
+            if target[at].is_some() {
+                return Err(SolveError::InvalidTie("the ties form a cycle".into()));
+            }
+            column.push((free_index[at], factor));
+        }
+        Ok(Some(Reparam { column, free }))
+    }
+
+    /// `Tᵀ S T` and `Tᵀ g`.
+    fn reduce(&self, s: &DMatrix<f64>, g: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        let mut sz = DMatrix::zeros(self.free, self.free);
+        let mut gz = DVector::zeros(self.free);
+        for (i, &(zi, fi)) in self.column.iter().enumerate() {
+            gz[zi] += fi * g[i];
+            for (j, &(zj, fj)) in self.column.iter().enumerate() {
+                sz[(zi, zj)] += fi * fj * s[(i, j)];
+            }
+        }
+        (sz, gz)
+    }
+
+    /// The columns of `b` (camera columns first, then any others unchanged) times `T`.
+    fn reduce_columns(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
+        let n_c = self.column.len();
+        let extra = b.ncols() - n_c;
+        let mut out = DMatrix::zeros(b.nrows(), self.free + extra);
+        for (i, &(zi, fi)) in self.column.iter().enumerate() {
+            let mut col = out.column_mut(zi);
+            col.axpy(fi, &b.column(i), 1.0);
+        }
+        for k in 0..extra {
+            out.set_column(self.free + k, &b.column(n_c + k));
+        }
+        out
+    }
+
+    /// `T z`.
+    fn expand(&self, z: &DVector<f64>) -> DVector<f64> {
+        DVector::from_iterator(self.column.len(), self.column.iter().map(|&(zi, f)| f * z[zi]))
+    }
+
+    /// `T C Tᵀ`.
+    fn expand_covariance(&self, c: &DMatrix<f64>) -> DMatrix<f64> {
+        let n = self.column.len();
+        DMatrix::from_fn(n, n, |i, j| {
+            let ((zi, fi), (zj, fj)) = (self.column[i], self.column[j]);
+            fi * fj * c[(zi, zj)]
+        })
+    }
 }
 
 /// A robust loss on a residual block's squared norm `s` (pixels²), applied as iteratively
@@ -191,6 +312,8 @@ pub enum SolveError {
     InvalidStart,
     #[error("the reduced camera system is singular: some parameters are not determined by the data")]
     Singular,
+    #[error("a tie between camera parameters is invalid: {0}")]
+    InvalidTie(String),
 }
 
 /// The normal equations reduced to the camera blocks.
@@ -427,24 +550,29 @@ fn step_sparse_qr(
     nuisance_dims: &[usize],
     damping: f64,
     symbolic: &mut Option<faer::sparse::linalg::solvers::SymbolicQr<usize>>,
+    ties: Option<&Reparam>,
 ) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
     use faer::prelude::SolveLstsq;
     use faer::sparse::{SparseColMat, Triplet};
     let n_c = r.s.nrows();
+    // The unknown and factor of each camera column (itself without ties).
+    let column = |k: usize| ties.map_or((k, 1.0), |t| t.column[k]);
+    let n_cz = ties.map_or(n_c, |t| t.free);
     let mut noff = Vec::with_capacity(nuisance_dims.len());
-    let mut n_total = n_c;
+    let mut n_total = n_cz;
     for d in nuisance_dims {
         noff.push(n_total);
         n_total += d;
     }
-    let rows = 2 * blocks.len() + n_total;
+    let rows = 2 * blocks.len() + n_c + (n_total - n_cz);
     let mut triplets = Vec::with_capacity(blocks.len() * 2 * (MAX_CAMERA + MAX_NUISANCE) + n_total);
     let mut rhs = faer::Mat::<f64>::zeros(rows, 1);
     for (k, b) in blocks.iter().enumerate() {
         for i in 0..2 {
             let row = 2 * k + i;
             for j in 0..r.dims[b.camera] {
-                triplets.push(Triplet::new(row, r.offsets[b.camera] + j, b.d_camera[(i, j)]));
+                let (z, f) = column(r.offsets[b.camera] + j);
+                triplets.push(Triplet::new(row, z, f * b.d_camera[(i, j)]));
             }
             if let Some(n) = b.nuisance {
                 for j in 0..nuisance_dims[n] {
@@ -456,7 +584,8 @@ fn step_sparse_qr(
     }
     let mut row = 2 * blocks.len();
     for i in 0..n_c {
-        triplets.push(Triplet::new(row, i, (damping * r.diag_c[i].max(1e-12)).sqrt()));
+        let (z, f) = column(i);
+        triplets.push(Triplet::new(row, z, f * (damping * r.diag_c[i].max(1e-12)).sqrt()));
         row += 1;
     }
     for (n, d) in nuisance_dims.iter().enumerate() {
@@ -473,7 +602,8 @@ fn step_sparse_qr(
     }
     let qr = faer::sparse::linalg::solvers::Qr::try_new_with_symbolic(symbolic.clone()?, a.as_ref()).ok()?;
     qr.solve_lstsq_in_place(rhs.as_mut());
-    let dc = DVector::from_fn(n_c, |i, _| rhs[(i, 0)]);
+    let z = DVector::from_fn(n_cz, |i, _| rhs[(i, 0)]);
+    let dc = ties.map_or(z.clone(), |t| t.expand(&z));
     let dn = nuisance_dims
         .iter()
         .enumerate()
@@ -488,6 +618,7 @@ fn step_qr(
     r: &Reduced,
     nuisance_dims: &[usize],
     damping: f64,
+    ties: Option<&Reparam>,
 ) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
     let n_c = r.s.nrows();
     let mut by_nuisance: Vec<Vec<&ResidualBlock>> = vec![Vec::new(); nuisance_dims.len()];
@@ -566,12 +697,22 @@ fn step_qr(
     for (i, row) in reduced_rows.iter().enumerate() {
         b.set_row(i, &row.transpose());
     }
+    // With ties the columns are the free parameters' (`B·T`; the damping rows too).
+    let b = match ties {
+        Some(t) => t.reduce_columns(&b),
+        None => b,
+    };
+    let n_free = b.ncols() - 1;
     let rb = b.qr().r();
-    let dc = rb
-        .view((0, 0), (n_c, n_c))
-        .solve_upper_triangular(&rb.view((0, n_c), (n_c, 1)).clone_owned())?
+    let z = rb
+        .view((0, 0), (n_free, n_free))
+        .solve_upper_triangular(&rb.view((0, n_free), (n_free, 1)).clone_owned())?
         .column(0)
         .clone_owned();
+    let dc = match ties {
+        Some(t) => t.expand(&z),
+        None => z,
+    };
     let dn = eliminated
         .iter()
         .enumerate()
@@ -767,10 +908,20 @@ fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMat
 }
 
 /// Solves the damped system; returns the camera and nuisance steps.
-fn step(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+fn step(
+    r: &Reduced,
+    nuisance_dims: &[usize],
+    damping: f64,
+    ties: Option<&Reparam>,
+) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
     let (s, rhs, v_inv) = eliminate(r, nuisance_dims, damping)?;
-    let chol = s.cholesky()?;
-    let dc = chol.solve(&rhs);
+    let dc = match ties {
+        None => s.cholesky()?.solve(&rhs),
+        Some(t) => {
+            let (sz, gz) = t.reduce(&s, &rhs);
+            t.expand(&sz.cholesky()?.solve(&gz))
+        }
+    };
     // Back-substitution: δn = V⁻¹ (g_n − Wᵀ δc), independent per block, so in parallel
     // over the fixed chunks (the result does not depend on the thread count).
     let back = |n: usize| {
@@ -796,6 +947,14 @@ pub fn solve<P: Problem>(
 ) -> Result<SolveReport, SolveError> {
     let camera_dims = problem.camera_dims();
     let nuisance_dims = problem.nuisance_dims();
+    let camera_ties = problem.camera_ties();
+    let offsets: Vec<usize> = std::iter::once(0)
+        .chain(camera_dims.iter().scan(0, |sum, d| {
+            *sum += d;
+            Some(*sum)
+        }))
+        .collect();
+    let ties = Reparam::new(&camera_ties, &offsets, &camera_dims)?;
     let loss = options.loss;
     // Σ ρ(sᵢ) in parallel over fixed chunks, summed in order.
     let robust_cost = |problem: &P| -> Option<f64> {
@@ -831,7 +990,7 @@ pub fn solve<P: Problem>(
     }
     let initial_cost = cost;
     let rows = 2 * n_res;
-    let params: usize = camera_dims.iter().sum::<usize>() + nuisance_dims.iter().sum::<usize>();
+    let params: usize = camera_dims.iter().sum::<usize>() - camera_ties.len() + nuisance_dims.iter().sum::<usize>();
     let mut damping = options.initial_damping;
     let mut iterations = Vec::new();
     let mut converged = false;
@@ -840,9 +999,11 @@ pub fn solve<P: Problem>(
     let mut symbolic = None;
     for _ in 0..options.max_iterations {
         let solved = match options.linear_solver {
-            LinearSolver::Schur => step(&reduced, &nuisance_dims, damping),
-            LinearSolver::BlockQr => step_qr(&blocks, &reduced, &nuisance_dims, damping),
-            LinearSolver::SparseQr => step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut symbolic),
+            LinearSolver::Schur => step(&reduced, &nuisance_dims, damping, ties.as_ref()),
+            LinearSolver::BlockQr => step_qr(&blocks, &reduced, &nuisance_dims, damping, ties.as_ref()),
+            LinearSolver::SparseQr => {
+                step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut symbolic, ties.as_ref())
+            }
         };
         let Some((dc, dn)) = solved else {
             damping *= nu;
@@ -897,7 +1058,7 @@ pub fn solve<P: Problem>(
         }
     }
     // Covariance of the camera blocks: inverse of the undamped reduced system.
-    let dc_cov = reduced_inverse(&reduced, &nuisance_dims).ok_or(SolveError::Singular)?;
+    let dc_cov = reduced_inverse(&reduced, &nuisance_dims, ties.as_ref()).ok_or(SolveError::Singular)?;
     let camera_covariance = camera_dims
         .iter()
         .enumerate()
@@ -918,27 +1079,30 @@ pub fn solve<P: Problem>(
 
 /// The inverse of the undamped reduced camera system (the camera blocks' covariance for
 /// unit observation variance).
-fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize]) -> Option<DMatrix<f64>> {
-    let (s, _, _) = eliminate(r, nuisance_dims, 0.0)?;
-    let n_c = s.nrows();
-    let chol = s.cholesky()?;
-    Some(chol.solve(&DMatrix::identity(n_c, n_c)))
+fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize], ties: Option<&Reparam>) -> Option<DMatrix<f64>> {
+    let (s, g, _) = eliminate(r, nuisance_dims, 0.0)?;
+    match ties {
+        None => {
+            let n_c = s.nrows();
+            Some(s.cholesky()?.solve(&DMatrix::identity(n_c, n_c)))
+        }
+        Some(t) => {
+            let (sz, _) = t.reduce(&s, &g);
+            Some(t.expand_covariance(&sz.cholesky()?.solve(&DMatrix::identity(t.free, t.free))))
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The Schur-complement step equals the dense solution of the damped normal equations.
-    #[test]
-    fn schur_step_equals_dense_solve() {
+    fn random_blocks(camera_dims: &[usize], nuisance_dims: &[usize]) -> Vec<ResidualBlock> {
         let mut seed = 7u64;
         let mut rnd = || {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        let camera_dims = vec![4, 7, 5];
-        let nuisance_dims = vec![6, 6, 3, 6];
         let mut blocks = Vec::new();
         for k in 0..60 {
             let camera = k % 3;
@@ -965,21 +1129,29 @@ mod tests {
                 d_nuisance,
             });
         }
-        let damping = 0.3;
-        let reduced = build(&blocks, &camera_dims, &nuisance_dims);
-        let (dc, dn) = step(&reduced, &nuisance_dims, damping).unwrap();
-        // Dense reference.
-        let n_c: usize = camera_dims.iter().sum();
+        blocks
+    }
+
+    /// The damped step by a dense solve in the free parameters `δcamera = T·z`: Marquardt's
+    /// damping on `Σ f²·diag(JᵀJ)` of the columns each free parameter moves.
+    fn dense_step(
+        blocks: &[ResidualBlock],
+        reduced: &Reduced,
+        nuisance_dims: &[usize],
+        damping: f64,
+        t: &DMatrix<f64>,
+    ) -> DVector<f64> {
+        let n_c = t.nrows();
         let n_total = n_c + nuisance_dims.iter().sum::<usize>();
         let mut noff = vec![n_c];
-        for d in &nuisance_dims {
+        for d in nuisance_dims {
             noff.push(noff.last().unwrap() + d);
         }
         let mut j = DMatrix::zeros(2 * blocks.len(), n_total);
         let mut r = DVector::zeros(2 * blocks.len());
         for (k, b) in blocks.iter().enumerate() {
             let o = reduced.offsets[b.camera];
-            let d = camera_dims[b.camera];
+            let d = reduced.dims[b.camera];
             j.view_mut((2 * k, o), (2, d)).copy_from(&b.d_camera.view((0, 0), (2, d)));
             if let Some(n) = b.nuisance {
                 for c in 0..nuisance_dims[n] {
@@ -990,20 +1162,97 @@ mod tests {
             r[2 * k] = b.residual[0];
             r[2 * k + 1] = b.residual[1];
         }
-        let mut h = j.transpose() * &j;
-        for i in 0..n_total {
-            h[(i, i)] += damping * h[(i, i)].max(1e-12);
+        let diag: Vec<f64> = (0..n_total).map(|i| j.column(i).norm_squared()).collect();
+        let n_z = t.ncols();
+        let mut full_t = DMatrix::zeros(n_total, n_z + n_total - n_c);
+        full_t.view_mut((0, 0), (n_c, n_z)).copy_from(t);
+        for i in n_c..n_total {
+            full_t[(i, n_z + i - n_c)] = 1.0;
         }
-        let x = h.cholesky().unwrap().solve(&(j.transpose() * r));
-        let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping).unwrap();
-        let (fc, fn_) = step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut None).unwrap();
-        for (dc, dn, name) in [(&dc, &dn, "Schur"), (&qc, &qn, "block QR"), (&fc, &fn_, "faer sparse QR")] {
+        let jz = &j * &full_t;
+        let mut h = jz.transpose() * &jz;
+        for z in 0..full_t.ncols() {
+            h[(z, z)] += damping * (0..n_total).map(|i| full_t[(i, z)].powi(2) * diag[i].max(1e-12)).sum::<f64>();
+        }
+        full_t * h.cholesky().unwrap().solve(&(jz.transpose() * r))
+    }
+
+    /// A solver's step (camera, nuisance) with its name.
+    type NamedStep<'a> = (&'a DVector<f64>, &'a Vec<SVector<f64, MAX_NUISANCE>>, &'a str);
+
+    fn assert_steps_equal(x: &DVector<f64>, n_c: usize, nuisance_dims: &[usize], steps: [NamedStep<'_>; 3]) {
+        for (dc, dn, name) in steps {
             assert!((x.rows(0, n_c) - dc).amax() < 1e-10, "{name}: camera step");
+            let mut o = n_c;
             for (n, d) in nuisance_dims.iter().enumerate() {
                 for c in 0..*d {
-                    assert!((x[noff[n] + c] - dn[n][c]).abs() < 1e-10, "{name}: nuisance step");
+                    assert!((x[o + c] - dn[n][c]).abs() < 1e-10, "{name}: nuisance step");
                 }
+                o += d;
             }
         }
+    }
+
+    /// The Schur-complement step equals the dense solution of the damped normal equations,
+    /// and so do both QR solvers.
+    #[test]
+    fn schur_step_equals_dense_solve() {
+        let camera_dims = vec![4, 7, 5];
+        let nuisance_dims = vec![6, 6, 3, 6];
+        let blocks = random_blocks(&camera_dims, &nuisance_dims);
+        let damping = 0.3;
+        let reduced = build(&blocks, &camera_dims, &nuisance_dims);
+        let n_c: usize = camera_dims.iter().sum();
+        let x = dense_step(&blocks, &reduced, &nuisance_dims, damping, &DMatrix::identity(n_c, n_c));
+        let (dc, dn) = step(&reduced, &nuisance_dims, damping, None).unwrap();
+        let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping, None).unwrap();
+        let (fc, fn_) = step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut None, None).unwrap();
+        assert_steps_equal(
+            &x,
+            n_c,
+            &nuisance_dims,
+            [(&dc, &dn, "Schur"), (&qc, &qn, "block QR"), (&fc, &fn_, "faer sparse QR")],
+        );
+    }
+
+    /// With ties (camera 1's first two parameters move with camera 0's, camera 2's second
+    /// by 1.5 times its first, chained) every solver takes the dense step in the free
+    /// parameters, and the tied parameters move by their factors exactly.
+    #[test]
+    fn tied_step_equals_dense_solve_in_the_free_parameters() {
+        let camera_dims = vec![4, 7, 5];
+        let nuisance_dims = vec![6, 6, 3, 6];
+        let blocks = random_blocks(&camera_dims, &nuisance_dims);
+        let damping = 0.3;
+        let reduced = build(&blocks, &camera_dims, &nuisance_dims);
+        let tie = |camera, index, to_camera, to_index, factor| Tie { camera, index, to_camera, to_index, factor };
+        let ties = [tie(1, 0, 0, 0, 1.0), tie(1, 1, 0, 1, 1.0), tie(2, 1, 2, 0, 1.5), tie(2, 0, 0, 2, -2.0)];
+        let reparam = Reparam::new(&ties, &reduced.offsets, &camera_dims).unwrap().unwrap();
+        let n_c: usize = camera_dims.iter().sum();
+        assert_eq!(reparam.free, n_c - ties.len());
+        let mut t = DMatrix::zeros(n_c, reparam.free);
+        for (k, &(z, f)) in reparam.column.iter().enumerate() {
+            t[(k, z)] = f;
+        }
+        let x = dense_step(&blocks, &reduced, &nuisance_dims, damping, &t);
+        let r = Some(&reparam);
+        let (dc, dn) = step(&reduced, &nuisance_dims, damping, r).unwrap();
+        let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping, r).unwrap();
+        let (fc, fn_) = step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut None, r).unwrap();
+        assert_steps_equal(
+            &x,
+            n_c,
+            &nuisance_dims,
+            [(&dc, &dn, "Schur"), (&qc, &qn, "block QR"), (&fc, &fn_, "faer sparse QR")],
+        );
+        let o = &reduced.offsets;
+        assert_eq!(dc[o[1]], dc[0]);
+        assert_eq!(dc[o[1] + 1], dc[1]);
+        assert!((dc[o[2] + 1] - 1.5 * dc[o[2]]).abs() < 1e-15);
+        assert!((dc[o[2]] + 2.0 * dc[2]).abs() < 1e-15);
+        // A parameter tied twice, or to one that does not exist, is refused.
+        assert!(Reparam::new(&[tie(1, 0, 0, 0, 1.0), tie(1, 0, 0, 1, 1.0)], o, &camera_dims).is_err());
+        assert!(Reparam::new(&[tie(1, 9, 0, 0, 1.0)], o, &camera_dims).is_err());
+        assert!(Reparam::new(&[tie(1, 0, 0, 0, 1.0), tie(0, 0, 1, 0, 1.0)], o, &camera_dims).is_err());
     }
 }
