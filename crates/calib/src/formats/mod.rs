@@ -6,7 +6,7 @@
 //! | [`CameraFormat::Primas`] (`.json`) | yes | yes | ours ([`crate::file`]) |
 //! | [`CameraFormat::OpencvYaml`], [`CameraFormat::OpencvXml`] (`cv2.FileStorage`) | yes | yes | none: OpenCV's are ours |
 //! | [`CameraFormat::Anipose`] (`calibration.toml`: anipose, aniposelib, Pose2Sim) | yes | yes | none; lengths as written (metres here) |
-//! | [`CameraFormat::Qualisys`] (`.qca`, QTM's XML export) | yes | no | QTM camera looks along −Z with +Y up; mm → m; sub-pixel units ÷ 64 |
+//! | [`CameraFormat::Qualisys`] (`.qca`, QTM's XML export) | yes | yes | QTM camera looks along −Z with +Y up; mm → m; sub-pixel units ÷ 64 |
 //! | [`CameraFormat::OpenPtv`] (`.ori` + `.addpar` + `ptv.par`) | yes | yes | mm → m and → pixels; −Z camera; Brown terms in mm; the glass vector and media as the camera's window |
 //! | [`CameraFormat::Dlt`] (`*_dltCoefs.csv`: easyWand, DLTdv, Argus) | yes | yes | DLTdv pixels (1-based, y up); no distortion |
 //! | [`CameraFormat::EasywandProfile`] (easyWand/Argus camera profile) | yes | yes | interiors only |
@@ -37,7 +37,7 @@ pub enum CameraFormat {
     OpencvXml,
     /// anipose / aniposelib / Pose2Sim `calibration.toml`.
     Anipose,
-    /// Qualisys QTM calibration export (`.qca`, `.qca.txt`; read only).
+    /// Qualisys QTM calibration export (`.qca`, `.qca.txt`).
     Qualisys,
     /// OpenPTV `.ori` + `.addpar`, with `ptv.par` for pixel size, image size and media (written
     /// as a project's `parameters/ptv.par` with `cal/camN.tif.ori`).
@@ -99,11 +99,6 @@ impl CameraFormat {
     /// The format of a name from [`CameraFormat::name`].
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|f| f.name() == name)
-    }
-
-    /// Whether primas writes this format.
-    pub fn writable(self) -> bool {
-        !matches!(self, CameraFormat::Qualisys)
     }
 
     /// The format of a file, from its name and, where the name does not tell, its content.
@@ -228,13 +223,7 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
             openptv::write(path, cameras, &mut notes)?;
             return Ok(notes);
         }
-        CameraFormat::Qualisys => {
-            return Err(CameraFileError::new(
-                path,
-                None,
-                format!("primas reads {format} files but does not write them"),
-            ));
-        }
+        CameraFormat::Qualisys => qualisys::write(cameras, &mut notes),
     };
     let refracting: Vec<&str> = cameras.iter().filter(|c| c.window.is_some()).map(|c| c.name.as_str()).collect();
     if !refracting.is_empty() && format != CameraFormat::Primas {

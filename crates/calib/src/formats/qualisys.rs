@@ -1,4 +1,4 @@
-//! Qualisys QTM calibration export (`.qca`, `.qca.txt`), read only.
+//! Qualisys QTM calibration export (`.qca`, `.qca.txt`), both ways.
 //!
 //! Per `<camera>`: `<transform x y z r11 … r33>` is the camera's position (mm) and the
 //! rotation `M` taking world directions into QTM's camera frame, which looks along −Z with
@@ -7,6 +7,7 @@
 //! marker field of view `<fov_marker>` gives the image (the principal point is moved to
 //! its origin). The same reading as Pose2Sim's `calib_qca_to_toml`, including its
 //! distortion coefficients divided by 64 (QTM does not document their units; a note says so).
+//! [`write`] is the exact inverse: what it writes reads back to the same cameras.
 
 use std::path::Path;
 
@@ -107,4 +108,60 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
         notes.push(format!("QTM's average residuals (in mm, not kept): {}", residuals.join(", ")));
     }
     Ok(cameras)
+}
+
+/// The cameras as a QTM calibration export: the inverse of [`read`] (the marker field of
+/// view from the origin, the principal point and focal lengths in sub-pixels, distortion
+/// times 64, the position in mm). Every number is written in full (shortest round-trip).
+pub(super) fn write(cameras: &[Camera], notes: &mut Vec<String>) -> String {
+    use std::fmt::Write as _;
+    let escape = |v: &str| v.replace('&', "&amp;").replace('<', "&lt;").replace('"', "&quot;");
+    let mut s = String::from(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<calibration source=\"primas\" type=\"regular\">\n  <cameras>\n",
+    );
+    let flip = Matrix3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0));
+    for camera in cameras {
+        let (w, h) = (camera.width, camera.height);
+        let _ = writeln!(s, "    <camera active=\"1\" serial=\"{}\" viewrotation=\"0\">", escape(&camera.name));
+        for fov in ["fov_marker", "fov_marker_max", "fov_video", "fov_video_max"] {
+            let _ = writeln!(s, "      <{fov} left=\"0\" top=\"0\" right=\"{}\" bottom=\"{}\"/>", w - 1, h - 1);
+        }
+        // QTM's M = diag(1, −1, −1)·R (the flip is its own inverse).
+        let m = flip * camera.exterior.rotation.matrix();
+        let c = camera.exterior.centre() * 1000.0;
+        let mut transform = format!("x=\"{}\" y=\"{}\" z=\"{}\"", c.x, c.y, c.z);
+        for r in 0..3 {
+            for k in 0..3 {
+                let _ = write!(transform, " r{}{}=\"{}\"", r + 1, k + 1, m[(r, k)]);
+            }
+        }
+        let _ = writeln!(s, "      <transform {transform}/>");
+        let i = &camera.interior;
+        let d = &i.distortion;
+        let _ = writeln!(
+            s,
+            "      <intrinsic focalLengthU=\"{}\" focalLengthV=\"{}\" centerPointU=\"{}\" centerPointV=\"{}\" \
+             radialDistortion1=\"{}\" radialDistortion2=\"{}\" radialDistortion3=\"{}\" \
+             tangentalDistortion1=\"{}\" tangentalDistortion2=\"{}\" skew=\"0\" \
+             sensorMinU=\"0\" sensorMaxU=\"{}\" sensorMinV=\"0\" sensorMaxV=\"{}\"/>",
+            i.fx * SUBPIXELS,
+            i.fy * SUBPIXELS,
+            i.cx * SUBPIXELS,
+            i.cy * SUBPIXELS,
+            d.k1 * SUBPIXELS,
+            d.k2 * SUBPIXELS,
+            d.k3 * SUBPIXELS,
+            d.p1 * SUBPIXELS,
+            d.p2 * SUBPIXELS,
+            f64::from(w) * SUBPIXELS,
+            f64::from(h) * SUBPIXELS,
+        );
+        s.push_str("    </camera>\n");
+    }
+    s.push_str("  </cameras>\n</calibration>\n");
+    notes.push(
+        "Qualisys distortion coefficients written times 64, as Pose2Sim reads them (QTM does not document their units)"
+            .into(),
+    );
+    s
 }

@@ -51,13 +51,20 @@ fn scratch(name: &str) -> PathBuf {
 #[test]
 fn round_trips_of_every_writable_format() {
     let cameras = rig();
-    let full = [CameraFormat::Primas, CameraFormat::OpencvYaml, CameraFormat::OpencvXml, CameraFormat::Anipose];
+    let full = [
+        CameraFormat::Primas,
+        CameraFormat::OpencvYaml,
+        CameraFormat::OpencvXml,
+        CameraFormat::Anipose,
+        CameraFormat::Qualisys,
+    ];
     for format in full {
         let ext = match format {
             CameraFormat::Primas => "json",
             CameraFormat::OpencvYaml => "yml",
             CameraFormat::OpencvXml => "xml",
             CameraFormat::Anipose => "toml",
+            CameraFormat::Qualisys => "qca",
             _ => unreachable!(),
         };
         for n in [1, 3] {
@@ -193,8 +200,6 @@ fn bad_files_say_where() {
         assert_eq!(e.path, path);
         assert_eq!(e.field.as_deref(), Some(field), "{name}: {e}");
     }
-    let e = write_cameras(&scratch("x.qca"), &rig(), CameraFormat::Qualisys).expect_err("read only");
-    assert!(e.to_string().contains("does not write"), "{e}");
 }
 
 fn shared(relative: &str) -> Option<PathBuf> {
@@ -236,6 +241,18 @@ fn qualisys_sample_imports_with_its_numbers() {
         );
     }
     assert!(imported.notes.iter().any(|n| n.contains("average residuals")));
+    // Written back and read again: the same numbers, in the layout QTM and Pose2Sim read.
+    let copy = scratch("copy.qca");
+    write_cameras(&copy, c, CameraFormat::Qualisys).expect("written");
+    let text = std::fs::read_to_string(&copy).expect("text");
+    assert!(text.contains("<fov_video left=\"0\" top=\"0\" right=\"1087\" bottom=\"1919\"/>"), "{text}");
+    let back = read_cameras(&copy, None).expect("read back").cameras;
+    for (a, b) in c.iter().zip(&back) {
+        assert_eq!(a.name, b.name);
+        assert_eq!(a.interior, b.interior, "{}", a.name);
+        assert!((a.exterior.centre() - b.exterior.centre()).norm() < 1e-12, "{}", a.name);
+        assert!((a.exterior.rotation.matrix() - b.exterior.rotation.matrix()).amax() < 1e-15, "{}", a.name);
+    }
 }
 
 /// OpenPTV's test_cavity: the project's four cameras from `ptv.par`, with X0, cc and the
