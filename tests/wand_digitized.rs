@@ -72,8 +72,16 @@ fn digitized_case(seed: u64, cameras: usize, frames: usize, d: Digitizing) -> Ca
     Case { truth: rig.cameras, given, observations, bad }
 }
 
-fn options() -> WandOptions {
-    let mut o = WandOptions { refine_interior: true, ..WandOptions::default() };
+/// The options of a sweep over `cameras` cameras: one focal length per camera (fy moves
+/// with fx), as easyWand refines it; `WAND_FREE_ASPECT=1` frees fx and fy apart,
+/// `WAND_SHARED=1` gives all cameras one interior (cameras of one model).
+fn options(cameras: usize) -> WandOptions {
+    let mut o = WandOptions {
+        refine_interior: true,
+        fixed_aspect: std::env::var("WAND_FREE_ASPECT").is_err(),
+        interior_groups: std::env::var("WAND_SHARED").is_ok().then(|| vec![0; cameras]),
+        ..WandOptions::default()
+    };
     // Focal lengths only, as easyWand refines them by default: the principal points and
     // distortion stay the profile's (three cameras and 80 frames do not fix principal
     // points: with them free a solve from the true cameras drifts metres away).
@@ -88,6 +96,8 @@ fn options() -> WandOptions {
 struct Sweep {
     seeds: usize,
     /// Seeds that reached the true start's minimum (or a lower one) on the same frames.
+    exact: usize,
+    /// Seeds exactly there, or within half a standard deviation of it (every camera).
     same_minimum: usize,
     /// Of those, seeds whose wand score is within 20 % of the true cameras' on the same points.
     score_near_truth: usize,
@@ -101,16 +111,16 @@ struct Sweep {
 }
 
 /// Runs `seeds` cases against a start from the true cameras.
-fn sweep(seeds: std::ops::Range<u64>, cameras: usize, frames: usize, d: Digitizing) -> Sweep {
+fn sweep(seeds: impl IntoIterator<Item = u64>, cameras: usize, frames: usize, d: Digitizing) -> Sweep {
     let mut out = Sweep::default();
     for seed in seeds {
         out.seeds += 1;
         let case = digitized_case(seed, cameras, frames, d);
         let from_truth = {
-            let o = WandOptions { start_from_given: true, ..options() };
+            let o = WandOptions { start_from_given: true, ..options(cameras) };
             calibrate_wand(&case.truth, &case.observations, &WAND, &o).expect("from the true cameras")
         };
-        let r = match calibrate_wand(&case.given, &case.observations, &WAND, &options()) {
+        let r = match calibrate_wand(&case.given, &case.observations, &WAND, &options(cameras)) {
             Ok(r) => r,
             Err(e) => {
                 println!("seed {seed}: FAIL {e}");
@@ -138,16 +148,27 @@ fn sweep(seeds: std::ops::Range<u64>, cameras: usize, frames: usize, d: Digitizi
             let (a, b) = (cams[0].exterior, cams[c].exterior);
             (a.rotation * (b.centre() - a.centre()), b.rotation * a.rotation.inverse())
         };
-        let (mut centre_mm, mut angle_deg) = (0.0f64, 0.0f64);
+        // Each camera's distance from the true start's solution in that solution's own
+        // standard deviations (of its centre, and of its largest rotation angle).
+        let (mut centre_mm, mut angle_deg, mut in_sigmas) = (0.0f64, 0.0f64, 0.0f64);
         for c in 1..r.cameras.len() {
             let (p, q) = (relative(&r.cameras, c), relative(&from_truth.cameras, c));
-            centre_mm = centre_mm.max(1e3 * (p.0 - q.0).norm());
-            angle_deg = angle_deg.max(p.1.angle_to(&q.1).to_degrees());
+            let (d, a) = ((p.0 - q.0).norm(), p.1.angle_to(&q.1));
+            centre_mm = centre_mm.max(1e3 * d);
+            angle_deg = angle_deg.max(a.to_degrees());
+            let angle_sigma =
+                from_truth.std[c].iter().filter(|(name, _)| name.starts_with('r')).map(|(_, v)| *v).fold(0.0, f64::max);
+            in_sigmas = in_sigmas.max(d / from_truth.centre_std[c].norm()).max(a / angle_sigma);
         }
         let cost = r.report.final_cost;
-        // The same minimum or a lower one (the true start may stop in a worse one), on the
-        // same frames: dropping frames lowers the cost too.
-        let ok = cost <= from_truth.report.final_cost * (1.0 + 1e-3) && r.frames_used == from_truth.frames_used;
+        // Exactly the same minimum, or a lower one (the true start may stop in a worse one),
+        // on the same frames: dropping frames lowers the cost too.
+        let exact = cost <= from_truth.report.final_cost * (1.0 + 1e-3) && r.frames_used == from_truth.frames_used;
+        // Or one the data cannot tell from it: where one point more or less is set aside,
+        // the solution moves along its weakest direction (focal length against distance,
+        // σ of the centres 0.2-1 m with three cameras), here by at most half a σ.
+        let ok = exact || in_sigmas <= 0.5;
+        out.exact += usize::from(exact);
         out.same_minimum += usize::from(ok);
         if ok {
             out.false_alarms += false_alarms;
@@ -157,10 +178,16 @@ fn sweep(seeds: std::ops::Range<u64>, cameras: usize, frames: usize, d: Digitizi
         }
         out.score_near_truth += usize::from(ok && score <= true_score * 1.2);
         println!(
-            "seed {seed}: {} cost {cost:.1} vs {:.1} from the truth (cameras {centre_mm:.1} mm, {angle_deg:.3}° apart); \
+            "seed {seed}: {} cost {cost:.1} vs {:.1} from the truth (cameras {centre_mm:.1} mm, {angle_deg:.3}° apart, {in_sigmas:.2} σ); \
              wand {mean:.4} ± {std:.4} m, score {score:.2} (true cameras on the same points {true_score:.2}); \
              {} outliers named ({false_alarms} good), {} swaps, {missed} of {} gross errors left",
-            if ok { "ok  " } else { "MISS" },
+            if exact {
+                "ok  "
+            } else if ok {
+                "near"
+            } else {
+                "MISS"
+            },
             from_truth.report.final_cost,
             r.outliers.len(),
             r.swapped.len(),
@@ -195,14 +222,19 @@ fn used_observations(
 #[test]
 fn hand_digitized_wand_three_cameras() {
     let d = Digitizing { noise_px: 2.5, misclicked: 0.08, swapped: 0.05, focal_error: 0.05 };
-    let seeds = std::env::var("WAND_SEEDS").map_or(10, |v| v.parse().expect("WAND_SEEDS is a number"));
-    let s = sweep(0..seeds, 3, 80, d);
-    // Of 100 seeds (WAND_SEEDS=100) 78 reach the true start's minimum exactly (none did with
-    // the fixed 2 px essential-matrix RANSAC, two of six with the eight-point consensus
-    // alone), most others end near it with other points set aside; of the first 30, 26 and
-    // all 30.
-    assert!(s.same_minimum * 4 >= s.seeds * 3, "{s:?}");
-    assert!(s.score_near_truth * 10 >= s.seeds * 7, "{s:?}");
+    let seeds: Vec<u64> = match std::env::var("WAND_SEED_LIST") {
+        Ok(list) => list.split(',').map(|v| v.trim().parse().expect("WAND_SEED_LIST holds numbers")).collect(),
+        Err(_) => (0..std::env::var("WAND_SEEDS").map_or(10, |v| v.parse().expect("WAND_SEEDS is a number"))).collect(),
+    };
+    let s = sweep(seeds, 3, 80, d);
+    // Of 100 seeds (WAND_SEEDS=100) all 100 end within half a standard deviation of the
+    // true start's minimum (the farthest 0.40 σ), 79 exactly there (none did with the fixed
+    // 2 px essential-matrix RANSAC, two of six with the eight-point consensus alone, 78 of
+    // 100 exactly and 5 far off before the start searched the links' solutions together);
+    // of the first ten, nine exactly and all ten within half a σ.
+    assert!(s.same_minimum * 100 >= s.seeds * 90, "{s:?}");
+    assert!(s.exact * 100 >= s.seeds * 70, "{s:?}");
+    assert!(s.score_near_truth * 100 >= s.seeds * 90, "{s:?}");
     // About 1 % of the good points are named (a frame's wrong point pulls its good ones);
     // the gross errors left in are the smallest mis-clicks (10-15 px, within 4.5 σ once
     // the others share them out).

@@ -44,7 +44,7 @@ fn main() {
             solve: SolveOptions { loss: primas_calib::lsq::Loss::Squared, ..SolveOptions::default() },
             ..WandOptions::default()
         };
-        let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options };
+        let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options.clone() };
         // Best of five of each (this machine is a shared VM: single runs vary by ±20 %).
         let mut t_start = f64::INFINITY;
         for _ in 0..5 {

@@ -61,7 +61,7 @@ fn tangent_basis(d: &Vec3) -> [Vec3; 2] {
 }
 
 /// Options of [`calibrate_wand`] and [`calibrate_single_marker`].
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct WandOptions {
     /// The camera whose exterior orientation is kept and defines the coordinate system.
     pub reference_camera: usize,
@@ -72,6 +72,14 @@ pub struct WandOptions {
     /// [`INTERIOR_NAMES`]). Parameters the camera's distortion model does not use are
     /// always held.
     pub fixed_interior: [bool; INTERIOR_LEN],
+    /// In full mode, `fy` moves with `fx` (their given ratio held): one focal length per
+    /// camera, as easyWand refines it and OpenCV's `CALIB_FIX_ASPECT_RATIO` does. A few
+    /// cameras do not determine two focal lengths each.
+    pub fixed_aspect: bool,
+    /// In full mode, cameras of one model share their free interior parameters: a group
+    /// label per camera (cameras with the same label share). Each group starts from the
+    /// mean of its members' given values.
+    pub interior_groups: Option<Vec<usize>>,
     /// Inlier distance of the initial relative orientations, pixels; `None` (the default):
     /// read from the data, from a first consensus at 8 px down to three times the spread
     /// of its residuals (not below 0.5 px), so hand-digitized pixels of noise and the sim's
@@ -91,6 +99,8 @@ impl Default for WandOptions {
             reference_camera: 0,
             refine_interior: false,
             fixed_interior: [false; INTERIOR_LEN],
+            fixed_aspect: false,
+            interior_groups: None,
             inlier_threshold_px: None,
             start_from_given: false,
             solve: SolveOptions { loss: Loss::Huber(1.0), ..SolveOptions::default() },
@@ -105,6 +115,8 @@ pub enum WandError {
     BadWand(String),
     #[error("reference camera {reference} does not exist ({cameras} cameras)")]
     BadReference { reference: usize, cameras: usize },
+    #[error("interior groups: {0}")]
+    BadGroups(String),
     #[error("observation {index}: {problem}")]
     BadObservation { index: usize, problem: String },
     #[error(
@@ -222,6 +234,9 @@ struct StickProblem {
     sticks: Vec<StickPose>,
     freedom: Vec<Freedom>,
     free_interior: Vec<Vec<usize>>,
+    /// Per camera, the camera whose free interior it shares (itself if none).
+    interior_leader: Vec<usize>,
+    fixed_aspect: bool,
     /// One marker: nuisance is the point only.
     point_only: bool,
     saved: Option<(Vec<Camera>, Vec<StickPose>)>,
@@ -245,6 +260,32 @@ impl Problem for StickProblem {
 
     fn nuisance_dims(&self) -> Vec<usize> {
         vec![if self.point_only { 3 } else { 5 }; self.sticks.len()]
+    }
+
+    fn camera_ties(&self) -> Vec<lsq::Tie> {
+        let column =
+            |c: usize, i: usize| self.free_interior[c].iter().position(|&k| k == i).map(|j| self.freedom[c].dims() + j);
+        let mut ties = Vec::new();
+        for c in 0..self.cameras.len() {
+            let leader = self.interior_leader[c];
+            for &i in &self.free_interior[c] {
+                let own = column(c, i);
+                // A member's parameter moves with its group leader's; a leader's (or a lone
+                // camera's) fy with its fx.
+                let target = if leader != c {
+                    column(leader, i).map(|k| (leader, k, 1.0))
+                } else if self.fixed_aspect && i == 1 {
+                    let interior = &self.cameras[c].interior;
+                    column(c, 0).map(|k| (c, k, interior.fy / interior.fx))
+                } else {
+                    None
+                };
+                if let (Some(index), Some((to_camera, to_index, factor))) = (own, target) {
+                    ties.push(lsq::Tie { camera: c, index, to_camera, to_index, factor });
+                }
+            }
+        }
+        ties
     }
 
     fn residual_count(&self) -> usize {
@@ -344,6 +385,45 @@ impl Problem for StickProblem {
     }
 }
 
+/// Per camera, the first camera of its interior group (itself without groups).
+fn interior_leaders(groups: Option<&[usize]>, n_cams: usize) -> Result<Vec<usize>, WandError> {
+    let Some(groups) = groups else { return Ok((0..n_cams).collect()) };
+    if groups.len() != n_cams {
+        return Err(WandError::BadGroups(format!("{} labels given for {n_cams} cameras", groups.len())));
+    }
+    Ok(groups.iter().map(|g| groups.iter().position(|h| h == g).unwrap_or(0)).collect())
+}
+
+/// The cameras with each interior group's members at the group's mean interior (a
+/// coefficient of a member's distortion model that its leader's model lacks stays its own,
+/// and is not tied).
+fn share_interiors(cameras: &[Camera], leader: &[usize]) -> Vec<Camera> {
+    let mut out = cameras.to_vec();
+    for l in 0..cameras.len() {
+        let members: Vec<usize> = (0..cameras.len()).filter(|&c| leader[c] == l).collect();
+        if members.len() < 2 {
+            continue;
+        }
+        let uses = |c: usize, k: usize| k < 4 || cameras[c].interior.model.coefficient_indices().contains(&k);
+        let mean = |k: usize| {
+            let values: Vec<f64> =
+                members.iter().filter(|&&c| uses(c, k)).map(|&c| cameras[c].interior.to_vector()[k]).collect();
+            values.iter().sum::<f64>() / values.len().max(1) as f64
+        };
+        for &c in &members {
+            let model = cameras[c].interior.model;
+            let mut v = cameras[c].interior.to_vector();
+            for (k, value) in v.iter_mut().enumerate() {
+                if uses(c, k) && uses(l, k) {
+                    *value = mean(k);
+                }
+            }
+            out[c].interior = Interior::from_vector(&v, model);
+        }
+    }
+    out
+}
+
 /// Fewest marker observations two cameras must share to be linked.
 const MIN_SHARED: usize = 16;
 
@@ -387,16 +467,21 @@ pub fn calibrate_single_marker(
     calibrate_sticks(cameras, observations, &[0.0], options, known_length)
 }
 
-#[allow(clippy::too_many_lines)]
 /// A start whose solution sets aside more than this share of the observations, or whose
-/// wand length varies by more than [`SUSPICIOUS_WAND_SCORE`] %, is tried again from the other
-/// two-view solutions of each link (hand-digitized data set aside 7-10 %; a wrong start 15-20 %).
+/// wand length varies by more than [`SUSPICIOUS_WAND_SCORE`] %, is tried again from the
+/// next-best complete starts (hand-digitized data set aside 7-10 %; a wrong start 15-20 %).
 const SUSPICIOUS_OUTLIER_SHARE: f64 = 0.12;
 const SUSPICIOUS_WAND_SCORE: f64 = 3.0;
+/// Problems of up to this many observations (hand-digitized wands: 50-200 frames of a few
+/// cameras) always compare the best [`START_BEAM`] starts: few, noisy views leave the most
+/// room for a wrong two-view solution (a tenth of hand-digitized three-camera wands end in
+/// another minimum from the first start alone), and their solves are cheap.
+const SMALL_PROBLEM: usize = 5_000;
 
-/// The calibration from the automatic start; when its solution looks wrong, also from the
-/// starts that take another two-view solution for one link, keeping the solution with the
-/// lowest cost truncated at a common outlier distance over all the observations.
+/// The calibration from the automatic start, each solution polished ([`polish`]); for
+/// small problems, or when the solution looks wrong, also from the next-best complete starts,
+/// keeping the solution with the lowest cost truncated at a common outlier distance over
+/// all the observations.
 fn calibrate_sticks(
     cameras: &[Camera],
     observations: &[StickObservation],
@@ -404,7 +489,8 @@ fn calibrate_sticks(
     options: &WandOptions,
     known_length: Option<KnownLength>,
 ) -> Result<WandCalibration, WandError> {
-    let first = solve_sticks(cameras, observations, positions, options, known_length, &[]);
+    let first = solve_sticks(cameras, observations, positions, options, known_length, 0);
+    let first = polish(observations, positions, options, known_length, first);
     let suspicious = match &first {
         Err(WandError::Solver(_) | WandError::TooFewFrames { .. }) => true,
         Err(_) => false,
@@ -413,18 +499,14 @@ fn calibrate_sticks(
                 || c.wand_length.is_some_and(|(m, s)| 100.0 * s / m > SUSPICIOUS_WAND_SCORE)
         }
     };
-    if options.start_from_given || !suspicious || cameras.len() < 2 {
+    if options.start_from_given || !(suspicious || observations.len() <= SMALL_PROBLEM) || cameras.len() < 2 {
         return first;
     }
     let mut tried = vec![first];
-    for link in 0..cameras.len() - 1 {
-        for choice in 1..=2 {
-            let mut choices = vec![0; cameras.len() - 1];
-            choices[link] = choice;
-            match solve_sticks(cameras, observations, positions, options, known_length, &choices) {
-                Err(WandError::NoAlternative) => break,
-                r => tried.push(r),
-            }
+    for choice in 1..START_BEAM {
+        match solve_sticks(cameras, observations, positions, options, known_length, choice) {
+            Err(WandError::NoAlternative) => break,
+            r => tried.push(polish(observations, positions, options, known_length, r)),
         }
     }
     // A common distance: the finest of the solutions' own outlier distances.
@@ -443,6 +525,40 @@ fn calibrate_sticks(
         }
     }
     best.map_or_else(|| Err(WandError::NoAlternative), |(_, r)| r)
+}
+
+/// Most restarts of [`polish`].
+const MAX_POLISH: usize = 4;
+
+/// The solution solved again from its own cameras, the screening begun afresh, while that
+/// lowers the cost truncated at the solution's outlier distance over all observations. The
+/// screening sets points aside one at a time along the way, so two starts that reach the
+/// same cameras can end with different points set aside; solved again from the cameras
+/// alone, they end at the same solution.
+fn polish(
+    observations: &[StickObservation],
+    positions: &[f64],
+    options: &WandOptions,
+    known_length: Option<KnownLength>,
+    solution: Result<WandCalibration, WandError>,
+) -> Result<WandCalibration, WandError> {
+    let Ok(mut best) = solution else { return solution };
+    if best.outliers.is_empty() && best.swapped.is_empty() {
+        // Nothing was set aside: there is no path to depend on.
+        return Ok(best);
+    }
+    let again = WandOptions { start_from_given: true, ..options.clone() };
+    for _ in 0..MAX_POLISH {
+        let Ok(next) = solve_sticks(&best.cameras, observations, positions, &again, known_length, 0) else { break };
+        let common =
+            best.outlier_threshold_px.iter().chain(&next.outlier_threshold_px).copied().fold(f64::INFINITY, f64::min);
+        let (was, now) = (truncated_cost(&best, observations, common), truncated_cost(&next, observations, common));
+        if now >= was * (1.0 - 1e-9) {
+            break;
+        }
+        best = next;
+    }
+    Ok(best)
 }
 
 /// Σ min(r², T²) over every observation (T² where its frame is not in the solution).
@@ -469,13 +585,21 @@ fn solve_sticks(
     positions: &[f64],
     options: &WandOptions,
     known_length: Option<KnownLength>,
-    choices: &[usize],
+    choice: usize,
 ) -> Result<WandCalibration, WandError> {
     let n_cams = cameras.len();
     let reference = options.reference_camera;
     if reference >= n_cams {
         return Err(WandError::BadReference { reference, cameras: n_cams });
     }
+    let interior_leader = interior_leaders(options.interior_groups.as_deref(), n_cams)?;
+    let shared_start;
+    let cameras = if options.refine_interior && interior_leader.iter().enumerate().any(|(c, l)| *l != c) {
+        shared_start = share_interiors(cameras, &interior_leader);
+        &shared_start[..]
+    } else {
+        cameras
+    };
     if let Some(i) = positions.iter().position(|p| p.is_infinite()) {
         return Err(WandError::BadWand(format!("marker {i}: position {} is not finite", positions[i])));
     }
@@ -535,8 +659,8 @@ fn solve_sticks(
     let mut freedom = vec![Freedom::Free; n_cams];
     freedom[reference] = Freedom::Held;
     let shared = |a: usize, b: usize| normalised.iter().filter(|v| v[a].is_some() && v[b].is_some()).count();
-    let mut first_link = true;
-    for link in 0..n_cams - 1 {
+    let mut links = Vec::with_capacity(n_cams.saturating_sub(1));
+    for _ in 1..n_cams {
         let mut best: Option<(usize, usize, usize)> = None; // (count, parent, child)
         for p in (0..n_cams).filter(|&p| is_placed[p]) {
             for c in (0..n_cams).filter(|&c| !is_placed[c]) {
@@ -550,55 +674,32 @@ fn solve_sticks(
         if count < MIN_SHARED {
             return Err(WandError::Unlinked { camera: child, shared: count, needed: MIN_SHARED });
         }
-        if !options.start_from_given {
-            place_by_relative_orientation(
-                &mut placed,
-                &is_placed,
-                &normalised,
-                (parent, child),
-                &distances,
-                first_link,
-                options.inlier_threshold_px,
-                choices.get(link).copied().unwrap_or(0),
-            )?;
-        }
+        links.push((parent, child));
         is_placed[child] = true;
-        if point_only && first_link {
-            let about = placed[reference].exterior.centre();
-            let radius = (placed[child].exterior.centre() - about).norm();
-            freedom[child] = Freedom::OnSphere { about, radius };
-        }
-        first_link = false;
+    }
+    if !options.start_from_given {
+        placed = start_from_relative_orientations(
+            &placed,
+            &kept,
+            reference,
+            &links,
+            &normalised,
+            &distances,
+            options.inlier_threshold_px,
+            choice,
+        )?;
+    } else if choice > 0 {
+        return Err(WandError::NoAlternative);
+    }
+    if point_only && let Some(&(_, child)) = links.first() {
+        let about = placed[reference].exterior.centre();
+        let radius = (placed[child].exterior.centre() - about).norm();
+        freedom[child] = Freedom::OnSphere { about, radius };
     }
 
     // Sticks from the markers triangulated with the initial cameras.
-    let mut stick_of_frame: Vec<Option<usize>> = vec![None; n_frames];
-    let mut sticks = Vec::new();
-    let mut triangulated: Vec<Option<Vec3>> = vec![None; n_keys];
-    for (frame, slot) in stick_of_frame.iter_mut().enumerate() {
-        let mut points: Vec<(f64, Vec3)> = Vec::new();
-        for (m, &distance) in distances.iter().enumerate() {
-            let views: Vec<(&crate::camera::Exterior, Vector2<f64>)> = normalised[key(frame, m)]
-                .iter()
-                .enumerate()
-                .filter_map(|(c, n)| n.map(|n| (&placed[c].exterior, n)))
-                .collect();
-            if let Some(x) = triangulate_in_front(&views) {
-                points.push((distance, x));
-                triangulated[key(frame, m)] = Some(x);
-            }
-        }
-        points.retain(|p| p.0.is_finite());
-        let stick = if point_only {
-            points.first().map(|(_, x)| StickPose { origin: *x, direction: Vec3::z() })
-        } else {
-            fit_stick(&points)
-        };
-        if let Some(stick) = stick {
-            *slot = Some(sticks.len());
-            sticks.push(stick);
-        }
-    }
+    let (mut stick_of_frame, mut sticks, triangulated) =
+        initial_sticks(&placed, &vec![true; n_cams], &normalised, &distances);
     // Unknown distances start from the triangulated markers along the fitted sticks.
     for m in (0..distances.len()).filter(|&m| unknown[m]) {
         let mut along: Vec<f64> = (0..n_frames)
@@ -691,6 +792,8 @@ fn solve_sticks(
             // focal lengths let a solve through wrong points run off towards the far, flat
             // (affine) limit of a camera, where zoom and distance trade.
             free_interior: if rounds == 1 { vec![Vec::new(); n_cams] } else { free_interior.clone() },
+            interior_leader: interior_leader.clone(),
+            fixed_aspect: options.fixed_aspect,
             point_only,
             saved: None,
         };
@@ -1056,28 +1159,228 @@ impl Screening {
     }
 }
 
-/// Places camera `child` from its relative orientation to the placed camera `parent`:
-/// essential matrix of the markers they share, scale from the known distances (or, for
-/// one marker, from the depths of points the placed cameras already triangulate).
-fn place_by_relative_orientation(
-    placed: &mut [Camera],
-    is_placed: &[bool],
+/// Sticks from the markers triangulated with the cameras in `include`: per frame the index
+/// of its stick (if one fits), the sticks, and every triangulated marker by key. NaN
+/// distances (markers to estimate) are triangulated but do not fit the stick.
+fn initial_sticks(
+    cameras: &[Camera],
+    include: &[bool],
     normalised: &[Vec<Option<Vector2<f64>>>],
-    (parent, child): (usize, usize),
     distances: &[f64],
-    first_link: bool,
+) -> (Vec<Option<usize>>, Vec<StickPose>, Vec<Option<Vec3>>) {
+    let markers = distances.len();
+    let n_frames = normalised.len() / markers;
+    let mut stick_of_frame: Vec<Option<usize>> = vec![None; n_frames];
+    let mut sticks = Vec::new();
+    let mut triangulated: Vec<Option<Vec3>> = vec![None; normalised.len()];
+    for (frame, slot) in stick_of_frame.iter_mut().enumerate() {
+        let mut points: Vec<(f64, Vec3)> = Vec::new();
+        for (m, &distance) in distances.iter().enumerate() {
+            let k = frame * markers + m;
+            let views: Vec<(&crate::camera::Exterior, Vector2<f64>)> = normalised[k]
+                .iter()
+                .enumerate()
+                .filter(|(c, _)| include[*c])
+                .filter_map(|(c, n)| n.map(|n| (&cameras[c].exterior, n)))
+                .collect();
+            if let Some(x) = triangulate_in_front(&views) {
+                points.push((distance, x));
+                triangulated[k] = Some(x);
+            }
+        }
+        points.retain(|p| p.0.is_finite());
+        let stick = if markers == 1 {
+            points.first().map(|(_, x)| StickPose { origin: *x, direction: Vec3::z() })
+        } else {
+            fit_stick(&points)
+        };
+        if let Some(stick) = stick {
+            *slot = Some(sticks.len());
+            sticks.push(stick);
+        }
+    }
+    (stick_of_frame, sticks, triangulated)
+}
+
+/// How well a partial start explains the observations of its placed cameras (`include`)
+/// once refined a little: the sticks triangulated, a few damped Gauss–Newton steps with
+/// the interiors held and a Huber loss, then Σ min(r², T²) over every observation of the
+/// placed cameras (T² where its frame has no stick). Two-view solutions are tens of degrees
+/// off under pixels of noise; refined, the right one explains the third view and the
+/// others do not.
+fn refined_start_cost(
+    cameras: &[Camera],
+    include: &[bool],
+    reference: usize,
+    sphere: Option<usize>,
+    observations: &[(usize, StickObservation)],
+    normalised: &[Vec<Option<Vector2<f64>>>],
+    distances: &[f64],
+) -> f64 {
+    let t2 = START_TRUNCATION_PX * START_TRUNCATION_PX;
+    let markers = distances.len();
+    let point_only = markers == 1;
+    let (stick_of_frame, sticks, _) = initial_sticks(cameras, include, normalised, distances);
+    // An even sample of the frames is enough to tell the solutions apart.
+    let stride = stick_of_frame.len().div_ceil(START_SAMPLE_FRAMES).max(1);
+    let own: Vec<&StickObservation> =
+        observations.iter().map(|(_, o)| o).filter(|o| include[o.camera] && o.frame % stride == 0).collect();
+    // Sticks the observations determine: two markers (one for a single marker) seen twice.
+    let mut views = vec![vec![0usize; markers]; sticks.len()];
+    for o in &own {
+        if let Some(s) = stick_of_frame[o.frame] {
+            views[s][o.marker] += 1;
+        }
+    }
+    let mut slot_of_stick = vec![None; sticks.len()];
+    let mut in_use = Vec::new();
+    for (s, v) in views.iter().enumerate() {
+        if v.iter().filter(|&&n| n >= 2).count() >= if point_only { 1 } else { 2 } {
+            slot_of_stick[s] = Some(in_use.len());
+            in_use.push(sticks[s]);
+        }
+    }
+    let solver_obs: Vec<Obs> = own
+        .iter()
+        .filter(|o| distances[o.marker].is_finite())
+        .filter_map(|o| {
+            Some(Obs {
+                stick: slot_of_stick[stick_of_frame[o.frame]?]?,
+                camera: o.camera,
+                marker: o.marker,
+                distance: distances[o.marker],
+                pixel: o.pixel,
+            })
+        })
+        .collect();
+    if in_use.len() < 3 {
+        return f64::INFINITY;
+    }
+    let freedom = (0..cameras.len())
+        .map(|c| {
+            if c == reference || !include[c] {
+                Freedom::Held
+            } else if sphere == Some(c) {
+                let about = cameras[reference].exterior.centre();
+                Freedom::OnSphere { about, radius: (cameras[c].exterior.centre() - about).norm() }
+            } else {
+                Freedom::Free
+            }
+        })
+        .collect();
+    let mut problem = StickProblem {
+        observations: solver_obs,
+        cameras: cameras.to_vec(),
+        sticks: in_use,
+        freedom,
+        free_interior: vec![Vec::new(); cameras.len()],
+        interior_leader: (0..cameras.len()).collect(),
+        fixed_aspect: false,
+        point_only,
+        saved: None,
+    };
+    let options =
+        SolveOptions { max_iterations: START_REFINEMENT_STEPS, loss: Loss::Huber(2.0), ..SolveOptions::default() };
+    if lsq::solve(&mut problem, &options, |_| {}).is_err() {
+        return f64::INFINITY;
+    }
+    own.iter()
+        .map(|o| {
+            let Some(slot) = stick_of_frame[o.frame].and_then(|s| slot_of_stick[s]) else { return t2 };
+            let stick = &problem.sticks[slot];
+            if !distances[o.marker].is_finite() {
+                return 0.0;
+            }
+            problem.cameras[o.camera]
+                .project(&stick.marker(distances[o.marker]))
+                .map_or(t2, |p| (p - o.pixel).norm_squared().min(t2))
+        })
+        .sum()
+}
+
+/// Damped Gauss–Newton steps of [`refined_start_cost`].
+const START_REFINEMENT_STEPS: usize = 15;
+/// Frames (an even sample) that [`refined_start_cost`] solves.
+const START_SAMPLE_FRAMES: usize = 200;
+
+/// States kept by the start's search over the links' two-view solutions, and the most
+/// complete starts tried when the first one's solution looks wrong.
+const START_BEAM: usize = 6;
+
+/// Reprojection distance at which the start's search truncates a point's cost, px: above
+/// hand-digitized noise, so good points count in full and gross errors alike.
+const START_TRUNCATION_PX: f64 = 8.0;
+
+/// The start: every camera placed along `links` from its relative orientation to a placed
+/// one. A link's two views alone often admit several solutions that fit nearly as well (a
+/// reversed or twisted structure, or one bent by focal lengths a few per cent off), so the
+/// choice is searched: up to [`START_BEAM`] partial starts are kept, each extended by every
+/// solution of the next link and ranked by what that camera adds to the truncated
+/// reprojection cost of the points it sees with the cameras placed before it (the first
+/// link, two views alone, by the steadiness of the wand's length). `choice` > 0 asks for a
+/// later complete start (a retry after a start that ended badly).
+fn start_from_relative_orientations(
+    cameras: &[Camera],
+    observations: &[(usize, StickObservation)],
+    reference: usize,
+    links: &[(usize, usize)],
+    normalised: &[Vec<Option<Vector2<f64>>>],
+    distances: &[f64],
     inlier_threshold_px: Option<f64>,
     choice: usize,
-) -> Result<(), WandError> {
-    let n_cams = placed.len();
-    let point_only = distances.len() == 1;
-    let n_frames = normalised.len() / distances.len();
-    let focal = |c: usize| 0.5 * (placed[c].interior.fx.abs() + placed[c].interior.fy.abs());
+) -> Result<Vec<Camera>, WandError> {
+    let mut is_placed = vec![false; cameras.len()];
+    is_placed[reference] = true;
+    let mut states: Vec<(f64, Vec<Camera>)> = vec![(0.0, cameras.to_vec())];
+    for (k, &(parent, child)) in links.iter().enumerate() {
+        let link = link_consensus(cameras, normalised, (parent, child), inlier_threshold_px)?;
+        let mut next = Vec::new();
+        for (_, state) in &states {
+            for (spread, exterior) in placements(state, &is_placed, normalised, &link, distances, k == 0) {
+                let mut extended = state.clone();
+                extended[child].exterior = exterior;
+                let score = if k == 0 {
+                    spread
+                } else {
+                    let mut include = is_placed.clone();
+                    include[child] = true;
+                    let sphere = (distances.len() == 1).then_some(links[0].1);
+                    refined_start_cost(&extended, &include, reference, sphere, observations, normalised, distances)
+                };
+                next.push((score, extended));
+            }
+        }
+        if next.is_empty() {
+            return Err(WandError::NoScale { camera: child, other: parent });
+        }
+        next.sort_by(|a, b| a.0.total_cmp(&b.0));
+        next.truncate(START_BEAM);
+        states = next;
+        is_placed[child] = true;
+    }
+    states.into_iter().nth(choice).map(|(_, s)| s).ok_or(WandError::NoAlternative)
+}
+
+/// The two-view solutions of one link, with the correspondences they were found from.
+struct LinkConsensus {
+    parent: usize,
+    /// (key, parent's normalised point, child's normalised point).
+    pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)>,
+    candidates: Vec<crate::geometry::RelativePose>,
+}
+
+/// The relative orientations of `child` to `parent` that the markers they share admit.
+fn link_consensus(
+    cameras: &[Camera],
+    normalised: &[Vec<Option<Vector2<f64>>>],
+    (parent, child): (usize, usize),
+    inlier_threshold_px: Option<f64>,
+) -> Result<LinkConsensus, WandError> {
+    let px = focal_px(&cameras[parent]).min(focal_px(&cameras[child])).max(1e-9);
     let pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)> =
         normalised.iter().enumerate().filter_map(|(k, v)| Some((k, v[parent]?, v[child]?))).collect();
     let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
     let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
-    let px = focal(parent).min(focal(child)).max(1e-9);
     let (candidates, search) = match inlier_threshold_px {
         Some(t) => {
             let candidates = crate::geometry::relative_pose_candidates(&x1, &x2, t / px);
@@ -1089,7 +1392,7 @@ fn place_by_relative_orientation(
             };
             (candidates, search)
         }
-        None => crate::geometry::relative_pose_adaptive(&x1, &x2, 0.5 / px, 8.0 / px),
+        None => crate::geometry::relative_pose_adaptive(&x1, &x2, 0.5 / px, START_TRUNCATION_PX / px),
     };
     if candidates.is_empty() {
         return Err(WandError::RelativeOrientation {
@@ -1104,6 +1407,31 @@ fn place_by_relative_orientation(
                 .join(", "),
         });
     }
+    Ok(LinkConsensus { parent, pairs, candidates })
+}
+
+/// A camera's focal length in pixels (the mean of both axes').
+fn focal_px(camera: &Camera) -> f64 {
+    0.5 * (camera.interior.fx.abs() + camera.interior.fy.abs())
+}
+
+/// The child's exterior for each two-view solution of a link, given the placed cameras:
+/// scale from the known distances (or, for one marker, from the depths of points the
+/// placed cameras triangulate), ranked by the spread of the scale ratios (a solution whose
+/// triangulated wand has the steadiest length first; for one marker, the consensus' own
+/// order). Solutions without a scale are left out.
+fn placements(
+    placed: &[Camera],
+    is_placed: &[bool],
+    normalised: &[Vec<Option<Vector2<f64>>>],
+    link: &LinkConsensus,
+    distances: &[f64],
+    first_link: bool,
+) -> Vec<(f64, crate::camera::Exterior)> {
+    let n_cams = placed.len();
+    let point_only = distances.len() == 1;
+    let n_frames = normalised.len() / distances.len();
+    let (parent, pairs) = (link.parent, &link.pairs);
     // Each candidate's scale ratios: known length over triangulated length (or, for one
     // marker, depths of points the placed cameras triangulate).
     let ratios_of = |rel: &crate::geometry::RelativePose| -> Vec<f64> {
@@ -1159,38 +1487,28 @@ fn place_by_relative_orientation(
         }
         ratios
     };
-    // Of the two-view solutions, the one whose triangulated wand has the steadiest length
-    // (a reversed or twisted structure fits two views nearly as well, but not the known
-    // distances); for one marker, the best fitting one. `choice` > 0 asks for a later one
-    // (a retry after a start that ended badly).
-    let mut ranked: Vec<(f64, crate::geometry::RelativePose, Vec<f64>)> = candidates
-        .into_iter()
+    let mut ranked: Vec<(f64, crate::camera::Exterior)> = link
+        .candidates
+        .iter()
         .enumerate()
-        .map(|(k, candidate)| {
-            let mut ratios = ratios_of(&candidate);
+        .filter_map(|(k, candidate)| {
+            let mut ratios = ratios_of(candidate);
+            ratios.retain(|r| r.is_finite());
+            let scale = median(&mut ratios.clone())?;
             let spread = if point_only {
                 k as f64
             } else {
-                median(&mut ratios.clone()).map_or(f64::INFINITY, |mid| {
-                    let mut deviations: Vec<f64> = ratios.iter().map(|r| (r / mid - 1.0).abs()).collect();
-                    median(&mut deviations).unwrap_or(f64::INFINITY)
-                })
+                let mut deviations: Vec<f64> = ratios.iter().map(|r| (r / scale - 1.0).abs()).collect();
+                median(&mut deviations).unwrap_or(f64::INFINITY)
             };
-            ratios.retain(|r| r.is_finite());
-            (spread, candidate, ratios)
+            let p = placed[parent].exterior;
+            let rotation = candidate.rotation * p.rotation;
+            let translation = candidate.rotation * p.translation + candidate.translation * scale;
+            Some((spread, crate::camera::Exterior { rotation, translation }))
         })
         .collect();
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if choice >= ranked.len() {
-        return Err(WandError::NoAlternative);
-    }
-    let (_, rel, mut ratios) = ranked.swap_remove(choice);
-    let scale = median(&mut ratios).ok_or(WandError::NoScale { camera: child, other: parent })?;
-    let p = placed[parent].exterior;
-    let rotation = rel.rotation * p.rotation;
-    let translation = rel.rotation * p.translation + rel.translation * scale;
-    placed[child].exterior = crate::camera::Exterior { rotation, translation };
-    Ok(())
+    ranked
 }
 
 /// The least-squares line `X(D) = origin + D·direction` through triangulated markers at

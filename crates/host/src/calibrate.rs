@@ -38,11 +38,24 @@ pub struct CalibrateSettings {
     /// With `refine_interior`, only these interior parameters (indices into
     /// [`primas_calib::camera::INTERIOR_NAMES`]); `None` refines them all.
     pub refine_only: Option<Vec<usize>>,
+    /// With `refine_interior`, fy moves with fx ([`WandOptions::fixed_aspect`]).
+    pub fixed_aspect: bool,
+    /// With `refine_interior`, cameras that share their interior.
+    pub interior_groups: Option<InteriorGroups>,
     pub reference_camera: usize,
     pub max_iterations: usize,
     /// Wand, single marker: the start's inlier distance in pixels; `None` reads it from the
     /// data ([`WandOptions::inlier_threshold_px`]).
     pub inlier_threshold_px: Option<f64>,
+}
+
+/// Cameras that share their interior ([`WandOptions::interior_groups`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum InteriorGroups {
+    /// Every camera: one model.
+    All,
+    /// A group label per camera.
+    Labels(Vec<usize>),
 }
 
 /// A calibration's outcome, with what the report needs.
@@ -230,6 +243,11 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
         reference_camera: settings.reference_camera,
         refine_interior: settings.refine_interior,
         inlier_threshold_px: settings.inlier_threshold_px,
+        fixed_aspect: settings.fixed_aspect,
+        interior_groups: settings.interior_groups.as_ref().map(|g| match g {
+            InteriorGroups::All => vec![0; initial.len()],
+            InteriorGroups::Labels(labels) => labels.clone(),
+        }),
         ..WandOptions::default()
     };
     options.solve.max_iterations = settings.max_iterations;

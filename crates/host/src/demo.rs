@@ -240,6 +240,8 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
         interior: None,
         refine_interior: false,
         refine_only: None,
+        fixed_aspect: false,
+        interior_groups: None,
         reference_camera: 0,
         max_iterations: 300,
         inlier_threshold_px: None,

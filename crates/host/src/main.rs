@@ -265,6 +265,14 @@ enum Command {
         /// lengths; `fx,fy,cx,cy` with the principal points); implies --refine-interior.
         #[arg(long)]
         refine: Option<String>,
+        /// With refined interiors, fy moves with fx (their ratio held): one focal length per
+        /// camera, as easyWand refines it.
+        #[arg(long)]
+        fixed_aspect: bool,
+        /// With refined interiors, cameras of one model share them: alone, all cameras;
+        /// or a group label per camera, comma-separated (`0,0,1,1`: two models).
+        #[arg(long, num_args = 0..=1, default_missing_value = "all")]
+        shared_interior: Option<String>,
         /// The frame rate of a digitized .csv, Hz.
         #[arg(long, default_value_t = 100.0)]
         rate: f64,
@@ -686,6 +694,8 @@ fn run(cli: Cli) -> Result<()> {
             interior,
             refine_interior,
             refine,
+            fixed_aspect,
+            shared_interior,
             rate,
             reference,
             max_iterations,
@@ -693,6 +703,19 @@ fn run(cli: Cli) -> Result<()> {
             out,
             report,
         } => {
+            let interior_groups = match shared_interior.as_deref() {
+                None => None,
+                Some("all") => Some(primas_host::calibrate::InteriorGroups::All),
+                Some(list) => Some(primas_host::calibrate::InteriorGroups::Labels(
+                    list.split(',')
+                        .map(|v| {
+                            v.trim()
+                                .parse::<usize>()
+                                .with_context(|| format!("--shared-interior {list:?}: {v:?} is not a group number"))
+                        })
+                        .collect::<Result<Vec<usize>>>()?,
+                )),
+            };
             let refine_only = refine
                 .map(|list| {
                     list.split(',')
@@ -741,8 +764,10 @@ fn run(cli: Cli) -> Result<()> {
                 plate: (rows, cols, spacing),
                 wand,
                 interior,
-                refine_interior: refine_interior || refine_only.is_some(),
+                refine_interior: refine_interior || refine_only.is_some() || fixed_aspect || interior_groups.is_some(),
                 refine_only,
+                fixed_aspect,
+                interior_groups,
                 reference_camera: reference,
                 max_iterations,
                 inlier_threshold_px: inlier_threshold,

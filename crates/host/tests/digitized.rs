@@ -155,3 +155,46 @@ fn wand_from_dltdv_points_in_one_command() {
         assert!((a.exterior.centre() - b.exterior.centre()).norm() < 1e-9);
     }
 }
+
+/// The same rig as one camera model: `--fixed-aspect --shared-interior` gives the three
+/// cameras one interior (bit-identical) with the profile's aspect, its focal length nearer
+/// the truth than the profile's 4 % (three cameras' views fix one focal length better than
+/// three), and a bad group list is refused with the flag named.
+#[test]
+fn one_camera_model_shares_its_interior() {
+    let d = dir("shared");
+    let seed = 4;
+    let rig = Rig::around(3, Sensor::modern(60.0), &Volume::cube_on_floor(3.0), RingLayout::default(), seed);
+    let (csv, prof) = (d.join("wand_xypts.csv"), d.join("profile.txt"));
+    std::fs::write(&csv, dltdv_csv(&rig, 120, seed)).unwrap();
+    profile(&rig, &prof);
+    let out = d.join("wand.json");
+    let calibrate = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_primas"))
+            .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.5", "--interior"])
+            .arg(&prof)
+            .args(["--refine", "fx,fy"])
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let run = calibrate(&["--fixed-aspect", "--shared-interior"]);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    println!("{stdout}");
+    let cams = primas_calib::load_cameras(&out).unwrap();
+    for c in &cams[1..] {
+        assert_eq!(c.interior, cams[0].interior, "{}", c.name);
+    }
+    let truth = &rig.cameras[0].interior;
+    assert!((cams[0].interior.fy / cams[0].interior.fx - truth.fy / truth.fx).abs() < 1e-12);
+    let e = (cams[0].interior.fx / truth.fx - 1.0).abs();
+    println!("the shared focal length is {:.2} % off the truth", 100.0 * e);
+    assert!(e < 0.02, "shared focal length {e:.4} off");
+    let refused = calibrate(&["--shared-interior", "0,1"]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("interior groups: 2 labels given for 3 cameras"), "{stderr}");
+}

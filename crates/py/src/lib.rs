@@ -1203,7 +1203,13 @@ fn wand_options(
     start: &str,
     max_iterations: usize,
     inlier_threshold_px: Option<f64>,
+    (fixed_aspect, interior_groups): (bool, Option<Vec<usize>>),
 ) -> PyResult<calib::wand::WandOptions> {
+    if let Some(g) = &interior_groups
+        && g.len() != cameras
+    {
+        return Err(value_error(format!("interior_groups: {} labels for {cameras} cameras", g.len())));
+    }
     if let Some(t) = inlier_threshold_px
         && !(t.is_finite() && t > 0.0)
     {
@@ -1228,9 +1234,11 @@ fn wand_options(
     };
     let mut options = calib::wand::WandOptions {
         reference_camera,
-        refine_interior,
+        refine_interior: refine_interior || fixed_aspect || interior_groups.is_some(),
         start_from_given,
         inlier_threshold_px,
+        fixed_aspect,
+        interior_groups,
         ..Default::default()
     };
     options.solve.loss = loss;
@@ -1286,9 +1294,12 @@ fn stick_observations(
 /// `refine_interior=True` all interiors and distortions are refined too (full mode). With a
 /// two-marker wand whose ends are not labelled consistently, pass `unordered=True`.
 /// `start="given"` refines the given exteriors instead of the automatic start;
-/// `max_iterations=0` returns the start itself.
+/// `max_iterations=0` returns the start itself. `fixed_aspect=True` refines one focal
+/// length per camera (fy moves with fx, as easyWand does); `interior_groups` (a label per
+/// camera, e.g. `[0, 0, 0]`) makes cameras of one model share their interior. Both imply
+/// `refine_interior`.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None))]
+#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_wand(
     py: Python<'_>,
@@ -1303,6 +1314,8 @@ fn calibrate_wand(
     start: &str,
     max_iterations: usize,
     inlier_threshold_px: Option<f64>,
+    fixed_aspect: bool,
+    interior_groups: Option<Vec<usize>>,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let positions: Vec<f64> = float_array(py, "wand", wand)?.iter().copied().collect();
@@ -1326,6 +1339,7 @@ fn calibrate_wand(
         start,
         max_iterations,
         inlier_threshold_px,
+        (fixed_aspect, interior_groups),
     )?;
     let mut obs = stick_observations(py, "observations", observations, cams.len(), Some(positions.len()))?;
     let result = py
@@ -1343,9 +1357,10 @@ fn calibrate_wand(
 /// at unknown positions, `observations` (F, C, 2) with NaN where unseen; interiors known.
 /// `known_length=(frame_a, frame_b, metres)` sets the scale from the distance between the
 /// marker's positions in two frames; without it the scale is arbitrary (reference camera to
-/// its first linked camera = 1) and `.scale_known` is False.
+/// its first linked camera = 1) and `.scale_known` is False. `fixed_aspect` and
+/// `interior_groups` as for `calibrate_wand`.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300, inlier_threshold_px = None))]
+#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_single_marker(
     py: Python<'_>,
@@ -1359,6 +1374,8 @@ fn calibrate_single_marker(
     start: &str,
     max_iterations: usize,
     inlier_threshold_px: Option<f64>,
+    fixed_aspect: bool,
+    interior_groups: Option<Vec<usize>>,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let options = wand_options(
@@ -1370,6 +1387,7 @@ fn calibrate_single_marker(
         start,
         max_iterations,
         inlier_threshold_px,
+        (fixed_aspect, interior_groups),
     )?;
     let obs = stick_observations(py, "observations", observations, cams.len(), None)?;
     let known = known_length.map(|(a, b, length)| calib::wand::KnownLength { frames: (a, b), length });

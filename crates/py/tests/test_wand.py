@@ -133,3 +133,27 @@ def test_unknown_wand_position_is_estimated():
     assert abs(r.wand_positions[1] - 0.2) < 5e-4, r.wand_positions
     with pytest.raises(ValueError, match="infinity"):
         primas.calibrate_wand(cams, obs, [0.0, np.inf, 0.5])
+
+
+def test_shared_interior_and_fixed_aspect():
+    """Four cameras of one model whose profile's focal lengths are off by -3..+4 %: with one
+    interior for all and the aspect held, every camera gets the same K, the aspect ratio
+    stays exactly the profile's, and the focal length comes back to the true one."""
+    cams = rig()
+    wand = [0.0, 0.2, 0.5]
+    obs, _ = wand_data(cams, wand, frames=600, noise=0.3, seed=3)
+    start = []
+    for c, scale in zip(cams, [1.04, 0.97, 1.02, 0.99]):
+        K = c.K.copy()
+        K[0, 0] *= scale
+        K[1, 1] *= scale
+        start.append(primas.Camera(604, 288, K, c.dist, c.rvec if not start else [0, 0, 0], c.tvec if not start else [0, 0, 0]))
+    r = primas.calibrate_wand(start, obs, wand, interior_groups=[0, 0, 0, 0], fixed_aspect=True)
+    K0 = r.cameras[0].K
+    for cam in r.cameras[1:]:
+        assert np.array_equal(cam.K, K0)
+    assert K0[1, 1] / K0[0, 0] == pytest.approx(330.0 / 520.0, rel=1e-12)
+    assert abs(K0[0, 0] / 520.0 - 1) < 0.01, K0
+    assert abs(r.wand_length[0] - 0.5) < 2e-3
+    with pytest.raises(ValueError, match="interior_groups: 3 labels for 4 cameras"):
+        primas.calibrate_wand(start, obs, wand, interior_groups=[0, 0, 0])
