@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use nalgebra::Vector2;
 use primas_calib::plate::{PlateObservation, PlateOptions};
 use primas_calib::wand::{StickObservation, WandOptions};
@@ -70,6 +70,8 @@ pub struct Calibrated {
     pub converged: bool,
     /// Per camera: residual vectors (pixels) of every observation used.
     pub residuals: Vec<Vec<Vector2<f64>>>,
+    /// Per camera: the observed pixel of each of those residuals.
+    pub observed: Vec<Vec<Vector2<f64>>>,
     /// World points the calibration placed (plate markers, wand markers), for the layout.
     pub points: Vec<Vec3>,
     /// Free-text lines for the summary (wand length, scale, …).
@@ -146,11 +148,13 @@ fn plate(log: &Log, settings: &CalibrateSettings, cameras: usize, sizes: &[(u32,
     options.solve.max_iterations = settings.max_iterations;
     let cal = primas_calib::plate::calibrate_plate(&points, &observations, sizes, &options)?;
     let mut residuals = vec![Vec::new(); cameras];
+    let mut observed = vec![Vec::new(); cameras];
     for o in &observations {
         let pose = &cal.poses[o.pose];
         let x = pose.rotation * points[o.marker] + pose.translation;
         if let Some(p) = cal.cameras[o.camera].project(&x) {
             residuals[o.camera].push(o.pixel - p);
+            observed[o.camera].push(o.pixel);
         }
     }
     let placed: Vec<Vec3> =
@@ -164,6 +168,7 @@ fn plate(log: &Log, settings: &CalibrateSettings, cameras: usize, sizes: &[(u32,
         iterations: cal.report.iterations.len(),
         converged: cal.report.converged,
         residuals,
+        observed,
         points: placed,
         notes: vec![format!(
             "plate {rows} x {cols} at {spacing} m found in {views_found} of {views_total} camera views; {} outliers; world frame = the plate in its first pose",
@@ -284,19 +289,21 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
     }
     // Residuals and placed points from the sticks.
     let mut residuals = vec![Vec::new(); cameras];
+    let mut observed = vec![Vec::new(); cameras];
     let mut points = Vec::new();
     for (_, o) in observations.iter().enumerate().filter(|(i, _)| cal.outliers.binary_search(i).is_err()) {
         if let Some(Some(stick)) = cal.sticks.get(o.frame) {
             let marker =
                 if cal.swapped.contains(&(o.frame, o.camera)) { cal.positions.len() - 1 - o.marker } else { o.marker };
-            let x = stick.origin + stick.direction * cal.positions[marker];
+            let x = stick.marker(cal.positions[marker] - cal.positions[0]);
             if let Some(p) = cal.cameras[o.camera].project(&x) {
                 residuals[o.camera].push(o.pixel - p);
+                observed[o.camera].push(o.pixel);
             }
         }
     }
     for stick in cal.sticks.iter().flatten().step_by(10) {
-        points.extend(cal.positions.iter().map(|d| stick.origin + stick.direction * *d));
+        points.extend(cal.positions.iter().map(|d| stick.marker(d - cal.positions[0])));
     }
     Ok(Calibrated {
         cameras: cal.cameras.clone(),
@@ -307,6 +314,7 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
         iterations: cal.report.iterations.len(),
         converged: cal.report.converged,
         residuals,
+        observed,
         points,
         notes,
     })
@@ -348,101 +356,30 @@ impl Calibrated {
         s
     }
 
-    /// Writes `index.html` (residuals per camera, camera layout) into `dir`.
+    /// Writes the report's `index.html` into `dir`: residuals and image coverage per camera,
+    /// the camera layout ([`crate::report::calibration_report`]).
     pub fn write_report(&self, dir: &Path, method: Method, recording: &Path) -> Result<PathBuf> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let mut html = String::from(
-            "<!doctype html><meta charset=utf-8><title>primas calibration report</title>\
-             <style>body{font-family:sans-serif;margin:2em}svg{background:#fafafa;border:1px solid #ddd;margin:4px}\
-             td,th{padding:2px 8px;text-align:right}</style>",
-        );
-        let _ = write!(
-            html,
-            "<h1>{method:?} calibration</h1><p>Recording <code>{}</code>: {} cameras, {} frames used, {} dropped, {} iterations{}.</p><ul>",
-            recording.display(),
+        let summary = format!(
+            "Recording <code>{}</code>: {} cameras, {} frames used, {} dropped, {} iterations{}.",
+            crate::report::escape(&recording.display().to_string()),
             self.cameras.len(),
             self.frames_used,
             self.frames_dropped,
             self.iterations,
             if self.converged { "" } else { " — <b>not converged</b>" }
         );
-        for n in &self.notes {
-            let _ = write!(html, "<li>{n}</li>");
-        }
-        html.push_str("</ul><h2>Per camera</h2><table><tr><th>camera</th><th>RMS px</th><th>residuals</th>");
-        for (c, cam) in self.cameras.iter().enumerate() {
-            let _ = write!(
-                html,
-                "<tr><td>{}</td><td>{:.3}</td><td>{}</td></tr>",
-                cam.name,
-                self.rms_px[c],
-                self.residuals[c].len()
-            );
-        }
-        html.push_str("</table><h2>Residuals (x right, y down; circle = 3 × RMS)</h2>");
-        for (c, res) in self.residuals.iter().enumerate() {
-            html.push_str(&residual_plot(&self.cameras[c].name, res, self.rms_px[c]));
-        }
-        html.push_str("<h2>Camera layout (top view, world x right, y up)</h2>");
-        html.push_str(&layout_plot(&self.cameras, &self.points));
-        let path = dir.join("index.html");
-        std::fs::write(&path, html).with_context(|| format!("writing {}", path.display()))?;
-        Ok(path)
+        crate::report::calibration_report(
+            dir,
+            &crate::report::CalibrationPage {
+                title: format!("{method:?} calibration"),
+                summary,
+                notes: &self.notes,
+                cameras: &self.cameras,
+                rms_px: &self.rms_px,
+                observed: &self.observed,
+                residuals: &self.residuals,
+                points: &self.points,
+            },
+        )
     }
-}
-
-fn residual_plot(name: &str, residuals: &[Vector2<f64>], rms: f64) -> String {
-    let size = 220.0;
-    let scale_px = residuals.iter().map(|r| r.x.abs().max(r.y.abs())).fold(3.0 * rms, f64::max).max(1e-6) * 1.1;
-    let to = |v: f64| size / 2.0 + v / scale_px * size / 2.0;
-    let mut svg = format!(
-        "<svg width={size} height={size} viewBox='0 0 {size} {size}'><text x=4 y=14 font-size=12>{name}: ±{scale_px:.2} px</text>\
-         <line x1=0 y1={h} x2={size} y2={h} stroke=#ccc /><line x1={h} y1=0 x2={h} y2={size} stroke=#ccc />\
-         <circle cx={h} cy={h} r={r:.1} fill=none stroke=#c33 />",
-        h = size / 2.0,
-        r = 3.0 * rms / scale_px * size / 2.0
-    );
-    // At most 4000 dots per camera keeps the page light.
-    let step = residuals.len().div_ceil(4000).max(1);
-    for r in residuals.iter().step_by(step) {
-        let _ = write!(svg, "<circle cx={:.1} cy={:.1} r=1 fill=#36c fill-opacity=0.4 />", to(r.x), to(r.y));
-    }
-    svg.push_str("</svg>");
-    svg
-}
-
-fn layout_plot(cameras: &[Camera], points: &[Vec3]) -> String {
-    let size = 480.0;
-    let mut all: Vec<Vector2<f64>> = cameras.iter().map(|c| c.exterior.centre().xy()).collect();
-    all.extend(points.iter().map(Vec3::xy));
-    let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
-    for p in &all {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    let span = (hi - lo).max().max(1e-6) * 1.15;
-    let mid = (lo + hi) / 2.0;
-    let to = |p: Vector2<f64>| ((p.x - mid.x) / span * size + size / 2.0, size / 2.0 - (p.y - mid.y) / span * size);
-    let mut svg = format!("<svg width={size} height={size} viewBox='0 0 {size} {size}'>");
-    let step = points.len().div_ceil(3000).max(1);
-    for p in points.iter().step_by(step) {
-        let (x, y) = to(p.xy());
-        let _ = write!(svg, "<circle cx={x:.1} cy={y:.1} r=1.2 fill=#999 />");
-    }
-    for cam in cameras {
-        let c = cam.exterior.centre();
-        let axis = cam.exterior.rotation.inverse() * Vec3::z();
-        let (x, y) = to(c.xy());
-        let (x2, y2) = to(c.xy() + axis.xy().normalize() * span * 0.08);
-        let _ = write!(
-            svg,
-            "<line x1={x:.1} y1={y:.1} x2={x2:.1} y2={y2:.1} stroke=#c33 stroke-width=2 />\
-             <circle cx={x:.1} cy={y:.1} r=5 fill=#c33 /><text x={:.1} y={:.1} font-size=12>{}</text>",
-            x + 7.0,
-            y - 7.0,
-            cam.name
-        );
-    }
-    svg.push_str("</svg>");
-    svg
 }

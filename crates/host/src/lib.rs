@@ -26,5 +26,6 @@ pub mod log;
 pub mod mcap_check;
 pub mod qtm;
 pub mod record;
+pub mod report;
 pub mod tracks;
 pub mod vbox;

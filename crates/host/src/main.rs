@@ -311,6 +311,10 @@ enum Command {
         /// epipolar curves through a refractive window are drawn.
         #[arg(long, allow_hyphen_values = true)]
         volume: Option<String>,
+        /// Write an HTML report into this folder: per marker its frames, gaps and
+        /// reprojection RMS, the track lengths, and the volume the points fill.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// Export a track file to C3D, TRC (OpenSim) or CSV.
     ///
@@ -789,7 +793,7 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
-        Command::Reconstruct { recording, cameras, out, epipolar_tol, reprojection_tol, volume } => {
+        Command::Reconstruct { recording, cameras, out, epipolar_tol, reprojection_tol, volume, report } => {
             for (name, v) in [("--epipolar-tol", epipolar_tol), ("--reprojection-tol", reprojection_tol)] {
                 if let Some(v) = v
                     && !(v.is_finite() && v > 0.0)
@@ -821,6 +825,12 @@ fn run(cli: Cli) -> Result<()> {
             }
             let summary = primas_host::tracks::reconstruct_with(&log, &cams, &out, progress, &search)?;
             println!("{}", summary.describe(&out));
+            if let Some(dir) = report {
+                let tracks = primas_host::log::read_log(&out)?;
+                let trajectories = primas_host::tracks::Trajectories::from_log(&tracks)?;
+                let page = primas_host::report::tracks_report(&dir, &out, &trajectories, &cams)?;
+                println!("report: {}", page.display());
+            }
             Ok(())
         }
         Command::Export { tracks, format, out, fill_gaps } => {
