@@ -368,6 +368,8 @@ def calibrate_wand(
     start: str = "automatic",
     max_iterations: int = 300,
     inlier_threshold_px: Optional[float] = None,
+    fixed_aspect: bool = False,
+    interior_groups: Optional[Sequence[int]] = None,
 ) -> WandCalibration:
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
 
@@ -376,7 +378,11 @@ def calibrate_wand(
     ``refine_interior``; the reference camera keeps its exterior. ``loss``: "huber",
     "cauchy" or "linear", scale ``loss_scale`` px. ``unordered``: a two-marker wand whose
     ends are labelled arbitrarily per view. ``start="given"`` refines the given exteriors;
-    ``max_iterations=0`` returns the start itself.
+    ``max_iterations=0`` returns the start itself. ``inlier_threshold_px``: the start's
+    inlier distance (default: read from the data). ``fixed_aspect``: one focal length per
+    camera (fy moves with fx, as easyWand refines it); ``interior_groups``: a label per
+    camera, cameras with the same label share their interior (one camera model); both
+    imply ``refine_interior``.
     """
 
 def calibrate_single_marker(
@@ -390,6 +396,8 @@ def calibrate_single_marker(
     start: str = "automatic",
     max_iterations: int = 300,
     inlier_threshold_px: Optional[float] = None,
+    fixed_aspect: bool = False,
+    interior_groups: Optional[Sequence[int]] = None,
 ) -> WandCalibration:
     """Exterior orientations from one marker at unknown positions, ``observations`` (F, C, 2).
 
