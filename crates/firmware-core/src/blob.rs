@@ -46,19 +46,24 @@ pub const Q16_ONE: u32 = 1 << 16;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Connectivity {
     #[default]
+    /// Diagonal neighbours join (the default).
     Eight,
+    /// Only horizontal and vertical neighbours join (as OpenPTV's targets).
     Four,
 }
 
 /// Settings of a [`FrameProcessor`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Config {
+    /// Image width, pixels.
     pub width: u16,
+    /// Image height, lines.
     pub height: u16,
     /// A pixel is bright when its grey value is at or above this.
     pub threshold: u16,
     /// Grey value at which a pixel counts as saturated (255 for 8-bit).
     pub saturation: u16,
+    /// Which neighbouring pixels join one marker image.
     pub connectivity: Connectivity,
     /// The ring centre's weights are `g − weight_floor` (at least 0) over the marker's pixels
     /// and the dark pixels around them (8-neighbours). Set it a few noise levels above the
@@ -121,9 +126,13 @@ pub struct Marker {
     /// Number of bright pixels.
     pub area: u32,
     /// Bounding box, inclusive pixel indices.
+    /// Left column.
     pub min_x: u16,
+    /// Top line.
     pub min_y: u16,
+    /// Right column.
     pub max_x: u16,
+    /// Bottom line.
     pub max_y: u16,
     /// [`marker_flags`].
     pub flags: u8,
@@ -184,8 +193,11 @@ impl core::fmt::Debug for Marker {
 /// Central second moments of a marker's binary image, px² in Q8.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct SecondMoments {
+    /// Σ (x − x̄)² / area, px², Q8.
     pub mu20_q8: u32,
+    /// Σ (y − ȳ)² / area, px², Q8.
     pub mu02_q8: u32,
+    /// Σ (x − x̄)(y − ȳ) / area, px², Q8.
     pub mu11_q8: i32,
 }
 
@@ -289,18 +301,22 @@ impl<const N: usize> Default for MarkerList<N> {
 }
 
 impl<const N: usize> MarkerList<N> {
+    /// The markers of the frame so far, in the order they were finished.
     pub fn as_slice(&self) -> &[Marker] {
         self.markers.get(..self.len).unwrap_or(&[])
     }
 
+    /// Forgets every marker (the next frame's start).
     pub fn clear(&mut self) {
         self.len = 0;
     }
 
+    /// How many markers are held.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether no marker is held.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
@@ -656,6 +672,7 @@ impl<const RUNS: usize, const OPEN: usize> FrameProcessor<RUNS, OPEN> {
         p
     }
 
+    /// The settings this processor runs with.
     pub fn config(&self) -> &Config {
         &self.config
     }

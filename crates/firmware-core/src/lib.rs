@@ -8,6 +8,7 @@
 //! `no_std`, no allocation, no floating point, fixed capacities (const generics) whose
 //! overflow is flagged, never a panic. The host and the Python package run this same code.
 #![no_std]
+#![warn(missing_docs)]
 
 pub mod blob;
 pub mod pipeline;

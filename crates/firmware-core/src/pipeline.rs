@@ -12,8 +12,11 @@ use crate::wire::{
 /// the marker is finished: the box's whole per-marker arithmetic.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct SentMarker {
+    /// Centre x, Q16 pixels (OpenCV's convention: pixel c's centre at c).
     pub x_q16: u32,
+    /// Centre y, Q16 pixels.
     pub y_q16: u32,
+    /// Bright pixels.
     pub area: u32,
     /// [`crate::marker_flags`].
     pub flags: u8,
@@ -61,6 +64,7 @@ pub struct CameraPipeline<const RUNS: usize, const OPEN: usize, const MARKERS: u
 }
 
 impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<RUNS, OPEN, MARKERS> {
+    /// A pipeline for camera number `camera` with `config`, sending `method`'s centres.
     pub fn new(camera: u8, config: Config, method: CentreMethod) -> Self {
         CameraPipeline {
             camera,

@@ -12,12 +12,15 @@ pub const EDGE_ONE: i32 = 256;
 /// edge `x_i`, its `dx_i = end − start`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Run {
+    /// First bright pixel (the leading edge).
     pub start: u16,
+    /// One past the last bright pixel (the trailing edge).
     pub end: u16,
     /// Leading and trailing edge as threshold crossings, Q8 pixels in OpenCV coordinates
     /// (pixel `c` spans `[c − ½, c + ½)`). Without grey values they are the pixel borders
     /// `start − ½` and `end − ½`.
     pub lead_q8: i32,
+    /// See `lead_q8`.
     pub trail_q8: i32,
     /// `Σ (g − t)` over the run's pixels (0 without grey values). At most 4096 · 65535 < 2²⁸.
     pub weight: u32,
@@ -78,6 +81,7 @@ pub struct EdgeGrey {
     pub before: Option<u16>,
     /// Grey values of the first and last bright pixel.
     pub first: u16,
+    /// See `first`.
     pub last: u16,
     /// Grey value of the pixel after the trailing edge (`None` at the image border).
     pub after: Option<u16>,

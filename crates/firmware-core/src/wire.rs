@@ -73,6 +73,7 @@ impl CentreMethod {
         }
     }
 
+    /// The method of its wire code (binary 0, grey 1, edge 2, ring 3); `None` for another.
     pub fn from_u8(v: u8) -> Option<Self> {
         match v {
             0 => Some(CentreMethod::Binary),
@@ -93,7 +94,9 @@ pub fn scale_factor(side: u16) -> u16 {
 /// One marker as sent: the centre in 15-bit scaled units, area and flags.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct WireMarker {
+    /// x in units of 1/αx pixel (15 bits).
     pub x: u16,
+    /// y in units of 1/αy pixel (15 bits).
     pub y: u16,
     /// Area in pixels, at most 4095 (4095 = "4095 or more").
     pub area: u16,
@@ -148,22 +151,32 @@ impl WireMarker {
 /// The fixed part of a camera-frame packet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct FrameHeader {
+    /// The camera's number in the box (0-based).
     pub camera: u8,
     /// [`crate::blob::frame_flags`] of the frame.
     pub status: u8,
+    /// The box's frame counter (the host assembles frames by it).
     pub frame: u32,
+    /// The frame's time on the box's clock, µs.
     pub timestamp_us: u64,
 }
 
 /// What the box tells a host about its stream, for one camera.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct CameraDescription {
+    /// Image width, pixels.
     pub width: u16,
+    /// Image height, lines.
     pub height: u16,
+    /// Wire units per pixel in x (the paper's αx).
     pub alpha_x: u16,
+    /// Wire units per pixel in y (the paper's αy).
     pub alpha_y: u16,
+    /// The grey threshold in use.
     pub threshold: u16,
+    /// Which centre the markers carry.
     pub method: CentreMethod,
+    /// Bits per pixel of the camera (8 or 16).
     pub bits: u8,
 }
 
@@ -172,7 +185,9 @@ pub struct CameraDescription {
 pub struct StreamDescription {
     /// Frame rate in milli-hertz (100 Hz = 100,000).
     pub rate_millihz: u32,
+    /// Cameras in use: the first entries of `cameras`.
     pub camera_count: u8,
+    /// Each camera's description.
     pub cameras: [CameraDescription; MAX_CAMERAS],
 }
 
@@ -211,10 +226,14 @@ impl StreamDescription {
 pub enum Command {
     /// Set the threshold of `camera` (0xFF = all) from the next frame on.
     SetThreshold {
+        /// The camera's number, or 0xFF for all.
         camera: u8,
+        /// The new grey threshold.
         threshold: u16,
     },
+    /// Start sending frames.
     Start,
+    /// Stop sending frames (the box keeps listening).
     Stop,
     /// Send the stream description now.
     Describe,
@@ -351,14 +370,17 @@ pub struct Markers<'a> {
 }
 
 impl<'a> Markers<'a> {
+    /// Markers in the packet.
     pub fn len(&self) -> usize {
         self.bytes.len() / MARKER_BYTES
     }
 
+    /// Whether the packet holds no marker.
     pub fn is_empty(&self) -> bool {
         self.bytes.is_empty()
     }
 
+    /// The markers, decoded.
     pub fn iter(&self) -> impl Iterator<Item = WireMarker> + 'a {
         self.bytes
             .chunks_exact(MARKER_BYTES)
@@ -369,8 +391,16 @@ impl<'a> Markers<'a> {
 /// A decoded packet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Packet<'a> {
-    Frame { header: FrameHeader, markers: Markers<'a> },
+    /// A camera's frame: its header and markers.
+    Frame {
+        /// The frame's camera, status, counter and time.
+        header: FrameHeader,
+        /// Its markers.
+        markers: Markers<'a>,
+    },
+    /// The stream description.
     Description(StreamDescription),
+    /// A host command.
     Command(Command),
 }
 
@@ -394,9 +424,13 @@ pub enum DecodeError {
 /// Counts kept by a [`Decoder`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct DecoderStats {
+    /// Packets decoded.
     pub packets: u64,
+    /// Byte runs between delimiters that were not a valid packet.
     pub rejected: u64,
+    /// Of those, packets whose CRC-32 did not match.
     pub crc_errors: u64,
+    /// Bytes read.
     pub bytes: u64,
 }
 
@@ -416,6 +450,7 @@ impl<const N: usize> Default for Decoder<N> {
 }
 
 impl<const N: usize> Decoder<N> {
+    /// What the decoder has seen so far.
     pub fn stats(&self) -> DecoderStats {
         self.stats
     }
