@@ -228,6 +228,25 @@ struct Obs {
     pixel: Vector2<f64>,
 }
 
+impl Obs {
+    /// An input observation as the solver holds it; `None` when its frame's stick is not
+    /// in the solve.
+    fn of(
+        o: &StickObservation,
+        stick_of_frame: &[Option<usize>],
+        slot_of_stick: &[Option<usize>],
+        distances: &[f64],
+    ) -> Option<Obs> {
+        Some(Obs {
+            stick: slot_of_stick[stick_of_frame[o.frame]?]?,
+            camera: o.camera,
+            marker: o.marker,
+            distance: distances[o.marker],
+            pixel: o.pixel,
+        })
+    }
+}
+
 struct StickProblem {
     observations: Vec<Obs>,
     cameras: Vec<Camera>,
@@ -748,23 +767,9 @@ fn solve_sticks(
     let mut solve = options.solve;
     let (mut problem, mut report, slot_of_stick) = loop {
         rounds += 1;
-        // Sticks the active observations still determine well: two markers each seen by two
-        // cameras (one marker's ray against a sphere about the other fixes the direction only
-        // where they meet at an angle, and near-singular frames spoil the whole solve).
-        let mut views_of: Vec<Vec<usize>> = vec![vec![0; positions.len()]; sticks.len()];
-        for ((_, o), _) in screen.candidates.iter().zip(&screen.active).filter(|(_, a)| **a) {
-            if let Some(s) = stick_of_frame[o.frame] {
-                views_of[s][o.marker] += 1;
-            }
-        }
-        let mut slot_of_stick = vec![None; sticks.len()];
-        let mut in_use = Vec::new();
-        for (s, views) in views_of.iter().enumerate() {
-            if views.iter().filter(|&&v| v >= 2).count() >= if point_only { 1 } else { 2 } {
-                slot_of_stick[s] = Some(in_use.len());
-                in_use.push(sticks[s]);
-            }
-        }
+        // Sticks the active observations still determine well.
+        let active = screen.candidates.iter().zip(&screen.active).filter(|(_, a)| **a).map(|((_, o), _)| o);
+        let (slot_of_stick, in_use) = determined_sticks(active, &stick_of_frame, &sticks, positions.len());
         if in_use.len() < 3 {
             return Err(WandError::TooFewFrames { frames: in_use.len() });
         }
@@ -773,15 +778,7 @@ fn solve_sticks(
             .iter()
             .zip(&screen.active)
             .filter(|(_, a)| **a)
-            .filter_map(|((_, o), _)| {
-                Some(Obs {
-                    stick: slot_of_stick[stick_of_frame[o.frame]?]?,
-                    camera: o.camera,
-                    marker: o.marker,
-                    distance: distances[o.marker],
-                    pixel: o.pixel,
-                })
-            })
+            .filter_map(|((_, o), _)| Obs::of(o, &stick_of_frame, &slot_of_stick, &distances))
             .collect();
         let mut problem = StickProblem {
             observations: solver_obs,
@@ -1202,6 +1199,34 @@ fn initial_sticks(
     (stick_of_frame, sticks, triangulated)
 }
 
+/// The sticks that `observations` determine well: two markers (one for a single marker) each
+/// seen by two cameras (one marker's ray against a sphere about the other fixes the direction
+/// only where they meet at an angle, and near-singular frames spoil the whole solve). Returns
+/// each stick's slot among those kept, and the kept sticks.
+fn determined_sticks<'a>(
+    observations: impl Iterator<Item = &'a StickObservation>,
+    stick_of_frame: &[Option<usize>],
+    sticks: &[StickPose],
+    markers: usize,
+) -> (Vec<Option<usize>>, Vec<StickPose>) {
+    let mut views = vec![vec![0usize; markers]; sticks.len()];
+    for o in observations {
+        if let Some(s) = stick_of_frame[o.frame] {
+            views[s][o.marker] += 1;
+        }
+    }
+    let needed = if markers == 1 { 1 } else { 2 };
+    let mut slot_of_stick = vec![None; sticks.len()];
+    let mut in_use = Vec::new();
+    for (s, v) in views.iter().enumerate() {
+        if v.iter().filter(|&&n| n >= 2).count() >= needed {
+            slot_of_stick[s] = Some(in_use.len());
+            in_use.push(sticks[s]);
+        }
+    }
+    (slot_of_stick, in_use)
+}
+
 /// How well a partial start explains the observations of its placed cameras (`include`)
 /// once refined a little: the sticks triangulated, a few damped Gauss–Newton steps with
 /// the interiors held and a Huber loss, then Σ min(r², T²) over every observation of the
@@ -1225,33 +1250,11 @@ fn refined_start_cost(
     let stride = stick_of_frame.len().div_ceil(START_SAMPLE_FRAMES).max(1);
     let own: Vec<&StickObservation> =
         observations.iter().map(|(_, o)| o).filter(|o| include[o.camera] && o.frame % stride == 0).collect();
-    // Sticks the observations determine: two markers (one for a single marker) seen twice.
-    let mut views = vec![vec![0usize; markers]; sticks.len()];
-    for o in &own {
-        if let Some(s) = stick_of_frame[o.frame] {
-            views[s][o.marker] += 1;
-        }
-    }
-    let mut slot_of_stick = vec![None; sticks.len()];
-    let mut in_use = Vec::new();
-    for (s, v) in views.iter().enumerate() {
-        if v.iter().filter(|&&n| n >= 2).count() >= if point_only { 1 } else { 2 } {
-            slot_of_stick[s] = Some(in_use.len());
-            in_use.push(sticks[s]);
-        }
-    }
+    let (slot_of_stick, in_use) = determined_sticks(own.iter().copied(), &stick_of_frame, &sticks, markers);
     let solver_obs: Vec<Obs> = own
         .iter()
         .filter(|o| distances[o.marker].is_finite())
-        .filter_map(|o| {
-            Some(Obs {
-                stick: slot_of_stick[stick_of_frame[o.frame]?]?,
-                camera: o.camera,
-                marker: o.marker,
-                distance: distances[o.marker],
-                pixel: o.pixel,
-            })
-        })
+        .filter_map(|o| Obs::of(o, &stick_of_frame, &slot_of_stick, distances))
         .collect();
     if in_use.len() < 3 {
         return f64::INFINITY;

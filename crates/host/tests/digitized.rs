@@ -78,24 +78,43 @@ fn profile(rig: &Rig, path: &std::path::Path) {
     primas_calib::formats::write_cameras(path, &given, primas_calib::formats::CameraFormat::EasywandProfile).unwrap();
 }
 
+/// One rig of the sweep in primas-tests' wand_digitized (which measures how often the start
+/// reaches the minimum), digitized into `dir`: the rig, its DLTdv point file and its easyWand
+/// profile with focal lengths 4 % off.
+fn digitized_rig(dir: &std::path::Path) -> (Rig, std::path::PathBuf, std::path::PathBuf) {
+    let seed = 4;
+    let rig = Rig::around(3, Sensor::modern(60.0), &Volume::cube_on_floor(3.0), RingLayout::default(), seed);
+    let (csv, prof) = (dir.join("wand_xypts.csv"), dir.join("profile.txt"));
+    std::fs::write(&csv, dltdv_csv(&rig, 120, seed)).unwrap();
+    profile(&rig, &prof);
+    (rig, csv, prof)
+}
+
+/// `primas calibrate POINTS.csv --method wand --wand 0,0.5 --interior PROFILE --refine fx,fy
+/// EXTRA… --out OUT`: the one command a DLTdv user runs.
+fn calibrate(
+    csv: &std::path::Path,
+    profile: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.5", "--interior"])
+        .arg(profile)
+        .args(["--refine", "fx,fy"])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn wand_from_dltdv_points_in_one_command() {
     let d = dir("wand");
-    // One rig of the sweep in primas-tests' wand_digitized (which measures how often the start
-    // reaches the minimum); with focal lengths free, three cameras fix them to a few percent.
-    let seed = 4;
-    let rig = Rig::around(3, Sensor::modern(60.0), &Volume::cube_on_floor(3.0), RingLayout::default(), seed);
-    let (csv, prof) = (d.join("wand_xypts.csv"), d.join("profile.txt"));
-    std::fs::write(&csv, dltdv_csv(&rig, 120, seed)).unwrap();
-    profile(&rig, &prof);
+    let (rig, csv, prof) = digitized_rig(&d);
     let out = d.join("wand.json");
-    let run = Command::new(env!("CARGO_BIN_EXE_primas"))
-        .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.5", "--interior"])
-        .arg(&prof)
-        .args(["--refine", "fx,fy", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let run = calibrate(&csv, &prof, &out, &[]);
     let stdout = String::from_utf8_lossy(&run.stdout);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stdout}\n{stderr}");
@@ -163,24 +182,9 @@ fn wand_from_dltdv_points_in_one_command() {
 #[test]
 fn one_camera_model_shares_its_interior() {
     let d = dir("shared");
-    let seed = 4;
-    let rig = Rig::around(3, Sensor::modern(60.0), &Volume::cube_on_floor(3.0), RingLayout::default(), seed);
-    let (csv, prof) = (d.join("wand_xypts.csv"), d.join("profile.txt"));
-    std::fs::write(&csv, dltdv_csv(&rig, 120, seed)).unwrap();
-    profile(&rig, &prof);
+    let (rig, csv, prof) = digitized_rig(&d);
     let out = d.join("wand.json");
-    let calibrate = |extra: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_primas"))
-            .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.5", "--interior"])
-            .arg(&prof)
-            .args(["--refine", "fx,fy"])
-            .args(extra)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap()
-    };
-    let run = calibrate(&["--fixed-aspect", "--shared-interior"]);
+    let run = calibrate(&csv, &prof, &out, &["--fixed-aspect", "--shared-interior"]);
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     println!("{stdout}");
@@ -193,7 +197,7 @@ fn one_camera_model_shares_its_interior() {
     let e = (cams[0].interior.fx / truth.fx - 1.0).abs();
     println!("the shared focal length is {:.2} % off the truth", 100.0 * e);
     assert!(e < 0.02, "shared focal length {e:.4} off");
-    let refused = calibrate(&["--shared-interior", "0,1"]);
+    let refused = calibrate(&csv, &prof, &out, &["--shared-interior", "0,1"]);
     assert!(!refused.status.success());
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(stderr.contains("interior groups: 2 labels given for 3 cameras"), "{stderr}");
