@@ -70,10 +70,15 @@ impl DistortionModel {
 /// Lens distortion coefficients in OpenCV's order and meaning.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Distortion {
+    /// Radial, r².
     pub k1: f64,
+    /// Radial, r⁴.
     pub k2: f64,
+    /// Tangential (decentring), first.
     pub p1: f64,
+    /// Tangential (decentring), second.
     pub p2: f64,
+    /// Radial, r⁶.
     pub k3: f64,
 }
 
@@ -124,7 +129,9 @@ pub struct Interior {
     pub cx: f64,
     /// Principal point y (paper `y0`), in pixels.
     pub cy: f64,
+    /// The lens distortion's coefficients (those the model does not use are zero).
     pub distortion: Distortion,
+    /// Which coefficients are in use.
     pub model: DistortionModel,
 }
 
@@ -161,7 +168,9 @@ impl Interior {
 /// Exterior orientation: `X_cam = R·X + t` (paper eq. 2 with `M = Rᵀ·diag(1,−1,−1)`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Exterior {
+    /// `R`: world directions into the camera frame.
     pub rotation: Rotation3<f64>,
+    /// `t`: the world origin in the camera frame (world units).
     pub translation: Vec3,
 }
 
@@ -268,8 +277,10 @@ pub struct Projection {
 /// Why a pixel could not be undistorted.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum UndistortError {
+    /// The pixel (x, y) is NaN or infinite.
     #[error("pixel ({0}, {1}) is not finite")]
     NotFinite(f64, f64),
+    /// At pixel (x, y) the distortion has no unique inverse.
     #[error("undistortion did not converge at pixel ({0}, {1}): the distortion model folds over here")]
     NoConvergence(f64, f64),
 }
@@ -286,7 +297,9 @@ pub struct Camera {
     pub width: u32,
     /// Image height in pixels.
     pub height: u32,
+    /// Camera constants, principal point and distortion (paper eq. 3).
     pub interior: Interior,
+    /// Position and attitude (paper eq. 2).
     pub exterior: Exterior,
     /// RMS reprojection residual per axis of the calibration that made this camera, pixels
     /// (the centroid noise the reconstruction assumes for it).
@@ -519,12 +532,15 @@ pub struct PaperCamera {
     pub m: Mat3,
     /// Principal point, pixels.
     pub x0: f64,
+    /// See `x0`.
     pub y0: f64,
     /// Scaled camera constants, pixels (`cy < 0`, see above).
     pub cx: f64,
+    /// See `cx`.
     pub cy: f64,
     /// Radial distortion coefficients.
     pub k1: f64,
+    /// See `k1`.
     pub k2: f64,
 }
 

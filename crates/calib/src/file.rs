@@ -44,9 +44,11 @@ pub const CAMERA_FILE_FORMAT: &str = "primas-cameras/1";
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {}{problem}", path.display(), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default())]
 pub struct CameraFileError {
+    /// The file.
     pub path: PathBuf,
     /// The JSON path of the offending field, e.g. `cameras[1].focal_length_px`.
     pub field: Option<String>,
+    /// What is wrong with it.
     pub problem: String,
 }
 

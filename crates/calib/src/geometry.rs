@@ -13,7 +13,9 @@ use crate::camera::{Camera, Exterior, Vec3};
 /// `|t| = 1` (two views alone do not give the scale).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RelativePose {
+    /// The second camera's attitude relative to the first's.
     pub rotation: Rotation3<f64>,
+    /// The second camera's translation, unit length.
     pub translation: Vec3,
     /// Which correspondences agree with it (Sampson distance within the threshold).
     pub inliers: Vec<bool>,
@@ -362,7 +364,9 @@ fn refine_pose(
 /// inliers it found, of how many correspondences.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PoseSearch {
+    /// Each threshold tried (normalised units) with the inliers its best pose had.
     pub tried: Vec<(f64, usize)>,
+    /// The correspondences searched.
     pub correspondences: usize,
     /// The threshold of the returned pose.
     pub threshold: f64,

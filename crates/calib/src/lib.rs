@@ -6,6 +6,7 @@
 //! [`formats`] other tools' camera files (OpenCV, anipose, Qualisys, OpenPTV).
 //! [`lsq`] is the least-squares engine (paper eq. 4–5); [`plate`] (SMAC) and [`wand`] (stick,
 //! eq. 8, and single marker) are the calibrations built on it, [`geometry`] their linear starts.
+#![warn(missing_docs)]
 
 pub mod camera;
 pub mod file;

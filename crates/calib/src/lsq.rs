@@ -27,6 +27,7 @@ type VBlock = SMatrix<f64, MAX_NUISANCE, MAX_NUISANCE>;
 /// One linearised residual block: a 2-row residual with its Jacobians.
 #[derive(Clone, Debug)]
 pub struct ResidualBlock {
+    /// The camera block the residual depends on.
     pub camera: usize,
     /// Nuisance block, if the residual depends on one.
     pub nuisance: Option<usize>,
@@ -88,10 +89,15 @@ pub trait Problem: Sync {
 /// the aspect ratio, both exactly at every step (the parameters move linearly).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tie {
+    /// The tied parameter's camera block.
     pub camera: usize,
+    /// The tied parameter, among that block's free parameters.
     pub index: usize,
+    /// The camera block of the parameter it moves with.
     pub to_camera: usize,
+    /// That parameter, among its block's free parameters.
     pub to_index: usize,
+    /// Step of the tied parameter per unit step of the other.
     pub factor: f64,
 }
 
@@ -246,6 +252,7 @@ impl Loss {
 /// Stopping rules and damping of [`solve`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolveOptions {
+    /// Levenberg–Marquardt iterations at most.
     pub max_iterations: usize,
     /// Stop when the relative decrease of the cost falls below this.
     pub cost_tolerance: f64,
@@ -253,7 +260,9 @@ pub struct SolveOptions {
     pub step_tolerance: f64,
     /// Initial Levenberg–Marquardt damping (relative to the diagonal).
     pub initial_damping: f64,
+    /// The robust loss on each residual block.
     pub loss: Loss,
+    /// How each step's linear system is solved.
     pub linear_solver: LinearSolver,
 }
 
@@ -273,21 +282,32 @@ impl Default for SolveOptions {
 /// One iteration as reported for progress displays.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Iteration {
+    /// The cost after the step (Σ of the loss over the residual blocks).
     pub cost: f64,
+    /// `√(cost / rows)`, pixels.
     pub rms_px: f64,
+    /// The damping the step was taken with.
     pub damping: f64,
+    /// Length of the step.
     pub step_norm: f64,
+    /// Whether the step lowered the cost (else it was undone).
     pub accepted: bool,
 }
 
 /// What [`solve`] did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SolveReport {
+    /// Every iteration, accepted or not.
     pub iterations: Vec<Iteration>,
+    /// The cost at the start.
     pub initial_cost: f64,
+    /// The cost at the solution.
     pub final_cost: f64,
+    /// Residual rows (two per residual block).
     pub residual_count: usize,
+    /// Free parameters (tied ones not counted).
     pub parameter_count: usize,
+    /// Whether a stopping rule was met before `max_iterations`.
     pub converged: bool,
     /// Covariance of every camera block (for unit observation variance; multiply by
     /// [`SolveReport::variance`]): the inverse of the reduced camera system at the solution.
@@ -308,10 +328,13 @@ impl SolveReport {
 /// Why the engine failed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum SolveError {
+    /// The start's residuals cannot be computed.
     #[error("the initial parameters are invalid (a point behind a camera or not finite)")]
     InvalidStart,
+    /// No step can be solved for, even heavily damped.
     #[error("the reduced camera system is singular: some parameters are not determined by the data")]
     Singular,
+    /// A [`Tie`] names a missing parameter, is given twice or forms a cycle.
     #[error("a tie between camera parameters is invalid: {0}")]
     InvalidTie(String),
 }

@@ -17,16 +17,22 @@ use crate::lsq::{self, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, Solve
 /// One observed marker: camera, pose (recording), marker index, pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlateObservation {
+    /// The observing camera.
     pub camera: usize,
+    /// The plate's pose (recording).
     pub pose: usize,
+    /// The marker's index in the object points.
     pub marker: usize,
+    /// Its observed centre, pixels.
     pub pixel: Vector2<f64>,
 }
 
 /// A plate pose: `X_world = R·X_plate + t`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
+    /// `R`: plate directions into the world.
     pub rotation: Rotation3<f64>,
+    /// `t`: the plate's origin in the world.
     pub translation: Vec3,
 }
 
@@ -43,18 +49,40 @@ impl Pose {
 /// Why a plate calibration could not be done; each names the camera or pose and the cause.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum PlateError {
+    /// A camera saw the plate in fewer than three poses.
     #[error("camera {camera}: it sees the plate in {poses} pose(s) with 4 or more markers; at least 3 are needed")]
-    TooFewPoses { camera: usize, poses: usize },
+    TooFewPoses {
+        /// The camera.
+        camera: usize,
+        /// Poses with four or more of its markers seen.
+        poses: usize,
+    },
+    /// A camera's views do not determine its interior.
     #[error(
         "camera {camera}: its views of the plate do not determine the interior orientation (poses nearly parallel?)"
     )]
-    Degenerate { camera: usize },
+    Degenerate {
+        /// The camera.
+        camera: usize,
+    },
+    /// A camera shares no pose with the others.
     #[error("camera {camera}: it shares no pose with the other cameras, so it cannot be placed in the world frame")]
-    Unlinked { camera: usize },
+    Unlinked {
+        /// The camera.
+        camera: usize,
+    },
+    /// No camera saw the first pose, which defines the world frame.
     #[error("pose 0 (the world frame) is seen by no camera")]
     NoWorldPose,
+    /// An observation names a missing camera, pose or marker, or is not finite.
     #[error("observation {index}: {problem}")]
-    BadObservation { index: usize, problem: String },
+    BadObservation {
+        /// The observation's index in the input.
+        index: usize,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// The engine failed.
     #[error("the least-squares refinement failed: {0}")]
     Solver(#[from] lsq::SolveError),
 }
@@ -62,11 +90,13 @@ pub enum PlateError {
 /// Options of [`calibrate_plate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlateOptions {
+    /// The distortion model to fit.
     pub distortion: DistortionModel,
     /// Interior parameters held at their starting values, indexed like
     /// [`crate::camera::INTERIOR_NAMES`] (`fx, fy, cx, cy, k1, k2, p1, p2, k3`); e.g. the
     /// principal point when the data cannot determine it.
     pub fixed_interior: [bool; INTERIOR_LEN],
+    /// The engine's options.
     pub solve: SolveOptions,
     /// Estimate the position of each camera's refractive window along its normal (cameras
     /// with a window; OpenPTV's glass vector length).
@@ -98,6 +128,7 @@ pub struct PlateCalibration {
     /// Observations whose residual exceeds five times the estimated noise (or three times
     /// the robust loss's scale): camera, pose, marker and residual in px, worst first.
     pub outliers: Vec<(PlateObservation, f64)>,
+    /// What the engine did.
     pub report: SolveReport,
 }
 

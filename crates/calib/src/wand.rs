@@ -26,15 +26,20 @@ use crate::lsq::{self, Loss, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions,
 /// One observed stick marker: frame, camera, marker index along the stick, pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StickObservation {
+    /// The frame (0-based).
     pub frame: usize,
+    /// The observing camera.
     pub camera: usize,
+    /// The marker's index along the stick (0 = the first position).
     pub marker: usize,
+    /// Its observed centre, pixels.
     pub pixel: Vector2<f64>,
 }
 
 /// A stick in one frame: marker `n` is at `origin + D₁ₙ·direction` (eq. 8).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StickPose {
+    /// Marker 1's position.
     pub origin: Vec3,
     /// Unit vector from marker 1 towards the others.
     pub direction: Vec3,
@@ -111,35 +116,83 @@ impl Default for WandOptions {
 /// Why a stick calibration could not be done; each names the camera or input and the cause.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum WandError {
+    /// The wand's positions are unusable.
     #[error("the wand: {0}")]
     BadWand(String),
+    /// The reference camera does not exist.
     #[error("reference camera {reference} does not exist ({cameras} cameras)")]
-    BadReference { reference: usize, cameras: usize },
+    BadReference {
+        /// The camera asked for.
+        reference: usize,
+        /// Cameras given.
+        cameras: usize,
+    },
+    /// The interior groups do not match the cameras.
     #[error("interior groups: {0}")]
     BadGroups(String),
+    /// An observation names a missing camera or marker, or is not finite.
     #[error("observation {index}: {problem}")]
-    BadObservation { index: usize, problem: String },
+    BadObservation {
+        /// The observation's index in the input.
+        index: usize,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A camera shares too few observations with the placed ones.
     #[error(
         "camera {camera}: it shares no more than {shared} marker observations with the cameras already placed; \
          at least {needed} are needed to place it (is it seeing the wand at all?)"
     )]
-    Unlinked { camera: usize, shared: usize, needed: usize },
+    Unlinked {
+        /// The camera.
+        camera: usize,
+        /// Observations it shares with the placed cameras.
+        shared: usize,
+        /// Observations needed.
+        needed: usize,
+    },
+    /// No two-view consensus was found for a link.
     #[error(
         "camera {camera}: no relative orientation to camera {other} fits the {shared} shared marker observations \
          (tried inlier thresholds {tried}); check the interiors (focal lengths in pixels) and the marker labels, \
          or set the threshold (inlier_threshold_px) above the digitizing noise"
     )]
-    RelativeOrientation { camera: usize, other: usize, shared: usize, tried: String },
+    RelativeOrientation {
+        /// The camera.
+        camera: usize,
+        /// The link's placed camera.
+        other: usize,
+        /// Observations it shares with the placed cameras.
+        shared: usize,
+        /// The thresholds tried, each with its inlier count.
+        tried: String,
+    },
+    /// A link's scale is undetermined.
     #[error(
         "camera {camera}: the scale of its link to camera {other} is undetermined (no frame shows two markers in both)"
     )]
-    NoScale { camera: usize, other: usize },
+    NoScale {
+        /// The camera.
+        camera: usize,
+        /// The link's placed camera.
+        other: usize,
+    },
+    /// Too few frames could be triangulated.
     #[error("only {frames} frame(s) could be triangulated; more are needed to calibrate")]
-    TooFewFrames { frames: usize },
+    TooFewFrames {
+        /// Frames triangulated.
+        frames: usize,
+    },
+    /// A known length's frame was not in the solution.
     #[error("the known length refers to frame {frame}, which was not usable")]
-    UnusableLengthFrame { frame: usize },
+    UnusableLengthFrame {
+        /// The frame.
+        frame: usize,
+    },
+    /// The engine failed.
     #[error("the least-squares refinement failed: {0}")]
     Solver(#[from] lsq::SolveError),
+    /// A retry asked for a start that does not exist.
     #[error("no other two-view solution to start from")]
     NoAlternative,
 }
@@ -148,7 +201,9 @@ pub enum WandError {
 /// of a single-marker calibration.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KnownLength {
+    /// The two frames.
     pub frames: (usize, usize),
+    /// The marker's distance between them, world units.
     pub length: f64,
 }
 
@@ -169,6 +224,7 @@ pub struct WandCalibration {
     /// Frames in the solution, and frames dropped (fewer than two cameras, or the markers
     /// could not be triangulated with the initial cameras).
     pub frames_used: usize,
+    /// See `frames_used`.
     pub frames_dropped: usize,
     /// Observations dropped before the solve because they could not be undistorted.
     pub observations_dropped: usize,
@@ -193,6 +249,7 @@ pub struct WandCalibration {
     /// Whether the scale is known (always for a stick; for one marker only with a
     /// [`KnownLength`]; otherwise the reference-to-first-camera distance is 1).
     pub scale_known: bool,
+    /// What the engine did in the last solve.
     pub report: SolveReport,
 }
 

@@ -148,7 +148,9 @@ impl std::fmt::Display for CameraFormat {
 /// Cameras read from another tool's file, with what the reader could not carry over.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Imported {
+    /// The cameras, in the file's order.
     pub cameras: Vec<Camera>,
+    /// The format the file was read as.
     pub format: CameraFormat,
     /// What the file holds that primas does not model, and what had to be assumed.
     pub notes: Vec<String>,

@@ -21,10 +21,13 @@ pub struct Target {
     pub number: i64,
     /// Centre, pixels.
     pub x: f64,
+    /// See `x`.
     pub y: f64,
     /// Area and extent, pixels.
     pub pixels: u32,
+    /// Extent in x, pixels.
     pub width: u32,
+    /// Extent in y, pixels.
     pub height: u32,
     /// Sum of grey values over the blob.
     pub sum_grey: f64,
