@@ -24,6 +24,7 @@ pub struct CorrespondOptions {
     pub reprojection_tol_px: f64,
     /// Gate around a predicted position's projection, px.
     pub prediction_gate_px: f64,
+    /// How each accepted point is triangulated.
     pub triangulation: TriangulateOptions,
     /// The observed volume `[min corner, max corner]` (world units; infinite bounds allowed).
     /// Through refractive windows the epipolar curves are drawn only where the rays cross it
@@ -55,6 +56,7 @@ impl CorrespondOptions {
 /// Where the tracker expects a marker, and how far from there a point may be to count as it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Prediction {
+    /// The predicted position.
     pub position: Vec3,
     /// 3D gate, world units.
     pub gate: f64,
@@ -63,6 +65,7 @@ pub struct Prediction {
 /// A reconstructed point with the centres it was made from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Point {
+    /// Its position, covariance and reprojection error.
     pub triangulated: Triangulated,
     /// `(camera, index into that camera's centre list)` of every view used.
     pub views: Vec<(usize, usize)>,
@@ -73,13 +76,16 @@ pub struct Point {
 /// The cameras with everything the per-frame search reuses: DLTs and fundamental matrices.
 #[derive(Clone, Debug)]
 pub struct Matcher<'a> {
+    /// The cameras, prepared for triangulation.
     pub rig: Rig<'a>,
     /// `fundamental[a][b]`: `x_bᵀ F x_a = 0` for undistorted homogeneous pixels.
     fundamental: Vec<Vec<Matrix3<f64>>>,
+    /// The tolerances of the search.
     pub options: CorrespondOptions,
 }
 
 impl<'a> Matcher<'a> {
+    /// Prepares `cameras` for the per-frame search (their DLTs and every pair's fundamental matrix).
     pub fn new(cameras: &'a [Camera], options: CorrespondOptions) -> Self {
         let rig = Rig::new(cameras, options.triangulation.sigma_px);
         let fundamental = cameras.iter().map(|a| cameras.iter().map(|b| fundamental(a, b)).collect()).collect();

@@ -69,6 +69,7 @@ pub enum Labelled {
 }
 
 impl Labelled {
+    /// The marker, however it was labelled.
     pub fn marker(self) -> usize {
         match self {
             Labelled::Kept(m) | Labelled::New(m) => m,
@@ -77,11 +78,13 @@ impl Labelled {
 }
 
 impl Labeller {
+    /// A labeller for `set`; an error names the set's field that cannot be used.
     pub fn new(set: &MarkerSet, options: LabelOptions) -> Result<Self, String> {
         let model = set.model().map_err(|(field, problem)| format!("{field}: {problem}"))?;
         Ok(Self::from_model(model, options))
     }
 
+    /// A labeller for a set already resolved to indices.
     pub fn from_model(model: Model, options: LabelOptions) -> Self {
         let search_triples = model
             .segments
@@ -106,6 +109,7 @@ impl Labeller {
         Labeller { model, options, track_label: HashMap::new(), search_triples }
     }
 
+    /// The marker set it labels with.
     pub fn model(&self) -> &Model {
         &self.model
     }

@@ -10,6 +10,8 @@
 //! * [`markerset`], [`label`]: named markers, links and rigid segments; automatic labelling.
 //! * [`rigid`]: a rigid body's pose (6DOF) and its covariance from its markers.
 
+#![warn(missing_docs)]
+
 pub mod assign;
 pub mod correspond;
 pub mod label;

@@ -21,21 +21,28 @@ use serde::{Deserialize, Serialize};
 
 use crate::rigid::kabsch;
 
+/// The `format` field of a marker-set file this version reads and writes.
 pub const MARKERSET_FORMAT: &str = "primas-markerset-1";
 
 /// A pair of markers whose distance stays within `[min, max]` (metres).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Link {
+    /// One marker's name.
     pub a: String,
+    /// The other's.
     pub b: String,
+    /// Shortest distance seen, metres.
     pub min: f64,
+    /// Longest distance seen, metres.
     pub max: f64,
 }
 
 /// Markers that move as one rigid body.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
+    /// The segment's (body's) name.
     pub name: String,
+    /// Its markers' names.
     pub markers: Vec<String>,
     /// Marker positions in the segment frame, metres, one per marker.
     pub positions: Vec<[f64; 3]>,
@@ -47,21 +54,29 @@ pub struct Segment {
 /// Two linked segments (informative; kept for the user's models and exports).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Joint {
+    /// The parent segment's name.
     pub parent: String,
+    /// The child segment's name.
     pub child: String,
 }
 
 /// A marker set as its file holds it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MarkerSet {
+    /// [`MARKERSET_FORMAT`].
     pub format: String,
+    /// The set's name (a subject, a prop).
     pub name: String,
+    /// Every marker's name, in the order exports list them.
     pub markers: Vec<String>,
     #[serde(default)]
+    /// Rigid segments.
     pub segments: Vec<Segment>,
     #[serde(default)]
+    /// Pairs at a steady distance.
     pub links: Vec<Link>,
     #[serde(default)]
+    /// Linked segments.
     pub joints: Vec<Joint>,
 }
 
@@ -69,8 +84,11 @@ pub struct MarkerSet {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{path}: {field}: {problem}")]
 pub struct MarkerSetError {
+    /// The file.
     pub path: String,
+    /// The field, e.g. `segments[1].positions`.
     pub field: String,
+    /// What is wrong with it.
     pub problem: String,
 }
 
@@ -94,19 +112,26 @@ impl Default for LearnOptions {
 /// A marker set with names resolved to indices, as the labeller uses it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
+    /// Marker names; a marker's index is its position here.
     pub names: Vec<String>,
     /// `links[m]`: `(other marker, min, max)` for every link of marker m.
     pub links: Vec<Vec<(usize, f64, f64)>>,
+    /// Rigid segments by marker index.
     pub segments: Vec<ModelSegment>,
     /// `segment_of[m]`: the segment marker m belongs to, if any.
     pub segment_of: Vec<Option<usize>>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
+/// A rigid segment with its markers as indices.
 pub struct ModelSegment {
+    /// The segment's name.
     pub name: String,
+    /// Its markers' indices.
     pub markers: Vec<usize>,
+    /// Their positions in the segment frame, metres.
     pub positions: Vec<Vec3>,
+    /// As [`Segment::tolerance`].
     pub tolerance: f64,
 }
 
@@ -146,6 +171,7 @@ impl MarkerSet {
         Self::from_json(&text, path)
     }
 
+    /// The set as its file holds it (pretty JSON).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("marker sets always serialise") + "\n"
     }

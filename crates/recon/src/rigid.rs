@@ -11,11 +11,14 @@ use primas_calib::Vec3;
 /// A body's pose: `world = rotation · local + translation`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
+    /// Body directions into the world.
     pub rotation: Rotation3<f64>,
+    /// The body origin in the world.
     pub translation: Vec3,
 }
 
 impl Pose {
+    /// The body frame on the world frame.
     pub fn identity() -> Self {
         Pose { rotation: Rotation3::identity(), translation: Vec3::zeros() }
     }
@@ -51,17 +54,26 @@ impl Pose {
 /// Why a pose could not be found.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RigidError {
+    /// Fewer than three of the body's markers seen (how many).
     #[error("a body's pose needs 3 or more of its markers, {0} seen")]
     TooFewMarkers(usize),
+    /// The seen markers lie (nearly) on one line.
     #[error("the body's seen markers are (nearly) on one line: the rotation about it is unknown")]
     Collinear,
+    /// The observations do not match the body's markers in number.
     #[error("the body has {model} markers but {observed} observations were given")]
-    Mismatch { model: usize, observed: usize },
+    Mismatch {
+        /// The body's markers.
+        model: usize,
+        /// Observations given.
+        observed: usize,
+    },
 }
 
 /// A body's pose in one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BodyFit {
+    /// The fitted pose.
     pub pose: Pose,
     /// Covariance of `[δθx, δθy, δθz, δtx, δty, δtz]`: a small rotation about world axes
     /// through the body origin (rad), then the translation (world units).
@@ -71,6 +83,7 @@ pub struct BodyFit {
     pub residuals: Vec<Option<f64>>,
     /// RMS of the residuals of the markers used.
     pub rms: f64,
+    /// Markers the fit used.
     pub markers_used: usize,
 }
 
@@ -169,8 +182,11 @@ pub struct AxisFit {
     /// Covariance of `[δorigin (3), δdirection (2)]`, the direction's two components along
     /// `basis[0]` and `basis[1]` (unit vectors normal to it).
     pub covariance: SMatrix<f64, 5, 5>,
+    /// Unit vectors normal to `direction`, the covariance's direction axes.
     pub basis: [Vec3; 2],
+    /// RMS distance of the markers used from the fitted line, world units.
     pub rms: f64,
+    /// Markers the fit used.
     pub markers_used: usize,
 }
 

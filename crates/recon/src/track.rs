@@ -21,6 +21,7 @@ pub struct TrackerOptions {
     /// Report a track's points only once it has been seen by three or more cameras (ghost
     /// suppression; used with five or more cameras).
     pub confirm_with_three_views: bool,
+    /// The correspondence search's tolerances.
     pub correspond: CorrespondOptions,
 }
 
@@ -72,19 +73,24 @@ impl Track {
 /// A reconstructed point with its track.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackedPoint {
+    /// The track's id.
     pub track: u64,
+    /// The point and the centres it was made from.
     pub point: Point,
 }
 
 /// The tracker's account of one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameReport {
+    /// The frame's number.
     pub frame: u64,
+    /// The points reported in it.
     pub points: Vec<TrackedPoint>,
     /// Every track alive at the start of the frame or born in it, with its status.
     pub tracks: Vec<(u64, TrackStatus)>,
     /// 2D centres that went into a point, and those that did not.
     pub centres_used: usize,
+    /// See `centres_used`.
     pub centres_unused: usize,
     /// Points of tentative tracks (seen by two cameras only so far), not reported.
     pub tentative: usize,
@@ -220,6 +226,7 @@ pub struct Reconstruction {
     pub track_ids: Vec<u64>,
     /// `points[frame][k]`: the position of track k, `None` where it was not seen.
     pub points: Vec<Vec<Option<Vec3>>>,
+    /// Every frame's report.
     pub reports: Vec<FrameReport>,
 }
 

@@ -11,6 +11,7 @@ use primas_calib::{Camera, Vec3};
 /// From the camera model: `P = K·[R | t]` scaled so that `P₃₄ = 1`; `L = P / P₃₄`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dlt {
+    /// The paper's L1…L11 (eq. 6).
     pub l: [f64; 11],
 }
 
@@ -95,11 +96,13 @@ impl Failure {
 /// A triangulated point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Triangulated {
+    /// World position.
     pub position: Vec3,
     /// Covariance of `position` for the given centroid noise, world units².
     pub covariance: Matrix3<f64>,
     /// RMS reprojection error over the views used, pixels.
     pub rms_px: f64,
+    /// Views used.
     pub views: usize,
 }
 
@@ -107,8 +110,11 @@ pub struct Triangulated {
 /// undistorted normalised coordinates (computed once by [`View::new`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct View {
+    /// The camera.
     pub camera: usize,
+    /// The observed (distorted) centre, pixels.
     pub pixel: Vector2<f64>,
+    /// Its undistorted normalised coordinates.
     pub normalised: Vector2<f64>,
 }
 
@@ -160,6 +166,7 @@ impl Default for TriangulateOptions {
 /// Cameras prepared for triangulation: their DLTs (eq. 6) and noise levels.
 #[derive(Clone, Debug)]
 pub struct Rig<'a> {
+    /// The cameras.
     pub cameras: &'a [Camera],
     dlt: Vec<Option<Dlt>>,
     /// Centroid noise per camera, px: the calibration's residual RMS where known.
