@@ -24,7 +24,10 @@ pub enum Threshold {
     /// From each image: the background (the median) plus `k` robust noise levels (1.4826 ×
     /// the median absolute deviation), and at least [`AUTO_MIN_LIFT`] of full scale above
     /// the background, so a noise-free image still has a threshold between dark and bright.
-    Auto { k: f64 },
+    Auto {
+        /// Robust noise levels above the background.
+        k: f64,
+    },
 }
 
 /// The default `k` of [`Threshold::Auto`].
@@ -68,18 +71,23 @@ pub enum Saturated {
 /// Detection settings of one camera.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DetectOptions {
+    /// The grey threshold, fixed or read from each image.
     pub threshold: Threshold,
+    /// Which centre the firmware computes.
     pub method: CentreMethod,
+    /// Which neighbouring pixels join one marker.
     pub connectivity: Connectivity,
     /// The ring centre's weight floor; `None`: from each image's background and noise
     /// ([`ring_weight_floor`]).
     pub floor: Option<u16>,
     /// Markers of fewer pixels are left out.
     pub min_area: u32,
+    /// Markers of more pixels are left out.
     pub max_area: Option<u32>,
     /// Markers longer than this many times their width (the ratio of the axes of their
     /// second-moment ellipse) are left out: streaks, edges, merged markers.
     pub max_aspect: Option<f64>,
+    /// Whether markers with saturated pixels are kept.
     pub saturated: Saturated,
 }
 
@@ -103,7 +111,9 @@ impl Default for DetectOptions {
 pub struct DetectedMarker {
     /// The centre in Q16 pixels, as the firmware computed it.
     pub x_q16: u32,
+    /// See `x_q16`.
     pub y_q16: u32,
+    /// Bright pixels.
     pub area: u32,
     /// [`marker_flags`].
     pub flags: u8,
@@ -112,16 +122,22 @@ pub struct DetectedMarker {
     /// Σ grey over the marker's pixels (as OpenPTV's `sum_grey`), when the method had grey
     /// values; 0 for the binary centre.
     pub sum_grey: u64,
+    /// Bounding box: left column.
     pub min_x: u16,
+    /// Top line.
     pub min_y: u16,
+    /// Right column.
     pub max_x: u16,
+    /// Bottom line.
     pub max_y: u16,
 }
 
 impl DetectedMarker {
+    /// The centre's x, pixels.
     pub fn x(&self) -> f64 {
         f64::from(self.x_q16) / f64::from(Q16_ONE)
     }
+    /// The centre's y, pixels.
     pub fn y(&self) -> f64 {
         f64::from(self.y_q16) / f64::from(Q16_ONE)
     }
@@ -130,15 +146,20 @@ impl DetectedMarker {
 /// Markers left out by the filters, by reason.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Rejected {
+    /// Outside `min_area`..`max_area`.
     pub area: u64,
+    /// Longer than `max_aspect`.
     pub aspect: u64,
+    /// Saturated, with `--saturated drop`.
     pub saturated: u64,
 }
 
 impl Rejected {
+    /// All markers left out.
     pub fn total(&self) -> u64 {
         self.area + self.aspect + self.saturated
     }
+    /// Adds another count to this one.
     pub fn add(&mut self, o: &Rejected) {
         self.area += o.area;
         self.aspect += o.aspect;
@@ -149,6 +170,7 @@ impl Rejected {
 /// One image's result.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Detected {
+    /// The markers kept, in the order the firmware finished them.
     pub markers: Vec<DetectedMarker>,
     /// The firmware's frame flags (capacity overflows).
     pub status: u8,
@@ -156,6 +178,7 @@ pub struct Detected {
     pub threshold: u16,
     /// The ring centre's weight floor used.
     pub floor: u16,
+    /// What the filters left out.
     pub rejected: Rejected,
 }
 
@@ -278,6 +301,7 @@ impl std::fmt::Debug for Detector {
 }
 
 impl Detector {
+    /// A detector with `options`; an error names an option that cannot be used.
     pub fn new(options: DetectOptions) -> Result<Self> {
         if let Some(a) = options.max_aspect
             && !(a.is_finite() && a >= 1.0)
@@ -298,6 +322,7 @@ impl Detector {
         Ok(Detector { options, processor: None })
     }
 
+    /// The options it detects with.
     pub fn options(&self) -> &DetectOptions {
         &self.options
     }

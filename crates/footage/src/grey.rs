@@ -8,15 +8,20 @@ use crate::{FootageError, Result};
 /// The pixels of a grey image, row-major.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Pixels {
+    /// 8 bits per pixel.
     U8(Vec<u8>),
+    /// 16 bits per pixel.
     U16(Vec<u16>),
 }
 
 /// A grey image: 8 or 16 bits per pixel, `width · height` pixels row by row.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct GreyImage {
+    /// Width, pixels.
     pub width: usize,
+    /// Height, lines.
     pub height: usize,
+    /// The grey values.
     pub pixels: Pixels,
 }
 
@@ -80,8 +85,11 @@ pub enum Channel {
     /// ffmpeg's `gray` conversion give.
     #[default]
     Luminance,
+    /// The red channel alone.
     Red,
+    /// The green channel alone.
     Green,
+    /// The blue channel alone.
     Blue,
 }
 

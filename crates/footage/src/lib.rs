@@ -14,6 +14,8 @@
 //! Pixel convention: as everywhere in primas, pixel `(i, j)`'s centre is at `x = i`, `y = j`
 //! (OpenCV's convention), `x` along a row.
 
+#![warn(missing_docs)]
+
 pub mod detect;
 pub mod grey;
 pub mod preprocess;
@@ -27,18 +29,36 @@ pub use source::{FrameSource, SourceFrame, SourceInfo, open_source};
 /// What went wrong with footage, naming the file, frame and problem.
 #[derive(Debug, thiserror::Error)]
 pub enum FootageError {
+    /// A file cannot be read or is not an image.
     #[error("{path}: {message}")]
-    File { path: String, message: String },
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A frame of a source cannot be decoded.
     #[error("{source_name}, frame {frame}: {message}")]
-    Frame { source_name: String, frame: usize, message: String },
+    Frame {
+        /// The source, as given.
+        source_name: String,
+        /// The frame.
+        frame: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A source cannot be opened (what and why).
     #[error("{0}")]
     Source(String),
+    /// ffmpeg is needed and not found.
     #[error(
         "ffmpeg was not found on PATH ({0}); install it (Debian/Ubuntu: `apt-get install ffmpeg`, macOS: `brew install ffmpeg`)"
     )]
     NoFfmpeg(String),
+    /// The detection options cannot be used.
     #[error("{0}")]
     Options(String),
 }
 
+/// The result of footage operations.
 pub type Result<T, E = FootageError> = std::result::Result<T, E>;

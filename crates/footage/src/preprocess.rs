@@ -10,9 +10,13 @@ use crate::{FootageError, Result};
 /// A rectangle of the image, pixels `x..x + width`, `y..y + height`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Roi {
+    /// Left column.
     pub x: usize,
+    /// Top line.
     pub y: usize,
+    /// Width, pixels.
     pub width: usize,
+    /// Height, lines.
     pub height: usize,
 }
 
@@ -40,6 +44,7 @@ pub struct Preprocess {
     pub highpass: Option<usize>,
     /// True = ignore this pixel.
     pub mask: Option<Vec<bool>>,
+    /// Only this rectangle is searched.
     pub roi: Option<Roi>,
 }
 

@@ -29,7 +29,9 @@ pub struct SourceInfo {
     pub name: String,
     /// `images`, `video` or `live`.
     pub kind: &'static str,
+    /// Frame width, pixels.
     pub width: usize,
+    /// Frame height, lines.
     pub height: usize,
     /// 8 or 16.
     pub bits: u8,
@@ -46,6 +48,7 @@ pub struct SourceInfo {
 pub struct SourceFrame {
     /// Index in the source, from 0.
     pub index: usize,
+    /// The frame.
     pub image: GreyImage,
     /// Live sources: the arrival time since the first frame.
     pub timestamp_us: Option<u64>,
@@ -53,6 +56,7 @@ pub struct SourceFrame {
 
 /// A source of grey frames.
 pub trait FrameSource: Send {
+    /// What the source is: name, kind, size, depth, rate, frames.
     fn info(&self) -> &SourceInfo;
     /// The next frame; `None` at the end. An error names the frame; the next call goes on
     /// with the frame after it where the source can (image files), so a caller may skip it.

@@ -9,6 +9,8 @@
 //!
 //! Everything is seeded: the same arguments give the same result, bit for bit.
 
+#![warn(missing_docs)]
+
 pub mod observe;
 pub mod render;
 pub mod rig;

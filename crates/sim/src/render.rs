@@ -44,8 +44,11 @@ impl Default for RenderSettings {
 /// centre is at image coordinates `(x, y) = (c, r)`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Image {
+    /// Width, pixels.
     pub width: usize,
+    /// Height, lines.
     pub height: usize,
+    /// Grey values, row by row.
     pub pixels: Vec<u16>,
 }
 

@@ -7,12 +7,15 @@ use rand_chacha::ChaCha8Rng;
 /// A camera sensor: resolution, lens field of view, frame rate.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sensor {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, lines.
     pub height: u32,
     /// Camera constant along x, pixels.
     pub fx: f64,
     /// Camera constant along y, pixels (differs from `fx` for non-square pixels).
     pub fy: f64,
+    /// Frame rate, Hz.
     pub rate_hz: f64,
 }
 
@@ -50,6 +53,7 @@ pub const PRIMAS_PIXEL_ASPECT: f64 = (3.0 / 288.0) / (4.0 / 604.0);
 /// A box-shaped measurement volume.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Volume {
+    /// The volume's centre, world units.
     pub centre: Vec3,
     /// Half the edge lengths along x, y, z.
     pub half_size: Vec3,
@@ -70,7 +74,9 @@ impl Volume {
 /// A set of synchronised cameras.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rig {
+    /// The true cameras.
     pub cameras: Vec<Camera>,
+    /// Their common frame rate, Hz.
     pub rate_hz: f64,
 }
 

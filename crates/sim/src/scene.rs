@@ -14,8 +14,11 @@ use crate::rig::{Rig, TURBINE_HUB_HEIGHT_M, TURBINE_OVERHANG_M, Volume};
 /// segment `a`–`b` (a capsule).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Capsule {
+    /// One end of the axis.
     pub a: Vec3,
+    /// The other end.
     pub b: Vec3,
+    /// Radius around the axis, world units.
     pub radius: f64,
 }
 
@@ -58,16 +61,20 @@ pub struct Frame {
 /// A scene: ground-truth marker positions over time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
+    /// The scene's name (plate, wand, walk, turbine, …).
     pub name: String,
+    /// Frame rate, Hz.
     pub rate_hz: f64,
     /// Marker names, one per marker index.
     pub marker_names: Vec<String>,
     /// Physical marker radius in world units (sets the size of its image).
     pub marker_radius: Vec<f64>,
+    /// Every frame's marker positions.
     pub frames: Vec<Frame>,
 }
 
 impl Scene {
+    /// How many markers the scene has.
     pub fn marker_count(&self) -> usize {
         self.marker_names.len()
     }
@@ -81,7 +88,9 @@ impl Scene {
 /// can be identified without the 180° ambiguity of a plain grid.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plate {
+    /// Grid rows.
     pub rows: usize,
+    /// Grid columns.
     pub cols: usize,
     /// Grid spacing, world units.
     pub spacing: f64,
@@ -121,7 +130,9 @@ impl Plate {
 /// A plate pose: `X_world = R·X_plate + t`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlatePose {
+    /// `R`: plate directions into the world.
     pub rotation: Rotation3<f64>,
+    /// `t`: the plate's origin in the world.
     pub translation: Vec3,
 }
 
@@ -375,6 +386,7 @@ pub struct Turbine {
     pub yaw_period_s: f64,
     /// Mean flap (coning) angle of the blades and its once-per-revolution variation, degrees.
     pub flap_mean_deg: f64,
+    /// See `flap_mean_deg`.
     pub flap_amplitude_deg: f64,
     /// Lead/lag amplitude (in the rotor plane, once per revolution), degrees.
     pub lead_lag_amplitude_deg: f64,
@@ -401,10 +413,13 @@ pub const TURBINE_TOWER_MARKER_HEIGHT_M: f64 = 10.0;
 /// Ground truth of the turbine at one instant: blade angles as well as marker positions.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TurbineState {
+    /// The nacelle's yaw, radians.
     pub yaw_rad: f64,
+    /// The rotor's angle, radians.
     pub rotor_rad: f64,
     /// Flap and lead/lag angle per blade, radians.
     pub flap_rad: [f64; 2],
+    /// See `flap_rad`.
     pub lead_lag_rad: [f64; 2],
 }
 
