@@ -227,19 +227,19 @@ fn hand_digitized_wand_three_cameras() {
         Err(_) => (0..std::env::var("WAND_SEEDS").map_or(10, |v| v.parse().expect("WAND_SEEDS is a number"))).collect(),
     };
     let s = sweep(seeds, 3, 80, d);
-    // Of 100 seeds (WAND_SEEDS=100) all 100 end within half a standard deviation of the
-    // true start's minimum (the farthest 0.40 σ), 79 exactly there (none did with the fixed
+    // Of 100 seeds (WAND_SEEDS=100) 99 end within half a standard deviation of the true
+    // start's minimum (the 100th 0.55 σ away), 78 exactly there (none did with the fixed
     // 2 px essential-matrix RANSAC, two of six with the eight-point consensus alone, 78 of
     // 100 exactly and 5 far off before the start searched the links' solutions together);
     // of the first ten, nine exactly and all ten within half a σ.
     assert!(s.same_minimum * 100 >= s.seeds * 90, "{s:?}");
     assert!(s.exact * 100 >= s.seeds * 70, "{s:?}");
     assert!(s.score_near_truth * 100 >= s.seeds * 90, "{s:?}");
-    // About 1 % of the good points are named (a frame's wrong point pulls its good ones);
-    // the gross errors left in are the smallest mis-clicks (10-15 px, within 4.5 σ once
-    // the others share them out).
+    // Under 1 % of the good points are named (0.86 % of 100 seeds: a frame's wrong point
+    // pulls its good ones); the gross errors left in are the smallest mis-clicks (10-15 px,
+    // within 4.75 σ once the others share them out; 15 % of 100 seeds).
     assert!(s.false_alarms * 100 <= s.good_points * 2, "{s:?}");
-    assert!(s.missed * 100 <= s.bad_points * 15, "{s:?}");
+    assert!(s.missed * 100 <= s.bad_points * 17, "{s:?}");
 }
 
 /// Pixel noise alone (2.5 px, true interiors): the consensus at 8 px holds every
