@@ -1554,7 +1554,7 @@ fn placements(
         .filter_map(|(k, candidate)| {
             let mut ratios = ratios_of(candidate);
             ratios.retain(|r| r.is_finite());
-            let scale = median(&mut ratios.clone())?;
+            let scale = median(&mut ratios)?;
             let spread = if point_only {
                 k as f64
             } else {
