@@ -204,7 +204,13 @@ mod target {
 
     #[entry]
     fn main() -> ! {
-        let mut p = cortex_m::Peripherals::take().unwrap();
+        // Taken once, at reset: never `None` here, and no panic path for it either.
+        let Some(mut p) = cortex_m::Peripherals::take() else {
+            cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_FAILURE);
+            loop {
+                core::hint::spin_loop();
+            }
+        };
         // SAFETY: enable the UART transmitter (CTRL bit 0) and set a legal baud divider.
         unsafe {
             core::ptr::write_volatile((UART0 + 0x10) as *mut u32, 16);

@@ -126,14 +126,30 @@ pub fn read_image(path: &Path, channel: Channel) -> Result<GreyImage> {
         return Err(err("not an image (PNG, TIFF, JPEG, PNM or BMP) by its content".into()));
     }
     let mut reader = reader;
-    reader.no_limits();
+    reader.limits(image_limits());
     let img = reader.decode().map_err(|e| err(format!("corrupt or unsupported image: {e}")))?;
     from_dynamic(img, channel).map_err(err)
 }
 
-/// Decodes image bytes in memory (the format from the content).
+/// What a decoder may allocate for one image: a 16-bit colour frame of 16,384 × 16,384
+/// pixels and no more, so that a damaged header claiming a larger one is an error naming
+/// the file, not an allocation that aborts the process.
+fn image_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(1 << 14);
+    limits.max_image_height = Some(1 << 14);
+    limits.max_alloc = Some(2 << 30);
+    limits
+}
+
+/// Decodes image bytes in memory (the format from the content), within the same limits
+/// as [`read_image`].
 pub fn decode_image(bytes: &[u8], channel: Channel) -> std::result::Result<GreyImage, String> {
-    let img = image::load_from_memory(bytes).map_err(|e| format!("corrupt or unsupported image: {e}"))?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| format!("cannot read: {e}"))?;
+    reader.limits(image_limits());
+    let img = reader.decode().map_err(|e| format!("corrupt or unsupported image: {e}"))?;
     from_dynamic(img, channel)
 }
 

@@ -89,15 +89,60 @@ pub fn qtm_command(data: &[u8]) {
     }
 }
 
+/// Points digitized in DLTdv or Argus (`calibrate`'s `.csv` input) for a rig of three
+/// 640 × 480 cameras: every frame read has one entry per camera, its points inside the
+/// count the header allows.
+pub fn points_csv(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else { return };
+    let interior = primas_calib::Interior::pinhole(800.0, 800.0, 320.0, 240.0);
+    let cameras: Vec<primas_calib::Camera> = (0..3)
+        .map(|c| {
+            let exterior = primas_calib::Exterior::from_rvec_tvec([0.0, 0.1 * f64::from(c), 0.0], [0.0, 0.0, 3.0]);
+            primas_calib::Camera::new(format!("cam{c}"), 640, 480, interior, exterior)
+        })
+        .collect();
+    if let Ok(log) = crate::import::points_csv(Path::new("hostile.csv"), text, &cameras, 100.0) {
+        for f in &log.frames {
+            assert_eq!(f.cameras.len(), 3);
+            assert!(f.cameras.iter().flatten().all(|c| c.markers.len() <= 254));
+        }
+    }
+}
+
+/// OpenPTV's `_targets` files (its detections, read as a recording).
+pub fn openptv_targets(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else { return };
+    let _ = primas_calib::formats::openptv_points::targets(Path::new("cam1.10001_targets"), text);
+}
+
+/// Footage frames: an image file's bytes (PNG, TIFF, JPEG, PNM, BMP) decoded as `detect`
+/// decodes them, then the box's detection on it. Images above a megapixel are decoded but
+/// not detected in (the detection's cost grows with the pixels, not with the bytes).
+pub fn image(data: &[u8]) {
+    let Ok(image) = primas_footage::grey::decode_image(data, primas_footage::Channel::Luminance) else { return };
+    if image.width * image.height > 1 << 20 {
+        return;
+    }
+    let Ok(mut detector) = primas_footage::Detector::new(primas_footage::DetectOptions::default()) else { return };
+    if let Ok(found) = detector.detect(&image) {
+        for m in &found.markers {
+            assert!(m.x() >= -1.0 && m.x() <= image.width as f64 + 1.0, "{m:?}");
+        }
+    }
+}
+
 /// A target: a parser's name (as `fuzz/` knows it) and its entry point.
 pub type Target = (&'static str, fn(&[u8]));
 
 /// The targets by name, as `fuzz/` and the tests know them.
-pub const TARGETS: [Target; 6] = [
+pub const TARGETS: [Target; 9] = [
     ("wire_decoder", wire_decoder),
     ("camera_file", camera_file),
     ("mcap_log", mcap_log),
     ("c3d", c3d),
     ("markerset", markerset),
     ("qtm_command", qtm_command),
+    ("points_csv", points_csv),
+    ("openptv_targets", openptv_targets),
+    ("image", image),
 ];

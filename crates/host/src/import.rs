@@ -63,6 +63,11 @@ pub fn read_openptv_targets(dir: &Path, cameras: &[primas_calib::Camera], rate_h
 /// The CSV's points per frame and camera, in our pixels, in point order.
 pub fn read_points_csv(path: &Path, cameras: &[primas_calib::Camera], rate_hz: f64) -> Result<log::Log> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    points_csv(path, &text, cameras, rate_hz)
+}
+
+/// [`read_points_csv`] on the file's text; `path` names it in errors.
+pub fn points_csv(path: &Path, text: &str, cameras: &[primas_calib::Camera], rate_hz: f64) -> Result<log::Log> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let Some((_, header)) = lines.next() else { bail!("{}: empty", path.display()) };
     // Column k: (point, camera, axis 0 = X / 1 = Y), all from 0.

@@ -68,7 +68,12 @@ fn rows<'a>(path: &Path, text: &'a str) -> Result<Vec<(usize, Vec<&'a str>)>, Ca
 /// Reads a `_targets` file.
 pub fn read_targets(path: &Path) -> Result<Vec<Target>, CameraFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
-    rows(path, &text)?
+    targets(path, &text)
+}
+
+/// [`read_targets`] on the file's text; `path` names it in errors.
+pub fn targets(path: &Path, text: &str) -> Result<Vec<Target>, CameraFileError> {
+    rows(path, text)?
         .into_iter()
         .map(|(line, v)| {
             let at = |k: usize| format!("line {line}, column {}", k + 1);
