@@ -162,6 +162,12 @@ impl<const RUNS: usize, const OPEN: usize, const MARKERS: usize> CameraPipeline<
         self.frame
     }
 
+    /// Counts `n` frames that were not processed (the sensor ran on while nothing was
+    /// sent), so the counter keeps telling the host how many frames it missed.
+    pub fn skip_frames(&mut self, n: u32) {
+        self.frame = self.frame.wrapping_add(n);
+    }
+
     fn begin_frame(&mut self) {
         if let Some(t) = self.pending_threshold.take() {
             self.processor.set_threshold(t);

@@ -455,6 +455,19 @@ impl<const N: usize> Decoder<N> {
         self.stats
     }
 
+    /// Drops a partly received packet, as after the link was cut mid-packet (its bytes
+    /// would otherwise run into the next packet and spoil it too); a dropped part counts as
+    /// one rejected byte run. Returns whether there was one.
+    pub fn discard_partial(&mut self) -> bool {
+        let partial = self.len > 0 || self.overflowed;
+        if partial {
+            self.stats.rejected += 1;
+        }
+        self.len = 0;
+        self.overflowed = false;
+        partial
+    }
+
     /// Feeds one byte. At each delimiter returns the packet that ended, or why it was bad.
     pub fn push(&mut self, byte: u8) -> Option<Result<Packet<'_>, DecodeError>> {
         self.stats.bytes += 1;

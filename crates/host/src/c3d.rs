@@ -9,7 +9,7 @@
 
 use anyhow::{Result, bail};
 
-use crate::tracks::Trajectories;
+use crate::tracks::{Sheet, Trajectories};
 
 const BLOCK: usize = 512;
 /// The processor type of the parameter section: 84 = Intel (little endian, IEEE floats).
@@ -70,7 +70,7 @@ fn scalar_float(name: &'static str, v: f32) -> Parameter {
 }
 
 /// The parameter section (without padding) for a file whose data starts at `data_start`.
-fn parameters(t: &Trajectories, data_start: u16) -> Vec<u8> {
+fn parameters(t: &Sheet, data_start: u16) -> Vec<u8> {
     const LABEL_NAMES: [&str; 8] =
         ["LABELS", "LABELS2", "LABELS3", "LABELS4", "LABELS5", "LABELS6", "LABELS7", "LABELS8"];
     const DESCRIPTION_NAMES: [&str; 8] = [
@@ -84,8 +84,8 @@ fn parameters(t: &Trajectories, data_start: u16) -> Vec<u8> {
         "DESCRIPTIONS8",
     ];
     let markers = t.columns.len();
-    let frames = t.frames.len();
-    let labels: Vec<String> = (0..markers).map(|k| t.label(k)).collect();
+    let frames = t.rows;
+    let labels: Vec<String> = t.columns.clone();
     let mut point = vec![
         scalar_int("USED", markers as i16),
         scalar_float("SCALE", -1.0),
@@ -131,11 +131,20 @@ fn parameters(t: &Trajectories, data_start: u16) -> Vec<u8> {
 
 /// The whole C3D file.
 pub fn write(t: &Trajectories) -> Result<Vec<u8>> {
+    let mut file = header(&t.sheet())?;
+    for positions in &t.positions {
+        row(positions, &mut file);
+    }
+    let pad = padding(file.len());
+    file.resize(file.len() + pad, 0);
+    Ok(file)
+}
+
+/// The header and parameter blocks of a C3D file of `t`'s shape: what comes before the
+/// frames' data.
+pub fn header(t: &Sheet) -> Result<Vec<u8>> {
     if t.columns.len() > 255 * 8 {
         bail!("{} trajectories: more than this writer's 2040 C3D markers; export CSV instead", t.columns.len());
-    }
-    if t.columns.len() > i16::MAX as usize {
-        bail!("too many tracks for C3D");
     }
     // The parameter section's size does not depend on DATA_START's value.
     let param_len = 4 + parameters(t, 0).len();
@@ -147,11 +156,10 @@ pub fn write(t: &Trajectories) -> Result<Vec<u8>> {
     let word = |file: &mut Vec<u8>, index: usize, v: u16| {
         file[2 * (index - 1)..2 * index].copy_from_slice(&v.to_le_bytes());
     };
-    let frames = t.frames.len();
     word(&mut file, 2, t.columns.len() as u16);
     word(&mut file, 3, 0);
     word(&mut file, 4, 1);
-    word(&mut file, 5, frames.min(65535) as u16);
+    word(&mut file, 5, t.rows.min(65535) as u16);
     word(&mut file, 6, 0);
     file[12..16].copy_from_slice(&(-1.0f32).to_le_bytes());
     word(&mut file, 9, data_start);
@@ -161,21 +169,26 @@ pub fn write(t: &Trajectories) -> Result<Vec<u8>> {
     params.extend(parameters(t, data_start));
     params.resize(param_blocks * BLOCK, 0);
     file.extend(params);
-    for row in &t.positions {
-        for p in row {
-            let (xyz, residual) = match p {
-                Some(p) => ([p[0] * 1e3, p[1] * 1e3, p[2] * 1e3], 0.0f32),
-                None => ([0.0; 3], -1.0),
-            };
-            for v in xyz {
-                file.extend_from_slice(&(v as f32).to_le_bytes());
-            }
-            file.extend_from_slice(&residual.to_le_bytes());
-        }
-    }
-    let padded = file.len().div_ceil(BLOCK) * BLOCK;
-    file.resize(padded, 0);
     Ok(file)
+}
+
+/// One frame's points as C3D float data (millimetres; residual −1 marks a missing point).
+pub fn row(positions: &[Option<[f64; 3]>], out: &mut Vec<u8>) {
+    for p in positions {
+        let (xyz, residual) = match p {
+            Some(p) => ([p[0] * 1e3, p[1] * 1e3, p[2] * 1e3], 0.0f32),
+            None => ([0.0; 3], -1.0),
+        };
+        for v in xyz {
+            out.extend_from_slice(&(v as f32).to_le_bytes());
+        }
+        out.extend_from_slice(&residual.to_le_bytes());
+    }
+}
+
+/// Zero bytes that pad a file of `len` bytes to whole 512-byte blocks.
+pub fn padding(len: usize) -> usize {
+    len.div_ceil(BLOCK) * BLOCK - len
 }
 
 /// The 3D points of a C3D file.

@@ -22,6 +22,8 @@ use crate::log::{BodiesFrame, BodyPose, CameraCentres, CentresFrame, PointsFrame
 const LIVE_QUEUE: usize = 256;
 /// Frames waiting for one client.
 pub const CLIENT_QUEUE: usize = 64;
+/// Clients gone that the summary names one by one.
+const MAX_FINISHED_CLIENTS: usize = 64;
 
 /// A frame as the live path sends it.
 #[derive(Clone, Debug)]
@@ -76,8 +78,8 @@ pub struct LiveState {
     /// Clients gone, with their counts, for the summary.
     pub finished_clients: Mutex<Vec<(String, u64, u64)>>,
     pub latest: Mutex<Option<Arc<LiveFrame>>>,
-    /// Link-to-sent latencies, seconds (one per frame per client it was written to).
-    pub sent_latency: Mutex<Vec<f64>>,
+    /// Link-to-sent latencies (one per frame per client it was written to).
+    pub sent_latency: Mutex<LatencyTally>,
 }
 
 impl LiveState {
@@ -99,7 +101,7 @@ impl LiveState {
             clients: Mutex::new(Vec::new()),
             finished_clients: Mutex::new(Vec::new()),
             latest: Mutex::new(None),
-            sent_latency: Mutex::new(Vec::new()),
+            sent_latency: Mutex::new(LatencyTally::default()),
         })
     }
 
@@ -122,6 +124,15 @@ impl LiveState {
             let alive = c.alive.load(Ordering::Relaxed);
             if !alive {
                 let mut done = self.finished_clients.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                // Bounded over hours of clients coming and going: the oldest are summed
+                // into one entry.
+                if done.len() >= MAX_FINISHED_CLIENTS {
+                    let (_, sent, dropped) = done.remove(1);
+                    let earlier = &mut done[0];
+                    earlier.0 = "(earlier clients)".into();
+                    earlier.1 += sent;
+                    earlier.2 += dropped;
+                }
                 done.push((c.peer.clone(), c.sent.load(Ordering::Relaxed), c.dropped.load(Ordering::Relaxed)));
             }
             alive
@@ -153,6 +164,7 @@ pub struct Latency {
 }
 
 impl Latency {
+    /// The figures of samples (seconds), exactly.
     pub fn of(samples: &[f64]) -> Option<Self> {
         if samples.is_empty() {
             return None;
@@ -161,6 +173,64 @@ impl Latency {
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] * 1e3;
         Some(Latency { count: v.len(), median_ms: at(0.5), p99_ms: at(0.99), max_ms: at(1.0) })
+    }
+}
+
+/// Latencies tallied in buckets 1 % wide from 1 µs to 1,000 s (the maximum exact): the
+/// figures of [`Latency`] to 1 % in fixed memory, however long the recording runs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LatencyTally {
+    buckets: Vec<u64>,
+    count: u64,
+    max_s: f64,
+}
+
+/// Bucket k ≥ 1 holds latencies in `[1 µs · 1.01^(k−1), 1 µs · 1.01^k)`; bucket 0 below 1 µs.
+const LATENCY_STEP: f64 = 1.01;
+const LATENCY_FLOOR_S: f64 = 1e-6;
+const LATENCY_BUCKETS: usize = 2_084; // 1.01^2083 ≈ 1e9: up to 1,000 s
+
+impl Default for LatencyTally {
+    fn default() -> Self {
+        LatencyTally { buckets: vec![0; LATENCY_BUCKETS], count: 0, max_s: 0.0 }
+    }
+}
+
+impl LatencyTally {
+    /// Counts one latency, seconds (negative or NaN counts as 0).
+    pub fn add(&mut self, seconds: f64) {
+        let s = if seconds.is_finite() { seconds.max(0.0) } else { 0.0 };
+        let k =
+            if s < LATENCY_FLOOR_S { 0 } else { ((s / LATENCY_FLOOR_S).ln() / LATENCY_STEP.ln()).floor() as usize + 1 };
+        self.buckets[k.min(LATENCY_BUCKETS - 1)] += 1;
+        self.count += 1;
+        self.max_s = self.max_s.max(s);
+    }
+
+    /// Median, 99th percentile (each the middle of its bucket, so within 0.5 %) and the
+    /// maximum, as [`Latency::of`] ranks them.
+    pub fn latency(&self) -> Option<Latency> {
+        if self.count == 0 {
+            return None;
+        }
+        let at = |q: f64| {
+            let rank = ((self.count - 1) as f64 * q).round() as u64;
+            let mut seen = 0u64;
+            for (k, &n) in self.buckets.iter().enumerate() {
+                seen += n;
+                if seen > rank {
+                    let mid = if k == 0 { 0.0 } else { LATENCY_FLOOR_S * LATENCY_STEP.powf(k as f64 - 0.5) };
+                    return mid.min(self.max_s) * 1e3;
+                }
+            }
+            self.max_s * 1e3
+        };
+        Some(Latency {
+            count: usize::try_from(self.count).unwrap_or(usize::MAX),
+            median_ms: at(0.5),
+            p99_ms: at(0.99),
+            max_ms: self.max_s * 1e3,
+        })
     }
 }
 
@@ -173,7 +243,7 @@ pub struct Live {
     pub state: Arc<LiveState>,
     input: Option<SyncSender<(CentresFrame, Instant)>>,
     results: Receiver<(PointsFrame, Option<BodiesFrame>)>,
-    thread: Option<JoinHandle<Vec<f64>>>,
+    thread: Option<JoinHandle<LatencyTally>>,
     /// Frames the live thread had no room for.
     pub skipped: u64,
     pub frames: u64,
@@ -210,10 +280,49 @@ impl Live {
     }
 
     /// Ends the live thread; returns the remaining results and the link-to-ready latencies.
-    pub fn stop(&mut self) -> (Vec<(PointsFrame, Option<BodiesFrame>)>, Vec<f64>) {
+    pub fn stop(&mut self) -> (Vec<(PointsFrame, Option<BodiesFrame>)>, LatencyTally) {
         self.input = None;
         let ready = self.thread.take().and_then(|t| t.join().ok()).unwrap_or_default();
         (self.results.try_iter().collect(), ready)
+    }
+}
+
+/// Labelled-3D slots of an unlabelled live stream: one per track (`T<id>`), at most
+/// [`MAX_TRACK_SLOTS`]; once all are taken, a new track takes the slot of the track gone
+/// longest (and its label), so that frames and memory stay bounded over hours of tracks.
+#[derive(Debug, Default)]
+struct TrackSlots {
+    slot_of_track: BTreeMap<u64, usize>,
+    /// Per slot: its track and the frame it was last seen in.
+    holder: Vec<(u64, u64)>,
+    frame: u64,
+}
+
+/// Labelled-3D slots for tracks without a marker set.
+pub const MAX_TRACK_SLOTS: usize = 256;
+
+impl TrackSlots {
+    fn slot_of(&mut self, track: u64, labels: &mut Vec<String>) -> usize {
+        if let Some(&slot) = self.slot_of_track.get(&track) {
+            self.holder[slot].1 = self.frame;
+            return slot;
+        }
+        let slot = if self.holder.len() < MAX_TRACK_SLOTS {
+            self.holder.push((track, self.frame));
+            labels.push(String::new());
+            self.holder.len() - 1
+        } else {
+            // The slot seen longest ago (never one of this frame's: their tracks are live).
+            let (slot, _) = self.holder.iter().enumerate().min_by_key(|(_, h)| h.1).unwrap_or((0, &(0, 0)));
+            self.slot_of_track.remove(&self.holder[slot].0);
+            self.holder[slot] = (track, self.frame);
+            slot
+        };
+        if let Some(label) = labels.get_mut(slot) {
+            *label = format!("T{track:04}");
+        }
+        self.slot_of_track.insert(track, slot);
+        slot
     }
 }
 
@@ -222,7 +331,7 @@ fn live_thread(
     input: &Receiver<(CentresFrame, Instant)>,
     results: &mpsc::Sender<(PointsFrame, Option<BodiesFrame>)>,
     publishers: &mut [Publisher],
-) -> Vec<f64> {
+) -> LatencyTally {
     // Made at the first frame, when the box's description (its rate) has arrived.
     let mut tracker: Option<Tracker<'_>> = None;
     // A marker set was checked when it was loaded; a set that fails here labels nothing.
@@ -230,8 +339,8 @@ fn live_thread(
         .markerset
         .as_ref()
         .and_then(|s| primas_recon::Labeller::new(s, primas_recon::LabelOptions::default()).ok());
-    let mut slots: BTreeMap<u64, usize> = BTreeMap::new();
-    let mut ready_latency = Vec::new();
+    let mut slots = TrackSlots::default();
+    let mut ready_latency = LatencyTally::default();
     for (frame, received) in input {
         let centres = crate::log::Log::pixels(&frame, state.cameras.len());
         let tracker = tracker.get_or_insert_with(|| {
@@ -255,12 +364,9 @@ fn live_thread(
             bodies = state.bodies.iter().map(|n| posed.iter().find(|b| &b.name == n).cloned()).collect();
         } else {
             let mut labels = state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            slots.frame += 1;
             for m in &markers {
-                let slot = *slots.entry(m.track).or_insert_with(|| {
-                    labels.push(format!("T{:04}", m.track));
-                    labels.len() - 1
-                });
-                points.push((slot, m.clone()));
+                points.push((slots.slot_of(m.track, &mut labels), m.clone()));
             }
         }
         let live = Arc::new(LiveFrame {
@@ -276,7 +382,7 @@ fn live_thread(
         for p in publishers.iter_mut() {
             p(&live);
         }
-        ready_latency.push(received.elapsed().as_secs_f64());
+        ready_latency.add(received.elapsed().as_secs_f64());
         let bodies = labeller.is_some().then(|| BodiesFrame {
             frame: frame.frame,
             timestamp_us: frame.timestamp_us,

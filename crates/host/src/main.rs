@@ -1,6 +1,6 @@
 //! `primas`: the command-line program over the primas crates.
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write as _};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -93,6 +93,29 @@ enum Command {
         /// ffv1 (lossless video `DIR/cam<c>.mkv`, encoded by ffmpeg).
         #[arg(long, value_enum, default_value = "png")]
         image_format: primas_host::vbox::FootageFormat,
+        /// Play the scene this many times, the frame counter running on (long streams).
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+        /// With --pty: keep this symbolic link pointing at the pseudo-terminal (as udev's
+        /// /dev/serial/by-id links do), for `record --reconnect`.
+        #[arg(long, requires = "pty")]
+        link: Option<PathBuf>,
+        /// Corrupt a burst of packets after about every N frames (soak tests).
+        #[arg(long)]
+        corrupt_every: Option<u64>,
+        /// Packets per corrupted burst: 1 to this many, in one frame.
+        #[arg(long, default_value_t = 3)]
+        burst: usize,
+        /// Make the port vanish after every N frames (needs --pty --link).
+        #[arg(long, requires = "link")]
+        vanish_every: Option<u64>,
+        /// How long the port stays away, milliseconds; the box runs on unheard.
+        #[arg(long, default_value_t = 500)]
+        vanish_ms: u64,
+        /// Write what the box sent and injected (frames, packets, corrupted, vanished) here
+        /// as JSON, to compare with the recording's counts.
+        #[arg(long)]
+        link_report: Option<PathBuf>,
     },
     /// Record the box's stream from a serial port (or a capture file) into an MCAP log.
     ///
@@ -144,6 +167,13 @@ enum Command {
         /// `6D`, `6DEuler`), both also in the log.
         #[arg(long, requires = "live")]
         markerset: Option<PathBuf>,
+        /// When the port vanishes (a cable pulled, a USB adapter reset), keep trying to
+        /// open it again and record on; the gaps are counted. Ends on Ctrl-C, --frames or
+        /// --duration, or after --reconnect-timeout seconds without a port.
+        #[arg(long, requires = "port")]
+        reconnect: bool,
+        #[arg(long, default_value_t = 60.0, requires = "reconnect")]
+        reconnect_timeout: f64,
     },
     /// Detect markers in real cameras' footage with the box's own code, into a recording.
     ///
@@ -463,6 +493,13 @@ fn run(cli: Cli) -> Result<()> {
             truth,
             images,
             image_format,
+            repeat,
+            link,
+            corrupt_every,
+            burst,
+            vanish_every,
+            vanish_ms,
+            link_report,
         } => {
             let method = centre_method(method);
             let settings = SimSettings { scene, cameras, frames, noise_px: noise, seed, method, threshold };
@@ -472,7 +509,7 @@ fn run(cli: Cli) -> Result<()> {
                 None => PathBuf::from("primas-truth"),
             });
             t.write(&truth_dir)?;
-            let mut vbox = VirtualBox::new(t);
+            let mut vbox = VirtualBox::new(t).with_repeats(repeat);
             if let Some(dir) = images {
                 let bar = if progress { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
                 let sources = vbox.write_footage(&dir, image_format, &bar)?;
@@ -507,13 +544,40 @@ fn run(cli: Cli) -> Result<()> {
                 _ => bail!("give one of --out FILE, --pty or --port PATH"),
             };
             let cams = vbox.truth().rig.cameras.len();
-            let sent = primas_host::vbox::run_on_link(vbox, &output, fast, true, Duration::from_secs(2), |path| {
-                println!("virtual PRIMAS box on {path}: record with `primas record --port {path} --out FILE.mcap`");
-            })?;
+            let faults = primas_host::vbox::LinkFaults {
+                corrupt_every,
+                burst_packets: burst,
+                vanish_every,
+                vanish_for: Duration::from_millis(vanish_ms),
+                link,
+                seed,
+            };
+            let report = primas_host::vbox::run_on_link_with(
+                vbox,
+                &output,
+                fast,
+                true,
+                Duration::from_secs(2),
+                &faults,
+                |path| {
+                    println!("virtual PRIMAS box on {path}: record with `primas record --port {path} --out FILE.mcap`");
+                    let _ = std::io::stdout().flush();
+                },
+            )?;
             println!(
-                "simulated {scene:?}: sent {sent} frames from {cams} cameras; ground truth in {}",
+                "simulated {scene:?}: sent {} frames from {cams} cameras ({} packets, {} corrupted in {} frames; the port vanished {} times, {} frames unheard); ground truth in {}",
+                report.frames_sent,
+                report.packets_sent,
+                report.packets_corrupted,
+                report.frames_hit,
+                report.vanished,
+                report.frames_unheard,
                 truth_dir.display()
             );
+            if let Some(path) = link_report {
+                std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
             Ok(())
         }
         Command::Record {
@@ -531,7 +595,12 @@ fn run(cli: Cli) -> Result<()> {
             qtm,
             foxglove,
             markerset,
+            reconnect,
+            reconnect_timeout,
         } => {
+            if !(reconnect_timeout.is_finite() && reconnect_timeout > 0.0) {
+                bail!("--reconnect-timeout {reconnect_timeout} must be a positive number of seconds");
+            }
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
             {
@@ -550,6 +619,7 @@ fn run(cli: Cli) -> Result<()> {
                     foxglove,
                     markerset: markerset.as_deref().map(primas_recon::MarkerSet::load).transpose()?,
                 }),
+                reconnect: reconnect.then(|| Duration::from_secs_f64(reconnect_timeout)),
             };
             let summary = match (port, input) {
                 (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,
@@ -807,33 +877,41 @@ fn run(cli: Cli) -> Result<()> {
                 reprojection_tol_px: reprojection_tol,
                 volume,
             };
-            let log = primas_host::log::read_log(&recording)?;
-            let cams = match (cameras, &log.cameras) {
-                (Some(p), _) => load_any_cameras(&p)?,
-                (None, Some(c)) => c.clone(),
-                (None, None) => bail!(
-                    "{} holds no cameras: give --cameras CAMERAS.json (or record with --cameras)",
-                    recording.display()
-                ),
-            };
-            if let Some(t) = &log.truncated {
+            let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
+            let (summary, truncated) =
+                primas_host::tracks::reconstruct_file(&recording, cameras, &out, progress, &search)?;
+            if let Some(t) = truncated {
                 eprintln!(
-                    "warning: {} is truncated ({t}); using its {} whole frames",
+                    "warning: {} is truncated ({t}); used its {} whole frames",
                     recording.display(),
-                    log.frames.len()
+                    summary.frames
                 );
             }
-            let summary = primas_host::tracks::reconstruct_with(&log, &cams, &out, progress, &search)?;
             println!("{}", summary.describe(&out));
             if let Some(dir) = report {
                 let tracks = primas_host::log::read_log(&out)?;
                 let trajectories = primas_host::tracks::Trajectories::from_log(&tracks)?;
+                let cams = tracks.cameras.clone().unwrap_or_default();
                 let page = primas_host::report::tracks_report(&dir, &out, &trajectories, &cams)?;
                 println!("report: {}", page.display());
             }
             Ok(())
         }
         Command::Export { tracks, format, out, fill_gaps } => {
+            if fill_gaps.is_none() && format != Format::Bodies {
+                // Streamed: files of any length in memory that grows with the columns.
+                let done = primas_host::tracks::export_file(&tracks, format, &out)?;
+                let s = &done.sheet;
+                println!(
+                    "exported {} trajectories ({} named, rigid bodies as origin and axis points) x {} frames at {} Hz as {format:?} to {}",
+                    s.columns.len(),
+                    s.labelled.iter().filter(|&&l| l).count(),
+                    s.rows,
+                    s.rate_hz,
+                    out.display()
+                );
+                return Ok(());
+            }
             let log = primas_host::log::read_log(&tracks)?;
             if format == Format::Bodies {
                 let csv = primas_host::labels::bodies_csv(&log)?;
@@ -960,8 +1038,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Info { file, json } => {
-            let log = primas_host::log::read_log(&file)?;
-            let v = primas_host::tracks::info(&log);
+            let v = primas_host::tracks::info_file(&file)?;
             if json {
                 println!("{v}");
             } else {

@@ -56,8 +56,14 @@ fn u64_at(b: &[u8], at: usize) -> Option<u64> {
 const MAX_CHUNK: usize = 1 << 30;
 
 /// Whether a record body of `opcode` holds its fields; for a chunk, also its records
-/// (`largest_chunk` grows to the largest decompressed chunk seen).
-fn record_ok(opcode: u8, body: &[u8], largest_chunk: &mut usize) -> bool {
+/// (`largest_chunk` grows to the largest decompressed chunk seen; `records`, when given,
+/// receives a zstd or uncompressed chunk's records as checked).
+pub(crate) fn record_ok(
+    opcode: u8,
+    body: &[u8],
+    largest_chunk: &mut usize,
+    mut records_out: Option<&mut Vec<u8>>,
+) -> bool {
     let mut at = 0usize;
     let mut chunk_compression: Option<&[u8]> = None;
     let mut chunk_records: Option<&[u8]> = None;
@@ -114,11 +120,21 @@ fn record_ok(opcode: u8, body: &[u8], largest_chunk: &mut usize) -> bool {
                 &decompressed[..]
             }
             // lz4 and others: left to the reader, which fails on them cleanly or reads them.
-            _ => return true,
+            _ => {
+                if let Some(out) = records_out.as_deref_mut() {
+                    out.clear();
+                }
+                return true;
+            }
         };
         *largest_chunk = (*largest_chunk).max(inner.len());
         // Inside a chunk a record is bounded by the chunk's decompressed data.
-        return records_ok(inner, inner.len(), largest_chunk) == inner.len();
+        let sound = records_ok(inner, inner.len(), largest_chunk) == inner.len();
+        if sound && let Some(out) = records_out {
+            out.clear();
+            out.extend_from_slice(inner);
+        }
+        return sound;
     }
     true
 }
@@ -133,7 +149,7 @@ fn records_ok(records: &[u8], limit: usize, largest_chunk: &mut usize) -> usize 
             break;
         }
         let Some(body) = (at + 9).checked_add(len).and_then(|end| records.get(at + 9..end)) else { break };
-        if !record_ok(opcode, body, largest_chunk) {
+        if !record_ok(opcode, body, largest_chunk, None) {
             break;
         }
         at += 9 + len;

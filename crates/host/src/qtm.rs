@@ -13,7 +13,9 @@
 //!   `QTMVersion`, `ByteOrder`, `GetState` (event `Connected`);
 //! * `GetParameters` with `All`, `General` (frequency, one `Camera` per camera with its
 //!   marker resolution in 1/64 px: the 2D settings) and `3D` (the tracker's labels `T<id>` in
-//!   slot order); other groups are left out of the XML;
+//!   slot order: at most 256 slots, a new track taking the slot of the track gone longest,
+//!   so that hours of tracks keep the frames small; with a marker set, its names); other
+//!   groups are left out of the XML;
 //! * `StreamFrames AllFrames | Frequency:n | FrequencyDivisor:n [UDP[:address]:port]
 //!   components` and `StreamFrames Stop`, `GetCurrentFrame components`, with the components
 //!   `3D` (type 1: x y z f32 mm per label slot, NaN where not seen), `3DRes` (9: + residual
@@ -418,7 +420,7 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
                             .sent_latency
                             .lock()
                             .unwrap_or_else(std::sync::PoisonError::into_inner)
-                            .push(frame.received.elapsed().as_secs_f64());
+                            .add(frame.received.elapsed().as_secs_f64());
                     }
                     ok
                 }

@@ -50,11 +50,13 @@ pub struct Assembler {
     last: Option<u32>,
     pub late_packets: u64,
     pub restarts: u64,
+    /// Frame counters jumped over (stored as all-missing frames up to `MAX_GAP_FRAMES`).
+    pub skipped_frames: u64,
 }
 
 impl Assembler {
     pub fn new(cameras: usize) -> Self {
-        Assembler { cameras, open: BTreeMap::new(), last: None, late_packets: 0, restarts: 0 }
+        Assembler { cameras, open: BTreeMap::new(), last: None, late_packets: 0, restarts: 0, skipped_frames: 0 }
     }
 
     /// Adds a packet; returns the frames it completed, oldest first.
@@ -112,9 +114,11 @@ impl Assembler {
         let mut out = Vec::new();
         if let Some(last) = self.last
             && frame > last + 1
-            && frame - last - 1 <= MAX_GAP_FRAMES
         {
-            out.extend((last + 1..frame).map(|f| (f, vec![None; self.cameras])));
+            self.skipped_frames += u64::from(frame - last - 1);
+            if frame - last - 1 <= MAX_GAP_FRAMES {
+                out.extend((last + 1..frame).map(|f| (f, vec![None; self.cameras])));
+            }
         }
         self.last = Some(frame);
         out.push((frame, slots));
@@ -214,7 +218,7 @@ impl RecordSummary {
         let s = &self.status;
         format!(
             "recorded {} frames from {} cameras ({} camera packets, {:.1} markers per camera per frame) in {:.1} s = {:.0} frames/s into {}\n\
-             link: {} bytes, {} packets missing, {} rejected byte runs ({} CRC errors), {} late or duplicate packets, {} restarts; ended: {}",
+             link: {} bytes, {} packets missing, {} rejected byte runs ({} CRC errors), {} late or duplicate packets, {} restarts, {} frames skipped{}; ended: {}",
             s.frames,
             self.cameras,
             s.packets,
@@ -228,6 +232,12 @@ impl RecordSummary {
             s.crc_errors,
             s.late_packets,
             s.restarts,
+            s.skipped_frames,
+            if s.reconnects > 0 {
+                format!(", the port reopened {} times ({:.1} s away)", s.reconnects, s.disconnected_ms as f64 / 1e3)
+            } else {
+                String::new()
+            },
             self.ended
         ) + &self.live.as_ref().map(|l| format!("\n{}", l.describe())).unwrap_or_default()
     }
@@ -529,6 +539,14 @@ impl Recorder {
         Ok(())
     }
 
+    /// The port came back after `gap` away (`--reconnect`): a packet cut off by the loss is
+    /// dropped (it would spoil the first one after), and the gap is counted.
+    pub fn reconnected(&mut self, gap: Duration) {
+        self.decoder.discard_partial();
+        self.status.reconnects += 1;
+        self.status.disconnected_ms += gap.as_millis() as u64;
+    }
+
     /// Writes the live path's reconstructed frames into the log.
     fn write_live_points(&mut self) -> Result<()> {
         let ready = self.live.as_ref().map(crate::live::Live::ready).unwrap_or_default();
@@ -572,6 +590,7 @@ impl Recorder {
         if let Some(a) = &self.assembler {
             self.status.late_packets += a.late_packets;
             self.status.restarts += a.restarts;
+            self.status.skipped_frames += a.skipped_frames;
         }
         let mut live_report = None;
         if let Some(mut live) = self.live.take() {
@@ -590,8 +609,8 @@ impl Recorder {
             live_report = Some(LiveReport {
                 frames: live.frames,
                 skipped: live.skipped,
-                ready: crate::live::Latency::of(&ready),
-                sent: crate::live::Latency::of(&sent),
+                ready: ready.latency(),
+                sent: sent.latency(),
                 clients,
             });
         }
@@ -625,6 +644,8 @@ pub struct RecordOptions {
     pub cameras: Option<Vec<primas_calib::Camera>>,
     /// Reconstruct live (needs `cameras`) and serve the QTM RT protocol at this address.
     pub live: Option<LiveOptions>,
+    /// Reopen a port that vanished, trying for up to this long each time.
+    pub reconnect: Option<Duration>,
 }
 
 /// `--live`: where the servers listen.
@@ -793,57 +814,102 @@ fn send(port: &mut dyn Write, command: Command) -> Result<()> {
     Ok(())
 }
 
+/// The host's end of a serial link: the port (for commands) and the thread that owns its
+/// input, so a slow disk never stalls the link.
+struct PortLink {
+    /// `None` once closed: the device node of a vanished port must not be held open.
+    port: Option<Box<dyn serialport::SerialPort>>,
+    bytes: mpsc::Receiver<std::io::Result<(Instant, Vec<u8>)>>,
+    stop: std::sync::Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl PortLink {
+    /// Opens the port, starts its reader and asks the box to describe itself and start
+    /// (and sets the threshold first, when given).
+    fn open(port_path: &str, baud: u32, threshold: Option<u16>) -> Result<Self> {
+        let mut port = serialport::new(port_path, baud)
+            .timeout(Duration::from_millis(50))
+            .open()
+            .with_context(|| format!("opening the serial port {port_path} at {baud} baud"))?;
+        let mut reader = port.try_clone().with_context(|| format!("sharing the port {port_path}"))?;
+        if let Some(t) = threshold {
+            send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;
+        }
+        send(&mut port, Command::Describe)?;
+        send(&mut port, Command::Start)?;
+        // Bounded (64 reads of at most 64 kB): a recorder that falls behind holds the link
+        // back, or the port's own buffer overflows and the loss is counted; memory stays flat.
+        let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(LINK_QUEUE);
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let stop_reader = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut buf = vec![0u8; 1 << 16];
+            while !stop_reader.load(Ordering::Relaxed) {
+                match reader.read(&mut buf) {
+                    // A serial port times out rather than returning 0: 0 is end of file, a pty
+                    // whose other side has gone.
+                    Ok(0) => {
+                        let _ = tx.send(Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "end of file")));
+                        return;
+                    }
+                    Ok(n) => {
+                        if tx.send(Ok((Instant::now(), buf[..n].to_vec()))).is_err() {
+                            return;
+                        }
+                    }
+                    Err(e)
+                        if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                }
+            }
+        });
+        Ok(PortLink { port: Some(port), bytes, stop, thread: Some(thread) })
+    }
+
+    /// Stops the reader; tells the box to stop sending when `stop_box` (a vanished port
+    /// cannot hear it).
+    fn close(&mut self, stop_box: bool) {
+        self.stop.store(true, Ordering::Relaxed);
+        if stop_box && let Some(port) = self.port.as_mut() {
+            let _ = send(port.as_mut(), Command::Stop);
+        }
+        // The reader sees the flag within its 50 ms read timeout (a full queue is emptied
+        // here, so that it is not stuck sending).
+        while self.bytes.try_recv().is_ok() {}
+        if let Some(thread) = self.thread.take() {
+            while !thread.is_finished() {
+                while self.bytes.try_recv().is_ok() {}
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = thread.join();
+        }
+        self.port = None;
+    }
+}
+
+/// Reads of the link waiting for the recorder, at most.
+const LINK_QUEUE: usize = 64;
+
 /// Records from a serial port (or a pseudo-terminal's slave side).
 ///
 /// A reader thread owns the port's input so a slow disk never stalls the link; the main
 /// thread decodes and writes. At the start the box is asked for its description (and given
-/// the threshold); at the end it is told to stop.
+/// the threshold); at the end it is told to stop. With [`RecordOptions::reconnect`] a port
+/// that vanishes is opened again (and the box asked again) until it is back.
 pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
     install_interrupt_handler();
-    let mut port = serialport::new(port_path, baud)
-        .timeout(Duration::from_millis(50))
-        .open()
-        .with_context(|| format!("opening the serial port {port_path} at {baud} baud"))?;
-    let mut reader = port.try_clone().with_context(|| format!("sharing the port {port_path}"))?;
+    let mut link = PortLink::open(port_path, baud, options.threshold)?;
     let started = Instant::now();
     let mut recorder = Recorder::for_options(out, options)?;
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
-    if let Some(t) = options.threshold {
-        send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;
-    }
-    send(&mut port, Command::Describe)?;
-    send(&mut port, Command::Start)?;
-
-    let (tx, rx) = mpsc::channel::<std::io::Result<(Instant, Vec<u8>)>>();
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let stop_reader = stop.clone();
-    let thread = std::thread::spawn(move || {
-        let mut buf = vec![0u8; 1 << 16];
-        while !stop_reader.load(Ordering::Relaxed) {
-            match reader.read(&mut buf) {
-                // A serial port times out rather than returning 0: 0 is end of file, a pty
-                // whose other side has gone.
-                Ok(0) => {
-                    let _ = tx.send(Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "end of file")));
-                    return;
-                }
-                Ok(n) => {
-                    if tx.send(Ok((Instant::now(), buf[..n].to_vec()))).is_err() {
-                        return;
-                    }
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => {
-                    let _ = tx.send(Err(e));
-                    return;
-                }
-            }
-        }
-    });
     let bar = progress_bar(options.progress);
     let mut last_line = Instant::now();
-    let ended = loop {
-        match rx.recv_timeout(Duration::from_millis(100)) {
+    let (ended, stop_box) = loop {
+        match link.bytes.recv_timeout(Duration::from_millis(100)) {
             Ok(Ok((at, bytes))) => {
                 recorder.feed_at(&bytes, at)?;
                 if let Some(raw) = raw.as_mut() {
@@ -851,24 +917,66 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
                 }
             }
             Ok(Err(e)) => {
-                break format!("the port went away ({e}): unplugged, or the box was switched off");
+                let Some(patience) = options.reconnect else {
+                    break (format!("the port went away ({e}): unplugged, or the box was switched off"), false);
+                };
+                link.close(false);
+                let gone = Instant::now();
+                bar.set_message(format!("the port went away ({e}): reopening {port_path}"));
+                match reopen(port_path, baud, options, patience, &recorder, started) {
+                    Ok(Some(l)) => {
+                        link = l;
+                        recorder.reconnected(gone.elapsed());
+                        continue;
+                    }
+                    Ok(None) => break ("interrupted while the port was away".to_string(), false),
+                    Err(e) => {
+                        // Reopening failed for good: what was recorded is kept.
+                        let why = format!("{e:#}");
+                        bar.finish_and_clear();
+                        let mut summary = finish(recorder, out, started, why)?;
+                        summary.ended = format!("the port did not come back: {}", summary.ended);
+                        return Ok(summary);
+                    }
+                }
             }
             Err(mpsc::RecvTimeoutError::Timeout) => recorder.feed(&[])?,
-            Err(mpsc::RecvTimeoutError::Disconnected) => break "the port's reader ended".to_string(),
+            Err(mpsc::RecvTimeoutError::Disconnected) => break ("the port's reader ended".to_string(), false),
         }
         if last_line.elapsed() > Duration::from_millis(250) {
             bar.set_message(status_line(&recorder, started));
             last_line = Instant::now();
         }
         if let Some(why) = done(&recorder, options, started) {
-            break why;
+            break (why, true);
         }
     };
-    stop.store(true, Ordering::Relaxed);
-    // Tell the box to stop sending; a vanished port cannot hear it.
-    let _ = send(&mut port, Command::Stop);
-    drop(rx);
-    let _ = thread.join();
+    link.close(stop_box);
     bar.finish_and_clear();
     finish(recorder, out, started, ended)
+}
+
+/// Tries to open the port again every 100 ms for up to `patience`: the new link, or `None`
+/// when the recording ended meanwhile (Ctrl-C, its duration).
+fn reopen(
+    port_path: &str,
+    baud: u32,
+    options: &RecordOptions,
+    patience: Duration,
+    recorder: &Recorder,
+    started: Instant,
+) -> Result<Option<PortLink>> {
+    let gone = Instant::now();
+    loop {
+        if done(recorder, options, started).is_some() {
+            return Ok(None);
+        }
+        match PortLink::open(port_path, baud, options.threshold) {
+            Ok(link) => return Ok(Some(link)),
+            Err(e) if gone.elapsed() >= patience => {
+                bail!("{port_path} did not come back within {:.0} s: {e:#}", patience.as_secs_f64())
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+        }
+    }
 }

@@ -9,7 +9,9 @@ use anyhow::{Context, Result, bail};
 use primas_calib::Camera;
 use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
 
-use crate::log::{self, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker};
+use crate::log::{
+    self, CentresFrame, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker,
+};
 
 /// What a reconstruction did.
 #[derive(Clone, Debug, PartialEq)]
@@ -93,67 +95,200 @@ pub fn reconstruct_with(
     if cameras.len() != n {
         bail!("the camera file has {} cameras but the recording {} has {n}", cameras.len(), log.path.display());
     }
-    if let Some(stream) = &log.stream {
-        for (c, (cam, s)) in cameras.iter().zip(&stream.cameras).enumerate() {
-            if (cam.width, cam.height) != (u32::from(s.width), u32::from(s.height)) {
-                bail!(
-                    "camera {c}: the camera file says {}x{} px, the recording {}x{} px",
-                    cam.width,
-                    cam.height,
-                    s.width,
-                    s.height
-                );
+    let mut run = Reconstruction::start(&log.path, log.stream.as_ref(), cameras, log.rate_hz(), out, search)?;
+    let bar =
+        if progress { indicatif::ProgressBar::new(log.frames.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    for frame in &log.frames {
+        run.frame(frame)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    run.finish()
+}
+
+/// Reconstructs a recording file as it is read, in memory that does not grow with its
+/// length: the cameras are `cameras`, else the recording's own. Returns what was done and,
+/// for a truncated file, why reading stopped.
+pub fn reconstruct_file(
+    recording: &Path,
+    cameras: Option<Vec<Camera>>,
+    out: &Path,
+    progress: bool,
+    search: &Search,
+) -> Result<(ReconstructSummary, Option<String>)> {
+    let mut reader = log::LogReader::open(recording)?;
+    let length = std::fs::metadata(recording).map_or(0, |m| m.len());
+    // Everything before the first frames: the description and the rig. Without a
+    // description the rate comes from the first frames' timestamps.
+    let mut header = Log { path: recording.to_path_buf(), ..Log::default() };
+    loop {
+        match reader.next_entry()? {
+            Some(log::Entry::Centres(f)) => {
+                header.frames.push(f);
+                let described = header.stream.as_ref().is_some_and(|s| s.rate_hz > 0.0);
+                if described || header.frames.len() >= RATE_FRAMES {
+                    break;
+                }
+            }
+            Some(entry) => header.add(entry),
+            None => break,
+        }
+    }
+    if header.frames.is_empty() {
+        bail!("{}: the recording has no frames", recording.display());
+    }
+    let Some(cameras) = cameras.or_else(|| header.cameras.take()) else {
+        bail!("{} holds no cameras: give --cameras CAMERAS.json (or record with --cameras)", recording.display())
+    };
+    let mut run = Reconstruction::start(recording, header.stream.as_ref(), &cameras, header.rate_hz(), out, search)?;
+    let bar = if progress { indicatif::ProgressBar::new(length) } else { indicatif::ProgressBar::hidden() };
+    for frame in &header.frames {
+        run.frame(frame)?;
+    }
+    while let Some(entry) = reader.next_entry()? {
+        if let log::Entry::Centres(frame) = entry {
+            run.frame(&frame)?;
+            if run.frames % 256 == 0 {
+                bar.set_position(reader.position());
             }
         }
     }
-    let started = std::time::Instant::now();
-    let mut options = tracker_options(cameras, log.rate_hz());
-    if let Some(t) = search.epipolar_tol_px {
-        options.correspond.epipolar_tol_px = t;
+    bar.finish_and_clear();
+    Ok((run.finish()?, reader.truncated.take()))
+}
+
+/// Frames read ahead for the rate of a recording without a stream description.
+const RATE_FRAMES: usize = 100;
+
+/// A reconstruction under way: frames in, the track file written as they come.
+pub struct Reconstruction<'a> {
+    tracker: Tracker<'a>,
+    writer: LogWriter,
+    stream: Option<log::StreamInfo>,
+    cameras: &'a [Camera],
+    recording: std::path::PathBuf,
+    rig_written: bool,
+    frames: usize,
+    points: usize,
+    rms_sum: f64,
+    tracks: std::collections::BTreeSet<u64>,
+    started: std::time::Instant,
+}
+
+impl std::fmt::Debug for Reconstruction<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Reconstruction")
+            .field("recording", &self.recording)
+            .field("frames", &self.frames)
+            .finish_non_exhaustive()
     }
-    if let Some(t) = search.reprojection_tol_px {
-        options.correspond.reprojection_tol_px = t;
+}
+
+impl<'a> Reconstruction<'a> {
+    /// Starts the track file `out` for a recording (named `recording` in errors) of
+    /// `stream` at `rate_hz`, reconstructed with `cameras`.
+    pub fn start(
+        recording: &Path,
+        stream: Option<&log::StreamInfo>,
+        cameras: &'a [Camera],
+        rate_hz: f64,
+        out: &Path,
+        search: &Search,
+    ) -> Result<Self> {
+        if let Some(stream) = stream {
+            if stream.cameras.len() != cameras.len() {
+                bail!(
+                    "the camera file has {} cameras but the recording {} has {}",
+                    cameras.len(),
+                    recording.display(),
+                    stream.cameras.len()
+                );
+            }
+            for (c, (cam, s)) in cameras.iter().zip(&stream.cameras).enumerate() {
+                if (cam.width, cam.height) != (u32::from(s.width), u32::from(s.height)) {
+                    bail!(
+                        "camera {c}: the camera file says {}x{} px, the recording {}x{} px",
+                        cam.width,
+                        cam.height,
+                        s.width,
+                        s.height
+                    );
+                }
+            }
+        }
+        let mut options = tracker_options(cameras, rate_hz);
+        if let Some(t) = search.epipolar_tol_px {
+            options.correspond.epipolar_tol_px = t;
+        }
+        if let Some(t) = search.reprojection_tol_px {
+            options.correspond.reprojection_tol_px = t;
+        }
+        options.correspond.volume = search.volume.or(options.correspond.volume);
+        Ok(Reconstruction {
+            tracker: Tracker::new(cameras, options),
+            writer: LogWriter::create(out)?,
+            stream: stream.cloned(),
+            cameras,
+            recording: recording.to_path_buf(),
+            rig_written: false,
+            frames: 0,
+            points: 0,
+            rms_sum: 0.0,
+            tracks: std::collections::BTreeSet::new(),
+            started: std::time::Instant::now(),
+        })
     }
-    options.correspond.volume = search.volume.or(options.correspond.volume);
-    let mut tracker = Tracker::new(cameras, options);
-    let mut writer = LogWriter::create(out)?;
-    let t0 = log.frames[0].timestamp_us;
-    log::write_rig(&mut writer, log.stream.as_ref(), Some(cameras), t0)?;
-    let bar =
-        if progress { indicatif::ProgressBar::new(log.frames.len() as u64) } else { indicatif::ProgressBar::hidden() };
-    let (mut points, mut rms_sum, mut tracks) = (0usize, 0.0, std::collections::BTreeSet::new());
-    for frame in &log.frames {
+
+    /// Reconstructs and tracks one frame and writes its points.
+    pub fn frame(&mut self, frame: &CentresFrame) -> Result<()> {
+        let n = self.cameras.len();
+        if frame.cameras.len() > n {
+            bail!(
+                "{}: frame {} has {} cameras but the camera file {n}",
+                self.recording.display(),
+                frame.frame,
+                frame.cameras.len()
+            );
+        }
+        if !self.rig_written {
+            log::write_rig(&mut self.writer, self.stream.as_ref(), Some(self.cameras), frame.timestamp_us)?;
+            self.rig_written = true;
+        }
         let centres = Log::pixels(frame, n);
-        let report = tracker.process(&centres);
+        let report = self.tracker.process(&centres);
         let markers = tracked_markers(&report);
-        points += markers.len();
-        rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
-        tracks.extend(markers.iter().map(|m| m.track));
+        self.frames += 1;
+        self.points += markers.len();
+        self.rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
+        self.tracks.extend(markers.iter().map(|m| m.track));
         let time = Time::from_us(frame.timestamp_us);
-        writer.write(
+        self.writer.write(
             log::TOPIC_MARKERS,
             SCENE_UPDATE_SCHEMA,
             frame.timestamp_us * 1000,
             &scene_update(&markers, time),
         )?;
-        writer.write(
+        self.writer.write(
             log::TOPIC_POINTS,
             POINTS_SCHEMA,
             frame.timestamp_us * 1000,
             &PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers },
         )?;
-        writer.flush_if_due()?;
-        bar.inc(1);
+        self.writer.flush_if_due()?;
+        Ok(())
     }
-    bar.finish_and_clear();
-    writer.finish()?;
-    Ok(ReconstructSummary {
-        frames: log.frames.len(),
-        tracks: tracks.len(),
-        points,
-        mean_rms_px: rms_sum / points.max(1) as f64,
-        seconds: started.elapsed().as_secs_f64(),
-    })
+
+    /// Closes the track file.
+    pub fn finish(self) -> Result<ReconstructSummary> {
+        self.writer.finish()?;
+        Ok(ReconstructSummary {
+            frames: self.frames,
+            tracks: self.tracks.len(),
+            points: self.points,
+            mean_rms_px: self.rms_sum / self.points.max(1) as f64,
+            seconds: self.started.elapsed().as_secs_f64(),
+        })
+    }
 }
 
 /// The markers of a frame as Foxglove spheres (2 cm) with their names (or track ids) as labels.
@@ -203,108 +338,191 @@ pub struct Trajectories {
     pub track: Vec<Vec<Option<u64>>>,
 }
 
+/// The columns of a track file, gathered from its points and bodies in one pass: labelled
+/// markers first (in the marker set's order when the file holds one, else by name), then
+/// unlabelled tracks by id, then each rigid body's four virtual points. Memory grows with
+/// the columns, not the frames.
+#[derive(Clone, Debug, Default)]
+struct Layout {
+    names: std::collections::BTreeSet<String>,
+    tracks: std::collections::BTreeSet<u64>,
+    bodies: Vec<String>,
+    rows: usize,
+    columns: Vec<String>,
+    labelled: usize,
+    column_of_label: BTreeMap<String, usize>,
+    column_of_track: BTreeMap<u64, usize>,
+}
+
+impl Layout {
+    fn add_points(&mut self, f: &PointsFrame) {
+        self.rows += 1;
+        for p in &f.points {
+            match &p.label {
+                Some(l) => {
+                    if !self.names.contains(l) {
+                        self.names.insert(l.clone());
+                    }
+                }
+                None => {
+                    self.tracks.insert(p.track);
+                }
+            }
+        }
+    }
+
+    fn add_bodies(&mut self, f: &log::BodiesFrame) {
+        for b in &f.bodies {
+            if !self.bodies.contains(&b.name) {
+                self.bodies.push(b.name.clone());
+            }
+        }
+    }
+
+    /// Fixes the columns once every frame was added.
+    fn finish(&mut self, markerset: Option<&primas_recon::MarkerSet>) {
+        let mut columns: Vec<String> = Vec::new();
+        if let Some(set) = markerset {
+            columns.extend(set.markers.iter().filter(|m| self.names.contains(m.as_str())).cloned());
+        }
+        for n in &self.names {
+            if !columns.iter().any(|c| c == n) {
+                columns.push(n.clone());
+            }
+        }
+        self.labelled = columns.len();
+        columns.extend(self.tracks.iter().map(|t| format!("T{t:04}")));
+        self.column_of_label = columns[..self.labelled].iter().enumerate().map(|(k, c)| (c.clone(), k)).collect();
+        self.column_of_track = self.tracks.iter().enumerate().map(|(k, &t)| (t, self.labelled + k)).collect();
+        for name in &self.bodies {
+            for axis in ["O", "X", "Y", "Z"] {
+                columns.push(format!("{name}_{axis}"));
+            }
+        }
+        self.columns = columns;
+    }
+
+    fn sheet(&self, rate_hz: f64) -> Sheet {
+        let tracks = self.labelled + self.tracks.len();
+        Sheet {
+            rate_hz,
+            labelled: (0..self.columns.len()).map(|k| k < self.labelled || k >= tracks).collect(),
+            columns: self.columns.clone(),
+            rows: self.rows,
+        }
+    }
+
+    /// One frame's samples, by column: its points, and its bodies' virtual points.
+    fn row(&self, f: &PointsFrame, bodies: Option<&log::BodiesFrame>) -> Vec<Sample> {
+        let mut row: Vec<Sample> = f
+            .points
+            .iter()
+            .filter_map(|p| {
+                let k = match &p.label {
+                    Some(l) => self.column_of_label.get(l.as_str()),
+                    None => self.column_of_track.get(&p.track),
+                };
+                Some(Sample { column: *k?, position: p.position, rms_px: Some(p.rms_px), track: Some(p.track) })
+            })
+            .collect();
+        let first = self.labelled + self.tracks.len();
+        for b in bodies.iter().flat_map(|f| &f.bodies) {
+            let Some(k) = self.bodies.iter().position(|n| *n == b.name) else { continue };
+            let [x, y, z, w] = b.rotation_xyzw;
+            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+            let origin = primas_calib::Vec3::from(b.position);
+            let points = [
+                origin,
+                origin + q * primas_calib::Vec3::x() * 0.1,
+                origin + q * primas_calib::Vec3::y() * 0.1,
+                origin + q * primas_calib::Vec3::z() * 0.1,
+            ];
+            for (i, p) in points.iter().enumerate() {
+                row.push(Sample { column: first + 4 * k + i, position: (*p).into(), rms_px: None, track: None });
+            }
+        }
+        // One sample per column (the last, as a dense row would keep), in column order.
+        row.reverse();
+        row.sort_by_key(|s| s.column);
+        row.dedup_by_key(|s| s.column);
+        row
+    }
+}
+
+/// One marker of one frame in an export: its column and what is known of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Sample {
+    column: usize,
+    position: [f64; 3],
+    rms_px: Option<f64>,
+    track: Option<u64>,
+}
+
+/// What an export format's header needs: the rate, the columns and which are named
+/// markers (or rigid-body points) rather than tracks, and the number of rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sheet {
+    pub rate_hz: f64,
+    pub columns: Vec<String>,
+    pub labelled: Vec<bool>,
+    pub rows: usize,
+}
+
+fn no_points(path: &Path) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: no reconstructed points (topic {}); make a track file with `primas reconstruct`",
+        path.display(),
+        log::TOPIC_POINTS
+    )
+}
+
 impl Trajectories {
     /// Gathers the markers of a track file: labelled markers first (in the marker set's
-    /// order when the file holds one, else by name), then unlabelled tracks by id.
+    /// order when the file holds one, else by name), then unlabelled tracks by id, then
+    /// each rigid body as four named virtual points, as C3D readers show bodies: its origin
+    /// (`NAME_O`) and the ends of its x, y and z axes 100 mm out (`NAME_X`, `_Y`, `_Z`).
     pub fn from_log(log: &Log) -> Result<Self> {
         if log.points.is_empty() {
-            bail!(
-                "{}: no reconstructed points (topic {}); make a track file with `primas reconstruct`",
-                log.path.display(),
-                log::TOPIC_POINTS
-            );
+            return Err(no_points(&log.path));
         }
-        let mut names: std::collections::BTreeSet<&str> = std::collections::BTreeSet::new();
-        let mut tracks: std::collections::BTreeSet<u64> = std::collections::BTreeSet::new();
-        for p in log.points.iter().flat_map(|f| &f.points) {
-            match &p.label {
-                Some(l) => names.insert(l.as_str()),
-                None => tracks.insert(p.track),
-            };
-        }
-        let mut columns: Vec<String> = Vec::new();
-        if let Some(set) = &log.markerset {
-            columns.extend(set.markers.iter().filter(|m| names.contains(m.as_str())).cloned());
-        }
-        for n in &names {
-            if !columns.iter().any(|c| c == n) {
-                columns.push((*n).to_string());
-            }
-        }
-        let labelled = columns.len();
-        columns.extend(tracks.iter().map(|t| format!("T{t:04}")));
-        let column_of_label: BTreeMap<&str, usize> =
-            columns[..labelled].iter().enumerate().map(|(k, c)| (c.as_str(), k)).collect();
-        let column_of_track: BTreeMap<u64, usize> =
-            tracks.iter().enumerate().map(|(k, &t)| (t, labelled + k)).collect();
-        let (rows, cols) = (log.points.len(), columns.len());
-        let mut positions = vec![vec![None; cols]; rows];
-        let mut rms_px = vec![vec![None; cols]; rows];
-        let mut track = vec![vec![None; cols]; rows];
-        for (row, f) in log.points.iter().enumerate() {
-            for p in &f.points {
-                let k = match &p.label {
-                    Some(l) => column_of_label[l.as_str()],
-                    None => column_of_track[&p.track],
-                };
-                positions[row][k] = Some(p.position);
-                rms_px[row][k] = Some(p.rms_px);
-                track[row][k] = Some(p.track);
-            }
-        }
+        let mut layout = Layout::default();
+        log.points.iter().for_each(|f| layout.add_points(f));
+        log.bodies.iter().for_each(|f| layout.add_bodies(f));
+        layout.finish(log.markerset.as_ref());
+        let bodies_of: BTreeMap<u32, &log::BodiesFrame> = log.bodies.iter().map(|b| (b.frame, b)).collect();
+        let sheet = layout.sheet(log.rate_hz());
         let mut t = Trajectories {
-            rate_hz: log.rate_hz(),
-            labelled: (0..cols).map(|k| k < labelled).collect(),
-            columns,
-            frames: log.points.iter().map(|f| f.frame).collect(),
-            positions,
-            rms_px,
-            track,
+            rate_hz: sheet.rate_hz,
+            labelled: sheet.labelled,
+            columns: sheet.columns,
+            frames: Vec::with_capacity(log.points.len()),
+            positions: Vec::with_capacity(log.points.len()),
+            rms_px: Vec::with_capacity(log.points.len()),
+            track: Vec::with_capacity(log.points.len()),
         };
-        t.add_bodies(&log.bodies);
+        let cols = t.columns.len();
+        for f in &log.points {
+            let (mut positions, mut rms_px, mut track) = (vec![None; cols], vec![None; cols], vec![None; cols]);
+            for s in layout.row(f, bodies_of.get(&f.frame).copied()) {
+                positions[s.column] = Some(s.position);
+                rms_px[s.column] = s.rms_px;
+                track[s.column] = s.track;
+            }
+            t.frames.push(f.frame);
+            t.positions.push(positions);
+            t.rms_px.push(rms_px);
+            t.track.push(track);
+        }
         Ok(t)
     }
 
-    /// Each rigid body as four named virtual points, as C3D readers show bodies: its origin
-    /// (`NAME_O`) and the ends of its x, y and z axes 100 mm out (`NAME_X`, `_Y`, `_Z`).
-    fn add_bodies(&mut self, bodies: &[log::BodiesFrame]) {
-        let mut names: Vec<&str> = Vec::new();
-        for b in bodies.iter().flat_map(|f| &f.bodies) {
-            if !names.contains(&b.name.as_str()) {
-                names.push(&b.name);
-            }
-        }
-        let row_of: BTreeMap<u32, usize> = self.frames.iter().enumerate().map(|(r, &f)| (f, r)).collect();
-        let first = self.columns.len();
-        for name in &names {
-            for axis in ["O", "X", "Y", "Z"] {
-                self.columns.push(format!("{name}_{axis}"));
-                self.labelled.push(true);
-            }
-        }
-        let extra = self.columns.len() - first;
-        for row in 0..self.frames.len() {
-            self.positions[row].extend(std::iter::repeat_n(None, extra));
-            self.rms_px[row].extend(std::iter::repeat_n(None, extra));
-            self.track[row].extend(std::iter::repeat_n(None, extra));
-        }
-        for f in bodies {
-            let Some(&row) = row_of.get(&f.frame) else { continue };
-            for b in &f.bodies {
-                let Some(k) = names.iter().position(|n| *n == b.name) else { continue };
-                let [x, y, z, w] = b.rotation_xyzw;
-                let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-                let origin = primas_calib::Vec3::from(b.position);
-                let points = [
-                    origin,
-                    origin + q * primas_calib::Vec3::x() * 0.1,
-                    origin + q * primas_calib::Vec3::y() * 0.1,
-                    origin + q * primas_calib::Vec3::z() * 0.1,
-                ];
-                for (i, p) in points.iter().enumerate() {
-                    self.positions[row][first + 4 * k + i] = Some((*p).into());
-                }
-            }
+    /// The header every export format writes.
+    pub fn sheet(&self) -> Sheet {
+        Sheet {
+            rate_hz: self.rate_hz,
+            columns: self.columns.clone(),
+            labelled: self.labelled.clone(),
+            rows: self.frames.len(),
         }
     }
 
@@ -368,95 +586,319 @@ pub enum Format {
 
 /// Writes `t` to `out` in `format` (for [`Format::Bodies`] use [`crate::labels::bodies_csv`]).
 pub fn export(t: &Trajectories, format: Format, out: &Path) -> Result<()> {
-    let bytes = match format {
-        Format::C3d => crate::c3d::write(t)?,
-        Format::Trc => trc(t, out).into_bytes(),
-        Format::Csv => csv(t).into_bytes(),
-        Format::Bodies => bail!("rigid-body poses are not trajectories: export them from the log"),
-    };
-    std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
+    let file = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
+    let mut exporter = Exporter::begin(format, t.sheet(), std::io::BufWriter::new(file), out)?;
+    let mut samples = Vec::new();
+    for row in 0..t.frames.len() {
+        samples.clear();
+        samples.extend(t.positions[row].iter().enumerate().filter_map(|(column, p)| {
+            Some(Sample { column, position: (*p)?, rms_px: t.rms_px[row][column], track: t.track[row][column] })
+        }));
+        exporter.row(t.frames[row], &samples)?;
+    }
+    exporter.finish()
 }
 
-fn csv(t: &Trajectories) -> String {
-    let mut s = String::from("frame,time_s,track,x_m,y_m,z_m,rms_px,label\n");
-    let f0 = t.frames.first().copied().unwrap_or(0);
-    for (row, frame) in t.frames.iter().enumerate() {
-        for (k, p) in t.positions[row].iter().enumerate() {
-            if let Some([x, y, z]) = p {
-                let _ = writeln!(
-                    s,
-                    "{frame},{:.6},{},{},{},{},{:.4},{}",
-                    f64::from(frame - f0) / t.rate_hz,
-                    t.track[row][k].map_or_else(String::new, |id| id.to_string()),
-                    x,
-                    y,
-                    z,
-                    t.rms_px[row][k].unwrap_or(f64::NAN),
-                    if t.labelled[k] { t.columns[k].as_str() } else { "" }
-                );
+/// What [`export_file`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExportSummary {
+    pub sheet: Sheet,
+}
+
+/// Exports a track file as it is read, in two passes (the columns, then the rows), in
+/// memory that grows with the columns, not the frames: for recordings of any length.
+pub fn export_file(tracks: &Path, format: Format, out: &Path) -> Result<ExportSummary> {
+    if format == Format::Bodies {
+        bail!("rigid-body poses are not trajectories: export them from the log");
+    }
+    let mut reader = log::LogReader::open(tracks)?;
+    let mut layout = Layout::default();
+    let (mut markerset, mut stream) = (None, None);
+    let (mut first_us, mut last_us, mut first_frame, mut last_frame) = (None, 0u64, 0u32, 0u32);
+    while let Some(entry) = reader.next_entry()? {
+        match entry {
+            log::Entry::Points(f) => {
+                if first_us.is_none() {
+                    first_us = Some(f.timestamp_us);
+                    first_frame = f.frame;
+                }
+                (last_us, last_frame) = (f.timestamp_us, f.frame);
+                layout.add_points(&f);
             }
+            log::Entry::Bodies(f) => layout.add_bodies(&f),
+            log::Entry::Markerset(m) => markerset = Some(m),
+            log::Entry::Stream(s) => stream = Some(s),
+            _ => {}
         }
     }
-    s
+    if layout.rows == 0 {
+        return Err(no_points(tracks));
+    }
+    layout.finish(markerset.as_ref());
+    // The rate as `Log::rate_hz` gives it: the description's, else the timestamps', else 100 Hz.
+    let rate_hz = match (&stream, first_us) {
+        (Some(s), _) if s.rate_hz > 0.0 => s.rate_hz,
+        (_, Some(t0)) if last_frame > first_frame && last_us > t0 => {
+            f64::from(last_frame - first_frame) / ((last_us - t0) as f64 * 1e-6)
+        }
+        _ => 100.0,
+    };
+    let sheet = layout.sheet(rate_hz);
+    let file = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
+    let mut exporter = Exporter::begin(format, sheet.clone(), std::io::BufWriter::new(file), out)?;
+    // Second pass. A frame's bodies are written just before or just after its points:
+    // a row goes out when the next frame's points arrive.
+    let mut reader = log::LogReader::open(tracks)?;
+    let mut held: Option<PointsFrame> = None;
+    let mut bodies: BTreeMap<u32, log::BodiesFrame> = BTreeMap::new();
+    let mut emit = |held: PointsFrame, bodies: &mut BTreeMap<u32, log::BodiesFrame>| -> Result<()> {
+        let b = bodies.remove(&held.frame);
+        bodies.retain(|&f, _| f > held.frame);
+        exporter.row(held.frame, &layout.row(&held, b.as_ref()))
+    };
+    while let Some(entry) = reader.next_entry()? {
+        match entry {
+            log::Entry::Points(f) => {
+                if let Some(h) = held.replace(f) {
+                    emit(h, &mut bodies)?;
+                }
+            }
+            // Bounded: only frames near the held one are waited for.
+            log::Entry::Bodies(f) if bodies.len() < 64 => {
+                bodies.insert(f.frame, f);
+            }
+            _ => {}
+        }
+    }
+    if let Some(h) = held.take() {
+        emit(h, &mut bodies)?;
+    }
+    exporter.finish()?;
+    Ok(ExportSummary { sheet })
 }
 
-fn trc(t: &Trajectories, out: &Path) -> String {
+/// Writes an export format row by row.
+struct Exporter<W: std::io::Write> {
+    format: Format,
+    sheet: Sheet,
+    out: W,
+    rows: usize,
+    first_frame: Option<u32>,
+    bytes: usize,
+    line: String,
+}
+
+impl<W: std::io::Write> Exporter<W> {
+    /// Writes the header of `format` for `sheet` (`path` names the file in TRC's header
+    /// and in errors).
+    fn begin(format: Format, sheet: Sheet, mut out: W, path: &Path) -> Result<Self> {
+        let header: Vec<u8> = match format {
+            Format::C3d => crate::c3d::header(&sheet)?,
+            Format::Trc => trc_header(&sheet, path).into_bytes(),
+            Format::Csv => b"frame,time_s,track,x_m,y_m,z_m,rms_px,label\n".to_vec(),
+            Format::Bodies => bail!("rigid-body poses are not trajectories: export them from the log"),
+        };
+        out.write_all(&header).with_context(|| format!("writing {}", path.display()))?;
+        Ok(Exporter { format, sheet, out, rows: 0, first_frame: None, bytes: header.len(), line: String::new() })
+    }
+
+    /// Writes one frame: its samples in column order (the columns without one are empty).
+    fn row(&mut self, frame: u32, samples: &[Sample]) -> Result<()> {
+        let f0 = *self.first_frame.get_or_insert(frame);
+        let (s, t) = (&self.sheet, &mut self.line);
+        t.clear();
+        // A dense row's cell k: the sample for column k, if any.
+        let dense = || {
+            let mut next = samples.iter().peekable();
+            (0..s.columns.len()).map(move |k| next.next_if(|x| x.column == k).map(|x| x.position))
+        };
+        match self.format {
+            Format::Csv => {
+                for x in samples {
+                    let _ = writeln!(
+                        t,
+                        "{frame},{:.6},{},{},{},{},{:.4},{}",
+                        (f64::from(frame) - f64::from(f0)) / s.rate_hz,
+                        x.track.map_or_else(String::new, |id| id.to_string()),
+                        x.position[0],
+                        x.position[1],
+                        x.position[2],
+                        x.rms_px.unwrap_or(f64::NAN),
+                        if s.labelled[x.column] { s.columns[x.column].as_str() } else { "" }
+                    );
+                }
+            }
+            Format::Trc => {
+                let _ = write!(t, "{}\t{:.6}", self.rows + 1, self.rows as f64 / s.rate_hz);
+                for p in dense() {
+                    match p {
+                        Some(p) => {
+                            let _ = write!(t, "\t{:.4}\t{:.4}\t{:.4}", p[0] * 1e3, p[1] * 1e3, p[2] * 1e3);
+                        }
+                        None => t.push_str("\t\t\t"),
+                    }
+                }
+                t.push('\n');
+            }
+            Format::C3d => {
+                let positions: Vec<Option<[f64; 3]>> = dense().collect();
+                let mut bytes = Vec::with_capacity(16 * positions.len());
+                crate::c3d::row(&positions, &mut bytes);
+                self.out.write_all(&bytes)?;
+                self.bytes += bytes.len();
+            }
+            Format::Bodies => {}
+        }
+        self.out.write_all(self.line.as_bytes())?;
+        self.bytes += self.line.len();
+        self.rows += 1;
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<()> {
+        if self.format == Format::C3d {
+            let pad = crate::c3d::padding(self.bytes);
+            self.out.write_all(&vec![0u8; pad])?;
+        }
+        self.out.flush()?;
+        Ok(())
+    }
+}
+
+fn trc_header(s: &Sheet, out: &Path) -> String {
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let (frames, markers) = (t.frames.len(), t.columns.len());
-    let mut s = format!(
+    let (frames, markers) = (s.rows, s.columns.len());
+    let mut h = format!(
         "PathFileType\t4\t(X/Y/Z)\t{name}\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n\
          {r}\t{r}\t{frames}\t{markers}\tmm\t{r}\t1\t{frames}\nFrame#\tTime",
-        r = t.rate_hz
+        r = s.rate_hz
     );
-    for k in 0..markers {
-        let _ = write!(s, "\t{}\t\t", t.label(k));
+    for c in &s.columns {
+        let _ = write!(h, "\t{c}\t\t");
     }
-    s.push_str("\n\t");
+    h.push_str("\n\t");
     for k in 1..=markers {
-        let _ = write!(s, "\tX{k}\tY{k}\tZ{k}");
+        let _ = write!(h, "\tX{k}\tY{k}\tZ{k}");
     }
-    s.push_str("\n\n");
-    for row in 0..frames {
-        let _ = write!(s, "{}\t{:.6}", row + 1, row as f64 / t.rate_hz);
-        for p in &t.positions[row] {
-            match p {
-                Some(p) => {
-                    let _ = write!(s, "\t{:.4}\t{:.4}\t{:.4}", p[0] * 1e3, p[1] * 1e3, p[2] * 1e3);
-                }
-                None => s.push_str("\t\t\t"),
-            }
-        }
-        s.push('\n');
-    }
-    s
+    h.push_str("\n\n");
+    h
 }
 
 /// What a file holds, for `primas info`.
 pub fn info(log: &Log) -> serde_json::Value {
-    let status = log.status.unwrap_or_default();
-    serde_json::json!({
-        "file": log.path.display().to_string(),
-        "kind": if log.points.is_empty() { "recording" } else { "tracks" },
-        "cameras": log.camera_count(),
-        "frames": if log.frames.is_empty() { log.points.len() } else { log.frames.len() },
-        "duration_s": log.duration_s(),
-        "rate_hz": log.rate_hz(),
-        "packets": log.packets(),
-        // Missing camera packets of the stored frames: exact whatever the file's state.
-        "dropped_packets": log.missing_packets(),
-        "rejected_byte_runs": status.rejected_fragments,
-        "crc_errors": status.crc_errors,
-        "late_packets": status.late_packets,
-        "bytes": status.bytes,
-        "markers_per_frame": log.frames.iter().map(|f| f.cameras.iter().flatten().map(|c| c.markers.len()).sum::<usize>()).sum::<usize>() as f64
-            / log.frames.len().max(1) as f64,
-        "tracks": log.points.iter().flat_map(|f| f.points.iter().map(|p| p.track)).collect::<std::collections::BTreeSet<_>>().len(),
-        "points": log.points.iter().map(|f| f.points.len()).sum::<usize>(),
-        "calibrated_cameras": log.cameras.is_some(),
-        "stream": log.stream,
-        "topics": log.topics,
-        "truncated": log.truncated,
-    })
+    let mut tally = InfoTally::default();
+    log.frames.iter().for_each(|f| tally.frame(f));
+    log.points.iter().for_each(|f| tally.points(f));
+    tally.value(
+        &log.path,
+        log.stream.as_ref(),
+        log.status,
+        log.cameras.is_some(),
+        &log.topics,
+        log.truncated.as_deref(),
+    )
+}
+
+/// [`info`] of a file as it is read, in memory that does not grow with its length.
+pub fn info_file(path: &Path) -> Result<serde_json::Value> {
+    let mut reader = log::LogReader::open(path)?;
+    let mut tally = InfoTally::default();
+    let (mut stream, mut status, mut cameras) = (None, None, false);
+    while let Some(entry) = reader.next_entry()? {
+        match entry {
+            log::Entry::Centres(f) => tally.frame(&f),
+            log::Entry::Points(f) => tally.points(&f),
+            log::Entry::Stream(s) => stream = Some(s),
+            log::Entry::Status(s) => status = Some(s),
+            log::Entry::Cameras(_) => cameras = true,
+            _ => {}
+        }
+    }
+    Ok(tally.value(path, stream.as_ref(), status, cameras, &reader.topics, reader.truncated.as_deref()))
+}
+
+/// The counts behind [`info`], gathered frame by frame.
+#[derive(Debug, Default)]
+struct InfoTally {
+    frames: usize,
+    /// First and last frame counter and time of the centres.
+    span: Option<((u32, u64), (u32, u64))>,
+    packets: u64,
+    missing: u64,
+    complete: u64,
+    widest: usize,
+    markers: usize,
+    point_frames: usize,
+    points: usize,
+    tracks: std::collections::BTreeSet<u64>,
+}
+
+impl InfoTally {
+    fn frame(&mut self, f: &CentresFrame) {
+        self.frames += 1;
+        let here = (f.frame, f.timestamp_us);
+        self.span = Some(self.span.map_or((here, here), |(first, _)| (first, here)));
+        let present = f.cameras.iter().filter(|c| c.is_some()).count() as u64;
+        self.packets += present;
+        self.missing += f.cameras.len() as u64 - present;
+        self.complete += u64::from(present == f.cameras.len() as u64);
+        self.widest = self.widest.max(f.cameras.len());
+        self.markers += f.cameras.iter().flatten().map(|c| c.markers.len()).sum::<usize>();
+    }
+
+    fn points(&mut self, f: &PointsFrame) {
+        self.point_frames += 1;
+        self.points += f.points.len();
+        self.tracks.extend(f.points.iter().map(|p| p.track));
+    }
+
+    fn value(
+        &self,
+        path: &Path,
+        stream: Option<&log::StreamInfo>,
+        status: Option<log::RecordStatus>,
+        calibrated: bool,
+        topics: &BTreeMap<String, u64>,
+        truncated: Option<&str>,
+    ) -> serde_json::Value {
+        let status = status.unwrap_or_default();
+        // As `Log::rate_hz` and `Log::duration_s` give them.
+        let rate_hz = match (stream, self.span) {
+            (Some(s), _) if s.rate_hz > 0.0 => s.rate_hz,
+            (_, Some(((a, ta), (b, tb)))) if b > a && tb > ta => f64::from(b - a) / ((tb - ta) as f64 * 1e-6),
+            _ => 100.0,
+        };
+        let duration_s = match self.span {
+            Some(((_, ta), (_, tb))) => tb.saturating_sub(ta) as f64 * 1e-6 + 1.0 / rate_hz,
+            None => self.point_frames as f64 / rate_hz,
+        };
+        serde_json::json!({
+            "file": path.display().to_string(),
+            "kind": if self.point_frames == 0 { "recording" } else { "tracks" },
+            "cameras": stream.map_or(self.widest, |s| s.cameras.len()),
+            "frames": if self.frames == 0 { self.point_frames } else { self.frames },
+            "duration_s": duration_s,
+            "rate_hz": rate_hz,
+            "packets": self.packets,
+            // Missing camera packets of the stored frames: exact whatever the file's state.
+            "dropped_packets": self.missing,
+            // Frames with every camera's packet.
+            "complete_frames": self.complete,
+            "rejected_byte_runs": status.rejected_fragments,
+            "crc_errors": status.crc_errors,
+            "late_packets": status.late_packets,
+            "skipped_frames": status.skipped_frames,
+            "reconnects": status.reconnects,
+            "bytes": status.bytes,
+            "markers_per_frame": self.markers as f64 / self.frames.max(1) as f64,
+            "tracks": self.tracks.len(),
+            "points": self.points,
+            "calibrated_cameras": calibrated,
+            "stream": stream,
+            "topics": topics,
+            "truncated": truncated,
+        })
+    }
 }
 
 /// `info` for a terminal.

@@ -241,6 +241,11 @@ pub struct VirtualBox {
     commands: Box<Decoder<64>>,
     describe_requested: bool,
     last_description: Option<usize>,
+    /// The scene is played this many times, the frame counter running on.
+    repeats: usize,
+    /// Each scene frame's packets per camera from the first play, re-sent with new
+    /// counters and times on the repeats (the same images give the same markers).
+    replay: Vec<Vec<u8>>,
 }
 
 impl std::fmt::Debug for VirtualBox {
@@ -284,7 +289,32 @@ impl VirtualBox {
             commands: Box::default(),
             describe_requested: true,
             last_description: None,
+            repeats: 1,
+            replay: Vec::new(),
         }
+    }
+
+    /// Plays the scene `repeats` times over, the frame counter and timestamps running on
+    /// (hour-long streams from a short scene, without holding an hour of observations).
+    #[must_use]
+    pub fn with_repeats(mut self, repeats: usize) -> Self {
+        self.repeats = repeats.max(1);
+        self
+    }
+
+    /// Frames the box runs through while nothing hears it (the link is down): their
+    /// counters are skipped, as a running box's are.
+    pub fn skip_frames(&mut self, frames: usize) {
+        let frames = frames.min(self.total_frames() - self.next);
+        self.next += frames;
+        for p in &mut self.pipelines {
+            p.skip_frames(frames as u32);
+        }
+    }
+
+    /// Frames in the whole stream: the scene's times its repeats.
+    pub fn total_frames(&self) -> usize {
+        self.observations.len() * self.repeats
     }
 
     pub fn truth(&self) -> &Truth {
@@ -301,7 +331,7 @@ impl VirtualBox {
     }
 
     pub fn is_finished(&self) -> bool {
-        self.next >= self.observations.len()
+        self.next >= self.total_frames()
     }
 
     /// False after a `Stop` command, until `Start`.
@@ -337,6 +367,7 @@ impl VirtualBox {
                 }
                 if matches!(c, Command::SetThreshold { .. }) {
                     self.describe_requested = true; // the description changes with it
+                    self.replay.clear(); // and so do the markers
                 }
                 applied += 1;
             }
@@ -364,11 +395,26 @@ impl VirtualBox {
         self.next += 1;
         let timestamp_us = (f as f64 * 1e6 / rate).round() as u64;
         let mut packet = [0u8; MAX_PACKET_BYTES];
-        for c in 0..self.pipelines.len() {
-            self.render_into_image(f, c);
-            let n = self.pipelines[c]
-                .process_u8(&self.image, timestamp_us, &mut packet)
-                .map_err(|e| anyhow::anyhow!("camera {c}, frame {f}: encoding: {e:?}"))?;
+        let scene_frame = f % self.observations.len();
+        let cameras = self.pipelines.len();
+        for c in 0..cameras {
+            let slot = scene_frame * cameras + c;
+            let n = if let Some(first) = self.replay.get(slot).filter(|b| !b.is_empty()) {
+                let frame = self.pipelines[c].frame();
+                self.pipelines[c].skip_frames(1);
+                resend(first, frame, timestamp_us, &mut packet)
+                    .map_err(|e| anyhow::anyhow!("camera {c}, frame {f}: re-encoding: {e}"))?
+            } else {
+                self.render_into_image(scene_frame, c);
+                let n = self.pipelines[c]
+                    .process_u8(&self.image, timestamp_us, &mut packet)
+                    .map_err(|e| anyhow::anyhow!("camera {c}, frame {f}: encoding: {e:?}"))?;
+                if self.repeats > 1 {
+                    self.replay.resize(self.observations.len() * cameras, Vec::new());
+                    self.replay[slot] = packet[..n].to_vec();
+                }
+                n
+            };
             out.extend_from_slice(&packet[..n]);
         }
         Ok(true)
@@ -494,7 +540,7 @@ impl VirtualBox {
 
     /// [`VirtualBox::stream_all`], advancing `bar` by one per frame.
     pub fn stream_all_with(&mut self, bar: &indicatif::ProgressBar) -> Result<Vec<u8>> {
-        bar.set_length(self.observations.len() as u64);
+        bar.set_length(self.total_frames() as u64);
         let mut out = Vec::new();
         while self.next_frame(&mut out)? {
             bar.inc(1);
@@ -502,6 +548,20 @@ impl VirtualBox {
         bar.finish_and_clear();
         Ok(out)
     }
+}
+
+/// A packet as first sent, again with frame counter `frame` and time `timestamp_us`.
+fn resend(first: &[u8], frame: u32, timestamp_us: u64, out: &mut [u8]) -> Result<usize, String> {
+    let mut decoder = Decoder::<MAX_PACKET_BYTES>::default();
+    for &b in first {
+        if let Some(packet) = decoder.push(b) {
+            let Ok(Packet::Frame { header, markers }) = packet else { return Err("not a frame packet".into()) };
+            let markers: Vec<wire::WireMarker> = markers.iter().collect();
+            let header = wire::FrameHeader { frame, timestamp_us, ..header };
+            return wire::encode_frame(&header, markers, out).map_err(|e| format!("{e:?}"));
+        }
+    }
+    Err("an unterminated packet".into())
 }
 
 /// Where the box's bytes go.
@@ -513,39 +573,113 @@ pub enum BoxOutput {
     Port { path: String, baud: u32 },
 }
 
+/// Faults the box's link suffers on purpose, for soak tests: bursts of corrupted packets
+/// and the port vanishing (a cable pulled) and coming back.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LinkFaults {
+    /// A burst of corrupted packets starts after this many frames on average.
+    pub corrupt_every: Option<u64>,
+    /// Packets per burst: 1 to this many, each a different packet, in a row.
+    pub burst_packets: usize,
+    /// The port vanishes after every this many frames (a pseudo-terminal only).
+    pub vanish_every: Option<u64>,
+    /// How long it stays away; the box runs on meanwhile, its frames unheard.
+    pub vanish_for: Duration,
+    /// A symbolic link kept pointing at the current pseudo-terminal (as udev's
+    /// `/dev/serial/by-id` links are), so that the host can open it again.
+    pub link: Option<std::path::PathBuf>,
+    pub seed: u64,
+}
+
+/// What the box sent and what it did to the link, to compare with the recording's counts.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LinkReport {
+    /// Frames whose packets were written to the link.
+    pub frames_sent: u64,
+    /// Camera packets written.
+    pub packets_sent: u64,
+    /// Of those, packets corrupted on purpose.
+    pub packets_corrupted: u64,
+    /// Frames with at least one corrupted packet.
+    pub frames_hit: u64,
+    /// Times the port vanished.
+    pub vanished: u64,
+    /// Frames the box ran through while the port was away (never written).
+    pub frames_unheard: u64,
+}
+
 /// Runs the box on a serial link until the scene is over and the host has stopped it (or
 /// `linger` has passed since the last frame). `on_ready` gets the path the host should open.
 /// Paced at the frame rate unless `fast`; waits for the host's `Start` before the first
 /// frame when `wait_for_start`.
 pub fn run_on_link(
-    mut vbox: VirtualBox,
+    vbox: VirtualBox,
     output: &BoxOutput,
     fast: bool,
     wait_for_start: bool,
     linger: Duration,
     on_ready: impl FnOnce(&str),
 ) -> Result<usize> {
-    let (mut port, path): (Box<dyn serialport::SerialPort>, String) = match output {
+    let report = run_on_link_with(vbox, output, fast, wait_for_start, linger, &LinkFaults::default(), on_ready)?;
+    Ok(report.frames_sent as usize)
+}
+
+/// The box's end of a link: the port it writes, the pty's slave it holds open (so the link
+/// survives the host reopening it) and the thread reading the host's commands.
+struct LinkEnd {
+    port: Box<dyn serialport::SerialPort>,
+    slave: Option<serialport::TTYPort>,
+    commands: mpsc::Receiver<Vec<u8>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    reader: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for LinkEnd {
+    /// Closes the port for good: the reader's copy of it too, so that a pseudo-terminal
+    /// really hangs up.
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(reader) = self.reader.take() {
+            let _ = reader.join();
+        }
+    }
+}
+
+fn open_link(output: &BoxOutput, link: Option<&Path>) -> Result<(LinkEnd, String)> {
+    let (port, slave, path): (Box<dyn serialport::SerialPort>, _, String) = match output {
         BoxOutput::Pty => {
             let (master, slave) = serialport::TTYPort::pair().context("creating a pseudo-terminal")?;
             let name = serialport::SerialPort::name(&slave).unwrap_or_default();
-            // The slave stays open here too, so the link survives the host reopening it.
-            std::mem::forget(slave);
-            (Box::new(master), name)
+            (Box::new(master), Some(slave), name)
         }
         BoxOutput::Port { path, baud } => (
             serialport::new(path, *baud)
                 .timeout(Duration::from_millis(50))
                 .open()
                 .with_context(|| format!("opening {path} at {baud} baud"))?,
+            None,
             path.clone(),
         ),
     };
+    let path = match (link, output) {
+        (Some(link), BoxOutput::Pty) => {
+            // Replaced atomically: the host never finds the link missing, only stale.
+            let fresh = link.with_extension("new");
+            let _ = std::fs::remove_file(&fresh);
+            std::os::unix::fs::symlink(&path, &fresh).with_context(|| format!("linking {}", fresh.display()))?;
+            std::fs::rename(&fresh, link).with_context(|| format!("linking {}", link.display()))?;
+            link.display().to_string()
+        }
+        _ => path,
+    };
     let mut reader = port.try_clone().context("sharing the link")?;
-    let (tx, rx) = mpsc::channel::<Vec<u8>>();
-    std::thread::spawn(move || {
+    reader.set_timeout(Duration::from_millis(20)).context("setting the link's timeout")?;
+    let (tx, commands) = mpsc::channel::<Vec<u8>>();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop_reader = stop.clone();
+    let reader = std::thread::spawn(move || {
         let mut buf = [0u8; 256];
-        loop {
+        while !stop_reader.load(std::sync::atomic::Ordering::Relaxed) {
             match reader.read(&mut buf) {
                 Ok(n) if n > 0 => {
                     if tx.send(buf[..n].to_vec()).is_err() {
@@ -558,15 +692,80 @@ pub fn run_on_link(
             }
         }
     });
+    Ok((LinkEnd { port, slave, commands, stop, reader: Some(reader) }, path))
+}
+
+impl LinkEnd {
+    /// Waits (up to `limit`) until the host has read everything written, so that closing
+    /// the port loses no frame the box counts as sent.
+    fn drain(&mut self, limit: Duration) {
+        let until = Instant::now() + limit;
+        let _ = self.port.flush();
+        while Instant::now() < until {
+            let waiting = self.slave.as_ref().map_or(0, |s| serialport::SerialPort::bytes_to_read(s).unwrap_or(0));
+            if waiting == 0 {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
+/// The fault injector's random numbers (xorshift64: reproducible from the seed).
+fn xorshift(state: &mut u64) -> u64 {
+    *state ^= *state << 13;
+    *state ^= *state >> 7;
+    *state ^= *state << 17;
+    *state
+}
+
+/// Corrupts one byte of each of `packets` (byte ranges of `out`): never into or out of a
+/// delimiter, so that each corrupted packet is exactly one rejected byte run.
+fn corrupt(out: &mut [u8], packets: &[std::ops::Range<usize>], rng: &mut u64) {
+    let mut next = || xorshift(rng);
+    for range in packets {
+        let body: Vec<usize> = range.clone().filter(|&i| out[i] != 0).collect();
+        if body.is_empty() {
+            continue;
+        }
+        let at = body[(next() % body.len() as u64) as usize];
+        let old = out[at];
+        let mut new = (next() % 255 + 1) as u8;
+        if new == old {
+            new = new.wrapping_add(1).max(1);
+        }
+        out[at] = new;
+    }
+}
+
+/// [`run_on_link`] with faults injected on the link; returns what was sent and done.
+pub fn run_on_link_with(
+    mut vbox: VirtualBox,
+    output: &BoxOutput,
+    fast: bool,
+    wait_for_start: bool,
+    linger: Duration,
+    faults: &LinkFaults,
+    on_ready: impl FnOnce(&str),
+) -> Result<LinkReport> {
+    if faults.vanish_every.is_some() && (output != &BoxOutput::Pty || faults.link.is_none()) {
+        bail!("a vanishing port needs a pseudo-terminal and a link path for the host to reopen");
+    }
+    let (mut end, path) = open_link(output, faults.link.as_deref())?;
     on_ready(&path);
+    let mut report = LinkReport::default();
+    let mut rng = faults.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next_burst = faults.corrupt_every.map(|n| 1 + xorshift(&mut rng) % (2 * n.max(1)));
+    let mut since_vanish = 0u64;
     let mut started = !wait_for_start;
     let mut stopped_by_host = false;
     let period = Duration::from_secs_f64(1.0 / vbox.rate_hz());
     let mut clock = Instant::now();
     let mut out = Vec::with_capacity(1 << 14);
+    let mut packets: Vec<std::ops::Range<usize>> = Vec::new();
     let mut last_frame = Instant::now();
     loop {
-        while let Ok(bytes) = rx.try_recv() {
+        while let Ok(bytes) = end.commands.try_recv() {
             let before = vbox.is_running();
             if vbox.receive(&bytes) > 0 {
                 started |= vbox.is_running();
@@ -580,10 +779,73 @@ pub fn run_on_link(
             clock = Instant::now();
             continue;
         }
+        if faults.vanish_every.is_some_and(|n| since_vanish >= n) && !vbox.is_finished() {
+            since_vanish = 0;
+            end.drain(Duration::from_secs(2));
+            drop(end);
+            report.vanished += 1;
+            std::thread::sleep(faults.vanish_for);
+            end = open_link(output, faults.link.as_deref())?.0;
+            // Until the host opens the port again and speaks, nothing hears the box: it
+            // runs on at its rate and those frames are lost (a UART does not wait).
+            let gone = Instant::now();
+            let heard = loop {
+                if let Ok(bytes) = end.commands.recv_timeout(Duration::from_millis(10)) {
+                    break Some(bytes);
+                }
+                if gone.elapsed() > linger.max(Duration::from_secs(60)) {
+                    break None;
+                }
+            };
+            let away = faults.vanish_for + gone.elapsed();
+            let unheard =
+                ((away.as_secs_f64() * vbox.rate_hz()).round() as usize).min(vbox.total_frames() - vbox.frames_sent());
+            vbox.skip_frames(unheard);
+            report.frames_unheard += unheard as u64;
+            let Some(bytes) = heard else { break };
+            vbox.receive(&bytes);
+            clock = Instant::now();
+            last_frame = Instant::now();
+            continue;
+        }
         out.clear();
+        let before = vbox.frames_sent();
         let sent = vbox.next_frame(&mut out)?;
+        if sent {
+            // The frame's packets: delimiter to delimiter (the description, when sent, is
+            // before them and never corrupted).
+            let cameras = vbox.pipelines.len();
+            packets.clear();
+            let mut at = out.len();
+            // Walk back over the frame's `cameras` packets, each ending in a delimiter.
+            for _ in 0..cameras {
+                let end_at = at;
+                let mut i = end_at.saturating_sub(1);
+                while i > 0 && out[i - 1] != 0 {
+                    i -= 1;
+                }
+                packets.push(i..end_at - 1);
+                at = i;
+            }
+            report.packets_sent += cameras as u64;
+            if let Some(left) = next_burst.as_mut() {
+                *left = left.saturating_sub(1);
+                if *left == 0 {
+                    let n = 1 + (xorshift(&mut rng) % faults.burst_packets.max(1) as u64) as usize;
+                    let hit: Vec<std::ops::Range<usize>> = packets.iter().take(n.min(cameras)).cloned().collect();
+                    corrupt(&mut out, &hit, &mut rng);
+                    report.packets_corrupted += hit.len() as u64;
+                    report.frames_hit += 1;
+                    let every = faults.corrupt_every.unwrap_or(1).max(1);
+                    *left = 1 + xorshift(&mut rng) % (2 * every);
+                }
+            }
+            debug_assert_eq!(vbox.frames_sent(), before + 1);
+            report.frames_sent += 1;
+            since_vanish += 1;
+        }
         if !out.is_empty() {
-            port.write_all(&out).context("writing to the link")?;
+            end.port.write_all(&out).context("writing to the link")?;
         }
         if sent {
             last_frame = Instant::now();
@@ -600,6 +862,10 @@ pub fn run_on_link(
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-    port.flush()?;
-    Ok(vbox.frames_sent())
+    end.port.flush()?;
+    end.drain(Duration::from_secs(2));
+    // The slave stays open (as before): a host still reading sees the end of the data,
+    // not a hang-up, until it stops the box.
+    std::mem::forget(end.slave.take());
+    Ok(report)
 }

@@ -146,8 +146,29 @@ fn qtm_rt_server_speaks_the_protocol() {
     assert_eq!(read(&mut again).0, 1);
     assert_eq!(reply(&mut again, "Version 1.25").1, "Version set to 1.25");
     let (rest, ready) = live.stop();
-    assert_eq!(ready.len(), 20);
+    assert_eq!(ready.latency().map(|l| l.count), Some(20));
     assert!(rest.len() <= 20);
+}
+
+#[test]
+fn latencies_are_tallied_to_a_percent_in_fixed_memory() {
+    use primas_host::live::{Latency, LatencyTally};
+    let samples: Vec<f64> = (1..=10_000).map(|k| 1e-4 * (1.0 + f64::from(k % 997) * 0.05)).collect();
+    let mut tally = LatencyTally::default();
+    for &s in &samples {
+        tally.add(s);
+    }
+    let (exact, binned) = (Latency::of(&samples).unwrap(), tally.latency().unwrap());
+    assert_eq!(binned.count, exact.count);
+    assert_eq!(binned.max_ms, exact.max_ms);
+    for (a, b) in [(binned.median_ms, exact.median_ms), (binned.p99_ms, exact.p99_ms)] {
+        assert!((a / b - 1.0).abs() < 0.01, "{a} ms against {b} ms");
+    }
+    for _ in 0..100_000 {
+        tally.add(2e-3);
+    }
+    let after = tally.latency().unwrap();
+    assert!((after.median_ms / 2.0 - 1.0).abs() < 0.01 && after.count == 110_000, "{after:?}");
 }
 
 #[test]

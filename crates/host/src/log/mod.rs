@@ -19,13 +19,17 @@
 //! most the last second; [`read_log`] reads a truncated file up to its last whole chunk and
 //! says that it was truncated.
 
+mod read;
+
+pub use read::{Entry, LogReader, read_log, read_log_bytes};
+
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Read};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
 pub const TOPIC_STREAM: &str = "/primas/stream";
@@ -173,6 +177,15 @@ pub struct RecordStatus {
     /// Times the box's frame counter went backwards (the box restarted).
     pub restarts: u64,
     pub descriptions: u64,
+    /// Frame counters skipped: frames no packet of arrived (a link gap, a port away).
+    #[serde(default)]
+    pub skipped_frames: u64,
+    /// Times the port vanished and was opened again (`record --reconnect`).
+    #[serde(default)]
+    pub reconnects: u64,
+    /// Milliseconds the port was away, in all.
+    #[serde(default)]
+    pub disconnected_ms: u64,
 }
 
 /// One reconstructed marker.
@@ -434,67 +447,6 @@ impl Log {
             })
             .collect()
     }
-}
-
-const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-
-/// Reads a log written by [`LogWriter`] (or any MCAP file with these topics). A truncated
-/// file is read up to its last whole chunk and `truncated` says so.
-pub fn read_log(path: &Path) -> Result<Log> {
-    let mut bytes = Vec::new();
-    File::open(path)
-        .and_then(|mut f| f.read_to_end(&mut bytes))
-        .with_context(|| format!("reading {}", path.display()))?;
-    read_log_bytes(path, &bytes)
-}
-
-/// [`read_log`] on a file's bytes already read; `path` names it in errors.
-pub fn read_log_bytes(path: &Path, bytes: &[u8]) -> Result<Log> {
-    if !bytes.starts_with(MCAP_MAGIC) {
-        bail!("{} is not an MCAP file (it does not start with the MCAP magic bytes)", path.display());
-    }
-    let mut log = Log { path: path.to_path_buf(), ..Log::default() };
-    // Only the records whose inner lengths hold go to the parser, and no record may claim
-    // more than the file (or its largest chunk, decompressed) holds: a damaged length must
-    // not make the reader allocate what is not there (see `mcap_check`).
-    let (sound, limit) = crate::mcap_check::sound_prefix(bytes);
-    let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
-    if sound < bytes.len() {
-        log.truncated = Some(format!("a damaged record at byte {sound}: read up to it"));
-    }
-    for (index, message) in mcap::io::MessageReader::new_with_options(&bytes[..sound], options).enumerate() {
-        let message = match message {
-            Ok(m) => m,
-            Err(e) => {
-                if log.truncated.is_none() {
-                    log.truncated = Some(format!("reading stopped after {index} messages: {e}"));
-                }
-                break;
-            }
-        };
-        let topic = message.channel.topic.as_str();
-        *log.topics.entry(topic.to_string()).or_insert(0) += 1;
-        let bad = |e: serde_json::Error| anyhow!("{}: message {index} on {topic}: {e}", path.display());
-        match topic {
-            TOPIC_STREAM => log.stream = Some(serde_json::from_slice(&message.data).map_err(bad)?),
-            TOPIC_CENTRES => log.frames.push(serde_json::from_slice(&message.data).map_err(bad)?),
-            TOPIC_STATUS => log.status = Some(serde_json::from_slice(&message.data).map_err(bad)?),
-            TOPIC_POINTS => log.points.push(serde_json::from_slice(&message.data).map_err(bad)?),
-            TOPIC_BODIES => log.bodies.push(serde_json::from_slice(&message.data).map_err(bad)?),
-            TOPIC_MARKERSET => {
-                let text =
-                    std::str::from_utf8(&message.data).map_err(|e| anyhow!("{}: {topic}: {e}", path.display()))?;
-                log.markerset = Some(primas_recon::MarkerSet::from_json(text, path)?);
-            }
-            TOPIC_CAMERAS => {
-                let text =
-                    std::str::from_utf8(&message.data).map_err(|e| anyhow!("{}: {topic}: {e}", path.display()))?;
-                log.cameras = Some(primas_calib::file::cameras_from_json(text, path)?);
-            }
-            _ => {}
-        }
-    }
-    Ok(log)
 }
 
 /// Foxglove's `Time`.
