@@ -614,16 +614,14 @@ pub fn export_file(tracks: &Path, format: Format, out: &Path) -> Result<ExportSu
     let mut reader = log::LogReader::open(tracks)?;
     let mut layout = Layout::default();
     let (mut markerset, mut stream) = (None, None);
-    let (mut first_us, mut last_us, mut first_frame, mut last_frame) = (None, 0u64, 0u32, 0u32);
+    let mut span: Option<((u32, u64), (u32, u64))> = None;
     while let Some(entry) = reader.next_entry()? {
         match entry {
-            log::Entry::Points(f) => {
-                if first_us.is_none() {
-                    first_us = Some(f.timestamp_us);
-                    first_frame = f.frame;
-                }
-                (last_us, last_frame) = (f.timestamp_us, f.frame);
-                layout.add_points(&f);
+            log::Entry::Points(f) => layout.add_points(&f),
+            // The rate as `Log::rate_hz` gives it (from the centres, where the file has them).
+            log::Entry::Centres(f) => {
+                let here = (f.frame, f.timestamp_us);
+                span = Some(span.map_or((here, here), |(first, _)| (first, here)));
             }
             log::Entry::Bodies(f) => layout.add_bodies(&f),
             log::Entry::Markerset(m) => markerset = Some(m),
@@ -635,15 +633,7 @@ pub fn export_file(tracks: &Path, format: Format, out: &Path) -> Result<ExportSu
         return Err(no_points(tracks));
     }
     layout.finish(markerset.as_ref());
-    // The rate as `Log::rate_hz` gives it: the description's, else the timestamps', else 100 Hz.
-    let rate_hz = match (&stream, first_us) {
-        (Some(s), _) if s.rate_hz > 0.0 => s.rate_hz,
-        (_, Some(t0)) if last_frame > first_frame && last_us > t0 => {
-            f64::from(last_frame - first_frame) / ((last_us - t0) as f64 * 1e-6)
-        }
-        _ => 100.0,
-    };
-    let sheet = layout.sheet(rate_hz);
+    let sheet = layout.sheet(log::rate_hz(stream.as_ref(), span));
     let file = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
     let mut exporter = Exporter::begin(format, sheet.clone(), std::io::BufWriter::new(file), out)?;
     // Second pass. A frame's bodies are written just before or just after its points:
@@ -863,11 +853,7 @@ impl InfoTally {
     ) -> serde_json::Value {
         let status = status.unwrap_or_default();
         // As `Log::rate_hz` and `Log::duration_s` give them.
-        let rate_hz = match (stream, self.span) {
-            (Some(s), _) if s.rate_hz > 0.0 => s.rate_hz,
-            (_, Some(((a, ta), (b, tb)))) if b > a && tb > ta => f64::from(b - a) / ((tb - ta) as f64 * 1e-6),
-            _ => 100.0,
-        };
+        let rate_hz = log::rate_hz(stream, self.span);
         let duration_s = match self.span {
             Some(((_, ta), (_, tb))) => tb.saturating_sub(ta) as f64 * 1e-6 + 1.0 / rate_hz,
             None => self.point_frames as f64 / rate_hz,

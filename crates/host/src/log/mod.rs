@@ -375,6 +375,16 @@ pub fn write_rig(
     Ok(())
 }
 
+/// A recording's frame rate: its stream description's, else from the first and last
+/// frames' counters and timestamps (`(frame, µs)`), else PRIMAS's 100 Hz.
+pub fn rate_hz(stream: Option<&StreamInfo>, span: Option<((u32, u64), (u32, u64))>) -> f64 {
+    match (stream, span) {
+        (Some(s), _) if s.rate_hz > 0.0 => s.rate_hz,
+        (_, Some(((a, ta), (b, tb)))) if b > a && tb > ta => f64::from(b - a) / ((tb - ta) as f64 * 1e-6),
+        _ => 100.0,
+    }
+}
+
 /// Everything a command needs from a log.
 #[derive(Clone, Debug, Default)]
 pub struct Log {
@@ -403,17 +413,8 @@ impl Log {
 
     /// Frame rate: from the stream description, else from the timestamps, else 100 Hz.
     pub fn rate_hz(&self) -> f64 {
-        if let Some(s) = &self.stream
-            && s.rate_hz > 0.0
-        {
-            return s.rate_hz;
-        }
-        match (self.frames.first(), self.frames.last()) {
-            (Some(a), Some(b)) if b.frame > a.frame && b.timestamp_us > a.timestamp_us => {
-                f64::from(b.frame - a.frame) / ((b.timestamp_us - a.timestamp_us) as f64 * 1e-6)
-            }
-            _ => 100.0,
-        }
+        let at = |f: &CentresFrame| (f.frame, f.timestamp_us);
+        rate_hz(self.stream.as_ref(), self.frames.first().map(at).zip(self.frames.last().map(at)))
     }
 
     /// Camera packets stored.
