@@ -838,7 +838,7 @@ impl PortLink {
         }
         send(&mut port, Command::Describe)?;
         send(&mut port, Command::Start)?;
-        // Bounded (64 reads of at most 64 kB): a recorder that falls behind holds the link
+        // Bounded (16 reads of at most 64 kB, 1 MB): a recorder that falls behind holds the link
         // back, or the port's own buffer overflows and the loss is counted; memory stays flat.
         let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(LINK_QUEUE);
         let stop = std::sync::Arc::new(AtomicBool::new(false));
@@ -892,7 +892,7 @@ impl PortLink {
 }
 
 /// Reads of the link waiting for the recorder, at most.
-const LINK_QUEUE: usize = 64;
+const LINK_QUEUE: usize = 16;
 
 /// Records from a serial port (or a pseudo-terminal's slave side).
 ///
