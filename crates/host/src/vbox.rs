@@ -809,7 +809,6 @@ pub fn run_on_link_with(
             continue;
         }
         out.clear();
-        let before = vbox.frames_sent();
         let sent = vbox.next_frame(&mut out)?;
         if sent {
             // The frame's packets: delimiter to delimiter (the description, when sent, is
@@ -840,7 +839,6 @@ pub fn run_on_link_with(
                     *left = 1 + xorshift(&mut rng) % (2 * every);
                 }
             }
-            debug_assert_eq!(vbox.frames_sent(), before + 1);
             report.frames_sent += 1;
             since_vanish += 1;
         }
