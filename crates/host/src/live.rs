@@ -19,9 +19,9 @@ use primas_recon::Tracker;
 use crate::log::{BodiesFrame, BodyPose, CameraCentres, CentresFrame, PointsFrame, TrackedMarker};
 
 /// Frames waiting for the live thread.
-const LIVE_QUEUE: usize = 256;
+const LIVE_QUEUE: usize = 32;
 /// Frames waiting for one client.
-pub const CLIENT_QUEUE: usize = 64;
+pub const CLIENT_QUEUE: usize = 16;
 /// Clients gone that the summary names one by one.
 const MAX_FINISHED_CLIENTS: usize = 64;
 

@@ -123,110 +123,121 @@ impl Component {
 
 /// Encodes a data packet of `frame` with `components`; `labels` is the slot count.
 pub fn data_packet(frame: &LiveFrame, components: &[Component], labels: usize) -> Vec<u8> {
-    let mut body = Vec::with_capacity(64 + frame.points.len() * 20);
-    body.extend_from_slice(&(frame.timestamp_us as i64).to_le_bytes());
-    body.extend_from_slice(&frame.frame.to_le_bytes());
-    body.extend_from_slice(&(components.len() as u32).to_le_bytes());
+    let mut out = Vec::new();
+    write_data_packet(frame, components, labels, &mut out);
+    out
+}
+
+/// [`data_packet`] into `out` (cleared first): a client's writer reuses one buffer for
+/// every frame it sends, so serving allocates nothing per frame.
+pub fn write_data_packet(frame: &LiveFrame, components: &[Component], labels: usize, out: &mut Vec<u8>) {
+    /// Writes `v` at `at` (a size reserved before its contents were known).
+    fn patch(out: &mut [u8], at: usize, v: u32) {
+        out[at..at + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    let f32s = |out: &mut Vec<u8>, v: f64| out.extend_from_slice(&(v as f32).to_le_bytes());
+    out.clear();
+    out.extend_from_slice(&[0; 4]); // the packet's size, patched at the end
+    out.extend_from_slice(&DATA.to_le_bytes());
+    out.extend_from_slice(&(frame.timestamp_us as i64).to_le_bytes());
+    out.extend_from_slice(&frame.frame.to_le_bytes());
+    out.extend_from_slice(&(components.len() as u32).to_le_bytes());
     for &c in components {
-        let mut data = Vec::new();
-        let mm = |v: f64| ((v * 1e3) as f32).to_le_bytes();
+        let component = out.len();
+        out.extend_from_slice(&[0; 4]); // the component's size, patched below
+        out.extend_from_slice(&c.type_id().to_le_bytes());
         match c {
             Component::ThreeD | Component::ThreeDRes => {
-                let mut slots: Vec<Option<&crate::log::TrackedMarker>> = vec![None; labels];
-                for (slot, m) in &frame.points {
-                    if let Some(s) = slots.get_mut(*slot) {
-                        *s = Some(m);
-                    }
+                out.extend_from_slice(&(labels as u32).to_le_bytes());
+                out.extend_from_slice(&[0; 4]); // drop rate, out-of-sync rate
+                // Every slot NaN (not seen), then the frame's markers written into theirs.
+                let stride = if c == Component::ThreeDRes { 16 } else { 12 };
+                let slots = out.len();
+                for _ in 0..labels * stride / 4 {
+                    out.extend_from_slice(&f32::NAN.to_le_bytes());
                 }
-                data.extend_from_slice(&(labels as u32).to_le_bytes());
-                data.extend_from_slice(&[0; 4]); // drop rate, out-of-sync rate
-                for s in slots {
-                    if let Some(m) = s {
-                        for v in m.position {
-                            data.extend_from_slice(&mm(v));
+                for (slot, m) in &frame.points {
+                    if *slot < labels {
+                        let at = slots + slot * stride;
+                        for (k, v) in m.position.iter().enumerate() {
+                            out[at + 4 * k..at + 4 * k + 4].copy_from_slice(&((v * 1e3) as f32).to_le_bytes());
                         }
                         if c == Component::ThreeDRes {
-                            data.extend_from_slice(&(m.rms_px as f32).to_le_bytes());
-                        }
-                    } else {
-                        let n = if c == Component::ThreeDRes { 4 } else { 3 };
-                        for _ in 0..n {
-                            data.extend_from_slice(&f32::NAN.to_le_bytes());
+                            out[at + 12..at + 16].copy_from_slice(&(m.rms_px as f32).to_le_bytes());
                         }
                     }
                 }
             }
             Component::ThreeDNoLabels | Component::ThreeDNoLabelsRes => {
-                data.extend_from_slice(&(frame.points.len() as u32).to_le_bytes());
-                data.extend_from_slice(&[0; 4]);
+                out.extend_from_slice(&(frame.points.len() as u32).to_le_bytes());
+                out.extend_from_slice(&[0; 4]);
                 for (_, m) in &frame.points {
                     for v in m.position {
-                        data.extend_from_slice(&mm(v));
+                        f32s(out, v * 1e3);
                     }
-                    data.extend_from_slice(&(m.track as u32).to_le_bytes());
+                    out.extend_from_slice(&(m.track as u32).to_le_bytes());
                     if c == Component::ThreeDNoLabelsRes {
-                        data.extend_from_slice(&(m.rms_px as f32).to_le_bytes());
+                        f32s(out, m.rms_px);
                     }
                 }
             }
             Component::TwoD | Component::TwoDLin => {
-                data.extend_from_slice(&(frame.centres.len() as u32).to_le_bytes());
-                data.extend_from_slice(&[0; 4]);
+                out.extend_from_slice(&(frame.centres.len() as u32).to_le_bytes());
+                out.extend_from_slice(&[0; 4]);
                 for cam in &frame.centres {
                     let markers = cam.as_ref().map_or(&[][..], |c| &c.markers[..]);
-                    data.extend_from_slice(&(markers.len() as i32).to_le_bytes());
-                    data.push(cam.as_ref().map_or(0, |c| c.status));
+                    out.extend_from_slice(&(markers.len() as i32).to_le_bytes());
+                    out.push(cam.as_ref().map_or(0, |c| c.status));
                     for m in markers {
                         let diameter = (2.0 * (f64::from(m.2) / std::f64::consts::PI).sqrt() * 64.0).round() as u16;
-                        data.extend_from_slice(&((m.0 * 64.0).round() as i32).to_le_bytes());
-                        data.extend_from_slice(&((m.1 * 64.0).round() as i32).to_le_bytes());
-                        data.extend_from_slice(&diameter.to_le_bytes());
-                        data.extend_from_slice(&diameter.to_le_bytes());
+                        out.extend_from_slice(&((m.0 * 64.0).round() as i32).to_le_bytes());
+                        out.extend_from_slice(&((m.1 * 64.0).round() as i32).to_le_bytes());
+                        out.extend_from_slice(&diameter.to_le_bytes());
+                        out.extend_from_slice(&diameter.to_le_bytes());
                     }
                 }
             }
             Component::SixD | Component::SixDRes | Component::SixDEuler | Component::SixDEulerRes => {
                 let euler = matches!(c, Component::SixDEuler | Component::SixDEulerRes);
                 let residual = matches!(c, Component::SixDRes | Component::SixDEulerRes);
-                data.extend_from_slice(&(frame.bodies.len() as u32).to_le_bytes());
-                data.extend_from_slice(&[0; 4]); // 2D drop rate, out-of-sync rate
-                let f = |data: &mut Vec<u8>, v: f64| data.extend_from_slice(&(v as f32).to_le_bytes());
+                out.extend_from_slice(&(frame.bodies.len() as u32).to_le_bytes());
+                out.extend_from_slice(&[0; 4]); // 2D drop rate, out-of-sync rate
                 for b in &frame.bodies {
                     let Some(b) = b else {
                         // Not seen: NaN throughout, as QTM sends a body it cannot find.
                         let n = 3 + if euler { 3 } else { 9 } + usize::from(residual);
                         for _ in 0..n {
-                            f(&mut data, f64::NAN);
+                            f32s(out, f64::NAN);
                         }
                         continue;
                     };
                     for v in b.position {
-                        f(&mut data, v * 1e3);
+                        f32s(out, v * 1e3);
                     }
                     if euler {
                         for v in b.euler_xyz_deg {
-                            f(&mut data, v);
+                            f32s(out, v);
                         }
                     } else {
                         // The rotation matrix column by column, as QTM sends it.
                         let r = rotation_matrix(b.rotation_xyzw);
                         for col in 0..3 {
                             for row in 0..3 {
-                                f(&mut data, r[row][col]);
+                                f32s(out, r[row][col]);
                             }
                         }
                     }
                     if residual {
-                        f(&mut data, b.rms_m * 1e3);
+                        f32s(out, b.rms_m * 1e3);
                     }
                 }
             }
         }
-        body.extend_from_slice(&((8 + data.len()) as u32).to_le_bytes());
-        body.extend_from_slice(&c.type_id().to_le_bytes());
-        body.extend_from_slice(&data);
+        let size = (out.len() - component) as u32;
+        patch(out, component, size);
     }
-    packet(DATA, &body)
+    let size = out.len() as u32;
+    patch(out, 0, size);
 }
 
 /// The rotation matrix `[row][column]` of a unit quaternion `[x, y, z, w]`.
@@ -397,22 +408,27 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
     let writer_thread = std::thread::spawn(move || {
         let udp = UdpSocket::bind("0.0.0.0:0").ok();
         let mut count: u64 = 0;
+        let mut packet_buffer = Vec::new();
         for item in outgoing {
             let ok = match item {
                 Outgoing::Reply(bytes) => writer.write_all(&bytes).is_ok(),
                 // Frames queued before a `StreamFrames Stop` are not sent after it.
                 Outgoing::Frame(_) if !writer_streaming.load(Ordering::Relaxed) => true,
                 Outgoing::Frame(frame) => {
-                    let s = writer_spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
                     count += 1;
-                    if s.components.is_empty() || !count.is_multiple_of(u64::from(s.divisor.max(1))) {
-                        continue;
-                    }
-                    let labels = writer_state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner).len();
-                    let p = data_packet(&frame, &s.components, labels);
-                    let ok = match (s.udp, &udp) {
-                        (Some(addr), Some(sock)) => sock.send_to(&p, addr).is_ok(),
-                        _ => writer.write_all(&p).is_ok(),
+                    let udp_to = {
+                        let s = writer_spec.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                        if s.components.is_empty() || !count.is_multiple_of(u64::from(s.divisor.max(1))) {
+                            continue;
+                        }
+                        let labels =
+                            writer_state.labels.lock().unwrap_or_else(std::sync::PoisonError::into_inner).len();
+                        write_data_packet(&frame, &s.components, labels, &mut packet_buffer);
+                        s.udp
+                    };
+                    let ok = match (udp_to, &udp) {
+                        (Some(addr), Some(sock)) => sock.send_to(&packet_buffer, addr).is_ok(),
+                        _ => writer.write_all(&packet_buffer).is_ok(),
                     };
                     if ok {
                         writer_sent.fetch_add(1, Ordering::Relaxed);

@@ -518,21 +518,7 @@ impl Recorder {
         self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
         if self.annotations {
             for (c, slot) in record.cameras.iter().enumerate() {
-                let points: Vec<serde_json::Value> =
-                    slot.iter().flat_map(|cc| &cc.markers).map(|m| serde_json::json!({"x": m.0, "y": m.1})).collect();
-                let message = serde_json::json!({
-                    "circles": [],
-                    "points": [{
-                        "timestamp": Time::from_us(timestamp_us),
-                        "type": 1,
-                        "points": points,
-                        "outline_color": {"r": 0.1, "g": 1.0, "b": 0.2, "a": 1.0},
-                        "outline_colors": [],
-                        "fill_color": {"r": 0.1, "g": 1.0, "b": 0.2, "a": 1.0},
-                        "thickness": 4.0
-                    }],
-                    "texts": []
-                });
+                let message = log::CentreAnnotations::new(slot.as_slice(), Time::from_us(timestamp_us));
                 self.log.write(&log::annotations_topic(c), IMAGE_ANNOTATIONS_SCHEMA, time_ns, &message)?;
             }
         }

@@ -463,6 +463,71 @@ impl Time {
     }
 }
 
+/// Foxglove's `ImageAnnotations` of one camera's centres in a frame: written for every
+/// camera of every frame, so typed and borrowed (no allocation but the output's) rather
+/// than built as a `serde_json::Value` (a map and two keys per marker).
+#[derive(Debug, Serialize)]
+pub struct CentreAnnotations<'a> {
+    circles: [(); 0],
+    points: [CentrePoints<'a>; 1],
+    texts: [(); 0],
+}
+
+#[derive(Debug, Serialize)]
+struct CentrePoints<'a> {
+    timestamp: Time,
+    #[serde(rename = "type")]
+    kind: u8,
+    points: MarkerPoints<'a>,
+    outline_color: Colour,
+    outline_colors: [(); 0],
+    fill_color: Colour,
+    thickness: f64,
+}
+
+/// The markers of a camera's packets as Foxglove `Point2`s.
+#[derive(Debug)]
+struct MarkerPoints<'a>(&'a [CameraCentres]);
+
+impl Serialize for MarkerPoints<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Point2 {
+            x: f64,
+            y: f64,
+        }
+        serializer.collect_seq(self.0.iter().flat_map(|c| &c.markers).map(|m| Point2 { x: m.0, y: m.1 }))
+    }
+}
+
+#[derive(Clone, Copy, Debug, Serialize)]
+struct Colour {
+    r: f64,
+    g: f64,
+    b: f64,
+    a: f64,
+}
+
+impl<'a> CentreAnnotations<'a> {
+    /// The centres of `packets` (one camera's, usually one packet) drawn as green points.
+    pub fn new(packets: &'a [CameraCentres], time: Time) -> Self {
+        const GREEN: Colour = Colour { r: 0.1, g: 1.0, b: 0.2, a: 1.0 };
+        CentreAnnotations {
+            circles: [],
+            points: [CentrePoints {
+                timestamp: time,
+                kind: 1, // POINTS
+                points: MarkerPoints(packets),
+                outline_color: GREEN,
+                outline_colors: [],
+                fill_color: GREEN,
+                thickness: 4.0,
+            }],
+            texts: [],
+        }
+    }
+}
+
 /// A camera's Foxglove calibration message (OpenCV's `plumb_bob` = k1 k2 p1 p2 k3).
 pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time: Time) -> serde_json::Value {
     let i = &camera.interior;
@@ -514,4 +579,35 @@ pub fn camera_transforms_json(cameras: &[primas_calib::Camera], time: Time) -> s
         })
         .collect();
     serde_json::json!({ "transforms": transforms })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The typed annotations are the message Foxglove's schema describes, as a map built
+    /// field by field gives it.
+    #[test]
+    fn centre_annotations_are_foxglove_points() {
+        let packets = [CameraCentres { status: 0, markers: vec![Centre(1.5, 2.25, 7, 0), Centre(300.0, 4.0, 9, 1)] }];
+        let time = Time::from_us(1_500_002);
+        let typed = serde_json::to_value(CentreAnnotations::new(&packets, time)).unwrap();
+        let green = serde_json::json!({"r": 0.1, "g": 1.0, "b": 0.2, "a": 1.0});
+        let expected = serde_json::json!({
+            "circles": [],
+            "points": [{
+                "timestamp": {"sec": 1, "nsec": 500_002_000},
+                "type": 1,
+                "points": [{"x": 1.5, "y": 2.25}, {"x": 300.0, "y": 4.0}],
+                "outline_color": green,
+                "outline_colors": [],
+                "fill_color": green,
+                "thickness": 4.0
+            }],
+            "texts": []
+        });
+        assert_eq!(typed, expected);
+        let none = serde_json::to_value(CentreAnnotations::new(&[], time)).unwrap();
+        assert_eq!(none["points"][0]["points"], serde_json::json!([]));
+    }
 }
