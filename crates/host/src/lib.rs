@@ -3,7 +3,8 @@
 //! * [`vbox`]: the virtual PRIMAS box (`simulate`): scenes → rendered lines → firmware → bytes.
 //! * [`detect`]: camera footage (images, video, live streams) → the box's detection → the
 //!   same MCAP log (`detect`).
-//! * [`record`]: bytes → decoded packets → frames → an MCAP log (`record`).
+//! * [`record`]: bytes → decoded packets → frames → an MCAP log (`record`), from a serial
+//!   port, TCP or UDP ([`net`] is the virtual box's network end).
 //! * [`log`]: the MCAP topics and schemas, the one writer and the one reader.
 //! * [`calibrate`]: identification and calibration from a recording (`calibrate`).
 //! * [`tracks`]: reconstruction (`reconstruct`), exports (`export`), `info`.
@@ -24,6 +25,7 @@ pub mod labels;
 pub mod live;
 pub mod log;
 pub mod mcap_check;
+pub mod net;
 pub mod qtm;
 pub mod record;
 pub mod report;

@@ -8,6 +8,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use primas_firmware_core::wire::CentreMethod;
 use primas_host::calibrate::{CalibrateSettings, Method};
+use primas_host::net::Transport;
+use primas_host::record::BoxLink;
 use primas_host::record::RecordOptions;
 use primas_host::tracks::Format;
 use primas_host::vbox::{BoxOutput, SceneKind, SimSettings, Truth, VirtualBox};
@@ -68,7 +70,7 @@ enum Command {
         #[arg(long, default_value_t = 60)]
         threshold: u16,
         /// Write the stream to this file (as fast as possible).
-        #[arg(long, conflicts_with_all = ["pty", "port"])]
+        #[arg(long, conflicts_with_all = ["pty", "port", "tcp", "udp"])]
         out: Option<PathBuf>,
         /// Serve the stream on a new pseudo-terminal (its path is printed).
         #[arg(long)]
@@ -76,6 +78,13 @@ enum Command {
         /// Send the stream to this serial port.
         #[arg(long)]
         port: Option<String>,
+        /// Serve the stream over TCP on this address (`127.0.0.1:0` picks a port; printed).
+        #[arg(long, value_name = "ADDR:PORT")]
+        tcp: Option<String>,
+        /// Serve the stream over UDP on this address, one datagram per camera packet, to
+        /// the host that sends the commands.
+        #[arg(long, value_name = "ADDR:PORT")]
+        udp: Option<String>,
         #[arg(long, default_value_t = 2_000_000)]
         baud: u32,
         /// On a link: as fast as possible instead of at the frame rate.
@@ -112,6 +121,9 @@ enum Command {
         /// How long the port stays away, milliseconds; the box runs on unheard.
         #[arg(long, default_value_t = 500)]
         vanish_ms: u64,
+        /// Lose one camera packet in about every N (a network dropping datagrams).
+        #[arg(long)]
+        lose_every: Option<u64>,
         /// Write what the box sent and injected (frames, packets, corrupted, vanished) here
         /// as JSON, to compare with the recording's counts.
         #[arg(long)]
@@ -123,10 +135,17 @@ enum Command {
     /// live 3D to Qualisys clients: `primas record --port PTY --cameras cams.json --live --out t.mcap`
     Record {
         /// Serial port (e.g. /dev/ttyUSB0, or the pty `primas simulate --pty` printed).
-        #[arg(long, required_unless_present = "input", conflicts_with = "input")]
+        #[arg(long, required_unless_present_any = ["input", "tcp", "udp"], conflicts_with_all = ["input", "tcp", "udp"])]
         port: Option<String>,
         #[arg(long, default_value_t = 2_000_000)]
         baud: u32,
+        /// The box over TCP: its address (the byte stream of the serial link).
+        #[arg(long, value_name = "ADDR:PORT", conflicts_with_all = ["input", "udp"])]
+        tcp: Option<String>,
+        /// The box over UDP: its address (one datagram per camera packet; lost datagrams are
+        /// counted as missing packets, reordered ones put back in their frame).
+        #[arg(long, value_name = "ADDR:PORT", conflicts_with = "input")]
+        udp: Option<String>,
         /// A raw byte capture to replay instead of a port.
         #[arg(long)]
         input: Option<PathBuf>,
@@ -488,6 +507,8 @@ fn run(cli: Cli) -> Result<()> {
             out,
             pty,
             port,
+            tcp,
+            udp,
             baud,
             fast,
             truth,
@@ -499,6 +520,7 @@ fn run(cli: Cli) -> Result<()> {
             burst,
             vanish_every,
             vanish_ms,
+            lose_every,
             link_report,
         } => {
             let method = centre_method(method);
@@ -538,10 +560,12 @@ fn run(cli: Cli) -> Result<()> {
                 );
                 return Ok(());
             }
-            let output = match (pty, port) {
-                (true, None) => BoxOutput::Pty,
-                (false, Some(path)) => BoxOutput::Port { path, baud },
-                _ => bail!("give one of --out FILE, --pty or --port PATH"),
+            let output = match (pty, port, tcp, udp) {
+                (true, None, None, None) => BoxOutput::Pty,
+                (false, Some(path), None, None) => BoxOutput::Port { path, baud },
+                (false, None, Some(address), None) => BoxOutput::Net { transport: Transport::Tcp, address },
+                (false, None, None, Some(address)) => BoxOutput::Net { transport: Transport::Udp, address },
+                _ => bail!("give one of --out FILE, --pty, --port PATH, --tcp ADDR:PORT or --udp ADDR:PORT"),
             };
             let cams = vbox.truth().rig.cameras.len();
             let faults = primas_host::vbox::LinkFaults {
@@ -550,6 +574,7 @@ fn run(cli: Cli) -> Result<()> {
                 vanish_every,
                 vanish_for: Duration::from_millis(vanish_ms),
                 link,
+                lose_every,
                 seed,
             };
             let report = primas_host::vbox::run_on_link_with(
@@ -560,7 +585,12 @@ fn run(cli: Cli) -> Result<()> {
                 Duration::from_secs(2),
                 &faults,
                 |path| {
-                    println!("virtual PRIMAS box on {path}: record with `primas record --port {path} --out FILE.mcap`");
+                    let flag = match path.split_once("://") {
+                        Some(("tcp", address)) => format!("--tcp {address}"),
+                        Some(("udp", address)) => format!("--udp {address}"),
+                        _ => format!("--port {path}"),
+                    };
+                    println!("virtual PRIMAS box on {path}: record with `primas record {flag} --out FILE.mcap`");
                     let _ = std::io::stdout().flush();
                 },
             )?;
@@ -583,6 +613,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Record {
             port,
             baud,
+            tcp,
+            udp,
             input,
             out,
             frames,
@@ -621,15 +653,21 @@ fn run(cli: Cli) -> Result<()> {
                 }),
                 reconnect: reconnect.then(|| Duration::from_secs_f64(reconnect_timeout)),
             };
-            let summary = match (port, input) {
-                (Some(port), None) => primas_host::record::record_port(&port, baud, &out, &options)?,
+            let link = match (port, tcp, udp) {
+                (Some(path), None, None) => Some(BoxLink::Serial { path, baud }),
+                (None, Some(address), None) => Some(BoxLink::Tcp(address)),
+                (None, None, Some(address)) => Some(BoxLink::Udp(address)),
+                _ => None,
+            };
+            let summary = match (link, input) {
+                (Some(link), None) => primas_host::record::record_link(&link, &out, &options)?,
                 (None, Some(input)) => {
                     if threshold.is_some() {
                         eprintln!("note: --threshold needs a live box; a capture is replayed as it is");
                     }
                     primas_host::record::record_file(&input, &out, &options)?
                 }
-                _ => bail!("give --port PATH or --input FILE"),
+                _ => bail!("give --port PATH, --tcp ADDR:PORT, --udp ADDR:PORT or --input FILE"),
             };
             println!("{}", summary.describe());
             Ok(())

@@ -800,52 +800,199 @@ fn send(port: &mut dyn Write, command: Command) -> Result<()> {
     Ok(())
 }
 
-/// The host's end of a serial link: the port (for commands) and the thread that owns its
-/// input, so a slow disk never stalls the link.
+/// Where the box is: a serial port (or pseudo-terminal), or the network, where the same
+/// wire packets travel as the COBS byte stream over TCP or one datagram per camera packet
+/// over UDP (the frame counter orders them; a lost datagram is a missing packet).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum BoxLink {
+    Serial {
+        path: String,
+        baud: u32,
+    },
+    /// The box's TCP address (`host:port`); the host connects.
+    Tcp(String),
+    /// The box's UDP address; the host sends its commands there and takes datagrams from
+    /// it alone.
+    Udp(String),
+}
+
+impl std::fmt::Display for BoxLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BoxLink::Serial { path, .. } => write!(f, "{path}"),
+            BoxLink::Tcp(a) => write!(f, "tcp://{a}"),
+            BoxLink::Udp(a) => write!(f, "udp://{a}"),
+        }
+    }
+}
+
+/// The box's end for commands.
+enum CommandPort {
+    Serial(Box<dyn serialport::SerialPort>),
+    Tcp(std::net::TcpStream),
+    Udp(std::net::UdpSocket),
+}
+
+impl Write for CommandPort {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            CommandPort::Serial(p) => p.write(buf),
+            CommandPort::Tcp(s) => s.write(buf),
+            // One command a datagram (each is a whole COBS frame).
+            CommandPort::Udp(s) => s.send(buf),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self {
+            CommandPort::Serial(p) => p.flush(),
+            CommandPort::Tcp(s) => s.flush(),
+            CommandPort::Udp(_) => Ok(()),
+        }
+    }
+}
+
+/// Kernel receive buffer asked for a UDP link: 40 cameras at 500 Hz send about 25 MB/s, so
+/// a recorder thread descheduled for tens of milliseconds must not cost datagrams. (The
+/// kernel caps it at `net.core.rmem_max`.)
+const UDP_RECEIVE_BUFFER: usize = 16 << 20;
+
+/// Datagrams of a UDP link waiting for the recorder, at most (about 5 MB of 40 × 200).
+const UDP_QUEUE: usize = 4096;
+
+/// The host's end of a link: the port (for commands) and the thread that owns its input, so
+/// a slow disk never stalls the link.
 struct PortLink {
     /// `None` once closed: the device node of a vanished port must not be held open.
-    port: Option<Box<dyn serialport::SerialPort>>,
+    port: Option<CommandPort>,
     bytes: mpsc::Receiver<std::io::Result<(Instant, Vec<u8>)>>,
     stop: std::sync::Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
+    /// Nothing has come from the box yet (over UDP the first commands may be lost, and are
+    /// sent again).
+    silent: bool,
+}
+
+/// What a link's reader reads from.
+enum LinkInput {
+    Serial(Box<dyn serialport::SerialPort>),
+    Tcp(std::net::TcpStream),
+    Udp(std::net::UdpSocket),
+}
+
+impl LinkInput {
+    /// One read: `Ok(None)` when the read timed out.
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<Option<usize>> {
+        let r = match self {
+            LinkInput::Serial(p) => p.read(buf),
+            LinkInput::Tcp(s) => s.read(buf),
+            LinkInput::Udp(s) => match s.recv(buf) {
+                // An empty datagram is not the end of anything.
+                Ok(0) => return Ok(None),
+                // No box listening yet (ICMP port unreachable): the commands are sent again.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(None),
+                r => r,
+            },
+        };
+        match r {
+            Ok(n) => Ok(Some(n)),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(None)
+            }
+            Err(e) => Err(e),
+        }
+    }
 }
 
 impl PortLink {
-    /// Opens the port, starts its reader and asks the box to describe itself and start
+    /// Opens the link, starts its reader and asks the box to describe itself and start
     /// (and sets the threshold first, when given).
-    fn open(port_path: &str, baud: u32, threshold: Option<u16>) -> Result<Self> {
-        let mut port = serialport::new(port_path, baud)
-            .timeout(Duration::from_millis(50))
-            .open()
-            .with_context(|| format!("opening the serial port {port_path} at {baud} baud"))?;
-        let mut reader = port.try_clone().with_context(|| format!("sharing the port {port_path}"))?;
+    fn open(link: &BoxLink, threshold: Option<u16>) -> Result<Self> {
+        let read_timeout = Duration::from_millis(50);
+        let (port, input, queue) = match link {
+            BoxLink::Serial { path, baud } => {
+                let port = serialport::new(path, *baud)
+                    .timeout(read_timeout)
+                    .open()
+                    .with_context(|| format!("opening the serial port {path} at {baud} baud"))?;
+                let reader = port.try_clone().with_context(|| format!("sharing the port {path}"))?;
+                (CommandPort::Serial(port), LinkInput::Serial(reader), LINK_QUEUE)
+            }
+            BoxLink::Tcp(address) => {
+                let stream = std::net::TcpStream::connect(address.as_str())
+                    .with_context(|| format!("connecting to the box at tcp://{address}"))?;
+                stream.set_nodelay(true)?;
+                stream.set_read_timeout(Some(read_timeout))?;
+                let reader = stream.try_clone()?;
+                (CommandPort::Tcp(stream), LinkInput::Tcp(reader), LINK_QUEUE)
+            }
+            BoxLink::Udp(address) => {
+                use std::net::ToSocketAddrs as _;
+                let to = address
+                    .to_socket_addrs()
+                    .with_context(|| format!("the box's address udp://{address}"))?
+                    .next()
+                    .with_context(|| format!("the box's address udp://{address} names no host"))?;
+                let local: std::net::SocketAddr =
+                    if to.is_ipv4() { ([0, 0, 0, 0], 0).into() } else { (std::net::Ipv6Addr::UNSPECIFIED, 0).into() };
+                let socket = std::net::UdpSocket::bind(local).context("opening a UDP socket for the box")?;
+                let _ = socket2::SockRef::from(&socket).set_recv_buffer_size(UDP_RECEIVE_BUFFER);
+                socket.connect(to).with_context(|| format!("addressing the box at udp://{address}"))?;
+                socket.set_read_timeout(Some(read_timeout))?;
+                let reader = socket.try_clone()?;
+                (CommandPort::Udp(socket), LinkInput::Udp(reader), UDP_QUEUE)
+            }
+        };
+        let mut link = PortLink::start(port, input, queue);
+        link.request(threshold)?;
+        Ok(link)
+    }
+
+    /// Asks the box for its description and to start (threshold first, when given).
+    fn request(&mut self, threshold: Option<u16>) -> Result<()> {
+        let Some(port) = self.port.as_mut() else { return Ok(()) };
         if let Some(t) = threshold {
-            send(&mut port, Command::SetThreshold { camera: 0xff, threshold: t })?;
+            send(port, Command::SetThreshold { camera: 0xff, threshold: t })?;
         }
-        send(&mut port, Command::Describe)?;
-        send(&mut port, Command::Start)?;
-        // Bounded (16 reads of at most 64 kB, 1 MB): a recorder that falls behind holds the link
-        // back, or the port's own buffer overflows and the loss is counted; memory stays flat.
-        let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(LINK_QUEUE);
+        send(port, Command::Describe)?;
+        send(port, Command::Start)
+    }
+
+    /// Starts the reader. Bounded: (16 reads of at most 64 kB, 1 MB; or 4,096 datagrams): a
+    /// recorder that falls behind holds the link back, or the port's own buffer overflows
+    /// and the loss is counted; memory stays flat.
+    fn start(port: CommandPort, mut input: LinkInput, queue: usize) -> Self {
+        let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(queue);
         let stop = std::sync::Arc::new(AtomicBool::new(false));
         let stop_reader = stop.clone();
+        let datagrams = matches!(input, LinkInput::Udp(_));
         let thread = std::thread::spawn(move || {
             let mut buf = vec![0u8; 1 << 16];
             while !stop_reader.load(Ordering::Relaxed) {
-                match reader.read(&mut buf) {
+                match input.read(&mut buf) {
                     // A serial port times out rather than returning 0: 0 is end of file, a pty
-                    // whose other side has gone.
-                    Ok(0) => {
+                    // whose other side has gone (or a closed TCP connection).
+                    Ok(Some(0)) => {
                         let _ = tx.send(Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "end of file")));
                         return;
                     }
-                    Ok(n) => {
-                        if tx.send(Ok((Instant::now(), buf[..n].to_vec()))).is_err() {
+                    Ok(Some(n)) => {
+                        let mut chunk = buf[..n].to_vec();
+                        // A datagram is one whole packet: one cut short ends here, rejected,
+                        // instead of spoiling the next.
+                        if datagrams && chunk.last() != Some(&0) {
+                            chunk.push(0);
+                        }
+                        if tx.send(Ok((Instant::now(), chunk))).is_err() {
                             return;
                         }
                     }
-                    Err(e)
-                        if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Ok(None) => {}
                     Err(e) => {
                         let _ = tx.send(Err(e));
                         return;
@@ -853,7 +1000,7 @@ impl PortLink {
                 }
             }
         });
-        Ok(PortLink { port: Some(port), bytes, stop, thread: Some(thread) })
+        PortLink { port: Some(port), bytes, stop, thread: Some(thread), silent: true }
     }
 
     /// Stops the reader; tells the box to stop sending when `stop_box` (a vanished port
@@ -861,7 +1008,7 @@ impl PortLink {
     fn close(&mut self, stop_box: bool) {
         self.stop.store(true, Ordering::Relaxed);
         if stop_box && let Some(port) = self.port.as_mut() {
-            let _ = send(port.as_mut(), Command::Stop);
+            let _ = send(port, Command::Stop);
         }
         // The reader sees the flag within its 50 ms read timeout (a full queue is emptied
         // here, so that it is not stuck sending).
@@ -880,15 +1027,22 @@ impl PortLink {
 /// Reads of the link waiting for the recorder, at most.
 const LINK_QUEUE: usize = 16;
 
-/// Records from a serial port (or a pseudo-terminal's slave side).
-///
-/// A reader thread owns the port's input so a slow disk never stalls the link; the main
-/// thread decodes and writes. At the start the box is asked for its description (and given
-/// the threshold); at the end it is told to stop. With [`RecordOptions::reconnect`] a port
-/// that vanishes is opened again (and the box asked again) until it is back.
+/// Records from a serial port (or a pseudo-terminal's slave side): [`record_link`].
 pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
+    record_link(&BoxLink::Serial { path: port_path.to_string(), baud }, out, options)
+}
+
+/// Records from the box over a serial port, TCP or UDP.
+///
+/// A reader thread owns the link's input so a slow disk never stalls the link; the main
+/// thread decodes and writes. At the start the box is asked for its description (and given
+/// the threshold), again every half second over UDP until it answers; at the end it is told
+/// to stop. With [`RecordOptions::reconnect`] a port that vanishes (or a TCP connection
+/// that closes) is opened again (and the box asked again) until it is back.
+pub fn record_link(box_link: &BoxLink, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
     install_interrupt_handler();
-    let mut link = PortLink::open(port_path, baud, options.threshold)?;
+    let mut link = PortLink::open(box_link, options.threshold)?;
+    let mut asked = Instant::now();
     let started = Instant::now();
     let mut recorder = Recorder::for_options(out, options)?;
     let mut raw = options.raw_out.as_ref().map(std::fs::File::create).transpose()?;
@@ -897,6 +1051,7 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
     let (ended, stop_box) = loop {
         match link.bytes.recv_timeout(Duration::from_millis(100)) {
             Ok(Ok((at, bytes))) => {
+                link.silent = false;
                 recorder.feed_at(&bytes, at)?;
                 if let Some(raw) = raw.as_mut() {
                     raw.write_all(&bytes)?;
@@ -908,8 +1063,8 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
                 };
                 link.close(false);
                 let gone = Instant::now();
-                bar.set_message(format!("the port went away ({e}): reopening {port_path}"));
-                match reopen(port_path, baud, options, patience, &recorder, started) {
+                bar.set_message(format!("the port went away ({e}): reopening {box_link}"));
+                match reopen(box_link, options, patience, &recorder, started) {
                     Ok(Some(l)) => {
                         link = l;
                         recorder.reconnected(gone.elapsed());
@@ -926,7 +1081,13 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
                     }
                 }
             }
-            Err(mpsc::RecvTimeoutError::Timeout) => recorder.feed(&[])?,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if link.silent && matches!(box_link, BoxLink::Udp(_)) && asked.elapsed() > Duration::from_millis(500) {
+                    link.request(options.threshold)?;
+                    asked = Instant::now();
+                }
+                recorder.feed(&[])?;
+            }
             Err(mpsc::RecvTimeoutError::Disconnected) => break ("the port's reader ended".to_string(), false),
         }
         if last_line.elapsed() > Duration::from_millis(250) {
@@ -945,8 +1106,7 @@ pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptio
 /// Tries to open the port again every 100 ms for up to `patience`: the new link, or `None`
 /// when the recording ended meanwhile (Ctrl-C, its duration).
 fn reopen(
-    port_path: &str,
-    baud: u32,
+    box_link: &BoxLink,
     options: &RecordOptions,
     patience: Duration,
     recorder: &Recorder,
@@ -957,10 +1117,10 @@ fn reopen(
         if done(recorder, options, started).is_some() {
             return Ok(None);
         }
-        match PortLink::open(port_path, baud, options.threshold) {
+        match PortLink::open(box_link, options.threshold) {
             Ok(link) => return Ok(Some(link)),
             Err(e) if gone.elapsed() >= patience => {
-                bail!("{port_path} did not come back within {:.0} s: {e:#}", patience.as_secs_f64())
+                bail!("{box_link} did not come back within {:.0} s: {e:#}", patience.as_secs_f64())
             }
             Err(_) => std::thread::sleep(Duration::from_millis(100)),
         }

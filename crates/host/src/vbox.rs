@@ -571,6 +571,9 @@ pub enum BoxOutput {
     Pty,
     /// A serial port.
     Port { path: String, baud: u32 },
+    /// Listening on the network (`host:port`, port 0 picks one): TCP carries the byte
+    /// stream, UDP one datagram per camera packet.
+    Net { transport: crate::net::Transport, address: String },
 }
 
 /// Faults the box's link suffers on purpose, for soak tests: bursts of corrupted packets
@@ -588,6 +591,9 @@ pub struct LinkFaults {
     /// A symbolic link kept pointing at the current pseudo-terminal (as udev's
     /// `/dev/serial/by-id` links are), so that the host can open it again.
     pub link: Option<std::path::PathBuf>,
+    /// Packets lost whole, one in about this many (a network dropping datagrams; on a
+    /// serial link, a packet that never arrived).
+    pub lose_every: Option<u64>,
     pub seed: u64,
 }
 
@@ -606,6 +612,8 @@ pub struct LinkReport {
     pub vanished: u64,
     /// Frames the box ran through while the port was away (never written).
     pub frames_unheard: u64,
+    /// Packets left out on purpose ([`LinkFaults::lose_every`]).
+    pub packets_lost: u64,
 }
 
 /// Runs the box on a serial link until the scene is over and the host has stopped it (or
@@ -627,11 +635,17 @@ pub fn run_on_link(
 /// The box's end of a link: the port it writes, the pty's slave it holds open (so the link
 /// survives the host reopening it) and the thread reading the host's commands.
 struct LinkEnd {
-    port: Box<dyn serialport::SerialPort>,
+    port: BoxPort,
     slave: Option<serialport::TTYPort>,
     commands: mpsc::Receiver<Vec<u8>>,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     reader: Option<std::thread::JoinHandle<()>>,
+}
+
+/// What the box writes to.
+enum BoxPort {
+    Serial(Box<dyn serialport::SerialPort>),
+    Net(crate::net::NetEnd),
 }
 
 impl Drop for LinkEnd {
@@ -660,6 +674,11 @@ fn open_link(output: &BoxOutput, link: Option<&Path>) -> Result<(LinkEnd, String
             None,
             path.clone(),
         ),
+        BoxOutput::Net { transport, address } => {
+            let (end, commands, path) = crate::net::NetEnd::open(*transport, address)?;
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            return Ok((LinkEnd { port: BoxPort::Net(end), slave: None, commands, stop, reader: None }, path));
+        }
     };
     let path = match (link, output) {
         (Some(link), BoxOutput::Pty) => {
@@ -692,15 +711,51 @@ fn open_link(output: &BoxOutput, link: Option<&Path>) -> Result<(LinkEnd, String
             }
         }
     });
-    Ok((LinkEnd { port, slave, commands, stop, reader: Some(reader) }, path))
+    Ok((LinkEnd { port: BoxPort::Serial(port), slave, commands, stop, reader: Some(reader) }, path))
 }
 
 impl LinkEnd {
+    /// Writes all of `bytes`, waiting while the host is slow to read (a recorder starting
+    /// under a profiler, a disk stall) and giving up only after `patience` without progress:
+    /// the pty's timeouts are short, and one of them must not end the box.
+    fn send(&mut self, bytes: &[u8], patience: Duration) -> Result<()> {
+        let port = match &mut self.port {
+            BoxPort::Serial(port) => port,
+            BoxPort::Net(end) => {
+                end.send(bytes);
+                return Ok(());
+            }
+        };
+        let mut at = 0;
+        let mut progress = Instant::now();
+        while at < bytes.len() {
+            match port.write(&bytes[at..]) {
+                Ok(n) if n > 0 => {
+                    at += n;
+                    progress = Instant::now();
+                }
+                Ok(_) => {}
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted | std::io::ErrorKind::WouldBlock
+                    ) => {}
+                Err(e) => return Err(e).context("writing to the link"),
+            }
+            if progress.elapsed() > patience {
+                bail!("writing to the link: the host read nothing for {} s", patience.as_secs());
+            }
+        }
+        Ok(())
+    }
+
     /// Waits (up to `limit`) until the host has read everything written, so that closing
     /// the port loses no frame the box counts as sent.
     fn drain(&mut self, limit: Duration) {
         let until = Instant::now() + limit;
-        let _ = self.port.flush();
+        if let BoxPort::Serial(port) = &mut self.port {
+            let _ = port.flush();
+        }
         while Instant::now() < until {
             let waiting = self.slave.as_ref().map_or(0, |s| serialport::SerialPort::bytes_to_read(s).unwrap_or(0));
             if waiting == 0 {
@@ -781,7 +836,7 @@ pub fn run_on_link_with(
         }
         if faults.vanish_every.is_some_and(|n| since_vanish >= n) && !vbox.is_finished() {
             since_vanish = 0;
-            end.drain(Duration::from_secs(2));
+            end.drain(linger.max(Duration::from_secs(30)));
             drop(end);
             report.vanished += 1;
             std::thread::sleep(faults.vanish_for);
@@ -827,6 +882,7 @@ pub fn run_on_link_with(
                 at = i;
             }
             report.packets_sent += cameras as u64;
+            let hit_before = report.frames_hit;
             if let Some(left) = next_burst.as_mut() {
                 *left = left.saturating_sub(1);
                 if *left == 0 {
@@ -839,11 +895,23 @@ pub fn run_on_link_with(
                     *left = 1 + xorshift(&mut rng) % (2 * every);
                 }
             }
+            let hit = report.frames_hit > hit_before;
+            if let Some(every) = faults.lose_every.filter(|_| !hit) {
+                // A frame with a corrupted packet loses none (each packet one fault).
+                // `packets` runs from the last packet back: removing in that order keeps the
+                // earlier ranges valid.
+                for range in &packets {
+                    if xorshift(&mut rng).is_multiple_of(every.max(1)) {
+                        out.drain(range.start..=range.end);
+                        report.packets_lost += 1;
+                    }
+                }
+            }
             report.frames_sent += 1;
             since_vanish += 1;
         }
         if !out.is_empty() {
-            end.port.write_all(&out).context("writing to the link")?;
+            end.send(&out, linger.max(Duration::from_secs(30)))?;
         }
         if sent {
             last_frame = Instant::now();
@@ -860,7 +928,9 @@ pub fn run_on_link_with(
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-    end.port.flush()?;
+    if let BoxPort::Serial(port) = &mut end.port {
+        port.flush()?;
+    }
     end.drain(Duration::from_secs(2));
     // The slave stays open (as before): a host still reading sees the end of the data,
     // not a hang-up, until it stops the box.

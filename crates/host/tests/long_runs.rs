@@ -46,6 +46,7 @@ fn record_reconnects_to_a_vanishing_port_and_counts_what_the_box_injected() {
         vanish_every: Some(150),
         vanish_for: Duration::from_millis(300),
         link: Some(link.clone()),
+        lose_every: None,
         seed: 7,
     };
     let total = 400u64;
