@@ -124,6 +124,9 @@ enum Command {
         /// Lose one camera packet in about every N (a network dropping datagrams).
         #[arg(long)]
         lose_every: Option<u64>,
+        /// Send at this many frames a second instead of the scene's rate (load tests).
+        #[arg(long, value_name = "HZ", conflicts_with = "fast")]
+        pace: Option<f64>,
         /// Write what the box sent and injected (frames, packets, corrupted, vanished) here
         /// as JSON, to compare with the recording's counts.
         #[arg(long)]
@@ -521,6 +524,7 @@ fn run(cli: Cli) -> Result<()> {
             vanish_every,
             vanish_ms,
             lose_every,
+            pace,
             link_report,
         } => {
             let method = centre_method(method);
@@ -560,6 +564,11 @@ fn run(cli: Cli) -> Result<()> {
                 );
                 return Ok(());
             }
+            if let Some(hz) = pace
+                && !(hz.is_finite() && hz > 0.0)
+            {
+                bail!("--pace {hz} must be a positive number of frames a second");
+            }
             let output = match (pty, port, tcp, udp) {
                 (true, None, None, None) => BoxOutput::Pty,
                 (false, Some(path), None, None) => BoxOutput::Port { path, baud },
@@ -575,6 +584,7 @@ fn run(cli: Cli) -> Result<()> {
                 vanish_for: Duration::from_millis(vanish_ms),
                 link,
                 lose_every,
+                pace_hz: pace,
                 seed,
             };
             let report = primas_host::vbox::run_on_link_with(

@@ -852,6 +852,33 @@ impl Write for CommandPort {
     }
 }
 
+/// Appends the datagrams already waiting on `socket` to `chunk` (the first one is in it),
+/// up to 64 kB: thousands of datagrams a second go to the recorder as a few dozen reads.
+/// A datagram is one whole packet: one cut short is ended with a delimiter here, rejected,
+/// instead of spoiling the next.
+fn take_waiting_datagrams(socket: &std::net::UdpSocket, chunk: &mut Vec<u8>, buf: &mut [u8]) {
+    if chunk.last() != Some(&0) {
+        chunk.push(0);
+    }
+    if socket.set_nonblocking(true).is_err() {
+        return;
+    }
+    while chunk.len() < 1 << 16 {
+        match socket.recv(buf) {
+            Ok(n) => {
+                chunk.extend_from_slice(&buf[..n]);
+                if n > 0 && chunk.last() != Some(&0) {
+                    chunk.push(0);
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            // WouldBlock: nothing more waiting (or ConnectionRefused: no box yet).
+            Err(_) => break,
+        }
+    }
+    let _ = socket.set_nonblocking(false);
+}
+
 /// Kernel receive buffer asked for a UDP link: 40 cameras at 500 Hz send about 25 MB/s, so
 /// a recorder thread descheduled for tens of milliseconds must not cost datagrams. (The
 /// kernel caps it at `net.core.rmem_max`.)
@@ -970,7 +997,6 @@ impl PortLink {
         let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(queue);
         let stop = std::sync::Arc::new(AtomicBool::new(false));
         let stop_reader = stop.clone();
-        let datagrams = matches!(input, LinkInput::Udp(_));
         let thread = std::thread::spawn(move || {
             let mut buf = vec![0u8; 1 << 16];
             while !stop_reader.load(Ordering::Relaxed) {
@@ -983,10 +1009,8 @@ impl PortLink {
                     }
                     Ok(Some(n)) => {
                         let mut chunk = buf[..n].to_vec();
-                        // A datagram is one whole packet: one cut short ends here, rejected,
-                        // instead of spoiling the next.
-                        if datagrams && chunk.last() != Some(&0) {
-                            chunk.push(0);
+                        if let LinkInput::Udp(socket) = &input {
+                            take_waiting_datagrams(socket, &mut chunk, &mut buf);
                         }
                         if tx.send(Ok((Instant::now(), chunk))).is_err() {
                             return;

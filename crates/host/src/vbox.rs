@@ -591,6 +591,9 @@ pub struct LinkFaults {
     /// A symbolic link kept pointing at the current pseudo-terminal (as udev's
     /// `/dev/serial/by-id` links are), so that the host can open it again.
     pub link: Option<std::path::PathBuf>,
+    /// Send at this frame rate instead of the scene's (load tests of a network link; the
+    /// timestamps stay the scene's).
+    pub pace_hz: Option<f64>,
     /// Packets lost whole, one in about this many (a network dropping datagrams; on a
     /// serial link, a packet that never arrived).
     pub lose_every: Option<u64>,
@@ -814,7 +817,8 @@ pub fn run_on_link_with(
     let mut since_vanish = 0u64;
     let mut started = !wait_for_start;
     let mut stopped_by_host = false;
-    let period = Duration::from_secs_f64(1.0 / vbox.rate_hz());
+    let period =
+        Duration::from_secs_f64(1.0 / faults.pace_hz.filter(|r| r.is_finite() && *r > 0.0).unwrap_or(vbox.rate_hz()));
     let mut clock = Instant::now();
     let mut out = Vec::with_capacity(1 << 14);
     let mut packets: Vec<std::ops::Range<usize>> = Vec::new();
