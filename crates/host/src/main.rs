@@ -9,8 +9,8 @@ use clap::{Parser, Subcommand};
 use primas_firmware_core::wire::CentreMethod;
 use primas_host::calibrate::{CalibrateSettings, Method};
 use primas_host::net::Transport;
-use primas_host::record::BoxLink;
 use primas_host::record::RecordOptions;
+use primas_host::record::{BoxLink, LogFormat};
 use primas_host::tracks::Format;
 use primas_host::vbox::{BoxOutput, SceneKind, SimSettings, Truth, VirtualBox};
 
@@ -189,13 +189,17 @@ enum Command {
         /// `6D`, `6DEuler`), both also in the log.
         #[arg(long, requires = "live")]
         markerset: Option<PathBuf>,
-        /// When the port vanishes (a cable pulled, a USB adapter reset), keep trying to
-        /// open it again and record on; the gaps are counted. Ends on Ctrl-C, --frames or
+        /// When the port vanishes (a cable pulled, a USB adapter reset) or the TCP
+        /// connection closes, keep trying to open it again and record on; the gaps are counted. Ends on Ctrl-C, --frames or
         /// --duration, or after --reconnect-timeout seconds without a port.
-        #[arg(long, requires = "port")]
+        #[arg(long)]
         reconnect: bool,
         #[arg(long, default_value_t = 60.0, requires = "reconnect")]
         reconnect_timeout: f64,
+        /// How the centres are stored: JSON (readable as text) or protobuf (Foxglove reads
+        /// it natively; about half the size and a fraction of the recorder's work).
+        #[arg(long, value_enum, default_value_t = LogFormat::Json)]
+        log_format: LogFormat,
     },
     /// Detect markers in real cameras' footage with the box's own code, into a recording.
     ///
@@ -639,6 +643,7 @@ fn run(cli: Cli) -> Result<()> {
             markerset,
             reconnect,
             reconnect_timeout,
+            log_format,
         } => {
             if !(reconnect_timeout.is_finite() && reconnect_timeout > 0.0) {
                 bail!("--reconnect-timeout {reconnect_timeout} must be a positive number of seconds");
@@ -662,6 +667,7 @@ fn run(cli: Cli) -> Result<()> {
                     markerset: markerset.as_deref().map(primas_recon::MarkerSet::load).transpose()?,
                 }),
                 reconnect: reconnect.then(|| Duration::from_secs_f64(reconnect_timeout)),
+                log_format,
             };
             let link = match (port, tcp, udp) {
                 (Some(path), None, None) => Some(BoxLink::Serial { path, baud }),

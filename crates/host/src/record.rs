@@ -147,6 +147,9 @@ pub struct Recorder {
     received: Instant,
     /// Per camera: where its frames came from and how they were detected (`primas detect`).
     camera_details: Vec<serde_json::Value>,
+    /// Centres in their protobuf form (`--log-format protobuf`): the message reused frame
+    /// after frame.
+    protobuf: Option<log::proto::CentresFrameProto>,
 }
 
 /// The rig's camera file as the log stores it (message and metadata).
@@ -290,13 +293,22 @@ impl Recorder {
             live: None,
             received: Instant::now(),
             camera_details: Vec::new(),
+            protobuf: None,
         }
+    }
+
+    /// Stores the centres in `format`.
+    #[must_use]
+    pub fn with_format(mut self, format: LogFormat) -> Self {
+        self.protobuf = (format == LogFormat::Protobuf).then(log::proto::CentresFrameProto::default);
+        self
     }
 
     /// The recorder `record` sets up from its options: the log at `out`, the frame limit, the
     /// rig's cameras and the live path.
     pub fn for_options(out: &Path, options: &RecordOptions) -> Result<Self> {
         Ok(Recorder::new(LogWriter::create(out)?, options.annotations)
+            .with_format(options.log_format)
             .with_limit(options.frames)
             .with_cameras(options.cameras.as_deref())?
             .with_live(start_live(options)?))
@@ -515,7 +527,12 @@ impl Recorder {
         if let Some(live) = self.live.as_mut() {
             live.offer(&record, self.received);
         }
-        self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
+        if let Some(message) = self.protobuf.as_mut() {
+            message.fill(&record);
+            self.log.write_centres_protobuf(time_ns, message)?;
+        } else {
+            self.log.write(log::TOPIC_CENTRES, CENTRES_SCHEMA, time_ns, &record)?;
+        }
         if self.annotations {
             for (c, slot) in record.cameras.iter().enumerate() {
                 let message = log::CentreAnnotations::new(slot.as_slice(), Time::from_us(timestamp_us));
@@ -632,6 +649,20 @@ pub struct RecordOptions {
     pub live: Option<LiveOptions>,
     /// Reopen a port that vanished, trying for up to this long each time.
     pub reconnect: Option<Duration>,
+    /// How the centres are stored.
+    pub log_format: LogFormat,
+}
+
+/// How a recording stores its centres (`--log-format`); `info`, `reconstruct`, `export` and
+/// `calibrate` read either.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// JSON messages (readable as text, in Foxglove and with any JSON parser).
+    #[default]
+    Json,
+    /// Protobuf messages with their schema in the file (Foxglove reads them natively): about
+    /// half the bytes, and much less work for the recorder.
+    Protobuf,
 }
 
 /// `--live`: where the servers listen.

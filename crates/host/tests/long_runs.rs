@@ -171,3 +171,21 @@ fn export_streamed_over_the_file_equals_export_in_memory() {
     let with_body = c3d.positions.iter().filter(|row| row[origin].is_some()).count();
     assert_eq!(with_body, (0..120u32).filter(|f| !f.is_multiple_of(3)).count());
 }
+
+#[test]
+fn a_protobuf_log_reads_as_the_json_log_and_is_smaller() {
+    use primas_host::record::LogFormat;
+    let capture = temp("formats.bin");
+    std::fs::write(&capture, VirtualBox::new(walk(120)).stream_all().unwrap()).unwrap();
+    let (json, binary) = (temp("json.mcap"), temp("protobuf.mcap"));
+    let plain = RecordOptions { annotations: false, ..RecordOptions::default() };
+    record_file(&capture, &json, &plain).unwrap();
+    record_file(&capture, &binary, &RecordOptions { log_format: LogFormat::Protobuf, ..plain }).unwrap();
+    let (a, b) = (read_log(&json).unwrap(), read_log(&binary).unwrap());
+    assert_eq!(a.frames.len(), 120);
+    assert_eq!(a.frames, b.frames, "the same centres, bit for bit");
+    assert_eq!(a.stream, b.stream);
+    let size = |p: &PathBuf| std::fs::metadata(p).unwrap().len();
+    eprintln!("JSON {} bytes, protobuf {} bytes", size(&json), size(&binary));
+    assert!(size(&binary) < size(&json));
+}

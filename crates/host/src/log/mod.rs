@@ -19,6 +19,7 @@
 //! most the last second; [`read_log`] reads a truncated file up to its last whole chunk and
 //! says that it was truncated.
 
+pub mod proto;
 mod read;
 
 pub use read::{Entry, LogReader, read_log, read_log_bytes};
@@ -288,17 +289,29 @@ impl LogWriter {
     }
 
     fn channel(&mut self, topic: &str, schema: Schema) -> Result<u16> {
+        self.channel_of(topic, schema.name, "jsonschema", || schema.json_schema.as_bytes().to_vec(), "json")
+    }
+
+    /// The channel of `topic`, added (with its schema, once per schema name) on first use.
+    fn channel_of(
+        &mut self,
+        topic: &str,
+        schema_name: &'static str,
+        schema_encoding: &str,
+        schema_data: impl FnOnce() -> Vec<u8>,
+        message_encoding: &str,
+    ) -> Result<u16> {
         if let Some(&id) = self.channels.get(topic) {
             return Ok(id);
         }
-        let schema_id = if let Some(&id) = self.schemas.get(schema.name) {
+        let schema_id = if let Some(&id) = self.schemas.get(schema_name) {
             id
         } else {
-            let id = self.writer.add_schema(schema.name, "jsonschema", schema.json_schema.as_bytes())?;
-            self.schemas.insert(schema.name, id);
+            let id = self.writer.add_schema(schema_name, schema_encoding, &schema_data())?;
+            self.schemas.insert(schema_name, id);
             id
         };
-        let id = self.writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
+        let id = self.writer.add_channel(schema_id, topic, message_encoding, &BTreeMap::new())?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
     }
@@ -308,6 +321,20 @@ impl LogWriter {
         let channel_id = self.channel(topic, schema)?;
         self.buffer.clear();
         serde_json::to_writer(&mut self.buffer, value)?;
+        self.write_buffer(channel_id, time_ns)
+    }
+
+    /// Writes a frame's centres on [`TOPIC_CENTRES`] in their protobuf form
+    /// ([`proto::CentresFrameProto`], the schema a `FileDescriptorSet` in the file).
+    pub fn write_centres_protobuf(&mut self, time_ns: u64, frame: &proto::CentresFrameProto) -> Result<()> {
+        let channel_id =
+            self.channel_of(TOPIC_CENTRES, proto::CENTRES_MESSAGE, "protobuf", proto::centres_descriptor, "protobuf")?;
+        self.buffer.clear();
+        prost::Message::encode(frame, &mut self.buffer)?;
+        self.write_buffer(channel_id, time_ns)
+    }
+
+    fn write_buffer(&mut self, channel_id: u16, time_ns: u64) -> Result<()> {
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id,

@@ -10,10 +10,11 @@ use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
+use prost::Message as _;
 
 use super::{
     BodiesFrame, CentresFrame, Log, PointsFrame, RecordStatus, StreamInfo, TOPIC_BODIES, TOPIC_CAMERAS, TOPIC_CENTRES,
-    TOPIC_MARKERSET, TOPIC_POINTS, TOPIC_STATUS, TOPIC_STREAM,
+    TOPIC_MARKERSET, TOPIC_POINTS, TOPIC_STATUS, TOPIC_STREAM, proto,
 };
 
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -48,7 +49,8 @@ pub struct LogReader<R> {
     chunk: Vec<u8>,
     chunk_at: usize,
     largest_chunk: usize,
-    topics_by_channel: HashMap<u16, String>,
+    /// Each channel's topic, and whether its messages are protobuf (else JSON).
+    topics_by_channel: HashMap<u16, (String, bool)>,
     messages: u64,
     done: bool,
     /// Messages per topic, so far.
@@ -113,13 +115,19 @@ impl<R: Read> LogReader<R> {
     /// its sound part ([`LogReader::truncated`] says which). A message that does not
     /// decode is an error naming it.
     pub fn next_entry(&mut self) -> Result<Option<Entry>> {
-        while let Some((topic, data)) = self.next_message()? {
+        while let Some((topic, protobuf, data)) = self.next_message()? {
             let index = self.messages - 1;
             let path = &self.path;
             let bad = |e: serde_json::Error| anyhow!("{}: message {index} on {topic}: {e}", path.display());
             let text = || std::str::from_utf8(&data).map_err(|e| anyhow!("{}: {topic}: {e}", path.display()));
             let entry = match topic.as_str() {
                 TOPIC_STREAM => Entry::Stream(serde_json::from_slice(&data).map_err(bad)?),
+                TOPIC_CENTRES if protobuf => Entry::Centres(
+                    proto::CentresFrameProto::decode(data.as_slice())
+                        .map_err(|e| e.to_string())
+                        .and_then(|m| m.to_frame())
+                        .map_err(|e| anyhow!("{}: message {index} on {topic}: {e}", path.display()))?,
+                ),
                 TOPIC_CENTRES => Entry::Centres(serde_json::from_slice(&data).map_err(bad)?),
                 TOPIC_STATUS => Entry::Status(serde_json::from_slice(&data).map_err(bad)?),
                 TOPIC_POINTS => Entry::Points(serde_json::from_slice(&data).map_err(bad)?),
@@ -134,7 +142,7 @@ impl<R: Read> LogReader<R> {
     }
 
     /// The next message's topic and bytes, whatever its topic.
-    fn next_message(&mut self) -> Result<Option<(String, Vec<u8>)>> {
+    fn next_message(&mut self) -> Result<Option<(String, bool, Vec<u8>)>> {
         loop {
             // Records of the current chunk first.
             if self.chunk_at < self.chunk.len() {
@@ -221,23 +229,23 @@ impl<R: Read> LogReader<R> {
 
     /// A checked record outside a chunk's decompression: a channel is remembered, a
     /// message returned with its topic.
-    fn record(&mut self, opcode: u8, body: &[u8]) -> std::result::Result<Option<(String, Vec<u8>)>, String> {
+    fn record(&mut self, opcode: u8, body: &[u8]) -> std::result::Result<Option<(String, bool, Vec<u8>)>, String> {
         if opcode != OP_CHANNEL && opcode != OP_MESSAGE {
             return Ok(None);
         }
         let stopped = |e: &dyn std::fmt::Display, n: u64| format!("reading stopped after {n} messages: {e}");
         match mcap::parse_record(opcode, body) {
             Ok(mcap::records::Record::Channel(c)) => {
-                self.topics_by_channel.insert(c.id, c.topic);
+                self.topics_by_channel.insert(c.id, (c.topic, c.message_encoding == "protobuf"));
                 Ok(None)
             }
             Ok(mcap::records::Record::Message { header, data }) => {
-                let Some(topic) = self.topics_by_channel.get(&header.channel_id) else {
+                let Some((topic, protobuf)) = self.topics_by_channel.get(&header.channel_id) else {
                     return Err(stopped(&format!("a message on unknown channel {}", header.channel_id), self.messages));
                 };
                 self.messages += 1;
                 *self.topics.entry(topic.clone()).or_insert(0) += 1;
-                Ok(Some((topic.clone(), data.into_owned())))
+                Ok(Some((topic.clone(), *protobuf, data.into_owned())))
             }
             Ok(_) => Ok(None),
             Err(e) => Err(stopped(&e, self.messages)),

@@ -1,0 +1,52 @@
+"""`primas record --log-format protobuf` read by the MCAP project's own protobuf decoder
+(`mcap-protobuf-support`, from the schema stored in the file, as Foxglove reads it), and
+equal to the JSON recording of the same stream."""
+
+import json
+import os
+import pathlib
+import subprocess
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def primas_binary():
+    for candidate in [os.environ.get("PRIMAS_BIN"), ROOT / "target/debug/primas", ROOT / "target/release/primas"]:
+        if candidate and pathlib.Path(candidate).is_file():
+            return str(candidate)
+    pytest.skip("the primas binary is not built (cargo build -p primas-host)")
+
+
+def run(*args):
+    return subprocess.run([primas_binary(), *map(str, args)], check=True, capture_output=True, text=True).stdout
+
+
+def test_protobuf_centres_decode_with_the_schema_in_the_file(tmp_path):
+    reader_mod = pytest.importorskip("mcap.reader")
+    decoder = pytest.importorskip("mcap_protobuf.decoder")
+    run("simulate", "--scene", "walk", "--frames", "60", "--out", tmp_path / "walk.bin")
+    run("record", "--input", tmp_path / "walk.bin", "--out", tmp_path / "json.mcap")
+    run("record", "--input", tmp_path / "walk.bin", "--out", tmp_path / "pb.mcap", "--log-format", "protobuf")
+
+    with open(tmp_path / "json.mcap", "rb") as f:
+        as_json = [json.loads(m.data) for _, _, m in reader_mod.make_reader(f).iter_messages(topics=["/primas/centres"])]
+    with open(tmp_path / "pb.mcap", "rb") as f:
+        reader = reader_mod.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        as_pb = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/primas/centres"])]
+    assert len(as_pb) == len(as_json) == 60
+    for j, p in zip(as_json, as_pb):
+        assert type(p).DESCRIPTOR.full_name == "primas.CentresFrame"
+        assert p.frame == j["frame"] and p.timestamp_us == j["timestamp_us"]
+        assert p.camera_count == len(j["cameras"])
+        by_camera = {c.camera: c for c in p.cameras}
+        for k, cam in enumerate(j["cameras"]):
+            if cam is None:
+                assert k not in by_camera
+                continue
+            c = by_camera[k]
+            assert c.status == cam["status"]
+            assert list(zip(c.x, c.y, c.area, c.flags)) == [tuple(m) for m in cam["markers"]]
+    # primas reads both the same.
+    assert json.loads(run("info", "--json", tmp_path / "pb.mcap"))["frames"] == 60
