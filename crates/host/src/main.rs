@@ -124,6 +124,9 @@ enum Command {
         /// Lose one camera packet in about every N (a network dropping datagrams).
         #[arg(long)]
         lose_every: Option<u64>,
+        /// In about one frame in N, send the last camera packet after the next frame's.
+        #[arg(long)]
+        reorder_every: Option<u64>,
         /// Send at this many frames a second instead of the scene's rate (load tests).
         #[arg(long, value_name = "HZ", conflicts_with = "fast")]
         pace: Option<f64>,
@@ -528,6 +531,7 @@ fn run(cli: Cli) -> Result<()> {
             vanish_every,
             vanish_ms,
             lose_every,
+            reorder_every,
             pace,
             link_report,
         } => {
@@ -588,6 +592,7 @@ fn run(cli: Cli) -> Result<()> {
                 vanish_for: Duration::from_millis(vanish_ms),
                 link,
                 lose_every,
+                reorder_every,
                 pace_hz: pace,
                 seed,
             };

@@ -597,6 +597,9 @@ pub struct LinkFaults {
     /// Packets lost whole, one in about this many (a network dropping datagrams; on a
     /// serial link, a packet that never arrived).
     pub lose_every: Option<u64>,
+    /// In about one frame in this many, the last camera packet arrives after the next
+    /// frame's (datagrams overtaking each other on a network).
+    pub reorder_every: Option<u64>,
     pub seed: u64,
 }
 
@@ -617,6 +620,8 @@ pub struct LinkReport {
     pub frames_unheard: u64,
     /// Packets left out on purpose ([`LinkFaults::lose_every`]).
     pub packets_lost: u64,
+    /// Packets sent after the next frame's ([`LinkFaults::reorder_every`]).
+    pub packets_reordered: u64,
 }
 
 /// Runs the box on a serial link until the scene is over and the host has stopped it (or
@@ -822,6 +827,8 @@ pub fn run_on_link_with(
     let mut clock = Instant::now();
     let mut out = Vec::with_capacity(1 << 14);
     let mut packets: Vec<std::ops::Range<usize>> = Vec::new();
+    // A packet held back to arrive after the next frame's ([`LinkFaults::reorder_every`]).
+    let mut late: Vec<u8> = Vec::new();
     let mut last_frame = Instant::now();
     loop {
         while let Ok(bytes) = end.commands.try_recv() {
@@ -840,6 +847,10 @@ pub fn run_on_link_with(
         }
         if faults.vanish_every.is_some_and(|n| since_vanish >= n) && !vbox.is_finished() {
             since_vanish = 0;
+            if !late.is_empty() {
+                end.send(&late, linger.max(Duration::from_secs(30)))?;
+                late.clear();
+            }
             end.drain(linger.max(Duration::from_secs(30)));
             drop(end);
             report.vanished += 1;
@@ -900,6 +911,7 @@ pub fn run_on_link_with(
                 }
             }
             let hit = report.frames_hit > hit_before;
+            let lost_before = report.packets_lost;
             if let Some(every) = faults.lose_every.filter(|_| !hit) {
                 // A frame with a corrupted packet loses none (each packet one fault).
                 // `packets` runs from the last packet back: removing in that order keeps the
@@ -911,8 +923,22 @@ pub fn run_on_link_with(
                     }
                 }
             }
+            // The packet held back from the frame before arrives after this frame's.
+            out.append(&mut late);
+            let untouched = !hit && report.packets_lost == lost_before;
+            if let Some(every) = faults.reorder_every.filter(|_| untouched && !vbox.is_finished()) {
+                // This frame's last packet held back for one frame (a datagram overtaken).
+                if let Some(last) = packets.first()
+                    && xorshift(&mut rng).is_multiple_of(every.max(1))
+                {
+                    late.extend(out.drain(last.start..=last.end));
+                    report.packets_reordered += 1;
+                }
+            }
             report.frames_sent += 1;
             since_vanish += 1;
+        } else {
+            out.append(&mut late);
         }
         if !out.is_empty() {
             end.send(&out, linger.max(Duration::from_secs(30)))?;

@@ -47,6 +47,7 @@ fn record_reconnects_to_a_vanishing_port_and_counts_what_the_box_injected() {
         vanish_for: Duration::from_millis(300),
         link: Some(link.clone()),
         lose_every: None,
+        reorder_every: None,
         pace_hz: None,
         seed: 7,
     };

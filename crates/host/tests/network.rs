@@ -72,3 +72,15 @@ fn udp_datagrams_lost_and_corrupted_are_counted_exactly() {
     assert_eq!(s.missing_packets, sent.packets_lost + sent.packets_corrupted, "lost datagrams are missing packets");
     assert_eq!(s.packets, sent.packets_sent - sent.packets_lost - sent.packets_corrupted);
 }
+
+#[test]
+fn udp_datagrams_overtaken_are_put_back_in_their_frame() {
+    let faults = LinkFaults { reorder_every: Some(8), lose_every: Some(90), seed: 5, ..LinkFaults::default() };
+    let (summary, sent) = over(Transport::Udp, 200, false, faults);
+    let s = summary.status;
+    assert!(sent.packets_reordered > 5, "{sent:?}");
+    assert_eq!(s.frames, 200);
+    assert_eq!(s.late_packets, 0, "a packet one frame late is within the assembler's window");
+    assert_eq!(s.missing_packets, sent.packets_lost);
+    assert_eq!(s.packets, sent.packets_sent - sent.packets_lost);
+}
