@@ -32,8 +32,9 @@ pub const PROTOCOL_VERSION: u8 = 1;
 pub const MARKER_BYTES: usize = 6;
 /// Bytes of a camera-frame payload before its markers.
 pub const FRAME_HEADER_BYTES: usize = 18;
-/// The largest number of cameras a stream description carries.
-pub const MAX_CAMERAS: usize = 16;
+/// The largest number of cameras a stream description carries: a studio's 40–60 cameras on
+/// one box's network link (12 bytes each, 775 bytes for all 64).
+pub const MAX_CAMERAS: usize = 64;
 /// Largest marker count in one camera packet.
 pub const MAX_MARKERS_PER_PACKET: usize = 1024;
 /// Largest encoded packet (a camera frame with [`MAX_MARKERS_PER_PACKET`] markers), bytes.
@@ -181,7 +182,7 @@ pub struct CameraDescription {
 }
 
 /// The stream-description packet.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct StreamDescription {
     /// Frame rate in milli-hertz (100 Hz = 100,000).
     pub rate_millihz: u32,
@@ -203,6 +204,12 @@ impl CameraDescription {
             method,
             bits,
         }
+    }
+}
+
+impl Default for StreamDescription {
+    fn default() -> Self {
+        StreamDescription { rate_millihz: 0, camera_count: 0, cameras: [CameraDescription::default(); MAX_CAMERAS] }
     }
 }
 

@@ -118,7 +118,7 @@ fn run(label: &str, frames: usize, paced: bool) {
         let mut first = [0u8; 1];
         let _ = master.read(&mut first);
         box_ready.wait(); // the clients are connected
-        let mut d = [0u8; 512];
+        let mut d = [0u8; wire::MAX_PACKET_BYTES];
         let n = wire::encode_description(&description(), &mut d).unwrap();
         master.write_all(&d[..n]).unwrap();
         let cams = cameras();

@@ -383,7 +383,7 @@ impl VirtualBox {
         if self.describe_requested || due {
             self.describe_requested = false;
             self.last_description = Some(self.next);
-            let mut buf = [0u8; 512];
+            let mut buf = [0u8; MAX_PACKET_BYTES];
             let n = wire::encode_description(&self.description(), &mut buf)
                 .map_err(|e| anyhow::anyhow!("encoding the stream description: {e:?}"))?;
             out.extend_from_slice(&buf[..n]);
