@@ -396,6 +396,10 @@ impl<'a> Markers<'a> {
 }
 
 /// A decoded packet.
+// A description (up to 64 cameras, 776 bytes) makes every packet that size when returned
+// by value; boxing it needs an allocator, which the firmware has none of. Descriptions come
+// once a second, and the box only decodes commands.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Packet<'a> {
     /// A camera's frame: its header and markers.

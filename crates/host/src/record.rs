@@ -368,7 +368,7 @@ impl Recorder {
                 Some(Ok(Packet::Description(d))) => Some(Ok(d)),
             };
             match packet {
-                Some(Ok(description)) => self.description(description)?,
+                Some(Ok(description)) => self.description(&description)?,
                 Some(Err(packet)) => self.packet(packet)?,
                 None => {}
             }
@@ -389,7 +389,7 @@ impl Recorder {
     /// description beside each camera's wire fields. For sources other than the box.
     pub fn describe(&mut self, d: StreamDescription, details: Vec<serde_json::Value>) -> Result<()> {
         self.camera_details = details;
-        self.description(d)
+        self.description(&d)
     }
 
     /// Replaces the per-camera details of [`Recorder::describe`] (the final ones go into the
@@ -407,10 +407,10 @@ impl Recorder {
         info
     }
 
-    fn description(&mut self, d: StreamDescription) -> Result<()> {
+    fn description(&mut self, d: &StreamDescription) -> Result<()> {
         self.status.descriptions += 1;
         let time = self.last_timestamp_us * 1000;
-        if self.stream != Some(d) {
+        if self.stream.as_ref() != Some(d) {
             if let Some(old) = &self.stream
                 && old.camera_count != d.camera_count
             {
@@ -418,12 +418,12 @@ impl Recorder {
                 self.flush_assembler()?;
                 self.assembler = None;
             }
-            let record = self.stream_record(&d);
+            let record = self.stream_record(d);
             self.log.write(log::TOPIC_STREAM, STREAM_SCHEMA, time, &record)?;
             if let Some(live) = &self.live {
                 live.state.set_rate_hz(f64::from(d.rate_millihz) / 1000.0);
             }
-            self.stream = Some(d);
+            self.stream = Some(*d);
         }
         if self.assembler.is_none() {
             if self.annotations {
@@ -587,7 +587,7 @@ impl Recorder {
                 "warning: no stream-description packet arrived; assuming {cameras} cameras and scale factors from 604 x 288"
             );
             let camera = wire::CameraDescription::new(604, 288, 0, wire::CentreMethod::default(), 0);
-            self.description(StreamDescription::uniform(100_000, camera, cameras))?;
+            self.description(&StreamDescription::uniform(100_000, camera, cameras))?;
         }
         self.flush_assembler()?;
         if let Some(a) = &self.assembler {
