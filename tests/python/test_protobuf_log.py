@@ -50,3 +50,30 @@ def test_protobuf_centres_decode_with_the_schema_in_the_file(tmp_path):
             assert list(zip(c.x, c.y, c.area, c.flags)) == [tuple(m) for m in cam["markers"]]
     # primas reads both the same.
     assert json.loads(run("info", "--json", tmp_path / "pb.mcap"))["frames"] == 60
+
+
+def test_protobuf_annotations_are_foxglove_image_annotations(tmp_path):
+    reader_mod = pytest.importorskip("mcap.reader")
+    decoder = pytest.importorskip("mcap_protobuf.decoder")
+    foxglove = pytest.importorskip("foxglove_schemas_protobuf.ImageAnnotations_pb2")
+    run("simulate", "--scene", "walk", "--frames", "20", "--out", tmp_path / "walk.bin")
+    run("record", "--input", tmp_path / "walk.bin", "--out", tmp_path / "pb.mcap", "--log-format", "protobuf")
+    with open(tmp_path / "pb.mcap", "rb") as f:
+        reader = reader_mod.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        centres = {m.frame: m for _, _, _, m in reader.iter_decoded_messages(topics=["/primas/centres"])}
+    with open(tmp_path / "pb.mcap", "rb") as f:
+        reader = reader_mod.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        seen = 0
+        for schema, _, message, decoded in reader.iter_decoded_messages(topics=["/camera2/centres"]):
+            assert schema.name == "foxglove.ImageAnnotations" and schema.encoding == "protobuf"
+            # Foxglove's own generated class reads the bytes as its message.
+            theirs = foxglove.ImageAnnotations.FromString(message.data)
+            frame = centres[seen]
+            cam = {c.camera: c for c in frame.cameras}.get(2)
+            want = list(zip(cam.x, cam.y)) if cam else []
+            for points in (decoded.points[0], theirs.points[0]):
+                assert [(p.x, p.y) for p in points.points] == want
+                assert points.type == 1 and points.thickness == 4.0
+                assert points.timestamp.seconds * 1_000_000 + points.timestamp.nanos // 1000 == frame.timestamp_us
+            seen += 1
+        assert seen == 20

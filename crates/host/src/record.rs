@@ -147,9 +147,9 @@ pub struct Recorder {
     received: Instant,
     /// Per camera: where its frames came from and how they were detected (`primas detect`).
     camera_details: Vec<serde_json::Value>,
-    /// Centres in their protobuf form (`--log-format protobuf`): the message reused frame
-    /// after frame.
-    protobuf: Option<log::proto::CentresFrameProto>,
+    /// Centres (and annotations) in their protobuf form (`--log-format protobuf`): the
+    /// messages reused frame after frame.
+    protobuf: Option<(log::proto::CentresFrameProto, log::proto::ImageAnnotationsProto)>,
 }
 
 /// The rig's camera file as the log stores it (message and metadata).
@@ -300,7 +300,7 @@ impl Recorder {
     /// Stores the centres in `format`.
     #[must_use]
     pub fn with_format(mut self, format: LogFormat) -> Self {
-        self.protobuf = (format == LogFormat::Protobuf).then(log::proto::CentresFrameProto::default);
+        self.protobuf = (format == LogFormat::Protobuf).then(Default::default);
         self
     }
 
@@ -527,7 +527,7 @@ impl Recorder {
         if let Some(live) = self.live.as_mut() {
             live.offer(&record, self.received);
         }
-        if let Some(message) = self.protobuf.as_mut() {
+        if let Some((message, _)) = self.protobuf.as_mut() {
             message.fill(&record);
             self.log.write_centres_protobuf(time_ns, message)?;
         } else {
@@ -535,8 +535,21 @@ impl Recorder {
         }
         if self.annotations {
             for (c, slot) in record.cameras.iter().enumerate() {
-                let message = log::CentreAnnotations::new(slot.as_slice(), Time::from_us(timestamp_us));
-                self.log.write(&log::annotations_topic(c), IMAGE_ANNOTATIONS_SCHEMA, time_ns, &message)?;
+                let topic = log::annotations_topic(c);
+                if let Some((_, annotations)) = self.protobuf.as_mut() {
+                    annotations.fill(slot.as_slice(), timestamp_us);
+                    let schema = log::proto::ANNOTATIONS_MESSAGE;
+                    self.log.write_protobuf(
+                        &topic,
+                        schema,
+                        log::proto::annotations_descriptor,
+                        time_ns,
+                        annotations,
+                    )?;
+                } else {
+                    let message = log::CentreAnnotations::new(slot.as_slice(), Time::from_us(timestamp_us));
+                    self.log.write(&topic, IMAGE_ANNOTATIONS_SCHEMA, time_ns, &message)?;
+                }
             }
         }
         Ok(())

@@ -211,8 +211,8 @@ fn bad_input_gets_a_clear_error() {
     // Wand calibration without interiors, and arguments out of range.
     let e = fails(&["calibrate", s(&d.join("plate.mcap")), "--method", "wand", "--out", s(&d.join("c.json"))]);
     assert!(e.contains("--interior"), "{e}");
-    let e = fails(&["simulate", "--cameras", "40", "--out", s(&d.join("x.bin"))]);
-    assert!(e.contains("--cameras 40"), "{e}");
+    let e = fails(&["simulate", "--cameras", "65", "--out", s(&d.join("x.bin"))]);
+    assert!(e.contains("--cameras 65"), "{e}");
     let e = fails(&["calibrate", s(&d.join("plate.mcap")), "--method", "plate", "--plate", "6by8", "--out", "c.json"]);
     assert!(e.contains("ROWSxCOLS"), "{e}");
     // A recording exported as tracks.

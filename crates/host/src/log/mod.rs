@@ -327,10 +327,22 @@ impl LogWriter {
     /// Writes a frame's centres on [`TOPIC_CENTRES`] in their protobuf form
     /// ([`proto::CentresFrameProto`], the schema a `FileDescriptorSet` in the file).
     pub fn write_centres_protobuf(&mut self, time_ns: u64, frame: &proto::CentresFrameProto) -> Result<()> {
-        let channel_id =
-            self.channel_of(TOPIC_CENTRES, proto::CENTRES_MESSAGE, "protobuf", proto::centres_descriptor, "protobuf")?;
+        self.write_protobuf(TOPIC_CENTRES, proto::CENTRES_MESSAGE, proto::centres_descriptor, time_ns, frame)
+    }
+
+    /// Writes a protobuf `message` on `topic`; its schema `schema_name`, described by
+    /// `descriptor` (a `FileDescriptorSet`, stored once).
+    pub fn write_protobuf(
+        &mut self,
+        topic: &str,
+        schema_name: &'static str,
+        descriptor: fn() -> Vec<u8>,
+        time_ns: u64,
+        message: &impl prost::Message,
+    ) -> Result<()> {
+        let channel_id = self.channel_of(topic, schema_name, "protobuf", descriptor, "protobuf")?;
         self.buffer.clear();
-        prost::Message::encode(frame, &mut self.buffer)?;
+        message.encode(&mut self.buffer)?;
         self.write_buffer(channel_id, time_ns)
     }
 

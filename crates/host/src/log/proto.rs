@@ -111,10 +111,9 @@ impl CentresFrameProto {
     }
 }
 
-/// The `FileDescriptorSet` stored as the schema: what Foxglove and any protobuf reader
-/// decode the messages with.
-pub fn centres_descriptor() -> Vec<u8> {
-    let field = |name: &str, number: i32, ty: Type, repeated: bool, type_name: Option<&str>| FieldDescriptorProto {
+/// A field of a message descriptor.
+fn field(name: &str, number: i32, ty: Type, repeated: bool, type_name: Option<&str>) -> FieldDescriptorProto {
+    FieldDescriptorProto {
         name: Some(name.into()),
         number: Some(number),
         label: Some(if repeated { Label::Repeated } else { Label::Optional } as i32),
@@ -122,7 +121,12 @@ pub fn centres_descriptor() -> Vec<u8> {
         type_name: type_name.map(Into::into),
         json_name: Some(name.into()),
         ..FieldDescriptorProto::default()
-    };
+    }
+}
+
+/// The `FileDescriptorSet` stored as the schema: what Foxglove and any protobuf reader
+/// decode the messages with.
+pub fn centres_descriptor() -> Vec<u8> {
     let camera = DescriptorProto {
         name: Some("CameraCentres".into()),
         field: vec![
@@ -153,6 +157,149 @@ pub fn centres_descriptor() -> Vec<u8> {
         ..FileDescriptorProto::default()
     };
     FileDescriptorSet { file: vec![file] }.encode_to_vec()
+}
+
+/// The schema's name of the per-camera annotations in protobuf form.
+pub const ANNOTATIONS_MESSAGE: &str = "foxglove.ImageAnnotations";
+
+/// Foxglove's `ImageAnnotations` with only its `points` (field numbers as in Foxglove's
+/// schemas, so its panels and `foxglove_schemas_protobuf` read the messages as their own).
+#[derive(Clone, PartialEq, Message)]
+pub struct ImageAnnotationsProto {
+    #[prost(message, repeated, tag = "2")]
+    pub points: Vec<PointsAnnotationProto>,
+}
+
+/// Foxglove's `PointsAnnotation`: the centres of one camera's packet as green points.
+#[derive(Clone, PartialEq, Message)]
+pub struct PointsAnnotationProto {
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<prost_types::Timestamp>,
+    /// `PointsAnnotation.Type`: 1 = POINTS.
+    #[prost(int32, tag = "2")]
+    pub kind: i32,
+    #[prost(message, repeated, tag = "3")]
+    pub points: Vec<Point2Proto>,
+    #[prost(message, optional, tag = "4")]
+    pub outline_color: Option<ColourProto>,
+    #[prost(message, optional, tag = "6")]
+    pub fill_color: Option<ColourProto>,
+    #[prost(double, tag = "7")]
+    pub thickness: f64,
+}
+
+/// Foxglove's `Point2`.
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct Point2Proto {
+    #[prost(double, tag = "1")]
+    pub x: f64,
+    #[prost(double, tag = "2")]
+    pub y: f64,
+}
+
+/// Foxglove's `Color`.
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct ColourProto {
+    #[prost(double, tag = "1")]
+    pub r: f64,
+    #[prost(double, tag = "2")]
+    pub g: f64,
+    #[prost(double, tag = "3")]
+    pub b: f64,
+    #[prost(double, tag = "4")]
+    pub a: f64,
+}
+
+impl ImageAnnotationsProto {
+    /// Fills `self` with the centres of `packets` at `timestamp_us`, reusing its arrays.
+    pub fn fill(&mut self, packets: &[CameraCentres], timestamp_us: u64) {
+        const GREEN: ColourProto = ColourProto { r: 0.1, g: 1.0, b: 0.2, a: 1.0 };
+        self.points.resize_with(1, PointsAnnotationProto::default);
+        let p = &mut self.points[0];
+        p.timestamp = Some(prost_types::Timestamp {
+            seconds: (timestamp_us / 1_000_000) as i64,
+            nanos: (timestamp_us % 1_000_000) as i32 * 1000,
+        });
+        p.kind = 1;
+        p.points.clear();
+        p.points.extend(packets.iter().flat_map(|c| &c.markers).map(|m| Point2Proto { x: m.0, y: m.1 }));
+        p.outline_color = Some(GREEN);
+        p.fill_color = Some(GREEN);
+        p.thickness = 4.0;
+    }
+}
+
+/// The `FileDescriptorSet` of [`ImageAnnotationsProto`]: Foxglove's messages as far as
+/// primas writes them, and `google.protobuf.Timestamp`.
+pub fn annotations_descriptor() -> Vec<u8> {
+    let double = |name: &str, number: i32| field(name, number, Type::Double, false, None);
+    let message =
+        |name: &str, number: i32, ty: &str, repeated: bool| field(name, number, Type::Message, repeated, Some(ty));
+    let timestamp = FileDescriptorProto {
+        name: Some("google/protobuf/timestamp.proto".into()),
+        package: Some("google.protobuf".into()),
+        message_type: vec![DescriptorProto {
+            name: Some("Timestamp".into()),
+            field: vec![field("seconds", 1, Type::Int64, false, None), field("nanos", 2, Type::Int32, false, None)],
+            ..DescriptorProto::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    };
+    let points_type = prost_types::EnumDescriptorProto {
+        name: Some("Type".into()),
+        value: ["UNKNOWN", "POINTS", "LINE_LOOP", "LINE_STRIP", "LINE_LIST"]
+            .iter()
+            .zip(0..)
+            .map(|(name, number)| prost_types::EnumValueDescriptorProto {
+                name: Some((*name).into()),
+                number: Some(number),
+                ..Default::default()
+            })
+            .collect(),
+        ..Default::default()
+    };
+    let foxglove = FileDescriptorProto {
+        name: Some("foxglove/ImageAnnotations.proto".into()),
+        package: Some("foxglove".into()),
+        dependency: vec!["google/protobuf/timestamp.proto".into()],
+        message_type: vec![
+            DescriptorProto {
+                name: Some("ImageAnnotations".into()),
+                field: vec![message("points", 2, ".foxglove.PointsAnnotation", true)],
+                ..DescriptorProto::default()
+            },
+            DescriptorProto {
+                name: Some("PointsAnnotation".into()),
+                field: vec![
+                    message("timestamp", 1, ".google.protobuf.Timestamp", false),
+                    FieldDescriptorProto {
+                        type_name: Some(".foxglove.PointsAnnotation.Type".into()),
+                        ..field("type", 2, Type::Enum, false, None)
+                    },
+                    message("points", 3, ".foxglove.Point2", true),
+                    message("outline_color", 4, ".foxglove.Color", false),
+                    message("fill_color", 6, ".foxglove.Color", false),
+                    double("thickness", 7),
+                ],
+                enum_type: vec![points_type],
+                ..DescriptorProto::default()
+            },
+            DescriptorProto {
+                name: Some("Point2".into()),
+                field: vec![double("x", 1), double("y", 2)],
+                ..DescriptorProto::default()
+            },
+            DescriptorProto {
+                name: Some("Color".into()),
+                field: vec![double("r", 1), double("g", 2), double("b", 3), double("a", 4)],
+                ..DescriptorProto::default()
+            },
+        ],
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    };
+    FileDescriptorSet { file: vec![timestamp, foxglove] }.encode_to_vec()
 }
 
 #[cfg(test)]
@@ -186,5 +333,20 @@ mod tests {
         assert!(bad.to_frame().unwrap_err().contains("camera 9 of a rig of 3"));
         let set = FileDescriptorSet::decode(centres_descriptor().as_slice()).unwrap();
         assert_eq!(set.file[0].message_type[0].name.as_deref(), Some("CentresFrame"));
+    }
+
+    #[test]
+    fn annotations_carry_every_centre_at_the_frame_time() {
+        let packets = [CameraCentres { status: 0, markers: vec![Centre(1.5, 2.5, 4, 0), Centre(10.0, 20.0, 4, 0)] }];
+        let mut a = ImageAnnotationsProto::default();
+        a.fill(&packets, 2_000_003);
+        let back = ImageAnnotationsProto::decode(a.encode_to_vec().as_slice()).unwrap();
+        let p = &back.points[0];
+        assert_eq!(p.points, vec![Point2Proto { x: 1.5, y: 2.5 }, Point2Proto { x: 10.0, y: 20.0 }]);
+        assert_eq!(p.timestamp, Some(prost_types::Timestamp { seconds: 2, nanos: 3000 }));
+        a.fill(&[], 0);
+        assert!(a.points[0].points.is_empty(), "a missing packet draws nothing");
+        let set = FileDescriptorSet::decode(annotations_descriptor().as_slice()).unwrap();
+        assert_eq!(set.file[1].message_type[0].name.as_deref(), Some("ImageAnnotations"));
     }
 }
