@@ -2,25 +2,11 @@
 
 import csv
 import json
-import os
-import pathlib
-import subprocess
 
 import numpy as np
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def primas_binary():
-    for candidate in [os.environ.get("PRIMAS_BIN"), ROOT / "target/debug/primas", ROOT / "target/release/primas"]:
-        if candidate and pathlib.Path(candidate).is_file():
-            return str(candidate)
-    pytest.skip("the primas binary is not built (cargo build -p primas-host)")
-
-
-def run(*args):
-    return subprocess.run([primas_binary(), *map(str, args)], check=True, capture_output=True, text=True).stdout
+from primas_cli import run_primas as run
 
 
 def test_c3d_is_read_by_ezc3d(tmp_path):

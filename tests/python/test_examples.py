@@ -10,17 +10,11 @@ from pathlib import Path
 import pytest
 
 import primas
+from primas_cli import primas_binary
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 NEEDS_PROGRAM = {"read_recording.py", "wand_from_recording.py"}
-
-
-def primas_binary():
-    for candidate in [os.environ.get("PRIMAS_BIN"), ROOT / "target/debug/primas", ROOT / "target/release/primas"]:
-        if candidate and Path(candidate).is_file():
-            return str(candidate)
-    pytest.skip("the primas binary is not built (cargo build -p primas-host)")
 
 
 def run(name, folder):

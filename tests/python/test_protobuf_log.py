@@ -3,24 +3,10 @@
 equal to the JSON recording of the same stream."""
 
 import json
-import os
-import pathlib
-import subprocess
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def primas_binary():
-    for candidate in [os.environ.get("PRIMAS_BIN"), ROOT / "target/debug/primas", ROOT / "target/release/primas"]:
-        if candidate and pathlib.Path(candidate).is_file():
-            return str(candidate)
-    pytest.skip("the primas binary is not built (cargo build -p primas-host)")
-
-
-def run(*args):
-    return subprocess.run([primas_binary(), *map(str, args)], check=True, capture_output=True, text=True).stdout
+from primas_cli import run_primas as run
 
 
 def test_protobuf_centres_decode_with_the_schema_in_the_file(tmp_path):

@@ -10,19 +10,14 @@ from pathlib import Path
 
 import pytest
 
+from primas_cli import primas_binary
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def runnable_blocks(language="sh"):
     text = (ROOT / "README.md").read_text()
     return re.findall(rf"^```{language} runnable\n(.*?)^```", text, flags=re.S | re.M)
-
-
-def primas_dir():
-    for candidate in [os.environ.get("PRIMAS_BIN"), ROOT / "target/debug/primas", ROOT / "target/release/primas"]:
-        if candidate and Path(candidate).is_file():
-            return str(Path(candidate).parent)
-    pytest.skip("the primas binary is not built (cargo build -p primas-host)")
 
 
 def test_the_readme_has_runnable_blocks():
@@ -32,7 +27,7 @@ def test_the_readme_has_runnable_blocks():
 @pytest.mark.parametrize("index", range(len(runnable_blocks())))
 def test_readme_block_runs_as_written(index, tmp_path):
     block = runnable_blocks()[index]
-    env = dict(os.environ, PATH=primas_dir() + os.pathsep + os.environ["PATH"])
+    env = dict(os.environ, PATH=str(Path(primas_binary()).parent) + os.pathsep + os.environ["PATH"])
     r = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True,
                        text=True, timeout=900)
     assert r.returncode == 0, f"block {index}:\n{block}\nstdout:\n{r.stdout[-3000:]}\nstderr:\n{r.stderr[-3000:]}"

@@ -3,7 +3,6 @@
 the page's own check says every plot was drawn with a size, the console stays silent, and a
 screenshot is saved in `target/report-screenshots/` to look at."""
 
-import os
 import re
 import shutil
 import subprocess
@@ -11,15 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from primas_cli import primas_binary
+
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "target" / "report-screenshots"
-
-
-def primas_binary():
-    for candidate in [os.environ.get("PRIMAS_BIN"), ROOT / "target/debug/primas", ROOT / "target/release/primas"]:
-        if candidate and Path(candidate).is_file():
-            return str(candidate)
-    pytest.skip("the primas binary is not built (cargo build -p primas-host)")
 
 
 def chromium():
