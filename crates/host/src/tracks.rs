@@ -804,7 +804,9 @@ pub fn info_file(path: &Path) -> Result<serde_json::Value> {
             _ => {}
         }
     }
-    Ok(tally.value(path, stream.as_ref(), status, cameras, &reader.topics, reader.truncated.as_deref()))
+    let mut value = tally.value(path, stream.as_ref(), status, cameras, &reader.topics, reader.truncated.as_deref());
+    value["centres_encoding"] = reader.message_encoding(log::TOPIC_CENTRES).into();
+    Ok(value)
 }
 
 /// The counts behind [`info`], gathered frame by frame.
@@ -905,6 +907,9 @@ pub fn info_text(v: &serde_json::Value) -> String {
     );
     if g("kind") == "tracks" {
         let _ = writeln!(s, "  {} points on {} tracks", g("points"), g("tracks"));
+    }
+    if g("centres_encoding") == "protobuf" {
+        let _ = writeln!(s, "  centres stored as protobuf (primas.CentresFrame)");
     }
     if let Some(stream) = v.get("stream").and_then(|s| s.get("cameras")).and_then(|c| c.as_array()) {
         for (c, cam) in stream.iter().enumerate() {

@@ -189,4 +189,8 @@ fn a_protobuf_log_reads_as_the_json_log_and_is_smaller() {
     let size = |p: &PathBuf| std::fs::metadata(p).unwrap().len();
     eprintln!("JSON {} bytes, protobuf {} bytes", size(&json), size(&binary));
     assert!(size(&binary) < size(&json));
+    let info = primas_host::tracks::info_file(&binary).unwrap();
+    assert_eq!(info["centres_encoding"], "protobuf");
+    assert_eq!(info["frames"], 120);
+    assert_eq!(primas_host::tracks::info_file(&json).unwrap()["centres_encoding"], "json");
 }

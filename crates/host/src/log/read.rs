@@ -99,6 +99,15 @@ impl<R: Read> LogReader<R> {
         })
     }
 
+    /// How the messages of `topic` are encoded (`"json"` or `"protobuf"`), once its channel
+    /// has been read.
+    pub fn message_encoding(&self, topic: &str) -> Option<&'static str> {
+        self.topics_by_channel
+            .values()
+            .find(|(t, _)| t == topic)
+            .map(|&(_, protobuf)| if protobuf { "protobuf" } else { "json" })
+    }
+
     /// Bytes of the file read so far.
     pub fn position(&self) -> u64 {
         self.offset
