@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from test_c3d_export import primas_binary
+from primas_cli import primas_binary
 
 
 def start_live_recording(primas, tmp_path, frames, extra=()):
