@@ -32,9 +32,6 @@ pub struct NetEnd {
     peer: Arc<Mutex<Peer>>,
     stop: Arc<AtomicBool>,
     reader: Option<std::thread::JoinHandle<()>>,
-    /// Datagrams the network refused (no host listening, buffers full): the box, like a
-    /// camera, does not wait.
-    pub datagrams_refused: u64,
 }
 
 impl std::fmt::Debug for Peer {
@@ -62,7 +59,7 @@ impl NetEnd {
                 let peer = Arc::new(Mutex::new(Peer::Tcp(None)));
                 let writer = peer.clone();
                 let reader = std::thread::spawn(move || serve_tcp(&listener, &writer, &tx, &stop_reader));
-                let end = NetEnd { udp: None, peer, stop, reader: Some(reader), datagrams_refused: 0 };
+                let end = NetEnd { udp: None, peer, stop, reader: Some(reader) };
                 Ok((end, commands, format!("tcp://{local}")))
             }
             Transport::Udp => {
@@ -85,7 +82,7 @@ impl NetEnd {
                         }
                     }
                 });
-                let end = NetEnd { udp: Some(socket), peer, stop, reader: Some(reader), datagrams_refused: 0 };
+                let end = NetEnd { udp: Some(socket), peer, stop, reader: Some(reader) };
                 Ok((end, commands, format!("udp://{local}")))
             }
         }
@@ -107,10 +104,9 @@ impl NetEnd {
             }
             Peer::Udp(Some(to)) => {
                 let Some(socket) = self.udp.as_ref() else { return };
+                // A datagram the network refuses is lost: the box, like a camera, does not wait.
                 for packet in bytes.split_inclusive(|&b| b == 0) {
-                    if socket.send_to(packet, *to).is_err() {
-                        self.datagrams_refused += 1;
-                    }
+                    let _ = socket.send_to(packet, *to);
                 }
             }
             Peer::Udp(None) => {}

@@ -829,6 +829,8 @@ pub fn run_on_link_with(
     let mut packets: Vec<std::ops::Range<usize>> = Vec::new();
     // A packet held back to arrive after the next frame's ([`LinkFaults::reorder_every`]).
     let mut late: Vec<u8> = Vec::new();
+    // How long a slow host is waited for before the box gives up on it.
+    let patience = linger.max(Duration::from_secs(30));
     let mut last_frame = Instant::now();
     loop {
         while let Ok(bytes) = end.commands.try_recv() {
@@ -848,10 +850,10 @@ pub fn run_on_link_with(
         if faults.vanish_every.is_some_and(|n| since_vanish >= n) && !vbox.is_finished() {
             since_vanish = 0;
             if !late.is_empty() {
-                end.send(&late, linger.max(Duration::from_secs(30)))?;
+                end.send(&late, patience)?;
                 late.clear();
             }
-            end.drain(linger.max(Duration::from_secs(30)));
+            end.drain(patience);
             drop(end);
             report.vanished += 1;
             std::thread::sleep(faults.vanish_for);
@@ -941,7 +943,7 @@ pub fn run_on_link_with(
             out.append(&mut late);
         }
         if !out.is_empty() {
-            end.send(&out, linger.max(Duration::from_secs(30)))?;
+            end.send(&out, patience)?;
         }
         if sent {
             last_frame = Instant::now();
