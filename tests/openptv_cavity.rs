@@ -156,9 +156,14 @@ fn particles_correspond_through_the_tank() {
     for (f, frame) in frames.iter().enumerate() {
         let centres: Vec<Vec<Vector2<f64>>> =
             frame.targets.iter().map(|t| t.iter().map(|t| Vector2::new(t.x, t.y)).collect()).collect();
-        let start = std::time::Instant::now();
-        let points = matcher.frame(&centres, &[]);
-        let took = start.elapsed();
+        // The best of five runs: the figure is the search's, not the machine's other work.
+        let mut took = std::time::Duration::MAX;
+        let mut points = Vec::new();
+        for _ in 0..5 {
+            let start = std::time::Instant::now();
+            points = matcher.frame(&centres, &[]);
+            took = took.min(start.elapsed());
+        }
         let mut counts = [0usize; 5];
         let mut skews = Vec::new();
         let mut found = std::collections::HashSet::new();
@@ -178,7 +183,7 @@ fn particles_correspond_through_the_tank() {
         let same = frame.stored.iter().filter(|s| found.contains(&s.targets)).count();
         println!(
             "test_cavity frame {}: {} points ({} quadruplets, {} triplets, {} pairs), median ray skew {skew:.3} mm, \
-             {same} of {} stored rows with the same targets, {:.0} ms",
+             {same} of {} stored rows with the same targets, {:.1} ms",
             FRAMES[f],
             points.len(),
             counts[4],

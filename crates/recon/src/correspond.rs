@@ -133,8 +133,6 @@ impl<'a> Matcher<'a> {
         }
 
         // (2) Candidates from epipolar pairs, extended to the other cameras.
-        let mut candidates: Vec<(Vec<(usize, usize)>, Triangulated)> = Vec::new();
-        let mut seen: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
         // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
         // partners[(offset[c] + k) · n_cams + other].
         let mut offset = Vec::with_capacity(n_cams + 1);
@@ -143,36 +141,114 @@ impl<'a> Matcher<'a> {
             offset.push(offset.last().copied().unwrap_or(0) + u.len());
         }
         let mut partners = vec![0u16; offset[n_cams] * n_cams];
+        let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
         let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
         let grids: Vec<Grid> = centres[..n_cams].iter().map(|c| Grid::new(c, cell)).collect();
         let refractive = cams.iter().any(|c| c.window.is_some());
-        let rays: Vec<Vec<Option<(Vec3, Vec3)>>> = if refractive {
-            (0..n_cams).map(|c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect()).collect()
+        let graph = if refractive {
+            let rays: Vec<Vec<Option<(Vec3, Vec3)>>> =
+                (0..n_cams).map(|c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect()).collect();
+            let graph = self.epipolar_graph(&used, centres, &grids, &rays);
+            for a in 0..n_cams {
+                for b in 0..n_cams {
+                    for i in 0..centres[a].len() {
+                        partners[slot(a, i, b)] = u16::try_from(graph.partners(a, i, b).len()).unwrap_or(u16::MAX);
+                    }
+                }
+            }
+            Some(graph)
         } else {
-            Vec::new()
+            None
         };
-        let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
+        let candidates = match &graph {
+            Some(_) => Candidates::default(),
+            None => self.extended_pairs(&views, &used, centres, &grids, &mut |a, i, b, j| {
+                partners[slot(a, i, b)] += 1;
+                partners[slot(b, j, a)] += 1;
+            }),
+        };
+
+        // (3) Greedy selection: most views, then lowest error. Three-view and larger points
+        // first, then the deferred two-view predictions, then two-view points that are
+        // unambiguous (neither centre has another epipolar partner in the other camera).
+        // Through windows each size's candidates are formed when the larger ones have taken
+        // their centres (the same choice, with far fewer ghost cliques to form).
+        let unambiguous = |chosen: &[(usize, usize)]| match chosen[..] {
+            [(a, i), (b, j)] => partners[slot(a, i, b)] <= 1 && partners[slot(b, j, a)] <= 1,
+            _ => true,
+        };
+        let select = |candidates: &Candidates, two_view: bool, used: &mut Vec<Vec<bool>>, points: &mut Vec<Point>| {
+            for id in candidates.order() {
+                let chosen = candidates.views(id);
+                if (chosen.len() == 2) != two_view || !unambiguous(chosen) || chosen.iter().any(|&(c, k)| used[c][k]) {
+                    continue;
+                }
+                // Candidates scored by epipolar distances are triangulated only here.
+                let triangulated = candidates.triangulated.get(id).copied().or_else(|| {
+                    let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
+                    triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t, &all))
+                });
+                if let Some(t) = triangulated {
+                    for &(c, k) in chosen {
+                        used[c][k] = true;
+                    }
+                    points.push(Point { triangulated: t, views: chosen.to_vec(), prediction: None });
+                }
+            }
+        };
+        match &graph {
+            Some(graph) => {
+                for size in (3..=n_cams).rev() {
+                    select(&Self::cliques(graph, &used, size), false, &mut used, &mut points);
+                }
+            }
+            None => select(&candidates, false, &mut used, &mut points),
+        }
+        for pi in deferred {
+            let chosen = self.near_prediction(&predictions[pi].position, centres, &used, n_cams);
+            if let Some(point) = self
+                .accept(&views, &chosen, Some(pi), centres, &used)
+                .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
+                && !point.views.iter().any(|&(c, k)| used[c][k])
+            {
+                for &(c, k) in &point.views {
+                    used[c][k] = true;
+                }
+                points.push(point);
+            }
+        }
+        match &graph {
+            Some(graph) => select(&Self::cliques(graph, &used, 2), true, &mut used, &mut points),
+            None => select(&candidates, true, &mut used, &mut points),
+        }
+        points
+    }
+
+    /// Straight rays: every epipolar pair of unused centres (`pair(a, i, b, j)` hears of
+    /// each), triangulated and extended to every other camera's nearest unused centre to the
+    /// pair's point; kept when every view reprojects within tolerance, scored by the RMS.
+    fn extended_pairs(
+        &self,
+        views: &[Vec<Option<View>>],
+        used: &[Vec<bool>],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        pair: &mut dyn FnMut(usize, usize, usize, usize),
+    ) -> Candidates {
+        let cams = self.rig.cameras;
+        let opts = &self.options;
+        let n_cams = views.len();
+        let mut candidates = Candidates::default();
+        let mut seen: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
         for a in 0..n_cams {
             for b in a + 1..n_cams {
-                let rays_a = rays.get(a).map_or(&[][..], Vec::as_slice);
-                for (i, j) in self.epipolar_pairs(a, b, &views, &used, centres, &grids[b], rays_a) {
+                for (i, j) in self.epipolar_pairs(a, b, views, used) {
                     let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
-                    partners[slot(a, i, b)] += 1;
-                    partners[slot(b, j, a)] += 1;
-                    // Through windows the pair's rays' midpoint is enough to look for the
-                    // other views (the full triangulation follows); straight rays triangulate.
-                    let pair = if refractive {
-                        let (Some(ra), Some(rb)) = (rays[a][i], rays[b][j]) else { continue };
-                        let Some((p, _)) = crate::triangulate::skew_midpoint(&ra, &rb) else { continue };
-                        p
-                    } else {
-                        let Ok(pair) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
-                        pair.position
-                    };
-                    // Extend to every other camera.
+                    pair(a, i, b, j);
+                    let Ok(two) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
                     let mut chosen = vec![(a, i), (b, j)];
                     for c in (0..n_cams).filter(|&c| c != a && c != b) {
-                        let Some(q) = cams[c].project(&pair) else { continue };
+                        let Some(q) = cams[c].project(&two.position) else { continue };
                         if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, opts.reprojection_tol_px) {
                             chosen.push((c, k));
                         }
@@ -182,132 +258,29 @@ impl<'a> Matcher<'a> {
                         continue;
                     }
                     let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-                    // Through windows most candidates are ghosts: they are judged at the rays'
-                    // intersection, and only those taken are triangulated fully (below).
-                    let estimate = if refractive {
-                        self.ray_estimate(&chosen, &rays, &all)
-                    } else {
-                        triangulate(&self.rig, &all, &opts.triangulation).ok()
-                    };
-                    if let Some(t) = estimate
+                    if let Ok(t) = triangulate(&self.rig, &all, &opts.triangulation)
                         && self.consistent(&t, &all)
                     {
-                        candidates.push((chosen, t));
+                        candidates.push(&chosen, t.rms_px, Some(t));
                     }
                 }
             }
         }
-
-        // (3) Greedy selection: most views, then lowest error. Three-view and larger points
-        // first, then the deferred two-view predictions, then two-view points that are
-        // unambiguous (neither centre has another epipolar partner in the other camera).
-        candidates.sort_by(|(va, ta), (vb, tb)| vb.len().cmp(&va.len()).then(ta.rms_px.total_cmp(&tb.rms_px)));
-        let take = |chosen: &[(usize, usize)], used: &mut Vec<Vec<bool>>| {
-            if chosen.iter().any(|&(c, k)| used[c][k]) {
-                return false;
-            }
-            for &(c, k) in chosen {
-                used[c][k] = true;
-            }
-            true
-        };
-        let (multi, pairs): (Vec<_>, Vec<_>) = candidates.into_iter().partition(|(v, _)| v.len() >= 3);
-        // The full triangulation of a candidate judged at its rays' intersection.
-        let finish = |chosen: &[(usize, usize)], t: Triangulated, used: &[Vec<bool>]| {
-            if !refractive {
-                return Some(t);
-            }
-            if chosen.iter().any(|&(c, k)| used[c][k]) {
-                return None;
-            }
-            let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-            triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t, &all))
-        };
-        for (chosen, t) in multi {
-            if let Some(t) = finish(&chosen, t, &used)
-                && take(&chosen, &mut used)
-            {
-                points.push(Point { triangulated: t, views: chosen, prediction: None });
-            }
-        }
-        for pi in deferred {
-            let chosen = self.near_prediction(&predictions[pi].position, centres, &used, n_cams);
-            if let Some(point) = self
-                .accept(&views, &chosen, Some(pi), centres, &used)
-                .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
-                && take(&point.views, &mut used)
-            {
-                points.push(point);
-            }
-        }
-        for (chosen, t) in pairs {
-            if let [(a, i), (b, j)] = chosen[..]
-                && (partners[slot(a, i, b)] > 1 || partners[slot(b, j, a)] > 1)
-            {
-                continue;
-            }
-            if let Some(t) = finish(&chosen, t, &used)
-                && take(&chosen, &mut used)
-            {
-                points.push(Point { triangulated: t, views: chosen, prediction: None });
-            }
-        }
-        points
+        candidates
     }
 
-    /// A candidate's point at the least-squares intersection of its rays, with the RMS
-    /// reprojection error there (no covariance: NaN). `None` when the rays do not meet.
-    fn ray_estimate(
-        &self,
-        chosen: &[(usize, usize)],
-        rays: &[Vec<Option<(Vec3, Vec3)>>],
-        views: &[View],
-    ) -> Option<Triangulated> {
-        let these: Vec<(Vec3, Vec3)> = chosen.iter().map(|&(c, k)| rays[c][k]).collect::<Option<_>>()?;
-        let x = crate::triangulate::intersect_rays(&these, self.options.triangulation.min_ray_angle_deg).ok()?;
-        let mut sum2 = 0.0;
-        for v in views {
-            sum2 += (self.rig.cameras[v.camera].project(&x)? - v.pixel).norm_squared();
-        }
-        Some(Triangulated {
-            position: x,
-            covariance: nalgebra::Matrix3::from_element(f64::NAN),
-            rms_px: (sum2 / views.len() as f64).sqrt(),
-            views: views.len(),
-        })
-    }
-
-    /// The unused centres `(i in a, j in b)` within the epipolar tolerance of each other, in
-    /// order of `i` then `j`: by the fundamental matrix for straight rays, by epipolar curves
-    /// through refractive windows (`rays`: camera a's views' rays in the object medium).
+    /// The unused centres `(i in a, j in b)` within the epipolar tolerance of each other by
+    /// the fundamental matrix (straight rays), in order of `i` then `j`.
     fn epipolar_pairs(
         &self,
         a: usize,
         b: usize,
         views: &[Vec<Option<View>>],
         used: &[Vec<bool>],
-        centres: &[Vec<Vector2<f64>>],
-        grid: &Grid,
-        rays: &[Option<(Vec3, Vec3)>],
     ) -> Vec<(usize, usize)> {
         let cams = self.rig.cameras;
         let tol = self.options.epipolar_tol_px;
         let mut out = Vec::new();
-        if cams[a].window.is_some() || cams[b].window.is_some() {
-            let mut near = Vec::new();
-            for (i, ray) in rays.iter().enumerate() {
-                let Some(ray) = ray.filter(|_| !used[a][i]) else { continue };
-                let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b]) else { continue };
-                near.clear();
-                for segment in curve.windows(2) {
-                    grid.near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
-                }
-                near.sort_unstable();
-                near.dedup();
-                out.extend(near.iter().map(|&j| (i, j)));
-            }
-            return out;
-        }
         let f = &self.fundamental[a][b];
         for (i, va) in views[a].iter().enumerate() {
             let Some(va) = va.filter(|_| !used[a][i]) else { continue };
@@ -322,6 +295,100 @@ impl<'a> Matcher<'a> {
                 if d <= tol {
                     out.push((i, j));
                 }
+            }
+        }
+        out
+    }
+
+    /// Through refractive windows: every camera pair's unused centres within the epipolar
+    /// tolerance of each other, found along the epipolar curves of the lower camera's rays
+    /// (`rays`: each view's ray in the object medium).
+    fn epipolar_graph(
+        &self,
+        used: &[Vec<bool>],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        rays: &[Vec<Option<(Vec3, Vec3)>>],
+    ) -> EpipolarGraph {
+        let cams = self.rig.cameras;
+        let n_cams = used.len();
+        let tol = self.options.epipolar_tol_px;
+        let mut edges: Vec<Vec<Vec<(usize, usize, f64)>>> = vec![vec![Vec::new(); n_cams]; n_cams];
+        let mut near = Vec::new();
+        for a in 0..n_cams {
+            for b in a + 1..n_cams {
+                for (i, ray) in rays[a].iter().enumerate() {
+                    let Some(ray) = ray.filter(|_| !used[a][i]) else { continue };
+                    let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b]) else { continue };
+                    near.clear();
+                    for segment in curve.windows(2) {
+                        grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                    }
+                    // A centre near two segments keeps its smaller distance.
+                    near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+                    near.dedup_by_key(|p| p.0);
+                    for &(j, d2) in near.iter().filter(|&&(j, _)| rays[b][j].is_some()) {
+                        edges[a][b].push((i, j, d2));
+                        edges[b][a].push((j, i, d2));
+                    }
+                }
+            }
+        }
+        EpipolarGraph::new(centres.iter().map(Vec::len).collect(), edges)
+    }
+
+    /// Candidates through refractive windows, as OpenPTV forms them: every set of `size`
+    /// unused centres, at most one per camera, that are pairwise epipolar partners (a clique
+    /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px: dense
+    /// particle images make tens of ghost cliques for every particle, and triangulating each
+    /// through the windows would cost more than all the rest of the search.
+    fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize) -> Candidates {
+        /// Extends `chosen` (its first centre fixed) over cameras `c..`: skip camera c, or take
+        /// an unused partner there of the first centre that is a partner of every one taken.
+        fn extend(
+            graph: &EpipolarGraph,
+            used: &[Vec<bool>],
+            size: usize,
+            c: usize,
+            chosen: &mut Vec<(usize, usize)>,
+            sum2: f64,
+            out: &mut Candidates,
+        ) {
+            if chosen.len() == size {
+                let edges = size * (size - 1) / 2;
+                out.push(chosen, (sum2 / edges as f64).sqrt(), None);
+                return;
+            }
+            let n_cams = graph.counts.len();
+            if chosen.len() + (n_cams - c) < size {
+                return;
+            }
+            let (a, i) = chosen[0];
+            'next: for &(j, d2) in graph.partners(a, i, c) {
+                if used[c][j] {
+                    continue;
+                }
+                let mut added = d2;
+                for &(b, k) in &chosen[1..] {
+                    match graph.distance2(b, k, c, j) {
+                        Some(d2) => added += d2,
+                        None => continue 'next,
+                    }
+                }
+                chosen.push((c, j));
+                extend(graph, used, size, c + 1, chosen, sum2 + added, out);
+                chosen.pop();
+            }
+            extend(graph, used, size, c + 1, chosen, sum2, out);
+        }
+        let mut out = Candidates::default();
+        // Each set is met once, from its lowest camera.
+        let mut chosen = Vec::with_capacity(size);
+        for (a, used_a) in used.iter().enumerate() {
+            for i in (0..graph.counts[a]).filter(|&i| !used_a[i]) {
+                chosen.clear();
+                chosen.push((a, i));
+                extend(graph, used, size, a + 1, &mut chosen, 0.0, &mut out);
             }
         }
         out
@@ -592,6 +659,94 @@ fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<
     (near <= far && far.is_finite()).then_some((near, far))
 }
 
+/// One frame's candidate points: their views in one buffer, each with a score (lower is
+/// better) and, where it was made to score it, its triangulation.
+#[derive(Default)]
+struct Candidates {
+    views: Vec<(usize, usize)>,
+    /// `(start in views, number of views, score)`.
+    items: Vec<(usize, usize, f64)>,
+    /// Per candidate when straight rays triangulate every one; empty through windows.
+    triangulated: Vec<Triangulated>,
+}
+
+impl Candidates {
+    fn push(&mut self, views: &[(usize, usize)], score: f64, triangulated: Option<Triangulated>) {
+        self.items.push((self.views.len(), views.len(), score));
+        self.views.extend_from_slice(views);
+        self.triangulated.extend(triangulated);
+    }
+
+    fn views(&self, id: usize) -> &[(usize, usize)] {
+        let (start, len, _) = self.items[id];
+        &self.views[start..start + len]
+    }
+
+    /// Candidate ids in order of selection: most views first, then lowest score, then as found.
+    fn order(&self) -> Vec<usize> {
+        let mut keys: Vec<(usize, f64, usize)> =
+            self.items.iter().enumerate().map(|(id, &(_, len, score))| (len, score, id)).collect();
+        keys.sort_unstable_by(|p, q| q.0.cmp(&p.0).then(p.1.total_cmp(&q.1)).then(p.2.cmp(&q.2)));
+        keys.into_iter().map(|(_, _, id)| id).collect()
+    }
+}
+
+/// The epipolar partners of every centre in every other camera: per ordered camera pair
+/// `(a, b)`, for each centre of `a` its partners in `b` in ascending order, each with its
+/// squared epipolar distance (px²).
+struct EpipolarGraph {
+    /// Centres per camera.
+    counts: Vec<usize>,
+    /// `pairs[a][b]`: camera a's centres' partners in camera b.
+    pairs: Vec<Vec<Adjacency>>,
+}
+
+/// One ordered camera pair's partners: centre i's are `members[starts[i]..starts[i + 1]]`,
+/// `(index, squared distance)`.
+struct Adjacency {
+    starts: Vec<usize>,
+    members: Vec<(usize, f64)>,
+}
+
+impl EpipolarGraph {
+    /// From each ordered pair's edges `(i in a, j in b, distance²)`, in any order.
+    fn new(counts: Vec<usize>, edges: Vec<Vec<Vec<(usize, usize, f64)>>>) -> Self {
+        let pairs = edges
+            .into_iter()
+            .enumerate()
+            .map(|(a, row)| {
+                row.into_iter()
+                    .map(|mut e| {
+                        e.sort_unstable_by_key(|&(i, j, _)| (i, j));
+                        let mut starts = vec![0; counts[a] + 1];
+                        for &(i, _, _) in &e {
+                            starts[i + 1] += 1;
+                        }
+                        for i in 0..counts[a] {
+                            starts[i + 1] += starts[i];
+                        }
+                        Adjacency { starts, members: e.into_iter().map(|(_, j, d2)| (j, d2)).collect() }
+                    })
+                    .collect()
+            })
+            .collect();
+        EpipolarGraph { counts, pairs }
+    }
+
+    /// Centre i of camera a's partners in camera b with their squared distances, by index.
+    fn partners(&self, a: usize, i: usize, b: usize) -> &[(usize, f64)] {
+        let Adjacency { starts, members } = &self.pairs[a][b];
+        &members[starts[i]..starts[i + 1]]
+    }
+
+    /// The squared epipolar distance of centre i of camera a and centre j of camera b, if
+    /// they are partners.
+    fn distance2(&self, a: usize, i: usize, b: usize, j: usize) -> Option<f64> {
+        let row = self.partners(a, i, b);
+        row.binary_search_by_key(&j, |p| p.0).ok().map(|k| row[k].1)
+    }
+}
+
 /// One camera's centres bucketed in square cells, for searches near a point or a curve that
 /// do not scan every centre. Queries skip used centres and give what a full scan would.
 struct Grid {
@@ -683,7 +838,8 @@ impl Grid {
         best
     }
 
-    /// Adds to `out` every unused centre within `tol` of the segment `p–q`.
+    /// Adds to `out` every unused centre within `tol` of the segment `p–q`, with its squared
+    /// distance from it.
     fn near_segment(
         &self,
         p: &Vector2<f64>,
@@ -691,7 +847,7 @@ impl Grid {
         tol: f64,
         centres: &[Vector2<f64>],
         used: &[bool],
-        out: &mut Vec<usize>,
+        out: &mut Vec<(usize, f64)>,
     ) {
         let d = q - p;
         let length2 = d.norm_squared();
@@ -701,8 +857,9 @@ impl Grid {
             }
             let r = centres[k] - p;
             let t = if length2 > 0.0 { (r.dot(&d) / length2).clamp(0.0, 1.0) } else { 0.0 };
-            if (r - d * t).norm_squared() <= tol * tol {
-                out.push(k);
+            let d2 = (r - d * t).norm_squared();
+            if d2 <= tol * tol {
+                out.push((k, d2));
             }
         }
     }
@@ -736,6 +893,7 @@ mod grid_tests {
                 let p2 = q + Vector2::new(rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
                 let mut near = Vec::new();
                 grid.near_segment(&q, &p2, gate, &centres, &used, &mut near);
+                let mut near: Vec<usize> = near.into_iter().map(|(k, _)| k).collect();
                 near.sort_unstable();
                 let scan: Vec<usize> = (0..n)
                     .filter(|&k| {
