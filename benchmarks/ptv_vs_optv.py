@@ -3,7 +3,8 @@
 test_cavity (`../shared/data/openptv-test-cavity/sequence`): four cameras behind a glass wall,
 1,100-1,900 particle images per camera and frame, frames 10001-10004. Both tools get the same
 cameras (.ori/.addpar + ptv.par's media), the same targets, the same observed volume
-(criteria.par: X -40..40 mm, Z -20..20 mm) and the same epipolar band (eps0 = 0.2 mm on the
+(criteria.par: depths Z -20..20 mm; its X -40..40 mm are only where OpenPTV interpolates the
+depth limits, so X is not bounded) and the same epipolar band (eps0 = 0.2 mm on the
 sensor = 16.7 px); primas' reprojection gate is 12 px (this calibration leaves stored
 correspondences 4-12 px off in their worst view). Per frame: quadruplets, triplets, pairs,
 median ray skew (optv's own ray convergence measure on each tool's matches), how many of the
@@ -54,7 +55,7 @@ def main():
         warnings.simplefilter("ignore")
         cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
     eps_px = volume.get_eps0() / control.get_pixel_size()[0]
-    box = [[-0.04, -np.inf, -0.02], [0.04, np.inf, 0.02]]
+    box = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
 
     def skew(sets, flat):
         """optv's ray convergence (mean pairwise ray distance, mm) of each target set."""

@@ -137,8 +137,9 @@ fn stored_points_reproject_onto_their_targets() {
 }
 
 /// Correspondence through the tank by epipolar curves, no tracking, with OpenPTV's search
-/// settings for this experiment (`criteria.par`: the volume X −40..40 mm, Z −20..20 mm; a band
-/// of eps0 = 0.2 mm on the sensor = 16.7 px; this sequence's calibration leaves stored
+/// settings for this experiment (`criteria.par`: depths Z −20..20 mm, its X −40..40 mm only
+/// the abscissae between which OpenPTV interpolates those depths, not a bound; a band of
+/// eps0 = 0.2 mm on the sensor = 16.7 px; this sequence's calibration leaves stored
 /// correspondences 4–12 px off in their worst view, so the reprojection gate is 12 px).
 /// optv 0.3.2 on the same frames (`derived/`): 1049–1085 points, 0.38–0.41 mm median ray
 /// skew, 469–495 of the stored rows.
@@ -149,7 +150,10 @@ fn particles_correspond_through_the_tank() {
     let options = primas_recon::CorrespondOptions {
         epipolar_tol_px: 0.2 / 0.012,
         reprojection_tol_px: 12.0,
-        volume: Some([Vec3::new(-0.04, f64::NEG_INFINITY, -0.02), Vec3::new(0.04, f64::INFINITY, 0.02)]),
+        volume: Some([
+            Vec3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, -0.02),
+            Vec3::new(f64::INFINITY, f64::INFINITY, 0.02),
+        ]),
         ..Default::default()
     };
     let matcher = primas_recon::Matcher::new(&cameras, options);
@@ -192,10 +196,10 @@ fn particles_correspond_through_the_tank() {
             frame.stored.len(),
             took.as_secs_f64() * 1000.0
         );
-        assert!(points.len() >= 650, "{} points", points.len());
-        assert!(counts[4] >= 350, "{} quadruplets", counts[4]);
-        assert!(skew < 0.36, "median skew {skew} mm");
-        assert!(same >= 170, "{same} stored rows");
+        assert!(points.len() >= 950, "{} points", points.len());
+        assert!(counts[4] >= 480, "{} quadruplets", counts[4]);
+        assert!(skew < 0.37, "median skew {skew} mm");
+        assert!(same >= 270, "{same} stored rows");
         // Every target is used at most once.
         let mut used = std::collections::HashSet::new();
         assert!(points.iter().flat_map(|p| p.views.iter()).all(|v| used.insert(*v)));

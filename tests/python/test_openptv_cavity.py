@@ -91,11 +91,11 @@ def test_correspondence_through_the_tank_from_python():
         warnings.simplefilter("ignore")
         cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
     centres = [targets(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets") for c in range(4)]
-    volume = [[-0.04, -np.inf, -0.02], [0.04, np.inf, 0.02]]
+    volume = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
     points, views = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume)
     assert points.shape == (len(views), 3) and views.shape[1] == 4
     assert (views >= 0).sum(axis=1).min() >= 2
-    assert ((views >= 0).sum(axis=1) == 4).sum() >= 350
+    assert ((views >= 0).sum(axis=1) == 4).sum() >= 480
     for c in range(4):
         used = views[:, c][views[:, c] >= 0]
         assert len(np.unique(used)) == len(used)

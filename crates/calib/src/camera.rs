@@ -381,9 +381,24 @@ impl Camera {
         Some(Projection { pixel, d_point, d_exterior, d_interior, d_window })
     }
 
-    /// Eq. 3 for a point `pc` in the camera frame: the pixel, `∂pixel/∂pc` and the interior
-    /// Jacobian; `None` behind the camera.
-    fn pinhole_with_jacobians(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, InteriorJacobian)> {
+    /// Projects a world point with the Jacobian for the point alone (what triangulation
+    /// needs: the calibration's Jacobians of [`Camera::project_with_jacobians`] are not made).
+    /// The same values as that function's `pixel` and `d_point`.
+    pub fn project_with_point_jacobian(&self, world: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
+        let r = self.exterior.rotation.matrix();
+        let Some(window) = &self.window else {
+            let pc = self.exterior.to_camera(world);
+            let (pixel, d_cam) = self.pinhole_with_point_jacobian(&pc)?;
+            return Some((pixel, d_cam * r));
+        };
+        let (direction, d_point) = window.trace_point(&self.exterior.centre(), world)?;
+        let (pixel, d_cam) = self.pinhole_with_point_jacobian(&(r * direction))?;
+        Some((pixel, d_cam * r * d_point))
+    }
+
+    /// Eq. 3 for a point `pc` in the camera frame: the pixel and `∂pixel/∂pc`; `None` behind
+    /// the camera.
+    fn pinhole_with_point_jacobian(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
         if pc.z <= MIN_DEPTH {
             return None;
         }
@@ -392,12 +407,18 @@ impl Camera {
         let Interior { fx, fy, cx, cy, distortion, .. } = self.interior;
         let (d, d_dist) = distortion.apply(x, y);
         let pixel = Vector2::new(cx + fx * d.x, cy + fy * d.y);
-
-        // ∂(x′, y′)/∂X_cam
         let d_norm = Matrix2x3::new(inv_z, 0.0, -x * inv_z, 0.0, inv_z, -y * inv_z);
         let f = Matrix2::new(fx, 0.0, 0.0, fy);
-        let d_cam = f * d_dist * d_norm; // ∂pixel/∂X_cam
+        Some((pixel, f * d_dist * d_norm))
+    }
 
+    /// Eq. 3 for a point `pc` in the camera frame: the pixel, `∂pixel/∂pc` and the interior
+    /// Jacobian; `None` behind the camera.
+    fn pinhole_with_jacobians(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, InteriorJacobian)> {
+        let (pixel, d_cam) = self.pinhole_with_point_jacobian(pc)?;
+        let (x, y) = (pc.x / pc.z, pc.y / pc.z);
+        let Interior { fx, fy, distortion, .. } = self.interior;
+        let (d, _) = distortion.apply(x, y);
         let r2 = x * x + y * y;
         let (r4, r6) = (r2 * r2, r2 * r2 * r2);
         #[rustfmt::skip]

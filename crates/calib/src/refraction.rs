@@ -114,25 +114,48 @@ impl Window {
     /// Jacobians. `None` when the camera is not on its side of the window or the point is not
     /// behind it.
     pub fn trace(&self, centre: &Vec3, point: &Vec3) -> Option<Traced> {
+        let parts = self.trace_parts(centre, point)?;
+        let ratios = self.ratios();
+        let (n, e, s, slope) = (self.normal(), parts.e, parts.s, parts.slope);
+        let tan = |k: f64| k * s / (1.0 - k * k * s * s).sqrt();
+        let ds_dc = (-e - n * tan(ratios[0])).transpose() / slope;
+        // Moving the window by δ along n̂: dh₁ = −δ, dh₃ = +δ.
+        let ds_dd = (tan(ratios[0]) - tan(ratios[2])) / slope;
+        Some(Traced {
+            direction: parts.direction,
+            d_point: parts.d_point,
+            d_centre: parts.a * ds_dc - parts.across * parts.s_over_r,
+            d_distance: parts.a * ds_dd,
+        })
+    }
+
+    /// The direction of [`Window::trace`] and its Jacobian for the object point alone (what
+    /// triangulation needs).
+    pub fn trace_point(&self, centre: &Vec3, point: &Vec3) -> Option<(Vec3, Matrix3<f64>)> {
+        self.trace_parts(centre, point).map(|p| (p.direction, p.d_point))
+    }
+
+    /// The direction and what every Jacobian of it shares:
+    /// dD = a·ds + s·dê, ds = (dR − tan θ₁ dh₁ − tan θ₃ dh₃) / f′(s),
+    /// dR = êᵀ(dX − dC), dê = (P⊥ − êêᵀ)(dX − dC)/R, dh₁ = n̂ᵀdC, dh₃ = −n̂ᵀdX.
+    fn trace_parts(&self, centre: &Vec3, point: &Vec3) -> Option<TraceParts> {
         let Solved { s, slope, e, s_over_r } = self.solve(centre, point)?;
         let n = self.normal();
         let ratios = self.ratios();
         let c = (1.0 - s * s).sqrt();
         let tan = |k: f64| k * s / (1.0 - k * k * s * s).sqrt();
-        let direction = e * s - n * c;
-        // dD = a·ds + s·dê, ds = (dR − tan θ₁ dh₁ − tan θ₃ dh₃) / f′(s),
-        // dR = êᵀ(dX − dC), dê = (P⊥ − êêᵀ)(dX − dC)/R, dh₁ = n̂ᵀdC, dh₃ = −n̂ᵀdX.
         let a = e + n * (s / c);
         let across = Matrix3::identity() - n * n.transpose() - e * e.transpose();
         let ds_dx = (e + n * tan(ratios[2])).transpose() / slope;
-        let ds_dc = (-e - n * tan(ratios[0])).transpose() / slope;
-        // Moving the window by δ along n̂: dh₁ = −δ, dh₃ = +δ.
-        let ds_dd = (tan(ratios[0]) - tan(ratios[2])) / slope;
-        Some(Traced {
-            direction,
+        Some(TraceParts {
+            direction: e * s - n * c,
             d_point: a * ds_dx + across * s_over_r,
-            d_centre: a * ds_dc - across * s_over_r,
-            d_distance: a * ds_dd,
+            a,
+            across,
+            e,
+            s,
+            slope,
+            s_over_r,
         })
     }
 
@@ -183,6 +206,18 @@ impl Window {
         let in_object = snell(&in_window, &n, self.n_window / self.n_object)?;
         Some((on_inner, in_object))
     }
+}
+
+/// What [`Window::trace_parts`] finds.
+struct TraceParts {
+    direction: Vec3,
+    d_point: Matrix3<f64>,
+    a: Vec3,
+    across: Matrix3<f64>,
+    e: Vec3,
+    s: f64,
+    slope: f64,
+    s_over_r: f64,
 }
 
 /// What [`Window::solve`] finds.

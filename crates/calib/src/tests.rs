@@ -141,6 +141,8 @@ fn jacobians_match_central_differences() {
             }
             let proj = cam.project_with_jacobians(&x).unwrap();
             assert!((proj.pixel - cam.project(&x).unwrap()).amax() == 0.0);
+            // The point-only projection triangulation uses gives the same values, bit for bit.
+            assert_eq!(cam.project_with_point_jacobian(&x), Some((proj.pixel, proj.d_point)));
             for j in 0..3 {
                 let h = 1e-6;
                 let mut dx = Vec3::zeros();

@@ -38,7 +38,8 @@ fn openptv_targets_reconstruct_through_the_tank() {
         rec.to_str().unwrap(),
     ]);
     assert!(text.contains("wrote 4 frames of 4 cameras"), "{text}");
-    // OpenPTV's criteria.par: X −40..40 mm, Z −20..20 mm, eps0 0.2 mm (16.7 px).
+    // OpenPTV's criteria.par: depths Z −20..20 mm (its X −40..40 mm only interpolates them),
+    // eps0 0.2 mm (16.7 px).
     let text = primas(&[
         "reconstruct",
         rec.to_str().unwrap(),
@@ -49,7 +50,7 @@ fn openptv_targets_reconstruct_through_the_tank() {
         "--reprojection-tol",
         "12",
         "--volume",
-        "-0.04,-inf,-0.02,0.04,inf,0.02",
+        "-inf,-inf,-0.02,inf,inf,0.02",
         "--out",
         tracks.to_str().unwrap(),
     ]);

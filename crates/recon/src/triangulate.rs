@@ -252,11 +252,11 @@ fn refine(rig: &Rig<'_>, views: &[View], mut x: Vec3, options: &TriangulateOptio
         sum2 = 0.0;
         for v in views {
             let cam = &rig.cameras[v.camera];
-            let proj = cam.project_with_jacobians(&x).ok_or(Failure::BehindCamera)?;
-            let r = v.pixel - proj.pixel;
+            let (pixel, d_point) = cam.project_with_point_jacobian(&x).ok_or(Failure::BehindCamera)?;
+            let r = v.pixel - pixel;
             let w = 1.0 / (sigma(v.camera) * sigma(v.camera));
-            jtj += proj.d_point.transpose() * proj.d_point * w;
-            jtr += proj.d_point.transpose() * r * w;
+            jtj += d_point.transpose() * d_point * w;
+            jtr += d_point.transpose() * r * w;
             sum2 += r.norm_squared();
         }
         info = jtj;
