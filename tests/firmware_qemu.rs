@@ -1,6 +1,7 @@
 //! The firmware really runs on its targets: the UART output of the Cortex-M7 and RV32IMC
-//! builds under QEMU (written by `scripts/firmware-qemu`) equals the host build's bytes for
-//! the same frame, and the instruction counts are within the budget.
+//! builds under QEMU (written by `scripts/firmware-qemu`) and of the RV32IMC build on the
+//! PicoRV32 soft-core's RTL under Verilator (`scripts/softcore`) equals the host build's bytes
+//! for the same frame, and the instruction or cycle counts are within the budget.
 
 use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::scan::scan_line_u8;
@@ -76,9 +77,13 @@ fn bar_costs(line: &str) -> Option<(f64, f64, f64)> {
 fn qemu_firmware_sends_the_host_bytes_within_budget() {
     let expected = host_bytes();
     let mut ran = 0;
-    for (var, name, budget_per_pixel) in
-        [("PRIMAS_FIRMWARE_UART_ARM", "Cortex-M7", 3.0), ("PRIMAS_FIRMWARE_UART_RISCV", "RV32IMC", 3.5)]
-    {
+    // QEMU counts instructions; the soft-cores (scripts/softcore) count their RTL's cycles.
+    for (var, name, unit, budget_per_pixel) in [
+        ("PRIMAS_FIRMWARE_UART_ARM", "Cortex-M7", "instructions", 3.0),
+        ("PRIMAS_FIRMWARE_UART_RISCV", "RV32IMC", "instructions", 3.5),
+        ("PRIMAS_FIRMWARE_UART_PICORV32", "PicoRV32", "cycles", 16.0),
+        ("PRIMAS_FIRMWARE_UART_PICORV32_FAST", "PicoRV32, barrel shifter and fast multiplier", "cycles", 16.0),
+    ] {
         let Some(path) = std::env::var_os(var) else {
             eprintln!("SKIPPED {name}: {var} is not set (run scripts/firmware-qemu)");
             continue;
@@ -93,16 +98,28 @@ fn qemu_firmware_sends_the_host_bytes_within_budget() {
         let per_run = c["edge"] / c["events"];
         let per_binary_run = c["edge_binary"] / c["events"];
         println!(
-            "{name}: PRIMAS frame {per_pixel:.2} instructions/pixel, dark frame {dark:.2}, edge events {per_run:.0} instructions per run with grey values, {per_binary_run:.0} without (events to packet) [{line}]"
+            "{name}: PRIMAS frame {per_pixel:.2} {unit}/pixel, dark frame {dark:.2}, edge events {per_run:.0} {unit} per run with grey values, {per_binary_run:.0} without (events to packet) [{line}]"
         );
         if let Some((run, line_cost, marker)) = bar_costs(&line) {
             println!(
-                "{name}: comparator events of bars: {run:.1} instructions per run, {line_cost:.1} per line, {marker:.1} per marker (encoding included)"
+                "{name}: comparator events of bars: {run:.1} {unit} per run, {line_cost:.1} per line, {marker:.1} per marker (encoding included)"
+            );
+        }
+        if unit == "cycles" {
+            // At 100 MHz, against the PRIMAS camera's 10 ms frame (604 × 288 at 100 Hz, 30 markers).
+            let ms = |cycles: f64| cycles / 100e3;
+            println!(
+                "{name} at 100 MHz: the frame from pixels {:.1} ms, from edge events with grey values {:.2} ms ({:.1} cameras at 100 Hz a core), from a comparator's events {:.2} ms ({:.1} cameras)",
+                ms(c["frame"]),
+                ms(c["edge"]),
+                10.0 / ms(c["edge"]),
+                ms(c["edge_binary"]),
+                10.0 / ms(c["edge_binary"])
             );
         }
         assert!(
             per_pixel <= budget_per_pixel && dark <= budget_per_pixel,
-            "{name} exceeds {budget_per_pixel} instructions/pixel"
+            "{name} exceeds {budget_per_pixel} {unit}/pixel"
         );
         ran += 1;
     }

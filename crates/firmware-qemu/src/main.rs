@@ -1,4 +1,6 @@
-//! PRIMAS box firmware for QEMU: one camera, one rendered frame from flash.
+//! PRIMAS box firmware for QEMU: one camera, one rendered frame from flash. With the
+//! `softcore` feature the RV32 build is the same for an FPGA soft-core's RTL
+//! (`scripts/softcore`), its counts then the core's cycles.
 //!
 //! Output on the UART: a stream-description packet, the frame's camera packet, and the
 //! packets of the frame's runs sent as edge events with grey values and without (a plain
@@ -266,11 +268,24 @@ mod target {
         }
     }
 
+    #[cfg(not(feature = "softcore"))]
     fn instret() -> u64 {
         let (lo, hi): (u32, u32);
         // SAFETY: reading the instruction-retired counter CSRs has no side effects.
         unsafe {
             core::arch::asm!("csrr {0}, minstret", "csrr {1}, minstreth", out(reg) lo, out(reg) hi);
+        }
+        u64::from(lo) | (u64::from(hi) << 32)
+    }
+
+    /// On a soft-core the count is the core's own cycle counter (the user-level `cycle` CSR;
+    /// PicoRV32 has no machine-mode counters): cycles, not instructions.
+    #[cfg(feature = "softcore")]
+    fn instret() -> u64 {
+        let (lo, hi): (u32, u32);
+        // SAFETY: reading the cycle counter CSRs has no side effects.
+        unsafe {
+            core::arch::asm!("csrr {0}, cycle", "csrr {1}, cycleh", out(reg) lo, out(reg) hi);
         }
         u64::from(lo) | (u64::from(hi) << 32)
     }
