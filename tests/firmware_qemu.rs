@@ -1,6 +1,6 @@
 //! The firmware really runs on its targets: the UART output of the Cortex-M7 and RV32IMC
 //! builds under QEMU (written by `scripts/firmware-qemu`) and of the RV32IMC build on the
-//! PicoRV32 soft-core's RTL under Verilator (`scripts/softcore`) equals the host build's bytes
+//! PicoRV32 and VexRiscv soft-cores' RTL under Verilator (`scripts/softcore`) equals the host build's bytes
 //! for the same frame, and the instruction or cycle counts are within the budget.
 
 use primas_firmware_core::blob::ring_weight_floor;
@@ -83,9 +83,10 @@ fn qemu_firmware_sends_the_host_bytes_within_budget() {
         ("PRIMAS_FIRMWARE_UART_RISCV", "RV32IMC", "instructions", 3.5),
         ("PRIMAS_FIRMWARE_UART_PICORV32", "PicoRV32", "cycles", 16.0),
         ("PRIMAS_FIRMWARE_UART_PICORV32_FAST", "PicoRV32, barrel shifter and fast multiplier", "cycles", 16.0),
+        ("PRIMAS_FIRMWARE_UART_VEXRISCV", "VexRiscv (IMAC, 4 KiB caches)", "cycles", 6.0),
     ] {
         let Some(path) = std::env::var_os(var) else {
-            eprintln!("SKIPPED {name}: {var} is not set (run scripts/firmware-qemu)");
+            eprintln!("SKIPPED {name}: {var} is not set (run scripts/firmware-qemu or scripts/softcore)");
             continue;
         };
         let uart = std::fs::read(&path).unwrap();

@@ -1,6 +1,7 @@
 //! PRIMAS box firmware for QEMU: one camera, one rendered frame from flash. With the
 //! `softcore` feature the RV32 build is the same for an FPGA soft-core's RTL
-//! (`scripts/softcore`), its counts then the core's cycles.
+//! (`scripts/softcore`, PicoRV32), its counts then the core's cycles; `vexriscv` also moves
+//! RAM and devices to that core's LiteX layout.
 //!
 //! Output on the UART: a stream-description packet, the frame's camera packet, and the
 //! packets of the frame's runs sent as edge events with grey values and without (a plain
@@ -256,9 +257,17 @@ mod target {
     );
 
     /// The 16550 UART of QEMU's virt machine.
+    #[cfg(not(feature = "vexriscv"))]
     const UART: usize = 0x1000_0000;
     /// QEMU's sifive_test device: writing 0x5555 ends the simulation successfully.
+    #[cfg(not(feature = "vexriscv"))]
     const TEST_DEVICE: usize = 0x0010_0000;
+    /// The same two devices on the VexRiscv board, in the I/O region (bit 31 set: not cached).
+    #[cfg(feature = "vexriscv")]
+    const UART: usize = 0xF000_0000;
+    /// See the other `TEST_DEVICE`.
+    #[cfg(feature = "vexriscv")]
+    const TEST_DEVICE: usize = 0xF010_0000;
 
     fn uart_write(b: u8) {
         // SAFETY: MMIO registers of the UART on this machine.
@@ -268,7 +277,7 @@ mod target {
         }
     }
 
-    #[cfg(not(feature = "softcore"))]
+    #[cfg(not(any(feature = "softcore", feature = "vexriscv")))]
     fn instret() -> u64 {
         let (lo, hi): (u32, u32);
         // SAFETY: reading the instruction-retired counter CSRs has no side effects.
@@ -280,7 +289,7 @@ mod target {
 
     /// On a soft-core the count is the core's own cycle counter (the user-level `cycle` CSR;
     /// PicoRV32 has no machine-mode counters): cycles, not instructions.
-    #[cfg(feature = "softcore")]
+    #[cfg(any(feature = "softcore", feature = "vexriscv"))]
     fn instret() -> u64 {
         let (lo, hi): (u32, u32);
         // SAFETY: reading the cycle counter CSRs has no side effects.

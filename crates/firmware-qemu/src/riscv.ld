@@ -1,5 +1,6 @@
 /* QEMU virt (RV32): the ELF is loaded into RAM at 0x80000000 with -bios none. */
-MEMORY { RAM : ORIGIN = 0x80000000, LENGTH = 16M }
+/* RAM: QEMU virt's at 0x80000000, or another board's (build.rs writes riscv-memory.x). */
+INCLUDE riscv-memory.x
 ENTRY(_start)
 SECTIONS
 {
