@@ -313,28 +313,34 @@ impl<'a> Matcher<'a> {
         let cams = self.rig.cameras;
         let n_cams = used.len();
         let tol = self.options.epipolar_tol_px;
-        let mut edges: Vec<Vec<Vec<(usize, usize, f64)>>> = vec![vec![Vec::new(); n_cams]; n_cams];
+        let counts: Vec<usize> = used.iter().map(Vec::len).collect();
+        let mut pairs: Vec<Vec<Adjacency>> =
+            counts.iter().map(|&n| (0..n_cams).map(|_| Adjacency::empty(n)).collect()).collect();
         let mut near = Vec::new();
         for a in 0..n_cams {
             for b in a + 1..n_cams {
+                // Camera a's rays in order, each one's partners by index: already the
+                // adjacency of (a, b); (b, a) is its transpose.
+                let forward = &mut pairs[a][b];
                 for (i, ray) in rays[a].iter().enumerate() {
-                    let Some(ray) = ray.filter(|_| !used[a][i]) else { continue };
-                    let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b]) else { continue };
-                    near.clear();
-                    for segment in curve.windows(2) {
-                        grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                    if let Some(ray) = ray.filter(|_| !used[a][i])
+                        && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b])
+                    {
+                        near.clear();
+                        for segment in curve.windows(2) {
+                            grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                        }
+                        // A centre near two segments keeps its smaller distance.
+                        near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+                        near.dedup_by_key(|p| p.0);
+                        forward.members.extend(near.iter().filter(|&&(j, _)| rays[b][j].is_some()));
                     }
-                    // A centre near two segments keeps its smaller distance.
-                    near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
-                    near.dedup_by_key(|p| p.0);
-                    for &(j, d2) in near.iter().filter(|&&(j, _)| rays[b][j].is_some()) {
-                        edges[a][b].push((i, j, d2));
-                        edges[b][a].push((j, i, d2));
-                    }
+                    forward.starts[i + 1] = forward.members.len();
                 }
+                pairs[b][a] = pairs[a][b].transpose(counts[b]);
             }
         }
-        EpipolarGraph::new(centres.iter().map(Vec::len).collect(), edges)
+        EpipolarGraph { counts, pairs }
     }
 
     /// Candidates through refractive windows, as OpenPTV forms them: every set of `size`
@@ -708,31 +714,35 @@ struct Adjacency {
     members: Vec<(usize, f64)>,
 }
 
-impl EpipolarGraph {
-    /// From each ordered pair's edges `(i in a, j in b, distance²)`, in any order.
-    fn new(counts: Vec<usize>, edges: Vec<Vec<Vec<(usize, usize, f64)>>>) -> Self {
-        let pairs = edges
-            .into_iter()
-            .enumerate()
-            .map(|(a, row)| {
-                row.into_iter()
-                    .map(|mut e| {
-                        e.sort_unstable_by_key(|&(i, j, _)| (i, j));
-                        let mut starts = vec![0; counts[a] + 1];
-                        for &(i, _, _) in &e {
-                            starts[i + 1] += 1;
-                        }
-                        for i in 0..counts[a] {
-                            starts[i + 1] += starts[i];
-                        }
-                        Adjacency { starts, members: e.into_iter().map(|(_, j, d2)| (j, d2)).collect() }
-                    })
-                    .collect()
-            })
-            .collect();
-        EpipolarGraph { counts, pairs }
+impl Adjacency {
+    /// No partners for any of `n` centres.
+    fn empty(n: usize) -> Self {
+        Adjacency { starts: vec![0; n + 1], members: Vec::new() }
     }
 
+    /// The same pairs seen from the other camera (`n` centres there), each list ascending.
+    fn transpose(&self, n: usize) -> Self {
+        let mut starts = vec![0; n + 1];
+        for &(j, _) in &self.members {
+            starts[j + 1] += 1;
+        }
+        for j in 0..n {
+            starts[j + 1] += starts[j];
+        }
+        let mut fill = starts.clone();
+        let mut members = vec![(0, 0.0); self.members.len()];
+        // Rows in ascending order, so each transposed list comes out ascending.
+        for i in 0..self.starts.len() - 1 {
+            for &(j, d2) in &self.members[self.starts[i]..self.starts[i + 1]] {
+                members[fill[j]] = (i, d2);
+                fill[j] += 1;
+            }
+        }
+        Adjacency { starts, members }
+    }
+}
+
+impl EpipolarGraph {
     /// Centre i of camera a's partners in camera b with their squared distances, by index.
     fn partners(&self, a: usize, i: usize, b: usize) -> &[(usize, f64)] {
         let Adjacency { starts, members } = &self.pairs[a][b];
