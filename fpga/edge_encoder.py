@@ -36,6 +36,19 @@ def event_layout(pixel_bits):
     )
 
 
+def pixel_inputs(pixel_bits):
+    """The ports a pixel stream drives, shared by `EdgeEncoder` and `EdgeFifo`."""
+    return {
+        "pixel": In(pixel_bits),
+        "valid": In(1),
+        "last": In(1),
+        "line": In(16),
+        "threshold": In(pixel_bits),
+        "saturation": In(pixel_bits),
+        "clear": In(1),
+    }
+
+
 class EdgeEncoder(wiring.Component):
     """Threshold comparator and run encoder, one pixel a clock.
 
@@ -50,15 +63,9 @@ class EdgeEncoder(wiring.Component):
         self.pixel_bits = pixel_bits
         super().__init__(
             {
-                "pixel": In(pixel_bits),
-                "valid": In(1),
-                "last": In(1),
-                "line": In(16),
-                "threshold": In(pixel_bits),
-                "saturation": In(pixel_bits),
+                **pixel_inputs(pixel_bits),
                 "run_event": Out(event_layout(pixel_bits)),
                 "run_valid": Out(1),
-                "clear": In(1),
                 "too_long": Out(1),
             }
         )
@@ -173,13 +180,7 @@ class EdgeFifo(wiring.Component):
         layout = event_layout(pixel_bits)
         super().__init__(
             {
-                "pixel": In(pixel_bits),
-                "valid": In(1),
-                "last": In(1),
-                "line": In(16),
-                "threshold": In(pixel_bits),
-                "saturation": In(pixel_bits),
-                "clear": In(1),
+                **pixel_inputs(pixel_bits),
                 "r_data": Out(layout),
                 "r_en": In(1),
                 "r_rdy": Out(1),
@@ -194,14 +195,8 @@ class EdgeFifo(wiring.Component):
         m.submodules.encoder = encoder = EdgeEncoder(self.pixel_bits)
         width = event_layout(self.pixel_bits).size
         m.submodules.queue = queue = fifo.SyncFIFO(width=width, depth=self.depth)
+        m.d.comb += [getattr(encoder, name).eq(getattr(self, name)) for name in pixel_inputs(self.pixel_bits)]
         m.d.comb += [
-            encoder.pixel.eq(self.pixel),
-            encoder.valid.eq(self.valid),
-            encoder.last.eq(self.last),
-            encoder.line.eq(self.line),
-            encoder.threshold.eq(self.threshold),
-            encoder.saturation.eq(self.saturation),
-            encoder.clear.eq(self.clear),
             self.too_long.eq(encoder.too_long),
             queue.w_data.eq(encoder.run_event.as_value()),
             queue.w_en.eq(encoder.run_valid),

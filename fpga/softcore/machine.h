@@ -4,7 +4,9 @@
 #pragma once
 #include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <memory>
 #include <vector>
 
 struct Board {
@@ -21,6 +23,9 @@ class Machine {
     static constexpr uint32_t RAM_SIZE = 16u << 20;
 
     Machine(Board board, FILE* uart) : board_(board), uart_(uart), ram_(RAM_SIZE, 0) {}
+    ~Machine() { std::fclose(uart_); }
+    Machine(const Machine&) = delete;
+    Machine& operator=(const Machine&) = delete;
 
     // Copies the ELF's loadable segments into RAM; false if it is not a 32-bit RISC-V ELF that fits.
     bool load_elf(const char* path) {
@@ -94,3 +99,35 @@ class Machine {
     std::vector<uint8_t> ram_;
     int status_ = -1;
 };
+
+// The harnesses' command line, `FIRMWARE.elf UART.out [MAX_CYCLES]`: the machine with the
+// firmware loaded, or null after saying why (exit status 2).
+inline std::unique_ptr<Machine> machine_from_args(int argc, char** argv, Board board, uint64_t& max_cycles) {
+    if (argc < 3) {
+        std::fprintf(stderr, "usage: %s FIRMWARE.elf UART.out [MAX_CYCLES]\n", argv[0]);
+        return nullptr;
+    }
+    FILE* uart = std::fopen(argv[2], "wb");
+    if (!uart) {
+        std::fprintf(stderr, "%s: cannot write\n", argv[2]);
+        return nullptr;
+    }
+    auto machine = std::make_unique<Machine>(board, uart);
+    if (!machine->load_elf(argv[1])) {
+        std::fprintf(stderr, "%s: not a 32-bit RISC-V ELF for RAM at 0x%08x\n", argv[1], board.ram_base);
+        return nullptr;
+    }
+    max_cycles = argc > 3 ? std::strtoull(argv[3], nullptr, 10) : 2000000000ull;
+    return machine;
+}
+
+// The end of a run: prints the cycles and gives the process's exit status (0 when the
+// firmware exited with 0x5555, 5 when it never exited).
+inline int finish(const Machine& machine, uint64_t cycles) {
+    std::printf("cycles %llu\n", (unsigned long long)cycles);
+    if (machine.status() < 0) {
+        std::fprintf(stderr, "no exit after %llu cycles\n", (unsigned long long)cycles);
+        return 5;
+    }
+    return machine.status();
+}

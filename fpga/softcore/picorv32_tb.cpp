@@ -6,7 +6,6 @@
 // the firmware wrote 0x5555 to the exit device, non-zero on a trap, a bus error, another exit
 // code or the cycle limit.
 #include <cstdio>
-#include <cstdlib>
 #include <memory>
 
 #include "Vpicorv32.h"
@@ -14,21 +13,10 @@
 #include "verilated.h"
 
 int main(int argc, char** argv) {
-    if (argc < 3) {
-        std::fprintf(stderr, "usage: %s FIRMWARE.elf UART.out [MAX_CYCLES]\n", argv[0]);
-        return 2;
-    }
-    FILE* uart = std::fopen(argv[2], "wb");
-    if (!uart) {
-        std::fprintf(stderr, "%s: cannot write\n", argv[2]);
-        return 2;
-    }
-    Machine machine(VIRT, uart);
-    if (!machine.load_elf(argv[1])) {
-        std::fprintf(stderr, "%s: not a 32-bit RISC-V ELF for RAM at 0x%08x\n", argv[1], VIRT.ram_base);
-        return 2;
-    }
-    uint64_t max_cycles = argc > 3 ? std::strtoull(argv[3], nullptr, 10) : 2000000000ull;
+    uint64_t max_cycles = 0;
+    auto owned = machine_from_args(argc, argv, VIRT, max_cycles);
+    if (!owned) return 2;
+    Machine& machine = *owned;
     auto context = std::make_unique<VerilatedContext>();
     auto core = std::make_unique<Vpicorv32>(context.get());
     core->resetn = 0;
@@ -64,11 +52,5 @@ int main(int argc, char** argv) {
             return 4;
         }
     }
-    std::fclose(uart);
-    std::printf("cycles %llu\n", (unsigned long long)cycles);
-    if (machine.status() < 0) {
-        std::fprintf(stderr, "no exit after %llu cycles\n", (unsigned long long)cycles);
-        return 5;
-    }
-    return machine.status();
+    return finish(machine, cycles);
 }

@@ -3,7 +3,6 @@
 //
 // Usage: vexriscv_tb FIRMWARE.elf UART.out [MAX_CYCLES]; as picorv32_tb.
 #include <cstdio>
-#include <cstdlib>
 #include <memory>
 
 #include "VVexRiscv.h"
@@ -11,21 +10,10 @@
 #include "verilated.h"
 
 int main(int argc, char** argv) {
-    if (argc < 3) {
-        std::fprintf(stderr, "usage: %s FIRMWARE.elf UART.out [MAX_CYCLES]\n", argv[0]);
-        return 2;
-    }
-    FILE* uart = std::fopen(argv[2], "wb");
-    if (!uart) {
-        std::fprintf(stderr, "%s: cannot write\n", argv[2]);
-        return 2;
-    }
-    Machine machine(LITEX, uart);
-    if (!machine.load_elf(argv[1])) {
-        std::fprintf(stderr, "%s: not a 32-bit RISC-V ELF for RAM at 0x%08x\n", argv[1], LITEX.ram_base);
-        return 2;
-    }
-    uint64_t max_cycles = argc > 3 ? std::strtoull(argv[3], nullptr, 10) : 2000000000ull;
+    uint64_t max_cycles = 0;
+    auto owned = machine_from_args(argc, argv, LITEX, max_cycles);
+    if (!owned) return 2;
+    Machine& machine = *owned;
     auto context = std::make_unique<VerilatedContext>();
     auto core = std::make_unique<VVexRiscv>(context.get());
     core->externalResetVector = LITEX.ram_base;
@@ -75,11 +63,5 @@ int main(int argc, char** argv) {
         core->eval();
         ++cycles;
     }
-    std::fclose(uart);
-    std::printf("cycles %llu\n", (unsigned long long)cycles);
-    if (machine.status() < 0) {
-        std::fprintf(stderr, "no exit after %llu cycles\n", (unsigned long long)cycles);
-        return 5;
-    }
-    return machine.status();
+    return finish(machine, cycles);
 }

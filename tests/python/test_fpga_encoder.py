@@ -65,3 +65,53 @@ def test_a_line_past_the_limit_is_cut_where_the_firmware_cuts_it(verilator):
     assert ours == firmware_events(16, lines)
     assert ours[-2][:3] == (0, 65_500, 65_535) and ours[-2][9] == 0
     assert ours[-1][:3] == (1, 1, 3)
+
+
+def test_fifo_keeps_what_fits_and_counts_what_it_drops():
+    """EdgeFifo of depth 4 on a line of ten runs, not read: the first four events are kept in
+    order, six are counted as dropped and `overflow` is set; `clear` resets both."""
+    from amaranth.sim import Simulator
+
+    from edge_encoder import EdgeFifo, event_layout
+
+    pixels = [0, 200] * 10 + [0]
+    want = firmware_events(8, [(3, 100, 255, pixels)])
+    fifo = EdgeFifo(8, depth=4)
+    seen = {}
+
+    async def bench(ctx):
+        ctx.set(fifo.threshold, 100)
+        ctx.set(fifo.saturation, 255)
+        ctx.set(fifo.line, 3)
+        for i, p in enumerate(pixels):
+            ctx.set(fifo.pixel, p)
+            ctx.set(fifo.valid, 1)
+            ctx.set(fifo.last, i + 1 == len(pixels))
+            await ctx.tick()
+        ctx.set(fifo.valid, 0)
+        await ctx.tick().repeat(2)
+        seen["dropped"], seen["overflow"] = ctx.get(fifo.dropped), ctx.get(fifo.overflow)
+        kept = []
+        while ctx.get(fifo.r_rdy):
+            kept.append(ctx.get(fifo.r_data))
+            ctx.set(fifo.r_en, 1)
+            await ctx.tick()
+            ctx.set(fifo.r_en, 0)
+        seen["kept"] = kept
+        ctx.set(fifo.clear, 1)
+        await ctx.tick()
+        ctx.set(fifo.clear, 0)
+        seen["after_clear"] = (ctx.get(fifo.dropped), ctx.get(fifo.overflow))
+
+    sim = Simulator(fifo)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    assert len(want) == 10
+    assert (seen["dropped"], seen["overflow"]) == (6, 1)
+    got = [
+        tuple(int(getattr(e, name)) for name in encoder_sim.FIELDS) for e in seen["kept"]
+    ]
+    assert encoder_sim.parse_events("\n".join(" ".join(map(str, g)) for g in got)) == want[:4]
+    assert seen["after_clear"] == (0, 0)
+    assert event_layout(8).size == 163
