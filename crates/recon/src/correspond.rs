@@ -4,9 +4,11 @@
 //! camera and takes the nearest unused centre within a gate; two or more such views are
 //! triangulated and kept if they agree. (2) The remaining centres are paired by epipolar
 //! distance over every camera pair, each pair triangulated and extended to every other camera
-//! whose nearest unused centre reprojects within tolerance. (3) Candidates are taken
-//! greedily — most views first, then lowest reprojection error — each 2D centre used at most
-//! once. A two-view candidate is only taken when it is unambiguous (neither of its centres
+//! whose nearest unused centre reprojects within tolerance. Through refractive windows the
+//! pairs come from epipolar curves and the candidates are, as in OpenPTV, the cliques of that
+//! epipolar graph (one centre per camera, every two partners), scored by their epipolar
+//! distances. (3) Candidates are taken greedily — most views first, then lowest error — each
+//! 2D centre used at most once; through windows each is triangulated when it is reached. A two-view candidate is only taken when it is unambiguous (neither of its centres
 //! has another epipolar partner left), which is what suppresses ghost points (false
 //! intersections) in two-camera set-ups; the tracker's predictions resolve the rest.
 
@@ -132,7 +134,8 @@ impl<'a> Matcher<'a> {
             }
         }
 
-        // (2) Candidates from epipolar pairs, extended to the other cameras.
+        // (2) Candidates: straight rays, epipolar pairs extended to the other cameras; through
+        // windows, the cliques of the epipolar graph (formed in step 3).
         // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
         // partners[(offset[c] + k) · n_cams + other].
         let mut offset = Vec::with_capacity(n_cams + 1);
