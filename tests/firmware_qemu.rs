@@ -8,8 +8,23 @@ use primas_firmware_core::scan::scan_line_u8;
 use primas_firmware_core::wire::{StreamDescription, encode_description};
 use primas_firmware_core::{CameraPipeline, CentreMethod, Config, EdgeEvent, Run, RunSink};
 
-/// The bytes the firmware sends, computed by the host build of the same code.
+/// The packets the firmware sends, computed by the host build of the same code: the stream
+/// description, the frame's packet, and its runs' packets as edge events with grey values and
+/// from a plain comparator.
+struct HostPackets {
+    description: Vec<u8>,
+    frame: Vec<u8>,
+    edge: Vec<u8>,
+    edge_binary: Vec<u8>,
+}
+
+/// The bytes the firmware sends after the frame from pixels (the QEMU and soft-core images).
 fn host_bytes() -> Vec<u8> {
+    let p = host_packets();
+    [p.description, p.frame, p.edge, p.edge_binary].concat()
+}
+
+fn host_packets() -> HostPackets {
     let frame =
         std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/frames/primas-604x288-30.gray")).unwrap();
     // The same configuration as crates/firmware-qemu/src/main.rs.
@@ -19,9 +34,9 @@ fn host_bytes() -> Vec<u8> {
     let mut d = StreamDescription { rate_millihz: 100_000, camera_count: 1, ..StreamDescription::default() };
     d.cameras[0] = pipeline.description();
     let n = encode_description(&d, &mut buf).unwrap();
-    let mut out = buf[..n].to_vec();
+    let description = buf[..n].to_vec();
     let n = pipeline.process_u8(&frame, 0, &mut buf).unwrap();
-    out.extend_from_slice(&buf[..n]);
+    let frame_packet = buf[..n].to_vec();
     assert_eq!(pipeline.markers().len(), 30, "the frame holds 30 markers");
     // The frame's runs as edge events with grey values, then from a plain comparator.
     let mut events = Vec::new();
@@ -29,15 +44,16 @@ fn host_bytes() -> Vec<u8> {
         let mut recorder = EventRecorder { events: &mut events, line: y as u16, pixels: line };
         scan_line_u8(line, 60, 255, &mut recorder);
     }
-    for (grey, method) in [(true, CentreMethod::Edge), (false, CentreMethod::Binary)] {
+    let [edge, edge_binary] = [true, false].map(|grey| {
         let events: Vec<EdgeEvent> =
             events.iter().map(|e| EdgeEvent { grey: if grey { e.grey } else { None }, ..*e }).collect();
+        let method = if grey { CentreMethod::Edge } else { CentreMethod::Binary };
         let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, method);
         let n = pipeline.process_edges(&events, 0, &mut buf).unwrap();
         assert_eq!(pipeline.markers().len(), 30, "the events hold 30 markers");
-        out.extend_from_slice(&buf[..n]);
-    }
-    out
+        buf[..n].to_vec()
+    });
+    HostPackets { description, frame: frame_packet, edge, edge_binary }
 }
 
 struct EventRecorder<'a> {
@@ -127,4 +143,31 @@ fn qemu_firmware_sends_the_host_bytes_within_budget() {
     if std::env::var_os("PRIMAS_FIRMWARE_UART_ARM").is_some() {
         assert_eq!(ran, 2);
     }
+}
+
+/// The box co-simulated (`scripts/softcore`): the frame's grey lines played into the edge
+/// encoder's RTL, its FIFO read by the firmware on PicoRV32's RTL. The UART carries the stream
+/// description and the two packets of the frame's edge events, equal to the host build's; no
+/// event was dropped or lost.
+#[test]
+fn cosimulated_encoder_and_core_send_the_host_packets() {
+    let Some(path) = std::env::var_os("PRIMAS_FIRMWARE_UART_COSIM") else {
+        eprintln!("SKIPPED the co-simulation: PRIMAS_FIRMWARE_UART_COSIM is not set (run scripts/softcore)");
+        return;
+    };
+    let p = host_packets();
+    let uart = std::fs::read(&path).unwrap();
+    let text_at = uart.windows(6).position(|w| w == b"\nCOSIM").expect("the firmware printed its counts");
+    assert_eq!(
+        &uart[..text_at],
+        &[p.description, p.edge, p.edge_binary].concat()[..],
+        "UART bytes equal the host build's"
+    );
+    let line = String::from_utf8_lossy(&uart[text_at + 1..]).trim().to_string();
+    let c = counts(&line);
+    assert_eq!((c["events"], c["dropped"], c["lost"]), (162.0, 0.0, 0.0), "{line}");
+    println!(
+        "co-simulation: 162 events from the encoder's FIFO while the frame's lines arrived ({:.0} cycles), then {:.0} cycles to the grey edge packet and {:.0} to the comparator's [{line}]",
+        c["wait"], c["edge"], c["edge_binary"]
+    );
 }

@@ -13,6 +13,8 @@
 //! marker.
 #![no_std]
 #![no_main]
+// The co-simulation sends only what the encoder delivers: the rest of the frame path rests.
+#![cfg_attr(feature = "cosim", allow(dead_code, unused_imports))]
 
 use primas_firmware_core::blob::ring_weight_floor;
 use primas_firmware_core::wire::{StreamDescription, encode_description};
@@ -43,19 +45,52 @@ impl RunSink for EventRecorder<'_> {
     }
 }
 
-/// The firmware proper, independent of the target: `write` sends one byte, `count` reads an
-/// instruction counter.
-fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
-    // The sim's frame: background 10, noise 2 grey levels; the ring centre is sent.
-    let config = Config { weight_floor: ring_weight_floor(10, 2, THRESHOLD), ..Config::new(WIDTH, HEIGHT, THRESHOLD) };
-    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, CentreMethod::Ring);
-    let mut buf = [0u8; 1024];
+/// The sim's frame: background 10, noise 2 grey levels.
+fn config() -> Config {
+    Config { weight_floor: ring_weight_floor(10, 2, THRESHOLD), ..Config::new(WIDTH, HEIGHT, THRESHOLD) }
+}
 
+/// Sends the stream description of the one camera (its ring centre) and returns that camera's
+/// pipeline.
+fn send_description(write: &mut impl FnMut(u8), buf: &mut [u8]) -> CameraPipeline<128, 64, 64> {
+    let pipeline = CameraPipeline::<128, 64, 64>::new(0, config(), CentreMethod::Ring);
     let mut description = StreamDescription { rate_millihz: 100_000, camera_count: 1, ..StreamDescription::default() };
     description.cameras[0] = pipeline.description();
-    if let Ok(n) = encode_description(&description, &mut buf) {
+    if let Ok(n) = encode_description(&description, buf) {
         buf.iter().take(n).for_each(|&b| write(b));
     }
+    pipeline
+}
+
+/// One frame of edge events through a pipeline to its packet, sent when `send`; the count
+/// it took.
+fn events_to_packet(
+    events: &[EdgeEvent],
+    method: CentreMethod,
+    send: bool,
+    write: &mut impl FnMut(u8),
+    count: &impl Fn() -> u64,
+    buf: &mut [u8],
+) -> u64 {
+    let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config(), method);
+    let t0 = count();
+    let packet = pipeline.process_edges(events, 0, buf);
+    let n = count() - t0;
+    if let Ok(len) = packet
+        && send
+    {
+        buf.iter().take(len).for_each(|&b| write(b));
+    }
+    n
+}
+
+/// The firmware proper, independent of the target: `write` sends one byte, `count` reads an
+/// instruction counter.
+#[cfg(not(feature = "cosim"))]
+fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
+    let mut buf = [0u8; 1024];
+    let config = config();
+    let mut pipeline = send_description(write, &mut buf);
 
     let t0 = count();
     let packet = pipeline.process_u8(FRAME, 0, &mut buf);
@@ -92,23 +127,11 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
         n_events += recorder.len;
     }
     let events = events.get_mut(..n_events).unwrap_or(&mut []);
-    let mut time_events = |events: &[EdgeEvent], method: CentreMethod, send: bool| {
-        let mut pipeline = CameraPipeline::<128, 64, 64>::new(0, config, method);
-        let t0 = count();
-        let packet = pipeline.process_edges(events, 0, &mut buf);
-        let n = count() - t0;
-        if let Ok(len) = packet
-            && send
-        {
-            buf.iter().take(len).for_each(|&b| write(b));
-        }
-        n
-    };
-    let edge_count = time_events(events, CentreMethod::Edge, true);
+    let edge_count = events_to_packet(events, CentreMethod::Edge, true, write, count, &mut buf);
     for e in events.iter_mut() {
         e.grey = None;
     }
-    let binary_count = time_events(events, CentreMethod::Binary, true);
+    let binary_count = events_to_packet(events, CentreMethod::Binary, true, write, count, &mut buf);
 
     // Comparator events of m separate bars, 5 px wide and l lines tall, side by side: the
     // four counts give the cost per run, per line and per marker apart (not sent).
@@ -124,7 +147,7 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
                 }
             }
         }
-        *slot = time_events(bars.get(..n).unwrap_or(&[]), CentreMethod::Binary, false);
+        *slot = events_to_packet(bars.get(..n).unwrap_or(&[]), CentreMethod::Binary, false, write, count, &mut buf);
     }
 
     let mut text = TextWriter { write };
@@ -146,6 +169,58 @@ fn run(write: &mut impl FnMut(u8), count: &impl Fn() -> u64) {
             text.str(",");
         }
         text.num(c);
+    }
+    text.str("\n");
+}
+
+/// The box with its edge encoder in logic (`scripts/softcore`'s co-simulation): after the
+/// stream description, `start` lets the camera's lines flow into the encoder; the frame's
+/// runs arrive from its FIFO (`next_event`, `None` once the frame is over) and go to their
+/// packets as `run` sends the events it makes itself. Then the text line
+/// `COSIM events=N dropped=N lost=N wait=N edge=N edge_binary=N`: events taken, events the
+/// FIFO dropped (`dropped`), events beyond this firmware's 512, and the counts of the
+/// frame's arrival and of its two packets.
+#[cfg(feature = "cosim")]
+fn run_events(
+    write: &mut impl FnMut(u8),
+    count: &impl Fn() -> u64,
+    start: &mut impl FnMut(),
+    next_event: &mut impl FnMut() -> Option<EdgeEvent>,
+    dropped: &impl Fn() -> u32,
+) {
+    let mut buf = [0u8; 1024];
+    send_description(write, &mut buf);
+    let mut events = [EdgeEvent { line: 0, leading: 0, trailing: 1, grey: None }; 512];
+    let (mut n, mut lost) = (0usize, 0u64);
+    start();
+    let t0 = count();
+    while let Some(event) = next_event() {
+        match events.get_mut(n) {
+            Some(slot) => {
+                *slot = event;
+                n += 1;
+            }
+            None => lost += 1,
+        }
+    }
+    let wait = count() - t0;
+    let events = events.get_mut(..n).unwrap_or(&mut []);
+    let edge = events_to_packet(events, CentreMethod::Edge, true, write, count, &mut buf);
+    for e in events.iter_mut() {
+        e.grey = None;
+    }
+    let binary = events_to_packet(events, CentreMethod::Binary, true, write, count, &mut buf);
+    let mut text = TextWriter { write };
+    for (name, value) in [
+        ("\nCOSIM events=", n as u64),
+        (" dropped=", u64::from(dropped())),
+        (" lost=", lost),
+        (" wait=", wait),
+        (" edge=", edge),
+        (" edge_binary=", binary),
+    ] {
+        text.str(name);
+        text.num(value);
     }
     text.str("\n");
 }
@@ -307,9 +382,68 @@ mod target {
         }
     }
 
+    #[cfg(not(feature = "cosim"))]
     #[unsafe(no_mangle)]
     extern "C" fn primas_main() -> ! {
         super::run(&mut uart_write, &instret);
+        exit(0x5555)
+    }
+
+    /// The edge encoder's FIFO as the co-simulation maps it (fpga/softcore/cosim_tb.cpp):
+    /// +0 status (bit 0 an event waiting, bit 1 the frame over, bits 16–31 events dropped),
+    /// +4 … +28 the waiting event in seven words (line | leading << 16; trailing | flags << 16,
+    /// the flags before-valid, after-valid, saturated; weight; weight_x low, high;
+    /// before | first << 16; last | after << 16: reading the last takes the event), +32 start
+    /// (write: the camera's lines begin).
+    #[cfg(feature = "cosim")]
+    const FIFO: usize = 0x2000_0000;
+
+    #[cfg(feature = "cosim")]
+    fn fifo(offset: usize) -> u32 {
+        // SAFETY: MMIO registers of the co-simulated FIFO.
+        unsafe { core::ptr::read_volatile((FIFO + offset) as *const u32) }
+    }
+
+    #[cfg(feature = "cosim")]
+    fn next_event() -> Option<primas_firmware_core::EdgeEvent> {
+        use primas_firmware_core::{EdgeEvent, EdgeGrey};
+        loop {
+            let status = fifo(0);
+            if status & 1 != 0 {
+                let words = [fifo(4), fifo(8), fifo(12), fifo(16), fifo(20), fifo(24), fifo(28)];
+                let [w0, w1, weight, x_low, x_high, w5, w6] = words;
+                let low = |w: u32| (w & 0xffff) as u16;
+                let high = |w: u32| (w >> 16) as u16;
+                let flags = high(w1);
+                return Some(EdgeEvent {
+                    line: low(w0),
+                    leading: high(w0),
+                    trailing: low(w1),
+                    grey: Some(EdgeGrey {
+                        weight,
+                        weight_x: u64::from(x_low) | (u64::from(x_high) << 32),
+                        before: (flags & 1 != 0).then_some(low(w5)),
+                        first: high(w5),
+                        last: low(w6),
+                        after: (flags & 2 != 0).then_some(high(w6)),
+                        saturated: flags & 4 != 0,
+                    }),
+                });
+            }
+            if status & 2 != 0 {
+                return None;
+            }
+        }
+    }
+
+    #[cfg(feature = "cosim")]
+    #[unsafe(no_mangle)]
+    extern "C" fn primas_main() -> ! {
+        let mut start = || {
+            // SAFETY: MMIO register of the co-simulated FIFO.
+            unsafe { core::ptr::write_volatile((FIFO + 32) as *mut u32, 1) };
+        };
+        super::run_events(&mut uart_write, &instret, &mut start, &mut next_event, &|| fifo(0) >> 16);
         exit(0x5555)
     }
 
