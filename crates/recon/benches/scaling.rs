@@ -1,18 +1,21 @@
 //! The scaling table of studio-scale reconstruction: the cost of one frame against cameras
 //! (6, 12, 24, 40 on a ring, 2048 × 1088) and markers (30, 100, 200, 400 moving through a
-//! 4 m volume), for correspondence + triangulation + tracking (`reconstruct`, predictions
-//! claim most centres) and for correspondence alone (`Matcher::frame`, no predictions), with
+//! 4 m volume), for correspondence + triangulation + tracking (`Tracker::process` once tracks run:
+//! predictions claim most centres) and for correspondence alone (`Matcher::frame`, no predictions), with
 //! the exponents of a least-squares fit `cost ∝ camerasᵃ · markersᵇ`.
 //!
-//! Run: `cargo bench -p primas-recon --bench scaling`
+//! Run: `cargo bench -p primas-recon --bench scaling` (`-- 40x200` for one configuration,
+//! `-- --tracked-only` without the correspondence alone, `-- --frames=N`: to profile them).
 
 use std::f64::consts::TAU;
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
-use primas_recon::{CorrespondOptions, Matcher, TrackerOptions, reconstruct};
+use std::collections::BTreeSet;
+
+use primas_recon::{CorrespondOptions, FrameReport, Matcher, Point, Tracker, TrackerOptions};
 use primas_sim::scene::{Frame, Scene};
-use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
+use primas_sim::{Observation, ObserveSettings, Rig, RingLayout, Sensor, Volume};
 use rand::{Rng, SeedableRng};
 
 /// `markers` markers, each swinging on its own ellipse (0.1–0.3 m, 0.2–1 Hz) about a point of
@@ -58,6 +61,64 @@ fn swarm(volume: &Volume, markers: usize, frames: usize, seed: u64) -> Scene {
     }
 }
 
+/// The marker more than half of a point's views are images of, and how many views are not.
+fn marker_of(point: &Point, truth: &[Vec<Observation>]) -> Option<(usize, usize)> {
+    let markers: Vec<usize> =
+        point.views.iter().filter_map(|&(c, k)| truth.get(c).and_then(|o| o.get(k)).map(|o| o.marker)).collect();
+    let of = |m: usize| markers.iter().filter(|&&n| n == m).count();
+    let (m, n) = markers.iter().map(|&m| (m, of(m))).max_by_key(|&(m, n)| (n, std::cmp::Reverse(m)))?;
+    (2 * n > point.views.len()).then_some((m, point.views.len() - n))
+}
+
+/// Points scored against the simulation's truth: markers seen by two or more cameras that
+/// have a point made mostly of their own images; ghosts (points with no such marker, or a
+/// marker's second point); and views taken from another marker (two images within the
+/// tolerance of each other in one camera).
+#[derive(Default)]
+struct Tally {
+    visible: usize,
+    found: usize,
+    points: usize,
+    ghosts: usize,
+    views: usize,
+    foreign_views: usize,
+}
+
+impl Tally {
+    fn frame<'p>(&mut self, points: impl Iterator<Item = &'p Point>, truth: &[Vec<Observation>], markers: usize) {
+        let mut cameras = vec![0usize; markers];
+        for o in truth.iter().flatten() {
+            cameras[o.marker] += 1;
+        }
+        self.visible += cameras.iter().filter(|&&n| n >= 2).count();
+        let mut found = vec![false; markers];
+        for point in points {
+            self.points += 1;
+            self.views += point.views.len();
+            match marker_of(point, truth) {
+                Some((m, foreign)) if !found[m] => {
+                    found[m] = true;
+                    self.foreign_views += foreign;
+                }
+                _ => self.ghosts += 1,
+            }
+        }
+        self.found += found.iter().filter(|&&f| f).count();
+    }
+
+    fn found_percent(&self) -> f64 {
+        100.0 * self.found as f64 / self.visible.max(1) as f64
+    }
+
+    fn ghost_percent(&self) -> f64 {
+        100.0 * self.ghosts as f64 / self.points.max(1) as f64
+    }
+
+    fn foreign_percent(&self) -> f64 {
+        100.0 * self.foreign_views as f64 / self.views.max(1) as f64
+    }
+}
+
 /// Least squares `ln cost = c + a ln cameras + b ln markers`: `(a, b)`.
 fn fit(rows: &[(f64, f64, f64)]) -> (f64, f64) {
     let (mut ata, mut atb) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
@@ -71,49 +132,95 @@ fn fit(rows: &[(f64, f64, f64)]) -> (f64, f64) {
 }
 
 fn main() {
+    // `CAMERASxMARKERS` arguments pick configurations (cargo passes `--bench` too).
+    let only: Vec<(usize, usize)> = std::env::args()
+        .skip(1)
+        .filter_map(|a| {
+            let (c, m) = a.split_once('x')?;
+            Some((c.parse().ok()?, m.parse().ok()?))
+        })
+        .collect();
+    let tracked_only = std::env::args().any(|a| a == "--tracked-only");
+    let frames_given: Option<usize> = std::env::args().find_map(|a| a.strip_prefix("--frames=")?.parse().ok());
     let volume = Volume::cube_on_floor(4.0);
     let options = CorrespondOptions::for_noise(0.1);
     println!(
-        "cost per frame, µs, one core (tracked: reconstruct over the frames; alone: Matcher::frame without predictions)"
+        "cost per frame, µs, one core (tracked: Tracker::process once the tracks run; alone: Matcher::frame without predictions)"
     );
-    println!("cameras markers  seen/cam  tracked   alone  points  points (tracked, alone: a frame)");
+    println!(
+        "cameras markers  seen/cam  tracked   alone  points  points  found %  ghost % swapped  found %  ghost % swapped  one track"
+    );
+    println!(
+        "                                            (tracked, alone: a frame)   (tracked: % points, % views)    (alone)"
+    );
     let (mut tracked_rows, mut alone_rows) = (Vec::new(), Vec::new());
     for cams in [6usize, 12, 24, 40] {
         let rig = Rig::around(cams, Sensor::modern(60.0), &volume, RingLayout::default(), 1);
         for markers in [30usize, 100, 200, 400] {
+            if !only.is_empty() && !only.contains(&(cams, markers)) {
+                continue;
+            }
             // Fewer frames where a frame costs more: each configuration about a second.
-            let frames = (400_000 / (cams * markers)).clamp(20, 500);
+            let frames = frames_given.unwrap_or((400_000 / (cams * markers)).clamp(20, 500)).max(3);
             let scene = swarm(&volume, markers, frames, 7);
             let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 1);
             let centres: Vec<Vec<Vec<Vector2<f64>>>> =
                 obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
-            let t = Instant::now();
-            let rec = reconstruct(
-                &rig.cameras,
-                &centres,
-                TrackerOptions { correspond: options, ..TrackerOptions::default() },
-            );
-            let tracked = t.elapsed().as_secs_f64() / frames as f64;
-            let points: usize = rec.points.iter().map(|f| f.iter().flatten().count()).sum();
-            let matcher = Matcher::new(&rig.cameras, options);
-            let alone_frames = frames.min(20);
-            let t = Instant::now();
-            let mut alone_points = 0;
-            for frame in centres.iter().take(alone_frames) {
-                alone_points += matcher.frame(frame, &[]).len();
+            // The first frames start the tracks from correspondence alone (measured below):
+            // the tracked cost is that of the frames after them.
+            let mut tracker =
+                Tracker::new(&rig.cameras, TrackerOptions { correspond: options, ..TrackerOptions::default() });
+            let warm_up = 2;
+            for frame in &centres[..warm_up] {
+                tracker.process(frame);
             }
-            let alone = t.elapsed().as_secs_f64() / alone_frames as f64;
+            let t = Instant::now();
+            let reports: Vec<FrameReport> = centres[warm_up..].iter().map(|frame| tracker.process(frame)).collect();
+            let tracked = t.elapsed().as_secs_f64() / (frames - warm_up) as f64;
+            let points: usize = reports.iter().map(|r| r.points.len()).sum();
+            let mut tally = Tally::default();
+            let mut tracks_of: Vec<BTreeSet<u64>> = vec![BTreeSet::new(); markers];
+            for (report, truth) in reports.iter().zip(&obs[warm_up..]) {
+                tally.frame(report.points.iter().map(|p| &p.point), truth, markers);
+                for p in &report.points {
+                    if let Some((m, _)) = marker_of(&p.point, truth) {
+                        tracks_of[m].insert(p.track);
+                    }
+                }
+            }
+            let one_track = tracks_of.iter().filter(|t| t.len() == 1).count();
+            let matcher = Matcher::new(&rig.cameras, options);
+            let alone_frames = if tracked_only { 0 } else { frames.min(20) };
+            let t = Instant::now();
+            let alone_found: Vec<Vec<Point>> =
+                centres.iter().take(alone_frames).map(|frame| matcher.frame(frame, &[])).collect();
+            let alone = t.elapsed().as_secs_f64() / alone_frames.max(1) as f64;
+            let alone_points: usize = alone_found.iter().map(Vec::len).sum();
+            let mut alone_tally = Tally::default();
+            for (found, truth) in alone_found.iter().zip(&obs) {
+                alone_tally.frame(found.iter(), truth, markers);
+            }
             let seen = centres.iter().flatten().map(Vec::len).sum::<usize>() as f64 / (frames * cams) as f64;
             println!(
-                "{cams:>7} {markers:>7} {seen:>9.1} {:>8.0} {:>6.0} {:>7.1} {:>7.1}   ({frames} frames)",
+                "{cams:>7} {markers:>7} {seen:>9.1} {:>8.0} {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{markers}   ({frames} frames)",
                 tracked * 1e6,
                 alone * 1e6,
-                points as f64 / frames as f64,
-                alone_points as f64 / alone_frames as f64
+                points as f64 / (frames - warm_up) as f64,
+                alone_points as f64 / alone_frames.max(1) as f64,
+                tally.found_percent(),
+                tally.ghost_percent(),
+                tally.foreign_percent(),
+                alone_tally.found_percent(),
+                alone_tally.ghost_percent(),
+                alone_tally.foreign_percent(),
+                one_track,
             );
             tracked_rows.push((cams as f64, markers as f64, tracked));
             alone_rows.push((cams as f64, markers as f64, alone));
         }
+    }
+    if tracked_rows.len() < 3 {
+        return;
     }
     let (a, b) = fit(&tracked_rows);
     println!("tracked: cost ∝ cameras^{a:.2} · markers^{b:.2}");

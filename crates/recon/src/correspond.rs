@@ -17,6 +17,10 @@ use primas_calib::{Camera, Vec3};
 
 use crate::triangulate::{Rig, TriangulateOptions, Triangulated, View, triangulate};
 
+/// Views from which a straight-ray point is taken as soon as it is found (see
+/// [`Matcher::sure_points`]).
+const SURE_VIEWS: usize = 5;
+
 /// Tolerances of the correspondence search.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CorrespondOptions {
@@ -82,6 +86,9 @@ pub struct Matcher<'a> {
     pub rig: Rig<'a>,
     /// `fundamental[a][b]`: `x_bᵀ F x_a = 0` for undistorted homogeneous pixels.
     fundamental: Vec<Vec<Matrix3<f64>>>,
+    /// Camera pairs `(a < b)`, those whose optical axes are nearest to right angles first:
+    /// their two-view points are the best conditioned (see [`Matcher::sure_points`]).
+    pairs_by_angle: Vec<(usize, usize)>,
     /// The tolerances of the search.
     pub options: CorrespondOptions,
 }
@@ -91,7 +98,14 @@ impl<'a> Matcher<'a> {
     pub fn new(cameras: &'a [Camera], options: CorrespondOptions) -> Self {
         let rig = Rig::new(cameras, options.triangulation.sigma_px);
         let fundamental = cameras.iter().map(|a| cameras.iter().map(|b| fundamental(a, b)).collect()).collect();
-        Matcher { rig, fundamental, options }
+        let axes: Vec<Vec3> = cameras.iter().map(|c| c.exterior.rotation.inverse() * Vec3::z()).collect();
+        let mut pairs_by_angle: Vec<(f64, usize, usize)> = (0..cameras.len())
+            .flat_map(|a| (a + 1..cameras.len()).map(move |b| (a, b)))
+            .map(|(a, b)| (axes[a].cross(&axes[b]).norm(), a, b))
+            .collect();
+        pairs_by_angle.sort_by(|p, q| q.0.total_cmp(&p.0).then((p.1, p.2).cmp(&(q.1, q.2))));
+        let pairs_by_angle = pairs_by_angle.into_iter().map(|(_, a, b)| (a, b)).collect();
+        Matcher { rig, fundamental, pairs_by_angle, options }
     }
 
     /// Reconstructs one frame. `centres[c]` are camera c's observed (distorted) centres;
@@ -106,12 +120,14 @@ impl<'a> Matcher<'a> {
         let mut used: Vec<Vec<bool>> = views.iter().map(|v| v.iter().map(Option::is_none).collect()).collect();
         let mut points = Vec::new();
         let opts = &self.options;
+        let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
+        let grids: Vec<Grid> = centres[..n_cams].iter().map(|c| Grid::new(c, cell)).collect();
 
         // (1) Predictions seen by three or more cameras first; two-view ones wait until the
         // well-supported points of step (2) have claimed their centres.
         // Each camera's centres go to the predictions by optimal assignment within the gate,
         // so two markers whose images lie close together do not steal each other's centre.
-        let claimed = self.assign_predictions(predictions, centres, &used, n_cams);
+        let claimed = self.assign_predictions(predictions, centres, &grids, &used);
         let mut deferred = Vec::new();
         for (pi, chosen) in claimed.into_iter().enumerate() {
             if chosen.len() < 3 {
@@ -122,7 +138,7 @@ impl<'a> Matcher<'a> {
             }
             let in_gate =
                 |p: &Point| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate;
-            match self.accept(&views, &chosen, Some(pi), centres, &used).filter(in_gate) {
+            match self.accept(&views, &chosen, Some(pi), centres, &grids, &used).filter(in_gate) {
                 Some(point) if point.views.len() >= 3 => {
                     for &(c, k) in &point.views {
                         used[c][k] = true;
@@ -136,6 +152,10 @@ impl<'a> Matcher<'a> {
 
         // (2) Candidates: straight rays, epipolar pairs extended to the other cameras; through
         // windows, the cliques of the epipolar graph (formed in step 3).
+        let refractive = cams.iter().any(|c| c.window.is_some());
+        if !refractive && n_cams >= SURE_VIEWS {
+            self.sure_points(&views, centres, &grids, &mut used, &mut points);
+        }
         // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
         // partners[(offset[c] + k) · n_cams + other].
         let mut offset = Vec::with_capacity(n_cams + 1);
@@ -145,9 +165,6 @@ impl<'a> Matcher<'a> {
         }
         let mut partners = vec![0u16; offset[n_cams] * n_cams];
         let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
-        let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
-        let grids: Vec<Grid> = centres[..n_cams].iter().map(|c| Grid::new(c, cell)).collect();
-        let refractive = cams.iter().any(|c| c.window.is_some());
         let graph = if refractive {
             let rays: Vec<Vec<Option<(Vec3, Vec3)>>> =
                 (0..n_cams).map(|c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect()).collect();
@@ -189,7 +206,7 @@ impl<'a> Matcher<'a> {
                 // Candidates scored by epipolar distances are triangulated only here.
                 let triangulated = candidates.triangulated.get(id).copied().or_else(|| {
                     let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-                    triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t, &all))
+                    triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t))
                 });
                 if let Some(t) = triangulated {
                     for &(c, k) in chosen {
@@ -208,9 +225,9 @@ impl<'a> Matcher<'a> {
             None => select(&candidates, false, &mut used, &mut points),
         }
         for pi in deferred {
-            let chosen = self.near_prediction(&predictions[pi].position, centres, &used, n_cams);
+            let chosen = self.near_prediction(&predictions[pi].position, centres, &grids, &used);
             if let Some(point) = self
-                .accept(&views, &chosen, Some(pi), centres, &used)
+                .accept(&views, &chosen, Some(pi), centres, &grids, &used)
                 .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
                 && !point.views.iter().any(|&(c, k)| used[c][k])
             {
@@ -225,6 +242,103 @@ impl<'a> Matcher<'a> {
             None => select(&candidates, true, &mut used, &mut points),
         }
         points
+    }
+
+    /// Straight rays, many cameras: the points seen by [`SURE_VIEWS`] or more cameras, taken
+    /// as they are found. Camera pair by camera pair, each epipolar pair of centres still unused
+    /// is triangulated and extended to the other cameras (the pairs nearest to right angles
+    /// first); a point with that many consistent
+    /// views is no ghost (it would take as many chance coincidences within the tolerance), so
+    /// it takes its centres at once, after growing by any view its better-known position now
+    /// reaches. The later pairs find most centres taken: the search costs about one extension
+    /// a marker instead of one for every pair of cameras that sees it (cameras² × markers).
+    fn sure_points(
+        &self,
+        views: &[Vec<Option<View>>],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &mut [Vec<bool>],
+        points: &mut Vec<Point>,
+    ) {
+        let cams = self.rig.cameras;
+        let opts = &self.options;
+        let n_cams = views.len();
+        // View sets found inconsistent once, not tried again from their other pairs.
+        let mut failed: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
+        for &(a, b) in self.pairs_by_angle.iter().filter(|&&(a, b)| a < n_cams && b < n_cams) {
+            {
+                for (i, j) in self.epipolar_pairs(a, b, views, used) {
+                    let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
+                    if used[a][i] || used[b][j] {
+                        continue;
+                    }
+                    let Ok(two) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
+                    let mut chosen = vec![(a, i), (b, j)];
+                    for c in (0..n_cams).filter(|&c| c != a && c != b) {
+                        let Some(q) = cams[c].project(&two.position) else { continue };
+                        if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, opts.reprojection_tol_px) {
+                            chosen.push((c, k));
+                        }
+                    }
+                    if chosen.len() < SURE_VIEWS {
+                        continue;
+                    }
+                    chosen.sort_unstable();
+                    if failed.contains(&chosen) {
+                        continue;
+                    }
+                    // Each view re-chosen as the centre nearest to the reprojection of all of
+                    // them: the pair's point is too poorly known to tell two close images apart.
+                    let Some(point) = self.accept(views, &chosen, None, centres, grids, used) else {
+                        failed.insert(chosen);
+                        continue;
+                    };
+                    if point.views.len() < SURE_VIEWS {
+                        continue;
+                    }
+                    let point = self.grow(views, centres, grids, used, point);
+                    for &(c, k) in &point.views {
+                        used[c][k] = true;
+                    }
+                    points.push(point);
+                }
+            }
+        }
+    }
+
+    /// `point` with the unused centre nearest to its reprojection within tolerance in every
+    /// camera that has none of its views yet, re-triangulated (kept only if consistent), until
+    /// no camera is added or twice.
+    fn grow(
+        &self,
+        views: &[Vec<Option<View>>],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+        mut point: Point,
+    ) -> Point {
+        for _ in 0..2 {
+            let mut chosen = point.views.clone();
+            for c in 0..views.len() {
+                if point.views.iter().any(|&(pc, _)| pc == c) {
+                    continue;
+                }
+                let Some(q) = self.rig.cameras[c].project(&point.triangulated.position) else { continue };
+                if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, self.options.reprojection_tol_px) {
+                    chosen.push((c, k));
+                }
+            }
+            if chosen.len() == point.views.len() {
+                break;
+            }
+            chosen.sort_unstable();
+            let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
+            match triangulate(&self.rig, &all, &self.options.triangulation) {
+                Ok(t) if self.consistent(&t) => point = Point { triangulated: t, views: chosen, ..point },
+                _ => break,
+            }
+        }
+        point
     }
 
     /// Straight rays: every epipolar pair of unused centres (`pair(a, i, b, j)` hears of
@@ -262,7 +376,7 @@ impl<'a> Matcher<'a> {
                     }
                     let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
                     if let Ok(t) = triangulate(&self.rig, &all, &opts.triangulation)
-                        && self.consistent(&t, &all)
+                        && self.consistent(&t)
                     {
                         candidates.push(&chosen, t.rms_px, Some(t));
                     }
@@ -452,43 +566,57 @@ impl<'a> Matcher<'a> {
         &self,
         predictions: &[Prediction],
         centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
         used: &[Vec<bool>],
-        n_cams: usize,
     ) -> Vec<Vec<(usize, usize)>> {
         let mut out: Vec<Vec<(usize, usize)>> = vec![Vec::new(); predictions.len()];
-        let gate2 = self.options.prediction_gate_px.powi(2);
-        for c in 0..n_cams {
-            let projected: Vec<Option<Vector2<f64>>> =
-                predictions.iter().map(|p| self.rig.cameras[c].project(&p.position)).collect();
+        let gate = self.options.prediction_gate_px;
+        let gate2 = gate * gate;
+        let np = predictions.len();
+        let (mut edges, mut degree, mut parent) = (Vec::new(), Vec::new(), Vec::new());
+        for (c, grid) in grids.iter().enumerate() {
             // Edges of the gate graph: (prediction, centre, squared distance).
-            let mut edges = Vec::new();
-            for (pi, q) in projected.iter().enumerate() {
-                let Some(q) = q else { continue };
-                for (k, p) in centres[c].iter().enumerate() {
-                    let d2 = (p - q).norm_squared();
+            edges.clear();
+            for (pi, p) in predictions.iter().enumerate() {
+                let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
+                for k in grid.in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+                    let d2 = (centres[c][k] - q).norm_squared();
                     if !used[c][k] && d2 <= gate2 {
                         edges.push((pi, k, d2));
                     }
                 }
             }
-            // Connected groups by union–find over predictions (0..P) and centres (P..P+K).
-            let np = predictions.len();
-            let mut parent: Vec<usize> = (0..np + centres[c].len()).collect();
+            // Edges of degree one at both ends are groups of their own (most of them).
+            degree.clear();
+            degree.resize(np + centres[c].len(), 0u32);
             for &(pi, k, _) in &edges {
-                let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
-                parent[a] = b;
+                degree[pi] += 1;
+                degree[np + k] += 1;
+            }
+            // The others: connected groups by union–find over predictions (0..P) and
+            // centres (P..P+K), each assigned optimally.
+            parent.clear();
+            parent.extend(0..np + centres[c].len());
+            let mut shared = false;
+            for &(pi, k, _) in &edges {
+                if degree[pi] == 1 && degree[np + k] == 1 {
+                    out[pi].push((c, k));
+                } else {
+                    let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
+                    parent[a] = b;
+                    shared = true;
+                }
+            }
+            if !shared {
+                continue;
             }
             let mut groups: std::collections::BTreeMap<usize, Vec<(usize, usize, f64)>> =
                 std::collections::BTreeMap::new();
-            for e in edges {
+            for &e in edges.iter().filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1) {
                 let r = root(&mut parent, e.0);
                 groups.entry(r).or_default().push(e);
             }
             for group in groups.values() {
-                if let [(pi, k, _)] = group[..] {
-                    out[pi].push((c, k));
-                    continue;
-                }
                 let mut preds: Vec<usize> = group.iter().map(|e| e.0).collect();
                 let mut cents: Vec<usize> = group.iter().map(|e| e.1).collect();
                 preds.sort_unstable();
@@ -513,13 +641,14 @@ impl<'a> Matcher<'a> {
         &self,
         pred: &Vec3,
         centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
         used: &[Vec<bool>],
-        n_cams: usize,
     ) -> Vec<(usize, usize)> {
-        (0..n_cams)
+        let gate = self.options.prediction_gate_px;
+        (0..grids.len())
             .filter_map(|c| {
                 let q = self.rig.cameras[c].project(pred)?;
-                nearest_unused(&centres[c], &used[c], &q, self.options.prediction_gate_px).map(|k| (c, k))
+                grids[c].nearest_unused(&centres[c], &used[c], &q, gate).map(|k| (c, k))
             })
             .collect()
     }
@@ -532,6 +661,7 @@ impl<'a> Matcher<'a> {
         chosen: &[(usize, usize)],
         prediction: Option<usize>,
         centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
         used: &[Vec<bool>],
     ) -> Option<Point> {
         if chosen.len() < 2 {
@@ -542,12 +672,13 @@ impl<'a> Matcher<'a> {
         // With three or more views the point is better known than the prediction was: in
         // each camera take the unused centre nearest to its reprojection (two close marker
         // images are told apart by the other cameras).
-        let mut chosen = chosen.to_vec();
         if chosen.len() >= 3 {
+            let mut chosen = chosen.to_vec();
             let mut changed = false;
             for (c, k) in &mut chosen {
                 let Some(q) = self.rig.cameras[*c].project(&t.position) else { continue };
-                if let Some(best) = nearest_unused(&centres[*c], &used[*c], &q, self.options.reprojection_tol_px)
+                if let Some(best) =
+                    grids[*c].nearest_unused(&centres[*c], &used[*c], &q, self.options.reprojection_tol_px)
                     && best != *k
                 {
                     *k = best;
@@ -557,25 +688,30 @@ impl<'a> Matcher<'a> {
             if changed {
                 chosen.sort_unstable();
                 chosen.dedup();
-                return self.accept_views(views, &chosen, prediction);
+                return self.accept_views(views, &chosen, prediction, None);
             }
         }
-        self.accept_views(views, &chosen, prediction)
+        self.accept_views(views, chosen, prediction, Some(t))
     }
 
-    /// The second half of [`Matcher::accept`]: triangulate, check, drop the worst view once.
+    /// The second half of [`Matcher::accept`]: triangulate (unless `triangulated` already
+    /// is the point of these views), check, drop the worst view once.
     fn accept_views(
         &self,
         views: &[Vec<Option<View>>],
         chosen: &[(usize, usize)],
         prediction: Option<usize>,
+        triangulated: Option<Triangulated>,
     ) -> Option<Point> {
         if chosen.len() < 2 {
             return None;
         }
         let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-        let t = triangulate(&self.rig, &all, &self.options.triangulation).ok()?;
-        if self.consistent(&t, &all) {
+        let t = match triangulated {
+            Some(t) => t,
+            None => triangulate(&self.rig, &all, &self.options.triangulation).ok()?,
+        };
+        if self.consistent(&t) {
             return Some(Point { triangulated: t, views: chosen.to_vec(), prediction });
         }
         // Drop the worst view and try again (a wrong nearest centre in one camera).
@@ -594,17 +730,14 @@ impl<'a> Matcher<'a> {
         }
         let all: Vec<View> = kept.iter().filter_map(|&(c, k)| views[c][k]).collect();
         let t = triangulate(&self.rig, &all, &self.options.triangulation).ok()?;
-        self.consistent(&t, &all).then_some(Point { triangulated: t, views: kept, prediction })
+        self.consistent(&t).then_some(Point { triangulated: t, views: kept, prediction })
     }
 
     /// Every view reprojects within tolerance. Two views check each other only through one
     /// degree of freedom (the epipolar distance), so they get half the tolerance.
-    fn consistent(&self, t: &Triangulated, views: &[View]) -> bool {
-        let tol =
-            if views.len() == 2 { 0.5 * self.options.reprojection_tol_px } else { self.options.reprojection_tol_px };
-        views
-            .iter()
-            .all(|v| self.rig.cameras[v.camera].project(&t.position).is_some_and(|q| (q - v.pixel).norm() <= tol))
+    fn consistent(&self, t: &Triangulated) -> bool {
+        let tol = if t.views == 2 { 0.5 * self.options.reprojection_tol_px } else { self.options.reprojection_tol_px };
+        t.worst_px <= tol
     }
 }
 
@@ -612,7 +745,9 @@ fn homogeneous(p: &Vector2<f64>) -> Vector3<f64> {
     Vector3::new(p.x, p.y, 1.0)
 }
 
-/// The nearest centre not yet used within `gate` px of `q`.
+/// The nearest centre not yet used within `gate` px of `q` by a full scan (what
+/// [`Grid::nearest_unused`] is tested against).
+#[cfg(test)]
 fn nearest_unused(centres: &[Vector2<f64>], used: &[bool], q: &Vector2<f64>, gate: f64) -> Option<usize> {
     let mut best = None;
     let mut best_d2 = gate * gate;

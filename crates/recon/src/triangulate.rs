@@ -102,6 +102,8 @@ pub struct Triangulated {
     pub covariance: Matrix3<f64>,
     /// RMS reprojection error over the views used, pixels.
     pub rms_px: f64,
+    /// The largest reprojection error of one view, pixels.
+    pub worst_px: f64,
     /// Views used.
     pub views: usize,
 }
@@ -241,15 +243,18 @@ pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) 
 }
 
 /// Gauss–Newton on the reprojection error from `x`, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
+/// Stops early once a step moves the point by less than 1e-9 of its distance from the origin
+/// (the linear start is already close: more steps would not change the figures).
 fn refine(rig: &Rig<'_>, views: &[View], mut x: Vec3, options: &TriangulateOptions) -> Result<Triangulated, Failure> {
     // Gauss–Newton on the reprojection error (3 unknowns), weighted by each camera's noise.
     let sigma = |c: usize| rig.sigma_px.get(c).copied().unwrap_or(options.sigma_px).max(1e-12);
     let mut info = Matrix3::zeros();
-    let mut sum2 = 0.0;
+    let (mut sum2, mut worst2) = (0.0, 0.0_f64);
+    let mut converged = false;
     for step in 0..=options.refine_steps {
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
-        sum2 = 0.0;
+        (sum2, worst2) = (0.0, 0.0);
         for v in views {
             let cam = &rig.cameras[v.camera];
             let (pixel, d_point) = cam.project_with_point_jacobian(&x).ok_or(Failure::BehindCamera)?;
@@ -258,19 +263,26 @@ fn refine(rig: &Rig<'_>, views: &[View], mut x: Vec3, options: &TriangulateOptio
             jtj += d_point.transpose() * d_point * w;
             jtr += d_point.transpose() * r * w;
             sum2 += r.norm_squared();
+            worst2 = worst2.max(r.norm_squared());
         }
         info = jtj;
-        if step == options.refine_steps {
+        if step == options.refine_steps || converged {
             break;
         }
         let Some(delta) = jtj.try_inverse().map(|inv| inv * jtr) else { break };
         x += delta;
+        converged = delta.norm() <= 1e-9 * (1.0 + x.norm());
     }
     let covariance = info.try_inverse().ok_or(Failure::ParallelRays)?;
-    Ok(Triangulated { position: x, covariance, rms_px: (sum2 / views.len() as f64).sqrt(), views: views.len() })
+    Ok(Triangulated {
+        position: x,
+        covariance,
+        rms_px: (sum2 / views.len() as f64).sqrt(),
+        worst_px: worst2.sqrt(),
+        views: views.len(),
+    })
 }
 
-/// The rays of `views` where the point is (through windows into the object medium).
 fn object_rays(rig: &Rig<'_>, views: &[View]) -> Result<Vec<(Vec3, Vec3)>, Failure> {
     views
         .iter()
