@@ -374,6 +374,10 @@ enum Command {
         /// reprojection RMS, the track lengths, and the volume the points fill.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Threads for each frame's search (frames of 1,000 centres or more; the tracks are
+        /// the same, bit for bit, with any count).
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+        threads: Option<u16>,
     },
     /// Export a track file to C3D, TRC (OpenSim) or CSV.
     ///
@@ -922,7 +926,7 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
-        Command::Reconstruct { recording, cameras, out, epipolar_tol, reprojection_tol, volume, report } => {
+        Command::Reconstruct { recording, cameras, out, epipolar_tol, reprojection_tol, volume, report, threads } => {
             for (name, v) in [("--epipolar-tol", epipolar_tol), ("--reprojection-tol", reprojection_tol)] {
                 if let Some(v) = v
                     && !(v.is_finite() && v > 0.0)
@@ -935,6 +939,7 @@ fn run(cli: Cli) -> Result<()> {
                 epipolar_tol_px: epipolar_tol,
                 reprojection_tol_px: reprojection_tol,
                 volume,
+                threads: threads.map(usize::from),
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
             let (summary, truncated) =

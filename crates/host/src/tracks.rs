@@ -78,6 +78,8 @@ pub struct Search {
     pub reprojection_tol_px: Option<f64>,
     /// `[min corner, max corner]`, metres.
     pub volume: Option<[primas_calib::Vec3; 2]>,
+    /// Threads for each frame's search (None or 1: one); the tracks are the same with any.
+    pub threads: Option<usize>,
 }
 
 /// [`reconstruct`] with the correspondence search set by hand.
@@ -224,6 +226,7 @@ impl<'a> Reconstruction<'a> {
             options.correspond.reprojection_tol_px = t;
         }
         options.correspond.volume = search.volume.or(options.correspond.volume);
+        options.correspond.threads = search.threads.unwrap_or(1);
         Ok(Reconstruction {
             tracker: Tracker::new(cameras, options),
             writer: LogWriter::create(out)?,

@@ -1,8 +1,10 @@
 //! The scaling table of studio-scale reconstruction: the cost of one frame against cameras
 //! (6, 12, 24, 40 on a ring, 2048 × 1088) and markers (30, 100, 200, 400 moving through a
-//! 4 m volume), for correspondence + triangulation + tracking (`Tracker::process` once tracks run:
-//! predictions claim most centres) and for correspondence alone (`Matcher::frame`, no predictions), with
-//! the exponents of a least-squares fit `cost ∝ camerasᵃ · markersᵇ`.
+//! 4 m volume), for correspondence + triangulation + tracking (`Tracker::process` once the
+//! tracks run: predictions claim most centres; again on two threads, the speed-up printed and
+//! the reports checked equal) and for correspondence alone (`Matcher::frame`, no
+//! predictions), with the exponents of a least-squares fit `cost ∝ camerasᵃ · markersᵇ`. Each
+//! point is scored against the simulation's truth.
 //!
 //! Run: `cargo bench -p primas-recon --bench scaling` (`-- 40x200` for one configuration,
 //! `-- --tracked-only` without the correspondence alone, `-- --frames=N`: to profile them).
@@ -148,10 +150,10 @@ fn main() {
         "cost per frame, µs, one core (tracked: Tracker::process once the tracks run; alone: Matcher::frame without predictions)"
     );
     println!(
-        "cameras markers  seen/cam  tracked   alone  points  points  found %  ghost % swapped  found %  ghost % swapped  one track"
+        "cameras markers  seen/cam  tracked 2 thr.   alone  points  points  found %  ghost % swapped  found %  ghost % swapped  one track"
     );
     println!(
-        "                                            (tracked, alone: a frame)   (tracked: % points, % views)    (alone)"
+        "                                                   (tracked, alone: a frame)   (tracked: % points, % views)    (alone)"
     );
     let (mut tracked_rows, mut alone_rows) = (Vec::new(), Vec::new());
     for cams in [6usize, 12, 24, 40] {
@@ -189,6 +191,18 @@ fn main() {
                 }
             }
             let one_track = tracks_of.iter().filter(|t| t.len() == 1).count();
+            // The same on two threads: the reports must be equal.
+            let mut two_threads = options;
+            two_threads.threads = 2;
+            let mut tracker =
+                Tracker::new(&rig.cameras, TrackerOptions { correspond: two_threads, ..TrackerOptions::default() });
+            for frame in &centres[..warm_up] {
+                tracker.process(frame);
+            }
+            let t = Instant::now();
+            let reports_2: Vec<FrameReport> = centres[warm_up..].iter().map(|frame| tracker.process(frame)).collect();
+            let tracked_2 = t.elapsed().as_secs_f64() / (frames - warm_up) as f64;
+            assert!(reports_2 == reports, "two threads changed the reports");
             let matcher = Matcher::new(&rig.cameras, options);
             let alone_frames = if tracked_only { 0 } else { frames.min(20) };
             let t = Instant::now();
@@ -202,8 +216,9 @@ fn main() {
             }
             let seen = centres.iter().flatten().map(Vec::len).sum::<usize>() as f64 / (frames * cams) as f64;
             println!(
-                "{cams:>7} {markers:>7} {seen:>9.1} {:>8.0} {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{markers}   ({frames} frames)",
+                "{cams:>7} {markers:>7} {seen:>9.1} {:>8.0} {:>5.2}× {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{markers}   ({frames} frames)",
                 tracked * 1e6,
+                tracked / tracked_2,
                 alone * 1e6,
                 points as f64 / (frames - warm_up) as f64,
                 alone_points as f64 / alone_frames.max(1) as f64,

@@ -21,6 +21,23 @@ use crate::triangulate::{Rig, TriangulateOptions, Triangulated, View, triangulat
 /// [`Matcher::sure_points`]).
 const SURE_VIEWS: usize = 5;
 
+/// Centres in a frame from which its search uses [`CorrespondOptions::threads`].
+pub const PARALLEL_CENTRES: usize = 1_000;
+
+/// A prediction's point tried on a thread, with the centres it depends on being unused (see
+/// [`Matcher::accept`]).
+type Try = (Option<Point>, Vec<(usize, usize)>);
+
+/// Parallel tries of predictions' points taken again (the tests check that path is taken).
+#[cfg(test)]
+pub(crate) static TRIED_AGAIN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// `f(0..n)` in order; on the current rayon pool's threads when `parallel`.
+fn parallel_map<T: Send>(parallel: bool, n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
+    use rayon::prelude::*;
+    if parallel { (0..n).into_par_iter().map(f).collect() } else { (0..n).map(f).collect() }
+}
+
 /// Tolerances of the correspondence search.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CorrespondOptions {
@@ -36,6 +53,10 @@ pub struct CorrespondOptions {
     /// Through refractive windows the epipolar curves are drawn only where the rays cross it
     /// (without it: up to twice each camera's distance from the world origin).
     pub volume: Option<[Vec3; 2]>,
+    /// Threads a frame's search may use (0 or 1: the calling thread only). The points are the
+    /// same, bit for bit, with any count; frames with fewer than [`PARALLEL_CENTRES`] centres
+    /// stay on the calling thread (starting threads would cost more than it saves).
+    pub threads: usize,
 }
 
 impl Default for CorrespondOptions {
@@ -46,6 +67,7 @@ impl Default for CorrespondOptions {
             prediction_gate_px: 4.0,
             triangulation: TriangulateOptions::default(),
             volume: None,
+            threads: 1,
         }
     }
 }
@@ -86,6 +108,9 @@ pub struct Matcher<'a> {
     pub rig: Rig<'a>,
     /// `fundamental[a][b]`: `x_bᵀ F x_a = 0` for undistorted homogeneous pixels.
     fundamental: Vec<Vec<Matrix3<f64>>>,
+    /// The threads of [`CorrespondOptions::threads`] (kept for the matcher's life: starting
+    /// threads for each frame would cost about 0.1 ms each).
+    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     /// Camera pairs `(a < b)`, those whose optical axes are nearest to right angles first:
     /// their two-view points are the best conditioned (see [`Matcher::sure_points`]).
     pairs_by_angle: Vec<(usize, usize)>,
@@ -105,31 +130,66 @@ impl<'a> Matcher<'a> {
             .collect();
         pairs_by_angle.sort_by(|p, q| q.0.total_cmp(&p.0).then((p.1, p.2).cmp(&(q.1, q.2))));
         let pairs_by_angle = pairs_by_angle.into_iter().map(|(_, a, b)| (a, b)).collect();
-        Matcher { rig, fundamental, pairs_by_angle, options }
+        // Without its threads (the system refused them) the search runs on the caller's.
+        let pool = (options.threads > 1)
+            .then(|| rayon::ThreadPoolBuilder::new().num_threads(options.threads).build().ok())
+            .flatten()
+            .map(std::sync::Arc::new);
+        Matcher { rig, fundamental, pool, pairs_by_angle, options }
     }
 
     /// Reconstructs one frame. `centres[c]` are camera c's observed (distorted) centres;
     /// `predictions` are expected 3D positions (may be empty); a point found from a prediction
     /// must lie within its gate.
     pub fn frame(&self, centres: &[Vec<Vector2<f64>>], predictions: &[Prediction]) -> Vec<Point> {
+        let n_cams = self.rig.cameras.len().min(centres.len());
+        let total: usize = centres[..n_cams].iter().map(Vec::len).sum();
+        match self.pool.as_deref() {
+            // The whole frame runs on the pool, its sequential parts too: the caller's thread
+            // would otherwise compete for the cores with the pool's threads waiting for work.
+            Some(pool) if total >= PARALLEL_CENTRES => pool.install(|| self.search(centres, predictions, true)),
+            _ => self.search(centres, predictions, false),
+        }
+    }
+
+    /// [`Matcher::frame`], its parallel parts on the current rayon pool when `parallel`.
+    fn search(&self, centres: &[Vec<Vector2<f64>>], predictions: &[Prediction], parallel: bool) -> Vec<Point> {
         let cams = self.rig.cameras;
         let n_cams = cams.len().min(centres.len());
-        // Undistort every centre once.
-        let views: Vec<Vec<Option<View>>> =
-            (0..n_cams).map(|c| centres[c].iter().map(|p| View::new(cams, c, *p).ok()).collect()).collect();
+        let opts = &self.options;
+        // Undistort every centre once; each camera's grid of its centres.
+        let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
+        let (views, grids): (Vec<Vec<Option<View>>>, Vec<Grid>) = parallel_map(parallel, n_cams, |c| {
+            (centres[c].iter().map(|p| View::new(cams, c, *p).ok()).collect(), Grid::new(&centres[c], cell))
+        })
+        .into_iter()
+        .unzip();
         let mut used: Vec<Vec<bool>> = views.iter().map(|v| v.iter().map(Option::is_none).collect()).collect();
         let mut points = Vec::new();
-        let opts = &self.options;
-        let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
-        let grids: Vec<Grid> = centres[..n_cams].iter().map(|c| Grid::new(c, cell)).collect();
 
         // (1) Predictions seen by three or more cameras first; two-view ones wait until the
         // well-supported points of step (2) have claimed their centres.
         // Each camera's centres go to the predictions by optimal assignment within the gate,
         // so two markers whose images lie close together do not steal each other's centre.
-        let claimed = self.assign_predictions(predictions, centres, &grids, &used);
+        let claimed = self.assign_predictions(predictions, centres, &grids, &used, parallel);
+        // Each prediction's point is tried on the threads against the centres unused before
+        // this step, then taken in order: a try stands unless a centre it chose has been
+        // taken by an earlier point since (then it is tried again), so the points are those
+        // of trying them one after the other.
+        let before = &used;
+        let tries: Vec<Option<Try>> = if parallel {
+            parallel_map(parallel, claimed.len(), |pi| {
+                let mut depends = Vec::new();
+                (claimed[pi].len() >= 3).then(|| {
+                    (self.accept(&views, &claimed[pi], Some(pi), centres, &grids, before, &mut depends), depends)
+                })
+            })
+        } else {
+            Vec::new()
+        };
         let mut deferred = Vec::new();
-        for (pi, chosen) in claimed.into_iter().enumerate() {
+        let mut depends = Vec::new();
+        for (pi, chosen) in claimed.iter().enumerate() {
             if chosen.len() < 3 {
                 if chosen.len() == 2 {
                     deferred.push(pi);
@@ -138,7 +198,18 @@ impl<'a> Matcher<'a> {
             }
             let in_gate =
                 |p: &Point| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate;
-            match self.accept(&views, &chosen, Some(pi), centres, &grids, &used).filter(in_gate) {
+            let tried = match tries.get(pi) {
+                Some(Some((point, depends))) if depends.iter().all(|&(c, k)| !used[c][k]) => point.clone(),
+                _ => {
+                    #[cfg(test)]
+                    if !tries.is_empty() {
+                        TRIED_AGAIN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    depends.clear();
+                    self.accept(&views, chosen, Some(pi), centres, &grids, &used, &mut depends)
+                }
+            };
+            match tried.filter(in_gate) {
                 Some(point) if point.views.len() >= 3 => {
                     for &(c, k) in &point.views {
                         used[c][k] = true;
@@ -226,8 +297,9 @@ impl<'a> Matcher<'a> {
         }
         for pi in deferred {
             let chosen = self.near_prediction(&predictions[pi].position, centres, &grids, &used);
+            depends.clear();
             if let Some(point) = self
-                .accept(&views, &chosen, Some(pi), centres, &grids, &used)
+                .accept(&views, &chosen, Some(pi), centres, &grids, &used, &mut depends)
                 .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
                 && !point.views.iter().any(|&(c, k)| used[c][k])
             {
@@ -263,11 +335,12 @@ impl<'a> Matcher<'a> {
         let cams = self.rig.cameras;
         let opts = &self.options;
         let n_cams = views.len();
+        let unused = unused_lists(used);
         // View sets found inconsistent once, not tried again from their other pairs.
         let mut failed: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
         for &(a, b) in self.pairs_by_angle.iter().filter(|&&(a, b)| a < n_cams && b < n_cams) {
             {
-                for (i, j) in self.epipolar_pairs(a, b, views, used) {
+                for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
                     let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
                     if used[a][i] || used[b][j] {
                         continue;
@@ -289,7 +362,7 @@ impl<'a> Matcher<'a> {
                     }
                     // Each view re-chosen as the centre nearest to the reprojection of all of
                     // them: the pair's point is too poorly known to tell two close images apart.
-                    let Some(point) = self.accept(views, &chosen, None, centres, grids, used) else {
+                    let Some(point) = self.accept(views, &chosen, None, centres, grids, used, &mut Vec::new()) else {
                         failed.insert(chosen);
                         continue;
                     };
@@ -357,9 +430,10 @@ impl<'a> Matcher<'a> {
         let n_cams = views.len();
         let mut candidates = Candidates::default();
         let mut seen: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
+        let unused = unused_lists(used);
         for a in 0..n_cams {
             for b in a + 1..n_cams {
-                for (i, j) in self.epipolar_pairs(a, b, views, used) {
+                for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
                     let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
                     pair(a, i, b, j);
                     let Ok(two) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
@@ -387,27 +461,30 @@ impl<'a> Matcher<'a> {
     }
 
     /// The unused centres `(i in a, j in b)` within the epipolar tolerance of each other by
-    /// the fundamental matrix (straight rays), in order of `i` then `j`.
+    /// the fundamental matrix (straight rays), in order of `i` then `j`. `unused` lists each
+    /// camera's centres unused when it was made (most are used once tracks run: scanning
+    /// them all for every camera pair cost more than the rest of the frame).
     fn epipolar_pairs(
         &self,
         a: usize,
         b: usize,
         views: &[Vec<Option<View>>],
+        unused: &[Vec<usize>],
         used: &[Vec<bool>],
     ) -> Vec<(usize, usize)> {
         let cams = self.rig.cameras;
         let tol = self.options.epipolar_tol_px;
         let mut out = Vec::new();
         let f = &self.fundamental[a][b];
-        for (i, va) in views[a].iter().enumerate() {
-            let Some(va) = va.filter(|_| !used[a][i]) else { continue };
+        for &i in &unused[a] {
+            let Some(va) = views[a][i].filter(|_| !used[a][i]) else { continue };
             let line = f * homogeneous(&va.ideal_pixel(&cams[a]));
             let norm = line.x.hypot(line.y);
             if norm == 0.0 {
                 continue;
             }
-            for (j, vb) in views[b].iter().enumerate() {
-                let Some(vb) = vb.filter(|_| !used[b][j]) else { continue };
+            for &j in &unused[b] {
+                let Some(vb) = views[b][j].filter(|_| !used[b][j]) else { continue };
                 let d = line.dot(&homogeneous(&vb.ideal_pixel(&cams[b]))).abs() / norm;
                 if d <= tol {
                     out.push((i, j));
@@ -568,69 +645,84 @@ impl<'a> Matcher<'a> {
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
+        parallel: bool,
     ) -> Vec<Vec<(usize, usize)>> {
         let mut out: Vec<Vec<(usize, usize)>> = vec![Vec::new(); predictions.len()];
+        let per_camera =
+            parallel_map(parallel, grids.len(), |c| self.assign_in_camera(predictions, c, centres, grids, used));
+        for (c, assigned) in per_camera.into_iter().enumerate() {
+            for (pi, k) in assigned {
+                out[pi].push((c, k));
+            }
+        }
+        out
+    }
+
+    /// [`Matcher::assign_predictions`] in camera `c`: `(prediction, centre)` pairs.
+    fn assign_in_camera(
+        &self,
+        predictions: &[Prediction],
+        c: usize,
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+    ) -> Vec<(usize, usize)> {
         let gate = self.options.prediction_gate_px;
         let gate2 = gate * gate;
         let np = predictions.len();
-        let (mut edges, mut degree, mut parent) = (Vec::new(), Vec::new(), Vec::new());
-        for (c, grid) in grids.iter().enumerate() {
-            // Edges of the gate graph: (prediction, centre, squared distance).
-            edges.clear();
-            for (pi, p) in predictions.iter().enumerate() {
-                let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
-                for k in grid.in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
-                    let d2 = (centres[c][k] - q).norm_squared();
-                    if !used[c][k] && d2 <= gate2 {
-                        edges.push((pi, k, d2));
-                    }
+        let mut out = Vec::new();
+        // Edges of the gate graph: (prediction, centre, squared distance).
+        let mut edges = Vec::new();
+        for (pi, p) in predictions.iter().enumerate() {
+            let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
+            for k in grids[c].in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+                let d2 = (centres[c][k] - q).norm_squared();
+                if !used[c][k] && d2 <= gate2 {
+                    edges.push((pi, k, d2));
                 }
             }
-            // Edges of degree one at both ends are groups of their own (most of them).
-            degree.clear();
-            degree.resize(np + centres[c].len(), 0u32);
-            for &(pi, k, _) in &edges {
-                degree[pi] += 1;
-                degree[np + k] += 1;
+        }
+        // Edges of degree one at both ends are groups of their own (most of them).
+        let mut degree = vec![0u32; np + centres[c].len()];
+        for &(pi, k, _) in &edges {
+            degree[pi] += 1;
+            degree[np + k] += 1;
+        }
+        // The others: connected groups by union–find over predictions (0..P) and centres
+        // (P..P+K), each assigned optimally.
+        let mut parent: Vec<usize> = (0..np + centres[c].len()).collect();
+        let mut shared = false;
+        for &(pi, k, _) in &edges {
+            if degree[pi] == 1 && degree[np + k] == 1 {
+                out.push((pi, k));
+            } else {
+                let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
+                parent[a] = b;
+                shared = true;
             }
-            // The others: connected groups by union–find over predictions (0..P) and
-            // centres (P..P+K), each assigned optimally.
-            parent.clear();
-            parent.extend(0..np + centres[c].len());
-            let mut shared = false;
-            for &(pi, k, _) in &edges {
-                if degree[pi] == 1 && degree[np + k] == 1 {
-                    out[pi].push((c, k));
-                } else {
-                    let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
-                    parent[a] = b;
-                    shared = true;
-                }
+        }
+        if !shared {
+            return out;
+        }
+        let mut groups: std::collections::BTreeMap<usize, Vec<(usize, usize, f64)>> = std::collections::BTreeMap::new();
+        for &e in edges.iter().filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1) {
+            let r = root(&mut parent, e.0);
+            groups.entry(r).or_default().push(e);
+        }
+        for group in groups.values() {
+            let mut preds: Vec<usize> = group.iter().map(|e| e.0).collect();
+            let mut cents: Vec<usize> = group.iter().map(|e| e.1).collect();
+            preds.sort_unstable();
+            preds.dedup();
+            cents.sort_unstable();
+            cents.dedup();
+            let mut cost = vec![f64::INFINITY; preds.len() * cents.len()];
+            for &(pi, k, d2) in group {
+                let (r, col) = (preds.binary_search(&pi).unwrap_or(0), cents.binary_search(&k).unwrap_or(0));
+                cost[r * cents.len() + col] = d2;
             }
-            if !shared {
-                continue;
-            }
-            let mut groups: std::collections::BTreeMap<usize, Vec<(usize, usize, f64)>> =
-                std::collections::BTreeMap::new();
-            for &e in edges.iter().filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1) {
-                let r = root(&mut parent, e.0);
-                groups.entry(r).or_default().push(e);
-            }
-            for group in groups.values() {
-                let mut preds: Vec<usize> = group.iter().map(|e| e.0).collect();
-                let mut cents: Vec<usize> = group.iter().map(|e| e.1).collect();
-                preds.sort_unstable();
-                preds.dedup();
-                cents.sort_unstable();
-                cents.dedup();
-                let mut cost = vec![f64::INFINITY; preds.len() * cents.len()];
-                for &(pi, k, d2) in group {
-                    let (r, col) = (preds.binary_search(&pi).unwrap_or(0), cents.binary_search(&k).unwrap_or(0));
-                    cost[r * cents.len() + col] = d2;
-                }
-                for (r, col) in crate::assign::assign(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9)) {
-                    out[preds[r]].push((c, cents[col]));
-                }
+            for (r, col) in crate::assign::assign(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9)) {
+                out.push((preds[r], cents[col]));
             }
         }
         out
@@ -654,7 +746,10 @@ impl<'a> Matcher<'a> {
     }
 
     /// Triangulates the chosen views and keeps the point if every view agrees; views that
-    /// disagree are dropped once (the rest re-triangulated).
+    /// disagree are dropped once (the rest re-triangulated). `depends` hears of every centre
+    /// the result depends on being unused (those re-chosen by the reprojection): with more
+    /// centres used the result is the same unless one of those is.
+    #[allow(clippy::too_many_arguments)]
     fn accept(
         &self,
         views: &[Vec<Option<View>>],
@@ -663,6 +758,7 @@ impl<'a> Matcher<'a> {
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
+        depends: &mut Vec<(usize, usize)>,
     ) -> Option<Point> {
         if chosen.len() < 2 {
             return None;
@@ -679,10 +775,12 @@ impl<'a> Matcher<'a> {
                 let Some(q) = self.rig.cameras[*c].project(&t.position) else { continue };
                 if let Some(best) =
                     grids[*c].nearest_unused(&centres[*c], &used[*c], &q, self.options.reprojection_tol_px)
-                    && best != *k
                 {
-                    *k = best;
-                    changed = true;
+                    depends.push((*c, best));
+                    if best != *k {
+                        *k = best;
+                        changed = true;
+                    }
                 }
             }
             if changed {
@@ -739,6 +837,11 @@ impl<'a> Matcher<'a> {
         let tol = if t.views == 2 { 0.5 * self.options.reprojection_tol_px } else { self.options.reprojection_tol_px };
         t.worst_px <= tol
     }
+}
+
+/// Each camera's centres not used, ascending.
+fn unused_lists(used: &[Vec<bool>]) -> Vec<Vec<usize>> {
+    used.iter().map(|u| (0..u.len()).filter(|&k| !u[k]).collect()).collect()
 }
 
 fn homogeneous(p: &Vector2<f64>) -> Vector3<f64> {

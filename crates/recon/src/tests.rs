@@ -570,3 +570,48 @@ fn tracks_do_not_break_on_a_wrong_or_missing_view() {
         assert!(share >= min_share, "{cams} cameras, {drop}: {share}");
     }
 }
+
+/// A dense cloud (300 markers in half a metre, images often within the tolerance of each
+/// other) seen by 24 cameras, some views missing: tracked on one thread and on three, the
+/// reports are equal, bit for bit, and some parallel tries had to be taken again.
+#[test]
+fn threads_change_nothing_but_the_time() {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = SimRig::around(24, Sensor::primas(60.0), &volume, RingLayout::default(), 5);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let start: Vec<Vec3> =
+        (0..300).map(|_| volume.centre + Vec3::from_fn(|_, _| rng.random_range(-0.25..0.25))).collect();
+    let velocity: Vec<Vec3> = (0..300).map(|_| Vec3::from_fn(|_, _| rng.random_range(-0.002..0.002))).collect();
+    let mut centres: Vec<Vec<Vec<Vector2<f64>>>> = Vec::new();
+    for f in 0..12 {
+        let mut frame = Vec::new();
+        for cam in &rig.cameras {
+            let mut seen = Vec::new();
+            for (x, v) in start.iter().zip(&velocity) {
+                if let Some(p) = cam.project(&(x + v * f as f64)).filter(|p| cam.contains(p))
+                    && !rng.random_bool(0.05)
+                {
+                    seen.push(noisy(&mut rng, p, 0.1));
+                }
+            }
+            frame.push(seen);
+        }
+        centres.push(frame);
+    }
+    assert!(centres[0].iter().map(Vec::len).sum::<usize>() >= crate::correspond::PARALLEL_CENTRES);
+    let run = |threads: usize| {
+        let mut correspond = CorrespondOptions::for_noise(0.1);
+        correspond.threads = threads;
+        let mut tracker = Tracker::new(&rig.cameras, TrackerOptions { correspond, ..TrackerOptions::default() });
+        centres.iter().map(|frame| tracker.process(frame)).collect::<Vec<_>>()
+    };
+    let one = run(1);
+    let before = crate::correspond::TRIED_AGAIN.load(std::sync::atomic::Ordering::Relaxed);
+    let three = run(3);
+    let again = crate::correspond::TRIED_AGAIN.load(std::sync::atomic::Ordering::Relaxed) - before;
+    assert_eq!(one, three);
+    let points: usize = one.iter().map(|r| r.points.len()).sum();
+    assert!(points > 250 * 10, "{points} points in 12 frames");
+    assert!(again > 0, "no parallel try was taken again: the test does not reach that path");
+    eprintln!("{points} points, {again} parallel tries taken again");
+}
