@@ -3,7 +3,9 @@
 //! total time from the automatic start and time per engine iteration. The same problem
 //! against scipy and Ceres is `benchmarks/wand_vs_scipy_ceres.py`.
 //!
-//! Run: `cargo bench -p primas-tests --bench wand_calibration`
+//! Run: `cargo bench -p primas-tests --bench wand_calibration` (`-- 40x30000`: the studio's
+//! 40 cameras (2048 × 1088 on a 4 m ring) × 30,000 frames instead, timed once; any
+//! `CAMERASxFRAMES`).
 
 use std::time::Instant;
 
@@ -13,9 +15,23 @@ use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
 
 fn main() {
     let wand = [0.0, 0.2, 0.5];
-    let volume = Volume::cube_on_floor(3.0);
-    let rig = Rig::around(6, Sensor::primas(70.0), &volume, RingLayout::default(), 1);
-    for frames in [3000usize, 10_000, 50_000] {
+    // `CAMERASxFRAMES` arguments replace the default configurations (cargo passes `--bench` too).
+    let chosen: Vec<(usize, usize)> = std::env::args()
+        .skip(1)
+        .filter_map(|a| {
+            let (c, f) = a.split_once('x')?;
+            Some((c.parse().ok()?, f.parse().ok()?))
+        })
+        .collect();
+    let configurations = if chosen.is_empty() { vec![(6, 3000), (6, 10_000), (6, 50_000)] } else { chosen };
+    for (cameras, frames) in configurations {
+        // The PRIMAS rig in a 3 m volume; more cameras: a studio's (2048 × 1088, 4 m).
+        let (volume, sensor) = if cameras <= 8 {
+            (Volume::cube_on_floor(3.0), Sensor::primas(70.0))
+        } else {
+            (Volume::cube_on_floor(4.0), Sensor::modern(60.0))
+        };
+        let rig = Rig::around(cameras, sensor, &volume, RingLayout::default(), 1);
         let scene = primas_sim::wand_scene(&wand, &volume, frames, rig.rate_hz, 1);
         let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 1);
         let observations: Vec<StickObservation> = obs
@@ -45,16 +61,18 @@ fn main() {
             ..WandOptions::default()
         };
         let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options.clone() };
-        // Best of five of each (this machine is a shared VM: single runs vary by ±20 %).
+        // Best of five of each (this machine is a shared VM: single runs vary by ±20 %); once
+        // for more than a million observations or a studio's rig.
+        let runs = if observations.len() > 1_000_000 || cameras > 8 { 1 } else { 5 };
         let mut t_start = f64::INFINITY;
-        for _ in 0..5 {
+        for _ in 0..runs {
             let t = Instant::now();
             let _ = calibrate_wand(&start, &observations, &wand, &start_only).unwrap();
             t_start = t_start.min(t.elapsed().as_secs_f64());
         }
         let mut best = f64::INFINITY;
         let mut result = None;
-        for _ in 0..5 {
+        for _ in 0..runs {
             let t = Instant::now();
             let r = calibrate_wand(&start, &observations, &wand, &options).unwrap();
             best = best.min(t.elapsed().as_secs_f64());
@@ -64,7 +82,7 @@ fn main() {
         let iterations = r.report.iterations.len();
         let (mean, std) = r.wand_length.unwrap();
         println!(
-            "6 cameras x {frames} frames ({} observations), full mode: {:.3} s total, automatic start + covariance \
+            "{cameras} cameras x {frames} frames ({} observations), full mode: {:.3} s total, automatic start + covariance \
              {:.1} ms, {iterations} iterations, {:.1} ms per iteration; final cost {:.3} px^2, rms {:.4} px, \
              wand {mean:.5} +- {std:.5} m (score {:.3})",
             observations.len(),

@@ -332,51 +332,63 @@ impl<'a> Matcher<'a> {
         used: &mut [Vec<bool>],
         points: &mut Vec<Point>,
     ) {
-        let cams = self.rig.cameras;
-        let opts = &self.options;
         let n_cams = views.len();
         let unused = unused_lists(used);
         // View sets found inconsistent once, not tried again from their other pairs.
         let mut failed: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
         for &(a, b) in self.pairs_by_angle.iter().filter(|&&(a, b)| a < n_cams && b < n_cams) {
-            {
-                for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
-                    let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
-                    if used[a][i] || used[b][j] {
-                        continue;
-                    }
-                    let Ok(two) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
-                    let mut chosen = vec![(a, i), (b, j)];
-                    for c in (0..n_cams).filter(|&c| c != a && c != b) {
-                        let Some(q) = cams[c].project(&two.position) else { continue };
-                        if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, opts.reprojection_tol_px) {
-                            chosen.push((c, k));
-                        }
-                    }
-                    if chosen.len() < SURE_VIEWS {
-                        continue;
-                    }
-                    chosen.sort_unstable();
-                    if failed.contains(&chosen) {
-                        continue;
-                    }
-                    // Each view re-chosen as the centre nearest to the reprojection of all of
-                    // them: the pair's point is too poorly known to tell two close images apart.
-                    let Some(point) = self.accept(views, &chosen, None, centres, grids, used, &mut Vec::new()) else {
-                        failed.insert(chosen);
-                        continue;
-                    };
-                    if point.views.len() < SURE_VIEWS {
-                        continue;
-                    }
-                    let point = self.grow(views, centres, grids, used, point);
-                    for &(c, k) in &point.views {
-                        used[c][k] = true;
-                    }
-                    points.push(point);
+            for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
+                if used[a][i] || used[b][j] {
+                    continue;
                 }
+                let Some(mut chosen) = self.extend_pair(views, centres, grids, used, (a, i), (b, j)) else {
+                    continue;
+                };
+                if chosen.len() < SURE_VIEWS {
+                    continue;
+                }
+                chosen.sort_unstable();
+                if failed.contains(&chosen) {
+                    continue;
+                }
+                // Each view re-chosen as the centre nearest to the reprojection of all of
+                // them: the pair's point is too poorly known to tell two close images apart.
+                let Some(point) = self.accept(views, &chosen, None, centres, grids, used, &mut Vec::new()) else {
+                    failed.insert(chosen);
+                    continue;
+                };
+                if point.views.len() < SURE_VIEWS {
+                    continue;
+                }
+                let point = self.grow(views, centres, grids, used, point);
+                for &(c, k) in &point.views {
+                    used[c][k] = true;
+                }
+                points.push(point);
             }
         }
+    }
+
+    /// The epipolar pair `first`, `second` triangulated and extended by the unused centre
+    /// nearest to its point's reprojection (within tolerance) in every other camera.
+    fn extend_pair(
+        &self,
+        views: &[Vec<Option<View>>],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+        (a, i): (usize, usize),
+        (b, j): (usize, usize),
+    ) -> Option<Vec<(usize, usize)>> {
+        let two = triangulate(&self.rig, &[views[a][i]?, views[b][j]?], &self.options.triangulation).ok()?;
+        let mut chosen = vec![(a, i), (b, j)];
+        for c in (0..views.len()).filter(|&c| c != a && c != b) {
+            let Some(q) = self.rig.cameras[c].project(&two.position) else { continue };
+            if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, self.options.reprojection_tol_px) {
+                chosen.push((c, k));
+            }
+        }
+        Some(chosen)
     }
 
     /// `point` with the unused centre nearest to its reprojection within tolerance in every
@@ -425,7 +437,6 @@ impl<'a> Matcher<'a> {
         grids: &[Grid],
         pair: &mut dyn FnMut(usize, usize, usize, usize),
     ) -> Candidates {
-        let cams = self.rig.cameras;
         let opts = &self.options;
         let n_cams = views.len();
         let mut candidates = Candidates::default();
@@ -434,16 +445,10 @@ impl<'a> Matcher<'a> {
         for a in 0..n_cams {
             for b in a + 1..n_cams {
                 for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
-                    let (Some(va), Some(vb)) = (views[a][i], views[b][j]) else { continue };
                     pair(a, i, b, j);
-                    let Ok(two) = triangulate(&self.rig, &[va, vb], &opts.triangulation) else { continue };
-                    let mut chosen = vec![(a, i), (b, j)];
-                    for c in (0..n_cams).filter(|&c| c != a && c != b) {
-                        let Some(q) = cams[c].project(&two.position) else { continue };
-                        if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, opts.reprojection_tol_px) {
-                            chosen.push((c, k));
-                        }
-                    }
+                    let Some(mut chosen) = self.extend_pair(views, centres, grids, used, (a, i), (b, j)) else {
+                        continue;
+                    };
                     chosen.sort_unstable();
                     if !seen.insert(chosen.clone()) {
                         continue;
