@@ -63,7 +63,7 @@ fn main() {
         let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options.clone() };
         // Best of five of each (this machine is a shared VM: single runs vary by ±20 %); once
         // for more than a million observations or a studio's rig.
-        let runs = if observations.len() > 1_000_000 || cameras > 8 { 1 } else { 5 };
+        let runs = if observations.len() > 1_000_000 || cameras > 6 { 1 } else { 5 };
         let mut t_start = f64::INFINITY;
         for _ in 0..runs {
             let t = Instant::now();

@@ -1362,6 +1362,8 @@ fn refined_start_cost(
 const START_REFINEMENT_STEPS: usize = 15;
 /// Frames (an even sample) that [`refined_start_cost`] solves.
 const START_SAMPLE_FRAMES: usize = 200;
+/// Shared markers a link's two-view search reads at most (see [`link_consensus`]).
+const START_PAIRS: usize = 300;
 
 /// States kept by the start's search over the links' two-view solutions, and the most
 /// complete starts tried when the first one's solution looks wrong.
@@ -1391,9 +1393,27 @@ fn start_from_relative_orientations(
 ) -> Result<Vec<Camera>, WandError> {
     let mut is_placed = vec![false; cameras.len()];
     is_placed[reference] = true;
+    // The partial starts are scored on an even sample of the frames (renumbered): scoring
+    // reads no other frame, and triangulating all of them for every score made the start
+    // grow with cameras² × frames.
+    let markers = distances.len().max(1);
+    let stride = (normalised.len() / markers).div_ceil(START_SAMPLE_FRAMES).max(1);
+    let (sample_observations, sample_normalised): (Vec<(usize, StickObservation)>, Vec<Vec<Option<Vector2<f64>>>>) =
+        if stride > 1 {
+            (
+                observations
+                    .iter()
+                    .filter(|(_, o)| o.frame % stride == 0)
+                    .map(|&(i, o)| (i, StickObservation { frame: o.frame / stride, ..o }))
+                    .collect(),
+                normalised.chunks(markers).step_by(stride).flatten().cloned().collect(),
+            )
+        } else {
+            (observations.to_vec(), normalised.to_vec())
+        };
     let mut states: Vec<(f64, Vec<Camera>)> = vec![(0.0, cameras.to_vec())];
     for (k, &(parent, child)) in links.iter().enumerate() {
-        let link = link_consensus(cameras, normalised, (parent, child), inlier_threshold_px)?;
+        let link = link_consensus(cameras, normalised, markers, (parent, child), inlier_threshold_px)?;
         let mut next = Vec::new();
         for (_, state) in &states {
             for (spread, exterior) in placements(state, &is_placed, normalised, &link, distances, k == 0) {
@@ -1405,7 +1425,15 @@ fn start_from_relative_orientations(
                     let mut include = is_placed.clone();
                     include[child] = true;
                     let sphere = (distances.len() == 1).then_some(links[0].1);
-                    refined_start_cost(&extended, &include, reference, sphere, observations, normalised, distances)
+                    refined_start_cost(
+                        &extended,
+                        &include,
+                        reference,
+                        sphere,
+                        &sample_observations,
+                        &sample_normalised,
+                        distances,
+                    )
                 };
                 next.push((score, extended));
             }
@@ -1433,12 +1461,20 @@ struct LinkConsensus {
 fn link_consensus(
     cameras: &[Camera],
     normalised: &[Vec<Option<Vector2<f64>>>],
+    markers: usize,
     (parent, child): (usize, usize),
     inlier_threshold_px: Option<f64>,
 ) -> Result<LinkConsensus, WandError> {
     let px = focal_px(&cameras[parent]).min(focal_px(&cameras[child])).max(1e-9);
-    let pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)> =
+    let mut pairs: Vec<(usize, Vector2<f64>, Vector2<f64>)> =
         normalised.iter().enumerate().filter_map(|(k, v)| Some((k, v[parent]?, v[child]?))).collect();
+    // The markers of an even sample of the frames, about START_PAIRS of them: the two-view
+    // search costs in proportion, and a clean wand's thousands of shared points say no more
+    // about the start than this many (whole frames: the scale comes from markers' distances).
+    if pairs.len() > START_PAIRS {
+        let stride = pairs.len().div_ceil(START_PAIRS);
+        pairs.retain(|(k, _, _)| (k / markers) % stride == 0);
+    }
     let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
     let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
     let (candidates, search) = match inlier_threshold_px {
