@@ -1398,19 +1398,18 @@ fn start_from_relative_orientations(
     // grow with cameras² × frames.
     let markers = distances.len().max(1);
     let stride = (normalised.len() / markers).div_ceil(START_SAMPLE_FRAMES).max(1);
-    let (sample_observations, sample_normalised): (Vec<(usize, StickObservation)>, Vec<Vec<Option<Vector2<f64>>>>) =
-        if stride > 1 {
-            (
-                observations
-                    .iter()
-                    .filter(|(_, o)| o.frame % stride == 0)
-                    .map(|&(i, o)| (i, StickObservation { frame: o.frame / stride, ..o }))
-                    .collect(),
-                normalised.chunks(markers).step_by(stride).flatten().cloned().collect(),
-            )
-        } else {
-            (observations.to_vec(), normalised.to_vec())
-        };
+    let (sample_observations, sample_normalised): (Vec<_>, Vec<_>) = if stride > 1 {
+        (
+            observations
+                .iter()
+                .filter(|(_, o)| o.frame % stride == 0)
+                .map(|&(i, o)| (i, StickObservation { frame: o.frame / stride, ..o }))
+                .collect(),
+            normalised.chunks(markers).step_by(stride).flatten().cloned().collect(),
+        )
+    } else {
+        (observations.to_vec(), normalised.to_vec())
+    };
     let mut states: Vec<(f64, Vec<Camera>)> = vec![(0.0, cameras.to_vec())];
     for (k, &(parent, child)) in links.iter().enumerate() {
         let link = link_consensus(cameras, normalised, markers, (parent, child), inlier_threshold_px)?;
@@ -1473,7 +1472,7 @@ fn link_consensus(
     // about the start than this many (whole frames: the scale comes from markers' distances).
     if pairs.len() > START_PAIRS {
         let stride = pairs.len().div_ceil(START_PAIRS);
-        pairs.retain(|(k, _, _)| (k / markers) % stride == 0);
+        pairs.retain(|(k, _, _)| (k / markers).is_multiple_of(stride));
     }
     let x1: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).collect();
     let x2: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2).collect();
