@@ -710,8 +710,11 @@ impl PyReconstruction {
 }
 
 /// Reconstructs and tracks unlabeled markers: `frames[f][c]` is camera c's (n, 2) centres.
+/// `threads` > 1 runs each frame of 1,000 centres or more on that many threads (the same
+/// tracks, bit for bit).
 #[pyfunction]
-#[pyo3(signature = (cameras, frames, rate_hz = 100.0, sigma = None, max_gap = 10))]
+#[pyo3(signature = (cameras, frames, rate_hz = 100.0, sigma = None, max_gap = 10, threads = 1))]
+#[allow(clippy::too_many_arguments)]
 fn reconstruct(
     py: Python<'_>,
     cameras: &Bound<'_, PyAny>,
@@ -719,7 +722,11 @@ fn reconstruct(
     rate_hz: f64,
     sigma: Option<f64>,
     max_gap: usize,
+    threads: usize,
 ) -> PyResult<PyReconstruction> {
+    if !(1..=256).contains(&threads) {
+        return Err(value_error(format!("threads: {threads} must be 1 to 256")));
+    }
     let mut cams = cameras_from_list(cameras)?;
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         return Err(value_error(format!("rate_hz: {rate_hz} must be positive")));
@@ -764,7 +771,7 @@ fn reconstruct(
     let options = primas_recon::TrackerOptions {
         rate_hz,
         max_gap_frames: max_gap,
-        correspond: primas_recon::CorrespondOptions::for_noise(s),
+        correspond: primas_recon::CorrespondOptions { threads, ..primas_recon::CorrespondOptions::for_noise(s) },
         ..Default::default()
     };
     let rec = py.detach(|| primas_recon::reconstruct(&cams, &seq, options));

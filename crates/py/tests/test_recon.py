@@ -97,3 +97,28 @@ def test_reconstruct_tracks_moving_markers():
     assert len(rec.track_ids) == rec.points.shape[1]
     with pytest.raises(ValueError, match=r"frames\[0\]: 1 cameras given"):
         primas.reconstruct(cams, [[np.zeros((0, 2))]])
+
+
+def test_reconstruct_on_threads_gives_the_same_tracks():
+    # 32 cameras x 80 markers: frames of over 1,000 centres, where the search uses the threads.
+    cams = primas.sim_walk(cameras=32, frames=1)["cameras"]
+    rng = np.random.default_rng(4)
+    n, F = 80, 30
+    start = rng.uniform([-0.8, -0.8, 0.4], [0.8, 0.8, 1.6], (n, 3))
+    vel = rng.uniform(-0.5, 0.5, (n, 3)) / 100.0
+    frames = []
+    for f in range(F):
+        per_cam = []
+        for c in cams:
+            p = c.project(start + f * vel) + rng.normal(0, 0.1, (n, 2))
+            keep = (p[:, 0] > 0) & (p[:, 0] < 603) & (p[:, 1] > 0) & (p[:, 1] < 287)
+            per_cam.append(rng.permutation(p[keep]))
+        frames.append(per_cam)
+    assert sum(len(c) for c in frames[0]) >= 1000
+    one = primas.reconstruct(cams, frames)
+    two = primas.reconstruct(cams, frames, threads=2)
+    np.testing.assert_array_equal(one.points, two.points)
+    assert list(one.track_ids) == list(two.track_ids)
+    assert np.isfinite(one.points).all(axis=2).sum() > 0.9 * n * F
+    with pytest.raises(ValueError, match="threads: 0"):
+        primas.reconstruct(cams, frames, threads=0)
