@@ -4,13 +4,18 @@
 //! camera and takes the nearest unused centre within a gate; two or more such views are
 //! triangulated and kept if they agree. (2) The remaining centres are paired by epipolar
 //! distance over every camera pair, each pair triangulated and extended to every other camera
-//! whose nearest unused centre reprojects within tolerance. Through refractive windows the
-//! pairs come from epipolar curves and the candidates are, as in OpenPTV, the cliques of that
-//! epipolar graph (one centre per camera, every two partners), scored by their epipolar
-//! distances. (3) Candidates are taken greedily — most views first, then lowest error — each
-//! 2D centre used at most once; through windows each is triangulated when it is reached. A two-view candidate is only taken when it is unambiguous (neither of its centres
-//! has another epipolar partner left), which is what suppresses ghost points (false
-//! intersections) in two-camera set-ups; the tracker's predictions resolve the rest.
+//! whose nearest unused centre reprojects within tolerance; with five or more cameras a point
+//! of five or more consistent views takes its centres as soon as it is found
+//! (`Matcher::sure_points`), so the search grows with the views, not with camera pairs.
+//! Through refractive windows the pairs come from epipolar curves and the candidates are, as
+//! in OpenPTV, the cliques of that epipolar graph (one centre per camera, every two
+//! partners), scored by their epipolar distances. (3) Candidates are taken greedily — most
+//! views first, then lowest error — each 2D centre used at most once; through windows each is
+//! triangulated when it is reached. A two-view candidate is only taken when it is unambiguous
+//! (neither of its centres has another epipolar partner left), which is what suppresses ghost
+//! points (false intersections) in two-camera set-ups; the tracker's predictions resolve the
+//! rest. Large frames may run on threads ([`CorrespondOptions::threads`]) with the same
+//! points, bit for bit.
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use primas_calib::{Camera, Vec3};

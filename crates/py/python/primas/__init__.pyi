@@ -220,10 +220,12 @@ def reconstruct(
     rate_hz: float = 100.0,
     sigma: Optional[float] = None,
     max_gap: int = 10,
+    threads: int = 1,
 ) -> Reconstruction:
     """Correspondence, triangulation and tracking of unlabeled centres.
 
-    ``frames[f][c]`` is camera c's (n, 2) array of centres in frame f.
+    ``frames[f][c]`` is camera c's (n, 2) array of centres in frame f. ``threads`` > 1 runs
+    each frame of 1,000 centres or more on that many threads: the same tracks, bit for bit.
     """
 
 def sim_walk(cameras: int = 6, frames: int = 1000, noise: float = 0.1, seed: int = 1) -> dict:
