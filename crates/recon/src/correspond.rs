@@ -183,7 +183,7 @@ impl<'a> Matcher<'a> {
         // of trying them one after the other.
         let before = &used;
         let tries: Vec<Option<Try>> = if parallel {
-            parallel_map(parallel, claimed.len(), |pi| {
+            parallel_map(true, claimed.len(), |pi| {
                 let mut depends = Vec::new();
                 (claimed[pi].len() >= 3).then(|| {
                     (self.accept(&views, &claimed[pi], Some(pi), centres, &grids, before, &mut depends), depends)
@@ -322,13 +322,13 @@ impl<'a> Matcher<'a> {
     }
 
     /// Straight rays, many cameras: the points seen by [`SURE_VIEWS`] or more cameras, taken
-    /// as they are found. Camera pair by camera pair, each epipolar pair of centres still unused
-    /// is triangulated and extended to the other cameras (the pairs nearest to right angles
-    /// first); a point with that many consistent
-    /// views is no ghost (it would take as many chance coincidences within the tolerance), so
-    /// it takes its centres at once, after growing by any view its better-known position now
-    /// reaches. The later pairs find most centres taken: the search costs about one extension
-    /// a marker instead of one for every pair of cameras that sees it (cameras² × markers).
+    /// as they are found. Camera pair by camera pair (those nearest to right angles first),
+    /// each epipolar pair of centres still unused is triangulated and extended to the other
+    /// cameras; a point with that many consistent views is no ghost (it would take as many
+    /// chance coincidences within the tolerance), so it takes its centres at once, after
+    /// growing by any view its better-known position now reaches. The later pairs find most
+    /// centres taken: the search costs about one extension a marker instead of one for every
+    /// pair of cameras that sees it (cameras² × markers).
     fn sure_points(
         &self,
         views: &[Vec<Option<View>>],
@@ -374,8 +374,8 @@ impl<'a> Matcher<'a> {
         }
     }
 
-    /// The epipolar pair `first`, `second` triangulated and extended by the unused centre
-    /// nearest to its point's reprojection (within tolerance) in every other camera.
+    /// The epipolar pair of centre `i` in camera `a` and `j` in `b`, triangulated and
+    /// extended by every other camera's view its point reaches ([`Matcher::add_reached`]).
     fn extend_pair(
         &self,
         views: &[Vec<Option<View>>],
@@ -387,13 +387,30 @@ impl<'a> Matcher<'a> {
     ) -> Option<Vec<(usize, usize)>> {
         let two = triangulate(&self.rig, &[views[a][i]?, views[b][j]?], &self.options.triangulation).ok()?;
         let mut chosen = vec![(a, i), (b, j)];
-        for c in (0..views.len()).filter(|&c| c != a && c != b) {
-            let Some(q) = self.rig.cameras[c].project(&two.position) else { continue };
+        self.add_reached(&two.position, centres, grids, used, &mut chosen);
+        Some(chosen)
+    }
+
+    /// Adds to `chosen` the unused centre nearest to `position`'s reprojection, within
+    /// tolerance, of every camera that has no view in it yet.
+    fn add_reached(
+        &self,
+        position: &Vec3,
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+        chosen: &mut Vec<(usize, usize)>,
+    ) {
+        let before = chosen.len();
+        for c in 0..grids.len() {
+            if chosen[..before].iter().any(|&(have, _)| have == c) {
+                continue;
+            }
+            let Some(q) = self.rig.cameras[c].project(position) else { continue };
             if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, self.options.reprojection_tol_px) {
                 chosen.push((c, k));
             }
         }
-        Some(chosen)
     }
 
     /// `point` with the unused centre nearest to its reprojection within tolerance in every
@@ -409,15 +426,7 @@ impl<'a> Matcher<'a> {
     ) -> Point {
         for _ in 0..2 {
             let mut chosen = point.views.clone();
-            for c in 0..views.len() {
-                if point.views.iter().any(|&(pc, _)| pc == c) {
-                    continue;
-                }
-                let Some(q) = self.rig.cameras[c].project(&point.triangulated.position) else { continue };
-                if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, self.options.reprojection_tol_px) {
-                    chosen.push((c, k));
-                }
-            }
+            self.add_reached(&point.triangulated.position, centres, grids, used, &mut chosen);
             if chosen.len() == point.views.len() {
                 break;
             }
