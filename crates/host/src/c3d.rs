@@ -323,7 +323,12 @@ pub fn read(bytes: &[u8], name: &str) -> Result<C3dPoints> {
     let start = data_start.max(1).saturating_sub(1) * BLOCK;
     let available = bytes.len().saturating_sub(start) / frame_bytes.max(1);
     let mut warnings = Vec::new();
-    if frame_bytes > 0 && available < frames {
+    if frame_bytes == 0 && frames > 0 {
+        // No points and no analog channels: the frames hold nothing, whatever count the
+        // header gives (a damaged count would otherwise size billions of empty rows).
+        warnings.push(format!("the header says {frames} frames of neither points nor analog samples: none read"));
+        frames = 0;
+    } else if available < frames {
         warnings.push(format!("the header says {frames} frames, the file holds {available}: the rest is missing"));
         frames = available;
     }
