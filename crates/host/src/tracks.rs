@@ -43,7 +43,7 @@ impl ReconstructSummary {
 pub fn tracker_options(cameras: &[Camera], rate_hz: f64) -> TrackerOptions {
     let r: Vec<f64> = cameras.iter().filter_map(|c| c.residual_rms_px).collect();
     let sigma = if r.is_empty() { 0.1 } else { r.iter().sum::<f64>() / r.len() as f64 };
-    TrackerOptions { rate_hz, correspond: CorrespondOptions::for_noise(sigma), ..TrackerOptions::default() }
+    TrackerOptions { correspond: CorrespondOptions::for_noise(sigma), ..TrackerOptions::at_rate(rate_hz) }
 }
 
 /// A frame's reconstructed points as the logs store them.

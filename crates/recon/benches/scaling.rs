@@ -7,7 +7,10 @@
 //! point is scored against the simulation's truth.
 //!
 //! Run: `cargo bench -p primas-recon --bench scaling` (`-- 40x200` for one configuration,
-//! `-- --tracked-only` without the correspondence alone, `-- --frames=N`: to profile them).
+//! `-- --tracked-only` without the correspondence alone, `-- --frames=N`: to profile them;
+//! `-- --studio=4` for the studio instead: 4 people walking with hand markers among 40
+//! cameras on two rings, 500 Hz, every body occluding). `SCALING_DEBUG=1` names the markers
+//! that are not on exactly one track.
 
 use std::f64::consts::TAU;
 use std::time::Instant;
@@ -17,7 +20,7 @@ use std::collections::BTreeSet;
 
 use primas_recon::{CorrespondOptions, FrameReport, Matcher, Point, Tracker, TrackerOptions};
 use primas_sim::scene::{Frame, Scene};
-use primas_sim::{Observation, ObserveSettings, Rig, RingLayout, Sensor, Volume};
+use primas_sim::{Observation, ObserveSettings, Rig, RingLayout, Sensor, Volume, Walkers, walkers_scene};
 use rand::{Rng, SeedableRng};
 
 /// `markers` markers, each swinging on its own ellipse (0.1–0.3 m, 0.2–1 Hz) about a point of
@@ -133,6 +136,150 @@ fn fit(rows: &[(f64, f64, f64)]) -> (f64, f64) {
     (p.y, p.z)
 }
 
+/// One configuration measured: costs per frame (seconds) and the scores against the truth.
+struct Measured {
+    frames: usize,
+    seen_per_camera: f64,
+    tracked: f64,
+    tracked_2: f64,
+    alone: f64,
+    points: f64,
+    alone_points: f64,
+    tally: Tally,
+    alone_tally: Tally,
+    /// Markers found on exactly one track over the run.
+    one_track: usize,
+    /// Markers found at all (on one track or more).
+    tracked_markers: usize,
+    /// Markers seen by two cameras or more in some frame.
+    visible_markers: usize,
+}
+
+/// Tracks (one thread, then two: the reports must be equal) and matches `scene` as `rig`
+/// sees it, scoring every frame after the first two against the truth.
+fn measure(rig: &Rig, scene: &Scene, options: CorrespondOptions, alone_frames: usize) -> Measured {
+    let frames = scene.frames.len();
+    let markers = scene.marker_count();
+    let obs = primas_sim::observe_scene(rig, scene, &ObserveSettings::default(), 1);
+    let centres: Vec<Vec<Vec<Vector2<f64>>>> =
+        obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
+    // The first frames start the tracks from correspondence alone (measured below): the
+    // tracked cost is that of the frames after them.
+    let warm_up = 2;
+    let run = |threads: usize| {
+        let mut options = options;
+        options.threads = threads;
+        let mut tracker = Tracker::new(
+            &rig.cameras,
+            TrackerOptions { correspond: options, ..TrackerOptions::at_rate(scene.rate_hz) },
+        );
+        for frame in &centres[..warm_up] {
+            tracker.process(frame);
+        }
+        let t = Instant::now();
+        let reports: Vec<FrameReport> = centres[warm_up..].iter().map(|frame| tracker.process(frame)).collect();
+        (reports, t.elapsed().as_secs_f64() / (frames - warm_up) as f64)
+    };
+    let (reports, tracked) = run(1);
+    let mut tally = Tally::default();
+    let mut tracks_of: Vec<BTreeSet<u64>> = vec![BTreeSet::new(); markers];
+    for (report, truth) in reports.iter().zip(&obs[warm_up..]) {
+        tally.frame(report.points.iter().map(|p| &p.point), truth, markers);
+        for p in &report.points {
+            if let Some((m, _)) = marker_of(&p.point, truth) {
+                tracks_of[m].insert(p.track);
+            }
+        }
+    }
+    if std::env::var_os("SCALING_DEBUG").is_some() {
+        // The markers the tracking breaks or misses, with the runs of frames in which fewer
+        // than two cameras see them.
+        for m in 0..markers {
+            let views: Vec<usize> =
+                obs[warm_up..].iter().map(|f| f.iter().filter(|c| c.iter().any(|o| o.marker == m)).count()).collect();
+            let hidden: Vec<usize> = views.split(|&v| v >= 2).map(<[usize]>::len).filter(|&n| n > 0).collect();
+            if tracks_of[m].len() != 1 && views.iter().any(|&v| v >= 2) {
+                eprintln!("{}: {} tracks, hidden for {hidden:?} frames", scene.marker_names[m], tracks_of[m].len());
+            }
+        }
+    }
+    let (reports_2, tracked_2) = run(2);
+    assert!(reports_2 == reports, "two threads changed the reports");
+    let matcher = Matcher::new(&rig.cameras, options);
+    let alone_frames = alone_frames.min(frames);
+    let t = Instant::now();
+    let alone_found: Vec<Vec<Point>> =
+        centres.iter().take(alone_frames).map(|frame| matcher.frame(frame, &[])).collect();
+    let alone = t.elapsed().as_secs_f64() / alone_frames.max(1) as f64;
+    let mut alone_tally = Tally::default();
+    for (found, truth) in alone_found.iter().zip(&obs) {
+        alone_tally.frame(found.iter(), truth, markers);
+    }
+    Measured {
+        frames,
+        seen_per_camera: centres.iter().flatten().map(Vec::len).sum::<usize>() as f64
+            / (frames * rig.cameras.len()) as f64,
+        tracked,
+        tracked_2,
+        alone,
+        points: reports.iter().map(|r| r.points.len()).sum::<usize>() as f64 / (frames - warm_up) as f64,
+        alone_points: alone_found.iter().map(Vec::len).sum::<usize>() as f64 / alone_frames.max(1) as f64,
+        tally,
+        alone_tally,
+        one_track: tracks_of.iter().filter(|t| t.len() == 1).count(),
+        tracked_markers: tracks_of.iter().filter(|t| !t.is_empty()).count(),
+        visible_markers: (0..markers)
+            .filter(|&m| {
+                obs[warm_up..].iter().any(|f| f.iter().filter(|c| c.iter().any(|o| o.marker == m)).count() >= 2)
+            })
+            .count(),
+    }
+}
+
+const HEADER: [&str; 2] = [
+    "cameras markers  seen/cam  tracked 2 thr.   alone  points  points  found %  ghost % swapped  found %  ghost % swapped  one track (found, visible)",
+    "                                                   (tracked, alone: a frame)   (tracked: % points, % views)    (alone)",
+];
+
+fn print_row(cams: usize, markers: usize, m: &Measured) {
+    println!(
+        "{cams:>7} {markers:>7} {:>9.1} {:>8.0} {:>5.2}× {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{} of {}   ({} frames)",
+        m.seen_per_camera,
+        m.tracked * 1e6,
+        m.tracked / m.tracked_2,
+        m.alone * 1e6,
+        m.points,
+        m.alone_points,
+        m.tally.found_percent(),
+        m.tally.ghost_percent(),
+        m.tally.foreign_percent(),
+        m.alone_tally.found_percent(),
+        m.alone_tally.ghost_percent(),
+        m.alone_tally.foreign_percent(),
+        m.one_track,
+        m.tracked_markers,
+        m.visible_markers,
+        m.frames,
+    );
+}
+
+/// The studio: `people` walkers with hand markers (48 markers each, hands 1.7 cm apart)
+/// among 40 cameras on a high and a low ring, at 500 Hz, every body occluding.
+fn studio(people: usize, frames: usize, options: CorrespondOptions, alone_frames: usize) {
+    // A 5 m × 5 m floor, 2 m high: the cameras aim at its centre, 1 m up.
+    let volume = Volume { centre: Vector3::new(0.0, 0.0, 1.0), half_size: Vector3::new(2.5, 2.5, 1.0) };
+    let mut sensor = Sensor::modern(60.0);
+    sensor.rate_hz = 500.0;
+    let high = RingLayout { radius: 4.0, height: 2.8, ..RingLayout::default() };
+    let low = RingLayout { radius: 4.0, height: 0.5, ..RingLayout::default() };
+    let rig = Rig::around_rings(40, sensor, &volume, &[high, low], 1);
+    let walkers = Walkers { people, hands: true, path_radius: 1.2 };
+    let scene = walkers_scene(&volume, &walkers, frames, sensor.rate_hz, 7);
+    println!("studio: {people} people walking with hand markers, 40 cameras on two rings (2.8 m and 0.5 m), 500 Hz");
+    let m = measure(&rig, &scene, options, alone_frames);
+    print_row(40, scene.marker_count(), &m);
+}
+
 fn main() {
     // `CAMERASxMARKERS` arguments pick configurations (cargo passes `--bench` too).
     let only: Vec<(usize, usize)> = std::env::args()
@@ -144,17 +291,19 @@ fn main() {
         .collect();
     let tracked_only = std::env::args().any(|a| a == "--tracked-only");
     let frames_given: Option<usize> = std::env::args().find_map(|a| a.strip_prefix("--frames=")?.parse().ok());
-    let volume = Volume::cube_on_floor(4.0);
+    let studio_people: Option<usize> = std::env::args().find_map(|a| a.strip_prefix("--studio=")?.parse().ok());
     let options = CorrespondOptions::for_noise(0.1);
+    let alone_frames = if tracked_only { 0 } else { 20 };
     println!(
         "cost per frame, µs, one core (tracked: Tracker::process once the tracks run; alone: Matcher::frame without predictions)"
     );
-    println!(
-        "cameras markers  seen/cam  tracked 2 thr.   alone  points  points  found %  ghost % swapped  found %  ghost % swapped  one track"
-    );
-    println!(
-        "                                                   (tracked, alone: a frame)   (tracked: % points, % views)    (alone)"
-    );
+    if let Some(people) = studio_people {
+        println!("{}\n{}", HEADER[0], HEADER[1]);
+        studio(people, frames_given.unwrap_or(1000).max(3), options, alone_frames);
+        return;
+    }
+    println!("{}\n{}", HEADER[0], HEADER[1]);
+    let volume = Volume::cube_on_floor(4.0);
     let (mut tracked_rows, mut alone_rows) = (Vec::new(), Vec::new());
     for cams in [6usize, 12, 24, 40] {
         let rig = Rig::around(cams, Sensor::modern(60.0), &volume, RingLayout::default(), 1);
@@ -164,74 +313,10 @@ fn main() {
             }
             // Fewer frames where a frame costs more: each configuration about a second.
             let frames = frames_given.unwrap_or((400_000 / (cams * markers)).clamp(20, 500)).max(3);
-            let scene = swarm(&volume, markers, frames, 7);
-            let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 1);
-            let centres: Vec<Vec<Vec<Vector2<f64>>>> =
-                obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
-            // The first frames start the tracks from correspondence alone (measured below):
-            // the tracked cost is that of the frames after them.
-            let mut tracker =
-                Tracker::new(&rig.cameras, TrackerOptions { correspond: options, ..TrackerOptions::default() });
-            let warm_up = 2;
-            for frame in &centres[..warm_up] {
-                tracker.process(frame);
-            }
-            let t = Instant::now();
-            let reports: Vec<FrameReport> = centres[warm_up..].iter().map(|frame| tracker.process(frame)).collect();
-            let tracked = t.elapsed().as_secs_f64() / (frames - warm_up) as f64;
-            let points: usize = reports.iter().map(|r| r.points.len()).sum();
-            let mut tally = Tally::default();
-            let mut tracks_of: Vec<BTreeSet<u64>> = vec![BTreeSet::new(); markers];
-            for (report, truth) in reports.iter().zip(&obs[warm_up..]) {
-                tally.frame(report.points.iter().map(|p| &p.point), truth, markers);
-                for p in &report.points {
-                    if let Some((m, _)) = marker_of(&p.point, truth) {
-                        tracks_of[m].insert(p.track);
-                    }
-                }
-            }
-            let one_track = tracks_of.iter().filter(|t| t.len() == 1).count();
-            // The same on two threads: the reports must be equal.
-            let mut two_threads = options;
-            two_threads.threads = 2;
-            let mut tracker =
-                Tracker::new(&rig.cameras, TrackerOptions { correspond: two_threads, ..TrackerOptions::default() });
-            for frame in &centres[..warm_up] {
-                tracker.process(frame);
-            }
-            let t = Instant::now();
-            let reports_2: Vec<FrameReport> = centres[warm_up..].iter().map(|frame| tracker.process(frame)).collect();
-            let tracked_2 = t.elapsed().as_secs_f64() / (frames - warm_up) as f64;
-            assert!(reports_2 == reports, "two threads changed the reports");
-            let matcher = Matcher::new(&rig.cameras, options);
-            let alone_frames = if tracked_only { 0 } else { frames.min(20) };
-            let t = Instant::now();
-            let alone_found: Vec<Vec<Point>> =
-                centres.iter().take(alone_frames).map(|frame| matcher.frame(frame, &[])).collect();
-            let alone = t.elapsed().as_secs_f64() / alone_frames.max(1) as f64;
-            let alone_points: usize = alone_found.iter().map(Vec::len).sum();
-            let mut alone_tally = Tally::default();
-            for (found, truth) in alone_found.iter().zip(&obs) {
-                alone_tally.frame(found.iter(), truth, markers);
-            }
-            let seen = centres.iter().flatten().map(Vec::len).sum::<usize>() as f64 / (frames * cams) as f64;
-            println!(
-                "{cams:>7} {markers:>7} {seen:>9.1} {:>8.0} {:>5.2}× {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{markers}   ({frames} frames)",
-                tracked * 1e6,
-                tracked / tracked_2,
-                alone * 1e6,
-                points as f64 / (frames - warm_up) as f64,
-                alone_points as f64 / alone_frames.max(1) as f64,
-                tally.found_percent(),
-                tally.ghost_percent(),
-                tally.foreign_percent(),
-                alone_tally.found_percent(),
-                alone_tally.ghost_percent(),
-                alone_tally.foreign_percent(),
-                one_track,
-            );
-            tracked_rows.push((cams as f64, markers as f64, tracked));
-            alone_rows.push((cams as f64, markers as f64, alone));
+            let m = measure(&rig, &swarm(&volume, markers, frames, 7), options, alone_frames);
+            print_row(cams, markers, &m);
+            tracked_rows.push((cams as f64, markers as f64, m.tracked));
+            alone_rows.push((cams as f64, markers as f64, m.alone));
         }
     }
     if tracked_rows.len() < 3 {

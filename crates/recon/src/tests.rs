@@ -615,3 +615,13 @@ fn threads_change_nothing_but_the_time() {
     assert!(again > 0, "no parallel try was taken again: the test does not reach that path");
     eprintln!("{points} points, {again} parallel tries taken again");
 }
+
+#[test]
+fn the_tracks_bridge_the_same_time_at_any_rate() {
+    let at_100 = TrackerOptions::at_rate(100.0);
+    assert_eq!(at_100.max_gap_frames, TrackerOptions::default().max_gap_frames);
+    assert_eq!(at_100.rate_hz, 100.0);
+    assert_eq!(TrackerOptions::at_rate(500.0).max_gap_frames, 50);
+    assert_eq!(TrackerOptions::at_rate(1.0).max_gap_frames, 1);
+    assert_eq!(TrackerOptions::at_rate(f64::NAN).max_gap_frames, 10);
+}

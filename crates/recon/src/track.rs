@@ -25,6 +25,24 @@ pub struct TrackerOptions {
     pub correspond: CorrespondOptions,
 }
 
+/// How long a track is bridged unseen by default, seconds: 10 frames at PRIMAS's 100 Hz.
+pub const DEFAULT_MAX_GAP_S: f64 = 0.1;
+
+impl TrackerOptions {
+    /// The defaults for a stream at `rate_hz`: a track bridges [`DEFAULT_MAX_GAP_S`] unseen
+    /// whatever the rate (50 frames at 500 Hz), the time a marker stays hidden behind a
+    /// swinging arm, not a number of frames.
+    pub fn at_rate(rate_hz: f64) -> Self {
+        let defaults = TrackerOptions::default();
+        if !(rate_hz.is_finite() && rate_hz > 0.0) {
+            return defaults;
+        }
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // positive, ≪ usize::MAX
+        let max_gap_frames = ((DEFAULT_MAX_GAP_S * rate_hz).round() as usize).max(1);
+        TrackerOptions { rate_hz, max_gap_frames, ..defaults }
+    }
+}
+
 impl Default for TrackerOptions {
     fn default() -> Self {
         TrackerOptions {

@@ -103,9 +103,18 @@ impl Rig {
     /// `n` cameras evenly on a circle around `volume`, each aimed at a point near its centre.
     /// Seeded: the same arguments give the same rig.
     pub fn around(n: usize, sensor: Sensor, volume: &Volume, layout: RingLayout, seed: u64) -> Self {
+        Self::around_rings(n, sensor, volume, &[layout], seed)
+    }
+
+    /// `n` cameras evenly spaced in azimuth around `volume`, camera `i` on ring
+    /// `i % rings.len()`: with a high and a low ring, as studios hang them, neighbours
+    /// alternate between the two. One ring is exactly [`Rig::around`].
+    pub fn around_rings(n: usize, sensor: Sensor, volume: &Volume, rings: &[RingLayout], seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5249_4721);
+        let rings = if rings.is_empty() { &[RingLayout::default()][..] } else { rings };
         let cameras = (0..n)
             .map(|i| {
+                let layout = rings[i % rings.len()];
                 let azimuth = std::f64::consts::TAU * (i as f64) / (n as f64) + rng.random_range(-0.1..0.1);
                 let mut jitter = || Vec3::from_fn(|_, _| rng.random_range(-1.0..1.0) * layout.jitter);
                 let centre = Vec3::new(

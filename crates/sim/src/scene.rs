@@ -283,34 +283,100 @@ const WALK_MARKERS: [(&str, Segment, [f64; 3]); 30] = {
 /// (gait cycle 1.1 s), with 30 markers (a plug-in-gait-like set, names as usual) and body
 /// segments that occlude markers behind them. Marker radius 7 mm.
 pub fn walk_scene(volume: &Volume, path_radius: f64, n: usize, rate_hz: f64, seed: u64) -> Scene {
+    walkers_scene(volume, &Walkers { people: 1, hands: false, path_radius }, n, rate_hz, seed)
+}
+
+/// Who walks in [`walkers_scene`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Walkers {
+    /// How many people (at least one).
+    pub people: usize,
+    /// Nine markers on each hand as well (4 knuckles, 4 fingers, the thumb; 4 mm markers,
+    /// 1.7 cm apart across the hand): the dense clusters of hand capture.
+    pub hands: bool,
+    /// Radius of the outer lane, world units; the inner lane is at 45 % of it.
+    pub path_radius: f64,
+}
+
+/// Several people walking round the volume centre, each with the 30 markers of
+/// [`walk_scene`] (and with `hands`, 18 more), every body occluding markers of everyone.
+/// Even-numbered people walk the outer lane anticlockwise at 1.2 m/s, odd-numbered the inner
+/// lane clockwise at 0.9 m/s, evenly spaced along their lane, so nobody collides. Marker
+/// names carry the person: `P1:LFHD`, `P2:LFHD`, … (plain `LFHD` for one person).
+/// `people: 1, hands: false` is exactly [`walk_scene`].
+pub fn walkers_scene(volume: &Volume, walkers: &Walkers, n: usize, rate_hz: f64, seed: u64) -> Scene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5741_4c4b);
-    let phase0 = rng.random_range(0.0..TAU);
-    let cycle_s = 1.1 * rng.random_range(0.95..1.05);
-    let speed = 1.2;
+    let people = walkers.people.max(1);
+    let lanes = [people.div_ceil(2), people / 2];
+    let paths: Vec<(f64, f64, f64, f64, f64)> = (0..people)
+        .map(|k| {
+            let (lane, place) = (k % 2, k / 2);
+            let phase0 = rng.random_range(0.0..TAU) / lanes[lane] as f64 + TAU * place as f64 / lanes[lane] as f64;
+            let cycle_s = 1.1 * rng.random_range(0.95..1.05);
+            // (radius, direction, speed, start phase, gait cycle)
+            if lane == 0 {
+                (walkers.path_radius, 1.0, 1.2, phase0, cycle_s)
+            } else {
+                (0.45 * walkers.path_radius, -1.0, 0.9, phase0, cycle_s)
+            }
+        })
+        .collect();
     let frames = (0..n)
         .map(|i| {
             let t = i as f64 / rate_hz;
-            let heading = phase0 + speed * t / path_radius;
-            let gait = TAU * t / cycle_s;
-            let base = Vec3::new(volume.centre.x, volume.centre.y, 0.0)
-                + path_radius * Vec3::new(heading.cos(), heading.sin(), 0.0);
-            // Walking anticlockwise: forward is the tangent.
-            let body = Rotation3::from_axis_angle(&Vec3::z_axis(), heading + PI / 2.0);
-            walk_frame(&base, &body, gait)
+            let mut frame = Frame::default();
+            for &(radius, direction, speed, phase0, cycle_s) in &paths {
+                let heading = phase0 + direction * speed * t / radius;
+                let gait = TAU * t / cycle_s;
+                let base = Vec3::new(volume.centre.x, volume.centre.y, 0.0)
+                    + radius * Vec3::new(heading.cos(), heading.sin(), 0.0);
+                // Forward is the tangent in the direction of walking.
+                let body = Rotation3::from_axis_angle(&Vec3::z_axis(), heading + direction * PI / 2.0);
+                let person = walk_frame(&base, &body, gait, walkers.hands);
+                frame.markers.extend(person.markers);
+                frame.occluders.extend(person.occluders);
+            }
+            frame
         })
         .collect();
-    Scene {
-        name: "walk".into(),
-        rate_hz,
-        marker_names: WALK_MARKERS.iter().map(|m| m.0.to_string()).collect(),
-        marker_radius: vec![0.007; WALK_MARKERS.len()],
-        frames,
+    let mut names: Vec<String> = WALK_MARKERS.iter().map(|m| m.0.to_string()).collect();
+    let mut radii = vec![0.007; WALK_MARKERS.len()];
+    if walkers.hands {
+        for side in ["L", "R"] {
+            names.extend(HAND_MARKERS.iter().map(|(name, _)| format!("{side}{name}")));
+            radii.extend([HAND_MARKER_RADIUS_M; HAND_MARKERS.len()]);
+        }
     }
+    let (marker_names, marker_radius) = if people == 1 {
+        (names, radii)
+    } else {
+        let named = (1..=people).flat_map(|p| names.iter().map(move |n| format!("P{p}:{n}"))).collect();
+        (named, radii.repeat(people))
+    };
+    Scene { name: "walk".into(), rate_hz, marker_names, marker_radius, frames }
 }
+
+/// Radius of the hand markers, metres.
+pub const HAND_MARKER_RADIUS_M: f64 = 0.004;
+
+/// The nine hand markers of [`Walkers::hands`], after the side's letter: name and offset in
+/// the forearm frame from the wrist (x forward, y outward: the back of the hand, z up the
+/// forearm). The fingers curl with the gait, moving the finger row relative to the knuckles.
+const HAND_MARKERS: [(&str, [f64; 3]); 9] = [
+    ("KN2", [0.0255, 0.022, -0.08]),
+    ("KN3", [0.0085, 0.022, -0.08]),
+    ("KN4", [-0.0085, 0.022, -0.08]),
+    ("KN5", [-0.0255, 0.022, -0.08]),
+    ("FG2", [0.0255, 0.02, -0.115]),
+    ("FG3", [0.0085, 0.02, -0.12]),
+    ("FG4", [-0.0085, 0.02, -0.115]),
+    ("FG5", [-0.0255, 0.02, -0.105]),
+    ("THB", [0.045, 0.0, -0.045]),
+];
 
 /// The body at one instant: segment frames from simple gait kinematics, then markers and
 /// occluding capsules.
-fn walk_frame(base: &Vec3, body: &Rotation3<f64>, gait: f64) -> Frame {
+fn walk_frame(base: &Vec3, body: &Rotation3<f64>, gait: f64, hands: bool) -> Frame {
     let pitch = |a: f64| Rotation3::from_axis_angle(&Vec3::y_axis(), a);
     let pelvis_pos = base + Vec3::new(0.0, 0.0, 0.95 + 0.02 * (2.0 * gait).cos());
     let leg = |side: Side| {
@@ -347,13 +413,29 @@ fn walk_frame(base: &Vec3, body: &Rotation3<f64>, gait: f64) -> Frame {
             Segment::Forearm(s) => (arm(s).1.0, arm(s).1.1, s.sign()),
         }
     };
-    let markers = WALK_MARKERS
+    let mut markers: Vec<Option<Vec3>> = WALK_MARKERS
         .iter()
         .map(|(_, seg, off)| {
             let (origin, rot, mirror) = frame_of(*seg);
             Some(origin + rot * Vec3::new(off[0], off[1] * mirror, off[2]))
         })
         .collect();
+    let hand = |side: Side| {
+        let (elbow, fore) = arm(side).1;
+        let wrist = elbow + fore * Vec3::new(0.0, 0.0, -0.26);
+        // The fingers curl by up to 2.5 cm towards the palm, with the arm's swing.
+        let curl = 0.0125 * (1.0 + (gait + if side == Side::Left { PI } else { 0.0 }).sin());
+        (wrist, fore, curl)
+    };
+    if hands {
+        for side in [Side::Left, Side::Right] {
+            let (wrist, fore, curl) = hand(side);
+            markers.extend(HAND_MARKERS.iter().map(|(name, off)| {
+                let curled = if name.starts_with("FG") { curl } else { 0.0 };
+                Some(wrist + fore * Vec3::new(off[0], (off[1] - curled) * side.sign(), off[2] + 0.5 * curled))
+            }));
+        }
+    }
     let mut occluders = vec![
         Capsule {
             a: pelvis_pos + body * Vec3::new(0.0, 0.0, 0.1),
@@ -370,6 +452,11 @@ fn walk_frame(base: &Vec3, body: &Rotation3<f64>, gait: f64) -> Frame {
         occluders.push(Capsule { a: knee, b: ankle, radius: 0.045 });
         occluders.push(Capsule { a: shoulder, b: elbow, radius: 0.04 });
         occluders.push(Capsule { a: elbow, b: wrist, radius: 0.035 });
+        if hands {
+            // The palm, thinner than the markers' offset from it.
+            let (wrist, fore, _) = hand(side);
+            occluders.push(Capsule { a: wrist, b: wrist + fore * Vec3::new(0.0, 0.0, -0.08), radius: 0.016 });
+        }
     }
     Frame { markers, occluders, normals: Vec::new() }
 }

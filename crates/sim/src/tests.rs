@@ -91,6 +91,64 @@ fn walking_person_has_natural_occlusions() {
 }
 
 #[test]
+fn walkers_keep_apart_and_hands_are_dense_clusters() {
+    let volume = Volume::cube_on_floor(4.0);
+    let walkers = Walkers { people: 5, hands: true, path_radius: 1.2 };
+    let scene = walkers_scene(&volume, &walkers, 400, 500.0, 3);
+    let per_person = 30 + 18;
+    assert_eq!(scene.marker_count(), 5 * per_person);
+    assert_eq!(scene.marker_names[per_person], "P2:LFHD");
+    assert_eq!(scene.marker_names.iter().collect::<std::collections::BTreeSet<_>>().len(), scene.marker_count());
+    for frame in &scene.frames {
+        let m = |p: usize, k: usize| frame.markers[p * per_person + k].unwrap();
+        // Pelvis markers (LASI) of any two people stay more than 0.4 m apart.
+        for p in 0..5 {
+            for q in p + 1..5 {
+                let d = (m(p, 16) - m(q, 16)).norm();
+                assert!(d > 0.4, "people {p} and {q} {d:.2} m apart");
+            }
+        }
+        // Each hand's nearest neighbours are 1–2 cm apart; no two markers closer than 1 cm.
+        for p in 0..5 {
+            for hand in 0..2 {
+                let at = |k: usize| m(p, 30 + 9 * hand + k);
+                let nearest = (0..9)
+                    .map(|k| (0..9).filter(|&j| j != k).map(|j| (at(k) - at(j)).norm()).fold(f64::INFINITY, f64::min))
+                    .fold(f64::INFINITY, f64::min);
+                assert!((0.01..0.02).contains(&nearest), "hand markers {nearest} m apart");
+            }
+        }
+    }
+    // One walker without hands is the walk scene, bit for bit, with its names.
+    let one = walkers_scene(&volume, &Walkers { people: 1, hands: false, path_radius: 1.0 }, 50, 100.0, 9);
+    assert_eq!(one, walk_scene(&volume, 1.0, 50, 100.0, 9));
+    assert_eq!(one.marker_names[0], "LFHD");
+    // The hands are seen: most hand markers reach two cameras of a two-ring studio.
+    let rings = [
+        RingLayout { radius: 4.0, height: 2.8, ..RingLayout::default() },
+        RingLayout { radius: 4.0, height: 0.5, ..RingLayout::default() },
+    ];
+    let rig = Rig::around_rings(16, Sensor::modern(60.0), &volume, &rings, 4);
+    let heights: Vec<f64> = rig.cameras.iter().map(|c| c.exterior.centre().z).collect();
+    assert!(
+        heights.iter().step_by(2).all(|z| (z - 2.8).abs() < 0.2)
+            && heights.iter().skip(1).step_by(2).all(|z| (z - 0.5).abs() < 0.2)
+    );
+    let obs = observe_scene(&rig, &scene, &ObserveSettings::default(), 5);
+    let (mut seen, mut total) = (0, 0);
+    for frame in &obs {
+        for p in 0..5 {
+            for k in 30..per_person {
+                let marker = p * per_person + k;
+                total += 1;
+                seen += usize::from(frame.iter().filter(|cam| cam.iter().any(|o| o.marker == marker)).count() >= 2);
+            }
+        }
+    }
+    assert!(seen as f64 > 0.9 * total as f64, "hand markers seen by two cameras: {seen} of {total}");
+}
+
+#[test]
 fn turbine_matches_the_paper_geometry() {
     let rig = Rig::turbine();
     let c = [rig.cameras[0].exterior.centre(), rig.cameras[1].exterior.centre()];
