@@ -62,6 +62,21 @@ enum Command {
         noise: f64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// People walking (--scene walk), each with 30 markers, on two lanes.
+        #[arg(long, default_value_t = 1)]
+        people: usize,
+        /// Nine markers on each walker's hand too, 1.7 cm apart (--scene walk).
+        #[arg(long)]
+        hands: bool,
+        /// Camera rings: 2 alternates the cameras between 2.5 m and 0.5 m high.
+        #[arg(long, default_value_t = 1)]
+        rings: usize,
+        /// The cameras: the PRIMAS CCD (604 × 288) or a 2048 × 1088 studio sensor.
+        #[arg(long, value_enum, default_value = "primas")]
+        sensor: primas_host::vbox::SensorKind,
+        /// The cameras' frame rate, Hz (default 100).
+        #[arg(long, value_name = "HZ")]
+        rate: Option<f64>,
         /// Which centre the firmware sends ("ring": grey-weighted over the marker and its ring,
         /// the most accurate; "grey": weights above the threshold; "binary": the paper's eq. 1).
         #[arg(long, value_enum, default_value = "ring")]
@@ -516,6 +531,11 @@ fn run(cli: Cli) -> Result<()> {
             frames,
             noise,
             seed,
+            people,
+            hands,
+            rings,
+            sensor,
+            rate,
             method,
             threshold,
             out,
@@ -540,7 +560,20 @@ fn run(cli: Cli) -> Result<()> {
             link_report,
         } => {
             let method = centre_method(method);
-            let settings = SimSettings { scene, cameras, frames, noise_px: noise, seed, method, threshold };
+            let settings = SimSettings {
+                scene,
+                cameras,
+                frames,
+                noise_px: noise,
+                seed,
+                method,
+                threshold,
+                people,
+                hands,
+                rings,
+                sensor,
+                rate_hz: rate,
+            };
             let t = Truth::new(settings)?;
             let truth_dir = truth.unwrap_or_else(|| match &out {
                 Some(o) => o.with_extension("truth"),

@@ -66,6 +66,29 @@ pub struct SimSettings {
     pub seed: u64,
     pub method: CentreMethod,
     pub threshold: u16,
+    /// People walking (the walk scene): 1 to [`MAX_PEOPLE`], on two lanes.
+    pub people: usize,
+    /// Nine markers on each walker's hand as well, 1.7 cm apart (the walk scene).
+    pub hands: bool,
+    /// Camera rings: 1 (2.5 m high), or 2 and more alternating with a low one (0.5 m).
+    pub rings: usize,
+    pub sensor: SensorKind,
+    /// The cameras' frame rate, Hz (default the sensor's: 100).
+    pub rate_hz: Option<f64>,
+}
+
+/// The walkers that fit the box's 3 m floor on its two lanes.
+pub const MAX_PEOPLE: usize = 8;
+
+/// The box's camera sensor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorKind {
+    /// The PRIMAS CCD: 604 × 288 pixels, 60° lens.
+    #[default]
+    Primas,
+    /// A 2048 × 1088 machine-vision sensor with square pixels, 60° lens (studio cameras).
+    Modern,
 }
 
 impl Default for SimSettings {
@@ -78,6 +101,11 @@ impl Default for SimSettings {
             seed: 1,
             method: CentreMethod::Ring,
             threshold: 60,
+            people: 1,
+            hands: false,
+            rings: 1,
+            sensor: SensorKind::Primas,
+            rate_hz: None,
         }
     }
 }
@@ -112,15 +140,34 @@ impl Truth {
         if !(settings.noise_px.is_finite() && settings.noise_px >= 0.0) {
             bail!("--noise {} must be a non-negative number of pixels", settings.noise_px);
         }
+        if settings.scene != SceneKind::Walk && (settings.people != 1 || settings.hands) {
+            bail!("--people and --hands are for --scene walk");
+        }
+        if !(1..=MAX_PEOPLE).contains(&settings.people) {
+            bail!(
+                "--people {} is outside 1..={MAX_PEOPLE} (the walkers that fit the box's 3 m floor)",
+                settings.people
+            );
+        }
+        if !(1..=4).contains(&settings.rings) {
+            bail!("--rings {} is outside 1..=4", settings.rings);
+        }
+        let mut sensor = match settings.sensor {
+            SensorKind::Primas => Sensor::primas(60.0),
+            SensorKind::Modern => Sensor::modern(60.0),
+        };
+        if let Some(rate) = settings.rate_hz {
+            if !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
+                bail!("--rate {rate} Hz is outside (0, 10000]");
+            }
+            sensor.rate_hz = rate;
+        }
         let volume = Volume::cube_on_floor(3.0);
         let ring = || {
-            Rig::around(
-                settings.cameras,
-                Sensor::primas(60.0),
-                &volume,
-                RingLayout { radius: 2.5, ..RingLayout::default() },
-                settings.seed,
-            )
+            let high = RingLayout { radius: 2.5, ..RingLayout::default() };
+            let low = RingLayout { height: 0.5, ..high };
+            let rings: Vec<RingLayout> = (0..settings.rings).map(|r| if r % 2 == 0 { high } else { low }).collect();
+            Rig::around_rings(settings.cameras, sensor, &volume, &rings, settings.seed)
         };
         let (rig, scene, plate_poses) = match settings.scene {
             SceneKind::Plate => {
@@ -143,7 +190,8 @@ impl Truth {
             }
             SceneKind::Walk => {
                 let rig = ring();
-                let scene = primas_sim::walk_scene(&volume, 1.0, settings.frames, rig.rate_hz, settings.seed);
+                let walkers = primas_sim::Walkers { people: settings.people, hands: settings.hands, path_radius: 1.0 };
+                let scene = primas_sim::walkers_scene(&volume, &walkers, settings.frames, rig.rate_hz, settings.seed);
                 (rig, scene, Vec::new())
             }
             SceneKind::Turbine => {
@@ -213,6 +261,10 @@ impl Truth {
             "frames": self.scene.frames.len(),
             "seed": self.settings.seed,
             "noise_px": self.settings.noise_px,
+            "people": self.settings.people,
+            "hands": self.settings.hands,
+            "rings": self.settings.rings,
+            "sensor": self.settings.sensor,
             "markers": self.scene.marker_names,
             "wand_positions_m": if self.settings.scene == SceneKind::Wand { WAND_POSITIONS.to_vec() } else { Vec::new() },
             "plate": if self.settings.scene == SceneKind::Plate {

@@ -220,6 +220,67 @@ fn bad_input_gets_a_clear_error() {
     assert!(e.contains("primas reconstruct"), "{e}");
 }
 
+#[test]
+fn a_group_of_walkers_with_hands_among_two_rings_of_cameras() {
+    let d = dir("studio");
+    let bin = d.join("group.bin");
+    ok(&[
+        "simulate",
+        "--scene",
+        "walk",
+        "--people",
+        "3",
+        "--hands",
+        "--cameras",
+        "10",
+        "--rings",
+        "2",
+        "--rate",
+        "200",
+        "--frames",
+        "40",
+        "--out",
+        s(&bin),
+    ]);
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("group.truth/scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["markers"].as_array().unwrap().len(), 3 * 48);
+    assert_eq!(scene["markers"][48], "P2:LFHD");
+    assert_eq!(scene["rate_hz"], 200.0);
+    let cameras: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("group.truth/true-cameras.json")).unwrap()).unwrap();
+    assert_eq!(cameras["cameras"].as_array().unwrap().len(), 10);
+    ok(&["record", "--input", s(&bin), "--out", s(&d.join("group.mcap"))]);
+    let recording = info(&d.join("group.mcap"));
+    assert_eq!(recording["frames"], 40);
+    let out = ok(&[
+        "reconstruct",
+        s(&d.join("group.mcap")),
+        "--cameras",
+        s(&d.join("group.truth/true-cameras.json")),
+        "--out",
+        s(&d.join("group-tracks.mcap")),
+    ]);
+    // "reconstructed 40 frames: N points (P per frame) on T tracks, …": the 3 × 30 body
+    // markers and most hand markers (4 mm discs, 1.7 cm apart, under a pixel on the PRIMAS
+    // sensor) are reconstructed.
+    let per_frame: f64 = out.split('(').nth(1).and_then(|t| t.split(' ').next()).and_then(|t| t.parse().ok()).unwrap();
+    assert!(per_frame > 90.0, "{out}");
+    let unused = d.join("x.bin");
+    for (args, expected) in [
+        (&["--people", "0"][..], "--people 0"),
+        (&["--people", "9"][..], "--people 9"),
+        (&["--scene", "plate", "--people", "2"][..], "--people and --hands"),
+        (&["--rings", "5"][..], "--rings 5"),
+        (&["--rate=-100"][..], "--rate -100"),
+    ] {
+        let mut all = vec!["simulate", "--frames", "2", "--out", s(&unused)];
+        all.extend_from_slice(args);
+        let e = fails(&all);
+        assert!(e.contains(expected), "{args:?}: {e}");
+    }
+}
+
 /// Starts `primas simulate --pty` and returns it with the pty path it printed.
 fn start_box(args: &[&str]) -> (Child, String) {
     let mut child =
