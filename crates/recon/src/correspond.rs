@@ -666,9 +666,14 @@ impl<'a> Matcher<'a> {
         used: &[Vec<bool>],
         parallel: bool,
     ) -> Vec<Vec<(usize, usize)>> {
-        let mut out: Vec<Vec<(usize, usize)>> = vec![Vec::new(); predictions.len()];
         let per_camera =
             parallel_map(parallel, grids.len(), |c| self.assign_in_camera(predictions, c, centres, grids, used));
+        // Each prediction's views, allocated once at their final size.
+        let mut counts = vec![0usize; predictions.len()];
+        for &(pi, _) in per_camera.iter().flatten() {
+            counts[pi] += 1;
+        }
+        let mut out: Vec<Vec<(usize, usize)>> = counts.into_iter().map(Vec::with_capacity).collect();
         for (c, assigned) in per_camera.into_iter().enumerate() {
             for (pi, k) in assigned {
                 out[pi].push((c, k));
@@ -689,9 +694,9 @@ impl<'a> Matcher<'a> {
         let gate = self.options.prediction_gate_px;
         let gate2 = gate * gate;
         let np = predictions.len();
-        let mut out = Vec::new();
+        let mut out = Vec::with_capacity(centres[c].len().min(np));
         // Edges of the gate graph: (prediction, centre, squared distance).
-        let mut edges = Vec::new();
+        let mut edges = Vec::with_capacity(centres[c].len().min(np) + 16);
         for (pi, p) in predictions.iter().enumerate() {
             let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
             for k in grids[c].in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
@@ -822,6 +827,9 @@ impl<'a> Matcher<'a> {
     ) -> Option<Point> {
         if chosen.len() < 2 {
             return None;
+        }
+        if let Some(t) = triangulated.filter(|t| self.consistent(t)) {
+            return Some(Point { triangulated: t, views: chosen.to_vec(), prediction });
         }
         let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
         let t = match triangulated {
