@@ -20,7 +20,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 use primas_calib::{Camera, Vec3};
 
-use crate::triangulate::{Rig, TriangulateOptions, Triangulated, View, triangulate};
+use crate::triangulate::{Rig, TriangulateOptions, Triangulated, View, triangulate, triangulate_reprojecting};
 
 /// Views from which a straight-ray point is taken as soon as it is found (see
 /// [`Matcher::sure_points`]).
@@ -788,15 +788,18 @@ impl<'a> Matcher<'a> {
             return None;
         }
         let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-        let t = triangulate(&self.rig, &all, &self.options.triangulation).ok()?;
+        let mut reprojected = Vec::with_capacity(all.len());
+        let t = triangulate_reprojecting(&self.rig, &all, &self.options.triangulation, Some(&mut reprojected)).ok()?;
         // With three or more views the point is better known than the prediction was: in
         // each camera take the unused centre nearest to its reprojection (two close marker
         // images are told apart by the other cameras).
         if chosen.len() >= 3 {
             let mut chosen = chosen.to_vec();
             let mut changed = false;
-            for (c, k) in &mut chosen {
-                let Some(q) = self.rig.cameras[*c].project(&t.position) else { continue };
+            let aligned = reprojected.len() == chosen.len();
+            for (i, (c, k)) in chosen.iter_mut().enumerate() {
+                let q = if aligned { Some(reprojected[i]) } else { self.rig.cameras[*c].project(&t.position) };
+                let Some(q) = q else { continue };
                 if let Some(best) =
                     grids[*c].nearest_unused(&centres[*c], &used[*c], &q, self.options.reprojection_tol_px)
                 {

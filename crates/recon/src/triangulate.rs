@@ -197,13 +197,24 @@ impl<'a> Rig<'a> {
 /// Through refractive windows the DLT does not hold: the start is then the least-squares
 /// intersection of the rays in the object medium ([`intersect_rays`]).
 pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) -> Result<Triangulated, Failure> {
+    triangulate_reprojecting(rig, views, options, None)
+}
+
+/// [`triangulate`], also giving the point's reprojection in each view (in `views` order),
+/// from the Gauss–Newton's last pass: the matcher compares them with the centres near them.
+pub(crate) fn triangulate_reprojecting(
+    rig: &Rig<'_>,
+    views: &[View],
+    options: &TriangulateOptions,
+    reprojected: Option<&mut Vec<Vector2<f64>>>,
+) -> Result<Triangulated, Failure> {
     if views.len() < 2 {
         return Err(Failure::TooFewViews);
     }
     if views.iter().any(|v| rig.cameras.get(v.camera).is_some_and(|c| c.window.is_some())) {
         let rays = object_rays(rig, views)?;
         let start = intersect_rays(&rays, options.min_ray_angle_deg)?;
-        return refine(rig, views, start, options);
+        return refine(rig, views, start, options, reprojected);
     }
     // Eq. 7 on undistorted pixels: A·X = b, X = (AᵀA)⁻¹ Aᵀ b, each row scaled to unit norm
     // so that no camera dominates by the size of its coefficients.
@@ -239,13 +250,20 @@ pub fn triangulate(rig: &Rig<'_>, views: &[View], options: &TriangulateOptions) 
     if !x.iter().all(|v| v.is_finite()) {
         return Err(Failure::ParallelRays);
     }
-    refine(rig, views, x, options)
+    refine(rig, views, x, options, reprojected)
 }
 
 /// Gauss–Newton on the reprojection error from `x`, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
 /// Stops early once a step moves the point by less than 1e-9 of its distance from the origin
 /// (the linear start is already close: more steps would not change the figures).
-fn refine(rig: &Rig<'_>, views: &[View], mut x: Vec3, options: &TriangulateOptions) -> Result<Triangulated, Failure> {
+/// `reprojected`, when given, receives the projections of the final point.
+fn refine(
+    rig: &Rig<'_>,
+    views: &[View],
+    mut x: Vec3,
+    options: &TriangulateOptions,
+    mut reprojected: Option<&mut Vec<Vector2<f64>>>,
+) -> Result<Triangulated, Failure> {
     // Gauss–Newton on the reprojection error (3 unknowns), weighted by each camera's noise.
     let sigma = |c: usize| rig.sigma_px.get(c).copied().unwrap_or(options.sigma_px).max(1e-12);
     let mut info = Matrix3::zeros();
@@ -255,9 +273,15 @@ fn refine(rig: &Rig<'_>, views: &[View], mut x: Vec3, options: &TriangulateOptio
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
         (sum2, worst2) = (0.0, 0.0);
+        if let Some(r) = reprojected.as_deref_mut() {
+            r.clear();
+        }
         for v in views {
             let cam = &rig.cameras[v.camera];
             let (pixel, d_point) = cam.project_with_point_jacobian(&x).ok_or(Failure::BehindCamera)?;
+            if let Some(r) = reprojected.as_deref_mut() {
+                r.push(pixel);
+            }
             let r = v.pixel - pixel;
             let w = 1.0 / (sigma(v.camera) * sigma(v.camera));
             jtj += d_point.transpose() * d_point * w;
