@@ -796,21 +796,27 @@ fn reconstruct(
 }
 
 /// The simulator's walking person seen by a ring of PRIMAS cameras (for tests, examples and
-/// benchmarks). Returns a dict: `cameras` (true cameras), `frames` (`frames[f][c]` = (n, 2)
-/// noisy centres), `labels` (`labels[f][c]` = (n,) marker index of each centre: ground truth
-/// the firmware does not send), `truth` ((F, 30, 3) marker positions, m), `names` (the 30
-/// marker names, the columns of `truth`).
+/// benchmarks); with `people`, a group on two lanes (markers `P1:LFHD`, …), with `hands`
+/// nine markers more on each hand, 1.7 cm apart. Returns a dict: `cameras` (true cameras),
+/// `frames` (`frames[f][c]` = (n, 2) noisy centres), `labels` (`labels[f][c]` = (n,) marker
+/// index of each centre: ground truth the firmware does not send), `truth` ((F, M, 3)
+/// marker positions, m), `names` (the M marker names, the columns of `truth`).
 #[pyfunction]
-#[pyo3(signature = (cameras = 6, frames = 1000, noise = 0.1, seed = 1))]
+#[pyo3(signature = (cameras = 6, frames = 1000, noise = 0.1, seed = 1, people = 1, hands = false))]
 fn sim_walk(
     py: Python<'_>,
     cameras: usize,
     frames: usize,
     noise: f64,
     seed: u64,
+    people: usize,
+    hands: bool,
 ) -> PyResult<Bound<'_, pyo3::types::PyDict>> {
     if !(2..=32).contains(&cameras) {
         return Err(value_error(format!("cameras: {cameras} is outside 2..=32")));
+    }
+    if !(1..=8).contains(&people) {
+        return Err(value_error(format!("people: {people} is outside 1..=8")));
     }
     if !(noise.is_finite() && noise >= 0.0) {
         return Err(value_error(format!("noise: {noise} must be a non-negative number of pixels")));
@@ -823,7 +829,8 @@ fn sim_walk(
         primas_sim::RingLayout::default(),
         seed,
     );
-    let scene = primas_sim::walk_scene(&volume, 1.0, frames, rig.rate_hz, seed);
+    let walkers = primas_sim::Walkers { people, hands, path_radius: 1.0 };
+    let scene = primas_sim::walkers_scene(&volume, &walkers, frames, rig.rate_hz, seed);
     let settings = primas_sim::ObserveSettings { noise_px: noise, ..Default::default() };
     let obs = primas_sim::observe_scene(&rig, &scene, &settings, seed);
     let d = pyo3::types::PyDict::new(py);

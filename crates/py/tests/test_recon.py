@@ -122,3 +122,21 @@ def test_reconstruct_on_threads_gives_the_same_tracks():
     assert np.isfinite(one.points).all(axis=2).sum() > 0.9 * n * F
     with pytest.raises(ValueError, match="threads: 0"):
         primas.reconstruct(cams, frames, threads=0)
+
+
+def test_a_group_of_walkers_with_hands_is_reconstructed():
+    w = primas.sim_walk(cameras=12, frames=60, noise=0.1, seed=3, people=3, hands=True)
+    assert w["truth"].shape == (60, 3 * 48, 3)
+    assert w["names"][48] == "P2:LFHD" and w["names"][30] == "P1:LKN2"
+    rec = primas.reconstruct(w["cameras"], w["frames"])
+    # Each marker seen by two or more cameras is near one track's point.
+    found = seen = 0
+    for f in range(10, 60):
+        cams_seeing = np.bincount(np.concatenate(w["labels"][f]), minlength=3 * 48)
+        points = rec.points[f][np.isfinite(rec.points[f]).all(axis=1)]
+        for m in np.flatnonzero(cams_seeing >= 3):
+            seen += 1
+            found += np.linalg.norm(points - w["truth"][f, m], axis=1).min() < 0.005
+    assert found > 0.95 * seen, (found, seen)
+    with pytest.raises(ValueError, match="people: 9"):
+        primas.sim_walk(people=9)

@@ -228,12 +228,16 @@ def reconstruct(
     each frame of 1,000 centres or more on that many threads: the same tracks, bit for bit.
     """
 
-def sim_walk(cameras: int = 6, frames: int = 1000, noise: float = 0.1, seed: int = 1) -> dict:
-    """The simulator's walking person (30 markers) seen by a ring of PRIMAS cameras.
+def sim_walk(
+    cameras: int = 6, frames: int = 1000, noise: float = 0.1, seed: int = 1, people: int = 1, hands: bool = False
+) -> dict:
+    """The simulator's walking person (30 markers) seen by a ring of PRIMAS cameras; with
+    ``people`` (1–8) a group on two lanes (markers "P1:LFHD", …), with ``hands`` nine
+    markers more on each hand, 1.7 cm apart.
 
     Keys: "cameras" (true cameras), "frames" (frames[f][c] = (n, 2) centres), "labels"
-    (frames' ground-truth marker indices), "truth" ((F, 30, 3) positions in metres),
-    "names" (the 30 marker names, the columns of "truth").
+    (frames' ground-truth marker indices), "truth" ((F, M, 3) positions in metres),
+    "names" (the M marker names, the columns of "truth").
     """
 
 class MarkerSet:
