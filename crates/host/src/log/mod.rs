@@ -475,15 +475,19 @@ impl Log {
     }
 
     /// Frame `f`'s centres per camera (an empty list for a missing packet), as the
-    /// reconstruction and calibrations take them.
+    /// reconstruction takes them: without the centres the firmware flags as merged (two
+    /// marker images joined into one blob), which lie between two markers and are right for
+    /// neither. With many cameras close pairs of them (hands) made consistent ghosts.
     pub fn pixels(frame: &CentresFrame, cameras: usize) -> Vec<Vec<nalgebra::Vector2<f64>>> {
         (0..cameras)
             .map(|c| {
-                frame
-                    .cameras
-                    .get(c)
-                    .and_then(Option::as_ref)
-                    .map_or_else(Vec::new, |cc| cc.markers.iter().map(|m| nalgebra::Vector2::new(m.0, m.1)).collect())
+                frame.cameras.get(c).and_then(Option::as_ref).map_or_else(Vec::new, |cc| {
+                    cc.markers
+                        .iter()
+                        .filter(|m| m.3 & primas_firmware_core::blob::marker_flags::MERGED == 0)
+                        .map(|m| nalgebra::Vector2::new(m.0, m.1))
+                        .collect()
+                })
             })
             .collect()
     }
@@ -623,6 +627,26 @@ pub fn camera_transforms_json(cameras: &[primas_calib::Camera], time: Time) -> s
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_reconstructions_centres_leave_out_merged_blobs() {
+        let merged = primas_firmware_core::blob::marker_flags::MERGED;
+        let saturated = primas_firmware_core::blob::marker_flags::SATURATED;
+        let frame = CentresFrame {
+            frame: 0,
+            timestamp_us: 0,
+            cameras: vec![
+                Some(CameraCentres {
+                    status: 0,
+                    markers: vec![Centre(1.0, 2.0, 9, 0), Centre(3.0, 4.0, 20, merged), Centre(5.0, 6.0, 9, saturated)],
+                }),
+                None,
+            ],
+        };
+        let pixels = Log::pixels(&frame, 3);
+        assert_eq!(pixels[0], vec![nalgebra::Vector2::new(1.0, 2.0), nalgebra::Vector2::new(5.0, 6.0)]);
+        assert!(pixels[1].is_empty() && pixels[2].is_empty());
+    }
 
     /// The typed annotations are the message Foxglove's schema describes, as a map built
     /// field by field gives it.
