@@ -8,6 +8,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use primas_calib::Camera;
 use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
+use serde::Serialize;
 
 use crate::log::{
     self, CentresFrame, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker,
@@ -294,33 +295,142 @@ impl<'a> Reconstruction<'a> {
     }
 }
 
-/// The markers of a frame as Foxglove spheres (2 cm) with their names (or track ids) as labels.
-pub fn scene_update(markers: &[TrackedMarker], time: Time) -> serde_json::Value {
-    let pose = |p: &[f64; 3]| serde_json::json!({"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
-    let spheres: Vec<serde_json::Value> = markers
+/// The markers of a frame as Foxglove spheres (2 cm) with their names (or track ids) as
+/// labels: a `foxglove.SceneUpdate`, typed (a `serde_json::Value` of maps cost a tenth of a
+/// studio reconstruction). Fields in alphabetical order: the bytes `json!` wrote before.
+pub fn scene_update(markers: &[TrackedMarker], time: Time) -> SceneUpdate<'_> {
+    let pose =
+        |p: [f64; 3]| Pose { orientation: Quaternion { w: 1.0, x: 0.0, y: 0.0, z: 0.0 }, position: Xyz::from(p) };
+    let spheres = markers
         .iter()
-        .map(|m| {
-            serde_json::json!({"pose": pose(&m.position), "size": {"x": 0.02, "y": 0.02, "z": 0.02},
-                               "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 1.0}})
+        .map(|m| Sphere {
+            color: Rgba { a: 1.0, b: 0.2, g: 0.8, r: 0.1 },
+            pose: pose(m.position),
+            size: Xyz { x: 0.02, y: 0.02, z: 0.02 },
         })
         .collect();
-    let texts: Vec<serde_json::Value> = markers
+    let texts = markers
         .iter()
         .map(|m| {
             let mut p = m.position;
             p[2] += 0.03;
-            serde_json::json!({"pose": pose(&p), "billboard": true, "font_size": 12.0, "scale_invariant": true,
-                               "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": m.label.clone().unwrap_or_else(|| m.track.to_string())})
+            Text {
+                billboard: true,
+                color: Rgba { a: 1.0, b: 1.0, g: 1.0, r: 1.0 },
+                font_size: 12.0,
+                pose: pose(p),
+                scale_invariant: true,
+                text: m
+                    .label
+                    .as_deref()
+                    .map_or_else(|| std::borrow::Cow::Owned(m.track.to_string()), std::borrow::Cow::Borrowed),
+            }
         })
         .collect();
-    serde_json::json!({
-        "deletions": [],
-        "entities": [{
-            "timestamp": time, "frame_id": "world", "id": "markers", "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": false, "metadata": [], "arrows": [], "cubes": [], "spheres": spheres,
-            "cylinders": [], "lines": [], "triangles": [], "texts": texts, "models": []
-        }]
-    })
+    SceneUpdate {
+        deletions: [],
+        entities: [SceneEntity {
+            arrows: [],
+            cubes: [],
+            cylinders: [],
+            frame_id: "world",
+            frame_locked: false,
+            id: "markers",
+            lifetime: SortedTime { nsec: 0, sec: 0 },
+            lines: [],
+            metadata: [],
+            models: [],
+            spheres,
+            texts,
+            timestamp: SortedTime { nsec: time.nsec, sec: time.sec },
+            triangles: [],
+        }],
+    }
+}
+
+/// [`scene_update`]'s message.
+#[derive(Debug, Serialize)]
+pub struct SceneUpdate<'a> {
+    deletions: [(); 0],
+    entities: [SceneEntity<'a>; 1],
+}
+
+#[derive(Debug, Serialize)]
+struct SceneEntity<'a> {
+    arrows: [(); 0],
+    cubes: [(); 0],
+    cylinders: [(); 0],
+    frame_id: &'static str,
+    frame_locked: bool,
+    id: &'static str,
+    lifetime: SortedTime,
+    lines: [(); 0],
+    metadata: [(); 0],
+    models: [(); 0],
+    spheres: Vec<Sphere>,
+    texts: Vec<Text<'a>>,
+    timestamp: SortedTime,
+    triangles: [(); 0],
+}
+
+/// Foxglove's `Time` with its fields in alphabetical order.
+#[derive(Debug, Serialize)]
+struct SortedTime {
+    nsec: u32,
+    sec: u64,
+}
+
+#[derive(Debug, Serialize)]
+struct Sphere {
+    color: Rgba,
+    pose: Pose,
+    size: Xyz,
+}
+
+#[derive(Debug, Serialize)]
+#[allow(clippy::struct_field_names)] // Foxglove's `TextPrimitive` names its field `text`.
+struct Text<'a> {
+    billboard: bool,
+    color: Rgba,
+    font_size: f64,
+    pose: Pose,
+    scale_invariant: bool,
+    text: std::borrow::Cow<'a, str>,
+}
+
+#[derive(Debug, Serialize)]
+struct Pose {
+    orientation: Quaternion,
+    position: Xyz,
+}
+
+#[derive(Debug, Serialize)]
+struct Quaternion {
+    w: f64,
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+impl From<[f64; 3]> for Xyz {
+    fn from([x, y, z]: [f64; 3]) -> Self {
+        Xyz { x, y, z }
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Rgba {
+    a: f64,
+    b: f64,
+    g: f64,
+    r: f64,
 }
 
 /// Marker-by-frame positions: the shape every export format wants. A column is a named
@@ -938,4 +1048,46 @@ pub fn info_text(v: &serde_json::Value) -> String {
         let _ = writeln!(s, "  TRUNCATED: {t}");
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The typed scene update writes the bytes the `json!` map did (sorted keys).
+    #[test]
+    fn scene_updates_are_the_bytes_of_the_map() {
+        let markers = [
+            TrackedMarker { track: 7, position: [0.1, -0.25, 1.5], rms_px: 0.02, cameras: 3, label: None },
+            TrackedMarker { track: 9, position: [1.0, 2.0, 3.0], rms_px: 0.1, cameras: 5, label: Some("LASI".into()) },
+        ];
+        let time = Time::from_us(1_500_002);
+        let pose = |p: &[f64; 3]| serde_json::json!({"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+        let spheres: Vec<serde_json::Value> = markers
+            .iter()
+            .map(|m| {
+                serde_json::json!({"pose": pose(&m.position), "size": {"x": 0.02, "y": 0.02, "z": 0.02},
+                                   "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 1.0}})
+            })
+            .collect();
+        let texts: Vec<serde_json::Value> = markers
+            .iter()
+            .map(|m| {
+                let mut p = m.position;
+                p[2] += 0.03;
+                serde_json::json!({"pose": pose(&p), "billboard": true, "font_size": 12.0, "scale_invariant": true,
+                                   "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": m.label.clone().unwrap_or_else(|| m.track.to_string())})
+            })
+            .collect();
+        let map = serde_json::json!({
+            "deletions": [],
+            "entities": [{
+                "timestamp": time, "frame_id": "world", "id": "markers", "lifetime": {"sec": 0, "nsec": 0},
+                "frame_locked": false, "metadata": [], "arrows": [], "cubes": [], "spheres": spheres,
+                "cylinders": [], "lines": [], "triangles": [], "texts": texts, "models": []
+            }]
+        });
+        let typed = serde_json::to_string(&scene_update(&markers, time)).unwrap();
+        assert_eq!(typed, serde_json::to_string(&map).unwrap());
+    }
 }
