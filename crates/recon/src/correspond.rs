@@ -34,6 +34,15 @@ pub const PARALLEL_CENTRES: usize = 1_000;
 type Try = (Option<Point>, Vec<(usize, usize)>);
 
 /// Parallel tries of predictions' points taken again (the tests check that path is taken).
+/// Cameras from which [`Matcher::drop_contradicted`] runs: enough that a merged blob's
+/// point has far fewer views than the cameras that see its two markers apart.
+const CONTRADICTING_CAMERAS: usize = 10;
+/// Views up to which a point can be dropped as contradicted.
+const FEW_VIEWS: usize = 7;
+/// How near another point's centre contradicts a projection, px: two markers 1.7 cm apart
+/// image 3–4 px either side of their midpoint at 4 m through a 60° lens on 2048 pixels.
+const CONTRADICTION_PX: f64 = 6.0;
+
 #[cfg(test)]
 pub(crate) static TRIED_AGAIN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
@@ -318,7 +327,64 @@ impl<'a> Matcher<'a> {
             Some(graph) => select(&Self::cliques(graph, &used, 2), true, &mut used, &mut points),
             None => select(&candidates, true, &mut used, &mut points),
         }
+        if n_cams >= CONTRADICTING_CAMERAS {
+            self.drop_contradicted(&mut points, centres, &grids);
+        }
         points
+    }
+
+    /// Many cameras: drops the points of few views (at most [`FEW_VIEWS`]) that more of the
+    /// other cameras contradict than see them. A camera contradicts a point when no centre
+    /// lies within the tolerance of its projection but a centre of another point lies within
+    /// [`CONTRADICTION_PX`]: the cameras that image two close markers (a hand's) apart
+    /// contradict the point their merged blobs in other cameras make between them. A marker
+    /// hidden from most cameras is contradicted only where another marker's image happens to
+    /// be that close.
+    fn drop_contradicted(&self, points: &mut Vec<Point>, centres: &[Vec<Vector2<f64>>], grids: &[Grid]) {
+        let cams = self.rig.cameras;
+        let mut owner: Vec<Vec<usize>> = centres.iter().map(|c| vec![usize::MAX; c.len()]).collect();
+        for (pi, p) in points.iter().enumerate() {
+            for &(c, k) in &p.views {
+                owner[c][k] = pi;
+            }
+        }
+        let tol = self.options.reprojection_tol_px;
+        let keep: Vec<bool> = points
+            .iter()
+            .enumerate()
+            .map(|(pi, p)| {
+                if p.views.len() > FEW_VIEWS {
+                    return true;
+                }
+                let mut against = 0;
+                for c in 0..grids.len() {
+                    if p.views.iter().any(|v| v.0 == c) {
+                        continue;
+                    }
+                    let Some(q) = cams[c].project(&p.triangulated.position) else { continue };
+                    if !cams[c].contains(&q) {
+                        continue;
+                    }
+                    let (mut close, mut other) = (false, false);
+                    for k in grids[c].in_box(q.add_scalar(-CONTRADICTION_PX), q.add_scalar(CONTRADICTION_PX)) {
+                        let d = (centres[c][k] - q).norm();
+                        if d <= tol {
+                            close = true;
+                            break;
+                        }
+                        if d <= CONTRADICTION_PX && owner[c][k] != usize::MAX && owner[c][k] != pi {
+                            other = true;
+                        }
+                    }
+                    if !close && other {
+                        against += 1;
+                    }
+                }
+                against <= p.views.len()
+            })
+            .collect();
+        let mut keep = keep.into_iter();
+        points.retain(|_| keep.next().unwrap_or(true));
     }
 
     /// Straight rays, many cameras: the points seen by [`SURE_VIEWS`] or more cameras, taken

@@ -625,3 +625,31 @@ fn the_tracks_bridge_the_same_time_at_any_rate() {
     assert_eq!(TrackerOptions::at_rate(1.0).max_gap_frames, 1);
     assert_eq!(TrackerOptions::at_rate(f64::NAN).max_gap_frames, 10);
 }
+
+/// Two markers 1.7 cm apart that three cameras see as one blob (its centre between them),
+/// nine cameras apart: the merged centres make a consistent three-view point between the
+/// two, which the nine cameras contradict (their centres near it belong to the two
+/// markers). It is dropped; the two markers, and a marker three cameras alone see, stay.
+#[test]
+fn a_point_between_two_markers_the_other_cameras_see_apart_is_dropped() {
+    let volume = Volume::cube_on_floor(4.0);
+    let rig = SimRig::around(12, Sensor::modern(60.0), &volume, RingLayout::default(), 3);
+    let cams = &rig.cameras;
+    let a = Vec3::new(0.1, 0.2, 1.2);
+    let b = a + Vec3::new(0.0, 0.0, 0.017);
+    let between = (a + b) / 2.0;
+    let alone = Vec3::new(-0.5, 0.3, 1.6);
+    let centres: Vec<Vec<Vector2<f64>>> = cams
+        .iter()
+        .enumerate()
+        .map(|(i, cam)| {
+            let seen: Vec<&Vec3> = if i < 3 { vec![&between, &alone] } else { vec![&a, &b] };
+            seen.into_iter().map(|x| cam.project(x).unwrap()).collect()
+        })
+        .collect();
+    let matcher = Matcher::new(cams, CorrespondOptions::for_noise(0.1));
+    let points = matcher.frame(&centres, &[]);
+    let near = |x: &Vec3, d: f64| points.iter().filter(|p| (p.triangulated.position - x).norm() < d).count();
+    assert_eq!((near(&a, 0.002), near(&b, 0.002), near(&alone, 0.002)), (1, 1, 1), "{points:?}");
+    assert_eq!(near(&between, 0.004), 0, "the point between the markers: {points:?}");
+}
