@@ -242,14 +242,26 @@ impl<'a> Matcher<'a> {
             self.sure_points(&views, centres, &grids, &mut used, &mut points);
         }
         // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
-        // partners[(offset[c] + k) · n_cams + other].
-        let mut offset = Vec::with_capacity(n_cams + 1);
-        offset.push(0);
-        for u in &used {
-            offset.push(offset.last().copied().unwrap_or(0) + u.len());
-        }
-        let mut partners = vec![0u16; offset[n_cams] * n_cams];
-        let slot = |c: usize, k: usize, other: usize| (offset[c] + k) * n_cams + other;
+        // partners[rank[c][k] · n_cams + other], the centres ranked among those unused now
+        // (the only ones a candidate takes). With the tracks running few are: a table of
+        // every centre was a studio frame's largest allocation.
+        let mut unused_now = 0usize;
+        let rank: Vec<Vec<usize>> = used
+            .iter()
+            .map(|u| {
+                u.iter()
+                    .map(|&taken| {
+                        unused_now += usize::from(!taken);
+                        if taken { usize::MAX } else { unused_now - 1 }
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut partners = vec![0u16; unused_now * n_cams];
+        let slot = |c: usize, k: usize, other: usize| match rank[c][k] {
+            usize::MAX => None,
+            r => Some(r * n_cams + other),
+        };
         let graph = if refractive {
             let rays: Vec<Vec<Option<(Vec3, Vec3)>>> =
                 (0..n_cams).map(|c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect()).collect();
@@ -257,7 +269,9 @@ impl<'a> Matcher<'a> {
             for a in 0..n_cams {
                 for b in 0..n_cams {
                     for i in 0..centres[a].len() {
-                        partners[slot(a, i, b)] = u16::try_from(graph.partners(a, i, b).len()).unwrap_or(u16::MAX);
+                        if let Some(s) = slot(a, i, b) {
+                            partners[s] = u16::try_from(graph.partners(a, i, b).len()).unwrap_or(u16::MAX);
+                        }
                     }
                 }
             }
@@ -268,8 +282,9 @@ impl<'a> Matcher<'a> {
         let candidates = match &graph {
             Some(_) => Candidates::default(),
             None => self.extended_pairs(&views, &used, centres, &grids, &mut |a, i, b, j| {
-                partners[slot(a, i, b)] += 1;
-                partners[slot(b, j, a)] += 1;
+                for s in [slot(a, i, b), slot(b, j, a)].into_iter().flatten() {
+                    partners[s] = partners[s].saturating_add(1);
+                }
             }),
         };
 
@@ -279,7 +294,7 @@ impl<'a> Matcher<'a> {
         // Through windows each size's candidates are formed when the larger ones have taken
         // their centres (the same choice, with far fewer ghost cliques to form).
         let unambiguous = |chosen: &[(usize, usize)]| match chosen[..] {
-            [(a, i), (b, j)] => partners[slot(a, i, b)] <= 1 && partners[slot(b, j, a)] <= 1,
+            [(a, i), (b, j)] => [slot(a, i, b), slot(b, j, a)].into_iter().flatten().all(|s| partners[s] <= 1),
             _ => true,
         };
         let select = |candidates: &Candidates, two_view: bool, used: &mut Vec<Vec<bool>>, points: &mut Vec<Point>| {

@@ -2,7 +2,7 @@
 //! few Gauss–Newton steps on the reprojection error, with each point's covariance. Through a
 //! refractive window (the multimedia model) the start is the rays' least-squares intersection.
 
-use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
+use nalgebra::{Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
 use primas_calib::{Camera, Vec3};
 
 /// The eleven DLT coefficients of a camera (paper eq. 6), for undistorted pixels:
@@ -268,11 +268,13 @@ fn refine(
     let sigma = |c: usize| rig.sigma_px.get(c).copied().unwrap_or(options.sigma_px).max(1e-12);
     let mut info = Matrix3::zeros();
     let (mut sum2, mut worst2) = (0.0, 0.0_f64);
-    let mut converged = false;
+    // Each view's residual and Jacobian of the last pass.
+    let mut linear: Vec<(Vector2<f64>, Matrix2x3<f64>)> = Vec::with_capacity(views.len());
     for step in 0..=options.refine_steps {
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
         (sum2, worst2) = (0.0, 0.0);
+        linear.clear();
         if let Some(r) = reprojected.as_deref_mut() {
             r.clear();
         }
@@ -288,14 +290,31 @@ fn refine(
             jtr += d_point.transpose() * r * w;
             sum2 += r.norm_squared();
             worst2 = worst2.max(r.norm_squared());
+            linear.push((r, d_point));
         }
         info = jtj;
-        if step == options.refine_steps || converged {
+        if step == options.refine_steps {
             break;
         }
         let Some(delta) = jtj.try_inverse().map(|inv| inv * jtr) else { break };
         x += delta;
-        converged = delta.norm() <= 1e-9 * (1.0 + x.norm());
+        if delta.norm() <= 1e-9 * (1.0 + x.norm()) {
+            // Converged: the residuals and reprojections at the new position follow from
+            // this pass's Jacobians (their second-order term, f·(|δ|/z)², is ~1e-18·f px
+            // for a point as far from the camera as from the origin), so no pass of
+            // projections is spent on evaluating them again.
+            (sum2, worst2) = (0.0, 0.0);
+            for (k, (r, d_point)) in linear.iter().enumerate() {
+                let moved = d_point * delta;
+                let r = r - moved;
+                sum2 += r.norm_squared();
+                worst2 = worst2.max(r.norm_squared());
+                if let Some(pixel) = reprojected.as_deref_mut().and_then(|p| p.get_mut(k)) {
+                    *pixel += moved;
+                }
+            }
+            break;
+        }
     }
     let covariance = info.try_inverse().ok_or(Failure::ParallelRays)?;
     Ok(Triangulated {
