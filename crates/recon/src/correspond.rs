@@ -1017,6 +1017,12 @@ fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<
     (near <= far && far.is_finite()).then_some((near, far))
 }
 
+/// `x`'s bits as an integer that orders as [`f64::total_cmp`] orders the values.
+fn total_order_bits(x: f64) -> u64 {
+    let bits = x.to_bits();
+    if bits >> 63 == 1 { !bits } else { bits | (1 << 63) }
+}
+
 /// One frame's candidate points: their views in one buffer, each with a score (lower is
 /// better) and, where it was made to score it, its triangulation.
 #[derive(Default)]
@@ -1041,11 +1047,25 @@ impl Candidates {
     }
 
     /// Candidate ids in order of selection: most views first, then lowest score, then as found.
+    /// Sorted as one integer key each (views, score in `f64::total_cmp`'s order, id): dense
+    /// particle images make tens of thousands of candidates a frame, and comparing integers
+    /// sorts them several times faster than comparing tuples.
     fn order(&self) -> Vec<usize> {
-        let mut keys: Vec<(usize, f64, usize)> =
-            self.items.iter().enumerate().map(|(id, &(_, len, score))| (len, score, id)).collect();
-        keys.sort_unstable_by(|p, q| q.0.cmp(&p.0).then(p.1.total_cmp(&q.1)).then(p.2.cmp(&q.2)));
-        keys.into_iter().map(|(_, _, id)| id).collect()
+        let Ok(n) = u32::try_from(self.items.len()) else {
+            let mut keys: Vec<(usize, f64, usize)> =
+                self.items.iter().enumerate().map(|(id, &(_, len, score))| (len, score, id)).collect();
+            keys.sort_unstable_by(|p, q| q.0.cmp(&p.0).then(p.1.total_cmp(&q.1)).then(p.2.cmp(&q.2)));
+            return keys.into_iter().map(|(_, _, id)| id).collect();
+        };
+        let mut keys: Vec<u128> = (0..n)
+            .zip(&self.items)
+            .map(|(id, &(_, len, score))| {
+                let fewer_views = u32::MAX - u32::try_from(len).unwrap_or(u32::MAX);
+                (u128::from(fewer_views) << 96) | (u128::from(total_order_bits(score)) << 32) | u128::from(id)
+            })
+            .collect();
+        keys.sort_unstable();
+        keys.into_iter().map(|key| (key & u128::from(u32::MAX)) as usize).collect()
     }
 }
 
@@ -1231,6 +1251,29 @@ impl Grid {
 mod grid_tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// The integer keys put the candidates in the order of comparing (views, score, id):
+    /// ties in score included, and scores ordered as `total_cmp` orders them.
+    #[test]
+    fn candidate_order_is_views_then_score_then_id() {
+        let specials = [0.0, -0.0, 1.0, -1.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e-300, -1e-300];
+        for (a, b) in specials.iter().flat_map(|a| specials.iter().map(move |b| (*a, *b))) {
+            assert_eq!(total_order_bits(a).cmp(&total_order_bits(b)), a.total_cmp(&b), "{a} vs {b}");
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut candidates = Candidates::default();
+        for _ in 0..2000 {
+            let len = rng.random_range(2..6);
+            let score = f64::from(rng.random_range(0..50u8)) * 0.25;
+            candidates.push(&vec![(0, 0); len], score, None);
+        }
+        let mut expected: Vec<usize> = (0..candidates.items.len()).collect();
+        expected.sort_by(|&p, &q| {
+            let (p, q) = (candidates.items[p], candidates.items[q]);
+            q.1.cmp(&p.1).then(p.2.total_cmp(&q.2))
+        });
+        assert_eq!(candidates.order(), expected);
+    }
 
     /// The grid finds what a scan of every centre finds: the nearest unused one (ties to the
     /// larger index), and every unused one near a segment.
