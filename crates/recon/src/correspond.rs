@@ -1295,7 +1295,15 @@ mod grid_tests {
                 let q = if n > 0 && rng.random_bool(0.2) { centres[0] } else { q };
                 let gate = rng.random_range(0.5..60.0);
                 assert_eq!(grid.nearest_unused(&centres, &used, &q, gate), nearest_unused(&centres, &used, &q, gate));
-                let p2 = q + Vector2::new(rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
+                let (dx, dy) = (rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
+                // Oblique, level, upright, nearly level, and a point.
+                let p2 = q + match rng.random_range(0..8) {
+                    0 => Vector2::new(dx, 0.0),
+                    1 => Vector2::new(0.0, dy),
+                    2 => Vector2::new(dx, 1e-13),
+                    3 => Vector2::zeros(),
+                    _ => Vector2::new(dx, dy),
+                };
                 let mut near = Vec::new();
                 grid.near_segment(&q, &p2, gate, &centres, &used, &mut near);
                 let mut near: Vec<usize> = near.into_iter().map(|(k, _)| k).collect();

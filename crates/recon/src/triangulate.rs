@@ -298,9 +298,10 @@ fn refine(
         }
         let Some(delta) = jtj.try_inverse().map(|inv| inv * jtr) else { break };
         x += delta;
-        if delta.norm() <= 1e-9 * (1.0 + x.norm()) {
-            // Converged: the residuals and reprojections at the new position follow from
-            // this pass's Jacobians (their second-order term, f·(|δ|/z)², is ~1e-18·f px
+        if delta.norm() <= 1e-7 * (1.0 + x.norm()) {
+            // Converged (a step of 0.1 µm a metre, far below any ray's noise; the step after
+            // it smaller still): the residuals and reprojections at the new position follow
+            // from this pass's Jacobians (their second-order term, f·(|δ|/z)², is ~1e-14·f px
             // for a point as far from the camera as from the origin), so no pass of
             // projections is spent on evaluating them again.
             (sum2, worst2) = (0.0, 0.0);
