@@ -681,7 +681,16 @@ impl<'a> Matcher<'a> {
             }
             extend(graph, used, size, c + 1, chosen, sum2, out);
         }
-        let mut out = Candidates::default();
+        // Dense particle images make about sixteen ghost cliques for every centre a clique can
+        // start from (test_cavity: 24,000 of four views for 1,500 particles): reserved at
+        // once instead of grown by doubling, whose copies were a tenth of the search.
+        let starts: usize =
+            (0..=graph.counts.len().saturating_sub(size)).map(|a| used[a].iter().filter(|&&u| !u).count()).sum();
+        let mut out = Candidates {
+            views: Vec::with_capacity(16 * starts * size),
+            items: Vec::with_capacity(16 * starts),
+            triangulated: Vec::new(),
+        };
         // Each set is met once, from its lowest camera.
         let mut chosen = Vec::with_capacity(size);
         for (a, used_a) in used.iter().enumerate() {
