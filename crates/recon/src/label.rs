@@ -326,70 +326,78 @@ impl Labeller {
         let n = seg.markers.len();
         let near = |i: usize, j: usize, d: f64| ((points[i].1 - points[j].1).norm() - d).abs() <= 1.5 * tol;
         let mut hypotheses: Vec<(Vec<Option<usize>>, usize, f64)> = Vec::new();
+        // The hypotheses' assignments, each kept once (a scan of those before for every new
+        // one made a frame of a crowd of points quadratic in the budget: 80 ms).
+        let mut distinct: std::collections::HashSet<Vec<Option<usize>>> = std::collections::HashSet::new();
         // A bounded search: a segment whose triangles fit this many point triples (a loose
         // tolerance, a crowd of points) is not distinctive in this frame, and the frame's
         // time must stay bounded whatever the marker set says.
-        let mut budget = MAX_SEGMENT_TRIPLES;
         let first = self.search_triples[s];
-        let mut triples = vec![first];
+        let mut triangles = vec![first];
         for a in 0..n {
             for b in a + 1..n {
                 for c in b + 1..n {
-                    if [a, b, c] != first && triples.len() < 10 {
-                        triples.push([a, b, c]);
+                    if [a, b, c] != first && triangles.len() < 10 {
+                        triangles.push([a, b, c]);
                     }
                 }
             }
         }
-        for [a, b, c] in triples {
+        // The point triples that fit a triangle's distances, all found before any is fitted:
+        // past the budget the segment is given up, and the fits would have been for nothing.
+        let mut triples: Vec<[(usize, usize); 3]> = Vec::new();
+        for [a, b, c] in triangles {
             let (pa, pb, pc) = (seg.positions[a], seg.positions[b], seg.positions[c]);
             let (dab, dac, dbc) = ((pa - pb).norm(), (pa - pc).norm(), (pb - pc).norm());
-            for &u in free {
-                for &v in free {
-                    if u == v || !near(u, v, dab) {
-                        continue;
-                    }
-                    for &w in free {
-                        if w == u || w == v || !near(u, w, dac) || !near(v, w, dbc) {
+            // Each free point's partners at the distances a–b and a–c, in the order of `free`:
+            // the triples are those of trying every u, v, w in that order, found in time
+            // quadratic in the points instead of cubic.
+            let partners = |d: f64| -> Vec<Vec<usize>> {
+                free.iter().map(|&u| free.iter().copied().filter(|&v| v != u && near(u, v, d)).collect()).collect()
+            };
+            let (at_ab, at_ac) = (partners(dab), partners(dac));
+            for (iu, &u) in free.iter().enumerate() {
+                for &v in &at_ab[iu] {
+                    for &w in &at_ac[iu] {
+                        if w == v || !near(v, w, dbc) {
                             continue;
                         }
-                        if budget == 0 {
+                        if triples.len() == MAX_SEGMENT_TRIPLES {
                             return Vec::new();
                         }
-                        budget -= 1;
-                        let triple = [(a, u), (b, v), (c, w)];
-                        let Some(pose) = fit(&seg.positions, &triple, points) else { continue };
-                        let mut chosen: Vec<Option<usize>> = vec![None; n];
-                        for &(k, i) in &triple {
-                            chosen[k] = Some(i);
-                        }
-                        for k in 0..n {
-                            if chosen[k].is_some() {
-                                continue;
-                            }
-                            let predicted = pose.apply(&seg.positions[k]);
-                            chosen[k] = free
-                                .iter()
-                                .copied()
-                                .filter(|i| !chosen.contains(&Some(*i)))
-                                .map(|i| (i, (points[i].1 - predicted).norm()))
-                                .filter(|&(_, d)| d <= tol)
-                                .min_by(|x, y| x.1.total_cmp(&y.1))
-                                .map(|(i, _)| i);
-                        }
-                        let present: Vec<(usize, usize)> =
-                            chosen.iter().enumerate().filter_map(|(k, i)| i.map(|i| (k, i))).collect();
-                        let Some(pose) = fit(&seg.positions, &present, points) else { continue };
-                        let errors: Vec<f64> = present
-                            .iter()
-                            .map(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm())
-                            .collect();
-                        if errors.iter().all(|&e| e <= tol) && !hypotheses.iter().any(|h| h.0 == chosen) {
-                            let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
-                            hypotheses.push((chosen, present.len(), rms));
-                        }
+                        triples.push([(a, u), (b, v), (c, w)]);
                     }
                 }
+            }
+        }
+        for triple in triples {
+            let Some(pose) = fit(&seg.positions, &triple, points) else { continue };
+            let mut chosen: Vec<Option<usize>> = vec![None; n];
+            for &(k, i) in &triple {
+                chosen[k] = Some(i);
+            }
+            for k in 0..n {
+                if chosen[k].is_some() {
+                    continue;
+                }
+                let predicted = pose.apply(&seg.positions[k]);
+                chosen[k] = free
+                    .iter()
+                    .copied()
+                    .filter(|i| !chosen.contains(&Some(*i)))
+                    .map(|i| (i, (points[i].1 - predicted).norm()))
+                    .filter(|&(_, d)| d <= tol)
+                    .min_by(|x, y| x.1.total_cmp(&y.1))
+                    .map(|(i, _)| i);
+            }
+            let present: Vec<(usize, usize)> =
+                chosen.iter().enumerate().filter_map(|(k, i)| i.map(|i| (k, i))).collect();
+            let Some(pose) = fit(&seg.positions, &present, points) else { continue };
+            let errors: Vec<f64> =
+                present.iter().map(|&(k, i)| (pose.apply(&seg.positions[k]) - points[i].1).norm()).collect();
+            if errors.iter().all(|&e| e <= tol) && distinct.insert(chosen.clone()) {
+                let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+                hypotheses.push((chosen, present.len(), rms));
             }
         }
         hypotheses
