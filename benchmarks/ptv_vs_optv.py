@@ -66,7 +66,7 @@ def main():
         return point_positions(tg, control, cals, volume)[1]
 
     print(f"test_cavity, eps {eps_px:.1f} px; per frame: quads/triplets/pairs, median skew mm, rt_is rows, ms")
-    totals = {"primas": 0.0, "optv": 0.0}
+    totals = {"primas": 0.0, "optv": 0.0, "primas, 2 threads": 0.0}
     for frame in FRAMES:
         pixels = [
             np.ascontiguousarray(np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1)[:, 1:3])
@@ -82,11 +82,14 @@ def main():
             matched = [MatchedCoords(images[c], control, cals[c]) for c in range(4)]
             return correspondences(images, matched, cals, volume, control)
 
-        def run_primas():
-            return primas.correspond(cameras, pixels, eps_px, 12.0, box)
+        def run_primas(threads=1):
+            return primas.correspond(cameras, pixels, eps_px, 12.0, box, threads=threads)
 
         t_optv, (sets, corresp, _) = best_of(run_optv, 3)
         t_primas, (_, views) = best_of(run_primas, 3)
+        t_threads, (_, views_threads) = best_of(lambda: run_primas(2), 3)
+        assert np.array_equal(views, views_threads), "two threads found other matches"
+        totals["primas, 2 threads"] += t_threads
         # optv's cliques as target indices per camera (its pnr are the files' rows here).
         theirs = np.concatenate([np.asarray(c).T for c in corresp], axis=0)
         for name, found, t in [("primas", views, t_primas), ("optv", theirs, t_optv)]:
@@ -98,7 +101,8 @@ def main():
             )
             totals[name] += t
     print(f"time per frame: primas {totals['primas'] / 4 * 1000:.1f} ms, optv {totals['optv'] / 4 * 1000:.1f} ms, "
-          f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}")
+          f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
+          f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")
 
 
 if __name__ == "__main__":

@@ -157,6 +157,7 @@ fn particles_correspond_through_the_tank() {
         ..Default::default()
     };
     let matcher = primas_recon::Matcher::new(&cameras, options);
+    let threaded = primas_recon::Matcher::new(&cameras, primas_recon::CorrespondOptions { threads: 2, ..options });
     for (f, frame) in frames.iter().enumerate() {
         let centres: Vec<Vec<Vector2<f64>>> =
             frame.targets.iter().map(|t| t.iter().map(|t| Vector2::new(t.x, t.y)).collect()).collect();
@@ -168,6 +169,20 @@ fn particles_correspond_through_the_tank() {
             points = matcher.frame(&centres, &[]);
             took = took.min(start.elapsed());
         }
+        // On two threads: the same points, to the bit.
+        let mut took_threaded = std::time::Duration::MAX;
+        let mut on_threads = Vec::new();
+        for _ in 0..5 {
+            let start = std::time::Instant::now();
+            on_threads = threaded.frame(&centres, &[]);
+            took_threaded = took_threaded.min(start.elapsed());
+        }
+        assert_eq!(on_threads.len(), points.len());
+        for (p, q) in points.iter().zip(&on_threads) {
+            assert_eq!(p.views, q.views);
+            assert_eq!(p.triangulated.position, q.triangulated.position);
+        }
+        println!("  on two threads (best of five): {:.1} ms", took_threaded.as_secs_f64() * 1000.0);
         let mut counts = [0usize; 5];
         let mut skews = Vec::new();
         let mut found = std::collections::HashSet::new();

@@ -101,6 +101,11 @@ def test_correspondence_through_the_tank_from_python():
         assert len(np.unique(used)) == len(used)
     with pytest.raises(ValueError, match="volume"):
         primas.correspond(cameras, centres, 16.7, 12.0, [[0, 0], [1, 1]])
+    # On two threads the same matches; no threads at all is an error.
+    points2, views2 = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume, threads=2)
+    assert np.array_equal(views, views2) and np.array_equal(points, points2)
+    with pytest.raises(ValueError, match="threads"):
+        primas.correspond(cameras, centres, 16.7, 12.0, volume, threads=0)
 
 
 def test_calibration_body_from_four_clicked_points():

@@ -11,7 +11,7 @@ use crate::{cameras_from_list, float_array, value_error};
 /// c's (n, 2) array. Returns `(points (N, 3), views (N, C) int64)`: each point and, per
 /// camera, the index of its centre (−1 where that camera has none).
 #[pyfunction]
-#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None))]
+#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1))]
 pub fn correspond<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -19,7 +19,11 @@ pub fn correspond<'py>(
     epipolar_tol_px: f64,
     reprojection_tol_px: f64,
     volume: Option<&Bound<'py, PyAny>>,
+    threads: usize,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    if threads == 0 {
+        return Err(value_error("threads: must be at least 1"));
+    }
     let cams = cameras_from_list(cameras)?;
     for (name, v) in [("epipolar_tol_px", epipolar_tol_px), ("reprojection_tol_px", reprojection_tol_px)] {
         if !(v.is_finite() && v > 0.0) {
@@ -56,7 +60,7 @@ pub fn correspond<'py>(
         }
     };
     let options =
-        primas_recon::CorrespondOptions { epipolar_tol_px, reprojection_tol_px, volume, ..Default::default() };
+        primas_recon::CorrespondOptions { epipolar_tol_px, reprojection_tol_px, volume, threads, ..Default::default() };
     let n_cams = cams.len();
     let (points, views) = py.detach(|| {
         let matcher = primas_recon::Matcher::new(&cams, options);

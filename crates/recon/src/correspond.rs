@@ -264,8 +264,8 @@ impl<'a> Matcher<'a> {
         };
         let graph = if refractive {
             let rays: Vec<Vec<Option<(Vec3, Vec3)>>> =
-                (0..n_cams).map(|c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect()).collect();
-            let graph = self.epipolar_graph(&used, centres, &grids, &rays);
+                parallel_map(parallel, n_cams, |c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect());
+            let graph = self.epipolar_graph(&used, centres, &grids, &rays, parallel);
             for a in 0..n_cams {
                 for b in 0..n_cams {
                     for i in 0..centres[a].len() {
@@ -319,7 +319,7 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(graph) => {
                 for size in (3..=n_cams).rev() {
-                    select(&Self::cliques(graph, &used, size), false, &mut used, &mut points);
+                    select(&Self::cliques(graph, &used, size, parallel), false, &mut used, &mut points);
                 }
             }
             None => select(&candidates, false, &mut used, &mut points),
@@ -339,7 +339,7 @@ impl<'a> Matcher<'a> {
             }
         }
         match &graph {
-            Some(graph) => select(&Self::cliques(graph, &used, 2), true, &mut used, &mut points),
+            Some(graph) => select(&Self::cliques(graph, &used, 2, parallel), true, &mut used, &mut points),
             None => select(&candidates, true, &mut used, &mut points),
         }
         if n_cams >= CONTRADICTING_CAMERAS {
@@ -603,36 +603,42 @@ impl<'a> Matcher<'a> {
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         rays: &[Vec<Option<(Vec3, Vec3)>>],
+        parallel: bool,
     ) -> EpipolarGraph {
         let cams = self.rig.cameras;
         let n_cams = used.len();
         let tol = self.options.epipolar_tol_px;
         let counts: Vec<usize> = used.iter().map(Vec::len).collect();
+        let camera_pairs: Vec<(usize, usize)> =
+            (0..n_cams).flat_map(|a| (a + 1..n_cams).map(move |b| (a, b))).collect();
+        // Each pair on its own (on the threads when parallel): camera a's rays in order, each
+        // one's partners by index, already the adjacency of (a, b); (b, a) is its transpose.
+        let forward = parallel_map(parallel, camera_pairs.len(), |p| {
+            let (a, b) = camera_pairs[p];
+            let mut adjacency = Adjacency::empty(counts[a]);
+            let mut near = Vec::new();
+            for (i, ray) in rays[a].iter().enumerate() {
+                if let Some(ray) = ray.filter(|_| !used[a][i])
+                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b])
+                {
+                    near.clear();
+                    for segment in curve.windows(2) {
+                        grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                    }
+                    // A centre near two segments keeps its smaller distance.
+                    near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+                    near.dedup_by_key(|p| p.0);
+                    adjacency.members.extend(near.iter().filter(|&&(j, _)| rays[b][j].is_some()));
+                }
+                adjacency.starts[i + 1] = adjacency.members.len();
+            }
+            adjacency
+        });
         let mut pairs: Vec<Vec<Adjacency>> =
             counts.iter().map(|&n| (0..n_cams).map(|_| Adjacency::empty(n)).collect()).collect();
-        let mut near = Vec::new();
-        for a in 0..n_cams {
-            for b in a + 1..n_cams {
-                // Camera a's rays in order, each one's partners by index: already the
-                // adjacency of (a, b); (b, a) is its transpose.
-                let forward = &mut pairs[a][b];
-                for (i, ray) in rays[a].iter().enumerate() {
-                    if let Some(ray) = ray.filter(|_| !used[a][i])
-                        && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b])
-                    {
-                        near.clear();
-                        for segment in curve.windows(2) {
-                            grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
-                        }
-                        // A centre near two segments keeps its smaller distance.
-                        near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
-                        near.dedup_by_key(|p| p.0);
-                        forward.members.extend(near.iter().filter(|&&(j, _)| rays[b][j].is_some()));
-                    }
-                    forward.starts[i + 1] = forward.members.len();
-                }
-                pairs[b][a] = pairs[a][b].transpose(counts[b]);
-            }
+        for ((a, b), adjacency) in camera_pairs.into_iter().zip(forward) {
+            pairs[b][a] = adjacency.transpose(counts[b]);
+            pairs[a][b] = adjacency;
         }
         EpipolarGraph { counts, pairs }
     }
@@ -642,7 +648,7 @@ impl<'a> Matcher<'a> {
     /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px: dense
     /// particle images make tens of ghost cliques for every particle, and triangulating each
     /// through the windows would cost more than all the rest of the search.
-    fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize) -> Candidates {
+    fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize, parallel: bool) -> Candidates {
         /// Extends `chosen` (its first centre fixed) over cameras `c..`: skip camera c, or take
         /// an unused partner there of the first centre that is a partner of every one taken.
         fn extend(
@@ -681,24 +687,45 @@ impl<'a> Matcher<'a> {
             }
             extend(graph, used, size, c + 1, chosen, sum2, out);
         }
-        // Dense particle images make about sixteen ghost cliques for every centre a clique can
-        // start from (test_cavity: 24,000 of four views for 1,500 particles): reserved at
-        // once instead of grown by doubling, whose copies were a tenth of the search.
-        let starts: usize =
-            (0..=graph.counts.len().saturating_sub(size)).map(|a| used[a].iter().filter(|&&u| !u).count()).sum();
-        let mut out = Candidates {
-            views: Vec::with_capacity(16 * starts * size),
-            items: Vec::with_capacity(16 * starts),
-            triangulated: Vec::new(),
-        };
-        // Each set is met once, from its lowest camera.
-        let mut chosen = Vec::with_capacity(size);
-        for (a, used_a) in used.iter().enumerate() {
-            for i in (0..graph.counts[a]).filter(|&i| !used_a[i]) {
+        // Each set is met once, from its lowest camera; the starting centres in order, in
+        // blocks (on the threads when parallel) whose candidates are joined in order.
+        let starts: Vec<(usize, usize)> = used
+            .iter()
+            .enumerate()
+            .take(graph.counts.len().saturating_sub(size) + 1)
+            .flat_map(|(a, used_a)| (0..graph.counts[a]).filter(|&i| !used_a[i]).map(move |i| (a, i)))
+            .collect();
+        let block_len = if parallel { 256 } else { starts.len().max(1) };
+        let mut blocks = parallel_map(parallel, starts.len().div_ceil(block_len), |k| {
+            let block = &starts[k * block_len..((k + 1) * block_len).min(starts.len())];
+            // Dense particle images make about sixteen ghost cliques for every centre a clique
+            // can start from (test_cavity: 24,000 of four views for 1,500 particles): reserved
+            // at once instead of grown by doubling, whose copies were a tenth of the search.
+            let mut out = Candidates {
+                views: Vec::with_capacity(16 * block.len() * size),
+                items: Vec::with_capacity(16 * block.len()),
+                triangulated: Vec::new(),
+            };
+            let mut chosen = Vec::with_capacity(size);
+            for &(a, i) in block {
                 chosen.clear();
                 chosen.push((a, i));
                 extend(graph, used, size, a + 1, &mut chosen, 0.0, &mut out);
             }
+            out
+        });
+        if blocks.len() <= 1 {
+            return blocks.pop().unwrap_or_default();
+        }
+        let mut out = Candidates {
+            views: Vec::with_capacity(blocks.iter().map(|b| b.views.len()).sum()),
+            items: Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum()),
+            triangulated: Vec::new(),
+        };
+        for block in blocks {
+            let shift = out.views.len();
+            out.items.extend(block.items.iter().map(|&(start, len, score)| (start + shift, len, score)));
+            out.views.extend_from_slice(&block.views);
         }
         out
     }

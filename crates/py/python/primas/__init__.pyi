@@ -171,6 +171,7 @@ def correspond(
     epipolar_tol_px: float = 1.0,
     reprojection_tol_px: float = 1.0,
     volume: Optional[ArrayLike] = None,
+    threads: int = 1,
 ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Match one frame's centres across cameras (no tracking) and triangulate them.
 
@@ -180,6 +181,8 @@ def correspond(
     zmax]]``, sampled and projected) — and every view reprojects within
     ``reprojection_tol_px``. Returns ``(points (N, 3), views (N, C))``: each point and per
     camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
+    ``threads`` > 1 spreads a frame of 1,000 centres or more over that many threads: the
+    same matches as one thread.
     """
 
 def refine_body(
