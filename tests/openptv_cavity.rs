@@ -162,21 +162,19 @@ fn particles_correspond_through_the_tank() {
         let centres: Vec<Vec<Vector2<f64>>> =
             frame.targets.iter().map(|t| t.iter().map(|t| Vector2::new(t.x, t.y)).collect()).collect();
         // The best of five runs: the figure is the search's, not the machine's other work.
-        let mut took = std::time::Duration::MAX;
-        let mut points = Vec::new();
-        for _ in 0..5 {
-            let start = std::time::Instant::now();
-            points = matcher.frame(&centres, &[]);
-            took = took.min(start.elapsed());
-        }
+        let best_of_five = |matcher: &primas_recon::Matcher| {
+            let mut took = std::time::Duration::MAX;
+            let mut points = Vec::new();
+            for _ in 0..5 {
+                let start = std::time::Instant::now();
+                points = matcher.frame(&centres, &[]);
+                took = took.min(start.elapsed());
+            }
+            (points, took)
+        };
+        let (points, took) = best_of_five(&matcher);
         // On two threads: the same points, to the bit.
-        let mut took_threaded = std::time::Duration::MAX;
-        let mut on_threads = Vec::new();
-        for _ in 0..5 {
-            let start = std::time::Instant::now();
-            on_threads = threaded.frame(&centres, &[]);
-            took_threaded = took_threaded.min(start.elapsed());
-        }
+        let (on_threads, took_threaded) = best_of_five(&threaded);
         assert_eq!(on_threads.len(), points.len());
         for (p, q) in points.iter().zip(&on_threads) {
             assert_eq!(p.views, q.views);
