@@ -247,7 +247,14 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
         return None;
     }
     let no_total_reflection = ratios.iter().all(|k| *k <= 1.0);
-    let mut s = (radius / slope0).min(0.5 * s_max);
+    // The paraxial start corrected by the cubic term of tan θ = k s + k³s³/2 + …: one
+    // Newton step on slope0·s + cubic·s³ = R (no square roots), an error of order s⁵ instead
+    // of s³, which saves a Halley step at test_cavity's angles (3.06 → 2.05 evaluations a
+    // solve on its correspondence).
+    let cubic: f64 = heights.iter().zip(ratios).map(|(h, k)| 0.5 * h * k * k * k).sum();
+    let paraxial = radius / slope0;
+    let corrected = paraxial - cubic * paraxial.powi(3) / (slope0 + 3.0 * cubic * paraxial * paraxial);
+    let mut s = if corrected.is_finite() && corrected > 0.0 { corrected } else { paraxial }.min(0.5 * s_max);
     for _ in 0..100 {
         let (f, df, ddf) = derivatives(s);
         if f == 0.0 {
