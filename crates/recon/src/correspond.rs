@@ -1087,21 +1087,22 @@ impl Candidates {
     /// particle images make tens of thousands of candidates a frame, and comparing integers
     /// sorts them several times faster than comparing tuples.
     fn order(&self) -> Vec<usize> {
-        let Ok(n) = u32::try_from(self.items.len()) else {
-            let mut keys: Vec<(usize, f64, usize)> =
-                self.items.iter().enumerate().map(|(id, &(_, len, score))| (len, score, id)).collect();
-            keys.sort_unstable_by(|p, q| q.0.cmp(&p.0).then(p.1.total_cmp(&q.1)).then(p.2.cmp(&q.2)));
-            return keys.into_iter().map(|(_, _, id)| id).collect();
-        };
-        let mut keys: Vec<u128> = (0..n)
-            .zip(&self.items)
+        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of id (2⁴⁸ candidates
+        // would not fit in memory).
+        const ID_BITS: u32 = 48;
+        let mut keys: Vec<u128> = self
+            .items
+            .iter()
+            .enumerate()
             .map(|(id, &(_, len, score))| {
-                let fewer_views = u32::MAX - u32::try_from(len).unwrap_or(u32::MAX);
-                (u128::from(fewer_views) << 96) | (u128::from(total_order_bits(score)) << 32) | u128::from(id)
+                let fewer_views = u16::MAX - u16::try_from(len).unwrap_or(u16::MAX);
+                (u128::from(fewer_views) << (64 + ID_BITS))
+                    | (u128::from(total_order_bits(score)) << ID_BITS)
+                    | (id as u128 & ((1 << ID_BITS) - 1))
             })
             .collect();
         keys.sort_unstable();
-        keys.into_iter().map(|key| (key & u128::from(u32::MAX)) as usize).collect()
+        keys.into_iter().map(|key| (key & ((1 << ID_BITS) - 1)) as usize).collect()
     }
 }
 
