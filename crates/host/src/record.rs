@@ -157,7 +157,7 @@ fn write_rig(log: &mut LogWriter, cameras: &[primas_calib::Camera]) -> Result<()
     let text = primas_calib::file::cameras_to_json(cameras);
     let value: serde_json::Value = serde_json::from_str(&text)?;
     log.write(log::TOPIC_CAMERAS, log::CAMERAS_SCHEMA, 0, &value)?;
-    log.metadata("primas.rig", BTreeMap::from([("cameras".to_string(), text)]))
+    log.metadata("primas.rig", &BTreeMap::from([("cameras".to_string(), text)]))
 }
 
 impl std::fmt::Debug for Recorder {
@@ -637,7 +637,7 @@ impl Recorder {
         if let Some(d) = &self.stream {
             meta.insert("stream".to_string(), serde_json::to_string(&self.stream_record(d))?);
         }
-        self.log.metadata("primas.recording", meta)?;
+        self.log.metadata("primas.recording", &meta)?;
         self.log.finish()?;
         Ok((status, live_report))
     }

@@ -21,12 +21,11 @@
 
 pub mod proto;
 mod read;
+mod write;
 
 pub use read::{Entry, LogReader, read_log, read_log_bytes};
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -244,7 +243,7 @@ pub struct PointsFrame {
 
 /// Writes an MCAP log, with channels made on first use.
 pub struct LogWriter {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: write::McapWriter,
     path: PathBuf,
     channels: BTreeMap<String, u16>,
     schemas: BTreeMap<&'static str, u16>,
@@ -265,14 +264,8 @@ pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 impl LogWriter {
     /// Creates (or replaces) `path`.
     pub fn create(path: &Path) -> Result<Self> {
-        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let writer = mcap::WriteOptions::new()
-            .profile("")
-            .library(concat!("primas ", env!("CARGO_PKG_VERSION")))
-            // One compression thread: the recorder's other thread reads the link.
-            .compression_threads(1)
-            .create(BufWriter::with_capacity(1 << 16, file))
-            .with_context(|| format!("starting the MCAP file {}", path.display()))?;
+        let writer = write::McapWriter::create(path, concat!("primas ", env!("CARGO_PKG_VERSION")))
+            .with_context(|| format!("creating {}", path.display()))?;
         Ok(LogWriter {
             writer,
             path: path.to_path_buf(),
@@ -311,7 +304,7 @@ impl LogWriter {
             self.schemas.insert(schema_name, id);
             id
         };
-        let id = self.writer.add_channel(schema_id, topic, message_encoding, &BTreeMap::new())?;
+        let id = self.writer.add_channel(schema_id, topic, message_encoding)?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
     }
@@ -348,21 +341,14 @@ impl LogWriter {
 
     fn write_buffer(&mut self, channel_id: u16, time_ns: u64) -> Result<()> {
         self.sequence = self.sequence.wrapping_add(1);
-        let header = mcap::records::MessageHeader {
-            channel_id,
-            sequence: self.sequence,
-            log_time: time_ns,
-            publish_time: time_ns,
-        };
         self.writer
-            .write_to_known_channel(&header, &self.buffer)
+            .write_message(channel_id, self.sequence, time_ns, &self.buffer)
             .with_context(|| format!("writing to {}", self.path.display()))
     }
 
     /// Stores a metadata record (`name` → key/value pairs).
-    pub fn metadata(&mut self, name: &str, values: BTreeMap<String, String>) -> Result<()> {
-        self.writer.write_metadata(&mcap::records::Metadata { name: name.to_string(), metadata: values })?;
-        Ok(())
+    pub fn metadata(&mut self, name: &str, values: &BTreeMap<String, String>) -> Result<()> {
+        self.writer.write_metadata(name, values).with_context(|| format!("writing to {}", self.path.display()))
     }
 
     /// Closes the current chunk and flushes it to disk when [`FLUSH_INTERVAL`] has passed
