@@ -63,3 +63,27 @@ def test_protobuf_annotations_are_foxglove_image_annotations(tmp_path):
                 assert points.timestamp.seconds * 1_000_000 + points.timestamp.nanos // 1000 == frame.timestamp_us
             seen += 1
         assert seen == 20
+
+
+def test_the_logs_summary_and_indexes_read_by_the_mcap_package(tmp_path):
+    """The MCAP project's reader, CRCs checked, through the summary's chunk indexes (its
+    seeking reader) and front to back (its stream reader): the same messages, and the
+    statistics count them. The log is long enough for many chunks."""
+    reader_mod = pytest.importorskip("mcap.reader")
+    run("simulate", "--scene", "walk", "--frames", "1500", "--out", tmp_path / "walk.bin")
+    run("record", "--input", tmp_path / "walk.bin", "--out", tmp_path / "walk.mcap")
+    with open(tmp_path / "walk.mcap", "rb") as f:
+        seeking = reader_mod.make_reader(f, validate_crcs=True)
+        summary = seeking.get_summary()
+        indexed = [(c.topic, m.sequence, m.log_time) for _, c, m in seeking.iter_messages(log_time_order=False)]
+        metadata = {m.name: m.metadata for m in seeking.iter_metadata()}
+    with open(tmp_path / "walk.mcap", "rb") as f:
+        streamed = [
+            (c.topic, m.sequence, m.log_time)
+            for _, c, m in reader_mod.NonSeekingReader(f, validate_crcs=True).iter_messages()
+        ]
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes) >= 3
+    assert indexed == streamed and len(streamed) == summary.statistics.message_count
+    per_channel = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
+    assert per_channel["/primas/centres"] == 1500
+    assert [m.name for m in summary.metadata_indexes] == list(metadata) == ["primas.recording"]
