@@ -199,12 +199,24 @@ struct Written {
 /// chunk index to the side file.
 fn write_jobs(mut written: Written, jobs: &Receiver<Job>, done: &SyncSender<ChunkJob>) -> io::Result<Written> {
     let mut compressor = zstd::bulk::Compressor::new(ZSTD_LEVEL)?;
-    // Sized for the largest chunk from the start (zstd sizes its tables by the input): the
-    // memory a recording needs is taken at once, not in steps as the chunks grow.
+    // Sized for the largest chunk from the start (zstd sizes its tables by the input), and
+    // every page of its tables touched by bytes that hash everywhere (zeros would touch one
+    // entry): the memory a recording needs is taken at once, not in steps as data comes.
     let largest = CHUNK_SIZE + (1 << 16);
     let mut compressed = vec![1u8; zstd::zstd_safe::compress_bound(largest)];
     compressed.clear();
-    compressor.compress_to_buffer(&vec![0u8; largest], &mut compressed)?;
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let noise: Vec<u8> = (0..largest)
+        .map(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 32) as u8
+        })
+        .collect();
+    compressor.compress_to_buffer(&noise, &mut compressed)?;
+    drop(noise);
+    compressed.clear();
     let mut record = Vec::new();
     for job in jobs {
         match job {
