@@ -19,6 +19,7 @@
 //! most the last second; [`read_log`] reads a truncated file up to its last whole chunk and
 //! says that it was truncated.
 
+mod format;
 pub mod proto;
 mod read;
 mod write;

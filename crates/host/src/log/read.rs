@@ -17,11 +17,7 @@ use super::{
     TOPIC_MARKERSET, TOPIC_POINTS, TOPIC_STATUS, TOPIC_STREAM, proto,
 };
 
-const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-const OP_FOOTER: u8 = 0x02;
-const OP_CHANNEL: u8 = 0x04;
-const OP_MESSAGE: u8 = 0x05;
-const OP_CHUNK: u8 = 0x06;
+use super::format::{MAGIC as MCAP_MAGIC, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_MESSAGE};
 
 /// One message of a log that a command uses, decoded.
 #[derive(Clone, Debug)]

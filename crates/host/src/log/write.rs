@@ -19,20 +19,10 @@ use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
-const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-const OP_HEADER: u8 = 0x01;
-const OP_FOOTER: u8 = 0x02;
-const OP_SCHEMA: u8 = 0x03;
-const OP_CHANNEL: u8 = 0x04;
-const OP_MESSAGE: u8 = 0x05;
-const OP_CHUNK: u8 = 0x06;
-const OP_MESSAGE_INDEX: u8 = 0x07;
-const OP_CHUNK_INDEX: u8 = 0x08;
-const OP_STATISTICS: u8 = 0x0B;
-const OP_METADATA: u8 = 0x0C;
-const OP_METADATA_INDEX: u8 = 0x0D;
-const OP_SUMMARY_OFFSET: u8 = 0x0E;
-const OP_DATA_END: u8 = 0x0F;
+use super::format::{
+    MAGIC, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_MESSAGE_INDEX,
+    OP_METADATA, OP_METADATA_INDEX, OP_SCHEMA, OP_STATISTICS, OP_SUMMARY_OFFSET,
+};
 
 /// A chunk is closed once its records reach this many bytes, uncompressed (the `mcap`
 /// crate's default: about a second of a 6-camera recording).
@@ -236,9 +226,9 @@ fn write_jobs(mut written: Written, jobs: &Receiver<Job>, done: &SyncSender<Chun
                     .u32(crc32fast::hash(&chunk.records))
                     .string("zstd")
                     .u64(compressed.len() as u64);
-                let length_at = 1;
+                // Its length (after the opcode) counts the compressed records too.
                 let body = (record.len() - 9 + compressed.len()) as u64;
-                record[length_at..9].copy_from_slice(&body.to_le_bytes());
+                record[1..9].copy_from_slice(&body.to_le_bytes());
                 written.file.write(&record)?;
                 written.file.write(&compressed)?;
                 let chunk_length = written.file.position - start;
@@ -359,7 +349,6 @@ impl McapWriter {
         let id = u16::try_from(self.channels.len()).map_err(|_| io::Error::other("more than 65,536 channels"))?;
         Self::channel_record(&mut self.chunk.records, (id, schema_id, topic, message_encoding));
         self.channels.push((id, schema_id, topic.to_string(), message_encoding.to_string()));
-        self.chunk.indexes.entry(id).or_default();
         self.message_counts.insert(id, 0);
         Ok(id)
     }
@@ -413,9 +402,6 @@ impl McapWriter {
             return Err(self.stop_thread().err().unwrap_or_else(|| io::Error::other("the MCAP file's writer stopped")));
         };
         next.clear();
-        for &(id, ..) in &self.channels {
-            next.indexes.entry(id).or_default();
-        }
         let chunk = std::mem::replace(&mut self.chunk, next);
         self.send(Job::Chunk(chunk))
     }
@@ -514,7 +500,6 @@ impl McapWriter {
         }
         file.write(&out)?;
         out.clear();
-        let summary_start = if summary_offset_start > summary_start { summary_start } else { 0 };
         out.push(OP_FOOTER);
         out.extend_from_slice(&20u64.to_le_bytes());
         out.extend_from_slice(&summary_start.to_le_bytes());
