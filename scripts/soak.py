@@ -6,7 +6,9 @@ joining, streaming, stalling and leaving all the while. Then `reconstruct` and `
 the hour's log, against the same on a one-minute log.
 
 Checks (any failure exits 1): no panic, no hang (a watchdog), resident memory flat (within
-5 % from 10 % of the run to its end), every counter of the box stored, every frame the
+5 % from 10 % of the run to its end, the run measured in the link's bytes the recorder has
+read, i.e. in frames: the box renders its first pass of the scene slowly, so 10 % of the
+wall time falls about 1 % into the frames), every counter of the box stored, every frame the
 corruption missed whole, the counts equal to what was injected; reconstruct and export of
 the hour in memory within 20 % of the minute's, at a speed per frame within 25 %.
 
@@ -42,6 +44,15 @@ def rss_kb(pid):
     try:
         with open(f"/proc/{pid}/status") as f:
             return int(re.search(r"VmRSS:\s+(\d+)", f.read()).group(1))
+    except (OSError, AttributeError):
+        return None
+
+
+def bytes_read(pid):
+    """The bytes the process has read so far (the link's, nearly all of them)."""
+    try:
+        with open(f"/proc/{pid}/io") as f:
+            return int(re.search(r"rchar:\s+(\d+)", f.read()).group(1))
     except (OSError, AttributeError):
         return None
 
@@ -136,16 +147,16 @@ def main():
     clients = Clients(port)
     if os.environ.get("SOAK_CLIENTS", "1") != "0":
         threading.Thread(target=clients.run, daemon=True).start()
-    samples = []  # (seconds, RSS kB)
+    samples = []  # (seconds, bytes read, RSS kB)
     while recorder.poll() is None:
         if time.monotonic() - start > WATCHDOG_S:
             recorder.kill()
             box.kill()
             check(False, f"the recording ended within the watchdog's {WATCHDOG_S:.0f} s")
             break
-        kb = rss_kb(recorder.pid)
-        if kb:
-            samples.append((time.monotonic() - start, kb))
+        kb, read = rss_kb(recorder.pid), bytes_read(recorder.pid)
+        if kb and read is not None:
+            samples.append((time.monotonic() - start, read, kb))
         time.sleep(0.5)
     clients.stop.set()
     out, err = recorder.communicate()
@@ -160,17 +171,25 @@ def main():
     sent = json.load(open(os.path.join(WORK, "link.json")))
     info = json.loads(subprocess.run([PRIMAS, "info", log, "--json"], capture_output=True, text=True).stdout)
     print("box:", sent, "\nclients:", clients.stats, flush=True)
-    # The end of the run: its last seconds of recording, before the file's summary is
-    # written (closing the file takes memory once, reported as the peak).
-    at10 = [kb for t, kb in samples if t >= 0.1 * seconds][:4]
-    end = [kb for t, kb in samples if t <= 0.97 * seconds][-4:]
-    rss10, rss100 = max(at10), max(end)
+    # A point of the run is a share of the link's bytes read (of frames). The end of the run:
+    # its last seconds of recording, before the file's summary is written (closing the file
+    # takes memory once, reported as the peak).
+    total = samples[-1][1] if samples else 1
+
+    def rss_at(share):
+        return max([kb for _, read, kb in samples if read >= share * total][:4] or [0])
+
+    end = [kb for t, _, kb in samples if t <= 0.97 * seconds][-4:]
+    rss10, rss100 = rss_at(0.1), max(end)
     growth = (rss100 - rss10) / rss10
     print(f"record: {FRAMES} frames in {seconds:.0f} s = {FRAMES / seconds:.0f} frames/s; RSS {rss10 / 1024:.1f} MiB at "
-          f"10 % and {rss100 / 1024:.1f} MiB at the end ({growth * 100:+.1f} %), peak {max(k for _, k in samples) / 1024:.1f} MiB",
+          f"10 % and {rss100 / 1024:.1f} MiB at the end ({growth * 100:+.1f} %), peak {max(k for *_, k in samples) / 1024:.1f} MiB",
           flush=True)
-    curve = [max([kb for t, kb in samples if t >= q * seconds][:4] or [0]) / 1024 for q in (0.1, 0.25, 0.5, 0.75)]
-    print("RSS at 10/25/50/75 % and the end: " + ", ".join(f"{m:.1f}" for m in curve + [rss100 / 1024]) + " MiB")
+    curve = [rss_at(q) / 1024 for q in (0.01, 0.1, 0.25, 0.5, 0.75)]
+    print("RSS at 1/10/25/50/75 % of the frames and the end: " + ", ".join(f"{m:.1f}" for m in curve + [rss100 / 1024])
+          + " MiB")
+    by_time = max([kb for t, _, kb in samples if t >= 0.1 * seconds][:4])
+    print(f"(at 10 % of the wall time, {by_time / 1024:.1f} MiB: {(rss100 - by_time) / by_time * 100:+.1f} % to the end)")
     check(abs(growth) <= 0.05, "resident memory flat after warm-up (within 5 %)")
     check(info["frames"] == FRAMES, f"every counter stored: {info['frames']} frames of {FRAMES}")
     check(info["frames"] == sent["frames_sent"] + sent["frames_unheard"],

@@ -377,7 +377,10 @@ impl QtmServer {
     }
 }
 
-fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
+/// Serves one client until it leaves. Its errors are plain I/O errors: a client leaving
+/// ends in one every time, and nothing reads them (an `anyhow` error would capture a
+/// backtrace for each when `RUST_BACKTRACE` is set).
+fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> std::io::Result<()> {
     let peer = tcp.peer_addr().map(|a| a.to_string()).unwrap_or_default();
     tcp.set_nodelay(true)?;
     // A bounded kernel send buffer: a client that stops reading fills it (and then its
@@ -448,7 +451,8 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
         writer_alive.store(false, Ordering::Relaxed);
     });
     let mut version = "1.25".to_string();
-    let result = (|| -> Result<()> {
+    let gone = |_| std::io::Error::from(std::io::ErrorKind::BrokenPipe);
+    let result = (|| -> std::io::Result<()> {
         loop {
             let mut header = [0u8; 8];
             tcp.read_exact(&mut header)?;
@@ -462,12 +466,12 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
                 };
                 // Written here, not queued: the connection closes right after.
                 let _ = tcp.write_all(&text(ERROR, &why));
-                anyhow::bail!("bad packet size {size}");
+                return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "bad packet size"));
             }
             let mut body = vec![0u8; size - 8];
             tcp.read_exact(&mut body)?;
             if kind != COMMAND {
-                queue.send(Outgoing::Reply(text(ERROR, "Command not supported")))?;
+                queue.send(Outgoing::Reply(text(ERROR, "Command not supported"))).map_err(gone)?;
                 continue;
             }
             let line = String::from_utf8_lossy(&body).trim_end_matches('\0').trim().to_string();
@@ -484,7 +488,7 @@ fn serve(mut tcp: TcpStream, state: &Arc<LiveState>) -> Result<()> {
                 }
             };
             if let Some(r) = reply {
-                queue.send(Outgoing::Reply(r))?;
+                queue.send(Outgoing::Reply(r)).map_err(gone)?;
             }
         }
     })();

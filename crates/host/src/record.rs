@@ -907,7 +907,7 @@ fn take_waiting_datagrams(socket: &std::net::UdpSocket, chunk: &mut Vec<u8>, buf
     if socket.set_nonblocking(true).is_err() {
         return;
     }
-    while chunk.len() < 1 << 16 {
+    while chunk.len() < READ_SIZE {
         match socket.recv(buf) {
             Ok(n) => {
                 chunk.extend_from_slice(&buf[..n]);
@@ -931,12 +931,49 @@ const UDP_RECEIVE_BUFFER: usize = 16 << 20;
 /// Datagrams of a UDP link waiting for the recorder, at most (about 5 MB of 40 × 200).
 const UDP_QUEUE: usize = 4096;
 
+/// A link that did not open: which step failed, and how.
+#[derive(Debug)]
+struct OpenFailure {
+    step: OpenStep,
+    error: std::io::Error,
+}
+
+/// The steps of opening a link.
+#[derive(Clone, Copy, Debug)]
+enum OpenStep {
+    Open,
+    Share,
+    Connect,
+    Configure,
+    Address,
+    Socket,
+}
+
+impl OpenFailure {
+    /// The error as the user reads it.
+    fn into_error(self, link: &BoxLink) -> anyhow::Error {
+        let what = match (self.step, link) {
+            (OpenStep::Open, BoxLink::Serial { path, baud }) => {
+                format!("opening the serial port {path} at {baud} baud")
+            }
+            (OpenStep::Share, _) => format!("sharing {link} with the link's reader"),
+            (OpenStep::Connect, _) => format!("connecting to the box at {link}"),
+            (OpenStep::Address, _) => format!("the box's address {link}"),
+            (OpenStep::Socket, _) => "opening a UDP socket for the box".to_string(),
+            (OpenStep::Configure | OpenStep::Open, _) => format!("setting up {link}"),
+        };
+        anyhow::Error::new(self.error).context(what)
+    }
+}
+
 /// The host's end of a link: the port (for commands) and the thread that owns its input, so
 /// a slow disk never stalls the link.
 struct PortLink {
     /// `None` once closed: the device node of a vanished port must not be held open.
     port: Option<CommandPort>,
     bytes: mpsc::Receiver<std::io::Result<(Instant, Vec<u8>)>>,
+    /// Buffers read and recorded, going back to the reader.
+    spare: mpsc::SyncSender<Vec<u8>>,
     stop: std::sync::Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
     /// Nothing has come from the box yet (over UDP the first commands may be lost, and are
@@ -984,44 +1021,49 @@ impl PortLink {
     /// Opens the link, starts its reader and asks the box to describe itself and start
     /// (and sets the threshold first, when given).
     fn open(link: &BoxLink, threshold: Option<u16>) -> Result<Self> {
+        let mut opened = PortLink::try_open(link).map_err(|failure| failure.into_error(link))?;
+        opened.request(threshold)?;
+        Ok(opened)
+    }
+
+    /// Opens the link and starts its reader. A failure is not put into words here: the
+    /// recorder retries a vanished port ten times a second, and an `anyhow` error captures
+    /// a backtrace each time when `RUST_BACKTRACE` is set (its unwinding also brings in code
+    /// pages an hour's recording otherwise never touches).
+    fn try_open(link: &BoxLink) -> std::result::Result<Self, OpenFailure> {
+        use OpenStep::{Address, Configure, Connect, Open, Share, Socket};
+        let fail = |step: OpenStep| move |error: std::io::Error| OpenFailure { step, error };
         let read_timeout = Duration::from_millis(50);
         let (port, input, queue) = match link {
             BoxLink::Serial { path, baud } => {
-                let port = serialport::new(path, *baud)
-                    .timeout(read_timeout)
-                    .open()
-                    .with_context(|| format!("opening the serial port {path} at {baud} baud"))?;
-                let reader = port.try_clone().with_context(|| format!("sharing the port {path}"))?;
+                let port =
+                    serialport::new(path, *baud).timeout(read_timeout).open().map_err(|e| fail(Open)(e.into()))?;
+                let reader = port.try_clone().map_err(|e| fail(Share)(e.into()))?;
                 (CommandPort::Serial(port), LinkInput::Serial(reader), LINK_QUEUE)
             }
             BoxLink::Tcp(address) => {
-                let stream = std::net::TcpStream::connect(address.as_str())
-                    .with_context(|| format!("connecting to the box at tcp://{address}"))?;
-                stream.set_nodelay(true)?;
-                stream.set_read_timeout(Some(read_timeout))?;
-                let reader = stream.try_clone()?;
+                let stream = std::net::TcpStream::connect(address.as_str()).map_err(fail(Connect))?;
+                stream.set_nodelay(true).map_err(fail(Configure))?;
+                stream.set_read_timeout(Some(read_timeout)).map_err(fail(Configure))?;
+                let reader = stream.try_clone().map_err(fail(Share))?;
                 (CommandPort::Tcp(stream), LinkInput::Tcp(reader), LINK_QUEUE)
             }
             BoxLink::Udp(address) => {
                 use std::net::ToSocketAddrs as _;
-                let to = address
-                    .to_socket_addrs()
-                    .with_context(|| format!("the box's address udp://{address}"))?
-                    .next()
-                    .with_context(|| format!("the box's address udp://{address} names no host"))?;
+                let to = address.to_socket_addrs().map_err(fail(Address))?.next().ok_or_else(|| {
+                    fail(Address)(std::io::Error::new(std::io::ErrorKind::NotFound, "the name is of no host"))
+                })?;
                 let local: std::net::SocketAddr =
                     if to.is_ipv4() { ([0, 0, 0, 0], 0).into() } else { (std::net::Ipv6Addr::UNSPECIFIED, 0).into() };
-                let socket = std::net::UdpSocket::bind(local).context("opening a UDP socket for the box")?;
+                let socket = std::net::UdpSocket::bind(local).map_err(fail(Socket))?;
                 let _ = socket2::SockRef::from(&socket).set_recv_buffer_size(UDP_RECEIVE_BUFFER);
-                socket.connect(to).with_context(|| format!("addressing the box at udp://{address}"))?;
-                socket.set_read_timeout(Some(read_timeout))?;
-                let reader = socket.try_clone()?;
+                socket.connect(to).map_err(fail(Connect))?;
+                socket.set_read_timeout(Some(read_timeout)).map_err(fail(Configure))?;
+                let reader = socket.try_clone().map_err(fail(Share))?;
                 (CommandPort::Udp(socket), LinkInput::Udp(reader), UDP_QUEUE)
             }
         };
-        let mut link = PortLink::start(port, input, queue);
-        link.request(threshold)?;
-        Ok(link)
+        Ok(PortLink::start(port, input, queue))
     }
 
     /// Asks the box for its description and to start (threshold first, when given).
@@ -1036,13 +1078,24 @@ impl PortLink {
 
     /// Starts the reader. Bounded: (16 reads of at most 64 kB, 1 MB; or 4,096 datagrams): a
     /// recorder that falls behind holds the link back, or the port's own buffer overflows
-    /// and the loss is counted; memory stays flat.
+    /// and the loss is counted; memory stays flat. Each read is copied into a buffer the
+    /// recorder handed back ([`PortLink::recycle`]), so an hour's reads allocate nothing: a
+    /// fresh buffer a read, freed on the recorder's thread, slowly spread the reader's heap.
     fn start(port: CommandPort, mut input: LinkInput, queue: usize) -> Self {
         let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(queue);
+        // Every buffer a full queue can hold, made and written once now: a recorder that
+        // falls behind later takes no memory it did not have from the start.
+        let buffers = queue.min(LINK_QUEUE) + SPARE_READS;
+        let (spare_tx, spare) = mpsc::sync_channel::<Vec<u8>>(buffers);
+        for _ in 0..buffers {
+            let mut chunk = vec![1u8; READ_SIZE];
+            chunk.clear();
+            let _ = spare_tx.try_send(chunk);
+        }
         let stop = std::sync::Arc::new(AtomicBool::new(false));
         let stop_reader = stop.clone();
         let thread = std::thread::spawn(move || {
-            let mut buf = vec![0u8; 1 << 16];
+            let mut buf = vec![0u8; READ_SIZE];
             while !stop_reader.load(Ordering::Relaxed) {
                 match input.read(&mut buf) {
                     // A serial port times out rather than returning 0: 0 is end of file, a pty
@@ -1052,7 +1105,9 @@ impl PortLink {
                         return;
                     }
                     Ok(Some(n)) => {
-                        let mut chunk = buf[..n].to_vec();
+                        let mut chunk = spare.try_recv().unwrap_or_default();
+                        chunk.clear();
+                        chunk.extend_from_slice(&buf[..n]);
                         if let LinkInput::Udp(socket) = &input {
                             take_waiting_datagrams(socket, &mut chunk, &mut buf);
                         }
@@ -1068,7 +1123,13 @@ impl PortLink {
                 }
             }
         });
-        PortLink { port: Some(port), bytes, stop, thread: Some(thread), silent: true }
+        PortLink { port: Some(port), bytes, spare: spare_tx, stop, thread: Some(thread), silent: true }
+    }
+
+    /// Hands a read's buffer back to the reader (dropped when the pool is full: a UDP
+    /// link's reads beyond the pool's are freed).
+    fn recycle(&self, chunk: Vec<u8>) {
+        let _ = self.spare.try_send(chunk);
     }
 
     /// Stops the reader; tells the box to stop sending when `stop_box` (a vanished port
@@ -1094,6 +1155,13 @@ impl PortLink {
 
 /// Reads of the link waiting for the recorder, at most.
 const LINK_QUEUE: usize = 16;
+
+/// The most a read of the link asks for.
+const READ_SIZE: usize = 1 << 16;
+
+/// Buffers for the reader beyond those a full queue holds (the one being read, the one
+/// being recorded, and slack).
+const SPARE_READS: usize = 4;
 
 /// Records from a serial port (or a pseudo-terminal's slave side): [`record_link`].
 pub fn record_port(port_path: &str, baud: u32, out: &Path, options: &RecordOptions) -> Result<RecordSummary> {
@@ -1124,6 +1192,7 @@ pub fn record_link(box_link: &BoxLink, out: &Path, options: &RecordOptions) -> R
                 if let Some(raw) = raw.as_mut() {
                     raw.write_all(&bytes)?;
                 }
+                link.recycle(bytes);
             }
             Ok(Err(e)) => {
                 let Some(patience) = options.reconnect else {
@@ -1185,12 +1254,22 @@ fn reopen(
         if done(recorder, options, started).is_some() {
             return Ok(None);
         }
-        match PortLink::open(box_link, options.threshold) {
-            Ok(link) => return Ok(Some(link)),
-            Err(e) if gone.elapsed() >= patience => {
-                bail!("{box_link} did not come back within {:.0} s: {e:#}", patience.as_secs_f64())
+        // The failure is put into words only when it is the last (see `PortLink::try_open`).
+        let last = gone.elapsed() >= patience;
+        let failure = match PortLink::try_open(box_link) {
+            Ok(mut link) => match link.request(options.threshold) {
+                Ok(()) => return Ok(Some(link)),
+                Err(e) => e,
+            },
+            Err(failure) if last => failure.into_error(box_link),
+            Err(_) => {
+                std::thread::sleep(Duration::from_millis(100));
+                continue;
             }
-            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+        };
+        if last {
+            bail!("{box_link} did not come back within {:.0} s: {failure:#}", patience.as_secs_f64())
         }
+        std::thread::sleep(Duration::from_millis(100));
     }
 }

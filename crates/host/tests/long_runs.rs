@@ -83,6 +83,45 @@ fn record_reconnects_to_a_vanishing_port_and_counts_what_the_box_injected() {
 }
 
 #[test]
+fn a_port_that_does_not_come_back_ends_the_recording_by_name_and_keeps_it() {
+    let link = temp("box-link-gone");
+    let faults = LinkFaults {
+        vanish_every: Some(100),
+        vanish_for: Duration::from_secs(3),
+        link: Some(link.clone()),
+        corrupt_every: None,
+        burst_packets: 1,
+        lose_every: None,
+        reorder_every: None,
+        pace_hz: None,
+        seed: 1,
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    // The box waits for a host after its port returns; the test does not wait for it.
+    std::thread::spawn(move || {
+        let _ = run_on_link_with(
+            VirtualBox::new(walk(300)),
+            &BoxOutput::Pty,
+            true,
+            true,
+            Duration::from_secs(1),
+            &faults,
+            |p| {
+                tx.send(p.to_string()).unwrap();
+            },
+        );
+    });
+    let port = rx.recv().unwrap();
+    let out = temp("gone.mcap");
+    let options = RecordOptions { reconnect: Some(Duration::from_millis(500)), ..RecordOptions::default() };
+    let summary = record_port(&port, 2_000_000, &out, &options).unwrap();
+    assert!(summary.ended.contains("did not come back"), "{}", summary.ended);
+    assert!(summary.ended.contains(&link.display().to_string()), "names the port: {}", summary.ended);
+    assert_eq!(summary.status.frames, 100, "{}", summary.describe());
+    assert_eq!(read_log(&out).unwrap().frames.len(), 100, "what came before the loss is kept");
+}
+
+#[test]
 fn reconstruct_streamed_over_the_file_equals_reconstruct_in_memory() {
     let truth = walk(150);
     let cameras = truth.rig.cameras.clone();
