@@ -458,13 +458,17 @@ pub struct Trajectories {
 #[derive(Clone, Debug, Default)]
 struct Layout {
     names: std::collections::BTreeSet<String>,
+    /// The unlabelled tracks met while adding frames.
     tracks: std::collections::BTreeSet<u64>,
     bodies: Vec<String>,
     rows: usize,
     columns: Vec<String>,
     labelled: usize,
     column_of_label: BTreeMap<String, usize>,
-    column_of_track: BTreeMap<u64, usize>,
+    /// Once finished, the unlabelled tracks in column order (sorted: a track's column is
+    /// found by binary search). An hour of tracks is tens of thousands of columns, so each
+    /// costs one id here and one name in the sheet, nothing more.
+    track_ids: Vec<u64>,
 }
 
 impl Layout {
@@ -504,9 +508,9 @@ impl Layout {
             }
         }
         self.labelled = columns.len();
-        columns.extend(self.tracks.iter().map(|t| format!("T{t:04}")));
+        self.track_ids = std::mem::take(&mut self.tracks).into_iter().collect();
+        columns.extend(self.track_ids.iter().map(|t| format!("T{t:04}")));
         self.column_of_label = columns[..self.labelled].iter().enumerate().map(|(k, c)| (c.clone(), k)).collect();
-        self.column_of_track = self.tracks.iter().enumerate().map(|(k, &t)| (t, self.labelled + k)).collect();
         for name in &self.bodies {
             for axis in ["O", "X", "Y", "Z"] {
                 columns.push(format!("{name}_{axis}"));
@@ -515,12 +519,14 @@ impl Layout {
         self.columns = columns;
     }
 
-    fn sheet(&self, rate_hz: f64) -> Sheet {
-        let tracks = self.labelled + self.tracks.len();
+    /// The sheet of the finished layout (its columns move into it).
+    fn sheet(&mut self, rate_hz: f64) -> Sheet {
+        let tracks = self.labelled + self.track_ids.len();
+        let columns = std::mem::take(&mut self.columns);
         Sheet {
             rate_hz,
-            labelled: (0..self.columns.len()).map(|k| k < self.labelled || k >= tracks).collect(),
-            columns: self.columns.clone(),
+            labelled: (0..columns.len()).map(|k| k < self.labelled || k >= tracks).collect(),
+            columns,
             rows: self.rows,
         }
     }
@@ -532,13 +538,13 @@ impl Layout {
             .iter()
             .filter_map(|p| {
                 let k = match &p.label {
-                    Some(l) => self.column_of_label.get(l.as_str()),
-                    None => self.column_of_track.get(&p.track),
+                    Some(l) => self.column_of_label.get(l.as_str()).copied(),
+                    None => self.track_ids.binary_search(&p.track).ok().map(|i| self.labelled + i),
                 };
-                Some(Sample { column: *k?, position: p.position, rms_px: Some(p.rms_px), track: Some(p.track) })
+                Some(Sample { column: k?, position: p.position, rms_px: Some(p.rms_px), track: Some(p.track) })
             })
             .collect();
-        let first = self.labelled + self.tracks.len();
+        let first = self.labelled + self.track_ids.len();
         for b in bodies.iter().flat_map(|f| &f.bodies) {
             let Some(k) = self.bodies.iter().position(|n| *n == b.name) else { continue };
             let [x, y, z, w] = b.rotation_xyzw;
@@ -709,7 +715,7 @@ pub fn export(t: &Trajectories, format: Format, out: &Path) -> Result<()> {
         }));
         exporter.row(t.frames[row], &samples)?;
     }
-    exporter.finish()
+    exporter.finish().map(drop)
 }
 
 /// What [`export_file`] wrote.
@@ -748,7 +754,7 @@ pub fn export_file(tracks: &Path, format: Format, out: &Path) -> Result<ExportSu
     layout.finish(markerset.as_ref());
     let sheet = layout.sheet(log::rate_hz(stream.as_ref(), span));
     let file = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
-    let mut exporter = Exporter::begin(format, sheet.clone(), std::io::BufWriter::new(file), out)?;
+    let mut exporter = Exporter::begin(format, sheet, std::io::BufWriter::new(file), out)?;
     // Second pass. A frame's bodies are written just before or just after its points:
     // a row goes out when the next frame's points arrive.
     let mut reader = log::LogReader::open(tracks)?;
@@ -776,8 +782,7 @@ pub fn export_file(tracks: &Path, format: Format, out: &Path) -> Result<ExportSu
     if let Some(h) = held.take() {
         emit(h, &mut bodies)?;
     }
-    exporter.finish()?;
-    Ok(ExportSummary { sheet })
+    Ok(ExportSummary { sheet: exporter.finish()? })
 }
 
 /// Writes an export format row by row.
@@ -858,13 +863,14 @@ impl<W: std::io::Write> Exporter<W> {
         Ok(())
     }
 
-    fn finish(mut self) -> Result<()> {
+    /// Ends the file; gives its sheet back.
+    fn finish(mut self) -> Result<Sheet> {
         if self.format == Format::C3d {
             let pad = crate::c3d::padding(self.bytes);
             self.out.write_all(&vec![0u8; pad])?;
         }
         self.out.flush()?;
-        Ok(())
+        Ok(self.sheet)
     }
 }
 

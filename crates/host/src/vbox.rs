@@ -810,15 +810,22 @@ impl LinkEnd {
     }
 
     /// Waits (up to `limit`) until the host has read everything written, so that closing
-    /// the port loses no frame the box counts as sent.
+    /// the port loses no frame the box counts as sent. The count of bytes waiting is the line
+    /// discipline's (4 kB at most); what the kernel has not yet moved there from its buffers
+    /// is not in it, so the count must stay 0 for a while: a single 0 read between two of
+    /// the kernel's moves lost the frames still in its buffers (14 frames in one soak run).
     fn drain(&mut self, limit: Duration) {
+        const QUIET: Duration = Duration::from_millis(50);
         let until = Instant::now() + limit;
         if let BoxPort::Serial(port) = &mut self.port {
             let _ = port.flush();
         }
+        let mut empty_since: Option<Instant> = None;
         while Instant::now() < until {
             let waiting = self.slave.as_ref().map_or(0, |s| serialport::SerialPort::bytes_to_read(s).unwrap_or(0));
-            if waiting == 0 {
+            if waiting > 0 {
+                empty_since = None;
+            } else if empty_since.get_or_insert_with(Instant::now).elapsed() >= QUIET {
                 return;
             }
             std::thread::sleep(Duration::from_millis(2));
