@@ -346,7 +346,8 @@ fn live_thread(
         let tracker = tracker.get_or_insert_with(|| {
             Tracker::new(&state.cameras, crate::tracks::tracker_options(&state.cameras, state.rate_hz()))
         });
-        let mut markers = crate::tracks::tracked_markers(&tracker.process(&centres));
+        // By the frame's own number: the live view skips the frames it has no time for.
+        let mut markers = crate::tracks::tracked_markers(&tracker.process_frame(u64::from(frame.frame), &centres));
         let mut points = Vec::with_capacity(markers.len());
         let mut bodies = Vec::new();
         if let Some(labeller) = labeller.as_mut() {

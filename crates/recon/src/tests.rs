@@ -616,6 +616,53 @@ fn threads_change_nothing_but_the_time() {
     eprintln!("{points} points, {again} parallel tries taken again");
 }
 
+/// A live view skips the frames it has no time for (here one to three in a row, at random):
+/// tracked by the frames' own numbers, the walk's 30 markers make 57 tracks (33 with every
+/// frame); counted by calls, the predictions miss and they made 1,522. (Skipping every other
+/// frame, both ways hold: 34 and 32.)
+#[test]
+fn tracks_hold_across_skipped_frames_by_the_frames_numbers() {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = SimRig::around(6, Sensor::primas(60.0), &volume, RingLayout::default(), 3);
+    let scene = primas_sim::walk_scene(&volume, 1.0, 3000, 100.0, 3);
+    let obs =
+        primas_sim::observe_scene(&rig, &scene, &ObserveSettings { noise_px: 0.1, ..ObserveSettings::default() }, 3);
+    let centres: Vec<Vec<Vec<Vector2<f64>>>> =
+        obs.iter().map(|f| f.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect()).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut kept = Vec::new();
+    let mut f = 0;
+    while f < centres.len() {
+        kept.push(f);
+        f += 1 + rng.random_range(1..=3);
+    }
+    let options = || TrackerOptions { correspond: CorrespondOptions::for_noise(0.1), ..TrackerOptions::default() };
+    let tracks_of = |by_number: bool| {
+        let mut tracker = Tracker::new(&rig.cameras, options());
+        let mut ids = std::collections::BTreeSet::new();
+        let mut points = 0;
+        for &f in &kept {
+            let report =
+                if by_number { tracker.process_frame(f as u64, &centres[f]) } else { tracker.process(&centres[f]) };
+            points += report.points.len();
+            ids.extend(report.points.iter().map(|p| p.track));
+        }
+        (ids.len(), points)
+    };
+    let every = reconstruct(&rig.cameras, &centres, options()).track_ids.len();
+    let (by_number, points) = tracks_of(true);
+    let (by_call, _) = tracks_of(false);
+    let markers = scene.marker_count();
+    eprintln!(
+        "{markers} markers, {} of {} frames: {by_number} tracks by the frames' numbers, {by_call} by calls, {every} with every frame",
+        kept.len(),
+        centres.len()
+    );
+    assert!(points >= kept.len() * markers * 9 / 10, "{points} points");
+    assert!(by_number <= 2 * every, "{by_number} tracks against {every} with every frame");
+    assert!(by_call > 5 * by_number, "counting calls must break tracks here, or the test misses the path");
+}
+
 #[test]
 fn the_tracks_bridge_the_same_time_at_any_rate() {
     let at_100 = TrackerOptions::at_rate(100.0);

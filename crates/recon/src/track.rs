@@ -143,11 +143,23 @@ impl<'a> Tracker<'a> {
 
     /// Processes the next frame: `centres[c]` are camera c's unlabeled centres.
     pub fn process(&mut self, centres: &[Vec<Vector2<f64>>]) -> FrameReport {
-        let frame = self.frame;
-        self.frame += 1;
+        self.process_frame(self.frame, centres)
+    }
+
+    /// Processes frame number `frame` of the stream, when frames in between were not
+    /// processed (a live view that skips frames it has no time for): predictions, gates,
+    /// velocities and gaps go by the frames elapsed, not by the calls. Counting calls, a
+    /// track predicted one frame ahead met its marker three frames on, and the live view
+    /// of the hour's soak, skipping two frames in three, made 21 times the tracks a full
+    /// reconstruction does. A number not after the last frame's is taken as the next.
+    pub fn process_frame(&mut self, frame: u64, centres: &[Vec<Vector2<f64>>]) -> FrameReport {
+        let frame = frame.max(self.frame);
+        self.frame = frame + 1;
         let dt = 1.0 / self.options.rate_hz;
+        // Frames since a track was last seen; in order (one call a frame), its `missing`.
+        let unseen = |t: &Track| frame.saturating_sub(t.last_seen).saturating_sub(1) as f64;
         let gate_of = |t: &Track| match t.velocity {
-            Some(_) => self.options.gate * (1.0 + 0.5 * t.missing as f64),
+            Some(_) => self.options.gate * (1.0 + 0.5 * unseen(t)),
             None => self.options.gate + self.options.max_speed * dt * (frame.saturating_sub(t.last_seen)) as f64,
         };
         let predictions: Vec<Vec3> = self.tracks.iter().map(|t| t.predict(frame)).collect();
@@ -225,7 +237,7 @@ impl<'a> Tracker<'a> {
             let status = if *seen {
                 TrackStatus::Seen
             } else {
-                t.missing += 1;
+                t.missing = usize::try_from(frame.saturating_sub(t.last_seen)).unwrap_or(usize::MAX);
                 if t.missing > max_gap { TrackStatus::Lost } else { TrackStatus::Predicted }
             };
             report.tracks.push((t.id, status));
