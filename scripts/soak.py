@@ -40,21 +40,22 @@ def check(ok, what):
         failures.append(what)
 
 
-def rss_kb(pid):
+def proc_number(pid, name, field):
+    """A number from /proc/PID/NAME (None once the process has gone)."""
     try:
-        with open(f"/proc/{pid}/status") as f:
-            return int(re.search(r"VmRSS:\s+(\d+)", f.read()).group(1))
+        with open(f"/proc/{pid}/{name}") as f:
+            return int(re.search(field + r":\s+(\d+)", f.read()).group(1))
     except (OSError, AttributeError):
         return None
+
+
+def rss_kb(pid):
+    return proc_number(pid, "status", "VmRSS")
 
 
 def bytes_read(pid):
     """The bytes the process has read so far (the link's, nearly all of them)."""
-    try:
-        with open(f"/proc/{pid}/io") as f:
-            return int(re.search(r"rchar:\s+(\d+)", f.read()).group(1))
-    except (OSError, AttributeError):
-        return None
+    return proc_number(pid, "io", "rchar")
 
 
 def timed(cmd, watchdog):
