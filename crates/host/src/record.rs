@@ -1051,7 +1051,7 @@ impl PortLink {
             BoxLink::Udp(address) => {
                 use std::net::ToSocketAddrs as _;
                 let to = address.to_socket_addrs().map_err(fail(Address))?.next().ok_or_else(|| {
-                    fail(Address)(std::io::Error::new(std::io::ErrorKind::NotFound, "the name is of no host"))
+                    fail(Address)(std::io::Error::new(std::io::ErrorKind::NotFound, "it resolves to no address"))
                 })?;
                 let local: std::net::SocketAddr =
                     if to.is_ipv4() { ([0, 0, 0, 0], 0).into() } else { (std::net::Ipv6Addr::UNSPECIFIED, 0).into() };
@@ -1083,8 +1083,9 @@ impl PortLink {
     /// fresh buffer a read, freed on the recorder's thread, slowly spread the reader's heap.
     fn start(port: CommandPort, mut input: LinkInput, queue: usize) -> Self {
         let (tx, bytes) = mpsc::sync_channel::<std::io::Result<(Instant, Vec<u8>)>>(queue);
-        // Every buffer a full queue can hold, made and written once now: a recorder that
-        // falls behind later takes no memory it did not have from the start.
+        // Every buffer a full queue can hold (a UDP link's first 16), made and written once
+        // now: a recorder that falls behind later takes no memory it did not have from the
+        // start.
         let buffers = queue.min(LINK_QUEUE) + SPARE_READS;
         let (spare_tx, spare) = mpsc::sync_channel::<Vec<u8>>(buffers);
         for _ in 0..buffers {
