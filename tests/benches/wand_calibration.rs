@@ -1,6 +1,6 @@
 //! Wand calibration, full mode (exteriors, interiors and radial distortion with the stick
 //! constraints), 6 PRIMAS cameras × 3,000, 10,000 and 50,000 frames of a 3-marker 0.5 m wand, σ = 0.1 px:
-//! total time from the automatic start and time per engine iteration. The same problem
+//! total time from the automatic start and the engine's iterations. The same problem
 //! against scipy and Ceres is `benchmarks/wand_vs_scipy_ceres.py`.
 //!
 //! Run: `cargo bench -p primas-tests --bench wand_calibration` (`-- 40x30000`: the studio's
@@ -60,16 +60,12 @@ fn main() {
             solve: SolveOptions { loss: primas_calib::lsq::Loss::Squared, ..SolveOptions::default() },
             ..WandOptions::default()
         };
-        let start_only = WandOptions { solve: SolveOptions { max_iterations: 0, ..options.solve }, ..options.clone() };
         // Best of five of each (this machine is a shared VM: single runs vary by ±20 %); once
         // for more than a million observations or a studio's rig.
         let runs = if observations.len() > 1_000_000 || cameras > 6 { 1 } else { 5 };
-        let mut t_start = f64::INFINITY;
-        for _ in 0..runs {
-            let t = Instant::now();
-            let _ = calibrate_wand(&start, &observations, &wand, &start_only).unwrap();
-            t_start = t_start.min(t.elapsed().as_secs_f64());
-        }
+        // The start is not timed alone: a run without iterations leaves the start unsolved,
+        // which the retry logic takes for a bad start and tries every other (6 cameras:
+        // 7.3 s against 1.6 s for the whole calibration; 24: 278 s against 46 s).
         let mut best = f64::INFINITY;
         let mut result = None;
         for _ in 0..runs {
@@ -82,13 +78,10 @@ fn main() {
         let iterations = r.report.iterations.len();
         let (mean, std) = r.wand_length.unwrap();
         println!(
-            "{cameras} cameras x {frames} frames ({} observations), full mode: {:.3} s total, automatic start + covariance \
-             {:.1} ms, {iterations} iterations, {:.1} ms per iteration; final cost {:.3} px^2, rms {:.4} px, \
-             wand {mean:.5} +- {std:.5} m (score {:.3})",
+            "{cameras} cameras x {frames} frames ({} observations), full mode: {:.3} s total, {iterations} iterations; final cost \
+             {:.3} px^2, rms {:.4} px, wand {mean:.5} +- {std:.5} m (score {:.3})",
             observations.len(),
             best,
-            t_start * 1e3,
-            (best - t_start) / iterations as f64 * 1e3,
             r.report.final_cost,
             r.rms_px[0],
             100.0 * std / mean
