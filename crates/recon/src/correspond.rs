@@ -20,7 +20,9 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 use primas_calib::{Camera, Vec3};
 
-use crate::triangulate::{Rig, TriangulateOptions, Triangulated, View, triangulate, triangulate_reprojecting};
+use crate::triangulate::{
+    Rig, TriangulateOptions, Triangulated, View, triangulate, triangulate_near, triangulate_reprojecting,
+};
 
 /// Views from which a straight-ray point is taken as soon as it is found (see
 /// [`Matcher::sure_points`]).
@@ -171,14 +173,15 @@ impl<'a> Matcher<'a> {
         let cams = self.rig.cameras;
         let n_cams = cams.len().min(centres.len());
         let opts = &self.options;
-        // Undistort every centre once; each camera's grid of its centres.
+        // Each camera's grid of its centres. The centres are undistorted only once the
+        // predictions have claimed theirs: Gauss–Newton from a prediction needs no
+        // undistortion (at studio scale that was a tenth of the frame).
         let cell = (2.0 * opts.epipolar_tol_px.max(opts.reprojection_tol_px)).max(8.0);
-        let (views, grids): (Vec<Vec<Option<View>>>, Vec<Grid>) = parallel_map(parallel, n_cams, |c| {
-            (centres[c].iter().map(|p| View::new(cams, c, *p).ok()).collect(), Grid::new(&centres[c], cell))
-        })
-        .into_iter()
-        .unzip();
-        let mut used: Vec<Vec<bool>> = views.iter().map(|v| v.iter().map(Option::is_none).collect()).collect();
+        let grids: Vec<Grid> = parallel_map(parallel, n_cams, |c| Grid::new(&centres[c], cell));
+        let mut used: Vec<Vec<bool>> = centres[..n_cams]
+            .iter()
+            .map(|c| c.iter().map(|p| !(p.x.is_finite() && p.y.is_finite())).collect())
+            .collect();
         let mut points = Vec::new();
 
         // (1) Predictions seen by three or more cameras first; two-view ones wait until the
@@ -195,7 +198,8 @@ impl<'a> Matcher<'a> {
             parallel_map(true, claimed.len(), |pi| {
                 let mut depends = Vec::new();
                 (claimed[pi].len() >= 3).then(|| {
-                    (self.accept(&views, &claimed[pi], Some(pi), centres, &grids, before, &mut depends), depends)
+                    let start = Start::Near(predictions[pi].position);
+                    (self.accept(&claimed[pi], start, Some(pi), centres, &grids, before, &mut depends), depends)
                 })
             })
         } else {
@@ -220,7 +224,8 @@ impl<'a> Matcher<'a> {
                         TRIED_AGAIN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     }
                     depends.clear();
-                    self.accept(&views, chosen, Some(pi), centres, &grids, &used, &mut depends)
+                    let start = Start::Near(predictions[pi].position);
+                    self.accept(chosen, start, Some(pi), centres, &grids, &used, &mut depends)
                 }
             };
             match tried.filter(in_gate) {
@@ -232,6 +237,20 @@ impl<'a> Matcher<'a> {
                 }
                 Some(_) => deferred.push(pi),
                 None => {}
+            }
+        }
+
+        // The centres left, undistorted (those that cannot be are set aside).
+        let views: Vec<Vec<Option<View>>> = parallel_map(parallel, n_cams, |c| {
+            centres[c]
+                .iter()
+                .zip(&used[c])
+                .map(|(p, &taken)| if taken { None } else { View::new(cams, c, *p).ok() })
+                .collect()
+        });
+        for (used, views) in used.iter_mut().zip(&views) {
+            for (used, view) in used.iter_mut().zip(views) {
+                *used |= view.is_none();
             }
         }
 
@@ -328,7 +347,7 @@ impl<'a> Matcher<'a> {
             let chosen = self.near_prediction(&predictions[pi].position, centres, &grids, &used);
             depends.clear();
             if let Some(point) = self
-                .accept(&views, &chosen, Some(pi), centres, &grids, &used, &mut depends)
+                .accept(&chosen, Start::Near(predictions[pi].position), Some(pi), centres, &grids, &used, &mut depends)
                 .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
                 && !point.views.iter().any(|&(c, k)| used[c][k])
             {
@@ -439,7 +458,9 @@ impl<'a> Matcher<'a> {
                 }
                 // Each view re-chosen as the centre nearest to the reprojection of all of
                 // them: the pair's point is too poorly known to tell two close images apart.
-                let Some(point) = self.accept(views, &chosen, None, centres, grids, used, &mut Vec::new()) else {
+                let Some(point) =
+                    self.accept(&chosen, Start::Linear(views), None, centres, grids, used, &mut Vec::new())
+                else {
                     failed.insert(chosen);
                     continue;
                 };
@@ -893,8 +914,8 @@ impl<'a> Matcher<'a> {
     #[allow(clippy::too_many_arguments)]
     fn accept(
         &self,
-        views: &[Vec<Option<View>>],
         chosen: &[(usize, usize)],
+        start: Start<'_>,
         prediction: Option<usize>,
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
@@ -904,9 +925,18 @@ impl<'a> Matcher<'a> {
         if chosen.len() < 2 {
             return None;
         }
-        let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-        let mut reprojected = Vec::with_capacity(all.len());
-        let t = triangulate_reprojecting(&self.rig, &all, &self.options.triangulation, Some(&mut reprojected)).ok()?;
+        let options = &self.options.triangulation;
+        let mut reprojected = Vec::with_capacity(chosen.len());
+        let t = match start {
+            Start::Near(x) => {
+                triangulate_near(&self.rig, &observed(chosen, centres), x, options, Some(&mut reprojected))
+            }
+            Start::Linear(views) => {
+                let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
+                triangulate_reprojecting(&self.rig, &all, options, Some(&mut reprojected))
+            }
+        }
+        .ok()?;
         // With three or more views the point is better known than the prediction was: in
         // each camera take the unused centre nearest to its reprojection (two close marker
         // images are told apart by the other cameras).
@@ -930,31 +960,29 @@ impl<'a> Matcher<'a> {
             if changed {
                 chosen.sort_unstable();
                 chosen.dedup();
-                return self.accept_views(views, &chosen, prediction, None);
+                return self.accept_views(&chosen, prediction, centres, Err(t.position));
             }
         }
-        self.accept_views(views, chosen, prediction, Some(t))
+        self.accept_views(chosen, prediction, centres, Ok(t))
     }
 
-    /// The second half of [`Matcher::accept`]: triangulate (unless `triangulated` already
-    /// is the point of these views), check, drop the worst view once.
+    /// The second half of [`Matcher::accept`]: triangulate from near the point (unless it is
+    /// given as these views' `Ok`), check, drop the worst view once.
     fn accept_views(
         &self,
-        views: &[Vec<Option<View>>],
         chosen: &[(usize, usize)],
         prediction: Option<usize>,
-        triangulated: Option<Triangulated>,
+        centres: &[Vec<Vector2<f64>>],
+        triangulated: Result<Triangulated, Vec3>,
     ) -> Option<Point> {
         if chosen.len() < 2 {
             return None;
         }
-        if let Some(t) = triangulated.filter(|t| self.consistent(t)) {
-            return Some(Point { triangulated: t, views: chosen.to_vec(), prediction });
-        }
-        let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
+        let options = &self.options.triangulation;
+        let all = observed(chosen, centres);
         let t = match triangulated {
-            Some(t) => t,
-            None => triangulate(&self.rig, &all, &self.options.triangulation).ok()?,
+            Ok(t) => t,
+            Err(near) => triangulate_near(&self.rig, &all, near, options, None).ok()?,
         };
         if self.consistent(&t) {
             return Some(Point { triangulated: t, views: chosen.to_vec(), prediction });
@@ -963,8 +991,8 @@ impl<'a> Matcher<'a> {
         let worst = all
             .iter()
             .enumerate()
-            .map(|(i, v)| {
-                (i, self.rig.cameras[v.camera].project(&t.position).map_or(f64::INFINITY, |q| (q - v.pixel).norm()))
+            .map(|(i, (c, pixel))| {
+                (i, self.rig.cameras[*c].project(&t.position).map_or(f64::INFINITY, |q| (q - pixel).norm()))
             })
             .max_by(|a, b| a.1.total_cmp(&b.1))?
             .0;
@@ -973,8 +1001,7 @@ impl<'a> Matcher<'a> {
         if kept.len() < 2 {
             return None;
         }
-        let all: Vec<View> = kept.iter().filter_map(|&(c, k)| views[c][k]).collect();
-        let t = triangulate(&self.rig, &all, &self.options.triangulation).ok()?;
+        let t = triangulate_near(&self.rig, &observed(&kept, centres), t.position, options, None).ok()?;
         self.consistent(&t).then_some(Point { triangulated: t, views: kept, prediction })
     }
 
@@ -984,6 +1011,19 @@ impl<'a> Matcher<'a> {
         let tol = if t.views == 2 { 0.5 * self.options.reprojection_tol_px } else { self.options.reprojection_tol_px };
         t.worst_px <= tol
     }
+}
+
+/// Where [`Matcher::accept`]'s Gauss–Newton starts: near the point (a prediction), or from
+/// eq. 7 on the undistorted views.
+#[derive(Clone, Copy)]
+enum Start<'v> {
+    Near(Vec3),
+    Linear(&'v [Vec<Option<View>>]),
+}
+
+/// The chosen centres as Gauss–Newton sees them: `(camera, observed pixel)`.
+fn observed(chosen: &[(usize, usize)], centres: &[Vec<Vector2<f64>>]) -> Vec<(usize, Vector2<f64>)> {
+    chosen.iter().map(|&(c, k)| (c, centres[c][k])).collect()
 }
 
 /// Each camera's centres not used, ascending.

@@ -171,6 +171,8 @@ pub struct Rig<'a> {
     /// The cameras.
     pub cameras: &'a [Camera],
     dlt: Vec<Option<Dlt>>,
+    /// The cameras' projection centres (world).
+    centres: Vec<Vec3>,
     /// Centroid noise per camera, px: the calibration's residual RMS where known.
     pub sigma_px: Vec<f64>,
 }
@@ -181,6 +183,7 @@ impl<'a> Rig<'a> {
         Rig {
             cameras,
             dlt: cameras.iter().map(Dlt::from_camera).collect(),
+            centres: cameras.iter().map(|c| c.exterior.centre()).collect(),
             sigma_px: cameras.iter().map(|c| c.residual_rms_px.unwrap_or(default_sigma_px)).collect(),
         }
     }
@@ -253,13 +256,72 @@ pub(crate) fn triangulate_reprojecting(
     refine(rig, views, x, options, reprojected)
 }
 
+/// What Gauss–Newton needs of a view: its camera and its observed (distorted) pixel.
+pub(crate) trait Observed {
+    fn camera(&self) -> usize;
+    fn pixel(&self) -> Vector2<f64>;
+}
+
+impl Observed for View {
+    fn camera(&self) -> usize {
+        self.camera
+    }
+    fn pixel(&self) -> Vector2<f64> {
+        self.pixel
+    }
+}
+
+/// `(camera, observed pixel)`.
+impl Observed for (usize, Vector2<f64>) {
+    fn camera(&self) -> usize {
+        self.0
+    }
+    fn pixel(&self) -> Vector2<f64> {
+        self.1
+    }
+}
+
+/// [`triangulate_reprojecting`] from a point already near (a track's prediction, or the point
+/// of most of the same views): Gauss–Newton starts there, so neither eq. 7 nor the centres'
+/// undistortion is needed. The rays' spread is judged from the camera centres to `start`.
+/// With no refinement steps asked for, the paper's linear estimate as before.
+pub(crate) fn triangulate_near(
+    rig: &Rig<'_>,
+    observed: &[(usize, Vector2<f64>)],
+    start: Vec3,
+    options: &TriangulateOptions,
+    reprojected: Option<&mut Vec<Vector2<f64>>>,
+) -> Result<Triangulated, Failure> {
+    if observed.len() < 2 {
+        return Err(Failure::TooFewViews);
+    }
+    if options.refine_steps == 0 || !start.iter().all(|v| v.is_finite()) {
+        let views = observed.iter().map(|&(c, p)| View::new(rig.cameras, c, p)).collect::<Result<Vec<_>, _>>()?;
+        return triangulate_reprojecting(rig, &views, options, reprojected);
+    }
+    if observed.iter().any(|&(c, _)| c >= rig.cameras.len()) {
+        return Err(Failure::Degenerate);
+    }
+    // Ray directions of (up to) the first 32 views, for the parallel-rays test.
+    let mut directions = [Vec3::zeros(); 32];
+    for (d, &(c, _)) in directions.iter_mut().zip(observed) {
+        *d = (start - rig.centres[c]).normalize();
+    }
+    let directions = &directions[..observed.len().min(32)];
+    let min_cos = options.min_ray_angle_deg.to_radians().cos();
+    if !directions.iter().enumerate().any(|(i, a)| directions[i + 1..].iter().any(|b| a.dot(b).abs() < min_cos)) {
+        return Err(Failure::ParallelRays);
+    }
+    refine(rig, observed, start, options, reprojected)
+}
+
 /// Gauss–Newton on the reprojection error from `x`, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
 /// Stops early once a step moves the point by less than 1e-9 of its distance from the origin
 /// (the linear start is already close: more steps would not change the figures).
 /// `reprojected`, when given, receives the projections of the final point.
-fn refine(
+fn refine<O: Observed>(
     rig: &Rig<'_>,
-    views: &[View],
+    views: &[O],
     mut x: Vec3,
     options: &TriangulateOptions,
     mut reprojected: Option<&mut Vec<Vector2<f64>>>,
@@ -279,13 +341,13 @@ fn refine(
             r.clear();
         }
         for v in views {
-            let cam = &rig.cameras[v.camera];
+            let cam = &rig.cameras[v.camera()];
             let (pixel, d_point) = cam.project_with_point_jacobian(&x).ok_or(Failure::BehindCamera)?;
             if let Some(r) = reprojected.as_deref_mut() {
                 r.push(pixel);
             }
-            let r = v.pixel - pixel;
-            let w = 1.0 / (sigma(v.camera) * sigma(v.camera));
+            let r = v.pixel() - pixel;
+            let w = 1.0 / (sigma(v.camera()) * sigma(v.camera()));
             jtj += d_point.transpose() * d_point * w;
             jtr += d_point.transpose() * r * w;
             sum2 += r.norm_squared();
