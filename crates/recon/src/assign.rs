@@ -17,6 +17,19 @@ pub fn assign(cost: &[f64], rows: usize, cols: usize, forbidden: f64) -> Vec<(us
         let c = if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
         if c.is_finite() && c < forbidden { c } else { big }
     };
+    let allowed = |(r, c): (usize, usize)| cost[r * cols + c].is_finite() && cost[r * cols + c] < forbidden;
+    if n == 1 {
+        // One row (most gated groups): its cheapest column, the first of equals, as the
+        // augmenting path below would choose.
+        let (mut best, mut best_cost) = (0, at(0, 0));
+        for j in 1..m {
+            if at(0, j) < best_cost {
+                (best, best_cost) = (j, at(0, j));
+            }
+        }
+        let pair = if transposed { (best, 0) } else { (0, best) };
+        return if allowed(pair) { vec![pair] } else { Vec::new() };
+    }
     // 1-based potentials and matching as in the classic formulation.
     let mut u = vec![0.0; n + 1];
     let mut v = vec![0.0; m + 1];
@@ -72,7 +85,7 @@ pub fn assign(cost: &[f64], rows: usize, cols: usize, forbidden: f64) -> Vec<(us
     (1..=m)
         .filter(|&j| p[j] != 0)
         .map(|j| if transposed { (j - 1, p[j] - 1) } else { (p[j] - 1, j - 1) })
-        .filter(|&(r, c)| cost[r * cols + c].is_finite() && cost[r * cols + c] < forbidden)
+        .filter(|&pair| allowed(pair))
         .collect()
 }
 

@@ -195,11 +195,12 @@ impl<'a> Matcher<'a> {
         // of trying them one after the other.
         let before = &used;
         let tries: Vec<Option<Try>> = if parallel {
-            parallel_map(true, claimed.len(), |pi| {
+            parallel_map(true, predictions.len(), |pi| {
                 let mut depends = Vec::new();
-                (claimed[pi].len() >= 3).then(|| {
+                let (chosen, alone) = claimed.of(pi);
+                (chosen.len() >= 3).then(|| {
                     let start = Start::Near(predictions[pi].position);
-                    (self.accept(&claimed[pi], start, Some(pi), centres, &grids, before, &mut depends), depends)
+                    (self.accept(chosen, alone, start, Some(pi), centres, &grids, before, &mut depends), depends)
                 })
             })
         } else {
@@ -207,7 +208,8 @@ impl<'a> Matcher<'a> {
         };
         let mut deferred = Vec::new();
         let mut depends = Vec::new();
-        for (pi, chosen) in claimed.iter().enumerate() {
+        for pi in 0..predictions.len() {
+            let (chosen, alone) = claimed.of(pi);
             if chosen.len() < 3 {
                 if chosen.len() == 2 {
                     deferred.push(pi);
@@ -225,7 +227,7 @@ impl<'a> Matcher<'a> {
                     }
                     depends.clear();
                     let start = Start::Near(predictions[pi].position);
-                    self.accept(chosen, start, Some(pi), centres, &grids, &used, &mut depends)
+                    self.accept(chosen, alone, start, Some(pi), centres, &grids, &used, &mut depends)
                 }
             };
             match tried.filter(in_gate) {
@@ -347,7 +349,16 @@ impl<'a> Matcher<'a> {
             let chosen = self.near_prediction(&predictions[pi].position, centres, &grids, &used);
             depends.clear();
             if let Some(point) = self
-                .accept(&chosen, Start::Near(predictions[pi].position), Some(pi), centres, &grids, &used, &mut depends)
+                .accept(
+                    &chosen,
+                    &[],
+                    Start::Near(predictions[pi].position),
+                    Some(pi),
+                    centres,
+                    &grids,
+                    &used,
+                    &mut depends,
+                )
                 .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
                 && !point.views.iter().any(|&(c, k)| used[c][k])
             {
@@ -459,7 +470,7 @@ impl<'a> Matcher<'a> {
                 // Each view re-chosen as the centre nearest to the reprojection of all of
                 // them: the pair's point is too poorly known to tell two close images apart.
                 let Some(point) =
-                    self.accept(&chosen, Start::Linear(views), None, centres, grids, used, &mut Vec::new())
+                    self.accept(&chosen, &[], Start::Linear(views), None, centres, grids, used, &mut Vec::new())
                 else {
                     failed.insert(chosen);
                     continue;
@@ -803,24 +814,33 @@ impl<'a> Matcher<'a> {
         grids: &[Grid],
         used: &[Vec<bool>],
         parallel: bool,
-    ) -> Vec<Vec<(usize, usize)>> {
+    ) -> Claimed {
         let per_camera =
             parallel_map(parallel, grids.len(), |c| self.assign_in_camera(predictions, c, centres, grids, used));
-        // Each prediction's views, allocated once at their final size.
-        let mut counts = vec![0usize; predictions.len()];
-        for &(pi, _) in per_camera.iter().flatten() {
-            counts[pi] += 1;
+        // Each prediction's views in one list, by prediction then camera.
+        let mut starts = vec![0usize; predictions.len() + 1];
+        for &(pi, _, _) in per_camera.iter().flatten() {
+            starts[pi + 1] += 1;
         }
-        let mut out: Vec<Vec<(usize, usize)>> = counts.into_iter().map(Vec::with_capacity).collect();
+        for pi in 0..predictions.len() {
+            starts[pi + 1] += starts[pi];
+        }
+        let total = starts[predictions.len()];
+        let (mut views, mut alone) = (vec![(0, 0); total], vec![None; total]);
+        let mut next = starts.clone();
         for (c, assigned) in per_camera.into_iter().enumerate() {
-            for (pi, k) in assigned {
-                out[pi].push((c, k));
+            for (pi, k, at) in assigned {
+                views[next[pi]] = (c, k);
+                alone[next[pi]] = at;
+                next[pi] += 1;
             }
         }
-        out
+        Claimed { starts, views, alone }
     }
 
-    /// [`Matcher::assign_predictions`] in camera `c`: `(prediction, centre)` pairs.
+    /// [`Matcher::assign_predictions`] in camera `c`: `(prediction, centre, alone)` where
+    /// `alone` is the prediction's projection when that centre was the only unused one
+    /// within its gate.
     fn assign_in_camera(
         &self,
         predictions: &[Prediction],
@@ -828,35 +848,36 @@ impl<'a> Matcher<'a> {
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
-    ) -> Vec<(usize, usize)> {
+    ) -> Vec<(usize, usize, Option<Vector2<f64>>)> {
         let gate = self.options.prediction_gate_px;
         let gate2 = gate * gate;
         let np = predictions.len();
         let mut out = Vec::with_capacity(centres[c].len().min(np));
-        // Edges of the gate graph: (prediction, centre, squared distance).
+        // Edges of the gate graph: (prediction, centre, squared distance, projection).
         let mut edges = Vec::with_capacity(centres[c].len().min(np) + 16);
         for (pi, p) in predictions.iter().enumerate() {
             let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
             for k in grids[c].in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
                 let d2 = (centres[c][k] - q).norm_squared();
                 if !used[c][k] && d2 <= gate2 {
-                    edges.push((pi, k, d2));
+                    edges.push((pi, k, d2, q));
                 }
             }
         }
         // Edges of degree one at both ends are groups of their own (most of them).
         let mut degree = vec![0u32; np + centres[c].len()];
-        for &(pi, k, _) in &edges {
+        for &(pi, k, _, _) in &edges {
             degree[pi] += 1;
             degree[np + k] += 1;
         }
+        let alone = |pi: usize, q: Vector2<f64>| (degree[pi] == 1).then_some(q);
         // The others: connected groups by union–find over predictions (0..P) and centres
         // (P..P+K), each assigned optimally.
         let mut parent: Vec<usize> = (0..np + centres[c].len()).collect();
         let mut shared = false;
-        for &(pi, k, _) in &edges {
+        for &(pi, k, _, q) in &edges {
             if degree[pi] == 1 && degree[np + k] == 1 {
-                out.push((pi, k));
+                out.push((pi, k, Some(q)));
             } else {
                 let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
                 parent[a] = b;
@@ -866,25 +887,33 @@ impl<'a> Matcher<'a> {
         if !shared {
             return out;
         }
-        let mut groups: std::collections::BTreeMap<usize, Vec<(usize, usize, f64)>> = std::collections::BTreeMap::new();
-        for &e in edges.iter().filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1) {
-            let r = root(&mut parent, e.0);
-            groups.entry(r).or_default().push(e);
-        }
-        for group in groups.values() {
-            let mut preds: Vec<usize> = group.iter().map(|e| e.0).collect();
-            let mut cents: Vec<usize> = group.iter().map(|e| e.1).collect();
-            preds.sort_unstable();
+        // The shared edges by group (their root), each group assigned optimally.
+        let mut grouped: Vec<(usize, GateEdge)> = edges
+            .iter()
+            .filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1)
+            .map(|&e| (root(&mut parent, e.0), e))
+            .collect();
+        grouped.sort_unstable_by_key(|&(r, (pi, k, _, _))| (r, pi, k));
+        let (mut preds, mut cents, mut cost) = (Vec::new(), Vec::new(), Vec::new());
+        for group in grouped.chunk_by(|a, b| a.0 == b.0) {
+            preds.clear();
+            preds.extend(group.iter().map(|e| e.1.0));
+            cents.clear();
+            cents.extend(group.iter().map(|e| e.1.1));
             preds.dedup();
             cents.sort_unstable();
             cents.dedup();
-            let mut cost = vec![f64::INFINITY; preds.len() * cents.len()];
-            for &(pi, k, d2) in group {
+            cost.clear();
+            cost.resize(preds.len() * cents.len(), f64::INFINITY);
+            for &(_, (pi, k, d2, _)) in group {
                 let (r, col) = (preds.binary_search(&pi).unwrap_or(0), cents.binary_search(&k).unwrap_or(0));
                 cost[r * cents.len() + col] = d2;
             }
             for (r, col) in crate::assign::assign(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9)) {
-                out.push((preds[r], cents[col]));
+                let (pi, k) = (preds[r], cents[col]);
+                // The prediction's projection, from any of its edges.
+                let q = group.iter().find(|e| e.1.0 == pi).map_or_else(Vector2::zeros, |e| e.1.3);
+                out.push((pi, k, alone(pi, q)));
             }
         }
         out
@@ -915,6 +944,7 @@ impl<'a> Matcher<'a> {
     fn accept(
         &self,
         chosen: &[(usize, usize)],
+        alone: &[Option<Vector2<f64>>],
         start: Start<'_>,
         prediction: Option<usize>,
         centres: &[Vec<Vector2<f64>>],
@@ -944,12 +974,19 @@ impl<'a> Matcher<'a> {
             let mut chosen = chosen.to_vec();
             let mut changed = false;
             let aligned = reprojected.len() == chosen.len();
+            let (tol, gate) = (self.options.reprojection_tol_px, self.options.prediction_gate_px);
             for (i, (c, k)) in chosen.iter_mut().enumerate() {
                 let q = if aligned { Some(reprojected[i]) } else { self.rig.cameras[*c].project(&t.position) };
                 let Some(q) = q else { continue };
-                if let Some(best) =
-                    grids[*c].nearest_unused(&centres[*c], &used[*c], &q, self.options.reprojection_tol_px)
-                {
+                let best = match alone.get(i).copied().flatten() {
+                    // The tolerance about the reprojection lies inside the prediction's gate,
+                    // where this centre was the only one unused: no grid search is needed.
+                    Some(at) if (q - at).norm() + tol <= gate => {
+                        (!used[*c][*k] && (centres[*c][*k] - q).norm_squared() < tol * tol).then_some(*k)
+                    }
+                    _ => grids[*c].nearest_unused(&centres[*c], &used[*c], &q, tol),
+                };
+                if let Some(best) = best {
                     depends.push((*c, best));
                     if best != *k {
                         *k = best;
@@ -1010,6 +1047,28 @@ impl<'a> Matcher<'a> {
     fn consistent(&self, t: &Triangulated) -> bool {
         let tol = if t.views == 2 { 0.5 * self.options.reprojection_tol_px } else { self.options.reprojection_tol_px };
         t.worst_px <= tol
+    }
+}
+
+/// The centres the predictions claimed, by prediction: `views[starts[p]..starts[p + 1]]`,
+/// and for each the prediction's projection when it was the only unused centre within the
+/// gate (so that [`Matcher::accept`] need not search again near it).
+struct Claimed {
+    starts: Vec<usize>,
+    views: Vec<(usize, usize)>,
+    alone: Vec<Alone>,
+}
+
+/// A prediction's projection where it was alone with its centre (see [`Claimed`]).
+type Alone = Option<Vector2<f64>>;
+
+/// An edge of a camera's gate graph: (prediction, centre, squared distance, projection).
+type GateEdge = (usize, usize, f64, Vector2<f64>);
+
+impl Claimed {
+    fn of(&self, prediction: usize) -> (&[(usize, usize)], &[Alone]) {
+        let range = self.starts[prediction]..self.starts[prediction + 1];
+        (&self.views[range.clone()], &self.alone[range])
     }
 }
 
@@ -1210,7 +1269,11 @@ impl EpipolarGraph {
 /// do not scan every centre. Queries skip used centres and give what a full scan would.
 struct Grid {
     origin: Vector2<f64>,
-    cell: f64,
+    /// 1 / the cells' size: a cell is found by a product, not a division (the queries run for every
+    /// prediction in every camera).
+    inv_cell: f64,
+    /// The grid's size, `cell · (columns, rows)`.
+    extent: Vector2<f64>,
     columns: usize,
     rows: usize,
     /// Centre indices by cell, `starts[c]..starts[c + 1]` in `members`, ascending.
@@ -1223,7 +1286,15 @@ impl Grid {
     fn new(centres: &[Vector2<f64>], cell: f64) -> Self {
         let finite: Vec<usize> = (0..centres.len()).filter(|&k| centres[k].iter().all(|v| v.is_finite())).collect();
         if finite.is_empty() {
-            return Grid { origin: Vector2::zeros(), cell: 1.0, columns: 0, rows: 0, starts: vec![0], members: vec![] };
+            return Grid {
+                origin: Vector2::zeros(),
+                inv_cell: 1.0,
+                extent: Vector2::zeros(),
+                columns: 0,
+                rows: 0,
+                starts: vec![0],
+                members: vec![],
+            };
         }
         let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
         for &k in &finite {
@@ -1235,7 +1306,15 @@ impl Grid {
         let cell = if area > limit { cell * (area / limit).sqrt() } else { cell };
         let columns = ((hi.x - lo.x) / cell) as usize + 1;
         let rows = ((hi.y - lo.y) / cell) as usize + 1;
-        let mut grid = Grid { origin: lo, cell, columns, rows, starts: vec![0; columns * rows + 1], members: vec![] };
+        let mut grid = Grid {
+            origin: lo,
+            inv_cell: 1.0 / cell,
+            extent: Vector2::new(cell * columns as f64, cell * rows as f64),
+            columns,
+            rows,
+            starts: vec![0; columns * rows + 1],
+            members: vec![],
+        };
         let cells: Vec<usize> = finite.iter().map(|&k| grid.cell_of(&centres[k])).collect();
         for &c in &cells {
             grid.starts[c + 1] += 1;
@@ -1253,21 +1332,18 @@ impl Grid {
     }
 
     fn cell_of(&self, p: &Vector2<f64>) -> usize {
-        let x = (((p.x - self.origin.x) / self.cell) as usize).min(self.columns - 1);
-        let y = (((p.y - self.origin.y) / self.cell) as usize).min(self.rows - 1);
+        let x = (((p.x - self.origin.x) * self.inv_cell) as usize).min(self.columns - 1);
+        let y = (((p.y - self.origin.y) * self.inv_cell) as usize).min(self.rows - 1);
         y * self.columns + x
     }
 
     /// The centres in the cells overlapping the box `[lo, hi]`.
     fn in_box(&self, lo: Vector2<f64>, hi: Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
         let (lo, hi) = (lo - self.origin, hi - self.origin);
-        let outside = self.columns == 0
-            || hi.x < 0.0
-            || hi.y < 0.0
-            || lo.x >= self.cell * self.columns as f64
-            || lo.y >= self.cell * self.rows as f64
-            || !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite());
-        let span = |v: f64, n: usize| ((v.max(0.0) / self.cell) as usize).min(n.saturating_sub(1));
+        // Written so that NaN corners count as outside.
+        let inside = self.columns != 0 && hi.x >= 0.0 && hi.y >= 0.0 && lo.x < self.extent.x && lo.y < self.extent.y;
+        let outside = !(inside && lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite());
+        let span = |v: f64, n: usize| ((v.max(0.0) * self.inv_cell) as usize).min(n.saturating_sub(1));
         let (x0, x1, y0, y1) = if outside {
             (1, 0, 1, 0)
         } else {

@@ -316,8 +316,8 @@ pub(crate) fn triangulate_near(
 }
 
 /// Gauss–Newton on the reprojection error from `x`, then the covariance `(Jᵀ Σ⁻¹ J)⁻¹`.
-/// Stops early once a step moves the point by less than 1e-9 of its distance from the origin
-/// (the linear start is already close: more steps would not change the figures).
+/// Stops early once a step is small enough that the next would not change the figures (see
+/// below): from eq. 7 or from a track's prediction that is after the first step.
 /// `reprojected`, when given, receives the projections of the final point.
 fn refine<O: Observed>(
     rig: &Rig<'_>,
@@ -332,6 +332,9 @@ fn refine<O: Observed>(
     let (mut sum2, mut worst2) = (0.0, 0.0_f64);
     // Each view's residual and Jacobian of the last pass.
     let mut linear: Vec<(Vector2<f64>, Matrix2x3<f64>)> = Vec::with_capacity(views.len());
+    // The distance from the nearest camera: the scale of the projection's curvature.
+    let reach =
+        views.iter().filter_map(|v| rig.centres.get(v.camera())).map(|c| (x - c).norm()).fold(f64::INFINITY, f64::min);
     for step in 0..=options.refine_steps {
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
@@ -360,12 +363,14 @@ fn refine<O: Observed>(
         }
         let Some(delta) = jtj.try_inverse().map(|inv| inv * jtr) else { break };
         x += delta;
-        if delta.norm() <= 1e-7 * (1.0 + x.norm()) {
-            // Converged (a step of 0.1 µm a metre, far below any ray's noise; the step after
-            // it smaller still): the residuals and reprojections at the new position follow
-            // from this pass's Jacobians (their second-order term, f·(|δ|/z)², is ~1e-14·f px
-            // for a point as far from the camera as from the origin), so no pass of
-            // projections is spent on evaluating them again.
+        let step_length = delta.norm();
+        if step_length <= 1e-7 * (1.0 + x.norm()) || step_length <= 1e-4 * reach {
+            // Converged. A step δ for a point at distance z from a camera leaves an error of
+            // about |δ|²/z (the projection's curvature) plus |δ| times the residuals' relative
+            // size (~1e-4): a step of 1e-4·z leaves ~1e-8·z, 40 nm at 4 m, far below any
+            // ray's noise. The residuals and reprojections at the new position follow from
+            // this pass's Jacobians (their second-order term, f·(|δ|/z)², is ≤ 1e-8·f px), so
+            // no pass of projections is spent on evaluating them again.
             (sum2, worst2) = (0.0, 0.0);
             for (k, (r, d_point)) in linear.iter().enumerate() {
                 let moved = d_point * delta;
