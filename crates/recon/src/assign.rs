@@ -4,89 +4,119 @@
 /// Pairs whose cost is not below `forbidden` are never returned (gating).
 /// Returns `(row, col)` pairs; each row and column at most once. O(n²·m).
 pub fn assign(cost: &[f64], rows: usize, cols: usize, forbidden: f64) -> Vec<(usize, usize)> {
-    if rows == 0 || cols == 0 || cost.len() != rows * cols {
-        return Vec::new();
-    }
-    // The algorithm wants rows ≤ cols: transpose if needed.
-    let transposed = rows > cols;
-    let (n, m) = if transposed { (cols, rows) } else { (rows, cols) };
-    // Larger than any sum of allowed costs, so that the most allowed pairs win first.
-    let largest_allowed = cost.iter().copied().filter(|c| c.is_finite() && *c < forbidden).fold(1.0, f64::max);
-    let big = largest_allowed * (n as f64 + 1.0) * 2.0 + 1.0;
-    let at = |i: usize, j: usize| {
-        let c = if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
-        if c.is_finite() && c < forbidden { c } else { big }
-    };
-    let allowed = |(r, c): (usize, usize)| cost[r * cols + c].is_finite() && cost[r * cols + c] < forbidden;
-    if n == 1 {
-        // One row (most gated groups): its cheapest column, the first of equals, as the
-        // augmenting path below would choose.
-        let (mut best, mut best_cost) = (0, at(0, 0));
-        for j in 1..m {
-            if at(0, j) < best_cost {
-                (best, best_cost) = (j, at(0, j));
-            }
+    let mut out = Vec::new();
+    Assigner::default().solve(cost, rows, cols, forbidden, &mut out);
+    out
+}
+
+/// [`assign`] with its working memory kept from one problem to the next: a studio frame
+/// solves hundreds of small gated groups, and allocating for each cost more than solving it.
+#[derive(Clone, Debug, Default)]
+pub struct Assigner {
+    u: Vec<f64>,
+    v: Vec<f64>,
+    p: Vec<usize>,
+    way: Vec<usize>,
+    minv: Vec<f64>,
+    used: Vec<bool>,
+}
+
+impl Assigner {
+    /// [`assign`], its pairs appended to `out`.
+    pub fn solve(&mut self, cost: &[f64], rows: usize, cols: usize, forbidden: f64, out: &mut Vec<(usize, usize)>) {
+        if rows == 0 || cols == 0 || cost.len() != rows * cols {
+            return;
         }
-        let pair = if transposed { (best, 0) } else { (0, best) };
-        return if allowed(pair) { vec![pair] } else { Vec::new() };
-    }
-    // 1-based potentials and matching as in the classic formulation.
-    let mut u = vec![0.0; n + 1];
-    let mut v = vec![0.0; m + 1];
-    let mut p = vec![0usize; m + 1];
-    let mut way = vec![0usize; m + 1];
-    let mut minv = vec![f64::INFINITY; m + 1];
-    let mut used = vec![false; m + 1];
-    for i in 1..=n {
-        p[0] = i;
-        let mut j0 = 0;
-        minv.fill(f64::INFINITY);
-        used.fill(false);
-        loop {
-            used[j0] = true;
-            let i0 = p[j0];
-            let mut delta = f64::INFINITY;
-            let mut j1 = 0;
-            for j in 1..=m {
-                if !used[j] {
-                    let cur = at(i0 - 1, j - 1) - u[i0] - v[j];
-                    if cur < minv[j] {
-                        minv[j] = cur;
-                        way[j] = j0;
-                    }
-                    if minv[j] < delta {
-                        delta = minv[j];
-                        j1 = j;
-                    }
+        // The algorithm wants rows ≤ cols: transpose if needed.
+        let transposed = rows > cols;
+        let (n, m) = if transposed { (cols, rows) } else { (rows, cols) };
+        // Larger than any sum of allowed costs, so that the most allowed pairs win first.
+        let largest_allowed = cost.iter().copied().filter(|c| c.is_finite() && *c < forbidden).fold(1.0, f64::max);
+        let big = largest_allowed * (n as f64 + 1.0) * 2.0 + 1.0;
+        let at = |i: usize, j: usize| {
+            let c = if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
+            if c.is_finite() && c < forbidden { c } else { big }
+        };
+        let allowed = |(r, c): (usize, usize)| cost[r * cols + c].is_finite() && cost[r * cols + c] < forbidden;
+        if n == 1 {
+            // One row (most gated groups): its cheapest column, the first of equals, as the
+            // augmenting path below would choose.
+            let (mut best, mut best_cost) = (0, at(0, 0));
+            for j in 1..m {
+                if at(0, j) < best_cost {
+                    (best, best_cost) = (j, at(0, j));
                 }
             }
-            for j in 0..=m {
-                if used[j] {
-                    u[p[j]] += delta;
-                    v[j] -= delta;
-                } else {
-                    minv[j] -= delta;
+            let pair = if transposed { (best, 0) } else { (0, best) };
+            if allowed(pair) {
+                out.push(pair);
+            }
+            return;
+        }
+        // 1-based potentials and matching as in the classic formulation.
+        let Assigner { u, v, p, way, minv, used } = self;
+        for (buffer, len, value) in [(&mut *u, n + 1, 0.0), (&mut *v, m + 1, 0.0), (&mut *minv, m + 1, f64::INFINITY)] {
+            buffer.clear();
+            buffer.resize(len, value);
+        }
+        for buffer in [&mut *p, &mut *way] {
+            buffer.clear();
+            buffer.resize(m + 1, 0);
+        }
+        used.clear();
+        used.resize(m + 1, false);
+        for i in 1..=n {
+            p[0] = i;
+            let mut j0 = 0;
+            minv.fill(f64::INFINITY);
+            used.fill(false);
+            loop {
+                used[j0] = true;
+                let i0 = p[j0];
+                let mut delta = f64::INFINITY;
+                let mut j1 = 0;
+                for j in 1..=m {
+                    if !used[j] {
+                        let cur = at(i0 - 1, j - 1) - u[i0] - v[j];
+                        if cur < minv[j] {
+                            minv[j] = cur;
+                            way[j] = j0;
+                        }
+                        if minv[j] < delta {
+                            delta = minv[j];
+                            j1 = j;
+                        }
+                    }
+                }
+                for j in 0..=m {
+                    if used[j] {
+                        u[p[j]] += delta;
+                        v[j] -= delta;
+                    } else {
+                        minv[j] -= delta;
+                    }
+                }
+                j0 = j1;
+                if p[j0] == 0 {
+                    break;
                 }
             }
-            j0 = j1;
-            if p[j0] == 0 {
-                break;
+            loop {
+                let j1 = way[j0];
+                p[j0] = p[j1];
+                j0 = j1;
+                if j0 == 0 {
+                    break;
+                }
             }
         }
-        loop {
-            let j1 = way[j0];
-            p[j0] = p[j1];
-            j0 = j1;
-            if j0 == 0 {
-                break;
-            }
-        }
+        out.extend(
+            (1..=m)
+                .filter(|&j| p[j] != 0)
+                .map(|j| if transposed { (j - 1, p[j] - 1) } else { (p[j] - 1, j - 1) })
+                .filter(|&pair| allowed(pair)),
+        );
     }
-    (1..=m)
-        .filter(|&j| p[j] != 0)
-        .map(|j| if transposed { (j - 1, p[j] - 1) } else { (p[j] - 1, j - 1) })
-        .filter(|&pair| allowed(pair))
-        .collect()
 }
 
 #[cfg(test)]

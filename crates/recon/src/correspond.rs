@@ -194,7 +194,7 @@ impl<'a> Matcher<'a> {
         // taken by an earlier point since (then it is tried again), so the points are those
         // of trying them one after the other.
         let before = &used;
-        let tries: Vec<Option<Try>> = if parallel {
+        let mut tries: Vec<Option<Try>> = if parallel {
             parallel_map(true, predictions.len(), |pi| {
                 let mut depends = Vec::new();
                 let (chosen, alone) = claimed.of(pi);
@@ -218,8 +218,8 @@ impl<'a> Matcher<'a> {
             }
             let in_gate =
                 |p: &Point| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate;
-            let tried = match tries.get(pi) {
-                Some(Some((point, depends))) if depends.iter().all(|&(c, k)| !used[c][k]) => point.clone(),
+            let tried = match tries.get_mut(pi).and_then(Option::take) {
+                Some((point, depends)) if depends.iter().all(|&(c, k)| !used[c][k]) => point,
                 _ => {
                     #[cfg(test)]
                     if !tries.is_empty() {
@@ -895,6 +895,7 @@ impl<'a> Matcher<'a> {
             .collect();
         grouped.sort_unstable_by_key(|&(r, (pi, k, _, _))| (r, pi, k));
         let (mut preds, mut cents, mut cost) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut assigner, mut pairs) = (crate::assign::Assigner::default(), Vec::new());
         for group in grouped.chunk_by(|a, b| a.0 == b.0) {
             preds.clear();
             preds.extend(group.iter().map(|e| e.1.0));
@@ -909,7 +910,9 @@ impl<'a> Matcher<'a> {
                 let (r, col) = (preds.binary_search(&pi).unwrap_or(0), cents.binary_search(&k).unwrap_or(0));
                 cost[r * cents.len() + col] = d2;
             }
-            for (r, col) in crate::assign::assign(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9)) {
+            pairs.clear();
+            assigner.solve(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9), &mut pairs);
+            for &(r, col) in &pairs {
                 let (pi, k) = (preds[r], cents[col]);
                 // The prediction's projection, from any of its edges.
                 let q = group.iter().find(|e| e.1.0 == pi).map_or_else(Vector2::zeros, |e| e.1.3);
