@@ -18,7 +18,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use std::collections::BTreeSet;
 
-use primas_recon::{CorrespondOptions, FrameReport, Matcher, Point, Tracker, TrackerOptions};
+use primas_recon::{CorrespondOptions, Matcher, Point, Tracker, TrackerOptions};
 use primas_sim::scene::{Frame, Scene};
 use primas_sim::{Observation, ObserveSettings, Rig, RingLayout, Sensor, Volume, Walkers, walkers_scene};
 use rand::{Rng, SeedableRng};
@@ -65,6 +65,9 @@ fn swarm(volume: &Volume, markers: usize, frames: usize, seed: u64) -> Scene {
         frames,
     }
 }
+
+/// Frames a tracker runs before the other takes its turn (see [`measure`]).
+const BLOCK_FRAMES: usize = 25;
 
 /// The marker more than half of a point's views are images of, and how many views are not.
 fn marker_of(point: &Point, truth: &[Vec<Observation>]) -> Option<(usize, usize)> {
@@ -166,7 +169,10 @@ fn measure(rig: &Rig, scene: &Scene, options: CorrespondOptions, alone_frames: u
     // The first frames start the tracks from correspondence alone (measured below): the
     // tracked cost is that of the frames after them.
     let warm_up = 2;
-    let run = |threads: usize| {
+    // One thread and two track the same frames in alternating blocks, each timed: this
+    // machine's speed drifts by a third over seconds, and a ratio of two runs minutes apart
+    // measured the drift as much as the threads.
+    let tracker = |threads: usize| {
         let mut options = options;
         options.threads = threads;
         let mut tracker = Tracker::new(
@@ -176,11 +182,20 @@ fn measure(rig: &Rig, scene: &Scene, options: CorrespondOptions, alone_frames: u
         for frame in &centres[..warm_up] {
             tracker.process(frame);
         }
-        let t = Instant::now();
-        let reports: Vec<FrameReport> = centres[warm_up..].iter().map(|frame| tracker.process(frame)).collect();
-        (reports, t.elapsed().as_secs_f64() / (frames - warm_up) as f64)
+        tracker
     };
-    let (reports, tracked) = run(1);
+    let (mut one, mut two) = (tracker(1), tracker(2));
+    let (mut reports, mut reports_2) = (Vec::new(), Vec::new());
+    let (mut tracked, mut tracked_2) = (0.0, 0.0);
+    for block in centres[warm_up..].chunks(BLOCK_FRAMES) {
+        let t = Instant::now();
+        reports.extend(block.iter().map(|frame| one.process(frame)));
+        tracked += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        reports_2.extend(block.iter().map(|frame| two.process(frame)));
+        tracked_2 += t.elapsed().as_secs_f64();
+    }
+    let (tracked, tracked_2) = (tracked / (frames - warm_up) as f64, tracked_2 / (frames - warm_up) as f64);
     let mut tally = Tally::default();
     let mut tracks_of: Vec<BTreeSet<u64>> = vec![BTreeSet::new(); markers];
     for (report, truth) in reports.iter().zip(&obs[warm_up..]) {
@@ -203,7 +218,6 @@ fn measure(rig: &Rig, scene: &Scene, options: CorrespondOptions, alone_frames: u
             }
         }
     }
-    let (reports_2, tracked_2) = run(2);
     assert!(reports_2 == reports, "two threads changed the reports");
     let matcher = Matcher::new(&rig.cameras, options);
     let alone_frames = alone_frames.min(frames);
