@@ -10,7 +10,8 @@
 //! `-- --tracked-only` without the correspondence alone, `-- --frames=N`: to profile them;
 //! `-- --studio=4` for the studio instead: 4 people walking with hand markers among 40
 //! cameras on two rings, 500 Hz, every body occluding). `SCALING_DEBUG=1` names the markers
-//! that are not on exactly one track.
+//! that are not on exactly one track. `-- --studio=4 --every=K` also tracks only every K-th
+//! frame, as the live view does when it falls behind.
 
 use std::f64::consts::TAU;
 use std::time::Instant;
@@ -292,6 +293,34 @@ fn studio(people: usize, frames: usize, options: CorrespondOptions, alone_frames
     println!("studio: {people} people walking with hand markers, 40 cameras on two rings (2.8 m and 0.5 m), 500 Hz");
     let m = measure(&rig, &scene, options, alone_frames);
     print_row(40, scene.marker_count(), &m);
+    if let Some(every) = std::env::args().find_map(|a| a.strip_prefix("--every=")?.parse::<usize>().ok()) {
+        every_kth(&rig, &scene, options, every.max(1));
+    }
+}
+
+/// Tracks only every `every`-th frame by its number, as the live view does when it falls
+/// behind (`Tracker::process_frame`): the cost of such a frame and what is found in it.
+fn every_kth(rig: &Rig, scene: &Scene, options: CorrespondOptions, every: usize) {
+    let obs = primas_sim::observe_scene(rig, scene, &ObserveSettings::default(), 1);
+    let mut tracker =
+        Tracker::new(&rig.cameras, TrackerOptions { correspond: options, ..TrackerOptions::at_rate(scene.rate_hz) });
+    let (mut took, mut tally, mut processed) = (0.0, Tally::default(), 0usize);
+    for (f, truth) in obs.iter().enumerate().step_by(every) {
+        let centres: Vec<Vec<Vector2<f64>>> = truth.iter().map(|c| c.iter().map(|o| o.pixel).collect()).collect();
+        let t = Instant::now();
+        let report = tracker.process_frame(f as u64, &centres);
+        // The first frames start the tracks from correspondence alone.
+        if f >= 2 * every {
+            took += t.elapsed().as_secs_f64();
+            processed += 1;
+            tally.frame(report.points.iter().map(|p| &p.point), truth, scene.marker_count());
+        }
+    }
+    let (found, ghosts) = (tally.found_percent(), tally.ghost_percent());
+    println!(
+        "every {every}th frame tracked: {:.0} µs a frame (one core), {found:.2} % found, {ghosts:.3} % ghosts ({processed} frames)",
+        took / processed.max(1) as f64 * 1e6
+    );
 }
 
 fn main() {
