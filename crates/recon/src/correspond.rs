@@ -259,8 +259,9 @@ impl<'a> Matcher<'a> {
         // (2) Candidates: straight rays, epipolar pairs extended to the other cameras; through
         // windows, the cliques of the epipolar graph (formed in step 3).
         let refractive = cams.iter().any(|c| c.window.is_some());
+        let mut found = Found::default();
         if !refractive && n_cams >= SURE_VIEWS {
-            self.sure_points(&views, centres, &grids, &mut used, &mut points);
+            found = self.sure_points(&views, centres, &grids, &mut used, &mut points);
         }
         // Epipolar partners of each unused centre in each other camera, to judge ambiguity:
         // partners[rank[c][k] · n_cams + other], the centres ranked among those unused now
@@ -302,7 +303,7 @@ impl<'a> Matcher<'a> {
         };
         let candidates = match &graph {
             Some(_) => Candidates::default(),
-            None => self.extended_pairs(&views, &used, centres, &grids, &mut |a, i, b, j| {
+            None => self.extended_pairs(&views, &used, centres, &grids, &found, &mut |a, i, b, j| {
                 for s in [slot(a, i, b), slot(b, j, a)].into_iter().flatten() {
                     partners[s] = partners[s].saturating_add(1);
                 }
@@ -447,17 +448,21 @@ impl<'a> Matcher<'a> {
         grids: &[Grid],
         used: &mut [Vec<bool>],
         points: &mut Vec<Point>,
-    ) {
+    ) -> Found {
         let n_cams = views.len();
         let unused = unused_lists(used);
+        let mut found = Found::new(n_cams);
         // View sets found inconsistent once, not tried again from their other pairs.
         let mut failed: std::collections::HashSet<Vec<(usize, usize)>> = std::collections::HashSet::new();
         for &(a, b) in self.pairs_by_angle.iter().filter(|&&(a, b)| a < n_cams && b < n_cams) {
-            for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
+            let pairs = self.epipolar_pairs(a, b, views, &unused, used);
+            for &(i, j) in &pairs {
                 if used[a][i] || used[b][j] {
                     continue;
                 }
-                let Some(mut chosen) = self.extend_pair(views, centres, grids, used, (a, i), (b, j)) else {
+                let extended = self.extend_pair(views, centres, grids, used, (a, i), (b, j));
+                found.extensions.insert((a, i, b, j), extended.clone());
+                let Some(mut chosen) = extended else {
                     continue;
                 };
                 if chosen.len() < SURE_VIEWS {
@@ -484,7 +489,9 @@ impl<'a> Matcher<'a> {
                 }
                 points.push(point);
             }
+            found.pairs[a * n_cams + b] = Some(pairs);
         }
+        found
     }
 
     /// The epipolar pair of centre `i` in camera `a` and `j` in `b`, triangulated and
@@ -562,6 +569,7 @@ impl<'a> Matcher<'a> {
         used: &[Vec<bool>],
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
+        found: &Found,
         pair: &mut dyn FnMut(usize, usize, usize, usize),
     ) -> Candidates {
         let opts = &self.options;
@@ -571,9 +579,17 @@ impl<'a> Matcher<'a> {
         let unused = unused_lists(used);
         for a in 0..n_cams {
             for b in a + 1..n_cams {
-                for (i, j) in self.epipolar_pairs(a, b, views, &unused, used) {
+                let pairs = match found.pairs(a, b) {
+                    Some(pairs) => pairs.iter().copied().filter(|&(i, j)| !used[a][i] && !used[b][j]).collect(),
+                    None => self.epipolar_pairs(a, b, views, &unused, used),
+                };
+                for (i, j) in pairs {
                     pair(a, i, b, j);
-                    let Some(mut chosen) = self.extend_pair(views, centres, grids, used, (a, i), (b, j)) else {
+                    let extended = match found.extension(a, i, b, j, used) {
+                        Some(extended) => extended.clone(),
+                        None => self.extend_pair(views, centres, grids, used, (a, i), (b, j)),
+                    };
+                    let Some(mut chosen) = extended else {
                         continue;
                     };
                     chosen.sort_unstable();
@@ -1072,6 +1088,41 @@ impl Claimed {
     fn of(&self, prediction: usize) -> (&[(usize, usize)], &[Alone]) {
         let range = self.starts[prediction]..self.starts[prediction + 1];
         (&self.views[range.clone()], &self.alone[range])
+    }
+}
+
+/// What [`Matcher::sure_points`] made that [`Matcher::extended_pairs`] would make again:
+/// each camera pair's epipolar pairs and each pair's extension. The centres no prediction
+/// claimed were searched twice. Both stay exact as sure points take centres: the pairs with
+/// a centre taken since are left out, and an extension whose centres are all still unused is
+/// what extending the pair again would give (a camera's nearest unused centre is still the
+/// nearest when others have been taken, and none is found where none was).
+#[derive(Default)]
+struct Found {
+    /// By camera pair `a · cameras + b` (a < b).
+    pairs: Vec<Option<Vec<(usize, usize)>>>,
+    extensions: std::collections::HashMap<(usize, usize, usize, usize), Extension>,
+}
+
+/// A pair's views extended to the cameras its point reaches; `None` when the pair does not
+/// triangulate.
+type Extension = Option<Vec<(usize, usize)>>;
+
+impl Found {
+    fn new(cameras: usize) -> Self {
+        Found { pairs: vec![None; cameras * cameras], ..Found::default() }
+    }
+
+    fn pairs(&self, a: usize, b: usize) -> Option<&[(usize, usize)]> {
+        let n = self.pairs.len().isqrt();
+        self.pairs.get(a * n + b)?.as_deref()
+    }
+
+    /// The pair's extension when it is still what extending it again would give.
+    fn extension(&self, a: usize, i: usize, b: usize, j: usize, used: &[Vec<bool>]) -> Option<&Extension> {
+        self.extensions
+            .get(&(a, i, b, j))
+            .filter(|extended| extended.as_ref().is_none_or(|chosen| chosen.iter().all(|&(c, k)| !used[c][k])))
     }
 }
 
