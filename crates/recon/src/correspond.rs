@@ -624,6 +624,14 @@ impl<'a> Matcher<'a> {
         let tol = self.options.epipolar_tol_px;
         let mut out = Vec::new();
         let f = &self.fundamental[a][b];
+        // Camera b's unused ideal pixels once, not once for each centre of a.
+        let in_b: Vec<(usize, Vector3<f64>)> = unused[b]
+            .iter()
+            .filter_map(|&j| views[b][j].filter(|_| !used[b][j]).map(|v| (j, homogeneous(&v.ideal_pixel(&cams[b])))))
+            .collect();
+        if in_b.is_empty() {
+            return out;
+        }
         for &i in &unused[a] {
             let Some(va) = views[a][i].filter(|_| !used[a][i]) else { continue };
             let line = f * homogeneous(&va.ideal_pixel(&cams[a]));
@@ -631,13 +639,9 @@ impl<'a> Matcher<'a> {
             if norm == 0.0 {
                 continue;
             }
-            for &j in &unused[b] {
-                let Some(vb) = views[b][j].filter(|_| !used[b][j]) else { continue };
-                let d = line.dot(&homogeneous(&vb.ideal_pixel(&cams[b]))).abs() / norm;
-                if d <= tol {
-                    out.push((i, j));
-                }
-            }
+            // The distance |l·x| / |l_xy| within the band, without a division a pair.
+            let bound = tol * norm;
+            out.extend(in_b.iter().filter(|(_, x)| line.dot(x).abs() <= bound).map(|&(j, _)| (i, j)));
         }
         out
     }
