@@ -742,7 +742,7 @@ fn open_link(output: &BoxOutput, link: Option<&Path>) -> Result<(LinkEnd, String
     };
     let path = match (link, output) {
         (Some(link), BoxOutput::Pty) => {
-            // Replaced atomically: the host never finds the link missing, only stale.
+            // Replaced atomically: a host reopening it finds the new terminal or none.
             let fresh = link.with_extension("new");
             let _ = std::fs::remove_file(&fresh);
             std::os::unix::fs::symlink(&path, &fresh).with_context(|| format!("linking {}", fresh.display()))?;
@@ -913,6 +913,12 @@ pub fn run_on_link_with(
                 late.clear();
             }
             end.drain(patience);
+            // The link goes with the port, as udev's `/dev/serial/by-id` links do: left
+            // pointing at the closed pseudo-terminal, the host could open whatever terminal
+            // takes its number next (another box's, in tests running side by side).
+            if let Some(link) = &faults.link {
+                let _ = std::fs::remove_file(link);
+            }
             drop(end);
             report.vanished += 1;
             std::thread::sleep(faults.vanish_for);
@@ -928,9 +934,12 @@ pub fn run_on_link_with(
                     break None;
                 }
             };
+            // The stream's last frame is always sent after the gap: a host slow to come back
+            // (a loaded machine) would otherwise find the stream over while it was away, with
+            // no later frame counter to tell it how many it missed.
             let away = faults.vanish_for + gone.elapsed();
-            let unheard =
-                ((away.as_secs_f64() * vbox.rate_hz()).round() as usize).min(vbox.total_frames() - vbox.frames_sent());
+            let unheard = ((away.as_secs_f64() * vbox.rate_hz()).round() as usize)
+                .min((vbox.total_frames() - vbox.frames_sent()).saturating_sub(1));
             vbox.skip_frames(unheard);
             report.frames_unheard += unheard as u64;
             let Some(bytes) = heard else { break };
