@@ -700,3 +700,31 @@ fn a_point_between_two_markers_the_other_cameras_see_apart_is_dropped() {
     assert_eq!((near(&a, 0.002), near(&b, 0.002), near(&alone, 0.002)), (1, 1, 1), "{points:?}");
     assert_eq!(near(&between, 0.004), 0, "the point between the markers: {points:?}");
 }
+
+/// Gauss–Newton from a prediction (no eq. 7, no undistortion) ends at the point eq. 7's start
+/// reaches: within 0.1 µm, 2–5 m from the cameras, from starts up to 2 cm off, through
+/// distortion (measured: at most 68 nm).
+#[test]
+fn a_point_from_its_prediction_is_the_point_from_eq_7() {
+    let volume = Volume::cube_on_floor(3.0);
+    let layout = RingLayout { radius: 3.5, height: 1.5, jitter: 0.0, k1: -0.05 };
+    let cams = SimRig::around(6, Sensor::primas(50.0), &volume, layout, 3).cameras;
+    let rig = Rig::new(&cams, 0.1);
+    let opts = TriangulateOptions::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut worst = 0.0_f64;
+    for _ in 0..500 {
+        let x = volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.7..0.7) * volume.half_size[k]);
+        let observed: Vec<(usize, Vector2<f64>)> =
+            cams.iter().enumerate().filter_map(|(c, cam)| Some((c, noisy(&mut rng, cam.project(&x)?, 0.1)))).collect();
+        let views: Vec<View> = observed.iter().filter_map(|&(c, p)| View::new(&cams, c, p).ok()).collect();
+        let linear = triangulate(&rig, &views, &opts).unwrap();
+        let start = x + Vec3::from_fn(|_, _| rng.random_range(-0.02..0.02));
+        let near = crate::triangulate::triangulate_near(&rig, &observed, start, &opts, None).unwrap();
+        worst = worst.max((near.position - linear.position).norm());
+        assert!((near.rms_px - linear.rms_px).abs() < 1e-6, "{} vs {}", near.rms_px, linear.rms_px);
+        assert_eq!(near.views, linear.views);
+    }
+    eprintln!("from a start up to 2 cm off: at most {worst:.2e} m from eq. 7's point");
+    assert!(worst < 1e-7, "{worst}");
+}
