@@ -868,7 +868,7 @@ impl<'a> Matcher<'a> {
         centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
-    ) -> Vec<(usize, usize, Option<Vector2<f64>>)> {
+    ) -> Vec<(usize, usize, Alone)> {
         let gate = self.options.prediction_gate_px;
         let gate2 = gate * gate;
         let np = predictions.len();
@@ -967,7 +967,7 @@ impl<'a> Matcher<'a> {
     fn accept(
         &self,
         chosen: &[(usize, usize)],
-        alone: &[Option<Vector2<f64>>],
+        alone: &[Alone],
         start: Start<'_>,
         prediction: Option<usize>,
         centres: &[Vec<Vector2<f64>>],
@@ -1103,6 +1103,7 @@ impl Claimed {
 /// nearest when others have been taken, and none is found where none was).
 #[derive(Default)]
 struct Found {
+    cameras: usize,
     /// By camera pair `a · cameras + b` (a < b).
     pairs: Vec<Option<Vec<(usize, usize)>>>,
     extensions: std::collections::HashMap<(usize, usize, usize, usize), Extension>,
@@ -1114,12 +1115,11 @@ type Extension = Option<Vec<(usize, usize)>>;
 
 impl Found {
     fn new(cameras: usize) -> Self {
-        Found { pairs: vec![None; cameras * cameras], ..Found::default() }
+        Found { cameras, pairs: vec![None; cameras * cameras], ..Found::default() }
     }
 
     fn pairs(&self, a: usize, b: usize) -> Option<&[(usize, usize)]> {
-        let n = self.pairs.len().isqrt();
-        self.pairs.get(a * n + b)?.as_deref()
+        self.pairs.get(a * self.cameras + b)?.as_deref()
     }
 
     /// The pair's extension when it is still what extending it again would give.

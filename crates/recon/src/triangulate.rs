@@ -242,11 +242,7 @@ pub(crate) fn triangulate_reprojecting(
     for (d, v) in directions.iter_mut().zip(views) {
         *d = v.direction(&rig.cameras[v.camera]);
     }
-    let directions = &directions[..views.len().min(32)];
-    let min_cos = options.min_ray_angle_deg.to_radians().cos();
-    let spread =
-        directions.iter().enumerate().any(|(i, a)| directions[i + 1..].iter().any(|b| a.dot(b).abs() < min_cos));
-    if !spread {
+    if !spread(views.len().min(32), |i| directions[i], options.min_ray_angle_deg) {
         return Err(Failure::ParallelRays);
     }
     let x = ata.try_inverse().ok_or(Failure::ParallelRays)? * atb;
@@ -254,6 +250,13 @@ pub(crate) fn triangulate_reprojecting(
         return Err(Failure::ParallelRays);
     }
     refine(rig, views, x, options, reprojected)
+}
+
+/// Some two of the `n` unit directions `direction(0..n)` at least `min_angle_deg` apart (else
+/// the rays count as parallel).
+fn spread(n: usize, direction: impl Fn(usize) -> Vec3, min_angle_deg: f64) -> bool {
+    let min_cos = min_angle_deg.to_radians().cos();
+    (0..n).any(|i| (i + 1..n).any(|j| direction(i).dot(&direction(j)).abs() < min_cos))
 }
 
 /// What Gauss–Newton needs of a view: its camera and its observed (distorted) pixel.
@@ -307,9 +310,7 @@ pub(crate) fn triangulate_near(
     for (d, &(c, _)) in directions.iter_mut().zip(observed) {
         *d = (start - rig.centres[c]).normalize();
     }
-    let directions = &directions[..observed.len().min(32)];
-    let min_cos = options.min_ray_angle_deg.to_radians().cos();
-    if !directions.iter().enumerate().any(|(i, a)| directions[i + 1..].iter().any(|b| a.dot(b).abs() < min_cos)) {
+    if !spread(observed.len().min(32), |i| directions[i], options.min_ray_angle_deg) {
         return Err(Failure::ParallelRays);
     }
     refine(rig, observed, start, options, reprojected)
@@ -407,8 +408,7 @@ pub fn intersect_rays(rays: &[(Vec3, Vec3)], min_angle_deg: f64) -> Result<Vec3,
     if rays.len() < 2 {
         return Err(Failure::TooFewViews);
     }
-    let min_cos = min_angle_deg.to_radians().cos();
-    if !rays.iter().enumerate().any(|(i, a)| rays[i + 1..].iter().any(|b| a.1.dot(&b.1).abs() < min_cos)) {
+    if !spread(rays.len(), |i| rays[i].1, min_angle_deg) {
         return Err(Failure::ParallelRays);
     }
     let mut a = Matrix3::zeros();
