@@ -1,0 +1,71 @@
+//! The refractive correspondence on OpenPTV's test_cavity (4 cameras behind glass, 1,100–1,900
+//! particle images a camera), frames 10001–10004 in turn: time a frame on one thread and on
+//! two (the same points, checked). The peer's figure (optv) comes from
+//! `benchmarks/ptv_vs_optv.py`; this bench is for profiling the search on its own.
+//!
+//! `cargo bench -p primas-tests --bench ptv_cavity -- [--frames=N] [--threads=T]`
+//! (default 100 frames, both thread counts). Skips where `../shared/data` is absent.
+
+use std::path::Path;
+use std::time::Instant;
+
+use nalgebra::Vector2;
+use primas_calib::Vec3;
+use primas_calib::formats::openptv_points::read_targets;
+use primas_calib::formats::read_cameras;
+use primas_recon::{CorrespondOptions, Matcher};
+
+fn main() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/openptv-test-cavity/sequence");
+    if !dir.exists() {
+        println!("skipped: {} is not on this machine", dir.display());
+        return;
+    }
+    let arg = |name: &str| {
+        std::env::args().find_map(|a| a.strip_prefix(&format!("--{name}=")).and_then(|v| v.parse::<usize>().ok()))
+    };
+    let frames = arg("frames").unwrap_or(100);
+    let threads: Vec<usize> = arg("threads").map_or(vec![1, 2], |t| vec![t]);
+    let cameras = read_cameras(&dir.join("parameters/ptv.par"), None).expect("cameras").cameras;
+    let centres: Vec<Vec<Vec<Vector2<f64>>>> = (10001..=10004)
+        .map(|f| {
+            (1..=4)
+                .map(|c| {
+                    let targets = read_targets(&dir.join(format!("img_orig/cam{c}.{f}_targets"))).expect("targets");
+                    targets.iter().map(|t| Vector2::new(t.x, t.y)).collect()
+                })
+                .collect()
+        })
+        .collect();
+    // As `tests/openptv_cavity.rs`: criteria.par's depths, eps0 = 0.2 mm on the sensor, 12 px.
+    let options = CorrespondOptions {
+        epipolar_tol_px: 0.2 / 0.012,
+        reprojection_tol_px: 12.0,
+        volume: Some([
+            Vec3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, -0.02),
+            Vec3::new(f64::INFINITY, f64::INFINITY, 0.02),
+        ]),
+        ..Default::default()
+    };
+    let mut reference: Option<Vec<usize>> = None;
+    for t in threads {
+        let matcher = Matcher::new(&cameras, CorrespondOptions { threads: t, ..options });
+        let start = Instant::now();
+        let mut found = Vec::new();
+        for k in 0..frames {
+            let points = matcher.frame(&centres[k % 4], &[]);
+            if k < 4 {
+                found.push(points.len());
+            }
+        }
+        let per_frame = start.elapsed().as_secs_f64() / frames as f64;
+        if let Some(reference) = &reference {
+            assert_eq!(reference, &found, "{t} threads found other points");
+        }
+        println!(
+            "test_cavity, {t} thread(s): {:.2} ms a frame over {frames} frames; points {found:?}",
+            per_frame * 1e3
+        );
+        reference = Some(found);
+    }
+}
