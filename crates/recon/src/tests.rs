@@ -728,3 +728,51 @@ fn a_point_from_its_prediction_is_the_point_from_eq_7() {
     eprintln!("from a start up to 2 cm off: at most {worst:.2e} m from eq. 7's point");
     assert!(worst < 1e-7, "{worst}");
 }
+
+/// Many cameras: a marker tracked, then hidden for six frames. Where it went, two cameras
+/// alone see a point (as two rays of other markers meeting by chance make one) 10 cm from
+/// its prediction, within the gate widened for the gap: it must not take the track up (it
+/// would have been reported as the marker). The marker comes back 5 cm off its prediction,
+/// seen by two cameras for two frames (not reported: a two-view point away from the
+/// prediction does not take the track up either), then by all twelve: it carries on its
+/// old track. With six cameras the two-view point still takes the track up.
+#[test]
+fn two_views_do_not_take_up_a_hidden_track_among_many_cameras() {
+    let run = |n_cams: usize| {
+        let (cams, volume) = ring(n_cams, 4);
+        let marker = |f: usize| volume.centre + Vec3::new(0.01 * f as f64, 0.0, 0.0);
+        let seen_by = |x: &Vec3, which: &[usize]| -> Vec<Vec<Vector2<f64>>> {
+            (0..cams.len())
+                .map(|c| if which.contains(&c) { vec![cams[c].project(x).unwrap()] } else { Vec::new() })
+                .collect()
+        };
+        let all: Vec<usize> = (0..cams.len()).collect();
+        let mut tracker = Tracker::new(
+            &cams,
+            TrackerOptions { correspond: CorrespondOptions::for_noise(0.1), ..TrackerOptions::default() },
+        );
+        let mut reports = Vec::new();
+        for f in 0..20 {
+            let drift = Vec3::new(0.0, 0.05, 0.0);
+            let centres = match f {
+                0..10 => seen_by(&marker(f), &all),
+                10..16 => seen_by(&marker(f), &[]),
+                16 => seen_by(&(marker(f) + Vec3::new(0.0, 0.10, 0.0)), &[0, 1]),
+                17 | 18 => seen_by(&(marker(f) + drift), &[2, 3]),
+                _ => seen_by(&(marker(f) + drift), &all),
+            };
+            reports.push(tracker.process(&centres));
+        }
+        for f in 0..10 {
+            assert_eq!(reports[f].points.len(), 1, "frame {f}");
+        }
+        let id = reports[0].points[0].track;
+        let ids = |f: usize| reports[f].points.iter().map(|p| p.track).collect::<Vec<_>>();
+        (id, ids(16), ids(17), ids(18), ids(19))
+    };
+    let (id, ghost, back_1, back_2, back) = run(12);
+    assert!(ghost.is_empty() && back_1.is_empty() && back_2.is_empty(), "{ghost:?} {back_1:?} {back_2:?}");
+    assert_eq!(back, vec![id], "the marker back from hiding is on its old track");
+    let (id, ghost, ..) = run(6);
+    assert_eq!(ghost, vec![id], "six cameras: the two-view point takes the hidden track up");
+}

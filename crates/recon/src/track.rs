@@ -21,9 +21,21 @@ pub struct TrackerOptions {
     /// Report a track's points only once it has been seen by three or more cameras (ghost
     /// suppression; used with five or more cameras).
     pub confirm_with_three_views: bool,
+    /// A point seen by two cameras only carries on the track whose prediction found it, and
+    /// a track that went unseen only within [`TrackerOptions::gate`] of its prediction (not
+    /// the gate widened for the gap); used with [`MANY_CAMERAS`] or more cameras and
+    /// `confirm_with_three_views`. Any two rays meet within the tolerance somewhere: among
+    /// many cameras' leftover centres such chance meetings are common, and tracks that took
+    /// them up followed the ghosts for hundreds of frames (most of a 40-camera studio's).
+    pub two_views_keep_to_predictions: bool,
     /// The correspondence search's tolerances.
     pub correspond: CorrespondOptions,
 }
+
+/// Cameras from which [`TrackerOptions::two_views_keep_to_predictions`] applies. With six
+/// cameras a marker seen by two of them is common and rarely a ghost: PRIMAS's walk lost
+/// 0.7 % of its markers and broke 40 % more tracks under the rule.
+pub const MANY_CAMERAS: usize = 10;
 
 /// How long a track is bridged unseen by default, seconds: 10 frames at PRIMAS's 100 Hz.
 pub const DEFAULT_MAX_GAP_S: f64 = 0.1;
@@ -51,6 +63,7 @@ impl Default for TrackerOptions {
             gate: 0.03,
             max_speed: 6.0,
             confirm_with_three_views: true,
+            two_views_keep_to_predictions: true,
             correspond: CorrespondOptions::default(),
         }
     }
@@ -79,6 +92,9 @@ struct Track {
     /// followed, but its points are not reported, because a point seen by two cameras only
     /// can be a false intersection (a ghost) that a third camera would have refuted.
     confirmed: bool,
+    /// Not seen in the last frame processed (see
+    /// [`TrackerOptions::two_views_keep_to_predictions`]).
+    interrupted: bool,
 }
 
 impl Track {
@@ -132,6 +148,9 @@ impl<'a> Tracker<'a> {
         if cameras.len() < 5 {
             options.confirm_with_three_views = false;
         }
+        if cameras.len() < MANY_CAMERAS || !options.confirm_with_three_views {
+            options.two_views_keep_to_predictions = false;
+        }
         Tracker {
             matcher: Matcher::new(cameras, options.correspond),
             options,
@@ -166,13 +185,24 @@ impl<'a> Tracker<'a> {
         let gated: Vec<Prediction> =
             self.tracks.iter().zip(&predictions).map(|(t, p)| Prediction { position: *p, gate: gate_of(t) }).collect();
         let points = self.matcher.frame(centres, &gated);
+        // A point seen by two cameras is weak evidence (see `two_views_keep_to_predictions`).
+        // A marker's own two views land near its prediction (the studio: median 4 mm from
+        // it after a gap, the ghosts' nearest 5 cm).
+        let well_seen = |p: &Point| p.views.len() >= 3 || !self.options.confirm_with_three_views;
+        let strict = self.options.two_views_keep_to_predictions;
+        let may_take = |t: &Track, p: &Point, d: f64| {
+            !strict || well_seen(p) || (p.prediction.is_some() && (!t.interrupted || d <= self.options.gate))
+        };
+        let may_join = |p: &Point| !strict || well_seen(p);
 
         // Points found from a prediction belong to that track when within its gate.
         let mut track_of_point: Vec<Option<usize>> = vec![None; points.len()];
         let mut taken = vec![false; self.tracks.len()];
         for (pi, p) in points.iter().enumerate() {
-            if let Some(ti) = p.prediction
-                && (p.triangulated.position - predictions[ti]).norm() <= gate_of(&self.tracks[ti])
+            let from_prediction = p.prediction.map(|ti| (ti, (p.triangulated.position - predictions[ti]).norm()));
+            if let Some((ti, d)) = from_prediction
+                && d <= gate_of(&self.tracks[ti])
+                && may_take(&self.tracks[ti], p, d)
             {
                 track_of_point[pi] = Some(ti);
                 taken[ti] = true;
@@ -187,12 +217,37 @@ impl<'a> Tracker<'a> {
                 let gate = gate_of(&self.tracks[ti]);
                 for &pi in &free_points {
                     let d = (points[pi].triangulated.position - predictions[ti]).norm();
-                    cost.push(if d <= gate { d / gate } else { f64::INFINITY });
+                    let near = d <= gate && may_join(&points[pi]);
+                    cost.push(if near { d / gate } else { f64::INFINITY });
                 }
             }
             for (r, c) in assign(&cost, free_tracks.len(), free_points.len(), 1.0 + 1e-9) {
                 track_of_point[free_points[c]] = Some(free_tracks[r]);
                 taken[free_tracks[r]] = true;
+            }
+        }
+
+        // A tentative track's first point of three views or more carries on, instead, the
+        // confirmed track it would have taken up without that tentative one: a marker back
+        // from hiding seen by two cameras first (which may not take the old track up) keeps
+        // its track, and the tentative one, never reported, ends.
+        let mut retired = vec![false; self.tracks.len()];
+        if self.options.two_views_keep_to_predictions {
+            for (pi, p) in points.iter().enumerate() {
+                let Some(ti) = track_of_point[pi] else { continue };
+                if self.tracks[ti].confirmed || !well_seen(p) {
+                    continue;
+                }
+                let older = (0..self.tracks.len())
+                    .filter(|&tj| self.tracks[tj].confirmed && self.tracks[tj].interrupted && !taken[tj])
+                    .map(|tj| (tj, (p.triangulated.position - predictions[tj]).norm() / gate_of(&self.tracks[tj])))
+                    .filter(|&(_, d)| d <= 1.0)
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                if let Some((tj, _)) = older {
+                    track_of_point[pi] = Some(tj);
+                    taken[tj] = true;
+                    retired[ti] = true;
+                }
             }
         }
 
@@ -207,7 +262,7 @@ impl<'a> Tracker<'a> {
         };
         for (pi, point) in points.into_iter().enumerate() {
             let position = point.triangulated.position;
-            let well_seen = point.views.len() >= 3 || !self.options.confirm_with_three_views;
+            let well_seen = well_seen(&point);
             let (id, confirmed) = if let Some(ti) = track_of_point[pi] {
                 let t = &mut self.tracks[ti];
                 let frames = frame.saturating_sub(t.last_seen).max(1) as f64;
@@ -215,14 +270,24 @@ impl<'a> Tracker<'a> {
                 t.position = position;
                 t.last_seen = frame;
                 t.missing = 0;
+                t.interrupted = false;
                 t.confirmed |= well_seen;
                 (t.id, t.confirmed)
             } else {
                 let id = self.next_id;
                 self.next_id += 1;
-                let track = Track { id, position, velocity: None, last_seen: frame, missing: 0, confirmed: well_seen };
+                let track = Track {
+                    id,
+                    position,
+                    velocity: None,
+                    last_seen: frame,
+                    missing: 0,
+                    confirmed: well_seen,
+                    interrupted: false,
+                };
                 self.tracks.push(track);
                 taken.push(true);
+                retired.push(false);
                 (id, well_seen)
             };
             report.centres_used += point.views.len();
@@ -233,10 +298,14 @@ impl<'a> Tracker<'a> {
             }
         }
         let max_gap = self.options.max_gap_frames;
-        for (t, seen) in self.tracks.iter_mut().zip(&taken) {
-            let status = if *seen {
+        for ((t, seen), &retired) in self.tracks.iter_mut().zip(&taken).zip(&retired) {
+            let status = if retired {
+                t.missing = usize::MAX;
+                TrackStatus::Lost
+            } else if *seen {
                 TrackStatus::Seen
             } else {
+                t.interrupted = true;
                 t.missing = usize::try_from(frame.saturating_sub(t.last_seen)).unwrap_or(usize::MAX);
                 if t.missing > max_gap { TrackStatus::Lost } else { TrackStatus::Predicted }
             };
