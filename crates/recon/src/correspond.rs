@@ -41,9 +41,16 @@ type Try = (Option<Point>, Vec<(usize, usize)>);
 const CONTRADICTING_CAMERAS: usize = 10;
 /// Views up to which a point can be dropped as contradicted.
 const FEW_VIEWS: usize = 7;
-/// How near another point's centre contradicts a projection, px: two markers 1.7 cm apart
-/// image 3–4 px either side of their midpoint at 4 m through a 60° lens on 2048 pixels.
+/// How near another point's centre contradicts a projection, px, at the least: two markers
+/// 1.7 cm apart image 3–4 px either side of their midpoint at 4 m through a 60° lens on 2048
+/// pixels.
 const CONTRADICTION_PX: f64 = 6.0;
+/// How near, in space at the point's depth, another point's centre contradicts its
+/// projection, world units: half the spacing of close markers (hands: 1.5–2 cm), so that the
+/// cameras nearer than 4 m, which image the two markers further apart, count too. At 6 px
+/// alone a 40-camera studio kept four in ten of its merged-blob points (0.33 % ghosts); with
+/// this 0.16 %, with 1.25 cm 0.12 % but 1 % fewer markers found.
+const CONTRADICTION_M: f64 = 0.01;
 
 #[cfg(test)]
 pub(crate) static TRIED_AGAIN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
@@ -382,8 +389,9 @@ impl<'a> Matcher<'a> {
     /// Many cameras: drops the points of few views (at most [`FEW_VIEWS`]) that more of the
     /// other cameras contradict than see them. A camera contradicts a point when no centre
     /// lies within the tolerance of its projection but a centre of another point lies within
-    /// [`CONTRADICTION_PX`]: the cameras that image two close markers (a hand's) apart
-    /// contradict the point their merged blobs in other cameras make between them. A marker
+    /// [`CONTRADICTION_PX`] or [`CONTRADICTION_M`] of it: the cameras that image two close
+    /// markers (a hand's) apart contradict the point their merged blobs in other cameras make
+    /// between them. A marker
     /// hidden from most cameras is contradicted only where another marker's image happens to
     /// be that close.
     fn drop_contradicted(&self, points: &mut Vec<Point>, centres: &[Vec<Vector2<f64>>], grids: &[Grid]) {
@@ -412,13 +420,19 @@ impl<'a> Matcher<'a> {
                         continue;
                     }
                     let (mut close, mut other) = (false, false);
-                    for k in grids[c].in_box(q.add_scalar(-CONTRADICTION_PX), q.add_scalar(CONTRADICTION_PX)) {
+                    let depth = cams[c].exterior.to_camera(&p.triangulated.position).z;
+                    let radius = if depth > 0.0 {
+                        CONTRADICTION_PX.max(cams[c].interior.fx * CONTRADICTION_M / depth)
+                    } else {
+                        CONTRADICTION_PX
+                    };
+                    for k in grids[c].in_box(q.add_scalar(-radius), q.add_scalar(radius)) {
                         let d = (centres[c][k] - q).norm();
                         if d <= tol {
                             close = true;
                             break;
                         }
-                        if d <= CONTRADICTION_PX && owner[c][k] != usize::MAX && owner[c][k] != pi {
+                        if d <= radius && owner[c][k] != usize::MAX && owner[c][k] != pi {
                             other = true;
                         }
                     }

@@ -679,26 +679,36 @@ fn the_tracks_bridge_the_same_time_at_any_rate() {
 /// markers). It is dropped; the two markers, and a marker three cameras alone see, stay.
 #[test]
 fn a_point_between_two_markers_the_other_cameras_see_apart_is_dropped() {
+    // Through 60° lenses, and through 25° ones that image the two markers 18–20 px apart
+    // (each beyond 6 px of the point between them).
+    for lens_deg in [60.0, 25.0] {
+        point_between_two_markers(lens_deg);
+    }
+}
+
+fn point_between_two_markers(lens_deg: f64) {
     let volume = Volume::cube_on_floor(4.0);
-    let rig = SimRig::around(12, Sensor::modern(60.0), &volume, RingLayout::default(), 3);
+    let rig = SimRig::around(12, Sensor::modern(lens_deg), &volume, RingLayout::default(), 3);
     let cams = &rig.cameras;
-    let a = Vec3::new(0.1, 0.2, 1.2);
+    let a = volume.centre + Vec3::new(0.05, 0.1, -0.1);
     let b = a + Vec3::new(0.0, 0.0, 0.017);
     let between = (a + b) / 2.0;
-    let alone = Vec3::new(-0.5, 0.3, 1.6);
+    let alone = volume.centre + Vec3::new(-0.2, 0.15, 0.1);
     let centres: Vec<Vec<Vector2<f64>>> = cams
         .iter()
         .enumerate()
         .map(|(i, cam)| {
             let seen: Vec<&Vec3> = if i < 3 { vec![&between, &alone] } else { vec![&a, &b] };
-            seen.into_iter().map(|x| cam.project(x).unwrap()).collect()
+            seen.into_iter().map(|x| cam.project(x).filter(|p| cam.contains(p)).expect("in view")).collect()
         })
         .collect();
     let matcher = Matcher::new(cams, CorrespondOptions::for_noise(0.1));
     let points = matcher.frame(&centres, &[]);
     let near = |x: &Vec3, d: f64| points.iter().filter(|p| (p.triangulated.position - x).norm() < d).count();
-    assert_eq!((near(&a, 0.002), near(&b, 0.002), near(&alone, 0.002)), (1, 1, 1), "{points:?}");
-    assert_eq!(near(&between, 0.004), 0, "the point between the markers: {points:?}");
+    let apart: Vec<f64> = cams.iter().map(|c| (c.project(&a).unwrap() - c.project(&b).unwrap()).norm()).collect();
+    eprintln!("{lens_deg}° lenses: the markers {apart:.1?} px apart");
+    assert_eq!((near(&a, 0.002), near(&b, 0.002), near(&alone, 0.002)), (1, 1, 1), "{lens_deg}°: {points:?}");
+    assert_eq!(near(&between, 0.004), 0, "{lens_deg}°, the point between the markers: {points:?}");
 }
 
 /// Gauss–Newton from a prediction (no eq. 7, no undistortion) ends at the point eq. 7's start
