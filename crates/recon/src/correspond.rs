@@ -39,6 +39,9 @@ type Try = (Option<Point>, Vec<(usize, usize)>);
 /// Cameras from which [`Matcher::drop_contradicted`] runs: enough that a merged blob's
 /// point has far fewer views than the cameras that see its two markers apart.
 const CONTRADICTING_CAMERAS: usize = 10;
+/// Nearer than this two points are one marker, world units: no two markers' centres are
+/// closer than their diameter (the smallest, a face's, 3 mm).
+const DUPLICATE_M: f64 = 0.003;
 /// Views up to which a point can be dropped as contradicted.
 const FEW_VIEWS: usize = 7;
 /// How near another point's centre contradicts a projection, px, at the least: two markers
@@ -381,6 +384,7 @@ impl<'a> Matcher<'a> {
             None => select(&candidates, true, &mut used, &mut points),
         }
         if n_cams >= CONTRADICTING_CAMERAS {
+            drop_duplicates(&mut points);
             self.drop_contradicted(&mut points, centres, &grids);
         }
         points
@@ -1224,6 +1228,40 @@ fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<
     (near <= far && far.is_finite()).then_some((near, far))
 }
 
+/// Many cameras: of two points nearer than [`DUPLICATE_M`] keeps the one of more views (then
+/// the lower RMS, then the earlier). Centres a point took from a marker but did not
+/// reproject within the tolerance (biased by a neighbour's or an edge's light) are left
+/// over and make a second point on the marker: 0.2 % of a 40-camera studio's points, a
+/// median 0.6 mm from the first.
+fn drop_duplicates(points: &mut Vec<Point>) {
+    let stronger = |a: &Point, b: &Point| {
+        b.views.len().cmp(&a.views.len()).then(a.triangulated.rms_px.total_cmp(&b.triangulated.rms_px))
+    };
+    // Along x, each point against those within the distance there.
+    let mut by_x: Vec<usize> = (0..points.len()).collect();
+    by_x.sort_unstable_by(|&a, &b| points[a].triangulated.position.x.total_cmp(&points[b].triangulated.position.x));
+    let mut dropped = vec![false; points.len()];
+    for (k, &i) in by_x.iter().enumerate() {
+        let pi = &points[i].triangulated.position;
+        for &j in &by_x[k + 1..] {
+            let pj = &points[j].triangulated.position;
+            if pj.x - pi.x > DUPLICATE_M {
+                break;
+            }
+            if (pj - pi).norm() < DUPLICATE_M {
+                let weaker = match stronger(&points[i], &points[j]) {
+                    std::cmp::Ordering::Greater => i,
+                    std::cmp::Ordering::Less => j,
+                    std::cmp::Ordering::Equal => i.max(j),
+                };
+                dropped[weaker] = true;
+            }
+        }
+    }
+    let mut dropped = dropped.into_iter();
+    points.retain(|_| !dropped.next().unwrap_or(false));
+}
+
 /// `x`'s bits as an integer that orders as [`f64::total_cmp`] orders the values.
 fn total_order_bits(x: f64) -> u64 {
     let bits = x.to_bits();
@@ -1498,6 +1536,38 @@ mod grid_tests {
             q.1.cmp(&p.1).then(p.2.total_cmp(&q.2))
         });
         assert_eq!(candidates.order(), expected);
+    }
+
+    /// Of two points nearer than any two markers the one of more views stays (then the lower
+    /// RMS); points 4 mm apart, and three in a row 2 mm apart of which the middle is the
+    /// strongest, keep what they should.
+    #[test]
+    fn points_nearer_than_any_two_markers_are_one() {
+        let point = |x: f64, views: usize, rms_px: f64| Point {
+            triangulated: Triangulated {
+                position: Vec3::new(x, 1.0, 1.5),
+                covariance: Matrix3::identity() * 1e-8,
+                rms_px,
+                worst_px: rms_px,
+                views,
+            },
+            views: (0..views).map(|c| (c, 0)).collect(),
+            prediction: None,
+        };
+        let kept = |points: Vec<Point>| {
+            let mut points = points;
+            drop_duplicates(&mut points);
+            points.iter().map(|p| (p.triangulated.position.x, p.views.len())).collect::<Vec<_>>()
+        };
+        // The second point on a marker, 1 mm off, of fewer views (either order).
+        assert_eq!(kept(vec![point(0.0, 12, 0.1), point(0.001, 5, 0.1)]), vec![(0.0, 12)]);
+        assert_eq!(kept(vec![point(0.001, 5, 0.1), point(0.0, 12, 0.1)]), vec![(0.0, 12)]);
+        // As many views: the lower RMS.
+        assert_eq!(kept(vec![point(0.0, 6, 0.3), point(0.0005, 6, 0.1)]), vec![(0.0005, 6)]);
+        // Two markers 4 mm apart.
+        assert_eq!(kept(vec![point(0.0, 6, 0.1), point(0.004, 6, 0.1)]).len(), 2);
+        // Three in a row 2 mm apart, the middle strongest: it alone stays.
+        assert_eq!(kept(vec![point(-0.002, 5, 0.1), point(0.0, 9, 0.1), point(0.002, 5, 0.1)]), vec![(0.0, 9)]);
     }
 
     /// The grid finds what a scan of every centre finds: the nearest unused one (ties to the
