@@ -71,8 +71,10 @@ fn trial() -> Option<Trial> {
 
 #[test]
 fn real_human_motion_is_labelled() {
-    // A well-set-up lab, and a poor one: five cameras, noisy centres, a fifth of all views lost.
-    for (cameras, noise_px, drop) in [(8, 0.2, 0.05), (5, 0.5, 0.2)] {
+    // A well-set-up lab, and a poor one: five cameras, noisy centres, a fifth of all views
+    // lost; and a studio's sixteen as poorly set up (where two-view points keep to their
+    // tracks' predictions and near points are one: 1.05 tracks a marker, 1.11 without).
+    for (cameras, noise_px, drop) in [(8, 0.2, 0.05), (5, 0.5, 0.2), (16, 0.5, 0.2)] {
         labelling_through_a_rig(cameras, noise_px, drop);
     }
 }
@@ -170,6 +172,9 @@ fn labelling_through_a_rig(cameras: usize, noise_px: f64, drop: f64) {
     );
     assert!(right >= 0.995, "{right}");
     assert!(longest_swap <= 5, "{longest_swap}");
+    if cameras >= primas_recon::MANY_CAMERAS {
+        assert!(tracks_per_marker <= 1.08, "{tracks_per_marker} tracks a marker");
+    }
 }
 
 #[test]

@@ -25,7 +25,8 @@ pub use label::{Filled, LabelOptions, Labelled, Labeller, fill_from_model, fill_
 pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};
 pub use rigid::{AxisFit, BodyFit, Pose, RigidError, fit_axis, fit_body, kabsch};
 pub use track::{
-    FrameReport, Reconstruction, TrackStatus, TrackedPoint, Tracker, TrackerOptions, fill_gaps, reconstruct,
+    FrameReport, MANY_CAMERAS, Reconstruction, TrackStatus, TrackedPoint, Tracker, TrackerOptions, fill_gaps,
+    reconstruct,
 };
 pub use triangulate::{
     Dlt, Failure, Rig, TriangulateOptions, Triangulated, View, intersect_rays, pairwise_midpoints, triangulate,
