@@ -12,6 +12,9 @@ use primas_calib::plate::{PlateObservation, PlateOptions, refine_body};
 use primas_calib::{Camera, Vec3};
 use primas_recon::{Rig, TriangulateOptions, View, pairwise_midpoints, triangulate};
 
+#[path = "support/cavity.rs"]
+mod cavity;
+
 const FRAMES: [u32; 4] = [10001, 10002, 10003, 10004];
 
 fn sequence() -> Option<PathBuf> {
@@ -137,25 +140,14 @@ fn stored_points_reproject_onto_their_targets() {
 }
 
 /// Correspondence through the tank by epipolar curves, no tracking, with OpenPTV's search
-/// settings for this experiment (`criteria.par`: depths Z −20..20 mm, its X −40..40 mm only
-/// the abscissae between which OpenPTV interpolates those depths, not a bound; a band of
-/// eps0 = 0.2 mm on the sensor = 16.7 px; this sequence's calibration leaves stored
-/// correspondences 4–12 px off in their worst view, so the reprojection gate is 12 px).
+/// settings for this experiment (`cavity::search_options`).
 /// optv 0.3.2 on the same frames (`derived/`): 1049–1085 points, 0.38–0.41 mm median ray
 /// skew, 469–495 of the stored rows.
 #[test]
 fn particles_correspond_through_the_tank() {
     let Some(dir) = sequence() else { return };
     let (cameras, frames) = load(&dir);
-    let options = primas_recon::CorrespondOptions {
-        epipolar_tol_px: 0.2 / 0.012,
-        reprojection_tol_px: 12.0,
-        volume: Some([
-            Vec3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, -0.02),
-            Vec3::new(f64::INFINITY, f64::INFINITY, 0.02),
-        ]),
-        ..Default::default()
-    };
+    let options = cavity::search_options();
     let matcher = primas_recon::Matcher::new(&cameras, options);
     let threaded = primas_recon::Matcher::new(&cameras, primas_recon::CorrespondOptions { threads: 2, ..options });
     for (f, frame) in frames.iter().enumerate() {

@@ -10,10 +10,12 @@ use std::path::Path;
 use std::time::Instant;
 
 use nalgebra::Vector2;
-use primas_calib::Vec3;
 use primas_calib::formats::openptv_points::read_targets;
 use primas_calib::formats::read_cameras;
 use primas_recon::{CorrespondOptions, Matcher};
+
+#[path = "../support/cavity.rs"]
+mod cavity;
 
 fn main() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/openptv-test-cavity/sequence");
@@ -37,16 +39,7 @@ fn main() {
                 .collect()
         })
         .collect();
-    // As `tests/openptv_cavity.rs`: criteria.par's depths, eps0 = 0.2 mm on the sensor, 12 px.
-    let options = CorrespondOptions {
-        epipolar_tol_px: 0.2 / 0.012,
-        reprojection_tol_px: 12.0,
-        volume: Some([
-            Vec3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, -0.02),
-            Vec3::new(f64::INFINITY, f64::INFINITY, 0.02),
-        ]),
-        ..Default::default()
-    };
+    let options = cavity::search_options();
     let mut reference: Option<Vec<usize>> = None;
     for t in threads {
         let matcher = Matcher::new(&cameras, CorrespondOptions { threads: t, ..options });
