@@ -395,9 +395,8 @@ impl<'a> Matcher<'a> {
     /// lies within the tolerance of its projection but a centre of another point lies within
     /// [`CONTRADICTION_PX`] or [`CONTRADICTION_M`] of it: the cameras that image two close
     /// markers (a hand's) apart contradict the point their merged blobs in other cameras make
-    /// between them. A marker
-    /// hidden from most cameras is contradicted only where another marker's image happens to
-    /// be that close.
+    /// between them. A marker hidden from most cameras is contradicted only where another
+    /// marker's image happens to be that close.
     fn drop_contradicted(&self, points: &mut Vec<Point>, centres: &[Vec<Vector2<f64>>], grids: &[Grid]) {
         let cams = self.rig.cameras;
         let mut owner: Vec<Vec<usize>> = centres.iter().map(|c| vec![usize::MAX; c.len()]).collect();
