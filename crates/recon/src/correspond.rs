@@ -1233,7 +1233,8 @@ fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<
 /// over and make a second point on the marker: 0.2 % of a 40-camera studio's points, a
 /// median 0.6 mm from the first.
 fn drop_duplicates(points: &mut Vec<Point>) {
-    let stronger = |a: &Point, b: &Point| {
+    // `Less` when `a` is kept over `b`.
+    let rank = |a: &Point, b: &Point| {
         b.views.len().cmp(&a.views.len()).then(a.triangulated.rms_px.total_cmp(&b.triangulated.rms_px))
     };
     // Along x, each point against those within the distance there.
@@ -1248,9 +1249,9 @@ fn drop_duplicates(points: &mut Vec<Point>) {
                 break;
             }
             if (pj - pi).norm() < DUPLICATE_M {
-                let weaker = match stronger(&points[i], &points[j]) {
-                    std::cmp::Ordering::Greater => i,
+                let weaker = match rank(&points[i], &points[j]) {
                     std::cmp::Ordering::Less => j,
+                    std::cmp::Ordering::Greater => i,
                     std::cmp::Ordering::Equal => i.max(j),
                 };
                 dropped[weaker] = true;

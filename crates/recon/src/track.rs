@@ -92,9 +92,6 @@ struct Track {
     /// followed, but its points are not reported, because a point seen by two cameras only
     /// can be a false intersection (a ghost) that a third camera would have refuted.
     confirmed: bool,
-    /// Not seen in the last frame processed (see
-    /// [`TrackerOptions::two_views_keep_to_predictions`]).
-    interrupted: bool,
 }
 
 impl Track {
@@ -173,6 +170,10 @@ impl<'a> Tracker<'a> {
     /// reconstruction does. A number not after the last frame's is taken as the next.
     pub fn process_frame(&mut self, frame: u64, centres: &[Vec<Vector2<f64>>]) -> FrameReport {
         let frame = frame.max(self.frame);
+        // The frame processed before this one: a track not seen in it went unseen (see
+        // `two_views_keep_to_predictions`).
+        let previous = self.frame.checked_sub(1);
+        let interrupted = |t: &Track| previous != Some(t.last_seen);
         self.frame = frame + 1;
         let dt = 1.0 / self.options.rate_hz;
         // Frames since a track was last seen; in order (one call a frame), its `missing`.
@@ -191,7 +192,7 @@ impl<'a> Tracker<'a> {
         let well_seen = |p: &Point| p.views.len() >= 3 || !self.options.confirm_with_three_views;
         let strict = self.options.two_views_keep_to_predictions;
         let may_take = |t: &Track, p: &Point, d: f64| {
-            !strict || well_seen(p) || (p.prediction.is_some() && (!t.interrupted || d <= self.options.gate))
+            !strict || well_seen(p) || (p.prediction.is_some() && (!interrupted(t) || d <= self.options.gate))
         };
         let may_join = |p: &Point| !strict || well_seen(p);
 
@@ -239,7 +240,7 @@ impl<'a> Tracker<'a> {
                     continue;
                 }
                 let older = (0..self.tracks.len())
-                    .filter(|&tj| self.tracks[tj].confirmed && self.tracks[tj].interrupted && !taken[tj])
+                    .filter(|&tj| self.tracks[tj].confirmed && interrupted(&self.tracks[tj]) && !taken[tj])
                     .map(|tj| (tj, (p.triangulated.position - predictions[tj]).norm() / gate_of(&self.tracks[tj])))
                     .filter(|&(_, d)| d <= 1.0)
                     .min_by(|a, b| a.1.total_cmp(&b.1));
@@ -270,21 +271,12 @@ impl<'a> Tracker<'a> {
                 t.position = position;
                 t.last_seen = frame;
                 t.missing = 0;
-                t.interrupted = false;
                 t.confirmed |= well_seen;
                 (t.id, t.confirmed)
             } else {
                 let id = self.next_id;
                 self.next_id += 1;
-                let track = Track {
-                    id,
-                    position,
-                    velocity: None,
-                    last_seen: frame,
-                    missing: 0,
-                    confirmed: well_seen,
-                    interrupted: false,
-                };
+                let track = Track { id, position, velocity: None, last_seen: frame, missing: 0, confirmed: well_seen };
                 self.tracks.push(track);
                 taken.push(true);
                 retired.push(false);
@@ -305,7 +297,6 @@ impl<'a> Tracker<'a> {
             } else if *seen {
                 TrackStatus::Seen
             } else {
-                t.interrupted = true;
                 t.missing = usize::try_from(frame.saturating_sub(t.last_seen)).unwrap_or(usize::MAX);
                 if t.missing > max_gap { TrackStatus::Lost } else { TrackStatus::Predicted }
             };
