@@ -367,7 +367,9 @@ struct Part {
 }
 
 impl Part {
-    fn new(cameras: usize, nuisance: std::ops::Range<usize>) -> Self {
+    /// `views(n)`: how many cameras nuisance block `n` may see at most (its `W` blocks'
+    /// room, so that a block seen by forty cameras is not reallocated five times).
+    fn new(cameras: usize, nuisance: std::ops::Range<usize>, views: impl Fn(usize) -> usize) -> Self {
         let n = nuisance.len();
         Part {
             u: vec![SMatrix::zeros(); cameras],
@@ -375,7 +377,7 @@ impl Part {
             first: nuisance.start,
             v: vec![VBlock::zeros(); n],
             gn: vec![SVector::zeros(); n],
-            w: (0..n).map(|_| Vec::with_capacity(cameras.min(8))).collect(),
+            w: nuisance.map(|k| Vec::with_capacity(views(k).min(cameras))).collect(),
         }
     }
 }
@@ -468,7 +470,7 @@ fn assemble(parts: Vec<Part>, camera_dims: &[usize]) -> Reduced {
 
 /// The normal equations from stored residual blocks (for the QR solvers and tests).
 fn build(blocks: &[ResidualBlock], camera_dims: &[usize], nuisance_dims: &[usize]) -> Reduced {
-    let mut part = Part::new(camera_dims.len(), 0..nuisance_dims.len());
+    let mut part = Part::new(camera_dims.len(), 0..nuisance_dims.len(), |_| 8);
     for b in blocks {
         accumulate(&mut part, b, camera_dims[b.camera]);
     }
@@ -514,7 +516,7 @@ fn build_fused<P: Problem>(
 ) -> Option<Reduced> {
     let n_n = nuisance_dims.len();
     let run = |range: std::ops::Range<usize>, residuals: &[usize]| -> Option<Part> {
-        let mut part = Part::new(camera_dims.len(), range);
+        let mut part = Part::new(camera_dims.len(), range, |n| layout.starts[n + 1] - layout.starts[n]);
         let mut b = ResidualBlock::zeros();
         for &i in residuals {
             if !weighted(problem, loss, i, &mut b) {
@@ -774,7 +776,7 @@ fn core_count() -> usize {
 
 /// `f` over fixed chunks of `0..n`, on up to [`core_count`]
 /// threads; results in chunk order.
-fn chunked<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
+pub(crate) fn chunked<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
     chunked_by(n, CHUNK, f)
 }
 
@@ -808,13 +810,27 @@ type SchurPart = Option<(DMatrix<f64>, DVector<f64>, Vec<VBlock>)>;
 /// Each nuisance block is factored once (`V = L Lᵀ`); with `Yₐ = L⁻¹ Wₐᵀ` the update of
 /// camera pair (a, b) is `Yₐᵀ Y_b` over the used rows and columns only, upper block
 /// triangle only: this loop is most of the time of a large problem.
+///
+/// With `dense`, the `Yₐ` of all the chunk's blocks are instead written side by side into
+/// one matrix `Y` (a row per nuisance parameter, a column per camera parameter) and the
+/// update is `YᵀY` by faer's blocked kernel, which runs at about three times the pair
+/// updates' rate where most blocks see most cameras (see [`dense_schur`]).
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
-fn schur_part(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::ops::Range<usize>) -> SchurPart {
+fn schur_part(
+    r: &Reduced,
+    nuisance_dims: &[usize],
+    damping: f64,
+    blocks: std::ops::Range<usize>,
+    dense: bool,
+) -> SchurPart {
     let n_c = r.s.nrows();
     let mut s = DMatrix::<f64>::zeros(n_c, n_c);
     let mut rhs = DVector::<f64>::zeros(n_c);
     let mut v_inv = Vec::with_capacity(blocks.len());
     let mut y: Vec<WBlock> = Vec::new();
+    let dense_rows = if dense { blocks.clone().map(|n| nuisance_dims[n]).sum() } else { 0 };
+    let mut y_dense = faer::Mat::<f64>::zeros(dense_rows, n_c);
+    let mut dense_row = 0;
     for n in blocks {
         let dim = nuisance_dims[n];
         if r.w[n].is_empty() {
@@ -854,6 +870,19 @@ fn schur_part(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::o
             }
             y.push(yc);
         }
+        if dense {
+            for ((c, _), yc) in r.w[n].iter().zip(&y) {
+                let (o, d) = (r.offsets[*c], r.dims[*c]);
+                for k in 0..dim {
+                    for (i, v) in yc.as_slice()[k * MAX_CAMERA..][..d].iter().enumerate() {
+                        y_dense[(dense_row + k, o + i)] = *v;
+                    }
+                }
+            }
+            dense_row += dim;
+            v_inv.push(l_inv.transpose() * l_inv);
+            continue;
+        }
         let data = s.as_mut_slice();
         for (ia, (ca, _)) in r.w[n].iter().enumerate() {
             let (oa, da) = (r.offsets[*ca], r.dims[*ca]);
@@ -875,7 +904,45 @@ fn schur_part(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::o
         }
         v_inv.push(l_inv.transpose() * l_inv);
     }
+    if dense {
+        use faer::linalg::matmul::triangular::{BlockStructure, matmul};
+        let upper = faer::MatMut::from_column_major_slice_mut(s.as_mut_slice(), n_c, n_c);
+        matmul(
+            upper,
+            BlockStructure::TriangularUpper,
+            faer::Accum::Replace,
+            y_dense.transpose(),
+            BlockStructure::Rectangular,
+            y_dense.as_ref(),
+            BlockStructure::Rectangular,
+            1.0,
+            faer::Par::Seq,
+        );
+    }
     Some((s, rhs, v_inv))
+}
+
+/// Camera parameters from which on [`schur_part`] may form the updates densely.
+const DENSE_SCHUR_PARAMETERS: usize = 128;
+
+/// Whether [`schur_part`] forms the updates of `blocks` densely: a camera system of at
+/// least [`DENSE_SCHUR_PARAMETERS`] (smaller ones keep the pair updates, bit for bit),
+/// whose blocks see on average a third or more of its parameter pairs (a studio's wand
+/// frame is seen by most of its cameras; a large site's points by a few). Fixed by the
+/// problem alone, so the result does not depend on the thread count.
+fn dense_schur(r: &Reduced, blocks: std::ops::Range<usize>) -> bool {
+    let n_c = r.s.nrows();
+    if n_c < DENSE_SCHUR_PARAMETERS || blocks.is_empty() {
+        return false;
+    }
+    let seen: usize = blocks
+        .clone()
+        .map(|n| {
+            let p: usize = r.w[n].iter().map(|(c, _)| r.dims[*c]).sum();
+            p * p
+        })
+        .sum();
+    3 * seen >= blocks.len() * n_c * n_c
 }
 
 /// `S[a, b] += Yₐᵀ Y_b` for one camera pair, `K` the nuisance block's dimension (the
@@ -916,7 +983,8 @@ fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMat
     }
     let mut rhs = r.g.clone();
     let mut v_inv = Vec::with_capacity(r.v.len());
-    for part in chunked(r.v.len(), |blocks| schur_part(r, nuisance_dims, damping, blocks)) {
+    let dense = dense_schur(r, 0..r.v.len());
+    for part in chunked(r.v.len(), |blocks| schur_part(r, nuisance_dims, damping, blocks, dense)) {
         let (ds, dg, vi) = part?;
         s -= ds;
         rhs -= dg;
@@ -1065,6 +1133,10 @@ pub fn solve<P: Problem>(
             cost = new_cost;
             damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
             nu = 2.0;
+            // The old system freed first: a large problem's blocks then reuse its memory
+            // rather than fault in as much again.
+            drop(reduced);
+            drop(blocks);
             (reduced, blocks) = relinearize(problem).ok_or(SolveError::InvalidStart)?;
             if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
                 converged = true;
@@ -1236,6 +1308,54 @@ mod tests {
             &nuisance_dims,
             [(&dc, &dn, "Schur"), (&qc, &qn, "block QR"), (&fc, &fn_, "faer sparse QR")],
         );
+    }
+
+    /// The dense `YᵀY` form of a chunk's Schur update equals the pair updates (to rounding),
+    /// and a studio-sized camera system with every block seeing most cameras takes it.
+    #[test]
+    fn dense_schur_update_equals_the_pair_updates() {
+        let mut seed = 5u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        // 12 cameras of 13 parameters (156 ≥ DENSE_SCHUR_PARAMETERS), 40 sticks of 5, each
+        // seen by 10 of the cameras with two residual rows each.
+        let camera_dims = vec![13; 12];
+        let nuisance_dims = vec![5; 40];
+        let mut blocks = Vec::new();
+        for n in 0..40 {
+            for c in (0..12).filter(|c| (c + n) % 6 != 0) {
+                let mut d_camera = CameraJacobian::zeros();
+                let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
+                for i in 0..2 {
+                    for j in 0..13 {
+                        d_camera[(i, j)] = rnd();
+                    }
+                    for j in 0..5 {
+                        d_nuisance[(i, j)] = rnd();
+                    }
+                }
+                let residual = SVector::<f64, 2>::new(rnd(), rnd());
+                blocks.push(ResidualBlock { camera: c, nuisance: Some(n), residual, d_camera, d_nuisance });
+            }
+        }
+        let reduced = build(&blocks, &camera_dims, &nuisance_dims);
+        assert!(dense_schur(&reduced, 0..40), "most cameras see every block: dense");
+        let (pair_s, pair_g, pair_v) = schur_part(&reduced, &nuisance_dims, 0.1, 0..40, false).unwrap();
+        let (dense_s, dense_g, dense_v) = schur_part(&reduced, &nuisance_dims, 0.1, 0..40, true).unwrap();
+        let n_c = 12 * 13;
+        let scale = pair_s.amax();
+        for j in 0..n_c {
+            for i in 0..=j {
+                assert!((pair_s[(i, j)] - dense_s[(i, j)]).abs() < 1e-12 * scale, "S[{i}, {j}]");
+            }
+        }
+        assert_eq!(pair_g, dense_g);
+        assert_eq!(pair_v, dense_v);
+        // A few cameras per block: the pair updates.
+        let sparse: Vec<ResidualBlock> = blocks.iter().filter(|b| b.camera < 3).cloned().collect();
+        assert!(!dense_schur(&build(&sparse, &camera_dims, &nuisance_dims), 0..40));
     }
 
     /// With ties (camera 1's first two parameters move with camera 0's, camera 2's second
