@@ -83,6 +83,118 @@ fn four_cameras_three_thousand_frames_from_the_automatic_start() {
     }
 }
 
+/// A studio's wand: 16 cameras (2048 × 1088 on a 4 m ring) × 2,000 frames, 0.3 px of
+/// noise, 1 % of the points 15-60 px off and 1 % of the camera frames with the wand's ends
+/// swapped. Too large to solve whole from the start, it is solved from a selection of its
+/// frames, then from every frame together: the cameras must be as good as the whole
+/// problem's covariance says (a selection's solution alone is several of its σ off), and
+/// the gross errors of the frames left out of the selection are named as those inside it.
+#[test]
+fn a_studio_wand_is_solved_from_a_selection_then_from_every_frame() {
+    let volume = Volume::cube_on_floor(4.0);
+    let rig = Rig::around(16, Sensor::modern(60.0), &volume, RingLayout::default(), 4);
+    let scene = primas_sim::wand_scene(&WAND, &volume, 2000, rig.rate_hz, 4);
+    let settings = ObserveSettings { noise_px: 0.3, ..Default::default() };
+    let obs = primas_sim::observe_scene(&rig, &scene, &settings, 4);
+    let mut observations = Vec::new();
+    let mut gross = Vec::new();
+    let mut state = 17u64;
+    let mut uniform = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for (frame, per_camera) in obs.iter().enumerate() {
+        for (camera, list) in per_camera.iter().enumerate() {
+            let swap = list.len() == 3 && uniform() < 0.01;
+            for o in list {
+                let marker = if swap { 2 - o.marker } else { o.marker };
+                let mut pixel = o.pixel;
+                if uniform() < 0.01 {
+                    let (r, a) = (15.0 + 45.0 * uniform(), std::f64::consts::TAU * uniform());
+                    pixel += nalgebra::Vector2::new(r * a.cos(), r * a.sin());
+                    gross.push(observations.len());
+                }
+                observations.push(StickObservation { frame, camera, marker, pixel });
+            }
+        }
+    }
+    let start: Vec<Camera> = rig
+        .cameras
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            c.interior.fx *= 1.01;
+            c.interior.fy *= 1.01;
+            c
+        })
+        .collect();
+    let options = WandOptions { refine_interior: true, ..WandOptions::default() };
+    let result = calibrate_wand(&start, &observations, &WAND, &options).unwrap();
+    println!(
+        "{} observations, {} frames solved of {} used ({} dropped), {} outliers ({} gross errors made), {} swapped, \
+         rms {:.3} px, wand {:?}",
+        observations.len(),
+        result.frames_solved,
+        result.frames_used,
+        result.frames_dropped,
+        result.outliers.len(),
+        gross.len(),
+        result.swapped.len(),
+        result.rms_px[1],
+        result.wand_length
+    );
+    assert!(result.frames_solved < result.frames_used, "a selection of the frames was solved first");
+    assert!(result.frames_used > 1990, "every frame is used: {}", result.frames_used);
+    // The last solve held every point of every used frame that was not set aside.
+    let in_used_frames = observations.iter().filter(|o| result.sticks[o.frame].is_some()).count();
+    assert_eq!(
+        result.report.residual_count / 2 + result.outliers.len() + result.observations_dropped,
+        in_used_frames,
+        "the final solve's points"
+    );
+    let mut worst = 0.0f64;
+    for (c, cam) in result.cameras.iter().enumerate().skip(1) {
+        let err = cam.exterior.centre() - rig.cameras[c].exterior.centre();
+        let z = err.component_div(&result.centre_std[c]).amax();
+        worst = worst.max(z);
+        assert!(z < 3.5, "camera {c}: centre {err:?} vs std {:?}", result.centre_std[c]);
+    }
+    println!("worst centre error {worst:.2} σ");
+    // The gross errors are named wherever they are (those the noise hides are under 15 px
+    // from the truth only when the error lies along the wand, so nearly all are found).
+    let named = gross.iter().filter(|i| result.outliers.binary_search(i).is_ok()).count();
+    println!("{named} of {} gross errors named", gross.len());
+    assert!(named as f64 > 0.9 * gross.len() as f64, "{named} of {} gross errors named", gross.len());
+    assert!(result.outliers.len() < 2 * gross.len() + 50, "few good points named: {}", result.outliers.len());
+}
+
+/// Two cameras side by side on a studio's ring (0.33 m apart, 4° of relative rotation),
+/// their shared markers as the start sees them (the lenses' distortion not yet known): no
+/// point of the relative-orientation search's rotation grid explained five of them at
+/// 8 px, so the link had no solution; refined from the whole epipolar consensus, it does.
+#[test]
+fn neighbours_on_a_ring_have_a_relative_orientation() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/wand/neighbours-38-39.csv"))
+        .expect("fixture");
+    let (mut x1, mut x2) = (Vec::new(), Vec::new());
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().expect("number")).collect();
+        x1.push(nalgebra::Vector2::new(v[0], v[1]));
+        x2.push(nalgebra::Vector2::new(v[2], v[3]));
+    }
+    let volume = Volume::cube_on_floor(4.0);
+    let rig = Rig::around(40, Sensor::modern(60.0), &volume, RingLayout::default(), 1);
+    let (a, b) = (&rig.cameras[38].exterior, &rig.cameras[39].exterior);
+    let truth = b.rotation * a.rotation.inverse();
+    let baseline = (b.translation - truth * a.translation).normalize();
+    let px = 1.01 * rig.cameras[38].interior.fx;
+    let candidates = primas_calib::geometry::relative_pose_candidates(&x1, &x2, 8.0 / px);
+    let best = candidates.first().expect("a relative orientation");
+    let (angle, along) = (best.rotation.angle_to(&truth).to_degrees(), best.translation.dot(&baseline));
+    println!("{} candidates; the best {angle:.3}° from the truth, baseline cosine {along:.5}", candidates.len());
+    assert!(angle < 1.0 && along > 0.98, "{angle}° off, baseline cosine {along}");
+}
+
 /// With no starting exterior at all (every camera at the origin) the start is the same.
 #[test]
 fn no_starting_exterior_and_full_mode() {

@@ -75,16 +75,38 @@ fn main() {
             result = Some(r);
         }
         let r = result.unwrap();
+        // Against the truth (the reference camera is held at its true exterior, the scale is
+        // the wand's): each camera's centre and attitude error.
+        let mut centre_mm: Vec<f64> = rig
+            .cameras
+            .iter()
+            .zip(&r.cameras)
+            .map(|(t, c)| 1000.0 * (t.exterior.centre() - c.exterior.centre()).norm())
+            .collect();
+        let attitude_mdeg = rig
+            .cameras
+            .iter()
+            .zip(&r.cameras)
+            .map(|(t, c)| 1000.0 * t.exterior.rotation.angle_to(&c.exterior.rotation).to_degrees())
+            .fold(0.0, f64::max);
+        centre_mm.sort_by(f64::total_cmp);
         let iterations = r.report.iterations.len();
         let (mean, std) = r.wand_length.unwrap();
         println!(
-            "{cameras} cameras x {frames} frames ({} observations), full mode: {:.3} s total, {iterations} iterations; final cost \
-             {:.3} px^2, rms {:.4} px, wand {mean:.5} +- {std:.5} m (score {:.3})",
+            "{cameras} cameras x {frames} frames ({} observations), full mode: {:.3} s total, {iterations} iterations, {} of {} \
+             frames solved; final cost {:.3} px^2, rms {:.4} px, wand {mean:.5} +- {std:.5} m (score {:.3})",
             observations.len(),
             best,
+            r.frames_solved,
+            r.frames_used,
             r.report.final_cost,
             r.rms_px[0],
             100.0 * std / mean
+        );
+        println!(
+            "  against the truth: camera centres median {:.3} mm, max {:.3} mm; attitudes max {attitude_mdeg:.2} mdeg",
+            centre_mm[centre_mm.len() / 2],
+            centre_mm[centre_mm.len() - 1]
         );
     }
 }

@@ -259,27 +259,57 @@ fn pose_by_rotation_search(
     }
     let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
     let mut refined = Vec::new();
-    for (r, t) in starts {
-        let e = t.cross_matrix() * r.matrix();
-        let inliers: Vec<usize> = indices.iter().copied().filter(|&i| sampson(&e, &x1[i], &x2[i]) < t2).collect();
-        if inliers.len() < 5 {
-            continue;
+    // Each start refined on the points it explains; if none explains five (a small true
+    // rotation far from every grid point at a threshold of pixels: two cameras side by side
+    // on a studio's ring), on the whole consensus instead.
+    for whole_consensus in [false, true] {
+        if whole_consensus && !refined.is_empty() {
+            break;
         }
-        let (r, t, _) = refine_pose(x1, x2, &inliers, r, t);
+        for &(r, t) in &starts {
+            let e = t.cross_matrix() * r.matrix();
+            let inliers: Vec<usize> = if whole_consensus {
+                indices.to_vec()
+            } else {
+                indices.iter().copied().filter(|&i| sampson(&e, &x1[i], &x2[i]) < t2).collect()
+            };
+            if inliers.len() < 5 {
+                continue;
+            }
+            refine_start(x1, x2, indices, &inliers, (r, t), t2, &first, &mut refined);
+        }
+    }
+    refined.sort_by(|a, b| a.0.total_cmp(&b.0));
+    refined.into_iter().map(|(_, r, t)| (r, t)).collect()
+}
+
+/// [`pose_by_rotation_search`]'s refinement of one start on `inliers`, kept (with its
+/// truncated cost over `indices`) in each decomposition that puts nearly every inlier in
+/// front of both cameras.
+#[allow(clippy::too_many_arguments)]
+fn refine_start(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    indices: &[usize],
+    inliers: &[usize],
+    (r, t): (Rotation3<f64>, Vec3),
+    t2: f64,
+    first: &Exterior,
+    refined: &mut Vec<(f64, Rotation3<f64>, Vec3)>,
+) {
+    {
+        let (r, t, _) = refine_pose(x1, x2, inliers, r, t);
         let e = t.cross_matrix() * r.matrix();
         let cost: f64 = indices.iter().map(|&i| sampson(&e, &x1[i], &x2[i]).min(t2)).sum();
         for t in [t, -t] {
             let second = Exterior { rotation: r, translation: t };
-            let front =
-                inliers.iter().filter(|&&i| triangulate(&[(&first, x1[i]), (&second, x2[i])]).is_some()).count();
+            let front = inliers.iter().filter(|&&i| triangulate(&[(first, x1[i]), (&second, x2[i])]).is_some()).count();
             // Of the four decompositions, the one with (nearly) every point in front.
             if 10 * front >= 9 * inliers.len() {
                 refined.push((cost, r, t));
             }
         }
     }
-    refined.sort_by(|a, b| a.0.total_cmp(&b.0));
-    refined.into_iter().map(|(_, r, t)| (r, t)).collect()
 }
 
 /// Levenberg–Marquardt on the Sampson distances of `indices` over a relative orientation's
@@ -580,6 +610,135 @@ fn triangulate_refracted(cameras: &[Camera], pixels: &[(usize, Vector2<f64>)]) -
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
+/// Fewest points [`resect_normalised`] accepts: a six-point DLT sample needs a margin of
+/// others to be told right from wrong.
+pub const MIN_RESECTION_POINTS: usize = 12;
+
+/// Six-point samples [`resect_normalised`] tries.
+const RESECTION_SAMPLES: usize = 200;
+
+/// A calibrated camera's exterior from world points and their normalised image coordinates
+/// (the interior known, no starting value): the registration of a new camera against points
+/// that cameras already placed triangulate, as incremental structure from motion does.
+/// Six-point DLT samples are scored by the points they put within `threshold` (normalised
+/// units) in front of the camera; the best sample's points are solved again by DLT, then
+/// Gauss–Newton on the reprojection error with a Huber loss at `threshold`. `None` with
+/// fewer than [`MIN_RESECTION_POINTS`] points, or when no sample explains half of them.
+pub fn resect_normalised(points: &[Vec3], image: &[Vector2<f64>], threshold: f64) -> Option<Exterior> {
+    let n = points.len();
+    if n < MIN_RESECTION_POINTS || image.len() != n || threshold.is_nan() || threshold <= 0.0 {
+        return None;
+    }
+    let inliers = |e: &Exterior| -> Vec<usize> {
+        (0..n)
+            .filter(|&i| {
+                let x = e.to_camera(&points[i]);
+                x.z > 0.0 && (x.xy() / x.z - image[i]).norm() < threshold
+            })
+            .collect()
+    };
+    let mut rng = Lcg(0x5E_C7);
+    let mut best: Option<Vec<usize>> = None;
+    for _ in 0..RESECTION_SAMPLES {
+        let mut sample: Vec<usize> = Vec::with_capacity(6);
+        while sample.len() < 6 {
+            let i = rng.below(n);
+            if !sample.contains(&i) {
+                sample.push(i);
+            }
+        }
+        let (obj, img): (Vec<Vec3>, Vec<Vector2<f64>>) = sample.iter().map(|&i| (points[i], image[i])).unzip();
+        let Some(e) = crate::plate::dlt(&obj, &img).and_then(|p| exterior_of_projection(&p)) else { continue };
+        let found = inliers(&e);
+        if best.as_ref().is_none_or(|b| found.len() > b.len()) {
+            best = Some(found);
+        }
+    }
+    let best = best.filter(|b| 2 * b.len() >= n && b.len() >= 6)?;
+    let (obj, img): (Vec<Vec3>, Vec<Vector2<f64>>) = best.iter().map(|&i| (points[i], image[i])).unzip();
+    let start = crate::plate::dlt(&obj, &img).and_then(|p| exterior_of_projection(&p))?;
+    Some(refine_exterior(start, points, image, threshold))
+}
+
+/// `[R | t]` from a DLT projection of normalised coordinates (`P = λ·[R | t]`): the sign of
+/// λ from `det`, `R` the nearest rotation, `λ` the mean singular value.
+fn exterior_of_projection(p: &SMatrix<f64, 3, 4>) -> Option<Exterior> {
+    let m = p.fixed_view::<3, 3>(0, 0).into_owned();
+    let sign = if m.determinant() < 0.0 { -1.0 } else { 1.0 };
+    let svd = (m * sign).svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let r = u * v_t;
+    let scale = svd.singular_values.sum() / 3.0;
+    if scale.is_nan() || scale <= 0.0 || r.determinant() <= 0.0 {
+        return None;
+    }
+    let translation = p.column(3).into_owned() * (sign / scale);
+    translation
+        .iter()
+        .all(|v| v.is_finite())
+        .then(|| Exterior { rotation: Rotation3::from_matrix_unchecked(r), translation })
+}
+
+/// Damped Gauss–Newton steps of the exterior alone in [`Exterior::perturbed`]'s chart,
+/// Huber weights at `threshold`, each step kept only if it lowers the robust cost.
+fn refine_exterior(start: Exterior, points: &[Vec3], image: &[Vector2<f64>], threshold: f64) -> Exterior {
+    let huber =
+        |s: f64| if s <= threshold * threshold { s } else { 2.0 * threshold * s.sqrt() - threshold * threshold };
+    let cost = |e: &Exterior| -> f64 {
+        points
+            .iter()
+            .zip(image)
+            .map(|(p, x)| {
+                let c = e.to_camera(p);
+                if c.z <= 0.0 { huber(1.0) } else { huber((c.xy() / c.z - x).norm_squared()) }
+            })
+            .sum()
+    };
+    let (mut e, mut current, mut damping) = (start, cost(&start), 1e-6);
+    for _ in 0..20 {
+        let mut jtj = SMatrix::<f64, 6, 6>::zeros();
+        let mut jtr = SVector::<f64, 6>::zeros();
+        for (p, x) in points.iter().zip(image) {
+            let c = e.to_camera(p);
+            if c.z <= 0.0 {
+                continue;
+            }
+            let r = x - c.xy() / c.z;
+            let s = r.norm();
+            let w = if s <= threshold { 1.0 } else { threshold / s };
+            // ∂(x/z, y/z)/∂X_cam, then ∂X_cam/∂(δω, δt) = [−[X_cam]× | I].
+            let d = SMatrix::<f64, 2, 3>::new(1.0 / c.z, 0.0, -c.x / (c.z * c.z), 0.0, 1.0 / c.z, -c.y / (c.z * c.z));
+            let cross = Matrix3::new(0.0, -c.z, c.y, c.z, 0.0, -c.x, -c.y, c.x, 0.0);
+            let mut j = SMatrix::<f64, 2, 6>::zeros();
+            j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-d * cross));
+            j.fixed_view_mut::<2, 3>(0, 3).copy_from(&d);
+            jtj += j.transpose() * j * w;
+            jtr += j.transpose() * r * w;
+        }
+        let mut improved = false;
+        while damping < 1e6 {
+            let mut a = jtj;
+            for i in 0..6 {
+                a[(i, i)] += damping * jtj[(i, i)].max(1e-12);
+            }
+            let Some(delta) = a.cholesky().map(|c| c.solve(&jtr)) else { break };
+            let next = e.perturbed(&std::array::from_fn(|i| delta[i]));
+            let c = cost(&next);
+            if c < current {
+                let small = delta.norm() < 1e-12;
+                (e, current, damping) = (next, c, (damping * 0.1).max(1e-9));
+                improved = !small;
+                break;
+            }
+            damping *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    e
+}
+
 /// The rigid motion that maps `from` onto `to` in the least-squares sense (Kabsch/Umeyama
 /// without scale): `to ≈ R·from + t`. `None` with fewer than three points or when they are
 /// collinear.
@@ -639,6 +798,43 @@ mod tests {
     fn pseudo(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    /// A camera is resected from points it sees without a start: exactly from clean points,
+    /// within the noise with 0.1 px of noise and 30 % of the points wrong.
+    #[test]
+    fn resection_with_outliers() {
+        let mut seed = 11;
+        let camera = Exterior::look_at(Vec3::new(3.0, -1.0, 1.5), Vec3::new(0.0, 0.0, 1.0), Vec3::z()).expect("valid");
+        let points: Vec<Vec3> = (0..300)
+            .map(|_| Vec3::new(2.0 * pseudo(&mut seed), 2.0 * pseudo(&mut seed), 1.0 + 2.0 * pseudo(&mut seed)))
+            .collect();
+        let clean: Vec<Vector2<f64>> = points
+            .iter()
+            .map(|p| {
+                let c = camera.to_camera(p);
+                c.xy() / c.z
+            })
+            .collect();
+        let f = 1500.0; // px
+        let exact = resect_normalised(&points, &clean, 2.0 / f).expect("resected");
+        assert!((exact.rotation.matrix() - camera.rotation.matrix()).amax() < 1e-9);
+        assert!((exact.centre() - camera.centre()).norm() < 1e-9, "centre {:?}", exact.centre());
+        let noisy: Vec<Vector2<f64>> = clean
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let noise = Vector2::new(pseudo(&mut seed), pseudo(&mut seed)) * (0.35 / f);
+                let wrong = Vector2::new(pseudo(&mut seed), pseudo(&mut seed)) * (400.0 / f);
+                if i % 10 < 3 { x + wrong } else { x + noise }
+            })
+            .collect();
+        let e = resect_normalised(&points, &noisy, 2.0 / f).expect("resected");
+        assert!((e.centre() - camera.centre()).norm() < 2e-3, "centre {:?} vs {:?}", e.centre(), camera.centre());
+        // Too few points, or none consistent: no answer rather than a wrong one.
+        assert!(resect_normalised(&points[..8], &clean[..8], 2.0 / f).is_none());
+        let scrambled: Vec<Vector2<f64>> = clean.iter().rev().copied().collect();
+        assert!(resect_normalised(&points, &scrambled, 2.0 / f).is_none());
     }
 
     /// The relative orientation is recovered exactly from clean points, and still with 20 %

@@ -730,7 +730,7 @@ fn refine(
 }
 
 /// The 11-parameter DLT `x ~ P·(X, 1)` from six or more non-coplanar points.
-fn dlt(object: &[Vec3], image: &[Vector2<f64>]) -> Option<SMatrix<f64, 3, 4>> {
+pub(crate) fn dlt(object: &[Vec3], image: &[Vector2<f64>]) -> Option<SMatrix<f64, 3, 4>> {
     if object.len() < 6 {
         return None;
     }

@@ -226,6 +226,10 @@ pub struct WandCalibration {
     pub frames_used: usize,
     /// See `frames_used`.
     pub frames_dropped: usize,
+    /// Frames the cameras were solved from: all used frames, or for a large problem an even
+    /// selection that gives every camera as many as it allows ([`SOLVE_CAMERA_PAIRS`]); the
+    /// others were each fitted to the solved cameras and screened at their outlier distances.
+    pub frames_solved: usize,
     /// Observations dropped before the solve because they could not be undistorted.
     pub observations_dropped: usize,
     /// Frames with an observation the robust loss turned down (residual beyond 5 σ).
@@ -251,6 +255,21 @@ pub struct WandCalibration {
     pub scale_known: bool,
     /// What the engine did in the last solve.
     pub report: SolveReport,
+    /// Frames a large problem's solve left out (fitted by solving once more with every frame).
+    frames_left_out: usize,
+    /// Whether the screening between the solves set points aside or swapped ends (what
+    /// makes a solution depend on its path; the frames fitted to a solution after its
+    /// selection's solve are screened by the solution alone).
+    set_aside_by_screening: bool,
+}
+
+/// Whether [`solve_sticks`] goes on from a large problem's selection of frames to every frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum EveryFrame {
+    Never,
+    Always,
+    /// When the selection's screening set nothing aside (the solution is then final).
+    IfNothingSetAside,
 }
 
 /// How a camera's exterior orientation enters the solve.
@@ -565,7 +584,18 @@ fn calibrate_sticks(
     options: &WandOptions,
     known_length: Option<KnownLength>,
 ) -> Result<WandCalibration, WandError> {
-    let first = solve_sticks(cameras, observations, positions, options, known_length, 0);
+    // A large problem's solution is solved once more from its cameras with every frame
+    // (the frames left out fitted to it first).
+    let finish = |r: Result<WandCalibration, WandError>| match r {
+        Ok(c) if c.frames_left_out > 0 => {
+            let again = WandOptions { start_from_given: true, ..options.clone() };
+            solve_sticks(&c.cameras, observations, positions, &again, known_length, 0, EveryFrame::Always)
+        }
+        r => r,
+    };
+    // A large problem whose selection's screening sets nothing aside is final once every
+    // frame is solved (polish has nothing to do), so its first solve goes on to every frame.
+    let first = solve_sticks(cameras, observations, positions, options, known_length, 0, EveryFrame::IfNothingSetAside);
     let first = polish(observations, positions, options, known_length, first);
     let suspicious = match &first {
         Err(WandError::Solver(_) | WandError::TooFewFrames { .. }) => true,
@@ -576,11 +606,19 @@ fn calibrate_sticks(
         }
     };
     if options.start_from_given || !(suspicious || observations.len() <= SMALL_PROBLEM) || cameras.len() < 2 {
-        return first;
+        return finish(first);
     }
+    // The starts are compared on their selections' frames alone.
+    let first = match first {
+        Ok(c) if c.frames_solved < c.frames_used => {
+            let again = WandOptions { start_from_given: true, ..options.clone() };
+            solve_sticks(&c.cameras, observations, positions, &again, known_length, 0, EveryFrame::Never)
+        }
+        r => r,
+    };
     let mut tried = vec![first];
     for choice in 1..START_BEAM {
-        match solve_sticks(cameras, observations, positions, options, known_length, choice) {
+        match solve_sticks(cameras, observations, positions, options, known_length, choice, EveryFrame::Never) {
             Err(WandError::NoAlternative) => break,
             r => tried.push(polish(observations, positions, options, known_length, r)),
         }
@@ -600,7 +638,7 @@ fn calibrate_sticks(
             best = Some((s, r));
         }
     }
-    best.map_or_else(|| Err(WandError::NoAlternative), |(_, r)| r)
+    finish(best.map_or_else(|| Err(WandError::NoAlternative), |(_, r)| r))
 }
 
 /// Most restarts of [`polish`].
@@ -619,13 +657,16 @@ fn polish(
     solution: Result<WandCalibration, WandError>,
 ) -> Result<WandCalibration, WandError> {
     let Ok(mut best) = solution else { return solution };
-    if best.outliers.is_empty() && best.swapped.is_empty() {
+    if !best.set_aside_by_screening {
         // Nothing was set aside: there is no path to depend on.
         return Ok(best);
     }
     let again = WandOptions { start_from_given: true, ..options.clone() };
     for _ in 0..MAX_POLISH {
-        let Ok(next) = solve_sticks(&best.cameras, observations, positions, &again, known_length, 0) else { break };
+        let Ok(next) = solve_sticks(&best.cameras, observations, positions, &again, known_length, 0, EveryFrame::Never)
+        else {
+            break;
+        };
         let common =
             best.outlier_threshold_px.iter().chain(&next.outlier_threshold_px).copied().fold(f64::INFINITY, f64::min);
         let (was, now) = (truncated_cost(&best, observations, common), truncated_cost(&next, observations, common));
@@ -662,6 +703,7 @@ fn solve_sticks(
     options: &WandOptions,
     known_length: Option<KnownLength>,
     choice: usize,
+    every_frame: EveryFrame,
 ) -> Result<WandCalibration, WandError> {
     let n_cams = cameras.len();
     let reference = options.reference_camera;
@@ -734,7 +776,21 @@ fn solve_sticks(
     is_placed[reference] = true;
     let mut freedom = vec![Freedom::Free; n_cams];
     freedom[reference] = Freedom::Held;
-    let shared = |a: usize, b: usize| normalised.iter().filter(|v| v[a].is_some() && v[b].is_some()).count();
+    // Markers each pair of cameras shares, from one bit set of markers per camera (reading
+    // every marker per candidate link cost 40 cameras ~16,000 passes over the recording).
+    let words = n_keys.div_ceil(64);
+    let mut seen_by = vec![0u64; n_cams * words];
+    for (k, views) in normalised.iter().enumerate() {
+        for (c, v) in views.iter().enumerate() {
+            if v.is_some() {
+                seen_by[c * words + k / 64] |= 1 << (k % 64);
+            }
+        }
+    }
+    let shared = |a: usize, b: usize| -> usize {
+        let (a, b) = (&seen_by[a * words..][..words], &seen_by[b * words..][..words]);
+        a.iter().zip(b).map(|(x, y)| (x & y).count_ones() as usize).sum()
+    };
     let mut links = Vec::with_capacity(n_cams.saturating_sub(1));
     for _ in 1..n_cams {
         let mut best: Option<(usize, usize, usize)> = None; // (count, parent, child)
@@ -808,10 +864,12 @@ fn solve_sticks(
             free
         })
         .collect();
-    let mut screen = Screening::new(
-        kept.iter().filter(|(_, o)| stick_of_frame[o.frame].is_some()).copied().collect(),
-        positions.len(),
-    );
+    // A large problem's cameras are solved from a selection of its frames; the rest are
+    // fitted to the solution afterwards.
+    let must_solve: Vec<usize> = known_length.map(|k| vec![k.frames.0, k.frames.1]).unwrap_or_default();
+    let solved_frames = select_frames(&kept, &stick_of_frame, n_cams, &must_solve);
+    let in_solve = |frame: usize| stick_of_frame[frame].is_some() && solved_frames.as_ref().is_none_or(|s| s[frame]);
+    let mut screen = Screening::new(kept.iter().filter(|(_, o)| in_solve(o.frame)).copied().collect(), positions.len());
     screen.active = screen
         .candidates
         .iter()
@@ -882,9 +940,54 @@ fn solve_sticks(
             break (problem, report, slot_of_stick);
         }
     };
+    // The frames' sticks before the remap: the starts of the frames left out of the solve.
+    let initial_stick: Vec<Option<StickPose>> = stick_of_frame.iter().map(|s| s.map(|s| sticks[s])).collect();
     // From here on a frame's stick is its slot in the solved problem.
     for s in &mut stick_of_frame {
         *s = s.and_then(|s| slot_of_stick[s]);
+    }
+    let frames_solved = problem.sticks.len();
+    let mut frames_left_out = 0;
+    let set_aside_by_screening = screen.active.iter().any(|a| !*a) || !screen.swapped.is_empty();
+    if let Some(solved) = &solved_frames {
+        let left: Vec<(usize, StickObservation)> =
+            kept.iter().filter(|(_, o)| initial_stick[o.frame].is_some() && !solved[o.frame]).copied().collect();
+        let go_on = match every_frame {
+            EveryFrame::Never => false,
+            EveryFrame::Always => true,
+            EveryFrame::IfNothingSetAside => !set_aside_by_screening,
+        };
+        if go_on {
+            // The frames left out, each fitted to the solved cameras, then every frame solved
+            // together from there (the screening's decisions kept).
+            let fitted = fit_left_frames(&problem.cameras, left, &initial_stick, &distances, &screen);
+            let added: usize = fitted.iter().map(|(_, _, views)| views.len()).sum();
+            screen.candidates.reserve(added);
+            screen.active.reserve(added);
+            problem.observations.reserve(added);
+            problem.sticks.reserve(fitted.len());
+            for (frame, stick, views) in fitted {
+                stick_of_frame[frame] = Some(problem.sticks.len());
+                for (i, o, outlier) in views {
+                    screen.candidates.push((i, o));
+                    screen.active.push(!outlier);
+                    if !outlier {
+                        let (stick, distance) = (problem.sticks.len(), distances[o.marker]);
+                        problem.observations.push(Obs {
+                            stick,
+                            camera: o.camera,
+                            marker: o.marker,
+                            distance,
+                            pixel: o.pixel,
+                        });
+                    }
+                }
+                problem.sticks.push(stick);
+            }
+            report = lsq::solve(&mut problem, &solve, |_| {})?;
+        } else {
+            frames_left_out = left.iter().map(|(_, o)| o.frame).collect::<std::collections::BTreeSet<_>>().len();
+        }
     }
     // Unknown distances: alternately the exact 1-D least-squares update of each (Gauss–
     // Newton on all its observations) and the engine, until they no longer move: a
@@ -1015,10 +1118,16 @@ fn solve_sticks(
         centre_std,
         sticks: sticks_out,
         frames_used,
+        frames_solved,
         frames_dropped: frames_seen.saturating_sub(frames_used),
         observations_dropped,
         frames_downweighted,
-        outliers: screen.candidates.iter().zip(&screen.active).filter(|(_, a)| !**a).map(|((i, _), _)| *i).collect(),
+        outliers: {
+            let mut o: Vec<usize> =
+                screen.candidates.iter().zip(&screen.active).filter(|(_, a)| !**a).map(|((i, _), _)| *i).collect();
+            o.sort_unstable();
+            o
+        },
         swapped: {
             let mut s = screen.swapped.clone();
             s.sort_unstable();
@@ -1029,7 +1138,219 @@ fn solve_sticks(
         positions: distances.iter().map(|d| d + positions[0]).collect(),
         scale_known,
         report,
+        frames_left_out,
+        set_aside_by_screening,
     })
+}
+
+/// Camera pairs summed over a problem's frames (a frame's share of a Gauss–Newton step's
+/// Schur complement grows with the pairs of cameras that see it) above which the cameras
+/// are solved from a selection of the frames: a studio's 40 cameras × 30,000 frames are
+/// 2.7 M pairs, the PRIMAS rig's 6 × 3,000 about 60,000.
+pub const SOLVE_CAMERA_PAIRS: usize = 150_000;
+
+/// For a problem above [`SOLVE_CAMERA_PAIRS`], the frames to solve the cameras from: taken
+/// in bit-reversed order (every prefix spread evenly over the recording), a frame joins
+/// while one of its cameras has fewer than a quota, the largest quota whose frames stay
+/// within the budget; `must` frames always join. `None`: solve every frame.
+fn select_frames(
+    kept: &[(usize, StickObservation)],
+    stick_of_frame: &[Option<usize>],
+    n_cams: usize,
+    must: &[usize],
+) -> Option<Vec<bool>> {
+    let n_frames = stick_of_frame.len();
+    let mut cams: Vec<Vec<usize>> = vec![Vec::new(); n_frames];
+    for (_, o) in kept.iter().filter(|(_, o)| stick_of_frame[o.frame].is_some()) {
+        cams[o.frame].push(o.camera);
+    }
+    for c in &mut cams {
+        c.sort_unstable();
+        c.dedup();
+    }
+    let pairs = |f: usize| cams[f].len() * (cams[f].len() + 1) / 2;
+    if (0..n_frames).map(pairs).sum::<usize>() <= SOLVE_CAMERA_PAIRS {
+        return None;
+    }
+    let bits = usize::BITS - n_frames.leading_zeros();
+    let order: Vec<usize> =
+        (0..1usize << bits).map(|i| i.reverse_bits() >> (usize::BITS - bits)).filter(|&f| f < n_frames).collect();
+    let select = |quota: usize| -> (Vec<bool>, usize) {
+        let mut count = vec![0usize; n_cams];
+        let mut chosen = vec![false; n_frames];
+        let mut cost = 0;
+        for &f in must.iter().chain(&order) {
+            if f >= n_frames || chosen[f] || cams[f].is_empty() {
+                continue;
+            }
+            if must.contains(&f) || cams[f].iter().any(|&c| count[c] < quota) {
+                chosen[f] = true;
+                cost += pairs(f);
+                for &c in &cams[f] {
+                    count[c] += 1;
+                }
+            }
+        }
+        (chosen, cost)
+    };
+    let (mut lo, mut hi) = (1, n_frames);
+    while lo < hi {
+        let mid = lo + (hi - lo).div_ceil(2);
+        if select(mid).1 <= SOLVE_CAMERA_PAIRS {
+            lo = mid;
+        } else {
+            hi = mid - 1;
+        }
+    }
+    Some(select(lo).0)
+}
+
+/// A frame fitted to solved cameras: its index, its stick, and each of its observations
+/// (input index, observation, whether it is an outlier).
+type FittedFrame = (usize, StickPose, Vec<(usize, StickObservation, bool)>);
+
+/// The frames a large problem's solve left out ([`select_frames`]), each fitted to the
+/// solved cameras: its initial stick fitted with a Huber loss at 1.5 σ of the solve; its
+/// observations beyond their camera's outlier distance set aside and the stick fitted again
+/// without them. A frame whose kept markers no longer determine its stick (two markers of
+/// two views, one for a single marker) is dropped. Swapped ends are not looked for here:
+/// both ends of a camera's swapped view are set aside.
+fn fit_left_frames(
+    cameras: &[Camera],
+    left: Vec<(usize, StickObservation)>,
+    initial_stick: &[Option<StickPose>],
+    distances: &[f64],
+    screen: &Screening,
+) -> Vec<FittedFrame> {
+    let Some(&filler) = left.first() else { return Vec::new() };
+    // Grouped by frame, in input order within each (a counting sort).
+    let n_frames = initial_stick.len();
+    let mut starts = vec![0usize; n_frames + 1];
+    for (_, o) in &left {
+        starts[o.frame + 1] += 1;
+    }
+    for f in 0..n_frames {
+        starts[f + 1] += starts[f];
+    }
+    let mut next = starts.clone();
+    let mut grouped = vec![filler; left.len()];
+    for &(i, o) in &left {
+        grouped[next[o.frame]] = (i, o);
+        next[o.frame] += 1;
+    }
+    drop(left);
+    let frames: Vec<&[(usize, StickObservation)]> =
+        (0..n_frames).filter(|&f| starts[f + 1] > starts[f]).map(|f| &grouped[starts[f]..starts[f + 1]]).collect();
+    let point_only = distances.len() == 1;
+    let huber = (1.5 * screen.sigma).max(1e-6);
+    let fit = |start: StickPose, views: &[&(usize, StickObservation)]| {
+        let views: Vec<(usize, f64, Vector2<f64>)> =
+            views.iter().map(|(_, o)| (o.camera, distances[o.marker], o.pixel)).collect();
+        fit_stick_to_cameras(cameras, &views, start, point_only, huber)
+    };
+    let beyond = |stick: &StickPose, o: &StickObservation| {
+        let threshold = screen.thresholds.get(o.camera).copied().unwrap_or(f64::INFINITY);
+        cameras[o.camera].project(&stick.marker(distances[o.marker])).is_none_or(|p| (p - o.pixel).norm() > threshold)
+    };
+    lsq::chunked(frames.len(), |range| {
+        let mut out = Vec::new();
+        for members in &frames[range] {
+            let frame = members[0].1.frame;
+            let all: Vec<&(usize, StickObservation)> = members.iter().collect();
+            let Some(first) = initial_stick[frame].and_then(|s| fit(s, &all)) else { continue };
+            let outlier: Vec<bool> = members.iter().map(|(_, o)| beyond(&first, o)).collect();
+            let good: Vec<&(usize, StickObservation)> =
+                all.iter().zip(&outlier).filter(|(_, bad)| !**bad).map(|(v, _)| *v).collect();
+            let stick = if good.len() == all.len() { Some(first) } else { fit(first, &good) };
+            let mut seen = vec![0usize; distances.len()];
+            for (_, o) in &good {
+                seen[o.marker] += 1;
+            }
+            let needed = if point_only { 1 } else { 2 };
+            if let Some(stick) = stick.filter(|_| seen.iter().filter(|&&n| n >= 2).count() >= needed) {
+                let views = members.iter().zip(&outlier).map(|(&(i, o), &bad)| (i, o, bad)).collect();
+                out.push((frame, stick, views));
+            }
+        }
+        out
+    })
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// Gauss–Newton steps of [`fit_stick_to_cameras`] at most: from a start a few centimetres
+/// off, a stick seen by calibrated cameras is converged within three (the joint solve
+/// that follows polishes it).
+const FIT_STICK_STEPS: usize = 3;
+
+/// One stick (or point) fitted to held cameras: damped Gauss–Newton on its five (three)
+/// parameters, Huber weights at `huber` px, each step kept only if it lowers the cost.
+/// `views`: (camera, distance along the stick, pixel). `None` if no view projects.
+fn fit_stick_to_cameras(
+    cameras: &[Camera],
+    views: &[(usize, f64, Vector2<f64>)],
+    start: StickPose,
+    point_only: bool,
+    huber: f64,
+) -> Option<StickPose> {
+    let rho = |s: f64| if s <= huber * huber { s } else { 2.0 * huber * s.sqrt() - huber * huber };
+    let cost = |stick: &StickPose| -> Option<f64> {
+        views
+            .iter()
+            .map(|(c, d, px)| cameras[*c].project(&stick.marker(*d)).map(|p| rho((p - px).norm_squared())))
+            .sum()
+    };
+    let dims = if point_only { 3 } else { 5 };
+    let (mut stick, mut current, mut damping) = (start, cost(&start)?, 1e-6);
+    for _ in 0..FIT_STICK_STEPS {
+        let mut jtj = nalgebra::SMatrix::<f64, 5, 5>::zeros();
+        let mut jtr = nalgebra::SVector::<f64, 5>::zeros();
+        let basis = tangent_basis(&stick.direction);
+        for (c, d, px) in views {
+            let (pixel, d_point) = cameras[*c].project_with_point_jacobian(&stick.marker(*d))?;
+            let r = px - pixel;
+            let s = r.norm();
+            let w = if s <= huber { 1.0 } else { huber / s };
+            let mut j = nalgebra::SMatrix::<f64, 2, 5>::zeros();
+            j.fixed_view_mut::<2, 3>(0, 0).copy_from(&d_point);
+            if !point_only {
+                for (k, b) in basis.iter().enumerate() {
+                    j.set_column(3 + k, &(d_point * (b * *d)));
+                }
+            }
+            jtj += j.transpose() * j * w;
+            jtr += j.transpose() * r * w;
+        }
+        for i in dims..5 {
+            jtj[(i, i)] = 1.0;
+        }
+        let mut improved = false;
+        while damping < 1e6 {
+            let mut a = jtj;
+            for i in 0..dims {
+                a[(i, i)] += damping * jtj[(i, i)].max(1e-12);
+            }
+            let Some(step) = a.cholesky().map(|f| f.solve(&jtr)) else { break };
+            let mut next = stick;
+            next.origin += Vec3::new(step[0], step[1], step[2]);
+            if !point_only {
+                next.direction = (stick.direction + basis[0] * step[3] + basis[1] * step[4]).normalize();
+            }
+            match cost(&next) {
+                Some(c) if c < current => {
+                    improved = c < current * (1.0 - 1e-9);
+                    (stick, current, damping) = (next, c, (damping * 0.1).max(1e-9));
+                    break;
+                }
+                _ => damping *= 10.0,
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    Some(stick)
 }
 
 /// Rounds of solving and screening the observations at most (each round re-solves from the
@@ -1285,7 +1606,7 @@ fn determined_sticks<'a>(
 }
 
 /// How well a partial start explains the observations of its placed cameras (`include`)
-/// once refined a little: the sticks triangulated, a few damped Gauss–Newton steps with
+/// once refined a little, and the refined cameras: the sticks triangulated, a few damped Gauss–Newton steps with
 /// the interiors held and a Huber loss, then Σ min(r², T²) over every observation of the
 /// placed cameras (T² where its frame has no stick). Two-view solutions are tens of degrees
 /// off under pixels of noise; refined, the right one explains the third view and the
@@ -1298,7 +1619,7 @@ fn refined_start_cost(
     observations: &[(usize, StickObservation)],
     normalised: &[Vec<Option<Vector2<f64>>>],
     distances: &[f64],
-) -> f64 {
+) -> (f64, Option<Vec<Camera>>) {
     let t2 = START_TRUNCATION_PX * START_TRUNCATION_PX;
     let markers = distances.len();
     let point_only = markers == 1;
@@ -1314,7 +1635,7 @@ fn refined_start_cost(
         .filter_map(|o| Obs::of(o, &stick_of_frame, &slot_of_stick, distances))
         .collect();
     if in_use.len() < 3 {
-        return f64::INFINITY;
+        return (f64::INFINITY, None);
     }
     let freedom = (0..cameras.len())
         .map(|c| {
@@ -1342,9 +1663,10 @@ fn refined_start_cost(
     let options =
         SolveOptions { max_iterations: START_REFINEMENT_STEPS, loss: Loss::Huber(2.0), ..SolveOptions::default() };
     if lsq::solve(&mut problem, &options, |_| {}).is_err() {
-        return f64::INFINITY;
+        return (f64::INFINITY, None);
     }
-    own.iter()
+    let cost = own
+        .iter()
         .map(|o| {
             let Some(slot) = stick_of_frame[o.frame].and_then(|s| slot_of_stick[s]) else { return t2 };
             let stick = &problem.sticks[slot];
@@ -1355,7 +1677,8 @@ fn refined_start_cost(
                 .project(&stick.marker(distances[o.marker]))
                 .map_or(t2, |p| (p - o.pixel).norm_squared().min(t2))
         })
-        .sum()
+        .sum();
+    (cost, Some(problem.cameras))
 }
 
 /// Damped Gauss–Newton steps of [`refined_start_cost`].
@@ -1412,10 +1735,30 @@ fn start_from_relative_orientations(
     };
     let mut states: Vec<(f64, Vec<Camera>)> = vec![(0.0, cameras.to_vec())];
     for (k, &(parent, child)) in links.iter().enumerate() {
-        let link = link_consensus(cameras, normalised, markers, (parent, child), inlier_threshold_px)?;
         let mut next = Vec::new();
-        for (_, state) in &states {
-            for (spread, exterior) in placements(state, &is_placed, normalised, &link, distances, k == 0) {
+        // Enough cameras placed: the child is resected against the markers they triangulate.
+        let mut unresected = Vec::new();
+        for (score, state) in &states {
+            let resected = (k >= RESECTION_AFTER_LINKS)
+                .then(|| resected_child(state, &is_placed, child, &sample_observations, &sample_normalised, distances))
+                .flatten();
+            match resected {
+                Some((cost, exterior)) => {
+                    let mut extended = state.clone();
+                    extended[child].exterior = exterior;
+                    next.push((score + cost, extended));
+                }
+                None => unresected.push(state),
+            }
+        }
+        let link = if unresected.is_empty() {
+            None
+        } else {
+            Some(link_consensus(cameras, normalised, markers, (parent, child), inlier_threshold_px)?)
+        };
+        for state in unresected {
+            let Some(link) = &link else { break };
+            for (spread, exterior) in placements(state, &is_placed, normalised, link, distances, k == 0) {
                 let mut extended = state.clone();
                 extended[child].exterior = exterior;
                 let score = if k == 0 {
@@ -1424,7 +1767,7 @@ fn start_from_relative_orientations(
                     let mut include = is_placed.clone();
                     include[child] = true;
                     let sphere = (distances.len() == 1).then_some(links[0].1);
-                    refined_start_cost(
+                    let (score, refined) = refined_start_cost(
                         &extended,
                         &include,
                         reference,
@@ -1432,7 +1775,16 @@ fn start_from_relative_orientations(
                         &sample_observations,
                         &sample_normalised,
                         distances,
-                    )
+                    );
+                    // The cameras that later ones are resected against: refined, since
+                    // chained two-view solutions misplace the markers by centimetres.
+                    if k + 1 == RESECTION_AFTER_LINKS
+                        && links.len() > RESECTION_AFTER_LINKS
+                        && let Some(refined) = refined
+                    {
+                        extended = refined;
+                    }
+                    score
                 };
                 next.push((score, extended));
             }
@@ -1446,6 +1798,59 @@ fn start_from_relative_orientations(
         is_placed[child] = true;
     }
     states.into_iter().nth(choice).map(|(_, s)| s).ok_or(WandError::NoAlternative)
+}
+
+/// Links solved from their two views before the next cameras are resected instead: six
+/// cameras placed (the PRIMAS rig's whole start), their markers triangulate well enough to
+/// place every further camera directly, without a two-view ambiguity to search.
+const RESECTION_AFTER_LINKS: usize = 5;
+
+/// The child's exterior resected against the markers of the sample's frames that the placed
+/// cameras triangulate (two views or more), with the child's truncated reprojection cost
+/// (px², [`START_TRUNCATION_PX`]); `None` when too few are seen or no consistent pose is
+/// found (the link is then solved from its two views).
+fn resected_child(
+    state: &[Camera],
+    is_placed: &[bool],
+    child: usize,
+    observations: &[(usize, StickObservation)],
+    normalised: &[Vec<Option<Vector2<f64>>>],
+    distances: &[f64],
+) -> Option<(f64, crate::camera::Exterior)> {
+    let markers = distances.len().max(1);
+    let mut points = Vec::new();
+    let mut image = Vec::new();
+    let mut views = Vec::new();
+    for (_, o) in observations.iter().filter(|(_, o)| o.camera == child) {
+        let key = o.frame * markers + o.marker;
+        let Some(n) = normalised.get(key).and_then(|v| v[child]) else { continue };
+        views.clear();
+        views.extend(
+            (0..state.len())
+                .filter(|&c| is_placed[c])
+                .filter_map(|c| normalised[key][c].map(|m| (&state[c].exterior, m))),
+        );
+        if views.len() < 2 {
+            continue;
+        }
+        if let Some(x) = triangulate_in_front(&views) {
+            points.push(x);
+            image.push(n);
+        }
+    }
+    let px = focal_px(&state[child]).max(1e-9);
+    let exterior = crate::geometry::resect_normalised(&points, &image, START_TRUNCATION_PX / px);
+    let exterior = exterior?;
+    let t2 = START_TRUNCATION_PX * START_TRUNCATION_PX;
+    let cost = points
+        .iter()
+        .zip(&image)
+        .map(|(x, n)| {
+            let c = exterior.to_camera(x);
+            if c.z <= 0.0 { t2 } else { ((c.xy() / c.z - n) * px).norm_squared().min(t2) }
+        })
+        .sum();
+    Some((cost, exterior))
 }
 
 /// The two-view solutions of one link, with the correspondences they were found from.
