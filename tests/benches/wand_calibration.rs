@@ -5,11 +5,12 @@
 //!
 //! Run: `cargo bench -p primas-tests --bench wand_calibration` (`-- 40x30000`: the studio's
 //! 40 cameras (2048 × 1088 on a 4 m ring) × 30,000 frames instead, timed once; any
-//! `CAMERASxFRAMES`).
+//! `CAMERASxFRAMES`; `--solvers`: each configuration with every linear solver, which must
+//! reach the same minimum).
 
 use std::time::Instant;
 
-use primas_calib::lsq::SolveOptions;
+use primas_calib::lsq::{LinearSolver, SolveOptions};
 use primas_calib::wand::{StickObservation, WandOptions, calibrate_wand};
 use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
 
@@ -24,6 +25,7 @@ fn main() {
         })
         .collect();
     let configurations = if chosen.is_empty() { vec![(6, 3000), (6, 10_000), (6, 50_000)] } else { chosen };
+    let solvers = std::env::args().any(|a| a == "--solvers");
     for (cameras, frames) in configurations {
         // The PRIMAS rig in a 3 m volume; more cameras: a studio's (2048 × 1088, 4 m).
         let (volume, sensor) = if cameras <= 8 {
@@ -60,6 +62,29 @@ fn main() {
             solve: SolveOptions { loss: primas_calib::lsq::Loss::Squared, ..SolveOptions::default() },
             ..WandOptions::default()
         };
+        if solvers {
+            // Every linear solver from the same start: the same minimum (the QR solvers hold
+            // every residual block; faer's sparse QR is quadratic in the recordings).
+            let mut costs = Vec::new();
+            for solver in [LinearSolver::Schur, LinearSolver::BlockQr, LinearSolver::SparseQr] {
+                let options =
+                    WandOptions { solve: SolveOptions { linear_solver: solver, ..options.solve }, ..options.clone() };
+                let t = Instant::now();
+                let r = calibrate_wand(&start, &observations, &wand, &options).unwrap();
+                println!(
+                    "{cameras} cameras x {frames} frames, {solver:?}: {:.3} s, final cost {:.9} px^2, {} of {} frames solved first",
+                    t.elapsed().as_secs_f64(),
+                    r.report.final_cost,
+                    r.frames_solved,
+                    r.frames_used
+                );
+                costs.push(r.report.final_cost);
+            }
+            let spread = costs.iter().fold(0.0f64, |m, c| m.max((c / costs[0] - 1.0).abs()));
+            println!("  largest relative difference of the final costs: {spread:.2e}");
+            assert!(spread < 1e-9, "the linear solvers reach different minima: {costs:?}");
+            continue;
+        }
         // Best of five of each (this machine is a shared VM: single runs vary by ±20 %); once
         // for more than a million observations or a studio's rig.
         let runs = if observations.len() > 1_000_000 || cameras > 6 { 1 } else { 5 };

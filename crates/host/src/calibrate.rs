@@ -275,6 +275,12 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
             100.0 * std / mean
         ));
     }
+    if cal.frames_solved < cal.frames_used {
+        notes.push(format!(
+            "cameras first solved from an even selection of {} of the {} frames, then from every frame",
+            cal.frames_solved, cal.frames_used
+        ));
+    }
     if !cal.outliers.is_empty() || !cal.swapped.is_empty() {
         notes.push(format!(
             "{} observations set aside as outliers (beyond {} px), {} camera frames with the wand ends swapped",

@@ -1119,6 +1119,13 @@ impl PyWandCalibration {
         self.inner.frames_used
     }
 
+    /// Frames the cameras were first solved from: all used frames, or for a studio-sized
+    /// problem an even selection, before every frame was solved together.
+    #[getter]
+    fn frames_solved(&self) -> usize {
+        self.inner.frames_solved
+    }
+
     /// Frames with observations that could not be used (fewer than two cameras, or not
     /// triangulable with the initial cameras).
     #[getter]

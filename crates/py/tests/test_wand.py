@@ -59,6 +59,7 @@ def test_calibrate_wand_recovers_the_rig():
     start = [cams[0]] + [primas.Camera(604, 288, c.K, c.dist, [0, 0, 0], [0, 0, 0]) for c in cams[1:]]
     r = primas.calibrate_wand(start, obs, wand)
     assert r.frames_used > 1400
+    assert r.frames_solved == r.frames_used  # a small problem is solved whole
     mean, std = r.wand_length
     assert abs(mean - 0.5) < 1e-3 and r.wand_score < 1.0, r
     for c in range(1, 4):
