@@ -1285,7 +1285,8 @@ fn fit_left_frames(
 const FIT_STICK_STEPS: usize = 3;
 
 /// One stick (or point) fitted to held cameras: damped Gauss–Newton on its five (three)
-/// parameters, Huber weights at `huber` px, each step kept only if it lowers the cost.
+/// parameters, Huber weights at `huber` px, each step kept only if it lowers the cost (the
+/// pass that prices a step also linearises at it).
 /// `views`: (camera, distance along the stick, pixel). `None` if no view projects.
 fn fit_stick_to_cameras(
     cameras: &[Camera],
@@ -1294,24 +1295,19 @@ fn fit_stick_to_cameras(
     point_only: bool,
     huber: f64,
 ) -> Option<StickPose> {
-    let rho = |s: f64| if s <= huber * huber { s } else { 2.0 * huber * s.sqrt() - huber * huber };
-    let cost = |stick: &StickPose| -> Option<f64> {
-        views
-            .iter()
-            .map(|(c, d, px)| cameras[*c].project(&stick.marker(*d)).map(|p| rho((p - px).norm_squared())))
-            .sum()
-    };
+    type Normal = (f64, nalgebra::SMatrix<f64, 5, 5>, nalgebra::SVector<f64, 5>);
     let dims = if point_only { 3 } else { 5 };
-    let (mut stick, mut current, mut damping) = (start, cost(&start)?, 1e-6);
-    for _ in 0..FIT_STICK_STEPS {
-        let mut jtj = nalgebra::SMatrix::<f64, 5, 5>::zeros();
-        let mut jtr = nalgebra::SVector::<f64, 5>::zeros();
+    // One pass over the views: the robust cost and the normal equations at `stick`.
+    let evaluate = |stick: &StickPose| -> Option<Normal> {
         let basis = tangent_basis(&stick.direction);
+        let (mut cost, mut jtj, mut jtr) =
+            (0.0, nalgebra::SMatrix::<f64, 5, 5>::zeros(), nalgebra::SVector::<f64, 5>::zeros());
         for (c, d, px) in views {
             let (pixel, d_point) = cameras[*c].project_with_point_jacobian(&stick.marker(*d))?;
             let r = px - pixel;
             let s = r.norm();
-            let w = if s <= huber { 1.0 } else { huber / s };
+            let (rho, w) = if s <= huber { (s * s, 1.0) } else { (2.0 * huber * s - huber * huber, huber / s) };
+            cost += rho;
             let mut j = nalgebra::SMatrix::<f64, 2, 5>::zeros();
             j.fixed_view_mut::<2, 3>(0, 0).copy_from(&d_point);
             if !point_only {
@@ -1325,6 +1321,11 @@ fn fit_stick_to_cameras(
         for i in dims..5 {
             jtj[(i, i)] = 1.0;
         }
+        Some((cost, jtj, jtr))
+    };
+    let (mut stick, mut damping) = (start, 1e-6);
+    let (mut current, mut jtj, mut jtr) = evaluate(&start)?;
+    for _ in 0..FIT_STICK_STEPS {
         let mut improved = false;
         while damping < 1e6 {
             let mut a = jtj;
@@ -1335,12 +1336,13 @@ fn fit_stick_to_cameras(
             let mut next = stick;
             next.origin += Vec3::new(step[0], step[1], step[2]);
             if !point_only {
+                let basis = tangent_basis(&stick.direction);
                 next.direction = (stick.direction + basis[0] * step[3] + basis[1] * step[4]).normalize();
             }
-            match cost(&next) {
-                Some(c) if c < current => {
+            match evaluate(&next) {
+                Some((c, j, r)) if c < current => {
                     improved = c < current * (1.0 - 1e-9);
-                    (stick, current, damping) = (next, c, (damping * 0.1).max(1e-9));
+                    (stick, current, jtj, jtr, damping) = (next, c, j, r, (damping * 0.1).max(1e-9));
                     break;
                 }
                 _ => damping *= 10.0,
