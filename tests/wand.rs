@@ -257,6 +257,45 @@ fn single_marker_with_and_without_a_known_length() {
     }
 }
 
+/// One marker waved through a studio (16 cameras × 6,000 frames): too large to solve whole
+/// from its start, it is solved from a selection of frames that keeps the two frames of the
+/// known length, then from every frame, and the length sets the scale.
+#[test]
+fn a_single_marker_through_a_studio_keeps_its_known_length() {
+    let volume = Volume::cube_on_floor(4.0);
+    let rig = Rig::around(16, Sensor::modern(60.0), &volume, RingLayout::default(), 6);
+    let scene = primas_sim::wand_scene(&WAND, &volume, 6000, rig.rate_hz, 6);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 6);
+    let mut single = Vec::new();
+    for (frame, per_camera) in obs.iter().enumerate() {
+        for (camera, list) in per_camera.iter().enumerate() {
+            for o in list.iter().filter(|o| o.marker == 0) {
+                single.push(StickObservation { frame, camera, marker: 0, pixel: o.pixel });
+            }
+        }
+    }
+    // Two frames far apart in time: the selection keeps them whatever its quota.
+    let (a, b) = (17, 4321);
+    let length = (scene.frames[a].markers[0].unwrap() - scene.frames[b].markers[0].unwrap()).norm();
+    let known = KnownLength { frames: (a, b), length };
+    let result = calibrate_single_marker(&rig.cameras, &single, Some(known), &WandOptions::default()).unwrap();
+    println!(
+        "{} observations: {} frames solved of {} used; rms {:.3} px",
+        single.len(),
+        result.frames_solved,
+        result.frames_used,
+        result.rms_px[1]
+    );
+    assert!(result.scale_known);
+    assert!(result.frames_solved < result.frames_used && result.frames_used > 5900);
+    let mut worst = 0.0f64;
+    for c in 1..16 {
+        worst = worst.max((result.cameras[c].exterior.centre() - rig.cameras[c].exterior.centre()).norm());
+    }
+    println!("worst camera centre error {:.3} mm", 1e3 * worst);
+    assert!(worst < 5e-3, "worst camera centre {worst} m from the truth");
+}
+
 /// Bad input names what and where.
 #[test]
 fn bad_input_is_named() {
