@@ -296,6 +296,35 @@ fn a_single_marker_through_a_studio_keeps_its_known_length() {
     assert!(worst < 5e-3, "worst camera centre {worst} m from the truth");
 }
 
+/// A wand marker at an unknown position, in a studio too large to solve whole: estimated on
+/// the selection of frames, held while every frame is solved.
+#[test]
+fn an_unknown_distance_in_a_studio() {
+    let volume = Volume::cube_on_floor(4.0);
+    let rig = Rig::around(16, Sensor::modern(60.0), &volume, RingLayout::default(), 8);
+    let scene = primas_sim::wand_scene(&WAND, &volume, 2000, rig.rate_hz, 8);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 8);
+    let mut observations = Vec::new();
+    for (frame, per_camera) in obs.iter().enumerate() {
+        for (camera, list) in per_camera.iter().enumerate() {
+            for o in list {
+                observations.push(StickObservation { frame, camera, marker: o.marker, pixel: o.pixel });
+            }
+        }
+    }
+    let t = std::time::Instant::now();
+    let result = calibrate_wand(&rig.cameras, &observations, &[0.0, f64::NAN, 0.5], &WandOptions::default()).unwrap();
+    println!(
+        "middle marker at {:.6} m (true 0.2); {} of {} frames solved first; {:.1} s",
+        result.positions[1],
+        result.frames_solved,
+        result.frames_used,
+        t.elapsed().as_secs_f64()
+    );
+    assert!(result.frames_solved < result.frames_used);
+    assert!((result.positions[1] - 0.2).abs() < 2e-4, "middle marker at {}", result.positions[1]);
+}
+
 /// Bad input names what and where.
 #[test]
 fn bad_input_is_named() {

@@ -953,6 +953,43 @@ fn solve_sticks(
     for s in &mut stick_of_frame {
         *s = s.and_then(|s| slot_of_stick[s]);
     }
+    // Unknown distances: alternately the exact 1-D least-squares update of each (Gauss–
+    // Newton on all its observations) and the engine, until they no longer move: a
+    // stationary point of the joint problem (a large problem's on its selection of frames;
+    // every frame is then solved with the estimates held).
+    if unknown.iter().any(|u| *u) {
+        for _ in 0..20 {
+            let mut largest = 0.0f64;
+            for m in (0..distances.len()).filter(|&m| unknown[m]) {
+                for _ in 0..3 {
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for o in problem.observations.iter().filter(|o| o.marker == m) {
+                        let s = &problem.sticks[o.stick];
+                        let Some(p) = problem.cameras[o.camera].project_with_jacobians(&s.marker(o.distance)) else {
+                            continue;
+                        };
+                        let j = p.d_point * s.direction;
+                        num += j.dot(&(o.pixel - p.pixel));
+                        den += j.norm_squared();
+                    }
+                    if den <= 0.0 {
+                        break;
+                    }
+                    let step = num / den;
+                    distances[m] += step;
+                    largest = largest.max(step.abs());
+                    for o in problem.observations.iter_mut().filter(|o| o.marker == m) {
+                        o.distance = distances[m];
+                    }
+                }
+            }
+            report = lsq::solve(&mut problem, &solve, |_| {})?;
+            if largest < 1e-9 {
+                break;
+            }
+        }
+    }
+
     let frames_solved = problem.sticks.len();
     let mut frames_left_out = 0;
     let set_aside_by_screening = screen.active.iter().any(|a| !*a) || !screen.swapped.is_empty();
@@ -996,42 +1033,6 @@ fn solve_sticks(
             frames_left_out = left.iter().map(|(_, o)| o.frame).collect::<std::collections::BTreeSet<_>>().len();
         }
     }
-    // Unknown distances: alternately the exact 1-D least-squares update of each (Gauss–
-    // Newton on all its observations) and the engine, until they no longer move: a
-    // stationary point of the joint problem.
-    if unknown.iter().any(|u| *u) {
-        for _ in 0..20 {
-            let mut largest = 0.0f64;
-            for m in (0..distances.len()).filter(|&m| unknown[m]) {
-                for _ in 0..3 {
-                    let (mut num, mut den) = (0.0, 0.0);
-                    for o in problem.observations.iter().filter(|o| o.marker == m) {
-                        let s = &problem.sticks[o.stick];
-                        let Some(p) = problem.cameras[o.camera].project_with_jacobians(&s.marker(o.distance)) else {
-                            continue;
-                        };
-                        let j = p.d_point * s.direction;
-                        num += j.dot(&(o.pixel - p.pixel));
-                        den += j.norm_squared();
-                    }
-                    if den <= 0.0 {
-                        break;
-                    }
-                    let step = num / den;
-                    distances[m] += step;
-                    largest = largest.max(step.abs());
-                    for o in problem.observations.iter_mut().filter(|o| o.marker == m) {
-                        o.distance = distances[m];
-                    }
-                }
-            }
-            report = lsq::solve(&mut problem, &solve, |_| {})?;
-            if largest < 1e-9 {
-                break;
-            }
-        }
-    }
-
     // The scale of a single-marker calibration from the known length, about the reference.
     let mut scale_known = !point_only;
     if let Some(k) = known_length {
