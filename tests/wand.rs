@@ -47,6 +47,23 @@ fn perturbed_start(truth: &[Camera]) -> Vec<Camera> {
         .collect()
 }
 
+/// A studio (`cameras` at 2048 × 1088 on a 4 m ring) and the wand waved for `frames`, σ = 0.1 px.
+fn studio_case(cameras: usize, frames: usize, seed: u64) -> (Rig, primas_sim::Scene, Vec<StickObservation>) {
+    let volume = Volume::cube_on_floor(4.0);
+    let rig = Rig::around(cameras, Sensor::modern(60.0), &volume, RingLayout::default(), seed);
+    let scene = primas_sim::wand_scene(&WAND, &volume, frames, rig.rate_hz, seed);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), seed);
+    let mut observations = Vec::new();
+    for (frame, per_camera) in obs.iter().enumerate() {
+        for (camera, list) in per_camera.iter().enumerate() {
+            for o in list {
+                observations.push(StickObservation { frame, camera, marker: o.marker, pixel: o.pixel });
+            }
+        }
+    }
+    (rig, scene, observations)
+}
+
 #[test]
 fn four_cameras_three_thousand_frames_from_the_automatic_start() {
     for seed in [1, 2, 3] {
@@ -262,18 +279,8 @@ fn single_marker_with_and_without_a_known_length() {
 /// known length, then from every frame, and the length sets the scale.
 #[test]
 fn a_single_marker_through_a_studio_keeps_its_known_length() {
-    let volume = Volume::cube_on_floor(4.0);
-    let rig = Rig::around(16, Sensor::modern(60.0), &volume, RingLayout::default(), 6);
-    let scene = primas_sim::wand_scene(&WAND, &volume, 6000, rig.rate_hz, 6);
-    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 6);
-    let mut single = Vec::new();
-    for (frame, per_camera) in obs.iter().enumerate() {
-        for (camera, list) in per_camera.iter().enumerate() {
-            for o in list.iter().filter(|o| o.marker == 0) {
-                single.push(StickObservation { frame, camera, marker: 0, pixel: o.pixel });
-            }
-        }
-    }
+    let (rig, scene, observations) = studio_case(16, 6000, 6);
+    let single: Vec<StickObservation> = observations.into_iter().filter(|o| o.marker == 0).collect();
     // Two frames far apart in time: the selection keeps them whatever its quota.
     let (a, b) = (17, 4321);
     let length = (scene.frames[a].markers[0].unwrap() - scene.frames[b].markers[0].unwrap()).norm();
@@ -300,18 +307,7 @@ fn a_single_marker_through_a_studio_keeps_its_known_length() {
 /// the selection of frames, held while every frame is solved.
 #[test]
 fn an_unknown_distance_in_a_studio() {
-    let volume = Volume::cube_on_floor(4.0);
-    let rig = Rig::around(16, Sensor::modern(60.0), &volume, RingLayout::default(), 8);
-    let scene = primas_sim::wand_scene(&WAND, &volume, 2000, rig.rate_hz, 8);
-    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 8);
-    let mut observations = Vec::new();
-    for (frame, per_camera) in obs.iter().enumerate() {
-        for (camera, list) in per_camera.iter().enumerate() {
-            for o in list {
-                observations.push(StickObservation { frame, camera, marker: o.marker, pixel: o.pixel });
-            }
-        }
-    }
+    let (rig, _, observations) = studio_case(16, 2000, 8);
     let t = std::time::Instant::now();
     let result = calibrate_wand(&rig.cameras, &observations, &[0.0, f64::NAN, 0.5], &WandOptions::default()).unwrap();
     println!(
