@@ -257,7 +257,6 @@ fn pose_by_rotation_search(
             }
         }
     }
-    let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
     let mut refined = Vec::new();
     // Each start refined on the points it explains; if none explains five (a small true
     // rotation far from every grid point at a threshold of pixels: two cameras side by side
@@ -276,17 +275,16 @@ fn pose_by_rotation_search(
             if inliers.len() < 5 {
                 continue;
             }
-            refine_start(x1, x2, indices, &inliers, (r, t), t2, &first, &mut refined);
+            refined.extend(refine_start(x1, x2, indices, &inliers, (r, t), t2));
         }
     }
     refined.sort_by(|a, b| a.0.total_cmp(&b.0));
     refined.into_iter().map(|(_, r, t)| (r, t)).collect()
 }
 
-/// [`pose_by_rotation_search`]'s refinement of one start on `inliers`, kept (with its
-/// truncated cost over `indices`) in each decomposition that puts nearly every inlier in
-/// front of both cameras.
-#[allow(clippy::too_many_arguments)]
+/// [`pose_by_rotation_search`]'s refinement of one start on `inliers`: each decomposition
+/// that puts nearly every inlier in front of both cameras, with its truncated cost over
+/// `indices`.
 fn refine_start(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
@@ -294,22 +292,22 @@ fn refine_start(
     inliers: &[usize],
     (r, t): (Rotation3<f64>, Vec3),
     t2: f64,
-    first: &Exterior,
-    refined: &mut Vec<(f64, Rotation3<f64>, Vec3)>,
-) {
-    {
-        let (r, t, _) = refine_pose(x1, x2, inliers, r, t);
-        let e = t.cross_matrix() * r.matrix();
-        let cost: f64 = indices.iter().map(|&i| sampson(&e, &x1[i], &x2[i]).min(t2)).sum();
-        for t in [t, -t] {
-            let second = Exterior { rotation: r, translation: t };
-            let front = inliers.iter().filter(|&&i| triangulate(&[(first, x1[i]), (&second, x2[i])]).is_some()).count();
+) -> Vec<(f64, Rotation3<f64>, Vec3)> {
+    let first = Exterior { rotation: Rotation3::identity(), translation: Vec3::zeros() };
+    let (r, t, _) = refine_pose(x1, x2, inliers, r, t);
+    let e = t.cross_matrix() * r.matrix();
+    let cost: f64 = indices.iter().map(|&i| sampson(&e, &x1[i], &x2[i]).min(t2)).sum();
+    [t, -t]
+        .into_iter()
+        .filter(|t| {
+            let second = Exterior { rotation: r, translation: *t };
+            let front =
+                inliers.iter().filter(|&&i| triangulate(&[(&first, x1[i]), (&second, x2[i])]).is_some()).count();
             // Of the four decompositions, the one with (nearly) every point in front.
-            if 10 * front >= 9 * inliers.len() {
-                refined.push((cost, r, t));
-            }
-        }
-    }
+            10 * front >= 9 * inliers.len()
+        })
+        .map(|t| (cost, r, t))
+        .collect()
 }
 
 /// Levenberg–Marquardt on the Sampson distances of `indices` over a relative orientation's
