@@ -371,3 +371,86 @@ fn calibration_body_identified_from_four_clicked_points() {
         }
     }
 }
+
+/// How far each link's step is from the median step of the six nearest links of the same
+/// frame pair (per coordinate), mm: a flow is smooth on the scale of the particles' spacing,
+/// so a right link moves with its neighbours and a wrong one, in a field this dense, does
+/// not. `links[k]`: `(a, b)`, point a of frame k linked to point b of frame k + 1.
+fn step_deviations(points: &[Vec<Vec3>], links: &[Vec<(usize, usize)>]) -> Vec<f64> {
+    let mut out = Vec::new();
+    for (k, pairs) in links.iter().enumerate() {
+        let at: Vec<Vec3> = pairs.iter().map(|&(a, _)| points[k][a]).collect();
+        let step: Vec<Vec3> = pairs.iter().map(|&(a, b)| points[k + 1][b] - points[k][a]).collect();
+        for (i, p) in at.iter().enumerate() {
+            let mut near: Vec<(f64, usize)> =
+                at.iter().enumerate().filter(|(j, _)| *j != i).map(|(j, q)| ((q - p).norm(), j)).collect();
+            near.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let median = Vec3::from_fn(|r, _| {
+                let mut v: Vec<f64> = near.iter().take(6).map(|&(_, j)| step[j][r]).collect();
+                v.sort_by(f64::total_cmp);
+                f64::midpoint(v[2], v[3])
+            });
+            out.push((step[i] - median).norm());
+        }
+    }
+    out
+}
+
+/// The particles OpenPTV tracked (the stored `rt_is` points of frames 10001–10004), linked
+/// with its `track.par` bounds: steps within 5.5 mm, a step's change within `dacc` 1 mm.
+/// liboptv's own test of the same run counts 132 + 176 + 144 = 452 links; ours must be as
+/// many within a quarter, and move with their neighbours (the flow is smooth), unlike the
+/// nearest neighbours a track without a velocity would take.
+#[test]
+fn stored_particles_link_as_openptvs_tracker_does() {
+    let Some(dir) = sequence() else { return };
+    let (_, frames) = load(&dir);
+    let points: Vec<Vec<Vec3>> = frames.iter().map(|f| f.stored.iter().map(|p| p.position_mm).collect()).collect();
+    let options = primas_recon::LinkOptions { max_step: 5.5, max_change: 1.0 };
+    let ids = primas_recon::link_particles(points.clone(), options);
+    let links: Vec<Vec<(usize, usize)>> = (0..points.len() - 1)
+        .map(|k| {
+            let at: std::collections::HashMap<u64, usize> = ids[k].iter().enumerate().map(|(i, t)| (*t, i)).collect();
+            ids[k + 1].iter().enumerate().filter_map(|(b, t)| at.get(t).map(|&a| (a, b))).collect()
+        })
+        .collect();
+    let nearest: Vec<Vec<(usize, usize)>> = (0..points.len() - 1)
+        .map(|k| {
+            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+            for (a, p) in points[k].iter().enumerate() {
+                for (b, q) in points[k + 1].iter().enumerate() {
+                    if (q - p).norm() <= options.max_step {
+                        pairs.push(((q - p).norm(), a, b));
+                    }
+                }
+            }
+            pairs.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let (mut used_a, mut used_b) = (vec![false; points[k].len()], vec![false; points[k + 1].len()]);
+            let mut taken = Vec::new();
+            for (_, a, b) in pairs {
+                if !used_a[a] && !used_b[b] {
+                    used_a[a] = true;
+                    used_b[b] = true;
+                    taken.push((a, b));
+                }
+            }
+            taken
+        })
+        .collect();
+    let coherent = |links: &[Vec<(usize, usize)>]| {
+        let d = step_deviations(&points, links);
+        d.iter().filter(|&&v| v <= 1.0).count() as f64 / d.len() as f64
+    };
+    let counts: Vec<usize> = links.iter().map(Vec::len).collect();
+    let total: usize = counts.iter().sum();
+    println!(
+        "test_cavity's stored particles linked: {counts:?} = {total} links (liboptv: 132 + 176 + 144 = 452); \
+         {:.0} % within 1 mm of their neighbours' step; nearest neighbours within 5.5 mm: {} links, {:.0} %",
+        100.0 * coherent(&links),
+        nearest.iter().map(Vec::len).sum::<usize>(),
+        100.0 * coherent(&nearest)
+    );
+    assert!((339..=565).contains(&total), "{total} links against liboptv's 452");
+    assert!(coherent(&links) >= 0.8, "the links do not move with the flow");
+    assert!(coherent(&nearest) < 0.6, "the field is not dense enough to tell");
+}

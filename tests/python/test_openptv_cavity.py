@@ -141,3 +141,72 @@ def test_calibration_body_from_four_clicked_points():
     assert refined.cameras[0].window == shipped[0].window
     with pytest.raises(ValueError, match="image_points"):
         primas.refine_body(shipped, body, image_points[:2])
+
+
+def optv_links(workdir):
+    """optv's own tracker (liboptv's trackcorr, `track.par`'s bounds) run over the stored
+    `rt_is` files of the four frames in a copy of the sequence; returns, per frame pair, the
+    set of links (row in frame k, row in frame k + 1) it writes into `ptv_is`."""
+    import os
+    import shutil
+
+    from optv.calibration import Calibration
+    from optv.parameters import ControlParams, SequenceParams, TrackingParams, VolumeParams
+    from optv.tracker import Tracker
+
+    for name in ["cal", "parameters"]:
+        shutil.copytree(SEQUENCE / name, workdir / name)
+    shutil.copytree(SEQUENCE / "res_orig", workdir / "res")
+    shutil.copytree(SEQUENCE / "img_orig", workdir / "img")
+    here = os.getcwd()
+    os.chdir(workdir)
+    try:
+        control = ControlParams(4)
+        control.read_control_par("parameters/ptv.par")
+        volume = VolumeParams()
+        volume.read_volume_par("parameters/criteria.par")
+        track = TrackingParams()
+        track.read_track_par("parameters/track.par")
+        sequence = SequenceParams(num_cams=4)
+        sequence.read_sequence_par("parameters/sequence.par", 4)
+        cals = []
+        for c in range(4):
+            cal = Calibration()
+            cal.from_file(f"cal/cam{c + 1}.tif.ori", f"cal/cam{c + 1}.tif.addpar")
+            cals.append(cal)
+        Tracker(control, volume, track, sequence, cals).full_forward()
+        links = []
+        for frame in FRAMES[:-1]:
+            rows = np.loadtxt(f"res/ptv_is.{frame}", skiprows=1, ndmin=2)
+            links.append({(i, int(n)) for i, n in enumerate(rows[:, 1]) if n >= 0})
+        return links
+    finally:
+        os.chdir(here)
+
+
+def test_stored_particles_link_as_optvs_tracker_does(tmp_path):
+    """The particles OpenPTV tracked (the stored rt_is points), linked by primas with the same
+    bounds (steps within track.par's 5.5 mm, a step's change within its dacc of 1 mm), and
+    by optv's own tracker in the same run: about as many links, most of them the same."""
+    pytest.importorskip("optv.tracker")
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    theirs = optv_links(tmp_path)
+    points = [np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{f}", skiprows=1, ndmin=2)[:, 1:4] for f in FRAMES]
+    ids = primas.link_particles(points, 5.5, 1.0)
+    assert [len(i) for i in ids] == [len(p) for p in points]
+    ours = []
+    for k in range(len(FRAMES) - 1):
+        row_of = {t: i for i, t in enumerate(ids[k])}
+        ours.append({(row_of[t], j) for j, t in enumerate(ids[k + 1]) if t in row_of})
+    n_ours, n_theirs = sum(map(len, ours)), sum(map(len, theirs))
+    shared = sum(len(a & b) for a, b in zip(ours, theirs))
+    print(f"links: primas {[len(s) for s in ours]}, optv {[len(s) for s in theirs]}, {shared} the same")
+    assert abs(n_ours - n_theirs) <= 0.15 * n_theirs
+    assert shared >= 0.8 * n_theirs
+    with pytest.raises(ValueError, match="max_change"):
+        primas.link_particles(points, 5.5, -1.0)
+    with pytest.raises(ValueError, match=r"frames\[1\]: expected shape"):
+        primas.link_particles([points[0], points[1][:, :2]], 5.5, 1.0)
+    with pytest.raises(ValueError, match=r"frames\[0\]: row 2 is not finite"):
+        primas.link_particles([np.vstack([points[0][:2], [np.nan, 0, 0]])], 5.5, 1.0)

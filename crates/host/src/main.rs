@@ -393,6 +393,22 @@ enum Command {
         /// the same, bit for bit, with any count).
         #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
         threads: Option<u16>,
+        /// Fastest a marker moves, m/s (default 6): how far from its last position a track
+        /// without a velocity yet looks for its next point. For particles in a flow, the
+        /// flow's largest speed (OpenPTV's search box `dv` per frame × the frame rate).
+        #[arg(long = "max-speed")]
+        max_speed: Option<f64>,
+        /// How far from its predicted position a moving track takes a point, metres (default
+        /// 0.03): the largest change of a marker's step from one frame to the next. For
+        /// particles in a flow, OpenPTV's `dacc` (e.g. 0.001).
+        #[arg(long)]
+        gate: Option<f64>,
+        /// Dense particles in a flow (3D-PTV) rather than markers: each frame's points are
+        /// matched without predictions, then linked into tracks, a particle's first step
+        /// confirmed by the frame after (as OpenPTV's tracker does). Needs `--max-speed` and
+        /// `--gate`.
+        #[arg(long)]
+        particles: bool,
     },
     /// Export a track file to C3D, TRC (OpenSim) or CSV.
     ///
@@ -959,12 +975,29 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
-        Command::Reconstruct { recording, cameras, out, epipolar_tol, reprojection_tol, volume, report, threads } => {
-            for (name, v) in [("--epipolar-tol", epipolar_tol), ("--reprojection-tol", reprojection_tol)] {
+        Command::Reconstruct {
+            recording,
+            cameras,
+            out,
+            epipolar_tol,
+            reprojection_tol,
+            volume,
+            report,
+            threads,
+            max_speed,
+            gate,
+            particles,
+        } => {
+            for (name, v, unit) in [
+                ("--epipolar-tol", epipolar_tol, "pixels"),
+                ("--reprojection-tol", reprojection_tol, "pixels"),
+                ("--max-speed", max_speed, "m/s"),
+                ("--gate", gate, "metres"),
+            ] {
                 if let Some(v) = v
                     && !(v.is_finite() && v > 0.0)
                 {
-                    bail!("{name} {v}: must be a positive number of pixels");
+                    bail!("{name} {v}: must be a positive number of {unit}");
                 }
             }
             let volume = volume.as_deref().map(parse_volume).transpose()?;
@@ -973,6 +1006,9 @@ fn run(cli: Cli) -> Result<()> {
                 reprojection_tol_px: reprojection_tol,
                 volume,
                 threads: threads.map(usize::from),
+                max_speed,
+                gate,
+                particles,
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
             let (summary, truncated) =

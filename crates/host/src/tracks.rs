@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use primas_calib::Camera;
-use primas_recon::{CorrespondOptions, Tracker, TrackerOptions};
+use primas_recon::{CorrespondOptions, LinkOptions, Matcher, ParticleLinker, Point, Tracker, TrackerOptions};
 use serde::Serialize;
 
 use crate::log::{
@@ -65,6 +65,18 @@ pub fn tracked_markers(report: &primas_recon::FrameReport) -> Vec<TrackedMarker>
         .collect()
 }
 
+/// A frame's particles with the tracks [`ParticleLinker`] gave them, as the logs store them.
+fn particle_markers(points: &[Point], tracks: &[u64]) -> Vec<TrackedMarker> {
+    points
+        .iter()
+        .zip(tracks)
+        .map(|(p, &track)| {
+            let t = &p.triangulated;
+            TrackedMarker { track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views, label: None }
+        })
+        .collect()
+}
+
 /// Reconstructs and tracks every frame of `log` with `cameras`; writes the track file.
 pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) -> Result<ReconstructSummary> {
     reconstruct_with(log, cameras, out, progress, &Search::default())
@@ -81,6 +93,13 @@ pub struct Search {
     pub volume: Option<[primas_calib::Vec3; 2]>,
     /// Threads for each frame's search (None or 1: one); the tracks are the same with any.
     pub threads: Option<usize>,
+    /// [`TrackerOptions::max_speed`], m/s.
+    pub max_speed: Option<f64>,
+    /// [`TrackerOptions::gate`], metres.
+    pub gate: Option<f64>,
+    /// Dense particles in a flow: each frame's points found without predictions, then
+    /// linked by [`ParticleLinker`] (steps up to `max_speed` / rate, changes up to `gate`).
+    pub particles: bool,
 }
 
 /// [`reconstruct`] with the correspondence search set by hand.
@@ -163,9 +182,20 @@ pub fn reconstruct_file(
 /// Frames read ahead for the rate of a recording without a stream description.
 const RATE_FRAMES: usize = 100;
 
+/// How a reconstruction finds its points and tracks.
+enum Engine<'a> {
+    /// Markers: the tracker's predictions guide each frame's search.
+    Markers(Tracker<'a>),
+    /// Particles in a flow: each frame matched alone, then linked; a frame's tracks are
+    /// known once the next frame is in, so one frame is held back.
+    Particles { matcher: Matcher<'a>, linker: ParticleLinker, held: Option<(u32, u64, Vec<Point>)> },
+    /// Every frame written.
+    Finished,
+}
+
 /// A reconstruction under way: frames in, the track file written as they come.
 pub struct Reconstruction<'a> {
-    tracker: Tracker<'a>,
+    engine: Engine<'a>,
     writer: LogWriter,
     stream: Option<log::StreamInfo>,
     cameras: &'a [Camera],
@@ -228,8 +258,24 @@ impl<'a> Reconstruction<'a> {
         }
         options.correspond.volume = search.volume.or(options.correspond.volume);
         options.correspond.threads = search.threads.unwrap_or(1);
+        options.max_speed = search.max_speed.unwrap_or(options.max_speed);
+        options.gate = search.gate.unwrap_or(options.gate);
+        let engine = if search.particles {
+            let (Some(max_speed), Some(gate)) = (search.max_speed, search.gate) else {
+                bail!("particles in a flow need their largest speed and step change (--max-speed and --gate)");
+            };
+            let link = LinkOptions { max_step: max_speed / rate_hz, max_change: gate };
+            link.validate().map_err(|e| anyhow::anyhow!("{e} (from --max-speed {max_speed} at {rate_hz} Hz)"))?;
+            Engine::Particles {
+                matcher: Matcher::new(cameras, options.correspond),
+                linker: ParticleLinker::new(link),
+                held: None,
+            }
+        } else {
+            Engine::Markers(Tracker::new(cameras, options))
+        };
         Ok(Reconstruction {
-            tracker: Tracker::new(cameras, options),
+            engine,
             writer: LogWriter::create(out)?,
             stream: stream.cloned(),
             cameras,
@@ -259,31 +305,56 @@ impl<'a> Reconstruction<'a> {
             self.rig_written = true;
         }
         let centres = Log::pixels(frame, n);
-        let report = self.tracker.process(&centres);
-        let markers = tracked_markers(&report);
+        match &mut self.engine {
+            Engine::Markers(tracker) => {
+                let markers = tracked_markers(&tracker.process(&centres));
+                self.write(frame.frame, frame.timestamp_us, markers)
+            }
+            Engine::Finished => Ok(()),
+            Engine::Particles { matcher, linker, held } => {
+                let points = matcher.frame(&centres, &[]);
+                let ids = linker.push(points.iter().map(|p| p.triangulated.position).collect());
+                let previous = held.replace((frame.frame, frame.timestamp_us, points));
+                match (previous, ids) {
+                    (Some((number, timestamp_us, points)), Some(ids)) => {
+                        self.write(number, timestamp_us, particle_markers(&points, &ids))
+                    }
+                    _ => Ok(()),
+                }
+            }
+        }
+    }
+
+    /// Writes one frame's tracked points.
+    fn write(&mut self, number: u32, timestamp_us: u64, markers: Vec<TrackedMarker>) -> Result<()> {
         self.frames += 1;
         self.points += markers.len();
         self.rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
         self.tracks.extend(markers.iter().map(|m| m.track));
-        let time = Time::from_us(frame.timestamp_us);
+        let time = Time::from_us(timestamp_us);
         self.writer.write(
             log::TOPIC_MARKERS,
             SCENE_UPDATE_SCHEMA,
-            frame.timestamp_us * 1000,
+            timestamp_us * 1000,
             &scene_update(&markers, time),
         )?;
         self.writer.write(
             log::TOPIC_POINTS,
             POINTS_SCHEMA,
-            frame.timestamp_us * 1000,
-            &PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points: markers },
+            timestamp_us * 1000,
+            &PointsFrame { frame: number, timestamp_us, points: markers },
         )?;
         self.writer.flush_if_due()?;
         Ok(())
     }
 
-    /// Closes the track file.
-    pub fn finish(self) -> Result<ReconstructSummary> {
+    /// Writes the frame held back, if any, and closes the track file.
+    pub fn finish(mut self) -> Result<ReconstructSummary> {
+        let engine = std::mem::replace(&mut self.engine, Engine::Finished);
+        if let Engine::Particles { linker, held: Some((number, timestamp_us, points)), .. } = engine {
+            let ids = linker.finish();
+            self.write(number, timestamp_us, particle_markers(&points, &ids))?;
+        }
         self.writer.finish()?;
         Ok(ReconstructSummary {
             frames: self.frames,

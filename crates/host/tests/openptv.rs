@@ -65,6 +65,55 @@ fn openptv_targets_reconstruct_through_the_tank() {
     let csv = dir.join("tracks.csv");
     primas(&["export", tracks.to_str().unwrap(), "--format", "csv", "--out", csv.to_str().unwrap()]);
     assert!(std::fs::metadata(&csv).expect("csv").len() > 10_000);
+    // As particles in a flow, with `track.par`'s bounds: 5.5 mm a frame at the import's
+    // 100 Hz, a step's change within 1 mm.
+    let particles = dir.join("particles-tracks.mcap");
+    let text = primas(&[
+        "reconstruct",
+        rec.to_str().unwrap(),
+        "--cameras",
+        cameras.to_str().unwrap(),
+        "--epipolar-tol",
+        "16.7",
+        "--reprojection-tol",
+        "12",
+        "--volume",
+        "-inf,-inf,-0.02,inf,inf,0.02",
+        "--particles",
+        "--max-speed",
+        "0.55",
+        "--gate",
+        "0.001",
+        "--out",
+        particles.to_str().unwrap(),
+    ]);
+    println!("{text}");
+    assert!(text.contains("reconstructed 4 frames"), "{text}");
+    primas(&["export", particles.to_str().unwrap(), "--format", "csv", "--out", csv.to_str().unwrap()]);
+    let mut by_track: std::collections::BTreeMap<u64, Vec<(u32, [f64; 3])>> = std::collections::BTreeMap::new();
+    for line in std::fs::read_to_string(&csv).expect("csv").lines().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        let xyz = [v[3], v[4], v[5]].map(|x| x.parse::<f64>().expect("a coordinate"));
+        by_track.entry(v[2].parse().expect("a track")).or_default().push((v[0].parse().expect("a frame"), xyz));
+    }
+    let (mut links, mut points) = (0, 0);
+    for track in by_track.values() {
+        points += track.len();
+        for w in track.windows(2) {
+            assert_eq!(w[1].0, w[0].0 + 1, "a particle track skips a frame");
+            let step = (0..3).map(|k| (w[1].1[k] - w[0].1[k]).powi(2)).sum::<f64>().sqrt();
+            assert!(step <= 0.0055 + 1e-9, "a step of {step} m");
+            links += 1;
+        }
+    }
+    println!("particles: {points} points, {links} links on {} tracks", by_track.len());
+    assert!(points >= 3_600 && links >= 500, "{points} points, {links} links");
+    let bad = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap(), "--particles"])
+        .args(["--out", particles.to_str().unwrap()])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--max-speed and --gate"));
     let bad = Command::new(env!("CARGO_BIN_EXE_primas"))
         .args(["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap(), "--volume", "1,2,3"])
         .args(["--out", tracks.to_str().unwrap()])

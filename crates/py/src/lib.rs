@@ -15,6 +15,7 @@ mod body;
 mod correspond;
 mod footage;
 mod labels;
+mod particles;
 
 fn value_error(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
@@ -1485,6 +1486,7 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(correspond::correspond, m)?)?;
+    m.add_function(wrap_pyfunction!(particles::link_particles, m)?)?;
     m.add_function(wrap_pyfunction!(body::refine_body, m)?)?;
     m.add_function(wrap_pyfunction!(body::resect, m)?)?;
     m.add_class::<PyReconstruction>()?;

@@ -7,6 +7,7 @@
 //!   wrong point.
 //! * [`correspond`]: which centres in which cameras are the same marker.
 //! * [`track`]: persistent track ids over frames, prediction fed back to the matching.
+//! * [`link`]: tracks of dense particles in a flow, each first step confirmed by a third frame.
 //! * [`markerset`], [`label`]: named markers, links and rigid segments; automatic labelling.
 //! * [`rigid`]: a rigid body's pose (6DOF) and its covariance from its markers.
 
@@ -15,6 +16,7 @@
 pub mod assign;
 pub mod correspond;
 pub mod label;
+pub mod link;
 pub mod markerset;
 pub mod rigid;
 pub mod track;
@@ -22,6 +24,7 @@ pub mod triangulate;
 
 pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
 pub use label::{Filled, LabelOptions, Labelled, Labeller, fill_from_model, fill_pattern, label_trial};
+pub use link::{LinkOptions, ParticleLinker, link_particles};
 pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};
 pub use rigid::{AxisFit, BodyFit, Pose, RigidError, fit_axis, fit_body, kabsch};
 pub use track::{

@@ -786,3 +786,136 @@ fn two_views_do_not_take_up_a_hidden_track_among_many_cameras() {
     let (id, ghost, ..) = run(6);
     assert_eq!(ghost, vec![id], "six cameras: the two-view point takes the hidden track up");
 }
+
+/// A dense seeded flow: particles ~3 mm from their nearest neighbour, turning about the y
+/// axis at up to 4 mm a frame, 0.05 mm of noise, 5 % of the points missing in each frame and
+/// 2 % ghosts. Returns every frame's points (mm) and the particle each came from (`None`: a
+/// ghost).
+fn seeded_flow(seed: u64, particles: usize, frames: usize) -> Vec<(Vec<Vec3>, Vec<Option<usize>>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let start: Vec<Vec3> = (0..particles)
+        .map(|_| Vec3::new(rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0), rng.random_range(-20.0..20.0)))
+        .collect();
+    let omega = 0.08; // rad a frame: 4 mm a frame at 50 mm from the axis
+    (0..frames)
+        .map(|f| {
+            let angle = omega * f as f64;
+            let (s, c) = angle.sin_cos();
+            let mut points = Vec::new();
+            let mut truth = Vec::new();
+            for (i, p) in start.iter().enumerate() {
+                if rng.random_bool(0.05) {
+                    continue;
+                }
+                let lift = 1.5 * (angle + p.x / 20.0).sin();
+                let moved = Vec3::new(c * p.x + s * p.z, p.y + lift, -s * p.x + c * p.z);
+                let noise = Vec3::from_fn(|_, _| {
+                    0.05 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng)
+                });
+                points.push(moved + noise);
+                truth.push(Some(i));
+            }
+            for _ in 0..particles / 50 {
+                let x = Vec3::new(
+                    rng.random_range(-60.0..60.0),
+                    rng.random_range(-50.0..50.0),
+                    rng.random_range(-60.0..60.0),
+                );
+                points.push(x);
+                truth.push(None);
+            }
+            (points, truth)
+        })
+        .collect()
+}
+
+/// Links made between consecutive frames: (right, wrong), and the links there were to make.
+fn score_links(frames: &[(Vec<Vec3>, Vec<Option<usize>>)], ids: &[Vec<u64>]) -> (usize, usize, usize) {
+    let (mut right, mut wrong, mut possible) = (0, 0, 0);
+    for f in 1..frames.len() {
+        let before: HashMap<u64, Option<usize>> =
+            ids[f - 1].iter().copied().zip(frames[f - 1].1.iter().copied()).collect();
+        let seen_before: std::collections::HashSet<usize> = frames[f - 1].1.iter().flatten().copied().collect();
+        possible += frames[f].1.iter().flatten().filter(|p| seen_before.contains(p)).count();
+        for (id, particle) in ids[f].iter().zip(&frames[f].1) {
+            match before.get(id) {
+                Some(prev) if prev.is_some() && prev == particle => right += 1,
+                Some(_) => wrong += 1,
+                None => {}
+            }
+        }
+    }
+    (right, wrong, possible)
+}
+
+#[test]
+fn dense_particles_link_with_their_first_steps_confirmed() {
+    let frames = seeded_flow(3, 2000, 8);
+    let options = LinkOptions { max_step: 5.5, max_change: 1.0 };
+    let ids = link_particles(frames.iter().map(|f| f.0.clone()).collect(), options);
+    assert_eq!(ids.len(), frames.len());
+    for (f, frame) in ids.iter().zip(&frames) {
+        assert_eq!(f.len(), frame.0.len());
+        let distinct: std::collections::HashSet<_> = f.iter().collect();
+        assert_eq!(distinct.len(), f.len(), "a track holds two points of one frame");
+    }
+    let (right, wrong, possible) = score_links(&frames, &ids);
+    // Nearest neighbours within the step, as a track without a velocity takes them.
+    let nearest = {
+        let mut ids: Vec<Vec<u64>> = Vec::new();
+        let mut next = 0u64;
+        for (f, (points, _)) in frames.iter().enumerate() {
+            let mut row: Vec<Option<u64>> = vec![None; points.len()];
+            if f > 0 {
+                let prev = &frames[f - 1].0;
+                let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+                for (a, pa) in prev.iter().enumerate() {
+                    for (b, pb) in points.iter().enumerate() {
+                        let d = (pb - pa).norm();
+                        if d <= options.max_step {
+                            pairs.push((d, a, b));
+                        }
+                    }
+                }
+                pairs.sort_by(|x, y| x.0.total_cmp(&y.0));
+                let mut used = vec![false; prev.len()];
+                for (_, a, b) in pairs {
+                    if !used[a] && row[b].is_none() {
+                        used[a] = true;
+                        row[b] = Some(ids[f - 1][a]);
+                    }
+                }
+            }
+            ids.push(
+                row.into_iter()
+                    .map(|t| {
+                        t.unwrap_or_else(|| {
+                            next += 1;
+                            next - 1
+                        })
+                    })
+                    .collect(),
+            );
+        }
+        score_links(&frames, &ids)
+    };
+    println!(
+        "2,000 particles, 8 frames: {right} right and {wrong} wrong links of {possible} to make; nearest \
+         neighbours: {} right, {} wrong",
+        nearest.0, nearest.1
+    );
+    assert!(wrong * 100 <= right, "{wrong} wrong links against {right} right");
+    assert!(right * 100 >= possible * 85, "{right} of {possible} links made");
+    assert!(nearest.1 * 10 > nearest.0, "the flow is not dense enough to need the third frame");
+}
+
+#[test]
+fn a_linker_takes_frames_without_points_and_odd_values() {
+    let options = LinkOptions { max_step: 1.0, max_change: 0.1 };
+    assert!(LinkOptions { max_step: f64::NAN, ..options }.validate().unwrap_err().contains("max_step"));
+    assert!(LinkOptions { max_change: 0.0, ..options }.validate().unwrap_err().contains("max_change"));
+    let odd = vec![Vec3::new(f64::NAN, 0.0, 0.0), Vec3::new(1e300, 0.0, 0.0), Vec3::zeros()];
+    let ids = link_particles(vec![vec![], odd.clone(), vec![], odd.clone(), odd], options);
+    assert_eq!(ids.iter().map(Vec::len).collect::<Vec<_>>(), [0, 3, 0, 3, 3]);
+    assert!(ParticleLinker::new(options).finish().is_empty());
+}

@@ -1,5 +1,5 @@
 from os import PathLike
-from typing import Optional, Sequence, Tuple, Union, overload
+from typing import List, Optional, Sequence, Tuple, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -183,6 +183,21 @@ def correspond(
     camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
     ``threads`` > 1 spreads a frame of 1,000 centres or more over that many threads: the
     same matches as one thread.
+    """
+
+def link_particles(
+    frames: Sequence[ArrayLike],
+    max_step: float,
+    max_change: float,
+) -> List[npt.NDArray[np.uint64]]:
+    """Link dense particles in a flow into tracks: ``frames[f]`` is frame f's (n, 3) points.
+
+    A particle's first step ``a → b`` is taken only where a point of the frame after lies
+    within ``max_change`` of its straight continuation ``2b − a`` (the straightest triples
+    first, as OpenPTV's tracker does); a track then takes the point nearest its
+    constant-velocity prediction, within ``max_change``. ``max_step`` bounds a step (OpenPTV's
+    search box), ``max_change`` its change between frames (OpenPTV's ``dacc``), in the points'
+    units. Returns one uint64 array of track ids per frame, one id per point.
     """
 
 def refine_body(

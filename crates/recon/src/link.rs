@@ -1,0 +1,238 @@
+//! Linking of dense particles in a flow (3D particle tracking velocimetry).
+//!
+//! The marker [`Tracker`](crate::Tracker) links a point to a new track by its distance
+//! alone: right for markers a hand's width apart, wrong for a flow seeded with particles
+//! as close as they move in a frame. On OpenPTV's test_cavity (particles 4.3 mm from their
+//! nearest neighbour, moving 0–7 mm a frame) such links are coin tosses. A particle's first
+//! step is therefore chosen over three frames, as OpenPTV's tracker does (Malik, Dracos and
+//! Papantoniou 1993): the step `a → b` is taken only if some point `c` of the frame after
+//! lies within [`LinkOptions::max_change`] of the straight continuation `2b − a`, and the
+//! candidate triples are taken best first. A track with a step then goes on to the point
+//! nearest its constant-velocity prediction, within the same bound (and a step of at most
+//! [`LinkOptions::max_step`]).
+//!
+//! The decision about a frame's points needs the next frame, so [`ParticleLinker`] hands
+//! each frame's track ids out one frame late; memory is three frames whatever the length.
+
+use std::collections::HashMap;
+
+use primas_calib::Vec3;
+
+/// The bounds of a particle's motion, in world units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinkOptions {
+    /// The largest step of a particle in one frame: the flow's fastest speed over the frame
+    /// rate (OpenPTV's search box `dv`).
+    pub max_step: f64,
+    /// The largest change of a particle's step from one frame to the next, `|x₊ − 2x + x₋|`
+    /// (OpenPTV's `dacc`): the noise of the points plus the flow's acceleration over a
+    /// frame.
+    pub max_change: f64,
+}
+
+impl LinkOptions {
+    /// Checks that both bounds are positive and finite.
+    ///
+    /// # Errors
+    /// Names the bound that is not.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("max_step", self.max_step), ("max_change", self.max_change)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} {v}: must be a positive distance"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One frame's points while their links are being decided.
+#[derive(Clone, Debug, Default)]
+struct Held {
+    positions: Vec<Vec3>,
+    /// The track of each point, once decided.
+    track: Vec<Option<u64>>,
+    /// The point's predecessor on its track, for the velocity.
+    previous: Vec<Option<Vec3>>,
+}
+
+/// Links the points of a sequence of frames into tracks (see the [module](self) docs).
+///
+/// ```
+/// use primas_recon::link::{LinkOptions, ParticleLinker};
+/// use primas_calib::Vec3;
+/// let mut linker = ParticleLinker::new(LinkOptions { max_step: 0.5, max_change: 0.05 });
+/// let mut ids = Vec::new();
+/// for f in 0..4 {
+///     let x = f64::from(f);
+///     ids.extend(linker.push(vec![Vec3::new(0.3 * x, 0.0, 0.0), Vec3::new(1.0, 0.3 * x, 0.0)]));
+/// }
+/// ids.push(linker.finish());
+/// assert!(ids.iter().all(|frame| frame == &ids[0]));
+/// ```
+#[derive(Clone, Debug)]
+pub struct ParticleLinker {
+    options: LinkOptions,
+    /// The frame before last, its tracks decided.
+    before: Option<Held>,
+    /// The last frame: its points taken by tracks with a step are decided, the rest wait
+    /// for the next frame.
+    last: Option<Held>,
+    next_id: u64,
+}
+
+impl ParticleLinker {
+    /// A linker with no frames yet.
+    pub fn new(options: LinkOptions) -> Self {
+        ParticleLinker { options, before: None, last: None, next_id: 0 }
+    }
+
+    /// Takes the next frame's points; returns the track ids of the frame before it (one
+    /// per point, in order), or `None` for the first frame.
+    pub fn push(&mut self, positions: Vec<Vec3>) -> Option<Vec<u64>> {
+        let mut incoming =
+            Held { track: vec![None; positions.len()], previous: vec![None; positions.len()], positions };
+        let done = self.last.take().map(|mut last| {
+            if let Some(before) = &self.before {
+                self.first_steps(before, &mut last, &incoming.positions);
+            }
+            let ids = self.settle(&mut last);
+            self.continue_tracks(&last, &mut incoming);
+            self.before = Some(last);
+            ids
+        });
+        self.last = Some(incoming);
+        done
+    }
+
+    /// The track ids of the last frame pushed (empty if none): its particles not taken by
+    /// a track start new ones, since no frame follows to confirm a first step.
+    pub fn finish(mut self) -> Vec<u64> {
+        match self.last.take() {
+            Some(mut last) => self.settle(&mut last),
+            None => Vec::new(),
+        }
+    }
+
+    /// Gives the points no track took a new track each; returns every point's track.
+    fn settle(&mut self, frame: &mut Held) -> Vec<u64> {
+        frame
+            .track
+            .iter_mut()
+            .map(|t| {
+                *t.get_or_insert_with(|| {
+                    self.next_id += 1;
+                    self.next_id - 1
+                })
+            })
+            .collect()
+    }
+
+    /// The first steps from `before`'s track starts (points without a predecessor) to the
+    /// points of `last` no track took, each confirmed by a point of `next` near its
+    /// straight continuation; the triples that continue straightest first.
+    fn first_steps(&self, before: &Held, last: &mut Held, next: &[Vec3]) {
+        let LinkOptions { max_step, max_change } = self.options;
+        let free = Grid::new(max_step, last.positions.iter().enumerate().filter(|(i, _)| last.track[*i].is_none()));
+        let confirm = Grid::new(max_change, next.iter().enumerate());
+        let mut triples: Vec<(f64, usize, usize)> = Vec::new();
+        for (a, pa) in before.positions.iter().enumerate() {
+            if before.previous[a].is_some() {
+                continue;
+            }
+            free.near(pa, max_step, |b, pb| {
+                let straight = 2.0 * pb - pa;
+                let mut best = f64::INFINITY;
+                confirm.near(&straight, max_change, |_, pc| best = best.min((pc - straight).norm()));
+                if best <= max_change {
+                    triples.push((best, a, b));
+                }
+            });
+        }
+        triples.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+        let mut started = vec![false; before.positions.len()];
+        for (_, a, b) in triples {
+            if !started[a] && last.track[b].is_none() {
+                started[a] = true;
+                last.track[b] = before.track[a];
+                last.previous[b] = Some(before.positions[a]);
+            }
+        }
+    }
+
+    /// Tracks with a step (their last point in `last`) take the points of `next` nearest
+    /// their constant-velocity predictions, within [`LinkOptions::max_change`] of them and
+    /// [`LinkOptions::max_step`] of the last point, best first.
+    fn continue_tracks(&self, last: &Held, next: &mut Held) {
+        let LinkOptions { max_step, max_change } = self.options;
+        let grid = Grid::new(max_change, next.positions.iter().enumerate());
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (b, pb) in last.positions.iter().enumerate() {
+            let Some(pa) = last.previous[b] else { continue };
+            let predicted = 2.0 * pb - pa;
+            grid.near(&predicted, max_change, |c, pc| {
+                if (pc - pb).norm() <= max_step {
+                    pairs.push(((pc - predicted).norm(), b, c));
+                }
+            });
+        }
+        pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+        let mut continued = vec![false; last.positions.len()];
+        for (_, b, c) in pairs {
+            if !continued[b] && next.track[c].is_none() {
+                continued[b] = true;
+                next.track[c] = last.track[b];
+                next.previous[c] = Some(last.positions[b]);
+            }
+        }
+    }
+}
+
+/// Links a whole sequence: `frames[f]` are frame f's points; returns their track ids.
+pub fn link_particles(frames: Vec<Vec<Vec3>>, options: LinkOptions) -> Vec<Vec<u64>> {
+    let mut linker = ParticleLinker::new(options);
+    let mut ids: Vec<Vec<u64>> = frames.into_iter().filter_map(|f| linker.push(f)).collect();
+    ids.push(linker.finish());
+    ids
+}
+
+/// Points bucketed in cubes, for the points within a distance of a position.
+struct Grid<'a> {
+    cell: f64,
+    cells: HashMap<[i64; 3], Vec<(usize, &'a Vec3)>>,
+}
+
+impl<'a> Grid<'a> {
+    fn new(cell: f64, points: impl Iterator<Item = (usize, &'a Vec3)>) -> Self {
+        let mut cells: HashMap<[i64; 3], Vec<(usize, &'a Vec3)>> = HashMap::new();
+        for (i, p) in points {
+            if let Some(key) = Self::key(cell, p) {
+                cells.entry(key).or_default().push((i, p));
+            }
+        }
+        Grid { cell, cells }
+    }
+
+    /// The cube of `p`; `None` for a point not finite or beyond the grid's reach.
+    #[allow(clippy::cast_possible_truncation)] // bounded below
+    fn key(cell: f64, p: &Vec3) -> Option<[i64; 3]> {
+        let k = p.map(|v| (v / cell).floor());
+        k.iter().all(|v| v.abs() < 1e15).then(|| [k.x as i64, k.y as i64, k.z as i64])
+    }
+
+    /// Calls `f(index, point)` for every point within `radius` (at most the cell) of `p`.
+    fn near(&self, p: &Vec3, radius: f64, mut f: impl FnMut(usize, &Vec3)) {
+        let Some([x, y, z]) = Self::key(self.cell, p) else { return };
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(bucket) = self.cells.get(&[x + dx, y + dy, z + dz]) else { continue };
+                    for &(i, q) in bucket {
+                        if (q - p).norm() <= radius {
+                            f(i, q);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
