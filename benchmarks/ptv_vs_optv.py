@@ -11,6 +11,13 @@ median ray skew (optv's own ray convergence measure on each tool's matches), how
 stored rt_is rows each reproduces with the same target ids, and the time per frame (best of
 3; optv's includes its per-frame undistortion, MatchedCoords).
 
+Then tracking: the stored rt_is particles of the four frames linked by optv's own tracker
+(liboptv's trackcorr with track.par: search box 5.5 mm, dacc 1 mm, run in a scratch copy of
+the sequence) and by primas.link_particles with the same bounds; links per frame pair, how many
+are the same, how many move with their neighbours (a step within 1 mm of the median step of
+its six nearest links: the flow is smooth at the particles' spacing), and the time (optv's
+includes reading and writing its files). The same for primas' own correspondences above.
+
 Run: .venv/bin/python benchmarks/ptv_vs_optv.py   (pip install optv)
 """
 
@@ -67,6 +74,7 @@ def main():
 
     print(f"test_cavity, eps {eps_px:.1f} px; per frame: quads/triplets/pairs, median skew mm, rt_is rows, ms")
     totals = {"primas": 0.0, "optv": 0.0, "primas, 2 threads": 0.0}
+    own_points = []
     for frame in FRAMES:
         pixels = [
             np.ascontiguousarray(np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1)[:, 1:3])
@@ -86,7 +94,8 @@ def main():
             return primas.correspond(cameras, pixels, eps_px, 12.0, box, threads=threads)
 
         t_optv, (sets, corresp, _) = best_of(run_optv, 3)
-        t_primas, (_, views) = best_of(run_primas, 3)
+        t_primas, (points, views) = best_of(run_primas, 3)
+        own_points.append(points * 1000.0)
         t_threads, (_, views_threads) = best_of(lambda: run_primas(2), 3)
         assert np.array_equal(views, views_threads), "two threads found other matches"
         totals["primas, 2 threads"] += t_threads
@@ -103,6 +112,115 @@ def main():
     print(f"time per frame: primas {totals['primas'] / 4 * 1000:.1f} ms, optv {totals['optv'] / 4 * 1000:.1f} ms, "
           f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
           f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")
+    tracking(own_points)
+
+
+def coherent(points, links):
+    """Fraction of links whose step is within 1 mm of the median step of the six nearest links
+    of the same frame pair."""
+    from scipy.spatial import cKDTree
+
+    deviations = []
+    for k, pairs in enumerate(links):
+        pairs = sorted(pairs)
+        at = np.array([points[k][a] for a, _ in pairs])
+        step = np.array([points[k + 1][b] - points[k][a] for a, b in pairs])
+        _, near = cKDTree(at).query(at, k=7)
+        deviations.extend(np.linalg.norm(step - np.median(step[near[:, 1:]], axis=1), axis=1))
+    return np.mean(np.asarray(deviations) <= 1.0)
+
+
+def links_of(ids):
+    """Per frame pair, the links (row in frame k, row in frame k + 1) of per-frame track ids."""
+    out = []
+    for k in range(len(ids) - 1):
+        row_of = {t: i for i, t in enumerate(ids[k])}
+        out.append({(row_of[t], j) for j, t in enumerate(ids[k + 1]) if t in row_of})
+    return out
+
+
+def quiet_c_output():
+    """Silences what C code prints (liboptv's tracker reports every step) until closed."""
+    import contextlib
+    import ctypes
+    import os
+
+    @contextlib.contextmanager
+    def quiet():
+        sys.stdout.flush()
+        saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        try:
+            yield
+        finally:
+            ctypes.CDLL(None).fflush(None)
+            os.dup2(saved, 1)
+            os.close(saved)
+            os.close(devnull)
+
+    return quiet()
+
+
+def tracking(own_points):
+    """optv's tracker against primas.link_particles on the stored particles, and primas on its
+    own correspondences (`own_points[f]`, mm)."""
+    import os
+    import shutil
+    import tempfile
+
+    from optv.calibration import Calibration
+    from optv.parameters import ControlParams, SequenceParams, TrackingParams, VolumeParams
+    from optv.tracker import Tracker
+
+    stored = [np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{f}", skiprows=1, ndmin=2)[:, 1:4] for f in FRAMES]
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as scratch:
+        scratch = Path(scratch)
+        for name in ["cal", "parameters"]:
+            shutil.copytree(SEQUENCE / name, scratch / name)
+        shutil.copytree(SEQUENCE / "img_orig", scratch / "img")
+        os.chdir(scratch)
+        try:
+            control = ControlParams(4)
+            control.read_control_par("parameters/ptv.par")
+            volume = VolumeParams()
+            volume.read_volume_par("parameters/criteria.par")
+            track = TrackingParams()
+            track.read_track_par("parameters/track.par")
+            sequence = SequenceParams(num_cams=4)
+            sequence.read_sequence_par("parameters/sequence.par", 4)
+            cals = []
+            for c in range(4):
+                cal = Calibration()
+                cal.from_file(f"cal/cam{c + 1}.tif.ori", f"cal/cam{c + 1}.tif.addpar")
+                cals.append(cal)
+
+            def run_optv():
+                shutil.rmtree("res", ignore_errors=True)
+                shutil.copytree(SEQUENCE / "res_orig", "res")
+                with quiet_c_output():
+                    Tracker(control, volume, track, sequence, cals).full_forward()
+
+            t_optv, _ = best_of(run_optv, 3)
+            theirs = []
+            for frame in FRAMES[:-1]:
+                rows = np.loadtxt(f"res/ptv_is.{frame}", skiprows=1, ndmin=2)
+                theirs.append({(i, int(n)) for i, n in enumerate(rows[:, 1]) if n >= 0})
+        finally:
+            os.chdir(here)
+    box, dacc = track.get_dvxmax(), track.get_dacc()
+    t_ours, ids = best_of(lambda: primas.link_particles(stored, box, dacc), 5)
+    ours = links_of(ids)
+    shared = sum(len(a & b) for a, b in zip(ours, theirs))
+    print(f"tracking the stored particles (box {box} mm, dacc {dacc} mm); links per frame pair, moving with "
+          f"their neighbours, time for the four frames:")
+    for name, links, t in [("optv", theirs, t_optv), ("primas", ours, t_ours)]:
+        print(f"  {name:>6}: {[len(s) for s in links]} = {sum(map(len, links))}, "
+              f"{100 * coherent(stored, links):.0f} %, {t * 1000:.1f} ms")
+    print(f"  the same links: {shared}")
+    own = links_of(primas.link_particles(own_points, box, dacc))
+    print(f"  primas on its own correspondences ({[len(p) for p in own_points]} points): "
+          f"{[len(s) for s in own]} = {sum(map(len, own))}, {100 * coherent(own_points, own):.0f} %")
 
 
 if __name__ == "__main__":
