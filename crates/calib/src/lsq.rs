@@ -349,11 +349,14 @@ struct Reduced {
     /// Per nuisance block: V (6×6), g_n (6), and W (camera-params × 6) rows by camera.
     v: Vec<SMatrix<f64, MAX_NUISANCE, MAX_NUISANCE>>,
     gn: Vec<SVector<f64, MAX_NUISANCE>>,
-    w: Vec<Vec<(usize, WBlock)>>,
+    w: Vec<WBlocks>,
     /// Diagonal of the undamped normal equations, for Marquardt scaling.
     diag_c: DVector<f64>,
     diag_n: Vec<SVector<f64, MAX_NUISANCE>>,
 }
+
+/// One nuisance block's `W` blocks, by camera.
+type WBlocks = Vec<(usize, WBlock)>;
 
 /// One chunk's share of the normal equations: per camera `JᵀJ` (upper triangle) and `Jᵀr`,
 /// per nuisance block of the chunk's range `V`, `gₙ` and the `W` blocks.
@@ -363,21 +366,41 @@ struct Part {
     first: usize,
     v: Vec<VBlock>,
     gn: Vec<SVector<f64, MAX_NUISANCE>>,
-    w: Vec<Vec<(usize, WBlock)>>,
+    w: Vec<WBlocks>,
 }
 
 impl Part {
     /// `views(n)`: how many cameras nuisance block `n` may see at most (its `W` blocks'
     /// room, so that a block seen by forty cameras is not reallocated five times).
     fn new(cameras: usize, nuisance: std::ops::Range<usize>, views: impl Fn(usize) -> usize) -> Self {
+        Self::reusing(cameras, nuisance, views, Vec::new())
+    }
+
+    /// [`Part::new`] in the `W` storage of a previous build (`recycled[k]` for nuisance
+    /// block `first + k`, emptied here): a studio's W blocks are most of a gigabyte, and
+    /// allocated afresh each build they were faulted in and zeroed by the kernel again, half
+    /// of each relinearisation.
+    fn reusing(
+        cameras: usize,
+        nuisance: std::ops::Range<usize>,
+        views: impl Fn(usize) -> usize,
+        mut recycled: Vec<WBlocks>,
+    ) -> Self {
         let n = nuisance.len();
+        let first = nuisance.start;
+        recycled.truncate(n);
+        for w in &mut recycled {
+            w.clear();
+        }
+        let fresh = recycled.len();
+        recycled.extend((first + fresh..nuisance.end).map(|k| Vec::with_capacity(views(k).min(cameras))));
         Part {
             u: vec![SMatrix::zeros(); cameras],
             g: vec![SVector::zeros(); cameras],
-            first: nuisance.start,
+            first,
             v: vec![VBlock::zeros(); n],
             gn: vec![SVector::zeros(); n],
-            w: nuisance.map(|k| Vec::with_capacity(views(k).min(cameras))).collect(),
+            w: recycled,
         }
     }
 }
@@ -513,10 +536,20 @@ fn build_fused<P: Problem>(
     layout: &Layout,
     camera_dims: &[usize],
     nuisance_dims: &[usize],
+    recycled: Vec<WBlocks>,
 ) -> Option<Reduced> {
     let n_n = nuisance_dims.len();
+    // The previous build's W storage, handed to the chunks that fill the same blocks.
+    let mut recycled = recycled.into_iter();
+    let storage: Vec<std::sync::Mutex<Vec<WBlocks>>> =
+        (0..n_n).step_by(CHUNK).map(|_| std::sync::Mutex::new(recycled.by_ref().take(CHUNK).collect())).collect();
     let run = |range: std::ops::Range<usize>, residuals: &[usize]| -> Option<Part> {
-        let mut part = Part::new(camera_dims.len(), range, |n| layout.starts[n + 1] - layout.starts[n]);
+        let reuse = storage
+            .get(range.start / CHUNK)
+            .filter(|_| !range.is_empty())
+            .map(|m| std::mem::take(&mut *m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)))
+            .unwrap_or_default();
+        let mut part = Part::reusing(camera_dims.len(), range, |n| layout.starts[n + 1] - layout.starts[n], reuse);
         let mut b = ResidualBlock::zeros();
         for &i in residuals {
             if !weighted(problem, loss, i, &mut b) {
@@ -1061,7 +1094,7 @@ pub fn solve<P: Problem>(
     let layout = Layout::new(&nuisance_of, nuisance_dims.len());
     // The QR solvers need the residual blocks themselves; the Schur solver only their sums.
     let keep_blocks = options.linear_solver != LinearSolver::Schur;
-    let relinearize = |problem: &P| -> Option<(Reduced, Vec<ResidualBlock>)> {
+    let relinearize = |problem: &P, recycled: Vec<WBlocks>| -> Option<(Reduced, Vec<ResidualBlock>)> {
         if keep_blocks {
             let blocks = (0..n_res)
                 .map(|i| {
@@ -1071,10 +1104,10 @@ pub fn solve<P: Problem>(
                 .collect::<Option<Vec<ResidualBlock>>>()?;
             Some((build(&blocks, &camera_dims, &nuisance_dims), blocks))
         } else {
-            Some((build_fused(problem, loss, &layout, &camera_dims, &nuisance_dims)?, Vec::new()))
+            Some((build_fused(problem, loss, &layout, &camera_dims, &nuisance_dims, recycled)?, Vec::new()))
         }
     };
-    let (mut reduced, mut blocks) = relinearize(problem).ok_or(SolveError::InvalidStart)?;
+    let (mut reduced, mut blocks) = relinearize(problem, Vec::new()).ok_or(SolveError::InvalidStart)?;
     let mut cost = robust_cost(problem).ok_or(SolveError::InvalidStart)?;
     if !cost.is_finite() {
         return Err(SolveError::InvalidStart);
@@ -1133,11 +1166,11 @@ pub fn solve<P: Problem>(
             cost = new_cost;
             damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
             nu = 2.0;
-            // The old system freed first: a large problem's blocks then reuse its memory
-            // rather than fault in as much again.
+            // The old system's W storage refilled, the rest freed first.
+            let recycled = std::mem::take(&mut reduced.w);
             drop(reduced);
             drop(blocks);
-            (reduced, blocks) = relinearize(problem).ok_or(SolveError::InvalidStart)?;
+            (reduced, blocks) = relinearize(problem, recycled).ok_or(SolveError::InvalidStart)?;
             if decrease < options.cost_tolerance || step_norm < options.step_tolerance {
                 converged = true;
                 break;
