@@ -854,15 +854,31 @@ fn schur_part(
     nuisance_dims: &[usize],
     damping: f64,
     blocks: std::ops::Range<usize>,
-    dense: bool,
+    dense: Option<&mut DenseScratch>,
 ) -> SchurPart {
     let n_c = r.s.nrows();
-    let mut s = DMatrix::<f64>::zeros(n_c, n_c);
+    // The dense path adds its update into the scratch's S; the pair updates into their own.
+    let (dense_s, dense_y) = match dense {
+        Some(DenseScratch { s, y }) => (Some(s), Some(y)),
+        None => (None, None),
+    };
+    let mut s = if dense_s.is_some() { DMatrix::<f64>::zeros(0, 0) } else { DMatrix::<f64>::zeros(n_c, n_c) };
     let mut rhs = DVector::<f64>::zeros(n_c);
     let mut v_inv = Vec::with_capacity(blocks.len());
     let mut y: Vec<WBlock> = Vec::new();
-    let dense_rows = if dense { blocks.clone().map(|n| nuisance_dims[n]).sum() } else { 0 };
-    let mut y_dense = faer::Mat::<f64>::zeros(dense_rows, n_c);
+    let dense_rows: usize = if dense_s.is_some() { blocks.clone().map(|n| nuisance_dims[n]).sum() } else { 0 };
+    let mut no_scratch = faer::Mat::<f64>::zeros(0, 0);
+    let mut y_dense = match dense_y {
+        Some(y) => {
+            if y.nrows() < dense_rows {
+                *y = faer::Mat::zeros(dense_rows, n_c);
+            }
+            let mut rows = y.as_mut().subrows_mut(0, dense_rows);
+            rows.fill(0.0);
+            rows
+        }
+        None => no_scratch.as_mut(),
+    };
     let mut dense_row = 0;
     for n in blocks {
         let dim = nuisance_dims[n];
@@ -903,7 +919,7 @@ fn schur_part(
             }
             y.push(yc);
         }
-        if dense {
+        if dense_rows > 0 {
             for ((c, _), yc) in r.w[n].iter().zip(&y) {
                 let (o, d) = (r.offsets[*c], r.dims[*c]);
                 for k in 0..dim {
@@ -937,22 +953,52 @@ fn schur_part(
         }
         v_inv.push(l_inv.transpose() * l_inv);
     }
-    if dense {
+    if let Some(dense_s) = dense_s {
         use faer::linalg::matmul::triangular::{BlockStructure, matmul};
-        let upper = faer::MatMut::from_column_major_slice_mut(s.as_mut_slice(), n_c, n_c);
+        let upper = faer::MatMut::from_column_major_slice_mut(dense_s.as_mut_slice(), n_c, n_c);
+        let y_dense = y_dense.as_ref();
         matmul(
             upper,
             BlockStructure::TriangularUpper,
-            faer::Accum::Replace,
+            faer::Accum::Add,
             y_dense.transpose(),
             BlockStructure::Rectangular,
-            y_dense.as_ref(),
+            y_dense,
             BlockStructure::Rectangular,
             1.0,
             faer::Par::Seq,
         );
     }
     Some((s, rhs, v_inv))
+}
+
+/// The dense path's working memory, kept over a group of chunks: each chunk of a studio's
+/// wand made an n_c² update and a dense Y of its rows afresh (7.5 MB), 880 MB faulted in and
+/// zeroed by the kernel at every elimination.
+struct DenseScratch {
+    /// The group's `Σ YᵀY` (upper triangle).
+    s: DMatrix<f64>,
+    /// One chunk's Y, rows by nuisance dimension, columns by camera parameter.
+    y: faer::Mat<f64>,
+}
+
+/// Groups of chunks the dense elimination sums in: fixed, so that the result does not
+/// depend on the thread count, and few, so that there are few updates of n_c² to add.
+const DENSE_GROUPS: usize = 8;
+
+/// [`schur_part`] densely over `blocks` a chunk at a time, into one working memory.
+fn dense_group(r: &Reduced, nuisance_dims: &[usize], damping: f64, blocks: std::ops::Range<usize>) -> SchurPart {
+    let n_c = r.s.nrows();
+    let mut scratch = DenseScratch { s: DMatrix::zeros(n_c, n_c), y: faer::Mat::zeros(0, n_c) };
+    let mut rhs = DVector::<f64>::zeros(n_c);
+    let mut v_inv = Vec::with_capacity(blocks.len());
+    for start in blocks.clone().step_by(CHUNK) {
+        let chunk = start..(start + CHUNK).min(blocks.end);
+        let (_, dg, vi) = schur_part(r, nuisance_dims, damping, chunk, Some(&mut scratch))?;
+        rhs += dg;
+        v_inv.extend(vi);
+    }
+    Some((scratch.s, rhs, v_inv))
 }
 
 /// Camera parameters from which on [`schur_part`] may form the updates densely.
@@ -1016,8 +1062,13 @@ fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMat
     }
     let mut rhs = r.g.clone();
     let mut v_inv = Vec::with_capacity(r.v.len());
-    let dense = dense_schur(r, 0..r.v.len());
-    for part in chunked(r.v.len(), |blocks| schur_part(r, nuisance_dims, damping, blocks, dense)) {
+    let parts = if dense_schur(r, 0..r.v.len()) {
+        let group = r.v.len().div_ceil(CHUNK).div_ceil(DENSE_GROUPS) * CHUNK;
+        chunked_by(r.v.len(), group, |blocks| dense_group(r, nuisance_dims, damping, blocks))
+    } else {
+        chunked(r.v.len(), |blocks| schur_part(r, nuisance_dims, damping, blocks, None))
+    };
+    for part in parts {
         let (ds, dg, vi) = part?;
         s -= ds;
         rhs -= dg;
@@ -1347,17 +1398,18 @@ mod tests {
     /// and a studio-sized camera system with every block seeing most cameras takes it.
     #[test]
     fn dense_schur_update_equals_the_pair_updates() {
+        const N: usize = 300;
         let mut seed = 5u64;
         let mut rnd = || {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        // 12 cameras of 13 parameters (156 ≥ DENSE_SCHUR_PARAMETERS), 40 sticks of 5, each
+        // 12 cameras of 13 parameters (156 ≥ DENSE_SCHUR_PARAMETERS), 300 sticks of 5, each
         // seen by 10 of the cameras with two residual rows each.
         let camera_dims = vec![13; 12];
-        let nuisance_dims = vec![5; 40];
+        let nuisance_dims = vec![5; N];
         let mut blocks = Vec::new();
-        for n in 0..40 {
+        for n in 0..N {
             for c in (0..12).filter(|c| (c + n) % 6 != 0) {
                 let mut d_camera = CameraJacobian::zeros();
                 let mut d_nuisance = SMatrix::<f64, 2, MAX_NUISANCE>::zeros();
@@ -1374,9 +1426,10 @@ mod tests {
             }
         }
         let reduced = build(&blocks, &camera_dims, &nuisance_dims);
-        assert!(dense_schur(&reduced, 0..40), "most cameras see every block: dense");
-        let (pair_s, pair_g, pair_v) = schur_part(&reduced, &nuisance_dims, 0.1, 0..40, false).unwrap();
-        let (dense_s, dense_g, dense_v) = schur_part(&reduced, &nuisance_dims, 0.1, 0..40, true).unwrap();
+        assert!(dense_schur(&reduced, 0..N), "most cameras see every block: dense");
+        let (pair_s, pair_g, pair_v) = schur_part(&reduced, &nuisance_dims, 0.1, 0..N, None).unwrap();
+        // Over more than one chunk, so that the group's working memory is reused.
+        let (dense_s, dense_g, dense_v) = dense_group(&reduced, &nuisance_dims, 0.1, 0..N).unwrap();
         let n_c = 12 * 13;
         let scale = pair_s.amax();
         for j in 0..n_c {
@@ -1384,11 +1437,12 @@ mod tests {
                 assert!((pair_s[(i, j)] - dense_s[(i, j)]).abs() < 1e-12 * scale, "S[{i}, {j}]");
             }
         }
-        assert_eq!(pair_g, dense_g);
+        let g_scale = pair_g.amax();
+        assert!((pair_g - dense_g).amax() < 1e-12 * g_scale);
         assert_eq!(pair_v, dense_v);
         // A few cameras per block: the pair updates.
         let sparse: Vec<ResidualBlock> = blocks.iter().filter(|b| b.camera < 3).cloned().collect();
-        assert!(!dense_schur(&build(&sparse, &camera_dims, &nuisance_dims), 0..40));
+        assert!(!dense_schur(&build(&sparse, &camera_dims, &nuisance_dims), 0..N));
     }
 
     /// With ties (camera 1's first two parameters move with camera 0's, camera 2's second
