@@ -1082,19 +1082,27 @@ fn eliminate(r: &Reduced, nuisance_dims: &[usize], damping: f64) -> Option<(DMat
     Some((s, rhs, v_inv))
 }
 
-/// Solves the damped system; returns the camera and nuisance steps.
+/// The Cholesky factor of a reduced camera system (of its free part, with ties).
+type CameraFactor = nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>;
+
+/// Solves the damped system; returns the camera and nuisance steps and the factor of the
+/// camera system (undamped, it gives the covariance: [`camera_covariance`]).
 fn step(
     r: &Reduced,
     nuisance_dims: &[usize],
     damping: f64,
     ties: Option<&Reparam>,
-) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>)> {
+) -> Option<(DVector<f64>, Vec<SVector<f64, MAX_NUISANCE>>, CameraFactor)> {
     let (s, rhs, v_inv) = eliminate(r, nuisance_dims, damping)?;
-    let dc = match ties {
-        None => s.cholesky()?.solve(&rhs),
+    let (dc, factor) = match ties {
+        None => {
+            let factor = s.cholesky()?;
+            (factor.solve(&rhs), factor)
+        }
         Some(t) => {
             let (sz, gz) = t.reduce(&s, &rhs);
-            t.expand(&sz.cholesky()?.solve(&gz))
+            let factor = sz.cholesky()?;
+            (t.expand(&factor.solve(&gz)), factor)
         }
     };
     // Back-substitution: δn = V⁻¹ (g_n − Wᵀ δc), independent per block, so in parallel
@@ -1111,7 +1119,7 @@ fn step(
         v_inv[n] * rhs_n
     };
     let dn = chunked(r.gn.len(), |range| range.map(back).collect::<Vec<_>>()).into_iter().flatten().collect();
-    Some((dc, dn))
+    Some((dc, dn, factor))
 }
 
 /// Minimises the problem's cost by Levenberg–Marquardt; `on_iteration` sees each iteration.
@@ -1172,15 +1180,31 @@ pub fn solve<P: Problem>(
     // Nielsen's damping update: ν doubles on every rejected step in a row.
     let mut nu = 2.0;
     let mut symbolic = None;
+    // Near the minimum (the last step decreased the cost by less than NEAR_MINIMUM of it,
+    // as the model predicted) the steps are Gauss–Newton's: undamped, the system of the
+    // step that finds nothing left to gain is the covariance's too.
+    let mut near_minimum = false;
+    let mut undamped_failed = false;
+    let mut factor_here: Option<CameraFactor> = None;
     for _ in 0..options.max_iterations {
+        let lambda = if near_minimum && !undamped_failed { 0.0 } else { damping };
         let solved = match options.linear_solver {
-            LinearSolver::Schur => step(&reduced, &nuisance_dims, damping, ties.as_ref()),
-            LinearSolver::BlockQr => step_qr(&blocks, &reduced, &nuisance_dims, damping, ties.as_ref()),
+            LinearSolver::Schur => {
+                step(&reduced, &nuisance_dims, lambda, ties.as_ref()).map(|(dc, dn, f)| (dc, dn, Some(f)))
+            }
+            LinearSolver::BlockQr => {
+                step_qr(&blocks, &reduced, &nuisance_dims, lambda, ties.as_ref()).map(|(dc, dn)| (dc, dn, None))
+            }
             LinearSolver::SparseQr => {
-                step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut symbolic, ties.as_ref())
+                step_sparse_qr(&blocks, &reduced, &nuisance_dims, lambda, &mut symbolic, ties.as_ref())
+                    .map(|(dc, dn)| (dc, dn, None))
             }
         };
-        let Some((dc, dn)) = solved else {
+        let Some((dc, dn, factor)) = solved else {
+            if lambda == 0.0 {
+                undamped_failed = true;
+                continue;
+            }
             damping *= nu;
             nu *= 2.0;
             if damping > 1e12 {
@@ -1190,10 +1214,18 @@ pub fn solve<P: Problem>(
         };
         // Decrease predicted by the linear model: δᵀg + λ·δᵀDδ (cost = Σ r²).
         let mut predicted = dc.dot(&reduced.g)
-            + damping * dc.iter().zip(reduced.diag_c.iter()).map(|(d, w)| d * d * w.max(1e-12)).sum::<f64>();
+            + lambda * dc.iter().zip(reduced.diag_c.iter()).map(|(d, w)| d * d * w.max(1e-12)).sum::<f64>();
         for (n, d) in dn.iter().enumerate() {
             predicted += d.dot(&reduced.gn[n])
-                + damping * d.iter().zip(reduced.diag_n[n].iter()).map(|(x, w)| x * x * w.max(1e-12)).sum::<f64>();
+                + lambda * d.iter().zip(reduced.diag_n[n].iter()).map(|(x, w)| x * x * w.max(1e-12)).sum::<f64>();
+        }
+        // A Gauss–Newton step that would gain less than the tolerance is not taken: the
+        // point is the minimum (a studio's wand saves a linearisation of millions of
+        // residuals and an elimination this way).
+        if lambda == 0.0 && predicted.abs() <= options.cost_tolerance * cost {
+            converged = true;
+            factor_here = factor;
+            break;
         }
         let camera_steps: Vec<DVector<f64>> =
             camera_dims.iter().enumerate().map(|(c, d)| dc.rows(reduced.offsets[c], *d).clone_owned()).collect();
@@ -1214,6 +1246,7 @@ pub fn solve<P: Problem>(
             let new_cost = new_cost.unwrap_or(cost);
             let decrease = (cost - new_cost) / cost.max(1e-300);
             let rho = if predicted > 0.0 { (cost - new_cost) / predicted } else { 1.0 };
+            near_minimum = decrease < NEAR_MINIMUM && rho > 0.5;
             cost = new_cost;
             damping = (damping * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-15);
             nu = 2.0;
@@ -1228,6 +1261,7 @@ pub fn solve<P: Problem>(
             }
         } else {
             problem.revert();
+            near_minimum = false;
             damping *= nu;
             nu *= 2.0;
             if damping > 1e12 {
@@ -1237,7 +1271,10 @@ pub fn solve<P: Problem>(
         }
     }
     // Covariance of the camera blocks: inverse of the undamped reduced system.
-    let dc_cov = reduced_inverse(&reduced, &nuisance_dims, ties.as_ref()).ok_or(SolveError::Singular)?;
+    let dc_cov = match &factor_here {
+        Some(factor) => camera_covariance(factor, ties.as_ref()),
+        None => reduced_inverse(&reduced, &nuisance_dims, ties.as_ref()).ok_or(SolveError::Singular)?,
+    };
     let camera_covariance = camera_dims
         .iter()
         .enumerate()
@@ -1260,17 +1297,26 @@ pub fn solve<P: Problem>(
 /// unit observation variance).
 fn reduced_inverse(r: &Reduced, nuisance_dims: &[usize], ties: Option<&Reparam>) -> Option<DMatrix<f64>> {
     let (s, g, _) = eliminate(r, nuisance_dims, 0.0)?;
+    let factor = match ties {
+        None => s.cholesky()?,
+        Some(t) => t.reduce(&s, &g).0.cholesky()?,
+    };
+    Some(camera_covariance(&factor, ties))
+}
+
+/// The inverse of a factored undamped camera system, every camera parameter's row and
+/// column (tied ones expanded).
+fn camera_covariance(factor: &CameraFactor, ties: Option<&Reparam>) -> DMatrix<f64> {
+    let n = factor.l_dirty().nrows();
+    let inverse = factor.solve(&DMatrix::identity(n, n));
     match ties {
-        None => {
-            let n_c = s.nrows();
-            Some(s.cholesky()?.solve(&DMatrix::identity(n_c, n_c)))
-        }
-        Some(t) => {
-            let (sz, _) = t.reduce(&s, &g);
-            Some(t.expand_covariance(&sz.cholesky()?.solve(&DMatrix::identity(t.free, t.free))))
-        }
+        None => inverse,
+        Some(t) => t.expand_covariance(&inverse),
     }
 }
+
+/// The relative decrease of the cost below which the steps are taken undamped.
+const NEAR_MINIMUM: f64 = 1e-6;
 
 #[cfg(test)]
 mod tests {
@@ -1383,7 +1429,7 @@ mod tests {
         let reduced = build(&blocks, &camera_dims, &nuisance_dims);
         let n_c: usize = camera_dims.iter().sum();
         let x = dense_step(&blocks, &reduced, &nuisance_dims, damping, &DMatrix::identity(n_c, n_c));
-        let (dc, dn) = step(&reduced, &nuisance_dims, damping, None).unwrap();
+        let (dc, dn, _) = step(&reduced, &nuisance_dims, damping, None).unwrap();
         let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping, None).unwrap();
         let (fc, fn_) = step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut None, None).unwrap();
         assert_steps_equal(
@@ -1466,7 +1512,7 @@ mod tests {
         }
         let x = dense_step(&blocks, &reduced, &nuisance_dims, damping, &t);
         let r = Some(&reparam);
-        let (dc, dn) = step(&reduced, &nuisance_dims, damping, r).unwrap();
+        let (dc, dn, _) = step(&reduced, &nuisance_dims, damping, r).unwrap();
         let (qc, qn) = step_qr(&blocks, &reduced, &nuisance_dims, damping, r).unwrap();
         let (fc, fn_) = step_sparse_qr(&blocks, &reduced, &nuisance_dims, damping, &mut None, r).unwrap();
         assert_steps_equal(
