@@ -813,6 +813,11 @@ pub(crate) fn chunked<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T
     chunked_by(n, CHUNK, f)
 }
 
+/// `f(i)` for every `i < n`, on the cores, in order (for a few costly independent tasks).
+pub(crate) fn each<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    chunked_by(n, 1, |range| f(range.start))
+}
+
 /// [`chunked`] with chunks of `size`.
 fn chunked_by<T: Send>(n: usize, size: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
     let chunks: Vec<std::ops::Range<usize>> = (0..n).step_by(size).map(|s| s..(s + size).min(n)).collect();

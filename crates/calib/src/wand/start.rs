@@ -136,14 +136,25 @@ pub(super) fn start_from_relative_orientations(
         (observations.to_vec(), normalised.to_vec())
     };
     let mut states: Vec<(f64, Vec<Camera>)> = vec![(0.0, cameras.to_vec())];
+    // The first links are solved from their two views whatever the states: all at once, on
+    // the cores.
+    let mut two_view: Vec<Option<Result<LinkConsensus, WandError>>> =
+        crate::lsq::each(links.len().min(RESECTION_AFTER_LINKS), |k| {
+            Some(link_consensus(cameras, normalised, markers, links[k], inlier_threshold_px))
+        });
     for (k, &(parent, child)) in links.iter().enumerate() {
         let mut next = Vec::new();
-        // Enough cameras placed: the child is resected against the markers they triangulate.
+        // Enough cameras placed: the child is resected against the markers they triangulate
+        // (each state on its own, on the cores).
+        let resected = crate::lsq::each(states.len(), |i| {
+            (k >= RESECTION_AFTER_LINKS)
+                .then(|| {
+                    resected_child(&states[i].1, &is_placed, child, &sample_observations, &sample_normalised, distances)
+                })
+                .flatten()
+        });
         let mut unresected = Vec::new();
-        for (score, state) in &states {
-            let resected = (k >= RESECTION_AFTER_LINKS)
-                .then(|| resected_child(state, &is_placed, child, &sample_observations, &sample_normalised, distances))
-                .flatten();
+        for ((score, state), resected) in states.iter().zip(resected) {
             match resected {
                 Some((cost, exterior)) => {
                     let mut extended = state.clone();
@@ -156,41 +167,51 @@ pub(super) fn start_from_relative_orientations(
         let link = if unresected.is_empty() {
             None
         } else {
-            Some(link_consensus(cameras, normalised, markers, (parent, child), inlier_threshold_px)?)
+            let solved = two_view.get_mut(k).and_then(Option::take);
+            Some(solved.unwrap_or_else(|| {
+                link_consensus(cameras, normalised, markers, (parent, child), inlier_threshold_px)
+            })?)
         };
+        let mut extensions = Vec::new();
         for state in unresected {
             let Some(link) = &link else { break };
             for (spread, exterior) in placements(state, &is_placed, normalised, link, distances, k == 0) {
-                let mut extended = state.clone();
-                extended[child].exterior = exterior;
-                let score = if k == 0 {
-                    spread
-                } else {
-                    let mut include = is_placed.clone();
-                    include[child] = true;
-                    let sphere = (distances.len() == 1).then_some(links[0].1);
-                    let (score, refined) = refined_start_cost(
-                        &extended,
-                        &include,
-                        reference,
-                        sphere,
-                        &sample_observations,
-                        &sample_normalised,
-                        distances,
-                    );
-                    // The cameras that later ones are resected against: refined, since
-                    // chained two-view solutions misplace the markers by centimetres.
-                    if k + 1 == RESECTION_AFTER_LINKS
-                        && links.len() > RESECTION_AFTER_LINKS
-                        && let Some(refined) = refined
-                    {
-                        extended = refined;
-                    }
-                    score
-                };
-                next.push((score, extended));
+                extensions.push((state, spread, exterior));
             }
         }
+        // Each extension scored on its own, on the cores (the beam's refinements were most
+        // of a studio's start), and kept in order.
+        next.extend(crate::lsq::each(extensions.len(), |i| {
+            let (state, spread, exterior) = extensions[i];
+            let mut extended = state.clone();
+            extended[child].exterior = exterior;
+            let score = if k == 0 {
+                spread
+            } else {
+                let mut include = is_placed.clone();
+                include[child] = true;
+                let sphere = (distances.len() == 1).then_some(links[0].1);
+                let (score, refined) = refined_start_cost(
+                    &extended,
+                    &include,
+                    reference,
+                    sphere,
+                    &sample_observations,
+                    &sample_normalised,
+                    distances,
+                );
+                // The cameras that later ones are resected against: refined, since
+                // chained two-view solutions misplace the markers by centimetres.
+                if k + 1 == RESECTION_AFTER_LINKS
+                    && links.len() > RESECTION_AFTER_LINKS
+                    && let Some(refined) = refined
+                {
+                    extended = refined;
+                }
+                score
+            };
+            (score, extended)
+        }));
         if next.is_empty() {
             return Err(WandError::NoScale { camera: child, other: parent });
         }
