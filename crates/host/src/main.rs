@@ -1011,6 +1011,13 @@ fn run(cli: Cli) -> Result<()> {
                 particles,
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
+            let behind_windows = cameras.as_ref().is_some_and(|c| c.iter().any(|c| c.window.is_some()));
+            if behind_windows && !particles {
+                eprintln!(
+                    "note: the cameras look through a window; for particles in a flow, --particles with \
+                     --max-speed and --gate links them as OpenPTV does (docs/refraction.md)"
+                );
+            }
             let (summary, truncated) =
                 primas_host::tracks::reconstruct_file(&recording, cameras, &out, progress, &search)?;
             if let Some(t) = truncated {
