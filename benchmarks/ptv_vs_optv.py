@@ -161,9 +161,11 @@ def quiet_c_output():
     return quiet()
 
 
-def tracking(own_points):
-    """optv's tracker against primas.link_particles on the stored particles, and primas on its
-    own correspondences (`own_points[f]`, mm)."""
+def optv_tracker(repeat=1):
+    """optv's own tracker (liboptv's trackcorr with the sequence's track.par) over the stored
+    rt_is files of the four frames, in a scratch copy of the sequence: (best time of `repeat`
+    runs, the TrackingParams, per frame pair the links (row in frame k, row in frame k + 1)
+    it writes into ptv_is)."""
     import os
     import shutil
     import tempfile
@@ -172,7 +174,6 @@ def tracking(own_points):
     from optv.parameters import ControlParams, SequenceParams, TrackingParams, VolumeParams
     from optv.tracker import Tracker
 
-    stored = [np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{f}", skiprows=1, ndmin=2)[:, 1:4] for f in FRAMES]
     here = os.getcwd()
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
@@ -195,19 +196,27 @@ def tracking(own_points):
                 cal.from_file(f"cal/cam{c + 1}.tif.ori", f"cal/cam{c + 1}.tif.addpar")
                 cals.append(cal)
 
-            def run_optv():
+            def run():
                 shutil.rmtree("res", ignore_errors=True)
                 shutil.copytree(SEQUENCE / "res_orig", "res")
                 with quiet_c_output():
                     Tracker(control, volume, track, sequence, cals).full_forward()
 
-            t_optv, _ = best_of(run_optv, 3)
-            theirs = []
+            t, _ = best_of(run, repeat)
+            links = []
             for frame in FRAMES[:-1]:
                 rows = np.loadtxt(f"res/ptv_is.{frame}", skiprows=1, ndmin=2)
-                theirs.append({(i, int(n)) for i, n in enumerate(rows[:, 1]) if n >= 0})
+                links.append({(i, int(n)) for i, n in enumerate(rows[:, 1]) if n >= 0})
         finally:
             os.chdir(here)
+    return t, track, links
+
+
+def tracking(own_points):
+    """optv's tracker against primas.link_particles on the stored particles, and primas on its
+    own correspondences (`own_points[f]`, mm)."""
+    stored = [np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{f}", skiprows=1, ndmin=2)[:, 1:4] for f in FRAMES]
+    t_optv, track, theirs = optv_tracker(repeat=3)
     box, dacc = track.get_dvxmax(), track.get_dacc()
     t_ours, ids = best_of(lambda: primas.link_particles(stored, box, dacc), 5)
     ours = links_of(ids)

@@ -3,6 +3,7 @@ optv, OpenPTV's own bindings, side by side: the same rays through the tank give 
 points."""
 
 import pathlib
+import sys
 import warnings
 
 import numpy as np
@@ -143,55 +144,17 @@ def test_calibration_body_from_four_clicked_points():
         primas.refine_body(shipped, body, image_points[:2])
 
 
-def optv_links(workdir):
-    """optv's own tracker (liboptv's trackcorr, `track.par`'s bounds) run over the stored
-    `rt_is` files of the four frames in a copy of the sequence; returns, per frame pair, the
-    set of links (row in frame k, row in frame k + 1) it writes into `ptv_is`."""
-    import os
-    import shutil
-
-    from optv.calibration import Calibration
-    from optv.parameters import ControlParams, SequenceParams, TrackingParams, VolumeParams
-    from optv.tracker import Tracker
-
-    for name in ["cal", "parameters"]:
-        shutil.copytree(SEQUENCE / name, workdir / name)
-    shutil.copytree(SEQUENCE / "res_orig", workdir / "res")
-    shutil.copytree(SEQUENCE / "img_orig", workdir / "img")
-    here = os.getcwd()
-    os.chdir(workdir)
-    try:
-        control = ControlParams(4)
-        control.read_control_par("parameters/ptv.par")
-        volume = VolumeParams()
-        volume.read_volume_par("parameters/criteria.par")
-        track = TrackingParams()
-        track.read_track_par("parameters/track.par")
-        sequence = SequenceParams(num_cams=4)
-        sequence.read_sequence_par("parameters/sequence.par", 4)
-        cals = []
-        for c in range(4):
-            cal = Calibration()
-            cal.from_file(f"cal/cam{c + 1}.tif.ori", f"cal/cam{c + 1}.tif.addpar")
-            cals.append(cal)
-        Tracker(control, volume, track, sequence, cals).full_forward()
-        links = []
-        for frame in FRAMES[:-1]:
-            rows = np.loadtxt(f"res/ptv_is.{frame}", skiprows=1, ndmin=2)
-            links.append({(i, int(n)) for i, n in enumerate(rows[:, 1]) if n >= 0})
-        return links
-    finally:
-        os.chdir(here)
-
-
-def test_stored_particles_link_as_optvs_tracker_does(tmp_path):
+def test_stored_particles_link_as_optvs_tracker_does():
     """The particles OpenPTV tracked (the stored rt_is points), linked by primas with the same
     bounds (steps within track.par's 5.5 mm, a step's change within its dacc of 1 mm), and
     by optv's own tracker in the same run: about as many links, most of them the same."""
     pytest.importorskip("optv.tracker")
     if not SEQUENCE.exists():
         pytest.skip(f"{SEQUENCE} is not on this machine")
-    theirs = optv_links(tmp_path)
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "benchmarks"))
+    from ptv_vs_optv import optv_tracker  # the benchmark's run of optv's tracker
+
+    _, _, theirs = optv_tracker()
     points = [np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{f}", skiprows=1, ndmin=2)[:, 1:4] for f in FRAMES]
     ids = primas.link_particles(points, 5.5, 1.0)
     assert [len(i) for i in ids] == [len(p) for p in points]

@@ -40,20 +40,14 @@ fn openptv_targets_reconstruct_through_the_tank() {
     assert!(text.contains("wrote 4 frames of 4 cameras"), "{text}");
     // OpenPTV's criteria.par: depths Z −20..20 mm (its X −40..40 mm only interpolates them),
     // eps0 0.2 mm (16.7 px).
-    let text = primas(&[
-        "reconstruct",
-        rec.to_str().unwrap(),
-        "--cameras",
-        cameras.to_str().unwrap(),
-        "--epipolar-tol",
-        "16.7",
-        "--reprojection-tol",
-        "12",
-        "--volume",
-        "-inf,-inf,-0.02,inf,inf,0.02",
-        "--out",
-        tracks.to_str().unwrap(),
-    ]);
+    let reconstruct = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()];
+        args.extend(["--epipolar-tol", "16.7", "--reprojection-tol", "12", "--volume", "-inf,-inf,-0.02,inf,inf,0.02"]);
+        args.extend(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        primas(&args)
+    };
+    let text = reconstruct(&tracks, &[]);
     println!("{text}");
     let points: f64 = text
         .split("points (")
@@ -68,25 +62,7 @@ fn openptv_targets_reconstruct_through_the_tank() {
     // As particles in a flow, with `track.par`'s bounds: 5.5 mm a frame at the import's
     // 100 Hz, a step's change within 1 mm.
     let particles = dir.join("particles-tracks.mcap");
-    let text = primas(&[
-        "reconstruct",
-        rec.to_str().unwrap(),
-        "--cameras",
-        cameras.to_str().unwrap(),
-        "--epipolar-tol",
-        "16.7",
-        "--reprojection-tol",
-        "12",
-        "--volume",
-        "-inf,-inf,-0.02,inf,inf,0.02",
-        "--particles",
-        "--max-speed",
-        "0.55",
-        "--gate",
-        "0.001",
-        "--out",
-        particles.to_str().unwrap(),
-    ]);
+    let text = reconstruct(&particles, &["--particles", "--max-speed", "0.55", "--gate", "0.001"]);
     println!("{text}");
     assert!(text.contains("reconstructed 4 frames"), "{text}");
     primas(&["export", particles.to_str().unwrap(), "--format", "csv", "--out", csv.to_str().unwrap()]);

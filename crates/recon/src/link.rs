@@ -148,15 +148,7 @@ impl ParticleLinker {
                 }
             });
         }
-        triples.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
-        let mut started = vec![false; before.positions.len()];
-        for (_, a, b) in triples {
-            if !started[a] && last.track[b].is_none() {
-                started[a] = true;
-                last.track[b] = before.track[a];
-                last.previous[b] = Some(before.positions[a]);
-            }
-        }
+        take_best_first(triples, before, last);
     }
 
     /// Tracks with a step (their last point in `last`) take the points of `next` nearest
@@ -175,14 +167,20 @@ impl ParticleLinker {
                 }
             });
         }
-        pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
-        let mut continued = vec![false; last.positions.len()];
-        for (_, b, c) in pairs {
-            if !continued[b] && next.track[c].is_none() {
-                continued[b] = true;
-                next.track[c] = last.track[b];
-                next.previous[c] = Some(last.positions[b]);
-            }
+        take_best_first(pairs, last, next);
+    }
+}
+
+/// Links `(cost, i, j)`, point i of `from` to point j of `to`, taken lowest cost first
+/// (ties by index), each point at most once: point j joins point i's track.
+fn take_best_first(mut links: Vec<(f64, usize, usize)>, from: &Held, to: &mut Held) {
+    links.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    let mut linked = vec![false; from.positions.len()];
+    for (_, i, j) in links {
+        if !linked[i] && to.track[j].is_none() {
+            linked[i] = true;
+            to.track[j] = from.track[i];
+            to.previous[j] = Some(from.positions[i]);
         }
     }
 }
