@@ -919,3 +919,29 @@ fn a_linker_takes_frames_without_points_and_odd_values() {
     assert_eq!(ids.iter().map(Vec::len).collect::<Vec<_>>(), [0, 3, 0, 3, 3]);
     assert!(ParticleLinker::new(options).finish().is_empty());
 }
+
+#[test]
+fn assignment_by_groups_equals_one_matrix_of_them_all() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for _ in 0..200 {
+        let (tracks, points) = (rng.random_range(1..30), rng.random_range(1..30));
+        let mut edges = Vec::new();
+        let mut cost = vec![f64::INFINITY; tracks * points];
+        for t in 0..tracks {
+            for p in 0..points {
+                if rng.random_bool(0.08) {
+                    let c: f64 = rng.random_range(0.0..1.0);
+                    edges.push((t, p, c));
+                    cost[t * points + p] = c;
+                }
+            }
+        }
+        let whole = crate::assign::assign(&cost, tracks, points, 1.0 + 1e-9);
+        let grouped = crate::track::assign_by_groups(&edges, tracks, points);
+        let total = |pairs: &[(usize, usize)]| pairs.iter().map(|&(t, p)| cost[t * points + p]).sum::<f64>();
+        assert_eq!(whole.len(), grouped.len(), "as many pairs");
+        assert!((total(&whole) - total(&grouped)).abs() < 1e-9, "the same total cost");
+        let mut seen = std::collections::HashSet::new();
+        assert!(grouped.iter().all(|&(t, p)| seen.insert((0, t)) && seen.insert((1, p))), "each once");
+    }
+}
