@@ -54,7 +54,7 @@ fn myptv_particles_link_as_myptv_links_them() {
     };
     let theirs = links_of(&|f, i| theirs_of.get(&key(f, &frames[f][i])).copied().filter(|&t| t >= 0));
     // MyPTV's `params_file.yml`: d_max 1.0 mm (the search radius), dv_max 1.0 mm.
-    let ids = link_particles(frames.clone(), LinkOptions { max_step: 1.0, max_change: 1.0 });
+    let ids = link_particles(frames.clone(), LinkOptions { max_step: 1.0, max_change: 1.0, bridge_gaps: false });
     let ours = links_of(&|f, i| i64::try_from(ids[f][i]).ok());
     let shared = ours.intersection(&theirs).count();
     println!(

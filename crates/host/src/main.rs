@@ -409,6 +409,10 @@ enum Command {
         /// `--gate`.
         #[arg(long)]
         particles: bool,
+        /// With `--particles`: a moving particle missing from one frame carries on to the
+        /// frame after (MyPTV's `max_dt`; OpenPTV's default does not).
+        #[arg(long, requires = "particles")]
+        bridge_gaps: bool,
     },
     /// Export a track file to C3D, TRC (OpenSim) or CSV.
     ///
@@ -987,6 +991,7 @@ fn run(cli: Cli) -> Result<()> {
             max_speed,
             gate,
             particles,
+            bridge_gaps,
         } => {
             for (name, v, unit) in [
                 ("--epipolar-tol", epipolar_tol, "pixels"),
@@ -1009,6 +1014,7 @@ fn run(cli: Cli) -> Result<()> {
                 max_speed,
                 gate,
                 particles,
+                bridge_gaps,
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
             let behind_windows = cameras.as_ref().is_some_and(|c| c.iter().any(|c| c.window.is_some()));

@@ -100,6 +100,8 @@ pub struct Search {
     /// Dense particles in a flow: each frame's points found without predictions, then
     /// linked by [`ParticleLinker`] (steps up to `max_speed` / rate, changes up to `gate`).
     pub particles: bool,
+    /// With `particles`: [`LinkOptions::bridge_gaps`].
+    pub bridge_gaps: bool,
 }
 
 /// [`reconstruct`] with the correspondence search set by hand.
@@ -264,7 +266,7 @@ impl<'a> Reconstruction<'a> {
             let (Some(max_speed), Some(gate)) = (search.max_speed, search.gate) else {
                 bail!("particles in a flow need their largest speed and step change (--max-speed and --gate)");
             };
-            let link = LinkOptions { max_step: max_speed / rate_hz, max_change: gate };
+            let link = LinkOptions { max_step: max_speed / rate_hz, max_change: gate, bridge_gaps: search.bridge_gaps };
             link.validate().map_err(|e| anyhow::anyhow!("{e} (from --max-speed {max_speed} at {rate_hz} Hz)"))?;
             Engine::Particles {
                 matcher: Matcher::new(cameras, options.correspond),

@@ -10,16 +10,18 @@ use crate::{float_array, value_error};
 /// Links `frames[f]`, frame f's (n, 3) points, into tracks; returns one (n,) uint64 array of
 /// track ids per frame. `max_step`: the largest step of a particle in a frame (OpenPTV's
 /// search box); `max_change`: the largest change of its step from one frame to the next
-/// (OpenPTV's `dacc`); both in the points' units.
+/// (OpenPTV's `dacc`); both in the points' units. `bridge_gaps`: a moving particle missing
+/// from one frame carries on to the frame after.
 #[pyfunction]
-#[pyo3(signature = (frames, max_step, max_change))]
+#[pyo3(signature = (frames, max_step, max_change, bridge_gaps = false))]
 pub fn link_particles<'py>(
     py: Python<'py>,
     frames: &Bound<'py, PyAny>,
     max_step: f64,
     max_change: f64,
+    bridge_gaps: bool,
 ) -> PyResult<Vec<Bound<'py, PyArray1<u64>>>> {
-    let options = primas_recon::LinkOptions { max_step, max_change };
+    let options = primas_recon::LinkOptions { max_step, max_change, bridge_gaps };
     options.validate().map_err(value_error)?;
     let mut points: Vec<Vec<primas_calib::Vec3>> = Vec::new();
     for (f, frame) in

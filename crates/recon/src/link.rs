@@ -11,6 +11,9 @@
 //! nearest its constant-velocity prediction, within the same bound (and a step of at most
 //! [`LinkOptions::max_step`]).
 //!
+//! With [`LinkOptions::bridge_gaps`] a moving track carries on across one frame its
+//! particle is missing from.
+//!
 //! The decision about a frame's points needs the next frame, so [`ParticleLinker`] hands
 //! each frame's track ids out one frame late; memory is three frames whatever the length.
 
@@ -28,6 +31,12 @@ pub struct LinkOptions {
     /// (OpenPTV's `dacc`): the noise of the points plus the flow's acceleration over a
     /// frame.
     pub max_change: f64,
+    /// A moving track whose particle is missing from one frame (lost by the correspondence
+    /// there) carries on to the frame after: to the point nearest its position two steps on,
+    /// within 3 × `max_change` of it and 2 × `max_step` of its last point, once the tracks
+    /// that were seen have taken theirs. MyPTV bridges such gaps (`max_dt`); OpenPTV adds
+    /// the particle from the images instead.
+    pub bridge_gaps: bool,
 }
 
 impl LinkOptions {
@@ -51,8 +60,18 @@ struct Held {
     positions: Vec<Vec3>,
     /// The track of each point, once decided.
     track: Vec<Option<u64>>,
-    /// The point's predecessor on its track, for the velocity.
+    /// The point's predecessor on its track, for the velocity (across a bridged gap, the
+    /// point halfway).
     previous: Vec<Option<Vec3>>,
+    /// Whether its track goes on in the next frame or after a gap.
+    continued: Vec<bool>,
+}
+
+impl Held {
+    fn new(positions: Vec<Vec3>) -> Self {
+        let n = positions.len();
+        Held { positions, track: vec![None; n], previous: vec![None; n], continued: vec![false; n] }
+    }
 }
 
 /// Links the points of a sequence of frames into tracks (see the [module](self) docs).
@@ -60,7 +79,7 @@ struct Held {
 /// ```
 /// use primas_recon::link::{LinkOptions, ParticleLinker};
 /// use primas_calib::Vec3;
-/// let mut linker = ParticleLinker::new(LinkOptions { max_step: 0.5, max_change: 0.05 });
+/// let mut linker = ParticleLinker::new(LinkOptions { max_step: 0.5, max_change: 0.05, bridge_gaps: false });
 /// let mut ids = Vec::new();
 /// for f in 0..4 {
 ///     let x = f64::from(f);
@@ -89,14 +108,19 @@ impl ParticleLinker {
     /// Takes the next frame's points; returns the track ids of the frame before it (one
     /// per point, in order), or `None` for the first frame.
     pub fn push(&mut self, positions: Vec<Vec3>) -> Option<Vec<u64>> {
-        let mut incoming =
-            Held { track: vec![None; positions.len()], previous: vec![None; positions.len()], positions };
+        let mut incoming = Held::new(positions);
         let done = self.last.take().map(|mut last| {
-            if let Some(before) = &self.before {
+            let mut before = self.before.take();
+            if let Some(before) = &mut before {
                 self.first_steps(before, &mut last, &incoming.positions);
             }
             let ids = self.settle(&mut last);
-            self.continue_tracks(&last, &mut incoming);
+            self.continue_tracks(&mut last, &mut incoming);
+            if self.options.bridge_gaps
+                && let Some(before) = &mut before
+            {
+                self.bridge(before, &mut incoming);
+            }
             self.before = Some(last);
             ids
         });
@@ -130,8 +154,8 @@ impl ParticleLinker {
     /// The first steps from `before`'s track starts (points without a predecessor) to the
     /// points of `last` no track took, each confirmed by a point of `next` near its
     /// straight continuation; the triples that continue straightest first.
-    fn first_steps(&self, before: &Held, last: &mut Held, next: &[Vec3]) {
-        let LinkOptions { max_step, max_change } = self.options;
+    fn first_steps(&self, before: &mut Held, last: &mut Held, next: &[Vec3]) {
+        let LinkOptions { max_step, max_change, .. } = self.options;
         let free = Grid::new(max_step, last.positions.iter().enumerate().filter(|(i, _)| last.track[*i].is_none()));
         let confirm = Grid::new(max_change, next.iter().enumerate());
         let mut triples: Vec<(f64, usize, usize)> = Vec::new();
@@ -148,14 +172,14 @@ impl ParticleLinker {
                 }
             });
         }
-        take_best_first(triples, before, last);
+        take_best_first(triples, before, last, 1.0);
     }
 
     /// Tracks with a step (their last point in `last`) take the points of `next` nearest
     /// their constant-velocity predictions, within [`LinkOptions::max_change`] of them and
     /// [`LinkOptions::max_step`] of the last point, best first.
-    fn continue_tracks(&self, last: &Held, next: &mut Held) {
-        let LinkOptions { max_step, max_change } = self.options;
+    fn continue_tracks(&self, last: &mut Held, next: &mut Held) {
+        let LinkOptions { max_step, max_change, .. } = self.options;
         let grid = Grid::new(max_change, next.positions.iter().enumerate());
         let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
         for (b, pb) in last.positions.iter().enumerate() {
@@ -167,20 +191,41 @@ impl ParticleLinker {
                 }
             });
         }
-        take_best_first(pairs, last, next);
+        take_best_first(pairs, last, next, 1.0);
+    }
+
+    /// Moving tracks last seen in `before` and not in the frame after take the points of
+    /// `next` no track took, nearest their positions two steps on (see
+    /// [`LinkOptions::bridge_gaps`]), best first.
+    fn bridge(&self, before: &mut Held, next: &mut Held) {
+        let LinkOptions { max_step, max_change, .. } = self.options;
+        let reach = 3.0 * max_change;
+        let grid = Grid::new(reach, next.positions.iter().enumerate().filter(|(c, _)| next.track[*c].is_none()));
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (b, pb) in before.positions.iter().enumerate() {
+            let Some(pa) = before.previous[b].filter(|_| !before.continued[b]) else { continue };
+            let predicted = pb + 2.0 * (pb - pa);
+            grid.near(&predicted, reach, |c, pc| {
+                if (pc - pb).norm() <= 2.0 * max_step {
+                    pairs.push(((pc - predicted).norm(), b, c));
+                }
+            });
+        }
+        take_best_first(pairs, before, next, 2.0);
     }
 }
 
-/// Links `(cost, i, j)`, point i of `from` to point j of `to`, taken lowest cost first
-/// (ties by index), each point at most once: point j joins point i's track.
-fn take_best_first(mut links: Vec<(f64, usize, usize)>, from: &Held, to: &mut Held) {
+/// Links `(cost, i, j)`, point i of `from` to point j of `to` `frames` on, taken lowest cost
+/// first (ties by index), each point at most once: point j joins point i's track, with the
+/// velocity of the steps between them.
+fn take_best_first(mut links: Vec<(f64, usize, usize)>, from: &mut Held, to: &mut Held, frames: f64) {
     links.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
-    let mut linked = vec![false; from.positions.len()];
     for (_, i, j) in links {
-        if !linked[i] && to.track[j].is_none() {
-            linked[i] = true;
+        if !from.continued[i] && to.track[j].is_none() {
+            from.continued[i] = true;
             to.track[j] = from.track[i];
-            to.previous[j] = Some(from.positions[i]);
+            let (pi, pj) = (from.positions[i], to.positions[j]);
+            to.previous[j] = Some(pj - (pj - pi) / frames);
         }
     }
 }

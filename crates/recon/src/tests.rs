@@ -851,7 +851,7 @@ fn score_links(frames: &[(Vec<Vec3>, Vec<Option<usize>>)], ids: &[Vec<u64>]) -> 
 #[test]
 fn dense_particles_link_with_their_first_steps_confirmed() {
     let frames = seeded_flow(3, 2000, 8);
-    let options = LinkOptions { max_step: 5.5, max_change: 1.0 };
+    let options = LinkOptions { max_step: 5.5, max_change: 1.0, bridge_gaps: false };
     let ids = link_particles(frames.iter().map(|f| f.0.clone()).collect(), options);
     assert_eq!(ids.len(), frames.len());
     for (f, frame) in ids.iter().zip(&frames) {
@@ -907,11 +907,34 @@ fn dense_particles_link_with_their_first_steps_confirmed() {
     assert!(wrong * 100 <= right, "{wrong} wrong links against {right} right");
     assert!(right * 100 >= possible * 85, "{right} of {possible} links made");
     assert!(nearest.1 * 10 > nearest.0, "the flow is not dense enough to need the third frame");
+
+    // Bridging the frames a particle is missing from: each particle on fewer tracks, as few
+    // wrong links.
+    let bridged =
+        link_particles(frames.iter().map(|f| f.0.clone()).collect(), LinkOptions { bridge_gaps: true, ..options });
+    let (right_b, wrong_b, _) = score_links(&frames, &bridged);
+    let tracks_per_particle = |ids: &[Vec<u64>]| {
+        let mut of: HashMap<usize, std::collections::HashSet<u64>> = HashMap::new();
+        for (f, frame) in frames.iter().enumerate() {
+            for (id, particle) in ids[f].iter().zip(&frame.1) {
+                if let Some(p) = particle {
+                    of.entry(*p).or_default().insert(*id);
+                }
+            }
+        }
+        of.values().map(std::collections::HashSet::len).sum::<usize>() as f64 / of.len() as f64
+    };
+    let (plain, with_gaps) = (tracks_per_particle(&ids), tracks_per_particle(&bridged));
+    println!(
+        "bridging gaps: {right_b} right and {wrong_b} wrong links; tracks a particle {plain:.3} -> {with_gaps:.3}"
+    );
+    assert!(with_gaps < plain - 0.05, "{plain} -> {with_gaps} tracks a particle");
+    assert!(right_b >= right && wrong_b * 100 <= right_b, "{right_b} right, {wrong_b} wrong");
 }
 
 #[test]
 fn a_linker_takes_frames_without_points_and_odd_values() {
-    let options = LinkOptions { max_step: 1.0, max_change: 0.1 };
+    let options = LinkOptions { max_step: 1.0, max_change: 0.1, bridge_gaps: true };
     assert!(LinkOptions { max_step: f64::NAN, ..options }.validate().unwrap_err().contains("max_step"));
     assert!(LinkOptions { max_change: 0.0, ..options }.validate().unwrap_err().contains("max_change"));
     let odd = vec![Vec3::new(f64::NAN, 0.0, 0.0), Vec3::new(1e300, 0.0, 0.0), Vec3::zeros()];
