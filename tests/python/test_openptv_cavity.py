@@ -167,6 +167,14 @@ def test_stored_particles_link_as_optvs_tracker_does():
     print(f"links: primas {[len(s) for s in ours]}, optv {[len(s) for s in theirs]}, {shared} the same")
     assert abs(n_ours - n_theirs) <= 0.15 * n_theirs
     assert shared >= 0.8 * n_theirs
+    # Bridging the frames a particle is missing from: here every link made without it stays.
+    bridged = primas.link_particles(points, 5.5, 1.0, bridge_gaps=True)
+    assert [len(i) for i in bridged] == [len(p) for p in points]
+    kept = []
+    for k in range(len(FRAMES) - 1):
+        row_of = {t: i for i, t in enumerate(bridged[k])}
+        kept.append({(row_of[t], j) for j, t in enumerate(bridged[k + 1]) if t in row_of})
+    assert all(a <= b for a, b in zip(ours, kept))
     with pytest.raises(ValueError, match="max_change"):
         primas.link_particles(points, 5.5, -1.0)
     with pytest.raises(ValueError, match=r"frames\[1\]: expected shape"):
