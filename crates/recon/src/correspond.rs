@@ -54,6 +54,19 @@ const CONTRADICTION_PX: f64 = 6.0;
 /// alone a 40-camera studio kept four in ten of its merged-blob points (0.33 % ghosts); with
 /// this 0.16 %, with 1.25 cm 0.12 % but 1 % fewer markers found.
 const CONTRADICTION_M: f64 = 0.01;
+/// A two-view point's worst reprojection error may be this many times the median RMS of the
+/// frame's points of four or more views (see [`drop_off_the_noise`]): in the box's studio the
+/// real two-view points reached 1.14 times it, the two-view ghosts 4.3–13.
+const TWO_VIEW_NOISE_RATIO: f64 = 3.0;
+/// Points of four or more views a frame needs for [`drop_off_the_noise`] to judge by them.
+const NOISE_SAMPLE: usize = 10;
+/// Views up to which a point two other cameras see straddled is dropped (see
+/// [`Matcher::drop_contradicted`]): in the box's studio every merged-blob point of 3–5 views
+/// was straddled in two or more cameras, no real point of at most 5 views in any.
+const STRADDLED_VIEWS: usize = 5;
+/// How far, in space at the point's depth, each of two straddling centres may lie from its
+/// projection, world units: half the spacing of markers whose images merge (up to 3 cm).
+const STRADDLE_M: f64 = 0.015;
 
 #[cfg(test)]
 pub(crate) static TRIED_AGAIN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
@@ -386,6 +399,7 @@ impl<'a> Matcher<'a> {
         if n_cams >= CONTRADICTING_CAMERAS {
             drop_duplicates(&mut points);
             self.drop_contradicted(&mut points, centres, &grids);
+            drop_off_the_noise(&mut points);
         }
         points
     }
@@ -397,52 +411,96 @@ impl<'a> Matcher<'a> {
     /// markers (a hand's) apart contradict the point their merged blobs in other cameras make
     /// between them. A marker hidden from most cameras is contradicted only where another
     /// marker's image happens to be that close.
+    ///
+    /// A point of at most [`STRADDLED_VIEWS`] views is dropped as well when two or more of the
+    /// other cameras see it straddled: no centre at its projection, but two centres (within
+    /// [`CONTRADICTION_PX`] or [`STRADDLE_M`]) whose midpoint is, within the tolerance. That is
+    /// what the two markers of a merged blob look like where they are imaged apart, from any
+    /// side, however many cameras see the blob; a real marker hidden between two others in
+    /// two cameras at once, each pair symmetric about it to the tolerance, is rare. The
+    /// straddled points go first, and their centres contradict no other point: the two
+    /// markers, seen apart by few cameras, are not dropped for the cameras that merged them.
     fn drop_contradicted(&self, points: &mut Vec<Point>, centres: &[Vec<Vector2<f64>>], grids: &[Grid]) {
         let cams = self.rig.cameras;
+        let tol = self.options.reprojection_tol_px;
+        // Each camera (not among the point's views, seeing its position) with its projection
+        // and the two radii there: CONTRADICTION_M's and STRADDLE_M's, px.
+        let other_cameras = |p: &Point| -> Vec<(usize, Vector2<f64>, f64, f64)> {
+            let position = p.triangulated.position;
+            (0..grids.len())
+                .filter(|&c| !p.views.iter().any(|v| v.0 == c))
+                .filter_map(|c| {
+                    let q = cams[c].project(&position).filter(|q| cams[c].contains(q))?;
+                    let depth = cams[c].exterior.to_camera(&position).z;
+                    let at_depth = |m: f64| {
+                        if depth > 0.0 {
+                            CONTRADICTION_PX.max(cams[c].interior.fx * m / depth)
+                        } else {
+                            CONTRADICTION_PX
+                        }
+                    };
+                    Some((c, q, at_depth(CONTRADICTION_M), at_depth(STRADDLE_M)))
+                })
+                .collect()
+        };
+        // Fills `out` with the centres within `reach` of `q` (index, offset from `q`); false
+        // when one lies within the tolerance (the camera sees the point).
+        let near = |c: usize, q: Vector2<f64>, reach: f64, out: &mut Vec<(usize, Vector2<f64>)>| {
+            out.clear();
+            for k in grids[c].in_box(q.add_scalar(-reach), q.add_scalar(reach)) {
+                let offset = centres[c][k] - q;
+                if offset.norm() <= tol {
+                    return false;
+                }
+                if offset.norm() <= reach {
+                    out.push((k, offset));
+                }
+            }
+            true
+        };
+        let mut found = Vec::new();
+        // First the straddled points: their centres are the merged images of two markers, which
+        // contradict nothing.
+        let straddled: Vec<bool> = points
+            .iter()
+            .map(|p| {
+                p.views.len() <= STRADDLED_VIEWS
+                    && other_cameras(p)
+                        .into_iter()
+                        .filter(|&(c, q, _, straddle)| {
+                            near(c, q, straddle, &mut found)
+                                && found
+                                    .iter()
+                                    .enumerate()
+                                    .any(|(i, (_, u))| found[i + 1..].iter().any(|(_, v)| (u + v).norm() <= 2.0 * tol))
+                        })
+                        .nth(1)
+                        .is_some()
+            })
+            .collect();
         let mut owner: Vec<Vec<usize>> = centres.iter().map(|c| vec![usize::MAX; c.len()]).collect();
-        for (pi, p) in points.iter().enumerate() {
+        for (pi, p) in points.iter().enumerate().filter(|&(pi, _)| !straddled[pi]) {
             for &(c, k) in &p.views {
                 owner[c][k] = pi;
             }
         }
-        let tol = self.options.reprojection_tol_px;
         let keep: Vec<bool> = points
             .iter()
             .enumerate()
             .map(|(pi, p)| {
+                if straddled[pi] {
+                    return false;
+                }
                 if p.views.len() > FEW_VIEWS {
                     return true;
                 }
-                let mut against = 0;
-                for c in 0..grids.len() {
-                    if p.views.iter().any(|v| v.0 == c) {
-                        continue;
-                    }
-                    let Some(q) = cams[c].project(&p.triangulated.position) else { continue };
-                    if !cams[c].contains(&q) {
-                        continue;
-                    }
-                    let (mut close, mut other) = (false, false);
-                    let depth = cams[c].exterior.to_camera(&p.triangulated.position).z;
-                    let radius = if depth > 0.0 {
-                        CONTRADICTION_PX.max(cams[c].interior.fx * CONTRADICTION_M / depth)
-                    } else {
-                        CONTRADICTION_PX
-                    };
-                    for k in grids[c].in_box(q.add_scalar(-radius), q.add_scalar(radius)) {
-                        let d = (centres[c][k] - q).norm();
-                        if d <= tol {
-                            close = true;
-                            break;
-                        }
-                        if d <= radius && owner[c][k] != usize::MAX && owner[c][k] != pi {
-                            other = true;
-                        }
-                    }
-                    if !close && other {
-                        against += 1;
-                    }
-                }
+                let against = other_cameras(p)
+                    .into_iter()
+                    .filter(|&(c, q, radius, _)| {
+                        near(c, q, radius, &mut found)
+                            && found.iter().any(|&(k, _)| owner[c][k] != usize::MAX && owner[c][k] != pi)
+                    })
+                    .count();
                 against <= p.views.len()
             })
             .collect();
@@ -1260,6 +1318,24 @@ fn drop_duplicates(points: &mut Vec<Point>) {
     }
     let mut dropped = dropped.into_iter();
     points.retain(|_| !dropped.next().unwrap_or(false));
+}
+
+/// Drops the two-view points whose worst reprojection error is more than
+/// [`TWO_VIEW_NOISE_RATIO`] times the frame's noise, measured as the median reprojection RMS
+/// of its points of four or more views (when it has [`NOISE_SAMPLE`] of them). The tolerance
+/// is set for the worst calibration a user may bring; the frame's own points show what this
+/// one leaves. Two views check each other through one degree of freedom only, so a chance
+/// intersection of two other markers' rays within the tolerance passes the tolerance, but
+/// rarely within a few times the real noise.
+fn drop_off_the_noise(points: &mut Vec<Point>) {
+    let mut rms: Vec<f64> = points.iter().filter(|p| p.views.len() >= 4).map(|p| p.triangulated.rms_px).collect();
+    if rms.len() < NOISE_SAMPLE {
+        return;
+    }
+    let middle = rms.len() / 2;
+    let (_, median, _) = rms.select_nth_unstable_by(middle, f64::total_cmp);
+    let gate = TWO_VIEW_NOISE_RATIO * *median;
+    points.retain(|p| p.views.len() != 2 || p.triangulated.worst_px <= gate);
 }
 
 /// `x`'s bits as an integer that orders as [`f64::total_cmp`] orders the values.

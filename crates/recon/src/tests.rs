@@ -686,7 +686,25 @@ fn a_point_between_two_markers_the_other_cameras_see_apart_is_dropped() {
     }
 }
 
+/// The same with the merged blob in four cameras and the two markers seen apart by three
+/// only, the rest seeing neither: three cameras contradict a four-view point, too few to drop
+/// it, but each of the three sees it straddled by the two markers' centres.
+#[test]
+fn a_point_two_cameras_see_straddled_by_two_markers_is_dropped() {
+    for lens_deg in [60.0, 25.0] {
+        let merged = |i: usize| i < 4;
+        let apart = |i: usize| (4..7).contains(&i);
+        point_between(lens_deg, &merged, &apart);
+    }
+}
+
 fn point_between_two_markers(lens_deg: f64) {
+    point_between(lens_deg, &|i| i < 3, &|i| i >= 3);
+}
+
+/// Two markers 1.7 cm apart, imaged as one blob by the cameras `merged` and apart by `apart`,
+/// and a marker seen by the `merged` cameras and those that see neither.
+fn point_between(lens_deg: f64, merged: &dyn Fn(usize) -> bool, apart: &dyn Fn(usize) -> bool) {
     let volume = Volume::cube_on_floor(4.0);
     let rig = SimRig::around(12, Sensor::modern(lens_deg), &volume, RingLayout::default(), 3);
     let cams = &rig.cameras;
@@ -698,7 +716,13 @@ fn point_between_two_markers(lens_deg: f64) {
         .iter()
         .enumerate()
         .map(|(i, cam)| {
-            let seen: Vec<&Vec3> = if i < 3 { vec![&between, &alone] } else { vec![&a, &b] };
+            let seen: Vec<&Vec3> = if merged(i) {
+                vec![&between, &alone]
+            } else if apart(i) {
+                vec![&a, &b]
+            } else {
+                vec![&alone]
+            };
             seen.into_iter().map(|x| cam.project(x).filter(|p| cam.contains(p)).expect("in view")).collect()
         })
         .collect();
@@ -709,6 +733,39 @@ fn point_between_two_markers(lens_deg: f64) {
     eprintln!("{lens_deg}° lenses: the markers {apart:.1?} px apart");
     assert_eq!((near(&a, 0.002), near(&b, 0.002), near(&alone, 0.002)), (1, 1, 1), "{lens_deg}°: {points:?}");
     assert_eq!(near(&between, 0.004), 0, "{lens_deg}°, the point between the markers: {points:?}");
+}
+
+/// Twelve cameras, twenty markers each seen by all of them with 0.02 px of noise, and a
+/// marker two cameras alone see, its second view moved across the epipolar line: by 0.01 px
+/// it is kept, by 0.25 px (within the tolerance, 0.6 px from the 0.1 px the cameras' file
+/// would give, but several times this frame's noise) it is dropped as a chance intersection.
+#[test]
+fn a_two_view_point_far_off_the_frames_noise_is_dropped() {
+    let (cams, volume) = ring(12, 8);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let markers: Vec<Vec3> = (0..20)
+        .map(|_| volume.centre + Vec3::from_fn(|k, _| rng.random_range(-0.5..0.5) * volume.half_size[k]))
+        .collect();
+    let lone = volume.centre + Vec3::new(0.1, -0.2, 0.05);
+    let matcher = Matcher::new(&cams, CorrespondOptions::for_noise(0.1));
+    let run = |across_px: f64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let mut centres: Vec<Vec<Vector2<f64>>> = cams
+            .iter()
+            .map(|cam| markers.iter().map(|x| noisy(&mut rng, cam.project(x).unwrap(), 0.02)).collect())
+            .collect();
+        // Camera 1's image of camera 0's ray through the marker runs along `along`.
+        let at = cams[1].project(&lone).unwrap();
+        let ray = (lone - cams[0].exterior.centre()).normalize();
+        let along = (cams[1].project(&(lone + ray * 1e-3)).unwrap() - at).normalize();
+        centres[0].push(cams[0].project(&lone).unwrap());
+        centres[1].push(at + Vector2::new(-along.y, along.x) * across_px);
+        let points = matcher.frame(&centres, &[]);
+        let found = points.iter().filter(|p| (p.triangulated.position - lone).norm() < 0.01).count();
+        (points.len(), found)
+    };
+    assert_eq!(run(0.01), (21, 1), "0.01 px across the epipolar line");
+    assert_eq!(run(0.25), (20, 0), "0.25 px across the epipolar line");
 }
 
 /// Gauss–Newton from a prediction (no eq. 7, no undistortion) ends at the point eq. 7's start
