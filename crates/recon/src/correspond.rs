@@ -71,6 +71,23 @@ const STRADDLE_M: f64 = 0.015;
 #[cfg(test)]
 pub(crate) static TRIED_AGAIN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
+/// The process's pool of `threads` threads, made at its first use and shared by every matcher
+/// asking for that many: a matcher made for each frame (as Python's `correspond` makes one)
+/// would otherwise start its threads, and their allocators' memory, afresh every frame.
+/// `None` when the system refuses the threads (the search then runs on the caller's).
+fn shared_pool(threads: usize) -> Option<std::sync::Arc<rayon::ThreadPool>> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let mut pools = POOLS.get_or_init(Mutex::default).lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(pool) = pools.get(&threads) {
+        return Some(Arc::clone(pool));
+    }
+    let pool = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok()?);
+    pools.insert(threads, Arc::clone(&pool));
+    Some(pool)
+}
+
 /// `f(0..n)` in order; on the current rayon pool's threads when `parallel`.
 fn parallel_map<T: Send>(parallel: bool, n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
     use rayon::prelude::*;
@@ -147,8 +164,8 @@ pub struct Matcher<'a> {
     pub rig: Rig<'a>,
     /// `fundamental[a][b]`: `x_bᵀ F x_a = 0` for undistorted homogeneous pixels.
     fundamental: Vec<Vec<Matrix3<f64>>>,
-    /// The threads of [`CorrespondOptions::threads`] (kept for the matcher's life: starting
-    /// threads for each frame would cost about 0.1 ms each).
+    /// The threads of [`CorrespondOptions::threads`], the process's pool of that many (see
+    /// [`shared_pool`]): starting threads for each frame would cost about 0.1 ms each.
     pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     /// Camera pairs `(a < b)`, those whose optical axes are nearest to right angles first:
     /// their two-view points are the best conditioned (see [`Matcher::sure_points`]).
@@ -169,11 +186,7 @@ impl<'a> Matcher<'a> {
             .collect();
         pairs_by_angle.sort_by(|p, q| q.0.total_cmp(&p.0).then((p.1, p.2).cmp(&(q.1, q.2))));
         let pairs_by_angle = pairs_by_angle.into_iter().map(|(_, a, b)| (a, b)).collect();
-        // Without its threads (the system refused them) the search runs on the caller's.
-        let pool = (options.threads > 1)
-            .then(|| rayon::ThreadPoolBuilder::new().num_threads(options.threads).build().ok())
-            .flatten()
-            .map(std::sync::Arc::new);
+        let pool = (options.threads > 1).then(|| shared_pool(options.threads)).flatten();
         Matcher { rig, fundamental, pool, pairs_by_angle, options }
     }
 
@@ -343,16 +356,53 @@ impl<'a> Matcher<'a> {
             _ => true,
         };
         let select = |candidates: &Candidates, two_view: bool, used: &mut Vec<Vec<bool>>, points: &mut Vec<Point>| {
-            for id in candidates.order() {
+            let order = candidates.order(parallel);
+            let eligible = |chosen: &[(usize, usize)], used: &[Vec<bool>]| {
+                (chosen.len() == 2) == two_view && unambiguous(chosen) && !chosen.iter().any(|&(c, k)| used[c][k])
+            };
+            // Candidates scored by epipolar distances are triangulated only when reached.
+            let triangulated_consistent = |id: usize| {
+                let all: Vec<View> = candidates.views(id).iter().filter_map(|&(c, k)| views[c][k]).collect();
+                triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t))
+            };
+            // On threads: those the selection takes if every one it reaches is consistent (nearly
+            // all are), triangulated beforehand. The selection below is still the one of taking
+            // them one by one: it uses these where it reaches them and triangulates any other
+            // it reaches (one whose centres an inconsistent one left free).
+            let mut ahead_slot = Vec::new();
+            let mut ahead = Vec::new();
+            if parallel && candidates.triangulated.is_empty() {
+                let mut taken = used.clone();
+                let picks: Vec<usize> = order
+                    .iter()
+                    .copied()
+                    .filter(|&id| {
+                        let chosen = candidates.views(id);
+                        let pick = eligible(chosen, &taken);
+                        if pick {
+                            for &(c, k) in chosen {
+                                taken[c][k] = true;
+                            }
+                        }
+                        pick
+                    })
+                    .collect();
+                ahead = parallel_map(true, picks.len(), |k| Some(triangulated_consistent(picks[k])));
+                ahead_slot = vec![usize::MAX; candidates.items.len()];
+                for (k, &id) in picks.iter().enumerate() {
+                    ahead_slot[id] = k;
+                }
+            }
+            for id in order {
                 let chosen = candidates.views(id);
-                if (chosen.len() == 2) != two_view || !unambiguous(chosen) || chosen.iter().any(|&(c, k)| used[c][k]) {
+                if !eligible(chosen, used) {
                     continue;
                 }
-                // Candidates scored by epipolar distances are triangulated only here.
-                let triangulated = candidates.triangulated.get(id).copied().or_else(|| {
-                    let all: Vec<View> = chosen.iter().filter_map(|&(c, k)| views[c][k]).collect();
-                    triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t))
-                });
+                let triangulated = match (candidates.triangulated.get(id), ahead_slot.get(id)) {
+                    (Some(t), _) => Some(*t),
+                    (None, Some(&k)) if k != usize::MAX => ahead[k].take().flatten(),
+                    (None, _) => triangulated_consistent(id),
+                };
                 if let Some(t) = triangulated {
                     for &(c, k) in chosen {
                         used[c][k] = true;
@@ -828,11 +878,7 @@ impl<'a> Matcher<'a> {
             // Dense particle images make about sixteen ghost cliques for every centre a clique
             // can start from (test_cavity: 24,000 of four views for 1,500 particles): reserved
             // at once instead of grown by doubling, whose copies were a tenth of the search.
-            let mut out = Candidates {
-                views: Vec::with_capacity(16 * block.len() * size),
-                items: Vec::with_capacity(16 * block.len()),
-                triangulated: Vec::new(),
-            };
+            let mut out = Candidates::with_capacity(16 * block.len(), size);
             let mut chosen = Vec::with_capacity(size);
             for &(a, i) in block {
                 chosen.clear();
@@ -844,11 +890,7 @@ impl<'a> Matcher<'a> {
         if blocks.len() <= 1 {
             return blocks.pop().unwrap_or_default();
         }
-        let mut out = Candidates {
-            views: Vec::with_capacity(blocks.iter().map(|b| b.views.len()).sum()),
-            items: Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum()),
-            triangulated: Vec::new(),
-        };
+        let mut out = Candidates::with_capacity(blocks.iter().map(|b| b.items.len()).sum(), size);
         for block in blocks {
             let shift = out.views.len();
             out.items.extend(block.items.iter().map(|&(start, len, score)| (start + shift, len, score)));
@@ -1355,7 +1397,79 @@ struct Candidates {
     triangulated: Vec<Triangulated>,
 }
 
+/// Buffers of dropped [`Candidates`] and [`Adjacency`] lists kept on each thread for the next
+/// frame's: through windows a frame's run to megabytes (test_cavity: 24,000 cliques of four,
+/// 38,000 epipolar partners), and memory the allocator returned to the system on each frame
+/// came back zeroed by page faults on the next (a quarter of the search's time).
+mod spare {
+    use std::cell::RefCell;
+
+    /// At most this many of each kind are kept on a thread.
+    const KEPT: usize = 32;
+
+    pub(super) struct Spares<T>(RefCell<Vec<T>>);
+
+    impl<T> Spares<T> {
+        pub(super) const fn new() -> Self {
+            Spares(RefCell::new(Vec::new()))
+        }
+        pub(super) fn take(&self) -> Option<T> {
+            self.0.borrow_mut().pop()
+        }
+        pub(super) fn keep(&self, spare: T) {
+            let mut kept = self.0.borrow_mut();
+            if kept.len() < KEPT {
+                kept.push(spare);
+            }
+        }
+    }
+
+    /// A candidate list's buffers: views, items, triangulations.
+    pub(super) type CandidateBuffers = (Vec<(usize, usize)>, Vec<(usize, usize, f64)>, Vec<super::Triangulated>);
+    /// An adjacency list's buffers: starts, members.
+    pub(super) type AdjacencyBuffers = (Vec<usize>, Vec<(usize, f64)>);
+
+    thread_local! {
+        pub(super) static CANDIDATES: Spares<CandidateBuffers> = const { Spares::new() };
+        pub(super) static ADJACENCY: Spares<AdjacencyBuffers> = const { Spares::new() };
+    }
+}
+
+impl Drop for Candidates {
+    fn drop(&mut self) {
+        if self.views.capacity() + self.items.capacity() + self.triangulated.capacity() == 0 {
+            return;
+        }
+        let mut buffers =
+            (std::mem::take(&mut self.views), std::mem::take(&mut self.items), std::mem::take(&mut self.triangulated));
+        buffers.0.clear();
+        buffers.1.clear();
+        buffers.2.clear();
+        // Not kept while the thread's own storage is being torn down.
+        let _ = spare::CANDIDATES.try_with(|s| s.keep(buffers));
+    }
+}
+
+impl Drop for Adjacency {
+    fn drop(&mut self) {
+        let mut buffers = (std::mem::take(&mut self.starts), std::mem::take(&mut self.members));
+        buffers.0.clear();
+        buffers.1.clear();
+        let _ = spare::ADJACENCY.try_with(|s| s.keep(buffers));
+    }
+}
+
 impl Candidates {
+    /// Room for `n` candidates of `size` views, in a dropped list's buffers where this thread
+    /// kept some.
+    fn with_capacity(n: usize, size: usize) -> Self {
+        let (mut views, mut items, triangulated) =
+            spare::CANDIDATES.try_with(spare::Spares::take).ok().flatten().unwrap_or_default();
+        views.reserve(n * size);
+        items.reserve(n);
+        Candidates { views, items, triangulated }
+    }
+
     fn push(&mut self, views: &[(usize, usize)], score: f64, triangulated: Option<Triangulated>) {
         self.items.push((self.views.len(), views.len(), score));
         self.views.extend_from_slice(views);
@@ -1367,11 +1481,12 @@ impl Candidates {
         &self.views[start..start + len]
     }
 
-    /// Candidate ids in order of selection: most views first, then lowest score, then as found.
+    /// Candidate ids in order of selection: most views first, then lowest score, then as found
+    /// (sorted on the current rayon pool's threads when `parallel`).
     /// Sorted as one integer key each (views, score in `f64::total_cmp`'s order, id): dense
     /// particle images make tens of thousands of candidates a frame, and comparing integers
     /// sorts them several times faster than comparing tuples.
-    fn order(&self) -> Vec<usize> {
+    fn order(&self, parallel: bool) -> Vec<usize> {
         // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of id (2⁴⁸ candidates
         // would not fit in memory).
         const ID_BITS: u32 = 48;
@@ -1386,7 +1501,13 @@ impl Candidates {
                     | (id as u128 & ((1 << ID_BITS) - 1))
             })
             .collect();
-        keys.sort_unstable();
+        // The keys are distinct (the ids), so either sort gives the one order.
+        if parallel {
+            use rayon::slice::ParallelSliceMut;
+            keys.par_sort_unstable();
+        } else {
+            keys.sort_unstable();
+        }
         keys.into_iter().map(|key| (key & ((1 << ID_BITS) - 1)) as usize).collect()
     }
 }
@@ -1411,12 +1532,15 @@ struct Adjacency {
 impl Adjacency {
     /// No partners for any of `n` centres.
     fn empty(n: usize) -> Self {
-        Adjacency { starts: vec![0; n + 1], members: Vec::new() }
+        let (mut starts, members) = spare::ADJACENCY.try_with(spare::Spares::take).ok().flatten().unwrap_or_default();
+        starts.resize(n + 1, 0);
+        Adjacency { starts, members }
     }
 
     /// The same pairs seen from the other camera (`n` centres there), each list ascending.
     fn transpose(&self, n: usize) -> Self {
-        let mut starts = vec![0; n + 1];
+        let mut out = Adjacency::empty(n);
+        let Adjacency { starts, members } = &mut out;
         for &(j, _) in &self.members {
             starts[j + 1] += 1;
         }
@@ -1424,7 +1548,7 @@ impl Adjacency {
             starts[j + 1] += starts[j];
         }
         let mut fill = starts.clone();
-        let mut members = vec![(0, 0.0); self.members.len()];
+        members.resize(self.members.len(), (0, 0.0));
         // Rows in ascending order, so each transposed list comes out ascending.
         for i in 0..self.starts.len() - 1 {
             for &(j, d2) in &self.members[self.starts[i]..self.starts[i + 1]] {
@@ -1432,7 +1556,7 @@ impl Adjacency {
                 fill[j] += 1;
             }
         }
-        Adjacency { starts, members }
+        out
     }
 }
 
@@ -1611,7 +1735,7 @@ mod grid_tests {
             let (p, q) = (candidates.items[p], candidates.items[q]);
             q.1.cmp(&p.1).then(p.2.total_cmp(&q.2))
         });
-        assert_eq!(candidates.order(), expected);
+        assert_eq!(candidates.order(false), expected);
     }
 
     /// Of two points nearer than any two markers the one of more views stays (then the lower
