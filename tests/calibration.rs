@@ -7,6 +7,11 @@ use primas_calib::plate::{PlateObservation, PlateOptions, calibrate_plate};
 use primas_calib::{Camera, DistortionModel, Exterior, Vec3};
 use primas_sim::{ObserveSettings, Plate, Rig, RingLayout, Sensor, Volume};
 
+// Its blobs are for the particle tests.
+#[allow(dead_code)]
+#[path = "support/myptv.rs"]
+mod myptv;
+
 struct Case {
     truth: Vec<Camera>,
     plate: Vec<Vec3>,
@@ -304,30 +309,8 @@ fn both_linear_solvers_reach_the_same_calibration() {
 /// 0.225 / 0.500 / 0.536 px RMS.
 #[test]
 fn myptv_three_dimensional_target() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/myptv-example-3cam/Calibration");
-    let dir = if dir.exists() {
-        dir
-    } else {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/myptv-example-3cam/Calibration")
-    };
-    if !dir.exists() {
-        eprintln!("SKIPPED: {} is absent", dir.display());
-        return;
-    }
-    let mut plate: Vec<Vec3> = Vec::new();
-    let mut observations = Vec::new();
-    for cam in 0..3 {
-        let text = std::fs::read_to_string(dir.join(format!("cam{}_cal_points", cam + 1))).unwrap();
-        for line in text.lines().filter(|l| !l.trim().is_empty()) {
-            let v: Vec<f64> = line.split_whitespace().map(|t| t.parse().unwrap()).collect();
-            let x = Vec3::new(v[2], v[3], v[4]);
-            let marker = plate.iter().position(|p| (p - x).norm() < 1e-9).unwrap_or_else(|| {
-                plate.push(x);
-                plate.len() - 1
-            });
-            observations.push(PlateObservation { camera: cam, pose: 0, marker, pixel: Vector2::new(v[0], v[1]) });
-        }
-    }
+    let Some(dir) = myptv::dir() else { return };
+    let (plate, observations) = myptv::target(&dir);
     for model in [DistortionModel::Radial2, DistortionModel::BrownConrady] {
         let opts = PlateOptions { distortion: model, ..PlateOptions::default() };
         let r = calibrate_plate(&plate, &observations, &[(1280, 1024); 3], &opts).unwrap();
