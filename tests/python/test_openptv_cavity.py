@@ -107,6 +107,8 @@ def test_correspondence_through_the_tank_from_python():
     assert np.array_equal(views, views2) and np.array_equal(points, points2)
     with pytest.raises(ValueError, match="threads"):
         primas.correspond(cameras, centres, 16.7, 12.0, volume, threads=0)
+    with pytest.raises(ValueError, match="threads"):
+        primas.correspond(cameras, centres, 16.7, 12.0, volume, threads=100_000)
 
 
 def test_calibration_body_from_four_clicked_points():

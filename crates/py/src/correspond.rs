@@ -21,8 +21,9 @@ pub fn correspond<'py>(
     volume: Option<&Bound<'py, PyAny>>,
     threads: usize,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    if threads == 0 {
-        return Err(value_error("threads: must be at least 1"));
+    // As `reconstruct` and the CLI bound it: each count asked for keeps a pool for the process.
+    if !(1..=256).contains(&threads) {
+        return Err(value_error(format!("threads: {threads} must be 1 to 256")));
     }
     let cams = cameras_from_list(cameras)?;
     for (name, v) in [("epipolar_tol_px", epipolar_tol_px), ("reprojection_tol_px", reprojection_tol_px)] {

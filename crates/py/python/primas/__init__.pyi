@@ -181,8 +181,8 @@ def correspond(
     zmax]]``, sampled and projected) — and every view reprojects within
     ``reprojection_tol_px``. Returns ``(points (N, 3), views (N, C))``: each point and per
     camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
-    ``threads`` > 1 spreads a frame of 1,000 centres or more over that many threads: the
-    same matches as one thread.
+    ``threads`` > 1 (at most 256) spreads a frame of 1,000 centres or more over that many
+    threads: the same matches as one thread.
     """
 
 def link_particles(
