@@ -406,7 +406,7 @@ fn stored_particles_link_as_openptvs_tracker_does() {
     let Some(dir) = sequence() else { return };
     let (_, frames) = load(&dir);
     let points: Vec<Vec<Vec3>> = frames.iter().map(|f| f.stored.iter().map(|p| p.position_mm).collect()).collect();
-    let options = primas_recon::LinkOptions { max_step: 5.5, max_change: 1.0, bridge_gaps: false };
+    let options = primas_recon::LinkOptions { max_step: 5.5, max_change: 1.0, bridge_gaps: 0 };
     let ids = primas_recon::link_particles(points.clone(), options);
     let links: Vec<Vec<(usize, usize)>> = (0..points.len() - 1)
         .map(|k| {

@@ -48,7 +48,7 @@ fn myptv_particles_link_as_myptv_links_them() {
     };
     let theirs = links_of(&|f, i| theirs_of.get(&key(f, &frames[f][i])).copied().filter(|&t| t >= 0));
     // MyPTV's `params_file.yml`: d_max 1.0 mm (the search radius), dv_max 1.0 mm.
-    let ids = link_particles(frames.clone(), LinkOptions { max_step: 1.0, max_change: 1.0, bridge_gaps: false });
+    let ids = link_particles(frames.clone(), LinkOptions { max_step: 1.0, max_change: 1.0, bridge_gaps: 0 });
     let ours = links_of(&|f, i| i64::try_from(ids[f][i]).ok());
     let shared = ours.intersection(&theirs).count();
     println!(
@@ -115,7 +115,7 @@ fn myptv_blobs_match_as_myptv_matches_them() {
     // Linked with MyPTV's bounds: the points on a track of two frames or more (a ghost
     // rarely moves on as a particle does), primas' and MyPTV's.
     let on_tracks = |frames: Vec<Vec<Vec3>>| {
-        let ids = link_particles(frames, LinkOptions { max_step: 1.0, max_change: 1.0, bridge_gaps: false });
+        let ids = link_particles(frames, LinkOptions { max_step: 1.0, max_change: 1.0, bridge_gaps: 0 });
         let mut frames_of: HashMap<u64, usize> = HashMap::new();
         for id in ids.iter().flatten() {
             *frames_of.entry(*id).or_default() += 1;

@@ -177,6 +177,11 @@ def test_stored_particles_link_as_optvs_tracker_does():
         row_of = {t: i for i, t in enumerate(bridged[k])}
         kept.append({(row_of[t], j) for j, t in enumerate(bridged[k + 1]) if t in row_of})
     assert all(a <= b for a, b in zip(ours, kept))
+    # Up to three frames (MyPTV's max_dt): a count, as True is one.
+    assert all(np.array_equal(a, b) for a, b in zip(bridged, primas.link_particles(points, 5.5, 1.0, bridge_gaps=1)))
+    assert [len(i) for i in primas.link_particles(points, 5.5, 1.0, bridge_gaps=3)] == [len(p) for p in points]
+    with pytest.raises(ValueError, match="bridge_gaps"):
+        primas.link_particles(points, 5.5, 1.0, bridge_gaps=-1)
     with pytest.raises(ValueError, match="max_change"):
         primas.link_particles(points, 5.5, -1.0)
     with pytest.raises(ValueError, match=r"frames\[1\]: expected shape"):

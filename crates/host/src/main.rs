@@ -409,10 +409,10 @@ enum Command {
         /// `--gate`.
         #[arg(long)]
         particles: bool,
-        /// With `--particles`: a moving particle missing from one frame carries on to the
-        /// frame after (MyPTV's `max_dt`; OpenPTV's default does not).
-        #[arg(long, requires = "particles")]
-        bridge_gaps: bool,
+        /// With `--particles`: a moving particle missing from up to FRAMES frames (1 when
+        /// not given) carries on after them (MyPTV's `max_dt`; OpenPTV's default does not).
+        #[arg(long, requires = "particles", value_name = "FRAMES", num_args = 0..=1, default_missing_value = "1")]
+        bridge_gaps: Option<usize>,
     },
     /// Export a track file to C3D, TRC (OpenSim) or CSV.
     ///
@@ -1014,7 +1014,7 @@ fn run(cli: Cli) -> Result<()> {
                 max_speed,
                 gate,
                 particles,
-                bridge_gaps,
+                bridge_gaps: bridge_gaps.unwrap_or(0),
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
             let behind_windows = cameras.as_ref().is_some_and(|c| c.iter().any(|c| c.window.is_some()));

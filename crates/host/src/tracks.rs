@@ -101,7 +101,7 @@ pub struct Search {
     /// linked by [`ParticleLinker`] (steps up to `max_speed` / rate, changes up to `gate`).
     pub particles: bool,
     /// With `particles`: [`LinkOptions::bridge_gaps`].
-    pub bridge_gaps: bool,
+    pub bridge_gaps: usize,
 }
 
 /// [`reconstruct`] with the correspondence search set by hand.

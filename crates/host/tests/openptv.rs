@@ -84,6 +84,20 @@ fn openptv_targets_reconstruct_through_the_tank() {
     }
     println!("particles: {points} points, {links} links on {} tracks", by_track.len());
     assert!(points >= 3_600 && links >= 500, "{points} points, {links} links");
+    // Gaps bridged: a count of frames, one when none is given; a count that is no number is
+    // refused by name.
+    for gaps in [&["--bridge-gaps", "3"][..], &["--bridge-gaps"][..]] {
+        let mut args = vec!["--particles", "--max-speed", "0.55", "--gate", "0.001"];
+        args.extend(gaps);
+        let text = reconstruct(&particles, &args);
+        assert!(text.contains("reconstructed 4 frames"), "{gaps:?}: {text}");
+    }
+    let bad = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["reconstruct", rec.to_str().unwrap(), "--particles", "--max-speed", "0.55", "--gate", "0.001"])
+        .args(["--bridge-gaps", "two", "--out", particles.to_str().unwrap()])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--bridge-gaps"));
     let bad = Command::new(env!("CARGO_BIN_EXE_primas"))
         .args(["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap(), "--particles"])
         .args(["--out", particles.to_str().unwrap()])

@@ -11,16 +11,18 @@ use crate::{float_array, value_error};
 /// track ids per frame. `max_step`: the largest step of a particle in a frame (OpenPTV's
 /// search box); `max_change`: the largest change of its step from one frame to the next
 /// (OpenPTV's `dacc`); both in the points' units. `bridge_gaps`: a moving particle missing
-/// from one frame carries on to the frame after.
+/// from up to that many frames carries on after them (`True`: one).
 #[pyfunction]
-#[pyo3(signature = (frames, max_step, max_change, bridge_gaps = false))]
+#[pyo3(signature = (frames, max_step, max_change, bridge_gaps = 0))]
 pub fn link_particles<'py>(
     py: Python<'py>,
     frames: &Bound<'py, PyAny>,
     max_step: f64,
     max_change: f64,
-    bridge_gaps: bool,
+    bridge_gaps: i64,
 ) -> PyResult<Vec<Bound<'py, PyArray1<u64>>>> {
+    let bridge_gaps = usize::try_from(bridge_gaps)
+        .map_err(|_| value_error(format!("bridge_gaps: {bridge_gaps} must be a number of frames, 0 or more")))?;
     let options = primas_recon::LinkOptions { max_step, max_change, bridge_gaps };
     options.validate().map_err(value_error)?;
     let mut points: Vec<Vec<primas_calib::Vec3>> = Vec::new();

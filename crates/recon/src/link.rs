@@ -11,11 +11,12 @@
 //! nearest its constant-velocity prediction, within the same bound (and a step of at most
 //! [`LinkOptions::max_step`]).
 //!
-//! With [`LinkOptions::bridge_gaps`] a moving track carries on across one frame its
-//! particle is missing from.
+//! With [`LinkOptions::bridge_gaps`] a moving track carries on across gaps of up to that
+//! many frames its particle is missing from.
 //!
 //! The decision about a frame's points needs the next frame, so [`ParticleLinker`] hands
-//! each frame's track ids out one frame late; memory is three frames whatever the length.
+//! each frame's track ids out one frame late; memory is three frames and the moving tracks
+//! lost within the last `bridge_gaps` frames, whatever the length.
 
 use std::collections::HashMap;
 
@@ -31,12 +32,13 @@ pub struct LinkOptions {
     /// (OpenPTV's `dacc`): the noise of the points plus the flow's acceleration over a
     /// frame.
     pub max_change: f64,
-    /// A moving track whose particle is missing from one frame (lost by the correspondence
-    /// there) carries on to the frame after: to the point nearest its position two steps on,
-    /// within 3 × `max_change` of it and 2 × `max_step` of its last point, once the tracks
-    /// that were seen have taken theirs. MyPTV bridges such gaps (`max_dt`); OpenPTV adds
-    /// the particle from the images instead.
-    pub bridge_gaps: bool,
+    /// The longest gap, in frames, a moving track carries on across (0: none). A track whose
+    /// particle is missing from `g` frames (lost by the correspondence there) takes the
+    /// point nearest its position `g + 1` steps on, within `(g + 2)` × `max_change` of it and
+    /// `(g + 1)` × `max_step` of its last point, once the tracks seen since, and those of
+    /// shorter gaps, have taken theirs. MyPTV bridges such gaps (`max_dt`); OpenPTV adds the
+    /// particle from the images instead.
+    pub bridge_gaps: usize,
 }
 
 impl LinkOptions {
@@ -79,7 +81,7 @@ impl Held {
 /// ```
 /// use primas_recon::link::{LinkOptions, ParticleLinker};
 /// use primas_calib::Vec3;
-/// let mut linker = ParticleLinker::new(LinkOptions { max_step: 0.5, max_change: 0.05, bridge_gaps: false });
+/// let mut linker = ParticleLinker::new(LinkOptions { max_step: 0.5, max_change: 0.05, bridge_gaps: 0 });
 /// let mut ids = Vec::new();
 /// for f in 0..4 {
 ///     let x = f64::from(f);
@@ -96,13 +98,27 @@ pub struct ParticleLinker {
     /// The last frame: its points taken by tracks with a step are decided, the rest wait
     /// for the next frame.
     last: Option<Held>,
+    /// Moving tracks last seen before `before`, within [`LinkOptions::bridge_gaps`].
+    lost: Vec<Lost>,
+    /// Frames pushed.
+    frames: usize,
     next_id: u64,
+}
+
+/// A moving track not seen since frame `frame`, waiting to be taken up across a gap.
+#[derive(Clone, Copy, Debug)]
+struct Lost {
+    track: u64,
+    frame: usize,
+    position: Vec3,
+    /// Its last step.
+    velocity: Vec3,
 }
 
 impl ParticleLinker {
     /// A linker with no frames yet.
     pub fn new(options: LinkOptions) -> Self {
-        ParticleLinker { options, before: None, last: None, next_id: 0 }
+        ParticleLinker { options, before: None, last: None, lost: Vec::new(), frames: 0, next_id: 0 }
     }
 
     /// Takes the next frame's points; returns the track ids of the frame before it (one
@@ -116,15 +132,27 @@ impl ParticleLinker {
             }
             let ids = self.settle(&mut last);
             self.continue_tracks(&mut last, &mut incoming);
-            if self.options.bridge_gaps
+            if self.options.bridge_gaps >= 1
                 && let Some(before) = &mut before
             {
                 self.bridge(before, &mut incoming);
+            }
+            if self.options.bridge_gaps >= 2 {
+                self.bridge_longer(&mut incoming);
+                // `before`'s moving tracks that went on neither to `last` nor here.
+                if let Some(before) = &before {
+                    let frame = self.frames - 2;
+                    self.lost.extend((0..before.positions.len()).filter(|&b| !before.continued[b]).filter_map(|b| {
+                        let velocity = before.positions[b] - before.previous[b]?;
+                        Some(Lost { track: before.track[b]?, frame, position: before.positions[b], velocity })
+                    }));
+                }
             }
             self.before = Some(last);
             ids
         });
         self.last = Some(incoming);
+        self.frames += 1;
         done
     }
 
@@ -192,6 +220,44 @@ impl ParticleLinker {
             });
         }
         take_best_first(pairs, last, next, 1.0);
+    }
+
+    /// Moving tracks lost two to [`LinkOptions::bridge_gaps`] frames ago take the points of
+    /// `next` no track took, nearest their positions that many steps and one on: the
+    /// shorter gaps first, each best first.
+    fn bridge_longer(&mut self, next: &mut Held) {
+        let LinkOptions { max_step, max_change, bridge_gaps } = self.options;
+        // `next` is frame `self.frames`; a track lost after frame f has missed frames f + 1
+        // up to `self.frames − 1`.
+        let now = self.frames;
+        self.lost.retain(|l| now - l.frame - 1 <= bridge_gaps);
+        for gap in 2..=bridge_gaps {
+            let steps = (gap + 1) as f64;
+            let reach = (steps + 1.0) * max_change;
+            let grid = Grid::new(reach, next.positions.iter().enumerate().filter(|(c, _)| next.track[*c].is_none()));
+            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+            for (k, l) in self.lost.iter().enumerate().filter(|(_, l)| now - l.frame - 1 == gap) {
+                let predicted = l.position + l.velocity * steps;
+                grid.near(&predicted, reach, |c, pc| {
+                    if (pc - l.position).norm() <= steps * max_step {
+                        pairs.push(((pc - predicted).norm(), k, c));
+                    }
+                });
+            }
+            pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+            let mut taken = vec![false; self.lost.len()];
+            for (_, k, c) in pairs {
+                if !taken[k] && next.track[c].is_none() {
+                    taken[k] = true;
+                    let l = &self.lost[k];
+                    next.track[c] = Some(l.track);
+                    let pc = next.positions[c];
+                    next.previous[c] = Some(pc - (pc - l.position) / steps);
+                }
+            }
+            let mut taken = taken.into_iter();
+            self.lost.retain(|_| !taken.next().unwrap_or(false));
+        }
     }
 
     /// Moving tracks last seen in `before` and not in the frame after take the points of

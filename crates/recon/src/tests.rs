@@ -908,7 +908,7 @@ fn score_links(frames: &[(Vec<Vec3>, Vec<Option<usize>>)], ids: &[Vec<u64>]) -> 
 #[test]
 fn dense_particles_link_with_their_first_steps_confirmed() {
     let frames = seeded_flow(3, 2000, 8);
-    let options = LinkOptions { max_step: 5.5, max_change: 1.0, bridge_gaps: false };
+    let options = LinkOptions { max_step: 5.5, max_change: 1.0, bridge_gaps: 0 };
     let ids = link_particles(frames.iter().map(|f| f.0.clone()).collect(), options);
     assert_eq!(ids.len(), frames.len());
     for (f, frame) in ids.iter().zip(&frames) {
@@ -968,7 +968,7 @@ fn dense_particles_link_with_their_first_steps_confirmed() {
     // Bridging the frames a particle is missing from: each particle on fewer tracks, as few
     // wrong links.
     let bridged =
-        link_particles(frames.iter().map(|f| f.0.clone()).collect(), LinkOptions { bridge_gaps: true, ..options });
+        link_particles(frames.iter().map(|f| f.0.clone()).collect(), LinkOptions { bridge_gaps: 1, ..options });
     let (right_b, wrong_b, _) = score_links(&frames, &bridged);
     let tracks_per_particle = |ids: &[Vec<u64>]| {
         let mut of: HashMap<usize, std::collections::HashSet<u64>> = HashMap::new();
@@ -989,9 +989,67 @@ fn dense_particles_link_with_their_first_steps_confirmed() {
     assert!(right_b >= right && wrong_b * 100 <= right_b, "{right_b} right, {wrong_b} wrong");
 }
 
+/// The dense flow with one particle in twenty missing from frames 4–5 and another from frames
+/// 4–6 (besides the 5 % missing anywhere): with `bridge_gaps` 3 most of both go on on one
+/// track, with 2 the first group, with 1 neither; tracks that join two particles stay rare.
+#[test]
+fn gaps_of_several_frames_are_bridged_up_to_bridge_gaps() {
+    let mut frames = seeded_flow(12, 2000, 10);
+    let gap_of = |p: usize| match p % 20 {
+        0 => 2,
+        1 => 3,
+        _ => 0,
+    };
+    for (f, (points, truth)) in frames.iter_mut().enumerate() {
+        let keep: Vec<bool> = truth.iter().map(|t| t.is_none_or(|p| !(4..4 + gap_of(p)).contains(&f))).collect();
+        let mut k = keep.iter();
+        points.retain(|_| *k.next().unwrap_or(&true));
+        let mut k = keep.iter();
+        truth.retain(|_| *k.next().unwrap_or(&true));
+    }
+    let options = LinkOptions { max_step: 5.5, max_change: 1.0, bridge_gaps: 0 };
+    let run = |bridge_gaps: usize| {
+        let ids = link_particles(frames.iter().map(|f| f.0.clone()).collect(), LinkOptions { bridge_gaps, ..options });
+        let mut tracks_of: HashMap<usize, std::collections::HashSet<u64>> = HashMap::new();
+        let mut particles_of: HashMap<u64, std::collections::HashSet<usize>> = HashMap::new();
+        for (f, (_, truth)) in frames.iter().enumerate() {
+            for (id, particle) in ids[f].iter().zip(truth) {
+                if let Some(p) = particle {
+                    tracks_of.entry(*p).or_default().insert(*id);
+                    particles_of.entry(*id).or_default().insert(*p);
+                }
+            }
+        }
+        // Of each group, the share on one track before and after its gap (a particle seen
+        // around frame 4 on both sides).
+        let one_track = |gap: usize| {
+            let group: Vec<usize> = (0..2000).filter(|&p| gap_of(p) == gap).collect();
+            let whole = group.iter().filter(|p| tracks_of.get(p).is_some_and(|t| t.len() == 1)).count();
+            whole as f64 / group.len() as f64
+        };
+        let joined = particles_of.values().filter(|p| p.len() > 1).count();
+        (one_track(2), one_track(3), joined, particles_of.len())
+    };
+    let mut shares = Vec::new();
+    for bridge_gaps in 0..=3 {
+        let (two, three, joined, tracks) = run(bridge_gaps);
+        println!(
+            "bridge_gaps {bridge_gaps}: on one track {:.1} % of the particles missing 2 frames, {:.1} % of those \
+             missing 3; {joined} of {tracks} tracks join two particles",
+            100.0 * two,
+            100.0 * three
+        );
+        assert!(joined * 100 <= tracks, "bridge_gaps {bridge_gaps}: {joined} of {tracks} tracks join particles");
+        shares.push((two, three));
+    }
+    assert!(shares[1].0 < 0.2 && shares[1].1 < 0.2, "one frame bridged: {:?}", shares[1]);
+    assert!(shares[2].0 > 0.6 && shares[2].1 < 0.2, "two frames bridged: {:?}", shares[2]);
+    assert!(shares[3].0 > 0.6 && shares[3].1 > 0.6, "three frames bridged: {:?}", shares[3]);
+}
+
 #[test]
 fn a_linker_takes_frames_without_points_and_odd_values() {
-    let options = LinkOptions { max_step: 1.0, max_change: 0.1, bridge_gaps: true };
+    let options = LinkOptions { max_step: 1.0, max_change: 0.1, bridge_gaps: 1 };
     assert!(LinkOptions { max_step: f64::NAN, ..options }.validate().unwrap_err().contains("max_step"));
     assert!(LinkOptions { max_change: 0.0, ..options }.validate().unwrap_err().contains("max_change"));
     let odd = vec![Vec3::new(f64::NAN, 0.0, 0.0), Vec3::new(1e300, 0.0, 0.0), Vec3::zeros()];

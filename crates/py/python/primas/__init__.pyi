@@ -189,7 +189,7 @@ def link_particles(
     frames: Sequence[ArrayLike],
     max_step: float,
     max_change: float,
-    bridge_gaps: bool = False,
+    bridge_gaps: int = 0,
 ) -> List[npt.NDArray[np.uint64]]:
     """Link dense particles in a flow into tracks: ``frames[f]`` is frame f's (n, 3) points.
 
@@ -198,9 +198,10 @@ def link_particles(
     first, as OpenPTV's tracker does); a track then takes the point nearest its
     constant-velocity prediction, within ``max_change``. ``max_step`` bounds a step (OpenPTV's
     search box), ``max_change`` its change between frames (OpenPTV's ``dacc``), in the points'
-    units. With ``bridge_gaps`` a moving particle missing from one frame carries on to the
-    frame after (nearest its position two steps on, within 3 × ``max_change``). Returns one
-    uint64 array of track ids per frame, one id per point.
+    units. With ``bridge_gaps`` g (``True``: 1) a moving particle missing from up to g frames
+    carries on after them (missing from k, to the point nearest its position k + 1 steps on,
+    within (k + 2) × ``max_change``; MyPTV's ``max_dt``). Returns one uint64 array of track
+    ids per frame, one id per point.
     """
 
 def refine_body(
