@@ -382,7 +382,8 @@ enum Command {
         #[arg(long = "reprojection-tol")]
         reprojection_tol: Option<f64>,
         /// The observed volume XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in metres (inf allowed): where
-        /// epipolar curves through a refractive window are drawn.
+        /// epipolar curves through a refractive window are drawn; with straight rays, points
+        /// outside it are not made (reflections beyond the capture volume).
         #[arg(long, allow_hyphen_values = true)]
         volume: Option<String>,
         /// Write an HTML report into this folder: per marker its frames, gaps and

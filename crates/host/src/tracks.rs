@@ -84,7 +84,8 @@ pub fn reconstruct(log: &Log, cameras: &[Camera], out: &Path, progress: bool) ->
 
 /// Tolerances of the correspondence search that override the ones derived from the
 /// cameras' calibration residuals (for data whose calibration is poorer than it says, e.g.
-/// OpenPTV's), and the observed volume (for epipolar curves through refractive windows).
+/// OpenPTV's), and the observed volume (for epipolar curves through refractive windows; with
+/// straight rays no point is made outside it).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Search {
     pub epipolar_tol_px: Option<f64>,

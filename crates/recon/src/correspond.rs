@@ -107,7 +107,10 @@ pub struct CorrespondOptions {
     pub triangulation: TriangulateOptions,
     /// The observed volume `[min corner, max corner]` (world units; infinite bounds allowed).
     /// Through refractive windows the epipolar curves are drawn only where the rays cross it
-    /// (without it: up to twice each camera's distance from the world origin).
+    /// (without it: up to twice each camera's distance from the world origin), as OpenPTV
+    /// draws them; with straight rays a point outside it is no candidate (a studio's capture
+    /// volume: reflections beyond it, and rays of two markers that meet there, make no
+    /// points).
     pub volume: Option<[Vec3; 2]>,
     /// Threads a frame's search may use (0 or 1: the calling thread only). The points are the
     /// same, bit for bit, with any count; frames with fewer than [`PARALLEL_CENTRES`] centres
@@ -170,6 +173,8 @@ pub struct Matcher<'a> {
     /// Camera pairs `(a < b)`, those whose optical axes are nearest to right angles first:
     /// their two-view points are the best conditioned (see [`Matcher::sure_points`]).
     pairs_by_angle: Vec<(usize, usize)>,
+    /// Some camera looks through a refractive window (the search by epipolar curves).
+    refractive: bool,
     /// The tolerances of the search.
     pub options: CorrespondOptions,
 }
@@ -187,7 +192,8 @@ impl<'a> Matcher<'a> {
         pairs_by_angle.sort_by(|p, q| q.0.total_cmp(&p.0).then((p.1, p.2).cmp(&(q.1, q.2))));
         let pairs_by_angle = pairs_by_angle.into_iter().map(|(_, a, b)| (a, b)).collect();
         let pool = (options.threads > 1).then(|| shared_pool(options.threads)).flatten();
-        Matcher { rig, fundamental, pool, pairs_by_angle, options }
+        let refractive = cameras.iter().any(|c| c.window.is_some());
+        Matcher { rig, fundamental, pool, pairs_by_angle, refractive, options }
     }
 
     /// Reconstructs one frame. `centres[c]` are camera c's observed (distorted) centres;
@@ -294,7 +300,7 @@ impl<'a> Matcher<'a> {
 
         // (2) Candidates: straight rays, epipolar pairs extended to the other cameras; through
         // windows, the cliques of the epipolar graph (formed in step 3).
-        let refractive = cams.iter().any(|c| c.window.is_some());
+        let refractive = self.refractive;
         let mut found = Found::default();
         if !refractive && n_cams >= SURE_VIEWS {
             found = self.sure_points(&views, centres, &grids, &mut used, &mut points);
@@ -1183,10 +1189,15 @@ impl<'a> Matcher<'a> {
     }
 
     /// Every view reprojects within tolerance. Two views check each other only through one
-    /// degree of freedom (the epipolar distance), so they get half the tolerance.
+    /// degree of freedom (the epipolar distance), so they get half the tolerance. With
+    /// straight rays the point lies in the observed volume, where one is given.
     fn consistent(&self, t: &Triangulated) -> bool {
         let tol = if t.views == 2 { 0.5 * self.options.reprojection_tol_px } else { self.options.reprojection_tol_px };
-        t.worst_px <= tol
+        let inside = match (&self.options.volume, self.refractive) {
+            (Some([lo, hi]), false) => (0..3).all(|k| t.position[k] >= lo[k] && t.position[k] <= hi[k]),
+            _ => true,
+        };
+        t.worst_px <= tol && inside
     }
 }
 

@@ -735,6 +735,26 @@ fn point_between(lens_deg: f64, merged: &dyn Fn(usize) -> bool, apart: &dyn Fn(u
     assert_eq!(near(&between, 0.004), 0, "{lens_deg}°, the point between the markers: {points:?}");
 }
 
+/// Six cameras, five markers in the volume and a reflection 0.5 m beyond its top, seen by
+/// all: with the volume given the reflection makes no point, without it it does; the five
+/// are found either way.
+#[test]
+fn no_point_is_made_outside_the_observed_volume() {
+    let (cams, volume) = ring(6, 5);
+    let inside: Vec<Vec3> = (0..5).map(|k| volume.centre + Vec3::new(0.2 * f64::from(k) - 0.4, 0.1, 0.0)).collect();
+    let beyond = volume.centre + Vec3::new(0.0, 0.0, volume.half_size.z + 0.5);
+    let centres: Vec<Vec<Vector2<f64>>> =
+        cams.iter().map(|cam| inside.iter().chain([&beyond]).map(|x| cam.project(x).unwrap()).collect()).collect();
+    let bounds = [volume.centre - volume.half_size, volume.centre + volume.half_size];
+    for (given, expected) in [(None, 6), (Some(bounds), 5)] {
+        let matcher = Matcher::new(&cams, CorrespondOptions { volume: given, ..CorrespondOptions::for_noise(0.1) });
+        let points = matcher.frame(&centres, &[]);
+        let found =
+            inside.iter().filter(|x| points.iter().any(|p| (p.triangulated.position - *x).norm() < 1e-3)).count();
+        assert_eq!((points.len(), found), (expected, 5), "volume {given:?}: {points:?}");
+    }
+}
+
 /// Twelve cameras, twenty markers each seen by all of them with 0.02 px of noise, and a
 /// marker two cameras alone see, its second view moved across the epipolar line: by 0.01 px
 /// it is kept, by 0.25 px (within the tolerance, 0.6 px from the 0.1 px the cameras' file

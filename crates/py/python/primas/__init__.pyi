@@ -179,7 +179,7 @@ def correspond(
     of each other's epipolar line — through a refractive window its epipolar *curve* (the
     ray in the object medium clipped to ``volume``, ``[[xmin, ymin, zmin], [xmax, ymax,
     zmax]]``, sampled and projected) — and every view reprojects within
-    ``reprojection_tol_px``. Returns ``(points (N, 3), views (N, C))``: each point and per
+    ``reprojection_tol_px``; with straight rays no point is made outside ``volume``. Returns ``(points (N, 3), views (N, C))``: each point and per
     camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
     ``threads`` > 1 (at most 256) spreads a frame of 1,000 centres or more over that many
     threads: the same matches as one thread.
