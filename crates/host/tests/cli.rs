@@ -1,7 +1,7 @@
 //! The `primas` program as a user runs it: every command, bad input, and faults on the link.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -11,11 +11,11 @@ fn primas() -> Command {
     c
 }
 
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("primas-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+#[path = "support/scratch.rs"]
+mod scratch;
+
+fn dir(name: &str) -> scratch::Scratch {
+    scratch::Scratch::new(&format!("primas-cli-{}-{name}", std::process::id()))
 }
 
 fn run(args: &[&str]) -> Output {

@@ -2,7 +2,7 @@
 //! as lossless video give the virtual box's very centres; every bad-input case is a clear
 //! message, never a panic.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use primas_host::log::{CentresFrame, read_log};
@@ -13,11 +13,11 @@ fn primas() -> Command {
     c
 }
 
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("primas-detect-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+#[path = "support/scratch.rs"]
+mod scratch;
+
+fn dir(name: &str) -> scratch::Scratch {
+    scratch::Scratch::new(&format!("primas-detect-{}-{name}", std::process::id()))
 }
 
 fn run(args: &[&str]) -> Output {

@@ -2,16 +2,15 @@
 //! point file (1-based pixels, y up, NaN where missing), a camera profile with nominal focal
 //! lengths, one command, the wand score; then the cameras out as DLT coefficients.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use primas_sim::{ObserveSettings, Rig, RingLayout, Sensor, Volume};
 
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("primas-digitized-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+#[path = "support/scratch.rs"]
+mod scratch;
+
+fn dir(name: &str) -> scratch::Scratch {
+    scratch::Scratch::new(&format!("primas-digitized-{}-{name}", std::process::id()))
 }
 
 /// A small deterministic generator in [0, 1).
