@@ -180,8 +180,9 @@ def test_stored_particles_link_as_optvs_tracker_does():
     # Up to three frames (MyPTV's max_dt): a count, as True is one.
     assert all(np.array_equal(a, b) for a, b in zip(bridged, primas.link_particles(points, 5.5, 1.0, bridge_gaps=1)))
     assert [len(i) for i in primas.link_particles(points, 5.5, 1.0, bridge_gaps=3)] == [len(p) for p in points]
-    with pytest.raises(ValueError, match="bridge_gaps"):
-        primas.link_particles(points, 5.5, 1.0, bridge_gaps=-1)
+    for bad in [-1, 101]:
+        with pytest.raises(ValueError, match="bridge_gaps"):
+            primas.link_particles(points, 5.5, 1.0, bridge_gaps=bad)
     with pytest.raises(ValueError, match="max_change"):
         primas.link_particles(points, 5.5, -1.0)
     with pytest.raises(ValueError, match=r"frames\[1\]: expected shape"):

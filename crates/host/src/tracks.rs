@@ -268,7 +268,12 @@ impl<'a> Reconstruction<'a> {
                 bail!("particles in a flow need their largest speed and step change (--max-speed and --gate)");
             };
             let link = LinkOptions { max_step: max_speed / rate_hz, max_change: gate, bridge_gaps: search.bridge_gaps };
-            link.validate().map_err(|e| anyhow::anyhow!("{e} (from --max-speed {max_speed} at {rate_hz} Hz)"))?;
+            link.validate().map_err(|e| {
+                anyhow::anyhow!(
+                    "{e} (from --max-speed {max_speed} at {rate_hz} Hz, --gate {gate}, --bridge-gaps {})",
+                    search.bridge_gaps
+                )
+            })?;
             Engine::Particles {
                 matcher: Matcher::new(cameras, options.correspond),
                 linker: ParticleLinker::new(link),

@@ -24,7 +24,7 @@ pub mod triangulate;
 
 pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
 pub use label::{Filled, LabelOptions, Labelled, Labeller, fill_from_model, fill_pattern, label_trial};
-pub use link::{LinkOptions, ParticleLinker, link_particles};
+pub use link::{LinkOptions, MAX_BRIDGE_GAPS, ParticleLinker, link_particles};
 pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};
 pub use rigid::{AxisFit, BodyFit, Pose, RigidError, fit_axis, fit_body, kabsch};
 pub use track::{

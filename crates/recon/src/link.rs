@@ -41,8 +41,13 @@ pub struct LinkOptions {
     pub bridge_gaps: usize,
 }
 
+/// The longest gap [`LinkOptions::bridge_gaps`] may ask for, frames: the lost tracks are kept
+/// and searched for that long (MyPTV's example bridges 3).
+pub const MAX_BRIDGE_GAPS: usize = 100;
+
 impl LinkOptions {
-    /// Checks that both bounds are positive and finite.
+    /// Checks that both bounds are positive and finite, and the gaps at most
+    /// [`MAX_BRIDGE_GAPS`].
     ///
     /// # Errors
     /// Names the bound that is not.
@@ -51,6 +56,9 @@ impl LinkOptions {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} {v}: must be a positive distance"));
             }
+        }
+        if self.bridge_gaps > MAX_BRIDGE_GAPS {
+            return Err(format!("bridge_gaps {}: at most {MAX_BRIDGE_GAPS} frames", self.bridge_gaps));
         }
         Ok(())
     }
@@ -231,7 +239,9 @@ impl ParticleLinker {
         // up to `self.frames − 1`.
         let now = self.frames;
         self.lost.retain(|l| now - l.frame - 1 <= bridge_gaps);
-        for gap in 2..=bridge_gaps {
+        // Only the gaps the lost tracks have (a bound of a million frames costs no more).
+        let longest = self.lost.iter().map(|l| now - l.frame - 1).max().unwrap_or(0);
+        for gap in 2..=longest {
             let steps = (gap + 1) as f64;
             let reach = (steps + 1.0) * max_change;
             let grid = Grid::new(reach, next.positions.iter().enumerate().filter(|(c, _)| next.track[*c].is_none()));

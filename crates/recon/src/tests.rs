@@ -1073,8 +1073,20 @@ fn a_linker_takes_frames_without_points_and_odd_values() {
     assert!(LinkOptions { max_step: f64::NAN, ..options }.validate().unwrap_err().contains("max_step"));
     assert!(LinkOptions { max_change: 0.0, ..options }.validate().unwrap_err().contains("max_change"));
     let odd = vec![Vec3::new(f64::NAN, 0.0, 0.0), Vec3::new(1e300, 0.0, 0.0), Vec3::zeros()];
-    let ids = link_particles(vec![vec![], odd.clone(), vec![], odd.clone(), odd], options);
+    let ids = link_particles(vec![vec![], odd.clone(), vec![], odd.clone(), odd.clone()], options);
     assert_eq!(ids.iter().map(Vec::len).collect::<Vec<_>>(), [0, 3, 0, 3, 3]);
+    // Any bound on the gaps, a moving point among them: no more work than the gaps there are.
+    let moving: Vec<Vec<Vec3>> = (0..6).map(|f| vec![Vec3::new(0.1 * f64::from(f), 0.0, 0.0)]).collect();
+    let mut frames = moving.clone();
+    frames[3].clear();
+    frames[4].clear();
+    for bridge_gaps in [2, MAX_BRIDGE_GAPS, usize::MAX] {
+        let ids = link_particles(frames.clone(), LinkOptions { bridge_gaps, ..options });
+        assert_eq!(ids[5], ids[0], "bridge_gaps {bridge_gaps}: {ids:?}");
+    }
+    assert!(
+        LinkOptions { bridge_gaps: MAX_BRIDGE_GAPS + 1, ..options }.validate().unwrap_err().contains("bridge_gaps")
+    );
     assert!(ParticleLinker::new(options).finish().is_empty());
 }
 

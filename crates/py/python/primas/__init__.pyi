@@ -200,7 +200,7 @@ def link_particles(
     search box), ``max_change`` its change between frames (OpenPTV's ``dacc``), in the points'
     units. With ``bridge_gaps`` g (``True``: 1) a moving particle missing from up to g frames
     carries on after them (missing from k, to the point nearest its position k + 1 steps on,
-    within (k + 2) × ``max_change``; MyPTV's ``max_dt``). Returns one uint64 array of track
+    within (k + 2) × ``max_change``; MyPTV's ``max_dt``; at most 100). Returns one uint64 array of track
     ids per frame, one id per point.
     """
 
