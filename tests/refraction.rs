@@ -187,6 +187,61 @@ fn body_calibration_estimates_the_window() {
     }
 }
 
+/// The water's refractive index is a calibration parameter, one for all four cameras: started
+/// at 1.345 (the truth 1.33; water's varies by parts in a thousand with its temperature and
+/// the light), the body calibration finds it within a few standard deviations and fits to
+/// the noise; held at 1.345 it leaves the residuals above it and the particles further off.
+#[test]
+fn body_calibration_estimates_the_water_index() {
+    let truth = tank_rig();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(29);
+    let (body, observations) = body_seen(&truth, &mut rng);
+    let start: Vec<Camera> = truth
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            if let Some(w) = c.window.as_mut() {
+                w.n_object = 1.345;
+            }
+            c
+        })
+        .collect();
+    let held = PlateOptions { distortion: DistortionModel::Radial2, ..PlateOptions::default() };
+    let fixed = refine_body(&body, &observations, &start, &held).expect("converges");
+    let free = refine_body(&body, &observations, &start, &PlateOptions { refine_object_index: true, ..held })
+        .expect("converges");
+    let index: Vec<f64> = free.cameras.iter().map(|c| c.window.expect("window").n_object).collect();
+    let std = free.std[0].iter().find(|(n, _)| *n == "n_object").expect("n_object std").1;
+    let rms = |r: &[f64]| (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
+    let error = |cameras: &[Camera], rng: &mut rand_chacha::ChaCha8Rng| {
+        let rig = Rig::new(cameras, NOISE_PX);
+        let errors: Vec<f64> = (0..300)
+            .map(|_| {
+                let x = particle(rng);
+                let views = observe(&truth, &x, rng);
+                let views: Vec<View> =
+                    views.iter().map(|v| View::new(cameras, v.camera, v.pixel).expect("undistorts")).collect();
+                (triangulate(&rig, &views, &TriangulateOptions::default()).expect("triangulates").position - x).norm()
+            })
+            .collect();
+        rms(&errors)
+    };
+    let (e_free, e_fixed) = (error(&free.cameras, &mut rng), error(&fixed.cameras, &mut rng));
+    println!(
+        "tank: water index found {:.5} (truth 1.33, std {std:.5}); RMS {:.3} px, {:.3} px with it held at 1.345; \
+         particles {:.1} µm vs {:.1} µm RMS off",
+        index[0],
+        rms(&free.rms_px),
+        rms(&fixed.rms_px),
+        e_free * 1e6,
+        e_fixed * 1e6
+    );
+    assert!(index.iter().all(|n| (n - index[0]).abs() < 1e-12), "one index for all: {index:?}");
+    assert!((index[0] - 1.33).abs() < 4.0 * std && std < 0.005, "{} off, std {std}", index[0] - 1.33);
+    assert!(rms(&free.rms_px) < 1.2 * NOISE_PX * 2f64.sqrt(), "{:?} px", free.rms_px);
+    assert!(e_free < e_fixed, "particles {e_free} m off with the index free, {e_fixed} m held");
+}
+
 /// Resection through the window from four roughly coplanar body points and no starting
 /// value: the exact camera back from exact pixels.
 #[test]

@@ -142,6 +142,16 @@ def test_calibration_body_from_four_clicked_points():
     refined = primas.refine_body(shipped, body, image_points, distortion="brown-conrady")
     assert all(after < before for after, before in zip(refined.rms, [1.22, 3.11, 1.63, 1.22]))
     assert refined.cameras[0].window == shipped[0].window
+    # The object medium's index as a parameter, one for the four windows. One view of a
+    # shallow body tells it poorly (measured: 1.343 ± 0.048 from ptv.par's 1.46, the fit
+    # within 0.1 % of the one with it held), so only its sharing and its std are checked.
+    indexed = primas.refine_body(shipped, body, image_points, distortion="brown-conrady", refine_object_index=True)
+    n = [c.window["n_object"] for c in indexed.cameras]
+    std = dict(indexed.std[0])["n_object"]
+    print(f"test_cavity's object index: {n[0]:.4f} (ptv.par {shipped[0].window['n_object']}), std {std:.4f}; "
+          f"RMS {np.round(indexed.rms, 3)} px against {np.round(refined.rms, 3)}")
+    assert max(n) - min(n) < 1e-12 and np.isfinite(std) and 0 < std < 0.2
+    assert np.sum(np.square(indexed.rms)) < 1.02 * np.sum(np.square(refined.rms))
     with pytest.raises(ValueError, match="image_points"):
         primas.refine_body(shipped, body, image_points[:2])
 

@@ -272,6 +272,8 @@ pub struct Projection {
     pub d_interior: InteriorJacobian,
     /// `∂pixel/∂distance` of the camera's window along its normal (zero without one).
     pub d_window: Vector2<f64>,
+    /// `∂pixel/∂n_object`, the refractive index behind the camera's window (zero without one).
+    pub d_object_index: Vector2<f64>,
 }
 
 /// Why a pixel could not be undistorted.
@@ -364,7 +366,8 @@ impl Camera {
             let mut d_exterior = ExteriorJacobian::zeros();
             d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * cross_matrix(&pc))));
             d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&d_cam);
-            return Some(Projection { pixel, d_point, d_exterior, d_interior, d_window: Vector2::zeros() });
+            let none = Vector2::zeros();
+            return Some(Projection { pixel, d_point, d_exterior, d_interior, d_window: none, d_object_index: none });
         };
         // Through a window the camera images the direction D of the ray's first segment:
         // X_cam ∝ R·D(X, C). A local update turns R (∂/∂δω as above, with R·D for X_cam) and
@@ -378,7 +381,8 @@ impl Camera {
         d_exterior.fixed_view_mut::<2, 3>(0, 0).copy_from(&(-(d_cam * cross_matrix(&pc))));
         d_exterior.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-(d_cam * r * traced.d_centre * r.transpose())));
         let d_window = d_cam * r * traced.d_distance;
-        Some(Projection { pixel, d_point, d_exterior, d_interior, d_window })
+        let d_object_index = d_cam * r * traced.d_n_object;
+        Some(Projection { pixel, d_point, d_exterior, d_interior, d_window, d_object_index })
     }
 
     /// Projects a world point with the Jacobian for the point alone (what triangulation

@@ -12,7 +12,7 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
 
 use crate::camera::{Camera, DistortionModel, Exterior, INTERIOR_LEN, Interior, Vec3};
-use crate::lsq::{self, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport};
+use crate::lsq::{self, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport, Tie};
 
 /// One observed marker: camera, pose (recording), marker index, pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -101,6 +101,10 @@ pub struct PlateOptions {
     /// Estimate the position of each camera's refractive window along its normal (cameras
     /// with a window; OpenPTV's glass vector length).
     pub refine_window: bool,
+    /// Estimate the refractive index of the object medium (the water's, which its
+    /// temperature, salinity and the light's wavelength move by parts in a thousand), one
+    /// for all the cameras with a window: every window's index moves by the same step.
+    pub refine_object_index: bool,
 }
 
 impl Default for PlateOptions {
@@ -110,6 +114,7 @@ impl Default for PlateOptions {
             fixed_interior: [false; INTERIOR_LEN],
             solve: SolveOptions::default(),
             refine_window: false,
+            refine_object_index: false,
         }
     }
 }
@@ -288,12 +293,25 @@ struct PlateProblem<'a> {
     free_interior: Vec<usize>,
     /// The window distance of cameras with a window is a parameter (after the interior's).
     window_free: bool,
+    /// The object medium's index is a parameter of cameras with a window (after the window
+    /// distance), one for them all (tied).
+    index_free: bool,
     saved: Option<(Vec<Camera>, Vec<Pose>)>,
 }
 
 impl PlateProblem<'_> {
     fn moves_window(&self, camera: &Camera) -> bool {
         self.window_free && camera.window.is_some()
+    }
+
+    fn moves_index(&self, camera: &Camera) -> bool {
+        self.index_free && camera.window.is_some()
+    }
+
+    /// Camera `c`'s object index among its block's free parameters, if it has one.
+    fn index_column(&self, c: usize) -> Option<usize> {
+        let camera = &self.cameras[c];
+        self.moves_index(camera).then(|| 6 + self.free_interior.len() + usize::from(self.moves_window(camera)))
     }
 
     fn residual(&self, o: &PlateObservation) -> Option<Vector2<f64>> {
@@ -304,7 +322,12 @@ impl PlateProblem<'_> {
 
 impl Problem for PlateProblem<'_> {
     fn camera_dims(&self) -> Vec<usize> {
-        self.cameras.iter().map(|c| 6 + self.free_interior.len() + usize::from(self.moves_window(c))).collect()
+        self.cameras
+            .iter()
+            .map(|c| {
+                6 + self.free_interior.len() + usize::from(self.moves_window(c)) + usize::from(self.moves_index(c))
+            })
+            .collect()
     }
 
     fn nuisance_dims(&self) -> Vec<usize> {
@@ -334,6 +357,9 @@ impl Problem for PlateProblem<'_> {
         if self.moves_window(&self.cameras[o.camera]) {
             d_camera.set_column(6 + self.free_interior.len(), &p.d_window);
         }
+        if let Some(k) = self.index_column(o.camera) {
+            d_camera.set_column(k, &p.d_object_index);
+        }
         let d_nuisance = &mut block.d_nuisance;
         d_nuisance.fill(0.0);
         block.nuisance = (o.pose > 0).then(|| {
@@ -358,7 +384,7 @@ impl Problem for PlateProblem<'_> {
 
     fn apply(&mut self, camera_steps: &[DVector<f64>], nuisance_steps: &[SVector<f64, MAX_NUISANCE>]) {
         self.saved = Some((self.cameras.clone(), self.poses.clone()));
-        let (n_interior, window_free) = (self.free_interior.len(), self.window_free);
+        let (n_interior, window_free, index_free) = (self.free_interior.len(), self.window_free, self.index_free);
         for (cam, step) in self.cameras.iter_mut().zip(camera_steps) {
             let ext: [f64; 6] = std::array::from_fn(|i| step[i]);
             cam.exterior = cam.exterior.perturbed(&ext);
@@ -369,6 +395,9 @@ impl Problem for PlateProblem<'_> {
             cam.interior = Interior::from_vector(&v, cam.interior.model);
             if let Some(w) = cam.window.as_mut().filter(|_| window_free) {
                 w.distance += step[6 + n_interior];
+            }
+            if let Some(w) = cam.window.as_mut().filter(|_| index_free) {
+                w.n_object += step[6 + n_interior + usize::from(window_free)];
             }
         }
         for (pose, step) in self.poses.iter_mut().skip(1).zip(nuisance_steps) {
@@ -382,6 +411,13 @@ impl Problem for PlateProblem<'_> {
             self.cameras = c;
             self.poses = p;
         }
+    }
+
+    /// One object index for every camera with a window: each moves with the first one's.
+    fn camera_ties(&self) -> Vec<Tie> {
+        let mut with_index = (0..self.cameras.len()).filter_map(|c| self.index_column(c).map(|k| (c, k)));
+        let Some((to_camera, to_index)) = with_index.next() else { return Vec::new() };
+        with_index.map(|(camera, index)| Tie { camera, index, to_camera, to_index, factor: 1.0 }).collect()
     }
 }
 
@@ -677,6 +713,7 @@ fn refine(
         poses,
         free_interior,
         window_free: options.refine_window,
+        index_free: options.refine_object_index,
         saved: None,
     };
     let report = lsq::solve(&mut problem, &options.solve, |_| {})?;
@@ -704,8 +741,12 @@ fn refine(
                 .collect();
             out.extend((0..6).map(|i| (names_ext[i], (cov[(i, i)] * variance).sqrt())));
             let w = 6 + problem.free_interior.len();
-            if cov.nrows() > w {
+            if problem.window_free && cov.nrows() > w {
                 out.push(("window", (cov[(w, w)] * variance).sqrt()));
+            }
+            let i = w + usize::from(problem.window_free);
+            if problem.index_free && cov.nrows() > i {
+                out.push(("n_object", (cov[(i, i)] * variance).sqrt()));
             }
             out
         })
@@ -1013,6 +1054,7 @@ mod tests {
             poses,
             free_interior: vec![0, 1, 2, 3, 4, 5, 6, 7, 8],
             window_free: false,
+            index_free: false,
             saved: None,
         };
         let blocks: Vec<ResidualBlock> = (0..observations.len())

@@ -56,6 +56,8 @@ pub struct Traced {
     pub d_centre: Matrix3<f64>,
     /// `∂direction/∂distance`: the window moved along its normal.
     pub d_distance: Vec3,
+    /// `∂direction/∂n_object`: the object medium's refractive index.
+    pub d_n_object: Vec3,
 }
 
 impl Window {
@@ -121,11 +123,16 @@ impl Window {
         let ds_dc = (-e - n * tan(ratios[0])).transpose() / slope;
         // Moving the window by δ along n̂: dh₁ = −δ, dh₃ = +δ.
         let ds_dd = (tan(ratios[0]) - tan(ratios[2])) / slope;
+        // The object index through k₃ = n₁/n₃: ∂f/∂k₃ = h₃ s (1 − k₃²s²)^(−3/2), ∂k₃/∂n₃ = −k₃/n₃.
+        let k3 = ratios[2];
+        let q3 = 1.0 - k3 * k3 * s * s;
+        let ds_dn3 = self.depth(point) * s * k3 / (self.n_object * q3 * q3.sqrt() * slope);
         Some(Traced {
             direction: parts.direction,
             d_point: parts.d_point,
             d_centre: parts.a * ds_dc - parts.across * parts.s_over_r,
             d_distance: parts.a * ds_dd,
+            d_n_object: parts.a * ds_dn3,
         })
     }
 
@@ -338,6 +345,9 @@ mod tests {
         let moved = |d: f64| Window { distance: w.distance + d, ..w }.trace(&centre, &point).unwrap().direction;
         let num = (moved(h) - moved(-h)) / (2.0 * h);
         assert!((num - t.d_distance).amax() < 1e-7, "d_distance: {num} vs {}", t.d_distance);
+        let index = |d: f64| Window { n_object: w.n_object + d, ..w }.trace(&centre, &point).unwrap().direction;
+        let num = (index(h) - index(-h)) / (2.0 * h);
+        assert!((num - t.d_n_object).amax() < 1e-7, "d_n_object: {num} vs {}", t.d_n_object);
     }
 
     #[test]

@@ -30,9 +30,11 @@ fn body_and_views(
 /// Refines `cameras` that see a 3-D calibration body in the world frame (`object_points`
 /// (M, 3); `image_points` a list over cameras of (M, 2), NaN rows unseen): exterior, interior
 /// and distortion, through each camera's window, whose position is estimated too with
-/// `refine_window`.
+/// `refine_window`, and the object medium's index (one for every window) with
+/// `refine_object_index`.
 #[pyfunction]
-#[pyo3(signature = (cameras, object_points, image_points, distortion = "radial2", fixed = Vec::new(), refine_window = false))]
+#[pyo3(signature = (cameras, object_points, image_points, distortion = "radial2", fixed = Vec::new(), refine_window = false, refine_object_index = false))]
+#[allow(clippy::too_many_arguments)]
 pub fn refine_body(
     py: Python<'_>,
     cameras: &Bound<'_, PyAny>,
@@ -41,9 +43,11 @@ pub fn refine_body(
     distortion: &str,
     fixed: Vec<String>,
     refine_window: bool,
+    refine_object_index: bool,
 ) -> PyResult<PyPlateCalibration> {
     let cams = cameras_from_list(cameras)?;
-    let options = calib::plate::PlateOptions { refine_window, ..plate_options(distortion, &fixed)? };
+    let options =
+        calib::plate::PlateOptions { refine_window, refine_object_index, ..plate_options(distortion, &fixed)? };
     let (body, observations) = body_and_views(py, object_points, image_points)?;
     let n_views = image_points.len().unwrap_or(0);
     if n_views != cams.len() {

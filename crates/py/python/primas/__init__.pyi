@@ -211,6 +211,7 @@ def refine_body(
     distortion: str = "radial2",
     fixed: Sequence[str] = (),
     refine_window: bool = False,
+    refine_object_index: bool = False,
 ) -> PlateCalibration:
     """Refine cameras that see a 3-D calibration body in the world frame.
 
@@ -218,7 +219,8 @@ def refine_body(
     where a camera does not see a point. Exterior, interior (less ``fixed``: "fx", "cx", …) and
     distortion ("radial2" or "brown-conrady") through each camera's refractive window;
     ``refine_window`` estimates each window's position along its normal too (weakly
-    determined from one view: see ``std``).
+    determined from one view: see ``std``), ``refine_object_index`` the object medium's
+    refractive index (one for every camera with a window; its std under "n_object").
     """
 
 def resect(camera: Camera, object_points: ArrayLike, image_points: ArrayLike) -> Camera:
