@@ -261,30 +261,24 @@ fn cameras_resect_from_four_points_through_the_window() {
     }
 }
 
-/// A dumbbell (OpenPTV's wand) waved through the tank: the wand calibration refines the
-/// cameras through the window from a start centimetres off, to the wand length's noise; with
-/// straight rays the same data leave a wand score several times worse.
-#[test]
-fn dumbbell_calibration_through_the_window() {
-    use primas_calib::wand::{StickObservation, WandOptions, calibrate_wand};
-    let truth = tank_rig();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+/// A 30 mm dumbbell waved through the tank for 150 frames, seen by `cameras` with the noise,
+/// and the start: the reference camera (0) as given, the others 10 mm and 1° off.
+fn dumbbell_seen(cameras: &[Camera], seed: u64) -> (Vec<primas_calib::wand::StickObservation>, Vec<Camera>) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, NOISE_PX).expect("normal");
-    let length = 0.03;
     let mut observations = Vec::new();
     for frame in 0..150 {
         let centre = particle(&mut rng) * 0.8;
         let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
             .normalize();
-        for (marker, x) in [centre - d * (length / 2.0), centre + d * (length / 2.0)].iter().enumerate() {
-            for (camera, cam) in truth.iter().enumerate() {
+        for (marker, x) in [centre - d * (DUMBBELL_M / 2.0), centre + d * (DUMBBELL_M / 2.0)].iter().enumerate() {
+            for (camera, cam) in cameras.iter().enumerate() {
                 let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-                observations.push(StickObservation { frame, camera, marker, pixel: p });
+                observations.push(primas_calib::wand::StickObservation { frame, camera, marker, pixel: p });
             }
         }
     }
-    // The reference camera (0) defines the frame; the others start 10 mm and 1° off.
-    let start: Vec<Camera> = truth
+    let start = cameras
         .iter()
         .enumerate()
         .map(|(i, c)| {
@@ -292,6 +286,21 @@ fn dumbbell_calibration_through_the_window() {
             Camera { exterior: c.exterior.perturbed(&off), ..c.clone() }
         })
         .collect();
+    (observations, start)
+}
+
+/// The dumbbell's length, m.
+const DUMBBELL_M: f64 = 0.03;
+
+/// A dumbbell (OpenPTV's wand) waved through the tank: the wand calibration refines the
+/// cameras through the window from a start centimetres off, to the wand length's noise; with
+/// straight rays the same data leave a wand score several times worse.
+#[test]
+fn dumbbell_calibration_through_the_window() {
+    use primas_calib::wand::{WandOptions, calibrate_wand};
+    let truth = tank_rig();
+    let length = DUMBBELL_M;
+    let (observations, start) = dumbbell_seen(&truth, 31);
     let options = WandOptions { start_from_given: true, ..WandOptions::default() };
     let cal = calibrate_wand(&start, &observations, &[0.0, length], &options).expect("calibrates");
     let (mean, std) = cal.wand_length.expect("wand length");
@@ -317,6 +326,45 @@ fn dumbbell_calibration_through_the_window() {
     assert!(worst < 1e-3, "cameras {worst} m off");
     assert!(100.0 * std / mean < 0.5, "wand score {}", 100.0 * std / mean);
     assert!(flat_std > 2.0 * std, "straight rays: {flat_std} vs {std}");
+}
+
+/// The dumbbell calibration estimates the water's index too (one for the four windows):
+/// started at 1.345 with the cameras off as above, it finds the truth, 1.33, within a few
+/// standard deviations, the wand to its noise.
+#[test]
+fn dumbbell_calibration_estimates_the_water_index() {
+    use primas_calib::wand::{WandOptions, calibrate_wand};
+    let truth = tank_rig();
+    let (observations, mut start) = dumbbell_seen(&truth, 37);
+    for c in &mut start {
+        if let Some(w) = c.window.as_mut() {
+            w.n_object = 1.345;
+        }
+    }
+    let options = WandOptions { start_from_given: true, refine_object_index: true, ..WandOptions::default() };
+    let cal = calibrate_wand(&start, &observations, &[0.0, DUMBBELL_M], &options).expect("calibrates");
+    let held = calibrate_wand(
+        &start,
+        &observations,
+        &[0.0, DUMBBELL_M],
+        &WandOptions { refine_object_index: false, ..options },
+    )
+    .expect("calibrates");
+    let index: Vec<f64> = cal.cameras.iter().map(|c| c.window.expect("window").n_object).collect();
+    let std = cal.std[0].iter().find(|(n, _)| *n == "n_object").expect("n_object std").1;
+    let score = |c: &primas_calib::wand::WandCalibration| {
+        let (mean, std) = c.wand_length.expect("wand length");
+        100.0 * std / mean
+    };
+    println!(
+        "tank dumbbell: water index found {:.5} (truth 1.33, std {std:.5}); wand score {:.3} %, {:.3} % with it held at 1.345",
+        index[0],
+        score(&cal),
+        score(&held)
+    );
+    assert!(index.iter().all(|n| (n - index[0]).abs() < 1e-12), "one index for all: {index:?}");
+    assert!((index[0] - 1.33).abs() < 4.0 * std && std < 0.005, "{} off, std {std}", index[0] - 1.33);
+    assert!(score(&cal) < 0.5 && score(&cal) < score(&held), "{} % vs {} %", score(&cal), score(&held));
 }
 
 /// Correspondence through the window by epipolar curves at the noise's tolerance: 300

@@ -74,6 +74,8 @@ fn tangent_basis(d: &Vec3) -> [Vec3; 2] {
 
 /// Options of [`calibrate_wand`] and [`calibrate_single_marker`].
 #[derive(Clone, Debug, PartialEq)]
+// Independent switches, as OpenCV's calibration flags are.
+#[allow(clippy::struct_excessive_bools)]
 pub struct WandOptions {
     /// The camera whose exterior orientation is kept and defines the coordinate system.
     pub reference_camera: usize,
@@ -100,6 +102,9 @@ pub struct WandOptions {
     /// Start from the given cameras' exteriors instead of the automatic estimate (to
     /// refine an existing calibration, or to compare solvers from one start).
     pub start_from_given: bool,
+    /// Estimate the object medium's refractive index behind the cameras' windows, one for
+    /// them all (see [`crate::plate::PlateOptions::refine_object_index`]).
+    pub refine_object_index: bool,
     /// The engine's options; by default a Huber loss of 1 px, so that a wrongly identified
     /// marker cannot pull the cameras.
     pub solve: SolveOptions,
@@ -115,6 +120,7 @@ impl Default for WandOptions {
             interior_groups: None,
             inlier_threshold_px: None,
             start_from_given: false,
+            refine_object_index: false,
             solve: SolveOptions { loss: Loss::Huber(1.0), ..SolveOptions::default() },
         }
     }
@@ -341,10 +347,19 @@ struct StickProblem {
     fixed_aspect: bool,
     /// One marker: nuisance is the point only.
     point_only: bool,
+    /// The object medium's index is a parameter of cameras with a window (after the free
+    /// interior), one for them all (tied).
+    index_free: bool,
     saved: Option<(Vec<Camera>, Vec<StickPose>)>,
 }
 
 impl StickProblem {
+    /// Camera `c`'s object index among its block's free parameters, if it has one.
+    fn index_column(&self, c: usize) -> Option<usize> {
+        (self.index_free && self.cameras[c].window.is_some())
+            .then(|| self.freedom[c].dims() + self.free_interior[c].len())
+    }
+
     fn residual(&self, o: &Obs) -> Option<Vector2<f64>> {
         self.cameras[o.camera].project(&self.sticks[o.stick].marker(o.distance)).map(|p| o.pixel - p)
     }
@@ -357,7 +372,9 @@ impl StickProblem {
 
 impl Problem for StickProblem {
     fn camera_dims(&self) -> Vec<usize> {
-        self.freedom.iter().zip(&self.free_interior).map(|(f, i)| f.dims() + i.len()).collect()
+        (0..self.cameras.len())
+            .map(|c| self.freedom[c].dims() + self.free_interior[c].len() + usize::from(self.index_column(c).is_some()))
+            .collect()
     }
 
     fn nuisance_dims(&self) -> Vec<usize> {
@@ -386,6 +403,11 @@ impl Problem for StickProblem {
                     ties.push(lsq::Tie { camera: c, index, to_camera, to_index, factor });
                 }
             }
+        }
+        // One object index: each window's moves with the first one's.
+        let mut with_index = (0..self.cameras.len()).filter_map(|c| self.index_column(c).map(|k| (c, k)));
+        if let Some((to_camera, to_index)) = with_index.next() {
+            ties.extend(with_index.map(|(camera, index)| lsq::Tie { camera, index, to_camera, to_index, factor: 1.0 }));
         }
         ties
     }
@@ -423,6 +445,9 @@ impl Problem for StickProblem {
         let offset = freedom.dims();
         for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
             d_camera.set_column(offset + j, &p.d_interior.column(i));
+        }
+        if let Some(k) = self.index_column(o.camera) {
+            d_camera.set_column(k, &p.d_object_index);
         }
         let d_nuisance = &mut block.d_nuisance;
         d_nuisance.fill(0.0);
@@ -469,6 +494,9 @@ impl Problem for StickProblem {
                 v[i] += step[offset + j];
             }
             camera.interior = Interior::from_vector(&v, camera.interior.model);
+            if let Some(w) = camera.window.as_mut().filter(|_| self.index_free) {
+                w.n_object += step[offset + self.free_interior[c].len()];
+            }
         }
         for (stick, step) in self.sticks.iter_mut().zip(nuisance_steps) {
             stick.origin += Vec3::new(step[0], step[1], step[2]);
@@ -914,6 +942,8 @@ fn solve_sticks(
             interior_leader: interior_leader.clone(),
             fixed_aspect: options.fixed_aspect,
             point_only,
+            // As the interiors, once the gross errors are set aside.
+            index_free: options.refine_object_index && rounds > 1,
             saved: None,
         };
         let report = match lsq::solve(&mut problem, &solve, |_| {}) {
@@ -1078,6 +1108,9 @@ fn solve_sticks(
             .enumerate()
             .map(|(j, &i)| (INTERIOR_NAMES[i], (cov[(offset + j, offset + j)] * variance).sqrt()))
             .collect();
+        if let Some(k) = problem.index_column(c).filter(|&k| k < cov.nrows()) {
+            out.push(("n_object", (cov[(k, k)] * variance).sqrt()));
+        }
         let camera = &problem.cameras[c];
         let centre_cov = match freedom {
             Freedom::Held => nalgebra::Matrix3::zeros(),
