@@ -69,6 +69,27 @@ fn body_seen(cameras: &[Camera], rng: &mut impl Rng) -> (Vec<Vec3>, Vec<PlateObs
     (body, observations)
 }
 
+/// The root mean square of `values`.
+fn rms(values: &[f64]) -> f64 {
+    (values.iter().map(|x| x * x).sum::<f64>() / values.len() as f64).sqrt()
+}
+
+/// The RMS error, m, of `n` particles between the body's points seen through the `truth`
+/// and triangulated with `cameras` (a calibration of them).
+fn particle_error(truth: &[Camera], cameras: &[Camera], n: usize, rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
+    let rig = Rig::new(cameras, NOISE_PX);
+    let errors: Vec<f64> = (0..n)
+        .map(|_| {
+            let x = particle(rng);
+            let views = observe(truth, &x, rng);
+            let views: Vec<View> =
+                views.iter().map(|v| View::new(cameras, v.camera, v.pixel).expect("undistorts")).collect();
+            (triangulate(&rig, &views, &TriangulateOptions::default()).expect("triangulates").position - x).norm()
+        })
+        .collect();
+    rms(&errors)
+}
+
 fn particle(rng: &mut impl Rng) -> Vec3 {
     Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
 }
@@ -119,23 +140,11 @@ fn straight_rays_cannot_fit_a_tank() {
     let modelled = refine_body(&body, &observations, &start, &options).expect("converges");
     let straight_start: Vec<Camera> = start.iter().map(|c| Camera { window: None, ..c.clone() }).collect();
     let straight = refine_body(&body, &observations, &straight_start, &options).expect("converges");
-    let rms = |r: &[f64]| (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
     let (with, without) = (rms(&modelled.rms_px), rms(&straight.rms_px));
-    // Particles between the body's points, triangulated with each calibration.
-    let error = |cameras: &[Camera], rng: &mut rand_chacha::ChaCha8Rng| {
-        let rig = Rig::new(cameras, NOISE_PX);
-        let errors: Vec<f64> = (0..500)
-            .map(|_| {
-                let x = particle(rng);
-                let views = observe(&truth, &x, rng);
-                let views: Vec<View> =
-                    views.iter().map(|v| View::new(cameras, v.camera, v.pixel).expect("undistorts")).collect();
-                (triangulate(&rig, &views, &TriangulateOptions::default()).expect("triangulates").position - x).norm()
-            })
-            .collect();
-        rms(&errors)
-    };
-    let (e_with, e_without) = (error(&modelled.cameras, &mut rng), error(&straight.cameras, &mut rng));
+    let (e_with, e_without) = (
+        particle_error(&truth, &modelled.cameras, 500, &mut rng),
+        particle_error(&truth, &straight.cameras, 500, &mut rng),
+    );
     println!(
         "tank body: residual RMS {with:.3} px with the window, {without:.2} px with straight rays; particles \
          {:.1} µm vs {:.0} µm RMS off",
@@ -212,21 +221,8 @@ fn body_calibration_estimates_the_water_index() {
         .expect("converges");
     let index: Vec<f64> = free.cameras.iter().map(|c| c.window.expect("window").n_object).collect();
     let std = free.std[0].iter().find(|(n, _)| *n == "n_object").expect("n_object std").1;
-    let rms = |r: &[f64]| (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
-    let error = |cameras: &[Camera], rng: &mut rand_chacha::ChaCha8Rng| {
-        let rig = Rig::new(cameras, NOISE_PX);
-        let errors: Vec<f64> = (0..300)
-            .map(|_| {
-                let x = particle(rng);
-                let views = observe(&truth, &x, rng);
-                let views: Vec<View> =
-                    views.iter().map(|v| View::new(cameras, v.camera, v.pixel).expect("undistorts")).collect();
-                (triangulate(&rig, &views, &TriangulateOptions::default()).expect("triangulates").position - x).norm()
-            })
-            .collect();
-        rms(&errors)
-    };
-    let (e_free, e_fixed) = (error(&free.cameras, &mut rng), error(&fixed.cameras, &mut rng));
+    let (e_free, e_fixed) =
+        (particle_error(&truth, &free.cameras, 300, &mut rng), particle_error(&truth, &fixed.cameras, 300, &mut rng));
     println!(
         "tank: water index found {:.5} (truth 1.33, std {std:.5}); RMS {:.3} px, {:.3} px with it held at 1.345; \
          particles {:.1} µm vs {:.1} µm RMS off",
