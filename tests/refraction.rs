@@ -69,6 +69,20 @@ fn body_seen(cameras: &[Camera], rng: &mut impl Rng) -> (Vec<Vec3>, Vec<PlateObs
     (body, observations)
 }
 
+/// `cameras` with `change` made to each one's window.
+fn with_windows(cameras: &[Camera], change: impl Fn(&mut Window)) -> Vec<Camera> {
+    cameras
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            if let Some(w) = c.window.as_mut() {
+                change(w);
+            }
+            c
+        })
+        .collect()
+}
+
 /// The root mean square of `values`.
 fn rms(values: &[f64]) -> f64 {
     (values.iter().map(|x| x * x).sum::<f64>() / values.len() as f64).sqrt()
@@ -167,16 +181,7 @@ fn body_calibration_estimates_the_window() {
     let truth = tank_rig();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
     let (body, observations) = body_seen(&truth, &mut rng);
-    let start: Vec<Camera> = truth
-        .iter()
-        .map(|c| {
-            let mut c = c.clone();
-            if let Some(w) = c.window.as_mut() {
-                w.distance += 0.005;
-            }
-            c
-        })
-        .collect();
+    let start = with_windows(&truth, |w| w.distance += 0.005);
     let held = PlateOptions { distortion: DistortionModel::Radial2, ..PlateOptions::default() };
     let fixed = refine_body(&body, &observations, &start, &held).expect("converges");
     let free =
@@ -205,16 +210,7 @@ fn body_calibration_estimates_the_water_index() {
     let truth = tank_rig();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(29);
     let (body, observations) = body_seen(&truth, &mut rng);
-    let start: Vec<Camera> = truth
-        .iter()
-        .map(|c| {
-            let mut c = c.clone();
-            if let Some(w) = c.window.as_mut() {
-                w.n_object = 1.345;
-            }
-            c
-        })
-        .collect();
+    let start = with_windows(&truth, |w| w.n_object = 1.345);
     let held = PlateOptions { distortion: DistortionModel::Radial2, ..PlateOptions::default() };
     let fixed = refine_body(&body, &observations, &start, &held).expect("converges");
     let free = refine_body(&body, &observations, &start, &PlateOptions { refine_object_index: true, ..held })
@@ -331,12 +327,8 @@ fn dumbbell_calibration_through_the_window() {
 fn dumbbell_calibration_estimates_the_water_index() {
     use primas_calib::wand::{WandOptions, calibrate_wand};
     let truth = tank_rig();
-    let (observations, mut start) = dumbbell_seen(&truth, 37);
-    for c in &mut start {
-        if let Some(w) = c.window.as_mut() {
-            w.n_object = 1.345;
-        }
-    }
+    let (observations, start) = dumbbell_seen(&truth, 37);
+    let start = with_windows(&start, |w| w.n_object = 1.345);
     let options = WandOptions { start_from_given: true, refine_object_index: true, ..WandOptions::default() };
     let cal = calibrate_wand(&start, &observations, &[0.0, DUMBBELL_M], &options).expect("calibrates");
     let held = calibrate_wand(
