@@ -1321,7 +1321,7 @@ fn stick_observations(
 /// camera, e.g. `[0, 0, 0]`) makes cameras of one model share their interior. Both imply
 /// `refine_interior`.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None))]
+#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, refine_object_index = false))]
 #[allow(clippy::too_many_arguments)]
 fn calibrate_wand(
     py: Python<'_>,
@@ -1338,6 +1338,7 @@ fn calibrate_wand(
     inlier_threshold_px: Option<f64>,
     fixed_aspect: bool,
     interior_groups: Option<Vec<usize>>,
+    refine_object_index: bool,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let positions: Vec<f64> = float_array(py, "wand", wand)?.iter().copied().collect();
@@ -1352,7 +1353,7 @@ fn calibrate_wand(
             "unordered: only a two-marker wand needs its order resolved (find_wand orders longer ones)",
         ));
     }
-    let options = wand_options(
+    let mut options = wand_options(
         cams.len(),
         reference_camera,
         refine_interior,
@@ -1363,6 +1364,7 @@ fn calibrate_wand(
         inlier_threshold_px,
         (fixed_aspect, interior_groups),
     )?;
+    options.refine_object_index = refine_object_index;
     let mut obs = stick_observations(py, "observations", observations, cams.len(), Some(positions.len()))?;
     let result = py
         .detach(|| {

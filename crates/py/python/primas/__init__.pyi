@@ -402,6 +402,7 @@ def calibrate_wand(
     inlier_threshold_px: Optional[float] = None,
     fixed_aspect: bool = False,
     interior_groups: Optional[Sequence[int]] = None,
+    refine_object_index: bool = False,
 ) -> WandCalibration:
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
 
@@ -414,7 +415,8 @@ def calibrate_wand(
     inlier distance (default: read from the data). ``fixed_aspect``: one focal length per
     camera (fy moves with fx, as easyWand refines it); ``interior_groups``: a label per
     camera, cameras with the same label share their interior (one camera model); both
-    imply ``refine_interior``.
+    imply ``refine_interior``. ``refine_object_index``: through refractive windows, the
+    object medium's index too, one for every window (its std under "n_object").
     """
 
 def calibrate_single_marker(
