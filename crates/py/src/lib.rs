@@ -1322,7 +1322,8 @@ fn stick_observations(
 /// `refine_interior`.
 #[pyfunction]
 #[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, refine_object_index = false))]
-#[allow(clippy::too_many_arguments)]
+// Python's keyword arguments, each a switch of the calibration.
+#[allow(clippy::too_many_arguments, clippy::fn_params_excessive_bools)]
 fn calibrate_wand(
     py: Python<'_>,
     cameras: &Bound<'_, PyAny>,
