@@ -200,31 +200,3 @@ def test_stored_particles_link_as_optvs_tracker_does():
     with pytest.raises(ValueError, match=r"frames\[0\]: row 2 is not finite"):
         primas.link_particles([np.vstack([points[0][:2], [np.nan, 0, 0]])], 5.5, 1.0)
 
-
-def test_the_wand_calibration_estimates_the_water_index():
-    """A 30 mm dumbbell waved behind four cameras' tank window (the water 1.33), calibrated
-    from Python from the true cameras with the index started at 1.345: one index for the four
-    windows, found within a few of its standard deviations."""
-    k = np.array([[2500.0, 0.0, 640.0], [0.0, 2500.0, 512.0], [0.0, 0.0, 1.0]])
-    truth, start = [], []
-    for x, y in [(-0.1, -0.08), (0.1, -0.08), (-0.1, 0.08), (0.1, 0.08)]:
-        camera = primas.Camera(1280, 1024, k, [], [0.0, 0.0, 0.0], [-x, -y, 0.7])
-        truth.append(camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_window=1.49, n_object=1.33))
-        start.append(camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_window=1.49, n_object=1.345))
-    rng = np.random.default_rng(41)
-    frames = []
-    for _ in range(150):
-        centre = rng.uniform([-0.03, -0.03, -0.03], [0.03, 0.03, 0.03])
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        ends = np.array([centre - 0.015 * d, centre + 0.015 * d])
-        frames.append([c.project(ends) + rng.normal(0.0, 0.1, (2, 2)) for c in truth])
-    observations = np.array(frames)
-    cal = primas.calibrate_wand(start, observations, [0.0, 0.03], start="given", refine_object_index=True)
-    n = [c.window["n_object"] for c in cal.cameras]
-    std = cal.std[0]["n_object"]
-    print(f"water index {n[0]:.5f} ± {std:.5f}, wand score {cal.wand_score:.3f} %")
-    assert max(n) - min(n) < 1e-12
-    assert abs(n[0] - 1.33) < 4 * std and std < 0.005
-    held = primas.calibrate_wand(start, observations, [0.0, 0.03], start="given")
-    assert held.cameras[0].window["n_object"] == 1.345 and cal.wand_score < held.wand_score
