@@ -64,6 +64,8 @@ const NOISE_SAMPLE: usize = 10;
 /// [`Matcher::drop_contradicted`]): in the box's studio every merged-blob point of 3–5 views
 /// was straddled in two or more cameras, no real point of at most 5 views in any.
 const STRADDLED_VIEWS: usize = 5;
+// The straddled points are among those whose other cameras [`Matcher::drop_contradicted`] projects.
+const _: () = assert!(STRADDLED_VIEWS <= FEW_VIEWS);
 /// How far, in space at the point's depth, each of two straddling centres may lie from its
 /// projection, world units: half the spacing of markers whose images merge (up to 3 cm).
 const STRADDLE_M: f64 = 0.015;
@@ -515,15 +517,19 @@ impl<'a> Matcher<'a> {
             true
         };
         let mut found = Vec::new();
+        // The other cameras of each point of few views, projected once for both tests.
+        let seen_from: Vec<_> =
+            points.iter().map(|p| if p.views.len() <= FEW_VIEWS { other_cameras(p) } else { Vec::new() }).collect();
         // First the straddled points: their centres are the merged images of two markers, which
         // contradict nothing.
         let straddled: Vec<bool> = points
             .iter()
-            .map(|p| {
+            .zip(&seen_from)
+            .map(|(p, cameras)| {
                 p.views.len() <= STRADDLED_VIEWS
-                    && other_cameras(p)
-                        .into_iter()
-                        .filter(|&(c, q, _, straddle)| {
+                    && cameras
+                        .iter()
+                        .filter(|&&(c, q, _, straddle)| {
                             near(c, q, straddle, &mut found)
                                 && found
                                     .iter()
@@ -550,9 +556,9 @@ impl<'a> Matcher<'a> {
                 if p.views.len() > FEW_VIEWS {
                     return true;
                 }
-                let against = other_cameras(p)
-                    .into_iter()
-                    .filter(|&(c, q, radius, _)| {
+                let against = seen_from[pi]
+                    .iter()
+                    .filter(|&&(c, q, radius, _)| {
                         near(c, q, radius, &mut found)
                             && found.iter().any(|&(k, _)| owner[c][k] != usize::MAX && owner[c][k] != pi)
                     })
