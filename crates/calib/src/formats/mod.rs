@@ -243,12 +243,18 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
 
 /// Parses a number, naming the field when it is not one.
 fn number(text: &str, path: &Path, field: &str) -> Result<f64, CameraFileError> {
+    number_named_by(text, path, || field.to_string())
+}
+
+/// [`number`] with the field's name made only for an error: files of thousands of rows
+/// (OpenPTV's targets) spent most of their reading formatting names no one read.
+fn number_named_by(text: &str, path: &Path, field: impl FnOnce() -> String) -> Result<f64, CameraFileError> {
     let t = text.trim();
     // OpenCV writes "0." and ".5"; Rust reads both, but not a trailing "e".
     t.parse::<f64>()
         .ok()
         .filter(|v| v.is_finite())
-        .ok_or_else(|| CameraFileError::new(path, Some(field.to_string()), format!("{t:?} is not a finite number")))
+        .ok_or_else(|| CameraFileError::new(path, Some(field()), format!("{t:?} is not a finite number")))
 }
 
 /// A positive image dimension.

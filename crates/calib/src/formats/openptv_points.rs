@@ -10,7 +10,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::number;
+use super::number_named_by;
 use crate::camera::Vec3;
 use crate::file::{CameraFileError, write_atomically};
 
@@ -84,7 +84,7 @@ pub fn targets(path: &Path, text: &str) -> Result<Vec<Target>, CameraFileError> 
                     format!("{} columns, 8 expected (pnr x y n nx ny sum_grey tnr)", v.len()),
                 ));
             }
-            let value = |k: usize| number(v[k], path, &at(k));
+            let value = |k: usize| number_named_by(v[k], path, || at(k));
             let whole = |k: usize| -> Result<i64, CameraFileError> {
                 let x = value(k)?;
                 if x.fract() == 0.0 && x.abs() < 1e15 {
@@ -127,7 +127,7 @@ pub fn read_rt_is(path: &Path) -> Result<Vec<CorrespondedPoint>, CameraFileError
     rows.into_iter()
         .map(|(line, v)| {
             let at = |k: usize| format!("line {line}, column {}", k + 1);
-            let value = |k: usize| number(v[k], path, &at(k));
+            let value = |k: usize| number_named_by(v[k], path, || at(k));
             let targets = (4..v.len())
                 .map(|k| {
                     let t = value(k)?;
