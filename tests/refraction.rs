@@ -197,6 +197,8 @@ fn body_calibration_estimates_the_window() {
             fixed.rms_px[c]
         );
         assert!(error.abs() < 4.0 * std, "cam{c}: {error} m off, std {std}");
+        // One glass: the four cameras move one position.
+        assert_eq!(cam.window.expect("window").distance, free.cameras[0].window.expect("window").distance);
         assert!(free.rms_px[c] < 1.2 * NOISE_PX * 2f64.sqrt(), "cam{c}: {} px", free.rms_px[c]);
     }
 }
@@ -352,6 +354,40 @@ fn dumbbell_calibration_estimates_the_water_index() {
     );
     assert!(index.iter().all(|n| (n - index[0]).abs() < 1e-12), "one index for all: {index:?}");
     assert!((index[0] - 1.33).abs() < 4.0 * std && std < 0.005, "{} off, std {std}", index[0] - 1.33);
+    assert!(score(&cal) < 0.5 && score(&cal) < score(&held), "{} % vs {} %", score(&cal), score(&held));
+}
+
+/// The dumbbell calibration estimates the window's position too: the four cameras look
+/// through one glass, so they move one position. Started 5 mm off (the cameras 10 mm and 1°
+/// off as above), it finds the truth within a few standard deviations; held there, the wand
+/// score is worse.
+#[test]
+fn dumbbell_calibration_estimates_the_window() {
+    use primas_calib::wand::{WandOptions, calibrate_wand};
+    let truth = tank_rig();
+    let (observations, start) = dumbbell_seen(&truth, 41);
+    let start = with_windows(&start, |w| w.distance += 0.005);
+    let options = WandOptions { start_from_given: true, refine_window: true, ..WandOptions::default() };
+    let cal = calibrate_wand(&start, &observations, &[0.0, DUMBBELL_M], &options).expect("calibrates");
+    let held =
+        calibrate_wand(&start, &observations, &[0.0, DUMBBELL_M], &WandOptions { refine_window: false, ..options })
+            .expect("calibrates");
+    let found: Vec<f64> = cal.cameras.iter().map(|c| c.window.expect("window").distance).collect();
+    let std = cal.std[0].iter().find(|(n, _)| *n == "window").expect("window std").1;
+    let score = |c: &primas_calib::wand::WandCalibration| {
+        let (mean, std) = c.wand_length.expect("wand length");
+        100.0 * std / mean
+    };
+    let error = found[0] - truth[0].window.expect("window").distance;
+    println!(
+        "tank dumbbell: window found {:.1} µm off (std {:.1} µm); wand score {:.3} %, {:.3} % with it held 5 mm off",
+        error * 1e6,
+        std * 1e6,
+        score(&cal),
+        score(&held)
+    );
+    assert!(found.iter().all(|d| (d - found[0]).abs() < 1e-12), "one glass, one position: {found:?}");
+    assert!(error.abs() < 4.0 * std && std < 1e-3, "{error} m off, std {std}");
     assert!(score(&cal) < 0.5 && score(&cal) < score(&held), "{} % vs {} %", score(&cal), score(&held));
 }
 

@@ -99,7 +99,8 @@ pub struct PlateOptions {
     /// The engine's options.
     pub solve: SolveOptions,
     /// Estimate the position of each camera's refractive window along its normal (cameras
-    /// with a window; OpenPTV's glass vector length).
+    /// with a window; OpenPTV's glass vector length). The cameras behind one glass (the same
+    /// plane and thickness to start with: one tank wall) share its position.
     pub refine_window: bool,
     /// Estimate the refractive index of the object medium (the water's, which its
     /// temperature, salinity and the light's wavelength move by parts in a thousand), one
@@ -413,11 +414,24 @@ impl Problem for PlateProblem<'_> {
         }
     }
 
-    /// One object index for every camera with a window: each moves with the first one's.
+    /// One object index for every camera with a window: each moves with the first one's. The
+    /// cameras behind one glass move it together ([`crate::refraction::glass_leaders`]).
     fn camera_ties(&self) -> Vec<Tie> {
+        let mut ties = Vec::new();
+        if self.window_free {
+            let column = 6 + self.free_interior.len();
+            let windows: Vec<_> = self.cameras.iter().map(|c| c.window).collect();
+            for (camera, leader) in crate::refraction::glass_leaders(&windows).into_iter().enumerate() {
+                if let Some(to_camera) = leader.filter(|&l| l != camera) {
+                    ties.push(Tie { camera, index: column, to_camera, to_index: column, factor: 1.0 });
+                }
+            }
+        }
         let mut with_index = (0..self.cameras.len()).filter_map(|c| self.index_column(c).map(|k| (c, k)));
-        let Some((to_camera, to_index)) = with_index.next() else { return Vec::new() };
-        with_index.map(|(camera, index)| Tie { camera, index, to_camera, to_index, factor: 1.0 }).collect()
+        if let Some((to_camera, to_index)) = with_index.next() {
+            ties.extend(with_index.map(|(camera, index)| Tie { camera, index, to_camera, to_index, factor: 1.0 }));
+        }
+        ties
     }
 }
 

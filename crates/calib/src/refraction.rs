@@ -75,6 +75,16 @@ impl Window {
         Vec3::from(self.normal)
     }
 
+    /// Whether `other` is the same glass: the same plane and thickness (to a nanometre in
+    /// world metres). The cameras behind one tank wall look through one window, and a
+    /// calibration moves it for them all.
+    pub fn same_glass(&self, other: &Window) -> bool {
+        const SAME: f64 = 1e-9;
+        (self.normal() - other.normal()).norm() <= SAME
+            && (self.distance - other.distance).abs() <= SAME
+            && (self.thickness - other.thickness).abs() <= SAME
+    }
+
     /// What is wrong with these values, if anything (for file readers).
     pub fn problem(&self) -> Option<String> {
         let n = self.normal();
@@ -213,6 +223,18 @@ impl Window {
         let in_object = snell(&in_window, &n, self.n_window / self.n_object)?;
         Some((on_inner, in_object))
     }
+}
+
+/// Per camera, the first camera looking through the same glass ([`Window::same_glass`]),
+/// itself for the first; `None` without a window. A calibration that moves the windows ties
+/// each one's position to its leader's.
+pub fn glass_leaders(windows: &[Option<Window>]) -> Vec<Option<usize>> {
+    (0..windows.len())
+        .map(|c| {
+            let w = windows[c].as_ref()?;
+            (0..=c).find(|&k| windows[k].as_ref().is_some_and(|o| o.same_glass(w)))
+        })
+        .collect()
 }
 
 /// What [`Window::trace_parts`] finds.

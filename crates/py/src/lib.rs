@@ -1319,9 +1319,11 @@ fn stick_observations(
 /// `max_iterations=0` returns the start itself. `fixed_aspect=True` refines one focal
 /// length per camera (fy moves with fx, as easyWand does); `interior_groups` (a label per
 /// camera, e.g. `[0, 0, 0]`) makes cameras of one model share their interior. Both imply
-/// `refine_interior`.
+/// `refine_interior`. Through refractive windows `refine_window` estimates the glass's
+/// position (one for the cameras behind one glass) and `refine_object_index` the object
+/// medium's index (one for every window).
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, refine_object_index = false))]
+#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, refine_window = false, refine_object_index = false))]
 // Python's keyword arguments, each a switch of the calibration.
 #[allow(clippy::too_many_arguments, clippy::fn_params_excessive_bools)]
 fn calibrate_wand(
@@ -1339,6 +1341,7 @@ fn calibrate_wand(
     inlier_threshold_px: Option<f64>,
     fixed_aspect: bool,
     interior_groups: Option<Vec<usize>>,
+    refine_window: bool,
     refine_object_index: bool,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
@@ -1365,6 +1368,7 @@ fn calibrate_wand(
         inlier_threshold_px,
         (fixed_aspect, interior_groups),
     )?;
+    options.refine_window = refine_window;
     options.refine_object_index = refine_object_index;
     let mut obs = stick_observations(py, "observations", observations, cams.len(), Some(positions.len()))?;
     let result = py

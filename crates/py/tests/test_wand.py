@@ -160,16 +160,16 @@ def test_shared_interior_and_fixed_aspect():
         primas.calibrate_wand(start, obs, wand, interior_groups=[0, 0, 0])
 
 
-def test_the_wand_calibration_estimates_the_water_index():
-    """A 30 mm dumbbell waved behind four cameras' tank window (the water 1.33), calibrated
-    from Python from the true cameras with the index started at 1.345: one index for the four
-    windows, found within a few of its standard deviations."""
+def tank_dumbbell(n_object=1.33, distance=0.1):
+    """A 30 mm dumbbell waved behind four cameras' tank window (8 mm glass, the water 1.33),
+    150 frames with 0.1 px of noise: the true cameras, the same with their windows' index and
+    position as given, and the observations."""
     k = np.array([[2500.0, 0.0, 640.0], [0.0, 2500.0, 512.0], [0.0, 0.0, 1.0]])
     truth, start = [], []
     for x, y in [(-0.1, -0.08), (0.1, -0.08), (-0.1, 0.08), (0.1, 0.08)]:
         camera = primas.Camera(1280, 1024, k, [], [0.0, 0.0, 0.0], [-x, -y, 0.7])
         truth.append(camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_window=1.49, n_object=1.33))
-        start.append(camera.with_window([0.0, 0.0, -1.0], 0.1, 0.008, n_window=1.49, n_object=1.345))
+        start.append(camera.with_window([0.0, 0.0, -1.0], distance, 0.008, n_window=1.49, n_object=n_object))
     rng = np.random.default_rng(41)
     frames = []
     for _ in range(150):
@@ -178,7 +178,13 @@ def test_the_wand_calibration_estimates_the_water_index():
         d /= np.linalg.norm(d)
         ends = np.array([centre - 0.015 * d, centre + 0.015 * d])
         frames.append([c.project(ends) + rng.normal(0.0, 0.1, (2, 2)) for c in truth])
-    observations = np.array(frames)
+    return truth, start, np.array(frames)
+
+
+def test_the_wand_calibration_estimates_the_water_index():
+    """Calibrated from Python from the true cameras with the index started at 1.345: one index
+    for the four windows, found within a few of its standard deviations."""
+    _, start, observations = tank_dumbbell(n_object=1.345)
     cal = primas.calibrate_wand(start, observations, [0.0, 0.03], start="given", refine_object_index=True)
     n = [c.window["n_object"] for c in cal.cameras]
     std = cal.std[0]["n_object"]
@@ -187,3 +193,16 @@ def test_the_wand_calibration_estimates_the_water_index():
     assert abs(n[0] - 1.33) < 4 * std and std < 0.005
     held = primas.calibrate_wand(start, observations, [0.0, 0.03], start="given")
     assert held.cameras[0].window["n_object"] == 1.345 and cal.wand_score < held.wand_score
+
+
+def test_the_wand_calibration_estimates_the_glass_position():
+    """The window started 5 mm off: the four cameras behind the one glass move one position,
+    found within a few of its standard deviations. The cameras are close together (20 cm
+    apart at 70 cm), so it is weakly determined (std 2.5 mm); the std says so."""
+    _, start, observations = tank_dumbbell(distance=0.105)
+    cal = primas.calibrate_wand(start, observations, [0.0, 0.03], start="given", refine_window=True)
+    found = [c.window["distance"] for c in cal.cameras]
+    std = cal.std[0]["window"]
+    print(f"glass {1e6 * (found[0] - 0.1):.1f} µm off ± {1e6 * std:.1f} µm, wand score {cal.wand_score:.3f} %")
+    assert max(found) - min(found) < 1e-12
+    assert abs(found[0] - 0.1) < min(4 * std, 0.005) and std < 0.005

@@ -102,6 +102,9 @@ pub struct WandOptions {
     /// Start from the given cameras' exteriors instead of the automatic estimate (to
     /// refine an existing calibration, or to compare solvers from one start).
     pub start_from_given: bool,
+    /// Estimate the position of each camera's refractive window along its normal, with the
+    /// cameras behind one glass sharing it (see [`crate::plate::PlateOptions::refine_window`]).
+    pub refine_window: bool,
     /// Estimate the object medium's refractive index behind the cameras' windows, one for
     /// them all (see [`crate::plate::PlateOptions::refine_object_index`]).
     pub refine_object_index: bool,
@@ -120,6 +123,7 @@ impl Default for WandOptions {
             interior_groups: None,
             inlier_threshold_px: None,
             start_from_given: false,
+            refine_window: false,
             refine_object_index: false,
             solve: SolveOptions { loss: Loss::Huber(1.0), ..SolveOptions::default() },
         }
@@ -336,6 +340,8 @@ impl Obs {
     }
 }
 
+// Independent switches of the solve, as the options' are.
+#[allow(clippy::struct_excessive_bools)]
 struct StickProblem {
     observations: Vec<Obs>,
     cameras: Vec<Camera>,
@@ -347,17 +353,27 @@ struct StickProblem {
     fixed_aspect: bool,
     /// One marker: nuisance is the point only.
     point_only: bool,
-    /// The object medium's index is a parameter of cameras with a window (after the free
-    /// interior), one for them all (tied).
+    /// The window position of cameras with a window is a parameter (after the free
+    /// interior), one for the cameras behind one glass (tied).
+    window_free: bool,
+    /// The object medium's index is a parameter of cameras with a window (after the window
+    /// position), one for them all (tied).
     index_free: bool,
     saved: Option<(Vec<Camera>, Vec<StickPose>)>,
 }
 
 impl StickProblem {
+    /// Camera `c`'s window position among its block's free parameters, if it has one.
+    fn window_column(&self, c: usize) -> Option<usize> {
+        (self.window_free && self.cameras[c].window.is_some())
+            .then(|| self.freedom[c].dims() + self.free_interior[c].len())
+    }
+
     /// Camera `c`'s object index among its block's free parameters, if it has one.
     fn index_column(&self, c: usize) -> Option<usize> {
-        (self.index_free && self.cameras[c].window.is_some())
-            .then(|| self.freedom[c].dims() + self.free_interior[c].len())
+        (self.index_free && self.cameras[c].window.is_some()).then(|| {
+            self.freedom[c].dims() + self.free_interior[c].len() + usize::from(self.window_column(c).is_some())
+        })
     }
 
     fn residual(&self, o: &Obs) -> Option<Vector2<f64>> {
@@ -373,7 +389,12 @@ impl StickProblem {
 impl Problem for StickProblem {
     fn camera_dims(&self) -> Vec<usize> {
         (0..self.cameras.len())
-            .map(|c| self.freedom[c].dims() + self.free_interior[c].len() + usize::from(self.index_column(c).is_some()))
+            .map(|c| {
+                self.freedom[c].dims()
+                    + self.free_interior[c].len()
+                    + usize::from(self.window_column(c).is_some())
+                    + usize::from(self.index_column(c).is_some())
+            })
             .collect()
     }
 
@@ -402,6 +423,15 @@ impl Problem for StickProblem {
                 if let (Some(index), Some((to_camera, to_index, factor))) = (own, target) {
                     ties.push(lsq::Tie { camera: c, index, to_camera, to_index, factor });
                 }
+            }
+        }
+        // One position for each glass: each camera's moves with the first one's behind it.
+        let windows: Vec<_> = self.cameras.iter().map(|c| c.window).collect();
+        for (c, leader) in crate::refraction::glass_leaders(&windows).into_iter().enumerate() {
+            if let (Some(to_camera), Some(index)) = (leader.filter(|&l| l != c), self.window_column(c))
+                && let Some(to_index) = self.window_column(to_camera)
+            {
+                ties.push(lsq::Tie { camera: c, index, to_camera, to_index, factor: 1.0 });
             }
         }
         // One object index: each window's moves with the first one's.
@@ -445,6 +475,9 @@ impl Problem for StickProblem {
         let offset = freedom.dims();
         for (j, &i) in self.free_interior[o.camera].iter().enumerate() {
             d_camera.set_column(offset + j, &p.d_interior.column(i));
+        }
+        if let Some(k) = self.window_column(o.camera) {
+            d_camera.set_column(k, &p.d_window);
         }
         if let Some(k) = self.index_column(o.camera) {
             d_camera.set_column(k, &p.d_object_index);
@@ -494,8 +527,13 @@ impl Problem for StickProblem {
                 v[i] += step[offset + j];
             }
             camera.interior = Interior::from_vector(&v, camera.interior.model);
-            if let Some(w) = camera.window.as_mut().filter(|_| self.index_free) {
-                w.n_object += step[offset + self.free_interior[c].len()];
+            let (window_column, index_column) = (self.window_column(c), self.index_column(c));
+            let camera = &mut self.cameras[c];
+            if let (Some(w), Some(k)) = (camera.window.as_mut(), window_column) {
+                w.distance += step[k];
+            }
+            if let (Some(w), Some(k)) = (camera.window.as_mut(), index_column) {
+                w.n_object += step[k];
             }
         }
         for (stick, step) in self.sticks.iter_mut().zip(nuisance_steps) {
@@ -943,6 +981,7 @@ fn solve_sticks(
             fixed_aspect: options.fixed_aspect,
             point_only,
             // As the interiors, once the gross errors are set aside.
+            window_free: options.refine_window && rounds > 1,
             index_free: options.refine_object_index && rounds > 1,
             saved: None,
         };
@@ -1108,6 +1147,9 @@ fn solve_sticks(
             .enumerate()
             .map(|(j, &i)| (INTERIOR_NAMES[i], (cov[(offset + j, offset + j)] * variance).sqrt()))
             .collect();
+        if let Some(k) = problem.window_column(c).filter(|&k| k < cov.nrows()) {
+            out.push(("window", (cov[(k, k)] * variance).sqrt()));
+        }
         if let Some(k) = problem.index_column(c).filter(|&k| k < cov.nrows()) {
             out.push(("n_object", (cov[(k, k)] * variance).sqrt()));
         }

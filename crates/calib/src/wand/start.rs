@@ -60,6 +60,7 @@ fn refined_start_cost(
         interior_leader: (0..cameras.len()).collect(),
         fixed_aspect: false,
         point_only,
+        window_free: false,
         index_free: false,
         saved: None,
     };

@@ -218,8 +218,9 @@ def refine_body(
     ``object_points`` (M, 3); ``image_points`` a list over cameras of (M, 2) pixels, NaN rows
     where a camera does not see a point. Exterior, interior (less ``fixed``: "fx", "cx", …) and
     distortion ("radial2" or "brown-conrady") through each camera's refractive window;
-    ``refine_window`` estimates each window's position along its normal too (weakly
-    determined from one view: see ``std``), ``refine_object_index`` the object medium's
+    ``refine_window`` estimates each window's position along its normal too, one for the
+    cameras behind one glass (weakly determined from one view: see ``std``),
+    ``refine_object_index`` the object medium's
     refractive index (one for every camera with a window; its std under "n_object").
     """
 
@@ -402,6 +403,7 @@ def calibrate_wand(
     inlier_threshold_px: Optional[float] = None,
     fixed_aspect: bool = False,
     interior_groups: Optional[Sequence[int]] = None,
+    refine_window: bool = False,
     refine_object_index: bool = False,
 ) -> WandCalibration:
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
@@ -415,8 +417,10 @@ def calibrate_wand(
     inlier distance (default: read from the data). ``fixed_aspect``: one focal length per
     camera (fy moves with fx, as easyWand refines it); ``interior_groups``: a label per
     camera, cameras with the same label share their interior (one camera model); both
-    imply ``refine_interior``. ``refine_object_index``: through refractive windows, the
-    object medium's index too, one for every window (its std under "n_object").
+    imply ``refine_interior``. Through refractive windows, ``refine_window``: the glass's
+    position along its normal too, one for the cameras behind one glass (its std under
+    "window"); ``refine_object_index``: the object medium's index, one for every window (its
+    std under "n_object").
     """
 
 def calibrate_single_marker(
