@@ -40,25 +40,51 @@ fn main() {
         })
         .collect();
     let options = cavity::search_options();
-    let mut reference: Option<Vec<usize>> = None;
+    let mut reference: Option<(Vec<usize>, u64)> = None;
     for t in threads {
         let matcher = Matcher::new(&cameras, CorrespondOptions { threads: t, ..options });
         let start = Instant::now();
         let mut found = Vec::new();
+        let mut fingerprint = Fingerprint::default();
         for k in 0..frames {
             let points = matcher.frame(&centres[k % 4], &[]);
             if k < 4 {
                 found.push(points.len());
+                for p in &points {
+                    fingerprint.add(p.views.iter().flat_map(|&(c, i)| [c as u64, i as u64]));
+                    fingerprint.add(p.triangulated.position.iter().map(|x| x.to_bits()));
+                }
             }
         }
         let per_frame = start.elapsed().as_secs_f64() / frames as f64;
         if let Some(reference) = &reference {
-            assert_eq!(reference, &found, "{t} threads found other points");
+            assert_eq!(reference, &(found.clone(), fingerprint.0), "{t} threads found other points");
         }
         println!(
-            "test_cavity, {t} thread(s): {:.2} ms a frame over {frames} frames; points {found:?}",
-            per_frame * 1e3
+            "test_cavity, {t} thread(s): {:.2} ms a frame over {frames} frames; points {found:?}, fingerprint {:016x}",
+            per_frame * 1e3,
+            fingerprint.0
         );
-        reference = Some(found);
+        reference = Some((found, fingerprint.0));
+    }
+}
+
+/// FNV-1a over the first four frames' views and positions' bits: a change of the search that
+/// changes any point changes it.
+struct Fingerprint(u64);
+
+impl Default for Fingerprint {
+    fn default() -> Self {
+        Fingerprint(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fingerprint {
+    fn add(&mut self, words: impl Iterator<Item = u64>) {
+        for w in words {
+            for byte in w.to_le_bytes() {
+                self.0 = (self.0 ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
     }
 }
