@@ -838,44 +838,6 @@ impl<'a> Matcher<'a> {
     /// particle images make tens of ghost cliques for every particle, and triangulating each
     /// through the windows would cost more than all the rest of the search.
     fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize, parallel: bool) -> Candidates {
-        /// Extends `chosen` (its first centre fixed) over cameras `c..`: skip camera c, or take
-        /// an unused partner there of the first centre that is a partner of every one taken.
-        fn extend(
-            graph: &EpipolarGraph,
-            used: &[Vec<bool>],
-            size: usize,
-            c: usize,
-            chosen: &mut Vec<(usize, usize)>,
-            sum2: f64,
-            out: &mut Candidates,
-        ) {
-            if chosen.len() == size {
-                let edges = size * (size - 1) / 2;
-                out.push(chosen, (sum2 / edges as f64).sqrt(), None);
-                return;
-            }
-            let n_cams = graph.counts.len();
-            if chosen.len() + (n_cams - c) < size {
-                return;
-            }
-            let (a, i) = chosen[0];
-            'next: for &(j, d2) in graph.partners(a, i, c) {
-                if used[c][j] {
-                    continue;
-                }
-                let mut added = d2;
-                for &(b, k) in &chosen[1..] {
-                    match graph.distance2(b, k, c, j) {
-                        Some(d2) => added += d2,
-                        None => continue 'next,
-                    }
-                }
-                chosen.push((c, j));
-                extend(graph, used, size, c + 1, chosen, sum2 + added, out);
-                chosen.pop();
-            }
-            extend(graph, used, size, c + 1, chosen, sum2, out);
-        }
         // Each set is met once, from its lowest camera; the starting centres in order, in
         // blocks (on the threads when parallel) whose candidates are joined in order.
         let starts: Vec<(usize, usize)> = used
@@ -891,11 +853,11 @@ impl<'a> Matcher<'a> {
             // can start from (test_cavity: 24,000 of four views for 1,500 particles): reserved
             // at once instead of grown by doubling, whose copies were a tenth of the search.
             let mut out = Candidates::with_capacity(16 * block.len(), size);
-            let mut chosen = Vec::with_capacity(size);
+            let mut around = Neighbourhood::default();
             for &(a, i) in block {
-                chosen.clear();
-                chosen.push((a, i));
-                extend(graph, used, size, a + 1, &mut chosen, 0.0, &mut out);
+                if around.gather(graph, used, a, i, size) {
+                    around.cliques(size, &mut out);
+                }
             }
             out
         });
@@ -1583,12 +1545,128 @@ impl EpipolarGraph {
         let Adjacency { starts, members } = &self.pairs[a][b];
         &members[starts[i]..starts[i + 1]]
     }
+}
 
-    /// The squared epipolar distance of centre i of camera a and centre j of camera b, if
-    /// they are partners.
-    fn distance2(&self, a: usize, i: usize, b: usize, j: usize) -> Option<f64> {
-        let row = self.partners(a, i, b);
-        row.binary_search_by_key(&j, |p| p.0).ok().map(|k| row[k].1)
+/// One starting centre's unused epipolar partners in the later cameras, and which of them are
+/// partners of which, as bits: the clique search tests a bit where it searched a partner list
+/// (test_cavity: twenty cliques of four a start, each of its edges found by a binary search).
+#[derive(Default)]
+struct Neighbourhood {
+    /// The start `(camera, centre)`; the later cameras are `start.0 + 1 + l`, `l` local.
+    start: (usize, usize),
+    /// Local camera l's members are `members[lists[l]..lists[l + 1]]`, ascending.
+    lists: Vec<usize>,
+    /// `(camera, centre, squared epipolar distance to the start)`.
+    members: Vec<(usize, usize, f64)>,
+    /// Per member and later local camera (`member · cameras + l`): where its partner bits
+    /// among l's members start in `bits` and its distances to them in `distances`.
+    rows: Vec<(usize, usize)>,
+    bits: Vec<u64>,
+    /// Squared epipolar distances, px², where the bit is set.
+    distances: Vec<f64>,
+    /// The clique being formed: its member ids after the start.
+    picked: Vec<usize>,
+    chosen: Vec<(usize, usize)>,
+}
+
+impl Neighbourhood {
+    /// The neighbourhood of centre i of camera a; `false` when it cannot hold a clique of
+    /// `size` (too few later cameras with a partner).
+    fn gather(&mut self, graph: &EpipolarGraph, used: &[Vec<bool>], a: usize, i: usize, size: usize) -> bool {
+        let n_cams = graph.counts.len();
+        let local = n_cams - a - 1;
+        self.start = (a, i);
+        self.lists.clear();
+        self.members.clear();
+        self.lists.push(0);
+        let mut with_partners = 0;
+        for c in a + 1..n_cams {
+            let before = self.members.len();
+            self.members
+                .extend(graph.partners(a, i, c).iter().filter(|&&(j, _)| !used[c][j]).map(|&(j, d2)| (c, j, d2)));
+            with_partners += usize::from(self.members.len() > before);
+            self.lists.push(self.members.len());
+        }
+        if with_partners + 1 < size {
+            return false;
+        }
+        self.rows.clear();
+        self.rows.resize(self.members.len() * local, (0, 0));
+        self.bits.clear();
+        self.distances.clear();
+        for x in 0..self.members.len() {
+            let (b, k, _) = self.members[x];
+            for l in b - a..local {
+                let c = a + 1 + l;
+                let theirs = &self.members[self.lists[l]..self.lists[l + 1]];
+                self.rows[x * local + l] = (self.bits.len(), self.distances.len());
+                self.bits.resize(self.bits.len() + theirs.len().div_ceil(64), 0);
+                self.distances.resize(self.distances.len() + theirs.len(), f64::NAN);
+                let (bits, distances) = self.rows[x * local + l];
+                // Both lists ascend by centre: merged.
+                let mut y = 0;
+                for &(j, d2) in graph.partners(b, k, c) {
+                    while y < theirs.len() && theirs[y].1 < j {
+                        y += 1;
+                    }
+                    if y == theirs.len() {
+                        break;
+                    }
+                    if theirs[y].1 == j {
+                        self.bits[bits + y / 64] |= 1 << (y % 64);
+                        self.distances[distances + y] = d2;
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// Adds its cliques of `size` to `out`, in the order of taking, camera by camera from the
+    /// start's, each partner (ascending) before skipping the camera.
+    fn cliques(&mut self, size: usize, out: &mut Candidates) {
+        self.picked.clear();
+        self.chosen.clear();
+        self.chosen.push(self.start);
+        self.extend(size, 0, 0.0, out);
+    }
+
+    /// Extends the clique over local cameras `l..`: take a member of camera l that is a partner
+    /// of every one picked, or skip camera l. `sum2`: its squared distances so far.
+    fn extend(&mut self, size: usize, l: usize, sum2: f64, out: &mut Candidates) {
+        if self.chosen.len() == size {
+            let edges = size * (size - 1) / 2;
+            out.push(&self.chosen, (sum2 / edges as f64).sqrt(), None);
+            return;
+        }
+        let local = self.lists.len() - 1;
+        if self.chosen.len() + (local - l) < size {
+            return;
+        }
+        let (first, count) = (self.lists[l], self.lists[l + 1] - self.lists[l]);
+        for word in 0..count.div_ceil(64) {
+            let tail = count - 64 * word;
+            let mut candidates = if tail >= 64 { u64::MAX } else { (1 << tail) - 1 };
+            for &p in &self.picked {
+                candidates &= self.bits[self.rows[p * local + l].0 + word];
+            }
+            while candidates != 0 {
+                let y = 64 * word + candidates.trailing_zeros() as usize;
+                candidates &= candidates - 1;
+                let (c, j, d2) = self.members[first + y];
+                // Summed in the order of the clique (the start's edge first), as ever.
+                let mut added = d2;
+                for &p in &self.picked {
+                    added += self.distances[self.rows[p * local + l].1 + y];
+                }
+                self.picked.push(first + y);
+                self.chosen.push((c, j));
+                self.extend(size, l + 1, sum2 + added, out);
+                self.chosen.pop();
+                self.picked.pop();
+            }
+        }
+        self.extend(size, l + 1, sum2, out);
     }
 }
 
