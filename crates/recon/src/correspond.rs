@@ -363,8 +363,8 @@ impl<'a> Matcher<'a> {
             [(a, i), (b, j)] => [slot(a, i, b), slot(b, j, a)].into_iter().flatten().all(|s| partners[s] <= 1),
             _ => true,
         };
+        // `candidates` in order of selection ([`Candidates::in_order`]).
         let select = |candidates: &Candidates, two_view: bool, used: &mut Vec<Vec<bool>>, points: &mut Vec<Point>| {
-            let order = candidates.order(parallel);
             let eligible = |chosen: &[(usize, usize)], used: &[Vec<bool>]| {
                 (chosen.len() == 2) == two_view && unambiguous(chosen) && !chosen.iter().any(|&(c, k)| used[c][k])
             };
@@ -373,6 +373,7 @@ impl<'a> Matcher<'a> {
                 let all: Vec<View> = candidates.views(id).iter().filter_map(|&(c, k)| views[c][k]).collect();
                 triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t))
             };
+            let n = candidates.items.len();
             // On threads: those the selection takes if every one it reaches is consistent (nearly
             // all are), triangulated beforehand. The selection below is still the one of taking
             // them one by one: it uses these where it reaches them and triangulates any other
@@ -381,9 +382,7 @@ impl<'a> Matcher<'a> {
             let mut ahead = Vec::new();
             if parallel && candidates.triangulated.is_empty() {
                 let mut taken = used.clone();
-                let picks: Vec<usize> = order
-                    .iter()
-                    .copied()
+                let picks: Vec<usize> = (0..n)
                     .filter(|&id| {
                         let chosen = candidates.views(id);
                         let pick = eligible(chosen, &taken);
@@ -396,12 +395,12 @@ impl<'a> Matcher<'a> {
                     })
                     .collect();
                 ahead = parallel_map(true, picks.len(), |k| Some(triangulated_consistent(picks[k])));
-                ahead_slot = vec![usize::MAX; candidates.items.len()];
+                ahead_slot = vec![usize::MAX; n];
                 for (k, &id) in picks.iter().enumerate() {
                     ahead_slot[id] = k;
                 }
             }
-            for id in order {
+            for id in 0..n {
                 let chosen = candidates.views(id);
                 if !eligible(chosen, used) {
                     continue;
@@ -419,10 +418,12 @@ impl<'a> Matcher<'a> {
                 }
             }
         };
+        let candidates = Candidates::in_order(std::slice::from_ref(&candidates), parallel);
         match &graph {
             Some(graph) => {
                 for size in (3..=n_cams).rev() {
-                    select(&Self::cliques(graph, &used, size, parallel), false, &mut used, &mut points);
+                    let candidates = Candidates::in_order(&Self::cliques(graph, &used, size, parallel), parallel);
+                    select(&candidates, false, &mut used, &mut points);
                 }
             }
             None => select(&candidates, false, &mut used, &mut points),
@@ -451,7 +452,10 @@ impl<'a> Matcher<'a> {
             }
         }
         match &graph {
-            Some(graph) => select(&Self::cliques(graph, &used, 2, parallel), true, &mut used, &mut points),
+            Some(graph) => {
+                let candidates = Candidates::in_order(&Self::cliques(graph, &used, 2, parallel), parallel);
+                select(&candidates, true, &mut used, &mut points);
+            }
             None => select(&candidates, true, &mut used, &mut points),
         }
         if n_cams >= CONTRADICTING_CAMERAS {
@@ -837,17 +841,18 @@ impl<'a> Matcher<'a> {
     /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px: dense
     /// particle images make tens of ghost cliques for every particle, and triangulating each
     /// through the windows would cost more than all the rest of the search.
-    fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize, parallel: bool) -> Candidates {
+    fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize, parallel: bool) -> Vec<Candidates> {
         // Each set is met once, from its lowest camera; the starting centres in order, in
-        // blocks (on the threads when parallel) whose candidates are joined in order.
+        // blocks (on the threads when parallel; small, for the threads' balance), each block's
+        // candidates in order.
         let starts: Vec<(usize, usize)> = used
             .iter()
             .enumerate()
             .take(graph.counts.len().saturating_sub(size) + 1)
             .flat_map(|(a, used_a)| (0..graph.counts[a]).filter(|&i| !used_a[i]).map(move |i| (a, i)))
             .collect();
-        let block_len = if parallel { 256 } else { starts.len().max(1) };
-        let mut blocks = parallel_map(parallel, starts.len().div_ceil(block_len), |k| {
+        let block_len = if parallel { 64 } else { starts.len().max(1) };
+        parallel_map(parallel, starts.len().div_ceil(block_len), |k| {
             let block = &starts[k * block_len..((k + 1) * block_len).min(starts.len())];
             // Dense particle images make about sixteen ghost cliques for every centre a clique
             // can start from (test_cavity: 24,000 of four views for 1,500 particles): reserved
@@ -860,17 +865,7 @@ impl<'a> Matcher<'a> {
                 }
             }
             out
-        });
-        if blocks.len() <= 1 {
-            return blocks.pop().unwrap_or_default();
-        }
-        let mut out = Candidates::with_capacity(blocks.iter().map(|b| b.items.len()).sum(), size);
-        for block in blocks {
-            let shift = out.views.len();
-            out.items.extend(block.items.iter().map(|&(start, len, score)| (start + shift, len, score)));
-            out.views.extend_from_slice(&block.views);
-        }
-        out
+        })
     }
 
     /// The epipolar curve of a view of camera `a` in camera `b`'s observed pixels: the ray in
@@ -1365,6 +1360,11 @@ fn total_order_bits(x: f64) -> u64 {
     if bits >> 63 == 1 { !bits } else { bits | (1 << 63) }
 }
 
+/// The value of [`total_order_bits`]' integer.
+fn from_total_order_bits(key: u64) -> f64 {
+    f64::from_bits(if key >> 63 == 1 { key & !(1 << 63) } else { !key })
+}
+
 /// One frame's candidate points: their views in one buffer, each with a score (lower is
 /// better) and, where it was made to score it, its triangulation.
 #[derive(Default)]
@@ -1376,28 +1376,31 @@ struct Candidates {
     triangulated: Vec<Triangulated>,
 }
 
-/// Buffers of dropped [`Candidates`] and [`Adjacency`] lists kept on each thread for the next
-/// frame's: through windows a frame's run to megabytes (test_cavity: 24,000 cliques of four,
-/// 38,000 epipolar partners), and memory the allocator returned to the system on each frame
-/// came back zeroed by page faults on the next (a quarter of the search's time).
+/// Buffers of dropped [`Candidates`] and [`Adjacency`] lists kept for the next frame's: through
+/// windows a frame's run to megabytes (test_cavity: 24,000 cliques of four, 38,000 epipolar
+/// partners), and memory the allocator returned to the system on each frame came back zeroed
+/// by page faults on the next (a quarter of the search's time). Kept for the process, not per
+/// thread: the threads' blocks of cliques are dropped on the thread that joins them, and
+/// buffers kept there never came back to the threads that fill them.
 mod spare {
-    use std::cell::RefCell;
+    use std::sync::Mutex;
 
-    /// At most this many of each kind are kept on a thread.
+    /// At most this many of each kind are kept.
     const KEPT: usize = 32;
 
-    pub(super) struct Spares<T>(RefCell<Vec<T>>);
+    pub(super) struct Spares<T>(Mutex<Vec<T>>);
 
     impl<T> Spares<T> {
         pub(super) const fn new() -> Self {
-            Spares(RefCell::new(Vec::new()))
+            Spares(Mutex::new(Vec::new()))
         }
         pub(super) fn take(&self) -> Option<T> {
-            self.0.borrow_mut().pop()
+            self.0.lock().ok()?.pop()
         }
         pub(super) fn keep(&self, spare: T) {
-            let mut kept = self.0.borrow_mut();
-            if kept.len() < KEPT {
+            if let Ok(mut kept) = self.0.lock()
+                && kept.len() < KEPT
+            {
                 kept.push(spare);
             }
         }
@@ -1408,10 +1411,8 @@ mod spare {
     /// An adjacency list's buffers: starts, members.
     pub(super) type AdjacencyBuffers = (Vec<usize>, Vec<(usize, f64)>);
 
-    thread_local! {
-        pub(super) static CANDIDATES: Spares<CandidateBuffers> = const { Spares::new() };
-        pub(super) static ADJACENCY: Spares<AdjacencyBuffers> = const { Spares::new() };
-    }
+    pub(super) static CANDIDATES: Spares<CandidateBuffers> = Spares::new();
+    pub(super) static ADJACENCY: Spares<AdjacencyBuffers> = Spares::new();
 }
 
 impl Drop for Candidates {
@@ -1424,8 +1425,7 @@ impl Drop for Candidates {
         buffers.0.clear();
         buffers.1.clear();
         buffers.2.clear();
-        // Not kept while the thread's own storage is being torn down.
-        let _ = spare::CANDIDATES.try_with(|s| s.keep(buffers));
+        spare::CANDIDATES.keep(buffers);
     }
 }
 
@@ -1434,16 +1434,14 @@ impl Drop for Adjacency {
         let mut buffers = (std::mem::take(&mut self.starts), std::mem::take(&mut self.members));
         buffers.0.clear();
         buffers.1.clear();
-        let _ = spare::ADJACENCY.try_with(|s| s.keep(buffers));
+        spare::ADJACENCY.keep(buffers);
     }
 }
 
 impl Candidates {
-    /// Room for `n` candidates of `size` views, in a dropped list's buffers where this thread
-    /// kept some.
+    /// Room for `n` candidates of `size` views, in a dropped list's buffers where some are kept.
     fn with_capacity(n: usize, size: usize) -> Self {
-        let (mut views, mut items, triangulated) =
-            spare::CANDIDATES.try_with(spare::Spares::take).ok().flatten().unwrap_or_default();
+        let (mut views, mut items, triangulated) = spare::CANDIDATES.take().unwrap_or_default();
         views.reserve(n * size);
         items.reserve(n);
         Candidates { views, items, triangulated }
@@ -1460,34 +1458,91 @@ impl Candidates {
         &self.views[start..start + len]
     }
 
-    /// Candidate ids in order of selection: most views first, then lowest score, then as found
-    /// (sorted on the current rayon pool's threads when `parallel`).
-    /// Sorted as one integer key each (views, score in `f64::total_cmp`'s order, id): dense
-    /// particle images make tens of thousands of candidates a frame, and comparing integers
-    /// sorts them several times faster than comparing tuples.
-    fn order(&self, parallel: bool) -> Vec<usize> {
-        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of id (2⁴⁸ candidates
-        // would not fit in memory).
+    /// The candidates of `blocks` as one list in order of selection: most views first, then
+    /// lowest score, then as found (block by block). Sorted as one integer key each (views,
+    /// score in `f64::total_cmp`'s order, index): dense particle images make tens of thousands
+    /// of candidates a frame, and comparing integers sorts them several times faster than
+    /// comparing tuples. Their views are then gathered in that order (on the current rayon
+    /// pool's threads when `parallel`), so that the selection, which passes over most of them
+    /// once or twice, reads them in sequence: in the order of their scores they lay scattered
+    /// over megabytes, each a cache miss.
+    fn in_order(blocks: &[Candidates], parallel: bool) -> Candidates {
+        use rayon::prelude::*;
+        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of index (2⁴⁸
+        // candidates would not fit in memory).
         const ID_BITS: u32 = 48;
-        let mut keys: Vec<u128> = self
-            .items
-            .iter()
-            .enumerate()
-            .map(|(id, &(_, len, score))| {
+        const ID_MASK: u128 = (1 << ID_BITS) - 1;
+        /// Candidates a thread gathers at a time.
+        const CHUNK: usize = 1024;
+        let mut offsets = Vec::with_capacity(blocks.len() + 1);
+        offsets.push(0);
+        for block in blocks {
+            offsets.push(offsets[offsets.len() - 1] + block.items.len());
+        }
+        let mut keys: Vec<u128> = Vec::with_capacity(offsets[blocks.len()]);
+        for (block, &offset) in blocks.iter().zip(&offsets) {
+            keys.extend(block.items.iter().enumerate().map(|(k, &(_, len, score))| {
                 let fewer_views = u16::MAX - u16::try_from(len).unwrap_or(u16::MAX);
                 (u128::from(fewer_views) << (64 + ID_BITS))
                     | (u128::from(total_order_bits(score)) << ID_BITS)
-                    | (id as u128 & ((1 << ID_BITS) - 1))
-            })
-            .collect();
-        // The keys are distinct (the ids), so either sort gives the one order.
+                    | ((offset + k) as u128 & ID_MASK)
+            }));
+        }
+        // The keys are distinct (the indices), so either sort gives the one order.
         if parallel {
-            use rayon::slice::ParallelSliceMut;
             keys.par_sort_unstable();
         } else {
             keys.sort_unstable();
         }
-        keys.into_iter().map(|key| (key & ((1 << ID_BITS) - 1)) as usize).collect()
+        let locate = |key: u128| {
+            let id = (key & ID_MASK) as usize;
+            let block = offsets.partition_point(|&o| o <= id) - 1;
+            (&blocks[block], id - offsets[block])
+        };
+        let total_views: usize = blocks.iter().map(|b| b.views.len()).sum();
+        let mut out = Candidates::with_capacity(keys.len(), 0);
+        out.views.resize(total_views, (0, 0));
+        // Each one's views and score are in its key.
+        let mut start = 0;
+        out.items.extend(keys.iter().map(|&key| {
+            let len = usize::from(u16::MAX - (key >> (64 + ID_BITS)) as u16);
+            let score = from_total_order_bits((key >> ID_BITS) as u64);
+            start += len;
+            (start - len, len, score)
+        }));
+        // The views in chunks of candidates, each filling its own part of the list.
+        let mut parts = Vec::with_capacity(keys.len().div_ceil(CHUNK));
+        let mut rest = &mut out.views[..];
+        for (chunk, items) in keys.chunks(CHUNK).zip(out.items.chunks(CHUNK)) {
+            let len = items.iter().map(|&(_, len, _)| len).sum();
+            let (part, tail) = std::mem::take(&mut rest).split_at_mut(len);
+            parts.push((chunk, part));
+            rest = tail;
+        }
+        let fill = |(chunk, part): (&[u128], &mut [(usize, usize)])| {
+            let mut at = 0;
+            for &key in chunk {
+                let (block, id) = locate(key);
+                // Element by element: a copy call for each few views cost more than the copy.
+                for &view in block.views(id) {
+                    part[at] = view;
+                    at += 1;
+                }
+            }
+        };
+        if parallel {
+            parts.into_par_iter().for_each(fill);
+        } else {
+            parts.into_iter().for_each(fill);
+        }
+        // Triangulated with every candidate (straight rays) or with none (through windows).
+        if !keys.is_empty() && blocks.iter().all(|b| b.triangulated.len() == b.items.len()) {
+            out.triangulated.extend(keys.iter().map(|&key| {
+                let (block, id) = locate(key);
+                block.triangulated[id]
+            }));
+        }
+        out
     }
 }
 
@@ -1511,7 +1566,7 @@ struct Adjacency {
 impl Adjacency {
     /// No partners for any of `n` centres.
     fn empty(n: usize) -> Self {
-        let (mut starts, members) = spare::ADJACENCY.try_with(spare::Spares::take).ok().flatten().unwrap_or_default();
+        let (mut starts, members) = spare::ADJACENCY.take().unwrap_or_default();
         starts.resize(n + 1, 0);
         Adjacency { starts, members }
     }
@@ -1817,20 +1872,29 @@ mod grid_tests {
         let specials = [0.0, -0.0, 1.0, -1.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e-300, -1e-300];
         for (a, b) in specials.iter().flat_map(|a| specials.iter().map(move |b| (*a, *b))) {
             assert_eq!(total_order_bits(a).cmp(&total_order_bits(b)), a.total_cmp(&b), "{a} vs {b}");
+            assert_eq!(from_total_order_bits(total_order_bits(a)).to_bits(), a.to_bits());
         }
+        // Three blocks of candidates whose views name them (their number, then the view's).
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let mut candidates = Candidates::default();
-        for _ in 0..2000 {
+        let mut blocks = vec![Candidates::default(), Candidates::default(), Candidates::default()];
+        let mut all = Vec::new();
+        for id in 0..5000 {
             let len = rng.random_range(2..6);
             let score = f64::from(rng.random_range(0..50u8)) * 0.25;
-            candidates.push(&vec![(0, 0); len], score, None);
+            let views: Vec<(usize, usize)> = (0..len).map(|k| (id, k)).collect();
+            blocks[id * 3 / 5000].push(&views, score, None);
+            all.push((len, score, views));
         }
-        let mut expected: Vec<usize> = (0..candidates.items.len()).collect();
-        expected.sort_by(|&p, &q| {
-            let (p, q) = (candidates.items[p], candidates.items[q]);
-            q.1.cmp(&p.1).then(p.2.total_cmp(&q.2))
-        });
-        assert_eq!(candidates.order(false), expected);
+        // Stable: ties in views and score stay in the order found.
+        all.sort_by(|p, q| q.0.cmp(&p.0).then(p.1.total_cmp(&q.1)));
+        for parallel in [false, true] {
+            let ordered = Candidates::in_order(&blocks, parallel);
+            assert_eq!(ordered.items.len(), all.len());
+            for (k, (len, score, views)) in all.iter().enumerate() {
+                assert_eq!((ordered.items[k].1, ordered.items[k].2.to_bits()), (*len, score.to_bits()));
+                assert_eq!(ordered.views(k), &views[..], "candidate {k}, parallel {parallel}");
+            }
+        }
     }
 
     /// Of two points nearer than any two markers the one of more views stays (then the lower
