@@ -1468,26 +1468,29 @@ impl Candidates {
     /// over megabytes, each a cache miss.
     fn in_order(blocks: &[Candidates], parallel: bool) -> Candidates {
         use rayon::prelude::*;
-        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of index (2⁴⁸
-        // candidates would not fit in memory).
+        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of the block and the
+        // index in it (2⁴⁸ candidates would not fit in memory).
         const ID_BITS: u32 = 48;
         const ID_MASK: u128 = (1 << ID_BITS) - 1;
         /// Candidates a thread gathers at a time.
         const CHUNK: usize = 1024;
-        let mut offsets = Vec::with_capacity(blocks.len() + 1);
-        offsets.push(0);
-        for block in blocks {
-            offsets.push(offsets[offsets.len() - 1] + block.items.len());
-        }
-        let mut keys: Vec<u128> = Vec::with_capacity(offsets[blocks.len()]);
-        for (block, &offset) in blocks.iter().zip(&offsets) {
+        let local_bits = usize::BITS - blocks.iter().map(|b| b.items.len()).max().unwrap_or(0).leading_zeros();
+        let local_mask = (1usize << local_bits) - 1;
+        let mut keys: Vec<u128> = Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum());
+        for (b, block) in blocks.iter().enumerate() {
             keys.extend(block.items.iter().enumerate().map(|(k, &(_, len, score))| {
                 let fewer_views = u16::MAX - u16::try_from(len).unwrap_or(u16::MAX);
                 (u128::from(fewer_views) << (64 + ID_BITS))
                     | (u128::from(total_order_bits(score)) << ID_BITS)
-                    | ((offset + k) as u128 & ID_MASK)
+                    | (((b << local_bits) | k) as u128 & ID_MASK)
             }));
         }
+        // A block whose candidates all have the same number of views (a clique search's) has
+        // candidate k's at k times that: one cache miss a candidate, not two.
+        let uniform: Vec<Option<usize>> = blocks
+            .iter()
+            .map(|b| b.items.first().map(|i| i.1).filter(|&len| b.items.iter().all(|i| i.1 == len)))
+            .collect();
         // The keys are distinct (the indices), so either sort gives the one order.
         if parallel {
             keys.par_sort_unstable();
@@ -1496,8 +1499,7 @@ impl Candidates {
         }
         let locate = |key: u128| {
             let id = (key & ID_MASK) as usize;
-            let block = offsets.partition_point(|&o| o <= id) - 1;
-            (&blocks[block], id - offsets[block])
+            (id >> local_bits, id & local_mask)
         };
         let total_views: usize = blocks.iter().map(|b| b.views.len()).sum();
         let mut out = Candidates::with_capacity(keys.len(), 0);
@@ -1522,9 +1524,13 @@ impl Candidates {
         let fill = |(chunk, part): (&[u128], &mut [(usize, usize)])| {
             let mut at = 0;
             for &key in chunk {
-                let (block, id) = locate(key);
+                let (b, id) = locate(key);
+                let views = match uniform[b] {
+                    Some(len) => &blocks[b].views[id * len..(id + 1) * len],
+                    None => blocks[b].views(id),
+                };
                 // Element by element: a copy call for each few views cost more than the copy.
-                for &view in block.views(id) {
+                for &view in views {
                     part[at] = view;
                     at += 1;
                 }
@@ -1538,8 +1544,8 @@ impl Candidates {
         // Triangulated with every candidate (straight rays) or with none (through windows).
         if !keys.is_empty() && blocks.iter().all(|b| b.triangulated.len() == b.items.len()) {
             out.triangulated.extend(keys.iter().map(|&key| {
-                let (block, id) = locate(key);
-                block.triangulated[id]
+                let (b, id) = locate(key);
+                blocks[b].triangulated[id]
             }));
         }
         out
@@ -1874,12 +1880,13 @@ mod grid_tests {
             assert_eq!(total_order_bits(a).cmp(&total_order_bits(b)), a.total_cmp(&b), "{a} vs {b}");
             assert_eq!(from_total_order_bits(total_order_bits(a)).to_bits(), a.to_bits());
         }
-        // Three blocks of candidates whose views name them (their number, then the view's).
+        // Three blocks of candidates whose views name them (their number, then the view's); in
+        // the last one all of four views.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut blocks = vec![Candidates::default(), Candidates::default(), Candidates::default()];
         let mut all = Vec::new();
         for id in 0..5000 {
-            let len = rng.random_range(2..6);
+            let len = if id * 3 / 5000 == 2 { 4 } else { rng.random_range(2..6) };
             let score = f64::from(rng.random_range(0..50u8)) * 0.25;
             let views: Vec<(usize, usize)> = (0..len).map(|k| (id, k)).collect();
             blocks[id * 3 / 5000].push(&views, score, None);
