@@ -170,20 +170,45 @@ pub fn reconstruct_file(
     for frame in &header.frames {
         run.frame(frame)?;
     }
-    while let Some(entry) = reader.next_entry()? {
-        if let log::Entry::Centres(frame) = entry {
+    // The rest of the log is read and decoded on a thread of its own, a few frames ahead:
+    // decompressing and decoding a studio's centres on the reconstruction's thread cost
+    // a third of its time.
+    std::thread::scope(|scope| {
+        let (ahead, frames) = std::sync::mpsc::sync_channel::<Result<(log::CentresFrame, u64)>>(READ_AHEAD);
+        let reading = scope.spawn(move || {
+            loop {
+                let read = match reader.next_entry() {
+                    Ok(Some(log::Entry::Centres(frame))) => Ok((frame, reader.position())),
+                    Ok(Some(_)) => continue,
+                    Ok(None) => break,
+                    Err(e) => Err(e),
+                };
+                let failed = read.is_err();
+                // The reconstruction has stopped (an error) when no one receives.
+                if ahead.send(read).is_err() || failed {
+                    break;
+                }
+            }
+            reader.truncated.take()
+        });
+        for read in frames {
+            let (frame, position) = read?;
             run.frame(&frame)?;
             if run.frames % 256 == 0 {
-                bar.set_position(reader.position());
+                bar.set_position(position);
             }
         }
-    }
-    bar.finish_and_clear();
-    Ok((run.finish()?, reader.truncated.take()))
+        let truncated = reading.join().map_err(|_| anyhow::anyhow!("{}: its reader failed", recording.display()))?;
+        bar.finish_and_clear();
+        Ok((run.finish()?, truncated))
+    })
 }
 
 /// Frames read ahead for the rate of a recording without a stream description.
 const RATE_FRAMES: usize = 100;
+
+/// Frames decoded ahead of the reconstruction (a studio's are a few hundred kB each).
+const READ_AHEAD: usize = 16;
 
 /// How a reconstruction finds its points and tracks.
 enum Engine<'a> {

@@ -143,6 +143,28 @@ fn reconstruct_streamed_over_the_file_equals_reconstruct_in_memory() {
     assert!(format!("{err:#}").contains("holds no cameras"), "{err:#}");
 }
 
+/// A recording cut short (a full disk, a crash): `reconstruct` reads it on its own thread,
+/// ahead of the reconstruction, up to its last whole chunk, reconstructs those frames and
+/// says it was cut.
+#[test]
+fn reconstruct_of_a_cut_recording_keeps_its_whole_chunks_and_says_so() {
+    let truth = walk(150);
+    let cameras = truth.rig.cameras.clone();
+    let capture = temp("cut-walk.bin");
+    std::fs::write(&capture, VirtualBox::new(truth).with_repeats(10).stream_all().unwrap()).unwrap();
+    let recording = temp("cut-walk.mcap");
+    record_file(&capture, &recording, &RecordOptions::default()).unwrap();
+    let bytes = std::fs::read(&recording).unwrap();
+    let cut = temp("cut-walk-cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let kept = read_log(&cut).unwrap();
+    assert!(kept.truncated.is_some() && !kept.frames.is_empty() && kept.frames.len() < 1500, "{}", kept.frames.len());
+    let (summary, truncated) =
+        reconstruct_file(&cut, Some(cameras), &temp("cut-walk-tracks.mcap"), false, &Search::default()).unwrap();
+    assert!(truncated.is_some(), "the cut is reported");
+    assert_eq!(summary.frames, kept.frames.len());
+}
+
 /// A track file as `label` and `record --live` write them: named markers, unlabelled
 /// tracks, rigid bodies before their points in some frames and after in others.
 fn labelled_tracks() -> PathBuf {
