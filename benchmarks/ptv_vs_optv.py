@@ -76,10 +76,10 @@ def main():
     totals = {"primas": 0.0, "optv": 0.0, "primas, 2 threads": 0.0}
     own_points = []
     for frame in FRAMES:
-        pixels = [
-            np.ascontiguousarray(np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1)[:, 1:3])
-            for c in range(4)
-        ]
+        rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1) for c in range(4)]
+        pixels = [np.ascontiguousarray(r[:, 1:3]) for r in rows]
+        # Each target's n, nx, ny, sumg: OpenPTV ranks its candidates by them.
+        blobs = [np.ascontiguousarray(r[:, 3:7]) for r in rows]
         flat = [distorted_to_flat(convert_arr_pixel_to_metric(pixels[c], control), cals[c]) for c in range(4)]
         stored = np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{frame}", skiprows=1)[:, 4:8].astype(int)
         stored_rows = {tuple(r) for r in stored}
@@ -90,25 +90,28 @@ def main():
             matched = [MatchedCoords(images[c], control, cals[c]) for c in range(4)]
             return correspondences(images, matched, cals, volume, control)
 
-        def run_primas(threads=1):
-            return primas.correspond(cameras, pixels, eps_px, 12.0, box, threads=threads)
+        def run_primas(threads=1, with_blobs=False):
+            return primas.correspond(
+                cameras, pixels, eps_px, 12.0, box, threads=threads, blobs=blobs if with_blobs else None
+            )
 
         t_optv, (sets, corresp, _) = best_of(run_optv, 3)
         t_primas, (points, views) = best_of(run_primas, 3)
         own_points.append(points * 1000.0)
+        t_blobs, (_, views_blobs) = best_of(lambda: run_primas(with_blobs=True), 3)
         t_threads, (_, views_threads) = best_of(lambda: run_primas(2), 3)
         assert np.array_equal(views, views_threads), "two threads found other matches"
         totals["primas, 2 threads"] += t_threads
         # optv's cliques as target indices per camera (its pnr are the files' rows here).
         theirs = np.concatenate([np.asarray(c).T for c in corresp], axis=0)
-        for name, found, t in [("primas", views, t_primas), ("optv", theirs, t_optv)]:
+        for name, found, t in [("primas", views, t_primas), ("+blobs", views_blobs, t_blobs), ("optv", theirs, t_optv)]:
             n_views = (found >= 0).sum(axis=1)
             same = sum(tuple(r) in stored_rows for r in found)
             print(
                 f"  {frame} {name:>6}: {(n_views == 4).sum():4d}/{(n_views == 3).sum():4d}/{(n_views == 2).sum():3d}"
                 f"  {np.median(skew(found, flat)):.3f} mm  {same:4d}/{len(stored)}  {t * 1000:7.1f} ms"
             )
-            totals[name] += t
+            totals[name] = totals.get(name, 0.0) + t
     print(f"time per frame: primas {totals['primas'] / 4 * 1000:.1f} ms, optv {totals['optv'] / 4 * 1000:.1f} ms, "
           f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
           f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")

@@ -111,6 +111,38 @@ def test_correspondence_through_the_tank_from_python():
         primas.correspond(cameras, centres, 16.7, 12.0, volume, threads=100_000)
 
 
+def test_correspondence_ranked_by_the_targets_as_openptv_ranks():
+    """With each target's n, nx, ny and sumg, primas ranks the candidates as OpenPTV does and
+    makes more of the stored rt_is rows (OpenPTV's own choices) again: measured 396 of 672 on
+    frame 10001 against 315 by the epipolar distances alone (optv 0.3.2: 469)."""
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets", skiprows=1) for c in range(4)]
+    centres = [r[:, 1:3] for r in rows]
+    blobs = [r[:, 3:7] for r in rows]
+    stored = {tuple(r) for r in np.loadtxt(SEQUENCE / "res_orig" / "rt_is.10001", skiprows=1)[:, 4:8].astype(int)}
+    volume = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
+    _, plain = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume)
+    _, ranked = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume, blobs=blobs)
+    again = [sum(tuple(r) in stored for r in views) for views in (plain, ranked)]
+    print(f"stored rt_is rows made again: {again[0]} by distances, {again[1]} ranked by the targets")
+    assert again[1] > 1.15 * again[0]
+    for c in range(4):
+        used = ranked[:, c][ranked[:, c] >= 0]
+        assert len(np.unique(used)) == len(used)
+    _, threaded = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume, blobs=blobs, threads=2)
+    assert np.array_equal(ranked, threaded)
+    with pytest.raises(ValueError, match=r"blobs\[1\]: expected shape"):
+        primas.correspond(cameras, centres, 16.7, 12.0, volume, blobs=[blobs[0], blobs[1][:-1], blobs[2], blobs[3]])
+    with pytest.raises(ValueError, match=r"blobs\[0\]: -1"):
+        primas.correspond(cameras, centres, 16.7, 12.0, volume, blobs=[blobs[0] * 0 - 1, *blobs[1:]])
+    with pytest.raises(ValueError, match="blobs: 3 cameras"):
+        primas.correspond(cameras, centres, 16.7, 12.0, volume, blobs=blobs[:3])
+
+
 def test_calibration_body_from_four_clicked_points():
     """OpenPTV's calibration from Python: a camera resected from the four points clicked in
     man_ori.dat (nominal interior, the tank's window, no orientation) lands within 10 mm of

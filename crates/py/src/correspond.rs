@@ -9,9 +9,11 @@ use crate::{cameras_from_list, float_array, value_error};
 
 /// Matches one frame's centres across cameras and triangulates them: `centres[c]` is camera
 /// c's (n, 2) array. Returns `(points (N, 3), views (N, C) int64)`: each point and, per
-/// camera, the index of its centre (−1 where that camera has none).
+/// camera, the index of its centre (−1 where that camera has none). `blobs[c]`, an (n, 4)
+/// array of each centre's pixels, width, height and summed grey value (OpenPTV's `n nx ny
+/// sumg`), ranks the candidates through windows as OpenPTV does.
 #[pyfunction]
-#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1))]
+#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1, blobs = None))]
 pub fn correspond<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -20,6 +22,7 @@ pub fn correspond<'py>(
     reprojection_tol_px: f64,
     volume: Option<&Bound<'py, PyAny>>,
     threads: usize,
+    blobs: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     // As `reconstruct` and the CLI bound it: each count asked for keeps a pool for the process.
     if !(1..=256).contains(&threads) {
@@ -60,12 +63,46 @@ pub fn correspond<'py>(
             Some([corner(0), corner(1)])
         }
     };
+    let blobs = match blobs {
+        None => None,
+        Some(list) => {
+            let mut lists = Vec::new();
+            for (c, item) in
+                list.try_iter().map_err(|_| value_error("blobs: expected a list over cameras"))?.enumerate()
+            {
+                let a = float_array(py, &format!("blobs[{c}]"), &item?)?;
+                let expected = per_cam.get(c).map_or(0, Vec::len);
+                if !((a.ndim() == 2 && a.shape()[1] == 4) || a.is_empty()) || a.len() / 4 != expected {
+                    return Err(value_error(format!(
+                        "blobs[{c}]: expected shape ({expected}, 4) (pixels, width, height, grey sum per centre), got {:?}",
+                        a.shape()
+                    )));
+                }
+                if let Some(v) = a.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                    return Err(value_error(format!("blobs[{c}]: {v} is not a finite, non-negative size or grey sum")));
+                }
+                let flat: Vec<f64> = a.iter().copied().collect();
+                lists.push(
+                    flat.chunks_exact(4)
+                        .map(|b| primas_recon::Blob { pixels: b[0], width: b[1], height: b[2], brightness: b[3] })
+                        .collect::<Vec<_>>(),
+                );
+            }
+            if lists.len() != cams.len() {
+                return Err(value_error(format!("blobs: {} cameras given, the rig has {}", lists.len(), cams.len())));
+            }
+            Some(lists)
+        }
+    };
     let options =
         primas_recon::CorrespondOptions { epipolar_tol_px, reprojection_tol_px, volume, threads, ..Default::default() };
     let n_cams = cams.len();
     let (points, views) = py.detach(|| {
         let matcher = primas_recon::Matcher::new(&cams, options);
-        let found = matcher.frame(&per_cam, &[]);
+        let found = match &blobs {
+            Some(blobs) => matcher.frame_with_blobs(&per_cam, blobs, &[]),
+            None => matcher.frame(&per_cam, &[]),
+        };
         let mut points = Array2::<f64>::zeros((found.len(), 3));
         let mut views = Array2::<i64>::from_elem((found.len(), n_cams), -1);
         for (i, p) in found.iter().enumerate() {

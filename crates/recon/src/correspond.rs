@@ -162,6 +162,36 @@ pub struct Point {
     pub prediction: Option<usize>,
 }
 
+/// What a particle's image is besides its centre, as OpenPTV's detections give it (a
+/// `_targets` row's `n`, `nx`, `ny` and `sumg`). Through refractive windows
+/// [`Matcher::frame_with_blobs`] ranks the candidates by them as OpenPTV does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Blob {
+    /// Its pixels.
+    pub pixels: f64,
+    /// Its extent across, px.
+    pub width: f64,
+    /// Its extent down, px.
+    pub height: f64,
+    /// Its summed grey value.
+    pub brightness: f64,
+}
+
+impl Blob {
+    /// OpenPTV's likeness of two images of one particle (its `find_candidate`): four times
+    /// the ratio of their brightness, twice that of their pixels, and the ratios of their
+    /// widths and heights, each ratio the smaller over the larger; times their summed
+    /// brightness, so that bright pairs come first.
+    pub fn likeness(&self, other: &Blob) -> f64 {
+        let ratio = |a: f64, b: f64| if a.max(b) > 0.0 { a.min(b) / a.max(b) } else { 1.0 };
+        (4.0 * ratio(self.brightness, other.brightness)
+            + 2.0 * ratio(self.pixels, other.pixels)
+            + ratio(self.width, other.width)
+            + ratio(self.height, other.height))
+            * (self.brightness + other.brightness)
+    }
+}
+
 /// The cameras with everything the per-frame search reuses: DLTs and fundamental matrices.
 #[derive(Clone, Debug)]
 pub struct Matcher<'a> {
@@ -207,13 +237,41 @@ impl<'a> Matcher<'a> {
         match self.pool.as_deref() {
             // The whole frame runs on the pool, its sequential parts too: the caller's thread
             // would otherwise compete for the cores with the pool's threads waiting for work.
-            Some(pool) if total >= PARALLEL_CENTRES => pool.install(|| self.search(centres, predictions, true)),
-            _ => self.search(centres, predictions, false),
+            Some(pool) if total >= PARALLEL_CENTRES => pool.install(|| self.search(centres, None, predictions, true)),
+            _ => self.search(centres, None, predictions, false),
+        }
+    }
+
+    /// [`Matcher::frame`] with each centre's image (`blobs[c][k]` is `centres[c][k]`'s).
+    /// Through refractive windows the candidates are then ranked as OpenPTV ranks them: by
+    /// the summed [`Blob::likeness`] of their pairs over their summed epipolar distances, not
+    /// by those distances alone, so that OpenPTV's choices among ambiguous candidates are
+    /// made again. With straight rays, or unless every camera has one blob a centre, it is
+    /// [`Matcher::frame`].
+    pub fn frame_with_blobs(
+        &self,
+        centres: &[Vec<Vector2<f64>>],
+        blobs: &[Vec<Blob>],
+        predictions: &[Prediction],
+    ) -> Vec<Point> {
+        let n_cams = self.rig.cameras.len().min(centres.len());
+        let blobs = (blobs.len() >= n_cams && (0..n_cams).all(|c| blobs[c].len() == centres[c].len()))
+            .then_some(&blobs[..n_cams]);
+        let total: usize = centres[..n_cams].iter().map(Vec::len).sum();
+        match self.pool.as_deref() {
+            Some(pool) if total >= PARALLEL_CENTRES => pool.install(|| self.search(centres, blobs, predictions, true)),
+            _ => self.search(centres, blobs, predictions, false),
         }
     }
 
     /// [`Matcher::frame`], its parallel parts on the current rayon pool when `parallel`.
-    fn search(&self, centres: &[Vec<Vector2<f64>>], predictions: &[Prediction], parallel: bool) -> Vec<Point> {
+    fn search(
+        &self,
+        centres: &[Vec<Vector2<f64>>],
+        blobs: Option<&[Vec<Blob>]>,
+        predictions: &[Prediction],
+        parallel: bool,
+    ) -> Vec<Point> {
         let cams = self.rig.cameras;
         let n_cams = cams.len().min(centres.len());
         let opts = &self.options;
@@ -422,7 +480,8 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(graph) => {
                 for size in (3..=n_cams).rev() {
-                    let candidates = Candidates::in_order(&Self::cliques(graph, &used, size, parallel), parallel);
+                    let candidates =
+                        Candidates::in_order(&Self::cliques(graph, &used, size, blobs, parallel), parallel);
                     select(&candidates, false, &mut used, &mut points);
                 }
             }
@@ -453,7 +512,7 @@ impl<'a> Matcher<'a> {
         }
         match &graph {
             Some(graph) => {
-                let candidates = Candidates::in_order(&Self::cliques(graph, &used, 2, parallel), parallel);
+                let candidates = Candidates::in_order(&Self::cliques(graph, &used, 2, blobs, parallel), parallel);
                 select(&candidates, true, &mut used, &mut points);
             }
             None => select(&candidates, true, &mut used, &mut points),
@@ -838,10 +897,17 @@ impl<'a> Matcher<'a> {
 
     /// Candidates through refractive windows, as OpenPTV forms them: every set of `size`
     /// unused centres, at most one per camera, that are pairwise epipolar partners (a clique
-    /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px: dense
-    /// particle images make tens of ghost cliques for every particle, and triangulating each
-    /// through the windows would cost more than all the rest of the search.
-    fn cliques(graph: &EpipolarGraph, used: &[Vec<bool>], size: usize, parallel: bool) -> Vec<Candidates> {
+    /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px (with
+    /// `blobs`, as OpenPTV scores them: [`Neighbourhood::cliques`]): dense particle images
+    /// make tens of ghost cliques for every particle, and triangulating each through the
+    /// windows would cost more than all the rest of the search.
+    fn cliques(
+        graph: &EpipolarGraph,
+        used: &[Vec<bool>],
+        size: usize,
+        blobs: Option<&[Vec<Blob>]>,
+        parallel: bool,
+    ) -> Vec<Candidates> {
         // Each set is met once, from its lowest camera; the starting centres in order, in
         // blocks (on the threads when parallel; small, for the threads' balance), each block's
         // candidates in order.
@@ -861,7 +927,7 @@ impl<'a> Matcher<'a> {
             let mut around = Neighbourhood::default();
             for &(a, i) in block {
                 if around.gather(graph, used, a, i, size) {
-                    around.cliques(size, &mut out);
+                    around.cliques(size, blobs, &mut out);
                 }
             }
             out
@@ -1684,20 +1750,48 @@ impl Neighbourhood {
     }
 
     /// Adds its cliques of `size` to `out`, in the order of taking, camera by camera from the
-    /// start's, each partner (ascending) before skipping the camera.
-    fn cliques(&mut self, size: usize, out: &mut Candidates) {
+    /// start's, each partner (ascending) before skipping the camera. Each is scored by the RMS
+    /// of its epipolar distances, or with `blobs` by its summed distances over its summed
+    /// likeness ([`Blob::likeness`]; OpenPTV's ranking, inverted: lower is better).
+    fn cliques(&mut self, size: usize, blobs: Option<&[Vec<Blob>]>, out: &mut Candidates) {
         self.picked.clear();
         self.chosen.clear();
         self.chosen.push(self.start);
-        self.extend(size, 0, 0.0, out);
+        self.extend(size, 0, 0.0, blobs, out);
+    }
+
+    /// The squared epipolar distance of the clique's members `u < v` (0: the start; else
+    /// `picked[u - 1]`).
+    fn edge_distance2(&self, u: usize, v: usize) -> f64 {
+        let member = self.picked[v - 1];
+        if u == 0 {
+            return self.members[member].2;
+        }
+        let local = self.lists.len() - 1;
+        let l = self.members[member].0 - self.start.0 - 1;
+        self.distances[self.rows[self.picked[u - 1] * local + l].1 + member - self.lists[l]]
     }
 
     /// Extends the clique over local cameras `l..`: take a member of camera l that is a partner
     /// of every one picked, or skip camera l. `sum2`: its squared distances so far.
-    fn extend(&mut self, size: usize, l: usize, sum2: f64, out: &mut Candidates) {
+    fn extend(&mut self, size: usize, l: usize, sum2: f64, blobs: Option<&[Vec<Blob>]>, out: &mut Candidates) {
         if self.chosen.len() == size {
-            let edges = size * (size - 1) / 2;
-            out.push(&self.chosen, (sum2 / edges as f64).sqrt(), None);
+            let score = match blobs {
+                None => (sum2 / (size * (size - 1) / 2) as f64).sqrt(),
+                Some(blobs) => {
+                    let (mut distance, mut likeness) = (0.0, 0.0);
+                    for v in 1..size {
+                        let (c, j) = self.chosen[v];
+                        for u in 0..v {
+                            let (b, k) = self.chosen[u];
+                            distance += self.edge_distance2(u, v).sqrt();
+                            likeness += blobs[b][k].likeness(&blobs[c][j]);
+                        }
+                    }
+                    distance / likeness
+                }
+            };
+            out.push(&self.chosen, score, None);
             return;
         }
         let local = self.lists.len() - 1;
@@ -1722,12 +1816,12 @@ impl Neighbourhood {
                 }
                 self.picked.push(first + y);
                 self.chosen.push((c, j));
-                self.extend(size, l + 1, sum2 + added, out);
+                self.extend(size, l + 1, sum2 + added, blobs, out);
                 self.chosen.pop();
                 self.picked.pop();
             }
         }
-        self.extend(size, l + 1, sum2, out);
+        self.extend(size, l + 1, sum2, blobs, out);
     }
 }
 
@@ -1902,6 +1996,34 @@ mod grid_tests {
                 assert_eq!(ordered.views(k), &views[..], "candidate {k}, parallel {parallel}");
             }
         }
+    }
+
+    /// With blobs the cliques rank as OpenPTV ranks them: a pair slightly further from its
+    /// epipolar line but of like images (its brightness, pixels and extent) comes before a
+    /// nearer one of unlike images; without, the nearer comes first.
+    #[test]
+    fn cliques_rank_by_their_images_likeness_with_blobs() {
+        // Camera 0's centre 0 is the partner of camera 1's centres 0 (1 px off) and 1 (1.1 px).
+        let adjacency = |starts: Vec<usize>, members: Vec<(usize, f64)>| Adjacency { starts, members };
+        let graph = EpipolarGraph {
+            counts: vec![1, 2],
+            pairs: vec![
+                vec![adjacency(vec![0, 0], vec![]), adjacency(vec![0, 2], vec![(0, 1.0), (1, 1.21)])],
+                vec![adjacency(vec![0, 1, 2], vec![(0, 1.0), (0, 1.21)]), adjacency(vec![0, 0, 0], vec![])],
+            ],
+        };
+        let used = vec![vec![false], vec![false, false]];
+        let blob = |brightness: f64| Blob { pixels: 10.0, width: 3.0, height: 4.0, brightness };
+        let blobs = vec![vec![blob(100.0)], vec![blob(10.0), blob(95.0)]];
+        let first = |blobs: Option<&[Vec<Blob>]>| {
+            let ordered = Candidates::in_order(&Matcher::cliques(&graph, &used, 2, blobs, false), false);
+            assert_eq!(ordered.items.len(), 2);
+            ordered.views(0).to_vec()
+        };
+        assert_eq!(first(None), vec![(0, 0), (1, 0)], "by distance: the nearer");
+        assert_eq!(first(Some(&blobs)), vec![(0, 0), (1, 1)], "by OpenPTV's ranking: the like images");
+        // OpenPTV's likeness: 4·(95/100) + 2 + 1 + 1, times 195.
+        assert!((blob(100.0).likeness(&blob(95.0)) - (4.0 * 0.95 + 4.0) * 195.0).abs() < 1e-9);
     }
 
     /// Of two points nearer than any two markers the one of more views stays (then the lower

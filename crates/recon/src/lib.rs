@@ -22,7 +22,7 @@ pub mod rigid;
 pub mod track;
 pub mod triangulate;
 
-pub use correspond::{CorrespondOptions, Matcher, Point, Prediction};
+pub use correspond::{Blob, CorrespondOptions, Matcher, Point, Prediction};
 pub use label::{Filled, LabelOptions, Labelled, Labeller, fill_from_model, fill_pattern, label_trial};
 pub use link::{LinkOptions, MAX_BRIDGE_GAPS, ParticleLinker, link_particles};
 pub use markerset::{LearnOptions, MarkerSet, MarkerSetError};

@@ -172,6 +172,7 @@ def correspond(
     reprojection_tol_px: float = 1.0,
     volume: Optional[ArrayLike] = None,
     threads: int = 1,
+    blobs: Optional[Sequence[ArrayLike]] = None,
 ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Match one frame's centres across cameras (no tracking) and triangulate them.
 
@@ -182,7 +183,10 @@ def correspond(
     ``reprojection_tol_px``; with straight rays no point is made outside ``volume``. Returns ``(points (N, 3), views (N, C))``: each point and per
     camera the index of its centre, −1 where the camera has none (OpenPTV's ``rt_is``).
     ``threads`` > 1 (at most 256) spreads a frame of 1,000 centres or more over that many
-    threads: the same matches as one thread.
+    threads: the same matches as one thread. ``blobs[c]``, camera c's (n, 4) array of each
+    centre's pixels, width, height and summed grey value (OpenPTV's ``n nx ny sumg``), ranks
+    the candidates through windows as OpenPTV does: by their images' likeness and brightness
+    over their epipolar distances.
     """
 
 def link_particles(
