@@ -1542,6 +1542,7 @@ impl Candidates {
         const CHUNK: usize = 1024;
         let local_bits = usize::BITS - blocks.iter().map(|b| b.items.len()).max().unwrap_or(0).leading_zeros();
         let local_mask = (1usize << local_bits) - 1;
+        debug_assert!((blocks.len() as u128) << local_bits <= ID_MASK + 1, "the blocks' indices fit their bits");
         let mut keys: Vec<u128> = Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum());
         for (b, block) in blocks.iter().enumerate() {
             keys.extend(block.items.iter().enumerate().map(|(k, &(_, len, score))| {
