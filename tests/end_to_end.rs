@@ -3,6 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+#[path = "../crates/host/tests/support/scratch.rs"]
+mod scratch;
+
 use nalgebra::{Matrix3, Rotation3, Vector2};
 use primas_calib::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3, load_cameras};
 
@@ -43,8 +46,7 @@ fn sim_rigs_survive_the_camera_file() {
     let volume = primas_sim::Volume::cube_on_floor(3.0);
     let rig =
         primas_sim::Rig::around(12, primas_sim::Sensor::modern(50.0), &volume, primas_sim::RingLayout::default(), 4);
-    let dir = std::env::temp_dir().join(format!("primas-e2e-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch::Scratch::new(&format!("primas-e2e-{}", std::process::id()));
     let path = dir.join("rig.json");
     primas_calib::save_cameras(&path, &rig.cameras).unwrap();
     let back = load_cameras(&path).unwrap();

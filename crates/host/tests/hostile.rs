@@ -7,6 +7,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "support/scratch.rs"]
+mod scratch;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -91,8 +94,7 @@ fn every_parser_survives_mutated_seeds_and_past_crashes() {
 #[test]
 fn damaged_files_through_every_command_end_in_an_error_not_a_panic() {
     let primas = env!("CARGO_BIN_EXE_primas");
-    let dir = std::env::temp_dir().join(format!("primas-hostile-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch::Scratch::new(&format!("primas-hostile-{}", std::process::id()));
     let seeds = fuzz_dir().join("seeds");
     let mut rng = ChaCha8Rng::seed_from_u64(22);
     let cameras = std::fs::read(seeds.join("camera_file/primas.json")).unwrap()[1..].to_vec();

@@ -7,10 +7,12 @@ use primas_host::log::{Log, LogWriter, read_log};
 use primas_host::record::{RecordOptions, Recorder, record_file};
 use primas_host::vbox::{SceneKind, SimSettings, Truth, VirtualBox};
 
+#[path = "support/scratch.rs"]
+mod scratch;
+
+/// `name` in this process's scratch folder.
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("primas-link-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    scratch::process_folder("primas-link").join(name)
 }
 
 /// A walk stream from the virtual box, split into its packets (each with its delimiter).

@@ -10,10 +10,12 @@ use primas_host::record::{RecordOptions, record_file, record_port};
 use primas_host::tracks::{Format, Search, Trajectories, export, export_file, reconstruct_file, reconstruct_with};
 use primas_host::vbox::{BoxOutput, LinkFaults, SceneKind, SimSettings, Truth, VirtualBox, run_on_link_with};
 
+#[path = "support/scratch.rs"]
+mod scratch;
+
+/// `name` in this process's scratch folder.
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("primas-long-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    scratch::process_folder("primas-long").join(name)
 }
 
 fn walk(frames: usize) -> Truth {

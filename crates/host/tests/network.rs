@@ -10,10 +10,12 @@ use primas_host::vbox::{
     BoxOutput, LinkFaults, LinkReport, SceneKind, SimSettings, Truth, VirtualBox, run_on_link_with,
 };
 
+#[path = "support/scratch.rs"]
+mod scratch;
+
+/// `name` in this process's scratch folder.
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("primas-net-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    scratch::process_folder("primas-net").join(name)
 }
 
 /// Runs a walk of `frames` on a box serving `transport` with `faults`, records it, and

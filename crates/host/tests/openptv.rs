@@ -5,6 +5,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "support/scratch.rs"]
+mod scratch;
+
 fn sequence() -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/openptv-test-cavity/sequence");
     if p.exists() {
@@ -25,8 +28,7 @@ fn primas(args: &[&str]) -> String {
 #[test]
 fn openptv_targets_reconstruct_through_the_tank() {
     let Some(seq) = sequence() else { return };
-    let dir = std::env::temp_dir().join(format!("primas-openptv-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("scratch");
+    let dir = scratch::Scratch::new(&format!("primas-openptv-{}", std::process::id()));
     let (rec, tracks) = (dir.join("particles.mcap"), dir.join("tracks.mcap"));
     let cameras = seq.join("parameters/ptv.par");
     let text = primas(&[
