@@ -293,9 +293,54 @@ fn studio(people: usize, frames: usize, options: CorrespondOptions, alone_frames
     println!("studio: {people} people walking with hand markers, 40 cameras on two rings (2.8 m and 0.5 m), 500 Hz");
     let m = measure(&rig, &scene, options, alone_frames);
     print_row(40, scene.marker_count(), &m);
+    machine_ceiling();
     if let Some(every) = std::env::args().find_map(|a| a.strip_prefix("--every=")?.parse::<usize>().ok()) {
         every_kth(&rig, &scene, options, every.max(1));
     }
+}
+
+/// What two threads give a task with nothing to share, on this machine and in this run: 40
+/// pieces of pure arithmetic of about 25 µs each (a tracked studio frame's size), timed on
+/// one thread and on a pool of two in turn, 200 times: each burst reaches the pool after a
+/// millisecond of the caller's own work, as a tracker's frames reach `Matcher::frame`'s pool.
+/// The `2 thr.` column's ceiling. On this VM it is 1.1–1.3× where the same bursts back to
+/// back scale 1.8–1.9×: after the caller's millisecond the pool's threads are asleep, and
+/// each burst wakes them. Phases inside one burst scale nearly fully (a frame-shaped probe
+/// of sequential and parallel phases in one `install`: 3.3 ms on two threads against 4.8 ms
+/// on one, 3.0 ms ideal); keeping the second thread spinning through a frame
+/// (`rayon::yield_now`) gained nothing on the studio.
+fn machine_ceiling() {
+    use rayon::prelude::*;
+    fn piece(seed: usize) -> f64 {
+        let mut x = seed as f64 * 1e-3 + 1.0;
+        for i in 0..2_500 {
+            x = (x * 1.000_001 + f64::from(i) * 1e-9).sqrt() + 0.5;
+        }
+        x
+    }
+    let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(2).build() else { return };
+    let (mut one, mut two, mut sum) = (0.0, 0.0, 0.0);
+    for round in 0..200 {
+        let t = Instant::now();
+        sum += (0..40).map(|k| piece(k + round)).sum::<f64>();
+        one += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        sum += pool.install(|| (0..40).into_par_iter().map(|k| piece(k + round)).sum::<f64>());
+        two += t.elapsed().as_secs_f64();
+    }
+    // The same bursts back to back, the second thread never idle for long.
+    let t = Instant::now();
+    for round in 0..200 {
+        sum += pool.install(|| (0..40).into_par_iter().map(|k| piece(k + round)).sum::<f64>());
+    }
+    let back_to_back = t.elapsed().as_secs_f64();
+    println!(
+        "this machine, 40 pieces of {:.0} µs with nothing shared: {:.2}× on two threads taking turns with one (the \
+         ceiling of `2 thr.`), {:.2}× back to back ({sum:.0})",
+        one / 200.0 / 40.0 * 1e6,
+        one / two,
+        one / back_to_back
+    );
 }
 
 /// Tracks only every `every`-th frame by its number, as the live view does when it falls
@@ -369,4 +414,5 @@ fn main() {
     println!("tracked: cost ∝ cameras^{a:.2} · markers^{b:.2}");
     let (a, b) = fit(&alone_rows);
     println!("alone:   cost ∝ cameras^{a:.2} · markers^{b:.2}");
+    machine_ceiling();
 }
