@@ -25,6 +25,8 @@ pub enum Method {
 
 /// The calibration's settings.
 #[derive(Clone, Debug)]
+// Independent switches, as the command line's flags are.
+#[allow(clippy::struct_excessive_bools)]
 pub struct CalibrateSettings {
     pub method: Method,
     /// Plate: rows, columns, spacing (world units).
@@ -47,6 +49,13 @@ pub struct CalibrateSettings {
     /// Wand, single marker: the start's inlier distance in pixels; `None` reads it from the
     /// data ([`WandOptions::inlier_threshold_px`]).
     pub inlier_threshold_px: Option<f64>,
+    /// Wand, single marker: refine the exteriors of `interior` instead of the automatic start
+    /// ([`WandOptions::start_from_given`]).
+    pub start_from_given: bool,
+    /// Wand, single marker, through windows: [`WandOptions::refine_window`].
+    pub refine_window: bool,
+    /// Wand, single marker, through windows: [`WandOptions::refine_object_index`].
+    pub refine_object_index: bool,
 }
 
 /// Cameras that share their interior ([`WandOptions::interior_groups`]).
@@ -105,6 +114,17 @@ pub fn calibrate(log: &Log, settings: &CalibrateSettings) -> Result<Calibrated> 
         Some(s) => s.cameras.iter().map(|c| (u32::from(c.width), u32::from(c.height))).collect(),
         None => bail!("{}: no stream description, so the image sizes are unknown", log.path.display()),
     };
+    if settings.method == Method::Plate
+        && let Some(flag) = [
+            (settings.start_from_given, "--from-given"),
+            (settings.refine_window, "--refine-window"),
+            (settings.refine_object_index, "--refine-object-index"),
+        ]
+        .iter()
+        .find_map(|&(set, flag)| set.then_some(flag))
+    {
+        bail!("{flag} is for --method wand or single-marker: the plate calibration starts from nothing");
+    }
     match settings.method {
         Method::Plate => plate(log, settings, cameras, &sizes),
         Method::Wand | Method::SingleMarker => stick(log, settings, cameras),
@@ -186,6 +206,10 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
     if initial.len() != cameras {
         bail!("--interior has {} cameras but the recording {} has {cameras}", initial.len(), log.path.display());
     }
+    if (settings.refine_window || settings.refine_object_index) && initial.iter().all(|c| c.window.is_none()) {
+        let flag = if settings.refine_window { "--refine-window" } else { "--refine-object-index" };
+        bail!("{flag}: no camera of --interior looks through a refractive window");
+    }
     let single = settings.method == Method::SingleMarker;
     let positions = if single { vec![0.0] } else { settings.wand.clone() };
     let mut observations = Vec::new();
@@ -253,6 +277,9 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
             InteriorGroups::All => vec![0; initial.len()],
             InteriorGroups::Labels(labels) => labels.clone(),
         }),
+        start_from_given: settings.start_from_given,
+        refine_window: settings.refine_window,
+        refine_object_index: settings.refine_object_index,
         ..WandOptions::default()
     };
     options.solve.max_iterations = settings.max_iterations;

@@ -245,6 +245,9 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
         reference_camera: 0,
         max_iterations: 300,
         inlier_threshold_px: None,
+        start_from_given: false,
+        refine_window: false,
+        refine_object_index: false,
     };
     let plate_cal = crate::calibrate::calibrate(&plate_log, &settings)?;
     primas_calib::save_cameras(&file("plate-cameras.json"), &plate_cal.cameras)?;

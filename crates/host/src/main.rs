@@ -359,6 +359,19 @@ enum Command {
         /// from the data, from 8 px down to three times the residuals' spread).
         #[arg(long = "inlier-threshold")]
         inlier_threshold: Option<f64>,
+        /// Wand, single marker: refine the exteriors of the --interior file instead of the
+        /// automatic start (which assumes straight rays: through refractive windows, give
+        /// cameras placed roughly, e.g. an OpenPTV `.ori`).
+        #[arg(long)]
+        from_given: bool,
+        /// Wand, through refractive windows: estimate each glass's position along its normal,
+        /// one for the cameras behind one glass.
+        #[arg(long)]
+        refine_window: bool,
+        /// Wand, through refractive windows: estimate the object medium's refractive index,
+        /// one for every window.
+        #[arg(long)]
+        refine_object_index: bool,
         #[arg(long)]
         out: PathBuf,
         /// Write an HTML report (residuals per camera, camera layout) into this folder.
@@ -891,6 +904,9 @@ fn run(cli: Cli) -> Result<()> {
             reference,
             max_iterations,
             inlier_threshold,
+            from_given,
+            refine_window,
+            refine_object_index,
             out,
             report,
         } => {
@@ -962,6 +978,9 @@ fn run(cli: Cli) -> Result<()> {
                 reference_camera: reference,
                 max_iterations,
                 inlier_threshold_px: inlier_threshold,
+                start_from_given: from_given,
+                refine_window,
+                refine_object_index,
             };
             let cal = primas_host::calibrate::calibrate(&log, &settings)?;
             print!("{}", cal.describe(method));

@@ -201,3 +201,113 @@ fn one_camera_model_shares_its_interior() {
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(stderr.contains("interior groups: 2 labels given for 3 cameras"), "{stderr}");
 }
+
+/// A tank's dumbbell, digitized: four cameras in air look through one 8 mm glass wall into
+/// water (1.33); DLTdv's file of a 30 mm dumbbell waved through it (0.1 px of noise), and the
+/// cameras as roughly placed (three of them 10 mm and 1° off) with the water's index taken
+/// as 1.345. Returns (the point file, the camera file).
+fn tank_digitized(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use primas_calib::{Camera, Exterior, Interior, Vec3, Window};
+    let window = |n_object| Window {
+        normal: [0.0, 0.0, -1.0],
+        distance: 0.1,
+        thickness: 0.008,
+        n_camera: 1.0,
+        n_window: 1.49,
+        n_object,
+    };
+    let camera = |i: usize, n_object: f64, off: [f64; 6]| {
+        let (x, y) = [(-0.35, -0.2), (0.35, -0.2), (-0.35, 0.2), (0.35, 0.2)][i];
+        let exterior = Exterior::look_at(Vec3::new(x, y, -0.7), Vec3::zeros(), Vec3::new(0.0, -1.0, 0.0)).unwrap();
+        let mut c = Camera::new(
+            format!("cam{i}"),
+            1280,
+            1024,
+            Interior::pinhole(2500.0, 2500.0, 640.0, 512.0),
+            exterior.perturbed(&off),
+        );
+        c.window = Some(window(n_object));
+        c
+    };
+    let truth: Vec<Camera> = (0..4).map(|i| camera(i, 1.33, [0.0; 6])).collect();
+    let off = [0.017, -0.01, 0.012, 0.01, -0.008, 0.01];
+    let start: Vec<Camera> = (0..4).map(|i| camera(i, 1.345, if i == 0 { [0.0; 6] } else { off })).collect();
+    let mut state = 17u64;
+    // About 0.1 px: a sum of four uniforms, centred.
+    let mut noise = || 0.1 * (0..4).map(|_| uniform(&mut state) - 0.5).sum::<f64>() * 3f64.sqrt();
+    let mut text = (1..=2)
+        .flat_map(|p| (1..=4).flat_map(move |c| [format!("pt{p}_cam{c}_X"), format!("pt{p}_cam{c}_Y")]))
+        .collect::<Vec<_>>()
+        .join(",")
+        + "\n";
+    let mut pick = 99u64;
+    for _ in 0..150 {
+        let mut u = || 2.0 * uniform(&mut pick) - 1.0;
+        let centre = Vec3::new(u(), u(), u()) * 0.04;
+        let d = Vec3::new(u(), u(), u()).normalize();
+        let mut cells = Vec::new();
+        for end in [centre - d * 0.015, centre + d * 0.015] {
+            for cam in &truth {
+                let p = cam.project(&end).unwrap();
+                cells.push(format!("{}", p.x + noise() + 1.0));
+                cells.push(format!("{}", f64::from(cam.height) - (p.y + noise())));
+            }
+        }
+        text.push_str(&cells.join(","));
+        text.push('\n');
+    }
+    let (csv, cameras) = (dir.join("tank_xypts.csv"), dir.join("tank-start.json"));
+    std::fs::write(&csv, text).unwrap();
+    primas_calib::save_cameras(&cameras, &start).unwrap();
+    (csv, cameras)
+}
+
+/// Through the tank from the command line: the wand calibration refines the given cameras
+/// (the automatic start assumes straight rays) and estimates the water's index, one for the
+/// four windows; the switches are refused where they cannot apply.
+#[test]
+fn a_tank_wand_from_given_cameras_estimates_the_water() {
+    let d = dir("tank");
+    let (csv, start) = tank_digitized(&d);
+    let out = d.join("tank-cameras.json");
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_primas"))
+            .args(["calibrate", csv.to_str().unwrap(), "--method", "wand", "--wand", "0,0.03", "--interior"])
+            .arg(&start)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let done = run(&["--from-given", "--refine-object-index"]);
+    let text = String::from_utf8_lossy(&done.stdout).to_string() + &String::from_utf8_lossy(&done.stderr);
+    assert!(done.status.success(), "{text}");
+    let cameras = primas_calib::load_cameras(&out).unwrap();
+    let index: Vec<f64> = cameras.iter().map(|c| c.window.unwrap().n_object).collect();
+    assert!(index.iter().all(|n| (n - index[0]).abs() < 1e-12), "one index: {index:?}");
+    assert!((index[0] - 1.33).abs() < 0.005, "water index {} (truth 1.33)\n{text}", index[0]);
+    assert!(text.contains("wand length 30.0"), "{text}");
+    let wand = text.lines().find(|l| l.contains("wand length")).unwrap_or_default();
+    println!("tank from the command line: water index {:.5} (truth 1.33, started 1.345); {}", index[0], wand.trim());
+
+    // Straight-ray cameras have no window to move; the plate calibration has no start.
+    let straight: Vec<primas_calib::Camera> = primas_calib::load_cameras(&start)
+        .unwrap()
+        .into_iter()
+        .map(|c| primas_calib::Camera { window: None, ..c })
+        .collect();
+    primas_calib::save_cameras(&start, &straight).unwrap();
+    let refused = run(&["--from-given", "--refine-window"]);
+    let e = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && e.contains("--refine-window: no camera of --interior"), "{e}");
+    let plate = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["calibrate", csv.to_str().unwrap(), "--method", "plate", "--interior"])
+        .arg(&start)
+        .args(["--from-given", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&plate.stderr);
+    assert!(!plate.status.success() && e.contains("--from-given is for --method wand"), "{e}");
+}
