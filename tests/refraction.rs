@@ -286,6 +286,12 @@ fn dumbbell_seen(cameras: &[Camera], seed: u64) -> (Vec<primas_calib::wand::Stic
 /// The dumbbell's length, m.
 const DUMBBELL_M: f64 = 0.03;
 
+/// The wand score, %: the wand length's std over its mean.
+fn score(c: &primas_calib::wand::WandCalibration) -> f64 {
+    let (mean, std) = c.wand_length.expect("wand length");
+    100.0 * std / mean
+}
+
 /// A dumbbell (OpenPTV's wand) waved through the tank: the wand calibration refines the
 /// cameras through the window from a start centimetres off, to the wand length's noise; with
 /// straight rays the same data leave a wand score several times worse.
@@ -342,10 +348,6 @@ fn dumbbell_calibration_estimates_the_water_index() {
     .expect("calibrates");
     let index: Vec<f64> = cal.cameras.iter().map(|c| c.window.expect("window").n_object).collect();
     let std = cal.std[0].iter().find(|(n, _)| *n == "n_object").expect("n_object std").1;
-    let score = |c: &primas_calib::wand::WandCalibration| {
-        let (mean, std) = c.wand_length.expect("wand length");
-        100.0 * std / mean
-    };
     println!(
         "tank dumbbell: water index found {:.5} (truth 1.33, std {std:.5}); wand score {:.3} %, {:.3} % with it held at 1.345",
         index[0],
@@ -374,10 +376,6 @@ fn dumbbell_calibration_estimates_the_window() {
             .expect("calibrates");
     let found: Vec<f64> = cal.cameras.iter().map(|c| c.window.expect("window").distance).collect();
     let std = cal.std[0].iter().find(|(n, _)| *n == "window").expect("window std").1;
-    let score = |c: &primas_calib::wand::WandCalibration| {
-        let (mean, std) = c.wand_length.expect("wand length");
-        100.0 * std / mean
-    };
     let error = found[0] - truth[0].window.expect("window").distance;
     println!(
         "tank dumbbell: window found {:.1} µm off (std {:.1} µm); wand score {:.3} %, {:.3} % with it held 5 mm off",

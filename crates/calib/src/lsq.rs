@@ -101,6 +101,29 @@ pub struct Tie {
     pub factor: f64,
 }
 
+impl Tie {
+    /// The ties of the windows' shared parameters, at `column(camera)` in each camera block
+    /// that has them (`None`: not a parameter there): each glass's position moves with the
+    /// first camera's behind it ([`crate::refraction::glass_leaders`]) when `per_glass`, else
+    /// every one with the first one's (the object medium's index).
+    pub fn windows(cameras: &[crate::Camera], per_glass: bool, column: impl Fn(usize) -> Option<usize>) -> Vec<Tie> {
+        let first = (0..cameras.len()).find(|&c| column(c).is_some());
+        let leaders = if per_glass {
+            crate::refraction::glass_leaders(&cameras.iter().map(|c| c.window).collect::<Vec<_>>())
+        } else {
+            vec![first; cameras.len()]
+        };
+        leaders
+            .into_iter()
+            .enumerate()
+            .filter_map(|(camera, leader)| {
+                let to_camera = leader.filter(|&l| l != camera)?;
+                Some(Tie { camera, index: column(camera)?, to_camera, to_index: column(to_camera)?, factor: 1.0 })
+            })
+            .collect()
+    }
+}
+
 /// The camera parameters in the solve: every column of the reduced camera system maps to a
 /// free parameter and a factor, `δcamera = T·δfree` (the identity without ties).
 struct Reparam {

@@ -417,20 +417,9 @@ impl Problem for PlateProblem<'_> {
     /// One object index for every camera with a window: each moves with the first one's. The
     /// cameras behind one glass move it together ([`crate::refraction::glass_leaders`]).
     fn camera_ties(&self) -> Vec<Tie> {
-        let mut ties = Vec::new();
-        if self.window_free {
-            let column = 6 + self.free_interior.len();
-            let windows: Vec<_> = self.cameras.iter().map(|c| c.window).collect();
-            for (camera, leader) in crate::refraction::glass_leaders(&windows).into_iter().enumerate() {
-                if let Some(to_camera) = leader.filter(|&l| l != camera) {
-                    ties.push(Tie { camera, index: column, to_camera, to_index: column, factor: 1.0 });
-                }
-            }
-        }
-        let mut with_index = (0..self.cameras.len()).filter_map(|c| self.index_column(c).map(|k| (c, k)));
-        if let Some((to_camera, to_index)) = with_index.next() {
-            ties.extend(with_index.map(|(camera, index)| Tie { camera, index, to_camera, to_index, factor: 1.0 }));
-        }
+        let window_column = |c: usize| self.moves_window(&self.cameras[c]).then(|| 6 + self.free_interior.len());
+        let mut ties = Tie::windows(&self.cameras, true, window_column);
+        ties.extend(Tie::windows(&self.cameras, false, |c| self.index_column(c)));
         ties
     }
 }

@@ -232,14 +232,7 @@ impl<'a> Matcher<'a> {
     /// `predictions` are expected 3D positions (may be empty); a point found from a prediction
     /// must lie within its gate.
     pub fn frame(&self, centres: &[Vec<Vector2<f64>>], predictions: &[Prediction]) -> Vec<Point> {
-        let n_cams = self.rig.cameras.len().min(centres.len());
-        let total: usize = centres[..n_cams].iter().map(Vec::len).sum();
-        match self.pool.as_deref() {
-            // The whole frame runs on the pool, its sequential parts too: the caller's thread
-            // would otherwise compete for the cores with the pool's threads waiting for work.
-            Some(pool) if total >= PARALLEL_CENTRES => pool.install(|| self.search(centres, None, predictions, true)),
-            _ => self.search(centres, None, predictions, false),
-        }
+        self.run(centres, None, predictions)
     }
 
     /// [`Matcher::frame`] with each centre's image (`blobs[c][k]` is `centres[c][k]`'s).
@@ -257,8 +250,21 @@ impl<'a> Matcher<'a> {
         let n_cams = self.rig.cameras.len().min(centres.len());
         let blobs = (blobs.len() >= n_cams && (0..n_cams).all(|c| blobs[c].len() == centres[c].len()))
             .then_some(&blobs[..n_cams]);
+        self.run(centres, blobs, predictions)
+    }
+
+    /// The frame's search, on the pool when there is one and the frame is large enough.
+    fn run(
+        &self,
+        centres: &[Vec<Vector2<f64>>],
+        blobs: Option<&[Vec<Blob>]>,
+        predictions: &[Prediction],
+    ) -> Vec<Point> {
+        let n_cams = self.rig.cameras.len().min(centres.len());
         let total: usize = centres[..n_cams].iter().map(Vec::len).sum();
         match self.pool.as_deref() {
+            // The whole frame runs on the pool, its sequential parts too: the caller's thread
+            // would otherwise compete for the cores with the pool's threads waiting for work.
             Some(pool) if total >= PARALLEL_CENTRES => pool.install(|| self.search(centres, blobs, predictions, true)),
             _ => self.search(centres, blobs, predictions, false),
         }

@@ -425,20 +425,9 @@ impl Problem for StickProblem {
                 }
             }
         }
-        // One position for each glass: each camera's moves with the first one's behind it.
-        let windows: Vec<_> = self.cameras.iter().map(|c| c.window).collect();
-        for (c, leader) in crate::refraction::glass_leaders(&windows).into_iter().enumerate() {
-            if let (Some(to_camera), Some(index)) = (leader.filter(|&l| l != c), self.window_column(c))
-                && let Some(to_index) = self.window_column(to_camera)
-            {
-                ties.push(lsq::Tie { camera: c, index, to_camera, to_index, factor: 1.0 });
-            }
-        }
-        // One object index: each window's moves with the first one's.
-        let mut with_index = (0..self.cameras.len()).filter_map(|c| self.index_column(c).map(|k| (c, k)));
-        if let Some((to_camera, to_index)) = with_index.next() {
-            ties.extend(with_index.map(|(camera, index)| lsq::Tie { camera, index, to_camera, to_index, factor: 1.0 }));
-        }
+        // One position for each glass, one object index for every window.
+        ties.extend(lsq::Tie::windows(&self.cameras, true, |c| self.window_column(c)));
+        ties.extend(lsq::Tie::windows(&self.cameras, false, |c| self.index_column(c)));
         ties
     }
 
