@@ -157,6 +157,16 @@ struct Measured {
     tracked_markers: usize,
     /// Markers seen by two cameras or more in some frame.
     visible_markers: usize,
+    /// FNV-1a over the tracked frames' points (track, views, position bits): a faster search
+    /// that finds the same points prints the same.
+    fingerprint: u64,
+}
+
+/// FNV-1a of `words`' little-endian bytes.
+fn fingerprint(words: impl Iterator<Item = u64>) -> u64 {
+    words
+        .flat_map(u64::to_le_bytes)
+        .fold(0xcbf2_9ce4_8422_2325, |h, byte| (h ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3))
 }
 
 /// Tracks (one thread, then two: the reports must be equal) and matches `scene` as `rig`
@@ -230,7 +240,12 @@ fn measure(rig: &Rig, scene: &Scene, options: CorrespondOptions, alone_frames: u
     for (found, truth) in alone_found.iter().zip(&obs) {
         alone_tally.frame(found.iter(), truth, markers);
     }
+    let fingerprint = fingerprint(reports.iter().flat_map(|r| &r.points).flat_map(|p| {
+        let views = p.point.views.iter().flat_map(|&(c, k)| [c as u64, k as u64]);
+        std::iter::once(p.track).chain(views).chain(p.point.triangulated.position.iter().map(|x| x.to_bits()))
+    }));
     Measured {
+        fingerprint,
         frames,
         seen_per_camera: centres.iter().flatten().map(Vec::len).sum::<usize>() as f64
             / (frames * rig.cameras.len()) as f64,
@@ -258,7 +273,7 @@ const HEADER: [&str; 2] = [
 
 fn print_row(cams: usize, markers: usize, m: &Measured) {
     println!(
-        "{cams:>7} {markers:>7} {:>9.1} {:>8.0} {:>5.2}× {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{} of {}   ({} frames)",
+        "{cams:>7} {markers:>7} {:>9.1} {:>8.0} {:>5.2}× {:>6.0} {:>7.1} {:>7.1} {:>8.2} {:>7.3} {:>7.3} {:>7.2} {:>7.3} {:>7.3} {:>5}/{} of {}   ({} frames, fingerprint {:016x})",
         m.seen_per_camera,
         m.tracked * 1e6,
         m.tracked / m.tracked_2,
@@ -275,6 +290,7 @@ fn print_row(cams: usize, markers: usize, m: &Measured) {
         m.tracked_markers,
         m.visible_markers,
         m.frames,
+        m.fingerprint,
     );
 }
 
