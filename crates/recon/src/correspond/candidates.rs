@@ -1,0 +1,154 @@
+//! The candidates of step (3), gathered in the order the greedy selection takes them.
+
+use super::{Triangulated, spare};
+
+/// `x`'s bits as an integer that orders as [`f64::total_cmp`] orders the values.
+pub(super) fn total_order_bits(x: f64) -> u64 {
+    let bits = x.to_bits();
+    if bits >> 63 == 1 { !bits } else { bits | (1 << 63) }
+}
+
+/// The value of [`total_order_bits`]' integer.
+pub(super) fn from_total_order_bits(key: u64) -> f64 {
+    f64::from_bits(if key >> 63 == 1 { key & !(1 << 63) } else { !key })
+}
+
+/// One frame's candidate points: their views in one buffer, each with a score (lower is
+/// better) and, where it was made to score it, its triangulation.
+#[derive(Default)]
+pub(super) struct Candidates {
+    pub(super) views: Vec<(usize, usize)>,
+    /// `(start in views, number of views, score)`.
+    pub(super) items: Vec<(usize, usize, f64)>,
+    /// Per candidate when straight rays triangulate every one; empty through windows.
+    pub(super) triangulated: Vec<Triangulated>,
+}
+
+impl Drop for Candidates {
+    fn drop(&mut self) {
+        if self.views.capacity() + self.items.capacity() + self.triangulated.capacity() == 0 {
+            return;
+        }
+        let mut buffers =
+            (std::mem::take(&mut self.views), std::mem::take(&mut self.items), std::mem::take(&mut self.triangulated));
+        buffers.0.clear();
+        buffers.1.clear();
+        buffers.2.clear();
+        spare::CANDIDATES.keep(buffers);
+    }
+}
+
+impl Candidates {
+    /// Room for `n` candidates of `size` views, in a dropped list's buffers where some are kept.
+    pub(super) fn with_capacity(n: usize, size: usize) -> Self {
+        let (mut views, mut items, triangulated) = spare::CANDIDATES.take().unwrap_or_default();
+        views.reserve(n * size);
+        items.reserve(n);
+        Candidates { views, items, triangulated }
+    }
+
+    pub(super) fn push(&mut self, views: &[(usize, usize)], score: f64, triangulated: Option<Triangulated>) {
+        self.items.push((self.views.len(), views.len(), score));
+        self.views.extend_from_slice(views);
+        self.triangulated.extend(triangulated);
+    }
+
+    pub(super) fn views(&self, id: usize) -> &[(usize, usize)] {
+        let (start, len, _) = self.items[id];
+        &self.views[start..start + len]
+    }
+
+    /// The candidates of `blocks` as one list in order of selection: most views first, then
+    /// lowest score, then as found (block by block). Sorted as one integer key each (views,
+    /// score in `f64::total_cmp`'s order, index): dense particle images make tens of thousands
+    /// of candidates a frame, and comparing integers sorts them several times faster than
+    /// comparing tuples. Their views are then gathered in that order (on the current rayon
+    /// pool's threads when `parallel`), so that the selection, which passes over most of them
+    /// once or twice, reads them in sequence: in the order of their scores they lay scattered
+    /// over megabytes, each a cache miss.
+    pub(super) fn in_order(blocks: &[Candidates], parallel: bool) -> Candidates {
+        use rayon::prelude::*;
+        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of the block and the
+        // index in it (2⁴⁸ candidates would not fit in memory).
+        const ID_BITS: u32 = 48;
+        const ID_MASK: u128 = (1 << ID_BITS) - 1;
+        /// Candidates a thread gathers at a time.
+        const CHUNK: usize = 1024;
+        let local_bits = usize::BITS - blocks.iter().map(|b| b.items.len()).max().unwrap_or(0).leading_zeros();
+        let local_mask = (1usize << local_bits) - 1;
+        debug_assert!((blocks.len() as u128) << local_bits <= ID_MASK + 1, "the blocks' indices fit their bits");
+        let mut keys: Vec<u128> = Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum());
+        for (b, block) in blocks.iter().enumerate() {
+            keys.extend(block.items.iter().enumerate().map(|(k, &(_, len, score))| {
+                let fewer_views = u16::MAX - u16::try_from(len).unwrap_or(u16::MAX);
+                (u128::from(fewer_views) << (64 + ID_BITS))
+                    | (u128::from(total_order_bits(score)) << ID_BITS)
+                    | (((b << local_bits) | k) as u128 & ID_MASK)
+            }));
+        }
+        // A block whose candidates all have the same number of views (a clique search's) has
+        // candidate k's at k times that: one cache miss a candidate, not two.
+        let uniform: Vec<Option<usize>> = blocks
+            .iter()
+            .map(|b| b.items.first().map(|i| i.1).filter(|&len| b.items.iter().all(|i| i.1 == len)))
+            .collect();
+        // The keys are distinct (the indices), so either sort gives the one order.
+        if parallel {
+            keys.par_sort_unstable();
+        } else {
+            keys.sort_unstable();
+        }
+        let locate = |key: u128| {
+            let id = (key & ID_MASK) as usize;
+            (id >> local_bits, id & local_mask)
+        };
+        let total_views: usize = blocks.iter().map(|b| b.views.len()).sum();
+        let mut out = Candidates::with_capacity(keys.len(), 0);
+        out.views.resize(total_views, (0, 0));
+        // Each one's views and score are in its key.
+        let mut start = 0;
+        out.items.extend(keys.iter().map(|&key| {
+            let len = usize::from(u16::MAX - (key >> (64 + ID_BITS)) as u16);
+            let score = from_total_order_bits((key >> ID_BITS) as u64);
+            start += len;
+            (start - len, len, score)
+        }));
+        // The views in chunks of candidates, each filling its own part of the list.
+        let mut parts = Vec::with_capacity(keys.len().div_ceil(CHUNK));
+        let mut rest = &mut out.views[..];
+        for (chunk, items) in keys.chunks(CHUNK).zip(out.items.chunks(CHUNK)) {
+            let len = items.iter().map(|&(_, len, _)| len).sum();
+            let (part, tail) = std::mem::take(&mut rest).split_at_mut(len);
+            parts.push((chunk, part));
+            rest = tail;
+        }
+        let fill = |(chunk, part): (&[u128], &mut [(usize, usize)])| {
+            let mut at = 0;
+            for &key in chunk {
+                let (b, id) = locate(key);
+                let views = match uniform[b] {
+                    Some(len) => &blocks[b].views[id * len..(id + 1) * len],
+                    None => blocks[b].views(id),
+                };
+                // Element by element: a copy call for each few views cost more than the copy.
+                for &view in views {
+                    part[at] = view;
+                    at += 1;
+                }
+            }
+        };
+        if parallel {
+            parts.into_par_iter().for_each(fill);
+        } else {
+            parts.into_iter().for_each(fill);
+        }
+        // Triangulated with every candidate (straight rays) or with none (through windows).
+        if !keys.is_empty() && blocks.iter().all(|b| b.triangulated.len() == b.items.len()) {
+            out.triangulated.extend(keys.iter().map(|&key| {
+                let (b, id) = locate(key);
+                blocks[b].triangulated[id]
+            }));
+        }
+        out
+    }
+}

@@ -1,0 +1,176 @@
+//! Step (1) of the search: the tracker's predictions take their centres, by optimal
+//! assignment within each camera's gate.
+
+use nalgebra::Vector2;
+
+use primas_calib::Vec3;
+
+use super::{Grid, Matcher, Prediction, parallel_map};
+
+impl Matcher<'_> {
+    /// For every prediction, the centre it gets in each camera: per camera an optimal
+    /// assignment of projected predictions to unused centres within the gate, solved on the
+    /// small connected groups of the gate graph (mostly one prediction and one centre).
+    pub(super) fn assign_predictions(
+        &self,
+        predictions: &[Prediction],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+        parallel: bool,
+    ) -> Claimed {
+        let per_camera =
+            parallel_map(parallel, grids.len(), |c| self.assign_in_camera(predictions, c, centres, grids, used));
+        // Each prediction's views in one list, by prediction then camera.
+        let mut starts = vec![0usize; predictions.len() + 1];
+        for &(pi, _, _) in per_camera.iter().flatten() {
+            starts[pi + 1] += 1;
+        }
+        for pi in 0..predictions.len() {
+            starts[pi + 1] += starts[pi];
+        }
+        let total = starts[predictions.len()];
+        let (mut views, mut alone) = (vec![(0, 0); total], vec![None; total]);
+        let mut next = starts.clone();
+        for (c, assigned) in per_camera.into_iter().enumerate() {
+            for (pi, k, at) in assigned {
+                views[next[pi]] = (c, k);
+                alone[next[pi]] = at;
+                next[pi] += 1;
+            }
+        }
+        Claimed { starts, views, alone }
+    }
+
+    /// [`Matcher::assign_predictions`] in camera `c`: `(prediction, centre, alone)` where
+    /// `alone` is the prediction's projection when that centre was the only unused one
+    /// within its gate.
+    pub(super) fn assign_in_camera(
+        &self,
+        predictions: &[Prediction],
+        c: usize,
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+    ) -> Vec<(usize, usize, Alone)> {
+        let gate = self.options.prediction_gate_px;
+        let gate2 = gate * gate;
+        let np = predictions.len();
+        let mut out = Vec::with_capacity(centres[c].len().min(np));
+        // Edges of the gate graph: (prediction, centre, squared distance, projection).
+        let mut edges = Vec::with_capacity(centres[c].len().min(np) + 16);
+        for (pi, p) in predictions.iter().enumerate() {
+            let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
+            for k in grids[c].in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+                let d2 = (centres[c][k] - q).norm_squared();
+                if !used[c][k] && d2 <= gate2 {
+                    edges.push((pi, k, d2, q));
+                }
+            }
+        }
+        // Edges of degree one at both ends are groups of their own (most of them).
+        let mut degree = vec![0u32; np + centres[c].len()];
+        for &(pi, k, _, _) in &edges {
+            degree[pi] += 1;
+            degree[np + k] += 1;
+        }
+        let alone = |pi: usize, q: Vector2<f64>| (degree[pi] == 1).then_some(q);
+        // The others: connected groups by union–find over predictions (0..P) and centres
+        // (P..P+K), each assigned optimally.
+        let mut parent: Vec<usize> = (0..np + centres[c].len()).collect();
+        let mut shared = false;
+        for &(pi, k, _, q) in &edges {
+            if degree[pi] == 1 && degree[np + k] == 1 {
+                out.push((pi, k, Some(q)));
+            } else {
+                let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
+                parent[a] = b;
+                shared = true;
+            }
+        }
+        if !shared {
+            return out;
+        }
+        // The shared edges by group (their root), each group assigned optimally.
+        let mut grouped: Vec<(usize, GateEdge)> = edges
+            .iter()
+            .filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1)
+            .map(|&e| (root(&mut parent, e.0), e))
+            .collect();
+        grouped.sort_unstable_by_key(|&(r, (pi, k, _, _))| (r, pi, k));
+        let (mut preds, mut cents, mut cost) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut assigner, mut pairs) = (crate::assign::Assigner::default(), Vec::new());
+        for group in grouped.chunk_by(|a, b| a.0 == b.0) {
+            preds.clear();
+            preds.extend(group.iter().map(|e| e.1.0));
+            cents.clear();
+            cents.extend(group.iter().map(|e| e.1.1));
+            preds.dedup();
+            cents.sort_unstable();
+            cents.dedup();
+            cost.clear();
+            cost.resize(preds.len() * cents.len(), f64::INFINITY);
+            for &(_, (pi, k, d2, _)) in group {
+                let (r, col) = (preds.binary_search(&pi).unwrap_or(0), cents.binary_search(&k).unwrap_or(0));
+                cost[r * cents.len() + col] = d2;
+            }
+            pairs.clear();
+            assigner.solve(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9), &mut pairs);
+            for &(r, col) in &pairs {
+                let (pi, k) = (preds[r], cents[col]);
+                // The prediction's projection, from any of its edges.
+                let q = group.iter().find(|e| e.1.0 == pi).map_or_else(Vector2::zeros, |e| e.1.3);
+                out.push((pi, k, alone(pi, q)));
+            }
+        }
+        out
+    }
+
+    /// The nearest unused centre to a prediction's projection in each camera, within the gate.
+    pub(super) fn near_prediction(
+        &self,
+        pred: &Vec3,
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        used: &[Vec<bool>],
+    ) -> Vec<(usize, usize)> {
+        let gate = self.options.prediction_gate_px;
+        (0..grids.len())
+            .filter_map(|c| {
+                let q = self.rig.cameras[c].project(pred)?;
+                grids[c].nearest_unused(&centres[c], &used[c], &q, gate).map(|k| (c, k))
+            })
+            .collect()
+    }
+}
+
+/// The centres the predictions claimed, by prediction: `views[starts[p]..starts[p + 1]]`,
+/// and for each the prediction's projection when it was the only unused centre within the
+/// gate (so that [`Matcher::accept`] need not search again near it).
+pub(super) struct Claimed {
+    starts: Vec<usize>,
+    views: Vec<(usize, usize)>,
+    alone: Vec<Alone>,
+}
+
+/// A prediction's projection where it was alone with its centre (see [`Claimed`]).
+pub(super) type Alone = Option<Vector2<f64>>;
+
+/// An edge of a camera's gate graph: (prediction, centre, squared distance, projection).
+pub(super) type GateEdge = (usize, usize, f64, Vector2<f64>);
+
+impl Claimed {
+    pub(super) fn of(&self, prediction: usize) -> (&[(usize, usize)], &[Alone]) {
+        let range = self.starts[prediction]..self.starts[prediction + 1];
+        (&self.views[range.clone()], &self.alone[range])
+    }
+}
+
+/// Union–find root with path halving.
+pub(super) fn root(parent: &mut [usize], mut x: usize) -> usize {
+    while parent[x] != x {
+        parent[x] = parent[parent[x]];
+        x = parent[x];
+    }
+    x
+}

@@ -1,0 +1,387 @@
+//! Step (2) of the search through refractive windows, as OpenPTV searches: epipolar curves,
+//! the graph of epipolar partners, and its cliques (one centre a camera, every two partners).
+
+use nalgebra::Vector2;
+use primas_calib::{Camera, Vec3};
+
+use super::{Blob, Candidates, Grid, Matcher, parallel_map, spare};
+
+impl Matcher<'_> {
+    /// Through refractive windows: every camera pair's unused centres within the epipolar
+    /// tolerance of each other, found along the epipolar curves of the lower camera's rays
+    /// (`rays`: each view's ray in the object medium).
+    pub(super) fn epipolar_graph(
+        &self,
+        used: &[Vec<bool>],
+        centres: &[Vec<Vector2<f64>>],
+        grids: &[Grid],
+        rays: &[Vec<Option<(Vec3, Vec3)>>],
+        parallel: bool,
+    ) -> EpipolarGraph {
+        let cams = self.rig.cameras;
+        let n_cams = used.len();
+        let tol = self.options.epipolar_tol_px;
+        let counts: Vec<usize> = used.iter().map(Vec::len).collect();
+        let camera_pairs: Vec<(usize, usize)> =
+            (0..n_cams).flat_map(|a| (a + 1..n_cams).map(move |b| (a, b))).collect();
+        // Each pair on its own (on the threads when parallel): camera a's rays in order, each
+        // one's partners by index, already the adjacency of (a, b); (b, a) is its transpose.
+        let forward = parallel_map(parallel, camera_pairs.len(), |p| {
+            let (a, b) = camera_pairs[p];
+            let mut adjacency = Adjacency::empty(counts[a]);
+            let mut near = Vec::new();
+            for (i, ray) in rays[a].iter().enumerate() {
+                if let Some(ray) = ray.filter(|_| !used[a][i])
+                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b])
+                {
+                    near.clear();
+                    for segment in curve.windows(2) {
+                        grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                    }
+                    // A centre near two segments keeps its smaller distance.
+                    near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+                    near.dedup_by_key(|p| p.0);
+                    adjacency.members.extend(near.iter().filter(|&&(j, _)| rays[b][j].is_some()));
+                }
+                adjacency.starts[i + 1] = adjacency.members.len();
+            }
+            adjacency
+        });
+        let mut pairs: Vec<Vec<Adjacency>> =
+            counts.iter().map(|&n| (0..n_cams).map(|_| Adjacency::empty(n)).collect()).collect();
+        for ((a, b), adjacency) in camera_pairs.into_iter().zip(forward) {
+            pairs[b][a] = adjacency.transpose(counts[b]);
+            pairs[a][b] = adjacency;
+        }
+        EpipolarGraph { counts, pairs }
+    }
+
+    /// Candidates through refractive windows, as OpenPTV forms them: every set of `size`
+    /// unused centres, at most one per camera, that are pairwise epipolar partners (a clique
+    /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px (with
+    /// `blobs`, as OpenPTV scores them: [`Neighbourhood::cliques`]): dense particle images
+    /// make tens of ghost cliques for every particle, and triangulating each through the
+    /// windows would cost more than all the rest of the search.
+    pub(super) fn cliques(
+        graph: &EpipolarGraph,
+        used: &[Vec<bool>],
+        size: usize,
+        blobs: Option<&[Vec<Blob>]>,
+        parallel: bool,
+    ) -> Vec<Candidates> {
+        // Each set is met once, from its lowest camera; the starting centres in order, in
+        // blocks (on the threads when parallel; small, for the threads' balance), each block's
+        // candidates in order.
+        let starts: Vec<(usize, usize)> = used
+            .iter()
+            .enumerate()
+            .take(graph.counts.len().saturating_sub(size) + 1)
+            .flat_map(|(a, used_a)| (0..graph.counts[a]).filter(|&i| !used_a[i]).map(move |i| (a, i)))
+            .collect();
+        let block_len = if parallel { 64 } else { starts.len().max(1) };
+        parallel_map(parallel, starts.len().div_ceil(block_len), |k| {
+            let block = &starts[k * block_len..((k + 1) * block_len).min(starts.len())];
+            // Dense particle images make about sixteen ghost cliques for every centre a clique
+            // can start from (test_cavity: 24,000 of four views for 1,500 particles): reserved
+            // at once instead of grown by doubling, whose copies were a tenth of the search.
+            let mut out = Candidates::with_capacity(16 * block.len(), size);
+            let mut around = Neighbourhood::default();
+            for &(a, i) in block {
+                if around.gather(graph, used, a, i, size) {
+                    around.cliques(size, blobs, &mut out);
+                }
+            }
+            out
+        })
+    }
+
+    /// The epipolar curve of a view of camera `a` in camera `b`'s observed pixels: the ray in
+    /// the object medium, clipped to the observed volume, projected at points chosen so that
+    /// the polyline stays within a tenth of the epipolar tolerance of the curve (refraction
+    /// bends the line; OpenPTV takes its two ends as straight).
+    pub(super) fn epipolar_curve(&self, a: &Camera, ray: &(Vec3, Vec3), b: &Camera) -> Option<Vec<Vector2<f64>>> {
+        const MAX_DEPTH: u32 = 4;
+        let (origin, direction) = ray;
+        let (near, far) = match &self.options.volume {
+            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi)?,
+            None => (0.0, 2.0 * a.exterior.centre().norm()),
+        };
+        let at = |t: f64| b.project(&(origin + direction * t));
+        let sag = 0.1 * self.options.epipolar_tol_px;
+        let (Some(first), Some(last)) = (at(near), at(far)) else {
+            // Part of the ray is behind camera b or its window: the part it sees, sampled.
+            let samples = 1 << MAX_DEPTH;
+            let curve: Vec<Vector2<f64>> =
+                (0..=samples).filter_map(|k| at(near + (far - near) * f64::from(k) / f64::from(samples))).collect();
+            return (curve.len() >= 2).then_some(curve);
+        };
+        let mut curve = vec![first];
+        // Depth-first subdivision of [t0, t1] until the midpoint lies on the chord.
+        let mut stack = vec![(near, first, far, last, 0u32)];
+        while let Some((t0, q0, t1, q1, depth)) = stack.pop() {
+            let tm = 0.5 * (t0 + t1);
+            let Some(qm) = at(tm) else {
+                curve.push(q1);
+                continue;
+            };
+            let chord = q1 - q0;
+            let off = if chord.norm() > 0.0 { (qm - q0).perp(&chord).abs() / chord.norm() } else { (qm - q0).norm() };
+            if off <= sag || depth >= MAX_DEPTH {
+                curve.push(q1);
+            } else {
+                // The near half first (the stack is last in, first out).
+                stack.push((tm, qm, t1, q1, depth + 1));
+                stack.push((t0, q0, tm, qm, depth + 1));
+            }
+        }
+        Some(curve)
+    }
+}
+
+/// The epipolar partners of every centre in every other camera: per ordered camera pair
+/// `(a, b)`, for each centre of `a` its partners in `b` in ascending order, each with its
+/// squared epipolar distance (px²).
+pub(super) struct EpipolarGraph {
+    /// Centres per camera.
+    pub(super) counts: Vec<usize>,
+    /// `pairs[a][b]`: camera a's centres' partners in camera b.
+    pub(super) pairs: Vec<Vec<Adjacency>>,
+}
+
+/// One ordered camera pair's partners: centre i's are `members[starts[i]..starts[i + 1]]`,
+/// `(index, squared distance)`.
+pub(super) struct Adjacency {
+    pub(super) starts: Vec<usize>,
+    pub(super) members: Vec<(usize, f64)>,
+}
+
+impl Adjacency {
+    /// No partners for any of `n` centres.
+    pub(super) fn empty(n: usize) -> Self {
+        let (mut starts, members) = spare::ADJACENCY.take().unwrap_or_default();
+        starts.resize(n + 1, 0);
+        Adjacency { starts, members }
+    }
+
+    /// The same pairs seen from the other camera (`n` centres there), each list ascending.
+    pub(super) fn transpose(&self, n: usize) -> Self {
+        let mut out = Adjacency::empty(n);
+        let Adjacency { starts, members } = &mut out;
+        for &(j, _) in &self.members {
+            starts[j + 1] += 1;
+        }
+        for j in 0..n {
+            starts[j + 1] += starts[j];
+        }
+        let mut fill = starts.clone();
+        members.resize(self.members.len(), (0, 0.0));
+        // Rows in ascending order, so each transposed list comes out ascending.
+        for i in 0..self.starts.len() - 1 {
+            for &(j, d2) in &self.members[self.starts[i]..self.starts[i + 1]] {
+                members[fill[j]] = (i, d2);
+                fill[j] += 1;
+            }
+        }
+        out
+    }
+}
+
+impl Drop for Adjacency {
+    fn drop(&mut self) {
+        let mut buffers = (std::mem::take(&mut self.starts), std::mem::take(&mut self.members));
+        buffers.0.clear();
+        buffers.1.clear();
+        spare::ADJACENCY.keep(buffers);
+    }
+}
+
+impl EpipolarGraph {
+    /// Centre i of camera a's partners in camera b with their squared distances, by index.
+    pub(super) fn partners(&self, a: usize, i: usize, b: usize) -> &[(usize, f64)] {
+        let Adjacency { starts, members } = &self.pairs[a][b];
+        &members[starts[i]..starts[i + 1]]
+    }
+}
+
+/// One starting centre's unused epipolar partners in the later cameras, and which of them are
+/// partners of which, as bits: the clique search tests a bit where it searched a partner list
+/// (test_cavity: twenty cliques of four a start, each of its edges found by a binary search).
+#[derive(Default)]
+pub(super) struct Neighbourhood {
+    /// The start `(camera, centre)`; the later cameras are `start.0 + 1 + l`, `l` local.
+    start: (usize, usize),
+    /// Local camera l's members are `members[lists[l]..lists[l + 1]]`, ascending.
+    lists: Vec<usize>,
+    /// `(camera, centre, squared epipolar distance to the start)`.
+    members: Vec<(usize, usize, f64)>,
+    /// Per member and later local camera (`member · cameras + l`): where its partner bits
+    /// among l's members start in `bits` and its distances to them in `distances`.
+    rows: Vec<(usize, usize)>,
+    bits: Vec<u64>,
+    /// Squared epipolar distances, px², where the bit is set.
+    distances: Vec<f64>,
+    /// The clique being formed: its member ids after the start.
+    picked: Vec<usize>,
+    chosen: Vec<(usize, usize)>,
+}
+
+impl Neighbourhood {
+    /// The neighbourhood of centre i of camera a; `false` when it cannot hold a clique of
+    /// `size` (too few later cameras with a partner).
+    pub(super) fn gather(
+        &mut self,
+        graph: &EpipolarGraph,
+        used: &[Vec<bool>],
+        a: usize,
+        i: usize,
+        size: usize,
+    ) -> bool {
+        let n_cams = graph.counts.len();
+        let local = n_cams - a - 1;
+        self.start = (a, i);
+        self.lists.clear();
+        self.members.clear();
+        self.lists.push(0);
+        let mut with_partners = 0;
+        for c in a + 1..n_cams {
+            let before = self.members.len();
+            self.members
+                .extend(graph.partners(a, i, c).iter().filter(|&&(j, _)| !used[c][j]).map(|&(j, d2)| (c, j, d2)));
+            with_partners += usize::from(self.members.len() > before);
+            self.lists.push(self.members.len());
+        }
+        if with_partners + 1 < size {
+            return false;
+        }
+        self.rows.clear();
+        self.rows.resize(self.members.len() * local, (0, 0));
+        self.bits.clear();
+        self.distances.clear();
+        for x in 0..self.members.len() {
+            let (b, k, _) = self.members[x];
+            for l in b - a..local {
+                let c = a + 1 + l;
+                let theirs = &self.members[self.lists[l]..self.lists[l + 1]];
+                self.rows[x * local + l] = (self.bits.len(), self.distances.len());
+                self.bits.resize(self.bits.len() + theirs.len().div_ceil(64), 0);
+                self.distances.resize(self.distances.len() + theirs.len(), f64::NAN);
+                let (bits, distances) = self.rows[x * local + l];
+                // Both lists ascend by centre: merged.
+                let mut y = 0;
+                for &(j, d2) in graph.partners(b, k, c) {
+                    while y < theirs.len() && theirs[y].1 < j {
+                        y += 1;
+                    }
+                    if y == theirs.len() {
+                        break;
+                    }
+                    if theirs[y].1 == j {
+                        self.bits[bits + y / 64] |= 1 << (y % 64);
+                        self.distances[distances + y] = d2;
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// Adds its cliques of `size` to `out`, in the order of taking, camera by camera from the
+    /// start's, each partner (ascending) before skipping the camera. Each is scored by the RMS
+    /// of its epipolar distances, or with `blobs` by its summed distances over its summed
+    /// likeness ([`Blob::likeness`]; OpenPTV's ranking, inverted: lower is better).
+    pub(super) fn cliques(&mut self, size: usize, blobs: Option<&[Vec<Blob>]>, out: &mut Candidates) {
+        self.picked.clear();
+        self.chosen.clear();
+        self.chosen.push(self.start);
+        self.extend(size, 0, 0.0, blobs, out);
+    }
+
+    /// The squared epipolar distance of the clique's members `u < v` (0: the start; else
+    /// `picked[u - 1]`).
+    pub(super) fn edge_distance2(&self, u: usize, v: usize) -> f64 {
+        let member = self.picked[v - 1];
+        if u == 0 {
+            return self.members[member].2;
+        }
+        let local = self.lists.len() - 1;
+        let l = self.members[member].0 - self.start.0 - 1;
+        self.distances[self.rows[self.picked[u - 1] * local + l].1 + member - self.lists[l]]
+    }
+
+    /// Extends the clique over local cameras `l..`: take a member of camera l that is a partner
+    /// of every one picked, or skip camera l. `sum2`: its squared distances so far.
+    pub(super) fn extend(
+        &mut self,
+        size: usize,
+        l: usize,
+        sum2: f64,
+        blobs: Option<&[Vec<Blob>]>,
+        out: &mut Candidates,
+    ) {
+        if self.chosen.len() == size {
+            let score = match blobs {
+                None => (sum2 / (size * (size - 1) / 2) as f64).sqrt(),
+                Some(blobs) => {
+                    let (mut distance, mut likeness) = (0.0, 0.0);
+                    for v in 1..size {
+                        let (c, j) = self.chosen[v];
+                        for u in 0..v {
+                            let (b, k) = self.chosen[u];
+                            distance += self.edge_distance2(u, v).sqrt();
+                            likeness += blobs[b][k].likeness(&blobs[c][j]);
+                        }
+                    }
+                    distance / likeness
+                }
+            };
+            out.push(&self.chosen, score, None);
+            return;
+        }
+        let local = self.lists.len() - 1;
+        if self.chosen.len() + (local - l) < size {
+            return;
+        }
+        let (first, count) = (self.lists[l], self.lists[l + 1] - self.lists[l]);
+        for word in 0..count.div_ceil(64) {
+            let tail = count - 64 * word;
+            let mut candidates = if tail >= 64 { u64::MAX } else { (1 << tail) - 1 };
+            for &p in &self.picked {
+                candidates &= self.bits[self.rows[p * local + l].0 + word];
+            }
+            while candidates != 0 {
+                let y = 64 * word + candidates.trailing_zeros() as usize;
+                candidates &= candidates - 1;
+                let (c, j, d2) = self.members[first + y];
+                // Summed in the order of the clique (the start's edge first), as ever.
+                let mut added = d2;
+                for &p in &self.picked {
+                    added += self.distances[self.rows[p * local + l].1 + y];
+                }
+                self.picked.push(first + y);
+                self.chosen.push((c, j));
+                self.extend(size, l + 1, sum2 + added, blobs, out);
+                self.chosen.pop();
+                self.picked.pop();
+            }
+        }
+        self.extend(size, l + 1, sum2, blobs, out);
+    }
+}
+
+/// The part `[near, far]` of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None`
+/// when it misses. Infinite bounds are allowed.
+pub(super) fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<(f64, f64)> {
+    let (mut near, mut far) = (0.0_f64, f64::INFINITY);
+    for k in 0..3 {
+        if direction[k] == 0.0 {
+            if origin[k] < lo[k] || origin[k] > hi[k] {
+                return None;
+            }
+            continue;
+        }
+        let (t1, t2) = ((lo[k] - origin[k]) / direction[k], (hi[k] - origin[k]) / direction[k]);
+        near = near.max(t1.min(t2));
+        far = far.min(t1.max(t2));
+    }
+    (near <= far && far.is_finite()).then_some((near, far))
+}

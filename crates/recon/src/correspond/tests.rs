@@ -1,0 +1,161 @@
+use rand::{Rng, SeedableRng};
+
+use super::candidates::{from_total_order_bits, total_order_bits};
+use super::refractive::{Adjacency, EpipolarGraph};
+use super::*;
+
+/// The integer keys put the candidates in the order of comparing (views, score, id):
+/// ties in score included, and scores ordered as `total_cmp` orders them.
+#[test]
+fn candidate_order_is_views_then_score_then_id() {
+    let specials = [0.0, -0.0, 1.0, -1.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e-300, -1e-300];
+    for (a, b) in specials.iter().flat_map(|a| specials.iter().map(move |b| (*a, *b))) {
+        assert_eq!(total_order_bits(a).cmp(&total_order_bits(b)), a.total_cmp(&b), "{a} vs {b}");
+        assert_eq!(from_total_order_bits(total_order_bits(a)).to_bits(), a.to_bits());
+    }
+    // Three blocks of candidates whose views name them (their number, then the view's); in
+    // the last one all of four views.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut blocks = vec![Candidates::default(), Candidates::default(), Candidates::default()];
+    let mut all = Vec::new();
+    for id in 0..5000 {
+        let len = if id * 3 / 5000 == 2 { 4 } else { rng.random_range(2..6) };
+        let score = f64::from(rng.random_range(0..50u8)) * 0.25;
+        let views: Vec<(usize, usize)> = (0..len).map(|k| (id, k)).collect();
+        blocks[id * 3 / 5000].push(&views, score, None);
+        all.push((len, score, views));
+    }
+    // Stable: ties in views and score stay in the order found.
+    all.sort_by(|p, q| q.0.cmp(&p.0).then(p.1.total_cmp(&q.1)));
+    for parallel in [false, true] {
+        let ordered = Candidates::in_order(&blocks, parallel);
+        assert_eq!(ordered.items.len(), all.len());
+        for (k, (len, score, views)) in all.iter().enumerate() {
+            assert_eq!((ordered.items[k].1, ordered.items[k].2.to_bits()), (*len, score.to_bits()));
+            assert_eq!(ordered.views(k), &views[..], "candidate {k}, parallel {parallel}");
+        }
+    }
+}
+
+/// With blobs the cliques rank as OpenPTV ranks them: a pair slightly further from its
+/// epipolar line but of like images (its brightness, pixels and extent) comes before a
+/// nearer one of unlike images; without, the nearer comes first.
+#[test]
+fn cliques_rank_by_their_images_likeness_with_blobs() {
+    // Camera 0's centre 0 is the partner of camera 1's centres 0 (1 px off) and 1 (1.1 px).
+    let adjacency = |starts: Vec<usize>, members: Vec<(usize, f64)>| Adjacency { starts, members };
+    let graph = EpipolarGraph {
+        counts: vec![1, 2],
+        pairs: vec![
+            vec![adjacency(vec![0, 0], vec![]), adjacency(vec![0, 2], vec![(0, 1.0), (1, 1.21)])],
+            vec![adjacency(vec![0, 1, 2], vec![(0, 1.0), (0, 1.21)]), adjacency(vec![0, 0, 0], vec![])],
+        ],
+    };
+    let used = vec![vec![false], vec![false, false]];
+    let blob = |brightness: f64| Blob { pixels: 10.0, width: 3.0, height: 4.0, brightness };
+    let blobs = vec![vec![blob(100.0)], vec![blob(10.0), blob(95.0)]];
+    let first = |blobs: Option<&[Vec<Blob>]>| {
+        let ordered = Candidates::in_order(&Matcher::cliques(&graph, &used, 2, blobs, false), false);
+        assert_eq!(ordered.items.len(), 2);
+        ordered.views(0).to_vec()
+    };
+    assert_eq!(first(None), vec![(0, 0), (1, 0)], "by distance: the nearer");
+    assert_eq!(first(Some(&blobs)), vec![(0, 0), (1, 1)], "by OpenPTV's ranking: the like images");
+    // OpenPTV's likeness: 4·(95/100) + 2 + 1 + 1, times 195.
+    assert!((blob(100.0).likeness(&blob(95.0)) - (4.0 * 0.95 + 4.0) * 195.0).abs() < 1e-9);
+}
+
+/// Of two points nearer than any two markers the one of more views stays (then the lower
+/// RMS); points 4 mm apart, and three in a row 2 mm apart of which the middle is the
+/// strongest, keep what they should.
+#[test]
+fn points_nearer_than_any_two_markers_are_one() {
+    let point = |x: f64, views: usize, rms_px: f64| Point {
+        triangulated: Triangulated {
+            position: Vec3::new(x, 1.0, 1.5),
+            covariance: Matrix3::identity() * 1e-8,
+            rms_px,
+            worst_px: rms_px,
+            views,
+        },
+        views: (0..views).map(|c| (c, 0)).collect(),
+        prediction: None,
+    };
+    let kept = |points: Vec<Point>| {
+        let mut points = points;
+        drop_duplicates(&mut points);
+        points.iter().map(|p| (p.triangulated.position.x, p.views.len())).collect::<Vec<_>>()
+    };
+    // The second point on a marker, 1 mm off, of fewer views (either order).
+    assert_eq!(kept(vec![point(0.0, 12, 0.1), point(0.001, 5, 0.1)]), vec![(0.0, 12)]);
+    assert_eq!(kept(vec![point(0.001, 5, 0.1), point(0.0, 12, 0.1)]), vec![(0.0, 12)]);
+    // As many views: the lower RMS.
+    assert_eq!(kept(vec![point(0.0, 6, 0.3), point(0.0005, 6, 0.1)]), vec![(0.0005, 6)]);
+    // Two markers 4 mm apart.
+    assert_eq!(kept(vec![point(0.0, 6, 0.1), point(0.004, 6, 0.1)]).len(), 2);
+    // Three in a row 2 mm apart, the middle strongest: it alone stays.
+    assert_eq!(kept(vec![point(-0.002, 5, 0.1), point(0.0, 9, 0.1), point(0.002, 5, 0.1)]), vec![(0.0, 9)]);
+}
+
+/// The grid finds what a scan of every centre finds: the nearest unused one (ties to the
+/// larger index), and every unused one near a segment.
+#[test]
+fn grid_queries_equal_full_scans() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for round in 0..50 {
+        let n = rng.random_range(0..300);
+        let mut centres: Vec<Vector2<f64>> =
+            (0..n).map(|_| Vector2::new(rng.random_range(-50.0..700.0), rng.random_range(0.0..500.0))).collect();
+        if n > 3 {
+            centres[1] = centres[0]; // a tie
+            centres[2] = Vector2::new(f64::NAN, 1.0);
+        }
+        let used: Vec<bool> = (0..n).map(|_| rng.random_bool(0.2)).collect();
+        let grid = Grid::new(&centres, [8.0, 40.0, 1e-3][round % 3]);
+        for _ in 0..100 {
+            let q = Vector2::new(rng.random_range(-100.0..800.0), rng.random_range(-100.0..600.0));
+            let q = if n > 0 && rng.random_bool(0.2) { centres[0] } else { q };
+            let gate = rng.random_range(0.5..60.0);
+            assert_eq!(grid.nearest_unused(&centres, &used, &q, gate), nearest_unused(&centres, &used, &q, gate));
+            let (dx, dy) = (rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
+            // Oblique, level, upright, nearly level, and a point.
+            let p2 = q + match rng.random_range(0..8) {
+                0 => Vector2::new(dx, 0.0),
+                1 => Vector2::new(0.0, dy),
+                2 => Vector2::new(dx, 1e-13),
+                3 => Vector2::zeros(),
+                _ => Vector2::new(dx, dy),
+            };
+            let mut near = Vec::new();
+            grid.near_segment(&q, &p2, gate, &centres, &used, &mut near);
+            let mut near: Vec<usize> = near.into_iter().map(|(k, _)| k).collect();
+            near.sort_unstable();
+            let scan: Vec<usize> = (0..n)
+                .filter(|&k| {
+                    let (d, r) = (p2 - q, centres[k] - q);
+                    let t = if d.norm_squared() > 0.0 { (r.dot(&d) / d.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+                    !used[k] && (r - d * t).norm_squared() <= gate * gate
+                })
+                .collect();
+            assert_eq!(near, scan);
+        }
+    }
+}
+
+/// The nearest centre not yet used within `gate` px of `q` by a full scan (what
+/// [`Grid::nearest_unused`] is tested against).
+fn nearest_unused(centres: &[Vector2<f64>], used: &[bool], q: &Vector2<f64>, gate: f64) -> Option<usize> {
+    let mut best = None;
+    let mut best_d2 = gate * gate;
+    for (k, p) in centres.iter().enumerate() {
+        if used.get(k).copied().unwrap_or(true) {
+            continue;
+        }
+        let d2 = (p - q).norm_squared();
+        if d2 <= best_d2 {
+            best_d2 = d2;
+            best = Some(k);
+        }
+    }
+    best
+}
