@@ -3,9 +3,9 @@
 
 use pyo3::prelude::*;
 
-use crate::{
-    PyCamera, PyPlateCalibration, calib, cameras_from_list, checked_array, plate_options, seen_pixels, value_error,
-};
+use crate::cameras::{PyCamera, cameras_from_list};
+use crate::plate::{PyPlateCalibration, plate_options, seen_pixels};
+use crate::{calib, checked_array, value_error};
 use primas_calib::Vec3;
 
 /// `(M, 3)` object points and a list over cameras of `(M, 2)` pixels (NaN rows: unseen).

@@ -5,7 +5,8 @@ use numpy::IntoPyArray;
 use numpy::ndarray::Array2;
 use pyo3::prelude::*;
 
-use crate::{cameras_from_list, float_array, value_error};
+use crate::cameras::cameras_from_list;
+use crate::{float_array, value_error};
 
 /// Matches one frame's centres across cameras and triangulates them: `centres[c]` is camera
 /// c's (n, 2) array. Returns `(points (N, 3), views (N, C) int64)`: each point and, per
