@@ -75,8 +75,10 @@ impl Grid {
         y * self.columns + x
     }
 
-    /// The centres in the cells overlapping the box `[lo, hi]`.
-    pub(super) fn in_box(&self, lo: Vector2<f64>, hi: Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
+    /// The centres in the cells overlapping the box `[lo, hi]`, a row of cells at a time
+    /// (loops over rows of slices are the inner loops of the searches: tighter than one
+    /// flattened iterator).
+    pub(super) fn rows_in_box(&self, lo: Vector2<f64>, hi: Vector2<f64>) -> impl Iterator<Item = &[usize]> + '_ {
         let (lo, hi) = (lo - self.origin, hi - self.origin);
         // Written so that NaN corners count as outside.
         let inside = self.columns != 0 && hi.x >= 0.0 && hi.y >= 0.0 && lo.x < self.extent.x && lo.y < self.extent.y;
@@ -87,9 +89,9 @@ impl Grid {
         } else {
             (span(lo.x, self.columns), span(hi.x, self.columns), span(lo.y, self.rows), span(hi.y, self.rows))
         };
-        (y0..=y1).flat_map(move |y| {
+        (y0..=y1).map(move |y| {
             let row = y * self.columns;
-            self.members[self.starts[row + x0]..self.starts[row + x1 + 1]].iter().copied()
+            &self.members[self.starts[row + x0]..self.starts[row + x1 + 1]]
         })
     }
 
@@ -104,15 +106,17 @@ impl Grid {
     ) -> Option<usize> {
         let mut best = None;
         let mut best_d2 = gate * gate;
-        for k in self.in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
-            if used.get(k).copied().unwrap_or(true) {
-                continue;
-            }
-            let d2 = (centres[k] - q).norm_squared();
-            // Ties go to the larger index, as in the scan.
-            if d2 < best_d2 || (d2 == best_d2 && best.is_none_or(|b| k > b)) {
-                best_d2 = d2;
-                best = Some(k);
+        for row in self.rows_in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+            for &k in row {
+                if used.get(k).copied().unwrap_or(true) {
+                    continue;
+                }
+                let d2 = (centres[k] - q).norm_squared();
+                // Ties go to the larger index, as in the scan.
+                if d2 < best_d2 || (d2 == best_d2 && best.is_none_or(|b| k > b)) {
+                    best_d2 = d2;
+                    best = Some(k);
+                }
             }
         }
         best
@@ -131,7 +135,7 @@ impl Grid {
     ) {
         let d = q - p;
         let length2 = d.norm_squared();
-        for k in self.in_box(p.inf(q).add_scalar(-tol), p.sup(q).add_scalar(tol)) {
+        for k in self.rows_in_box(p.inf(q).add_scalar(-tol), p.sup(q).add_scalar(tol)).flatten().copied() {
             if used[k] {
                 continue;
             }

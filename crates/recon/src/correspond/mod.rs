@@ -588,7 +588,7 @@ impl<'a> Matcher<'a> {
         // when one lies within the tolerance (the camera sees the point).
         let near = |c: usize, q: Vector2<f64>, reach: f64, out: &mut Vec<(usize, Vector2<f64>)>| {
             out.clear();
-            for k in grids[c].in_box(q.add_scalar(-reach), q.add_scalar(reach)) {
+            for k in grids[c].rows_in_box(q.add_scalar(-reach), q.add_scalar(reach)).flatten().copied() {
                 let offset = centres[c][k] - q;
                 if offset.norm() <= tol {
                     return false;

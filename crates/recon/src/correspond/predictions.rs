@@ -3,7 +3,7 @@
 
 use nalgebra::Vector2;
 
-use primas_calib::Vec3;
+use primas_calib::{Camera, Vec3};
 
 use super::{Grid, Matcher, Prediction, parallel_map};
 
@@ -19,8 +19,9 @@ impl Matcher<'_> {
         used: &[Vec<bool>],
         parallel: bool,
     ) -> Claimed {
-        let per_camera =
-            parallel_map(parallel, grids.len(), |c| self.assign_in_camera(predictions, c, centres, grids, used));
+        let per_camera = parallel_map(parallel, grids.len(), |c| {
+            self.assign_in_camera(predictions, &self.rig.cameras[c], &centres[c], &grids[c], &used[c])
+        });
         // Each prediction's views in one list, by prediction then camera.
         let mut starts = vec![0usize; predictions.len() + 1];
         for &(pi, _, _) in per_camera.iter().flatten() {
@@ -42,34 +43,39 @@ impl Matcher<'_> {
         Claimed { starts, views, alone }
     }
 
-    /// [`Matcher::assign_predictions`] in camera `c`: `(prediction, centre, alone)` where
-    /// `alone` is the prediction's projection when that centre was the only unused one
-    /// within its gate.
+    /// [`Matcher::assign_predictions`] in one camera (its centres, their grid, which are
+    /// used): `(prediction, centre, alone)` where `alone` is the prediction's projection when
+    /// that centre was the only unused one within its gate.
     pub(super) fn assign_in_camera(
         &self,
         predictions: &[Prediction],
-        c: usize,
-        centres: &[Vec<Vector2<f64>>],
-        grids: &[Grid],
-        used: &[Vec<bool>],
+        camera: &Camera,
+        centres: &[Vector2<f64>],
+        grid: &Grid,
+        used: &[bool],
     ) -> Vec<(usize, usize, Alone)> {
         let gate = self.options.prediction_gate_px;
         let gate2 = gate * gate;
         let np = predictions.len();
-        let mut out = Vec::with_capacity(centres[c].len().min(np));
+        let mut out = Vec::with_capacity(centres.len().min(np));
         // Edges of the gate graph: (prediction, centre, squared distance, projection).
-        let mut edges = Vec::with_capacity(centres[c].len().min(np) + 16);
+        let mut edges: Vec<GateEdge> = Vec::with_capacity(centres.len().min(np) + 16);
         for (pi, p) in predictions.iter().enumerate() {
-            let Some(q) = self.rig.cameras[c].project(&p.position) else { continue };
-            for k in grids[c].in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
-                let d2 = (centres[c][k] - q).norm_squared();
-                if !used[c][k] && d2 <= gate2 {
-                    edges.push((pi, k, d2, q));
+            let Some(q) = camera.project(&p.position) else { continue };
+            for row in grid.rows_in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+                for &k in row {
+                    if used[k] {
+                        continue;
+                    }
+                    let d2 = (centres[k] - q).norm_squared();
+                    if d2 <= gate2 {
+                        edges.push((pi, k, d2, q));
+                    }
                 }
             }
         }
         // Edges of degree one at both ends are groups of their own (most of them).
-        let mut degree = vec![0u32; np + centres[c].len()];
+        let mut degree = vec![0u32; np + centres.len()];
         for &(pi, k, _, _) in &edges {
             degree[pi] += 1;
             degree[np + k] += 1;
@@ -77,7 +83,7 @@ impl Matcher<'_> {
         let alone = |pi: usize, q: Vector2<f64>| (degree[pi] == 1).then_some(q);
         // The others: connected groups by union–find over predictions (0..P) and centres
         // (P..P+K), each assigned optimally.
-        let mut parent: Vec<usize> = (0..np + centres[c].len()).collect();
+        let mut parent: Vec<usize> = (0..np + centres.len()).collect();
         let mut shared = false;
         for &(pi, k, _, q) in &edges {
             if degree[pi] == 1 && degree[np + k] == 1 {
@@ -91,26 +97,29 @@ impl Matcher<'_> {
         if !shared {
             return out;
         }
-        // The shared edges by group (their root), each group assigned optimally.
-        let mut grouped: Vec<(usize, GateEdge)> = edges
+        // The shared edges by group (their root) and prediction, each group assigned
+        // optimally: `(root, prediction, edge)`, sorted as small keys rather than whole edges.
+        let mut grouped: Vec<(usize, usize, usize)> = edges
             .iter()
-            .filter(|e| degree[e.0] > 1 || degree[np + e.1] > 1)
-            .map(|&e| (root(&mut parent, e.0), e))
+            .enumerate()
+            .filter(|(_, e)| degree[e.0] > 1 || degree[np + e.1] > 1)
+            .map(|(i, e)| (root(&mut parent, e.0), e.0, i))
             .collect();
-        grouped.sort_unstable_by_key(|&(r, (pi, k, _, _))| (r, pi, k));
+        grouped.sort_unstable();
         let (mut preds, mut cents, mut cost) = (Vec::new(), Vec::new(), Vec::new());
         let (mut assigner, mut pairs) = (crate::assign::Assigner::default(), Vec::new());
         for group in grouped.chunk_by(|a, b| a.0 == b.0) {
+            let group_edges = || group.iter().map(|&(_, _, i)| &edges[i]);
             preds.clear();
-            preds.extend(group.iter().map(|e| e.1.0));
+            preds.extend(group.iter().map(|&(_, pi, _)| pi));
             cents.clear();
-            cents.extend(group.iter().map(|e| e.1.1));
+            cents.extend(group_edges().map(|e| e.1));
             preds.dedup();
             cents.sort_unstable();
             cents.dedup();
             cost.clear();
             cost.resize(preds.len() * cents.len(), f64::INFINITY);
-            for &(_, (pi, k, d2, _)) in group {
+            for &(pi, k, d2, _) in group_edges() {
                 let (r, col) = (preds.binary_search(&pi).unwrap_or(0), cents.binary_search(&k).unwrap_or(0));
                 cost[r * cents.len() + col] = d2;
             }
@@ -119,7 +128,7 @@ impl Matcher<'_> {
             for &(r, col) in &pairs {
                 let (pi, k) = (preds[r], cents[col]);
                 // The prediction's projection, from any of its edges.
-                let q = group.iter().find(|e| e.1.0 == pi).map_or_else(Vector2::zeros, |e| e.1.3);
+                let q = group_edges().find(|e| e.0 == pi).map_or_else(Vector2::zeros, |e| e.3);
                 out.push((pi, k, alone(pi, q)));
             }
         }
