@@ -305,13 +305,18 @@ pub(crate) fn triangulate_near(
     if observed.iter().any(|&(c, _)| c >= rig.cameras.len()) {
         return Err(Failure::Degenerate);
     }
-    // Ray directions of (up to) the first 32 views, for the parallel-rays test.
-    let mut directions = [Vec3::zeros(); 32];
-    for (d, &(c, _)) in directions.iter_mut().zip(observed) {
-        *d = (start - rig.centres[c]).normalize();
-    }
-    if !spread(observed.len().min(32), |i| directions[i], options.min_ray_angle_deg) {
-        return Err(Failure::ParallelRays);
+    // The parallel-rays test on (up to) the first 32 views' rays. Nearly always the first two
+    // are apart: only then are all the directions made.
+    let direction = |i: usize| (start - rig.centres[observed[i].0]).normalize();
+    let min_cos = options.min_ray_angle_deg.to_radians().cos();
+    if direction(0).dot(&direction(1)).abs() >= min_cos {
+        let mut directions = [Vec3::zeros(); 32];
+        for (i, d) in directions.iter_mut().enumerate().take(observed.len()) {
+            *d = direction(i);
+        }
+        if !spread(observed.len().min(32), |i| directions[i], options.min_ray_angle_deg) {
+            return Err(Failure::ParallelRays);
+        }
     }
     refine(rig, observed, start, options, reprojected)
 }
@@ -334,8 +339,12 @@ fn refine<O: Observed>(
     // Each view's residual and Jacobian of the last pass.
     let mut linear: Vec<(Vector2<f64>, Matrix2x3<f64>)> = Vec::with_capacity(views.len());
     // The distance from the nearest camera: the scale of the projection's curvature.
-    let reach =
-        views.iter().filter_map(|v| rig.centres.get(v.camera())).map(|c| (x - c).norm()).fold(f64::INFINITY, f64::min);
+    let reach = views
+        .iter()
+        .filter_map(|v| rig.centres.get(v.camera()))
+        .map(|c| (x - c).norm_squared())
+        .fold(f64::INFINITY, f64::min)
+        .sqrt();
     for step in 0..=options.refine_steps {
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
@@ -351,7 +360,8 @@ fn refine<O: Observed>(
                 r.push(pixel);
             }
             let r = v.pixel() - pixel;
-            let w = 1.0 / (sigma(v.camera()) * sigma(v.camera()));
+            let s = sigma(v.camera());
+            let w = 1.0 / (s * s);
             jtj += d_point.transpose() * d_point * w;
             jtr += d_point.transpose() * r * w;
             sum2 += r.norm_squared();

@@ -733,16 +733,15 @@ impl<'a> Matcher<'a> {
             return None;
         }
         let options = &self.options.triangulation;
-        let all = observed(chosen, centres);
         let t = match triangulated {
             Ok(t) => t,
-            Err(near) => triangulate_near(&self.rig, &all, near, options, None).ok()?,
+            Err(near) => triangulate_near(&self.rig, &observed(chosen, centres), near, options, None).ok()?,
         };
         if self.consistent(&t) {
             return Some(Point { triangulated: t, views: chosen.to_vec(), prediction });
         }
         // Drop the worst view and try again (a wrong nearest centre in one camera).
-        let worst = all
+        let worst = observed(chosen, centres)
             .iter()
             .enumerate()
             .map(|(i, (c, pixel))| {
