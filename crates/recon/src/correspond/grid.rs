@@ -53,18 +53,20 @@ impl Grid {
             starts: vec![0; columns * rows + 1],
             members: vec![],
         };
+        // A counting sort: each cell's count, summed to where each cell ends, then the centres
+        // placed from the last back, so that each cell's start is left where it begins and its
+        // centres ascend (no copy of the starts to fill by).
         let cells: Vec<usize> = finite.iter().map(|&k| grid.cell_of(&centres[k])).collect();
         for &c in &cells {
-            grid.starts[c + 1] += 1;
+            grid.starts[c] += 1;
         }
         for c in 1..grid.starts.len() {
             grid.starts[c] += grid.starts[c - 1];
         }
-        let mut next = grid.starts.clone();
         grid.members = vec![0; finite.len()];
-        for (&k, &c) in finite.iter().zip(&cells) {
-            grid.members[next[c]] = k;
-            next[c] += 1;
+        for (&k, &c) in finite.iter().zip(&cells).rev() {
+            grid.starts[c] -= 1;
+            grid.members[grid.starts[c]] = k;
         }
         grid
     }
