@@ -19,35 +19,32 @@ pub const DIGITIZED: &str = "digitized";
 /// The stream method of OpenPTV detections (unlabeled, as the box's).
 pub const OPENPTV_TARGETS: &str = "openptv-targets";
 
-/// OpenPTV's detections of a sequence as a recording: `dir` holds `camN.FRAME_targets` (N from
-/// 1, one per camera of `cameras`); frames in order of their numbers, a camera without its
-/// file in a frame is a missing packet. The box's frame counter is OpenPTV's frame number.
+/// OpenPTV's detections of a sequence as a recording: `dir` is a folder of `_targets` files
+/// (`cam1.10001_targets`, or any prefix whose last number is the camera), the project folder,
+/// or its `parameters/sequence.par` ([`find_targets`](primas_calib::formats::openptv_points::find_targets)),
+/// one camera of `cameras` each; frames in order of their numbers, a camera without its file
+/// in a frame is a missing packet. The box's frame counter is OpenPTV's frame number.
 pub fn read_openptv_targets(dir: &Path, cameras: &[primas_calib::Camera], rate_hz: f64) -> Result<log::Log> {
-    use primas_calib::formats::openptv_points::read_targets;
+    use primas_calib::formats::openptv_points::{find_targets, read_targets};
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         bail!("the frame rate {rate_hz} must be a positive number of Hz");
     }
-    let mut frames = std::collections::BTreeMap::<u32, Vec<Option<CameraCentres>>>::new();
-    let entries = std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?;
-    for entry in entries {
-        let path = entry?.path();
-        let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
-        let Some(stem) = name.strip_suffix("_targets") else { continue };
-        let Some((camera, frame)) = stem.strip_prefix("cam").and_then(|r| r.split_once('.')) else { continue };
-        let (Ok(camera), Ok(frame)) = (camera.parse::<usize>(), frame.parse::<u32>()) else { continue };
-        if camera == 0 || camera > cameras.len() {
-            bail!("{}: camera {camera}, but the camera file has {} cameras", path.display(), cameras.len());
-        }
-        let targets = read_targets(&path)?;
-        let markers =
-            targets.iter().map(|t| Centre(t.x, t.y, u16::try_from(t.pixels).unwrap_or(u16::MAX), 0)).collect();
-        frames.entry(frame).or_insert_with(|| vec![None; cameras.len()])[camera - 1] =
-            Some(CameraCentres { status: 0, markers });
+    let mut frames = Vec::new();
+    for (frame, files) in find_targets(dir, cameras.len())? {
+        let cams = files
+            .iter()
+            .map(|file| {
+                let Some(path) = file else { return Ok(None) };
+                let markers = read_targets(path)?
+                    .iter()
+                    .map(|t| Centre(t.x, t.y, u16::try_from(t.pixels).unwrap_or(u16::MAX), 0))
+                    .collect();
+                Ok(Some(CameraCentres { status: 0, markers }))
+            })
+            .collect::<Result<Vec<_>, primas_calib::CameraFileError>>()?;
+        frames.push((frame, cams));
     }
-    if frames.is_empty() {
-        bail!("{}: no OpenPTV targets files (camN.FRAME_targets)", dir.display());
-    }
-    let first = *frames.keys().next().unwrap_or(&0);
+    let first = frames.first().map_or(0, |f| f.0);
     let frames = frames
         .into_iter()
         .map(|(frame, cams)| CentresFrame {

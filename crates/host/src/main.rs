@@ -481,12 +481,14 @@ enum Command {
     },
     /// Points digitized in DLTdv, Argus or easyWand (`pt1_cam1_X, pt1_cam1_Y, …`, NaN where
     /// missing, y up from the bottom row) as a recording, for `calibrate` and `reconstruct`;
-    /// or a folder of OpenPTV detections (`camN.FRAME_targets`), unlabeled.
+    /// or OpenPTV's detections, unlabeled: a folder of `_targets` files (`cam1.10001_targets`,
+    /// any prefix whose last number is the camera), or the project's `parameters/sequence.par`
+    /// (or the project folder) naming them.
     ///
     /// Example: `primas import-points wand_xypts.csv --cameras profile.txt --out wand.mcap`,
     /// `primas import-points img_orig --cameras parameters/ptv.par --out particles.mcap`
     ImportPoints {
-        /// The CSV file, or the folder of `_targets` files.
+        /// The CSV file, the folder of `_targets` files, or OpenPTV's `sequence.par`.
         csv: PathBuf,
         /// A camera file or profile of the same cameras (for each image's height).
         #[arg(long)]
@@ -1149,7 +1151,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::ImportPoints { csv, cameras, rate, out } => {
             let cams = load_any_cameras(&cameras)?;
-            let log = if csv.is_dir() {
+            let log = if csv.is_dir() || csv.file_name().is_some_and(|n| n == "sequence.par") {
                 primas_host::import::read_openptv_targets(&csv, &cams, rate)?
             } else {
                 primas_host::import::read_points_csv(&csv, &cams, rate)?

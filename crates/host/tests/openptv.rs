@@ -113,3 +113,39 @@ fn openptv_targets_reconstruct_through_the_tank() {
         .expect("runs");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("XMIN,YMIN,ZMIN"));
 }
+
+/// The same detections found through a project's `sequence.par` (its bases here the stored
+/// folder's), and the stored project's own `sequence.par`, whose `img/` folder is not in the
+/// data, refused naming the file it looked for.
+#[test]
+fn openptv_targets_import_through_sequence_par() {
+    let Some(seq) = sequence() else { return };
+    let dir = scratch::Scratch::new(&format!("primas-openptv-sequence-{}", std::process::id()));
+    let cameras = seq.join("parameters/ptv.par");
+    std::fs::create_dir_all(dir.join("parameters")).expect("parameters");
+    let folder = seq.join("img_orig");
+    let bases = (1..=4).map(|c| format!("{}/cam{c}.", folder.display())).collect::<Vec<_>>().join("\n");
+    let par = dir.join("parameters/sequence.par");
+    std::fs::write(&par, format!("{bases}\n10001\n10004\n")).expect("sequence.par");
+    let info = |rec: &Path| primas(&["info", rec.to_str().unwrap(), "--json"]);
+    let (by_folder, by_par) = (dir.join("folder.mcap"), dir.join("par.mcap"));
+    for (input, rec) in [(seq.join("img_orig"), &by_folder), (par.clone(), &by_par), (dir.to_path_buf(), &by_par)] {
+        let args = ["import-points", input.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()];
+        let text = primas(&[&args[..], &["--out", rec.to_str().unwrap()]].concat());
+        assert!(text.contains("wrote 4 frames of 4 cameras"), "{input:?}: {text}");
+    }
+    let (a, b) = (info(&by_folder), info(&by_par));
+    let field = |t: &str, key: &str| {
+        t.split(&format!("\"{key}\":")).nth(1).map(|r| r.split([',', '}']).next().unwrap_or("").to_string())
+    };
+    for key in ["markers_per_frame", "packets", "frames"] {
+        assert!(field(&a, key).is_some() && field(&a, key) == field(&b, key), "{key}: {a}\n{b}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["import-points", seq.join("parameters/sequence.par").to_str().unwrap()])
+        .args(["--cameras", cameras.to_str().unwrap(), "--out", dir.join("x.mcap").to_str().unwrap()])
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("img/cam1.10001_targets"), "{err}");
+}

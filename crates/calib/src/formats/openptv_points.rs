@@ -8,7 +8,7 @@
 //! K's `_targets`, −1 where that camera has none).
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::number_named_by;
 use crate::camera::Vec3;
@@ -111,6 +111,147 @@ pub fn targets(path: &Path, text: &str) -> Result<Vec<Target>, CameraFileError> 
         .collect()
 }
 
+/// One frame of a sequence's detections: its number and, per camera, its `_targets` file
+/// (`None`: that camera has none for the frame).
+pub type TargetsFrame = (u32, Vec<Option<PathBuf>>);
+
+/// Where a sequence's `_targets` files are, frame by frame (ascending) for `cameras` cameras,
+/// as OpenPTV names them: `{base}{frame}_targets` (liboptv's `read_targets`).
+///
+/// `path` is one of:
+/// - the project's `parameters/sequence.par`, or the project folder holding it: its first
+///   `cameras` lines are the cameras' bases (relative to the project, such as `img/cam1.`),
+///   then the first and last frame;
+/// - a folder of `_targets` files, each named by a camera's prefix and the frame's number,
+///   the prefix's last number its camera, counted from 1 (`cam1.`, `Cam2_`, `img/c3-`) or from
+///   0. Prefixes that do not tell their cameras apart so (`left.`, `right.`) are an error
+///   naming them: `sequence.par` says which is which.
+///
+/// Frames with no file at all are left out.
+pub fn find_targets(path: &Path, cameras: usize) -> Result<Vec<TargetsFrame>, CameraFileError> {
+    if path.file_name().is_some_and(|n| n == "sequence.par") {
+        let project = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+        return targets_of_sequence(path, project, cameras);
+    }
+    let par = path.join("parameters").join("sequence.par");
+    if par.is_file() {
+        return targets_of_sequence(&par, path, cameras);
+    }
+    targets_in_folder(path, cameras)
+}
+
+/// [`find_targets`] from `sequence.par`.
+fn targets_of_sequence(par: &Path, project: &Path, cameras: usize) -> Result<Vec<TargetsFrame>, CameraFileError> {
+    let text = std::fs::read_to_string(par).map_err(|e| CameraFileError::new(par, None, e.to_string()))?;
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    if lines.len() < cameras + 2 {
+        return Err(CameraFileError::new(
+            par,
+            None,
+            format!("{} lines; {cameras} cameras' bases and the first and last frame expected", lines.len()),
+        ));
+    }
+    let frame = |i: usize, what: &str| {
+        lines[i].parse::<u32>().map_err(|_| {
+            CameraFileError::new(
+                par,
+                Some(format!("line {} ({what})", i + 1)),
+                format!("{:?} is not a frame", lines[i]),
+            )
+        })
+    };
+    let (first, last) = (frame(cameras, "first frame")?, frame(cameras + 1, "last frame")?);
+    if last < first {
+        return Err(CameraFileError::new(par, None, format!("the last frame {last} is before the first {first}")));
+    }
+    let bases = &lines[..cameras];
+    let frames: Vec<TargetsFrame> = (first..=last)
+        .map(|f| {
+            let files = bases.iter().map(|b| Some(project.join(format!("{b}{f}_targets"))).filter(|p| p.is_file()));
+            (f, files.collect::<Vec<_>>())
+        })
+        .filter(|(_, files)| files.iter().any(Option::is_some))
+        .collect();
+    if frames.is_empty() {
+        let expected = project.join(format!("{}{first}_targets", bases.first().copied().unwrap_or("")));
+        return Err(CameraFileError::new(
+            par,
+            None,
+            format!(
+                "none of its {} frames' _targets files exist (the first: {})",
+                last - first + 1,
+                expected.display()
+            ),
+        ));
+    }
+    Ok(frames)
+}
+
+/// [`find_targets`] in a folder of `_targets` files.
+fn targets_in_folder(dir: &Path, cameras: usize) -> Result<Vec<TargetsFrame>, CameraFileError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| CameraFileError::new(dir, None, e.to_string()))?;
+    // (prefix, frame, path) of each file named PREFIX FRAME _targets.
+    let mut files = Vec::new();
+    for entry in entries {
+        let path = entry.map_err(|e| CameraFileError::new(dir, None, e.to_string()))?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
+        let Some(stem) = name.strip_suffix("_targets") else { continue };
+        let prefix = stem.trim_end_matches(|c: char| c.is_ascii_digit());
+        let (Ok(frame), false) = (stem[prefix.len()..].parse::<u32>(), prefix.is_empty()) else { continue };
+        files.push((prefix.to_string(), frame, path));
+    }
+    if files.is_empty() {
+        return Err(CameraFileError::new(
+            dir,
+            None,
+            "no OpenPTV _targets files (PREFIX FRAME _targets, such as cam1.10001_targets), and no parameters/sequence.par",
+        ));
+    }
+    let mut prefixes: Vec<String> = files.iter().map(|(p, _, _)| p.clone()).collect();
+    prefixes.sort_unstable();
+    prefixes.dedup();
+    let camera_of = cameras_of_prefixes(&prefixes, cameras).ok_or_else(|| {
+        CameraFileError::new(
+            dir,
+            None,
+            format!(
+                "_targets files of {} prefixes ({}) for {cameras} cameras: which is which camera cannot be told \
+                 (a prefix's last number is its camera, from 1); give the project's parameters/sequence.par",
+                prefixes.len(),
+                prefixes.join(", ")
+            ),
+        )
+    })?;
+    let mut frames = std::collections::BTreeMap::<u32, Vec<Option<PathBuf>>>::new();
+    for (prefix, frame, path) in files {
+        let camera = camera_of[prefixes.binary_search(&prefix).unwrap_or(0)];
+        frames.entry(frame).or_insert_with(|| vec![None; cameras])[camera] = Some(path);
+    }
+    Ok(frames.into_iter().collect())
+}
+
+/// Each prefix's camera (index from 0): its last number, counted from 1 or from 0; `None`
+/// when the numbers do not tell the prefixes apart within `cameras`.
+fn cameras_of_prefixes(prefixes: &[String], cameras: usize) -> Option<Vec<usize>> {
+    let last_number = |p: &str| -> Option<usize> {
+        let end = p.rfind(|c: char| c.is_ascii_digit())? + 1;
+        let start = p[..end].rfind(|c: char| !c.is_ascii_digit()).map_or(0, |i| i + 1);
+        p[start..end].parse().ok()
+    };
+    let numbers: Vec<usize> = prefixes.iter().map(|p| last_number(p)).collect::<Option<_>>()?;
+    let mut distinct = numbers.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    if distinct.len() != numbers.len() {
+        return None;
+    }
+    if numbers.iter().all(|&n| (1..=cameras).contains(&n)) {
+        Some(numbers.iter().map(|n| n - 1).collect())
+    } else {
+        numbers.iter().all(|&n| n < cameras).then_some(numbers)
+    }
+}
+
 /// Reads an `rt_is` file.
 pub fn read_rt_is(path: &Path) -> Result<Vec<CorrespondedPoint>, CameraFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
@@ -188,6 +329,95 @@ mod tests {
         assert!(read_rt_is(&short).expect_err("count").to_string().contains("says 3 rows"));
         let index = scratch("rt_is.4", "1\n 1 1.0 2.0 3.0 4 -2\n");
         assert!(read_rt_is(&index).expect_err("-2").to_string().contains("not a target index"));
+    }
+
+    /// A folder of its own, removed when dropped.
+    struct Folder(PathBuf);
+
+    impl Drop for Folder {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    impl std::ops::Deref for Folder {
+        type Target = Path;
+        fn deref(&self) -> &Path {
+            &self.0
+        }
+    }
+
+    /// A folder of empty `_targets` files named `names`.
+    fn targets_folder(case: &str, names: &[&str]) -> Folder {
+        let dir = std::env::temp_dir().join(format!("primas-openptv-targets-{case}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        for name in names {
+            std::fs::write(dir.join(name), "0\n").expect("write");
+        }
+        Folder(dir)
+    }
+
+    /// Which camera each frame's file is: `(frame, [file name or "-"])`.
+    fn layout(frames: &[TargetsFrame]) -> Vec<(u32, Vec<String>)> {
+        let name = |f: &Option<PathBuf>| {
+            f.as_ref().and_then(|p| p.file_name()).map_or("-".into(), |n| n.to_string_lossy().to_string())
+        };
+        frames.iter().map(|(frame, files)| (*frame, files.iter().map(name).collect())).collect()
+    }
+
+    #[test]
+    fn targets_files_are_found_by_any_prefix_that_numbers_the_camera() {
+        // OpenPTV's own naming, and others': capitals, underscores, numbers from 0, leading zeros
+        // in the frame, a camera missing a frame, files that are not targets.
+        let dir =
+            targets_folder("own", &["cam1.10001_targets", "cam2.10001_targets", "cam2.10002_targets", "cam1.10002"]);
+        let found = find_targets(&dir, 2).expect("found");
+        assert_eq!(
+            layout(&found),
+            vec![
+                (10001, vec!["cam1.10001_targets".to_string(), "cam2.10001_targets".to_string()]),
+                (10002, vec!["-".to_string(), "cam2.10002_targets".to_string()])
+            ]
+        );
+        let dir = targets_folder("capitals", &["Cam3_0007_targets", "Cam1_0007_targets"]);
+        let found = find_targets(&dir, 3).expect("found");
+        assert_eq!(layout(&found), vec![(7, vec!["Cam1_0007_targets".into(), "-".into(), "Cam3_0007_targets".into()])]);
+        let dir = targets_folder("from0", &["c0-5_targets", "c1-5_targets"]);
+        assert_eq!(layout(&find_targets(&dir, 2).expect("found"))[0].1, vec!["c0-5_targets", "c1-5_targets"]);
+        // Cameras that cannot be told apart, or more than the camera file has, are named.
+        let dir = targets_folder("unnumbered", &["left.1_targets", "right.1_targets"]);
+        let e = find_targets(&dir, 2).expect_err("no numbers").to_string();
+        assert!(e.contains("left., right.") && e.contains("sequence.par"), "{e}");
+        let dir = targets_folder("five", &["cam1.1_targets", "cam5.1_targets"]);
+        assert!(find_targets(&dir, 4).expect_err("camera 5 of 4").to_string().contains("2 prefixes"));
+        let dir = targets_folder("none", &["notes.txt"]);
+        assert!(find_targets(&dir, 4).expect_err("empty").to_string().contains("no OpenPTV _targets files"));
+    }
+
+    #[test]
+    fn targets_files_are_found_through_sequence_par() {
+        // The project's bases need not number their cameras; frames without a file are left out.
+        let project = targets_folder("project", &[]);
+        std::fs::create_dir_all(project.join("img")).expect("img");
+        std::fs::create_dir_all(project.join("parameters")).expect("parameters");
+        for name in ["img/left.20_targets", "img/right.20_targets", "img/right.22_targets"] {
+            std::fs::write(project.join(name), "0\n").expect("write");
+        }
+        let par = project.join("parameters/sequence.par");
+        std::fs::write(&par, "img/left.\nimg/right.\n20\n22\n").expect("write");
+        let expected = vec![
+            (20, vec!["left.20_targets".to_string(), "right.20_targets".to_string()]),
+            (22, vec!["-".to_string(), "right.22_targets".to_string()]),
+        ];
+        assert_eq!(layout(&find_targets(&par, 2).expect("by the file")), expected);
+        assert_eq!(layout(&find_targets(&project, 2).expect("by the project")), expected);
+        std::fs::write(&par, "img/left.\nimg/right.\n20\n").expect("write");
+        assert!(find_targets(&par, 2).expect_err("short").to_string().contains("3 lines"));
+        std::fs::write(&par, "img/left.\nimg/right.\n20\nlast\n").expect("write");
+        assert_eq!(find_targets(&par, 2).expect_err("frame").field.as_deref(), Some("line 4 (last frame)"));
+        std::fs::write(&par, "img/up.\nimg/down.\n20\n22\n").expect("write");
+        assert!(find_targets(&par, 2).expect_err("no files").to_string().contains("img/up.20_targets"));
     }
 
     #[test]
