@@ -10,7 +10,7 @@
 //! * [`tracks`]: reconstruction (`reconstruct`), exports (`export`), `info`.
 //! * [`live`], [`qtm`]: `record --live`: reconstruction as frames arrive, served over the
 //!   Qualisys real-time protocol.
-//! * [`c3d`]: the C3D writer.
+//! * [`c3d`]: the C3D writer; [`openptv`]: tracks as OpenPTV's results (`export --format openptv`).
 //! * [`demo`]: the whole chain on the simulated rig (`demo`).
 
 pub mod c3d;
@@ -26,6 +26,7 @@ pub mod live;
 pub mod log;
 pub mod mcap_check;
 pub mod net;
+pub mod openptv;
 pub mod qtm;
 pub mod record;
 pub mod report;

@@ -428,9 +428,11 @@ enum Command {
         #[arg(long, requires = "particles", value_name = "FRAMES", num_args = 0..=1, default_missing_value = "1")]
         bridge_gaps: Option<usize>,
     },
-    /// Export a track file to C3D, TRC (OpenSim) or CSV.
+    /// Export a track file to C3D, TRC (OpenSim), CSV, or OpenPTV's results (`rt_is` and
+    /// `ptv_is` per frame in a folder).
     ///
-    /// Example: `primas export walk-tracks.mcap --format c3d --out walk.c3d`
+    /// Example: `primas export walk-tracks.mcap --format c3d --out walk.c3d`,
+    /// `primas export particles-tracks.mcap --format openptv --out res`
     Export {
         tracks: PathBuf,
         #[arg(long, value_enum)]
@@ -1066,6 +1068,23 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Export { tracks, format, out, fill_gaps } => {
+            if format == Format::Openptv {
+                if fill_gaps.is_some() {
+                    bail!(
+                        "--fill-gaps: OpenPTV's results hold the points as tracked; export CSV, TRC or C3D to fill gaps"
+                    );
+                }
+                let done = primas_host::openptv::export(&tracks, &out)?;
+                println!(
+                    "exported {} frames ({} points, {} with their targets, {} links to the next frame) as OpenPTV's rt_is and ptv_is to {}",
+                    done.frames,
+                    done.points,
+                    done.with_targets,
+                    done.links,
+                    out.display()
+                );
+                return Ok(());
+            }
             if fill_gaps.is_none() && format != Format::Bodies {
                 // Streamed: files of any length in memory that grows with the columns.
                 let done = primas_host::tracks::export_file(&tracks, format, &out)?;

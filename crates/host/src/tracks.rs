@@ -60,6 +60,7 @@ pub fn tracked_markers(report: &primas_recon::FrameReport) -> Vec<TrackedMarker>
                 rms_px: t.rms_px,
                 cameras: t.views,
                 label: None,
+                views: Vec::new(),
             }
         })
         .collect()
@@ -72,7 +73,8 @@ fn particle_markers(points: &[Point], tracks: &[u64]) -> Vec<TrackedMarker> {
         .zip(tracks)
         .map(|(p, &track)| {
             let t = &p.triangulated;
-            TrackedMarker { track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views, label: None }
+            let views = p.views.iter().map(|&(c, k)| [c, k].map(|i| u32::try_from(i).unwrap_or(u32::MAX))).collect();
+            TrackedMarker { track, position: t.position.into(), rms_px: t.rms_px, cameras: t.views, label: None, views }
         })
         .collect()
 }
@@ -805,6 +807,9 @@ pub enum Format {
     /// Rigid-body poses of a labelled file (`primas label`), one row per body per frame:
     /// position, quaternion, Euler angles (x, y, z body axes), RMS, markers, SDs.
     Bodies,
+    /// OpenPTV's results, `rt_is.FRAME` and `ptv_is.FRAME` per frame in the folder `--out`
+    /// (millimetres; [`crate::openptv`]).
+    Openptv,
 }
 
 /// Writes `t` to `out` in `format` (for [`Format::Bodies`] use [`crate::labels::bodies_csv`]).
@@ -831,8 +836,10 @@ pub struct ExportSummary {
 /// Exports a track file as it is read, in two passes (the columns, then the rows), in
 /// memory that grows with the columns, not the frames: for recordings of any length.
 pub fn export_file(tracks: &Path, format: Format, out: &Path) -> Result<ExportSummary> {
-    if format == Format::Bodies {
-        bail!("rigid-body poses are not trajectories: export them from the log");
+    match format {
+        Format::Bodies => bail!("rigid-body poses are not trajectories: export them from the log"),
+        Format::Openptv => bail!("OpenPTV's results are a folder of files per frame: crate::openptv::export"),
+        _ => {}
     }
     let mut reader = log::LogReader::open(tracks)?;
     let mut layout = Layout::default();
@@ -909,6 +916,7 @@ impl<W: std::io::Write> Exporter<W> {
             Format::Trc => trc_header(&sheet, path).into_bytes(),
             Format::Csv => b"frame,time_s,track,x_m,y_m,z_m,rms_px,label\n".to_vec(),
             Format::Bodies => bail!("rigid-body poses are not trajectories: export them from the log"),
+            Format::Openptv => bail!("OpenPTV's results are a folder of files per frame: crate::openptv::export"),
         };
         out.write_all(&header).with_context(|| format!("writing {}", path.display()))?;
         Ok(Exporter { format, sheet, out, rows: 0, first_frame: None, bytes: header.len(), line: String::new() })
@@ -959,7 +967,7 @@ impl<W: std::io::Write> Exporter<W> {
                 self.out.write_all(&bytes)?;
                 self.bytes += bytes.len();
             }
-            Format::Bodies => {}
+            Format::Bodies | Format::Openptv => {}
         }
         self.out.write_all(self.line.as_bytes())?;
         self.bytes += self.line.len();
@@ -1168,8 +1176,22 @@ mod tests {
     #[test]
     fn scene_updates_are_the_bytes_of_the_map() {
         let markers = [
-            TrackedMarker { track: 7, position: [0.1, -0.25, 1.5], rms_px: 0.02, cameras: 3, label: None },
-            TrackedMarker { track: 9, position: [1.0, 2.0, 3.0], rms_px: 0.1, cameras: 5, label: Some("LASI".into()) },
+            TrackedMarker {
+                track: 7,
+                position: [0.1, -0.25, 1.5],
+                rms_px: 0.02,
+                cameras: 3,
+                label: None,
+                views: vec![],
+            },
+            TrackedMarker {
+                track: 9,
+                position: [1.0, 2.0, 3.0],
+                rms_px: 0.1,
+                cameras: 5,
+                label: Some("LASI".into()),
+                views: vec![],
+            },
         ];
         let time = Time::from_us(1_500_002);
         let pose = |p: &[f64; 3]| serde_json::json!({"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});

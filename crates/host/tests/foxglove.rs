@@ -95,7 +95,14 @@ fn a_foxglove_client_sees_the_topics_and_receives_markers() {
         received: Instant::now(),
         points: vec![(
             0,
-            TrackedMarker { track: 42, position: [0.1, 0.2, 0.3], rms_px: 0.05, cameras: 4, label: None },
+            TrackedMarker {
+                track: 42,
+                position: [0.1, 0.2, 0.3],
+                rms_px: 0.05,
+                cameras: 4,
+                label: None,
+                views: vec![],
+            },
         )],
         bodies: Vec::new(),
         centres: vec![Some(CameraCentres { status: 0, markers: vec![Centre(10.0, 20.0, 12, 0)] }); 6],

@@ -196,6 +196,7 @@ fn labelled_tracks() -> PathBuf {
                 rms_px: 0.1 + m as f64 * 0.01,
                 cameras: 3,
                 label: (m < 3).then(|| ["LASI", "RASI", "SACR"][m as usize].to_string()),
+                views: vec![],
             })
             .collect();
         let frame = PointsFrame { frame: f + 1000, timestamp_us: u64::from(f) * 10_000, points };

@@ -86,6 +86,7 @@ fn openptv_targets_reconstruct_through_the_tank() {
     }
     println!("particles: {points} points, {links} links on {} tracks", by_track.len());
     assert!(points >= 3_600 && links >= 500, "{points} points, {links} links");
+    exported_as_openptv_results(&seq, &particles, &dir.join("res"), points, links);
     // Gaps bridged: a count of frames, one when none is given; a count that is no number is
     // refused by name.
     for gaps in [&["--bridge-gaps", "3"][..], &["--bridge-gaps"][..]] {
@@ -148,4 +149,43 @@ fn openptv_targets_import_through_sequence_par() {
         .expect("runs");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("img/cam1.10001_targets"), "{err}");
+}
+
+/// The particles exported as OpenPTV's results: every point in `rt_is` with the targets it
+/// was made from (rows of the stored `_targets`), as many of OpenPTV's own stored `rt_is`
+/// rows made again as the search makes, and `ptv_is`' links each other's mirror.
+fn exported_as_openptv_results(seq: &Path, tracks: &Path, res: &Path, points: usize, links: usize) {
+    use primas_calib::formats::openptv_points::{read_ptv_is, read_rt_is, read_targets};
+    let text = primas(&["export", tracks.to_str().unwrap(), "--format", "openptv", "--out", res.to_str().unwrap()]);
+    println!("{text}");
+    assert!(
+        text.contains(&format!("exported 4 frames ({points} points, {points} with their targets, {links} links")),
+        "{text}"
+    );
+    let mut same_rows = Vec::new();
+    for frame in 10001..=10004 {
+        let ours = read_rt_is(&res.join(format!("rt_is.{frame}"))).expect("our rt_is");
+        let stored = read_rt_is(&seq.join(format!("res_orig/rt_is.{frame}"))).expect("stored rt_is");
+        let counts: Vec<usize> = (1..=4)
+            .map(|c| read_targets(&seq.join(format!("img_orig/cam{c}.{frame}_targets"))).expect("targets").len())
+            .collect();
+        for p in &ours {
+            assert!(p.targets.iter().filter(|t| t.is_some()).count() >= 2, "frame {frame}: {p:?}");
+            assert!(p.targets.iter().zip(&counts).all(|(t, &n)| t.is_none_or(|t| t < n)), "frame {frame}: {p:?}");
+        }
+        let stored_rows: std::collections::HashSet<&Vec<Option<usize>>> = stored.iter().map(|p| &p.targets).collect();
+        same_rows.push(ours.iter().filter(|p| stored_rows.contains(&p.targets)).count());
+        // Each link to the next frame is that frame's link back.
+        let (here, after) = (read_ptv_is(&res.join(format!("ptv_is.{frame}"))).expect("ptv_is"), frame + 1);
+        assert_eq!(here.len(), ours.len());
+        if let Ok(next) = read_ptv_is(&res.join(format!("ptv_is.{after}"))) {
+            for (i, p) in here.iter().enumerate() {
+                if let Some(j) = p.next {
+                    assert_eq!(next[j].prev, Some(i), "frame {frame}, particle {i}");
+                }
+            }
+        }
+    }
+    println!("OpenPTV's stored rt_is rows made again with the same targets: {same_rows:?}");
+    assert!(same_rows.iter().all(|&n| n >= 200), "{same_rows:?}");
 }

@@ -1,11 +1,14 @@
-//! OpenPTV's per-frame point files, both ways: a camera's detections (`camN.FRAME_targets`)
-//! and the frame's 3D correspondences (`rt_is.FRAME`), so that a project can move between
-//! OpenPTV and primas at any step.
+//! OpenPTV's per-frame point files, both ways: a camera's detections (`camN.FRAME_targets`),
+//! the frame's 3D correspondences (`rt_is.FRAME`) and its particles' links to the frames
+//! before and after (`ptv_is.FRAME`), so that a project can move between OpenPTV and primas
+//! at any step.
 //!
 //! `_targets`: a count, then one line per target `pnr x y n nx ny sum_grey tnr` (pixels,
 //! OpenPTV's image coordinates, which are ours: column, row from the top-left pixel's centre).
 //! `rt_is`: a count, then `id X Y Z t1 … tC` per point (mm; `tK` the target's index in camera
-//! K's `_targets`, −1 where that camera has none).
+//! K's `_targets`, −1 where that camera has none). `ptv_is`: a count, then `prev next X Y Z`
+//! per point, in the order of the same frame's `rt_is` (the indices of its particle in the
+//! previous and the next frame's files; −1 and −2: none).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -301,6 +304,63 @@ pub fn write_rt_is(path: &Path, points: &[CorrespondedPoint]) -> Result<(), Came
     write_atomically(path, &text)
 }
 
+/// One particle of a `ptv_is` file (OpenPTV's tracking result): its links, as indices into
+/// the previous and the next frame's lists (`None`: no link), and its position, mm.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkedParticle {
+    /// Its index in the previous frame's file.
+    pub prev: Option<usize>,
+    /// Its index in the next frame's file.
+    pub next: Option<usize>,
+    /// Position, mm.
+    pub position_mm: Vec3,
+}
+
+/// Writes a `ptv_is` file as OpenPTV's tracker does (liboptv's `write_path_frame`): a count,
+/// then `prev next X Y Z` per particle (mm, 3 decimals), −1 where there is no previous and −2
+/// where there is no next.
+pub fn write_ptv_is(path: &Path, particles: &[LinkedParticle]) -> Result<(), CameraFileError> {
+    let mut text = String::new();
+    let _ = writeln!(text, "{}", particles.len());
+    for p in particles {
+        let (prev, next) = (p.prev.map_or(-1, |i| i as i64), p.next.map_or(-2, |i| i as i64));
+        let x = &p.position_mm;
+        let _ = writeln!(text, "{prev:4} {next:4} {:10.3} {:10.3} {:10.3}", x.x, x.y, x.z);
+    }
+    write_atomically(path, &text)
+}
+
+/// Reads a `ptv_is` file (any negative link is none).
+pub fn read_ptv_is(path: &Path) -> Result<Vec<LinkedParticle>, CameraFileError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
+    rows(path, &text)?
+        .into_iter()
+        .map(|(line, v)| {
+            if v.len() != 5 {
+                return Err(CameraFileError::new(
+                    path,
+                    Some(format!("line {line}")),
+                    format!("{} columns, 5 expected (prev next X Y Z)", v.len()),
+                ));
+            }
+            let at = |k: usize| format!("line {line}, column {}", k + 1);
+            let value = |k: usize| number_named_by(v[k], path, || at(k));
+            let link = |k: usize| -> Result<Option<usize>, CameraFileError> {
+                let x = value(k)?;
+                if x.fract() != 0.0 || x.abs() >= 1e9 {
+                    return Err(CameraFileError::new(path, Some(at(k)), format!("{x} is not an index")));
+                }
+                Ok((x >= 0.0).then_some(x as usize))
+            };
+            Ok(LinkedParticle {
+                prev: link(0)?,
+                next: link(1)?,
+                position_mm: Vec3::new(value(2)?, value(3)?, value(4)?),
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -418,6 +478,23 @@ mod tests {
         assert_eq!(find_targets(&par, 2).expect_err("frame").field.as_deref(), Some("line 4 (last frame)"));
         std::fs::write(&par, "img/up.\nimg/down.\n20\n22\n").expect("write");
         assert!(find_targets(&par, 2).expect_err("no files").to_string().contains("img/up.20_targets"));
+    }
+
+    #[test]
+    fn ptv_is_round_trips_as_openptv_writes_it_and_bad_rows_say_where() {
+        let particles = vec![
+            LinkedParticle { prev: None, next: Some(3), position_mm: Vec3::new(1.5, -2.25, 30.125) },
+            LinkedParticle { prev: Some(0), next: None, position_mm: Vec3::new(0.0, 0.0, 0.0) },
+        ];
+        let p = scratch("ptv_is.1", "");
+        write_ptv_is(&p, &particles).expect("write");
+        let text = std::fs::read_to_string(&p).expect("read");
+        assert_eq!(text, "2\n  -1    3      1.500     -2.250     30.125\n   0   -2      0.000      0.000      0.000\n");
+        assert_eq!(read_ptv_is(&p).expect("read"), particles);
+        let bad = scratch("ptv_is.2", "1\n 0 1.5 1 2 3\n");
+        assert_eq!(read_ptv_is(&bad).expect_err("1.5").field.as_deref(), Some("line 2, column 2"));
+        let short = scratch("ptv_is.3", "1\n 0 1 2 3\n");
+        assert!(read_ptv_is(&short).expect_err("columns").to_string().contains("5 expected"));
     }
 
     #[test]

@@ -84,7 +84,7 @@ pub const CAMERAS_SCHEMA: Schema = Schema {
 };
 pub const POINTS_SCHEMA: Schema = Schema {
     name: "primas.Points",
-    json_schema: r#"{"type":"object","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"track":{"type":"integer"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"rms_px":{"type":"number"},"cameras":{"type":"integer"},"label":{"type":"string","description":"the marker's name, once labelled"}}}}}}"#,
+    json_schema: r#"{"type":"object","properties":{"frame":{"type":"integer"},"timestamp_us":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"track":{"type":"integer"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"rms_px":{"type":"number"},"cameras":{"type":"integer"},"label":{"type":"string","description":"the marker's name, once labelled"},"views":{"type":"array","description":"particles: the centres it was made from, [camera, index in the camera's packet]","items":{"type":"array","items":{"type":"integer"},"minItems":2,"maxItems":2}}}}}}}"#,
 };
 pub const BODIES_SCHEMA: Schema = Schema {
     name: "primas.Bodies",
@@ -201,6 +201,10 @@ pub struct TrackedMarker {
     /// The marker's name, once labelled (`primas label`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<String>,
+    /// The centres it was made from, `[camera, index in that camera's packet]`: kept for
+    /// particles (`reconstruct --particles`), whose OpenPTV results list them (`rt_is`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub views: Vec<[u32; 2]>,
 }
 
 /// One rigid body's pose in a frame.

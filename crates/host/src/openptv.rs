@@ -1,0 +1,121 @@
+//! A track file as OpenPTV's results: per frame `rt_is.FRAME` (the points and the targets
+//! each was made from) and `ptv_is.FRAME` (each point's links to the frames before and
+//! after), so that OpenPTV's tools and the analyses written for them read primas' tracks.
+//!
+//! Positions go from the camera file's metres to OpenPTV's millimetres. Particles
+//! (`reconstruct --particles`) keep the centres they were made from, so their `rt_is` lists
+//! each camera's target (the centre's index in that camera's packet: for a recording
+//! imported from OpenPTV's `_targets`, its row in that file); other track files keep only
+//! how many cameras saw a point, and their targets are −1. A link joins a track's points in
+//! consecutive frames, as OpenPTV's tracker links them.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use primas_calib::Vec3;
+use primas_calib::formats::openptv_points::{CorrespondedPoint, LinkedParticle, write_ptv_is, write_rt_is};
+
+use crate::log::{self, PointsFrame};
+
+/// Targets a row of `rt_is` has at least: OpenPTV reads four.
+const OPENPTV_CAMERAS: usize = 4;
+/// Cameras beyond which a point's view is taken for a damaged file.
+const MAX_CAMERAS: usize = 1024;
+
+/// What [`export`] wrote.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OpenptvExport {
+    /// Frames, each an `rt_is` and a `ptv_is` file.
+    pub frames: usize,
+    /// Points over all frames.
+    pub points: usize,
+    /// Links to the next frame over all frames.
+    pub links: usize,
+    /// Points whose targets are listed (particles).
+    pub with_targets: usize,
+}
+
+/// Writes `tracks`' frames as OpenPTV's `rt_is.FRAME` and `ptv_is.FRAME` in the folder
+/// `dir` (made if missing), reading the file once, three frames at a time.
+pub fn export(tracks: &Path, dir: &Path) -> Result<OpenptvExport> {
+    std::fs::create_dir_all(dir).with_context(|| format!("making {}", dir.display()))?;
+    let mut reader = log::LogReader::open(tracks)?;
+    let mut cameras = 0;
+    let (mut before, mut held): (Option<PointsFrame>, Option<PointsFrame>) = (None, None);
+    let mut done = OpenptvExport::default();
+    while let Some(entry) = reader.next_entry()? {
+        match entry {
+            log::Entry::Points(next) => {
+                if let Some(frame) = held.take() {
+                    write_frame(dir, before.as_ref(), &frame, Some(&next), cameras, &mut done)?;
+                    before = Some(frame);
+                }
+                held = Some(next);
+            }
+            log::Entry::Stream(s) => cameras = cameras.max(s.cameras.len()),
+            log::Entry::Cameras(c) => cameras = cameras.max(c.len()),
+            _ => {}
+        }
+    }
+    let Some(last) = held else {
+        anyhow::bail!(
+            "{}: no reconstructed points (topic {}); make a track file with `primas reconstruct`",
+            tracks.display(),
+            log::TOPIC_POINTS
+        );
+    };
+    write_frame(dir, before.as_ref(), &last, None, cameras, &mut done)?;
+    Ok(done)
+}
+
+/// One frame's two files; `before` and `after` are the neighbouring frames in the file
+/// (linked only when they are the frames just before and just after).
+fn write_frame(
+    dir: &Path,
+    before: Option<&PointsFrame>,
+    frame: &PointsFrame,
+    after: Option<&PointsFrame>,
+    cameras: usize,
+    done: &mut OpenptvExport,
+) -> Result<()> {
+    let index_of = |f: Option<&PointsFrame>, number: Option<u32>| -> HashMap<u64, usize> {
+        f.filter(|f| Some(f.frame) == number)
+            .map(|f| f.points.iter().enumerate().map(|(i, p)| (p.track, i)).collect())
+            .unwrap_or_default()
+    };
+    let previous = index_of(before, frame.frame.checked_sub(1));
+    let next = index_of(after, frame.frame.checked_add(1));
+    let columns = frame.points.iter().flat_map(|p| &p.views).map(|v| v[0] as usize + 1).max().unwrap_or(0);
+    if columns > MAX_CAMERAS {
+        anyhow::bail!(
+            "frame {}: a point's centre is in camera {}, more cameras than any rig",
+            frame.frame,
+            columns - 1
+        );
+    }
+    let columns = columns.max(cameras).max(OPENPTV_CAMERAS);
+    let mm = |p: &[f64; 3]| Vec3::new(p[0], p[1], p[2]) * 1000.0;
+    let mut corresponded = Vec::with_capacity(frame.points.len());
+    let mut linked = Vec::with_capacity(frame.points.len());
+    for (i, p) in frame.points.iter().enumerate() {
+        let mut targets = vec![None; columns];
+        for v in &p.views {
+            targets[v[0] as usize] = Some(v[1] as usize);
+        }
+        done.with_targets += usize::from(!p.views.is_empty());
+        corresponded.push(CorrespondedPoint { id: i as i64 + 1, position_mm: mm(&p.position), targets });
+        let link = LinkedParticle {
+            prev: previous.get(&p.track).copied(),
+            next: next.get(&p.track).copied(),
+            position_mm: mm(&p.position),
+        };
+        done.links += usize::from(link.next.is_some());
+        linked.push(link);
+    }
+    write_rt_is(&dir.join(format!("rt_is.{}", frame.frame)), &corresponded)?;
+    write_ptv_is(&dir.join(format!("ptv_is.{}", frame.frame)), &linked)?;
+    done.frames += 1;
+    done.points += frame.points.len();
+    Ok(())
+}
