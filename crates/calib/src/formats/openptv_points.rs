@@ -119,7 +119,8 @@ pub fn targets(path: &Path, text: &str) -> Result<Vec<Target>, CameraFileError> 
 pub type TargetsFrame = (u32, Vec<Option<PathBuf>>);
 
 /// Where a sequence's `_targets` files are, frame by frame (ascending) for `cameras` cameras,
-/// as OpenPTV names them: `{base}{frame}_targets` (liboptv's `read_targets`).
+/// as OpenPTV names them: `{base}{frame}_targets`, the frame of at least four digits in
+/// liboptv's `read_targets` (`cam1.0007_targets`), as printed in older versions'.
 ///
 /// `path` is one of:
 /// - the project's `parameters/sequence.par`, or the project folder holding it: its first
@@ -170,7 +171,12 @@ fn targets_of_sequence(par: &Path, project: &Path, cameras: usize) -> Result<Vec
     let bases = &lines[..cameras];
     let frames: Vec<TargetsFrame> = (first..=last)
         .map(|f| {
-            let files = bases.iter().map(|b| Some(project.join(format!("{b}{f}_targets"))).filter(|p| p.is_file()));
+            let files = bases.iter().map(|b| {
+                [format!("{b}{f:04}_targets"), format!("{b}{f}_targets")]
+                    .into_iter()
+                    .map(|n| project.join(n))
+                    .find(|p| p.is_file())
+            });
             (f, files.collect::<Vec<_>>())
         })
         .filter(|(_, files)| files.iter().any(Option::is_some))
@@ -461,13 +467,13 @@ mod tests {
         let project = targets_folder("project", &[]);
         std::fs::create_dir_all(project.join("img")).expect("img");
         std::fs::create_dir_all(project.join("parameters")).expect("parameters");
-        for name in ["img/left.20_targets", "img/right.20_targets", "img/right.22_targets"] {
+        for name in ["img/left.0020_targets", "img/right.20_targets", "img/right.22_targets"] {
             std::fs::write(project.join(name), "0\n").expect("write");
         }
         let par = project.join("parameters/sequence.par");
         std::fs::write(&par, "img/left.\nimg/right.\n20\n22\n").expect("write");
         let expected = vec![
-            (20, vec!["left.20_targets".to_string(), "right.20_targets".to_string()]),
+            (20, vec!["left.0020_targets".to_string(), "right.20_targets".to_string()]),
             (22, vec!["-".to_string(), "right.22_targets".to_string()]),
         ];
         assert_eq!(layout(&find_targets(&par, 2).expect("by the file")), expected);
