@@ -7,7 +7,10 @@ at 500 Hz for the rest: the load is the replays. The recorder prints how long a 
 from the last byte of its packets read to its points sent to a client (median, p99, max) and
 how many frames its live thread skipped; this script adds what the clients received.
 
-Run: python3 benchmarks/live_studio.py [SCENE_FRAMES REPEATS]   (cargo build --release first)
+The replays go out at PACE Hz (500 by default): at a slower pace the two cores keep up, and
+the latency is the pipeline's own rather than a full queue's.
+
+Run: python3 benchmarks/live_studio.py [SCENE_FRAMES REPEATS [PACE]]   (cargo build --release first)
 """
 import os
 import socket
@@ -67,6 +70,7 @@ def client(port, stop, received, k):
 def main():
     scene_frames = int(sys.argv[1]) if len(sys.argv) > 1 else 100
     repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 31
+    pace = int(sys.argv[3]) if len(sys.argv) > 3 else 500
     if not os.path.exists(PRIMAS):
         sys.exit(f"{PRIMAS} missing: run `cargo build --release -p primas-host` first")
     work = tempfile.mkdtemp(prefix="primas-live-studio-")
@@ -80,7 +84,7 @@ def main():
     box = subprocess.Popen(
         [PRIMAS, "simulate", "--scene", "walk", "--people", "4", "--hands", "--cameras", "40", "--rings", "2",
          "--sensor", "modern", "--rate", "500", "--frames", str(scene_frames), "--repeat", str(repeats), "--udp",
-         f"127.0.0.1:{udp}", "--pace", "500", "--truth", os.path.join(work, "box-truth")],
+         f"127.0.0.1:{udp}", "--pace", str(pace), "--truth", os.path.join(work, "box-truth")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     time.sleep(1.0)
     start = time.monotonic()
@@ -107,7 +111,7 @@ def main():
     print(box_out.strip())
     print(out.strip())
     print(f"{CLIENTS} clients received {received} data packets; the box ran {took:.0f} s "
-          f"({scene_frames} frames rendered, then {scene_frames * (repeats - 1)} replayed at 500 Hz)")
+          f"({scene_frames} frames rendered, then {scene_frames * (repeats - 1)} replayed at {pace} Hz)")
     if box.returncode != 0 or recorder.returncode != 0:
         sys.exit(f"the box exited with {box.returncode}, the recorder with {recorder.returncode}")
 
