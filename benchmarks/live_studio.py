@@ -7,8 +7,10 @@ at 500 Hz for the rest: the load is the replays. The recorder prints how long a 
 from the last byte of its packets read to its points sent to a client (median, p99, max) and
 how many frames its live thread skipped; this script adds what the clients received.
 
-The replays go out at PACE Hz (500 by default): at a slower pace the two cores keep up, and
-the latency is the pipeline's own rather than a full queue's.
+The replays go out at up to PACE Hz (500 by default): a box that falls behind its rate (this
+machine's two cores are shared by the box, the recorder and the live thread) goes on at what
+it can, without bursts. At a slower pace the cores keep up, and the latency is the
+pipeline's own rather than a full queue's.
 
 Run: python3 benchmarks/live_studio.py [SCENE_FRAMES REPEATS [PACE]]   (cargo build --release first)
 """
@@ -111,7 +113,9 @@ def main():
     print(box_out.strip())
     print(out.strip())
     print(f"{CLIENTS} clients received {received} data packets; the box ran {took:.0f} s "
-          f"({scene_frames} frames rendered, then {scene_frames * (repeats - 1)} replayed at {pace} Hz)")
+          f"({scene_frames} frames rendered, then {scene_frames * (repeats - 1)} replayed at up to {pace} Hz: "
+          f"{scene_frames * repeats / took:.0f} frames/s over the run; a box behind its rate goes on from then "
+          f"rather than sending its backlog at once)")
     if box.returncode != 0 or recorder.returncode != 0:
         sys.exit(f"the box exited with {box.returncode}, the recorder with {recorder.returncode}")
 

@@ -80,6 +80,10 @@ pub struct SimSettings {
 /// The walkers that fit the box's 3 m floor on its two lanes.
 pub const MAX_PEOPLE: usize = 8;
 
+/// Frames behind its rate a paced box catches up on by sending them at once (a loaded
+/// machine's jitter); further behind, it goes on from now.
+const CATCH_UP_FRAMES: u32 = 4;
+
 /// The box's camera sensor.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -1017,8 +1021,14 @@ pub fn run_on_link_with(
             last_frame = Instant::now();
             if !fast {
                 clock += period;
-                if let Some(wait) = clock.checked_duration_since(Instant::now()) {
+                let now = Instant::now();
+                if let Some(wait) = clock.checked_duration_since(now) {
                     std::thread::sleep(wait);
+                } else if now.duration_since(clock) > CATCH_UP_FRAMES * period {
+                    // Far behind (frames that took long to render): on from now, as a
+                    // camera's next exposure is a period after its last. Catching up sent
+                    // the backlog as one burst, which a real box never does.
+                    clock = now;
                 }
             }
         } else {
