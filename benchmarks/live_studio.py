@@ -100,6 +100,15 @@ def main():
     threads = [threading.Thread(target=client, args=(qtm, stop, received, k), daemon=True) for k in range(CLIENTS)]
     for t in threads:
         t.start()
+    # The box waits for its host: once the recorder has ended, it is given a minute.
+    ended = None
+    while box.poll() is None:
+        if recorder.poll() is not None:
+            ended = ended or time.monotonic()
+            if time.monotonic() - ended > 60:
+                box.kill()
+                break
+        time.sleep(0.2)
     box_out, _ = box.communicate()
     took = time.monotonic() - start
     try:
