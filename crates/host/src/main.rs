@@ -142,7 +142,9 @@ enum Command {
         /// In about one frame in N, send the last camera packet after the next frame's.
         #[arg(long)]
         reorder_every: Option<u64>,
-        /// Send at this many frames a second instead of the scene's rate (load tests).
+        /// Send at up to this many frames a second instead of the scene's rate (load tests).
+        /// Fallen behind by more than 4 frames (rendering is slow), the box goes on from
+        /// then: no burst to catch up, as no real box sends one.
         #[arg(long, value_name = "HZ", conflicts_with = "fast")]
         pace: Option<f64>,
         /// Write what the box sent and injected (frames, packets, corrupted, vanished) here
