@@ -155,7 +155,12 @@ pub fn points_csv(path: &Path, text: &str, cameras: &[primas_calib::Camera], rat
 }
 
 /// The stream of imported points: each camera's image size, `method`, where they came from.
-fn stream_info(cameras: &[primas_calib::Camera], rate_hz: f64, method: &str, source: &Path) -> Result<StreamInfo> {
+pub(crate) fn stream_info(
+    cameras: &[primas_calib::Camera],
+    rate_hz: f64,
+    method: &str,
+    source: &Path,
+) -> Result<StreamInfo> {
     let cameras = cameras
         .iter()
         .map(|c| {

@@ -503,6 +503,23 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// OpenPTV's results (a folder of `rt_is.FRAME`, with `ptv_is.FRAME` where its tracker
+    /// ran) as a track file: metres, each point on the track its links give it, its targets
+    /// kept, for `export`, `label`, `report` and Foxglove.
+    ///
+    /// Example: `primas import-tracks res --cameras parameters/ptv.par --out tracks.mcap`
+    ImportTracks {
+        /// The folder of `rt_is` (and `ptv_is`) files.
+        results: PathBuf,
+        /// The project's cameras (`ptv.par` or any camera file).
+        #[arg(long)]
+        cameras: PathBuf,
+        /// Frame rate, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// What a recording or track file holds.
     ///
     /// Example: `primas info trial.mcap --json`
@@ -1184,6 +1201,24 @@ fn run(cli: Cli) -> Result<()> {
                 "wrote {} frames of {} cameras ({points} points) to {}",
                 log.frames.len(),
                 cams.len(),
+                out.display()
+            );
+            Ok(())
+        }
+        Command::ImportTracks { results, cameras, rate, out } => {
+            let cams = load_any_cameras(&cameras)?;
+            let done = primas_host::openptv::import(&results, &cams, rate, &out)?;
+            println!(
+                "imported {} frames ({} points on {} tracks{}) from {} to {}",
+                done.frames,
+                done.points,
+                done.tracks,
+                if done.unlinked_frames > 0 {
+                    format!("; {} frames without ptv_is, their points unlinked", done.unlinked_frames)
+                } else {
+                    String::new()
+                },
+                results.display(),
                 out.display()
             );
             Ok(())

@@ -8,15 +8,20 @@
 //! imported from OpenPTV's `_targets`, its row in that file); other track files keep only
 //! how many cameras saw a point, and their targets are −1. A link joins a track's points in
 //! consecutive frames, as OpenPTV's tracker links them.
+//!
+//! And back ([`import`]): OpenPTV's results as a track file, each point on the track its
+//! `ptv_is` links give it, for `export`, `label`, `report` and Foxglove.
 
 use std::collections::HashMap;
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use primas_calib::Vec3;
-use primas_calib::formats::openptv_points::{CorrespondedPoint, LinkedParticle, write_ptv_is, write_rt_is};
+use anyhow::{Context, Result, bail};
+use primas_calib::formats::openptv_points::{
+    CorrespondedPoint, LinkedParticle, read_ptv_is, read_rt_is, write_ptv_is, write_rt_is,
+};
+use primas_calib::{Camera, Vec3};
 
-use crate::log::{self, PointsFrame};
+use crate::log::{self, LogWriter, PointsFrame, Time, TrackedMarker};
 
 /// Targets a row of `rt_is` has at least: OpenPTV reads four.
 const OPENPTV_CAMERAS: usize = 4;
@@ -118,4 +123,106 @@ fn write_frame(
     done.frames += 1;
     done.points += frame.points.len();
     Ok(())
+}
+
+/// What [`import`] read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OpenptvImport {
+    /// Frames: `rt_is` files.
+    pub frames: usize,
+    /// Points over all frames.
+    pub points: usize,
+    /// Tracks the links make (a point without a link to the frame before starts one).
+    pub tracks: usize,
+    /// Frames without a `ptv_is` beside their `rt_is` (their points start tracks).
+    pub unlinked_frames: usize,
+}
+
+/// OpenPTV's results in the folder `dir` as a track file at `out`: every `rt_is.FRAME` (mm,
+/// to metres), each point on the track its `ptv_is.FRAME` link to the frame before gives it,
+/// its targets kept as its views; timestamps from the frame numbers at `rate_hz`.
+pub fn import(dir: &Path, cameras: &[Camera], rate_hz: f64, out: &Path) -> Result<OpenptvImport> {
+    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+        bail!("the frame rate {rate_hz} must be a positive number of Hz");
+    }
+    let mut frames: Vec<u32> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("rt_is.")?.parse().ok())
+        .collect();
+    frames.sort_unstable();
+    let Some(&first) = frames.first() else {
+        bail!("{}: no OpenPTV results (rt_is.FRAME files)", dir.display());
+    };
+    let mut writer = LogWriter::create(out)?;
+    let stream = crate::import::stream_info(cameras, rate_hz, "openptv-results", dir)?;
+    log::write_rig(&mut writer, Some(&stream), Some(cameras), 0)?;
+    let mut done = OpenptvImport::default();
+    // The previous frame's number and its points' tracks.
+    let mut before: Option<(u32, Vec<u64>)> = None;
+    for frame in frames {
+        let rt_is = dir.join(format!("rt_is.{frame}"));
+        let points = read_rt_is(&rt_is)?;
+        let ptv_is = dir.join(format!("ptv_is.{frame}"));
+        let links = if ptv_is.is_file() {
+            let links = read_ptv_is(&ptv_is)?;
+            if links.len() != points.len() {
+                bail!(
+                    "{}: {} particles, but {} has {} points",
+                    ptv_is.display(),
+                    links.len(),
+                    rt_is.display(),
+                    points.len()
+                );
+            }
+            Some(links)
+        } else {
+            done.unlinked_frames += 1;
+            None
+        };
+        let previous = before.as_ref().filter(|(number, _)| number + 1 == frame).map(|(_, tracks)| tracks);
+        let mut tracks = Vec::with_capacity(points.len());
+        let mut markers = Vec::with_capacity(points.len());
+        for (i, p) in points.iter().enumerate() {
+            let linked = links.as_ref().and_then(|l| l[i].prev).and_then(|j| previous?.get(j).copied());
+            let track = linked.unwrap_or_else(|| {
+                done.tracks += 1;
+                done.tracks as u64
+            });
+            tracks.push(track);
+            let views: Vec<[u32; 2]> = p
+                .targets
+                .iter()
+                .enumerate()
+                .filter_map(|(c, t)| Some([u32::try_from(c).ok()?, u32::try_from((*t)?).ok()?]))
+                .collect();
+            markers.push(TrackedMarker {
+                track,
+                position: (p.position_mm / 1000.0).into(),
+                rms_px: 0.0,
+                cameras: views.len(),
+                label: None,
+                views,
+            });
+        }
+        let timestamp_us = (f64::from(frame - first) * 1e6 / rate_hz).round() as u64;
+        let time = Time::from_us(timestamp_us);
+        writer.write(
+            log::TOPIC_MARKERS,
+            log::SCENE_UPDATE_SCHEMA,
+            timestamp_us * 1000,
+            &crate::tracks::scene_update(&markers, time),
+        )?;
+        done.frames += 1;
+        done.points += markers.len();
+        writer.write(
+            log::TOPIC_POINTS,
+            log::POINTS_SCHEMA,
+            timestamp_us * 1000,
+            &PointsFrame { frame, timestamp_us, points: markers },
+        )?;
+        writer.flush_if_due()?;
+        before = Some((frame, tracks));
+    }
+    writer.finish()?;
+    Ok(done)
 }
