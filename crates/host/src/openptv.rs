@@ -63,13 +63,7 @@ pub fn export(tracks: &Path, dir: &Path) -> Result<OpenptvExport> {
             _ => {}
         }
     }
-    let Some(last) = held else {
-        anyhow::bail!(
-            "{}: no reconstructed points (topic {}); make a track file with `primas reconstruct`",
-            tracks.display(),
-            log::TOPIC_POINTS
-        );
-    };
+    let Some(last) = held else { return Err(crate::tracks::no_points(tracks)) };
     write_frame(dir, before.as_ref(), &last, None, cameras, &mut done)?;
     Ok(done)
 }

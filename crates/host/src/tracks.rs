@@ -693,7 +693,7 @@ pub struct Sheet {
     pub rows: usize,
 }
 
-fn no_points(path: &Path) -> anyhow::Error {
+pub(crate) fn no_points(path: &Path) -> anyhow::Error {
     anyhow::anyhow!(
         "{}: no reconstructed points (topic {}); make a track file with `primas reconstruct`",
         path.display(),

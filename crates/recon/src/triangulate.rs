@@ -305,18 +305,11 @@ pub(crate) fn triangulate_near(
     if observed.iter().any(|&(c, _)| c >= rig.cameras.len()) {
         return Err(Failure::Degenerate);
     }
-    // The parallel-rays test on (up to) the first 32 views' rays. Nearly always the first two
-    // are apart: only then are all the directions made.
+    // The parallel-rays test on (up to) the first 32 views' rays, each direction made when the
+    // test asks for it: nearly always the first two are apart, and no other is made.
     let direction = |i: usize| (start - rig.centres[observed[i].0]).normalize();
-    let min_cos = options.min_ray_angle_deg.to_radians().cos();
-    if direction(0).dot(&direction(1)).abs() >= min_cos {
-        let mut directions = [Vec3::zeros(); 32];
-        for (i, d) in directions.iter_mut().enumerate().take(observed.len()) {
-            *d = direction(i);
-        }
-        if !spread(observed.len().min(32), |i| directions[i], options.min_ray_angle_deg) {
-            return Err(Failure::ParallelRays);
-        }
+    if !spread(observed.len().min(32), direction, options.min_ray_angle_deg) {
+        return Err(Failure::ParallelRays);
     }
     refine(rig, observed, start, options, reprojected)
 }
