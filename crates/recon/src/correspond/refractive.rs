@@ -30,9 +30,10 @@ impl Matcher<'_> {
             let (a, b) = camera_pairs[p];
             let mut adjacency = Adjacency::empty(counts[a]);
             let mut near = Vec::new();
+            let mut curve = Curve::default();
             for (i, ray) in rays[a].iter().enumerate() {
                 if let Some(ray) = ray.filter(|_| !used[a][i])
-                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b])
+                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b], &mut curve)
                 {
                     near.clear();
                     for segment in curve.windows(2) {
@@ -98,8 +99,15 @@ impl Matcher<'_> {
     /// The epipolar curve of a view of camera `a` in camera `b`'s observed pixels: the ray in
     /// the object medium, clipped to the observed volume, projected at points chosen so that
     /// the polyline stays within a tenth of the epipolar tolerance of the curve (refraction
-    /// bends the line; OpenPTV takes its two ends as straight).
-    pub(super) fn epipolar_curve(&self, a: &Camera, ray: &(Vec3, Vec3), b: &Camera) -> Option<Vec<Vector2<f64>>> {
+    /// bends the line; OpenPTV takes its two ends as straight). Made in `buffers` (thousands a
+    /// frame: their allocations were a tenth of the graph).
+    pub(super) fn epipolar_curve<'c>(
+        &self,
+        a: &Camera,
+        ray: &(Vec3, Vec3),
+        b: &Camera,
+        buffers: &'c mut Curve,
+    ) -> Option<&'c [Vector2<f64>]> {
         const MAX_DEPTH: u32 = 4;
         let (origin, direction) = ray;
         let (near, far) = match &self.options.volume {
@@ -108,16 +116,18 @@ impl Matcher<'_> {
         };
         let at = |t: f64| b.project(&(origin + direction * t));
         let sag = 0.1 * self.options.epipolar_tol_px;
+        let Curve { points: curve, stack } = buffers;
+        curve.clear();
         let (Some(first), Some(last)) = (at(near), at(far)) else {
             // Part of the ray is behind camera b or its window: the part it sees, sampled.
             let samples = 1 << MAX_DEPTH;
-            let curve: Vec<Vector2<f64>> =
-                (0..=samples).filter_map(|k| at(near + (far - near) * f64::from(k) / f64::from(samples))).collect();
-            return (curve.len() >= 2).then_some(curve);
+            curve.extend((0..=samples).filter_map(|k| at(near + (far - near) * f64::from(k) / f64::from(samples))));
+            return (curve.len() >= 2).then_some(&curve[..]);
         };
-        let mut curve = vec![first];
+        curve.push(first);
         // Depth-first subdivision of [t0, t1] until the midpoint lies on the chord.
-        let mut stack = vec![(near, first, far, last, 0u32)];
+        stack.clear();
+        stack.push((near, first, far, last, 0u32));
         while let Some((t0, q0, t1, q1, depth)) = stack.pop() {
             let tm = 0.5 * (t0 + t1);
             let Some(qm) = at(tm) else {
@@ -134,9 +144,19 @@ impl Matcher<'_> {
                 stack.push((t0, q0, tm, qm, depth + 1));
             }
         }
-        Some(curve)
+        Some(&curve[..])
     }
 }
+
+/// The buffers an epipolar curve is made in: its points, and the subdivision's stack.
+#[derive(Default)]
+pub(super) struct Curve {
+    points: Vec<Vector2<f64>>,
+    stack: Vec<Span>,
+}
+
+/// A stretch `[t0, t1]` of the ray still to subdivide: its ends, their pixels, its depth.
+type Span = (f64, Vector2<f64>, f64, Vector2<f64>, u32);
 
 /// The epipolar partners of every centre in every other camera: per ordered camera pair
 /// `(a, b)`, for each centre of `a` its partners in `b` in ascending order, each with its
