@@ -19,6 +19,7 @@ pub mod demo;
 pub mod detect;
 #[cfg(feature = "foxglove-ws")]
 pub mod foxglove_live;
+pub mod frame_matchers;
 pub mod hostile;
 pub mod import;
 pub mod labels;

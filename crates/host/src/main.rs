@@ -406,7 +406,8 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
         /// Threads for each frame's search (frames of 1,000 centres or more; the tracks are
-        /// the same, bit for bit, with any count).
+        /// the same, bit for bit, with any count). With --particles, frames are matched this
+        /// many at a time instead, each on a thread of its own, ahead of the linking.
         #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
         threads: Option<u16>,
         /// Fastest a marker moves, m/s (default 6): how far from its last position a track

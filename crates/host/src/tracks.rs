@@ -10,6 +10,7 @@ use primas_calib::Camera;
 use primas_recon::{CorrespondOptions, LinkOptions, Matcher, ParticleLinker, Point, Tracker, TrackerOptions};
 use serde::Serialize;
 
+use crate::frame_matchers::FrameMatchers;
 use crate::log::{
     self, CentresFrame, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker,
 };
@@ -94,7 +95,8 @@ pub struct Search {
     pub reprojection_tol_px: Option<f64>,
     /// `[min corner, max corner]`, metres.
     pub volume: Option<[primas_calib::Vec3; 2]>,
-    /// Threads for each frame's search (None or 1: one); the tracks are the same with any.
+    /// Threads for each frame's search (None or 1: one); with `particles`, threads matching
+    /// a frame each ([`FrameMatchers`]). The tracks are the same with any.
     pub threads: Option<usize>,
     /// [`TrackerOptions::max_speed`], m/s.
     pub max_speed: Option<f64>,
@@ -217,10 +219,25 @@ enum Engine<'a> {
     /// Markers: the tracker's predictions guide each frame's search.
     Markers(Tracker<'a>),
     /// Particles in a flow: each frame matched alone, then linked; a frame's tracks are
-    /// known once the next frame is in, so one frame is held back.
-    Particles { matcher: Matcher<'a>, linker: ParticleLinker, held: Option<(u32, u64, Vec<Point>)> },
+    /// known once the next frame is in, so one frame is held back. With more than one
+    /// thread the frames are matched on [`FrameMatchers`] ahead of the linking, `waiting`
+    /// their numbers and timestamps in order.
+    Particles {
+        matching: ParticleMatching<'a>,
+        linker: ParticleLinker,
+        held: Option<(u32, u64, Vec<Point>)>,
+        waiting: std::collections::VecDeque<(u32, u64)>,
+    },
     /// Every frame written.
     Finished,
+}
+
+/// Where particle frames are matched.
+enum ParticleMatching<'a> {
+    /// On the reconstruction's thread (its search on the threads of its options).
+    Here(Matcher<'a>),
+    /// On threads of their own, a frame each at a time.
+    Threads(FrameMatchers),
 }
 
 /// A reconstruction under way: frames in, the track file written as they come.
@@ -301,10 +318,15 @@ impl<'a> Reconstruction<'a> {
                     search.bridge_gaps
                 )
             })?;
+            let matching = match options.correspond.threads {
+                0 | 1 => ParticleMatching::Here(Matcher::new(cameras, options.correspond)),
+                threads => ParticleMatching::Threads(FrameMatchers::new(cameras, options.correspond, threads)?),
+            };
             Engine::Particles {
-                matcher: Matcher::new(cameras, options.correspond),
+                matching,
                 linker: ParticleLinker::new(link),
                 held: None,
+                waiting: std::collections::VecDeque::new(),
             }
         } else {
             Engine::Markers(Tracker::new(cameras, options))
@@ -346,17 +368,43 @@ impl<'a> Reconstruction<'a> {
                 self.write(frame.frame, frame.timestamp_us, markers)
             }
             Engine::Finished => Ok(()),
-            Engine::Particles { matcher, linker, held } => {
+            Engine::Particles { matching: ParticleMatching::Here(matcher), .. } => {
                 let points = matcher.frame(&centres, &[]);
-                let ids = linker.push(points.iter().map(|p| p.triangulated.position).collect());
-                let previous = held.replace((frame.frame, frame.timestamp_us, points));
-                match (previous, ids) {
-                    (Some((number, timestamp_us, points)), Some(ids)) => {
-                        self.write(number, timestamp_us, particle_markers(&points, &ids))
-                    }
-                    _ => Ok(()),
-                }
+                self.link_particles(frame.frame, frame.timestamp_us, points)
             }
+            Engine::Particles { matching: ParticleMatching::Threads(matchers), waiting, .. } => {
+                waiting.push_back((frame.frame, frame.timestamp_us));
+                matchers.submit(centres)?;
+                self.link_matched(false)
+            }
+        }
+    }
+
+    /// Links the frames the matching threads have handed back, in order: those back
+    /// already, and more while as many frames as they hold are in flight (all with `all`).
+    fn link_matched(&mut self, all: bool) -> Result<()> {
+        loop {
+            let Engine::Particles { matching: ParticleMatching::Threads(matchers), waiting, .. } = &mut self.engine
+            else {
+                return Ok(());
+            };
+            let wait = all || matchers.full();
+            let Some(points) = matchers.next(wait)? else { return Ok(()) };
+            let Some((number, timestamp_us)) = waiting.pop_front() else { return Ok(()) };
+            self.link_particles(number, timestamp_us, points)?;
+        }
+    }
+
+    /// Links a frame's particles to the frame before, and writes that one (its tracks now
+    /// known).
+    fn link_particles(&mut self, number: u32, timestamp_us: u64, points: Vec<Point>) -> Result<()> {
+        let Engine::Particles { linker, held, .. } = &mut self.engine else { return Ok(()) };
+        let ids = linker.push(points.iter().map(|p| p.triangulated.position).collect());
+        match (held.replace((number, timestamp_us, points)), ids) {
+            (Some((number, timestamp_us, points)), Some(ids)) => {
+                self.write(number, timestamp_us, particle_markers(&points, &ids))
+            }
+            _ => Ok(()),
         }
     }
 
@@ -385,6 +433,7 @@ impl<'a> Reconstruction<'a> {
 
     /// Writes the frame held back, if any, and closes the track file.
     pub fn finish(mut self) -> Result<ReconstructSummary> {
+        self.link_matched(true)?;
         let engine = std::mem::replace(&mut self.engine, Engine::Finished);
         if let Engine::Particles { linker, held: Some((number, timestamp_us, points)), .. } = engine {
             let ids = linker.finish();

@@ -143,6 +143,20 @@ fn simulate_record_calibrate_reconstruct_export() {
         ok(&["export", s(&d.join("tracks.mcap")), "--format", format, "--out", s(&out)]);
         assert!(std::fs::metadata(&out).unwrap().len() > 1000);
     }
+    // As particles, each frame matched alone: with threads the frames are matched several
+    // at a time (batches of frames across threads, a partial batch last), the same tracks.
+    let particles = |threads: &str| {
+        let (tracks, csv) = (d.join(format!("particles-{threads}.mcap")), d.join(format!("particles-{threads}.csv")));
+        let args = ["--particles", "--max-speed", "6", "--gate", "0.05", "--threads", threads];
+        ok(&[&["reconstruct", s(&d.join("walk.mcap")), "--out", s(&tracks)][..], &args[..]].concat());
+        ok(&["export", s(&tracks), "--format", "csv", "--out", s(&csv)]);
+        std::fs::read_to_string(&csv).unwrap()
+    };
+    let alone = particles("1");
+    assert!(alone.lines().count() > 200 * 15, "{} particle rows", alone.lines().count());
+    for threads in ["2", "3"] {
+        assert!(particles(threads) == alone, "{threads} threads made other particle tracks");
+    }
     // The CSV against the truth: every reconstructed point is near a true marker.
     let truth_csv = std::fs::read_to_string(d.join("walk.truth/markers.csv")).unwrap();
     let mut truth_by_frame: std::collections::BTreeMap<u32, Vec<[f64; 3]>> = std::collections::BTreeMap::new();
