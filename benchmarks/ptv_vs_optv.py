@@ -9,7 +9,8 @@ sensor = 16.7 px); primas' reprojection gate is 12 px (this calibration leaves s
 correspondences 4-12 px off in their worst view). Per frame: quadruplets, triplets, pairs,
 median ray skew (optv's own ray convergence measure on each tool's matches), how many of the
 stored rt_is rows each reproduces with the same target ids, and the time per frame (best of
-3; optv's includes its per-frame undistortion, MatchedCoords).
+3; optv's includes its per-frame undistortion, MatchedCoords); then the four frames matched
+two at a time on two threads, as a recording's are.
 
 Then tracking: the stored rt_is particles of the four frames linked by optv's own tracker
 (liboptv's trackcorr with track.par: search box 5.5 mm, dacc 1 mm, run in a scratch copy of
@@ -23,6 +24,7 @@ Run: .venv/bin/python benchmarks/ptv_vs_optv.py   (pip install optv)
 
 import sys
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +77,7 @@ def main():
     print(f"test_cavity, eps {eps_px:.1f} px; per frame: quads/triplets/pairs, median skew mm, rt_is rows, ms")
     totals = {"primas": 0.0, "optv": 0.0, "primas, 2 threads": 0.0}
     own_points = []
+    all_pixels, all_views = [], []
     for frame in FRAMES:
         rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1) for c in range(4)]
         pixels = [np.ascontiguousarray(r[:, 1:3]) for r in rows]
@@ -98,6 +101,8 @@ def main():
         t_optv, (sets, corresp, _) = best_of(run_optv, 3)
         t_primas, (points, views) = best_of(run_primas, 3)
         own_points.append(points * 1000.0)
+        all_pixels.append(pixels)
+        all_views.append(views)
         t_blobs, (_, views_blobs) = best_of(lambda: run_primas(with_blobs=True), 3)
         t_threads, (_, views_threads) = best_of(lambda: run_primas(2), 3)
         assert np.array_equal(views, views_threads), "two threads found other matches"
@@ -115,6 +120,16 @@ def main():
     print(f"time per frame: primas {totals['primas'] / 4 * 1000:.1f} ms, optv {totals['optv'] / 4 * 1000:.1f} ms, "
           f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
           f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")
+    # A recording's frames are independent: matched two at a time, each on one thread
+    # (`correspond` releases the GIL), as `primas reconstruct --particles --threads 2` does.
+    with ThreadPoolExecutor(2) as pool:
+        def both():
+            return list(pool.map(lambda px: primas.correspond(cameras, px, eps_px, 12.0, box), all_pixels))
+
+        t_frames, matched = best_of(both, 3)
+    assert all(np.array_equal(v, m[1]) for v, m in zip(all_views, matched)), "frames on threads found other matches"
+    print(f"frames two at a time on two threads (the same matches): {t_frames / 4 * 1000:.1f} ms a frame, "
+          f"ratio optv/primas {totals['optv'] / t_frames:.2f}")
     tracking(own_points)
 
 

@@ -232,3 +232,50 @@ def test_stored_particles_link_as_optvs_tracker_does():
     with pytest.raises(ValueError, match=r"frames\[0\]: row 2 is not finite"):
         primas.link_particles([np.vstack([points[0][:2], [np.nan, 0, 0]])], 5.5, 1.0)
 
+
+
+def test_openptv_files_read_and_written_from_python(tmp_path):
+    """OpenPTV's own files as arrays: a `_targets` file as numpy reads it, `rt_is` rows whose
+    targets are rows of the `_targets` files and whose points triangulate there, and both
+    `rt_is` and `ptv_is` written back to the same values; bad input refused by name."""
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    table = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets", skiprows=1) for c in range(4)]
+    read = [primas.read_targets(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets") for c in range(4)]
+    for c, (pixels, blobs, rows) in enumerate(read):
+        assert np.array_equal(pixels, table[c][:, 1:3]) and np.array_equal(blobs, table[c][:, 3:7])
+        assert np.array_equal(rows, table[c][:, 7].astype(np.int64))
+    points_mm, targets_rt = primas.read_rt_is(SEQUENCE / "res_orig" / "rt_is.10001")
+    stored = np.loadtxt(SEQUENCE / "res_orig" / "rt_is.10001", skiprows=1)
+    assert points_mm.shape == (len(stored), 3) and targets_rt.shape == (len(stored), 4)
+    assert np.array_equal(points_mm, stored[:, 1:4]) and np.array_equal(targets_rt, stored[:, 4:8].astype(np.int64))
+    # Each point's targets, triangulated through the tank as OpenPTV does, give its stored
+    # position to the file's print precision.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    quads = np.flatnonzero((targets_rt >= 0).all(axis=1))[:20]
+    views = [np.where((targets_rt[quads, c] >= 0)[:, None], read[c][0][targets_rt[quads, c]], np.nan) for c in range(4)]
+    again = primas.triangulate(cameras, np.stack(views), method="midpoints") * 1000.0
+    assert np.abs(again - points_mm[quads]).max() < 0.0015 + 1e-9
+    # Written back, read back: the same values (OpenPTV prints 3 decimals of mm).
+    primas.write_rt_is(tmp_path / "rt_is.1", points_mm, targets_rt)
+    p, t = primas.read_rt_is(tmp_path / "rt_is.1")
+    assert np.array_equal(p, points_mm) and np.array_equal(t, targets_rt)
+    prev = np.arange(len(points_mm)) - 1
+    nxt = np.where(np.arange(len(points_mm)) % 3 == 0, -1, np.arange(len(points_mm)))
+    primas.write_ptv_is(tmp_path / "ptv_is.1", prev, nxt, points_mm)
+    first = (tmp_path / "ptv_is.1").read_text().splitlines()[1].split()
+    assert first[:2] == ["-1", "-2"], first
+    back_prev, back_next, back_points = primas.read_ptv_is(tmp_path / "ptv_is.1")
+    assert np.array_equal(back_prev, np.maximum(prev, -1)) and np.array_equal(back_next, nxt)
+    assert np.array_equal(back_points, points_mm)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        primas.read_targets(tmp_path / "cam1.1_targets")
+    (tmp_path / "bad_targets").write_text("3\n   0 1.0 2.0 5 2 2 100 -1\n")
+    with pytest.raises(ValueError, match="says 3 rows"):
+        primas.read_targets(tmp_path / "bad_targets")
+    with pytest.raises(ValueError, match=r"targets\[0, 1\]"):
+        primas.write_rt_is(tmp_path / "rt_is.2", points_mm[:1], [[1, 0.5, 2, 3]])
+    with pytest.raises(ValueError, match="prev"):
+        primas.write_ptv_is(tmp_path / "ptv_is.2", prev[:-1], nxt, points_mm)

@@ -25,6 +25,9 @@ from ._primas import (
     identify_plate,
     label,
     link_particles,
+    read_ptv_is,
+    read_rt_is,
+    read_targets,
     load_cameras,
     reconstruct,
     refine_body,
@@ -34,6 +37,8 @@ from ._primas import (
     save_cameras,
     sim_walk,
     triangulate,
+    write_ptv_is,
+    write_rt_is,
 )
 
 __all__ = [
@@ -53,6 +58,9 @@ __all__ = [
     "identify_plate",
     "label",
     "link_particles",
+    "read_ptv_is",
+    "read_rt_is",
+    "read_targets",
     "load_cameras",
     "reconstruct",
     "refine_body",
@@ -62,5 +70,7 @@ __all__ = [
     "save_cameras",
     "sim_walk",
     "triangulate",
+    "write_ptv_is",
+    "write_rt_is",
     "__version__",
 ]

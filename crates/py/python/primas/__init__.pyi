@@ -208,6 +208,42 @@ def link_particles(
     ids per frame, one id per point.
     """
 
+def read_targets(
+    path: Union[str, PathLike],
+) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """Read an OpenPTV ``_targets`` file (its detections of one camera and frame).
+
+    Returns ``(pixels (n, 2), blobs (n, 4), points (n,) int64)``: each target's centre; its
+    pixels, width, height and summed grey value (OpenPTV's ``n nx ny sumg``, what
+    ``correspond(blobs=...)`` ranks by); and the row of the ``rt_is`` point it belongs to
+    (-1: none), in the file's order. A bad file raises ``ValueError`` naming the line.
+    """
+
+def read_rt_is(path: Union[str, PathLike]) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """Read an OpenPTV ``rt_is`` file (its 3D points of one frame).
+
+    Returns ``(points (n, 3) in mm, targets (n, C) int64)``: each point and, per camera, the
+    row of its target in that camera's ``_targets`` file (-1: not seen), the shape
+    ``correspond`` returns (whose points are in metres).
+    """
+
+def write_rt_is(path: Union[str, PathLike], points: ArrayLike, targets: ArrayLike) -> None:
+    """Write an OpenPTV ``rt_is`` file: ``points`` (n, 3) in mm, ``targets`` (n, C) rows of
+    each camera's ``_targets`` (-1: not seen); the points numbered from 1, as OpenPTV does."""
+
+def read_ptv_is(
+    path: Union[str, PathLike],
+) -> Tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Read an OpenPTV ``ptv_is`` file (its tracker's result for one frame).
+
+    Returns ``(prev (n,), next (n,), points (n, 3) in mm)``: each particle's row in the
+    previous and the next frame's file (-1: no link; OpenPTV writes -2 for no next).
+    """
+
+def write_ptv_is(path: Union[str, PathLike], prev: ArrayLike, next: ArrayLike, points: ArrayLike) -> None:
+    """Write an OpenPTV ``ptv_is`` file: each particle's ``prev`` and ``next`` rows (negative:
+    no link, written -1 and -2 as OpenPTV writes them) and its ``points`` (n, 3) in mm."""
+
 def refine_body(
     cameras: Sequence[Camera],
     object_points: ArrayLike,
