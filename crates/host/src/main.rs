@@ -1198,8 +1198,23 @@ fn run(cli: Cli) -> Result<()> {
             primas_host::import::write_recording(&log, &out)?;
             let points: usize =
                 log.frames.iter().flat_map(|f| f.cameras.iter().flatten()).map(|c| c.markers.len()).sum();
+            // A camera without a file (or a column) for a frame: a missing packet, said here.
+            let missing: Vec<(u32, usize)> = log
+                .frames
+                .iter()
+                .flat_map(|f| {
+                    (0..cams.len()).filter(|&c| f.cameras.get(c).is_none_or(Option::is_none)).map(|c| (f.frame, c))
+                })
+                .collect();
+            let gaps = match missing.first() {
+                None => String::new(),
+                Some((frame, c)) => format!(
+                    "; {} camera packets missing, stored as missing (the first: camera {c}, frame {frame})",
+                    missing.len()
+                ),
+            };
             println!(
-                "wrote {} frames of {} cameras ({points} points) to {}",
+                "wrote {} frames of {} cameras ({points} points{gaps}) to {}",
                 log.frames.len(),
                 cams.len(),
                 out.display()

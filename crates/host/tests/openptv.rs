@@ -149,6 +149,29 @@ fn openptv_targets_import_through_sequence_par() {
         .expect("runs");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("img/cam1.10001_targets"), "{err}");
+    // A camera's file missing for a frame: that packet stored as missing, and said.
+    let gap = dir.join("gap");
+    std::fs::create_dir_all(&gap).expect("gap folder");
+    for c in 1..=4 {
+        for f in 10001..=10004 {
+            if (c, f) != (3, 10002) {
+                let name = format!("cam{c}.{f}_targets");
+                std::fs::copy(folder.join(&name), gap.join(&name)).expect("copy targets");
+            }
+        }
+    }
+    let rec = dir.join("gap.mcap");
+    let text = primas(&[
+        "import-points",
+        gap.to_str().unwrap(),
+        "--cameras",
+        cameras.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(text.contains("1 camera packets missing") && text.contains("camera 2, frame 10002"), "{text}");
+    let gap_info = info(&rec);
+    assert!(field(&gap_info, "dropped_packets").as_deref() == Some("1"), "{gap_info}");
 }
 
 /// The particles exported as OpenPTV's results: every point in `rt_is` with the targets it
