@@ -5,7 +5,7 @@ use nalgebra::Vector2;
 
 use primas_calib::{Camera, Vec3};
 
-use super::{Grid, Matcher, Prediction, parallel_map};
+use super::{Grid, Matcher, Prediction, parallel_map, spare};
 
 impl Matcher<'_> {
     /// For every prediction, the centre it gets in each camera: per camera an optimal
@@ -54,12 +54,30 @@ impl Matcher<'_> {
         grid: &Grid,
         used: &[bool],
     ) -> Vec<(usize, usize, Alone)> {
-        let gate = self.options.prediction_gate_px;
+        let mut scratch = spare::GATES.take().unwrap_or_default();
+        let out =
+            Self::assign_with(self.options.prediction_gate_px, predictions, camera, centres, grid, used, &mut scratch);
+        spare::GATES.keep(scratch);
+        out
+    }
+
+    /// [`Matcher::assign_in_camera`] in `scratch`'s buffers (40 cameras a frame each made
+    /// a dozen vectors, a tenth of the studio's tracked frame in the allocator).
+    fn assign_with(
+        gate: f64,
+        predictions: &[Prediction],
+        camera: &Camera,
+        centres: &[Vector2<f64>],
+        grid: &Grid,
+        used: &[bool],
+        scratch: &mut GateScratch,
+    ) -> Vec<(usize, usize, Alone)> {
+        let GateScratch { edges, degree, parent, grouped, preds, cents, cost, assigner, pairs } = scratch;
         let gate2 = gate * gate;
         let np = predictions.len();
         let mut out = Vec::with_capacity(centres.len().min(np));
         // Edges of the gate graph: (prediction, centre, squared distance, projection).
-        let mut edges: Vec<GateEdge> = Vec::with_capacity(centres.len().min(np) + 16);
+        edges.clear();
         for (pi, p) in predictions.iter().enumerate() {
             let Some(q) = camera.project(&p.position) else { continue };
             for row in grid.rows_in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
@@ -75,21 +93,23 @@ impl Matcher<'_> {
             }
         }
         // Edges of degree one at both ends are groups of their own (most of them).
-        let mut degree = vec![0u32; np + centres.len()];
-        for &(pi, k, _, _) in &edges {
+        degree.clear();
+        degree.resize(np + centres.len(), 0);
+        for &(pi, k, _, _) in edges.iter() {
             degree[pi] += 1;
             degree[np + k] += 1;
         }
         let alone = |pi: usize, q: Vector2<f64>| (degree[pi] == 1).then_some(q);
         // The others: connected groups by union–find over predictions (0..P) and centres
         // (P..P+K), each assigned optimally.
-        let mut parent: Vec<usize> = (0..np + centres.len()).collect();
+        parent.clear();
+        parent.extend(0..np + centres.len());
         let mut shared = false;
-        for &(pi, k, _, q) in &edges {
+        for &(pi, k, _, q) in edges.iter() {
             if degree[pi] == 1 && degree[np + k] == 1 {
                 out.push((pi, k, Some(q)));
             } else {
-                let (a, b) = (root(&mut parent, pi), root(&mut parent, np + k));
+                let (a, b) = (root(parent, pi), root(parent, np + k));
                 parent[a] = b;
                 shared = true;
             }
@@ -99,15 +119,15 @@ impl Matcher<'_> {
         }
         // The shared edges by group (their root) and prediction, each group assigned
         // optimally: `(root, prediction, edge)`, sorted as small keys rather than whole edges.
-        let mut grouped: Vec<(usize, usize, usize)> = edges
-            .iter()
-            .enumerate()
-            .filter(|(_, e)| degree[e.0] > 1 || degree[np + e.1] > 1)
-            .map(|(i, e)| (root(&mut parent, e.0), e.0, i))
-            .collect();
+        grouped.clear();
+        grouped.extend(
+            edges
+                .iter()
+                .enumerate()
+                .filter(|(_, e)| degree[e.0] > 1 || degree[np + e.1] > 1)
+                .map(|(i, e)| (root(parent, e.0), e.0, i)),
+        );
         grouped.sort_unstable();
-        let (mut preds, mut cents, mut cost) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut assigner, mut pairs) = (crate::assign::Assigner::default(), Vec::new());
         for group in grouped.chunk_by(|a, b| a.0 == b.0) {
             let group_edges = || group.iter().map(|&(_, _, i)| &edges[i]);
             preds.clear();
@@ -124,8 +144,8 @@ impl Matcher<'_> {
                 cost[r * cents.len() + col] = d2;
             }
             pairs.clear();
-            assigner.solve(&cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9), &mut pairs);
-            for &(r, col) in &pairs {
+            assigner.solve(cost, preds.len(), cents.len(), gate2 * (1.0 + 1e-9), pairs);
+            for &(r, col) in pairs.iter() {
                 let (pi, k) = (preds[r], cents[col]);
                 // The prediction's projection, from any of its edges.
                 let q = group_edges().find(|e| e.0 == pi).map_or_else(Vector2::zeros, |e| e.3);
@@ -167,6 +187,22 @@ pub(super) type Alone = Option<Vector2<f64>>;
 
 /// An edge of a camera's gate graph: (prediction, centre, squared distance, projection).
 pub(super) type GateEdge = (usize, usize, f64, Vector2<f64>);
+
+/// The buffers one camera's assignment of predictions works in, kept between cameras and
+/// frames ([`spare::GATES`]).
+#[derive(Default)]
+pub(super) struct GateScratch {
+    edges: Vec<GateEdge>,
+    degree: Vec<u32>,
+    parent: Vec<usize>,
+    /// `(group's root, prediction, edge)` of the edges shared within a group.
+    grouped: Vec<(usize, usize, usize)>,
+    preds: Vec<usize>,
+    cents: Vec<usize>,
+    cost: Vec<f64>,
+    assigner: crate::assign::Assigner,
+    pairs: Vec<(usize, usize)>,
+}
 
 impl Claimed {
     pub(super) fn of(&self, prediction: usize) -> (&[(usize, usize)], &[Alone]) {

@@ -36,3 +36,6 @@ pub(super) type AdjacencyBuffers = (Vec<usize>, Vec<(usize, f64)>);
 
 pub(super) static CANDIDATES: Spares<CandidateBuffers> = Spares::new();
 pub(super) static ADJACENCY: Spares<AdjacencyBuffers> = Spares::new();
+/// One camera's assignment of predictions ([`GateScratch`](super::predictions::GateScratch)):
+/// taken and kept by each camera of each frame.
+pub(super) static GATES: Spares<super::predictions::GateScratch> = Spares::new();
