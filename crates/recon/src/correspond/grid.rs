@@ -3,6 +3,8 @@
 
 use nalgebra::Vector2;
 
+use super::spare;
+
 /// One camera's centres bucketed in square cells, for searches near a point or a curve that
 /// do not scan every centre. Queries skip used centres and give what a full scan would.
 pub(super) struct Grid {
@@ -17,21 +19,43 @@ pub(super) struct Grid {
     /// Centre indices by cell, `starts[c]..starts[c + 1]` in `members`, ascending.
     starts: Vec<usize>,
     members: Vec<usize>,
+    /// The finite centres and their cells while the grid is filled, kept with it for the
+    /// next grid's (see [`spare::GRIDS`]).
+    finite: Vec<usize>,
+    cells: Vec<usize>,
+}
+
+impl Drop for Grid {
+    fn drop(&mut self) {
+        let buffers = [&mut self.starts, &mut self.members, &mut self.finite, &mut self.cells].map(std::mem::take);
+        if buffers.iter().any(|b| b.capacity() > 0) {
+            spare::GRIDS.keep(buffers);
+        }
+    }
 }
 
 impl Grid {
     /// Cells of about `cell` px (larger when the centres spread far: at most ~4 cells a centre).
+    /// In a dropped grid's buffers where some are kept (every camera of every frame makes
+    /// one: their zeroed allocations were a fiftieth of the studio's tracked frame).
     pub(super) fn new(centres: &[Vector2<f64>], cell: f64) -> Self {
-        let finite: Vec<usize> = (0..centres.len()).filter(|&k| centres[k].iter().all(|v| v.is_finite())).collect();
+        let [mut starts, mut members, mut finite, mut cells] = spare::GRIDS.take().unwrap_or_default();
+        finite.clear();
+        finite.extend((0..centres.len()).filter(|&k| centres[k].iter().all(|v| v.is_finite())));
         if finite.is_empty() {
+            starts.clear();
+            starts.push(0);
+            members.clear();
             return Grid {
                 origin: Vector2::zeros(),
                 inv_cell: 1.0,
                 extent: Vector2::zeros(),
                 columns: 0,
                 rows: 0,
-                starts: vec![0],
-                members: vec![],
+                starts,
+                members,
+                finite,
+                cells,
             };
         }
         let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
@@ -50,24 +74,31 @@ impl Grid {
             extent: Vector2::new(cell * columns as f64, cell * rows as f64),
             columns,
             rows,
-            starts: vec![0; columns * rows + 1],
-            members: vec![],
+            starts,
+            members,
+            finite: Vec::new(),
+            cells: Vec::new(),
         };
+        grid.starts.clear();
+        grid.starts.resize(columns * rows + 1, 0);
         // A counting sort: each cell's count, summed to where each cell ends, then the centres
         // placed from the last back, so that each cell's start is left where it begins and its
         // centres ascend (no copy of the starts to fill by).
-        let cells: Vec<usize> = finite.iter().map(|&k| grid.cell_of(&centres[k])).collect();
+        cells.clear();
+        cells.extend(finite.iter().map(|&k| grid.cell_of(&centres[k])));
         for &c in &cells {
             grid.starts[c] += 1;
         }
         for c in 1..grid.starts.len() {
             grid.starts[c] += grid.starts[c - 1];
         }
-        grid.members = vec![0; finite.len()];
+        grid.members.clear();
+        grid.members.resize(finite.len(), 0);
         for (&k, &c) in finite.iter().zip(&cells).rev() {
             grid.starts[c] -= 1;
             grid.members[grid.starts[c]] = k;
         }
+        (grid.finite, grid.cells) = (finite, cells);
         grid
     }
 

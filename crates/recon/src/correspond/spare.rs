@@ -10,20 +10,28 @@ use std::sync::Mutex;
 /// At most this many of each kind are kept.
 const KEPT: usize = 32;
 
-pub(super) struct Spares<T>(Mutex<Vec<T>>);
+pub(super) struct Spares<T> {
+    list: Mutex<Vec<T>>,
+    /// How many are kept at most.
+    kept: usize,
+}
 
 impl<T> Spares<T> {
     pub(super) const fn new() -> Self {
-        Spares(Mutex::new(Vec::new()))
+        Self::keeping(KEPT)
+    }
+    /// At most `kept` kept.
+    pub(super) const fn keeping(kept: usize) -> Self {
+        Spares { list: Mutex::new(Vec::new()), kept }
     }
     pub(super) fn take(&self) -> Option<T> {
-        self.0.lock().ok()?.pop()
+        self.list.lock().ok()?.pop()
     }
     pub(super) fn keep(&self, spare: T) {
-        if let Ok(mut kept) = self.0.lock()
-            && kept.len() < KEPT
+        if let Ok(mut list) = self.list.lock()
+            && list.len() < self.kept
         {
-            kept.push(spare);
+            list.push(spare);
         }
     }
 }
@@ -36,6 +44,11 @@ pub(super) type AdjacencyBuffers = (Vec<usize>, Vec<(usize, f64)>);
 
 pub(super) static CANDIDATES: Spares<CandidateBuffers> = Spares::new();
 pub(super) static ADJACENCY: Spares<AdjacencyBuffers> = Spares::new();
+/// A grid's buffers: starts, members, and the finite centres and their cells.
+pub(super) type GridBuffers = [Vec<usize>; 4];
+
+/// One a camera: a studio's 40 cameras each make one a frame (and a few more on threads).
+pub(super) static GRIDS: Spares<GridBuffers> = Spares::keeping(128);
 /// One camera's assignment of predictions ([`GateScratch`](super::predictions::GateScratch)):
 /// taken and kept by each camera of each frame.
 pub(super) static GATES: Spares<super::predictions::GateScratch> = Spares::new();
