@@ -9,8 +9,8 @@ sensor = 16.7 px); primas' reprojection gate is 12 px (this calibration leaves s
 correspondences 4-12 px off in their worst view). Per frame: quadruplets, triplets, pairs,
 median ray skew (optv's own ray convergence measure on each tool's matches), how many of the
 stored rt_is rows each reproduces with the same target ids, and the time per frame (best of
-3; optv's includes its per-frame undistortion, MatchedCoords); then the four frames matched
-two at a time on two threads, as a recording's are.
+3; optv's includes its per-frame undistortion, MatchedCoords); then the four frames (four
+times over) matched two at a time on two threads, as a recording's are.
 
 Then tracking: the stored rt_is particles of the four frames linked by optv's own tracker
 (liboptv's trackcorr with track.par: search box 5.5 mm, dacc 1 mm, run in a scratch copy of
@@ -121,15 +121,18 @@ def main():
           f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
           f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")
     # A recording's frames are independent: matched two at a time, each on one thread
-    # (`correspond` releases the GIL), as `primas reconstruct --particles --threads 2` does.
+    # (`correspond` releases the GIL), as `primas reconstruct --particles --threads 2` does;
+    # the four frames four times over, so that the two threads end together.
+    recording = all_pixels * 4
     with ThreadPoolExecutor(2) as pool:
         def both():
-            return list(pool.map(lambda px: primas.correspond(cameras, px, eps_px, 12.0, box), all_pixels))
+            return list(pool.map(lambda px: primas.correspond(cameras, px, eps_px, 12.0, box), recording))
 
         t_frames, matched = best_of(both, 3)
-    assert all(np.array_equal(v, m[1]) for v, m in zip(all_views, matched)), "frames on threads found other matches"
-    print(f"frames two at a time on two threads (the same matches): {t_frames / 4 * 1000:.1f} ms a frame, "
-          f"ratio optv/primas {totals['optv'] / t_frames:.2f}")
+    assert all(np.array_equal(v, m[1]) for v, m in zip(all_views * 4, matched)), "frames on threads found other matches"
+    per_frame = t_frames / len(recording)
+    print(f"frames two at a time on two threads (the same matches): {per_frame * 1000:.1f} ms a frame, "
+          f"ratio optv/primas {totals['optv'] / 4 / per_frame:.2f}")
     tracking(own_points)
 
 
