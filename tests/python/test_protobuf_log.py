@@ -38,6 +38,33 @@ def test_protobuf_centres_decode_with_the_schema_in_the_file(tmp_path):
     assert json.loads(run("info", "--json", tmp_path / "pb.mcap"))["frames"] == 60
 
 
+def test_protobuf_points_decode_with_the_schema_in_the_file(tmp_path):
+    """A track file's points as protobuf (`reconstruct --log-format protobuf`), decoded from
+    the schema in the file: the JSON track file's points, bit for bit."""
+    reader_mod = pytest.importorskip("mcap.reader")
+    decoder = pytest.importorskip("mcap_protobuf.decoder")
+    run("simulate", "--scene", "walk", "--frames", "40", "--out", tmp_path / "walk.bin", "--truth", tmp_path / "truth")
+    cameras = tmp_path / "truth" / "true-cameras.json"
+    run("record", "--input", tmp_path / "walk.bin", "--cameras", cameras, "--out", tmp_path / "walk.mcap")
+    run("reconstruct", tmp_path / "walk.mcap", "--out", tmp_path / "json.mcap")
+    run("reconstruct", tmp_path / "walk.mcap", "--log-format", "protobuf", "--out", tmp_path / "pb.mcap")
+    with open(tmp_path / "json.mcap", "rb") as f:
+        as_json = [json.loads(m.data) for _, _, m in reader_mod.make_reader(f).iter_messages(topics=["/primas/points"])]
+    with open(tmp_path / "pb.mcap", "rb") as f:
+        reader = reader_mod.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        as_pb = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/primas/points"])]
+    assert len(as_pb) == len(as_json) == 40
+    for j, p in zip(as_json, as_pb):
+        assert type(p).DESCRIPTOR.full_name == "primas.PointsFrame"
+        assert p.frame == j["frame"] and p.timestamp_us == j["timestamp_us"]
+        assert list(p.track) == [q["track"] for q in j["points"]]
+        assert list(zip(p.x, p.y, p.z)) == [tuple(q["position"]) for q in j["points"]]
+        assert list(p.rms_px) == [q["rms_px"] for q in j["points"]]
+        assert list(p.cameras) == [q["cameras"] for q in j["points"]]
+        assert not p.label and not p.views
+    assert json.loads(run("info", "--json", tmp_path / "pb.mcap"))["points"] == sum(len(j["points"]) for j in as_json)
+
+
 def test_protobuf_annotations_are_foxglove_image_annotations(tmp_path):
     reader_mod = pytest.importorskip("mcap.reader")
     decoder = pytest.importorskip("mcap_protobuf.decoder")

@@ -430,6 +430,11 @@ enum Command {
         /// not given) carries on after them (MyPTV's `max_dt`; OpenPTV's default does not).
         #[arg(long, requires = "particles", value_name = "FRAMES", num_args = 0..=1, default_missing_value = "1")]
         bridge_gaps: Option<usize>,
+        /// How the points are stored: JSON (readable as text) or protobuf (Foxglove reads it
+        /// natively; a fraction of the bytes). The Foxglove spheres stay JSON; every command
+        /// reads either.
+        #[arg(long, value_enum, default_value_t = LogFormat::Json)]
+        log_format: LogFormat,
     },
     /// Export a track file to C3D, TRC (OpenSim), CSV, or OpenPTV's results (`rt_is` and
     /// `ptv_is` per frame in a folder).
@@ -1036,6 +1041,7 @@ fn run(cli: Cli) -> Result<()> {
             gate,
             particles,
             bridge_gaps,
+            log_format,
         } => {
             for (name, v, unit) in [
                 ("--epipolar-tol", epipolar_tol, "pixels"),
@@ -1059,6 +1065,7 @@ fn run(cli: Cli) -> Result<()> {
                 gate,
                 particles,
                 bridge_gaps: bridge_gaps.unwrap_or(0),
+                log_format,
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;
             let behind_windows = cameras.as_ref().is_some_and(|c| c.iter().any(|c| c.window.is_some()));

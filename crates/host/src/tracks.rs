@@ -11,9 +11,11 @@ use primas_recon::{CorrespondOptions, LinkOptions, Matcher, ParticleLinker, Poin
 use serde::Serialize;
 
 use crate::frame_matchers::FrameMatchers;
+use crate::log::proto::{POINTS_MESSAGE, PointsFrameProto, points_descriptor};
 use crate::log::{
     self, CentresFrame, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker,
 };
+use crate::record::LogFormat;
 
 /// What a reconstruction did.
 #[derive(Clone, Debug, PartialEq)]
@@ -107,6 +109,8 @@ pub struct Search {
     pub particles: bool,
     /// With `particles`: [`LinkOptions::bridge_gaps`].
     pub bridge_gaps: usize,
+    /// How the points are stored (`/primas/points`; the Foxglove spheres are JSON either way).
+    pub log_format: LogFormat,
 }
 
 /// [`reconstruct`] with the correspondence search set by hand.
@@ -253,6 +257,8 @@ pub struct Reconstruction<'a> {
     rms_sum: f64,
     tracks: std::collections::BTreeSet<u64>,
     started: std::time::Instant,
+    /// With protobuf points, the message reused for every frame.
+    protobuf: Option<PointsFrameProto>,
 }
 
 impl std::fmt::Debug for Reconstruction<'_> {
@@ -343,6 +349,7 @@ impl<'a> Reconstruction<'a> {
             rms_sum: 0.0,
             tracks: std::collections::BTreeSet::new(),
             started: std::time::Instant::now(),
+            protobuf: (search.log_format == LogFormat::Protobuf).then(PointsFrameProto::default),
         })
     }
 
@@ -421,12 +428,20 @@ impl<'a> Reconstruction<'a> {
             timestamp_us * 1000,
             &scene_update(&markers, time),
         )?;
-        self.writer.write(
-            log::TOPIC_POINTS,
-            POINTS_SCHEMA,
-            timestamp_us * 1000,
-            &PointsFrame { frame: number, timestamp_us, points: markers },
-        )?;
+        let points = PointsFrame { frame: number, timestamp_us, points: markers };
+        match &mut self.protobuf {
+            Some(message) => {
+                message.fill(&points);
+                self.writer.write_protobuf(
+                    log::TOPIC_POINTS,
+                    POINTS_MESSAGE,
+                    points_descriptor,
+                    timestamp_us * 1000,
+                    message,
+                )?;
+            }
+            None => self.writer.write(log::TOPIC_POINTS, POINTS_SCHEMA, timestamp_us * 1000, &points)?,
+        }
         self.writer.flush_if_due()?;
         Ok(())
     }

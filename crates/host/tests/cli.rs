@@ -143,6 +143,17 @@ fn simulate_record_calibrate_reconstruct_export() {
         ok(&["export", s(&d.join("tracks.mcap")), "--format", format, "--out", s(&out)]);
         assert!(std::fs::metadata(&out).unwrap().len() > 1000);
     }
+    // The points as protobuf: the same tracks read back by every command, in fewer bytes.
+    ok(&["reconstruct", s(&d.join("walk.mcap")), "--log-format", "protobuf", "--out", s(&d.join("tracks-pb.mcap"))]);
+    let pb = info(&d.join("tracks-pb.mcap"));
+    assert_eq!((pb["kind"].clone(), pb["points"].clone()), (t["kind"].clone(), t["points"].clone()), "{pb}");
+    ok(&["export", s(&d.join("tracks-pb.mcap")), "--format", "csv", "--out", s(&d.join("walk-pb.csv"))]);
+    assert!(
+        std::fs::read(d.join("walk-pb.csv")).unwrap() == std::fs::read(d.join("walk.csv")).unwrap(),
+        "the protobuf track file exports other points"
+    );
+    let size = |p: &str| std::fs::metadata(d.join(p)).unwrap().len();
+    println!("track file: JSON {} bytes, protobuf points {} bytes", size("tracks.mcap"), size("tracks-pb.mcap"));
     // As particles, each frame matched alone: with threads the frames are matched several
     // at a time (batches of frames across threads, a partial batch last), the same tracks.
     let particles = |threads: &str| {

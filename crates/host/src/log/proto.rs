@@ -1,4 +1,5 @@
-//! The binary form of `/primas/centres` (`record --log-format protobuf`): protobuf, which
+//! The binary forms of `/primas/centres` (`record --log-format protobuf`) and of a track
+//! file's `/primas/points` (`reconstruct --log-format protobuf`): protobuf, which
 //! Foxglove decodes natively from the schema stored in the file (a `FileDescriptorSet`),
 //! as it does ROS 2 and its own schemas. Protobuf rather than flatbuffers: MCAP readers in
 //! every language take it without generated code, and a frame's markers go in packed arrays
@@ -9,7 +10,7 @@ use prost::Message;
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
 
-use super::{CameraCentres, Centre, CentresFrame};
+use super::{CameraCentres, Centre, CentresFrame, PointsFrame, TrackedMarker};
 
 /// The schema's name in the file (the message's full protobuf name).
 pub const CENTRES_MESSAGE: &str = "primas.CentresFrame";
@@ -109,6 +110,142 @@ impl CentresFrameProto {
         }
         Ok(CentresFrame { frame: self.frame, timestamp_us: self.timestamp_us, cameras })
     }
+}
+
+/// The schema's name of a track file's points in protobuf form.
+pub const POINTS_MESSAGE: &str = "primas.PointsFrame";
+
+/// One frame's 3D points as parallel packed arrays (point k is element k of each; its views,
+/// for particles, `view_counts[k]` `[camera, index]` pairs in `views`, in order).
+#[derive(Clone, PartialEq, Message)]
+pub struct PointsFrameProto {
+    #[prost(uint32, tag = "1")]
+    pub frame: u32,
+    #[prost(uint64, tag = "2")]
+    pub timestamp_us: u64,
+    #[prost(uint64, repeated, tag = "3")]
+    pub track: Vec<u64>,
+    #[prost(double, repeated, tag = "4")]
+    pub x: Vec<f64>,
+    #[prost(double, repeated, tag = "5")]
+    pub y: Vec<f64>,
+    #[prost(double, repeated, tag = "6")]
+    pub z: Vec<f64>,
+    #[prost(double, repeated, tag = "7")]
+    pub rms_px: Vec<f64>,
+    #[prost(uint32, repeated, tag = "8")]
+    pub cameras: Vec<u32>,
+    /// Empty, or one name a point ("" for none).
+    #[prost(string, repeated, tag = "9")]
+    pub label: Vec<String>,
+    /// Empty, or one count a point.
+    #[prost(uint32, repeated, tag = "10")]
+    pub view_counts: Vec<u32>,
+    #[prost(uint32, repeated, tag = "11")]
+    pub views: Vec<u32>,
+}
+
+impl PointsFrameProto {
+    /// Fills `self` from `frame`, reusing its arrays.
+    pub fn fill(&mut self, frame: &PointsFrame) {
+        self.frame = frame.frame;
+        self.timestamp_us = frame.timestamp_us;
+        let points = &frame.points;
+        self.track.clear();
+        self.track.extend(points.iter().map(|p| p.track));
+        for (axis, column) in [&mut self.x, &mut self.y, &mut self.z].into_iter().enumerate() {
+            column.clear();
+            column.extend(points.iter().map(|p| p.position[axis]));
+        }
+        self.rms_px.clear();
+        self.rms_px.extend(points.iter().map(|p| p.rms_px));
+        self.cameras.clear();
+        self.cameras.extend(points.iter().map(|p| u32::try_from(p.cameras).unwrap_or(u32::MAX)));
+        self.label.clear();
+        if points.iter().any(|p| p.label.is_some()) {
+            self.label.extend(points.iter().map(|p| p.label.clone().unwrap_or_default()));
+        }
+        self.view_counts.clear();
+        self.views.clear();
+        if points.iter().any(|p| !p.views.is_empty()) {
+            for p in points {
+                self.view_counts.push(u32::try_from(p.views.len()).unwrap_or(u32::MAX));
+                self.views.extend(p.views.iter().flatten());
+            }
+        }
+    }
+
+    /// The frame this encodes; an error names what is inconsistent.
+    pub fn to_frame(&self) -> Result<PointsFrame, String> {
+        let n = self.track.len();
+        for (name, len) in [
+            ("x", self.x.len()),
+            ("y", self.y.len()),
+            ("z", self.z.len()),
+            ("rms_px", self.rms_px.len()),
+            ("cameras", self.cameras.len()),
+        ] {
+            if len != n {
+                return Err(format!("{name} has {len} values for {n} tracks"));
+            }
+        }
+        for (name, len) in [("label", self.label.len()), ("view_counts", self.view_counts.len())] {
+            if len != 0 && len != n {
+                return Err(format!("{name} has {len} values for {n} points (none or one a point)"));
+            }
+        }
+        let pairs: u64 = self.view_counts.iter().map(|&c| u64::from(c)).sum();
+        if pairs * 2 != self.views.len() as u64 {
+            return Err(format!("view_counts give {pairs} views, views holds {} numbers", self.views.len()));
+        }
+        let mut at = 0;
+        let points = (0..n)
+            .map(|k| {
+                let count = self.view_counts.get(k).map_or(0, |&c| c as usize);
+                let views = self.views[at..at + 2 * count].chunks_exact(2).map(|v| [v[0], v[1]]).collect();
+                at += 2 * count;
+                TrackedMarker {
+                    track: self.track[k],
+                    position: [self.x[k], self.y[k], self.z[k]],
+                    rms_px: self.rms_px[k],
+                    cameras: self.cameras[k] as usize,
+                    label: self.label.get(k).filter(|l| !l.is_empty()).cloned(),
+                    views,
+                }
+            })
+            .collect();
+        Ok(PointsFrame { frame: self.frame, timestamp_us: self.timestamp_us, points })
+    }
+}
+
+/// The `FileDescriptorSet` of [`PointsFrameProto`].
+pub fn points_descriptor() -> Vec<u8> {
+    let repeated = |name: &str, number: i32, ty: Type| field(name, number, ty, true, None);
+    let frame = DescriptorProto {
+        name: Some("PointsFrame".into()),
+        field: vec![
+            field("frame", 1, Type::Uint32, false, None),
+            field("timestamp_us", 2, Type::Uint64, false, None),
+            repeated("track", 3, Type::Uint64),
+            repeated("x", 4, Type::Double),
+            repeated("y", 5, Type::Double),
+            repeated("z", 6, Type::Double),
+            repeated("rms_px", 7, Type::Double),
+            repeated("cameras", 8, Type::Uint32),
+            repeated("label", 9, Type::String),
+            repeated("view_counts", 10, Type::Uint32),
+            repeated("views", 11, Type::Uint32),
+        ],
+        ..DescriptorProto::default()
+    };
+    let file = FileDescriptorProto {
+        name: Some("primas/points.proto".into()),
+        package: Some("primas".into()),
+        message_type: vec![frame],
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    };
+    FileDescriptorSet { file: vec![file] }.encode_to_vec()
 }
 
 /// A field of a message descriptor.
@@ -333,6 +470,44 @@ mod tests {
         assert!(bad.to_frame().unwrap_err().contains("camera 9 of a rig of 3"));
         let set = FileDescriptorSet::decode(centres_descriptor().as_slice()).unwrap();
         assert_eq!(set.file[0].message_type[0].name.as_deref(), Some("CentresFrame"));
+    }
+
+    #[test]
+    fn points_survive_the_binary_form_and_bad_ones_are_named() {
+        let marker = |track: u64, label: Option<&str>, views: Vec<[u32; 2]>| TrackedMarker {
+            track,
+            position: [1.0 / 3.0, -2.5e-7, 4.0],
+            rms_px: 0.125,
+            cameras: views.len().max(2),
+            label: label.map(Into::into),
+            views,
+        };
+        for points in [
+            vec![marker(3, None, vec![]), marker(9, None, vec![])],
+            vec![marker(3, Some("LFHD"), vec![]), marker(u64::MAX, None, vec![])],
+            vec![marker(1, None, vec![[0, 17], [3, 2]]), marker(2, None, vec![]), marker(4, None, vec![[1, 0]])],
+            vec![],
+        ] {
+            let frame = PointsFrame { frame: 5, timestamp_us: 10_000, points };
+            let mut proto = PointsFrameProto::default();
+            proto.fill(&frame);
+            let back = PointsFrameProto::decode(proto.encode_to_vec().as_slice()).unwrap().to_frame().unwrap();
+            assert_eq!(back, frame, "bit for bit");
+        }
+        let frame = PointsFrame { frame: 1, timestamp_us: 0, points: vec![marker(1, None, vec![[0, 1]])] };
+        let mut proto = PointsFrameProto::default();
+        proto.fill(&frame);
+        let mut bad = proto.clone();
+        bad.z.push(1.0);
+        assert!(bad.to_frame().unwrap_err().contains("z has 2 values for 1 tracks"));
+        let mut bad = proto.clone();
+        bad.views.pop();
+        assert!(bad.to_frame().unwrap_err().contains("view_counts give 1 views"));
+        let mut bad = proto.clone();
+        bad.label = vec!["a".into(), "b".into()];
+        assert!(bad.to_frame().unwrap_err().contains("label has 2 values"));
+        let set = FileDescriptorSet::decode(points_descriptor().as_slice()).unwrap();
+        assert_eq!(set.file[0].message_type[0].name.as_deref(), Some("PointsFrame"));
     }
 
     #[test]

@@ -135,6 +135,12 @@ impl<R: Read> LogReader<R> {
                 ),
                 TOPIC_CENTRES => Entry::Centres(serde_json::from_slice(&data).map_err(bad)?),
                 TOPIC_STATUS => Entry::Status(serde_json::from_slice(&data).map_err(bad)?),
+                TOPIC_POINTS if protobuf => Entry::Points(
+                    proto::PointsFrameProto::decode(data.as_slice())
+                        .map_err(|e| e.to_string())
+                        .and_then(|m| m.to_frame())
+                        .map_err(|e| anyhow!("{}: message {index} on {topic}: {e}", path.display()))?,
+                ),
                 TOPIC_POINTS => Entry::Points(serde_json::from_slice(&data).map_err(bad)?),
                 TOPIC_BODIES => Entry::Bodies(serde_json::from_slice(&data).map_err(bad)?),
                 TOPIC_MARKERSET => Entry::Markerset(primas_recon::MarkerSet::from_json(text()?, path)?),
