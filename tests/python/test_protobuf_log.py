@@ -39,8 +39,9 @@ def test_protobuf_centres_decode_with_the_schema_in_the_file(tmp_path):
 
 
 def test_protobuf_points_decode_with_the_schema_in_the_file(tmp_path):
-    """A track file's points as protobuf (`reconstruct --log-format protobuf`), decoded from
-    the schema in the file: the JSON track file's points, bit for bit."""
+    """A track file as protobuf (`reconstruct --log-format protobuf`), decoded from the
+    schemas in the file: the JSON track file's points bit for bit, and its spheres as
+    Foxglove's own SceneUpdate."""
     reader_mod = pytest.importorskip("mcap.reader")
     decoder = pytest.importorskip("mcap_protobuf.decoder")
     run("simulate", "--scene", "walk", "--frames", "40", "--out", tmp_path / "walk.bin", "--truth", tmp_path / "truth")
@@ -63,6 +64,31 @@ def test_protobuf_points_decode_with_the_schema_in_the_file(tmp_path):
         assert list(p.cameras) == [q["cameras"] for q in j["points"]]
         assert not p.label and not p.views
     assert json.loads(run("info", "--json", tmp_path / "pb.mcap"))["points"] == sum(len(j["points"]) for j in as_json)
+    # The spheres are Foxglove's own SceneUpdate: its generated class reads them, and they
+    # draw what the JSON track file's draw.
+    foxglove = pytest.importorskip("foxglove_schemas_protobuf.SceneUpdate_pb2")
+    with open(tmp_path / "json.mcap", "rb") as f:
+        json_scenes = [json.loads(m.data) for _, _, m in reader_mod.make_reader(f).iter_messages(topics=["/markers"])]
+    with open(tmp_path / "pb.mcap", "rb") as f:
+        reader = reader_mod.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        scenes = list(reader.iter_decoded_messages(topics=["/markers"]))
+    assert len(scenes) == len(json_scenes) == 40
+    for (schema, _, message, decoded), j in zip(scenes, json_scenes):
+        assert schema.name == "foxglove.SceneUpdate" and schema.encoding == "protobuf"
+        theirs = foxglove.SceneUpdate.FromString(message.data)
+        want = j["entities"][0]
+        for scene in (decoded, theirs):
+            e = scene.entities[0]
+            assert (e.frame_id, e.id) == (want["frame_id"], want["id"])
+            assert (e.timestamp.seconds, e.timestamp.nanos) == (want["timestamp"]["sec"], want["timestamp"]["nsec"])
+            spheres = [(s.pose.position.x, s.pose.position.y, s.pose.position.z, s.size.x, s.color.g) for s in e.spheres]
+            assert spheres == [
+                (w["pose"]["position"]["x"], w["pose"]["position"]["y"], w["pose"]["position"]["z"], w["size"]["x"], w["color"]["g"])
+                for w in want["spheres"]
+            ]
+            assert [(t.text, t.pose.position.z, t.billboard) for t in e.texts] == [
+                (w["text"], w["pose"]["position"]["z"], w["billboard"]) for w in want["texts"]
+            ]
 
 
 def test_protobuf_annotations_are_foxglove_image_annotations(tmp_path):

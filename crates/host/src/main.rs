@@ -430,9 +430,9 @@ enum Command {
         /// not given) carries on after them (MyPTV's `max_dt`; OpenPTV's default does not).
         #[arg(long, requires = "particles", value_name = "FRAMES", num_args = 0..=1, default_missing_value = "1")]
         bridge_gaps: Option<usize>,
-        /// How the points are stored: JSON (readable as text) or protobuf (Foxglove reads it
-        /// natively; a fraction of the bytes). The Foxglove spheres stay JSON; every command
-        /// reads either.
+        /// How the points and the Foxglove spheres are stored: JSON (readable as text) or
+        /// protobuf (Foxglove reads it natively; about a quarter smaller, read twice as fast).
+        /// Every command reads either.
         #[arg(long, value_enum, default_value_t = LogFormat::Json)]
         log_format: LogFormat,
     },

@@ -11,7 +11,9 @@ use primas_recon::{CorrespondOptions, LinkOptions, Matcher, ParticleLinker, Poin
 use serde::Serialize;
 
 use crate::frame_matchers::FrameMatchers;
-use crate::log::proto::{POINTS_MESSAGE, PointsFrameProto, points_descriptor};
+use crate::log::proto::{
+    POINTS_MESSAGE, PointsFrameProto, SCENE_MESSAGE, SceneUpdateProto, points_descriptor, scene_descriptor,
+};
 use crate::log::{
     self, CentresFrame, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker,
 };
@@ -109,7 +111,7 @@ pub struct Search {
     pub particles: bool,
     /// With `particles`: [`LinkOptions::bridge_gaps`].
     pub bridge_gaps: usize,
-    /// How the points are stored (`/primas/points`; the Foxglove spheres are JSON either way).
+    /// How the points (`/primas/points`) and the Foxglove spheres (`/markers`) are stored.
     pub log_format: LogFormat,
 }
 
@@ -257,8 +259,8 @@ pub struct Reconstruction<'a> {
     rms_sum: f64,
     tracks: std::collections::BTreeSet<u64>,
     started: std::time::Instant,
-    /// With protobuf points, the message reused for every frame.
-    protobuf: Option<PointsFrameProto>,
+    /// With protobuf points, the messages reused for every frame.
+    protobuf: Option<(PointsFrameProto, SceneUpdateProto)>,
 }
 
 impl std::fmt::Debug for Reconstruction<'_> {
@@ -349,7 +351,7 @@ impl<'a> Reconstruction<'a> {
             rms_sum: 0.0,
             tracks: std::collections::BTreeSet::new(),
             started: std::time::Instant::now(),
-            protobuf: (search.log_format == LogFormat::Protobuf).then(PointsFrameProto::default),
+            protobuf: (search.log_format == LogFormat::Protobuf).then(Default::default),
         })
     }
 
@@ -421,26 +423,17 @@ impl<'a> Reconstruction<'a> {
         self.points += markers.len();
         self.rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
         self.tracks.extend(markers.iter().map(|m| m.track));
-        let time = Time::from_us(timestamp_us);
-        self.writer.write(
-            log::TOPIC_MARKERS,
-            SCENE_UPDATE_SCHEMA,
-            timestamp_us * 1000,
-            &scene_update(&markers, time),
-        )?;
+        let time_ns = timestamp_us * 1000;
         let points = PointsFrame { frame: number, timestamp_us, points: markers };
-        match &mut self.protobuf {
-            Some(message) => {
-                message.fill(&points);
-                self.writer.write_protobuf(
-                    log::TOPIC_POINTS,
-                    POINTS_MESSAGE,
-                    points_descriptor,
-                    timestamp_us * 1000,
-                    message,
-                )?;
-            }
-            None => self.writer.write(log::TOPIC_POINTS, POINTS_SCHEMA, timestamp_us * 1000, &points)?,
+        if let Some((message, scene)) = &mut self.protobuf {
+            scene.fill(&points.points, timestamp_us);
+            self.writer.write_protobuf(log::TOPIC_MARKERS, SCENE_MESSAGE, scene_descriptor, time_ns, scene)?;
+            message.fill(&points);
+            self.writer.write_protobuf(log::TOPIC_POINTS, POINTS_MESSAGE, points_descriptor, time_ns, message)?;
+        } else {
+            let scene = scene_update(&points.points, Time::from_us(timestamp_us));
+            self.writer.write(log::TOPIC_MARKERS, SCENE_UPDATE_SCHEMA, time_ns, &scene)?;
+            self.writer.write(log::TOPIC_POINTS, POINTS_SCHEMA, time_ns, &points)?;
         }
         self.writer.flush_if_due()?;
         Ok(())

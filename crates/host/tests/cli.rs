@@ -153,7 +153,8 @@ fn simulate_record_calibrate_reconstruct_export() {
         "the protobuf track file exports other points"
     );
     let size = |p: &str| std::fs::metadata(d.join(p)).unwrap().len();
-    println!("track file: JSON {} bytes, protobuf points {} bytes", size("tracks.mcap"), size("tracks-pb.mcap"));
+    println!("track file: JSON {} bytes, protobuf {} bytes", size("tracks.mcap"), size("tracks-pb.mcap"));
+    assert!(size("tracks-pb.mcap") < size("tracks.mcap"));
     // As particles, each frame matched alone: with threads the frames are matched several
     // at a time (batches of frames across threads, a partial batch last), the same tracks.
     let particles = |threads: &str| {

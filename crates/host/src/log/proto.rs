@@ -248,6 +248,216 @@ pub fn points_descriptor() -> Vec<u8> {
     FileDescriptorSet { file: vec![file] }.encode_to_vec()
 }
 
+/// The schema's name of a track file's spheres in protobuf form.
+pub const SCENE_MESSAGE: &str = "foxglove.SceneUpdate";
+
+/// Foxglove's `SceneUpdate` with one entity of spheres and texts, as far as primas writes it
+/// (field numbers as in Foxglove's schemas: its 3D panel and `foxglove_schemas_protobuf`
+/// read the messages as their own).
+#[derive(Clone, PartialEq, Message)]
+pub struct SceneUpdateProto {
+    #[prost(message, repeated, tag = "2")]
+    pub entities: Vec<SceneEntityProto>,
+}
+
+/// Foxglove's `SceneEntity`.
+#[derive(Clone, PartialEq, Message)]
+pub struct SceneEntityProto {
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<prost_types::Timestamp>,
+    #[prost(string, tag = "2")]
+    pub frame_id: String,
+    #[prost(string, tag = "3")]
+    pub id: String,
+    /// Zero: until replaced.
+    #[prost(message, optional, tag = "4")]
+    pub lifetime: Option<prost_types::Duration>,
+    #[prost(message, repeated, tag = "9")]
+    pub spheres: Vec<SphereProto>,
+    #[prost(message, repeated, tag = "13")]
+    pub texts: Vec<TextProto>,
+}
+
+/// Foxglove's `SpherePrimitive`.
+#[derive(Clone, PartialEq, Message)]
+pub struct SphereProto {
+    #[prost(message, optional, tag = "1")]
+    pub pose: Option<PoseProto>,
+    #[prost(message, optional, tag = "2")]
+    pub size: Option<Vector3Proto>,
+    #[prost(message, optional, tag = "3")]
+    pub color: Option<ColourProto>,
+}
+
+/// Foxglove's `TextPrimitive`.
+#[derive(Clone, PartialEq, Message)]
+pub struct TextProto {
+    #[prost(message, optional, tag = "1")]
+    pub pose: Option<PoseProto>,
+    #[prost(bool, tag = "2")]
+    pub billboard: bool,
+    #[prost(double, tag = "3")]
+    pub font_size: f64,
+    #[prost(bool, tag = "4")]
+    pub scale_invariant: bool,
+    #[prost(message, optional, tag = "5")]
+    pub color: Option<ColourProto>,
+    #[prost(string, tag = "6")]
+    pub text: String,
+}
+
+/// Foxglove's `Pose`.
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct PoseProto {
+    #[prost(message, optional, tag = "1")]
+    pub position: Option<Vector3Proto>,
+    #[prost(message, optional, tag = "2")]
+    pub orientation: Option<QuaternionProto>,
+}
+
+/// Foxglove's `Vector3`.
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct Vector3Proto {
+    #[prost(double, tag = "1")]
+    pub x: f64,
+    #[prost(double, tag = "2")]
+    pub y: f64,
+    #[prost(double, tag = "3")]
+    pub z: f64,
+}
+
+/// Foxglove's `Quaternion`.
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct QuaternionProto {
+    #[prost(double, tag = "1")]
+    pub x: f64,
+    #[prost(double, tag = "2")]
+    pub y: f64,
+    #[prost(double, tag = "3")]
+    pub z: f64,
+    #[prost(double, tag = "4")]
+    pub w: f64,
+}
+
+impl SceneUpdateProto {
+    /// Fills `self` with `markers` as 2 cm spheres labelled by name or track, at
+    /// `timestamp_us`: what the JSON `scene_update` of the track files draws.
+    pub fn fill(&mut self, markers: &[TrackedMarker], timestamp_us: u64) {
+        let pose = |[x, y, z]: [f64; 3]| {
+            Some(PoseProto {
+                position: Some(Vector3Proto { x, y, z }),
+                orientation: Some(QuaternionProto { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+            })
+        };
+        self.entities.resize_with(1, SceneEntityProto::default);
+        let e = &mut self.entities[0];
+        e.timestamp = Some(prost_types::Timestamp {
+            seconds: (timestamp_us / 1_000_000) as i64,
+            nanos: (timestamp_us % 1_000_000) as i32 * 1000,
+        });
+        "world".clone_into(&mut e.frame_id);
+        "markers".clone_into(&mut e.id);
+        e.lifetime = Some(prost_types::Duration { seconds: 0, nanos: 0 });
+        e.spheres.clear();
+        e.spheres.extend(markers.iter().map(|m| SphereProto {
+            pose: pose(m.position),
+            size: Some(Vector3Proto { x: 0.02, y: 0.02, z: 0.02 }),
+            color: Some(ColourProto { r: 0.1, g: 0.8, b: 0.2, a: 1.0 }),
+        }));
+        e.texts.clear();
+        e.texts.extend(markers.iter().map(|m| {
+            let mut p = m.position;
+            p[2] += 0.03;
+            TextProto {
+                pose: pose(p),
+                billboard: true,
+                font_size: 12.0,
+                scale_invariant: true,
+                color: Some(ColourProto { r: 1.0, g: 1.0, b: 1.0, a: 1.0 }),
+                text: m.label.clone().unwrap_or_else(|| m.track.to_string()),
+            }
+        }));
+    }
+}
+
+/// The `FileDescriptorSet` of [`SceneUpdateProto`]: Foxglove's messages as far as primas
+/// writes them, and `google.protobuf`'s `Timestamp` and `Duration`.
+pub fn scene_descriptor() -> Vec<u8> {
+    let double = |name: &str, number: i32| field(name, number, Type::Double, false, None);
+    let boolean = |name: &str, number: i32| field(name, number, Type::Bool, false, None);
+    let string = |name: &str, number: i32| field(name, number, Type::String, false, None);
+    let message =
+        |name: &str, number: i32, ty: &str, repeated: bool| field(name, number, Type::Message, repeated, Some(ty));
+    let google = |file: &str, name: &str| FileDescriptorProto {
+        name: Some(format!("google/protobuf/{file}.proto")),
+        package: Some("google.protobuf".into()),
+        message_type: vec![DescriptorProto {
+            name: Some(name.into()),
+            field: vec![field("seconds", 1, Type::Int64, false, None), field("nanos", 2, Type::Int32, false, None)],
+            ..DescriptorProto::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    };
+    let described = |name: &str, field: Vec<FieldDescriptorProto>| DescriptorProto {
+        name: Some(name.into()),
+        field,
+        ..DescriptorProto::default()
+    };
+    let foxglove = FileDescriptorProto {
+        name: Some("foxglove/SceneUpdate.proto".into()),
+        package: Some("foxglove".into()),
+        dependency: vec!["google/protobuf/timestamp.proto".into(), "google/protobuf/duration.proto".into()],
+        message_type: vec![
+            described("SceneUpdate", vec![message("entities", 2, ".foxglove.SceneEntity", true)]),
+            described(
+                "SceneEntity",
+                vec![
+                    message("timestamp", 1, ".google.protobuf.Timestamp", false),
+                    string("frame_id", 2),
+                    string("id", 3),
+                    message("lifetime", 4, ".google.protobuf.Duration", false),
+                    message("spheres", 9, ".foxglove.SpherePrimitive", true),
+                    message("texts", 13, ".foxglove.TextPrimitive", true),
+                ],
+            ),
+            described(
+                "SpherePrimitive",
+                vec![
+                    message("pose", 1, ".foxglove.Pose", false),
+                    message("size", 2, ".foxglove.Vector3", false),
+                    message("color", 3, ".foxglove.Color", false),
+                ],
+            ),
+            described(
+                "TextPrimitive",
+                vec![
+                    message("pose", 1, ".foxglove.Pose", false),
+                    boolean("billboard", 2),
+                    double("font_size", 3),
+                    boolean("scale_invariant", 4),
+                    message("color", 5, ".foxglove.Color", false),
+                    string("text", 6),
+                ],
+            ),
+            described(
+                "Pose",
+                vec![
+                    message("position", 1, ".foxglove.Vector3", false),
+                    message("orientation", 2, ".foxglove.Quaternion", false),
+                ],
+            ),
+            described("Vector3", vec![double("x", 1), double("y", 2), double("z", 3)]),
+            described("Quaternion", vec![double("x", 1), double("y", 2), double("z", 3), double("w", 4)]),
+            described("Color", vec![double("r", 1), double("g", 2), double("b", 3), double("a", 4)]),
+        ],
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    };
+    FileDescriptorSet { file: vec![google("timestamp", "Timestamp"), google("duration", "Duration"), foxglove] }
+        .encode_to_vec()
+}
+
 /// A field of a message descriptor.
 fn field(name: &str, number: i32, ty: Type, repeated: bool, type_name: Option<&str>) -> FieldDescriptorProto {
     FieldDescriptorProto {
