@@ -152,12 +152,14 @@ fn one_camera(
         so * ck + co * sp * sk,
         co * cp,
     );
+    // liboptv's `read_calibration` makes the matrix again from the angles (a hand-edited
+    // start often changes only them): so does primas, and says when the stored one differs.
     let mismatch = (d - stored).amax();
-    if mismatch > 1e-5 {
-        return Err(CameraFileError::new(
-            path,
-            Some("rotation matrix".into()),
-            format!("disagrees with omega, phi, kappa by {mismatch:.1e}"),
+    if mismatch > 1e-5 || mismatch.is_nan() {
+        notes.push(format!(
+            "camera {index}: {}'s rotation matrix differs from its omega, phi, kappa by {mismatch:.1e}: \
+             the angles are used, as OpenPTV's read_calibration uses them",
+            path.display()
         ));
     }
     if cc.is_nan() || cc <= 0.0 {

@@ -102,6 +102,28 @@ fn openptv_projects_round_trip() {
     let one = read_cameras(&path.parent().unwrap().join("../cal/cam2.tif.ori"), None).expect("one camera");
     assert!(largest_disagreement_px(&cameras[1..2], &one.cameras) < 1e-9);
 
+    // A hand-edited start: the angles changed, the matrix left as it was. liboptv's
+    // read_calibration makes the matrix from the angles, and so does primas, with a note.
+    let ori = path.parent().unwrap().join("../cal/cam2.tif.ori");
+    let text = std::fs::read_to_string(&ori).expect("ori");
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let angles: Vec<f64> = lines[1].split_whitespace().map(|v| v.parse().expect("an angle")).collect();
+    lines[1] = format!("{} {} {}", angles[0] + 0.01, angles[1], angles[2]);
+    std::fs::write(&ori, lines.join("\n") + "\n").expect("edited");
+    let edited = read_cameras(&ori, None).expect("read with the angles");
+    assert!(
+        edited.notes.iter().any(|n| n.contains("rotation matrix differs") && n.contains("angles are used")),
+        "{:?}",
+        edited.notes
+    );
+    let turned = (edited.cameras[0].exterior.rotation.matrix() * cameras[1].exterior.rotation.matrix().transpose())
+        .trace()
+        .mul_add(0.5, -0.5)
+        .clamp(-1.0, 1.0)
+        .acos();
+    assert!((turned - 0.01).abs() < 1e-9, "turned by {turned} rad, not the edited 0.01");
+    std::fs::write(&ori, text).expect("restored");
+
     let e = write_cameras(&scratch("x.ori"), &cameras, CameraFormat::OpenPtv).expect_err("not ptv.par");
     assert!(e.to_string().contains("parameters/ptv.par"), "{e}");
     let mut mixed = cameras.clone();
