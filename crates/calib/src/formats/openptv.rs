@@ -165,7 +165,21 @@ fn one_camera(
     if cc.is_nan() || cc <= 0.0 {
         return Err(CameraFileError::new(path, Some("cc".into()), format!("{cc} mm must be positive")));
     }
-    let addpar_path = PathBuf::from(path.to_string_lossy().trim_end_matches(".ori").to_string() + ".addpar");
+    let own_addpar = PathBuf::from(path.to_string_lossy().trim_end_matches(".ori").to_string() + ".addpar");
+    // Without its own, OpenPTV reads the project's `addpar.raw` (in its working folder, the
+    // one holding `parameters/`).
+    let fallback = control.path.parent().and_then(Path::parent).map(|project| project.join("addpar.raw"));
+    let addpar_path = match fallback {
+        Some(raw) if !own_addpar.is_file() && raw.is_file() => {
+            notes.push(format!(
+                "camera {index}: no {}; {} used, as OpenPTV uses it",
+                own_addpar.display(),
+                raw.display()
+            ));
+            raw
+        }
+        _ => own_addpar,
+    };
     let added = if let Ok(t) = std::fs::read_to_string(&addpar_path) {
         let a: Vec<f64> = t
             .split_whitespace()

@@ -123,6 +123,18 @@ fn openptv_projects_round_trip() {
         .acos();
     assert!((turned - 0.01).abs() < 1e-9, "turned by {turned} rad, not the edited 0.01");
     std::fs::write(&ori, text).expect("restored");
+    // A camera without its .addpar takes the project's addpar.raw, as OpenPTV does.
+    let addpar = ori.with_extension("addpar");
+    let own = std::fs::read_to_string(&addpar).expect("addpar");
+    std::fs::remove_file(&addpar).expect("removed");
+    let raw = path.parent().unwrap().join("../addpar.raw");
+    std::fs::write(&raw, "1e-4 0 0 0 0 1 0\n").expect("addpar.raw");
+    let fallback = read_cameras(&path, None).expect("read with addpar.raw");
+    assert!(fallback.notes.iter().any(|n| n.contains("addpar.raw used")), "{:?}", fallback.notes);
+    let k1 = fallback.cameras[1].interior.distortion.k1;
+    assert!(k1 > 0.0 && fallback.cameras[0].interior.distortion == back.cameras[0].interior.distortion, "k1 {k1}");
+    std::fs::remove_file(&raw).expect("removed");
+    std::fs::write(&addpar, own).expect("restored");
 
     let e = write_cameras(&scratch("x.ori"), &cameras, CameraFormat::OpenPtv).expect_err("not ptv.par");
     assert!(e.to_string().contains("parameters/ptv.par"), "{e}");
