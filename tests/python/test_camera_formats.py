@@ -215,3 +215,41 @@ def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
     for i in range(4):
         worst = np.abs(optv_project(tank, i, body) - optv_project(project, i, body)).max()
         assert worst < 1e-6, f"tank cam{i + 1}: {worst} px"
+
+
+def test_openptv_hand_edited_angles_read_as_optv_reads_them(tmp_path):
+    """An .ori whose angles were edited and whose matrix was not (a hand-made start): optv's
+    read_calibration makes the rotation from the angles, and so does primas (with a note)."""
+    optv = pytest.importorskip("optv.calibration")
+    imgcoord = pytest.importorskip("optv.imgcoord")
+    transforms = pytest.importorskip("optv.transforms")
+    parameters = pytest.importorskip("optv.parameters")
+    cams = []
+    for cam in rig():
+        k = cam.K.copy()
+        k[0, 2], k[1, 2] = 640.0, 512.0
+        k[1, 1] = 0.999 * k[0, 0]
+        cams.append(primas.Camera(1280, 1024, k, cam.dist, cam.rvec, cam.tvec, name=cam.name))
+    project = tmp_path / "edited"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        primas.save_cameras(project / "parameters" / "ptv.par", cams, format="openptv")
+    ori = project / "cal" / "cam2.tif.ori"
+    lines = ori.read_text().splitlines()
+    omega, phi, kappa = (float(v) for v in lines[1].split())
+    lines[1] = f"{omega + 0.02} {phi - 0.01} {kappa}"
+    ori.write_text("\n".join(lines) + "\n")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ours = primas.load_cameras(project / "parameters" / "ptv.par")
+    assert any("rotation matrix differs" in str(w.message) for w in caught), [str(w.message) for w in caught]
+    control = parameters.ControlParams(len(cams))
+    control.read_control_par(str(project / "parameters" / "ptv.par"))
+    cal = optv.Calibration()
+    cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
+    theirs = transforms.convert_arr_metric_to_pixel(
+        imgcoord.image_coordinates(POINTS * 1000.0, cal, control.get_multimedia_params()), control
+    )
+    worst = np.abs(ours[1].project(POINTS) - theirs).max()
+    assert worst < 1e-6, f"{worst} px from optv"
+    assert np.abs(ours[1].project(POINTS) - cams[1].project(POINTS)).max() > 1.0, "the edit moved nothing"
