@@ -172,6 +172,19 @@ def test_openptv_cameras_project_as_optv_does():
             assert worst < 1e-9, f"cam{i + 1}, iteration to {tolerance} mm: {worst} px"
 
 
+def centred_rig():
+    """The rig with its principal points at the sensor centre and one pixel aspect: what an
+    OpenPTV project holds exactly (OpenPTV distorts about the sensor centre; ptv.par has one
+    pixel size for all cameras)."""
+    cams = []
+    for cam in rig():
+        k = cam.K.copy()
+        k[0, 2], k[1, 2] = 640.0, 512.0
+        k[1, 1] = 0.999 * k[0, 0]
+        cams.append(primas.Camera(1280, 1024, k, cam.dist, cam.rvec, cam.tvec, name=cam.name))
+    return cams
+
+
 def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
     """A project primas writes (parameters/ptv.par, cal/camN.tif.ori and .addpar) is read by
     optv, which projects as primas does: the straight rig to 1e-6 px, test_cavity's cameras
@@ -193,12 +206,7 @@ def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
     # OpenPTV distorts about the sensor centre: with the principal point there the two
     # models are the same (elsewhere the writer names the difference); ptv.par holds one
     # pixel aspect for all cameras.
-    cams = []
-    for cam in rig():
-        k = cam.K.copy()
-        k[0, 2], k[1, 2] = 640.0, 512.0
-        k[1, 1] = 0.999 * k[0, 0]
-        cams.append(primas.Camera(1280, 1024, k, cam.dist, cam.rvec, cam.tvec, name=cam.name))
+    cams = centred_rig()
     written = tmp_path / "straight"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -224,12 +232,7 @@ def test_openptv_hand_edited_angles_read_as_optv_reads_them(tmp_path):
     imgcoord = pytest.importorskip("optv.imgcoord")
     transforms = pytest.importorskip("optv.transforms")
     parameters = pytest.importorskip("optv.parameters")
-    cams = []
-    for cam in rig():
-        k = cam.K.copy()
-        k[0, 2], k[1, 2] = 640.0, 512.0
-        k[1, 1] = 0.999 * k[0, 0]
-        cams.append(primas.Camera(1280, 1024, k, cam.dist, cam.rvec, cam.tvec, name=cam.name))
+    cams = centred_rig()
     project = tmp_path / "edited"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

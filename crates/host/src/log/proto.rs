@@ -238,14 +238,7 @@ pub fn points_descriptor() -> Vec<u8> {
         ],
         ..DescriptorProto::default()
     };
-    let file = FileDescriptorProto {
-        name: Some("primas/points.proto".into()),
-        package: Some("primas".into()),
-        message_type: vec![frame],
-        syntax: Some("proto3".into()),
-        ..FileDescriptorProto::default()
-    };
-    FileDescriptorSet { file: vec![file] }.encode_to_vec()
+    primas_file("points", vec![frame])
 }
 
 /// The schema's name of a track file's spheres in protobuf form.
@@ -351,10 +344,7 @@ impl SceneUpdateProto {
         };
         self.entities.resize_with(1, SceneEntityProto::default);
         let e = &mut self.entities[0];
-        e.timestamp = Some(prost_types::Timestamp {
-            seconds: (timestamp_us / 1_000_000) as i64,
-            nanos: (timestamp_us % 1_000_000) as i32 * 1000,
-        });
+        e.timestamp = Some(timestamp(timestamp_us));
         "world".clone_into(&mut e.frame_id);
         "markers".clone_into(&mut e.id);
         e.lifetime = Some(prost_types::Duration { seconds: 0, nanos: 0 });
@@ -388,17 +378,6 @@ pub fn scene_descriptor() -> Vec<u8> {
     let string = |name: &str, number: i32| field(name, number, Type::String, false, None);
     let message =
         |name: &str, number: i32, ty: &str, repeated: bool| field(name, number, Type::Message, repeated, Some(ty));
-    let google = |file: &str, name: &str| FileDescriptorProto {
-        name: Some(format!("google/protobuf/{file}.proto")),
-        package: Some("google.protobuf".into()),
-        message_type: vec![DescriptorProto {
-            name: Some(name.into()),
-            field: vec![field("seconds", 1, Type::Int64, false, None), field("nanos", 2, Type::Int32, false, None)],
-            ..DescriptorProto::default()
-        }],
-        syntax: Some("proto3".into()),
-        ..FileDescriptorProto::default()
-    };
     let described = |name: &str, field: Vec<FieldDescriptorProto>| DescriptorProto {
         name: Some(name.into()),
         field,
@@ -454,8 +433,10 @@ pub fn scene_descriptor() -> Vec<u8> {
         syntax: Some("proto3".into()),
         ..FileDescriptorProto::default()
     };
-    FileDescriptorSet { file: vec![google("timestamp", "Timestamp"), google("duration", "Duration"), foxglove] }
-        .encode_to_vec()
+    FileDescriptorSet {
+        file: vec![google_time("timestamp", "Timestamp"), google_time("duration", "Duration"), foxglove],
+    }
+    .encode_to_vec()
 }
 
 /// A field of a message descriptor.
@@ -469,6 +450,39 @@ fn field(name: &str, number: i32, ty: Type, repeated: bool, type_name: Option<&s
         json_name: Some(name.into()),
         ..FieldDescriptorProto::default()
     }
+}
+
+/// A `FileDescriptorSet` of one file `primas/NAME.proto` in package `primas`.
+fn primas_file(name: &str, messages: Vec<DescriptorProto>) -> Vec<u8> {
+    let file = FileDescriptorProto {
+        name: Some(format!("primas/{name}.proto")),
+        package: Some("primas".into()),
+        message_type: messages,
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    };
+    FileDescriptorSet { file: vec![file] }.encode_to_vec()
+}
+
+/// `google/protobuf/FILE.proto` with its message `NAME` of `seconds` and `nanos`
+/// (`Timestamp`, `Duration`).
+fn google_time(file: &str, name: &str) -> FileDescriptorProto {
+    FileDescriptorProto {
+        name: Some(format!("google/protobuf/{file}.proto")),
+        package: Some("google.protobuf".into()),
+        message_type: vec![DescriptorProto {
+            name: Some(name.into()),
+            field: vec![field("seconds", 1, Type::Int64, false, None), field("nanos", 2, Type::Int32, false, None)],
+            ..DescriptorProto::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..FileDescriptorProto::default()
+    }
+}
+
+/// A time in µs as `google.protobuf.Timestamp`.
+fn timestamp(us: u64) -> prost_types::Timestamp {
+    prost_types::Timestamp { seconds: (us / 1_000_000) as i64, nanos: (us % 1_000_000) as i32 * 1000 }
 }
 
 /// The `FileDescriptorSet` stored as the schema: what Foxglove and any protobuf reader
@@ -496,14 +510,7 @@ pub fn centres_descriptor() -> Vec<u8> {
         ],
         ..DescriptorProto::default()
     };
-    let file = FileDescriptorProto {
-        name: Some("primas/centres.proto".into()),
-        package: Some("primas".into()),
-        message_type: vec![frame, camera],
-        syntax: Some("proto3".into()),
-        ..FileDescriptorProto::default()
-    };
-    FileDescriptorSet { file: vec![file] }.encode_to_vec()
+    primas_file("centres", vec![frame, camera])
 }
 
 /// The schema's name of the per-camera annotations in protobuf form.
@@ -563,10 +570,7 @@ impl ImageAnnotationsProto {
         const GREEN: ColourProto = ColourProto { r: 0.1, g: 1.0, b: 0.2, a: 1.0 };
         self.points.resize_with(1, PointsAnnotationProto::default);
         let p = &mut self.points[0];
-        p.timestamp = Some(prost_types::Timestamp {
-            seconds: (timestamp_us / 1_000_000) as i64,
-            nanos: (timestamp_us % 1_000_000) as i32 * 1000,
-        });
+        p.timestamp = Some(timestamp(timestamp_us));
         p.kind = 1;
         p.points.clear();
         p.points.extend(packets.iter().flat_map(|c| &c.markers).map(|m| Point2Proto { x: m.0, y: m.1 }));
@@ -582,17 +586,6 @@ pub fn annotations_descriptor() -> Vec<u8> {
     let double = |name: &str, number: i32| field(name, number, Type::Double, false, None);
     let message =
         |name: &str, number: i32, ty: &str, repeated: bool| field(name, number, Type::Message, repeated, Some(ty));
-    let timestamp = FileDescriptorProto {
-        name: Some("google/protobuf/timestamp.proto".into()),
-        package: Some("google.protobuf".into()),
-        message_type: vec![DescriptorProto {
-            name: Some("Timestamp".into()),
-            field: vec![field("seconds", 1, Type::Int64, false, None), field("nanos", 2, Type::Int32, false, None)],
-            ..DescriptorProto::default()
-        }],
-        syntax: Some("proto3".into()),
-        ..FileDescriptorProto::default()
-    };
     let points_type = prost_types::EnumDescriptorProto {
         name: Some("Type".into()),
         value: ["UNKNOWN", "POINTS", "LINE_LOOP", "LINE_STRIP", "LINE_LIST"]
@@ -646,7 +639,7 @@ pub fn annotations_descriptor() -> Vec<u8> {
         syntax: Some("proto3".into()),
         ..FileDescriptorProto::default()
     };
-    FileDescriptorSet { file: vec![timestamp, foxglove] }.encode_to_vec()
+    FileDescriptorSet { file: vec![google_time("timestamp", "Timestamp"), foxglove] }.encode_to_vec()
 }
 
 #[cfg(test)]
