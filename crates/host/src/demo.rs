@@ -335,7 +335,8 @@ pub fn run(out: &Path, seed: u64, footage: Option<FootageFormat>) -> Result<()> 
     )?;
     std::fs::write(file("walk-markerset.json"), set.to_json())?;
     let tracks = crate::log::read_log(&file("walk-tracks.mcap"))?;
-    let summary = crate::labels::label_log(&tracks, &set, &file("walk-labelled.mcap"), false)?;
+    let summary =
+        crate::labels::label_log(&tracks, &set, &file("walk-labelled.mcap"), false, crate::record::LogFormat::Json)?;
     let labelled = crate::log::read_log(&file("walk-labelled.mcap"))?;
     let (right, named, tracks_per_marker) = label_accuracy(&labelled, &walk_truth, &to_plate);
     println!(

@@ -8,9 +8,10 @@ use primas_calib::Vec3;
 use primas_recon::{LabelOptions, Labeller, LearnOptions, MarkerSet, fit_body, label_trial};
 
 use crate::log::{
-    self, BODIES_SCHEMA, BodiesFrame, BodyPose, FRAME_TRANSFORMS_SCHEMA, Log, LogWriter, MARKERSET_SCHEMA,
-    POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time,
+    self, BODIES_SCHEMA, BodiesFrame, BodyPose, FRAME_TRANSFORMS_SCHEMA, Log, LogWriter, MARKERSET_SCHEMA, PointsFrame,
+    Time,
 };
+use crate::record::LogFormat;
 use crate::tracks::Trajectories;
 
 /// A labelled trial: marker names, frame rate (Hz) and `[frame][marker]` positions.
@@ -154,7 +155,7 @@ fn body_transforms(bodies: &[BodyPose], time: Time) -> serde_json::Value {
 /// Labels every frame of the track file `log` with `set` and writes a labelled track file:
 /// the points with their names, the rigid bodies' poses (`/primas/bodies` and `/tf`), the
 /// marker set itself, and the recording's stream and cameras as they were.
-pub fn label_log(log: &Log, set: &MarkerSet, out: &Path, progress: bool) -> Result<LabelSummary> {
+pub fn label_log(log: &Log, set: &MarkerSet, out: &Path, progress: bool, format: LogFormat) -> Result<LabelSummary> {
     if log.points.is_empty() {
         bail!("{}: no reconstructed points to label; make a track file with `primas reconstruct`", log.path.display());
     }
@@ -169,6 +170,7 @@ pub fn label_log(log: &Log, set: &MarkerSet, out: &Path, progress: bool) -> Resu
     let labels = label_trial(&labeller, &input);
 
     let mut writer = LogWriter::create(out)?;
+    let mut frames_out = crate::tracks::TrackFrames::new(format);
     let t0 = log.points[0].timestamp_us;
     log::write_rig(&mut writer, log.stream.as_ref(), log.cameras.as_deref(), t0)?;
     writer.write(log::TOPIC_MARKERSET, MARKERSET_SCHEMA, t0 * 1000, set)?;
@@ -203,7 +205,8 @@ pub fn label_log(log: &Log, set: &MarkerSet, out: &Path, progress: bool) -> Resu
             }
         }
         let (time, ns) = (Time::from_us(frame.timestamp_us), frame.timestamp_us * 1000);
-        writer.write(log::TOPIC_MARKERS, SCENE_UPDATE_SCHEMA, ns, &crate::tracks::scene_update(&points, time))?;
+        let labelled = PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points };
+        frames_out.write(&mut writer, &labelled, true)?;
         if !bodies.is_empty() {
             writer.write(log::TOPIC_TRANSFORMS, FRAME_TRANSFORMS_SCHEMA, ns, &body_transforms(&bodies, time))?;
         }
@@ -212,12 +215,6 @@ pub fn label_log(log: &Log, set: &MarkerSet, out: &Path, progress: bool) -> Resu
             BODIES_SCHEMA,
             ns,
             &BodiesFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, bodies },
-        )?;
-        writer.write(
-            log::TOPIC_POINTS,
-            POINTS_SCHEMA,
-            ns,
-            &PointsFrame { frame: frame.frame, timestamp_us: frame.timestamp_us, points },
         )?;
         writer.flush_if_due()?;
         bar.inc(1);

@@ -469,6 +469,9 @@ enum Command {
         markerset: PathBuf,
         #[arg(long)]
         out: PathBuf,
+        /// How the points and spheres are stored: JSON or protobuf (as `reconstruct`).
+        #[arg(long, value_enum, default_value_t = LogFormat::Json)]
+        log_format: LogFormat,
     },
     /// Convert camera files between tools: primas, opencv-yaml, opencv-xml, anipose, dlt,
     /// easywand-profile and openptv (.ori, or a project's parameters/ptv.par) both ways;
@@ -525,6 +528,9 @@ enum Command {
         rate: f64,
         #[arg(long)]
         out: PathBuf,
+        /// How the points and spheres are stored: JSON or protobuf (as `reconstruct`).
+        #[arg(long, value_enum, default_value_t = LogFormat::Json)]
+        log_format: LogFormat,
     },
     /// What a recording or track file holds.
     ///
@@ -1188,10 +1194,10 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Label { tracks, markerset, out } => {
+        Command::Label { tracks, markerset, out, log_format } => {
             let set = primas_recon::MarkerSet::load(&markerset)?;
             let log = primas_host::log::read_log(&tracks)?;
-            let summary = primas_host::labels::label_log(&log, &set, &out, progress)?;
+            let summary = primas_host::labels::label_log(&log, &set, &out, progress, log_format)?;
             println!("{}", summary.describe(&out));
             Ok(())
         }
@@ -1228,9 +1234,9 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::ImportTracks { results, cameras, rate, out } => {
+        Command::ImportTracks { results, cameras, rate, out, log_format } => {
             let cams = load_any_cameras(&cameras)?;
-            let done = primas_host::openptv::import(&results, &cams, rate, &out)?;
+            let done = primas_host::openptv::import(&results, &cams, rate, &out, log_format)?;
             println!(
                 "imported {} frames ({} points on {} tracks{}) from {} to {}",
                 done.frames,

@@ -21,7 +21,8 @@ use primas_calib::formats::openptv_points::{
 };
 use primas_calib::{Camera, Vec3};
 
-use crate::log::{self, LogWriter, PointsFrame, Time, TrackedMarker};
+use crate::log::{self, LogWriter, PointsFrame, TrackedMarker};
+use crate::record::LogFormat;
 
 /// Targets a row of `rt_is` has at least: OpenPTV reads four.
 const OPENPTV_CAMERAS: usize = 4;
@@ -135,7 +136,7 @@ pub struct OpenptvImport {
 /// OpenPTV's results in the folder `dir` as a track file at `out`: every `rt_is.FRAME` (mm,
 /// to metres), each point on the track its `ptv_is.FRAME` link to the frame before gives it,
 /// its targets kept as its views; timestamps from the frame numbers at `rate_hz`.
-pub fn import(dir: &Path, cameras: &[Camera], rate_hz: f64, out: &Path) -> Result<OpenptvImport> {
+pub fn import(dir: &Path, cameras: &[Camera], rate_hz: f64, out: &Path, format: LogFormat) -> Result<OpenptvImport> {
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         bail!("the frame rate {rate_hz} must be a positive number of Hz");
     }
@@ -148,6 +149,7 @@ pub fn import(dir: &Path, cameras: &[Camera], rate_hz: f64, out: &Path) -> Resul
         bail!("{}: no OpenPTV results (rt_is.FRAME files)", dir.display());
     };
     let mut writer = LogWriter::create(out)?;
+    let mut frames_out = crate::tracks::TrackFrames::new(format);
     let stream = crate::import::stream_info(cameras, rate_hz, "openptv-results", dir)?;
     log::write_rig(&mut writer, Some(&stream), Some(cameras), 0)?;
     let mut done = OpenptvImport::default();
@@ -199,21 +201,9 @@ pub fn import(dir: &Path, cameras: &[Camera], rate_hz: f64, out: &Path) -> Resul
             });
         }
         let timestamp_us = (f64::from(frame - first) * 1e6 / rate_hz).round() as u64;
-        let time = Time::from_us(timestamp_us);
-        writer.write(
-            log::TOPIC_MARKERS,
-            log::SCENE_UPDATE_SCHEMA,
-            timestamp_us * 1000,
-            &crate::tracks::scene_update(&markers, time),
-        )?;
         done.frames += 1;
         done.points += markers.len();
-        writer.write(
-            log::TOPIC_POINTS,
-            log::POINTS_SCHEMA,
-            timestamp_us * 1000,
-            &PointsFrame { frame, timestamp_us, points: markers },
-        )?;
+        frames_out.write(&mut writer, &PointsFrame { frame, timestamp_us, points: markers }, true)?;
         writer.flush_if_due()?;
         before = Some((frame, tracks));
     }

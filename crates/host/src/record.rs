@@ -150,6 +150,8 @@ pub struct Recorder {
     /// Centres (and annotations) in their protobuf form (`--log-format protobuf`): the
     /// messages reused frame after frame.
     protobuf: Option<(log::proto::CentresFrameProto, log::proto::ImageAnnotationsProto)>,
+    /// The live path's points, in the centres' format.
+    points_out: crate::tracks::TrackFrames,
 }
 
 /// The rig's camera file as the log stores it (message and metadata).
@@ -294,13 +296,15 @@ impl Recorder {
             received: Instant::now(),
             camera_details: Vec::new(),
             protobuf: None,
+            points_out: crate::tracks::TrackFrames::default(),
         }
     }
 
-    /// Stores the centres in `format`.
+    /// Stores the centres (and the live path's points) in `format`.
     #[must_use]
     pub fn with_format(mut self, format: LogFormat) -> Self {
         self.protobuf = (format == LogFormat::Protobuf).then(Default::default);
+        self.points_out = crate::tracks::TrackFrames::new(format);
         self
     }
 
@@ -572,7 +576,7 @@ impl Recorder {
     /// Writes reconstructed frames (and their rigid bodies) into the log.
     fn write_points(&mut self, frames: Vec<(log::PointsFrame, Option<log::BodiesFrame>)>) -> Result<()> {
         for (p, bodies) in frames {
-            self.log.write(log::TOPIC_POINTS, log::POINTS_SCHEMA, p.timestamp_us * 1000, &p)?;
+            self.points_out.write(&mut self.log, &p, false)?;
             if let Some(b) = bodies {
                 self.log.write(log::TOPIC_BODIES, log::BODIES_SCHEMA, b.timestamp_us * 1000, &b)?;
             }

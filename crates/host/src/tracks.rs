@@ -259,8 +259,8 @@ pub struct Reconstruction<'a> {
     rms_sum: f64,
     tracks: std::collections::BTreeSet<u64>,
     started: std::time::Instant,
-    /// With protobuf points, the messages reused for every frame.
-    protobuf: Option<(PointsFrameProto, SceneUpdateProto)>,
+    /// How each frame's spheres and points are written.
+    frames_out: TrackFrames,
 }
 
 impl std::fmt::Debug for Reconstruction<'_> {
@@ -351,7 +351,7 @@ impl<'a> Reconstruction<'a> {
             rms_sum: 0.0,
             tracks: std::collections::BTreeSet::new(),
             started: std::time::Instant::now(),
-            protobuf: (search.log_format == LogFormat::Protobuf).then(Default::default),
+            frames_out: TrackFrames::new(search.log_format),
         })
     }
 
@@ -423,18 +423,8 @@ impl<'a> Reconstruction<'a> {
         self.points += markers.len();
         self.rms_sum += markers.iter().map(|m| m.rms_px).sum::<f64>();
         self.tracks.extend(markers.iter().map(|m| m.track));
-        let time_ns = timestamp_us * 1000;
         let points = PointsFrame { frame: number, timestamp_us, points: markers };
-        if let Some((message, scene)) = &mut self.protobuf {
-            scene.fill(&points.points, timestamp_us);
-            self.writer.write_protobuf(log::TOPIC_MARKERS, SCENE_MESSAGE, scene_descriptor, time_ns, scene)?;
-            message.fill(&points);
-            self.writer.write_protobuf(log::TOPIC_POINTS, POINTS_MESSAGE, points_descriptor, time_ns, message)?;
-        } else {
-            let scene = scene_update(&points.points, Time::from_us(timestamp_us));
-            self.writer.write(log::TOPIC_MARKERS, SCENE_UPDATE_SCHEMA, time_ns, &scene)?;
-            self.writer.write(log::TOPIC_POINTS, POINTS_SCHEMA, time_ns, &points)?;
-        }
+        self.frames_out.write(&mut self.writer, &points, true)?;
         self.writer.flush_if_due()?;
         Ok(())
     }
@@ -455,6 +445,39 @@ impl<'a> Reconstruction<'a> {
             mean_rms_px: self.rms_sum / self.points.max(1) as f64,
             seconds: self.started.elapsed().as_secs_f64(),
         })
+    }
+}
+
+/// The one writer of a track file's frames: `/markers` (Foxglove spheres) and
+/// `/primas/points`, as JSON or as protobuf ([`LogFormat`]; the messages kept between frames).
+#[derive(Debug, Default)]
+pub struct TrackFrames {
+    protobuf: Option<Box<(PointsFrameProto, SceneUpdateProto)>>,
+}
+
+impl TrackFrames {
+    pub fn new(format: LogFormat) -> Self {
+        TrackFrames { protobuf: (format == LogFormat::Protobuf).then(Box::default) }
+    }
+
+    /// Writes `frame`'s points, and its spheres first when `spheres`.
+    pub fn write(&mut self, writer: &mut LogWriter, frame: &PointsFrame, spheres: bool) -> Result<()> {
+        let (timestamp_us, time_ns) = (frame.timestamp_us, frame.timestamp_us * 1000);
+        if let Some(messages) = &mut self.protobuf {
+            let (points, scene) = &mut **messages;
+            if spheres {
+                scene.fill(&frame.points, timestamp_us);
+                writer.write_protobuf(log::TOPIC_MARKERS, SCENE_MESSAGE, scene_descriptor, time_ns, scene)?;
+            }
+            points.fill(frame);
+            writer.write_protobuf(log::TOPIC_POINTS, POINTS_MESSAGE, points_descriptor, time_ns, points)
+        } else {
+            if spheres {
+                let scene = scene_update(&frame.points, Time::from_us(timestamp_us));
+                writer.write(log::TOPIC_MARKERS, SCENE_UPDATE_SCHEMA, time_ns, &scene)?;
+            }
+            writer.write(log::TOPIC_POINTS, POINTS_SCHEMA, time_ns, frame)
+        }
     }
 }
 

@@ -468,6 +468,16 @@ fn a_marker_set_names_the_walk_and_its_rigid_bodies() {
     // Named trajectories in the C3D, one per marker seen, and poses per rigid segment.
     ok(&["export", s(&d.join("labelled.mcap")), "--format", "csv", "--out", s(&d.join("labelled.csv"))]);
     let csv = std::fs::read_to_string(d.join("labelled.csv")).unwrap();
+    // From and into protobuf track files (the names in the points' labels): the same file.
+    let (tracks_pb, set, labelled_pb) = (d.join("tracks-pb.mcap"), d.join("set.json"), d.join("labelled-pb.mcap"));
+    let walk = d.join("walk.mcap");
+    ok(&["reconstruct", s(&walk), "--cameras", s(&cams), "--log-format", "protobuf", "--out", s(&tracks_pb)]);
+    ok(&["label", s(&tracks_pb), "--markerset", s(&set), "--log-format", "protobuf", "--out", s(&labelled_pb)]);
+    ok(&["export", s(&labelled_pb), "--format", "csv", "--out", s(&d.join("labelled-pb.csv"))]);
+    assert!(
+        std::fs::read_to_string(d.join("labelled-pb.csv")).unwrap() == csv,
+        "labelled through protobuf, other names"
+    );
     let truth_csv = std::fs::read_to_string(d.join("walk.truth/markers.csv")).unwrap();
     let truth: std::collections::HashMap<(u32, String), [f64; 3]> = truth_csv
         .lines()

@@ -212,26 +212,30 @@ fn exported_as_openptv_results(seq: &Path, tracks: &Path, res: &Path, points: us
     println!("OpenPTV's stored rt_is rows made again with the same targets: {same_rows:?}");
     assert!(same_rows.iter().all(|&n| n >= 200), "{same_rows:?}");
     // And back: imported as a track file and exported again, the same files to the byte.
+    // The track file as JSON and as protobuf (the particles' targets in its packed views).
     let cameras = seq.join("parameters/ptv.par");
-    let back = res.with_file_name("back.mcap");
-    let text = primas(
-        &["import-tracks", res.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()]
-            .iter()
-            .copied()
-            .chain(["--out", back.to_str().unwrap()])
-            .collect::<Vec<_>>(),
-    );
-    assert!(text.contains(&format!("imported 4 frames ({points} points on ")), "{text}");
-    let again = res.with_file_name("res-again");
-    primas(&["export", back.to_str().unwrap(), "--format", "openptv", "--out", again.to_str().unwrap()]);
-    for frame in 10001..=10004 {
-        for name in [format!("rt_is.{frame}"), format!("ptv_is.{frame}")] {
-            let (a, b) =
-                (std::fs::read(res.join(&name)).expect("first"), std::fs::read(again.join(&name)).expect("again"));
-            assert!(a == b, "{name} differs after the round trip");
+    for format in ["json", "protobuf"] {
+        let back = res.with_file_name(format!("back-{format}.mcap"));
+        let text = primas(
+            &["import-tracks", res.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()]
+                .iter()
+                .copied()
+                .chain(["--log-format", format, "--out", back.to_str().unwrap()])
+                .collect::<Vec<_>>(),
+        );
+        assert!(text.contains(&format!("imported 4 frames ({points} points on ")), "{text}");
+        let again = res.with_file_name(format!("res-again-{format}"));
+        primas(&["export", back.to_str().unwrap(), "--format", "openptv", "--out", again.to_str().unwrap()]);
+        for frame in 10001..=10004 {
+            for name in [format!("rt_is.{frame}"), format!("ptv_is.{frame}")] {
+                let (a, b) =
+                    (std::fs::read(res.join(&name)).expect("first"), std::fs::read(again.join(&name)).expect("again"));
+                assert!(a == b, "{name} differs after the round trip through {format}");
+            }
         }
     }
     // OpenPTV's own stored results (rt_is only: no tracker ran), each point a track of its own.
+    let back = res.with_file_name("back.mcap");
     let stored = primas(&[
         "import-tracks",
         seq.join("res_orig").to_str().unwrap(),
