@@ -16,6 +16,7 @@ use crate::log::proto::{
 };
 use crate::log::{
     self, CentresFrame, Log, LogWriter, POINTS_SCHEMA, PointsFrame, SCENE_UPDATE_SCHEMA, Time, TrackedMarker,
+    marker_look as look,
 };
 use crate::record::LogFormat;
 
@@ -240,7 +241,7 @@ enum Engine<'a> {
 
 /// Where particle frames are matched.
 enum ParticleMatching<'a> {
-    /// On the reconstruction's thread (its search on the threads of its options).
+    /// On the reconstruction's thread (one thread asked for).
     Here(Matcher<'a>),
     /// On threads of their own, a frame each at a time.
     Threads(FrameMatchers),
@@ -487,29 +488,24 @@ impl TrackFrames {
 pub fn scene_update(markers: &[TrackedMarker], time: Time) -> SceneUpdate<'_> {
     let pose =
         |p: [f64; 3]| Pose { orientation: Quaternion { w: 1.0, x: 0.0, y: 0.0, z: 0.0 }, position: Xyz::from(p) };
+    let rgba = |[r, g, b, a]: [f64; 4]| Rgba { a, b, g, r };
+    let d = look::SPHERE_M;
     let spheres = markers
         .iter()
-        .map(|m| Sphere {
-            color: Rgba { a: 1.0, b: 0.2, g: 0.8, r: 0.1 },
-            pose: pose(m.position),
-            size: Xyz { x: 0.02, y: 0.02, z: 0.02 },
-        })
+        .map(|m| Sphere { color: rgba(look::SPHERE_RGBA), pose: pose(m.position), size: Xyz { x: d, y: d, z: d } })
         .collect();
     let texts = markers
         .iter()
         .map(|m| {
             let mut p = m.position;
-            p[2] += 0.03;
+            p[2] += look::LABEL_ABOVE_M;
             Text {
                 billboard: true,
-                color: Rgba { a: 1.0, b: 1.0, g: 1.0, r: 1.0 },
-                font_size: 12.0,
+                color: rgba(look::LABEL_RGBA),
+                font_size: look::LABEL_FONT,
                 pose: pose(p),
                 scale_invariant: true,
-                text: m
-                    .label
-                    .as_deref()
-                    .map_or_else(|| std::borrow::Cow::Owned(m.track.to_string()), std::borrow::Cow::Borrowed),
+                text: m.caption(),
             }
         })
         .collect();

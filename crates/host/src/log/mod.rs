@@ -189,6 +189,21 @@ pub struct RecordStatus {
     pub disconnected_ms: u64,
 }
 
+/// How a track file draws a marker in Foxglove (`/markers`, JSON or protobuf alike): a
+/// sphere, and above it its name or track id.
+pub mod marker_look {
+    /// The sphere's diameter, metres.
+    pub const SPHERE_M: f64 = 0.02;
+    /// The sphere's colour, `[r, g, b, a]`.
+    pub const SPHERE_RGBA: [f64; 4] = [0.1, 0.8, 0.2, 1.0];
+    /// How far above the centre the label stands, metres.
+    pub const LABEL_ABOVE_M: f64 = 0.03;
+    /// The label's colour, `[r, g, b, a]`.
+    pub const LABEL_RGBA: [f64; 4] = [1.0, 1.0, 1.0, 1.0];
+    /// The label's size, Foxglove's font size (scale-invariant, facing the viewer).
+    pub const LABEL_FONT: f64 = 12.0;
+}
+
 /// One reconstructed marker.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrackedMarker {
@@ -205,6 +220,15 @@ pub struct TrackedMarker {
     /// particles (`reconstruct --particles`), whose OpenPTV results list them (`rt_is`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub views: Vec<[u32; 2]>,
+}
+
+impl TrackedMarker {
+    /// What its label in Foxglove says: its name once labelled, else its track id.
+    pub fn caption(&self) -> std::borrow::Cow<'_, str> {
+        self.label
+            .as_deref()
+            .map_or_else(|| std::borrow::Cow::Owned(self.track.to_string()), std::borrow::Cow::Borrowed)
+    }
 }
 
 /// One rigid body's pose in a frame.

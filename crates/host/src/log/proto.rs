@@ -10,7 +10,7 @@ use prost::Message;
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
 
-use super::{CameraCentres, Centre, CentresFrame, PointsFrame, TrackedMarker};
+use super::{CameraCentres, Centre, CentresFrame, PointsFrame, TrackedMarker, marker_look as look};
 
 /// The schema's name in the file (the message's full protobuf name).
 pub const CENTRES_MESSAGE: &str = "primas.CentresFrame";
@@ -348,23 +348,25 @@ impl SceneUpdateProto {
         "world".clone_into(&mut e.frame_id);
         "markers".clone_into(&mut e.id);
         e.lifetime = Some(prost_types::Duration { seconds: 0, nanos: 0 });
+        let colour = |[r, g, b, a]: [f64; 4]| Some(ColourProto { r, g, b, a });
+        let d = look::SPHERE_M;
         e.spheres.clear();
         e.spheres.extend(markers.iter().map(|m| SphereProto {
             pose: pose(m.position),
-            size: Some(Vector3Proto { x: 0.02, y: 0.02, z: 0.02 }),
-            color: Some(ColourProto { r: 0.1, g: 0.8, b: 0.2, a: 1.0 }),
+            size: Some(Vector3Proto { x: d, y: d, z: d }),
+            color: colour(look::SPHERE_RGBA),
         }));
         e.texts.clear();
         e.texts.extend(markers.iter().map(|m| {
             let mut p = m.position;
-            p[2] += 0.03;
+            p[2] += look::LABEL_ABOVE_M;
             TextProto {
                 pose: pose(p),
                 billboard: true,
-                font_size: 12.0,
+                font_size: look::LABEL_FONT,
                 scale_invariant: true,
-                color: Some(ColourProto { r: 1.0, g: 1.0, b: 1.0, a: 1.0 }),
-                text: m.label.clone().unwrap_or_else(|| m.track.to_string()),
+                color: colour(look::LABEL_RGBA),
+                text: m.caption().into_owned(),
             }
         }));
     }
@@ -428,7 +430,7 @@ pub fn scene_descriptor() -> Vec<u8> {
             ),
             described("Vector3", vec![double("x", 1), double("y", 2), double("z", 3)]),
             described("Quaternion", vec![double("x", 1), double("y", 2), double("z", 3), double("w", 4)]),
-            described("Color", vec![double("r", 1), double("g", 2), double("b", 3), double("a", 4)]),
+            colour_message(),
         ],
         syntax: Some("proto3".into()),
         ..FileDescriptorProto::default()
@@ -477,6 +479,16 @@ fn google_time(file: &str, name: &str) -> FileDescriptorProto {
         }],
         syntax: Some("proto3".into()),
         ..FileDescriptorProto::default()
+    }
+}
+
+/// Foxglove's `Color` message (`r g b a`, 0–1).
+fn colour_message() -> DescriptorProto {
+    let double = |name: &str, number: i32| field(name, number, Type::Double, false, None);
+    DescriptorProto {
+        name: Some("Color".into()),
+        field: vec![double("r", 1), double("g", 2), double("b", 3), double("a", 4)],
+        ..DescriptorProto::default()
     }
 }
 
@@ -630,11 +642,7 @@ pub fn annotations_descriptor() -> Vec<u8> {
                 field: vec![double("x", 1), double("y", 2)],
                 ..DescriptorProto::default()
             },
-            DescriptorProto {
-                name: Some("Color".into()),
-                field: vec![double("r", 1), double("g", 2), double("b", 3), double("a", 4)],
-                ..DescriptorProto::default()
-            },
+            colour_message(),
         ],
         syntax: Some("proto3".into()),
         ..FileDescriptorProto::default()
