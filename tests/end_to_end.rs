@@ -59,7 +59,7 @@ fn sim_rigs_survive_the_camera_file() {
 
 /// Zhang's 1998 plate data, with his published parameters, reprojects at 0.336 px RMS (his
 /// and OpenCV's figure). Our camera model must give the same: it checks the model and the
-/// pixel convention on data nobody here made. Zhang's skew (0.2 px) is not modelled.
+/// pixel convention on data nobody here made, his skew (0.2 px) included.
 #[test]
 fn zhang_published_parameters_reproject_at_the_published_rms() {
     let dir = repo().join("../shared/data/zhang1998-planar");
@@ -72,12 +72,14 @@ fn zhang_published_parameters_reproject_at_the_published_rms() {
     };
     let model = numbers("Model.txt");
     let result = numbers("calibration-result-zhang-withdistortion.txt");
-    let (alpha, beta, u0, v0, k1, k2) = (result[0], result[2], result[3], result[4], result[5], result[6]);
+    let (alpha, gamma, beta, u0, v0) = (result[0], result[1], result[2], result[3], result[4]);
+    let (k1, k2) = (result[5], result[6]);
     let interior = Interior {
         fx: alpha,
         fy: beta,
         cx: u0,
         cy: v0,
+        skew: gamma,
         distortion: Distortion { k1, k2, ..Distortion::default() },
         model: DistortionModel::Radial2,
     };
@@ -101,7 +103,7 @@ fn zhang_published_parameters_reproject_at_the_published_rms() {
     let rms = (sum2 / n as f64).sqrt();
     eprintln!("Zhang 1998, published parameters: RMS reprojection {rms:.4} px over {n} corners");
     assert_eq!(n, 5 * 256);
-    assert!((rms - 0.336).abs() < 0.02, "RMS {rms}");
+    assert!((rms - 0.336).abs() < 0.002, "RMS {rms}");
 }
 
 /// The frame the QEMU firmware processes: rendered by the sim, committed so that the

@@ -256,3 +256,69 @@ def test_openptv_hand_edited_angles_read_as_optv_reads_them(tmp_path):
     worst = np.abs(ours[1].project(POINTS) - theirs).max()
     assert worst < 1e-6, f"{worst} px from optv"
     assert np.abs(ours[1].project(POINTS) - cams[1].project(POINTS)).max() > 1.0, "the edit moved nothing"
+
+
+def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
+    """OpenPTV's affine terms (`scx`, `she` in .addpar) and a principal point off the sensor
+    centre: primas projects as optv does (1e-6 px), the shear as the camera's skew, and what
+    primas writes back optv projects the same."""
+    optv = pytest.importorskip("optv.calibration")
+    imgcoord = pytest.importorskip("optv.imgcoord")
+    transforms = pytest.importorskip("optv.transforms")
+    parameters = pytest.importorskip("optv.parameters")
+
+    def optv_project(project, index, n):
+        control = parameters.ControlParams(n)
+        control.read_control_par(str(project / "parameters" / "ptv.par"))
+        cal = optv.Calibration()
+        ori = project / "cal" / f"cam{index + 1}.tif.ori"
+        cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
+        metric = imgcoord.image_coordinates(POINTS * 1000.0, cal, control.get_multimedia_params())
+        return transforms.convert_arr_metric_to_pixel(metric, control)
+
+    cams = centred_rig()
+    project = tmp_path / "sheared"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        primas.save_cameras(project / "parameters" / "ptv.par", cams, format="openptv")
+    # cam1 keeps its distortion (centred: exact in both models) and gets scx and she; cam2
+    # loses its distortion and gets she and a principal point 0.3, -0.2 mm off the centre.
+    for index, (scx, she, offset, keep) in enumerate([(1.02, 0.03, None, True), (1.0, -0.05, (0.3, -0.2), False)]):
+        addpar = project / "cal" / f"cam{index + 1}.tif.addpar"
+        values = addpar.read_text().split()
+        if not keep:
+            values[:5] = ["0"] * 5
+        values[5], values[6] = str(scx), str(she)
+        addpar.write_text(" ".join(values) + "\n")
+        if offset is not None:
+            ori = project / "cal" / f"cam{index + 1}.tif.ori"
+            lines = ori.read_text().splitlines()
+            lines[7] = f"    {offset[0]} {offset[1]}"
+            ori.write_text("\n".join(lines) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ours = primas.load_cameras(project / "parameters" / "ptv.par")
+    for i in range(2):
+        assert ours[i].K[0, 1] != 0.0, f"cam{i + 1}: the shear is not a skew"
+        worst = np.abs(ours[i].project(POINTS) - optv_project(project, i, len(cams))).max()
+        assert worst < 1e-6, f"cam{i + 1}: {worst} px from optv"
+    again = tmp_path / "again"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        primas.save_cameras(again / "parameters" / "ptv.par", ours[:2], format="openptv")
+    for i in range(2):
+        worst = np.abs(ours[i].project(POINTS) - optv_project(again, i, 2)).max()
+        assert worst < 1e-6, f"cam{i + 1} written: {worst} px from optv"
+
+
+def test_camera_with_skew_projects_as_its_k_says():
+    """A skewed K (MATLAB's, a DLT's) is kept: x = fx·x″ + s·y″ + cx."""
+    k = np.array([[1400.0, 4.5, 640.0], [0.0, 1390.0, 512.0], [0.0, 0.0, 1.0]])
+    cam = primas.Camera(1280, 1024, k, np.zeros(5), [0.1, -0.2, 0.05], [0.05, 0.1, 3.0])
+    assert np.array_equal(cam.K, k)
+    r = cv2.Rodrigues(np.array([0.1, -0.2, 0.05]))[0]
+    xc = POINTS @ r.T + [0.05, 0.1, 3.0]
+    expected = (xc / xc[:, 2:]) @ k.T
+    assert np.abs(cam.project(POINTS) - expected[:, :2]).max() < 1e-9
+    with pytest.raises(ValueError, match="K"):
+        primas.Camera(1280, 1024, np.array([[1400.0, 0, 640], [1.0, 1390, 512], [0, 0, 1]]), np.zeros(5), [0, 0, 0], [0, 0, 3])

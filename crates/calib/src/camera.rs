@@ -6,8 +6,10 @@
 //!   looks along its +Z axis, +X is to the right in the image and +Y is down. `R` is stored
 //!   as a rotation matrix and exchanged as a rotation vector (`rvec`, Rodrigues, radians);
 //!   the projection centre is `Xcr = −Rᵀ·t`.
-//! * **Pixels** (paper eq. 3): `x = cx + fx·x″`, `y = cy + fy·y″` where `(x″, y″)` are the
-//!   distorted normalised coordinates of `(x′, y′) = (X_cam/Z_cam, Y_cam/Z_cam)`. The centre
+//! * **Pixels** (paper eq. 3): `x = cx + fx·x″ + s·y″`, `y = cy + fy·y″` where `(x″, y″)` are
+//!   the distorted normalised coordinates of `(x′, y′) = (X_cam/Z_cam, Y_cam/Z_cam)` and `s`
+//!   the skew, OpenCV's `K[0][1]` (zero for nearly every camera; a DLT, OpenPTV's shear or
+//!   MATLAB's calibration can give one, and calibration holds it where it is). The centre
 //!   of the pixel in row `r`, column `c` is at `(x, y) = (c, r)` (OpenCV's convention).
 //!   `fx ≠ fy` is normal: PRIMAS pixels are not square.
 //! * **Distortion** (the paper's `Δx, Δy`): Brown–Conrady as in OpenCV,
@@ -129,6 +131,9 @@ pub struct Interior {
     pub cx: f64,
     /// Principal point y (paper `y0`), in pixels.
     pub cy: f64,
+    /// Skew, OpenCV's `K[0][1]`, in pixels: `x = cx + fx·x″ + skew·y″`. Not a calibration
+    /// parameter: calibration keeps the value it starts from (zero unless a file gave one).
+    pub skew: f64,
     /// The lens distortion's coefficients (those the model does not use are zero).
     pub distortion: Distortion,
     /// Which coefficients are in use.
@@ -138,12 +143,28 @@ pub struct Interior {
 impl Interior {
     /// An interior without distortion.
     pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Interior { fx, fy, cx, cy, distortion: Distortion::default(), model: DistortionModel::Radial2 }
+        Interior { fx, fy, cx, cy, skew: 0.0, distortion: Distortion::default(), model: DistortionModel::Radial2 }
     }
 
     /// OpenCV's camera matrix `K`.
     pub fn k_matrix(&self) -> Mat3 {
-        Mat3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
+        Mat3::new(self.fx, self.skew, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
+    }
+
+    /// The pixel of distorted normalised coordinates `(x″, y″)`: `K·(x″, y″, 1)` (eq. 3).
+    pub fn pixel(&self, distorted: &Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(self.cx + self.fx * distorted.x + self.skew * distorted.y, self.cy + self.fy * distorted.y)
+    }
+
+    /// The inverse of [`Interior::pixel`]: `K⁻¹·(x, y, 1)`.
+    pub fn distorted_normalised(&self, pixel: &Vector2<f64>) -> Vector2<f64> {
+        let y = (pixel.y - self.cy) / self.fy;
+        Vector2::new((pixel.x - self.cx - self.skew * y) / self.fx, y)
+    }
+
+    /// `∂pixel/∂(x″, y″)`: the upper-left 2×2 of `K`.
+    fn scale(&self) -> Matrix2<f64> {
+        Matrix2::new(self.fx, self.skew, 0.0, self.fy)
     }
 
     /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
@@ -152,15 +173,16 @@ impl Interior {
         [self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3]
     }
 
-    /// The inverse of [`Interior::to_vector`], keeping `model`.
-    pub fn from_vector(v: &[f64; INTERIOR_LEN], model: DistortionModel) -> Self {
+    /// This interior with the parameters of `v` (see [`Interior::to_vector`]), keeping its
+    /// `model` and `skew`.
+    pub fn with_vector(&self, v: &[f64; INTERIOR_LEN]) -> Self {
         Interior {
             fx: v[0],
             fy: v[1],
             cx: v[2],
             cy: v[3],
             distortion: Distortion { k1: v[4], k2: v[5], p1: v[6], p2: v[7], k3: v[8] },
-            model,
+            ..*self
         }
     }
 }
@@ -317,7 +339,7 @@ impl Camera {
         Camera { name: name.into(), width, height, interior, exterior, residual_rms_px: None, window: None }
     }
 
-    /// From OpenCV's `K` (no skew), `dist = [k1, k2, p1, p2, k3]`, `rvec`, `tvec`.
+    /// From OpenCV's `K` (its skew `K[0][1]` kept), `dist = [k1, k2, p1, p2, k3]`, `rvec`, `tvec`.
     pub fn from_opencv(
         name: impl Into<String>,
         width: u32,
@@ -329,7 +351,8 @@ impl Camera {
     ) -> Self {
         let distortion = Distortion::from_opencv(dist);
         let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-        let interior = Interior { fx: k[(0, 0)], fy: k[(1, 1)], cx: k[(0, 2)], cy: k[(1, 2)], distortion, model };
+        let interior =
+            Interior { fx: k[(0, 0)], fy: k[(1, 1)], cx: k[(0, 2)], cy: k[(1, 2)], skew: k[(0, 1)], distortion, model };
         Camera::new(name, width, height, interior, Exterior::from_rvec_tvec(rvec, tvec))
     }
 
@@ -346,7 +369,7 @@ impl Camera {
     /// Normalised coordinates → pixel, applying distortion and the interior (eq. 3).
     pub fn pixel_from_normalised(&self, n: &Vector2<f64>) -> Vector2<f64> {
         let (d, _) = self.interior.distortion.apply(n.x, n.y);
-        Vector2::new(self.interior.cx + self.interior.fx * d.x, self.interior.cy + self.interior.fy * d.y)
+        self.interior.pixel(&d)
     }
 
     /// Projects a world point to a pixel (eq. 2 and 3); `None` if it is not in front of the
@@ -408,12 +431,10 @@ impl Camera {
         }
         let inv_z = 1.0 / pc.z;
         let (x, y) = (pc.x / pc.z, pc.y / pc.z);
-        let Interior { fx, fy, cx, cy, distortion, .. } = self.interior;
-        let (d, d_dist) = distortion.apply(x, y);
-        let pixel = Vector2::new(cx + fx * d.x, cy + fy * d.y);
+        let (d, d_dist) = self.interior.distortion.apply(x, y);
+        let pixel = self.interior.pixel(&d);
         let d_norm = Matrix2x3::new(inv_z, 0.0, -x * inv_z, 0.0, inv_z, -y * inv_z);
-        let f = Matrix2::new(fx, 0.0, 0.0, fy);
-        Some((pixel, f * d_dist * d_norm))
+        Some((pixel, self.interior.scale() * d_dist * d_norm))
     }
 
     /// Eq. 3 for a point `pc` in the camera frame: the pixel, `∂pixel/∂pc` and the interior
@@ -421,13 +442,16 @@ impl Camera {
     fn pinhole_with_jacobians(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, InteriorJacobian)> {
         let (pixel, d_cam) = self.pinhole_with_point_jacobian(pc)?;
         let (x, y) = (pc.x / pc.z, pc.y / pc.z);
-        let Interior { fx, fy, distortion, .. } = self.interior;
-        let (d, _) = distortion.apply(x, y);
+        let (d, _) = self.interior.distortion.apply(x, y);
         let r2 = x * x + y * y;
         let (r4, r6) = (r2 * r2, r2 * r2 * r2);
+        let Interior { fx, fy, skew: s, .. } = self.interior;
+        // Row x carries the skew's share of y″ (zero for almost every camera).
         #[rustfmt::skip]
         let d_interior = InteriorJacobian::from_row_slice(&[
-            d.x, 0.0, 1.0, 0.0, fx * x * r2, fx * x * r4, fx * 2.0 * x * y, fx * (r2 + 2.0 * x * x), fx * x * r6,
+            d.x, 0.0, 1.0, 0.0,
+            fx * x * r2 + s * y * r2, fx * x * r4 + s * y * r4, fx * 2.0 * x * y + s * (r2 + 2.0 * y * y),
+            fx * (r2 + 2.0 * x * x) + s * 2.0 * x * y, fx * x * r6 + s * y * r6,
             0.0, d.y, 0.0, 1.0, fy * y * r2, fy * y * r4, fy * (r2 + 2.0 * y * y), fy * 2.0 * x * y, fy * y * r6,
         ]);
         Some((pixel, d_cam, d_interior))
@@ -441,8 +465,8 @@ impl Camera {
         if !pixel.x.is_finite() || !pixel.y.is_finite() {
             return Err(UndistortError::NotFinite(pixel.x, pixel.y));
         }
-        let Interior { fx, fy, cx, cy, distortion, .. } = self.interior;
-        let target = Vector2::new((pixel.x - cx) / fx, (pixel.y - cy) / fy);
+        let Interior { fx, fy, distortion, .. } = self.interior;
+        let target = self.interior.distorted_normalised(pixel);
         if distortion == Distortion::default() {
             return Ok(target);
         }
@@ -471,7 +495,7 @@ impl Camera {
     /// Observed pixel → the pixel an ideal (distortion-free) camera would have seen.
     pub fn undistort_pixel(&self, pixel: &Vector2<f64>) -> Result<Vector2<f64>, UndistortError> {
         let n = self.undistort_normalised(pixel)?;
-        Ok(Vector2::new(self.interior.cx + self.interior.fx * n.x, self.interior.cy + self.interior.fy * n.y))
+        Ok(self.interior.pixel(&n))
     }
 
     /// The viewing ray of an observed pixel: `(origin, unit direction)` in world coordinates;
@@ -502,9 +526,15 @@ impl Camera {
     }
 
     /// The paper's parameters of this camera (see the module docs for the mapping).
-    /// Fails when the camera uses distortion terms the paper's model does not have.
+    /// Fails when the camera uses distortion terms or a skew the paper's model does not have.
     pub fn to_paper(&self) -> Result<PaperCamera, String> {
         let d = self.interior.distortion;
+        if self.interior.skew != 0.0 {
+            return Err(format!(
+                "camera {}: skew {} px has no equivalent in the paper's model",
+                self.name, self.interior.skew
+            ));
+        }
         if !d.is_radial2() {
             return Err(format!(
                 "camera {}: p1, p2, k3 = {}, {}, {} have no equivalent in the paper's radial-2 model",
@@ -534,6 +564,7 @@ impl Camera {
             fy: -p.cy,
             cx: p.x0,
             cy: p.y0,
+            skew: 0.0,
             distortion: Distortion { k1: p.k1, k2: p.k2, ..Distortion::default() },
             model: DistortionModel::Radial2,
         };

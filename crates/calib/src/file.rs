@@ -73,6 +73,9 @@ struct CameraRecord {
     image_size_px: [u32; 2],
     focal_length_px: [f64; 2],
     principal_point_px: [f64; 2],
+    /// `K[0][1]`; written only when not zero, as almost every camera has none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    skew_px: f64,
     distortion_model: DistortionModel,
     distortion: DistortionRecord,
     rotation_vector_rad: [f64; 3],
@@ -98,6 +101,11 @@ struct DistortionRecord {
     k3: f64,
 }
 
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
 impl CameraRecord {
     fn from_camera(c: &Camera) -> Self {
         let d = c.interior.distortion;
@@ -106,6 +114,7 @@ impl CameraRecord {
             image_size_px: [c.width, c.height],
             focal_length_px: [c.interior.fx, c.interior.fy],
             principal_point_px: [c.interior.cx, c.interior.cy],
+            skew_px: c.interior.skew,
             distortion_model: c.interior.model,
             distortion: DistortionRecord { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
             rotation_vector_rad: c.exterior.rvec(),
@@ -129,6 +138,7 @@ impl CameraRecord {
             return Err((at("focal_length_px"), format!("{:?} must be positive", self.focal_length_px)));
         }
         finite("principal_point_px", &self.principal_point_px)?;
+        finite("skew_px", &[self.skew_px])?;
         let d = &self.distortion;
         finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3])?;
         if self.distortion_model == DistortionModel::Radial2 && (d.p1 != 0.0 || d.p2 != 0.0 || d.k3 != 0.0) {
@@ -149,6 +159,7 @@ impl CameraRecord {
             fy: self.focal_length_px[1],
             cx: self.principal_point_px[0],
             cy: self.principal_point_px[1],
+            skew: self.skew_px,
             distortion: Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
             model: self.distortion_model,
         };

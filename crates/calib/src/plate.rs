@@ -393,7 +393,7 @@ impl Problem for PlateProblem<'_> {
             for (j, &i) in self.free_interior.iter().enumerate() {
                 v[i] += step[6 + j];
             }
-            cam.interior = Interior::from_vector(&v, cam.interior.model);
+            cam.interior = cam.interior.with_vector(&v);
             if let Some(w) = cam.window.as_mut().filter(|_| window_free) {
                 w.distance += step[6 + n_interior];
             }
@@ -808,13 +808,14 @@ pub(crate) fn dlt(object: &[Vec3], image: &[Vector2<f64>]) -> Option<SMatrix<f64
     Some(ti_inv * pn * to)
 }
 
-/// Splits `P = λ·K·[R | t]` (zero skew assumed in the result) by an RQ decomposition.
+/// Splits `P = λ·K·[R | t]` by an RQ decomposition, dropping `K`'s skew: a calibration's
+/// start, whose cameras have none.
 fn split_projection(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior)> {
-    split_projection_with_skew(p).map(|(i, e, _)| (i, e))
+    split_projection_skewed(p).map(|(interior, exterior)| (Interior { skew: 0.0, ..interior }, exterior))
 }
 
-/// [`split_projection`], also returning the skew it drops, relative to `fx`.
-pub(crate) fn split_projection_with_skew(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior, f64)> {
+/// Splits `P = λ·K·[R | t]` by an RQ decomposition, `K` whole (its skew kept).
+pub(crate) fn split_projection_skewed(p: &SMatrix<f64, 3, 4>) -> Option<(Interior, Exterior)> {
     let mut p = *p;
     let m = p.fixed_view::<3, 3>(0, 0).clone_owned();
     if m.determinant() < 0.0 {
@@ -847,14 +848,14 @@ pub(crate) fn split_projection_with_skew(p: &SMatrix<f64, 3, 4>) -> Option<(Inte
     if rot.determinant() < 0.0 {
         return None;
     }
-    let interior = Interior::pinhole(k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
+    let interior = Interior { skew: k[(0, 1)], ..Interior::pinhole(k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]) };
     if !(rot.iter().all(|v| v.is_finite()) && t.iter().all(|v| v.is_finite()) && k.iter().all(|v| v.is_finite())) {
         return None;
     }
     // Bounded iterations: nalgebra's `from_matrix` loops until it converges, which a
     // matrix of huge or odd numbers (a damaged DLT file) never does.
     let rotation = Rotation3::from_matrix_eps(&rot, 1e-15, 100, Rotation3::from_matrix_unchecked(rot));
-    Some((interior, Exterior { rotation, translation: t }, k[(0, 1)] / k[(0, 0)]))
+    Some((interior, Exterior { rotation, translation: t }))
 }
 
 /// Calibration from a 3-D calibration body: every (camera, pose) view with six or more

@@ -17,6 +17,8 @@ fn random_camera(rng: &mut ChaCha8Rng, model: DistortionModel) -> Camera {
         fy: rng.random_range(400.0..1500.0),
         cx: rng.random_range(250.0..350.0),
         cy: rng.random_range(120.0..170.0),
+        // Half the cameras skewed (DLT files and OpenPTV's shear give one).
+        skew: if rng.random_bool(0.5) { rng.random_range(-6.0..6.0) } else { 0.0 },
         distortion: d,
         model,
     };
@@ -55,7 +57,11 @@ fn hand_computed_projection_and_paper_equations_agree() {
 fn paper_parameters_round_trip_and_project_identically() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for _ in 0..200 {
-        let cam = random_camera(&mut rng, DistortionModel::Radial2);
+        let mut cam = random_camera(&mut rng, DistortionModel::Radial2);
+        if cam.interior.skew != 0.0 {
+            assert!(cam.to_paper().expect_err("skewed").contains("skew"));
+            cam.interior.skew = 0.0;
+        }
         let paper = cam.to_paper().unwrap();
         assert!((paper.xcr - cam.exterior.centre()).norm() < 1e-12);
         let m2 = PaperCamera::m_from_angles(paper.angles());
@@ -171,8 +177,8 @@ fn jacobians_match_central_differences() {
                 let (mut vp, mut vm) = (v, v);
                 vp[j] += h;
                 vm[j] -= h;
-                let plus = Camera { interior: Interior::from_vector(&vp, model), ..cam.clone() };
-                let minus = Camera { interior: Interior::from_vector(&vm, model), ..cam.clone() };
+                let plus = Camera { interior: cam.interior.with_vector(&vp), ..cam.clone() };
+                let minus = Camera { interior: cam.interior.with_vector(&vm), ..cam.clone() };
                 let num = (plus.project(&x).unwrap() - minus.project(&x).unwrap()) / (2.0 * h);
                 for i in 0..2 {
                     worst = worst.max(relative_error(proj.d_interior[(i, j)], num[i]));
@@ -197,10 +203,7 @@ fn undistortion_inverts_projection_over_the_whole_image() {
                         -0.5 + f64::from(cam.height) * f64::from(gy) / 8.0,
                     );
                     // Build the observed pixel by distorting an ideal normalised point.
-                    let n = Vector2::new(
-                        (ideal.x - cam.interior.cx) / cam.interior.fx,
-                        (ideal.y - cam.interior.cy) / cam.interior.fy,
-                    );
+                    let n = cam.interior.distorted_normalised(&ideal);
                     let observed = cam.pixel_from_normalised(&n);
                     let back = cam.undistort_pixel(&observed).unwrap();
                     assert!((back - ideal).amax() < 1e-6, "{model:?}: {back} vs {ideal}");

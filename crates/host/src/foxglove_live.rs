@@ -161,6 +161,7 @@ impl FoxgloveLive {
         self.transforms.log(&FrameTransforms { transforms });
         for (c, (cam, channel)) in self.cameras.iter().zip(&self.calibrations).enumerate() {
             let i = &cam.interior;
+            let (k, p) = crate::log::calibration_k_and_p(i);
             channel.log(&CameraCalibration {
                 timestamp: Some(t),
                 frame_id: format!("camera{c}"),
@@ -168,9 +169,9 @@ impl FoxgloveLive {
                 height: cam.height,
                 distortion_model: "plumb_bob".into(),
                 d: i.distortion.to_opencv().to_vec(),
-                k: vec![i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
+                k: k.to_vec(),
                 r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                p: vec![i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                p: p.to_vec(),
             });
         }
     }

@@ -12,7 +12,8 @@ use pyo3::types::{PyDict, PyList};
 use crate::{checked_array, float_array, value_error, vec3};
 
 /// A calibrated camera in OpenCV's conventions: `X_cam = R·X + t` with `R` from `rvec`,
-/// `K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`, `dist = [k1, k2, p1, p2, k3]`.
+/// `K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]` (the skew `s` almost always 0),
+/// `dist = [k1, k2, p1, p2, k3]`.
 #[pyclass(name = "Camera", module = "primas", frozen)]
 #[derive(Clone)]
 pub(crate) struct PyCamera {
@@ -42,10 +43,8 @@ impl PyCamera {
         };
         let (width, height) = (size("width", width)?, size("height", height)?);
         let k = checked_array(py, "K", K, &[Some(3), Some(3)], "(3, 3)")?;
-        if k[[0, 1]] != 0.0 || k[[1, 0]] != 0.0 || k[[2, 0]] != 0.0 || k[[2, 1]] != 0.0 || k[[2, 2]] != 1.0 {
-            return Err(value_error(
-                "K: must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (skew is not modelled)".to_string(),
-            ));
+        if k[[1, 0]] != 0.0 || k[[2, 0]] != 0.0 || k[[2, 1]] != 0.0 || k[[2, 2]] != 1.0 {
+            return Err(value_error("K: must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]".to_string()));
         }
         if k[[0, 0]] <= 0.0 || k[[1, 1]] <= 0.0 {
             return Err(value_error(format!("K: fx = {} and fy = {} must be positive", k[[0, 0]], k[[1, 1]])));

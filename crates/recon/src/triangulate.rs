@@ -130,8 +130,7 @@ impl View {
 
     /// The undistorted (ideal pinhole) pixel.
     pub fn ideal_pixel(&self, camera: &Camera) -> Vector2<f64> {
-        let i = &camera.interior;
-        Vector2::new(i.cx + i.fx * self.normalised.x, i.cy + i.fy * self.normalised.y)
+        camera.interior.pixel(&self.normalised)
     }
 
     /// The viewing ray's unit direction in world coordinates (on the camera's side of a window).

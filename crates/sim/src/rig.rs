@@ -41,6 +41,7 @@ impl Sensor {
             fy: self.fy,
             cx: (f64::from(self.width) - 1.0) / 2.0,
             cy: (f64::from(self.height) - 1.0) / 2.0,
+            skew: 0.0,
             distortion,
             model,
         }

@@ -60,8 +60,12 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
             return Err(err(path, &format!("{key}.fisheye"), "fisheye cameras are not supported"));
         }
         let k = numbers(table, "matrix", &[9], path, key)?;
-        if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
-            return Err(err(path, &format!("{key}.matrix"), "not a camera matrix without skew"));
+        if k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+            return Err(err(
+                path,
+                &format!("{key}.matrix"),
+                "not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]",
+            ));
         }
         let d = numbers(table, "distortions", &[4, 5], path, key)?;
         let size = numbers(table, "size", &[2], path, key)?;
@@ -70,7 +74,10 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
         let name = table.get("name").and_then(toml::Value::as_str).map_or_else(|| key.clone(), str::to_string);
         let distortion = Distortion::from_opencv([d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)]);
         let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-        let interior = Interior { fx: k[0], fy: k[4], cx: k[2], cy: k[5], distortion, model };
+        if k[1] != 0.0 {
+            notes.push(format!("{key}: {}", super::opencv::skew_note(k[1])));
+        }
+        let interior = Interior { fx: k[0], fy: k[4], cx: k[2], cy: k[5], skew: k[1], distortion, model };
         let exterior = Exterior::from_rvec_tvec([r[0], r[1], r[2]], [t[0], t[1], t[2]]);
         let at = format!("{key}.size");
         let camera =

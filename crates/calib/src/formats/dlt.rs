@@ -6,8 +6,8 @@
 //! ours `(x, y)` (pixel centres at integers from the top-left), so `H`, the image height, is
 //! needed both ways ([`ImportOptions::image_sizes`]). The camera is recovered from
 //! `P = A·[L1 L2 L3 L4; L5 … L8; L9 L10 L11 1]`, `A` that change of pixel axes, by the RQ
-//! decomposition of the plate calibration; DLT has neither lens distortion nor (in ours)
-//! skew, which a note quantifies. The profiles' principal points and coefficients are
+//! decomposition of the plate calibration, its skew kept, so the camera projects as the DLT
+//! does; DLT has no lens distortion. The profiles' principal points and coefficients are
 //! OpenCV's (Argus undistorts with OpenCV).
 
 use std::fmt::Write as _;
@@ -75,34 +75,16 @@ pub(super) fn read(
         let (w, h) = sizes[c];
         let ours = from_dltdv(h) * p;
         let field = format!("column {}", c + 1);
-        let (interior, exterior, skew) = crate::plate::split_projection_with_skew(&ours)
+        let (interior, exterior) = crate::plate::split_projection_skewed(&ours)
             .ok_or_else(|| CameraFileError::new(path, Some(field.clone()), "not a camera: the 3×3 part is singular"))?;
         let camera = checked(Camera::new(format!("cam{c}"), w, h, interior, exterior), path, &field)?;
-        // How far the camera without skew projects from the DLT, over the image's field.
-        let worst = skew_effect_px(&camera, &ours);
         notes.push(format!(
-            "camera {c}: DLT has no lens distortion; its skew ({skew:.2e} of fx) is dropped, moving points by up to {worst:.3} px"
+            "camera {c}: DLT has no lens distortion; its skew, {:.2e} of fx, is kept",
+            interior.skew / interior.fx
         ));
         cameras.push(camera);
     }
     Ok(cameras)
-}
-
-/// The largest image distance between `camera` and the DLT `p` over points at the depth of
-/// the image's centre ray, across the image.
-fn skew_effect_px(camera: &Camera, p: &SMatrix<f64, 3, 4>) -> f64 {
-    let mut worst = 0.0f64;
-    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
-    for (u, v) in [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h), (w / 2.0, h / 2.0)] {
-        let i = &camera.interior;
-        let ray = Vec3::new((u - i.cx) / i.fx, (v - i.cy) / i.fy, 1.0);
-        let world = camera.exterior.rotation.inverse() * (ray - camera.exterior.translation);
-        let x = p * nalgebra::Vector4::new(world.x, world.y, world.z, 1.0);
-        if let Some(q) = camera.project(&world) {
-            worst = worst.max((q - nalgebra::Vector2::new(x.x / x.z, x.y / x.z)).norm());
-        }
-    }
-    worst
 }
 
 pub(super) fn write(cameras: &[Camera], path: &Path, notes: &mut Vec<String>) -> Result<String, CameraFileError> {
@@ -171,7 +153,7 @@ pub(super) fn read_profile(text: &str, path: &Path, notes: &mut Vec<String>) -> 
         }
         let distortion = Distortion { k1: r[7], k2: r[8], p1: r[9], p2: r[10], k3: r[11] };
         let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-        let interior = Interior { fx: r[1], fy: r[1] * r[6], cx: r[4], cy: r[5], distortion, model };
+        let interior = Interior { fx: r[1], fy: r[1] * r[6], cx: r[4], cy: r[5], skew: 0.0, distortion, model };
         let exterior = Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
         cameras.push(checked(Camera::new(format!("cam{}", r[0]), w, h, interior, exterior), path, &field)?);
     }

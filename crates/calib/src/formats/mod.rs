@@ -234,6 +234,19 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
             refracting.join(", ")
         ));
     }
+    let skewed: Vec<&str> = cameras.iter().filter(|c| c.interior.skew != 0.0).map(|c| c.name.as_str()).collect();
+    if !skewed.is_empty() {
+        match format {
+            CameraFormat::OpencvYaml | CameraFormat::OpencvXml | CameraFormat::Anipose => notes.push(format!(
+                "{} have a skew, written as K[0][1]: OpenCV's projectPoints and undistortPoints ignore it",
+                skewed.join(", ")
+            )),
+            CameraFormat::EasywandProfile => {
+                notes.push(format!("{} have a skew, which a camera profile cannot hold: dropped", skewed.join(", ")));
+            }
+            _ => {}
+        }
+    }
     if cameras.iter().any(|c| c.residual_rms_px.is_some()) && format != CameraFormat::Primas {
         notes.push(format!("the per-camera residuals are not kept: {format} has no field for them"));
     }

@@ -243,11 +243,11 @@ fn intrinsics(
     index: usize,
 ) -> Result<Camera, CameraFileError> {
     let km = mat3(&matrix(storage, k, 3, 3, path)?);
-    if km[(0, 1)].abs() > 1e-12 * km[(0, 0)].abs() {
-        return Err(err(path, k, format!("skew {} is not supported (primas' camera has none)", km[(0, 1)])));
-    }
     if km[(1, 0)] != 0.0 || km[(2, 0)] != 0.0 || km[(2, 1)] != 0.0 || km[(2, 2)] != 1.0 {
-        return Err(err(path, k, "not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]"));
+        return Err(err(path, k, "not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"));
+    }
+    if km[(0, 1)] != 0.0 {
+        notes.push(format!("camera {index}: {}", skew_note(km[(0, 1)])));
     }
     let dist = match d {
         None => {
@@ -287,7 +287,15 @@ fn intrinsics(
     });
     let distortion = Distortion::from_opencv(dist);
     let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-    let interior = Interior { fx: km[(0, 0)], fy: km[(1, 1)], cx: km[(0, 2)], cy: km[(1, 2)], distortion, model };
+    let interior = Interior {
+        fx: km[(0, 0)],
+        fy: km[(1, 1)],
+        cx: km[(0, 2)],
+        cy: km[(1, 2)],
+        skew: km[(0, 1)],
+        distortion,
+        model,
+    };
     let exterior = Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
     Ok(Camera::new(format!("cam{index}"), width, height, interior, exterior))
 }
@@ -330,6 +338,14 @@ fn matrix(storage: &Storage, key: &str, rows: usize, cols: usize, path: &Path) -
         Some(_) => Err(err(path, key, "must be a matrix (!!opencv-matrix)")),
         None => Err(err(path, key, "missing")),
     }
+}
+
+/// What a skewed `K` means to OpenCV, which stores `K[0][1]` but projects without it.
+pub(super) fn skew_note(skew: f64) -> String {
+    format!(
+        "K[0][1] = {skew} px: the skew is kept, as K says; OpenCV's own projectPoints and undistortPoints \
+         ignore it (and so every tool projecting through them), so a camera OpenCV calibrated has none"
+    )
 }
 
 fn mat3(d: &[f64]) -> Matrix3<f64> {

@@ -4,15 +4,16 @@
 //!
 //! optv 0.3.2 projects (`img_coord`, `metric_to_pixel`) with `c = Dᵀ(X − X₀)` for the stored
 //! rotation `D` (from ω, φ, κ), `x = −cc·c₀/c₂`, `y = −cc·c₁/c₂` in mm, then `+ (xh, yh)`,
-//! then Brown's terms in mm about the sensor centre, then `scx` on both axes, then
-//! `u = x/pix_x + imx/2`, `v = imy/2 − y/pix_y`. In ours that is `R = diag(1, −1, −1)·Dᵀ`,
-//! `t = −R·X₀` (in metres), `fx = scx·cc/pix_x`, `fy = scx·cc/pix_y`,
-//! `cx = imx/2 + scx·xh/pix_x`, `cy = imy/2 − scx·yh/pix_y`, `k1 = k1′·cc²`, `k2 = k2′·cc⁴`,
+//! then Brown's terms in mm about the sensor centre, then the affine `x ← scx·(x − sin(she)·y)`,
+//! `y ← scx·cos(she)·y`, then `u = x/pix_x + imx/2`, `v = imy/2 − y/pix_y`. In ours that is
+//! `R = diag(1, −1, −1)·Dᵀ`, `t = −R·X₀` (in metres), `fx = scx·cc/pix_x`,
+//! `fy = scx·cos(she)·cc/pix_y`, `skew = fx·sin(she)`, `cx = imx/2 + scx·(xh − sin(she)·yh)/pix_x`,
+//! `cy = imy/2 − scx·cos(she)·yh/pix_y`, `k1 = k1′·cc²`, `k2 = k2′·cc⁴`,
 //! `k3 = k3′·cc⁶`, `p1 = −p2′·cc`, `p2 = p1′·cc` — exact when the principal point is at the
 //! sensor centre or there is no distortion; otherwise our distortion is about the principal
 //! point and the notes give the largest difference over the image. Older liboptv scaled x
-//! only by `scx`; the writer keeps `scx = 1` and puts the pixel aspect into `pix_x`. Shear is
-//! not modelled (an error when not 0). With media in `ptv.par` (n1, n2, n3 not all 1) each
+//! only by `scx`; the writer keeps `scx = 1`, puts the pixel aspect into `pix_x` and the skew
+//! into `she`. With media in `ptv.par` (n1, n2, n3 not all 1) each
 //! camera gets the [`Window`] of its glass vector `G` (mm): normal `G/|G|`, the object-side
 //! surface at `|G|`, the glass `d` thick on the camera's side of it, as liboptv's
 //! `trans_Cam_Point` places it.
@@ -20,7 +21,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector2};
 
 use super::{checked, dimension, number};
 use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
@@ -199,25 +200,32 @@ fn one_camera(
         vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
     };
     let [k1, k2, k3, p1, p2, scx, she] = [added[0], added[1], added[2], added[3], added[4], added[5], added[6]];
-    if she.abs() > 1e-12 {
-        return Err(CameraFileError::new(&addpar_path, Some("she".into()), format!("shear {she} is not supported")));
+    if she.abs() >= std::f64::consts::FRAC_PI_2 {
+        return Err(CameraFileError::new(
+            &addpar_path,
+            Some("she".into()),
+            format!("shear {she} rad folds the image axes onto each other (|she| must be below π/2)"),
+        ));
     }
+    let (sin_she, cos_she) = she.sin_cos();
     let (px, py) = control.pixel_mm;
     let (w, h) = control.size;
     let distortion =
         Distortion { k1: k1 * cc.powi(2), k2: k2 * cc.powi(4), k3: k3 * cc.powi(6), p1: -p2 * cc, p2: p1 * cc };
     let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-    // optv 0.3.2 (PyPI) scales both axes by scx, after the distortion.
+    // optv 0.3.2 (PyPI) scales both axes by scx and shears, after the distortion.
+    let fx = scx * cc / px;
     let interior = Interior {
-        fx: scx * cc / px,
-        fy: scx * cc / py,
-        cx: f64::from(w) / 2.0 + scx * xh / px,
-        cy: f64::from(h) / 2.0 - scx * yh / py,
+        fx,
+        fy: scx * cc * cos_she / py,
+        cx: f64::from(w) / 2.0 + scx * (xh - sin_she * yh) / px,
+        cy: f64::from(h) / 2.0 - scx * cos_she * yh / py,
+        skew: fx * sin_she,
         distortion,
         model,
     };
     if (xh != 0.0 || yh != 0.0) && distortion != Distortion::default() {
-        let apart = distortion_centre_discrepancy(&interior, (w, h), [xh / cc, -yh / cc]);
+        let apart = distortion_centre_discrepancy(&interior, (w, h));
         notes.push(format!(
             "camera {index}: OpenPTV distorts about the sensor centre, primas about the principal point \
              (xh, yh = {xh}, {yh} mm): the import differs by up to {apart:.2} px over the image"
@@ -261,21 +269,20 @@ fn one_camera(
 }
 
 /// Largest pixel difference over the image between distortion about the principal point (ours)
-/// and about a point `offset` away from it in normalised coordinates (OpenPTV's sensor centre),
-/// for the same interior.
-fn distortion_centre_discrepancy(interior: &Interior, (w, h): (u32, u32), offset: [f64; 2]) -> f64 {
+/// and about the sensor centre (OpenPTV's), for the same interior.
+fn distortion_centre_discrepancy(interior: &Interior, (w, h): (u32, u32)) -> f64 {
     let d = interior.distortion;
+    // The sensor centre's offset from the principal point, in normalised coordinates.
+    let offset = -interior.distorted_normalised(&Vector2::new(f64::from(w) / 2.0, f64::from(h) / 2.0));
     let mut worst: f64 = 0.0;
     for gy in 0..=8 {
         for gx in 0..=8 {
             let u = f64::from(w) * f64::from(gx) / 8.0;
             let v = f64::from(h) * f64::from(gy) / 8.0;
-            let n = [(u - interior.cx) / interior.fx, (v - interior.cy) / interior.fy];
-            let (ours, _) = d.apply(n[0], n[1]);
-            let (theirs, _) = d.apply(n[0] + offset[0], n[1] + offset[1]);
-            let dx = interior.fx * (theirs.x - offset[0] - ours.x);
-            let dy = interior.fy * (theirs.y - offset[1] - ours.y);
-            worst = worst.max(dx.hypot(dy));
+            let n = interior.distorted_normalised(&Vector2::new(u, v));
+            let (ours, _) = d.apply(n.x, n.y);
+            let (theirs, _) = d.apply(n.x + offset.x, n.y + offset.y);
+            worst = worst.max((interior.pixel(&(theirs - offset)) - interior.pixel(&ours)).norm());
         }
     }
     worst
@@ -328,12 +335,9 @@ pub(super) fn write(path: &Path, cameras: &[Camera], notes: &mut Vec<String>) ->
         ));
     }
     for c in cameras {
-        let offset = [
-            (c.interior.cx - f64::from(w) / 2.0) / c.interior.fx,
-            (c.interior.cy - f64::from(h) / 2.0) / c.interior.fy,
-        ];
-        if offset != [0.0, 0.0] && c.interior.distortion != crate::camera::Distortion::default() {
-            let apart = distortion_centre_discrepancy(&c.interior, (w, h), offset);
+        let centred = (c.interior.cx, c.interior.cy) == (f64::from(w) / 2.0, f64::from(h) / 2.0);
+        if !centred && c.interior.distortion != crate::camera::Distortion::default() {
+            let apart = distortion_centre_discrepancy(&c.interior, (w, h));
             notes.push(format!(
                 "{}: OpenPTV distorts about the sensor centre, primas about the principal point: \
                  the written camera differs by up to {apart:.2} px over the image",
@@ -362,18 +366,33 @@ pub(super) fn write(path: &Path, cameras: &[Camera], notes: &mut Vec<String>) ->
 }
 
 /// The pixel pitch `(pix_x, pix_y)` written for a camera: [`WRITTEN_PITCH_MM`] in y, and in x
-/// what gives its `fx` with the same `cc`.
+/// what gives its `fx` with the same `cc` (`fy = cos(she)·cc/pix_y`).
 fn pitch(camera: &Camera) -> (f64, f64) {
-    (WRITTEN_PITCH_MM * camera.interior.fy / camera.interior.fx, WRITTEN_PITCH_MM)
+    let i = &camera.interior;
+    (WRITTEN_PITCH_MM * i.fy / (i.fx * shear(i).1), WRITTEN_PITCH_MM)
+}
+
+/// `(sin(she), cos(she))` of OpenPTV's shear for a camera's skew: `skew = fx·sin(she)`.
+fn shear(interior: &Interior) -> (f64, f64) {
+    let sin = interior.skew / interior.fx;
+    (sin, (1.0 - sin * sin).sqrt())
 }
 
 /// One camera's `.ori` and `.addpar` text (see the module docs for the mapping).
 fn camera_files(camera: &Camera, path: &Path) -> Result<(String, String), CameraFileError> {
     let i = &camera.interior;
     let (px, py) = pitch(camera);
-    let cc = i.fy * py;
-    let xh = (i.cx - f64::from(camera.width) / 2.0) * px;
-    let yh = (f64::from(camera.height) / 2.0 - i.cy) * py;
+    let (sin_she, cos_she) = shear(i);
+    if sin_she.is_nan() || sin_she.abs() >= 1.0 {
+        return Err(CameraFileError::new(
+            path,
+            Some(format!("{} skew", camera.name)),
+            format!("{} px is not below fx = {} px: no OpenPTV shear gives it", i.skew, i.fx),
+        ));
+    }
+    let cc = i.fy * py / cos_she;
+    let yh = (f64::from(camera.height) / 2.0 - i.cy) * py / cos_she;
+    let xh = (i.cx - f64::from(camera.width) / 2.0) * px + sin_she * yh;
     let dist = i.distortion;
     let (k1, k2, k3) = (dist.k1 / cc.powi(2), dist.k2 / cc.powi(4), dist.k3 / cc.powi(6));
     let (p1, p2) = (dist.p2 / cc, -dist.p1 / cc);
@@ -404,6 +423,11 @@ fn camera_files(camera: &Camera, path: &Path) -> Result<(String, String), Camera
     let _ =
         write!(ori, "\n    {xh:.15} {yh:.15}\n    {cc:.15}\n\n    {:.15} {:.15} {:.15}\n", glass.x, glass.y, glass.z);
     // scx stays 1 (liboptv versions differ on what it scales): fx ≠ fy goes into pix_x.
-    let addpar = format!("{k1:.16e} {k2:.16e} {k3:.16e} {p1:.16e} {p2:.16e} 1 0\n");
+    let she = sin_she.asin();
+    let addpar = if she == 0.0 {
+        format!("{k1:.16e} {k2:.16e} {k3:.16e} {p1:.16e} {p2:.16e} 1 0\n")
+    } else {
+        format!("{k1:.16e} {k2:.16e} {k3:.16e} {p1:.16e} {p2:.16e} 1 {she:.16e}\n")
+    };
     Ok((ori, addpar))
 }

@@ -73,7 +73,11 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
         }
         let skew = intrinsic.attribute("skew").map(|s| number(s, path, &format!("{at}.intrinsic@skew"))).transpose()?;
         if skew.is_some_and(|s| s != 0.0) {
-            return Err(CameraFileError::new(path, Some(format!("{at}.intrinsic@skew")), "skew is not supported"));
+            return Err(CameraFileError::new(
+                path,
+                Some(format!("{at}.intrinsic@skew")),
+                "a skew other than 0 is refused: QTM documents neither its unit nor which way its y axis runs",
+            ));
         }
         let d = |name: &str| attr(intrinsic, name).map(|v| v / SUBPIXELS);
         let distortion = Distortion {
@@ -89,6 +93,7 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
             fy: attr(intrinsic, "focalLengthV")? / SUBPIXELS,
             cx: attr(intrinsic, "centerPointU")? / SUBPIXELS - left,
             cy: attr(intrinsic, "centerPointV")? / SUBPIXELS - top,
+            skew: 0.0,
             distortion,
             model,
         };
@@ -159,6 +164,13 @@ pub(super) fn write(cameras: &[Camera], notes: &mut Vec<String>) -> String {
         s.push_str("    </camera>\n");
     }
     s.push_str("  </cameras>\n</calibration>\n");
+    let skewed: Vec<&str> = cameras.iter().filter(|c| c.interior.skew != 0.0).map(|c| c.name.as_str()).collect();
+    if !skewed.is_empty() {
+        notes.push(format!(
+            "{}: skew written as 0 (QTM documents neither its unit nor which way its y axis runs)",
+            skewed.join(", ")
+        ));
+    }
     notes.push(
         "Qualisys distortion coefficients written times 64, as Pose2Sim reads them (QTM does not document their units)"
             .into(),

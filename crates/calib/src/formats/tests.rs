@@ -12,6 +12,7 @@ fn rig() -> Vec<Camera> {
                 fy: 1398.25 - 3.1 * f,
                 cx: 640.3 + f,
                 cy: 511.9 - 2.0 * f,
+                skew: 0.0,
                 distortion: Distortion { k1: -0.21 + 0.01 * f, k2: 0.093, p1: 1.3e-4, p2: -2.7e-4, k3: -0.011 },
                 model: DistortionModel::BrownConrady,
             };
@@ -77,6 +78,69 @@ fn round_trips_of_every_writable_format() {
             assert_eq!(back.cameras[n - 1].name, cameras[n - 1].name, "{format}");
         }
     }
+}
+
+/// Skewed cameras (a DLT's, OpenPTV's shear, MATLAB's) go through every format that holds a
+/// skew to well under 1e-9 px; the formats that do not, or whose tools ignore it, say so.
+#[test]
+fn skewed_cameras_keep_their_skew_where_the_format_holds_one() {
+    let mut cameras = rig();
+    for (c, skew) in cameras.iter_mut().zip([0.8, -2.5, 3.1]) {
+        c.interior.skew = skew;
+    }
+    for (format, ext, ignored) in [
+        (CameraFormat::Primas, "json", false),
+        (CameraFormat::OpencvYaml, "yml", true),
+        (CameraFormat::OpencvXml, "xml", true),
+        (CameraFormat::Anipose, "toml", true),
+    ] {
+        let path = scratch(&format!("skewed.{ext}"));
+        let notes = write_cameras(&path, &cameras, format).expect("written");
+        assert_eq!(notes.iter().any(|n| n.contains("projectPoints")), ignored, "{format}: {notes:?}");
+        let back = read_cameras(&path, None).expect("read back");
+        let d = largest_disagreement_px(&cameras, &back.cameras);
+        assert!(d < 1e-9, "{format}: {d:e} px");
+        assert_eq!(back.cameras[1].interior.skew, -2.5, "{format}");
+        assert_eq!(back.notes.iter().any(|n| n.contains("K[0][1]")), ignored, "{format}: {:?}", back.notes);
+    }
+    // The formats that cannot hold it say so.
+    for (format, name) in
+        [(CameraFormat::Qualisys, "skewed.qca"), (CameraFormat::EasywandProfile, "skewed_profile.txt")]
+    {
+        let notes = write_cameras(&scratch(name), &cameras, format).expect("written");
+        assert!(notes.iter().any(|n| n.contains("skew")), "{format}: {notes:?}");
+    }
+    // DLT holds K whole: without distortion the skewed rig comes back exactly.
+    for c in &mut cameras {
+        c.interior.distortion = Distortion::default();
+        c.interior.model = DistortionModel::Radial2;
+    }
+    let path = scratch("skewed_dltCoefs.csv");
+    write_cameras(&path, &cameras, CameraFormat::Dlt).expect("written");
+    let back = read_cameras_with(&path, None, &ImportOptions { image_sizes: vec![(1280, 1024)] }).expect("read");
+    let d = largest_disagreement_px(&cameras, &back.cameras);
+    assert!(d < 1e-9, "DLT: {d:e} px");
+    assert!((back.cameras[2].interior.skew - 3.1).abs() < 1e-9, "{}", back.cameras[2].interior.skew);
+    // OpenPTV's shear: one pixel aspect (ptv.par has one pitch), principal points at the
+    // sensor centre (OpenPTV distorts about it).
+    let mut cameras = rig();
+    for (c, skew) in cameras.iter_mut().zip([0.8, -2.5, 3.1]) {
+        c.interior.skew = skew;
+        c.interior.fy = 0.999 * c.interior.fx * (1.0 - (skew / c.interior.fx).powi(2)).sqrt();
+        (c.interior.cx, c.interior.cy) = (640.0, 512.0);
+    }
+    let path = scratch("openptv-skewed/parameters/ptv.par");
+    write_cameras(&path, &cameras, CameraFormat::OpenPtv).expect("written");
+    let addpar = std::fs::read_to_string(path.parent().unwrap().join("../cal/cam2.tif.addpar")).expect("addpar");
+    let she: f64 = addpar.split_whitespace().nth(6).expect("she").parse().expect("a number");
+    assert!((she - (-2.5 / cameras[1].interior.fx).asin()).abs() < 1e-15, "she {she}");
+    let back = read_cameras(&path, None).expect("read back");
+    let d = largest_disagreement_px(&cameras, &back.cameras);
+    assert!(d < 1e-9, "OpenPTV: {d:e} px");
+    let mut folded = cameras.clone();
+    folded[0].interior.skew = 1.5 * folded[0].interior.fx;
+    let e = write_cameras(&path, &folded, CameraFormat::OpenPtv).expect_err("no shear gives it");
+    assert!(e.to_string().contains("skew"), "{e}");
 }
 
 /// An OpenPTV project written and read back: the same projections to 1e-9 px, straight rays

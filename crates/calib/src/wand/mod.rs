@@ -19,7 +19,7 @@
 
 use nalgebra::{DVector, Matrix3, SVector, Vector2};
 
-use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Interior, Vec3};
+use crate::camera::{Camera, EXTERIOR_NAMES, INTERIOR_LEN, INTERIOR_NAMES, Vec3};
 use crate::geometry::{triangulate, triangulate_in_front};
 use crate::lsq::{self, Loss, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport};
 
@@ -515,7 +515,7 @@ impl Problem for StickProblem {
             for (j, &i) in self.free_interior[c].iter().enumerate() {
                 v[i] += step[offset + j];
             }
-            camera.interior = Interior::from_vector(&v, camera.interior.model);
+            camera.interior = camera.interior.with_vector(&v);
             let (window_column, index_column) = (self.window_column(c), self.index_column(c));
             let camera = &mut self.cameras[c];
             if let (Some(w), Some(k)) = (camera.window.as_mut(), window_column) {
@@ -568,14 +568,13 @@ fn share_interiors(cameras: &[Camera], leader: &[usize]) -> Vec<Camera> {
             values.iter().sum::<f64>() / values.len().max(1) as f64
         };
         for &c in &members {
-            let model = cameras[c].interior.model;
             let mut v = cameras[c].interior.to_vector();
             for (k, value) in v.iter_mut().enumerate() {
                 if uses(c, k) && uses(l, k) {
                     *value = mean(k);
                 }
             }
-            out[c].interior = Interior::from_vector(&v, model);
+            out[c].interior = cameras[c].interior.with_vector(&v);
         }
     }
     out

@@ -589,6 +589,7 @@ impl<'a> CentreAnnotations<'a> {
 /// A camera's Foxglove calibration message (OpenCV's `plumb_bob` = k1 k2 p1 p2 k3).
 pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time: Time) -> serde_json::Value {
     let i = &camera.interior;
+    let (k, p) = calibration_k_and_p(i);
     serde_json::json!({
         "timestamp": time,
         "frame_id": format!("camera{index}"),
@@ -596,10 +597,18 @@ pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time
         "height": camera.height,
         "distortion_model": "plumb_bob",
         "D": i.distortion.to_opencv(),
-        "K": [i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
+        "K": k,
         "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        "P": [i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        "P": p,
     })
+}
+
+/// Foxglove's `CameraCalibration` `K` (3×3) and `P` (3×4), row-major, of an interior.
+pub(crate) fn calibration_k_and_p(i: &primas_calib::Interior) -> ([f64; 9], [f64; 12]) {
+    (
+        [i.fx, i.skew, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
+        [i.fx, i.skew, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
 }
 
 /// A black `mono8` image of `width × height` (base64 of zero bytes is all `A`s).

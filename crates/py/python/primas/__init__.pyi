@@ -11,8 +11,8 @@ ArrayLike = npt.ArrayLike
 class Camera:
     """A calibrated camera in OpenCV's conventions.
 
-    ``X_cam = R @ X + t`` with ``R`` from ``rvec``; ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``
-    (no skew); ``dist = [k1, k2, p1, p2, k3]`` (0, 2, 4 or 5 values; a longer OpenCV vector is
+    ``X_cam = R @ X + t`` with ``R`` from ``rvec``; ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]``
+    (the skew ``s`` almost always 0; calibration keeps it); ``dist = [k1, k2, p1, p2, k3]`` (0, 2, 4 or 5 values; a longer OpenCV vector is
     accepted when its extra terms are zero). Two coefficients select the paper's radial-2 model.
     """
 
