@@ -80,6 +80,7 @@ fn zhang_published_parameters_reproject_at_the_published_rms() {
         cx: u0,
         cy: v0,
         skew: gamma,
+        distortion_centre: nalgebra::Vector2::zeros(),
         distortion: Distortion { k1, k2, ..Distortion::default() },
         model: DistortionModel::Radial2,
     };

@@ -260,8 +260,9 @@ def test_openptv_hand_edited_angles_read_as_optv_reads_them(tmp_path):
 
 def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
     """OpenPTV's affine terms (`scx`, `she` in .addpar) and a principal point off the sensor
-    centre: primas projects as optv does (1e-6 px), the shear as the camera's skew, and what
-    primas writes back optv projects the same."""
+    centre, with and without distortion (OpenPTV distorts about the sensor centre): primas
+    projects as optv does (1e-6 px), the shear as the camera's skew, and what primas writes
+    back optv projects the same."""
     optv = pytest.importorskip("optv.calibration")
     imgcoord = pytest.importorskip("optv.imgcoord")
     transforms = pytest.importorskip("optv.transforms")
@@ -281,9 +282,10 @@ def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         primas.save_cameras(project / "parameters" / "ptv.par", cams, format="openptv")
-    # cam1 keeps its distortion (centred: exact in both models) and gets scx and she; cam2
-    # loses its distortion and gets she and a principal point 0.3, -0.2 mm off the centre.
-    for index, (scx, she, offset, keep) in enumerate([(1.02, 0.03, None, True), (1.0, -0.05, (0.3, -0.2), False)]):
+    # cam1 keeps its distortion and gets scx, she and a principal point 0.25, 0.15 mm off the
+    # sensor centre; cam2 loses its distortion and gets she and another offset.
+    cases = [(1.02, 0.03, (0.25, 0.15), True), (1.0, -0.05, (0.3, -0.2), False)]
+    for index, (scx, she, offset, keep) in enumerate(cases):
         addpar = project / "cal" / f"cam{index + 1}.tif.addpar"
         values = addpar.read_text().split()
         if not keep:
@@ -295,17 +297,20 @@ def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
             lines = ori.read_text().splitlines()
             lines[7] = f"    {offset[0]} {offset[1]}"
             ori.write_text("\n".join(lines) + "\n")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         ours = primas.load_cameras(project / "parameters" / "ptv.par")
+    assert not any("differs by up to" in str(w.message) for w in caught), [str(w.message) for w in caught]
+    assert ours[0].distortion_centre != (0.0, 0.0) and ours[1].distortion_centre == (0.0, 0.0)
     for i in range(2):
         assert ours[i].K[0, 1] != 0.0, f"cam{i + 1}: the shear is not a skew"
         worst = np.abs(ours[i].project(POINTS) - optv_project(project, i, len(cams))).max()
         assert worst < 1e-6, f"cam{i + 1}: {worst} px from optv"
     again = tmp_path / "again"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         primas.save_cameras(again / "parameters" / "ptv.par", ours[:2], format="openptv")
+    assert not any("differs by up to" in str(w.message) for w in caught), [str(w.message) for w in caught]
     for i in range(2):
         worst = np.abs(ours[i].project(POINTS) - optv_project(again, i, 2)).max()
         assert worst < 1e-6, f"cam{i + 1} written: {worst} px from optv"

@@ -16,6 +16,9 @@
 //!   `x″ = x′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x′y′ + p2 (r² + 2x′²)`,
 //!   `y″ = y′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y′²) + 2 p2 x′y′`, `r² = x′² + y′²`.
 //!   The paper's default model is [`DistortionModel::Radial2`]: only `k1, k2`, the rest zero.
+//!   It is centred on the principal point unless the camera says otherwise
+//!   ([`Interior::distortion_centre`] `c`: `x″ = c + D(x′ − c)`; OpenPTV distorts about the
+//!   sensor's centre).
 //! * **The paper's own parameters** ([`PaperCamera`]): its camera frame is the
 //!   photogrammetric one, looking along −Z with +Y up, i.e. our camera frame turned 180°
 //!   about X: `Xc_paper = diag(1, −1, −1)·X_cam`. Then `M = Rᵀ·diag(1, −1, −1)`,
@@ -134,6 +137,11 @@ pub struct Interior {
     /// Skew, OpenCV's `K[0][1]`, in pixels: `x = cx + fx·x″ + skew·y″`. Not a calibration
     /// parameter: calibration keeps the value it starts from (zero unless a file gave one).
     pub skew: f64,
+    /// The normalised coordinates `c = (x′, y′)` the distortion is centred on:
+    /// `x″ = c + D(x′ − c)`. Zero (the principal point) for nearly every camera; OpenPTV
+    /// distorts about the sensor's centre, which an import keeps here. Not a calibration
+    /// parameter: calibration keeps it where it is.
+    pub distortion_centre: Vector2<f64>,
     /// The lens distortion's coefficients (those the model does not use are zero).
     pub distortion: Distortion,
     /// Which coefficients are in use.
@@ -143,7 +151,24 @@ pub struct Interior {
 impl Interior {
     /// An interior without distortion.
     pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Interior { fx, fy, cx, cy, skew: 0.0, distortion: Distortion::default(), model: DistortionModel::Radial2 }
+        Interior {
+            fx,
+            fy,
+            cx,
+            cy,
+            skew: 0.0,
+            distortion_centre: Vector2::zeros(),
+            distortion: Distortion::default(),
+            model: DistortionModel::Radial2,
+        }
+    }
+
+    /// Distorts normalised coordinates about [`Interior::distortion_centre`]: `(x″, y″)` and
+    /// `∂(x″, y″)/∂(x′, y′)`.
+    pub fn distort(&self, n: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+        let c = self.distortion_centre;
+        let (d, jac) = self.distortion.apply(n.x - c.x, n.y - c.y);
+        (d + c, jac)
     }
 
     /// OpenCV's camera matrix `K`.
@@ -351,8 +376,16 @@ impl Camera {
     ) -> Self {
         let distortion = Distortion::from_opencv(dist);
         let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-        let interior =
-            Interior { fx: k[(0, 0)], fy: k[(1, 1)], cx: k[(0, 2)], cy: k[(1, 2)], skew: k[(0, 1)], distortion, model };
+        let interior = Interior {
+            fx: k[(0, 0)],
+            fy: k[(1, 1)],
+            cx: k[(0, 2)],
+            cy: k[(1, 2)],
+            skew: k[(0, 1)],
+            distortion_centre: Vector2::zeros(),
+            distortion,
+            model,
+        };
         Camera::new(name, width, height, interior, Exterior::from_rvec_tvec(rvec, tvec))
     }
 
@@ -368,7 +401,7 @@ impl Camera {
 
     /// Normalised coordinates → pixel, applying distortion and the interior (eq. 3).
     pub fn pixel_from_normalised(&self, n: &Vector2<f64>) -> Vector2<f64> {
-        let (d, _) = self.interior.distortion.apply(n.x, n.y);
+        let (d, _) = self.interior.distort(n);
         self.interior.pixel(&d)
     }
 
@@ -431,7 +464,7 @@ impl Camera {
         }
         let inv_z = 1.0 / pc.z;
         let (x, y) = (pc.x / pc.z, pc.y / pc.z);
-        let (d, d_dist) = self.interior.distortion.apply(x, y);
+        let (d, d_dist) = self.interior.distort(&Vector2::new(x, y));
         let pixel = self.interior.pixel(&d);
         let d_norm = Matrix2x3::new(inv_z, 0.0, -x * inv_z, 0.0, inv_z, -y * inv_z);
         Some((pixel, self.interior.scale() * d_dist * d_norm))
@@ -441,8 +474,10 @@ impl Camera {
     /// Jacobian; `None` behind the camera.
     fn pinhole_with_jacobians(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, InteriorJacobian)> {
         let (pixel, d_cam) = self.pinhole_with_point_jacobian(pc)?;
-        let (x, y) = (pc.x / pc.z, pc.y / pc.z);
-        let (d, _) = self.interior.distortion.apply(x, y);
+        let n = Vector2::new(pc.x / pc.z, pc.y / pc.z);
+        let (d, _) = self.interior.distort(&n);
+        // The coefficients act on the offset from the distortion's centre.
+        let (x, y) = (n.x - self.interior.distortion_centre.x, n.y - self.interior.distortion_centre.y);
         let r2 = x * x + y * y;
         let (r4, r6) = (r2 * r2, r2 * r2 * r2);
         let Interior { fx, fy, skew: s, .. } = self.interior;
@@ -473,7 +508,7 @@ impl Camera {
         let tolerance = 1e-10 / fx.abs().max(fy.abs()).max(1.0);
         let mut n = target;
         for _ in 0..50 {
-            let (d, jac) = distortion.apply(n.x, n.y);
+            let (d, jac) = self.interior.distort(&n);
             let residual = d - target;
             if residual.amax() < tolerance {
                 return Ok(n);
@@ -535,6 +570,13 @@ impl Camera {
                 self.name, self.interior.skew
             ));
         }
+        if self.interior.distortion_centre != Vector2::zeros() && d != Distortion::default() {
+            return Err(format!(
+                "camera {}: the paper's distortion is centred on the principal point, this camera's on {:?}",
+                self.name,
+                <[f64; 2]>::from(self.interior.distortion_centre)
+            ));
+        }
         if !d.is_radial2() {
             return Err(format!(
                 "camera {}: p1, p2, k3 = {}, {}, {} have no equivalent in the paper's radial-2 model",
@@ -565,6 +607,7 @@ impl Camera {
             cx: p.x0,
             cy: p.y0,
             skew: 0.0,
+            distortion_centre: Vector2::zeros(),
             distortion: Distortion { k1: p.k1, k2: p.k2, ..Distortion::default() },
             model: DistortionModel::Radial2,
         };

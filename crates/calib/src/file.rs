@@ -76,6 +76,10 @@ struct CameraRecord {
     /// `K[0][1]`; written only when not zero, as almost every camera has none.
     #[serde(default, skip_serializing_if = "is_zero")]
     skew_px: f64,
+    /// The normalised `(x′, y′)` the distortion is centred on; written only when not the
+    /// principal point (an OpenPTV camera's sensor centre).
+    #[serde(default, skip_serializing_if = "is_origin")]
+    distortion_centre: [f64; 2],
     distortion_model: DistortionModel,
     distortion: DistortionRecord,
     rotation_vector_rad: [f64; 3],
@@ -106,6 +110,10 @@ fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
 
+fn is_origin(v: &[f64; 2]) -> bool {
+    *v == [0.0, 0.0]
+}
+
 impl CameraRecord {
     fn from_camera(c: &Camera) -> Self {
         let d = c.interior.distortion;
@@ -115,6 +123,7 @@ impl CameraRecord {
             focal_length_px: [c.interior.fx, c.interior.fy],
             principal_point_px: [c.interior.cx, c.interior.cy],
             skew_px: c.interior.skew,
+            distortion_centre: c.interior.distortion_centre.into(),
             distortion_model: c.interior.model,
             distortion: DistortionRecord { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
             rotation_vector_rad: c.exterior.rvec(),
@@ -139,6 +148,7 @@ impl CameraRecord {
         }
         finite("principal_point_px", &self.principal_point_px)?;
         finite("skew_px", &[self.skew_px])?;
+        finite("distortion_centre", &self.distortion_centre)?;
         let d = &self.distortion;
         finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3])?;
         if self.distortion_model == DistortionModel::Radial2 && (d.p1 != 0.0 || d.p2 != 0.0 || d.k3 != 0.0) {
@@ -160,6 +170,7 @@ impl CameraRecord {
             cx: self.principal_point_px[0],
             cy: self.principal_point_px[1],
             skew: self.skew_px,
+            distortion_centre: self.distortion_centre.into(),
             distortion: Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
             model: self.distortion_model,
         };

@@ -19,6 +19,12 @@ fn random_camera(rng: &mut ChaCha8Rng, model: DistortionModel) -> Camera {
         cy: rng.random_range(120.0..170.0),
         // Half the cameras skewed (DLT files and OpenPTV's shear give one).
         skew: if rng.random_bool(0.5) { rng.random_range(-6.0..6.0) } else { 0.0 },
+        // And half distorted about a point off the principal point (OpenPTV's sensor centre).
+        distortion_centre: if rng.random_bool(0.5) {
+            Vector2::new(rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02))
+        } else {
+            Vector2::zeros()
+        },
         distortion: d,
         model,
     };
@@ -62,6 +68,10 @@ fn paper_parameters_round_trip_and_project_identically() {
             assert!(cam.to_paper().expect_err("skewed").contains("skew"));
             cam.interior.skew = 0.0;
         }
+        if cam.interior.distortion_centre != Vector2::zeros() {
+            assert!(cam.to_paper().expect_err("off centre").contains("centred"));
+            cam.interior.distortion_centre = Vector2::zeros();
+        }
         let paper = cam.to_paper().unwrap();
         assert!((paper.xcr - cam.exterior.centre()).norm() < 1e-12);
         let m2 = PaperCamera::m_from_angles(paper.angles());
@@ -83,7 +93,9 @@ fn paper_parameters_round_trip_and_project_identically() {
 fn opencv_mapping_is_exact() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for _ in 0..100 {
-        let cam = random_camera(&mut rng, DistortionModel::BrownConrady);
+        let mut cam = random_camera(&mut rng, DistortionModel::BrownConrady);
+        // OpenCV distorts about the principal point.
+        cam.interior.distortion_centre = Vector2::zeros();
         let k = cam.interior.k_matrix();
         let back = Camera::from_opencv(
             "cam",

@@ -122,6 +122,14 @@ impl PyCamera {
         PyArray1::from_vec(py, self.inner.interior.distortion.to_opencv().to_vec())
     }
 
+    /// The normalised `(x′, y′)` the distortion is centred on: `(0, 0)`, the principal point,
+    /// unless the camera came from a file that distorts elsewhere (OpenPTV: the sensor centre).
+    #[getter]
+    fn distortion_centre(&self) -> (f64, f64) {
+        let c = self.inner.interior.distortion_centre;
+        (c.x, c.y)
+    }
+
     #[getter]
     fn rvec<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_vec(py, self.inner.exterior.rvec().to_vec())

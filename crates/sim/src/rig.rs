@@ -42,6 +42,7 @@ impl Sensor {
             cx: (f64::from(self.width) - 1.0) / 2.0,
             cy: (f64::from(self.height) - 1.0) / 2.0,
             skew: 0.0,
+            distortion_centre: nalgebra::Vector2::zeros(),
             distortion,
             model,
         }

@@ -77,7 +77,16 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
         if k[1] != 0.0 {
             notes.push(format!("{key}: {}", super::opencv::skew_note(k[1])));
         }
-        let interior = Interior { fx: k[0], fy: k[4], cx: k[2], cy: k[5], skew: k[1], distortion, model };
+        let interior = Interior {
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            skew: k[1],
+            distortion_centre: nalgebra::Vector2::zeros(),
+            distortion,
+            model,
+        };
         let exterior = Exterior::from_rvec_tvec([r[0], r[1], r[2]], [t[0], t[1], t[2]]);
         let at = format!("{key}.size");
         let camera =

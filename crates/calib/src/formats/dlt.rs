@@ -153,7 +153,16 @@ pub(super) fn read_profile(text: &str, path: &Path, notes: &mut Vec<String>) -> 
         }
         let distortion = Distortion { k1: r[7], k2: r[8], p1: r[9], p2: r[10], k3: r[11] };
         let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
-        let interior = Interior { fx: r[1], fy: r[1] * r[6], cx: r[4], cy: r[5], skew: 0.0, distortion, model };
+        let interior = Interior {
+            fx: r[1],
+            fy: r[1] * r[6],
+            cx: r[4],
+            cy: r[5],
+            skew: 0.0,
+            distortion_centre: nalgebra::Vector2::zeros(),
+            distortion,
+            model,
+        };
         let exterior = Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
         cameras.push(checked(Camera::new(format!("cam{}", r[0]), w, h, interior, exterior), path, &field)?);
     }

@@ -16,7 +16,9 @@
 
 use std::path::Path;
 
-use crate::camera::Camera;
+use nalgebra::Vector2;
+
+use crate::camera::{Camera, Distortion, Interior};
 use crate::file::CameraFileError;
 
 mod anipose;
@@ -247,11 +249,44 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
             _ => {}
         }
     }
+    if !matches!(format, CameraFormat::Primas | CameraFormat::OpenPtv | CameraFormat::Dlt) {
+        for c in cameras {
+            let apart = recentred_distortion_px(c, Vector2::zeros());
+            if apart > 0.0 {
+                notes.push(format!(
+                    "{}: its distortion is centred off the principal point, which {format} cannot hold: written \
+                     centred on it, moving points by up to {apart:.2} px over the image",
+                    c.name
+                ));
+            }
+        }
+    }
     if cameras.iter().any(|c| c.residual_rms_px.is_some()) && format != CameraFormat::Primas {
         notes.push(format!("the per-camera residuals are not kept: {format} has no field for them"));
     }
     crate::file::write_atomically(path, &text)?;
     Ok(notes)
+}
+
+/// The largest pixel distance, over a grid across the image, between `camera` and the same
+/// camera with its distortion centred on `centre` (normalised): what a format that centres
+/// the distortion elsewhere moves points by. Zero without distortion.
+fn recentred_distortion_px(camera: &Camera, centre: Vector2<f64>) -> f64 {
+    let i = &camera.interior;
+    if i.distortion == Distortion::default() || i.distortion_centre == centre {
+        return 0.0;
+    }
+    let moved = Interior { distortion_centre: centre, ..*i };
+    let mut worst: f64 = 0.0;
+    for gy in 0..=8 {
+        for gx in 0..=8 {
+            let corner =
+                Vector2::new(f64::from(camera.width) * f64::from(gx), f64::from(camera.height) * f64::from(gy));
+            let n = i.distorted_normalised(&(corner / 8.0));
+            worst = worst.max((i.pixel(&i.distort(&n).0) - moved.pixel(&moved.distort(&n).0)).norm());
+        }
+    }
+    worst
 }
 
 /// Parses a number, naming the field when it is not one.

@@ -293,6 +293,7 @@ fn intrinsics(
         cx: km[(0, 2)],
         cy: km[(1, 2)],
         skew: km[(0, 1)],
+        distortion_centre: nalgebra::Vector2::zeros(),
         distortion,
         model,
     };

@@ -221,16 +221,15 @@ fn one_camera(
         cx: f64::from(w) / 2.0 + scx * (xh - sin_she * yh) / px,
         cy: f64::from(h) / 2.0 - scx * cos_she * yh / py,
         skew: fx * sin_she,
+        // OpenPTV distorts about the sensor's centre, (xh, yh) from the principal point.
+        distortion_centre: if distortion == Distortion::default() {
+            Vector2::zeros()
+        } else {
+            Vector2::new(-xh / cc, yh / cc)
+        },
         distortion,
         model,
     };
-    if (xh != 0.0 || yh != 0.0) && distortion != Distortion::default() {
-        let apart = distortion_centre_discrepancy(&interior, (w, h));
-        notes.push(format!(
-            "camera {index}: OpenPTV distorts about the sensor centre, primas about the principal point \
-             (xh, yh = {xh}, {yh} mm): the import differs by up to {apart:.2} px over the image"
-        ));
-    }
     if (scx - 1.0).abs() > 1e-12 {
         notes.push(format!(
             "camera {index}: scx {scx} scales both axes, as optv 0.3.2 does (older liboptv scaled x only)"
@@ -266,26 +265,6 @@ fn one_camera(
         camera.window = Some(window);
     }
     checked(camera, path, "cc")
-}
-
-/// Largest pixel difference over the image between distortion about the principal point (ours)
-/// and about the sensor centre (OpenPTV's), for the same interior.
-fn distortion_centre_discrepancy(interior: &Interior, (w, h): (u32, u32)) -> f64 {
-    let d = interior.distortion;
-    // The sensor centre's offset from the principal point, in normalised coordinates.
-    let offset = -interior.distorted_normalised(&Vector2::new(f64::from(w) / 2.0, f64::from(h) / 2.0));
-    let mut worst: f64 = 0.0;
-    for gy in 0..=8 {
-        for gx in 0..=8 {
-            let u = f64::from(w) * f64::from(gx) / 8.0;
-            let v = f64::from(h) * f64::from(gy) / 8.0;
-            let n = interior.distorted_normalised(&Vector2::new(u, v));
-            let (ours, _) = d.apply(n.x, n.y);
-            let (theirs, _) = d.apply(n.x + offset.x, n.y + offset.y);
-            worst = worst.max((interior.pixel(&(theirs - offset)) - interior.pixel(&ours)).norm());
-        }
-    }
-    worst
 }
 
 /// The pixel pitch written to `ptv.par`, mm: OpenPTV's metric values (cc, xh, yh) scale with
@@ -335,11 +314,11 @@ pub(super) fn write(path: &Path, cameras: &[Camera], notes: &mut Vec<String>) ->
         ));
     }
     for c in cameras {
-        let centred = (c.interior.cx, c.interior.cy) == (f64::from(w) / 2.0, f64::from(h) / 2.0);
-        if !centred && c.interior.distortion != crate::camera::Distortion::default() {
-            let apart = distortion_centre_discrepancy(&c.interior, (w, h));
+        let sensor_centre = c.interior.distorted_normalised(&Vector2::new(f64::from(w) / 2.0, f64::from(h) / 2.0));
+        let apart = super::recentred_distortion_px(c, sensor_centre);
+        if apart > 1e-9 {
             notes.push(format!(
-                "{}: OpenPTV distorts about the sensor centre, primas about the principal point: \
+                "{}: OpenPTV distorts about the sensor centre, this camera about another point: \
                  the written camera differs by up to {apart:.2} px over the image",
                 c.name
             ));

@@ -94,6 +94,7 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
             cx: attr(intrinsic, "centerPointU")? / SUBPIXELS - left,
             cy: attr(intrinsic, "centerPointV")? / SUBPIXELS - top,
             skew: 0.0,
+            distortion_centre: nalgebra::Vector2::zeros(),
             distortion,
             model,
         };

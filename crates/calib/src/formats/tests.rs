@@ -13,6 +13,7 @@ fn rig() -> Vec<Camera> {
                 cx: 640.3 + f,
                 cy: 511.9 - 2.0 * f,
                 skew: 0.0,
+                distortion_centre: nalgebra::Vector2::zeros(),
                 distortion: Distortion { k1: -0.21 + 0.01 * f, k2: 0.093, p1: 1.3e-4, p2: -2.7e-4, k3: -0.011 },
                 model: DistortionModel::BrownConrady,
             };
@@ -143,6 +144,26 @@ fn skewed_cameras_keep_their_skew_where_the_format_holds_one() {
     assert!(e.to_string().contains("skew"), "{e}");
 }
 
+/// A distortion centred off the principal point (OpenPTV's sensor centre) is kept by the
+/// camera file; formats that centre it on the principal point say how far points move.
+#[test]
+fn distortion_off_centre_is_kept_or_noted() {
+    let mut cameras = rig();
+    cameras[1].interior.distortion_centre = nalgebra::Vector2::new(0.004, -0.003);
+    let path = scratch("off-centre.json");
+    assert!(write_cameras(&path, &cameras, CameraFormat::Primas).expect("written").is_empty());
+    let back = read_cameras(&path, None).expect("read back").cameras;
+    assert_eq!(back[1].interior, cameras[1].interior);
+    assert!(largest_disagreement_px(&cameras, &back) < 1e-9);
+    let text = std::fs::read_to_string(&path).expect("text");
+    assert_eq!(text.matches("distortion_centre").count(), 1, "only where it is not zero");
+    for format in [CameraFormat::OpencvYaml, CameraFormat::Anipose, CameraFormat::Qualisys] {
+        let notes = write_cameras(&scratch("off-centre.out"), &cameras, format).expect("written");
+        let note = notes.iter().find(|n| n.contains("centred off the principal point")).expect("a note");
+        assert!(note.starts_with("cam1:"), "{format}: {note}");
+    }
+}
+
 /// An OpenPTV project written and read back: the same projections to 1e-9 px, straight rays
 /// and through test_cavity's tank; what ptv.par cannot hold is refused.
 #[test]
@@ -155,9 +176,28 @@ fn openptv_projects_round_trip() {
     for c in &mut cameras {
         c.interior.fy = 0.999 * c.interior.fx;
     }
+    // OpenPTV distorts about the sensor's centre: these cameras, distorted about their
+    // principal points off it, are written with a note of how far they move...
+    let notes = write_cameras(&path, &cameras, CameraFormat::OpenPtv).expect("written");
+    assert!(notes.iter().any(|n| n.contains("about the sensor centre")), "{notes:?}");
+    let moved = read_cameras(&path, None).expect("read back").cameras;
+    let d = largest_disagreement_px(&cameras, &moved);
+    assert!(d > 0.01, "the distortion's centre moved nothing: {d:e} px");
+    // ... and OpenPTV's cameras, read with their distortion about the sensor's centre, are
+    // written back exactly, as are cameras whose principal points are there.
+    assert!(moved.iter().all(|c| c.interior.distortion_centre != nalgebra::Vector2::zeros()));
+    let path = scratch("openptv-again/parameters/ptv.par");
+    let notes = write_cameras(&path, &moved, CameraFormat::OpenPtv).expect("written");
+    assert!(!notes.iter().any(|n| n.contains("about the sensor centre")), "{notes:?}");
+    let again = read_cameras(&path, None).expect("read back").cameras;
+    assert!(largest_disagreement_px(&moved, &again) < 1e-9);
+    let path = scratch("openptv-straight/parameters/ptv.par");
+    for c in &mut cameras {
+        (c.interior.cx, c.interior.cy) = (640.0, 512.0);
+    }
     let notes = write_cameras(&path, &cameras, CameraFormat::OpenPtv).expect("written");
     assert!(notes.iter().any(|n| n.contains("pixel pitch")), "{notes:?}");
-    assert!(notes.iter().any(|n| n.contains("about the sensor centre")), "{notes:?}");
+    assert!(!notes.iter().any(|n| n.contains("about the sensor centre")), "{notes:?}");
     let back = read_cameras(&path, None).expect("read back");
     assert_eq!(back.format, CameraFormat::OpenPtv);
     assert!(back.cameras.iter().all(|c| c.window.is_none()));

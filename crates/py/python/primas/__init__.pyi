@@ -31,6 +31,10 @@ class Camera:
     @property
     def K(self) -> npt.NDArray[np.float64]: ...
     @property
+    def distortion_centre(self) -> tuple[float, float]:
+        """Normalised (x', y') the distortion is centred on: (0, 0), the principal point, unless
+        the camera came from a file that distorts elsewhere (OpenPTV: the sensor centre)."""
+    @property
     def dist(self) -> npt.NDArray[np.float64]: ...
     @property
     def rvec(self) -> npt.NDArray[np.float64]: ...
