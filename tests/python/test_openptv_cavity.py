@@ -279,3 +279,24 @@ def test_openptv_files_read_and_written_from_python(tmp_path):
         primas.write_rt_is(tmp_path / "rt_is.2", points_mm[:1], [[1, 0.5, 2, 3]])
     with pytest.raises(ValueError, match="prev"):
         primas.write_ptv_is(tmp_path / "ptv_is.2", prev[:-1], nxt, points_mm)
+
+
+def test_openptv_search_settings_from_the_project():
+    """test_cavity's own criteria.par and track.par as correspond's and link_particles'
+    arguments; they match one frame as the same values typed out do."""
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    s = primas.read_openptv_parameters(SEQUENCE / "parameters")
+    assert s["epipolar_tol_px"] == pytest.approx(0.2 / 0.012)
+    assert np.array_equal(s["volume"], [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]])
+    assert (s["max_step"], s["max_change"]) == (pytest.approx(0.0055), pytest.approx(0.001))
+    assert any("dangle 110" in n for n in s["notes"]), s["notes"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    centres = [primas.read_targets(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets")[0] for c in range(4)]
+    ours = primas.correspond(cameras, centres, s["epipolar_tol_px"], 12.0, s["volume"])
+    typed = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]])
+    assert len(ours[0]) > 900 and np.array_equal(ours[0], typed[0]) and np.array_equal(ours[1], typed[1])
+    with pytest.raises(FileNotFoundError):
+        primas.read_openptv_parameters(SEQUENCE / "no-such-folder")

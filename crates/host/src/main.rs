@@ -430,6 +430,12 @@ enum Command {
         /// not given) carries on after them (MyPTV's `max_dt`; OpenPTV's default does not).
         #[arg(long, requires = "particles", value_name = "FRAMES", num_args = 0..=1, default_missing_value = "1")]
         bridge_gaps: Option<usize>,
+        /// An OpenPTV project's search settings, for particles (implies `--particles`): its
+        /// `parameters/` folder (or the project, or its `ptv.par`), whose `criteria.par` gives
+        /// the band (`eps0`) and depths and `track.par` the longest step and `dacc`. Any of
+        /// `--epipolar-tol`, `--volume`, `--max-speed`, `--gate` given overrides its part.
+        #[arg(long = "openptv-parameters", value_name = "DIR")]
+        openptv_parameters: Option<PathBuf>,
         /// How the points and the Foxglove spheres are stored: JSON (readable as text) or
         /// protobuf (Foxglove reads it natively; about a quarter smaller, read twice as fast).
         /// Every command reads either.
@@ -1047,6 +1053,7 @@ fn run(cli: Cli) -> Result<()> {
             gate,
             particles,
             bridge_gaps,
+            openptv_parameters,
             log_format,
         } => {
             for (name, v, unit) in [
@@ -1062,13 +1069,25 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
             let volume = volume.as_deref().map(parse_volume).transpose()?;
+            let openptv = openptv_parameters
+                .as_deref()
+                .map(primas_calib::formats::openptv_parameters::search_settings)
+                .transpose()?;
+            if let (Some(o), Some(dir)) = (&openptv, &openptv_parameters) {
+                println!("OpenPTV's settings from {}:", dir.display());
+                for note in &o.notes {
+                    println!("  {note}");
+                }
+            }
+            let particles = particles || openptv.is_some();
             let search = primas_host::tracks::Search {
-                epipolar_tol_px: epipolar_tol,
+                epipolar_tol_px: epipolar_tol.or(openptv.as_ref().map(|o| o.epipolar_tol_px)),
                 reprojection_tol_px: reprojection_tol,
-                volume,
+                volume: volume.or(openptv.as_ref().map(|o| o.volume)),
                 threads: threads.map(usize::from),
                 max_speed,
-                gate,
+                max_step_m: openptv.as_ref().filter(|_| max_speed.is_none()).map(|o| o.max_step_m),
+                gate: gate.or(openptv.as_ref().map(|o| o.max_change_m)),
                 particles,
                 bridge_gaps: bridge_gaps.unwrap_or(0),
                 log_format,

@@ -105,6 +105,9 @@ pub struct Search {
     pub threads: Option<usize>,
     /// [`TrackerOptions::max_speed`], m/s.
     pub max_speed: Option<f64>,
+    /// With `particles`: the longest step a frame, metres, instead of `max_speed` / rate (an
+    /// OpenPTV project's search box, given per frame).
+    pub max_step_m: Option<f64>,
     /// [`TrackerOptions::gate`], metres.
     pub gate: Option<f64>,
     /// Dense particles in a flow: each frame's points found without predictions, then
@@ -317,13 +320,14 @@ impl<'a> Reconstruction<'a> {
         options.max_speed = search.max_speed.unwrap_or(options.max_speed);
         options.gate = search.gate.unwrap_or(options.gate);
         let engine = if search.particles {
-            let (Some(max_speed), Some(gate)) = (search.max_speed, search.gate) else {
+            let max_step = search.max_step_m.or(search.max_speed.map(|v| v / rate_hz));
+            let (Some(max_step), Some(gate)) = (max_step, search.gate) else {
                 bail!("particles in a flow need their largest speed and step change (--max-speed and --gate)");
             };
-            let link = LinkOptions { max_step: max_speed / rate_hz, max_change: gate, bridge_gaps: search.bridge_gaps };
+            let link = LinkOptions { max_step, max_change: gate, bridge_gaps: search.bridge_gaps };
             link.validate().map_err(|e| {
                 anyhow::anyhow!(
-                    "{e} (from --max-speed {max_speed} at {rate_hz} Hz, --gate {gate}, --bridge-gaps {})",
+                    "{e} (from a step of {max_step} m a frame at {rate_hz} Hz, --gate {gate}, --bridge-gaps {})",
                     search.bridge_gaps
                 )
             })?;

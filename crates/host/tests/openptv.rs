@@ -252,3 +252,68 @@ fn exported_as_openptv_results(seq: &Path, tracks: &Path, res: &Path, points: us
         .expect("runs");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("no OpenPTV results"));
 }
+
+/// The project's own settings (`criteria.par`, `track.par`) read with `--openptv-parameters`
+/// make the same tracks as the same settings typed out; a folder without them is named.
+#[test]
+fn openptv_project_settings_drive_the_particle_search() {
+    let Some(seq) = sequence() else { return };
+    let dir = scratch::Scratch::new(&format!("primas-openptv-settings-{}", std::process::id()));
+    let rec = dir.join("particles.mcap");
+    let cameras = seq.join("parameters/ptv.par");
+    primas(&[
+        "import-points",
+        seq.join("img_orig").to_str().unwrap(),
+        "--cameras",
+        cameras.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()];
+        args.extend(["--reprojection-tol", "12"]);
+        args.extend(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        let text = primas(&args);
+        let csv = out.with_extension("csv");
+        primas(&["export", out.to_str().unwrap(), "--format", "csv", "--out", csv.to_str().unwrap()]);
+        (text, std::fs::read_to_string(&csv).expect("csv"))
+    };
+    let parameters = seq.join("parameters");
+    let (text, from_project) = run(&dir.join("project.mcap"), &["--openptv-parameters", parameters.to_str().unwrap()]);
+    println!("{text}");
+    for expected in
+        ["eps0 0.2 mm = 16.67 px", "depths Z -20..20 mm", "steps up to 5.5 mm a frame", "dacc 1 mm", "dangle 110"]
+    {
+        assert!(text.contains(expected), "{expected:?} not in:\n{text}");
+    }
+    let band = format!("{:?}", 0.2_f64 / 0.012);
+    let typed = [
+        "--particles",
+        "--epipolar-tol",
+        &band,
+        "--volume",
+        "-inf,-inf,-0.02,inf,inf,0.02",
+        "--max-speed",
+        "0.55",
+        "--gate",
+        "0.001",
+    ];
+    let (_, by_hand) = run(&dir.join("typed.mcap"), &typed);
+    assert!(from_project.lines().count() > 3_000, "{} rows", from_project.lines().count());
+    assert_eq!(from_project, by_hand, "the project's settings and the typed ones differ");
+    // A flag given overrides its part of the project's settings.
+    let (text, _) =
+        run(&dir.join("narrow.mcap"), &["--openptv-parameters", parameters.to_str().unwrap(), "--epipolar-tol", "4"]);
+    let points = |t: &str| t.split("points (").nth(1).and_then(|r| r.split(' ').next()).map(str::to_string);
+    let wide = run(&dir.join("project2.mcap"), &["--openptv-parameters", parameters.to_str().unwrap()]).0;
+    assert_ne!(points(&text), points(&wide), "--epipolar-tol 4 changed nothing");
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).expect("dir");
+    let bad = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()])
+        .args(["--openptv-parameters", empty.to_str().unwrap(), "--out", dir.join("x.mcap").to_str().unwrap()])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("criteria.par"));
+}

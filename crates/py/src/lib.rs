@@ -103,6 +103,7 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reconstruct::reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(correspond::correspond, m)?)?;
     m.add_function(wrap_pyfunction!(particles::link_particles, m)?)?;
+    m.add_function(wrap_pyfunction!(openptv::read_openptv_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(openptv::read_targets, m)?)?;
     m.add_function(wrap_pyfunction!(openptv::read_rt_is, m)?)?;
     m.add_function(wrap_pyfunction!(openptv::write_rt_is, m)?)?;

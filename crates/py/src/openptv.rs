@@ -1,6 +1,8 @@
 //! OpenPTV's per-frame files read into arrays: `_targets` (its detections, in the shape
 //! `primas.correspond` takes), `rt_is` (its 3D points with their targets, the shape
-//! `correspond` returns) and `ptv_is` (its tracker's links); and written back.
+//! `correspond` returns) and `ptv_is` (its tracker's links); and written back. And a
+//! project's search settings (`criteria.par`, `track.par`) as `correspond`'s and
+//! `link_particles`' arguments.
 
 use std::path::PathBuf;
 
@@ -9,6 +11,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2};
 use primas_calib::formats::openptv_points as files;
 use pyo3::exceptions::PyFileNotFoundError;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 use crate::{checked_array, value_error};
 
@@ -24,6 +27,28 @@ fn existing(path: PathBuf) -> PyResult<PathBuf> {
     } else {
         Err(PyFileNotFoundError::new_err(format!("{}: no such file", path.display())))
     }
+}
+
+/// Reads an OpenPTV project's search settings from its `parameters/` folder (or the project,
+/// or a file in the folder): a dict whose keys are the arguments they are for,
+/// `epipolar_tol_px` and `volume` (2, 3) in metres for `correspond`, `max_step` and
+/// `max_change` in metres for `link_particles`, and `notes`, what was read and what is not
+/// used.
+#[pyfunction]
+pub fn read_openptv_parameters(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyDict>> {
+    if !path.exists() {
+        return Err(PyFileNotFoundError::new_err(format!("{}: no such file or folder", path.display())));
+    }
+    let s =
+        primas_calib::formats::openptv_parameters::search_settings(&path).map_err(|e| value_error(e.to_string()))?;
+    let d = PyDict::new(py);
+    d.set_item("epipolar_tol_px", s.epipolar_tol_px)?;
+    let volume = Array2::from_shape_fn((2, 3), |(r, k)| s.volume[r][k]);
+    d.set_item("volume", volume.into_pyarray(py))?;
+    d.set_item("max_step", s.max_step_m)?;
+    d.set_item("max_change", s.max_change_m)?;
+    d.set_item("notes", s.notes)?;
+    Ok(d)
 }
 
 /// Reads an OpenPTV `_targets` file (`cam1.10001_targets`): returns `(pixels (n, 2), blobs

@@ -67,6 +67,11 @@ fn read_control(path: &Path) -> Result<Control, CameraFileError> {
     Ok(Control { path: path.to_path_buf(), calibration_images, size, pixel_mm, media })
 }
 
+/// `ptv.par`'s pixel pitch `(pix_x, pix_y)`, mm.
+pub(super) fn pixel_pitch(path: &Path) -> Result<(f64, f64), CameraFileError> {
+    read_control(path).map(|c| c.pixel_mm)
+}
+
 /// `ptv.par` for an `.ori`: the project's `parameters/` next to the `.ori`'s folder, or beside it.
 fn find_control(ori: &Path) -> Option<PathBuf> {
     let dir = ori.parent()?;

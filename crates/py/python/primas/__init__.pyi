@@ -1,5 +1,5 @@
 from os import PathLike
-from typing import List, Optional, Sequence, Tuple, Union, overload
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -211,6 +211,13 @@ def link_particles(
     within (k + 2) × ``max_change``; MyPTV's ``max_dt``; at most 100). Returns one uint64 array of track
     ids per frame, one id per point.
     """
+
+def read_openptv_parameters(path: Union[str, PathLike]) -> Dict[str, Any]:
+    """An OpenPTV project's search settings (``criteria.par``, ``track.par``, ``ptv.par``'s
+    pitch) from its ``parameters/`` folder, the project, or a file in the folder, keyed by the
+    arguments they are for: ``epipolar_tol_px`` and ``volume`` (2, 3) in metres for
+    ``correspond``, ``max_step`` and ``max_change`` in metres for ``link_particles``; ``notes``
+    says what was read and what is not used. A bad file raises ``ValueError`` naming the line."""
 
 def read_targets(
     path: Union[str, PathLike],
