@@ -327,7 +327,7 @@ fn myptv_three_dimensional_target() {
 fn fixed_interior_parameters_stay_put() {
     let case = sim_case(13, 4, 12, 0.1);
     let sizes = vec![(604, 288); 4];
-    let mut fixed = [false; 9];
+    let mut fixed = [false; primas_calib::camera::INTERIOR_LEN];
     fixed[2] = true; // cx
     fixed[3] = true; // cy
     let opts = PlateOptions { fixed_interior: fixed, ..PlateOptions::default() };

@@ -314,7 +314,7 @@ fn calibration_body_identified_from_four_clicked_points() {
     let clicked: Vec<Vector2<f64>> = numbers("man_ori.dat").iter().map(|v| Vector2::new(v[0], v[1])).collect();
     let ids: Vec<usize> = numbers("parameters/man_ori.par").iter().map(|v| v[0] as usize - 1).collect();
     for hold_focal in [true, false] {
-        let mut fixed_interior = [false; 9];
+        let mut fixed_interior = [false; primas_calib::camera::INTERIOR_LEN];
         fixed_interior[..4].copy_from_slice(&[hold_focal; 4]);
         let options =
             PlateOptions { distortion: DistortionModel::BrownConrady, fixed_interior, ..PlateOptions::default() };

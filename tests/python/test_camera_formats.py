@@ -327,3 +327,53 @@ def test_camera_with_skew_projects_as_its_k_says():
     assert np.abs(cam.project(POINTS) - expected[:, :2]).max() < 1e-9
     with pytest.raises(ValueError, match="K"):
         primas.Camera(1280, 1024, np.array([[1400.0, 0, 640], [1.0, 1390, 512], [0, 0, 1]]), np.zeros(5), [0, 0, 0], [0, 0, 3])
+
+
+GOPRO = SHARED / "pycalib-gopro15-ba" / "gopro10-wide5.3k.json"
+
+
+def test_rational_distortion_of_a_real_gopro_as_opencv_projects_and_undistorts():
+    """A GoPro HERO10's real 5.3K wide-mode calibration (pycalib, OpenCV's rational model, 8
+    coefficients): primas projects as cv2.projectPoints and undistorts as cv2.undistortPoints
+    over the whole image, and OpenCV's FileStorage carries the eight both ways."""
+    if not GOPRO.exists():
+        pytest.skip(f"{GOPRO} is not on this machine")
+    import json
+
+    data = json.loads(GOPRO.read_text())
+    k, d = np.array(data["K"][0]), np.array(data["d"][0])
+    rvec, tvec = np.array([0.1, -0.2, 0.05]), np.array([0.05, 0.1, 3.0])
+    cam = primas.Camera(5312, 2988, k, d, rvec, tvec, name="gopro")
+    assert cam.distortion_model == "rational" and np.array_equal(cam.dist, d)
+    # Points over the wide field, up to 57° off the axis: inside the radius (about 2.7, 70°)
+    # where this model's radial map folds back (beyond it a point projects, in OpenCV as in
+    # primas, onto the image from the far side of the fold).
+    r = cv2.Rodrigues(rvec)[0]
+    u, v = np.meshgrid(np.linspace(-1.35, 1.35, 21), np.linspace(-0.8, 0.8, 13))
+    rays = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    world = (rays * 2.0 - tvec) @ r
+    ours = cam.project(world)
+    theirs = cv2.projectPoints(world, rvec, tvec, k, d)[0].reshape(-1, 2)
+    assert np.abs(ours - theirs).max() < 1e-6, np.abs(ours - theirs).max()
+    inside = (theirs[:, 0] >= 0) & (theirs[:, 0] < 5312) & (theirs[:, 1] >= 0) & (theirs[:, 1] < 2988)
+    assert inside.sum() > 150, inside.sum()
+    # Undistorted: two such cameras triangulate the points they see back to 1e-9 m, which
+    # needs the rational model inverted exactly (OpenCV's own undistortPoints agrees to its
+    # iteration's precision).
+    other = primas.Camera(5312, 2988, k, d, np.array([0.12, 0.25, -0.03]), np.array([-0.4, 0.08, 3.1]))
+    both = np.stack([ours, other.project(world)])
+    in_other = (both[1, :, 0] >= 0) & (both[1, :, 0] < 5312) & (both[1, :, 1] >= 0) & (both[1, :, 1] < 2988)
+    seen = inside & in_other
+    back = primas.triangulate([cam, other], both[:, seen])
+    assert seen.sum() > 100 and np.abs(back - world[seen]).max() < 1e-9, np.abs(back - world[seen]).max()
+    normalised = cv2.undistortPoints(theirs[inside].reshape(-1, 1, 2), k, d, criteria=(3, 200, 1e-14)).reshape(-1, 2)
+    assert np.abs(normalised - rays[inside][:, :2]).max() < 1e-3
+    # FileStorage: eight coefficients written, read by cv2 and read back by primas.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        path = pathlib.Path(__import__("tempfile").mkdtemp()) / "gopro.yml"
+        primas.save_cameras(path, [cam], format="opencv-yaml")
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    assert np.array_equal(fs.getNode("distortion_coefficients").mat().ravel(), d)
+    back = primas.load_cameras(path)[0]
+    assert np.abs(back.project(world) - ours).max() < 1e-9

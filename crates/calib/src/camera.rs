@@ -14,7 +14,9 @@
 //!   `fx ≠ fy` is normal: PRIMAS pixels are not square.
 //! * **Distortion** (the paper's `Δx, Δy`): Brown–Conrady as in OpenCV,
 //!   `x″ = x′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x′y′ + p2 (r² + 2x′²)`,
-//!   `y″ = y′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y′²) + 2 p2 x′y′`, `r² = x′² + y′²`.
+//!   `y″ = y′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y′²) + 2 p2 x′y′`, `r² = x′² + y′²`;
+//!   OpenCV's rational model ([`DistortionModel::Rational`]) divides the radial factor by
+//!   `1 + k4 r² + k5 r⁴ + k6 r⁶`.
 //!   The paper's default model is [`DistortionModel::Radial2`]: only `k1, k2`, the rest zero.
 //!   It is centred on the principal point unless the camera says otherwise
 //!   ([`Interior::distortion_centre`] `c`: `x″ = c + D(x′ − c)`; OpenPTV distorts about the
@@ -27,7 +29,7 @@
 //! * **Local updates** for solvers: the exterior parameter vector is `(δω, δt)` with
 //!   `R ← Exp(δω)·R`, `t ← Exp(δω)·t + δt` ([`Exterior::perturbed`]: a turn about the
 //!   projection centre); no singularities.
-//!   The interior parameter vector is `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+//!   The interior parameter vector is `[fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6]`.
 
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Rotation3, SMatrix, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -40,14 +42,15 @@ pub type Vec3 = Vector3<f64>;
 pub type Mat3 = Matrix3<f64>;
 /// Jacobian of a pixel with respect to the 6 exterior parameters `(δω, δt)`.
 pub type ExteriorJacobian = SMatrix<f64, 2, 6>;
-/// Jacobian of a pixel with respect to the 9 interior parameters
-/// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
-pub type InteriorJacobian = SMatrix<f64, 2, 9>;
+/// Jacobian of a pixel with respect to the 12 interior parameters
+/// `[fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6]`.
+pub type InteriorJacobian = SMatrix<f64, 2, INTERIOR_LEN>;
 
 /// Number of interior parameters in [`Interior::to_vector`].
-pub const INTERIOR_LEN: usize = 9;
+pub const INTERIOR_LEN: usize = 12;
 /// Names of the interior parameters, in vector order.
-pub const INTERIOR_NAMES: [&str; INTERIOR_LEN] = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
+pub const INTERIOR_NAMES: [&str; INTERIOR_LEN] =
+    ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"];
 /// Names of the exterior parameters of the local chart, in vector order.
 pub const EXTERIOR_NAMES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
 
@@ -60,6 +63,9 @@ pub enum DistortionModel {
     Radial2,
     /// OpenCV's five coefficients `k1, k2, p1, p2, k3`.
     BrownConrady,
+    /// OpenCV's rational model (`CALIB_RATIONAL_MODEL`): the five and a radial denominator
+    /// `k4, k5, k6`, for wide-angle lenses (GoPro's wide modes).
+    Rational,
 }
 
 impl DistortionModel {
@@ -68,6 +74,7 @@ impl DistortionModel {
         match self {
             DistortionModel::Radial2 => &[4, 5],
             DistortionModel::BrownConrady => &[4, 5, 6, 7, 8],
+            DistortionModel::Rational => &[4, 5, 6, 7, 8, 9, 10, 11],
         }
     }
 }
@@ -85,31 +92,74 @@ pub struct Distortion {
     pub p2: f64,
     /// Radial, r⁶.
     pub k3: f64,
+    /// Radial denominator, r² (the rational model).
+    pub k4: f64,
+    /// Radial denominator, r⁴.
+    pub k5: f64,
+    /// Radial denominator, r⁶.
+    pub k6: f64,
 }
 
 impl Distortion {
-    /// OpenCV's `dist` vector `[k1, k2, p1, p2, k3]`.
-    pub fn to_opencv(&self) -> [f64; 5] {
-        [self.k1, self.k2, self.p1, self.p2, self.k3]
+    /// OpenCV's `dist` vector: `[k1, k2, p1, p2, k3]`, and `k4, k5, k6` after them when the
+    /// rational terms are not all zero.
+    pub fn to_opencv(&self) -> Vec<f64> {
+        let mut d = vec![self.k1, self.k2, self.p1, self.p2, self.k3];
+        if self.is_rational() {
+            d.extend([self.k4, self.k5, self.k6]);
+        }
+        d
     }
 
-    /// From OpenCV's `[k1, k2, p1, p2, k3]`.
-    pub fn from_opencv(d: [f64; 5]) -> Self {
-        Distortion { k1: d[0], k2: d[1], p1: d[2], p2: d[3], k3: d[4] }
+    /// From OpenCV's `[k1, k2, p1, p2, k3, k4, k5, k6]` or a prefix of it (the rest zero);
+    /// values beyond the eighth are not read (the caller checks they are zero).
+    pub fn from_opencv(d: &[f64]) -> Self {
+        let at = |i: usize| d.get(i).copied().unwrap_or(0.0);
+        Distortion { k1: at(0), k2: at(1), p1: at(2), p2: at(3), k3: at(4), k4: at(5), k5: at(6), k6: at(7) }
     }
 
     /// True when only `k1, k2` are non-zero (representable by the paper's model).
     pub fn is_radial2(&self) -> bool {
-        self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0
+        self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0 && !self.is_rational()
+    }
+
+    /// True when a rational term `k4, k5, k6` is not zero.
+    pub fn is_rational(&self) -> bool {
+        self.k4 != 0.0 || self.k5 != 0.0 || self.k6 != 0.0
+    }
+
+    /// The smallest model that holds these coefficients.
+    pub fn smallest_model(&self) -> DistortionModel {
+        if self.is_radial2() {
+            DistortionModel::Radial2
+        } else if self.is_rational() {
+            DistortionModel::Rational
+        } else {
+            DistortionModel::BrownConrady
+        }
+    }
+
+    /// The radial factor `(1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶)`, its
+    /// derivative by `r²`, and the denominator (1 without the rational terms: then computed
+    /// as the polynomial alone, bit for bit what it was before the rational model).
+    fn radial(&self, r2: f64) -> (f64, f64, f64) {
+        let Distortion { k1, k2, k3, k4, k5, k6, .. } = *self;
+        let numerator = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let d_numerator = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2);
+        if !self.is_rational() {
+            return (numerator, d_numerator, 1.0);
+        }
+        let denominator = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
+        let d_denominator = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2);
+        let radial = numerator / denominator;
+        (radial, (d_numerator - radial * d_denominator) / denominator, denominator)
     }
 
     /// Distorts normalised coordinates; returns `(x″, y″)` and `∂(x″, y″)/∂(x′, y′)`.
     pub fn apply(&self, x: f64, y: f64) -> (Vector2<f64>, Matrix2<f64>) {
-        let Distortion { k1, k2, p1, p2, k3 } = *self;
+        let Distortion { p1, p2, .. } = *self;
         let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        // d radial / d r²
-        let dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2);
+        let (radial, dradial, _) = self.radial(r2);
         let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
         let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
         let cross = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y;
@@ -195,7 +245,7 @@ impl Interior {
     /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
     pub fn to_vector(&self) -> [f64; INTERIOR_LEN] {
         let d = self.distortion;
-        [self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3]
+        [self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3, d.k4, d.k5, d.k6]
     }
 
     /// This interior with the parameters of `v` (see [`Interior::to_vector`]), keeping its
@@ -206,7 +256,7 @@ impl Interior {
             fy: v[1],
             cx: v[2],
             cy: v[3],
-            distortion: Distortion { k1: v[4], k2: v[5], p1: v[6], p2: v[7], k3: v[8] },
+            distortion: Distortion { k1: v[4], k2: v[5], p1: v[6], p2: v[7], k3: v[8], k4: v[9], k5: v[10], k6: v[11] },
             ..*self
         }
     }
@@ -364,18 +414,19 @@ impl Camera {
         Camera { name: name.into(), width, height, interior, exterior, residual_rms_px: None, window: None }
     }
 
-    /// From OpenCV's `K` (its skew `K[0][1]` kept), `dist = [k1, k2, p1, p2, k3]`, `rvec`, `tvec`.
+    /// From OpenCV's `K` (its skew `K[0][1]` kept), `dist = [k1, k2, p1, p2, k3, k4, k5, k6]`
+    /// or a prefix of it, `rvec`, `tvec`; the smallest model that holds `dist`.
     pub fn from_opencv(
         name: impl Into<String>,
         width: u32,
         height: u32,
         k: &Mat3,
-        dist: [f64; 5],
+        dist: &[f64],
         rvec: [f64; 3],
         tvec: [f64; 3],
     ) -> Self {
         let distortion = Distortion::from_opencv(dist);
-        let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+        let model = distortion.smallest_model();
         let interior = Interior {
             fx: k[(0, 0)],
             fy: k[(1, 1)],
@@ -481,13 +532,20 @@ impl Camera {
         let r2 = x * x + y * y;
         let (r4, r6) = (r2 * r2, r2 * r2 * r2);
         let Interior { fx, fy, skew: s, .. } = self.interior;
+        // The radial numerator's coefficients act through 1/denominator, the denominator's
+        // through −radial/denominator (the denominator is 1 without the rational terms).
+        let (radial, _, den) = self.interior.distortion.radial(r2);
+        let (xn, yn) = (x / den, y / den);
+        let (xr, yr) = (-x * radial / den, -y * radial / den);
         // Row x carries the skew's share of y″ (zero for almost every camera).
         #[rustfmt::skip]
         let d_interior = InteriorJacobian::from_row_slice(&[
             d.x, 0.0, 1.0, 0.0,
-            fx * x * r2 + s * y * r2, fx * x * r4 + s * y * r4, fx * 2.0 * x * y + s * (r2 + 2.0 * y * y),
-            fx * (r2 + 2.0 * x * x) + s * 2.0 * x * y, fx * x * r6 + s * y * r6,
-            0.0, d.y, 0.0, 1.0, fy * y * r2, fy * y * r4, fy * (r2 + 2.0 * y * y), fy * 2.0 * x * y, fy * y * r6,
+            fx * xn * r2 + s * yn * r2, fx * xn * r4 + s * yn * r4, fx * 2.0 * x * y + s * (r2 + 2.0 * y * y),
+            fx * (r2 + 2.0 * x * x) + s * 2.0 * x * y, fx * xn * r6 + s * yn * r6,
+            fx * xr * r2 + s * yr * r2, fx * xr * r4 + s * yr * r4, fx * xr * r6 + s * yr * r6,
+            0.0, d.y, 0.0, 1.0, fy * yn * r2, fy * yn * r4, fy * (r2 + 2.0 * y * y), fy * 2.0 * x * y, fy * yn * r6,
+            fy * yr * r2, fy * yr * r4, fy * yr * r6,
         ]);
         Some((pixel, d_cam, d_interior))
     }
@@ -579,8 +637,8 @@ impl Camera {
         }
         if !d.is_radial2() {
             return Err(format!(
-                "camera {}: p1, p2, k3 = {}, {}, {} have no equivalent in the paper's radial-2 model",
-                self.name, d.p1, d.p2, d.k3
+                "camera {}: p1, p2, k3, k4, k5, k6 = {}, {}, {}, {}, {}, {} have no equivalent in the paper's radial-2 model",
+                self.name, d.p1, d.p2, d.k3, d.k4, d.k5, d.k6
             ));
         }
         let m = self.exterior.rotation.matrix().transpose() * FLIP_YZ;

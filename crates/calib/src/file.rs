@@ -103,6 +103,13 @@ struct DistortionRecord {
     p2: f64,
     #[serde(default)]
     k3: f64,
+    /// The rational model's denominator; written only when not zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    k4: f64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    k5: f64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    k6: f64,
 }
 
 #[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
@@ -125,7 +132,16 @@ impl CameraRecord {
             skew_px: c.interior.skew,
             distortion_centre: c.interior.distortion_centre.into(),
             distortion_model: c.interior.model,
-            distortion: DistortionRecord { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
+            distortion: DistortionRecord {
+                k1: d.k1,
+                k2: d.k2,
+                p1: d.p1,
+                p2: d.p2,
+                k3: d.k3,
+                k4: d.k4,
+                k5: d.k5,
+                k6: d.k6,
+            },
             rotation_vector_rad: c.exterior.rvec(),
             translation: c.exterior.tvec(),
             residual_rms_px: c.residual_rms_px,
@@ -150,11 +166,19 @@ impl CameraRecord {
         finite("skew_px", &[self.skew_px])?;
         finite("distortion_centre", &self.distortion_centre)?;
         let d = &self.distortion;
-        finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3])?;
-        if self.distortion_model == DistortionModel::Radial2 && (d.p1 != 0.0 || d.p2 != 0.0 || d.k3 != 0.0) {
+        finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3, d.k4, d.k5, d.k6])?;
+        let distortion = Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3, k4: d.k4, k5: d.k5, k6: d.k6 };
+        if self.distortion_model == DistortionModel::Radial2 && !distortion.is_radial2() {
             return Err((
                 at("distortion"),
-                "p1, p2 and k3 must be 0 with distortion_model \"radial2\" (use \"brown-conrady\")".into(),
+                "p1, p2, k3, k4, k5 and k6 must be 0 with distortion_model \"radial2\" (use \"brown-conrady\" or \"rational\")"
+                    .into(),
+            ));
+        }
+        if self.distortion_model == DistortionModel::BrownConrady && distortion.is_rational() {
+            return Err((
+                at("distortion"),
+                "k4, k5 and k6 must be 0 with distortion_model \"brown-conrady\" (use \"rational\")".into(),
             ));
         }
         finite("rotation_vector_rad", &self.rotation_vector_rad)?;
@@ -171,7 +195,7 @@ impl CameraRecord {
             cy: self.principal_point_px[1],
             skew: self.skew_px,
             distortion_centre: self.distortion_centre.into(),
-            distortion: Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3 },
+            distortion,
             model: self.distortion_model,
         };
         let exterior = Exterior::from_rvec_tvec(self.rotation_vector_rad, self.translation);

@@ -7,10 +7,15 @@ use crate::camera::INTERIOR_LEN;
 
 fn random_camera(rng: &mut ChaCha8Rng, model: DistortionModel) -> Camera {
     let mut d = Distortion { k1: rng.random_range(-0.3..0.1), k2: rng.random_range(-0.05..0.05), ..Default::default() };
-    if model == DistortionModel::BrownConrady {
+    if model != DistortionModel::Radial2 {
         d.p1 = rng.random_range(-0.003..0.003);
         d.p2 = rng.random_range(-0.003..0.003);
         d.k3 = rng.random_range(-0.01..0.01);
+    }
+    if model == DistortionModel::Rational {
+        d.k4 = rng.random_range(-0.1..0.3);
+        d.k5 = rng.random_range(-0.05..0.05);
+        d.k6 = rng.random_range(-0.01..0.01);
     }
     let interior = Interior {
         fx: rng.random_range(500.0..1500.0),
@@ -93,7 +98,8 @@ fn paper_parameters_round_trip_and_project_identically() {
 fn opencv_mapping_is_exact() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for _ in 0..100 {
-        let mut cam = random_camera(&mut rng, DistortionModel::BrownConrady);
+        let model = [DistortionModel::BrownConrady, DistortionModel::Rational][rng.random_range(0..2)];
+        let mut cam = random_camera(&mut rng, model);
         // OpenCV distorts about the principal point.
         cam.interior.distortion_centre = Vector2::zeros();
         let k = cam.interior.k_matrix();
@@ -102,7 +108,7 @@ fn opencv_mapping_is_exact() {
             604,
             288,
             &k,
-            cam.interior.distortion.to_opencv(),
+            &cam.interior.distortion.to_opencv(),
             cam.exterior.rvec(),
             cam.exterior.tvec(),
         );
@@ -150,7 +156,7 @@ fn window_between(rng: &mut ChaCha8Rng, centre: &Vec3, point: &Vec3) -> Window {
 fn jacobians_match_central_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut worst: f64 = 0.0;
-    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady] {
+    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady, DistortionModel::Rational] {
         for k in 0..200 {
             let mut cam = random_camera(&mut rng, model);
             let x = point_in_view(&mut rng, &cam);
@@ -204,7 +210,7 @@ fn jacobians_match_central_differences() {
 #[test]
 fn undistortion_inverts_projection_over_the_whole_image() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady] {
+    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady, DistortionModel::Rational] {
         for _ in 0..50 {
             let cam = random_camera(&mut rng, model);
             // A grid over the whole image, corners included.

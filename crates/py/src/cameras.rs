@@ -54,15 +54,12 @@ impl PyCamera {
         if d.iter().any(|x| !x.is_finite()) {
             return Err(value_error(format!("dist: {d:?} contains NaN or infinity")));
         }
-        if d.len() > 5 && d[5..].iter().any(|x| *x != 0.0) {
+        if d.len() > 8 && d[8..].iter().any(|x| *x != 0.0) {
             return Err(value_error(format!(
-                "dist: {} coefficients given; only k1, k2, p1, p2, k3 are modelled (the rest must be 0)",
+                "dist: {} coefficients given; k1, k2, p1, p2, k3 and the rational k4, k5, k6 are modelled, \
+                 OpenCV's thin-prism and tilted terms are not (the rest must be 0)",
                 d.len()
             )));
-        }
-        let mut dist5 = [0.0; 5];
-        for (slot, v) in dist5.iter_mut().zip(&d) {
-            *slot = *v;
         }
         let kmat = Matrix3::from_fn(|r, c| k[[r, c]]);
         let mut inner = calib::Camera::from_opencv(
@@ -70,11 +67,14 @@ impl PyCamera {
             width,
             height,
             &kmat,
-            dist5,
+            &d,
             vec3(py, "rvec", rvec)?,
             vec3(py, "tvec", tvec)?,
         );
-        if d.len() > 2 {
+        // The coefficients given say which a calibration from this camera estimates.
+        if d.len() > 5 {
+            inner.interior.model = calib::DistortionModel::Rational;
+        } else if d.len() > 2 && inner.interior.model == calib::DistortionModel::Radial2 {
             inner.interior.model = calib::DistortionModel::BrownConrady;
         }
         Ok(PyCamera { inner })
@@ -119,7 +119,7 @@ impl PyCamera {
 
     #[getter]
     fn dist<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(py, self.inner.interior.distortion.to_opencv().to_vec())
+        PyArray1::from_vec(py, self.inner.interior.distortion.to_opencv())
     }
 
     /// The normalised `(x′, y′)` the distortion is centred on: `(0, 0)`, the principal point,
@@ -224,12 +224,14 @@ impl PyCamera {
         Ok(PyCamera { inner })
     }
 
-    /// "radial2" (the paper's k1, k2) or "brown-conrady" (OpenCV's five coefficients).
+    /// "radial2" (the paper's k1, k2), "brown-conrady" (OpenCV's five coefficients) or
+    /// "rational" (and OpenCV's k4, k5, k6).
     #[getter]
     fn distortion_model(&self) -> &'static str {
         match self.inner.interior.model {
             calib::DistortionModel::Radial2 => "radial2",
             calib::DistortionModel::BrownConrady => "brown-conrady",
+            calib::DistortionModel::Rational => "rational",
         }
     }
 

@@ -45,7 +45,7 @@ impl PyPlateCalibration {
     }
 
     /// Per camera, the standard deviation of each free parameter: fx, fy, cx, cy, k1, k2
-    /// (p1, p2, k3 with "brown-conrady"), rx, ry, rz (rotation, rad), tx, ty, tz.
+    /// (p1, p2, k3 with "brown-conrady", and k4, k5, k6 with "rational"), rx, ry, rz (rotation, rad), tx, ty, tz.
     #[getter]
     fn std<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         std_dicts(py, &self.std)
@@ -170,7 +170,12 @@ pub(crate) fn plate_options(distortion: &str, fixed: &[String]) -> PyResult<cali
     let distortion = match distortion {
         "radial2" => calib::DistortionModel::Radial2,
         "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,
-        d => return Err(value_error(format!("distortion: {d:?} is not \"radial2\" or \"brown-conrady\""))),
+        "rational" => calib::DistortionModel::Rational,
+        d => {
+            return Err(value_error(format!(
+                "distortion: {d:?} is not \"radial2\", \"brown-conrady\" or \"rational\""
+            )));
+        }
     };
     Ok(calib::plate::PlateOptions { distortion, fixed_interior, ..Default::default() })
 }

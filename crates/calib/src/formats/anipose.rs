@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::{checked, dimension};
-use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior};
+use crate::camera::{Camera, Distortion, Exterior, Interior};
 use crate::file::CameraFileError;
 
 fn err(path: &Path, field: &str, problem: impl Into<String>) -> CameraFileError {
@@ -67,13 +67,13 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
                 "not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]",
             ));
         }
-        let d = numbers(table, "distortions", &[4, 5], path, key)?;
+        let d = numbers(table, "distortions", &[4, 5, 8], path, key)?;
         let size = numbers(table, "size", &[2], path, key)?;
         let r = numbers(table, "rotation", &[3], path, key)?;
         let t = numbers(table, "translation", &[3], path, key)?;
         let name = table.get("name").and_then(toml::Value::as_str).map_or_else(|| key.clone(), str::to_string);
-        let distortion = Distortion::from_opencv([d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)]);
-        let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+        let distortion = Distortion::from_opencv(&d);
+        let model = distortion.smallest_model();
         if k[1] != 0.0 {
             notes.push(format!("{key}: {}", super::opencv::skew_note(k[1])));
         }

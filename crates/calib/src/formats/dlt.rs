@@ -16,7 +16,7 @@ use std::path::Path;
 use nalgebra::{Matrix3, SMatrix};
 
 use super::{ImportOptions, checked, dimension, number};
-use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
+use crate::camera::{Camera, Distortion, Exterior, Interior, Vec3};
 use crate::file::CameraFileError;
 
 /// The numbers of a comma- or space-separated table, row by row.
@@ -151,8 +151,8 @@ pub(super) fn read_profile(text: &str, path: &Path, notes: &mut Vec<String>) -> 
         if r[6] <= 0.0 {
             return Err(CameraFileError::new(path, Some(field), format!("aspect ratio {} must be positive", r[6])));
         }
-        let distortion = Distortion { k1: r[7], k2: r[8], p1: r[9], p2: r[10], k3: r[11] };
-        let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+        let distortion = Distortion { k1: r[7], k2: r[8], p1: r[9], p2: r[10], k3: r[11], ..Distortion::default() };
+        let model = distortion.smallest_model();
         let interior = Interior {
             fx: r[1],
             fy: r[1] * r[6],

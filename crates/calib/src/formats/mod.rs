@@ -237,6 +237,24 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
             refracting.join(", ")
         ));
     }
+    let rational: Vec<&str> =
+        cameras.iter().filter(|c| c.interior.distortion.is_rational()).map(|c| c.name.as_str()).collect();
+    if !rational.is_empty()
+        && !matches!(
+            format,
+            CameraFormat::Primas
+                | CameraFormat::OpencvYaml
+                | CameraFormat::OpencvXml
+                | CameraFormat::Anipose
+                | CameraFormat::Dlt
+        )
+    {
+        notes.push(format!(
+            "{} use OpenCV's rational distortion (k4, k5, k6), which {format} cannot hold: dropped, so their \
+             projections change",
+            rational.join(", ")
+        ));
+    }
     let skewed: Vec<&str> = cameras.iter().filter(|c| c.interior.skew != 0.0).map(|c| c.name.as_str()).collect();
     if !skewed.is_empty() {
         match format {

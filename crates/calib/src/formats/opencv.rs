@@ -16,7 +16,7 @@ use std::path::Path;
 use nalgebra::Matrix3;
 
 use super::{checked, dimension, number, rotation};
-use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
+use crate::camera::{Camera, Distortion, Exterior, Interior, Vec3};
 use crate::file::CameraFileError;
 
 /// A `FileStorage` node: a scalar (as text) or a matrix.
@@ -252,26 +252,24 @@ fn intrinsics(
     let dist = match d {
         None => {
             notes.push(format!("camera {index}: no distortion coefficients; none assumed"));
-            [0.0; 5]
+            Vec::new()
         }
         Some(d) => {
             let Some(Node::Matrix { data, .. }) = storage.get(d) else { return Err(err(path, d, "must be a matrix")) };
-            if data.len() > 5 && data[5..].iter().any(|v| *v != 0.0) {
+            if data.len() > 8 && data[8..].iter().any(|v| *v != 0.0) {
                 return Err(err(
                     path,
                     d,
                     format!(
-                        "{} coefficients: OpenCV's rational, thin-prism or tilted terms are not supported",
+                        "{} coefficients: OpenCV's thin-prism (s1–s4) and tilted (τx, τy) terms are not supported",
                         data.len()
                     ),
                 ));
             }
             if data.len() < 4 {
-                return Err(err(path, d, format!("{} coefficients (4 or 5 expected)", data.len())));
+                return Err(err(path, d, format!("{} coefficients (4, 5, 8, 12 or 14 expected)", data.len())));
             }
-            let mut out = [0.0; 5];
-            out[..data.len().min(5)].copy_from_slice(&data[..data.len().min(5)]);
-            out
+            data.clone()
         }
     };
     let suffix = k.rsplit_once('_').filter(|(_, s)| s.parse::<usize>().is_ok()).map(|(_, s)| format!("_{s}"));
@@ -285,8 +283,8 @@ fn intrinsics(
         ));
         s
     });
-    let distortion = Distortion::from_opencv(dist);
-    let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+    let distortion = Distortion::from_opencv(&dist);
+    let model = distortion.smallest_model();
     let interior = Interior {
         fx: km[(0, 0)],
         fy: km[(1, 1)],
@@ -371,10 +369,8 @@ fn entries(cameras: &[Camera]) -> Vec<(String, Node)> {
             format!("camera_matrix{s}"),
             Node::Matrix { rows: 3, cols: 3, data: k.transpose().as_slice().to_vec() },
         ));
-        out.push((
-            format!("distortion_coefficients{s}"),
-            Node::Matrix { rows: 1, cols: 5, data: c.interior.distortion.to_opencv().to_vec() },
-        ));
+        let dist = c.interior.distortion.to_opencv();
+        out.push((format!("distortion_coefficients{s}"), Node::Matrix { rows: 1, cols: dist.len(), data: dist }));
         out.push((
             format!("rotation_matrix{s}"),
             Node::Matrix { rows: 3, cols: 3, data: r.transpose().as_slice().to_vec() },

@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector2};
 
 use super::{checked, dimension, number};
-use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
+use crate::camera::{Camera, Distortion, Exterior, Interior, Vec3};
 use crate::file::CameraFileError;
 use crate::refraction::Window;
 
@@ -215,9 +215,15 @@ fn one_camera(
     let (sin_she, cos_she) = she.sin_cos();
     let (px, py) = control.pixel_mm;
     let (w, h) = control.size;
-    let distortion =
-        Distortion { k1: k1 * cc.powi(2), k2: k2 * cc.powi(4), k3: k3 * cc.powi(6), p1: -p2 * cc, p2: p1 * cc };
-    let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+    let distortion = Distortion {
+        k1: k1 * cc.powi(2),
+        k2: k2 * cc.powi(4),
+        k3: k3 * cc.powi(6),
+        p1: -p2 * cc,
+        p2: p1 * cc,
+        ..Distortion::default()
+    };
+    let model = distortion.smallest_model();
     // optv 0.3.2 (PyPI) scales both axes by scx and shears, after the distortion.
     let fx = scx * cc / px;
     let interior = Interior {

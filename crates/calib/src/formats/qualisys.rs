@@ -14,7 +14,7 @@ use std::path::Path;
 use nalgebra::Matrix3;
 
 use super::{checked, number, rotation};
-use crate::camera::{Camera, Distortion, DistortionModel, Exterior, Interior, Vec3};
+use crate::camera::{Camera, Distortion, Exterior, Interior, Vec3};
 use crate::file::CameraFileError;
 
 /// QTM's sub-pixel units per pixel.
@@ -86,8 +86,9 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
             k3: d("radialDistortion3")?,
             p1: d("tangentalDistortion1")?,
             p2: d("tangentalDistortion2")?,
+            ..Distortion::default()
         };
-        let model = if distortion.is_radial2() { DistortionModel::Radial2 } else { DistortionModel::BrownConrady };
+        let model = distortion.smallest_model();
         let interior = Interior {
             fx: attr(intrinsic, "focalLengthU")? / SUBPIXELS,
             fy: attr(intrinsic, "focalLengthV")? / SUBPIXELS,

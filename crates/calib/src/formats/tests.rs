@@ -14,7 +14,14 @@ fn rig() -> Vec<Camera> {
                 cy: 511.9 - 2.0 * f,
                 skew: 0.0,
                 distortion_centre: nalgebra::Vector2::zeros(),
-                distortion: Distortion { k1: -0.21 + 0.01 * f, k2: 0.093, p1: 1.3e-4, p2: -2.7e-4, k3: -0.011 },
+                distortion: Distortion {
+                    k1: -0.21 + 0.01 * f,
+                    k2: 0.093,
+                    p1: 1.3e-4,
+                    p2: -2.7e-4,
+                    k3: -0.011,
+                    ..Distortion::default()
+                },
                 model: DistortionModel::BrownConrady,
             };
             let centre = Vec3::new(3.0 * (f + 0.3).cos(), 3.0 * (f + 0.3).sin(), 1.2 + 0.1 * f);
@@ -142,6 +149,44 @@ fn skewed_cameras_keep_their_skew_where_the_format_holds_one() {
     folded[0].interior.skew = 1.5 * folded[0].interior.fx;
     let e = write_cameras(&path, &folded, CameraFormat::OpenPtv).expect_err("no shear gives it");
     assert!(e.to_string().contains("skew"), "{e}");
+}
+
+/// OpenCV's rational model (k4, k5, k6: wide-angle lenses) goes through every format that
+/// holds eight coefficients; the others say they drop it.
+#[test]
+fn rational_distortion_kept_where_the_format_holds_it() {
+    let mut cameras = rig();
+    for c in &mut cameras {
+        c.interior.distortion = Distortion { k4: 0.21, k5: -0.013, k6: 0.004, ..c.interior.distortion };
+        c.interior.model = DistortionModel::Rational;
+    }
+    for (format, ext) in [
+        (CameraFormat::Primas, "json"),
+        (CameraFormat::OpencvYaml, "yml"),
+        (CameraFormat::OpencvXml, "xml"),
+        (CameraFormat::Anipose, "toml"),
+    ] {
+        let path = scratch(&format!("rational.{ext}"));
+        let notes = write_cameras(&path, &cameras, format).expect("written");
+        assert!(!notes.iter().any(|n| n.contains("rational")), "{format}: {notes:?}");
+        let back = read_cameras(&path, None).expect("read back").cameras;
+        assert!(largest_disagreement_px(&cameras, &back) < 1e-9, "{format}");
+        assert_eq!(back[2].interior.model, DistortionModel::Rational, "{format}");
+        assert_eq!(back[2].interior.distortion, cameras[2].interior.distortion, "{format}");
+    }
+    for (format, name) in
+        [(CameraFormat::Qualisys, "rational.qca"), (CameraFormat::EasywandProfile, "rational_profile.txt")]
+    {
+        let notes = write_cameras(&scratch(name), &cameras, format).expect("written");
+        assert!(notes.iter().any(|n| n.contains("rational distortion")), "{format}: {notes:?}");
+    }
+    // A camera file says which model its coefficients belong to.
+    let path = scratch("rational.json");
+    write_cameras(&path, &cameras, CameraFormat::Primas).expect("written");
+    let text = std::fs::read_to_string(&path).expect("text").replace("\"rational\"", "\"brown-conrady\"");
+    std::fs::write(&path, text).expect("edited");
+    let e = read_cameras(&path, None).expect_err("rational terms under brown-conrady");
+    assert!(e.to_string().contains("use \"rational\""), "{e}");
 }
 
 /// A distortion centred off the principal point (OpenPTV's sensor centre) is kept by the

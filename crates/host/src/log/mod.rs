@@ -586,7 +586,8 @@ impl<'a> CentreAnnotations<'a> {
     }
 }
 
-/// A camera's Foxglove calibration message (OpenCV's `plumb_bob` = k1 k2 p1 p2 k3).
+/// A camera's Foxglove calibration message (OpenCV's `plumb_bob` = k1 k2 p1 p2 k3, or
+/// `rational_polynomial` with k4 k5 k6).
 pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time: Time) -> serde_json::Value {
     let i = &camera.interior;
     let (k, p) = calibration_k_and_p(i);
@@ -595,12 +596,17 @@ pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time
         "frame_id": format!("camera{index}"),
         "width": camera.width,
         "height": camera.height,
-        "distortion_model": "plumb_bob",
+        "distortion_model": foxglove_distortion_model(&i.distortion),
         "D": i.distortion.to_opencv(),
         "K": k,
         "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         "P": p,
     })
+}
+
+/// Foxglove's (ROS's) name of the distortion model of `D = Distortion::to_opencv()`.
+pub(crate) fn foxglove_distortion_model(d: &primas_calib::Distortion) -> &'static str {
+    if d.is_rational() { "rational_polynomial" } else { "plumb_bob" }
 }
 
 /// Foxglove's `CameraCalibration` `K` (3×3) and `P` (3×4), row-major, of an interior.

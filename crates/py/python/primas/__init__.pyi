@@ -12,8 +12,10 @@ class Camera:
     """A calibrated camera in OpenCV's conventions.
 
     ``X_cam = R @ X + t`` with ``R`` from ``rvec``; ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]``
-    (the skew ``s`` almost always 0; calibration keeps it); ``dist = [k1, k2, p1, p2, k3]`` (0, 2, 4 or 5 values; a longer OpenCV vector is
-    accepted when its extra terms are zero). Two coefficients select the paper's radial-2 model.
+    (the skew ``s`` almost always 0; calibration keeps it); ``dist = [k1, k2, p1, p2, k3]`` (0, 2, 4 or 5 values),
+    or OpenCV's rational model ``[k1, k2, p1, p2, k3, k4, k5, k6]`` (8; wide-angle lenses); a longer
+    OpenCV vector is accepted when its thin-prism and tilt terms are zero. Two coefficients select
+    the paper's radial-2 model.
     """
 
     def __init__(
