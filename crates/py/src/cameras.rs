@@ -54,6 +54,12 @@ impl PyCamera {
         if d.iter().any(|x| !x.is_finite()) {
             return Err(value_error(format!("dist: {d:?} contains NaN or infinity")));
         }
+        if matches!(d.len(), 6 | 7 | 9..=11 | 13) || d.len() > 14 {
+            return Err(value_error(format!(
+                "dist: {} coefficients; OpenCV's vectors have 4, 5, 8, 12 or 14 (or fewer: the rest 0)",
+                d.len()
+            )));
+        }
         if d.len() > 8 && d[8..].iter().any(|x| *x != 0.0) {
             return Err(value_error(format!(
                 "dist: {} coefficients given; k1, k2, p1, p2, k3 and the rational k4, k5, k6 are modelled, \

@@ -11,7 +11,8 @@ def random_camera(rng, n_dist=5):
                   [0, rng.uniform(400, 1500), rng.uniform(120, 170)],
                   [0, 0, 1.0]])
     dist = np.array([rng.uniform(-0.3, 0.1), rng.uniform(-0.05, 0.05),
-                     rng.uniform(-3e-3, 3e-3), rng.uniform(-3e-3, 3e-3), rng.uniform(-0.01, 0.01)])[:n_dist]
+                     rng.uniform(-3e-3, 3e-3), rng.uniform(-3e-3, 3e-3), rng.uniform(-0.01, 0.01),
+                     rng.uniform(-0.1, 0.3), rng.uniform(-0.05, 0.05), rng.uniform(-0.01, 0.01)])[:n_dist]
     rvec = rng.uniform(-2, 2, 3)
     tvec = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(3, 6)])
     return primas.Camera(604, 288, K, dist, rvec, tvec)
@@ -27,9 +28,10 @@ def test_project_matches_opencv_to_1e9_px():
     cv2 = pytest.importorskip("cv2", reason="opencv-python-headless is a test dependency")
     rng = np.random.default_rng(1)
     worst = 0.0
-    for _ in range(200):
-        cam = random_camera(rng)
-        assert cam.distortion_model == "brown-conrady"
+    for k in range(200):
+        # Half with OpenCV's rational model (8 coefficients).
+        cam = random_camera(rng, 8 if k % 2 else 5)
+        assert cam.distortion_model == ("rational" if k % 2 else "brown-conrady")
         pts = points_in_view(rng, cam, 50)
         ours = cam.project(pts)
         theirs, _ = cv2.projectPoints(pts, cam.rvec, cam.tvec, cam.K, cam.dist)
@@ -61,10 +63,11 @@ def test_attributes_round_trip():
     "kwargs, message",
     [
         (dict(K=np.eye(2)), "K: expected shape (3, 3)"),
-        (dict(K=[[800, 1, 300], [0, 800, 150], [0, 0, 1]]), "skew"),
+        (dict(K=[[800, 0, 300], [1, 800, 150], [0, 0, 1]]), "K: must be"),
         (dict(K=[[-800, 0, 300], [0, 800, 150], [0, 0, 1]]), "must be positive"),
         (dict(K=[[np.nan, 0, 300], [0, 800, 150], [0, 0, 1]]), "K: element 0"),
-        (dict(dist=[0.1, 0, 0, 0, 0, 0.3]), "dist"),
+        (dict(dist=[0.1, 0, 0, 0, 0, 0.3]), "dist: 6 coefficients"),
+        (dict(dist=[0.1, 0, 0, 0, 0, 0.3, 0, 0, 0.01, 0, 0, 0]), "thin-prism"),
         (dict(dist=["a", "b"]), "dist: dtype"),
         (dict(rvec=[0, 0]), "rvec: expected 3 numbers"),
         (dict(tvec=[0, np.inf, 0]), "tvec"),
