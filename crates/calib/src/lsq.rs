@@ -17,8 +17,9 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 /// Largest nuisance block (a pose: 6).
 pub const MAX_NUISANCE: usize = 6;
-/// Largest camera block (6 exterior + 9 interior parameters).
-pub const MAX_CAMERA: usize = 16;
+/// Largest camera block: 6 exterior and 12 interior parameters (the rational model's), the
+/// window's position and the object medium's index.
+pub const MAX_CAMERA: usize = 20;
 /// `∂pixel/∂camera`: the first `camera_dims[c]` columns are used.
 pub type CameraJacobian = SMatrix<f64, 2, MAX_CAMERA>;
 type WBlock = SMatrix<f64, MAX_CAMERA, MAX_NUISANCE>;
