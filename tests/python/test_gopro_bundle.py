@@ -44,12 +44,17 @@ def test_fifteen_gopros_from_matched_corners():
     assert rms < 0.95, rms
     assert held.frames_used >= 1390 and len(held.outliers) < 0.02 * 6560
     assert not held.scale_known
-    # One lens model for all fifteen, refined with them: pycalib's shared K, d.
-    shared = primas.calibrate_single_marker(rig, observations, interior_groups=[0] * 15)
+    # One lens model for all fifteen, refined with them: pycalib's shared K, d. The rational
+    # model's denominator held (refined with its numerator, both grow together, k1 and k4
+    # past 1,000, the model's own degeneracy), the rest stays near pycalib's lens.
+    shared = primas.calibrate_single_marker(rig, observations, interior_groups=[0] * 15, fixed=("k4", "k5", "k6"))
     rms_shared = overall_rms(shared, observations)
-    print(f"15 GoPros, one shared lens refined: {rms_shared:.3f} px")
-    assert rms_shared < rms
-    assert all(np.array_equal(c.K, shared.cameras[0].K) for c in shared.cameras)
+    lens = shared.cameras[0]
+    print(f"15 GoPros, one shared lens refined: {rms_shared:.3f} px, K {lens.K[[0, 1, 0, 1], [0, 1, 2, 2]]}, d {lens.dist}")
+    assert rms_shared < rms - 0.05
+    assert all(np.array_equal(c.K, lens.K) and np.array_equal(c.dist, lens.dist) for c in shared.cameras)
+    assert np.allclose(lens.dist[5:], rig[0].dist[5:], rtol=1e-12, atol=0), "a held coefficient moved"
+    assert abs(lens.dist[0] - rig[0].dist[0]) < 0.5 and abs(lens.K[0, 0] - rig[0].K[0, 0]) < 30
     # The same rig either way, to the scale the start fixed (camera 1 at distance 1).
     centres = lambda r: np.array([c.centre for c in r.cameras])
     assert np.abs(centres(held) - centres(shared)).max() < 0.02

@@ -157,16 +157,22 @@ pub(crate) fn seen_pixels(
     Ok(seen)
 }
 
-/// The plate options of a Python call: `distortion` by name, `fixed` interior parameters by name.
-pub(crate) fn plate_options(distortion: &str, fixed: &[String]) -> PyResult<calib::plate::PlateOptions> {
-    let mut fixed_interior = [false; calib::camera::INTERIOR_LEN];
-    for name in fixed {
+/// Interior parameters held, by name ([`calib::camera::INTERIOR_NAMES`]).
+pub(crate) fn fixed_interior(names: &[String]) -> PyResult<[bool; calib::camera::INTERIOR_LEN]> {
+    let mut fixed = [false; calib::camera::INTERIOR_LEN];
+    for name in names {
         let i = calib::camera::INTERIOR_NAMES
             .iter()
             .position(|n| n == name)
             .ok_or_else(|| value_error(format!("fixed: {name:?} is not one of {:?}", calib::camera::INTERIOR_NAMES)))?;
-        fixed_interior[i] = true;
+        fixed[i] = true;
     }
+    Ok(fixed)
+}
+
+/// The plate options of a Python call: `distortion` by name, `fixed` interior parameters by name.
+pub(crate) fn plate_options(distortion: &str, fixed: &[String]) -> PyResult<calib::plate::PlateOptions> {
+    let fixed_interior = fixed_interior(fixed)?;
     let distortion = match distortion {
         "radial2" => calib::DistortionModel::Radial2,
         "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,

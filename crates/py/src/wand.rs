@@ -160,8 +160,9 @@ pub(crate) fn wand_options(
     start: &str,
     max_iterations: usize,
     inlier_threshold_px: Option<f64>,
-    (fixed_aspect, interior_groups): (bool, Option<Vec<usize>>),
+    (fixed_aspect, interior_groups, fixed): (bool, Option<Vec<usize>>, Vec<String>),
 ) -> PyResult<calib::wand::WandOptions> {
+    let fixed_interior = crate::plate::fixed_interior(&fixed)?;
     if let Some(g) = &interior_groups
         && g.len() != cameras
     {
@@ -196,6 +197,7 @@ pub(crate) fn wand_options(
         inlier_threshold_px,
         fixed_aspect,
         interior_groups,
+        fixed_interior,
         ..Default::default()
     };
     options.solve.loss = loss;
@@ -254,11 +256,12 @@ pub(crate) fn stick_observations(
 /// `max_iterations=0` returns the start itself. `fixed_aspect=True` refines one focal
 /// length per camera (fy moves with fx, as easyWand does); `interior_groups` (a label per
 /// camera, e.g. `[0, 0, 0]`) makes cameras of one model share their interior. Both imply
-/// `refine_interior`. Through refractive windows `refine_window` estimates the glass's
-/// position (one for the cameras behind one glass) and `refine_object_index` the object
-/// medium's index (one for every window).
+/// `refine_interior`. `fixed`: interior parameters held where they are when interiors are
+/// refined ("cx", "k3", "k4", …; e.g. a rational model's denominator). Through refractive
+/// windows `refine_window` estimates the glass's position (one for the cameras behind one
+/// glass) and `refine_object_index` the object medium's index (one for every window).
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, refine_window = false, refine_object_index = false))]
+#[pyo3(signature = (cameras, observations, wand, reference_camera = 0, refine_interior = false, loss = "huber", loss_scale = 1.0, unordered = false, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, refine_window = false, refine_object_index = false, fixed = Vec::new()))]
 // Python's keyword arguments, each a switch of the calibration.
 #[allow(clippy::too_many_arguments, clippy::fn_params_excessive_bools)]
 pub(crate) fn calibrate_wand(
@@ -278,6 +281,7 @@ pub(crate) fn calibrate_wand(
     interior_groups: Option<Vec<usize>>,
     refine_window: bool,
     refine_object_index: bool,
+    fixed: Vec<String>,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let positions: Vec<f64> = float_array(py, "wand", wand)?.iter().copied().collect();
@@ -301,7 +305,7 @@ pub(crate) fn calibrate_wand(
         start,
         max_iterations,
         inlier_threshold_px,
-        (fixed_aspect, interior_groups),
+        (fixed_aspect, interior_groups, fixed),
     )?;
     options.refine_window = refine_window;
     options.refine_object_index = refine_object_index;
@@ -321,10 +325,10 @@ pub(crate) fn calibrate_wand(
 /// at unknown positions, `observations` (F, C, 2) with NaN where unseen; interiors known.
 /// `known_length=(frame_a, frame_b, metres)` sets the scale from the distance between the
 /// marker's positions in two frames; without it the scale is arbitrary (reference camera to
-/// its first linked camera = 1) and `.scale_known` is False. `fixed_aspect` and
-/// `interior_groups` as for `calibrate_wand`.
+/// its first linked camera = 1) and `.scale_known` is False. `fixed_aspect`,
+/// `interior_groups` and `fixed` as for `calibrate_wand`.
 #[pyfunction]
-#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None))]
+#[pyo3(signature = (cameras, observations, reference_camera = 0, known_length = None, refine_interior = false, loss = "huber", loss_scale = 1.0, start = "automatic", max_iterations = 300, inlier_threshold_px = None, fixed_aspect = false, interior_groups = None, fixed = Vec::new()))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn calibrate_single_marker(
     py: Python<'_>,
@@ -340,6 +344,7 @@ pub(crate) fn calibrate_single_marker(
     inlier_threshold_px: Option<f64>,
     fixed_aspect: bool,
     interior_groups: Option<Vec<usize>>,
+    fixed: Vec<String>,
 ) -> PyResult<PyWandCalibration> {
     let cams = cameras_from_list(cameras)?;
     let options = wand_options(
@@ -351,7 +356,7 @@ pub(crate) fn calibrate_single_marker(
         start,
         max_iterations,
         inlier_threshold_px,
-        (fixed_aspect, interior_groups),
+        (fixed_aspect, interior_groups, fixed),
     )?;
     let obs = stick_observations(py, "observations", observations, cams.len(), None)?;
     let known = known_length.map(|(a, b, length)| calib::wand::KnownLength { frames: (a, b), length });

@@ -458,6 +458,7 @@ def calibrate_wand(
     interior_groups: Optional[Sequence[int]] = None,
     refine_window: bool = False,
     refine_object_index: bool = False,
+    fixed: Sequence[str] = (),
 ) -> WandCalibration:
     """Stick (wand) calibration (paper eq. 8) from an automatic start.
 
@@ -473,7 +474,8 @@ def calibrate_wand(
     imply ``refine_interior``. Through refractive windows, ``refine_window``: the glass's
     position along its normal too, one for the cameras behind one glass (its std under
     "window"); ``refine_object_index``: the object medium's index, one for every window (its
-    std under "n_object").
+    std under "n_object"). ``fixed``: interior parameters held when interiors are refined
+    ("cx", "k3", "k4", …; e.g. a rational model's denominator).
     """
 
 def calibrate_single_marker(
@@ -489,10 +491,13 @@ def calibrate_single_marker(
     inlier_threshold_px: Optional[float] = None,
     fixed_aspect: bool = False,
     interior_groups: Optional[Sequence[int]] = None,
+    fixed: Sequence[str] = (),
 ) -> WandCalibration:
     """Exterior orientations from one marker at unknown positions, ``observations`` (F, C, 2).
 
     ``known_length=(frame_a, frame_b, metres)`` sets the scale; otherwise it is arbitrary.
+    ``refine_interior``, ``fixed_aspect``, ``interior_groups`` and ``fixed`` (interior
+    parameters held, e.g. ``("k4", "k5", "k6")``) as for ``calibrate_wand``.
     """
 
 def find_wand(points: ArrayLike, wand: ArrayLike) -> Optional[npt.NDArray[np.float64]]:
