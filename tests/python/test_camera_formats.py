@@ -185,24 +185,26 @@ def centred_rig():
     return cams
 
 
-def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
-    """A project primas writes (parameters/ptv.par, cal/camN.tif.ori and .addpar) is read by
-    optv, which projects as primas does: the straight rig to 1e-6 px, test_cavity's cameras
-    through the tank exactly as optv projects its own files (1e-6 px)."""
+def optv_project(project, index, points_mm, cameras):
+    """optv's pixels of points (mm) through camera `index` of an OpenPTV project (skips without optv)."""
     optv = pytest.importorskip("optv.calibration")
     imgcoord = pytest.importorskip("optv.imgcoord")
     transforms = pytest.importorskip("optv.transforms")
     parameters = pytest.importorskip("optv.parameters")
+    control = parameters.ControlParams(cameras)
+    control.read_control_par(str(project / "parameters" / "ptv.par"))
+    cal = optv.Calibration()
+    ori = project / "cal" / f"cam{index + 1}.tif.ori"
+    cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
+    metric = imgcoord.image_coordinates(points_mm, cal, control.get_multimedia_params())
+    return transforms.convert_arr_metric_to_pixel(metric, control)
 
-    def optv_project(project, index, points):
-        control = parameters.ControlParams(4 if (project / "cal" / "cam4.tif.ori").exists() else 3)
-        control.read_control_par(str(project / "parameters" / "ptv.par"))
-        cal = optv.Calibration()
-        ori = project / "cal" / f"cam{index + 1}.tif.ori"
-        cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
-        metric = imgcoord.image_coordinates(points, cal, control.get_multimedia_params())
-        return transforms.convert_arr_metric_to_pixel(metric, control)
 
+def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
+    """A project primas writes (parameters/ptv.par, cal/camN.tif.ori and .addpar) is read by
+    optv, which projects as primas does: the straight rig to 1e-6 px, test_cavity's cameras
+    through the tank exactly as optv projects its own files (1e-6 px)."""
+    parameters = pytest.importorskip("optv.parameters")
     # OpenPTV distorts about the sensor centre: with the principal point there the two
     # models are the same (elsewhere the writer names the difference); ptv.par holds one
     # pixel aspect for all cameras.
@@ -212,7 +214,7 @@ def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
         warnings.simplefilter("ignore")
         primas.save_cameras(written / "parameters" / "ptv.par", cams, format="openptv")
     for i, cam in enumerate(cams):
-        worst = np.abs(optv_project(written, i, POINTS * 1000.0) - cam.project(POINTS)).max()
+        worst = np.abs(optv_project(written, i, POINTS * 1000.0, 3) - cam.project(POINTS)).max()
         assert worst < 1e-6, f"straight cam{i + 1}: {worst} px"
 
     project, ours, _, body = _test_cavity(parameters)
@@ -221,17 +223,14 @@ def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):
         warnings.simplefilter("ignore")
         primas.save_cameras(tank / "parameters" / "ptv.par", ours, format="openptv")
     for i in range(4):
-        worst = np.abs(optv_project(tank, i, body) - optv_project(project, i, body)).max()
+        worst = np.abs(optv_project(tank, i, body, 4) - optv_project(project, i, body, 4)).max()
         assert worst < 1e-6, f"tank cam{i + 1}: {worst} px"
 
 
 def test_openptv_hand_edited_angles_read_as_optv_reads_them(tmp_path):
     """An .ori whose angles were edited and whose matrix was not (a hand-made start): optv's
     read_calibration makes the rotation from the angles, and so does primas (with a note)."""
-    optv = pytest.importorskip("optv.calibration")
-    imgcoord = pytest.importorskip("optv.imgcoord")
-    transforms = pytest.importorskip("optv.transforms")
-    parameters = pytest.importorskip("optv.parameters")
+    pytest.importorskip("optv.calibration")
     cams = centred_rig()
     project = tmp_path / "edited"
     with warnings.catch_warnings():
@@ -246,13 +245,7 @@ def test_openptv_hand_edited_angles_read_as_optv_reads_them(tmp_path):
         warnings.simplefilter("always")
         ours = primas.load_cameras(project / "parameters" / "ptv.par")
     assert any("rotation matrix differs" in str(w.message) for w in caught), [str(w.message) for w in caught]
-    control = parameters.ControlParams(len(cams))
-    control.read_control_par(str(project / "parameters" / "ptv.par"))
-    cal = optv.Calibration()
-    cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
-    theirs = transforms.convert_arr_metric_to_pixel(
-        imgcoord.image_coordinates(POINTS * 1000.0, cal, control.get_multimedia_params()), control
-    )
+    theirs = optv_project(project, 1, POINTS * 1000.0, len(cams))
     worst = np.abs(ours[1].project(POINTS) - theirs).max()
     assert worst < 1e-6, f"{worst} px from optv"
     assert np.abs(ours[1].project(POINTS) - cams[1].project(POINTS)).max() > 1.0, "the edit moved nothing"
@@ -263,20 +256,7 @@ def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
     centre, with and without distortion (OpenPTV distorts about the sensor centre): primas
     projects as optv does (1e-6 px), the shear as the camera's skew, and what primas writes
     back optv projects the same."""
-    optv = pytest.importorskip("optv.calibration")
-    imgcoord = pytest.importorskip("optv.imgcoord")
-    transforms = pytest.importorskip("optv.transforms")
-    parameters = pytest.importorskip("optv.parameters")
-
-    def optv_project(project, index, n):
-        control = parameters.ControlParams(n)
-        control.read_control_par(str(project / "parameters" / "ptv.par"))
-        cal = optv.Calibration()
-        ori = project / "cal" / f"cam{index + 1}.tif.ori"
-        cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
-        metric = imgcoord.image_coordinates(POINTS * 1000.0, cal, control.get_multimedia_params())
-        return transforms.convert_arr_metric_to_pixel(metric, control)
-
+    pytest.importorskip("optv.calibration")
     cams = centred_rig()
     project = tmp_path / "sheared"
     with warnings.catch_warnings():
@@ -304,7 +284,7 @@ def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
     assert ours[0].distortion_centre != (0.0, 0.0) and ours[1].distortion_centre == (0.0, 0.0)
     for i in range(2):
         assert ours[i].K[0, 1] != 0.0, f"cam{i + 1}: the shear is not a skew"
-        worst = np.abs(ours[i].project(POINTS) - optv_project(project, i, len(cams))).max()
+        worst = np.abs(ours[i].project(POINTS) - optv_project(project, i, POINTS * 1000.0, len(cams))).max()
         assert worst < 1e-6, f"cam{i + 1}: {worst} px from optv"
     again = tmp_path / "again"
     with warnings.catch_warnings(record=True) as caught:
@@ -312,7 +292,7 @@ def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
         primas.save_cameras(again / "parameters" / "ptv.par", ours[:2], format="openptv")
     assert not any("differs by up to" in str(w.message) for w in caught), [str(w.message) for w in caught]
     for i in range(2):
-        worst = np.abs(ours[i].project(POINTS) - optv_project(again, i, 2)).max()
+        worst = np.abs(ours[i].project(POINTS) - optv_project(again, i, POINTS * 1000.0, 2)).max()
         assert worst < 1e-6, f"cam{i + 1} written: {worst} px from optv"
 
 

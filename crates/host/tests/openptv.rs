@@ -25,21 +25,27 @@ fn primas(args: &[&str]) -> String {
     text
 }
 
-#[test]
-fn openptv_targets_reconstruct_through_the_tank() {
-    let Some(seq) = sequence() else { return };
-    let dir = scratch::Scratch::new(&format!("primas-openptv-{}", std::process::id()));
-    let (rec, tracks) = (dir.join("particles.mcap"), dir.join("tracks.mcap"));
-    let cameras = seq.join("parameters/ptv.par");
+/// test_cavity's `_targets` files (`img_orig`) as the recording `rec`, with its `ptv.par`.
+fn import_detections(seq: &Path, rec: &Path) {
+    let (targets, cameras) = (seq.join("img_orig"), seq.join("parameters/ptv.par"));
     let text = primas(&[
         "import-points",
-        seq.join("img_orig").to_str().unwrap(),
+        targets.to_str().unwrap(),
         "--cameras",
         cameras.to_str().unwrap(),
         "--out",
         rec.to_str().unwrap(),
     ]);
     assert!(text.contains("wrote 4 frames of 4 cameras"), "{text}");
+}
+
+#[test]
+fn openptv_targets_reconstruct_through_the_tank() {
+    let Some(seq) = sequence() else { return };
+    let dir = scratch::Scratch::new(&format!("primas-openptv-{}", std::process::id()));
+    let (rec, tracks) = (dir.join("particles.mcap"), dir.join("tracks.mcap"));
+    let cameras = seq.join("parameters/ptv.par");
+    import_detections(&seq, &rec);
     // OpenPTV's criteria.par: depths Z −20..20 mm (its X −40..40 mm only interpolates them),
     // eps0 0.2 mm (16.7 px).
     let reconstruct = |out: &Path, extra: &[&str]| {
@@ -261,14 +267,7 @@ fn openptv_project_settings_drive_the_particle_search() {
     let dir = scratch::Scratch::new(&format!("primas-openptv-settings-{}", std::process::id()));
     let rec = dir.join("particles.mcap");
     let cameras = seq.join("parameters/ptv.par");
-    primas(&[
-        "import-points",
-        seq.join("img_orig").to_str().unwrap(),
-        "--cameras",
-        cameras.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-    ]);
+    import_detections(&seq, &rec);
     let run = |out: &Path, extra: &[&str]| {
         let mut args = vec!["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()];
         args.extend(["--reprojection-tol", "12"]);

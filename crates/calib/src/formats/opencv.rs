@@ -16,7 +16,7 @@ use std::path::Path;
 use nalgebra::Matrix3;
 
 use super::{checked, dimension, number, rotation};
-use crate::camera::{Camera, Distortion, Exterior, Interior, Vec3};
+use crate::camera::{Camera, Exterior, Vec3};
 use crate::file::CameraFileError;
 
 /// A `FileStorage` node: a scalar (as text) or a matrix.
@@ -283,20 +283,8 @@ fn intrinsics(
         ));
         s
     });
-    let distortion = Distortion::from_opencv(&dist);
-    let model = distortion.smallest_model();
-    let interior = Interior {
-        fx: km[(0, 0)],
-        fy: km[(1, 1)],
-        cx: km[(0, 2)],
-        cy: km[(1, 2)],
-        skew: km[(0, 1)],
-        distortion_centre: nalgebra::Vector2::zeros(),
-        distortion,
-        model,
-    };
-    let exterior = Exterior { rotation: nalgebra::Rotation3::identity(), translation: Vec3::zeros() };
-    Ok(Camera::new(format!("cam{index}"), width, height, interior, exterior))
+    // At the origin until the file's exterior (if any) is read.
+    Ok(Camera::from_opencv(format!("cam{index}"), width, height, &km, &dist, [0.0; 3], [0.0; 3]))
 }
 
 fn image_size(storage: &Storage, suffix: &str, path: &Path) -> Result<Option<(u32, u32)>, CameraFileError> {
