@@ -242,14 +242,15 @@ impl Interior {
         Matrix2::new(self.fx, self.skew, 0.0, self.fy)
     }
 
-    /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+    /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6]`: the parameters a calibration may
+    /// estimate (the skew and the distortion's centre are held).
     pub fn to_vector(&self) -> [f64; INTERIOR_LEN] {
         let d = self.distortion;
         [self.fx, self.fy, self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3, d.k4, d.k5, d.k6]
     }
 
     /// This interior with the parameters of `v` (see [`Interior::to_vector`]), keeping its
-    /// `model` and `skew`.
+    /// `model`, `skew` and `distortion_centre`.
     pub fn with_vector(&self, v: &[f64; INTERIOR_LEN]) -> Self {
         Interior {
             fx: v[0],
@@ -365,7 +366,7 @@ pub struct Projection {
     pub d_point: Matrix2x3<f64>,
     /// `∂pixel/∂(δω, δt)` in the local chart of [`Exterior::perturbed`].
     pub d_exterior: ExteriorJacobian,
-    /// `∂pixel/∂[fx, fy, cx, cy, k1, k2, p1, p2, k3]`.
+    /// `∂pixel/∂[fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6]`.
     pub d_interior: InteriorJacobian,
     /// `∂pixel/∂distance` of the camera's window along its normal (zero without one).
     pub d_window: Vector2<f64>,

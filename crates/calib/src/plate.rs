@@ -93,7 +93,7 @@ pub struct PlateOptions {
     /// The distortion model to fit.
     pub distortion: DistortionModel,
     /// Interior parameters held at their starting values, indexed like
-    /// [`crate::camera::INTERIOR_NAMES`] (`fx, fy, cx, cy, k1, k2, p1, p2, k3`); e.g. the
+    /// [`crate::camera::INTERIOR_NAMES`] (`fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6`); e.g. the
     /// principal point when the data cannot determine it.
     pub fixed_interior: [bool; INTERIOR_LEN],
     /// The engine's options.
@@ -290,7 +290,7 @@ struct PlateProblem<'a> {
     observations: &'a [PlateObservation],
     cameras: Vec<Camera>,
     poses: Vec<Pose>,
-    /// Free interior indices (into `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`).
+    /// Free interior indices (into [`crate::camera::INTERIOR_NAMES`]).
     free_interior: Vec<usize>,
     /// The window distance of cameras with a window is a parameter (after the interior's).
     window_free: bool,
