@@ -74,6 +74,51 @@ def test_opencv_filestorage_both_ways(tmp_path, ext, fmt):
     assert np.abs(back.project(POINTS) - cv_project(c.K, c.dist, c.rvec, c.tvec)).max() < 1e-9
 
 
+def fisheye_rig():
+    """The rig with OpenCV's fisheye lens model (cv2.fisheye's k1..k4), no skew."""
+    lenses = [[-0.02, 0.004, -0.001, 0.0002], [0.013, -0.006, 0.0009, -0.0001], [0.0, 0.0, 0.0, 0.0]]
+    return [
+        primas.Camera(c.width, c.height, c.K, d, c.rvec, c.tvec, name=c.name, fisheye=True)
+        for c, d in zip(rig(), lenses)
+    ]
+
+
+def test_fisheye_cameras_project_as_cv2_fisheye_and_go_through_anipose(tmp_path):
+    """cv2.fisheye's model (anipose's `fisheye = true`, GoPro rigs): primas projects as
+    cv2.fisheye.projectPoints (1e-9 px), and its anipose files carry it both ways through
+    aniposelib; the formats that cannot hold it refuse by name."""
+    cameras = pytest.importorskip("aniposelib.cameras")
+    cams = fisheye_rig()
+    assert all(c.distortion_model == "fisheye" and len(c.dist) == 4 for c in cams)
+    for c in cams:
+        theirs = cv2.fisheye.projectPoints(POINTS.reshape(-1, 1, 3), c.rvec, c.tvec, c.K, c.dist)[0].reshape(-1, 2)
+        assert np.abs(c.project(POINTS) - theirs).max() < 1e-9
+    path = tmp_path / "fisheye.toml"
+    primas.save_cameras(path, cams, format="anipose")
+    group = cameras.CameraGroup.load(str(path))
+    for theirs, ours in zip(group.cameras, cams):
+        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
+    written = cameras.CameraGroup(
+        [
+            cameras.FisheyeCamera(matrix=c.K, dist=c.dist, size=(c.width, c.height), rvec=c.rvec, tvec=c.tvec, name=f"f{i}")
+            for i, c in enumerate(cams)
+        ]
+    )
+    path = tmp_path / "theirs-fisheye.toml"
+    written.dump(str(path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        back = primas.load_cameras(path)
+    for theirs, ours in zip(written.cameras, back):
+        assert ours.distortion_model == "fisheye"
+        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
+    # Two fisheye views triangulate back exactly (the model inverted).
+    views = np.stack([c.project(POINTS) for c in cams[:2]])
+    assert np.abs(primas.triangulate(cams[:2], views) - POINTS).max() < 1e-9
+    with pytest.raises(ValueError, match="fisheye"):
+        primas.save_cameras(tmp_path / "fisheye.yml", cams, format="opencv-yaml")
+
+
 def test_anipose_both_ways(tmp_path):
     cameras = pytest.importorskip("aniposelib.cameras")
     cams = rig()

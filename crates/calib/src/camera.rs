@@ -16,7 +16,9 @@
 //!   `x″ = x′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x′y′ + p2 (r² + 2x′²)`,
 //!   `y″ = y′·(1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y′²) + 2 p2 x′y′`, `r² = x′² + y′²`;
 //!   OpenCV's rational model ([`DistortionModel::Rational`]) divides the radial factor by
-//!   `1 + k4 r² + k5 r⁴ + k6 r⁶`.
+//!   `1 + k4 r² + k5 r⁴ + k6 r⁶`; its fisheye model ([`DistortionModel::Fisheye`]) maps the
+//!   angle from the axis `θ = atan r` to `θ_d = θ(1 + k1θ² + k2θ⁴ + k3θ⁶ + k4θ⁸)` and
+//!   `(x″, y″) = (θ_d / r)·(x′, y′)`.
 //!   The paper's default model is [`DistortionModel::Radial2`]: only `k1, k2`, the rest zero.
 //!   It is centred on the principal point unless the camera says otherwise
 //!   ([`Interior::distortion_centre`] `c`: `x″ = c + D(x′ − c)`; OpenPTV distorts about the
@@ -66,6 +68,9 @@ pub enum DistortionModel {
     /// OpenCV's rational model (`CALIB_RATIONAL_MODEL`): the five and a radial denominator
     /// `k4, k5, k6`, for wide-angle lenses (GoPro's wide modes).
     Rational,
+    /// OpenCV's fisheye model (`cv2.fisheye`, Kannala–Brandt; anipose's `fisheye = true`):
+    /// `k1, k2, k3, k4` of the angle from the axis.
+    Fisheye,
 }
 
 impl DistortionModel {
@@ -75,6 +80,7 @@ impl DistortionModel {
             DistortionModel::Radial2 => &[4, 5],
             DistortionModel::BrownConrady => &[4, 5, 6, 7, 8],
             DistortionModel::Rational => &[4, 5, 6, 7, 8, 9, 10, 11],
+            DistortionModel::Fisheye => &[4, 5, 8, 9],
         }
     }
 }
@@ -98,12 +104,18 @@ pub struct Distortion {
     pub k5: f64,
     /// Radial denominator, r⁶.
     pub k6: f64,
+    /// OpenCV's fisheye model instead: `k1, k2, k3, k4` are the θ³, θ⁵, θ⁷, θ⁹ terms (the
+    /// rest zero), and even with them all zero the projection is equidistant, not a pinhole.
+    pub fisheye: bool,
 }
 
 impl Distortion {
     /// OpenCV's `dist` vector: `[k1, k2, p1, p2, k3]`, and `k4, k5, k6` after them when the
-    /// rational terms are not all zero.
+    /// rational terms are not all zero; for the fisheye model `cv2.fisheye`'s `[k1, k2, k3, k4]`.
     pub fn to_opencv(&self) -> Vec<f64> {
+        if self.fisheye {
+            return vec![self.k1, self.k2, self.k3, self.k4];
+        }
         let mut d = vec![self.k1, self.k2, self.p1, self.p2, self.k3];
         if self.is_rational() {
             d.extend([self.k4, self.k5, self.k6]);
@@ -115,22 +127,40 @@ impl Distortion {
     /// values beyond the eighth are not read (the caller checks they are zero).
     pub fn from_opencv(d: &[f64]) -> Self {
         let at = |i: usize| d.get(i).copied().unwrap_or(0.0);
-        Distortion { k1: at(0), k2: at(1), p1: at(2), p2: at(3), k3: at(4), k4: at(5), k5: at(6), k6: at(7) }
+        Distortion {
+            k1: at(0),
+            k2: at(1),
+            p1: at(2),
+            p2: at(3),
+            k3: at(4),
+            k4: at(5),
+            k5: at(6),
+            k6: at(7),
+            fisheye: false,
+        }
+    }
+
+    /// OpenCV's fisheye model from `cv2.fisheye`'s `[k1, k2, k3, k4]` or a prefix of it.
+    pub fn fisheye(d: &[f64]) -> Self {
+        let at = |i: usize| d.get(i).copied().unwrap_or(0.0);
+        Distortion { k1: at(0), k2: at(1), k3: at(2), k4: at(3), fisheye: true, ..Distortion::default() }
     }
 
     /// True when only `k1, k2` are non-zero (representable by the paper's model).
     pub fn is_radial2(&self) -> bool {
-        self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0 && !self.is_rational()
+        self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0 && !self.is_rational() && !self.fisheye
     }
 
-    /// True when a rational term `k4, k5, k6` is not zero.
+    /// True when a rational term `k4, k5, k6` is not zero (not the fisheye model's `k4`).
     pub fn is_rational(&self) -> bool {
-        self.k4 != 0.0 || self.k5 != 0.0 || self.k6 != 0.0
+        !self.fisheye && (self.k4 != 0.0 || self.k5 != 0.0 || self.k6 != 0.0)
     }
 
     /// The smallest model that holds these coefficients.
     pub fn smallest_model(&self) -> DistortionModel {
-        if self.is_radial2() {
+        if self.fisheye {
+            DistortionModel::Fisheye
+        } else if self.is_radial2() {
             DistortionModel::Radial2
         } else if self.is_rational() {
             DistortionModel::Rational
@@ -155,8 +185,32 @@ impl Distortion {
         (radial, (d_numerator - radial * d_denominator) / denominator, denominator)
     }
 
+    /// The fisheye model's `θ_d / r` and `θ^(2i+1) / r` for `k1 … k4` (`∂(θ_d / r)/∂kᵢ`), and
+    /// `(d(θ_d / r)/dr) / r`, at `r² = x′² + y′²` (`r > 0`).
+    fn fisheye_factors(&self, r2: f64) -> (f64, [f64; 4], f64) {
+        let Distortion { k1, k2, k3, k4, .. } = *self;
+        let r = r2.sqrt();
+        let theta = r.atan();
+        let t2 = theta * theta;
+        let theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
+        let d_theta_d = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)));
+        let scale = theta_d / r;
+        let d_scale = (d_theta_d / (1.0 + r2) * r - theta_d) / r2;
+        let t3 = theta * t2 / r;
+        (scale, [t3, t3 * t2, t3 * t2 * t2, t3 * t2 * t2 * t2], d_scale / r)
+    }
+
     /// Distorts normalised coordinates; returns `(x″, y″)` and `∂(x″, y″)/∂(x′, y′)`.
     pub fn apply(&self, x: f64, y: f64) -> (Vector2<f64>, Matrix2<f64>) {
+        if self.fisheye {
+            let r2 = x * x + y * y;
+            // On the axis θ_d / r → 1 and the map is the identity to first order.
+            if r2 < 1e-24 {
+                return (Vector2::new(x, y), Matrix2::identity());
+            }
+            let (s, _, c) = self.fisheye_factors(r2);
+            return (Vector2::new(s * x, s * y), Matrix2::new(s + c * x * x, c * x * y, c * x * y, s + c * y * y));
+        }
         let Distortion { p1, p2, .. } = *self;
         let r2 = x * x + y * y;
         let (radial, dradial, _) = self.radial(r2);
@@ -257,7 +311,17 @@ impl Interior {
             fy: v[1],
             cx: v[2],
             cy: v[3],
-            distortion: Distortion { k1: v[4], k2: v[5], p1: v[6], p2: v[7], k3: v[8], k4: v[9], k5: v[10], k6: v[11] },
+            distortion: Distortion {
+                k1: v[4],
+                k2: v[5],
+                p1: v[6],
+                p2: v[7],
+                k3: v[8],
+                k4: v[9],
+                k5: v[10],
+                k6: v[11],
+                fisheye: self.distortion.fisheye,
+            },
             ..*self
         }
     }
@@ -531,8 +595,21 @@ impl Camera {
         // The coefficients act on the offset from the distortion's centre.
         let (x, y) = (n.x - self.interior.distortion_centre.x, n.y - self.interior.distortion_centre.y);
         let r2 = x * x + y * y;
-        let (r4, r6) = (r2 * r2, r2 * r2 * r2);
         let Interior { fx, fy, skew: s, .. } = self.interior;
+        if self.interior.distortion.fisheye {
+            // ∂(x″, y″)/∂kᵢ = (x′, y′)·θ^(2i+1)/r, k1 … k4 in columns 4, 5, 8, 9.
+            let mut d_interior = InteriorJacobian::zeros();
+            (d_interior[(0, 0)], d_interior[(1, 1)], d_interior[(0, 2)], d_interior[(1, 3)]) = (d.x, d.y, 1.0, 1.0);
+            if r2 >= 1e-24 {
+                let (_, powers, _) = self.interior.distortion.fisheye_factors(r2);
+                for (column, p) in [4, 5, 8, 9].into_iter().zip(powers) {
+                    d_interior[(0, column)] = fx * x * p + s * y * p;
+                    d_interior[(1, column)] = fy * y * p;
+                }
+            }
+            return Some((pixel, d_cam, d_interior));
+        }
+        let (r4, r6) = (r2 * r2, r2 * r2 * r2);
         // The radial numerator's coefficients act through 1/denominator, the denominator's
         // through −radial/denominator (the denominator is 1 without the rational terms).
         let (radial, _, den) = self.interior.distortion.radial(r2);

@@ -167,7 +167,15 @@ impl CameraRecord {
         finite("distortion_centre", &self.distortion_centre)?;
         let d = &self.distortion;
         finite("distortion", &[d.k1, d.k2, d.p1, d.p2, d.k3, d.k4, d.k5, d.k6])?;
-        let distortion = Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3, k4: d.k4, k5: d.k5, k6: d.k6 };
+        let fisheye = self.distortion_model == DistortionModel::Fisheye;
+        let distortion =
+            Distortion { k1: d.k1, k2: d.k2, p1: d.p1, p2: d.p2, k3: d.k3, k4: d.k4, k5: d.k5, k6: d.k6, fisheye };
+        if fisheye && (d.p1 != 0.0 || d.p2 != 0.0 || d.k5 != 0.0 || d.k6 != 0.0) {
+            return Err((
+                at("distortion"),
+                "p1, p2, k5 and k6 must be 0 with distortion_model \"fisheye\" (its terms are k1 to k4)".into(),
+            ));
+        }
         if self.distortion_model == DistortionModel::Radial2 && !distortion.is_radial2() {
             return Err((
                 at("distortion"),

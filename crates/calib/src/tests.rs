@@ -17,6 +17,14 @@ fn random_camera(rng: &mut ChaCha8Rng, model: DistortionModel) -> Camera {
         d.k5 = rng.random_range(-0.05..0.05);
         d.k6 = rng.random_range(-0.01..0.01);
     }
+    if model == DistortionModel::Fisheye {
+        d = Distortion::fisheye(&[
+            rng.random_range(-0.1..0.1),
+            rng.random_range(-0.05..0.05),
+            rng.random_range(-0.01..0.01),
+            rng.random_range(-0.005..0.005),
+        ]);
+    }
     let interior = Interior {
         fx: rng.random_range(500.0..1500.0),
         fy: rng.random_range(400.0..1500.0),
@@ -156,7 +164,9 @@ fn window_between(rng: &mut ChaCha8Rng, centre: &Vec3, point: &Vec3) -> Window {
 fn jacobians_match_central_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut worst: f64 = 0.0;
-    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady, DistortionModel::Rational] {
+    for model in
+        [DistortionModel::Radial2, DistortionModel::BrownConrady, DistortionModel::Rational, DistortionModel::Fisheye]
+    {
         for k in 0..200 {
             let mut cam = random_camera(&mut rng, model);
             let x = point_in_view(&mut rng, &cam);
@@ -210,7 +220,9 @@ fn jacobians_match_central_differences() {
 #[test]
 fn undistortion_inverts_projection_over_the_whole_image() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    for model in [DistortionModel::Radial2, DistortionModel::BrownConrady, DistortionModel::Rational] {
+    for model in
+        [DistortionModel::Radial2, DistortionModel::BrownConrady, DistortionModel::Rational, DistortionModel::Fisheye]
+    {
         for _ in 0..50 {
             let cam = random_camera(&mut rng, model);
             // A grid over the whole image, corners included.
@@ -286,7 +298,12 @@ fn bad_camera_files_name_file_field_and_problem() {
         (good.replace("\"focal_length_px\"", "\"focal_px\""), "`cameras[0]", "unknown field"),
         (good.replace("\"name\": \"cam\",", ""), "`cameras[0]`", "missing field `name`"),
         (good.replace("604", "0"), "cameras[0].image_size_px", "positive"),
-        (good.replace("\"radial2\"", "\"fisheye\""), "cameras[0].distortion_model", "unknown variant"),
+        (good.replace("\"radial2\"", "\"fish-eye\""), "cameras[0].distortion_model", "unknown variant"),
+        (
+            good.replace("\"radial2\"", "\"fisheye\"").replace("\"p1\": 0.0", "\"p1\": 0.5"),
+            "cameras[0].distortion",
+            "k1 to k4",
+        ),
         (good.replace("\"p1\": 0.0", "\"p1\": 0.5"), "cameras[0].distortion", "brown-conrady"),
         (good.replace("\"m\"", "\"mm\""), "length_unit", "not supported"),
     ];

@@ -23,8 +23,8 @@ pub(crate) struct PyCamera {
 #[pymethods]
 impl PyCamera {
     #[new]
-    #[pyo3(signature = (width, height, K, dist, rvec, tvec, name = None))]
-    #[allow(non_snake_case)]
+    #[pyo3(signature = (width, height, K, dist, rvec, tvec, name = None, fisheye = false))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         width: i64,
@@ -34,6 +34,7 @@ impl PyCamera {
         rvec: &Bound<'_, PyAny>,
         tvec: &Bound<'_, PyAny>,
         name: Option<String>,
+        fisheye: bool,
     ) -> PyResult<Self> {
         let size = |n: &str, v: i64| {
             u32::try_from(v)
@@ -53,6 +54,12 @@ impl PyCamera {
         let d: Vec<f64> = d.iter().copied().collect();
         if d.iter().any(|x| !x.is_finite()) {
             return Err(value_error(format!("dist: {d:?} contains NaN or infinity")));
+        }
+        if fisheye && d.len() > 4 {
+            return Err(value_error(format!(
+                "dist: {} coefficients; OpenCV's fisheye model has 4 (k1, k2, k3, k4)",
+                d.len()
+            )));
         }
         if matches!(d.len(), 6 | 7 | 9..=11 | 13) || d.len() > 14 {
             return Err(value_error(format!(
@@ -78,7 +85,10 @@ impl PyCamera {
             vec3(py, "tvec", tvec)?,
         );
         // The coefficients given say which a calibration from this camera estimates.
-        if d.len() > 5 {
+        if fisheye {
+            inner.interior.distortion = calib::Distortion::fisheye(&d);
+            inner.interior.model = calib::DistortionModel::Fisheye;
+        } else if d.len() > 5 {
             inner.interior.model = calib::DistortionModel::Rational;
         } else if d.len() > 2 && inner.interior.model == calib::DistortionModel::Radial2 {
             inner.interior.model = calib::DistortionModel::BrownConrady;
@@ -238,6 +248,7 @@ impl PyCamera {
             calib::DistortionModel::Radial2 => "radial2",
             calib::DistortionModel::BrownConrady => "brown-conrady",
             calib::DistortionModel::Rational => "rational",
+            calib::DistortionModel::Fisheye => "fisheye",
         }
     }
 

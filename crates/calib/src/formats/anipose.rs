@@ -56,9 +56,8 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
             continue;
         }
         let toml::Value::Table(table) = value else { continue };
-        if table.get("fisheye").and_then(toml::Value::as_bool) == Some(true) {
-            return Err(err(path, &format!("{key}.fisheye"), "fisheye cameras are not supported"));
-        }
+        // aniposelib projects a fisheye camera with cv2.fisheye (four coefficients).
+        let fisheye = table.get("fisheye").and_then(toml::Value::as_bool) == Some(true);
         let k = numbers(table, "matrix", &[9], path, key)?;
         if k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
             return Err(err(
@@ -67,12 +66,12 @@ pub(super) fn read(text: &str, path: &Path, notes: &mut Vec<String>) -> Result<V
                 "not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]",
             ));
         }
-        let d = numbers(table, "distortions", &[4, 5, 8], path, key)?;
+        let d = numbers(table, "distortions", if fisheye { &[4] } else { &[4, 5, 8] }, path, key)?;
         let size = numbers(table, "size", &[2], path, key)?;
         let r = numbers(table, "rotation", &[3], path, key)?;
         let t = numbers(table, "translation", &[3], path, key)?;
         let name = table.get("name").and_then(toml::Value::as_str).map_or_else(|| key.clone(), str::to_string);
-        let distortion = Distortion::from_opencv(&d);
+        let distortion = if fisheye { Distortion::fisheye(&d) } else { Distortion::from_opencv(&d) };
         let model = distortion.smallest_model();
         if k[1] != 0.0 {
             notes.push(format!("{key}: {}", super::opencv::skew_note(k[1])));
@@ -109,6 +108,9 @@ pub(super) fn write(cameras: &[Camera]) -> String {
         let _ = writeln!(s, "[cam_{i:0width$}]");
         let _ = writeln!(s, "name = \"{}\"", c.name.replace('\\', "\\\\").replace('"', "\\\""));
         let _ = writeln!(s, "size = [ {}, {} ]", c.width, c.height);
+        if c.interior.distortion.fisheye {
+            let _ = writeln!(s, "fisheye = true");
+        }
         let rows: Vec<String> = (0..3).map(|r| format!("[ {} ]", list(&[k[(r, 0)], k[(r, 1)], k[(r, 2)]]))).collect();
         let _ = writeln!(s, "matrix = [ {} ]", rows.join(", "));
         let _ = writeln!(s, "distortions = [ {} ]", list(&c.interior.distortion.to_opencv()));

@@ -216,6 +216,18 @@ pub fn read_cameras_text(
 
 /// Writes cameras in `format`; returns notes on what the format cannot hold.
 pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> Result<Vec<String>, CameraFileError> {
+    if !matches!(format, CameraFormat::Primas | CameraFormat::Anipose)
+        && let Some(c) = cameras.iter().find(|c| c.interior.distortion.fisheye)
+    {
+        return Err(CameraFileError::new(
+            path,
+            None,
+            format!(
+                "{} uses OpenCV's fisheye model, which {format} cannot hold (primas and anipose files can)",
+                c.name
+            ),
+        ));
+    }
     let mut notes = Vec::new();
     let text = match format {
         CameraFormat::Primas => crate::file::cameras_to_json(cameras) + "\n",

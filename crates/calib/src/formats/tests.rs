@@ -189,6 +189,29 @@ fn rational_distortion_kept_where_the_format_holds_it() {
     assert!(e.to_string().contains("use \"rational\""), "{e}");
 }
 
+/// OpenCV's fisheye model goes through the camera file and anipose; every other format
+/// refuses it by name rather than write a lens it would misread.
+#[test]
+fn fisheye_cameras_kept_by_primas_and_anipose_refused_elsewhere() {
+    let mut cameras = rig();
+    for (c, k1) in cameras.iter_mut().zip([-0.02, 0.013, 0.0]) {
+        c.interior.distortion = Distortion::fisheye(&[k1, 0.004, -0.001, 0.0002]);
+        c.interior.model = DistortionModel::Fisheye;
+    }
+    for (format, ext) in [(CameraFormat::Primas, "json"), (CameraFormat::Anipose, "toml")] {
+        let path = scratch(&format!("fisheye.{ext}"));
+        write_cameras(&path, &cameras, format).expect("written");
+        let back = read_cameras(&path, None).expect("read back").cameras;
+        assert!(largest_disagreement_px(&cameras, &back) < 1e-9, "{format}");
+        assert_eq!(back[1].interior.distortion, cameras[1].interior.distortion, "{format}");
+        assert_eq!(back[1].interior.model, DistortionModel::Fisheye, "{format}");
+    }
+    for format in [CameraFormat::OpencvYaml, CameraFormat::OpencvXml, CameraFormat::Qualisys, CameraFormat::Dlt] {
+        let e = write_cameras(&scratch("fisheye.out"), &cameras, format).expect_err("refused");
+        assert!(e.to_string().contains("cam0 uses OpenCV's fisheye model"), "{format}: {e}");
+    }
+}
+
 /// A distortion centred off the principal point (OpenPTV's sensor centre) is kept by the
 /// camera file; formats that centre it on the principal point say how far points move.
 #[test]

@@ -606,7 +606,13 @@ pub fn camera_calibration_json(camera: &primas_calib::Camera, index: usize, time
 
 /// Foxglove's (ROS's) name of the distortion model of `D = Distortion::to_opencv()`.
 pub(crate) fn foxglove_distortion_model(d: &primas_calib::Distortion) -> &'static str {
-    if d.is_rational() { "rational_polynomial" } else { "plumb_bob" }
+    if d.fisheye {
+        "kannala_brandt"
+    } else if d.is_rational() {
+        "rational_polynomial"
+    } else {
+        "plumb_bob"
+    }
 }
 
 /// Foxglove's `CameraCalibration` `K` (3×3) and `P` (3×4), row-major, of an interior.

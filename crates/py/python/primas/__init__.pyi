@@ -15,7 +15,8 @@ class Camera:
     (the skew ``s`` almost always 0; calibration keeps it); ``dist = [k1, k2, p1, p2, k3]`` (0, 2, 4 or 5 values),
     or OpenCV's rational model ``[k1, k2, p1, p2, k3, k4, k5, k6]`` (8; wide-angle lenses); a longer
     OpenCV vector is accepted when its thin-prism and tilt terms are zero. Two coefficients select
-    the paper's radial-2 model.
+    the paper's radial-2 model. ``fisheye=True``: ``cv2.fisheye``'s model, ``dist = [k1, k2, k3,
+    k4]`` (anipose's ``fisheye = true``).
     """
 
     def __init__(
@@ -27,6 +28,7 @@ class Camera:
         rvec: ArrayLike,
         tvec: ArrayLike,
         name: Optional[str] = None,
+        fisheye: bool = False,
     ) -> None: ...
     def project(self, points: ArrayLike) -> npt.NDArray[np.float64]:
         """World points (N, 3) → pixels (N, 2); NaN rows for points not in front of the camera."""
