@@ -11,7 +11,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
 
-use crate::camera::{Camera, DistortionModel, Exterior, INTERIOR_LEN, Interior, Vec3};
+use crate::camera::{Camera, Distortion, DistortionModel, Exterior, INTERIOR_LEN, Interior, Vec3};
 use crate::lsq::{self, MAX_NUISANCE, Problem, ResidualBlock, SolveOptions, SolveReport, Tie};
 
 /// One observed marker: camera, pose (recording), marker index, pixel.
@@ -674,6 +674,37 @@ pub fn resect(camera: &Camera, body: &[Vec3], pixels: &[Vector2<f64>]) -> Result
     Ok(out)
 }
 
+/// Cameras that are to have OpenCV's fisheye model and do not yet: the equidistant model,
+/// and at the linear start its `k1, k2` by linear least squares as Zhang's radial start
+/// (`θ_d − θ = k1 θ³ + k2 θ⁵`, `θ` the angle of the start's pinhole ray, `θ_d` the observed
+/// pixel's radius through `K⁻¹`).
+fn fisheye_start(
+    cameras: &mut [Camera],
+    plate: &[Vec3],
+    observations: &[PlateObservation],
+    poses: &[Pose],
+    linear_radial_start: bool,
+) {
+    for (c, cam) in cameras.iter_mut().enumerate() {
+        if cam.interior.distortion.fisheye {
+            continue;
+        }
+        let (mut ata, mut atb) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
+        for o in observations.iter().filter(|o| o.camera == c && linear_radial_start) {
+            let x = poses[o.pose].apply(&plate[o.marker]);
+            let Some(n) = cam.normalised(&x) else { continue };
+            let theta = n.norm().atan();
+            let observed = cam.interior.distorted_normalised(&o.pixel).norm();
+            let row = Vector2::new(theta.powi(3), theta.powi(5));
+            ata += row * row.transpose();
+            atb += row * (observed - theta);
+        }
+        let k = ata.try_inverse().map(|inv| inv * atb).filter(|k| k.iter().all(|v| v.is_finite() && v.abs() < 10.0));
+        cam.interior.distortion = Distortion::fisheye(&k.map_or([0.0; 2], |k| [k.x, k.y]));
+        cam.interior.model = DistortionModel::Fisheye;
+    }
+}
+
 fn refine(
     plate: &[Vec3],
     observations: &[PlateObservation],
@@ -683,10 +714,14 @@ fn refine(
     linear_radial_start: bool,
 ) -> Result<PlateCalibration, PlateError> {
     let n_cams = cameras.len();
+    let mut cameras = cameras;
+    if options.distortion == DistortionModel::Fisheye {
+        fisheye_start(&mut cameras, plate, observations, &poses, linear_radial_start);
+    }
     // Radial distortion by linear least squares at the linear start (Zhang 1998, §3.3):
     // (u − u0)·(k1 r² + k2 r⁴) = ǔ − u, likewise for v, with (u, v) the ideal projection.
-    let mut cameras = cameras;
-    for (c, cam) in cameras.iter_mut().enumerate().filter(|_| linear_radial_start) {
+    let polynomial_start = linear_radial_start && options.distortion != DistortionModel::Fisheye;
+    for (c, cam) in cameras.iter_mut().enumerate().filter(|_| polynomial_start) {
         let (mut ata, mut atb) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
         for o in observations.iter().filter(|o| o.camera == c) {
             let x = poses[o.pose].apply(&plate[o.marker]);

@@ -177,9 +177,10 @@ pub(crate) fn plate_options(distortion: &str, fixed: &[String]) -> PyResult<cali
         "radial2" => calib::DistortionModel::Radial2,
         "brown-conrady" | "opencv" => calib::DistortionModel::BrownConrady,
         "rational" => calib::DistortionModel::Rational,
+        "fisheye" => calib::DistortionModel::Fisheye,
         d => {
             return Err(value_error(format!(
-                "distortion: {d:?} is not \"radial2\", \"brown-conrady\" or \"rational\""
+                "distortion: {d:?} is not \"radial2\", \"brown-conrady\", \"rational\" or \"fisheye\""
             )));
         }
     };

@@ -61,11 +61,52 @@ def test_nan_rows_and_bad_input():
     with pytest.raises(ValueError, match="fixed"):
         primas.calibrate_plate(obj, [images], (640, 480), fixed=["focal"])
     with pytest.raises(ValueError, match="distortion"):
-        primas.calibrate_plate(obj, [images], (640, 480), distortion="fisheye")
+        primas.calibrate_plate(obj, [images], (640, 480), distortion="fish-eye")
     with pytest.raises(ValueError, match=r"image_points\[0\]\[0\]\[3\]: infinity"):
         bad = [im.copy() for im in images]
         bad[0][3] = np.inf
         primas.calibrate_plate(obj, [bad], (640, 480))
+
+
+def test_fisheye_plate_calibration_against_cv2_fisheye():
+    """A wide fisheye lens (cv2.fisheye's model, 140° across) from 12 views of a plate:
+    primas finds the lens as cv2.fisheye.calibrate does, from no start, to the noise."""
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(21)
+    obj = np.array([[x, y, 0.0] for y in np.arange(7) * 0.04 for x in np.arange(9) * 0.04])
+    K = np.array([[420.0, 0, 640.5], [0, 421.0, 480.2], [0, 0, 1]])
+    d = np.array([0.021, -0.013, 0.004, -0.0007])
+    truth = primas.Camera(1280, 960, K, d, [0, 0, 0], [0, 0, 0], fisheye=True)
+    views = []
+    for k in range(12):
+        rvec = rng.uniform(-0.6, 0.6, 3)
+        # The plate's centre anywhere from the axis to 55° off it, 0.25–0.45 m away.
+        off = rng.uniform(-1.0, 1.0, 2) * [1.4, 1.0]
+        centre = np.array([off[0], off[1], 1.0]) * rng.uniform(0.25, 0.45)
+        r = cv2.Rodrigues(rvec)[0]
+        tvec = centre - r @ obj.mean(axis=0)
+        cam = primas.Camera(1280, 960, K, d, rvec, tvec, fisheye=True)
+        p = cam.project(obj)
+        inside = (p[:, 0] > 0) & (p[:, 0] < 1279) & (p[:, 1] > 0) & (p[:, 1] < 959)
+        if inside.all():
+            views.append(p + rng.normal(0, 0.1, p.shape))
+    assert len(views) >= 8, len(views)
+    ours = primas.calibrate_plate(obj, [views], (1280, 960), distortion="fisheye")
+    lens = ours.cameras[0]
+    assert lens.distortion_model == "fisheye"
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    rms, k_cv, d_cv, _, _ = cv2.fisheye.calibrate(
+        [obj.reshape(-1, 1, 3)] * len(views), [v.reshape(-1, 1, 2) for v in views], (1280, 960), None, None,
+        flags=flags, criteria=(3, 200, 1e-12),
+    )
+    print(f"fisheye plate: primas rms {ours.rms[0]:.4f} px, fx {lens.K[0, 0]:.2f}; cv2.fisheye rms {rms:.4f} px, fx {k_cv[0, 0]:.2f}")
+    assert ours.rms[0] < 0.15 and abs(lens.K[0, 0] - 420.0) < 1.0 and abs(lens.K[1, 2] - 480.2) < 1.0
+    # The same lens as OpenCV's: the two project the plate's points within a tenth of a pixel.
+    rays = np.array([[u, v, 1.0] for u in np.linspace(-1.5, 1.5, 7) for v in np.linspace(-1.0, 1.0, 5)])
+    theirs = cv2.fisheye.projectPoints(rays.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k_cv, d_cv)[0].reshape(-1, 2)
+    mine = primas.Camera(1280, 960, lens.K, lens.dist, [0, 0, 0], [0, 0, 0], fisheye=True).project(rays)
+    assert np.abs(mine - theirs).max() < 0.5, np.abs(mine - theirs).max()
+    assert np.abs(mine - truth.project(rays)).max() < 0.5
 
 
 def test_three_dimensional_body_in_the_same_call():

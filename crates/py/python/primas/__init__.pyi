@@ -385,7 +385,8 @@ def calibrate_plate(
 
     ``object_points`` (M, 3): a plate (z = 0) or a 3-D calibration body (each view then needs
     six or more points); ``image_points[c][p]`` (M, 2) with NaN rows for
-    markers camera c did not see in pose p. ``distortion``: "radial2" or "brown-conrady".
+    markers camera c did not see in pose p. ``distortion``: "radial2", "brown-conrady",
+    "rational" (OpenCV's eight) or "fisheye" (``cv2.fisheye``'s four).
     ``fixed``: interior parameters held at their linear start ("fx", "fy", "cx", "cy", "k1", …).
     """
 
