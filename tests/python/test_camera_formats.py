@@ -74,6 +74,33 @@ def test_opencv_filestorage_both_ways(tmp_path, ext, fmt):
     assert np.abs(back.project(POINTS) - cv_project(c.K, c.dist, c.rvec, c.tvec)).max() < 1e-9
 
 
+def anipose_both_ways(tmp_path, cams, camera_class):
+    """What primas writes, aniposelib projects the same (1e-9 px); what aniposelib writes with
+    `camera_class`, primas reads and projects the same. Returns the read's warnings and cameras."""
+    cameras = pytest.importorskip("aniposelib.cameras")
+    path = tmp_path / "calibration.toml"
+    primas.save_cameras(path, cams, format="anipose")
+    group = cameras.CameraGroup.load(str(path))
+    assert [c.get_name() for c in group.cameras] == [c.name for c in cams]
+    for theirs, ours in zip(group.cameras, cams):
+        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
+    written = cameras.CameraGroup(
+        [
+            camera_class(matrix=c.K, dist=c.dist, size=(c.width, c.height), rvec=c.rvec, tvec=c.tvec, name=f"v{i}")
+            for i, c in enumerate(cams)
+        ]
+    )
+    path = tmp_path / "theirs.toml"
+    written.dump(str(path))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        back = primas.load_cameras(path)
+    for theirs, ours in zip(written.cameras, back):
+        assert ours.name == theirs.get_name()
+        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
+    return caught, back
+
+
 def fisheye_rig():
     """The rig with OpenCV's fisheye lens model (cv2.fisheye's k1..k4), no skew."""
     lenses = [[-0.02, 0.004, -0.001, 0.0002], [0.013, -0.006, 0.0009, -0.0001], [0.0, 0.0, 0.0, 0.0]]
@@ -93,25 +120,8 @@ def test_fisheye_cameras_project_as_cv2_fisheye_and_go_through_anipose(tmp_path)
     for c in cams:
         theirs = cv2.fisheye.projectPoints(POINTS.reshape(-1, 1, 3), c.rvec, c.tvec, c.K, c.dist)[0].reshape(-1, 2)
         assert np.abs(c.project(POINTS) - theirs).max() < 1e-9
-    path = tmp_path / "fisheye.toml"
-    primas.save_cameras(path, cams, format="anipose")
-    group = cameras.CameraGroup.load(str(path))
-    for theirs, ours in zip(group.cameras, cams):
-        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
-    written = cameras.CameraGroup(
-        [
-            cameras.FisheyeCamera(matrix=c.K, dist=c.dist, size=(c.width, c.height), rvec=c.rvec, tvec=c.tvec, name=f"f{i}")
-            for i, c in enumerate(cams)
-        ]
-    )
-    path = tmp_path / "theirs-fisheye.toml"
-    written.dump(str(path))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        back = primas.load_cameras(path)
-    for theirs, ours in zip(written.cameras, back):
-        assert ours.distortion_model == "fisheye"
-        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
+    _, back = anipose_both_ways(tmp_path, cams, cameras.FisheyeCamera)
+    assert all(c.distortion_model == "fisheye" for c in back)
     # Two fisheye views triangulate back exactly (the model inverted).
     views = np.stack([c.project(POINTS) for c in cams[:2]])
     assert np.abs(primas.triangulate(cams[:2], views) - POINTS).max() < 1e-9
@@ -121,30 +131,9 @@ def test_fisheye_cameras_project_as_cv2_fisheye_and_go_through_anipose(tmp_path)
 
 def test_anipose_both_ways(tmp_path):
     cameras = pytest.importorskip("aniposelib.cameras")
-    cams = rig()
-    path = tmp_path / "calibration.toml"
-    primas.save_cameras(path, cams, format="anipose")
-    group = cameras.CameraGroup.load(str(path))
-    assert [c.get_name() for c in group.cameras] == ["cam0", "cam1", "cam2"]
-    for theirs, ours in zip(group.cameras, cams):
-        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
-
-    # What aniposelib writes, primas reads.
-    written = cameras.CameraGroup(
-        [
-            cameras.Camera(matrix=c.K, dist=c.dist, size=(c.width, c.height), rvec=c.rvec, tvec=c.tvec, name=f"v{i}")
-            for i, c in enumerate(cams)
-        ]
-    )
-    path = tmp_path / "theirs.toml"
-    written.dump(str(path))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        back = primas.load_cameras(path)
+    caught, back = anipose_both_ways(tmp_path, rig(), cameras.Camera)
     assert any("no length unit" in str(w.message) for w in caught)
-    for theirs, ours in zip(written.cameras, back):
-        assert ours.name == theirs.get_name()
-        assert np.abs(theirs.project(POINTS).reshape(-1, 2) - ours.project(POINTS)).max() < 1e-9
+    assert [c.name for c in back] == ["v0", "v1", "v2"]
 
 
 def _test_cavity(optv_parameters):
