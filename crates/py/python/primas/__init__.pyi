@@ -72,7 +72,7 @@ class Camera:
         """This camera looking through a flat window (glass wall of a water tank)."""
     @property
     def distortion_model(self) -> str:
-        """"radial2" or "brown-conrady"."""
+        """"radial2", "brown-conrady", "rational" (OpenCV's eight) or "fisheye" (cv2.fisheye's four)."""
     @property
     def residual_rms_px(self) -> Optional[float]: ...
 
