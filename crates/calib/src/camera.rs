@@ -146,6 +146,12 @@ impl Distortion {
         Distortion { k1: at(0), k2: at(1), k3: at(2), k4: at(3), fisheye: true, ..Distortion::default() }
     }
 
+    /// True when the lens maps every point to itself: a pinhole (every Brown–Conrady and
+    /// rational coefficient zero; the fisheye model's zero is the equidistant projection).
+    pub fn is_none(&self) -> bool {
+        !self.fisheye && *self == Distortion::default()
+    }
+
     /// True when only `k1, k2` are non-zero (representable by the paper's model).
     pub fn is_radial2(&self) -> bool {
         self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0 && !self.is_rational() && !self.fisheye
@@ -270,6 +276,12 @@ impl Interior {
     /// Distorts normalised coordinates about [`Interior::distortion_centre`]: `(x″, y″)` and
     /// `∂(x″, y″)/∂(x′, y′)`.
     pub fn distort(&self, n: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+        // A pinhole's: what the polynomial gives with zeros, without evaluating it (OpenPTV's
+        // cameras often have none, and its particle search projects tens of thousands of
+        // points a frame).
+        if self.distortion.is_none() {
+            return (*n, Matrix2::identity());
+        }
         let c = self.distortion_centre;
         let (d, jac) = self.distortion.apply(n.x - c.x, n.y - c.y);
         (d + c, jac)
