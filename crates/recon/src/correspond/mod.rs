@@ -221,6 +221,10 @@ pub struct Matcher<'a> {
     pairs_by_angle: Vec<(usize, usize)>,
     /// Some camera looks through a refractive window (the search by epipolar curves).
     refractive: bool,
+    /// Through windows, `straight_curves[a][b]` (`a < b`): camera a's epipolar curves in camera
+    /// b bow less than their subdivision's sag everywhere on a's image, so each is its chord
+    /// ([`Matcher::straight_curves`]).
+    straight_curves: Vec<Vec<bool>>,
     /// The tolerances of the search.
     pub options: CorrespondOptions,
 }
@@ -239,7 +243,12 @@ impl<'a> Matcher<'a> {
         let pairs_by_angle = pairs_by_angle.into_iter().map(|(_, a, b)| (a, b)).collect();
         let pool = (options.threads > 1).then(|| shared_pool(options.threads)).flatten();
         let refractive = cameras.iter().any(|c| c.window.is_some());
-        Matcher { rig, fundamental, pool, pairs_by_angle, refractive, options }
+        let mut matcher =
+            Matcher { rig, fundamental, pool, pairs_by_angle, refractive, straight_curves: Vec::new(), options };
+        if refractive {
+            matcher.straight_curves = matcher.straight_curves();
+        }
+        matcher
     }
 
     /// Reconstructs one frame. `centres[c]` are camera c's observed (distorted) centres;

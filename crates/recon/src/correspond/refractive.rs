@@ -33,7 +33,8 @@ impl Matcher<'_> {
             let mut curve = Curve::default();
             for (i, ray) in rays[a].iter().enumerate() {
                 if let Some(ray) = ray.filter(|_| !used[a][i])
-                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, &cams[b], &mut curve)
+                    && let Some(curve) =
+                        self.epipolar_curve(&cams[a], &ray, &cams[b], self.straight_curves[a][b], &mut curve)
                 {
                     near.clear();
                     for segment in curve.windows(2) {
@@ -99,23 +100,23 @@ impl Matcher<'_> {
     /// The epipolar curve of a view of camera `a` in camera `b`'s observed pixels: the ray in
     /// the object medium, clipped to the observed volume, projected at points chosen so that
     /// the polyline stays within a tenth of the epipolar tolerance of the curve (refraction
-    /// bends the line; OpenPTV takes its two ends as straight). Made in `buffers` (thousands a
-    /// frame: their allocations were a tenth of the graph).
+    /// bends the line; OpenPTV takes its two ends as straight). `straight`: the pair's curves
+    /// are known to be their chords ([`Matcher::straight_curves`]), so only the ends are
+    /// projected. Made in `buffers` (thousands a frame: their allocations were a tenth of the
+    /// graph).
     pub(super) fn epipolar_curve<'c>(
         &self,
         a: &Camera,
         ray: &(Vec3, Vec3),
         b: &Camera,
+        straight: bool,
         buffers: &'c mut Curve,
     ) -> Option<&'c [Vector2<f64>]> {
         const MAX_DEPTH: u32 = 4;
         let (origin, direction) = ray;
-        let (near, far) = match &self.options.volume {
-            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi)?,
-            None => (0.0, 2.0 * a.exterior.centre().norm()),
-        };
+        let (near, far) = self.ray_span(a, ray)?;
         let at = |t: f64| b.project(&(origin + direction * t));
-        let sag = 0.1 * self.options.epipolar_tol_px;
+        let sag = self.curve_sag_px();
         let Curve { points: curve, stack } = buffers;
         curve.clear();
         let (Some(first), Some(last)) = (at(near), at(far)) else {
@@ -125,6 +126,10 @@ impl Matcher<'_> {
             return (curve.len() >= 2).then_some(&curve[..]);
         };
         curve.push(first);
+        if straight {
+            curve.push(last);
+            return Some(&curve[..]);
+        }
         // Depth-first subdivision of [t0, t1] until the midpoint lies on the chord.
         stack.clear();
         stack.push((near, first, far, last, 0u32));
@@ -134,9 +139,7 @@ impl Matcher<'_> {
                 curve.push(q1);
                 continue;
             };
-            let chord = q1 - q0;
-            let off = if chord.norm() > 0.0 { (qm - q0).perp(&chord).abs() / chord.norm() } else { (qm - q0).norm() };
-            if off <= sag || depth >= MAX_DEPTH {
+            if chord_offset(&q0, &qm, &q1) <= sag || depth >= MAX_DEPTH {
                 curve.push(q1);
             } else {
                 // The near half first (the stack is last in, first out).
@@ -145,6 +148,59 @@ impl Matcher<'_> {
             }
         }
         Some(&curve[..])
+    }
+
+    /// How far an epipolar polyline may stray from its curve, px: a tenth of the tolerance.
+    fn curve_sag_px(&self) -> f64 {
+        0.1 * self.options.epipolar_tol_px
+    }
+
+    /// The part `[near, far]` of a ray of camera `a` the search follows: inside the observed
+    /// volume, or out to twice the camera's distance from the origin without one.
+    fn ray_span(&self, a: &Camera, (origin, direction): &(Vec3, Vec3)) -> Option<(f64, f64)> {
+        match &self.options.volume {
+            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi),
+            None => Some((0.0, 2.0 * a.exterior.centre().norm())),
+        }
+    }
+
+    /// For each camera pair `a < b`, whether a's epipolar curves in b are their chords: on a
+    /// 9 × 9 grid of rays over a's image the curve's midpoint lies within half the sag of its
+    /// chord (the curves bend smoothly over an image; test_cavity's bow by hundredths of a
+    /// pixel). Then a curve costs two projections through the windows instead of three, and
+    /// is the same polyline the subdivision makes.
+    pub(super) fn straight_curves(&self) -> Vec<Vec<bool>> {
+        const GRID: u32 = 9;
+        let cams = self.rig.cameras;
+        let margin = 0.5 * self.curve_sag_px();
+        (0..cams.len())
+            .map(|a| {
+                let rays: Vec<(Vec3, Vec3)> = (0..GRID * GRID)
+                    .filter_map(|k| {
+                        let (u, v) =
+                            (f64::from(k % GRID) / f64::from(GRID - 1), f64::from(k / GRID) / f64::from(GRID - 1));
+                        let pixel = Vector2::new(u * f64::from(cams[a].width), v * f64::from(cams[a].height));
+                        let normalised = cams[a].undistort_normalised(&pixel).ok()?;
+                        cams[a].ray_from_normalised(&normalised)
+                    })
+                    .collect();
+                (0..cams.len())
+                    .map(|b| {
+                        let mut seen = 0;
+                        let bowed = rays.iter().any(|ray| {
+                            let Some((near, far)) = self.ray_span(&cams[a], ray) else { return false };
+                            let at = |t: f64| cams[b].project(&(ray.0 + ray.1 * t));
+                            let (Some(q0), Some(qm), Some(q1)) = (at(near), at(0.5 * (near + far)), at(far)) else {
+                                return false;
+                            };
+                            seen += 1;
+                            chord_offset(&q0, &qm, &q1) > margin
+                        });
+                        b > a && !bowed && seen > 0
+                    })
+                    .collect()
+            })
+            .collect()
     }
 }
 
@@ -386,6 +442,12 @@ impl Neighbourhood {
         }
         self.extend(size, l + 1, sum2, blobs, out);
     }
+}
+
+/// How far `mid` lies from the chord `q0 → q1`, px (from `q0` when the chord is a point).
+fn chord_offset(q0: &Vector2<f64>, mid: &Vector2<f64>, q1: &Vector2<f64>) -> f64 {
+    let chord = q1 - q0;
+    if chord.norm() > 0.0 { (mid - q0).perp(&chord).abs() / chord.norm() } else { (mid - q0).norm() }
 }
 
 /// The part `[near, far]` of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None`

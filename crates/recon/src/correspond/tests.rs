@@ -159,3 +159,55 @@ fn nearest_unused(centres: &[Vector2<f64>], used: &[bool], q: &Vector2<f64>, gat
     }
     best
 }
+
+/// The chord shortcut of the epipolar curves is taken only where it makes the polyline the
+/// subdivision makes: the curves of four cameras behind 8 mm of glass looking into water 12 cm
+/// deep are chords for a 16 px band (test_cavity's) and not for a 0.5 px one; with either,
+/// random rays of every pair give the same polyline both ways.
+#[test]
+fn epipolar_chords_are_taken_only_where_the_curve_is_straight() {
+    use primas_calib::{Exterior, Interior, Window};
+    let window = Window {
+        normal: [0.0, 0.0, -1.0],
+        distance: 0.1,
+        thickness: 0.008,
+        n_camera: 1.0,
+        n_window: 1.49,
+        n_object: 1.33,
+    };
+    let cameras: Vec<Camera> = [(-0.35, -0.2), (0.35, -0.2), (-0.35, 0.2), (0.35, 0.2)]
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y))| {
+            let exterior =
+                Exterior::look_at(Vec3::new(x, y, -0.7), Vec3::zeros(), Vec3::new(0.0, -1.0, 0.0)).expect("look at");
+            let mut c =
+                Camera::new(format!("cam{i}"), 1280, 1024, Interior::pinhole(2500.0, 2500.0, 640.0, 512.0), exterior);
+            c.window = Some(window);
+            c
+        })
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    for (tol, straight) in [(16.0, true), (0.5, false)] {
+        let options = CorrespondOptions {
+            epipolar_tol_px: tol,
+            volume: Some([Vec3::new(-0.06, -0.06, -0.06), Vec3::new(0.06, 0.06, 0.06)]),
+            ..CorrespondOptions::default()
+        };
+        let matcher = Matcher::new(&cameras, options);
+        for a in 0..4 {
+            for b in 0..4 {
+                assert_eq!(matcher.straight_curves[a][b], straight && a < b, "tolerance {tol} px, cameras {a} → {b}");
+                let (mut chord, mut subdivided) = (refractive::Curve::default(), refractive::Curve::default());
+                for _ in 0..50 {
+                    let pixel = Vector2::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..1024.0));
+                    let ray = View::new(&cameras, a, pixel).expect("undistorts").ray(&cameras[a]).expect("ray");
+                    let shortcut = matcher.straight_curves[a][b];
+                    let quick = matcher.epipolar_curve(&cameras[a], &ray, &cameras[b], shortcut, &mut chord);
+                    let full = matcher.epipolar_curve(&cameras[a], &ray, &cameras[b], false, &mut subdivided);
+                    assert_eq!(quick, full, "tolerance {tol} px, cameras {a} → {b}, pixel {pixel:?}");
+                }
+            }
+        }
+    }
+}
