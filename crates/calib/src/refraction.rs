@@ -258,8 +258,8 @@ struct Solved {
 }
 
 /// Solves `f(s) = Σ hᵢ tan θᵢ − R = 0` with `sin θᵢ = kᵢ s` on `[0, s_max)`: Halley's method
-/// (cubic convergence: two steps from the paraxial start at test_cavity's angles), kept inside
-/// a bracket by bisection. Returns `s` and `f′(s)`.
+/// (cubic convergence: mostly one step from the start at test_cavity's angles), kept inside a
+/// bracket by bisection. Returns `s` and `f′(s)`.
 fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f64) -> Option<(f64, f64)> {
     // f, f′, f″ with tanθ = k s q^(−1/2), q = 1 − k²s².
     let derivatives = |s: f64| {
@@ -270,20 +270,26 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
         })
     };
     let (mut lo, mut hi) = (0.0, s_max);
-    // Start from the paraxial solution (the first Newton step from s = 0; f′(0) = Σ hᵢkᵢ).
+    // The paraxial solution: the first Newton step from s = 0 (f′(0) = Σ hᵢkᵢ).
     let slope0: f64 = heights.iter().zip(ratios).map(|(h, k)| h * k).sum();
     if slope0 <= 0.0 {
         return None;
     }
     let no_total_reflection = ratios.iter().all(|k| *k <= 1.0);
-    // The paraxial start corrected by the cubic term of tan θ = k s + k³s³/2 + …: one
-    // Newton step on slope0·s + cubic·s³ = R (no square roots), an error of order s⁵ instead
-    // of s³, which saves a Halley step at test_cavity's angles (3.06 → 2.05 evaluations a
-    // solve on its correspondence).
-    let cubic: f64 = heights.iter().zip(ratios).map(|(h, k)| 0.5 * h * k * k * k).sum();
+    // The start: the series reversion of f to seventh order. With tan θ = k s + k³s³/2 +
+    // 3k⁵s⁵/8 + 5k⁷s⁷/16 + …, f(s) + R = c₁(s + a s³ + b s⁵ + c s⁷ + …), whose inverse at
+    // u = R/c₁ is s = u − a u³ + (3a² − b) u⁵ − (12a³ − 8ab + c) u⁷ + O(u⁹): at test_cavity's
+    // angles within 1e-5 of the root, so that one Halley step ends most solves (2.05 → 1.06
+    // evaluations a solve on its correspondence).
+    let (a, b, c) = heights.iter().zip(ratios).fold((0.0, 0.0, 0.0), |(a, b, c), (h, k)| {
+        let (hk3, k2) = (h * k * k * k, k * k);
+        (a + 0.5 * hk3, b + 0.375 * hk3 * k2, c + 0.3125 * hk3 * k2 * k2)
+    });
+    let (a, b, c) = (a / slope0, b / slope0, c / slope0);
     let paraxial = radius / slope0;
-    let corrected = paraxial - cubic * paraxial.powi(3) / (slope0 + 3.0 * cubic * paraxial * paraxial);
-    let mut s = if corrected.is_finite() && corrected > 0.0 { corrected } else { paraxial }.min(0.5 * s_max);
+    let u2 = paraxial * paraxial;
+    let reverted = paraxial * (1.0 + u2 * (-a + u2 * (3.0 * a * a - b - u2 * (12.0 * a * a * a - 8.0 * a * b + c))));
+    let mut s = if reverted.is_finite() && reverted > 0.0 { reverted } else { paraxial }.min(0.5 * s_max);
     for _ in 0..100 {
         let (f, df, ddf) = derivatives(s);
         if f == 0.0 {
@@ -297,13 +303,12 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
         let halley = s - 2.0 * f * df / (2.0 * df * df - f * ddf);
         let inside = halley > lo && halley < hi;
         let next = if inside { halley } else { 0.5 * (lo + hi) };
-        // After a Halley step of 1e-6 the error is ~1e-18 (f″/f′ and f‴/f′ are of order 1
-        // without total internal reflection), so `next` is final.
-        let converged = inside && (next - s).abs() <= 1e-6 && no_total_reflection;
-        if converged
-            || (next - s).abs() <= 4.0 * f64::EPSILON * s.max(f64::MIN_POSITIVE)
-            || hi - lo <= f64::EPSILON * hi
-        {
+        // After a Halley step δ the error is of order (f″/f′)²·δ³ (f‴/f′ grows as (f″/f′)²
+        // towards grazing rays): below 1e-15 in sin θ₁, 1e-11 px in a 7,000 px camera, `next`
+        // is final (test_cavity: a step of ≤ 8e-6).
+        let step = (next - s).abs();
+        let converged = inside && no_total_reflection && (1.0 + (ddf / df) * (ddf / df)) * step * step * step <= 1e-15;
+        if converged || step <= 4.0 * f64::EPSILON * s.max(f64::MIN_POSITIVE) || hi - lo <= f64::EPSILON * hi {
             // f′ at `next` to second order (the Jacobians use it).
             return Some((next, df + ddf * (next - s)));
         }
