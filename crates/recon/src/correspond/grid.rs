@@ -168,12 +168,15 @@ impl Grid {
     ) {
         let d = q - p;
         let length2 = d.norm_squared();
+        // Multiplied, not divided, in the loop: a division per centre tested was a tenth of
+        // test_cavity's search.
+        let inv_length2 = if length2 > 0.0 { 1.0 / length2 } else { 0.0 };
         for k in self.rows_in_box(p.inf(q).add_scalar(-tol), p.sup(q).add_scalar(tol)).flatten().copied() {
             if used[k] {
                 continue;
             }
             let r = centres[k] - p;
-            let t = if length2 > 0.0 { (r.dot(&d) / length2).clamp(0.0, 1.0) } else { 0.0 };
+            let t = (r.dot(&d) * inv_length2).clamp(0.0, 1.0);
             let d2 = (r - d * t).norm_squared();
             if d2 <= tol * tol {
                 out.push((k, d2));

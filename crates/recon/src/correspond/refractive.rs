@@ -186,6 +186,9 @@ impl Matcher<'_> {
                     .collect();
                 (0..cams.len())
                     .map(|b| {
+                        if b <= a {
+                            return false;
+                        }
                         let mut seen = 0;
                         let bowed = rays.iter().any(|ray| {
                             let Some((near, far)) = self.ray_span(&cams[a], ray) else { return false };
@@ -196,7 +199,7 @@ impl Matcher<'_> {
                             seen += 1;
                             chord_offset(&q0, &qm, &q1) > margin
                         });
-                        b > a && !bowed && seen > 0
+                        !bowed && seen > 0
                     })
                     .collect()
             })

@@ -133,7 +133,9 @@ fn grid_queries_equal_full_scans() {
             let scan: Vec<usize> = (0..n)
                 .filter(|&k| {
                     let (d, r) = (p2 - q, centres[k] - q);
-                    let t = if d.norm_squared() > 0.0 { (r.dot(&d) / d.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+                    // The segment's parameter as the grid computes it (by the reciprocal).
+                    let inv = if d.norm_squared() > 0.0 { 1.0 / d.norm_squared() } else { 0.0 };
+                    let t = (r.dot(&d) * inv).clamp(0.0, 1.0);
                     !used[k] && (r - d * t).norm_squared() <= gate * gate
                 })
                 .collect();
