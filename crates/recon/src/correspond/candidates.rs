@@ -67,15 +67,73 @@ impl Candidates {
     /// once or twice, reads them in sequence: in the order of their scores they lay scattered
     /// over megabytes, each a cache miss.
     pub(super) fn in_order(blocks: &[Candidates], parallel: bool) -> Candidates {
-        use rayon::prelude::*;
-        // 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of the block and the
-        // index in it (2⁴⁸ candidates would not fit in memory).
-        const ID_BITS: u32 = 48;
-        const ID_MASK: u128 = (1 << ID_BITS) - 1;
-        /// Candidates a thread gathers at a time.
-        const CHUNK: usize = 1024;
+        let mut keyed = Keyed::new(blocks);
+        let mut keys = std::mem::take(&mut keyed.keys);
+        sort_keys(&mut keys, parallel);
+        keyed.gather(&keys, parallel)
+    }
+
+    /// The greedy selection over `blocks` in the order of [`Candidates::in_order`], a part at
+    /// a time: `take` gets the best quarter in order (and marks in `used` the centres it
+    /// takes), then the candidates left whose centres are all still unused go on the same
+    /// way. A candidate with a used centre can never be taken, so `take` sees, in order, every
+    /// candidate it could take from the whole list: the same selection, while the many that
+    /// lose a centre to a better one are neither sorted nor gathered (test_cavity: 96 % of the
+    /// cliques of four left after the first part, 89 % of those of three).
+    pub(super) fn take_in_order(
+        blocks: &[Candidates],
+        used: &mut Vec<Vec<bool>>,
+        parallel: bool,
+        mut take: impl FnMut(&Candidates, &mut Vec<Vec<bool>>),
+    ) {
+        /// Fewer than this many are taken in one part (the split would cost more than it saves).
+        const LEAST_PART: usize = 2048;
+        let mut keyed = Keyed::new(blocks);
+        let mut keys = std::mem::take(&mut keyed.keys);
+        while !keys.is_empty() {
+            let part = if keys.len() > 2 * LEAST_PART { keys.len() / 4 } else { keys.len() };
+            if part < keys.len() {
+                keys.select_nth_unstable(part);
+            }
+            let best = &mut keys[..part];
+            sort_keys(best, parallel);
+            take(&keyed.gather(best, parallel), used);
+            keys.drain(..part);
+            keys.retain(|&key| keyed.views(key).iter().all(|&(c, k)| !used[c][k]));
+        }
+    }
+}
+
+/// Sorts candidates' keys: distinct (their indices), so either sort gives the one order.
+fn sort_keys(keys: &mut [u128], parallel: bool) {
+    use rayon::prelude::*;
+    if parallel {
+        keys.par_sort_unstable();
+    } else {
+        keys.sort_unstable();
+    }
+}
+
+// 16 bits of views (no rig has 65,535 cameras), 64 of score, 48 of the block and the index in
+// it (2⁴⁸ candidates would not fit in memory).
+const ID_BITS: u32 = 48;
+const ID_MASK: u128 = (1 << ID_BITS) - 1;
+
+/// Blocks of candidates with one integer key each that orders them for selection.
+struct Keyed<'b> {
+    blocks: &'b [Candidates],
+    keys: Vec<u128>,
+    /// The bits of a candidate's index in its block.
+    local_bits: u32,
+    /// Per block, the number of views of every candidate where they all have the same: then
+    /// candidate k's views are at k times that, one cache miss a candidate, not two (a
+    /// clique search's).
+    uniform: Vec<Option<usize>>,
+}
+
+impl<'b> Keyed<'b> {
+    fn new(blocks: &'b [Candidates]) -> Self {
         let local_bits = usize::BITS - blocks.iter().map(|b| b.items.len()).max().unwrap_or(0).leading_zeros();
-        let local_mask = (1usize << local_bits) - 1;
         debug_assert!((blocks.len() as u128) << local_bits <= ID_MASK + 1, "the blocks' indices fit their bits");
         let mut keys: Vec<u128> = Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum());
         for (b, block) in blocks.iter().enumerate() {
@@ -86,23 +144,34 @@ impl Candidates {
                     | (((b << local_bits) | k) as u128 & ID_MASK)
             }));
         }
-        // A block whose candidates all have the same number of views (a clique search's) has
-        // candidate k's at k times that: one cache miss a candidate, not two.
-        let uniform: Vec<Option<usize>> = blocks
+        let uniform = blocks
             .iter()
             .map(|b| b.items.first().map(|i| i.1).filter(|&len| b.items.iter().all(|i| i.1 == len)))
             .collect();
-        // The keys are distinct (the indices), so either sort gives the one order.
-        if parallel {
-            keys.par_sort_unstable();
-        } else {
-            keys.sort_unstable();
+        Keyed { blocks, keys, local_bits, uniform }
+    }
+
+    /// The block and index of a key's candidate.
+    fn locate(&self, key: u128) -> (usize, usize) {
+        let id = (key & ID_MASK) as usize;
+        (id >> self.local_bits, id & ((1usize << self.local_bits) - 1))
+    }
+
+    /// A key's candidate's views.
+    fn views(&self, key: u128) -> &'b [(usize, usize)] {
+        let (b, id) = self.locate(key);
+        match self.uniform[b] {
+            Some(len) => &self.blocks[b].views[id * len..(id + 1) * len],
+            None => self.blocks[b].views(id),
         }
-        let locate = |key: u128| {
-            let id = (key & ID_MASK) as usize;
-            (id >> local_bits, id & local_mask)
-        };
-        let total_views: usize = blocks.iter().map(|b| b.views.len()).sum();
+    }
+
+    /// The candidates of `keys`, in their order, as one list.
+    fn gather(&self, keys: &[u128], parallel: bool) -> Candidates {
+        use rayon::prelude::*;
+        /// Candidates a thread gathers at a time.
+        const CHUNK: usize = 1024;
+        let total_views: usize = keys.iter().map(|&key| usize::from(u16::MAX - (key >> (64 + ID_BITS)) as u16)).sum();
         let mut out = Candidates::with_capacity(keys.len(), 0);
         out.views.resize(total_views, (0, 0));
         // Each one's views and score are in its key.
@@ -125,13 +194,8 @@ impl Candidates {
         let fill = |(chunk, part): (&[u128], &mut [(usize, usize)])| {
             let mut at = 0;
             for &key in chunk {
-                let (b, id) = locate(key);
-                let views = match uniform[b] {
-                    Some(len) => &blocks[b].views[id * len..(id + 1) * len],
-                    None => blocks[b].views(id),
-                };
                 // Element by element: a copy call for each few views cost more than the copy.
-                for &view in views {
+                for &view in self.views(key) {
                     part[at] = view;
                     at += 1;
                 }
@@ -143,10 +207,10 @@ impl Candidates {
             parts.into_iter().for_each(fill);
         }
         // Triangulated with every candidate (straight rays) or with none (through windows).
-        if !keys.is_empty() && blocks.iter().all(|b| b.triangulated.len() == b.items.len()) {
+        if !keys.is_empty() && self.blocks.iter().all(|b| b.triangulated.len() == b.items.len()) {
             out.triangulated.extend(keys.iter().map(|&key| {
-                let (b, id) = locate(key);
-                blocks[b].triangulated[id]
+                let (b, id) = self.locate(key);
+                self.blocks[b].triangulated[id]
             }));
         }
         out

@@ -509,9 +509,10 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(graph) => {
                 for size in (3..=n_cams).rev() {
-                    let candidates =
-                        Candidates::in_order(&Self::cliques(graph, &used, size, blobs, parallel), parallel);
-                    select(&candidates, false, &mut used, &mut points);
+                    let cliques = Self::cliques(graph, &used, size, blobs, parallel);
+                    Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
+                        select(candidates, false, used, &mut points);
+                    });
                 }
             }
             None => select(&candidates, false, &mut used, &mut points),
@@ -541,8 +542,10 @@ impl<'a> Matcher<'a> {
         }
         match &graph {
             Some(graph) => {
-                let candidates = Candidates::in_order(&Self::cliques(graph, &used, 2, blobs, parallel), parallel);
-                select(&candidates, true, &mut used, &mut points);
+                let cliques = Self::cliques(graph, &used, 2, blobs, parallel);
+                Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
+                    select(candidates, true, used, &mut points);
+                });
             }
             None => select(&candidates, true, &mut used, &mut points),
         }

@@ -213,3 +213,42 @@ fn epipolar_chords_are_taken_only_where_the_curve_is_straight() {
         }
     }
 }
+
+/// Taking the candidates a part at a time, those that lost a centre dropped between parts,
+/// takes what one pass over the whole ordered list takes: 20,000 candidates of two to four
+/// views over 300 centres a camera, some of which the selection refuses (as it refuses an
+/// inconsistent triangulation), in three blocks.
+#[test]
+fn taking_in_parts_takes_what_one_pass_takes() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut blocks = vec![Candidates::default(), Candidates::default(), Candidates::default()];
+    for id in 0..20_000 {
+        let len = rng.random_range(2..=4);
+        let views: Vec<(usize, usize)> = (0..len).map(|c| (c, rng.random_range(0..300))).collect();
+        blocks[id % 3].push(&views, f64::from(rng.random_range(0..5000u32)) * 0.01, None);
+    }
+    // Refused: those whose first centre's index is a multiple of 7.
+    let take_from = |candidates: &Candidates, used: &mut Vec<Vec<bool>>, taken: &mut Vec<Vec<(usize, usize)>>| {
+        for id in 0..candidates.items.len() {
+            let views = candidates.views(id);
+            if views[0].1 % 7 != 0 && views.iter().all(|&(c, k)| !used[c][k]) {
+                for &(c, k) in views {
+                    used[c][k] = true;
+                }
+                taken.push(views.to_vec());
+            }
+        }
+    };
+    let (mut used, mut one_pass) = (vec![vec![false; 300]; 4], Vec::new());
+    take_from(&Candidates::in_order(&blocks, false), &mut used, &mut one_pass);
+    for parallel in [false, true] {
+        let (mut used, mut in_parts, mut parts) = (vec![vec![false; 300]; 4], Vec::new(), 0);
+        Candidates::take_in_order(&blocks, &mut used, parallel, |candidates, used| {
+            parts += 1;
+            take_from(candidates, used, &mut in_parts);
+        });
+        assert!(parts > 1, "taken in {parts} part(s)");
+        assert_eq!(in_parts, one_pass, "parallel {parallel}");
+    }
+    assert!(one_pass.len() > 100, "{} taken", one_pass.len());
+}
