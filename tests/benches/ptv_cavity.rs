@@ -1,6 +1,7 @@
 //! The refractive correspondence on OpenPTV's test_cavity (4 cameras behind glass, 1,100–1,900
 //! particle images a camera), frames 10001–10004 in turn: time a frame on one thread and on
-//! two (the same points, checked). The peer's figure (optv) comes from
+//! two (the same points, checked), then frames two (or `--threads`) at a time, one thread
+//! each, as a recording is matched. The peer's figure (optv) comes from
 //! `benchmarks/ptv_vs_optv.py`; this bench is for profiling the search on its own.
 //!
 //! `cargo bench -p primas-tests --bench ptv_cavity -- [--frames=N] [--threads=T]`
@@ -67,6 +68,35 @@ fn main() {
         );
         reference = Some((found, fingerprint.0));
     }
+    // A recording's frames are independent: each thread matches its own frames, one thread a
+    // frame (as `reconstruct --particles --threads T` does); the points checked against the
+    // one-thread run's.
+    let parallel = arg("threads").unwrap_or(2).max(2);
+    let matcher = Matcher::new(&cameras, CorrespondOptions { threads: 1, ..options });
+    let start = Instant::now();
+    let counts: Vec<Vec<usize>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..parallel)
+            .map(|t| {
+                let (matcher, centres) = (&matcher, &centres);
+                scope.spawn(move || {
+                    (t..frames).step_by(parallel).map(|k| matcher.frame(&centres[k % 4], &[]).len()).collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("a worker")).collect()
+    });
+    let per_frame = start.elapsed().as_secs_f64() / frames as f64;
+    if let Some((found, _)) = &reference {
+        for (t, counts) in counts.iter().enumerate() {
+            for (n, k) in counts.iter().zip((t..frames).step_by(parallel)) {
+                assert_eq!(*n, found[k % 4], "frame {k} on thread {t}");
+            }
+        }
+    }
+    println!(
+        "test_cavity, frames {parallel} at a time, one thread each: {:.2} ms a frame over {frames} frames",
+        per_frame * 1e3
+    );
 }
 
 /// FNV-1a over the first four frames' views and positions' bits: a change of the search that

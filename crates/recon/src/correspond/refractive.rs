@@ -40,9 +40,14 @@ impl Matcher<'_> {
                     for segment in curve.windows(2) {
                         grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
                     }
-                    // A centre near two segments keeps its smaller distance.
-                    near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
-                    near.dedup_by_key(|p| p.0);
+                    if curve.len() == 2 {
+                        // One segment: each centre once.
+                        near.sort_unstable_by_key(|p| p.0);
+                    } else {
+                        // A centre near two segments keeps its smaller distance.
+                        near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+                        near.dedup_by_key(|p| p.0);
+                    }
                     adjacency.members.extend(near.iter().filter(|&&(j, _)| rays[b][j].is_some()));
                 }
                 adjacency.starts[i + 1] = adjacency.members.len();
