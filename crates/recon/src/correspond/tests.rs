@@ -231,7 +231,7 @@ fn taking_in_parts_takes_what_one_pass_takes() {
     let take_from = |candidates: &Candidates, used: &mut Vec<Vec<bool>>, taken: &mut Vec<Vec<(usize, usize)>>| {
         for id in 0..candidates.items.len() {
             let views = candidates.views(id);
-            if views[0].1 % 7 != 0 && views.iter().all(|&(c, k)| !used[c][k]) {
+            if !views[0].1.is_multiple_of(7) && views.iter().all(|&(c, k)| !used[c][k]) {
                 for &(c, k) in views {
                     used[c][k] = true;
                 }
