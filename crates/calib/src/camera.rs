@@ -587,6 +587,12 @@ impl Camera {
     /// Eq. 3 for a point `pc` in the camera frame: the pixel and `∂pixel/∂pc`; `None` behind
     /// the camera.
     fn pinhole_with_point_jacobian(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
+        self.pinhole_distorted(pc).map(|(pixel, d_cam, _)| (pixel, d_cam))
+    }
+
+    /// [`Camera::pinhole_with_point_jacobian`] with the distorted normalised coordinates
+    /// `(x″, y″)` it made on the way.
+    fn pinhole_distorted(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, Vector2<f64>)> {
         if pc.z <= MIN_DEPTH {
             return None;
         }
@@ -595,15 +601,14 @@ impl Camera {
         let (d, d_dist) = self.interior.distort(&Vector2::new(x, y));
         let pixel = self.interior.pixel(&d);
         let d_norm = Matrix2x3::new(inv_z, 0.0, -x * inv_z, 0.0, inv_z, -y * inv_z);
-        Some((pixel, self.interior.scale() * d_dist * d_norm))
+        Some((pixel, self.interior.scale() * d_dist * d_norm, d))
     }
 
     /// Eq. 3 for a point `pc` in the camera frame: the pixel, `∂pixel/∂pc` and the interior
     /// Jacobian; `None` behind the camera.
     fn pinhole_with_jacobians(&self, pc: &Vec3) -> Option<(Vector2<f64>, Matrix2x3<f64>, InteriorJacobian)> {
-        let (pixel, d_cam) = self.pinhole_with_point_jacobian(pc)?;
+        let (pixel, d_cam, d) = self.pinhole_distorted(pc)?;
         let n = Vector2::new(pc.x / pc.z, pc.y / pc.z);
-        let (d, _) = self.interior.distort(&n);
         // The coefficients act on the offset from the distortion's centre.
         let (x, y) = (n.x - self.interior.distortion_centre.x, n.y - self.interior.distortion_centre.y);
         let r2 = x * x + y * y;
