@@ -67,8 +67,7 @@ impl Candidates {
     /// once or twice, reads them in sequence: in the order of their scores they lay scattered
     /// over megabytes, each a cache miss.
     pub(super) fn in_order(blocks: &[Candidates], parallel: bool) -> Candidates {
-        let mut keyed = Keyed::new(blocks);
-        let mut keys = std::mem::take(&mut keyed.keys);
+        let (keyed, mut keys) = Keyed::new(blocks);
         sort_keys(&mut keys, parallel);
         keyed.gather(&keys, parallel)
     }
@@ -88,8 +87,7 @@ impl Candidates {
     ) {
         /// Fewer than this many are taken in one part (the split would cost more than it saves).
         const LEAST_PART: usize = 2048;
-        let mut keyed = Keyed::new(blocks);
-        let mut keys = std::mem::take(&mut keyed.keys);
+        let (keyed, mut keys) = Keyed::new(blocks);
         while !keys.is_empty() {
             let part = if keys.len() > 2 * LEAST_PART { keys.len() / 4 } else { keys.len() };
             if part < keys.len() {
@@ -119,10 +117,9 @@ fn sort_keys(keys: &mut [u128], parallel: bool) {
 const ID_BITS: u32 = 48;
 const ID_MASK: u128 = (1 << ID_BITS) - 1;
 
-/// Blocks of candidates with one integer key each that orders them for selection.
+/// Blocks of candidates, found again from the integer keys that order them for selection.
 struct Keyed<'b> {
     blocks: &'b [Candidates],
-    keys: Vec<u128>,
     /// The bits of a candidate's index in its block.
     local_bits: u32,
     /// Per block, the number of views of every candidate where they all have the same: then
@@ -132,7 +129,8 @@ struct Keyed<'b> {
 }
 
 impl<'b> Keyed<'b> {
-    fn new(blocks: &'b [Candidates]) -> Self {
+    /// The blocks and their candidates' keys, in ascending index order.
+    fn new(blocks: &'b [Candidates]) -> (Self, Vec<u128>) {
         let local_bits = usize::BITS - blocks.iter().map(|b| b.items.len()).max().unwrap_or(0).leading_zeros();
         debug_assert!((blocks.len() as u128) << local_bits <= ID_MASK + 1, "the blocks' indices fit their bits");
         let mut keys: Vec<u128> = Vec::with_capacity(blocks.iter().map(|b| b.items.len()).sum());
@@ -148,7 +146,7 @@ impl<'b> Keyed<'b> {
             .iter()
             .map(|b| b.items.first().map(|i| i.1).filter(|&len| b.items.iter().all(|i| i.1 == len)))
             .collect();
-        Keyed { blocks, keys, local_bits, uniform }
+        (Keyed { blocks, local_bits, uniform }, keys)
     }
 
     /// The block and index of a key's candidate.

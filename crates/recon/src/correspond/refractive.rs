@@ -191,7 +191,8 @@ impl Matcher<'_> {
                     .collect();
                 (0..cams.len())
                     .map(|b| {
-                        if b <= a {
+                        // Without an image size there is no image to sample.
+                        if b <= a || cams[a].width == 0 || cams[a].height == 0 {
                             return false;
                         }
                         let mut seen = 0;
