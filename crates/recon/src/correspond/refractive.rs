@@ -161,11 +161,14 @@ impl Matcher<'_> {
     }
 
     /// The part `[near, far]` of a ray of camera `a` the search follows: inside the observed
-    /// volume, or out to twice the camera's distance from the origin without one.
+    /// volume, out to twice the camera's distance from the origin without one or where the
+    /// volume is unbounded along the ray.
     fn ray_span(&self, a: &Camera, (origin, direction): &(Vec3, Vec3)) -> Option<(f64, f64)> {
+        let reach = || 2.0 * a.exterior.centre().norm();
         match &self.options.volume {
-            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi),
-            None => Some((0.0, 2.0 * a.exterior.centre().norm())),
+            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi)
+                .map(|(near, far)| if far.is_finite() { (near, far) } else { (near, near.max(reach())) }),
+            None => Some((0.0, reach())),
         }
     }
 
@@ -460,7 +463,8 @@ fn chord_offset(q0: &Vector2<f64>, mid: &Vector2<f64>, q1: &Vector2<f64>) -> f64
 }
 
 /// The part `[near, far]` of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None`
-/// when it misses. Infinite bounds are allowed.
+/// when it misses. Infinite bounds are allowed (`far` is then infinite where the box is
+/// unbounded along the ray).
 pub(super) fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<(f64, f64)> {
     let (mut near, mut far) = (0.0_f64, f64::INFINITY);
     for k in 0..3 {
@@ -474,5 +478,5 @@ pub(super) fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3)
         near = near.max(t1.min(t2));
         far = far.min(t1.max(t2));
     }
-    (near <= far && far.is_finite()).then_some((near, far))
+    (near <= far && near.is_finite()).then_some((near, far))
 }

@@ -168,27 +168,7 @@ fn nearest_unused(centres: &[Vector2<f64>], used: &[bool], q: &Vector2<f64>, gat
 /// random rays of every pair give the same polyline both ways.
 #[test]
 fn epipolar_chords_are_taken_only_where_the_curve_is_straight() {
-    use primas_calib::{Exterior, Interior, Window};
-    let window = Window {
-        normal: [0.0, 0.0, -1.0],
-        distance: 0.1,
-        thickness: 0.008,
-        n_camera: 1.0,
-        n_window: 1.49,
-        n_object: 1.33,
-    };
-    let cameras: Vec<Camera> = [(-0.35, -0.2), (0.35, -0.2), (-0.35, 0.2), (0.35, 0.2)]
-        .iter()
-        .enumerate()
-        .map(|(i, &(x, y))| {
-            let exterior =
-                Exterior::look_at(Vec3::new(x, y, -0.7), Vec3::zeros(), Vec3::new(0.0, -1.0, 0.0)).expect("look at");
-            let mut c =
-                Camera::new(format!("cam{i}"), 1280, 1024, Interior::pinhole(2500.0, 2500.0, 640.0, 512.0), exterior);
-            c.window = Some(window);
-            c
-        })
-        .collect();
+    let cameras = tank_cameras();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     for (tol, straight) in [(16.0, true), (0.5, false)] {
         let options = CorrespondOptions {
@@ -251,4 +231,52 @@ fn taking_in_parts_takes_what_one_pass_takes() {
         assert_eq!(in_parts, one_pass, "parallel {parallel}");
     }
     assert!(one_pass.len() > 100, "{} taken", one_pass.len());
+}
+
+/// A volume unbounded along the rays bounds nothing: through windows it matches what no
+/// volume matches (it matched nothing: every epipolar curve ran to infinity and was dropped).
+#[test]
+fn an_unbounded_volume_through_windows_is_no_volume() {
+    let cameras = tank_cameras();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let particles: Vec<Vec3> = (0..40)
+        .map(|_| Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05)))
+        .collect();
+    let centres: Vec<Vec<Vector2<f64>>> =
+        cameras.iter().map(|c| particles.iter().map(|x| c.project(x).expect("visible")).collect()).collect();
+    let found = |volume| {
+        let options =
+            CorrespondOptions { epipolar_tol_px: 1.0, reprojection_tol_px: 1.0, volume, ..Default::default() };
+        Matcher::new(&cameras, options).frame(&centres, &[]).len()
+    };
+    let none = found(None);
+    assert!(none >= 38, "{none} of 40 without a volume");
+    assert_eq!(found(Some([Vec3::repeat(f64::NEG_INFINITY), Vec3::repeat(f64::INFINITY)])), none);
+    let unbounded_in_depth = [Vec3::new(-0.06, -0.06, f64::NEG_INFINITY), Vec3::new(0.06, 0.06, f64::INFINITY)];
+    assert!(found(Some(unbounded_in_depth)) >= 38);
+}
+
+/// Four cameras 0.7 m from the origin behind 8 mm of glass (z = −0.1 m), looking into water.
+fn tank_cameras() -> Vec<Camera> {
+    use primas_calib::{Exterior, Interior, Window};
+    let window = Window {
+        normal: [0.0, 0.0, -1.0],
+        distance: 0.1,
+        thickness: 0.008,
+        n_camera: 1.0,
+        n_window: 1.49,
+        n_object: 1.33,
+    };
+    [(-0.35, -0.2), (0.35, -0.2), (-0.35, 0.2), (0.35, 0.2)]
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y))| {
+            let exterior =
+                Exterior::look_at(Vec3::new(x, y, -0.7), Vec3::zeros(), Vec3::new(0.0, -1.0, 0.0)).expect("look at");
+            let mut c =
+                Camera::new(format!("cam{i}"), 1280, 1024, Interior::pinhole(2500.0, 2500.0, 640.0, 512.0), exterior);
+            c.window = Some(window);
+            c
+        })
+        .collect()
 }
