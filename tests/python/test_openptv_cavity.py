@@ -102,6 +102,9 @@ def test_correspondence_through_the_tank_from_python():
         assert len(np.unique(used)) == len(used)
     with pytest.raises(ValueError, match="volume"):
         primas.correspond(cameras, centres, 16.7, 12.0, [[0, 0], [1, 1]])
+    # A band wider than the images would pair every centre with every other: refused.
+    with pytest.raises(ValueError, match="epipolar_tol_px 1000000 px: wider than"):
+        primas.correspond(cameras, centres, 1e6, 12.0, volume)
     # On two threads the same matches; no threads at all is an error.
     points2, views2 = primas.correspond(cameras, centres, 0.2 / 0.012, 12.0, volume, threads=2)
     assert np.array_equal(views, views2) and np.array_equal(points, points2)

@@ -316,6 +316,7 @@ impl<'a> Reconstruction<'a> {
             options.correspond.reprojection_tol_px = t;
         }
         options.correspond.volume = search.volume.or(options.correspond.volume);
+        options.correspond.validate(cameras).map_err(|e| anyhow::anyhow!("the search: {e}"))?;
         options.correspond.threads = search.threads.unwrap_or(1);
         options.max_speed = search.max_speed.unwrap_or(options.max_speed);
         options.gate = search.gate.unwrap_or(options.gate);

@@ -119,6 +119,14 @@ fn openptv_targets_reconstruct_through_the_tank() {
         .output()
         .expect("runs");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("XMIN,YMIN,ZMIN"));
+    // A band wider than the images would pair every particle image with every other.
+    let bad = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["reconstruct", rec.to_str().unwrap(), "--cameras", cameras.to_str().unwrap()])
+        .args(["--epipolar-tol", "1000000", "--out", tracks.to_str().unwrap()])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.contains("epipolar_tol_px 1000000 px: wider than"), "{stderr}");
 }
 
 /// The same detections found through a project's `sequence.par` (its bases here the stored

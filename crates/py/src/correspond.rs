@@ -97,6 +97,7 @@ pub fn correspond<'py>(
     };
     let options =
         primas_recon::CorrespondOptions { epipolar_tol_px, reprojection_tol_px, volume, threads, ..Default::default() };
+    options.validate(&cams).map_err(value_error)?;
     let n_cams = cams.len();
     let (points, views) = py.detach(|| {
         let matcher = primas_recon::Matcher::new(&cams, options);

@@ -154,6 +154,28 @@ impl CorrespondOptions {
         let tol = (6.0 * sigma_px).max(0.3);
         CorrespondOptions { epipolar_tol_px: tol, reprojection_tol_px: tol, ..CorrespondOptions::default() }
     }
+
+    /// Checks that both tolerances are positive and no wider than the widest image of
+    /// `cameras` (its diagonal, where their sizes are known): a band as wide as the image
+    /// makes every centre a partner of every other, and the search through windows then
+    /// forms every combination of a camera's centres with the others' (a frame of a thousand
+    /// particles would not end).
+    ///
+    /// # Errors
+    /// Names the tolerance that is not, and the image it exceeds.
+    pub fn validate(&self, cameras: &[Camera]) -> Result<(), String> {
+        let widest = cameras.iter().map(|c| f64::from(c.width).hypot(f64::from(c.height))).fold(0.0_f64, f64::max);
+        for (name, v) in [("epipolar_tol_px", self.epipolar_tol_px), ("reprojection_tol_px", self.reprojection_tol_px)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} {v}: must be a positive number of pixels"));
+            }
+            if widest > 0.0 && v > widest {
+                return Err(format!("{name} {v} px: wider than the widest image's diagonal ({widest:.0} px)"));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Where the tracker expects a marker, and how far from there a point may be to count as it.

@@ -280,3 +280,21 @@ fn tank_cameras() -> Vec<Camera> {
         })
         .collect()
 }
+
+/// Tolerances are refused by name when they are not positive or wider than every image
+/// (where a frame's search would form every combination of its centres).
+#[test]
+fn tolerances_wider_than_the_images_are_refused() {
+    let cameras = tank_cameras();
+    let with = |epipolar_tol_px: f64, reprojection_tol_px: f64| {
+        CorrespondOptions { epipolar_tol_px, reprojection_tol_px, ..Default::default() }.validate(&cameras)
+    };
+    assert_eq!(with(16.7, 12.0), Ok(()));
+    let e = with(1e6, 12.0).unwrap_err();
+    assert!(e.contains("epipolar_tol_px") && e.contains("1639 px"), "{e}");
+    assert!(with(16.7, f64::NAN).unwrap_err().contains("reprojection_tol_px"));
+    assert!(with(0.0, 1.0).unwrap_err().contains("positive"));
+    // Without image sizes only the sign is checked.
+    let no_size: Vec<Camera> = cameras.iter().cloned().map(|c| Camera { width: 0, height: 0, ..c }).collect();
+    assert_eq!(CorrespondOptions { epipolar_tol_px: 1e6, ..Default::default() }.validate(&no_size), Ok(()));
+}
