@@ -149,7 +149,7 @@ impl Distortion {
     /// True when the lens maps every point to itself: a pinhole (every Brown–Conrady and
     /// rational coefficient zero; the fisheye model's zero is the equidistant projection).
     pub fn is_none(&self) -> bool {
-        !self.fisheye && *self == Distortion::default()
+        *self == Distortion::default()
     }
 
     /// True when only `k1, k2` are non-zero (representable by the paper's model).
@@ -655,7 +655,7 @@ impl Camera {
         }
         let Interior { fx, fy, distortion, .. } = self.interior;
         let target = self.interior.distorted_normalised(pixel);
-        if distortion == Distortion::default() {
+        if distortion.is_none() {
             return Ok(target);
         }
         let tolerance = 1e-10 / fx.abs().max(fy.abs()).max(1.0);
@@ -723,7 +723,7 @@ impl Camera {
                 self.name, self.interior.skew
             ));
         }
-        if self.interior.distortion_centre != Vector2::zeros() && d != Distortion::default() {
+        if self.interior.distortion_centre != Vector2::zeros() && !d.is_none() {
             return Err(format!(
                 "camera {}: the paper's distortion is centred on the principal point, this camera's on {:?}",
                 self.name,

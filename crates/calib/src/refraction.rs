@@ -279,7 +279,7 @@ fn solve_refraction(heights: &[f64; 3], ratios: &[f64; 3], radius: f64, s_max: f
     // The start: the series reversion of f to seventh order. With tan θ = k s + k³s³/2 +
     // 3k⁵s⁵/8 + 5k⁷s⁷/16 + …, f(s) + R = c₁(s + a s³ + b s⁵ + c s⁷ + …), whose inverse at
     // u = R/c₁ is s = u − a u³ + (3a² − b) u⁵ − (12a³ − 8ab + c) u⁷ + O(u⁹): at test_cavity's
-    // angles within 1e-5 of the root, so that one Halley step ends most solves (2.05 → 1.06
+    // angles within 1e-5 of the root, so that one Halley step ends most solves (2.05 → 1.10
     // evaluations a solve on its correspondence).
     let (a, b, c) = heights.iter().zip(ratios).fold((0.0, 0.0, 0.0), |(a, b, c), (h, k)| {
         let (hk3, k2) = (h * k * k * k, k * k);

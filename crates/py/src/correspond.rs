@@ -30,11 +30,6 @@ pub fn correspond<'py>(
         return Err(value_error(format!("threads: {threads} must be 1 to 256")));
     }
     let cams = cameras_from_list(cameras)?;
-    for (name, v) in [("epipolar_tol_px", epipolar_tol_px), ("reprojection_tol_px", reprojection_tol_px)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(value_error(format!("{name}: {v} must be a positive number of pixels")));
-        }
-    }
     let mut per_cam = Vec::new();
     for (c, item) in centres.try_iter().map_err(|_| value_error("centres: expected a list over cameras"))?.enumerate() {
         let a = float_array(py, &format!("centres[{c}]"), &item?)?;

@@ -90,7 +90,7 @@ pub(super) fn read(
 pub(super) fn write(cameras: &[Camera], path: &Path, notes: &mut Vec<String>) -> Result<String, CameraFileError> {
     let mut columns = Vec::with_capacity(cameras.len());
     for (c, cam) in cameras.iter().enumerate() {
-        if cam.interior.distortion != Distortion::default() {
+        if !cam.interior.distortion.is_none() {
             notes.push(format!("camera {c}: its lens distortion is dropped (DLT has none)"));
         }
         let r = cam.exterior.rotation.matrix();

@@ -18,7 +18,7 @@ use std::path::Path;
 
 use nalgebra::Vector2;
 
-use crate::camera::{Camera, Distortion, Interior};
+use crate::camera::{Camera, Interior};
 use crate::file::CameraFileError;
 
 mod anipose;
@@ -304,7 +304,7 @@ pub fn write_cameras(path: &Path, cameras: &[Camera], format: CameraFormat) -> R
 /// the distortion elsewhere moves points by. Zero without distortion.
 fn recentred_distortion_px(camera: &Camera, centre: Vector2<f64>) -> f64 {
     let i = &camera.interior;
-    if i.distortion == Distortion::default() || i.distortion_centre == centre {
+    if i.distortion.is_none() || i.distortion_centre == centre {
         return 0.0;
     }
     let moved = Interior { distortion_centre: centre, ..*i };

@@ -233,11 +233,7 @@ fn one_camera(
         cy: f64::from(h) / 2.0 - scx * cos_she * yh / py,
         skew: fx * sin_she,
         // OpenPTV distorts about the sensor's centre, (xh, yh) from the principal point.
-        distortion_centre: if distortion == Distortion::default() {
-            Vector2::zeros()
-        } else {
-            Vector2::new(-xh / cc, yh / cc)
-        },
+        distortion_centre: if distortion.is_none() { Vector2::zeros() } else { Vector2::new(-xh / cc, yh / cc) },
         distortion,
         model,
     };
