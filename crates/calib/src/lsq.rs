@@ -1309,7 +1309,12 @@ pub fn solve<P: Problem>(
         .enumerate()
         .map(|(c, d)| dc_cov.view((reduced.offsets[c], reduced.offsets[c]), (*d, *d)).clone_owned())
         .collect();
-    let weights = (0..n_res).map(|i| problem.squared_residual(i).map_or(0.0, |s| loss.weight(s))).collect();
+    let weights = chunked_by(n_res, 16 * CHUNK, |range| {
+        range.map(|i| problem.squared_residual(i).map_or(0.0, |s| loss.weight(s))).collect::<Vec<_>>()
+    })
+    .into_iter()
+    .flatten()
+    .collect();
     Ok(SolveReport {
         weights,
         iterations,

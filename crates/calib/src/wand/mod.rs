@@ -1117,12 +1117,18 @@ fn solve_sticks(
     let mut rms_px = vec![0.0; n_cams];
     let mut counts = vec![0usize; n_cams];
     let mut worst_by_stick = vec![0.0f64; problem.sticks.len()];
-    for o in &problem.observations {
-        if let Some(r) = problem.residual(o) {
-            rms_px[o.camera] += r.norm_squared();
-            counts[o.camera] += 1;
-            worst_by_stick[o.stick] = worst_by_stick[o.stick].max(r.norm());
-        }
+    // The residuals on the cores (a studio's 3.5 M of them were a fifth of a second), each
+    // chunk's sums added in order.
+    let residuals = lsq::chunked(problem.observations.len(), |range| {
+        problem.observations[range]
+            .iter()
+            .filter_map(|o| problem.residual(o).map(|r| (o.camera, o.stick, r.norm_squared())))
+            .collect::<Vec<_>>()
+    });
+    for (camera, stick, r2) in residuals.into_iter().flatten() {
+        rms_px[camera] += r2;
+        counts[camera] += 1;
+        worst_by_stick[stick] = worst_by_stick[stick].max(r2.sqrt());
     }
     let frames_downweighted = worst_by_stick.iter().filter(|&&r| r > 5.0 * sigma).count();
     let mut std = Vec::with_capacity(n_cams);
@@ -1523,14 +1529,20 @@ pub fn wand_lengths(cameras: &[Camera], observations: &[StickObservation], first
             pixels[o.frame][1].push((o.camera, o.pixel));
         }
     }
-    pixels
-        .iter()
-        .filter_map(|[a, b]| {
-            let pa = crate::geometry::triangulate_pixels(cameras, a)?;
-            let pb = crate::geometry::triangulate_pixels(cameras, b)?;
-            Some((pa - pb).norm())
-        })
-        .collect()
+    // Frame by frame on the cores (a studio's 30,000 frames of 40 views were 0.4 s).
+    lsq::chunked(n_frames, |range| {
+        pixels[range]
+            .iter()
+            .filter_map(|[a, b]| {
+                let pa = crate::geometry::triangulate_pixels(cameras, a)?;
+                let pb = crate::geometry::triangulate_pixels(cameras, b)?;
+                Some((pa - pb).norm())
+            })
+            .collect::<Vec<_>>()
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 /// Finds a wand of collinear markers at `positions` (at least three, not symmetric) among
