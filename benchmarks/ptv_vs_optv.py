@@ -10,7 +10,8 @@ correspondences 4-12 px off in their worst view). Per frame: quadruplets, triple
 median ray skew (optv's own ray convergence measure on each tool's matches), how many of the
 stored rt_is rows each reproduces with the same target ids, and the time per frame (best of
 3; optv's includes its per-frame undistortion, MatchedCoords); then the four frames (four
-times over) matched two at a time on two threads, as a recording's are.
+times over) as a recording, in one `correspond_frames` call: on one thread, and two frames at
+a time on two threads, as `reconstruct --particles --threads 2` matches a recording.
 
 Then tracking: the stored rt_is particles of the four frames linked by optv's own tracker
 (liboptv's trackcorr with track.par: search box 5.5 mm, dacc 1 mm, run in a scratch copy of
@@ -24,7 +25,6 @@ Run: .venv/bin/python benchmarks/ptv_vs_optv.py   (pip install optv)
 
 import sys
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -120,19 +120,19 @@ def main():
     print(f"time per frame: primas {totals['primas'] / 4 * 1000:.1f} ms, optv {totals['optv'] / 4 * 1000:.1f} ms, "
           f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
           f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")
-    # A recording's frames are independent: matched two at a time, each on one thread
-    # (`correspond` releases the GIL), as `primas reconstruct --particles --threads 2` does;
-    # the four frames four times over, so that the two threads end together.
+    # A recording's frames are independent: `correspond_frames` matches them two at a time,
+    # one thread each, as `primas reconstruct --particles --threads 2` does; the four frames
+    # four times over, so that the two threads end together. One thread as well: a
+    # recording's frames in one call, without Python's per-frame call.
     recording = all_pixels * 4
-    with ThreadPoolExecutor(2) as pool:
-        def both():
-            return list(pool.map(lambda px: primas.correspond(cameras, px, eps_px, 12.0, box), recording))
-
-        t_frames, matched = best_of(both, 3)
-    assert all(np.array_equal(v, m[1]) for v, m in zip(all_views * 4, matched)), "frames on threads found other matches"
-    per_frame = t_frames / len(recording)
-    print(f"frames two at a time on two threads (the same matches): {per_frame * 1000:.1f} ms a frame, "
-          f"ratio optv/primas {totals['optv'] / 4 / per_frame:.2f}")
+    for threads in (1, 2):
+        t_frames, matched = best_of(
+            lambda: primas.correspond_frames(cameras, recording, eps_px, 12.0, box, threads=threads), 3
+        )
+        assert all(np.array_equal(v, m[1]) for v, m in zip(all_views * 4, matched)), "the recording matched otherwise"
+        per_frame = t_frames / len(recording)
+        print(f"a recording's frames, {threads} at a time on {threads} thread(s) (correspond_frames, the same "
+              f"matches): {per_frame * 1000:.1f} ms a frame, ratio optv/primas {totals['optv'] / 4 / per_frame:.2f}")
     tracking(own_points)
 
 

@@ -146,6 +146,38 @@ def test_correspondence_ranked_by_the_targets_as_openptv_ranks():
         primas.correspond(cameras, centres, 16.7, 12.0, volume, blobs=blobs[:3])
 
 
+def test_a_recordings_frames_matched_several_at_a_time():
+    """primas.correspond_frames over test_cavity's four frames (and each twice, with the
+    targets' blobs): frames matched two at a time on two threads give, frame by frame, what
+    correspond gives; a bad frame is named."""
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    rows = [[np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{f}_targets", skiprows=1) for c in range(4)] for f in FRAMES]
+    frames = [[r[:, 1:3] for r in frame] for frame in rows] * 2
+    blobs = [[r[:, 3:7] for r in frame] for frame in rows] * 2
+    volume = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
+    for given in (None, blobs):
+        alone = [primas.correspond(cameras, f, 16.7, 12.0, volume, blobs=b) for f, b in zip(frames, given or [None] * 8)]
+        for threads in (1, 2, 3):
+            matched = primas.correspond_frames(cameras, frames, 16.7, 12.0, volume, threads=threads, blobs=given)
+            assert len(matched) == len(frames)
+            for (p, v), (p1, v1) in zip(matched, alone):
+                assert np.array_equal(v, v1) and np.array_equal(p, p1)
+    assert primas.correspond_frames(cameras, [], 16.7, 12.0, volume, threads=2) == []
+    bad = [frames[0], [frames[1][0], frames[1][1][:, :1], frames[1][2], frames[1][3]]]
+    with pytest.raises(ValueError, match=r"frames\[1\]: centres\[1\]: expected shape"):
+        primas.correspond_frames(cameras, bad, 16.7, 12.0, volume)
+    with pytest.raises(ValueError, match="blobs: 7 frames given, frames has 8"):
+        primas.correspond_frames(cameras, frames, 16.7, 12.0, volume, blobs=blobs[:7])
+    with pytest.raises(ValueError, match="threads"):
+        primas.correspond_frames(cameras, frames, 16.7, 12.0, volume, threads=0)
+    with pytest.raises(ValueError, match="wider than"):
+        primas.correspond_frames(cameras, frames, 1e6, 12.0, volume)
+
+
 def test_calibration_body_from_four_clicked_points():
     """OpenPTV's calibration from Python: a camera resected from the four points clicked in
     man_ori.dat (nominal interior, the tank's window, no orientation) lands within 10 mm of

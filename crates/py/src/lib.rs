@@ -102,6 +102,7 @@ fn _primas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reconstruct::triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct::reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(correspond::correspond, m)?)?;
+    m.add_function(wrap_pyfunction!(correspond::correspond_frames, m)?)?;
     m.add_function(wrap_pyfunction!(particles::link_particles, m)?)?;
     m.add_function(wrap_pyfunction!(openptv::read_openptv_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(openptv::read_targets, m)?)?;

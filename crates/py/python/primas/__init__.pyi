@@ -197,6 +197,22 @@ def correspond(
     over their epipolar distances.
     """
 
+def correspond_frames(
+    cameras: Sequence[Camera],
+    frames: Sequence[Sequence[ArrayLike]],
+    epipolar_tol_px: float = 1.0,
+    reprojection_tol_px: float = 1.0,
+    volume: Optional[ArrayLike] = None,
+    threads: int = 1,
+    blobs: Optional[Sequence[Sequence[ArrayLike]]] = None,
+) -> List[Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]]:
+    """``correspond`` over a recording: ``frames[f]`` is frame f's per-camera centres
+    (``blobs[f]`` its blobs). Frames are matched ``threads`` at a time (at most 256), one
+    thread each, as ``primas reconstruct --particles --threads`` matches them. Returns one
+    ``(points, views)`` a frame, each what ``correspond`` gives for that frame; an error names
+    the frame (``frames[3]: centres[1]: ...``).
+    """
+
 def link_particles(
     frames: Sequence[ArrayLike],
     max_step: float,
