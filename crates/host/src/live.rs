@@ -1,15 +1,18 @@
 //! `record --live`: every frame reconstructed and tracked as it arrives, and handed to the
 //! servers ([`crate::qtm`]) while the log is written.
 //!
-//! The recorder hands each stored frame to the live thread through a bounded queue with
-//! `try_send`: the log never waits for the live path (a frame the live thread has no room
-//! for is counted and skipped there). Each server client has its own bounded queue; a slow
-//! or dead client loses frames (counted per client) and stalls nothing.
+//! The recorder hands each stored frame to the live thread through a one-frame mailbox
+//! ([`Newest`]): the log never waits for the live path, and a frame that arrives while the
+//! live thread is busy replaces the one waiting (counted as skipped), so that a live thread
+//! slower than the link reconstructs the newest frame each time instead of falling a queue
+//! behind (the studio at 500 Hz on two cores: p99 303 ms with a 32-frame queue). Each
+//! server client has its own bounded queue; a slow or dead client loses frames (counted per
+//! client) and stalls nothing.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
@@ -18,8 +21,6 @@ use primas_recon::Tracker;
 
 use crate::log::{BodiesFrame, BodyPose, CameraCentres, CentresFrame, PointsFrame, TrackedMarker};
 
-/// Frames waiting for the live thread.
-const LIVE_QUEUE: usize = 32;
 /// Frames waiting for one client.
 pub const CLIENT_QUEUE: usize = 16;
 /// Clients gone that the summary names one by one.
@@ -241,11 +242,12 @@ pub type Publisher = Box<dyn FnMut(&LiveFrame) + Send>;
 #[derive(Debug)]
 pub struct Live {
     pub state: Arc<LiveState>,
-    input: Option<SyncSender<(CentresFrame, Instant)>>,
+    input: Arc<Newest<(CentresFrame, Instant)>>,
     results: Receiver<(PointsFrame, Option<BodiesFrame>)>,
     thread: Option<JoinHandle<LatencyTally>>,
-    /// Frames the live thread had no room for.
+    /// Frames replaced by a newer one before the live thread was free for them.
     pub skipped: u64,
+    /// Frames handed over (reconstructed or skipped).
     pub frames: u64,
 }
 
@@ -257,20 +259,19 @@ impl Live {
 
     /// [`Live::start`], also handing every frame to `publishers`.
     pub fn start_with(state: Arc<LiveState>, mut publishers: Vec<Publisher>) -> Self {
-        let (tx, rx) = mpsc::sync_channel::<(CentresFrame, Instant)>(LIVE_QUEUE);
+        let input = Arc::new(Newest::default());
         let (results_tx, results) = mpsc::channel();
-        let thread_state = state.clone();
-        let thread = std::thread::spawn(move || live_thread(&thread_state, &rx, &results_tx, &mut publishers));
-        Live { state, input: Some(tx), results, thread: Some(thread), skipped: 0, frames: 0 }
+        let (thread_state, thread_input) = (state.clone(), input.clone());
+        let thread =
+            std::thread::spawn(move || live_thread(&thread_state, &thread_input, &results_tx, &mut publishers));
+        Live { state, input, results, thread: Some(thread), skipped: 0, frames: 0 }
     }
 
     /// Hands a stored frame to the live path without waiting.
     pub fn offer(&mut self, frame: &CentresFrame, received: Instant) {
-        if let Some(tx) = &self.input {
-            match tx.try_send((frame.clone(), received)) {
-                Ok(()) => self.frames += 1,
-                Err(_) => self.skipped += 1,
-            }
+        self.frames += 1;
+        if self.input.put((frame.clone(), received)) {
+            self.skipped += 1;
         }
     }
 
@@ -281,7 +282,7 @@ impl Live {
 
     /// Ends the live thread; returns the remaining results and the link-to-ready latencies.
     pub fn stop(&mut self) -> (Vec<(PointsFrame, Option<BodiesFrame>)>, LatencyTally) {
-        self.input = None;
+        self.input.close();
         let ready = self.thread.take().and_then(|t| t.join().ok()).unwrap_or_default();
         (self.results.try_iter().collect(), ready)
     }
@@ -326,9 +327,53 @@ impl TrackSlots {
     }
 }
 
+/// A one-item mailbox: the item put replaces the one waiting, [`Newest::take`] waits for one.
+#[derive(Debug)]
+pub struct Newest<T> {
+    /// The item waiting, and whether the mailbox is closed.
+    slot: Mutex<(Option<T>, bool)>,
+    filled: Condvar,
+}
+
+impl<T> Default for Newest<T> {
+    fn default() -> Self {
+        Newest { slot: Mutex::new((None, false)), filled: Condvar::new() }
+    }
+}
+
+impl<T> Newest<T> {
+    /// Puts `item` in; `true` when it replaced one not taken.
+    pub fn put(&self, item: T) -> bool {
+        let mut slot = self.slot.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let replaced = slot.0.replace(item).is_some();
+        self.filled.notify_one();
+        replaced
+    }
+
+    /// The item waiting, once there is one; `None` once closed and empty.
+    pub fn take(&self) -> Option<T> {
+        let mut slot = self.slot.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        loop {
+            if let Some(item) = slot.0.take() {
+                return Some(item);
+            }
+            if slot.1 {
+                return None;
+            }
+            slot = self.filled.wait(slot).unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+    }
+
+    /// No more items: [`Newest::take`] returns the one waiting, then `None`.
+    pub fn close(&self) {
+        self.slot.lock().unwrap_or_else(std::sync::PoisonError::into_inner).1 = true;
+        self.filled.notify_all();
+    }
+}
+
 fn live_thread(
     state: &LiveState,
-    input: &Receiver<(CentresFrame, Instant)>,
+    input: &Newest<(CentresFrame, Instant)>,
     results: &mpsc::Sender<(PointsFrame, Option<BodiesFrame>)>,
     publishers: &mut [Publisher],
 ) -> LatencyTally {
@@ -341,7 +386,7 @@ fn live_thread(
         .and_then(|s| primas_recon::Labeller::new(s, primas_recon::LabelOptions::default()).ok());
     let mut slots = TrackSlots::default();
     let mut ready_latency = LatencyTally::default();
-    for (frame, received) in input {
+    while let Some((frame, received)) = input.take() {
         let centres = crate::log::Log::pixels(&frame, state.cameras.len());
         let tracker = tracker.get_or_insert_with(|| {
             Tracker::new(&state.cameras, crate::tracks::tracker_options(&state.cameras, state.rate_hz()))

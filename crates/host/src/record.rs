@@ -172,7 +172,7 @@ impl std::fmt::Debug for Recorder {
 #[derive(Clone, Debug, PartialEq)]
 pub struct LiveReport {
     pub frames: u64,
-    /// Frames the live thread had no room for (the log has them).
+    /// Frames a newer one replaced before the live thread was free for them (the log has them).
     pub skipped: u64,
     /// From the last byte of a frame's packets to its 3D points ready.
     pub ready: Option<crate::live::Latency>,
@@ -627,7 +627,7 @@ impl Recorder {
                 ));
             }
             live_report = Some(LiveReport {
-                frames: live.frames,
+                frames: live.frames - live.skipped,
                 skipped: live.skipped,
                 ready: ready.latency(),
                 sent: sent.latency(),

@@ -93,18 +93,17 @@ fn qtm_rt_server_speaks_the_protocol() {
     send(&mut tcp, &format!("StreamFrames AllFrames UDP:{} 3DNoLabels 2D", udp.local_addr().unwrap().port()));
     std::thread::sleep(Duration::from_millis(100));
     let sent: Vec<CentresFrame> = (0..20).map(|f| frame(&cameras, f)).collect();
-    for f in &sent {
-        live.offer(f, Instant::now());
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let mut got = 0;
     let mut buf = vec![0u8; 65536];
-    while got < 20 {
+    // One frame at a time, each sent before the next is handed over (the live thread
+    // reconstructs the newest frame: frames handed over while it is busy replace each other).
+    for (k, f) in sent.iter().enumerate() {
+        live.offer(f, Instant::now());
         let n = udp.recv(&mut buf).expect("a UDP data packet");
         let p = &buf[..n];
         assert_eq!(u32_at(p, 0) as usize, n);
         assert_eq!(u32_at(p, 4), 3, "a data packet");
         let frame_no = u32_at(p, 16);
+        assert_eq!(frame_no as usize, k, "the frame handed over");
         assert_eq!(u32_at(p, 20), 2, "two components");
         // 3D without labels: 10 markers, positions in mm with the track id.
         let (size, kind) = (u32_at(p, 24) as usize, u32_at(p, 28));
@@ -126,7 +125,6 @@ fn qtm_rt_server_speaks_the_protocol() {
         assert_eq!(u32_at(p, first) as usize, expected.len());
         let x = i32::from_le_bytes(p[first + 5..first + 9].try_into().unwrap());
         assert_eq!(x, (expected[0].0 * 64.0).round() as i32);
-        got += 1;
     }
     send(&mut tcp, "StreamFrames Stop");
     // The current frame over TCP, labelled: one slot per track, all seen.
@@ -148,6 +146,38 @@ fn qtm_rt_server_speaks_the_protocol() {
     let (rest, ready) = live.stop();
     assert_eq!(ready.latency().map(|l| l.count), Some(20));
     assert!(rest.len() <= 20);
+}
+
+/// A live thread slower than the link reconstructs the newest frame each time: frames handed
+/// over while it is busy replace each other (counted as skipped), every frame is either
+/// reconstructed or skipped, those reconstructed come in order, and the last is always
+/// reconstructed (a queue of old frames had made the studio's live view 0.3 s late).
+#[test]
+fn a_live_thread_behind_the_link_takes_the_newest_frame() {
+    let volume = Volume::cube_on_floor(3.0);
+    let cameras =
+        Rig::around(6, Sensor::primas(60.0), &volume, RingLayout { radius: 2.5, ..RingLayout::default() }, 1).cameras;
+    let mut live = Live::start(LiveState::new(100.0, cameras.clone()));
+    let burst: Vec<CentresFrame> = (0..300).map(|f| frame(&cameras, f)).collect();
+    for f in &burst {
+        live.offer(f, Instant::now());
+    }
+    let mut done: Vec<u32> = live.ready().into_iter().map(|(p, _)| p.frame).collect();
+    let (rest, ready) = live.stop();
+    done.extend(rest.into_iter().map(|(p, _)| p.frame));
+    let reconstructed = ready.latency().map_or(0, |l| l.count);
+    assert_eq!(reconstructed, done.len());
+    assert_eq!(live.frames, 300);
+    assert_eq!(live.frames - live.skipped, reconstructed as u64, "each frame reconstructed or skipped");
+    assert!(done.windows(2).all(|w| w[0] < w[1]), "in order: {done:?}");
+    assert_eq!(done.last(), Some(&299), "the newest frame is reconstructed");
+    println!("{} of 300 frames handed over at once reconstructed, {} skipped", reconstructed, live.skipped);
+
+    // A mailbox closed with an item waiting gives it, then nothing.
+    let mailbox = primas_host::live::Newest::default();
+    assert!(!mailbox.put(1) && mailbox.put(2), "the second replaces the first");
+    mailbox.close();
+    assert_eq!((mailbox.take(), mailbox.take()), (Some(2), None));
 }
 
 #[test]
