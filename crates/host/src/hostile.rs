@@ -109,10 +109,20 @@ pub fn points_csv(data: &[u8]) {
     }
 }
 
-/// OpenPTV's `_targets` files (its detections, read as a recording).
+/// OpenPTV's point files: `_targets` (its detections, read as a recording), `rt_is` and `ptv_is`
+/// (its correspondences and links), each parsed from the same text.
 pub fn openptv_targets(data: &[u8]) {
+    use primas_calib::formats::openptv_points::{ptv_is, rt_is, targets};
     let Ok(text) = std::str::from_utf8(data) else { return };
-    let _ = primas_calib::formats::openptv_points::targets(Path::new("cam1.10001_targets"), text);
+    if let Ok(found) = targets(Path::new("cam1.10001_targets"), text) {
+        assert!(found.iter().all(|t| t.x.is_finite() && t.y.is_finite()), "{found:?}");
+    }
+    if let Ok(points) = rt_is(Path::new("rt_is.10001"), text) {
+        assert!(points.iter().all(|p| p.position_mm.iter().all(|v| v.is_finite()) && p.targets.len() >= 2));
+    }
+    if let Ok(particles) = ptv_is(Path::new("ptv_is.10001"), text) {
+        assert!(particles.iter().all(|p| p.position_mm.iter().all(|v| v.is_finite())));
+    }
 }
 
 /// Footage frames: an image file's bytes (PNG, TIFF, JPEG, PNM, BMP) decoded as `detect`

@@ -264,7 +264,12 @@ fn cameras_of_prefixes(prefixes: &[String], cameras: usize) -> Option<Vec<usize>
 /// Reads an `rt_is` file.
 pub fn read_rt_is(path: &Path) -> Result<Vec<CorrespondedPoint>, CameraFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
-    let rows = rows(path, &text)?;
+    rt_is(path, &text)
+}
+
+/// [`read_rt_is`] on the file's text; `path` names it in errors.
+pub fn rt_is(path: &Path, text: &str) -> Result<Vec<CorrespondedPoint>, CameraFileError> {
+    let rows = rows(path, text)?;
     let columns = rows.first().map_or(0, |(_, v)| v.len());
     if rows.iter().any(|(_, v)| v.len() != columns) || (!rows.is_empty() && columns < 6) {
         let (line, v) = rows.iter().find(|(_, v)| v.len() != columns || columns < 6).expect("a bad row");
@@ -339,7 +344,12 @@ pub fn write_ptv_is(path: &Path, particles: &[LinkedParticle]) -> Result<(), Cam
 /// Reads a `ptv_is` file (any negative link is none).
 pub fn read_ptv_is(path: &Path) -> Result<Vec<LinkedParticle>, CameraFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CameraFileError::new(path, None, e.to_string()))?;
-    rows(path, &text)?
+    ptv_is(path, &text)
+}
+
+/// [`read_ptv_is`] on the file's text; `path` names it in errors.
+pub fn ptv_is(path: &Path, text: &str) -> Result<Vec<LinkedParticle>, CameraFileError> {
+    rows(path, text)?
         .into_iter()
         .map(|(line, v)| {
             if v.len() != 5 {
