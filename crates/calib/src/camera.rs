@@ -152,6 +152,52 @@ impl Distortion {
         *self == Distortion::default()
     }
 
+    /// The normalised radius (about the distortion centre) out to which the lens's radial map
+    /// grows. Beyond it the model folds back and images points far off the axis inside the
+    /// image: a barrel lens's `k1 < 0` folds at `r = 1/√(−3 k1)` (the sim's ring lens, −0.08,
+    /// at 64°), and a fitted polynomial often folds just outside the image it was fitted on.
+    /// A point beyond the reach is not one the lens sees ([`Camera::project_within`]).
+    /// Infinite where the map grows out to 89.9° off the axis; the tangential terms are left
+    /// out. Found on a grid of 2 % steps in the radius, then bisected.
+    pub fn reach(&self) -> f64 {
+        /// tan 89.94°.
+        const LIMIT: f64 = 1000.0;
+        if self.is_none() {
+            return f64::INFINITY;
+        }
+        // dρ/dr of the radial map ρ(r) = r·g(r²) (the fisheye's dθ_d/dθ, of the same sign).
+        let slope = |r: f64| -> f64 {
+            if self.fisheye {
+                let Distortion { k1, k2, k3, k4, .. } = *self;
+                let t2 = r.atan().powi(2);
+                return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)));
+            }
+            let r2 = r * r;
+            let (g, dg, denominator) = self.radial(r2);
+            // The rational model's denominator through zero is a fold too.
+            if denominator > 0.0 { g + 2.0 * r2 * dg } else { -1.0 }
+        };
+        let (mut grown, mut r) = (0.0, 1e-3);
+        while r <= LIMIT {
+            // A fold, or no value (NaN): the map stops growing here.
+            if slope(r).partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                let (mut a, mut b) = (grown, r);
+                for _ in 0..60 {
+                    let m = 0.5 * (a + b);
+                    if slope(m) > 0.0 {
+                        a = m;
+                    } else {
+                        b = m;
+                    }
+                }
+                return a;
+            }
+            grown = r;
+            r *= 1.02;
+        }
+        f64::INFINITY
+    }
+
     /// True when only `k1, k2` are non-zero (representable by the paper's model).
     pub fn is_radial2(&self) -> bool {
         self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0 && !self.is_rational() && !self.fisheye
@@ -537,6 +583,15 @@ impl Camera {
     /// camera. Points outside the image are still projected.
     pub fn project(&self, world: &Vec3) -> Option<Vector2<f64>> {
         self.normalised(world).map(|n| self.pixel_from_normalised(&n))
+    }
+
+    /// [`Camera::project`] for what the lens sees: `None` as well beyond `reach`, the
+    /// normalised radius about the distortion centre where the lens model folds
+    /// ([`Distortion::reach`], computed once per camera by the caller), where `project`
+    /// would put a point far off the axis inside the image.
+    pub fn project_within(&self, world: &Vec3, reach: f64) -> Option<Vector2<f64>> {
+        let n = self.normalised(world)?;
+        ((n - self.interior.distortion_centre).norm_squared() <= reach * reach).then(|| self.pixel_from_normalised(&n))
     }
 
     /// Projects a world point and returns the analytic Jacobians; `None` behind the camera

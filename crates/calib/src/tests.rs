@@ -253,6 +253,36 @@ fn undistortion_refuses_where_the_model_folds_over() {
     assert!(matches!(cam.undistort_pixel(&Vector2::new(f64::NAN, 1.0)), Err(UndistortError::NotFinite(..))));
 }
 
+/// A lens's reach is where its radial map stops growing: a barrel lens's at 1/√(−3 k1), the
+/// fisheye's where dθ_d/dθ = 0, a rational model's where its denominator reaches zero, none
+/// for a pinhole or a map that only grows. Beyond it `project` puts a point 70° off the axis
+/// back inside the image; `project_within` says the lens does not see it.
+#[test]
+fn a_lens_reaches_out_to_where_its_model_folds() {
+    let barrel = Distortion { k1: -0.08, ..Distortion::default() };
+    assert!((barrel.reach() - 1.0 / (3.0 * 0.08_f64).sqrt()).abs() < 1e-9, "{}", barrel.reach());
+    assert_eq!(Distortion::default().reach(), f64::INFINITY);
+    assert_eq!(Distortion { k1: 0.1, k2: 0.01, ..Distortion::default() }.reach(), f64::INFINITY);
+    let fisheye = Distortion { k1: -0.3, fisheye: true, ..Distortion::default() };
+    let theta = (1.0 / 0.9_f64).sqrt();
+    assert!((fisheye.reach() - theta.tan()).abs() < 1e-9, "{}", fisheye.reach());
+    // 1 − 0.5 r² reaches zero at r = √2, before the numerator's map folds.
+    let rational = Distortion { k4: -0.5, ..Distortion::default() };
+    assert!((rational.reach() - 2.0_f64.sqrt()).abs() < 1e-9, "{}", rational.reach());
+
+    let mut interior = Interior::pinhole(800.0, 800.0, 640.0, 512.0);
+    interior.distortion = barrel;
+    let cam = Camera::new("c", 1280, 1024, interior, Exterior::from_rvec_tvec([0.0; 3], [0.0; 3]));
+    let reach = cam.interior.distortion.reach();
+    // 74° off the axis, folded back to 0.67 of the axis-to-edge distance.
+    let far = Vec3::new(3.4, 0.0, 1.0);
+    let folded = cam.project(&far).expect("in front");
+    assert!(cam.contains(&folded), "{folded:?}");
+    assert_eq!(cam.project_within(&far, reach), None);
+    let near = Vec3::new(0.5, -0.3, 1.0);
+    assert_eq!(cam.project_within(&near, reach), cam.project(&near));
+}
+
 #[test]
 fn look_at_points_the_optical_axis_at_the_target() {
     let e = Exterior::look_at(Vec3::new(5.0, 1.0, 2.0), Vec3::new(0.0, 0.0, 1.0), Vec3::z()).unwrap();

@@ -245,7 +245,7 @@ enum Engine<'a> {
 /// Where particle frames are matched.
 enum ParticleMatching<'a> {
     /// On the reconstruction's thread (one thread asked for).
-    Here(Matcher<'a>),
+    Here(Box<Matcher<'a>>),
     /// On threads of their own, a frame each at a time.
     Threads(FrameMatchers),
 }
@@ -333,7 +333,7 @@ impl<'a> Reconstruction<'a> {
                 )
             })?;
             let matching = match options.correspond.threads {
-                0 | 1 => ParticleMatching::Here(Matcher::new(cameras, options.correspond)),
+                0 | 1 => ParticleMatching::Here(Box::new(Matcher::new(cameras, options.correspond))),
                 threads => ParticleMatching::Threads(FrameMatchers::new(cameras, options.correspond, threads)?),
             };
             Engine::Particles {

@@ -39,10 +39,14 @@ impl Default for ObserveSettings {
 }
 
 /// The exact image of marker `m` of `frame` in `camera`, or `None` where the camera cannot see
-/// it: behind the camera, not wholly inside the image, hidden by an occluder, or a flat
-/// marker seen from behind or too obliquely.
+/// it: behind the camera, beyond `reach` (the camera's [`Distortion::reach`], where its lens
+/// model folds a point far off the axis back into the image), not wholly inside the image,
+/// hidden by an occluder, or a flat marker seen from behind or too obliquely.
+///
+/// [`Distortion::reach`]: primas_calib::Distortion::reach
 pub fn visible_image(
     camera: &Camera,
+    reach: f64,
     frame: &Frame,
     m: usize,
     radius: f64,
@@ -54,7 +58,7 @@ pub fn visible_image(
     if depth <= radius {
         return None;
     }
-    let pixel = camera.project(&x)?;
+    let pixel = camera.project_within(&x, reach)?;
     let r = Vector2::new(camera.interior.fx * radius / depth, camera.interior.fy * radius / depth);
     let inside = pixel.x - r.x >= -0.5
         && pixel.y - r.y >= -0.5
@@ -82,17 +86,25 @@ pub fn visible_image(
 /// a list in marker order. Seeded: the same arguments give the same noise.
 pub fn observe_scene(rig: &Rig, scene: &Scene, settings: &ObserveSettings, seed: u64) -> Vec<Vec<Vec<Observation>>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4f42_5345);
+    let reaches: Vec<f64> = rig.cameras.iter().map(|c| c.interior.distortion.reach()).collect();
     scene
         .frames
         .iter()
         .map(|frame| {
             rig.cameras
                 .iter()
-                .map(|cam| {
+                .zip(&reaches)
+                .map(|(cam, &reach)| {
                     (0..scene.marker_count())
                         .filter_map(|m| {
-                            let (true_pixel, radius_px) =
-                                visible_image(cam, frame, m, scene.marker_radius[m], settings.max_view_angle_deg)?;
+                            let (true_pixel, radius_px) = visible_image(
+                                cam,
+                                reach,
+                                frame,
+                                m,
+                                scene.marker_radius[m],
+                                settings.max_view_angle_deg,
+                            )?;
                             let nx: f64 = StandardNormal.sample(&mut rng);
                             let ny: f64 = StandardNormal.sample(&mut rng);
                             let pixel = true_pixel + Vector2::new(nx, ny) * settings.noise_px;

@@ -247,6 +247,9 @@ pub struct Matcher<'a> {
     /// b bow less than their subdivision's sag everywhere on a's image, so each is its chord
     /// ([`Matcher::straight_curves`]).
     straight_curves: Vec<Vec<bool>>,
+    /// Per camera, the normalised radius out to which its lens model does not fold
+    /// ([`primas_calib::Distortion::reach`]): beyond it a point is not one it sees.
+    reach: Vec<f64>,
     /// The tolerances of the search.
     pub options: CorrespondOptions,
 }
@@ -265,12 +268,21 @@ impl<'a> Matcher<'a> {
         let pairs_by_angle = pairs_by_angle.into_iter().map(|(_, a, b)| (a, b)).collect();
         let pool = (options.threads > 1).then(|| shared_pool(options.threads)).flatten();
         let refractive = cameras.iter().any(|c| c.window.is_some());
+        let reach = cameras.iter().map(|c| c.interior.distortion.reach()).collect();
         let mut matcher =
-            Matcher { rig, fundamental, pool, pairs_by_angle, refractive, straight_curves: Vec::new(), options };
+            Matcher { rig, fundamental, pool, pairs_by_angle, refractive, straight_curves: Vec::new(), reach, options };
         if refractive {
             matcher.straight_curves = matcher.straight_curves();
         }
         matcher
+    }
+
+    /// Camera `c`'s projection of what its lens sees: none beyond the radius where its
+    /// model folds ([`Camera::project_within`]), where a point far off the axis would land
+    /// inside the image and claim, or be contradicted by, a centre there.
+    pub(super) fn seen_by(&self, c: usize) -> impl Fn(&Vec3) -> Option<Vector2<f64>> + '_ {
+        let (camera, reach) = (&self.rig.cameras[c], self.reach[c]);
+        move |x| camera.project_within(x, reach)
     }
 
     /// Reconstructs one frame. `centres[c]` are camera c's observed (distorted) centres;
@@ -605,7 +617,7 @@ impl<'a> Matcher<'a> {
             (0..grids.len())
                 .filter(|&c| !p.views.iter().any(|v| v.0 == c))
                 .filter_map(|c| {
-                    let q = cams[c].project(&position).filter(|q| cams[c].contains(q))?;
+                    let q = self.seen_by(c)(&position).filter(|q| cams[c].contains(q))?;
                     let depth = cams[c].exterior.to_camera(&position).z;
                     let at_depth = |m: f64| {
                         if depth > 0.0 {

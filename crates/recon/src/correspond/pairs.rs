@@ -100,7 +100,7 @@ impl Matcher<'_> {
             if chosen[..before].iter().any(|&(have, _)| have == c) {
                 continue;
             }
-            let Some(q) = self.rig.cameras[c].project(position) else { continue };
+            let Some(q) = self.seen_by(c)(position) else { continue };
             if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, self.options.reprojection_tol_px) {
                 chosen.push((c, k));
             }

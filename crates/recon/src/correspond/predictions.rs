@@ -3,7 +3,7 @@
 
 use nalgebra::Vector2;
 
-use primas_calib::{Camera, Vec3};
+use primas_calib::Vec3;
 
 use super::{Grid, Matcher, Prediction, parallel_map, spare};
 
@@ -20,7 +20,7 @@ impl Matcher<'_> {
         parallel: bool,
     ) -> Claimed {
         let per_camera = parallel_map(parallel, grids.len(), |c| {
-            self.assign_in_camera(predictions, &self.rig.cameras[c], &centres[c], &grids[c], &used[c])
+            self.assign_in_camera(predictions, c, &centres[c], &grids[c], &used[c])
         });
         // Each prediction's views in one list, by prediction then camera.
         let mut starts = vec![0usize; predictions.len() + 1];
@@ -43,20 +43,27 @@ impl Matcher<'_> {
         Claimed { starts, views, alone }
     }
 
-    /// [`Matcher::assign_predictions`] in one camera (its centres, their grid, which are
+    /// [`Matcher::assign_predictions`] in camera `c` (its centres, their grid, which are
     /// used): `(prediction, centre, alone)` where `alone` is the prediction's projection when
     /// that centre was the only unused one within its gate.
     pub(super) fn assign_in_camera(
         &self,
         predictions: &[Prediction],
-        camera: &Camera,
+        c: usize,
         centres: &[Vector2<f64>],
         grid: &Grid,
         used: &[bool],
     ) -> Vec<(usize, usize, Alone)> {
         let mut scratch = spare::GATES.take().unwrap_or_default();
-        let out =
-            Self::assign_with(self.options.prediction_gate_px, predictions, camera, centres, grid, used, &mut scratch);
+        let out = Self::assign_with(
+            self.options.prediction_gate_px,
+            predictions,
+            self.seen_by(c),
+            centres,
+            grid,
+            used,
+            &mut scratch,
+        );
         spare::GATES.keep(scratch);
         out
     }
@@ -66,7 +73,7 @@ impl Matcher<'_> {
     fn assign_with(
         gate: f64,
         predictions: &[Prediction],
-        camera: &Camera,
+        sees: impl Fn(&Vec3) -> Option<Vector2<f64>>,
         centres: &[Vector2<f64>],
         grid: &Grid,
         used: &[bool],
@@ -79,7 +86,7 @@ impl Matcher<'_> {
         // Edges of the gate graph: (prediction, centre, squared distance, projection).
         edges.clear();
         for (pi, p) in predictions.iter().enumerate() {
-            let Some(q) = camera.project(&p.position) else { continue };
+            let Some(q) = sees(&p.position) else { continue };
             for row in grid.rows_in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
                 for &k in row {
                     if used[k] {
@@ -166,7 +173,7 @@ impl Matcher<'_> {
         let gate = self.options.prediction_gate_px;
         (0..grids.len())
             .filter_map(|c| {
-                let q = self.rig.cameras[c].project(pred)?;
+                let q = self.seen_by(c)(pred)?;
                 grids[c].nearest_unused(&centres[c], &used[c], &q, gate).map(|k| (c, k))
             })
             .collect()

@@ -33,8 +33,7 @@ impl Matcher<'_> {
             let mut curve = Curve::default();
             for (i, ray) in rays[a].iter().enumerate() {
                 if let Some(ray) = ray.filter(|_| !used[a][i])
-                    && let Some(curve) =
-                        self.epipolar_curve(&cams[a], &ray, &cams[b], self.straight_curves[a][b], &mut curve)
+                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, b, self.straight_curves[a][b], &mut curve)
                 {
                     near.clear();
                     for segment in curve.windows(2) {
@@ -113,14 +112,15 @@ impl Matcher<'_> {
         &self,
         a: &Camera,
         ray: &(Vec3, Vec3),
-        b: &Camera,
+        b: usize,
         straight: bool,
         buffers: &'c mut Curve,
     ) -> Option<&'c [Vector2<f64>]> {
         const MAX_DEPTH: u32 = 4;
         let (origin, direction) = ray;
         let (near, far) = self.ray_span(a, ray)?;
-        let at = |t: f64| b.project(&(origin + direction * t));
+        let sees = self.seen_by(b);
+        let at = |t: f64| sees(&(origin + direction * t));
         let sag = self.curve_sag_px();
         let Curve { points: curve, stack } = buffers;
         curve.clear();
@@ -201,7 +201,8 @@ impl Matcher<'_> {
                         let mut seen = 0;
                         let bowed = rays.iter().any(|ray| {
                             let Some((near, far)) = self.ray_span(&cams[a], ray) else { return false };
-                            let at = |t: f64| cams[b].project(&(ray.0 + ray.1 * t));
+                            let sees = self.seen_by(b);
+                            let at = |t: f64| sees(&(ray.0 + ray.1 * t));
                             let (Some(q0), Some(qm), Some(q1)) = (at(near), at(0.5 * (near + far)), at(far)) else {
                                 return false;
                             };

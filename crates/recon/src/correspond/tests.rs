@@ -185,8 +185,8 @@ fn epipolar_chords_are_taken_only_where_the_curve_is_straight() {
                     let pixel = Vector2::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..1024.0));
                     let ray = View::new(&cameras, a, pixel).expect("undistorts").ray(&cameras[a]).expect("ray");
                     let shortcut = matcher.straight_curves[a][b];
-                    let quick = matcher.epipolar_curve(&cameras[a], &ray, &cameras[b], shortcut, &mut chord);
-                    let full = matcher.epipolar_curve(&cameras[a], &ray, &cameras[b], false, &mut subdivided);
+                    let quick = matcher.epipolar_curve(&cameras[a], &ray, b, shortcut, &mut chord);
+                    let full = matcher.epipolar_curve(&cameras[a], &ray, b, false, &mut subdivided);
                     assert_eq!(quick, full, "tolerance {tol} px, cameras {a} → {b}, pixel {pixel:?}");
                 }
             }
@@ -297,4 +297,43 @@ fn tolerances_wider_than_the_images_are_refused() {
     // Without image sizes only the sign is checked.
     let no_size: Vec<Camera> = cameras.iter().cloned().map(|c| Camera { width: 0, height: 0, ..c }).collect();
     assert_eq!(CorrespondOptions { epipolar_tol_px: 1e6, ..Default::default() }.validate(&no_size), Ok(()));
+}
+
+/// A camera does not see a point beyond its lens's reach: 70° off the axis of a barrel lens
+/// (k1 −0.12, folding at 59°) `project` puts the point a quarter of the way to the image's
+/// edge, and a centre lying there is neither claimed for the point's prediction nor made a
+/// view of it by the search without one; the three cameras that see it make it alone.
+#[test]
+fn a_lens_does_not_see_beyond_its_reach() {
+    use primas_calib::{Distortion, Exterior, Interior};
+    let point = Vec3::new(0.1, 0.05, 0.2);
+    let mut cameras: Vec<Camera> = [Vec3::new(3.0, 0.0, 0.5), Vec3::new(0.0, 3.0, 0.5), Vec3::new(-3.0, 0.2, 0.5)]
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let exterior = Exterior::look_at(*c, Vec3::zeros(), Vec3::z()).expect("a view");
+            Camera::new(format!("c{k}"), 1280, 1024, Interior::pinhole(1000.0, 1000.0, 640.0, 512.0), exterior)
+        })
+        .collect();
+    let centre = Vec3::new(0.0, -2.0, 0.2);
+    let to_point = (point - centre).normalize();
+    let axis = nalgebra::Rotation3::from_axis_angle(&Vec3::z_axis(), -70f64.to_radians()) * to_point;
+    let mut barrel = Interior::pinhole(1000.0, 1000.0, 640.0, 512.0);
+    barrel.distortion = Distortion { k1: -0.12, ..Distortion::default() };
+    let exterior = Exterior::look_at(centre, centre + axis, Vec3::z()).expect("a view");
+    cameras.push(Camera::new("barrel", 1280, 1024, barrel, exterior));
+    let folded = cameras[3].project(&point).expect("in front of it");
+    assert!(cameras[3].contains(&folded), "{folded:?}");
+    assert_eq!(cameras[3].project_within(&point, cameras[3].interior.distortion.reach()), None);
+    let centres: Vec<Vec<Vector2<f64>>> = cameras.iter().map(|c| vec![c.project(&point).expect("in front")]).collect();
+    let matcher =
+        Matcher::new(&cameras, CorrespondOptions { reprojection_tol_px: 2.0, ..CorrespondOptions::default() });
+    for predictions in [vec![Prediction { position: point, gate: 0.01 }], Vec::new()] {
+        let points = matcher.frame(&centres, &predictions);
+        assert_eq!(points.len(), 1, "{points:?}");
+        let mut views = points[0].views.clone();
+        views.sort_unstable();
+        assert_eq!(views, vec![(0, 0), (1, 0), (2, 0)], "with {} predictions", predictions.len());
+        assert!((points[0].triangulated.position - point).norm() < 1e-9);
+    }
 }
