@@ -20,6 +20,11 @@ are the same, how many move with their neighbours (a step within 1 mm of the med
 its six nearest links: the flow is smooth at the particles' spacing), and the time (optv's
 includes reading and writing its files). The same for primas' own correspondences above.
 
+Last, two cameras: each of the six camera pairs alone, matched by optv and by primas (only
+pairs can be found). Each pair is judged against OpenPTV's own stored rt_is particles of three
+or four views: confirmed (the same two targets), contradicted (either target belongs to a
+stored particle that the other camera sees elsewhere or not at all), or unknown.
+
 Run: .venv/bin/python benchmarks/ptv_vs_optv.py   (pip install optv)
 """
 
@@ -134,6 +139,7 @@ def main():
         print(f"a recording's frames, {threads} at a time on {threads} thread(s) (correspond_frames, the same "
               f"matches): {per_frame * 1000:.1f} ms a frame, ratio optv/primas {totals['optv'] / 4 / per_frame:.2f}")
     tracking(own_points)
+    two_cameras(cameras, cals, volume, eps_px, box)
 
 
 def coherent(points, links):
@@ -251,6 +257,56 @@ def tracking(own_points):
     own = links_of(primas.link_particles(own_points, box, dacc))
     print(f"  primas on its own correspondences ({[len(p) for p in own_points]} points): "
           f"{[len(s) for s in own]} = {sum(map(len, own))}, {100 * coherent(own_points, own):.0f} %")
+
+
+def two_cameras(cameras, cals, volume, eps_px, box):
+    """Each camera pair of the four alone, matched by optv and by primas, judged against the
+    stored particles of three or four views."""
+    import os
+    import tempfile
+
+    from optv.correspondences import MatchedCoords, correspondences
+    from optv.parameters import ControlParams
+    from optv.tracking_framebuf import read_targets
+
+    lines = (SEQUENCE / "parameters" / "ptv.par").read_text().split("\n")
+    totals = {}
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as scratch:
+        for a, b in [(a, b) for a in range(4) for b in range(a + 1, 4)]:
+            # ptv.par for the two: their image and calibration lines, then the rest.
+            par = Path(scratch) / "ptv.par"
+            par.write_text("\n".join(["2", *lines[1 + 2 * a : 3 + 2 * a], *lines[1 + 2 * b : 3 + 2 * b], *lines[9:]]))
+            control = ControlParams(2)
+            control.read_control_par(str(par))
+            for frame in FRAMES:
+                os.chdir(SEQUENCE)
+                try:
+                    images = [read_targets(f"img_orig/cam{c + 1}.", frame) for c in (a, b)]
+                finally:
+                    os.chdir(here)
+                rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1) for c in (a, b)]
+                pixels = [np.ascontiguousarray(r[:, 1:3]) for r in rows]
+                matched = [MatchedCoords(images[k], control, [cals[a], cals[b]][k]) for k in range(2)]
+                _, corresp, _ = correspondences(images, matched, [cals[a], cals[b]], volume, control)
+                theirs = np.concatenate([np.asarray(c).T for c in corresp], axis=0)
+                _, ours = primas.correspond([cameras[a], cameras[b]], pixels, eps_px, 12.0, box)
+                stored = np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{frame}", skiprows=1)[:, 4:8].astype(int)
+                stored = stored[(stored >= 0).sum(axis=1) >= 3]
+                # Each stored particle's target in the other camera (-1: not seen there).
+                partner_a = {r[a]: r[b] for r in stored if r[a] >= 0}
+                partner_b = {r[b]: r[a] for r in stored if r[b] >= 0}
+                for name, found in (("optv", theirs), ("primas", ours)):
+                    t = totals.setdefault(name, np.zeros(4, int))
+                    for i, j in found[:, :2]:
+                        kind = 1 if partner_a.get(i, -2) == j else 2 if i in partner_a or j in partner_b else 3
+                        t[0] += 1
+                        t[kind] += 1
+    print("two cameras, each of the six pairs alone over the four frames: pairs found, and against the stored "
+          "particles of three or four views confirmed / contradicted / unknown")
+    for name, (found, right, wrong, unknown) in totals.items():
+        print(f"  {name:>6}: {found:5d} pairs, {right:5d} confirmed ({100 * right / found:.0f} %), "
+              f"{wrong:5d} contradicted ({100 * wrong / found:.0f} %), {unknown:4d} unknown")
 
 
 if __name__ == "__main__":
