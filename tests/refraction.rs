@@ -434,3 +434,74 @@ fn particles_correspond_by_epipolar_curves() {
     assert!(right >= 290, "{right} right");
     assert!(ghosts <= 3, "{ghosts} ghosts");
 }
+
+/// A dumbbell waved through a tank filmed through two opposite walls (two cameras behind each,
+/// 10 mm glass, cameras 40° off the walls' normal), σ = 0.3 px and 1 % of the points 36 px
+/// off: the automatic start needs no cameras' positions. It assumes straight rays, which
+/// place the cameras close enough for the solve through the windows to reach the data's noise
+/// (the same data with straight rays throughout: a wand score of 5.0 %).
+#[test]
+fn dumbbell_calibration_through_two_walls_needs_no_start() {
+    use primas_calib::wand::{WandOptions, calibrate_wand};
+    const NOISE: f64 = 0.3;
+    let truth: Vec<Camera> = [(-0.45, -0.2, -1.0), (0.45, -0.2, -1.0), (-0.45, 0.2, 1.0), (0.45, 0.2, 1.0)]
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y, side))| {
+            let exterior = Exterior::look_at(Vec3::new(x, y, 0.7 * side), Vec3::zeros(), Vec3::new(0.0, -1.0, 0.0))
+                .expect("look at");
+            let mut c =
+                Camera::new(format!("cam{i}"), 1280, 1024, Interior::pinhole(2500.0, 2500.0, 640.0, 512.0), exterior);
+            c.window = Some(Window {
+                normal: [0.0, 0.0, side],
+                distance: 0.1,
+                thickness: 0.010,
+                n_camera: 1.0,
+                n_window: 1.49,
+                n_object: 1.33,
+            });
+            c
+        })
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let noise = Normal::new(0.0, NOISE).expect("normal");
+    let (mut observations, mut gross) = (Vec::new(), Vec::new());
+    for frame in 0..300 {
+        let centre = particle(&mut rng) * 0.8;
+        let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+            .normalize();
+        for (marker, x) in [centre - d * (DUMBBELL_M / 2.0), centre + d * (DUMBBELL_M / 2.0)].iter().enumerate() {
+            for (camera, cam) in truth.iter().enumerate() {
+                let Some(p) = cam.project(x) else { continue };
+                let mut pixel = p + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+                if rng.random_range(0.0..1.0) < 0.01 {
+                    pixel += Vector2::new(30.0, -20.0);
+                    gross.push(observations.len());
+                }
+                observations.push(primas_calib::wand::StickObservation { frame, camera, marker, pixel });
+            }
+        }
+    }
+    // Interiors and windows known (a lens's data sheet, the tank's drawing); where the
+    // cameras stand is what the wand finds.
+    let cal = calibrate_wand(&truth, &observations, &[0.0, DUMBBELL_M], &WandOptions::default()).expect("calibrates");
+    let worst = cal
+        .cameras
+        .iter()
+        .zip(&truth)
+        .map(|(a, b)| (a.exterior.centre() - b.exterior.centre()).norm())
+        .fold(0.0, f64::max);
+    let named = gross.iter().filter(|i| cal.outliers.binary_search(i).is_ok()).count();
+    println!(
+        "two walls, no start: wand score {:.3} %, cameras within {:.3} mm, RMS {:?} px, {named} of {} gross errors \
+         named",
+        score(&cal),
+        worst * 1000.0,
+        cal.rms_px,
+        gross.len()
+    );
+    assert!(worst < 1e-3, "cameras {worst} m off");
+    assert!(score(&cal) < 0.6, "wand score {} %", score(&cal));
+    assert!(named * 10 >= gross.len() * 9, "{named} of {} gross errors named", gross.len());
+    assert!(cal.outliers.len() < 2 * gross.len() + 10, "{} points named outliers", cal.outliers.len());
+}
