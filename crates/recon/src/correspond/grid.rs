@@ -19,6 +19,9 @@ pub(super) struct Grid {
     /// Centre indices by cell, `starts[c]..starts[c + 1]` in `members`, ascending.
     starts: Vec<usize>,
     members: Vec<usize>,
+    /// The members' positions, in the same order: a search along a segment reads them in
+    /// sequence, not each through its index.
+    positions: Vec<Vector2<f64>>,
     /// The finite centres and their cells while the grid is filled, kept with it for the
     /// next grid's (see [`spare::GRIDS`]).
     finite: Vec<usize>,
@@ -29,7 +32,7 @@ impl Drop for Grid {
     fn drop(&mut self) {
         let buffers = [&mut self.starts, &mut self.members, &mut self.finite, &mut self.cells].map(std::mem::take);
         if buffers.iter().any(|b| b.capacity() > 0) {
-            spare::GRIDS.keep(buffers);
+            spare::GRIDS.keep((buffers, std::mem::take(&mut self.positions)));
         }
     }
 }
@@ -39,8 +42,9 @@ impl Grid {
     /// In a dropped grid's buffers where some are kept (every camera of every frame makes
     /// one: their zeroed allocations were a fiftieth of the studio's tracked frame).
     pub(super) fn new(centres: &[Vector2<f64>], cell: f64) -> Self {
-        let [mut starts, mut members, mut finite, mut cells] = spare::GRIDS.take().unwrap_or_default();
+        let ([mut starts, mut members, mut finite, mut cells], mut positions) = spare::GRIDS.take().unwrap_or_default();
         finite.clear();
+        positions.clear();
         finite.extend((0..centres.len()).filter(|&k| centres[k].iter().all(|v| v.is_finite())));
         if finite.is_empty() {
             starts.clear();
@@ -54,6 +58,7 @@ impl Grid {
                 rows: 0,
                 starts,
                 members,
+                positions,
                 finite,
                 cells,
             };
@@ -76,6 +81,7 @@ impl Grid {
             rows,
             starts,
             members,
+            positions,
             finite: Vec::new(),
             cells: Vec::new(),
         };
@@ -98,6 +104,7 @@ impl Grid {
             grid.starts[c] -= 1;
             grid.members[grid.starts[c]] = k;
         }
+        grid.positions.extend(grid.members.iter().map(|&k| centres[k]));
         (grid.finite, grid.cells) = (finite, cells);
         grid
     }
@@ -112,6 +119,11 @@ impl Grid {
     /// (loops over rows of slices are the inner loops of the searches: tighter than one
     /// flattened iterator).
     pub(super) fn rows_in_box(&self, lo: Vector2<f64>, hi: Vector2<f64>) -> impl Iterator<Item = &[usize]> + '_ {
+        self.ranges_in_box(lo, hi).map(|range| &self.members[range])
+    }
+
+    /// Where in `members` (and `positions`) the rows of [`Grid::rows_in_box`] lie.
+    fn ranges_in_box(&self, lo: Vector2<f64>, hi: Vector2<f64>) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
         let (lo, hi) = (lo - self.origin, hi - self.origin);
         // Written so that NaN corners count as outside.
         let inside = self.columns != 0 && hi.x >= 0.0 && hi.y >= 0.0 && lo.x < self.extent.x && lo.y < self.extent.y;
@@ -124,27 +136,21 @@ impl Grid {
         };
         (y0..=y1).map(move |y| {
             let row = y * self.columns;
-            &self.members[self.starts[row + x0]..self.starts[row + x1 + 1]]
+            self.starts[row + x0]..self.starts[row + x1 + 1]
         })
     }
 
     /// The nearest unused centre within `gate` px of `q`, ties to the larger index: a full
     /// scan's answer (the tests check), from the cells near `q` only.
-    pub(super) fn nearest_unused(
-        &self,
-        centres: &[Vector2<f64>],
-        used: &[bool],
-        q: &Vector2<f64>,
-        gate: f64,
-    ) -> Option<usize> {
+    pub(super) fn nearest_unused(&self, used: &[bool], q: &Vector2<f64>, gate: f64) -> Option<usize> {
         let mut best = None;
         let mut best_d2 = gate * gate;
-        for row in self.rows_in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
-            for &k in row {
+        for range in self.ranges_in_box(q.add_scalar(-gate), q.add_scalar(gate)) {
+            for (&k, position) in self.members[range.clone()].iter().zip(&self.positions[range]) {
                 if used.get(k).copied().unwrap_or(true) {
                     continue;
                 }
-                let d2 = (centres[k] - q).norm_squared();
+                let d2 = (position - q).norm_squared();
                 // Ties go to the larger index, as in the scan.
                 if d2 < best_d2 || (d2 == best_d2 && best.is_none_or(|b| k > b)) {
                     best_d2 = d2;
@@ -162,7 +168,6 @@ impl Grid {
         p: &Vector2<f64>,
         q: &Vector2<f64>,
         tol: f64,
-        centres: &[Vector2<f64>],
         used: &[bool],
         out: &mut Vec<(usize, f64)>,
     ) {
@@ -171,15 +176,14 @@ impl Grid {
         // Multiplied, not divided, in the loop: a division per centre tested was a tenth of
         // test_cavity's search.
         let inv_length2 = if length2 > 0.0 { 1.0 / length2 } else { 0.0 };
-        for k in self.rows_in_box(p.inf(q).add_scalar(-tol), p.sup(q).add_scalar(tol)).flatten().copied() {
-            if used[k] {
-                continue;
-            }
-            let r = centres[k] - p;
-            let t = (r.dot(&d) * inv_length2).clamp(0.0, 1.0);
-            let d2 = (r - d * t).norm_squared();
-            if d2 <= tol * tol {
-                out.push((k, d2));
+        for range in self.ranges_in_box(p.inf(q).add_scalar(-tol), p.sup(q).add_scalar(tol)) {
+            for (&k, position) in self.members[range.clone()].iter().zip(&self.positions[range]) {
+                let r = position - p;
+                let t = (r.dot(&d) * inv_length2).clamp(0.0, 1.0);
+                let d2 = (r - d * t).norm_squared();
+                if d2 <= tol * tol && !used[k] {
+                    out.push((k, d2));
+                }
             }
         }
     }

@@ -452,7 +452,7 @@ impl<'a> Matcher<'a> {
         let graph = if refractive {
             let rays: Vec<Vec<Option<(Vec3, Vec3)>>> =
                 parallel_map(parallel, n_cams, |c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect());
-            let graph = self.epipolar_graph(&used, centres, &grids, &rays, parallel);
+            let graph = self.epipolar_graph(&used, &grids, &rays, parallel);
             for a in 0..n_cams {
                 for b in 0..n_cams {
                     for i in 0..centres[a].len() {
@@ -468,7 +468,7 @@ impl<'a> Matcher<'a> {
         };
         let candidates = match &graph {
             Some(_) => Candidates::default(),
-            None => self.extended_pairs(&views, &used, centres, &grids, &found, &mut |a, i, b, j| {
+            None => self.extended_pairs(&views, &used, &grids, &found, &mut |a, i, b, j| {
                 for s in [slot(a, i, b), slot(b, j, a)].into_iter().flatten() {
                     partners[s] = partners[s].saturating_add(1);
                 }
@@ -552,7 +552,7 @@ impl<'a> Matcher<'a> {
             None => select(&candidates, false, &mut used, &mut points),
         }
         for pi in deferred {
-            let chosen = self.near_prediction(&predictions[pi].position, centres, &grids, &used);
+            let chosen = self.near_prediction(&predictions[pi].position, &grids, &used);
             depends.clear();
             if let Some(point) = self
                 .accept(
@@ -747,7 +747,7 @@ impl<'a> Matcher<'a> {
                     Some(at) if (q - at).norm() + tol <= gate => {
                         (!used[*c][*k] && (centres[*c][*k] - q).norm_squared() < tol * tol).then_some(*k)
                     }
-                    _ => grids[*c].nearest_unused(&centres[*c], &used[*c], &q, tol),
+                    _ => grids[*c].nearest_unused(&used[*c], &q, tol),
                 };
                 if let Some(best) = best {
                     depends.push((*c, best));

@@ -34,7 +34,7 @@ impl Matcher<'_> {
                 if used[a][i] || used[b][j] {
                     continue;
                 }
-                let extended = self.extend_pair(views, centres, grids, used, (a, i), (b, j));
+                let extended = self.extend_pair(views, grids, used, (a, i), (b, j));
                 found.extensions.insert((a, i, b, j), extended.clone());
                 let Some(mut chosen) = extended else {
                     continue;
@@ -57,7 +57,7 @@ impl Matcher<'_> {
                 if point.views.len() < SURE_VIEWS {
                     continue;
                 }
-                let point = self.grow(views, centres, grids, used, point);
+                let point = self.grow(views, grids, used, point);
                 for &(c, k) in &point.views {
                     used[c][k] = true;
                 }
@@ -73,7 +73,6 @@ impl Matcher<'_> {
     pub(super) fn extend_pair(
         &self,
         views: &[Vec<Option<View>>],
-        centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
         (a, i): (usize, usize),
@@ -81,7 +80,7 @@ impl Matcher<'_> {
     ) -> Option<Vec<(usize, usize)>> {
         let two = triangulate(&self.rig, &[views[a][i]?, views[b][j]?], &self.options.triangulation).ok()?;
         let mut chosen = vec![(a, i), (b, j)];
-        self.add_reached(&two.position, centres, grids, used, &mut chosen);
+        self.add_reached(&two.position, grids, used, &mut chosen);
         Some(chosen)
     }
 
@@ -90,7 +89,6 @@ impl Matcher<'_> {
     pub(super) fn add_reached(
         &self,
         position: &Vec3,
-        centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
         chosen: &mut Vec<(usize, usize)>,
@@ -101,7 +99,7 @@ impl Matcher<'_> {
                 continue;
             }
             let Some(q) = self.seen_by(c)(position) else { continue };
-            if let Some(k) = grids[c].nearest_unused(&centres[c], &used[c], &q, self.options.reprojection_tol_px) {
+            if let Some(k) = grids[c].nearest_unused(&used[c], &q, self.options.reprojection_tol_px) {
                 chosen.push((c, k));
             }
         }
@@ -113,14 +111,13 @@ impl Matcher<'_> {
     pub(super) fn grow(
         &self,
         views: &[Vec<Option<View>>],
-        centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         used: &[Vec<bool>],
         mut point: Point,
     ) -> Point {
         for _ in 0..2 {
             let mut chosen = point.views.clone();
-            self.add_reached(&point.triangulated.position, centres, grids, used, &mut chosen);
+            self.add_reached(&point.triangulated.position, grids, used, &mut chosen);
             if chosen.len() == point.views.len() {
                 break;
             }
@@ -141,7 +138,6 @@ impl Matcher<'_> {
         &self,
         views: &[Vec<Option<View>>],
         used: &[Vec<bool>],
-        centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         found: &Found,
         pair: &mut dyn FnMut(usize, usize, usize, usize),
@@ -161,7 +157,7 @@ impl Matcher<'_> {
                     pair(a, i, b, j);
                     let extended = match found.extension(a, i, b, j, used) {
                         Some(extended) => extended.clone(),
-                        None => self.extend_pair(views, centres, grids, used, (a, i), (b, j)),
+                        None => self.extend_pair(views, grids, used, (a, i), (b, j)),
                     };
                     let Some(mut chosen) = extended else {
                         continue;

@@ -163,18 +163,12 @@ impl Matcher<'_> {
     }
 
     /// The nearest unused centre to a prediction's projection in each camera, within the gate.
-    pub(super) fn near_prediction(
-        &self,
-        pred: &Vec3,
-        centres: &[Vec<Vector2<f64>>],
-        grids: &[Grid],
-        used: &[Vec<bool>],
-    ) -> Vec<(usize, usize)> {
+    pub(super) fn near_prediction(&self, pred: &Vec3, grids: &[Grid], used: &[Vec<bool>]) -> Vec<(usize, usize)> {
         let gate = self.options.prediction_gate_px;
         (0..grids.len())
             .filter_map(|c| {
                 let q = self.seen_by(c)(pred)?;
-                grids[c].nearest_unused(&centres[c], &used[c], &q, gate).map(|k| (c, k))
+                grids[c].nearest_unused(&used[c], &q, gate).map(|k| (c, k))
             })
             .collect()
     }

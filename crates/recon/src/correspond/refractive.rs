@@ -13,7 +13,6 @@ impl Matcher<'_> {
     pub(super) fn epipolar_graph(
         &self,
         used: &[Vec<bool>],
-        centres: &[Vec<Vector2<f64>>],
         grids: &[Grid],
         rays: &[Vec<Option<(Vec3, Vec3)>>],
         parallel: bool,
@@ -37,7 +36,7 @@ impl Matcher<'_> {
                 {
                     near.clear();
                     for segment in curve.windows(2) {
-                        grids[b].near_segment(&segment[0], &segment[1], tol, &centres[b], &used[b], &mut near);
+                        grids[b].near_segment(&segment[0], &segment[1], tol, &used[b], &mut near);
                     }
                     if curve.len() == 2 {
                         // One segment: each centre once.

@@ -44,8 +44,9 @@ pub(super) type AdjacencyBuffers = (Vec<usize>, Vec<(usize, f64)>);
 
 pub(super) static CANDIDATES: Spares<CandidateBuffers> = Spares::new();
 pub(super) static ADJACENCY: Spares<AdjacencyBuffers> = Spares::new();
-/// A grid's buffers: starts, members, and the finite centres and their cells.
-pub(super) type GridBuffers = [Vec<usize>; 4];
+/// A grid's buffers: starts, members, and the finite centres and their cells; the members'
+/// positions.
+pub(super) type GridBuffers = ([Vec<usize>; 4], Vec<nalgebra::Vector2<f64>>);
 
 /// One a camera: a studio's 40 cameras each make one a frame (and a few more on threads).
 pub(super) static GRIDS: Spares<GridBuffers> = Spares::keeping(128);

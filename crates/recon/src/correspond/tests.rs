@@ -116,7 +116,7 @@ fn grid_queries_equal_full_scans() {
             let q = Vector2::new(rng.random_range(-100.0..800.0), rng.random_range(-100.0..600.0));
             let q = if n > 0 && rng.random_bool(0.2) { centres[0] } else { q };
             let gate = rng.random_range(0.5..60.0);
-            assert_eq!(grid.nearest_unused(&centres, &used, &q, gate), nearest_unused(&centres, &used, &q, gate));
+            assert_eq!(grid.nearest_unused(&used, &q, gate), nearest_unused(&centres, &used, &q, gate));
             let (dx, dy) = (rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
             // Oblique, level, upright, nearly level, and a point.
             let p2 = q + match rng.random_range(0..8) {
@@ -127,7 +127,7 @@ fn grid_queries_equal_full_scans() {
                 _ => Vector2::new(dx, dy),
             };
             let mut near = Vec::new();
-            grid.near_segment(&q, &p2, gate, &centres, &used, &mut near);
+            grid.near_segment(&q, &p2, gate, &used, &mut near);
             let mut near: Vec<usize> = near.into_iter().map(|(k, _)| k).collect();
             near.sort_unstable();
             let scan: Vec<usize> = (0..n)
