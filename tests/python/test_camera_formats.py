@@ -330,6 +330,64 @@ def test_openptv_shear_and_scale_read_and_written_as_optv_projects(tmp_path):
         assert worst < 1e-6, f"cam{i + 1} written: {worst} px from optv"
 
 
+def test_openptv_interlaced_fields_project_as_optv_does(tmp_path):
+    """ptv.par's chfield (1: odd fields, 2: even fields of an interlaced camera): OpenPTV takes
+    field row y as frame row 2y + 1 or 2y, so the camera's pixels are the field's. primas
+    projects as optv does (1e-6 px), straight and through test_cavity's tank; what it writes
+    back (frames of the field's size) optv projects the same, the odd field's to the
+    writer's note of how far its distortion centre moves. Other values are refused."""
+    parameters = pytest.importorskip("optv.parameters")
+    import shutil
+
+    def with_field(project, field):
+        """`project` with ptv.par's chfield set to `field`."""
+        par = project / "parameters" / "ptv.par"
+        lines = par.read_text().splitlines()
+        lines[1 + 2 * int(lines[0]) + 7] = str(field)
+        par.write_text("\n".join(lines) + "\n")
+
+    straight = tmp_path / "straight"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        primas.save_cameras(straight / "parameters" / "ptv.par", centred_rig(), format="openptv")
+    tank, _, _, body = _test_cavity(parameters)
+    cases = [(straight, POINTS * 1000.0, 3), (tank, body, 4)]
+    for field in (1, 2):
+        for source, points_mm, count in cases:
+            project = tmp_path / f"{source.name}-field{field}"
+            shutil.copytree(source / "parameters", project / "parameters")
+            shutil.copytree(source / "cal", project / "cal")
+            with_field(project, field)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                ours = primas.load_cameras(project / "parameters" / "ptv.par")
+            assert any(f"chfield {field}" in str(w.message) for w in caught), [str(w.message) for w in caught]
+            again = tmp_path / f"{project.name}-written"
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                primas.save_cameras(again / "parameters" / "ptv.par", ours, format="openptv")
+            # Written as frames of the field's 512 rows, whose sensor centre (row 256) is the even
+            # field's centre; the odd field's lies half a row above, and its distortion is
+            # centred there: the writer says how far the written camera moves.
+            moved = [str(w.message) for w in caught if "distorts about the sensor centre" in str(w.message)]
+            if field == 2 or source == tank:  # test_cavity's lenses have no distortion
+                assert not moved, moved
+            else:
+                assert len(moved) == count, moved
+            exact = 0.1 if moved else 1e-6
+            for i, camera in enumerate(ours):
+                assert camera.height == 512, camera.height
+                mine = camera.project(points_mm / 1000.0)
+                worst = np.abs(mine - optv_project(project, i, points_mm, count)).max()
+                # Through the tank optv stops its refraction iteration at 0.001 mm (see above).
+                assert worst < (1e-6 if count == 3 else 1e-3), f"{project.name} cam{i + 1}: {worst} px"
+                written = np.abs(optv_project(again, i, points_mm, count) - optv_project(project, i, points_mm, count))
+                assert written.max() < exact, f"{project.name} cam{i + 1} written: {written.max()} px"
+    with_field(straight, 3)
+    with pytest.raises(ValueError, match="chfield"):
+        primas.load_cameras(straight / "parameters" / "ptv.par")
+
+
 def test_camera_with_skew_projects_as_its_k_says():
     """A skewed K (MATLAB's, a DLT's) is kept: x = fx·x″ + s·y″ + cx."""
     k = np.array([[1400.0, 4.5, 640.0], [0.0, 1390.0, 512.0], [0.0, 0.0, 1.0]])

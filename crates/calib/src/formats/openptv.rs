@@ -34,8 +34,19 @@ struct Control {
     calibration_images: Vec<String>,
     size: (u32, u32),
     pixel_mm: (f64, f64),
+    /// `chfield`: 0 for whole frames; for an interlaced camera's fields, the frame row of
+    /// field row 0 (1: the odd lines, OpenPTV's `y = 2·y_field + 1`; 2: the even ones, `2·y_field`).
+    field: Field,
     /// n1 (camera side), n2 (glass), n3 (object side), glass thickness (mm).
     media: [f64; 4],
+}
+
+/// Which image rows the pixels are of (`ptv.par`'s `chfield`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Field {
+    Frame,
+    Odd,
+    Even,
 }
 
 fn read_control(path: &Path) -> Result<Control, CameraFileError> {
@@ -63,8 +74,20 @@ fn read_control(path: &Path) -> Result<Control, CameraFileError> {
     if !(pixel_mm.0 > 0.0 && pixel_mm.1 > 0.0) {
         return Err(CameraFileError::new(path, Some(format!("line {} (pix_x, pix_y)", at + 6)), "must be positive"));
     }
+    let field = match value(7, "chfield")? {
+        0.0 => Field::Frame,
+        1.0 => Field::Odd,
+        2.0 => Field::Even,
+        other => {
+            return Err(CameraFileError::new(
+                path,
+                Some(format!("line {} (chfield)", at + 8)),
+                format!("{other}: 0 (frames), 1 (odd fields) or 2 (even fields) expected"),
+            ));
+        }
+    };
     let media = [value(8, "n1")?, value(9, "n2")?, value(10, "n3")?, value(11, "d")?];
-    Ok(Control { path: path.to_path_buf(), calibration_images, size, pixel_mm, media })
+    Ok(Control { path: path.to_path_buf(), calibration_images, size, pixel_mm, field, media })
 }
 
 /// `ptv.par`'s pixel pitch `(pix_x, pix_y)`, mm.
@@ -242,6 +265,28 @@ fn one_camera(
             "camera {index}: scx {scx} scales both axes, as optv 0.3.2 does (older liboptv scaled x only)"
         ));
     }
+    // An interlaced camera's fields: OpenPTV maps field row y to frame row 2y + 1 (odd) or 2y
+    // (even) before its metric coordinates, so the camera's pixels are the field's: half the
+    // rows, half the vertical focal length.
+    let (interior, h) = match control.field {
+        Field::Frame => (interior, h),
+        Field::Odd | Field::Even => {
+            let first_row = if control.field == Field::Odd { 1.0 } else { 0.0 };
+            notes.push(format!(
+                "camera {index}: chfield {} in {}: its pixels are the {} field's rows (OpenPTV's frame row {}), \
+                 so the camera is {w}x{} with half the vertical focal length",
+                if control.field == Field::Odd { 1 } else { 2 },
+                control.path.display(),
+                if control.field == Field::Odd { "odd" } else { "even" },
+                if control.field == Field::Odd { "2y + 1" } else { "2y" },
+                field_rows(h, control.field)
+            ));
+            (
+                Interior { fy: interior.fy / 2.0, cy: (interior.cy - first_row) / 2.0, ..interior },
+                field_rows(h, control.field),
+            )
+        }
+    };
     let r = Matrix3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0)) * d.transpose();
     let rotation = nalgebra::Rotation3::from_matrix_unchecked(r);
     let name = path
@@ -272,6 +317,15 @@ fn one_camera(
         camera.window = Some(window);
     }
     checked(camera, path, "cc")
+}
+
+/// The rows of one field of a frame `h` rows high: the odd lines 1, 3, … or the even 0, 2, ….
+fn field_rows(h: u32, field: Field) -> u32 {
+    match field {
+        Field::Frame => h,
+        Field::Odd => h / 2,
+        Field::Even => h.div_ceil(2),
+    }
 }
 
 /// The pixel pitch written to `ptv.par`, mm: OpenPTV's metric values (cc, xh, yh) scale with
