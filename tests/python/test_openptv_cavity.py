@@ -335,3 +335,42 @@ def test_openptv_search_settings_from_the_project():
     assert len(ours[0]) > 900 and np.array_equal(ours[0], typed[0]) and np.array_equal(ours[1], typed[1])
     with pytest.raises(FileNotFoundError):
         primas.read_openptv_parameters(SEQUENCE / "no-such-folder")
+
+
+def test_fewest_views_as_openptvs_allcam_flag(tmp_path):
+    """`min_views`: through the tank the four-camera points are those of the full search (the
+    larger are taken first), and no point has fewer views; three views keep the triplets.
+    ptv.par's allCam_flag gives every camera as read_openptv_parameters' min_views. Fewer
+    than 2, or more than the cameras, is refused."""
+    if not SEQUENCE.exists():
+        pytest.skip(f"{SEQUENCE} is not on this machine")
+    import shutil
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
+    centres = [primas.read_targets(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets")[0] for c in range(4)]
+    volume = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
+    every, all_views = primas.correspond(cameras, centres, 16.7, 12.0, volume)
+    counts = (all_views >= 0).sum(axis=1)
+    for fewest in (3, 4):
+        points, views = primas.correspond(cameras, centres, 16.7, 12.0, volume, min_views=fewest)
+        kept = counts >= fewest
+        assert ((views >= 0).sum(axis=1) >= fewest).all()
+        assert np.array_equal(views, all_views[kept]) and np.array_equal(points, every[kept]), fewest
+        frames = primas.correspond_frames(cameras, [centres], 16.7, 12.0, volume, min_views=fewest)
+        assert np.array_equal(frames[0][1], views)
+    assert (counts == 2).sum() > 0 and (counts == 3).sum() > 400
+    for bad in (1, 5):
+        with pytest.raises(ValueError, match="min_views"):
+            primas.correspond(cameras, centres, 16.7, 12.0, volume, min_views=bad)
+    assert primas.read_openptv_parameters(SEQUENCE / "parameters")["min_views"] == 2
+    project = tmp_path / "allcam"
+    shutil.copytree(SEQUENCE / "parameters", project / "parameters")
+    par = project / "parameters" / "ptv.par"
+    lines = par.read_text().splitlines()
+    lines[1 + 2 * int(lines[0]) + 1] = "1"
+    par.write_text("\n".join(lines) + "\n")
+    settings = primas.read_openptv_parameters(project / "parameters")
+    assert settings["min_views"] == 4
+    assert any("allCam_flag" in n for n in settings["notes"]), settings["notes"]

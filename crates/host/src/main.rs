@@ -436,6 +436,11 @@ enum Command {
         /// `--epipolar-tol`, `--volume`, `--max-speed`, `--gate` given overrides its part.
         #[arg(long = "openptv-parameters", value_name = "DIR")]
         openptv_parameters: Option<PathBuf>,
+        /// Fewest cameras a point is seen by (default 2): candidates of fewer views are not
+        /// taken. An OpenPTV project's `allCam_flag` 1 (with `--openptv-parameters`) asks for
+        /// every camera.
+        #[arg(long = "min-views", value_name = "N")]
+        min_views: Option<usize>,
         /// How the points and the Foxglove spheres are stored: JSON (readable as text) or
         /// protobuf (Foxglove reads it natively; about a quarter smaller, read twice as fast).
         /// Every command reads either.
@@ -1054,6 +1059,7 @@ fn run(cli: Cli) -> Result<()> {
             particles,
             bridge_gaps,
             openptv_parameters,
+            min_views,
             log_format,
         } => {
             for (name, v, unit) in [
@@ -1090,6 +1096,7 @@ fn run(cli: Cli) -> Result<()> {
                 gate: gate.or(openptv.as_ref().map(|o| o.max_change_m)),
                 particles,
                 bridge_gaps: bridge_gaps.unwrap_or(0),
+                min_views: min_views.or(openptv.as_ref().and_then(|o| o.min_views)),
                 log_format,
             };
             let cameras = cameras.map(|p| load_any_cameras(&p)).transpose()?;

@@ -115,6 +115,8 @@ pub struct Search {
     pub particles: bool,
     /// With `particles`: [`LinkOptions::bridge_gaps`].
     pub bridge_gaps: usize,
+    /// [`CorrespondOptions::min_views`] (None: 2).
+    pub min_views: Option<usize>,
     /// How the points (`/primas/points`) and the Foxglove spheres (`/markers`) are stored.
     pub log_format: LogFormat,
 }
@@ -316,6 +318,7 @@ impl<'a> Reconstruction<'a> {
             options.correspond.reprojection_tol_px = t;
         }
         options.correspond.volume = search.volume.or(options.correspond.volume);
+        options.correspond.min_views = search.min_views.unwrap_or(options.correspond.min_views);
         options.correspond.validate(cameras).map_err(|e| anyhow::anyhow!("the search: {e}"))?;
         options.correspond.threads = search.threads.unwrap_or(1);
         options.max_speed = search.max_speed.unwrap_or(options.max_speed);

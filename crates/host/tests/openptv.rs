@@ -315,6 +315,25 @@ fn openptv_project_settings_drive_the_particle_search() {
     let points = |t: &str| t.split("points (").nth(1).and_then(|r| r.split(' ').next()).map(str::to_string);
     let wide = run(&dir.join("project2.mcap"), &["--openptv-parameters", parameters.to_str().unwrap()]).0;
     assert_ne!(points(&text), points(&wide), "--epipolar-tol 4 changed nothing");
+    // allCam_flag 1 in ptv.par: every camera sees each particle, as `--min-views 4` asks.
+    let allcam = dir.join("allcam");
+    std::fs::create_dir_all(&allcam).expect("dir");
+    for entry in std::fs::read_dir(&parameters).expect("parameters") {
+        let path = entry.expect("entry").path();
+        std::fs::copy(&path, allcam.join(path.file_name().expect("name"))).expect("copy");
+    }
+    let par = std::fs::read_to_string(allcam.join("ptv.par")).expect("ptv.par");
+    let mut lines: Vec<&str> = par.lines().collect();
+    let flag = 1 + 2 * lines[0].trim().parse::<usize>().expect("cameras") + 1;
+    lines[flag] = "1";
+    std::fs::write(allcam.join("ptv.par"), lines.join("\n") + "\n").expect("write");
+    let (text, all_four) = run(&dir.join("allcam.mcap"), &["--openptv-parameters", allcam.to_str().unwrap()]);
+    assert!(text.contains("allCam_flag 1 in ptv.par: a particle is seen by all 4 cameras"), "{text}");
+    let (fewest, typed_four) =
+        run(&dir.join("four.mcap"), &["--openptv-parameters", parameters.to_str().unwrap(), "--min-views", "4"]);
+    assert_eq!(all_four, typed_four, "allCam_flag and --min-views 4 differ");
+    let count = |t: &str| points(t).and_then(|p| p.parse::<f64>().ok()).expect("points per frame");
+    assert!(count(&fewest) < 0.6 * count(&wide), "{} against {} points a frame", count(&fewest), count(&wide));
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).expect("dir");
     let bad = Command::new(env!("CARGO_BIN_EXE_primas"))

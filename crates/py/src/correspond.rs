@@ -13,9 +13,10 @@ use crate::{float_array, value_error};
 /// c's (n, 2) array. Returns `(points (N, 3), views (N, C) int64)`: each point and, per
 /// camera, the index of its centre (−1 where that camera has none). `blobs[c]`, an (n, 4)
 /// array of each centre's pixels, width, height and summed grey value (OpenPTV's `n nx ny
-/// sumg`), ranks the candidates through windows as OpenPTV does.
+/// sumg`), ranks the candidates through windows as OpenPTV does. `min_views`: fewest views
+/// of a point (OpenPTV's `allCam_flag`: every camera).
 #[pyfunction]
-#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1, blobs = None))]
+#[pyo3(signature = (cameras, centres, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1, blobs = None, min_views = 2))]
 pub fn correspond<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -25,11 +26,12 @@ pub fn correspond<'py>(
     volume: Option<&Bound<'py, PyAny>>,
     threads: usize,
     blobs: Option<&Bound<'py, PyAny>>,
+    min_views: usize,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     check_threads(threads)?;
     let cams = cameras_from_list(cameras)?;
     let frame = read_frame(py, "", &cams, centres, blobs)?;
-    let options = search_options(py, &cams, epipolar_tol_px, reprojection_tol_px, volume, threads)?;
+    let options = search_options(py, &cams, epipolar_tol_px, reprojection_tol_px, volume, threads, min_views)?;
     let (points, views) = py.detach(|| {
         let matcher = primas_recon::Matcher::new(&cams, options);
         as_arrays(&frame.matched_by(&matcher), cams.len())
@@ -42,7 +44,7 @@ pub fn correspond<'py>(
 /// `reconstruct --particles --threads` matches them. Returns one `(points, views)` a frame,
 /// the same as [`correspond`] gives it.
 #[pyfunction]
-#[pyo3(signature = (cameras, frames, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1, blobs = None))]
+#[pyo3(signature = (cameras, frames, epipolar_tol_px = 1.0, reprojection_tol_px = 1.0, volume = None, threads = 1, blobs = None, min_views = 2))]
 pub fn correspond_frames<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -52,6 +54,7 @@ pub fn correspond_frames<'py>(
     volume: Option<&Bound<'py, PyAny>>,
     threads: usize,
     blobs: Option<&Bound<'py, PyAny>>,
+    min_views: usize,
 ) -> PyResult<Vec<(Bound<'py, PyAny>, Bound<'py, PyAny>)>> {
     check_threads(threads)?;
     let cams = cameras_from_list(cameras)?;
@@ -84,7 +87,7 @@ pub fn correspond_frames<'py>(
         })
         .collect::<PyResult<Vec<Frame>>>()?;
     // Each frame on one thread: the matcher's own threads would share a frame.
-    let options = search_options(py, &cams, epipolar_tol_px, reprojection_tol_px, volume, 1)?;
+    let options = search_options(py, &cams, epipolar_tol_px, reprojection_tol_px, volume, 1, min_views)?;
     let n_cams = cams.len();
     let matched = py.detach(|| {
         let matcher = primas_recon::Matcher::new(&cams, options);
@@ -210,7 +213,8 @@ fn read_frame(
     Ok(Frame { centres: per_cam, blobs })
 }
 
-/// The search's options: the tolerances (checked against the rig) and the volume.
+/// The search's options: the tolerances and fewest views (checked against the rig) and the
+/// volume.
 fn search_options(
     py: Python<'_>,
     cams: &[primas_calib::Camera],
@@ -218,6 +222,7 @@ fn search_options(
     reprojection_tol_px: f64,
     volume: Option<&Bound<'_, PyAny>>,
     threads: usize,
+    min_views: usize,
 ) -> PyResult<primas_recon::CorrespondOptions> {
     let volume = match volume {
         None => None,
@@ -233,8 +238,14 @@ fn search_options(
             Some([corner(0), corner(1)])
         }
     };
-    let options =
-        primas_recon::CorrespondOptions { epipolar_tol_px, reprojection_tol_px, volume, threads, ..Default::default() };
+    let options = primas_recon::CorrespondOptions {
+        epipolar_tol_px,
+        reprojection_tol_px,
+        volume,
+        threads,
+        min_views,
+        ..Default::default()
+    };
     options.validate(cams).map_err(value_error)?;
     Ok(options)
 }

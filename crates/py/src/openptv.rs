@@ -31,9 +31,9 @@ fn existing(path: PathBuf) -> PyResult<PathBuf> {
 
 /// Reads an OpenPTV project's search settings from its `parameters/` folder (or the project,
 /// or a file in the folder): a dict whose keys are the arguments they are for,
-/// `epipolar_tol_px` and `volume` (2, 3) in metres for `correspond`, `max_step` and
-/// `max_change` in metres for `link_particles`, and `notes`, what was read and what is not
-/// used.
+/// `epipolar_tol_px`, `volume` (2, 3) in metres and `min_views` (every camera with
+/// `ptv.par`'s `allCam_flag`, else 2) for `correspond`, `max_step` and `max_change` in metres
+/// for `link_particles`, and `notes`, what was read and what is not used.
 #[pyfunction]
 pub fn read_openptv_parameters(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyDict>> {
     if !path.exists() {
@@ -45,6 +45,7 @@ pub fn read_openptv_parameters(py: Python<'_>, path: PathBuf) -> PyResult<Bound<
     d.set_item("epipolar_tol_px", s.epipolar_tol_px)?;
     let volume = Array2::from_shape_fn((2, 3), |(r, k)| s.volume[r][k]);
     d.set_item("volume", volume.into_pyarray(py))?;
+    d.set_item("min_views", s.min_views.unwrap_or(2))?;
     d.set_item("max_step", s.max_step_m)?;
     d.set_item("max_change", s.max_change_m)?;
     d.set_item("notes", s.notes)?;

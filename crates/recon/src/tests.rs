@@ -1115,3 +1115,35 @@ fn assignment_by_groups_equals_one_matrix_of_them_all() {
         assert!(grouped.iter().all(|&(t, p)| seen.insert((0, t)) && seen.insert((1, p))), "each once");
     }
 }
+
+/// `min_views` with straight rays: four cameras, the walk with a fifth of the views lost (so
+/// that many markers are seen by two cameras only), each frame matched alone: with three
+/// views asked for, the points are the full search's points of three or more views (larger
+/// candidates are taken first), and none of fewer.
+#[test]
+fn the_fewest_views_leave_the_larger_points_as_they_were() {
+    let volume = Volume::cube_on_floor(3.0);
+    let rig = SimRig::around(4, Sensor::primas(60.0), &volume, RingLayout::default(), 3);
+    let cameras = &rig.cameras;
+    let scene = primas_sim::walk_scene(&volume, 1.0, 40, 100.0, 3);
+    let obs = primas_sim::observe_scene(&rig, &scene, &ObserveSettings::default(), 3);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let options = CorrespondOptions::for_noise(0.1);
+    let every = Matcher::new(cameras, options);
+    let three = Matcher::new(cameras, CorrespondOptions { min_views: 3, ..options });
+    let (mut two_view, mut compared) = (0, 0);
+    for f in &obs {
+        let centres: Vec<Vec<Vector2<f64>>> =
+            f.iter().map(|c| c.iter().filter(|_| !rng.random_bool(0.2)).map(|o| o.pixel).collect()).collect();
+        let all = every.frame(&centres, &[]);
+        two_view += all.iter().filter(|p| p.views.len() == 2).count();
+        let larger: Vec<&Point> = all.iter().filter(|p| p.views.len() >= 3).collect();
+        let found = three.frame(&centres, &[]);
+        assert_eq!(found.iter().collect::<Vec<_>>(), larger);
+        compared += found.len();
+    }
+    assert!(two_view > 50 && compared > 300, "{two_view} two-view points, {compared} compared");
+    let e = CorrespondOptions { min_views: 5, ..options }.validate(cameras).unwrap_err();
+    assert!(e.contains("min_views 5") && e.contains("4 cameras"), "{e}");
+    assert!(CorrespondOptions { min_views: 1, ..options }.validate(cameras).is_err());
+}

@@ -39,6 +39,8 @@ struct Control {
     field: Field,
     /// n1 (camera side), n2 (glass), n3 (object side), glass thickness (mm).
     media: [f64; 4],
+    /// `allCam_flag`: a particle must be seen by every camera.
+    all_cameras: bool,
 }
 
 /// Which image rows the pixels are of (`ptv.par`'s `chfield`).
@@ -87,12 +89,14 @@ fn read_control(path: &Path) -> Result<Control, CameraFileError> {
         }
     };
     let media = [value(8, "n1")?, value(9, "n2")?, value(10, "n3")?, value(11, "d")?];
-    Ok(Control { path: path.to_path_buf(), calibration_images, size, pixel_mm, field, media })
+    let all_cameras = value(1, "allCam_flag")? != 0.0;
+    Ok(Control { path: path.to_path_buf(), calibration_images, size, pixel_mm, field, media, all_cameras })
 }
 
-/// `ptv.par`'s pixel pitch `(pix_x, pix_y)`, mm.
-pub(super) fn pixel_pitch(path: &Path) -> Result<(f64, f64), CameraFileError> {
-    read_control(path).map(|c| c.pixel_mm)
+/// `ptv.par`'s pixel pitch `(pix_x, pix_y)`, mm, and with `allCam_flag` set its number of
+/// cameras (every one must see a particle).
+pub(super) fn pitch_and_all_cameras(path: &Path) -> Result<((f64, f64), Option<usize>), CameraFileError> {
+    read_control(path).map(|c| (c.pixel_mm, c.all_cameras.then_some(c.calibration_images.len())))
 }
 
 /// `ptv.par` for an `.ori`: the project's `parameters/` next to the `.ori`'s folder, or beside it.

@@ -182,6 +182,9 @@ pub struct SearchSettings {
     pub max_step_m: f64,
     /// `dacc`, metres: the largest change of a step.
     pub max_change_m: f64,
+    /// Fewest views of a particle: every camera with `ptv.par`'s `allCam_flag` set, else
+    /// `None` (two).
+    pub min_views: Option<usize>,
     /// What was read and how it was taken, and what primas does not use.
     pub notes: Vec<String>,
 }
@@ -192,7 +195,7 @@ pub fn search_settings(path: &Path) -> Result<SearchSettings, CameraFileError> {
     let dir = parameters_folder(path);
     let criteria = read_criteria(&dir.join("criteria.par"))?;
     let track = read_track(&dir.join("track.par"))?;
-    let (pix_x, pix_y) = super::openptv::pixel_pitch(&dir.join("ptv.par"))?;
+    let ((pix_x, pix_y), min_views) = super::openptv::pitch_and_all_cameras(&dir.join("ptv.par"))?;
     let pitch = pix_x.min(pix_y);
     let [z_min, z_max] = criteria.depth_range_mm();
     let mut notes = vec![format!(
@@ -212,6 +215,9 @@ pub fn search_settings(path: &Path) -> Result<SearchSettings, CameraFileError> {
             criteria.z_min_mm[1],
             criteria.z_max_mm[1]
         ));
+    }
+    if let Some(n) = min_views {
+        notes.push(format!("allCam_flag 1 in ptv.par: a particle is seen by all {n} cameras (no triplets or pairs)"));
     }
     notes.push(format!(
         "linking: steps up to {} mm a frame (track.par's search box, as a sphere of its half-width), step changes up \
@@ -234,6 +240,7 @@ pub fn search_settings(path: &Path) -> Result<SearchSettings, CameraFileError> {
         ],
         max_step_m: track.largest_step_mm() / 1000.0,
         max_change_m: track.dacc_mm / 1000.0,
+        min_views,
         notes,
     })
 }

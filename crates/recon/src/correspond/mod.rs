@@ -132,6 +132,10 @@ pub struct CorrespondOptions {
     /// same, bit for bit, with any count; frames with fewer than [`PARALLEL_CENTRES`] centres
     /// stay on the calling thread (starting threads would cost more than it saves).
     pub threads: usize,
+    /// Fewest views of a point (2 by default, the fewest that triangulate): a rig's
+    /// "minimum cameras", or OpenPTV's `allCam_flag`, which asks for every camera. Candidates
+    /// of fewer views are not taken, so they leave their centres to larger ones.
+    pub min_views: usize,
 }
 
 impl Default for CorrespondOptions {
@@ -143,6 +147,7 @@ impl Default for CorrespondOptions {
             triangulation: TriangulateOptions::default(),
             volume: None,
             threads: 1,
+            min_views: 2,
         }
     }
 }
@@ -161,9 +166,18 @@ impl CorrespondOptions {
     /// forms every combination of a camera's centres with the others' (a frame of a thousand
     /// particles would not end).
     ///
+    /// Checks too that `min_views` is at least 2 and no more than the cameras.
+    ///
     /// # Errors
-    /// Names the tolerance that is not, and the image it exceeds.
+    /// Names the tolerance that is not, and the image it exceeds; or `min_views`.
     pub fn validate(&self, cameras: &[Camera]) -> Result<(), String> {
+        if self.min_views < 2 || self.min_views > cameras.len().max(2) {
+            return Err(format!(
+                "min_views {}: a point needs 2 views or more, and this rig has {} cameras",
+                self.min_views,
+                cameras.len()
+            ));
+        }
         let widest = cameras.iter().map(|c| f64::from(c.width).hypot(f64::from(c.height))).fold(0.0_f64, f64::max);
         for (name, v) in [("epipolar_tol_px", self.epipolar_tol_px), ("reprojection_tol_px", self.reprojection_tol_px)]
         {
@@ -396,7 +410,7 @@ impl<'a> Matcher<'a> {
                 }
             };
             match tried.filter(in_gate) {
-                Some(point) if point.views.len() >= 3 => {
+                Some(point) if point.views.len() >= opts.min_views.max(3) => {
                     for &(c, k) in &point.views {
                         used[c][k] = true;
                     }
@@ -487,7 +501,10 @@ impl<'a> Matcher<'a> {
         // `candidates` in order of selection ([`Candidates::in_order`]).
         let select = |candidates: &Candidates, two_view: bool, used: &mut Vec<Vec<bool>>, points: &mut Vec<Point>| {
             let eligible = |chosen: &[(usize, usize)], used: &[Vec<bool>]| {
-                (chosen.len() == 2) == two_view && unambiguous(chosen) && !chosen.iter().any(|&(c, k)| used[c][k])
+                (chosen.len() == 2) == two_view
+                    && chosen.len() >= opts.min_views
+                    && unambiguous(chosen)
+                    && !chosen.iter().any(|&(c, k)| used[c][k])
             };
             // Candidates scored by epipolar distances are triangulated only when reached.
             let triangulated_consistent = |id: usize| {
@@ -542,7 +559,7 @@ impl<'a> Matcher<'a> {
         let candidates = Candidates::in_order(std::slice::from_ref(&candidates), parallel);
         match &graph {
             Some(graph) => {
-                for size in (3..=n_cams).rev() {
+                for size in (opts.min_views.max(3)..=n_cams).rev() {
                     let cliques = Self::cliques(graph, &used, size, blobs, parallel);
                     Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
                         select(candidates, false, used, &mut points);
@@ -566,6 +583,7 @@ impl<'a> Matcher<'a> {
                     &mut depends,
                 )
                 .filter(|p| (p.triangulated.position - predictions[pi].position).norm() <= predictions[pi].gate)
+                && point.views.len() >= opts.min_views
                 && !point.views.iter().any(|&(c, k)| used[c][k])
             {
                 for &(c, k) in &point.views {
@@ -575,6 +593,7 @@ impl<'a> Matcher<'a> {
             }
         }
         match &graph {
+            Some(_) if opts.min_views > 2 => {}
             Some(graph) => {
                 let cliques = Self::cliques(graph, &used, 2, blobs, parallel);
                 Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
@@ -588,6 +607,9 @@ impl<'a> Matcher<'a> {
             self.drop_contradicted(&mut points, centres, &grids);
             drop_off_the_noise(&mut points);
         }
+        // A point re-chosen with fewer views than its candidate (every step above takes none
+        // of fewer) is no point of this rig.
+        points.retain(|p| p.views.len() >= opts.min_views);
         points
     }
 

@@ -39,7 +39,8 @@ impl Matcher<'_> {
                 let Some(mut chosen) = extended else {
                     continue;
                 };
-                if chosen.len() < SURE_VIEWS {
+                let sure_views = SURE_VIEWS.max(self.options.min_views);
+                if chosen.len() < sure_views {
                     continue;
                 }
                 chosen.sort_unstable();
@@ -54,7 +55,7 @@ impl Matcher<'_> {
                     failed.insert(chosen);
                     continue;
                 };
-                if point.views.len() < SURE_VIEWS {
+                if point.views.len() < sure_views {
                     continue;
                 }
                 let point = self.grow(views, grids, used, point);
