@@ -262,10 +262,7 @@ fn dumbbell_seen(cameras: &[Camera], seed: u64) -> (Vec<primas_calib::wand::Stic
     let noise = Normal::new(0.0, NOISE_PX).expect("normal");
     let mut observations = Vec::new();
     for frame in 0..150 {
-        let centre = particle(&mut rng) * 0.8;
-        let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
-            .normalize();
-        for (marker, x) in [centre - d * (DUMBBELL_M / 2.0), centre + d * (DUMBBELL_M / 2.0)].iter().enumerate() {
+        for (marker, x) in dumbbell_ends(&mut rng).iter().enumerate() {
             for (camera, cam) in cameras.iter().enumerate() {
                 let p = cam.project(x).expect("visible") + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
                 observations.push(primas_calib::wand::StickObservation { frame, camera, marker, pixel: p });
@@ -285,6 +282,15 @@ fn dumbbell_seen(cameras: &[Camera], seed: u64) -> (Vec<primas_calib::wand::Stic
 
 /// The dumbbell's length, m.
 const DUMBBELL_M: f64 = 0.03;
+
+/// The dumbbell's two ends in one frame: anywhere in most of the particles' volume, turned
+/// any way.
+fn dumbbell_ends(rng: &mut impl Rng) -> [Vec3; 2] {
+    let centre = particle(rng) * 0.8;
+    let d =
+        Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize();
+    [centre - d * (DUMBBELL_M / 2.0), centre + d * (DUMBBELL_M / 2.0)]
+}
 
 /// The wand score, %: the wand length's std over its mean.
 fn score(c: &primas_calib::wand::WandCalibration) -> f64 {
@@ -467,10 +473,7 @@ fn dumbbell_calibration_through_two_walls_needs_no_start() {
     let noise = Normal::new(0.0, NOISE).expect("normal");
     let (mut observations, mut gross) = (Vec::new(), Vec::new());
     for frame in 0..300 {
-        let centre = particle(&mut rng) * 0.8;
-        let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
-            .normalize();
-        for (marker, x) in [centre - d * (DUMBBELL_M / 2.0), centre + d * (DUMBBELL_M / 2.0)].iter().enumerate() {
+        for (marker, x) in dumbbell_ends(&mut rng).iter().enumerate() {
             for (camera, cam) in truth.iter().enumerate() {
                 let Some(p) = cam.project(x) else { continue };
                 let mut pixel = p + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
