@@ -283,6 +283,11 @@ fn dumbbell_seen(cameras: &[Camera], seed: u64) -> (Vec<primas_calib::wand::Stic
 /// The dumbbell's length, m.
 const DUMBBELL_M: f64 = 0.03;
 
+/// How far the farthest of `cameras` stands from its true place, m.
+fn farthest_centre(cameras: &[Camera], truth: &[Camera]) -> f64 {
+    cameras.iter().zip(truth).map(|(a, b)| (a.exterior.centre() - b.exterior.centre()).norm()).fold(0.0, f64::max)
+}
+
 /// The dumbbell's two ends in one frame: anywhere in most of the particles' volume, turned
 /// any way.
 fn dumbbell_ends(rng: &mut impl Rng) -> [Vec3; 2] {
@@ -310,12 +315,7 @@ fn dumbbell_calibration_through_the_window() {
     let options = WandOptions { start_from_given: true, ..WandOptions::default() };
     let cal = calibrate_wand(&start, &observations, &[0.0, length], &options).expect("calibrates");
     let (mean, std) = cal.wand_length.expect("wand length");
-    let worst = cal
-        .cameras
-        .iter()
-        .zip(&truth)
-        .map(|(a, b)| (a.exterior.centre() - b.exterior.centre()).norm())
-        .fold(0.0, f64::max);
+    let worst = farthest_centre(&cal.cameras, &truth);
     let straight: Vec<Camera> = start.iter().map(|c| Camera { window: None, ..c.clone() }).collect();
     let flat = calibrate_wand(&straight, &observations, &[0.0, length], &options).expect("calibrates");
     let (flat_mean, flat_std) = flat.wand_length.expect("wand length");
@@ -488,12 +488,7 @@ fn dumbbell_calibration_through_two_walls_needs_no_start() {
     // Interiors and windows known (a lens's data sheet, the tank's drawing); where the
     // cameras stand is what the wand finds.
     let cal = calibrate_wand(&truth, &observations, &[0.0, DUMBBELL_M], &WandOptions::default()).expect("calibrates");
-    let worst = cal
-        .cameras
-        .iter()
-        .zip(&truth)
-        .map(|(a, b)| (a.exterior.centre() - b.exterior.centre()).norm())
-        .fold(0.0, f64::max);
+    let worst = farthest_centre(&cal.cameras, &truth);
     let named = gross.iter().filter(|i| cal.outliers.binary_search(i).is_ok()).count();
     println!(
         "two walls, no start: wand score {:.3} %, cameras within {:.3} mm, RMS {:?} px, {named} of {} gross errors \
