@@ -23,6 +23,13 @@ impl Matcher<'_> {
         let counts: Vec<usize> = used.iter().map(Vec::len).collect();
         let camera_pairs: Vec<(usize, usize)> =
             (0..n_cams).flat_map(|a| (a + 1..n_cams).map(move |b| (a, b))).collect();
+        // The centres that can be no partner, used or without a ray: skipped by the grid's
+        // search rather than filtered from what it finds.
+        let excluded: Vec<Vec<bool>> = used
+            .iter()
+            .zip(rays)
+            .map(|(used, rays)| used.iter().zip(rays).map(|(&u, r)| u || r.is_none()).collect())
+            .collect();
         // Each pair on its own (on the threads when parallel): camera a's rays in order, each
         // one's partners by index, already the adjacency of (a, b); (b, a) is its transpose.
         let forward = parallel_map(parallel, camera_pairs.len(), |p| {
@@ -31,12 +38,12 @@ impl Matcher<'_> {
             let mut near = Vec::new();
             let mut curve = Curve::default();
             for (i, ray) in rays[a].iter().enumerate() {
-                if let Some(ray) = ray.filter(|_| !used[a][i])
+                if let Some(ray) = ray.filter(|_| !excluded[a][i])
                     && let Some(curve) = self.epipolar_curve(&cams[a], &ray, b, self.straight_curves[a][b], &mut curve)
                 {
                     near.clear();
                     for segment in curve.windows(2) {
-                        grids[b].near_segment(&segment[0], &segment[1], tol, &used[b], &mut near);
+                        grids[b].near_segment(&segment[0], &segment[1], tol, &excluded[b], &mut near);
                     }
                     if curve.len() == 2 {
                         // One segment: each centre once.
@@ -46,7 +53,7 @@ impl Matcher<'_> {
                         near.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
                         near.dedup_by_key(|p| p.0);
                     }
-                    adjacency.members.extend(near.iter().filter(|&&(j, _)| rays[b][j].is_some()));
+                    adjacency.members.extend_from_slice(&near);
                 }
                 adjacency.starts[i + 1] = adjacency.members.len();
             }
