@@ -181,6 +181,7 @@ def correspond(
     volume: Optional[ArrayLike] = None,
     threads: int = 1,
     blobs: Optional[Sequence[ArrayLike]] = None,
+    min_views: int = 2,
 ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Match one frame's centres across cameras (no tracking) and triangulate them.
 
@@ -194,7 +195,9 @@ def correspond(
     threads: the same matches as one thread. ``blobs[c]``, camera c's (n, 4) array of each
     centre's pixels, width, height and summed grey value (OpenPTV's ``n nx ny sumg``), ranks
     the candidates through windows as OpenPTV does: by their images' likeness and brightness
-    over their epipolar distances.
+    over their epipolar distances. ``min_views``: the fewest views of a point (OpenPTV's
+    ``allCam_flag``: every camera); candidates of fewer are not taken, and the larger points
+    are those of the full search. Below 2 or above the cameras is a ``ValueError``.
     """
 
 def correspond_frames(
@@ -205,6 +208,7 @@ def correspond_frames(
     volume: Optional[ArrayLike] = None,
     threads: int = 1,
     blobs: Optional[Sequence[Sequence[ArrayLike]]] = None,
+    min_views: int = 2,
 ) -> List[Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]]:
     """``correspond`` over a recording: ``frames[f]`` is frame f's per-camera centres
     (``blobs[f]`` its blobs). Frames are matched ``threads`` at a time (at most 256), one
@@ -235,8 +239,8 @@ def link_particles(
 def read_openptv_parameters(path: Union[str, PathLike]) -> Dict[str, Any]:
     """An OpenPTV project's search settings (``criteria.par``, ``track.par``, ``ptv.par``'s
     pitch) from its ``parameters/`` folder, the project, or a file in the folder, keyed by the
-    arguments they are for: ``epipolar_tol_px`` and ``volume`` (2, 3) in metres for
-    ``correspond``, ``max_step`` and ``max_change`` in metres for ``link_particles``; ``notes``
+    arguments they are for: ``epipolar_tol_px``, ``volume`` (2, 3) in metres and ``min_views``
+    (every camera with ``ptv.par``'s ``allCam_flag``, else 2) for ``correspond``, ``max_step`` and ``max_change`` in metres for ``link_particles``; ``notes``
     says what was read and what is not used. A bad file raises ``ValueError`` naming the line."""
 
 def read_targets(
