@@ -156,7 +156,7 @@ impl PyReconstruction {
 /// `threads` > 1 runs each frame of 1,000 centres or more on that many threads (the same
 /// tracks, bit for bit).
 #[pyfunction]
-#[pyo3(signature = (cameras, frames, rate_hz = 100.0, sigma = None, max_gap = 10, threads = 1))]
+#[pyo3(signature = (cameras, frames, rate_hz = 100.0, sigma = None, max_gap = 10, threads = 1, min_views = 2))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn reconstruct(
     py: Python<'_>,
@@ -166,6 +166,7 @@ pub(crate) fn reconstruct(
     sigma: Option<f64>,
     max_gap: usize,
     threads: usize,
+    min_views: usize,
 ) -> PyResult<PyReconstruction> {
     if !(1..=256).contains(&threads) {
         return Err(value_error(format!("threads: {threads} must be 1 to 256")));
@@ -214,9 +215,14 @@ pub(crate) fn reconstruct(
     let options = primas_recon::TrackerOptions {
         rate_hz,
         max_gap_frames: max_gap,
-        correspond: primas_recon::CorrespondOptions { threads, ..primas_recon::CorrespondOptions::for_noise(s) },
+        correspond: primas_recon::CorrespondOptions {
+            threads,
+            min_views,
+            ..primas_recon::CorrespondOptions::for_noise(s)
+        },
         ..Default::default()
     };
+    options.correspond.validate(&cams).map_err(value_error)?;
     let rec = py.detach(|| primas_recon::reconstruct(&cams, &seq, options));
     let tracks = rec.track_ids.len();
     let mut points = Vec::with_capacity(seq.len() * tracks * 3);

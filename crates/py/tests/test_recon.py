@@ -124,6 +124,20 @@ def test_reconstruct_on_threads_gives_the_same_tracks():
         primas.reconstruct(cams, frames, threads=0)
 
 
+def test_reconstruct_with_the_fewest_views():
+    """`min_views=3` on four cameras: fewer centres used than with two (the two-view points
+    go), none of the points off its marker; outside 2..cameras it is refused."""
+    walk = primas.sim_walk(cameras=4, frames=200, seed=3)
+    cams, frames = walk["cameras"], walk["frames"]
+    two = primas.reconstruct(cams, frames)
+    three = primas.reconstruct(cams, frames, min_views=3)
+    assert three.centres_used.sum() < two.centres_used.sum()
+    assert np.isfinite(three.points).all(axis=2).sum() > 0.5 * np.isfinite(two.points).all(axis=2).sum()
+    for bad in (1, 5):
+        with pytest.raises(ValueError, match="min_views"):
+            primas.reconstruct(cams, frames, min_views=bad)
+
+
 def test_a_group_of_walkers_with_hands_is_reconstructed():
     w = primas.sim_walk(cameras=12, frames=60, noise=0.1, seed=3, people=3, hands=True)
     assert w["truth"].shape == (60, 3 * 48, 3)

@@ -321,11 +321,14 @@ def reconstruct(
     sigma: Optional[float] = None,
     max_gap: int = 10,
     threads: int = 1,
+    min_views: int = 2,
 ) -> Reconstruction:
     """Correspondence, triangulation and tracking of unlabeled centres.
 
     ``frames[f][c]`` is camera c's (n, 2) array of centres in frame f. ``threads`` > 1 runs
     each frame of 1,000 centres or more on that many threads: the same tracks, bit for bit.
+    ``min_views``: the fewest cameras a point is seen by (a rig's "minimum cameras"); below 2
+    or above the cameras is a ``ValueError``.
     """
 
 def sim_walk(
