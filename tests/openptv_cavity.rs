@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector2;
 use primas_calib::DistortionModel;
+use primas_calib::formats::openptv_calibration::read_calibration_project;
 use primas_calib::formats::openptv_points::{CorrespondedPoint, Target, read_rt_is, read_targets};
 use primas_calib::formats::read_cameras;
 use primas_calib::plate::{PlateObservation, PlateOptions, refine_body};
@@ -299,61 +300,35 @@ fn calibration_body_refines_with_distortion_through_the_tank() {
 #[test]
 fn calibration_body_identified_from_four_clicked_points() {
     let Some(sequence) = sequence() else { return };
-    let project = sequence.join("../calibration");
-    let shipped = read_cameras(&project.join("parameters/ptv.par"), None).expect("cameras").cameras;
-    let numbers = |file: &str| -> Vec<Vec<f64>> {
-        std::fs::read_to_string(project.join(file))
-            .expect(file)
-            .lines()
-            .filter(|l| !l.trim().is_empty())
-            .map(|l| l.split_whitespace().map(|t| t.parse().expect("number")).collect())
-            .collect()
-    };
-    let body: Vec<Vec3> =
-        numbers("cal/target_on_a_side.txt").iter().map(|v| Vec3::new(v[1], v[2], v[3]) / 1000.0).collect();
-    let clicked: Vec<Vector2<f64>> = numbers("man_ori.dat").iter().map(|v| Vector2::new(v[0], v[1])).collect();
-    let ids: Vec<usize> = numbers("parameters/man_ori.par").iter().map(|v| v[0] as usize - 1).collect();
+    let project = read_calibration_project(&sequence.join("../calibration")).expect("the calibration project");
+    assert_eq!((project.body.len(), project.views.len()), (73, 4));
     for hold_focal in [true, false] {
         let mut fixed_interior = [false; primas_calib::camera::INTERIOR_LEN];
         fixed_interior[..4].copy_from_slice(&[hold_focal; 4]);
         let options =
             PlateOptions { distortion: DistortionModel::BrownConrady, fixed_interior, ..PlateOptions::default() };
-        for c in 0..4 {
+        for (c, view) in project.views.iter().enumerate() {
             // Nothing of the shipped orientation: the nominal interior, the window, any exterior.
-            let mut nominal = shipped[c].clone();
+            let shipped = &view.camera;
+            let mut nominal = shipped.clone();
             nominal.interior = primas_calib::Interior::pinhole(70.0 / 0.012, 70.0 / 0.012, 640.0, 512.0);
             nominal.exterior = primas_calib::Exterior::from_rvec_tvec([0.0; 3], [0.0, 0.0, 1.0]);
-            let four: Vec<Vec3> = ids[4 * c..4 * c + 4].iter().map(|&i| body[i]).collect();
-            let mut camera = primas_calib::plate::resect(&nominal, &four, &clicked[4 * c..4 * c + 4]).expect("resects");
-            let blobs: Vec<Vector2<f64>> = read_targets(&project.join(format!("cal/cam{}.tif_targets", c + 1)))
+            let blobs: Vec<Vector2<f64>> = read_targets(&PathBuf::from(format!("{}_targets", view.image.display())))
                 .expect("targets")
                 .iter()
                 .map(|t| Vector2::new(t.x, t.y))
                 .collect();
-            let mut matched = Vec::new();
-            for gate in [15.0, 3.0] {
-                matched = body
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(marker, x)| {
-                        let q = camera.project(x)?;
-                        let p =
-                            *blobs.iter().min_by(|a, b| (*a - q).norm_squared().total_cmp(&(*b - q).norm_squared()))?;
-                        ((p - q).norm() < gate).then_some(PlateObservation { camera: 0, pose: 0, marker, pixel: p })
-                    })
-                    .collect();
-                camera = refine_body(&body, &matched, std::slice::from_ref(&camera), &options)
-                    .expect("converges")
-                    .cameras[0]
-                    .clone();
-            }
+            let (cal, matched) =
+                primas_calib::plate::calibrate_from_clicked(&nominal, &project.body, &view.clicked, &blobs, &options)
+                    .expect("calibrates");
+            let camera = &cal.cameras[0];
             let rms = (matched
                 .iter()
-                .map(|o| (camera.project(&body[o.marker]).expect("visible") - o.pixel).norm_squared())
+                .map(|o| (camera.project(&project.body[o.marker]).expect("visible") - o.pixel).norm_squared())
                 .sum::<f64>()
                 / matched.len() as f64)
                 .sqrt();
-            let apart = (camera.exterior.centre() - shipped[c].exterior.centre()).norm() * 1000.0;
+            let apart = (camera.exterior.centre() - shipped.exterior.centre()).norm() * 1000.0;
             println!(
                 "test_cavity cam{} from 4 clicked points ({}): {} of 73 body points, RMS {rms:.2} px, \
                  centre {apart:.1} mm from the shipped .ori's, fx {:.0} px",

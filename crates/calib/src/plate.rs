@@ -674,6 +674,67 @@ pub fn resect(camera: &Camera, body: &[Vec3], pixels: &[Vector2<f64>]) -> Result
     Ok(out)
 }
 
+/// The gates, px, within which a body point's projection takes its nearest detection in
+/// [`calibrate_from_clicked`]: wide enough for a resection from four clicks with a nominal
+/// interior, then tight once the camera is refined on what the wide gate found.
+pub const BODY_GATES_PX: [f64; 2] = [15.0, 3.0];
+
+/// One camera from one view of a 3-D calibration body, as OpenPTV calibrates: resected from
+/// four or more clicked body points (`clicked`: body index and pixel; no starting exterior),
+/// then each body point's nearest detection among `blobs` within [`BODY_GATES_PX`] of its
+/// projection taken, and the camera refined on them ([`refine_body`] with `options`), once a
+/// gate. Returns the camera's calibration and the observations it was refined on.
+///
+/// # Errors
+/// Too few clicked points, a resection or refinement that fails, or fewer than six body
+/// points found (a camera has six degrees of freedom).
+pub fn calibrate_from_clicked(
+    start: &Camera,
+    body: &[Vec3],
+    clicked: &[(usize, Vector2<f64>)],
+    blobs: &[Vector2<f64>],
+    options: &PlateOptions,
+) -> Result<(PlateCalibration, Vec<PlateObservation>), PlateError> {
+    if let Some(&(k, _)) = clicked.iter().find(|(k, _)| *k >= body.len()) {
+        return Err(PlateError::BadObservation {
+            index: k,
+            problem: format!("clicked point {k} is not one of the body's {} points", body.len()),
+        });
+    }
+    let points: Vec<Vec3> = clicked.iter().map(|&(k, _)| body[k]).collect();
+    let pixels: Vec<Vector2<f64>> = clicked.iter().map(|&(_, p)| p).collect();
+    // The body's points found near their projections through `camera`, and the camera
+    // refined on them.
+    let refined_at = |camera: &Camera, gate: f64| {
+        let matched: Vec<PlateObservation> = body
+            .iter()
+            .enumerate()
+            .filter_map(|(marker, x)| {
+                let q = camera.project(x)?;
+                let p = *blobs.iter().min_by(|a, b| (*a - q).norm_squared().total_cmp(&(*b - q).norm_squared()))?;
+                ((p - q).norm() < gate).then_some(PlateObservation { camera: 0, pose: 0, marker, pixel: p })
+            })
+            .collect();
+        if matched.len() < 6 {
+            return Err(PlateError::BadObservation {
+                index: matched.len(),
+                problem: format!(
+                    "{} of the body's {} points found within {gate} px of their projection: six or more are needed \
+                     (are the clicked points right?)",
+                    matched.len(),
+                    body.len()
+                ),
+            });
+        }
+        Ok((refine_body(body, &matched, std::slice::from_ref(camera), options)?, matched))
+    };
+    let mut found = refined_at(&resect(start, &points, &pixels)?, BODY_GATES_PX[0])?;
+    for &gate in &BODY_GATES_PX[1..] {
+        found = refined_at(&found.0.cameras[0], gate)?;
+    }
+    Ok(found)
+}
+
 /// Cameras that are to have OpenCV's fisheye model and do not yet: the equidistant model,
 /// and at the linear start its `k1, k2` by linear least squares as Zhang's radial start
 /// (`θ_d − θ = k1 θ³ + k2 θ⁵`, `θ` the angle of the start's pinhole ray, `θ_d` the observed

@@ -21,6 +21,10 @@ pub enum Method {
     Wand,
     /// One marker moved through the volume; interiors from --interior; scale left free.
     SingleMarker,
+    /// A 3-D calibration body seen once by each camera, as an OpenPTV calibration project
+    /// holds it: the four points clicked in each camera (`man_ori`) as the start, the body's
+    /// points found among the calibration images' detections (`<image>_targets`).
+    Body,
 }
 
 /// The calibration's settings.
@@ -128,6 +132,7 @@ pub fn calibrate(log: &Log, settings: &CalibrateSettings) -> Result<Calibrated> 
     match settings.method {
         Method::Plate => plate(log, settings, cameras, &sizes),
         Method::Wand | Method::SingleMarker => stick(log, settings, cameras),
+        Method::Body => bail!("--method body takes an OpenPTV calibration project, not a recording"),
     }
 }
 
@@ -351,6 +356,102 @@ fn stick(log: &Log, settings: &CalibrateSettings, cameras: usize) -> Result<Cali
         points,
         notes,
     })
+}
+
+/// Each camera of an OpenPTV calibration project (`project`: its folder, its `parameters/` or
+/// a file in it) from one view of its body: resected from its four clicked points from the
+/// `.ori`'s interior and the window (its exterior is not used), the body's points found among
+/// the calibration image's detections (`<image>_targets`) and the camera refined on them
+/// ([`primas_calib::plate::calibrate_from_clicked`]), with Brown's terms. What is refined:
+/// `orient.par`'s flags, unless `--refine` names the interior parameters or
+/// `--refine-interior` frees them all; the window's position with its `interfflag` or
+/// `--refine-window`.
+pub fn openptv_body(project: &Path, settings: &CalibrateSettings) -> Result<Calibrated> {
+    use primas_calib::formats::openptv_calibration::read_calibration_project;
+    let p = read_calibration_project(project)?;
+    let mut notes = p.notes.clone();
+    let fixed_interior = match (&settings.refine_only, settings.refine_interior) {
+        (Some(only), _) => {
+            let mut fixed = [true; primas_calib::camera::INTERIOR_LEN];
+            for &k in only {
+                fixed[k] = false;
+            }
+            fixed
+        }
+        (None, true) => [false; primas_calib::camera::INTERIOR_LEN],
+        (None, false) => {
+            notes.extend(p.orient.notes.iter().map(|n| format!("orient.par: {n}")));
+            p.orient.fixed_interior
+        }
+    };
+    let free: Vec<&str> = primas_calib::camera::INTERIOR_NAMES
+        .iter()
+        .zip(&fixed_interior)
+        .filter(|&(_, &fixed)| !fixed)
+        .map(|(n, _)| *n)
+        .collect();
+    let refine_window = settings.refine_window || p.orient.refine_window;
+    notes.push(format!(
+        "refined: the exteriors{}{}",
+        if free.is_empty() { String::new() } else { format!(", {}", free.join(" ")) },
+        if refine_window { ", the windows' positions" } else { "" }
+    ));
+    let mut options = PlateOptions {
+        distortion: primas_calib::DistortionModel::BrownConrady,
+        fixed_interior,
+        refine_window,
+        ..PlateOptions::default()
+    };
+    options.solve.max_iterations = settings.max_iterations;
+    let n = p.views.len();
+    let mut out = Calibrated {
+        cameras: Vec::with_capacity(n),
+        rms_px: Vec::with_capacity(n),
+        std: Vec::with_capacity(n),
+        frames_used: 1,
+        frames_dropped: 0,
+        iterations: 0,
+        converged: true,
+        residuals: Vec::with_capacity(n),
+        observed: Vec::with_capacity(n),
+        points: p.body.clone(),
+        notes,
+    };
+    for (c, view) in p.views.iter().enumerate() {
+        let detections = PathBuf::from(format!("{}_targets", view.image.display()));
+        if !detections.is_file() {
+            bail!(
+                "camera {c}: {} is missing: the calibration image's detections, which OpenPTV writes when it \
+                 detects the image's targets",
+                detections.display()
+            );
+        }
+        let blobs: Vec<Vector2<f64>> = primas_calib::formats::openptv_points::read_targets(&detections)?
+            .iter()
+            .map(|t| Vector2::new(t.x, t.y))
+            .collect();
+        let (cal, matched) =
+            primas_calib::plate::calibrate_from_clicked(&view.camera, &p.body, &view.clicked, &blobs, &options)
+                .map_err(|e| anyhow::anyhow!("camera {c} ({}): {e}", view.camera.name))?;
+        let camera = cal.cameras[0].clone();
+        let (residuals, observed): (Vec<_>, Vec<_>) =
+            matched.iter().filter_map(|o| camera.project(&p.body[o.marker]).map(|q| (o.pixel - q, o.pixel))).unzip();
+        out.notes.push(format!(
+            "{}: {} of the body's {} points found among {} detections",
+            camera.name,
+            matched.len(),
+            p.body.len(),
+            blobs.len()
+        ));
+        out.iterations = out.iterations.max(cal.report.iterations.len());
+        out.converged &= cal.report.converged;
+        out.rms_px.push(cal.rms_px[0]);
+        out.std.push(cal.std[0].clone());
+        out.residuals.push(residuals);
+        out.observed.push(observed);
+        out.cameras.push(camera);
+    }
+    Ok(out)
 }
 
 impl Calibrated {

@@ -313,9 +313,11 @@ enum Command {
         no_annotations: bool,
     },
     /// Calibrate the cameras from a recording of a plate, a wand or a single marker (or from
-    /// points digitized in DLTdv or Argus: a .csv with --interior giving the image sizes).
+    /// points digitized in DLTdv or Argus: a .csv with --interior giving the image sizes), or
+    /// from an OpenPTV calibration project's body (`--method body`: the project's folder).
     ///
     /// Example: `primas calibrate plate.mcap --method plate --out cameras.json --report report/`;
+    /// `primas calibrate calibration/ --method body --out cameras.json`;
     /// `primas calibrate wand.mcap --method wand --wand 0,0.2,0.5 --interior cameras.json --out wand.json`;
     /// `primas calibrate wand_xypts.csv --method wand --wand 0,0.5 --interior profile.txt --refine fx,fy --out wand.json`
     Calibrate {
@@ -993,25 +995,6 @@ fn run(cli: Cli) -> Result<()> {
                 .map(|v| v.trim().parse::<f64>().with_context(|| format!("--wand {wand:?}: {v:?} is not a number")))
                 .collect::<Result<_>>()?;
             let interior = interior.map(|p| load_any_cameras(&p)).transpose()?;
-            let digitized = recording.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-            let log = if digitized {
-                let Some(cams) = &interior else {
-                    bail!(
-                        "{}: digitized points need --interior (a camera file or profile with each camera's image size)",
-                        recording.display()
-                    )
-                };
-                primas_host::import::read_points_csv(&recording, cams, rate)?
-            } else {
-                primas_host::log::read_log(&recording)?
-            };
-            if let Some(t) = &log.truncated {
-                eprintln!(
-                    "warning: {} is truncated ({t}); using its {} whole frames",
-                    recording.display(),
-                    log.frames.len()
-                );
-            }
             let settings = CalibrateSettings {
                 method,
                 plate: (rows, cols, spacing),
@@ -1028,7 +1011,11 @@ fn run(cli: Cli) -> Result<()> {
                 refine_window,
                 refine_object_index,
             };
-            let cal = primas_host::calibrate::calibrate(&log, &settings)?;
+            let cal = if method == primas_host::calibrate::Method::Body {
+                primas_host::calibrate::openptv_body(&recording, &settings)?
+            } else {
+                calibrate_recording(&recording, rate, &settings)?
+            };
             print!("{}", cal.describe(method));
             if let Some(dir) = report {
                 let page = cal.write_report(&dir, method, &recording)?;
@@ -1326,6 +1313,30 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `calibrate` on a recording (or DLTdv/Argus points with `--interior`).
+fn calibrate_recording(
+    recording: &std::path::Path,
+    rate: f64,
+    settings: &CalibrateSettings,
+) -> Result<primas_host::calibrate::Calibrated> {
+    let digitized = recording.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    let log = if digitized {
+        let Some(cams) = &settings.interior else {
+            bail!(
+                "{}: digitized points need --interior (a camera file or profile with each camera's image size)",
+                recording.display()
+            )
+        };
+        primas_host::import::read_points_csv(recording, cams, rate)?
+    } else {
+        primas_host::log::read_log(recording)?
+    };
+    if let Some(t) = &log.truncated {
+        eprintln!("warning: {} is truncated ({t}); using its {} whole frames", recording.display(), log.frames.len());
+    }
+    primas_host::calibrate::calibrate(&log, settings)
 }
 
 /// A camera file of any format primas reads, its notes on stderr.

@@ -343,3 +343,60 @@ fn openptv_project_settings_drive_the_particle_search() {
         .expect("runs");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("criteria.par"));
 }
+
+/// `calibrate --method body` on test_cavity's calibration project: each camera from its four
+/// clicked points (the `.ori`'s interior and the window, not its exterior), the body's points
+/// found among OpenPTV's detections of the calibration images; refining what `orient.par`
+/// frees (the exteriors alone) lands within millimetres of the shipped `.ori` and fits the
+/// detections better than it (OpenPTV's own residuals on them: 1.22 / 3.11 / 1.63 / 1.23 px).
+/// `--refine` frees interior parameters; a project without the detections is named.
+#[test]
+fn an_openptv_calibration_project_calibrates_from_its_clicked_points() {
+    let Some(seq) = sequence() else { return };
+    let project = seq.join("../calibration");
+    let dir = scratch::Scratch::new(&format!("primas-openptv-body-{}", std::process::id()));
+    let shipped =
+        primas_calib::formats::read_cameras(&project.join("parameters/ptv.par"), None).expect("ptv.par").cameras;
+    let calibrate = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["calibrate", project.to_str().unwrap(), "--method", "body", "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        let text = primas(&args);
+        println!("{text}");
+        (text, primas_calib::load_cameras(out).expect("written cameras"))
+    };
+    let (text, cameras) = calibrate(&dir.join("body.json"), &[]);
+    assert!(text.contains("refined: the exteriors\n"), "{text}");
+    for (c, (ours, theirs)) in cameras.iter().zip(&shipped).enumerate() {
+        let apart = (ours.exterior.centre() - theirs.exterior.centre()).norm();
+        let rms = ours.residual_rms_px.expect("rms");
+        assert!(apart < 0.01 && rms < [1.22, 3.11, 1.63, 1.23][c], "cam{}: {apart} m, {rms} px", c + 1);
+        assert_eq!(ours.interior.fx, theirs.interior.fx, "orient.par holds cc");
+        assert_eq!(ours.window, theirs.window);
+    }
+    let (text, freed) = calibrate(&dir.join("freed.json"), &["--refine", "k1,k2,p1,p2"]);
+    assert!(text.contains("refined: the exteriors, k1 k2 p1 p2"), "{text}");
+    for (c, (free, held)) in freed.iter().zip(&cameras).enumerate() {
+        assert!(free.residual_rms_px <= held.residual_rms_px, "cam{}", c + 1);
+        assert_ne!(free.interior.distortion.k1, 0.0);
+    }
+    // Without the calibration images' detections.
+    let bare = dir.join("bare");
+    for sub in ["parameters", "cal"] {
+        std::fs::create_dir_all(bare.join(sub)).expect("dir");
+        for entry in std::fs::read_dir(project.join(sub)).expect("folder") {
+            let path = entry.expect("entry").path();
+            let name = path.file_name().expect("name").to_string_lossy().to_string();
+            let image = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("tif"));
+            if !name.ends_with("_targets") && !image {
+                std::fs::copy(&path, bare.join(sub).join(&name)).expect("copy");
+            }
+        }
+    }
+    std::fs::copy(project.join("man_ori.dat"), bare.join("man_ori.dat")).expect("copy");
+    let out = Command::new(env!("CARGO_BIN_EXE_primas"))
+        .args(["calibrate", bare.to_str().unwrap(), "--method", "body", "--out", dir.join("x.json").to_str().unwrap()])
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("cam1.tif_targets is missing"), "{err}");
+}

@@ -25,6 +25,7 @@ mod anipose;
 mod dlt;
 mod opencv;
 mod openptv;
+pub mod openptv_calibration;
 pub mod openptv_parameters;
 pub mod openptv_points;
 mod qualisys;
