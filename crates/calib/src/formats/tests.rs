@@ -638,3 +638,62 @@ fn damaged_files_never_panic() {
         std::fs::write(&file, &good).expect("restored");
     }
 }
+
+/// test_cavity's calibration project read as its calibration reads it (73 body points, four
+/// clicked a camera, `orient.par`'s flags); damaged files named by file and line.
+#[test]
+fn openptv_calibration_project_read_and_its_damage_named() {
+    use super::openptv_calibration::{read_calibration_project, read_orient};
+    let Some(source) = shared("openptv-test-cavity/calibration") else { return };
+    let project = read_calibration_project(&source).expect("the project");
+    assert_eq!((project.body.len(), project.views.len()), (73, 4));
+    assert_eq!(project.views[0].clicked.len(), 4);
+    // man_ori.par's first point is 2 (1-based): body index 1.
+    assert_eq!(project.views[0].clicked[0].0, 1);
+    assert!(project.orient.fixed_interior.iter().all(|&f| f) && !project.orient.refine_window);
+    // A copy to damage: parameters/, cal/ (without the images) and man_ori.dat.
+    let copy = scratch("openptv-calibration-project");
+    for sub in ["parameters", "cal"] {
+        std::fs::create_dir_all(copy.join(sub)).expect("dir");
+        for entry in std::fs::read_dir(source.join(sub)).expect("folder") {
+            let path = entry.expect("entry").path();
+            if !path.extension().is_some_and(|e| e.eq_ignore_ascii_case("tif")) {
+                std::fs::copy(&path, copy.join(sub).join(path.file_name().expect("name"))).expect("copy");
+            }
+        }
+    }
+    std::fs::copy(source.join("man_ori.dat"), copy.join("man_ori.dat")).expect("copy");
+    let damaged = |file: &str, text: &str| {
+        let path = copy.join(file);
+        let before = std::fs::read_to_string(&path).expect("file");
+        std::fs::write(&path, text).expect("write");
+        let e = read_calibration_project(&copy).expect_err("damaged").to_string();
+        std::fs::write(&path, before).expect("restore");
+        e
+    };
+    let e = damaged("parameters/man_ori.par", "2\n3\n71\n99\n");
+    assert!(e.contains("man_ori.par") && e.contains("16 expected"), "{e}");
+    let e = damaged("parameters/man_ori.par", &"2\n3\n71\n99\n".repeat(4));
+    assert!(e.contains("line 4") && e.contains("point 99 is not one of the body's 73"), "{e}");
+    let e = damaged("man_ori.dat", "1 2\n");
+    assert!(e.contains("man_ori.dat"), "{e}");
+    let e = damaged("parameters/orient.par", "0\n1\nx\n");
+    assert!(e.contains("orient.par") && e.contains("12 expected"), "{e}");
+    let e = damaged("cal/target_on_a_side.txt", "1 0 0 0\n2 0 0\n");
+    assert!(e.contains("target_on_a_side.txt") && e.contains("line 2 (Z)"), "{e}");
+    // orient.par's flags as primas' parameters: cc both focal lengths, OpenPTV's p1 primas' p2.
+    let orient = copy.join("parameters/orient.par");
+    std::fs::write(&orient, "0\n1\n0\n0\n1\n0\n0\n1\n0\n1\n0\n1\n").expect("write");
+    let flags = read_orient(&orient).expect("flags");
+    let free: Vec<&str> = crate::camera::INTERIOR_NAMES
+        .iter()
+        .zip(&flags.fixed_interior)
+        .filter(|&(_, &fixed)| !fixed)
+        .map(|(n, _)| *n)
+        .collect();
+    assert_eq!(free, ["fx", "fy", "k1", "p2"]);
+    assert!(flags.refine_window && !flags.notes.is_empty());
+    std::fs::remove_file(&orient).expect("remove");
+    let project = read_calibration_project(&copy).expect("without orient.par");
+    assert!(project.notes.iter().any(|n| n.contains("orient.par")), "{:?}", project.notes);
+}
