@@ -41,6 +41,8 @@ from timing import best_of  # noqa: E402
 
 SEQUENCE = Path(__file__).resolve().parents[2] / "shared" / "data" / "openptv-test-cavity" / "sequence"
 FRAMES = [10001, 10002, 10003, 10004]
+# OpenPTV's pixel coordinates count from the first pixel's corner, primas' from its centre.
+OPENPTV_PIXEL_OFFSET = 0.5
 
 
 def main():
@@ -85,10 +87,14 @@ def main():
     all_pixels, all_views = [], []
     for frame in FRAMES:
         rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1) for c in range(4)]
-        pixels = [np.ascontiguousarray(r[:, 1:3]) for r in rows]
+        # primas counts pixels from the first pixel's centre, OpenPTV from its corner.
+        pixels = [np.ascontiguousarray(r[:, 1:3] - OPENPTV_PIXEL_OFFSET) for r in rows]
         # Each target's n, nx, ny, sumg: OpenPTV ranks its candidates by them.
         blobs = [np.ascontiguousarray(r[:, 3:7]) for r in rows]
-        flat = [distorted_to_flat(convert_arr_pixel_to_metric(pixels[c], control), cals[c]) for c in range(4)]
+        flat = [
+            distorted_to_flat(convert_arr_pixel_to_metric(pixels[c] + OPENPTV_PIXEL_OFFSET, control), cals[c])
+            for c in range(4)
+        ]
         stored = np.loadtxt(SEQUENCE / "res_orig" / f"rt_is.{frame}", skiprows=1)[:, 4:8].astype(int)
         stored_rows = {tuple(r) for r in stored}
 
@@ -286,7 +292,7 @@ def two_cameras(cameras, cals, volume, eps_px, box):
                 finally:
                     os.chdir(here)
                 rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{frame}_targets", skiprows=1) for c in (a, b)]
-                pixels = [np.ascontiguousarray(r[:, 1:3]) for r in rows]
+                pixels = [np.ascontiguousarray(r[:, 1:3] - OPENPTV_PIXEL_OFFSET) for r in rows]
                 matched = [MatchedCoords(images[k], control, [cals[a], cals[b]][k]) for k in range(2)]
                 _, corresp, _ = correspondences(images, matched, [cals[a], cals[b]], volume, control)
                 theirs = np.concatenate([np.asarray(c).T for c in corresp], axis=0)

@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector2;
 use primas_calib::DistortionModel;
 use primas_calib::formats::openptv_calibration::read_calibration_project;
-use primas_calib::formats::openptv_points::{CorrespondedPoint, Target, read_rt_is, read_targets};
+use primas_calib::formats::openptv_points::{
+    CorrespondedPoint, OPENPTV_PIXEL_OFFSET, Target, read_rt_is, read_targets,
+};
 use primas_calib::formats::read_cameras;
 use primas_calib::plate::{PlateObservation, PlateOptions, refine_body};
 use primas_calib::{Camera, Vec3};
@@ -232,7 +234,9 @@ fn calibration_body_refines_with_distortion_through_the_tank() {
         body[marker] = Vec3::new(number(2), number(3), number(4)) / 1000.0;
         if !v[7].is_empty() {
             let camera = v[0].parse::<usize>().expect("camera") - 1;
-            observations.push(PlateObservation { camera, pose: 0, marker, pixel: Vector2::new(number(7), number(8)) });
+            // optv's pixels count from the first pixel's corner.
+            let pixel = Vector2::new(number(7), number(8)).add_scalar(-OPENPTV_PIXEL_OFFSET);
+            observations.push(PlateObservation { camera, pose: 0, marker, pixel });
         }
     }
     let rms = |cams: &[Camera], observations: &[PlateObservation], c: usize| {

@@ -34,6 +34,10 @@ def rig():
     return cams
 
 
+# OpenPTV counts pixels from the first pixel's corner, primas (as OpenCV) from its centre:
+# OpenPTV's pixel coordinates are primas' + 0.5.
+OPENPTV_PIXEL_OFFSET = 0.5
+
 POINTS = np.array([[0.7 * np.sin(k * 0.37), 0.6 * np.cos(k * 0.91), 0.2 + 0.03 * k] for k in range(50)])
 
 
@@ -193,7 +197,8 @@ def test_openptv_cameras_project_as_optv_does():
         ori = project / "cal" / f"cam{i + 1}.tif.ori"
         cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
         theirs = transforms.convert_arr_metric_to_pixel(imgcoord.image_coordinates(body, cal, water), control)
-        mine = camera.project(body / 1000.0)
+        # OpenPTV counts pixels from the first pixel's corner, primas from its centre.
+        mine = camera.project(body / 1000.0) + OPENPTV_PIXEL_OFFSET
         assert np.abs(mine - theirs).max() < 1e-3, f"cam{i + 1}"
 
         def straight(points):
@@ -207,20 +212,22 @@ def test_openptv_cameras_project_as_optv_does():
 
 
 def centred_rig():
-    """The rig with its principal points at the sensor centre and one pixel aspect: what an
-    OpenPTV project holds exactly (OpenPTV distorts about the sensor centre; ptv.par has one
-    pixel size for all cameras)."""
+    """The rig with its principal points at the sensor centre (639.5, 511.5: pixel centres at
+    whole numbers) and one pixel aspect: what an OpenPTV project holds exactly (OpenPTV
+    distorts about the sensor centre; ptv.par has one pixel size for all cameras)."""
     cams = []
     for cam in rig():
         k = cam.K.copy()
-        k[0, 2], k[1, 2] = 640.0, 512.0
+        k[0, 2], k[1, 2] = 639.5, 511.5
         k[1, 1] = 0.999 * k[0, 0]
         cams.append(primas.Camera(1280, 1024, k, cam.dist, cam.rvec, cam.tvec, name=cam.name))
     return cams
 
 
 def optv_project(project, index, points_mm, cameras):
-    """optv's pixels of points (mm) through camera `index` of an OpenPTV project (skips without optv)."""
+    """optv's pixels of points (mm) through camera `index` of an OpenPTV project, in primas'
+    convention (optv counts from the first pixel's corner: its pixels less
+    OPENPTV_PIXEL_OFFSET); skips without optv."""
     optv = pytest.importorskip("optv.calibration")
     imgcoord = pytest.importorskip("optv.imgcoord")
     transforms = pytest.importorskip("optv.transforms")
@@ -231,7 +238,7 @@ def optv_project(project, index, points_mm, cameras):
     ori = project / "cal" / f"cam{index + 1}.tif.ori"
     cal.from_file(str(ori), str(ori.with_suffix(".addpar")))
     metric = imgcoord.image_coordinates(points_mm, cal, control.get_multimedia_params())
-    return transforms.convert_arr_metric_to_pixel(metric, control)
+    return transforms.convert_arr_metric_to_pixel(metric, control) - OPENPTV_PIXEL_OFFSET
 
 
 def test_openptv_projects_primas_writes_are_read_by_optv(tmp_path):

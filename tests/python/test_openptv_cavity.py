@@ -15,8 +15,14 @@ SEQUENCE = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "op
 FRAMES = [10001, 10002, 10003, 10004]
 
 
+# OpenPTV counts pixels from the first pixel's corner, primas from its centre: OpenPTV's
+# pixel coordinates are primas' + 0.5 (primas.read_targets and load_cameras convert).
+OPENPTV_PIXEL_OFFSET = 0.5
+
+
 def targets(path):
-    return np.ascontiguousarray(np.loadtxt(path, skiprows=1, ndmin=2)[:, 1:3])
+    """A `_targets` file's centres in primas' pixels, as numpy reads the file."""
+    return np.ascontiguousarray(np.loadtxt(path, skiprows=1, ndmin=2)[:, 1:3]) - OPENPTV_PIXEL_OFFSET
 
 
 def test_triangulation_through_the_tank_equals_optv():
@@ -49,7 +55,8 @@ def test_triangulation_through_the_tank_equals_optv():
         ours_in = np.full((4, len(stored), 2), np.nan)
         theirs_in = np.full((len(stored), 4, 2), -1e10)
         for c in range(4):
-            flat = transforms.distorted_to_flat(transforms.convert_arr_pixel_to_metric(pixels[c], control), cals[c])
+            optv_pixels = pixels[c] + OPENPTV_PIXEL_OFFSET
+            flat = transforms.distorted_to_flat(transforms.convert_arr_pixel_to_metric(optv_pixels, control), cals[c])
             seen = ids[:, c] >= 0
             ours_in[c, seen] = pixels[c][ids[seen, c]]
             theirs_in[seen, c] = flat[ids[seen, c]]
@@ -124,7 +131,7 @@ def test_correspondence_ranked_by_the_targets_as_openptv_ranks():
         warnings.simplefilter("ignore")
         cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
     rows = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets", skiprows=1) for c in range(4)]
-    centres = [r[:, 1:3] for r in rows]
+    centres = [r[:, 1:3] - OPENPTV_PIXEL_OFFSET for r in rows]
     blobs = [r[:, 3:7] for r in rows]
     stored = {tuple(r) for r in np.loadtxt(SEQUENCE / "res_orig" / "rt_is.10001", skiprows=1)[:, 4:8].astype(int)}
     volume = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
@@ -156,7 +163,7 @@ def test_a_recordings_frames_matched_several_at_a_time():
         warnings.simplefilter("ignore")
         cameras = primas.load_cameras(SEQUENCE / "parameters" / "ptv.par")
     rows = [[np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.{f}_targets", skiprows=1) for c in range(4)] for f in FRAMES]
-    frames = [[r[:, 1:3] for r in frame] for frame in rows] * 2
+    frames = [[r[:, 1:3] - OPENPTV_PIXEL_OFFSET for r in frame] for frame in rows] * 2
     blobs = [[r[:, 3:7] for r in frame] for frame in rows] * 2
     volume = [[-np.inf, -np.inf, -0.02], [np.inf, np.inf, 0.02]]
     for given in (None, blobs):
@@ -278,7 +285,8 @@ def test_openptv_files_read_and_written_from_python(tmp_path):
     table = [np.loadtxt(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets", skiprows=1) for c in range(4)]
     read = [primas.read_targets(SEQUENCE / "img_orig" / f"cam{c + 1}.10001_targets") for c in range(4)]
     for c, (pixels, blobs, rows) in enumerate(read):
-        assert np.array_equal(pixels, table[c][:, 1:3]) and np.array_equal(blobs, table[c][:, 3:7])
+        assert np.array_equal(pixels, table[c][:, 1:3] - OPENPTV_PIXEL_OFFSET)
+        assert np.array_equal(blobs, table[c][:, 3:7])
         assert np.array_equal(rows, table[c][:, 7].astype(np.int64))
     points_mm, targets_rt = primas.read_rt_is(SEQUENCE / "res_orig" / "rt_is.10001")
     stored = np.loadtxt(SEQUENCE / "res_orig" / "rt_is.10001", skiprows=1)

@@ -53,7 +53,8 @@ pub fn read_openptv_parameters(py: Python<'_>, path: PathBuf) -> PyResult<Bound<
 }
 
 /// Reads an OpenPTV `_targets` file (`cam1.10001_targets`): returns `(pixels (n, 2), blobs
-/// (n, 4), points (n,) int64)`: each target's centre, its pixels, width, height and summed
+/// (n, 4), points (n,) int64)`: each target's centre (in primas' pixels, the file's less 0.5:
+/// [`primas_calib::formats::openptv_points::OPENPTV_PIXEL_OFFSET`]), its pixels, width, height and summed
 /// grey value (what `correspond(blobs=...)` ranks by), and the row of the `rt_is` point it
 /// belongs to (−1: none), in the file's order.
 #[pyfunction]

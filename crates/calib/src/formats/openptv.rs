@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector2};
 
+use super::openptv_points::OPENPTV_PIXEL_OFFSET;
 use super::{checked, dimension, number};
 use crate::camera::{Camera, Distortion, Exterior, Interior, Vec3};
 use crate::file::CameraFileError;
@@ -291,6 +292,9 @@ fn one_camera(
             )
         }
     };
+    // OpenPTV's pixels count from the first pixel's corner, primas' from its centre.
+    let interior =
+        Interior { cx: interior.cx - OPENPTV_PIXEL_OFFSET, cy: interior.cy - OPENPTV_PIXEL_OFFSET, ..interior };
     let r = Matrix3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0)) * d.transpose();
     let rotation = nalgebra::Rotation3::from_matrix_unchecked(r);
     let name = path
@@ -379,7 +383,9 @@ pub(super) fn write(path: &Path, cameras: &[Camera], notes: &mut Vec<String>) ->
         ));
     }
     for c in cameras {
-        let sensor_centre = c.interior.distorted_normalised(&Vector2::new(f64::from(w) / 2.0, f64::from(h) / 2.0));
+        let sensor_centre = c.interior.distorted_normalised(
+            &Vector2::new(f64::from(w) / 2.0, f64::from(h) / 2.0).add_scalar(-OPENPTV_PIXEL_OFFSET),
+        );
         let apart = super::recentred_distortion_px(c, sensor_centre);
         if apart > 1e-9 {
             notes.push(format!(
@@ -435,8 +441,10 @@ fn camera_files(camera: &Camera, path: &Path) -> Result<(String, String), Camera
         ));
     }
     let cc = i.fy * py / cos_she;
-    let yh = (f64::from(camera.height) / 2.0 - i.cy) * py / cos_she;
-    let xh = (i.cx - f64::from(camera.width) / 2.0) * px + sin_she * yh;
+    // The principal point in OpenPTV's pixels, counted from the first pixel's corner.
+    let (cx, cy) = (i.cx + OPENPTV_PIXEL_OFFSET, i.cy + OPENPTV_PIXEL_OFFSET);
+    let yh = (f64::from(camera.height) / 2.0 - cy) * py / cos_she;
+    let xh = (cx - f64::from(camera.width) / 2.0) * px + sin_she * yh;
     let dist = i.distortion;
     let (k1, k2, k3) = (dist.k1 / cc.powi(2), dist.k2 / cc.powi(4), dist.k3 / cc.powi(6));
     let (p1, p2) = (dist.p2 / cc, -dist.p1 / cc);

@@ -142,7 +142,8 @@ pub fn read_calibration_project(path: &Path) -> Result<CalibrationProject, Camer
                         format!("point {id} is not one of the body's {} (numbered from 1)", body.len()),
                     )
                 })?;
-            let pixel = Vector2::new(field(&dat_path, &dat[k], 0, "x")?, field(&dat_path, &dat[k], 1, "y")?);
+            let pixel = Vector2::new(field(&dat_path, &dat[k], 0, "x")?, field(&dat_path, &dat[k], 1, "y")?)
+                .add_scalar(-super::openptv_points::OPENPTV_PIXEL_OFFSET);
             clicked.push((index, pixel));
         }
         views.push(CalibrationView { camera, image: folder.join(&cal[1 + 2 * c].1), clicked });

@@ -17,12 +17,19 @@ use super::number_named_by;
 use crate::camera::Vec3;
 use crate::file::{CameraFileError, write_atomically};
 
+/// How far OpenPTV's pixel coordinates are from primas': OpenPTV counts from the first
+/// pixel's corner, primas (as OpenCV) from its centre, so a pixel's centre is at `(i + 0.5, j +
+/// 0.5)` there and `(i, j)` here. Its files' pixels (`_targets`, `man_ori.dat`) and cameras
+/// (`.ori` + `ptv.par`) are moved by it as they are read and written, so that they meet
+/// primas' own detections and cameras without a half-pixel bias.
+pub const OPENPTV_PIXEL_OFFSET: f64 = 0.5;
+
 /// One detection of an OpenPTV `_targets` file.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Target {
     /// The target's number in the file (OpenPTV's `pnr`).
     pub number: i64,
-    /// Centre, pixels.
+    /// Centre, pixels, in primas' convention (the file's value − [`OPENPTV_PIXEL_OFFSET`]).
     pub x: f64,
     /// See `x`.
     pub y: f64,
@@ -102,8 +109,8 @@ pub fn targets(path: &Path, text: &str) -> Result<Vec<Target>, CameraFileError> 
             };
             Ok(Target {
                 number: whole(0)?,
-                x: value(1)?,
-                y: value(2)?,
+                x: value(1)? - OPENPTV_PIXEL_OFFSET,
+                y: value(2)? - OPENPTV_PIXEL_OFFSET,
                 pixels: count(3)?,
                 width: count(4)?,
                 height: count(5)?,
@@ -521,7 +528,8 @@ mod tests {
         );
         let t = read_targets(&p).expect("read");
         assert_eq!(t.len(), 2);
-        assert_eq!((t[0].x, t[0].y, t[0].pixels, t[0].point), (126.0498, 9.5295, 10, 671));
+        // OpenPTV counts pixels from the first one's corner, primas from its centre.
+        assert_eq!((t[0].x, t[0].y, t[0].pixels, t[0].point), (126.0498 - 0.5, 9.5295 - 0.5, 10, 671));
         let bad = scratch("cam1.2_targets", "1\n 0 1 2 -3 4 5 6 -1\n");
         let e = read_targets(&bad).expect_err("negative size");
         assert_eq!(e.field.as_deref(), Some("line 2, column 4"), "{e}");

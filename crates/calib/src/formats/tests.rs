@@ -130,12 +130,13 @@ fn skewed_cameras_keep_their_skew_where_the_format_holds_one() {
     assert!(d < 1e-9, "DLT: {d:e} px");
     assert!((back.cameras[2].interior.skew - 3.1).abs() < 1e-9, "{}", back.cameras[2].interior.skew);
     // OpenPTV's shear: one pixel aspect (ptv.par has one pitch), principal points at the
-    // sensor centre (OpenPTV distorts about it).
+    // sensor centre (OpenPTV distorts about it; pixel centres at whole numbers, so the
+    // centre of 1280 × 1024 is 639.5, 511.5).
     let mut cameras = rig();
     for (c, skew) in cameras.iter_mut().zip([0.8, -2.5, 3.1]) {
         c.interior.skew = skew;
         c.interior.fy = 0.999 * c.interior.fx * (1.0 - (skew / c.interior.fx).powi(2)).sqrt();
-        (c.interior.cx, c.interior.cy) = (640.0, 512.0);
+        (c.interior.cx, c.interior.cy) = (639.5, 511.5);
     }
     let path = scratch("openptv-skewed/parameters/ptv.par");
     write_cameras(&path, &cameras, CameraFormat::OpenPtv).expect("written");
@@ -261,7 +262,7 @@ fn openptv_projects_round_trip() {
     assert!(largest_disagreement_px(&moved, &again) < 1e-9);
     let path = scratch("openptv-straight/parameters/ptv.par");
     for c in &mut cameras {
-        (c.interior.cx, c.interior.cy) = (640.0, 512.0);
+        (c.interior.cx, c.interior.cy) = (639.5, 511.5);
     }
     let notes = write_cameras(&path, &cameras, CameraFormat::OpenPtv).expect("written");
     assert!(notes.iter().any(|n| n.contains("pixel pitch")), "{notes:?}");
@@ -470,7 +471,8 @@ fn openptv_test_cavity_imports_with_its_numbers() {
     let c = &imported.cameras;
     assert_eq!(c.len(), 4);
     assert_eq!((c[0].width, c[0].height), (1280, 1024));
-    assert!((c[0].interior.fx - 70.0 / 0.012).abs() < 1e-9 && (c[0].interior.cx - 640.0).abs() < 1e-12);
+    // xh = 0: the principal point at the sensor's centre, 639.5 px from the first pixel's centre.
+    assert!((c[0].interior.fx - 70.0 / 0.012).abs() < 1e-9 && (c[0].interior.cx - 639.5).abs() < 1e-12);
     assert!((c[0].exterior.centre() - Vec3::new(0.078_115_400_17, 0.015_923_517_39, -0.570_789_915_01)).norm() < 1e-14);
     assert!(imported.notes.iter().any(|n| n.contains("multimedia model is on")), "{:?}", imported.notes);
     let w = c[0].window.expect("a window");
@@ -506,7 +508,8 @@ fn openptv_projection_through_the_tank_equals_optv() {
         let number = |k: usize| v[k].parse::<f64>().expect("number");
         let camera = &cameras[v[0].parse::<usize>().expect("camera") - 1];
         let point = Vec3::new(number(2), number(3), number(4)) / 1000.0;
-        let ours = camera.project(&point).expect("visible");
+        // optv's pixels count from the first pixel's corner.
+        let ours = camera.project(&point).expect("visible").add_scalar(super::openptv_points::OPENPTV_PIXEL_OFFSET);
         worst = worst.max((ours.x - number(5)).abs().max((ours.y - number(6)).abs()));
         rows += 1;
     }

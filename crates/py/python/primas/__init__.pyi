@@ -248,8 +248,10 @@ def read_targets(
 ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Read an OpenPTV ``_targets`` file (its detections of one camera and frame).
 
-    Returns ``(pixels (n, 2), blobs (n, 4), points (n,) int64)``: each target's centre; its
-    pixels, width, height and summed grey value (OpenPTV's ``n nx ny sumg``, what
+    Returns ``(pixels (n, 2), blobs (n, 4), points (n,) int64)``: each target's centre, in
+    primas' pixels (the file's less 0.5: OpenPTV counts from the first pixel's corner, primas
+    from its centre, and ``load_cameras`` converts OpenPTV's cameras alike); its pixels,
+    width, height and summed grey value (OpenPTV's ``n nx ny sumg``, what
     ``correspond(blobs=...)`` ranks by); and the row of the ``rt_is`` point it belongs to
     (-1: none), in the file's order. A bad file raises ``ValueError`` naming the line.
     """
