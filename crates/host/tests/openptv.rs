@@ -349,7 +349,8 @@ fn openptv_project_settings_drive_the_particle_search() {
 /// found among OpenPTV's detections of the calibration images; refining what `orient.par`
 /// frees (the exteriors alone) lands within millimetres of the shipped `.ori` and fits the
 /// detections better than it (OpenPTV's own residuals on them: 1.22 / 3.11 / 1.63 / 1.23 px).
-/// `--refine` frees interior parameters; a project without the detections is named.
+/// `--refine` frees interior parameters. Without OpenPTV's detections the calibration images
+/// are detected as OpenPTV detects them (`targ_rec.par`); without either, both are named.
 #[test]
 fn an_openptv_calibration_project_calibrates_from_its_clicked_points() {
     let Some(seq) = sequence() else { return };
@@ -398,5 +399,20 @@ fn an_openptv_calibration_project_calibrates_from_its_clicked_points() {
         .output()
         .expect("runs");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("cam1.tif_targets is missing"), "{err}");
+    assert!(!out.status.success() && err.contains("cam1.tif_targets") && err.contains("nor the image"), "{err}");
+    // With the calibration images but not their detections: detected as OpenPTV detects them.
+    for c in 1..=4 {
+        let image = format!("cal/cam{c}.tif");
+        std::fs::copy(project.join(&image), bare.join(&image)).expect("copy");
+    }
+    let written = dir.join("detected.json");
+    let text = primas(&["calibrate", bare.to_str().unwrap(), "--method", "body", "--out", written.to_str().unwrap()]);
+    let detected = primas_calib::load_cameras(&written).expect("written cameras");
+    println!("{text}");
+    assert_eq!(text.matches("targets detected in").count(), 4, "{text}");
+    for (c, (ours, theirs)) in detected.iter().zip(&shipped).enumerate() {
+        let rms = ours.residual_rms_px.expect("rms");
+        let apart = (ours.exterior.centre() - theirs.exterior.centre()).norm();
+        assert!(apart < 0.01 && rms < [1.22, 3.11, 1.63, 1.23][c], "cam{}: {apart} m, {rms} px", c + 1);
+    }
 }
