@@ -18,11 +18,13 @@
 
 pub mod detect;
 pub mod grey;
+pub mod openptv;
 pub mod preprocess;
 pub mod source;
 
 pub use detect::{DetectOptions, Detected, DetectedMarker, Detector, Saturated, Threshold};
 pub use grey::{Channel, GreyImage, Pixels, read_image, write_image};
+pub use openptv::{TargetRecognition, recognise_targets};
 pub use preprocess::{Preprocess, Roi};
 pub use source::{FrameSource, SourceFrame, SourceInfo, open_source};
 

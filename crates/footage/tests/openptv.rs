@@ -9,8 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use primas_firmware_core::{CentreMethod, Connectivity};
-use primas_footage::{Channel, DetectOptions, Detector, Preprocess, Threshold, read_image};
+use primas_footage::{Channel, TargetRecognition, read_image, recognise_targets};
 
 fn data() -> Option<PathBuf> {
     let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/openptv-test-cavity/calibration");
@@ -60,32 +59,14 @@ fn openptv_calibration_images_give_openptv_targets() {
     for cam in 0..4 {
         let image = read_image(&dir.join(format!("cal/cam{}.tif", cam + 1)), Channel::Luminance).expect("image");
         assert_eq!((image.width, image.height, image.bits()), (1280, 1024, 8));
-        let pre = Preprocess { highpass: Some(12), ..Preprocess::default() };
-        let hp = pre.apply(&image);
-        let mut detector = Detector::new(DetectOptions {
-            threshold: Threshold::Fixed(thresholds[cam] + 1),
-            // Weights g − t over the pixels above OpenPTV's threshold t: the ring centre with
-            // its floor at t (the ring's own pixels, all at or below t, weigh nothing).
-            method: CentreMethod::Ring,
-            floor: Some(thresholds[cam]),
-            connectivity: Connectivity::Four,
-            min_area: nn_min as u32,
-            max_area: Some(nn_max as u32),
-            ..DetectOptions::default()
-        })
-        .expect("options");
-        let found = detector.detect(&hp).expect("detect");
-        let ours: Vec<_> = found
-            .markers
-            .iter()
-            .filter(|m| {
-                let (nx, ny) = (u64::from(m.max_x - m.min_x + 1), u64::from(m.max_y - m.min_y + 1));
-                (nx_min..=nx_max).contains(&nx)
-                    && (ny_min..=ny_max).contains(&ny)
-                    && m.sum_grey > sumg_min
-                    && m.flags & primas_firmware_core::marker_flags::BORDER == 0
-            })
-            .collect();
+        let settings = TargetRecognition {
+            threshold: thresholds[cam],
+            pixels: [nn_min as u32, nn_max as u32],
+            width: [nx_min as u32, nx_max as u32],
+            height: [ny_min as u32, ny_max as u32],
+            sum_grey_min: sumg_min,
+        };
+        let ours = recognise_targets(&image, &settings).expect("detect");
         let theirs = targets(&dir.join(format!("cal/cam{}.tif_targets", cam + 1)));
         // Match each of theirs to our nearest centre within 1 px.
         let mut used = vec![false; ours.len()];
@@ -108,8 +89,7 @@ fn openptv_calibration_images_give_openptv_targets() {
                 _ => {
                     missed += 1;
                     if std::env::var("PTV_DEBUG").is_ok() && missed < 15 {
-                        let near = found
-                            .markers
+                        let near = ours
                             .iter()
                             .min_by(|a, b| (a.x() - tx).hypot(a.y() - ty).total_cmp(&(b.x() - tx).hypot(b.y() - ty)));
                         println!("  missed {t:?} nearest {near:?}");

@@ -466,66 +466,39 @@ pub fn openptv_body(project: &Path, settings: &CalibrateSettings) -> Result<Cali
     Ok(out)
 }
 
-/// The targets of an OpenPTV calibration image (camera `c`), detected as OpenPTV detects
-/// them with its `targ_rec.par` (the camera's grey threshold; the least and most pixels, and
-/// widths and heights; the least grey sum): its high-pass (the image less its mean over 25 ×
-/// 25 pixels, pyptv's `dim_lp` 12), pixels brighter than the threshold, 4-connected, weighted
-/// by their grey above it, none touching the border (`crates/footage/tests/openptv.rs`: the
-/// same blobs' centres within 1e-5 px of optv's).
+/// The targets of an OpenPTV calibration image (camera `c`), found as OpenPTV finds them with
+/// its `targ_rec.par` ([`primas_footage::recognise_targets`]).
 fn detect_as_openptv(image: &Path, targ_rec: &Path, c: usize) -> Result<Vec<Vector2<f64>>> {
-    use primas_footage::{Channel, DetectOptions, Detector, Preprocess, Threshold, read_image};
     let text = std::fs::read_to_string(targ_rec).map_err(|e| {
         anyhow::anyhow!("{}: {e} (OpenPTV's detection settings, to detect {})", targ_rec.display(), image.display())
     })?;
-    let v: Vec<f64> = text
+    // Four thresholds (one a camera, OpenPTV's four at most), then discont, nnmin, nnmax,
+    // nxmin, nxmax, nymin, nymax, sumg_min.
+    let v: Vec<u32> = text
         .split_whitespace()
-        .map(|t| t.parse::<f64>().map_err(|_| anyhow::anyhow!("{}: {t:?} is not a number", targ_rec.display())))
+        .map(|t| {
+            t.parse::<u16>()
+                .map(u32::from)
+                .map_err(|_| anyhow::anyhow!("{}: {t:?} is not a whole number of 0 to 65535", targ_rec.display()))
+        })
         .collect::<Result<_>>()?;
-    // Four thresholds (one a camera, OpenPTV's four at most), then discont, nnmin, nnmax, nxmin,
-    // nxmax, nymin, nymax, sumg_min.
     if v.len() < 12 || c >= 4 {
         bail!(
-            "{}: {} values, 12 or more expected (4 thresholds, then discont nnmin nnmax nxmin nxmax nymin nymax sumg_min)",
+            "{}: {} values for camera {c}: 4 thresholds, then discont nnmin nnmax nxmin nxmax nymin nymax sumg_min \
+             (OpenPTV's four cameras at most)",
             targ_rec.display(),
             v.len()
         );
     }
-    let whole = |x: f64, what: &str| -> Result<u32> {
-        if x.fract() == 0.0 && (0.0..=f64::from(u16::MAX)).contains(&x) {
-            Ok(x as u32)
-        } else {
-            bail!("{}: {what} {x} is not a whole number of 0 to 65535", targ_rec.display())
-        }
+    let settings = primas_footage::TargetRecognition {
+        threshold: u16::try_from(v[c]).unwrap_or(u16::MAX),
+        pixels: [v[5], v[6]],
+        width: [v[7], v[8]],
+        height: [v[9], v[10]],
+        sum_grey_min: u64::from(v[11]),
     };
-    let threshold = whole(v[c], "the threshold")?;
-    let limits = v[5..11].iter().map(|&x| whole(x, "a size limit")).collect::<Result<Vec<u32>>>()?;
-    let [nn_min, nn_max, nx_min, nx_max, ny_min, ny_max] = [0, 1, 2, 3, 4, 5].map(|k| limits[k]);
-    let sumg_min = v[11];
-    let grey = read_image(image, Channel::Luminance)?;
-    let high = Preprocess { highpass: Some(12), ..Preprocess::default() }.apply(&grey);
-    let mut detector = Detector::new(DetectOptions {
-        // OpenPTV's pixel is bright above its threshold, primas' at or above.
-        threshold: Threshold::Fixed(u16::try_from(threshold + 1).unwrap_or(u16::MAX)),
-        method: primas_firmware_core::CentreMethod::Ring,
-        floor: Some(u16::try_from(threshold).unwrap_or(u16::MAX)),
-        connectivity: primas_firmware_core::Connectivity::Four,
-        min_area: nn_min,
-        max_area: Some(nn_max),
-        ..DetectOptions::default()
-    })?;
-    let found = detector.detect(&high)?;
-    Ok(found
-        .markers
-        .iter()
-        .filter(|m| {
-            let (nx, ny) = (u32::from(m.max_x - m.min_x + 1), u32::from(m.max_y - m.min_y + 1));
-            (nx_min..=nx_max).contains(&nx)
-                && (ny_min..=ny_max).contains(&ny)
-                && m.sum_grey as f64 > sumg_min
-                && m.flags & primas_firmware_core::marker_flags::BORDER == 0
-        })
-        .map(|m| Vector2::new(m.x(), m.y()))
-        .collect())
+    let grey = primas_footage::read_image(image, primas_footage::Channel::Luminance)?;
+    Ok(primas_footage::recognise_targets(&grey, &settings)?.iter().map(|m| Vector2::new(m.x(), m.y())).collect())
 }
 
 impl Calibrated {
