@@ -37,6 +37,7 @@ use candidates::Candidates;
 use grid::Grid;
 use pairs::Found;
 use predictions::Alone;
+use refractive::ScoreRange;
 
 /// Views from which a straight-ray point is taken as soon as it is found (see
 /// [`Matcher::sure_points`]).
@@ -264,9 +265,16 @@ pub struct Matcher<'a> {
     /// Per camera, the normalised radius out to which its lens model does not fold
     /// ([`primas_calib::Distortion::reach`]): beyond it a point is not one it sees.
     reach: Vec<f64>,
+    /// Through windows, the fraction of the epipolar tolerance the cliques' first round of
+    /// scores ends at ([`Matcher::score_rounds`]; `None`: one round).
+    first_round: Option<f64>,
     /// The tolerances of the search.
     pub options: CorrespondOptions,
 }
+
+/// Where the clique search's first round of scores ends, as a fraction of the epipolar
+/// tolerance ([`Matcher::score_rounds`]).
+const FIRST_ROUND_OF_TOLERANCE: f64 = 0.25;
 
 impl<'a> Matcher<'a> {
     /// Prepares `cameras` for the per-frame search (their DLTs and every pair's fundamental matrix).
@@ -283,8 +291,17 @@ impl<'a> Matcher<'a> {
         let pool = (options.threads > 1).then(|| shared_pool(options.threads)).flatten();
         let refractive = cameras.iter().any(|c| c.window.is_some());
         let reach = cameras.iter().map(|c| c.interior.distortion.reach()).collect();
-        let mut matcher =
-            Matcher { rig, fundamental, pool, pairs_by_angle, refractive, straight_curves: Vec::new(), reach, options };
+        let mut matcher = Matcher {
+            rig,
+            fundamental,
+            pool,
+            pairs_by_angle,
+            refractive,
+            straight_curves: Vec::new(),
+            reach,
+            first_round: Some(FIRST_ROUND_OF_TOLERANCE),
+            options,
+        };
         if refractive {
             matcher.straight_curves = matcher.straight_curves();
         }
@@ -560,10 +577,12 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(graph) => {
                 for size in (opts.min_views.max(3)..=n_cams).rev() {
-                    let cliques = Self::cliques(graph, &used, size, blobs, parallel);
-                    Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
-                        select(candidates, false, used, &mut points);
-                    });
+                    for scores in self.score_rounds() {
+                        let cliques = Self::cliques(graph, &used, size, blobs, scores, parallel);
+                        Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
+                            select(candidates, false, used, &mut points);
+                        });
+                    }
                 }
             }
             None => select(&candidates, false, &mut used, &mut points),
@@ -595,10 +614,12 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(_) if opts.min_views > 2 => {}
             Some(graph) => {
-                let cliques = Self::cliques(graph, &used, 2, blobs, parallel);
-                Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
-                    select(candidates, true, used, &mut points);
-                });
+                for scores in self.score_rounds() {
+                    let cliques = Self::cliques(graph, &used, 2, blobs, scores, parallel);
+                    Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
+                        select(candidates, true, used, &mut points);
+                    });
+                }
             }
             None => select(&candidates, true, &mut used, &mut points),
         }
@@ -611,6 +632,21 @@ impl<'a> Matcher<'a> {
         // of fewer) is no point of this rig.
         points.retain(|p| p.views.len() >= opts.min_views);
         points
+    }
+
+    /// The rounds of the clique search ([`ScoreRange`]): the scores up to
+    /// [`Matcher::first_round`] of the tolerance, then the rest. Real particles' scores lie
+    /// far below the tolerance, most ghosts' across it (test_cavity: instructions in the
+    /// search −13 % with the split anywhere from a fifth to a third of its 16.7 px band; the
+    /// same points wherever it lies).
+    fn score_rounds(&self) -> Vec<ScoreRange> {
+        match self.first_round {
+            Some(fraction) => {
+                let split = fraction * self.options.epipolar_tol_px;
+                vec![ScoreRange { lo: f64::NEG_INFINITY, hi: split }, ScoreRange { lo: split, hi: f64::INFINITY }]
+            }
+            None => vec![ScoreRange::ALL],
+        }
     }
 
     /// Many cameras: drops the points of few views (at most [`FEW_VIEWS`]) that more of the

@@ -79,8 +79,11 @@ impl Matcher<'_> {
         used: &[Vec<bool>],
         size: usize,
         blobs: Option<&[Vec<Blob>]>,
+        scores: ScoreRange,
         parallel: bool,
     ) -> Vec<Candidates> {
+        // With blobs the score is no RMS of distances: no bound on them prunes it.
+        let scores = if blobs.is_some() { ScoreRange::ALL } else { scores };
         // Each set is met once, from its lowest camera; the starting centres in order, in
         // blocks (on the threads when parallel; small, for the threads' balance), each block's
         // candidates in order.
@@ -99,8 +102,8 @@ impl Matcher<'_> {
             let mut out = Candidates::with_capacity(16 * block.len(), size);
             let mut around = Neighbourhood::default();
             for &(a, i) in block {
-                if around.gather(graph, used, a, i, size) {
-                    around.cliques(size, blobs, &mut out);
+                if around.gather(graph, used, a, i, size, scores.edge_limit(size)) {
+                    around.cliques(size, blobs, scores, &mut out);
                 }
             }
             out
@@ -321,7 +324,8 @@ pub(super) struct Neighbourhood {
 }
 
 impl Neighbourhood {
-    /// The neighbourhood of centre i of camera a; `false` when it cannot hold a clique of
+    /// The neighbourhood of centre i of camera a, of the edges no longer than `edge_limit`
+    /// (squared, px²; [`ScoreRange::edge_limit`]); `false` when it cannot hold a clique of
     /// `size` (too few later cameras with a partner).
     pub(super) fn gather(
         &mut self,
@@ -330,6 +334,7 @@ impl Neighbourhood {
         a: usize,
         i: usize,
         size: usize,
+        edge_limit: f64,
     ) -> bool {
         let n_cams = graph.counts.len();
         let local = n_cams - a - 1;
@@ -340,8 +345,13 @@ impl Neighbourhood {
         let mut with_partners = 0;
         for c in a + 1..n_cams {
             let before = self.members.len();
-            self.members
-                .extend(graph.partners(a, i, c).iter().filter(|&&(j, _)| !used[c][j]).map(|&(j, d2)| (c, j, d2)));
+            self.members.extend(
+                graph
+                    .partners(a, i, c)
+                    .iter()
+                    .filter(|&&(j, d2)| !used[c][j] && d2 <= edge_limit)
+                    .map(|&(j, d2)| (c, j, d2)),
+            );
             with_partners += usize::from(self.members.len() > before);
             self.lists.push(self.members.len());
         }
@@ -370,7 +380,7 @@ impl Neighbourhood {
                     if y == theirs.len() {
                         break;
                     }
-                    if theirs[y].1 == j {
+                    if theirs[y].1 == j && d2 <= edge_limit {
                         self.bits[bits + y / 64] |= 1 << (y % 64);
                         self.distances[distances + y] = d2;
                     }
@@ -384,11 +394,17 @@ impl Neighbourhood {
     /// start's, each partner (ascending) before skipping the camera. Each is scored by the RMS
     /// of its epipolar distances, or with `blobs` by its summed distances over its summed
     /// likeness ([`Blob::likeness`]; OpenPTV's ranking, inverted: lower is better).
-    pub(super) fn cliques(&mut self, size: usize, blobs: Option<&[Vec<Blob>]>, out: &mut Candidates) {
+    pub(super) fn cliques(
+        &mut self,
+        size: usize,
+        blobs: Option<&[Vec<Blob>]>,
+        scores: ScoreRange,
+        out: &mut Candidates,
+    ) {
         self.picked.clear();
         self.chosen.clear();
         self.chosen.push(self.start);
-        self.extend(size, 0, 0.0, blobs, out);
+        self.extend(size, 0, 0.0, blobs, scores, scores.edge_limit(size), out);
     }
 
     /// The squared epipolar distance of the clique's members `u < v` (0: the start; else
@@ -404,13 +420,17 @@ impl Neighbourhood {
     }
 
     /// Extends the clique over local cameras `l..`: take a member of camera l that is a partner
-    /// of every one picked, or skip camera l. `sum2`: its squared distances so far.
+    /// of every one picked, or skip camera l. `sum2`: its squared distances so far, which only
+    /// grow: past `sum_limit` no clique of the range is left to form.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn extend(
         &mut self,
         size: usize,
         l: usize,
         sum2: f64,
         blobs: Option<&[Vec<Blob>]>,
+        scores: ScoreRange,
+        sum_limit: f64,
         out: &mut Candidates,
     ) {
         if self.chosen.len() == size {
@@ -429,7 +449,9 @@ impl Neighbourhood {
                     distance / likeness
                 }
             };
-            out.push(&self.chosen, score, None);
+            if scores.holds(score) {
+                out.push(&self.chosen, score, None);
+            }
             return;
         }
         let local = self.lists.len() - 1;
@@ -452,14 +474,48 @@ impl Neighbourhood {
                 for &p in &self.picked {
                     added += self.distances[self.rows[p * local + l].1 + y];
                 }
+                if sum2 + added > sum_limit {
+                    continue;
+                }
                 self.picked.push(first + y);
                 self.chosen.push((c, j));
-                self.extend(size, l + 1, sum2 + added, blobs, out);
+                self.extend(size, l + 1, sum2 + added, blobs, scores, sum_limit, out);
                 self.chosen.pop();
                 self.picked.pop();
             }
         }
-        self.extend(size, l + 1, sum2, blobs, out);
+        self.extend(size, l + 1, sum2, blobs, scores, sum_limit, out);
+    }
+}
+
+/// The scores `lo < score ≤ hi` one round of the clique search forms. The greedy selection
+/// takes candidates in the order of their scores, and a candidate with a used centre can never
+/// be taken: so the cliques of the low scores may be formed and taken first, and those of the
+/// higher ones formed afterwards among the centres still unused: the same selection, while
+/// most ghost cliques, whose centres the low-scoring real ones take, are never formed. (`lo`
+/// keeps a later round from offering again the cliques an earlier one found inconsistent.)
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ScoreRange {
+    pub(super) lo: f64,
+    pub(super) hi: f64,
+}
+
+impl ScoreRange {
+    /// Every score.
+    pub(super) const ALL: ScoreRange = ScoreRange { lo: f64::NEG_INFINITY, hi: f64::INFINITY };
+
+    /// Whether the range holds `score` (a NaN one only in [`ScoreRange::ALL`]'s place: none
+    /// is made where the ranges are split).
+    fn holds(self, score: f64) -> bool {
+        !(score <= self.lo || score > self.hi)
+    }
+
+    /// The largest sum of squared distances (px²) a clique of `size` scored by their RMS can
+    /// have within the range (a hair above: the sums only grow, and past it the RMS is above
+    /// `hi` whatever the rounding); it also bounds each of its distances.
+    fn edge_limit(self, size: usize) -> f64 {
+        let edges = (size * (size - 1) / 2) as f64;
+        self.hi * self.hi * edges * (1.0 + 1e-12)
     }
 }
 

@@ -55,7 +55,10 @@ fn cliques_rank_by_their_images_likeness_with_blobs() {
     let blob = |brightness: f64| Blob { pixels: 10.0, width: 3.0, height: 4.0, brightness };
     let blobs = vec![vec![blob(100.0)], vec![blob(10.0), blob(95.0)]];
     let first = |blobs: Option<&[Vec<Blob>]>| {
-        let ordered = Candidates::in_order(&Matcher::cliques(&graph, &used, 2, blobs, false), false);
+        let ordered = Candidates::in_order(
+            &Matcher::cliques(&graph, &used, 2, blobs, super::refractive::ScoreRange::ALL, false),
+            false,
+        );
         assert_eq!(ordered.items.len(), 2);
         ordered.views(0).to_vec()
     };
@@ -335,5 +338,61 @@ fn a_lens_does_not_see_beyond_its_reach() {
         views.sort_unstable();
         assert_eq!(views, vec![(0, 0), (1, 0), (2, 0)], "with {} predictions", predictions.len());
         assert!((points[0].triangulated.position - point).norm() < 1e-9);
+    }
+}
+
+/// Through windows the cliques are formed in rounds of their scores, the low ones taken
+/// first: the same points as one round over every score, wherever the rounds split, in a
+/// dense tank frame with noise, lost views and stray centres (ghost cliques by the hundred),
+/// and in a sparse one of two cameras (pairs).
+#[test]
+fn cliques_formed_in_rounds_of_score_are_the_same_points() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    for (n_cams, n_particles) in [(4, 600), (2, 60)] {
+        let cameras = &tank_cameras()[..n_cams];
+        let particles: Vec<Vec3> = (0..n_particles)
+            .map(|_| {
+                Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.03..0.03))
+            })
+            .collect();
+        let mut centres: Vec<Vec<Vector2<f64>>> = vec![Vec::new(); n_cams];
+        for (c, seen) in cameras.iter().zip(&mut centres) {
+            for x in &particles {
+                if rng.random_bool(0.9) {
+                    let noise = Vector2::new(rng.random_range(-0.4..0.4), rng.random_range(-0.4..0.4));
+                    seen.push(c.project(x).expect("visible") + noise);
+                }
+            }
+            seen.extend(
+                (0..n_particles / 20)
+                    .map(|_| Vector2::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..1024.0))),
+            );
+        }
+        let options = CorrespondOptions {
+            epipolar_tol_px: 3.0,
+            reprojection_tol_px: 2.0,
+            volume: Some([Vec3::repeat(-0.06), Vec3::repeat(0.06)]),
+            ..Default::default()
+        };
+        let points = |first_round: Option<f64>, threads: usize| {
+            let mut matcher = Matcher::new(cameras, CorrespondOptions { threads, ..options });
+            matcher.first_round = first_round;
+            let points = matcher.frame(&centres, &[]);
+            points.iter().map(|p| (p.views.clone(), p.triangulated.position.map(f64::to_bits))).collect::<Vec<_>>()
+        };
+        let one_round = points(None, 1);
+        let of = |n: usize| one_round.iter().filter(|(v, _)| v.len() == n).count();
+        let found = (of(4), of(3), of(2));
+        if n_cams == 4 {
+            assert!(found.0 > 300 && found.1 > 50, "of four, three, two: {found:?}");
+        } else {
+            assert!(found.2 > 10, "pairs: {found:?}");
+        }
+        for (fraction, threads) in [(0.05, 1), (0.25, 1), (0.25, 2), (0.6, 1)] {
+            assert!(
+                points(Some(fraction), threads) == one_round,
+                "{n_cams} cameras: split at {fraction} of the tolerance, {threads} threads"
+            );
+        }
     }
 }
