@@ -21,7 +21,8 @@ use nalgebra::{Matrix3, Vector2};
 use primas_calib::{Camera, Vec3};
 
 use crate::triangulate::{
-    Rig, TriangulateOptions, Triangulated, View, triangulate, triangulate_near, triangulate_reprojecting,
+    Failure, Rig, TriangulateOptions, Triangulated, View, triangulate, triangulate_from_rays, triangulate_near,
+    triangulate_reprojecting,
 };
 
 mod candidates;
@@ -480,9 +481,14 @@ impl<'a> Matcher<'a> {
             usize::MAX => None,
             r => Some(r * n_cams + other),
         };
+        // Through windows each view's ray in the object medium, for the graph and the
+        // triangulations.
+        let rays: Vec<Vec<Option<(Vec3, Vec3)>>> = if refractive {
+            parallel_map(parallel, n_cams, |c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect())
+        } else {
+            Vec::new()
+        };
         let graph = if refractive {
-            let rays: Vec<Vec<Option<(Vec3, Vec3)>>> =
-                parallel_map(parallel, n_cams, |c| views[c].iter().map(|v| v.and_then(|v| v.ray(&cams[c]))).collect());
             let graph = self.epipolar_graph(&used, &grids, &rays, parallel);
             for a in 0..n_cams {
                 for b in 0..n_cams {
@@ -526,7 +532,16 @@ impl<'a> Matcher<'a> {
             // Candidates scored by epipolar distances are triangulated only when reached.
             let triangulated_consistent = |id: usize| {
                 let all: Vec<View> = candidates.views(id).iter().filter_map(|&(c, k)| views[c][k]).collect();
-                triangulate(&self.rig, &all, &opts.triangulation).ok().filter(|t| self.consistent(t))
+                let triangulated = if refractive {
+                    let all_rays: Option<Vec<(Vec3, Vec3)>> =
+                        candidates.views(id).iter().map(|&(c, k)| rays[c][k]).collect();
+                    all_rays.ok_or(Failure::BehindCamera).and_then(|all_rays| {
+                        triangulate_from_rays(&self.rig, &all, &all_rays, &opts.triangulation, None)
+                    })
+                } else {
+                    triangulate(&self.rig, &all, &opts.triangulation)
+                };
+                triangulated.ok().filter(|t| self.consistent(t))
             };
             let n = candidates.items.len();
             // On threads: those the selection takes if every one it reaches is consistent (nearly
