@@ -593,7 +593,7 @@ impl<'a> Matcher<'a> {
             Some(graph) => {
                 for size in (opts.min_views.max(3)..=n_cams).rev() {
                     for scores in self.score_rounds() {
-                        let cliques = Self::cliques(graph, &used, size, blobs, scores, parallel);
+                        let cliques = Self::cliques(graph, &used, size, blobs, scores, false, parallel);
                         Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
                             select(candidates, false, used, &mut points);
                         });
@@ -630,7 +630,7 @@ impl<'a> Matcher<'a> {
             Some(_) if opts.min_views > 2 => {}
             Some(graph) => {
                 for scores in self.score_rounds() {
-                    let cliques = Self::cliques(graph, &used, 2, blobs, scores, parallel);
+                    let cliques = Self::cliques(graph, &used, 2, blobs, scores, true, parallel);
                     Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
                         select(candidates, true, used, &mut points);
                     });

@@ -73,13 +73,17 @@ impl Matcher<'_> {
     /// of the graph). Each is scored by the RMS of its pairs' epipolar distances, px (with
     /// `blobs`, as OpenPTV scores them: [`Neighbourhood::cliques`]): dense particle images
     /// make tens of ghost cliques for every particle, and triangulating each through the
-    /// windows would cost more than all the rest of the search.
+    /// windows would cost more than all the rest of the search. With `unambiguous_pairs`, of
+    /// the pairs (size 2) only those the selection can take: neither centre with another
+    /// partner in the other's camera (test_cavity: 4,300 pairs a frame, a handful of them
+    /// unambiguous).
     pub(super) fn cliques(
         graph: &EpipolarGraph,
         used: &[Vec<bool>],
         size: usize,
         blobs: Option<&[Vec<Blob>]>,
         scores: ScoreRange,
+        unambiguous_pairs: bool,
         parallel: bool,
     ) -> Vec<Candidates> {
         // With blobs the score is no RMS of distances: no bound on them prunes it.
@@ -102,7 +106,7 @@ impl Matcher<'_> {
             let mut out = Candidates::with_capacity(16 * block.len(), size);
             let mut around = Neighbourhood::default();
             for &(a, i) in block {
-                if around.gather(graph, used, a, i, size, scores.edge_limit(size)) {
+                if around.gather(graph, used, a, i, size, scores.edge_limit(size), unambiguous_pairs && size == 2) {
                     around.cliques(size, blobs, scores, &mut out);
                 }
             }
@@ -326,7 +330,9 @@ pub(super) struct Neighbourhood {
 impl Neighbourhood {
     /// The neighbourhood of centre i of camera a, of the edges no longer than `edge_limit`
     /// (squared, px²; [`ScoreRange::edge_limit`]); `false` when it cannot hold a clique of
-    /// `size` (too few later cameras with a partner).
+    /// `size` (too few later cameras with a partner). `sole`: only partners that are each
+    /// other's only one in the other's camera.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn gather(
         &mut self,
         graph: &EpipolarGraph,
@@ -335,6 +341,7 @@ impl Neighbourhood {
         i: usize,
         size: usize,
         edge_limit: f64,
+        sole: bool,
     ) -> bool {
         let n_cams = graph.counts.len();
         let local = n_cams - a - 1;
@@ -345,11 +352,17 @@ impl Neighbourhood {
         let mut with_partners = 0;
         for c in a + 1..n_cams {
             let before = self.members.len();
+            let partners = graph.partners(a, i, c);
+            if sole && partners.len() > 1 {
+                self.lists.push(self.members.len());
+                continue;
+            }
             self.members.extend(
-                graph
-                    .partners(a, i, c)
+                partners
                     .iter()
-                    .filter(|&&(j, d2)| !used[c][j] && d2 <= edge_limit)
+                    .filter(|&&(j, d2)| {
+                        !used[c][j] && d2 <= edge_limit && (!sole || graph.partners(c, j, a).len() <= 1)
+                    })
                     .map(|&(j, d2)| (c, j, d2)),
             );
             with_partners += usize::from(self.members.len() > before);

@@ -56,7 +56,7 @@ fn cliques_rank_by_their_images_likeness_with_blobs() {
     let blobs = vec![vec![blob(100.0)], vec![blob(10.0), blob(95.0)]];
     let first = |blobs: Option<&[Vec<Blob>]>| {
         let ordered = Candidates::in_order(
-            &Matcher::cliques(&graph, &used, 2, blobs, super::refractive::ScoreRange::ALL, false),
+            &Matcher::cliques(&graph, &used, 2, blobs, super::refractive::ScoreRange::ALL, false, false),
             false,
         );
         assert_eq!(ordered.items.len(), 2);
@@ -395,4 +395,44 @@ fn cliques_formed_in_rounds_of_score_are_the_same_points() {
             );
         }
     }
+}
+
+/// The pairs formed for the selection are exactly the unambiguous ones of all the pairs (it
+/// takes no other): in a dense tank frame of three cameras, where most pairs are ambiguous.
+#[test]
+fn only_unambiguous_pairs_are_formed_and_all_of_them() {
+    let cameras = &tank_cameras()[..3];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let particles: Vec<Vec3> = (0..300)
+        .map(|_| Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.03..0.03)))
+        .collect();
+    let centres: Vec<Vec<Vector2<f64>>> =
+        cameras.iter().map(|c| particles.iter().map(|x| c.project(x).expect("visible")).collect()).collect();
+    let options = CorrespondOptions {
+        epipolar_tol_px: 3.0,
+        volume: Some([Vec3::repeat(-0.06), Vec3::repeat(0.06)]),
+        ..Default::default()
+    };
+    let matcher = Matcher::new(cameras, options);
+    let used: Vec<Vec<bool>> = centres.iter().map(|c| vec![false; c.len()]).collect();
+    let grids: Vec<Grid> = centres.iter().map(|c| Grid::new(c, 8.0)).collect();
+    let rays: Vec<Vec<Option<(Vec3, Vec3)>>> = (0..3)
+        .map(|c| centres[c].iter().map(|p| View::new(cameras, c, *p).ok().and_then(|v| v.ray(&cameras[c]))).collect())
+        .collect();
+    let graph = matcher.epipolar_graph(&used, &grids, &rays, false);
+    let pairs = |unambiguous: bool| {
+        let blocks = Matcher::cliques(&graph, &used, 2, None, ScoreRange::ALL, unambiguous, false);
+        let ordered = Candidates::in_order(&blocks, false);
+        (0..ordered.items.len()).map(|k| (ordered.views(k).to_vec(), ordered.items[k].2.to_bits())).collect::<Vec<_>>()
+    };
+    let all = pairs(false);
+    let sole = |(a, i): (usize, usize), b: usize| graph.partners(a, i, b).len() <= 1;
+    let unambiguous: Vec<_> = all.iter().filter(|(v, _)| sole(v[0], v[1].0) && sole(v[1], v[0].0)).cloned().collect();
+    assert!(
+        all.len() > 4 * unambiguous.len() && !unambiguous.is_empty(),
+        "{} pairs, {} unambiguous",
+        all.len(),
+        unambiguous.len()
+    );
+    assert_eq!(pairs(true), unambiguous);
 }
