@@ -242,11 +242,8 @@ fn taking_in_parts_takes_what_one_pass_takes() {
 fn an_unbounded_volume_through_windows_is_no_volume() {
     let cameras = tank_cameras();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let particles: Vec<Vec3> = (0..40)
-        .map(|_| Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05)))
-        .collect();
-    let centres: Vec<Vec<Vector2<f64>>> =
-        cameras.iter().map(|c| particles.iter().map(|x| c.project(x).expect("visible")).collect()).collect();
+    let particles = tank_particles(&mut rng, 40, 0.05);
+    let centres = exact_images(&cameras, &particles);
     let found = |volume| {
         let options =
             CorrespondOptions { epipolar_tol_px: 1.0, reprojection_tol_px: 1.0, volume, ..Default::default() };
@@ -257,6 +254,20 @@ fn an_unbounded_volume_through_windows_is_no_volume() {
     assert_eq!(found(Some([Vec3::repeat(f64::NEG_INFINITY), Vec3::repeat(f64::INFINITY)])), none);
     let unbounded_in_depth = [Vec3::new(-0.06, -0.06, f64::NEG_INFINITY), Vec3::new(0.06, 0.06, f64::INFINITY)];
     assert!(found(Some(unbounded_in_depth)) >= 38);
+}
+
+/// `n` particles uniform in the tank's 0.1 m square, `depth` either side of z = 0.
+fn tank_particles(rng: &mut impl Rng, n: usize, depth: f64) -> Vec<Vec3> {
+    (0..n)
+        .map(|_| {
+            Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-depth..depth))
+        })
+        .collect()
+}
+
+/// Each camera's exact images of the particles, in the particles' order.
+fn exact_images(cameras: &[Camera], particles: &[Vec3]) -> Vec<Vec<Vector2<f64>>> {
+    cameras.iter().map(|c| particles.iter().map(|x| c.project(x).expect("visible")).collect()).collect()
 }
 
 /// Four cameras 0.7 m from the origin behind 8 mm of glass (z = −0.1 m), looking into water.
@@ -350,11 +361,7 @@ fn cliques_formed_in_rounds_of_score_are_the_same_points() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
     for (n_cams, n_particles) in [(4, 600), (2, 60)] {
         let cameras = &tank_cameras()[..n_cams];
-        let particles: Vec<Vec3> = (0..n_particles)
-            .map(|_| {
-                Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.03..0.03))
-            })
-            .collect();
+        let particles = tank_particles(&mut rng, n_particles, 0.03);
         let mut centres: Vec<Vec<Vector2<f64>>> = vec![Vec::new(); n_cams];
         for (c, seen) in cameras.iter().zip(&mut centres) {
             for x in &particles {
@@ -403,11 +410,8 @@ fn cliques_formed_in_rounds_of_score_are_the_same_points() {
 fn only_unambiguous_pairs_are_formed_and_all_of_them() {
     let cameras = &tank_cameras()[..3];
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let particles: Vec<Vec3> = (0..300)
-        .map(|_| Vec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.03..0.03)))
-        .collect();
-    let centres: Vec<Vec<Vector2<f64>>> =
-        cameras.iter().map(|c| particles.iter().map(|x| c.project(x).expect("visible")).collect()).collect();
+    let particles = tank_particles(&mut rng, 300, 0.03);
+    let centres = exact_images(cameras, &particles);
     let options = CorrespondOptions {
         epipolar_tol_px: 3.0,
         volume: Some([Vec3::repeat(-0.06), Vec3::repeat(0.06)]),
