@@ -650,10 +650,10 @@ impl<'a> Matcher<'a> {
     }
 
     /// The rounds of the clique search ([`ScoreRange`]): the scores up to
-    /// [`Matcher::first_round`] of the tolerance, then the rest. Real particles' scores lie
-    /// far below the tolerance, most ghosts' across it (test_cavity: instructions in the
-    /// search −13 % with the split anywhere from a fifth to a third of its 16.7 px band; the
-    /// same points wherever it lies).
+    /// [`Matcher::first_round`] of the tolerance, then the rest. Real particles' scores
+    /// gather low in the band, ghosts' spread across it (test_cavity: −13 % of the search's
+    /// instructions with the split at a quarter of its 16.7 px band, a fifth or a third
+    /// 0.4–2 % more; the same points wherever it lies).
     fn score_rounds(&self) -> Vec<ScoreRange> {
         match self.first_round {
             Some(fraction) => {
