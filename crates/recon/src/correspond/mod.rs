@@ -592,7 +592,7 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(graph) => {
                 for size in (opts.min_views.max(3)..=n_cams).rev() {
-                    for scores in self.score_rounds() {
+                    for scores in self.score_rounds(blobs.is_some()) {
                         let cliques = Self::cliques(graph, &used, size, blobs, scores, false, parallel);
                         Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
                             select(candidates, false, used, &mut points);
@@ -629,7 +629,7 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(_) if opts.min_views > 2 => {}
             Some(graph) => {
-                for scores in self.score_rounds() {
+                for scores in self.score_rounds(blobs.is_some()) {
                     let cliques = Self::cliques(graph, &used, 2, blobs, scores, true, parallel);
                     Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
                         select(candidates, true, used, &mut points);
@@ -653,14 +653,15 @@ impl<'a> Matcher<'a> {
     /// [`Matcher::first_round`] of the tolerance, then the rest. Real particles' scores
     /// gather low in the band, ghosts' spread across it (test_cavity: −13 % of the search's
     /// instructions with the split at a quarter of its 16.7 px band, a fifth or a third
-    /// 0.4–2 % more; the same points wherever it lies).
-    fn score_rounds(&self) -> Vec<ScoreRange> {
+    /// 0.4–2 % more; the same points wherever it lies). Ranked by the blobs (`by_blobs`) the
+    /// score is no distance a round can bound: one round.
+    fn score_rounds(&self, by_blobs: bool) -> Vec<ScoreRange> {
         match self.first_round {
-            Some(fraction) => {
+            Some(fraction) if !by_blobs => {
                 let split = fraction * self.options.epipolar_tol_px;
                 vec![ScoreRange { lo: f64::NEG_INFINITY, hi: split }, ScoreRange { lo: split, hi: f64::INFINITY }]
             }
-            None => vec![ScoreRange::ALL],
+            _ => vec![ScoreRange::ALL],
         }
     }
 

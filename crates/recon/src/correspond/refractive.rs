@@ -86,7 +86,8 @@ impl Matcher<'_> {
         unambiguous_pairs: bool,
         parallel: bool,
     ) -> Vec<Candidates> {
-        // With blobs the score is no RMS of distances: no bound on them prunes it.
+        // With blobs the score is no RMS of distances: no bound on them prunes it (and
+        // `Matcher::score_rounds` gives one round).
         let scores = if blobs.is_some() { ScoreRange::ALL } else { scores };
         // Each set is met once, from its lowest camera; the starting centres in order, in
         // blocks (on the threads when parallel; small, for the threads' balance), each block's
