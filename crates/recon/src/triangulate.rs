@@ -265,16 +265,13 @@ pub(crate) fn triangulate_from_rays(
     // distance z from its camera moves its image by about f·δ/z, so the ray counts
     // (f / (σ z))². From there Gauss–Newton ends after its first pass more often
     // (test_cavity: 1.15 passes a point instead of 1.42).
-    let weights: Vec<f64> = views
-        .iter()
-        .map(|v| {
-            let camera = &rig.cameras[v.camera];
-            let sigma = rig.sigma_px.get(v.camera).copied().unwrap_or(options.sigma_px).max(1e-12);
-            let z = (first - rig.centres[v.camera]).norm();
-            (camera.interior.fx / (sigma * z)).powi(2)
-        })
-        .collect();
-    let start = weighted_intersection(rays, &weights).unwrap_or(first);
+    let weights = views.iter().map(|v| {
+        let camera = &rig.cameras[v.camera];
+        let sigma = rig.sigma_px.get(v.camera).copied().unwrap_or(options.sigma_px).max(1e-12);
+        let z = (first - rig.centres[v.camera]).norm();
+        (camera.interior.fx / (sigma * z)).powi(2)
+    });
+    let start = weighted_intersection(rays, weights).unwrap_or(first);
     refine(rig, views, start, options, reprojected)
 }
 
@@ -440,23 +437,16 @@ pub fn intersect_rays(rays: &[(Vec3, Vec3)], min_angle_deg: f64) -> Result<Vec3,
     if !spread(rays.len(), |i| rays[i].1, min_angle_deg) {
         return Err(Failure::ParallelRays);
     }
-    let mut a = Matrix3::zeros();
-    let mut b = Vector3::zeros();
-    for (o, d) in rays {
-        let p = Matrix3::identity() - d * d.transpose();
-        a += p;
-        b += p * o;
-    }
-    let x = a.try_inverse().ok_or(Failure::ParallelRays)? * b;
-    if x.iter().all(|v| v.is_finite()) { Ok(x) } else { Err(Failure::ParallelRays) }
+    weighted_intersection(rays, std::iter::repeat(1.0)).ok_or(Failure::ParallelRays)
 }
 
-/// The point nearest to the rays in least squares, ray i weighted by `weights[i]`; `None`
-/// when the weighted system is singular or a weight is not finite.
-fn weighted_intersection(rays: &[(Vec3, Vec3)], weights: &[f64]) -> Option<Vec3> {
+/// The point nearest to the rays in least squares, ray i weighted by `weights[i]`
+/// (`Σ wᵢ (I − d dᵀ)·X = Σ wᵢ (I − d dᵀ)·o`); `None` when the weighted system is singular
+/// or a weight is not finite.
+fn weighted_intersection(rays: &[(Vec3, Vec3)], weights: impl IntoIterator<Item = f64>) -> Option<Vec3> {
     let mut a = Matrix3::zeros();
     let mut b = Vector3::zeros();
-    for ((o, d), &w) in rays.iter().zip(weights) {
+    for ((o, d), w) in rays.iter().zip(weights) {
         let p = (Matrix3::identity() - d * d.transpose()) * w;
         a += p;
         b += p * o;

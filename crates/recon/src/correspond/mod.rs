@@ -629,12 +629,11 @@ impl<'a> Matcher<'a> {
         match &graph {
             Some(_) if opts.min_views > 2 => {}
             Some(graph) => {
-                for scores in self.score_rounds(blobs.is_some()) {
-                    let cliques = Self::cliques(graph, &used, 2, blobs, scores, true, parallel);
-                    Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
-                        select(candidates, true, used, &mut points);
-                    });
-                }
+                // One round: the unambiguous pairs are too few for a second to save anything.
+                let cliques = Self::cliques(graph, &used, 2, blobs, ScoreRange::ALL, true, parallel);
+                Candidates::take_in_order(&cliques, &mut used, parallel, |candidates, used| {
+                    select(candidates, true, used, &mut points);
+                });
             }
             None => select(&candidates, true, &mut used, &mut points),
         }
