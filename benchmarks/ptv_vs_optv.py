@@ -11,7 +11,10 @@ median ray skew (optv's own ray convergence measure on each tool's matches), how
 stored rt_is rows each reproduces with the same target ids, and the time per frame (best of
 3; optv's includes its per-frame undistortion, MatchedCoords); then the four frames (four
 times over) as a recording, in one `correspond_frames` call: on one thread, and two frames at
-a time on two threads, as `reconstruct --particles --threads 2` matches a recording.
+a time on two threads, as `reconstruct --particles --threads 2` matches a recording. primas'
+call returns the 3D points (Gauss-Newton on the reprojection error, with covariances); optv's
+returns target sets, which its users triangulate with `point_positions` (as pyptv does): its
+time from the frame to 3D points is the two together, timed as well.
 
 Then tracking: the stored rt_is particles of the four frames linked by optv's own tracker
 (liboptv's trackcorr with track.par: search box 5.5 mm, dacc 1 mm, run in a scratch copy of
@@ -82,7 +85,7 @@ def main():
         return point_positions(tg, control, cals, volume)[1]
 
     print(f"test_cavity, eps {eps_px:.1f} px; per frame: quads/triplets/pairs, median skew mm, rt_is rows, ms")
-    totals = {"primas": 0.0, "optv": 0.0, "primas, 2 threads": 0.0}
+    totals = {"primas": 0.0, "optv": 0.0, "primas, 2 threads": 0.0, "optv, to 3D points": 0.0}
     own_points = []
     all_pixels, all_views = [], []
     for frame in FRAMES:
@@ -104,12 +107,22 @@ def main():
             matched = [MatchedCoords(images[c], control, cals[c]) for c in range(4)]
             return correspondences(images, matched, cals, volume, control)
 
+        def run_optv_points():
+            """optv from the frame to 3D points: its matches triangulated as pyptv does."""
+            matched = [MatchedCoords(images[c], control, cals[c]) for c in range(4)]
+            _, corresp, _ = correspondences(images, matched, cals, volume, control)
+            ids = np.concatenate(corresp, axis=1)
+            flat = np.array([matched[c].get_by_pnrs(ids[c]) for c in range(4)])
+            return point_positions(flat.transpose(1, 0, 2), control, cals, volume)[0]
+
         def run_primas(threads=1, with_blobs=False):
             return primas.correspond(
                 cameras, pixels, eps_px, 12.0, box, threads=threads, blobs=blobs if with_blobs else None
             )
 
         t_optv, (sets, corresp, _) = best_of(run_optv, 3)
+        t_optv_points, optv_points = best_of(run_optv_points, 3)
+        totals["optv, to 3D points"] += t_optv_points
         t_primas, (points, views) = best_of(run_primas, 3)
         own_points.append(points * 1000.0)
         all_pixels.append(pixels)
@@ -131,6 +144,9 @@ def main():
     print(f"time per frame: primas {totals['primas'] / 4 * 1000:.1f} ms, optv {totals['optv'] / 4 * 1000:.1f} ms, "
           f"ratio optv/primas {totals['optv'] / totals['primas']:.2f}; primas on two threads (the same matches) "
           f"{totals['primas, 2 threads'] / 4 * 1000:.1f} ms, ratio {totals['optv'] / totals['primas, 2 threads']:.2f}")
+    print(f"from the frame to 3D points: optv (correspondences + point_positions) "
+          f"{totals['optv, to 3D points'] / 4 * 1000:.1f} ms, primas (the same call as above) "
+          f"{totals['primas'] / 4 * 1000:.1f} ms, ratio {totals['optv, to 3D points'] / totals['primas']:.2f}")
     # A recording's frames are independent: `correspond_frames` matches them two at a time,
     # one thread each, as `primas reconstruct --particles --threads 2` does; the four frames
     # four times over, so that the two threads end together. One thread as well: a
@@ -143,7 +159,8 @@ def main():
         assert all(np.array_equal(v, m[1]) for v, m in zip(all_views * 4, matched)), "the recording matched otherwise"
         per_frame = t_frames / len(recording)
         print(f"a recording's frames, {threads} at a time on {threads} thread(s) (correspond_frames, the same "
-              f"matches): {per_frame * 1000:.1f} ms a frame, ratio optv/primas {totals['optv'] / 4 / per_frame:.2f}")
+              f"matches): {per_frame * 1000:.1f} ms a frame, ratio optv/primas {totals['optv'] / 4 / per_frame:.2f}, "
+              f"to 3D points {totals['optv, to 3D points'] / 4 / per_frame:.2f}")
     tracking(own_points)
     two_cameras(cameras, cals, volume, eps_px, box)
 

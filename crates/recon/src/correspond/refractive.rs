@@ -108,7 +108,7 @@ impl Matcher<'_> {
             let mut around = Neighbourhood::default();
             for &(a, i) in block {
                 if around.gather(graph, used, a, i, size, scores.edge_limit(size), unambiguous_pairs && size == 2) {
-                    around.cliques(size, blobs, scores, &mut out);
+                    around.cliques(graph, size, blobs, scores, &mut out);
                 }
             }
             out
@@ -309,6 +309,9 @@ impl EpipolarGraph {
 /// One starting centre's unused epipolar partners in the later cameras, and which of them are
 /// partners of which, as bits: the clique search tests a bit where it searched a partner list
 /// (test_cavity: twenty cliques of four a start, each of its edges found by a binary search).
+/// A member's bits for a later camera are found when the search first needs them, with the
+/// member picked and that camera reached: most members of a start are never extended that far
+/// (their partners are too far for the round's scores, or they are the last camera's).
 #[derive(Default)]
 pub(super) struct Neighbourhood {
     /// The start `(camera, centre)`; the later cameras are `start.0 + 1 + l`, `l` local.
@@ -318,15 +321,21 @@ pub(super) struct Neighbourhood {
     /// `(camera, centre, squared epipolar distance to the start)`.
     members: Vec<(usize, usize, f64)>,
     /// Per member and later local camera (`member · cameras + l`): where its partner bits
-    /// among l's members start in `bits` and its distances to them in `distances`.
+    /// among l's members start in `bits` and its distances to them in `distances`
+    /// ([`NOT_FOUND`] until found).
     rows: Vec<(usize, usize)>,
     bits: Vec<u64>,
     /// Squared epipolar distances, px², where the bit is set.
     distances: Vec<f64>,
+    /// The longest edge the rows keep (squared, px²).
+    edge_limit: f64,
     /// The clique being formed: its member ids after the start.
     picked: Vec<usize>,
     chosen: Vec<(usize, usize)>,
 }
+
+/// A row of [`Neighbourhood::rows`] not yet found.
+const NOT_FOUND: (usize, usize) = (usize::MAX, usize::MAX);
 
 impl Neighbourhood {
     /// The neighbourhood of centre i of camera a, of the edges no longer than `edge_limit`
@@ -373,35 +382,38 @@ impl Neighbourhood {
             return false;
         }
         self.rows.clear();
-        self.rows.resize(self.members.len() * local, (0, 0));
+        self.rows.resize(self.members.len() * local, NOT_FOUND);
         self.bits.clear();
         self.distances.clear();
-        for x in 0..self.members.len() {
-            let (b, k, _) = self.members[x];
-            for l in b - a..local {
-                let c = a + 1 + l;
-                let theirs = &self.members[self.lists[l]..self.lists[l + 1]];
-                self.rows[x * local + l] = (self.bits.len(), self.distances.len());
-                self.bits.resize(self.bits.len() + theirs.len().div_ceil(64), 0);
-                self.distances.resize(self.distances.len() + theirs.len(), f64::NAN);
-                let (bits, distances) = self.rows[x * local + l];
-                // Both lists ascend by centre: merged.
-                let mut y = 0;
-                for &(j, d2) in graph.partners(b, k, c) {
-                    while y < theirs.len() && theirs[y].1 < j {
-                        y += 1;
-                    }
-                    if y == theirs.len() {
-                        break;
-                    }
-                    if theirs[y].1 == j && d2 <= edge_limit {
-                        self.bits[bits + y / 64] |= 1 << (y % 64);
-                        self.distances[distances + y] = d2;
-                    }
-                }
+        self.edge_limit = edge_limit;
+        true
+    }
+
+    /// Finds member x's row for later local camera l: which of l's members are its partners,
+    /// and their distances.
+    fn find_row(&mut self, graph: &EpipolarGraph, x: usize, l: usize) {
+        let local = self.lists.len() - 1;
+        let (a, (b, k, _)) = (self.start.0, self.members[x]);
+        let c = a + 1 + l;
+        let theirs = &self.members[self.lists[l]..self.lists[l + 1]];
+        let (bits, distances) = (self.bits.len(), self.distances.len());
+        self.rows[x * local + l] = (bits, distances);
+        self.bits.resize(bits + theirs.len().div_ceil(64), 0);
+        self.distances.resize(distances + theirs.len(), f64::NAN);
+        // Both lists ascend by centre: merged.
+        let mut y = 0;
+        for &(j, d2) in graph.partners(b, k, c) {
+            while y < theirs.len() && theirs[y].1 < j {
+                y += 1;
+            }
+            if y == theirs.len() {
+                break;
+            }
+            if theirs[y].1 == j && d2 <= self.edge_limit {
+                self.bits[bits + y / 64] |= 1 << (y % 64);
+                self.distances[distances + y] = d2;
             }
         }
-        true
     }
 
     /// Adds its cliques of `size` to `out`, in the order of taking, camera by camera from the
@@ -410,6 +422,7 @@ impl Neighbourhood {
     /// likeness ([`Blob::likeness`]; OpenPTV's ranking, inverted: lower is better).
     pub(super) fn cliques(
         &mut self,
+        graph: &EpipolarGraph,
         size: usize,
         blobs: Option<&[Vec<Blob>]>,
         scores: ScoreRange,
@@ -418,7 +431,7 @@ impl Neighbourhood {
         self.picked.clear();
         self.chosen.clear();
         self.chosen.push(self.start);
-        self.extend(size, 0, 0.0, blobs, scores, scores.edge_limit(size), out);
+        self.extend(graph, size, 0, 0.0, blobs, scores, scores.edge_limit(size), out);
     }
 
     /// The squared epipolar distance of the clique's members `u < v` (0: the start; else
@@ -439,6 +452,7 @@ impl Neighbourhood {
     #[allow(clippy::too_many_arguments)]
     pub(super) fn extend(
         &mut self,
+        graph: &EpipolarGraph,
         size: usize,
         l: usize,
         sum2: f64,
@@ -473,6 +487,11 @@ impl Neighbourhood {
             return;
         }
         let (first, count) = (self.lists[l], self.lists[l + 1] - self.lists[l]);
+        for p in 0..self.picked.len() {
+            if self.rows[self.picked[p] * local + l] == NOT_FOUND {
+                self.find_row(graph, self.picked[p], l);
+            }
+        }
         for word in 0..count.div_ceil(64) {
             let tail = count - 64 * word;
             let mut candidates = if tail >= 64 { u64::MAX } else { (1 << tail) - 1 };
@@ -493,12 +512,12 @@ impl Neighbourhood {
                 }
                 self.picked.push(first + y);
                 self.chosen.push((c, j));
-                self.extend(size, l + 1, sum2 + added, blobs, scores, sum_limit, out);
+                self.extend(graph, size, l + 1, sum2 + added, blobs, scores, sum_limit, out);
                 self.chosen.pop();
                 self.picked.pop();
             }
         }
-        self.extend(size, l + 1, sum2, blobs, scores, sum_limit, out);
+        self.extend(graph, size, l + 1, sum2, blobs, scores, sum_limit, out);
     }
 }
 
