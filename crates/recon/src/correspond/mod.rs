@@ -26,6 +26,7 @@ use crate::triangulate::{
 };
 
 mod candidates;
+mod faces;
 mod grid;
 mod pairs;
 mod predictions;
@@ -263,6 +264,12 @@ pub struct Matcher<'a> {
     /// b bow less than their subdivision's sag everywhere on a's image, so each is its chord
     /// ([`Matcher::straight_curves`]).
     straight_curves: Vec<Vec<bool>>,
+    /// Through windows, each camera's projections of the observed volume's faces where the
+    /// epipolar curves end (`[camera][Face::index]`), made by the first frame large enough to
+    /// pay for them ([`Matcher::face_tables`]).
+    face_tables: std::sync::OnceLock<Vec<Vec<Option<faces::FaceTable>>>>,
+    /// Whether the search may use [`Matcher::face_tables`] (the tests compare it without).
+    use_face_tables: bool,
     /// Per camera, the normalised radius out to which its lens model does not fold
     /// ([`primas_calib::Distortion::reach`]): beyond it a point is not one it sees.
     reach: Vec<f64>,
@@ -299,6 +306,8 @@ impl<'a> Matcher<'a> {
             pairs_by_angle,
             refractive,
             straight_curves: Vec::new(),
+            face_tables: std::sync::OnceLock::new(),
+            use_face_tables: true,
             reach,
             first_round: Some(FIRST_ROUND_OF_TOLERANCE),
             options,

@@ -4,6 +4,7 @@
 use nalgebra::Vector2;
 use primas_calib::{Camera, Vec3};
 
+use super::faces::{self, Face, FaceTable, TABLE_PROJECTIONS};
 use super::{Blob, Candidates, Grid, Matcher, parallel_map, spare};
 
 impl Matcher<'_> {
@@ -30,6 +31,11 @@ impl Matcher<'_> {
             .zip(rays)
             .map(|(used, rays)| used.iter().zip(rays).map(|(&u, r)| u || r.is_none()).collect())
             .collect();
+        let curve_ends: usize = camera_pairs
+            .iter()
+            .map(|&(a, _)| 2 * rays[a].iter().zip(&excluded[a]).filter(|&(r, &x)| r.is_some() && !x).count())
+            .sum();
+        let tables = self.face_tables(curve_ends);
         // Each pair on its own (on the threads when parallel): camera a's rays in order, each
         // one's partners by index, already the adjacency of (a, b); (b, a) is its transpose.
         let forward = parallel_map(parallel, camera_pairs.len(), |p| {
@@ -39,7 +45,8 @@ impl Matcher<'_> {
             let mut curve = Curve::default();
             for (i, ray) in rays[a].iter().enumerate() {
                 if let Some(ray) = ray.filter(|_| !excluded[a][i])
-                    && let Some(curve) = self.epipolar_curve(&cams[a], &ray, b, self.straight_curves[a][b], &mut curve)
+                    && let Some(curve) =
+                        self.epipolar_curve(&cams[a], &ray, b, self.straight_curves[a][b], tables, &mut curve)
                 {
                     near.clear();
                     for segment in curve.windows(2) {
@@ -120,25 +127,34 @@ impl Matcher<'_> {
     /// the polyline stays within a tenth of the epipolar tolerance of the curve (refraction
     /// bends the line; OpenPTV takes its two ends as straight). `straight`: the pair's curves
     /// are known to be their chords ([`Matcher::straight_curves`]), so only the ends are
-    /// projected. Made in `buffers` (thousands a frame: their allocations were a tenth of the
-    /// graph).
+    /// projected. The ends from `tables` where they stand for camera b's projection
+    /// ([`Matcher::face_tables`]). Made in `buffers` (thousands a frame: their allocations
+    /// were a tenth of the graph).
     pub(super) fn epipolar_curve<'c>(
         &self,
         a: &Camera,
         ray: &(Vec3, Vec3),
         b: usize,
         straight: bool,
+        tables: Option<&[Vec<Option<FaceTable>>]>,
         buffers: &'c mut Curve,
     ) -> Option<&'c [Vector2<f64>]> {
         const MAX_DEPTH: u32 = 4;
         let (origin, direction) = ray;
-        let (near, far) = self.ray_span(a, ray)?;
+        let span = self.ray_span(a, ray)?;
+        let (near, far) = (span.near, span.far);
         let sees = self.seen_by(b);
         let at = |t: f64| sees(&(origin + direction * t));
+        // An end on a face, from b's table of it where it has one.
+        let end = |t: f64, face: Option<Face>| {
+            let x = origin + direction * t;
+            let table = face.and_then(|f| tables?[b][f.index()].as_ref());
+            table.and_then(|table| table.project(&x)).or_else(|| sees(&x))
+        };
         let sag = self.curve_sag_px();
         let Curve { points: curve, stack } = buffers;
         curve.clear();
-        let (Some(first), Some(last)) = (at(near), at(far)) else {
+        let (Some(first), Some(last)) = (end(near, span.near_face), end(far, span.far_face)) else {
             // Part of the ray is behind camera b or its window: the part it sees, sampled.
             let samples = 1 << MAX_DEPTH;
             curve.extend((0..=samples).filter_map(|k| at(near + (far - near) * f64::from(k) / f64::from(samples))));
@@ -177,13 +193,37 @@ impl Matcher<'_> {
     /// The part `[near, far]` of a ray of camera `a` the search follows: inside the observed
     /// volume, out to twice the camera's distance from the origin without one or where the
     /// volume is unbounded along the ray.
-    fn ray_span(&self, a: &Camera, (origin, direction): &(Vec3, Vec3)) -> Option<(f64, f64)> {
+    fn ray_span(&self, a: &Camera, (origin, direction): &(Vec3, Vec3)) -> Option<RaySpan> {
         let reach = || 2.0 * a.exterior.centre().norm();
         match &self.options.volume {
-            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi)
-                .map(|(near, far)| if far.is_finite() { (near, far) } else { (near, near.max(reach())) }),
-            None => Some((0.0, reach())),
+            Some([lo, hi]) => clip_to_box(origin, direction, lo, hi).map(|span| {
+                if span.far.is_finite() {
+                    span
+                } else {
+                    RaySpan { far: span.near.max(reach()), far_face: None, ..span }
+                }
+            }),
+            None => Some(RaySpan { near: 0.0, far: reach(), near_face: None, far_face: None }),
         }
+    }
+
+    /// Per camera, its tables of the observed volume's faces ([`FaceTable`]) where curves of
+    /// lower cameras end, when a frame's `curve_ends` outnumber the projections that make
+    /// them (the first such frame makes them; the others, and smaller frames, project each
+    /// end: a frame's points do not depend on the frames before it). `None` without a
+    /// bounded volume.
+    pub(super) fn face_tables(&self, curve_ends: usize) -> Option<&[Vec<Option<FaceTable>>]> {
+        let [lo, hi] = self.options.volume?;
+        let cams = self.rig.cameras;
+        let faces: Vec<(Face, f64)> = (0..3)
+            .flat_map(|axis| [(Face { axis, upper: false }, lo[axis]), (Face { axis, upper: true }, hi[axis])])
+            .filter(|(_, v)| v.is_finite())
+            .collect();
+        let cost = TABLE_PROJECTIONS * faces.len() * cams.len().saturating_sub(1);
+        if !self.use_face_tables || faces.is_empty() || curve_ends < cost {
+            return None;
+        }
+        Some(self.face_tables.get_or_init(|| faces::tables(cams, &self.reach, &faces, [lo, hi])))
     }
 
     /// For each camera pair `a < b`, whether a's epipolar curves in b are their chords: on a
@@ -192,20 +232,11 @@ impl Matcher<'_> {
     /// pixel). Then a curve costs two projections through the windows instead of three, and
     /// is the same polyline the subdivision makes.
     pub(super) fn straight_curves(&self) -> Vec<Vec<bool>> {
-        const GRID: u32 = 9;
         let cams = self.rig.cameras;
         let margin = 0.5 * self.curve_sag_px();
         (0..cams.len())
             .map(|a| {
-                let rays: Vec<(Vec3, Vec3)> = (0..GRID * GRID)
-                    .filter_map(|k| {
-                        let (u, v) =
-                            (f64::from(k % GRID) / f64::from(GRID - 1), f64::from(k / GRID) / f64::from(GRID - 1));
-                        let pixel = Vector2::new(u * f64::from(cams[a].width), v * f64::from(cams[a].height));
-                        let normalised = cams[a].undistort_normalised(&pixel).ok()?;
-                        cams[a].ray_from_normalised(&normalised)
-                    })
-                    .collect();
+                let rays = image_rays(&cams[a]);
                 (0..cams.len())
                     .map(|b| {
                         // Without an image size there is no image to sample.
@@ -214,7 +245,7 @@ impl Matcher<'_> {
                         }
                         let mut seen = 0;
                         let bowed = rays.iter().any(|ray| {
-                            let Some((near, far)) = self.ray_span(&cams[a], ray) else { return false };
+                            let Some(RaySpan { near, far, .. }) = self.ray_span(&cams[a], ray) else { return false };
                             let sees = self.seen_by(b);
                             let at = |t: f64| sees(&(ray.0 + ray.1 * t));
                             let (Some(q0), Some(qm), Some(q1)) = (at(near), at(0.5 * (near + far)), at(far)) else {
@@ -558,11 +589,35 @@ fn chord_offset(q0: &Vector2<f64>, mid: &Vector2<f64>, q1: &Vector2<f64>) -> f64
     if chord.norm() > 0.0 { (mid - q0).perp(&chord).abs() / chord.norm() } else { (mid - q0).norm() }
 }
 
-/// The part `[near, far]` of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None`
-/// when it misses. Infinite bounds are allowed (`far` is then infinite where the box is
-/// unbounded along the ray).
-pub(super) fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<(f64, f64)> {
-    let (mut near, mut far) = (0.0_f64, f64::INFINITY);
+/// The rays of a 9 × 9 grid over a camera's image, corners included, in the object medium
+/// (none without an image size).
+pub(super) fn image_rays(camera: &Camera) -> Vec<(Vec3, Vec3)> {
+    const GRID: u32 = 9;
+    (0..GRID * GRID)
+        .filter_map(|k| {
+            let (u, v) = (f64::from(k % GRID) / f64::from(GRID - 1), f64::from(k / GRID) / f64::from(GRID - 1));
+            let pixel = Vector2::new(u * f64::from(camera.width), v * f64::from(camera.height));
+            let normalised = camera.undistort_normalised(&pixel).ok()?;
+            camera.ray_from_normalised(&normalised)
+        })
+        .collect()
+}
+
+/// The part `[near, far]` of a ray inside the observed volume, with the faces it enters and
+/// leaves by (`None`: it starts inside, or is unbounded there).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct RaySpan {
+    pub(super) near: f64,
+    pub(super) far: f64,
+    pub(super) near_face: Option<Face>,
+    pub(super) far_face: Option<Face>,
+}
+
+/// The part of the ray `origin + λ·direction` (λ ≥ 0) inside the box; `None` when it misses.
+/// Infinite bounds are allowed (`far` is then infinite where the box is unbounded along the
+/// ray).
+pub(super) fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3) -> Option<RaySpan> {
+    let mut span = RaySpan { near: 0.0, far: f64::INFINITY, near_face: None, far_face: None };
     for k in 0..3 {
         if direction[k] == 0.0 {
             if origin[k] < lo[k] || origin[k] > hi[k] {
@@ -571,8 +626,14 @@ pub(super) fn clip_to_box(origin: &Vec3, direction: &Vec3, lo: &Vec3, hi: &Vec3)
             continue;
         }
         let (t1, t2) = ((lo[k] - origin[k]) / direction[k], (hi[k] - origin[k]) / direction[k]);
-        near = near.max(t1.min(t2));
-        far = far.min(t1.max(t2));
+        // Entering by the lower face when the ray runs up the axis.
+        let (enter, leave, upper_enter) = if t1 <= t2 { (t1, t2, false) } else { (t2, t1, true) };
+        if enter > span.near {
+            (span.near, span.near_face) = (enter, Some(Face { axis: k, upper: upper_enter }));
+        }
+        if leave < span.far {
+            (span.far, span.far_face) = (leave, leave.is_finite().then_some(Face { axis: k, upper: !upper_enter }));
+        }
     }
-    (near <= far && near.is_finite()).then_some((near, far))
+    (span.near <= span.far && span.near.is_finite()).then_some(span)
 }

@@ -188,8 +188,8 @@ fn epipolar_chords_are_taken_only_where_the_curve_is_straight() {
                     let pixel = Vector2::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..1024.0));
                     let ray = View::new(&cameras, a, pixel).expect("undistorts").ray(&cameras[a]).expect("ray");
                     let shortcut = matcher.straight_curves[a][b];
-                    let quick = matcher.epipolar_curve(&cameras[a], &ray, b, shortcut, &mut chord);
-                    let full = matcher.epipolar_curve(&cameras[a], &ray, b, false, &mut subdivided);
+                    let quick = matcher.epipolar_curve(&cameras[a], &ray, b, shortcut, None, &mut chord);
+                    let full = matcher.epipolar_curve(&cameras[a], &ray, b, false, None, &mut subdivided);
                     assert_eq!(quick, full, "tolerance {tol} px, cameras {a} → {b}, pixel {pixel:?}");
                 }
             }
@@ -439,4 +439,97 @@ fn only_unambiguous_pairs_are_formed_and_all_of_them() {
         unambiguous.len()
     );
     assert_eq!(pairs(true), unambiguous);
+}
+
+/// Each camera's tables of the observed volume's faces stand for its exact projection to
+/// within their tolerance anywhere they answer (not only at the cells' centres they are
+/// checked at), through the tank's glass with barrel distortion, for a depth slab (two faces)
+/// and a closed box (six): and they answer for nearly all of the face the rays meet.
+#[test]
+fn face_tables_stand_for_the_projection() {
+    use super::faces::{Face, TABLE_TOL_PX};
+    use primas_calib::Distortion;
+    let mut cameras = tank_cameras();
+    for (c, k1) in cameras.iter_mut().zip([-0.12, 0.0, 0.08, -0.05]) {
+        c.interior.distortion = Distortion { k1, ..Distortion::default() };
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let slab = [Vec3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, -0.03), Vec3::new(f64::INFINITY, f64::INFINITY, 0.03)];
+    let closed = [Vec3::new(-0.06, -0.05, -0.03), Vec3::new(0.06, 0.05, 0.03)];
+    for (volume, faces) in [(slab, 2), (closed, 6)] {
+        let matcher = Matcher::new(&cameras, CorrespondOptions { volume: Some(volume), ..Default::default() });
+        let tables = matcher.face_tables(usize::MAX).expect("a bounded volume has tables");
+        let (mut answered, mut asked, mut worst) = (0, 0, 0.0_f64);
+        for (b, camera) in cameras.iter().enumerate().skip(1) {
+            let made = tables[b].iter().filter(|t| t.is_some()).count();
+            assert_eq!(made, faces, "camera {b}");
+            for axis in 0..3 {
+                for upper in [false, true] {
+                    let Some(table) = &tables[b][Face { axis, upper }.index()] else { continue };
+                    for _ in 0..400 {
+                        let mut x = Vec3::new(rng.random_range(-0.06..0.06), rng.random_range(-0.05..0.05), 0.0);
+                        x.z = rng.random_range(-0.03..0.03);
+                        x[axis] = if upper { volume[1][axis] } else { volume[0][axis] };
+                        let exact = camera.project_within(&x, camera.interior.distortion.reach());
+                        let seen = |c: &Camera| c.project(&x).is_some_and(|p| c.contains(&p));
+                        let wanted = seen(camera) && seen(&cameras[0]);
+                        asked += usize::from(wanted);
+                        if let Some(p) = table.project(&x) {
+                            answered += usize::from(wanted);
+                            let exact = exact.expect("a table answers only where the camera sees");
+                            worst = worst.max((p - exact).norm());
+                        }
+                    }
+                }
+            }
+        }
+        assert!(worst <= TABLE_TOL_PX, "{faces} faces: {worst:e} px");
+        assert!(answered * 10 >= asked * 8, "{faces} faces: answered {answered} of {asked}");
+    }
+    let unbounded = Matcher::new(&cameras, CorrespondOptions::default());
+    assert!(unbounded.face_tables(usize::MAX).is_none());
+}
+
+/// A frame's points through windows are the same, views and positions bit for bit, with the
+/// curves' ends from the face tables and projected one by one: in a dense tank frame with
+/// noise, lost views and stray centres. A frame too small to pay for the tables does not make
+/// them.
+#[test]
+fn face_tables_give_the_same_points() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let cameras = tank_cameras();
+    let particles = tank_particles(&mut rng, 1500, 0.03);
+    let centres: Vec<Vec<Vector2<f64>>> = exact_images(&cameras, &particles)
+        .into_iter()
+        .map(|seen| {
+            let mut kept = Vec::new();
+            for p in seen {
+                if rng.random_bool(0.9) {
+                    kept.push(p + Vector2::new(rng.random_range(-0.4..0.4), rng.random_range(-0.4..0.4)));
+                }
+            }
+            let mut seen = kept;
+            seen.extend((0..50).map(|_| Vector2::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..1024.0))));
+            seen
+        })
+        .collect();
+    let options = CorrespondOptions {
+        epipolar_tol_px: 3.0,
+        reprojection_tol_px: 2.0,
+        volume: Some([Vec3::new(-0.06, -0.06, -0.03), Vec3::new(0.06, 0.06, 0.03)]),
+        ..Default::default()
+    };
+    let points = |tables: bool| {
+        let mut matcher = Matcher::new(&cameras, options);
+        matcher.use_face_tables = tables;
+        let small: Vec<Vec<Vector2<f64>>> = centres.iter().map(|c| c[..20].to_vec()).collect();
+        matcher.frame(&small, &[]);
+        assert!(matcher.face_tables.get().is_none(), "a frame of 20 centres a camera made the tables");
+        let points = matcher.frame(&centres, &[]);
+        assert_eq!(matcher.face_tables.get().is_some(), tables);
+        points.iter().map(|p| (p.views.clone(), p.triangulated.position.map(f64::to_bits))).collect::<Vec<_>>()
+    };
+    let exact = points(false);
+    assert!(exact.iter().filter(|(v, _)| v.len() == 4).count() > 900, "{} points", exact.len());
+    assert!(points(true) == exact);
 }
