@@ -6,6 +6,8 @@
 //! centre when it is made. A cell that fails the check, or where the camera does not see the
 //! face, is left to the exact projection.
 
+use std::sync::{Arc, Mutex};
+
 use nalgebra::{Matrix2x3, Vector2};
 use primas_calib::{Camera, Vec3};
 
@@ -41,15 +43,38 @@ impl Face {
     }
 }
 
-/// Per camera (`[camera][Face::index]`), its tables of the volume `[lo, hi]`'s finite `faces`
-/// (each with its coordinate) where the curves of lower cameras may end; `reach`: each
-/// camera's normalised radius its lens model holds to.
-pub(super) fn tables(
-    cams: &[Camera],
-    reach: &[f64],
-    faces: &[(Face, f64)],
-    [lo, hi]: [Vec3; 2],
-) -> Vec<Vec<Option<FaceTable>>> {
+/// Per camera (`[camera][Face::index]`), its tables of the faces.
+pub(super) type Tables = Vec<Vec<Option<FaceTable>>>;
+
+/// The tables made for the latest rigs, by their cameras and volume: a program that makes a
+/// matcher for each frame (`primas.correspond` is called so) makes a rig's tables once.
+static MADE: Mutex<Vec<Made>> = Mutex::new(Vec::new());
+
+/// A rig's cameras and volume, and the tables made for them.
+type Made = (Vec<Camera>, [Vec3; 2], Arc<Tables>);
+
+/// Rigs whose tables [`MADE`] keeps.
+const KEPT_RIGS: usize = 4;
+
+/// The cameras' tables of the volume `[lo, hi]`'s finite `faces` (each with its coordinate)
+/// where the curves of lower cameras may end, made or as made before for the same cameras and
+/// volume; `reach`: each camera's normalised radius its lens model holds to.
+pub(super) fn tables(cams: &[Camera], reach: &[f64], faces: &[(Face, f64)], volume: [Vec3; 2]) -> Arc<Tables> {
+    let same = |(c, v, _): &&Made| c == cams && *v == volume;
+    if let Some((_, _, made)) = MADE.lock().ok().as_ref().and_then(|m| m.iter().find(same)) {
+        return Arc::clone(made);
+    }
+    let made = Arc::new(make_tables(cams, reach, faces, volume));
+    if let Ok(mut kept) = MADE.lock() {
+        if kept.len() >= KEPT_RIGS {
+            kept.remove(0);
+        }
+        kept.push((cams.to_vec(), volume, Arc::clone(&made)));
+    }
+    made
+}
+
+fn make_tables(cams: &[Camera], reach: &[f64], faces: &[(Face, f64)], [lo, hi]: [Vec3; 2]) -> Tables {
     // Where the rays of each camera's image meet each face (a 9 × 9 grid over it).
     let hits: Vec<Vec<Vec3>> = (0..cams.len())
         .map(|a| {

@@ -266,8 +266,9 @@ pub struct Matcher<'a> {
     straight_curves: Vec<Vec<bool>>,
     /// Through windows, each camera's projections of the observed volume's faces where the
     /// epipolar curves end (`[camera][Face::index]`), made by the first frame large enough to
-    /// pay for them ([`Matcher::face_tables`]).
-    face_tables: std::sync::OnceLock<Vec<Vec<Option<faces::FaceTable>>>>,
+    /// pay for them ([`Matcher::face_tables`]), or by an earlier matcher of the same cameras
+    /// and volume.
+    face_tables: std::sync::OnceLock<std::sync::Arc<faces::Tables>>,
     /// Whether the search may use [`Matcher::face_tables`] (the tests compare it without).
     use_face_tables: bool,
     /// Per camera, the normalised radius out to which its lens model does not fold

@@ -209,9 +209,9 @@ impl Matcher<'_> {
 
     /// Per camera, its tables of the observed volume's faces ([`FaceTable`]) where curves of
     /// lower cameras end, when a frame's `curve_ends` outnumber the projections that make
-    /// them (the first such frame makes them; the others, and smaller frames, project each
-    /// end: a frame's points do not depend on the frames before it). `None` without a
-    /// bounded volume.
+    /// them (the first such frame makes them, unless a matcher of the same cameras and volume
+    /// made them before; smaller frames project each end: a frame's points do not depend on
+    /// the frames before it). `None` without a bounded volume.
     pub(super) fn face_tables(&self, curve_ends: usize) -> Option<&[Vec<Option<FaceTable>>]> {
         let [lo, hi] = self.options.volume?;
         let cams = self.rig.cameras;
@@ -223,7 +223,7 @@ impl Matcher<'_> {
         if !self.use_face_tables || faces.is_empty() || curve_ends < cost {
             return None;
         }
-        Some(self.face_tables.get_or_init(|| faces::tables(cams, &self.reach, &faces, [lo, hi])))
+        Some(self.face_tables.get_or_init(|| faces::tables(cams, &self.reach, &faces, [lo, hi])).as_slice())
     }
 
     /// For each camera pair `a < b`, whether a's epipolar curves in b are their chords: on a

@@ -493,7 +493,7 @@ fn face_tables_stand_for_the_projection() {
 /// A frame's points through windows are the same, views and positions bit for bit, with the
 /// curves' ends from the face tables and projected one by one: in a dense tank frame with
 /// noise, lost views and stray centres. A frame too small to pay for the tables does not make
-/// them.
+/// them; a matcher of the same rig takes those made before.
 #[test]
 fn face_tables_give_the_same_points() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
@@ -532,4 +532,11 @@ fn face_tables_give_the_same_points() {
     let exact = points(false);
     assert!(exact.iter().filter(|(v, _)| v.len() == 4).count() > 900, "{} points", exact.len());
     assert!(points(true) == exact);
+    // Another matcher of the same cameras and volume takes the tables made before.
+    let [first, second] = [0, 1].map(|_| {
+        let matcher = Matcher::new(&cameras, options);
+        matcher.frame(&centres, &[]);
+        std::sync::Arc::clone(matcher.face_tables.get().expect("made"))
+    });
+    assert!(std::sync::Arc::ptr_eq(&first, &second));
 }
