@@ -162,7 +162,10 @@ impl Grid {
     }
 
     /// Adds to `out` every unused centre within `tol` of the segment `p–q`, with its squared
-    /// distance from it.
+    /// distance from it. Not inlined: in the epipolar graph's loop its inner loop kept its
+    /// constants on the stack, not in registers (test_cavity: 1.3 % of the search's
+    /// instructions).
+    #[inline(never)]
     pub(super) fn near_segment(
         &self,
         p: &Vector2<f64>,
