@@ -74,6 +74,7 @@ pub(super) fn tables(cams: &[Camera], reach: &[f64], faces: &[(Face, f64)], volu
     made
 }
 
+/// [`tables`] made.
 fn make_tables(cams: &[Camera], reach: &[f64], faces: &[(Face, f64)], [lo, hi]: [Vec3; 2]) -> Tables {
     // Where the rays of each camera's image meet each face (a 9 × 9 grid over it).
     let hits: Vec<Vec<Vec3>> = (0..cams.len())
