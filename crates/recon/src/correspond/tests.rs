@@ -540,3 +540,46 @@ fn face_tables_give_the_same_points() {
     });
     assert!(std::sync::Arc::ptr_eq(&first, &second));
 }
+
+/// A camera without an image size (a file that gave none) makes no tables of its own: the
+/// frame's points are those without tables, with no panic.
+#[test]
+fn face_tables_without_an_image_size() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut cameras = tank_cameras();
+    let particles = tank_particles(&mut rng, 1200, 0.03);
+    let centres = exact_images(&cameras, &particles);
+    (cameras[1].width, cameras[1].height) = (0, 0);
+    let options = CorrespondOptions {
+        epipolar_tol_px: 2.0,
+        reprojection_tol_px: 1.0,
+        // A depth slab, as OpenPTV's volumes are.
+        volume: Some([
+            Vec3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, -0.03),
+            Vec3::new(f64::INFINITY, f64::INFINITY, 0.03),
+        ]),
+        ..Default::default()
+    };
+    let points = |tables: bool| {
+        let mut matcher = Matcher::new(&cameras, options);
+        matcher.use_face_tables = tables;
+        let points = matcher.frame(&centres, &[]);
+        if tables {
+            let made = matcher.face_tables.get().expect("a frame this large makes them");
+            assert!(made[1].iter().all(Option::is_none), "the camera without a size has tables");
+            assert!(made[2].iter().any(Option::is_some));
+        }
+        points
+            .iter()
+            .map(|p| (p.views.clone(), p.triangulated.position.map(f64::to_bits).into()))
+            .collect::<Vec<(_, [u64; 3])>>()
+    };
+    let exact = points(false);
+    assert!(exact.iter().filter(|(v, _)| v.len() == 4).count() > 1000, "{} points", exact.len());
+    // Exact images score their particles' cliques ~1e-10 px: the tables' 1e-6 px may order
+    // those ties otherwise, so the points are compared as sets.
+    let (mut exact, mut with) = (exact, points(true));
+    exact.sort_unstable();
+    with.sort_unstable();
+    assert!(with == exact);
+}
